@@ -1,0 +1,216 @@
+"""The scan model: :class:`CylGrid`, :class:`Scan` and :class:`Mesh`.
+
+Conventions (fixed here and in the Rust crate docs, nowhere else):
+
+* ``scan.range`` is ``(H, W)`` float32, radius in millimetres, NaN where the scanner saw nothing
+  (a *void*). Row 0 is the **top** of the head, so ``plt.imshow(scan.range)`` shows it upright.
+* Column ``j`` is at angle ``theta = theta0 + j * dtheta`` (radians); row ``i`` is at height
+  ``y = y0 + (H - 1 - i) * dy`` (millimetres).
+* A sample of radius ``r`` is the point ``x = r sin(theta)``, ``y = height``,
+  ``z = -r cos(theta)`` (Cyberware / VTK axes, y up, millimetres). Negative radii are kept: they
+  mirror through the axis, as the scanner meant.
+* ``scan.texture`` is ``(H, W, 3)`` uint8 on the same grid, or ``None``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["CylGrid", "Scan", "Mesh"]
+
+
+@dataclasses.dataclass(frozen=True)
+class CylGrid:
+    """Sampling grid of a cylindrical scan.
+
+    Parameters
+    ----------
+    n_theta, n_height : int
+        Number of columns (around the axis) and rows (along it).
+    dtheta : float
+        Angular step between columns, radians (> 0).
+    dy : float
+        Height step between rows, millimetres (> 0).
+    theta0 : float
+        Angle of column 0, radians.
+    y0 : float
+        Height of the bottom row, millimetres.
+    """
+
+    n_theta: int
+    n_height: int
+    dtheta: float
+    dy: float
+    theta0: float = 0.0
+    y0: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("n_theta", "n_height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise TypeError(f"CylGrid.{name} must be an int, got {type(v).__name__}")
+            if v <= 0:
+                raise ValueError(f"CylGrid.{name} must be > 0, got {v}")
+            object.__setattr__(self, name, int(v))
+        for name in ("dtheta", "dy", "theta0", "y0"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v):
+                raise ValueError(f"CylGrid.{name} must be finite, got {v}")
+            if name in ("dtheta", "dy") and v <= 0:
+                raise ValueError(f"CylGrid.{name} must be > 0, got {v}")
+            object.__setattr__(self, name, v)
+
+    @classmethod
+    def full_circle(cls, n_theta: int, n_height: int, dy: float, *, theta0: float = 0.0, y0: float = 0.0) -> "CylGrid":
+        """A grid whose ``n_theta`` columns cover 360 degrees."""
+        return cls(n_theta, n_height, 2.0 * math.pi / n_theta, dy, theta0, y0)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(n_height, n_theta)``, the shape of a range image on this grid."""
+        return (self.n_height, self.n_theta)
+
+    @property
+    def is_periodic(self) -> bool:
+        """True when the columns cover the whole circle (within half a column)."""
+        return abs(self.n_theta * self.dtheta - 2.0 * math.pi) <= 0.5 * self.dtheta
+
+    def theta(self, col: Any) -> Any:
+        """Angle (rad) of a fractional column (scalar or array)."""
+        return self.theta0 + np.asarray(col, dtype=np.float64) * self.dtheta
+
+    def height(self, row: Any) -> Any:
+        """Height (mm) of a fractional row (scalar or array)."""
+        return self.y0 + (self.n_height - 1 - np.asarray(row, dtype=np.float64)) * self.dy
+
+    def as_tuple(self) -> tuple[int, int, float, float, float, float]:
+        """``(n_theta, n_height, dtheta, dy, theta0, y0)``, the form the native module takes."""
+        return (self.n_theta, self.n_height, self.dtheta, self.dy, self.theta0, self.y0)
+
+
+@dataclasses.dataclass
+class Scan:
+    """A cylindrical range image with an optional colour texture.
+
+    Parameters
+    ----------
+    range : ndarray, shape (H, W), float32
+        Radius in mm; NaN marks a void. Other float dtypes are converted.
+    grid : CylGrid
+        Must have ``grid.shape == range.shape``.
+    texture : ndarray, shape (H, W, 3), uint8, optional
+        Colour on the same grid.
+    meta : dict, optional
+        Free-form metadata (the source file's header, provenance, ...).
+    """
+
+    range: np.ndarray
+    grid: CylGrid
+    texture: np.ndarray | None = None
+    meta: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.grid, CylGrid):
+            raise TypeError(f"grid must be a CylGrid, got {type(self.grid).__name__}")
+        r = np.asarray(self.range)
+        if r.dtype.kind != "f":
+            raise TypeError(f"range must be a float array (float32), got dtype {r.dtype}")
+        if r.shape != self.grid.shape:
+            raise ValueError(f"range has shape {r.shape}, grid needs {self.grid.shape} (n_height, n_theta)")
+        self.range = np.ascontiguousarray(r, dtype=np.float32)
+        if self.texture is not None:
+            t = np.asarray(self.texture)
+            if t.dtype != np.uint8:
+                raise TypeError(f"texture must be uint8, got dtype {t.dtype}")
+            if t.shape != self.grid.shape + (3,):
+                raise ValueError(f"texture has shape {t.shape}, grid needs {self.grid.shape + (3,)}")
+            self.texture = np.ascontiguousarray(t)
+        if not isinstance(self.meta, dict):
+            raise TypeError(f"meta must be a dict, got {type(self.meta).__name__}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(H, W)`` of the range image."""
+        return self.grid.shape
+
+    @property
+    def void_fraction(self) -> float:
+        """Fraction of samples that are void (NaN)."""
+        return float(np.isnan(self.range).mean())
+
+    def copy(self) -> "Scan":
+        """A deep copy (arrays and meta)."""
+        return Scan(
+            self.range.copy(),
+            self.grid,
+            None if self.texture is None else self.texture.copy(),
+            dict(self.meta),
+        )
+
+    def __repr__(self) -> str:
+        tex = "with texture" if self.texture is not None else "no texture"
+        return (
+            f"Scan({self.grid.n_height} x {self.grid.n_theta}, dtheta={self.grid.dtheta:.6g} rad, "
+            f"dy={self.grid.dy:.6g} mm, {tex}, void {100 * self.void_fraction:.1f} %)"
+        )
+
+
+@dataclasses.dataclass
+class Mesh:
+    """A triangle mesh in millimetres.
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (V, 3), float32
+    triangles : ndarray, shape (T, 3), int32 (or uint32/int64), counter-clockwise seen from outside
+    uv : ndarray, shape (V, 2), float32, optional
+        Texture coordinates with the origin at the **bottom-left** of ``texture`` (glTF/OBJ style
+        flips are done by the writers).
+    normals : ndarray, shape (V, 3), float32, optional
+    texture : ndarray, shape (h, w, 3), uint8, optional
+    colors : ndarray, shape (V, 3), uint8, optional
+        Per-vertex colours (used when there is no texture).
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    uv: np.ndarray | None = None
+    normals: np.ndarray | None = None
+    texture: np.ndarray | None = None
+    colors: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.vertices)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise ValueError(f"vertices must have shape (V, 3), got {v.shape}")
+        self.vertices = np.ascontiguousarray(v, dtype=np.float32)
+        t = np.asarray(self.triangles)
+        if t.ndim != 2 or t.shape[1] != 3:
+            raise ValueError(f"triangles must have shape (T, 3), got {t.shape}")
+        if t.dtype.kind not in "iu":
+            raise TypeError(f"triangles must be an integer array, got dtype {t.dtype}")
+        if t.size and (t.min() < 0 or t.max() >= len(v)):
+            raise ValueError(f"triangles index vertices out of range [0, {len(v)})")
+        self.triangles = np.ascontiguousarray(t, dtype=np.int32)
+        nv = len(self.vertices)
+        for name, width, dtype in (("uv", 2, np.float32), ("normals", 3, np.float32), ("colors", 3, np.uint8)):
+            a = getattr(self, name)
+            if a is None:
+                continue
+            a = np.asarray(a)
+            if a.shape != (nv, width):
+                raise ValueError(f"{name} must have shape ({nv}, {width}), got {a.shape}")
+            setattr(self, name, np.ascontiguousarray(a, dtype=dtype))
+        if self.texture is not None:
+            tex = np.asarray(self.texture)
+            if tex.dtype != np.uint8 or tex.ndim != 3 or tex.shape[2] != 3:
+                raise ValueError(f"texture must be (h, w, 3) uint8, got {tex.shape} {tex.dtype}")
+            self.texture = np.ascontiguousarray(tex)
+
+    def __repr__(self) -> str:
+        extras = [n for n in ("uv", "normals", "texture", "colors") if getattr(self, n) is not None]
+        return f"Mesh({len(self.vertices)} vertices, {len(self.triangles)} triangles, {', '.join(extras) or 'bare'})"

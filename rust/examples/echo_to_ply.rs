@@ -1,0 +1,2 @@
+//! Native use without Python (in progress).
+fn main() {}

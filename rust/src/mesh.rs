@@ -1,0 +1,1 @@
+//! Grid -> triangle mesh (in progress).

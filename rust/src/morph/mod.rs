@@ -1,0 +1,1 @@
+//! Beier-Neely feature-line morph on (cylindrical) images (in progress).

@@ -1,0 +1,1 @@
+//! Triangle mesh -> cylindrical scan (in progress).
