@@ -1,0 +1,404 @@
+"""Expression synthesis: put a template on anyone's neutral scan (the paper's section 4, extended).
+
+Pipeline of :func:`apply_expression`:
+
+1. the subject's own head frame from its reference points; target feature points
+   ``P + k (da A + db B + dc C)`` with the intensity ``k`` (per side when ``left``/``right`` are given);
+2. neutral and target points projected to fractional (col, row) and radius on the scan's grid;
+3. the scheme's line set (muscle vectors, stationary anchors on rigid parts, far-field anchors; the
+   package table ``faceexpr/data/lines.csv``) drives one cylindrical Beier-Neely field (periodic
+   theta, metric pixel scale), whose line attributes carry the radial change;
+4. beyond the paper: the displacement fades to zero between ``falloff_deg[0]`` and
+   ``falloff_deg[1]`` degrees from the nose (Beier-Neely weights never reach zero, so without it
+   the back of the head drifts), and a compactly supported radial-basis correction (Wendland C2,
+   ``correction_radius`` mm) makes the field meet every feature point's target exactly;
+5. the same field warps the range image and the texture; the range gains the radial change.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+from functools import lru_cache
+from importlib import resources
+from typing import Iterator, Sequence
+
+import numpy as np
+
+from . import morph
+from .frame import HeadFrame
+from .landmarks import SCHEME, Landmarks, lookup
+from .scan import CylGrid, Scan
+from .study import ExpressionTemplate
+
+__all__ = ["LineSpec", "line_set", "apply_expression", "animate", "ease"]
+
+
+@dataclasses.dataclass(frozen=True)
+class LineSpec:
+    """One segment of the line set: endpoints are landmark codes or anchors ``A@B+d``.
+
+    An anchor ``A@B+d`` is the point at the longitude of landmark ``A`` and the height of
+    landmark ``B`` plus ``d`` mm; anchors never move. ``wrap`` segments run round the back of the
+    head instead of across the face.
+    """
+
+    start: str
+    end: str
+    group: int
+    wrap: bool
+    note: str
+
+
+@lru_cache(maxsize=1)
+def _all_lines() -> tuple[LineSpec, ...]:
+    text = resources.files("faceexpr").joinpath("data/lines.csv").read_text(encoding="utf-8")
+    out = []
+    for row in csv.DictReader(text.splitlines()):
+        note = row.get("note", "") or ""
+        out.append(LineSpec(row["code_from"], row["code_to"], int(row["group"]), note.startswith("wrap"), note))
+    return tuple(out)
+
+
+def line_set(groups: Sequence[int] = (1, 2, 3)) -> list[LineSpec]:
+    """The scheme's line set (package data ``lines.csv``), restricted to ``groups``.
+
+    Group 1: muscle lines; 2: stationary anchors on rigid parts; 3: far-field anchors.
+    """
+    bad = sorted(set(groups) - {1, 2, 3})
+    if bad:
+        raise ValueError(f"groups must be among 1, 2, 3, got {bad}")
+    return [ln for ln in _all_lines() if ln.group in groups]
+
+
+def ease(t: np.ndarray | float, curve: str = "ease-in-out") -> np.ndarray:
+    """Map times in [0, 1] to intensities: ``linear``, ``ease-in-out`` (smoothstep) or ``sine``
+    (0 -> 1 -> 0, for a loop)."""
+    t = np.clip(np.asarray(t, dtype=np.float64), 0.0, 1.0)
+    if curve == "linear":
+        return t
+    if curve == "ease-in-out":
+        return t * t * (3.0 - 2.0 * t)
+    if curve == "sine":
+        return np.sin(np.pi * t) ** 2
+    raise ValueError(f"curve must be 'linear', 'ease-in-out' or 'sine', got {curve!r}")
+
+
+# ---------------------------------------------------------------------------------------------
+# targets
+
+
+def _intensities(intensity: float, left: float | None, right: float | None) -> np.ndarray:
+    """Per-point intensity (42,): sides R/L take ``right``/``left`` when given, midline their mean."""
+    for name, v in (("intensity", intensity), ("left", left), ("right", right)):
+        if v is not None and not math.isfinite(float(v)):
+            raise ValueError(f"{name} must be finite, got {v}")
+    kr = float(intensity if right is None else right)
+    kl = float(intensity if left is None else left)
+    sides = np.asarray(SCHEME.sides)
+    k = np.full(len(SCHEME), 0.5 * (kr + kl))
+    k[sides == "R"] = kr
+    k[sides == "L"] = kl
+    return k
+
+
+def _neutral_points(scan: Scan, landmarks: Landmarks) -> np.ndarray:
+    if not isinstance(landmarks, Landmarks):
+        raise TypeError(f"landmarks must be a faceexpr.Landmarks, got {type(landmarks).__name__}")
+    if landmarks.scheme.version != SCHEME.version:
+        raise ValueError(f"landmarks use scheme {landmarks.scheme.version!r}, this faceexpr uses {SCHEME.version!r}")
+    lm = landmarks
+    if not np.all(lm.has_xyz):
+        if not np.all(lm.has_xyz | lm.has_image):
+            missing = [c for c, ok in zip(lm.codes, lm.has_xyz | lm.has_image) if not ok]
+            raise ValueError(f"landmarks missing (neither xyz nor image coordinates): {', '.join(missing)}")
+        lm = lookup(scan, lm)
+    return np.asarray(lm.points(), dtype=np.float64)
+
+
+def target_points(points: np.ndarray, template: ExpressionTemplate, k: np.ndarray) -> np.ndarray:
+    """Target (42, 3) mm of neutral ``points`` under ``template`` at per-point intensity ``k``."""
+    ref = SCHEME.indices(SCHEME.reference_sets[template.reference])
+    frame = HeadFrame.from_points(points[ref[0]], points[ref[1]], points[ref[2]],
+                                  scale_normalised=template.frame == "normalised")
+    return points + frame.to_displacement(k[:, None] * template.delta)
+
+
+# ---------------------------------------------------------------------------------------------
+# lines
+
+
+def _cyl(grid: CylGrid, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    col = np.mod((np.arctan2(xyz[..., 0], -xyz[..., 2]) - grid.theta0) / grid.dtheta, grid.n_theta)
+    row = (grid.n_height - 1) - (xyz[..., 1] - grid.y0) / grid.dy
+    return col, row, np.hypot(xyz[..., 0], xyz[..., 2])
+
+
+def _unwrap_near(x: np.ndarray | float, ref: np.ndarray | float, period: float) -> np.ndarray:
+    return x - np.round((np.asarray(x) - ref) / period) * period
+
+
+@dataclasses.dataclass
+class _Geometry:
+    """Neutral and target feature points on the grid, unwrapped around the nose column."""
+
+    src: np.ndarray  # (42, 2) neutral (col, row)
+    dst: np.ndarray  # (42, 2) target (col, row)
+    r_src: np.ndarray  # (42,) neutral radius, mm
+    r_dst: np.ndarray  # (42,) target radius, mm
+    nose_col: float
+
+
+def _geometry(grid: CylGrid, neutral: np.ndarray, target: np.ndarray) -> _Geometry:
+    cs, rs, r_s = _cyl(grid, neutral)
+    cd, rd, r_d = _cyl(grid, target)
+    W = float(grid.n_theta)
+    nose = float(cs[SCHEME.index("prn")])
+    cs = _unwrap_near(cs, nose, W)
+    cd = _unwrap_near(cd, cs, W)
+    return _Geometry(np.stack([cs, rs], -1), np.stack([cd, rd], -1), r_s, r_d, nose)
+
+
+def _endpoint(code: str, geo: _Geometry, grid: CylGrid) -> tuple[np.ndarray, np.ndarray, float]:
+    """(dst, src, radial change) of one line endpoint."""
+    if "@" in code:
+        lon, rest = code.split("@", 1)
+        sign = 1.0 if "+" in rest else -1.0
+        base, _, d = rest.replace("-", "+").partition("+")
+        try:
+            col = geo.src[SCHEME.index(lon), 0]
+            h = grid.height(geo.src[SCHEME.index(base), 1]) + sign * float(d or 0.0)
+        except (KeyError, ValueError) as e:
+            raise ValueError(f"line endpoint {code!r} is not 'A@B+d' with landmark codes A, B: {e}") from None
+        p = np.array([col, grid.n_height - 1 - (h - grid.y0) / grid.dy])
+        return p, p.copy(), 0.0
+    i = SCHEME.index(code)
+    return geo.dst[i].copy(), geo.src[i].copy(), float(geo.r_dst[i] - geo.r_src[i])
+
+
+def build_lines(grid: CylGrid, geo: _Geometry, specs: Sequence[LineSpec]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Destination lines, source lines (N, 2, 2) px and radial attributes (N, 2, 1) mm."""
+    W = float(grid.n_theta)
+    dst = np.empty((len(specs), 2, 2))
+    src = np.empty_like(dst)
+    attr = np.zeros((len(specs), 2, 1))
+    for n, ln in enumerate(specs):
+        p_d, p_s, p_a = _endpoint(ln.start, geo, grid)
+        q_d, q_s, q_a = _endpoint(ln.end, geo, grid)
+        if ln.wrap:
+            # round the back: Q on the side of P away from the nose
+            q_d[0] = _unwrap_near(q_d[0], p_d[0], W)
+            lo, hi = sorted((p_d[0], q_d[0]))
+            nose = _unwrap_near(geo.nose_col, 0.5 * (lo + hi), W)
+            if lo <= nose <= hi:
+                q_d[0] += W if q_d[0] < p_d[0] else -W
+        else:
+            q_d[0] = _unwrap_near(q_d[0], p_d[0], W)
+        p_s[0] = _unwrap_near(p_s[0], p_d[0], W)
+        q_s[0] = _unwrap_near(q_s[0], q_d[0], W)
+        dst[n] = (p_d, q_d)
+        src[n] = (p_s, q_s)
+        attr[n, :, 0] = (p_a, q_a)
+    keep = (np.linalg.norm(dst[:, 1] - dst[:, 0], axis=-1) > 1e-6) & (np.linalg.norm(src[:, 1] - src[:, 0], axis=-1) > 1e-6)
+    return dst[keep], src[keep], attr[keep]
+
+
+# ---------------------------------------------------------------------------------------------
+# field post-processing: falloff and exact correction at the feature points
+
+
+def _falloff(grid: CylGrid, nose_col: float, falloff_deg: tuple[float, float]) -> np.ndarray:
+    """(W,) weight: 1 within falloff_deg[0] of the nose's longitude, 0 beyond falloff_deg[1]."""
+    lo, hi = (math.radians(v) for v in falloff_deg)
+    if not 0 <= lo < hi <= math.pi:
+        raise ValueError(f"falloff_deg must satisfy 0 <= inner < outer <= 180, got {falloff_deg}")
+    d = np.abs(_unwrap_near(np.arange(grid.n_theta, dtype=np.float64), nose_col, grid.n_theta) - nose_col) * grid.dtheta
+    w = 0.5 * (1.0 + np.cos(np.pi * np.clip((d - lo) / (hi - lo), 0.0, 1.0)))
+    return w
+
+
+def _wendland(r: np.ndarray) -> np.ndarray:
+    # C2 Wendland function, positive definite in 3-D: zero beyond r = 1
+    t = np.clip(1.0 - r, 0.0, None)
+    return t ** 4 * (4.0 * r + 1.0)
+
+
+def _bilinear(img: np.ndarray, cols: np.ndarray, rows: np.ndarray, periodic: bool) -> np.ndarray:
+    """Float64 bilinear sample of an (H, W, ...) array at fractional (col, row)."""
+    H, W = img.shape[:2]
+    rows = np.clip(rows, 0.0, H - 1.0)
+    c0 = np.floor(cols).astype(np.int64)
+    r0 = np.minimum(np.floor(rows).astype(np.int64), H - 2 if H > 1 else 0)
+    fc = (cols - c0)[..., None] if img.ndim == 3 else cols - c0
+    fr = (rows - r0)[..., None] if img.ndim == 3 else rows - r0
+    if periodic:
+        c0m, c1m = np.mod(c0, W), np.mod(c0 + 1, W)
+    else:
+        c0m, c1m = np.clip(c0, 0, W - 1), np.clip(c0 + 1, 0, W - 1)
+    r1 = np.minimum(r0 + 1, H - 1)
+    v = img.astype(np.float64)
+    return ((1 - fr) * ((1 - fc) * v[r0, c0m] + fc * v[r0, c1m]) + fr * ((1 - fc) * v[r1, c0m] + fc * v[r1, c1m]))
+
+
+@dataclasses.dataclass
+class _Field:
+    xy: np.ndarray  # (H, W, 2) float64 source (col, row) per destination pixel
+    dr: np.ndarray  # (H, W) float64 radial change, mm
+
+
+def _correct(fld: _Field, scan: Scan, geo: _Geometry, scale: tuple[float, float], radius: float,
+             active: np.ndarray, iterations: int = 2) -> None:
+    """Add a compactly supported RBF correction so that every active feature point lands exactly.
+
+    At each target pixel T_k the field must return the neutral position S_k, and the range there
+    must become the target radius. The residuals are interpolated with Wendland C2 kernels of
+    radius ``radius`` mm (metric pixel scale), which are exact at the centres and zero far away.
+    """
+    grid = scan.grid
+    periodic = grid.is_periodic
+    W = grid.n_theta
+    T = geo.dst[active]
+    S = geo.src[active]
+    sx, sy = scale
+    P = np.stack([T[:, 0] * sx, T[:, 1] * sy], -1)
+    phi = _wendland(np.linalg.norm(P[:, None] - P[None], axis=-1) / radius)
+    # pixels within reach of a centre, as a bounding box (unwrapped columns)
+    pad_c, pad_r = radius / sx + 1, radius / sy + 1
+    c_lo, c_hi = int(math.floor(T[:, 0].min() - pad_c)), int(math.ceil(T[:, 0].max() + pad_c))
+    r_lo, r_hi = max(0, int(math.floor(T[:, 1].min() - pad_r))), min(grid.n_height - 1, int(math.ceil(T[:, 1].max() + pad_r)))
+    cols_u = np.arange(c_lo, c_hi + 1, dtype=np.float64)
+    rows = np.arange(r_lo, r_hi + 1, dtype=np.float64)
+    cols_m = np.mod(cols_u, W).astype(np.int64) if periodic else np.clip(cols_u, 0, W - 1).astype(np.int64)
+    gx, gy = np.meshgrid(cols_u * sx, rows * sy)
+    K = _wendland(np.hypot(gx[..., None] - P[:, 0], gy[..., None] - P[:, 1]) / radius)  # (h, w, n)
+    r_target = geo.r_dst[active]
+    for _ in range(iterations):
+        f_at = _bilinear(fld.xy, T[:, 0], T[:, 1], periodic)
+        e_xy = S - f_at
+        e_xy[:, 0] = _unwrap_near(e_xy[:, 0], 0.0, W)
+        src_r = _bilinear(scan.range, f_at[:, 0], f_at[:, 1], periodic)
+        e_r = r_target - (src_r + _bilinear(fld.dr, T[:, 0], T[:, 1], periodic))
+        e = np.concatenate([e_xy, np.nan_to_num(e_r)[:, None]], axis=-1)
+        coef = np.linalg.solve(phi + 1e-9 * np.eye(len(P)), e)
+        corr = K @ coef  # (h, w, 3)
+        rr = rows.astype(np.int64)[:, None]
+        np.add.at(fld.xy, (rr, cols_m[None, :]), corr[..., :2])
+        np.add.at(fld.dr, (rr, cols_m[None, :]), corr[..., 2])
+
+
+# ---------------------------------------------------------------------------------------------
+# public API
+
+
+def apply_expression(
+    scan: Scan,
+    landmarks: Landmarks,
+    template: ExpressionTemplate,
+    intensity: float = 1.0,
+    *,
+    left: float | None = None,
+    right: float | None = None,
+    groups: Sequence[int] = (1, 2, 3),
+    a: float = 1.0,
+    b: float = 2.0,
+    p: float = 0.5,
+    falloff_deg: tuple[float, float] | None = (60.0, 85.0),
+    correction_radius: float | None = 30.0,
+) -> Scan:
+    """Give a neutral scan the expression of ``template``.
+
+    Parameters
+    ----------
+    scan : Scan
+        The neutral scan (never modified). Periodic grids wrap in theta.
+    landmarks : Landmarks
+        The scan's 42 points (xyz mm, or image coordinates which are looked up on ``scan``).
+    template : ExpressionTemplate
+        Change of (a, b, c) per point; its scheme version must match the landmarks'.
+    intensity : float
+        0 returns the input unchanged, 1 the full template; any finite value extrapolates.
+    left, right : float, optional
+        Separate intensities for the left/right points (midline points take their mean).
+    groups : sequence of int
+        Line groups of :func:`line_set` to use.
+    a, b, p : float
+        Beier-Neely parameters; ``a`` in millimetres (the field uses the metric pixel scale).
+    falloff_deg : (float, float) or None
+        The displacement fades from 1 to 0 between these angular distances (degrees) from the
+        nose's longitude; None disables it (plain Beier-Neely far field).
+    correction_radius : float or None
+        Radius (mm) of the exact correction at the feature points; None disables it.
+
+    Returns
+    -------
+    Scan
+        New range (float32, NaN voids kept) and texture (uint8) on the same grid;
+        ``meta["expression"]`` records what was applied.
+    """
+    if not isinstance(scan, Scan):
+        raise TypeError(f"scan must be a faceexpr.Scan, got {type(scan).__name__}")
+    if not isinstance(template, ExpressionTemplate):
+        raise TypeError(f"template must be an ExpressionTemplate, got {type(template).__name__}")
+    template.check_scheme(landmarks.scheme if isinstance(landmarks, Landmarks) else SCHEME)
+    k = _intensities(intensity, left, right)
+    out = scan.copy()
+    out.meta["expression"] = {"template": template.expression, "intensity": float(intensity),
+                              "left": left, "right": right}
+    if not np.any(k):
+        return out
+    grid = scan.grid
+    neutral = _neutral_points(scan, landmarks)
+    target = target_points(neutral, template, k)
+    geo = _geometry(grid, neutral, target)
+    dst, src, attr = build_lines(grid, geo, line_set(groups))
+    face = ~np.isin(np.asarray(SCHEME.types), ["REF"]) & np.isfinite(geo.r_src)
+    r_face = float(np.median(geo.r_src[face]))
+    scale = (r_face * grid.dtheta, grid.dy)
+    H, W = grid.shape
+    fxy, fdr = morph.field((H, W), dst, src, a=a, b=b, p=p, wrap_x=grid.is_periodic,
+                           pixel_scale=scale, attributes=attr)
+    ident = np.stack(np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64)), -1)
+    disp = fxy.astype(np.float64) - ident
+    dr = fdr[..., 0].astype(np.float64)
+    if falloff_deg is not None:
+        w = _falloff(grid, geo.nose_col, falloff_deg)
+        disp *= w[None, :, None]
+        dr *= w[None, :]
+    fld = _Field(ident + disp, dr)
+    if correction_radius is not None:
+        moving = np.abs(k) > 0
+        _correct(fld, scan, geo, scale, float(correction_radius), moving & np.isfinite(geo.r_src))
+    moved = (np.abs(fld.xy - ident).max(axis=-1) > 1e-7) | (np.abs(fld.dr) > 1e-9)
+    field32 = fld.xy.astype(np.float32)
+    rng_w = morph.warp(scan.range, field32, wrap_x=grid.is_periodic) + fld.dr.astype(np.float32)
+    out.range = np.where(moved, rng_w, scan.range).astype(np.float32)
+    if scan.texture is not None:
+        tex_w = morph.warp(scan.texture, field32, wrap_x=grid.is_periodic)
+        out.texture = np.where(moved[..., None], tex_w, scan.texture)
+    return out
+
+
+def animate(
+    scan: Scan,
+    landmarks: Landmarks,
+    template: ExpressionTemplate,
+    frames: int = 30,
+    curve: str = "ease-in-out",
+    *,
+    left: float | None = None,
+    right: float | None = None,
+    **params,
+) -> Iterator[Scan]:
+    """Frames of the expression growing from neutral to full intensity.
+
+    Yields ``frames`` scans at intensities ``ease(t, curve)`` for ``t`` evenly spaced in [0, 1]
+    (``curve="sine"`` gives a 0 -> 1 -> 0 loop). ``left``/``right`` scale each side's peak.
+    """
+    if not isinstance(frames, int) or frames < 1:
+        raise ValueError(f"frames must be a positive int, got {frames!r}")
+    ts = np.linspace(0.0, 1.0, frames) if frames > 1 else np.ones(1)
+    kl = 1.0 if left is None else float(left)
+    kr = 1.0 if right is None else float(right)
+    for t in ease(ts, curve):
+        yield apply_expression(scan, landmarks, template, float(t), left=float(t) * kl, right=float(t) * kr, **params)
