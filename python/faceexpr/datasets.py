@@ -1,0 +1,342 @@
+"""Public datasets: the Fran scan, the ICT Face Model, and a procedural head that needs no data.
+
+Where files are found (first hit wins; see :func:`data_path`):
+
+1. ``$FACEEXPR_DATA_DIR`` (same layout as the project's ``shared/data``: ``fran/fran_cut`` ...);
+2. a sibling ``../shared/data`` of the current working directory, or of the package's source tree;
+3. the user cache ``$FACEEXPR_CACHE_DIR`` or ``pooch.os_cache("faceexpr")``, filled on first use by
+   downloading from the file's public origin and checking its sha256 (files with a known origin only).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import urllib.parse
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .scan import Mesh, Scan
+
+__all__ = ["data_path", "fran", "ict_facekit", "FaceModel", "AU_TO_ICT", "synthetic_head", "REGISTRY"]
+
+_VTK_DATA = "https://github.com/pyvista/vtk-data/raw/fac96981e106e10fb39c3d97e72e88e3a2c5e2e6/"
+
+#: Downloadable files: path relative to the data folder -> (origin URL, sha256).
+REGISTRY: dict[str, tuple[str, str]] = {
+    "fran/fran_cut": (_VTK_DATA + "fran_cut", "4147c1ffc18990360df0e4626132febb48437aaf67c6a52fccc5ec6037199aa4"),
+    "fran/fran_cut.ppm": (_VTK_DATA + "fran_cut.ppm", "c93926e632a7f731abe6f927f1e5575688527fe22e561057d86b5dd1a0d8d827"),
+}
+
+_PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # the source tree: <repo>/python/faceexpr/datasets.py
+
+
+def _local_dirs() -> list[Path]:
+    """Candidate data folders, in search order (env, then sibling shared/data of cwd and source tree)."""
+    out: list[Path] = []
+    env = os.environ.get("FACEEXPR_DATA_DIR")
+    if env:
+        out.append(Path(env))
+    for base in (Path.cwd(), _PACKAGE_ROOT):
+        cand = base.parent / "shared" / "data"
+        if cand not in out:
+            out.append(cand)
+    return out
+
+
+def cache_dir() -> Path:
+    """The download cache: ``$FACEEXPR_CACHE_DIR`` or ``pooch.os_cache("faceexpr")``."""
+    env = os.environ.get("FACEEXPR_CACHE_DIR")
+    if env:
+        return Path(env)
+    import pooch
+
+    return Path(pooch.os_cache("faceexpr"))
+
+
+def _file_url_downloader(url: str, output_file: Any, pooch_obj: Any) -> None:
+    """A pooch downloader for ``file://`` URLs (local mirrors; the tests use it instead of the network)."""
+    src = Path(urllib.parse.unquote(urllib.parse.urlparse(url).path))
+    if hasattr(output_file, "write"):
+        output_file.write(src.read_bytes())
+    else:
+        shutil.copyfile(src, output_file)
+
+
+def data_path(relpath: str, *, download: bool = True) -> Path:
+    """Locate a data file (``"fran/fran_cut"``), downloading it to the cache if need be.
+
+    Parameters
+    ----------
+    relpath : str
+        Path inside the data folder layout.
+    download : bool
+        Allow a download from the origin in :data:`REGISTRY` when no local copy exists.
+
+    Raises
+    ------
+    FileNotFoundError
+        Not found locally and not downloadable (naming the places searched).
+    ValueError
+        The downloaded file's sha256 does not match the registry.
+    """
+    tried = []
+    for d in _local_dirs():
+        p = d / relpath
+        if p.is_file():
+            return p
+        tried.append(str(p))
+    cache = cache_dir()
+    if relpath in REGISTRY:
+        url, sha = REGISTRY[relpath]
+        target = cache / relpath
+        if target.is_file() or download:
+            import pooch
+
+            downloader = _file_url_downloader if url.startswith("file://") else None
+            try:
+                got = pooch.retrieve(url, known_hash=f"sha256:{sha}", fname=target.name, path=target.parent,
+                                     downloader=downloader, progressbar=False)
+            except ValueError as e:
+                raise ValueError(f"{relpath}: checksum check failed for the file from {url} (expected sha256 {sha}); "
+                                 f"the download was discarded. Details: {e}") from None
+            return Path(got)
+        tried.append(str(target))
+    raise FileNotFoundError(f"data file {relpath!r} not found; searched {tried}"
+                            + ("" if relpath in REGISTRY else " (it has no public origin to download from: set FACEEXPR_DATA_DIR)"))
+
+
+def fran() -> Scan:
+    """The real Fran Cyberware scan (512 x 512, neutral) with its colour texture.
+
+    From the VTK data repository (BSD-3-clause style licence; credit Kitware / Cyberware, Inc.).
+    """
+    from . import io as _io  # lazy: the formats area provides read_scan
+
+    scan = _io.read_scan(data_path("fran/fran_cut"), texture=data_path("fran/fran_cut.ppm"))
+    scan.meta.setdefault("source", "Fran, Cyberware scan from VTK data (fran_cut + fran_cut.ppm)")
+    return scan
+
+
+# --- ICT Face Model ------------------------------------------------------------------------------
+
+#: ICT skin vertices (face + head and neck) are 0 .. SKIN_VERTICES - 1 of the full model.
+SKIN_VERTICES = 11248
+
+#: FACS AU -> ICT shapes, as (left-side shapes, right-side shapes, weight). Unpaired shapes are in both halves.
+AU_TO_ICT: dict[str, tuple[tuple[str, ...], tuple[str, ...], float]] = {
+    "AU1": (("browInnerUp_L",), ("browInnerUp_R",), 1.0),
+    "AU2": (("browOuterUp_L",), ("browOuterUp_R",), 1.0),
+    "AU4": (("browDown_L",), ("browDown_R",), 1.0),
+    "AU5": (("eyeWide_L",), ("eyeWide_R",), 1.0),
+    "AU6": (("cheekSquint_L",), ("cheekSquint_R",), 1.0),
+    "AU7": (("eyeSquint_L",), ("eyeSquint_R",), 1.0),
+    "AU9": (("noseSneer_L",), ("noseSneer_R",), 1.0),
+    "AU10": (("mouthShrugUpper",), ("mouthShrugUpper",), 1.0),
+    "AU12": (("mouthSmile_L",), ("mouthSmile_R",), 1.0),
+    "AU15": (("mouthFrown_L",), ("mouthFrown_R",), 1.0),
+    "AU16": (("mouthLowerDown_L",), ("mouthLowerDown_R",), 1.0),
+    "AU17": (("mouthShrugLower",), ("mouthShrugLower",), 1.0),
+    "AU20": (("mouthStretch_L",), ("mouthStretch_R",), 1.0),
+    "AU24": (("mouthPress_L",), ("mouthPress_R",), 1.0),
+    "AU26": (("jawOpen",), ("jawOpen",), 0.5),  # partial jaw drop
+    "AU27": (("jawOpen",), ("jawOpen",), 1.0),  # full mouth stretch
+}
+
+
+@dataclasses.dataclass
+class FaceModel:
+    """A linear head model (the ICT Face Model skin): neutral + identity and expression deltas, in mm.
+
+    Attributes
+    ----------
+    neutral : ndarray (V, 3) float32, mm (ICT axes: y up, z forward, +x toward the subject's left)
+    triangles : ndarray (T, 3) int32 (quads split in two)
+    expression_names : list of str; expression_deltas : ndarray (E, V, 3) float32 mm
+    identity_names : list of str; identity_deltas : ndarray (I, V, 3) float32 mm (I may be 0)
+    source : str
+    """
+
+    neutral: np.ndarray
+    triangles: np.ndarray
+    expression_names: list[str]
+    expression_deltas: np.ndarray
+    identity_names: list[str]
+    identity_deltas: np.ndarray
+    source: str = ""
+
+    def _weights(self, w: Any, names: Sequence[str], what: str) -> np.ndarray:
+        if w is None:
+            return np.zeros(len(names))
+        if isinstance(w, Mapping):
+            out = np.zeros(len(names))
+            unknown = [k for k in w if k not in names]
+            if unknown:
+                raise ValueError(f"unknown {what} name(s) {unknown} (the model has {len(names)}: {list(names)[:6]} ...)")
+            for k, v in w.items():
+                out[list(names).index(k)] = float(v)
+            return out
+        a = np.asarray(w, dtype=np.float64).ravel()
+        if a.size > len(names):
+            raise ValueError(f"{what} weights: got {a.size}, the model has {len(names)}")
+        out = np.zeros(len(names))
+        out[: a.size] = a
+        if not np.all(np.isfinite(out)):
+            raise ValueError(f"{what} weights must be finite")
+        return out
+
+    def vertices(self, identity_weights: Any = None, expression_weights: Any = None) -> np.ndarray:
+        """(V, 3) float64 mm: ``neutral + sum w_j identity_j + sum e_k expression_k``.
+
+        Weights: a sequence (the first n modes; the rest 0) or a ``{name: weight}`` mapping.
+        """
+        wi = self._weights(identity_weights, self.identity_names, "identity")
+        we = self._weights(expression_weights, self.expression_names, "expression")
+        v = self.neutral.astype(np.float64)
+        if wi.any():
+            v = v + np.tensordot(wi, self.identity_deltas, axes=1)
+        if we.any():
+            v = v + np.tensordot(we, self.expression_deltas, axes=1)
+        return v
+
+    def subject(self, identity_weights: Any = None, expression_weights: Any = None) -> Mesh:
+        """A subject as a triangulated :class:`faceexpr.Mesh` (mm)."""
+        return Mesh(self.vertices(identity_weights, expression_weights).astype(np.float32), self.triangles)
+
+    def au_weights(self, aus: Mapping[str, float] | Sequence[str], *, side: str | None = None) -> dict[str, float]:
+        """ICT expression weights for FACS AUs, e.g. ``{"AU6": 1, "AU12": 0.55}`` (or a list: intensity 1).
+
+        ``side`` ``"L"`` or ``"R"`` keeps one half (unpaired shapes such as jawOpen at half weight).
+        """
+        if not isinstance(aus, Mapping):
+            aus = {a: 1.0 for a in aus}
+        if side not in (None, "L", "R"):
+            raise ValueError(f"side must be None, 'L' or 'R', got {side!r}")
+        out: dict[str, float] = {}
+        for au, k in aus.items():
+            key = au.upper().rstrip("ABCDE") if au.upper().startswith("AU") else f"AU{au}"
+            if key not in AU_TO_ICT:
+                raise ValueError(f"no ICT mapping for {au!r} (known: {', '.join(AU_TO_ICT)})")
+            left, right, w = AU_TO_ICT[key]
+            halves = {"L": left, "R": right}
+            for name in set(left) | set(right):
+                if name not in self.expression_names:
+                    raise ValueError(f"{au}: the model has no expression shape {name!r}")
+                share = 1.0 if side is None else (0.5 if name in left and name in right else float(name in halves[side]))
+                out[name] = out.get(name, 0.0) + float(k) * w * share
+        return out
+
+
+def _parse_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """``v`` and ``f`` lines of an OBJ (polygons of 3 or 4 corners; ``i/t/n`` indices)."""
+    verts: list[list[float]] = []
+    faces: list[list[int]] = []
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for lineno, line in enumerate(f, 1):
+            if line.startswith("v "):
+                verts.append([float(x) for x in line.split()[1:4]])
+            elif line.startswith("f "):
+                idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+                if len(idx) not in (3, 4):
+                    raise ValueError(f"{path}:{lineno}: face with {len(idx)} corners (3 or 4 supported)")
+                faces.append(idx + [0] * (4 - len(idx)))
+    return np.array(verts, dtype=np.float64), np.array(faces, dtype=np.int64) - 1  # -1 marks a triangle's 4th corner
+
+
+def _triangulate(quads: np.ndarray, nv: int) -> np.ndarray:
+    keep = (quads[:, :3] < nv).all(axis=1) & ((quads[:, 3] < 0) | (quads[:, 3] < nv))
+    q = quads[keep]
+    tri = [q[:, [0, 1, 2]]]
+    isquad = q[:, 3] >= 0
+    tri.append(q[isquad][:, [0, 2, 3]])
+    return np.concatenate(tri).astype(np.int32)
+
+
+def ict_facekit(path: str | os.PathLike[str] | None = None) -> FaceModel:
+    """Load the ICT Face Model skin (vertices 0..11247), converted from cm to mm.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The upstream ``FaceXModel/`` folder (``generic_neutral_mesh.obj``, ``<expression>.obj``,
+        optional ``identity###.obj``, ``vertex_indices.json``), the derived ``ict_skin_shapes.npz``,
+        or a folder holding it. Default: ``ict-facekit/`` in the data folders of :func:`data_path`
+        (the model is not downloaded automatically: clone github.com/ICT-VGL/ICT-FaceKit and pass its folder).
+    """
+    if path is None:
+        try:
+            p = data_path("ict-facekit/ict_skin_shapes.npz", download=False)
+        except FileNotFoundError:
+            p = data_path("ict-facekit/generic_neutral_mesh.obj", download=False).parent
+    else:
+        p = Path(path)
+    if p.is_dir() and (p / "ict_skin_shapes.npz").is_file() and not (p / "generic_neutral_mesh.obj").is_file():
+        p = p / "ict_skin_shapes.npz"
+    if p.is_file() and p.suffix == ".npz":
+        return _ict_from_npz(p)
+    if p.is_dir() and (p / "generic_neutral_mesh.obj").is_file():
+        return _ict_from_obj_folder(p)
+    raise FileNotFoundError(f"{p}: neither an ICT FaceXModel/ folder (generic_neutral_mesh.obj) nor ict_skin_shapes.npz")
+
+
+def _ict_from_npz(p: Path) -> FaceModel:
+    with np.load(p) as d:
+        missing = [k for k in ("neutral", "faces", "expression_names", "expression_deltas") if k not in d.files]
+        if missing:
+            raise ValueError(f"{p}: missing array(s) {missing}")
+        units = str(d["units"]) if "units" in d.files else "cm"  # the README's npz is in cm
+        if units not in ("cm", "mm"):
+            raise ValueError(f"{p}: units {units!r}, expected 'cm' or 'mm'")
+        scale = 10.0 if units == "cm" else 1.0
+        neutral = d["neutral"].astype(np.float32) * scale
+        ids = d["identity_deltas"] * scale if "identity_deltas" in d.files else np.zeros((0,) + neutral.shape, np.float32)
+        return FaceModel(
+            neutral=neutral, triangles=_triangulate(d["faces"].astype(np.int64), len(neutral)),
+            expression_names=[str(s) for s in d["expression_names"]],
+            expression_deltas=(d["expression_deltas"] * scale).astype(np.float32),
+            identity_names=[str(s) for s in d["identity_names"]] if "identity_names" in d.files else [],
+            identity_deltas=ids.astype(np.float32), source=str(p))
+
+
+def _ict_from_obj_folder(folder: Path) -> FaceModel:
+    v0, quads = _parse_obj(folder / "generic_neutral_mesh.obj")
+    if len(v0) < SKIN_VERTICES:
+        raise ValueError(f"{folder / 'generic_neutral_mesh.obj'}: {len(v0)} vertices, the ICT model has >= {SKIN_VERTICES}")
+    neutral = v0[:SKIN_VERTICES] * 10.0
+    names: list[str] = []
+    jpath = folder / "vertex_indices.json"
+    if jpath.is_file():
+        names = [str(n) for n in json.loads(jpath.read_text(encoding="utf-8")).get("expressions", [])]
+    names = [n for n in names if (folder / f"{n}.obj").is_file()] or sorted(
+        q.stem for q in folder.glob("*.obj") if q.stem != "generic_neutral_mesh" and not q.stem.startswith("identity"))
+    deltas = []
+    for n in names:
+        v, _ = _parse_obj(folder / f"{n}.obj")
+        if len(v) != len(v0):
+            raise ValueError(f"{folder / (n + '.obj')}: {len(v)} vertices, the neutral has {len(v0)}")
+        deltas.append((v[:SKIN_VERTICES] * 10.0 - neutral).astype(np.float32))
+    id_files = sorted(folder.glob("identity*.obj"))
+    id_deltas = []
+    for q in id_files:
+        v, _ = _parse_obj(q)
+        id_deltas.append((v[:SKIN_VERTICES] * 10.0 - neutral).astype(np.float32))
+    return FaceModel(
+        neutral=neutral.astype(np.float32), triangles=_triangulate(quads, SKIN_VERTICES), expression_names=names,
+        expression_deltas=np.stack(deltas) if deltas else np.zeros((0, SKIN_VERTICES, 3), np.float32),
+        identity_names=[q.stem for q in id_files],
+        identity_deltas=np.stack(id_deltas) if id_deltas else np.zeros((0, SKIN_VERTICES, 3), np.float32),
+        source=str(folder))
+
+
+def synthetic_head(seed: int = 0, **kwargs: Any) -> tuple[Scan, Any]:
+    """A procedural neutral head scan with texture and its exact 42 landmarks (no data needed).
+
+    See :func:`faceexpr._synthhead.synthetic_head` for the parameters.
+    """
+    from ._synthhead import synthetic_head as _make
+
+    return _make(seed, **kwargs)
