@@ -104,13 +104,13 @@ class HeadFrame:
             rel = length / scale
             if np.any(rel < SINGULAR_TOL) or np.any(scale == 0):
                 k = int(np.argmin(rel)) if rel.ndim else 0
-                where = f" (scan {np.unravel_index(k, rel.shape)})" if rel.ndim else ""
+                where = f" (scan {tuple(int(i) for i in np.unravel_index(k, rel.shape))})" if rel.ndim else ""
                 raise ValueError(f"reference points {p} and {q} coincide{where}: distance {float(np.ravel(length)[k]):.3g} mm, "
                                  f"{float(np.ravel(rel)[k]):.3g} of the frame size (limit {SINGULAR_TOL:g})")
         sine = np.linalg.norm(C, axis=-1) / (la * lb)
         if np.any(sine < SINGULAR_TOL):
             k = int(np.argmin(sine)) if sine.ndim else 0
-            where = f" (scan {np.unravel_index(k, sine.shape)})" if sine.ndim else ""
+            where = f" (scan {tuple(int(i) for i in np.unravel_index(k, sine.shape))})" if sine.ndim else ""
             raise ValueError(f"reference points {names[0]}, {names[1]}, {names[2]} are collinear{where}: sine of the angle "
                              f"between A and B is {float(np.ravel(sine)[k]):.3g} (limit {SINGULAR_TOL:g}); the frame would be singular")
         if scale_normalised:
