@@ -12,6 +12,10 @@ from .scan import CylGrid, Mesh, Scan
 # --- geometry (scan_from_mesh, mesh I/O) ---
 
 # --- datasets, landmarks, head frame, studies ---
+from . import datasets
+from .frame import HeadFrame
+from .landmarks import SCHEME, Landmarks, lookup
+from .study import ExpressionTemplate, Study, build_template
 
 # --- morph ---
 
