@@ -11,8 +11,9 @@ Errors, in mm at the 22 muscle markers (type MARK):
 * subject: |M_s d_s - D_s|, a subject's mean change d_s mapped to mm through its noise-free neutral
   frame M_s, against its true displacement D_s (the paper's thin lines);
 * standard: |mean_s M_s delta - mean_s D_s| (the thick line, mapped through each subject's frame);
-* transfer: mean_s |M_s delta - D_s| - mean_s |M_s d*_s - D_s| with d*_s the subject's noise-free
-  change: how much worse the standard predicts a subject than its own noise-free measurement.
+* transfer: mean_s |M_s (delta - d*_s)| with d*_s the subject's noise-free change measured with the
+  same variant: how far the standard is from what that subject's own clean measurement gives
+  (between-subject spread + noise + head-size effects; the method's bias cancels).
 Each number is the mean over repetitions of the maximum over markers (and subjects).
 
 Run: python benchmarks/frame_variants.py [--reps 40] [--out benchmarks/RESULTS_frame.md]
@@ -34,7 +35,7 @@ from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME
 from faceexpr.study import Study, build_template
 
-VARIANTS = ("paper", "normalised", "kabsch")
+VARIANTS = ("paper", "normalised", "kabsch", "kabsch-normalised")
 MARK = np.array([t == "MARK" for t in SCHEME.types])
 REF = SCHEME.indices(SCHEME.reference("R"))
 
@@ -86,20 +87,18 @@ def one_study(rng, subjects, n_trials: int, sigma: float, misplace: float) -> St
     return st
 
 
-def errors(subjects, tpl, frame: str) -> tuple[float, float, float]:
-    Ms, D, dstar = [], [], []
+def errors(subjects, tpl, clean, frame: str) -> tuple[float, float, float]:
+    Ms, D = [], []
+    dstar = clean.subject_deltas
     for n, e in subjects:
-        f = HeadFrame.from_points(n[REF[0]], n[REF[1]], n[REF[2]], scale_normalised=frame == "normalised")
-        fe = HeadFrame.from_points(e[REF[0]], e[REF[1]], e[REF[2]], scale_normalised=frame == "normalised")
+        f = HeadFrame.from_points(n[REF[0]], n[REF[1]], n[REF[2]], scale_normalised=frame.endswith("normalised"))
         Ms.append(f)
         D.append(e - n)
-        dstar.append(fe.to_params(e) - f.to_params(n))
     subj = max(np.linalg.norm(f.to_displacement(d) - Dd, axis=1)[MARK].max() for f, d, Dd in zip(Ms, tpl.subject_deltas, D))
     std_mm = np.mean([f.to_displacement(tpl.delta) for f in Ms], axis=0)
     std = np.linalg.norm(std_mm - np.mean(D, axis=0), axis=1)[MARK].max()
-    tr = np.mean([np.linalg.norm(f.to_displacement(tpl.delta) - Dd, axis=1) for f, Dd in zip(Ms, D)], axis=0)
-    tr0 = np.mean([np.linalg.norm(f.to_displacement(ds) - Dd, axis=1) for f, ds, Dd in zip(Ms, dstar, D)], axis=0)
-    return float(subj), float(std), float((tr - tr0)[MARK].max())
+    tr = np.mean([np.linalg.norm(f.to_displacement(tpl.delta - ds), axis=1) for f, ds in zip(Ms, dstar)], axis=0)
+    return float(subj), float(std), float(tr[MARK].max())
 
 
 def scenario(cohort, reps: int, n_subjects: int, n_trials: int, sigma: float, size_sd: float, misplace: float, seed: int,
@@ -109,8 +108,9 @@ def scenario(cohort, reps: int, n_subjects: int, n_trials: int, sigma: float, si
     for _ in range(reps):
         subjects = cohort.draw(rng, n_subjects, size_sd, identity)
         st = one_study(rng, subjects, n_trials, sigma, misplace)
+        clean = one_study(np.random.default_rng(0), subjects, 2, 0.0, 0.0)
         for v in VARIANTS:
-            res[v].append(errors(subjects, build_template(st, "smile", frame=v), v))
+            res[v].append(errors(subjects, build_template(st, "smile", frame=v), build_template(clean, "smile", frame=v), v))
     return {v: np.mean(r, axis=0) for v, r in res.items()}
 
 

@@ -135,7 +135,7 @@ def test_noise_free_template_recovers_truth_and_median(rng):
     med = build_template(st, "smile", center="median")
     np.testing.assert_allclose(med.delta, np.median(want, axis=0), atol=1e-9)
     assert np.all(med.ci95[..., 0] <= med.delta + 1e-12) and np.all(med.delta <= med.ci95[..., 1] + 1e-12)
-    for frame in ("normalised", "kabsch"):
+    for frame in ("normalised", "kabsch", "kabsch-normalised"):
         t2 = build_template(st, "smile", frame=frame)
         assert t2.frame == frame and np.all(np.isfinite(t2.delta))
     # the Kabsch frame equals the 3-point frame when nothing is noisy

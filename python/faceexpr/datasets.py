@@ -115,7 +115,7 @@ def fran() -> Scan:
 
     From the VTK data repository (BSD-3-clause style licence; credit Kitware / Cyberware, Inc.).
     """
-    from . import io as _io  # lazy: the formats area provides read_scan
+    from . import io as _io  # type: ignore[attr-defined]  # lazy: the formats area provides read_scan
 
     scan = _io.read_scan(data_path("fran/fran_cut"), texture=data_path("fran/fran_cut.ppm"))
     scan.meta.setdefault("source", "Fran, Cyberware scan from VTK data (fran_cut + fran_cut.ppm)")

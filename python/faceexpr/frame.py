@@ -20,7 +20,7 @@ Everything is vectorised: a frame holds a batch ``(...,)`` of frames (one per sc
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -65,7 +65,7 @@ class HeadFrame:
         """(..., 3, 3): columns A, B, C (so ``P - O = matrix @ (a, b, c)``)."""
         return np.stack([self.A, self.B, self.C], axis=-1)
 
-    def __getitem__(self, key: object) -> "HeadFrame":
+    def __getitem__(self, key: Any) -> "HeadFrame":
         return HeadFrame(self.origin[key], self.A[key], self.B[key], self.C[key], scale_normalised=self.scale_normalised)
 
     def __repr__(self) -> str:

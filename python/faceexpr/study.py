@@ -35,7 +35,7 @@ from .landmarks import RIGID_CODES, SCHEME, Landmarks, Scheme, _atomic_write_tex
 __all__ = ["Study", "ExpressionTemplate", "build_template", "icc1", "t_quantile_975"]
 
 NEUTRAL = "neutral"
-FRAMES = ("paper", "normalised", "kabsch")
+FRAMES = ("paper", "normalised", "kabsch", "kabsch-normalised")
 
 # Two-sided 95 % Student t quantiles t_{0.975, df}, df = 1..30 (standard tables).
 _T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
@@ -251,8 +251,9 @@ def _frames(points: np.ndarray, frame: str, reference: str, scheme: Scheme, rigi
                                      scale_normalised=frame == "normalised", names=ref_codes)
     rig = _rigid_codes(ref_codes)
     ridx = scheme.indices(rig)
-    assert rigid_ref is not None
-    return HeadFrame.from_rigid(points[..., ridx, :], rigid_ref, names=ref_codes)
+    if rigid_ref is None:  # pragma: no cover - internal misuse
+        raise ValueError("the Kabsch frame needs the subject's rigid reference configuration")
+    return HeadFrame.from_rigid(points[..., ridx, :], rigid_ref, names=ref_codes, scale_normalised=frame == "kabsch-normalised")
 
 
 def _rigid_codes(ref_codes: Sequence[str]) -> list[str]:
@@ -319,7 +320,9 @@ class ExpressionTemplate:
     def apply(self, neutral: np.ndarray | Landmarks, *, intensity: float = 1.0) -> np.ndarray:
         """Expressive (42, 3) points of a neutral head: ``from_params(to_params(neutral) + intensity * delta)``.
 
-        Uses this template's frame kind and reference set. A ``Landmarks`` argument must use the same scheme.
+        Uses this template's reference set and frame kind (a Kabsch template is applied through the
+        head's own 3-point frame, which the Kabsch frame equals on a single head). A ``Landmarks``
+        argument must use the same scheme.
         """
         if isinstance(neutral, Landmarks):
             self.check_scheme(neutral.scheme)
@@ -329,7 +332,8 @@ class ExpressionTemplate:
             p = np.asarray(neutral, dtype=np.float64)
             if p.shape != (len(SCHEME), 3) or not np.all(np.isfinite(p)):
                 raise ValueError(f"neutral points must be finite with shape ({len(SCHEME)}, 3), got {p.shape}")
-        kind = "normalised" if self.frame == "normalised" else "paper"  # on one head the Kabsch frame is the 3-point frame
+        # on a single noise-free head the Kabsch frame is its own 3-point frame
+        kind = "normalised" if self.frame.endswith("normalised") else "paper"
         f = _frames(p, kind, self.reference, SCHEME, None)
         return f.from_params(f.to_params(p) + intensity * self.delta)
 
@@ -490,9 +494,10 @@ def build_template(study: Study, expression: str, *, center: str = "mean", frame
     expression : str
     center : {"mean", "median"}
         How the standard value ``delta`` summarises the subjects.
-    frame : {"paper", "normalised", "kabsch"}
+    frame : {"paper", "normalised", "kabsch", "kabsch-normalised"}
         The paper's 3-point frame, its scale-normalised variant, or the least-squares frame from the
-        rigid points (:data:`faceexpr.landmarks.RIGID_CODES`) against each subject's mean rigid configuration.
+        rigid points (:data:`faceexpr.landmarks.RIGID_CODES`) against each subject's mean rigid
+        configuration (with the paper's or the normalised C). See benchmarks/RESULTS_frame.md.
     reference : {"R", "L"}
         Reference set (earlobe, inner eye corner, nose tip) of the right or left side.
     bootstrap, seed : int
@@ -513,7 +518,7 @@ def build_template(study: Study, expression: str, *, center: str = "mean", frame
         neu = np.stack([n for _, n, _ in mine])
         exp = np.stack([e for _, _, e in mine])
         rigid_ref = None
-        if frame == "kabsch":
+        if frame.startswith("kabsch"):
             ridx = scheme.indices(_rigid_codes(scheme.reference(reference)))
             everything = np.stack([study.points(s, t, e) for e in study.expressions for t in study.trials(s, e)])
             rigid_ref = _subject_rigid_reference(everything, ridx)
