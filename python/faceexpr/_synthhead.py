@@ -199,7 +199,9 @@ def _paint(r: np.ndarray, phi: np.ndarray, y: np.ndarray, image: np.ndarray, p: 
         return float(image[code[c], 0]), float(image[code[c], 1])
 
     cc, rowgrid = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    hair = (y > 62.0) | ((np.cos(phi) < 0.1) & (y > -40.0))
+    # hairline: high on the forehead, down the temples to the sideburns, behind the ears to the nape
+    hair_y = np.interp(np.abs(phi), [0.0, 0.8, 1.3, 1.45, 1.75, math.pi], [64.0, 55.0, 30.0, 5.0, -20.0, -45.0])
+    hair = y > hair_y
     col[np.broadcast_to(hair, (H, W))] = (70, 48, 32)
     for s in ("R", "L"):
         # brow: a band through sci from above en to beyond ex
@@ -212,13 +214,17 @@ def _paint(r: np.ndarray, phi: np.ndarray, y: np.ndarray, image: np.ndarray, p: 
         almond = (np.abs(u) < 1) & (np.abs(rowgrid - rm) < 7.0 * (1 - u**2))
         col[almond] = (235, 232, 228)
         col[almond & ((cc - cm) ** 2 + (rowgrid - rm) ** 2 < 30.0)] = (70, 50, 35)
-    # lips: between the vermilion borders, from mouth corner to mouth corner
+    # lips: between the vermilion borders (3 mm inside the orbicularis markers), tapering to the corners
     (cR, rR), (cL, rL) = at("ch_R"), at("ch_L")
     _, rup = at("OOs_m")
     _, rlo = at("OOi_m")
+    _, rsto = at("sto")
     cm, half = 0.5 * (cR + cL), 0.5 * abs(cR - cL)
     u = (cc - cm) / max(half, 1.0)
-    lips = (np.abs(u) < 1) & (rowgrid > rup + 4 - 3 * u**2) & (rowgrid < rlo - 4 + 3 * u**2)
+    shape = np.clip(1 - u**2, 0, None) ** 0.6
+    top = rsto - (rsto - (rup + 4.5)) * shape
+    bottom = rsto + ((rlo - 4.5) - rsto) * shape
+    lips = (np.abs(u) < 1) & (rowgrid > top) & (rowgrid < bottom)
     col[lips] = (180, 92, 92)
     out = col * light[..., None]
     out[~np.isfinite(r)] = 0
