@@ -268,3 +268,17 @@ def test_scheme_version_mismatch(rng):
         tpl.apply(st.points("s0", 0, "neutral"))
     with pytest.raises(ValueError, match="different scheme_version"):
         tpl + build_template(st, "smile")
+
+
+def test_left_reference_set_measures_the_same_motion(rng):
+    st, _ = make_study(rng, n_subjects=2, n_trials=2, noise=0.0)
+    tR = build_template(st, "smile", reference="R")
+    tL = build_template(st, "smile", reference="L")
+    assert tL.reference == "L" and not np.allclose(tL.delta, tR.delta)
+    n = st.points("s0", 0, "neutral")
+    fR = HeadFrame.from_points(n[0], n[2], n[19])
+    fL = HeadFrame.from_points(n[1], n[3], n[19])
+    # the rigid points do not move, so both frames see the same displacement in mm
+    np.testing.assert_allclose(fL.to_displacement(tL.subject_deltas[0]), fR.to_displacement(tR.subject_deltas[0]), atol=1e-9)
+    with pytest.raises(ValueError, match="reference set must be 'R' or 'L'"):
+        build_template(st, "smile", reference="M")

@@ -14,6 +14,18 @@ head frame (:mod:`faceexpr.frame`), and summarises the change of ``(a, b, c)`` p
   differences between subjects. NaN where it is undefined (fewer than 2 subjects or trials, or no variance);
 * ``ci95`` (42, 3, 2): 95 % interval of ``delta``: Student t on the subject means for the mean,
   a seeded percentile bootstrap over subjects (2000 resamples) for the median.
+
+Template JSON (``ExpressionTemplate.save``)::
+
+    {"format": "faceexpr.template", "version": 1, "expression": "smile",
+     "scheme": "faceexpr-42/1", "codes": [... 42 codes in scheme order ...],
+     "frame": "paper" | "normalised" | "kabsch" | "kabsch-normalised", "reference": "R" | "L",
+     "center": "mean" | "median", "subjects": [...], "trials": {subject: [trial, ...]},
+     "source": "...", "provenance": {...},
+     "delta": [126 numbers], "sd_within": [126], "sd_between": [126], "reliability": [126],
+     "ci95": [252] (42 x 3 x 2, low then high), "subject_deltas": [S * 126]}
+
+Arrays are flattened in C order; NaN is written as null.
 """
 
 from __future__ import annotations
