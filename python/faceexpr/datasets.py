@@ -247,6 +247,19 @@ def _parse_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.array(verts, dtype=np.float64), np.array(faces, dtype=np.int64) - 1  # -1 marks a triangle's 4th corner
 
 
+def _obj_vertices(path: Path) -> np.ndarray:
+    """Only the ``v`` lines of an OBJ, (V, 3) float64 (fast path for the expression and identity shapes)."""
+    with open(path, encoding="utf-8", errors="replace") as f:
+        rows = [line[2:] for line in f if line.startswith("v ")]
+    try:
+        v = np.array(" ".join(rows).split(), dtype=np.float64)
+    except ValueError as e:
+        raise ValueError(f"{path}: bad vertex line ({e})") from None
+    if v.size != 3 * len(rows):
+        raise ValueError(f"{path}: vertex lines must have exactly 3 coordinates")
+    return v.reshape(-1, 3)
+
+
 def _triangulate(quads: np.ndarray, nv: int) -> np.ndarray:
     keep = (quads[:, :3] < nv).all(axis=1) & ((quads[:, 3] < 0) | (quads[:, 3] < nv))
     q = quads[keep]
@@ -315,14 +328,14 @@ def _ict_from_obj_folder(folder: Path) -> FaceModel:
         q.stem for q in folder.glob("*.obj") if q.stem != "generic_neutral_mesh" and not q.stem.startswith("identity"))
     deltas = []
     for n in names:
-        v, _ = _parse_obj(folder / f"{n}.obj")
+        v = _obj_vertices(folder / f"{n}.obj")
         if len(v) != len(v0):
             raise ValueError(f"{folder / (n + '.obj')}: {len(v)} vertices, the neutral has {len(v0)}")
         deltas.append((v[:SKIN_VERTICES] * 10.0 - neutral).astype(np.float32))
     id_files = sorted(folder.glob("identity*.obj"))
     id_deltas = []
     for q in id_files:
-        v, _ = _parse_obj(q)
+        v = _obj_vertices(q)
         id_deltas.append((v[:SKIN_VERTICES] * 10.0 - neutral).astype(np.float32))
     return FaceModel(
         neutral=neutral.astype(np.float32), triangles=_triangulate(quads, SKIN_VERTICES), expression_names=names,
