@@ -150,8 +150,8 @@ def main() -> None:
         "",
         "Errors in mm at the 22 muscle markers, mean over repetitions of the max over markers (and subjects);",
         "see the script's docstring for the definitions. `subject` = a subject's mean change (thin line),",
-        "`standard` = the cohort value (thick line), `transfer` = extra error when the standard stands in",
-        "for a subject's own noise-free change.",
+        "`standard` = the cohort value (thick line), `transfer` = distance of the standard from each",
+        "subject's own noise-free change (same frame variant; the method's bias cancels).",
         "",
     ]
     text = "\n".join(head + lines) + "\n"
