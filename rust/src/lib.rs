@@ -23,6 +23,7 @@ pub mod grid;
 pub mod mesh;
 pub mod morph;
 pub mod raster;
+pub mod render;
 pub mod scan;
 
 pub use error::{Error, Result};

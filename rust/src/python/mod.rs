@@ -8,6 +8,7 @@ mod errors;
 mod formats;
 mod geometry;
 mod morph;
+mod render;
 mod util;
 
 #[pymodule]
@@ -17,5 +18,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     formats::register(m)?;
     geometry::register(m)?;
     morph::register(m)?;
+    render::register(m)?;
     Ok(())
 }

@@ -1,0 +1,495 @@
+"""Offscreen rendering of meshes and scans (no OpenGL): images, orbits, GIF/MP4, notebook pictures.
+
+The rasteriser is native (``faceexpr._core.render_mesh``: z-buffer, perspective, Lambert shading
+with a texture, vertex colours or flat grey; bit-identical for any thread count). This module holds
+the cameras and the glue.
+
+Conventions: faceexpr meshes are in millimetres, y up, the face looking toward ``+z`` (the scan
+column at ``theta = pi``). An orbit camera turns around the vertical (y) axis through ``center``:
+azimuth 0 looks at the face from the front, positive azimuth moves the camera toward ``+x`` (the
+subject's left), positive elevation raises it. Images are ``(height, width, 3)`` uint8, row 0 on top;
+``size`` arguments are ``(height, width)`` like the array shape.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import _core
+from .scan import Mesh
+
+__all__ = [
+    "Camera",
+    "look_at",
+    "orbit_camera",
+    "fit_camera",
+    "render",
+    "render_buffers",
+    "render_orbit",
+    "side_by_side",
+    "save_png",
+    "save_gif",
+    "save_mp4",
+    "scan_repr_png",
+]
+
+_LIGHT_DEFAULT = "headlight"
+
+
+@dataclasses.dataclass(frozen=True)
+class Camera:
+    """A perspective pinhole camera.
+
+    Parameters
+    ----------
+    eye, target : (3,) float
+        Camera position and the point it looks at (mesh units, mm).
+    up : (3,) float
+        Approximate up direction (default ``+y``).
+    fov : float
+        Full vertical field of view, degrees, in (0, 180).
+    near : float, optional
+        Near clipping distance; default 1 % of the eye-target distance.
+    """
+
+    eye: tuple[float, float, float]
+    target: tuple[float, float, float]
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    fov: float = 30.0
+    near: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("eye", "target", "up"):
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            if a.shape != (3,) or not np.all(np.isfinite(a)):
+                raise ValueError(f"Camera.{name} must be 3 finite numbers, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, tuple(float(x) for x in a))
+        if not (0.0 < float(self.fov) < 180.0):
+            raise ValueError(f"Camera.fov must be in (0, 180) degrees, got {self.fov}")
+        if np.linalg.norm(np.subtract(self.target, self.eye)) == 0.0:
+            raise ValueError("Camera.eye and Camera.target must differ")
+        if self.near is not None and not (float(self.near) > 0.0 and math.isfinite(self.near)):
+            raise ValueError(f"Camera.near must be positive, got {self.near}")
+
+    @property
+    def distance(self) -> float:
+        """Distance from the eye to the target."""
+        return float(np.linalg.norm(np.subtract(self.target, self.eye)))
+
+    def axes(self) -> np.ndarray:
+        """``(3, 3)`` float64: rows are the camera's right, up and backward axes in world space."""
+        eye, target, up = (np.asarray(a, dtype=np.float64) for a in (self.eye, self.target, self.up))
+        back = eye - target
+        back /= np.linalg.norm(back)
+        right = np.cross(up, back)
+        if np.linalg.norm(right) < 1e-9 * max(1.0, float(np.linalg.norm(up))):
+            # Looking along `up`: pick any perpendicular right axis.
+            right = np.cross([0.0, 0.0, 1.0] if abs(back[2]) < 0.9 else [1.0, 0.0, 0.0], back)
+        right /= np.linalg.norm(right)
+        true_up = np.cross(back, right)
+        return np.stack([right, true_up, back])
+
+    def view_matrix(self) -> np.ndarray:
+        """``(3, 4)`` float64 world -> camera map (camera looks along its ``-z``, ``+y`` up)."""
+        r = self.axes()
+        return np.concatenate([r, -(r @ np.asarray(self.eye))[:, None]], axis=1)
+
+
+def look_at(eye: Any, target: Any, up: Any = (0.0, 1.0, 0.0), *, fov: float = 30.0, near: float | None = None) -> Camera:
+    """A camera at ``eye`` looking at ``target`` (see :class:`Camera`)."""
+    return Camera(tuple(np.asarray(eye, float)), tuple(np.asarray(target, float)), tuple(np.asarray(up, float)), fov, near)
+
+
+def orbit_camera(
+    center: Any, azimuth: float, elevation: float = 0.0, distance: float = 600.0, *, fov: float = 30.0
+) -> Camera:
+    """A camera on a circle around the vertical axis through ``center``, looking at ``center``.
+
+    Parameters
+    ----------
+    center : (3,) float
+        The point looked at (mm); the orbit axis is the vertical line through it.
+    azimuth : float
+        Degrees; 0 is in front of the face (``+z``), 90 on the ``+x`` side.
+    elevation : float
+        Degrees above the horizontal plane through ``center`` (within +-89.9).
+    distance : float
+        Eye-centre distance (mm), > 0.
+    fov : float
+        Vertical field of view, degrees.
+    """
+    if not (distance > 0 and math.isfinite(distance)):
+        raise ValueError(f"distance must be positive, got {distance}")
+    if not (math.isfinite(azimuth) and math.isfinite(elevation)) or abs(elevation) > 89.9:
+        raise ValueError(f"azimuth must be finite and elevation within +-89.9 degrees, got {azimuth}, {elevation}")
+    c = np.asarray(center, dtype=np.float64)
+    if c.shape != (3,):
+        raise ValueError(f"center must have shape (3,), got {c.shape}")
+    a, e = math.radians(azimuth), math.radians(elevation)
+    eye = c + distance * np.array([math.cos(e) * math.sin(a), math.sin(e), math.cos(e) * math.cos(a)])
+    return Camera(tuple(eye), tuple(c), (0.0, 1.0, 0.0), fov)
+
+
+def _bounds(mesh: Mesh) -> tuple[np.ndarray, float]:
+    v = mesh.vertices[np.all(np.isfinite(mesh.vertices), axis=1)].astype(np.float64)
+    if len(v) == 0:
+        return np.zeros(3), 1.0
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    return 0.5 * (lo + hi), max(0.5 * float(np.linalg.norm(hi - lo)), 1e-6)
+
+
+def fit_camera(
+    mesh: Mesh,
+    azimuth: float = 0.0,
+    elevation: float = 0.0,
+    *,
+    fov: float = 30.0,
+    size: tuple[int, int] = (512, 512),
+    margin: float = 1.05,
+) -> Camera:
+    """An orbit camera around the mesh's bounding-box centre at a distance where the bounding
+    sphere fits the image (for any azimuth, so an orbit keeps its scale).
+
+    ``margin`` > 1 leaves some room around the sphere.
+    """
+    center, radius = _bounds(mesh)
+    h, w = _check_size(size)
+    half = math.radians(fov) / 2
+    half_min = min(half, math.atan(math.tan(half) * w / h))
+    return orbit_camera(center, azimuth, elevation, margin * radius / math.sin(half_min), fov=fov)
+
+
+def _check_size(size: Any) -> tuple[int, int]:
+    try:
+        h, w = (int(s) for s in size)
+    except (TypeError, ValueError):
+        raise TypeError(f"size must be (height, width) integers, got {size!r}") from None
+    max_side, max_px = _core.render_limits()
+    if h <= 0 or w <= 0 or h > max_side or w > max_side or h * w > max_px:
+        raise ValueError(f"size {h} x {w} is out of range (1..{max_side} per side, {max_px} pixels)")
+    return h, w
+
+
+def _rgb(value: Any, name: str) -> tuple[int, int, int]:
+    a = np.asarray(value)
+    if a.ndim == 0:
+        a = np.repeat(a, 3)
+    if a.shape != (3,) or a.dtype.kind not in "iuf" or not np.all((a >= 0) & (a <= 255)):
+        raise ValueError(f"{name} must be a grey level or 3 values in 0..255, got {value!r}")
+    return tuple(int(round(float(x))) for x in a)  # type: ignore[return-value]
+
+
+def _as_mesh(mesh: Any) -> Mesh:
+    if isinstance(mesh, Mesh):
+        return mesh
+    if hasattr(mesh, "to_mesh"):
+        m = mesh.to_mesh()
+        if isinstance(m, Mesh):
+            return m
+    raise TypeError(f"mesh must be a faceexpr.Mesh (or have .to_mesh()), got {type(mesh).__name__}")
+
+
+def render_buffers(
+    mesh: Mesh,
+    *,
+    camera: Camera | None = None,
+    size: tuple[int, int] = (512, 512),
+    light: Any = _LIGHT_DEFAULT,
+    ambient: float = 0.3,
+    diffuse: float = 0.7,
+    background: Any = 255,
+    grey: int = 190,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Render and also return the depth and triangle buffers.
+
+    Returns
+    -------
+    image : ndarray, (h, w, 3) uint8
+    depth : ndarray, (h, w) float32
+        Distance along the viewing axis (mm), ``inf`` on the background.
+    triangle : ndarray, (h, w) int32
+        Index of the visible triangle, -1 on the background.
+
+    See :func:`render` for the parameters.
+    """
+    mesh = _as_mesh(mesh)
+    h, w = _check_size(size)
+    if camera is None:
+        camera = fit_camera(mesh, size=(h, w))
+    elif not isinstance(camera, Camera):
+        raise TypeError(f"camera must be a faceexpr.render.Camera, got {type(camera).__name__}")
+    if isinstance(light, str):
+        if light != "headlight":
+            raise ValueError(f"light must be 'headlight', None or a direction (3,), got {light!r}")
+        ldir = camera.axes()[2]
+    elif light is None:
+        ldir, ambient, diffuse = np.zeros(3), 1.0, 0.0
+    else:
+        ldir = np.asarray(light, dtype=np.float64)
+        if ldir.shape != (3,) or not np.all(np.isfinite(ldir)) or not np.linalg.norm(ldir) > 0:
+            raise ValueError(f"light must be a non-zero finite direction (3,) toward the light, got {light!r}")
+        ldir = ldir / np.linalg.norm(ldir)
+    for name, val in (("ambient", ambient), ("diffuse", diffuse)):
+        if not math.isfinite(float(val)):
+            raise ValueError(f"{name} must be finite, got {val}")
+    if isinstance(grey, bool) or not isinstance(grey, (int, np.integer)) or not 0 <= grey <= 255:
+        raise ValueError(f"grey must be an int in 0..255, got {grey!r}")
+    texture = mesh.texture if (mesh.texture is not None and mesh.uv is not None) else None
+    near = camera.near if camera.near is not None else 0.01 * camera.distance
+    img, depth, tri = _core.render_mesh(
+        mesh.vertices,
+        mesh.triangles,
+        mesh.normals,
+        mesh.uv if texture is not None else None,
+        mesh.colors if texture is None else None,
+        texture,
+        np.ascontiguousarray(camera.view_matrix()),
+        math.radians(camera.fov),
+        float(near),
+        w,
+        h,
+        tuple(float(x) for x in ldir),
+        float(ambient),
+        float(diffuse),
+        int(grey),
+        _rgb(background, "background"),
+        True,
+    )
+    return img, depth, tri
+
+
+def render(
+    mesh: Mesh,
+    *,
+    camera: Camera | None = None,
+    size: tuple[int, int] = (512, 512),
+    light: Any = _LIGHT_DEFAULT,
+    ambient: float = 0.3,
+    diffuse: float = 0.7,
+    background: Any = 255,
+    grey: int = 190,
+    supersample: int = 1,
+) -> np.ndarray:
+    """Render a mesh to an RGB image.
+
+    Parameters
+    ----------
+    mesh : Mesh (or an object with ``to_mesh()``, e.g. a Scan)
+        Millimetres. Shaded with its texture (needs ``uv``), else its vertex ``colors``, else ``grey``;
+        with its vertex ``normals`` when present, else with flat face normals.
+    camera : Camera, optional
+        Default: :func:`fit_camera` from the front.
+    size : (height, width)
+        Output size in pixels.
+    light : "headlight", None or (3,) float
+        Direction toward a directional light in world space; ``"headlight"`` lights along the
+        viewing direction; None renders unlit albedo.
+    ambient, diffuse : float
+        Lambert: ``albedo * (ambient + diffuse * max(0, n . l))``; both sides of a surface are lit.
+    background : int or (3,) int
+        Background colour.
+    grey : int
+        Albedo of meshes without texture or colours.
+    supersample : int
+        Render at ``supersample`` times the size and average down (anti-aliasing).
+
+    Returns
+    -------
+    ndarray, (height, width, 3) uint8
+    """
+    if isinstance(supersample, bool) or not isinstance(supersample, (int, np.integer)) or not 1 <= supersample <= 8:
+        raise ValueError(f"supersample must be an int in 1..8, got {supersample!r}")
+    h, w = _check_size(size)
+    s = int(supersample)
+    if camera is None:
+        camera = fit_camera(_as_mesh(mesh), size=(h, w))
+    img, _, _ = render_buffers(
+        mesh, camera=camera, size=(h * s, w * s), light=light, ambient=ambient, diffuse=diffuse,
+        background=background, grey=grey,
+    )
+    if s > 1:
+        img = np.rint(img.reshape(h, s, w, s, 3).astype(np.float32).mean(axis=(1, 3))).astype(np.uint8)
+    return img
+
+
+def render_orbit(
+    mesh: Mesh,
+    n_frames: int,
+    *,
+    elevation: float = 0.0,
+    start: float = 0.0,
+    sweep: float = 360.0,
+    fov: float = 30.0,
+    size: tuple[int, int] = (256, 256),
+    **kwargs: Any,
+) -> list[np.ndarray]:
+    """Frames of a camera turning around the mesh's vertical axis (through its bounding-box centre).
+
+    Frame ``k`` is at azimuth ``start + sweep * k / n_frames`` degrees (a full turn loops without a
+    repeated frame). Other keyword arguments go to :func:`render`. Returns a list of
+    ``(height, width, 3)`` uint8 images.
+    """
+    if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1:
+        raise ValueError(f"n_frames must be a positive int, got {n_frames!r}")
+    mesh = _as_mesh(mesh)
+    frames = []
+    for k in range(int(n_frames)):
+        cam = fit_camera(mesh, start + sweep * k / n_frames, elevation, fov=fov, size=size)
+        frames.append(render(mesh, camera=cam, size=size, **kwargs))
+    return frames
+
+
+def _check_image(img: Any, name: str) -> np.ndarray:
+    a = np.asarray(img)
+    if a.dtype != np.uint8:
+        raise TypeError(f"{name} must be uint8, got dtype {a.dtype}")
+    if a.ndim == 2:
+        a = np.repeat(a[:, :, None], 3, axis=2)
+    if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] == 0 or a.shape[1] == 0:
+        raise ValueError(f"{name} must have shape (h, w, 3), got {a.shape}")
+    return a
+
+
+def side_by_side(
+    images: Sequence[np.ndarray], labels: Sequence[str] | None = None, *, gap: int = 8, background: Any = 255
+) -> np.ndarray:
+    """Put images next to each other (top-aligned), with an optional label above each.
+
+    Returns an ``(h, w, 3)`` uint8 image.
+    """
+    imgs = [_check_image(im, f"images[{i}]") for i, im in enumerate(images)]
+    if not imgs:
+        raise ValueError("images must not be empty")
+    if labels is not None and len(labels) != len(imgs):
+        raise ValueError(f"labels has {len(labels)} entries for {len(imgs)} images")
+    bg = _rgb(background, "background")
+    band = 20 if labels is not None else 0
+    h = max(im.shape[0] for im in imgs) + band
+    w = sum(im.shape[1] for im in imgs) + gap * (len(imgs) - 1)
+    out = np.empty((h, w, 3), np.uint8)
+    out[:] = bg
+    x = 0
+    for im in imgs:
+        out[band : band + im.shape[0], x : x + im.shape[1]] = im
+        x += im.shape[1] + gap
+    if labels is not None:
+        from PIL import Image, ImageDraw
+
+        pil = Image.fromarray(out)
+        draw = ImageDraw.Draw(pil)
+        fill = (0, 0, 0) if sum(bg) > 384 else (255, 255, 255)
+        x = 0
+        for im, text in zip(imgs, labels):
+            tw = draw.textlength(str(text))
+            draw.text((x + max(0.0, (im.shape[1] - tw) / 2), 4), str(text), fill=fill)
+            x += im.shape[1] + gap
+        out = np.asarray(pil).copy()
+    return out
+
+
+def _atomic_write(path: Any, write: Any, suffix: str) -> Path:
+    """Call ``write(tmp_path)`` on a temporary file next to ``path``, then move it into place."""
+    path = Path(os.fspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent if str(path.parent) else ".")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def png_bytes(image: np.ndarray) -> bytes:
+    """PNG encoding of an ``(h, w, 3)`` uint8 image."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(_check_image(image, "image")).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def save_png(image: np.ndarray, path: str | os.PathLike[str]) -> Path:
+    """Write an ``(h, w, 3)`` uint8 image as PNG (atomically). Returns the path."""
+    data = png_bytes(image)
+    return _atomic_write(path, lambda tmp: Path(tmp).write_bytes(data), ".png")
+
+
+def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps: float = 15.0, loop: int = 0) -> Path:
+    """Write frames as an animated GIF with Pillow (atomically; ``loop=0`` repeats forever).
+
+    ``frames`` are ``(h, w, 3)`` uint8 images of one size. Returns the path.
+    """
+    from PIL import Image
+
+    imgs = [_check_image(f, f"frames[{i}]") for i, f in enumerate(frames)]
+    if not imgs:
+        raise ValueError("frames must not be empty")
+    if any(im.shape != imgs[0].shape for im in imgs):
+        raise ValueError(f"frames must all have one shape, got {sorted({im.shape for im in imgs})}")
+    if not (fps > 0 and math.isfinite(fps)):
+        raise ValueError(f"fps must be positive, got {fps}")
+    pils = [Image.fromarray(im) for im in imgs]
+    duration = max(20, int(round(1000.0 / fps)))
+
+    def write(tmp: str) -> None:
+        pils[0].save(tmp, format="GIF", save_all=True, append_images=pils[1:], duration=duration, loop=loop)
+
+    return _atomic_write(path, write, ".gif")
+
+
+def save_mp4(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps: float = 30.0, quality: int = 7) -> Path:
+    """Write frames as an H.264 MP4 (atomically). Needs ``imageio-ffmpeg`` (``pip install imageio-ffmpeg``).
+
+    Odd sizes are padded by one edge pixel (yuv420p needs even sides). Returns the path.
+
+    Raises
+    ------
+    ImportError
+        When imageio-ffmpeg is not installed.
+    """
+    try:
+        import imageio_ffmpeg
+    except ImportError as e:
+        raise ImportError("save_mp4 needs imageio-ffmpeg: pip install imageio-ffmpeg (or use save_gif)") from e
+    imgs = [_check_image(f, f"frames[{i}]") for i, f in enumerate(frames)]
+    if not imgs:
+        raise ValueError("frames must not be empty")
+    if any(im.shape != imgs[0].shape for im in imgs):
+        raise ValueError("frames must all have one shape")
+    if not (fps > 0 and math.isfinite(fps)):
+        raise ValueError(f"fps must be positive, got {fps}")
+    h, w = imgs[0].shape[:2]
+    ph, pw = h + h % 2, w + w % 2
+
+    def write(tmp: str) -> None:
+        gen = imageio_ffmpeg.write_frames(
+            tmp, (pw, ph), fps=fps, quality=quality, macro_block_size=1, pix_fmt_out="yuv420p", output_params=["-f", "mp4"]
+        )
+        gen.send(None)
+        for im in imgs:
+            gen.send(np.ascontiguousarray(np.pad(im, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge")))
+        gen.close()
+
+    return _atomic_write(path, write, ".mp4")
+
+
+def scan_repr_png(scan: Any, *, size: tuple[int, int] = (256, 256)) -> bytes:
+    """PNG bytes of a front view of ``scan.to_mesh()`` (for ``Scan._repr_png_`` in notebooks)."""
+    if not hasattr(scan, "to_mesh"):
+        raise TypeError(f"scan must have a to_mesh() method, got {type(scan).__name__}")
+    mesh = scan.to_mesh()
+    return png_bytes(render(mesh, size=size, supersample=2))
