@@ -15,10 +15,24 @@ from .scan import CylGrid, Mesh, Scan
 
 # --- morph ---
 
+# --- render / export ---
+from . import export, render
+from .export import write_glb, write_mesh_sequence
+from .render import render_orbit, save_gif, save_mp4, side_by_side
+
 __all__ = [
     "__version__",
     "FormatError",
     "CylGrid",
     "Scan",
     "Mesh",
+    # --- render / export ---
+    "export",
+    "render",
+    "write_glb",
+    "write_mesh_sequence",
+    "render_orbit",
+    "side_by_side",
+    "save_gif",
+    "save_mp4",
 ]

@@ -208,6 +208,7 @@ def render_buffers(
     diffuse: float = 0.7,
     background: Any = 255,
     grey: int = 190,
+    smooth: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Render and also return the depth and triangle buffers.
 
@@ -244,11 +245,16 @@ def render_buffers(
     if isinstance(grey, bool) or not isinstance(grey, (int, np.integer)) or not 0 <= grey <= 255:
         raise ValueError(f"grey must be an int in 0..255, got {grey!r}")
     texture = mesh.texture if (mesh.texture is not None and mesh.uv is not None) else None
+    normals = mesh.normals
+    if normals is None and smooth and len(mesh.triangles):
+        from .export import vertex_normals
+
+        normals = vertex_normals(mesh.vertices, mesh.triangles)
     near = camera.near if camera.near is not None else 0.01 * camera.distance
     img, depth, tri = _core.render_mesh(
         mesh.vertices,
         mesh.triangles,
-        mesh.normals,
+        normals,
         mesh.uv if texture is not None else None,
         mesh.colors if texture is None else None,
         texture,
@@ -277,6 +283,7 @@ def render(
     diffuse: float = 0.7,
     background: Any = 255,
     grey: int = 190,
+    smooth: bool = True,
     supersample: int = 1,
 ) -> np.ndarray:
     """Render a mesh to an RGB image.
@@ -285,7 +292,7 @@ def render(
     ----------
     mesh : Mesh (or an object with ``to_mesh()``, e.g. a Scan)
         Millimetres. Shaded with its texture (needs ``uv``), else its vertex ``colors``, else ``grey``;
-        with its vertex ``normals`` when present, else with flat face normals.
+        with its vertex ``normals`` when present.
     camera : Camera, optional
         Default: :func:`fit_camera` from the front.
     size : (height, width)
@@ -299,6 +306,9 @@ def render(
         Background colour.
     grey : int
         Albedo of meshes without texture or colours.
+    smooth : bool
+        For meshes without normals: interpolate area-weighted vertex normals (True) or shade each
+        triangle flat (False).
     supersample : int
         Render at ``supersample`` times the size and average down (anti-aliasing).
 
@@ -314,7 +324,7 @@ def render(
         camera = fit_camera(_as_mesh(mesh), size=(h, w))
     img, _, _ = render_buffers(
         mesh, camera=camera, size=(h * s, w * s), light=light, ambient=ambient, diffuse=diffuse,
-        background=background, grey=grey,
+        background=background, grey=grey, smooth=smooth,
     )
     if s > 1:
         img = np.rint(img.reshape(h, s, w, s, 3).astype(np.float32).mean(axis=(1, 3))).astype(np.uint8)

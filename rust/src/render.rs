@@ -383,8 +383,14 @@ impl Shader<'_> {
         let m = self.mesh;
         let idx = [m.triangles[3 * tri] as usize, m.triangles[3 * tri + 1] as usize, m.triangles[3 * tri + 2] as usize];
         let vert = |i: usize| [m.vertices[3 * i] as f64, m.vertices[3 * i + 1] as f64, m.vertices[3 * i + 2] as f64];
-        let face = normalize(cross(sub(vert(idx[1]), vert(idx[0])), sub(vert(idx[2]), vert(idx[0]))));
-        let mut n = match m.normals {
+        let mut face = normalize(cross(sub(vert(idx[1]), vert(idx[0])), sub(vert(idx[2]), vert(idx[0]))));
+        // Two-sided lighting: turn the face normal toward the camera (facing was decided in camera
+        // space from the same winding), then the shading normal to the same side as the face
+        // normal, so inconsistent windings and inward vertex normals both shade as seen.
+        if back {
+            face = [-face[0], -face[1], -face[2]];
+        }
+        let n = match m.normals {
             Some(ns) => {
                 let mut acc = [0.0; 3];
                 for (k, &i) in idx.iter().enumerate() {
@@ -395,17 +401,14 @@ impl Shader<'_> {
                 let a = normalize(acc);
                 if a == [0.0; 3] {
                     face
+                } else if dot(a, face) < 0.0 {
+                    [-a[0], -a[1], -a[2]]
                 } else {
                     a
                 }
             }
             None => face,
         };
-        // The triangle's facing (decided in camera space from the same winding) flips the normal,
-        // so both sides of an open surface are lit.
-        if back {
-            n = [-n[0], -n[1], -n[2]];
-        }
         let p = self.params;
         let lambert = dot(n, self.light).max(0.0) as f32;
         let intensity = p.ambient + p.diffuse * lambert;
