@@ -28,6 +28,8 @@ pub const MAX_PIXELS: usize = 1 << 26;
 pub const BAND_ROWS: usize = 16;
 
 const SUBPIX: f64 = 256.0;
+/// Triangles per parallel set-up task.
+const SETUP_CHUNK: usize = 4096;
 /// The guard band: triangles are clipped to a frustum this many times wider than the image.
 const GUARD: f64 = 2.0;
 
@@ -200,19 +202,22 @@ pub fn render(mesh: &MeshView, params: &RenderParams, out: Outputs) -> Result<()
         [row(0), row(1), row(2)]
     };
     let ntri = mesh.triangles.len() / 3;
-    let setups: Vec<Setup> = (0..ntri)
+    // Set up in fixed chunks of triangles; concatenating the chunks in order keeps triangle order.
+    let chunks: Vec<Vec<Setup>> = (0..ntri.div_ceil(SETUP_CHUNK))
         .into_par_iter()
-        .map(|t| {
-            let idx = [mesh.triangles[3 * t] as usize, mesh.triangles[3 * t + 1] as usize, mesh.triangles[3 * t + 2] as usize];
-            let mut local = Vec::new();
-            let cam = [to_cam(idx[0]), to_cam(idx[1]), to_cam(idx[2])];
-            if cam.iter().flatten().all(|c| c.is_finite()) {
-                setup_triangle(t as u32, cam, focal, w, h, params.near, &mut local);
+        .map(|c| {
+            let mut local = Vec::with_capacity(SETUP_CHUNK);
+            for t in c * SETUP_CHUNK..((c + 1) * SETUP_CHUNK).min(ntri) {
+                let idx = [mesh.triangles[3 * t] as usize, mesh.triangles[3 * t + 1] as usize, mesh.triangles[3 * t + 2] as usize];
+                let cam = [to_cam(idx[0]), to_cam(idx[1]), to_cam(idx[2])];
+                if cam.iter().flatten().all(|c| c.is_finite()) {
+                    setup_triangle(t as u32, cam, focal, w, h, params.near, &mut local);
+                }
             }
             local
         })
-        .flatten()
         .collect();
+    let setups: Vec<Setup> = chunks.into_iter().flatten().collect();
 
     // Bin in triangle order: each band's list is sorted by triangle index.
     let nbands = h.div_ceil(BAND_ROWS);
@@ -280,23 +285,24 @@ fn setup_triangle(tri: u32, cam: [[f64; 3]; 3], focal: f64, w: usize, h: usize, 
             ClipVert { p: cam[k], b }
         })
         .collect();
-    // Planes as f(p) >= 0 inside. Depth d = -z. Screen x = cx + focal * x / d.
+    // Planes `a x + b y + c z + d >= 0` inside, camera space (depth is -z).
     let (cx, cy) = (0.5 * w as f64, 0.5 * h as f64);
-    let gx = GUARD * cx.max(cy) / focal; // tan of the guard half-angle, horizontally
-    let gy = gx;
-    let sx = (cx) / focal;
-    let sy = (cy) / focal;
-    let planes: [&dyn Fn(&[f64; 3]) -> f64; 5] = [
-        &|p| -p[2] - near,
-        &|p| (sx + gx) * -p[2] - p[0],
-        &|p| (sx + gx) * -p[2] + p[0],
-        &|p| (sy + gy) * -p[2] - p[1],
-        &|p| (sy + gy) * -p[2] + p[1],
+    let g = GUARD * cx.max(cy) / focal; // guard band, in tan units beyond the image edge
+    let (tx, ty) = (cx / focal + g, cy / focal + g);
+    let planes: [[f64; 4]; 5] = [
+        [0.0, 0.0, -1.0, -near],
+        [-1.0, 0.0, -tx, 0.0],
+        [1.0, 0.0, -tx, 0.0],
+        [0.0, -1.0, -ty, 0.0],
+        [0.0, 1.0, -ty, 0.0],
     ];
-    for f in planes.iter() {
-        poly = clip(&poly, *f);
-        if poly.len() < 3 {
-            return;
+    let inside_all = cam.iter().all(|p| planes.iter().all(|q| plane_eval(q, p) >= 0.0));
+    if !inside_all {
+        for q in planes.iter() {
+            poly = clip(&poly, q);
+            if poly.len() < 3 {
+                return;
+            }
         }
     }
     let proj: Vec<(i64, i64, f64)> = poly
@@ -339,7 +345,12 @@ fn setup_triangle(tri: u32, cam: [[f64; 3]; 3], focal: f64, w: usize, h: usize, 
 }
 
 /// Sutherland-Hodgman against one plane `f(p) >= 0`.
-fn clip(poly: &[ClipVert], f: &dyn Fn(&[f64; 3]) -> f64) -> Vec<ClipVert> {
+fn plane_eval(q: &[f64; 4], p: &[f64; 3]) -> f64 {
+    q[0] * p[0] + q[1] * p[1] + q[2] * p[2] + q[3]
+}
+
+fn clip(poly: &[ClipVert], q: &[f64; 4]) -> Vec<ClipVert> {
+    let f = |p: &[f64; 3]| plane_eval(q, p);
     let mut out = Vec::with_capacity(poly.len() + 1);
     for i in 0..poly.len() {
         let a = poly[i];
@@ -497,7 +508,7 @@ fn draw_band(
                 }
                 let l = [w0 as f64 * inv_area, w1 as f64 * inv_area, w2 as f64 * inv_area];
                 let iz = l[0] * s.iz[0] + l[1] * s.iz[1] + l[2] * s.iz[2];
-                if !(iz > 0.0) {
+                if iz.is_nan() || iz <= 0.0 {
                     continue;
                 }
                 let d = 1.0 / iz;
