@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from faceexpr import export, render
 from faceexpr.scan import Mesh
 
@@ -40,7 +39,7 @@ def main() -> None:
           f"{len(mesh.vertices)} vertices, {len(mesh.triangles)} triangles")
     for size in [(256, 256), (512, 512), (1024, 1024), (2048, 2048)]:
         cam = render.fit_camera(mesh, size=size)
-        t = best_of(lambda: render.render(mesh, camera=cam, size=size))
+        t = best_of(lambda cam=cam, size=size: render.render(mesh, camera=cam, size=size))
         print(f"render {size[0]}x{size[1]}: {1e3 * t:.1f} ms ({size[0] * size[1] / t / 1e6:.1f} Mpx/s)")
     targets = mesh.vertices[None] + d["expression_deltas"].astype(np.float32) * 10.0
     with tempfile.TemporaryDirectory() as tmp:

@@ -11,10 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from PIL import Image
-
 from faceexpr import export as E
 from faceexpr.scan import Mesh
+from PIL import Image
 
 pygltflib = pytest.importorskip("pygltflib")
 

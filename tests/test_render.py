@@ -16,11 +16,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PIL import Image
-
 from faceexpr import _core
 from faceexpr import render as R
 from faceexpr.scan import Mesh
+from PIL import Image
 
 
 def uv_sphere(n_lat: int = 96, n_lon: int = 192, radius: float = 1.0) -> Mesh:
@@ -32,7 +31,7 @@ def uv_sphere(n_lat: int = 96, n_lon: int = 192, radius: float = 1.0) -> Mesh:
     v = np.concatenate([[[0, 1, 0]], ring, [[0, -1, 0]]])
     tris = []
     top, bot = 0, len(v) - 1
-    idx = lambda i, j: 1 + i * n_lon + j % n_lon  # noqa: E731
+    idx = lambda i, j: 1 + i * n_lon + j % n_lon
     for j in range(n_lon):
         tris.append([top, idx(0, j), idx(0, j + 1)])
         tris.append([bot, idx(n_lat - 2, j + 1), idx(n_lat - 2, j)])
@@ -128,7 +127,7 @@ def test_zbuffer_near_hides_far_in_any_order(order):
     img, depth, _ = R.render_buffers(_two_triangles(order), camera=cam, size=size, light=None)
     # Ray through the overlap (world point (0, 0.5, 0.5)) and through the far triangle alone.
     f = 0.5 * size[0] / math.tan(math.radians(20))
-    row = lambda y, z: int(size[0] / 2 - f * (y - 0.5) / (5 - z))  # noqa: E731
+    row = lambda y, z: int(size[0] / 2 - f * (y - 0.5) / (5 - z))
     assert tuple(img[row(0.5, 0.5), 50]) == (255, 0, 0)
     assert tuple(img[row(1.5, -0.5), 50]) == (0, 0, 255)
     assert depth[row(0.5, 0.5), 50] == pytest.approx(4.5, rel=1e-5)

@@ -22,7 +22,7 @@ from . import _core
 from .render import _atomic_write
 from .scan import Mesh
 
-__all__ = ["vertex_normals", "write_glb", "write_mesh_sequence", "write_frames"]
+__all__ = ["vertex_normals", "write_frames", "write_glb", "write_mesh_sequence"]
 
 MM_TO_M = 1e-3
 
@@ -253,7 +253,7 @@ def write_glb(
 def _trimesh_of(mesh: Mesh) -> Any:
     import trimesh
 
-    visual = None
+    visual: Any = None
     if mesh.texture is not None and mesh.uv is not None:
         from PIL import Image
 

@@ -29,17 +29,17 @@ from .scan import Mesh
 
 __all__ = [
     "Camera",
+    "fit_camera",
     "look_at",
     "orbit_camera",
-    "fit_camera",
     "render",
     "render_buffers",
     "render_orbit",
-    "side_by_side",
-    "save_png",
     "save_gif",
     "save_mp4",
+    "save_png",
     "scan_repr_png",
+    "side_by_side",
 ]
 
 _LIGHT_DEFAULT = "headlight"
@@ -185,7 +185,8 @@ def _rgb(value: Any, name: str) -> tuple[int, int, int]:
         a = np.repeat(a, 3)
     if a.shape != (3,) or a.dtype.kind not in "iuf" or not np.all((a >= 0) & (a <= 255)):
         raise ValueError(f"{name} must be a grey level or 3 values in 0..255, got {value!r}")
-    return tuple(int(round(float(x))) for x in a)  # type: ignore[return-value]
+    r, g, b = (round(float(x)) for x in a)
+    return (r, g, b)
 
 
 def _as_mesh(mesh: Any) -> Mesh:
@@ -263,13 +264,14 @@ def render_buffers(
         float(near),
         w,
         h,
-        tuple(float(x) for x in ldir),
+        (float(ldir[0]), float(ldir[1]), float(ldir[2])),
         float(ambient),
         float(diffuse),
         int(grey),
         _rgb(background, "background"),
         True,
     )
+    assert depth is not None and tri is not None  # buffers=True
     return img, depth, tri
 
 
@@ -453,7 +455,7 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps:
     if not (fps > 0 and math.isfinite(fps)):
         raise ValueError(f"fps must be positive, got {fps}")
     pils = [Image.fromarray(im) for im in imgs]
-    duration = max(20, int(round(1000.0 / fps)))
+    duration = max(20, round(1000.0 / fps))
 
     def write(tmp: str) -> None:
         pils[0].save(tmp, format="GIF", save_all=True, append_images=pils[1:], duration=duration, loop=loop)
