@@ -203,3 +203,42 @@ def test_write_frames(tmp_path):
         back = io_mod.read_scan(p)
         assert np.array_equal(back.range, scans[k].range)
         assert p.with_suffix(".png").exists() or back.texture is not None
+
+
+_BLENDER_SCRIPT = r"""
+import bpy, sys, json
+path = sys.argv[sys.argv.index("--") + 1]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.import_scene.gltf(filepath=path)
+(ob,) = [o for o in bpy.data.objects if o.type == "MESH"]
+kb = ob.data.shape_keys.key_blocks
+print("RESULT" + json.dumps({
+    "verts": len(ob.data.vertices),
+    "keys": [k.name for k in kb],
+    "actions": len(bpy.data.actions),
+    "delta_up": [list(kb[1].data[i].co - kb[0].data[i].co) for i in range(len(ob.data.vertices))],
+}))
+"""
+
+
+def test_blender_imports_morph_targets_as_shape_keys(tmp_path):
+    import shutil
+    import subprocess
+
+    blender = shutil.which("blender")
+    if blender is None:
+        pytest.skip("blender is not installed (apt-get install blender)")
+    m = cube()
+    p = E.write_glb(tmp_path / "cube.glb", m, [m.vertices + [0, 5, 0], m.vertices * 1.5], target_names=["up", "big"])
+    script = tmp_path / "check.py"
+    script.write_text(_BLENDER_SCRIPT)
+    res = subprocess.run(
+        [blender, "-b", "--factory-startup", "--python", str(script), "--", str(p)],
+        check=False, capture_output=True, text=True, timeout=300,
+    )
+    line = next((x for x in res.stdout.splitlines() if x.startswith("RESULT")), None)
+    assert line is not None, res.stdout[-2000:] + res.stderr[-2000:]
+    out = json.loads(line[len("RESULT"):])
+    assert out["verts"] == 8 and out["keys"] == ["Basis", "up", "big"] and out["actions"] >= 1
+    # Blender turns glTF's y-up into z-up: the +5 mm y shift is +0.005 m along Blender's z.
+    assert np.allclose(out["delta_up"], [[0, 0, 0.005]] * 8, atol=1e-6)
