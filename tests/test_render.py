@@ -269,6 +269,18 @@ def test_orbit_cameras_and_frames():
         assert np.any(f != 255)
 
 
+def test_fit_camera_on_a_given_axis_keeps_the_mesh_in_view():
+    s = uv_sphere(16, 32, radius=50.0)
+    s.vertices += np.float32([0, 0, 80])  # off the axis, like a face in front of a scan's axis
+    for az in (0, 90, 180, 270):
+        cam = R.fit_camera(s, az, 10, center=(0, 0, 0), size=(64, 64))
+        assert np.allclose(cam.target, 0) and cam.distance > 130 / math.sin(math.radians(15))
+        _, _, tri = R.render_buffers(s, camera=cam, size=(64, 64))
+        assert np.all(tri[[0, -1]] == -1) and np.all(tri[:, [0, -1]] == -1) and np.any(tri >= 0)
+    with pytest.raises(ValueError, match="center"):
+        R.fit_camera(s, center=(0, 0))
+
+
 def test_side_by_side_layout():
     a = np.zeros((10, 20, 3), np.uint8)
     b = np.full((15, 5, 3), 100, np.uint8)
@@ -286,6 +298,9 @@ def test_side_by_side_layout():
 def test_save_gif_round_trip_and_atomic(tmp_path, monkeypatch):
     frames = [np.full((12, 16, 3), v, np.uint8) for v in (0, 128, 255)]
     p = R.save_gif(frames, tmp_path / "a.gif", fps=10)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert p.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600
     with Image.open(p) as im:
         assert im.n_frames == 3 and im.size == (16, 12)
         im.seek(1)

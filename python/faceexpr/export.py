@@ -139,6 +139,18 @@ def write_glb(
     Returns
     -------
     Path
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, pathlib
+    >>> from faceexpr import Mesh
+    >>> from faceexpr.export import write_glb
+    >>> tri = Mesh(np.array([[0.0, 0, 0], [100, 0, 0], [0, 100, 0]]), np.array([[0, 1, 2]]))
+    >>> raised = tri.vertices + np.float32([0, 0, 10])      # the target: 10 mm toward +z
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     p = write_glb(pathlib.Path(d) / "tri.glb", tri, [raised], target_names=["raise"])
+    ...     p.read_bytes()[:4]
+    b'glTF'
     """
     if not isinstance(mesh, Mesh):
         raise TypeError(f"mesh must be a faceexpr.Mesh, got {type(mesh).__name__}")

@@ -155,13 +155,46 @@ def fit_camera(
     fov: float = 30.0,
     size: tuple[int, int] = (512, 512),
     margin: float = 1.05,
+    center: Any = None,
 ) -> Camera:
-    """An orbit camera around the mesh's bounding-box centre at a distance where the bounding
-    sphere fits the image (for any azimuth, so an orbit keeps its scale).
+    """An orbit camera looking at ``center`` from a distance where the mesh fits the image for any
+    azimuth (so an orbit keeps its scale).
 
-    ``margin`` > 1 leaves some room around the sphere.
+    Parameters
+    ----------
+    mesh : Mesh
+    azimuth, elevation : float
+        Degrees, as in :func:`orbit_camera`.
+    fov : float
+        Vertical field of view, degrees.
+    size : (height, width)
+        The image size the framing is for (the narrower side decides).
+    margin : float
+        > 1 leaves some room around the mesh's bounding sphere.
+    center : (3,) float, optional
+        The point looked at; the orbit axis is the vertical line through it (e.g. a scan's
+        cylinder axis at mid height). Default: the bounding-box centre.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from faceexpr import Mesh
+    >>> from faceexpr.render import fit_camera
+    >>> tri = Mesh(np.array([[-50.0, 0, 0], [50, 0, 0], [0, 100, 0]]), np.array([[0, 1, 2]]))
+    >>> cam = fit_camera(tri, azimuth=90)
+    >>> bool(cam.eye[0] > 100 and abs(cam.eye[2]) < 1e-9)
+    True
     """
-    center, radius = _bounds(mesh)
+    if center is None:
+        center, radius = _bounds(mesh)
+    else:
+        center = np.asarray(center, dtype=np.float64)
+        if center.shape != (3,) or not np.all(np.isfinite(center)):
+            raise ValueError(f"center must be 3 finite numbers, got {center!r}")
+        v = mesh.vertices[np.all(np.isfinite(mesh.vertices), axis=1)].astype(np.float64)
+        radius = max(float(np.linalg.norm(v - center, axis=1).max()) if len(v) else 1.0, 1e-6)
+    if not (margin > 0 and math.isfinite(margin)):
+        raise ValueError(f"margin must be positive, got {margin}")
     h, w = _check_size(size)
     half = math.radians(fov) / 2
     half_min = min(half, math.atan(math.tan(half) * w / h))
@@ -317,6 +350,17 @@ def render(
     Returns
     -------
     ndarray, (height, width, 3) uint8
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from faceexpr import Mesh
+    >>> from faceexpr.render import render
+    >>> tri = Mesh(np.array([[-50.0, -50, 0], [50, -50, 0], [0, 50, 0]]), np.array([[0, 1, 2]]),
+    ...            colors=np.array([[255, 0, 0]] * 3))
+    >>> img = render(tri, size=(64, 96), light=None, background=0)
+    >>> img.shape, img.dtype, tuple(int(c) for c in img[40, 48]), tuple(int(c) for c in img[0, 0])
+    ((64, 96, 3), dtype('uint8'), (255, 0, 0), (0, 0, 0))
     """
     if isinstance(supersample, bool) or not isinstance(supersample, (int, np.integer)) or not 1 <= supersample <= 8:
         raise ValueError(f"supersample must be an int in 1..8, got {supersample!r}")
@@ -342,9 +386,11 @@ def render_orbit(
     sweep: float = 360.0,
     fov: float = 30.0,
     size: tuple[int, int] = (256, 256),
+    center: Any = None,
     **kwargs: Any,
 ) -> list[np.ndarray]:
-    """Frames of a camera turning around the mesh's vertical axis (through its bounding-box centre).
+    """Frames of a camera turning around the vertical axis through ``center`` (default: the
+    mesh's bounding-box centre), framed by :func:`fit_camera`.
 
     Frame ``k`` is at azimuth ``start + sweep * k / n_frames`` degrees (a full turn loops without a
     repeated frame). Other keyword arguments go to :func:`render`. Returns a list of
@@ -355,7 +401,7 @@ def render_orbit(
     mesh = _as_mesh(mesh)
     frames = []
     for k in range(int(n_frames)):
-        cam = fit_camera(mesh, start + sweep * k / n_frames, elevation, fov=fov, size=size)
+        cam = fit_camera(mesh, start + sweep * k / n_frames, elevation, fov=fov, size=size, center=center)
         frames.append(render(mesh, camera=cam, size=size, **kwargs))
     return frames
 
@@ -415,6 +461,10 @@ def _atomic_write(path: Any, write: Any, suffix: str) -> Path:
     os.close(fd)
     try:
         write(tmp)
+        # mkstemp makes the file 0600; give it the permissions a plain open() would have.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         try:
