@@ -278,13 +278,12 @@ fn setup_triangle(tri: u32, cam: [[f64; 3]; 3], focal: f64, w: usize, h: usize, 
     // Facing, from the camera-space geometric normal and the ray to the first vertex.
     let n = cross(sub(cam[1], cam[0]), sub(cam[2], cam[0]));
     let back = dot(n, cam[0]) > 0.0;
-    let mut poly: Vec<ClipVert> = (0..3)
-        .map(|k| {
-            let mut b = [0.0; 3];
-            b[k] = 1.0;
-            ClipVert { p: cam[k], b }
-        })
-        .collect();
+    let mut poly = Poly::default();
+    for (k, &p) in cam.iter().enumerate() {
+        let mut b = [0.0; 3];
+        b[k] = 1.0;
+        poly.push(ClipVert { p, b });
+    }
     // Planes `a x + b y + c z + d >= 0` inside, camera space (depth is -z).
     let (cx, cy) = (0.5 * w as f64, 0.5 * h as f64);
     let g = GUARD * cx.max(cy) / focal; // guard band, in tan units beyond the image edge
@@ -299,21 +298,20 @@ fn setup_triangle(tri: u32, cam: [[f64; 3]; 3], focal: f64, w: usize, h: usize, 
     let inside_all = cam.iter().all(|p| planes.iter().all(|q| plane_eval(q, p) >= 0.0));
     if !inside_all {
         for q in planes.iter() {
-            poly = clip(&poly, q);
+            poly = clip(poly.as_slice(), q);
             if poly.len() < 3 {
                 return;
             }
         }
     }
-    let proj: Vec<(i64, i64, f64)> = poly
-        .iter()
-        .map(|c| {
-            let d = -c.p[2];
-            let x = cx + focal * c.p[0] / d;
-            let y = cy - focal * c.p[1] / d;
-            ((x * SUBPIX).round() as i64, (y * SUBPIX).round() as i64, 1.0 / d)
-        })
-        .collect();
+    let mut proj = [(0i64, 0i64, 0f64); MAX_POLY];
+    for (pr, c) in proj.iter_mut().zip(poly.as_slice()) {
+        let d = -c.p[2];
+        let x = cx + focal * c.p[0] / d;
+        let y = cy - focal * c.p[1] / d;
+        *pr = ((x * SUBPIX).round() as i64, (y * SUBPIX).round() as i64, 1.0 / d);
+    }
+    let poly = poly.as_slice();
     for k in 1..poly.len() - 1 {
         let ids = [0, k, k + 1];
         let mut x = ids.map(|i| proj[i].0);
@@ -344,14 +342,14 @@ fn setup_triangle(tri: u32, cam: [[f64; 3]; 3], focal: f64, w: usize, h: usize, 
     }
 }
 
-/// Sutherland-Hodgman against one plane `f(p) >= 0`.
 fn plane_eval(q: &[f64; 4], p: &[f64; 3]) -> f64 {
     q[0] * p[0] + q[1] * p[1] + q[2] * p[2] + q[3]
 }
 
-fn clip(poly: &[ClipVert], q: &[f64; 4]) -> Vec<ClipVert> {
+/// Sutherland-Hodgman against one plane `q . (p, 1) >= 0`.
+fn clip(poly: &[ClipVert], q: &[f64; 4]) -> Poly {
     let f = |p: &[f64; 3]| plane_eval(q, p);
-    let mut out = Vec::with_capacity(poly.len() + 1);
+    let mut out = Poly::default();
     for i in 0..poly.len() {
         let a = poly[i];
         let b = poly[(i + 1) % poly.len()];
@@ -366,6 +364,40 @@ fn clip(poly: &[ClipVert], q: &[f64; 4]) -> Vec<ClipVert> {
         }
     }
     out
+}
+
+/// Most vertices a triangle clipped by the five planes can have (3 + one per plane), plus one.
+const MAX_POLY: usize = 9;
+
+/// A clipped polygon on the stack (no allocation per triangle).
+#[derive(Clone, Copy)]
+struct Poly {
+    v: [ClipVert; MAX_POLY],
+    len: usize,
+}
+
+impl Default for Poly {
+    fn default() -> Self {
+        Poly { v: [ClipVert { p: [0.0; 3], b: [0.0; 3] }; MAX_POLY], len: 0 }
+    }
+}
+
+impl Poly {
+    fn push(&mut self, c: ClipVert) {
+        // Convex clipping adds at most one vertex per plane, so this never drops one.
+        if self.len < MAX_POLY {
+            self.v[self.len] = c;
+            self.len += 1;
+        }
+    }
+
+    fn as_slice(&self) -> &[ClipVert] {
+        &self.v[..self.len]
+    }
+
+    fn len(&self) -> usize {
+        self.len
+    }
 }
 
 /// Top-left rule as a bias on the edge function: a pixel centre exactly on an edge belongs to the
@@ -617,6 +649,33 @@ mod tests {
         let (_, tri) = run(&MeshView { vertices: &v, triangles: &[0, 1, 2], ..Default::default() }, &p);
         assert!(tri[16 * 32..].iter().all(|&t| t == 0));
         assert!(tri[..15 * 32].iter().all(|&t| t == -1));
+    }
+
+    #[test]
+    fn one_and_four_threads_are_bit_identical() {
+        // A fan of overlapping, differently coloured triangles at varied depths.
+        let mut v = Vec::new();
+        let mut c = Vec::new();
+        let mut t = Vec::new();
+        for k in 0..200 {
+            let a = k as f32 * 0.1;
+            let z = (k % 7) as f32 * 0.05 - 0.2;
+            v.extend_from_slice(&[0.0, 0.0, z, 2.0 * a.cos(), 2.0 * a.sin(), z + 0.3, 2.0 * (a + 0.5).cos(), 2.0 * (a + 0.5).sin(), z - 0.3]);
+            c.extend_from_slice(&[(k * 37 % 256) as u8, (k * 91 % 256) as u8, (k * 13 % 256) as u8].repeat(3));
+            t.extend_from_slice(&[3 * k, 3 * k + 1, 3 * k + 2]);
+        }
+        let mesh = MeshView { vertices: &v, triangles: &t, colors: Some(&c), ..Default::default() };
+        let p = params(97, 83);
+        let run_in = |n: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+            pool.install(|| {
+                let mut rgb = vec![0u8; 97 * 83 * 3];
+                let mut depth = vec![0f32; 97 * 83];
+                render(&mesh, &p, Outputs { rgb: &mut rgb, depth: Some(&mut depth), triangle: None }).unwrap();
+                (rgb, depth.iter().map(|d| d.to_bits()).collect::<Vec<_>>())
+            })
+        };
+        assert_eq!(run_in(1), run_in(4));
     }
 
     #[test]
