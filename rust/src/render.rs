@@ -89,12 +89,17 @@ pub struct Outputs<'a> {
 /// Check an image size before anything is allocated for it.
 pub fn check_size(width: usize, height: usize) -> Result<()> {
     if width == 0 || height == 0 {
-        return Err(Error::invalid("size", format!("must be positive, got {height} x {width}")));
+        return Err(Error::invalid(
+            "size",
+            format!("must be positive, got {height} x {width}"),
+        ));
     }
     if width > MAX_SIDE || height > MAX_SIDE || width.saturating_mul(height) > MAX_PIXELS {
         return Err(Error::invalid(
             "size",
-            format!("{height} x {width} exceeds the limit ({MAX_SIDE} per side, {MAX_PIXELS} pixels)"),
+            format!(
+                "{height} x {width} exceeds the limit ({MAX_SIDE} per side, {MAX_PIXELS} pixels)"
+            ),
         ));
     }
     Ok(())
@@ -130,23 +135,33 @@ struct ClipVert {
 fn validate(mesh: &MeshView, params: &RenderParams, out: &Outputs) -> Result<usize> {
     check_size(params.width, params.height)?;
     if mesh.vertices.len() % 3 != 0 {
-        return Err(Error::invalid("vertices", "length must be a multiple of 3 (V x 3)"));
+        return Err(Error::invalid(
+            "vertices",
+            "length must be a multiple of 3 (V x 3)",
+        ));
     }
     let nv = mesh.vertices.len() / 3;
     if mesh.triangles.len() % 3 != 0 {
-        return Err(Error::invalid("triangles", "length must be a multiple of 3 (T x 3)"));
+        return Err(Error::invalid(
+            "triangles",
+            "length must be a multiple of 3 (T x 3)",
+        ));
     }
     if mesh.triangles.len() / 3 > u32::MAX as usize {
         return Err(Error::invalid("triangles", "too many triangles"));
     }
     if let Some(bad) = mesh.triangles.iter().find(|&&i| i < 0 || i as usize >= nv) {
-        return Err(Error::invalid("triangles", format!("index {bad} out of range [0, {nv})")));
+        return Err(Error::invalid(
+            "triangles",
+            format!("index {bad} out of range [0, {nv})"),
+        ));
     }
     let check = |name: &'static str, len: Option<usize>, width: usize| -> Result<()> {
         match len {
-            Some(l) if l != nv * width => {
-                Err(Error::invalid(name, format!("must have {nv} x {width} values, got {l}")))
-            }
+            Some(l) if l != nv * width => Err(Error::invalid(
+                name,
+                format!("must have {nv} x {width} values, got {l}"),
+            )),
             _ => Ok(()),
         }
     };
@@ -154,8 +169,14 @@ fn validate(mesh: &MeshView, params: &RenderParams, out: &Outputs) -> Result<usi
     check("uv", mesh.uv.map(|a| a.len()), 2)?;
     check("colors", mesh.colors.map(|a| a.len()), 3)?;
     if let Some(t) = mesh.texture {
-        if t.width == 0 || t.height == 0 || t.data.len() != t.width.saturating_mul(t.height).saturating_mul(3) {
-            return Err(Error::invalid("texture", "must be a non-empty height x width x 3 image"));
+        if t.width == 0
+            || t.height == 0
+            || t.data.len() != t.width.saturating_mul(t.height).saturating_mul(3)
+        {
+            return Err(Error::invalid(
+                "texture",
+                "must be a non-empty height x width x 3 image",
+            ));
         }
         if mesh.uv.is_none() {
             return Err(Error::invalid("uv", "a texture needs texture coordinates"));
@@ -165,26 +186,44 @@ fn validate(mesh: &MeshView, params: &RenderParams, out: &Outputs) -> Result<usi
         return Err(Error::invalid("view", "must be finite"));
     }
     if !(params.fov_y > 0.0 && params.fov_y < std::f64::consts::PI) {
-        return Err(Error::invalid("fov_y", format!("must be in (0, pi) radians, got {}", params.fov_y)));
+        return Err(Error::invalid(
+            "fov_y",
+            format!("must be in (0, pi) radians, got {}", params.fov_y),
+        ));
     }
     if !(params.near > 0.0 && params.near.is_finite()) {
-        return Err(Error::invalid("near", format!("must be positive and finite, got {}", params.near)));
+        return Err(Error::invalid(
+            "near",
+            format!("must be positive and finite, got {}", params.near),
+        ));
     }
     if params.light.iter().any(|v| !v.is_finite()) {
         return Err(Error::invalid("light", "must be finite"));
     }
     if !(params.ambient.is_finite() && params.diffuse.is_finite()) {
-        return Err(Error::invalid("ambient", "ambient and diffuse must be finite"));
+        return Err(Error::invalid(
+            "ambient",
+            "ambient and diffuse must be finite",
+        ));
     }
     let npx = params.width * params.height;
     if out.rgb.len() != npx * 3 {
-        return Err(Error::invalid("rgb", format!("output must have {npx} x 3 bytes")));
+        return Err(Error::invalid(
+            "rgb",
+            format!("output must have {npx} x 3 bytes"),
+        ));
     }
     if out.depth.as_ref().is_some_and(|d| d.len() != npx) {
-        return Err(Error::invalid("depth", format!("output must have {npx} values")));
+        return Err(Error::invalid(
+            "depth",
+            format!("output must have {npx} values"),
+        ));
     }
     if out.triangle.as_ref().is_some_and(|d| d.len() != npx) {
-        return Err(Error::invalid("triangle", format!("output must have {npx} values")));
+        return Err(Error::invalid(
+            "triangle",
+            format!("output must have {npx} values"),
+        ));
     }
     Ok(nv)
 }
@@ -197,8 +236,13 @@ pub fn render(mesh: &MeshView, params: &RenderParams, out: Outputs) -> Result<()
     let focal = 0.5 * h as f64 / (0.5 * params.fov_y).tan();
     let v = &params.view;
     let to_cam = |i: usize| -> [f64; 3] {
-        let p = [mesh.vertices[3 * i] as f64, mesh.vertices[3 * i + 1] as f64, mesh.vertices[3 * i + 2] as f64];
-        let row = |r: usize| v[4 * r] * p[0] + v[4 * r + 1] * p[1] + v[4 * r + 2] * p[2] + v[4 * r + 3];
+        let p = [
+            mesh.vertices[3 * i] as f64,
+            mesh.vertices[3 * i + 1] as f64,
+            mesh.vertices[3 * i + 2] as f64,
+        ];
+        let row =
+            |r: usize| v[4 * r] * p[0] + v[4 * r + 1] * p[1] + v[4 * r + 2] * p[2] + v[4 * r + 3];
         [row(0), row(1), row(2)]
     };
     let ntri = mesh.triangles.len() / 3;
@@ -208,7 +252,11 @@ pub fn render(mesh: &MeshView, params: &RenderParams, out: Outputs) -> Result<()
         .map(|c| {
             let mut local = Vec::with_capacity(SETUP_CHUNK);
             for t in c * SETUP_CHUNK..((c + 1) * SETUP_CHUNK).min(ntri) {
-                let idx = [mesh.triangles[3 * t] as usize, mesh.triangles[3 * t + 1] as usize, mesh.triangles[3 * t + 2] as usize];
+                let idx = [
+                    mesh.triangles[3 * t] as usize,
+                    mesh.triangles[3 * t + 1] as usize,
+                    mesh.triangles[3 * t + 2] as usize,
+                ];
                 let cam = [to_cam(idx[0]), to_cam(idx[1]), to_cam(idx[2])];
                 if cam.iter().flatten().all(|c| c.is_finite()) {
                     setup_triangle(t as u32, cam, focal, w, h, params.near, &mut local);
@@ -229,8 +277,16 @@ pub fn render(mesh: &MeshView, params: &RenderParams, out: Outputs) -> Result<()
     }
 
     let light = normalize(params.light);
-    let shade = Shader { mesh, params, light };
-    let Outputs { rgb, depth, triangle } = out;
+    let shade = Shader {
+        mesh,
+        params,
+        light,
+    };
+    let Outputs {
+        rgb,
+        depth,
+        triangle,
+    } = out;
     let band_px = BAND_ROWS * w;
     let mut depth_chunks: Vec<Option<&mut [f32]>> = match depth {
         Some(d) => d.chunks_mut(band_px).map(Some).collect(),
@@ -246,7 +302,15 @@ pub fn render(mesh: &MeshView, params: &RenderParams, out: Outputs) -> Result<()
         .zip(bins.par_iter())
         .enumerate()
         .for_each(|(b, (((rgb_band, depth_band), tri_band), bin))| {
-            draw_band(b * BAND_ROWS, rgb_band, depth_band.as_deref_mut(), tri_band.as_deref_mut(), bin, &setups, &shade);
+            draw_band(
+                b * BAND_ROWS,
+                rgb_band,
+                depth_band.as_deref_mut(),
+                tri_band.as_deref_mut(),
+                bin,
+                &setups,
+                &shade,
+            );
         });
     Ok(())
 }
@@ -265,7 +329,11 @@ fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 }
 
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -274,7 +342,15 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 
 /// Clip a camera-space triangle to the near plane and the guard band, project, snap, and push the
 /// resulting fan of sub-triangles.
-fn setup_triangle(tri: u32, cam: [[f64; 3]; 3], focal: f64, w: usize, h: usize, near: f64, out: &mut Vec<Setup>) {
+fn setup_triangle(
+    tri: u32,
+    cam: [[f64; 3]; 3],
+    focal: f64,
+    w: usize,
+    h: usize,
+    near: f64,
+    out: &mut Vec<Setup>,
+) {
     // Facing, from the camera-space geometric normal and the ray to the first vertex.
     let n = cross(sub(cam[1], cam[0]), sub(cam[2], cam[0]));
     let back = dot(n, cam[0]) > 0.0;
@@ -295,7 +371,9 @@ fn setup_triangle(tri: u32, cam: [[f64; 3]; 3], focal: f64, w: usize, h: usize, 
         [0.0, -1.0, -ty, 0.0],
         [0.0, 1.0, -ty, 0.0],
     ];
-    let inside_all = cam.iter().all(|p| planes.iter().all(|q| plane_eval(q, p) >= 0.0));
+    let inside_all = cam
+        .iter()
+        .all(|p| planes.iter().all(|q| plane_eval(q, p) >= 0.0));
     if !inside_all {
         for q in planes.iter() {
             poly = clip(poly.as_slice(), q);
@@ -309,7 +387,11 @@ fn setup_triangle(tri: u32, cam: [[f64; 3]; 3], focal: f64, w: usize, h: usize, 
         let d = -c.p[2];
         let x = cx + focal * c.p[0] / d;
         let y = cy - focal * c.p[1] / d;
-        *pr = ((x * SUBPIX).round() as i64, (y * SUBPIX).round() as i64, 1.0 / d);
+        *pr = (
+            (x * SUBPIX).round() as i64,
+            (y * SUBPIX).round() as i64,
+            1.0 / d,
+        );
     }
     let poly = poly.as_slice();
     for k in 1..poly.len() - 1 {
@@ -338,7 +420,19 @@ fn setup_triangle(tri: u32, cam: [[f64; 3]; 3], focal: f64, w: usize, h: usize, 
         if minx > maxx || miny > maxy {
             continue;
         }
-        out.push(Setup { tri, x, y, iz, bary, area, x0: minx as usize, x1: maxx as usize, y0: miny as usize, y1: maxy as usize, back });
+        out.push(Setup {
+            tri,
+            x,
+            y,
+            iz,
+            bary,
+            area,
+            x0: minx as usize,
+            x1: maxx as usize,
+            y0: miny as usize,
+            y1: maxy as usize,
+            back,
+        });
     }
 }
 
@@ -359,8 +453,17 @@ fn clip(poly: &[ClipVert], q: &[f64; 4]) -> Poly {
         }
         if (fa >= 0.0) != (fb >= 0.0) {
             let t = fa / (fa - fb);
-            let lerp = |u: [f64; 3], v: [f64; 3]| [u[0] + t * (v[0] - u[0]), u[1] + t * (v[1] - u[1]), u[2] + t * (v[2] - u[2])];
-            out.push(ClipVert { p: lerp(a.p, b.p), b: lerp(a.b, b.b) });
+            let lerp = |u: [f64; 3], v: [f64; 3]| {
+                [
+                    u[0] + t * (v[0] - u[0]),
+                    u[1] + t * (v[1] - u[1]),
+                    u[2] + t * (v[2] - u[2]),
+                ]
+            };
+            out.push(ClipVert {
+                p: lerp(a.p, b.p),
+                b: lerp(a.b, b.b),
+            });
         }
     }
     out
@@ -378,7 +481,13 @@ struct Poly {
 
 impl Default for Poly {
     fn default() -> Self {
-        Poly { v: [ClipVert { p: [0.0; 3], b: [0.0; 3] }; MAX_POLY], len: 0 }
+        Poly {
+            v: [ClipVert {
+                p: [0.0; 3],
+                b: [0.0; 3],
+            }; MAX_POLY],
+            len: 0,
+        }
     }
 }
 
@@ -424,9 +533,22 @@ impl Shader<'_> {
     /// Colour of the original triangle `tri` at barycentrics `b`.
     fn shade(&self, tri: usize, b: [f64; 3], back: bool) -> [u8; 3] {
         let m = self.mesh;
-        let idx = [m.triangles[3 * tri] as usize, m.triangles[3 * tri + 1] as usize, m.triangles[3 * tri + 2] as usize];
-        let vert = |i: usize| [m.vertices[3 * i] as f64, m.vertices[3 * i + 1] as f64, m.vertices[3 * i + 2] as f64];
-        let mut face = normalize(cross(sub(vert(idx[1]), vert(idx[0])), sub(vert(idx[2]), vert(idx[0]))));
+        let idx = [
+            m.triangles[3 * tri] as usize,
+            m.triangles[3 * tri + 1] as usize,
+            m.triangles[3 * tri + 2] as usize,
+        ];
+        let vert = |i: usize| {
+            [
+                m.vertices[3 * i] as f64,
+                m.vertices[3 * i + 1] as f64,
+                m.vertices[3 * i + 2] as f64,
+            ]
+        };
+        let mut face = normalize(cross(
+            sub(vert(idx[1]), vert(idx[0])),
+            sub(vert(idx[2]), vert(idx[0])),
+        ));
         // Two-sided lighting: turn the face normal toward the camera (facing was decided in camera
         // space from the same winding), then the shading normal to the same side as the face
         // normal, so inconsistent windings and inward vertex normals both shade as seen.
@@ -486,8 +608,16 @@ impl Shader<'_> {
 /// Bilinear texture lookup, `(u, v)` with the origin at the bottom-left, clamped to the edge.
 fn bilinear(tex: &ImageView, u: f64, v: f64) -> [f32; 3] {
     let (tw, th) = (tex.width, tex.height);
-    let fx = if u.is_finite() { (u * tw as f64 - 0.5).clamp(0.0, (tw - 1) as f64) } else { 0.0 };
-    let fy = if v.is_finite() { ((1.0 - v) * th as f64 - 0.5).clamp(0.0, (th - 1) as f64) } else { 0.0 };
+    let fx = if u.is_finite() {
+        (u * tw as f64 - 0.5).clamp(0.0, (tw - 1) as f64)
+    } else {
+        0.0
+    };
+    let fy = if v.is_finite() {
+        ((1.0 - v) * th as f64 - 0.5).clamp(0.0, (th - 1) as f64)
+    } else {
+        0.0
+    };
     let (x0, y0) = (fx.floor() as usize, fy.floor() as usize);
     let (x1, y1) = ((x0 + 1).min(tw - 1), (y0 + 1).min(th - 1));
     let (ax, ay) = ((fx - x0 as f64) as f32, (fy - y0 as f64) as f32);
@@ -531,14 +661,20 @@ fn draw_band(
             for px in s.x0..=s.x1 {
                 let sx = px as i64 * SUBPIX as i64 + SUBPIX as i64 / 2;
                 // Edge function of the edge opposite vertex i, positive inside.
-                let e = |a: usize, b: usize| (s.x[b] - s.x[a]) * (sy - s.y[a]) - (s.y[b] - s.y[a]) * (sx - s.x[a]);
+                let e = |a: usize, b: usize| {
+                    (s.x[b] - s.x[a]) * (sy - s.y[a]) - (s.y[b] - s.y[a]) * (sx - s.x[a])
+                };
                 let w0 = e(1, 2);
                 let w1 = e(2, 0);
                 let w2 = e(0, 1);
                 if w0 + bias[0] < 0 || w1 + bias[1] < 0 || w2 + bias[2] < 0 {
                     continue;
                 }
-                let l = [w0 as f64 * inv_area, w1 as f64 * inv_area, w2 as f64 * inv_area];
+                let l = [
+                    w0 as f64 * inv_area,
+                    w1 as f64 * inv_area,
+                    w2 as f64 * inv_area,
+                ];
                 let iz = l[0] * s.iz[0] + l[1] * s.iz[1] + l[2] * s.iz[2];
                 if iz.is_nan() || iz <= 0.0 {
                     continue;
@@ -601,7 +737,16 @@ mod tests {
     fn run(mesh: &MeshView, p: &RenderParams) -> (Vec<u8>, Vec<i32>) {
         let mut rgb = vec![0u8; p.width * p.height * 3];
         let mut tri = vec![0i32; p.width * p.height];
-        render(mesh, p, Outputs { rgb: &mut rgb, depth: None, triangle: Some(&mut tri) }).unwrap();
+        render(
+            mesh,
+            p,
+            Outputs {
+                rgb: &mut rgb,
+                depth: None,
+                triangle: Some(&mut tri),
+            },
+        )
+        .unwrap();
         (rgb, tri)
     }
 
@@ -616,37 +761,93 @@ mod tests {
     #[test]
     fn quad_split_is_watertight() {
         // Two triangles sharing a diagonal cover each pixel of the square exactly once.
-        let v = [-1.0f32, -1.0, 0.0, 1.0, -1.0, 0.0, 1.0, 1.0, 0.0, -1.0, 1.0, 0.0];
+        let v = [
+            -1.0f32, -1.0, 0.0, 1.0, -1.0, 0.0, 1.0, 1.0, 0.0, -1.0, 1.0, 0.0,
+        ];
         let t = [0, 1, 2, 0, 2, 3];
         let p = params(64, 64);
-        let (_, tri) = run(&MeshView { vertices: &v, triangles: &t, ..Default::default() }, &p);
+        let (_, tri) = run(
+            &MeshView {
+                vertices: &v,
+                triangles: &t,
+                ..Default::default()
+            },
+            &p,
+        );
         let covered = tri.iter().filter(|&&t| t >= 0).count();
         // Side on screen: 2 * focal / 5, focal = 32 / tan(0.4).
         let side = 2.0 * (32.0 / 0.4f64.tan()) / 5.0;
-        assert!((covered as f64 - side * side).abs() < 4.0 * side, "{covered} vs {}", side * side);
+        assert!(
+            (covered as f64 - side * side).abs() < 4.0 * side,
+            "{covered} vs {}",
+            side * side
+        );
     }
 
     #[test]
     fn nan_and_degenerate_are_skipped_and_bad_indices_rejected() {
-        let v = [0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, f32::NAN, 1.0, 0.0, 2.0, 0.0, 0.0];
+        let v = [
+            0.0f32,
+            0.0,
+            0.0,
+            1.0,
+            0.0,
+            0.0,
+            f32::NAN,
+            1.0,
+            0.0,
+            2.0,
+            0.0,
+            0.0,
+        ];
         let p = params(16, 16);
-        let (_, tri) = run(&MeshView { vertices: &v, triangles: &[0, 1, 2, 0, 1, 3], ..Default::default() }, &p);
+        let (_, tri) = run(
+            &MeshView {
+                vertices: &v,
+                triangles: &[0, 1, 2, 0, 1, 3],
+                ..Default::default()
+            },
+            &p,
+        );
         assert!(tri.iter().all(|&t| t == -1));
         let mut rgb = vec![0u8; 16 * 16 * 3];
         let e = render(
-            &MeshView { vertices: &v, triangles: &[0, 1, 4], ..Default::default() },
+            &MeshView {
+                vertices: &v,
+                triangles: &[0, 1, 4],
+                ..Default::default()
+            },
             &p,
-            Outputs { rgb: &mut rgb, depth: None, triangle: None },
+            Outputs {
+                rgb: &mut rgb,
+                depth: None,
+                triangle: None,
+            },
         );
-        assert!(matches!(e, Err(Error::InvalidArgument { arg: "triangles", .. })));
+        assert!(matches!(
+            e,
+            Err(Error::InvalidArgument {
+                arg: "triangles",
+                ..
+            })
+        ));
     }
 
     #[test]
     fn triangle_through_camera_plane_is_clipped() {
         // A floor triangle reaching behind the camera must not panic and must fill the lower half.
-        let v = [-1000.0f32, -1.0, -100.0, 1000.0, -1.0, -100.0, 0.0, -1.0, 1000.0];
+        let v = [
+            -1000.0f32, -1.0, -100.0, 1000.0, -1.0, -100.0, 0.0, -1.0, 1000.0,
+        ];
         let p = params(32, 32);
-        let (_, tri) = run(&MeshView { vertices: &v, triangles: &[0, 1, 2], ..Default::default() }, &p);
+        let (_, tri) = run(
+            &MeshView {
+                vertices: &v,
+                triangles: &[0, 1, 2],
+                ..Default::default()
+            },
+            &p,
+        );
         assert!(tri[16 * 32..].iter().all(|&t| t == 0));
         assert!(tri[..15 * 32].iter().all(|&t| t == -1));
     }
@@ -660,18 +861,52 @@ mod tests {
         for k in 0..200 {
             let a = k as f32 * 0.1;
             let z = (k % 7) as f32 * 0.05 - 0.2;
-            v.extend_from_slice(&[0.0, 0.0, z, 2.0 * a.cos(), 2.0 * a.sin(), z + 0.3, 2.0 * (a + 0.5).cos(), 2.0 * (a + 0.5).sin(), z - 0.3]);
-            c.extend_from_slice(&[(k * 37 % 256) as u8, (k * 91 % 256) as u8, (k * 13 % 256) as u8].repeat(3));
+            v.extend_from_slice(&[
+                0.0,
+                0.0,
+                z,
+                2.0 * a.cos(),
+                2.0 * a.sin(),
+                z + 0.3,
+                2.0 * (a + 0.5).cos(),
+                2.0 * (a + 0.5).sin(),
+                z - 0.3,
+            ]);
+            c.extend_from_slice(
+                &[
+                    (k * 37 % 256) as u8,
+                    (k * 91 % 256) as u8,
+                    (k * 13 % 256) as u8,
+                ]
+                .repeat(3),
+            );
             t.extend_from_slice(&[3 * k, 3 * k + 1, 3 * k + 2]);
         }
-        let mesh = MeshView { vertices: &v, triangles: &t, colors: Some(&c), ..Default::default() };
+        let mesh = MeshView {
+            vertices: &v,
+            triangles: &t,
+            colors: Some(&c),
+            ..Default::default()
+        };
         let p = params(97, 83);
         let run_in = |n: usize| {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .unwrap();
             pool.install(|| {
                 let mut rgb = vec![0u8; 97 * 83 * 3];
                 let mut depth = vec![0f32; 97 * 83];
-                render(&mesh, &p, Outputs { rgb: &mut rgb, depth: Some(&mut depth), triangle: None }).unwrap();
+                render(
+                    &mesh,
+                    &p,
+                    Outputs {
+                        rgb: &mut rgb,
+                        depth: Some(&mut depth),
+                        triangle: None,
+                    },
+                )
+                .unwrap();
                 (rgb, depth.iter().map(|d| d.to_bits()).collect::<Vec<_>>())
             })
         };

@@ -7,18 +7,34 @@ use pyo3::prelude::*;
 
 use super::util::detached;
 
-type Rendered<'py> = (Bound<'py, numpy::PyArray3<u8>>, Option<Bound<'py, numpy::PyArray2<f32>>>, Option<Bound<'py, numpy::PyArray2<i32>>>);
+type Rendered<'py> = (
+    Bound<'py, numpy::PyArray3<u8>>,
+    Option<Bound<'py, numpy::PyArray2<f32>>>,
+    Option<Bound<'py, numpy::PyArray2<i32>>>,
+);
 
-fn cols<T: numpy::Element>(a: &PyReadonlyArray2<'_, T>, arg: &'static str, want: usize) -> PyResult<()> {
+fn cols<T: numpy::Element>(
+    a: &PyReadonlyArray2<'_, T>,
+    arg: &'static str,
+    want: usize,
+) -> PyResult<()> {
     let s = a.shape();
     if s[1] != want {
-        return Err(Error::invalid(arg, format!("must have shape (N, {want}), got ({}, {})", s[0], s[1])).into());
+        return Err(Error::invalid(
+            arg,
+            format!("must have shape (N, {want}), got ({}, {})", s[0], s[1]),
+        )
+        .into());
     }
     Ok(())
 }
 
-fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray2<'_, T>, arg: &'static str) -> PyResult<&'a [T]> {
-    a.as_slice().map_err(|_| Error::invalid(arg, "must be C-contiguous").into())
+fn slice<'a, T: numpy::Element>(
+    a: &'a PyReadonlyArray2<'_, T>,
+    arg: &'static str,
+) -> PyResult<&'a [T]> {
+    a.as_slice()
+        .map_err(|_| Error::invalid(arg, "must be C-contiguous").into())
 }
 
 /// Rasterise a triangle mesh; see `faceexpr.render.render` for the Python API.
@@ -57,13 +73,21 @@ fn render_mesh<'py>(
         cols(a, "colors", 3)?;
     }
     if view.shape() != [3, 4] {
-        return Err(Error::invalid("view", format!("must have shape (3, 4), got {:?}", view.shape())).into());
+        return Err(Error::invalid(
+            "view",
+            format!("must have shape (3, 4), got {:?}", view.shape()),
+        )
+        .into());
     }
     let tex_dims = match &texture {
         Some(t) => {
             let s = t.shape();
             if s[2] != 3 {
-                return Err(Error::invalid("texture", format!("must have shape (h, w, 3), got {s:?}")).into());
+                return Err(Error::invalid(
+                    "texture",
+                    format!("must have shape (h, w, 3), got {s:?}"),
+                )
+                .into());
             }
             Some((s[1], s[0]))
         }
@@ -72,7 +96,18 @@ fn render_mesh<'py>(
     render::check_size(width, height)?;
     let mut view12 = [0.0f64; 12];
     view12.copy_from_slice(slice(&view, "view")?);
-    let params = RenderParams { view: view12, fov_y, near, width, height, light, ambient, diffuse, grey, background };
+    let params = RenderParams {
+        view: view12,
+        fov_y,
+        near,
+        width,
+        height,
+        light,
+        ambient,
+        diffuse,
+        grey,
+        background,
+    };
     let v = slice(&vertices, "vertices")?;
     let t = slice(&triangles, "triangles")?;
     let n = normals.as_ref().map(|a| slice(a, "normals")).transpose()?;
@@ -80,13 +115,22 @@ fn render_mesh<'py>(
     let c = colors.as_ref().map(|a| slice(a, "colors")).transpose()?;
     let tx = match (&texture, tex_dims) {
         (Some(a), Some((tw, th))) => Some(ImageView {
-            data: a.as_slice().map_err(|_| PyErr::from(Error::invalid("texture", "must be C-contiguous")))?,
+            data: a
+                .as_slice()
+                .map_err(|_| PyErr::from(Error::invalid("texture", "must be C-contiguous")))?,
             width: tw,
             height: th,
         }),
         _ => None,
     };
-    let mesh = MeshView { vertices: v, triangles: t, normals: n, uv: u, colors: c, texture: tx };
+    let mesh = MeshView {
+        vertices: v,
+        triangles: t,
+        normals: n,
+        uv: u,
+        colors: c,
+        texture: tx,
+    };
     let npx = width * height;
     let (rgb, depth, tri) = detached(py, || {
         let mut rgb = vec![0u8; npx * 3];
