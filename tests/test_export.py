@@ -128,6 +128,9 @@ def test_glb_texture_and_uv_flip(tmp_path, rng):
     assert np.array_equal(np.asarray(Image.open(io.BytesIO(png))), tex)
     mat = g.materials[g.meshes[0].primitives[0].material]
     assert mat.pbrMetallicRoughness.baseColorTexture.index == 0
+    (geom,) = trimesh.load(p, process=False).geometry.values()
+    assert np.array_equal(np.asarray(geom.visual.material.baseColorTexture.convert("RGB")), tex)
+    assert np.allclose(geom.visual.uv, uv, atol=1e-6)  # trimesh flips v back to bottom-left
 
 
 def test_glb_vertex_colours_are_linear(tmp_path):
@@ -242,3 +245,24 @@ def test_blender_imports_morph_targets_as_shape_keys(tmp_path):
     assert out["verts"] == 8 and out["keys"] == ["Basis", "up", "big"] and out["actions"] >= 1
     # Blender turns glTF's y-up into z-up: the +5 mm y shift is +0.005 m along Blender's z.
     assert np.allclose(out["delta_up"], [[0, 0, 0.005]] * 8, atol=1e-6)
+
+
+def test_write_frames_glue_with_a_stub_writer(tmp_path, monkeypatch):
+    """Naming, the PNG beside each EXR and argument checks, independent of the formats module."""
+    import types
+
+    from faceexpr.scan import CylGrid, Scan
+
+    calls = []
+    stub = types.ModuleType("faceexpr.io")
+    stub.write_scan = lambda scan, path: calls.append(Path(path)) or Path(path).write_bytes(b"exr")  # type: ignore[attr-defined]
+    monkeypatch.setitem(__import__("sys").modules, "faceexpr.io", stub)
+    grid = CylGrid.full_circle(8, 4, 1.0)
+    tex = np.arange(4 * 8 * 3, dtype=np.uint8).reshape(4, 8, 3)
+    scans = [Scan(np.ones((4, 8), np.float32), grid, tex), Scan(np.ones((4, 8), np.float32), grid)]
+    paths = E.write_frames(scans, tmp_path, stem="smile")
+    assert paths == calls == [tmp_path / "smile_0000.exr", tmp_path / "smile_0001.exr"]
+    assert np.array_equal(np.asarray(Image.open(tmp_path / "smile_0000.png")), tex)
+    assert not (tmp_path / "smile_0001.png").exists()
+    with pytest.raises(FileNotFoundError):
+        E.write_frames(scans, tmp_path / "nope")

@@ -109,6 +109,16 @@ def test_lambert_shading_against_numpy(rng):
     assert np.max(np.abs(got[:, 0] - exact)) <= 3.0
 
 
+def test_headlight_lights_the_facing_point_fully():
+    # With the light along the view axis, the sphere point nearest the camera has n . l = 1 and a
+    # point seen at grazing angle is near the ambient level.
+    img, _, tri = R.render_buffers(uv_sphere(), camera=R.look_at((0, 0, 5), (0, 0, 0)), size=(101, 101),
+                                   ambient=0.2, diffuse=0.6, grey=200)
+    assert abs(int(img[50, 50, 0]) - 160) <= 1
+    row = img[50][tri[50] >= 0, 0]
+    assert row.min() < 200 * 0.2 + 200 * 0.6 * 0.5
+
+
 def _two_triangles(order: str) -> Mesh:
     near = [[-1, -1, 0.5], [1, -1, 0.5], [0, 1, 0.5]]
     far = [[-1, 0, -0.5], [1, 0, -0.5], [0, 2, -0.5]]
