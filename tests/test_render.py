@@ -291,6 +291,17 @@ def test_fit_camera_on_a_given_axis_keeps_the_mesh_in_view():
         R.fit_camera(s, center=(0, 0))
 
 
+def test_render_sequence_keeps_one_camera():
+    s = uv_sphere(16, 32, radius=10.0)
+    moved = Mesh(s.vertices * 0.5, s.triangles)
+    a, b = R.render_sequence([s, moved], size=(64, 64))
+    # Same camera: the half-size sphere covers about a quarter of the pixels.
+    ratio = (b != 255).any(axis=2).sum() / (a != 255).any(axis=2).sum()
+    assert 0.2 < ratio < 0.3
+    with pytest.raises(ValueError, match="meshes"):
+        R.render_sequence([])
+
+
 def test_side_by_side_layout():
     a = np.zeros((10, 20, 3), np.uint8)
     b = np.full((15, 5, 3), 100, np.uint8)

@@ -18,7 +18,7 @@ from .scan import CylGrid, Mesh, Scan
 # --- render / export ---
 from . import export, render
 from .export import write_glb, write_mesh_sequence
-from .render import render_orbit, save_gif, save_mp4, side_by_side
+from .render import render_orbit, render_sequence, save_gif, save_mp4, side_by_side
 
 __all__ = [
     "__version__",
@@ -32,6 +32,7 @@ __all__ = [
     "write_glb",
     "write_mesh_sequence",
     "render_orbit",
+    "render_sequence",
     "side_by_side",
     "save_gif",
     "save_mp4",

@@ -285,13 +285,18 @@ def render_buffers(
 
         normals = vertex_normals(mesh.vertices, mesh.triangles)
     near = camera.near if camera.near is not None else 0.01 * camera.distance
+    # Mesh normalises on construction, but its fields may have been reassigned since: settle dtype
+    # and order here so the native side can stay strict (no copy when they are already right).
+    def c(a: Any, dtype: Any) -> Any:
+        return None if a is None else np.ascontiguousarray(a, dtype=dtype)
+
     img, depth, tri = _core.render_mesh(
-        mesh.vertices,
-        mesh.triangles,
-        normals,
-        mesh.uv if texture is not None else None,
-        mesh.colors if texture is None else None,
-        texture,
+        c(mesh.vertices, np.float32),
+        c(mesh.triangles, np.int32),
+        c(normals, np.float32),
+        c(mesh.uv, np.float32) if texture is not None else None,
+        c(mesh.colors, np.uint8) if texture is None else None,
+        c(texture, np.uint8),
         np.ascontiguousarray(camera.view_matrix()),
         math.radians(camera.fov),
         float(near),
@@ -404,6 +409,27 @@ def render_orbit(
         cam = fit_camera(mesh, start + sweep * k / n_frames, elevation, fov=fov, size=size, center=center)
         frames.append(render(mesh, camera=cam, size=size, **kwargs))
     return frames
+
+
+def render_sequence(
+    meshes: Sequence[Any],
+    *,
+    camera: Camera | None = None,
+    size: tuple[int, int] = (256, 256),
+    **kwargs: Any,
+) -> list[np.ndarray]:
+    """Render frames of an animation (meshes or scans) from one fixed camera.
+
+    The default camera is :func:`fit_camera` of the first frame, so the framing does not jump while
+    the surface moves. Other keyword arguments go to :func:`render`. Returns a list of
+    ``(height, width, 3)`` uint8 images.
+    """
+    items = [_as_mesh(m) for m in meshes]
+    if not items:
+        raise ValueError("meshes must not be empty")
+    if camera is None:
+        camera = fit_camera(items[0], size=size)
+    return [render(m, camera=camera, size=size, **kwargs) for m in items]
 
 
 def _check_image(img: Any, name: str) -> np.ndarray:

@@ -36,8 +36,11 @@ const GUARD: f64 = 2.0;
 /// A row-major RGB `u8` image view (`height x width x 3`).
 #[derive(Clone, Copy, Debug)]
 pub struct ImageView<'a> {
+    /// `height * width * 3` bytes, row 0 on top.
     pub data: &'a [u8],
+    /// Columns.
     pub width: usize,
+    /// Rows.
     pub height: usize,
 }
 
@@ -67,22 +70,30 @@ pub struct RenderParams {
     pub fov_y: f64,
     /// Near clipping distance (> 0, camera units).
     pub near: f64,
+    /// Output columns.
     pub width: usize,
+    /// Output rows.
     pub height: usize,
-    /// Unit direction toward the light, world space.
+    /// Direction toward the light, world space (normalised here; zero means no diffuse term).
     pub light: [f64; 3],
+    /// Lambert: `albedo * (ambient + diffuse * max(0, n . l))`.
     pub ambient: f32,
+    /// See `ambient`.
     pub diffuse: f32,
     /// Albedo when there is neither texture nor vertex colours.
     pub grey: u8,
+    /// Colour of pixels no triangle covers.
     pub background: [u8; 3],
 }
 
 /// Output buffers: `rgb` is `height x width x 3`; `depth` (distance along the view axis, +inf for
 /// background) and `triangle` (index of the visible triangle, -1 for background) are `height x width`.
 pub struct Outputs<'a> {
+    /// `height * width * 3` bytes.
     pub rgb: &'a mut [u8],
+    /// Optional depth buffer.
     pub depth: Option<&'a mut [f32]>,
+    /// Optional triangle-index buffer.
     pub triangle: Option<&'a mut [i32]>,
 }
 
