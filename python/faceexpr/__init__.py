@@ -19,10 +19,25 @@ from .study import ExpressionTemplate, Study, build_template
 
 # --- morph ---
 
+# --- render / export ---
+from . import export, render
+from .export import write_glb, write_mesh_sequence
+from .render import render_orbit, render_sequence, save_gif, save_mp4, side_by_side
+
 __all__ = [
     "__version__",
     "FormatError",
     "CylGrid",
     "Scan",
     "Mesh",
+    # --- render / export ---
+    "export",
+    "render",
+    "write_glb",
+    "write_mesh_sequence",
+    "render_orbit",
+    "render_sequence",
+    "side_by_side",
+    "save_gif",
+    "save_mp4",
 ]
