@@ -1,5 +1,33 @@
-//! File formats of cylindrical scans: Cyberware Echo (with its SGI colour companion) and OpenEXR.
+//! File formats of cylindrical scans: Cyberware Echo (with its SGI colour companion) and
+//! OpenEXR. Each codec works on bytes or a path and returns typed [`crate::Error`]s naming the
+//! file and the byte offset or key; nothing here panics on hostile input or allocates more than
+//! [`crate::grid::MAX_SAMPLES`] samples because a header says so.
 
 pub mod echo;
 pub mod exr;
 pub mod sgi;
+pub mod text;
+
+use crate::error::Result;
+use std::io::Write;
+use std::path::Path;
+
+/// Write `bytes` to `path` atomically: a temporary file in the same folder, then a rename, so a
+/// failure never leaves a partial file at `path`.
+pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
+    let path = path.as_ref();
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let res = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = res {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(crate::Error::from(e).with_path(path));
+    }
+    Ok(())
+}
