@@ -1,1 +1,164 @@
-//! (in progress)
+//! OpenEXR scans through the `exr` crate.
+//!
+//! Layout written by faceexpr (one scanline layer, ZIP compression, lossless):
+//! * channel `radius`: float32, `n_height x n_theta`, row 0 = top (EXR's y grows downward, which
+//!   is the scan convention), NaN voids kept bit-exact;
+//! * optional channels `R`, `G`, `B`: float16 holding the 8-bit texture value / 255 (the
+//!   sRGB-encoded byte, not linearised), which reads back to the same byte with `round(v * 255)`;
+//! * layer attributes `faceexpr.dtheta`, `faceexpr.dy`, `faceexpr.theta0`, `faceexpr.y0`
+//!   (double), `faceexpr.version` (int = 1); the grid size is the data window;
+//! * any string metadata as text attributes `faceexpr.meta.<key>`.
+//!
+//! The reader checks the data window against [`MAX_SAMPLES`] from the header alone before
+//! reading any pixels.
+
+use crate::error::{Error, Result};
+use crate::grid::{CylGrid, MAX_SAMPLES};
+use crate::scan::Scan;
+use exr::prelude::*;
+use std::path::Path;
+
+const META_PREFIX: &str = "faceexpr.meta.";
+const RADIUS: &str = "radius";
+
+fn exr_err(e: exr::error::Error) -> Error {
+    Error::format(None, format!("OpenEXR: {e}"))
+}
+
+fn text(s: &str) -> Result<Text> {
+    Text::new_or_none(s).ok_or_else(|| Error::invalid("meta", format!("{s:?} has characters outside Latin-1 (EXR text attributes)")))
+}
+
+/// Encode `scan` (and string metadata) as EXR file bytes.
+pub fn encode_exr(scan: &Scan, meta: &[(String, String)]) -> Result<Vec<u8>> {
+    let g = scan.grid;
+    g.validate()?;
+    if scan.range.len() != g.len() {
+        return Err(Error::invalid("range", format!("has {} samples, grid needs {}", scan.range.len(), g.len())));
+    }
+    let size = (g.n_theta, g.n_height);
+    let mut channels: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
+    channels.push(AnyChannel::new(RADIUS, FlatSamples::F32(scan.range.clone())));
+    if let Some(t) = &scan.texture {
+        if t.len() != 3 * g.len() {
+            return Err(Error::invalid("texture", format!("has {} bytes, grid needs {}", t.len(), 3 * g.len())));
+        }
+        for (c, name) in ["R", "G", "B"].iter().enumerate() {
+            let v: Vec<f16> = t.iter().skip(c).step_by(3).map(|&b| f16::from_f32(b as f32 / 255.0)).collect();
+            channels.push(AnyChannel::new(*name, FlatSamples::F16(v)));
+        }
+    }
+    let mut attrs = LayerAttributes::default();
+    for (k, v) in [("dtheta", g.dtheta), ("dy", g.dy), ("theta0", g.theta0), ("y0", g.y0)] {
+        attrs.other.insert(text(&format!("faceexpr.{k}"))?, AttributeValue::F64(v));
+    }
+    attrs.other.insert(Text::from("faceexpr.version"), AttributeValue::I32(1));
+    for (k, v) in meta {
+        attrs.other.insert(text(&format!("{META_PREFIX}{k}"))?, AttributeValue::Text(text(v)?));
+    }
+    let layer = Layer::new(size, attrs, Encoding::SMALL_LOSSLESS, AnyChannels::sort(channels));
+    let image = Image::from_layer(layer);
+    let mut buf = std::io::Cursor::new(Vec::new());
+    image.write().to_buffered(&mut buf).map_err(exr_err)?;
+    Ok(buf.into_inner())
+}
+
+/// Read a faceexpr EXR scan: the scan and its `faceexpr.meta.*` string attributes (prefix
+/// removed). Errors carry the path.
+pub fn read_exr(path: impl AsRef<Path>) -> Result<(Scan, Vec<(String, String)>)> {
+    let path = path.as_ref();
+    read_exr_inner(path).map_err(|e| e.with_path(path))
+}
+
+fn read_exr_inner(path: &Path) -> Result<(Scan, Vec<(String, String)>)> {
+    if !path.exists() {
+        // give an OSError (FileNotFoundError) rather than a format error
+        std::fs::File::open(path)?;
+    }
+    // header first: refuse a huge data window before allocating pixels
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(exr_err)?;
+    let header = meta.headers.first().ok_or_else(|| Error::format(None, "OpenEXR file has no layer"))?;
+    let (w, h) = (header.layer_size.0, header.layer_size.1);
+    if w == 0 || h == 0 || w.checked_mul(h).map_or(true, |n| n > MAX_SAMPLES) {
+        return Err(Error::format(None, format!("OpenEXR data window {w} x {h} exceeds the limit of {MAX_SAMPLES} samples")));
+    }
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .from_file(path)
+        .map_err(exr_err)?;
+    let layer = &image.layer_data;
+    let attrs = &layer.attributes.other;
+    let getf = |k: &str| -> Result<f64> {
+        match attrs.get(&Text::from(format!("faceexpr.{k}").as_str())) {
+            Some(AttributeValue::F64(v)) => Ok(*v),
+            Some(AttributeValue::F32(v)) => Ok(*v as f64),
+            Some(_) => Err(Error::format(None, format!("attribute faceexpr.{k} is not a number"))),
+            None => Err(Error::format(None, format!("missing attribute faceexpr.{k} (not a faceexpr scan?)"))),
+        }
+    };
+    let grid = CylGrid::new(w, h, getf("dtheta")?, getf("dy")?, getf("theta0")?, getf("y0")?)
+        .map_err(|e| Error::format(None, format!("bad grid attributes: {e}")))?;
+    let find = |name: &str| layer.channel_data.list.iter().find(|c| c.name == *name);
+    let rc = find(RADIUS).ok_or_else(|| Error::format(None, format!("no `{RADIUS}` channel")))?;
+    let range: Vec<f32> = match &rc.sample_data {
+        FlatSamples::F32(v) => v.clone(),
+        other => other.values_as_f32().collect(),
+    };
+    let texture = match (find("R"), find("G"), find("B")) {
+        (Some(r), Some(g), Some(b)) => {
+            let mut t = vec![0u8; 3 * grid.len()];
+            for (c, ch) in [r, g, b].iter().enumerate() {
+                for (i, v) in ch.sample_data.values_as_f32().enumerate().take(grid.len()) {
+                    t[3 * i + c] = (v * 255.0).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+            Some(t)
+        }
+        _ => None,
+    };
+    let mut meta_out: Vec<(String, String)> = attrs
+        .iter()
+        .filter_map(|(k, v)| {
+            let k = super::text::latin1_decode(k.as_slice());
+            let key = k.strip_prefix(META_PREFIX)?.to_string();
+            match v {
+                AttributeValue::Text(t) => Some((key, super::text::latin1_decode(t.as_slice()))),
+                _ => None,
+            }
+        })
+        .collect();
+    meta_out.sort();
+    Ok((Scan::new(grid, range, texture)?, meta_out))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_is_bit_exact() {
+        let grid = CylGrid::new(17, 9, 0.01, 0.8, -0.5, 3.25).unwrap();
+        let mut range: Vec<f32> = (0..grid.len()).map(|i| (i as f32).sin() * 100.0 + 0.1234567).collect();
+        range[5] = f32::NAN;
+        range[6] = -3.5;
+        let tex: Vec<u8> = (0..grid.len() * 3).map(|i| (i * 37 % 256) as u8).collect();
+        let scan = Scan::new(grid, range.clone(), Some(tex.clone())).unwrap();
+        let meta = vec![("format".to_string(), "echo".to_string()), ("header.NAME".to_string(), "Unnamed".to_string())];
+        let bytes = encode_exr(&scan, &meta).unwrap();
+        let dir = std::env::temp_dir().join(format!("faceexpr-exr-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("t.exr");
+        std::fs::write(&p, &bytes).unwrap();
+        let (back, m) = read_exr(&p).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(back.grid, grid);
+        let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&back.range), bits(&range));
+        assert_eq!(back.texture.as_deref(), Some(&tex[..]));
+        assert_eq!(m, meta);
+    }
+}
