@@ -8,6 +8,8 @@ from ._core import FormatError, __version__
 from .scan import CylGrid, Mesh, Scan
 
 # --- formats (io.py) ---
+from .io import cartesian_points, detect_format, read_scan, read_texture, write_scan, write_texture
+
 
 # --- geometry (scan_from_mesh, mesh I/O) ---
 

@@ -8,6 +8,32 @@ __version__: str
 class FormatError(ValueError): ...
 
 # --- formats ---
+from os import PathLike
+from typing import Any
+
+_Grid = tuple[int, int, float, float, float, float]
+
+def echo_read(
+    path: str | PathLike[str],
+) -> tuple[dict[str, Any], npt.NDArray[np.float32], _Grid]: ...
+def echo_read_raw(path: str | PathLike[str]) -> tuple[dict[str, Any], npt.NDArray[np.int16]]: ...
+def echo_encode(
+    header: list[tuple[str, str]] | None,
+    range: npt.NDArray[np.float32],
+    grid: _Grid,
+    color: bool = False,
+) -> tuple[bytes, list[tuple[str, str]]]: ...
+def sgi_read(path: str | PathLike[str]) -> npt.NDArray[np.uint8]: ...
+def sgi_encode(image: npt.NDArray[np.uint8], name: str = "") -> bytes: ...
+def exr_read(
+    path: str | PathLike[str],
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, _Grid, list[tuple[str, str]]]: ...
+def exr_encode(
+    range: npt.NDArray[np.float32],
+    texture: npt.NDArray[np.uint8] | None,
+    grid: _Grid,
+    meta: list[tuple[str, str]],
+) -> bytes: ...
 
 # --- geometry ---
 

@@ -71,14 +71,16 @@ fn echo_read_raw<'py>(py: Python<'py>, path: std::path::PathBuf) -> PyResult<(Bo
     Ok((header_info(py, &f.header)?, arr.into_pyarray(py)))
 }
 
-/// Encode a range image as Echo file bytes: (bytes, header pairs actually written).
+/// Encode a range image as Echo file bytes: (bytes, header pairs actually written). `color`
+/// adds `COLOR=SGI` when the header has no COLOR key (a `.color` file will be written).
 #[pyfunction]
-#[pyo3(signature = (header, range, grid))]
+#[pyo3(signature = (header, range, grid, color = false))]
 fn echo_encode<'py>(
     py: Python<'py>,
     header: Option<Vec<(String, String)>>,
     range: PyReadonlyArray2<'py, f32>,
     grid: GridTuple,
+    color: bool,
 ) -> PyResult<(Bound<'py, PyBytes>, Vec<(String, String)>)> {
     let r = range.as_slice().map_err(|_| Error::invalid("range", "must be C-contiguous float32"))?;
     let shape = range.shape().to_vec();
@@ -94,7 +96,10 @@ fn echo_encode<'py>(
             })?),
             None => None,
         };
-        let h = echo::EchoHeader::fit(base.as_ref(), &g, r)?;
+        let mut h = echo::EchoHeader::fit(base.as_ref(), &g, r)?;
+        if color && h.color.is_none() {
+            h.color = Some("SGI".into());
+        }
         let raw = echo::encode_raw(&h, r)?;
         Ok((echo::encode_echo(&h, &raw)?, h.to_pairs()))
     })?;
