@@ -71,12 +71,16 @@ _ECHO_FLAGS = ("COLOR", "FILLED", "SMOOTHED", "INSIDE_OUT", "THETA_RIGHTHAND")
 
 
 def _atomic_write_many(items: list[tuple[Path, bytes]]) -> None:
-    """Write each ``(path, bytes)`` to a temp file beside it, then replace the targets.
+    """Write each ``(path, bytes)`` to a temp file beside it, then move them into place.
 
-    On any failure every temp file is removed and no target is touched that was not already
-    replaced.
+    All or nothing: on any failure the temp files are removed and targets already replaced are
+    rolled back (restored from a backup, or removed if they did not exist before).
     """
+    for path, _ in items:
+        if path.is_dir():
+            raise IsADirectoryError(21, "Is a directory", str(path))
     temps: list[tuple[Path, str]] = []
+    done: list[tuple[Path, str | None, bool]] = []  # (target, backup or None, existed before)
     try:
         for path, data in items:
             fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -86,14 +90,37 @@ def _atomic_write_many(items: list[tuple[Path, bytes]]) -> None:
                 f.flush()
                 os.fsync(f.fileno())
         for path, tmp in temps:
+            backup = None
+            existed = path.exists()
+            if len(temps) > 1 and existed:
+                # several files: keep the old one aside so that a later failure can restore it
+                fd, backup = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".bak", dir=path.parent)
+                os.close(fd)
+                try:
+                    os.replace(path, backup)
+                except BaseException:
+                    os.unlink(backup)
+                    raise
+            done.append((path, backup, existed))
             os.replace(tmp, path)
     except BaseException:
+        for path, backup, existed in reversed(done):
+            try:
+                if backup is not None:
+                    os.replace(backup, path)
+                elif not existed and path.exists():
+                    os.unlink(path)
+            except OSError:
+                pass
         for _, tmp in temps:
             try:
                 os.unlink(tmp)
             except FileNotFoundError:
                 pass
         raise
+    for _, backup, _ in done:
+        if backup is not None:
+            os.unlink(backup)
 
 
 def detect_format(path: PathLike) -> str:
