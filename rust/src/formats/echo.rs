@@ -486,7 +486,8 @@ fn short_data(h: &EchoHeader, file_len: u64, n: usize) -> Error {
 }
 
 fn decode_samples(data: &[u8]) -> Vec<i16> {
-    data.par_chunks_exact(2).map(|b| i16::from_be_bytes([b[0], b[1]])).collect()
+    // a plain byte-swap loop: the compiler vectorises it, faster than splitting it over threads
+    data.chunks_exact(2).map(|b| i16::from_be_bytes([b[0], b[1]])).collect()
 }
 
 /// Detect and parse the header from the first bytes of a file (`head`, up to 4 KB) of total
@@ -678,18 +679,34 @@ impl EchoFile {
     /// Samples rearranged onto the scan grid (row i = lt NLT-1-i, column j = lg j or NLG-1-j),
     /// still raw.
     pub fn raw_scan_order(&self) -> Vec<i16> {
+        let mut out = vec![0i16; self.raw.len()];
+        self.transpose_into(&mut out, |r| r);
+        out
+    }
+
+    /// Fused transpose + conversion into a scan-ordered buffer. The file is lg-major and the
+    /// scan row-major, so this is a transpose: done in 64 x 64 tiles so both sides stay in
+    /// cache, rows split across threads (each output element is written once: the result does
+    /// not depend on the thread count).
+    fn transpose_into<T: Send + Copy>(&self, out: &mut [T], conv: impl Fn(i16) -> T + Sync) {
+        const TILE: usize = 64;
         let nlt = self.header.nlt as usize;
         let nlg = self.header.nlg as usize;
         let rh = self.header.righthand();
-        let mut out = vec![0i16; nlt * nlg];
-        out.par_chunks_mut(nlg).enumerate().for_each(|(i, row)| {
-            let lt = nlt - 1 - i;
-            for (j, v) in row.iter_mut().enumerate() {
-                let lg = if rh { nlg - 1 - j } else { j };
-                *v = self.raw[lg * nlt + lt];
+        let raw = &self.raw;
+        out.par_chunks_mut(nlg * TILE).enumerate().for_each(|(bi, block)| {
+            let i0 = bi * TILE;
+            let rows = block.len() / nlg;
+            for j0 in (0..nlg).step_by(TILE) {
+                for j in j0..(j0 + TILE).min(nlg) {
+                    let lg = if rh { nlg - 1 - j } else { j };
+                    let col = &raw[lg * nlt..(lg + 1) * nlt];
+                    for r in 0..rows {
+                        block[r * nlg + j] = conv(col[nlt - 1 - (i0 + r)]);
+                    }
+                }
             }
         });
-        out
     }
 
     /// The scan (no texture): radius in mm, NaN for VOID, on [`EchoHeader::grid`].
@@ -699,7 +716,17 @@ impl EchoFile {
             return Err(Error::invalid("raw", format!("has {} samples, header needs {}", self.raw.len(), grid.len())));
         }
         let s = self.header.rshift;
-        let range: Vec<f32> = self.raw_scan_order().par_iter().map(|&r| raw_to_mm(r, s)).collect();
+        // transpose the 2-byte samples first, then convert in one contiguous (vectorisable) pass
+        let ordered = self.raw_scan_order();
+        let mut range = vec![0f32; grid.len()];
+        let p2 = (1u64 << s) as f64;
+        range.par_chunks_mut(1 << 16).zip(ordered.par_chunks(1 << 16)).for_each(|(o, r)| {
+            for (o, &r) in o.iter_mut().zip(r) {
+                // same value as raw_to_mm, written branch-free so the loop vectorises
+                let v = ((r as f64 * p2) / 1000.0) as f32;
+                *o = if r == VOID { f32::NAN } else { v };
+            }
+        });
         Scan::new(grid, range, None)
     }
 }

@@ -203,3 +203,26 @@ fn fresh_scan_gets_a_fitting_header() {
         assert!((a.is_nan() && b.is_nan()) || (a - b).abs() <= 0.008, "{a} {b}");
     }
 }
+
+#[test]
+fn decode_is_independent_of_thread_count() {
+    // a grid that is not a multiple of the 64-row tile, with voids and negatives
+    let (nlt, nlg) = (131usize, 77usize);
+    let raw: Vec<i16> = (0..nlt * nlg).map(|k| if k % 17 == 0 { VOID } else { (k as i32 * 37 % 65535 - 32767) as i16 }).collect();
+    let mut header = EchoHeader::new(nlt as i64, nlg as i64, 800, 12272);
+    header.rshift = 3;
+    let f = EchoFile { header, raw };
+    let run = |n| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(|| f.to_scan().unwrap());
+    let (a, b) = (run(1), run(2));
+    let bits = |s: &Scan| s.range.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a), bits(&b));
+    // and equals the scalar definition, sample by sample
+    for i in 0..nlt {
+        for j in 0..nlg {
+            let want = raw_to_mm(f.raw[j * nlt + (nlt - 1 - i)], 3);
+            assert_eq!(a.range[i * nlg + j].to_bits(), want.to_bits());
+        }
+    }
+    // encode_raw inverts it exactly
+    assert_eq!(encode_raw(&f.header, &a.range).unwrap(), f.raw);
+}
