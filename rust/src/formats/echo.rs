@@ -34,9 +34,30 @@ pub const MAX_RSHIFT: i64 = 16;
 
 /// Keys of the portable header that this reader interprets (all others are kept verbatim).
 const KNOWN_KEYS: &[&str] = &[
-    "NAME", "DATE", "SPACE", "COLOR", "INSIDE_OUT", "THETA_RIGHTHAND", "NLG", "LGINCR", "LGMIN",
-    "LGMAX", "NLT", "LTINCR", "LTMIN", "LTMAX", "RMIN", "RMAX", "RSHIFT", "LGSHIFT", "SCALE",
-    "RPROP", "FILLED", "SMOOTHED", "FACEEXPR_THETA0", "FACEEXPR_Y0",
+    "NAME",
+    "DATE",
+    "SPACE",
+    "COLOR",
+    "INSIDE_OUT",
+    "THETA_RIGHTHAND",
+    "NLG",
+    "LGINCR",
+    "LGMIN",
+    "LGMAX",
+    "NLT",
+    "LTINCR",
+    "LTMIN",
+    "LTMAX",
+    "RMIN",
+    "RMAX",
+    "RSHIFT",
+    "LGSHIFT",
+    "SCALE",
+    "RPROP",
+    "FILLED",
+    "SMOOTHED",
+    "FACEEXPR_THETA0",
+    "FACEEXPR_Y0",
 ];
 
 /// Coordinate space of the samples (`SPACE=`).
@@ -198,13 +219,21 @@ impl EchoHeader {
 
     /// Check the values every later step relies on. Errors name the key.
     pub fn validate(&self) -> Result<()> {
-        for (key, v) in [("NLT", self.nlt), ("NLG", self.nlg), ("LTINCR", self.ltincr), ("LGINCR", self.lgincr)] {
+        for (key, v) in [
+            ("NLT", self.nlt),
+            ("NLG", self.nlg),
+            ("LTINCR", self.ltincr),
+            ("LGINCR", self.lgincr),
+        ] {
             if v <= 0 {
                 return Err(Error::format(None, format!("{key}={v} must be > 0")));
             }
         }
         if !(0..=MAX_RSHIFT).contains(&self.rshift) {
-            return Err(Error::format(None, format!("RSHIFT={} must be in 0..={MAX_RSHIFT}", self.rshift)));
+            return Err(Error::format(
+                None,
+                format!("RSHIFT={} must be in 0..={MAX_RSHIFT}", self.rshift),
+            ));
         }
         self.n_samples()?;
         for (key, v) in [("FACEEXPR_THETA0", self.theta0), ("FACEEXPR_Y0", self.y0)] {
@@ -264,7 +293,10 @@ impl EchoHeader {
         h.date = get("DATE").map(str::to_string);
         if let Some(v) = get("SPACE") {
             h.space = Space::parse(v).ok_or_else(|| {
-                Error::format(None, format!("unknown SPACE={v:?} (expected CYLINDRICAL, CARTESIAN or BILATERAL)"))
+                Error::format(
+                    None,
+                    format!("unknown SPACE={v:?} (expected CYLINDRICAL, CARTESIAN or BILATERAL)"),
+                )
             })?;
             h.space_text = Some(v.to_string());
         }
@@ -293,8 +325,17 @@ impl EchoHeader {
         if let Some(d) = &self.date {
             put("DATE", d.clone());
         }
-        put("SPACE", self.space_text.clone().unwrap_or_else(|| self.space.as_str().to_string()));
-        for (k, v) in [("COLOR", &self.color), ("INSIDE_OUT", &self.inside_out), ("THETA_RIGHTHAND", &self.theta_righthand)] {
+        put(
+            "SPACE",
+            self.space_text
+                .clone()
+                .unwrap_or_else(|| self.space.as_str().to_string()),
+        );
+        for (k, v) in [
+            ("COLOR", &self.color),
+            ("INSIDE_OUT", &self.inside_out),
+            ("THETA_RIGHTHAND", &self.theta_righthand),
+        ] {
             if let Some(v) = v {
                 put(k, v.clone());
             }
@@ -337,7 +378,11 @@ impl EchoHeader {
     pub fn grid(&self) -> Result<CylGrid> {
         self.validate()?;
         let dtheta = self.lgincr as f64 * 1e-6;
-        let default_theta0 = if self.righthand() { -((self.nlg - 1) as f64) * dtheta } else { 0.0 };
+        let default_theta0 = if self.righthand() {
+            -((self.nlg - 1) as f64) * dtheta
+        } else {
+            0.0
+        };
         CylGrid::new(
             self.nlg as usize,
             self.nlt as usize,
@@ -355,7 +400,10 @@ impl EchoHeader {
     pub fn fit(base: Option<&EchoHeader>, grid: &CylGrid, range: &[f32]) -> Result<EchoHeader> {
         grid.validate()?;
         if range.len() != grid.len() {
-            return Err(Error::invalid("range", format!("has {} samples, grid needs {}", range.len(), grid.len())));
+            return Err(Error::invalid(
+                "range",
+                format!("has {} samples, grid needs {}", range.len(), grid.len()),
+            ));
         }
         let nlg = grid.n_theta as i64;
         let nlt = grid.n_height as i64;
@@ -388,11 +436,17 @@ impl EchoHeader {
         }
         for (key, v) in [("dtheta", h.lgincr), ("dy", h.ltincr)] {
             if v <= 0 || v > i32::MAX as i64 {
-                return Err(Error::invalid(if key == "dtheta" { "dtheta" } else { "dy" }, format!("step gives an Echo increment of {v}, outside 1..2^31")));
+                return Err(Error::invalid(
+                    if key == "dtheta" { "dtheta" } else { "dy" },
+                    format!("step gives an Echo increment of {v}, outside 1..2^31"),
+                ));
             }
         }
         // radii must fit 15 bits after the shift; keep the base RSHIFT when they do
-        let max_um = range.iter().filter(|r| r.is_finite()).fold(0.0f64, |m, &r| m.max((r as f64 * 1000.0).abs()));
+        let max_um = range
+            .iter()
+            .filter(|r| r.is_finite())
+            .fold(0.0f64, |m, &r| m.max((r as f64 * 1000.0).abs()));
         let mut needed = 0i64;
         while needed < MAX_RSHIFT && (max_um / (1u64 << needed) as f64).round() > 32767.0 {
             needed += 1;
@@ -407,8 +461,16 @@ impl EchoHeader {
             h.rmax = 0x7FFF << h.rshift;
         }
         let dtheta = h.lgincr as f64 * 1e-6;
-        let default_theta0 = if h.righthand() { -((nlg - 1) as f64) * dtheta } else { 0.0 };
-        h.theta0 = if grid.theta0 != default_theta0 { Some(grid.theta0) } else { None };
+        let default_theta0 = if h.righthand() {
+            -((nlg - 1) as f64) * dtheta
+        } else {
+            0.0
+        };
+        h.theta0 = if grid.theta0 != default_theta0 {
+            Some(grid.theta0)
+        } else {
+            None
+        };
         h.y0 = if grid.y0 != 0.0 { Some(grid.y0) } else { None };
         if h.date.is_none() {
             let now = std::time::SystemTime::now()
@@ -455,7 +517,10 @@ fn read_echo_inner(path: &Path) -> Result<EchoFile> {
         f.seek(SeekFrom::Start(off))?;
         f.read_exact(&mut data)?;
     }
-    Ok(EchoFile { raw: decode_samples(&data), header })
+    Ok(EchoFile {
+        raw: decode_samples(&data),
+        header,
+    })
 }
 
 /// Parse a whole Echo file held in memory.
@@ -468,7 +533,10 @@ pub fn parse_echo(bytes: &[u8]) -> Result<EchoFile> {
         .checked_add(2 * n)
         .and_then(|end| bytes.get(off..end))
         .ok_or_else(|| short_data(&header, bytes.len() as u64, n))?;
-    Ok(EchoFile { raw: decode_samples(data), header })
+    Ok(EchoFile {
+        raw: decode_samples(data),
+        header,
+    })
 }
 
 fn short_data(h: &EchoHeader, file_len: u64, n: usize) -> Error {
@@ -496,7 +564,10 @@ pub fn parse_header(head: &[u8], file_len: u64) -> Result<EchoHeader> {
     if head.len() < 8 {
         return Err(Error::format(
             Some(head.len() as u64),
-            format!("truncated: {} bytes is too short for an Echo header (need at least 8)", head.len()),
+            format!(
+                "truncated: {} bytes is too short for an Echo header (need at least 8)",
+                head.len()
+            ),
         ));
     }
     let off = i32::from_be_bytes([head[4], head[5], head[6], head[7]]);
@@ -536,7 +607,10 @@ fn parse_portable(head: &[u8], file_len: u64) -> Result<EchoHeader> {
     let (term_start, data_offset) = find_terminator(head).ok_or_else(|| {
         Error::format(
             Some(head.len() as u64),
-            format!("no DATA= line within the first {} bytes (file has {file_len} bytes)", head.len()),
+            format!(
+                "no DATA= line within the first {} bytes (file has {file_len} bytes)",
+                head.len()
+            ),
         )
     })?;
     let text = latin1_decode(&head[..term_start]);
@@ -573,13 +647,37 @@ fn parse_binary(head: &[u8], size: u32) -> Result<EchoHeader> {
     if head.len() < size_us {
         return Err(Error::format(
             Some(head.len() as u64),
-            format!("truncated: the binary header needs {size} bytes, the file has {}", head.len()),
+            format!(
+                "truncated: the binary header needs {size} bytes, the file has {}",
+                head.len()
+            ),
         ));
     }
     let lay = match size {
-        128 => Layout { flags: 68, ltincr: 72, filled: 88, ltmin: 92, scale: 112, rprop: Some(120) },
-        122 => Layout { flags: 66, ltincr: 70, filled: 86, ltmin: 90, scale: 106, rprop: Some(114) },
-        _ => Layout { flags: 66, ltincr: 70, filled: 86, ltmin: 90, scale: 106, rprop: None },
+        128 => Layout {
+            flags: 68,
+            ltincr: 72,
+            filled: 88,
+            ltmin: 92,
+            scale: 112,
+            rprop: Some(120),
+        },
+        122 => Layout {
+            flags: 66,
+            ltincr: 70,
+            filled: 86,
+            ltmin: 90,
+            scale: 106,
+            rprop: Some(114),
+        },
+        _ => Layout {
+            flags: 66,
+            ltincr: 70,
+            filled: 86,
+            ltmin: 90,
+            scale: 106,
+            rprop: None,
+        },
     };
     // all reads are inside head[..size], checked above
     let i16_at = |o: usize| i16::from_be_bytes([head[o], head[o + 1]]);
@@ -611,7 +709,12 @@ fn parse_binary(head: &[u8], size: u32) -> Result<EchoHeader> {
         Space::Cylindrical
     };
     let flag = |bit: i64, v: &str| if flags & bit != 0 { Some(v.to_string()) } else { None };
-    let mut h = EchoHeader::new(i16_at(58) as i64, i16_at(60) as i64, i32_at(lay.ltincr), i32_at(lay.ltincr + 4));
+    let mut h = EchoHeader::new(
+        i16_at(58) as i64,
+        i16_at(60) as i64,
+        i32_at(lay.ltincr),
+        i32_at(lay.ltincr + 4),
+    );
     h.kind = HeaderKind::Binary(size);
     h.name = latin1_decode(&name_bytes[..name_len]);
     h.date = Some(ctime_utc(bin.time));
@@ -623,7 +726,11 @@ fn parse_binary(head: &[u8], size: u32) -> Result<EchoHeader> {
     h.rshift = i16_at(62) as i64;
     h.lgshift = i16_at(64) as i64;
     h.filled = if head[lay.filled] != 0 { Some("1".into()) } else { None };
-    h.smoothed = if bin.smoothed_count != 0 { Some("1".into()) } else { None };
+    h.smoothed = if bin.smoothed_count != 0 {
+        Some("1".into())
+    } else {
+        None
+    };
     h.ltmin = i16_at(lay.ltmin) as i64;
     h.ltmax = i16_at(lay.ltmin + 2) as i64;
     h.lgmin = i16_at(lay.ltmin + 4) as i64;
@@ -713,20 +820,26 @@ impl EchoFile {
     pub fn to_scan(&self) -> Result<Scan> {
         let grid = self.header.grid()?;
         if self.raw.len() != grid.len() {
-            return Err(Error::invalid("raw", format!("has {} samples, header needs {}", self.raw.len(), grid.len())));
+            return Err(Error::invalid(
+                "raw",
+                format!("has {} samples, header needs {}", self.raw.len(), grid.len()),
+            ));
         }
         let s = self.header.rshift;
         // transpose the 2-byte samples first, then convert in one contiguous (vectorisable) pass
         let ordered = self.raw_scan_order();
         let mut range = vec![0f32; grid.len()];
         let p2 = (1u64 << s) as f64;
-        range.par_chunks_mut(1 << 16).zip(ordered.par_chunks(1 << 16)).for_each(|(o, r)| {
-            for (o, &r) in o.iter_mut().zip(r) {
-                // same value as raw_to_mm, written branch-free so the loop vectorises
-                let v = ((r as f64 * p2) / 1000.0) as f32;
-                *o = if r == VOID { f32::NAN } else { v };
-            }
-        });
+        range
+            .par_chunks_mut(1 << 16)
+            .zip(ordered.par_chunks(1 << 16))
+            .for_each(|(o, r)| {
+                for (o, &r) in o.iter_mut().zip(r) {
+                    // same value as raw_to_mm, written branch-free so the loop vectorises
+                    let v = ((r as f64 * p2) / 1000.0) as f32;
+                    *o = if r == VOID { f32::NAN } else { v };
+                }
+            });
         Scan::new(grid, range, None)
     }
 }
@@ -735,7 +848,10 @@ impl EchoFile {
 pub fn encode_raw(header: &EchoHeader, range: &[f32]) -> Result<Vec<i16>> {
     let n = header.n_samples()?;
     if range.len() != n {
-        return Err(Error::invalid("range", format!("has {} samples, header NLT x NLG needs {n}", range.len())));
+        return Err(Error::invalid(
+            "range",
+            format!("has {} samples, header NLT x NLG needs {n}", range.len()),
+        ));
     }
     let nlt = header.nlt as usize;
     let nlg = header.nlg as usize;
@@ -757,13 +873,19 @@ pub fn encode_echo(header: &EchoHeader, raw: &[i16]) -> Result<Vec<u8>> {
     header.validate()?;
     let n = header.n_samples()?;
     if raw.len() != n {
-        return Err(Error::invalid("raw", format!("has {} samples, header NLT x NLG needs {n}", raw.len())));
+        return Err(Error::invalid(
+            "raw",
+            format!("has {} samples, header NLT x NLG needs {n}", raw.len()),
+        ));
     }
     let mut text = String::from(TITLE);
     text.push('\n');
     for (k, v) in header.to_pairs() {
         if k.is_empty() || k.contains(['=', '\n', '\r']) || v.contains(['\n', '\r']) || k == "DATA" {
-            return Err(Error::invalid("header", format!("key {k:?} / value {v:?} would break the header lines")));
+            return Err(Error::invalid(
+                "header",
+                format!("key {k:?} / value {v:?} would break the header lines"),
+            ));
         }
         text.push_str(&k);
         text.push('=');
@@ -771,10 +893,13 @@ pub fn encode_echo(header: &EchoHeader, raw: &[i16]) -> Result<Vec<u8>> {
         text.push('\n');
     }
     text.push_str("DATA=\n");
-    let head = latin1_encode(&text)
-        .ok_or_else(|| Error::invalid("header", "has characters outside Latin-1".to_string()))?;
+    let head =
+        latin1_encode(&text).ok_or_else(|| Error::invalid("header", "has characters outside Latin-1".to_string()))?;
     if head.len() > HEADER_LIMIT {
-        return Err(Error::invalid("header", format!("is {} bytes, old readers need it under {HEADER_LIMIT}", head.len())));
+        return Err(Error::invalid(
+            "header",
+            format!("is {} bytes, old readers need it under {HEADER_LIMIT}", head.len()),
+        ));
     }
     let mut out = Vec::with_capacity((head.len() + 2 * n).max(HEADER_LIMIT));
     out.extend_from_slice(&head);

@@ -24,7 +24,9 @@ fn tiny_portable_bytes() -> Vec<u8> {
 NLG=4\nLGINCR=1570796\nLGMIN=0\nLGMAX=3\nNLT=3\nLTINCR=1000\nLTMIN=0\nLTMAX=2\nRMIN=0\nRMAX=131068\n\
 RSHIFT=2\nLGSHIFT=0\nSCALE=100.00\nRPROP=100.00\nDATA=\n"
         .to_vec();
-    for v in [0x61a8u16, 0x61a8, 0x61a8, 0x61a8, 0x8000, 0x30d4, 0xff06, 0x0000, 0x7fff, 1, 2, 3] {
+    for v in [
+        0x61a8u16, 0x61a8, 0x61a8, 0x61a8, 0x8000, 0x30d4, 0xff06, 0x0000, 0x7fff, 1, 2, 3,
+    ] {
         b.extend_from_slice(&v.to_be_bytes());
     }
     b
@@ -62,18 +64,25 @@ fn tiny_in_memory_matches_spec_9_3() {
 
 #[test]
 fn tiny_vector_files_match_spec() {
-    let Some(p) = data_file("echo-vectors/tiny_cyl.echo") else { return };
+    let Some(p) = data_file("echo-vectors/tiny_cyl.echo") else {
+        return;
+    };
     let f = read_echo(&p).unwrap();
     assert_eq!(f.header.data_offset, 224);
     assert_eq!(f.header.kind, HeaderKind::Portable);
     check_tiny(&f);
-    let Some(p) = data_file("echo-vectors/tiny_cyl_oldhdr_m68k.bin") else { return };
+    let Some(p) = data_file("echo-vectors/tiny_cyl_oldhdr_m68k.bin") else {
+        return;
+    };
     let g = read_echo(&p).unwrap();
     assert_eq!(g.header.kind, HeaderKind::Binary(122));
     assert_eq!(g.header.data_offset, 122);
     assert_eq!((g.header.ltmax, g.header.lgmax, g.header.rmax), (2, 3, 131068));
     assert_eq!((g.header.scale, g.header.rprop), (100.0, 100.0));
-    assert_eq!(g.header.binary.as_ref().map(|b| (b.ltsize, b.lgsize)), Some((3000, 6283184)));
+    assert_eq!(
+        g.header.binary.as_ref().map(|b| (b.ltsize, b.lgsize)),
+        Some((3000, 6283184))
+    );
     check_tiny(&g);
     assert_eq!(g.raw, f.raw);
 }
@@ -89,7 +98,13 @@ fn fran_matches_spec_9_1() {
     assert_eq!(h.color.as_deref(), Some("SGI"));
     assert_eq!(h.filled.as_deref(), Some("1"));
     assert_eq!(h.date.as_deref(), Some("Wed Dec 31 19:00:00 1969"));
-    for (lt, lg, raw) in [(0, 0, VOID), (119, 180, 11327), (216, 246, 17645), (200, 256, 13921), (314, 314, 9367)] {
+    for (lt, lg, raw) in [
+        (0, 0, VOID),
+        (119, 180, 11327),
+        (216, 246, 17645),
+        (200, 256, 13921),
+        (314, 314, 9367),
+    ] {
         assert_eq!(f.raw_at(lt, lg), Some(raw), "lt {lt} lg {lg}");
     }
     assert_eq!(f.raw.iter().filter(|&&r| r == VOID).count(), 146_980);
@@ -117,12 +132,20 @@ fn fran_matches_spec_9_1() {
 #[test]
 fn tolerant_header_crlf_trim_first_match_unknown_keys() {
     let b = tiny_portable_bytes();
-    let text = String::from_utf8_lossy(&b[..224]).replace('\n', "\r\n").replace("NAME=tiny", "NAME=  tiny  \r\nFOO=bar\r\nNAME=second\r\nXDATA=1");
+    let text = String::from_utf8_lossy(&b[..224])
+        .replace('\n', "\r\n")
+        .replace("NAME=tiny", "NAME=  tiny  \r\nFOO=bar\r\nNAME=second\r\nXDATA=1");
     let mut bytes = text.into_bytes();
     bytes.extend_from_slice(&b[224..]);
     let f = parse_echo(&bytes).unwrap();
     assert_eq!(f.header.name, "tiny");
-    assert_eq!(f.header.extra, vec![("FOO".to_string(), "bar".to_string()), ("XDATA".to_string(), "1".to_string())]);
+    assert_eq!(
+        f.header.extra,
+        vec![
+            ("FOO".to_string(), "bar".to_string()),
+            ("XDATA".to_string(), "1".to_string())
+        ]
+    );
     check_tiny(&f);
 }
 
@@ -142,7 +165,9 @@ fn hostile_headers_are_typed_errors() {
     assert!(msg.contains("RSHIFT"), "{msg}");
     // huge and overflowing grids, before any allocation
     for (nlt, nlg) in [("100000", "100000"), ("9223372036854775807", "9223372036854775807")] {
-        let h = head.replace("NLT=3", &format!("NLT={nlt}")).replace("NLG=4", &format!("NLG={nlg}"));
+        let h = head
+            .replace("NLT=3", &format!("NLT={nlt}"))
+            .replace("NLG=4", &format!("NLG={nlg}"));
         let (_, msg) = format_err(h.as_bytes());
         assert!(msg.contains("exceeds"), "{msg}");
     }
@@ -170,7 +195,8 @@ fn hostile_headers_are_typed_errors() {
 #[test]
 fn righthand_reverses_columns() {
     let good = tiny_portable_bytes();
-    let mut text = String::from_utf8_lossy(&good[..224]).replace("SPACE=CYLINDRICAL\n", "SPACE=CYLINDRICAL\nTHETA_RIGHTHAND=TRUE\n");
+    let mut text = String::from_utf8_lossy(&good[..224])
+        .replace("SPACE=CYLINDRICAL\n", "SPACE=CYLINDRICAL\nTHETA_RIGHTHAND=TRUE\n");
     let off = text.len();
     text.truncate(off);
     let mut b = text.into_bytes();
@@ -178,7 +204,7 @@ fn righthand_reverses_columns() {
     let f = parse_echo(&b).unwrap();
     let s = f.to_scan().unwrap();
     assert!(s.grid.dtheta > 0.0);
-    assert!((s.grid.theta0 + 3.0 * 1.570796).abs() < 1e-12);
+    assert!((s.grid.theta0 + 3.0 * 1_570_796.0 * 1e-6).abs() < 1e-12);
     // column 0 is lg 3 (raw 3 at lt 2 -> 0.012 mm in row 0)
     assert_eq!(s.range[0], 0.012);
     let (_, bytes) = encode_scan(&s, Some(&f.header)).unwrap();
@@ -190,7 +216,9 @@ fn righthand_reverses_columns() {
 #[test]
 fn fresh_scan_gets_a_fitting_header() {
     let grid = CylGrid::new(8, 5, std::f64::consts::TAU / 8.0, 0.75, 0.1, -20.0).unwrap();
-    let range: Vec<f32> = (0..40).map(|i| if i == 7 { f32::NAN } else { 100.0 + i as f32 * 7.3 }).collect();
+    let range: Vec<f32> = (0..40)
+        .map(|i| if i == 7 { f32::NAN } else { 100.0 + i as f32 * 7.3 })
+        .collect();
     let scan = Scan::new(grid, range.clone(), None).unwrap();
     let (h, bytes) = encode_scan(&scan, None).unwrap();
     assert!(bytes.len() >= 4096);
@@ -208,11 +236,25 @@ fn fresh_scan_gets_a_fitting_header() {
 fn decode_is_independent_of_thread_count() {
     // a grid that is not a multiple of the 64-row tile, with voids and negatives
     let (nlt, nlg) = (131usize, 77usize);
-    let raw: Vec<i16> = (0..nlt * nlg).map(|k| if k % 17 == 0 { VOID } else { (k as i32 * 37 % 65535 - 32767) as i16 }).collect();
+    let raw: Vec<i16> = (0..nlt * nlg)
+        .map(|k| {
+            if k % 17 == 0 {
+                VOID
+            } else {
+                (k as i32 * 37 % 65535 - 32767) as i16
+            }
+        })
+        .collect();
     let mut header = EchoHeader::new(nlt as i64, nlg as i64, 800, 12272);
     header.rshift = 3;
     let f = EchoFile { header, raw };
-    let run = |n| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(|| f.to_scan().unwrap());
+    let run = |n| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| f.to_scan().unwrap())
+    };
     let (a, b) = (run(1), run(2));
     let bits = |s: &Scan| s.range.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&a), bits(&b));

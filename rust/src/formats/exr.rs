@@ -26,7 +26,12 @@ fn exr_err(e: exr::error::Error) -> Error {
 }
 
 fn text(s: &str) -> Result<Text> {
-    Text::new_or_none(s).ok_or_else(|| Error::invalid("meta", format!("{s:?} has characters outside Latin-1 (EXR text attributes)")))
+    Text::new_or_none(s).ok_or_else(|| {
+        Error::invalid(
+            "meta",
+            format!("{s:?} has characters outside Latin-1 (EXR text attributes)"),
+        )
+    })
 }
 
 /// Encode `scan` (and string metadata) as EXR file bytes.
@@ -34,27 +39,44 @@ pub fn encode_exr(scan: &Scan, meta: &[(String, String)]) -> Result<Vec<u8>> {
     let g = scan.grid;
     g.validate()?;
     if scan.range.len() != g.len() {
-        return Err(Error::invalid("range", format!("has {} samples, grid needs {}", scan.range.len(), g.len())));
+        return Err(Error::invalid(
+            "range",
+            format!("has {} samples, grid needs {}", scan.range.len(), g.len()),
+        ));
     }
     let size = (g.n_theta, g.n_height);
     let mut channels: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
     channels.push(AnyChannel::new(RADIUS, FlatSamples::F32(scan.range.clone())));
     if let Some(t) = &scan.texture {
         if t.len() != 3 * g.len() {
-            return Err(Error::invalid("texture", format!("has {} bytes, grid needs {}", t.len(), 3 * g.len())));
+            return Err(Error::invalid(
+                "texture",
+                format!("has {} bytes, grid needs {}", t.len(), 3 * g.len()),
+            ));
         }
         for (c, name) in ["R", "G", "B"].iter().enumerate() {
-            let v: Vec<f16> = t.iter().skip(c).step_by(3).map(|&b| f16::from_f32(b as f32 / 255.0)).collect();
+            let v: Vec<f16> = t
+                .iter()
+                .skip(c)
+                .step_by(3)
+                .map(|&b| f16::from_f32(b as f32 / 255.0))
+                .collect();
             channels.push(AnyChannel::new(*name, FlatSamples::F16(v)));
         }
     }
     let mut attrs = LayerAttributes::default();
     for (k, v) in [("dtheta", g.dtheta), ("dy", g.dy), ("theta0", g.theta0), ("y0", g.y0)] {
-        attrs.other.insert(text(&format!("faceexpr.{k}"))?, AttributeValue::F64(v));
+        attrs
+            .other
+            .insert(text(&format!("faceexpr.{k}"))?, AttributeValue::F64(v));
     }
-    attrs.other.insert(Text::from("faceexpr.version"), AttributeValue::I32(1));
+    attrs
+        .other
+        .insert(Text::from("faceexpr.version"), AttributeValue::I32(1));
     for (k, v) in meta {
-        attrs.other.insert(text(&format!("{META_PREFIX}{k}"))?, AttributeValue::Text(text(v)?));
+        attrs
+            .other
+            .insert(text(&format!("{META_PREFIX}{k}"))?, AttributeValue::Text(text(v)?));
     }
     let layer = Layer::new(size, attrs, Encoding::SMALL_LOSSLESS, AnyChannels::sort(channels));
     let image = Image::from_layer(layer);
@@ -77,10 +99,16 @@ fn read_exr_inner(path: &Path) -> Result<(Scan, Vec<(String, String)>)> {
     }
     // header first: refuse a huge data window before allocating pixels
     let meta = exr::meta::MetaData::read_from_file(path, false).map_err(exr_err)?;
-    let header = meta.headers.first().ok_or_else(|| Error::format(None, "OpenEXR file has no layer"))?;
+    let header = meta
+        .headers
+        .first()
+        .ok_or_else(|| Error::format(None, "OpenEXR file has no layer"))?;
     let (w, h) = (header.layer_size.0, header.layer_size.1);
     if w == 0 || h == 0 || w.checked_mul(h).map_or(true, |n| n > MAX_SAMPLES) {
-        return Err(Error::format(None, format!("OpenEXR data window {w} x {h} exceeds the limit of {MAX_SAMPLES} samples")));
+        return Err(Error::format(
+            None,
+            format!("OpenEXR data window {w} x {h} exceeds the limit of {MAX_SAMPLES} samples"),
+        ));
     }
     let image = read()
         .no_deep_data()
@@ -97,7 +125,10 @@ fn read_exr_inner(path: &Path) -> Result<(Scan, Vec<(String, String)>)> {
             Some(AttributeValue::F64(v)) => Ok(*v),
             Some(AttributeValue::F32(v)) => Ok(*v as f64),
             Some(_) => Err(Error::format(None, format!("attribute faceexpr.{k} is not a number"))),
-            None => Err(Error::format(None, format!("missing attribute faceexpr.{k} (not a faceexpr scan?)"))),
+            None => Err(Error::format(
+                None,
+                format!("missing attribute faceexpr.{k} (not a faceexpr scan?)"),
+            )),
         }
     };
     let grid = CylGrid::new(w, h, getf("dtheta")?, getf("dy")?, getf("theta0")?, getf("y0")?)
@@ -147,7 +178,10 @@ mod tests {
         range[6] = -3.5;
         let tex: Vec<u8> = (0..grid.len() * 3).map(|i| (i * 37 % 256) as u8).collect();
         let scan = Scan::new(grid, range.clone(), Some(tex.clone())).unwrap();
-        let meta = vec![("format".to_string(), "echo".to_string()), ("header.NAME".to_string(), "Unnamed".to_string())];
+        let meta = vec![
+            ("format".to_string(), "echo".to_string()),
+            ("header.NAME".to_string(), "Unnamed".to_string()),
+        ];
         let bytes = encode_exr(&scan, &meta).unwrap();
         let dir = std::env::temp_dir().join(format!("faceexpr-exr-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

@@ -44,24 +44,39 @@ pub fn read_sgi(path: impl AsRef<Path>) -> Result<SgiImage> {
 /// Decode SGI file bytes.
 pub fn decode_sgi(b: &[u8]) -> Result<SgiImage> {
     if b.len() < HEADER {
-        return Err(Error::format(Some(b.len() as u64), format!("truncated SGI header: {} of {HEADER} bytes", b.len())));
+        return Err(Error::format(
+            Some(b.len() as u64),
+            format!("truncated SGI header: {} of {HEADER} bytes", b.len()),
+        ));
     }
     if be16(b, 0) != MAGIC {
-        return Err(Error::format(Some(0), format!("not an SGI image: magic {} (expected {MAGIC})", be16(b, 0))));
+        return Err(Error::format(
+            Some(0),
+            format!("not an SGI image: magic {} (expected {MAGIC})", be16(b, 0)),
+        ));
     }
     let storage = b[2];
     let bpc = b[3];
     let dim = be16(b, 4);
     let (xs, ys, zs) = (be16(b, 6) as usize, be16(b, 8) as usize, be16(b, 10) as usize);
     if bpc != 1 {
-        return Err(Error::format(Some(3), format!("unsupported SGI bytes per channel {bpc} (only 1)")));
+        return Err(Error::format(
+            Some(3),
+            format!("unsupported SGI bytes per channel {bpc} (only 1)"),
+        ));
     }
     if storage > 1 {
-        return Err(Error::format(Some(2), format!("unknown SGI storage {storage} (0 verbatim, 1 RLE)")));
+        return Err(Error::format(
+            Some(2),
+            format!("unknown SGI storage {storage} (0 verbatim, 1 RLE)"),
+        ));
     }
     let colormap = be32(b, 104);
     if colormap != 0 {
-        return Err(Error::format(Some(104), format!("unsupported SGI colormap type {colormap}")));
+        return Err(Error::format(
+            Some(104),
+            format!("unsupported SGI colormap type {colormap}"),
+        ));
     }
     let (w, h, c) = match dim {
         1 => (xs, 1, 1),
@@ -70,10 +85,16 @@ pub fn decode_sgi(b: &[u8]) -> Result<SgiImage> {
         _ => return Err(Error::format(Some(4), format!("bad SGI dimension {dim} (1, 2 or 3)"))),
     };
     if w == 0 || h == 0 || !(1..=4).contains(&c) {
-        return Err(Error::format(Some(6), format!("unsupported SGI size {w} x {h} x {c} (1-4 channels)")));
+        return Err(Error::format(
+            Some(6),
+            format!("unsupported SGI size {w} x {h} x {c} (1-4 channels)"),
+        ));
     }
     if w * h > MAX_SAMPLES {
-        return Err(Error::format(Some(6), format!("SGI image {w} x {h} exceeds the limit of {MAX_SAMPLES} pixels")));
+        return Err(Error::format(
+            Some(6),
+            format!("SGI image {w} x {h} exceeds the limit of {MAX_SAMPLES} pixels"),
+        ));
     }
     let name_raw = &b[24..104];
     let nl = name_raw.iter().position(|&x| x == 0).unwrap_or(80);
@@ -84,7 +105,10 @@ pub fn decode_sgi(b: &[u8]) -> Result<SgiImage> {
     if storage == 0 {
         let need = HEADER + w * h * c;
         if b.len() < need {
-            return Err(Error::format(Some(b.len() as u64), format!("SGI verbatim data ends early: needs {need} bytes, file has {}", b.len())));
+            return Err(Error::format(
+                Some(b.len() as u64),
+                format!("SGI verbatim data ends early: needs {need} bytes, file has {}", b.len()),
+            ));
         }
         for ch in 0..c {
             for yb in 0..h {
@@ -98,7 +122,13 @@ pub fn decode_sgi(b: &[u8]) -> Result<SgiImage> {
         let n = h * c;
         let tables = HEADER + 8 * n;
         if b.len() < tables {
-            return Err(Error::format(Some(b.len() as u64), format!("SGI RLE offset tables end early: need {tables} bytes, file has {}", b.len())));
+            return Err(Error::format(
+                Some(b.len() as u64),
+                format!(
+                    "SGI RLE offset tables end early: need {tables} bytes, file has {}",
+                    b.len()
+                ),
+            ));
         }
         let mut line = vec![0u8; w];
         for ch in 0..c {
@@ -118,7 +148,13 @@ pub fn decode_sgi(b: &[u8]) -> Result<SgiImage> {
             }
         }
     }
-    Ok(SgiImage { width: w, height: h, channels: c, data, name })
+    Ok(SgiImage {
+        width: w,
+        height: h,
+        channels: c,
+        data,
+        name,
+    })
 }
 
 /// Decode one RLE scanline starting at `pos` into `out` (exactly `out.len()` pixels). Stops when
@@ -132,18 +168,31 @@ fn decode_rle_line(b: &[u8], mut pos: usize, out: &mut [u8]) -> Result<()> {
         };
         let count = (code & 0x7f) as usize;
         if count == 0 {
-            return Err(Error::format(Some(pos as u64), format!("SGI RLE scanline ends after {x} of {} pixels", out.len())));
+            return Err(Error::format(
+                Some(pos as u64),
+                format!("SGI RLE scanline ends after {x} of {} pixels", out.len()),
+            ));
         }
         if x + count > out.len() {
-            return Err(Error::format(Some(pos as u64), format!("SGI RLE run of {count} overflows the scanline ({x} of {} pixels done)", out.len())));
+            return Err(Error::format(
+                Some(pos as u64),
+                format!(
+                    "SGI RLE run of {count} overflows the scanline ({x} of {} pixels done)",
+                    out.len()
+                ),
+            ));
         }
         pos += 1;
         if code & 0x80 != 0 {
-            let src = b.get(pos..pos + count).ok_or_else(|| Error::format(Some(b.len() as u64), "SGI RLE literal run ends early"))?;
+            let src = b
+                .get(pos..pos + count)
+                .ok_or_else(|| Error::format(Some(b.len() as u64), "SGI RLE literal run ends early"))?;
             out[x..x + count].copy_from_slice(src);
             pos += count;
         } else {
-            let &v = b.get(pos).ok_or_else(|| Error::format(Some(pos as u64), "SGI RLE repeat run ends early"))?;
+            let &v = b
+                .get(pos)
+                .ok_or_else(|| Error::format(Some(pos as u64), "SGI RLE repeat run ends early"))?;
             out[x..x + count].fill(v);
             pos += 1;
         }
@@ -184,13 +233,26 @@ fn encode_rle_line(line: &[u8], out: &mut Vec<u8>) {
 /// Encode a top-down interleaved image as an RLE SGI file.
 pub fn encode_sgi(width: usize, height: usize, channels: usize, data: &[u8], name: &str) -> Result<Vec<u8>> {
     if width == 0 || height == 0 || width > 65535 || height > 65535 {
-        return Err(Error::invalid("image", format!("size {height} x {width} must be 1..65535 on each side for SGI")));
+        return Err(Error::invalid(
+            "image",
+            format!("size {height} x {width} must be 1..65535 on each side for SGI"),
+        ));
     }
     if !(1..=4).contains(&channels) {
-        return Err(Error::invalid("image", format!("has {channels} channels, SGI supports 1-4")));
+        return Err(Error::invalid(
+            "image",
+            format!("has {channels} channels, SGI supports 1-4"),
+        ));
     }
     if data.len() != width * height * channels {
-        return Err(Error::invalid("image", format!("has {} bytes, {height} x {width} x {channels} needs {}", data.len(), width * height * channels)));
+        return Err(Error::invalid(
+            "image",
+            format!(
+                "has {} bytes, {height} x {width} x {channels} needs {}",
+                data.len(),
+                width * height * channels
+            ),
+        ));
     }
     let mut out = vec![0u8; HEADER];
     out[0..2].copy_from_slice(&MAGIC.to_be_bytes());
@@ -241,7 +303,9 @@ mod tests {
     use super::*;
 
     fn sample(w: usize, h: usize, c: usize) -> Vec<u8> {
-        (0..w * h * c).map(|i| if (i / 7) % 3 == 0 { 9 } else { (i * 31 % 251) as u8 }).collect()
+        (0..w * h * c)
+            .map(|i| if (i / 7) % 3 == 0 { 9 } else { (i * 31 % 251) as u8 })
+            .collect()
     }
 
     #[test]
@@ -277,7 +341,8 @@ mod tests {
         // top-left pixel is the top row (yb = 1), x = 0
         assert_eq!(&img.data[0..3], &[10, 110, 210]);
         // bottom-right pixel
-        assert_eq!(&img.data[(1 * w + 2) * 3..(1 * w + 2) * 3 + 3], &[2, 102, 202]);
+        let k = (w + 2) * 3; // row 1 (the bottom row), x = 2
+        assert_eq!(&img.data[k..k + 3], &[2, 102, 202]);
         assert!(decode_sgi(&f[..f.len() - 1]).is_err());
     }
 

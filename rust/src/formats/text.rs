@@ -46,7 +46,9 @@ pub fn latin1_encode(s: &str) -> Option<Vec<u8>> {
 /// `Www Mmm dd hh:mm:ss yyyy`, the day padded with a space.
 pub fn ctime_utc(t: i64) -> String {
     const WD: [&str; 7] = ["Thu", "Fri", "Sat", "Sun", "Mon", "Tue", "Wed"];
-    const MO: [&str; 12] = ["Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec"];
+    const MO: [&str; 12] = [
+        "Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec",
+    ];
     let days = t.div_euclid(86_400);
     let secs = t.rem_euclid(86_400);
     // civil-from-days (H. Hinnant's algorithm)

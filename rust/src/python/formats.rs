@@ -8,11 +8,12 @@ use crate::grid::CylGrid;
 use crate::scan::Scan;
 use crate::Error;
 use numpy::ndarray::{Array2, Array3};
-use numpy::{IntoPyArray, PyArray2, PyUntypedArrayMethods, PyArray3, PyReadonlyArray2, PyReadonlyArray3};
+use numpy::{IntoPyArray, PyArray2, PyArray3, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
 type GridTuple = (usize, usize, f64, f64, f64, f64);
+type Pairs = Vec<(String, String)>;
 
 fn grid_of(t: GridTuple) -> crate::Result<CylGrid> {
     CylGrid::new(t.0, t.1, t.2, t.3, t.4, t.5)
@@ -51,20 +52,27 @@ fn header_info<'py>(py: Python<'py>, h: &echo::EchoHeader) -> PyResult<Bound<'py
 
 /// Read an Echo file: (info dict, range (H, W) float32 mm with NaN voids, grid tuple).
 #[pyfunction]
-fn echo_read<'py>(py: Python<'py>, path: std::path::PathBuf) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyArray2<f32>>, GridTuple)> {
+fn echo_read<'py>(
+    py: Python<'py>,
+    path: std::path::PathBuf,
+) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyArray2<f32>>, GridTuple)> {
     let (h, scan) = detached(py, || {
         let f = echo::read_echo(&path)?;
         let scan = f.to_scan().map_err(|e| e.with_path(&path))?;
         Ok((f.header, scan))
     })?;
     let g = scan.grid;
-    let arr = Array2::from_shape_vec((g.n_height, g.n_theta), scan.range).map_err(|e| Error::invalid("range", e.to_string()))?;
+    let arr = Array2::from_shape_vec((g.n_height, g.n_theta), scan.range)
+        .map_err(|e| Error::invalid("range", e.to_string()))?;
     Ok((header_info(py, &h)?, arr.into_pyarray(py), grid_tuple(&g)))
 }
 
 /// Read an Echo file's raw samples: (info dict, raw (NLG, NLT) int16 in file order, VOID = -32768).
 #[pyfunction]
-fn echo_read_raw<'py>(py: Python<'py>, path: std::path::PathBuf) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyArray2<i16>>)> {
+fn echo_read_raw<'py>(
+    py: Python<'py>,
+    path: std::path::PathBuf,
+) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyArray2<i16>>)> {
     let f = detached(py, || echo::read_echo(&path))?;
     let (nlg, nlt) = (f.header.nlg as usize, f.header.nlt as usize);
     let arr = Array2::from_shape_vec((nlg, nlt), f.raw).map_err(|e| Error::invalid("raw", e.to_string()))?;
@@ -81,13 +89,18 @@ fn echo_encode<'py>(
     range: PyReadonlyArray2<'py, f32>,
     grid: GridTuple,
     color: bool,
-) -> PyResult<(Bound<'py, PyBytes>, Vec<(String, String)>)> {
-    let r = range.as_slice().map_err(|_| Error::invalid("range", "must be C-contiguous float32"))?;
+) -> PyResult<(Bound<'py, PyBytes>, Pairs)> {
+    let r = range
+        .as_slice()
+        .map_err(|_| Error::invalid("range", "must be C-contiguous float32"))?;
     let shape = range.shape().to_vec();
     let (bytes, pairs) = detached(py, || {
         let g = grid_of(grid)?;
         if shape != [g.n_height, g.n_theta] {
-            return Err(Error::invalid("range", format!("has shape {shape:?}, grid needs ({}, {})", g.n_height, g.n_theta)));
+            return Err(Error::invalid(
+                "range",
+                format!("has shape {shape:?}, grid needs ({}, {})", g.n_height, g.n_theta),
+            ));
         }
         let base = match &header {
             Some(p) => Some(echo::EchoHeader::from_pairs(p).map_err(|e| match e {
@@ -110,7 +123,8 @@ fn echo_encode<'py>(
 #[pyfunction]
 fn sgi_read<'py>(py: Python<'py>, path: std::path::PathBuf) -> PyResult<Bound<'py, PyArray3<u8>>> {
     let img = detached(py, || sgi::read_sgi(&path))?;
-    let arr = Array3::from_shape_vec((img.height, img.width, img.channels), img.data).map_err(|e| Error::invalid("image", e.to_string()))?;
+    let arr = Array3::from_shape_vec((img.height, img.width, img.channels), img.data)
+        .map_err(|e| Error::invalid("image", e.to_string()))?;
     Ok(arr.into_pyarray(py))
 }
 
@@ -119,7 +133,9 @@ fn sgi_read<'py>(py: Python<'py>, path: std::path::PathBuf) -> PyResult<Bound<'p
 #[pyo3(signature = (image, name = String::new()))]
 fn sgi_encode<'py>(py: Python<'py>, image: PyReadonlyArray3<'py, u8>, name: String) -> PyResult<Bound<'py, PyBytes>> {
     let s = image.shape().to_vec();
-    let d = image.as_slice().map_err(|_| Error::invalid("image", "must be C-contiguous uint8"))?;
+    let d = image
+        .as_slice()
+        .map_err(|_| Error::invalid("image", "must be C-contiguous uint8"))?;
     let bytes = detached(py, || sgi::encode_sgi(s[1], s[0], s[2], d, &name))?;
     Ok(PyBytes::new(py, &bytes))
 }
@@ -130,10 +146,16 @@ fn sgi_encode<'py>(py: Python<'py>, image: PyReadonlyArray3<'py, u8>, name: Stri
 fn exr_read<'py>(
     py: Python<'py>,
     path: std::path::PathBuf,
-) -> PyResult<(Bound<'py, PyArray2<f32>>, Option<Bound<'py, PyArray3<u8>>>, GridTuple, Vec<(String, String)>)> {
+) -> PyResult<(
+    Bound<'py, PyArray2<f32>>,
+    Option<Bound<'py, PyArray3<u8>>>,
+    GridTuple,
+    Vec<(String, String)>,
+)> {
     let (scan, meta) = detached(py, || exr::read_exr(&path))?;
     let g = scan.grid;
-    let r = Array2::from_shape_vec((g.n_height, g.n_theta), scan.range).map_err(|e| Error::invalid("range", e.to_string()))?;
+    let r = Array2::from_shape_vec((g.n_height, g.n_theta), scan.range)
+        .map_err(|e| Error::invalid("range", e.to_string()))?;
     let t = match scan.texture {
         Some(t) => Some(
             Array3::from_shape_vec((g.n_height, g.n_theta, 3), t)
@@ -155,9 +177,16 @@ fn exr_encode<'py>(
     grid: GridTuple,
     meta: Vec<(String, String)>,
 ) -> PyResult<Bound<'py, PyBytes>> {
-    let r = range.as_slice().map_err(|_| Error::invalid("range", "must be C-contiguous float32"))?.to_vec();
+    let r = range
+        .as_slice()
+        .map_err(|_| Error::invalid("range", "must be C-contiguous float32"))?
+        .to_vec();
     let t = match &texture {
-        Some(t) => Some(t.as_slice().map_err(|_| Error::invalid("texture", "must be C-contiguous uint8"))?.to_vec()),
+        Some(t) => Some(
+            t.as_slice()
+                .map_err(|_| Error::invalid("texture", "must be C-contiguous uint8"))?
+                .to_vec(),
+        ),
         None => None,
     };
     let bytes = detached(py, || {
