@@ -751,13 +751,19 @@ fn parse_binary(head: &[u8], size: u32) -> Result<EchoHeader> {
 // ---------------------------------------------------------------------------------------------
 // scan mapping
 
+/// 2^s as f64 (exact; no shift that could overflow for a bad `s`).
+#[inline]
+fn pow2(s: i64) -> f64 {
+    2f64.powi(s.clamp(-1074, 1023) as i32)
+}
+
 /// Radius in mm of one raw sample (NaN for VOID).
 #[inline]
 pub fn raw_to_mm(raw: i16, rshift: i64) -> f32 {
     if raw == VOID {
         f32::NAN
     } else {
-        (raw as f64 * (1u64 << rshift) as f64 / 1000.0) as f32
+        (raw as f64 * pow2(rshift) / 1000.0) as f32
     }
 }
 
@@ -769,7 +775,7 @@ pub fn mm_to_raw(r: f32, rshift: i64) -> i16 {
     if r.is_nan() {
         return VOID;
     }
-    let v = (r as f64 * 1000.0 / (1u64 << rshift) as f64).round();
+    let v = (r as f64 * 1000.0 / pow2(rshift)).round();
     v.clamp(-32767.0, 32767.0) as i16
 }
 
@@ -785,10 +791,17 @@ impl EchoFile {
 
     /// Samples rearranged onto the scan grid (row i = lt NLT-1-i, column j = lg j or NLG-1-j),
     /// still raw.
-    pub fn raw_scan_order(&self) -> Vec<i16> {
-        let mut out = vec![0i16; self.raw.len()];
+    pub fn raw_scan_order(&self) -> Result<Vec<i16>> {
+        let n = self.header.n_samples()?;
+        if self.raw.len() != n {
+            return Err(Error::invalid(
+                "raw",
+                format!("has {} samples, header needs {n}", self.raw.len()),
+            ));
+        }
+        let mut out = vec![0i16; n];
         self.transpose_into(&mut out, |r| r);
-        out
+        Ok(out)
     }
 
     /// Fused transpose + conversion into a scan-ordered buffer. The file is lg-major and the
@@ -827,9 +840,9 @@ impl EchoFile {
         }
         let s = self.header.rshift;
         // transpose the 2-byte samples first, then convert in one contiguous (vectorisable) pass
-        let ordered = self.raw_scan_order();
+        let ordered = self.raw_scan_order()?;
         let mut range = vec![0f32; grid.len()];
-        let p2 = (1u64 << s) as f64;
+        let p2 = pow2(s);
         range
             .par_chunks_mut(1 << 16)
             .zip(ordered.par_chunks(1 << 16))

@@ -110,14 +110,18 @@ fn read_exr_inner(path: &Path) -> Result<(Scan, Vec<(String, String)>)> {
             format!("OpenEXR data window {w} x {h} exceeds the limit of {MAX_SAMPLES} samples"),
         ));
     }
-    let image = read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .first_valid_layer()
-        .all_attributes()
-        .from_file(path)
-        .map_err(exr_err)?;
+    // the exr crate should not panic on hostile files; if it ever does, report a format error
+    let image = std::panic::catch_unwind(|| {
+        read()
+            .no_deep_data()
+            .largest_resolution_level()
+            .all_channels()
+            .first_valid_layer()
+            .all_attributes()
+            .from_file(path)
+    })
+    .map_err(|_| Error::format(None, "OpenEXR decoder failed on this file (internal panic caught)"))?
+    .map_err(exr_err)?;
     let layer = &image.layer_data;
     let attrs = &layer.attributes.other;
     let getf = |k: &str| -> Result<f64> {
@@ -135,6 +139,14 @@ fn read_exr_inner(path: &Path) -> Result<(Scan, Vec<(String, String)>)> {
         .map_err(|e| Error::format(None, format!("bad grid attributes: {e}")))?;
     let find = |name: &str| layer.channel_data.list.iter().find(|c| c.name == *name);
     let rc = find(RADIUS).ok_or_else(|| Error::format(None, format!("no `{RADIUS}` channel")))?;
+    for ch in &layer.channel_data.list {
+        if ch.sample_data.len() != grid.len() {
+            return Err(Error::format(
+                None,
+                format!("channel `{}` has {} samples, the {w} x {h} data window needs {} (subsampled channels are not supported)", ch.name, ch.sample_data.len(), grid.len()),
+            ));
+        }
+    }
     let range: Vec<f32> = match &rc.sample_data {
         FlatSamples::F32(v) => v.clone(),
         other => other.values_as_f32().collect(),

@@ -130,8 +130,9 @@ fn sgi_read<'py>(py: Python<'py>, path: std::path::PathBuf) -> PyResult<Bound<'p
 
 /// Encode an (h, w, channels) uint8 top-down image as RLE SGI bytes.
 #[pyfunction]
-#[pyo3(signature = (image, name = String::new()))]
-fn sgi_encode<'py>(py: Python<'py>, image: PyReadonlyArray3<'py, u8>, name: String) -> PyResult<Bound<'py, PyBytes>> {
+#[pyo3(signature = (image, name = None))]
+fn sgi_encode<'py>(py: Python<'py>, image: PyReadonlyArray3<'py, u8>, name: Option<String>) -> PyResult<Bound<'py, PyBytes>> {
+    let name = name.unwrap_or_default();
     let s = image.shape().to_vec();
     let d = image
         .as_slice()
