@@ -494,6 +494,15 @@ pub fn read_echo(path: impl AsRef<Path>) -> Result<EchoFile> {
 }
 
 fn read_echo_inner(path: &Path) -> Result<EchoFile> {
+    let (header, data) = read_header_and_data(path)?;
+    Ok(EchoFile {
+        raw: decode_samples(&data),
+        header,
+    })
+}
+
+/// The parsed header and exactly the `2 * NLT * NLG` sample bytes.
+fn read_header_and_data(path: &Path) -> Result<(EchoHeader, Vec<u8>)> {
     let mut f = std::fs::File::open(path)?;
     let file_len = f.metadata()?.len();
     // read the header part first, so a hostile header is rejected before reading the rest
@@ -517,10 +526,7 @@ fn read_echo_inner(path: &Path) -> Result<EchoFile> {
         f.seek(SeekFrom::Start(off))?;
         f.read_exact(&mut data)?;
     }
-    Ok(EchoFile {
-        raw: decode_samples(&data),
-        header,
-    })
+    Ok((header, data))
 }
 
 /// Parse a whole Echo file held in memory.
@@ -804,29 +810,9 @@ impl EchoFile {
         Ok(out)
     }
 
-    /// Fused transpose + conversion into a scan-ordered buffer. The file is lg-major and the
-    /// scan row-major, so this is a transpose: done in 64 x 64 tiles so both sides stay in
-    /// cache, rows split across threads (each output element is written once: the result does
-    /// not depend on the thread count).
     fn transpose_into<T: Send + Copy>(&self, out: &mut [T], conv: impl Fn(i16) -> T + Sync) {
-        const TILE: usize = 64;
-        let nlt = self.header.nlt as usize;
-        let nlg = self.header.nlg as usize;
-        let rh = self.header.righthand();
         let raw = &self.raw;
-        out.par_chunks_mut(nlg * TILE).enumerate().for_each(|(bi, block)| {
-            let i0 = bi * TILE;
-            let rows = block.len() / nlg;
-            for j0 in (0..nlg).step_by(TILE) {
-                for j in j0..(j0 + TILE).min(nlg) {
-                    let lg = if rh { nlg - 1 - j } else { j };
-                    let col = &raw[lg * nlt..(lg + 1) * nlt];
-                    for r in 0..rows {
-                        block[r * nlg + j] = conv(col[nlt - 1 - (i0 + r)]);
-                    }
-                }
-            }
-        });
+        transpose_lg_major(&self.header, out, |k| conv(raw[k]));
     }
 
     /// The scan (no texture): radius in mm, NaN for VOID, on [`EchoHeader::grid`].
@@ -855,6 +841,67 @@ impl EchoFile {
             });
         Scan::new(grid, range, None)
     }
+}
+
+/// Fill the scan-ordered `out` (row i = lt NLT-1-i, column j = lg j, or NLG-1-j with
+/// THETA_RIGHTHAND) with `get(lg * NLT + lt)`. The file is lg-major and the scan row-major, so
+/// this is a transpose: done in 64 x 64 tiles so both sides stay in cache, with blocks of rows
+/// split across threads (each output element is written once by a pure function of its input:
+/// the result does not depend on the thread count). `out.len()` must be NLT * NLG and `get`
+/// valid for every index below it (the callers check).
+fn transpose_lg_major<T: Send>(h: &EchoHeader, out: &mut [T], get: impl Fn(usize) -> T + Sync) {
+    const TILE: usize = 64;
+    let nlt = h.nlt as usize;
+    let nlg = h.nlg as usize;
+    let rh = h.righthand();
+    out.par_chunks_mut(nlg * TILE).enumerate().for_each(|(bi, block)| {
+        let i0 = bi * TILE;
+        let rows = block.len() / nlg;
+        for j0 in (0..nlg).step_by(TILE) {
+            for j in j0..(j0 + TILE).min(nlg) {
+                let lg = if rh { nlg - 1 - j } else { j };
+                let base = lg * nlt + nlt - 1 - i0;
+                for r in 0..rows {
+                    block[r * nlg + j] = get(base - r);
+                }
+            }
+        }
+    });
+}
+
+/// Decode the sample bytes of an Echo file (big-endian int16, lg-major, `2 * NLT * NLG` bytes
+/// from the data offset) straight onto the scan grid, without an intermediate raw buffer.
+pub fn decode_scan(header: &EchoHeader, data: &[u8]) -> Result<Scan> {
+    let grid = header.grid()?;
+    let n = grid.len();
+    if data.len() < 2 * n {
+        return Err(short_data(header, header.data_offset + data.len() as u64, n));
+    }
+    let p2 = pow2(header.rshift);
+    let mut range = vec![0f32; n];
+    transpose_lg_major(header, &mut range, |k| {
+        let r = i16::from_be_bytes([data[2 * k], data[2 * k + 1]]);
+        // the value of raw_to_mm, written branch-free
+        let v = ((r as f64 * p2) / 1000.0) as f32;
+        if r == VOID {
+            f32::NAN
+        } else {
+            v
+        }
+    });
+    Scan::new(grid, range, None)
+}
+
+/// Read an Echo file straight into a [`Scan`] (the fast path: one pass over the bytes), with its
+/// header. Errors carry the path.
+pub fn read_echo_scan(path: impl AsRef<Path>) -> Result<(EchoHeader, Scan)> {
+    let path = path.as_ref();
+    (|| {
+        let (header, data) = read_header_and_data(path)?;
+        let scan = decode_scan(&header, &data)?;
+        Ok((header, scan))
+    })()
+    .map_err(|e: Error| e.with_path(path))
 }
 
 /// Raw samples in file order (lg-major) for a range image on the scan grid of `header`.

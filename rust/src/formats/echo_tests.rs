@@ -268,3 +268,33 @@ fn decode_is_independent_of_thread_count() {
     // encode_raw inverts it exactly
     assert_eq!(encode_raw(&f.header, &a.range).unwrap(), f.raw);
 }
+
+#[test]
+fn fused_decode_equals_two_step_decode() {
+    let b = tiny_portable_bytes();
+    for rh in [false, true] {
+        let mut bytes = b.clone();
+        if rh {
+            let text = String::from_utf8_lossy(&b[..224])
+                .replace("SPACE=CYLINDRICAL\n", "SPACE=CYLINDRICAL\nTHETA_RIGHTHAND=TRUE\n");
+            bytes = text.into_bytes();
+            bytes.extend_from_slice(&b[224..]);
+        }
+        let f = parse_echo(&bytes).unwrap();
+        let off = f.header.data_offset as usize;
+        let fused = decode_scan(&f.header, &bytes[off..]).unwrap();
+        let two = f.to_scan().unwrap();
+        assert_eq!(fused.grid, two.grid);
+        let bits = |s: &Scan| s.range.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&fused), bits(&two));
+        assert!(decode_scan(&f.header, &bytes[off..bytes.len() - 1]).is_err());
+    }
+    let Some(p) = data_file("fran/fran_cut") else { return };
+    let (h, s) = read_echo_scan(&p).unwrap();
+    let t = read_echo(&p).unwrap().to_scan().unwrap();
+    assert_eq!(h.data_offset, 255);
+    assert_eq!(
+        s.range.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+        t.range.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    );
+}

@@ -56,11 +56,7 @@ fn echo_read<'py>(
     py: Python<'py>,
     path: std::path::PathBuf,
 ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyArray2<f32>>, GridTuple)> {
-    let (h, scan) = detached(py, || {
-        let f = echo::read_echo(&path)?;
-        let scan = f.to_scan().map_err(|e| e.with_path(&path))?;
-        Ok((f.header, scan))
-    })?;
+    let (h, scan) = detached(py, || echo::read_echo_scan(&path))?;
     let g = scan.grid;
     let arr = Array2::from_shape_vec((g.n_height, g.n_theta), scan.range)
         .map_err(|e| Error::invalid("range", e.to_string()))?;
@@ -131,7 +127,11 @@ fn sgi_read<'py>(py: Python<'py>, path: std::path::PathBuf) -> PyResult<Bound<'p
 /// Encode an (h, w, channels) uint8 top-down image as RLE SGI bytes.
 #[pyfunction]
 #[pyo3(signature = (image, name = None))]
-fn sgi_encode<'py>(py: Python<'py>, image: PyReadonlyArray3<'py, u8>, name: Option<String>) -> PyResult<Bound<'py, PyBytes>> {
+fn sgi_encode<'py>(
+    py: Python<'py>,
+    image: PyReadonlyArray3<'py, u8>,
+    name: Option<String>,
+) -> PyResult<Bound<'py, PyBytes>> {
     let name = name.unwrap_or_default();
     let s = image.shape().to_vec();
     let d = image
