@@ -367,3 +367,26 @@ def test_random_garbage_never_crashes(tmp_path: Path, rng: np.random.Generator) 
             read_scan(p)
         except (FormatError, ValueError):
             pass
+
+
+def test_binary_source_is_written_as_an_equivalent_portable_file(data_dir: Path, tmp_path: Path) -> None:
+    src = data_dir / "echo-vectors" / "tiny_cyl_oldhdr_m68k.bin"
+    s = read_scan(src)
+    out = write_scan(s, tmp_path / "from_binary.echo")
+    t = read_scan(out)
+    assert t.meta["header_kind"] == "portable"
+    assert t.meta["header"] == s.meta["header"]  # the binary fields in their portable spelling
+    assert t.meta["date"] == "Thu Jan  1 00:00:00 1970"  # time 0 in ctime() form
+    _, a = _core.echo_read_raw(str(src))
+    _, b = _core.echo_read_raw(str(out))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_cartesian_file_round_trips(tmp_path: Path) -> None:
+    p = tmp_path / "cart"
+    p.write_bytes(TINY_HEADER.replace("CYLINDRICAL", "BILATERAL").replace("LGINCR=1570796", "LGINCR=500").encode() + TINY_DATA)
+    s = read_scan(p)
+    assert s.meta["space"] == "bilateral"
+    t = read_scan(write_scan(s, tmp_path / "cart2"))
+    assert t.meta["header"] == s.meta["header"]
+    np.testing.assert_array_equal(faceexpr.cartesian_points(t), faceexpr.cartesian_points(s))
