@@ -973,6 +973,20 @@ pub fn encode_echo(header: &EchoHeader, raw: &[i16]) -> Result<Vec<u8>> {
 }
 
 /// Convenience: the header fitted to `scan` (from `base`) and the encoded file bytes.
+///
+/// ```
+/// use faceexpr::formats::echo::{encode_scan, parse_echo};
+/// use faceexpr::{CylGrid, Scan};
+/// let grid = CylGrid::new(8, 4, std::f64::consts::TAU / 8.0, 1.0, 0.0, 0.0)?;
+/// let mut range = vec![100.0f32; 32];
+/// range[3] = f32::NAN; // a void
+/// let scan = Scan::new(grid, range, None)?;
+/// let (header, bytes) = encode_scan(&scan, None)?;
+/// assert_eq!((header.nlt, header.nlg, header.rshift), (4, 8, 2));
+/// let back = parse_echo(&bytes)?.to_scan()?;
+/// assert!(back.range[3].is_nan() && back.range[4] == 100.0);
+/// # Ok::<(), faceexpr::Error>(())
+/// ```
 pub fn encode_scan(scan: &Scan, base: Option<&EchoHeader>) -> Result<(EchoHeader, Vec<u8>)> {
     let h = EchoHeader::fit(base, &scan.grid, &scan.range)?;
     let raw = encode_raw(&h, &scan.range)?;
