@@ -6,10 +6,9 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import faceexpr
 import numpy as np
 import pytest
-
-import faceexpr
 from faceexpr import FormatError, _core, read_scan, write_scan
 
 TINY_HEADER = (
@@ -96,7 +95,10 @@ def test_binary_layouts_built_from_the_spec_table(tmp_path: Path, layout: int) -
     b = bytearray(layout)
     b[4:8] = layout.to_bytes(4, "big")
     b[8:12] = b"tiny"
-    off = {114: dict(flags=66, ltincr=70, ltmin=90, scale=106), 128: dict(flags=68, ltincr=72, ltmin=92, scale=112)}[layout]
+    off = {
+        114: {"flags": 66, "ltincr": 70, "ltmin": 90, "scale": 106},
+        128: {"flags": 68, "ltincr": 72, "ltmin": 92, "scale": 112},
+    }[layout]
     for o, v in [(58, 3), (60, 4), (62, 2), (64, 0)]:
         b[o:o + 2] = v.to_bytes(2, "big")
     b[off["flags"]:off["flags"] + 4] = (0x800 | 0x2000).to_bytes(4, "big")  # COLOR + INSIDE_OUT
@@ -152,7 +154,7 @@ def test_fran_header_and_samples_match_spec_9_1(fran_path: Path) -> None:
 
 def read_vtk_points(path: Path) -> np.ndarray:
     text = path.read_text()
-    m = re.search(r"POINTS\s+(\d+)\s+float\s+(.*?)\s+POLYGONS", text, re.S)
+    m = re.search(r"POINTS\s+(\d+)\s+float\s+(.*?)\s+POLYGONS", text, re.DOTALL)
     assert m is not None
     pts = np.array(m.group(2).split(), dtype=np.float64).reshape(-1, 3)
     assert len(pts) == int(m.group(1))
@@ -326,7 +328,7 @@ def test_data_shorter_than_header_says(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("key", ["NLT", "NLG", "LGSHIFT", "LTINCR", "LGINCR", "RSHIFT"])
 def test_missing_mandatory_key(tmp_path: Path, key: str) -> None:
-    h = re.sub(rf"^{key}=.*\n", "", TINY_HEADER, flags=re.M)
+    h = re.sub(rf"^{key}=.*\n", "", TINY_HEADER, flags=re.MULTILINE)
     expect_format_error(hostile(tmp_path, f"no_{key}", h.encode() + TINY_DATA), f"missing mandatory key {key}")
 
 

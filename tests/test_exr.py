@@ -5,10 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import faceexpr
 import numpy as np
 import pytest
-
-import faceexpr
 from faceexpr import CylGrid, FormatError, Scan, read_scan, write_scan
 
 OpenEXR = pytest.importorskip("OpenEXR")

@@ -6,13 +6,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import faceexpr
 import numpy as np
 import pytest
-from PIL import Image
-
-import faceexpr
 from faceexpr import CylGrid, FormatError, Scan, read_scan, read_texture, write_scan, write_texture
 from faceexpr import io as fio
+from PIL import Image
 
 
 def picture(rng: np.random.Generator, h: int = 24, w: int = 40) -> np.ndarray:

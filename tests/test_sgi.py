@@ -7,9 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PIL import Image
-
 from faceexpr import FormatError, _core, read_scan, read_texture, write_texture
+from PIL import Image
 
 
 def photo_like(rng: np.random.Generator, h: int, w: int, c: int) -> np.ndarray:

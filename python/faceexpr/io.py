@@ -46,13 +46,13 @@ from ._core import FormatError
 from .scan import CylGrid, Scan
 
 __all__ = [
-    "read_scan",
-    "write_scan",
-    "read_texture",
-    "write_texture",
+    "ECHO_EXTENSIONS",
     "cartesian_points",
     "detect_format",
-    "ECHO_EXTENSIONS",
+    "read_scan",
+    "read_texture",
+    "write_scan",
+    "write_texture",
 ]
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -247,6 +247,16 @@ def read_scan(path: PathLike, *, texture: PathLike | None = None) -> Scan:
         The content breaks its format; the message names the file and the key or byte offset.
     ValueError
         The texture does not match the grid (the message names both shapes).
+
+    Examples
+    --------
+    >>> import tempfile, numpy as np, faceexpr
+    >>> g = faceexpr.CylGrid.full_circle(64, 32, 1.0)
+    >>> r = np.full(g.shape, 90.0, np.float32); r[0, 0] = np.nan
+    >>> path = faceexpr.write_scan(faceexpr.Scan(r, g), tempfile.mkdtemp() + "/head.echo")
+    >>> s = faceexpr.read_scan(path)
+    >>> s.shape, s.meta["format"], s.meta["rshift"], bool(np.isnan(s.range[0, 0]))
+    ((32, 64), 'echo', 2, True)
     """
     p = Path(path)
     fmt = detect_format(p)
