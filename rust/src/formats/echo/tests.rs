@@ -2,6 +2,9 @@
 //! real `fran_cut`, plus hostile headers built in memory.
 
 use super::*;
+use crate::error::Error;
+use crate::grid::CylGrid;
+use crate::scan::Scan;
 use std::path::PathBuf;
 
 /// The shared real-data folder, or None (the tests that need it then skip with a message).
