@@ -3,6 +3,7 @@ dispatch and atomic writes."""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -140,7 +141,7 @@ def test_texture_gets_color_flag_and_exr_texture_override(tmp_path: Path, rng: n
 def test_extension_dispatch(tmp_path: Path) -> None:
     g = CylGrid.full_circle(8, 4, 1.0)
     s = Scan(np.full(g.shape, 50.0, np.float32), g)
-    for name, fmt in [("a.echo", "echo"), ("a.cyb", "echo"), ("noext", "echo"), ("a.EXR", "exr")]:
+    for name, fmt in [("a.echo", "echo"), ("a.cyb", "echo"), ("noext", "echo"), ("a.EXR", "exr"), ("a.png", "png")]:
         assert faceexpr.detect_format(write_scan(s, tmp_path / name)) == fmt
     with pytest.raises(ValueError, match="'.obj'"):
         write_scan(s, tmp_path / "a.obj")
@@ -220,3 +221,58 @@ def test_write_scan_bad_grid_values_and_types(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="dy"):
         faceexpr._core.echo_encode(None, np.zeros((4, 4), np.float32), (4, 4, 0.1, float("inf"), 0.0, 0.0))
     assert os.listdir(tmp_path) == []
+
+
+# ------------------------------------------------------------------------------------------
+# 16-bit range PNG (quantised)
+
+
+def test_range_png_is_exact_for_echo_data(fran: Scan, tmp_path: Path) -> None:
+    p = write_scan(fran, tmp_path / "fran.png")
+    assert Path(tmp_path / "fran.texture.png").is_file()
+    with Image.open(p) as im:  # Pillow as the peer: a plain 16-bit greyscale PNG
+        assert im.mode.startswith("I;16")
+        v = np.asarray(im)
+    np.testing.assert_array_equal(v == 0, np.isnan(fran.range))
+    t = read_scan(p)
+    assert t.meta["format"] == "png" and t.meta["source_format"] == "echo"
+    np.testing.assert_array_equal(t.range.view(np.uint32), fran.range.view(np.uint32))
+    np.testing.assert_array_equal(t.texture, fran.texture)
+    assert t.grid == fran.grid and t.meta["header"] == fran.meta["header"]
+
+
+def test_range_png_quantises_other_scans(tmp_path: Path, rng: np.random.Generator) -> None:
+    g = CylGrid.full_circle(90, 70, 0.7, theta0=0.3, y0=-5.0)
+    r = rng.uniform(-20.0, 160.0, size=g.shape).astype(np.float32)
+    r[rng.random(g.shape) < 0.15] = np.nan
+    p = write_scan(Scan(r, g, meta={"note": "q"}), tmp_path / "r.png")
+    t = read_scan(p)
+    assert t.grid == g and t.meta["note"] == "q" and t.texture is None
+    with Image.open(p) as im:
+        q = json.loads(im.text["faceexpr.range"])["quantum_um"]
+    assert q == 2.0 ** round(np.log2(q)) and q < 180_000 / 65_000 * 2
+    np.testing.assert_array_equal(np.isnan(t.range), np.isnan(r))
+    assert np.nanmax(np.abs(t.range.astype(np.float64) - r)) <= q / 2000 + 1e-5
+
+
+def test_plain_png_is_not_a_range_image(tmp_path: Path, rng: np.random.Generator) -> None:
+    p = write_texture(picture(rng), tmp_path / "photo.png")
+    with pytest.raises(FormatError) as ei:
+        read_scan(p)
+    assert str(p) in str(ei.value) and "faceexpr.range" in str(ei.value)
+    # metadata without the quantum, and a corrupted chunk (CRC mismatch)
+    from PIL import PngImagePlugin
+
+    info = PngImagePlugin.PngInfo()
+    info.add_itxt("faceexpr.range", json.dumps({"grid": [8, 4, 0.785, 1.0, 0.0, 0.0], "base": 0}))
+    bad = tmp_path / "bad.png"
+    Image.fromarray(np.ones((4, 8), np.uint16)).save(bad, pnginfo=info)
+    with pytest.raises(FormatError, match="quantum_um") as ei:
+        read_scan(bad)
+    assert str(bad) in str(ei.value)
+    g = CylGrid.full_circle(8, 4, 1.0)
+    good = write_scan(Scan(np.full(g.shape, 50.0, np.float32), g), tmp_path / "r.png").read_bytes()
+    bad.write_bytes(good.replace(b'"quantum_um"', b'"quantum_xx"'))
+    with pytest.raises(FormatError) as ei:
+        read_scan(bad)
+    assert str(bad) in str(ei.value)

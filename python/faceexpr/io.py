@@ -1,10 +1,11 @@
 """Reading and writing scans and textures.
 
 * :func:`read_scan` detects the format by content: Cyberware Echo (portable ASCII or old binary
-  header) or OpenEXR. An Echo file's colour companion ``<name>.color`` (SGI) is loaded when it
+  header), OpenEXR, or a faceexpr range PNG. An Echo file's colour companion ``<name>.color`` (SGI) is loaded when it
   exists; any other texture file can be given with ``texture=``.
 * :func:`write_scan` picks the format by extension: Echo for ``.echo``, ``.cyb`` or no extension
-  (plus ``<name>.color`` beside it when the scan has a texture), OpenEXR for ``.exr``.
+  (plus ``<name>.color`` beside it when the scan has a texture), OpenEXR for ``.exr``, and a
+  16-bit range PNG for ``.png`` (quantised, see below).
 * :func:`read_texture` / :func:`write_texture`: PNG, JPEG, PPM (Pillow) and SGI (native codec).
 * :func:`cartesian_points`: the points of a Cartesian Echo file (spec section 6.3).
 
@@ -29,11 +30,21 @@ OpenEXR layout: channel ``radius`` (float32, NaN voids), the texture as half-flo
 attributes ``faceexpr.dtheta``, ``faceexpr.dy``, ``faceexpr.theta0``, ``faceexpr.y0`` and string
 metadata in text attributes ``faceexpr.meta.<key>`` (the Echo header as
 ``faceexpr.meta.header.<KEY>``, so Echo -> EXR -> Echo keeps it).
+
+Range PNG (quantised): a 16-bit greyscale PNG on the scan grid, value 0 = void, value ``v >= 1``
+= radius ``(base + v - 1) * quantum_um / 1000`` mm; the grid, ``quantum_um``, ``base`` and the
+string metadata are JSON in the iTXt chunk ``faceexpr.range``. ``quantum_um`` is ``2**RSHIFT``
+for a scan read from Echo (so such a scan survives the PNG exactly when its radii span fewer
+than 65 535 steps, as Fran's do); otherwise the smallest power of two (in micrometres) for
+which the radius span fits, and radii are rounded to it. A texture goes beside it as
+``<name>.texture.png`` (scan grid orientation) and is loaded from there.
 """
 
 from __future__ import annotations
 
 import io as _stdio
+import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -63,6 +74,8 @@ _SGI_EXTENSIONS = (".sgi", ".rgb", ".rgba", ".bw", ".color")
 _PIL_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".ppm": "PPM", ".pnm": "PPM"}
 _EXR_MAGIC = b"\x76\x2f\x31\x01"
 _SGI_MAGIC = b"\x01\xda"
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+_PNG_RANGE_KEY = "faceexpr.range"
 _ECHO_FLAGS = ("COLOR", "FILLED", "SMOOTHED", "INSIDE_OUT", "THETA_RIGHTHAND")
 
 
@@ -133,7 +146,7 @@ def detect_format(path: PathLike) -> str:
     Returns
     -------
     str
-        ``"echo"`` (portable or old binary header) or ``"exr"``.
+        ``"echo"`` (portable or old binary header), ``"exr"`` or ``"png"`` (a range PNG).
 
     Raises
     ------
@@ -147,6 +160,8 @@ def detect_format(path: PathLike) -> str:
         head = f.read(8)
     if head[:4] == _EXR_MAGIC:
         return "exr"
+    if head == _PNG_MAGIC:
+        return "png"
     if len(head) < 8:
         raise FormatError(f"{p}: at byte offset {len(head)}: truncated: {len(head)} bytes is too short for a scan file")
     off = int.from_bytes(head[4:8], "big", signed=True)
@@ -223,7 +238,8 @@ def read_scan(path: PathLike, *, texture: PathLike | None = None) -> Scan:
     Parameters
     ----------
     path : str or os.PathLike
-        A Cyberware Echo file (portable or old binary header) or a faceexpr OpenEXR file.
+        A Cyberware Echo file (portable or old binary header), a faceexpr OpenEXR file or a
+        faceexpr range PNG.
     texture : str or os.PathLike, optional
         A texture image (PNG, JPEG, PPM or SGI) to use instead of the Echo ``<path>.color``
         companion. For an Echo file it must be in Echo orientation, ``NLG`` rows by ``NLT``
@@ -260,6 +276,8 @@ def read_scan(path: PathLike, *, texture: PathLike | None = None) -> Scan:
     """
     p = Path(path)
     fmt = detect_format(p)
+    if fmt == "png":
+        return _read_range_png(p, texture)
     if fmt == "exr":
         rng, tex, g, pairs = _core.exr_read(str(p))
         grid = CylGrid(*g)
@@ -314,6 +332,8 @@ def write_scan(scan: Scan, path: PathLike) -> Path:
         ``.echo``, ``.cyb`` or no extension: Cyberware Echo (portable header, padded to 4 KB),
         plus ``<path>.color`` (SGI RLE, Echo orientation) when the scan has a texture.
         ``.exr``: OpenEXR (float32 radius, half RGB texture, grid and string metadata attributes).
+        ``.png``: 16-bit range PNG, quantised (see the module docs), texture beside it as
+        ``<name>.texture.png``.
 
     Returns
     -------
@@ -361,9 +381,99 @@ def write_scan(scan: Scan, path: PathLike) -> Path:
             items.insert(0, (Path(str(p) + ".color"), _core.sgi_encode(img, "faceexpr")))
         _atomic_write_many(items)
         return p
+    if ext == ".png":
+        _write_range_png(scan, p, rng, tex)
+        return p
     raise ValueError(
-        f"path {p}: unknown scan extension {ext!r}; use .exr, .echo, .cyb or no extension (Echo)"
+        f"path {p}: unknown scan extension {ext!r}; use .exr, .png, .echo, .cyb or no extension (Echo)"
     )
+
+
+def _png_quantum(scan: Scan, rng: np.ndarray) -> tuple[float, int]:
+    """(quantum_um, base) for a range PNG: Echo's own step when the span fits, else the
+    smallest power-of-two step (in um) that fits the span in 65 534 levels."""
+    finite = rng[np.isfinite(rng)].astype(np.float64) * 1000.0
+    if finite.size == 0:
+        return 1.0, 0
+    lo, hi = float(finite.min()), float(finite.max())
+    rshift = scan.meta.get("rshift") if scan.meta.get("format") == "echo" else None
+    if isinstance(rshift, int) and 0 <= rshift <= 16:
+        q = float(2**rshift)
+        base = math.floor(lo / q + 0.5)
+        if math.floor(hi / q + 0.5) - base <= 65534:
+            return q, base
+    e = math.ceil(math.log2(max(hi - lo, 1e-300) / 65533.0))
+    q = 2.0 ** max(e, -30)
+    return q, math.floor(lo / q)
+
+
+def _write_range_png(scan: Scan, p: Path, rng: np.ndarray, tex: np.ndarray | None) -> None:
+    from PIL import Image, PngImagePlugin
+
+    q, base = _png_quantum(scan, rng)
+    with np.errstate(invalid="ignore"):
+        steps = np.floor(rng.astype(np.float64) * 1000.0 / q + 0.5) - base
+    v = np.where(np.isnan(rng), 0, np.clip(steps + 1, 1, 65535)).astype(np.uint16)
+    meta = {k: val for k, val in scan.meta.items() if isinstance(val, str) and k not in ("source", "texture_source")}
+    header = scan.meta.get("header")
+    info = {
+        "version": 1,
+        "grid": list(scan.grid.as_tuple()),
+        "quantum_um": q,
+        "base": base,
+        "meta": meta,
+        "header": {str(k): str(x) for k, x in header.items()} if isinstance(header, dict) else None,
+    }
+    png = PngImagePlugin.PngInfo()
+    png.add_itxt(_PNG_RANGE_KEY, json.dumps(info))
+    buf = _stdio.BytesIO()
+    Image.fromarray(v).save(buf, format="PNG", pnginfo=png)
+    items = [(p, buf.getvalue())]
+    if tex is not None:
+        tbuf = _stdio.BytesIO()
+        Image.fromarray(tex).save(tbuf, format="PNG")
+        items.insert(0, (Path(str(p.with_suffix("")) + ".texture.png"), tbuf.getvalue()))
+    _atomic_write_many(items)
+
+
+def _read_range_png(p: Path, texture: PathLike | None) -> Scan:
+    from PIL import Image
+
+    try:
+        with Image.open(p) as im:
+            text = getattr(im, "text", {}).get(_PNG_RANGE_KEY)
+            if text is None:
+                raise FormatError(f"{p}: PNG has no {_PNG_RANGE_KEY} metadata chunk: not a faceexpr range image")
+            if im.mode not in ("I;16", "I;16B", "I"):
+                raise FormatError(f"{p}: range PNG must be 16-bit greyscale, got mode {im.mode}")
+            v = np.asarray(im).astype(np.int64)
+    except (SyntaxError, ValueError, OSError) as e:
+        if isinstance(e, (FormatError, FileNotFoundError)):
+            raise
+        raise FormatError(f"{p}: corrupt PNG: {e}") from None
+    try:
+        info = json.loads(text)
+        grid = CylGrid(*info["grid"])
+        q, base = float(info["quantum_um"]), int(info["base"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise FormatError(f"{p}: bad {_PNG_RANGE_KEY} metadata: {e}") from None
+    if v.shape != grid.shape:
+        raise FormatError(f"{p}: PNG is {v.shape}, its {_PNG_RANGE_KEY} grid says {grid.shape}")
+    rng = np.where(v == 0, np.nan, ((base + v - 1) * q) / 1000.0).astype(np.float32)
+    meta: dict[str, Any] = {"format": "png", "source": str(p), "texture_source": None}
+    for k, val in (info.get("meta") or {}).items():
+        meta["source_format" if k == "format" else k] = val
+    if info.get("header"):
+        meta["header"] = dict(info["header"])
+        if meta.get("source_format") == "echo":
+            meta["rshift"] = int(meta["header"].get("RSHIFT", 0))
+    tpath = Path(texture) if texture is not None else Path(str(p.with_suffix("")) + ".texture.png")
+    tex = None
+    if texture is not None or tpath.is_file():
+        tex = read_texture(tpath)
+        _check_texture_shape(tex, grid.shape, tpath, f"the scan grid of {p}")
+        meta["texture_source"] = str(tpath)
+    return Scan(rng, grid, tex, meta)
 
 
 def cartesian_points(scan: Scan) -> np.ndarray:
