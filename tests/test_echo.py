@@ -351,7 +351,7 @@ def test_bad_values_name_the_key(tmp_path: Path) -> None:
 
 
 def test_not_a_scan_and_missing_file(tmp_path: Path) -> None:
-    expect_format_error(hostile(tmp_path, "png.echo", b"\x89PNG\r\n\x1a\n" + bytes(100)), "byte offset 0")
+    expect_format_error(hostile(tmp_path, "gif.echo", b"GIF89a\x01\x00" + bytes(100)), "byte offset 0", "unknown scan format")
     missing = tmp_path / "nope"
     with pytest.raises(FileNotFoundError) as ei:
         read_scan(missing)
