@@ -99,17 +99,32 @@ pub fn decode_sgi(b: &[u8]) -> Result<SgiImage> {
     let name_raw = &b[24..104];
     let nl = name_raw.iter().position(|&x| x == 0).unwrap_or(80);
     let name = super::text::latin1_decode(&name_raw[..nl]);
+    // size checks that need no pixels come first, so a tiny hostile file cannot make us
+    // allocate a huge image (the RLE tables alone bound rows x channels by the file size)
+    let tables = HEADER + 8 * h * c;
+    if storage == 0 && b.len() < HEADER + w * h * c {
+        return Err(Error::format(
+            Some(b.len() as u64),
+            format!(
+                "SGI verbatim data ends early: needs {} bytes, file has {}",
+                HEADER + w * h * c,
+                b.len()
+            ),
+        ));
+    }
+    if storage == 1 && b.len() < tables {
+        return Err(Error::format(
+            Some(b.len() as u64),
+            format!(
+                "SGI RLE offset tables end early: need {tables} bytes, file has {}",
+                b.len()
+            ),
+        ));
+    }
     let mut data = vec![0u8; w * h * c];
     // `put(ch, y_from_bottom, x, v)` into the top-down interleaved buffer
     let idx = |ch: usize, yb: usize, x: usize| ((h - 1 - yb) * w + x) * c + ch;
     if storage == 0 {
-        let need = HEADER + w * h * c;
-        if b.len() < need {
-            return Err(Error::format(
-                Some(b.len() as u64),
-                format!("SGI verbatim data ends early: needs {need} bytes, file has {}", b.len()),
-            ));
-        }
         for ch in 0..c {
             for yb in 0..h {
                 let src = HEADER + (ch * h + yb) * w;
@@ -119,17 +134,6 @@ pub fn decode_sgi(b: &[u8]) -> Result<SgiImage> {
             }
         }
     } else {
-        let n = h * c;
-        let tables = HEADER + 8 * n;
-        if b.len() < tables {
-            return Err(Error::format(
-                Some(b.len() as u64),
-                format!(
-                    "SGI RLE offset tables end early: need {tables} bytes, file has {}",
-                    b.len()
-                ),
-            ));
-        }
         let mut line = vec![0u8; w];
         for ch in 0..c {
             for yb in 0..h {
@@ -344,6 +348,23 @@ mod tests {
         let k = (w + 2) * 3; // row 1 (the bottom row), x = 2
         assert_eq!(&img.data[k..k + 3], &[2, 102, 202]);
         assert!(decode_sgi(&f[..f.len() - 1]).is_err());
+    }
+
+    #[test]
+    fn tiny_file_claiming_a_huge_image_is_refused_before_allocating() {
+        let mut f = encode_sgi(1, 1, 3, &[1, 2, 3], "").unwrap();
+        f[6..12].copy_from_slice(&[0x40, 0, 0x40, 0, 0, 4]); // 16384 x 16384 x 4
+        match decode_sgi(&f) {
+            Err(Error::Format {
+                offset: Some(o), msg, ..
+            }) => {
+                assert_eq!(o, f.len() as u64);
+                assert!(msg.contains("tables"), "{msg}");
+            }
+            other => panic!("{other:?}"),
+        }
+        f[2] = 0; // verbatim
+        assert!(matches!(decode_sgi(&f), Err(Error::Format { .. })));
     }
 
     #[test]
