@@ -1,5 +1,5 @@
 """Benchmark of the scan formats: Echo read + decode of the real Fran scan (512 x 512), Echo
-write, and OpenEXR write / read, each the median of several runs.
+write, OpenEXR and range-PNG write / read, each the median of several runs.
 
 Usage::
 
@@ -91,6 +91,12 @@ def main() -> None:
         ("Echo `write_scan` (encode + atomic write)", lambda: faceexpr.write_scan(plain, tmp / "out.echo")),
         ("EXR `write_scan`, radius only (ZIP)", lambda: faceexpr.write_scan(plain, tmp / "w.exr")),
         ("EXR `read_scan`, radius only", lambda: faceexpr.read_scan(exr_plain)),
+    ]
+    png = tmp / "range.png"
+    faceexpr.write_scan(plain, png)
+    rows += [
+        ("range PNG `write_scan` (16-bit, Pillow)", lambda: faceexpr.write_scan(plain, tmp / "w.png")),
+        ("range PNG `read_scan`", lambda: faceexpr.read_scan(png)),
     ]
     if scan.texture is not None:
         rows += [
