@@ -37,3 +37,32 @@ pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_write_replaces_or_leaves_nothing() {
+        let dir = std::env::temp_dir().join(format!("faceexpr-atomic-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("a.bin");
+        write_atomic(&p, b"one").unwrap();
+        write_atomic(&p, b"two").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"two");
+        // a directory in the way: an Io error naming the path, the temp file removed
+        let d = dir.join("sub");
+        std::fs::create_dir_all(&d).unwrap();
+        match write_atomic(&d, b"x") {
+            Err(crate::Error::Io { path: Some(q), .. }) => assert_eq!(q, d),
+            other => panic!("{other:?}"),
+        }
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names.len(), 2, "{names:?}");
+        assert!(write_atomic(dir.join("missing/x.bin"), b"x").is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
