@@ -1,1 +1,192 @@
-//! Grid -> triangle mesh (in progress).
+//! Grid -> triangle mesh: one vertex per valid sample, two triangles per fully valid grid cell,
+//! the seam stitched with the same vertices when the grid covers the whole circle.
+//!
+//! * **Vertices** are the valid (finite) samples in row-major order (a compact index map, no
+//!   duplicate seam vertices); `sample_index[v]` is the flat sample index `i * W + j` of vertex `v`.
+//! * **Cells** are `(i, j) - (i, j+1) - (i+1, j) - (i+1, j+1)`; on a periodic grid the last column
+//!   pairs with column 0. A cell with 4 valid corners gives triangles `(a, b, c)` and
+//!   `(b, d, c)` (a = top-left, b = top-right, c = bottom-left, d = bottom-right); with exactly 3
+//!   valid corners it gives the one triangle of those three (it touches no void); fewer give none.
+//! * **Winding**: `cross(b - a, c - a)` is `cross(d/dcol, d/drow)`, the outward normal of
+//!   [`crate::scan::normals_into`], so every triangle is counter-clockwise seen from outside.
+//! * **Normals** per vertex are the grid normals; where the grid normal is undefined (an isolated
+//!   sample, which no triangle uses) the radial direction is used.
+//! * **uv** (origin bottom-left of the texture, pixel centres): `u = (j + 0.5) / W`,
+//!   `v = 1 - (i + 0.5) / H`. A seam triangle cannot use per-vertex uv (its column-0 corner
+//!   would jump back to u ~ 0), so `triangle_uv` holds per-corner uv where the column-0 corners of
+//!   seam cells get `u = (W + 0.5) / W > 1` (a repeating sampler wraps it to column 0).
+
+use crate::error::Result;
+use crate::grid::CylGrid;
+use crate::scan::{column_trig, normals_into};
+use rayon::prelude::*;
+
+/// A triangle mesh of a range image (flat buffers, see the module docs).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GridMesh {
+    /// `V * 3` positions, mm.
+    pub vertices: Vec<f32>,
+    /// `V * 3` outward unit normals.
+    pub normals: Vec<f32>,
+    /// `V * 2` texture coordinates (origin bottom-left, pixel centres).
+    pub uv: Vec<f32>,
+    /// `T * 3` vertex indices, counter-clockwise seen from outside.
+    pub triangles: Vec<u32>,
+    /// `T * 3 * 2` per-corner texture coordinates (correct on seam triangles).
+    pub triangle_uv: Vec<f32>,
+    /// `V` flat sample index `i * W + j` of each vertex.
+    pub sample_index: Vec<u32>,
+}
+
+const VOID: u32 = u32::MAX;
+
+/// Mesh a range image; see the module docs for the topology, winding and uv conventions.
+pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
+    // normals_into validates grid and range length
+    let mut grid_normals = vec![0.0f32; grid.len() * 3];
+    normals_into(grid, range, &mut grid_normals)?;
+    let (w, h) = (grid.n_theta, grid.n_height);
+
+    // compact index map, serial so vertex order is row-major whatever the thread count
+    let mut index = vec![VOID; range.len()];
+    let mut sample_index = Vec::new();
+    for (k, (r, slot)) in range.iter().zip(index.iter_mut()).enumerate() {
+        if r.is_finite() {
+            *slot = sample_index.len() as u32;
+            sample_index.push(k as u32); // k < MAX_SAMPLES = 2^28
+        }
+    }
+    let nv = sample_index.len();
+
+    let trig = column_trig(grid);
+    let mut vertices = vec![0.0f32; nv * 3];
+    let mut normals = vec![0.0f32; nv * 3];
+    let mut uv = vec![0.0f32; nv * 2];
+    vertices
+        .par_chunks_mut(3)
+        .zip(normals.par_chunks_mut(3))
+        .zip(uv.par_chunks_mut(2))
+        .zip(sample_index.par_iter())
+        .for_each(|(((p, n), t), &k)| {
+            let k = k as usize;
+            let (i, j) = (k / w, k % w);
+            let (s, c) = trig[j];
+            let r = range[k] as f64;
+            p[0] = (r * s) as f32;
+            p[1] = grid.height(i as f64) as f32;
+            p[2] = (-r * c) as f32;
+            let gn = &grid_normals[k * 3..k * 3 + 3];
+            if gn[0].is_nan() {
+                let sign = if r < 0.0 { -1.0 } else { 1.0 };
+                n.copy_from_slice(&[(sign * s) as f32, 0.0, (-sign * c) as f32]);
+            } else {
+                n.copy_from_slice(gn);
+            }
+            t[0] = ((j as f64 + 0.5) / w as f64) as f32;
+            t[1] = (1.0 - (i as f64 + 0.5) / h as f64) as f32;
+        });
+
+    let periodic = grid.is_periodic() && w > 1;
+    let n_cells = if periodic { w } else { w - 1 };
+    let uv_of = |i: usize, ju: usize| -> [f32; 2] {
+        [((ju as f64 + 0.5) / w as f64) as f32, (1.0 - (i as f64 + 0.5) / h as f64) as f32]
+    };
+    // one Vec per row, concatenated in row order: deterministic
+    let rows: Vec<(Vec<u32>, Vec<f32>)> = (0..h.saturating_sub(1))
+        .into_par_iter()
+        .map(|i| {
+            let mut tris = Vec::new();
+            let mut tuv = Vec::new();
+            for j in 0..n_cells {
+                let ju = j + 1; // unwrapped column of the right corners (== w on the seam)
+                let j1 = ju % w;
+                let corners = [(i, j, j), (i, j1, ju), (i + 1, j, j), (i + 1, j1, ju)];
+                let id = corners.map(|(ii, jj, _)| index[ii * w + jj]);
+                let valid = id.map(|v| v != VOID);
+                let pick: &[[usize; 3]] = match valid {
+                    [true, true, true, true] => &[[0, 1, 2], [1, 3, 2]],
+                    [false, true, true, true] => &[[1, 3, 2]],
+                    [true, false, true, true] => &[[0, 3, 2]],
+                    [true, true, false, true] => &[[0, 1, 3]],
+                    [true, true, true, false] => &[[0, 1, 2]],
+                    _ => &[],
+                };
+                for tri in pick {
+                    for &c in tri {
+                        tris.push(id[c]);
+                        let (ii, _, jju) = corners[c];
+                        tuv.extend_from_slice(&uv_of(ii, jju));
+                    }
+                }
+            }
+            (tris, tuv)
+        })
+        .collect();
+    let nt: usize = rows.iter().map(|r| r.0.len()).sum();
+    let mut triangles = Vec::with_capacity(nt);
+    let mut triangle_uv = Vec::with_capacity(nt * 2);
+    for (t, u) in rows {
+        triangles.extend_from_slice(&t);
+        triangle_uv.extend_from_slice(&u);
+    }
+    Ok(GridMesh { vertices, normals, uv, triangles, triangle_uv, sample_index })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+    use std::f64::consts::TAU;
+
+    fn tri_normal(m: &GridMesh, t: usize) -> [f64; 3] {
+        let p = |v: u32| {
+            let v = v as usize;
+            [m.vertices[v * 3] as f64, m.vertices[v * 3 + 1] as f64, m.vertices[v * 3 + 2] as f64]
+        };
+        let (a, b, c) = (p(m.triangles[t * 3]), p(m.triangles[t * 3 + 1]), p(m.triangles[t * 3 + 2]));
+        crate::scan::cross([b[0] - a[0], b[1] - a[1], b[2] - a[2]], [c[0] - a[0], c[1] - a[1], c[2] - a[2]])
+    }
+
+    #[test]
+    fn periodic_ring_is_closed_without_duplicates() {
+        let g = CylGrid::new(6, 2, TAU / 6.0, 1.0, 0.0, 0.0).unwrap();
+        let m = mesh_from_range(&g, &[5.0; 12]).unwrap();
+        assert_eq!(m.vertices.len(), 12 * 3);
+        assert_eq!(m.triangles.len(), 12 * 3);
+        // every edge of a closed ring band is shared by 2 triangles except the 12 boundary edges
+        let mut edges: HashMap<(u32, u32), usize> = HashMap::new();
+        for t in m.triangles.chunks(3) {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                *edges.entry((a.min(b), a.max(b))).or_default() += 1;
+            }
+        }
+        assert_eq!(edges.values().filter(|&&c| c == 1).count(), 12);
+        assert!(edges.values().all(|&c| c <= 2));
+        for t in 0..12 {
+            let n = tri_normal(&m, t);
+            let v = m.triangles[t * 3] as usize;
+            let dot: f64 = (0..3).map(|a| n[a] * m.normals[v * 3 + a] as f64).sum();
+            assert!(dot > 0.0, "triangle {t} winds inwards");
+        }
+        // the seam triangles' per-corner u goes past 1
+        assert!(m.triangle_uv.chunks(2).any(|uv| uv[0] > 1.0));
+    }
+
+    #[test]
+    fn voids_drop_touching_triangles() {
+        let g = CylGrid::new(3, 3, 0.1, 1.0, 0.0, 0.0).unwrap();
+        let mut r = vec![10.0f32; 9];
+        r[4] = f32::NAN; // centre void: every cell has 3 valid corners
+        let m = mesh_from_range(&g, &r).unwrap();
+        assert_eq!(m.vertices.len(), 8 * 3);
+        assert_eq!(m.triangles.len(), 4 * 3);
+        assert!(!m.sample_index.contains(&4));
+        for t in 0..4 {
+            let n = tri_normal(&m, t);
+            let v = m.triangles[t * 3] as usize;
+            let dot: f64 = (0..3).map(|a| n[a] * m.normals[v * 3 + a] as f64).sum();
+            assert!(dot > 0.0);
+        }
+    }
+}

@@ -1,1 +1,411 @@
-//! Triangle mesh -> cylindrical scan (in progress).
+//! Triangle mesh -> cylindrical scan, as a cylindrical scanner sees the mesh.
+//!
+//! Every grid sample `(i, j)` casts the horizontal half-line from the axis at height
+//! `y_i` towards angle `theta_j`; its radius is the distance to the **outermost** intersection
+//! with the mesh (NaN when the ray hits nothing). The axis is the vertical line through
+//! `(axis_x, axis_z)`; output radii and angles are relative to it, heights are the mesh's own.
+//!
+//! The intersection is exact: the plane `y = y_i` cuts each triangle in a segment, and the ray
+//! meets that segment where a 2x2 system says (no interpolation of the radius in theta, which
+//! is wrong for large triangles). The columns tried for a segment are those between its two
+//! end angles, unwrapped across theta = +-pi and shifted by whole turns onto the grid's columns,
+//! so triangles straddling the seam are handled like any other.
+//!
+//! Rows run in parallel; within a row the triangles are visited in index order and a hit
+//! replaces the current one only when strictly farther, so the result (including ties) does not
+//! depend on the number of threads.
+
+use crate::error::{Error, Result};
+use crate::grid::CylGrid;
+use crate::scan::column_trig;
+use rayon::prelude::*;
+use std::f64::consts::TAU;
+
+/// What colours the output texture.
+#[derive(Clone, Copy, Debug)]
+pub enum Shading<'a> {
+    /// No texture.
+    None,
+    /// Per-vertex RGB (`V * 3` u8), interpolated barycentrically.
+    Colors(&'a [u8]),
+    /// An `h x w x 3` u8 image sampled bilinearly (repeat wrap) at the interpolated uv (origin at
+    /// the image's bottom-left, pixel centres at `(k + 0.5) / size`).
+    Texture { uv: Uv<'a>, image: &'a [u8], width: usize, height: usize },
+}
+
+/// Where texture coordinates come from.
+#[derive(Clone, Copy, Debug)]
+pub enum Uv<'a> {
+    /// `V * 2` per-vertex uv.
+    PerVertex(&'a [f32]),
+    /// `T * 3 * 2` per-corner uv (e.g. [`crate::mesh::GridMesh::triangle_uv`]).
+    PerCorner(&'a [f32]),
+}
+
+/// The rasterised scan: `H * W` radii (NaN where nothing was hit) and optionally `H * W * 3` RGB.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Raster {
+    pub range: Vec<f32>,
+    pub texture: Option<Vec<u8>>,
+}
+
+/// Default axis: the `(x, z)` centre of the vertices' bounding box.
+pub fn default_axis(vertices: &[f32]) -> Result<[f64; 2]> {
+    check_vertices(vertices)?;
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in vertices.chunks_exact(3) {
+        for (a, &v) in [p[0], p[2]].iter().enumerate() {
+            lo[a] = lo[a].min(v as f64);
+            hi[a] = hi[a].max(v as f64);
+        }
+    }
+    Ok([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])])
+}
+
+fn check_vertices(vertices: &[f32]) -> Result<()> {
+    if vertices.is_empty() || vertices.len() % 3 != 0 {
+        return Err(Error::invalid("vertices", format!("need V * 3 > 0 values, got {}", vertices.len())));
+    }
+    if let Some(k) = vertices.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid("vertices", format!("vertex {} is not finite", k / 3)));
+    }
+    Ok(())
+}
+
+fn check_inputs(vertices: &[f32], triangles: &[u32], axis: [f64; 2], shading: &Shading) -> Result<()> {
+    check_vertices(vertices)?;
+    let nv = vertices.len() / 3;
+    if triangles.is_empty() || triangles.len() % 3 != 0 {
+        return Err(Error::invalid("triangles", format!("need T * 3 > 0 indices, got {}", triangles.len())));
+    }
+    if let Some(k) = triangles.iter().position(|&t| t as usize >= nv) {
+        return Err(Error::invalid(
+            "triangles",
+            format!("triangle {} indexes vertex {} but there are only {nv}", k / 3, triangles[k]),
+        ));
+    }
+    if !axis.iter().all(|a| a.is_finite()) {
+        return Err(Error::invalid("axis", format!("must be finite, got {axis:?}")));
+    }
+    let nt = triangles.len() / 3;
+    match *shading {
+        Shading::None => {}
+        Shading::Colors(c) if c.len() != nv * 3 => {
+            return Err(Error::invalid("colors", format!("has {} values, need V * 3 = {}", c.len(), nv * 3)))
+        }
+        Shading::Colors(_) => {}
+        Shading::Texture { uv, image, width, height } => {
+            if width == 0 || height == 0 || image.len() != width.saturating_mul(height).saturating_mul(3) {
+                return Err(Error::invalid(
+                    "texture",
+                    format!("{} bytes do not make a {height} x {width} x 3 image", image.len()),
+                ));
+            }
+            let (name, vals, want) = match uv {
+                Uv::PerVertex(u) => ("uv", u, nv * 2),
+                Uv::PerCorner(u) => ("triangle_uv", u, nt * 6),
+            };
+            if vals.len() != want {
+                return Err(Error::invalid(name, format!("has {} values, need {want}", vals.len())));
+            }
+            if vals.iter().any(|v| !v.is_finite()) {
+                return Err(Error::invalid(name, "has non-finite values"));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A triangle relative to the axis, with the rows its height range covers.
+struct Tri {
+    p: [[f64; 3]; 3],
+    rows: (usize, usize),
+}
+
+/// The best hit of one sample so far.
+#[derive(Clone, Copy)]
+struct Hit {
+    t: f64,
+    tri: usize,
+    bary: [f64; 3],
+}
+
+const S_EPS: f64 = 1e-9; // tolerance on the segment parameter, so shared edges leave no cracks
+const ROW_EPS: f64 = 1e-9;
+
+/// The segment in which the plane `y` cuts the triangle: end points in (x, z) with their
+/// barycentric coordinates, or `None` when the cut is empty, a point, or the triangle lies in the plane.
+fn slice(p: &[[f64; 3]; 3], y: f64) -> Option<([f64; 2], [f64; 3], [f64; 2], [f64; 3])> {
+    let d = [p[0][1] - y, p[1][1] - y, p[2][1] - y];
+    let mut pts: [([f64; 2], [f64; 3]); 6] = [([0.0; 2], [0.0; 3]); 6];
+    let mut n = 0;
+    if d.iter().all(|&v| v == 0.0) {
+        return None; // horizontal triangle in the plane: rays graze it
+    }
+    for (k, l) in [(0usize, 1usize), (1, 2), (2, 0)] {
+        let (dk, dl) = (d[k], d[l]);
+        if dk == 0.0 && dl == 0.0 {
+            // an edge in the plane is the cut itself (the top/bottom rim of a mesh)
+            for v in [k, l] {
+                let mut b = [0.0; 3];
+                b[v] = 1.0;
+                pts[n] = ([p[v][0], p[v][2]], b);
+                n += 1;
+            }
+        } else if (dk <= 0.0 && dl >= 0.0) || (dk >= 0.0 && dl <= 0.0) {
+            let u = dk / (dk - dl);
+            let mut b = [0.0; 3];
+            b[k] = 1.0 - u;
+            b[l] = u;
+            let x = p[k][0] + u * (p[l][0] - p[k][0]);
+            let z = p[k][2] + u * (p[l][2] - p[k][2]);
+            pts[n] = ([x, z], b);
+            n += 1;
+        }
+    }
+    // the farthest pair of cut points is the segment (all lie on one line)
+    let mut best = (0, 0, 0.0);
+    for a in 0..n {
+        for b in a + 1..n {
+            let (pa, pb) = (pts[a].0, pts[b].0);
+            let dd = (pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2);
+            if dd > best.2 {
+                best = (a, b, dd);
+            }
+        }
+    }
+    if best.2 <= 0.0 {
+        return None;
+    }
+    Some((pts[best.0].0, pts[best.0].1, pts[best.1].0, pts[best.1].1))
+}
+
+#[inline]
+fn cross2(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+/// Intersect the rays of one row with one triangle, keeping the outermost hit per column.
+fn raster_row_tri(grid: &CylGrid, trig: &[(f64, f64)], tri: &Tri, ti: usize, y: f64, best: &mut [Hit]) {
+    let Some((p, bp, q, bq)) = slice(&tri.p, y) else { return };
+    let e = [q[0] - p[0], q[1] - p[1]];
+    let ap = p[0].atan2(-p[1]); // theta of (x, z): x = r sin, z = -r cos
+    let mut dq = q[0].atan2(-q[1]) - ap;
+    dq -= (dq / TAU).round() * TAU; // unwrap across +-pi: the segment spans less than pi
+    let (lo, hi) = (ap.min(ap + dq) - 1e-9, ap.max(ap + dq) + 1e-9);
+    let w = grid.n_theta;
+    let last = grid.theta((w - 1) as f64);
+    let k_lo = ((grid.theta0 - hi) / TAU).ceil();
+    let k_hi = ((last - lo) / TAU).floor();
+    let mut k = k_lo;
+    while k <= k_hi {
+        let c_lo = grid.col_of(lo + k * TAU).ceil().max(0.0);
+        let c_hi = grid.col_of(hi + k * TAU).floor().min((w - 1) as f64);
+        k += 1.0;
+        if !(c_lo <= c_hi) {
+            continue;
+        }
+        for j in c_lo as usize..=c_hi as usize {
+            let (s, c) = trig[j];
+            let dir = [s, -c];
+            let den = cross2(dir, e);
+            if den == 0.0 {
+                continue; // ray parallel to the segment: grazing, seen by the neighbours
+            }
+            let t = cross2(p, e) / den;
+            let u = cross2(p, dir) / den;
+            if t > 0.0 && (-S_EPS..=1.0 + S_EPS).contains(&u) && t > best[j].t {
+                let u = u.clamp(0.0, 1.0);
+                let bary = [0, 1, 2].map(|a| (1.0 - u) * bp[a] + u * bq[a]);
+                best[j] = Hit { t, tri: ti, bary };
+            }
+        }
+    }
+}
+
+/// Bilinear, repeat-wrapped sample of an RGB image at uv (origin bottom-left).
+fn sample_image(image: &[u8], width: usize, height: usize, u: f64, v: f64) -> [f64; 3] {
+    let x = u * width as f64 - 0.5;
+    let y = (1.0 - v) * height as f64 - 0.5;
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let wrap = |a: f64, n: usize| (a.rem_euclid(n as f64) as usize).min(n - 1);
+    let (xa, xb) = (wrap(x0, width), wrap(x0 + 1.0, width));
+    let (ya, yb) = (wrap(y0, height), wrap(y0 + 1.0, height));
+    let px = |xx: usize, yy: usize, ch: usize| image.get((yy * width + xx) * 3 + ch).copied().unwrap_or(0) as f64;
+    [0, 1, 2].map(|ch| {
+        (1.0 - fy) * ((1.0 - fx) * px(xa, ya, ch) + fx * px(xb, ya, ch))
+            + fy * ((1.0 - fx) * px(xa, yb, ch) + fx * px(xb, yb, ch))
+    })
+}
+
+fn shade(hit: &Hit, triangles: &[u32], shading: &Shading) -> [u8; 3] {
+    let corner = |c: usize| triangles[hit.tri * 3 + c] as usize;
+    let rgb = match *shading {
+        Shading::None => [0.0; 3],
+        Shading::Colors(col) => [0, 1, 2].map(|ch| (0..3).map(|c| hit.bary[c] * col[corner(c) * 3 + ch] as f64).sum()),
+        Shading::Texture { uv, image, width, height } => {
+            let (mut u, mut v) = (0.0, 0.0);
+            for c in 0..3 {
+                let (uu, vv) = match uv {
+                    Uv::PerVertex(a) => (a[corner(c) * 2], a[corner(c) * 2 + 1]),
+                    Uv::PerCorner(a) => (a[(hit.tri * 3 + c) * 2], a[(hit.tri * 3 + c) * 2 + 1]),
+                };
+                u += hit.bary[c] * uu as f64;
+                v += hit.bary[c] * vv as f64;
+            }
+            sample_image(image, width, height, u, v)
+        }
+    };
+    rgb.map(|x| (x + 0.5).floor().clamp(0.0, 255.0) as u8)
+}
+
+/// Rows rasterised per batch: the candidate triangles of a batch are gathered once, which keeps
+/// memory at O(T) whatever the grid (no per-row lists that a huge grid could blow up).
+const BATCH_ROWS: usize = 32;
+
+/// Rasterise `triangles` (`T * 3` indices into `vertices`, `V * 3` mm) into `grid` around the
+/// vertical axis through `(axis[0], axis[1])` = `(x, z)`. See the module docs.
+pub fn scan_from_mesh(vertices: &[f32], triangles: &[u32], grid: &CylGrid, axis: [f64; 2], shading: &Shading) -> Result<Raster> {
+    grid.validate()?;
+    check_inputs(vertices, triangles, axis, shading)?;
+    let (w, h) = (grid.n_theta, grid.n_height);
+    let vert = |k: u32| {
+        let k = k as usize * 3;
+        [vertices[k] as f64 - axis[0], vertices[k + 1] as f64, vertices[k + 2] as f64 - axis[1]]
+    };
+    let tris: Vec<Tri> = triangles
+        .chunks_exact(3)
+        .map(|t| {
+            let p = [vert(t[0]), vert(t[1]), vert(t[2])];
+            let ymin = p.iter().map(|v| v[1]).fold(f64::INFINITY, f64::min);
+            let ymax = p.iter().map(|v| v[1]).fold(f64::NEG_INFINITY, f64::max);
+            // rows are numbered downwards: the top of the triangle has the smallest row
+            let r0 = (grid.row_of(ymax) - ROW_EPS).ceil().max(0.0);
+            let r1 = (grid.row_of(ymin) + ROW_EPS).floor().min((h - 1) as f64);
+            let rows = if r0 <= r1 { (r0 as usize, r1 as usize) } else { (1, 0) };
+            Tri { p, rows }
+        })
+        .collect();
+    let trig = column_trig(grid);
+    let none = Hit { t: f64::NEG_INFINITY, tri: 0, bary: [0.0; 3] };
+    let mut range = vec![f32::NAN; w * h];
+    let mut texture = match shading {
+        Shading::None => None,
+        _ => Some(vec![0u8; w * h * 3]),
+    };
+    let mut candidates: Vec<usize> = Vec::new();
+    for b0 in (0..h).step_by(BATCH_ROWS) {
+        let b1 = (b0 + BATCH_ROWS).min(h); // rows b0..b1
+        candidates.clear();
+        candidates.extend((0..tris.len()).filter(|&k| tris[k].rows.0 <= tris[k].rows.1 && tris[k].rows.0 < b1 && tris[k].rows.1 >= b0));
+        let rr = &mut range[b0 * w..b1 * w];
+        let mut tex_rows: Vec<&mut [u8]> = match texture.as_mut() {
+            Some(t) => t[b0 * w * 3..b1 * w * 3].chunks_mut(w * 3).collect(),
+            None => Vec::new(),
+        };
+        let cand = &candidates;
+        let work = |i: usize, rrow: &mut [f32], trow: Option<&mut [u8]>| {
+            let y = grid.height(i as f64);
+            let mut best = vec![none; w];
+            for &k in cand {
+                let tri = &tris[k];
+                if tri.rows.0 <= i && i <= tri.rows.1 {
+                    raster_row_tri(grid, &trig, tri, k, y, &mut best);
+                }
+            }
+            for (r, hit) in rrow.iter_mut().zip(&best) {
+                if hit.t > 0.0 {
+                    *r = hit.t as f32;
+                }
+            }
+            if let Some(trow) = trow {
+                for (px, hit) in trow.chunks_mut(3).zip(&best) {
+                    if hit.t > 0.0 {
+                        px.copy_from_slice(&shade(hit, triangles, shading));
+                    }
+                }
+            }
+        };
+        if tex_rows.is_empty() {
+            rr.par_chunks_mut(w).enumerate().for_each(|(k, rrow)| work(b0 + k, rrow, None));
+        } else {
+            rr.par_chunks_mut(w)
+                .zip(tex_rows.par_iter_mut())
+                .enumerate()
+                .for_each(|(k, (rrow, trow))| work(b0 + k, rrow, Some(trow)));
+        }
+    }
+    Ok(Raster { range, texture })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::mesh_from_range;
+
+    /// A closed-ish cylinder mesh of radius `r` from a grid mesh, offset to `centre`.
+    fn cylinder_mesh(r: f32, centre: [f32; 2]) -> (Vec<f32>, Vec<u32>) {
+        let g = CylGrid::new(24, 6, TAU / 24.0, 10.0, 0.1, -20.0).unwrap();
+        let m = mesh_from_range(&g, &vec![r; g.len()]).unwrap();
+        let mut v = m.vertices.clone();
+        for p in v.chunks_mut(3) {
+            p[0] += centre[0];
+            p[2] += centre[1];
+        }
+        (v, m.triangles)
+    }
+
+    #[test]
+    fn polygonal_cylinder_radius_is_exact() {
+        let (v, t) = cylinder_mesh(50.0, [3.0, -2.0]);
+        let axis = default_axis(&v).unwrap();
+        assert!((axis[0] - 3.0).abs() < 1e-4 && (axis[1] + 2.0).abs() < 1e-4);
+        let g = CylGrid::new(96, 20, TAU / 96.0, 2.0, 0.0, -15.0).unwrap();
+        let out = scan_from_mesh(&v, &t, &g, [3.0, -2.0], &Shading::None).unwrap();
+        // a 24-gon of circumradius 50: the ray at angle phi from a vertex hits at
+        // r = 50 cos(pi/24) / cos(phi - pi/24) for phi in [0, 2pi/24]
+        let a = TAU / 24.0;
+        for i in 0..20 {
+            for j in 0..96 {
+                let th = g.theta(j as f64) - 0.1;
+                let phi = th.rem_euclid(a);
+                let want = 50.0 * (a / 2.0).cos() / (phi - a / 2.0).cos();
+                let got = out.range[i * 96 + j] as f64;
+                assert!((got - want).abs() < 1e-3, "({i}, {j}): {got} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn rows_outside_the_mesh_are_void_and_colors_interpolate() {
+        let (v, t) = cylinder_mesh(40.0, [0.0, 0.0]);
+        let colors = vec![200u8; v.len()];
+        let g = CylGrid::new(32, 40, TAU / 32.0, 2.0, 0.0, -40.0).unwrap();
+        let out = scan_from_mesh(&v, &t, &g, [0.0, 0.0], &Shading::Colors(&colors)).unwrap();
+        let tex = out.texture.unwrap();
+        for i in 0..40 {
+            let y = g.height(i as f64);
+            let inside = (-20.0..=30.0).contains(&y);
+            for j in 0..32 {
+                let r = out.range[i * 32 + j];
+                assert_eq!(r.is_finite(), inside, "row {i} y {y}");
+                if inside {
+                    assert_eq!(tex[(i * 32 + j) * 3], 200);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bad_meshes_are_errors() {
+        let g = CylGrid::new(8, 8, 0.1, 1.0, 0.0, 0.0).unwrap();
+        let v = [0.0f32, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0, 1.0, 1.0];
+        assert!(scan_from_mesh(&v, &[0, 1, 3], &g, [0.0; 2], &Shading::None).is_err());
+        assert!(scan_from_mesh(&v, &[], &g, [0.0; 2], &Shading::None).is_err());
+        let mut bad = v;
+        bad[4] = f32::NAN;
+        assert!(scan_from_mesh(&bad, &[0, 1, 2], &g, [0.0; 2], &Shading::None).is_err());
+        assert!(scan_from_mesh(&v, &[0, 1, 2], &g, [0.0; 2], &Shading::Colors(&[1, 2])).is_err());
+    }
+}

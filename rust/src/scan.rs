@@ -38,3 +38,345 @@ impl Scan {
         Ok(Scan { grid, range, texture })
     }
 }
+
+use rayon::prelude::*;
+
+/// Rows handed to one rayon task: big enough to amortise scheduling, small enough to balance.
+const ROWS_PER_TASK: usize = 8;
+
+/// `(sin theta_j, cos theta_j)` of every column, in f64.
+pub(crate) fn column_trig(grid: &CylGrid) -> Vec<(f64, f64)> {
+    (0..grid.n_theta).map(|j| grid.theta(j as f64).sin_cos()).collect()
+}
+
+fn check_len(arg: &'static str, got: usize, want: usize, what: &str) -> Result<()> {
+    if got != want {
+        return Err(Error::invalid(arg, format!("has {got} elements, {what} needs {want}")));
+    }
+    Ok(())
+}
+
+fn check_range(grid: &CylGrid, range: &[f32]) -> Result<()> {
+    grid.validate()?;
+    check_len("range", range.len(), grid.len(), "the grid (n_height * n_theta)")
+}
+
+/// Decode a range image to points: `out[(i * W + j) * 3 ..]` = `(x, y, z)` of sample `(i, j)` in
+/// mm, with the conventions of the crate docs. Non-finite radii (voids) give NaN points; negative
+/// radii are kept (the point mirrors through the axis). Computed in f64, stored as f32.
+pub fn points_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()> {
+    check_range(grid, range)?;
+    check_len("out", out.len(), grid.len() * 3, "n_height * n_theta * 3")?;
+    let w = grid.n_theta;
+    let trig = column_trig(grid);
+    out.par_chunks_mut(w * 3 * ROWS_PER_TASK)
+        .zip(range.par_chunks(w * ROWS_PER_TASK))
+        .enumerate()
+        .for_each(|(chunk, (dst, src))| {
+            for (k, (drow, srow)) in dst.chunks_mut(w * 3).zip(src.chunks(w)).enumerate() {
+                let y = grid.height((chunk * ROWS_PER_TASK + k) as f64);
+                for ((d, &r), &(s, c)) in drow.chunks_mut(3).zip(srow).zip(&trig) {
+                    if r.is_finite() {
+                        let r = r as f64;
+                        d[0] = (r * s) as f32;
+                        d[1] = y as f32;
+                        d[2] = (-r * c) as f32;
+                    } else {
+                        d.fill(f32::NAN);
+                    }
+                }
+            }
+        });
+    Ok(())
+}
+
+/// Position of sample `(i, j)` in f64, or `None` at a void.
+#[inline]
+fn sample_pos(grid: &CylGrid, range: &[f32], trig: &[(f64, f64)], i: usize, j: usize) -> Option<[f64; 3]> {
+    let r = *range.get(i * grid.n_theta + j)?;
+    if !r.is_finite() {
+        return None;
+    }
+    let (s, c) = *trig.get(j)?;
+    let r = r as f64;
+    Some([r * s, grid.height(i as f64), -r * c])
+}
+
+#[inline]
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+#[inline]
+pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+/// Tangent from the neighbours before/after a sample: central when both exist, one-sided next
+/// to a void or an open edge, `None` when neither exists.
+#[inline]
+fn tangent(p: [f64; 3], before: Option<[f64; 3]>, after: Option<[f64; 3]>) -> Option<[f64; 3]> {
+    match (before, after) {
+        (Some(a), Some(b)) => Some(sub(b, a)),
+        (None, Some(b)) => Some(sub(b, p)),
+        (Some(a), None) => Some(sub(p, a)),
+        (None, None) => None,
+    }
+}
+
+/// Outward unit normals of the surface the range image samples: `cross(d/dcol, d/drow)` of the
+/// sample positions (columns run counter-clockwise seen from +y, rows run downwards, so this
+/// points away from the axis), with central differences, wrapped across the seam when the grid is
+/// periodic and one-sided at the top/bottom rows, at open theta edges and next to voids. NaN at
+/// voids and where neither neighbour exists in a direction.
+pub fn normals_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()> {
+    check_range(grid, range)?;
+    check_len("out", out.len(), grid.len() * 3, "n_height * n_theta * 3")?;
+    let (w, h) = (grid.n_theta, grid.n_height);
+    let periodic = grid.is_periodic();
+    let trig = column_trig(grid);
+    out.par_chunks_mut(w * 3).enumerate().for_each(|(i, drow)| {
+        let at = |ii: usize, jj: usize| sample_pos(grid, range, &trig, ii, jj);
+        for (j, d) in drow.chunks_mut(3).enumerate() {
+            let n = at(i, j).and_then(|p| {
+                let (jm, jp) = if periodic {
+                    (Some((j + w - 1) % w), Some((j + 1) % w))
+                } else {
+                    (j.checked_sub(1), (j + 1 < w).then_some(j + 1))
+                };
+                let tc = tangent(p, jm.and_then(|jj| at(i, jj)), jp.and_then(|jj| at(i, jj)))?;
+                let im = i.checked_sub(1);
+                let ip = (i + 1 < h).then_some(i + 1);
+                let tr = tangent(p, im.and_then(|ii| at(ii, j)), ip.and_then(|ii| at(ii, j)))?;
+                let n = cross(tc, tr);
+                let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                (len > 0.0 && len.is_finite()).then(|| [n[0] / len, n[1] / len, n[2] / len])
+            });
+            match n {
+                Some(n) => {
+                    d[0] = n[0] as f32;
+                    d[1] = n[1] as f32;
+                    d[2] = n[2] as f32;
+                }
+                None => d.fill(f32::NAN),
+            }
+        }
+    });
+    Ok(())
+}
+
+/// Inverse projection, vectorised [`CylGrid::locate`]: `points` is `N * 3` (x, y, z) in mm,
+/// `out` receives `N * 3` (col, row, radius), fractional. The column is wrapped into
+/// `[0, n_theta)` on periodic grids, else taken on the branch nearest the grid. A non-finite point
+/// gives NaN.
+pub fn locate_into(grid: &CylGrid, points: &[f64], out: &mut [f64]) -> Result<()> {
+    grid.validate()?;
+    if points.len() % 3 != 0 {
+        return Err(Error::invalid("points", format!("length {} is not a multiple of 3", points.len())));
+    }
+    check_len("out", out.len(), points.len(), "points")?;
+    out.par_chunks_mut(3 * 1024).zip(points.par_chunks(3 * 1024)).for_each(|(dst, src)| {
+        for (d, p) in dst.chunks_mut(3).zip(src.chunks(3)) {
+            if p.iter().all(|v| v.is_finite()) {
+                let (c, r, rad) = grid.locate([p[0], p[1], p[2]]);
+                d.copy_from_slice(&[c, r, rad]);
+            } else {
+                d.fill(f64::NAN);
+            }
+        }
+    });
+    Ok(())
+}
+
+/// The four bilinear taps (flat sample indices and weights) at fractional `(col, row)`.
+///
+/// Rows outside `[0, H-1]` give `None` (no extrapolation above or below the scan). Columns wrap
+/// modulo `W` when the grid is periodic; otherwise outside `[0, W-1]` gives `None`.
+#[inline]
+pub fn bilinear_taps(grid: &CylGrid, col: f64, row: f64) -> Option<([usize; 4], [f64; 4])> {
+    let (w, h) = (grid.n_theta, grid.n_height);
+    if !(row >= 0.0 && row <= (h - 1) as f64) {
+        return None;
+    }
+    let i0 = (row.floor() as usize).min(h - 1);
+    let fr = row - i0 as f64;
+    let i1 = (i0 + 1).min(h - 1);
+    let (j0, j1, fc) = if grid.is_periodic() {
+        if !col.is_finite() {
+            return None;
+        }
+        let c = col.rem_euclid(w as f64);
+        let j0 = (c.floor() as usize) % w; // rem_euclid can round up to exactly w
+        let fc = (c - c.floor()).clamp(0.0, 1.0);
+        (j0, (j0 + 1) % w, fc)
+    } else {
+        if !(col >= 0.0 && col <= (w - 1) as f64) {
+            return None;
+        }
+        let j0 = (col.floor() as usize).min(w - 1);
+        (j0, (j0 + 1).min(w - 1), col - j0 as f64)
+    };
+    Some((
+        [i0 * w + j0, i0 * w + j1, i1 * w + j0, i1 * w + j1],
+        [(1.0 - fc) * (1.0 - fr), fc * (1.0 - fr), (1.0 - fc) * fr, fc * fr],
+    ))
+}
+
+fn check_cols_rows(cols: &[f64], rows: &[f64]) -> Result<()> {
+    check_len("rows", rows.len(), cols.len(), "cols")
+}
+
+/// Bilinear sampling of the range at fractional `(cols[k], rows[k])` (see [`bilinear_taps`] for
+/// wrap and edges). NaN outside the scan and when any tap with a non-zero weight is a void, so a
+/// sample never mixes surface and background.
+pub fn sample_range_into(grid: &CylGrid, range: &[f32], cols: &[f64], rows: &[f64], out: &mut [f32]) -> Result<()> {
+    check_range(grid, range)?;
+    check_cols_rows(cols, rows)?;
+    check_len("out", out.len(), cols.len(), "cols")?;
+    out.par_chunks_mut(4096)
+        .zip(cols.par_chunks(4096).zip(rows.par_chunks(4096)))
+        .for_each(|(dst, (cs, rs))| {
+            for ((d, &c), &r) in dst.iter_mut().zip(cs).zip(rs) {
+                *d = match bilinear_taps(grid, c, r) {
+                    Some((idx, wt)) => {
+                        let mut acc = 0.0f64;
+                        for (&k, &wk) in idx.iter().zip(&wt) {
+                            if wk != 0.0 {
+                                acc += wk * range.get(k).copied().unwrap_or(f32::NAN) as f64;
+                            }
+                        }
+                        acc as f32 // NaN propagates from any void tap
+                    }
+                    None => f32::NAN,
+                };
+            }
+        });
+    Ok(())
+}
+
+/// Bilinear sampling of an `H x W x 3` u8 texture on the grid, as float (0..255), `out` is
+/// `N * 3`. Same wrap and edge rules as [`sample_range_into`] (textures have no voids).
+pub fn sample_texture_into(grid: &CylGrid, texture: &[u8], cols: &[f64], rows: &[f64], out: &mut [f32]) -> Result<()> {
+    grid.validate()?;
+    check_len("texture", texture.len(), grid.len() * 3, "n_height * n_theta * 3")?;
+    check_cols_rows(cols, rows)?;
+    check_len("out", out.len(), cols.len() * 3, "3 * len(cols)")?;
+    out.par_chunks_mut(3 * 4096)
+        .zip(cols.par_chunks(4096).zip(rows.par_chunks(4096)))
+        .for_each(|(dst, (cs, rs))| {
+            for ((d, &c), &r) in dst.chunks_mut(3).zip(cs).zip(rs) {
+                match bilinear_taps(grid, c, r) {
+                    Some((idx, wt)) => {
+                        for (ch, dc) in d.iter_mut().enumerate() {
+                            let mut acc = 0.0f64;
+                            for (&k, &wk) in idx.iter().zip(&wt) {
+                                acc += wk * texture.get(k * 3 + ch).copied().unwrap_or(0) as f64;
+                            }
+                            *dc = acc as f32;
+                        }
+                    }
+                    None => d.fill(f32::NAN),
+                }
+            }
+        });
+    Ok(())
+}
+
+impl Scan {
+    /// `(x, y, z)` of every sample, `H * W * 3` f32 (see [`points_into`]).
+    pub fn points(&self) -> Result<Vec<f32>> {
+        let mut out = vec![0.0; self.grid.len() * 3];
+        points_into(&self.grid, &self.range, &mut out)?;
+        Ok(out)
+    }
+
+    /// Outward unit normals, `H * W * 3` f32 (see [`normals_into`]).
+    pub fn normals(&self) -> Result<Vec<f32>> {
+        let mut out = vec![0.0; self.grid.len() * 3];
+        normals_into(&self.grid, &self.range, &mut out)?;
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::TAU;
+
+    fn cylinder(w: usize, h: usize, r: f32) -> Scan {
+        let g = CylGrid::new(w, h, TAU / w as f64, 1.0, 0.3, -5.0).unwrap();
+        Scan::new(g, vec![r; w * h], None).unwrap()
+    }
+
+    #[test]
+    fn points_follow_the_convention() {
+        let s = cylinder(8, 3, 2.0);
+        let p = s.points().unwrap();
+        let (i, j) = (1, 2);
+        let th = 0.3 + j as f64 * TAU / 8.0;
+        let k = (i * 8 + j) * 3;
+        assert!((p[k] as f64 - 2.0 * th.sin()).abs() < 1e-6);
+        assert!((p[k + 1] as f64 - (-5.0 + 1.0)).abs() < 1e-6);
+        assert!((p[k + 2] as f64 + 2.0 * th.cos()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn cylinder_normals_are_radial_and_outward() {
+        let mut s = cylinder(16, 4, 3.0);
+        s.range[5] = f32::NAN;
+        let n = s.normals().unwrap();
+        let p = s.points().unwrap();
+        for k in 0..s.grid.len() {
+            if k == 5 {
+                assert!(n[k * 3].is_nan());
+                continue;
+            }
+            let radial = [p[k * 3] / 3.0, 0.0, p[k * 3 + 2] / 3.0];
+            let dot: f32 = (0..3).map(|a| n[k * 3 + a] * radial[a]).sum();
+            // one-sided next to the void: off by half a column at most
+            assert!(dot > 0.97, "sample {k}: {dot}");
+        }
+    }
+
+    #[test]
+    fn sampling_wraps_and_refuses_voids() {
+        let g = CylGrid::new(4, 2, TAU / 4.0, 1.0, 0.0, 0.0).unwrap();
+        let range = vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, f32::NAN];
+        let mut out = vec![0.0; 4];
+        sample_range_into(&g, &range, &[3.5, -0.5, 0.5, 1.0], &[0.0, 0.0, 0.5, 2.0], &mut out).unwrap();
+        assert_eq!(out[0], 2.5);
+        assert_eq!(out[1], 2.5);
+        assert_eq!(out[2], 3.5);
+        assert!(out[3].is_nan(), "row 2 is below the last row");
+        let mut one = vec![0.0; 1];
+        sample_range_into(&g, &range, &[2.5], &[0.5], &mut one).unwrap();
+        assert!(one[0].is_nan());
+        sample_range_into(&g, &range, &[0.0], &[2.5], &mut one).unwrap();
+        assert!(one[0].is_nan());
+    }
+
+    #[test]
+    fn locate_inverts_points() {
+        let s = cylinder(32, 5, 7.0);
+        let p: Vec<f64> = s.points().unwrap().iter().map(|&v| v as f64).collect();
+        let mut out = vec![0.0; p.len()];
+        locate_into(&s.grid, &p, &mut out).unwrap();
+        for k in 0..s.grid.len() {
+            let (i, j) = (k / 32, k % 32);
+            let dc = (out[k * 3] - j as f64 + 16.0).rem_euclid(32.0) - 16.0; // 31.99999 is column 0
+            assert!(dc.abs() < 1e-4, "{k}: {}", out[k * 3]);
+            assert!((0.0..32.0).contains(&out[k * 3]));
+            assert!((out[k * 3 + 1] - i as f64).abs() < 1e-4);
+            assert!((out[k * 3 + 2] - 7.0).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn bad_lengths_are_errors() {
+        let s = cylinder(4, 4, 1.0);
+        let mut out = vec![0.0; 5];
+        assert!(points_into(&s.grid, &s.range, &mut out).is_err());
+        assert!(points_into(&s.grid, &s.range[1..], &mut vec![0.0; 45]).is_err());
+        assert!(locate_into(&s.grid, &[1.0, 2.0], &mut [0.0, 0.0]).is_err());
+    }
+}
