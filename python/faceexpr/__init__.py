@@ -10,6 +10,8 @@ from .scan import CylGrid, Mesh, Scan
 # --- formats (io.py) ---
 
 # --- geometry (scan_from_mesh, mesh I/O) ---
+from .mesh_io import read_mesh, write_mesh
+from .raster import scan_from_mesh
 
 # --- datasets, landmarks, head frame, studies ---
 
@@ -21,4 +23,8 @@ __all__ = [
     "CylGrid",
     "Scan",
     "Mesh",
+    # --- geometry ---
+    "scan_from_mesh",
+    "read_mesh",
+    "write_mesh",
 ]

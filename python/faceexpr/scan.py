@@ -151,12 +151,146 @@ class Scan:
             dict(self.meta),
         )
 
+
+    # --- geometry (native kernels in rust/src/scan.rs and mesh.rs) ---
+
+    def points(self) -> np.ndarray:
+        """The sample positions.
+
+        Returns
+        -------
+        ndarray, shape (H, W, 3), float32
+            ``(x, y, z)`` in mm: ``x = r sin(theta)``, ``y = height``, ``z = -r cos(theta)``; NaN at
+            voids, negative radii mirrored through the axis. Computed in float64, a new array.
+        """
+        from . import _core
+
+        return _core.points(self.range, self.grid.as_tuple())
+
+    def normals(self) -> np.ndarray:
+        """Outward unit normals of the sampled surface.
+
+        Central differences of the sample positions (wrapped across the seam when
+        ``grid.is_periodic``), one-sided at the top/bottom rows, at open theta edges and next to
+        voids.
+
+        Returns
+        -------
+        ndarray, shape (H, W, 3), float32
+            NaN at voids and where a direction has no valid neighbour at all.
+        """
+        from . import _core
+
+        return _core.normals(self.range, self.grid.as_tuple())
+
+    def to_mesh(self) -> "Mesh":
+        """Triangulate the scan.
+
+        One vertex per valid sample (row-major, no duplicates at the seam), two triangles per grid
+        cell with four valid corners, one per cell with three (so no triangle touches a void), the
+        seam stitched when ``grid.is_periodic``. Triangles are counter-clockwise seen from outside.
+
+        Returns
+        -------
+        Mesh
+            ``vertices (V, 3) float32`` mm, ``triangles (T, 3) int32``, ``normals (V, 3) float32``
+            (the grid normals), ``uv (V, 2) float32`` at pixel centres with origin at the bottom-left
+            of ``texture`` (``u = (j + 0.5) / W``, ``v = 1 - (i + 0.5) / H``),
+            ``triangle_uv (T, 3, 2) float32`` per-corner uv that is right on seam triangles too
+            (their column-0 corners get ``u = (W + 0.5) / W > 1``, i.e. a repeating sampler),
+            ``texture`` = ``self.texture`` and ``sample_index (V,) int64`` = ``i * W + j`` of
+            each vertex.
+        """
+        from . import _core
+
+        v, t, n, uv, tuv, idx = _core.mesh_from_range(self.range, self.grid.as_tuple())
+        return Mesh(v, t, uv=uv, normals=n, texture=self.texture, triangle_uv=tuv, sample_index=idx)
+
+    def locate(self, points: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fractional grid position and radius of 3-D points (inverse of :meth:`points`).
+
+        Parameters
+        ----------
+        points : array_like, shape (..., 3), float
+            ``(x, y, z)`` in mm, in the scan's axes.
+
+        Returns
+        -------
+        cols, rows, radius : ndarray, shape (...), float64
+            ``cols`` is wrapped into ``[0, W)`` on a periodic grid, else taken on the turn closest
+            to the grid's columns. NaN for non-finite points.
+        """
+        from . import _core
+
+        p = np.asarray(points)
+        if p.dtype.kind not in "fiu":
+            raise TypeError(f"points must be a numeric array, got dtype {p.dtype}")
+        if p.ndim < 1 or p.shape[-1] != 3:
+            raise ValueError(f"points must have shape (..., 3), got {p.shape}")
+        flat = np.ascontiguousarray(p.reshape(-1, 3), dtype=np.float64)
+        out = _core.locate(flat, self.grid.as_tuple())
+        lead = p.shape[:-1]
+        return out[:, 0].reshape(lead), out[:, 1].reshape(lead), out[:, 2].reshape(lead)
+
+    def sample(self, cols: Any, rows: Any) -> np.ndarray:
+        """Bilinear sample of the range at fractional grid positions.
+
+        Parameters
+        ----------
+        cols, rows : array_like, float
+            Fractional column and row (broadcast together). Columns wrap modulo W when
+            ``grid.is_periodic``.
+
+        Returns
+        -------
+        ndarray, float32, the broadcast shape
+            NaN outside ``0 <= row <= H-1`` (and outside ``0 <= col <= W-1`` on an open grid:
+            no extrapolation) and where any of the taps with a non-zero weight is a void, so
+            integer positions return the sample itself.
+        """
+        from . import _core
+
+        c, r = _cols_rows(cols, rows)
+        out = _core.sample_range(self.range, self.grid.as_tuple(), c.ravel(), r.ravel())
+        return out.reshape(c.shape)
+
+    def sample_texture(self, cols: Any, rows: Any) -> np.ndarray:
+        """Bilinear sample of the texture at fractional grid positions, as float.
+
+        Same wrap and edge rules as :meth:`sample` (textures have no voids).
+
+        Returns
+        -------
+        ndarray, float32, shape (..., 3)
+            RGB in 0..255, NaN outside the grid.
+        """
+        from . import _core
+
+        if self.texture is None:
+            raise ValueError("sample_texture: this scan has no texture")
+        c, r = _cols_rows(cols, rows)
+        out = _core.sample_texture(self.texture, self.grid.as_tuple(), c.ravel(), r.ravel())
+        return out.reshape(c.shape + (3,))
+
     def __repr__(self) -> str:
         tex = "with texture" if self.texture is not None else "no texture"
         return (
             f"Scan({self.grid.n_height} x {self.grid.n_theta}, dtheta={self.grid.dtheta:.6g} rad, "
             f"dy={self.grid.dy:.6g} mm, {tex}, void {100 * self.void_fraction:.1f} %)"
         )
+
+
+def _cols_rows(cols: Any, rows: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Broadcast fractional columns/rows to contiguous float64 arrays (TypeError if not numeric)."""
+    c, r = np.asarray(cols), np.asarray(rows)
+    for name, a in (("cols", c), ("rows", r)):
+        if a.dtype.kind not in "fiu":
+            raise TypeError(f"{name} must be a numeric array, got dtype {a.dtype}")
+    try:
+        c, r = np.broadcast_arrays(c, r)
+    except ValueError:
+        raise ValueError(f"cols {c.shape} and rows {r.shape} do not broadcast") from None
+    return np.ascontiguousarray(c, dtype=np.float64), np.ascontiguousarray(r, dtype=np.float64)
 
 
 @dataclasses.dataclass
@@ -174,6 +308,13 @@ class Mesh:
     texture : ndarray, shape (h, w, 3), uint8, optional
     colors : ndarray, shape (V, 3), uint8, optional
         Per-vertex colours (used when there is no texture).
+    triangle_uv : ndarray, shape (T, 3, 2), float32, optional
+        Per-corner texture coordinates (same origin as ``uv``). When present they win over
+        ``uv``: a mesh of a periodic scan shares its seam vertices, so only per-corner uv can be
+        right on the seam triangles (their column-0 corners carry ``u > 1``). The OBJ writer
+        writes them as ``vt`` natively; the PLY and GLB writers split the seam vertices.
+    sample_index : ndarray, shape (V,), int64, optional
+        For meshes made by :meth:`Scan.to_mesh`: flat index ``i * W + j`` of each vertex's sample.
     """
 
     vertices: np.ndarray
@@ -182,6 +323,8 @@ class Mesh:
     normals: np.ndarray | None = None
     texture: np.ndarray | None = None
     colors: np.ndarray | None = None
+    triangle_uv: np.ndarray | None = None
+    sample_index: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         v = np.asarray(self.vertices)
@@ -205,6 +348,16 @@ class Mesh:
             if a.shape != (nv, width):
                 raise ValueError(f"{name} must have shape ({nv}, {width}), got {a.shape}")
             setattr(self, name, np.ascontiguousarray(a, dtype=dtype))
+        if self.triangle_uv is not None:
+            tu = np.asarray(self.triangle_uv)
+            if tu.shape != (len(self.triangles), 3, 2):
+                raise ValueError(f"triangle_uv must have shape ({len(self.triangles)}, 3, 2), got {tu.shape}")
+            self.triangle_uv = np.ascontiguousarray(tu, dtype=np.float32)
+        if self.sample_index is not None:
+            si = np.asarray(self.sample_index)
+            if si.shape != (nv,):
+                raise ValueError(f"sample_index must have shape ({nv},), got {si.shape}")
+            self.sample_index = np.ascontiguousarray(si, dtype=np.int64)
         if self.texture is not None:
             tex = np.asarray(self.texture)
             if tex.dtype != np.uint8 or tex.ndim != 3 or tex.shape[2] != 3:
@@ -212,5 +365,5 @@ class Mesh:
             self.texture = np.ascontiguousarray(tex)
 
     def __repr__(self) -> str:
-        extras = [n for n in ("uv", "normals", "texture", "colors") if getattr(self, n) is not None]
+        extras = [n for n in ("uv", "triangle_uv", "normals", "texture", "colors") if getattr(self, n) is not None]
         return f"Mesh({len(self.vertices)} vertices, {len(self.triangles)} triangles, {', '.join(extras) or 'bare'})"

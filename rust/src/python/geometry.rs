@@ -1,5 +1,222 @@
+//! Bindings of the geometry kernels (scan.rs, mesh.rs, raster.rs). Conversions only: the Python
+//! layer (scan.py, raster.py) settles dtypes and C order, so arrays here have exactly the
+//! documented dtype; shapes are checked by the core and reported as ValueError.
+
+use super::util::detached;
+use crate::error::Error;
+use crate::grid::CylGrid;
+use crate::raster::{self, Shading, Uv};
+use crate::{mesh, scan};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-pub fn register(_m: &Bound<'_, PyModule>) -> PyResult<()> {
+/// `(n_theta, n_height, dtheta, dy, theta0, y0)` as `CylGrid::as_tuple()` gives it.
+type GridTuple = (usize, usize, f64, f64, f64, f64);
+
+fn grid_of(g: GridTuple) -> PyResult<CylGrid> {
+    Ok(CylGrid::new(g.0, g.1, g.2, g.3, g.4, g.5)?)
+}
+
+fn check_shape(arg: &'static str, got: &[usize], want: &[usize]) -> PyResult<()> {
+    if got != want {
+        return Err(Error::invalid(arg, format!("has shape {got:?}, expected {want:?}")).into());
+    }
+    Ok(())
+}
+
+fn check_grid_shape(arg: &'static str, got: &[usize], grid: &CylGrid) -> PyResult<()> {
+    check_shape(arg, got, &[grid.n_height, grid.n_theta])
+}
+
+fn image3<'py>(py: Python<'py>, v: Vec<f32>, h: usize, w: usize) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    PyArray1::from_vec(py, v).reshape([h, w, 3])
+}
+
+/// Points of a range image, `(H, W, 3)` float32.
+#[pyfunction]
+fn points<'py>(py: Python<'py>, range: PyReadonlyArray2<'py, f32>, grid: GridTuple) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let g = grid_of(grid)?;
+    check_grid_shape("range", range.shape(), &g)?;
+    let r = range.as_slice()?;
+    let out = detached(py, || {
+        let mut out = vec![0.0f32; g.len() * 3];
+        scan::points_into(&g, r, &mut out)?;
+        Ok(out)
+    })?;
+    image3(py, out, g.n_height, g.n_theta)
+}
+
+/// Outward unit normals of a range image, `(H, W, 3)` float32, NaN where undefined.
+#[pyfunction]
+fn normals<'py>(py: Python<'py>, range: PyReadonlyArray2<'py, f32>, grid: GridTuple) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let g = grid_of(grid)?;
+    check_grid_shape("range", range.shape(), &g)?;
+    let r = range.as_slice()?;
+    let out = detached(py, || {
+        let mut out = vec![0.0f32; g.len() * 3];
+        scan::normals_into(&g, r, &mut out)?;
+        Ok(out)
+    })?;
+    image3(py, out, g.n_height, g.n_theta)
+}
+
+type MeshArrays<'py> = (
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray2<i32>>,
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray3<f32>>,
+    Bound<'py, PyArray1<i64>>,
+);
+
+/// Mesh a range image: `(vertices (V,3) f32, triangles (T,3) i32, normals (V,3) f32,
+/// uv (V,2) f32, triangle_uv (T,3,2) f32, sample_index (V,) i64)`.
+#[pyfunction]
+fn mesh_from_range<'py>(py: Python<'py>, range: PyReadonlyArray2<'py, f32>, grid: GridTuple) -> PyResult<MeshArrays<'py>> {
+    let g = grid_of(grid)?;
+    check_grid_shape("range", range.shape(), &g)?;
+    let r = range.as_slice()?;
+    let m = detached(py, || mesh::mesh_from_range(&g, r))?;
+    let (nv, nt) = (m.sample_index.len(), m.triangles.len() / 3);
+    // indices < 2^28 (grid limit), so i32 and i64 are exact
+    let tris: Vec<i32> = m.triangles.iter().map(|&t| t as i32).collect();
+    let idx: Vec<i64> = m.sample_index.iter().map(|&k| k as i64).collect();
+    Ok((
+        PyArray1::from_vec(py, m.vertices).reshape([nv, 3])?,
+        PyArray1::from_vec(py, tris).reshape([nt, 3])?,
+        PyArray1::from_vec(py, m.normals).reshape([nv, 3])?,
+        PyArray1::from_vec(py, m.uv).reshape([nv, 2])?,
+        PyArray1::from_vec(py, m.triangle_uv).reshape([nt, 3, 2])?,
+        PyArray1::from_vec(py, idx),
+    ))
+}
+
+/// Inverse projection: `points (N, 3) f64` -> `(N, 3) f64` of (col, row, radius).
+#[pyfunction]
+fn locate<'py>(py: Python<'py>, points: PyReadonlyArray2<'py, f64>, grid: GridTuple) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let g = grid_of(grid)?;
+    let n = points.shape()[0];
+    check_shape("points", points.shape(), &[n, 3])?;
+    let p = points.as_slice()?;
+    let out = detached(py, || {
+        let mut out = vec![0.0f64; p.len()];
+        scan::locate_into(&g, p, &mut out)?;
+        Ok(out)
+    })?;
+    PyArray1::from_vec(py, out).reshape([n, 3])
+}
+
+/// Bilinear range sampling at `cols (N,) f64`, `rows (N,) f64` -> `(N,) f32`.
+#[pyfunction]
+fn sample_range<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    grid: GridTuple,
+    cols: PyReadonlyArray1<'py, f64>,
+    rows: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    let g = grid_of(grid)?;
+    check_grid_shape("range", range.shape(), &g)?;
+    let (r, c, w) = (range.as_slice()?, cols.as_slice()?, rows.as_slice()?);
+    let out = detached(py, || {
+        let mut out = vec![0.0f32; c.len()];
+        scan::sample_range_into(&g, r, c, w, &mut out)?;
+        Ok(out)
+    })?;
+    Ok(PyArray1::from_vec(py, out))
+}
+
+/// Bilinear texture sampling at `cols (N,) f64`, `rows (N,) f64` -> `(N, 3) f32`.
+#[pyfunction]
+fn sample_texture<'py>(
+    py: Python<'py>,
+    texture: PyReadonlyArray3<'py, u8>,
+    grid: GridTuple,
+    cols: PyReadonlyArray1<'py, f64>,
+    rows: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let g = grid_of(grid)?;
+    check_shape("texture", texture.shape(), &[g.n_height, g.n_theta, 3])?;
+    let (t, c, w) = (texture.as_slice()?, cols.as_slice()?, rows.as_slice()?);
+    let n = c.len();
+    let out = detached(py, || {
+        let mut out = vec![0.0f32; n * 3];
+        scan::sample_texture_into(&g, t, c, w, &mut out)?;
+        Ok(out)
+    })?;
+    PyArray1::from_vec(py, out).reshape([n, 3])
+}
+
+/// Default rasterisation axis: `(x, z)` centre of the bounding box of `vertices (V, 3) f32`.
+#[pyfunction]
+fn default_axis(vertices: PyReadonlyArray2<'_, f32>) -> PyResult<(f64, f64)> {
+    let n = vertices.shape()[0];
+    check_shape("vertices", vertices.shape(), &[n, 3])?;
+    let a = raster::default_axis(vertices.as_slice()?)?;
+    Ok((a[0], a[1]))
+}
+
+/// Rasterise a mesh into a scan: `(range (H, W) f32, texture (H, W, 3) u8 or None)`.
+#[pyfunction]
+#[pyo3(signature = (vertices, triangles, grid, axis, uv=None, triangle_uv=None, texture=None, colors=None))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn scan_from_mesh<'py>(
+    py: Python<'py>,
+    vertices: PyReadonlyArray2<'py, f32>,
+    triangles: PyReadonlyArray2<'py, u32>,
+    grid: GridTuple,
+    axis: (f64, f64),
+    uv: Option<PyReadonlyArray2<'py, f32>>,
+    triangle_uv: Option<PyReadonlyArray3<'py, f32>>,
+    texture: Option<PyReadonlyArray3<'py, u8>>,
+    colors: Option<PyReadonlyArray2<'py, u8>>,
+) -> PyResult<(Bound<'py, PyArray2<f32>>, Option<Bound<'py, PyArray3<u8>>>)> {
+    let g = grid_of(grid)?;
+    let (nv, nt) = (vertices.shape()[0], triangles.shape()[0]);
+    check_shape("vertices", vertices.shape(), &[nv, 3])?;
+    check_shape("triangles", triangles.shape(), &[nt, 3])?;
+    let v = vertices.as_slice()?;
+    let t = triangles.as_slice()?;
+    let shading = match (&texture, &colors) {
+        (Some(img), _) => {
+            let s = img.shape();
+            check_shape("texture", s, &[s[0], s[1], 3])?;
+            let uv = match (&triangle_uv, &uv) {
+                (Some(tu), _) => {
+                    check_shape("triangle_uv", tu.shape(), &[nt, 3, 2])?;
+                    Uv::PerCorner(tu.as_slice()?)
+                }
+                (None, Some(u)) => {
+                    check_shape("uv", u.shape(), &[nv, 2])?;
+                    Uv::PerVertex(u.as_slice()?)
+                }
+                (None, None) => return Err(Error::invalid("uv", "a texture needs uv or triangle_uv").into()),
+            };
+            Shading::Texture { uv, image: img.as_slice()?, width: s[1], height: s[0] }
+        }
+        (None, Some(c)) => {
+            check_shape("colors", c.shape(), &[nv, 3])?;
+            Shading::Colors(c.as_slice()?)
+        }
+        (None, None) => Shading::None,
+    };
+    let out = detached(py, || raster::scan_from_mesh(v, t, &g, [axis.0, axis.1], &shading))?;
+    let range = PyArray1::from_vec(py, out.range).reshape([g.n_height, g.n_theta])?;
+    let tex = match out.texture {
+        Some(tx) => Some(PyArray1::from_vec(py, tx).reshape([g.n_height, g.n_theta, 3])?),
+        None => None,
+    };
+    Ok((range, tex))
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(points, m)?)?;
+    m.add_function(wrap_pyfunction!(normals, m)?)?;
+    m.add_function(wrap_pyfunction!(mesh_from_range, m)?)?;
+    m.add_function(wrap_pyfunction!(locate, m)?)?;
+    m.add_function(wrap_pyfunction!(sample_range, m)?)?;
+    m.add_function(wrap_pyfunction!(sample_texture, m)?)?;
+    m.add_function(wrap_pyfunction!(default_axis, m)?)?;
+    m.add_function(wrap_pyfunction!(scan_from_mesh, m)?)?;
     Ok(())
 }

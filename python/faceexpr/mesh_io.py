@@ -1,0 +1,277 @@
+"""Mesh files: binary PLY, OBJ + MTL + PNG texture, and GLB (glTF binary), through trimesh.
+
+Units and conventions
+---------------------
+* A :class:`~faceexpr.Mesh` is in millimetres. PLY and OBJ store millimetres as they are. glTF
+  is defined in **metres**, so GLB files are written scaled by 0.001 and read back scaled by 1000
+  (a GLB from elsewhere is therefore also assumed to be in metres).
+* uv has its origin at the bottom-left of the texture in faceexpr, OBJ and PLY; glTF's origin is
+  top-left, and trimesh does that flip on GLB export/import.
+* Seam uv: a mesh of a periodic scan (:meth:`Scan.to_mesh`) shares one vertex per sample across
+  the seam, so only per-corner ``triangle_uv`` is right there. OBJ writes per-corner ``vt``
+  natively (``f v/vt/vn``). PLY and GLB carry one uv per vertex, so the writers **split just the
+  vertices whose corners disagree on uv** (the seam column): positions are unchanged, the vertex
+  count grows by about one column.
+* Writes are atomic: every file (for OBJ also the MTL and PNG beside it) is written to a temporary
+  file in the target folder and moved into place with ``os.replace``; a failure leaves no partial
+  file.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .scan import Mesh
+
+__all__ = ["read_mesh", "write_mesh"]
+
+_MM_PER_M = 1000.0
+
+
+def _atomic(path: Path, write: Callable[[Any], None], mode: str = "wb") -> Path:
+    """Write via ``write(fileobj)`` into a temp file beside ``path``, then ``os.replace`` it.
+
+    Returns the temp path still to be replaced when ``mode`` is ``"defer"``; otherwise replaces.
+    """
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        if mode == "defer":
+            return Path(tmp)
+        os.replace(tmp, path)
+        return path
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _corner_uv(mesh: Mesh) -> np.ndarray | None:
+    """Per-corner uv ``(T, 3, 2)``: ``triangle_uv`` if given, else gathered from ``uv``."""
+    if mesh.triangle_uv is not None:
+        return mesh.triangle_uv
+    if mesh.uv is not None:
+        return mesh.uv[mesh.triangles]
+    return None
+
+
+def split_seam_vertices(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """One uv per vertex: duplicate only the vertices whose corners carry different uv.
+
+    Returns
+    -------
+    source : ndarray, shape (V2,), int64
+        Original vertex of each output vertex (all vertices, in order, then the duplicates).
+    triangles : ndarray, shape (T, 3), int64
+        Triangles over the output vertices.
+    uv : ndarray, shape (V2, 2), float32 or None
+    """
+    nv = len(mesh.vertices)
+    cuv = _corner_uv(mesh)
+    if cuv is None:
+        return np.arange(nv), mesh.triangles.astype(np.int64), None
+    corner_v = mesh.triangles.reshape(-1).astype(np.int64)
+    corner_uv = cuv.reshape(-1, 2)
+    # the base uv of a vertex: its per-vertex uv, else the uv of its first corner
+    base = np.zeros((nv, 2), np.float32) if mesh.uv is None else mesh.uv.copy()
+    if mesh.uv is None:
+        first = np.full(nv, -1)
+        order = np.arange(len(corner_v))[::-1]
+        first[corner_v[order]] = order  # last write wins = first corner
+        used = first >= 0
+        base[used] = corner_uv[first[used]]
+    differs = np.any(corner_uv != base[corner_v], axis=1)
+    source = np.arange(nv)
+    uv_out = base
+    tri = corner_v.copy()
+    if differs.any():
+        key = np.concatenate([corner_v[differs, None].astype(np.float64), corner_uv[differs].astype(np.float64)], axis=1)
+        uniq, inv = np.unique(key, axis=0, return_inverse=True)
+        source = np.concatenate([source, uniq[:, 0].astype(np.int64)])
+        uv_out = np.concatenate([base, uniq[:, 1:].astype(np.float32)])
+        tri[differs] = nv + inv.reshape(-1)
+    return source, tri.reshape(-1, 3), uv_out
+
+
+def _to_trimesh(mesh: Mesh, scale: float) -> Any:
+    import trimesh
+    from PIL import Image
+
+    source, tris, uv = split_seam_vertices(mesh)
+    verts = mesh.vertices[source].astype(np.float64) * scale
+    normals = None if mesh.normals is None else mesh.normals[source]
+    visual: Any = None
+    if mesh.texture is not None and uv is not None:
+        visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.fromarray(mesh.texture))
+    elif mesh.colors is not None:
+        visual = trimesh.visual.ColorVisuals(vertex_colors=mesh.colors[source])
+    elif uv is not None:
+        visual = trimesh.visual.TextureVisuals(uv=uv)
+    return trimesh.Trimesh(vertices=verts, faces=tris, vertex_normals=normals, visual=visual, process=False)
+
+
+def _write_obj(mesh: Mesh, path: Path) -> None:
+    """OBJ with per-corner ``vt`` (right across the seam) + MTL + PNG when there is a texture."""
+    from PIL import Image
+
+    cuv = _corner_uv(mesh)
+    stem = path.stem
+    lines = [f"# faceexpr mesh, millimetres, {len(mesh.vertices)} vertices, {len(mesh.triangles)} triangles\n"]
+    textured = mesh.texture is not None and cuv is not None
+    if textured:
+        lines.append(f"mtllib {stem}.mtl\n")
+    v = mesh.vertices.astype(np.float64)
+    if mesh.colors is not None and not textured:  # widely read extension: v x y z r g b
+        c = mesh.colors / 255.0
+        lines.extend(f"v {a:.9g} {b:.9g} {d:.9g} {r:.6g} {g:.6g} {bb:.6g}\n" for (a, b, d), (r, g, bb) in zip(v, c))
+    else:
+        lines.extend(f"v {a:.9g} {b:.9g} {d:.9g}\n" for a, b, d in v)
+    t1 = mesh.triangles.astype(np.int64) + 1
+    vt_idx = vn = None
+    if cuv is not None:
+        uniq, inv = np.unique(cuv.reshape(-1, 2), axis=0, return_inverse=True)
+        lines.extend(f"vt {a:.9g} {b:.9g}\n" for a, b in uniq)
+        vt_idx = inv.reshape(-1, 3) + 1
+    if mesh.normals is not None:
+        lines.extend(f"vn {a:.7g} {b:.7g} {d:.7g}\n" for a, b, d in mesh.normals)
+        vn = t1
+    if textured:
+        lines.append("usemtl skin\n")
+    for k in range(len(t1)):
+        corners = []
+        for c in range(3):
+            s = str(t1[k, c])
+            if vt_idx is not None or vn is not None:
+                s += "/" + ("" if vt_idx is None else str(vt_idx[k, c]))
+            if vn is not None:
+                s += "/" + str(vn[k, c])
+            corners.append(s)
+        lines.append("f " + " ".join(corners) + "\n")
+    body = "".join(lines).encode()
+    pending: list[tuple[Path, Path]] = []
+    try:
+        if textured:
+            tex = mesh.texture
+            pending.append((_atomic(path.with_name(f"{stem}.png"), lambda f: Image.fromarray(tex).save(f, format="PNG"), "defer"), path.with_name(f"{stem}.png")))
+            mtl = f"newmtl skin\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {stem}.png\n".encode()
+            pending.append((_atomic(path.with_name(f"{stem}.mtl"), lambda f: f.write(mtl), "defer"), path.with_name(f"{stem}.mtl")))
+        pending.append((_atomic(path, lambda f: f.write(body), "defer"), path))
+    except BaseException:
+        for tmp, _ in pending:
+            tmp.unlink(missing_ok=True)
+        raise
+    for tmp, final in pending:  # companions first, the OBJ last
+        os.replace(tmp, final)
+
+
+def write_mesh(mesh: Mesh, path: str | os.PathLike[str]) -> None:
+    """Write a mesh; the format follows the extension.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Millimetres. ``texture`` with ``triangle_uv``/``uv``, or ``colors``, and ``normals`` are
+        written when present.
+    path : str or path-like
+        ``.ply`` (binary little-endian: positions, normals, uv as ``s, t``, vertex colours; no
+        texture image), ``.obj`` (+ ``<stem>.mtl`` and ``<stem>.png`` beside it when textured;
+        per-corner ``vt``), or ``.glb`` (texture embedded; **metres**: positions scaled by 0.001).
+
+    Raises
+    ------
+    TypeError
+        ``mesh`` is not a :class:`Mesh`.
+    ValueError
+        Unknown extension.
+    OSError
+        The folder does not exist or is not writable (no partial file is left).
+    """
+    if not isinstance(mesh, Mesh):
+        raise TypeError(f"mesh must be a faceexpr.Mesh, got {type(mesh).__name__}")
+    p = Path(path)
+    ext = p.suffix.lower()
+    if ext not in (".ply", ".obj", ".glb"):
+        raise ValueError(f"path: unknown mesh extension {p.suffix!r} (use .ply, .obj or .glb)")
+    if not p.parent.is_dir():
+        raise FileNotFoundError(2, "folder does not exist", str(p.parent))
+    if ext == ".obj":
+        _write_obj(mesh, p)
+    elif ext == ".ply":
+        data = _to_trimesh(mesh, 1.0).export(file_type="ply", encoding="binary", vertex_normal=mesh.normals is not None)
+        _atomic(p, lambda f: f.write(data))
+    else:
+        data = _to_trimesh(mesh, 1.0 / _MM_PER_M).export(file_type="glb", include_normals=mesh.normals is not None)
+        _atomic(p, lambda f: f.write(data))
+
+
+def _texture_of(visual: Any) -> np.ndarray | None:
+    mat = getattr(visual, "material", None)
+    img = None
+    for attr in ("baseColorTexture", "image"):
+        img = getattr(mat, attr, None) if mat is not None else None
+        if img is not None:
+            break
+    if img is None:
+        return None
+    return np.asarray(img.convert("RGB"), dtype=np.uint8)
+
+
+def read_mesh(path: str | os.PathLike[str]) -> Mesh:
+    """Read a mesh file (PLY, OBJ, GLB/glTF, and whatever else trimesh reads) into a :class:`Mesh`.
+
+    All geometry of a scene is concatenated with its transforms applied. Vertices are kept as in
+    the file (no merging: ``process=False``), except that trimesh splits OBJ vertices by distinct
+    ``vt``. GLB/glTF positions are taken as metres and returned in millimetres (x 1000).
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    Mesh
+        ``vertices (V, 3) float32`` mm, ``triangles (T, 3) int32``, and ``normals``, ``uv``
+        (origin bottom-left), ``texture (h, w, 3) uint8`` or vertex ``colors`` when the file has them.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    faceexpr.FormatError
+        trimesh cannot make a triangle mesh of the file.
+    """
+    import trimesh
+
+    from ._core import FormatError
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(2, "no such mesh file", str(p))
+    try:
+        tm = trimesh.load(p, force="mesh", process=False)
+    except Exception as e:  # trimesh raises many types for bad files
+        raise FormatError(f"{p}: cannot read mesh: {e}") from e
+    if not isinstance(tm, trimesh.Trimesh) or len(tm.faces) == 0:
+        raise FormatError(f"{p}: no triangle mesh in the file")
+    scale = _MM_PER_M if p.suffix.lower() in (".glb", ".gltf") else 1.0
+    verts = np.asarray(tm.vertices, dtype=np.float64) * scale
+    normals = None
+    if "vertex_normals" in tm._cache or p.suffix.lower() in (".glb", ".gltf", ".ply", ".obj"):
+        n = np.asarray(tm.vertex_normals, dtype=np.float32)
+        normals = n if n.shape == verts.shape else None
+    uv = texture = colors = None
+    vis = tm.visual
+    if getattr(vis, "kind", None) == "texture" and getattr(vis, "uv", None) is not None and len(vis.uv) == len(verts):
+        uv = np.asarray(vis.uv, dtype=np.float32)
+        texture = _texture_of(vis)
+    elif getattr(vis, "kind", None) == "vertex":
+        colors = np.asarray(vis.vertex_colors)[:, :3]
+    return Mesh(verts.astype(np.float32), np.asarray(tm.faces), uv=uv, normals=normals, texture=texture, colors=colors)
