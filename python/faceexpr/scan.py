@@ -245,8 +245,9 @@ class Scan:
         -------
         ndarray, float32, the broadcast shape
             NaN outside ``0 <= row <= H-1`` (and outside ``0 <= col <= W-1`` on an open grid:
-            no extrapolation) and where any of the taps with a non-zero weight is a void, so
-            integer positions return the sample itself.
+            no extrapolation; positions within 1e-4 sample of an edge count as on it) and where
+            any of the taps with a non-zero weight is a void, so integer positions return the
+            sample itself.
         """
         from . import _core
 

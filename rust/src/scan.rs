@@ -191,13 +191,13 @@ pub fn locate_into(grid: &CylGrid, points: &[f64], out: &mut [f64]) -> Result<()
 /// The four bilinear taps (flat sample indices and weights) at fractional `(col, row)`.
 ///
 /// Rows outside `[0, H-1]` give `None` (no extrapolation above or below the scan). Columns wrap
-/// modulo `W` when the grid is periodic; otherwise outside `[0, W-1]` gives `None`.
+/// modulo `W` when the grid is periodic; otherwise outside `[0, W-1]` gives `None`. Positions
+/// within [`EDGE_TOL`] of a sample outside the edge count as on the edge (the round-off of
+/// located float32 points).
 #[inline]
 pub fn bilinear_taps(grid: &CylGrid, col: f64, row: f64) -> Option<([usize; 4], [f64; 4])> {
     let (w, h) = (grid.n_theta, grid.n_height);
-    if !(row >= 0.0 && row <= (h - 1) as f64) {
-        return None;
-    }
+    let row = snap_to_range(row, (h - 1) as f64)?;
     let i0 = (row.floor() as usize).min(h - 1);
     let fr = row - i0 as f64;
     let i1 = (i0 + 1).min(h - 1);
@@ -210,9 +210,7 @@ pub fn bilinear_taps(grid: &CylGrid, col: f64, row: f64) -> Option<([usize; 4], 
         let fc = (c - c.floor()).clamp(0.0, 1.0);
         (j0, (j0 + 1) % w, fc)
     } else {
-        if !(col >= 0.0 && col <= (w - 1) as f64) {
-            return None;
-        }
+        let col = snap_to_range(col, (w - 1) as f64)?;
         let j0 = (col.floor() as usize).min(w - 1);
         (j0, (j0 + 1).min(w - 1), col - j0 as f64)
     };
@@ -220,6 +218,18 @@ pub fn bilinear_taps(grid: &CylGrid, col: f64, row: f64) -> Option<([usize; 4], 
         [i0 * w + j0, i0 * w + j1, i1 * w + j0, i1 * w + j1],
         [(1.0 - fc) * (1.0 - fr), fc * (1.0 - fr), (1.0 - fc) * fr, fc * fr],
     ))
+}
+
+/// Tolerance (in samples) outside the first/last row or open column still sampled as the edge.
+pub const EDGE_TOL: f64 = 1e-4;
+
+#[inline]
+fn snap_to_range(x: f64, hi: f64) -> Option<f64> {
+    if x >= -EDGE_TOL && x <= hi + EDGE_TOL {
+        Some(x.clamp(0.0, hi))
+    } else {
+        None // also NaN
+    }
 }
 
 fn check_cols_rows(cols: &[f64], rows: &[f64]) -> Result<()> {
