@@ -19,11 +19,11 @@ def mesh_from_range(
     range: npt.NDArray[np.float32], grid: _Grid
 ) -> tuple[
     npt.NDArray[np.float32],
-    npt.NDArray[np.int32],
+    npt.NDArray[np.uint32],
     npt.NDArray[np.float32],
     npt.NDArray[np.float32],
     npt.NDArray[np.float32],
-    npt.NDArray[np.int64],
+    npt.NDArray[np.uint32],
 ]: ...
 def locate(points: npt.NDArray[np.float64], grid: _Grid) -> npt.NDArray[np.float64]: ...
 def sample_range(

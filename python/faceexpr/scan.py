@@ -204,7 +204,8 @@ class Scan:
         from . import _core
 
         v, t, n, uv, tuv, idx = _core.mesh_from_range(self.range, self.grid.as_tuple())
-        return Mesh(v, t, uv=uv, normals=n, texture=self.texture, triangle_uv=tuv, sample_index=idx)
+        # indices are < 2**28 (the grid limit): the int32 view is exact and free
+        return Mesh(v, t.view(np.int32), uv=uv, normals=n, texture=self.texture, triangle_uv=tuv, sample_index=idx.astype(np.int64))
 
     def locate(self, points: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fractional grid position and radius of 3-D points (inverse of :meth:`points`).

@@ -40,6 +40,27 @@ pub struct GridMesh {
 
 const VOID: u32 = u32::MAX;
 
+/// Triangles of a cell by its validity mask (bit 0 = a top-left, 1 = b top-right,
+/// 2 = c bottom-left, 3 = d bottom-right), as corner numbers in that order; see the module docs.
+const CELL_TRIS: [&[[usize; 3]]; 16] = [
+    &[],
+    &[],
+    &[],
+    &[],
+    &[],
+    &[],
+    &[],
+    &[[0, 1, 2]], // a b c
+    &[],
+    &[],
+    &[],
+    &[[0, 1, 3]],         // a b d
+    &[],
+    &[[0, 3, 2]],         // a c d
+    &[[1, 3, 2]],         // b c d
+    &[[0, 1, 2], [1, 3, 2]], // all four
+];
+
 /// Mesh a range image; see the module docs for the topology, winding and uv conventions.
 pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
     // normals_into validates grid and range length
@@ -62,73 +83,96 @@ pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
     let mut vertices = vec![0.0f32; nv * 3];
     let mut normals = vec![0.0f32; nv * 3];
     let mut uv = vec![0.0f32; nv * 2];
-    vertices
-        .par_chunks_mut(3)
-        .zip(normals.par_chunks_mut(3))
-        .zip(uv.par_chunks_mut(2))
-        .zip(sample_index.par_iter())
-        .for_each(|(((p, n), t), &k)| {
-            let k = k as usize;
-            let (i, j) = (k / w, k % w);
+    // gather per row (row offsets from the index map), so no division per vertex
+    let mut row_start = Vec::with_capacity(h + 1);
+    row_start.push(0usize);
+    for row in range.chunks(w) {
+        let prev = row_start.last().copied().unwrap_or(0);
+        row_start.push(prev + row.iter().filter(|r| r.is_finite()).count());
+    }
+    let mut rows_out: Vec<(usize, &mut [f32], &mut [f32], &mut [f32])> = Vec::with_capacity(h);
+    let (mut rv, mut rn, mut ru) = (&mut vertices[..], &mut normals[..], &mut uv[..]);
+    for i in 0..h {
+        let c = row_start[i + 1] - row_start[i];
+        let (a, b) = std::mem::take(&mut rv).split_at_mut(c * 3);
+        let (an, bn) = std::mem::take(&mut rn).split_at_mut(c * 3);
+        let (au, bu) = std::mem::take(&mut ru).split_at_mut(c * 2);
+        rows_out.push((i, a, an, au));
+        (rv, rn, ru) = (b, bn, bu);
+    }
+    rows_out.into_par_iter().for_each(|(i, p, n, t)| {
+        let y = grid.height(i as f64) as f32;
+        let v = (1.0 - (i as f64 + 0.5) / h as f64) as f32;
+        let mut k = 0;
+        for j in 0..w {
+            let r = range[i * w + j];
+            if !r.is_finite() {
+                continue;
+            }
             let (s, c) = trig[j];
-            let r = range[k] as f64;
-            p[0] = (r * s) as f32;
-            p[1] = grid.height(i as f64) as f32;
-            p[2] = (-r * c) as f32;
-            let gn = &grid_normals[k * 3..k * 3 + 3];
+            let r = r as f64;
+            p[3 * k..3 * k + 3].copy_from_slice(&[(r * s) as f32, y, (-r * c) as f32]);
+            let gn = &grid_normals[(i * w + j) * 3..(i * w + j) * 3 + 3];
             if gn[0].is_nan() {
                 let sign = if r < 0.0 { -1.0 } else { 1.0 };
-                n.copy_from_slice(&[(sign * s) as f32, 0.0, (-sign * c) as f32]);
+                n[3 * k..3 * k + 3].copy_from_slice(&[(sign * s) as f32, 0.0, (-sign * c) as f32]);
             } else {
-                n.copy_from_slice(gn);
+                n[3 * k..3 * k + 3].copy_from_slice(gn);
             }
-            t[0] = ((j as f64 + 0.5) / w as f64) as f32;
-            t[1] = (1.0 - (i as f64 + 0.5) / h as f64) as f32;
-        });
+            t[2 * k] = ((j as f64 + 0.5) / w as f64) as f32;
+            t[2 * k + 1] = v;
+            k += 1;
+        }
+    });
 
     let periodic = grid.is_periodic() && w > 1;
     let n_cells = if periodic { w } else { w - 1 };
-    let uv_of = |i: usize, ju: usize| -> [f32; 2] {
-        [((ju as f64 + 0.5) / w as f64) as f32, (1.0 - (i as f64 + 0.5) / h as f64) as f32]
+    // u of every unwrapped column 0..=w and v of every row, so corners need no division
+    let u_of: Vec<f32> = (0..=w).map(|j| ((j as f64 + 0.5) / w as f64) as f32).collect();
+    let v_of: Vec<f32> = (0..h).map(|i| (1.0 - (i as f64 + 0.5) / h as f64) as f32).collect();
+    let n_rows = h.saturating_sub(1);
+    // wrapped right column without `%` (an integer division per cell dominates otherwise)
+    let right = |j: usize| if j + 1 == w { 0 } else { j + 1 };
+    let cell_mask = |i: usize, j: usize| -> usize {
+        let j1 = right(j);
+        let at = |ii: usize, jj: usize| (index[ii * w + jj] != VOID) as usize;
+        at(i, j) | at(i, j1) << 1 | at(i + 1, j) << 2 | at(i + 1, j1) << 3
     };
-    // one Vec per row, concatenated in row order: deterministic
-    let rows: Vec<(Vec<u32>, Vec<f32>)> = (0..h.saturating_sub(1))
+    // pass 1: triangles per row; pass 2 fills disjoint slices, so the order is row-major for
+    // any thread count
+    let counts: Vec<usize> = (0..n_rows)
         .into_par_iter()
-        .map(|i| {
-            let mut tris = Vec::new();
-            let mut tuv = Vec::new();
-            for j in 0..n_cells {
-                let ju = j + 1; // unwrapped column of the right corners (== w on the seam)
-                let j1 = ju % w;
-                let corners = [(i, j, j), (i, j1, ju), (i + 1, j, j), (i + 1, j1, ju)];
-                let id = corners.map(|(ii, jj, _)| index[ii * w + jj]);
-                let valid = id.map(|v| v != VOID);
-                let pick: &[[usize; 3]] = match valid {
-                    [true, true, true, true] => &[[0, 1, 2], [1, 3, 2]],
-                    [false, true, true, true] => &[[1, 3, 2]],
-                    [true, false, true, true] => &[[0, 3, 2]],
-                    [true, true, false, true] => &[[0, 1, 3]],
-                    [true, true, true, false] => &[[0, 1, 2]],
-                    _ => &[],
-                };
-                for tri in pick {
-                    for &c in tri {
-                        tris.push(id[c]);
-                        let (ii, _, jju) = corners[c];
-                        tuv.extend_from_slice(&uv_of(ii, jju));
-                    }
+        .map(|i| (0..n_cells).map(|j| CELL_TRIS[cell_mask(i, j)].len()).sum())
+        .collect();
+    let nt: usize = counts.iter().sum();
+    let mut triangles = vec![0u32; nt * 3];
+    let mut triangle_uv = vec![0.0f32; nt * 6];
+    let mut tri_rows: Vec<(&mut [u32], &mut [f32])> = Vec::with_capacity(n_rows);
+    let (mut rest_t, mut rest_u) = (&mut triangles[..], &mut triangle_uv[..]);
+    for &c in &counts {
+        let (t, rt) = std::mem::take(&mut rest_t).split_at_mut(c * 3);
+        let (u, ru) = std::mem::take(&mut rest_u).split_at_mut(c * 6);
+        tri_rows.push((t, u));
+        rest_t = rt;
+        rest_u = ru;
+    }
+    tri_rows.into_par_iter().enumerate().for_each(|(i, (tris, tuv))| {
+        let mut k = 0;
+        for j in 0..n_cells {
+            let ju = j + 1; // unwrapped column of the right corners (== w on the seam)
+            let j1 = right(j);
+            let corners = [(i, j, j), (i, j1, ju), (i + 1, j, j), (i + 1, j1, ju)];
+            for tri in CELL_TRIS[cell_mask(i, j)] {
+                for &c in tri {
+                    let (ii, jj, jju) = corners[c];
+                    tris[k] = index[ii * w + jj];
+                    tuv[2 * k] = u_of[jju];
+                    tuv[2 * k + 1] = v_of[ii];
+                    k += 1;
                 }
             }
-            (tris, tuv)
-        })
-        .collect();
-    let nt: usize = rows.iter().map(|r| r.0.len()).sum();
-    let mut triangles = Vec::with_capacity(nt);
-    let mut triangle_uv = Vec::with_capacity(nt * 2);
-    for (t, u) in rows {
-        triangles.extend_from_slice(&t);
-        triangle_uv.extend_from_slice(&u);
-    }
+        }
+    });
     Ok(GridMesh { vertices, normals, uv, triangles, triangle_uv, sample_index })
 }
 

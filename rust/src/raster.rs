@@ -194,30 +194,43 @@ fn raster_row_tri(grid: &CylGrid, trig: &[(f64, f64)], tri: &Tri, ti: usize, y: 
     dq -= (dq / TAU).round() * TAU; // unwrap across +-pi: the segment spans less than pi
     let (lo, hi) = (ap.min(ap + dq) - 1e-9, ap.max(ap + dq) + 1e-9);
     let w = grid.n_theta;
+    let mut try_col = |j: usize| {
+        let (s, c) = trig[j];
+        let dir = [s, -c];
+        let den = cross2(dir, e);
+        if den == 0.0 {
+            return; // ray parallel to the segment: grazing, seen by the neighbours
+        }
+        let t = cross2(p, e) / den;
+        let u = cross2(p, dir) / den;
+        if t > 0.0 && (-S_EPS..=1.0 + S_EPS).contains(&u) && t > best[j].t {
+            let u = u.clamp(0.0, 1.0);
+            let bary = [0, 1, 2].map(|a| (1.0 - u) * bp[a] + u * bq[a]);
+            best[j] = Hit { t, tri: ti, bary };
+        }
+    };
+    // whole turns k such that [lo, hi] + k * 2pi meets the grid's columns
     let last = grid.theta((w - 1) as f64);
     let k_lo = ((grid.theta0 - hi) / TAU).ceil();
     let k_hi = ((last - lo) / TAU).floor();
+    if !(k_hi - k_lo <= w as f64) {
+        // a grid winding round many times (or overflowing): test each column's angle directly
+        for j in 0..w {
+            let d = (grid.theta(j as f64) - lo).rem_euclid(TAU);
+            if d <= hi - lo {
+                try_col(j);
+            }
+        }
+        return;
+    }
     let mut k = k_lo;
     while k <= k_hi {
         let c_lo = grid.col_of(lo + k * TAU).ceil().max(0.0);
         let c_hi = grid.col_of(hi + k * TAU).floor().min((w - 1) as f64);
         k += 1.0;
-        if !(c_lo <= c_hi) {
-            continue;
-        }
-        for j in c_lo as usize..=c_hi as usize {
-            let (s, c) = trig[j];
-            let dir = [s, -c];
-            let den = cross2(dir, e);
-            if den == 0.0 {
-                continue; // ray parallel to the segment: grazing, seen by the neighbours
-            }
-            let t = cross2(p, e) / den;
-            let u = cross2(p, dir) / den;
-            if t > 0.0 && (-S_EPS..=1.0 + S_EPS).contains(&u) && t > best[j].t {
-                let u = u.clamp(0.0, 1.0);
-                let bary = [0, 1, 2].map(|a| (1.0 - u) * bp[a] + u * bq[a]);
-                best[j] = Hit { t, tri: ti, bary };
+        if c_lo <= c_hi {
+            for j in c_lo as usize..=c_hi as usize {
+                try_col(j);
             }
         }
     }
@@ -395,6 +408,17 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_grid_winding_many_turns_terminates() {
+        let (v, t) = cylinder_mesh(40.0, [0.0, 0.0]);
+        let g = CylGrid::new(8, 4, 1e300, 5.0, 0.0, -10.0).unwrap();
+        let out = scan_from_mesh(&v, &t, &g, [0.0, 0.0], &Shading::None).unwrap();
+        assert_eq!(out.range.len(), 32);
+        let g = CylGrid::new(16, 4, TAU / 16.0 * 3.0, 5.0, 0.0, -10.0).unwrap(); // 3 turns
+        let out = scan_from_mesh(&v, &t, &g, [0.0, 0.0], &Shading::None).unwrap();
+        assert!(out.range.iter().all(|r| r.is_finite()));
     }
 
     #[test]

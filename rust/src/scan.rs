@@ -90,16 +90,24 @@ pub fn points_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()>
     Ok(())
 }
 
-/// Position of sample `(i, j)` in f64, or `None` at a void.
-#[inline]
-fn sample_pos(grid: &CylGrid, range: &[f32], trig: &[(f64, f64)], i: usize, j: usize) -> Option<[f64; 3]> {
-    let r = *range.get(i * grid.n_theta + j)?;
-    if !r.is_finite() {
-        return None;
+/// Positions of row `i` in f64 into `buf` (`W` entries), NaN at voids; an out-of-grid row is all NaN.
+fn row_positions(grid: &CylGrid, range: &[f32], trig: &[(f64, f64)], i: Option<usize>, buf: &mut [[f64; 3]]) {
+    let w = grid.n_theta;
+    let src = i.and_then(|i| range.get(i * w..(i + 1) * w));
+    match (i, src) {
+        (Some(i), Some(src)) => {
+            let y = grid.height(i as f64);
+            for ((d, &r), &(s, c)) in buf.iter_mut().zip(src).zip(trig) {
+                *d = if r.is_finite() { [r as f64 * s, y, -(r as f64) * c] } else { [f64::NAN; 3] };
+            }
+        }
+        _ => buf.fill([f64::NAN; 3]),
     }
-    let (s, c) = *trig.get(j)?;
-    let r = r as f64;
-    Some([r * s, grid.height(i as f64), -r * c])
+}
+
+#[inline]
+fn valid(p: &[f64; 3]) -> bool {
+    !p[0].is_nan()
 }
 
 #[inline]
@@ -115,11 +123,13 @@ pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 /// Tangent from the neighbours before/after a sample: central when both exist, one-sided next
 /// to a void or an open edge, `None` when neither exists.
 #[inline]
-fn tangent(p: [f64; 3], before: Option<[f64; 3]>, after: Option<[f64; 3]>) -> Option<[f64; 3]> {
+fn tangent(p: &[f64; 3], before: Option<&[f64; 3]>, after: Option<&[f64; 3]>) -> Option<[f64; 3]> {
+    let before = before.filter(|q| valid(q));
+    let after = after.filter(|q| valid(q));
     match (before, after) {
-        (Some(a), Some(b)) => Some(sub(b, a)),
-        (None, Some(b)) => Some(sub(b, p)),
-        (Some(a), None) => Some(sub(p, a)),
+        (Some(a), Some(b)) => Some(sub(*b, *a)),
+        (None, Some(b)) => Some(sub(*b, *p)),
+        (Some(a), None) => Some(sub(*p, *a)),
         (None, None) => None,
     }
 }
@@ -135,31 +145,47 @@ pub fn normals_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()
     let (w, h) = (grid.n_theta, grid.n_height);
     let periodic = grid.is_periodic();
     let trig = column_trig(grid);
-    out.par_chunks_mut(w * 3).enumerate().for_each(|(i, drow)| {
-        let at = |ii: usize, jj: usize| sample_pos(grid, range, &trig, ii, jj);
-        for (j, d) in drow.chunks_mut(3).enumerate() {
-            let n = at(i, j).and_then(|p| {
-                let (jm, jp) = if periodic {
-                    (Some((j + w - 1) % w), Some((j + 1) % w))
-                } else {
-                    (j.checked_sub(1), (j + 1 < w).then_some(j + 1))
-                };
-                let tc = tangent(p, jm.and_then(|jj| at(i, jj)), jp.and_then(|jj| at(i, jj)))?;
-                let im = i.checked_sub(1);
-                let ip = (i + 1 < h).then_some(i + 1);
-                let tr = tangent(p, im.and_then(|ii| at(ii, j)), ip.and_then(|ii| at(ii, j)))?;
-                let n = cross(tc, tr);
-                let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-                (len > 0.0 && len.is_finite()).then(|| [n[0] / len, n[1] / len, n[2] / len])
-            });
-            match n {
-                Some(n) => {
-                    d[0] = n[0] as f32;
-                    d[1] = n[1] as f32;
-                    d[2] = n[2] as f32;
+    out.par_chunks_mut(w * 3 * ROWS_PER_TASK).enumerate().for_each(|(chunk, dst)| {
+        // rolling positions of the rows above, at and below the current one
+        let i0 = chunk * ROWS_PER_TASK;
+        let mut above = vec![[0.0; 3]; w];
+        let mut here = vec![[0.0; 3]; w];
+        let mut below = vec![[0.0; 3]; w];
+        row_positions(grid, range, &trig, i0.checked_sub(1), &mut above);
+        row_positions(grid, range, &trig, Some(i0), &mut here);
+        for (k, drow) in dst.chunks_mut(w * 3).enumerate() {
+            let i = i0 + k;
+            row_positions(grid, range, &trig, (i + 1 < h).then_some(i + 1), &mut below);
+            for (j, d) in drow.chunks_mut(3).enumerate() {
+                let p = &here[j];
+                let n = valid(p)
+                    .then(|| {
+                        // (no `%`: an integer division per sample costs more than the rest)
+                        let (before, after) = if periodic {
+                            let jm = if j == 0 { w - 1 } else { j - 1 };
+                            let jp = if j + 1 == w { 0 } else { j + 1 };
+                            (here.get(jm), here.get(jp))
+                        } else {
+                            (j.checked_sub(1).and_then(|jj| here.get(jj)), here.get(j + 1))
+                        };
+                        let tc = tangent(p, before, after)?;
+                        let tr = tangent(p, above.get(j), below.get(j))?;
+                        let n = cross(tc, tr);
+                        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                        (len > 0.0 && len.is_finite()).then(|| [n[0] / len, n[1] / len, n[2] / len])
+                    })
+                    .flatten();
+                match n {
+                    Some(n) => {
+                        d[0] = n[0] as f32;
+                        d[1] = n[1] as f32;
+                        d[2] = n[2] as f32;
+                    }
+                    None => d.fill(f32::NAN),
                 }
-                None => d.fill(f32::NAN),
             }
+            std::mem::swap(&mut above, &mut here);
+            std::mem::swap(&mut here, &mut below);
         }
     });
     Ok(())

@@ -62,15 +62,16 @@ fn normals<'py>(py: Python<'py>, range: PyReadonlyArray2<'py, f32>, grid: GridTu
 
 type MeshArrays<'py> = (
     Bound<'py, PyArray2<f32>>,
-    Bound<'py, PyArray2<i32>>,
+    Bound<'py, PyArray2<u32>>,
     Bound<'py, PyArray2<f32>>,
     Bound<'py, PyArray2<f32>>,
     Bound<'py, PyArray3<f32>>,
-    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray1<u32>>,
 );
 
-/// Mesh a range image: `(vertices (V,3) f32, triangles (T,3) i32, normals (V,3) f32,
-/// uv (V,2) f32, triangle_uv (T,3,2) f32, sample_index (V,) i64)`.
+/// Mesh a range image: `(vertices (V,3) f32, triangles (T,3) u32, normals (V,3) f32,
+/// uv (V,2) f32, triangle_uv (T,3,2) f32, sample_index (V,) u32)`. All indices are < 2^28
+/// (the grid limit), so viewing them as int32 is exact.
 #[pyfunction]
 fn mesh_from_range<'py>(py: Python<'py>, range: PyReadonlyArray2<'py, f32>, grid: GridTuple) -> PyResult<MeshArrays<'py>> {
     let g = grid_of(grid)?;
@@ -78,16 +79,13 @@ fn mesh_from_range<'py>(py: Python<'py>, range: PyReadonlyArray2<'py, f32>, grid
     let r = range.as_slice()?;
     let m = detached(py, || mesh::mesh_from_range(&g, r))?;
     let (nv, nt) = (m.sample_index.len(), m.triangles.len() / 3);
-    // indices < 2^28 (grid limit), so i32 and i64 are exact
-    let tris: Vec<i32> = m.triangles.iter().map(|&t| t as i32).collect();
-    let idx: Vec<i64> = m.sample_index.iter().map(|&k| k as i64).collect();
     Ok((
         PyArray1::from_vec(py, m.vertices).reshape([nv, 3])?,
-        PyArray1::from_vec(py, tris).reshape([nt, 3])?,
+        PyArray1::from_vec(py, m.triangles).reshape([nt, 3])?,
         PyArray1::from_vec(py, m.normals).reshape([nv, 3])?,
         PyArray1::from_vec(py, m.uv).reshape([nv, 2])?,
         PyArray1::from_vec(py, m.triangle_uv).reshape([nt, 3, 2])?,
-        PyArray1::from_vec(py, idx),
+        PyArray1::from_vec(py, m.sample_index),
     ))
 }
 
