@@ -54,10 +54,10 @@ const CELL_TRIS: [&[[usize; 3]]; 16] = [
     &[],
     &[],
     &[],
-    &[[0, 1, 3]],         // a b d
+    &[[0, 1, 3]], // a b d
     &[],
-    &[[0, 3, 2]],         // a c d
-    &[[1, 3, 2]],         // b c d
+    &[[0, 3, 2]],            // a c d
+    &[[1, 3, 2]],            // b c d
     &[[0, 1, 2], [1, 3, 2]], // all four
 ];
 
@@ -90,7 +90,9 @@ pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
         let prev = row_start.last().copied().unwrap_or(0);
         row_start.push(prev + row.iter().filter(|r| r.is_finite()).count());
     }
-    let mut rows_out: Vec<(usize, &mut [f32], &mut [f32], &mut [f32])> = Vec::with_capacity(h);
+    // (row, its vertices, normals, uv)
+    type RowOut<'a> = (usize, &'a mut [f32], &'a mut [f32], &'a mut [f32]);
+    let mut rows_out: Vec<RowOut> = Vec::with_capacity(h);
     let (mut rv, mut rn, mut ru) = (&mut vertices[..], &mut normals[..], &mut uv[..]);
     for i in 0..h {
         let c = row_start[i + 1] - row_start[i];
@@ -128,8 +130,12 @@ pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
     let periodic = grid.is_periodic() && w > 1;
     let n_cells = if periodic { w } else { w - 1 };
     // u of every unwrapped column 0..=w and v of every row, so corners need no division
-    let u_of: Vec<f32> = (0..=w).map(|j| ((j as f64 + 0.5) / w as f64) as f32).collect();
-    let v_of: Vec<f32> = (0..h).map(|i| (1.0 - (i as f64 + 0.5) / h as f64) as f32).collect();
+    let u_of: Vec<f32> = (0..=w)
+        .map(|j| ((j as f64 + 0.5) / w as f64) as f32)
+        .collect();
+    let v_of: Vec<f32> = (0..h)
+        .map(|i| (1.0 - (i as f64 + 0.5) / h as f64) as f32)
+        .collect();
     let n_rows = h.saturating_sub(1);
     // wrapped right column without `%` (an integer division per cell dominates otherwise)
     let right = |j: usize| if j + 1 == w { 0 } else { j + 1 };
@@ -156,24 +162,34 @@ pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
         rest_t = rt;
         rest_u = ru;
     }
-    tri_rows.into_par_iter().enumerate().for_each(|(i, (tris, tuv))| {
-        let mut k = 0;
-        for j in 0..n_cells {
-            let ju = j + 1; // unwrapped column of the right corners (== w on the seam)
-            let j1 = right(j);
-            let corners = [(i, j, j), (i, j1, ju), (i + 1, j, j), (i + 1, j1, ju)];
-            for tri in CELL_TRIS[cell_mask(i, j)] {
-                for &c in tri {
-                    let (ii, jj, jju) = corners[c];
-                    tris[k] = index[ii * w + jj];
-                    tuv[2 * k] = u_of[jju];
-                    tuv[2 * k + 1] = v_of[ii];
-                    k += 1;
+    tri_rows
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(i, (tris, tuv))| {
+            let mut k = 0;
+            for j in 0..n_cells {
+                let ju = j + 1; // unwrapped column of the right corners (== w on the seam)
+                let j1 = right(j);
+                let corners = [(i, j, j), (i, j1, ju), (i + 1, j, j), (i + 1, j1, ju)];
+                for tri in CELL_TRIS[cell_mask(i, j)] {
+                    for &c in tri {
+                        let (ii, jj, jju) = corners[c];
+                        tris[k] = index[ii * w + jj];
+                        tuv[2 * k] = u_of[jju];
+                        tuv[2 * k + 1] = v_of[ii];
+                        k += 1;
+                    }
                 }
             }
-        }
-    });
-    Ok(GridMesh { vertices, normals, uv, triangles, triangle_uv, sample_index })
+        });
+    Ok(GridMesh {
+        vertices,
+        normals,
+        uv,
+        triangles,
+        triangle_uv,
+        sample_index,
+    })
 }
 
 #[cfg(test)]
@@ -185,10 +201,21 @@ mod tests {
     fn tri_normal(m: &GridMesh, t: usize) -> [f64; 3] {
         let p = |v: u32| {
             let v = v as usize;
-            [m.vertices[v * 3] as f64, m.vertices[v * 3 + 1] as f64, m.vertices[v * 3 + 2] as f64]
+            [
+                m.vertices[v * 3] as f64,
+                m.vertices[v * 3 + 1] as f64,
+                m.vertices[v * 3 + 2] as f64,
+            ]
         };
-        let (a, b, c) = (p(m.triangles[t * 3]), p(m.triangles[t * 3 + 1]), p(m.triangles[t * 3 + 2]));
-        crate::scan::cross([b[0] - a[0], b[1] - a[1], b[2] - a[2]], [c[0] - a[0], c[1] - a[1], c[2] - a[2]])
+        let (a, b, c) = (
+            p(m.triangles[t * 3]),
+            p(m.triangles[t * 3 + 1]),
+            p(m.triangles[t * 3 + 2]),
+        );
+        crate::scan::cross(
+            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
+        )
     }
 
     #[test]

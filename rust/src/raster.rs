@@ -30,7 +30,12 @@ pub enum Shading<'a> {
     Colors(&'a [u8]),
     /// An `h x w x 3` u8 image sampled bilinearly (repeat wrap) at the interpolated uv (origin at
     /// the image's bottom-left, pixel centres at `(k + 0.5) / size`).
-    Texture { uv: Uv<'a>, image: &'a [u8], width: usize, height: usize },
+    Texture {
+        uv: Uv<'a>,
+        image: &'a [u8],
+        width: usize,
+        height: usize,
+    },
 }
 
 /// Where texture coordinates come from.
@@ -64,41 +69,76 @@ pub fn default_axis(vertices: &[f32]) -> Result<[f64; 2]> {
 
 fn check_vertices(vertices: &[f32]) -> Result<()> {
     if vertices.is_empty() || vertices.len() % 3 != 0 {
-        return Err(Error::invalid("vertices", format!("need V * 3 > 0 values, got {}", vertices.len())));
+        return Err(Error::invalid(
+            "vertices",
+            format!("need V * 3 > 0 values, got {}", vertices.len()),
+        ));
     }
     if let Some(k) = vertices.iter().position(|v| !v.is_finite()) {
-        return Err(Error::invalid("vertices", format!("vertex {} is not finite", k / 3)));
+        return Err(Error::invalid(
+            "vertices",
+            format!("vertex {} is not finite", k / 3),
+        ));
     }
     Ok(())
 }
 
-fn check_inputs(vertices: &[f32], triangles: &[u32], axis: [f64; 2], shading: &Shading) -> Result<()> {
+fn check_inputs(
+    vertices: &[f32],
+    triangles: &[u32],
+    axis: [f64; 2],
+    shading: &Shading,
+) -> Result<()> {
     check_vertices(vertices)?;
     let nv = vertices.len() / 3;
     if triangles.is_empty() || triangles.len() % 3 != 0 {
-        return Err(Error::invalid("triangles", format!("need T * 3 > 0 indices, got {}", triangles.len())));
+        return Err(Error::invalid(
+            "triangles",
+            format!("need T * 3 > 0 indices, got {}", triangles.len()),
+        ));
     }
     if let Some(k) = triangles.iter().position(|&t| t as usize >= nv) {
         return Err(Error::invalid(
             "triangles",
-            format!("triangle {} indexes vertex {} but there are only {nv}", k / 3, triangles[k]),
+            format!(
+                "triangle {} indexes vertex {} but there are only {nv}",
+                k / 3,
+                triangles[k]
+            ),
         ));
     }
     if !axis.iter().all(|a| a.is_finite()) {
-        return Err(Error::invalid("axis", format!("must be finite, got {axis:?}")));
+        return Err(Error::invalid(
+            "axis",
+            format!("must be finite, got {axis:?}"),
+        ));
     }
     let nt = triangles.len() / 3;
     match *shading {
         Shading::None => {}
         Shading::Colors(c) if c.len() != nv * 3 => {
-            return Err(Error::invalid("colors", format!("has {} values, need V * 3 = {}", c.len(), nv * 3)))
+            return Err(Error::invalid(
+                "colors",
+                format!("has {} values, need V * 3 = {}", c.len(), nv * 3),
+            ))
         }
         Shading::Colors(_) => {}
-        Shading::Texture { uv, image, width, height } => {
-            if width == 0 || height == 0 || image.len() != width.saturating_mul(height).saturating_mul(3) {
+        Shading::Texture {
+            uv,
+            image,
+            width,
+            height,
+        } => {
+            if width == 0
+                || height == 0
+                || image.len() != width.saturating_mul(height).saturating_mul(3)
+            {
                 return Err(Error::invalid(
                     "texture",
-                    format!("{} bytes do not make a {height} x {width} x 3 image", image.len()),
+                    format!(
+                        "{} bytes do not make a {height} x {width} x 3 image",
+                        image.len()
+                    ),
                 ));
             }
             let (name, vals, want) = match uv {
@@ -106,7 +146,10 @@ fn check_inputs(vertices: &[f32], triangles: &[u32], axis: [f64; 2], shading: &S
                 Uv::PerCorner(u) => ("triangle_uv", u, nt * 6),
             };
             if vals.len() != want {
-                return Err(Error::invalid(name, format!("has {} values, need {want}", vals.len())));
+                return Err(Error::invalid(
+                    name,
+                    format!("has {} values, need {want}", vals.len()),
+                ));
             }
             if vals.iter().any(|v| !v.is_finite()) {
                 return Err(Error::invalid(name, "has non-finite values"));
@@ -133,11 +176,14 @@ struct Hit {
 const S_EPS: f64 = 1e-9; // tolerance on the segment parameter, so shared edges leave no cracks
 const ROW_EPS: f64 = 1e-9;
 
+/// A cut point: (x, z) and its barycentric coordinates in the triangle.
+type Cut = ([f64; 2], [f64; 3]);
+
 /// The segment in which the plane `y` cuts the triangle: end points in (x, z) with their
 /// barycentric coordinates, or `None` when the cut is empty, a point, or the triangle lies in the plane.
-fn slice(p: &[[f64; 3]; 3], y: f64) -> Option<([f64; 2], [f64; 3], [f64; 2], [f64; 3])> {
+fn slice(p: &[[f64; 3]; 3], y: f64) -> Option<(Cut, Cut)> {
     let d = [p[0][1] - y, p[1][1] - y, p[2][1] - y];
-    let mut pts: [([f64; 2], [f64; 3]); 6] = [([0.0; 2], [0.0; 3]); 6];
+    let mut pts: [Cut; 6] = [([0.0; 2], [0.0; 3]); 6];
     let mut n = 0;
     if d.iter().all(|&v| v == 0.0) {
         return None; // horizontal triangle in the plane: rays graze it
@@ -177,7 +223,7 @@ fn slice(p: &[[f64; 3]; 3], y: f64) -> Option<([f64; 2], [f64; 3], [f64; 2], [f6
     if best.2 <= 0.0 {
         return None;
     }
-    Some((pts[best.0].0, pts[best.0].1, pts[best.1].0, pts[best.1].1))
+    Some((pts[best.0], pts[best.1]))
 }
 
 #[inline]
@@ -186,8 +232,17 @@ fn cross2(a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 /// Intersect the rays of one row with one triangle, keeping the outermost hit per column.
-fn raster_row_tri(grid: &CylGrid, trig: &[(f64, f64)], tri: &Tri, ti: usize, y: f64, best: &mut [Hit]) {
-    let Some((p, bp, q, bq)) = slice(&tri.p, y) else { return };
+fn raster_row_tri(
+    grid: &CylGrid,
+    trig: &[(f64, f64)],
+    tri: &Tri,
+    ti: usize,
+    y: f64,
+    best: &mut [Hit],
+) {
+    let Some(((p, bp), (q, bq))) = slice(&tri.p, y) else {
+        return;
+    };
     let e = [q[0] - p[0], q[1] - p[1]];
     let ap = p[0].atan2(-p[1]); // theta of (x, z): x = r sin, z = -r cos
     let mut dq = q[0].atan2(-q[1]) - ap;
@@ -213,7 +268,8 @@ fn raster_row_tri(grid: &CylGrid, trig: &[(f64, f64)], tri: &Tri, ti: usize, y: 
     let last = grid.theta((w - 1) as f64);
     let k_lo = ((grid.theta0 - hi) / TAU).ceil();
     let k_hi = ((last - lo) / TAU).floor();
-    if !(k_hi - k_lo <= w as f64) {
+    let turns = k_hi - k_lo;
+    if turns.is_nan() || turns > w as f64 {
         // a grid winding round many times (or overflowing): test each column's angle directly
         for j in 0..w {
             let d = (grid.theta(j as f64) - lo).rem_euclid(TAU);
@@ -245,7 +301,9 @@ fn sample_image(image: &[u8], width: usize, height: usize, u: f64, v: f64) -> [f
     let wrap = |a: f64, n: usize| (a.rem_euclid(n as f64) as usize).min(n - 1);
     let (xa, xb) = (wrap(x0, width), wrap(x0 + 1.0, width));
     let (ya, yb) = (wrap(y0, height), wrap(y0 + 1.0, height));
-    let px = |xx: usize, yy: usize, ch: usize| image.get((yy * width + xx) * 3 + ch).copied().unwrap_or(0) as f64;
+    let px = |xx: usize, yy: usize, ch: usize| {
+        image.get((yy * width + xx) * 3 + ch).copied().unwrap_or(0) as f64
+    };
     [0, 1, 2].map(|ch| {
         (1.0 - fy) * ((1.0 - fx) * px(xa, ya, ch) + fx * px(xb, ya, ch))
             + fy * ((1.0 - fx) * px(xa, yb, ch) + fx * px(xb, yb, ch))
@@ -256,8 +314,17 @@ fn shade(hit: &Hit, triangles: &[u32], shading: &Shading) -> [u8; 3] {
     let corner = |c: usize| triangles[hit.tri * 3 + c] as usize;
     let rgb = match *shading {
         Shading::None => [0.0; 3],
-        Shading::Colors(col) => [0, 1, 2].map(|ch| (0..3).map(|c| hit.bary[c] * col[corner(c) * 3 + ch] as f64).sum()),
-        Shading::Texture { uv, image, width, height } => {
+        Shading::Colors(col) => [0, 1, 2].map(|ch| {
+            (0..3)
+                .map(|c| hit.bary[c] * col[corner(c) * 3 + ch] as f64)
+                .sum()
+        }),
+        Shading::Texture {
+            uv,
+            image,
+            width,
+            height,
+        } => {
             let (mut u, mut v) = (0.0, 0.0);
             for c in 0..3 {
                 let (uu, vv) = match uv {
@@ -279,13 +346,23 @@ const BATCH_ROWS: usize = 32;
 
 /// Rasterise `triangles` (`T * 3` indices into `vertices`, `V * 3` mm) into `grid` around the
 /// vertical axis through `(axis[0], axis[1])` = `(x, z)`. See the module docs.
-pub fn scan_from_mesh(vertices: &[f32], triangles: &[u32], grid: &CylGrid, axis: [f64; 2], shading: &Shading) -> Result<Raster> {
+pub fn scan_from_mesh(
+    vertices: &[f32],
+    triangles: &[u32],
+    grid: &CylGrid,
+    axis: [f64; 2],
+    shading: &Shading,
+) -> Result<Raster> {
     grid.validate()?;
     check_inputs(vertices, triangles, axis, shading)?;
     let (w, h) = (grid.n_theta, grid.n_height);
     let vert = |k: u32| {
         let k = k as usize * 3;
-        [vertices[k] as f64 - axis[0], vertices[k + 1] as f64, vertices[k + 2] as f64 - axis[1]]
+        [
+            vertices[k] as f64 - axis[0],
+            vertices[k + 1] as f64,
+            vertices[k + 2] as f64 - axis[1],
+        ]
     };
     let tris: Vec<Tri> = triangles
         .chunks_exact(3)
@@ -296,12 +373,20 @@ pub fn scan_from_mesh(vertices: &[f32], triangles: &[u32], grid: &CylGrid, axis:
             // rows are numbered downwards: the top of the triangle has the smallest row
             let r0 = (grid.row_of(ymax) - ROW_EPS).ceil().max(0.0);
             let r1 = (grid.row_of(ymin) + ROW_EPS).floor().min((h - 1) as f64);
-            let rows = if r0 <= r1 { (r0 as usize, r1 as usize) } else { (1, 0) };
+            let rows = if r0 <= r1 {
+                (r0 as usize, r1 as usize)
+            } else {
+                (1, 0)
+            };
             Tri { p, rows }
         })
         .collect();
     let trig = column_trig(grid);
-    let none = Hit { t: f64::NEG_INFINITY, tri: 0, bary: [0.0; 3] };
+    let none = Hit {
+        t: f64::NEG_INFINITY,
+        tri: 0,
+        bary: [0.0; 3],
+    };
     let mut range = vec![f32::NAN; w * h];
     let mut texture = match shading {
         Shading::None => None,
@@ -311,7 +396,9 @@ pub fn scan_from_mesh(vertices: &[f32], triangles: &[u32], grid: &CylGrid, axis:
     for b0 in (0..h).step_by(BATCH_ROWS) {
         let b1 = (b0 + BATCH_ROWS).min(h); // rows b0..b1
         candidates.clear();
-        candidates.extend((0..tris.len()).filter(|&k| tris[k].rows.0 <= tris[k].rows.1 && tris[k].rows.0 < b1 && tris[k].rows.1 >= b0));
+        candidates.extend((0..tris.len()).filter(|&k| {
+            tris[k].rows.0 <= tris[k].rows.1 && tris[k].rows.0 < b1 && tris[k].rows.1 >= b0
+        }));
         let rr = &mut range[b0 * w..b1 * w];
         let mut tex_rows: Vec<&mut [u8]> = match texture.as_mut() {
             Some(t) => t[b0 * w * 3..b1 * w * 3].chunks_mut(w * 3).collect(),
@@ -341,7 +428,9 @@ pub fn scan_from_mesh(vertices: &[f32], triangles: &[u32], grid: &CylGrid, axis:
             }
         };
         if tex_rows.is_empty() {
-            rr.par_chunks_mut(w).enumerate().for_each(|(k, rrow)| work(b0 + k, rrow, None));
+            rr.par_chunks_mut(w)
+                .enumerate()
+                .for_each(|(k, rrow)| work(b0 + k, rrow, None));
         } else {
             rr.par_chunks_mut(w)
                 .zip(tex_rows.par_iter_mut())

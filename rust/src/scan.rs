@@ -24,18 +24,34 @@ impl Scan {
         if range.len() != grid.len() {
             return Err(Error::invalid(
                 "range",
-                format!("has {} samples, grid {} x {} needs {}", range.len(), grid.n_height, grid.n_theta, grid.len()),
+                format!(
+                    "has {} samples, grid {} x {} needs {}",
+                    range.len(),
+                    grid.n_height,
+                    grid.n_theta,
+                    grid.len()
+                ),
             ));
         }
         if let Some(t) = &texture {
             if t.len() != grid.len() * 3 {
                 return Err(Error::invalid(
                     "texture",
-                    format!("has {} bytes, grid {} x {} x 3 needs {}", t.len(), grid.n_height, grid.n_theta, grid.len() * 3),
+                    format!(
+                        "has {} bytes, grid {} x {} x 3 needs {}",
+                        t.len(),
+                        grid.n_height,
+                        grid.n_theta,
+                        grid.len() * 3
+                    ),
                 ));
             }
         }
-        Ok(Scan { grid, range, texture })
+        Ok(Scan {
+            grid,
+            range,
+            texture,
+        })
     }
 }
 
@@ -46,19 +62,29 @@ const ROWS_PER_TASK: usize = 8;
 
 /// `(sin theta_j, cos theta_j)` of every column, in f64.
 pub(crate) fn column_trig(grid: &CylGrid) -> Vec<(f64, f64)> {
-    (0..grid.n_theta).map(|j| grid.theta(j as f64).sin_cos()).collect()
+    (0..grid.n_theta)
+        .map(|j| grid.theta(j as f64).sin_cos())
+        .collect()
 }
 
 fn check_len(arg: &'static str, got: usize, want: usize, what: &str) -> Result<()> {
     if got != want {
-        return Err(Error::invalid(arg, format!("has {got} elements, {what} needs {want}")));
+        return Err(Error::invalid(
+            arg,
+            format!("has {got} elements, {what} needs {want}"),
+        ));
     }
     Ok(())
 }
 
 fn check_range(grid: &CylGrid, range: &[f32]) -> Result<()> {
     grid.validate()?;
-    check_len("range", range.len(), grid.len(), "the grid (n_height * n_theta)")
+    check_len(
+        "range",
+        range.len(),
+        grid.len(),
+        "the grid (n_height * n_theta)",
+    )
 }
 
 /// Decode a range image to points: `out[(i * W + j) * 3 ..]` = `(x, y, z)` of sample `(i, j)` in
@@ -91,14 +117,24 @@ pub fn points_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()>
 }
 
 /// Positions of row `i` in f64 into `buf` (`W` entries), NaN at voids; an out-of-grid row is all NaN.
-fn row_positions(grid: &CylGrid, range: &[f32], trig: &[(f64, f64)], i: Option<usize>, buf: &mut [[f64; 3]]) {
+fn row_positions(
+    grid: &CylGrid,
+    range: &[f32],
+    trig: &[(f64, f64)],
+    i: Option<usize>,
+    buf: &mut [[f64; 3]],
+) {
     let w = grid.n_theta;
     let src = i.and_then(|i| range.get(i * w..(i + 1) * w));
     match (i, src) {
         (Some(i), Some(src)) => {
             let y = grid.height(i as f64);
             for ((d, &r), &(s, c)) in buf.iter_mut().zip(src).zip(trig) {
-                *d = if r.is_finite() { [r as f64 * s, y, -(r as f64) * c] } else { [f64::NAN; 3] };
+                *d = if r.is_finite() {
+                    [r as f64 * s, y, -(r as f64) * c]
+                } else {
+                    [f64::NAN; 3]
+                };
             }
         }
         _ => buf.fill([f64::NAN; 3]),
@@ -117,7 +153,11 @@ fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 
 #[inline]
 pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 /// Tangent from the neighbours before/after a sample: central when both exist, one-sided next
@@ -145,49 +185,55 @@ pub fn normals_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()
     let (w, h) = (grid.n_theta, grid.n_height);
     let periodic = grid.is_periodic();
     let trig = column_trig(grid);
-    out.par_chunks_mut(w * 3 * ROWS_PER_TASK).enumerate().for_each(|(chunk, dst)| {
-        // rolling positions of the rows above, at and below the current one
-        let i0 = chunk * ROWS_PER_TASK;
-        let mut above = vec![[0.0; 3]; w];
-        let mut here = vec![[0.0; 3]; w];
-        let mut below = vec![[0.0; 3]; w];
-        row_positions(grid, range, &trig, i0.checked_sub(1), &mut above);
-        row_positions(grid, range, &trig, Some(i0), &mut here);
-        for (k, drow) in dst.chunks_mut(w * 3).enumerate() {
-            let i = i0 + k;
-            row_positions(grid, range, &trig, (i + 1 < h).then_some(i + 1), &mut below);
-            for (j, d) in drow.chunks_mut(3).enumerate() {
-                let p = &here[j];
-                let n = valid(p)
-                    .then(|| {
-                        // (no `%`: an integer division per sample costs more than the rest)
-                        let (before, after) = if periodic {
-                            let jm = if j == 0 { w - 1 } else { j - 1 };
-                            let jp = if j + 1 == w { 0 } else { j + 1 };
-                            (here.get(jm), here.get(jp))
-                        } else {
-                            (j.checked_sub(1).and_then(|jj| here.get(jj)), here.get(j + 1))
-                        };
-                        let tc = tangent(p, before, after)?;
-                        let tr = tangent(p, above.get(j), below.get(j))?;
-                        let n = cross(tc, tr);
-                        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-                        (len > 0.0 && len.is_finite()).then(|| [n[0] / len, n[1] / len, n[2] / len])
-                    })
-                    .flatten();
-                match n {
-                    Some(n) => {
-                        d[0] = n[0] as f32;
-                        d[1] = n[1] as f32;
-                        d[2] = n[2] as f32;
+    out.par_chunks_mut(w * 3 * ROWS_PER_TASK)
+        .enumerate()
+        .for_each(|(chunk, dst)| {
+            // rolling positions of the rows above, at and below the current one
+            let i0 = chunk * ROWS_PER_TASK;
+            let mut above = vec![[0.0; 3]; w];
+            let mut here = vec![[0.0; 3]; w];
+            let mut below = vec![[0.0; 3]; w];
+            row_positions(grid, range, &trig, i0.checked_sub(1), &mut above);
+            row_positions(grid, range, &trig, Some(i0), &mut here);
+            for (k, drow) in dst.chunks_mut(w * 3).enumerate() {
+                let i = i0 + k;
+                row_positions(grid, range, &trig, (i + 1 < h).then_some(i + 1), &mut below);
+                for (j, d) in drow.chunks_mut(3).enumerate() {
+                    let p = &here[j];
+                    let n = valid(p)
+                        .then(|| {
+                            // (no `%`: an integer division per sample costs more than the rest)
+                            let (before, after) = if periodic {
+                                let jm = if j == 0 { w - 1 } else { j - 1 };
+                                let jp = if j + 1 == w { 0 } else { j + 1 };
+                                (here.get(jm), here.get(jp))
+                            } else {
+                                (
+                                    j.checked_sub(1).and_then(|jj| here.get(jj)),
+                                    here.get(j + 1),
+                                )
+                            };
+                            let tc = tangent(p, before, after)?;
+                            let tr = tangent(p, above.get(j), below.get(j))?;
+                            let n = cross(tc, tr);
+                            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                            (len > 0.0 && len.is_finite())
+                                .then(|| [n[0] / len, n[1] / len, n[2] / len])
+                        })
+                        .flatten();
+                    match n {
+                        Some(n) => {
+                            d[0] = n[0] as f32;
+                            d[1] = n[1] as f32;
+                            d[2] = n[2] as f32;
+                        }
+                        None => d.fill(f32::NAN),
                     }
-                    None => d.fill(f32::NAN),
                 }
+                std::mem::swap(&mut above, &mut here);
+                std::mem::swap(&mut here, &mut below);
             }
-            std::mem::swap(&mut above, &mut here);
-            std::mem::swap(&mut here, &mut below);
-        }
-    });
+        });
     Ok(())
 }
 
@@ -198,19 +244,24 @@ pub fn normals_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()
 pub fn locate_into(grid: &CylGrid, points: &[f64], out: &mut [f64]) -> Result<()> {
     grid.validate()?;
     if points.len() % 3 != 0 {
-        return Err(Error::invalid("points", format!("length {} is not a multiple of 3", points.len())));
+        return Err(Error::invalid(
+            "points",
+            format!("length {} is not a multiple of 3", points.len()),
+        ));
     }
     check_len("out", out.len(), points.len(), "points")?;
-    out.par_chunks_mut(3 * 1024).zip(points.par_chunks(3 * 1024)).for_each(|(dst, src)| {
-        for (d, p) in dst.chunks_mut(3).zip(src.chunks(3)) {
-            if p.iter().all(|v| v.is_finite()) {
-                let (c, r, rad) = grid.locate([p[0], p[1], p[2]]);
-                d.copy_from_slice(&[c, r, rad]);
-            } else {
-                d.fill(f64::NAN);
+    out.par_chunks_mut(3 * 1024)
+        .zip(points.par_chunks(3 * 1024))
+        .for_each(|(dst, src)| {
+            for (d, p) in dst.chunks_mut(3).zip(src.chunks(3)) {
+                if p.iter().all(|v| v.is_finite()) {
+                    let (c, r, rad) = grid.locate([p[0], p[1], p[2]]);
+                    d.copy_from_slice(&[c, r, rad]);
+                } else {
+                    d.fill(f64::NAN);
+                }
             }
-        }
-    });
+        });
     Ok(())
 }
 
@@ -242,7 +293,12 @@ pub fn bilinear_taps(grid: &CylGrid, col: f64, row: f64) -> Option<([usize; 4], 
     };
     Some((
         [i0 * w + j0, i0 * w + j1, i1 * w + j0, i1 * w + j1],
-        [(1.0 - fc) * (1.0 - fr), fc * (1.0 - fr), (1.0 - fc) * fr, fc * fr],
+        [
+            (1.0 - fc) * (1.0 - fr),
+            fc * (1.0 - fr),
+            (1.0 - fc) * fr,
+            fc * fr,
+        ],
     ))
 }
 
@@ -265,7 +321,13 @@ fn check_cols_rows(cols: &[f64], rows: &[f64]) -> Result<()> {
 /// Bilinear sampling of the range at fractional `(cols[k], rows[k])` (see [`bilinear_taps`] for
 /// wrap and edges). NaN outside the scan and when any tap with a non-zero weight is a void, so a
 /// sample never mixes surface and background.
-pub fn sample_range_into(grid: &CylGrid, range: &[f32], cols: &[f64], rows: &[f64], out: &mut [f32]) -> Result<()> {
+pub fn sample_range_into(
+    grid: &CylGrid,
+    range: &[f32],
+    cols: &[f64],
+    rows: &[f64],
+    out: &mut [f32],
+) -> Result<()> {
     check_range(grid, range)?;
     check_cols_rows(cols, rows)?;
     check_len("out", out.len(), cols.len(), "cols")?;
@@ -292,9 +354,20 @@ pub fn sample_range_into(grid: &CylGrid, range: &[f32], cols: &[f64], rows: &[f6
 
 /// Bilinear sampling of an `H x W x 3` u8 texture on the grid, as float (0..255), `out` is
 /// `N * 3`. Same wrap and edge rules as [`sample_range_into`] (textures have no voids).
-pub fn sample_texture_into(grid: &CylGrid, texture: &[u8], cols: &[f64], rows: &[f64], out: &mut [f32]) -> Result<()> {
+pub fn sample_texture_into(
+    grid: &CylGrid,
+    texture: &[u8],
+    cols: &[f64],
+    rows: &[f64],
+    out: &mut [f32],
+) -> Result<()> {
     grid.validate()?;
-    check_len("texture", texture.len(), grid.len() * 3, "n_height * n_theta * 3")?;
+    check_len(
+        "texture",
+        texture.len(),
+        grid.len() * 3,
+        "n_height * n_theta * 3",
+    )?;
     check_cols_rows(cols, rows)?;
     check_len("out", out.len(), cols.len() * 3, "3 * len(cols)")?;
     out.par_chunks_mut(3 * 4096)
@@ -379,7 +452,14 @@ mod tests {
         let g = CylGrid::new(4, 2, TAU / 4.0, 1.0, 0.0, 0.0).unwrap();
         let range = vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, f32::NAN];
         let mut out = vec![0.0; 4];
-        sample_range_into(&g, &range, &[3.5, -0.5, 0.5, 1.0], &[0.0, 0.0, 0.5, 2.0], &mut out).unwrap();
+        sample_range_into(
+            &g,
+            &range,
+            &[3.5, -0.5, 0.5, 1.0],
+            &[0.0, 0.0, 0.5, 2.0],
+            &mut out,
+        )
+        .unwrap();
         assert_eq!(out[0], 2.5);
         assert_eq!(out[1], 2.5);
         assert_eq!(out[2], 3.5);
@@ -412,7 +492,7 @@ mod tests {
         let s = cylinder(4, 4, 1.0);
         let mut out = vec![0.0; 5];
         assert!(points_into(&s.grid, &s.range, &mut out).is_err());
-        assert!(points_into(&s.grid, &s.range[1..], &mut vec![0.0; 45]).is_err());
+        assert!(points_into(&s.grid, &s.range[1..], &mut [0.0; 45]).is_err());
         assert!(locate_into(&s.grid, &[1.0, 2.0], &mut [0.0, 0.0]).is_err());
     }
 }

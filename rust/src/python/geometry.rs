@@ -7,7 +7,10 @@ use crate::error::Error;
 use crate::grid::CylGrid;
 use crate::raster::{self, Shading, Uv};
 use crate::{mesh, scan};
-use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{
+    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyReadonlyArray3, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 
 /// `(n_theta, n_height, dtheta, dy, theta0, y0)` as `CylGrid::as_tuple()` gives it.
@@ -28,13 +31,22 @@ fn check_grid_shape(arg: &'static str, got: &[usize], grid: &CylGrid) -> PyResul
     check_shape(arg, got, &[grid.n_height, grid.n_theta])
 }
 
-fn image3<'py>(py: Python<'py>, v: Vec<f32>, h: usize, w: usize) -> PyResult<Bound<'py, PyArray3<f32>>> {
+fn image3<'py>(
+    py: Python<'py>,
+    v: Vec<f32>,
+    h: usize,
+    w: usize,
+) -> PyResult<Bound<'py, PyArray3<f32>>> {
     PyArray1::from_vec(py, v).reshape([h, w, 3])
 }
 
 /// Points of a range image, `(H, W, 3)` float32.
 #[pyfunction]
-fn points<'py>(py: Python<'py>, range: PyReadonlyArray2<'py, f32>, grid: GridTuple) -> PyResult<Bound<'py, PyArray3<f32>>> {
+fn points<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    grid: GridTuple,
+) -> PyResult<Bound<'py, PyArray3<f32>>> {
     let g = grid_of(grid)?;
     check_grid_shape("range", range.shape(), &g)?;
     let r = range.as_slice()?;
@@ -48,7 +60,11 @@ fn points<'py>(py: Python<'py>, range: PyReadonlyArray2<'py, f32>, grid: GridTup
 
 /// Outward unit normals of a range image, `(H, W, 3)` float32, NaN where undefined.
 #[pyfunction]
-fn normals<'py>(py: Python<'py>, range: PyReadonlyArray2<'py, f32>, grid: GridTuple) -> PyResult<Bound<'py, PyArray3<f32>>> {
+fn normals<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    grid: GridTuple,
+) -> PyResult<Bound<'py, PyArray3<f32>>> {
     let g = grid_of(grid)?;
     check_grid_shape("range", range.shape(), &g)?;
     let r = range.as_slice()?;
@@ -73,7 +89,11 @@ type MeshArrays<'py> = (
 /// uv (V,2) f32, triangle_uv (T,3,2) f32, sample_index (V,) u32)`. All indices are < 2^28
 /// (the grid limit), so viewing them as int32 is exact.
 #[pyfunction]
-fn mesh_from_range<'py>(py: Python<'py>, range: PyReadonlyArray2<'py, f32>, grid: GridTuple) -> PyResult<MeshArrays<'py>> {
+fn mesh_from_range<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    grid: GridTuple,
+) -> PyResult<MeshArrays<'py>> {
     let g = grid_of(grid)?;
     check_grid_shape("range", range.shape(), &g)?;
     let r = range.as_slice()?;
@@ -91,7 +111,11 @@ fn mesh_from_range<'py>(py: Python<'py>, range: PyReadonlyArray2<'py, f32>, grid
 
 /// Inverse projection: `points (N, 3) f64` -> `(N, 3) f64` of (col, row, radius).
 #[pyfunction]
-fn locate<'py>(py: Python<'py>, points: PyReadonlyArray2<'py, f64>, grid: GridTuple) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn locate<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    grid: GridTuple,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let g = grid_of(grid)?;
     let n = points.shape()[0];
     check_shape("points", points.shape(), &[n, 3])?;
@@ -188,9 +212,16 @@ fn scan_from_mesh<'py>(
                     check_shape("uv", u.shape(), &[nv, 2])?;
                     Uv::PerVertex(u.as_slice()?)
                 }
-                (None, None) => return Err(Error::invalid("uv", "a texture needs uv or triangle_uv").into()),
+                (None, None) => {
+                    return Err(Error::invalid("uv", "a texture needs uv or triangle_uv").into())
+                }
             };
-            Shading::Texture { uv, image: img.as_slice()?, width: s[1], height: s[0] }
+            Shading::Texture {
+                uv,
+                image: img.as_slice()?,
+                width: s[1],
+                height: s[0],
+            }
         }
         (None, Some(c)) => {
             check_shape("colors", c.shape(), &[nv, 3])?;
@@ -198,7 +229,9 @@ fn scan_from_mesh<'py>(
         }
         (None, None) => Shading::None,
     };
-    let out = detached(py, || raster::scan_from_mesh(v, t, &g, [axis.0, axis.1], &shading))?;
+    let out = detached(py, || {
+        raster::scan_from_mesh(v, t, &g, [axis.0, axis.1], &shading)
+    })?;
     let range = PyArray1::from_vec(py, out.range).reshape([g.n_height, g.n_theta])?;
     let tex = match out.texture {
         Some(tx) => Some(PyArray1::from_vec(py, tx).reshape([g.n_height, g.n_theta, 3])?),
