@@ -171,6 +171,7 @@ def test_write_read_round_trip(tmp_path, ext):
         assert (tmp_path / "ring.mtl").is_file() and (tmp_path / "ring.png").is_file()
     if ext == "ply":
         assert path.read_bytes().startswith(b"ply\nformat binary_little_endian")
+        assert back.texture is None and back.uv is not None  # PLY carries uv but no image
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
 
 

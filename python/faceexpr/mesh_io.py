@@ -125,7 +125,8 @@ def _write_obj(mesh: Mesh, path: Path) -> None:
     cuv = _corner_uv(mesh)
     stem = path.stem
     lines = [f"# faceexpr mesh, millimetres, {len(mesh.vertices)} vertices, {len(mesh.triangles)} triangles\n"]
-    textured = mesh.texture is not None and cuv is not None
+    tex = mesh.texture
+    textured = tex is not None and cuv is not None
     if textured:
         lines.append(f"mtllib {stem}.mtl\n")
     v = mesh.vertices.astype(np.float64)
@@ -148,18 +149,17 @@ def _write_obj(mesh: Mesh, path: Path) -> None:
     for k in range(len(t1)):
         corners = []
         for c in range(3):
-            s = str(t1[k, c])
+            item = str(t1[k, c])
             if vt_idx is not None or vn is not None:
-                s += "/" + ("" if vt_idx is None else str(vt_idx[k, c]))
+                item += "/" + ("" if vt_idx is None else str(vt_idx[k, c]))
             if vn is not None:
-                s += "/" + str(vn[k, c])
-            corners.append(s)
+                item += "/" + str(vn[k, c])
+            corners.append(item)
         lines.append("f " + " ".join(corners) + "\n")
     body = "".join(lines).encode()
     pending: list[tuple[Path, Path]] = []
     try:
-        if textured:
-            tex = mesh.texture
+        if tex is not None and textured:
             pending.append((_atomic(path.with_name(f"{stem}.png"), lambda f: Image.fromarray(tex).save(f, format="PNG"), "defer"), path.with_name(f"{stem}.png")))
             mtl = f"newmtl skin\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {stem}.png\n".encode()
             pending.append((_atomic(path.with_name(f"{stem}.mtl"), lambda f: f.write(mtl), "defer"), path.with_name(f"{stem}.mtl")))
@@ -224,6 +224,11 @@ def _texture_of(visual: Any) -> np.ndarray | None:
     return np.asarray(img.convert("RGB"), dtype=np.uint8)
 
 
+def _head(p: Path, n: int = 4096) -> bytes:
+    with open(p, "rb") as f:
+        return f.read(n)
+
+
 def read_mesh(path: str | os.PathLike[str]) -> Mesh:
     """Read a mesh file (PLY, OBJ, GLB/glTF, and whatever else trimesh reads) into a :class:`Mesh`.
 
@@ -238,8 +243,9 @@ def read_mesh(path: str | os.PathLike[str]) -> Mesh:
     Returns
     -------
     Mesh
-        ``vertices (V, 3) float32`` mm, ``triangles (T, 3) int32``, and ``normals``, ``uv``
-        (origin bottom-left), ``texture (h, w, 3) uint8`` or vertex ``colors`` when the file has them.
+        ``vertices (V, 3) float32`` mm, ``triangles (T, 3) int32``, ``normals`` (the file's, else
+        computed by trimesh), and ``uv`` (origin bottom-left), ``texture (h, w, 3) uint8`` or
+        vertex ``colors`` when the file has them.
 
     Raises
     ------
@@ -263,15 +269,15 @@ def read_mesh(path: str | os.PathLike[str]) -> Mesh:
         raise FormatError(f"{p}: no triangle mesh in the file")
     scale = _MM_PER_M if p.suffix.lower() in (".glb", ".gltf") else 1.0
     verts = np.asarray(tm.vertices, dtype=np.float64) * scale
-    normals = None
-    if "vertex_normals" in tm._cache or p.suffix.lower() in (".glb", ".gltf", ".ply", ".obj"):
-        n = np.asarray(tm.vertex_normals, dtype=np.float32)
-        normals = n if n.shape == verts.shape else None
+    n = np.asarray(tm.vertex_normals, dtype=np.float32)  # the file's, else computed by trimesh
+    normals = n if n.shape == verts.shape and np.all(np.isfinite(n)) else None
     uv = texture = colors = None
-    vis = tm.visual
+    vis: Any = tm.visual
     if getattr(vis, "kind", None) == "texture" and getattr(vis, "uv", None) is not None and len(vis.uv) == len(verts):
         uv = np.asarray(vis.uv, dtype=np.float32)
         texture = _texture_of(vis)
+        if p.suffix.lower() == ".ply" and b"TextureFile" not in _head(p):
+            texture = None  # trimesh's placeholder image, not the file's
     elif getattr(vis, "kind", None) == "vertex":
         colors = np.asarray(vis.vertex_colors)[:, :3]
     return Mesh(verts.astype(np.float32), np.asarray(tm.faces), uv=uv, normals=normals, texture=texture, colors=colors)
