@@ -179,7 +179,7 @@ def test_vertex_colours_round_trip(tmp_path):
     s = ring_scan(h=3, w=7, texture=False)
     m = s.to_mesh()
     m.colors = np.random.default_rng(1).integers(0, 256, (len(m.vertices), 3), dtype=np.uint8)
-    for ext in ("ply", "glb"):
+    for ext in ("ply", "obj", "glb"):
         fx.write_mesh(m, tmp_path / f"c.{ext}")
         back = fx.read_mesh(tmp_path / f"c.{ext}")
         assert back.colors is not None

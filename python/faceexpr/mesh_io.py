@@ -123,6 +123,8 @@ def _write_obj(mesh: Mesh, path: Path) -> None:
     from PIL import Image
 
     cuv = _corner_uv(mesh)
+    if mesh.texture is None and mesh.colors is not None:
+        cuv = None  # readers (trimesh) drop "v x y z r g b" colours when vt is present
     stem = path.stem
     lines = [f"# faceexpr mesh, millimetres, {len(mesh.vertices)} vertices, {len(mesh.triangles)} triangles\n"]
     tex = mesh.texture
@@ -131,8 +133,8 @@ def _write_obj(mesh: Mesh, path: Path) -> None:
         lines.append(f"mtllib {stem}.mtl\n")
     v = mesh.vertices.astype(np.float64)
     if mesh.colors is not None and not textured:  # widely read extension: v x y z r g b
-        c = mesh.colors / 255.0
-        lines.extend(f"v {a:.9g} {b:.9g} {d:.9g} {r:.6g} {g:.6g} {bb:.6g}\n" for (a, b, d), (r, g, bb) in zip(v, c))
+        rgb = mesh.colors / 255.0
+        lines.extend(f"v {a:.9g} {b:.9g} {d:.9g} {r:.6g} {g:.6g} {bb:.6g}\n" for (a, b, d), (r, g, bb) in zip(v, rgb))
     else:
         lines.extend(f"v {a:.9g} {b:.9g} {d:.9g}\n" for a, b, d in v)
     t1 = mesh.triangles.astype(np.int64) + 1
@@ -183,7 +185,8 @@ def write_mesh(mesh: Mesh, path: str | os.PathLike[str]) -> None:
     path : str or path-like
         ``.ply`` (binary little-endian: positions, normals, uv as ``s, t``, vertex colours; no
         texture image), ``.obj`` (+ ``<stem>.mtl`` and ``<stem>.png`` beside it when textured;
-        per-corner ``vt``), or ``.glb`` (texture embedded; **metres**: positions scaled by 0.001).
+        per-corner ``vt``; an untextured mesh with ``colors`` writes ``v x y z r g b`` and no
+        ``vt``, the form readers keep), or ``.glb`` (texture embedded; **metres**: positions scaled by 0.001).
 
     Raises
     ------
@@ -276,7 +279,8 @@ def read_mesh(path: str | os.PathLike[str]) -> Mesh:
     if getattr(vis, "kind", None) == "texture" and getattr(vis, "uv", None) is not None and len(vis.uv) == len(verts):
         uv = np.asarray(vis.uv, dtype=np.float32)
         texture = _texture_of(vis)
-        if p.suffix.lower() == ".ply" and b"TextureFile" not in _head(p):
+        marker = {".ply": b"TextureFile", ".obj": b"mtllib"}.get(p.suffix.lower())
+        if marker is not None and marker not in _head(p):
             texture = None  # trimesh's placeholder image, not the file's
     elif getattr(vis, "kind", None) == "vertex":
         colors = np.asarray(vis.vertex_colors)[:, :3]
