@@ -57,6 +57,15 @@ def scan_from_mesh(mesh: Mesh, grid: CylGrid, axis: tuple[float, float] | None =
         ``range (H, W) float32``, ``texture (H, W, 3) uint8`` or None,
         ``meta = {"source": "scan_from_mesh", "axis": (x, z)}``.
 
+    Examples
+    --------
+    >>> import numpy as np, faceexpr as fx
+    >>> tube = fx.Scan(np.full((64, 128), 80.0, np.float32), fx.CylGrid.full_circle(128, 64, 1.0))
+    >>> grid = fx.CylGrid.full_circle(256, 40, 1.0, y0=10.0)
+    >>> scan = fx.scan_from_mesh(tube.to_mesh(), grid, axis=(0.0, 0.0))  # a 128-gon of radius 80
+    >>> bool(np.all(np.abs(scan.range - 80.0) < 0.03))
+    True
+
     Raises
     ------
     TypeError

@@ -200,6 +200,14 @@ class Scan:
             (their column-0 corners get ``u = (W + 0.5) / W > 1``, i.e. a repeating sampler),
             ``texture`` = ``self.texture`` and ``sample_index (V,) int64`` = ``i * W + j`` of
             each vertex.
+
+        Examples
+        --------
+        >>> import numpy as np, faceexpr as fx
+        >>> scan = fx.Scan(np.full((4, 6), 50.0, np.float32), fx.CylGrid.full_circle(6, 4, 2.0))
+        >>> mesh = scan.to_mesh()  # a closed band: 6 cells round, 3 high, 2 triangles each
+        >>> len(mesh.vertices), len(mesh.triangles)
+        (24, 36)
         """
         from . import _core
 
