@@ -139,16 +139,22 @@ pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
     let n_rows = h.saturating_sub(1);
     // wrapped right column without `%` (an integer division per cell dominates otherwise)
     let right = |j: usize| if j + 1 == w { 0 } else { j + 1 };
-    let cell_mask = |i: usize, j: usize| -> usize {
-        let j1 = right(j);
-        let at = |ii: usize, jj: usize| (index[ii * w + jj] != VOID) as usize;
-        at(i, j) | at(i, j1) << 1 | at(i + 1, j) << 2 | at(i + 1, j1) << 3
+    // the index rows above and below the cells of row i
+    let rows_of = |i: usize| (&index[i * w..(i + 1) * w], &index[(i + 1) * w..(i + 2) * w]);
+    let mask = |top: &[u32], bot: &[u32], j: usize, j1: usize| -> usize {
+        (top[j] != VOID) as usize
+            | ((top[j1] != VOID) as usize) << 1
+            | ((bot[j] != VOID) as usize) << 2
+            | ((bot[j1] != VOID) as usize) << 3
     };
     // pass 1: triangles per row; pass 2 fills disjoint slices, so the order is row-major for
     // any thread count
     let counts: Vec<usize> = (0..n_rows)
         .into_par_iter()
-        .map(|i| (0..n_cells).map(|j| CELL_TRIS[cell_mask(i, j)].len()).sum())
+        .map(|i| {
+            let (top, bot) = rows_of(i);
+            (0..n_cells).map(|j| CELL_TRIS[mask(top, bot, j, right(j))].len()).sum()
+        })
         .collect();
     let nt: usize = counts.iter().sum();
     let mut triangles = vec![0u32; nt * 3];
@@ -166,17 +172,23 @@ pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
         .into_par_iter()
         .enumerate()
         .for_each(|(i, (tris, tuv))| {
+            let (top, bot) = rows_of(i);
+            let (v_top, v_bot) = (v_of[i], v_of[i + 1]);
             let mut k = 0;
             for j in 0..n_cells {
                 let ju = j + 1; // unwrapped column of the right corners (== w on the seam)
                 let j1 = right(j);
-                let corners = [(i, j, j), (i, j1, ju), (i + 1, j, j), (i + 1, j1, ju)];
-                for tri in CELL_TRIS[cell_mask(i, j)] {
+                let id = [top[j], top[j1], bot[j], bot[j1]];
+                let uv = [
+                    [u_of[j], v_top],
+                    [u_of[ju], v_top],
+                    [u_of[j], v_bot],
+                    [u_of[ju], v_bot],
+                ];
+                for tri in CELL_TRIS[mask(top, bot, j, j1)] {
                     for &c in tri {
-                        let (ii, jj, jju) = corners[c];
-                        tris[k] = index[ii * w + jj];
-                        tuv[2 * k] = u_of[jju];
-                        tuv[2 * k + 1] = v_of[ii];
+                        tris[k] = id[c];
+                        tuv[2 * k..2 * k + 2].copy_from_slice(&uv[c]);
                         k += 1;
                     }
                 }
