@@ -16,10 +16,14 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# OpenBLAS worker threads spin after a BLAS call and steal the cores rayon needs; neither
+# contender here uses BLAS for its work, so one BLAS thread is fair to both.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import faceexpr as fx
-from faceexpr import _core
+import numpy as np  # noqa: E402
+
+import faceexpr as fx  # noqa: E402
+from faceexpr import _core  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -127,6 +131,7 @@ def main():
     ap.add_argument("--out", type=Path, default=None, help="write the markdown table here")
     args = ap.parse_args()
 
+    load0 = " ".join(f"{x:.2f}" for x in os.getloadavg())
     mesh = ict_head(args.data)
     grid = head_grid(mesh, 512)
     axis = _core.default_axis(mesh.vertices)
@@ -154,7 +159,8 @@ def main():
         "",
         f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
         f"* machine: {machine()}",
-        f"* RAYON_NUM_THREADS: {os.environ.get('RAYON_NUM_THREADS', 'unset (all cores)')}; the machine is shared with other jobs",
+        f"* RAYON_NUM_THREADS: {os.environ.get('RAYON_NUM_THREADS', 'unset (all cores)')}, OPENBLAS_NUM_THREADS: {os.environ['OPENBLAS_NUM_THREADS']}",
+        f"* load average before the run: {load0} (the machine is shared with other jobs: absolute times are noisy)",
         f"* command: `{cmd}` (medians of {args.repeat} runs; NumPy rasteriser {max(3, args.repeat // 5)} runs)",
         f"* scan: ICT head rasterised into 512 x 512, {100 * valid:.1f} % valid; its mesh has {len(m.vertices)} vertices, {len(m.triangles)} triangles",
         f"* NumPy rasteriser vs faceexpr: max |dr| = {agree:.2e} mm on common samples, valid masks differ on {100 * mismatch:.3f} % of samples",

@@ -163,6 +163,78 @@ fn check_inputs(
 struct Tri {
     p: [[f64; 3]; 3],
     rows: (usize, usize),
+    cols: Cols,
+}
+
+/// The grid columns whose rays may meet a triangle (a superset: each is tested exactly).
+#[derive(Clone, Copy)]
+enum Cols {
+    /// Up to 4 inclusive column intervals (the angular range shifted by whole turns). `run` says
+    /// that the hits in an interval are one contiguous run (false for "all columns", where the
+    /// run may wrap round the seam).
+    Spans {
+        n: usize,
+        iv: [(usize, usize); 4],
+        run: bool,
+    },
+    /// A grid winding round more often: test each column's angle against `[lo, lo + span]`.
+    Angle { lo: f64, span: f64 },
+}
+
+impl Cols {
+    /// Columns of the angular interval `[lo, hi]` (rad, `hi - lo < 2 pi`), or all columns.
+    fn of(grid: &CylGrid, range: Option<(f64, f64)>) -> Cols {
+        let w = grid.n_theta;
+        let Some((lo, hi)) = range else {
+            return Cols::Spans {
+                n: 1,
+                iv: [(0, w - 1); 4],
+                run: false,
+            };
+        };
+        let last = grid.theta((w - 1) as f64);
+        let k_lo = ((grid.theta0 - hi) / TAU).ceil();
+        let k_hi = ((last - lo) / TAU).floor();
+        let turns = k_hi - k_lo;
+        if turns.is_nan() || turns > 3.0 {
+            return Cols::Angle { lo, span: hi - lo };
+        }
+        let mut iv = [(0, 0); 4];
+        let mut n = 0;
+        let mut k = k_lo;
+        while k <= k_hi && n < 4 {
+            let c_lo = grid.col_of(lo + k * TAU).ceil().max(0.0);
+            let c_hi = grid.col_of(hi + k * TAU).floor().min((w - 1) as f64);
+            k += 1.0;
+            if c_lo <= c_hi {
+                iv[n] = (c_lo as usize, c_hi as usize);
+                n += 1;
+            }
+        }
+        Cols::Spans { n, iv, run: true }
+    }
+}
+
+/// Angular range `[lo, hi]` of a triangle seen from the axis (its vertices' angles, unwrapped
+/// across +-pi), or `None` when its shadow on the (x, z) plane covers the axis, so every
+/// direction may hit it.
+fn angular_range(p: &[[f64; 3]; 3]) -> Option<(f64, f64)> {
+    let q = p.map(|v| [v[0], v[2]]);
+    // the origin inside (or on the boundary of) the projected triangle?
+    let side = |a: [f64; 2], b: [f64; 2]| cross2([b[0] - a[0], b[1] - a[1]], [-a[0], -a[1]]);
+    let s = [side(q[0], q[1]), side(q[1], q[2]), side(q[2], q[0])];
+    if s.iter().all(|&v| v >= 0.0) || s.iter().all(|&v| v <= 0.0) {
+        return None;
+    }
+    let a0 = q[0][0].atan2(-q[0][1]);
+    let (mut lo, mut hi) = (a0, a0);
+    for v in &q[1..] {
+        let mut d = v[0].atan2(-v[1]) - a0;
+        d -= (d / TAU).round() * TAU; // the shadow misses the axis: spans less than pi
+        lo = lo.min(a0 + d);
+        hi = hi.max(a0 + d);
+    }
+    Some((lo - 1e-9, hi + 1e-9))
 }
 
 /// The best hit of one sample so far.
@@ -183,6 +255,30 @@ type Cut = ([f64; 2], [f64; 3]);
 /// barycentric coordinates, or `None` when the cut is empty, a point, or the triangle lies in the plane.
 fn slice(p: &[[f64; 3]; 3], y: f64) -> Option<(Cut, Cut)> {
     let d = [p[0][1] - y, p[1][1] - y, p[2][1] - y];
+    // fast path, the usual case: no vertex on the plane, one vertex alone on its side
+    if d[0] != 0.0 && d[1] != 0.0 && d[2] != 0.0 {
+        let pos = [d[0] > 0.0, d[1] > 0.0, d[2] > 0.0];
+        let lone = if pos[1] == pos[2] {
+            0
+        } else if pos[0] == pos[2] {
+            1
+        } else {
+            2
+        };
+        if pos[(lone + 1) % 3] == pos[lone] {
+            return None; // all on one side
+        }
+        let cut = |l: usize| -> Cut {
+            let u = d[lone] / (d[lone] - d[l]);
+            let mut b = [0.0; 3];
+            b[lone] = 1.0 - u;
+            b[l] = u;
+            let x = p[lone][0] + u * (p[l][0] - p[lone][0]);
+            let z = p[lone][2] + u * (p[l][2] - p[lone][2]);
+            ([x, z], b)
+        };
+        return Some((cut((lone + 1) % 3), cut((lone + 2) % 3)));
+    }
     let mut pts: [Cut; 6] = [([0.0; 2], [0.0; 3]); 6];
     let mut n = 0;
     if d.iter().all(|&v| v == 0.0) {
@@ -220,9 +316,10 @@ fn slice(p: &[[f64; 3]; 3], y: f64) -> Option<(Cut, Cut)> {
             }
         }
     }
-    if best.2 <= 0.0 {
+    if n == 0 {
         return None;
     }
+    // best.2 == 0: the plane only touches a vertex; a zero-length segment, handled by the caller
     Some((pts[best.0], pts[best.1]))
 }
 
@@ -244,49 +341,67 @@ fn raster_row_tri(
         return;
     };
     let e = [q[0] - p[0], q[1] - p[1]];
-    let ap = p[0].atan2(-p[1]); // theta of (x, z): x = r sin, z = -r cos
-    let mut dq = q[0].atan2(-q[1]) - ap;
-    dq -= (dq / TAU).round() * TAU; // unwrap across +-pi: the segment spans less than pi
-    let (lo, hi) = (ap.min(ap + dq) - 1e-9, ap.max(ap + dq) + 1e-9);
-    let w = grid.n_theta;
-    let mut try_col = |j: usize| {
+    let cpe = cross2(p, e);
+    let point = e == [0.0, 0.0]; // the plane touches a vertex only (an apex at this height)
+    let plen = (p[0] * p[0] + p[1] * p[1]).sqrt();
+    // returns whether the ray of column j meets the segment (whether or not it is the outermost)
+    let mut try_col = |j: usize| -> bool {
         let (s, c) = trig[j];
         let dir = [s, -c];
-        let den = cross2(dir, e);
-        if den == 0.0 {
-            return; // ray parallel to the segment: grazing, seen by the neighbours
+        if point {
+            // hit when the ray points at the vertex (to rounding)
+            let t = dir[0] * p[0] + dir[1] * p[1];
+            if t <= 0.0 || cross2(dir, p).abs() > 1e-9 * plen {
+                return false;
+            }
+            if t > best[j].t {
+                best[j] = Hit {
+                    t,
+                    tri: ti,
+                    bary: bp,
+                };
+            }
+            return true;
         }
-        let t = cross2(p, e) / den;
-        let u = cross2(p, dir) / den;
-        if t > 0.0 && (-S_EPS..=1.0 + S_EPS).contains(&u) && t > best[j].t {
-            let u = u.clamp(0.0, 1.0);
+        // t = cross(p, e) / den and u = cross(p, dir) / den; decide on the signs first so that
+        // the columns that miss cost no division
+        let den = cross2(dir, e);
+        let (den, nt, nu) = if den < 0.0 {
+            (-den, -cpe, -cross2(p, dir))
+        } else {
+            (den, cpe, cross2(p, dir))
+        };
+        if den == 0.0 || nt <= 0.0 || nu < -S_EPS * den || nu > (1.0 + S_EPS) * den {
+            return false; // parallel (grazing, seen by the neighbours), behind the axis, or off the segment
+        }
+        let t = nt / den;
+        if t > best[j].t {
+            let u = (nu / den).clamp(0.0, 1.0);
             let bary = [0, 1, 2].map(|a| (1.0 - u) * bp[a] + u * bq[a]);
             best[j] = Hit { t, tri: ti, bary };
         }
+        true
     };
-    // whole turns k such that [lo, hi] + k * 2pi meets the grid's columns
-    let last = grid.theta((w - 1) as f64);
-    let k_lo = ((grid.theta0 - hi) / TAU).ceil();
-    let k_hi = ((last - lo) / TAU).floor();
-    let turns = k_hi - k_lo;
-    if turns.is_nan() || turns > w as f64 {
-        // a grid winding round many times (or overflowing): test each column's angle directly
-        for j in 0..w {
-            let d = (grid.theta(j as f64) - lo).rem_euclid(TAU);
-            if d <= hi - lo {
-                try_col(j);
+    match tri.cols {
+        Cols::Spans { n, iv, run } => {
+            for &(c0, c1) in iv.iter().take(n) {
+                // the columns that meet a segment are contiguous: stop after the run
+                let mut seen = false;
+                for j in c0..=c1 {
+                    let hit = try_col(j);
+                    if hit {
+                        seen = true;
+                    } else if seen && run {
+                        break;
+                    }
+                }
             }
         }
-        return;
-    }
-    let mut k = k_lo;
-    while k <= k_hi {
-        let c_lo = grid.col_of(lo + k * TAU).ceil().max(0.0);
-        let c_hi = grid.col_of(hi + k * TAU).floor().min((w - 1) as f64);
-        k += 1.0;
-        if c_lo <= c_hi {
-            for j in c_lo as usize..=c_hi as usize {
-                try_col(j);
+        Cols::Angle { lo, span } => {
+            for j in 0..grid.n_theta {
+                if (grid.theta(j as f64) - lo).rem_euclid(TAU) <= span {
+                    try_col(j);
+                }
             }
         }
     }
@@ -340,9 +455,9 @@ fn shade(hit: &Hit, triangles: &[u32], shading: &Shading) -> [u8; 3] {
     rgb.map(|x| (x + 0.5).floor().clamp(0.0, 255.0) as u8)
 }
 
-/// Rows rasterised per batch: the candidate triangles of a batch are gathered once, which keeps
-/// memory at O(T) whatever the grid (no per-row lists that a huge grid could blow up).
-const BATCH_ROWS: usize = 32;
+/// Rows rasterised per batch (a rayon task). Memory stays at O(T + BATCH_ROWS * W) per task
+/// whatever the mesh (no per-row triangle lists that a hostile mesh could blow up).
+const BATCH_ROWS: usize = 16;
 
 /// Rasterise `triangles` (`T * 3` indices into `vertices`, `V * 3` mm) into `grid` around the
 /// vertical axis through `(axis[0], axis[1])` = `(x, z)`. See the module docs.
@@ -365,7 +480,7 @@ pub fn scan_from_mesh(
         ]
     };
     let tris: Vec<Tri> = triangles
-        .chunks_exact(3)
+        .par_chunks_exact(3)
         .map(|t| {
             let p = [vert(t[0]), vert(t[1]), vert(t[2])];
             let ymin = p.iter().map(|v| v[1]).fold(f64::INFINITY, f64::min);
@@ -378,64 +493,61 @@ pub fn scan_from_mesh(
             } else {
                 (1, 0)
             };
-            Tri { p, rows }
+            let cols = Cols::of(grid, angular_range(&p));
+            Tri { p, rows, cols }
         })
         .collect();
     let trig = column_trig(grid);
+    // row spans apart from the triangles: each batch filters a small contiguous array
+    let spans: Vec<(usize, usize)> = tris.iter().map(|t| t.rows).collect();
     let none = Hit {
         t: f64::NEG_INFINITY,
         tri: 0,
         bary: [0.0; 3],
     };
-    let mut range = vec![f32::NAN; w * h];
-    let mut texture = match shading {
-        Shading::None => None,
-        _ => Some(vec![0u8; w * h * 3]),
-    };
-    let mut candidates: Vec<usize> = Vec::new();
-    for b0 in (0..h).step_by(BATCH_ROWS) {
-        let b1 = (b0 + BATCH_ROWS).min(h); // rows b0..b1
-        candidates.clear();
-        candidates.extend((0..tris.len()).filter(|&k| {
-            tris[k].rows.0 <= tris[k].rows.1 && tris[k].rows.0 < b1 && tris[k].rows.1 >= b0
-        }));
-        let rr = &mut range[b0 * w..b1 * w];
-        let mut tex_rows: Vec<&mut [u8]> = match texture.as_mut() {
-            Some(t) => t[b0 * w * 3..b1 * w * 3].chunks_mut(w * 3).collect(),
-            None => Vec::new(),
-        };
-        let cand = &candidates;
-        let work = |i: usize, rrow: &mut [f32], trow: Option<&mut [u8]>| {
-            let y = grid.height(i as f64);
-            let mut best = vec![none; w];
-            for &k in cand {
-                let tri = &tris[k];
-                if tri.rows.0 <= i && i <= tri.rows.1 {
-                    raster_row_tri(grid, &trig, tri, k, y, &mut best);
+    let shaded = !matches!(shading, Shading::None);
+    let n_batches = h.div_ceil(BATCH_ROWS);
+    // batches of rows in parallel; inside a batch the triangles are visited in index order
+    // (each triangle's rows together, so its data is loaded once per batch)
+    let batches: Vec<(Vec<f32>, Vec<u8>)> = (0..n_batches)
+        .into_par_iter()
+        .map(|b| {
+            let b0 = b * BATCH_ROWS;
+            let b1 = (b0 + BATCH_ROWS).min(h); // rows b0..b1
+            let mut best = vec![none; (b1 - b0) * w];
+            for (k, &(r0, r1)) in spans.iter().enumerate() {
+                if r0 > r1 || r0 >= b1 || r1 < b0 {
+                    continue;
+                }
+                for i in r0.max(b0)..=r1.min(b1 - 1) {
+                    let row = &mut best[(i - b0) * w..(i - b0 + 1) * w];
+                    raster_row_tri(grid, &trig, &tris[k], k, grid.height(i as f64), row);
                 }
             }
-            for (r, hit) in rrow.iter_mut().zip(&best) {
-                if hit.t > 0.0 {
-                    *r = hit.t as f32;
-                }
-            }
-            if let Some(trow) = trow {
-                for (px, hit) in trow.chunks_mut(3).zip(&best) {
+            let rr: Vec<f32> = best
+                .iter()
+                .map(|hit| if hit.t > 0.0 { hit.t as f32 } else { f32::NAN })
+                .collect();
+            let mut tt = Vec::new();
+            if shaded {
+                tt.reserve(best.len() * 3);
+                for hit in &best {
                     if hit.t > 0.0 {
-                        px.copy_from_slice(&shade(hit, triangles, shading));
+                        tt.extend_from_slice(&shade(hit, triangles, shading));
+                    } else {
+                        tt.extend_from_slice(&[0, 0, 0]);
                     }
                 }
             }
-        };
-        if tex_rows.is_empty() {
-            rr.par_chunks_mut(w)
-                .enumerate()
-                .for_each(|(k, rrow)| work(b0 + k, rrow, None));
-        } else {
-            rr.par_chunks_mut(w)
-                .zip(tex_rows.par_iter_mut())
-                .enumerate()
-                .for_each(|(k, (rrow, trow))| work(b0 + k, rrow, Some(trow)));
+            (rr, tt)
+        })
+        .collect();
+    let mut range = Vec::with_capacity(w * h);
+    let mut texture = shaded.then(|| Vec::with_capacity(w * h * 3));
+    for (rr, tt) in batches {
+        range.extend_from_slice(&rr);
+        if let Some(t) = texture.as_mut() {
+            t.extend_from_slice(&tt);
         }
     }
     Ok(Raster { range, texture })
@@ -497,6 +609,67 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Outermost hit of one ray against triangles, by 3-D Moller-Trumbore (the reference).
+    fn brute(v: &[f32], t: &[u32], y: f64, th: f64) -> f64 {
+        let p = |k: u32| {
+            [
+                v[k as usize * 3] as f64,
+                v[k as usize * 3 + 1] as f64,
+                v[k as usize * 3 + 2] as f64,
+            ]
+        };
+        let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+        let (o, d) = ([0.0, y, 0.0], [th.sin(), 0.0, -th.cos()]);
+        let mut best = f64::NAN;
+        for tri in t.chunks(3) {
+            let (a, b, c) = (p(tri[0]), p(tri[1]), p(tri[2]));
+            let (e1, e2) = (sub(b, a), sub(c, a));
+            let q = crate::scan::cross(d, e2);
+            let det = dot(e1, q);
+            if det.abs() < 1e-12 {
+                continue;
+            }
+            let s = sub(o, a);
+            let u = dot(s, q) / det;
+            let r = crate::scan::cross(s, e1);
+            let w = dot(d, r) / det;
+            let tt = dot(e2, r) / det;
+            if u >= 0.0 && w >= 0.0 && u + w <= 1.0 && tt > 0.0 && !(tt <= best) {
+                best = tt;
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn triangles_over_the_axis_and_across_the_seam_match_brute_force() {
+        // a tilted triangle whose shadow contains the axis, and one straddling theta = 0
+        let v = [
+            0.0f32, 0.0, -100.0, 86.6, 10.0, 50.0, -86.6, 20.0, 50.0, // around the axis
+            -30.0, 0.0, -120.0, 30.0, 5.0, -120.0, 0.0, 20.0, -125.0, // over theta = 0
+        ];
+        let t = [0u32, 1, 2, 3, 4, 5];
+        let g = CylGrid::new(360, 24, TAU / 360.0, 1.0, 0.0, -2.0).unwrap();
+        let out = scan_from_mesh(&v, &t, &g, [0.0, 0.0], &Shading::None).unwrap();
+        let mut hits = 0;
+        for i in 0..24 {
+            for j in 0..360 {
+                let want = brute(&v, &t, g.height(i as f64), g.theta(j as f64));
+                let got = out.range[i * 360 + j] as f64;
+                assert_eq!(got.is_nan(), want.is_nan(), "({i}, {j}): {got} vs {want}");
+                if want.is_finite() {
+                    hits += 1;
+                    assert!(
+                        (got - want).abs() < 1e-3 * want.max(1.0),
+                        "({i}, {j}): {got} vs {want}"
+                    );
+                }
+            }
+        }
+        assert!(hits > 1000);
     }
 
     #[test]
