@@ -637,7 +637,7 @@ mod tests {
             let r = crate::scan::cross(s, e1);
             let w = dot(d, r) / det;
             let tt = dot(e2, r) / det;
-            if u >= 0.0 && w >= 0.0 && u + w <= 1.0 && tt > 0.0 && !(tt <= best) {
+            if u >= 0.0 && w >= 0.0 && u + w <= 1.0 && tt > 0.0 && (best.is_nan() || tt > best) {
                 best = tt;
             }
         }
