@@ -11,9 +11,14 @@
 //! end angles, unwrapped across theta = +-pi and shifted by whole turns onto the grid's columns,
 //! so triangles straddling the seam are handled like any other.
 //!
-//! Rows run in parallel; within a row the triangles are visited in index order and a hit
-//! replaces the current one only when strictly farther, so the result (including ties) does not
-//! depend on the number of threads.
+//! Batches of rows run in parallel (each writes only its own rows); within a batch the
+//! triangles are visited in index order and a hit replaces the current one only when strictly
+//! farther, so the result (ties included: the lowest triangle index wins) does not depend on the
+//! number of threads. Memory is O(T + W * batch) whatever the mesh.
+//!
+//! Degenerate cases: a triangle lying in a row's plane is skipped (its rays graze it; the
+//! neighbours' edges in the plane are hit instead), a plane through a vertex only hits the ray
+//! aimed at that vertex, and rays parallel to a cut segment (edge-on) are seen by the neighbours.
 
 use crate::error::{Error, Result};
 use crate::grid::CylGrid;
