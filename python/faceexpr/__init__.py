@@ -10,8 +10,9 @@ from .scan import CylGrid, Mesh, Scan
 # --- formats (io.py) ---
 from .io import cartesian_points, detect_format, read_scan, read_texture, write_scan, write_texture
 
-
 # --- geometry (scan_from_mesh, mesh I/O) ---
+from .mesh_io import read_mesh, write_mesh
+from .raster import scan_from_mesh
 
 # --- datasets, landmarks, head frame, studies ---
 from . import datasets
@@ -29,10 +30,31 @@ from .render import render_orbit, render_sequence, save_gif, save_mp4, side_by_s
 __all__ = [
     "__version__",
     "FormatError",
+    # scan model
     "CylGrid",
     "Scan",
     "Mesh",
-    # --- render / export ---
+    # formats
+    "read_scan",
+    "write_scan",
+    "read_texture",
+    "write_texture",
+    "cartesian_points",
+    "detect_format",
+    # geometry
+    "scan_from_mesh",
+    "read_mesh",
+    "write_mesh",
+    # datasets, landmarks, head frame, studies
+    "datasets",
+    "SCHEME",
+    "Landmarks",
+    "lookup",
+    "HeadFrame",
+    "Study",
+    "ExpressionTemplate",
+    "build_template",
+    # render / export
     "export",
     "render",
     "write_glb",
