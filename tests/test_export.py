@@ -240,6 +240,8 @@ def test_blender_imports_morph_targets_as_shape_keys(tmp_path):
         check=False, capture_output=True, text=True, timeout=300,
     )
     line = next((x for x in res.stdout.splitlines() if x.startswith("RESULT")), None)
+    if line is None and "No module named 'numpy'" in res.stdout + res.stderr:
+        pytest.skip("this blender's Python has no numpy, which its glTF importer needs")
     assert line is not None, res.stdout[-2000:] + res.stderr[-2000:]
     out = json.loads(line[len("RESULT"):])
     assert out["verts"] == 8 and out["keys"] == ["Basis", "up", "big"] and out["actions"] >= 1

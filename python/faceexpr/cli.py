@@ -142,6 +142,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return func(args)
+    except BrokenPipeError:  # output piped into `head` and the like
+        return 0
     except (ValueError, TypeError, OSError) as e:  # bad input: say what to fix, no traceback
         print(f"faceexpr {args.command}: error: {e}", file=sys.stderr)
         return 1

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from . import _core
-from .render import _atomic_write
+from ._atomic import write_via_tempfile
 from .scan import Mesh
 
 __all__ = ["vertex_normals", "write_frames", "write_glb", "write_mesh_sequence"]
@@ -259,7 +259,7 @@ def write_glb(
             bytes(pk.blob),
         ]
     )
-    return _atomic_write(path, lambda tmp: Path(tmp).write_bytes(data), ".glb")
+    return write_via_tempfile(path, lambda tmp: Path(tmp).write_bytes(data), ".glb")
 
 
 def _trimesh_of(mesh: Mesh) -> Any:
@@ -309,7 +309,7 @@ def write_mesh_sequence(
         for fname in sorted(files, key=lambda n: n == target.name):
             blob = files[fname]
             blob = blob.encode() if isinstance(blob, str) else blob
-            _atomic_write(folder / fname, lambda tmp, b=blob: Path(tmp).write_bytes(b), Path(fname).suffix)
+            write_via_tempfile(folder / fname, lambda tmp, b=blob: Path(tmp).write_bytes(b), Path(fname).suffix)
         paths.append(target)
     return paths
 

@@ -46,7 +46,6 @@ import io as _stdio
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, Union
 
@@ -54,6 +53,7 @@ import numpy as np
 
 from . import _core
 from ._core import FormatError
+from ._atomic import write_many_atomic
 from .scan import CylGrid, Scan
 
 __all__ = [
@@ -81,59 +81,6 @@ _ECHO_FLAGS = ("COLOR", "FILLED", "SMOOTHED", "INSIDE_OUT", "THETA_RIGHTHAND")
 
 # ------------------------------------------------------------------------------------------
 # helpers
-
-
-def _atomic_write_many(items: list[tuple[Path, bytes]]) -> None:
-    """Write each ``(path, bytes)`` to a temp file beside it, then move them into place.
-
-    All or nothing: on any failure the temp files are removed and targets already replaced are
-    rolled back (restored from a backup, or removed if they did not exist before).
-    """
-    for path, _ in items:
-        if path.is_dir():
-            raise IsADirectoryError(21, "Is a directory", str(path))
-    temps: list[tuple[Path, str]] = []
-    done: list[tuple[Path, str | None, bool]] = []  # (target, backup or None, existed before)
-    try:
-        for path, data in items:
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-            temps.append((path, tmp))
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-        for path, tmp in temps:
-            backup = None
-            existed = path.exists()
-            if len(temps) > 1 and existed:
-                # several files: keep the old one aside so that a later failure can restore it
-                fd, backup = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".bak", dir=path.parent)
-                os.close(fd)
-                try:
-                    os.replace(path, backup)
-                except BaseException:
-                    os.unlink(backup)
-                    raise
-            done.append((path, backup, existed))
-            os.replace(tmp, path)
-    except BaseException:
-        for path, backup, existed in reversed(done):
-            try:
-                if backup is not None:
-                    os.replace(backup, path)
-                elif not existed and path.exists():
-                    os.unlink(path)
-            except OSError:
-                pass
-        for _, tmp in temps:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-        raise
-    for _, backup, _ in done:
-        if backup is not None:
-            os.unlink(backup)
 
 
 def detect_format(path: PathLike) -> str:
@@ -366,7 +313,7 @@ def write_scan(scan: Scan, path: PathLike) -> Path:
     tex = None if scan.texture is None else np.ascontiguousarray(scan.texture, dtype=np.uint8)
     if ext == ".exr":
         data = _core.exr_encode(rng, tex, scan.grid.as_tuple(), _exr_meta_pairs(scan.meta))
-        _atomic_write_many([(p, data)])
+        write_many_atomic([(p, data)])
         return p
     if ext in ECHO_EXTENSIONS:
         header = scan.meta.get("header")
@@ -379,7 +326,7 @@ def write_scan(scan: Scan, path: PathLike) -> Path:
             righthand = any(k == "THETA_RIGHTHAND" for k, _ in written)
             img = _scan_to_echo_image(tex, righthand)
             items.insert(0, (Path(str(p) + ".color"), _core.sgi_encode(img, "faceexpr")))
-        _atomic_write_many(items)
+        write_many_atomic(items)
         return p
     if ext == ".png":
         _write_range_png(scan, p, rng, tex)
@@ -433,7 +380,7 @@ def _write_range_png(scan: Scan, p: Path, rng: np.ndarray, tex: np.ndarray | Non
         tbuf = _stdio.BytesIO()
         Image.fromarray(tex).save(tbuf, format="PNG")
         items.insert(0, (Path(str(p.with_suffix("")) + ".texture.png"), tbuf.getvalue()))
-    _atomic_write_many(items)
+    write_many_atomic(items)
 
 
 def _read_range_png(p: Path, texture: PathLike | None) -> Scan:
@@ -609,5 +556,5 @@ def write_texture(image: np.ndarray, path: PathLike) -> Path:
         data = buf.getvalue()
     else:
         raise ValueError(f"path {p}: unknown image extension {ext!r}; use .png, .jpg, .ppm or .sgi")
-    _atomic_write_many([(p, data)])
+    write_many_atomic([(p, data)])
     return p

@@ -29,13 +29,13 @@ import dataclasses
 import json
 import math
 import os
-import tempfile
 from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from ._atomic import write_atomic
 from .scan import CylGrid, Scan
 
 __all__ = ["Scheme", "SCHEME", "Landmarks", "lookup", "project", "RIGID_CODES"]
@@ -311,17 +311,7 @@ class Landmarks:
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    write_atomic(path, text.encode("utf-8"))
 
 
 def project(grid: CylGrid, xyz: np.ndarray) -> np.ndarray:
@@ -354,31 +344,13 @@ def project(grid: CylGrid, xyz: np.ndarray) -> np.ndarray:
 
 
 def _bilinear(scan: Scan, cols: np.ndarray, rows: np.ndarray, codes: list[str]) -> np.ndarray:
-    # A small NumPy bilinear sampler; switch to Scan.sample(cols, rows) once the geometry area lands.
-    g = scan.grid
-    H, W = g.shape
-    c0 = np.floor(cols)
-    r0 = np.floor(rows)
-    fc, fr = cols - c0, rows - r0
-    c0 = c0.astype(np.int64)
-    r0 = r0.astype(np.int64)
-    r1 = np.minimum(r0 + 1, H - 1)
-    if g.is_periodic:
-        c0 %= W
-        c1 = (c0 + 1) % W
-    else:
-        c1 = np.minimum(c0 + 1, W - 1)
-    out = np.zeros(len(cols))
-    bad = np.zeros(len(cols), dtype=bool)
-    for rr, cc, w in ((r0, c0, (1 - fr) * (1 - fc)), (r0, c1, (1 - fr) * fc), (r1, c0, fr * (1 - fc)), (r1, c1, fr * fc)):
-        v = scan.range[rr, cc].astype(np.float64)
-        used = w > 0
-        bad |= used & ~np.isfinite(v)
-        out += np.where(used, v * w, 0.0)
+    """Radius at fractional (col, row) via the native bilinear sampler; a void is an error naming the code."""
+    r = scan.sample(cols, rows).astype(np.float64)
+    bad = ~np.isfinite(r)
     if bad.any():
         names = [f"{codes[i]} at (col {cols[i]:.2f}, row {rows[i]:.2f})" for i in np.flatnonzero(bad)]
         raise ValueError(f"landmark(s) on a void of the range image: {', '.join(names)}")
-    return out
+    return r
 
 
 def lookup(scan: Scan, landmarks: Landmarks) -> Landmarks:

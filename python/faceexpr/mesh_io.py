@@ -20,38 +20,18 @@ Units and conventions
 from __future__ import annotations
 
 import os
-import tempfile
+import io as _stdio
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
+from ._atomic import write_atomic, write_many_atomic
 from .scan import Mesh
 
 __all__ = ["read_mesh", "write_mesh"]
 
 _MM_PER_M = 1000.0
-
-
-def _atomic(path: Path, write: Callable[[Any], None], mode: str = "wb") -> Path:
-    """Write via ``write(fileobj)`` into a temp file beside ``path``, then ``os.replace`` it.
-
-    Returns the temp path still to be replaced when ``mode`` is ``"defer"``; otherwise replaces.
-    """
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        if mode == "defer":
-            return Path(tmp)
-        os.replace(tmp, path)
-        return path
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 def _corner_uv(mesh: Mesh) -> np.ndarray | None:
@@ -159,19 +139,15 @@ def _write_obj(mesh: Mesh, path: Path) -> None:
             corners.append(item)
         lines.append("f " + " ".join(corners) + "\n")
     body = "".join(lines).encode()
-    pending: list[tuple[Path, Path]] = []
-    try:
-        if tex is not None and textured:
-            pending.append((_atomic(path.with_name(f"{stem}.png"), lambda f: Image.fromarray(tex).save(f, format="PNG"), "defer"), path.with_name(f"{stem}.png")))
-            mtl = f"newmtl skin\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {stem}.png\n".encode()
-            pending.append((_atomic(path.with_name(f"{stem}.mtl"), lambda f: f.write(mtl), "defer"), path.with_name(f"{stem}.mtl")))
-        pending.append((_atomic(path, lambda f: f.write(body), "defer"), path))
-    except BaseException:
-        for tmp, _ in pending:
-            tmp.unlink(missing_ok=True)
-        raise
-    for tmp, final in pending:  # companions first, the OBJ last
-        os.replace(tmp, final)
+    items: list[tuple[Path, bytes]] = []
+    if tex is not None and textured:
+        png = _stdio.BytesIO()
+        Image.fromarray(tex).save(png, format="PNG")
+        items.append((path.with_name(f"{stem}.png"), png.getvalue()))
+        mtl = f"newmtl skin\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {stem}.png\n".encode()
+        items.append((path.with_name(f"{stem}.mtl"), mtl))
+    items.append((path, body))  # companions first, the OBJ last
+    write_many_atomic(items)
 
 
 def write_mesh(mesh: Mesh, path: str | os.PathLike[str]) -> None:
@@ -209,10 +185,10 @@ def write_mesh(mesh: Mesh, path: str | os.PathLike[str]) -> None:
         _write_obj(mesh, p)
     elif ext == ".ply":
         data = _to_trimesh(mesh, 1.0).export(file_type="ply", encoding="binary", vertex_normal=mesh.normals is not None)
-        _atomic(p, lambda f: f.write(data))
+        write_atomic(p, data)
     else:
         data = _to_trimesh(mesh, 1.0 / _MM_PER_M).export(file_type="glb", include_normals=mesh.normals is not None)
-        _atomic(p, lambda f: f.write(data))
+        write_atomic(p, data)
 
 
 def _texture_of(visual: Any) -> np.ndarray | None:

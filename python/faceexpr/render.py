@@ -17,7 +17,6 @@ import dataclasses
 import io
 import math
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import _core
+from ._atomic import write_via_tempfile
 from .scan import Mesh
 
 __all__ = [
@@ -480,27 +480,6 @@ def side_by_side(
     return out
 
 
-def _atomic_write(path: Any, write: Any, suffix: str) -> Path:
-    """Call ``write(tmp_path)`` on a temporary file next to ``path``, then move it into place."""
-    path = Path(os.fspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent if str(path.parent) else ".")
-    os.close(fd)
-    try:
-        write(tmp)
-        # mkstemp makes the file 0600; give it the permissions a plain open() would have.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
-
-
 def png_bytes(image: np.ndarray) -> bytes:
     """PNG encoding of an ``(h, w, 3)`` uint8 image."""
     from PIL import Image
@@ -513,7 +492,7 @@ def png_bytes(image: np.ndarray) -> bytes:
 def save_png(image: np.ndarray, path: str | os.PathLike[str]) -> Path:
     """Write an ``(h, w, 3)`` uint8 image as PNG (atomically). Returns the path."""
     data = png_bytes(image)
-    return _atomic_write(path, lambda tmp: Path(tmp).write_bytes(data), ".png")
+    return write_via_tempfile(path, lambda tmp: Path(tmp).write_bytes(data), ".png")
 
 
 def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps: float = 15.0, loop: int = 0) -> Path:
@@ -536,7 +515,7 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps:
     def write(tmp: str) -> None:
         pils[0].save(tmp, format="GIF", save_all=True, append_images=pils[1:], duration=duration, loop=loop)
 
-    return _atomic_write(path, write, ".gif")
+    return write_via_tempfile(path, write, ".gif")
 
 
 def save_mp4(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps: float = 30.0, quality: int = 7) -> Path:
@@ -572,7 +551,7 @@ def save_mp4(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps:
             gen.send(np.ascontiguousarray(np.pad(im, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge")))
         gen.close()
 
-    return _atomic_write(path, write, ".mp4")
+    return write_via_tempfile(path, write, ".mp4")
 
 
 def scan_repr_png(scan: Any, *, size: tuple[int, int] = (256, 256)) -> bytes:

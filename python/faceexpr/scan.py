@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .landmarks import Landmarks
 
 __all__ = ["CylGrid", "Scan", "Mesh"]
 
@@ -281,6 +284,18 @@ class Scan:
         c, r = _cols_rows(cols, rows)
         out = _core.sample_texture(self.texture, self.grid.as_tuple(), c.ravel(), r.ravel())
         return out.reshape(c.shape + (3,))
+
+    def lookup(self, landmarks: "Landmarks") -> "Landmarks":
+        """Fill the landmarks' xyz from this range image (see :func:`faceexpr.landmarks.lookup`)."""
+        from .landmarks import lookup
+
+        return lookup(self, landmarks)
+
+    def _repr_png_(self) -> bytes:
+        """A front view, so that a scan shows itself in a notebook."""
+        from .render import scan_repr_png
+
+        return scan_repr_png(self)
 
     def __repr__(self) -> str:
         tex = "with texture" if self.texture is not None else "no texture"

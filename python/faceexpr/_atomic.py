@@ -1,0 +1,111 @@
+"""Atomic file writes, shared by every writer in faceexpr.
+
+A writer never leaves a half-written file: data goes to a temporary file in the target's folder,
+is flushed to disk, gets the permissions a plain ``open()`` would give it, and is moved into
+place with :func:`os.replace`. Several files are written all or nothing.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable, Sequence
+
+__all__ = ["write_atomic", "write_many_atomic", "write_via_tempfile"]
+
+
+def _default_mode() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def _temp_beside(path: Path, suffix: str) -> str:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    os.chmod(tmp, _default_mode())  # mkstemp makes 0600
+    return tmp
+
+
+def write_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; returns the path."""
+    p = Path(path)
+    write_many_atomic([(p, data)])
+    return p
+
+
+def write_many_atomic(items: Sequence[tuple[Path, bytes]]) -> None:
+    """Write each ``(path, bytes)``, all or nothing.
+
+    On any failure the temp files are removed and targets already replaced are rolled back
+    (restored from a backup, or removed if they did not exist before).
+    """
+    items = [(Path(p), d) for p, d in items]
+    for path, _ in items:
+        if path.is_dir():
+            raise IsADirectoryError(21, "Is a directory", str(path))
+    temps: list[tuple[Path, str]] = []
+    done: list[tuple[Path, str | None, bool]] = []  # (target, backup or None, existed before)
+    try:
+        for path, data in items:
+            tmp = _temp_beside(path, ".tmp")
+            temps.append((path, tmp))
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+        for path, tmp in temps:
+            backup = None
+            existed = path.exists()
+            if len(temps) > 1 and existed:
+                # several files: keep the old one aside so that a later failure can restore it
+                backup = _temp_beside(path, ".bak")
+                try:
+                    os.replace(path, backup)
+                except BaseException:
+                    os.unlink(backup)
+                    raise
+            done.append((path, backup, existed))
+            os.replace(tmp, path)
+    except BaseException:
+        for path, backup, existed in reversed(done):
+            try:
+                if backup is not None:
+                    os.replace(backup, path)
+                elif not existed and path.exists():
+                    os.unlink(path)
+            except OSError:
+                pass
+        for _, tmp in temps:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+        raise
+    for _, backup, _ in done:
+        if backup is not None:
+            try:
+                os.unlink(backup)
+            except FileNotFoundError:
+                pass
+
+
+def write_via_tempfile(path: str | os.PathLike[str], write: Callable[[str], None], suffix: str = ".tmp") -> Path:
+    """Call ``write(tmp_name)`` (for libraries that want a file name, e.g. video encoders) on a
+    temporary file beside ``path``, then move it into place."""
+    p = Path(os.fspath(path))
+    if p.is_dir():
+        raise IsADirectoryError(21, "Is a directory", str(p))
+    tmp = _temp_beside(p, suffix)
+    try:
+        write(tmp)
+        os.chmod(tmp, _default_mode())
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return p
