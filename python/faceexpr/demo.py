@@ -1,71 +1,194 @@
-"""``faceexpr demo``: the built-in walk-through, offline and on built-in data."""
+"""``faceexpr demo``: the whole pipeline in one go, offline, on built-in data.
+
+Neutral head (the procedural :func:`faceexpr.datasets.synthetic_head`, or ``--scan`` with
+``--landmarks``) -> the built-in smile template -> :func:`faceexpr.synthesis.apply_expression` ->
+files: the smiling scan (EXR + texture PNG), ``smile.glb`` with the smile as a morph target and a
+0 -> 1 -> 0 animation, an intensity animation GIF, the paper's figure 3 for the template, a
+neutral / smile picture and a JSON summary of what moved (mm per feature point).
+"""
 
 from __future__ import annotations
 
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-__all__ = ["run_demo", "preview_image"]
+__all__ = ["run_demo", "preview_image", "plot_template_png"]
 
 
-def preview_image(scan) -> np.ndarray:
-    """A quick (H, W, 3) uint8 picture of a scan: its texture (or grey) shaded by the normals.
-
-    Lambert shading with a light from the viewer's side of each column, so the image reads as a
-    relief in the cylindrical (theta, height) layout; voids are black.
-    """
+def preview_image(scan: Any) -> np.ndarray:
+    """A quick (H, W, 3) uint8 picture of a scan in its cylindrical layout: the texture (or grey)
+    shaded by the normals, voids black."""
     n = scan.normals()
     theta = scan.grid.theta(np.arange(scan.grid.n_theta))
-    # light along the outward radial direction of each column, tilted 30 degrees upward
+    # light along the outward radial direction of each column, tilted upward
     light = np.stack([np.sin(theta), np.full_like(theta, 0.5), -np.cos(theta)], axis=-1)
     light /= np.linalg.norm(light, axis=-1, keepdims=True)
-    shade = np.clip(np.einsum("hwc,wc->hw", np.nan_to_num(n), light), 0.0, 1.0)
-    shade = 0.25 + 0.75 * shade
+    shade = 0.25 + 0.75 * np.clip(np.einsum("hwc,wc->hw", np.nan_to_num(n), light), 0.0, 1.0)
     base = scan.texture.astype(np.float32) if scan.texture is not None else np.full(scan.shape + (3,), 200.0, np.float32)
     img = base * shade[..., None]
     img[~np.isfinite(scan.range)] = 0
     return np.clip(img + 0.5, 0, 255).astype(np.uint8)
 
 
-def run_demo(out: Path, *, scan_path: Path | None = None, landmarks_path: Path | None = None, progress: bool = True) -> dict:
+def plot_template_png(template: Any, path: Path) -> str:
+    """Figure 3 of the paper for ``template`` as a PNG: matplotlib when installed, else a plain
+    Pillow drawing of the same lines. Returns which one drew it."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        fig = template.plot()
+        fig.savefig(path, dpi=110)
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        return "matplotlib"
+    except ImportError:
+        _plot_with_pillow(template, path)
+        return "pillow (pip install 'faceexpr[plot]' for the matplotlib figure)"
+
+
+def _plot_with_pillow(template: Any, path: Path) -> None:
+    from PIL import Image, ImageDraw
+
+    W, Hp, pad = 900, 200, 40
+    img = Image.new("RGB", (W, 3 * Hp + 2 * pad), "white")
+    d = ImageDraw.Draw(img)
+    n = template.delta.shape[0]
+    xs = pad + np.arange(n) * (W - 2 * pad) / (n - 1)
+    for k, lab in enumerate("abc"):
+        top = pad + k * Hp
+        vals = np.concatenate([template.subject_deltas[:, :, k].ravel(), template.delta[:, k]])
+        lim = max(float(np.abs(vals).max()), 1e-12)
+        y = lambda v: top + Hp / 2 - (Hp / 2 - 10) * v / lim  # noqa: E731
+        d.line([(pad, y(0)), (W - pad, y(0))], fill=(0, 0, 0))
+        for s in range(template.subject_deltas.shape[0]):
+            d.line(list(zip(xs, y(template.subject_deltas[s, :, k]))), fill=(150, 150, 150), width=1)
+        d.line(list(zip(xs, y(template.delta[:, k]))), fill=(31, 119, 180), width=3)
+        d.text((5, top + 5), f"change of {lab}", fill=(0, 0, 0))
+    d.text((pad, 5), f"{template.expression}: change of (a, b, c) per feature point (thin: subjects, thick: standard)", fill=(0, 0, 0))
+    from ._atomic import write_atomic
+    import io
+
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    write_atomic(path, buf.getvalue())
+
+
+def _mesh_pair(neutral: Any, expressive: Any) -> tuple[Any, np.ndarray]:
+    """The neutral mesh and the expressive positions of its vertices (same topology)."""
+    mesh = neutral.to_mesh()
+    idx = np.asarray(mesh.sample_index)
+    pts = expressive.points().reshape(-1, 3)[idx]
+    bad = ~np.all(np.isfinite(pts), axis=-1)
+    pts[bad] = mesh.vertices[bad]  # a sample that became void keeps its neutral position
+    return mesh, pts
+
+
+def _moved(landmarks: Any, target: np.ndarray, result: Any) -> dict[str, Any]:
+    from .landmarks import SCHEME, project
+
+    neutral = landmarks.points()
+    cr = project(result.grid, target)
+    r = result.sample(cr[:, 0], cr[:, 1]).astype(np.float64)
+    theta = result.grid.theta(cr[:, 0])
+    got = np.stack([r * np.sin(theta), result.grid.height(cr[:, 1]), -r * np.cos(theta)], -1)
+    return {
+        code: {
+            "target_mm": round(float(np.linalg.norm(target[i] - neutral[i])), 3),
+            "achieved_mm": round(float(np.linalg.norm(got[i] - neutral[i])), 3),
+            "error_mm": round(float(np.linalg.norm(got[i] - target[i])), 3),
+        }
+        for i, code in enumerate(SCHEME.codes)
+    }
+
+
+def run_demo(out: Path, *, scan_path: Path | None = None, landmarks_path: Path | None = None,
+             expression: str = "smile", frames: int = 12, progress: bool = True) -> dict[str, Any]:
     """Run the demo and write its files into ``out``; returns the summary it also writes as JSON."""
+    from tqdm import tqdm
     from PIL import Image
 
-    from . import datasets
-    from .io import read_scan, write_scan
-    from .mesh_io import write_mesh
+    from . import datasets, templates
+    from .export import write_glb
+    from .io import read_scan, write_scan, write_texture
+    from .landmarks import Landmarks
+    from .render import fit_camera, render, save_gif, side_by_side
+    from .synthesis import _intensities, _neutral_points, animate, apply_expression, target_points
 
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    steps = tqdm(total=6, desc="faceexpr demo", disable=not progress, unit="step")
     if scan_path is None:
-        scan, _landmarks = datasets.synthetic_head(seed=0)
+        scan, landmarks = datasets.synthetic_head(seed=0)
         source = "built-in synthetic head (faceexpr.datasets.synthetic_head, seed 0)"
     else:
+        if landmarks_path is None:
+            raise ValueError("--scan needs --landmarks (a faceexpr landmarks JSON for that scan)")
         scan = read_scan(scan_path)
+        landmarks = Landmarks.load(landmarks_path)
         source = str(scan_path)
-    files = {}
-    files["scan"] = out / "neutral.exr"
-    write_scan(scan, files["scan"])
-    mesh = scan.to_mesh()
-    files["mesh"] = out / "neutral.ply"
-    write_mesh(mesh, files["mesh"])
-    files["preview"] = out / "neutral_preview.png"
-    Image.fromarray(preview_image(scan)).save(files["preview"])
+    template = templates.load(expression)
+    steps.update()
+
+    smiling = apply_expression(scan, landmarks, template, 1.0)
+    neutral_pts = _neutral_points(scan, landmarks)
+    target = target_points(neutral_pts, template, _intensities(1.0, None, None))
+    steps.update()
+
+    files: dict[str, Path] = {}
+    files["scan"] = write_scan(smiling, out / f"{expression}.exr")
+    if smiling.texture is not None:
+        files["texture"] = out / f"{expression}_texture.png"
+        write_texture(smiling.texture, files["texture"])
+    mesh, expr_pts = _mesh_pair(scan, smiling)
+    files["glb"] = write_glb(out / f"{expression}.glb", mesh, [expr_pts], target_names=[expression])
+    steps.update()
+
+    cam = fit_camera(mesh, azimuth=20.0, size=(360, 300))
+    frame_imgs = []
+    for s in animate(scan, landmarks, template, frames=frames, curve="sine"):
+        m, _ = _mesh_pair(s, s)
+        frame_imgs.append(render(m, camera=cam, size=(360, 300)))
+    files["gif"] = save_gif(frame_imgs, out / f"{expression}_animation.gif", fps=8)
+    steps.update()
+
+    front = fit_camera(mesh, azimuth=0.0, size=(360, 300))
+    smile_mesh = mesh.__class__(expr_pts, mesh.triangles, uv=mesh.uv, texture=mesh.texture,
+                                triangle_uv=getattr(mesh, "triangle_uv", None))
+    pic = side_by_side([render(mesh, camera=front, size=(360, 300)), render(smile_mesh, camera=front, size=(360, 300))],
+                       labels=["neutral", f"{expression} (intensity 1)"])
+    files["picture"] = out / f"neutral_vs_{expression}.png"
+    Image.fromarray(pic).save(files["picture"])
+    files["plot"] = out / f"{expression}_figure3.png"
+    plotter = plot_template_png(template, files["plot"])
+    steps.update()
+
+    moved = _moved(landmarks, target, smiling)
     summary = {
         "source": source,
-        "grid": scan.grid.as_tuple(),
-        "vertices": int(len(mesh.vertices)),
-        "triangles": int(len(mesh.triangles)),
+        "template": {"name": template.expression, "subjects": len(template.subjects), "frame": template.frame},
+        "grid": list(scan.grid.as_tuple()),
+        "feature_points_mm": moved,
+        "max_error_mm": max(v["error_mm"] for v in moved.values()),
+        "plot": plotter,
         "files": {k: str(v) for k, v in files.items()},
-        "seconds": round(time.perf_counter() - t0, 3),
+        "seconds": round(time.perf_counter() - t0, 2),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"faceexpr demo: {source}")
+    files["summary"] = out / "summary.json"
+    files["summary"].write_text(json.dumps(summary, indent=2))
+    steps.update()
+    steps.close()
+    ch = moved.get("ch_R", {})
+    print(f"faceexpr demo: {expression} on {source}")
+    print(f"  right mouth corner moved {ch.get('achieved_mm')} mm (target {ch.get('target_mm')} mm); "
+          f"largest feature-point error {summary['max_error_mm']} mm")
     for k, v in files.items():
-        print(f"  {k:<10} {v}")
-    print(f"  summary    {out / 'summary.json'}  ({summary['seconds']} s)")
+        print(f"  {k:<8} {v}")
+    print(f"  done in {summary['seconds']} s")
     return summary
