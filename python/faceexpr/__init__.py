@@ -18,6 +18,7 @@ from . import datasets
 from .frame import HeadFrame
 from .landmarks import SCHEME, Landmarks, lookup
 from .study import ExpressionTemplate, Study, build_template
+from . import simulate, templates
 
 # --- morph ---
 
