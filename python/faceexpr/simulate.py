@@ -47,12 +47,13 @@ from .scan import CylGrid, Scan
 from .study import ExpressionTemplate, Study, build_template
 
 __all__ = ["study", "Simulation", "EXPRESSIONS", "AU_EXTRA", "FACS_LETTER", "SMILE_WEIGHT", "default_grid",
-           "expression_weights", "pose_matrix", "measure_markers", "mouth_corner_displacement", "hole_loops"]
+           "expression_weights", "pose_matrix", "measure_markers", "mouth_corner_displacement", "hole_loops", "calibrate_weight"]
 
 #: ICT weight of AU6 and AU12 at which the smile template moves the mouth corners of the mean ICT head
-#: by the published posed-smile 9.28 mm (Jorge Jr et al. 2012). Found by ``scripts/make_templates.py
-#: --calibrate`` (secant on the noise-free pipeline, paper frame; benchmarks/RESULTS_simulate.md).
-SMILE_WEIGHT = 0.5457
+#: by the published posed-smile 9.28 mm (Jorge Jr et al. 2012): ``calibrate_weight(ict_facekit())``, a
+#: secant search on the noise-free pipeline with the kabsch-normalised frame (0.5436 with the paper's
+#: frame; 0.5498 from the model's own vertex motion, 16.88 mm at weight 1). benchmarks/RESULTS_simulate.md.
+SMILE_WEIGHT = 0.5507
 
 #: FACS intensity letters A (trace) .. E (maximum) as fractions of the maximum.
 FACS_LETTER = {"A": 0.2, "B": 0.4, "C": 0.6, "D": 0.8, "E": 1.0}
@@ -511,3 +512,39 @@ class _CappedMesh:
         centres = [vertices[loop].mean(axis=0) for loop in self.loops]
         v = np.concatenate([vertices, np.array(centres).reshape(-1, 3)]).astype(np.float32)
         return Mesh(v, self.triangles)
+
+
+def calibrate_weight(model: FaceModel, expression: str = "smile", target_mm: float = 9.28, *,
+                     frame: str = "kabsch-normalised", grid: CylGrid | None = None, tol: float = 1e-3) -> dict[str, float]:
+    """The ICT weight at which ``expression``'s template at intensity 1 moves the mean head's mouth corners by ``target_mm``.
+
+    Runs the whole pipeline noise-free on the mean ICT head (one subject, one trial, no pose, no
+    asymmetry): scans, markers measured on them, :func:`build_template` with ``frame``, the template
+    applied to the mean head's landmarks; then a secant search on the weight.
+
+    Returns
+    -------
+    dict
+        ``weight``, ``mouth_corner_mm`` (at that weight), ``angle_deg`` (frontal view, up from
+        lateral), ``model_mm`` (the model's own vertex motion at that weight), ``model_angle_deg``.
+    """
+    def run(w: float) -> tuple[float, float, np.ndarray]:
+        sim = study(model, 1, 1, expression, 0, weight=w, identity_sd=0.0, intensity_sd=0.0, asymmetry_sd=0.0,
+                    trial_sd=0.0, marker_sd=0.0, pose=False, grid=grid)
+        d = sim.template_displacement(build_template(sim.study, expression, frame=frame))
+        L, ang = mouth_corner_displacement(d)
+        return L, ang, sim.true_displacement[0]
+
+    w0, w1 = SMILE_WEIGHT, SMILE_WEIGHT * 1.2
+    f0, f1 = run(w0)[0] - target_mm, run(w1)[0] - target_mm
+    for _ in range(20):
+        if f1 == f0:
+            break
+        w2 = w1 - f1 * (w1 - w0) / (f1 - f0)
+        w0, f0, w1 = w1, f1, w2
+        f1 = run(w1)[0] - target_mm
+        if abs(f1) < tol:
+            break
+    L, ang, true = run(w1)
+    mL, mang = mouth_corner_displacement(true)
+    return {"weight": float(w1), "mouth_corner_mm": L, "angle_deg": ang, "model_mm": mL, "model_angle_deg": mang, "frame": frame}  # type: ignore[dict-item]

@@ -1,0 +1,182 @@
+"""faceexpr.simulate: the paper's experiment on a simulated ICT cohort, against its own ground truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import faceexpr as fx
+from faceexpr import simulate
+from faceexpr.datasets import FaceModel, ict_facekit
+
+MARK = np.array([t == "MARK" for t in fx.SCHEME.types])
+
+
+@pytest.fixture(scope="module")
+def model(data_dir) -> FaceModel:
+    return ict_facekit(data_dir / "ict-facekit" / "ict_skin_shapes.npz")
+
+
+@pytest.fixture(scope="module")
+def sim55(model) -> simulate.Simulation:
+    return simulate.study(model, 5, 5, "smile", seed=7)
+
+
+def test_deterministic_per_seed_and_nested(model):
+    a = simulate.study(model, 2, 2, "smile", seed=3)
+    b = simulate.study(model, 2, 2, "smile", seed=3)
+    c = simulate.study(model, 2, 2, "smile", seed=4)
+    np.testing.assert_array_equal(a.measured_points, b.measured_points)
+    np.testing.assert_array_equal(a.poses, b.poses)
+    assert np.abs(a.measured_points - c.measured_points).max() > 1.0
+    # a subject does not depend on the design: the 3 x 2 study starts with the 2 x 2 one
+    d = simulate.study(model, 3, 2, "smile", seed=3)
+    np.testing.assert_array_equal(d.measured_points[:2], a.measured_points)
+    assert a.study.subjects == ["0", "1"] and a.study.trials("1", "smile") == ["0", "1"]
+
+
+def test_ground_truth_is_the_model(model, sim55):
+    # true points are the ICT landmark vertices of each subject; the expression moves them by the
+    # AU shapes at the drawn intensities (independent recomputation with FaceModel.vertices)
+    s, t = 3, 2
+    rs = np.random.default_rng([7, s])
+    wid = rs.standard_normal(len(model.identity_names))
+    v = model.vertices(wid)[fx.SCHEME.ict_vertex]
+    np.testing.assert_allclose(sim55.true_points[s, t, 0], v, atol=1e-3)
+    k, al = sim55.trial_intensity[s, t], sim55.asymmetry[s]
+    w = sim55.params["weight"]
+    ew = {"cheekSquint_L": k * w * (1 + al / 2), "mouthSmile_L": k * w * (1 + al / 2),
+          "cheekSquint_R": k * w * (1 - al / 2), "mouthSmile_R": k * w * (1 - al / 2)}
+    np.testing.assert_allclose(sim55.true_points[s, t, 1], model.vertices(wid, ew)[fx.SCHEME.ict_vertex], atol=1e-3)
+    # the study holds the measured points; the poses are rigid motions
+    np.testing.assert_array_equal(sim55.study.points(s, t, "smile"), sim55.measured_points[s, t, 1])
+    R = sim55.poses[..., :3]
+    np.testing.assert_allclose(np.einsum("...ji,...jk->...ik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+
+
+def test_template_recovered_within_noise_bound(sim55):
+    # 0.5 mm per coordinate per scan -> about 0.7 mm on a change, / sqrt(25 scans) = 0.14 mm on the
+    # standard; the frame's lever arm multiplies that by up to ~3 (RESULTS_frame.md). 1.5 mm is > 3 SE.
+    for frame, bound in (("kabsch-normalised", 1.0), ("paper", 1.5)):
+        tpl = fx.build_template(sim55.study, "smile", frame=frame)
+        err = sim55.recovery_error(tpl)
+        assert err[MARK].max() < bound, (frame, err[MARK].max())
+        # against the true motion the frame's own bias (its reference points move) is added: about 1 mm
+        assert sim55.recovery_error(tpl, against="motion")[MARK].max() < bound + 1.5
+    with pytest.raises(ValueError, match="against"):
+        sim55.recovery_error(tpl, against="truth")
+
+
+def test_noise_free_pose_free_is_nearly_exact(model):
+    sim = simulate.study(model, 3, 2, "smile", seed=1, marker_sd=0.0, pose=False)
+    tpl = fx.build_template(sim.study, "smile", frame="paper")
+    err = sim.recovery_error(tpl)
+    assert err[MARK].max() < 0.1  # only the range image's bilinear surface between samples
+    # the paper-frame truth in (a, b, c) is what build_template gives on the true points
+    np.testing.assert_allclose(sim.true_template("paper").subject_deltas, sim.true_subject_deltas, atol=1e-12)
+    np.testing.assert_allclose(tpl.delta[MARK], sim.true_delta[MARK], atol=2e-3)
+
+
+def test_pose_invariance(model):
+    # zero noise: random poses change the scans but not the template, up to the scanner's sampling
+    # (markers near an occluding edge, the earlobe attachment under the lobe, are measured on it)
+    posed = simulate.study(model, 4, 2, "smile", seed=2, marker_sd=0.0)
+    fixed = simulate.study(model, 4, 2, "smile", seed=2, marker_sd=0.0, pose=False)
+    assert np.abs(posed.measured_points - fixed.measured_points).max() > 10.0  # the poses are real
+    for frame in ("paper", "kabsch-normalised"):
+        a = posed.template_displacement(fx.build_template(posed.study, "smile", frame=frame))
+        b = fixed.template_displacement(fx.build_template(fixed.study, "smile", frame=frame))
+        assert np.linalg.norm(a - b, axis=1)[MARK].max() < 0.6, frame
+
+
+def test_markers_lie_on_the_scan_surface(model):
+    sim = simulate.study(model, 1, 2, "AU12", seed=5, keep_scans=True)
+    assert len(sim.scans) == 4
+    ax = np.array([sim.params["axis"][0], 0.0, sim.params["axis"][1]])
+    for s, t, e, scan in sim.scans:
+        k = 0 if e == "neutral" else 1
+        p = sim.measured_points[int(s), int(t), k]
+        keep = ~sim.snapped[int(s), int(t), k]
+        # independent reference: the NumPy bilinear lookup of faceexpr.landmarks at the same (col, row)
+        img = fx.landmarks.project(scan.grid, p - ax)
+        lm = fx.Landmarks.from_image({c: img[i] for i, c in enumerate(fx.SCHEME.codes) if keep[i]})
+        ref = fx.lookup(scan, lm).xyz + ax
+        np.testing.assert_allclose(p[keep], ref[keep], atol=2e-3)
+        # and the radius of each measured point is the range image's there
+        cols, rows, rad = scan.locate(p - ax)
+        np.testing.assert_allclose(rad, scan.sample(cols, rows), atol=2e-3)
+
+
+def test_cohort_spread_matches_validation(model):
+    # validation.md: between-subject SD of the mouth-corner displacement ~2.8 mm, L/R difference SD ~1.7 mm
+    sim = simulate.study(model, 40, 1, "smile", seed=11, marker_sd=0.0, pose=False)
+    iR, iL = fx.SCHEME.indices(("ch_R", "ch_L"))
+    dR = np.linalg.norm(sim.true_displacement[:, iR], axis=1)
+    dL = np.linalg.norm(sim.true_displacement[:, iL], axis=1)
+    both = 0.5 * (dR + dL)
+    assert 7.5 < both.mean() < 11.0
+    assert 1.8 < both.std(ddof=1) < 3.8
+    assert 1.0 < (dL - dR).std(ddof=1) < 2.5
+
+
+def test_head_sizes_plausible(model):
+    # ANSUR II (validation.md): reference vectors earlobe -> inner eye 95-105 mm, -> nose 120-130 mm
+    sim = simulate.study(model, 12, 1, "AU1", seed=0, marker_sd=0.0, pose=False)
+    n = sim.true_points[:, 0, 0]
+    o, e, p = (n[:, fx.SCHEME.index(c)] for c in ("obi_R", "en_R", "prn"))
+    A, B = np.linalg.norm(e - o, axis=1), np.linalg.norm(p - o, axis=1)
+    assert 85 < A.mean() < 120 and 110 < B.mean() < 150
+    assert 2.0 < A.std() < 10.0  # real identities, not one head
+
+
+def test_calibration_matches_the_published_smile(model):
+    cal = simulate.calibrate_weight(model)
+    assert abs(cal["mouth_corner_mm"] - 9.28) < 0.01
+    assert abs(cal["weight"] - simulate.SMILE_WEIGHT) < 5e-4
+    assert 0.38 < cal["weight"] < 0.72  # landmarks.md: 0.55, 0.38-0.72 covers +- 1 SD
+    assert 30 < cal["angle_deg"] < 70  # up and out (published ~47 degrees, ICT ~55)
+
+
+def test_expression_weights(model):
+    left, right = simulate.expression_weights(model, "smile", 0.5)
+    assert left == {"cheekSquint_L": 0.5, "mouthSmile_L": 0.5} and right == {"cheekSquint_R": 0.5, "mouthSmile_R": 0.5}
+    left, right = simulate.expression_weights(model, "surprise", 1.0)
+    assert left["eyeWide_L"] == pytest.approx(0.4)  # AU5B: intensity B = 0.4
+    assert left["jawOpen"] == pytest.approx(0.25) and right["jawOpen"] == pytest.approx(0.25)  # AU26 = jawOpen 0.5, split
+    left, right = simulate.expression_weights(model, "anger", 1.0)
+    assert left["mouthPress_L"] == 1.0 and right["mouthPress_R"] == 1.0  # AU23 stand-in
+
+
+def test_bad_input(model):
+    with pytest.raises(ValueError, match="unknown expression 'grin'.*smile"):
+        simulate.study(model, 2, 2, "grin")
+    with pytest.raises(ValueError, match="n_subjects"):
+        simulate.study(model, 0, 2)
+    with pytest.raises(ValueError, match="n_trials"):
+        simulate.study(model, 2, 0)
+    with pytest.raises(TypeError, match="n_subjects"):
+        simulate.study(model, 2.5, 2)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="FaceModel"):
+        simulate.study("ict", 2, 2)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="marker_sd"):
+        simulate.study(model, 1, 1, marker_sd=-1.0)
+    with pytest.raises(ValueError, match="pose"):
+        simulate.study(model, 1, 1, pose=(1.0, 2.0))  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="grid"):
+        simulate.study(model, 1, 1, grid=(512, 512))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="FACS"):
+        simulate._parse_au("12")
+
+
+def test_marker_off_the_grid_is_named(model):
+    tiny = fx.CylGrid.full_circle(128, 16, 1.0, y0=0.0)  # a 16 mm band: the chin is below it
+    with pytest.raises(ValueError, match=r"subject 0 trial 0 neutral: marker obi_R is off the grid"):
+        simulate.study(model, 1, 1, grid=tiny, pose=False, marker_sd=0.0)
+
+
+def test_hole_loops():
+    # two triangles of a square: one loop of 4 boundary vertices in order
+    loops = simulate.hole_loops(np.array([[0, 1, 2], [0, 2, 3]]))
+    assert len(loops) == 1 and sorted(loops[0].tolist()) == [0, 1, 2, 3]
+    a = loops[0]
+    assert all(abs(int(a[i]) - int(a[(i + 1) % 4])) in (1, 3) for i in range(4))
