@@ -19,13 +19,23 @@ expression) with known ground truth, the way Tatsuno et al. (1995) recorded thei
 3. **Scans.** Every scan (neutral and expressive alike) puts the head at a random pose about the
    midpoint of its earlobes: yaw ``U(-20, 20)``, pitch and roll ``U(-10, 10)`` degrees, translation
    ``U(-20, 20)`` mm per axis, and rasterises it with :func:`faceexpr.scan_from_mesh` on a fixed
-   cylindrical grid with a fixed vertical scanner axis (the head moves, the scanner does not).
+   cylindrical grid with a fixed vertical scanner axis (the head moves, the scanner does not). The
+   skin mesh's eye and mouth openings are capped with flat fans (stand-ins for the eyeballs and teeth
+   a scanner would see).
 4. **Markers.** The true marker is the landmark's ICT vertex (``SCHEME.ict_vertex``) on the posed
    mesh, displaced by re-placement noise ``N(0, marker_sd^2)`` per coordinate (independent per scan);
    it is projected to the scan's (col, row) and the radius is read from the range image (bilinear),
    so the measured point lies on the scanned surface, as on a real scanner: the noise along the ray
    is lost and a marker hidden under an outer surface (the earlobe attachment under the lobe) is
-   measured on that outer surface.
+   measured on that outer surface; when that puts a frame-defining rigid point more than
+   ``retake_mm`` (5 mm) off, the
+   scan is taken again at a new pose, as an operator who sees the marker hidden would (the counts
+   are in ``Simulation.retakes``). A marker whose cell touches a void (the scanner's shadow under the
+   chin) is measured at the nearest valid sample (``Simulation.snapped`` records which).
+
+Speed: about 35 ms per scan at 512 x 512 (rasterising ~17 ms), so a 5 x 5 study (50 scans) takes
+under 2 s; see benchmarks/RESULTS_simulate.md for the grid study (256 x 256 is as accurate at the
+muscle markers).
 
 Ground truth is kept in the returned :class:`Simulation`: true (pose-free, noise-free) marker
 positions in the model's head-fixed axes, the true per-subject and standard changes in mm and as
@@ -42,7 +52,7 @@ import numpy as np
 
 from .datasets import FaceModel
 from .frame import HeadFrame
-from .landmarks import SCHEME
+from .landmarks import RIGID_CODES, SCHEME
 from .scan import CylGrid, Scan
 from .study import ExpressionTemplate, Study, build_template
 
@@ -81,6 +91,7 @@ DEFAULT_AXIS = (0.0, 10.0)
 
 _REF = SCHEME.indices(SCHEME.reference("R"))
 _EARLOBES = SCHEME.indices(("obi_R", "obi_L"))
+_RIGID = np.isin(np.arange(len(SCHEME)), SCHEME.indices(RIGID_CODES))
 
 
 def default_grid(n_theta: int = 512, n_height: int = 512, dy: float = 0.7, y0: float = -190.0) -> CylGrid:
@@ -251,6 +262,8 @@ class Simulation:
         Every setting, for provenance.
     snapped : ndarray (S, T, 2, 42) bool
         Markers measured at the nearest valid sample because they sat at the edge of a void.
+    retakes : ndarray (S, T, 2) int64
+        How often each scan was taken again at a new pose because a marker was hidden.
     scans : list of (subject, trial, expression, Scan), or None unless ``keep_scans``.
     """
 
@@ -269,6 +282,7 @@ class Simulation:
     mean_head: np.ndarray
     params: dict[str, Any]
     snapped: np.ndarray
+    retakes: np.ndarray
     scans: list[tuple[str, str, str, Scan]] | None = None
 
     def clean_study(self) -> Study:
@@ -330,7 +344,8 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
           weight: float = SMILE_WEIGHT, identity_sd: float = 1.0, intensity_sd: float = 0.30,
           asymmetry_sd: float = 0.18, trial_sd: float = 0.05, marker_sd: float = 0.5,
           pose: bool | tuple[float, float, float, float] = True, grid: CylGrid | None = None,
-          axis: tuple[float, float] = DEFAULT_AXIS, keep_scans: bool = False) -> Simulation:
+          axis: tuple[float, float] = DEFAULT_AXIS, retake_mm: float = 5.0, max_retakes: int = 20,
+          keep_scans: bool = False) -> Simulation:
     """Simulate the paper's experiment: ``n_subjects`` x ``n_trials`` pairs of (neutral, expressive) scans.
 
     Parameters
@@ -360,6 +375,13 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
         The scanner grid (default :func:`default_grid`: 512 x 512, dy 0.7 mm).
     axis : (x, z)
         The fixed vertical scanner axis, mm.
+    retake_mm, max_retakes : float, int
+        A scan in which one of the rigid points that define the head frame (``RIGID_CODES``: earlobe
+        attachments, inner eye corners, nasion, nose tip) is measured more than ``retake_mm`` from
+        where it is (along the scanner's ray: the earlobe hides its attachment when the head turns
+        away) is taken again at a new random pose, as an operator would; at most ``max_retakes``
+        times (then ValueError). Other hidden points (the alar base under the nose wing) stay as
+        measured. Without pose ranges the scan is kept as it is.
     keep_scans : bool
         Keep every rendered :class:`Scan` in ``Simulation.scans`` (1 MB each at 512 x 512).
 
@@ -388,6 +410,8 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
     asymmetry_sd = _check_float("asymmetry_sd", asymmetry_sd)
     trial_sd = _check_float("trial_sd", trial_sd)
     marker_sd = _check_float("marker_sd", marker_sd)
+    retake_mm = _check_float("retake_mm", retake_mm)
+    max_retakes = _check_int("max_retakes", max_retakes, 0)
     if pose is True:
         ranges = (20.0, 10.0, 10.0, 20.0)
     elif pose is False:
@@ -420,6 +444,7 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
     meas = np.empty_like(true_pts)
     poses = np.empty((S, T, 2, 3, 4))
     snapped = np.zeros((S, T, 2, len(SCHEME)), dtype=bool)
+    retakes = np.zeros((S, T, 2), dtype=np.int64)
     scans: list[tuple[str, str, str, Scan]] | None = [] if keep_scans else None
     st = Study(source=f"faceexpr.simulate.study(ICT, {S} x {T}, {expression!r}, seed={seed})")
     for s in range(S):
@@ -435,14 +460,25 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
             face = head + np.tensordot(e, deltas, axes=1)
             for k, verts in enumerate((head, face)):
                 pivot = head[_EARLOBES].mean(axis=0)  # the neck turns the head about the ears
-                ang = rt.uniform(-1, 1, 3) * np.array(ranges[:3])
-                R = pose_matrix(*ang)
-                shift = rt.uniform(-1, 1, 3) * ranges[3]
-                posed = (verts - pivot) @ R.T + pivot + shift
-                noise = rt.normal(0.0, marker_sd, (len(SCHEME), 3)) if marker_sd > 0 else 0.0
                 where = f"subject {s} trial {t} {'neutral' if k == 0 else expression}"
-                mesh_scan = scan_from_mesh(capped.mesh(posed), g, axis=axis)
-                p, snap = measure_markers(mesh_scan, posed[vidx] + noise, axis, where=where)
+                for attempt in range(max_retakes + 1):
+                    ang = rt.uniform(-1, 1, 3) * np.array(ranges[:3])
+                    R = pose_matrix(*ang)
+                    shift = rt.uniform(-1, 1, 3) * ranges[3]
+                    posed = (verts - pivot) @ R.T + pivot + shift
+                    noise = rt.normal(0.0, marker_sd, (len(SCHEME), 3)) if marker_sd > 0 else 0.0
+                    mesh_scan = scan_from_mesh(capped.mesh(posed), g, axis=axis)
+                    marker = posed[vidx] + noise
+                    p, snap = measure_markers(mesh_scan, marker, axis, where=where)
+                    # a rigid (frame-defining) point the scanner cannot see (an outer surface in front of
+                    # it along the ray): the operator notices and scans again at another pose
+                    hidden = (np.linalg.norm(p - marker, axis=1) > retake_mm) & _RIGID
+                    if not hidden.any() or not any(ranges):
+                        break
+                    if attempt == max_retakes:
+                        raise ValueError(f"{where}: marker(s) {[SCHEME.codes[i] for i in np.flatnonzero(hidden)]} hidden from "
+                                         f"the scanner in {max_retakes + 1} poses; raise retake_mm or narrow the pose ranges")
+                retakes[s, t, k] = attempt
                 snapped[s, t, k] = snap
                 true_pts[s, t, k] = verts[vidx]
                 meas[s, t, k] = p
@@ -459,13 +495,14 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
     params = {"n_subjects": S, "n_trials": T, "expression": expression, "aus": list(EXPRESSIONS[expression]),
               "seed": seed, "weight": float(weight), "identity_sd": identity_sd, "intensity_sd": intensity_sd,
               "asymmetry_sd": asymmetry_sd, "trial_sd": trial_sd, "marker_sd": marker_sd,
+              "retake_mm": retake_mm,
               "pose_half_ranges_deg_deg_deg_mm": list(ranges), "grid": list(g.as_tuple()), "axis": list(axis),
               "model": model.source}
     return Simulation(study=st, expression=expression, weights={**{k: left.get(k, 0) + right.get(k, 0) for k in (*left, *right)}},
                       intensity=intensity, asymmetry=asym, trial_intensity=trial_k, true_points=true_pts,
                       measured_points=meas, poses=poses, true_displacement=disp, true_subject_deltas=true_sd,
                       true_delta=true_sd.mean(axis=0), mean_head=neutral0[vidx].copy(), params=params,
-                      snapped=snapped, scans=scans)
+                      snapped=snapped, retakes=retakes, scans=scans)
 
 
 def hole_loops(triangles: np.ndarray) -> list[np.ndarray]:
