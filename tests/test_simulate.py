@@ -180,3 +180,20 @@ def test_hole_loops():
     assert len(loops) == 1 and sorted(loops[0].tolist()) == [0, 1, 2, 3]
     a = loops[0]
     assert all(abs(int(a[i]) - int(a[(i + 1) % 4])) in (1, 3) for i in range(4))
+
+
+def test_hidden_rigid_points_are_retaken(model):
+    # the earlobe hides its attachment (obi) when the head turns away; such scans are taken again
+    sim = simulate.study(model, 3, 3, "smile", seed=4, marker_sd=0.0)
+    loose = simulate.study(model, 3, 3, "smile", seed=4, marker_sd=0.0, retake_mm=1e9)
+    assert loose.retakes.sum() == 0 and sim.retakes.sum() > 0
+    rigid = fx.SCHEME.indices(fx.landmarks.RIGID_CODES)
+
+    def worst(s):
+        R, t = s.poses[..., :3], s.poses[..., 3]
+        posed = np.einsum("stkij,stknj->stkni", R, s.true_points) + t[..., None, :]
+        return np.linalg.norm(s.measured_points - posed, axis=-1)[..., rigid].max(axis=-1)
+
+    np.testing.assert_allclose(worst(sim), sim.hidden_mm, atol=1e-9)  # noise-free: hidden_mm is the real error
+    assert worst(loose).max() > 5.0 >= np.median(worst(sim))
+    assert (sim.hidden_mm <= 5.0).mean() > 0.9
