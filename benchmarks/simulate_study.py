@@ -126,11 +126,18 @@ def design_table(model, reps: int) -> tuple[list[str], dict]:
     lines = ["## Template recovery error (smile)", "",
              f"mm at the 22 muscle markers on the mean ICT head, mean +- SD over {reps} seeds (0..{reps - 1}); "
              "`mean` and `max` over the markers. Default noise: 0.5 mm per coordinate per scan.", "",
-             "| design (S x T) | paper: vs clean, mean / max | paper: vs motion, max | kabsch-normalised: vs clean, mean / max | kabsch-normalised: vs motion, max |",
-             "|---|---|---|---|---|"]
+             "`population`: the motion of the population's average smile (intensity 1, no asymmetry: the ICT shapes at",
+             "SMILE_WEIGHT), so the sampling of subjects (intensity SD 0.30, asymmetry SD 0.18) counts too.", "",
+             "| design (S x T) | paper: vs clean, mean / max | paper: vs motion, max | paper: vs population, max "
+             "| kabsch-normalised: vs clean, mean / max | kabsch-normalised: vs motion, max | kabsch-normalised: vs population, max |",
+             "|---|---|---|---|---|---|---|"]
+    left, right = simulate.expression_weights(model, "smile")
+    names = model.expression_names
+    population = sum(w * model.expression_deltas[names.index(n)][SCHEME.ict_vertex].astype(np.float64)
+                     for n, w in {**left, **right}.items())
     keep: dict = {}
     for name, S, T, kw in designs:
-        res = {fr: {"cm": [], "cx": [], "mx": []} for fr in FRAMES}
+        res = {fr: {"cm": [], "cx": [], "mx": [], "px": []} for fr in FRAMES}
         for seed in range(reps):
             sim = simulate.study(model, S, T, "smile", seed=seed, **kw)
             for fr in FRAMES:
@@ -139,9 +146,10 @@ def design_table(model, reps: int) -> tuple[list[str], dict]:
                 res[fr]["cm"].append(e.mean())
                 res[fr]["cx"].append(e.max())
                 res[fr]["mx"].append(sim.recovery_error(tpl, against="motion")[MARK].max())
+                res[fr]["px"].append(np.linalg.norm(sim.template_displacement(tpl) - population, axis=1)[MARK].max())
                 if name == "20 x 5" and seed == 0:
                     keep[fr] = (sim, tpl)
-        cells = [f"{ms(res[fr]['cm'])} / {ms(res[fr]['cx'])} | {ms(res[fr]['mx'])}" for fr in FRAMES]
+        cells = [f"{ms(res[fr]['cm'])} / {ms(res[fr]['cx'])} | {ms(res[fr]['mx'])} | {ms(res[fr]['px'])}" for fr in FRAMES]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
         print(lines[-1], flush=True)
     lines.append("")
@@ -181,6 +189,7 @@ def abc_table(model, keep: dict) -> list[str]:
              "|---|---|---|---|",
              f"| within-subject SD, 20 x 5 study (mean over MARK), raw | {sdw[0]:.4f} | {sdw[1]:.4f} | {sdw[2]:.2e} |",
              f"| between-subject SD, raw | {sdb[0]:.4f} | {sdb[1]:.4f} | {sdb[2]:.2e} |",
+             f"| within-subject SD times the basis length, mm | {sdw[0] * la:.2f} | {sdw[1] * lb:.2f} | {sdw[2] * lc:.2f} |",
              f"| SD from 0.5 mm on the 3 reference points only (Monte Carlo, no scanner) | {out['reference points only'][0]:.4f} | "
              f"{out['reference points only'][1]:.4f} | {out['reference points only'][2]:.2e} |",
              f"| SD from 0.5 mm on the markers only | {out['markers only'][0]:.4f} | {out['markers only'][1]:.4f} | "

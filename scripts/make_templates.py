@@ -47,7 +47,7 @@ def main() -> None:
         cal = simulate.calibrate_weight(model, frame=args.frame)
         print(f"calibration: {cal}")
         weight = round(cal["weight"], 4)
-    command = "python scripts/make_templates.py " + " ".join(sys.argv[1:])
+    command = " ".join(["python scripts/make_templates.py", *sys.argv[1:]])
     ref = Landmarks.from_points(model.neutral.astype(np.float64)[faceexpr.SCHEME.ict_vertex],
                                 meta={"source": f"mean ICT Face Model head (github.com/ICT-VGL/ICT-FaceKit @ {ICT_COMMIT}, "
                                                 "MIT licence, USC Institute for Creative Technologies): ict_vertex of landmarks42.csv",

@@ -86,7 +86,7 @@ def test_pose_invariance(model):
     for frame in ("paper", "kabsch-normalised"):
         a = posed.template_displacement(fx.build_template(posed.study, "smile", frame=frame))
         b = fixed.template_displacement(fx.build_template(fixed.study, "smile", frame=frame))
-        assert np.linalg.norm(a - b, axis=1)[MARK].max() < 0.6, frame
+        assert np.linalg.norm(a - b, axis=1)[MARK].max() < 0.3, frame
 
 
 def test_markers_lie_on_the_scan_surface(model):
@@ -184,8 +184,8 @@ def test_hole_loops():
 
 def test_hidden_rigid_points_are_retaken(model):
     # the earlobe hides its attachment (obi) when the head turns away; such scans are taken again
-    sim = simulate.study(model, 3, 3, "smile", seed=4, marker_sd=0.0)
-    loose = simulate.study(model, 3, 3, "smile", seed=4, marker_sd=0.0, retake_mm=1e9)
+    sim = simulate.study(model, 3, 3, "smile", seed=0, marker_sd=0.0)  # seed 0: 13 retakes, one obi 13 mm off
+    loose = simulate.study(model, 3, 3, "smile", seed=0, marker_sd=0.0, retake_mm=1e9)
     assert loose.retakes.sum() == 0 and sim.retakes.sum() > 0
     rigid = fx.SCHEME.indices(fx.landmarks.RIGID_CODES)
 
