@@ -5,8 +5,8 @@ expression) with known ground truth, the way Tatsuno et al. (1995) recorded thei
 
 1. **Subjects.** ICT Face Model identities, weights ``w ~ N(0, identity_sd^2)`` on all identity
    modes. With ``identity_sd = 1`` (the default, as the ICT model is meant to be sampled) the heads
-   are plausible against ANSUR II (validation.md): head breadth 158.5 +- 7.5 mm (range 133-176 in
-   200 draws; ANSUR pooled 152 +- 6), head length 200 +- 10 mm (171-232; ANSUR 196 +- 8.5), face
+   are plausible against ANSUR II (validation.md): head breadth 158.5 +- 7.6 mm (range 133-176 in
+   200 draws; ANSUR pooled 152 +- 6), head length 194 +- 10 mm (166-223; ANSUR 196 +- 8.5), face
    height 112 +- 6 mm. The spread is about 1.2 x ANSUR's; ``identity_sd=0.85`` matches it.
 2. **Expression.** The AU recipe of :data:`EXPRESSIONS` (FACS codes, mapped to ICT shapes by
    :meth:`FaceModel.au_weights`), every AU at ICT weight ``weight`` (default :data:`SMILE_WEIGHT`,
@@ -28,14 +28,14 @@ expression) with known ground truth, the way Tatsuno et al. (1995) recorded thei
    so the measured point lies on the scanned surface, as on a real scanner: the noise along the ray
    is lost and a marker hidden under an outer surface (the earlobe attachment under the lobe) is
    measured on that outer surface; when that puts a frame-defining rigid point more than
-   ``retake_mm`` (5 mm) off, the
-   scan is taken again at a new pose, as an operator who sees the marker hidden would (the counts
-   are in ``Simulation.retakes``). A marker whose cell touches a void (the scanner's shadow under the
-   chin) is measured at the nearest valid sample (``Simulation.snapped`` records which).
+   ``retake_mm`` (5 mm) off, the scan is taken again at a new pose, as an operator who sees the
+   marker hidden would (about 14 % of scans; counts in ``Simulation.retakes``). A marker whose cell
+   touches a void (the scanner's shadow under the chin) is measured at the nearest valid sample
+   (``Simulation.snapped`` records which).
 
-Speed: about 35 ms per scan at 512 x 512 (rasterising ~17 ms), so a 5 x 5 study (50 scans) takes
-under 2 s; see benchmarks/RESULTS_simulate.md for the grid study (256 x 256 is as accurate at the
-muscle markers).
+Speed: about 30 ms per scan at 512 x 512 (rasterising ~17 ms), so a 5 x 5 study (50 scans plus
+retakes) takes 2-3 s; see benchmarks/RESULTS_simulate.md for the grid study (256 x 256 is as
+accurate at the muscle markers, 1024 x 1024 removes none of the occlusion errors).
 
 Ground truth is kept in the returned :class:`Simulation`: true (pose-free, noise-free) marker
 positions in the model's head-fixed axes, the true per-subject and standard changes in mm and as
@@ -263,7 +263,9 @@ class Simulation:
     snapped : ndarray (S, T, 2, 42) bool
         Markers measured at the nearest valid sample because they sat at the edge of a void.
     retakes : ndarray (S, T, 2) int64
-        How often each scan was taken again at a new pose because a marker was hidden.
+        How often each scan was taken again at a new pose because a rigid point was hidden;
+        ``hidden_mm`` (S, T, 2) the largest distance of a rigid point's measurement from the
+        marker in the scan kept (above ``retake_mm`` only when every take hid it).
     scans : list of (subject, trial, expression, Scan), or None unless ``keep_scans``.
     """
 
@@ -283,6 +285,7 @@ class Simulation:
     params: dict[str, Any]
     snapped: np.ndarray
     retakes: np.ndarray
+    hidden_mm: np.ndarray
     scans: list[tuple[str, str, str, Scan]] | None = None
 
     def clean_study(self) -> Study:
@@ -344,7 +347,7 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
           weight: float = SMILE_WEIGHT, identity_sd: float = 1.0, intensity_sd: float = 0.30,
           asymmetry_sd: float = 0.18, trial_sd: float = 0.05, marker_sd: float = 0.5,
           pose: bool | tuple[float, float, float, float] = True, grid: CylGrid | None = None,
-          axis: tuple[float, float] = DEFAULT_AXIS, retake_mm: float = 5.0, max_retakes: int = 20,
+          axis: tuple[float, float] = DEFAULT_AXIS, retake_mm: float = 5.0, max_retakes: int = 10,
           keep_scans: bool = False) -> Simulation:
     """Simulate the paper's experiment: ``n_subjects`` x ``n_trials`` pairs of (neutral, expressive) scans.
 
@@ -380,7 +383,7 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
         attachments, inner eye corners, nasion, nose tip) is measured more than ``retake_mm`` from
         where it is (along the scanner's ray: the earlobe hides its attachment when the head turns
         away) is taken again at a new random pose, as an operator would; at most ``max_retakes``
-        times (then ValueError). Other hidden points (the alar base under the nose wing) stay as
+        times, keeping the best take. Other hidden points (the alar base under the nose wing) stay as
         measured. Without pose ranges the scan is kept as it is.
     keep_scans : bool
         Keep every rendered :class:`Scan` in ``Simulation.scans`` (1 MB each at 512 x 512).
@@ -395,7 +398,7 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
         ``model`` is not a FaceModel, or a count / setting of the wrong type.
     ValueError
         Unknown expression, ``n_subjects`` or ``n_trials`` < 1, negative SDs, a model without
-        identity modes when ``identity_sd > 0``, or a marker on a void of a scan.
+        identity modes when ``identity_sd > 0``, or a marker off the grid or deep in a void of a scan.
     """
     if not isinstance(model, FaceModel):
         raise TypeError(f"model must be a faceexpr.datasets.FaceModel (ict_facekit()), got {type(model).__name__}")
@@ -445,6 +448,7 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
     poses = np.empty((S, T, 2, 3, 4))
     snapped = np.zeros((S, T, 2, len(SCHEME)), dtype=bool)
     retakes = np.zeros((S, T, 2), dtype=np.int64)
+    hidden_mm = np.zeros((S, T, 2))
     scans: list[tuple[str, str, str, Scan]] | None = [] if keep_scans else None
     st = Study(source=f"faceexpr.simulate.study(ICT, {S} x {T}, {expression!r}, seed={seed})")
     for s in range(S):
@@ -461,6 +465,7 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
             for k, verts in enumerate((head, face)):
                 pivot = head[_EARLOBES].mean(axis=0)  # the neck turns the head about the ears
                 where = f"subject {s} trial {t} {'neutral' if k == 0 else expression}"
+                best: tuple[float, int, Any] | None = None
                 for attempt in range(max_retakes + 1):
                     ang = rt.uniform(-1, 1, 3) * np.array(ranges[:3])
                     R = pose_matrix(*ang)
@@ -468,17 +473,19 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
                     posed = (verts - pivot) @ R.T + pivot + shift
                     noise = rt.normal(0.0, marker_sd, (len(SCHEME), 3)) if marker_sd > 0 else 0.0
                     mesh_scan = scan_from_mesh(capped.mesh(posed), g, axis=axis)
-                    marker = posed[vidx] + noise
-                    p, snap = measure_markers(mesh_scan, marker, axis, where=where)
+                    p, snap = measure_markers(mesh_scan, posed[vidx] + noise, axis, where=where)
                     # a rigid (frame-defining) point the scanner cannot see (an outer surface in front of
-                    # it along the ray): the operator notices and scans again at another pose
-                    hidden = (np.linalg.norm(p - marker, axis=1) > retake_mm) & _RIGID
-                    if not hidden.any() or not any(ranges):
+                    # it along the ray): the operator notices and scans again at another pose, and keeps
+                    # the best take when the subject's ear hides it in every pose
+                    worst = float(np.linalg.norm(p - (posed[vidx] + noise), axis=1)[_RIGID].max())
+                    if best is None or worst < best[0]:
+                        best = (worst, attempt, (R, shift, p, snap, mesh_scan))
+                    if worst <= retake_mm or not any(ranges):
                         break
-                    if attempt == max_retakes:
-                        raise ValueError(f"{where}: marker(s) {[SCHEME.codes[i] for i in np.flatnonzero(hidden)]} hidden from "
-                                         f"the scanner in {max_retakes + 1} poses; raise retake_mm or narrow the pose ranges")
+                assert best is not None
+                R, shift, p, snap, mesh_scan = best[2]
                 retakes[s, t, k] = attempt
+                hidden_mm[s, t, k] = best[0]
                 snapped[s, t, k] = snap
                 true_pts[s, t, k] = verts[vidx]
                 meas[s, t, k] = p
@@ -502,7 +509,7 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
                       intensity=intensity, asymmetry=asym, trial_intensity=trial_k, true_points=true_pts,
                       measured_points=meas, poses=poses, true_displacement=disp, true_subject_deltas=true_sd,
                       true_delta=true_sd.mean(axis=0), mean_head=neutral0[vidx].copy(), params=params,
-                      snapped=snapped, retakes=retakes, scans=scans)
+                      snapped=snapped, retakes=retakes, hidden_mm=hidden_mm, scans=scans)
 
 
 def hole_loops(triangles: np.ndarray) -> list[np.ndarray]:
