@@ -55,6 +55,8 @@ __all__ = [
     "Study",
     "ExpressionTemplate",
     "build_template",
+    "simulate",
+    "templates",
     # render / export
     "export",
     "render",
