@@ -14,6 +14,7 @@ from .scan import CylGrid, Mesh, Scan
 # --- datasets, landmarks, head frame, studies ---
 
 # --- morph ---
+from . import morph  # noqa: E402  (faceexpr.morph.field / warp / morph / blend)
 
 __all__ = [
     "__version__",
@@ -21,4 +22,5 @@ __all__ = [
     "CylGrid",
     "Scan",
     "Mesh",
+    "morph",
 ]

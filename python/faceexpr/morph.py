@@ -1,0 +1,256 @@
+"""Beier-Neely feature-line morph on (cylindrical) images: ``field``, ``warp``, ``morph``, ``blend``.
+
+The exact definition is ``spec/morph.md`` (Beier & Neely, SIGGRAPH 1992, section 3, with a
+periodic x axis, a metric pixel scale and line attributes). Coordinates are pixels ``(x, y)``:
+x is the column, y the row, pixel centres at integers. Lines are ``(N, 2, 2)`` arrays
+``[[Px, Py], [Qx, Qy]]``. The work runs in Rust with the GIL released; results are bit-identical
+for any thread count (``RAYON_NUM_THREADS``).
+
+dtype table of :func:`warp` (the output dtype for each input dtype):
+
+===========================  ===========  ====================================================
+input                        output       how
+===========================  ===========  ====================================================
+uint8                        uint8        interpolated in float32, rounded half up, saturated
+float32                      float32      bilinear; NaN (void) propagates
+float16, float64             same dtype   computed in float32, cast back (float64 loses digits)
+bool, other integer dtypes   TypeError    cast explicitly to uint8 or float32 first
+===========================  ===========  ====================================================
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from . import _core
+
+__all__ = ["field", "warp", "morph", "blend", "interpolate_lines"]
+
+
+def _lines(name: str, lines: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(lines, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"{name}: expected a float array of shape (N, 2, 2), got {type(lines).__name__}") from e
+    if arr.ndim != 3 or arr.shape[1:] != (2, 2):
+        raise ValueError(f"{name}: expected shape (N, 2, 2) = [[Px, Py], [Qx, Qy]] per line, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: contains non-finite coordinates")
+    return np.ascontiguousarray(arr)
+
+
+def _shape(shape: Any) -> tuple[int, int]:
+    try:
+        dims = tuple(int(d) for d in shape)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"shape: expected a tuple (H, W) or (H, W, C), got {shape!r}") from e
+    if len(dims) not in (2, 3):
+        raise ValueError(f"shape: expected (H, W) or (H, W, C), got {dims}")
+    h, w = dims[0], dims[1]
+    if h <= 0 or w <= 0:
+        raise ValueError(f"shape: must be non-empty, got {dims}")
+    return h, w
+
+
+def _param(name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"{name}: expected a real number, got {value!r}") from e
+    return v
+
+
+def field(
+    shape: tuple[int, ...],
+    dst_lines: npt.ArrayLike,
+    src_lines: npt.ArrayLike,
+    *,
+    a: float = 1.0,
+    b: float = 2.0,
+    p: float = 0.5,
+    wrap_x: bool = False,
+    pixel_scale: tuple[float, float] = (1.0, 1.0),
+    attributes: npt.ArrayLike | None = None,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """The Beier-Neely field: the source ``(x, y)`` sampled for every destination pixel.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        ``(H, W)`` (or ``(H, W, C)``; C is ignored) of the destination image.
+    dst_lines, src_lines : array_like, shape (N, 2, 2)
+        Line segments ``[[Px, Py], [Qx, Qy]]`` in pixel coordinates; pair ``i`` maps the
+        destination segment ``dst_lines[i]`` to the source segment ``src_lines[i]``.
+    a : float, optional
+        Distance offset, ``a > 0`` (pixels, or the pixel-scale unit).
+    b : float, optional
+        Distance falloff exponent, ``0.5 <= b <= 2``.
+    p : float, optional
+        Line-length exponent, ``0 <= p <= 1``.
+    wrap_x : bool, optional
+        x is periodic with period W (cylindrical scans); each line acts through its copy
+        shifted by ``k W`` (k in -1, 0, 1) whose midpoint is nearest.
+    pixel_scale : (float, float), optional
+        Metric size ``(sx, sy)`` of one pixel; distances and weights are computed in it.
+    attributes : array_like, shape (N, 2, K), optional
+        Scalar values at each destination line's endpoints ``P`` and ``Q``.
+
+    Returns
+    -------
+    field : ndarray, float32, shape (H, W, 2)
+        Source ``(x, y)`` per destination pixel (x may lie outside ``[0, W)`` with ``wrap_x``).
+    values : ndarray, float32, shape (H, W, K)
+        Only with ``attributes``: the weighted attribute field.
+
+    Examples
+    --------
+    >>> import numpy as np, faceexpr
+    >>> lines = np.array([[[10.0, 10.0], [30.0, 10.0]]])
+    >>> f = faceexpr.morph.field((32, 48), lines, lines + [2.0, 0.0])
+    >>> f.shape, f.dtype, bool(np.allclose(f[5, 7], [9.0, 5.0], atol=1e-3))
+    ((32, 48, 2), dtype('float32'), True)
+    """
+    h, w = _shape(shape)
+    dst = _lines("dst_lines", dst_lines)
+    src = _lines("src_lines", src_lines)
+    if dst.shape[0] != src.shape[0]:
+        raise ValueError(f"src_lines: has {src.shape[0]} lines but dst_lines has {dst.shape[0]}")
+    try:
+        sx, sy = (float(s) for s in pixel_scale)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"pixel_scale: expected two numbers (sx, sy), got {pixel_scale!r}") from e
+    attr = None
+    if attributes is not None:
+        attr = np.ascontiguousarray(np.asarray(attributes, dtype=np.float32))
+        if attr.ndim != 3 or attr.shape[0] != dst.shape[0] or attr.shape[1] != 2 or attr.shape[2] < 1:
+            raise ValueError(f"attributes: expected shape (N, 2, K) with N = {dst.shape[0]}, K >= 1, got {attr.shape}")
+    f, values = _core.morph_field(
+        h, w, dst, src, _param("a", a), _param("b", b), _param("p", p), bool(wrap_x), sx, sy, attr
+    )
+    if attr is None:
+        return f
+    assert values is not None
+    return f, values
+
+
+_FLOAT_VIA_F32 = (np.dtype(np.float16), np.dtype(np.float64))
+
+
+def warp(image: npt.ArrayLike, field: npt.ArrayLike, *, wrap_x: bool = False) -> np.ndarray:
+    """Sample ``image`` bilinearly at the source coordinates of ``field``.
+
+    Parameters
+    ----------
+    image : array_like, shape (H, W) or (H, W, C)
+        uint8 or float32 (float16 / float64 are computed in float32 and cast back; see the
+        dtype table in the module docstring). NaN marks a void: a sample with a NaN among its
+        four neighbours is NaN.
+    field : array_like, float32, shape (H', W', 2)
+        Source ``(x, y)`` per output pixel, e.g. from :func:`field`.
+    wrap_x : bool, optional
+        x wraps modulo W (cylindrical); otherwise it is clamped to the edge. y is clamped.
+
+    Returns
+    -------
+    ndarray, shape (H', W') or (H', W', C), the dtype of ``image`` (see the table).
+    """
+    img = np.asarray(image)
+    if img.ndim not in (2, 3):
+        raise ValueError(f"image: expected shape (H, W) or (H, W, C), got {img.shape}")
+    if img.size == 0:
+        raise ValueError(f"image: must be non-empty, got shape {img.shape}")
+    dt = img.dtype
+    if dt == np.uint8:
+        core_dt: type = np.uint8
+    elif dt == np.float32 or dt in _FLOAT_VIA_F32:
+        core_dt = np.float32
+    else:
+        raise TypeError(f"image: dtype {dt} is not supported; use uint8 or float32 (or float16/float64)")
+    fld = np.asarray(field)
+    if fld.ndim != 3 or fld.shape[2] != 2 or fld.shape[0] == 0 or fld.shape[1] == 0:
+        raise ValueError(f"field: expected a non-empty shape (H, W, 2), got {fld.shape}")
+    if not np.issubdtype(fld.dtype, np.floating):
+        raise TypeError(f"field: expected a float array, got dtype {fld.dtype}")
+    fld = np.ascontiguousarray(fld, dtype=np.float32)
+    img3 = np.ascontiguousarray(img.reshape(img.shape[0], img.shape[1], -1), dtype=core_dt)
+    run = _core.morph_warp_u8 if core_dt is np.uint8 else _core.morph_warp_f32
+    out = run(img3, fld, bool(wrap_x))
+    if img.ndim == 2:
+        out = out[:, :, 0]
+    return out.astype(dt, copy=False)
+
+
+def morph(
+    image: npt.ArrayLike,
+    src_lines: npt.ArrayLike,
+    dst_lines: npt.ArrayLike,
+    *,
+    a: float = 1.0,
+    b: float = 2.0,
+    p: float = 0.5,
+    wrap_x: bool = False,
+    pixel_scale: tuple[float, float] = (1.0, 1.0),
+) -> np.ndarray:
+    """Move the features of ``image`` from ``src_lines`` to ``dst_lines``: ``warp(image, field(...))``.
+
+    Parameters are those of :func:`field` and :func:`warp`; the output has the shape and dtype
+    of ``image``.
+    """
+    img = np.asarray(image)
+    if img.ndim not in (2, 3):
+        raise ValueError(f"image: expected shape (H, W) or (H, W, C), got {img.shape}")
+    f = field(img.shape, dst_lines, src_lines, a=a, b=b, p=p, wrap_x=wrap_x, pixel_scale=pixel_scale)
+    assert isinstance(f, np.ndarray)
+    return warp(img, f, wrap_x=wrap_x)
+
+
+def interpolate_lines(lines0: npt.ArrayLike, lines1: npt.ArrayLike, t: float) -> np.ndarray:
+    """Intermediate lines ``(1 - t) L0 + t L1`` (each endpoint), float64 ``(N, 2, 2)``."""
+    l0 = _lines("lines0", lines0)
+    l1 = _lines("lines1", lines1)
+    if l0.shape != l1.shape:
+        raise ValueError(f"lines1: shape {l1.shape} does not match lines0 {l0.shape}")
+    t = _param("t", t)
+    return (1.0 - t) * l0 + t * l1
+
+
+def blend(
+    image0: npt.ArrayLike,
+    image1: npt.ArrayLike,
+    lines0: npt.ArrayLike,
+    lines1: npt.ArrayLike,
+    t: float,
+    *,
+    a: float = 1.0,
+    b: float = 2.0,
+    p: float = 0.5,
+    wrap_x: bool = False,
+    pixel_scale: tuple[float, float] = (1.0, 1.0),
+) -> np.ndarray:
+    """The two-image morph at time ``t`` in [0, 1] (Beier & Neely's metamorphosis).
+
+    Both images are warped to the intermediate lines ``L_t = (1 - t) L0 + t L1``
+    (image 0 with ``src = L0``, image 1 with ``src = L1``) and cross-dissolved
+    ``(1 - t) I0' + t I1'``. The images must have the same shape and dtype; the result has
+    them too (uint8 rounded).
+    """
+    i0 = np.asarray(image0)
+    i1 = np.asarray(image1)
+    if i0.shape != i1.shape:
+        raise ValueError(f"image1: shape {i1.shape} does not match image0 {i0.shape}")
+    if i0.dtype != i1.dtype:
+        raise TypeError(f"image1: dtype {i1.dtype} does not match image0 {i0.dtype}")
+    t = _param("t", t)
+    if not 0.0 <= t <= 1.0:
+        raise ValueError(f"t: must be in [0, 1], got {t}")
+    lt = interpolate_lines(lines0, lines1, t)
+    kw: dict[str, Any] = dict(a=a, b=b, p=p, wrap_x=wrap_x, pixel_scale=pixel_scale)
+    w0 = morph(i0, lines0, lt, **kw).astype(np.float32)
+    w1 = morph(i1, lines1, lt, **kw).astype(np.float32)
+    out = (1.0 - t) * w0 + t * w1
+    if i0.dtype == np.uint8:
+        return np.clip(np.floor(out + 0.5), 0, 255).astype(np.uint8)
+    return out.astype(i0.dtype, copy=False)

@@ -1,0 +1,254 @@
+//! The field `X -> X'` (and the attribute field) of spec "The field", computed row-parallel.
+//!
+//! Per line pair, every quantity the kernel needs is an affine function of the destination
+//! pixel `(x, y)`; its coefficients are computed once in f64 ([`LineAff`]). Per row and per
+//! segment of [`SEG`] pixels the values at the segment start are evaluated in f64 and handed to
+//! the f32 kernel (see `kernel.rs` for why). With `wrap_x` a line contributes through the copy
+//! shifted by `k W` whose destination midpoint is nearest in x; inside one segment `k` changes
+//! at most at two known columns, so a segment gets one "full" entry per line or a few
+//! "partial" entries limited to lane ranges.
+
+use super::kernel::{self, Attr, Consts, Entry, SegAcc, WeightMode, SEG};
+use super::{checked_len, AttributeBuffers, LinePair, MorphParams};
+use crate::error::{Error, Result};
+use rayon::prelude::*;
+
+/// `f(x, y) = cx * x + cy * y + c0`.
+#[derive(Clone, Copy, Debug, Default)]
+struct Aff {
+    cx: f64,
+    cy: f64,
+    c0: f64,
+}
+
+impl Aff {
+    fn scale_add(self, s: f64, o: Aff) -> Aff {
+        Aff { cx: self.cx + s * o.cx, cy: self.cy + s * o.cy, c0: self.c0 + s * o.c0 }
+    }
+}
+
+/// Affine coefficients of one line pair (copy k = 0), in pixel coordinates.
+#[derive(Clone, Copy, Debug)]
+struct LineAff {
+    ea: Aff,
+    eb: Aff,
+    v: Aff,
+    dx: Aff,
+    dy: Aff,
+    u: Aff,
+    wc: f64,
+    mid_x: f64,
+}
+
+fn line_aff(pair: &LinePair, prm: &MorphParams, mode: WeightMode) -> LineAff {
+    let [sx, sy] = prm.pixel_scale;
+    let (pmx, pmy) = (pair.dst.p[0] * sx, pair.dst.p[1] * sy);
+    let (dmx, dmy) = (pair.dst.q[0] * sx - pmx, pair.dst.q[1] * sy - pmy);
+    let lm = dmx.hypot(dmy);
+    let (nx, ny) = (dmx / lm, dmy / lm);
+    let along = Aff { cx: sx * nx, cy: sy * ny, c0: -(pmx * nx + pmy * ny) };
+    let v = Aff { cx: -sx * ny, cy: sy * nx, c0: pmx * ny - pmy * nx };
+    let (qmx, qmy) = (pair.src.p[0] * sx, pair.src.p[1] * sy);
+    let (emx, emy) = (pair.src.q[0] * sx - qmx, pair.src.q[1] * sy - qmy);
+    let l2 = emx.hypot(emy);
+    // X'_m = P'_m + along * d'_m / L + v * perp(d'_m) / L', back to pixels, minus X.
+    let zero = Aff::default();
+    let dx = zero.scale_add(emx / lm / sx, along).scale_add(-emy / l2 / sx, v);
+    let dx = Aff { cx: dx.cx - 1.0, cy: dx.cy, c0: dx.c0 + qmx / sx };
+    let dy = zero.scale_add(emy / lm / sy, along).scale_add(emx / l2 / sy, v);
+    let dy = Aff { cx: dy.cx, cy: dy.cy - 1.0, c0: dy.c0 + qmy / sy };
+    let wc = match mode {
+        WeightMode::General => prm.b * prm.p * lm.log2(),
+        _ => lm.powf(prm.p),
+    };
+    LineAff {
+        ea: zero.scale_add(-1.0, along),
+        eb: Aff { c0: along.c0 - lm, ..along },
+        v,
+        dx,
+        dy,
+        u: zero.scale_add(1.0 / lm, along),
+        wc,
+        mid_x: 0.5 * (pair.dst.p[0] + pair.dst.q[0]),
+    }
+}
+
+fn check_pairs(pairs: &[LinePair], prm: &MorphParams) -> Result<()> {
+    for (i, pr) in pairs.iter().enumerate() {
+        for (arg, s) in [("dst_lines", &pr.dst), ("src_lines", &pr.src)] {
+            let all = [s.p[0], s.p[1], s.q[0], s.q[1]];
+            if all.iter().any(|c| !c.is_finite()) {
+                return Err(Error::invalid(arg, format!("line {i} has a non-finite coordinate: {all:?}")));
+            }
+            let d = [(s.q[0] - s.p[0]) * prm.pixel_scale[0], (s.q[1] - s.p[1]) * prm.pixel_scale[1]];
+            let len = d[0].hypot(d[1]);
+            if !(len > 0.0 && len.is_finite()) {
+                return Err(Error::invalid(arg, format!("line {i} has zero (or non-finite) length: P = Q = {:?}", s.p)));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Fill `out` (`(height, width, 2)` row-major, source `(x, y)` per destination pixel) with the
+/// Beier-Neely field of `pairs`, and, when `attributes` is given, its `out` with the attribute
+/// field `(height, width, K)`.
+///
+/// Errors (never panics): invalid parameters, non-finite or zero-length lines, empty shape,
+/// buffer sizes that do not match or overflow.
+pub fn field(
+    height: usize,
+    width: usize,
+    pairs: &[LinePair],
+    params: &MorphParams,
+    out: &mut [f32],
+    attributes: Option<AttributeBuffers<'_>>,
+) -> Result<()> {
+    params.validate()?;
+    if height == 0 || width == 0 {
+        return Err(Error::invalid("shape", format!("must be non-empty, got ({height}, {width})")));
+    }
+    let n_out = checked_len("shape", &[height, width, 2])?;
+    if out.len() != n_out {
+        return Err(Error::invalid("out", format!("has {} values, ({height}, {width}, 2) needs {n_out}", out.len())));
+    }
+    check_pairs(pairs, params)?;
+    if let Some(at) = &attributes {
+        let need_in = checked_len("attributes", &[pairs.len(), 2, at.count])?;
+        if at.count == 0 || at.values.len() != need_in {
+            return Err(Error::invalid(
+                "attributes",
+                format!("must be (N, 2, K) with K >= 1 and N = {}, got {} values for K = {}", pairs.len(), at.values.len(), at.count),
+            ));
+        }
+        if let Some(pos) = at.values.iter().position(|v| !v.is_finite()) {
+            return Err(Error::invalid("attributes", format!("value {pos} is not finite")));
+        }
+        let need_out = checked_len("shape", &[height, width, at.count])?;
+        if at.out.len() != need_out {
+            return Err(Error::invalid("values_out", format!("has {} values, needs {need_out}", at.out.len())));
+        }
+    }
+    let mode = WeightMode::for_b(params.b);
+    let lines: Vec<LineAff> = pairs.iter().map(|p| line_aff(p, params, mode)).collect();
+    let ctx = Ctx {
+        lines: &lines,
+        consts: Consts { a: params.a as f32, b: params.b as f32, mode },
+        width,
+        wrap: params.wrap_x,
+    };
+    match attributes {
+        None => out
+            .par_chunks_mut(2 * width)
+            .enumerate()
+            .for_each_init(|| Scratch::new(0), |s, (y, row)| ctx.row(y, row, None, s)),
+        Some(at) => {
+            let k = at.count;
+            let values = at.values;
+            out.par_chunks_mut(2 * width)
+                .zip(at.out.par_chunks_mut(k * width))
+                .enumerate()
+                .for_each_init(
+                    || Scratch::new(k),
+                    |s, (y, (row, vrow))| ctx.row(y, row, Some((Attr { values, k }, vrow)), s),
+                )
+        }
+    }
+    Ok(())
+}
+
+struct Ctx<'a> {
+    lines: &'a [LineAff],
+    consts: Consts,
+    width: usize,
+    wrap: bool,
+}
+
+struct Scratch {
+    full: Vec<Entry>,
+    partial: Vec<Entry>,
+    acc: SegAcc,
+}
+
+impl Scratch {
+    fn new(k: usize) -> Self {
+        Scratch { full: Vec::new(), partial: Vec::new(), acc: SegAcc::new(k) }
+    }
+}
+
+/// Entry of `l` for the segment starting at column `xs`, copy shifted by `shift` columns.
+fn entry(l: &LineAff, y: f64, xs: f64, line: u32, lo: usize, hi: usize) -> Entry {
+    let at = |f: Aff| (f.cx * xs + (f.cy * y + f.c0)) as f32;
+    Entry {
+        ea: at(l.ea),
+        dea: l.ea.cx as f32,
+        eb: at(l.eb),
+        deb: l.eb.cx as f32,
+        v: at(l.v),
+        dv: l.v.cx as f32,
+        dx: at(l.dx),
+        ddx: l.dx.cx as f32,
+        dy: at(l.dy),
+        ddy: l.dy.cx as f32,
+        u: at(l.u),
+        du: l.u.cx as f32,
+        wc: l.wc as f32,
+        lo: lo as f32,
+        hi: hi as f32,
+        line,
+    }
+}
+
+impl Ctx<'_> {
+    fn row(&self, y: usize, row: &mut [f32], mut attr: Option<(Attr<'_>, &mut [f32])>, s: &mut Scratch) {
+        let w = self.width;
+        let wf = w as f64;
+        let yf = y as f64;
+        for xs in (0..w).step_by(SEG) {
+            s.full.clear();
+            s.partial.clear();
+            let xsf = xs as f64;
+            for (i, l) in self.lines.iter().enumerate() {
+                if !self.wrap {
+                    s.full.push(entry(l, yf, xsf, i as u32, 0, SEG));
+                    continue;
+                }
+                // k = -1 for x < mid - W/2, k = +1 for x > mid + W/2, else 0 (ties: k = 0).
+                let lo0 = ((l.mid_x - 0.5 * wf - xsf).ceil()).clamp(0.0, SEG as f64) as usize;
+                let hi0 = ((l.mid_x + 0.5 * wf - xsf).floor() + 1.0).clamp(0.0, SEG as f64) as usize;
+                let hi0 = hi0.max(lo0);
+                for (k, lo, hi) in [(-1.0, 0, lo0), (0.0, lo0, hi0), (1.0, hi0, SEG)] {
+                    if lo >= hi {
+                        continue;
+                    }
+                    let e = entry(l, yf, xsf - k * wf, i as u32, lo, hi);
+                    if lo == 0 && hi == SEG {
+                        s.full.push(e);
+                    } else {
+                        s.partial.push(e);
+                    }
+                }
+            }
+            kernel::segment(self.consts, &s.full, &s.partial, attr.as_ref().map(|(a, _)| *a), &mut s.acc);
+            let n = SEG.min(w - xs);
+            for o in 0..n {
+                let sw = s.acc.w[o];
+                let ok = sw > 0.0 && sw.is_finite();
+                let x = (xs + o) as f64;
+                let (fx, fy) = if ok { (x + s.acc.sx[o] / sw, yf + s.acc.sy[o] / sw) } else { (x, yf) };
+                if let Some(px) = row.get_mut(2 * (xs + o)..2 * (xs + o) + 2) {
+                    px[0] = fx as f32;
+                    px[1] = fy as f32;
+                }
+                if let Some((at, vrow)) = attr.as_mut() {
+                    for kk in 0..at.k {
+                        let val = if ok { s.acc.attrs[kk * SEG + o] / sw } else { 0.0 };
+                        if let Some(dst) = vrow.get_mut((xs + o) * at.k + kk) {
+                            *dst = val as f32;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,356 @@
+//! The inner loop of the field: one segment of `SEG` destination pixels of one row against a
+//! list of line entries, accumulating `sum w`, `sum w Dx`, `sum w Dy` (and `sum w value_k`).
+//!
+//! Why it is written this way:
+//! * every per-line quantity (`-along`, `along - L`, `v`, `Dx`, `Dy`, `u`) is affine in x, so
+//!   the caller gives its value at the segment start (computed in f64, rounded once) and its
+//!   x-slope; the kernel adds `slope * offset` with `offset < SEG`, which keeps f32 rounding at
+//!   the level of `ulp(SEG)` instead of `ulp(image width)` where lines pass close to a pixel;
+//! * the distance is branch-free: `dist^2 = v^2 + max(-along, along - L, 0)^2`;
+//! * `1 / (a + dist)` uses the hardware reciprocal and one Newton step (rel. error ~1e-7);
+//!   `b` in {0.5, 1, 1.5, 2} is done with multiplies and a square root, any other `b` with a
+//!   polynomial log2 / exp2 (abs. error < 4e-7 in the exponent), never a per-sample `powf`;
+//! * f32 partial sums over at most `GROUP` entries are added into f64 accumulators, so a
+//!   hundred lines with large displacements stay far inside the 2e-3 px contract.
+//!
+//! The AVX2 + FMA path is chosen at run time; the portable path uses exact `sqrt`, division and
+//! `powf` and is what non-x86 machines run.
+
+/// Destination pixels per segment (anchor spacing).
+pub(crate) const SEG: usize = 32;
+/// Entries summed in f32 before a partial sum is added in f64.
+const GROUP: usize = 16;
+
+/// One (copy of a) line pair, ready for a segment: values at the segment start and x-slopes.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
+pub(crate) struct Entry {
+    pub ea: f32,
+    pub dea: f32,
+    pub eb: f32,
+    pub deb: f32,
+    pub v: f32,
+    pub dv: f32,
+    pub dx: f32,
+    pub ddx: f32,
+    pub dy: f32,
+    pub ddy: f32,
+    pub u: f32,
+    pub du: f32,
+    /// Weight constant: `L^p` (power modes) or `b p log2 L` (general b).
+    pub wc: f32,
+    /// Offsets `lo <= o < hi` this entry applies to (only read for partial entries).
+    pub lo: f32,
+    pub hi: f32,
+    /// Index of the line pair (for attributes).
+    pub line: u32,
+}
+
+/// How `w = (L^p / (a + dist))^b` is evaluated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum WeightMode {
+    Two,
+    One,
+    Half,
+    OneHalf,
+    General,
+}
+
+impl WeightMode {
+    pub fn for_b(b: f64) -> Self {
+        match b {
+            x if x == 2.0 => WeightMode::Two,
+            x if x == 1.0 => WeightMode::One,
+            x if x == 0.5 => WeightMode::Half,
+            x if x == 1.5 => WeightMode::OneHalf,
+            _ => WeightMode::General,
+        }
+    }
+}
+
+/// Accumulators of one segment, f64, `SEG` lanes each; `attrs` is `K * SEG`.
+pub(crate) struct SegAcc {
+    pub w: [f64; SEG],
+    pub sx: [f64; SEG],
+    pub sy: [f64; SEG],
+    pub attrs: Vec<f64>,
+}
+
+impl SegAcc {
+    pub fn new(k: usize) -> Self {
+        SegAcc { w: [0.0; SEG], sx: [0.0; SEG], sy: [0.0; SEG], attrs: vec![0.0; k * SEG] }
+    }
+    fn clear(&mut self) {
+        self.w = [0.0; SEG];
+        self.sx = [0.0; SEG];
+        self.sy = [0.0; SEG];
+        self.attrs.iter_mut().for_each(|x| *x = 0.0);
+    }
+}
+
+/// Attribute values `(N, 2, K)` and `K`.
+#[derive(Clone, Copy)]
+pub(crate) struct Attr<'a> {
+    pub values: &'a [f32],
+    pub k: usize,
+}
+
+/// Shared constants of one field evaluation.
+#[derive(Clone, Copy)]
+pub(crate) struct Consts {
+    pub a: f32,
+    pub b: f32,
+    pub mode: WeightMode,
+}
+
+/// Accumulate `full` entries (all lanes) and `partial` entries (lanes `lo <= o < hi`).
+pub(crate) fn segment(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc) {
+    acc.clear();
+    #[cfg(target_arch = "x86_64")]
+    {
+        if avx2::available() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            unsafe { avx2::segment(c, full, partial, attr, acc) };
+            return;
+        }
+    }
+    portable::segment(c, full, partial, attr, acc);
+}
+
+mod portable {
+    use super::*;
+
+    fn weight(c: Consts, e: &Entry, den: f64) -> f64 {
+        match c.mode {
+            WeightMode::General => (e.wc as f64 - c.b as f64 * den.log2()).exp2(),
+            _ => (e.wc as f64 / den).powf(c.b as f64),
+        }
+    }
+
+    pub fn segment(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc) {
+        for (masked, list) in [(false, full), (true, partial)] {
+            for e in list {
+                for o in 0..SEG {
+                    let of = o as f32;
+                    if masked && !(of >= e.lo && of < e.hi) {
+                        continue;
+                    }
+                    let ea = e.dea.mul_add(of, e.ea) as f64;
+                    let eb = e.deb.mul_add(of, e.eb) as f64;
+                    let v = e.dv.mul_add(of, e.v) as f64;
+                    let ee = ea.max(eb).max(0.0);
+                    let den = c.a as f64 + (v * v + ee * ee).sqrt();
+                    let w = weight(c, e, den);
+                    acc.w[o] += w;
+                    acc.sx[o] += w * e.ddx.mul_add(of, e.dx) as f64;
+                    acc.sy[o] += w * e.ddy.mul_add(of, e.dy) as f64;
+                    if let Some(at) = attr {
+                        let s = e.du.mul_add(of, e.u).clamp(0.0, 1.0) as f64;
+                        let base = e.line as usize * 2 * at.k;
+                        for k in 0..at.k {
+                            let vp = at.values.get(base + k).copied().unwrap_or(0.0) as f64;
+                            let vq = at.values.get(base + at.k + k).copied().unwrap_or(0.0) as f64;
+                            acc.attrs[k * SEG + o] += w * ((1.0 - s) * vp + s * vq);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::*;
+    use std::arch::x86_64::*;
+
+    pub fn available() -> bool {
+        is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
+    }
+
+    /// Reciprocal with one Newton step.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn rcp(x: __m256) -> __m256 {
+        let r = _mm256_rcp_ps(x);
+        _mm256_mul_ps(r, _mm256_fnmadd_ps(x, r, _mm256_set1_ps(2.0)))
+    }
+
+    /// log2(x) for finite x > 0 (normal): exponent + degree-7 polynomial on [sqrt(1/2), sqrt(2)).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn log2(x: __m256) -> __m256 {
+        let i = _mm256_castps_si256(x);
+        let j = _mm256_sub_epi32(i, _mm256_set1_epi32(0x3f35_04f3));
+        let e = _mm256_srai_epi32::<23>(j);
+        let m = _mm256_castsi256_ps(_mm256_sub_epi32(i, _mm256_slli_epi32::<23>(e)));
+        let t = _mm256_sub_ps(m, _mm256_set1_ps(1.0));
+        const C: [f32; 7] = [
+            1.442_701, -0.721_368_4, 0.480_402_3, -0.359_203_67, 0.298_261_08, -0.270_929_63, 0.165_177,
+        ];
+        let mut p = _mm256_set1_ps(C[6]);
+        for &ck in C[..6].iter().rev() {
+            p = _mm256_fmadd_ps(p, t, _mm256_set1_ps(ck));
+        }
+        _mm256_fmadd_ps(p, t, _mm256_cvtepi32_ps(e))
+    }
+
+    /// 2^y for y in the normal range: round to nearest + degree-5 polynomial on [-1/2, 1/2].
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn exp2(y: __m256) -> __m256 {
+        let y = _mm256_max_ps(_mm256_min_ps(y, _mm256_set1_ps(126.0)), _mm256_set1_ps(-126.0));
+        let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(y);
+        let f = _mm256_sub_ps(y, n);
+        const C: [f32; 6] = [1.000_000_1, 0.693_147_2, 0.240_221_07, 0.055_503_272, 0.009_676_042, 0.001_340_043_7];
+        let mut p = _mm256_set1_ps(C[5]);
+        for &ck in C[..5].iter().rev() {
+            p = _mm256_fmadd_ps(p, f, _mm256_set1_ps(ck));
+        }
+        let sh = _mm256_slli_epi32::<23>(_mm256_cvtps_epi32(n));
+        _mm256_castsi256_ps(_mm256_add_epi32(_mm256_castps_si256(p), sh))
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn weight<const MODE: u8>(den: __m256, wc: __m256, b: __m256) -> __m256 {
+        match MODE {
+            0 => {
+                let t = _mm256_mul_ps(wc, rcp(den));
+                _mm256_mul_ps(t, t)
+            }
+            1 => _mm256_mul_ps(wc, rcp(den)),
+            2 => _mm256_sqrt_ps(_mm256_mul_ps(wc, rcp(den))),
+            3 => {
+                let t = _mm256_mul_ps(wc, rcp(den));
+                _mm256_mul_ps(t, _mm256_sqrt_ps(t))
+            }
+            _ => exp2(_mm256_fnmadd_ps(b, log2(den), wc)),
+        }
+    }
+
+    /// Lanes `8 * j .. 8 * j + 8` of a segment, for two vectors at once (`j0`, `j0 + 1`).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn run<const MODE: u8, const MASK: bool, const ATTR: bool>(
+        c: Consts,
+        list: &[Entry],
+        j0: usize,
+        attr: Option<Attr<'_>>,
+        acc: &mut SegAcc,
+        aacc: &mut [__m256],
+    ) {
+        let lane = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        let o0 = _mm256_add_ps(lane, _mm256_set1_ps((8 * j0) as f32));
+        let o1 = _mm256_add_ps(o0, _mm256_set1_ps(8.0));
+        let av = _mm256_set1_ps(c.a);
+        let bv = _mm256_set1_ps(c.b);
+        let zero = _mm256_setzero_ps();
+        let k = attr.map_or(0, |a| a.k);
+        for chunk in list.chunks(GROUP) {
+            let (mut w0, mut w1, mut x0, mut x1, mut y0, mut y1) = (zero, zero, zero, zero, zero, zero);
+            if ATTR {
+                aacc.iter_mut().for_each(|v| *v = zero);
+            }
+            for e in chunk {
+                let mut ws = [zero; 2];
+                for (h, o) in [o0, o1].into_iter().enumerate() {
+                    let ea = _mm256_fmadd_ps(_mm256_set1_ps(e.dea), o, _mm256_set1_ps(e.ea));
+                    let eb = _mm256_fmadd_ps(_mm256_set1_ps(e.deb), o, _mm256_set1_ps(e.eb));
+                    let v = _mm256_fmadd_ps(_mm256_set1_ps(e.dv), o, _mm256_set1_ps(e.v));
+                    let ee = _mm256_max_ps(_mm256_max_ps(ea, eb), zero);
+                    let d2 = _mm256_fmadd_ps(v, v, _mm256_mul_ps(ee, ee));
+                    let den = _mm256_add_ps(av, _mm256_sqrt_ps(d2));
+                    let mut w = weight::<MODE>(den, _mm256_set1_ps(e.wc), bv);
+                    if MASK {
+                        let m = _mm256_and_ps(
+                            _mm256_cmp_ps::<_CMP_GE_OQ>(o, _mm256_set1_ps(e.lo)),
+                            _mm256_cmp_ps::<_CMP_LT_OQ>(o, _mm256_set1_ps(e.hi)),
+                        );
+                        w = _mm256_and_ps(w, m);
+                    }
+                    let dx = _mm256_fmadd_ps(_mm256_set1_ps(e.ddx), o, _mm256_set1_ps(e.dx));
+                    let dy = _mm256_fmadd_ps(_mm256_set1_ps(e.ddy), o, _mm256_set1_ps(e.dy));
+                    if h == 0 {
+                        w0 = _mm256_add_ps(w0, w);
+                        x0 = _mm256_fmadd_ps(w, dx, x0);
+                        y0 = _mm256_fmadd_ps(w, dy, y0);
+                    } else {
+                        w1 = _mm256_add_ps(w1, w);
+                        x1 = _mm256_fmadd_ps(w, dx, x1);
+                        y1 = _mm256_fmadd_ps(w, dy, y1);
+                    }
+                    ws[h] = w;
+                }
+                if ATTR {
+                    if let Some(at) = attr {
+                        let base = e.line as usize * 2 * k;
+                        for (h, o) in [o0, o1].into_iter().enumerate() {
+                            let u = _mm256_fmadd_ps(_mm256_set1_ps(e.du), o, _mm256_set1_ps(e.u));
+                            let s = _mm256_min_ps(_mm256_max_ps(u, zero), _mm256_set1_ps(1.0));
+                            for kk in 0..k {
+                                let vp = at.values.get(base + kk).copied().unwrap_or(0.0);
+                                let vq = at.values.get(base + k + kk).copied().unwrap_or(0.0);
+                                let val = _mm256_fmadd_ps(s, _mm256_set1_ps(vq - vp), _mm256_set1_ps(vp));
+                                let slot = &mut aacc[2 * kk + h];
+                                *slot = _mm256_fmadd_ps(ws[h], val, *slot);
+                            }
+                        }
+                    }
+                }
+            }
+            let base = 8 * j0;
+            add64(&mut acc.w[base..], w0, w1);
+            add64(&mut acc.sx[base..], x0, x1);
+            add64(&mut acc.sy[base..], y0, y1);
+            if ATTR {
+                for kk in 0..k {
+                    add64(&mut acc.attrs[kk * SEG + base..], aacc[2 * kk], aacc[2 * kk + 1]);
+                }
+            }
+        }
+    }
+
+    /// `dst[0..16] += [a, b]` in f64.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn add64(dst: &mut [f64], a: __m256, b: __m256) {
+        let mut tmp = [0f32; 16];
+        _mm256_storeu_ps(tmp.as_mut_ptr(), a);
+        _mm256_storeu_ps(tmp.as_mut_ptr().add(8), b);
+        for (d, t) in dst.iter_mut().zip(tmp.iter()) {
+            *d += *t as f64;
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn seg_mode<const MODE: u8>(
+        c: Consts,
+        full: &[Entry],
+        partial: &[Entry],
+        attr: Option<Attr<'_>>,
+        acc: &mut SegAcc,
+    ) {
+        let mut aacc = vec![_mm256_setzero_ps(); 2 * attr.map_or(0, |a| a.k)];
+        for j0 in (0..SEG / 8).step_by(2) {
+            if attr.is_some() {
+                run::<MODE, false, true>(c, full, j0, attr, acc, &mut aacc);
+                run::<MODE, true, true>(c, partial, j0, attr, acc, &mut aacc);
+            } else {
+                run::<MODE, false, false>(c, full, j0, attr, acc, &mut aacc);
+                run::<MODE, true, false>(c, partial, j0, attr, acc, &mut aacc);
+            }
+        }
+    }
+
+    /// SAFETY: the caller checked [`available`].
+    pub unsafe fn segment(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc) {
+        match c.mode {
+            WeightMode::Two => seg_mode::<0>(c, full, partial, attr, acc),
+            WeightMode::One => seg_mode::<1>(c, full, partial, attr, acc),
+            WeightMode::Half => seg_mode::<2>(c, full, partial, attr, acc),
+            WeightMode::OneHalf => seg_mode::<3>(c, full, partial, attr, acc),
+            WeightMode::General => seg_mode::<4>(c, full, partial, attr, acc),
+        }
+    }
+}

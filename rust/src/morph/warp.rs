@@ -1,0 +1,183 @@
+//! Bilinear sampling of an image with a field (spec "Sampling").
+//!
+//! x wraps modulo the source width with `wrap_x`, otherwise it is clamped to the edge; y is
+//! always clamped. A sample whose four neighbours include a NaN is NaN (that falls out of the
+//! arithmetic: `0 * NaN = NaN`). Integer images are interpolated in f32 and rounded to nearest
+//! (half away from zero) on the way back. All channels share one field.
+
+use super::checked_len;
+use crate::error::{Error, Result};
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for f32 {}
+    impl Sealed for u8 {}
+}
+
+/// A channel type [`warp`] can sample: `f32` (range images, NaN = void) or `u8` (colour).
+pub trait Sample: Copy + Send + Sync + sealed::Sealed + 'static {
+    /// The value as f32.
+    fn to_f32(self) -> f32;
+    /// Back from the interpolated f32 (rounded and saturated for integers).
+    fn from_f32(v: f32) -> Self;
+}
+
+impl Sample for f32 {
+    #[inline]
+    fn to_f32(self) -> f32 {
+        self
+    }
+    #[inline]
+    fn from_f32(v: f32) -> Self {
+        v
+    }
+}
+
+impl Sample for u8 {
+    #[inline]
+    fn to_f32(self) -> f32 {
+        self as f32
+    }
+    #[inline]
+    fn from_f32(v: f32) -> Self {
+        // `as` saturates (and maps NaN to 0); +0.5 then truncation = round half up, v >= 0.
+        (v + 0.5) as u8
+    }
+}
+
+/// Sample `src` (`(src_h, src_w, channels)` row-major) at the source coordinates of `field`
+/// (`(out_h, out_w, 2)`, `(x, y)` per pixel) into `out` (`(out_h, out_w, channels)`).
+///
+/// Errors: empty or mismatched buffers, overflowing shapes, a non-finite field value (the
+/// error names its pixel).
+#[allow(clippy::too_many_arguments)]
+pub fn warp<T: Sample>(
+    src: &[T],
+    src_h: usize,
+    src_w: usize,
+    channels: usize,
+    field: &[f32],
+    out_h: usize,
+    out_w: usize,
+    wrap_x: bool,
+    out: &mut [T],
+) -> Result<()> {
+    if src_h == 0 || src_w == 0 || channels == 0 {
+        return Err(Error::invalid("image", format!("must be non-empty, got ({src_h}, {src_w}, {channels})")));
+    }
+    if out_h == 0 || out_w == 0 {
+        return Err(Error::invalid("field", format!("must be non-empty, got ({out_h}, {out_w}, 2)")));
+    }
+    let n_src = checked_len("image", &[src_h, src_w, channels])?;
+    if src.len() != n_src {
+        return Err(Error::invalid("image", format!("has {} values, ({src_h}, {src_w}, {channels}) needs {n_src}", src.len())));
+    }
+    let n_field = checked_len("field", &[out_h, out_w, 2])?;
+    if field.len() != n_field {
+        return Err(Error::invalid("field", format!("has {} values, ({out_h}, {out_w}, 2) needs {n_field}", field.len())));
+    }
+    let n_out = checked_len("out", &[out_h, out_w, channels])?;
+    if out.len() != n_out {
+        return Err(Error::invalid("out", format!("has {} values, needs {n_out}", out.len())));
+    }
+    let img = Img { src, h: src_h, w: src_w, wrap: wrap_x };
+    let bad = AtomicBool::new(false);
+    let rows = out.par_chunks_mut(out_w * channels).zip(field.par_chunks(out_w * 2));
+    match channels {
+        1 => rows.for_each(|(o, f)| img.row::<1>(f, o, &bad)),
+        3 => rows.for_each(|(o, f)| img.row::<3>(f, o, &bad)),
+        4 => rows.for_each(|(o, f)| img.row::<4>(f, o, &bad)),
+        c => rows.for_each(|(o, f)| img.row_dyn(c, f, o, &bad)),
+    }
+    if bad.load(Ordering::Relaxed) {
+        let pos = field.iter().position(|v| !v.is_finite()).unwrap_or(0) / 2;
+        return Err(Error::invalid(
+            "field",
+            format!("non-finite source coordinate at pixel (row {}, col {})", pos / out_w, pos % out_w),
+        ));
+    }
+    Ok(())
+}
+
+struct Img<'a, T> {
+    src: &'a [T],
+    h: usize,
+    w: usize,
+    wrap: bool,
+}
+
+/// The four neighbour pixel indices and the fractional weights of one sample.
+struct Taps {
+    i00: usize,
+    i01: usize,
+    i10: usize,
+    i11: usize,
+    tx: f32,
+    ty: f32,
+}
+
+impl<T: Sample> Img<'_, T> {
+    #[inline]
+    fn taps(&self, fx: f32, fy: f32) -> Taps {
+        let ymax = (self.h - 1) as f32;
+        let yc = fy.clamp(0.0, ymax);
+        let y0 = yc.floor();
+        let ty = yc - y0;
+        let y0 = y0 as usize;
+        let y1 = (y0 + 1).min(self.h - 1);
+        let (x0, x1, tx) = if self.wrap {
+            let wf = self.w as f32;
+            let xm = fx.rem_euclid(wf);
+            let x0f = xm.floor();
+            let x0 = (x0f as usize) % self.w;
+            (x0, (x0 + 1) % self.w, xm - x0f)
+        } else {
+            let xc = fx.clamp(0.0, (self.w - 1) as f32);
+            let x0f = xc.floor();
+            let x0 = x0f as usize;
+            (x0, (x0 + 1).min(self.w - 1), xc - x0f)
+        };
+        Taps { i00: y0 * self.w + x0, i01: y0 * self.w + x1, i10: y1 * self.w + x0, i11: y1 * self.w + x1, tx, ty }
+    }
+
+    #[inline]
+    fn px(&self, i: usize, c: usize, ch: usize) -> f32 {
+        self.src.get(i * ch + c).map_or(f32::NAN, |v| v.to_f32())
+    }
+
+    #[inline]
+    fn sample(&self, t: &Taps, c: usize, ch: usize) -> f32 {
+        let top = self.px(t.i00, c, ch) + t.tx * (self.px(t.i01, c, ch) - self.px(t.i00, c, ch));
+        let bot = self.px(t.i10, c, ch) + t.tx * (self.px(t.i11, c, ch) - self.px(t.i10, c, ch));
+        // A NaN neighbour poisons the sample even at weight 0: `t * (NaN - p) = NaN`.
+        top + t.ty * (bot - top)
+    }
+
+    fn row<const C: usize>(&self, f: &[f32], o: &mut [T], bad: &AtomicBool) {
+        for (xy, px) in f.chunks_exact(2).zip(o.chunks_exact_mut(C)) {
+            if !(xy[0].is_finite() && xy[1].is_finite()) {
+                bad.store(true, Ordering::Relaxed);
+                continue;
+            }
+            let t = self.taps(xy[0], xy[1]);
+            for (c, dst) in px.iter_mut().enumerate() {
+                *dst = T::from_f32(self.sample(&t, c, C));
+            }
+        }
+    }
+
+    fn row_dyn(&self, ch: usize, f: &[f32], o: &mut [T], bad: &AtomicBool) {
+        for (xy, px) in f.chunks_exact(2).zip(o.chunks_exact_mut(ch)) {
+            if !(xy[0].is_finite() && xy[1].is_finite()) {
+                bad.store(true, Ordering::Relaxed);
+                continue;
+            }
+            let t = self.taps(xy[0], xy[1]);
+            for (c, dst) in px.iter_mut().enumerate() {
+                *dst = T::from_f32(self.sample(&t, c, ch));
+            }
+        }
+    }
+}
