@@ -219,7 +219,7 @@ def test_roll_equivariance_with_wrap(n_roll, rng):
 
 def test_line_across_the_seam(rng):
     h, w = 50, 80
-    dst = np.array([[[w - 3.0, 20.0], [w + 4.0, 26.0]], [[30.0, 10.0], [40.0, 35.0]]])
+    dst = np.array([[[w - 3.0, 20.0], [w + 4.0, 26.0]], [[30.5, 10.0], [40.0, 35.0]]])  # mids off the W/2 ties
     src = dst + [[[1.5, -2.0], [0.5, 1.0]], [[0.0, 0.0], [1.0, 0.0]]]
     f = fm.field((h, w), dst, src, wrap_x=True)
     assert max_err(f, field64((h, w), dst, src, wrap_x=True)) < TOL
