@@ -12,6 +12,8 @@
 mod field;
 mod kernel;
 mod warp;
+#[cfg(target_arch = "x86_64")]
+mod warp_simd;
 
 pub use field::field;
 pub use warp::{warp, Sample};

@@ -22,6 +22,26 @@ pub trait Sample: Copy + Send + Sync + sealed::Sealed + 'static {
     fn to_f32(self) -> f32;
     /// Back from the interpolated f32 (rounded and saturated for integers).
     fn from_f32(v: f32) -> Self;
+    /// A vectorised row for this type and channel count, if there is one: fills the 8-pixel
+    /// blocks it can and marks them in `done`.
+    #[doc(hidden)]
+    fn simd_row(_g: Geom, _src: &[Self], _ch: usize, _f: &[f32], _o: &mut [Self], _done: &mut [bool]) -> bool {
+        false
+    }
+}
+
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug)]
+pub struct Geom {
+    h: usize,
+    w: usize,
+    wrap: bool,
+}
+
+#[cfg(target_arch = "x86_64")]
+fn simd_geom(g: Geom, len: usize) -> Option<super::warp_simd::Geom> {
+    (len < i32::MAX as usize && super::warp_simd::available())
+        .then_some(super::warp_simd::Geom { h: g.h, w: g.w, wrap: g.wrap })
 }
 
 impl Sample for f32 {
@@ -33,12 +53,31 @@ impl Sample for f32 {
     fn from_f32(v: f32) -> Self {
         v
     }
+    fn simd_row(g: Geom, src: &[f32], ch: usize, f: &[f32], o: &mut [f32], done: &mut [bool]) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if let (1, Some(sg)) = (ch, simd_geom(g, src.len())) {
+            // SAFETY: features detected and buffer size < 2^31 checked by `simd_geom`.
+            unsafe { super::warp_simd::row_f32_c1(sg, src, f, o, done) };
+            return true;
+        }
+        false
+    }
 }
 
 impl Sample for u8 {
     #[inline]
     fn to_f32(self) -> f32 {
         self as f32
+    }
+    #[inline]
+    fn simd_row(g: Geom, src: &[u8], ch: usize, f: &[f32], o: &mut [u8], done: &mut [bool]) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if let (3, Some(sg)) = (ch, simd_geom(g, src.len())) {
+            // SAFETY: features detected and buffer size < 2^31 checked by `simd_geom`.
+            unsafe { super::warp_simd::row_u8_c3(sg, src, f, o, done) };
+            return true;
+        }
+        false
     }
     #[inline]
     fn from_f32(v: f32) -> Self {
@@ -85,9 +124,10 @@ pub fn warp<T: Sample>(
     let img = Img { src, h: src_h, w: src_w, wrap: wrap_x };
     let bad = AtomicBool::new(false);
     let rows = out.par_chunks_mut(out_w * channels).zip(field.par_chunks(out_w * 2));
+    let blocks = out_w / 8;
     match channels {
-        1 => rows.for_each(|(o, f)| img.row::<1>(f, o, &bad)),
-        3 => rows.for_each(|(o, f)| img.row::<3>(f, o, &bad)),
+        1 => rows.for_each_init(|| vec![false; blocks], |d, (o, f)| img.row_blocks::<1>(f, o, &bad, d)),
+        3 => rows.for_each_init(|| vec![false; blocks], |d, (o, f)| img.row_blocks::<3>(f, o, &bad, d)),
         4 => rows.for_each(|(o, f)| img.row::<4>(f, o, &bad)),
         c => rows.for_each(|(o, f)| img.row_dyn(c, f, o, &bad)),
     }
@@ -119,27 +159,92 @@ struct Taps {
 }
 
 impl<T: Sample> Img<'_, T> {
-    #[inline]
+    #[inline(always)]
     fn taps(&self, fx: f32, fy: f32) -> Taps {
-        let ymax = (self.h - 1) as f32;
-        let yc = fy.clamp(0.0, ymax);
-        let y0 = yc.floor();
-        let ty = yc - y0;
-        let y0 = y0 as usize;
+        // Clamped coordinates are >= 0, so truncation is floor (no libm call on plain x86_64).
+        let yc = fy.clamp(0.0, (self.h - 1) as f32);
+        let y0 = yc as usize;
+        let ty = yc - y0 as f32;
         let y1 = (y0 + 1).min(self.h - 1);
         let (x0, x1, tx) = if self.wrap {
             let wf = self.w as f32;
-            let xm = fx.rem_euclid(wf);
-            let x0f = xm.floor();
-            let x0 = (x0f as usize) % self.w;
-            (x0, (x0 + 1) % self.w, xm - x0f)
+            let q = fx / wf;
+            let qt = q as i64 as f32; // |q| is clamped by the saturating cast; fine for finite fx
+            let k = if qt > q { qt - 1.0 } else { qt };
+            let xm = (fx - k * wf).clamp(0.0, wf);
+            let x0 = xm as usize;
+            let tx = xm - x0 as f32;
+            let x0 = x0 % self.w;
+            (x0, (x0 + 1) % self.w, tx)
         } else {
             let xc = fx.clamp(0.0, (self.w - 1) as f32);
-            let x0f = xc.floor();
-            let x0 = x0f as usize;
-            (x0, (x0 + 1).min(self.w - 1), xc - x0f)
+            let x0 = xc as usize;
+            (x0, (x0 + 1).min(self.w - 1), xc - x0 as f32)
         };
         Taps { i00: y0 * self.w + x0, i01: y0 * self.w + x1, i10: y1 * self.w + x0, i11: y1 * self.w + x1, tx, ty }
+    }
+
+    /// The four neighbours of one sample as `C`-channel pixels (None never happens: the
+    /// indices are clamped or wrapped into the image).
+    #[inline(always)]
+    fn quad<const C: usize>(&self, t: &Taps) -> Option<[&[T; C]; 4]> {
+        let at = |i: usize| -> Option<&[T; C]> { self.src.get(i * C..i * C + C)?.try_into().ok() };
+        Some([at(t.i00)?, at(t.i01)?, at(t.i10)?, at(t.i11)?])
+    }
+
+    /// A row through the type's vectorised path where it applies, the rest scalar.
+    fn row_blocks<const C: usize>(&self, f: &[f32], o: &mut [T], bad: &AtomicBool, done: &mut [bool]) {
+        done.iter_mut().for_each(|d| *d = false);
+        let g = Geom { h: self.h, w: self.w, wrap: self.wrap };
+        if !T::simd_row(g, self.src, C, f, o, done) {
+            return self.row::<C>(f, o, bad);
+        }
+        for (b, _) in done.iter().enumerate().filter(|(_, d)| !**d) {
+            if let (Some(fb), Some(ob)) = (f.get(16 * b..16 * b + 16), o.get_mut(8 * C * b..8 * C * (b + 1))) {
+                self.row::<C>(fb, ob, bad);
+            }
+        }
+        let n = done.len() * 8;
+        if let (Some(ft), Some(ot)) = (f.get(2 * n..), o.get_mut(C * n..)) {
+            self.row::<C>(ft, ot, bad);
+        }
+    }
+
+    fn row<const C: usize>(&self, f: &[f32], o: &mut [T], bad: &AtomicBool) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                // SAFETY: the features were just detected.
+                return unsafe { self.row_avx2::<C>(f, o, bad) };
+            }
+        }
+        self.row_generic::<C>(f, o, bad)
+    }
+
+    /// The same code compiled for AVX2 + FMA (rounding and min/max become single instructions).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn row_avx2<const C: usize>(&self, f: &[f32], o: &mut [T], bad: &AtomicBool) {
+        self.row_generic::<C>(f, o, bad)
+    }
+
+    #[inline(always)]
+    fn row_generic<const C: usize>(&self, f: &[f32], o: &mut [T], bad: &AtomicBool) {
+        for (xy, px) in f.chunks_exact(2).zip(o.chunks_exact_mut(C)) {
+            if !(xy[0].is_finite() && xy[1].is_finite()) {
+                bad.store(true, Ordering::Relaxed);
+                continue;
+            }
+            let t = self.taps(xy[0], xy[1]);
+            let Some([a, b, c, d]) = self.quad::<C>(&t) else { continue };
+            for ch in 0..C {
+                let (p00, p01, p10, p11) = (a[ch].to_f32(), b[ch].to_f32(), c[ch].to_f32(), d[ch].to_f32());
+                // A NaN neighbour poisons the sample even at weight 0: `t * (NaN - p) = NaN`.
+                let top = p00 + t.tx * (p01 - p00);
+                let bot = p10 + t.tx * (p11 - p10);
+                px[ch] = T::from_f32(top + t.ty * (bot - top));
+            }
+        }
     }
 
     #[inline]
@@ -151,21 +256,7 @@ impl<T: Sample> Img<'_, T> {
     fn sample(&self, t: &Taps, c: usize, ch: usize) -> f32 {
         let top = self.px(t.i00, c, ch) + t.tx * (self.px(t.i01, c, ch) - self.px(t.i00, c, ch));
         let bot = self.px(t.i10, c, ch) + t.tx * (self.px(t.i11, c, ch) - self.px(t.i10, c, ch));
-        // A NaN neighbour poisons the sample even at weight 0: `t * (NaN - p) = NaN`.
         top + t.ty * (bot - top)
-    }
-
-    fn row<const C: usize>(&self, f: &[f32], o: &mut [T], bad: &AtomicBool) {
-        for (xy, px) in f.chunks_exact(2).zip(o.chunks_exact_mut(C)) {
-            if !(xy[0].is_finite() && xy[1].is_finite()) {
-                bad.store(true, Ordering::Relaxed);
-                continue;
-            }
-            let t = self.taps(xy[0], xy[1]);
-            for (c, dst) in px.iter_mut().enumerate() {
-                *dst = T::from_f32(self.sample(&t, c, C));
-            }
-        }
     }
 
     fn row_dyn(&self, ch: usize, f: &[f32], o: &mut [T], bad: &AtomicBool) {

@@ -1,0 +1,187 @@
+"""Benchmark of the feature-line morph: faceexpr vs NumPy + cv2.remap, Numba + cv2.remap, plain C.
+
+Workload (issue 3): 1024 x 1024 destination, 40 random line pairs (3-15 % of the image size,
+source = destination +- 4 % jitter), a = 1, b = 2, p = 0.5, an RGB uint8 image and a float32
+range image warped with the same field, 2 threads. Every number is the median of ``--runs``
+timed runs after one warm-up, all in this one process on the same inputs (the 1-thread faceexpr
+numbers come from a child process started with RAYON_NUM_THREADS=1, same seed).
+
+    python benchmarks/morph/run.py --runs 7 --write benchmarks/morph/RESULTS.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import peers  # noqa: E402
+
+B_SWEEP = (2.0, 1.5, 1.0, 0.5, 1.25, 0.8, 1.9)
+
+
+def workload(size=1024, n=40, seed=0):
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(0, size - 1, (n, 2))
+    ang = rng.uniform(0, 2 * np.pi, n)
+    ln = rng.uniform(0.03, 0.15, n) * size
+    Q = P + np.stack([np.cos(ang), np.sin(ang)], 1) * ln[:, None]
+    dst = np.stack([P, Q], 1)
+    src = dst + rng.uniform(-0.04, 0.04, dst.shape) * size
+    yy, xx = np.mgrid[0:size, 0:size]
+    rgb = np.stack([(xx * 7 + yy * 3) % 256, (xx ^ yy) % 256, (xx * yy) % 251], -1).astype(np.uint8)
+    rng_img = (300.0 + 20.0 * np.sin(xx / 40.0) * np.cos(yy / 55.0)).astype(np.float32)
+    rng_img[100:140, 600:700] = np.nan  # a void
+    return dst, src, rgb, rng_img
+
+
+def median_time(fn, runs):
+    fn()  # warm-up (JIT, caches, thread pools)
+    ts = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return statistics.median(ts)
+
+
+def faceexpr_times(runs, size, n):
+    import faceexpr.morph as fm
+
+    dst, src, rgb, rimg = workload(size, n)
+    out = {}
+    out["field"] = median_time(lambda: fm.field((size, size), dst, src), runs)
+    for b in B_SWEEP:
+        out[f"field_b{b}"] = median_time(lambda: fm.field((size, size), dst, src, b=b), runs)
+    f = fm.field((size, size), dst, src)
+    out["warp"] = median_time(lambda: (fm.warp(rgb, f), fm.warp(rimg, f)), runs)
+
+    def whole():
+        g = fm.field((size, size), dst, src)
+        return fm.warp(rgb, g), fm.warp(rimg, g)
+
+    out["morph"] = median_time(whole, runs)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--size", type=int, default=1024)
+    ap.add_argument("--lines", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--write", type=Path, help="write the results table (Markdown) here")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    runs, size, n, thr = args.runs, args.size, args.lines, args.threads
+    if args.child:
+        print(json.dumps(faceexpr_times(runs, size, n)))
+        return
+
+    import cv2
+    import numba
+
+    import faceexpr.morph as fm
+
+    cv2.setNumThreads(thr)
+    numba.set_num_threads(thr)
+    load0 = os.getloadavg()
+    dst, src, rgb, rimg = workload(size, n)
+    c = peers.line_constants(dst, src)
+    cfield = peers.CField()
+    remap = lambda mx, my: (  # noqa: E731
+        cv2.remap(rgb, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
+        cv2.remap(rimg, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
+    )
+
+    t = {}
+    t["numpy_field"] = median_time(lambda: peers.field_numpy(size, size, c), runs)
+    t["numpy_morph"] = median_time(lambda: remap(*peers.field_numpy(size, size, c)), runs)
+    t["numba_field"] = median_time(lambda: peers.field_numba(size, size, c), runs)
+    t["numba_morph"] = median_time(lambda: remap(*peers.field_numba(size, size, c)), runs)
+    t["c_field"] = median_time(lambda: cfield(size, size, c, threads=thr), runs)
+    t["c_field_1t"] = median_time(lambda: cfield(size, size, c, threads=1), runs)
+    t["c_field_b1.25"] = median_time(lambda: cfield(size, size, c, b=1.25, threads=thr), runs)
+    fe = faceexpr_times(runs, size, n)
+    t.update({f"fe_{k}": v for k, v in fe.items()})
+    f = fm.field((size, size), dst, src)
+    mx, my = np.ascontiguousarray(f[..., 0]), np.ascontiguousarray(f[..., 1])
+    t["cv2_warp"] = median_time(lambda: remap(mx, my), runs)
+    env = dict(os.environ, RAYON_NUM_THREADS="1")
+    child = subprocess.run(
+        [sys.executable, __file__, "--child", "--runs", str(runs), "--size", str(size), "--lines", str(n)],
+        env=env, capture_output=True, text=True, check=True,
+    )
+    t.update({f"fe1_{k}": v for k, v in json.loads(child.stdout).items()})
+    load1 = os.getloadavg()
+
+    # Sanity: everybody computes the same field (float32 peers vs faceexpr).
+    mxn, myn = peers.field_numpy(size, size, c)
+    cf = cfield(size, size, c)
+    agree = {
+        "numpy": float(max(np.abs(mxn - f[..., 0]).max(), np.abs(myn - f[..., 1]).max())),
+        "C": float(np.abs(cf - f).max()),
+    }
+
+    pl = size * size * n
+    ms = lambda k: f"{1e3 * t[k]:.1f}"  # noqa: E731
+    rows = [
+        ("whole morph (field + RGB u8 + range f32 warp)", "", ""),
+        ("NumPy + cv2.remap", ms("numpy_morph"), f"{t['numpy_morph'] / t['fe_morph']:.1f}x slower than faceexpr"),
+        ("Numba + cv2.remap", ms("numba_morph"), f"{t['numba_morph'] / t['fe_morph']:.2f}x slower than faceexpr"),
+        ("faceexpr (field + warp)", ms("fe_morph"), "goals: >= 12x vs NumPy, faster than Numba"),
+        ("field alone", "", ""),
+        ("NumPy float32", ms("numpy_field"), ""),
+        ("Numba", ms("numba_field"), ""),
+        ("plain C, 2 pthreads", ms("c_field"), ""),
+        ("faceexpr", ms("fe_field"), f"{t['fe_field'] / t['c_field']:.2f}x the C time (goal <= 1.2); {pl / t['fe_field'] / 1e9:.2f} G pixel-lines/s"),
+        ("warp alone (same field, RGB u8 + range f32)", "", ""),
+        ("cv2.remap bilinear, BORDER_REPLICATE", ms("cv2_warp"), ""),
+        ("faceexpr.warp", ms("fe_warp"), f"{t['fe_warp'] / t['cv2_warp']:.2f}x the cv2 time (goal <= 1)"),
+        ("b sweep (faceexpr field)", "", ""),
+    ]
+    for b in B_SWEEP:
+        rows.append((f"b = {b}", ms(f"fe_field_b{b}"), f"{t[f'fe_field_b{b}'] / t['fe_field_b2.0']:.2f}x b = 2 (goal <= 1.5)"))
+    rows.append(("plain C, b = 1.25 (powf)", ms("c_field_b1.25"), f"{t['c_field_b1.25'] / t['c_field']:.2f}x C at b = 2"))
+    rows += [
+        ("threads", "", ""),
+        ("faceexpr field, 1 thread", ms("fe1_field"), f"2 threads {t['fe1_field'] / t['fe_field']:.2f}x faster (goal >= 1.8)"),
+        ("faceexpr morph, 1 thread", ms("fe1_morph"), f"2 threads {t['fe1_morph'] / t['fe_morph']:.2f}x faster"),
+        ("plain C field, 1 thread", ms("c_field_1t"), f"2 threads {t['c_field_1t'] / t['c_field']:.2f}x faster"),
+    ]
+    table = ["| measurement | median ms | ratio / note |", "|---|---:|---|"]
+    for name, v, note in rows:
+        table.append(f"| **{name}** | | |" if v == "" else f"| {name} | {v} | {note} |")
+    cmd = "python " + " ".join([str(Path(sys.argv[0]))] + sys.argv[1:])
+    head = [
+        "# Morph benchmark results",
+        "",
+        f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
+        f"* machine: {peers.cpu_name()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}",
+        f"* load average before / after: {load0[0]:.2f} / {load1[0]:.2f} (the machine is shared)",
+        f"* command: `{cmd}`",
+        f"* workload: {size} x {size}, {n} line pairs (3-15 % of the size, source = dest +- 4 %), a = 1, b = 2, p = 0.5, "
+        f"{thr} threads, median of {runs} runs after a warm-up, one process",
+        f"* C: `{' '.join(peers.C_FLAGS)}` ({peers.gcc_version()}); numba {numba.__version__}, "
+        f"opencv {cv2.__version__}, numpy {np.__version__}",
+        f"* agreement with faceexpr's field (max abs px): NumPy {agree['numpy']:.2e}, C {agree['C']:.2e}",
+        "",
+    ]
+    text = "\n".join(head + table) + "\n"
+    print(text)
+    if args.write:
+        args.write.write_text(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,166 @@
+//! AVX2 fast paths of `warp` for the common layouts: float32 with one channel and uint8 RGB.
+//! Eight pixels at a time: coordinates are deinterleaved, clamped / wrapped and split into
+//! integer taps and fractions in vector registers, the 4 x 8 neighbours are gathered, and the
+//! bilinear blend is two FMAs per row. The arithmetic is the scalar path's, so results agree
+//! with it up to FMA contraction; a block with a non-finite coordinate, or whose taps touch the
+//! last pixel (the uint8 gather reads 4 bytes), is left to the scalar code.
+
+use std::arch::x86_64::*;
+
+/// Geometry shared by the blocks of one call.
+#[derive(Clone, Copy)]
+pub(super) struct Geom {
+    pub h: usize,
+    pub w: usize,
+    pub wrap: bool,
+}
+
+pub(super) fn available() -> bool {
+    is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
+}
+
+/// Taps of 8 pixels: pixel indices of the four neighbours and the fractions.
+struct Taps8 {
+    i00: __m256i,
+    i01: __m256i,
+    i10: __m256i,
+    i11: __m256i,
+    tx: __m256,
+    ty: __m256,
+}
+
+/// Returns None when a coordinate is not finite.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn taps8(g: Geom, xy: &[f32; 16]) -> Option<Taps8> {
+    let v0 = _mm256_loadu_ps(xy.as_ptr());
+    let v1 = _mm256_loadu_ps(xy.as_ptr().add(8));
+    // (x0 y0 x1 y1 | x2 y2 x3 y3), (x4 y4 x5 y5 | x6 y6 x7 y7) -> x0..x7, y0..y7
+    let xs = _mm256_shuffle_ps::<0b10_00_10_00>(v0, v1);
+    let ys = _mm256_shuffle_ps::<0b11_01_11_01>(v0, v1);
+    let x = _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(xs)));
+    let y = _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(ys)));
+    let inf = _mm256_set1_ps(f32::INFINITY);
+    let absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
+    let fin = _mm256_and_ps(
+        _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(x, absmask), inf),
+        _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(y, absmask), inf),
+    );
+    if _mm256_movemask_ps(fin) != 0xff {
+        return None;
+    }
+    let zero = _mm256_setzero_ps();
+    let one_i = _mm256_set1_epi32(1);
+    let yc = _mm256_min_ps(_mm256_max_ps(y, zero), _mm256_set1_ps((g.h - 1) as f32));
+    let y0 = _mm256_cvttps_epi32(yc);
+    let ty = _mm256_sub_ps(yc, _mm256_cvtepi32_ps(y0));
+    let y1 = _mm256_min_epi32(_mm256_add_epi32(y0, one_i), _mm256_set1_epi32((g.h - 1) as i32));
+    let wi = _mm256_set1_epi32(g.w as i32);
+    let (x0, x1, tx) = if g.wrap {
+        let wf = _mm256_set1_ps(g.w as f32);
+        let q = _mm256_div_ps(x, wf);
+        let k = _mm256_round_ps::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(q);
+        let xm = _mm256_min_ps(_mm256_max_ps(_mm256_fnmadd_ps(k, wf, x), zero), wf);
+        let x0 = _mm256_cvttps_epi32(xm);
+        let tx = _mm256_sub_ps(xm, _mm256_cvtepi32_ps(x0));
+        // x0 == W (rounding) -> 0; x1 = x0 + 1 wraps to 0.
+        let x0 = _mm256_sub_epi32(x0, _mm256_and_si256(_mm256_cmpgt_epi32(x0, _mm256_sub_epi32(wi, one_i)), wi));
+        let x1 = _mm256_add_epi32(x0, one_i);
+        let x1 = _mm256_sub_epi32(x1, _mm256_and_si256(_mm256_cmpgt_epi32(x1, _mm256_sub_epi32(wi, one_i)), wi));
+        (x0, x1, tx)
+    } else {
+        let xc = _mm256_min_ps(_mm256_max_ps(x, zero), _mm256_set1_ps((g.w - 1) as f32));
+        let x0 = _mm256_cvttps_epi32(xc);
+        let tx = _mm256_sub_ps(xc, _mm256_cvtepi32_ps(x0));
+        let x1 = _mm256_min_epi32(_mm256_add_epi32(x0, one_i), _mm256_set1_epi32((g.w - 1) as i32));
+        (x0, x1, tx)
+    };
+    let r0 = _mm256_mullo_epi32(y0, wi);
+    let r1 = _mm256_mullo_epi32(y1, wi);
+    Some(Taps8 {
+        i00: _mm256_add_epi32(r0, x0),
+        i01: _mm256_add_epi32(r0, x1),
+        i10: _mm256_add_epi32(r1, x0),
+        i11: _mm256_add_epi32(r1, x1),
+        tx,
+        ty,
+    })
+}
+
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn blend(t: &Taps8, p00: __m256, p01: __m256, p10: __m256, p11: __m256) -> __m256 {
+    let top = _mm256_fmadd_ps(t.tx, _mm256_sub_ps(p01, p00), p00);
+    let bot = _mm256_fmadd_ps(t.tx, _mm256_sub_ps(p11, p10), p10);
+    _mm256_fmadd_ps(t.ty, _mm256_sub_ps(bot, top), top)
+}
+
+/// One row, float32, one channel. Returns the number of pixels done (a multiple of 8 prefix
+/// is not required: blocks that bail out are left for the caller, which redoes them all).
+/// SAFETY: AVX2 + FMA available; `src.len() == h * w < 2^31`.
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn row_f32_c1(g: Geom, src: &[f32], f: &[f32], o: &mut [f32], done: &mut [bool]) {
+    for ((xy, out), d) in f.chunks_exact(16).zip(o.chunks_exact_mut(8)).zip(done.iter_mut()) {
+        let Ok(xy) = <&[f32; 16]>::try_from(xy) else { continue };
+        let Some(t) = taps8(g, xy) else { continue };
+        // Scalar loads beat vgatherdps on Zen 1; the indices are in range by construction.
+        let mut idx = [[0i32; 8]; 4];
+        for (k, v) in [t.i00, t.i01, t.i10, t.i11].into_iter().enumerate() {
+            _mm256_storeu_si256(idx[k].as_mut_ptr() as *mut __m256i, v);
+        }
+        let mut px = [[0f32; 8]; 4];
+        for k in 0..4 {
+            for l in 0..8 {
+                px[k][l] = src.get(idx[k][l] as usize).copied().unwrap_or(f32::NAN);
+            }
+        }
+        let ld = |k: usize| _mm256_loadu_ps(px[k].as_ptr());
+        _mm256_storeu_ps(out.as_mut_ptr(), blend(&t, ld(0), ld(1), ld(2), ld(3)));
+        *d = true;
+    }
+}
+
+/// One row, uint8 RGB. SAFETY: AVX2 + FMA available; `src.len() == 3 * h * w < 2^31`.
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn row_u8_c3(g: Geom, src: &[u8], f: &[f32], o: &mut [u8], done: &mut [bool]) {
+    let last = _mm256_set1_epi32((g.h * g.w - 1) as i32);
+    let three = _mm256_set1_epi32(3);
+    let byte = _mm256_set1_epi32(0xff);
+    let half = _mm256_set1_ps(0.5);
+    for ((xy, out), d) in f.chunks_exact(16).zip(o.chunks_exact_mut(24)).zip(done.iter_mut()) {
+        let Ok(xy) = <&[f32; 16]>::try_from(xy) else { continue };
+        let Some(t) = taps8(g, xy) else { continue };
+        // The 4-byte gather at pixel i reads byte 3 i + 3: never at the last pixel.
+        let edge = _mm256_or_si256(
+            _mm256_or_si256(_mm256_cmpeq_epi32(t.i00, last), _mm256_cmpeq_epi32(t.i01, last)),
+            _mm256_or_si256(_mm256_cmpeq_epi32(t.i10, last), _mm256_cmpeq_epi32(t.i11, last)),
+        );
+        if _mm256_movemask_epi8(edge) != 0 {
+            continue;
+        }
+        let p = src.as_ptr() as *const i32;
+        let g00 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i00, three));
+        let g01 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i01, three));
+        let g10 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i10, three));
+        let g11 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i11, three));
+        let mut packed = _mm256_setzero_si256();
+        macro_rules! channel {
+            ($sh:literal) => {{
+                let c = |v: __m256i| _mm256_cvtepi32_ps(_mm256_and_si256(_mm256_srli_epi32::<$sh>(v), byte));
+                let s = blend(&t, c(g00), c(g01), c(g10), c(g11));
+                // Round half up, as the scalar path: trunc(v + 0.5) for v >= 0.
+                let q = _mm256_cvttps_epi32(_mm256_add_ps(s, half));
+                packed = _mm256_or_si256(packed, _mm256_slli_epi32::<$sh>(q));
+            }};
+        }
+        channel!(0);
+        channel!(8);
+        channel!(16);
+        let mut words = [0u32; 8];
+        _mm256_storeu_si256(words.as_mut_ptr() as *mut __m256i, packed);
+        for (dst, wd) in out.chunks_exact_mut(3).zip(words.iter()) {
+            dst.copy_from_slice(&wd.to_le_bytes()[..3]);
+        }
+        *d = true;
+    }
+}
