@@ -276,8 +276,10 @@ def test_constant_image_stays_constant(rng):
         assert np.all(fm.warp(c, f, wrap_x=wrap) == np.float32(-3.25))
 
 
-def test_warp_matches_float64_bilinear(rng):
-    img = rng.uniform(-5, 5, (33, 47, 2)).astype(np.float32)
+@pytest.mark.parametrize("channels", [1, 2])
+def test_warp_matches_float64_bilinear(channels, rng):
+    """1 channel runs the vectorised path (8-pixel blocks + scalar tail), 2 the generic one."""
+    img = rng.uniform(-5, 5, (33, 47, channels)).astype(np.float32)
     img[10, 20, 0] = np.nan  # a void in channel 0 only
     fld = np.stack(
         [rng.uniform(-10, 57, (29, 31)), rng.uniform(-5, 38, (29, 31))], -1
@@ -288,23 +290,29 @@ def test_warp_matches_float64_bilinear(rng):
     for wrap in (False, True):
         got = fm.warp(img, fld, wrap_x=wrap)
         want = bilinear64(img, fld, wrap_x=wrap)
-        assert got.dtype == np.float32 and got.shape == (29, 31, 2)
+        assert got.dtype == np.float32 and got.shape == (29, 31, channels)
         assert np.array_equal(np.isnan(got), np.isnan(want))
         ok = ~np.isnan(want)
         assert np.max(np.abs(got[ok] - want[ok])) < 1e-4
         assert np.isnan(got[0, 0, 0]) and np.isnan(got[0, 1, 0]) and np.isfinite(got[0, 2, 0])
-        assert np.isfinite(got[0, 0, 1])
+        if channels == 2:
+            assert np.isfinite(got[0, 0, 1])
 
 
-def test_warp_uint8_rounds_to_nearest(rng):
+@pytest.mark.parametrize("wrap", [False, True])
+def test_warp_uint8_rounds_to_nearest(wrap, rng):
     img = rng.integers(0, 256, (40, 41, 3), dtype=np.uint8)
-    fld = np.stack([rng.uniform(0, 40, (20, 22)), rng.uniform(0, 39, (20, 22))], -1).astype(np.float32)
-    got = fm.warp(img, fld)
-    want = bilinear64(img, fld)
+    fld = np.stack([rng.uniform(-45, 85, (20, 22)), rng.uniform(-3, 42, (20, 22))], -1).astype(np.float32)
+    fld[3, 0:8] = (40.0, 39.0)  # a block touching the last pixel (scalar fallback)
+    fld[4, 8:16] = (40.6, 38.5)
+    got = fm.warp(img, fld, wrap_x=wrap)
+    want = bilinear64(img, fld, wrap_x=wrap)
     assert got.dtype == np.uint8
     assert np.max(np.abs(got.astype(float) - want)) <= 0.5 + 1e-3  # rounded to nearest
-    gray = fm.warp(img[..., 0], fld)
+    gray = fm.warp(img[..., 0], fld, wrap_x=wrap)
     assert gray.shape == (20, 22) and np.array_equal(gray, got[..., 0])
+    four = fm.warp(np.dstack([img, img[..., :1]]), fld, wrap_x=wrap)
+    assert np.array_equal(four[..., :3], got)
 
 
 def test_warp_dtype_table(rng):

@@ -107,3 +107,6 @@ pub fn checked_len(arg: &'static str, dims: &[usize]) -> Result<usize> {
         .try_fold(1usize, |acc, &d| acc.checked_mul(d))
         .ok_or_else(|| Error::invalid(arg, format!("shape {dims:?} is too large (buffer size overflows)")))
 }
+
+#[cfg(test)]
+mod tests;

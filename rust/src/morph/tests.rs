@@ -1,0 +1,157 @@
+//! Unit tests of the morph core (the Python tests hold the float64 transcription and the
+//! property tests; these check the native API on its own).
+
+use super::*;
+
+fn lines(n: usize, w: f64, h: f64) -> Vec<LinePair> {
+    // Deterministic pseudo-random lines (no rand dependency).
+    let mut s = 0x2545_f491_4f6c_dd1du64;
+    let mut r = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    (0..n)
+        .map(|_| {
+            let p = [r() * w, r() * h];
+            let q = [p[0] + (r() - 0.5) * 0.3 * w, p[1] + (r() - 0.5) * 0.3 * h];
+            let mut j = |v: f64| v + (r() - 0.5) * 8.0;
+            let src = Segment::new([j(p[0]), j(p[1])], [j(q[0]), j(q[1])]);
+            LinePair { dst: Segment::new(p, q), src }
+        })
+        .collect()
+}
+
+/// The spec's formulas, f64, one pixel (no wrap).
+fn reference(x: f64, y: f64, pairs: &[LinePair], prm: &MorphParams) -> [f64; 2] {
+    let [sx, sy] = prm.pixel_scale;
+    let (mut nx, mut ny, mut ws) = (0.0, 0.0, 0.0);
+    for pr in pairs {
+        let (p, q) = ([pr.dst.p[0] * sx, pr.dst.p[1] * sy], [pr.dst.q[0] * sx, pr.dst.q[1] * sy]);
+        let (p2, q2) = ([pr.src.p[0] * sx, pr.src.p[1] * sy], [pr.src.q[0] * sx, pr.src.q[1] * sy]);
+        let d = [q[0] - p[0], q[1] - p[1]];
+        let d2 = [q2[0] - p2[0], q2[1] - p2[1]];
+        let (l, l2) = (d[0].hypot(d[1]), d2[0].hypot(d2[1]));
+        let xm = [x * sx - p[0], y * sy - p[1]];
+        let u = (xm[0] * d[0] + xm[1] * d[1]) / (l * l);
+        let v = (-xm[0] * d[1] + xm[1] * d[0]) / l;
+        let xi = [p2[0] + u * d2[0] - v * d2[1] / l2, p2[1] + u * d2[1] + v * d2[0] / l2];
+        let dist = if u < 0.0 {
+            xm[0].hypot(xm[1])
+        } else if u > 1.0 {
+            (x * sx - q[0]).hypot(y * sy - q[1])
+        } else {
+            v.abs()
+        };
+        let w = (l.powf(prm.p) / (prm.a + dist)).powf(prm.b);
+        nx += w * (xi[0] / sx - x);
+        ny += w * (xi[1] / sy - y);
+        ws += w;
+    }
+    [x + nx / ws, y + ny / ws]
+}
+
+#[test]
+fn field_matches_f64_formulas() {
+    let (h, w) = (70usize, 90usize);
+    let pairs = lines(15, w as f64, h as f64);
+    for b in [2.0, 1.0, 0.5, 1.5, 1.3] {
+        let prm = MorphParams { b, pixel_scale: [1.2, 0.8], ..Default::default() };
+        let mut out = vec![0f32; h * w * 2];
+        field(h, w, &pairs, &prm, &mut out, None).unwrap();
+        let mut worst = 0f64;
+        for y in 0..h {
+            for x in 0..w {
+                let r = reference(x as f64, y as f64, &pairs, &prm);
+                let i = 2 * (y * w + x);
+                worst = worst.max((out[i] as f64 - r[0]).abs()).max((out[i + 1] as f64 - r[1]).abs());
+            }
+        }
+        assert!(worst < 2e-3, "b = {b}: max error {worst}");
+    }
+}
+
+fn pool(n: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap()
+}
+
+#[test]
+fn bit_identical_for_1_2_and_3_threads() {
+    let (h, w) = (131usize, 157usize);
+    let pairs = lines(23, w as f64, h as f64);
+    let attr: Vec<f32> = (0..23 * 2 * 2).map(|i| (i as f32 * 0.37).sin()).collect();
+    let img: Vec<u8> = (0..h * w * 3).map(|i| (i * 31 % 251) as u8).collect();
+    let run = |threads: usize, b: f64| {
+        pool(threads).install(|| {
+            let prm = MorphParams { b, wrap_x: true, ..Default::default() };
+            let mut f = vec![0f32; h * w * 2];
+            let mut v = vec![0f32; h * w * 2];
+            let ab = AttributeBuffers { values: &attr, count: 2, out: &mut v };
+            field(h, w, &pairs, &prm, &mut f, Some(ab)).unwrap();
+            let mut o = vec![0u8; h * w * 3];
+            warp(&img, h, w, 3, &f, h, w, true, &mut o).unwrap();
+            (f.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), v.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), o)
+        })
+    };
+    for b in [2.0, 1.7] {
+        let one = run(1, b);
+        assert_eq!(one, run(2, b));
+        assert_eq!(one, run(3, b));
+    }
+}
+
+#[test]
+fn bad_inputs_are_typed_errors() {
+    let ok = lines(2, 50.0, 40.0);
+    let prm = MorphParams::default();
+    let mut out = vec![0f32; 40 * 50 * 2];
+    let arg = |r: crate::Result<()>| match r {
+        Err(Error::InvalidArgument { arg, .. }) => arg,
+        other => panic!("expected InvalidArgument, got {other:?}"),
+    };
+    for (p, name) in [
+        (MorphParams { a: 0.0, ..prm }, "a"),
+        (MorphParams { b: 2.5, ..prm }, "b"),
+        (MorphParams { p: -0.5, ..prm }, "p"),
+        (MorphParams { pixel_scale: [1.0, f64::NAN], ..prm }, "pixel_scale"),
+    ] {
+        assert_eq!(arg(field(40, 50, &ok, &p, &mut out, None)), name);
+    }
+    let mut zero = ok.clone();
+    zero[1].src = Segment::new([3.0, 3.0], [3.0, 3.0]);
+    assert_eq!(arg(field(40, 50, &zero, &prm, &mut out, None)), "src_lines");
+    let mut nan = ok.clone();
+    nan[0].dst.q[1] = f64::INFINITY;
+    assert_eq!(arg(field(40, 50, &nan, &prm, &mut out, None)), "dst_lines");
+    assert_eq!(arg(field(0, 50, &ok, &prm, &mut out, None)), "shape");
+    assert_eq!(arg(field(41, 50, &ok, &prm, &mut out, None)), "out");
+    assert_eq!(arg(field(usize::MAX / 2, 3, &ok, &prm, &mut out, None)), "shape");
+    let mut v = vec![0f32; 10];
+    let ab = AttributeBuffers { values: &[0.0; 3], count: 1, out: &mut v };
+    assert_eq!(arg(field(40, 50, &ok, &prm, &mut out, Some(ab))), "attributes");
+    let img = vec![0f32; 6];
+    assert_eq!(arg(warp(&img, 2, 3, 1, &out, 41, 50, false, &mut vec![0f32; 2050])), "field");
+    assert_eq!(arg(warp(&img, 2, 4, 1, &out, 40, 50, false, &mut vec![0f32; 2000])), "image");
+    let mut bad = vec![0f32; 8];
+    bad[5] = f32::NAN;
+    assert_eq!(arg(warp(&img, 2, 3, 1, &bad, 2, 2, false, &mut vec![0f32; 4])), "field");
+}
+
+#[test]
+fn warp_constant_and_voids() {
+    let (h, w) = (9usize, 11usize);
+    let mut img = vec![2.5f32; h * w];
+    let fld: Vec<f32> = (0..h * w).flat_map(|i| [(i % w) as f32 * 1.3 - 2.0, (i / w) as f32 * 0.9 + 0.25]).collect();
+    let mut out = vec![0f32; h * w];
+    warp(&img, h, w, 1, &fld, h, w, false, &mut out).unwrap();
+    assert!(out.iter().all(|&v| v == 2.5));
+    img[4 * w + 5] = f32::NAN;
+    // Sample exactly at the void's left neighbour: the void has weight 0 but voids the sample.
+    let at = [4.0f32, 4.0];
+    let mut one = [0f32; 1];
+    warp(&img, h, w, 1, &at, 1, 1, false, &mut one).unwrap();
+    assert!(one[0].is_nan());
+    warp(&img, h, w, 1, &[2.0, 2.0], 1, 1, false, &mut one).unwrap();
+    assert_eq!(one[0], 2.5);
+}
