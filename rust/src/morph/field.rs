@@ -9,6 +9,7 @@
 //! "partial" entries limited to lane ranges.
 
 use super::kernel::{self, Attr, Consts, Entry, SegAcc, WeightMode, SEG};
+use super::pow::pow_table;
 use super::{checked_len, AttributeBuffers, LinePair, MorphParams};
 use crate::error::{Error, Result};
 use rayon::prelude::*;
@@ -59,6 +60,7 @@ fn line_aff(pair: &LinePair, prm: &MorphParams, mode: WeightMode) -> LineAff {
     let dy = Aff { cx: dy.cx, cy: dy.cy - 1.0, c0: dy.c0 + qmy / sy };
     let wc = match mode {
         WeightMode::General => prm.b * prm.p * lm.log2(),
+        WeightMode::Table => lm.powf(prm.p * prm.b),
         _ => lm.powf(prm.p),
     };
     LineAff {
@@ -71,6 +73,23 @@ fn line_aff(pair: &LinePair, prm: &MorphParams, mode: WeightMode) -> LineAff {
         wc,
         mid_x: 0.5 * (pair.dst.p[0] + pair.dst.q[0]),
     }
+}
+
+/// An upper bound of `a + dist` over all pixels and lines (metric bounding box diagonal of the
+/// image and every destination endpoint, with the +-W copies under wrap), with margin.
+fn den_max(height: usize, width: usize, pairs: &[LinePair], prm: &MorphParams) -> f64 {
+    let shift = if prm.wrap_x { width as f64 } else { 0.0 };
+    let (mut x0, mut x1, mut y0, mut y1) = (0.0f64, (width - 1) as f64, 0.0f64, (height - 1) as f64);
+    for pr in pairs {
+        for pt in [pr.dst.p, pr.dst.q] {
+            x0 = x0.min(pt[0] - shift);
+            x1 = x1.max(pt[0] + shift);
+            y0 = y0.min(pt[1]);
+            y1 = y1.max(pt[1]);
+        }
+    }
+    let diag = ((x1 - x0) * prm.pixel_scale[0]).hypot((y1 - y0) * prm.pixel_scale[1]);
+    (prm.a + diag) * 1.01 + 1.0
 }
 
 fn check_pairs(pairs: &[LinePair], prm: &MorphParams) -> Result<()> {
@@ -129,11 +148,16 @@ pub fn field(
             return Err(Error::invalid("values_out", format!("has {} values, needs {need_out}", at.out.len())));
         }
     }
-    let mode = WeightMode::for_b(params.b);
+    let mut mode = WeightMode::for_b(params.b);
+    let pow = if mode == WeightMode::General { pow_table(params.b, params.a, den_max(height, width, pairs, params)) } else { None };
+    if pow.is_some() {
+        mode = WeightMode::Table;
+    }
     let lines: Vec<LineAff> = pairs.iter().map(|p| line_aff(p, params, mode)).collect();
     let ctx = Ctx {
         lines: &lines,
-        consts: Consts { a: params.a as f32, b: params.b as f32, mode },
+        f15: 1.5f64.powf(-params.b),
+        consts: Consts { a: params.a as f32, b: params.b as f32, mode, pow },
         width,
         wrap: params.wrap_x,
     };
@@ -159,6 +183,8 @@ pub fn field(
 
 struct Ctx<'a> {
     lines: &'a [LineAff],
+    /// `1.5^(-b)` (table mode).
+    f15: f64,
     consts: Consts,
     width: usize,
     wrap: bool,
@@ -177,7 +203,7 @@ impl Scratch {
 }
 
 /// Entry of `l` for the segment starting at column `xs`, copy shifted by `shift` columns.
-fn entry(l: &LineAff, y: f64, xs: f64, line: u32, lo: usize, hi: usize) -> Entry {
+fn entry(l: &LineAff, f15: f64, y: f64, xs: f64, line: u32, lo: usize, hi: usize) -> Entry {
     let at = |f: Aff| (f.cx * xs + (f.cy * y + f.c0)) as f32;
     Entry {
         ea: at(l.ea),
@@ -193,6 +219,7 @@ fn entry(l: &LineAff, y: f64, xs: f64, line: u32, lo: usize, hi: usize) -> Entry
         u: at(l.u),
         du: l.u.cx as f32,
         wc: l.wc as f32,
+        wc15: (l.wc * f15) as f32,
         lo: lo as f32,
         hi: hi as f32,
         line,
@@ -210,7 +237,7 @@ impl Ctx<'_> {
             let xsf = xs as f64;
             for (i, l) in self.lines.iter().enumerate() {
                 if !self.wrap {
-                    s.full.push(entry(l, yf, xsf, i as u32, 0, SEG));
+                    s.full.push(entry(l, self.f15, yf, xsf, i as u32, 0, SEG));
                     continue;
                 }
                 // k = -1 for x < mid - W/2, k = +1 for x > mid + W/2, else 0 (ties: k = 0).
@@ -221,7 +248,7 @@ impl Ctx<'_> {
                     if lo >= hi {
                         continue;
                     }
-                    let e = entry(l, yf, xsf - k * wf, i as u32, lo, hi);
+                    let e = entry(l, self.f15, yf, xsf - k * wf, i as u32, lo, hi);
                     if lo == 0 && hi == SEG {
                         s.full.push(e);
                     } else {

@@ -17,7 +17,7 @@
 //! `powf` and is what non-x86 machines run.
 
 /// Destination pixels per segment (anchor spacing).
-pub(crate) const SEG: usize = 32;
+pub(crate) const SEG: usize = 64;
 /// Entries summed in f32 before a partial sum is added in f64.
 const GROUP: usize = 16;
 
@@ -39,6 +39,8 @@ pub(crate) struct Entry {
     pub du: f32,
     /// Weight constant: `L^p` (power modes) or `b p log2 L` (general b).
     pub wc: f32,
+    /// `wc * 1.5^(-b)` (table mode only).
+    pub wc15: f32,
     /// Offsets `lo <= o < hi` this entry applies to (only read for partial entries).
     pub lo: f32,
     pub hi: f32,
@@ -53,6 +55,9 @@ pub(crate) enum WeightMode {
     One,
     Half,
     OneHalf,
+    /// Any other b, `a + dist` within 16 octaves: table + polynomial (`pow.rs`).
+    Table,
+    /// Any other b: polynomial log2 / exp2.
     General,
 }
 
@@ -101,6 +106,8 @@ pub(crate) struct Consts {
     pub a: f32,
     pub b: f32,
     pub mode: WeightMode,
+    /// Used by [`WeightMode::Table`] only.
+    pub pow: Option<super::pow::PowTable>,
 }
 
 /// Accumulate `full` entries (all lanes) and `partial` entries (lanes `lo <= o < hi`).
@@ -123,6 +130,7 @@ mod portable {
     fn weight(c: Consts, e: &Entry, den: f64) -> f64 {
         match c.mode {
             WeightMode::General => (e.wc as f64 - c.b as f64 * den.log2()).exp2(),
+            WeightMode::Table => e.wc as f64 * den.powf(-(c.b as f64)),
             _ => (e.wc as f64 / den).powf(c.b as f64),
         }
     }
@@ -211,9 +219,58 @@ mod avx2 {
         _mm256_castsi256_ps(_mm256_add_epi32(_mm256_castps_si256(p), sh))
     }
 
+    use super::super::pow::DEG;
+
+    /// Registers of the table path.
+    #[derive(Clone, Copy)]
+    struct Tab {
+        lo: __m256,
+        hi: __m256,
+        e0: __m256i,
+        poly: [__m256; DEG + 1],
+    }
+
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    unsafe fn weight<const MODE: u8>(den: __m256, wc: __m256, b: __m256) -> __m256 {
+    unsafe fn tab(c: &Consts) -> Tab {
+        let t = c.pow.unwrap_or(super::super::pow::PowTable { table: [0.0; 16], e0: 0, poly: [0.0; DEG + 1] });
+        Tab {
+            lo: _mm256_loadu_ps(t.table.as_ptr()),
+            hi: _mm256_loadu_ps(t.table.as_ptr().add(8)),
+            e0: _mm256_set1_epi32(t.e0),
+            poly: t.poly.map(|x| _mm256_set1_ps(x)),
+        }
+    }
+
+    /// `wc * den^(-b)` by exponent table and mantissa polynomial (see `pow.rs`, same order);
+    /// `wc15 = wc * 1.5^(-b)` is used for mantissas in [1.5, 2).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn pow_tab(den: __m256, wc: __m256, wc15: __m256, t: &Tab) -> __m256 {
+        let i = _mm256_castps_si256(den);
+        // 0 <= k < 16 because a <= den <= den_max (`field::den_max`): no clamp needed, and an
+        // out-of-range k could only pick a wrong table entry (permutes read 3 bits), never UB.
+        let k = _mm256_sub_epi32(_mm256_srli_epi32::<23>(i), t.e0);
+        let m = _mm256_castsi256_ps(_mm256_or_si256(
+            _mm256_and_si256(i, _mm256_set1_epi32(0x7f_ffff)),
+            _mm256_set1_epi32(0x3f80_0000),
+        ));
+        let hiq = _mm256_castsi256_ps(_mm256_slli_epi32::<9>(i)); // mantissa bit 22 -> sign
+        // s = 4 m - 5 on [1, 1.5), s = 4 (m / 1.5) - 5 on [1.5, 2).
+        let s = _mm256_fmadd_ps(m, _mm256_blendv_ps(_mm256_set1_ps(4.0), _mm256_set1_ps(8.0 / 3.0), hiq), _mm256_set1_ps(-5.0));
+        let mut p = t.poly[DEG];
+        for ck in t.poly[..DEG].iter().rev() {
+            p = _mm256_fmadd_ps(p, s, *ck);
+        }
+        let tl = _mm256_permutevar8x32_ps(t.lo, k);
+        let th = _mm256_permutevar8x32_ps(t.hi, k);
+        let tk = _mm256_blendv_ps(tl, th, _mm256_castsi256_ps(_mm256_slli_epi32::<28>(k)));
+        _mm256_mul_ps(_mm256_mul_ps(_mm256_blendv_ps(wc, wc15, hiq), tk), p)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn weight<const MODE: u8>(den: __m256, wc: __m256, wc15: __m256, b: __m256, t: &Tab) -> __m256 {
         match MODE {
             0 => {
                 let t = _mm256_mul_ps(wc, rcp(den));
@@ -225,6 +282,7 @@ mod avx2 {
                 let t = _mm256_mul_ps(wc, rcp(den));
                 _mm256_mul_ps(t, _mm256_sqrt_ps(t))
             }
+            5 => pow_tab(den, wc, wc15, t),
             _ => exp2(_mm256_fnmadd_ps(b, log2(den), wc)),
         }
     }
@@ -247,6 +305,7 @@ mod avx2 {
         let bv = _mm256_set1_ps(c.b);
         let zero = _mm256_setzero_ps();
         let k = attr.map_or(0, |a| a.k);
+        let tb = tab(&c);
         for chunk in list.chunks(GROUP) {
             let (mut w0, mut w1, mut x0, mut x1, mut y0, mut y1) = (zero, zero, zero, zero, zero, zero);
             if ATTR {
@@ -261,7 +320,7 @@ mod avx2 {
                     let ee = _mm256_max_ps(_mm256_max_ps(ea, eb), zero);
                     let d2 = _mm256_fmadd_ps(v, v, _mm256_mul_ps(ee, ee));
                     let den = _mm256_add_ps(av, _mm256_sqrt_ps(d2));
-                    let mut w = weight::<MODE>(den, _mm256_set1_ps(e.wc), bv);
+                    let mut w = weight::<MODE>(den, _mm256_set1_ps(e.wc), _mm256_set1_ps(e.wc15), bv, &tb);
                     if MASK {
                         let m = _mm256_and_ps(
                             _mm256_cmp_ps::<_CMP_GE_OQ>(o, _mm256_set1_ps(e.lo)),
@@ -351,6 +410,7 @@ mod avx2 {
             WeightMode::Half => seg_mode::<2>(c, full, partial, attr, acc),
             WeightMode::OneHalf => seg_mode::<3>(c, full, partial, attr, acc),
             WeightMode::General => seg_mode::<4>(c, full, partial, attr, acc),
+            WeightMode::Table => seg_mode::<5>(c, full, partial, attr, acc),
         }
     }
 }

@@ -11,6 +11,7 @@
 
 mod field;
 mod kernel;
+mod pow;
 mod warp;
 #[cfg(target_arch = "x86_64")]
 mod warp_simd;
