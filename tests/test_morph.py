@@ -168,7 +168,8 @@ def test_field_unrelated_random_lines(b, rng):
 
 def test_p_and_a_variants(rng):
     dst, src = random_lines(rng, 90, 110, 9)
-    for a, p in [(0.5, 0.0), (3.0, 1.0), (10.0, 0.25)]:
+    # a = 1e-3 puts a + dist over more than 16 octaves: the log2/exp2 weight path.
+    for a, p in [(0.5, 0.0), (3.0, 1.0), (10.0, 0.25), (1e-3, 0.5)]:
         got = fm.field((90, 110), dst, src, a=a, p=p, b=1.2)
         assert max_err(got, field64((90, 110), dst, src, a=a, p=p, b=1.2)) < TOL
 

@@ -7,9 +7,11 @@
 //!   x-slope; the kernel adds `slope * offset` with `offset < SEG`, which keeps f32 rounding at
 //!   the level of `ulp(SEG)` instead of `ulp(image width)` where lines pass close to a pixel;
 //! * the distance is branch-free: `dist^2 = v^2 + max(-along, along - L, 0)^2`;
-//! * `1 / (a + dist)` uses the hardware reciprocal and one Newton step (rel. error ~1e-7);
-//!   `b` in {0.5, 1, 1.5, 2} is done with multiplies and a square root, any other `b` with a
-//!   polynomial log2 / exp2 (abs. error < 4e-7 in the exponent), never a per-sample `powf`;
+//! * `L^p / (a + dist)` is one exact division (the divide / square-root unit is otherwise idle
+//!   next to the FMA pipes, which are the bottleneck); `b` in {0.5, 1, 1.5, 2} is then done
+//!   with multiplies and a square root; any other `b` by an exponent table and a mantissa
+//!   polynomial (`pow.rs`, rel. error < 2.5e-6), or, when `a + dist` spans more than 16
+//!   octaves, a polynomial log2 / exp2 (abs. error < 4e-7 in the exponent): never a `powf`;
 //! * f32 partial sums over at most `GROUP` entries are added into f64 accumulators, so a
 //!   hundred lines with large displacements stay far inside the 2e-3 px contract.
 //!
@@ -176,14 +178,6 @@ mod avx2 {
         is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
     }
 
-    /// Reciprocal with one Newton step.
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    unsafe fn rcp(x: __m256) -> __m256 {
-        let r = _mm256_rcp_ps(x);
-        _mm256_mul_ps(r, _mm256_fnmadd_ps(x, r, _mm256_set1_ps(2.0)))
-    }
-
     /// log2(x) for finite x > 0 (normal): exponent + degree-7 polynomial on [sqrt(1/2), sqrt(2)).
     #[target_feature(enable = "avx2,fma")]
     #[inline]
@@ -272,14 +266,16 @@ mod avx2 {
     #[inline]
     unsafe fn weight<const MODE: u8>(den: __m256, wc: __m256, wc15: __m256, b: __m256, t: &Tab) -> __m256 {
         match MODE {
+            // The divide and square-root unit is idle next to the FMA pipes (the bottleneck on
+            // Zen 1): an exact division beats reciprocal + Newton here.
             0 => {
-                let t = _mm256_mul_ps(wc, rcp(den));
+                let t = _mm256_div_ps(wc, den);
                 _mm256_mul_ps(t, t)
             }
-            1 => _mm256_mul_ps(wc, rcp(den)),
-            2 => _mm256_sqrt_ps(_mm256_mul_ps(wc, rcp(den))),
+            1 => _mm256_div_ps(wc, den),
+            2 => _mm256_sqrt_ps(_mm256_div_ps(wc, den)),
             3 => {
-                let t = _mm256_mul_ps(wc, rcp(den));
+                let t = _mm256_div_ps(wc, den);
                 _mm256_mul_ps(t, _mm256_sqrt_ps(t))
             }
             5 => pow_tab(den, wc, wc15, t),
