@@ -45,13 +45,21 @@ def workload(size=1024, n=40, seed=0):
     return dst, src, rgb, rng_img
 
 
-def median_time(fn, runs):
+CPU = {}  # name -> median process CPU seconds (all threads), filled by median_time
+
+
+def median_time(fn, runs, name=None):
+    """Median wall time of `runs` calls after a warm-up (and the median CPU time under `name`)."""
     fn()  # warm-up (JIT, caches, thread pools)
-    ts = []
+    ts, cs = [], []
     for _ in range(runs):
+        c = time.process_time()
         t = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t)
+        cs.append(time.process_time() - c)
+    if name:
+        CPU[name] = statistics.median(cs)
     return statistics.median(ts)
 
 
@@ -60,17 +68,17 @@ def faceexpr_times(runs, size, n):
 
     dst, src, rgb, rimg = workload(size, n)
     out = {}
-    out["field"] = median_time(lambda: fm.field((size, size), dst, src), runs)
+    out["field"] = median_time(lambda: fm.field((size, size), dst, src), runs, "fe_field")
     for b in B_SWEEP:
-        out[f"field_b{b}"] = median_time(lambda: fm.field((size, size), dst, src, b=b), runs)
+        out[f"field_b{b}"] = median_time(lambda: fm.field((size, size), dst, src, b=b), runs, f"fe_field_b{b}")
     f = fm.field((size, size), dst, src)
-    out["warp"] = median_time(lambda: (fm.warp(rgb, f), fm.warp(rimg, f)), runs)
+    out["warp"] = median_time(lambda: (fm.warp(rgb, f), fm.warp(rimg, f)), runs, "fe_warp")
 
     def whole():
         g = fm.field((size, size), dst, src)
         return fm.warp(rgb, g), fm.warp(rimg, g)
 
-    out["morph"] = median_time(whole, runs)
+    out["morph"] = median_time(whole, runs, "fe_morph")
     return out
 
 
@@ -105,18 +113,18 @@ def main():
     )
 
     t = {}
-    t["numpy_field"] = median_time(lambda: peers.field_numpy(size, size, c), runs)
-    t["numpy_morph"] = median_time(lambda: remap(*peers.field_numpy(size, size, c)), runs)
-    t["numba_field"] = median_time(lambda: peers.field_numba(size, size, c), runs)
-    t["numba_morph"] = median_time(lambda: remap(*peers.field_numba(size, size, c)), runs)
-    t["c_field"] = median_time(lambda: cfield(size, size, c, threads=thr), runs)
-    t["c_field_1t"] = median_time(lambda: cfield(size, size, c, threads=1), runs)
-    t["c_field_b1.25"] = median_time(lambda: cfield(size, size, c, b=1.25, threads=thr), runs)
+    t["numpy_field"] = median_time(lambda: peers.field_numpy(size, size, c), runs, "numpy_field")
+    t["numpy_morph"] = median_time(lambda: remap(*peers.field_numpy(size, size, c)), runs, "numpy_morph")
+    t["numba_field"] = median_time(lambda: peers.field_numba(size, size, c), runs, "numba_field")
+    t["numba_morph"] = median_time(lambda: remap(*peers.field_numba(size, size, c)), runs, "numba_morph")
+    t["c_field"] = median_time(lambda: cfield(size, size, c, threads=thr), runs, "c_field")
+    t["c_field_1t"] = median_time(lambda: cfield(size, size, c, threads=1), runs, "c_field_1t")
+    t["c_field_b1.25"] = median_time(lambda: cfield(size, size, c, b=1.25, threads=thr), runs, "c_field_b1.25")
     fe = faceexpr_times(runs, size, n)
     t.update({f"fe_{k}": v for k, v in fe.items()})
     f = fm.field((size, size), dst, src)
     mx, my = np.ascontiguousarray(f[..., 0]), np.ascontiguousarray(f[..., 1])
-    t["cv2_warp"] = median_time(lambda: remap(mx, my), runs)
+    t["cv2_warp"] = median_time(lambda: remap(mx, my), runs, "cv2_warp")
     env = dict(os.environ, RAYON_NUM_THREADS="1")
     child = subprocess.run(
         [sys.executable, __file__, "--child", "--runs", str(runs), "--size", str(size), "--lines", str(n)],
@@ -134,7 +142,10 @@ def main():
     }
 
     pl = size * size * n
-    ms = lambda k: f"{1e3 * t[k]:.1f}"  # noqa: E731
+    def ms(k):
+        cpu = CPU.get(k)
+        return f"{1e3 * t[k]:.1f} | " + (f"{1e3 * cpu:.1f}" if cpu is not None else "")
+
     rows = [
         ("whole morph (field + RGB u8 + range f32 warp)", "", ""),
         ("NumPy + cv2.remap", ms("numpy_morph"), f"{t['numpy_morph'] / t['fe_morph']:.1f}x slower than faceexpr"),
@@ -159,9 +170,9 @@ def main():
         ("faceexpr morph, 1 thread", ms("fe1_morph"), f"2 threads {t['fe1_morph'] / t['fe_morph']:.2f}x faster"),
         ("plain C field, 1 thread", ms("c_field_1t"), f"2 threads {t['c_field_1t'] / t['c_field']:.2f}x faster"),
     ]
-    table = ["| measurement | median ms | ratio / note |", "|---|---:|---|"]
+    table = ["| measurement | median wall ms | median CPU ms (all threads) | ratio (wall) / note |", "|---|---:|---:|---|"]
     for name, v, note in rows:
-        table.append(f"| **{name}** | | |" if v == "" else f"| {name} | {v} | {note} |")
+        table.append(f"| **{name}** | | | |" if v == "" else f"| {name} | {v} | {note} |")
     cmd = "python " + " ".join([str(Path(sys.argv[0]))] + sys.argv[1:])
     head = [
         "# Morph benchmark results",
