@@ -24,7 +24,10 @@ fn workload() -> Vec<LinePair> {
             let q = [p[0] + len * ang.cos(), p[1] + len * ang.sin()];
             let mut j = |v: f64| v + (r() * 2.0 - 1.0) * 0.04 * n;
             let src = Segment::new([j(p[0]), j(p[1])], [j(q[0]), j(q[1])]);
-            LinePair { dst: Segment::new(p, q), src }
+            LinePair {
+                dst: Segment::new(p, q),
+                src,
+            }
         })
         .collect()
 }
@@ -36,13 +39,21 @@ fn bench_field(c: &mut Criterion) {
     g.sample_size(10);
     g.throughput(Throughput::Elements((SIZE * SIZE * LINES) as u64)); // pixel-lines
     for b in [2.0, 1.5, 1.0, 0.5, 1.25] {
-        let prm = MorphParams { b, ..Default::default() };
+        let prm = MorphParams {
+            b,
+            ..Default::default()
+        };
         g.bench_with_input(BenchmarkId::new("b", b), &prm, |bch, prm| {
             bch.iter(|| field(SIZE, SIZE, &pairs, prm, &mut out, None).unwrap())
         });
     }
-    let prm = MorphParams { wrap_x: true, ..Default::default() };
-    g.bench_function("wrap_x", |bch| bch.iter(|| field(SIZE, SIZE, &pairs, &prm, &mut out, None).unwrap()));
+    let prm = MorphParams {
+        wrap_x: true,
+        ..Default::default()
+    };
+    g.bench_function("wrap_x", |bch| {
+        bch.iter(|| field(SIZE, SIZE, &pairs, &prm, &mut out, None).unwrap())
+    });
     g.finish();
 }
 
@@ -57,8 +68,12 @@ fn bench_warp(c: &mut Criterion) {
     let mut g = c.benchmark_group("morph_warp");
     g.sample_size(20);
     g.throughput(Throughput::Elements((SIZE * SIZE) as u64)); // pixels
-    g.bench_function("rgb_u8", |b| b.iter(|| warp(&rgb, SIZE, SIZE, 3, &f, SIZE, SIZE, false, &mut o8).unwrap()));
-    g.bench_function("range_f32", |b| b.iter(|| warp(&range, SIZE, SIZE, 1, &f, SIZE, SIZE, false, &mut of).unwrap()));
+    g.bench_function("rgb_u8", |b| {
+        b.iter(|| warp(&rgb, SIZE, SIZE, 3, &f, SIZE, SIZE, false, &mut o8).unwrap())
+    });
+    g.bench_function("range_f32", |b| {
+        b.iter(|| warp(&range, SIZE, SIZE, 1, &f, SIZE, SIZE, false, &mut of).unwrap())
+    });
     g.finish();
 }
 

@@ -24,7 +24,11 @@ struct Aff {
 
 impl Aff {
     fn scale_add(self, s: f64, o: Aff) -> Aff {
-        Aff { cx: self.cx + s * o.cx, cy: self.cy + s * o.cy, c0: self.c0 + s * o.c0 }
+        Aff {
+            cx: self.cx + s * o.cx,
+            cy: self.cy + s * o.cy,
+            c0: self.c0 + s * o.c0,
+        }
     }
 }
 
@@ -47,17 +51,33 @@ fn line_aff(pair: &LinePair, prm: &MorphParams, mode: WeightMode) -> LineAff {
     let (dmx, dmy) = (pair.dst.q[0] * sx - pmx, pair.dst.q[1] * sy - pmy);
     let lm = dmx.hypot(dmy);
     let (nx, ny) = (dmx / lm, dmy / lm);
-    let along = Aff { cx: sx * nx, cy: sy * ny, c0: -(pmx * nx + pmy * ny) };
-    let v = Aff { cx: -sx * ny, cy: sy * nx, c0: pmx * ny - pmy * nx };
+    let along = Aff {
+        cx: sx * nx,
+        cy: sy * ny,
+        c0: -(pmx * nx + pmy * ny),
+    };
+    let v = Aff {
+        cx: -sx * ny,
+        cy: sy * nx,
+        c0: pmx * ny - pmy * nx,
+    };
     let (qmx, qmy) = (pair.src.p[0] * sx, pair.src.p[1] * sy);
     let (emx, emy) = (pair.src.q[0] * sx - qmx, pair.src.q[1] * sy - qmy);
     let l2 = emx.hypot(emy);
     // X'_m = P'_m + along * d'_m / L + v * perp(d'_m) / L', back to pixels, minus X.
     let zero = Aff::default();
     let dx = zero.scale_add(emx / lm / sx, along).scale_add(-emy / l2 / sx, v);
-    let dx = Aff { cx: dx.cx - 1.0, cy: dx.cy, c0: dx.c0 + qmx / sx };
+    let dx = Aff {
+        cx: dx.cx - 1.0,
+        cy: dx.cy,
+        c0: dx.c0 + qmx / sx,
+    };
     let dy = zero.scale_add(emy / lm / sy, along).scale_add(emx / l2 / sy, v);
-    let dy = Aff { cx: dy.cx, cy: dy.cy - 1.0, c0: dy.c0 + qmy / sy };
+    let dy = Aff {
+        cx: dy.cx,
+        cy: dy.cy - 1.0,
+        c0: dy.c0 + qmy / sy,
+    };
     let wc = match mode {
         WeightMode::General => prm.b * prm.p * lm.log2(),
         WeightMode::Table => lm.powf(prm.p * prm.b),
@@ -65,7 +85,10 @@ fn line_aff(pair: &LinePair, prm: &MorphParams, mode: WeightMode) -> LineAff {
     };
     LineAff {
         ea: zero.scale_add(-1.0, along),
-        eb: Aff { c0: along.c0 - lm, ..along },
+        eb: Aff {
+            c0: along.c0 - lm,
+            ..along
+        },
         v,
         dx,
         dy,
@@ -97,12 +120,21 @@ fn check_pairs(pairs: &[LinePair], prm: &MorphParams) -> Result<()> {
         for (arg, s) in [("dst_lines", &pr.dst), ("src_lines", &pr.src)] {
             let all = [s.p[0], s.p[1], s.q[0], s.q[1]];
             if all.iter().any(|c| !c.is_finite()) {
-                return Err(Error::invalid(arg, format!("line {i} has a non-finite coordinate: {all:?}")));
+                return Err(Error::invalid(
+                    arg,
+                    format!("line {i} has a non-finite coordinate: {all:?}"),
+                ));
             }
-            let d = [(s.q[0] - s.p[0]) * prm.pixel_scale[0], (s.q[1] - s.p[1]) * prm.pixel_scale[1]];
+            let d = [
+                (s.q[0] - s.p[0]) * prm.pixel_scale[0],
+                (s.q[1] - s.p[1]) * prm.pixel_scale[1],
+            ];
             let len = d[0].hypot(d[1]);
             if !(len > 0.0 && len.is_finite()) {
-                return Err(Error::invalid(arg, format!("line {i} has zero (or non-finite) length: P = Q = {:?}", s.p)));
+                return Err(Error::invalid(
+                    arg,
+                    format!("line {i} has zero (or non-finite) length: P = Q = {:?}", s.p),
+                ));
             }
         }
     }
@@ -125,11 +157,17 @@ pub fn field(
 ) -> Result<()> {
     params.validate()?;
     if height == 0 || width == 0 {
-        return Err(Error::invalid("shape", format!("must be non-empty, got ({height}, {width})")));
+        return Err(Error::invalid(
+            "shape",
+            format!("must be non-empty, got ({height}, {width})"),
+        ));
     }
     let n_out = checked_len("shape", &[height, width, 2])?;
     if out.len() != n_out {
-        return Err(Error::invalid("out", format!("has {} values, ({height}, {width}, 2) needs {n_out}", out.len())));
+        return Err(Error::invalid(
+            "out",
+            format!("has {} values, ({height}, {width}, 2) needs {n_out}", out.len()),
+        ));
     }
     check_pairs(pairs, params)?;
     if let Some(at) = &attributes {
@@ -137,7 +175,12 @@ pub fn field(
         if at.count == 0 || at.values.len() != need_in {
             return Err(Error::invalid(
                 "attributes",
-                format!("must be (N, 2, K) with K >= 1 and N = {}, got {} values for K = {}", pairs.len(), at.values.len(), at.count),
+                format!(
+                    "must be (N, 2, K) with K >= 1 and N = {}, got {} values for K = {}",
+                    pairs.len(),
+                    at.values.len(),
+                    at.count
+                ),
             ));
         }
         if let Some(pos) = at.values.iter().position(|v| !v.is_finite()) {
@@ -145,11 +188,18 @@ pub fn field(
         }
         let need_out = checked_len("shape", &[height, width, at.count])?;
         if at.out.len() != need_out {
-            return Err(Error::invalid("values_out", format!("has {} values, needs {need_out}", at.out.len())));
+            return Err(Error::invalid(
+                "values_out",
+                format!("has {} values, needs {need_out}", at.out.len()),
+            ));
         }
     }
     let mut mode = WeightMode::for_b(params.b);
-    let pow = if mode == WeightMode::General { pow_table(params.b, params.a, den_max(height, width, pairs, params)) } else { None };
+    let pow = if mode == WeightMode::General {
+        pow_table(params.b, params.a, den_max(height, width, pairs, params))
+    } else {
+        None
+    };
     if pow.is_some() {
         mode = WeightMode::Table;
     }
@@ -157,7 +207,12 @@ pub fn field(
     let ctx = Ctx {
         lines: &lines,
         f15: 1.5f64.powf(-params.b),
-        consts: Consts { a: params.a as f32, b: params.b as f32, mode, pow },
+        consts: Consts {
+            a: params.a as f32,
+            b: params.b as f32,
+            mode,
+            pow,
+        },
         width,
         wrap: params.wrap_x,
     };
@@ -198,7 +253,11 @@ struct Scratch {
 
 impl Scratch {
     fn new(k: usize) -> Self {
-        Scratch { full: Vec::new(), partial: Vec::new(), acc: SegAcc::new(k) }
+        Scratch {
+            full: Vec::new(),
+            partial: Vec::new(),
+            acc: SegAcc::new(k),
+        }
     }
 }
 
@@ -256,13 +315,23 @@ impl Ctx<'_> {
                     }
                 }
             }
-            kernel::segment(self.consts, &s.full, &s.partial, attr.as_ref().map(|(a, _)| *a), &mut s.acc);
+            kernel::segment(
+                self.consts,
+                &s.full,
+                &s.partial,
+                attr.as_ref().map(|(a, _)| *a),
+                &mut s.acc,
+            );
             let n = SEG.min(w - xs);
             for o in 0..n {
                 let sw = s.acc.w[o];
                 let ok = sw > 0.0 && sw.is_finite();
                 let x = (xs + o) as f64;
-                let (fx, fy) = if ok { (x + s.acc.sx[o] / sw, yf + s.acc.sy[o] / sw) } else { (x, yf) };
+                let (fx, fy) = if ok {
+                    (x + s.acc.sx[o] / sw, yf + s.acc.sy[o] / sw)
+                } else {
+                    (x, yf)
+                };
                 if let Some(px) = row.get_mut(2 * (xs + o)..2 * (xs + o) + 2) {
                     px[0] = fx as f32;
                     px[1] = fy as f32;

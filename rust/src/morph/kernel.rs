@@ -65,12 +65,16 @@ pub(crate) enum WeightMode {
 
 impl WeightMode {
     pub fn for_b(b: f64) -> Self {
-        match b {
-            x if x == 2.0 => WeightMode::Two,
-            x if x == 1.0 => WeightMode::One,
-            x if x == 0.5 => WeightMode::Half,
-            x if x == 1.5 => WeightMode::OneHalf,
-            _ => WeightMode::General,
+        if b == 2.0 {
+            WeightMode::Two
+        } else if b == 1.0 {
+            WeightMode::One
+        } else if b == 0.5 {
+            WeightMode::Half
+        } else if b == 1.5 {
+            WeightMode::OneHalf
+        } else {
+            WeightMode::General
         }
     }
 }
@@ -85,7 +89,12 @@ pub(crate) struct SegAcc {
 
 impl SegAcc {
     pub fn new(k: usize) -> Self {
-        SegAcc { w: [0.0; SEG], sx: [0.0; SEG], sy: [0.0; SEG], attrs: vec![0.0; k * SEG] }
+        SegAcc {
+            w: [0.0; SEG],
+            sx: [0.0; SEG],
+            sy: [0.0; SEG],
+            attrs: vec![0.0; k * SEG],
+        }
     }
     fn clear(&mut self) {
         self.w = [0.0; SEG];
@@ -187,8 +196,15 @@ mod avx2 {
         let e = _mm256_srai_epi32::<23>(j);
         let m = _mm256_castsi256_ps(_mm256_sub_epi32(i, _mm256_slli_epi32::<23>(e)));
         let t = _mm256_sub_ps(m, _mm256_set1_ps(1.0));
+        #[allow(clippy::excessive_precision)]
         const C: [f32; 7] = [
-            1.442_701, -0.721_368_4, 0.480_402_3, -0.359_203_67, 0.298_261_08, -0.270_929_63, 0.165_177,
+            1.442_701,
+            -0.721_368_4,
+            0.480_402_3,
+            -0.359_203_67,
+            0.298_261_08,
+            -0.270_929_63,
+            0.165_177,
         ];
         let mut p = _mm256_set1_ps(C[6]);
         for &ck in C[..6].iter().rev() {
@@ -204,7 +220,16 @@ mod avx2 {
         let y = _mm256_max_ps(_mm256_min_ps(y, _mm256_set1_ps(126.0)), _mm256_set1_ps(-126.0));
         let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(y);
         let f = _mm256_sub_ps(y, n);
-        const C: [f32; 6] = [1.000_000_1, 0.693_147_2, 0.240_221_07, 0.055_503_272, 0.009_676_042, 0.001_340_043_7];
+        // Fitted coefficients (least squares on Chebyshev nodes), not the exact Taylor ones.
+        #[allow(clippy::approx_constant, clippy::excessive_precision)]
+        const C: [f32; 6] = [
+            1.000_000_1,
+            0.693_147_2,
+            0.240_221_07,
+            0.055_503_272,
+            0.009_676_042,
+            0.001_340_043_7,
+        ];
         let mut p = _mm256_set1_ps(C[5]);
         for &ck in C[..5].iter().rev() {
             p = _mm256_fmadd_ps(p, f, _mm256_set1_ps(ck));
@@ -227,7 +252,11 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     unsafe fn tab(c: &Consts) -> Tab {
-        let t = c.pow.unwrap_or(super::super::pow::PowTable { table: [0.0; 16], e0: 0, poly: [0.0; DEG + 1] });
+        let t = c.pow.unwrap_or(super::super::pow::PowTable {
+            table: [0.0; 16],
+            e0: 0,
+            poly: [0.0; DEG + 1],
+        });
         Tab {
             lo: _mm256_loadu_ps(t.table.as_ptr()),
             hi: _mm256_loadu_ps(t.table.as_ptr().add(8)),
@@ -250,8 +279,12 @@ mod avx2 {
             _mm256_set1_epi32(0x3f80_0000),
         ));
         let hiq = _mm256_castsi256_ps(_mm256_slli_epi32::<9>(i)); // mantissa bit 22 -> sign
-        // s = 4 m - 5 on [1, 1.5), s = 4 (m / 1.5) - 5 on [1.5, 2).
-        let s = _mm256_fmadd_ps(m, _mm256_blendv_ps(_mm256_set1_ps(4.0), _mm256_set1_ps(8.0 / 3.0), hiq), _mm256_set1_ps(-5.0));
+                                                                  // s = 4 m - 5 on [1, 1.5), s = 4 (m / 1.5) - 5 on [1.5, 2).
+        let s = _mm256_fmadd_ps(
+            m,
+            _mm256_blendv_ps(_mm256_set1_ps(4.0), _mm256_set1_ps(8.0 / 3.0), hiq),
+            _mm256_set1_ps(-5.0),
+        );
         let mut p = t.poly[DEG];
         for ck in t.poly[..DEG].iter().rev() {
             p = _mm256_fmadd_ps(p, s, *ck);

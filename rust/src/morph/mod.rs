@@ -64,7 +64,13 @@ pub struct MorphParams {
 
 impl Default for MorphParams {
     fn default() -> Self {
-        MorphParams { a: 1.0, b: 2.0, p: 0.5, wrap_x: false, pixel_scale: [1.0, 1.0] }
+        MorphParams {
+            a: 1.0,
+            b: 2.0,
+            p: 0.5,
+            wrap_x: false,
+            pixel_scale: [1.0, 1.0],
+        }
     }
 }
 
@@ -82,7 +88,10 @@ impl MorphParams {
         }
         let [sx, sy] = self.pixel_scale;
         if !(sx.is_finite() && sy.is_finite() && sx > 0.0 && sy > 0.0) {
-            return Err(Error::invalid("pixel_scale", format!("must be two finite values > 0, got ({sx}, {sy})")));
+            return Err(Error::invalid(
+                "pixel_scale",
+                format!("must be two finite values > 0, got ({sx}, {sy})"),
+            ));
         }
         Ok(())
     }

@@ -41,7 +41,11 @@ pub(crate) fn pow_table(b: f64, a: f64, den_max: f64) -> Option<PowTable> {
     for (k, t) in table.iter_mut().enumerate() {
         *t = (-b * (e0 - 127 + k as i32) as f64).exp2() as f32;
     }
-    Some(PowTable { table, e0, poly: fit(b) })
+    Some(PowTable {
+        table,
+        e0,
+        poly: fit(b),
+    })
 }
 
 /// Chebyshev interpolation of `m^(-b)` on [1, 1.5] at 32 nodes, degree 7, as monomials in s.

@@ -18,7 +18,10 @@ fn lines(n: usize, w: f64, h: f64) -> Vec<LinePair> {
             let q = [p[0] + (r() - 0.5) * 0.3 * w, p[1] + (r() - 0.5) * 0.3 * h];
             let mut j = |v: f64| v + (r() - 0.5) * 8.0;
             let src = Segment::new([j(p[0]), j(p[1])], [j(q[0]), j(q[1])]);
-            LinePair { dst: Segment::new(p, q), src }
+            LinePair {
+                dst: Segment::new(p, q),
+                src,
+            }
         })
         .collect()
 }
@@ -28,8 +31,14 @@ fn reference(x: f64, y: f64, pairs: &[LinePair], prm: &MorphParams) -> [f64; 2] 
     let [sx, sy] = prm.pixel_scale;
     let (mut nx, mut ny, mut ws) = (0.0, 0.0, 0.0);
     for pr in pairs {
-        let (p, q) = ([pr.dst.p[0] * sx, pr.dst.p[1] * sy], [pr.dst.q[0] * sx, pr.dst.q[1] * sy]);
-        let (p2, q2) = ([pr.src.p[0] * sx, pr.src.p[1] * sy], [pr.src.q[0] * sx, pr.src.q[1] * sy]);
+        let (p, q) = (
+            [pr.dst.p[0] * sx, pr.dst.p[1] * sy],
+            [pr.dst.q[0] * sx, pr.dst.q[1] * sy],
+        );
+        let (p2, q2) = (
+            [pr.src.p[0] * sx, pr.src.p[1] * sy],
+            [pr.src.q[0] * sx, pr.src.q[1] * sy],
+        );
         let d = [q[0] - p[0], q[1] - p[1]];
         let d2 = [q2[0] - p2[0], q2[1] - p2[1]];
         let (l, l2) = (d[0].hypot(d[1]), d2[0].hypot(d2[1]));
@@ -57,7 +66,11 @@ fn field_matches_f64_formulas() {
     let (h, w) = (70usize, 90usize);
     let pairs = lines(15, w as f64, h as f64);
     for b in [2.0, 1.0, 0.5, 1.5, 1.3] {
-        let prm = MorphParams { b, pixel_scale: [1.2, 0.8], ..Default::default() };
+        let prm = MorphParams {
+            b,
+            pixel_scale: [1.2, 0.8],
+            ..Default::default()
+        };
         let mut out = vec![0f32; h * w * 2];
         field(h, w, &pairs, &prm, &mut out, None).unwrap();
         let mut worst = 0f64;
@@ -65,7 +78,9 @@ fn field_matches_f64_formulas() {
             for x in 0..w {
                 let r = reference(x as f64, y as f64, &pairs, &prm);
                 let i = 2 * (y * w + x);
-                worst = worst.max((out[i] as f64 - r[0]).abs()).max((out[i + 1] as f64 - r[1]).abs());
+                worst = worst
+                    .max((out[i] as f64 - r[0]).abs())
+                    .max((out[i + 1] as f64 - r[1]).abs());
             }
         }
         assert!(worst < 2e-3, "b = {b}: max error {worst}");
@@ -84,14 +99,26 @@ fn bit_identical_for_1_2_and_3_threads() {
     let img: Vec<u8> = (0..h * w * 3).map(|i| (i * 31 % 251) as u8).collect();
     let run = |threads: usize, b: f64| {
         pool(threads).install(|| {
-            let prm = MorphParams { b, wrap_x: true, ..Default::default() };
+            let prm = MorphParams {
+                b,
+                wrap_x: true,
+                ..Default::default()
+            };
             let mut f = vec![0f32; h * w * 2];
             let mut v = vec![0f32; h * w * 2];
-            let ab = AttributeBuffers { values: &attr, count: 2, out: &mut v };
+            let ab = AttributeBuffers {
+                values: &attr,
+                count: 2,
+                out: &mut v,
+            };
             field(h, w, &pairs, &prm, &mut f, Some(ab)).unwrap();
             let mut o = vec![0u8; h * w * 3];
             warp(&img, h, w, 3, &f, h, w, true, &mut o).unwrap();
-            (f.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), v.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), o)
+            (
+                f.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                v.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                o,
+            )
         })
     };
     for b in [2.0, 1.7] {
@@ -114,7 +141,13 @@ fn bad_inputs_are_typed_errors() {
         (MorphParams { a: 0.0, ..prm }, "a"),
         (MorphParams { b: 2.5, ..prm }, "b"),
         (MorphParams { p: -0.5, ..prm }, "p"),
-        (MorphParams { pixel_scale: [1.0, f64::NAN], ..prm }, "pixel_scale"),
+        (
+            MorphParams {
+                pixel_scale: [1.0, f64::NAN],
+                ..prm
+            },
+            "pixel_scale",
+        ),
     ] {
         assert_eq!(arg(field(40, 50, &ok, &p, &mut out, None)), name);
     }
@@ -128,21 +161,33 @@ fn bad_inputs_are_typed_errors() {
     assert_eq!(arg(field(41, 50, &ok, &prm, &mut out, None)), "out");
     assert_eq!(arg(field(usize::MAX / 2, 3, &ok, &prm, &mut out, None)), "shape");
     let mut v = vec![0f32; 10];
-    let ab = AttributeBuffers { values: &[0.0; 3], count: 1, out: &mut v };
+    let ab = AttributeBuffers {
+        values: &[0.0; 3],
+        count: 1,
+        out: &mut v,
+    };
     assert_eq!(arg(field(40, 50, &ok, &prm, &mut out, Some(ab))), "attributes");
     let img = vec![0f32; 6];
-    assert_eq!(arg(warp(&img, 2, 3, 1, &out, 41, 50, false, &mut vec![0f32; 2050])), "field");
-    assert_eq!(arg(warp(&img, 2, 4, 1, &out, 40, 50, false, &mut vec![0f32; 2000])), "image");
+    assert_eq!(
+        arg(warp(&img, 2, 3, 1, &out, 41, 50, false, &mut vec![0f32; 2050])),
+        "field"
+    );
+    assert_eq!(
+        arg(warp(&img, 2, 4, 1, &out, 40, 50, false, &mut vec![0f32; 2000])),
+        "image"
+    );
     let mut bad = vec![0f32; 8];
     bad[5] = f32::NAN;
-    assert_eq!(arg(warp(&img, 2, 3, 1, &bad, 2, 2, false, &mut vec![0f32; 4])), "field");
+    assert_eq!(arg(warp(&img, 2, 3, 1, &bad, 2, 2, false, &mut [0f32; 4])), "field");
 }
 
 #[test]
 fn warp_constant_and_voids() {
     let (h, w) = (9usize, 11usize);
     let mut img = vec![2.5f32; h * w];
-    let fld: Vec<f32> = (0..h * w).flat_map(|i| [(i % w) as f32 * 1.3 - 2.0, (i / w) as f32 * 0.9 + 0.25]).collect();
+    let fld: Vec<f32> = (0..h * w)
+        .flat_map(|i| [(i % w) as f32 * 1.3 - 2.0, (i / w) as f32 * 0.9 + 0.25])
+        .collect();
     let mut out = vec![0f32; h * w];
     warp(&img, h, w, 1, &fld, h, w, false, &mut out).unwrap();
     assert!(out.iter().all(|&v| v == 2.5));

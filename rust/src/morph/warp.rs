@@ -40,8 +40,11 @@ pub struct Geom {
 
 #[cfg(target_arch = "x86_64")]
 fn simd_geom(g: Geom, len: usize) -> Option<super::warp_simd::Geom> {
-    (len < i32::MAX as usize && super::warp_simd::available())
-        .then_some(super::warp_simd::Geom { h: g.h, w: g.w, wrap: g.wrap })
+    (len < i32::MAX as usize && super::warp_simd::available()).then_some(super::warp_simd::Geom {
+        h: g.h,
+        w: g.w,
+        wrap: g.wrap,
+    })
 }
 
 impl Sample for f32 {
@@ -104,24 +107,44 @@ pub fn warp<T: Sample>(
     out: &mut [T],
 ) -> Result<()> {
     if src_h == 0 || src_w == 0 || channels == 0 {
-        return Err(Error::invalid("image", format!("must be non-empty, got ({src_h}, {src_w}, {channels})")));
+        return Err(Error::invalid(
+            "image",
+            format!("must be non-empty, got ({src_h}, {src_w}, {channels})"),
+        ));
     }
     if out_h == 0 || out_w == 0 {
-        return Err(Error::invalid("field", format!("must be non-empty, got ({out_h}, {out_w}, 2)")));
+        return Err(Error::invalid(
+            "field",
+            format!("must be non-empty, got ({out_h}, {out_w}, 2)"),
+        ));
     }
     let n_src = checked_len("image", &[src_h, src_w, channels])?;
     if src.len() != n_src {
-        return Err(Error::invalid("image", format!("has {} values, ({src_h}, {src_w}, {channels}) needs {n_src}", src.len())));
+        return Err(Error::invalid(
+            "image",
+            format!("has {} values, ({src_h}, {src_w}, {channels}) needs {n_src}", src.len()),
+        ));
     }
     let n_field = checked_len("field", &[out_h, out_w, 2])?;
     if field.len() != n_field {
-        return Err(Error::invalid("field", format!("has {} values, ({out_h}, {out_w}, 2) needs {n_field}", field.len())));
+        return Err(Error::invalid(
+            "field",
+            format!("has {} values, ({out_h}, {out_w}, 2) needs {n_field}", field.len()),
+        ));
     }
     let n_out = checked_len("out", &[out_h, out_w, channels])?;
     if out.len() != n_out {
-        return Err(Error::invalid("out", format!("has {} values, needs {n_out}", out.len())));
+        return Err(Error::invalid(
+            "out",
+            format!("has {} values, needs {n_out}", out.len()),
+        ));
     }
-    let img = Img { src, h: src_h, w: src_w, wrap: wrap_x };
+    let img = Img {
+        src,
+        h: src_h,
+        w: src_w,
+        wrap: wrap_x,
+    };
     let bad = AtomicBool::new(false);
     let rows = out.par_chunks_mut(out_w * channels).zip(field.par_chunks(out_w * 2));
     let blocks = out_w / 8;
@@ -135,7 +158,11 @@ pub fn warp<T: Sample>(
         let pos = field.iter().position(|v| !v.is_finite()).unwrap_or(0) / 2;
         return Err(Error::invalid(
             "field",
-            format!("non-finite source coordinate at pixel (row {}, col {})", pos / out_w, pos % out_w),
+            format!(
+                "non-finite source coordinate at pixel (row {}, col {})",
+                pos / out_w,
+                pos % out_w
+            ),
         ));
     }
     Ok(())
@@ -181,7 +208,14 @@ impl<T: Sample> Img<'_, T> {
             let x0 = xc as usize;
             (x0, (x0 + 1).min(self.w - 1), xc - x0 as f32)
         };
-        Taps { i00: y0 * self.w + x0, i01: y0 * self.w + x1, i10: y1 * self.w + x0, i11: y1 * self.w + x1, tx, ty }
+        Taps {
+            i00: y0 * self.w + x0,
+            i01: y0 * self.w + x1,
+            i10: y1 * self.w + x0,
+            i11: y1 * self.w + x1,
+            tx,
+            ty,
+        }
     }
 
     /// The four neighbours of one sample as `C`-channel pixels (None never happens: the
@@ -195,7 +229,11 @@ impl<T: Sample> Img<'_, T> {
     /// A row through the type's vectorised path where it applies, the rest scalar.
     fn row_blocks<const C: usize>(&self, f: &[f32], o: &mut [T], bad: &AtomicBool, done: &mut [bool]) {
         done.iter_mut().for_each(|d| *d = false);
-        let g = Geom { h: self.h, w: self.w, wrap: self.wrap };
+        let g = Geom {
+            h: self.h,
+            w: self.w,
+            wrap: self.wrap,
+        };
         if !T::simd_row(g, self.src, C, f, o, done) {
             return self.row::<C>(f, o, bad);
         }
@@ -236,7 +274,9 @@ impl<T: Sample> Img<'_, T> {
                 continue;
             }
             let t = self.taps(xy[0], xy[1]);
-            let Some([a, b, c, d]) = self.quad::<C>(&t) else { continue };
+            let Some([a, b, c, d]) = self.quad::<C>(&t) else {
+                continue;
+            };
             for ch in 0..C {
                 let (p00, p01, p10, p11) = (a[ch].to_f32(), b[ch].to_f32(), c[ch].to_f32(), d[ch].to_f32());
                 // A NaN neighbour poisons the sample even at weight 0: `t * (NaN - p) = NaN`.

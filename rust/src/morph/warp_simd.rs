@@ -64,9 +64,15 @@ unsafe fn taps8(g: Geom, xy: &[f32; 16]) -> Option<Taps8> {
         let x0 = _mm256_cvttps_epi32(xm);
         let tx = _mm256_sub_ps(xm, _mm256_cvtepi32_ps(x0));
         // x0 == W (rounding) -> 0; x1 = x0 + 1 wraps to 0.
-        let x0 = _mm256_sub_epi32(x0, _mm256_and_si256(_mm256_cmpgt_epi32(x0, _mm256_sub_epi32(wi, one_i)), wi));
+        let x0 = _mm256_sub_epi32(
+            x0,
+            _mm256_and_si256(_mm256_cmpgt_epi32(x0, _mm256_sub_epi32(wi, one_i)), wi),
+        );
         let x1 = _mm256_add_epi32(x0, one_i);
-        let x1 = _mm256_sub_epi32(x1, _mm256_and_si256(_mm256_cmpgt_epi32(x1, _mm256_sub_epi32(wi, one_i)), wi));
+        let x1 = _mm256_sub_epi32(
+            x1,
+            _mm256_and_si256(_mm256_cmpgt_epi32(x1, _mm256_sub_epi32(wi, one_i)), wi),
+        );
         (x0, x1, tx)
     } else {
         let xc = _mm256_min_ps(_mm256_max_ps(x, zero), _mm256_set1_ps((g.w - 1) as f32));

@@ -11,7 +11,8 @@ use pyo3::prelude::*;
 /// A zeroed buffer, or an error instead of an allocation abort for absurd sizes.
 fn zeroed<T: Clone + Default>(arg: &'static str, n: usize) -> Result<Vec<T>> {
     let mut v = Vec::new();
-    v.try_reserve_exact(n).map_err(|_| Error::invalid(arg, format!("output of {n} values cannot be allocated")))?;
+    v.try_reserve_exact(n)
+        .map_err(|_| Error::invalid(arg, format!("output of {n} values cannot be allocated")))?;
     v.resize(n, T::default());
     Ok(v)
 }
@@ -19,7 +20,10 @@ fn zeroed<T: Clone + Default>(arg: &'static str, n: usize) -> Result<Vec<T>> {
 fn pairs(dst: ArrayView3<'_, f64>, src: ArrayView3<'_, f64>) -> Result<Vec<LinePair>> {
     for (arg, a) in [("dst_lines", &dst), ("src_lines", &src)] {
         if a.shape()[1] != 2 || a.shape()[2] != 2 {
-            return Err(Error::invalid(arg, format!("must have shape (N, 2, 2), got {:?}", a.shape())));
+            return Err(Error::invalid(
+                arg,
+                format!("must have shape (N, 2, 2), got {:?}", a.shape()),
+            ));
         }
     }
     if dst.shape()[0] != src.shape()[0] {
@@ -28,8 +32,14 @@ fn pairs(dst: ArrayView3<'_, f64>, src: ArrayView3<'_, f64>) -> Result<Vec<LineP
             format!("has {} lines but dst_lines has {}", src.shape()[0], dst.shape()[0]),
         ));
     }
-    let seg = |a: &ArrayView3<'_, f64>, i: usize| Segment::new([a[[i, 0, 0]], a[[i, 0, 1]]], [a[[i, 1, 0]], a[[i, 1, 1]]]);
-    Ok((0..dst.shape()[0]).map(|i| LinePair { dst: seg(&dst, i), src: seg(&src, i) }).collect())
+    let seg =
+        |a: &ArrayView3<'_, f64>, i: usize| Segment::new([a[[i, 0, 0]], a[[i, 0, 1]]], [a[[i, 1, 0]], a[[i, 1, 1]]]);
+    Ok((0..dst.shape()[0])
+        .map(|i| LinePair {
+            dst: seg(&dst, i),
+            src: seg(&src, i),
+        })
+        .collect())
 }
 
 type FieldOut<'py> = (Bound<'py, PyArray3<f32>>, Option<Bound<'py, PyArray3<f32>>>);
@@ -55,12 +65,21 @@ fn morph_field<'py>(
     let dst = dst_lines.as_array();
     let src = src_lines.as_array();
     let attr = attributes.as_ref().map(|x| x.as_array());
-    let params = MorphParams { a, b, p, wrap_x, pixel_scale: [sx, sy] };
+    let params = MorphParams {
+        a,
+        b,
+        p,
+        wrap_x,
+        pixel_scale: [sx, sy],
+    };
     let (f, vals, k) = detached(py, || {
         let lp = pairs(dst, src)?;
         params.validate()?;
         if height == 0 || width == 0 {
-            return Err(Error::invalid("shape", format!("must be non-empty, got ({height}, {width})")));
+            return Err(Error::invalid(
+                "shape",
+                format!("must be non-empty, got ({height}, {width})"),
+            ));
         }
         let n = morph::checked_len("shape", &[height, width, 2])?;
         let mut out = zeroed::<f32>("shape", n)?;
@@ -80,7 +99,18 @@ fn morph_field<'py>(
                 let values: Vec<f32> = av.iter().copied().collect();
                 let nv = morph::checked_len("shape", &[height, width, k])?;
                 let mut vout = zeroed::<f32>("attributes", nv)?;
-                morph::field(height, width, &lp, &params, &mut out, Some(AttributeBuffers { values: &values, count: k, out: &mut vout }))?;
+                morph::field(
+                    height,
+                    width,
+                    &lp,
+                    &params,
+                    &mut out,
+                    Some(AttributeBuffers {
+                        values: &values,
+                        count: k,
+                        out: &mut vout,
+                    }),
+                )?;
                 Ok((out, Some(vout), k))
             }
         }
