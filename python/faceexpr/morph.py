@@ -92,7 +92,8 @@ def field(
         Line-length exponent, ``0 <= p <= 1``.
     wrap_x : bool, optional
         x is periodic with period W (cylindrical scans); each line acts through its copy
-        shifted by ``k W`` (k in -1, 0, 1) whose midpoint is nearest.
+        shifted by ``k W`` (k in -1, 0, 1) whose destination midpoint is nearest in x (a pixel
+        exactly W/2 from the midpoint keeps k = 0).
     pixel_scale : (float, float), optional
         Metric size ``(sx, sy)`` of one pixel; distances and weights are computed in it.
     attributes : array_like, shape (N, 2, K), optional
