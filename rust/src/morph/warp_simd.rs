@@ -109,19 +109,22 @@ pub(super) unsafe fn row_f32_c1(g: Geom, src: &[f32], f: &[f32], o: &mut [f32], 
     for ((xy, out), d) in f.chunks_exact(16).zip(o.chunks_exact_mut(8)).zip(done.iter_mut()) {
         let Ok(xy) = <&[f32; 16]>::try_from(xy) else { continue };
         let Some(t) = taps8(g, xy) else { continue };
-        // Scalar loads beat vgatherdps on Zen 1; the indices are in range by construction.
+        // Scalar loads and a scalar blend beat vgatherdps (and a store-then-vector-load, which
+        // cannot be store-forwarded) on Zen 1; the indices are in range by construction.
         let mut idx = [[0i32; 8]; 4];
         for (k, v) in [t.i00, t.i01, t.i10, t.i11].into_iter().enumerate() {
             _mm256_storeu_si256(idx[k].as_mut_ptr() as *mut __m256i, v);
         }
-        let mut px = [[0f32; 8]; 4];
-        for k in 0..4 {
-            for l in 0..8 {
-                px[k][l] = src.get(idx[k][l] as usize).copied().unwrap_or(f32::NAN);
-            }
+        let (mut tx, mut ty) = ([0f32; 8], [0f32; 8]);
+        _mm256_storeu_ps(tx.as_mut_ptr(), t.tx);
+        _mm256_storeu_ps(ty.as_mut_ptr(), t.ty);
+        let at = |i: i32| src.get(i as usize).copied().unwrap_or(f32::NAN);
+        for l in 0..8 {
+            let (p00, p01, p10, p11) = (at(idx[0][l]), at(idx[1][l]), at(idx[2][l]), at(idx[3][l]));
+            let top = tx[l].mul_add(p01 - p00, p00);
+            let bot = tx[l].mul_add(p11 - p10, p10);
+            out[l] = ty[l].mul_add(bot - top, top);
         }
-        let ld = |k: usize| _mm256_loadu_ps(px[k].as_ptr());
-        _mm256_storeu_ps(out.as_mut_ptr(), blend(&t, ld(0), ld(1), ld(2), ld(3)));
         *d = true;
     }
 }
