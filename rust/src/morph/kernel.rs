@@ -245,7 +245,6 @@ mod avx2 {
     struct Tab {
         lo: __m256,
         hi: __m256,
-        e0: __m256i,
         poly: [__m256; DEG + 1],
     }
 
@@ -254,13 +253,11 @@ mod avx2 {
     unsafe fn tab(c: &Consts) -> Tab {
         let t = c.pow.unwrap_or(super::super::pow::PowTable {
             table: [0.0; 16],
-            e0: 0,
             poly: [0.0; DEG + 1],
         });
         Tab {
             lo: _mm256_loadu_ps(t.table.as_ptr()),
             hi: _mm256_loadu_ps(t.table.as_ptr().add(8)),
-            e0: _mm256_set1_epi32(t.e0),
             poly: t.poly.map(|x| _mm256_set1_ps(x)),
         }
     }
@@ -271,9 +268,10 @@ mod avx2 {
     #[inline]
     unsafe fn pow_tab(den: __m256, wc: __m256, wc15: __m256, t: &Tab) -> __m256 {
         let i = _mm256_castps_si256(den);
-        // 0 <= k < 16 because a <= den <= den_max (`field::den_max`): no clamp needed, and an
-        // out-of-range k could only pick a wrong table entry (permutes read 3 bits), never UB.
-        let k = _mm256_sub_epi32(_mm256_srli_epi32::<23>(i), t.e0);
+        // The table is stored modulo 16 (`pow.rs`): the permutes read bits 0-2 of the biased
+        // exponent, the blend bit 3. a <= den <= den_max (`field::den_max`) keeps the exponent
+        // within the table's 16 values.
+        let k = _mm256_srli_epi32::<23>(i);
         let m = _mm256_castsi256_ps(_mm256_or_si256(
             _mm256_and_si256(i, _mm256_set1_epi32(0x7f_ffff)),
             _mm256_set1_epi32(0x3f80_0000),

@@ -10,10 +10,9 @@
 /// Constants of the table path, all f32 as the kernel uses them.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct PowTable {
-    /// `2^(-b (e_min + k))`, k = 0..16.
+    /// Entry `E mod 16` is `2^(-b (E - 127))` for the biased exponents `E` of `[a, den_max]`
+    /// (at most 16 consecutive values), so the kernel indexes with `E` itself.
     pub table: [f32; 16],
-    /// Biased exponent of the table's first entry (`127 + e_min`).
-    pub e0: i32,
     /// Monomial coefficients of `m^(-b)` in `s = 4 m - 5` (`m` in [1, 1.5] -> `s` in [-1, 1]).
     pub poly: [f32; DEG + 1],
 }
@@ -38,14 +37,10 @@ pub(crate) fn pow_table(b: f64, a: f64, den_max: f64) -> Option<PowTable> {
         return None;
     }
     let mut table = [0f32; 16];
-    for (k, t) in table.iter_mut().enumerate() {
-        *t = (-b * (e0 - 127 + k as i32) as f64).exp2() as f32;
+    for e in e0..e0 + 16 {
+        table[(e % 16) as usize] = (-b * (e - 127) as f64).exp2() as f32;
     }
-    Some(PowTable {
-        table,
-        e0,
-        poly: fit(b),
-    })
+    Some(PowTable { table, poly: fit(b) })
 }
 
 /// Chebyshev interpolation of `m^(-b)` on [1, 1.5] at 32 nodes, degree 7, as monomials in s.
@@ -101,7 +96,7 @@ mod tests {
     /// The kernel's evaluation order, in scalar f32 (FMA where the kernel uses one).
     fn eval(t: &PowTable, b: f64, den: f32) -> f32 {
         let i = den.to_bits();
-        let k = ((i >> 23) as i32 - t.e0) as usize;
+        let k = ((i >> 23) % 16) as usize;
         let m = f32::from_bits((i & 0x7f_ffff) | 0x3f80_0000);
         let hiq = i & (1 << 22) != 0;
         let s = m.mul_add(if hiq { 8.0 / 3.0 } else { 4.0 }, -5.0);
