@@ -10,7 +10,7 @@
 //! * `L^p / (a + dist)` is one exact division (the divide / square-root unit is otherwise idle
 //!   next to the FMA pipes, which are the bottleneck); `b` in {0.5, 1, 1.5, 2} is then done
 //!   with multiplies and a square root; any other `b` by an exponent table and a mantissa
-//!   polynomial (`pow.rs`, rel. error < 2.5e-6), or, when `a + dist` spans more than 16
+//!   [2/2] rational (`pow.rs`, rel. error < 1e-6), or, when `a + dist` spans more than 16
 //!   octaves, a polynomial log2 / exp2 (abs. error < 4e-7 in the exponent): never a `powf`;
 //! * f32 partial sums over at most `GROUP` entries are added into f64 accumulators, so a
 //!   hundred lines with large displacements stay far inside the 2e-3 px contract.
@@ -57,7 +57,7 @@ pub(crate) enum WeightMode {
     One,
     Half,
     OneHalf,
-    /// Any other b, `a + dist` within 16 octaves: table + polynomial (`pow.rs`).
+    /// Any other b, `a + dist` within 16 octaves: table + rational (`pow.rs`).
     Table,
     /// Any other b: polynomial log2 / exp2.
     General,
@@ -238,14 +238,12 @@ mod avx2 {
         _mm256_castsi256_ps(_mm256_add_epi32(_mm256_castps_si256(p), sh))
     }
 
-    use super::super::pow::DEG;
-
     /// Registers of the table path.
     #[derive(Clone, Copy)]
     struct Tab {
         lo: __m256,
         hi: __m256,
-        poly: [__m256; DEG + 1],
+        rat: [__m256; 5],
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -253,16 +251,16 @@ mod avx2 {
     unsafe fn tab(c: &Consts) -> Tab {
         let t = c.pow.unwrap_or(super::super::pow::PowTable {
             table: [0.0; 16],
-            poly: [0.0; DEG + 1],
+            rat: [0.0; 5],
         });
         Tab {
             lo: _mm256_loadu_ps(t.table.as_ptr()),
             hi: _mm256_loadu_ps(t.table.as_ptr().add(8)),
-            poly: t.poly.map(|x| _mm256_set1_ps(x)),
+            rat: t.rat.map(|x| _mm256_set1_ps(x)),
         }
     }
 
-    /// `wc * den^(-b)` by exponent table and mantissa polynomial (see `pow.rs`, same order);
+    /// `wc * den^(-b)` by exponent table and mantissa rational (see `pow.rs`, same order);
     /// `wc15 = wc * 1.5^(-b)` is used for mantissas in [1.5, 2).
     #[target_feature(enable = "avx2,fma")]
     #[inline]
@@ -276,21 +274,20 @@ mod avx2 {
             _mm256_and_si256(i, _mm256_set1_epi32(0x7f_ffff)),
             _mm256_set1_epi32(0x3f80_0000),
         ));
-        let hiq = _mm256_castsi256_ps(_mm256_slli_epi32::<9>(i)); // mantissa bit 22 -> sign
-                                                                  // s = 4 m - 5 on [1, 1.5), s = 4 (m / 1.5) - 5 on [1.5, 2).
+        // Mantissa bit 22 -> sign: s = 4 m - 5 on [1, 1.5), s = 4 (m / 1.5) - 5 on [1.5, 2).
+        let hiq = _mm256_castsi256_ps(_mm256_slli_epi32::<9>(i));
         let s = _mm256_fmadd_ps(
             m,
             _mm256_blendv_ps(_mm256_set1_ps(4.0), _mm256_set1_ps(8.0 / 3.0), hiq),
             _mm256_set1_ps(-5.0),
         );
-        let mut p = t.poly[DEG];
-        for ck in t.poly[..DEG].iter().rev() {
-            p = _mm256_fmadd_ps(p, s, *ck);
-        }
+        let [p0, p1, p2, q1, q2] = t.rat;
+        let p = _mm256_fmadd_ps(_mm256_fmadd_ps(p2, s, p1), s, p0);
+        let q = _mm256_fmadd_ps(_mm256_fmadd_ps(q2, s, q1), s, _mm256_set1_ps(1.0));
         let tl = _mm256_permutevar8x32_ps(t.lo, k);
         let th = _mm256_permutevar8x32_ps(t.hi, k);
         let tk = _mm256_blendv_ps(tl, th, _mm256_castsi256_ps(_mm256_slli_epi32::<28>(k)));
-        _mm256_mul_ps(_mm256_mul_ps(_mm256_blendv_ps(wc, wc15, hiq), tk), p)
+        _mm256_div_ps(_mm256_mul_ps(_mm256_mul_ps(_mm256_blendv_ps(wc, wc15, hiq), tk), p), q)
     }
 
     #[target_feature(enable = "avx2,fma")]

@@ -2,9 +2,9 @@
 //!
 //! `den = 2^e * m` with `m` in `[1, 2)` (read from the float's bits). Then
 //! `den^(-b) = 2^(-b e) * m^(-b)`: the first factor comes from a 16-entry table indexed by `e`
-//! (two in-register permutes), the second from one degree-6 polynomial fitted for this `b` at
-//! call time on `[1, 1.5]`; mantissas in `[1.5, 2)` are first divided by 1.5 and the factor
-//! `1.5^(-b)` applied (folded into the per-line constant, `Entry::wc15`). Relative error < 2.5e-6 (tested), so the field keeps its 2e-3 px contract.
+//! (two in-register permutes), the second from one [2/2] rational fitted for this `b` at call
+//! time on `[1, 1.5]`; mantissas in `[1.5, 2)` are first divided by 1.5 and the factor
+//! `1.5^(-b)` applied (folded into the per-line constant, `Entry::wc15`). Relative error < 1e-6 (tested), so the field keeps its 2e-3 px contract.
 //! The table covers 16 octaves of `a + dist`; wider ranges use the log2/exp2 path instead.
 
 /// Constants of the table path, all f32 as the kernel uses them.
@@ -13,13 +13,11 @@ pub(crate) struct PowTable {
     /// Entry `E mod 16` is `2^(-b (E - 127))` for the biased exponents `E` of `[a, den_max]`
     /// (at most 16 consecutive values), so the kernel indexes with `E` itself.
     pub table: [f32; 16],
-    /// Monomial coefficients of `m^(-b)` in `s = 4 m - 5` (`m` in [1, 1.5] -> `s` in [-1, 1]).
-    pub poly: [f32; DEG + 1],
+    /// `m^(-b) ~ (p0 + p1 s + p2 s^2) / (1 + q1 s + q2 s^2)` with `s = 4 m - 5` (`m` in
+    /// [1, 1.5] -> `s` in [-1, 1]): `[p0, p1, p2, q1, q2]`. A [2/2] rational is as accurate as a
+    /// degree-9 polynomial here, and its one division runs on the otherwise idle divider.
+    pub rat: [f32; 5],
 }
-
-/// Degree of the mantissa polynomial: 6 keeps the relative error < 2.5e-6, i.e. a field error
-/// below 2.5e-6 times the spread of the displacements (< 1e-3 px even for 400 px spreads).
-pub(crate) const DEG: usize = 6;
 
 fn biased_exponent(x: f32) -> i32 {
     ((x.to_bits() >> 23) & 0xff) as i32
@@ -40,53 +38,75 @@ pub(crate) fn pow_table(b: f64, a: f64, den_max: f64) -> Option<PowTable> {
     for e in e0..e0 + 16 {
         table[(e % 16) as usize] = (-b * (e - 127) as f64).exp2() as f32;
     }
-    Some(PowTable { table, poly: fit(b) })
+    let rat = fit(b);
+    // The fit is checked, not trusted (near b = 1 the [2/2] problem is degenerate): a worse
+    // fit falls back to the log2 / exp2 path.
+    // Evaluated in f32 as the kernel does (cancellation in a near-degenerate fit shows there).
+    let [p0, p1, p2, q1, q2] = rat;
+    let worst = (0..=1024)
+        .map(|j| {
+            let m = 1.0f32 + j as f32 / 2048.0;
+            let s = m.mul_add(4.0, -5.0);
+            let approx = p2.mul_add(s, p1).mul_add(s, p0) / q2.mul_add(s, q1).mul_add(s, 1.0);
+            (approx as f64 / (m as f64).powf(-b) - 1.0).abs()
+        })
+        .fold(0.0f64, f64::max);
+    (worst < 6e-7).then_some(PowTable { table, rat })
 }
 
-/// Chebyshev interpolation of `m^(-b)` on [1, 1.5] at 32 nodes, degree 7, as monomials in s.
-fn fit(b: f64) -> [f32; DEG + 1] {
-    const N: usize = 32;
-    let mut cheb = [0f64; DEG + 1];
-    for j in 0..N {
-        let x = (std::f64::consts::PI * (j as f64 + 0.5) / N as f64).cos();
-        let fx = ((x + 5.0) / 4.0).powf(-b);
-        let (mut t0, mut t1) = (1.0, x);
-        for (k, c) in cheb.iter_mut().enumerate() {
-            let tk = if k == 0 { t0 } else { t1 };
-            *c += 2.0 / N as f64 * fx * tk;
-            if k >= 1 {
-                let t2 = 2.0 * x * t1 - t0;
-                t0 = t1;
-                t1 = t2;
+/// Weighted linearised least squares (Loeb's iteration) for the [2/2] rational of `m^(-b)`
+/// on [1, 1.5], minimising the relative error at 64 Chebyshev nodes.
+fn fit(b: f64) -> [f32; 5] {
+    const N: usize = 64;
+    let xs: Vec<f64> = (0..N)
+        .map(|j| (std::f64::consts::PI * (j as f64 + 0.5) / N as f64).cos())
+        .collect();
+    let mut wt = vec![1.0f64; N];
+    let mut sol = [1.0, 0.0, 0.0, 0.0, 0.0];
+    for _ in 0..8 {
+        // Rows (P(x) - f Q~(x)) / f = 1 with Q~ = q1 x + q2 x^2, scaled by 1 / |Q|.
+        let mut m = [[0f64; 5]; 5];
+        let mut r = [0f64; 5];
+        for (x, w) in xs.iter().zip(&wt) {
+            let f = ((x + 5.0) / 4.0).powf(-b);
+            let row = [1.0 / f, x / f, x * x / f, -x, -x * x].map(|v| v * w);
+            for i in 0..5 {
+                for j in 0..5 {
+                    m[i][j] += row[i] * row[j];
+                }
+                r[i] += row[i] * w;
             }
+        }
+        sol = solve5(m, r);
+        for (x, w) in xs.iter().zip(wt.iter_mut()) {
+            *w = 1.0 / (1.0 + sol[3] * x + sol[4] * x * x).abs();
         }
     }
-    cheb[0] *= 0.5;
-    // T_k as monomial coefficient vectors: T_{k+1} = 2 s T_k - T_{k-1}.
-    let mut mono = [0f64; DEG + 1];
-    let (mut tm1, mut t) = ([0f64; DEG + 1], [0f64; DEG + 1]);
-    t[0] = 1.0;
-    for (k, ck) in cheb.iter().enumerate() {
-        if k == 1 {
-            tm1 = t;
-            t = [0.0; DEG + 1];
-            t[1] = 1.0;
-        } else if k > 1 {
-            let mut nx = [0f64; DEG + 1];
-            for i in 0..DEG {
-                nx[i + 1] += 2.0 * t[i];
+    sol.map(|c| c as f32)
+}
+
+/// Gaussian elimination with partial pivoting (a 5 x 5 well-conditioned system).
+fn solve5(mut m: [[f64; 5]; 5], mut r: [f64; 5]) -> [f64; 5] {
+    for c in 0..5 {
+        let p = (c..5)
+            .max_by(|&i, &j| m[i][c].abs().total_cmp(&m[j][c].abs()))
+            .unwrap_or(c);
+        m.swap(c, p);
+        r.swap(c, p);
+        for i in c + 1..5 {
+            let f = m[i][c] / m[c][c];
+            for j in c..5 {
+                m[i][j] -= f * m[c][j];
             }
-            for i in 0..=DEG {
-                nx[i] -= tm1[i];
-            }
-            tm1 = t;
-            t = nx;
-        }
-        for i in 0..=DEG {
-            mono[i] += ck * t[i];
+            r[i] -= f * r[c];
         }
     }
-    mono.map(|c| c as f32)
+    let mut x = [0f64; 5];
+    for c in (0..5).rev() {
+        let s: f64 = (c + 1..5).map(|j| m[c][j] * x[j]).sum();
+        x[c] = (r[c] - s) / m[c][c];
+    }
+    x
 }
 
 #[cfg(test)]
@@ -100,27 +120,33 @@ mod tests {
         let m = f32::from_bits((i & 0x7f_ffff) | 0x3f80_0000);
         let hiq = i & (1 << 22) != 0;
         let s = m.mul_add(if hiq { 8.0 / 3.0 } else { 4.0 }, -5.0);
-        let mut p = t.poly[DEG];
-        for c in t.poly[..DEG].iter().rev() {
-            p = p.mul_add(s, *c);
-        }
+        let [p0, p1, p2, q1, q2] = t.rat;
+        let p = p2.mul_add(s, p1).mul_add(s, p0);
+        let q = q2.mul_add(s, q1).mul_add(s, 1.0);
         let fj = if hiq { 1.5f64.powf(-b) as f32 } else { 1.0 };
-        t.table[k] * (fj * p)
+        (fj * t.table[k]) * p / q
     }
 
     #[test]
-    fn relative_error_below_2_5e6() {
-        for b in [0.5, 0.77, 1.0, 1.25, 1.6, 1.93, 2.0] {
-            let t = pow_table(b, 1.0, 3000.0).unwrap();
+    fn relative_error_below_1e6() {
+        // b in {0.5, 1, 1.5, 2} never take this path; everything in between does.
+        for b in (0..=150)
+            .map(|k| 0.5 + k as f64 * 0.01)
+            .filter(|b| ![0.5, 1.0, 1.5, 2.0].contains(b))
+        {
+            let Some(t) = pow_table(b, 1.0, 3000.0) else {
+                assert!((b - 1.0).abs() < 0.02, "b = {b}: no table");
+                continue;
+            };
             let mut worst = 0f64;
             let mut d = 1.0f32;
             while d < 3000.0 {
                 let got = eval(&t, b, d) as f64;
                 let want = (d as f64).powf(-b);
                 worst = worst.max((got / want - 1.0).abs());
-                d *= 1.000_37;
+                d *= 1.003_7;
             }
-            assert!(worst < 2.5e-6, "b = {b}: {worst}");
+            assert!(worst < 1e-6, "b = {b}: {worst}");
         }
     }
 
