@@ -93,12 +93,13 @@ fn solve5(mut m: [[f64; 5]; 5], mut r: [f64; 5]) -> [f64; 5] {
             .unwrap_or(c);
         m.swap(c, p);
         r.swap(c, p);
-        for i in c + 1..5 {
-            let f = m[i][c] / m[c][c];
-            for j in c..5 {
-                m[i][j] -= f * m[c][j];
+        let (pivot_row, pivot_r) = (m[c], r[c]);
+        for (row, ri) in m.iter_mut().zip(r.iter_mut()).skip(c + 1) {
+            let f = row[c] / pivot_row[c];
+            for (a, pv) in row.iter_mut().zip(pivot_row.iter()).skip(c) {
+                *a -= f * pv;
             }
-            r[i] -= f * r[c];
+            *ri -= f * pivot_r;
         }
     }
     let mut x = [0f64; 5];
