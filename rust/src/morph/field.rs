@@ -42,10 +42,16 @@ struct LineAff {
     dy: Aff,
     u: Aff,
     wc: f64,
-    mid_x: f64,
+    /// With wrap: first column using copy k = 0 and first column using k = +1 (columns before
+    /// `k0_from` use k = -1). Fixed per line, so computed once (ceil/floor are libm calls on
+    /// baseline x86_64).
+    k0_from: i64,
+    k1_from: i64,
 }
 
-fn line_aff(pair: &LinePair, prm: &MorphParams, mode: WeightMode) -> LineAff {
+fn line_aff(pair: &LinePair, prm: &MorphParams, mode: WeightMode, width: f64) -> LineAff {
+    // k = -1 for x < mid - W/2, k = +1 for x > mid + W/2, else 0 (ties: k = 0).
+    let mid_x = 0.5 * (pair.dst.p[0] + pair.dst.q[0]);
     let [sx, sy] = prm.pixel_scale;
     let (pmx, pmy) = (pair.dst.p[0] * sx, pair.dst.p[1] * sy);
     let (dmx, dmy) = (pair.dst.q[0] * sx - pmx, pair.dst.q[1] * sy - pmy);
@@ -94,7 +100,8 @@ fn line_aff(pair: &LinePair, prm: &MorphParams, mode: WeightMode) -> LineAff {
         dy,
         u: zero.scale_add(1.0 / lm, along),
         wc,
-        mid_x: 0.5 * (pair.dst.p[0] + pair.dst.q[0]),
+        k0_from: (mid_x - 0.5 * width).ceil().clamp(-1e15, 1e15) as i64,
+        k1_from: ((mid_x + 0.5 * width).floor() + 1.0).clamp(-1e15, 1e15) as i64,
     }
 }
 
@@ -203,7 +210,7 @@ pub fn field(
     if pow.is_some() {
         mode = WeightMode::Table;
     }
-    let lines: Vec<LineAff> = pairs.iter().map(|p| line_aff(p, params, mode)).collect();
+    let lines: Vec<LineAff> = pairs.iter().map(|p| line_aff(p, params, mode, width as f64)).collect();
     let ctx = Ctx {
         lines: &lines,
         f15: 1.5f64.powf(-params.b),
@@ -300,9 +307,8 @@ impl Ctx<'_> {
                     continue;
                 }
                 // k = -1 for x < mid - W/2, k = +1 for x > mid + W/2, else 0 (ties: k = 0).
-                let lo0 = ((l.mid_x - 0.5 * wf - xsf).ceil()).clamp(0.0, SEG as f64) as usize;
-                let hi0 = ((l.mid_x + 0.5 * wf - xsf).floor() + 1.0).clamp(0.0, SEG as f64) as usize;
-                let hi0 = hi0.max(lo0);
+                let lo0 = (l.k0_from - xs as i64).clamp(0, SEG as i64) as usize;
+                let hi0 = ((l.k1_from - xs as i64).clamp(0, SEG as i64) as usize).max(lo0);
                 for (k, lo, hi) in [(-1.0, 0, lo0), (0.0, lo0, hi0), (1.0, hi0, SEG)] {
                     if lo >= hi {
                         continue;

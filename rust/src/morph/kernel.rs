@@ -398,11 +398,15 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     unsafe fn add64(dst: &mut [f64], a: __m256, b: __m256) {
-        let mut tmp = [0f32; 16];
-        _mm256_storeu_ps(tmp.as_mut_ptr(), a);
-        _mm256_storeu_ps(tmp.as_mut_ptr().add(8), b);
-        for (d, t) in dst.iter_mut().zip(tmp.iter()) {
-            *d += *t as f64;
+        let Some(d) = dst.get_mut(..16) else { return };
+        let p = d.as_mut_ptr();
+        // SAFETY: `d` has 16 elements; unaligned loads / stores.
+        for (k, v) in [a, b].into_iter().enumerate() {
+            let lo = _mm256_cvtps_pd(_mm256_castps256_ps128(v));
+            let hi = _mm256_cvtps_pd(_mm256_extractf128_ps::<1>(v));
+            let q = p.add(8 * k);
+            _mm256_storeu_pd(q, _mm256_add_pd(_mm256_loadu_pd(q), lo));
+            _mm256_storeu_pd(q.add(4), _mm256_add_pd(_mm256_loadu_pd(q.add(4)), hi));
         }
     }
 
