@@ -22,6 +22,7 @@ from .study import ExpressionTemplate, Study, build_template
 from . import simulate, templates
 
 # --- morph ---
+from . import morph  # noqa: E402  (faceexpr.morph.field / warp / morph / blend)
 
 # --- render / export ---
 from . import export, render
@@ -55,6 +56,8 @@ __all__ = [
     "Study",
     "ExpressionTemplate",
     "build_template",
+    # morph
+    "morph",
     "simulate",
     "templates",
     # render / export

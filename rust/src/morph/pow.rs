@@ -1,0 +1,160 @@
+//! `den^(-b)` for a real `b` without a per-sample `powf` (the general-b weight path).
+//!
+//! `den = 2^e * m` with `m` in `[1, 2)` (read from the float's bits). Then
+//! `den^(-b) = 2^(-b e) * m^(-b)`: the first factor comes from a 16-entry table indexed by `e`
+//! (two in-register permutes), the second from one [2/2] rational fitted for this `b` at call
+//! time on `[1, 1.5]`; mantissas in `[1.5, 2)` are first divided by 1.5 and the factor
+//! `1.5^(-b)` applied (folded into the per-line constant, `Entry::wc15`). Relative error < 1e-6 (tested), so the field keeps its 2e-3 px contract.
+//! The table covers 16 octaves of `a + dist`; wider ranges use the log2/exp2 path instead.
+
+/// Constants of the table path, all f32 as the kernel uses them.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct PowTable {
+    /// Entry `E mod 16` is `2^(-b (E - 127))` for the biased exponents `E` of `[a, den_max]`
+    /// (at most 16 consecutive values), so the kernel indexes with `E` itself.
+    pub table: [f32; 16],
+    /// `m^(-b) ~ (p0 + p1 s + p2 s^2) / (1 + q1 s + q2 s^2)` with `s = 4 m - 5` (`m` in
+    /// [1, 1.5] -> `s` in [-1, 1]): `[p0, p1, p2, q1, q2]`. A [2/2] rational is as accurate as a
+    /// degree-9 polynomial here, and its one division runs on the otherwise idle divider.
+    pub rat: [f32; 5],
+}
+
+fn biased_exponent(x: f32) -> i32 {
+    ((x.to_bits() >> 23) & 0xff) as i32
+}
+
+/// The table for `den` in `[a, den_max]`, or None when that is more than 16 octaves (or `a`
+/// is not a normal f32).
+pub(crate) fn pow_table(b: f64, a: f64, den_max: f64) -> Option<PowTable> {
+    let (lo, hi) = (a as f32, den_max as f32);
+    if !(lo.is_normal() && hi.is_normal()) {
+        return None;
+    }
+    let (e0, e1) = (biased_exponent(lo), biased_exponent(hi));
+    if e1 - e0 >= 16 {
+        return None;
+    }
+    let mut table = [0f32; 16];
+    for e in e0..e0 + 16 {
+        table[(e % 16) as usize] = (-b * (e - 127) as f64).exp2() as f32;
+    }
+    let rat = fit(b);
+    // The fit is checked, not trusted (near b = 1 the [2/2] problem is degenerate): a worse
+    // fit falls back to the log2 / exp2 path.
+    // Evaluated in f32 as the kernel does (cancellation in a near-degenerate fit shows there).
+    let [p0, p1, p2, q1, q2] = rat;
+    let worst = (0..=1024)
+        .map(|j| {
+            let m = 1.0f32 + j as f32 / 2048.0;
+            let s = m.mul_add(4.0, -5.0);
+            let approx = p2.mul_add(s, p1).mul_add(s, p0) / q2.mul_add(s, q1).mul_add(s, 1.0);
+            (approx as f64 / (m as f64).powf(-b) - 1.0).abs()
+        })
+        .fold(0.0f64, f64::max);
+    (worst < 6e-7).then_some(PowTable { table, rat })
+}
+
+/// Weighted linearised least squares (Loeb's iteration) for the [2/2] rational of `m^(-b)`
+/// on [1, 1.5], minimising the relative error at 64 Chebyshev nodes.
+fn fit(b: f64) -> [f32; 5] {
+    const N: usize = 64;
+    let xs: Vec<f64> = (0..N)
+        .map(|j| (std::f64::consts::PI * (j as f64 + 0.5) / N as f64).cos())
+        .collect();
+    let mut wt = vec![1.0f64; N];
+    let mut sol = [1.0, 0.0, 0.0, 0.0, 0.0];
+    for _ in 0..8 {
+        // Rows (P(x) - f Q~(x)) / f = 1 with Q~ = q1 x + q2 x^2, scaled by 1 / |Q|.
+        let mut m = [[0f64; 5]; 5];
+        let mut r = [0f64; 5];
+        for (x, w) in xs.iter().zip(&wt) {
+            let f = ((x + 5.0) / 4.0).powf(-b);
+            let row = [1.0 / f, x / f, x * x / f, -x, -x * x].map(|v| v * w);
+            for i in 0..5 {
+                for j in 0..5 {
+                    m[i][j] += row[i] * row[j];
+                }
+                r[i] += row[i] * w;
+            }
+        }
+        sol = solve5(m, r);
+        for (x, w) in xs.iter().zip(wt.iter_mut()) {
+            *w = 1.0 / (1.0 + sol[3] * x + sol[4] * x * x).abs();
+        }
+    }
+    sol.map(|c| c as f32)
+}
+
+/// Gaussian elimination with partial pivoting (a 5 x 5 well-conditioned system).
+fn solve5(mut m: [[f64; 5]; 5], mut r: [f64; 5]) -> [f64; 5] {
+    for c in 0..5 {
+        let p = (c..5)
+            .max_by(|&i, &j| m[i][c].abs().total_cmp(&m[j][c].abs()))
+            .unwrap_or(c);
+        m.swap(c, p);
+        r.swap(c, p);
+        let (pivot_row, pivot_r) = (m[c], r[c]);
+        for (row, ri) in m.iter_mut().zip(r.iter_mut()).skip(c + 1) {
+            let f = row[c] / pivot_row[c];
+            for (a, pv) in row.iter_mut().zip(pivot_row.iter()).skip(c) {
+                *a -= f * pv;
+            }
+            *ri -= f * pivot_r;
+        }
+    }
+    let mut x = [0f64; 5];
+    for c in (0..5).rev() {
+        let s: f64 = (c + 1..5).map(|j| m[c][j] * x[j]).sum();
+        x[c] = (r[c] - s) / m[c][c];
+    }
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The kernel's evaluation order, in scalar f32 (FMA where the kernel uses one).
+    fn eval(t: &PowTable, b: f64, den: f32) -> f32 {
+        let i = den.to_bits();
+        let k = ((i >> 23) % 16) as usize;
+        let m = f32::from_bits((i & 0x7f_ffff) | 0x3f80_0000);
+        let hiq = i & (1 << 22) != 0;
+        let s = m.mul_add(if hiq { 8.0 / 3.0 } else { 4.0 }, -5.0);
+        let [p0, p1, p2, q1, q2] = t.rat;
+        let p = p2.mul_add(s, p1).mul_add(s, p0);
+        let q = q2.mul_add(s, q1).mul_add(s, 1.0);
+        let fj = if hiq { 1.5f64.powf(-b) as f32 } else { 1.0 };
+        (fj * t.table[k]) * p / q
+    }
+
+    #[test]
+    fn relative_error_below_1e6() {
+        // b in {0.5, 1, 1.5, 2} never take this path; everything in between does.
+        for b in (0..=150)
+            .map(|k| 0.5 + k as f64 * 0.01)
+            .filter(|b| ![0.5, 1.0, 1.5, 2.0].contains(b))
+        {
+            let Some(t) = pow_table(b, 1.0, 3000.0) else {
+                assert!((b - 1.0).abs() < 0.02, "b = {b}: no table");
+                continue;
+            };
+            let mut worst = 0f64;
+            let mut d = 1.0f32;
+            while d < 3000.0 {
+                let got = eval(&t, b, d) as f64;
+                let want = (d as f64).powf(-b);
+                worst = worst.max((got / want - 1.0).abs());
+                d *= 1.003_7;
+            }
+            assert!(worst < 1e-6, "b = {b}: {worst}");
+        }
+    }
+
+    #[test]
+    fn too_wide_ranges_fall_back() {
+        assert!(pow_table(1.3, 1e-3, 1e4).is_none());
+        assert!(pow_table(1.3, 0.0, 1e4).is_none());
+        assert!(pow_table(1.3, 0.5, 1e4).is_some());
+    }
+}
