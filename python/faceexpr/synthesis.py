@@ -27,7 +27,6 @@ from typing import Iterator, Sequence
 import numpy as np
 
 from . import morph
-from .frame import HeadFrame
 from .landmarks import SCHEME, Landmarks, lookup
 from .scan import CylGrid, Scan
 from .study import ExpressionTemplate
@@ -111,18 +110,20 @@ def _neutral_points(scan: Scan, landmarks: Landmarks) -> np.ndarray:
     lm = landmarks
     if not np.all(lm.has_xyz):
         if not np.all(lm.has_xyz | lm.has_image):
-            missing = [c for c, ok in zip(lm.codes, lm.has_xyz | lm.has_image) if not ok]
+            missing = [c for c, ok in zip(lm.scheme.codes, lm.has_xyz | lm.has_image) if not ok]
             raise ValueError(f"landmarks missing (neither xyz nor image coordinates): {', '.join(missing)}")
         lm = lookup(scan, lm)
     return np.asarray(lm.points(), dtype=np.float64)
 
 
 def target_points(points: np.ndarray, template: ExpressionTemplate, k: np.ndarray) -> np.ndarray:
-    """Target (42, 3) mm of neutral ``points`` under ``template`` at per-point intensity ``k``."""
-    ref = SCHEME.indices(SCHEME.reference_sets[template.reference])
-    frame = HeadFrame.from_points(points[ref[0]], points[ref[1]], points[ref[2]],
-                                  scale_normalised=template.frame == "normalised")
-    return points + frame.to_displacement(k[:, None] * template.delta)
+    """Target (42, 3) mm of neutral ``points`` under ``template`` at per-point intensity ``k``.
+
+    The template's own frame (paper, scale-normalised, ...) turns its (a, b, c) change into this
+    head's displacement; the displacement is linear in the intensity, so a per-point ``k`` scales it.
+    """
+    full = template.apply(points, intensity=1.0)
+    return points + k[:, None] * (full - points)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -248,12 +249,14 @@ class _Field:
 
 
 def _correct(fld: _Field, scan: Scan, geo: _Geometry, scale: tuple[float, float], radius: float,
-             active: np.ndarray, iterations: int = 2) -> None:
+             active: np.ndarray, weight: np.ndarray, iterations: int = 3) -> None:
     """Add a compactly supported RBF correction so that every active feature point lands exactly.
 
     At each target pixel T_k the field must return the neutral position S_k, and the range there
     must become the target radius. The residuals are interpolated with Wendland C2 kernels of
     radius ``radius`` mm (metric pixel scale), which are exact at the centres and zero far away.
+    The correction is scaled by the angular falloff ``weight`` (W,) like the rest of the field, so
+    points inside the falloff's inner angle land exactly and nothing beyond its outer angle moves.
     """
     grid = scan.grid
     periodic = grid.is_periodic
@@ -262,7 +265,8 @@ def _correct(fld: _Field, scan: Scan, geo: _Geometry, scale: tuple[float, float]
     S = geo.src[active]
     sx, sy = scale
     P = np.stack([T[:, 0] * sx, T[:, 1] * sy], -1)
-    phi = _wendland(np.linalg.norm(P[:, None] - P[None], axis=-1) / radius)
+    tw = _bilinear(np.broadcast_to(weight, (grid.n_height, W)), T[:, 0], T[:, 1], periodic)
+    phi_w = _wendland(np.linalg.norm(P[:, None] - P[None], axis=-1) / radius) * tw[:, None]
     # pixels within reach of a centre, as a bounding box (unwrapped columns)
     pad_c, pad_r = radius / sx + 1, radius / sy + 1
     c_lo, c_hi = int(math.floor(T[:, 0].min() - pad_c)), int(math.ceil(T[:, 0].max() + pad_c))
@@ -272,6 +276,7 @@ def _correct(fld: _Field, scan: Scan, geo: _Geometry, scale: tuple[float, float]
     cols_m = np.mod(cols_u, W).astype(np.int64) if periodic else np.clip(cols_u, 0, W - 1).astype(np.int64)
     gx, gy = np.meshgrid(cols_u * sx, rows * sy)
     K = _wendland(np.hypot(gx[..., None] - P[:, 0], gy[..., None] - P[:, 1]) / radius)  # (h, w, n)
+    K *= weight[cols_m][None, :, None]
     r_target = geo.r_dst[active]
     for _ in range(iterations):
         f_at = _bilinear(fld.xy, T[:, 0], T[:, 1], periodic)
@@ -280,7 +285,7 @@ def _correct(fld: _Field, scan: Scan, geo: _Geometry, scale: tuple[float, float]
         src_r = _bilinear(scan.range, f_at[:, 0], f_at[:, 1], periodic)
         e_r = r_target - (src_r + _bilinear(fld.dr, T[:, 0], T[:, 1], periodic))
         e = np.concatenate([e_xy, np.nan_to_num(e_r)[:, None]], axis=-1)
-        coef = np.linalg.solve(phi + 1e-9 * np.eye(len(P)), e)
+        coef = np.linalg.lstsq(phi_w, e, rcond=1e-10)[0]
         corr = K @ coef  # (h, w, 3)
         rr = rows.astype(np.int64)[:, None]
         np.add.at(fld.xy, (rr, cols_m[None, :]), corr[..., :2])
@@ -300,11 +305,11 @@ def apply_expression(
     left: float | None = None,
     right: float | None = None,
     groups: Sequence[int] = (1, 2, 3),
-    a: float = 1.0,
+    a: float = 25.0,
     b: float = 2.0,
     p: float = 0.5,
     falloff_deg: tuple[float, float] | None = (60.0, 85.0),
-    correction_radius: float | None = 30.0,
+    correction_radius: float | None = 60.0,
 ) -> Scan:
     """Give a neutral scan the expression of ``template``.
 
@@ -324,6 +329,10 @@ def apply_expression(
         Line groups of :func:`line_set` to use.
     a, b, p : float
         Beier-Neely parameters; ``a`` in millimetres (the field uses the metric pixel scale).
+        The default ``a = 25`` mm is much smoother than the image-morphing habit of ``a ~ 1``
+        pixel: a face deforms smoothly between its muscle lines, and on held-out ICT identities it
+        halves the surface error of ``a = 1`` mm once the correction is on
+        (``benchmarks/RESULTS_synthesis.md``).
     falloff_deg : (float, float) or None
         The displacement fades from 1 to 0 between these angular distances (degrees) from the
         nose's longitude; None disables it (plain Beier-Neely far field).
@@ -361,14 +370,13 @@ def apply_expression(
     ident = np.stack(np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64)), -1)
     disp = fxy.astype(np.float64) - ident
     dr = fdr[..., 0].astype(np.float64)
-    if falloff_deg is not None:
-        w = _falloff(grid, geo.nose_col, falloff_deg)
-        disp *= w[None, :, None]
-        dr *= w[None, :]
+    w = np.ones(W) if falloff_deg is None else _falloff(grid, geo.nose_col, falloff_deg)
+    disp *= w[None, :, None]
+    dr *= w[None, :]
     fld = _Field(ident + disp, dr)
     if correction_radius is not None:
-        moving = np.abs(k) > 0
-        _correct(fld, scan, geo, scale, float(correction_radius), moving & np.isfinite(geo.r_src))
+        moving = (np.abs(k) > 0) & np.isfinite(geo.r_src)
+        _correct(fld, scan, geo, scale, float(correction_radius), moving, w)
     moved = (np.abs(fld.xy - ident).max(axis=-1) > 1e-7) | (np.abs(fld.dr) > 1e-9)
     field32 = fld.xy.astype(np.float32)
     rng_w = morph.warp(scan.range, field32, wrap_x=grid.is_periodic) + fld.dr.astype(np.float32)
