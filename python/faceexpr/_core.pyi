@@ -1,17 +1,18 @@
 """Type stubs for the native module ``faceexpr._core`` (checked with ``mypy.stubtest``)."""
 
+from os import PathLike
+from typing import Any
+
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
 
+_Grid = tuple[int, int, float, float, float, float]  # CylGrid.as_tuple()
+
 class FormatError(ValueError): ...
 
 # --- formats ---
-from os import PathLike
-from typing import Any
-
-_Grid = tuple[int, int, float, float, float, float]
 
 def echo_read(
     path: str | PathLike[str],
@@ -37,7 +38,6 @@ def exr_encode(
 
 # --- geometry ---
 # grid tuples are CylGrid.as_tuple(): (n_theta, n_height, dtheta, dy, theta0, y0)
-_Grid = tuple[int, int, float, float, float, float]
 
 def points(range: npt.NDArray[np.float32], grid: _Grid) -> npt.NDArray[np.float32]: ...
 def normals(range: npt.NDArray[np.float32], grid: _Grid) -> npt.NDArray[np.float32]: ...
