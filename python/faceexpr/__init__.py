@@ -24,6 +24,10 @@ from . import simulate, templates
 # --- morph ---
 from . import morph  # noqa: E402  (faceexpr.morph.field / warp / morph / blend)
 
+# --- synthesis ---
+from . import synthesis
+from .synthesis import animate, apply_expression
+
 # --- render / export ---
 from . import export, render
 from .export import write_glb, write_mesh_sequence
@@ -60,6 +64,10 @@ __all__ = [
     "morph",
     "simulate",
     "templates",
+    # synthesis
+    "synthesis",
+    "apply_expression",
+    "animate",
     # render / export
     "export",
     "render",
