@@ -98,6 +98,85 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_template(spec: str):
+    from . import templates
+    from .study import ExpressionTemplate
+
+    if spec.lower().endswith(".json") or Path(spec).exists():
+        return ExpressionTemplate.load(spec)
+    return templates.load(spec)
+
+
+def _scan_and_landmarks(args: argparse.Namespace):
+    from .io import read_scan
+    from .landmarks import Landmarks
+
+    return read_scan(args.scan, texture=getattr(args, "texture", None)), Landmarks.load(args.landmarks)
+
+
+def _cmd_apply(args: argparse.Namespace) -> int:
+    from .io import write_scan
+    from .synthesis import apply_expression
+
+    scan, lm = _scan_and_landmarks(args)
+    out = apply_expression(scan, lm, _load_template(args.template), args.intensity, left=args.left, right=args.right)
+    print(f"wrote {write_scan(out, args.out)}")
+    return 0
+
+
+def _read_any_mesh(path: Path):
+    if path.suffix.lower() in MESH_SUFFIXES:
+        from .mesh_io import read_mesh
+
+        return read_mesh(path)
+    from .io import read_scan
+
+    return read_scan(path).to_mesh()
+
+
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .render import fit_camera, render, save_gif, save_mp4
+    from .synthesis import animate
+
+    scan, lm = _scan_and_landmarks(args)
+    tpl = _load_template(args.template)
+    cam = fit_camera(scan.to_mesh(), azimuth=args.azimuth, size=(args.size, args.size))
+    images = []
+    frames = animate(scan, lm, tpl, frames=args.frames, curve=args.curve, left=args.left, right=args.right)
+    for s in tqdm(frames, total=args.frames, desc="animate", unit="frame", disable=args.quiet):
+        images.append(render(s.to_mesh(), camera=cam, size=(args.size, args.size)))
+    out = Path(args.out)
+    path = save_mp4(images, out, fps=args.fps) if out.suffix.lower() == ".mp4" else save_gif(images, out, fps=args.fps)
+    print(f"wrote {path} ({len(images)} frames)")
+    return 0
+
+
+def _cmd_template_build(args: argparse.Namespace) -> int:
+    from .study import Study, build_template
+
+    study = Study.from_csv(args.study, source=str(args.study))
+    tpl = build_template(study, args.expression, center=args.center, frame=args.frame)
+    tpl.save(args.out)
+    print(f"wrote {args.out}: {args.expression} from {len(tpl.subjects)} subjects")
+    if args.plot:
+        from .demo import plot_template_png
+
+        plot_template_png(tpl, Path(args.plot))
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from .render import fit_camera, render, save_png
+
+    mesh = _read_any_mesh(Path(args.input))
+    cam = fit_camera(mesh, azimuth=args.azimuth, elevation=args.elevation, size=(args.size, args.size))
+    print(f"wrote {save_png(render(mesh, camera=cam, size=(args.size, args.size)), args.out)}")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="faceexpr",
@@ -133,6 +212,49 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--landmarks", type=Path, default=None, help="landmarks JSON for --scan")
     s.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     s.set_defaults(func=_cmd_demo)
+
+    def expression_args(s: argparse.ArgumentParser) -> None:
+        s.add_argument("scan", type=Path, help="neutral scan (Echo, EXR or PNG)")
+        s.add_argument("landmarks", type=Path, help="its landmarks (faceexpr landmarks JSON)")
+        s.add_argument("--template", default="smile",
+                       help="built-in template name (faceexpr.templates.names()) or a template JSON (default smile)")
+        s.add_argument("--left", type=float, default=None, help="intensity of the left side")
+        s.add_argument("--right", type=float, default=None, help="intensity of the right side")
+
+    s = sub.add_parser("apply", help="put an expression template on a neutral scan")
+    expression_args(s)
+    s.add_argument("--intensity", type=float, default=1.0, help="0 = neutral, 1 = the full template (default 1)")
+    s.add_argument("--out", required=True, help="output scan; the format follows the extension")
+    s.set_defaults(func=_cmd_apply)
+
+    s = sub.add_parser("animate", help="render an expression growing on a neutral scan (GIF or MP4)")
+    expression_args(s)
+    s.add_argument("--frames", type=int, default=30)
+    s.add_argument("--curve", default="ease-in-out", choices=["linear", "ease-in-out", "sine"])
+    s.add_argument("--fps", type=float, default=15.0)
+    s.add_argument("--size", type=int, default=384, help="image size in pixels (square)")
+    s.add_argument("--azimuth", type=float, default=0.0, help="camera azimuth in degrees (0 = front)")
+    s.add_argument("--out", required=True, help=".gif, or .mp4 (needs imageio-ffmpeg)")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cmd_animate)
+
+    t = sub.add_parser("template", help="expression templates").add_subparsers(dest="template_command", required=True)
+    s = t.add_parser("build", help="build a template from a study CSV (Study.to_csv)")
+    s.add_argument("study", type=Path)
+    s.add_argument("--expression", required=True)
+    s.add_argument("--frame", default="paper", choices=["paper", "normalised", "kabsch", "kabsch-normalised"])
+    s.add_argument("--center", default="mean", choices=["mean", "median"])
+    s.add_argument("--out", required=True, help="template JSON")
+    s.add_argument("--plot", default=None, help="also write the paper's figure 3 as PNG")
+    s.set_defaults(func=_cmd_template_build)
+
+    s = sub.add_parser("render", help="render a scan or mesh to a PNG with the offscreen renderer")
+    s.add_argument("input", type=Path)
+    s.add_argument("--out", required=True)
+    s.add_argument("--size", type=int, default=512)
+    s.add_argument("--azimuth", type=float, default=0.0)
+    s.add_argument("--elevation", type=float, default=0.0)
+    s.set_defaults(func=_cmd_render)
     return p
 
 
