@@ -23,6 +23,7 @@ pub mod grid;
 pub mod mesh;
 pub mod morph;
 pub mod raster;
+pub mod rbf;
 pub mod render;
 pub mod scan;
 

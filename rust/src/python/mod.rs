@@ -8,6 +8,7 @@ mod errors;
 mod formats;
 mod geometry;
 mod morph;
+mod rbf;
 mod render;
 mod util;
 
@@ -18,6 +19,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     formats::register(m)?;
     geometry::register(m)?;
     morph::register(m)?;
+    rbf::register(m)?;
     render::register(m)?;
     Ok(())
 }

@@ -1,0 +1,134 @@
+//! Compactly supported radial-basis fields (Wendland C2), the exact correction that expression
+//! synthesis adds to a feature-line field so that every feature point lands on its target.
+//!
+//! The kernel `phi(r) = (1 - r/R)^4 (4 r/R + 1)` for `r < R`, zero beyond, is positive definite
+//! in up to three dimensions, so interpolation at distinct centres is well posed, and the field is
+//! exactly zero farther than `R` from every centre.
+
+use crate::error::{Error, Result};
+use rayon::prelude::*;
+
+/// Wendland C2 function of `q = r / R` (zero for `q >= 1`).
+#[inline]
+pub fn wendland_c2(q: f64) -> f64 {
+    if q >= 1.0 {
+        0.0
+    } else {
+        let t = 1.0 - q;
+        let t2 = t * t;
+        t2 * t2 * (4.0 * q + 1.0)
+    }
+}
+
+/// A pixel box of a (possibly periodic) image: columns `col0 .. col0 + width` (unwrapped, may lie
+/// outside `[0, W)`), rows `row0 .. row0 + height`.
+#[derive(Clone, Copy, Debug)]
+pub struct PixelBox {
+    pub col0: i64,
+    pub row0: i64,
+    pub width: usize,
+    pub height: usize,
+}
+
+/// Evaluate `sum_k phi(|X - c_k| / radius) coef[k, :]` at every pixel X of `bx`, in metric
+/// coordinates `(col * sx, row * sy)`, into `out` (`height * width * n_values`, row-major).
+///
+/// `centres` is `n * 2` metric (x, y); `coef` is `n * n_values`. Deterministic: each pixel sums
+/// its centres in index order whatever the thread count.
+pub fn eval_into(
+    centres: &[f64],
+    coef: &[f64],
+    n_values: usize,
+    radius: f64,
+    scale: (f64, f64),
+    bx: PixelBox,
+    out: &mut [f64],
+) -> Result<()> {
+    if centres.len() % 2 != 0 {
+        return Err(Error::invalid("centres", format!("length {} is not a multiple of 2", centres.len())));
+    }
+    let n = centres.len() / 2;
+    if n_values == 0 || coef.len() != n * n_values {
+        return Err(Error::invalid("coef", format!("has {} values, {n} centres x {n_values} need {}", coef.len(), n * n_values)));
+    }
+    if !(radius.is_finite() && radius > 0.0) {
+        return Err(Error::invalid("radius", format!("must be finite and > 0, got {radius}")));
+    }
+    if !(scale.0.is_finite() && scale.0 > 0.0 && scale.1.is_finite() && scale.1 > 0.0) {
+        return Err(Error::invalid("pixel_scale", format!("must be finite and > 0, got {scale:?}")));
+    }
+    if centres.iter().chain(coef).any(|v| !v.is_finite()) {
+        return Err(Error::invalid("centres", "centres and coefficients must be finite"));
+    }
+    let need = bx
+        .width
+        .checked_mul(bx.height)
+        .and_then(|p| p.checked_mul(n_values))
+        .ok_or_else(|| Error::invalid("box", "size overflows"))?;
+    if out.len() != need {
+        return Err(Error::invalid("out", format!("has {} values, box needs {need}", out.len())));
+    }
+    if need == 0 {
+        return Ok(());
+    }
+    let inv_r = 1.0 / radius;
+    let r2 = radius * radius;
+    let row_len = bx.width * n_values;
+    out.par_chunks_mut(row_len).enumerate().for_each(|(i, row)| {
+        let y = (bx.row0 + i as i64) as f64 * scale.1;
+        // centres whose support reaches this row
+        let near: Vec<usize> = (0..n).filter(|&k| (centres[2 * k + 1] - y).abs() < radius).collect();
+        for (j, px) in row.chunks_exact_mut(n_values).enumerate() {
+            let x = (bx.col0 + j as i64) as f64 * scale.0;
+            px.iter_mut().for_each(|v| *v = 0.0);
+            for &k in &near {
+                let dx = x - centres[2 * k];
+                let dy = y - centres[2 * k + 1];
+                let d2 = dx * dx + dy * dy;
+                if d2 < r2 {
+                    let w = wendland_c2(d2.sqrt() * inv_r);
+                    for (v, c) in px.iter_mut().zip(&coef[k * n_values..(k + 1) * n_values]) {
+                        *v += w * c;
+                    }
+                }
+            }
+        }
+    });
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernel_is_one_at_centre_and_zero_at_support() {
+        assert_eq!(wendland_c2(0.0), 1.0);
+        assert_eq!(wendland_c2(1.0), 0.0);
+        assert!(wendland_c2(0.5) > 0.0 && wendland_c2(0.5) < 1.0);
+    }
+
+    #[test]
+    fn single_centre_matches_formula() {
+        let bx = PixelBox { col0: -2, row0: 0, width: 5, height: 3 };
+        let mut out = vec![0.0; 15];
+        eval_into(&[0.0, 1.0], &[2.0], 1, 2.5, (1.0, 1.0), bx, &mut out).unwrap();
+        for i in 0..3 {
+            for j in 0..5 {
+                let (x, y) = (j as f64 - 2.0, i as f64);
+                let r = (x * x + (y - 1.0) * (y - 1.0)).sqrt();
+                assert!((out[i * 5 + j] - 2.0 * wendland_c2(r / 2.5)).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn bad_arguments_are_errors() {
+        let bx = PixelBox { col0: 0, row0: 0, width: 2, height: 2 };
+        let mut out = vec![0.0; 4];
+        assert!(eval_into(&[0.0], &[1.0], 1, 1.0, (1.0, 1.0), bx, &mut out).is_err());
+        assert!(eval_into(&[0.0, 0.0], &[1.0], 1, 0.0, (1.0, 1.0), bx, &mut out).is_err());
+        assert!(eval_into(&[0.0, f64::NAN], &[1.0], 1, 1.0, (1.0, 1.0), bx, &mut out).is_err());
+        assert!(eval_into(&[0.0, 0.0], &[1.0], 1, 1.0, (1.0, 1.0), bx, &mut out[..3]).is_err());
+    }
+}
