@@ -88,6 +88,7 @@ def main():
     ap.add_argument("--size", type=int, default=1024)
     ap.add_argument("--lines", type=int, default=40)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=3, help="repeat the whole set; median over rounds")
     ap.add_argument("--write", type=Path, help="write the results table (Markdown) here")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -112,19 +113,29 @@ def main():
         cv2.remap(rimg, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
     )
 
-    t = {}
-    t["numpy_field"] = median_time(lambda: peers.field_numpy(size, size, c), runs, "numpy_field")
-    t["numpy_morph"] = median_time(lambda: remap(*peers.field_numpy(size, size, c)), runs, "numpy_morph")
-    t["numba_field"] = median_time(lambda: peers.field_numba(size, size, c), runs, "numba_field")
-    t["numba_morph"] = median_time(lambda: remap(*peers.field_numba(size, size, c)), runs, "numba_morph")
-    t["c_field"] = median_time(lambda: cfield(size, size, c, threads=thr), runs, "c_field")
-    t["c_field_1t"] = median_time(lambda: cfield(size, size, c, threads=1), runs, "c_field_1t")
-    t["c_field_b1.25"] = median_time(lambda: cfield(size, size, c, b=1.25, threads=thr), runs, "c_field_b1.25")
-    fe = faceexpr_times(runs, size, n)
-    t.update({f"fe_{k}": v for k, v in fe.items()})
+    def one_round():
+        t = {}
+        # faceexpr and C first: Numba's TBB workers linger after a parallel region and were seen to
+        # halve the speed of other thread pools measured after them in the same process.
+        fe = faceexpr_times(runs, size, n)
+        t.update({f"fe_{k}": v for k, v in fe.items()})
+        t["c_field"] = median_time(lambda: cfield(size, size, c, threads=thr), runs, "c_field")
+        t["c_field_1t"] = median_time(lambda: cfield(size, size, c, threads=1), runs, "c_field_1t")
+        t["c_field_b1.25"] = median_time(lambda: cfield(size, size, c, b=1.25, threads=thr), runs, "c_field_b1.25")
+        f = fm.field((size, size), dst, src)
+        mx, my = np.ascontiguousarray(f[..., 0]), np.ascontiguousarray(f[..., 1])
+        t["cv2_warp"] = median_time(lambda: remap(mx, my), runs, "cv2_warp")
+        t["numpy_field"] = median_time(lambda: peers.field_numpy(size, size, c), runs, "numpy_field")
+        t["numpy_morph"] = median_time(lambda: remap(*peers.field_numpy(size, size, c)), runs, "numpy_morph")
+        t["numba_field"] = median_time(lambda: peers.field_numba(size, size, c), runs, "numba_field")
+        t["numba_morph"] = median_time(lambda: remap(*peers.field_numba(size, size, c)), runs, "numba_morph")
+        return t
+
+    # Other jobs on a shared machine come in bursts: repeat the whole set in rounds and keep,
+    # per measurement, the median over the rounds of the per-round medians.
+    rounds = [one_round() for _ in range(args.rounds)]
+    t = {k: statistics.median(r[k] for r in rounds) for k in rounds[0]}
     f = fm.field((size, size), dst, src)
-    mx, my = np.ascontiguousarray(f[..., 0]), np.ascontiguousarray(f[..., 1])
-    t["cv2_warp"] = median_time(lambda: remap(mx, my), runs, "cv2_warp")
     env = dict(os.environ, RAYON_NUM_THREADS="1")
     child = subprocess.run(
         [sys.executable, __file__, "--child", "--runs", str(runs), "--size", str(size), "--lines", str(n)],
@@ -170,7 +181,7 @@ def main():
         ("faceexpr morph, 1 thread", ms("fe1_morph"), f"2 threads {t['fe1_morph'] / t['fe_morph']:.2f}x faster"),
         ("plain C field, 1 thread", ms("c_field_1t"), f"2 threads {t['c_field_1t'] / t['c_field']:.2f}x faster"),
     ]
-    table = ["| measurement | median wall ms | median CPU ms (all threads) | ratio (wall) / note |", "|---|---:|---:|---|"]
+    table = ["| measurement | median wall ms | CPU ms, all threads (last round) | ratio (wall) / note |", "|---|---:|---:|---|"]
     for name, v, note in rows:
         table.append(f"| **{name}** | | | |" if v == "" else f"| {name} | {v} | {note} |")
     cmd = "python " + " ".join([str(Path(sys.argv[0]))] + sys.argv[1:])
@@ -182,7 +193,7 @@ def main():
         f"* load average before / after: {load0[0]:.2f} / {load1[0]:.2f} (the machine is shared)",
         f"* command: `{cmd}`",
         f"* workload: {size} x {size}, {n} line pairs (3-15 % of the size, source = dest +- 4 %), a = 1, b = 2, p = 0.5, "
-        f"{thr} threads, median of {runs} runs after a warm-up, one process",
+        f"{thr} threads, median of {runs} runs after a warm-up, median over {args.rounds} rounds of the whole set, one process",
         f"* C: `{' '.join(peers.C_FLAGS)}` ({peers.gcc_version()}); numba {numba.__version__}, "
         f"opencv {cv2.__version__}, numpy {np.__version__}",
         f"* agreement with faceexpr's field (max abs px): NumPy {agree['numpy']:.2e}, C {agree['C']:.2e}",
