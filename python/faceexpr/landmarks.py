@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -110,8 +111,9 @@ class Scheme:
         except KeyError:
             raise ValueError(f"reference set must be 'R' or 'L', got {side!r}") from None
 
-    @property
+    @functools.cached_property
     def _index(self) -> dict[str, int]:
+        # cached_property writes the instance __dict__ directly, which a frozen dataclass allows
         return {c: i for i, c in enumerate(self.codes)}
 
 

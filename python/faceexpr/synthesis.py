@@ -26,7 +26,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
-from . import morph
+from . import _core, morph
 from .landmarks import SCHEME, Landmarks, lookup
 from .scan import CylGrid, Scan
 from .study import ExpressionTemplate
@@ -244,8 +244,8 @@ def _bilinear(img: np.ndarray, cols: np.ndarray, rows: np.ndarray, periodic: boo
 
 @dataclasses.dataclass
 class _Field:
-    xy: np.ndarray  # (H, W, 2) float64 source (col, row) per destination pixel
-    dr: np.ndarray  # (H, W) float64 radial change, mm
+    disp: np.ndarray  # (H, W, 2) float32 source minus destination (col, row) per pixel
+    dr: np.ndarray  # (H, W) float32 radial change, mm
 
 
 def _correct(fld: _Field, scan: Scan, geo: _Geometry, scale: tuple[float, float], radius: float,
@@ -267,29 +267,47 @@ def _correct(fld: _Field, scan: Scan, geo: _Geometry, scale: tuple[float, float]
     P = np.stack([T[:, 0] * sx, T[:, 1] * sy], -1)
     tw = _bilinear(np.broadcast_to(weight, (grid.n_height, W)), T[:, 0], T[:, 1], periodic)
     phi_w = _wendland(np.linalg.norm(P[:, None] - P[None], axis=-1) / radius) * tw[:, None]
-    # pixels within reach of a centre, as a bounding box (unwrapped columns)
+    # pixels within reach of a centre, as a bounding box (unwrapped columns; at most one turn)
     pad_c, pad_r = radius / sx + 1, radius / sy + 1
     c_lo, c_hi = int(math.floor(T[:, 0].min() - pad_c)), int(math.ceil(T[:, 0].max() + pad_c))
-    r_lo, r_hi = max(0, int(math.floor(T[:, 1].min() - pad_r))), min(grid.n_height - 1, int(math.ceil(T[:, 1].max() + pad_r)))
-    cols_u = np.arange(c_lo, c_hi + 1, dtype=np.float64)
-    rows = np.arange(r_lo, r_hi + 1, dtype=np.float64)
-    cols_m = np.mod(cols_u, W).astype(np.int64) if periodic else np.clip(cols_u, 0, W - 1).astype(np.int64)
-    gx, gy = np.meshgrid(cols_u * sx, rows * sy)
-    K = _wendland(np.hypot(gx[..., None] - P[:, 0], gy[..., None] - P[:, 1]) / radius)  # (h, w, n)
-    K *= weight[cols_m][None, :, None]
+    if not periodic:  # an open grid has no columns beyond its edges
+        c_lo, c_hi = max(c_lo, 0), min(c_hi, W - 1)
+    elif c_hi - c_lo + 1 > W:
+        c_lo, c_hi = 0, W - 1
+    r_lo = max(0, int(math.floor(T[:, 1].min() - pad_r)))
+    r_hi = min(grid.n_height - 1, int(math.ceil(T[:, 1].max() + pad_r)))
+    cols_u = np.arange(c_lo, c_hi + 1)
+    cols_m = np.mod(cols_u, W) if periodic else np.clip(cols_u, 0, W - 1)
+    w_box = weight[cols_m][None, :, None]
     r_target = geo.r_dst[active]
+    # The correction is linear in its coefficients, so the iterations run on the centres alone
+    # (the kernel matrix gives the correction there) and the grid is evaluated once at the end.
+    f0 = T + _bilinear(fld.disp, T[:, 0], T[:, 1], periodic)
+    dr0 = _bilinear(fld.dr, T[:, 0], T[:, 1], periodic)
+    coef = np.zeros((len(T), 3))
     for _ in range(iterations):
-        f_at = _bilinear(fld.xy, T[:, 0], T[:, 1], periodic)
+        at = phi_w @ coef
+        f_at = f0 + at[:, :2]
         e_xy = S - f_at
         e_xy[:, 0] = _unwrap_near(e_xy[:, 0], 0.0, W)
         src_r = _bilinear(scan.range, f_at[:, 0], f_at[:, 1], periodic)
-        e_r = r_target - (src_r + _bilinear(fld.dr, T[:, 0], T[:, 1], periodic))
+        e_r = r_target - (src_r + dr0 + at[:, 2])
         e = np.concatenate([e_xy, np.nan_to_num(e_r)[:, None]], axis=-1)
-        coef = np.linalg.lstsq(phi_w, e, rcond=1e-10)[0]
-        corr = K @ coef  # (h, w, 3)
-        rr = rows.astype(np.int64)[:, None]
-        np.add.at(fld.xy, (rr, cols_m[None, :]), corr[..., :2])
-        np.add.at(fld.dr, (rr, cols_m[None, :]), corr[..., 2])
+        coef += np.linalg.lstsq(phi_w, e, rcond=1e-10)[0]
+    corr = _core.rbf_eval(np.ascontiguousarray(P), coef, radius, sx, sy,
+                          c_lo, r_lo, c_hi - c_lo + 1, r_hi - r_lo + 1) * w_box
+    # add the box back in at most two plain slices (split where it crosses the seam)
+    rows = slice(r_lo, r_hi + 1)
+    start = 0
+    while start < len(cols_m):
+        c0 = int(cols_m[start])
+        stop = start + 1
+        while stop < len(cols_m) and cols_m[stop] == cols_m[stop - 1] + 1:
+            stop += 1
+        cs = slice(c0, c0 + stop - start)
+        fld.disp[rows, cs] += corr[:, start:stop, :2]
+        fld.dr[rows, cs] += corr[:, start:stop, 2]
+        start = stop
 
 
 # ---------------------------------------------------------------------------------------------
@@ -367,20 +385,28 @@ def apply_expression(
     H, W = grid.shape
     fxy, fdr = morph.field((H, W), dst, src, a=a, b=b, p=p, wrap_x=grid.is_periodic,
                            pixel_scale=scale, attributes=attr)
-    ident = np.stack(np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64)), -1)
-    disp = fxy.astype(np.float64) - ident
-    dr = fdr[..., 0].astype(np.float64)
+    # work on the displacement in place (float32): falloff, correction, then back to positions
+    disp, dr = fxy, fdr[..., 0]
+    cols = np.arange(W, dtype=np.float32)
+    rows = np.arange(H, dtype=np.float32)[:, None]
+    disp[..., 0] -= cols
+    disp[..., 1] -= rows
     w = np.ones(W) if falloff_deg is None else _falloff(grid, geo.nose_col, falloff_deg)
-    disp *= w[None, :, None]
-    dr *= w[None, :]
-    fld = _Field(ident + disp, dr)
+    if falloff_deg is not None:
+        w32 = w.astype(np.float32)
+        disp *= w32[None, :, None]
+        dr *= w32[None, :]
+    fld = _Field(disp, dr)
     if correction_radius is not None:
         moving = (np.abs(k) > 0) & np.isfinite(geo.r_src)
         _correct(fld, scan, geo, scale, float(correction_radius), moving, w)
-    moved = (np.abs(fld.xy - ident).max(axis=-1) > 1e-7) | (np.abs(fld.dr) > 1e-9)
-    field32 = fld.xy.astype(np.float32)
-    rng_w = morph.warp(scan.range, field32, wrap_x=grid.is_periodic) + fld.dr.astype(np.float32)
-    out.range = np.where(moved, rng_w, scan.range).astype(np.float32)
+    moved = (disp[..., 0] != 0) | (disp[..., 1] != 0) | (dr != 0)
+    disp[..., 0] += cols
+    disp[..., 1] += rows
+    field32 = disp  # now the source position of every pixel
+    rng_w = morph.warp(scan.range, field32, wrap_x=grid.is_periodic)
+    rng_w += dr
+    out.range = np.where(moved, rng_w, scan.range)
     if scan.texture is not None:
         tex_w = morph.warp(scan.texture, field32, wrap_x=grid.is_periodic)
         out.texture = np.where(moved[..., None], tex_w, scan.texture)

@@ -2,7 +2,7 @@
 
 use super::util::detached;
 use crate::rbf::{eval_into, PixelBox};
-use numpy::{PyArray3, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
@@ -44,7 +44,7 @@ fn rbf_eval<'py>(
         Ok(out)
     })?;
     let arr = numpy::PyArray1::from_vec(py, out);
-    Ok(arr.reshape([height, width, k])?)
+    arr.reshape([height, width, k])
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
