@@ -161,48 +161,50 @@ def _geometry(grid: CylGrid, neutral: np.ndarray, target: np.ndarray) -> _Geomet
     return _Geometry(np.stack([cs, rs], -1), np.stack([cd, rd], -1), r_s, r_d, nose)
 
 
-def _endpoint(code: str, geo: _Geometry, grid: CylGrid) -> tuple[np.ndarray, np.ndarray, float]:
-    """(dst, src, radial change) of one line endpoint."""
+def _endpoint(code: str, geo: _Geometry, grid: CylGrid) -> tuple[list[float], list[float], float]:
+    """(dst [col, row], src [col, row], radial change) of one line endpoint, as plain floats."""
     if "@" in code:
         lon, rest = code.split("@", 1)
         sign = 1.0 if "+" in rest else -1.0
         base, _, d = rest.replace("-", "+").partition("+")
         try:
-            col = geo.src[SCHEME.index(lon), 0]
-            h = grid.height(geo.src[SCHEME.index(base), 1]) + sign * float(d or 0.0)
+            col = float(geo.src[SCHEME.index(lon), 0])
+            h = float(grid.height(geo.src[SCHEME.index(base), 1])) + sign * float(d or 0.0)
         except (KeyError, ValueError) as e:
             raise ValueError(f"line endpoint {code!r} is not 'A@B+d' with landmark codes A, B: {e}") from None
-        p = np.array([col, grid.n_height - 1 - (h - grid.y0) / grid.dy])
-        return p, p.copy(), 0.0
+        row = grid.n_height - 1 - (h - grid.y0) / grid.dy
+        return [col, row], [col, row], 0.0
     i = SCHEME.index(code)
-    return geo.dst[i].copy(), geo.src[i].copy(), float(geo.r_dst[i] - geo.r_src[i])
+    return geo.dst[i].tolist(), geo.src[i].tolist(), float(geo.r_dst[i] - geo.r_src[i])
+
+
+def _near(x: float, ref: float, period: float) -> float:
+    """``x`` shifted by whole periods to the branch nearest ``ref``."""
+    return x - round((x - ref) / period) * period
 
 
 def build_lines(grid: CylGrid, geo: _Geometry, specs: Sequence[LineSpec]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Destination lines, source lines (N, 2, 2) px and radial attributes (N, 2, 1) mm."""
     W = float(grid.n_theta)
-    dst = np.empty((len(specs), 2, 2))
-    src = np.empty_like(dst)
-    attr = np.zeros((len(specs), 2, 1))
-    for n, ln in enumerate(specs):
+    nose_col = float(geo.nose_col)
+    dst, src, attr = [], [], []
+    for ln in specs:
         p_d, p_s, p_a = _endpoint(ln.start, geo, grid)
         q_d, q_s, q_a = _endpoint(ln.end, geo, grid)
+        q_d[0] = _near(q_d[0], p_d[0], W)
         if ln.wrap:
             # round the back: Q on the side of P away from the nose
-            q_d[0] = _unwrap_near(q_d[0], p_d[0], W)
             lo, hi = sorted((p_d[0], q_d[0]))
-            nose = _unwrap_near(geo.nose_col, 0.5 * (lo + hi), W)
-            if lo <= nose <= hi:
+            if lo <= _near(nose_col, 0.5 * (lo + hi), W) <= hi:
                 q_d[0] += W if q_d[0] < p_d[0] else -W
-        else:
-            q_d[0] = _unwrap_near(q_d[0], p_d[0], W)
-        p_s[0] = _unwrap_near(p_s[0], p_d[0], W)
-        q_s[0] = _unwrap_near(q_s[0], q_d[0], W)
-        dst[n] = (p_d, q_d)
-        src[n] = (p_s, q_s)
-        attr[n, :, 0] = (p_a, q_a)
-    keep = (np.linalg.norm(dst[:, 1] - dst[:, 0], axis=-1) > 1e-6) & (np.linalg.norm(src[:, 1] - src[:, 0], axis=-1) > 1e-6)
-    return dst[keep], src[keep], attr[keep]
+        p_s[0] = _near(p_s[0], p_d[0], W)
+        q_s[0] = _near(q_s[0], q_d[0], W)
+        dst.append((p_d, q_d))
+        src.append((p_s, q_s))
+        attr.append(((p_a,), (q_a,)))
+    d, s_, a = np.array(dst, dtype=np.float64), np.array(src, dtype=np.float64), np.array(attr, dtype=np.float64)
+    keep = (np.linalg.norm(d[:, 1] - d[:, 0], axis=-1) > 1e-6) & (np.linalg.norm(s_[:, 1] - s_[:, 0], axis=-1) > 1e-6)
+    return d[keep], s_[keep], a[keep]
 
 
 # ---------------------------------------------------------------------------------------------
