@@ -17,10 +17,19 @@ fn run(input: &Path, output: &Path) -> Result<(), Box<dyn std::error::Error>> {
     let nv = mesh.vertices.len() / 3;
     let nt = mesh.triangles.len() / 3;
     let mut buf = Vec::with_capacity(64 + nv * 15 + nt * 13);
-    write!(buf, "ply\nformat binary_little_endian 1.0\ncomment made by faceexpr echo_to_ply (mm, y up)\n")?;
-    write!(buf, "element vertex {nv}\nproperty float x\nproperty float y\nproperty float z\n")?;
+    write!(
+        buf,
+        "ply\nformat binary_little_endian 1.0\ncomment made by faceexpr echo_to_ply (mm, y up)\n"
+    )?;
+    write!(
+        buf,
+        "element vertex {nv}\nproperty float x\nproperty float y\nproperty float z\n"
+    )?;
     write!(buf, "property float nx\nproperty float ny\nproperty float nz\n")?;
-    write!(buf, "element face {nt}\nproperty list uchar uint vertex_indices\nend_header\n")?;
+    write!(
+        buf,
+        "element face {nt}\nproperty list uchar uint vertex_indices\nend_header\n"
+    )?;
     for v in 0..nv {
         for k in 0..3 {
             buf.extend_from_slice(&mesh.vertices[3 * v + k].to_le_bytes());

@@ -55,14 +55,29 @@ impl Error {
     /// Shorthand for a [`Error::Format`] without a path (the caller may add one with
     /// [`Error::with_path`]).
     pub fn format(offset: Option<u64>, msg: impl Into<String>) -> Self {
-        Error::Format { path: None, offset, msg: msg.into() }
+        Error::Format {
+            path: None,
+            offset,
+            msg: msg.into(),
+        }
     }
 
     /// Attach a file path to a format or I/O error that has none yet.
     pub fn with_path(self, p: impl Into<PathBuf>) -> Self {
         match self {
-            Error::Format { path: None, offset, msg } => Error::Format { path: Some(p.into()), offset, msg },
-            Error::Io { path: None, source } => Error::Io { path: Some(p.into()), source },
+            Error::Format {
+                path: None,
+                offset,
+                msg,
+            } => Error::Format {
+                path: Some(p.into()),
+                offset,
+                msg,
+            },
+            Error::Io { path: None, source } => Error::Io {
+                path: Some(p.into()),
+                source,
+            },
             other => other,
         }
     }

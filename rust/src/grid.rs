@@ -29,7 +29,14 @@ pub const MAX_SAMPLES: usize = 1 << 28;
 impl CylGrid {
     /// A validated grid. Errors name the offending field.
     pub fn new(n_theta: usize, n_height: usize, dtheta: f64, dy: f64, theta0: f64, y0: f64) -> Result<Self> {
-        let g = CylGrid { n_theta, n_height, dtheta, dy, theta0, y0 };
+        let g = CylGrid {
+            n_theta,
+            n_height,
+            dtheta,
+            dy,
+            theta0,
+            y0,
+        };
         g.validate()?;
         Ok(g)
     }

@@ -130,12 +130,8 @@ pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
     let periodic = grid.is_periodic() && w > 1;
     let n_cells = if periodic { w } else { w - 1 };
     // u of every unwrapped column 0..=w and v of every row, so corners need no division
-    let u_of: Vec<f32> = (0..=w)
-        .map(|j| ((j as f64 + 0.5) / w as f64) as f32)
-        .collect();
-    let v_of: Vec<f32> = (0..h)
-        .map(|i| (1.0 - (i as f64 + 0.5) / h as f64) as f32)
-        .collect();
+    let u_of: Vec<f32> = (0..=w).map(|j| ((j as f64 + 0.5) / w as f64) as f32).collect();
+    let v_of: Vec<f32> = (0..h).map(|i| (1.0 - (i as f64 + 0.5) / h as f64) as f32).collect();
     let n_rows = h.saturating_sub(1);
     // wrapped right column without `%` (an integer division per cell dominates otherwise)
     let right = |j: usize| if j + 1 == w { 0 } else { j + 1 };
@@ -168,32 +164,24 @@ pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
         rest_t = rt;
         rest_u = ru;
     }
-    tri_rows
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(i, (tris, tuv))| {
-            let (top, bot) = rows_of(i);
-            let (v_top, v_bot) = (v_of[i], v_of[i + 1]);
-            let mut k = 0;
-            for j in 0..n_cells {
-                let ju = j + 1; // unwrapped column of the right corners (== w on the seam)
-                let j1 = right(j);
-                let id = [top[j], top[j1], bot[j], bot[j1]];
-                let uv = [
-                    [u_of[j], v_top],
-                    [u_of[ju], v_top],
-                    [u_of[j], v_bot],
-                    [u_of[ju], v_bot],
-                ];
-                for tri in CELL_TRIS[mask(top, bot, j, j1)] {
-                    for &c in tri {
-                        tris[k] = id[c];
-                        tuv[2 * k..2 * k + 2].copy_from_slice(&uv[c]);
-                        k += 1;
-                    }
+    tri_rows.into_par_iter().enumerate().for_each(|(i, (tris, tuv))| {
+        let (top, bot) = rows_of(i);
+        let (v_top, v_bot) = (v_of[i], v_of[i + 1]);
+        let mut k = 0;
+        for j in 0..n_cells {
+            let ju = j + 1; // unwrapped column of the right corners (== w on the seam)
+            let j1 = right(j);
+            let id = [top[j], top[j1], bot[j], bot[j1]];
+            let uv = [[u_of[j], v_top], [u_of[ju], v_top], [u_of[j], v_bot], [u_of[ju], v_bot]];
+            for tri in CELL_TRIS[mask(top, bot, j, j1)] {
+                for &c in tri {
+                    tris[k] = id[c];
+                    tuv[2 * k..2 * k + 2].copy_from_slice(&uv[c]);
+                    k += 1;
                 }
             }
-        });
+        }
+    });
     Ok(GridMesh {
         vertices,
         normals,

@@ -80,20 +80,12 @@ fn check_vertices(vertices: &[f32]) -> Result<()> {
         ));
     }
     if let Some(k) = vertices.iter().position(|v| !v.is_finite()) {
-        return Err(Error::invalid(
-            "vertices",
-            format!("vertex {} is not finite", k / 3),
-        ));
+        return Err(Error::invalid("vertices", format!("vertex {} is not finite", k / 3)));
     }
     Ok(())
 }
 
-fn check_inputs(
-    vertices: &[f32],
-    triangles: &[u32],
-    axis: [f64; 2],
-    shading: &Shading,
-) -> Result<()> {
+fn check_inputs(vertices: &[f32], triangles: &[u32], axis: [f64; 2], shading: &Shading) -> Result<()> {
     check_vertices(vertices)?;
     let nv = vertices.len() / 3;
     if triangles.is_empty() || triangles.len() % 3 != 0 {
@@ -113,10 +105,7 @@ fn check_inputs(
         ));
     }
     if !axis.iter().all(|a| a.is_finite()) {
-        return Err(Error::invalid(
-            "axis",
-            format!("must be finite, got {axis:?}"),
-        ));
+        return Err(Error::invalid("axis", format!("must be finite, got {axis:?}")));
     }
     let nt = triangles.len() / 3;
     match *shading {
@@ -134,16 +123,10 @@ fn check_inputs(
             width,
             height,
         } => {
-            if width == 0
-                || height == 0
-                || image.len() != width.saturating_mul(height).saturating_mul(3)
-            {
+            if width == 0 || height == 0 || image.len() != width.saturating_mul(height).saturating_mul(3) {
                 return Err(Error::invalid(
                     "texture",
-                    format!(
-                        "{} bytes do not make a {height} x {width} x 3 image",
-                        image.len()
-                    ),
+                    format!("{} bytes do not make a {height} x {width} x 3 image", image.len()),
                 ));
             }
             let (name, vals, want) = match uv {
@@ -151,10 +134,7 @@ fn check_inputs(
                 Uv::PerCorner(u) => ("triangle_uv", u, nt * 6),
             };
             if vals.len() != want {
-                return Err(Error::invalid(
-                    name,
-                    format!("has {} values, need {want}", vals.len()),
-                ));
+                return Err(Error::invalid(name, format!("has {} values, need {want}", vals.len())));
             }
             if vals.iter().any(|v| !v.is_finite()) {
                 return Err(Error::invalid(name, "has non-finite values"));
@@ -334,14 +314,7 @@ fn cross2(a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 /// Intersect the rays of one row with one triangle, keeping the outermost hit per column.
-fn raster_row_tri(
-    grid: &CylGrid,
-    trig: &[(f64, f64)],
-    tri: &Tri,
-    ti: usize,
-    y: f64,
-    best: &mut [Hit],
-) {
+fn raster_row_tri(grid: &CylGrid, trig: &[(f64, f64)], tri: &Tri, ti: usize, y: f64, best: &mut [Hit]) {
     let Some(((p, bp), (q, bq))) = slice(&tri.p, y) else {
         return;
     };
@@ -360,11 +333,7 @@ fn raster_row_tri(
                 return false;
             }
             if t > best[j].t {
-                best[j] = Hit {
-                    t,
-                    tri: ti,
-                    bary: bp,
-                };
+                best[j] = Hit { t, tri: ti, bary: bp };
             }
             return true;
         }
@@ -421,9 +390,7 @@ fn sample_image(image: &[u8], width: usize, height: usize, u: f64, v: f64) -> [f
     let wrap = |a: f64, n: usize| (a.rem_euclid(n as f64) as usize).min(n - 1);
     let (xa, xb) = (wrap(x0, width), wrap(x0 + 1.0, width));
     let (ya, yb) = (wrap(y0, height), wrap(y0 + 1.0, height));
-    let px = |xx: usize, yy: usize, ch: usize| {
-        image.get((yy * width + xx) * 3 + ch).copied().unwrap_or(0) as f64
-    };
+    let px = |xx: usize, yy: usize, ch: usize| image.get((yy * width + xx) * 3 + ch).copied().unwrap_or(0) as f64;
     [0, 1, 2].map(|ch| {
         (1.0 - fy) * ((1.0 - fx) * px(xa, ya, ch) + fx * px(xb, ya, ch))
             + fy * ((1.0 - fx) * px(xa, yb, ch) + fx * px(xb, yb, ch))
@@ -434,11 +401,7 @@ fn shade(hit: &Hit, triangles: &[u32], shading: &Shading) -> [u8; 3] {
     let corner = |c: usize| triangles[hit.tri * 3 + c] as usize;
     let rgb = match *shading {
         Shading::None => [0.0; 3],
-        Shading::Colors(col) => [0, 1, 2].map(|ch| {
-            (0..3)
-                .map(|c| hit.bary[c] * col[corner(c) * 3 + ch] as f64)
-                .sum()
-        }),
+        Shading::Colors(col) => [0, 1, 2].map(|ch| (0..3).map(|c| hit.bary[c] * col[corner(c) * 3 + ch] as f64).sum()),
         Shading::Texture {
             uv,
             image,
@@ -493,11 +456,7 @@ pub fn scan_from_mesh(
             // rows are numbered downwards: the top of the triangle has the smallest row
             let r0 = (grid.row_of(ymax) - ROW_EPS).ceil().max(0.0);
             let r1 = (grid.row_of(ymin) + ROW_EPS).floor().min((h - 1) as f64);
-            let rows = if r0 <= r1 {
-                (r0 as usize, r1 as usize)
-            } else {
-                (1, 0)
-            };
+            let rows = if r0 <= r1 { (r0 as usize, r1 as usize) } else { (1, 0) };
             let cols = Cols::of(grid, angular_range(&p));
             Tri { p, rows, cols }
         })
@@ -667,10 +626,7 @@ mod tests {
                 assert_eq!(got.is_nan(), want.is_nan(), "({i}, {j}): {got} vs {want}");
                 if want.is_finite() {
                     hits += 1;
-                    assert!(
-                        (got - want).abs() < 1e-3 * want.max(1.0),
-                        "({i}, {j}): {got} vs {want}"
-                    );
+                    assert!((got - want).abs() < 1e-3 * want.max(1.0), "({i}, {j}): {got} vs {want}");
                 }
             }
         }

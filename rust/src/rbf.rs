@@ -45,17 +45,33 @@ pub fn eval_into(
     out: &mut [f64],
 ) -> Result<()> {
     if centres.len() % 2 != 0 {
-        return Err(Error::invalid("centres", format!("length {} is not a multiple of 2", centres.len())));
+        return Err(Error::invalid(
+            "centres",
+            format!("length {} is not a multiple of 2", centres.len()),
+        ));
     }
     let n = centres.len() / 2;
     if n_values == 0 || coef.len() != n * n_values {
-        return Err(Error::invalid("coef", format!("has {} values, {n} centres x {n_values} need {}", coef.len(), n * n_values)));
+        return Err(Error::invalid(
+            "coef",
+            format!(
+                "has {} values, {n} centres x {n_values} need {}",
+                coef.len(),
+                n * n_values
+            ),
+        ));
     }
     if !(radius.is_finite() && radius > 0.0) {
-        return Err(Error::invalid("radius", format!("must be finite and > 0, got {radius}")));
+        return Err(Error::invalid(
+            "radius",
+            format!("must be finite and > 0, got {radius}"),
+        ));
     }
     if !(scale.0.is_finite() && scale.0 > 0.0 && scale.1.is_finite() && scale.1 > 0.0) {
-        return Err(Error::invalid("pixel_scale", format!("must be finite and > 0, got {scale:?}")));
+        return Err(Error::invalid(
+            "pixel_scale",
+            format!("must be finite and > 0, got {scale:?}"),
+        ));
     }
     if centres.iter().chain(coef).any(|v| !v.is_finite()) {
         return Err(Error::invalid("centres", "centres and coefficients must be finite"));
@@ -66,7 +82,10 @@ pub fn eval_into(
         .and_then(|p| p.checked_mul(n_values))
         .ok_or_else(|| Error::invalid("box", "size overflows"))?;
     if out.len() != need {
-        return Err(Error::invalid("out", format!("has {} values, box needs {need}", out.len())));
+        return Err(Error::invalid(
+            "out",
+            format!("has {} values, box needs {need}", out.len()),
+        ));
     }
     if need == 0 {
         return Ok(());
@@ -110,7 +129,12 @@ mod tests {
 
     #[test]
     fn single_centre_matches_formula() {
-        let bx = PixelBox { col0: -2, row0: 0, width: 5, height: 3 };
+        let bx = PixelBox {
+            col0: -2,
+            row0: 0,
+            width: 5,
+            height: 3,
+        };
         let mut out = vec![0.0; 15];
         eval_into(&[0.0, 1.0], &[2.0], 1, 2.5, (1.0, 1.0), bx, &mut out).unwrap();
         for i in 0..3 {
@@ -124,7 +148,12 @@ mod tests {
 
     #[test]
     fn bad_arguments_are_errors() {
-        let bx = PixelBox { col0: 0, row0: 0, width: 2, height: 2 };
+        let bx = PixelBox {
+            col0: 0,
+            row0: 0,
+            width: 2,
+            height: 2,
+        };
         let mut out = vec![0.0; 4];
         assert!(eval_into(&[0.0], &[1.0], 1, 1.0, (1.0, 1.0), bx, &mut out).is_err());
         assert!(eval_into(&[0.0, 0.0], &[1.0], 1, 0.0, (1.0, 1.0), bx, &mut out).is_err());

@@ -108,9 +108,7 @@ pub fn check_size(width: usize, height: usize) -> Result<()> {
     if width > MAX_SIDE || height > MAX_SIDE || width.saturating_mul(height) > MAX_PIXELS {
         return Err(Error::invalid(
             "size",
-            format!(
-                "{height} x {width} exceeds the limit ({MAX_SIDE} per side, {MAX_PIXELS} pixels)"
-            ),
+            format!("{height} x {width} exceeds the limit ({MAX_SIDE} per side, {MAX_PIXELS} pixels)"),
         ));
     }
     Ok(())
@@ -146,17 +144,11 @@ struct ClipVert {
 fn validate(mesh: &MeshView, params: &RenderParams, out: &Outputs) -> Result<usize> {
     check_size(params.width, params.height)?;
     if mesh.vertices.len() % 3 != 0 {
-        return Err(Error::invalid(
-            "vertices",
-            "length must be a multiple of 3 (V x 3)",
-        ));
+        return Err(Error::invalid("vertices", "length must be a multiple of 3 (V x 3)"));
     }
     let nv = mesh.vertices.len() / 3;
     if mesh.triangles.len() % 3 != 0 {
-        return Err(Error::invalid(
-            "triangles",
-            "length must be a multiple of 3 (T x 3)",
-        ));
+        return Err(Error::invalid("triangles", "length must be a multiple of 3 (T x 3)"));
     }
     if mesh.triangles.len() / 3 > u32::MAX as usize {
         return Err(Error::invalid("triangles", "too many triangles"));
@@ -180,10 +172,7 @@ fn validate(mesh: &MeshView, params: &RenderParams, out: &Outputs) -> Result<usi
     check("uv", mesh.uv.map(|a| a.len()), 2)?;
     check("colors", mesh.colors.map(|a| a.len()), 3)?;
     if let Some(t) = mesh.texture {
-        if t.width == 0
-            || t.height == 0
-            || t.data.len() != t.width.saturating_mul(t.height).saturating_mul(3)
-        {
+        if t.width == 0 || t.height == 0 || t.data.len() != t.width.saturating_mul(t.height).saturating_mul(3) {
             return Err(Error::invalid(
                 "texture",
                 "must be a non-empty height x width x 3 image",
@@ -212,29 +201,17 @@ fn validate(mesh: &MeshView, params: &RenderParams, out: &Outputs) -> Result<usi
         return Err(Error::invalid("light", "must be finite"));
     }
     if !(params.ambient.is_finite() && params.diffuse.is_finite()) {
-        return Err(Error::invalid(
-            "ambient",
-            "ambient and diffuse must be finite",
-        ));
+        return Err(Error::invalid("ambient", "ambient and diffuse must be finite"));
     }
     let npx = params.width * params.height;
     if out.rgb.len() != npx * 3 {
-        return Err(Error::invalid(
-            "rgb",
-            format!("output must have {npx} x 3 bytes"),
-        ));
+        return Err(Error::invalid("rgb", format!("output must have {npx} x 3 bytes")));
     }
     if out.depth.as_ref().is_some_and(|d| d.len() != npx) {
-        return Err(Error::invalid(
-            "depth",
-            format!("output must have {npx} values"),
-        ));
+        return Err(Error::invalid("depth", format!("output must have {npx} values")));
     }
     if out.triangle.as_ref().is_some_and(|d| d.len() != npx) {
-        return Err(Error::invalid(
-            "triangle",
-            format!("output must have {npx} values"),
-        ));
+        return Err(Error::invalid("triangle", format!("output must have {npx} values")));
     }
     Ok(nv)
 }
@@ -252,8 +229,7 @@ pub fn render(mesh: &MeshView, params: &RenderParams, out: Outputs) -> Result<()
             mesh.vertices[3 * i + 1] as f64,
             mesh.vertices[3 * i + 2] as f64,
         ];
-        let row =
-            |r: usize| v[4 * r] * p[0] + v[4 * r + 1] * p[1] + v[4 * r + 2] * p[2] + v[4 * r + 3];
+        let row = |r: usize| v[4 * r] * p[0] + v[4 * r + 1] * p[1] + v[4 * r + 2] * p[2] + v[4 * r + 3];
         [row(0), row(1), row(2)]
     };
     let ntri = mesh.triangles.len() / 3;
@@ -288,16 +264,8 @@ pub fn render(mesh: &MeshView, params: &RenderParams, out: Outputs) -> Result<()
     }
 
     let light = normalize(params.light);
-    let shade = Shader {
-        mesh,
-        params,
-        light,
-    };
-    let Outputs {
-        rgb,
-        depth,
-        triangle,
-    } = out;
+    let shade = Shader { mesh, params, light };
+    let Outputs { rgb, depth, triangle } = out;
     let band_px = BAND_ROWS * w;
     let mut depth_chunks: Vec<Option<&mut [f32]>> = match depth {
         Some(d) => d.chunks_mut(band_px).map(Some).collect(),
@@ -353,15 +321,7 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 
 /// Clip a camera-space triangle to the near plane and the guard band, project, snap, and push the
 /// resulting fan of sub-triangles.
-fn setup_triangle(
-    tri: u32,
-    cam: [[f64; 3]; 3],
-    focal: f64,
-    w: usize,
-    h: usize,
-    near: f64,
-    out: &mut Vec<Setup>,
-) {
+fn setup_triangle(tri: u32, cam: [[f64; 3]; 3], focal: f64, w: usize, h: usize, near: f64, out: &mut Vec<Setup>) {
     // Facing, from the camera-space geometric normal and the ray to the first vertex.
     let n = cross(sub(cam[1], cam[0]), sub(cam[2], cam[0]));
     let back = dot(n, cam[0]) > 0.0;
@@ -382,9 +342,7 @@ fn setup_triangle(
         [0.0, -1.0, -ty, 0.0],
         [0.0, 1.0, -ty, 0.0],
     ];
-    let inside_all = cam
-        .iter()
-        .all(|p| planes.iter().all(|q| plane_eval(q, p) >= 0.0));
+    let inside_all = cam.iter().all(|p| planes.iter().all(|q| plane_eval(q, p) >= 0.0));
     if !inside_all {
         for q in planes.iter() {
             poly = clip(poly.as_slice(), q);
@@ -398,11 +356,7 @@ fn setup_triangle(
         let d = -c.p[2];
         let x = cx + focal * c.p[0] / d;
         let y = cy - focal * c.p[1] / d;
-        *pr = (
-            (x * SUBPIX).round() as i64,
-            (y * SUBPIX).round() as i64,
-            1.0 / d,
-        );
+        *pr = ((x * SUBPIX).round() as i64, (y * SUBPIX).round() as i64, 1.0 / d);
     }
     let poly = poly.as_slice();
     for k in 1..poly.len() - 1 {
@@ -556,10 +510,7 @@ impl Shader<'_> {
                 m.vertices[3 * i + 2] as f64,
             ]
         };
-        let mut face = normalize(cross(
-            sub(vert(idx[1]), vert(idx[0])),
-            sub(vert(idx[2]), vert(idx[0])),
-        ));
+        let mut face = normalize(cross(sub(vert(idx[1]), vert(idx[0])), sub(vert(idx[2]), vert(idx[0]))));
         // Two-sided lighting: turn the face normal toward the camera (facing was decided in camera
         // space from the same winding), then the shading normal to the same side as the face
         // normal, so inconsistent windings and inward vertex normals both shade as seen.
@@ -672,20 +623,14 @@ fn draw_band(
             for px in s.x0..=s.x1 {
                 let sx = px as i64 * SUBPIX as i64 + SUBPIX as i64 / 2;
                 // Edge function of the edge opposite vertex i, positive inside.
-                let e = |a: usize, b: usize| {
-                    (s.x[b] - s.x[a]) * (sy - s.y[a]) - (s.y[b] - s.y[a]) * (sx - s.x[a])
-                };
+                let e = |a: usize, b: usize| (s.x[b] - s.x[a]) * (sy - s.y[a]) - (s.y[b] - s.y[a]) * (sx - s.x[a]);
                 let w0 = e(1, 2);
                 let w1 = e(2, 0);
                 let w2 = e(0, 1);
                 if w0 + bias[0] < 0 || w1 + bias[1] < 0 || w2 + bias[2] < 0 {
                     continue;
                 }
-                let l = [
-                    w0 as f64 * inv_area,
-                    w1 as f64 * inv_area,
-                    w2 as f64 * inv_area,
-                ];
+                let l = [w0 as f64 * inv_area, w1 as f64 * inv_area, w2 as f64 * inv_area];
                 let iz = l[0] * s.iz[0] + l[1] * s.iz[1] + l[2] * s.iz[2];
                 if iz.is_nan() || iz <= 0.0 {
                     continue;
@@ -772,9 +717,7 @@ mod tests {
     #[test]
     fn quad_split_is_watertight() {
         // Two triangles sharing a diagonal cover each pixel of the square exactly once.
-        let v = [
-            -1.0f32, -1.0, 0.0, 1.0, -1.0, 0.0, 1.0, 1.0, 0.0, -1.0, 1.0, 0.0,
-        ];
+        let v = [-1.0f32, -1.0, 0.0, 1.0, -1.0, 0.0, 1.0, 1.0, 0.0, -1.0, 1.0, 0.0];
         let t = [0, 1, 2, 0, 2, 3];
         let p = params(64, 64);
         let (_, tri) = run(
@@ -797,20 +740,7 @@ mod tests {
 
     #[test]
     fn nan_and_degenerate_are_skipped_and_bad_indices_rejected() {
-        let v = [
-            0.0f32,
-            0.0,
-            0.0,
-            1.0,
-            0.0,
-            0.0,
-            f32::NAN,
-            1.0,
-            0.0,
-            2.0,
-            0.0,
-            0.0,
-        ];
+        let v = [0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, f32::NAN, 1.0, 0.0, 2.0, 0.0, 0.0];
         let p = params(16, 16);
         let (_, tri) = run(
             &MeshView {
@@ -835,21 +765,13 @@ mod tests {
                 triangle: None,
             },
         );
-        assert!(matches!(
-            e,
-            Err(Error::InvalidArgument {
-                arg: "triangles",
-                ..
-            })
-        ));
+        assert!(matches!(e, Err(Error::InvalidArgument { arg: "triangles", .. })));
     }
 
     #[test]
     fn triangle_through_camera_plane_is_clipped() {
         // A floor triangle reaching behind the camera must not panic and must fill the lower half.
-        let v = [
-            -1000.0f32, -1.0, -100.0, 1000.0, -1.0, -100.0, 0.0, -1.0, 1000.0,
-        ];
+        let v = [-1000.0f32, -1.0, -100.0, 1000.0, -1.0, -100.0, 0.0, -1.0, 1000.0];
         let p = params(32, 32);
         let (_, tri) = run(
             &MeshView {
@@ -883,14 +805,7 @@ mod tests {
                 2.0 * (a + 0.5).sin(),
                 z - 0.3,
             ]);
-            c.extend_from_slice(
-                &[
-                    (k * 37 % 256) as u8,
-                    (k * 91 % 256) as u8,
-                    (k * 13 % 256) as u8,
-                ]
-                .repeat(3),
-            );
+            c.extend_from_slice(&[(k * 37 % 256) as u8, (k * 91 % 256) as u8, (k * 13 % 256) as u8].repeat(3));
             t.extend_from_slice(&[3 * k, 3 * k + 1, 3 * k + 2]);
         }
         let mesh = MeshView {
@@ -901,10 +816,7 @@ mod tests {
         };
         let p = params(97, 83);
         let run_in = |n: usize| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
-                .build()
-                .unwrap();
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
             pool.install(|| {
                 let mut rgb = vec![0u8; 97 * 83 * 3];
                 let mut depth = vec![0f32; 97 * 83];

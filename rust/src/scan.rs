@@ -47,11 +47,7 @@ impl Scan {
                 ));
             }
         }
-        Ok(Scan {
-            grid,
-            range,
-            texture,
-        })
+        Ok(Scan { grid, range, texture })
     }
 }
 
@@ -62,29 +58,19 @@ const ROWS_PER_TASK: usize = 8;
 
 /// `(sin theta_j, cos theta_j)` of every column, in f64.
 pub(crate) fn column_trig(grid: &CylGrid) -> Vec<(f64, f64)> {
-    (0..grid.n_theta)
-        .map(|j| grid.theta(j as f64).sin_cos())
-        .collect()
+    (0..grid.n_theta).map(|j| grid.theta(j as f64).sin_cos()).collect()
 }
 
 fn check_len(arg: &'static str, got: usize, want: usize, what: &str) -> Result<()> {
     if got != want {
-        return Err(Error::invalid(
-            arg,
-            format!("has {got} elements, {what} needs {want}"),
-        ));
+        return Err(Error::invalid(arg, format!("has {got} elements, {what} needs {want}")));
     }
     Ok(())
 }
 
 fn check_range(grid: &CylGrid, range: &[f32]) -> Result<()> {
     grid.validate()?;
-    check_len(
-        "range",
-        range.len(),
-        grid.len(),
-        "the grid (n_height * n_theta)",
-    )
+    check_len("range", range.len(), grid.len(), "the grid (n_height * n_theta)")
 }
 
 /// Decode a range image to points: `out[(i * W + j) * 3 ..]` = `(x, y, z)` of sample `(i, j)` in
@@ -117,13 +103,7 @@ pub fn points_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()>
 }
 
 /// Positions of row `i` in f64 into `buf` (`W` entries), NaN at voids; an out-of-grid row is all NaN.
-fn row_positions(
-    grid: &CylGrid,
-    range: &[f32],
-    trig: &[(f64, f64)],
-    i: Option<usize>,
-    buf: &mut [[f64; 3]],
-) {
+fn row_positions(grid: &CylGrid, range: &[f32], trig: &[(f64, f64)], i: Option<usize>, buf: &mut [[f64; 3]]) {
     let w = grid.n_theta;
     let src = i.and_then(|i| range.get(i * w..(i + 1) * w));
     match (i, src) {
@@ -208,17 +188,13 @@ pub fn normals_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()
                                 let jp = if j + 1 == w { 0 } else { j + 1 };
                                 (here.get(jm), here.get(jp))
                             } else {
-                                (
-                                    j.checked_sub(1).and_then(|jj| here.get(jj)),
-                                    here.get(j + 1),
-                                )
+                                (j.checked_sub(1).and_then(|jj| here.get(jj)), here.get(j + 1))
                             };
                             let tc = tangent(p, before, after)?;
                             let tr = tangent(p, above.get(j), below.get(j))?;
                             let n = cross(tc, tr);
                             let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-                            (len > 0.0 && len.is_finite())
-                                .then(|| [n[0] / len, n[1] / len, n[2] / len])
+                            (len > 0.0 && len.is_finite()).then(|| [n[0] / len, n[1] / len, n[2] / len])
                         })
                         .flatten();
                     match n {
@@ -293,12 +269,7 @@ pub fn bilinear_taps(grid: &CylGrid, col: f64, row: f64) -> Option<([usize; 4], 
     };
     Some((
         [i0 * w + j0, i0 * w + j1, i1 * w + j0, i1 * w + j1],
-        [
-            (1.0 - fc) * (1.0 - fr),
-            fc * (1.0 - fr),
-            (1.0 - fc) * fr,
-            fc * fr,
-        ],
+        [(1.0 - fc) * (1.0 - fr), fc * (1.0 - fr), (1.0 - fc) * fr, fc * fr],
     ))
 }
 
@@ -321,13 +292,7 @@ fn check_cols_rows(cols: &[f64], rows: &[f64]) -> Result<()> {
 /// Bilinear sampling of the range at fractional `(cols[k], rows[k])` (see [`bilinear_taps`] for
 /// wrap and edges). NaN outside the scan and when any tap with a non-zero weight is a void, so a
 /// sample never mixes surface and background.
-pub fn sample_range_into(
-    grid: &CylGrid,
-    range: &[f32],
-    cols: &[f64],
-    rows: &[f64],
-    out: &mut [f32],
-) -> Result<()> {
+pub fn sample_range_into(grid: &CylGrid, range: &[f32], cols: &[f64], rows: &[f64], out: &mut [f32]) -> Result<()> {
     check_range(grid, range)?;
     check_cols_rows(cols, rows)?;
     check_len("out", out.len(), cols.len(), "cols")?;
@@ -354,20 +319,9 @@ pub fn sample_range_into(
 
 /// Bilinear sampling of an `H x W x 3` u8 texture on the grid, as float (0..255), `out` is
 /// `N * 3`. Same wrap and edge rules as [`sample_range_into`] (textures have no voids).
-pub fn sample_texture_into(
-    grid: &CylGrid,
-    texture: &[u8],
-    cols: &[f64],
-    rows: &[f64],
-    out: &mut [f32],
-) -> Result<()> {
+pub fn sample_texture_into(grid: &CylGrid, texture: &[u8], cols: &[f64], rows: &[f64], out: &mut [f32]) -> Result<()> {
     grid.validate()?;
-    check_len(
-        "texture",
-        texture.len(),
-        grid.len() * 3,
-        "n_height * n_theta * 3",
-    )?;
+    check_len("texture", texture.len(), grid.len() * 3, "n_height * n_theta * 3")?;
     check_cols_rows(cols, rows)?;
     check_len("out", out.len(), cols.len() * 3, "3 * len(cols)")?;
     out.par_chunks_mut(3 * 4096)
@@ -452,14 +406,7 @@ mod tests {
         let g = CylGrid::new(4, 2, TAU / 4.0, 1.0, 0.0, 0.0).unwrap();
         let range = vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, f32::NAN];
         let mut out = vec![0.0; 4];
-        sample_range_into(
-            &g,
-            &range,
-            &[3.5, -0.5, 0.5, 1.0],
-            &[0.0, 0.0, 0.5, 2.0],
-            &mut out,
-        )
-        .unwrap();
+        sample_range_into(&g, &range, &[3.5, -0.5, 0.5, 1.0], &[0.0, 0.0, 0.5, 2.0], &mut out).unwrap();
         assert_eq!(out[0], 2.5);
         assert_eq!(out[1], 2.5);
         assert_eq!(out[2], 3.5);

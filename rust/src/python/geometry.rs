@@ -8,8 +8,8 @@ use crate::grid::CylGrid;
 use crate::raster::{self, Shading, Uv};
 use crate::{mesh, scan};
 use numpy::{
-    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
-    PyReadonlyArray3, PyUntypedArrayMethods,
+    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 
@@ -31,12 +31,7 @@ fn check_grid_shape(arg: &'static str, got: &[usize], grid: &CylGrid) -> PyResul
     check_shape(arg, got, &[grid.n_height, grid.n_theta])
 }
 
-fn image3<'py>(
-    py: Python<'py>,
-    v: Vec<f32>,
-    h: usize,
-    w: usize,
-) -> PyResult<Bound<'py, PyArray3<f32>>> {
+fn image3<'py>(py: Python<'py>, v: Vec<f32>, h: usize, w: usize) -> PyResult<Bound<'py, PyArray3<f32>>> {
     PyArray1::from_vec(py, v).reshape([h, w, 3])
 }
 
@@ -212,9 +207,7 @@ fn scan_from_mesh<'py>(
                     check_shape("uv", u.shape(), &[nv, 2])?;
                     Uv::PerVertex(u.as_slice()?)
                 }
-                (None, None) => {
-                    return Err(Error::invalid("uv", "a texture needs uv or triangle_uv").into())
-                }
+                (None, None) => return Err(Error::invalid("uv", "a texture needs uv or triangle_uv").into()),
             };
             Shading::Texture {
                 uv,
@@ -229,9 +222,7 @@ fn scan_from_mesh<'py>(
         }
         (None, None) => Shading::None,
     };
-    let out = detached(py, || {
-        raster::scan_from_mesh(v, t, &g, [axis.0, axis.1], &shading)
-    })?;
+    let out = detached(py, || raster::scan_from_mesh(v, t, &g, [axis.0, axis.1], &shading))?;
     let range = PyArray1::from_vec(py, out.range).reshape([g.n_height, g.n_theta])?;
     let tex = match out.texture {
         Some(tx) => Some(PyArray1::from_vec(py, tx).reshape([g.n_height, g.n_theta, 3])?),

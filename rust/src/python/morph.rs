@@ -142,7 +142,7 @@ fn warp_any<'py, T: Sample + numpy::Element + Default>(
         morph::warp(img, sh, sw, ch, fld, fh, fw, wrap_x, &mut out)?;
         Ok(out)
     })?;
-    Ok(PyArray1::from_vec(py, out).reshape([fh, fw, ch])?)
+    PyArray1::from_vec(py, out).reshape([fh, fw, ch])
 }
 
 /// Bilinear warp of a float32 `(H, W, C)` image with a `(H', W', 2)` field.

@@ -37,7 +37,12 @@ fn rbf_eval<'py>(
         .and_then(|p| p.checked_mul(k))
         .filter(|&p| p <= crate::grid::MAX_SAMPLES * 4)
         .ok_or_else(|| PyValueError::new_err(format!("box {height} x {width} x {k} is too large")))?;
-    let bx = PixelBox { col0, row0, width, height };
+    let bx = PixelBox {
+        col0,
+        row0,
+        width,
+        height,
+    };
     let out = detached(py, move || {
         let mut out = vec![0.0f64; n];
         eval_into(&c, &w, k, radius, (sx, sy), bx, &mut out)?;

@@ -13,26 +13,15 @@ type Rendered<'py> = (
     Option<Bound<'py, numpy::PyArray2<i32>>>,
 );
 
-fn cols<T: numpy::Element>(
-    a: &PyReadonlyArray2<'_, T>,
-    arg: &'static str,
-    want: usize,
-) -> PyResult<()> {
+fn cols<T: numpy::Element>(a: &PyReadonlyArray2<'_, T>, arg: &'static str, want: usize) -> PyResult<()> {
     let s = a.shape();
     if s[1] != want {
-        return Err(Error::invalid(
-            arg,
-            format!("must have shape (N, {want}), got ({}, {})", s[0], s[1]),
-        )
-        .into());
+        return Err(Error::invalid(arg, format!("must have shape (N, {want}), got ({}, {})", s[0], s[1])).into());
     }
     Ok(())
 }
 
-fn slice<'a, T: numpy::Element>(
-    a: &'a PyReadonlyArray2<'_, T>,
-    arg: &'static str,
-) -> PyResult<&'a [T]> {
+fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray2<'_, T>, arg: &'static str) -> PyResult<&'a [T]> {
     a.as_slice()
         .map_err(|_| Error::invalid(arg, "must be C-contiguous").into())
 }
@@ -73,21 +62,13 @@ fn render_mesh<'py>(
         cols(a, "colors", 3)?;
     }
     if view.shape() != [3, 4] {
-        return Err(Error::invalid(
-            "view",
-            format!("must have shape (3, 4), got {:?}", view.shape()),
-        )
-        .into());
+        return Err(Error::invalid("view", format!("must have shape (3, 4), got {:?}", view.shape())).into());
     }
     let tex_dims = match &texture {
         Some(t) => {
             let s = t.shape();
             if s[2] != 3 {
-                return Err(Error::invalid(
-                    "texture",
-                    format!("must have shape (h, w, 3), got {s:?}"),
-                )
-                .into());
+                return Err(Error::invalid("texture", format!("must have shape (h, w, 3), got {s:?}")).into());
             }
             Some((s[1], s[0]))
         }

@@ -22,7 +22,9 @@ where
                 .map(|s| s.to_string())
                 .or_else(|| panic.downcast_ref::<String>().cloned())
                 .unwrap_or_else(|| "unknown panic".into());
-            Err(PyRuntimeError::new_err(format!("internal error in faceexpr core (please report): {what}")))
+            Err(PyRuntimeError::new_err(format!(
+                "internal error in faceexpr core (please report): {what}"
+            )))
         }
     }
 }
