@@ -77,8 +77,8 @@ def cohort_table(model) -> list[str]:
         f"| earlobe -> nose tip, B | {ms(np.linalg.norm(B, axis=1))} mm | 120-130 mm |",
         f"| angle between A and B | {ms(ang)} deg | 20-30 deg |",
         "",
-        f"Head size of `identity_sd = 1` heads, 200 draws measured on the meshes (breadth: widest x above the",
-        f"eyebrows, 15-70 mm above the inner eye corner; length: z extent of the midline |x| < 8 mm there):",
+        "Head size of `identity_sd = 1` heads, 200 draws measured on the meshes (breadth: widest x above the",
+        "eyebrows, 15-70 mm above the inner eye corner; length: z extent of the midline |x| < 8 mm there):",
         f"breadth {ms(sizes[:, 0])} mm (range {sizes[:, 0].min():.0f}-{sizes[:, 0].max():.0f}), length {ms(sizes[:, 1])} mm "
         f"(range {sizes[:, 1].min():.0f}-{sizes[:, 1].max():.0f}); ANSUR II men / women 154.3 +- 5.5 / 147.8 +- 5.2 and",
         "199.5 +- 7.0 / 189.8 +- 7.4 (pooled about 152 +- 6 and 196 +- 8.5), plausible range 130-180 and 165-225.",

@@ -109,7 +109,6 @@ def random_lines(rng, h, w, n, jitter=0.08, min_len=0.03, max_len=0.3):
 import os
 import subprocess
 import sys
-import hashlib
 
 import pytest
 

@@ -114,3 +114,17 @@ def render_mesh(
     buffers: bool,
 ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32] | None, npt.NDArray[np.int32] | None]: ...
 def render_limits() -> tuple[int, int]: ...
+
+# --- synthesis (rbf) ---
+
+def rbf_eval(
+    centres: npt.NDArray[np.float64],
+    coef: npt.NDArray[np.float64],
+    radius: float,
+    sx: float,
+    sy: float,
+    col0: int,
+    row0: int,
+    width: int,
+    height: int,
+) -> npt.NDArray[np.float64]: ...

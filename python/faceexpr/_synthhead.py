@@ -215,7 +215,7 @@ def _paint(r: np.ndarray, phi: np.ndarray, y: np.ndarray, image: np.ndarray, p: 
         col[almond] = (235, 232, 228)
         col[almond & ((cc - cm) ** 2 + (rowgrid - rm) ** 2 < 30.0)] = (70, 50, 35)
     # lips: between the vermilion borders (3 mm inside the orbicularis markers), tapering to the corners
-    (cR, rR), (cL, rL) = at("ch_R"), at("ch_L")
+    (cR, _), (cL, _) = at("ch_R"), at("ch_L")
     _, rup = at("OOs_m")
     _, rlo = at("OOi_m")
     _, rsto = at("sto")

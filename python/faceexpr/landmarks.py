@@ -27,16 +27,14 @@ from __future__ import annotations
 import csv
 import dataclasses
 import functools
-import json
 import math
 import os
 from importlib import resources
-from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from ._atomic import write_atomic
+from ._jsonfile import read_json, write_json
 from .scan import CylGrid, Scan
 
 __all__ = ["Scheme", "SCHEME", "Landmarks", "lookup", "project", "RIGID_CODES"]
@@ -288,20 +286,12 @@ class Landmarks:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the JSON file atomically (temp file in the same folder, then ``os.replace``)."""
-        _atomic_write_text(Path(path), json.dumps(self.to_json(), indent=1))
+        write_json(path, self.to_json())
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], *, scheme: Scheme = SCHEME) -> "Landmarks":
         """Read a file written by :meth:`save`."""
-        p = Path(path)
-        try:
-            obj = json.loads(p.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{p}: not valid JSON ({e})") from None
-        try:
-            return cls.from_json(obj, scheme=scheme)
-        except ValueError as e:
-            raise ValueError(f"{p}: {e}") from None
+        return read_json(path, lambda obj: cls.from_json(obj, scheme=scheme))
 
     # -- geometry -----------------------------------------------------------------------------
     def project(self, grid: CylGrid) -> "Landmarks":
@@ -310,10 +300,6 @@ class Landmarks:
         ok = self.has_xyz
         out.image[ok] = project(grid, self.xyz[ok])
         return out
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    write_atomic(path, text.encode("utf-8"))
 
 
 def project(grid: CylGrid, xyz: np.ndarray) -> np.ndarray:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import os
 import io as _stdio
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

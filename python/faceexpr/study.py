@@ -33,16 +33,17 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import json
 import math
 import os
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from .frame import HeadFrame
-from .landmarks import RIGID_CODES, SCHEME, Landmarks, Scheme, _atomic_write_text
+from ._atomic import write_atomic
+from ._jsonfile import read_json, write_json
+from .landmarks import RIGID_CODES, SCHEME, Landmarks, Scheme
 
 __all__ = ["Study", "ExpressionTemplate", "build_template", "icc1", "t_quantile_975"]
 
@@ -227,7 +228,7 @@ class Study:
             w.writerow({**r, "x": repr(r["x"]), "y": repr(r["y"]), "z": repr(r["z"])})
         text = buf.getvalue()
         if path is not None:
-            _atomic_write_text(Path(path), text)
+            write_atomic(Path(path), text.encode("utf-8"))
         return text
 
     def to_dataframe(self) -> Any:
@@ -419,7 +420,7 @@ class ExpressionTemplate:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write JSON (flat arrays in scheme order, C order; NaN as null) atomically."""
-        _atomic_write_text(Path(path), json.dumps(self.to_json(), indent=1))
+        write_json(path, self.to_json())
 
     @classmethod
     def from_json(cls, obj: Mapping[str, Any], *, scheme: Scheme = SCHEME) -> "ExpressionTemplate":
@@ -447,15 +448,8 @@ class ExpressionTemplate:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], *, scheme: Scheme = SCHEME) -> "ExpressionTemplate":
-        p = Path(path)
-        try:
-            obj = json.loads(p.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{p}: not valid JSON ({e})") from None
-        try:
-            return cls.from_json(obj, scheme=scheme)
-        except ValueError as e:
-            raise ValueError(f"{p}: {e}") from None
+        """Read a file written by :meth:`save`."""
+        return read_json(path, lambda obj: cls.from_json(obj, scheme=scheme))
 
     # -- figure -------------------------------------------------------------------------------
     def plot(self, *, ax: Any = None, title: str | None = None) -> Any:
