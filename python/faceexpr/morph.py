@@ -22,6 +22,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -74,6 +76,7 @@ def field(
     wrap_x: bool = False,
     pixel_scale: tuple[float, float] = (1.0, 1.0),
     attributes: npt.ArrayLike | None = None,
+    tolerance: float | None = None,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """The Beier-Neely field: the source ``(x, y)`` sampled for every destination pixel.
 
@@ -98,6 +101,11 @@ def field(
         Metric size ``(sx, sy)`` of one pixel; distances and weights are computed in it.
     attributes : array_like, shape (N, 2, K), optional
         Scalar values at each destination line's endpoints ``P`` and ``Q``.
+    tolerance : float, optional
+        Adaptive mode (pixels, > 0): evaluate on a coarse grid, interpolate, and recompute
+        exactly where a check against the exact field (or the nearness of a line) says the
+        interpolation could be off by more than this. Meant for animation previews; not
+        combinable with ``attributes``. ``None`` (default) computes every pixel exactly.
 
     Returns
     -------
@@ -128,6 +136,17 @@ def field(
         attr = np.ascontiguousarray(np.asarray(attributes, dtype=np.float32))
         if attr.ndim != 3 or attr.shape[0] != dst.shape[0] or attr.shape[1] != 2 or attr.shape[2] < 1:
             raise ValueError(f"attributes: expected shape (N, 2, K) with N = {dst.shape[0]}, K >= 1, got {attr.shape}")
+    if tolerance is not None:
+        tol = _param("tolerance", tolerance)
+        if not (math.isfinite(tol) and tol > 0):
+            raise ValueError(f"tolerance: must be finite and > 0 pixels, got {tolerance!r}")
+        if attr is not None:
+            raise ValueError("tolerance: the adaptive mode does not compute attributes; pass tolerance=None")
+        # validate everything through the exact path's checks on a 1 x 1 image first
+        _core.morph_field(1, 1, dst, src, _param("a", a), _param("b", b), _param("p", p), bool(wrap_x), sx, sy, None)
+        from ._adaptive import adaptive_field
+
+        return adaptive_field(h, w, dst, src, _param("a", a), _param("b", b), _param("p", p), bool(wrap_x), sx, sy, tol)
     f, values = _core.morph_field(
         h, w, dst, src, _param("a", a), _param("b", b), _param("p", p), bool(wrap_x), sx, sy, attr
     )

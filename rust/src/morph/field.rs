@@ -162,6 +162,48 @@ pub fn field(
     out: &mut [f32],
     attributes: Option<AttributeBuffers<'_>>,
 ) -> Result<()> {
+    field_impl(height, width, pairs, params, out, attributes, None)
+}
+
+/// Number of [`SEG`]-pixel segments per row of a `width`-pixel image: the granularity of
+/// [`field_masked`].
+pub fn segments_per_row(width: usize) -> usize {
+    width.div_ceil(SEG)
+}
+
+/// Like [`field`], but only the row segments whose flag in `segment_mask`
+/// (`height * segments_per_row(width)`, row-major) is set are computed; the other values of
+/// `out` are left as the caller put them. Each computed value is bit-identical to [`field`]'s.
+/// This is the refinement step of the adaptive field.
+pub fn field_masked(
+    height: usize,
+    width: usize,
+    pairs: &[LinePair],
+    params: &MorphParams,
+    out: &mut [f32],
+    segment_mask: &[bool],
+) -> Result<()> {
+    let need = height
+        .checked_mul(segments_per_row(width))
+        .ok_or_else(|| Error::invalid("segment_mask", "size overflows"))?;
+    if segment_mask.len() != need {
+        return Err(Error::invalid(
+            "segment_mask",
+            format!("has {} flags, ({height}, {}) needed", segment_mask.len(), segments_per_row(width)),
+        ));
+    }
+    field_impl(height, width, pairs, params, out, None, Some(segment_mask))
+}
+
+fn field_impl(
+    height: usize,
+    width: usize,
+    pairs: &[LinePair],
+    params: &MorphParams,
+    out: &mut [f32],
+    attributes: Option<AttributeBuffers<'_>>,
+    mask: Option<&[bool]>,
+) -> Result<()> {
     params.validate()?;
     if height == 0 || width == 0 {
         return Err(Error::invalid(
@@ -222,6 +264,7 @@ pub fn field(
         },
         width,
         wrap: params.wrap_x,
+        mask,
     };
     match attributes {
         None => out
@@ -250,6 +293,8 @@ struct Ctx<'a> {
     consts: Consts,
     width: usize,
     wrap: bool,
+    /// Row-major segment flags: compute only the flagged segments (adaptive refinement).
+    mask: Option<&'a [bool]>,
 }
 
 struct Scratch {
@@ -297,7 +342,13 @@ impl Ctx<'_> {
         let w = self.width;
         let wf = w as f64;
         let yf = y as f64;
+        let nseg = w.div_ceil(SEG);
         for xs in (0..w).step_by(SEG) {
+            if let Some(m) = self.mask {
+                if !m.get(y * nseg + xs / SEG).copied().unwrap_or(false) {
+                    continue;
+                }
+            }
             s.full.clear();
             s.partial.clear();
             let xsf = xs as f64;

@@ -200,3 +200,30 @@ fn warp_constant_and_voids() {
     warp(&img, h, w, 1, &[2.0, 2.0], 1, 1, false, &mut one).unwrap();
     assert_eq!(one[0], 2.5);
 }
+
+#[test]
+fn masked_field_computes_exactly_the_flagged_segments() {
+    let (h, w) = (40usize, 150usize);
+    let pairs = lines(7, w as f64, h as f64);
+    let prm = MorphParams { wrap_x: true, ..MorphParams::default() };
+    let mut full = vec![0.0f32; h * w * 2];
+    field(h, w, &pairs, &prm, &mut full, None).unwrap();
+    let nseg = segments_per_row(w);
+    let mask: Vec<bool> = (0..h * nseg).map(|i| i % 3 == 0).collect();
+    let mut part = vec![-7.0f32; h * w * 2];
+    field_masked(h, w, &pairs, &prm, &mut part, &mask).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            let on = mask[y * nseg + x / 64];
+            for c in 0..2 {
+                let (got, want) = (part[(y * w + x) * 2 + c], full[(y * w + x) * 2 + c]);
+                if on {
+                    assert_eq!(got.to_bits(), want.to_bits());
+                } else {
+                    assert_eq!(got, -7.0);
+                }
+            }
+        }
+    }
+    assert!(field_masked(h, w, &pairs, &prm, &mut part, &mask[1..]).is_err());
+}
