@@ -353,3 +353,49 @@ def synthetic_head(seed: int = 0, **kwargs: Any) -> tuple[Scan, Any]:
     from ._synthhead import synthetic_head as _make
 
     return _make(seed, **kwargs)
+
+
+# --- Fran's landmarks (MediaPipe + geometric rules) -----------------------------------------------
+
+
+def fran_landmarks(scan: Scan | None = None) -> Any:
+    """Fran's 42 landmarks: MediaPipe FaceMesh points through the scheme, earlobes by a geometric rule.
+
+    From ``fran/fran_mediapipe468.csv`` (MediaPipe run on the upright texture; ``lg``, ``lt``
+    fractional Echo grid indices, converted to the scan's ``col = lg``, ``row = NLT - 1 - lt``).
+    The unrolled texture is a mirror view of the face, so MediaPipe's sides are swapped
+    (:func:`faceexpr.mediapipe.from_mediapipe` with ``mirrored=True``). The nose tip is the
+    radius maximum near MediaPipe's vertex 4 (:func:`faceexpr.mediapipe.nose_tip_from_range`);
+    the earlobes come from :func:`faceexpr.mediapipe.earlobe_from_range`; ZM1, ZM3 and BUC2 keep
+    the MediaPipe hint (:data:`faceexpr.mediapipe.APPROXIMATE`).
+
+    Parameters
+    ----------
+    scan : Scan, optional
+        Fran as returned by :func:`fran` (loaded when not given).
+
+    Returns
+    -------
+    Landmarks
+        All 42 points with image coordinates (col, row) and xyz (mm) looked up on the range image.
+
+    Raises
+    ------
+    ValueError
+        A point on a void of the range image (naming it).
+    """
+    from . import mediapipe as mp
+    from .landmarks import Landmarks, lookup
+
+    if scan is None:
+        scan = fran()
+    lg_lt = mp.read_fran_csv(data_path("fran/fran_mediapipe468.csv"))
+    H = scan.grid.n_height
+    cr = np.stack([lg_lt[:, 0], (H - 1) - lg_lt[:, 1]], axis=-1)
+    face = mp.from_mediapipe(cr, mirrored=True)
+    face["prn"] = mp.nose_tip_from_range(scan, face["prn"])
+    for side in ("R", "L"):
+        face[f"obi_{side}"] = mp.earlobe_from_range(scan, face, side)
+    lm = Landmarks.from_image(face, meta={"source": "fran_mediapipe468.csv (MediaPipe FaceMesh 0.10.14) via faceexpr.mediapipe",
+                                          "approximate": list(mp.APPROXIMATE)})
+    return lookup(scan, lm)

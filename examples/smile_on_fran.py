@@ -1,0 +1,118 @@
+"""The built-in smile (and the six basic expressions) on Fran, the real Cyberware scan.
+
+Needs the Fran data (``../shared/data/fran`` or ``$FACEEXPR_DATA_DIR``; downloaded to the cache
+otherwise, except the MediaPipe CSV). Writes into ``--out``:
+
+* ``fran_smile_intensities.png``: front renders at intensities 0, 0.25, 0.5, 0.75, 1;
+* ``fran_expressions.png``: the six basic expressions;
+* ``fran_smile.json``: the mouth-corner motion measured on the result, against the literature
+  (posed smile 9.28 +- 2.83 mm, up and out at about 47 degrees in the frontal view).
+
+    python examples/smile_on_fran.py --out out/fran          # full size
+    python examples/smile_on_fran.py --out out/fran --small  # small renders, smile at 1 only
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+import faceexpr as fx
+from faceexpr import render as fr
+from faceexpr.landmarks import project
+from faceexpr.synthesis import _intensities, apply_expression, target_points
+
+EXPRESSIONS = ("happiness", "sadness", "surprise", "fear", "anger", "disgust")
+
+
+def mouth_corner_motion(neutral: fx.Scan, landmarks: fx.Landmarks, result: fx.Scan, template, intensity: float) -> dict:
+    """Track both mouth corners onto the result: their target (col, row), the radius there.
+
+    Returns the 3-D displacement (mm), its components in the face's own frontal frame (the scan
+    turned about the vertical axis so the nose tip faces +z) and the frontal-view angle above the
+    horizontal, for ``ch_R`` and ``ch_L``.
+    """
+    pts = landmarks.points()
+    target = target_points(pts, template, _intensities(intensity, None, None))
+    g = result.grid
+    nose = pts[fx.SCHEME.index("prn")]
+    yaw = math.atan2(nose[0], nose[2])  # angle of the nose from +z about the vertical axis
+    rot = np.array([[math.cos(yaw), 0, -math.sin(yaw)], [0, 1, 0], [math.sin(yaw), 0, math.cos(yaw)]])
+    out = {}
+    for code in ("ch_R", "ch_L"):
+        i = fx.SCHEME.index(code)
+        col, row = project(g, target[i])
+        r = float(result.sample(np.array([col]), np.array([row]))[0])
+        th = float(g.theta(col))
+        got = np.array([r * math.sin(th), float(g.height(row)), -r * math.cos(th)])
+        d = rot @ (got - pts[i])
+        lateral = d[0] * np.sign((rot @ pts[i])[0] - (rot @ nose)[0])  # + = away from the midline
+        out[code] = {
+            "target_col_row": [round(float(col), 2), round(float(row), 2)],
+            "radius_mm": round(r, 2),
+            "displacement_mm": round(float(np.linalg.norm(d)), 2),
+            "lateral_mm": round(float(lateral), 2),
+            "up_mm": round(float(d[1]), 2),
+            "forward_mm": round(float(d[2]), 2),
+            "frontal_angle_deg": round(math.degrees(math.atan2(d[1], lateral)), 1),
+            "error_to_target_mm": round(float(np.linalg.norm(got - target[i])), 2),
+        }
+    return out
+
+
+def front(scan: fx.Scan, cam, size) -> np.ndarray:
+    return fr.render(scan.to_mesh(), camera=cam, size=size)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/smile_on_fran"))
+    ap.add_argument("--small", action="store_true", help="small renders, fewer pictures (for CI)")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+
+    scan = fx.datasets.fran()
+    lm = fx.datasets.fran_landmarks(scan)
+    lm.save(args.out / "fran_landmarks.json")
+    smile = fx.templates.load("smile")
+    size = (160, 140) if args.small else (400, 340)
+    mesh = scan.to_mesh()
+    nose = lm["prn"]
+    az = math.degrees(math.atan2(nose[0], nose[2]))  # look at the face, not along +z
+    cam = fr.fit_camera(mesh, azimuth=az, size=size, center=(0.0, float(np.nanmean(mesh.vertices[:, 1])), 0.0))
+
+    intensities = (1.0,) if args.small else (0.25, 0.5, 0.75, 1.0)
+    imgs, labels, summary = [front(scan, cam, size)], ["neutral"], {}
+    for k in intensities:
+        res = apply_expression(scan, lm, smile, k)
+        imgs.append(front(res, cam, size))
+        labels.append(f"smile {k:g}")
+        summary[f"smile_{k:g}"] = mouth_corner_motion(scan, lm, res, smile, k)
+    fr.save_png(fr.side_by_side(imgs, labels), args.out / "fran_smile_intensities.png")
+
+    names = EXPRESSIONS[:2] if args.small else EXPRESSIONS
+    imgs = [front(apply_expression(scan, lm, fx.templates.load(n), 1.0), cam, size) for n in names]
+    fr.save_png(fr.side_by_side(imgs, list(names)), args.out / "fran_expressions.png")
+
+    summary["literature"] = {"displacement_mm": "9.28 +- 2.83 (6.45-12.11), Jorge Jr et al. 2012",
+                             "frontal_angle_deg": "about 47, up and out (AJODO 2005)",
+                             "accepted": "6-13 mm, 35-60 degrees"}
+    summary["seconds"] = round(time.perf_counter() - t0, 1)
+    (args.out / "fran_smile.json").write_text(json.dumps(summary, indent=1))
+    s1 = summary["smile_1"]
+    for code in ("ch_R", "ch_L"):
+        m = s1[code]
+        print(f"{code}: {m['displacement_mm']} mm (lateral {m['lateral_mm']}, up {m['up_mm']}, forward {m['forward_mm']}), "
+              f"frontal angle {m['frontal_angle_deg']} deg")
+    print(f"wrote {args.out} in {summary['seconds']} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
