@@ -1,0 +1,68 @@
+"""Run each script in examples/ with --small in a subprocess and check what it writes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+
+
+def run(script: str, out: Path, env_data: Path | None = None) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    if env_data is not None:
+        env["FACEEXPR_DATA_DIR"] = str(env_data)
+    proc = subprocess.run([sys.executable, str(EXAMPLES / script), "--out", str(out), "--small"],
+                          capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
+    assert proc.returncode == 0, f"{script} failed:\n{proc.stdout}\n{proc.stderr}"
+    return proc
+
+
+def picture(path: Path, panels: int) -> np.ndarray:
+    """A side-by-side PNG: not blank, and at least ``panels`` panels wide."""
+    img = np.asarray(Image.open(path).convert("RGB"))
+    assert img.shape[1] > panels * 100, img.shape
+    assert (img < 200).any(axis=-1).mean() > 0.02, f"{path.name} looks blank"
+    return img
+
+
+def test_expression_gallery(tmp_path):
+    proc = run("expression_gallery.py", tmp_path)
+    picture(tmp_path / "expressions.png", 7)
+    moved = json.loads((tmp_path / "expressions.json").read_text())
+    assert set(moved) == {"happiness", "sadness", "surprise", "fear", "anger", "disgust"}
+    assert moved["happiness"]["point"] in ("ch_R", "ch_L", "MOD_R", "MOD_L")
+    for v in moved.values():
+        assert 1.0 < v["max_target_mm"] < 30.0 and v["range_changed_mm"] > 0.5
+    assert "expressions.png" in proc.stdout
+
+
+def test_smile_on_fran(tmp_path, data_dir):
+    run("smile_on_fran.py", tmp_path, data_dir)
+    picture(tmp_path / "fran_smile_intensities.png", 2)
+    picture(tmp_path / "fran_expressions.png", 2)
+    s = json.loads((tmp_path / "fran_smile.json").read_text())
+    for code in ("ch_R", "ch_L"):
+        assert 6.0 <= s["smile_1"][code]["displacement_mm"] <= 13.0
+    assert (tmp_path / "fran_landmarks.json").is_file()
+
+
+def test_simulated_study(tmp_path, data_dir):
+    run("simulated_study.py", tmp_path, data_dir)
+    import faceexpr as fx
+
+    tpl = fx.ExpressionTemplate.load(tmp_path / "smile_template.json")
+    assert len(tpl.subjects) == 3
+    st = fx.Study.from_csv(tmp_path / "study.csv")
+    assert len(st.subjects) == 3
+    picture(tmp_path / "smile_figure3.png", 3)
+    rec = json.loads((tmp_path / "recovery.json").read_text())
+    assert rec["recovery_error_mm"]["median"] < 3.0  # marker noise 0.5 mm, 3 subjects
