@@ -66,3 +66,22 @@ def test_simulated_study(tmp_path, data_dir):
     picture(tmp_path / "smile_figure3.png", 3)
     rec = json.loads((tmp_path / "recovery.json").read_text())
     assert rec["recovery_error_mm"]["median"] < 3.0  # marker noise 0.5 mm, 3 subjects
+
+
+def test_tutorial_code_runs(tmp_path, monkeypatch):
+    """The python blocks of docs/tutorial.md, in order, in one namespace (data blocks need the data)."""
+    import re
+
+    from conftest import shared_data_dir
+
+    text = (ROOT / "docs" / "tutorial.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) >= 6
+    monkeypatch.chdir(tmp_path)
+    ns: dict = {}
+    for block in blocks:
+        if block.startswith("# needs-data") and shared_data_dir() is None:
+            continue
+        exec(compile(block, "docs/tutorial.md", "exec"), ns)
+    for name in ("my_landmarks.json", "neutral_vs_smile.png", "smile.gif", "smiling.exr", "smile.glb"):
+        assert (tmp_path / name).stat().st_size > 100, name
