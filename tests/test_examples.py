@@ -85,3 +85,18 @@ def test_tutorial_code_runs(tmp_path, monkeypatch):
         exec(compile(block, "docs/tutorial.md", "exec"), ns)
     for name in ("my_landmarks.json", "neutral_vs_smile.png", "smile.gif", "smiling.exr", "smile.glb"):
         assert (tmp_path / name).stat().st_size > 100, name
+
+
+def test_smile_on_lee_perry_smith(tmp_path, data_dir):
+    run("smile_on_lee_perry_smith.py", tmp_path, data_dir)
+    picture(tmp_path / "lps_smile.png", 4)
+    s = json.loads((tmp_path / "lps_smile.json").read_text())
+    assert 0.5 < s["icp_rms_mm"] < 4.0
+    for side in "RL":
+        ref = s["reference_vectors"][side]
+        assert 90.0 <= ref["earlobe_inner_eye_mm"] <= 115.0 and 115.0 <= ref["earlobe_nose_mm"] <= 150.0
+        assert 15.0 <= ref["angle_deg"] <= 30.0
+    for code in ("ch_R", "ch_L"):
+        m = s["smile_1"][code]
+        assert 6.0 <= m["displacement_mm"] <= 13.0 and 35.0 <= m["frontal_angle_deg"] <= 60.0
+        assert m["error_to_target_mm"] < 0.5

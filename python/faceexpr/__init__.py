@@ -20,6 +20,7 @@ from .frame import HeadFrame
 from .landmarks import SCHEME, Landmarks, lookup
 from .study import ExpressionTemplate, Study, build_template
 from . import simulate, templates
+from . import mediapipe  # MediaPipe FaceMesh -> 42-point scheme, earlobe/nose-tip rules
 
 # --- morph ---
 from . import morph  # noqa: E402  (faceexpr.morph.field / warp / morph / blend)
@@ -56,6 +57,7 @@ __all__ = [
     "Study",
     "ExpressionTemplate",
     "build_template",
+    "mediapipe",
     # morph
     "morph",
     "simulate",

@@ -114,7 +114,7 @@ def from_mediapipe(image_points: Any, *, mirrored: bool = False, scheme: Scheme 
 
 def earlobe_from_range(scan: Scan, face: dict[str, tuple[float, float]], side: str, *,
                        rim_drop_mm: float = 6.0, lobe_width_mm: float = 10.0,
-                       band_mm: tuple[float, float] = (-15.0, 30.0)) -> tuple[float, float]:
+                       band_mm: tuple[float, float] = (-40.0, 30.0)) -> tuple[float, float]:
     """Place an earlobe attachment (otobasion inferius) on the range image by a geometric rule.
 
     The rule, on the scan's cylindrical range image:
@@ -215,3 +215,76 @@ def nose_tip_from_range(scan: Scan, near: tuple[float, float], *, window_mm: flo
         raise ValueError("nose tip: the search window is all void")
     i, j = np.unravel_index(np.nanargmax(patch), patch.shape)
     return float(np.mod(cols[j], g.n_theta)), float(rows[i])
+
+
+def read_canonical_obj(path: Any) -> np.ndarray:
+    """The 468 vertices (cm) of MediaPipe's ``canonical_face_model.obj``, in FaceMesh order."""
+    with open(path, encoding="utf-8") as f:
+        v = [line.split()[1:4] for line in f if line.startswith("v ")]
+    a = np.array(v, dtype=np.float64)
+    if a.shape != (468, 3):
+        raise ValueError(f"{path}: expected 468 vertices, got {a.shape[0]}")
+    return a
+
+
+def align_canonical(canonical: Any, vertices: Any, *, scales: Any = None, iterations: int = 40) -> tuple[np.ndarray, float, float]:
+    """Fit MediaPipe's canonical face onto a head mesh by similarity ICP (no hand-picked points).
+
+    Both must look roughly along +z with y up (faceexpr's convention, and the canonical model's).
+    Start: the canonical nose tip (vertex 4) on the mesh's most forward vertex, at each trial scale
+    of ``scales`` (mesh units per canonical unit); then point-to-nearest-vertex ICP with a
+    similarity transform (Umeyama), dropping the worst 20 % of pairs each round (the canonical face
+    has no ears, the mesh has a whole head). The best-fitting start wins.
+
+    Returns
+    -------
+    points : ndarray, (468, 3) float64
+        The canonical vertices moved onto the mesh (mesh units).
+    scale : float
+        Mesh units per canonical unit.
+    rms : float
+        RMS distance of the kept pairs, mesh units.
+    """
+    c = np.asarray(canonical, dtype=np.float64)
+    v = np.asarray(vertices, dtype=np.float64)
+    v = v[np.all(np.isfinite(v), axis=1)]
+    tip = v[np.argmax(v[:, 2])]
+    if scales is None:
+        span = float(np.ptp(v[:, 0]))
+        scales = span / float(np.ptp(c[:, 0])) * np.array([0.5, 0.6, 0.7, 0.8, 0.9])
+    best = None
+    for s0 in np.atleast_1d(scales):
+        s, R, t = float(s0), np.eye(3), tip - float(s0) * c[4]
+        # only the front of the head can pair with the face (and it keeps the brute-force search small)
+        near = v[(np.linalg.norm(v - tip, axis=1) < 1.5 * s * np.ptp(c[:, 1])) & (v[:, 2] > tip[2] - 1.2 * s * np.ptp(c[:, 2]))]
+        for _ in range(iterations):
+            p = s * c @ R.T + t
+            j, dist = _nearest(p, near)
+            keep = dist <= np.quantile(dist, 0.8)
+            s, R, t = _umeyama(c[keep], near[j[keep]])
+        p = s * c @ R.T + t
+        d = _nearest(p, near)[1]
+        rms = float(np.sqrt(np.mean(np.sort(d)[: int(0.8 * len(d))] ** 2)))
+        if best is None or rms / s < best[2] / best[1]:
+            best = (p, s, rms)
+    assert best is not None
+    return best
+
+
+def _nearest(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index into ``q`` and distance of each point of ``p``'s nearest neighbour (brute force, via a matmul)."""
+    d2 = (p * p).sum(1)[:, None] - 2.0 * p @ q.T + (q * q).sum(1)[None, :]
+    j = np.argmin(d2, axis=1)
+    return j, np.linalg.norm(p - q[j], axis=1)
+
+
+def _umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Similarity ``dst ~ s R src + t`` in the least-squares sense (Umeyama 1991)."""
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
+    D = np.eye(3)
+    D[2, 2] = np.sign(np.linalg.det(U @ Vt))
+    R = U @ D @ Vt
+    s = float(np.trace(np.diag(S) @ D) / (a ** 2).sum(axis=1).mean())
+    return s, R, md - s * R @ ms
