@@ -65,6 +65,26 @@ def mouth_corner_motion(neutral: fx.Scan, landmarks: fx.Landmarks, result: fx.Sc
     return out
 
 
+def landmark_picture(scan: fx.Scan, lm: fx.Landmarks, path: Path) -> None:
+    """The 42 points on the range image (left) and the texture (right), face region, 2x."""
+    from PIL import Image, ImageDraw
+
+    from faceexpr.demo import preview_image
+
+    c0, c1, r0, r1 = 110, 400, 200, 400
+    rng = np.nan_to_num((scan.range - 50.0) / 95.0 * 255.0, nan=0.0).clip(0, 255).astype(np.uint8)
+    panels = [np.repeat(rng[..., None], 3, 2), preview_image(scan)]
+    both = np.concatenate([p[r0:r1, c0:c1] for p in panels], axis=1)
+    img = Image.fromarray(both).resize((both.shape[1] * 2, both.shape[0] * 2), Image.BILINEAR)
+    d = ImageDraw.Draw(img)
+    for k in range(2):
+        for code, (c, r) in zip(fx.SCHEME.codes, lm.image):
+            x, y = 2 * (c - c0 + k * (c1 - c0)), 2 * (r - r0)
+            colour = (255, 60, 60) if code.startswith("obi") else (60, 220, 90) if fx.SCHEME.types[fx.SCHEME.index(code)] == "REF" or code == "prn" else (255, 220, 0)
+            d.ellipse([x - 3, y - 3, x + 3, y + 3], fill=colour)
+    img.save(path)
+
+
 def front(scan: fx.Scan, cam, size) -> np.ndarray:
     return fr.render(scan.to_mesh(), camera=cam, size=size)
 
@@ -80,6 +100,7 @@ def main(argv=None) -> int:
     scan = fx.datasets.fran()
     lm = fx.datasets.fran_landmarks(scan)
     lm.save(args.out / "fran_landmarks.json")
+    landmark_picture(scan, lm, args.out / "fran_landmarks.png")
     smile = fx.templates.load("smile")
     size = (160, 140) if args.small else (400, 340)
     mesh = scan.to_mesh()

@@ -53,6 +53,7 @@ def test_smile_on_fran(tmp_path, data_dir):
     for code in ("ch_R", "ch_L"):
         assert 6.0 <= s["smile_1"][code]["displacement_mm"] <= 13.0
     assert (tmp_path / "fran_landmarks.json").is_file()
+    assert Image.open(tmp_path / "fran_landmarks.png").size == (1160, 400)
 
 
 def test_simulated_study(tmp_path, data_dir):

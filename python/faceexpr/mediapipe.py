@@ -1,8 +1,13 @@
-"""From MediaPipe FaceMesh points to the 42-point scheme, plus a geometric earlobe rule.
+"""From MediaPipe FaceMesh points to the 42-point scheme, plus geometric rules on the range image.
 
 MediaPipe FaceMesh gives 468 points on a frontal face image; the scheme's column
 ``mediapipe_index`` (:attr:`faceexpr.landmarks.Scheme.mediapipe_index`, -1 where there is none)
-names the vertex nearest each of the 42 feature points. Two gaps need a rule of their own:
+names the vertex nearest each of the 42 feature points (:func:`from_mediapipe`; on an unrolled
+cylindrical texture, a mirror view, pass ``mirrored=True``). What needs a rule of its own:
+
+* **Nose tip** (``prn``): MediaPipe's vertex 4 sits on the upper slope of the nasal tip; on Fran
+  it is 8 mm above the most prominent point. :func:`nose_tip_from_range` takes the radius maximum
+  near it.
 
 * **Earlobes** (``obi_R``, ``obi_L``): MediaPipe's mesh ends 2-3 cm in front of the ear, so
   :func:`earlobe_from_range` finds them on the range image (see its docstring for the rule).
@@ -22,10 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from .landmarks import SCHEME, Landmarks, Scheme
+from .landmarks import SCHEME, Scheme
 from .scan import Scan
 
-__all__ = ["APPROXIMATE", "EARLOBES", "from_mediapipe", "earlobe_from_range", "nose_tip_from_range", "read_fran_csv"]
+__all__ = ["APPROXIMATE", "EARLOBES", "align_canonical", "earlobe_from_range", "from_mediapipe", "nose_tip_from_range",
+           "read_canonical_obj", "read_fran_csv"]
 
 #: Scheme codes whose MediaPipe hint is only a starting point (spec/landmarks.md); we keep the hint.
 APPROXIMATE: tuple[str, ...] = ("ZM1_R", "ZM3_R", "BUC2_R", "ZM1_L", "ZM3_L", "BUC2_L")
@@ -133,9 +139,11 @@ def earlobe_from_range(scan: Scan, face: dict[str, tuple[float, float]], side: s
        the lobe's back edge by the lobe's width; we take a fixed ``lobe_width_mm`` (10 mm, the
        order of an adult lobe) along the arc at that radius.
 
-    Checked on Fran (``tests/test_real.py``): it lands at the front-lower junction of the lobe on
-    both sides, and the reference vectors (earlobe -> inner eye corner, -> nose tip) fall in the
-    ranges of ``spec/validation.md``.
+    Checked on Fran and the Lee Perry-Smith head (``tests/test_real.py``,
+    ``tests/test_examples.py``, ``benchmarks/RESULTS_fran_smile.md``): it lands at the lower front
+    of the lobe on both sides of both heads (the lobe's end 4 mm below the mouth corner on Fran,
+    14 mm above it on Lee Perry-Smith); the earlobe -> nose-tip angle is 20-24 degrees and the
+    lengths 104-143 mm, within or up to 10 % over the derived ranges of ``spec/validation.md``.
 
     Parameters
     ----------
