@@ -28,7 +28,8 @@ def run(script: str, out: Path, env_data: Path | None = None) -> subprocess.Comp
 
 def picture(path: Path, panels: int) -> np.ndarray:
     """A side-by-side PNG: not blank, and at least ``panels`` panels wide."""
-    img = np.asarray(Image.open(path).convert("RGB"))
+    with Image.open(path) as im:
+        img = np.asarray(im.convert("RGB"))
     assert img.shape[1] > panels * 100, img.shape
     assert (img < 200).any(axis=-1).mean() > 0.02, f"{path.name} looks blank"
     return img
@@ -53,7 +54,8 @@ def test_smile_on_fran(tmp_path, data_dir):
     for code in ("ch_R", "ch_L"):
         assert 6.0 <= s["smile_1"][code]["displacement_mm"] <= 13.0
     assert (tmp_path / "fran_landmarks.json").is_file()
-    assert Image.open(tmp_path / "fran_landmarks.png").size == (1160, 400)
+    with Image.open(tmp_path / "fran_landmarks.png") as im:
+        assert im.size == (1160, 400)
 
 
 def test_simulated_study(tmp_path, data_dir):
