@@ -250,66 +250,88 @@ class _Field:
     dr: np.ndarray  # (H, W) float32 radial change, mm
 
 
-def _correct(fld: _Field, scan: Scan, geo: _Geometry, scale: tuple[float, float], radius: float,
-             active: np.ndarray, weight: np.ndarray, iterations: int = 3) -> None:
-    """Add a compactly supported RBF correction so that every active feature point lands exactly.
-
-    At each target pixel T_k the field must return the neutral position S_k, and the range there
-    must become the target radius. The residuals are interpolated with Wendland C2 kernels of
-    radius ``radius`` mm (metric pixel scale), which are exact at the centres and zero far away.
-    The correction is scaled by the angular falloff ``weight`` (W,) like the rest of the field, so
-    points inside the falloff's inner angle land exactly and nothing beyond its outer angle moves.
+class _Correction:
+    """Compactly supported RBF interpolation (Wendland C2, ``radius`` mm in the metric pixel
+    scale) of residuals given at the target pixels ``T`` of the feature points, scaled by the
+    angular falloff ``weight`` (W,) like the rest of the field: exact at centres inside the
+    falloff's inner angle, zero beyond its outer angle and farther than ``radius`` from every centre.
     """
-    grid = scan.grid
-    periodic = grid.is_periodic
-    W = grid.n_theta
-    T = geo.dst[active]
-    S = geo.src[active]
-    sx, sy = scale
-    P = np.stack([T[:, 0] * sx, T[:, 1] * sy], -1)
-    tw = _bilinear(np.broadcast_to(weight, (grid.n_height, W)), T[:, 0], T[:, 1], periodic)
-    phi_w = _wendland(np.linalg.norm(P[:, None] - P[None], axis=-1) / radius) * tw[:, None]
-    # pixels within reach of a centre, as a bounding box (unwrapped columns; at most one turn)
-    pad_c, pad_r = radius / sx + 1, radius / sy + 1
-    c_lo, c_hi = int(math.floor(T[:, 0].min() - pad_c)), int(math.ceil(T[:, 0].max() + pad_c))
-    if not periodic:  # an open grid has no columns beyond its edges
-        c_lo, c_hi = max(c_lo, 0), min(c_hi, W - 1)
-    elif c_hi - c_lo + 1 > W:
-        c_lo, c_hi = 0, W - 1
-    r_lo = max(0, int(math.floor(T[:, 1].min() - pad_r)))
-    r_hi = min(grid.n_height - 1, int(math.ceil(T[:, 1].max() + pad_r)))
-    cols_u = np.arange(c_lo, c_hi + 1)
-    cols_m = np.mod(cols_u, W) if periodic else np.clip(cols_u, 0, W - 1)
-    w_box = weight[cols_m][None, :, None]
-    r_target = geo.r_dst[active]
+
+    def __init__(self, grid: CylGrid, T: np.ndarray, scale: tuple[float, float], radius: float, weight: np.ndarray):
+        self.grid, self.T, self.scale, self.radius = grid, T, scale, radius
+        periodic, W = grid.is_periodic, grid.n_theta
+        sx, sy = scale
+        self.P = np.ascontiguousarray(np.stack([T[:, 0] * sx, T[:, 1] * sy], -1))
+        tw = _bilinear(np.broadcast_to(weight, (grid.n_height, W)), T[:, 0], T[:, 1], periodic)
+        self.phi = _wendland(np.linalg.norm(self.P[:, None] - self.P[None], axis=-1) / radius) * tw[:, None]
+        # pixels within reach of a centre, as a bounding box (unwrapped columns; at most one turn)
+        pad_c, pad_r = radius / sx + 1, radius / sy + 1
+        c_lo, c_hi = int(math.floor(T[:, 0].min() - pad_c)), int(math.ceil(T[:, 0].max() + pad_c))
+        if not periodic:  # an open grid has no columns beyond its edges
+            c_lo, c_hi = max(c_lo, 0), min(c_hi, W - 1)
+        elif c_hi - c_lo + 1 > W:
+            c_lo, c_hi = 0, W - 1
+        self.c_lo, self.c_hi = c_lo, c_hi
+        self.r_lo = max(0, int(math.floor(T[:, 1].min() - pad_r)))
+        self.r_hi = min(grid.n_height - 1, int(math.ceil(T[:, 1].max() + pad_r)))
+        cols_u = np.arange(c_lo, c_hi + 1)
+        self.cols = np.mod(cols_u, W) if periodic else np.clip(cols_u, 0, W - 1)
+        self.w_box = weight[self.cols][None, :, None]
+
+    def solve(self, e: np.ndarray) -> np.ndarray:
+        """Coefficients (n, k) whose weighted interpolant equals ``e`` (n, k) at the centres."""
+        return np.linalg.lstsq(self.phi, e, rcond=1e-10)[0]
+
+    def at_centres(self, coef: np.ndarray) -> np.ndarray:
+        return self.phi @ coef
+
+    def add(self, coef: np.ndarray, targets: Sequence[tuple[np.ndarray, slice]]) -> None:
+        """Evaluate the interpolant on the box and add channel slices of it to (H, W[, k]) arrays."""
+        sx, sy = self.scale
+        corr = _core.rbf_eval(self.P, np.ascontiguousarray(coef), self.radius, sx, sy, self.c_lo, self.r_lo,
+                              self.c_hi - self.c_lo + 1, self.r_hi - self.r_lo + 1) * self.w_box
+        rows = slice(self.r_lo, self.r_hi + 1)
+        start = 0  # at most two plain slices: split where the box crosses the seam
+        while start < len(self.cols):
+            c0 = int(self.cols[start])
+            stop = start + 1
+            while stop < len(self.cols) and self.cols[stop] == self.cols[stop - 1] + 1:
+                stop += 1
+            cs = slice(c0, c0 + stop - start)
+            for arr, ch in targets:
+                part = corr[:, start:stop, ch]
+                arr[rows, cs] += part if arr.ndim == 3 else part[..., 0]
+            start = stop
+
+
+def _correct(fld: _Field, scan: Scan, geo: _Geometry, corr: _Correction, active: np.ndarray,
+             iterations: int = 3) -> None:
+    """Make the field meet every active feature point: at each target pixel T_k the field must
+    return the neutral position S_k and the range must become the target radius."""
+    periodic, W = scan.grid.is_periodic, scan.grid.n_theta
+    T, S, r_target = geo.dst[active], geo.src[active], geo.r_dst[active]
     # The correction is linear in its coefficients, so the iterations run on the centres alone
     # (the kernel matrix gives the correction there) and the grid is evaluated once at the end.
     f0 = T + _bilinear(fld.disp, T[:, 0], T[:, 1], periodic)
     dr0 = _bilinear(fld.dr, T[:, 0], T[:, 1], periodic)
     coef = np.zeros((len(T), 3))
     for _ in range(iterations):
-        at = phi_w @ coef
+        at = corr.at_centres(coef)
         f_at = f0 + at[:, :2]
         e_xy = S - f_at
         e_xy[:, 0] = _unwrap_near(e_xy[:, 0], 0.0, W)
         src_r = _bilinear(scan.range, f_at[:, 0], f_at[:, 1], periodic)
         e_r = r_target - (src_r + dr0 + at[:, 2])
-        e = np.concatenate([e_xy, np.nan_to_num(e_r)[:, None]], axis=-1)
-        coef += np.linalg.lstsq(phi_w, e, rcond=1e-10)[0]
-    corr = _core.rbf_eval(np.ascontiguousarray(P), coef, radius, sx, sy,
-                          c_lo, r_lo, c_hi - c_lo + 1, r_hi - r_lo + 1) * w_box
-    # add the box back in at most two plain slices (split where it crosses the seam)
-    rows = slice(r_lo, r_hi + 1)
-    start = 0
-    while start < len(cols_m):
-        c0 = int(cols_m[start])
-        stop = start + 1
-        while stop < len(cols_m) and cols_m[stop] == cols_m[stop - 1] + 1:
-            stop += 1
-        cs = slice(c0, c0 + stop - start)
-        fld.disp[rows, cs] += corr[:, start:stop, :2]
-        fld.dr[rows, cs] += corr[:, start:stop, 2]
-        start = stop
+        coef += corr.solve(np.concatenate([e_xy, np.nan_to_num(e_r)[:, None]], axis=-1))
+    corr.add(coef, [(fld.disp, slice(0, 2)), (fld.dr, slice(2, 3))])
+
+
+def _touch_up(out_range: np.ndarray, geo: _Geometry, corr: _Correction, active: np.ndarray, periodic: bool) -> None:
+    """Radial residual measured on the warped range itself (bilinear sampling of a warped image is
+    not the warp of a bilinear sample where the surface bends sharply, e.g. in a lip crease)."""
+    T = geo.dst[active]
+    e = geo.r_dst[active] - _bilinear(out_range, T[:, 0], T[:, 1], periodic)
+    corr.add(corr.solve(np.nan_to_num(e)[:, None]), [(out_range, slice(0, 1))])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -399,15 +421,19 @@ def apply_expression(
         disp *= w32[None, :, None]
         dr *= w32[None, :]
     fld = _Field(disp, dr)
+    corr = None
     if correction_radius is not None:
         moving = (np.abs(k) > 0) & np.isfinite(geo.r_src)
-        _correct(fld, scan, geo, scale, float(correction_radius), moving, w)
+        corr = _Correction(grid, geo.dst[moving], scale, float(correction_radius), w)
+        _correct(fld, scan, geo, corr, moving)
     moved = (disp[..., 0] != 0) | (disp[..., 1] != 0) | (dr != 0)
     disp[..., 0] += cols
     disp[..., 1] += rows
     field32 = disp  # now the source position of every pixel
     rng_w = morph.warp(scan.range, field32, wrap_x=grid.is_periodic)
     rng_w += dr
+    if corr is not None:
+        _touch_up(rng_w, geo, corr, moving, grid.is_periodic)
     out.range = np.where(moved, rng_w, scan.range)
     if scan.texture is not None:
         tex_w = morph.warp(scan.texture, field32, wrap_x=grid.is_periodic)
