@@ -104,8 +104,12 @@ def field(
     tolerance : float, optional
         Adaptive mode (pixels, > 0): evaluate on a coarse grid, interpolate, and recompute
         exactly where a check against the exact field (or the nearness of a line) says the
-        interpolation could be off by more than this. Meant for animation previews; not
-        combinable with ``attributes``. ``None`` (default) computes every pixel exactly.
+        interpolation could be off by more than this; not combinable with ``attributes``.
+        ``None`` (default) computes every pixel exactly. Measured: within tolerance on every
+        test input, but *slower* than the exact kernel on the benchmark workloads (0.5-0.8x,
+        ``benchmarks/morph/RESULTS_adaptive.md``): the field creases along every line, so most
+        64-pixel row segments need the exact kernel anyway, and that kernel is already near the
+        machine's floor.
 
     Returns
     -------
