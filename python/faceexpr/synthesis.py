@@ -393,11 +393,10 @@ def apply_expression(
         raise TypeError(f"template must be an ExpressionTemplate, got {type(template).__name__}")
     template.check_scheme(landmarks.scheme if isinstance(landmarks, Landmarks) else SCHEME)
     k = _intensities(intensity, left, right)
-    out = scan.copy()
-    out.meta["expression"] = {"template": template.expression, "intensity": float(intensity),
-                              "left": left, "right": right}
+    meta = dict(scan.meta)
+    meta["expression"] = {"template": template.expression, "intensity": float(intensity), "left": left, "right": right}
     if not np.any(k):
-        return out
+        return Scan(scan.range.copy(), scan.grid, None if scan.texture is None else scan.texture.copy(), meta)
     grid = scan.grid
     neutral = _neutral_points(scan, landmarks)
     target = target_points(neutral, template, k)
@@ -409,36 +408,57 @@ def apply_expression(
     H, W = grid.shape
     fxy, fdr = morph.field((H, W), dst, src, a=a, b=b, p=p, wrap_x=grid.is_periodic,
                            pixel_scale=scale, attributes=attr)
-    # work on the displacement in place (float32): falloff, correction, then back to positions
-    disp, dr = fxy, fdr[..., 0]
-    cols = np.arange(W, dtype=np.float32)
-    rows = np.arange(H, dtype=np.float32)[:, None]
-    disp[..., 0] -= cols
-    disp[..., 1] -= rows
     w = np.ones(W) if falloff_deg is None else _falloff(grid, geo.nose_col, falloff_deg)
+    # Only the columns the falloff lets move are touched; outside them the output is the input.
+    # A band that is one run of columns is handled through views (the usual case: the face is
+    # away from the seam); otherwise all columns are.
+    band = _column_band(w)
+    disp, dr = fxy[:, band], fdr[:, band, 0]
+    cols = np.arange(W, dtype=np.float32)[band]
+    rows = np.arange(H, dtype=np.float32)[:, None]
+    disp[..., 0] -= cols  # now the displacement, in place (float32)
+    disp[..., 1] -= rows
     if falloff_deg is not None:
-        w32 = w.astype(np.float32)
+        w32 = w.astype(np.float32)[band]
         disp *= w32[None, :, None]
         dr *= w32[None, :]
-    fld = _Field(disp, dr)
+    fld = _Field(fxy, fdr[..., 0])  # full-size views; the correction writes inside the band
     corr = None
     if correction_radius is not None:
         moving = (np.abs(k) > 0) & np.isfinite(geo.r_src)
         corr = _Correction(grid, geo.dst[moving], scale, float(correction_radius), w)
+        if band != slice(0, W):  # displacement outside the band is not computed: zero it for the solve
+            fxy[:, : band.start] = 0.0
+            fxy[:, band.stop :] = 0.0
+            fdr[:, : band.start] = 0.0
+            fdr[:, band.stop :] = 0.0
         _correct(fld, scan, geo, corr, moving)
     moved = (disp[..., 0] != 0) | (disp[..., 1] != 0) | (dr != 0)
-    disp[..., 0] += cols
+    disp[..., 0] += cols  # back to source positions
     disp[..., 1] += rows
-    field32 = disp  # now the source position of every pixel
-    rng_w = morph.warp(scan.range, field32, wrap_x=grid.is_periodic)
+    rng_w = morph.warp(scan.range, np.ascontiguousarray(disp), wrap_x=grid.is_periodic)
     rng_w += dr
+    out_range = scan.range.copy()
+    out_range[:, band] = np.where(moved, rng_w, scan.range[:, band])
     if corr is not None:
-        _touch_up(rng_w, geo, corr, moving, grid.is_periodic)
-    out.range = np.where(moved, rng_w, scan.range)
+        _touch_up(out_range, geo, corr, moving, grid.is_periodic)
+    out_tex = None
     if scan.texture is not None:
-        tex_w = morph.warp(scan.texture, field32, wrap_x=grid.is_periodic)
-        out.texture = np.where(moved[..., None], tex_w, scan.texture)
-    return out
+        tex_w = morph.warp(scan.texture, np.ascontiguousarray(disp), wrap_x=grid.is_periodic)
+        out_tex = scan.texture.copy()
+        out_tex[:, band] = np.where(moved[..., None], tex_w, scan.texture[:, band])
+    return Scan(out_range, grid, out_tex, meta)
+
+
+def _column_band(weight: np.ndarray) -> slice:
+    """The columns with a non-zero falloff weight as one slice, or all columns if they are not one run."""
+    nz = np.flatnonzero(weight > 0)
+    if nz.size == 0:
+        return slice(0, 0)
+    lo, hi = int(nz[0]), int(nz[-1]) + 1
+    if hi - lo == nz.size and lo > 0 and hi < len(weight):
+        return slice(lo, hi)
+    return slice(0, len(weight))
 
 
 def animate(
