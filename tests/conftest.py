@@ -20,6 +20,11 @@ def shared_data_dir() -> Path | None:
     return None
 
 
+# Tests that change directory, and subprocesses, must find the same data: hand it on explicitly.
+if shared_data_dir() is not None and "FACEEXPR_DATA_DIR" not in os.environ:
+    os.environ["FACEEXPR_DATA_DIR"] = str(shared_data_dir())
+
+
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
     d = shared_data_dir()
