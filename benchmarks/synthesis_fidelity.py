@@ -74,7 +74,7 @@ def main() -> None:
     model = faceexpr.datasets.ict_facekit()
     rows = []
     times = []
-    for expr in args.expressions:
+    for expr in args.expressions:  # noqa: B007
         tpl = templates.load(expr)
         res = {k: [] for k in VARIANTS}
         for i in range(args.identities):

@@ -31,6 +31,8 @@ from .landmarks import SCHEME, Landmarks, lookup
 from .scan import CylGrid, Scan
 from .study import ExpressionTemplate
 
+TOUCH_UP_MAX_MM = 1.5  # largest radial residual the final touch-up corrects
+
 __all__ = ["LineSpec", "line_set", "apply_expression", "animate", "ease"]
 
 
@@ -279,8 +281,14 @@ class _Correction:
         self.w_box = weight[self.cols][None, :, None]
 
     def solve(self, e: np.ndarray) -> np.ndarray:
-        """Coefficients (n, k) whose weighted interpolant equals ``e`` (n, k) at the centres."""
-        return np.linalg.lstsq(self.phi, e, rcond=1e-10)[0]
+        """Coefficients (n, k) whose weighted interpolant equals ``e`` (n, k) at the centres.
+
+        Truncated least squares (singular values below 1e-3 of the largest dropped): centres that
+        nearly coincide (pressed lips bring ``sto``, ``OOs_m`` and ``OOi_m`` together) with slightly
+        inconsistent residuals would otherwise get huge opposite coefficients and raise ridges
+        between them; on held-out ICT heads this took anger from 1.71 to 0.66 mm RMS.
+        """
+        return np.linalg.lstsq(self.phi, e, rcond=1e-3)[0]
 
     def at_centres(self, coef: np.ndarray) -> np.ndarray:
         return self.phi @ coef
@@ -331,6 +339,9 @@ def _touch_up(out_range: np.ndarray, geo: _Geometry, corr: _Correction, active: 
     not the warp of a bilinear sample where the surface bends sharply, e.g. in a lip crease)."""
     T = geo.dst[active]
     e = geo.r_dst[active] - _bilinear(out_range, T[:, 0], T[:, 1], periodic)
+    # A residual beyond a few mm is not a sampling effect but a target the surface cannot reach
+    # there (e.g. a marker at an occlusion edge); pulling the surface to it would raise a bump.
+    e = np.where(np.abs(e) <= TOUCH_UP_MAX_MM, e, 0.0)
     corr.add(corr.solve(np.nan_to_num(e)[:, None]), [(out_range, slice(0, 1))])
 
 
@@ -373,7 +384,7 @@ def apply_expression(
         Beier-Neely parameters; ``a`` in millimetres (the field uses the metric pixel scale).
         The default ``a = 25`` mm is much smoother than the image-morphing habit of ``a ~ 1``
         pixel: a face deforms smoothly between its muscle lines, and on held-out ICT identities it
-        halves the surface error of ``a = 1`` mm once the correction is on
+        lowers the surface error of ``a = 1`` mm once the correction is on
         (``benchmarks/RESULTS_synthesis.md``).
     falloff_deg : (float, float) or None
         The displacement fades from 1 to 0 between these angular distances (degrees) from the
