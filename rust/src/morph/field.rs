@@ -189,7 +189,11 @@ pub fn field_masked(
     if segment_mask.len() != need {
         return Err(Error::invalid(
             "segment_mask",
-            format!("has {} flags, ({height}, {}) needed", segment_mask.len(), segments_per_row(width)),
+            format!(
+                "has {} flags, ({height}, {}) needed",
+                segment_mask.len(),
+                segments_per_row(width)
+            ),
         ));
     }
     field_impl(height, width, pairs, params, out, None, Some(segment_mask))

@@ -205,7 +205,10 @@ fn warp_constant_and_voids() {
 fn masked_field_computes_exactly_the_flagged_segments() {
     let (h, w) = (40usize, 150usize);
     let pairs = lines(7, w as f64, h as f64);
-    let prm = MorphParams { wrap_x: true, ..MorphParams::default() };
+    let prm = MorphParams {
+        wrap_x: true,
+        ..MorphParams::default()
+    };
     let mut full = vec![0.0f32; h * w * 2];
     field(h, w, &pairs, &prm, &mut full, None).unwrap();
     let nseg = segments_per_row(w);
