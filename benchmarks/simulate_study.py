@@ -50,7 +50,7 @@ def head_size(v: np.ndarray) -> tuple[float, float]:
 
 def cohort_table(model) -> list[str]:
     t0 = time.perf_counter()
-    sim = simulate.study(model, 5, 5, "smile", seed=0)
+    simulate.study(model, 5, 5, "smile", seed=0)  # timed only
     t55 = time.perf_counter() - t0
     big = simulate.study(model, 60, 1, "smile", seed=1, marker_sd=0.0, pose=False)
     n = big.true_points[:, 0, 0]
