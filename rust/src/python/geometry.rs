@@ -35,6 +35,24 @@ fn image3<'py>(py: Python<'py>, v: Vec<f32>, h: usize, w: usize) -> PyResult<Bou
     PyArray1::from_vec(py, v).reshape([h, w, 3])
 }
 
+/// Run a per-sample kernel `(grid, range, out)` that writes 3 values per sample, without the GIL.
+fn per_sample3<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    grid: GridTuple,
+    kernel: fn(&CylGrid, &[f32], &mut [f32]) -> crate::Result<()>,
+) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let g = grid_of(grid)?;
+    check_grid_shape("range", range.shape(), &g)?;
+    let r = range.as_slice()?;
+    let out = detached(py, || {
+        let mut out = vec![0.0f32; g.len() * 3];
+        kernel(&g, r, &mut out)?;
+        Ok(out)
+    })?;
+    image3(py, out, g.n_height, g.n_theta)
+}
+
 /// Points of a range image, `(H, W, 3)` float32.
 #[pyfunction]
 fn points<'py>(
@@ -42,15 +60,7 @@ fn points<'py>(
     range: PyReadonlyArray2<'py, f32>,
     grid: GridTuple,
 ) -> PyResult<Bound<'py, PyArray3<f32>>> {
-    let g = grid_of(grid)?;
-    check_grid_shape("range", range.shape(), &g)?;
-    let r = range.as_slice()?;
-    let out = detached(py, || {
-        let mut out = vec![0.0f32; g.len() * 3];
-        scan::points_into(&g, r, &mut out)?;
-        Ok(out)
-    })?;
-    image3(py, out, g.n_height, g.n_theta)
+    per_sample3(py, range, grid, scan::points_into)
 }
 
 /// Outward unit normals of a range image, `(H, W, 3)` float32, NaN where undefined.
@@ -60,15 +70,7 @@ fn normals<'py>(
     range: PyReadonlyArray2<'py, f32>,
     grid: GridTuple,
 ) -> PyResult<Bound<'py, PyArray3<f32>>> {
-    let g = grid_of(grid)?;
-    check_grid_shape("range", range.shape(), &g)?;
-    let r = range.as_slice()?;
-    let out = detached(py, || {
-        let mut out = vec![0.0f32; g.len() * 3];
-        scan::normals_into(&g, r, &mut out)?;
-        Ok(out)
-    })?;
-    image3(py, out, g.n_height, g.n_theta)
+    per_sample3(py, range, grid, scan::normals_into)
 }
 
 type MeshArrays<'py> = (

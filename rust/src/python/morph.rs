@@ -42,6 +42,16 @@ fn pairs(dst: ArrayView3<'_, f64>, src: ArrayView3<'_, f64>) -> Result<Vec<LineP
         .collect())
 }
 
+fn params(a: f64, b: f64, p: f64, wrap_x: bool, sx: f64, sy: f64) -> MorphParams {
+    MorphParams {
+        a,
+        b,
+        p,
+        wrap_x,
+        pixel_scale: [sx, sy],
+    }
+}
+
 type FieldOut<'py> = (Bound<'py, PyArray3<f32>>, Option<Bound<'py, PyArray3<f32>>>);
 
 /// The field `(H, W, 2)` float32 and, with `attributes` `(N, 2, K)` float32, the values `(H, W, K)`.
@@ -65,13 +75,7 @@ fn morph_field<'py>(
     let dst = dst_lines.as_array();
     let src = src_lines.as_array();
     let attr = attributes.as_ref().map(|x| x.as_array());
-    let params = MorphParams {
-        a,
-        b,
-        p,
-        wrap_x,
-        pixel_scale: [sx, sy],
-    };
+    let params = params(a, b, p, wrap_x, sx, sy);
     let (f, vals, k) = detached(py, || {
         let lp = pairs(dst, src)?;
         params.validate()?;
@@ -148,13 +152,7 @@ fn morph_field_masked<'py>(
     let src = src_lines.as_array();
     let start = init.as_slice()?;
     let flags: Vec<bool> = mask.as_slice()?.iter().map(|&m| m != 0).collect();
-    let params = MorphParams {
-        a,
-        b,
-        p,
-        wrap_x,
-        pixel_scale: [sx, sy],
-    };
+    let params = params(a, b, p, wrap_x, sx, sy);
     let out = detached(py, || {
         let lp = pairs(dst, src)?;
         let mut out = start.to_vec();
