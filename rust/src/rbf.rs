@@ -94,20 +94,29 @@ pub fn eval_into(
     let r2 = radius * radius;
     let row_len = bx.width * n_values;
     out.par_chunks_mut(row_len).enumerate().for_each(|(i, row)| {
+        row.iter_mut().for_each(|v| *v = 0.0);
         let y = (bx.row0 + i as i64) as f64 * scale.1;
-        // centres whose support reaches this row
-        let near: Vec<usize> = (0..n).filter(|&k| (centres[2 * k + 1] - y).abs() < radius).collect();
-        for (j, px) in row.chunks_exact_mut(n_values).enumerate() {
-            let x = (bx.col0 + j as i64) as f64 * scale.0;
-            px.iter_mut().for_each(|v| *v = 0.0);
-            for &k in &near {
-                let dx = x - centres[2 * k];
-                let dy = y - centres[2 * k + 1];
+        // each centre touches only the columns within its support on this row; centres are
+        // added in index order, so every pixel's sum has the same order for any thread count
+        for k in 0..n {
+            let dy = y - centres[2 * k + 1];
+            let half2 = r2 - dy * dy;
+            if half2 <= 0.0 {
+                continue;
+            }
+            let half = half2.sqrt();
+            let cx = centres[2 * k];
+            let j_lo = (((cx - half) / scale.0).floor() as i64 - bx.col0).max(0);
+            let j_hi = (((cx + half) / scale.0).ceil() as i64 - bx.col0).min(bx.width as i64 - 1);
+            let c = &coef[k * n_values..(k + 1) * n_values];
+            for j in j_lo..=j_hi {
+                let dx = (bx.col0 + j) as f64 * scale.0 - cx;
                 let d2 = dx * dx + dy * dy;
                 if d2 < r2 {
                     let w = wendland_c2(d2.sqrt() * inv_r);
-                    for (v, c) in px.iter_mut().zip(&coef[k * n_values..(k + 1) * n_values]) {
-                        *v += w * c;
+                    let px = &mut row[j as usize * n_values..(j as usize + 1) * n_values];
+                    for (v, ck) in px.iter_mut().zip(c) {
+                        *v += w * ck;
                     }
                 }
             }
