@@ -25,7 +25,7 @@ import numpy as np
 import faceexpr as fx
 from faceexpr import render as fr
 from faceexpr.landmarks import project
-from faceexpr.synthesis import _intensities, apply_expression, target_points
+from faceexpr.synthesis import apply_expression, expression_targets
 
 EXPRESSIONS = ("happiness", "sadness", "surprise", "fear", "anger", "disgust")
 
@@ -37,8 +37,7 @@ def mouth_corner_motion(neutral: fx.Scan, landmarks: fx.Landmarks, result: fx.Sc
     turned about the vertical axis so the nose tip faces +z) and the frontal-view angle above the
     horizontal, for ``ch_R`` and ``ch_L``.
     """
-    pts = landmarks.points()
-    target = target_points(pts, template, _intensities(intensity, None, None))
+    pts, target = expression_targets(neutral, landmarks, template, intensity)
     g = result.grid
     nose = pts[fx.SCHEME.index("prn")]
     yaw = math.atan2(nose[0], nose[2])  # angle of the nose from +z about the vertical axis

@@ -43,8 +43,7 @@ def random_case(n, seed=0, size=1024):
 def synthesis_case():
     scan, lm = faceexpr.datasets.synthetic_head(seed=0)
     tpl = templates.load("smile")
-    neutral = synthesis._neutral_points(scan, lm)
-    target = synthesis.target_points(neutral, tpl, synthesis._intensities(1.0, None, None))
+    neutral, target = synthesis.expression_targets(scan, lm, tpl, 1.0)
     geo = synthesis._geometry(scan.grid, neutral, target)
     dst, src, _ = synthesis.build_lines(scan.grid, geo, synthesis.line_set())
     r = float(np.median(geo.r_src))

@@ -118,7 +118,7 @@ def run_demo(out: Path, *, scan_path: Path | None = None, landmarks_path: Path |
     from .io import read_scan, write_scan, write_texture
     from .landmarks import Landmarks
     from .render import fit_camera, render, save_gif, side_by_side
-    from .synthesis import _intensities, _neutral_points, animate, apply_expression, target_points
+    from .synthesis import animate, apply_expression, expression_targets
 
     t0 = time.perf_counter()
     out = Path(out)
@@ -137,8 +137,7 @@ def run_demo(out: Path, *, scan_path: Path | None = None, landmarks_path: Path |
     steps.update()
 
     smiling = apply_expression(scan, landmarks, template, 1.0)
-    neutral_pts = _neutral_points(scan, landmarks)
-    target = target_points(neutral_pts, template, _intensities(1.0, None, None))
+    _, target = expression_targets(scan, landmarks, template, 1.0)
     steps.update()
 
     files: dict[str, Path] = {}

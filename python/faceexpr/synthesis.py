@@ -33,7 +33,7 @@ from .study import ExpressionTemplate
 
 TOUCH_UP_MAX_MM = 1.5  # largest radial residual the final touch-up corrects
 
-__all__ = ["LineSpec", "line_set", "apply_expression", "animate", "ease"]
+__all__ = ["LineSpec", "line_set", "expression_targets", "apply_expression", "animate", "ease"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,6 +126,28 @@ def target_points(points: np.ndarray, template: ExpressionTemplate, k: np.ndarra
     """
     full = template.apply(points, intensity=1.0)
     return points + k[:, None] * (full - points)
+
+
+def expression_targets(
+    scan: Scan,
+    landmarks: Landmarks,
+    template: ExpressionTemplate,
+    intensity: float = 1.0,
+    *,
+    left: float | None = None,
+    right: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The neutral feature points and their targets under ``template``, as used by
+    :func:`apply_expression`.
+
+    Returns
+    -------
+    neutral, target : ndarray, shape (42, 3), float64
+        Millimetres, scheme order; landmarks given only as image coordinates are looked up on ``scan``.
+    """
+    template.check_scheme(landmarks.scheme if isinstance(landmarks, Landmarks) else SCHEME)
+    neutral = _neutral_points(scan, landmarks)
+    return neutral, target_points(neutral, template, _intensities(intensity, left, right))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -409,8 +431,7 @@ def apply_expression(
     if not np.any(k):
         return Scan(scan.range.copy(), scan.grid, None if scan.texture is None else scan.texture.copy(), meta)
     grid = scan.grid
-    neutral = _neutral_points(scan, landmarks)
-    target = target_points(neutral, template, k)
+    neutral, target = expression_targets(scan, landmarks, template, intensity, left=left, right=right)
     geo = _geometry(grid, neutral, target)
     dst, src, attr = build_lines(grid, geo, line_set(groups))
     face = ~np.isin(np.asarray(SCHEME.types), ["REF"]) & np.isfinite(geo.r_src)
