@@ -162,7 +162,30 @@ pub fn field(
     out: &mut [f32],
     attributes: Option<AttributeBuffers<'_>>,
 ) -> Result<()> {
-    field_impl(height, width, pairs, params, out, attributes, None)
+    field_impl(height, width, 0..width, pairs, params, out, attributes, None)
+}
+
+/// The field of the `(height, width)` image (with `wrap_x`, x is periodic with period `width`)
+/// on the columns `cols` only: `out` is `(height, cols.len(), 2)` and the attribute `out`
+/// `(height, cols.len(), K)`. The values agree with [`field`]'s on those columns within float
+/// rounding (the segments start at `cols.start`). Expression synthesis uses it for the columns
+/// its angular falloff lets move.
+pub fn field_columns(
+    height: usize,
+    width: usize,
+    cols: std::ops::Range<usize>,
+    pairs: &[LinePair],
+    params: &MorphParams,
+    out: &mut [f32],
+    attributes: Option<AttributeBuffers<'_>>,
+) -> Result<()> {
+    if cols.start >= cols.end || cols.end > width {
+        return Err(Error::invalid(
+            "cols",
+            format!("must be a non-empty range within 0..{width}, got {cols:?}"),
+        ));
+    }
+    field_impl(height, width, cols, pairs, params, out, attributes, None)
 }
 
 /// Number of [`SEG`]-pixel segments per row of a `width`-pixel image: the granularity of
@@ -196,12 +219,14 @@ pub fn field_masked(
             ),
         ));
     }
-    field_impl(height, width, pairs, params, out, None, Some(segment_mask))
+    field_impl(height, width, 0..width, pairs, params, out, None, Some(segment_mask))
 }
 
+#[allow(clippy::too_many_arguments)]
 fn field_impl(
     height: usize,
     width: usize,
+    cols: std::ops::Range<usize>,
     pairs: &[LinePair],
     params: &MorphParams,
     out: &mut [f32],
@@ -215,11 +240,12 @@ fn field_impl(
             format!("must be non-empty, got ({height}, {width})"),
         ));
     }
-    let n_out = checked_len("shape", &[height, width, 2])?;
+    let ncols = cols.len();
+    let n_out = checked_len("shape", &[height, ncols, 2])?;
     if out.len() != n_out {
         return Err(Error::invalid(
             "out",
-            format!("has {} values, ({height}, {width}, 2) needs {n_out}", out.len()),
+            format!("has {} values, ({height}, {ncols}, 2) needs {n_out}", out.len()),
         ));
     }
     check_pairs(pairs, params)?;
@@ -239,7 +265,7 @@ fn field_impl(
         if let Some(pos) = at.values.iter().position(|v| !v.is_finite()) {
             return Err(Error::invalid("attributes", format!("value {pos} is not finite")));
         }
-        let need_out = checked_len("shape", &[height, width, at.count])?;
+        let need_out = checked_len("shape", &[height, ncols, at.count])?;
         if at.out.len() != need_out {
             return Err(Error::invalid(
                 "values_out",
@@ -267,19 +293,20 @@ fn field_impl(
             pow,
         },
         width,
+        cols: cols.clone(),
         wrap: params.wrap_x,
         mask,
     };
     match attributes {
         None => out
-            .par_chunks_mut(2 * width)
+            .par_chunks_mut(2 * ncols)
             .enumerate()
             .for_each_init(|| Scratch::new(0), |s, (y, row)| ctx.row(y, row, None, s)),
         Some(at) => {
             let k = at.count;
             let values = at.values;
-            out.par_chunks_mut(2 * width)
-                .zip(at.out.par_chunks_mut(k * width))
+            out.par_chunks_mut(2 * ncols)
+                .zip(at.out.par_chunks_mut(k * ncols))
                 .enumerate()
                 .for_each_init(
                     || Scratch::new(k),
@@ -296,8 +323,10 @@ struct Ctx<'a> {
     f15: f64,
     consts: Consts,
     width: usize,
+    /// The columns computed; `row` slices hold exactly these.
+    cols: std::ops::Range<usize>,
     wrap: bool,
-    /// Row-major segment flags: compute only the flagged segments (adaptive refinement).
+    /// Row-major segment flags (full-width fields only): compute only the flagged segments (adaptive refinement).
     mask: Option<&'a [bool]>,
 }
 
@@ -346,10 +375,11 @@ impl Ctx<'_> {
         let w = self.width;
         let wf = w as f64;
         let yf = y as f64;
-        let nseg = w.div_ceil(SEG);
-        for xs in (0..w).step_by(SEG) {
+        let (c0, c1) = (self.cols.start, self.cols.end);
+        let nseg = (c1 - c0).div_ceil(SEG);
+        for xs in (c0..c1).step_by(SEG) {
             if let Some(m) = self.mask {
-                if !m.get(y * nseg + xs / SEG).copied().unwrap_or(false) {
+                if !m.get(y * nseg + (xs - c0) / SEG).copied().unwrap_or(false) {
                     continue;
                 }
             }
@@ -383,8 +413,9 @@ impl Ctx<'_> {
                 attr.as_ref().map(|(a, _)| *a),
                 &mut s.acc,
             );
-            let n = SEG.min(w - xs);
+            let n = SEG.min(c1 - xs);
             for o in 0..n {
+                let j = xs - c0 + o; // index within the computed columns
                 let sw = s.acc.w[o];
                 let ok = sw > 0.0 && sw.is_finite();
                 let x = (xs + o) as f64;
@@ -393,19 +424,90 @@ impl Ctx<'_> {
                 } else {
                     (x, yf)
                 };
-                if let Some(px) = row.get_mut(2 * (xs + o)..2 * (xs + o) + 2) {
+                if let Some(px) = row.get_mut(2 * j..2 * j + 2) {
                     px[0] = fx as f32;
                     px[1] = fy as f32;
                 }
                 if let Some((at, vrow)) = attr.as_mut() {
                     for kk in 0..at.k {
                         let val = if ok { s.acc.attrs[kk * SEG + o] / sw } else { 0.0 };
-                        if let Some(dst) = vrow.get_mut((xs + o) * at.k + kk) {
+                        if let Some(dst) = vrow.get_mut(j * at.k + kk) {
                             *dst = val as f32;
                         }
                     }
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod columns_tests {
+    use super::super::Segment;
+    use super::*;
+
+    fn pairs() -> Vec<LinePair> {
+        // one line crossing the seam, two ordinary ones
+        let mk = |p: [f64; 2], q: [f64; 2], s: [f64; 2]| LinePair {
+            dst: Segment::new(p, q),
+            src: Segment::new([p[0] + s[0], p[1] + s[1]], [q[0] + s[0], q[1] + s[1]]),
+        };
+        vec![
+            mk([195.0, 10.0], [205.0, 30.0], [2.0, -1.0]),
+            mk([40.0, 50.0], [70.0, 55.0], [-3.0, 2.0]),
+            mk([120.0, 20.0], [125.0, 70.0], [1.5, 1.0]),
+        ]
+    }
+
+    #[test]
+    fn columns_agree_with_the_full_field() {
+        let (h, w) = (80usize, 200usize);
+        let prm = MorphParams {
+            a: 2.0,
+            wrap_x: true,
+            pixel_scale: [1.3, 0.8],
+            ..MorphParams::default()
+        };
+        let lp = pairs();
+        let vals: Vec<f32> = (0..lp.len() * 2).map(|i| i as f32 * 0.5 - 1.0).collect();
+        let mut full = vec![0f32; h * w * 2];
+        let mut full_v = vec![0f32; h * w];
+        let at = AttributeBuffers {
+            values: &vals,
+            count: 1,
+            out: &mut full_v,
+        };
+        field(h, w, &lp, &prm, &mut full, Some(at)).unwrap();
+        for cols in [0..w, 7..150, 130..200, 199..200] {
+            let n = cols.len();
+            let mut part = vec![0f32; h * n * 2];
+            let mut part_v = vec![0f32; h * n];
+            let at = AttributeBuffers {
+                values: &vals,
+                count: 1,
+                out: &mut part_v,
+            };
+            field_columns(h, w, cols.clone(), &lp, &prm, &mut part, Some(at)).unwrap();
+            for y in 0..h {
+                for (j, x) in cols.clone().enumerate() {
+                    for c in 0..2 {
+                        let (a, b) = (part[(y * n + j) * 2 + c], full[(y * w + x) * 2 + c]);
+                        assert!((a - b).abs() < 1e-3, "({y}, {x}, {c}): {a} vs {b}");
+                    }
+                    assert!((part_v[y * n + j] - full_v[y * w + x]).abs() < 1e-4);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bad_column_ranges_are_errors() {
+        let prm = MorphParams::default();
+        let lp = pairs();
+        let mut out = vec![0f32; 10 * 5 * 2];
+        assert!(field_columns(10, 200, 5..5, &lp, &prm, &mut out, None).is_err());
+        assert!(field_columns(10, 200, 198..203, &lp, &prm, &mut out, None).is_err());
+        assert!(field_columns(10, 200, 0..5, &lp, &prm, &mut out[..99], None).is_err());
+        assert!(field_columns(10, 200, 0..5, &lp, &prm, &mut out, None).is_ok());
     }
 }

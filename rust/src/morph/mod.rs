@@ -16,7 +16,7 @@ mod warp;
 #[cfg(target_arch = "x86_64")]
 mod warp_simd;
 
-pub use field::{field, field_masked, segments_per_row};
+pub use field::{field, field_columns, field_masked, segments_per_row};
 pub use warp::{warp, Sample};
 
 use crate::error::{Error, Result};
