@@ -4,8 +4,9 @@
 
 Workload: the built-in synthetic head (512 x 512, texture), the built-in smile template; one
 ``apply_expression`` and a 30-frame ``animate``. The native calls are wrapped with timers, so one run
-gives the split: the morph kernel (field + warp of range and texture), the correction's native
-RBF evaluation, and the rest (frame, targets, projection, lines, falloff, correction solve, glue).
+gives the split: the morph kernel (the field of the moving columns; one pass that applies the falloff
+and the exact correction, warps range and texture and composes them; the radial touch-up) and the
+rest, all in Python (frame, targets, projection, lines, the correction's small solve, glue).
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from collections import defaultdict
 import faceexpr
 from faceexpr import _core, synthesis, templates
 
-TIMED = {"morph_field": "morph kernel", "morph_warp_f32": "morph kernel", "morph_warp_u8": "morph kernel",
-         "rbf_eval": "correction (native RBF)"}
+TIMED = {"synth_field": "field", "synth_compose": "compose", "synth_add_rbf": "touch-up"}
+KERNEL = tuple(TIMED.values())
 
 
 def instrument(acc: dict[str, float]) -> None:
@@ -57,14 +58,14 @@ def main() -> None:
         totals.append(time.perf_counter() - t0)
         splits.append(dict(acc))
     total = statistics.median(totals)
-    kern = statistics.median(s["morph kernel"] for s in splits)
-    rbf = statistics.median(s["correction (native RBF)"] for s in splits)
+    part = {g: statistics.median(s.get(g, 0.0) for s in splits) for g in KERNEL}
+    # the share beyond the kernel, per run (medians of the parts need not add up)
+    rest_share = statistics.median(1 - sum(s.get(g, 0.0) for g in KERNEL) / t for s, t in zip(splits, totals))
     acc.clear()
     t0 = time.perf_counter()
     n = sum(1 for _ in synthesis.animate(scan, lm, tpl, frames=30))
     anim = time.perf_counter() - t0
-    anim_k = acc["morph kernel"]
-    rest = total - kern - rbf
+    anim_k = sum(acc[g] for g in KERNEL)
     lines = [
         "# Synthesis speed: the split",
         "",
@@ -76,10 +77,13 @@ def main() -> None:
         "| part | ms | share |",
         "|---|---:|---:|",
         f"| apply_expression, total | {1e3 * total:.1f} | 100 % |",
-        f"| morph kernel (field + warp range + warp texture) | {1e3 * kern:.1f} | {100 * kern / total:.0f} % |",
-        f"| exact correction, native RBF evaluation | {1e3 * rbf:.1f} | {100 * rbf / total:.0f} % |",
-        f"| everything else (frame, targets, projection, lines, falloff, solve, glue) | {1e3 * rest:.1f} | {100 * rest / total:.0f} % |",
-        f"| animate, 30 frames | {1e3 * anim / n:.1f} per frame | kernel {100 * anim_k / anim:.0f} % |",
+        f"| kernel: field of the moving columns (`synth_field`) | {1e3 * part['field']:.1f} | {100 * part['field'] / total:.0f} % |",
+        f"| kernel: falloff + correction + warp of range and texture + composition (`synth_compose`) |"
+        f" {1e3 * part['compose']:.1f} | {100 * part['compose'] / total:.0f} % |",
+        f"| kernel: radial touch-up (`synth_add_rbf`) | {1e3 * part['touch-up']:.1f} | {100 * part['touch-up'] / total:.0f} % |",
+        f"| **beyond the kernel** (Python: frame, targets, projection, lines, correction solve, glue) |"
+        f" {1e3 * total * rest_share:.1f} | **{100 * rest_share:.0f} %** (goal < 20 %) |",
+        f"| animate, 30 frames | {1e3 * anim / n:.1f} per frame | beyond the kernel {100 * (1 - anim_k / anim):.0f} % |",
         "",
     ]
     text = "\n".join(lines)

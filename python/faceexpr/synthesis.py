@@ -264,43 +264,61 @@ def _bilinear(img: np.ndarray, cols: np.ndarray, rows: np.ndarray, periodic: boo
     else:
         c0m, c1m = np.clip(c0, 0, W - 1), np.clip(c0 + 1, 0, W - 1)
     r1 = np.minimum(r0 + 1, H - 1)
-    v = img.astype(np.float64)
-    return ((1 - fr) * ((1 - fc) * v[r0, c0m] + fc * v[r0, c1m]) + fr * ((1 - fc) * v[r1, c0m] + fc * v[r1, c1m]))
+
+    def at(r: np.ndarray, c: np.ndarray) -> np.ndarray:  # gather first: never convert the whole image
+        return img[r, c].astype(np.float64)
+
+    return ((1 - fr) * ((1 - fc) * at(r0, c0m) + fc * at(r0, c1m)) + fr * ((1 - fc) * at(r1, c0m) + fc * at(r1, c1m)))
 
 
 @dataclasses.dataclass
-class _Field:
-    disp: np.ndarray  # (H, W, 2) float32 source minus destination (col, row) per pixel
-    dr: np.ndarray  # (H, W) float32 radial change, mm
+class _Band:
+    """The Beier-Neely field on the columns ``col0 .. col0 + ncols`` the falloff lets move."""
+
+    col0: int
+    field: np.ndarray  # (H, ncols, 2) float32 source (col, row) per pixel
+    radial: np.ndarray  # (H, ncols) float32 radial change of the lines, mm
+    weight: np.ndarray  # (ncols,) float64 falloff weight per column
+    width: int  # W of the whole grid
+
+    def sample(self, cols: np.ndarray, rows: np.ndarray, periodic: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Bilinear samples of the weighted displacement (n, 2) and radial change (n,) at
+        fractional pixels; columns outside the band have weight 0 and contribute nothing."""
+        H, nb = self.radial.shape
+        W = self.width
+        rows = np.clip(rows, 0.0, H - 1.0)
+        c0 = np.floor(cols).astype(np.int64)
+        r0 = np.minimum(np.floor(rows).astype(np.int64), H - 2 if H > 1 else 0)
+        fc, fr = cols - c0, rows - r0
+        disp = np.zeros((len(cols), 2))
+        dr = np.zeros(len(cols))
+        for dc, dr_ in ((0, 0), (1, 0), (0, 1), (1, 1)):
+            c = c0 + dc
+            c = np.mod(c, W) if periodic else np.clip(c, 0, W - 1)
+            r = np.minimum(r0 + dr_, H - 1)
+            j = c - self.col0
+            inside = (j >= 0) & (j < nb)
+            jc = np.clip(j, 0, nb - 1)
+            wt = np.where(inside, self.weight[jc], 0.0) * (fc if dc else 1 - fc) * (fr if dr_ else 1 - fr)
+            disp += wt[:, None] * (self.field[r, jc].astype(np.float64) - np.stack([c, r], -1))
+            dr += wt * self.radial[r, jc]
+        return disp, dr
 
 
 class _Correction:
     """Compactly supported RBF interpolation (Wendland C2, ``radius`` mm in the metric pixel
     scale) of residuals given at the target pixels ``T`` of the feature points, scaled by the
     angular falloff ``weight`` (W,) like the rest of the field: exact at centres inside the
-    falloff's inner angle, zero beyond its outer angle and farther than ``radius`` from every centre.
+    falloff's inner angle, zero beyond its outer angle and farther than ``radius`` from every
+    centre. The grid evaluation is native (``_core.synth_compose`` / ``synth_add_rbf``).
     """
 
     def __init__(self, grid: CylGrid, T: np.ndarray, scale: tuple[float, float], radius: float, weight: np.ndarray):
-        self.grid, self.T, self.scale, self.radius = grid, T, scale, radius
-        periodic, W = grid.is_periodic, grid.n_theta
+        self.scale, self.radius = scale, radius
         sx, sy = scale
         self.P = np.ascontiguousarray(np.stack([T[:, 0] * sx, T[:, 1] * sy], -1))
-        tw = _bilinear(np.broadcast_to(weight, (grid.n_height, W)), T[:, 0], T[:, 1], periodic)
+        tw = _bilinear(weight[None, :], T[:, 0], np.zeros(len(T)), grid.is_periodic)  # weight varies in x only
         self.phi = _wendland(np.linalg.norm(self.P[:, None] - self.P[None], axis=-1) / radius) * tw[:, None]
-        # pixels within reach of a centre, as a bounding box (unwrapped columns; at most one turn)
-        pad_c, pad_r = radius / sx + 1, radius / sy + 1
-        c_lo, c_hi = int(math.floor(T[:, 0].min() - pad_c)), int(math.ceil(T[:, 0].max() + pad_c))
-        if not periodic:  # an open grid has no columns beyond its edges
-            c_lo, c_hi = max(c_lo, 0), min(c_hi, W - 1)
-        elif c_hi - c_lo + 1 > W:
-            c_lo, c_hi = 0, W - 1
-        self.c_lo, self.c_hi = c_lo, c_hi
-        self.r_lo = max(0, int(math.floor(T[:, 1].min() - pad_r)))
-        self.r_hi = min(grid.n_height - 1, int(math.ceil(T[:, 1].max() + pad_r)))
-        cols_u = np.arange(c_lo, c_hi + 1)
-        self.cols = np.mod(cols_u, W) if periodic else np.clip(cols_u, 0, W - 1)
-        self.w_box = weight[self.cols][None, :, None]
 
     def solve(self, e: np.ndarray) -> np.ndarray:
         """Coefficients (n, k) whose weighted interpolant equals ``e`` (n, k) at the centres.
@@ -315,35 +333,17 @@ class _Correction:
     def at_centres(self, coef: np.ndarray) -> np.ndarray:
         return self.phi @ coef
 
-    def add(self, coef: np.ndarray, targets: Sequence[tuple[np.ndarray, slice]]) -> None:
-        """Evaluate the interpolant on the box and add channel slices of it to (H, W[, k]) arrays."""
-        sx, sy = self.scale
-        corr = _core.rbf_eval(self.P, np.ascontiguousarray(coef), self.radius, sx, sy, self.c_lo, self.r_lo,
-                              self.c_hi - self.c_lo + 1, self.r_hi - self.r_lo + 1) * self.w_box
-        rows = slice(self.r_lo, self.r_hi + 1)
-        start = 0  # at most two plain slices: split where the box crosses the seam
-        while start < len(self.cols):
-            c0 = int(self.cols[start])
-            stop = start + 1
-            while stop < len(self.cols) and self.cols[stop] == self.cols[stop - 1] + 1:
-                stop += 1
-            cs = slice(c0, c0 + stop - start)
-            for arr, ch in targets:
-                part = corr[:, start:stop, ch]
-                arr[rows, cs] += part if arr.ndim == 3 else part[..., 0]
-            start = stop
 
-
-def _correct(fld: _Field, scan: Scan, geo: _Geometry, corr: _Correction, active: np.ndarray,
-             iterations: int = 3) -> None:
-    """Make the field meet every active feature point: at each target pixel T_k the field must
-    return the neutral position S_k and the range must become the target radius."""
+def _solve_correction(band: _Band, scan: Scan, geo: _Geometry, corr: _Correction, active: np.ndarray,
+                      iterations: int = 3) -> np.ndarray:
+    """Coefficients (n, 3) that make the field meet every active feature point: at each target
+    pixel T_k the field must return the neutral position S_k and the range the target radius."""
     periodic, W = scan.grid.is_periodic, scan.grid.n_theta
     T, S, r_target = geo.dst[active], geo.src[active], geo.r_dst[active]
     # The correction is linear in its coefficients, so the iterations run on the centres alone
-    # (the kernel matrix gives the correction there) and the grid is evaluated once at the end.
-    f0 = T + _bilinear(fld.disp, T[:, 0], T[:, 1], periodic)
-    dr0 = _bilinear(fld.dr, T[:, 0], T[:, 1], periodic)
+    # (the kernel matrix gives the correction there); the grid is evaluated once, natively.
+    disp0, dr0 = band.sample(T[:, 0], T[:, 1], periodic)
+    f0 = T + disp0
     coef = np.zeros((len(T), 3))
     for _ in range(iterations):
         at = corr.at_centres(coef)
@@ -353,10 +353,11 @@ def _correct(fld: _Field, scan: Scan, geo: _Geometry, corr: _Correction, active:
         src_r = _bilinear(scan.range, f_at[:, 0], f_at[:, 1], periodic)
         e_r = r_target - (src_r + dr0 + at[:, 2])
         coef += corr.solve(np.concatenate([e_xy, np.nan_to_num(e_r)[:, None]], axis=-1))
-    corr.add(coef, [(fld.disp, slice(0, 2)), (fld.dr, slice(2, 3))])
+    return coef
 
 
-def _touch_up(out_range: np.ndarray, geo: _Geometry, corr: _Correction, active: np.ndarray, periodic: bool) -> None:
+def _touch_up(out_range: np.ndarray, band: _Band, geo: _Geometry, corr: _Correction, active: np.ndarray,
+              periodic: bool) -> None:
     """Radial residual measured on the warped range itself (bilinear sampling of a warped image is
     not the warp of a bilinear sample where the surface bends sharply, e.g. in a lip crease)."""
     T = geo.dst[active]
@@ -364,7 +365,8 @@ def _touch_up(out_range: np.ndarray, geo: _Geometry, corr: _Correction, active: 
     # A residual beyond a few mm is not a sampling effect but a target the surface cannot reach
     # there (e.g. a marker at an occlusion edge); pulling the surface to it would raise a bump.
     e = np.where(np.abs(e) <= TOUCH_UP_MAX_MM, e, 0.0)
-    corr.add(corr.solve(np.nan_to_num(e)[:, None]), [(out_range, slice(0, 1))])
+    coef = np.ascontiguousarray(corr.solve(np.nan_to_num(e)[:, None]))
+    _core.synth_add_rbf(out_range, band.col0, band.weight, periodic, corr.P, coef, corr.radius, *corr.scale)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -438,47 +440,29 @@ def apply_expression(
     r_face = float(np.median(geo.r_src[face]))
     scale = (r_face * grid.dtheta, grid.dy)
     H, W = grid.shape
-    fxy, fdr = morph.field((H, W), dst, src, a=a, b=b, p=p, wrap_x=grid.is_periodic,
-                           pixel_scale=scale, attributes=attr)
     w = np.ones(W) if falloff_deg is None else _falloff(grid, geo.nose_col, falloff_deg)
-    # Only the columns the falloff lets move are touched; outside them the output is the input.
-    # A band that is one run of columns is handled through views (the usual case: the face is
-    # away from the seam); otherwise all columns are.
-    band = _column_band(w)
-    disp, dr = fxy[:, band], fdr[:, band, 0]
-    cols = np.arange(W, dtype=np.float32)[band]
-    rows = np.arange(H, dtype=np.float32)[:, None]
-    disp[..., 0] -= cols  # now the displacement, in place (float32)
-    disp[..., 1] -= rows
-    if falloff_deg is not None:
-        w32 = w.astype(np.float32)[band]
-        disp *= w32[None, :, None]
-        dr *= w32[None, :]
-    fld = _Field(fxy, fdr[..., 0])  # full-size views; the correction writes inside the band
-    corr = None
+    # Only the columns the falloff lets move are computed; outside them the output is the input.
+    # A band that is one run of columns is computed as such (the usual case: the face is away
+    # from the seam); otherwise all columns are.
+    cols = _column_band(w)
+    if cols.stop == cols.start:  # a falloff narrower than one column: nothing moves
+        return Scan(scan.range.copy(), grid, None if scan.texture is None else scan.texture.copy(), meta)
+    periodic = grid.is_periodic
+    fxy, fdr = _core.synth_field(H, W, cols.start, cols.stop - cols.start, dst, src, morph._param("a", a),
+                                 morph._param("b", b), morph._param("p", p), periodic, scale[0], scale[1],
+                                 np.ascontiguousarray(attr, dtype=np.float32))
+    band = _Band(cols.start, fxy, fdr.reshape(fdr.shape[:2]), np.ascontiguousarray(w[cols]), W)
+    corr = coef = None
     if correction_radius is not None:
         moving = (np.abs(k) > 0) & np.isfinite(geo.r_src)
         corr = _Correction(grid, geo.dst[moving], scale, float(correction_radius), w)
-        if band != slice(0, W):  # displacement outside the band is not computed: zero it for the solve
-            fxy[:, : band.start] = 0.0
-            fxy[:, band.stop :] = 0.0
-            fdr[:, : band.start] = 0.0
-            fdr[:, band.stop :] = 0.0
-        _correct(fld, scan, geo, corr, moving)
-    moved = (disp[..., 0] != 0) | (disp[..., 1] != 0) | (dr != 0)
-    disp[..., 0] += cols  # back to source positions
-    disp[..., 1] += rows
-    rng_w = morph.warp(scan.range, np.ascontiguousarray(disp), wrap_x=grid.is_periodic)
-    rng_w += dr
-    out_range = scan.range.copy()
-    out_range[:, band] = np.where(moved, rng_w, scan.range[:, band])
+        coef = np.ascontiguousarray(_solve_correction(band, scan, geo, corr, moving))
+    tex = None if scan.texture is None else np.ascontiguousarray(scan.texture, dtype=np.uint8)
+    out_range, out_tex = _core.synth_compose(
+        np.ascontiguousarray(scan.range, dtype=np.float32), tex, band.col0, band.field, band.radial, band.weight,
+        periodic, None if corr is None else corr.P, coef, float(correction_radius or 1.0), scale[0], scale[1])
     if corr is not None:
-        _touch_up(out_range, geo, corr, moving, grid.is_periodic)
-    out_tex = None
-    if scan.texture is not None:
-        tex_w = morph.warp(scan.texture, np.ascontiguousarray(disp), wrap_x=grid.is_periodic)
-        out_tex = scan.texture.copy()
-        out_tex[:, band] = np.where(moved[..., None], tex_w, scan.texture[:, band])
+        _touch_up(out_range, band, geo, corr, moving, periodic)
     return Scan(out_range, grid, out_tex, meta)
 
 

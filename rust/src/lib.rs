@@ -26,6 +26,7 @@ pub mod raster;
 pub mod rbf;
 pub mod render;
 pub mod scan;
+pub mod synth;
 
 pub use error::{Error, Result};
 pub use grid::CylGrid;

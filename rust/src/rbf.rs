@@ -44,38 +44,7 @@ pub fn eval_into(
     bx: PixelBox,
     out: &mut [f64],
 ) -> Result<()> {
-    if centres.len() % 2 != 0 {
-        return Err(Error::invalid(
-            "centres",
-            format!("length {} is not a multiple of 2", centres.len()),
-        ));
-    }
-    let n = centres.len() / 2;
-    if n_values == 0 || coef.len() != n * n_values {
-        return Err(Error::invalid(
-            "coef",
-            format!(
-                "has {} values, {n} centres x {n_values} need {}",
-                coef.len(),
-                n * n_values
-            ),
-        ));
-    }
-    if !(radius.is_finite() && radius > 0.0) {
-        return Err(Error::invalid(
-            "radius",
-            format!("must be finite and > 0, got {radius}"),
-        ));
-    }
-    if !(scale.0.is_finite() && scale.0 > 0.0 && scale.1.is_finite() && scale.1 > 0.0) {
-        return Err(Error::invalid(
-            "pixel_scale",
-            format!("must be finite and > 0, got {scale:?}"),
-        ));
-    }
-    if centres.iter().chain(coef).any(|v| !v.is_finite()) {
-        return Err(Error::invalid("centres", "centres and coefficients must be finite"));
-    }
+    let kernel = Kernel::new(centres, coef, n_values, radius, scale)?;
     let need = bx
         .width
         .checked_mul(bx.height)
@@ -90,39 +59,127 @@ pub fn eval_into(
     if need == 0 {
         return Ok(());
     }
-    let inv_r = 1.0 / radius;
-    let r2 = radius * radius;
     let row_len = bx.width * n_values;
     out.par_chunks_mut(row_len).enumerate().for_each(|(i, row)| {
         row.iter_mut().for_each(|v| *v = 0.0);
-        let y = (bx.row0 + i as i64) as f64 * scale.1;
-        // each centre touches only the columns within its support on this row; centres are
-        // added in index order, so every pixel's sum has the same order for any thread count
-        for k in 0..n {
-            let dy = y - centres[2 * k + 1];
+        kernel.for_each_in_row(
+            bx.row0 + i as i64,
+            bx.col0,
+            bx.col0 + bx.width as i64,
+            i64::MAX / 4,
+            |u, w, c| {
+                let j = (u - bx.col0) as usize;
+                if let Some(px) = row.get_mut(j * n_values..(j + 1) * n_values) {
+                    px.iter_mut().zip(c).for_each(|(v, ck)| *v += w * ck);
+                }
+            },
+        );
+    });
+    Ok(())
+}
+
+/// Checked arguments of one evaluation (see [`eval_into`]); built by [`Kernel::new`].
+#[derive(Clone, Copy, Debug)]
+pub struct Kernel<'a> {
+    /// `n * 2` metric centre coordinates `(x, y)`.
+    centres: &'a [f64],
+    /// `n * n_values` coefficients.
+    coef: &'a [f64],
+    /// Values per centre.
+    n_values: usize,
+    /// Support radius (metric).
+    radius: f64,
+    /// Metric size `(sx, sy)` of a pixel.
+    scale: (f64, f64),
+}
+
+impl<'a> Kernel<'a> {
+    /// Check the arguments: `centres` pairs, `coef` `n * n_values`, all finite, radius and
+    /// scale finite and positive. The error names the argument.
+    pub fn new(centres: &'a [f64], coef: &'a [f64], n_values: usize, radius: f64, scale: (f64, f64)) -> Result<Self> {
+        if centres.len() % 2 != 0 {
+            return Err(Error::invalid(
+                "centres",
+                format!("length {} is not a multiple of 2", centres.len()),
+            ));
+        }
+        let n = centres.len() / 2;
+        if n_values == 0 || coef.len() != n * n_values {
+            return Err(Error::invalid(
+                "coef",
+                format!(
+                    "has {} values, {n} centres x {n_values} need {}",
+                    coef.len(),
+                    n * n_values
+                ),
+            ));
+        }
+        if !(radius.is_finite() && radius > 0.0) {
+            return Err(Error::invalid(
+                "radius",
+                format!("must be finite and > 0, got {radius}"),
+            ));
+        }
+        if !(scale.0.is_finite() && scale.0 > 0.0 && scale.1.is_finite() && scale.1 > 0.0) {
+            return Err(Error::invalid(
+                "pixel_scale",
+                format!("must be finite and > 0, got {scale:?}"),
+            ));
+        }
+        if centres.iter().chain(coef).any(|v| !v.is_finite()) {
+            return Err(Error::invalid("centres", "centres and coefficients must be finite"));
+        }
+        Ok(Kernel {
+            centres,
+            coef,
+            n_values,
+            radius,
+            scale,
+        })
+    }
+
+    /// Values per centre.
+    pub fn n_values(&self) -> usize {
+        self.n_values
+    }
+
+    /// Call `add(u, phi, coef_k)` for every centre `k` (in index order) and every unwrapped
+    /// column `u` in `u_lo .. u_hi` of row `row` within the centre's support (at most
+    /// `max_cols` columns per centre: one turn of a periodic image). Each centre
+    /// touches only the columns of its support on the row, and the order is fixed, so sums
+    /// built from the calls are the same for any thread count.
+    pub fn for_each_in_row(
+        &self,
+        row: i64,
+        u_lo: i64,
+        u_hi: i64,
+        max_cols: i64,
+        mut add: impl FnMut(i64, f64, &[f64]),
+    ) {
+        let (sx, sy) = self.scale;
+        let r2 = self.radius * self.radius;
+        let inv_r = 1.0 / self.radius;
+        let y = row as f64 * sy;
+        for (p, c) in self.centres.chunks_exact(2).zip(self.coef.chunks_exact(self.n_values)) {
+            let dy = y - p[1];
             let half2 = r2 - dy * dy;
             if half2 <= 0.0 {
                 continue;
             }
             let half = half2.sqrt();
-            let cx = centres[2 * k];
-            let j_lo = (((cx - half) / scale.0).floor() as i64 - bx.col0).max(0);
-            let j_hi = (((cx + half) / scale.0).ceil() as i64 - bx.col0).min(bx.width as i64 - 1);
-            let c = &coef[k * n_values..(k + 1) * n_values];
-            for j in j_lo..=j_hi {
-                let dx = (bx.col0 + j) as f64 * scale.0 - cx;
+            let j_lo = (((p[0] - half) / sx).floor() as i64).max(u_lo);
+            let j_hi = (((p[0] + half) / sx).ceil() as i64)
+                .min(u_hi - 1)
+                .min(j_lo + max_cols - 1);
+            for u in j_lo..=j_hi {
+                let dx = u as f64 * sx - p[0];
                 let d2 = dx * dx + dy * dy;
                 if d2 < r2 {
-                    let w = wendland_c2(d2.sqrt() * inv_r);
-                    let px = &mut row[j as usize * n_values..(j as usize + 1) * n_values];
-                    for (v, ck) in px.iter_mut().zip(c) {
-                        *v += w * ck;
-                    }
+                    add(u, wendland_c2(d2.sqrt() * inv_r), c);
                 }
             }
         }
-    });
-    Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -10,6 +10,7 @@ mod geometry;
 mod morph;
 mod rbf;
 mod render;
+mod synth;
 mod util;
 
 #[pymodule]
@@ -21,5 +22,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     morph::register(m)?;
     rbf::register(m)?;
     render::register(m)?;
+    synth::register(m)?;
     Ok(())
 }

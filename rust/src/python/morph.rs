@@ -9,7 +9,7 @@ use numpy::{PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray3, PyUntypedArray
 use pyo3::prelude::*;
 
 /// A zeroed buffer, or an error instead of an allocation abort for absurd sizes.
-fn zeroed<T: Clone + Default>(arg: &'static str, n: usize) -> Result<Vec<T>> {
+pub(super) fn zeroed<T: Clone + Default>(arg: &'static str, n: usize) -> Result<Vec<T>> {
     let mut v = Vec::new();
     v.try_reserve_exact(n)
         .map_err(|_| Error::invalid(arg, format!("output of {n} values cannot be allocated")))?;
@@ -17,7 +17,7 @@ fn zeroed<T: Clone + Default>(arg: &'static str, n: usize) -> Result<Vec<T>> {
     Ok(v)
 }
 
-fn pairs(dst: ArrayView3<'_, f64>, src: ArrayView3<'_, f64>) -> Result<Vec<LinePair>> {
+pub(super) fn pairs(dst: ArrayView3<'_, f64>, src: ArrayView3<'_, f64>) -> Result<Vec<LinePair>> {
     for (arg, a) in [("dst_lines", &dst), ("src_lines", &src)] {
         if a.shape()[1] != 2 || a.shape()[2] != 2 {
             return Err(Error::invalid(
@@ -42,7 +42,7 @@ fn pairs(dst: ArrayView3<'_, f64>, src: ArrayView3<'_, f64>) -> Result<Vec<LineP
         .collect())
 }
 
-fn params(a: f64, b: f64, p: f64, wrap_x: bool, sx: f64, sy: f64) -> MorphParams {
+pub(super) fn params(a: f64, b: f64, p: f64, wrap_x: bool, sx: f64, sy: f64) -> MorphParams {
     MorphParams {
         a,
         b,

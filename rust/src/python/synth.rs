@@ -1,0 +1,205 @@
+//! Bindings of `crate::synth` (and the column-window field it starts from): conversions only.
+//! `faceexpr/synthesis.py` passes C-ordered float32 / float64 / uint8 arrays.
+
+use super::morph::{pairs, params, zeroed};
+use super::util::detached;
+use crate::error::{Error, Result};
+use crate::morph::{self, AttributeBuffers};
+use crate::rbf::Kernel;
+use crate::synth::{self, BandField, Outputs, Source};
+use numpy::{
+    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyReadwriteArray2, PyReadwriteArray3, PyUntypedArrayMethods,
+};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+fn contiguous<'a, T>(arg: &str, r: std::result::Result<&'a [T], numpy::NotContiguousError>) -> PyResult<&'a [T]> {
+    r.map_err(|_| PyValueError::new_err(format!("{arg} must be C-contiguous")))
+}
+
+fn contiguous_mut<'a, T>(
+    arg: &str,
+    r: std::result::Result<&'a mut [T], numpy::NotContiguousError>,
+) -> PyResult<&'a mut [T]> {
+    r.map_err(|_| PyValueError::new_err(format!("{arg} must be C-contiguous and writeable")))
+}
+
+fn col_range(col0: usize, ncols: usize) -> Result<std::ops::Range<usize>> {
+    let end = col0
+        .checked_add(ncols)
+        .ok_or_else(|| Error::invalid("cols", "range overflows"))?;
+    Ok(col0..end)
+}
+
+/// Centres `(n, 2)` and coefficients `(n, k)` as flat vectors, checked for shape.
+fn rbf_arrays(
+    centres: &PyReadonlyArray2<'_, f64>,
+    coef: &PyReadonlyArray2<'_, f64>,
+) -> PyResult<(Vec<f64>, Vec<f64>, usize)> {
+    if centres.shape()[1] != 2 || coef.shape()[0] != centres.shape()[0] {
+        return Err(PyValueError::new_err(format!(
+            "centres must be (n, 2) and coef (n, k), got {:?} and {:?}",
+            centres.shape(),
+            coef.shape()
+        )));
+    }
+    let c = contiguous("centres", centres.as_slice())?.to_vec();
+    let w = contiguous("coef", coef.as_slice())?.to_vec();
+    Ok((c, w, coef.shape()[1]))
+}
+
+type BandOut<'py> = (Bound<'py, PyArray3<f32>>, Bound<'py, PyArray3<f32>>);
+
+/// The field `(H, ncols, 2)` and attribute values `(H, ncols, K)` on columns `col0 .. col0 + ncols`.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn synth_field<'py>(
+    py: Python<'py>,
+    height: usize,
+    width: usize,
+    col0: usize,
+    ncols: usize,
+    dst_lines: PyReadonlyArray3<'py, f64>,
+    src_lines: PyReadonlyArray3<'py, f64>,
+    a: f64,
+    b: f64,
+    p: f64,
+    wrap_x: bool,
+    sx: f64,
+    sy: f64,
+    attributes: PyReadonlyArray3<'py, f32>,
+) -> PyResult<BandOut<'py>> {
+    let (dst, src) = (dst_lines.as_array(), src_lines.as_array());
+    let av = attributes.as_array();
+    let prm = params(a, b, p, wrap_x, sx, sy);
+    let k = av.shape()[2];
+    let (f, v) = detached(py, || {
+        let lp = pairs(dst, src)?;
+        if av.shape()[0] != lp.len() || av.shape()[1] != 2 {
+            return Err(Error::invalid(
+                "attributes",
+                format!("must have shape (N, 2, K) with N = {}, got {:?}", lp.len(), av.shape()),
+            ));
+        }
+        let cols = col_range(col0, ncols)?;
+        let values: Vec<f32> = av.iter().copied().collect();
+        let mut out = zeroed::<f32>("shape", morph::checked_len("shape", &[height, ncols, 2])?)?;
+        let mut vout = zeroed::<f32>("attributes", morph::checked_len("shape", &[height, ncols, k])?)?;
+        let at = AttributeBuffers {
+            values: &values,
+            count: k,
+            out: &mut vout,
+        };
+        morph::field_columns(height, width, cols, &lp, &prm, &mut out, Some(at))?;
+        Ok((out, vout))
+    })?;
+    Ok((
+        PyArray1::from_vec(py, f).reshape([height, ncols, 2])?,
+        PyArray1::from_vec(py, v).reshape([height, ncols, k])?,
+    ))
+}
+
+type ComposeOut<'py> = (Bound<'py, PyArray2<f32>>, Option<Bound<'py, PyArray3<u8>>>);
+
+/// New range `(H, W)` and texture `(H, W, C)`: copies of the inputs with the band's moved
+/// pixels replaced (`crate::synth::compose`). `field` and `radial` are overwritten.
+#[pyfunction]
+#[pyo3(signature = (range, texture, col0, field, radial, weight, wrap_x, centres, coef, radius, sx, sy))]
+#[allow(clippy::too_many_arguments)]
+fn synth_compose<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    texture: Option<PyReadonlyArray3<'py, u8>>,
+    col0: usize,
+    mut field: PyReadwriteArray3<'py, f32>,
+    mut radial: PyReadwriteArray2<'py, f32>,
+    weight: PyReadonlyArray1<'py, f64>,
+    wrap_x: bool,
+    centres: Option<PyReadonlyArray2<'py, f64>>,
+    coef: Option<PyReadonlyArray2<'py, f64>>,
+    radius: f64,
+    sx: f64,
+    sy: f64,
+) -> PyResult<ComposeOut<'py>> {
+    let (h, w) = (range.shape()[0], range.shape()[1]);
+    let ncols = field.shape()[1];
+    let rbf = match (&centres, &coef) {
+        (Some(c), Some(k)) => Some(rbf_arrays(c, k)?),
+        (None, None) => None,
+        _ => return Err(PyValueError::new_err("centres and coef must be given together")),
+    };
+    let rng = contiguous("range", range.as_slice())?;
+    let tex = match &texture {
+        Some(t) => Some((contiguous("texture", t.as_slice())?, t.shape()[2])),
+        None => None,
+    };
+    let fld = contiguous_mut("field", field.as_slice_mut())?;
+    let rad = contiguous_mut("radial", radial.as_slice_mut())?;
+    let wt = contiguous("weight", weight.as_slice())?;
+    let (out_r, out_t) = detached(py, || {
+        let correction = match &rbf {
+            Some((c, k, n)) => Some(Kernel::new(c, k, *n, radius, (sx, sy))?),
+            None => None,
+        };
+        let mut out_r = rng.to_vec();
+        let mut out_t = tex.map(|(t, _)| t.to_vec());
+        let src = Source {
+            range: rng,
+            texture: tex,
+            height: h,
+            width: w,
+            wrap: wrap_x,
+        };
+        let band = BandField {
+            cols: col_range(col0, ncols)?,
+            field: fld,
+            radial: rad,
+            weight: wt,
+            correction,
+        };
+        let outs = Outputs {
+            range: &mut out_r,
+            texture: out_t.as_deref_mut(),
+        };
+        synth::compose(src, band, outs)?;
+        Ok((out_r, out_t))
+    })?;
+    let r = PyArray1::from_vec(py, out_r).reshape([h, w])?;
+    let t = match (out_t, &texture) {
+        (Some(v), Some(tin)) => Some(PyArray1::from_vec(py, v).reshape([h, w, tin.shape()[2]])?),
+        _ => None,
+    };
+    Ok((r, t))
+}
+
+/// `target[:, col0 + j] += weight[j] * rbf` in place (`crate::synth::add_weighted_rbf`).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn synth_add_rbf<'py>(
+    py: Python<'py>,
+    mut target: PyReadwriteArray2<'py, f32>,
+    col0: usize,
+    weight: PyReadonlyArray1<'py, f64>,
+    wrap_x: bool,
+    centres: PyReadonlyArray2<'py, f64>,
+    coef: PyReadonlyArray2<'py, f64>,
+    radius: f64,
+    sx: f64,
+    sy: f64,
+) -> PyResult<()> {
+    let (h, w) = (target.shape()[0], target.shape()[1]);
+    let (c, k, n) = rbf_arrays(&centres, &coef)?;
+    let wt = contiguous("weight", weight.as_slice())?;
+    let t = contiguous_mut("target", target.as_slice_mut())?;
+    detached(py, || {
+        let kernel = Kernel::new(&c, &k, n, radius, (sx, sy))?;
+        synth::add_weighted_rbf(t, h, w, wrap_x, col_range(col0, wt.len())?, wt, &kernel)
+    })
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(synth_field, m)?)?;
+    m.add_function(wrap_pyfunction!(synth_compose, m)?)?;
+    m.add_function(wrap_pyfunction!(synth_add_rbf, m)?)
+}
