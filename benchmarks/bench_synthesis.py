@@ -5,7 +5,8 @@
 Workload: the built-in synthetic head (512 x 512, texture), the built-in smile template; one
 ``apply_expression`` and a 30-frame ``animate``. The native calls are wrapped with timers, so one run
 gives the split: the morph kernel (the field of the moving columns; one pass that applies the falloff
-and the exact correction, warps range and texture and composes them; the radial touch-up) and the
+and the exact correction and radial touch-up, warps range and texture and composes them; the probe
+of the composed range at the feature points that the touch-up is solved from) and the
 rest, all in Python (frame, targets, projection, lines, the correction's small solve, glue).
 """
 
@@ -22,7 +23,7 @@ from collections import defaultdict
 import faceexpr
 from faceexpr import _core, synthesis, templates
 
-TIMED = {"synth_field": "field", "synth_compose": "compose", "synth_add_rbf": "touch-up"}
+TIMED = {"synth_field": "field", "synth_compose": "compose", "synth_probe": "probe"}
 KERNEL = tuple(TIMED.values())
 
 
@@ -78,9 +79,10 @@ def main() -> None:
         "|---|---:|---:|",
         f"| apply_expression, total | {1e3 * total:.1f} | 100 % |",
         f"| kernel: field of the moving columns (`synth_field`) | {1e3 * part['field']:.1f} | {100 * part['field'] / total:.0f} % |",
-        f"| kernel: falloff + correction + warp of range and texture + composition (`synth_compose`) |"
+        f"| kernel: falloff + correction + warp of range and texture + composition + touch-up (`synth_compose`) |"
         f" {1e3 * part['compose']:.1f} | {100 * part['compose'] / total:.0f} % |",
-        f"| kernel: radial touch-up (`synth_add_rbf`) | {1e3 * part['touch-up']:.1f} | {100 * part['touch-up'] / total:.0f} % |",
+        f"| kernel: probe of the composed range at the targets (`synth_probe`) | {1e3 * part['probe']:.2f} |"
+        f" {100 * part['probe'] / total:.0f} % |",
         f"| **beyond the kernel** (Python: frame, targets, projection, lines, correction solve, glue) |"
         f" {1e3 * total * rest_share:.1f} | **{100 * rest_share:.0f} %** (goal < 20 %) |",
         f"| animate, 30 frames | {1e3 * anim / n:.1f} per frame | beyond the kernel {100 * (1 - anim_k / anim):.0f} % |",

@@ -115,19 +115,54 @@ def render_mesh(
 ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32] | None, npt.NDArray[np.int32] | None]: ...
 def render_limits() -> tuple[int, int]: ...
 
-# --- synthesis (rbf) ---
+# --- synthesis ---
 
-def rbf_eval(
-    centres: npt.NDArray[np.float64],
-    coef: npt.NDArray[np.float64],
+def synth_field(
+    height: int,
+    width: int,
+    col0: int,
+    ncols: int,
+    dst_lines: npt.NDArray[np.float64],
+    src_lines: npt.NDArray[np.float64],
+    a: float,
+    b: float,
+    p: float,
+    wrap_x: bool,
+    sx: float,
+    sy: float,
+    attributes: npt.NDArray[np.float32],
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
+def synth_compose(
+    range: npt.NDArray[np.float32],
+    texture: npt.NDArray[np.uint8] | None,
+    col0: int,
+    field: npt.NDArray[np.float32],
+    radial: npt.NDArray[np.float32],
+    weight: npt.NDArray[np.float64],
+    wrap_x: bool,
+    centres: npt.NDArray[np.float64] | None,
+    coef: npt.NDArray[np.float64] | None,
     radius: float,
     sx: float,
     sy: float,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None]: ...
+def synth_probe(
+    range: npt.NDArray[np.float32],
     col0: int,
-    row0: int,
-    width: int,
-    height: int,
-) -> npt.NDArray[np.float64]: ...
+    field: npt.NDArray[np.float32],
+    radial: npt.NDArray[np.float32],
+    weight: npt.NDArray[np.float64],
+    wrap_x: bool,
+    centres: npt.NDArray[np.float64] | None,
+    coef: npt.NDArray[np.float64] | None,
+    radius: float,
+    sx: float,
+    sy: float,
+    pixels: npt.NDArray[np.int64],
+) -> npt.NDArray[np.float32]: ...
+
+# --- morph (adaptive) ---
+
 def morph_field_masked(
     dst_lines: npt.NDArray[np.float64],
     src_lines: npt.NDArray[np.float64],

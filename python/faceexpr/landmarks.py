@@ -231,7 +231,8 @@ class Landmarks:
     def points(self, codes: Iterable[str] | None = None) -> np.ndarray:
         """xyz (N, 3) float64 of ``codes`` (all 42 by default); ValueError naming any without xyz."""
         idx = np.arange(len(self.scheme)) if codes is None else self.scheme.indices(codes)
-        missing = [self.scheme.codes[i] for i in idx if not self.has_xyz[i]]
+        has = self.has_xyz
+        missing = [self.scheme.codes[i] for i in idx if not has[i]]
         if missing:
             raise ValueError(f"landmarks without xyz: {missing} (run lookup(scan, landmarks) or give them)")
         return self.xyz[idx].copy()

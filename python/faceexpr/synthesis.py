@@ -32,6 +32,7 @@ from .scan import CylGrid, Scan
 from .study import ExpressionTemplate
 
 TOUCH_UP_MAX_MM = 1.5  # largest radial residual the final touch-up corrects
+RCOND = 1e-3  # relative singular-value cut of the correction's least squares
 
 __all__ = ["LineSpec", "line_set", "expression_targets", "apply_expression", "animate", "ease"]
 
@@ -185,50 +186,55 @@ def _geometry(grid: CylGrid, neutral: np.ndarray, target: np.ndarray) -> _Geomet
     return _Geometry(np.stack([cs, rs], -1), np.stack([cd, rd], -1), r_s, r_d, nose)
 
 
-def _endpoint(code: str, geo: _Geometry, grid: CylGrid) -> tuple[list[float], list[float], float]:
-    """(dst [col, row], src [col, row], radial change) of one line endpoint, as plain floats."""
-    if "@" in code:
-        lon, rest = code.split("@", 1)
-        sign = 1.0 if "+" in rest else -1.0
-        base, _, d = rest.replace("-", "+").partition("+")
-        try:
-            col = float(geo.src[SCHEME.index(lon), 0])
-            h = float(grid.height(geo.src[SCHEME.index(base), 1])) + sign * float(d or 0.0)
-        except (KeyError, ValueError) as e:
-            raise ValueError(f"line endpoint {code!r} is not 'A@B+d' with landmark codes A, B: {e}") from None
-        row = grid.n_height - 1 - (h - grid.y0) / grid.dy
-        return [col, row], [col, row], 0.0
-    i = SCHEME.index(code)
-    return geo.dst[i].tolist(), geo.src[i].tolist(), float(geo.r_dst[i] - geo.r_src[i])
+@lru_cache(maxsize=None)
+def _parse_endpoint(code: str) -> tuple[int, int, float]:
+    """``code`` -> (landmark index, -1, 0) or, for an anchor ``A@B+d``, (index of A, index of B, d mm)."""
+    if "@" not in code:
+        return SCHEME.index(code), -1, 0.0
+    lon, rest = code.split("@", 1)
+    sign = 1.0 if "+" in rest else -1.0
+    base, _, d = rest.replace("-", "+").partition("+")
+    try:
+        return SCHEME.index(lon), SCHEME.index(base), sign * float(d or 0.0)
+    except (KeyError, ValueError) as e:
+        raise ValueError(f"line endpoint {code!r} is not 'A@B+d' with landmark codes A, B: {e}") from None
 
 
-def _near(x: float, ref: float, period: float) -> float:
-    """``x`` shifted by whole periods to the branch nearest ``ref``."""
-    return x - round((x - ref) / period) * period
+@lru_cache(maxsize=32)
+def _line_table(specs: tuple[LineSpec, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Endpoints of ``specs`` parsed once: landmark index (N, 2), anchor base index (N, 2; -1 for
+    a landmark), anchor height offset mm (N, 2), and the wrap flags (N,)."""
+    ends = np.array([[_parse_endpoint(ln.start), _parse_endpoint(ln.end)] for ln in specs], dtype=np.float64)
+    ends = ends.reshape(len(specs), 2, 3)
+    wrap = np.array([ln.wrap for ln in specs], dtype=bool)
+    return ends[..., 0].astype(np.int64), ends[..., 1].astype(np.int64), ends[..., 2], wrap
 
 
 def build_lines(grid: CylGrid, geo: _Geometry, specs: Sequence[LineSpec]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Destination lines, source lines (N, 2, 2) px and radial attributes (N, 2, 1) mm."""
+    """Destination lines, source lines (N, 2, 2) px and radial attributes (N, 2, 1) mm.
+
+    A landmark endpoint goes from its neutral to its target pixel and carries its radial change;
+    an anchor ``A@B+d`` sits at the longitude of A and d mm above B (rows grow downwards) and
+    never moves. Columns are unwrapped: Q next to P, the source next to the destination, and a
+    ``wrap`` line that would cross the face goes round the back instead.
+    """
     W = float(grid.n_theta)
-    nose_col = float(geo.nose_col)
-    dst, src, attr = [], [], []
-    for ln in specs:
-        p_d, p_s, p_a = _endpoint(ln.start, geo, grid)
-        q_d, q_s, q_a = _endpoint(ln.end, geo, grid)
-        q_d[0] = _near(q_d[0], p_d[0], W)
-        if ln.wrap:
-            # round the back: Q on the side of P away from the nose
-            lo, hi = sorted((p_d[0], q_d[0]))
-            if lo <= _near(nose_col, 0.5 * (lo + hi), W) <= hi:
-                q_d[0] += W if q_d[0] < p_d[0] else -W
-        p_s[0] = _near(p_s[0], p_d[0], W)
-        q_s[0] = _near(q_s[0], q_d[0], W)
-        dst.append((p_d, q_d))
-        src.append((p_s, q_s))
-        attr.append(((p_a,), (q_a,)))
-    d, s_, a = np.array(dst, dtype=np.float64), np.array(src, dtype=np.float64), np.array(attr, dtype=np.float64)
-    keep = (np.linalg.norm(d[:, 1] - d[:, 0], axis=-1) > 1e-6) & (np.linalg.norm(s_[:, 1] - s_[:, 0], axis=-1) > 1e-6)
-    return d[keep], s_[keep], a[keep]
+    if len(specs) == 0:
+        return np.zeros((0, 2, 2)), np.zeros((0, 2, 2)), np.zeros((0, 2, 1))
+    idx, base, d, wrap = _line_table(tuple(specs))
+    anchor = base >= 0
+    fixed = np.stack([geo.src[idx, 0], geo.src[np.maximum(base, 0), 1] - d / grid.dy], -1)
+    dst = np.where(anchor[..., None], fixed, geo.dst[idx])
+    src = np.where(anchor[..., None], fixed, geo.src[idx])
+    attr = np.where(anchor, 0.0, geo.r_dst[idx] - geo.r_src[idx])[..., None]
+    p, q = dst[:, 0, 0], _unwrap_near(dst[:, 1, 0], dst[:, 0, 0], W)
+    lo, hi = np.minimum(p, q), np.maximum(p, q)
+    nose = _unwrap_near(np.full_like(p, float(geo.nose_col)), 0.5 * (lo + hi), W)
+    across_face = wrap & (lo <= nose) & (nose <= hi)  # round the back: Q on the side of P away from the nose
+    dst[:, 1, 0] = q + np.where(across_face, np.where(q < p, W, -W), 0.0)
+    src[:, :, 0] = _unwrap_near(src[:, :, 0], dst[:, :, 0], W)
+    keep = (np.linalg.norm(dst[:, 1] - dst[:, 0], axis=-1) > 1e-6) & (np.linalg.norm(src[:, 1] - src[:, 0], axis=-1) > 1e-6)
+    return dst[keep], src[keep], attr[keep]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -251,24 +257,33 @@ def _wendland(r: np.ndarray) -> np.ndarray:
     return t ** 4 * (4.0 * r + 1.0)
 
 
-def _bilinear(img: np.ndarray, cols: np.ndarray, rows: np.ndarray, periodic: bool) -> np.ndarray:
-    """Float64 bilinear sample of an (H, W, ...) array at fractional (col, row)."""
-    H, W = img.shape[:2]
+def _taps(H: int, W: int, cols: np.ndarray, rows: np.ndarray, periodic: bool):
+    """Bilinear taps at fractional (col, row): rows (r0, r1), columns (c0, c1), fractions (fc, fr)."""
     rows = np.clip(rows, 0.0, H - 1.0)
     c0 = np.floor(cols).astype(np.int64)
     r0 = np.minimum(np.floor(rows).astype(np.int64), H - 2 if H > 1 else 0)
-    fc = (cols - c0)[..., None] if img.ndim == 3 else cols - c0
-    fr = (rows - r0)[..., None] if img.ndim == 3 else rows - r0
+    fc, fr = cols - c0, rows - r0
     if periodic:
         c0m, c1m = np.mod(c0, W), np.mod(c0 + 1, W)
     else:
         c0m, c1m = np.clip(c0, 0, W - 1), np.clip(c0 + 1, 0, W - 1)
-    r1 = np.minimum(r0 + 1, H - 1)
+    return (r0, np.minimum(r0 + 1, H - 1)), (c0m, c1m), fc, fr
+
+
+def _blend(v00, v01, v10, v11, fc, fr):
+    return (1 - fr) * ((1 - fc) * v00 + fc * v01) + fr * ((1 - fc) * v10 + fc * v11)
+
+
+def _bilinear(img: np.ndarray, cols: np.ndarray, rows: np.ndarray, periodic: bool) -> np.ndarray:
+    """Float64 bilinear sample of an (H, W, ...) array at fractional (col, row)."""
+    (r0, r1), (c0, c1), fc, fr = _taps(img.shape[0], img.shape[1], cols, rows, periodic)
+    if img.ndim == 3:
+        fc, fr = fc[..., None], fr[..., None]
 
     def at(r: np.ndarray, c: np.ndarray) -> np.ndarray:  # gather first: never convert the whole image
         return img[r, c].astype(np.float64)
 
-    return ((1 - fr) * ((1 - fc) * at(r0, c0m) + fc * at(r0, c1m)) + fr * ((1 - fc) * at(r1, c0m) + fc * at(r1, c1m)))
+    return _blend(at(r0, c0), at(r0, c1), at(r1, c0), at(r1, c1), fc, fr)
 
 
 @dataclasses.dataclass
@@ -285,23 +300,16 @@ class _Band:
         """Bilinear samples of the weighted displacement (n, 2) and radial change (n,) at
         fractional pixels; columns outside the band have weight 0 and contribute nothing."""
         H, nb = self.radial.shape
-        W = self.width
-        rows = np.clip(rows, 0.0, H - 1.0)
-        c0 = np.floor(cols).astype(np.int64)
-        r0 = np.minimum(np.floor(rows).astype(np.int64), H - 2 if H > 1 else 0)
-        fc, fr = cols - c0, rows - r0
-        disp = np.zeros((len(cols), 2))
-        dr = np.zeros(len(cols))
-        for dc, dr_ in ((0, 0), (1, 0), (0, 1), (1, 1)):
-            c = c0 + dc
-            c = np.mod(c, W) if periodic else np.clip(c, 0, W - 1)
-            r = np.minimum(r0 + dr_, H - 1)
-            j = c - self.col0
-            inside = (j >= 0) & (j < nb)
-            jc = np.clip(j, 0, nb - 1)
-            wt = np.where(inside, self.weight[jc], 0.0) * (fc if dc else 1 - fc) * (fr if dr_ else 1 - fr)
-            disp += wt[:, None] * (self.field[r, jc].astype(np.float64) - np.stack([c, r], -1))
-            dr += wt * self.radial[r, jc]
+        (r0, r1), (c0, c1), fc, fr = _taps(H, self.width, cols, rows, periodic)
+        r = np.stack([r0, r0, r1, r1])  # the four taps at once, (4, n)
+        c = np.stack([c0, c1, c0, c1])
+        j = c - self.col0
+        inside = (j >= 0) & (j < nb)
+        j = np.clip(j, 0, nb - 1)
+        wt = np.stack([(1 - fr) * (1 - fc), (1 - fr) * fc, fr * (1 - fc), fr * fc])
+        wt = np.where(inside, self.weight[j], 0.0) * wt
+        disp = (wt[..., None] * (self.field[r, j] - np.stack([c, r], -1))).sum(0)
+        dr = (wt * self.radial[r, j]).sum(0)
         return disp, dr
 
 
@@ -319,16 +327,29 @@ class _Correction:
         self.P = np.ascontiguousarray(np.stack([T[:, 0] * sx, T[:, 1] * sy], -1))
         tw = _bilinear(weight[None, :], T[:, 0], np.zeros(len(T)), grid.is_periodic)  # weight varies in x only
         self.phi = _wendland(np.linalg.norm(self.P[:, None] - self.P[None], axis=-1) / radius) * tw[:, None]
+        self._inverse: np.ndarray | bool | None = None  # None: not factored yet; False: truncated
 
     def solve(self, e: np.ndarray) -> np.ndarray:
         """Coefficients (n, k) whose weighted interpolant equals ``e`` (n, k) at the centres.
 
-        Truncated least squares (singular values below 1e-3 of the largest dropped): centres that
+        Truncated least squares (singular values below ``RCOND`` = 1e-3 of the largest dropped): centres that
         nearly coincide (pressed lips bring ``sto``, ``OOs_m`` and ``OOi_m`` together) with slightly
         inconsistent residuals would otherwise get huge opposite coefficients and raise ridges
         between them; on held-out ICT heads this took anger from 1.71 to 0.66 mm RMS.
+
+        When nothing is truncated (the usual case: the smallest singular value is above the cut)
+        that is the exact solution, so the inverse is factored once for the four solves of a
+        synthesis; otherwise each solve is an ``lstsq``. (Not ``pinv`` / ``eigh`` / ``lstsq``
+        with many right-hand sides: those LAPACK paths wake OpenBLAS's thread pool, whose
+        spinning threads then halve the speed of the native passes that follow on two cores.)
         """
-        return np.linalg.lstsq(self.phi, e, rcond=1e-3)[0]
+        if self._inverse is None:
+            s = np.linalg.svd(self.phi, compute_uv=False)
+            exact = s.size > 0 and s[-1] > RCOND * s[0]
+            self._inverse = np.linalg.inv(self.phi) if exact else False
+        if self._inverse is False:
+            return np.linalg.lstsq(self.phi, e, rcond=RCOND)[0]
+        return self._inverse @ e
 
     def at_centres(self, coef: np.ndarray) -> np.ndarray:
         return self.phi @ coef
@@ -356,17 +377,28 @@ def _solve_correction(band: _Band, scan: Scan, geo: _Geometry, corr: _Correction
     return coef
 
 
-def _touch_up(out_range: np.ndarray, band: _Band, geo: _Geometry, corr: _Correction, active: np.ndarray,
-              periodic: bool) -> None:
-    """Radial residual measured on the warped range itself (bilinear sampling of a warped image is
-    not the warp of a bilinear sample where the surface bends sharply, e.g. in a lip crease)."""
+def _touch_up(scan: Scan, band: _Band, geo: _Geometry, corr: _Correction, coef: np.ndarray,
+              active: np.ndarray) -> np.ndarray:
+    """Coefficients (n, 1) of the radial touch-up: the residual is measured on the composed range
+    itself (bilinear sampling of a warped image is not the warp of a bilinear sample where the
+    surface bends sharply, e.g. in a lip crease), at the four pixels around each target, which
+    ``_core.synth_probe`` composes exactly as the full pass does."""
+    grid = scan.grid
     T = geo.dst[active]
-    e = geo.r_dst[active] - _bilinear(out_range, T[:, 0], T[:, 1], periodic)
+    (r0, r1), (c0, c1), fc, fr = _taps(grid.n_height, grid.n_theta, T[:, 0], T[:, 1], grid.is_periodic)
+    pix = np.stack([np.concatenate([c0, c1, c0, c1]), np.concatenate([r0, r0, r1, r1])], -1)
+    v = _core.synth_probe(_range32(scan), band.col0, band.field, band.radial, band.weight, grid.is_periodic,
+                          corr.P, coef, corr.radius, *corr.scale, np.ascontiguousarray(pix, dtype=np.int64))
+    v00, v01, v10, v11 = v.astype(np.float64).reshape(4, len(T))
+    e = geo.r_dst[active] - _blend(v00, v01, v10, v11, fc, fr)
     # A residual beyond a few mm is not a sampling effect but a target the surface cannot reach
     # there (e.g. a marker at an occlusion edge); pulling the surface to it would raise a bump.
     e = np.where(np.abs(e) <= TOUCH_UP_MAX_MM, e, 0.0)
-    coef = np.ascontiguousarray(corr.solve(np.nan_to_num(e)[:, None]))
-    _core.synth_add_rbf(out_range, band.col0, band.weight, periodic, corr.P, coef, corr.radius, *corr.scale)
+    return corr.solve(np.nan_to_num(e)[:, None])
+
+
+def _range32(scan: Scan) -> np.ndarray:
+    return np.ascontiguousarray(scan.range, dtype=np.float32)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -457,12 +489,13 @@ def apply_expression(
         moving = (np.abs(k) > 0) & np.isfinite(geo.r_src)
         corr = _Correction(grid, geo.dst[moving], scale, float(correction_radius), w)
         coef = np.ascontiguousarray(_solve_correction(band, scan, geo, corr, moving))
+        # one native pass then applies both: (d col, d row, d radius) before the warp, the
+        # touch-up after it
+        coef = np.ascontiguousarray(np.concatenate([coef, _touch_up(scan, band, geo, corr, coef, moving)], axis=1))
     tex = None if scan.texture is None else np.ascontiguousarray(scan.texture, dtype=np.uint8)
     out_range, out_tex = _core.synth_compose(
-        np.ascontiguousarray(scan.range, dtype=np.float32), tex, band.col0, band.field, band.radial, band.weight,
+        _range32(scan), tex, band.col0, band.field, band.radial, band.weight,
         periodic, None if corr is None else corr.P, coef, float(correction_radius or 1.0), scale[0], scale[1])
-    if corr is not None:
-        _touch_up(out_range, band, geo, corr, moving, periodic)
     return Scan(out_range, grid, out_tex, meta)
 
 

@@ -143,6 +143,35 @@ impl<'a> Kernel<'a> {
         self.n_values
     }
 
+    /// Add `sum_k phi_k coef_k` at pixel column `x`, row `row` into `out` (`n_values`), centres in
+    /// index order (the same sum [`Self::for_each_in_row`] builds). With `period = Some(W)` each
+    /// centre uses the copy of the column nearest to it.
+    pub fn add_at(&self, x: usize, row: usize, period: Option<usize>, out: &mut [f64]) {
+        let (sx, sy) = self.scale;
+        let r2 = self.radius * self.radius;
+        let inv_r = 1.0 / self.radius;
+        let y = row as f64 * sy;
+        for (p, c) in self.centres.chunks_exact(2).zip(self.coef.chunks_exact(self.n_values)) {
+            let dy = y - p[1];
+            if dy * dy >= r2 {
+                continue;
+            }
+            let u = match period {
+                Some(w) => {
+                    let wf = w as f64;
+                    x as f64 + wf * ((p[0] / sx - x as f64) / wf).round()
+                }
+                None => x as f64,
+            };
+            let dx = u * sx - p[0];
+            let d2 = dx * dx + dy * dy;
+            if d2 < r2 {
+                let phi = wendland_c2(d2.sqrt() * inv_r);
+                out.iter_mut().zip(c).for_each(|(v, ck)| *v += phi * ck);
+            }
+        }
+    }
+
     /// Call `add(u, phi, coef_k)` for every centre `k` (in index order) and every unwrapped
     /// column `u` in `u_lo .. u_hi` of row `row` within the centre's support (at most
     /// `max_cols` columns per centre: one turn of a periodic image). Each centre

@@ -2,11 +2,12 @@
 //! from the feature-line field of the moving columns to the new range image and texture.
 //!
 //! The Python layer computes the field on the columns an angular falloff lets move
-//! ([`crate::morph::field_columns`]) and solves the small exact-correction system at the
-//! feature points; [`compose`] then does everything per pixel in one pass per image:
-//! falloff, correction, the warp of the range (plus the radial change) and of the texture, and
-//! the composition (pixels whose displacement is exactly zero keep their input value, so voids
-//! outside the moving region stay untouched). [`add_weighted_rbf`] is the final radial touch-up.
+//! ([`crate::morph::field_columns`]) and solves the small exact-correction systems at the
+//! feature points; [`compose`] then does everything per pixel in one pass per image: falloff,
+//! correction, the warp of the range (plus the radial change) and of the texture, the
+//! composition (pixels whose displacement is exactly zero keep their input value, so voids
+//! outside the moving region stay untouched) and the radial touch-up. [`probe`] gives the
+//! composed range at a few pixels before the touch-up, which is what the touch-up is solved from.
 
 use crate::error::{Error, Result};
 use crate::morph::{self, checked_len};
@@ -25,30 +26,33 @@ pub struct Source<'a> {
     pub wrap: bool,
 }
 
-/// The field of the moving columns `cols` and what scales it.
-#[derive(Debug)]
+/// The field of the moving columns `cols` and what scales and corrects it.
+#[derive(Clone, Copy, Debug)]
 pub struct BandField<'a> {
     /// The columns of the image the band covers.
-    pub cols: Range<usize>,
-    /// `(height, cols.len(), 2)` source `(x, y)` of each pixel (Beier-Neely); overwritten with
-    /// the final source positions.
-    pub field: &'a mut [f32],
-    /// `(height, cols.len())` radial change of the lines (mm); overwritten with the final one.
-    pub radial: &'a mut [f32],
+    pub cols: &'a Range<usize>,
+    /// `(height, cols.len(), 2)` source `(x, y)` of each pixel (Beier-Neely).
+    pub field: &'a [f32],
+    /// `(height, cols.len())` radial change of the lines (mm).
+    pub radial: &'a [f32],
     /// `(cols.len(),)` falloff weight of each column: the displacement, the radial change and the
     /// correction are multiplied by it.
     pub weight: &'a [f64],
-    /// Optional exact correction `(d col, d row, d radius)` per pixel: a 3-valued RBF.
+    /// Optional exact correction per pixel, an RBF with 3 values `(d col, d row, d radius)`
+    /// applied before the warp, or 4 with a radial touch-up added after it.
     pub correction: Option<Kernel<'a>>,
 }
 
 /// Outputs, `(height, width)` and `(height, width, channels)`, pre-filled by the caller with the
-/// input (only moved pixels of the band are written).
+/// input (only the band is written).
 #[derive(Debug)]
 pub struct Outputs<'a> {
     pub range: &'a mut [f32],
     pub texture: Option<&'a mut [u8]>,
 }
+
+/// Correction values per pixel: `(d col, d row, d radius, d radius after the warp)`.
+type Corr = [f64; 4];
 
 fn check_len(arg: &'static str, got: usize, dims: &[usize]) -> Result<()> {
     let need = checked_len(arg, dims)?;
@@ -58,7 +62,7 @@ fn check_len(arg: &'static str, got: usize, dims: &[usize]) -> Result<()> {
     Ok(())
 }
 
-fn check(src: &Source<'_>, band: &BandField<'_>, out: &Outputs<'_>) -> Result<()> {
+fn check_band(src: &Source<'_>, band: &BandField<'_>) -> Result<()> {
     let (h, w) = (src.height, src.width);
     if h == 0 || w == 0 {
         return Err(Error::invalid("range", format!("must be non-empty, got ({h}, {w})")));
@@ -71,7 +75,6 @@ fn check(src: &Source<'_>, band: &BandField<'_>, out: &Outputs<'_>) -> Result<()
     }
     let nb = band.cols.len();
     check_len("range", src.range.len(), &[h, w])?;
-    check_len("out_range", out.range.len(), &[h, w])?;
     check_len("field", band.field.len(), &[h, nb, 2])?;
     check_len("radial", band.radial.len(), &[h, nb])?;
     check_len("weight", band.weight.len(), &[nb])?;
@@ -79,20 +82,12 @@ fn check(src: &Source<'_>, band: &BandField<'_>, out: &Outputs<'_>) -> Result<()
         return Err(Error::invalid("weight", "must be finite"));
     }
     if let Some(k) = &band.correction {
-        if k.n_values() != 3 {
+        if !(3..=4).contains(&k.n_values()) {
             return Err(Error::invalid(
                 "coef",
-                format!("must have 3 values per centre, got {}", k.n_values()),
+                format!("must have 3 or 4 values per centre, got {}", k.n_values()),
             ));
         }
-    }
-    match (src.texture, out.texture.as_deref()) {
-        (None, None) => {}
-        (Some((t, c)), Some(o)) => {
-            check_len("texture", t.len(), &[h, w, c])?;
-            check_len("out_texture", o.len(), &[h, w, c])?;
-        }
-        _ => return Err(Error::invalid("out_texture", "must be given exactly when texture is")),
     }
     Ok(())
 }
@@ -108,110 +103,148 @@ fn band_index(u: i64, width: usize, wrap: bool, cols: &Range<usize>) -> Option<u
     cols.contains(&x).then(|| x - cols.start)
 }
 
-/// Sum of the correction over the band's columns of one row into `acc` (`nb * n_values`). With
-/// `wrap` each centre covers at most one turn of columns.
-fn correction_row(k: &Kernel<'_>, row: usize, width: usize, wrap: bool, cols: &Range<usize>, acc: &mut [f64]) {
+/// Sum of an RBF over the band's columns of one row into `acc` (`nb` slots of `stride >=
+/// n_values` values). With `wrap` each centre covers at most one turn of columns.
+fn rbf_row(k: &Kernel<'_>, row: usize, src: &Source<'_>, cols: &Range<usize>, stride: usize, acc: &mut [f64]) {
     acc.iter_mut().for_each(|v| *v = 0.0);
     let nv = k.n_values();
-    let (lo, hi) = if wrap {
+    let (lo, hi) = if src.wrap {
         (i64::MIN / 4, i64::MAX / 4)
     } else {
-        (0, width as i64)
+        (0, src.width as i64)
     };
-    k.for_each_in_row(row as i64, lo, hi, width as i64, |u, phi, c| {
-        if let Some(j) = band_index(u, width, wrap, cols) {
-            if let Some(px) = acc.get_mut(j * nv..(j + 1) * nv) {
+    k.for_each_in_row(row as i64, lo, hi, src.width as i64, |u, phi, c| {
+        if let Some(j) = band_index(u, src.width, src.wrap, cols) {
+            if let Some(px) = acc.get_mut(j * stride..j * stride + nv) {
                 px.iter_mut().zip(c).for_each(|(v, ck)| *v += phi * ck);
             }
         }
     });
 }
 
-/// Falloff and correction on one row of the band: final source positions into `f`, radial
-/// change into `dr`, and whether each pixel moves into `moved`.
-#[allow(clippy::too_many_arguments)]
-fn finish_row(
-    y: usize,
-    src: &Source<'_>,
-    cols: &Range<usize>,
-    weight: &[f64],
-    corr: Option<&Kernel<'_>>,
-    f: &mut [f32],
-    dr: &mut [f32],
-    moved: &mut [bool],
-    acc: &mut [f64],
-) {
-    match corr {
-        Some(k) => correction_row(k, y, src.width, src.wrap, cols, acc),
-        None => acc.iter_mut().for_each(|v| *v = 0.0),
+/// One pixel after falloff and correction: the final source `(x, y)`, the radial change before
+/// the warp, whether it moves, and the radial touch-up after the warp.
+struct Px {
+    xy: [f32; 2],
+    radial: f32,
+    moved: bool,
+    post: f64,
+}
+
+#[inline]
+fn finish_px(xy: &[f32], radial: f32, x: usize, y: usize, wj: f64, c: &Corr) -> Px {
+    let (xf, yf) = (x as f32, y as f32);
+    let w32 = wj as f32;
+    // f32 falloff of the Beier-Neely displacement, then the correction added in f64
+    let dx = (((xy[0] - xf) * w32) as f64 + wj * c[0]) as f32;
+    let dy = (((xy[1] - yf) * w32) as f64 + wj * c[1]) as f32;
+    let d_r = ((radial * w32) as f64 + wj * c[2]) as f32;
+    Px {
+        xy: [xf + dx, yf + dy],
+        radial: d_r,
+        moved: dx != 0.0 || dy != 0.0 || d_r != 0.0,
+        post: wj * c[3],
     }
-    let yf = y as f32;
-    for (j, (((xy, r), m), (wj, c))) in f
-        .chunks_exact_mut(2)
-        .zip(dr.iter_mut())
-        .zip(moved.iter_mut())
-        .zip(weight.iter().zip(acc.chunks_exact(3)))
+}
+
+/// The output range value of a pixel given its warped sample and its input value.
+#[inline]
+fn range_value(px: &Px, warped: f32, input: f32) -> f32 {
+    let v = if px.moved { warped + px.radial } else { input };
+    if px.post != 0.0 {
+        (v as f64 + px.post) as f32
+    } else {
+        v
+    }
+}
+
+/// Per-pixel results of the band: final field, and per pixel (moved, radial, post).
+struct Finished {
+    field: Vec<f32>,
+    px: Vec<Px>,
+}
+
+fn finish_band(src: &Source<'_>, band: &BandField<'_>) -> Finished {
+    let (h, nb) = (src.height, band.cols.len());
+    let mut field = vec![0f32; h * nb * 2];
+    let mut px: Vec<Px> = Vec::with_capacity(h * nb);
+    px.resize_with(h * nb, || Px {
+        xy: [0.0; 2],
+        radial: 0.0,
+        moved: false,
+        post: 0.0,
+    });
+    let corr = band.correction.as_ref();
+    field
+        .par_chunks_mut(2 * nb)
+        .zip(px.par_chunks_mut(nb))
         .enumerate()
-    {
-        let xf = (cols.start + j) as f32;
-        let w32 = *wj as f32;
-        // f32 falloff of the Beier-Neely displacement, then the correction added in f64
-        let dx = (((xy[0] - xf) * w32) as f64 + wj * c[0]) as f32;
-        let dy = (((xy[1] - yf) * w32) as f64 + wj * c[1]) as f32;
-        let d_r = ((*r * w32) as f64 + wj * c[2]) as f32;
-        *m = dx != 0.0 || dy != 0.0 || d_r != 0.0;
-        xy[0] = xf + dx;
-        xy[1] = yf + dy;
-        *r = d_r;
-    }
+        .for_each_init(
+            || vec![0.0f64; 4 * nb],
+            |acc, (y, (f_out, p_out))| {
+                match corr {
+                    Some(k) => rbf_row(k, y, src, band.cols, 4, acc),
+                    None => acc.iter_mut().for_each(|v| *v = 0.0),
+                }
+                let f_in = &band.field[y * nb * 2..(y + 1) * nb * 2];
+                let r_in = &band.radial[y * nb..(y + 1) * nb];
+                for (j, ((((fo, po), fi), ri), (wj, c))) in f_out
+                    .chunks_exact_mut(2)
+                    .zip(p_out.iter_mut())
+                    .zip(f_in.chunks_exact(2))
+                    .zip(r_in)
+                    .zip(band.weight.iter().zip(acc.chunks_exact(4)))
+                    .enumerate()
+                {
+                    let c: Corr = [c[0], c[1], c[2], c[3]];
+                    let p = finish_px(fi, *ri, band.cols.start + j, y, *wj, &c);
+                    fo.copy_from_slice(&p.xy);
+                    *po = p;
+                }
+            },
+        );
+    Finished { field, px }
 }
 
 /// Falloff, correction, warp and composition of the band (see the module docs). Errors name
 /// the argument whose size does not match; the field must be finite.
 pub fn compose(src: Source<'_>, band: BandField<'_>, out: Outputs<'_>) -> Result<()> {
-    check(&src, &band, &out)?;
+    check_band(&src, &band)?;
     let (h, w) = (src.height, src.width);
-    let cols = band.cols.clone();
-    let nb = cols.len();
-    let mut moved = vec![false; h * nb];
-    let corr = band.correction.as_ref();
-    band.field
-        .par_chunks_mut(2 * nb)
-        .zip(band.radial.par_chunks_mut(nb))
-        .zip(moved.par_chunks_mut(nb))
-        .enumerate()
-        .for_each_init(
-            || vec![0.0f64; 3 * nb],
-            |acc, (y, ((f, dr), m))| finish_row(y, &src, &cols, band.weight, corr, f, dr, m, acc),
-        );
-    let field: &[f32] = band.field;
+    check_len("out_range", out.range.len(), &[h, w])?;
+    match (src.texture, out.texture.as_deref()) {
+        (None, None) => {}
+        (Some((t, c)), Some(o)) => {
+            check_len("texture", t.len(), &[h, w, c])?;
+            check_len("out_texture", o.len(), &[h, w, c])?;
+        }
+        _ => return Err(Error::invalid("out_texture", "must be given exactly when texture is")),
+    }
+    let c0 = band.cols.start;
+    let nb = band.cols.len();
+    let fin = finish_band(&src, &band);
     let mut warped = vec![0f32; h * nb];
-    morph::warp(src.range, h, w, 1, field, h, nb, src.wrap, &mut warped)?;
+    morph::warp(src.range, h, w, 1, &fin.field, h, nb, src.wrap, &mut warped)?;
     out.range
         .par_chunks_mut(w)
-        .zip(warped.par_chunks(nb).zip(band.radial.par_chunks(nb)))
-        .zip(moved.par_chunks(nb))
-        .for_each(|((o, (wv, dr)), m)| {
-            for (j, ((v, d), mv)) in wv.iter().zip(dr).zip(m).enumerate() {
-                if *mv {
-                    if let Some(px) = o.get_mut(cols.start + j) {
-                        *px = v + d;
-                    }
+        .zip(warped.par_chunks(nb).zip(fin.px.par_chunks(nb)))
+        .for_each(|(o, (wv, ps))| {
+            if let Some(o) = o.get_mut(c0..c0 + nb) {
+                for ((v, wv), p) in o.iter_mut().zip(wv).zip(ps) {
+                    *v = range_value(p, *wv, *v);
                 }
             }
         });
     if let (Some((tex, c)), Some(out_tex)) = (src.texture, out.texture) {
         let mut warped = vec![0u8; h * nb * c];
-        morph::warp(tex, h, w, c, field, h, nb, src.wrap, &mut warped)?;
+        morph::warp(tex, h, w, c, &fin.field, h, nb, src.wrap, &mut warped)?;
         out_tex
             .par_chunks_mut(w * c)
-            .zip(warped.par_chunks(nb * c))
-            .zip(moved.par_chunks(nb))
-            .for_each(|((o, wv), m)| {
-                for (j, (px, mv)) in wv.chunks_exact(c).zip(m).enumerate() {
-                    if *mv {
-                        let at = (cols.start + j) * c;
-                        if let Some(dst) = o.get_mut(at..at + c) {
+            .zip(warped.par_chunks(nb * c).zip(fin.px.par_chunks(nb)))
+            .for_each(|(o, (wv, ps))| {
+                if let Some(o) = o.get_mut(c0 * c..(c0 + nb) * c) {
+                    for ((dst, px), p) in o.chunks_exact_mut(c).zip(wv.chunks_exact(c)).zip(ps) {
+                        if p.moved {
                             dst.copy_from_slice(px);
                         }
                     }
@@ -221,51 +254,67 @@ pub fn compose(src: Source<'_>, band: BandField<'_>, out: Outputs<'_>) -> Result
     Ok(())
 }
 
-/// `target[y, x] += weight[x - cols.start] * rbf(x, y)` over the band's columns (a 1-valued RBF):
-/// the final radial touch-up on the warped range. `target` is `(height, width)`.
-pub fn add_weighted_rbf(
-    target: &mut [f32],
-    height: usize,
-    width: usize,
-    wrap: bool,
-    cols: Range<usize>,
-    weight: &[f64],
-    rbf: &Kernel<'_>,
-) -> Result<()> {
-    if height == 0 || width == 0 || cols.start >= cols.end || cols.end > width {
+/// The output range [`compose`] would give at the pixels `(col, row)` of `pixels`, ignoring any
+/// touch-up channel (the residual the touch-up is solved from). Pixels outside the band keep
+/// their input value. `out` has one value per pixel.
+pub fn probe(src: Source<'_>, band: BandField<'_>, pixels: &[[usize; 2]], out: &mut [f32]) -> Result<()> {
+    check_band(&src, &band)?;
+    if out.len() != pixels.len() {
         return Err(Error::invalid(
-            "cols",
-            format!("must be a non-empty range within 0..{width} of a non-empty image, got {cols:?}"),
+            "out",
+            format!("has {} values for {} pixels", out.len(), pixels.len()),
         ));
     }
-    check_len("target", target.len(), &[height, width])?;
-    check_len("weight", weight.len(), &[cols.len()])?;
-    if rbf.n_values() != 1 {
-        return Err(Error::invalid(
-            "coef",
-            format!("must have 1 value per centre, got {}", rbf.n_values()),
-        ));
+    let (h, w, nb) = (src.height, src.width, band.cols.len());
+    let mut field = Vec::with_capacity(2 * pixels.len());
+    let mut px = Vec::with_capacity(pixels.len());
+    for (i, &[x, y]) in pixels.iter().enumerate() {
+        if x >= w || y >= h {
+            return Err(Error::invalid(
+                "pixels",
+                format!("pixel {i} = (col {x}, row {y}) is outside the ({h}, {w}) grid"),
+            ));
+        }
+        let input = src.range[y * w + x];
+        let Some(j) = x.checked_sub(band.cols.start).filter(|&j| j < nb) else {
+            field.extend([x as f32, y as f32]);
+            px.push((None, input));
+            continue;
+        };
+        let mut c: Corr = [0.0; 4];
+        if let Some(k) = &band.correction {
+            k.add_at(x, y, src.wrap.then_some(w), &mut c[..k.n_values()]);
+        }
+        c[3] = 0.0;
+        let at = y * nb + j;
+        let p = finish_px(
+            &band.field[2 * at..2 * at + 2],
+            band.radial[at],
+            x,
+            y,
+            band.weight[j],
+            &c,
+        );
+        field.extend(p.xy);
+        px.push((Some(p), input));
     }
-    let nb = cols.len();
-    target.par_chunks_mut(width).enumerate().for_each_init(
-        || vec![0.0f64; nb],
-        |acc, (y, row)| {
-            correction_row(rbf, y, width, wrap, &cols, acc);
-            for (j, (a, wj)) in acc.iter().zip(weight).enumerate() {
-                if *a != 0.0 {
-                    if let Some(px) = row.get_mut(cols.start + j) {
-                        *px = (*px as f64 + wj * a) as f32;
-                    }
-                }
-            }
-        },
-    );
+    let mut warped = vec![0f32; pixels.len()];
+    if !pixels.is_empty() {
+        morph::warp(src.range, h, w, 1, &field, 1, pixels.len(), src.wrap, &mut warped)?;
+    }
+    for ((o, (p, input)), wv) in out.iter_mut().zip(&px).zip(&warped) {
+        *o = match p {
+            Some(p) => range_value(p, *wv, *input),
+            None => *input,
+        };
+    }
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rbf::wendland_c2;
 
     const H: usize = 20;
     const W: usize = 30;
@@ -296,28 +345,47 @@ mod tests {
         }
     }
 
+    fn band<'a>(
+        cols: &'a Range<usize>,
+        f: &'a [f32],
+        dr: &'a [f32],
+        weight: &'a [f64],
+        correction: Option<Kernel<'a>>,
+    ) -> BandField<'a> {
+        BandField {
+            cols,
+            field: f,
+            radial: dr,
+            weight,
+            correction,
+        }
+    }
+
+    fn run(s: Source<'_>, b: BandField<'_>) -> Vec<f32> {
+        let mut out = s.range.to_vec();
+        let outs = Outputs {
+            range: &mut out,
+            texture: None,
+        };
+        compose(s, b, outs).unwrap();
+        out
+    }
+
     #[test]
     fn zero_displacement_keeps_every_pixel() {
         let r = range();
         let tex: Vec<u8> = (0..H * W * 3).map(|i| (i % 251) as u8).collect();
         let cols = 5..25;
-        let mut f = identity(&cols, (0.0, 0.0));
-        let mut dr = vec![0f32; H * cols.len()];
+        let f = identity(&cols, (0.0, 0.0));
+        let dr = vec![0f32; H * cols.len()];
         let weight = vec![1.0; cols.len()];
         let (mut out, mut out_t) = (vec![f32::NAN; H * W], vec![7u8; H * W * 3]);
-        let band = BandField {
-            cols,
-            field: &mut f,
-            radial: &mut dr,
-            weight: &weight,
-            correction: None,
-        };
         let outs = Outputs {
             range: &mut out,
             texture: Some(&mut out_t),
         };
-        compose(src(&r, Some(&tex)), band, outs).unwrap();
-        // nothing moved, so nothing was written: the caller's pre-fill is untouched
+        compose(src(&r, Some(&tex)), band(&cols, &f, &dr, &weight, None), outs).unwrap();
+        // nothing moved, so every pixel keeps the caller's pre-fill
         assert!(out.iter().all(|v| v.is_nan()));
         assert!(out_t.iter().all(|&v| v == 7));
     }
@@ -327,22 +395,10 @@ mod tests {
         let r = range();
         let cols = 4..20;
         let nb = cols.len();
-        let mut f = identity(&cols, (1.25, -0.5));
-        let mut dr = vec![2.0f32; H * nb];
+        let f = identity(&cols, (1.25, -0.5));
+        let dr = vec![2.0f32; H * nb];
         let weight: Vec<f64> = (0..nb).map(|j| j as f64 / (nb - 1) as f64).collect();
-        let mut out = r.clone();
-        let band = BandField {
-            cols: cols.clone(),
-            field: &mut f,
-            radial: &mut dr,
-            weight: &weight,
-            correction: None,
-        };
-        let outs = Outputs {
-            range: &mut out,
-            texture: None,
-        };
-        compose(src(&r, None), band, outs).unwrap();
+        let out = run(src(&r, None), band(&cols, &f, &dr, &weight, None));
         for y in 0..H {
             for x in 0..W {
                 let got = out[y * W + x];
@@ -359,58 +415,70 @@ mod tests {
         }
     }
 
+    /// Zero field, correction only on the radial channels: the weighted RBF itself, periodic.
     #[test]
-    fn correction_only_equals_the_weighted_rbf() {
+    fn radial_correction_is_the_weighted_rbf_round_the_seam() {
         let r = range();
         let cols = 0..W;
-        let nb = cols.len();
-        let centres = [12.0, 8.0];
-        let coef3 = [0.0, 0.0, 1.5];
-        let coef1 = [1.5];
-        let weight = vec![0.5; nb];
-        let k3 = Kernel::new(&centres, &coef3, 3, 6.0, (1.0, 1.0)).unwrap();
-        let k1 = Kernel::new(&centres, &coef1, 1, 6.0, (1.0, 1.0)).unwrap();
-        let mut f = identity(&cols, (0.0, 0.0));
-        let mut dr = vec![0f32; H * nb];
-        let mut out = r.clone();
-        let band = BandField {
-            cols: cols.clone(),
-            field: &mut f,
-            radial: &mut dr,
-            weight: &weight,
-            correction: Some(k3),
-        };
-        let outs = Outputs {
-            range: &mut out,
-            texture: None,
-        };
-        compose(src(&r, None), band, outs).unwrap();
-        let mut want = r.clone();
-        add_weighted_rbf(&mut want, H, W, true, cols, &weight, &k1).unwrap();
-        assert!(out.iter().zip(&want).all(|(a, b)| (a - b).abs() < 1e-5));
-        assert!((out[8 * W + 12] - r[8 * W + 12] - 0.75).abs() < 1e-5);
-        assert_eq!(out[0], r[0]); // outside the support
+        let (f, dr) = (identity(&cols, (0.0, 0.0)), vec![0f32; H * W]);
+        let weight = vec![0.5; W];
+        let centres = [0.5, 8.0];
+        for (coef, nv) in [(&[0.0, 0.0, 1.5][..], 3), (&[0.0, 0.0, 0.0, 1.5][..], 4)] {
+            let k = Kernel::new(&centres, coef, nv, 6.0, (1.0, 1.0)).unwrap();
+            let out = run(src(&r, None), band(&cols, &f, &dr, &weight, Some(k)));
+            for y in 0..H {
+                for x in 0..W {
+                    let dx = (x as f64 - 0.5 + W as f64 / 2.0).rem_euclid(W as f64) - W as f64 / 2.0;
+                    let d = (dx * dx + (y as f64 - 8.0).powi(2)).sqrt();
+                    let want = r[y * W + x] as f64 + 0.5 * 1.5 * wendland_c2(d / 6.0);
+                    let got = out[y * W + x] as f64;
+                    assert!((got - want).abs() < 1e-4, "nv {nv} ({y}, {x}): {got} vs {want}");
+                }
+            }
+            // columns 29 and 2 are 1.5 px from the centre on either side of the seam
+            assert!(out[8 * W + 29] > r[8 * W + 29]);
+        }
     }
 
     #[test]
-    fn the_correction_wraps_round_the_seam() {
-        let cols = 0..W;
-        let weight = vec![1.0; W];
-        let k1 = Kernel::new(&[0.5, 5.0], &[1.0], 1, 3.0, (1.0, 1.0)).unwrap();
-        let mut t = vec![0f32; H * W];
-        add_weighted_rbf(&mut t, H, W, true, cols.clone(), &weight, &k1).unwrap();
-        // columns 29 and 2 are 1.5 px from the centre on either side of the seam
-        assert!(t[5 * W + 29] > 0.0 && (t[5 * W + 29] - t[5 * W + 2]).abs() < 1e-6);
-        let mut t2 = vec![0f32; H * W];
-        add_weighted_rbf(&mut t2, H, W, false, cols, &weight, &k1).unwrap();
-        assert_eq!(t2[5 * W + 29], 0.0);
+    fn probe_agrees_with_compose_before_the_touch_up() {
+        let r = range();
+        let cols = 3..27;
+        let nb = cols.len();
+        let f: Vec<f32> = identity(&cols, (0.0, 0.0))
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v + 0.7 * ((i as f32) * 0.37).sin())
+            .collect();
+        let dr: Vec<f32> = (0..H * nb).map(|i| (i as f32 * 0.11).cos()).collect();
+        let weight: Vec<f64> = (0..nb).map(|j| 1.0 - j as f64 / nb as f64).collect();
+        let centres = [50.0 * 0.9, 5.0, 10.0, 12.0]; // the first one across the seam (col 50 = 20)
+        let coef3 = [0.3, -0.2, 1.0, -0.4, 0.1, 0.5];
+        let coef4 = [0.3, -0.2, 1.0, 9.0, -0.4, 0.1, 0.5, 9.0]; // the 4th value must not matter
+        let k3 = Kernel::new(&centres, &coef3, 3, 8.0, (0.9, 1.1)).unwrap();
+        let k4 = Kernel::new(&centres, &coef4, 4, 8.0, (0.9, 1.1)).unwrap();
+        let out = run(src(&r, None), band(&cols, &f, &dr, &weight, Some(k3)));
+        let pixels: Vec<[usize; 2]> = (0..H * W).step_by(7).map(|i| [i % W, i / W]).collect();
+        let mut got = vec![0f32; pixels.len()];
+        probe(
+            src(&r, None),
+            band(&cols, &f, &dr, &weight, Some(k4)),
+            &pixels,
+            &mut got,
+        )
+        .unwrap();
+        for (p, g) in pixels.iter().zip(&got) {
+            assert_eq!(*g, out[p[1] * W + p[0]], "pixel {p:?}");
+        }
+        let bad = [[W, 0]];
+        assert!(probe(src(&r, None), band(&cols, &f, &dr, &weight, None), &bad, &mut got[..1]).is_err());
     }
 
     #[test]
     fn bad_sizes_are_errors() {
         let r = range();
-        let mut f = identity(&(0..W), (0.0, 0.0));
-        let mut dr = vec![0f32; H * W];
+        let f = identity(&(0..W), (0.0, 0.0));
+        let dr = vec![0f32; H * W];
         let weight = vec![1.0; W];
         let mut out = r.clone();
         for (cols, wlen, flen) in [
@@ -419,20 +487,25 @@ mod tests {
             (0..W, W - 1, H * W * 2),
             (0..W, W, 10),
         ] {
-            let band = BandField {
-                cols,
-                field: &mut f[..flen],
-                radial: &mut dr,
-                weight: &weight[..wlen],
-                correction: None,
-            };
             let outs = Outputs {
                 range: &mut out,
                 texture: None,
             };
-            assert!(compose(src(&r, None), band, outs).is_err());
+            let b = band(&cols, &f[..flen], &dr, &weight[..wlen], None);
+            assert!(compose(src(&r, None), b, outs).is_err());
         }
-        let k3 = Kernel::new(&[1.0, 1.0], &[1.0, 2.0, 3.0], 3, 2.0, (1.0, 1.0)).unwrap();
-        assert!(add_weighted_rbf(&mut out, H, W, true, 0..W, &weight, &k3).is_err());
+        let cols = 0..W;
+        let k2 = Kernel::new(&[1.0, 1.0], &[1.0, 2.0], 2, 2.0, (1.0, 1.0)).unwrap();
+        let outs = Outputs {
+            range: &mut out,
+            texture: None,
+        };
+        assert!(compose(src(&r, None), band(&cols, &f, &dr, &weight, Some(k2)), outs).is_err());
+        let mut short = vec![0f32; 5];
+        let outs = Outputs {
+            range: &mut short,
+            texture: None,
+        };
+        assert!(compose(src(&r, None), band(&cols, &f, &dr, &weight, None), outs).is_err());
     }
 }

@@ -8,7 +8,6 @@ mod errors;
 mod formats;
 mod geometry;
 mod morph;
-mod rbf;
 mod render;
 mod synth;
 mod util;
@@ -20,7 +19,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     formats::register(m)?;
     geometry::register(m)?;
     morph::register(m)?;
-    rbf::register(m)?;
     render::register(m)?;
     synth::register(m)?;
     Ok(())

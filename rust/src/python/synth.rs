@@ -9,20 +9,13 @@ use crate::rbf::Kernel;
 use crate::synth::{self, BandField, Outputs, Source};
 use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
-    PyReadwriteArray2, PyReadwriteArray3, PyUntypedArrayMethods,
+    PyUntypedArrayMethods,
 };
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 fn contiguous<'a, T>(arg: &str, r: std::result::Result<&'a [T], numpy::NotContiguousError>) -> PyResult<&'a [T]> {
     r.map_err(|_| PyValueError::new_err(format!("{arg} must be C-contiguous")))
-}
-
-fn contiguous_mut<'a, T>(
-    arg: &str,
-    r: std::result::Result<&'a mut [T], numpy::NotContiguousError>,
-) -> PyResult<&'a mut [T]> {
-    r.map_err(|_| PyValueError::new_err(format!("{arg} must be C-contiguous and writeable")))
 }
 
 fn col_range(col0: usize, ncols: usize) -> Result<std::ops::Range<usize>> {
@@ -32,11 +25,11 @@ fn col_range(col0: usize, ncols: usize) -> Result<std::ops::Range<usize>> {
     Ok(col0..end)
 }
 
+/// Flat centres `n * 2`, coefficients `n * k`, and `k`.
+type RbfData = (Vec<f64>, Vec<f64>, usize);
+
 /// Centres `(n, 2)` and coefficients `(n, k)` as flat vectors, checked for shape.
-fn rbf_arrays(
-    centres: &PyReadonlyArray2<'_, f64>,
-    coef: &PyReadonlyArray2<'_, f64>,
-) -> PyResult<(Vec<f64>, Vec<f64>, usize)> {
+fn rbf_arrays(centres: &PyReadonlyArray2<'_, f64>, coef: &PyReadonlyArray2<'_, f64>) -> PyResult<RbfData> {
     if centres.shape()[1] != 2 || coef.shape()[0] != centres.shape()[0] {
         return Err(PyValueError::new_err(format!(
             "centres must be (n, 2) and coef (n, k), got {:?} and {:?}",
@@ -100,10 +93,48 @@ fn synth_field<'py>(
     ))
 }
 
+/// The band's inputs as the core wants them, with the correction kernel built from `rbf`.
+struct BandArgs<'a> {
+    cols: std::ops::Range<usize>,
+    field: &'a [f32],
+    radial: &'a [f32],
+    weight: &'a [f64],
+    rbf: Option<RbfData>,
+    radius: f64,
+    scale: (f64, f64),
+}
+
+impl BandArgs<'_> {
+    fn with<T>(&self, f: impl FnOnce(BandField<'_>) -> Result<T>) -> Result<T> {
+        let correction = match &self.rbf {
+            Some((c, k, n)) => Some(Kernel::new(c, k, *n, self.radius, self.scale)?),
+            None => None,
+        };
+        f(BandField {
+            cols: &self.cols,
+            field: self.field,
+            radial: self.radial,
+            weight: self.weight,
+            correction,
+        })
+    }
+}
+
+fn optional_rbf(
+    centres: &Option<PyReadonlyArray2<'_, f64>>,
+    coef: &Option<PyReadonlyArray2<'_, f64>>,
+) -> PyResult<Option<RbfData>> {
+    match (centres, coef) {
+        (Some(c), Some(k)) => Ok(Some(rbf_arrays(c, k)?)),
+        (None, None) => Ok(None),
+        _ => Err(PyValueError::new_err("centres and coef must be given together")),
+    }
+}
+
 type ComposeOut<'py> = (Bound<'py, PyArray2<f32>>, Option<Bound<'py, PyArray3<u8>>>);
 
-/// New range `(H, W)` and texture `(H, W, C)`: copies of the inputs with the band's moved
-/// pixels replaced (`crate::synth::compose`). `field` and `radial` are overwritten.
+/// New range `(H, W)` and texture `(H, W, C)`: copies of the inputs with the band replaced
+/// (`crate::synth::compose`).
 #[pyfunction]
 #[pyo3(signature = (range, texture, col0, field, radial, weight, wrap_x, centres, coef, radius, sx, sy))]
 #[allow(clippy::too_many_arguments)]
@@ -112,8 +143,8 @@ fn synth_compose<'py>(
     range: PyReadonlyArray2<'py, f32>,
     texture: Option<PyReadonlyArray3<'py, u8>>,
     col0: usize,
-    mut field: PyReadwriteArray3<'py, f32>,
-    mut radial: PyReadwriteArray2<'py, f32>,
+    field: PyReadonlyArray3<'py, f32>,
+    radial: PyReadonlyArray2<'py, f32>,
     weight: PyReadonlyArray1<'py, f64>,
     wrap_x: bool,
     centres: Option<PyReadonlyArray2<'py, f64>>,
@@ -123,25 +154,21 @@ fn synth_compose<'py>(
     sy: f64,
 ) -> PyResult<ComposeOut<'py>> {
     let (h, w) = (range.shape()[0], range.shape()[1]);
-    let ncols = field.shape()[1];
-    let rbf = match (&centres, &coef) {
-        (Some(c), Some(k)) => Some(rbf_arrays(c, k)?),
-        (None, None) => None,
-        _ => return Err(PyValueError::new_err("centres and coef must be given together")),
+    let args = BandArgs {
+        cols: col_range(col0, field.shape()[1])?,
+        field: contiguous("field", field.as_slice())?,
+        radial: contiguous("radial", radial.as_slice())?,
+        weight: contiguous("weight", weight.as_slice())?,
+        rbf: optional_rbf(&centres, &coef)?,
+        radius,
+        scale: (sx, sy),
     };
     let rng = contiguous("range", range.as_slice())?;
     let tex = match &texture {
         Some(t) => Some((contiguous("texture", t.as_slice())?, t.shape()[2])),
         None => None,
     };
-    let fld = contiguous_mut("field", field.as_slice_mut())?;
-    let rad = contiguous_mut("radial", radial.as_slice_mut())?;
-    let wt = contiguous("weight", weight.as_slice())?;
     let (out_r, out_t) = detached(py, || {
-        let correction = match &rbf {
-            Some((c, k, n)) => Some(Kernel::new(c, k, *n, radius, (sx, sy))?),
-            None => None,
-        };
         let mut out_r = rng.to_vec();
         let mut out_t = tex.map(|(t, _)| t.to_vec());
         let src = Source {
@@ -151,18 +178,11 @@ fn synth_compose<'py>(
             width: w,
             wrap: wrap_x,
         };
-        let band = BandField {
-            cols: col_range(col0, ncols)?,
-            field: fld,
-            radial: rad,
-            weight: wt,
-            correction,
-        };
         let outs = Outputs {
             range: &mut out_r,
             texture: out_t.as_deref_mut(),
         };
-        synth::compose(src, band, outs)?;
+        args.with(|band| synth::compose(src, band, outs))?;
         Ok((out_r, out_t))
     })?;
     let r = PyArray1::from_vec(py, out_r).reshape([h, w])?;
@@ -173,33 +193,71 @@ fn synth_compose<'py>(
     Ok((r, t))
 }
 
-/// `target[:, col0 + j] += weight[j] * rbf` in place (`crate::synth::add_weighted_rbf`).
+/// The composed range at `pixels` (m, 2) int64 `(col, row)` before the touch-up
+/// (`crate::synth::probe`) -> (m,) float32.
 #[pyfunction]
+#[pyo3(signature = (range, col0, field, radial, weight, wrap_x, centres, coef, radius, sx, sy, pixels))]
 #[allow(clippy::too_many_arguments)]
-fn synth_add_rbf<'py>(
+fn synth_probe<'py>(
     py: Python<'py>,
-    mut target: PyReadwriteArray2<'py, f32>,
+    range: PyReadonlyArray2<'py, f32>,
     col0: usize,
+    field: PyReadonlyArray3<'py, f32>,
+    radial: PyReadonlyArray2<'py, f32>,
     weight: PyReadonlyArray1<'py, f64>,
     wrap_x: bool,
-    centres: PyReadonlyArray2<'py, f64>,
-    coef: PyReadonlyArray2<'py, f64>,
+    centres: Option<PyReadonlyArray2<'py, f64>>,
+    coef: Option<PyReadonlyArray2<'py, f64>>,
     radius: f64,
     sx: f64,
     sy: f64,
-) -> PyResult<()> {
-    let (h, w) = (target.shape()[0], target.shape()[1]);
-    let (c, k, n) = rbf_arrays(&centres, &coef)?;
-    let wt = contiguous("weight", weight.as_slice())?;
-    let t = contiguous_mut("target", target.as_slice_mut())?;
-    detached(py, || {
-        let kernel = Kernel::new(&c, &k, n, radius, (sx, sy))?;
-        synth::add_weighted_rbf(t, h, w, wrap_x, col_range(col0, wt.len())?, wt, &kernel)
-    })
+    pixels: PyReadonlyArray2<'py, i64>,
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    let (h, w) = (range.shape()[0], range.shape()[1]);
+    if pixels.shape()[1] != 2 {
+        return Err(PyValueError::new_err(format!(
+            "pixels must be (m, 2), got {:?}",
+            pixels.shape()
+        )));
+    }
+    let px: Vec<[usize; 2]> = pixels
+        .as_array()
+        .rows()
+        .into_iter()
+        .map(|r| {
+            [
+                usize::try_from(r[0]).unwrap_or(usize::MAX),
+                usize::try_from(r[1]).unwrap_or(usize::MAX),
+            ]
+        })
+        .collect();
+    let args = BandArgs {
+        cols: col_range(col0, field.shape()[1])?,
+        field: contiguous("field", field.as_slice())?,
+        radial: contiguous("radial", radial.as_slice())?,
+        weight: contiguous("weight", weight.as_slice())?,
+        rbf: optional_rbf(&centres, &coef)?,
+        radius,
+        scale: (sx, sy),
+    };
+    let rng = contiguous("range", range.as_slice())?;
+    let out = detached(py, || {
+        let src = Source {
+            range: rng,
+            texture: None,
+            height: h,
+            width: w,
+            wrap: wrap_x,
+        };
+        let mut out = vec![0f32; px.len()];
+        args.with(|band| synth::probe(src, band, &px, &mut out))?;
+        Ok(out)
+    })?;
+    Ok(PyArray1::from_vec(py, out))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(synth_field, m)?)?;
     m.add_function(wrap_pyfunction!(synth_compose, m)?)?;
-    m.add_function(wrap_pyfunction!(synth_add_rbf, m)?)
+    m.add_function(wrap_pyfunction!(synth_probe, m)?)
 }

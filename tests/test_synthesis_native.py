@@ -1,0 +1,188 @@
+"""The native per-pixel pass of apply_expression against a slow float64 NumPy reference.
+
+The reference does every step on the whole grid with public building blocks only: the full
+feature-line field (``faceexpr.morph.field``), the falloff, a dense float64 evaluation of the
+Wendland correction (periodic nearest-image distances), ``faceexpr.morph.warp`` and
+``np.where`` composition, then the touch-up measured on the composed range. The native pass
+computes only the moving columns, fuses the rest into one Rust pass, and probes the composed
+range at the targets instead of composing it twice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import faceexpr
+from faceexpr import _core, morph, synthesis as S, templates
+from faceexpr.landmarks import SCHEME
+from faceexpr.scan import Scan
+
+
+def _rbf_dense(grid, P, coef, radius, scale, weight):
+    """(H, W, k) float64: sum_k phi(|X - c_k|) coef_k times the column weight, every pixel."""
+    H, W = grid.shape
+    sx, sy = scale
+    cols, rows = np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64)
+    out = np.zeros((H, W, coef.shape[1]))
+    for (cx, cy), c in zip(P, coef):
+        dx = cols * sx - cx
+        if grid.is_periodic:
+            period = W * sx
+            dx = dx - np.round(dx / period) * period
+        d = np.hypot(dx[None, :], (rows * sy - cy)[:, None]) / radius
+        out += np.where(d < 1, S._wendland(d), 0.0)[..., None] * c
+    return out * weight[None, :, None]
+
+
+def _reference(scan: Scan, lm, tpl, intensity=1.0, left=None, right=None, a=25.0, falloff=(60.0, 85.0), radius=60.0):
+    grid = scan.grid
+    H, W = grid.shape
+    periodic = grid.is_periodic
+    k = S._intensities(intensity, left, right)
+    neutral, target = S.expression_targets(scan, lm, tpl, intensity, left=left, right=right)
+    geo = S._geometry(grid, neutral, target)
+    dst, src, attr = S.build_lines(grid, geo, S.line_set())
+    face = ~np.isin(np.asarray(SCHEME.types), ["REF"]) & np.isfinite(geo.r_src)
+    scale = (float(np.median(geo.r_src[face])) * grid.dtheta, grid.dy)
+    fxy, fdr = morph.field((H, W), dst, src, a=a, wrap_x=periodic, pixel_scale=scale, attributes=attr)
+    w = S._falloff(grid, geo.nose_col, falloff)
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
+    disp = (fxy.astype(np.float64) - np.stack([xx, yy], -1)) * w[None, :, None]
+    dr = fdr[..., 0].astype(np.float64) * w[None, :]
+    moving = (np.abs(k) > 0) & np.isfinite(geo.r_src)
+    T, Sx, r_t = geo.dst[moving], geo.src[moving], geo.r_dst[moving]
+    corr = S._Correction(grid, T, scale, radius, w)
+    P = corr.P
+
+    def solve(e):
+        return np.linalg.lstsq(corr.phi, e, rcond=S.RCOND)[0]
+
+    f0 = T + S._bilinear(disp, T[:, 0], T[:, 1], periodic)
+    dr0 = S._bilinear(dr, T[:, 0], T[:, 1], periodic)
+    coef = np.zeros((len(T), 3))
+    for _ in range(3):
+        at = corr.phi @ coef
+        f_at = f0 + at[:, :2]
+        e_xy = Sx - f_at
+        e_xy[:, 0] = S._unwrap_near(e_xy[:, 0], 0.0, W)
+        e_r = r_t - (S._bilinear(scan.range, f_at[:, 0], f_at[:, 1], periodic) + dr0 + at[:, 2])
+        coef += solve(np.concatenate([e_xy, np.nan_to_num(e_r)[:, None]], axis=-1))
+    c = _rbf_dense(grid, P, coef, radius, scale, w)
+    disp += c[..., :2]
+    dr += c[..., 2]
+    moved = np.any(disp != 0, axis=-1) | (dr != 0)
+    fsrc = (disp + np.stack([xx, yy], -1)).astype(np.float32)
+    rng = np.where(moved, morph.warp(scan.range, fsrc, wrap_x=periodic) + dr, scan.range)
+    tex = np.where(moved[..., None], morph.warp(scan.texture, fsrc, wrap_x=periodic), scan.texture)
+    e = r_t - S._bilinear(rng, T[:, 0], T[:, 1], periodic)
+    e = np.where(np.abs(e) <= S.TOUCH_UP_MAX_MM, e, 0.0)
+    rng = rng + _rbf_dense(grid, P, solve(np.nan_to_num(e)[:, None]), radius, scale, w)[..., 0]
+    return rng, tex
+
+
+def _rolled(scan: Scan, lm, n: int):
+    """The same head with the image rolled by n columns (theta0 moved so the 3-D points stay)."""
+    g = scan.grid
+    grid = dataclasses.replace(g, theta0=g.theta0 - n * g.dtheta)
+    return Scan(np.roll(scan.range, n, axis=1), grid, np.roll(scan.texture, n, axis=1), dict(scan.meta)), lm
+
+
+@pytest.fixture(scope="module")
+def head():
+    scan, lm = faceexpr.datasets.synthetic_head(seed=0)
+    return scan, lm
+
+
+def _compare(got: Scan, want_range, want_tex):
+    assert np.array_equal(np.isnan(got.range), np.isnan(want_range)), "voids differ"
+    ok = ~np.isnan(want_range)
+    err = np.abs(got.range[ok] - want_range[ok])
+    assert err.max() < 2e-3, f"range differs by {err.max():.2e} mm"
+    dt = np.abs(got.texture.astype(int) - want_tex.astype(int))
+    assert dt.max() <= 1 and (dt > 0).mean() < 1e-3
+
+
+@pytest.mark.parametrize("expression", ["smile", "anger", "surprise"])
+def test_native_pass_matches_the_numpy_reference(head, expression):
+    scan, lm = head
+    tpl = templates.load(expression)
+    got = S.apply_expression(scan, lm, tpl)
+    _compare(got, *_reference(scan, lm, tpl))
+    # the reference moves something: the comparison is not between two copies of the input
+    assert np.nanmax(np.abs(got.range - scan.range)) > 1.0
+
+
+def test_asymmetric_intensities_match_the_reference(head):
+    scan, lm = head
+    tpl = templates.load("smile")
+    got = S.apply_expression(scan, lm, tpl, 0.7, left=0.2, right=0.9)
+    _compare(got, *_reference(scan, lm, tpl, 0.7, left=0.2, right=0.9))
+
+
+@pytest.mark.parametrize("shift", [0, 300])
+def test_face_across_the_seam_matches_the_reference(head, shift):
+    """Rolled so the moving columns wrap round the seam: all columns are computed and the
+    correction's support crosses it."""
+    scan, lm = head
+    W = scan.grid.n_theta
+    nose = S._cyl(scan.grid, lm.points()[SCHEME.index("prn")][None])[0][0]
+    n = int(round(-nose)) % W + shift % 7  # nose near column 0 (+ a few columns)
+    rs, rlm = _rolled(scan, lm, n)
+    tpl = templates.load("smile")
+    w = S._falloff(rs.grid, float(S._cyl(rs.grid, rlm.points()[SCHEME.index("prn")][None])[0][0]), (60.0, 85.0))
+    assert S._column_band(w) == slice(0, W)  # the all-columns path
+    got = S.apply_expression(rs, rlm, tpl)
+    _compare(got, *_reference(rs, rlm, tpl))
+    # and rolling back gives the unrolled result (rotation equivariance, up to float rounding)
+    plain = S.apply_expression(scan, lm, tpl)
+    back = np.roll(got.range, -n, axis=1)
+    ok = ~np.isnan(plain.range)
+    assert np.abs(back[ok] - plain.range[ok]).max() < 5e-3
+
+
+def test_output_does_not_depend_on_the_thread_count(tmp_path):
+    code = (
+        "import sys, numpy as np, faceexpr\n"
+        "from faceexpr import templates\n"
+        "scan, lm = faceexpr.datasets.synthetic_head(seed=0)\n"
+        "out = faceexpr.apply_expression(scan, lm, templates.load('smile'))\n"
+        "np.save(sys.argv[1], np.concatenate([out.range.view(np.uint32).ravel(), out.texture.ravel().astype(np.uint32)]))\n"
+    )
+    results = []
+    for threads in ("1", "2", "3"):
+        path = tmp_path / f"t{threads}.npy"
+        env = dict(os.environ, RAYON_NUM_THREADS=threads)
+        subprocess.run([sys.executable, "-c", code, str(path)], check=True, env=env)
+        results.append(np.load(path))
+    assert all(np.array_equal(results[0], r) for r in results[1:])
+
+
+def test_native_functions_reject_bad_shapes(head):
+    scan, lm = head
+    H, W = scan.grid.shape
+    f = np.zeros((H, 10, 2), np.float32)
+    r = np.zeros((H, 10), np.float32)
+    w = np.ones(10)
+    with pytest.raises(ValueError, match="weight"):
+        _core.synth_compose(scan.range, scan.texture, 5, f, r, w[:9], True, None, None, 1.0, 1.0, 1.0)
+    with pytest.raises(ValueError, match="cols"):
+        _core.synth_compose(scan.range, scan.texture, W - 5, f, r, w, True, None, None, 1.0, 1.0, 1.0)
+    with pytest.raises(ValueError, match="radial"):
+        _core.synth_compose(scan.range, None, 5, f, r[:-1], w, True, None, None, 1.0, 1.0, 1.0)
+    with pytest.raises(ValueError, match="coef"):
+        _core.synth_compose(scan.range, None, 5, f, r, w, True, np.zeros((2, 2)), np.zeros((2, 2)), 1.0, 1.0, 1.0)
+    with pytest.raises(ValueError, match="radius"):
+        _core.synth_compose(scan.range, None, 5, f, r, w, True, np.zeros((2, 2)), np.zeros((2, 3)), 0.0, 1.0, 1.0)
+    with pytest.raises(ValueError, match="pixels"):
+        _core.synth_probe(scan.range, 5, f, r, w, True, None, None, 1.0, 1.0, 1.0, np.array([[W, 0]], np.int64))
+    with pytest.raises(ValueError, match="pixels"):
+        _core.synth_probe(scan.range, 5, f, r, w, True, None, None, 1.0, 1.0, 1.0, np.array([[-1, 0]], np.int64))
+    with pytest.raises(ValueError, match="cols"):
+        _core.synth_field(H, W, W - 2, 5, np.zeros((1, 2, 2)), np.ones((1, 2, 2)), 1.0, 2.0, 0.5, True, 1.0, 1.0,
+                          np.zeros((1, 2, 1), np.float32))
