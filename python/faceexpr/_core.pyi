@@ -163,6 +163,20 @@ def synth_probe(
 
 # --- morph (adaptive) ---
 
+def morph_field_adaptive(
+    height: int,
+    width: int,
+    dst_lines: npt.NDArray[np.float64],
+    src_lines: npt.NDArray[np.float64],
+    a: float,
+    b: float,
+    p: float,
+    wrap_x: bool,
+    sx: float,
+    sy: float,
+    tolerance: float,
+) -> tuple[npt.NDArray[np.float32], int, float]: ...
+
 def morph_field_masked(
     dst_lines: npt.NDArray[np.float64],
     src_lines: npt.NDArray[np.float64],

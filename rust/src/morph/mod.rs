@@ -4,11 +4,13 @@
 //!
 //! * [`field`] fills a caller's `(H, W, 2)` buffer with the source `(x, y)` of every destination
 //!   pixel and optionally the `(H, W, K)` attribute field ([`AttributeBuffers`]).
+//! * [`field_adaptive`] approximates the field within a tolerance (coarse grid + exact refinement).
 //! * [`warp`] samples any number of `f32` or `u8` channels bilinearly with such a field.
 //!
 //! Both run row-parallel with rayon; every output value is computed by one thread in a fixed
 //! order, so results are bit-identical for any thread count.
 
+mod adaptive;
 mod field;
 mod kernel;
 mod pow;
@@ -16,6 +18,7 @@ mod warp;
 #[cfg(target_arch = "x86_64")]
 mod warp_simd;
 
+pub use adaptive::{field_adaptive, AdaptiveStats};
 pub use field::{field, field_columns, field_masked, segments_per_row};
 pub use warp::{warp, Sample};
 

@@ -4,6 +4,7 @@
 
 use pyo3::prelude::*;
 
+mod adaptive;
 mod errors;
 mod formats;
 mod geometry;
@@ -16,6 +17,7 @@ mod util;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
+    adaptive::register(m)?;
     formats::register(m)?;
     geometry::register(m)?;
     morph::register(m)?;
