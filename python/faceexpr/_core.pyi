@@ -175,7 +175,7 @@ def morph_field_adaptive(
     sx: float,
     sy: float,
     tolerance: float,
-) -> tuple[npt.NDArray[np.float32], int, float]: ...
+) -> tuple[npt.NDArray[np.float32], int, float, float]: ...
 
 def morph_field_masked(
     dst_lines: npt.NDArray[np.float64],

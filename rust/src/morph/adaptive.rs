@@ -31,6 +31,8 @@ pub struct AdaptiveStats {
     pub spacing: usize,
     /// Fraction of the row segments recomputed exactly.
     pub refined: f64,
+    /// Fraction of the tiles the check marked (with their neighbours).
+    pub marked: f64,
 }
 
 fn spacing(width: usize, wrap: bool) -> usize {
@@ -207,6 +209,7 @@ pub fn field_adaptive(
         return Ok(AdaptiveStats {
             spacing: 1,
             refined: 1.0,
+            marked: 1.0,
         });
     }
     if out.len() != n_out {
@@ -239,7 +242,12 @@ pub fn field_adaptive(
     if refined > 0.0 {
         field_masked(height, width, pairs, params, out, &seg_mask)?;
     }
-    Ok(AdaptiveStats { spacing: s, refined })
+    let marked = marked.iter().filter(|&&m| m).count() as f64 / marked.len() as f64;
+    Ok(AdaptiveStats {
+        spacing: s,
+        refined,
+        marked,
+    })
 }
 
 #[cfg(test)]

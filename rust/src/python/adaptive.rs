@@ -6,9 +6,10 @@ use crate::morph::{self, AdaptiveStats};
 use numpy::{PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray3};
 use pyo3::prelude::*;
 
-type AdaptiveOut<'py> = (Bound<'py, PyArray3<f32>>, usize, f64);
+type AdaptiveOut<'py> = (Bound<'py, PyArray3<f32>>, usize, f64, f64);
 
-/// The adaptive field `(H, W, 2)` float32, the coarse spacing and the refined fraction of row segments.
+/// The adaptive field `(H, W, 2)` float32, the coarse spacing, the refined fraction of row
+/// segments and the marked fraction of tiles.
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
 fn morph_field_adaptive<'py>(
@@ -44,6 +45,7 @@ fn morph_field_adaptive<'py>(
         PyArray1::from_vec(py, f).reshape([height, width, 2])?,
         st.spacing,
         st.refined,
+        st.marked,
     ))
 }
 
