@@ -186,3 +186,19 @@ def test_native_functions_reject_bad_shapes(head):
     with pytest.raises(ValueError, match="cols"):
         _core.synth_field(H, W, W - 2, 5, np.zeros((1, 2, 2)), np.ones((1, 2, 2)), 1.0, 2.0, 0.5, True, 1.0, 1.0,
                           np.zeros((1, 2, 1), np.float32))
+
+
+def test_open_grid_matches_the_reference(head):
+    """A partial cylinder (no wrap): columns clamp instead of wrapping, in the field, the
+    warp, the correction and the probe."""
+    scan, lm = head
+    g = scan.grid
+    c0, c1 = 96, 416
+    grid = dataclasses.replace(g, n_theta=c1 - c0, theta0=g.theta0 + c0 * g.dtheta)
+    assert not grid.is_periodic
+    part = Scan(np.ascontiguousarray(scan.range[:, c0:c1]), grid, np.ascontiguousarray(scan.texture[:, c0:c1]),
+                dict(scan.meta))
+    tpl = templates.load("smile")
+    got = S.apply_expression(part, lm, tpl)
+    _compare(got, *_reference(part, lm, tpl))
+    assert np.nanmax(np.abs(got.range - part.range)) > 1.0
