@@ -202,3 +202,16 @@ def test_open_grid_matches_the_reference(head):
     got = S.apply_expression(part, lm, tpl)
     _compare(got, *_reference(part, lm, tpl))
     assert np.nanmax(np.abs(got.range - part.range)) > 1.0
+
+
+def test_animate_frames_are_apply_expression_at_their_intensities(head):
+    """animate computes the targets once; each frame must still be exactly apply_expression."""
+    scan, lm = head
+    tpl = templates.load("smile")
+    frames = list(S.animate(scan, lm, tpl, frames=4, curve="linear", left=0.5, a=20.0))
+    for t, fr in zip(np.linspace(0, 1, 4), frames):
+        one = S.apply_expression(scan, lm, tpl, float(t), left=0.5 * t, right=float(t), a=20.0)
+        assert np.array_equal(fr.range, one.range, equal_nan=True) and np.array_equal(fr.texture, one.texture)
+        assert fr.meta["expression"] == one.meta["expression"]
+    with pytest.raises(TypeError, match="radius"):
+        next(S.animate(scan, lm, tpl, frames=2, radius=3.0))

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import inspect
 import math
 from functools import lru_cache
 from importlib import resources
@@ -119,13 +120,10 @@ def _neutral_points(scan: Scan, landmarks: Landmarks) -> np.ndarray:
     return np.asarray(lm.points(), dtype=np.float64)
 
 
-def target_points(points: np.ndarray, template: ExpressionTemplate, k: np.ndarray) -> np.ndarray:
-    """Target (42, 3) mm of neutral ``points`` under ``template`` at per-point intensity ``k``.
-
-    The template's own frame (paper, scale-normalised, ...) turns its (a, b, c) change into this
-    head's displacement; the displacement is linear in the intensity, so a per-point ``k`` scales it.
-    """
-    full = template.apply(points, intensity=1.0)
+def target_points(points: np.ndarray, full: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Targets (42, 3) mm at per-point intensity ``k`` (42,) given the targets ``full`` at
+    intensity 1: the template's (a, b, c) change maps to a displacement linear in the intensity
+    (whatever the template's frame), so a per-point ``k`` scales it."""
     return points + k[:, None] * (full - points)
 
 
@@ -147,8 +145,9 @@ def expression_targets(
         Millimetres, scheme order; landmarks given only as image coordinates are looked up on ``scan``.
     """
     template.check_scheme(landmarks.scheme if isinstance(landmarks, Landmarks) else SCHEME)
-    neutral = _neutral_points(scan, landmarks)
-    return neutral, target_points(neutral, template, _intensities(intensity, left, right))
+    k = _intensities(intensity, left, right)
+    neutral, full = _full_targets(scan, landmarks, template)
+    return neutral, target_points(neutral, full, k)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -454,18 +453,45 @@ def apply_expression(
         New range (float32, NaN voids kept) and texture (uint8) on the same grid;
         ``meta["expression"]`` records what was applied.
     """
+    _check_inputs(scan, landmarks, template)
+    k = _intensities(intensity, left, right)
+    meta = _meta(scan, template, intensity, left, right)
+    if not np.any(k):
+        return _unchanged(scan, meta)
+    neutral, full = _full_targets(scan, landmarks, template)
+    return _synthesize(scan, neutral, target_points(neutral, full, k), k, meta, groups=groups, a=a, b=b, p=p,
+                       falloff_deg=falloff_deg, correction_radius=correction_radius)
+
+
+def _check_inputs(scan: Scan, landmarks: Landmarks, template: ExpressionTemplate) -> None:
     if not isinstance(scan, Scan):
         raise TypeError(f"scan must be a faceexpr.Scan, got {type(scan).__name__}")
     if not isinstance(template, ExpressionTemplate):
         raise TypeError(f"template must be an ExpressionTemplate, got {type(template).__name__}")
     template.check_scheme(landmarks.scheme if isinstance(landmarks, Landmarks) else SCHEME)
-    k = _intensities(intensity, left, right)
+
+
+def _meta(scan: Scan, template: ExpressionTemplate, intensity: float, left: float | None, right: float | None) -> dict:
     meta = dict(scan.meta)
     meta["expression"] = {"template": template.expression, "intensity": float(intensity), "left": left, "right": right}
-    if not np.any(k):
-        return Scan(scan.range.copy(), scan.grid, None if scan.texture is None else scan.texture.copy(), meta)
+    return meta
+
+
+def _unchanged(scan: Scan, meta: dict) -> Scan:
+    return Scan(scan.range.copy(), scan.grid, None if scan.texture is None else scan.texture.copy(), meta)
+
+
+def _full_targets(scan: Scan, landmarks: Landmarks, template: ExpressionTemplate) -> tuple[np.ndarray, np.ndarray]:
+    """Neutral points and their targets at intensity 1, (42, 3) mm each."""
+    neutral = _neutral_points(scan, landmarks)
+    return neutral, template.apply(neutral, intensity=1.0)
+
+
+def _synthesize(scan: Scan, neutral: np.ndarray, target: np.ndarray, k: np.ndarray, meta: dict, *,
+                groups: Sequence[int], a: float, b: float, p: float, falloff_deg: tuple[float, float] | None,
+                correction_radius: float | None) -> Scan:
+    """Steps 2-5 of the module docs for given neutral and target points (per-point intensity ``k``)."""
     grid = scan.grid
-    neutral, target = expression_targets(scan, landmarks, template, intensity, left=left, right=right)
     geo = _geometry(grid, neutral, target)
     dst, src, attr = build_lines(grid, geo, line_set(groups))
     face = ~np.isin(np.asarray(SCHEME.types), ["REF"]) & np.isfinite(geo.r_src)
@@ -478,7 +504,7 @@ def apply_expression(
     # from the seam); otherwise all columns are.
     cols = _column_band(w)
     if cols.stop == cols.start:  # a falloff narrower than one column: nothing moves
-        return Scan(scan.range.copy(), grid, None if scan.texture is None else scan.texture.copy(), meta)
+        return _unchanged(scan, meta)
     periodic = grid.is_periodic
     fxy, fdr = _core.synth_field(H, W, cols.start, cols.stop - cols.start, dst, src, morph._param("a", a),
                                  morph._param("b", b), morph._param("p", p), periodic, scale[0], scale[1],
@@ -528,8 +554,22 @@ def animate(
     """
     if not isinstance(frames, int) or frames < 1:
         raise ValueError(f"frames must be a positive int, got {frames!r}")
-    ts = np.linspace(0.0, 1.0, frames) if frames > 1 else np.ones(1)
+    _check_inputs(scan, landmarks, template)
+    ts = ease(np.linspace(0.0, 1.0, frames) if frames > 1 else np.ones(1), curve)
     kl = 1.0 if left is None else float(left)
     kr = 1.0 if right is None else float(right)
-    for t in ease(ts, curve):
-        yield apply_expression(scan, landmarks, template, float(t), left=float(t) * kl, right=float(t) * kr, **params)
+    opts = {**_SYNTH_DEFAULTS, **params}
+    unknown = sorted(set(opts) - set(_SYNTH_DEFAULTS))
+    if unknown:
+        raise TypeError(f"animate() got unexpected keyword arguments: {', '.join(unknown)}")
+    neutral, full = _full_targets(scan, landmarks, template)  # the same for every frame
+    for t in map(float, ts):
+        k = _intensities(t, t * kl, t * kr)
+        meta = _meta(scan, template, t, t * kl, t * kr)
+        yield _unchanged(scan, meta) if not np.any(k) else _synthesize(scan, neutral, target_points(neutral, full, k),
+                                                                       k, meta, **opts)
+
+
+# the synthesis options of apply_expression and their defaults (animate passes them on)
+_SYNTH_DEFAULTS = {n: prm.default for n, prm in inspect.signature(apply_expression).parameters.items()
+                   if n in ("groups", "a", "b", "p", "falloff_deg", "correction_radius")}
