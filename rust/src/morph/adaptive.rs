@@ -109,8 +109,12 @@ impl Coarse {
     }
 }
 
-/// Per-tile check errors `(ht, wt)`: the largest interpolation error at the tile's centre and
-/// edge midpoints.
+/// Where a tile is checked, as fractions of the tile: its centre and edge midpoints.
+const CHECKS: [[f64; 2]; 3] = [[0.5, 0.5], [0.5, 0.0], [0.0, 0.5]];
+
+/// Per-tile check errors `(ht, wt)`: the largest interpolation error at the check points of
+/// `checks` (fractions of a tile) that touch the tile.
+#[allow(clippy::too_many_arguments)]
 fn tile_errors(
     h: usize,
     w: usize,
@@ -118,42 +122,40 @@ fn tile_errors(
     prm: &MorphParams,
     s: usize,
     base: &Coarse,
+    checks: &[[f64; 2]],
 ) -> Result<(Vec<f32>, usize, usize)> {
     let (ht, wt) = (h.div_ceil(s), w.div_ceil(s));
     let mut err = vec![0f32; ht * wt];
-    let half = s as f64 / 2.0;
-    for off in [[half, half], [half, 0.0], [0.0, half]] {
-        let exact = Coarse::exact(h, w, pairs, prm, s, off)?;
-        let (ox, oy) = (off[0] / s as f64, off[1] / s as f64);
+    for &[fx, fy] in checks {
+        let exact = Coarse::exact(h, w, pairs, prm, s, [fx * s as f64, fy * s as f64])?;
         let e: Vec<f32> = (0..exact.rows * exact.cols)
             .into_par_iter()
             .map(|k| {
                 let (i, j) = (k / exact.cols, k % exact.cols);
-                let got = base.at(j as f64 + ox, i as f64 + oy);
+                let got = base.at(j as f64 + fx, i as f64 + fy);
                 let want = [exact.d[2 * k], exact.d[2 * k + 1]];
                 (got[0] - want[0]).abs().max((got[1] - want[1]).abs())
             })
             .collect();
-        let e_at = |i: usize, j: usize| -> f32 {
-            if i < exact.rows && j < exact.cols {
-                e[i * exact.cols + j]
-            } else {
-                0.0
-            }
-        };
-        // a check point counts for every tile it touches: a centre for its tile, an edge
-        // midpoint for the tiles on both sides of the edge
-        for ti in 0..ht {
-            for tj in 0..wt {
-                let mut m = e_at(ti, tj);
-                if off == [half, 0.0] {
-                    m = m.max(e_at(ti + 1, tj)); // the bottom edge of the tile
-                } else if off == [0.0, half] {
-                    let right = if prm.wrap_x { (tj + 1) % wt } else { tj + 1 };
-                    m = m.max(e_at(ti, right)); // the right edge of the tile
+        // a check point counts for every tile it touches: an interior point for its tile, an
+        // edge point for the tiles on both sides of the edge
+        let rows: &[isize] = if fy == 0.0 { &[-1, 0] } else { &[0] };
+        let cols: &[isize] = if fx == 0.0 { &[-1, 0] } else { &[0] };
+        for (k, ek) in e.iter().enumerate() {
+            let (i, j) = ((k / exact.cols) as isize, (k % exact.cols) as isize);
+            for di in rows {
+                for dj in cols {
+                    let ti = i + di;
+                    let tj = if prm.wrap_x {
+                        (j + dj).rem_euclid(wt as isize)
+                    } else {
+                        j + dj
+                    };
+                    if ti >= 0 && (ti as usize) < ht && tj >= 0 && (tj as usize) < wt {
+                        let t = &mut err[ti as usize * wt + tj as usize];
+                        *t = t.max(*ek);
+                    }
                 }
-                let t = &mut err[ti * wt + tj];
-                *t = t.max(m);
             }
         }
     }
@@ -219,7 +221,7 @@ pub fn field_adaptive(
         ));
     }
     let base = Coarse::exact(height, width, pairs, params, s, [0.0, 0.0])?;
-    let (err, ht, wt) = tile_errors(height, width, pairs, params, s, &base)?;
+    let (err, ht, wt) = tile_errors(height, width, pairs, params, s, &base, &CHECKS)?;
     let marked = marked_tiles(&err, ht, wt, (0.25 * tolerance) as f32, params.wrap_x);
     let nseg = segments_per_row(width);
     let mut seg_mask = vec![false; height * nseg];
