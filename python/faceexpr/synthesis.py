@@ -12,7 +12,15 @@ Pipeline of :func:`apply_expression`:
    ``falloff_deg[1]`` degrees from the nose (Beier-Neely weights never reach zero, so without it
    the back of the head drifts), and a compactly supported radial-basis correction (Wendland C2,
    ``correction_radius`` mm) makes the field meet every feature point's target exactly;
-5. the same field warps the range image and the texture; the range gains the radial change.
+5. the same field warps the range image and the texture; the range gains the radial change, and
+   a last radial touch-up (the same kernel) meets each target on the warped range itself.
+
+Where the work is done: Python computes the targets, the lines and the two small correction
+systems (42 x 42); the native core computes the field on the columns the falloff lets move
+(``_core.synth_field``) and then everything per pixel in one pass (``_core.synth_compose``:
+falloff, correction, both warps, composition, touch-up); ``_core.synth_probe`` gives the composed
+range at the few pixels the touch-up is solved from. ``benchmarks/bench_synthesis.py`` reports
+the split.
 """
 
 from __future__ import annotations
