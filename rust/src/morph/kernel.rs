@@ -18,6 +18,8 @@
 //! The AVX2 + FMA path is chosen at run time; the portable path uses exact `sqrt`, division and
 //! `powf` and is what non-x86 machines run.
 
+use super::pow::{PowTable, DEG, GRID_BITS, SPAN};
+
 /// Destination pixels per segment (anchor spacing).
 pub(crate) const SEG: usize = 64;
 /// Entries summed in f32 before a partial sum is added in f64.
@@ -57,7 +59,8 @@ pub(crate) enum WeightMode {
     One,
     Half,
     OneHalf,
-    /// Any other b, `a + dist` within 16 octaves: table + rational (`pow.rs`).
+    /// Any other b, `a + dist` within 16 octaves: local polynomials where `a + dist` varies
+    /// little over a segment, else table + rational (`pow.rs`).
     Table,
     /// Any other b: polynomial log2 / exp2.
     General,
@@ -85,6 +88,21 @@ pub(crate) struct SegAcc {
     pub sx: [f64; SEG],
     pub sy: [f64; SEG],
     pub attrs: Vec<f64>,
+    /// Scratch of the general-b path, for the full and the partial entries.
+    split: [Split; 2],
+}
+
+/// Local-polynomial coefficients of up to 8 consecutive entries (lane l = entry l): row 0 is
+/// `shift = a - c`, row `1 + i` is `q_i` (see `pow.rs`).
+pub(crate) type CoefBlock = [[f32; 8]; DEG + 2];
+
+/// The entries of one list sorted for the general-b path: indices of those that take the local
+/// polynomial (with their coefficients, by blocks of 8 entries) and copies of the others.
+#[derive(Default)]
+pub(crate) struct Split {
+    coef: Vec<CoefBlock>,
+    local: Vec<u32>,
+    wide: Vec<Entry>,
 }
 
 impl SegAcc {
@@ -94,6 +112,7 @@ impl SegAcc {
             sx: [0.0; SEG],
             sy: [0.0; SEG],
             attrs: vec![0.0; k * SEG],
+            split: Default::default(),
         }
     }
     fn clear(&mut self) {
@@ -118,7 +137,7 @@ pub(crate) struct Consts {
     pub b: f32,
     pub mode: WeightMode,
     /// Used by [`WeightMode::Table`] only.
-    pub pow: Option<super::pow::PowTable>,
+    pub pow: Option<PowTable>,
 }
 
 /// Accumulate `full` entries (all lanes) and `partial` entries (lanes `lo <= o < hi`).
@@ -249,14 +268,11 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     unsafe fn tab(c: &Consts) -> Tab {
-        let t = c.pow.unwrap_or(super::super::pow::PowTable {
-            table: [0.0; 16],
-            rat: [0.0; 5],
-        });
+        let (table, rat) = c.pow.map_or(([0.0; 16], [0.0; 5]), |t| (t.table, t.rat));
         Tab {
-            lo: _mm256_loadu_ps(t.table.as_ptr()),
-            hi: _mm256_loadu_ps(t.table.as_ptr().add(8)),
-            rat: t.rat.map(|x| _mm256_set1_ps(x)),
+            lo: _mm256_loadu_ps(table.as_ptr()),
+            hi: _mm256_loadu_ps(table.as_ptr().add(8)),
+            rat: rat.map(|x| _mm256_set1_ps(x)),
         }
     }
 
@@ -394,6 +410,221 @@ mod avx2 {
         }
     }
 
+    /// Lanes `8 * j .. 8 * j + 8` of a segment for the local entries `idx` of `list` (one
+    /// vector per entry: with the polynomial's constants, two at once run out of registers).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn run_local<const MASK: bool, const ATTR: bool>(
+        list: &[Entry],
+        sp: &Split,
+        j: usize,
+        attr: Option<Attr<'_>>,
+        acc: &mut SegAcc,
+        aacc: &mut [__m256],
+    ) {
+        let lane = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        let o = _mm256_add_ps(lane, _mm256_set1_ps((8 * j) as f32));
+        let zero = _mm256_setzero_ps();
+        let k = attr.map_or(0, |a| a.k);
+        for chunk in sp.local.chunks(GROUP) {
+            let (mut w0, mut x0, mut y0) = (zero, zero, zero);
+            if ATTR {
+                aacc.iter_mut().for_each(|v| *v = zero);
+            }
+            for &i in chunk {
+                let i = i as usize;
+                let (Some(e), Some(cb)) = (list.get(i), sp.coef.get(i / 8)) else {
+                    continue;
+                };
+                let l = i % 8;
+                let ea = _mm256_fmadd_ps(_mm256_set1_ps(e.dea), o, _mm256_set1_ps(e.ea));
+                let eb = _mm256_fmadd_ps(_mm256_set1_ps(e.deb), o, _mm256_set1_ps(e.eb));
+                let v = _mm256_fmadd_ps(_mm256_set1_ps(e.dv), o, _mm256_set1_ps(e.v));
+                let ee = _mm256_max_ps(_mm256_max_ps(ea, eb), zero);
+                let d2 = _mm256_fmadd_ps(v, v, _mm256_mul_ps(ee, ee));
+                // x = a + dist - c; w = sum_i q_i x^i (Horner).
+                let x = _mm256_add_ps(_mm256_sqrt_ps(d2), _mm256_set1_ps(cb[0][l]));
+                let mut w = _mm256_set1_ps(cb[DEG + 1][l]);
+                for row in cb[1..DEG + 1].iter().rev() {
+                    w = _mm256_fmadd_ps(w, x, _mm256_set1_ps(row[l]));
+                }
+                if MASK {
+                    let m = _mm256_and_ps(
+                        _mm256_cmp_ps::<_CMP_GE_OQ>(o, _mm256_set1_ps(e.lo)),
+                        _mm256_cmp_ps::<_CMP_LT_OQ>(o, _mm256_set1_ps(e.hi)),
+                    );
+                    w = _mm256_and_ps(w, m);
+                }
+                let dx = _mm256_fmadd_ps(_mm256_set1_ps(e.ddx), o, _mm256_set1_ps(e.dx));
+                let dy = _mm256_fmadd_ps(_mm256_set1_ps(e.ddy), o, _mm256_set1_ps(e.dy));
+                w0 = _mm256_add_ps(w0, w);
+                x0 = _mm256_fmadd_ps(w, dx, x0);
+                y0 = _mm256_fmadd_ps(w, dy, y0);
+                if ATTR {
+                    if let Some(at) = attr {
+                        let base = e.line as usize * 2 * k;
+                        let u = _mm256_fmadd_ps(_mm256_set1_ps(e.du), o, _mm256_set1_ps(e.u));
+                        let s = _mm256_min_ps(_mm256_max_ps(u, zero), _mm256_set1_ps(1.0));
+                        for (kk, slot) in aacc.iter_mut().enumerate().take(k) {
+                            let vp = at.values.get(base + kk).copied().unwrap_or(0.0);
+                            let vq = at.values.get(base + k + kk).copied().unwrap_or(0.0);
+                            let val = _mm256_fmadd_ps(s, _mm256_set1_ps(vq - vp), _mm256_set1_ps(vp));
+                            *slot = _mm256_fmadd_ps(w, val, *slot);
+                        }
+                    }
+                }
+            }
+            let base = 8 * j;
+            add64x8(&mut acc.w[base..], w0);
+            add64x8(&mut acc.sx[base..], x0);
+            add64x8(&mut acc.sy[base..], y0);
+            if ATTR {
+                for (kk, v) in aacc.iter().enumerate().take(k) {
+                    add64x8(&mut acc.attrs[kk * SEG + base..], *v);
+                }
+            }
+        }
+    }
+
+    /// `tab[idx]` for 16-entry tables and `idx` in 0..16 (two permutes and a blend on bit 3).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn lookup16(tab: &[f32; 16], idx: __m256i) -> __m256 {
+        let lo = _mm256_permutevar8x32_ps(_mm256_loadu_ps(tab.as_ptr()), idx);
+        let hi = _mm256_permutevar8x32_ps(_mm256_loadu_ps(tab.as_ptr().add(8)), idx);
+        _mm256_blendv_ps(lo, hi, _mm256_castsi256_ps(_mm256_slli_epi32::<28>(idx)))
+    }
+
+    /// Bounds `a + dist` of up to 8 entries over their lanes and, where it stays within
+    /// `[c, c SPAN]`, fills their column of `out` (`pow.rs`). Returns the bit mask of those.
+    ///
+    /// `dist` is the distance from a point moving along the row to the segment, a convex
+    /// function of the lane: its maximum over the lanes `lo <= o < hi` is at an end. The
+    /// minimum is bounded below by `sqrt(min v^2 + min ee^2)`, each term minimised on its own
+    /// (`v` is affine; `ee` is 0 where the projection falls on the segment and affine on
+    /// either side).
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn localise8(a: f32, t: &PowTable, es: &[Entry], out: &mut CoefBlock) -> u32 {
+        let mut f = [[0f32; 8]; 9];
+        for (l, e) in es.iter().take(8).enumerate() {
+            for (row, val) in f.iter_mut().zip([e.ea, e.dea, e.eb, e.deb, e.v, e.dv, e.lo, e.hi, e.wc]) {
+                row[l] = val;
+            }
+        }
+        let [ea, dea, eb, deb, v, dv, lo, hi, wc] = f.map(|r| _mm256_loadu_ps(r.as_ptr()));
+        let zero = _mm256_setzero_ps();
+        let one = _mm256_set1_ps(1.0);
+        let abs = |x: __m256| _mm256_and_ps(x, _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff)));
+        let gt0 = |x: __m256| _mm256_cmp_ps::<_CMP_GT_OQ>(x, zero);
+        let o0 = lo;
+        let o1 = _mm256_max_ps(_mm256_sub_ps(hi, one), lo);
+        let (v0, v1) = (_mm256_fmadd_ps(dv, o0, v), _mm256_fmadd_ps(dv, o1, v));
+        let (a0, a1) = (_mm256_fmadd_ps(dea, o0, ea), _mm256_fmadd_ps(dea, o1, ea));
+        let (b0, b1) = (_mm256_fmadd_ps(deb, o0, eb), _mm256_fmadd_ps(deb, o1, eb));
+        let ee0 = _mm256_max_ps(_mm256_max_ps(a0, b0), zero);
+        let ee1 = _mm256_max_ps(_mm256_max_ps(a1, b1), zero);
+        let vmin = _mm256_andnot_ps(
+            _mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_mul_ps(v0, v1), zero),
+            _mm256_min_ps(abs(v0), abs(v1)),
+        );
+        let side = _mm256_or_ps(_mm256_and_ps(gt0(a0), gt0(a1)), _mm256_and_ps(gt0(b0), gt0(b1)));
+        let eemin = _mm256_and_ps(side, _mm256_min_ps(ee0, ee1));
+        let lo2 = _mm256_fmadd_ps(vmin, vmin, _mm256_mul_ps(eemin, eemin));
+        let hi2 = _mm256_max_ps(
+            _mm256_fmadd_ps(v0, v0, _mm256_mul_ps(ee0, ee0)),
+            _mm256_fmadd_ps(v1, v1, _mm256_mul_ps(ee1, ee1)),
+        );
+        let av = _mm256_set1_ps(a);
+        let den_lo = _mm256_add_ps(av, _mm256_sqrt_ps(lo2));
+        // c: den_lo rounded down to 1 + j/16 times a power of two.
+        let cbits = _mm256_and_si256(_mm256_castps_si256(den_lo), _mm256_set1_epi32(!((1 << GRID_BITS) - 1)));
+        let c = _mm256_castsi256_ps(cbits);
+        let e = _mm256_srli_epi32::<23>(cbits);
+        let jg = _mm256_and_si256(_mm256_srli_epi32::<GRID_BITS>(cbits), _mm256_set1_epi32(15));
+        // k = wc c^(-b); ic = 2^(127 - e) (exact, e is the biased exponent of a normal c).
+        let cb = _mm256_mul_ps(lookup16(&t.table, e), lookup16(&t.mant, jg));
+        let k = _mm256_mul_ps(wc, cb);
+        let ic = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_sub_epi32(_mm256_set1_epi32(254), e)));
+        let top = _mm256_fmsub_ps(c, _mm256_set1_ps(SPAN as f32), av);
+        let mut ok = _mm256_and_ps(gt0(top), _mm256_cmp_ps::<_CMP_LE_OQ>(hi2, _mm256_mul_ps(top, top)));
+        // q_i = (k ic^i) P_i: the powers of two are exact, one rounding in the product; q_i
+        // out of [1e-36, 1e36] (extreme a or pixel scales) goes to the wide path.
+        let mut s = k;
+        for (i, pt) in t.pj.iter().enumerate() {
+            let q = _mm256_mul_ps(s, lookup16(pt, jg));
+            let aq = abs(q);
+            ok = _mm256_and_ps(ok, _mm256_cmp_ps::<_CMP_GE_OQ>(aq, _mm256_set1_ps(1e-36)));
+            ok = _mm256_and_ps(ok, _mm256_cmp_ps::<_CMP_LE_OQ>(aq, _mm256_set1_ps(1e36)));
+            if let Some(row) = out.get_mut(i + 1) {
+                _mm256_storeu_ps(row.as_mut_ptr(), q);
+            }
+            s = _mm256_mul_ps(s, ic);
+        }
+        _mm256_storeu_ps(out[0].as_mut_ptr(), _mm256_sub_ps(av, c));
+        let n = es.len().min(8);
+        (_mm256_movemask_ps(ok) as u32) & ((1u32 << n) - 1)
+    }
+
+    /// Sort `list` into local (coefficients + index) and wide entries.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn split(a: f32, t: &PowTable, list: &[Entry], sp: &mut Split) {
+        sp.coef.clear();
+        sp.local.clear();
+        sp.wide.clear();
+        for (b, chunk) in list.chunks(8).enumerate() {
+            let mut blk = [[0f32; 8]; DEG + 2];
+            let m = localise8(a, t, chunk, &mut blk);
+            sp.coef.push(blk);
+            for (l, e) in chunk.iter().enumerate() {
+                if m & (1 << l) != 0 {
+                    sp.local.push((8 * b + l) as u32);
+                } else {
+                    sp.wide.push(*e);
+                }
+            }
+        }
+    }
+
+    /// `dst[0..8] += a` in f64.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn add64x8(dst: &mut [f64], a: __m256) {
+        let Some(d) = dst.get_mut(..8) else { return };
+        let p = d.as_mut_ptr();
+        // SAFETY: `d` has 8 elements; unaligned loads / stores.
+        let lo = _mm256_cvtps_pd(_mm256_castps256_ps128(a));
+        let hi = _mm256_cvtps_pd(_mm256_extractf128_ps::<1>(a));
+        _mm256_storeu_pd(p, _mm256_add_pd(_mm256_loadu_pd(p), lo));
+        _mm256_storeu_pd(p.add(4), _mm256_add_pd(_mm256_loadu_pd(p.add(4)), hi));
+    }
+
+    /// General b: entries whose `a + dist` stays within one local polynomial's span run the
+    /// polynomial kernel, the others (lines passing close by) the table + rational one. The
+    /// split depends only on the entries, so the summation order is fixed.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn seg_table(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc) {
+        let Some(t) = c.pow else {
+            return seg_mode::<5>(c, full, partial, attr, acc);
+        };
+        let [mut sf, mut sp] = std::mem::take(&mut acc.split);
+        split(c.a, &t, full, &mut sf);
+        split(c.a, &t, partial, &mut sp);
+        let k = attr.map_or(0, |a| a.k);
+        let mut aacc = vec![_mm256_setzero_ps(); 2 * k];
+        for j in 0..SEG / 8 {
+            if attr.is_some() {
+                run_local::<false, true>(full, &sf, j, attr, acc, &mut aacc);
+                run_local::<true, true>(partial, &sp, j, attr, acc, &mut aacc);
+            } else {
+                run_local::<false, false>(full, &sf, j, attr, acc, &mut aacc);
+                run_local::<true, false>(partial, &sp, j, attr, acc, &mut aacc);
+            }
+        }
+        seg_mode::<5>(c, &sf.wide, &sp.wide, attr, acc);
+        acc.split = [sf, sp];
+    }
+
     /// `dst[0..16] += [a, b]` in f64.
     #[target_feature(enable = "avx2,fma")]
     #[inline]
@@ -438,7 +669,7 @@ mod avx2 {
             WeightMode::Half => seg_mode::<2>(c, full, partial, attr, acc),
             WeightMode::OneHalf => seg_mode::<3>(c, full, partial, attr, acc),
             WeightMode::General => seg_mode::<4>(c, full, partial, attr, acc),
-            WeightMode::Table => seg_mode::<5>(c, full, partial, attr, acc),
+            WeightMode::Table => seg_table(c, full, partial, attr, acc),
         }
     }
 }
