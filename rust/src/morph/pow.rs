@@ -268,6 +268,38 @@ mod tests {
         }
     }
 
+    /// The local polynomial as the kernel evaluates it (f32, same order), over its whole span
+    /// and every grid position of `c` within a few octaves, against f64 `powf`.
+    #[test]
+    fn local_polynomial_relative_error_below_1_5e6() {
+        let a = 1.0f32;
+        for b in (0..=150)
+            .map(|k| 0.5 + k as f64 * 0.01)
+            .filter(|b| ![0.5, 1.0, 1.5, 2.0].contains(b))
+        {
+            let Some(t) = pow_table(b, a as f64, 3000.0) else {
+                continue;
+            };
+            let wc = 3.7f32;
+            let mut worst = 0f64;
+            // den_lo on the grid and between grid points; den over [c, c SPAN].
+            let mut den_lo = 1.0f32;
+            while den_lo < 1500.0 {
+                let c = f32::from_bits(den_lo.to_bits() & !((1u32 << GRID_BITS) - 1)) as f64;
+                for s in 0..=64 {
+                    let den = c * (1.0 + (SPAN - 1.0) * s as f64 / 64.0);
+                    let dist = (den - a as f64) as f32;
+                    let den = a as f64 + dist as f64;
+                    let got = local_weight(&t, a, wc, den_lo, dist) as f64;
+                    let want = wc as f64 * den.powf(-b);
+                    worst = worst.max((got / want - 1.0).abs());
+                }
+                den_lo *= 1.029;
+            }
+            assert!(worst < 1.5e-6, "b = {b}: {worst}");
+        }
+    }
+
     #[test]
     fn too_wide_ranges_fall_back() {
         assert!(pow_table(1.3, 1e-3, 1e4).is_none());
