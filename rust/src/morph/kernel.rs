@@ -93,14 +93,18 @@ pub(crate) struct SegAcc {
 }
 
 /// Local-polynomial coefficients of up to 8 consecutive entries (lane l = entry l): row 0 is
-/// `shift = a - c`, row `1 + i` is `q_i` (see `pow.rs`).
-pub(crate) type CoefBlock = [[f32; 8]; DEG + 2];
+/// `shift = a - c`, row `1 + i` is `q_i` (see `pow.rs`), rows `QA, QA + 1, QA + 2` the
+/// quadratic `dist^2 = (A t + B) t + C`, `t = o - 31.5`, of the entries that have one.
+pub(crate) type CoefBlock = [[f32; 8]; DEG + 5];
+const QA: usize = DEG + 2;
 
 /// The entries of one list sorted for the general-b path: indices of those that take the local
-/// polynomial (with their coefficients, by blocks of 8 entries) and copies of the others.
+/// polynomial (with their coefficients, by blocks of 8 entries), split by whether `dist^2` is
+/// one quadratic on their lanes, and copies of the others.
 #[derive(Default)]
 pub(crate) struct Split {
     coef: Vec<CoefBlock>,
+    quad: Vec<u32>,
     local: Vec<u32>,
     wide: Vec<Entry>,
 }
@@ -410,12 +414,51 @@ mod avx2 {
         }
     }
 
-    /// Lanes `8 * j .. 8 * j + 8` of a segment for the local entries `idx` of `list` (one
-    /// vector per entry: with the polynomial's constants, two at once run out of registers).
+    /// The weight of local entry `e` (coefficient column `l` of `cb`) at lanes `o`.
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn run_local<const MASK: bool, const ATTR: bool>(
+    unsafe fn local_w<const MASK: bool, const QUAD: bool>(
+        e: &Entry,
+        cb: &CoefBlock,
+        l: usize,
+        o: __m256,
+        oc: __m256,
+    ) -> __m256 {
+        let zero = _mm256_setzero_ps();
+        let d2 = if QUAD {
+            let qa = _mm256_set1_ps(cb[QA][l]);
+            let qb = _mm256_set1_ps(cb[QA + 1][l]);
+            let qc = _mm256_set1_ps(cb[QA + 2][l]);
+            _mm256_fmadd_ps(_mm256_fmadd_ps(qa, oc, qb), oc, qc)
+        } else {
+            let ea = _mm256_fmadd_ps(_mm256_set1_ps(e.dea), o, _mm256_set1_ps(e.ea));
+            let eb = _mm256_fmadd_ps(_mm256_set1_ps(e.deb), o, _mm256_set1_ps(e.eb));
+            let v = _mm256_fmadd_ps(_mm256_set1_ps(e.dv), o, _mm256_set1_ps(e.v));
+            let ee = _mm256_max_ps(_mm256_max_ps(ea, eb), zero);
+            _mm256_fmadd_ps(v, v, _mm256_mul_ps(ee, ee))
+        };
+        // x = a + dist - c; w = sum_i q_i x^i (Horner).
+        let x = _mm256_add_ps(_mm256_sqrt_ps(d2), _mm256_set1_ps(cb[0][l]));
+        let mut w = _mm256_set1_ps(cb[DEG + 1][l]);
+        for row in cb[1..DEG + 1].iter().rev() {
+            w = _mm256_fmadd_ps(w, x, _mm256_set1_ps(row[l]));
+        }
+        if MASK {
+            let m = _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GE_OQ>(o, _mm256_set1_ps(e.lo)),
+                _mm256_cmp_ps::<_CMP_LT_OQ>(o, _mm256_set1_ps(e.hi)),
+            );
+            w = _mm256_and_ps(w, m);
+        }
+        w
+    }
+
+    /// Lanes `8 * j .. 8 * j + 8` of a segment for the local entries of `list` (`sp.quad` or
+    /// `sp.local`), one vector per entry: with the polynomial's constants, two vectors at once
+    /// run out of registers (measured slower, as was interleaving two entries).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn run_local<const MASK: bool, const ATTR: bool, const QUAD: bool>(
         list: &[Entry],
         sp: &Split,
         j: usize,
@@ -425,9 +468,11 @@ mod avx2 {
     ) {
         let lane = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
         let o = _mm256_add_ps(lane, _mm256_set1_ps((8 * j) as f32));
+        let oc = _mm256_sub_ps(o, _mm256_set1_ps(31.5));
         let zero = _mm256_setzero_ps();
         let k = attr.map_or(0, |a| a.k);
-        for chunk in sp.local.chunks(GROUP) {
+        let idx = if QUAD { &sp.quad } else { &sp.local };
+        for chunk in idx.chunks(GROUP) {
             let (mut w0, mut x0, mut y0) = (zero, zero, zero);
             if ATTR {
                 aacc.iter_mut().for_each(|v| *v = zero);
@@ -437,25 +482,7 @@ mod avx2 {
                 let (Some(e), Some(cb)) = (list.get(i), sp.coef.get(i / 8)) else {
                     continue;
                 };
-                let l = i % 8;
-                let ea = _mm256_fmadd_ps(_mm256_set1_ps(e.dea), o, _mm256_set1_ps(e.ea));
-                let eb = _mm256_fmadd_ps(_mm256_set1_ps(e.deb), o, _mm256_set1_ps(e.eb));
-                let v = _mm256_fmadd_ps(_mm256_set1_ps(e.dv), o, _mm256_set1_ps(e.v));
-                let ee = _mm256_max_ps(_mm256_max_ps(ea, eb), zero);
-                let d2 = _mm256_fmadd_ps(v, v, _mm256_mul_ps(ee, ee));
-                // x = a + dist - c; w = sum_i q_i x^i (Horner).
-                let x = _mm256_add_ps(_mm256_sqrt_ps(d2), _mm256_set1_ps(cb[0][l]));
-                let mut w = _mm256_set1_ps(cb[DEG + 1][l]);
-                for row in cb[1..DEG + 1].iter().rev() {
-                    w = _mm256_fmadd_ps(w, x, _mm256_set1_ps(row[l]));
-                }
-                if MASK {
-                    let m = _mm256_and_ps(
-                        _mm256_cmp_ps::<_CMP_GE_OQ>(o, _mm256_set1_ps(e.lo)),
-                        _mm256_cmp_ps::<_CMP_LT_OQ>(o, _mm256_set1_ps(e.hi)),
-                    );
-                    w = _mm256_and_ps(w, m);
-                }
+                let w = local_w::<MASK, QUAD>(e, cb, i % 8, o, oc);
                 let dx = _mm256_fmadd_ps(_mm256_set1_ps(e.ddx), o, _mm256_set1_ps(e.dx));
                 let dy = _mm256_fmadd_ps(_mm256_set1_ps(e.ddy), o, _mm256_set1_ps(e.dy));
                 w0 = _mm256_add_ps(w0, w);
@@ -487,6 +514,18 @@ mod avx2 {
         }
     }
 
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn abs(x: __m256) -> __m256 {
+        _mm256_and_ps(x, _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff)))
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn gt0(x: __m256) -> __m256 {
+        _mm256_cmp_ps::<_CMP_GT_OQ>(x, _mm256_setzero_ps())
+    }
+
     /// `tab[idx]` for 16-entry tables and `idx` in 0..16 (two permutes and a blend on bit 3).
     #[target_feature(enable = "avx2,fma")]
     #[inline]
@@ -505,18 +544,25 @@ mod avx2 {
     /// (`v` is affine; `ee` is 0 where the projection falls on the segment and affine on
     /// either side).
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn localise8(a: f32, t: &PowTable, es: &[Entry], out: &mut CoefBlock) -> u32 {
+    unsafe fn localise8(a: f32, t: &PowTable, es: &[Entry], out: &mut CoefBlock) -> (u32, u32) {
         let mut f = [[0f32; 8]; 9];
         for (l, e) in es.iter().take(8).enumerate() {
             for (row, val) in f.iter_mut().zip([e.ea, e.dea, e.eb, e.deb, e.v, e.dv, e.lo, e.hi, e.wc]) {
                 row[l] = val;
             }
         }
-        let [ea, dea, eb, deb, v, dv, lo, hi, wc] = f.map(|r| _mm256_loadu_ps(r.as_ptr()));
+        // (explicit loads: a closure would not inherit the target features)
+        let ea = _mm256_loadu_ps(f[0].as_ptr());
+        let dea = _mm256_loadu_ps(f[1].as_ptr());
+        let eb = _mm256_loadu_ps(f[2].as_ptr());
+        let deb = _mm256_loadu_ps(f[3].as_ptr());
+        let v = _mm256_loadu_ps(f[4].as_ptr());
+        let dv = _mm256_loadu_ps(f[5].as_ptr());
+        let lo = _mm256_loadu_ps(f[6].as_ptr());
+        let hi = _mm256_loadu_ps(f[7].as_ptr());
+        let wc = _mm256_loadu_ps(f[8].as_ptr());
         let zero = _mm256_setzero_ps();
         let one = _mm256_set1_ps(1.0);
-        let abs = |x: __m256| _mm256_and_ps(x, _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff)));
-        let gt0 = |x: __m256| _mm256_cmp_ps::<_CMP_GT_OQ>(x, zero);
         let o0 = lo;
         let o1 = _mm256_max_ps(_mm256_sub_ps(hi, one), lo);
         let (v0, v1) = (_mm256_fmadd_ps(dv, o0, v), _mm256_fmadd_ps(dv, o1, v));
@@ -562,22 +608,44 @@ mod avx2 {
             s = _mm256_mul_ps(s, ic);
         }
         _mm256_storeu_ps(out[0].as_mut_ptr(), _mm256_sub_ps(av, c));
-        let n = es.len().min(8);
-        (_mm256_movemask_ps(ok) as u32) & ((1u32 << n) - 1)
+        // dist^2 is one quadratic in o when ee is 0 on all the lanes (projection on the segment
+        // at both ends) or affine (both ends before P: ee = ea; both after Q: ee = eb).
+        // Expanded about the segment's centre: its terms stay within a small factor of
+        // dist^2 itself there, because a local entry's dist varies little over the segment.
+        let before = _mm256_and_ps(gt0(a0), gt0(a1));
+        let after = _mm256_and_ps(gt0(b0), gt0(b1));
+        let outside = _mm256_or_ps(_mm256_or_ps(gt0(a0), gt0(a1)), _mm256_or_ps(gt0(b0), gt0(b1)));
+        let quad = _mm256_and_ps(ok, _mm256_or_ps(_mm256_or_ps(before, after), _mm256_andnot_ps(outside, ok)));
+        let e0 = _mm256_or_ps(_mm256_and_ps(before, ea), _mm256_and_ps(after, eb));
+        let de = _mm256_or_ps(_mm256_and_ps(before, dea), _mm256_and_ps(after, deb));
+        let mid = _mm256_set1_ps(31.5);
+        let ec = _mm256_fmadd_ps(de, mid, e0);
+        let vc = _mm256_fmadd_ps(dv, mid, v);
+        let qa = _mm256_fmadd_ps(dv, dv, _mm256_mul_ps(de, de));
+        let qb = _mm256_mul_ps(_mm256_set1_ps(2.0), _mm256_fmadd_ps(vc, dv, _mm256_mul_ps(ec, de)));
+        let qc = _mm256_fmadd_ps(vc, vc, _mm256_mul_ps(ec, ec));
+        _mm256_storeu_ps(out[QA].as_mut_ptr(), qa);
+        _mm256_storeu_ps(out[QA + 1].as_mut_ptr(), qb);
+        _mm256_storeu_ps(out[QA + 2].as_mut_ptr(), qc);
+        let n = (1u32 << es.len().min(8)) - 1;
+        ((_mm256_movemask_ps(ok) as u32) & n, (_mm256_movemask_ps(quad) as u32) & n)
     }
 
     /// Sort `list` into local (coefficients + index) and wide entries.
     #[target_feature(enable = "avx2,fma")]
     unsafe fn split(a: f32, t: &PowTable, list: &[Entry], sp: &mut Split) {
         sp.coef.clear();
+        sp.quad.clear();
         sp.local.clear();
         sp.wide.clear();
         for (b, chunk) in list.chunks(8).enumerate() {
-            let mut blk = [[0f32; 8]; DEG + 2];
-            let m = localise8(a, t, chunk, &mut blk);
+            let mut blk = [[0f32; 8]; DEG + 5];
+            let (m, mq) = localise8(a, t, chunk, &mut blk);
             sp.coef.push(blk);
             for (l, e) in chunk.iter().enumerate() {
-                if m & (1 << l) != 0 {
+                if mq & (1 << l) != 0 {
+                    sp.quad.push((8 * b + l) as u32);
+                } else if m & (1 << l) != 0 {
                     sp.local.push((8 * b + l) as u32);
                 } else {
                     sp.wide.push(*e);
@@ -614,11 +682,15 @@ mod avx2 {
         let mut aacc = vec![_mm256_setzero_ps(); 2 * k];
         for j in 0..SEG / 8 {
             if attr.is_some() {
-                run_local::<false, true>(full, &sf, j, attr, acc, &mut aacc);
-                run_local::<true, true>(partial, &sp, j, attr, acc, &mut aacc);
+                run_local::<false, true, true>(full, &sf, j, attr, acc, &mut aacc);
+                run_local::<false, true, false>(full, &sf, j, attr, acc, &mut aacc);
+                run_local::<true, true, true>(partial, &sp, j, attr, acc, &mut aacc);
+                run_local::<true, true, false>(partial, &sp, j, attr, acc, &mut aacc);
             } else {
-                run_local::<false, false>(full, &sf, j, attr, acc, &mut aacc);
-                run_local::<true, false>(partial, &sp, j, attr, acc, &mut aacc);
+                run_local::<false, false, true>(full, &sf, j, attr, acc, &mut aacc);
+                run_local::<false, false, false>(full, &sf, j, attr, acc, &mut aacc);
+                run_local::<true, false, true>(partial, &sp, j, attr, acc, &mut aacc);
+                run_local::<true, false, false>(partial, &sp, j, attr, acc, &mut aacc);
             }
         }
         seg_mode::<5>(c, &sf.wide, &sp.wide, attr, acc);
