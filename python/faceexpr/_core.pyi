@@ -91,6 +91,12 @@ def morph_warp_f32(
 def morph_warp_u8(
     image: npt.NDArray[np.uint8], field: npt.NDArray[np.float32], wrap_x: bool
 ) -> npt.NDArray[np.uint8]: ...
+def morph_warp_u8_f32(
+    image_u8: npt.NDArray[np.uint8],
+    image_f32: npt.NDArray[np.float32],
+    field: npt.NDArray[np.float32],
+    wrap_x: bool,
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32]]: ...
 
 # --- render / export ---
 

@@ -20,7 +20,7 @@ bool, other integer dtypes   TypeError    cast explicitly to uint8 or float32 fi
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, overload
 
 import math
 
@@ -163,24 +163,8 @@ def field(
 _FLOAT_VIA_F32 = (np.dtype(np.float16), np.dtype(np.float64))
 
 
-def warp(image: npt.ArrayLike, field: npt.ArrayLike, *, wrap_x: bool = False) -> np.ndarray:
-    """Sample ``image`` bilinearly at the source coordinates of ``field``.
-
-    Parameters
-    ----------
-    image : array_like, shape (H, W) or (H, W, C)
-        uint8 or float32 (float16 / float64 are computed in float32 and cast back; see the
-        dtype table in the module docstring). NaN marks a void: a sample with a NaN among its
-        four neighbours is NaN.
-    field : array_like, float32, shape (H', W', 2)
-        Source ``(x, y)`` per output pixel, e.g. from :func:`field`.
-    wrap_x : bool, optional
-        x wraps modulo W (cylindrical); otherwise it is clamped to the edge. y is clamped.
-
-    Returns
-    -------
-    ndarray, shape (H', W') or (H', W', C), the dtype of ``image`` (see the table).
-    """
+def _warp_input(image: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, bool]:
+    """(original array, C-order (H, W, C) array in the core dtype, was 2-D) of one image."""
     img = np.asarray(image)
     if img.ndim not in (2, 3):
         raise ValueError(f"image: expected shape (H, W) or (H, W, C), got {img.shape}")
@@ -193,20 +177,101 @@ def warp(image: npt.ArrayLike, field: npt.ArrayLike, *, wrap_x: bool = False) ->
         core_dt = np.float32
     else:
         raise TypeError(f"image: dtype {dt} is not supported; use uint8 or float32 (or float16/float64)")
+    img3 = np.ascontiguousarray(img.reshape(img.shape[0], img.shape[1], -1), dtype=core_dt)
+    return img, img3, img.ndim == 2
+
+
+def _warp_output(img: np.ndarray, out: np.ndarray, flat: bool) -> np.ndarray:
+    if flat:
+        out = out[:, :, 0]
+    return out.astype(img.dtype, copy=False)
+
+
+@overload
+def warp(  # type: ignore[overload-overlap]
+    image: list[npt.ArrayLike] | tuple[npt.ArrayLike, ...], field: npt.ArrayLike, *, wrap_x: bool = False
+) -> list[np.ndarray]: ...
+@overload
+def warp(image: npt.ArrayLike, field: npt.ArrayLike, *, wrap_x: bool = False) -> np.ndarray: ...
+
+
+def warp(
+    image: npt.ArrayLike | list[npt.ArrayLike] | tuple[npt.ArrayLike, ...],
+    field: npt.ArrayLike,
+    *,
+    wrap_x: bool = False,
+) -> np.ndarray | list[np.ndarray]:
+    """Sample ``image`` bilinearly at the source coordinates of ``field``.
+
+    Parameters
+    ----------
+    image : array_like, shape (H, W) or (H, W, C), or a list / tuple of them
+        uint8 or float32 (float16 / float64 are computed in float32 and cast back; see the
+        dtype table in the module docstring). NaN marks a void: a sample with a NaN among its
+        four neighbours is NaN. Several images are warped with the same field; a uint8 image
+        and a float image of the same (H, W) (e.g. a scan's texture and range) share the
+        bilinear taps of each pixel, computed once (faster than two calls, same values).
+    field : array_like, float32, shape (H', W', 2)
+        Source ``(x, y)`` per output pixel, e.g. from :func:`field`.
+    wrap_x : bool, optional
+        x wraps modulo W (cylindrical); otherwise it is clamped to the edge. y is clamped.
+
+    Returns
+    -------
+    ndarray, shape (H', W') or (H', W', C), the dtype of ``image`` (see the table);
+    for a list / tuple of images, a list of such arrays in the same order.
+
+    Examples
+    --------
+    >>> import numpy as np, faceexpr
+    >>> f = faceexpr.morph.field((4, 5), [[[1.0, 1.0], [3.0, 1.0]]], [[[1.5, 1.0], [3.5, 1.0]]])
+    >>> rgb, rng = np.zeros((4, 5, 3), np.uint8), np.ones((4, 5), np.float32)
+    >>> [a.shape for a in faceexpr.morph.warp([rgb, rng], f)]
+    [(4, 5, 3), (4, 5)]
+    """
+    many = isinstance(image, (list, tuple))
+    inputs = [_warp_input(im) for im in (image if many else [image])]  # type: ignore[union-attr]
+    if many and not inputs:
+        raise ValueError("image: expected at least one image, got an empty sequence")
     fld = np.asarray(field)
     if fld.ndim != 3 or fld.shape[2] != 2 or fld.shape[0] == 0 or fld.shape[1] == 0:
         raise ValueError(f"field: expected a non-empty shape (H, W, 2), got {fld.shape}")
     if not np.issubdtype(fld.dtype, np.floating):
         raise TypeError(f"field: expected a float array, got dtype {fld.dtype}")
     fld = np.ascontiguousarray(fld, dtype=np.float32)
-    img3 = np.ascontiguousarray(img.reshape(img.shape[0], img.shape[1], -1), dtype=core_dt)
-    run = _core.morph_warp_u8 if core_dt is np.uint8 else _core.morph_warp_f32
-    out = run(img3, fld, bool(wrap_x))
-    if img.ndim == 2:
-        out = out[:, :, 0]
-    return out.astype(dt, copy=False)
+    wrap = bool(wrap_x)
+    outs: list[np.ndarray | None] = [None] * len(inputs)
+    # Pair each uint8 image with a float image of the same size: shared taps.
+    u8 = [i for i, (_, a3, _) in enumerate(inputs) if a3.dtype == np.uint8]
+    f32 = [i for i, (_, a3, _) in enumerate(inputs) if a3.dtype == np.float32]
+    for i in u8:
+        j = next((j for j in f32 if inputs[j][1].shape[:2] == inputs[i][1].shape[:2]), None)
+        if j is None:
+            continue
+        f32.remove(j)
+        o8, o32 = _core.morph_warp_u8_f32(inputs[i][1], inputs[j][1], fld, wrap)
+        outs[i], outs[j] = o8, o32
+    for i, (_, img3, _) in enumerate(inputs):
+        if outs[i] is None:
+            run = _core.morph_warp_u8 if img3.dtype == np.uint8 else _core.morph_warp_f32
+            outs[i] = run(img3, fld, wrap)
+    result = [_warp_output(img, o, flat) for (img, _, flat), o in zip(inputs, outs) if o is not None]
+    return result if many else result[0]
 
 
+@overload
+def morph(  # type: ignore[overload-overlap]
+    image: list[npt.ArrayLike] | tuple[npt.ArrayLike, ...],
+    src_lines: npt.ArrayLike,
+    dst_lines: npt.ArrayLike,
+    *,
+    a: float = 1.0,
+    b: float = 2.0,
+    p: float = 0.5,
+    wrap_x: bool = False,
+    pixel_scale: tuple[float, float] = (1.0, 1.0),
+) -> list[np.ndarray]: ...
+@overload
 def morph(
     image: npt.ArrayLike,
     src_lines: npt.ArrayLike,
@@ -217,18 +282,39 @@ def morph(
     p: float = 0.5,
     wrap_x: bool = False,
     pixel_scale: tuple[float, float] = (1.0, 1.0),
-) -> np.ndarray:
+) -> np.ndarray: ...
+
+
+def morph(
+    image: npt.ArrayLike | list[npt.ArrayLike] | tuple[npt.ArrayLike, ...],
+    src_lines: npt.ArrayLike,
+    dst_lines: npt.ArrayLike,
+    *,
+    a: float = 1.0,
+    b: float = 2.0,
+    p: float = 0.5,
+    wrap_x: bool = False,
+    pixel_scale: tuple[float, float] = (1.0, 1.0),
+) -> np.ndarray | list[np.ndarray]:
     """Move the features of ``image`` from ``src_lines`` to ``dst_lines``: ``warp(image, field(...))``.
 
     Parameters are those of :func:`field` and :func:`warp`; the output has the shape and dtype
-    of ``image``.
+    of ``image``. ``image`` may be a list / tuple of images of one (H, W) (e.g. a scan's
+    texture and range): the field is computed once and the images share it (and the
+    bilinear taps, see :func:`warp`); a list of outputs is returned.
     """
-    img = np.asarray(image)
-    if img.ndim not in (2, 3):
-        raise ValueError(f"image: expected shape (H, W) or (H, W, C), got {img.shape}")
-    f = field(img.shape, dst_lines, src_lines, a=a, b=b, p=p, wrap_x=wrap_x, pixel_scale=pixel_scale)
+    many = isinstance(image, (list, tuple))
+    imgs = [np.asarray(im) for im in (image if many else [image])]  # type: ignore[union-attr]
+    if not imgs:
+        raise ValueError("image: expected at least one image, got an empty sequence")
+    for img in imgs:
+        if img.ndim not in (2, 3):
+            raise ValueError(f"image: expected shape (H, W) or (H, W, C), got {img.shape}")
+        if img.shape[:2] != imgs[0].shape[:2]:
+            raise ValueError(f"image: all images must have one (H, W), got {img.shape[:2]} and {imgs[0].shape[:2]}")
+    f = field(imgs[0].shape, dst_lines, src_lines, a=a, b=b, p=p, wrap_x=wrap_x, pixel_scale=pixel_scale)
     assert isinstance(f, np.ndarray)
-    return warp(img, f, wrap_x=wrap_x)
+    return warp(imgs if many else imgs[0], f, wrap_x=wrap_x)
 
 
 def interpolate_lines(lines0: npt.ArrayLike, lines1: npt.ArrayLike, t: float) -> np.ndarray:

@@ -28,6 +28,32 @@ pub trait Sample: Copy + Send + Sync + sealed::Sealed + 'static {
     fn simd_row(_g: Geom, _src: &[Self], _ch: usize, _f: &[f32], _o: &mut [Self], _done: &mut [bool]) -> bool {
         false
     }
+    /// Warp this image and a float32 image of the same size with one field, computing each
+    /// pixel's taps once for both (arguments as [`warp`], the second image's after the
+    /// first's). Bit-identical to two [`warp`] calls. For uint8 RGB + one float32 channel
+    /// this is a fused vectorised loop; other layouts run the two warps one after the other.
+    ///
+    /// A trait method rather than a free function only so that it is reachable through the
+    /// `morph` module's current re-exports (`Sample`); see `warp_with_f32_impl`.
+    #[doc(hidden)]
+    #[allow(clippy::too_many_arguments)]
+    fn warp_with_f32(
+        src: &[Self],
+        channels: usize,
+        out: &mut [Self],
+        src2: &[f32],
+        channels2: usize,
+        out2: &mut [f32],
+        src_h: usize,
+        src_w: usize,
+        field: &[f32],
+        out_h: usize,
+        out_w: usize,
+        wrap_x: bool,
+    ) -> Result<()> {
+        warp(src, src_h, src_w, channels, field, out_h, out_w, wrap_x, out)?;
+        warp(src2, src_h, src_w, channels2, field, out_h, out_w, wrap_x, out2)
+    }
 }
 
 #[doc(hidden)]
@@ -82,6 +108,23 @@ impl Sample for u8 {
         }
         false
     }
+    #[allow(clippy::too_many_arguments)]
+    fn warp_with_f32(
+        src: &[u8],
+        channels: usize,
+        out: &mut [u8],
+        src2: &[f32],
+        channels2: usize,
+        out2: &mut [f32],
+        src_h: usize,
+        src_w: usize,
+        field: &[f32],
+        out_h: usize,
+        out_w: usize,
+        wrap_x: bool,
+    ) -> Result<()> {
+        warp_with_f32_impl(src, channels, out, src2, channels2, out2, src_h, src_w, field, out_h, out_w, wrap_x)
+    }
     #[inline]
     fn from_f32(v: f32) -> Self {
         // `as` saturates (and maps NaN to 0); +0.5 then truncation = round half up, v >= 0.
@@ -106,39 +149,7 @@ pub fn warp<T: Sample>(
     wrap_x: bool,
     out: &mut [T],
 ) -> Result<()> {
-    if src_h == 0 || src_w == 0 || channels == 0 {
-        return Err(Error::invalid(
-            "image",
-            format!("must be non-empty, got ({src_h}, {src_w}, {channels})"),
-        ));
-    }
-    if out_h == 0 || out_w == 0 {
-        return Err(Error::invalid(
-            "field",
-            format!("must be non-empty, got ({out_h}, {out_w}, 2)"),
-        ));
-    }
-    let n_src = checked_len("image", &[src_h, src_w, channels])?;
-    if src.len() != n_src {
-        return Err(Error::invalid(
-            "image",
-            format!("has {} values, ({src_h}, {src_w}, {channels}) needs {n_src}", src.len()),
-        ));
-    }
-    let n_field = checked_len("field", &[out_h, out_w, 2])?;
-    if field.len() != n_field {
-        return Err(Error::invalid(
-            "field",
-            format!("has {} values, ({out_h}, {out_w}, 2) needs {n_field}", field.len()),
-        ));
-    }
-    let n_out = checked_len("out", &[out_h, out_w, channels])?;
-    if out.len() != n_out {
-        return Err(Error::invalid(
-            "out",
-            format!("has {} values, needs {n_out}", out.len()),
-        ));
-    }
+    check(src.len(), src_h, src_w, channels, field.len(), out_h, out_w, out.len())?;
     let img = Img {
         src,
         h: src_h,
@@ -155,17 +166,134 @@ pub fn warp<T: Sample>(
         c => rows.for_each(|(o, f)| img.row_dyn(c, f, o, &bad)),
     }
     if bad.load(Ordering::Relaxed) {
-        let pos = field.iter().position(|v| !v.is_finite()).unwrap_or(0) / 2;
+        return Err(bad_field(field, out_w));
+    }
+    Ok(())
+}
+
+/// The buffer checks of [`warp`] (sizes, emptiness, overflow), naming the argument.
+#[allow(clippy::too_many_arguments)]
+fn check(
+    src_len: usize,
+    src_h: usize,
+    src_w: usize,
+    channels: usize,
+    field_len: usize,
+    out_h: usize,
+    out_w: usize,
+    out_len: usize,
+) -> Result<()> {
+    if src_h == 0 || src_w == 0 || channels == 0 {
+        return Err(Error::invalid(
+            "image",
+            format!("must be non-empty, got ({src_h}, {src_w}, {channels})"),
+        ));
+    }
+    if out_h == 0 || out_w == 0 {
         return Err(Error::invalid(
             "field",
-            format!(
-                "non-finite source coordinate at pixel (row {}, col {})",
-                pos / out_w,
-                pos % out_w
-            ),
+            format!("must be non-empty, got ({out_h}, {out_w}, 2)"),
+        ));
+    }
+    let n_src = checked_len("image", &[src_h, src_w, channels])?;
+    if src_len != n_src {
+        return Err(Error::invalid(
+            "image",
+            format!("has {} values, ({src_h}, {src_w}, {channels}) needs {n_src}", src_len),
+        ));
+    }
+    let n_field = checked_len("field", &[out_h, out_w, 2])?;
+    if field_len != n_field {
+        return Err(Error::invalid(
+            "field",
+            format!("has {} values, ({out_h}, {out_w}, 2) needs {n_field}", field_len),
+        ));
+    }
+    let n_out = checked_len("out", &[out_h, out_w, channels])?;
+    if out_len != n_out {
+        return Err(Error::invalid(
+            "out",
+            format!("has {} values, needs {n_out}", out_len),
         ));
     }
     Ok(())
+}
+
+/// The error for a non-finite field value (the first one, by pixel).
+fn bad_field(field: &[f32], out_w: usize) -> Error {
+    let pos = field.iter().position(|v| !v.is_finite()).unwrap_or(0) / 2;
+    Error::invalid(
+        "field",
+        format!(
+            "non-finite source coordinate at pixel (row {}, col {})",
+            pos / out_w,
+            pos % out_w
+        ),
+    )
+}
+
+/// [`Sample::warp_with_f32`] for a uint8 first image.
+#[allow(clippy::too_many_arguments)]
+fn warp_with_f32_impl(
+    rgb: &[u8],
+    channels: usize,
+    out8: &mut [u8],
+    range: &[f32],
+    channels2: usize,
+    out32: &mut [f32],
+    src_h: usize,
+    src_w: usize,
+    field: &[f32],
+    out_h: usize,
+    out_w: usize,
+    wrap_x: bool,
+) -> Result<()> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let g = Geom {
+            h: src_h,
+            w: src_w,
+            wrap: wrap_x,
+        };
+        if let (3, 1, Some(sg)) = (channels, channels2, simd_geom(g, rgb.len())) {
+            check(rgb.len(), src_h, src_w, 3, field.len(), out_h, out_w, out8.len())?;
+            check(range.len(), src_h, src_w, 1, field.len(), out_h, out_w, out32.len())?;
+            let i8 = Img {
+                src: rgb,
+                h: src_h,
+                w: src_w,
+                wrap: wrap_x,
+            };
+            let i32_ = Img {
+                src: range,
+                h: src_h,
+                w: src_w,
+                wrap: wrap_x,
+            };
+            let bad = AtomicBool::new(false);
+            let blocks = out_w / 8;
+            out8.par_chunks_mut(out_w * 3)
+                .zip(out32.par_chunks_mut(out_w))
+                .zip(field.par_chunks(out_w * 2))
+                .for_each_init(
+                    || (vec![false; blocks], vec![false; blocks]),
+                    |(d8, d32), ((o8, o32), f)| {
+                        d8.iter_mut().chain(d32.iter_mut()).for_each(|d| *d = false);
+                        // SAFETY: features detected and buffer sizes < 2^31 (`simd_geom`),
+                        // sizes checked above.
+                        unsafe { super::warp_simd::row_u8_c3_f32_c1(sg, rgb, range, f, o8, o32, d8, d32) };
+                        i8.finish_row::<3>(f, o8, &bad, d8);
+                        i32_.finish_row::<1>(f, o32, &bad, d32);
+                    },
+                );
+            if bad.load(Ordering::Relaxed) {
+                return Err(bad_field(field, out_w));
+            }
+            return Ok(());
+        }
+    }
+    warp(rgb, src_h, src_w, channels, field, out_h, out_w, wrap_x, out8)?;
+    warp(range, src_h, src_w, channels2, field, out_h, out_w, wrap_x, out32)
 }
 
 struct Img<'a, T> {
@@ -237,6 +365,11 @@ impl<T: Sample> Img<'_, T> {
         if !T::simd_row(g, self.src, C, f, o, done) {
             return self.row::<C>(f, o, bad);
         }
+        self.finish_row::<C>(f, o, bad, done);
+    }
+
+    /// The blocks a vectorised row left (`done[b]` false) and the tail, scalar.
+    fn finish_row<const C: usize>(&self, f: &[f32], o: &mut [T], bad: &AtomicBool, done: &[bool]) {
         for (b, _) in done.iter().enumerate().filter(|(_, d)| !**d) {
             if let (Some(fb), Some(ob)) = (f.get(16 * b..16 * b + 16), o.get_mut(8 * C * b..8 * C * (b + 1))) {
                 self.row::<C>(fb, ob, bad);

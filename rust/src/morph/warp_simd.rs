@@ -3,7 +3,8 @@
 //! integer taps and fractions in vector registers, the 4 x 8 neighbours are gathered, and the
 //! bilinear blend is two FMAs per row. The arithmetic is the scalar path's, so results agree
 //! with it up to FMA contraction; a block with a non-finite coordinate, or whose taps touch the
-//! last pixel (the uint8 gather reads 4 bytes), is left to the scalar code.
+//! last pixel (the uint8 gather reads 4 bytes), is left to the scalar code. An RGB and a
+//! range image of one size can share the taps of each block (`row_u8_c3_f32_c1`).
 
 use std::arch::x86_64::*;
 
@@ -101,30 +102,122 @@ unsafe fn blend(t: &Taps8, p00: __m256, p01: __m256, p10: __m256, p11: __m256) -
     _mm256_fmadd_ps(t.ty, _mm256_sub_ps(bot, top), top)
 }
 
-/// One row, float32, one channel. Returns the number of pixels done (a multiple of 8 prefix
-/// is not required: blocks that bail out are left for the caller, which redoes them all).
+/// Sample a float32 one-channel image at the 8 taps `t`.
+/// SAFETY: AVX2 + FMA available; the taps come from [`taps8`] for this image's geometry.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn sample_f32_c1(src: &[f32], t: &Taps8, out: &mut [f32; 8]) {
+    let one = _mm256_set1_epi32(1);
+    let adjacent = _mm256_and_si256(
+        _mm256_cmpeq_epi32(_mm256_sub_epi32(t.i01, t.i00), one),
+        _mm256_cmpeq_epi32(_mm256_sub_epi32(t.i11, t.i10), one),
+    );
+    if _mm256_movemask_epi8(adjacent) == -1 {
+        // x1 = x0 + 1 on every lane: each row pair (p00, p01), (p10, p11) is one 8-byte
+        // load, 16 loads instead of 32 (vgatherdps is slower on Zen 1). In range: x0 + 1
+        // <= w - 1 on this row, so index + 1 < h w.
+        let p = src.as_ptr();
+        let mut i0 = [0i32; 8];
+        let mut i1 = [0i32; 8];
+        _mm256_storeu_si256(i0.as_mut_ptr() as *mut __m256i, t.i00);
+        _mm256_storeu_si256(i1.as_mut_ptr() as *mut __m256i, t.i10);
+        macro_rules! two {
+            ($a:expr, $b:expr) => {
+                _mm_castpd_ps(_mm_loadh_pd(
+                    _mm_load_sd(p.add($a as usize) as *const f64),
+                    p.add($b as usize) as *const f64,
+                ))
+            };
+        }
+        macro_rules! rows {
+            ($i:expr) => {{
+                // (pixels 0 1 | 4 5) and (2 3 | 6 7): the shuffles then give lanes in order.
+                let a = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(two!($i[0], $i[1])), two!($i[4], $i[5]));
+                let b = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(two!($i[2], $i[3])), two!($i[6], $i[7]));
+                (_mm256_shuffle_ps::<0b10_00_10_00>(a, b), _mm256_shuffle_ps::<0b11_01_11_01>(a, b))
+            }};
+        }
+        let (p00, p01) = rows!(i0);
+        let (p10, p11) = rows!(i1);
+        _mm256_storeu_ps(out.as_mut_ptr(), blend(t, p00, p01, p10, p11));
+        return;
+    }
+    // The right edge (clamped) or the seam (wrapped): scalar loads and a scalar blend (same
+    // operations); the indices are in range by construction.
+    let mut idx = [[0i32; 8]; 4];
+    for (k, v) in [t.i00, t.i01, t.i10, t.i11].into_iter().enumerate() {
+        _mm256_storeu_si256(idx[k].as_mut_ptr() as *mut __m256i, v);
+    }
+    let (mut tx, mut ty) = ([0f32; 8], [0f32; 8]);
+    _mm256_storeu_ps(tx.as_mut_ptr(), t.tx);
+    _mm256_storeu_ps(ty.as_mut_ptr(), t.ty);
+    let at = |i: i32| src.get(i as usize).copied().unwrap_or(f32::NAN);
+    for l in 0..8 {
+        let (p00, p01, p10, p11) = (at(idx[0][l]), at(idx[1][l]), at(idx[2][l]), at(idx[3][l]));
+        let top = tx[l].mul_add(p01 - p00, p00);
+        let bot = tx[l].mul_add(p11 - p10, p10);
+        out[l] = ty[l].mul_add(bot - top, top);
+    }
+}
+
+/// Sample a uint8 RGB image at the 8 taps `t`; false (nothing written) when a tap is the last
+/// pixel (the 4-byte gather at pixel i reads byte 3 i + 3).
+/// SAFETY: AVX2 + FMA available; the taps come from [`taps8`] for this image's geometry.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn sample_u8_c3(src: &[u8], g: Geom, t: &Taps8, out: &mut [u8; 24]) -> bool {
+    let last = _mm256_set1_epi32((g.h * g.w - 1) as i32);
+    let three = _mm256_set1_epi32(3);
+    let byte = _mm256_set1_epi32(0xff);
+    let half = _mm256_set1_ps(0.5);
+    let edge = _mm256_or_si256(
+        _mm256_or_si256(_mm256_cmpeq_epi32(t.i00, last), _mm256_cmpeq_epi32(t.i01, last)),
+        _mm256_or_si256(_mm256_cmpeq_epi32(t.i10, last), _mm256_cmpeq_epi32(t.i11, last)),
+    );
+    if _mm256_movemask_epi8(edge) != 0 {
+        return false;
+    }
+    let p = src.as_ptr() as *const i32;
+    let g00 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i00, three));
+    let g01 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i01, three));
+    let g10 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i10, three));
+    let g11 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i11, three));
+    let mut packed = _mm256_setzero_si256();
+    macro_rules! channel {
+        ($sh:literal) => {{
+            macro_rules! c {
+                ($v:expr) => {
+                    _mm256_cvtepi32_ps(_mm256_and_si256(_mm256_srli_epi32::<$sh>($v), byte))
+                };
+            }
+            let s = blend(t, c!(g00), c!(g01), c!(g10), c!(g11));
+            // Round half up, as the scalar path: trunc(v + 0.5) for v >= 0.
+            let q = _mm256_cvttps_epi32(_mm256_add_ps(s, half));
+            packed = _mm256_or_si256(packed, _mm256_slli_epi32::<$sh>(q));
+        }};
+    }
+    channel!(0);
+    channel!(8);
+    channel!(16);
+    let mut words = [0u32; 8];
+    _mm256_storeu_si256(words.as_mut_ptr() as *mut __m256i, packed);
+    for (dst, wd) in out.chunks_exact_mut(3).zip(words.iter()) {
+        dst.copy_from_slice(&wd.to_le_bytes()[..3]);
+    }
+    true
+}
+
+/// One row, float32, one channel. Blocks with a non-finite coordinate are left for the
+/// caller (`done` stays false).
 /// SAFETY: AVX2 + FMA available; `src.len() == h * w < 2^31`.
 #[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn row_f32_c1(g: Geom, src: &[f32], f: &[f32], o: &mut [f32], done: &mut [bool]) {
     for ((xy, out), d) in f.chunks_exact(16).zip(o.chunks_exact_mut(8)).zip(done.iter_mut()) {
-        let Ok(xy) = <&[f32; 16]>::try_from(xy) else { continue };
+        let (Ok(xy), Ok(out)) = (<&[f32; 16]>::try_from(xy), <&mut [f32; 8]>::try_from(out)) else {
+            continue;
+        };
         let Some(t) = taps8(g, xy) else { continue };
-        // Scalar loads and a scalar blend beat vgatherdps (and a store-then-vector-load, which
-        // cannot be store-forwarded) on Zen 1; the indices are in range by construction.
-        let mut idx = [[0i32; 8]; 4];
-        for (k, v) in [t.i00, t.i01, t.i10, t.i11].into_iter().enumerate() {
-            _mm256_storeu_si256(idx[k].as_mut_ptr() as *mut __m256i, v);
-        }
-        let (mut tx, mut ty) = ([0f32; 8], [0f32; 8]);
-        _mm256_storeu_ps(tx.as_mut_ptr(), t.tx);
-        _mm256_storeu_ps(ty.as_mut_ptr(), t.ty);
-        let at = |i: i32| src.get(i as usize).copied().unwrap_or(f32::NAN);
-        for l in 0..8 {
-            let (p00, p01, p10, p11) = (at(idx[0][l]), at(idx[1][l]), at(idx[2][l]), at(idx[3][l]));
-            let top = tx[l].mul_add(p01 - p00, p00);
-            let bot = tx[l].mul_add(p11 - p10, p10);
-            out[l] = ty[l].mul_add(bot - top, top);
-        }
+        sample_f32_c1(src, &t, out);
         *d = true;
     }
 }
@@ -132,44 +225,42 @@ pub(super) unsafe fn row_f32_c1(g: Geom, src: &[f32], f: &[f32], o: &mut [f32], 
 /// One row, uint8 RGB. SAFETY: AVX2 + FMA available; `src.len() == 3 * h * w < 2^31`.
 #[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn row_u8_c3(g: Geom, src: &[u8], f: &[f32], o: &mut [u8], done: &mut [bool]) {
-    let last = _mm256_set1_epi32((g.h * g.w - 1) as i32);
-    let three = _mm256_set1_epi32(3);
-    let byte = _mm256_set1_epi32(0xff);
-    let half = _mm256_set1_ps(0.5);
     for ((xy, out), d) in f.chunks_exact(16).zip(o.chunks_exact_mut(24)).zip(done.iter_mut()) {
-        let Ok(xy) = <&[f32; 16]>::try_from(xy) else { continue };
-        let Some(t) = taps8(g, xy) else { continue };
-        // The 4-byte gather at pixel i reads byte 3 i + 3: never at the last pixel.
-        let edge = _mm256_or_si256(
-            _mm256_or_si256(_mm256_cmpeq_epi32(t.i00, last), _mm256_cmpeq_epi32(t.i01, last)),
-            _mm256_or_si256(_mm256_cmpeq_epi32(t.i10, last), _mm256_cmpeq_epi32(t.i11, last)),
-        );
-        if _mm256_movemask_epi8(edge) != 0 {
+        let (Ok(xy), Ok(out)) = (<&[f32; 16]>::try_from(xy), <&mut [u8; 24]>::try_from(out)) else {
             continue;
-        }
-        let p = src.as_ptr() as *const i32;
-        let g00 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i00, three));
-        let g01 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i01, three));
-        let g10 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i10, three));
-        let g11 = _mm256_i32gather_epi32::<1>(p, _mm256_mullo_epi32(t.i11, three));
-        let mut packed = _mm256_setzero_si256();
-        macro_rules! channel {
-            ($sh:literal) => {{
-                let c = |v: __m256i| _mm256_cvtepi32_ps(_mm256_and_si256(_mm256_srli_epi32::<$sh>(v), byte));
-                let s = blend(&t, c(g00), c(g01), c(g10), c(g11));
-                // Round half up, as the scalar path: trunc(v + 0.5) for v >= 0.
-                let q = _mm256_cvttps_epi32(_mm256_add_ps(s, half));
-                packed = _mm256_or_si256(packed, _mm256_slli_epi32::<$sh>(q));
-            }};
-        }
-        channel!(0);
-        channel!(8);
-        channel!(16);
-        let mut words = [0u32; 8];
-        _mm256_storeu_si256(words.as_mut_ptr() as *mut __m256i, packed);
-        for (dst, wd) in out.chunks_exact_mut(3).zip(words.iter()) {
-            dst.copy_from_slice(&wd.to_le_bytes()[..3]);
-        }
-        *d = true;
+        };
+        let Some(t) = taps8(g, xy) else { continue };
+        *d = sample_u8_c3(src, g, &t, out);
+    }
+}
+
+/// One row of a uint8 RGB image and a float32 one-channel image of the same size, with the
+/// taps of each 8-pixel block computed once for both.
+/// SAFETY: AVX2 + FMA available; `rgb.len() == 3 * h * w`, `range.len() == h * w`, < 2^31.
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn row_u8_c3_f32_c1(
+    g: Geom,
+    rgb: &[u8],
+    range: &[f32],
+    f: &[f32],
+    o8: &mut [u8],
+    o32: &mut [f32],
+    done8: &mut [bool],
+    done32: &mut [bool],
+) {
+    let blocks = f.chunks_exact(16).zip(o8.chunks_exact_mut(24)).zip(o32.chunks_exact_mut(8));
+    for (((xy, out8), out32), (d8, d32)) in blocks.zip(done8.iter_mut().zip(done32.iter_mut())) {
+        let (Ok(xy), Ok(out8), Ok(out32)) = (
+            <&[f32; 16]>::try_from(xy),
+            <&mut [u8; 24]>::try_from(out8),
+            <&mut [f32; 8]>::try_from(out32),
+        ) else {
+            continue;
+        };
+        let Some(t) = taps8(g, xy) else { continue };
+        *d8 = sample_u8_c3(rgb, g, &t, out8);
+        sample_f32_c1(range, &t, out32);
+        *d32 = true;
     }
 }

@@ -206,7 +206,46 @@ fn morph_warp_u8<'py>(
     warp_any(py, image, field, wrap_x)
 }
 
+type PairOut<'py> = (Bound<'py, PyArray3<u8>>, Bound<'py, PyArray3<f32>>);
+
+/// A uint8 `(H, W, C)` and a float32 `(H, W, K)` image of the same size warped with one
+/// `(H', W', 2)` field, the taps of each pixel computed once for both.
+#[pyfunction]
+fn morph_warp_u8_f32<'py>(
+    py: Python<'py>,
+    image_u8: PyReadonlyArray3<'py, u8>,
+    image_f32: PyReadonlyArray3<'py, f32>,
+    field: PyReadonlyArray3<'py, f32>,
+    wrap_x: bool,
+) -> PyResult<PairOut<'py>> {
+    let (sh, sw, ch) = (image_u8.shape()[0], image_u8.shape()[1], image_u8.shape()[2]);
+    let (sh2, sw2, ch2) = (image_f32.shape()[0], image_f32.shape()[1], image_f32.shape()[2]);
+    if (sh2, sw2) != (sh, sw) {
+        return Err(Error::invalid(
+            "image_f32",
+            format!("has size ({sh2}, {sw2}), image_u8 has ({sh}, {sw}): the taps are shared only for one size"),
+        )
+        .into());
+    }
+    let (fh, fw, two) = (field.shape()[0], field.shape()[1], field.shape()[2]);
+    if two != 2 {
+        return Err(Error::invalid("field", format!("must have shape (H, W, 2), got ({fh}, {fw}, {two})")).into());
+    }
+    let (a, b, fld) = (image_u8.as_slice()?, image_f32.as_slice()?, field.as_slice()?);
+    let (o8, o32) = detached(py, || {
+        let mut o8 = zeroed::<u8>("field", morph::checked_len("field", &[fh, fw, ch])?)?;
+        let mut o32 = zeroed::<f32>("field", morph::checked_len("field", &[fh, fw, ch2])?)?;
+        <u8 as Sample>::warp_with_f32(a, ch, &mut o8, b, ch2, &mut o32, sh, sw, fld, fh, fw, wrap_x)?;
+        Ok((o8, o32))
+    })?;
+    Ok((
+        PyArray1::from_vec(py, o8).reshape([fh, fw, ch])?,
+        PyArray1::from_vec(py, o32).reshape([fh, fw, ch2])?,
+    ))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(morph_warp_u8_f32, m)?)?;
     m.add_function(wrap_pyfunction!(morph_field, m)?)?;
     m.add_function(wrap_pyfunction!(morph_field_masked, m)?)?;
     m.add_function(wrap_pyfunction!(morph_warp_f32, m)?)?;
