@@ -386,6 +386,8 @@ def _digest_script(threads: int) -> str:
         "    h.update(f.tobytes()); h.update(v.tobytes())\n"
         "    img = rng.integers(0, 256, (301, 333, 3), dtype=np.uint8)\n"
         "    h.update(fm.warp(img, f, wrap_x=True).tobytes())\n"
+        "    for o in fm.warp([img, f[..., 0].copy()], f, wrap_x=True):\n"
+        "        h.update(o.tobytes())\n"
         "print(h.hexdigest())\n"
     )
 
@@ -513,3 +515,53 @@ def test_native_functions_are_strict():
         core.morph_field(2**33, 2**33, lines, lines, 1.0, 2.0, 0.5, False, 1.0, 1.0)
     with pytest.raises(ValueError, match="field"):
         core.morph_warp_f32(np.zeros((3, 3, 1), np.float32), np.zeros((3, 3, 3), np.float32), False)
+
+
+@pytest.mark.parametrize("wrap", [False, True])
+def test_warp_list_shares_taps_bit_identical(wrap, rng):
+    """A uint8 RGB + float32 image of one size run the shared-taps loop: same bits as two calls,
+    including voids, blocks at the right edge / seam / last pixel and the scalar tail."""
+    h, w = 37, 45  # 45 = 5 blocks of 8 + a tail of 5
+    rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    rng_img = rng.uniform(-3, 3, (h, w)).astype(np.float32)
+    rng_img[5, 7] = np.nan
+    fld = np.stack([rng.uniform(-20, w + 20, (30, 45)), rng.uniform(-5, h + 5, (30, 45))], -1).astype(np.float32)
+    fld[3, 0:8] = (w - 1, h - 1)  # the last pixel: uint8 scalar fallback
+    fld[4, 8:16] = (w - 0.5, 10.2)  # right edge / seam
+    fld[5, 16:24] = (7.3, 5.0)  # next to the void
+    got8, got32 = fm.warp([rgb, rng_img], fld, wrap_x=wrap)
+    assert np.array_equal(got8, fm.warp(rgb, fld, wrap_x=wrap))
+    assert np.array_equal(got32, fm.warp(rng_img, fld, wrap_x=wrap), equal_nan=True)
+    assert got32.shape == (30, 45) and np.isnan(got32).any()
+    # independent reference too
+    assert np.max(np.abs(got8.astype(float) - bilinear64(rgb, fld, wrap_x=wrap))) <= 0.5 + 1e-3
+    # other layouts / several images: order and dtypes kept, values as single calls
+    small = rng.uniform(0, 1, (20, 21)).astype(np.float64)
+    outs = fm.warp((rng_img, small, rgb[..., :2], rgb), fld, wrap_x=wrap)
+    assert [o.dtype for o in outs] == [np.float32, np.float64, np.uint8, np.uint8]
+    for o, im in zip(outs, (rng_img, small, rgb[..., :2], rgb)):
+        assert np.array_equal(o, fm.warp(im, fld, wrap_x=wrap), equal_nan=True)
+
+
+def test_morph_list_of_images(rng):
+    dst, src = random_lines(rng, 40, 50, 5)
+    rgb = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    rng_img = rng.uniform(0, 9, (40, 50)).astype(np.float32)
+    m8, m32 = fm.morph([rgb, rng_img], src, dst, wrap_x=True)
+    assert np.array_equal(m8, fm.morph(rgb, src, dst, wrap_x=True))
+    assert np.array_equal(m32, fm.morph(rng_img, src, dst, wrap_x=True))
+    with pytest.raises(ValueError, match="image"):
+        fm.morph([rgb, rng_img[:30]], src, dst)
+    with pytest.raises(ValueError, match="image"):
+        fm.morph([], src, dst)
+    with pytest.raises(ValueError, match="image"):
+        fm.warp([], np.zeros((3, 3, 2), np.float32))
+    core = faceexpr._core
+    with pytest.raises(ValueError, match="image_f32"):
+        core.morph_warp_u8_f32(rgb, rng_img[:30, :, None], np.zeros((3, 3, 2), np.float32), False)
+    with pytest.raises(ValueError, match="field"):
+        core.morph_warp_u8_f32(rgb, rng_img[:, :, None], np.zeros((3, 3, 3), np.float32), False)
+    bad = np.zeros((3, 9, 2), np.float32)
+    bad[1, 8] = np.inf
+    with pytest.raises(ValueError, match=r"field.*row 1, col 8"):
+        core.morph_warp_u8_f32(rgb, rng_img[:, :, None], bad, False)
