@@ -1,9 +1,10 @@
 //! criterion bench of the morph core: the workload (1024 x 1024, 40 line pairs of
 //! 3-15 % of the size, source = destination +- 4 %), field throughput in pixel-lines per second
-//! and warp throughput in pixels per second. `cargo bench --bench morph`.
+//! and warp throughput in pixels per second (the shared-taps pair: pixels of both images).
+//! `cargo bench --bench morph`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use faceexpr::morph::{field, warp, LinePair, MorphParams, Segment};
+use faceexpr::morph::{field, warp, LinePair, MorphParams, Sample, Segment};
 
 const SIZE: usize = 1024;
 const LINES: usize = 40;
@@ -38,7 +39,7 @@ fn bench_field(c: &mut Criterion) {
     let mut g = c.benchmark_group("morph_field");
     g.sample_size(10);
     g.throughput(Throughput::Elements((SIZE * SIZE * LINES) as u64)); // pixel-lines
-    for b in [2.0, 1.5, 1.0, 0.5, 1.25] {
+    for b in [2.0, 1.5, 1.0, 0.5, 1.25, 0.8, 1.9] {
         let prm = MorphParams {
             b,
             ..Default::default()
@@ -73,6 +74,13 @@ fn bench_warp(c: &mut Criterion) {
     });
     g.bench_function("range_f32", |b| {
         b.iter(|| warp(&range, SIZE, SIZE, 1, &f, SIZE, SIZE, false, &mut of).unwrap())
+    });
+    // Both images, the taps of each pixel computed once (`Sample::warp_with_f32`).
+    g.bench_function("rgb_u8+range_f32_shared", |b| {
+        b.iter(|| {
+            <u8 as Sample>::warp_with_f32(&rgb, 3, &mut o8, &range, 1, &mut of, SIZE, SIZE, &f, SIZE, SIZE, false)
+                .unwrap()
+        })
     });
     g.finish();
 }

@@ -73,12 +73,17 @@ def faceexpr_times(runs, size, n):
         out[f"field_b{b}"] = median_time(lambda: fm.field((size, size), dst, src, b=b), runs, f"fe_field_b{b}")
     f = fm.field((size, size), dst, src)
     out["warp"] = median_time(lambda: (fm.warp(rgb, f), fm.warp(rimg, f)), runs, "fe_warp")
+    out["warp_shared"] = median_time(lambda: fm.warp([rgb, rimg], f), runs, "fe_warp_shared")
+    out["warp_u8"] = median_time(lambda: fm.warp(rgb, f), runs, "fe_warp_u8")
+    out["warp_f32"] = median_time(lambda: fm.warp(rimg, f), runs, "fe_warp_f32")
 
     def whole():
         g = fm.field((size, size), dst, src)
         return fm.warp(rgb, g), fm.warp(rimg, g)
 
     out["morph"] = median_time(whole, runs, "fe_morph")
+    # morph() of both images: one field, the two warps sharing the bilinear taps
+    out["morph_shared"] = median_time(lambda: fm.morph([rgb, rimg], src, dst), runs, "fe_morph_shared")
     return out
 
 
@@ -89,7 +94,8 @@ def main():
     ap.add_argument("--lines", type=int, default=40)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=3, help="repeat the whole set; median over rounds")
-    ap.add_argument("--write", type=Path, help="write the results table (Markdown) here")
+    ap.add_argument("--write", type=Path, help="write the results (Markdown) here: a new section at the top")
+    ap.add_argument("--section", default="latest run", help="heading of the new section (e.g. 'E. ...')")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     runs, size, n, thr = args.runs, args.size, args.lines, args.threads
@@ -125,6 +131,12 @@ def main():
         f = fm.field((size, size), dst, src)
         mx, my = np.ascontiguousarray(f[..., 0]), np.ascontiguousarray(f[..., 1])
         t["cv2_warp"] = median_time(lambda: remap(mx, my), runs, "cv2_warp")
+        t["cv2_warp_u8"] = median_time(
+            lambda: cv2.remap(rgb, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), runs, "cv2_warp_u8"
+        )
+        t["cv2_warp_f32"] = median_time(
+            lambda: cv2.remap(rimg, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), runs, "cv2_warp_f32"
+        )
         t["numpy_field"] = median_time(lambda: peers.field_numpy(size, size, c), runs, "numpy_field")
         t["numpy_morph"] = median_time(lambda: remap(*peers.field_numpy(size, size, c)), runs, "numpy_morph")
         t["numba_field"] = median_time(lambda: peers.field_numba(size, size, c), runs, "numba_field")
@@ -159,9 +171,10 @@ def main():
 
     rows = [
         ("whole morph (field + RGB u8 + range f32 warp)", "", ""),
-        ("NumPy + cv2.remap", ms("numpy_morph"), f"{t['numpy_morph'] / t['fe_morph']:.1f}x slower than faceexpr"),
-        ("Numba + cv2.remap", ms("numba_morph"), f"{t['numba_morph'] / t['fe_morph']:.2f}x slower than faceexpr"),
-        ("faceexpr (field + warp)", ms("fe_morph"), "goals: >= 12x vs NumPy, faster than Numba"),
+        ("NumPy + cv2.remap", ms("numpy_morph"), ""),
+        ("Numba + cv2.remap", ms("numba_morph"), ""),
+        ("faceexpr, two warp calls (field + warp + warp)", ms("fe_morph"), f"NumPy / this = {t['numpy_morph'] / t['fe_morph']:.1f}x, Numba / this = {t['numba_morph'] / t['fe_morph']:.2f}x"),
+        ("faceexpr morph([rgb, range]) (shared taps)", ms("fe_morph_shared"), f"NumPy / this = {t['numpy_morph'] / t['fe_morph_shared']:.1f}x (goal >= 12), Numba / this = {t['numba_morph'] / t['fe_morph_shared']:.2f}x (goal > 1)"),
         ("field alone", "", ""),
         ("NumPy float32", ms("numpy_field"), ""),
         ("Numba", ms("numba_field"), ""),
@@ -169,7 +182,12 @@ def main():
         ("faceexpr", ms("fe_field"), f"{t['fe_field'] / t['c_field']:.2f}x the C time (goal <= 1.2); {pl / t['fe_field'] / 1e9:.2f} G pixel-lines/s"),
         ("warp alone (same field, RGB u8 + range f32)", "", ""),
         ("cv2.remap bilinear, BORDER_REPLICATE", ms("cv2_warp"), ""),
-        ("faceexpr.warp", ms("fe_warp"), f"{t['fe_warp'] / t['cv2_warp']:.2f}x the cv2 time (goal <= 1)"),
+        ("faceexpr.warp, two calls", ms("fe_warp"), f"{t['fe_warp'] / t['cv2_warp']:.2f}x the cv2 time (goal <= 1)"),
+        ("faceexpr.warp([rgb, range]), shared taps", ms("fe_warp_shared"), f"{t['fe_warp_shared'] / t['cv2_warp']:.2f}x the cv2 time (goal <= 1)"),
+        ("cv2.remap, RGB uint8 only", ms("cv2_warp_u8"), ""),
+        ("faceexpr.warp, RGB uint8 only", ms("fe_warp_u8"), f"{t['fe_warp_u8'] / t['cv2_warp_u8']:.2f}x the cv2 time"),
+        ("cv2.remap, range float32 only", ms("cv2_warp_f32"), ""),
+        ("faceexpr.warp, range float32 only", ms("fe_warp_f32"), f"{t['fe_warp_f32'] / t['cv2_warp_f32']:.2f}x the cv2 time"),
         ("b sweep (faceexpr field)", "", ""),
     ]
     for b in B_SWEEP:
@@ -178,7 +196,7 @@ def main():
     rows += [
         ("threads", "", ""),
         ("faceexpr field, 1 thread", ms("fe1_field"), f"2 threads {t['fe1_field'] / t['fe_field']:.2f}x faster (goal >= 1.8)"),
-        ("faceexpr morph, 1 thread", ms("fe1_morph"), f"2 threads {t['fe1_morph'] / t['fe_morph']:.2f}x faster"),
+        ("faceexpr morph (two warp calls), 1 thread", ms("fe1_morph"), f"2 threads {t['fe1_morph'] / t['fe_morph']:.2f}x faster"),
         ("plain C field, 1 thread", ms("c_field_1t"), f"2 threads {t['c_field_1t'] / t['c_field']:.2f}x faster"),
     ]
     table = ["| measurement | median wall ms | CPU ms, all threads (last round) | ratio (wall) / note |", "|---|---:|---:|---|"]
@@ -186,7 +204,7 @@ def main():
         table.append(f"| **{name}** | | | |" if v == "" else f"| {name} | {v} | {note} |")
     cmd = "python " + " ".join([str(Path(sys.argv[0]))] + sys.argv[1:])
     head = [
-        "# Morph benchmark results",
+        f"## {args.section}",
         "",
         f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
         f"* machine: {peers.cpu_name()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}",
@@ -202,7 +220,18 @@ def main():
     text = "\n".join(head + table) + "\n"
     print(text)
     if args.write:
-        args.write.write_text(text)
+        write_section(args.write, text)
+
+
+def write_section(path: Path, section: str) -> None:
+    """Insert `section` above the first `## ` section of `path` (older sections stay below,
+    their 'the numbers to quote' marked superseded); a new file gets a title."""
+    title = "# Morph benchmark results\n\n"
+    old = path.read_text() if path.exists() else title
+    cut = old.find("\n## ")
+    intro, rest = (old, "") if cut < 0 else (old[: cut + 1], old[cut + 1 :])
+    rest = rest.replace(": the numbers to quote", ": superseded by the section above")
+    path.write_text(intro + ("" if intro.endswith("\n\n") else "\n") + section + "\n" + rest)
 
 
 if __name__ == "__main__":

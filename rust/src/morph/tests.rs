@@ -230,3 +230,34 @@ fn masked_field_computes_exactly_the_flagged_segments() {
     }
     assert!(field_masked(h, w, &pairs, &prm, &mut part, &mask[1..]).is_err());
 }
+
+#[test]
+fn shared_taps_warp_is_bit_identical_to_two_warps() {
+    let (h, w) = (29usize, 43usize);
+    let pairs = lines(6, w as f64, h as f64);
+    let mut f = vec![0f32; h * w * 2];
+    field(h, w, &pairs, &MorphParams::default(), &mut f, None).unwrap();
+    // far outside too, the right edge and the last pixel
+    for (i, v) in f.iter_mut().enumerate().step_by(7) {
+        *v += (i % 13) as f32 * 9.0 - 50.0;
+    }
+    f[0..16].iter_mut().enumerate().for_each(|(i, v)| *v = if i % 2 == 0 { (w - 1) as f32 } else { (h - 1) as f32 });
+    let rgb: Vec<u8> = (0..h * w * 3).map(|i| (i * 37 % 251) as u8).collect();
+    let mut range: Vec<f32> = (0..h * w).map(|i| (i as f32 * 0.37).sin() * 100.0).collect();
+    range[5 * w + 9] = f32::NAN;
+    for wrap in [false, true] {
+        let (mut a8, mut a32) = (vec![0u8; h * w * 3], vec![0f32; h * w]);
+        warp(&rgb, h, w, 3, &f, h, w, wrap, &mut a8).unwrap();
+        warp(&range, h, w, 1, &f, h, w, wrap, &mut a32).unwrap();
+        let (mut b8, mut b32) = (vec![0u8; h * w * 3], vec![0f32; h * w]);
+        <u8 as Sample>::warp_with_f32(&rgb, 3, &mut b8, &range, 1, &mut b32, h, w, &f, h, w, wrap).unwrap();
+        assert_eq!(a8, b8);
+        assert!(a32.iter().zip(&b32).all(|(x, y)| x.to_bits() == y.to_bits()));
+        assert!(b32.iter().any(|v| v.is_nan()));
+    }
+    let mut bad = f.clone();
+    bad[2 * (3 * w + 4)] = f32::INFINITY;
+    let (mut b8, mut b32) = (vec![0u8; h * w * 3], vec![0f32; h * w]);
+    let e = <u8 as Sample>::warp_with_f32(&rgb, 3, &mut b8, &range, 1, &mut b32, h, w, &bad, h, w, false).unwrap_err();
+    assert!(e.to_string().contains("row 3, col 4"), "{e}");
+}
