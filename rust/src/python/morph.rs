@@ -9,11 +9,22 @@ use numpy::{PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray3, PyUntypedArray
 use pyo3::prelude::*;
 
 /// A zeroed buffer, or an error instead of an allocation abort for absurd sizes.
-fn zeroed<T: Clone + Default>(arg: &'static str, n: usize) -> Result<Vec<T>> {
-    let mut v = Vec::new();
+///
+/// Zeroed by the rayon pool in 256 KiB pieces: a serial memset of the megabytes of an output
+/// (calloc reuses freed heap memory, which it must clear) was ~5 % of a whole morph's wall time.
+fn zeroed<T: Copy + Default + Send>(arg: &'static str, n: usize) -> Result<Vec<T>> {
+    use rayon::prelude::*;
+    let mut v: Vec<T> = Vec::new();
     v.try_reserve_exact(n)
         .map_err(|_| Error::invalid(arg, format!("output of {n} values cannot be allocated")))?;
-    v.resize(n, T::default());
+    let piece = (1 << 18) / std::mem::size_of::<T>().max(1);
+    v.spare_capacity_mut()[..n]
+        .par_chunks_mut(piece.max(1))
+        .for_each(|c| c.iter_mut().for_each(|x| {
+            x.write(T::default());
+        }));
+    // SAFETY: the capacity is at least n and the first n elements were just written.
+    unsafe { v.set_len(n) };
     Ok(v)
 }
 
