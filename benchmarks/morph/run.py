@@ -6,7 +6,9 @@ range image warped with the same field, 2 threads. Every number is the median of
 timed runs after one warm-up, all in this one process on the same inputs (the 1-thread faceexpr
 numbers come from a child process started with RAYON_NUM_THREADS=1, same seed).
 
-    python benchmarks/morph/run.py --runs 7 --write benchmarks/morph/RESULTS.md
+    python benchmarks/morph/run.py --runs 7 --write benchmarks/morph/RESULTS.md --section "E. ..."
+
+(``--write`` inserts the new section above the older ones of the file.)
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import datetime
 import json
 import os
 import platform
+import shlex
 import statistics
 import subprocess
 import sys
@@ -202,7 +205,7 @@ def main():
     table = ["| measurement | median wall ms | CPU ms, all threads (last round) | ratio (wall) / note |", "|---|---:|---:|---|"]
     for name, v, note in rows:
         table.append(f"| **{name}** | | | |" if v == "" else f"| {name} | {v} | {note} |")
-    cmd = "python " + " ".join([str(Path(sys.argv[0]))] + sys.argv[1:])
+    cmd = "python " + shlex.join([str(Path(sys.argv[0]))] + sys.argv[1:])
     head = [
         f"## {args.section}",
         "",
