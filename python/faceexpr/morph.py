@@ -177,7 +177,7 @@ def _warp_input(image: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, bool]:
         core_dt = np.float32
     else:
         raise TypeError(f"image: dtype {dt} is not supported; use uint8 or float32 (or float16/float64)")
-    img3 = np.ascontiguousarray(img.reshape(img.shape[0], img.shape[1], -1), dtype=core_dt)
+    img3: np.ndarray = np.ascontiguousarray(img.reshape(img.shape[0], img.shape[1], -1), dtype=core_dt)
     return img, img3, img.ndim == 2
 
 
@@ -230,7 +230,8 @@ def warp(
     [(4, 5, 3), (4, 5)]
     """
     many = isinstance(image, (list, tuple))
-    inputs = [_warp_input(im) for im in (image if many else [image])]  # type: ignore[union-attr]
+    seq: list[Any] = list(image) if isinstance(image, (list, tuple)) else [image]
+    inputs = [_warp_input(im) for im in seq]
     if many and not inputs:
         raise ValueError("image: expected at least one image, got an empty sequence")
     fld = np.asarray(field)
@@ -304,7 +305,8 @@ def morph(
     bilinear taps, see :func:`warp`); a list of outputs is returned.
     """
     many = isinstance(image, (list, tuple))
-    imgs = [np.asarray(im) for im in (image if many else [image])]  # type: ignore[union-attr]
+    seq: list[Any] = list(image) if isinstance(image, (list, tuple)) else [image]
+    imgs = [np.asarray(im) for im in seq]
     if not imgs:
         raise ValueError("image: expected at least one image, got an empty sequence")
     for img in imgs:
