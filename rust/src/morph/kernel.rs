@@ -356,35 +356,39 @@ mod avx2 {
                 aacc.iter_mut().for_each(|v| *v = zero);
             }
             for e in chunk {
-                let mut ws = [zero; 2];
-                for (h, o) in [o0, o1].into_iter().enumerate() {
-                    let ea = _mm256_fmadd_ps(_mm256_set1_ps(e.dea), o, _mm256_set1_ps(e.ea));
-                    let eb = _mm256_fmadd_ps(_mm256_set1_ps(e.deb), o, _mm256_set1_ps(e.eb));
-                    let v = _mm256_fmadd_ps(_mm256_set1_ps(e.dv), o, _mm256_set1_ps(e.v));
-                    let ee = _mm256_max_ps(_mm256_max_ps(ea, eb), zero);
-                    let d2 = _mm256_fmadd_ps(v, v, _mm256_mul_ps(ee, ee));
-                    let den = _mm256_add_ps(av, _mm256_sqrt_ps(d2));
-                    let mut w = weight::<MODE>(den, _mm256_set1_ps(e.wc), _mm256_set1_ps(e.wc15), bv, &tb);
-                    if MASK {
-                        let m = _mm256_and_ps(
-                            _mm256_cmp_ps::<_CMP_GE_OQ>(o, _mm256_set1_ps(e.lo)),
-                            _mm256_cmp_ps::<_CMP_LT_OQ>(o, _mm256_set1_ps(e.hi)),
-                        );
-                        w = _mm256_and_ps(w, m);
-                    }
-                    let dx = _mm256_fmadd_ps(_mm256_set1_ps(e.ddx), o, _mm256_set1_ps(e.dx));
-                    let dy = _mm256_fmadd_ps(_mm256_set1_ps(e.ddy), o, _mm256_set1_ps(e.dy));
-                    if h == 0 {
-                        w0 = _mm256_add_ps(w0, w);
-                        x0 = _mm256_fmadd_ps(w, dx, x0);
-                        y0 = _mm256_fmadd_ps(w, dy, y0);
-                    } else {
-                        w1 = _mm256_add_ps(w1, w);
-                        x1 = _mm256_fmadd_ps(w, dx, x1);
-                        y1 = _mm256_fmadd_ps(w, dy, y1);
-                    }
-                    ws[h] = w;
+                // Quantity by quantity for both vectors, so that each broadcast is used twice
+                // and dies (the per-vector order ran out of registers and spilled: measured 6 %
+                // slower). Per lane the operations and their order are unchanged.
+                let (dea, ea) = (_mm256_set1_ps(e.dea), _mm256_set1_ps(e.ea));
+                let ea0 = _mm256_fmadd_ps(dea, o0, ea);
+                let ea1 = _mm256_fmadd_ps(dea, o1, ea);
+                let (deb, eb) = (_mm256_set1_ps(e.deb), _mm256_set1_ps(e.eb));
+                let ee0 = _mm256_max_ps(_mm256_max_ps(ea0, _mm256_fmadd_ps(deb, o0, eb)), zero);
+                let ee1 = _mm256_max_ps(_mm256_max_ps(ea1, _mm256_fmadd_ps(deb, o1, eb)), zero);
+                let (dv, v) = (_mm256_set1_ps(e.dv), _mm256_set1_ps(e.v));
+                let v0 = _mm256_fmadd_ps(dv, o0, v);
+                let v1 = _mm256_fmadd_ps(dv, o1, v);
+                let d20 = _mm256_fmadd_ps(v0, v0, _mm256_mul_ps(ee0, ee0));
+                let d21 = _mm256_fmadd_ps(v1, v1, _mm256_mul_ps(ee1, ee1));
+                let (wc, wc15) = (_mm256_set1_ps(e.wc), _mm256_set1_ps(e.wc15));
+                let mut wa = weight::<MODE>(_mm256_add_ps(av, _mm256_sqrt_ps(d20)), wc, wc15, bv, &tb);
+                let mut wb = weight::<MODE>(_mm256_add_ps(av, _mm256_sqrt_ps(d21)), wc, wc15, bv, &tb);
+                if MASK {
+                    let (lo, hi) = (_mm256_set1_ps(e.lo), _mm256_set1_ps(e.hi));
+                    let m0 = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(o0, lo), _mm256_cmp_ps::<_CMP_LT_OQ>(o0, hi));
+                    let m1 = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(o1, lo), _mm256_cmp_ps::<_CMP_LT_OQ>(o1, hi));
+                    wa = _mm256_and_ps(wa, m0);
+                    wb = _mm256_and_ps(wb, m1);
                 }
+                w0 = _mm256_add_ps(w0, wa);
+                w1 = _mm256_add_ps(w1, wb);
+                let (ddx, dx) = (_mm256_set1_ps(e.ddx), _mm256_set1_ps(e.dx));
+                x0 = _mm256_fmadd_ps(wa, _mm256_fmadd_ps(ddx, o0, dx), x0);
+                x1 = _mm256_fmadd_ps(wb, _mm256_fmadd_ps(ddx, o1, dx), x1);
+                let (ddy, dy) = (_mm256_set1_ps(e.ddy), _mm256_set1_ps(e.dy));
+                y0 = _mm256_fmadd_ps(wa, _mm256_fmadd_ps(ddy, o0, dy), y0);
+                y1 = _mm256_fmadd_ps(wb, _mm256_fmadd_ps(ddy, o1, dy), y1);
+                let ws = [wa, wb];
                 if ATTR {
                     if let Some(at) = attr {
                         let base = e.line as usize * 2 * k;
