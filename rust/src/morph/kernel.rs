@@ -9,8 +9,11 @@
 //! * the distance is branch-free: `dist^2 = v^2 + max(-along, along - L, 0)^2`;
 //! * `L^p / (a + dist)` is one exact division (the divide / square-root unit is otherwise idle
 //!   next to the FMA pipes, which are the bottleneck); `b` in {0.5, 1, 1.5, 2} is then done
-//!   with multiplies and a square root; any other `b` by an exponent table and a mantissa
-//!   [2/2] rational (`pow.rs`, rel. error < 1e-6), or, when `a + dist` spans more than 16
+//!   with multiplies and a square root; any other `b` (`pow.rs`) by a local polynomial per
+//!   line and segment where `a + dist` varies by less than a factor 1.3 over the segment (rel.
+//!   error < 1.5e-6; bounds and coefficients computed for 8 entries at a time, `dist^2` as one
+//!   quadratic where the projection stays on one side), else by an exponent table and a
+//!   mantissa [2/2] rational (rel. error < 1e-6), or, when `a + dist` spans more than 16
 //!   octaves, a polynomial log2 / exp2 (abs. error < 4e-7 in the exponent): never a `powf`;
 //! * f32 partial sums over at most `GROUP` entries are added into f64 accumulators, so a
 //!   hundred lines with large displacements stay far inside the 2e-3 px contract.
