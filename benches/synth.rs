@@ -29,7 +29,9 @@ fn lines() -> (Vec<LinePair>, Vec<f32>) {
 }
 
 fn bench(c: &mut Criterion) {
-    let range: Vec<f32> = (0..H * W).map(|i| 90.0 + ((i % W) as f32 * 0.01).sin() * 10.0).collect();
+    let range: Vec<f32> = (0..H * W)
+        .map(|i| 90.0 + ((i % W) as f32 * 0.01).sin() * 10.0)
+        .collect();
     let texture: Vec<u8> = (0..H * W * 3).map(|i| (i % 251) as u8).collect();
     let (pairs, attr) = lines();
     let prm = MorphParams {
@@ -54,8 +56,12 @@ fn bench(c: &mut Criterion) {
             field_columns(H, W, cols.clone(), &pairs, &prm, &mut field, Some(at)).unwrap()
         })
     });
-    let weight: Vec<f64> = (0..nb).map(|j| (j as f64 / nb as f64 * std::f64::consts::PI).sin()).collect();
-    let centres: Vec<f64> = (0..40).flat_map(|k| [(180.0 + 4.0 * k as f64) * 1.1, (150.0 + 5.0 * k as f64) * 0.6]).collect();
+    let weight: Vec<f64> = (0..nb)
+        .map(|j| (j as f64 / nb as f64 * std::f64::consts::PI).sin())
+        .collect();
+    let centres: Vec<f64> = (0..40)
+        .flat_map(|k| [(180.0 + 4.0 * k as f64) * 1.1, (150.0 + 5.0 * k as f64) * 0.6])
+        .collect();
     let coef: Vec<f64> = (0..160).map(|k| ((k as f64) * 0.37).sin()).collect();
     let kernel = Kernel::new(&centres, &coef, 4, 60.0, (1.1, 0.6)).unwrap();
     let (mut out_r, mut out_t) = (range.clone(), texture.clone());

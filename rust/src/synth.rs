@@ -224,7 +224,31 @@ pub fn compose(src: Source<'_>, band: BandField<'_>, out: Outputs<'_>) -> Result
     let nb = band.cols.len();
     let fin = finish_band(&src, &band);
     let mut warped = vec![0f32; h * nb];
-    morph::warp(src.range, h, w, 1, &fin.field, h, nb, src.wrap, &mut warped)?;
+    // texture and range share the field: one pass computes the taps for both
+    let warped_tex = match src.texture {
+        Some((tex, c)) => {
+            let mut wt = vec![0u8; h * nb * c];
+            morph::warp_pair(
+                tex,
+                c,
+                &mut wt,
+                src.range,
+                1,
+                &mut warped,
+                h,
+                w,
+                &fin.field,
+                h,
+                nb,
+                src.wrap,
+            )?;
+            Some(wt)
+        }
+        None => {
+            morph::warp(src.range, h, w, 1, &fin.field, h, nb, src.wrap, &mut warped)?;
+            None
+        }
+    };
     out.range
         .par_chunks_mut(w)
         .zip(warped.par_chunks(nb).zip(fin.px.par_chunks(nb)))
@@ -235,9 +259,7 @@ pub fn compose(src: Source<'_>, band: BandField<'_>, out: Outputs<'_>) -> Result
                 }
             }
         });
-    if let (Some((tex, c)), Some(out_tex)) = (src.texture, out.texture) {
-        let mut warped = vec![0u8; h * nb * c];
-        morph::warp(tex, h, w, c, &fin.field, h, nb, src.wrap, &mut warped)?;
+    if let (Some((_, c)), Some(out_tex), Some(warped)) = (src.texture, out.texture, warped_tex) {
         out_tex
             .par_chunks_mut(w * c)
             .zip(warped.par_chunks(nb * c).zip(fin.px.par_chunks(nb)))

@@ -20,7 +20,7 @@ mod warp_simd;
 
 pub use adaptive::{field_adaptive, AdaptiveStats};
 pub use field::{field, field_columns, field_masked, segments_per_row};
-pub use warp::{warp, Sample};
+pub use warp::{warp, warp_pair, Sample};
 
 use crate::error::{Error, Result};
 
