@@ -82,6 +82,25 @@ impl Coarse {
         })
     }
 
+    /// The coarse row at full-resolution row `y` (vertical interpolation between coarse rows
+    /// `y / s` and `y / s + 1`) into `v` (`2 * (cols + 1)`: the last column repeats the first
+    /// with wrap, the previous one without), so that a pixel needs one horizontal lerp.
+    fn row_between(&self, y: usize, s: usize, v: &mut [f32]) {
+        let i0 = (y / s).min(self.rows - 1);
+        let i1 = (i0 + 1).min(self.rows - 1);
+        let ty = (y % s) as f32 / s as f32;
+        let (r0, r1) = (
+            &self.d[2 * i0 * self.cols..2 * (i0 + 1) * self.cols],
+            &self.d[2 * i1 * self.cols..2 * (i1 + 1) * self.cols],
+        );
+        for ((o, a), b) in v.iter_mut().zip(r0).zip(r1) {
+            *o = a + ty * (b - a);
+        }
+        let last = if self.wrap { 0 } else { self.cols - 1 };
+        let (head, tail) = v.split_at_mut(2 * self.cols);
+        tail[..2].copy_from_slice(&head[2 * last..2 * last + 2]);
+    }
+
     /// Bilinear sample at fractional coarse `(x, y)`: x periodic with wrap, else clamped; y clamped.
     #[inline]
     fn at(&self, x: f64, y: f64) -> [f32; 2] {
@@ -225,21 +244,27 @@ pub fn field_adaptive(
     let marked = marked_tiles(&err, ht, wt, (0.25 * tolerance) as f32, params.wrap_x);
     let nseg = segments_per_row(width);
     let mut seg_mask = vec![false; height * nseg];
-    let inv_s = 1.0 / s as f64;
     out.par_chunks_mut(2 * width)
         .zip(seg_mask.par_chunks_mut(nseg))
         .enumerate()
-        .for_each(|(y, (row, segs))| {
-            let tiles = &marked[(y / s) * wt..(y / s + 1) * wt];
-            for (x, px) in row.chunks_exact_mut(2).enumerate() {
-                let d = base.at(x as f64 * inv_s, y as f64 * inv_s);
-                px[0] = x as f32 + d[0];
-                px[1] = y as f32 + d[1];
-                if tiles[(x / s).min(wt - 1)] {
-                    segs[x / SEG] = true;
+        .for_each_init(
+            || vec![0f32; 2 * (base.cols + 1)],
+            |v, (y, (row, segs))| {
+                base.row_between(y, s, v);
+                let tiles = &marked[(y / s) * wt..(y / s + 1) * wt];
+                let inv_s = 1.0 / s as f32;
+                for (x, px) in row.chunks_exact_mut(2).enumerate() {
+                    let (j, tx) = (x / s, (x % s) as f32 * inv_s);
+                    if let Some(c) = v.get(2 * j..2 * j + 4) {
+                        px[0] = x as f32 + (c[0] + tx * (c[2] - c[0]));
+                        px[1] = y as f32 + (c[1] + tx * (c[3] - c[1]));
+                    }
+                    if tiles[j.min(wt - 1)] {
+                        segs[x / SEG] = true;
+                    }
                 }
-            }
-        });
+            },
+        );
     let refined = seg_mask.iter().filter(|&&m| m).count() as f64 / seg_mask.len() as f64;
     if refined > 0.0 {
         field_masked(height, width, pairs, params, out, &seg_mask)?;
