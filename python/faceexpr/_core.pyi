@@ -183,15 +183,3 @@ def morph_field_adaptive(
     tolerance: float,
 ) -> tuple[npt.NDArray[np.float32], int, float, float]: ...
 
-def morph_field_masked(
-    dst_lines: npt.NDArray[np.float64],
-    src_lines: npt.NDArray[np.float64],
-    a: float,
-    b: float,
-    p: float,
-    wrap_x: bool,
-    sx: float,
-    sy: float,
-    init: npt.NDArray[np.float32],
-    mask: npt.NDArray[np.uint8],
-) -> npt.NDArray[np.float32]: ...

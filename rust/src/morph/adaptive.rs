@@ -13,13 +13,12 @@
 //!    for a crease (the field bends sharply along every line: the distance is `|v|` there) the
 //!    midpoint error is at least half the peak; a midpoint check below tol/4 bounds the peak by
 //!    tol/2 in either model, leaving margin for the second dimension.
-//! 4. The row segments holding a marked tile are recomputed exactly ([`field_masked`]).
+//! 4. The row blocks (16 pixels) holding a marked tile are recomputed exactly ([`field_masked`]).
 //!
 //! The guarantee is the check, not a proof: the tests compare against the exact field on every
 //! input they draw, and the benchmark reports the maximum error beside the speed-up.
 
-use super::field::{field, field_masked, segments_per_row};
-use super::kernel::SEG;
+use super::field::{blocks_per_row, field, field_masked, MASK_BLOCK};
 use super::{checked_len, LinePair, MorphParams, Segment};
 use crate::error::{Error, Result};
 use rayon::prelude::*;
@@ -29,7 +28,7 @@ use rayon::prelude::*;
 pub struct AdaptiveStats {
     /// Coarse grid spacing in pixels (1: the exact field was computed everywhere).
     pub spacing: usize,
-    /// Fraction of the row segments recomputed exactly.
+    /// Fraction of the row blocks recomputed exactly.
     pub refined: f64,
     /// Fraction of the tiles the check marked (with their neighbours).
     pub marked: f64,
@@ -242,7 +241,7 @@ pub fn field_adaptive(
     let base = Coarse::exact(height, width, pairs, params, s, [0.0, 0.0])?;
     let (err, ht, wt) = tile_errors(height, width, pairs, params, s, &base, &CHECKS)?;
     let marked = marked_tiles(&err, ht, wt, (0.25 * tolerance) as f32, params.wrap_x);
-    let nseg = segments_per_row(width);
+    let nseg = blocks_per_row(width);
     let mut seg_mask = vec![false; height * nseg];
     out.par_chunks_mut(2 * width)
         .zip(seg_mask.par_chunks_mut(nseg))
@@ -260,7 +259,7 @@ pub fn field_adaptive(
                         px[1] = y as f32 + (c[1] + tx * (c[3] - c[1]));
                     }
                     if tiles[j.min(wt - 1)] {
-                        segs[x / SEG] = true;
+                        segs[x / MASK_BLOCK] = true;
                     }
                 }
             },

@@ -8,7 +8,7 @@
 //! at most at two known columns, so a segment gets one "full" entry per line or a few
 //! "partial" entries limited to lane ranges.
 
-use super::kernel::{self, Attr, Consts, Entry, SegAcc, WeightMode, SEG};
+use super::kernel::{self, Attr, Consts, Entry, SegAcc, WeightMode, ALL_BLOCKS, LANE_BLOCK, SEG};
 use super::pow::pow_table;
 use super::{checked_len, AttributeBuffers, LinePair, MorphParams};
 use crate::error::{Error, Result};
@@ -188,14 +188,16 @@ pub fn field_columns(
     field_impl(height, width, cols, pairs, params, out, attributes, None)
 }
 
-/// Number of [`SEG`]-pixel segments per row of a `width`-pixel image: the granularity of
-/// [`field_masked`].
-pub fn segments_per_row(width: usize) -> usize {
-    width.div_ceil(SEG)
+/// Pixels per block of a row: the granularity of [`field_masked`].
+pub const MASK_BLOCK: usize = LANE_BLOCK;
+
+/// Number of [`MASK_BLOCK`]-pixel blocks per row of a `width`-pixel image.
+pub fn blocks_per_row(width: usize) -> usize {
+    width.div_ceil(MASK_BLOCK)
 }
 
-/// Like [`field`], but only the row segments whose flag in `segment_mask`
-/// (`height * segments_per_row(width)`, row-major) is set are computed; the other values of
+/// Like [`field`], but only the row blocks whose flag in `block_mask`
+/// (`height * blocks_per_row(width)`, row-major) is set are computed; the other values of
 /// `out` are left as the caller put them. Each computed value is bit-identical to [`field`]'s.
 /// This is the refinement step of the adaptive field.
 pub fn field_masked(
@@ -204,22 +206,22 @@ pub fn field_masked(
     pairs: &[LinePair],
     params: &MorphParams,
     out: &mut [f32],
-    segment_mask: &[bool],
+    block_mask: &[bool],
 ) -> Result<()> {
     let need = height
-        .checked_mul(segments_per_row(width))
-        .ok_or_else(|| Error::invalid("segment_mask", "size overflows"))?;
-    if segment_mask.len() != need {
+        .checked_mul(blocks_per_row(width))
+        .ok_or_else(|| Error::invalid("block_mask", "size overflows"))?;
+    if block_mask.len() != need {
         return Err(Error::invalid(
-            "segment_mask",
+            "block_mask",
             format!(
                 "has {} flags, ({height}, {}) needed",
-                segment_mask.len(),
-                segments_per_row(width)
+                block_mask.len(),
+                blocks_per_row(width)
             ),
         ));
     }
-    field_impl(height, width, 0..width, pairs, params, out, None, Some(segment_mask))
+    field_impl(height, width, 0..width, pairs, params, out, None, Some(block_mask))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -326,7 +328,7 @@ struct Ctx<'a> {
     /// The columns computed; `row` slices hold exactly these.
     cols: std::ops::Range<usize>,
     wrap: bool,
-    /// Row-major segment flags (full-width fields only): compute only the flagged segments (adaptive refinement).
+    /// Row-major block flags (full-width fields only): compute only the flagged segments (adaptive refinement).
     mask: Option<&'a [bool]>,
 }
 
@@ -376,12 +378,20 @@ impl Ctx<'_> {
         let wf = w as f64;
         let yf = y as f64;
         let (c0, c1) = (self.cols.start, self.cols.end);
-        let nseg = (c1 - c0).div_ceil(SEG);
+        let nblk = (c1 - c0).div_ceil(MASK_BLOCK);
         for xs in (c0..c1).step_by(SEG) {
-            if let Some(m) = self.mask {
-                if !m.get(y * nseg + (xs - c0) / SEG).copied().unwrap_or(false) {
-                    continue;
+            // the segment's blocks to compute (all without a mask)
+            let blocks = match self.mask {
+                None => ALL_BLOCKS,
+                Some(m) => {
+                    let b0 = y * nblk + (xs - c0) / MASK_BLOCK;
+                    (0..SEG / MASK_BLOCK)
+                        .filter(|b| (xs - c0) / MASK_BLOCK + b < nblk && m.get(b0 + b).copied().unwrap_or(false))
+                        .fold(0u8, |acc, b| acc | (1 << b))
                 }
+            };
+            if blocks == 0 {
+                continue;
             }
             s.full.clear();
             s.partial.clear();
@@ -412,9 +422,10 @@ impl Ctx<'_> {
                 &s.partial,
                 attr.as_ref().map(|(a, _)| *a),
                 &mut s.acc,
+                blocks,
             );
             let n = SEG.min(c1 - xs);
-            for o in 0..n {
+            for o in (0..n).filter(|o| (blocks >> (o / MASK_BLOCK)) & 1 == 1) {
                 let j = xs - c0 + o; // index within the computed columns
                 let sw = s.acc.w[o];
                 let ok = sw > 0.0 && sw.is_finite();

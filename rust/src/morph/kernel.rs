@@ -25,6 +25,11 @@ use super::pow::{PowTable, DEG, GRID_BITS, SPAN};
 
 /// Destination pixels per segment (anchor spacing).
 pub(crate) const SEG: usize = 64;
+/// Lanes per block of a segment that [`segment`] can skip (the refinement granularity of the
+/// adaptive field): `blocks` bit `b` selects lanes `LANE_BLOCK * b ..`.
+pub(crate) const LANE_BLOCK: usize = 16;
+/// Every block of a segment.
+pub(crate) const ALL_BLOCKS: u8 = (1 << (SEG / LANE_BLOCK)) - 1;
 /// Entries summed in f32 before a partial sum is added in f64.
 const GROUP: usize = 16;
 
@@ -147,18 +152,27 @@ pub(crate) struct Consts {
     pub pow: Option<PowTable>,
 }
 
-/// Accumulate `full` entries (all lanes) and `partial` entries (lanes `lo <= o < hi`).
-pub(crate) fn segment(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc) {
+/// Accumulate `full` entries (all lanes) and `partial` entries (lanes `lo <= o < hi`), on the
+/// lane blocks selected by `blocks` (the others are left at zero); a computed lane gets the
+/// same value whatever the other blocks.
+pub(crate) fn segment(
+    c: Consts,
+    full: &[Entry],
+    partial: &[Entry],
+    attr: Option<Attr<'_>>,
+    acc: &mut SegAcc,
+    blocks: u8,
+) {
     acc.clear();
     #[cfg(target_arch = "x86_64")]
     {
         if avx2::available() {
             // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-            unsafe { avx2::segment(c, full, partial, attr, acc) };
+            unsafe { avx2::segment(c, full, partial, attr, acc, blocks) };
             return;
         }
     }
-    portable::segment(c, full, partial, attr, acc);
+    portable::segment(c, full, partial, attr, acc, blocks);
 }
 
 mod portable {
@@ -172,12 +186,12 @@ mod portable {
         }
     }
 
-    pub fn segment(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc) {
+    pub fn segment(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc, blocks: u8) {
         for (masked, list) in [(false, full), (true, partial)] {
             for e in list {
                 for o in 0..SEG {
                     let of = o as f32;
-                    if masked && !(of >= e.lo && of < e.hi) {
+                    if (blocks >> (o / LANE_BLOCK)) & 1 == 0 || (masked && !(of >= e.lo && of < e.hi)) {
                         continue;
                     }
                     let ea = e.dea.mul_add(of, e.ea) as f64;
@@ -687,9 +701,16 @@ mod avx2 {
     /// polynomial kernel, the others (lines passing close by) the table + rational one. The
     /// split depends only on the entries, so the summation order is fixed.
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn seg_table(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc) {
+    unsafe fn seg_table(
+        c: Consts,
+        full: &[Entry],
+        partial: &[Entry],
+        attr: Option<Attr<'_>>,
+        acc: &mut SegAcc,
+        blocks: u8,
+    ) {
         let Some(t) = c.pow else {
-            return seg_mode::<5>(c, full, partial, attr, acc);
+            return seg_mode::<5>(c, full, partial, attr, acc, blocks);
         };
         let [mut sf, mut sp] = std::mem::take(&mut acc.split);
         split(c.a, &t, full, &mut sf);
@@ -697,6 +718,9 @@ mod avx2 {
         let k = attr.map_or(0, |a| a.k);
         let mut aacc = vec![_mm256_setzero_ps(); 2 * k];
         for j in 0..SEG / 8 {
+            if (blocks >> (8 * j / LANE_BLOCK)) & 1 == 0 {
+                continue;
+            }
             if attr.is_some() {
                 run_local::<false, true, true>(full, &sf, j, attr, acc, &mut aacc);
                 run_local::<false, true, false>(full, &sf, j, attr, acc, &mut aacc);
@@ -709,7 +733,7 @@ mod avx2 {
                 run_local::<true, false, false>(partial, &sp, j, attr, acc, &mut aacc);
             }
         }
-        seg_mode::<5>(c, &sf.wide, &sp.wide, attr, acc);
+        seg_mode::<5>(c, &sf.wide, &sp.wide, attr, acc, blocks);
         acc.split = [sf, sp];
     }
 
@@ -736,9 +760,13 @@ mod avx2 {
         partial: &[Entry],
         attr: Option<Attr<'_>>,
         acc: &mut SegAcc,
+        blocks: u8,
     ) {
         let mut aacc = vec![_mm256_setzero_ps(); 2 * attr.map_or(0, |a| a.k)];
         for j0 in (0..SEG / 8).step_by(2) {
+            if (blocks >> (8 * j0 / LANE_BLOCK)) & 1 == 0 {
+                continue;
+            }
             if attr.is_some() {
                 run::<MODE, false, true>(c, full, j0, attr, acc, &mut aacc);
                 run::<MODE, true, true>(c, partial, j0, attr, acc, &mut aacc);
@@ -750,14 +778,21 @@ mod avx2 {
     }
 
     /// SAFETY: the caller checked [`available`].
-    pub unsafe fn segment(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc) {
+    pub unsafe fn segment(
+        c: Consts,
+        full: &[Entry],
+        partial: &[Entry],
+        attr: Option<Attr<'_>>,
+        acc: &mut SegAcc,
+        blocks: u8,
+    ) {
         match c.mode {
-            WeightMode::Two => seg_mode::<0>(c, full, partial, attr, acc),
-            WeightMode::One => seg_mode::<1>(c, full, partial, attr, acc),
-            WeightMode::Half => seg_mode::<2>(c, full, partial, attr, acc),
-            WeightMode::OneHalf => seg_mode::<3>(c, full, partial, attr, acc),
-            WeightMode::General => seg_mode::<4>(c, full, partial, attr, acc),
-            WeightMode::Table => seg_table(c, full, partial, attr, acc),
+            WeightMode::Two => seg_mode::<0>(c, full, partial, attr, acc, blocks),
+            WeightMode::One => seg_mode::<1>(c, full, partial, attr, acc, blocks),
+            WeightMode::Half => seg_mode::<2>(c, full, partial, attr, acc, blocks),
+            WeightMode::OneHalf => seg_mode::<3>(c, full, partial, attr, acc, blocks),
+            WeightMode::General => seg_mode::<4>(c, full, partial, attr, acc, blocks),
+            WeightMode::Table => seg_table(c, full, partial, attr, acc, blocks),
         }
     }
 }

@@ -202,7 +202,7 @@ fn warp_constant_and_voids() {
 }
 
 #[test]
-fn masked_field_computes_exactly_the_flagged_segments() {
+fn masked_field_computes_exactly_the_flagged_blocks() {
     let (h, w) = (40usize, 150usize);
     let pairs = lines(7, w as f64, h as f64);
     let prm = MorphParams {
@@ -211,13 +211,13 @@ fn masked_field_computes_exactly_the_flagged_segments() {
     };
     let mut full = vec![0.0f32; h * w * 2];
     field(h, w, &pairs, &prm, &mut full, None).unwrap();
-    let nseg = segments_per_row(w);
+    let nseg = blocks_per_row(w);
     let mask: Vec<bool> = (0..h * nseg).map(|i| i % 3 == 0).collect();
     let mut part = vec![-7.0f32; h * w * 2];
     field_masked(h, w, &pairs, &prm, &mut part, &mask).unwrap();
     for y in 0..h {
         for x in 0..w {
-            let on = mask[y * nseg + x / 64];
+            let on = mask[y * nseg + x / MASK_BLOCK];
             for c in 0..2 {
                 let (got, want) = (part[(y * w + x) * 2 + c], full[(y * w + x) * 2 + c]);
                 if on {
@@ -229,6 +229,20 @@ fn masked_field_computes_exactly_the_flagged_segments() {
         }
     }
     assert!(field_masked(h, w, &pairs, &prm, &mut part, &mask[1..]).is_err());
+    // the same for general b (the local-polynomial kernel) and b = 1.5
+    for b in [1.25, 1.5] {
+        let prm = MorphParams { b, ..prm };
+        field(h, w, &pairs, &prm, &mut full, None).unwrap();
+        let mut part = vec![-7.0f32; h * w * 2];
+        field_masked(h, w, &pairs, &prm, &mut part, &mask).unwrap();
+        for (i, (g, f)) in part.iter().zip(&full).enumerate() {
+            let on = mask[(i / 2 / w) * nseg + (i / 2 % w) / MASK_BLOCK];
+            assert!(
+                if on { g.to_bits() == f.to_bits() } else { *g == -7.0 },
+                "b {b}, value {i}"
+            );
+        }
+    }
 }
 
 #[test]

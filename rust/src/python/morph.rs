@@ -138,41 +138,6 @@ fn morph_field<'py>(
     Ok((f, v))
 }
 
-/// The exact field on the flagged row segments of `init` (a copy of it is returned):
-/// `mask` is `(H, ceil(W / 64))` uint8, non-zero = compute.
-#[pyfunction]
-#[allow(clippy::too_many_arguments)]
-fn morph_field_masked<'py>(
-    py: Python<'py>,
-    dst_lines: PyReadonlyArray3<'py, f64>,
-    src_lines: PyReadonlyArray3<'py, f64>,
-    a: f64,
-    b: f64,
-    p: f64,
-    wrap_x: bool,
-    sx: f64,
-    sy: f64,
-    init: PyReadonlyArray3<'py, f32>,
-    mask: numpy::PyReadonlyArray2<'py, u8>,
-) -> PyResult<Bound<'py, PyArray3<f32>>> {
-    let (height, width, two) = (init.shape()[0], init.shape()[1], init.shape()[2]);
-    if two != 2 {
-        return Err(Error::invalid("init", format!("must have shape (H, W, 2), got {:?}", init.shape())).into());
-    }
-    let dst = dst_lines.as_array();
-    let src = src_lines.as_array();
-    let start = init.as_slice()?;
-    let flags: Vec<bool> = mask.as_slice()?.iter().map(|&m| m != 0).collect();
-    let params = params(a, b, p, wrap_x, sx, sy);
-    let out = detached(py, || {
-        let lp = pairs(dst, src)?;
-        let mut out = start.to_vec();
-        morph::field_masked(height, width, &lp, &params, &mut out, &flags)?;
-        Ok(out)
-    })?;
-    PyArray1::from_vec(py, out).reshape([height, width, 2])
-}
-
 fn warp_any<'py, T: Sample + numpy::Element + Default>(
     py: Python<'py>,
     image: PyReadonlyArray3<'py, T>,
@@ -258,7 +223,6 @@ fn morph_warp_u8_f32<'py>(
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(morph_warp_u8_f32, m)?)?;
     m.add_function(wrap_pyfunction!(morph_field, m)?)?;
-    m.add_function(wrap_pyfunction!(morph_field_masked, m)?)?;
     m.add_function(wrap_pyfunction!(morph_warp_f32, m)?)?;
     m.add_function(wrap_pyfunction!(morph_warp_u8, m)?)?;
     Ok(())
