@@ -102,14 +102,15 @@ def field(
     attributes : array_like, shape (N, 2, K), optional
         Scalar values at each destination line's endpoints ``P`` and ``Q``.
     tolerance : float, optional
-        Adaptive mode (pixels, > 0): evaluate on a coarse grid, interpolate, and recompute
-        exactly where a check against the exact field (or the nearness of a line) says the
-        interpolation could be off by more than this; not combinable with ``attributes``.
-        ``None`` (default) computes every pixel exactly. Measured: within tolerance on every
-        test input, but *slower* than the exact kernel on the benchmark workloads (0.5-0.8x,
-        ``benchmarks/morph/RESULTS_adaptive.md``): the field creases along every line, so most
-        64-pixel row segments need the exact kernel anyway, and that kernel is already near the
-        machine's floor.
+        Adaptive mode (pixels, > 0): evaluate on a coarse grid (8 px), interpolate, and recompute
+        exactly the 16-pixel row blocks where a check of the tile against exact values at its
+        centre and edge midpoints says the interpolation could be off by more than this; not
+        combinable with ``attributes``.
+        ``None`` (default) computes every pixel exactly. Measured
+        (``benchmarks/morph/RESULTS_adaptive.md``): within tolerance on every test input; at
+        0.25 px 1.2x faster than the exact field on the benchmark's 1024 x 1024 random lines
+        (a = 1 px: the field creases along every line, so half the image needs the exact kernel)
+        and 1.8x on the smooth synthesis field; at 1 px 1.5-2.9x.
 
     Returns
     -------
