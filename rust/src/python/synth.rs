@@ -104,7 +104,28 @@ struct BandArgs<'a> {
     scale: (f64, f64),
 }
 
-impl BandArgs<'_> {
+impl<'a> BandArgs<'a> {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        col0: usize,
+        field: &'a PyReadonlyArray3<'_, f32>,
+        radial: &'a PyReadonlyArray2<'_, f32>,
+        weight: &'a PyReadonlyArray1<'_, f64>,
+        rbf: (&Option<PyReadonlyArray2<'_, f64>>, &Option<PyReadonlyArray2<'_, f64>>),
+        radius: f64,
+        scale: (f64, f64),
+    ) -> PyResult<Self> {
+        Ok(BandArgs {
+            cols: col_range(col0, field.shape()[1])?,
+            field: contiguous("field", field.as_slice())?,
+            radial: contiguous("radial", radial.as_slice())?,
+            weight: contiguous("weight", weight.as_slice())?,
+            rbf: optional_rbf(rbf.0, rbf.1)?,
+            radius,
+            scale,
+        })
+    }
+
     fn with<T>(&self, f: impl FnOnce(BandField<'_>) -> Result<T>) -> Result<T> {
         let correction = match &self.rbf {
             Some((c, k, n)) => Some(Kernel::new(c, k, *n, self.radius, self.scale)?),
@@ -154,15 +175,7 @@ fn synth_compose<'py>(
     sy: f64,
 ) -> PyResult<ComposeOut<'py>> {
     let (h, w) = (range.shape()[0], range.shape()[1]);
-    let args = BandArgs {
-        cols: col_range(col0, field.shape()[1])?,
-        field: contiguous("field", field.as_slice())?,
-        radial: contiguous("radial", radial.as_slice())?,
-        weight: contiguous("weight", weight.as_slice())?,
-        rbf: optional_rbf(&centres, &coef)?,
-        radius,
-        scale: (sx, sy),
-    };
+    let args = BandArgs::new(col0, &field, &radial, &weight, (&centres, &coef), radius, (sx, sy))?;
     let rng = contiguous("range", range.as_slice())?;
     let tex = match &texture {
         Some(t) => Some((contiguous("texture", t.as_slice())?, t.shape()[2])),
@@ -231,15 +244,7 @@ fn synth_probe<'py>(
             ]
         })
         .collect();
-    let args = BandArgs {
-        cols: col_range(col0, field.shape()[1])?,
-        field: contiguous("field", field.as_slice())?,
-        radial: contiguous("radial", radial.as_slice())?,
-        weight: contiguous("weight", weight.as_slice())?,
-        rbf: optional_rbf(&centres, &coef)?,
-        radius,
-        scale: (sx, sy),
-    };
+    let args = BandArgs::new(col0, &field, &radial, &weight, (&centres, &coef), radius, (sx, sy))?;
     let rng = contiguous("range", range.as_slice())?;
     let out = detached(py, || {
         let src = Source {
