@@ -334,7 +334,9 @@ class _Correction:
         self.P = np.ascontiguousarray(np.stack([T[:, 0] * sx, T[:, 1] * sy], -1))
         tw = _bilinear(weight[None, :], T[:, 0], np.zeros(len(T)), grid.is_periodic)  # weight varies in x only
         self.phi = _wendland(np.linalg.norm(self.P[:, None] - self.P[None], axis=-1) / radius) * tw[:, None]
-        self._inverse: np.ndarray | bool | None = None  # None: not factored yet; False: truncated
+        s = np.linalg.svd(self.phi, compute_uv=False)
+        # the exact inverse when nothing is truncated, else None (each solve is an lstsq)
+        self._inverse = np.linalg.inv(self.phi) if s.size > 0 and s[-1] > RCOND * s[0] else None
 
     def solve(self, e: np.ndarray) -> np.ndarray:
         """Coefficients (n, k) whose weighted interpolant equals ``e`` (n, k) at the centres.
@@ -351,10 +353,6 @@ class _Correction:
         spinning threads then halve the speed of the native passes that follow on two cores.)
         """
         if self._inverse is None:
-            s = np.linalg.svd(self.phi, compute_uv=False)
-            exact = s.size > 0 and s[-1] > RCOND * s[0]
-            self._inverse = np.linalg.inv(self.phi) if exact else False
-        if self._inverse is False:
             return np.linalg.lstsq(self.phi, e, rcond=RCOND)[0]
         return self._inverse @ e
 

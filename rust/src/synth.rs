@@ -67,12 +67,7 @@ fn check_band(src: &Source<'_>, band: &BandField<'_>) -> Result<()> {
     if h == 0 || w == 0 {
         return Err(Error::invalid("range", format!("must be non-empty, got ({h}, {w})")));
     }
-    if band.cols.start >= band.cols.end || band.cols.end > w {
-        return Err(Error::invalid(
-            "cols",
-            format!("must be a non-empty range within 0..{w}, got {:?}", band.cols),
-        ));
-    }
+    morph::check_columns(band.cols, w)?;
     let nb = band.cols.len();
     check_len("range", src.range.len(), &[h, w])?;
     check_len("field", band.field.len(), &[h, nb, 2])?;

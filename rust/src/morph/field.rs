@@ -10,7 +10,7 @@
 
 use super::kernel::{self, Attr, Consts, Entry, SegAcc, WeightMode, ALL_BLOCKS, LANE_BLOCK, SEG};
 use super::pow::pow_table;
-use super::{checked_len, AttributeBuffers, LinePair, MorphParams};
+use super::{check_columns, checked_len, AttributeBuffers, LinePair, MorphParams};
 use crate::error::{Error, Result};
 use rayon::prelude::*;
 
@@ -179,12 +179,7 @@ pub fn field_columns(
     out: &mut [f32],
     attributes: Option<AttributeBuffers<'_>>,
 ) -> Result<()> {
-    if cols.start >= cols.end || cols.end > width {
-        return Err(Error::invalid(
-            "cols",
-            format!("must be a non-empty range within 0..{width}, got {cols:?}"),
-        ));
-    }
+    check_columns(&cols, width)?;
     field_impl(height, width, cols, pairs, params, out, attributes, None)
 }
 

@@ -114,6 +114,17 @@ pub struct AttributeBuffers<'a> {
     pub out: &'a mut [f32],
 }
 
+/// An error naming `cols` unless it is a non-empty range of columns of a `width`-column image.
+pub fn check_columns(cols: &std::ops::Range<usize>, width: usize) -> Result<()> {
+    if cols.start >= cols.end || cols.end > width {
+        return Err(Error::invalid(
+            "cols",
+            format!("must be a non-empty range within 0..{width}, got {cols:?}"),
+        ));
+    }
+    Ok(())
+}
+
 /// The product of `dims` or an error naming `arg` when the product overflows `usize`.
 pub fn checked_len(arg: &'static str, dims: &[usize]) -> Result<usize> {
     dims.iter()

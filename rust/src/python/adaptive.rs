@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 type AdaptiveOut<'py> = (Bound<'py, PyArray3<f32>>, usize, f64, f64);
 
 /// The adaptive field `(H, W, 2)` float32, the coarse spacing, the refined fraction of row
-/// segments and the marked fraction of tiles.
+/// blocks and the marked fraction of tiles.
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
 fn morph_field_adaptive<'py>(

@@ -233,17 +233,19 @@ fn synth_probe<'py>(
             pixels.shape()
         )));
     }
-    let px: Vec<[usize; 2]> = pixels
+    let px = pixels
         .as_array()
         .rows()
         .into_iter()
-        .map(|r| {
-            [
-                usize::try_from(r[0]).unwrap_or(usize::MAX),
-                usize::try_from(r[1]).unwrap_or(usize::MAX),
-            ]
+        .enumerate()
+        .map(|(i, r)| match (usize::try_from(r[0]), usize::try_from(r[1])) {
+            (Ok(c), Ok(rw)) => Ok([c, rw]),
+            _ => Err(PyValueError::new_err(format!(
+                "pixels: pixel {i} = (col {}, row {}) is outside the ({h}, {w}) grid",
+                r[0], r[1]
+            ))),
         })
-        .collect();
+        .collect::<PyResult<Vec<[usize; 2]>>>()?;
     let args = BandArgs::new(col0, &field, &radial, &weight, (&centres, &coef), radius, (sx, sy))?;
     let rng = contiguous("range", range.as_slice())?;
     let out = detached(py, || {
