@@ -1,7 +1,7 @@
 # Developer habits in one place. `make test` is what CI runs (see .ci/run).
 PY ?= python
 
-.PHONY: dev test lint stubtest bench fmt
+.PHONY: dev test test-data lint stubtest bench fmt
 
 dev:            ## build the extension into the active venv
 	maturin develop --release
@@ -10,14 +10,14 @@ test:           ## Rust + Python tests (the README's test command, without the i
 	cargo test --locked
 	$(PY) -m pytest -q
 
-lint:           ## formatting and static checks
-	cargo fmt --check
-	cargo clippy --all-targets -- -D warnings
-	cargo clippy --features python -- -D warnings
-	$(PY) -m mypy python/faceexpr --ignore-missing-imports
+test-data:      ## the Rust tests that need ../shared/data (ignored by a plain cargo test)
+	cargo test --locked -- --ignored
+
+lint:           ## the lint gate CI runs first: rustfmt, clippy -D warnings, ruff, mypy
+	bash .ci/lint-source
 
 stubtest:       ## the hand-written _core.pyi against the built module
-	$(PY) -m mypy.stubtest faceexpr._core
+	$(PY) -m mypy.stubtest faceexpr._core --allowlist stubtest-allowlist.txt
 
 bench:          ## benchmarks (not part of the test run); results go to benchmarks/*.md
 	cargo bench
@@ -25,5 +25,7 @@ bench:          ## benchmarks (not part of the test run); results go to benchmar
 	$(PY) benchmarks/bench_geometry.py
 	$(PY) benchmarks/morph/run.py
 
-fmt:
+fmt:            ## apply the formatters (rustfmt, ruff format, ruff's safe fixes)
 	cargo fmt
+	$(PY) -m ruff format python tests examples benchmarks scripts
+	$(PY) -m ruff check --fix python tests examples benchmarks scripts

@@ -47,7 +47,9 @@ def data_dir(arg: str | None) -> Path | None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--runs", type=int, default=15)
     ap.add_argument("--data", default=None)
     args = ap.parse_args()
@@ -80,29 +82,49 @@ def main() -> None:
         return r
 
     rows = [
-        ("Echo read + decode to radius (native `_core.echo_read`)", lambda: _core.echo_read(str(fran))),
+        (
+            "Echo read + decode to radius (native `_core.echo_read`)",
+            lambda: _core.echo_read(str(fran)),
+        ),
         ("Echo `read_scan` (header dict, meta, no texture)", lambda: faceexpr.read_scan(fran)),
     ]
     if d is not None:
         rows.append(("NumPy reference decode (np.fromfile + transpose, fran only)", numpy_decode))
     if ppm:
-        rows.append(("Echo `read_scan` + PPM texture (Pillow) registration", lambda: faceexpr.read_scan(fran, texture=ppm)))
+        rows.append(
+            (
+                "Echo `read_scan` + PPM texture (Pillow) registration",
+                lambda: faceexpr.read_scan(fran, texture=ppm),
+            )
+        )
     rows += [
-        ("Echo `write_scan` (encode + atomic write)", lambda: faceexpr.write_scan(plain, tmp / "out.echo")),
+        (
+            "Echo `write_scan` (encode + atomic write)",
+            lambda: faceexpr.write_scan(plain, tmp / "out.echo"),
+        ),
         ("EXR `write_scan`, radius only (ZIP)", lambda: faceexpr.write_scan(plain, tmp / "w.exr")),
         ("EXR `read_scan`, radius only", lambda: faceexpr.read_scan(exr_plain)),
     ]
     png = tmp / "range.png"
     faceexpr.write_scan(plain, png)
     rows += [
-        ("range PNG `write_scan` (16-bit, Pillow)", lambda: faceexpr.write_scan(plain, tmp / "w.png")),
+        (
+            "range PNG `write_scan` (16-bit, Pillow)",
+            lambda: faceexpr.write_scan(plain, tmp / "w.png"),
+        ),
         ("range PNG `read_scan`", lambda: faceexpr.read_scan(png)),
     ]
     if scan.texture is not None:
         rows += [
-            ("EXR `write_scan`, radius + RGB texture", lambda: faceexpr.write_scan(scan, tmp / "wt.exr")),
+            (
+                "EXR `write_scan`, radius + RGB texture",
+                lambda: faceexpr.write_scan(scan, tmp / "wt.exr"),
+            ),
             ("EXR `read_scan`, radius + RGB texture", lambda: faceexpr.read_scan(exr)),
-            ("Echo + `.color` SGI RLE `write_scan`", lambda: faceexpr.write_scan(scan, tmp / "outc.echo")),
+            (
+                "Echo + `.color` SGI RLE `write_scan`",
+                lambda: faceexpr.write_scan(scan, tmp / "outc.echo"),
+            ),
         ]
 
     cpu = platform.processor() or platform.machine()
@@ -114,17 +136,25 @@ def main() -> None:
     except OSError:
         pass
     print(f"## faceexpr formats benchmark, {datetime.date.today().isoformat()}\n")
-    print(f"* machine: {cpu}, {os.cpu_count()} logical cores ({platform.system()} {platform.release()})")
-    print(f"* Python {platform.python_version()}, numpy {np.__version__}, faceexpr {faceexpr.__version__}")
-    print(f"* data: {source}; median (and best) of {args.runs} runs after one warm-up; files in {tempfile.gettempdir()}")
+    print(
+        f"* machine: {cpu}, {os.cpu_count()} logical cores ({platform.system()} {platform.release()})"
+    )
+    print(
+        f"* Python {platform.python_version()}, numpy {np.__version__}, faceexpr {faceexpr.__version__}"
+    )
+    print(
+        f"* data: {source}; median (and best) of {args.runs} runs after one warm-up; files in {tempfile.gettempdir()}"
+    )
     print(f"* command: `python benchmarks/{Path(sys.argv[0]).name} --runs {args.runs}`\n")
     print("| operation | median ms | best ms |")
     print("|---|---:|---:|")
     for name, fn in rows:
         med, best = median_ms(fn, args.runs)
         print(f"| {name} | {med:.2f} | {best:.2f} |")
-    print(f"\nfile sizes: Echo {Path(fran).stat().st_size} B, EXR radius only {exr_plain.stat().st_size} B, "
-          f"EXR with texture {exr.stat().st_size} B")
+    print(
+        f"\nfile sizes: Echo {Path(fran).stat().st_size} B, EXR radius only {exr_plain.stat().st_size} B, "
+        f"EXR with texture {exr.stat().st_size} B"
+    )
     for p in tmp.iterdir():
         p.unlink()
     tmp.rmdir()

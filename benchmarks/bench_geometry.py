@@ -19,10 +19,9 @@ from pathlib import Path
 # contender here uses BLAS for its work, so one BLAS thread is fair to both.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
-
-import faceexpr as fx  # noqa: E402
-from faceexpr import _core  # noqa: E402
+import faceexpr as fx
+import numpy as np
+from faceexpr import _core
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,7 +53,14 @@ def numpy_points(scan):
     th = g.theta(np.arange(g.n_theta))
     y = g.height(np.arange(g.n_height)).astype(np.float32)
     r = scan.range
-    return np.stack([r * np.sin(th).astype(np.float32), np.broadcast_to(y[:, None], r.shape), -r * np.cos(th).astype(np.float32)], -1)
+    return np.stack(
+        [
+            r * np.sin(th).astype(np.float32),
+            np.broadcast_to(y[:, None], r.shape),
+            -r * np.cos(th).astype(np.float32),
+        ],
+        -1,
+    )
 
 
 def numpy_raster(vertices, triangles, grid, axis, batch=200_000):
@@ -125,7 +131,11 @@ def machine():
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--data", type=Path, default=Path(os.environ.get("FACEEXPR_DATA_DIR", ROOT.parent / "shared" / "data")))
+    ap.add_argument(
+        "--data",
+        type=Path,
+        default=Path(os.environ.get("FACEEXPR_DATA_DIR", ROOT.parent / "shared" / "data")),
+    )
     ap.add_argument("--repeat", type=int, default=15)
     ap.add_argument("--out", type=Path, default=None, help="write the markdown table here")
     args = ap.parse_args()
@@ -138,8 +148,16 @@ def main():
     valid = np.isfinite(scan.range).mean()
 
     rows = []
-    rows.append(("decode to points, 512 x 512 (faceexpr)", median_time(scan.points, args.repeat), None))
-    rows.append(("decode to points, 512 x 512 (NumPy float32)", median_time(lambda: numpy_points(scan), args.repeat), None))
+    rows.append(
+        ("decode to points, 512 x 512 (faceexpr)", median_time(scan.points, args.repeat), None)
+    )
+    rows.append(
+        (
+            "decode to points, 512 x 512 (NumPy float32)",
+            median_time(lambda: numpy_points(scan), args.repeat),
+            None,
+        )
+    )
     rows.append(("normals, 512 x 512 (faceexpr)", median_time(scan.normals, args.repeat), None))
     rows.append(("to_mesh, 512 x 512 (faceexpr)", median_time(scan.to_mesh, args.repeat), None))
     t_fx = median_time(lambda: fx.scan_from_mesh(mesh, grid, axis=axis), args.repeat)
@@ -147,8 +165,16 @@ def main():
     both = np.isfinite(ref) & np.isfinite(scan.range)
     agree = float(np.abs(ref[both] - scan.range[both]).max())
     mismatch = float((np.isfinite(ref) != np.isfinite(scan.range)).mean())
-    t_np = median_time(lambda: numpy_raster(mesh.vertices, mesh.triangles, grid, axis), max(3, args.repeat // 5))
-    rows.append((f"scan_from_mesh ICT head ({len(mesh.vertices)} v, {len(mesh.triangles)} t) -> 512 x 512 (faceexpr)", t_fx, None))
+    t_np = median_time(
+        lambda: numpy_raster(mesh.vertices, mesh.triangles, grid, axis), max(3, args.repeat // 5)
+    )
+    rows.append(
+        (
+            f"scan_from_mesh ICT head ({len(mesh.vertices)} v, {len(mesh.triangles)} t) -> 512 x 512 (faceexpr)",
+            t_fx,
+            None,
+        )
+    )
     rows.append(("scan_from_mesh, same, vectorised NumPy rasteriser", t_np, t_np / t_fx))
 
     m = scan.to_mesh()

@@ -28,19 +28,25 @@ def best_of(fn, n: int = 5) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--data", default=str(Path(__file__).resolve().parents[1].parent / "shared" / "data"))
+    ap.add_argument(
+        "--data", default=str(Path(__file__).resolve().parents[1].parent / "shared" / "data")
+    )
     args = ap.parse_args()
     d = np.load(Path(args.data) / "ict-facekit" / "ict_skin_shapes.npz")
     f = d["faces"]
     tris = np.concatenate([f[:, [0, 1, 2]], f[f[:, 3] >= 0][:, [0, 2, 3]]])
     mesh = Mesh(d["neutral"] * 10.0, tris)
     mesh.normals = export.vertex_normals(mesh.vertices, mesh.triangles)
-    print(f"threads (RAYON_NUM_THREADS): {os.environ.get('RAYON_NUM_THREADS', 'all')}, "
-          f"{len(mesh.vertices)} vertices, {len(mesh.triangles)} triangles")
+    print(
+        f"threads (RAYON_NUM_THREADS): {os.environ.get('RAYON_NUM_THREADS', 'all')}, "
+        f"{len(mesh.vertices)} vertices, {len(mesh.triangles)} triangles"
+    )
     for size in [(256, 256), (512, 512), (1024, 1024), (2048, 2048)]:
         cam = render.fit_camera(mesh, size=size)
         t = best_of(lambda cam=cam, size=size: render.render(mesh, camera=cam, size=size))
-        print(f"render {size[0]}x{size[1]}: {1e3 * t:.1f} ms ({size[0] * size[1] / t / 1e6:.1f} Mpx/s)")
+        print(
+            f"render {size[0]}x{size[1]}: {1e3 * t:.1f} ms ({size[0] * size[1] / t / 1e6:.1f} Mpx/s)"
+        )
     targets = mesh.vertices[None] + d["expression_deltas"].astype(np.float32) * 10.0
     with tempfile.TemporaryDirectory() as tmp:
         t = best_of(lambda: export.write_glb(Path(tmp) / "a.glb", mesh, targets), 3)

@@ -61,7 +61,9 @@ def main() -> None:
     total = statistics.median(totals)
     part = {g: statistics.median(s.get(g, 0.0) for s in splits) for g in KERNEL}
     # the share beyond the kernel, per run (medians of the parts need not add up)
-    rest_share = statistics.median(1 - sum(s.get(g, 0.0) for g in KERNEL) / t for s, t in zip(splits, totals))
+    rest_share = statistics.median(
+        1 - sum(s.get(g, 0.0) for g in KERNEL) / t for s, t in zip(splits, totals)
+    )
     acc.clear()
     t0 = time.perf_counter()
     n = sum(1 for _ in synthesis.animate(scan, lm, tpl, frames=30))

@@ -29,7 +29,6 @@ import sys
 import time
 
 import numpy as np
-
 from faceexpr.datasets import ict_facekit
 from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME
@@ -41,7 +40,14 @@ REF = SCHEME.indices(SCHEME.reference("R"))
 
 
 def rot(yaw: float, pitch: float, roll: float) -> np.ndarray:
-    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    cy, sy, cp, sp, cr, sr = (
+        np.cos(yaw),
+        np.sin(yaw),
+        np.cos(pitch),
+        np.sin(pitch),
+        np.cos(roll),
+        np.sin(roll),
+    )
     Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
     Rx = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
     Rz = np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1]])
@@ -55,9 +61,13 @@ class Cohort:
         self.ids = model.identity_deltas[:, v].astype(np.float64)
         names = model.expression_names
         w = model.au_weights({"AU6": 1.0, "AU12": 1.0})
-        self.smile = sum(k * model.expression_deltas[names.index(n), v].astype(np.float64) for n, k in w.items())
+        self.smile = sum(
+            k * model.expression_deltas[names.index(n), v].astype(np.float64) for n, k in w.items()
+        )
 
-    def draw(self, rng, n_subjects: int, size_sd: float, identity: bool = True) -> list[tuple[np.ndarray, np.ndarray]]:
+    def draw(
+        self, rng, n_subjects: int, size_sd: float, identity: bool = True
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
         """(neutral (42,3), smile (42,3)) in model coordinates per subject.
 
         ``identity=False``: every subject is the mean ICT head at smile weight 0.55, differing only in size.
@@ -81,7 +91,9 @@ def one_study(rng, subjects, n_trials: int, sigma: float, misplace: float) -> St
                 R = rot(*np.radians(rng.uniform([-20, -10, -10], [20, 10, 10])))
                 p = (pts - pts.mean(0)) @ R.T + rng.uniform(-20, 20, 3) + pts.mean(0)
                 p = p + rng.normal(0, sigma, p.shape)
-                if misplace and t == 0 and name == "neutral":  # one marker placed badly once per subject
+                if (
+                    misplace and t == 0 and name == "neutral"
+                ):  # one marker placed badly once per subject
                     p[REF[0]] += misplace * np.array([0.0, 1.0, 0.0])
                 st.add(s, t, name, p)
     return st
@@ -91,18 +103,35 @@ def errors(subjects, tpl, clean, frame: str) -> tuple[float, float, float]:
     Ms, D = [], []
     dstar = clean.subject_deltas
     for n, e in subjects:
-        f = HeadFrame.from_points(n[REF[0]], n[REF[1]], n[REF[2]], scale_normalised=frame.endswith("normalised"))
+        f = HeadFrame.from_points(
+            n[REF[0]], n[REF[1]], n[REF[2]], scale_normalised=frame.endswith("normalised")
+        )
         Ms.append(f)
         D.append(e - n)
-    subj = max(np.linalg.norm(f.to_displacement(d) - Dd, axis=1)[MARK].max() for f, d, Dd in zip(Ms, tpl.subject_deltas, D))
+    subj = max(
+        np.linalg.norm(f.to_displacement(d) - Dd, axis=1)[MARK].max()
+        for f, d, Dd in zip(Ms, tpl.subject_deltas, D)
+    )
     std_mm = np.mean([f.to_displacement(tpl.delta) for f in Ms], axis=0)
     std = np.linalg.norm(std_mm - np.mean(D, axis=0), axis=1)[MARK].max()
-    tr = np.mean([np.linalg.norm(f.to_displacement(tpl.delta - ds), axis=1) for f, ds in zip(Ms, dstar)], axis=0)
+    tr = np.mean(
+        [np.linalg.norm(f.to_displacement(tpl.delta - ds), axis=1) for f, ds in zip(Ms, dstar)],
+        axis=0,
+    )
     return float(subj), float(std), float(tr[MARK].max())
 
 
-def scenario(cohort, reps: int, n_subjects: int, n_trials: int, sigma: float, size_sd: float, misplace: float, seed: int,
-             identity: bool = True):
+def scenario(
+    cohort,
+    reps: int,
+    n_subjects: int,
+    n_trials: int,
+    sigma: float,
+    size_sd: float,
+    misplace: float,
+    seed: int,
+    identity: bool = True,
+):
     res = {v: [] for v in VARIANTS}
     rng = np.random.default_rng(seed)
     for _ in range(reps):
@@ -110,7 +139,14 @@ def scenario(cohort, reps: int, n_subjects: int, n_trials: int, sigma: float, si
         st = one_study(rng, subjects, n_trials, sigma, misplace)
         clean = one_study(np.random.default_rng(0), subjects, 2, 0.0, 0.0)
         for v in VARIANTS:
-            res[v].append(errors(subjects, build_template(st, "smile", frame=v), build_template(clean, "smile", frame=v), v))
+            res[v].append(
+                errors(
+                    subjects,
+                    build_template(st, "smile", frame=v),
+                    build_template(clean, "smile", frame=v),
+                    v,
+                )
+            )
     return {v: np.mean(r, axis=0) for v, r in res.items()}
 
 
@@ -133,10 +169,24 @@ def main() -> None:
         ("size only: mean head, weight 0.55, size SD 7 %, no noise", 5, 5, 0.0, 0.07, 0.0),
         ("size only: mean head, weight 0.55, size SD 15 %, no noise", 5, 5, 0.0, 0.15, 0.0),
     ]
-    lines = ["| scenario (S x T) | " + " | ".join(f"{v}: subject / standard / transfer" for v in VARIANTS) + " |",
-             "|---|" + "---|" * len(VARIANTS)]
+    lines = [
+        "| scenario (S x T) | "
+        + " | ".join(f"{v}: subject / standard / transfer" for v in VARIANTS)
+        + " |",
+        "|---|" + "---|" * len(VARIANTS),
+    ]
     for k, (name, S, T, sigma, size_sd, mis) in enumerate(scen):
-        r = scenario(cohort, args.reps, S, T, sigma, size_sd, mis, seed=100 + k, identity=not name.startswith("size only"))
+        r = scenario(
+            cohort,
+            args.reps,
+            S,
+            T,
+            sigma,
+            size_sd,
+            mis,
+            seed=100 + k,
+            identity=not name.startswith("size only"),
+        )
         cells = [" / ".join(f"{x:.2f}" for x in r[v]) for v in VARIANTS]
         lines.append(f"| {name} ({S} x {T}) | " + " | ".join(cells) + " |")
         print(lines[-1], flush=True)

@@ -24,7 +24,6 @@ import sys
 import time
 
 import numpy as np
-
 from faceexpr import SCHEME, build_template, simulate
 from faceexpr.datasets import ict_facekit
 from faceexpr.frame import HeadFrame
@@ -56,10 +55,17 @@ def cohort_table(model) -> list[str]:
     n = big.true_points[:, 0, 0]
     A = n[:, REF[1]] - n[:, REF[0]]
     B = n[:, REF[2]] - n[:, REF[0]]
-    ang = np.degrees(np.arccos(np.sum(A * B, 1) / np.linalg.norm(A, axis=1) / np.linalg.norm(B, axis=1)))
+    ang = np.degrees(
+        np.arccos(np.sum(A * B, 1) / np.linalg.norm(A, axis=1) / np.linalg.norm(B, axis=1))
+    )
     iR, iL = SCHEME.indices(("ch_R", "ch_L"))
     rng = np.random.default_rng(0)
-    sizes = np.array([head_size(model.vertices(rng.standard_normal(len(model.identity_names)))) for _ in range(200)])
+    sizes = np.array(
+        [
+            head_size(model.vertices(rng.standard_normal(len(model.identity_names))))
+            for _ in range(200)
+        ]
+    )
     dR = np.linalg.norm(big.true_displacement[:, iR], axis=1)
     dL = np.linalg.norm(big.true_displacement[:, iL], axis=1)
     both = 0.5 * (dR + dL)
@@ -88,14 +94,20 @@ def cohort_table(model) -> list[str]:
 
 
 def scanner_table(model) -> list[str]:
-    lines = ["## The scanner: markers measured on the range image", "",
-             "Noise-free markers at random poses (5 x 5 smile study, seed 1): distance of the measured point",
-             "from the true marker, mm, mean / max over all scans. `hidden` = obi (earlobe attachment, under",
-             "the lobe when the head turns away), ex and pi (eye corner and lower lid, at the eye opening, capped",
-             "flat), al (alar base, behind the nose wing in yaw), sto (between the lips, on the mouth cap).", "",
-             "| grid (dy) | ms / scan | 22 muscle markers | en_R, prn | hidden points | template error vs pose-free, paper / kabsch-n. (max MARK) |",
-             "|---|---|---|---|---|---|"]
-    hidden = SCHEME.indices(("obi_R", "obi_L", "ex_R", "ex_L", "pi_R", "pi_L", "al_R", "al_L", "sto"))
+    lines = [
+        "## The scanner: markers measured on the range image",
+        "",
+        "Noise-free markers at random poses (5 x 5 smile study, seed 1): distance of the measured point",
+        "from the true marker, mm, mean / max over all scans. `hidden` = obi (earlobe attachment, under",
+        "the lobe when the head turns away), ex and pi (eye corner and lower lid, at the eye opening, capped",
+        "flat), al (alar base, behind the nose wing in yaw), sto (between the lips, on the mouth cap).",
+        "",
+        "| grid (dy) | ms / scan | 22 muscle markers | en_R, prn | hidden points | template error vs pose-free, paper / kabsch-n. (max MARK) |",
+        "|---|---|---|---|---|---|",
+    ]
+    hidden = SCHEME.indices(
+        ("obi_R", "obi_L", "ex_R", "ex_L", "pi_R", "pi_L", "al_R", "al_L", "sto")
+    )
     for n in (256, 512, 1024):
         g = simulate.default_grid(n, n, 0.7 * 512 / n)
         t0 = time.perf_counter()
@@ -111,30 +123,50 @@ def scanner_table(model) -> list[str]:
             db = b.template_displacement(build_template(b.study, "smile", frame=fr))
             tv.append(np.linalg.norm(da - db, axis=1)[MARK].max())
         cell = lambda idx: f"{d[..., idx].mean():.2f} / {d[..., idx].max():.2f}"  # noqa: E731
-        lines.append(f"| {n} x {n} ({0.7 * 512 / n:.2f} mm) | {per:.0f} | {cell(MARK)} | {cell(REF[1:])} | {cell(hidden)} | "
-                     f"{tv[0]:.2f} / {tv[1]:.2f} |")
-    lines += ["", "The grid hardly matters: the muscle markers are measured to 0.1 mm at 512 x 512; what remains",
-              "at the hidden points is the geometry of a cylindrical scanner, which a finer grid does not remove.",
-              "512 x 512 (dy 0.7 mm, 1.2 mm per column at r = 100 mm, Cyberware-like) is the default.", ""]
+        lines.append(
+            f"| {n} x {n} ({0.7 * 512 / n:.2f} mm) | {per:.0f} | {cell(MARK)} | {cell(REF[1:])} | {cell(hidden)} | "
+            f"{tv[0]:.2f} / {tv[1]:.2f} |"
+        )
+    lines += [
+        "",
+        "The grid hardly matters: the muscle markers are measured to 0.1 mm at 512 x 512; what remains",
+        "at the hidden points is the geometry of a cylindrical scanner, which a finer grid does not remove.",
+        "512 x 512 (dy 0.7 mm, 1.2 mm per column at r = 100 mm, Cyberware-like) is the default.",
+        "",
+    ]
     return lines
 
 
 def design_table(model, reps: int) -> tuple[list[str], dict]:
-    designs = [("3 x 3", 3, 3, {}), ("5 x 5", 5, 5, {}), ("5 x 10", 5, 10, {}), ("10 x 5", 10, 5, {}), ("20 x 5", 20, 5, {}),
-               ("5 x 5, no noise", 5, 5, {"marker_sd": 0.0}), ("5 x 5, no noise, no pose", 5, 5, {"marker_sd": 0.0, "pose": False}),
-               ("5 x 5, marker SD 0.8 mm", 5, 5, {"marker_sd": 0.8})]
-    lines = ["## Template recovery error (smile)", "",
-             f"mm at the 22 muscle markers on the mean ICT head, mean +- SD over {reps} seeds (0..{reps - 1}); "
-             "`mean` and `max` over the markers. Default noise: 0.5 mm per coordinate per scan.", "",
-             "`population`: the motion of the population's average smile (intensity 1, no asymmetry: the ICT shapes at",
-             "SMILE_WEIGHT), so the sampling of subjects (intensity SD 0.30, asymmetry SD 0.18) counts too.", "",
-             "| design (S x T) | paper: vs clean, mean / max | paper: vs motion, max | paper: vs population, max "
-             "| kabsch-normalised: vs clean, mean / max | kabsch-normalised: vs motion, max | kabsch-normalised: vs population, max |",
-             "|---|---|---|---|---|---|---|"]
+    designs = [
+        ("3 x 3", 3, 3, {}),
+        ("5 x 5", 5, 5, {}),
+        ("5 x 10", 5, 10, {}),
+        ("10 x 5", 10, 5, {}),
+        ("20 x 5", 20, 5, {}),
+        ("5 x 5, no noise", 5, 5, {"marker_sd": 0.0}),
+        ("5 x 5, no noise, no pose", 5, 5, {"marker_sd": 0.0, "pose": False}),
+        ("5 x 5, marker SD 0.8 mm", 5, 5, {"marker_sd": 0.8}),
+    ]
+    lines = [
+        "## Template recovery error (smile)",
+        "",
+        f"mm at the 22 muscle markers on the mean ICT head, mean +- SD over {reps} seeds (0..{reps - 1}); "
+        "`mean` and `max` over the markers. Default noise: 0.5 mm per coordinate per scan.",
+        "",
+        "`population`: the motion of the population's average smile (intensity 1, no asymmetry: the ICT shapes at",
+        "SMILE_WEIGHT), so the sampling of subjects (intensity SD 0.30, asymmetry SD 0.18) counts too.",
+        "",
+        "| design (S x T) | paper: vs clean, mean / max | paper: vs motion, max | paper: vs population, max "
+        "| kabsch-normalised: vs clean, mean / max | kabsch-normalised: vs motion, max | kabsch-normalised: vs population, max |",
+        "|---|---|---|---|---|---|---|",
+    ]
     left, right = simulate.expression_weights(model, "smile")
     names = model.expression_names
-    population = sum(w * model.expression_deltas[names.index(n)][SCHEME.ict_vertex].astype(np.float64)
-                     for n, w in {**left, **right}.items())
+    population = sum(
+        w * model.expression_deltas[names.index(n)][SCHEME.ict_vertex].astype(np.float64)
+        for n, w in {**left, **right}.items()
+    )
     keep: dict = {}
     for name, S, T, kw in designs:
         res = {fr: {"cm": [], "cx": [], "mx": [], "px": []} for fr in FRAMES}
@@ -146,10 +178,15 @@ def design_table(model, reps: int) -> tuple[list[str], dict]:
                 res[fr]["cm"].append(e.mean())
                 res[fr]["cx"].append(e.max())
                 res[fr]["mx"].append(sim.recovery_error(tpl, against="motion")[MARK].max())
-                res[fr]["px"].append(np.linalg.norm(sim.template_displacement(tpl) - population, axis=1)[MARK].max())
+                res[fr]["px"].append(
+                    np.linalg.norm(sim.template_displacement(tpl) - population, axis=1)[MARK].max()
+                )
                 if name == "20 x 5" and seed == 0:
                     keep[fr] = (sim, tpl)
-        cells = [f"{ms(res[fr]['cm'])} / {ms(res[fr]['cx'])} | {ms(res[fr]['mx'])} | {ms(res[fr]['px'])}" for fr in FRAMES]
+        cells = [
+            f"{ms(res[fr]['cm'])} / {ms(res[fr]['cx'])} | {ms(res[fr]['mx'])} | {ms(res[fr]['px'])}"
+            for fr in FRAMES
+        ]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
         print(lines[-1], flush=True)
     lines.append("")
@@ -181,40 +218,57 @@ def abc_table(model, keep: dict) -> list[str]:
         abc = fr.to_params(Q)
         out[what] = abc[:, MARK].std(axis=0).mean(axis=0)
     lever = np.linalg.norm(h[MARK] - h[REF[0]], axis=1)
-    lines = ["## Is a less stable than b and c? (paper frame)", "",
-             f"Mean ICT head: |A| = {la:.1f} mm (earlobe -> inner eye corner), |B| = {lb:.1f} mm (earlobe -> nose tip),",
-             f"angle {np.degrees(np.arcsin(sine)):.1f} deg, |C| = |A||B| sin = {lc:.0f} mm^2; the muscle markers lie "
-             f"{lever.min():.0f}-{lever.max():.0f} mm from the origin (the lever arm).", "",
-             "| | a | b | c |",
-             "|---|---|---|---|",
-             f"| within-subject SD, 20 x 5 study (mean over MARK), raw | {sdw[0]:.4f} | {sdw[1]:.4f} | {sdw[2]:.2e} |",
-             f"| between-subject SD, raw | {sdb[0]:.4f} | {sdb[1]:.4f} | {sdb[2]:.2e} |",
-             f"| within-subject SD times the basis length, mm | {sdw[0] * la:.2f} | {sdw[1] * lb:.2f} | {sdw[2] * lc:.2f} |",
-             f"| SD from 0.5 mm on the 3 reference points only (Monte Carlo, no scanner) | {out['reference points only'][0]:.4f} | "
-             f"{out['reference points only'][1]:.4f} | {out['reference points only'][2]:.2e} |",
-             f"| SD from 0.5 mm on the markers only | {out['markers only'][0]:.4f} | {out['markers only'][1]:.4f} | "
-             f"{out['markers only'][2]:.2e} |",
-             f"| dual-basis length, parameter change per mm of point error along the worst direction | {dual[0]:.4f} | {dual[1]:.4f} | {dual[2]:.2e} |",
-             f"| the same times the basis length (mm of point error -> mm along A, B, C) | {dual[0] * la:.2f} | {dual[1] * lb:.2f} | {dual[2] * lc:.2f} |",
-             ""]
+    lines = [
+        "## Is a less stable than b and c? (paper frame)",
+        "",
+        f"Mean ICT head: |A| = {la:.1f} mm (earlobe -> inner eye corner), |B| = {lb:.1f} mm (earlobe -> nose tip),",
+        f"angle {np.degrees(np.arcsin(sine)):.1f} deg, |C| = |A||B| sin = {lc:.0f} mm^2; the muscle markers lie "
+        f"{lever.min():.0f}-{lever.max():.0f} mm from the origin (the lever arm).",
+        "",
+        "| | a | b | c |",
+        "|---|---|---|---|",
+        f"| within-subject SD, 20 x 5 study (mean over MARK), raw | {sdw[0]:.4f} | {sdw[1]:.4f} | {sdw[2]:.2e} |",
+        f"| between-subject SD, raw | {sdb[0]:.4f} | {sdb[1]:.4f} | {sdb[2]:.2e} |",
+        f"| within-subject SD times the basis length, mm | {sdw[0] * la:.2f} | {sdw[1] * lb:.2f} | {sdw[2] * lc:.2f} |",
+        f"| SD from 0.5 mm on the 3 reference points only (Monte Carlo, no scanner) | {out['reference points only'][0]:.4f} | "
+        f"{out['reference points only'][1]:.4f} | {out['reference points only'][2]:.2e} |",
+        f"| SD from 0.5 mm on the markers only | {out['markers only'][0]:.4f} | {out['markers only'][1]:.4f} | "
+        f"{out['markers only'][2]:.2e} |",
+        f"| dual-basis length, parameter change per mm of point error along the worst direction | {dual[0]:.4f} | {dual[1]:.4f} | {dual[2]:.2e} |",
+        f"| the same times the basis length (mm of point error -> mm along A, B, C) | {dual[0] * la:.2f} | {dual[1] * lb:.2f} | {dual[2] * lc:.2f} |",
+        "",
+    ]
     ratio_w = sdw[0] / sdw[1]
-    lines += [f"Within-subject SD of a / b = {ratio_w:.2f}; dual-basis ratio |a*| / |b*| = {dual[0] / dual[1]:.2f} = |B| / |A|.", ""]
+    lines += [
+        f"Within-subject SD of a / b = {ratio_w:.2f}; dual-basis ratio |a*| / |b*| = {dual[0] / dual[1]:.2f} = |B| / |A|.",
+        "",
+    ]
     return lines
 
 
 def calibration_table(model) -> list[str]:
-    lines = ["## Calibrating the smile", "",
-             "`simulate.calibrate_weight(model, frame=...)`: the noise-free pipeline (mean head, one scan pair, no pose) and a",
-             "secant search on the ICT weight of AU6 + AU12 until the template at intensity 1 moves the mean head's",
-             "mouth corners (ch_R, ch_L, mean of both) by the published posed-smile 9.28 mm.", "",
-             "| frame | ICT weight | mouth corner, template (mm) | direction, frontal view (deg up from lateral) | model's own vertex motion at that weight (mm, deg) |",
-             "|---|---|---|---|---|"]
+    lines = [
+        "## Calibrating the smile",
+        "",
+        "`simulate.calibrate_weight(model, frame=...)`: the noise-free pipeline (mean head, one scan pair, no pose) and a",
+        "secant search on the ICT weight of AU6 + AU12 until the template at intensity 1 moves the mean head's",
+        "mouth corners (ch_R, ch_L, mean of both) by the published posed-smile 9.28 mm.",
+        "",
+        "| frame | ICT weight | mouth corner, template (mm) | direction, frontal view (deg up from lateral) | model's own vertex motion at that weight (mm, deg) |",
+        "|---|---|---|---|---|",
+    ]
     for fr in ("paper", "normalised", "kabsch-normalised"):
         c = simulate.calibrate_weight(model, frame=fr)
-        lines.append(f"| {fr} | {c['weight']:.4f} | {c['mouth_corner_mm']:.2f} | {c['angle_deg']:.1f} | {c['model_mm']:.2f}, {c['model_angle_deg']:.1f} |")
-    lines += ["", f"`SMILE_WEIGHT = {simulate.SMILE_WEIGHT}` (kabsch-normalised, the frame of the built-in templates); landmarks.md's 0.55",
-              "is the model-only value 9.28 / 16.88. Published direction: about 47 deg (spontaneous smile, frontal view);",
-              "the ICT smile moves the corner more steeply (about 55 deg: 11.0 mm up for 7.8 mm out at weight 1).", ""]
+        lines.append(
+            f"| {fr} | {c['weight']:.4f} | {c['mouth_corner_mm']:.2f} | {c['angle_deg']:.1f} | {c['model_mm']:.2f}, {c['model_angle_deg']:.1f} |"
+        )
+    lines += [
+        "",
+        f"`SMILE_WEIGHT = {simulate.SMILE_WEIGHT}` (kabsch-normalised, the frame of the built-in templates); landmarks.md's 0.55",
+        "is the model-only value 9.28 / 16.88. Published direction: about 47 deg (spontaneous smile, frontal view);",
+        "the ICT smile moves the corner more steeply (about 55 deg: 11.0 mm up for 7.8 mm out at weight 1).",
+        "",
+    ]
     return lines
 
 
@@ -222,17 +276,23 @@ def builtin_table() -> list[str]:
     from faceexpr import templates
 
     h = templates.reference_head().points()
-    lines = ["## Built-in templates (`faceexpr.templates`)", "",
-             "Made by `python scripts/make_templates.py` (20 subjects x 5 trials, seed 1995, kabsch-normalised frame,",
-             "SMILE_WEIGHT for every AU at intensity 1; FACS letter B = 0.4). Motion of the mean head at intensity 1, mm:", "",
-             "| template | AUs | mouth corner ch_R | brow sci_R, up | lower lid pi_R | chin pg | max over 42 points |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "## Built-in templates (`faceexpr.templates`)",
+        "",
+        "Made by `python scripts/make_templates.py` (20 subjects x 5 trials, seed 1995, kabsch-normalised frame,",
+        "SMILE_WEIGHT for every AU at intensity 1; FACS letter B = 0.4). Motion of the mean head at intensity 1, mm:",
+        "",
+        "| template | AUs | mouth corner ch_R | brow sci_R, up | lower lid pi_R | chin pg | max over 42 points |",
+        "|---|---|---|---|---|---|---|",
+    ]
     ch, sci, pi, pg = SCHEME.indices(("ch_R", "sci_R", "pi_R", "pg"))
     for n in templates.names():
         t = templates.load(n)
         d = t.apply(h) - h
         L = np.linalg.norm(d, axis=1)
-        lines.append(f"| {n} | {'+'.join(t.provenance['aus'])} | {L[ch]:.2f} | {d[sci, 1]:+.2f} | {L[pi]:.2f} | {L[pg]:.2f} | {L.max():.2f} ({SCHEME.codes[int(np.argmax(L))]}) |")
+        lines.append(
+            f"| {n} | {'+'.join(t.provenance['aus'])} | {L[ch]:.2f} | {d[sci, 1]:+.2f} | {L[pi]:.2f} | {L[pg]:.2f} | {L.max():.2f} ({SCHEME.codes[int(np.argmax(L))]}) |"
+        )
     lines.append("")
     return lines
 
@@ -252,16 +312,20 @@ def main() -> None:
     body += calibration_table(model)
     body += builtin_table()
     took = time.perf_counter() - t0
-    head = ["# The paper's experiment on a simulated ICT cohort", "",
-            f"Command: `python benchmarks/simulate_study.py --reps {args.reps}` ({took:.0f} s)",
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores (shared), Python {sys.version.split()[0]}, NumPy {np.__version__}; "
-            f"date {datetime.date.today().isoformat()}", ""]
+    head = [
+        "# The paper's experiment on a simulated ICT cohort",
+        "",
+        f"Command: `python benchmarks/simulate_study.py --reps {args.reps}` ({took:.0f} s)",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores (shared), Python {sys.version.split()[0]}, NumPy {np.__version__}; "
+        f"date {datetime.date.today().isoformat()}",
+        "",
+    ]
     text = "\n".join(head + body) + "\n"
     if args.out and os.path.exists(args.out):  # keep the hand-written discussion below the tables
         with open(args.out, encoding="utf-8") as f:
             old = f.read()
         if NOTES in old:
-            text += "\n" + old[old.index(NOTES):]
+            text += "\n" + old[old.index(NOTES) :]
     if args.out:
         with open(args.out, "w", encoding="utf-8") as f:
             f.write(text)

@@ -20,9 +20,8 @@ import math
 import platform
 import time
 
-import numpy as np
-
 import faceexpr
+import numpy as np
 from faceexpr import simulate, templates
 from faceexpr.landmarks import SCHEME, Landmarks
 from faceexpr.raster import scan_from_mesh
@@ -31,7 +30,9 @@ from faceexpr.synthesis import apply_expression
 EXPRESSIONS = ("smile", "happiness", "sadness", "surprise", "fear", "anger", "disgust")
 VARIANTS = {
     "no morph": None,
-    "plain Beier-Neely (a=1 mm, no falloff, no correction)": dict(a=1.0, falloff_deg=None, correction_radius=None),
+    "plain Beier-Neely (a=1 mm, no falloff, no correction)": dict(
+        a=1.0, falloff_deg=None, correction_radius=None
+    ),
     "faceexpr default": {},
 }
 
@@ -50,7 +51,9 @@ def face_mask(scan, lm_pts) -> np.ndarray:
 
 def identity_case(model, seed: int, expression: str):
     rs = np.random.default_rng([seed, 0])
-    head = model.neutral.astype(np.float64) + np.tensordot(rs.standard_normal(len(model.identity_names)), model.identity_deltas, axes=1)
+    head = model.neutral.astype(np.float64) + np.tensordot(
+        rs.standard_normal(len(model.identity_names)), model.identity_deltas, axes=1
+    )
     left, right = simulate.expression_weights(model, expression)
     w = {k: left.get(k, 0.0) + right.get(k, 0.0) for k in set(left) | set(right)}
     names = model.expression_names
@@ -74,7 +77,7 @@ def main() -> None:
     model = faceexpr.datasets.ict_facekit()
     rows = []
     times = []
-    for expr in args.expressions:  # noqa: B007
+    for expr in args.expressions:
         tpl = templates.load(expr)
         res = {k: [] for k in VARIANTS}
         for i in range(args.identities):
@@ -87,7 +90,9 @@ def main() -> None:
                     t0 = time.perf_counter()
                     out = apply_expression(neutral, lm, tpl, 1.0, **kw)
                     times.append(time.perf_counter() - t0)
-                d = (out.range - truth.range)[mask & np.isfinite(out.range) & np.isfinite(truth.range)]
+                d = (out.range - truth.range)[
+                    mask & np.isfinite(out.range) & np.isfinite(truth.range)
+                ]
                 res[name].append(float(np.sqrt(np.mean(d.astype(np.float64) ** 2))))
         rows.append((expr, {k: (float(np.mean(v)), float(np.max(v))) for k, v in res.items()}))
         print(expr, {k: f"{m:.2f}/{x:.2f}" for k, (m, x) in rows[-1][1].items()}, flush=True)
@@ -106,7 +111,9 @@ def main() -> None:
         "|---|" + "---:|" * len(VARIANTS),
     ]
     for expr, r in rows:
-        lines.append(f"| {expr} | " + " | ".join(f"{m:.2f} / {x:.2f}" for m, x in r.values()) + " |")
+        lines.append(
+            f"| {expr} | " + " | ".join(f"{m:.2f} / {x:.2f}" for m, x in r.values()) + " |"
+        )
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:

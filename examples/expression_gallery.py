@@ -13,9 +13,8 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
 import faceexpr as fx
+import numpy as np
 from faceexpr import render as fr
 from faceexpr.synthesis import apply_expression
 
@@ -29,7 +28,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
 
-    scan, lm = fx.datasets.synthetic_head(seed=0, **({"n_theta": 160, "n_height": 160, "dy": 2.24} if args.small else {}))
+    scan, lm = fx.datasets.synthetic_head(
+        seed=0, **({"n_theta": 160, "n_height": 160, "dy": 2.24} if args.small else {})
+    )
     size = (140, 120) if args.small else (360, 300)
     mesh = scan.to_mesh()
     cam = fr.fit_camera(mesh, azimuth=15.0, size=size)
@@ -41,8 +42,11 @@ def main(argv=None) -> int:
         imgs.append(fr.render(res.to_mesh(), camera=cam, size=size))
         labels.append(name)
         disp = np.linalg.norm(tpl.apply(pts) - pts, axis=1)
-        moved[name] = {"max_target_mm": round(float(disp.max()), 2), "point": fx.SCHEME.codes[int(disp.argmax())],
-                       "range_changed_mm": round(float(np.nanmax(np.abs(res.range - scan.range))), 2)}
+        moved[name] = {
+            "max_target_mm": round(float(disp.max()), 2),
+            "point": fx.SCHEME.codes[int(disp.argmax())],
+            "range_changed_mm": round(float(np.nanmax(np.abs(res.range - scan.range))), 2),
+        }
     fr.save_png(fr.side_by_side(imgs, labels), args.out / "expressions.png")
     (args.out / "expressions.json").write_text(json.dumps(moved, indent=1))
     for k, v in moved.items():

@@ -18,9 +18,8 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
 import faceexpr as fx
+import numpy as np
 from faceexpr.demo import plot_template_png
 
 
@@ -35,7 +34,9 @@ def main(argv=None) -> int:
 
     model = fx.datasets.ict_facekit()
     n_subjects, n_trials = (3, 2) if args.small else (5, 5)
-    sim = fx.simulate.study(model, n_subjects=n_subjects, n_trials=n_trials, expression="smile", seed=args.seed)
+    sim = fx.simulate.study(
+        model, n_subjects=n_subjects, n_trials=n_trials, expression="smile", seed=args.seed
+    )
     sim.study.to_csv(args.out / "study.csv")
     template = fx.build_template(sim.study, "smile", bootstrap=200 if args.small else 2000)
     template.save(args.out / "smile_template.json")
@@ -43,14 +44,19 @@ def main(argv=None) -> int:
     err = sim.recovery_error(template)  # (42,) mm against the noise-free truth
     summary = {
         "design": f"{n_subjects} subjects x {n_trials} trials, seed {args.seed}",
-        "recovery_error_mm": {"median": round(float(np.median(err)), 3), "max": round(float(np.max(err)), 3),
-                              "per_point": {c: round(float(e), 3) for c, e in zip(fx.SCHEME.codes, err)}},
+        "recovery_error_mm": {
+            "median": round(float(np.median(err)), 3),
+            "max": round(float(np.max(err)), 3),
+            "per_point": {c: round(float(e), 3) for c, e in zip(fx.SCHEME.codes, err)},
+        },
         "plot": plotter,
         "seconds": round(time.perf_counter() - t0, 1),
     }
     (args.out / "recovery.json").write_text(json.dumps(summary, indent=1))
-    print(f"{summary['design']}: template recovered to median {summary['recovery_error_mm']['median']} mm, "
-          f"max {summary['recovery_error_mm']['max']} mm per feature point; {summary['seconds']} s")
+    print(
+        f"{summary['design']}: template recovered to median {summary['recovery_error_mm']['median']} mm, "
+        f"max {summary['recovery_error_mm']['max']} mm per feature point; {summary['seconds']} s"
+    )
     print(f"wrote {args.out}")
     return 0
 

@@ -20,9 +20,8 @@ import math
 import time
 from pathlib import Path
 
-import numpy as np
-
 import faceexpr as fx
+import numpy as np
 from faceexpr import render as fr
 from faceexpr.landmarks import project
 from faceexpr.synthesis import apply_expression, expression_targets
@@ -30,7 +29,9 @@ from faceexpr.synthesis import apply_expression, expression_targets
 EXPRESSIONS = ("happiness", "sadness", "surprise", "fear", "anger", "disgust")
 
 
-def mouth_corner_motion(neutral: fx.Scan, landmarks: fx.Landmarks, result: fx.Scan, template, intensity: float) -> dict:
+def mouth_corner_motion(
+    neutral: fx.Scan, landmarks: fx.Landmarks, result: fx.Scan, template, intensity: float
+) -> dict:
     """Track both mouth corners onto the result: their target (col, row), the radius there.
 
     Returns the 3-D displacement (mm), its components in the face's own frontal frame (the scan
@@ -41,7 +42,9 @@ def mouth_corner_motion(neutral: fx.Scan, landmarks: fx.Landmarks, result: fx.Sc
     g = result.grid
     nose = pts[fx.SCHEME.index("prn")]
     yaw = math.atan2(nose[0], nose[2])  # angle of the nose from +z about the vertical axis
-    rot = np.array([[math.cos(yaw), 0, -math.sin(yaw)], [0, 1, 0], [math.sin(yaw), 0, math.cos(yaw)]])
+    rot = np.array(
+        [[math.cos(yaw), 0, -math.sin(yaw)], [0, 1, 0], [math.sin(yaw), 0, math.cos(yaw)]]
+    )
     out = {}
     for code in ("ch_R", "ch_L"):
         i = fx.SCHEME.index(code)
@@ -66,9 +69,8 @@ def mouth_corner_motion(neutral: fx.Scan, landmarks: fx.Landmarks, result: fx.Sc
 
 def landmark_picture(scan: fx.Scan, lm: fx.Landmarks, path: Path) -> None:
     """The 42 points on the range image (left) and the texture (right), face region, 2x."""
-    from PIL import Image, ImageDraw
-
     from faceexpr.demo import preview_image
+    from PIL import Image, ImageDraw
 
     c0, c1, r0, r1 = 110, 400, 200, 400
     rng = np.nan_to_num((scan.range - 50.0) / 95.0 * 255.0, nan=0.0).clip(0, 255).astype(np.uint8)
@@ -79,7 +81,13 @@ def landmark_picture(scan: fx.Scan, lm: fx.Landmarks, path: Path) -> None:
     for k in range(2):
         for code, (c, r) in zip(fx.SCHEME.codes, lm.image):
             x, y = 2 * (c - c0 + k * (c1 - c0)), 2 * (r - r0)
-            colour = (255, 60, 60) if code.startswith("obi") else (60, 220, 90) if fx.SCHEME.types[fx.SCHEME.index(code)] == "REF" or code == "prn" else (255, 220, 0)
+            colour = (
+                (255, 60, 60)
+                if code.startswith("obi")
+                else (60, 220, 90)
+                if fx.SCHEME.types[fx.SCHEME.index(code)] == "REF" or code == "prn"
+                else (255, 220, 0)
+            )
             d.ellipse([x - 3, y - 3, x + 3, y + 3], fill=colour)
     img.save(path)
 
@@ -105,7 +113,9 @@ def main(argv=None) -> int:
     mesh = scan.to_mesh()
     nose = lm["prn"]
     az = math.degrees(math.atan2(nose[0], nose[2]))  # look at the face, not along +z
-    cam = fr.fit_camera(mesh, azimuth=az, size=size, center=(0.0, float(np.nanmean(mesh.vertices[:, 1])), 0.0))
+    cam = fr.fit_camera(
+        mesh, azimuth=az, size=size, center=(0.0, float(np.nanmean(mesh.vertices[:, 1])), 0.0)
+    )
 
     intensities = (1.0,) if args.small else (0.25, 0.5, 0.75, 1.0)
     imgs, labels, summary = [front(scan, cam, size)], ["neutral"], {}
@@ -120,16 +130,21 @@ def main(argv=None) -> int:
     imgs = [front(apply_expression(scan, lm, fx.templates.load(n), 1.0), cam, size) for n in names]
     fr.save_png(fr.side_by_side(imgs, list(names)), args.out / "fran_expressions.png")
 
-    summary["literature"] = {"displacement_mm": "9.28 +- 2.83 (6.45-12.11), Jorge Jr et al. 2012",
-                             "frontal_angle_deg": "about 47, up and out (AJODO 2005)",
-                             "accepted": "6-13 mm, 35-60 degrees"}
+    summary["literature"] = {
+        "displacement_mm": "9.28 +- 2.83 (6.45-12.11), Jorge Jr et al. 2012",
+        "frontal_angle_deg": "about 47, up and out (AJODO 2005)",
+        "accepted": "6-13 mm, 35-60 degrees",
+    }
     summary["seconds"] = round(time.perf_counter() - t0, 1)
     (args.out / "fran_smile.json").write_text(json.dumps(summary, indent=1))
     s1 = summary["smile_1"]
     for code in ("ch_R", "ch_L"):
         m = s1[code]
-        print(f"{code}: {m['displacement_mm']} mm (lateral {m['lateral_mm']}, up {m['up_mm']}, forward {m['forward_mm']}), "
-              f"frontal angle {m['frontal_angle_deg']} deg")
+        print(
+            f"{code}: {m['displacement_mm']} mm "
+            f"(lateral {m['lateral_mm']}, up {m['up_mm']}, forward {m['forward_mm']}), "
+            f"frontal angle {m['frontal_angle_deg']} deg"
+        )
     print(f"wrote {args.out} in {summary['seconds']} s")
     return 0
 

@@ -27,9 +27,8 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
-
 import faceexpr as fx
+import numpy as np
 from faceexpr import mediapipe as mp
 from faceexpr import render as fr
 from faceexpr.synthesis import apply_expression
@@ -38,14 +37,19 @@ from faceexpr.synthesis import apply_expression
 def lee_perry_smith(n: int = 512) -> tuple[fx.Scan, fx.Landmarks, dict]:
     mesh = fx.read_mesh(fx.datasets.data_path("lee-perry-smith/LeePerrySmith.glb", download=False))
     raw = mesh.vertices.astype(np.float64) / 1000.0  # read_mesh took the file's units for metres
-    can = mp.read_canonical_obj(fx.datasets.data_path("mediapipe-canonical/canonical_face_model.obj", download=False))
+    can = mp.read_canonical_obj(
+        fx.datasets.data_path("mediapipe-canonical/canonical_face_model.obj", download=False)
+    )
     fitted, s, rms = mp.align_canonical(can, raw, scales=[0.19, 0.205, 0.22], iterations=25)
     mm = 10.0 / s  # canonical cm -> mm, per mesh unit
     verts = raw * mm
     fitted = fitted * mm
     chin = fitted[152, 1]  # MediaPipe 152: menton
     head = verts[verts[:, 1] > chin - 20.0]
-    axis = (float(0.5 * (head[:, 0].min() + head[:, 0].max())), float(0.5 * (head[:, 2].min() + head[:, 2].max())))
+    axis = (
+        float(0.5 * (head[:, 0].min() + head[:, 0].max())),
+        float(0.5 * (head[:, 2].min() + head[:, 2].max())),
+    )
     y0 = chin - 60.0
     dy = (head[:, 1].max() + 5.0 - y0) / (n - 1)
     grid = fx.CylGrid.full_circle(n, n, float(dy), y0=float(y0))
@@ -56,9 +60,18 @@ def lee_perry_smith(n: int = 512) -> tuple[fx.Scan, fx.Landmarks, dict]:
     face["prn"] = mp.nose_tip_from_range(scan, face["prn"])
     for side in ("R", "L"):
         face[f"obi_{side}"] = mp.earlobe_from_range(scan, face, side)
-    lm = fx.lookup(scan, fx.Landmarks.from_image(face, meta={"source": "LeePerrySmith.glb via MediaPipe canonical ICP"}))
-    info = {"mm_per_file_unit": round(mm, 3), "icp_rms_mm": round(rms * mm, 2), "axis_mm": [round(a, 1) for a in axis],
-            "grid": list(grid.as_tuple())}
+    lm = fx.lookup(
+        scan,
+        fx.Landmarks.from_image(
+            face, meta={"source": "LeePerrySmith.glb via MediaPipe canonical ICP"}
+        ),
+    )
+    info = {
+        "mm_per_file_unit": round(mm, 3),
+        "icp_rms_mm": round(rms * mm, 2),
+        "axis_mm": [round(a, 1) for a in axis],
+        "grid": list(grid.as_tuple()),
+    }
     return scan, lm, info
 
 
@@ -78,18 +91,32 @@ def main(argv=None) -> int:
     cam = fr.fit_camera(mesh, azimuth=az, size=size)
     cam20 = fr.fit_camera(mesh, azimuth=az + 25.0, size=size)
     imgs = [fr.render(m, camera=c, size=size) for c in (cam, cam20) for m in (mesh, res.to_mesh())]
-    fr.save_png(fr.side_by_side(imgs, ["neutral", "smile", "neutral", "smile"]), args.out / "lps_smile.png")
+    fr.save_png(
+        fr.side_by_side(imgs, ["neutral", "smile", "neutral", "smile"]), args.out / "lps_smile.png"
+    )
     ref = {}
     for side in "RL":
         o, e, n = (lm[c] for c in fx.SCHEME.reference(side))
         a, b = e - o, n - o
-        ref[side] = {"earlobe_inner_eye_mm": round(float(np.linalg.norm(a)), 1), "earlobe_nose_mm": round(float(np.linalg.norm(b)), 1),
-                     "angle_deg": round(math.degrees(math.acos(a @ b / np.linalg.norm(a) / np.linalg.norm(b))), 1)}
-    from smile_on_fran import mouth_corner_motion  # the same measurement as on Fran (examples/ is on sys.path)
+        ref[side] = {
+            "earlobe_inner_eye_mm": round(float(np.linalg.norm(a)), 1),
+            "earlobe_nose_mm": round(float(np.linalg.norm(b)), 1),
+            "angle_deg": round(
+                math.degrees(math.acos(a @ b / np.linalg.norm(a) / np.linalg.norm(b))), 1
+            ),
+        }
+    from smile_on_fran import (
+        mouth_corner_motion,
+    )  # the same measurement as on Fran (examples/ is on sys.path)
 
-    info.update({"reference_vectors": ref, "smile_1": mouth_corner_motion(scan, lm, res, smile, 1.0),
-                 # the mesh's mouth is a slit whose samples hit the inside: they move with the lips
-                 "range_changed_max_mm": round(float(np.nanmax(np.abs(res.range - scan.range))), 2)})
+    info.update(
+        {
+            "reference_vectors": ref,
+            "smile_1": mouth_corner_motion(scan, lm, res, smile, 1.0),
+            # the mesh's mouth is a slit whose samples hit the inside: they move with the lips
+            "range_changed_max_mm": round(float(np.nanmax(np.abs(res.range - scan.range))), 2),
+        }
+    )
     (args.out / "lps_smile.json").write_text(json.dumps(info, indent=1))
     print(json.dumps(info, indent=1))
     return 0

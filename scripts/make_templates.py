@@ -17,9 +17,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 import faceexpr
+import numpy as np
 from faceexpr import simulate
 from faceexpr.datasets import ict_facekit
 from faceexpr.landmarks import Landmarks, _atomic_write_text
@@ -28,8 +27,28 @@ from faceexpr.templates import dumps
 
 ICT_COMMIT = "da5f95a607f5e6b37755b38d3385d7f2853732e5"
 OUT = Path(__file__).resolve().parents[1] / "python" / "faceexpr" / "templates"
-BUILT_IN = ("smile", "happiness", "sadness", "surprise", "fear", "anger", "disgust",
-            "AU1", "AU2", "AU4", "AU5", "AU6", "AU7", "AU9", "AU12", "AU15", "AU16", "AU20", "AU23", "AU26")
+BUILT_IN = (
+    "smile",
+    "happiness",
+    "sadness",
+    "surprise",
+    "fear",
+    "anger",
+    "disgust",
+    "AU1",
+    "AU2",
+    "AU4",
+    "AU5",
+    "AU6",
+    "AU7",
+    "AU9",
+    "AU12",
+    "AU15",
+    "AU16",
+    "AU20",
+    "AU23",
+    "AU26",
+)
 
 
 def main() -> None:
@@ -38,7 +57,11 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=5)
     ap.add_argument("--seed", type=int, default=1995)
     ap.add_argument("--frame", default="kabsch-normalised")
-    ap.add_argument("--calibrate", action="store_true", help="re-run the smile calibration instead of using SMILE_WEIGHT")
+    ap.add_argument(
+        "--calibrate",
+        action="store_true",
+        help="re-run the smile calibration instead of using SMILE_WEIGHT",
+    )
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args()
     model = ict_facekit()
@@ -48,11 +71,18 @@ def main() -> None:
         print(f"calibration: {cal}")
         weight = round(cal["weight"], 4)
     command = " ".join(["python scripts/make_templates.py", *sys.argv[1:]])
-    ref = Landmarks.from_points(model.neutral.astype(np.float64)[faceexpr.SCHEME.ict_vertex],
-                                meta={"source": f"mean ICT Face Model head (github.com/ICT-VGL/ICT-FaceKit @ {ICT_COMMIT}, "
-                                                "MIT licence, USC Institute for Creative Technologies): ict_vertex of landmarks42.csv",
-                                      "units": "mm", "axes": "ICT: y up, z forward, +x toward the subject's left"})
-    _atomic_write_text(args.out / "reference_head.json", __import__("json").dumps(ref.to_json(), indent=1))
+    ref = Landmarks.from_points(
+        model.neutral.astype(np.float64)[faceexpr.SCHEME.ict_vertex],
+        meta={
+            "source": f"mean ICT Face Model head (github.com/ICT-VGL/ICT-FaceKit @ {ICT_COMMIT}, "
+            "MIT licence, USC Institute for Creative Technologies): ict_vertex of landmarks42.csv",
+            "units": "mm",
+            "axes": "ICT: y up, z forward, +x toward the subject's left",
+        },
+    )
+    _atomic_write_text(
+        args.out / "reference_head.json", __import__("json").dumps(ref.to_json(), indent=1)
+    )
     for name in BUILT_IN:
         t0 = time.perf_counter()
         sim = simulate.study(model, args.subjects, args.trials, name, args.seed, weight=weight)
@@ -68,14 +98,20 @@ def main() -> None:
             "aus": list(simulate.EXPRESSIONS[name]),
             "ict_weights_at_intensity_1": {k: round(v, 6) for k, v in sim.weights.items()},
             "calibration_weight": weight,
-            "calibration": "SMILE_WEIGHT: ICT weight at which the smile template moves the mean head's mouth corners by 9.28 mm",
+            "calibration": (
+                "SMILE_WEIGHT: ICT weight at which the smile template moves the mean head's "
+                "mouth corners by 9.28 mm"
+            ),
             "simulation": sim.params | {"model": "ict_skin_shapes.npz"},
             "mean_head_mouth_corner_mm": round(L, 3),
             "mean_head_mouth_corner_angle_deg": round(ang, 1),
             "snapped_markers": int(sim.snapped.sum()),
         }
         _atomic_write_text(args.out / f"{name}.json", dumps(tpl))
-        print(f"{name:10s} mouth corner {L:5.2f} mm at {ang:5.1f} deg   ({time.perf_counter() - t0:.1f} s)", flush=True)
+        print(
+            f"{name:10s} mouth corner {L:5.2f} mm at {ang:5.1f} deg   ({time.perf_counter() - t0:.1f} s)",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

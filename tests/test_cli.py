@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import json
 
+import faceexpr
 import numpy as np
 import pytest
-
-import faceexpr
 from faceexpr.cli import main
 
 
@@ -36,20 +35,62 @@ def test_convert_scan_and_mesh(head_files, tmp_path):
     assert main(["convert", str(d / "head.exr"), str(tmp_path / "head.ply")]) == 0
     mesh = faceexpr.read_mesh(tmp_path / "head.ply")
     assert len(mesh.triangles) > 0
-    assert main(["convert", str(tmp_path / "head.ply"), str(tmp_path / "again.exr"), "--n-theta", "128",
-                 "--n-height", "128", "--dy", "2.8"]) == 0
+    assert (
+        main(
+            [
+                "convert",
+                str(tmp_path / "head.ply"),
+                str(tmp_path / "again.exr"),
+                "--n-theta",
+                "128",
+                "--n-height",
+                "128",
+                "--dy",
+                "2.8",
+            ]
+        )
+        == 0
+    )
     assert faceexpr.read_scan(tmp_path / "again.exr").grid.n_theta == 128
 
 
 def test_apply_animate_render(head_files, tmp_path):
     d, scan, _ = head_files
     out = tmp_path / "smile.exr"
-    assert main(["apply", str(d / "head.exr"), str(d / "head.json"), "--template", "smile", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "apply",
+                str(d / "head.exr"),
+                str(d / "head.json"),
+                "--template",
+                "smile",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     smiled = faceexpr.read_scan(out)
     assert np.nanmax(np.abs(smiled.range - scan.range)) > 1.0
     gif = tmp_path / "a.gif"
-    assert main(["animate", str(d / "head.exr"), str(d / "head.json"), "--frames", "3", "--size", "64",
-                 "--out", str(gif), "-q"]) == 0
+    assert (
+        main(
+            [
+                "animate",
+                str(d / "head.exr"),
+                str(d / "head.json"),
+                "--frames",
+                "3",
+                "--size",
+                "64",
+                "--out",
+                str(gif),
+                "-q",
+            ]
+        )
+        == 0
+    )
     from PIL import Image
 
     with Image.open(gif) as im:

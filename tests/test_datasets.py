@@ -7,10 +7,9 @@ import importlib.util
 import math
 from pathlib import Path
 
+import faceexpr.datasets as ds
 import numpy as np
 import pytest
-
-import faceexpr.datasets as ds
 from faceexpr.landmarks import SCHEME, lookup
 from faceexpr.scan import Mesh, Scan
 
@@ -49,7 +48,10 @@ def test_resolution_order(isolated, monkeypatch):
 
 
 def test_missing_file_names_the_places(isolated):
-    with pytest.raises(FileNotFoundError, match=r"'fran/fran_cut' not found; searched .*proj/shared/data/fran/fran_cut"):
+    with pytest.raises(
+        FileNotFoundError,
+        match=r"'fran/fran_cut' not found; searched .*proj/shared/data/fran/fran_cut",
+    ):
         ds.data_path("fran/fran_cut", download=False)
     with pytest.raises(FileNotFoundError, match="no public origin"):
         ds.data_path("ict-facekit/ict_skin_shapes.npz")
@@ -68,7 +70,9 @@ def test_download_to_cache_checks_sha256(isolated, monkeypatch):
     # a wrong checksum is refused and nothing is left in the cache
     origin2 = _put(isolated / "origin", "fran_cut.ppm", b"tampered")
     monkeypatch.setitem(ds.REGISTRY, "fran/fran_cut.ppm", (origin2.as_uri(), good))
-    with pytest.raises(ValueError, match=r"fran/fran_cut.ppm: checksum check failed .* \(expected sha256 " + good):
+    with pytest.raises(
+        ValueError, match=r"fran/fran_cut.ppm: checksum check failed .* \(expected sha256 " + good
+    ):
         ds.data_path("fran/fran_cut.ppm")
     assert not (isolated / "cache" / "fran" / "fran_cut.ppm").exists()
     with pytest.raises(FileNotFoundError):
@@ -82,7 +86,10 @@ def test_registry_matches_readme_and_shared_files(data_dir):
         assert hashlib.sha256((data_dir / rel).read_bytes()).hexdigest() == sha
 
 
-@pytest.mark.skipif(importlib.util.find_spec("faceexpr.io") is None, reason="faceexpr.io (formats area) not merged yet")
+@pytest.mark.skipif(
+    importlib.util.find_spec("faceexpr.io") is None,
+    reason="faceexpr.io (formats area) not merged yet",
+)
 def test_fran(data_dir, monkeypatch):
     monkeypatch.setenv("FACEEXPR_DATA_DIR", str(data_dir))
     scan = ds.fran()
@@ -93,6 +100,7 @@ def test_fran(data_dir, monkeypatch):
 
 # --- ICT ---------------------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def ict(data_dir):
     return ds.ict_facekit(data_dir / "ict-facekit" / "ict_skin_shapes.npz")
@@ -102,7 +110,9 @@ def test_ict_npz(ict, data_dir):
     with np.load(data_dir / "ict-facekit" / "ict_skin_shapes.npz") as d:
         np.testing.assert_allclose(ict.neutral, d["neutral"] * 10.0, rtol=1e-6)
         k = list(d["expression_names"]).index("mouthSmile_L")
-        np.testing.assert_allclose(ict.expression_deltas[k], d["expression_deltas"][k] * 10.0, rtol=1e-6)
+        np.testing.assert_allclose(
+            ict.expression_deltas[k], d["expression_deltas"][k] * 10.0, rtol=1e-6
+        )
     assert ict.neutral.shape == (11248, 3) and ict.neutral.dtype == np.float32
     assert len(ict.expression_names) == 53 and ict.identity_deltas.shape == (100, 11248, 3)
     assert ict.triangles.shape == (2 * 11144, 3)  # all quads
@@ -111,23 +121,43 @@ def test_ict_npz(ict, data_dir):
 
 
 def test_ict_obj_folder_matches_npz(ict, data_dir):
-    obj = ds.ict_facekit(data_dir / "ict-facekit")  # folder with generic_neutral_mesh.obj -> upstream layout
-    assert obj.expression_names == ["cheekSquint_L", "cheekSquint_R", "mouthSmile_L", "mouthSmile_R"]
+    obj = ds.ict_facekit(
+        data_dir / "ict-facekit"
+    )  # folder with generic_neutral_mesh.obj -> upstream layout
+    assert obj.expression_names == [
+        "cheekSquint_L",
+        "cheekSquint_R",
+        "mouthSmile_L",
+        "mouthSmile_R",
+    ]
     np.testing.assert_allclose(obj.neutral, ict.neutral, atol=1e-3)
     for i, n in enumerate(obj.expression_names):
-        np.testing.assert_allclose(obj.expression_deltas[i], ict.expression_deltas[ict.expression_names.index(n)], atol=1e-3)
-    assert {tuple(t) for t in np.sort(obj.triangles, 1)} == {tuple(t) for t in np.sort(ict.triangles, 1)}
+        np.testing.assert_allclose(
+            obj.expression_deltas[i],
+            ict.expression_deltas[ict.expression_names.index(n)],
+            atol=1e-3,
+        )
+    assert {tuple(t) for t in np.sort(obj.triangles, 1)} == {
+        tuple(t) for t in np.sort(ict.triangles, 1)
+    }
 
 
 def test_ict_subject_and_au_weights(ict, rng):
     w = rng.standard_normal(100)
     m = ict.subject(w, {"mouthSmile_L": 1.0})
     assert isinstance(m, Mesh) and m.vertices.shape == (11248, 3)
-    want = ict.neutral.astype(np.float64) + np.einsum("i,ivk->vk", w, ict.identity_deltas.astype(np.float64))
+    want = ict.neutral.astype(np.float64) + np.einsum(
+        "i,ivk->vk", w, ict.identity_deltas.astype(np.float64)
+    )
     want += ict.expression_deltas[ict.expression_names.index("mouthSmile_L")]
     np.testing.assert_allclose(m.vertices, want, atol=1e-3)
     smile = ict.au_weights({"AU6": 1.0, "AU12": 1.0})
-    assert smile == {"cheekSquint_L": 1.0, "cheekSquint_R": 1.0, "mouthSmile_L": 1.0, "mouthSmile_R": 1.0}
+    assert smile == {
+        "cheekSquint_L": 1.0,
+        "cheekSquint_R": 1.0,
+        "mouthSmile_L": 1.0,
+        "mouthSmile_R": 1.0,
+    }
     assert ict.au_weights(["AU12"], side="L") == {"mouthSmile_L": 1.0, "mouthSmile_R": 0.0}
     assert ict.au_weights({"AU26": 1.0}, side="R") == {"jawOpen": 0.25}
     # the spec value: the ICT mouth corner moves 16.9 mm under AU6+AU12 at weight 1
@@ -147,6 +177,7 @@ def test_ict_missing_path(tmp_path):
 
 # --- synthetic head ----------------------------------------------------------------------------
 
+
 def test_synthetic_head_landmarks_are_exact_on_the_range_image():
     scan, lm = ds.synthetic_head(0)
     assert scan.shape == (512, 512) and scan.grid.is_periodic and scan.texture is not None
@@ -159,7 +190,9 @@ def test_synthetic_head_landmarks_are_exact_on_the_range_image():
     # mirror symmetry of the mean head
     s0, l0 = ds.synthetic_head(0, variation=0.0)
     for i, m in enumerate(SCHEME.mirror):
-        np.testing.assert_allclose(l0.xyz[m] * [-1, 1, 1], l0.xyz[i], atol=0.7)  # one column at the most
+        np.testing.assert_allclose(
+            l0.xyz[m] * [-1, 1, 1], l0.xyz[i], atol=0.7
+        )  # one column at the most
 
 
 def test_synthetic_head_is_deterministic_and_varies_by_seed():

@@ -16,7 +16,9 @@ TINY_HEADER = (
     "NLG=4\nLGINCR=1570796\nLGMIN=0\nLGMAX=3\nNLT=3\nLTINCR=1000\nLTMIN=0\nLTMAX=2\nRMIN=0\n"
     "RMAX=131068\nRSHIFT=2\nLGSHIFT=0\nSCALE=100.00\nRPROP=100.00\nDATA=\n"
 )
-TINY_DATA = bytes.fromhex("61a8 61a8 61a8 61a8 8000 30d4 ff06 0000 7fff 0001 0002 0003".replace(" ", ""))
+TINY_DATA = bytes.fromhex(
+    "61a8 61a8 61a8 61a8 8000 30d4 ff06 0000 7fff 0001 0002 0003".replace(" ", "")
+)
 
 
 def canon_points(scan: faceexpr.Scan, lt: np.ndarray, lg: np.ndarray) -> np.ndarray:
@@ -54,13 +56,24 @@ def check_tiny(s: faceexpr.Scan) -> None:
     assert at(s, 0, 2) == np.float32(-1.0)
     assert at(s, 1, 2) == 0.0
     assert at(s, 2, 2) == np.float32(131.068)
-    assert [at(s, lt, 3) for lt in range(3)] == [np.float32(0.004), np.float32(0.008), np.float32(0.012)]
+    assert [at(s, lt, 3) for lt in range(3)] == [
+        np.float32(0.004),
+        np.float32(0.008),
+        np.float32(0.012),
+    ]
     lt, lg = np.meshgrid(np.arange(3), np.arange(4), indexing="ij")
     p = canon_points(s, lt, lg)
     expect = {
-        (0, 0): (0, 0, -100.0), (2, 0): (0, 2, -100.0), (0, 1): (100.0, 0, -3.3e-5),
-        (2, 1): (50.0, 2, -1.6e-5), (0, 2): (0, 0, -1.0), (1, 2): (0, 1, 0), (2, 2): (0, 2, 131.068),
-        (0, 3): (-0.004, 0, 0), (1, 3): (-0.008, 1, 0), (2, 3): (-0.012, 2, 0),
+        (0, 0): (0, 0, -100.0),
+        (2, 0): (0, 2, -100.0),
+        (0, 1): (100.0, 0, -3.3e-5),
+        (2, 1): (50.0, 2, -1.6e-5),
+        (0, 2): (0, 0, -1.0),
+        (1, 2): (0, 1, 0),
+        (2, 2): (0, 2, 131.068),
+        (0, 3): (-0.004, 0, 0),
+        (1, 3): (-0.008, 1, 0),
+        (2, 3): (-0.012, 2, 0),
     }
     for (lt_, lg_), xyz in expect.items():
         np.testing.assert_allclose(p[lt_, lg_], xyz, atol=1e-4, err_msg=f"lt {lt_} lg {lg_}")
@@ -100,12 +113,12 @@ def test_binary_layouts_built_from_the_spec_table(tmp_path: Path, layout: int) -
         128: {"flags": 68, "ltincr": 72, "ltmin": 92, "scale": 112},
     }[layout]
     for o, v in [(58, 3), (60, 4), (62, 2), (64, 0)]:
-        b[o:o + 2] = v.to_bytes(2, "big")
-    b[off["flags"]:off["flags"] + 4] = (0x800 | 0x2000).to_bytes(4, "big")  # COLOR + INSIDE_OUT
-    b[off["ltincr"]:off["ltincr"] + 8] = (1000).to_bytes(4, "big") + (1570796).to_bytes(4, "big")
+        b[o : o + 2] = v.to_bytes(2, "big")
+    b[off["flags"] : off["flags"] + 4] = (0x800 | 0x2000).to_bytes(4, "big")  # COLOR + INSIDE_OUT
+    b[off["ltincr"] : off["ltincr"] + 8] = (1000).to_bytes(4, "big") + (1570796).to_bytes(4, "big")
     for k, v in enumerate([0, 2, 1, 3]):
-        b[off["ltmin"] + 2 * k:off["ltmin"] + 2 * k + 2] = v.to_bytes(2, "big")
-    b[off["scale"]:off["scale"] + 8] = np.array([55.5], ">f8").tobytes()
+        b[off["ltmin"] + 2 * k : off["ltmin"] + 2 * k + 2] = v.to_bytes(2, "big")
+    b[off["scale"] : off["scale"] + 8] = np.array([55.5], ">f8").tobytes()
     if layout == 128:
         b[120:128] = np.array([80.0], ">f8").tobytes()
     p = tmp_path / f"tiny{layout}.cyb"
@@ -138,13 +151,17 @@ def test_fran_header_and_samples_match_spec_9_1(fran_path: Path) -> None:
     assert m["name"] == "Unnamed" and m["space"] == "cylindrical"
     assert m["flags"] == ["COLOR", "FILLED"]
     assert np.isnan(at(s, 0, 0))
-    table = [(119, 180, 90.616, (72.7820, 95.2, 53.9819)), (216, 246, 141.160, (17.2742, 172.8, 140.0991)),
-             (200, 256, 111.368, (-0.0044, 160.0, 111.3680)), (314, 314, 74.936, (-48.9489, 251.2, 56.7398))]
+    table = [
+        (119, 180, 90.616, (72.7820, 95.2, 53.9819)),
+        (216, 246, 141.160, (17.2742, 172.8, 140.0991)),
+        (200, 256, 111.368, (-0.0044, 160.0, 111.3680)),
+        (314, 314, 74.936, (-48.9489, 251.2, 56.7398)),
+    ]
     for lt, lg, r, xyz in table:
         assert at(s, lt, lg) == np.float32(r)
         np.testing.assert_allclose(canon_points(s, np.array(lt), np.array(lg)), xyz, atol=1e-4)
     assert int(np.isnan(s.range).sum()) == 146_980
-    win = s.range[511 - 314:511 - 119 + 1, 180:315]
+    win = s.range[511 - 314 : 511 - 119 + 1, 180:315]
     assert not np.isnan(win).any()
     assert np.nanmin(s.range) == np.float32(51.512) and np.nanmax(s.range) == np.float32(141.16)
     # the nose tip is the largest radius
@@ -208,7 +225,11 @@ def test_radius_float_round_trips_to_the_same_raw(tmp_path: Path, rng: np.random
         n = raw.size  # 65535 = 3 * 5 * 17 * 257
         nlt, nlg = 257, n // 257
         header = TINY_HEADER.replace("NLT=3", f"NLT={nlt}").replace("NLG=4", f"NLG={nlg}")
-        header = header.replace("RSHIFT=2", f"RSHIFT={rshift}").replace("LTMAX=2", f"LTMAX={nlt - 1}").replace("LGMAX=3", f"LGMAX={nlg - 1}")
+        header = (
+            header.replace("RSHIFT=2", f"RSHIFT={rshift}")
+            .replace("LTMAX=2", f"LTMAX={nlt - 1}")
+            .replace("LGMAX=3", f"LGMAX={nlg - 1}")
+        )
         p = tmp_path / f"all{rshift}.echo"
         p.write_bytes(header.encode() + raw.astype(">i2").tobytes())
         s = read_scan(p)
@@ -219,7 +240,9 @@ def test_radius_float_round_trips_to_the_same_raw(tmp_path: Path, rng: np.random
 
 def test_unknown_keys_windows_and_flags_survive(tmp_path: Path) -> None:
     h = TINY_HEADER.replace("SPACE=CYLINDRICAL\n", "SPACE=CYLINDRICAL\nINSIDE_OUT=TRUE\n")
-    h = h.replace("LGMIN=0\nLGMAX=3\n", "LGMIN=1\n").replace("RPROP=100.00\n", "RPROP=33.333\nSMOOTHED=1\nLTSHIFT=7\nVENDOR=x y\n")
+    h = h.replace("LGMIN=0\nLGMAX=3\n", "LGMIN=1\n").replace(
+        "RPROP=100.00\n", "RPROP=33.333\nSMOOTHED=1\nLTSHIFT=7\nVENDOR=x y\n"
+    )
     p = tmp_path / "odd"
     p.write_bytes(h.encode() + TINY_DATA)
     s = read_scan(p)
@@ -247,7 +270,12 @@ def test_tolerant_reader_crlf_first_match_trim(tmp_path: Path) -> None:
 
 def test_theta_righthand_reverses_columns(tmp_path: Path) -> None:
     p = tmp_path / "rh"
-    p.write_bytes(TINY_HEADER.replace("SPACE=CYLINDRICAL\n", "SPACE=CYLINDRICAL\nTHETA_RIGHTHAND=TRUE\n").encode() + TINY_DATA)
+    p.write_bytes(
+        TINY_HEADER.replace(
+            "SPACE=CYLINDRICAL\n", "SPACE=CYLINDRICAL\nTHETA_RIGHTHAND=TRUE\n"
+        ).encode()
+        + TINY_DATA
+    )
     s = read_scan(p)
     assert s.grid.dtheta > 0
     assert s.grid.theta0 == pytest.approx(-3 * 1.570796)
@@ -266,7 +294,9 @@ def test_fresh_scan_writes_and_reads_back(tmp_path: Path, rng: np.random.Generat
     r[rng.random(grid.shape) < 0.1] = np.nan
     s = faceexpr.Scan(r, grid)
     t = read_scan(write_scan(s, tmp_path / "fresh.cyb"))
-    assert t.grid.n_theta == 64 and t.grid.dy == 1.25 and t.grid.theta0 == 0.2 and t.grid.y0 == -30.0
+    assert (
+        t.grid.n_theta == 64 and t.grid.dy == 1.25 and t.grid.theta0 == 0.2 and t.grid.y0 == -30.0
+    )
     assert t.grid.dtheta == round(2 * np.pi / 64 * 1e6) * 1e-6
     step = 2 ** t.meta["rshift"] / 1000
     np.testing.assert_array_equal(np.isnan(t.range), np.isnan(r))
@@ -276,7 +306,12 @@ def test_fresh_scan_writes_and_reads_back(tmp_path: Path, rng: np.random.Generat
 
 def test_cartesian_space_gives_spec_points(tmp_path: Path) -> None:
     p = tmp_path / "cart"
-    p.write_bytes(TINY_HEADER.replace("CYLINDRICAL", "CARTESIAN").replace("LGINCR=1570796", "LGINCR=500").encode() + TINY_DATA)
+    p.write_bytes(
+        TINY_HEADER.replace("CYLINDRICAL", "CARTESIAN")
+        .replace("LGINCR=1570796", "LGINCR=500")
+        .encode()
+        + TINY_DATA
+    )
     s = read_scan(p)
     assert s.meta["space"] == "cartesian"
     pts = faceexpr.cartesian_points(s)
@@ -285,7 +320,9 @@ def test_cartesian_space_gives_spec_points(tmp_path: Path) -> None:
     np.testing.assert_allclose(pts[0, 1], (-0.5, 2.0, 50.0))
     assert np.isnan(pts[1, 1]).all()
     with pytest.raises(ValueError, match="Cartesian"):
-        faceexpr.cartesian_points(read_scan(write_scan(faceexpr.Scan(s.range, s.grid), tmp_path / "cyl")))
+        faceexpr.cartesian_points(
+            read_scan(write_scan(faceexpr.Scan(s.range, s.grid), tmp_path / "cyl"))
+        )
 
 
 # ------------------------------------------------------------------------------------------
@@ -329,29 +366,58 @@ def test_data_shorter_than_header_says(tmp_path: Path) -> None:
 @pytest.mark.parametrize("key", ["NLT", "NLG", "LGSHIFT", "LTINCR", "LGINCR", "RSHIFT"])
 def test_missing_mandatory_key(tmp_path: Path, key: str) -> None:
     h = re.sub(rf"^{key}=.*\n", "", TINY_HEADER, flags=re.MULTILINE)
-    expect_format_error(hostile(tmp_path, f"no_{key}", h.encode() + TINY_DATA), f"missing mandatory key {key}")
+    expect_format_error(
+        hostile(tmp_path, f"no_{key}", h.encode() + TINY_DATA), f"missing mandatory key {key}"
+    )
 
 
 def test_no_data_terminator_within_4kb(tmp_path: Path) -> None:
     h = TINY_HEADER.replace("DATA=\n", "COMMENT=" + "x" * 5000 + "\nDATA=\n")
-    expect_format_error(hostile(tmp_path, "long", h.encode() + TINY_DATA), "DATA=", "byte offset 4096")
+    expect_format_error(
+        hostile(tmp_path, "long", h.encode() + TINY_DATA), "DATA=", "byte offset 4096"
+    )
 
 
-@pytest.mark.parametrize("nlt,nlg", [(100_000, 100_000), (2**62, 4), (9223372036854775807, 9223372036854775807)])
-def test_huge_or_overflowing_grid_is_refused_before_allocation(tmp_path: Path, nlt: int, nlg: int) -> None:
+@pytest.mark.parametrize(
+    "nlt,nlg", [(100_000, 100_000), (2**62, 4), (9223372036854775807, 9223372036854775807)]
+)
+def test_huge_or_overflowing_grid_is_refused_before_allocation(
+    tmp_path: Path, nlt: int, nlg: int
+) -> None:
     h = TINY_HEADER.replace("NLT=3", f"NLT={nlt}").replace("NLG=4", f"NLG={nlg}")
     expect_format_error(hostile(tmp_path, "huge", h.encode() + TINY_DATA), "NLT x NLG", "exceeds")
 
 
 def test_bad_values_name_the_key(tmp_path: Path) -> None:
-    expect_format_error(hostile(tmp_path, "space", TINY_HEADER.replace("CYLINDRICAL", "SPHERICAL").encode() + TINY_DATA), "SPACE", "SPHERICAL")
-    expect_format_error(hostile(tmp_path, "rshift", TINY_HEADER.replace("RSHIFT=2", "RSHIFT=40").encode() + TINY_DATA), "RSHIFT=40")
-    expect_format_error(hostile(tmp_path, "nlt0", TINY_HEADER.replace("NLT=3", "NLT=0").encode() + TINY_DATA), "NLT=0")
-    expect_format_error(hostile(tmp_path, "nan", TINY_HEADER.replace("NLG=4", "NLG=four").encode() + TINY_DATA), "NLG")
+    expect_format_error(
+        hostile(
+            tmp_path, "space", TINY_HEADER.replace("CYLINDRICAL", "SPHERICAL").encode() + TINY_DATA
+        ),
+        "SPACE",
+        "SPHERICAL",
+    )
+    expect_format_error(
+        hostile(
+            tmp_path, "rshift", TINY_HEADER.replace("RSHIFT=2", "RSHIFT=40").encode() + TINY_DATA
+        ),
+        "RSHIFT=40",
+    )
+    expect_format_error(
+        hostile(tmp_path, "nlt0", TINY_HEADER.replace("NLT=3", "NLT=0").encode() + TINY_DATA),
+        "NLT=0",
+    )
+    expect_format_error(
+        hostile(tmp_path, "nan", TINY_HEADER.replace("NLG=4", "NLG=four").encode() + TINY_DATA),
+        "NLG",
+    )
 
 
 def test_not_a_scan_and_missing_file(tmp_path: Path) -> None:
-    expect_format_error(hostile(tmp_path, "gif.echo", b"GIF89a\x01\x00" + bytes(100)), "byte offset 0", "unknown scan format")
+    expect_format_error(
+        hostile(tmp_path, "gif.echo", b"GIF89a\x01\x00" + bytes(100)),
+        "byte offset 0",
+        "unknown scan format",
+    )
     missing = tmp_path / "nope"
     with pytest.raises(FileNotFoundError) as ei:
         read_scan(missing)
@@ -371,7 +437,9 @@ def test_random_garbage_never_crashes(tmp_path: Path, rng: np.random.Generator) 
             pass
 
 
-def test_binary_source_is_written_as_an_equivalent_portable_file(data_dir: Path, tmp_path: Path) -> None:
+def test_binary_source_is_written_as_an_equivalent_portable_file(
+    data_dir: Path, tmp_path: Path
+) -> None:
     src = data_dir / "echo-vectors" / "tiny_cyl_oldhdr_m68k.bin"
     s = read_scan(src)
     out = write_scan(s, tmp_path / "from_binary.echo")
@@ -386,7 +454,12 @@ def test_binary_source_is_written_as_an_equivalent_portable_file(data_dir: Path,
 
 def test_cartesian_file_round_trips(tmp_path: Path) -> None:
     p = tmp_path / "cart"
-    p.write_bytes(TINY_HEADER.replace("CYLINDRICAL", "BILATERAL").replace("LGINCR=1570796", "LGINCR=500").encode() + TINY_DATA)
+    p.write_bytes(
+        TINY_HEADER.replace("CYLINDRICAL", "BILATERAL")
+        .replace("LGINCR=1570796", "LGINCR=500")
+        .encode()
+        + TINY_DATA
+    )
     s = read_scan(p)
     assert s.meta["space"] == "bilateral"
     t = read_scan(write_scan(s, tmp_path / "cart2"))

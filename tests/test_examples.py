@@ -19,8 +19,14 @@ def run(script: str, out: Path, env_data: Path | None = None) -> subprocess.Comp
     env = dict(os.environ)
     if env_data is not None:
         env["FACEEXPR_DATA_DIR"] = str(env_data)
-    proc = subprocess.run([sys.executable, str(EXAMPLES / script), "--out", str(out), "--small"],
-                          capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, str(EXAMPLES / script), "--out", str(out), "--small"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        cwd=ROOT,
+    )
     assert proc.returncode == 0, f"{script} failed:\n{proc.stdout}\n{proc.stderr}"
     return proc
 
@@ -85,7 +91,13 @@ def test_tutorial_code_runs(tmp_path, monkeypatch):
         if block.startswith("# needs-data") and shared_data_dir() is None:
             continue
         exec(compile(block, "docs/tutorial.md", "exec"), ns)
-    for name in ("my_landmarks.json", "neutral_vs_smile.png", "smile.gif", "smiling.exr", "smile.glb"):
+    for name in (
+        "my_landmarks.json",
+        "neutral_vs_smile.png",
+        "smile.gif",
+        "smiling.exr",
+        "smile.glb",
+    ):
         assert (tmp_path / name).stat().st_size > 100, name
 
 
@@ -96,7 +108,10 @@ def test_smile_on_lee_perry_smith(tmp_path, data_dir):
     assert 0.5 < s["icp_rms_mm"] < 4.0
     for side in "RL":
         ref = s["reference_vectors"][side]
-        assert 90.0 <= ref["earlobe_inner_eye_mm"] <= 115.0 and 115.0 <= ref["earlobe_nose_mm"] <= 150.0
+        assert (
+            90.0 <= ref["earlobe_inner_eye_mm"] <= 115.0
+            and 115.0 <= ref["earlobe_nose_mm"] <= 150.0
+        )
         assert 15.0 <= ref["angle_deg"] <= 30.0
     for code in ("ch_R", "ch_L"):
         m = s["smile_1"][code]

@@ -23,8 +23,22 @@ _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
 
 def cube(size: float = 20.0) -> Mesh:
     v = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float) * size
-    t = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    t = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ]
+    )
     return Mesh(v, t)
 
 
@@ -62,14 +76,18 @@ def check_glb_structure(path: Path) -> dict:
     for v in gltf["bufferViews"]:
         assert v["byteOffset"] % 4 == 0 and v["byteOffset"] + v["byteLength"] <= blen
     prim = gltf["meshes"][0]["primitives"][0]
-    pos_accessors = [prim["attributes"]["POSITION"]] + [t["POSITION"] for t in prim.get("targets", [])]
+    pos_accessors = [prim["attributes"]["POSITION"]] + [
+        t["POSITION"] for t in prim.get("targets", [])
+    ]
     for i in pos_accessors:
         acc = gltf["accessors"][i]
         view = gltf["bufferViews"][acc["bufferView"]]
         a = np.frombuffer(blob, "<f4", acc["count"] * 3, view["byteOffset"]).reshape(-1, 3)
         assert acc["min"] == a.min(axis=0).tolist() and acc["max"] == a.max(axis=0).tolist()
     nrm = gltf["accessors"][prim["attributes"]["NORMAL"]]
-    n = np.frombuffer(blob, "<f4", nrm["count"] * 3, gltf["bufferViews"][nrm["bufferView"]]["byteOffset"]).reshape(-1, 3)
+    n = np.frombuffer(
+        blob, "<f4", nrm["count"] * 3, gltf["bufferViews"][nrm["bufferView"]]["byteOffset"]
+    ).reshape(-1, 3)
     assert np.allclose(np.linalg.norm(n, axis=1), 1, atol=5e-4)  # the validator's unit-length rule
     return gltf
 
@@ -99,9 +117,13 @@ def test_glb_ict_morph_targets_round_trip(data_dir, tmp_path):
     assert s.interpolation == "LINEAR"
     times = read_accessor(g, blob, s.input)
     w = read_accessor(g, blob, s.output).reshape(len(times), len(names))
-    assert g.accessors[s.input].min == [float(times.min())] and g.accessors[s.input].max == [float(times.max())]
+    assert g.accessors[s.input].min == [float(times.min())] and g.accessors[s.input].max == [
+        float(times.max())
+    ]
     assert np.all(np.diff(times) > 0) and len(times) == 2 * len(names) + 1
-    assert np.array_equal(w.max(axis=0), np.ones(len(names))) and w[0].sum() == 0 and w[-1].sum() == 0
+    assert (
+        np.array_equal(w.max(axis=0), np.ones(len(names))) and w[0].sum() == 0 and w[-1].sum() == 0
+    )
     assert np.array_equal(np.argmax(w[1::2], axis=1), np.arange(len(names)))
     # trimesh, a second reader: same vertex count and positions (metres).
     scene = trimesh.load(p, process=False)
@@ -199,7 +221,10 @@ def test_write_frames(tmp_path):
     from faceexpr.scan import CylGrid, Scan
 
     grid = CylGrid.full_circle(16, 8, 1.0)
-    scans = [Scan(np.full((8, 16), 100.0 + k, np.float32), grid, np.full((8, 16, 3), 10 * k, np.uint8)) for k in range(2)]
+    scans = [
+        Scan(np.full((8, 16), 100.0 + k, np.float32), grid, np.full((8, 16, 3), 10 * k, np.uint8))
+        for k in range(2)
+    ]
     paths = E.write_frames(scans, tmp_path)
     assert [p.name for p in paths] == ["frame_0000.exr", "frame_0001.exr"]
     for k, p in enumerate(paths):
@@ -232,18 +257,26 @@ def test_blender_imports_morph_targets_as_shape_keys(tmp_path):
     if blender is None:
         pytest.skip("blender is not installed (apt-get install blender)")
     m = cube()
-    p = E.write_glb(tmp_path / "cube.glb", m, [m.vertices + [0, 5, 0], m.vertices * 1.5], target_names=["up", "big"])
+    p = E.write_glb(
+        tmp_path / "cube.glb",
+        m,
+        [m.vertices + [0, 5, 0], m.vertices * 1.5],
+        target_names=["up", "big"],
+    )
     script = tmp_path / "check.py"
     script.write_text(_BLENDER_SCRIPT)
     res = subprocess.run(
         [blender, "-b", "--factory-startup", "--python", str(script), "--", str(p)],
-        check=False, capture_output=True, text=True, timeout=300,
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     line = next((x for x in res.stdout.splitlines() if x.startswith("RESULT")), None)
     if line is None and "No module named 'numpy'" in res.stdout + res.stderr:
         pytest.skip("this blender's Python has no numpy, which its glTF importer needs")
     assert line is not None, res.stdout[-2000:] + res.stderr[-2000:]
-    out = json.loads(line[len("RESULT"):])
+    out = json.loads(line[len("RESULT") :])
     assert out["verts"] == 8 and out["keys"] == ["Basis", "up", "big"] and out["actions"] >= 1
     # Blender turns glTF's y-up into z-up: the +5 mm y shift is +0.005 m along Blender's z.
     assert np.allclose(out["delta_up"], [[0, 0, 0.005]] * 8, atol=1e-6)

@@ -17,7 +17,14 @@ def awkward_scan(rng: np.random.Generator, texture: bool = True) -> Scan:
     grid = CylGrid(61, 47, 0.0123, 0.8, -1.25, 17.5)
     r = rng.normal(100, 30, size=grid.shape).astype(np.float32)
     r[rng.random(grid.shape) < 0.2] = np.nan
-    r[0, :6] = [-0.0, np.inf, -np.inf, 1e-45, -3.5, np.float32(np.pi)]  # sign, infinities, subnormal
+    r[0, :6] = [
+        -0.0,
+        np.inf,
+        -np.inf,
+        1e-45,
+        -3.5,
+        np.float32(np.pi),
+    ]  # sign, infinities, subnormal
     tex = rng.integers(0, 256, size=grid.shape + (3,), dtype=np.uint8) if texture else None
     return Scan(r, grid, tex, {"format": "synthetic", "note": "hello EXR", "n": 5})
 
@@ -28,7 +35,11 @@ def test_round_trip_is_bit_exact(tmp_path: Path, rng: np.random.Generator) -> No
     assert t.grid == s.grid
     np.testing.assert_array_equal(t.range.view(np.uint32), s.range.view(np.uint32))
     np.testing.assert_array_equal(t.texture, s.texture)
-    assert t.meta["format"] == "exr" and t.meta["source_format"] == "synthetic" and t.meta["note"] == "hello EXR"
+    assert (
+        t.meta["format"] == "exr"
+        and t.meta["source_format"] == "synthetic"
+        and t.meta["note"] == "hello EXR"
+    )
 
 
 def test_openexr_reads_our_file_bit_exact(tmp_path: Path, rng: np.random.Generator) -> None:
@@ -38,15 +49,24 @@ def test_openexr_reads_our_file_bit_exact(tmp_path: Path, rng: np.random.Generat
         hdr = dict(f.header())  # (the header view is emptied when the file closes)
         ch = f.channels()
         radius = np.array(ch["radius"].pixels)
-        rgb = np.array(ch["RGB"].pixels) if "RGB" in ch else np.stack([ch[c].pixels for c in "RGB"], axis=-1)
+        rgb = (
+            np.array(ch["RGB"].pixels)
+            if "RGB" in ch
+            else np.stack([ch[c].pixels for c in "RGB"], axis=-1)
+        )
     assert radius.dtype == np.float32 and radius.shape == s.shape
     np.testing.assert_array_equal(radius.view(np.uint32), s.range.view(np.uint32))
-    np.testing.assert_array_equal(np.round(rgb.astype(np.float32) * 255).astype(np.uint8), s.texture)
+    np.testing.assert_array_equal(
+        np.round(rgb.astype(np.float32) * 255).astype(np.uint8), s.texture
+    )
     for k in ("dtheta", "dy", "theta0", "y0"):
         assert float(np.asarray(hdr[f"faceexpr.{k}"]).ravel()[0]) == getattr(s.grid, k)
     assert hdr["faceexpr.meta.note"] == "hello EXR"
     lo, hi = hdr["dataWindow"]
-    assert (int(hi[0]) - int(lo[0]) + 1, int(hi[1]) - int(lo[1]) + 1) == (s.grid.n_theta, s.grid.n_height)
+    assert (int(hi[0]) - int(lo[0]) + 1, int(hi[1]) - int(lo[1]) + 1) == (
+        s.grid.n_theta,
+        s.grid.n_height,
+    )
 
 
 def test_we_read_an_openexr_written_file(tmp_path: Path, rng: np.random.Generator) -> None:
@@ -89,16 +109,26 @@ def test_bad_exr_files(tmp_path: Path, rng: np.random.Generator) -> None:
     assert str(p) in str(ei.value)
     # no grid attributes: not a faceexpr scan
     q = tmp_path / "plain.exr"
-    OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
-                 {"radius": np.zeros((4, 5), np.float32)}).write(str(q))
+    OpenEXR.File(
+        {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+        {"radius": np.zeros((4, 5), np.float32)},
+    ).write(str(q))
     with pytest.raises(FormatError, match="faceexpr.dtheta") as ei:
         read_scan(q)
     assert str(q) in str(ei.value)
     # a non-finite grid attribute is a format error naming it
     r = tmp_path / "nan.exr"
-    OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
-                  "faceexpr.dtheta": float("nan"), "faceexpr.dy": 1.0, "faceexpr.theta0": 0.0, "faceexpr.y0": 0.0},
-                 {"radius": np.zeros((4, 5), np.float32)}).write(str(r))
+    OpenEXR.File(
+        {
+            "compression": OpenEXR.ZIP_COMPRESSION,
+            "type": OpenEXR.scanlineimage,
+            "faceexpr.dtheta": float("nan"),
+            "faceexpr.dy": 1.0,
+            "faceexpr.theta0": 0.0,
+            "faceexpr.y0": 0.0,
+        },
+        {"radius": np.zeros((4, 5), np.float32)},
+    ).write(str(r))
     with pytest.raises(FormatError, match="dtheta"):
         read_scan(r)
     # a huge data window is refused from the header, before any pixel allocation

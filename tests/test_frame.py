@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from faceexpr.frame import HeadFrame, kabsch
 
 
@@ -12,11 +11,14 @@ def random_rotation(rng: np.random.Generator, n: int | None = None) -> np.ndarra
     q = rng.normal(size=(4,) if n is None else (n, 4))
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 def head_points(rng: np.random.Generator, n_scans: int = 1) -> np.ndarray:
@@ -36,16 +38,25 @@ def params_loop(O, E, N, P):
     out = []
     for p in P:
         d = p - O
-        out.append([np.linalg.det(np.column_stack([d if k == j else M[:, k] for k in range(3)])) / det for j in range(3)])
+        out.append(
+            [
+                np.linalg.det(np.column_stack([d if k == j else M[:, k] for k in range(3)])) / det
+                for j in range(3)
+            ]
+        )
     return np.array(out)
 
 
 def test_params_match_cramer_reference(rng):
     P = head_points(rng)[0]
     f = HeadFrame.from_points(P[0], P[1], P[2])
-    np.testing.assert_allclose(f.to_params(P), params_loop(P[0], P[1], P[2], P), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(
+        f.to_params(P), params_loop(P[0], P[1], P[2], P), rtol=1e-12, atol=1e-14
+    )
     abc = f.to_params(P)
-    assert np.allclose(abc[0], 0) and np.allclose(abc[1], [1, 0, 0]) and np.allclose(abc[2], [0, 1, 0])
+    assert (
+        np.allclose(abc[0], 0) and np.allclose(abc[1], [1, 0, 0]) and np.allclose(abc[2], [0, 1, 0])
+    )
 
 
 @pytest.mark.parametrize("normalised", [False, True])
@@ -75,14 +86,26 @@ def test_inverse_reproduces_points(rng):
 def test_scale_normalised_is_size_invariant(rng):
     P = head_points(rng)[0]
     for s in (0.8, 1.25):
-        fp, fq = HeadFrame.from_points(P[0], P[1], P[2]), HeadFrame.from_points(s * P[0], s * P[1], s * P[2])
+        fp, fq = (
+            HeadFrame.from_points(P[0], P[1], P[2]),
+            HeadFrame.from_points(s * P[0], s * P[1], s * P[2]),
+        )
         a, b = fp.to_params(P), fq.to_params(s * P)
-        np.testing.assert_allclose(b[:, :2], a[:, :2], rtol=1e-12, atol=1e-12)  # a, b are size-free already
-        np.testing.assert_allclose(b[:, 2], a[:, 2] / s, rtol=1e-12, atol=1e-15)  # the paper's c goes as 1/size
-        fn, gn = (HeadFrame.from_points(s0 * P[0], s0 * P[1], s0 * P[2], scale_normalised=True) for s0 in (1.0, s))
+        np.testing.assert_allclose(
+            b[:, :2], a[:, :2], rtol=1e-12, atol=1e-12
+        )  # a, b are size-free already
+        np.testing.assert_allclose(
+            b[:, 2], a[:, 2] / s, rtol=1e-12, atol=1e-15
+        )  # the paper's c goes as 1/size
+        fn, gn = (
+            HeadFrame.from_points(s0 * P[0], s0 * P[1], s0 * P[2], scale_normalised=True)
+            for s0 in (1.0, s)
+        )
         np.testing.assert_allclose(gn.to_params(s * P), fn.to_params(P), rtol=1e-12, atol=1e-12)
     fn = HeadFrame.from_points(P[0], P[1], P[2], scale_normalised=True)
-    np.testing.assert_allclose(np.linalg.norm(fn.C), np.sqrt(np.linalg.norm(fn.A) * np.linalg.norm(fn.B)))
+    np.testing.assert_allclose(
+        np.linalg.norm(fn.C), np.sqrt(np.linalg.norm(fn.A) * np.linalg.norm(fn.B))
+    )
 
 
 def test_coincident_and_collinear_reference_points_raise():
@@ -91,7 +114,10 @@ def test_coincident_and_collinear_reference_points_raise():
         HeadFrame.from_points(O, O, [1.0, 2, 3])
     with pytest.raises(ValueError, match=r"en_R and prn coincide"):
         HeadFrame.from_points(O, [100.0, 0, 0], [100.0, 0, 1e-8])
-    with pytest.raises(ValueError, match=r"obi_L, en_L, prn are collinear: sine of the angle between A and B is 1e-0?9"):
+    with pytest.raises(
+        ValueError,
+        match=r"obi_L, en_L, prn are collinear: sine of the angle between A and B is 1e-0?9",
+    ):
         HeadFrame.from_points(O, [100.0, 0, 0], [120.0, 120e-9, 0], names=("obi_L", "en_L", "prn"))
     batch = np.tile([[0.0, 0, 0], [100, 0, 0], [0, 100, 0]], (4, 1, 1))
     batch[2, 2] = [50, 0, 0]

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import math
 
+import faceexpr as fx
 import numpy as np
 import pytest
-
-import faceexpr as fx
 
 
 def random_scan(rng, h=24, w=40, periodic=True, texture=True):

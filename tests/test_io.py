@@ -23,7 +23,9 @@ def picture(rng: np.random.Generator, h: int = 24, w: int = 40) -> np.ndarray:
 
 
 @pytest.mark.parametrize("ext", [".png", ".ppm", ".sgi"])
-def test_lossless_textures_round_trip_and_match_pillow(tmp_path: Path, rng: np.random.Generator, ext: str) -> None:
+def test_lossless_textures_round_trip_and_match_pillow(
+    tmp_path: Path, rng: np.random.Generator, ext: str
+) -> None:
     img = picture(rng)
     p = write_texture(img, tmp_path / f"t{ext}")
     np.testing.assert_array_equal(read_texture(p), img)
@@ -40,7 +42,9 @@ def test_jpeg_and_grey(tmp_path: Path, rng: np.random.Generator) -> None:
         np.testing.assert_array_equal(back, np.asarray(im.convert("RGB")))
     assert back.shape == img.shape and np.abs(back.astype(int) - img).mean() < 8
     grey = img[..., 0]
-    np.testing.assert_array_equal(read_texture(write_texture(grey, tmp_path / "g.png")), np.repeat(grey[..., None], 3, axis=2))
+    np.testing.assert_array_equal(
+        read_texture(write_texture(grey, tmp_path / "g.png")), np.repeat(grey[..., None], 3, axis=2)
+    )
 
 
 def test_texture_bad_input(tmp_path: Path) -> None:
@@ -108,7 +112,9 @@ def test_texture_shape_mismatch_names_both_shapes(data_dir: Path, tmp_path: Path
     assert "(100, 80)" in msg and "(512, 512)" in msg and str(t) in msg
 
 
-def test_echo_writes_and_finds_its_color_companion(fran: Scan, tmp_path: Path, data_dir: Path) -> None:
+def test_echo_writes_and_finds_its_color_companion(
+    fran: Scan, tmp_path: Path, data_dir: Path
+) -> None:
     out = write_scan(fran, tmp_path / "fran")
     color = Path(str(out) + ".color")
     assert color.is_file()
@@ -123,7 +129,9 @@ def test_echo_writes_and_finds_its_color_companion(fran: Scan, tmp_path: Path, d
     assert back.meta["header"] == fran.meta["header"]
 
 
-def test_texture_gets_color_flag_and_exr_texture_override(tmp_path: Path, rng: np.random.Generator) -> None:
+def test_texture_gets_color_flag_and_exr_texture_override(
+    tmp_path: Path, rng: np.random.Generator
+) -> None:
     g = CylGrid.full_circle(16, 8, 1.0)
     s = Scan(np.full(g.shape, 90.0, np.float32), g, picture(rng, 8, 16))
     back = read_scan(write_scan(s, tmp_path / "h.echo"))
@@ -141,7 +149,13 @@ def test_texture_gets_color_flag_and_exr_texture_override(tmp_path: Path, rng: n
 def test_extension_dispatch(tmp_path: Path) -> None:
     g = CylGrid.full_circle(8, 4, 1.0)
     s = Scan(np.full(g.shape, 50.0, np.float32), g)
-    for name, fmt in [("a.echo", "echo"), ("a.cyb", "echo"), ("noext", "echo"), ("a.EXR", "exr"), ("a.png", "png")]:
+    for name, fmt in [
+        ("a.echo", "echo"),
+        ("a.cyb", "echo"),
+        ("noext", "echo"),
+        ("a.EXR", "exr"),
+        ("a.png", "png"),
+    ]:
         assert faceexpr.detect_format(write_scan(s, tmp_path / name)) == fmt
     with pytest.raises(ValueError, match="'.obj'"):
         write_scan(s, tmp_path / "a.obj")
@@ -151,10 +165,14 @@ def snapshot(d: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in d.iterdir()}
 
 
-def test_failed_write_leaves_no_partial_file(tmp_path: Path, rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_failed_write_leaves_no_partial_file(
+    tmp_path: Path, rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
+) -> None:
     g = CylGrid.full_circle(16, 8, 1.0)
     s = Scan(np.full(g.shape, 90.0, np.float32), g, picture(rng, 8, 16))
-    old = write_scan(Scan(np.full(g.shape, 10.0, np.float32), g, s.texture[::-1].copy()), tmp_path / "keep.echo")
+    old = write_scan(
+        Scan(np.full(g.shape, 10.0, np.float32), g, s.texture[::-1].copy()), tmp_path / "keep.echo"
+    )
     write_texture(s.texture, tmp_path / "old.png")
     before = snapshot(tmp_path)
 
@@ -219,7 +237,9 @@ def test_write_scan_bad_grid_values_and_types(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="shape"):
         faceexpr._core.echo_encode(None, np.zeros((3, 4), np.float32), (4, 4, 0.1, 1.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="dy"):
-        faceexpr._core.echo_encode(None, np.zeros((4, 4), np.float32), (4, 4, 0.1, float("inf"), 0.0, 0.0))
+        faceexpr._core.echo_encode(
+            None, np.zeros((4, 4), np.float32), (4, 4, 0.1, float("inf"), 0.0, 0.0)
+        )
     assert os.listdir(tmp_path) == []
 
 

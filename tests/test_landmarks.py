@@ -8,10 +8,9 @@ import math
 
 import numpy as np
 import pytest
-
+from conftest import ROOT
 from faceexpr.landmarks import RIGID_CODES, SCHEME, Landmarks, lookup, project
 from faceexpr.scan import CylGrid, Scan
-from conftest import ROOT
 
 
 def test_scheme_matches_spec_table():
@@ -60,7 +59,12 @@ def test_partial_sets_and_validity():
         (lambda: Landmarks.from_image({"prn": (1, 2, 3)}), "'prn'.*2 values"),
         (lambda: Landmarks.from_points({"prn": (1, np.nan, 3)}), "'prn'.*not finite"),
         (lambda: Landmarks.from_points(np.zeros((41, 3))), r"shape \(42, 3\)"),
-        (lambda: Landmarks.from_points(np.where(np.arange(42)[:, None] == 5, np.nan, np.zeros((42, 3)))), r"\['ex_L'\]"),
+        (
+            lambda: Landmarks.from_points(
+                np.where(np.arange(42)[:, None] == 5, np.nan, np.zeros((42, 3)))
+            ),
+            r"\['ex_L'\]",
+        ),
     ],
 )
 def test_bad_input(call, msg):
@@ -122,14 +126,23 @@ def test_lookup_on_grid_samples_is_exact_and_bilinear_between():
     lm = lookup(scan, Landmarks.from_image({"prn": (10, 7)}))
     r = float(scan.range[7, 10])
     th = g.theta(10)
-    np.testing.assert_allclose(lm["prn"], [r * math.sin(th), g.height(7), -r * math.cos(th)], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        lm["prn"], [r * math.sin(th), g.height(7), -r * math.cos(th)], rtol=0, atol=1e-12
+    )
     # between samples, against a hand-written bilinear in float64; wrap across the seam col 63 -> 0
     c, rw = 63.25, 12.5
     R = scan.range.astype(np.float64)
-    want_r = 0.75 * 0.5 * R[12, 63] + 0.25 * 0.5 * R[12, 0] + 0.75 * 0.5 * R[13, 63] + 0.25 * 0.5 * R[13, 0]
+    want_r = (
+        0.75 * 0.5 * R[12, 63]
+        + 0.25 * 0.5 * R[12, 0]
+        + 0.75 * 0.5 * R[13, 63]
+        + 0.25 * 0.5 * R[13, 0]
+    )
     got = lookup(scan, Landmarks.from_image({"en_R": (c, rw)}))["en_R"]
     th = g.theta(c)
-    np.testing.assert_allclose(got, [want_r * math.sin(th), g.height(rw), -want_r * math.cos(th)], atol=1e-9)
+    np.testing.assert_allclose(
+        got, [want_r * math.sin(th), g.height(rw), -want_r * math.cos(th)], atol=1e-9
+    )
 
 
 def test_lookup_errors_name_the_landmark():

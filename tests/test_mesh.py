@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from collections import Counter
 
+import faceexpr as fx
 import numpy as np
 import pytest
-
-import faceexpr as fx
 from faceexpr.mesh_io import split_seam_vertices
 
 trimesh = pytest.importorskip("trimesh")
@@ -48,7 +47,14 @@ def test_periodic_ring_is_closed_with_single_seam_vertices():
     for a, b in boundary:
         assert rows[a] == rows[b] and rows[a] in (0, h - 1)
     # consistent winding: each interior edge is used once in each direction
-    directed = Counter(map(tuple, np.concatenate([m.triangles[:, [0, 1]], m.triangles[:, [1, 2]], m.triangles[:, [2, 0]]])))
+    directed = Counter(
+        map(
+            tuple,
+            np.concatenate(
+                [m.triangles[:, [0, 1]], m.triangles[:, [1, 2]], m.triangles[:, [2, 0]]]
+            ),
+        )
+    )
     assert max(directed.values()) == 1
     # counter-clockwise seen from outside: face normal agrees with the vertex normals and the radial direction
     fn = face_normals(m)
@@ -64,7 +70,9 @@ def test_voids_and_open_grid_counts(rng):
     h, w = 9, 13
     grid = fx.CylGrid(w, h, 0.05, 1.0)
     jj, ii = np.meshgrid(np.arange(w), np.arange(h))
-    r = (70 + 3 * np.sin(0.7 * jj) + 2 * np.cos(0.5 * ii) + rng.uniform(0, 0.2, (h, w))).astype(np.float32)
+    r = (70 + 3 * np.sin(0.7 * jj) + 2 * np.cos(0.5 * ii) + rng.uniform(0, 0.2, (h, w))).astype(
+        np.float32
+    )
     r[rng.random((h, w)) < 0.25] = np.nan
     s = fx.Scan(r, grid)
     m = s.to_mesh()
@@ -124,7 +132,9 @@ def nearest(a, b):
 
 def _same_geometry(a, b, tol):
     """Same triangles (same winding) by positions, independent of vertex order and seam splits."""
-    if a.vertices.shape == b.vertices.shape and np.allclose(a.vertices, b.vertices, rtol=0, atol=tol):
+    if a.vertices.shape == b.vertices.shape and np.allclose(
+        a.vertices, b.vertices, rtol=0, atol=tol
+    ):
         idx, dist = np.arange(len(a.vertices)), np.zeros(1)  # order kept: skip the brute force
     else:
         idx, dist = nearest(b.vertices, a.vertices)
@@ -134,7 +144,9 @@ def _same_geometry(a, b, tol):
     def canon(t):
         t = np.asarray(t, np.int64)
         k = t.argmin(1)
-        t = np.stack([t[np.arange(len(t)), (k + s) % 3] for s in range(3)], 1)  # rotate, keep winding
+        t = np.stack(
+            [t[np.arange(len(t)), (k + s) % 3] for s in range(3)], 1
+        )  # rotate, keep winding
         return t[np.lexsort(t.T[::-1])]
 
     return np.array_equal(canon(idx[b.triangles]), canon(a.triangles))
@@ -159,13 +171,19 @@ def test_write_read_round_trip(tmp_path, ext):
     assert _same_geometry(m, back, 1e-3)
     peer = trimesh.load(path, force="mesh", process=False)
     scale = 1000.0 if ext == "glb" else 1.0  # glTF is metres
-    np.testing.assert_allclose(np.sort(np.asarray(peer.vertices) * scale, 0)[:: 8], np.sort(back.vertices, 0)[:: 8], atol=1e-3)
+    np.testing.assert_allclose(
+        np.sort(np.asarray(peer.vertices) * scale, 0)[::8],
+        np.sort(back.vertices, 0)[::8],
+        atol=1e-3,
+    )
     assert len(peer.faces) == len(m.triangles)
     if ext in ("obj", "glb"):
         np.testing.assert_array_equal(back.texture, m.texture)
         # every triangle corner still sees the texel of its sample, seam included
         np.testing.assert_array_equal(_textured(back), _textured(m))
-        np.testing.assert_array_equal(_textured(m), s.texture.reshape(-1, 3)[m.sample_index[m.triangles]])
+        np.testing.assert_array_equal(
+            _textured(m), s.texture.reshape(-1, 3)[m.sample_index[m.triangles]]
+        )
     if ext == "obj":
         assert (tmp_path / "ring.mtl").is_file() and (tmp_path / "ring.png").is_file()
     if ext == "ply":

@@ -1,10 +1,20 @@
 """Tests of faceexpr.morph against a float64 NumPy transcription of spec/morph.md."""
+
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
+import faceexpr
 import numpy as np
+import pytest
+from faceexpr import morph as fm
 
 
-def field64(shape, dst, src, a=1.0, b=2.0, p=0.5, wrap_x=False, pixel_scale=(1.0, 1.0), attributes=None):
+def field64(
+    shape, dst, src, a=1.0, b=2.0, p=0.5, wrap_x=False, pixel_scale=(1.0, 1.0), attributes=None
+):
     """(H, W, 2) float64 field and, with attributes (N, 2, K), the (H, W, K) values."""
     h, w = shape
     sx, sy = pixel_scale
@@ -41,7 +51,9 @@ def field64(shape, dst, src, a=1.0, b=2.0, p=0.5, wrap_x=False, pixel_scale=(1.0
         v = np.sum((X - Pm) * perp(d), -1) / len_d
         Xi = P2m + u[..., None] * d2 + v[..., None] * perp(d2) / len_d2[..., None]
         dist = np.where(
-            u < 0, np.linalg.norm(X - Pm, axis=-1), np.where(u > 1, np.linalg.norm(X - Qm, axis=-1), np.abs(v))
+            u < 0,
+            np.linalg.norm(X - Pm, axis=-1),
+            np.where(u > 1, np.linalg.norm(X - Qm, axis=-1), np.abs(v)),
         )
         wi = (len_d**p / (a + dist)) ** b
         Xi_px = Xi / np.array([sx, sy])
@@ -85,7 +97,12 @@ def bilinear64(image, fld, wrap_x=False):
     bot = img[y1, x0] * (1 - tx) + img[y1, x1] * tx
     out = top * (1 - ty) + bot * ty
     # A void among the four neighbours voids the sample, whatever its weight.
-    void = np.isnan(img[y0, x0]) | np.isnan(img[y0, x1]) | np.isnan(img[y1, x0]) | np.isnan(img[y1, x1])
+    void = (
+        np.isnan(img[y0, x0])
+        | np.isnan(img[y0, x1])
+        | np.isnan(img[y1, x0])
+        | np.isnan(img[y1, x1])
+    )
     out[void] = np.nan
     return out[..., 0] if squeeze else out
 
@@ -106,14 +123,6 @@ def random_lines(rng, h, w, n, jitter=0.08, min_len=0.03, max_len=0.3):
 # Tests
 # ---------------------------------------------------------------------------------------------
 
-import os
-import subprocess
-import sys
-
-import pytest
-
-import faceexpr
-from faceexpr import morph as fm
 
 TOL = 2e-3  # spec "Numerical contract", pixels
 
@@ -219,7 +228,9 @@ def test_roll_equivariance_with_wrap(n_roll, rng):
 
 def test_line_across_the_seam(rng):
     h, w = 50, 80
-    dst = np.array([[[w - 3.0, 20.0], [w + 4.0, 26.0]], [[30.5, 10.0], [40.0, 35.0]]])  # mids off the W/2 ties
+    dst = np.array(
+        [[[w - 3.0, 20.0], [w + 4.0, 26.0]], [[30.5, 10.0], [40.0, 35.0]]]
+    )  # mids off the W/2 ties
     src = dst + [[[1.5, -2.0], [0.5, 1.0]], [[0.0, 0.0], [1.0, 0.0]]]
     f = fm.field((h, w), dst, src, wrap_x=True)
     assert max_err(f, field64((h, w), dst, src, wrap_x=True)) < TOL
@@ -281,9 +292,9 @@ def test_warp_matches_float64_bilinear(channels, rng):
     """1 channel runs the vectorised path (8-pixel blocks + scalar tail), 2 the generic one."""
     img = rng.uniform(-5, 5, (33, 47, channels)).astype(np.float32)
     img[10, 20, 0] = np.nan  # a void in channel 0 only
-    fld = np.stack(
-        [rng.uniform(-10, 57, (29, 31)), rng.uniform(-5, 38, (29, 31))], -1
-    ).astype(np.float32)
+    fld = np.stack([rng.uniform(-10, 57, (29, 31)), rng.uniform(-5, 38, (29, 31))], -1).astype(
+        np.float32
+    )
     fld[0, 0] = (20.0, 10.0)  # exactly on the void: void
     fld[0, 1] = (19.0, 9.0)  # void is a neighbour with weight 0: still void
     fld[0, 2] = (18.0, 9.0)  # not a neighbour: finite
@@ -302,7 +313,9 @@ def test_warp_matches_float64_bilinear(channels, rng):
 @pytest.mark.parametrize("wrap", [False, True])
 def test_warp_uint8_rounds_to_nearest(wrap, rng):
     img = rng.integers(0, 256, (40, 41, 3), dtype=np.uint8)
-    fld = np.stack([rng.uniform(-45, 85, (20, 22)), rng.uniform(-3, 42, (20, 22))], -1).astype(np.float32)
+    fld = np.stack([rng.uniform(-45, 85, (20, 22)), rng.uniform(-3, 42, (20, 22))], -1).astype(
+        np.float32
+    )
     fld[3, 0:8] = (40.0, 39.0)  # a block touching the last pixel (scalar fallback)
     fld[4, 8:16] = (40.6, 38.5)
     got = fm.warp(img, fld, wrap_x=wrap)
@@ -397,7 +410,11 @@ def test_bit_identical_for_any_thread_count():
     for threads in (1, 2, 3):
         env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
         out = subprocess.run(
-            [sys.executable, "-c", _digest_script(threads)], env=env, capture_output=True, text=True, check=True
+            [sys.executable, "-c", _digest_script(threads)],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
         )
         digests.append(out.stdout.strip())
     assert len(digests[0]) == 64 and digests[0] == digests[1] == digests[2]
@@ -451,13 +468,33 @@ LINE = [[[1.0, 1.0], [5.0, 2.0]]]
 @pytest.mark.parametrize(
     "kwargs,exc,name",
     [
-        (dict(shape=(10, 10), dst_lines=np.zeros((1, 2, 3)), src_lines=LINE), ValueError, "dst_lines"),
+        (
+            dict(shape=(10, 10), dst_lines=np.zeros((1, 2, 3)), src_lines=LINE),
+            ValueError,
+            "dst_lines",
+        ),
         (dict(shape=(10, 10), dst_lines=LINE, src_lines=np.zeros((2,))), ValueError, "src_lines"),
         (dict(shape=(10, 10), dst_lines=LINE * 2, src_lines=LINE), ValueError, "src_lines"),
-        (dict(shape=(10, 10), dst_lines=[[[1.0, 1.0], [1.0, 1.0]]], src_lines=LINE), ValueError, "dst_lines"),
-        (dict(shape=(10, 10), dst_lines=LINE, src_lines=[[[2.0, 2.0], [2.0, 2.0]]]), ValueError, "src_lines"),
-        (dict(shape=(10, 10), dst_lines=[[[np.nan, 1.0], [5.0, 2.0]]], src_lines=LINE), ValueError, "dst_lines"),
-        (dict(shape=(10, 10), dst_lines=LINE, src_lines=[[[np.inf, 1.0], [5.0, 2.0]]]), ValueError, "src_lines"),
+        (
+            dict(shape=(10, 10), dst_lines=[[[1.0, 1.0], [1.0, 1.0]]], src_lines=LINE),
+            ValueError,
+            "dst_lines",
+        ),
+        (
+            dict(shape=(10, 10), dst_lines=LINE, src_lines=[[[2.0, 2.0], [2.0, 2.0]]]),
+            ValueError,
+            "src_lines",
+        ),
+        (
+            dict(shape=(10, 10), dst_lines=[[[np.nan, 1.0], [5.0, 2.0]]], src_lines=LINE),
+            ValueError,
+            "dst_lines",
+        ),
+        (
+            dict(shape=(10, 10), dst_lines=LINE, src_lines=[[[np.inf, 1.0], [5.0, 2.0]]]),
+            ValueError,
+            "src_lines",
+        ),
         (dict(shape=(10, 10), dst_lines="abc", src_lines=LINE), TypeError, "dst_lines"),
         (dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, a=0.0), ValueError, "a"),
         (dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, a=-1.0), ValueError, "a"),
@@ -467,14 +504,35 @@ LINE = [[[1.0, 1.0], [5.0, 2.0]]]
         (dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, b="x"), TypeError, "b"),
         (dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, p=-0.1), ValueError, "p"),
         (dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, p=1.5), ValueError, "p"),
-        (dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, pixel_scale=(0.0, 1.0)), ValueError, "pixel_scale"),
-        (dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, pixel_scale=(1.0,)), TypeError, "pixel_scale"),
+        (
+            dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, pixel_scale=(0.0, 1.0)),
+            ValueError,
+            "pixel_scale",
+        ),
+        (
+            dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, pixel_scale=(1.0,)),
+            TypeError,
+            "pixel_scale",
+        ),
         (dict(shape=(0, 10), dst_lines=LINE, src_lines=LINE), ValueError, "shape"),
         (dict(shape=(10,), dst_lines=LINE, src_lines=LINE), ValueError, "shape"),
         (dict(shape=(2**40, 2**40), dst_lines=LINE, src_lines=LINE), ValueError, "shape"),
         (dict(shape=(2**62, 2**3), dst_lines=LINE, src_lines=LINE), ValueError, "shape"),
-        (dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, attributes=np.zeros((2, 2, 1))), ValueError, "attributes"),
-        (dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, attributes=np.full((1, 2, 1), np.nan)), ValueError, "attributes"),
+        (
+            dict(shape=(10, 10), dst_lines=LINE, src_lines=LINE, attributes=np.zeros((2, 2, 1))),
+            ValueError,
+            "attributes",
+        ),
+        (
+            dict(
+                shape=(10, 10),
+                dst_lines=LINE,
+                src_lines=LINE,
+                attributes=np.full((1, 2, 1), np.nan),
+            ),
+            ValueError,
+            "attributes",
+        ),
     ],
 )
 def test_field_bad_input(kwargs, exc, name):
@@ -525,7 +583,9 @@ def test_warp_list_shares_taps_bit_identical(wrap, rng):
     rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
     rng_img = rng.uniform(-3, 3, (h, w)).astype(np.float32)
     rng_img[5, 7] = np.nan
-    fld = np.stack([rng.uniform(-20, w + 20, (30, 45)), rng.uniform(-5, h + 5, (30, 45))], -1).astype(np.float32)
+    fld = np.stack(
+        [rng.uniform(-20, w + 20, (30, 45)), rng.uniform(-5, h + 5, (30, 45))], -1
+    ).astype(np.float32)
     fld[3, 0:8] = (w - 1, h - 1)  # the last pixel: uint8 scalar fallback
     fld[4, 8:16] = (w - 0.5, 10.2)  # right edge / seam
     fld[5, 16:24] = (7.3, 5.0)  # next to the void

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from faceexpr import morph
 
 
@@ -24,8 +23,12 @@ def test_adaptive_error_within_tolerance(case, tol):
     h, w = [(512, 512), (300, 256), (256, 640), (1024, 1024), (200, 200)][case % 5]
     n = int(rng.integers(1, 80))
     dst, src = _lines(rng, n, h, w)
-    kw = dict(wrap_x=bool(case % 2), b=[0.5, 1.0, 1.5, 2.0, 1.3][case % 5], a=[0.5, 1.0, 4.0][case % 3],
-              pixel_scale=[(1.0, 1.0), (0.8, 1.3)][case % 2])
+    kw = dict(
+        wrap_x=bool(case % 2),
+        b=[0.5, 1.0, 1.5, 2.0, 1.3][case % 5],
+        a=[0.5, 1.0, 4.0][case % 3],
+        pixel_scale=[(1.0, 1.0), (0.8, 1.3)][case % 2],
+    )
     exact = morph.field((h, w), dst, src, **kw)
     approx = morph.field((h, w), dst, src, tolerance=tol, **kw)
     assert approx.dtype == np.float32 and approx.shape == exact.shape

@@ -7,10 +7,9 @@ import os
 import subprocess
 import sys
 
+import faceexpr as fx
 import numpy as np
 import pytest
-
-import faceexpr as fx
 from faceexpr import _core
 
 # ----------------------------------------------------------------------------- references
@@ -51,7 +50,9 @@ def point_mesh_distance(points, vertices, triangles):
 
     def seg(p, s0, s1):
         d = s1 - s0
-        t = np.clip(np.einsum("ij,ij->i", p - s0, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0, 1)
+        t = np.clip(
+            np.einsum("ij,ij->i", p - s0, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0, 1
+        )
         return np.linalg.norm(p - (s0 + t[:, None] * d), axis=1)
 
     out = np.empty(len(points))
@@ -64,7 +65,12 @@ def point_mesh_distance(points, vertices, triangles):
         for s0, s1 in ((a, b), (b, c), (c, a)):
             inside &= np.einsum("ij,ij->i", np.cross(s1 - s0, proj - s0), n) >= 0
         d = np.where(inside, np.abs(dist_plane), np.inf)
-        d = np.minimum(d, np.minimum(seg(np.broadcast_to(p, a.shape), a, b), seg(np.broadcast_to(p, a.shape), b, c)))
+        d = np.minimum(
+            d,
+            np.minimum(
+                seg(np.broadcast_to(p, a.shape), a, b), seg(np.broadcast_to(p, a.shape), b, c)
+            ),
+        )
         d = np.minimum(d, seg(np.broadcast_to(p, a.shape), c, a))
         out[k] = d.min()
     return out
@@ -73,14 +79,18 @@ def point_mesh_distance(points, vertices, triangles):
 def prism(n_sides, radius, y_lo, y_hi, centre=(0.0, 0.0), phase=0.0):
     """An n-gon prism side (no caps) built by hand, counter-clockwise seen from outside."""
     phi = phase + 2 * math.pi * np.arange(n_sides) / n_sides
-    ring = np.stack([radius * np.sin(phi) + centre[0], np.zeros(n_sides), -radius * np.cos(phi) + centre[1]], 1)
+    ring = np.stack(
+        [radius * np.sin(phi) + centre[0], np.zeros(n_sides), -radius * np.cos(phi) + centre[1]], 1
+    )
     lo, hi = ring.copy(), ring.copy()
     lo[:, 1], hi[:, 1] = y_lo, y_hi
     v = np.concatenate([hi, lo])
     k = np.arange(n_sides)
     k1 = (k + 1) % n_sides
     # theta grows from k to k1 ; rows go down from hi to lo: (hi_k, hi_k1, lo_k), (hi_k1, lo_k1, lo_k)
-    t = np.concatenate([np.stack([k, k1, k + n_sides], 1), np.stack([k1, k1 + n_sides, k + n_sides], 1)])
+    t = np.concatenate(
+        [np.stack([k, k1, k + n_sides], 1), np.stack([k1, k1 + n_sides, k + n_sides], 1)]
+    )
     return fx.Mesh(v, t)
 
 
@@ -94,7 +104,9 @@ def ict_mesh(data_dir):
 def lps_mesh(data_dir):
     import trimesh
 
-    tm = trimesh.load(data_dir / "lee-perry-smith" / "LeePerrySmith.glb", force="mesh", process=False)
+    tm = trimesh.load(
+        data_dir / "lee-perry-smith" / "LeePerrySmith.glb", force="mesh", process=False
+    )
     v = np.asarray(tm.vertices)
     v = v * (240.0 / np.ptp(v[:, 1]))  # a 24 cm tall head, in mm
     return fx.Mesh(v, np.asarray(tm.faces))
@@ -103,7 +115,9 @@ def lps_mesh(data_dir):
 def grid_for(mesh, n_theta=512, n_height=512, theta0=0.0):
     lo, hi = mesh.vertices[:, 1].min(), mesh.vertices[:, 1].max()
     dy = (hi - lo) / (n_height - 1) * 1.02
-    return fx.CylGrid.full_circle(n_theta, n_height, dy, theta0=theta0, y0=float(lo) - 0.01 * (hi - lo))
+    return fx.CylGrid.full_circle(
+        n_theta, n_height, dy, theta0=theta0, y0=float(lo) - 0.01 * (hi - lo)
+    )
 
 
 def sample_points(scan):
@@ -128,7 +142,9 @@ def test_polygonal_cylinder_is_exact_off_centre():
     inside = (y >= -20) & (y <= 30)
     assert np.all(np.isnan(s.range[~inside]))
     # exact intersection: no linear-in-theta radius error even with 15-degree facets
-    np.testing.assert_allclose(s.range[inside], np.broadcast_to(want, (inside.sum(), 512)), atol=1e-3)
+    np.testing.assert_allclose(
+        s.range[inside], np.broadcast_to(want, (inside.sum(), 512)), atol=1e-3
+    )
     assert s.texture is None
 
 
@@ -146,7 +162,11 @@ def test_sphere_radius_and_surface():
     edge = np.asarray(sph.edges_unique_length).max()
     sag = R - math.sqrt(R**2 - (edge / 2) ** 2)
     err = (want - s.range)[band]
-    assert np.all(np.isfinite(err)) and err.max() < 1.5 * sag / np.min(np.sqrt(1 - (y[band] / R) ** 2)) and err.min() > -1e-3
+    assert (
+        np.all(np.isfinite(err))
+        and err.max() < 1.5 * sag / np.min(np.sqrt(1 - (y[band] / R) ** 2))
+        and err.min() > -1e-3
+    )
     rng = np.random.default_rng(3)
     pts = sample_points(s).reshape(-1, 3)
     pts = pts[~np.isnan(pts[:, 0])]
@@ -251,7 +271,11 @@ def test_result_does_not_depend_on_the_thread_count(tmp_path):
     outs = []
     for n in ("1", "2", "3"):
         env = dict(os.environ, RAYON_NUM_THREADS=n)
-        outs.append(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, check=True).stdout)
+        outs.append(
+            subprocess.run(
+                [sys.executable, "-c", code], env=env, capture_output=True, check=True
+            ).stdout
+        )
     assert len(outs[0]) > 0 and outs[0] == outs[1] == outs[2]
 
 
@@ -292,6 +316,10 @@ def test_bad_input():
     with pytest.raises(ValueError, match="triangles"):
         _core.scan_from_mesh(m.vertices, np.zeros((0, 3), np.uint32), g.as_tuple(), (0.0, 0.0))
     with pytest.raises(ValueError, match="uv"):
-        _core.scan_from_mesh(m.vertices, tris, g.as_tuple(), (0.0, 0.0), texture=np.zeros((4, 4, 3), np.uint8))
+        _core.scan_from_mesh(
+            m.vertices, tris, g.as_tuple(), (0.0, 0.0), texture=np.zeros((4, 4, 3), np.uint8)
+        )
     with pytest.raises(ValueError, match="colors"):
-        _core.scan_from_mesh(m.vertices, tris, g.as_tuple(), (0.0, 0.0), colors=np.zeros((5, 3), np.uint8))
+        _core.scan_from_mesh(
+            m.vertices, tris, g.as_tuple(), (0.0, 0.0), colors=np.zeros((5, 3), np.uint8)
+        )

@@ -20,7 +20,9 @@ def test_readme_tour_runs(data_dir, tmp_path, monkeypatch):
     ns: dict = {}
     exec(compile(code, "README.md", "exec"), ns)
     assert ns["warped"].dtype == np.uint8 and ns["field"].shape[-1] == 2
-    assert (tmp_path / "fran.glb").stat().st_size > 1000 and (tmp_path / "fran.exr").stat().st_size > 1000
+    assert (tmp_path / "fran.glb").stat().st_size > 1000 and (
+        tmp_path / "fran.exr"
+    ).stat().st_size > 1000
     assert np.nanmax(np.abs(ns["happy"].range - ns["neutral"].range)) > 1.0
     import matplotlib.pyplot as plt
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import math
 
+import faceexpr as fx
 import numpy as np
 import pytest
-
-import faceexpr as fx
 from faceexpr import mediapipe as fmp
 from faceexpr.synthesis import apply_expression
 
@@ -105,16 +104,31 @@ def _mouth_corner(scan, lm, result, code):
     d = got - lm[code]
     yaw = math.atan2(lm["prn"][0], lm["prn"][2])  # turn the face to look along +z
     lateral = (d[0] * math.cos(yaw) - d[2] * math.sin(yaw)) * (1 if code.endswith("_L") else -1)
-    return float(np.linalg.norm(d)), math.degrees(math.atan2(d[1], lateral)), float(np.linalg.norm(got - tgt))
+    return (
+        float(np.linalg.norm(d)),
+        math.degrees(math.atan2(d[1], lateral)),
+        float(np.linalg.norm(got - tgt)),
+    )
 
 
-@pytest.mark.parametrize("code", [
-    pytest.param("ch_R", marks=pytest.mark.xfail(strict=True, reason=(
-        "Fran's right mouth corner moves up at 60.4 degrees, just steeper than the published 35-60: the built-in "
-        "smile comes from the ICT model, whose smile lifts more than it widens (55 degrees on the ICT mean head, "
-        "benchmarks/RESULTS_simulate.md)"))),
-    "ch_L",
-])
+@pytest.mark.parametrize(
+    "code",
+    [
+        pytest.param(
+            "ch_R",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason=(
+                    "Fran's right mouth corner moves up at 60.4 degrees, just steeper than the published 35-60: "
+                    "the built-in smile comes from the ICT model, whose smile lifts more than it "
+                    "widens (55 degrees on the ICT mean head, "
+                    "benchmarks/RESULTS_simulate.md)"
+                ),
+            ),
+        ),
+        "ch_L",
+    ],
+)
 def test_smile_meets_the_literature(fran, smiled, code):
     # posed smile: 9.28 +- 2.83 mm (Jorge Jr 2012), up and out at ~47 degrees (AJODO 2005)
     scan, lm = fran
@@ -135,7 +149,9 @@ def test_nothing_beyond_90_degrees_moves(fran, smiled):
     g = scan.grid
     nose_col = lm.image[fx.SCHEME.index("prn"), 0]
     cols = np.arange(g.n_theta)
-    deg = np.abs((cols - nose_col + g.n_theta / 2) % g.n_theta - g.n_theta / 2) * math.degrees(g.dtheta)
+    deg = np.abs((cols - nose_col + g.n_theta / 2) % g.n_theta - g.n_theta / 2) * math.degrees(
+        g.dtheta
+    )
     far = deg > 90.0
     a, b = scan.range[:, far], smiled.range[:, far]
     assert np.array_equal(np.isnan(a), np.isnan(b))

@@ -31,7 +31,10 @@ def uv_sphere(n_lat: int = 96, n_lon: int = 192, radius: float = 1.0) -> Mesh:
     v = np.concatenate([[[0, 1, 0]], ring, [[0, -1, 0]]])
     tris = []
     top, bot = 0, len(v) - 1
-    idx = lambda i, j: 1 + i * n_lon + j % n_lon
+
+    def idx(i, j):
+        return 1 + i * n_lon + j % n_lon
+
     for j in range(n_lon):
         tris.append([top, idx(0, j), idx(0, j + 1)])
         tris.append([bot, idx(n_lat - 2, j + 1), idx(n_lat - 2, j)])
@@ -42,7 +45,9 @@ def uv_sphere(n_lat: int = 96, n_lon: int = 192, radius: float = 1.0) -> Mesh:
     return Mesh(v * radius, np.array(tris), normals=v)
 
 
-def ray_dirs(cam: R.Camera, rows: np.ndarray, cols: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+def ray_dirs(
+    cam: R.Camera, rows: np.ndarray, cols: np.ndarray, size: tuple[int, int]
+) -> np.ndarray:
     """World-space unit rays through pixel centres (float64 reference of the camera model)."""
     h, w = size
     f = 0.5 * h / math.tan(math.radians(cam.fov) / 2)
@@ -85,7 +90,9 @@ def test_lambert_shading_against_numpy(rng):
     light = np.array([1.0, 2.0, 1.5])
     ambient, diffuse, grey = 0.15, 0.8, 230
     sphere = uv_sphere()
-    img, depth, tri = R.render_buffers(sphere, camera=cam, size=size, light=light, ambient=ambient, diffuse=diffuse, grey=grey)
+    img, depth, tri = R.render_buffers(
+        sphere, camera=cam, size=size, light=light, ambient=ambient, diffuse=diffuse, grey=grey
+    )
     rr, cc = np.nonzero(tri >= 0)
     pick = rng.choice(len(rr), 300, replace=False)
     rows, cols = rr[pick], cc[pick]
@@ -105,15 +112,24 @@ def test_lambert_shading_against_numpy(rng):
     # And against the analytic sphere (the mesh is a close approximation).
     hit = o + d * depth[rows, cols, None] / -(d @ cam.axes()[2])[:, None]
     assert np.max(np.abs(np.linalg.norm(hit, axis=1) - 1)) < 2e-3
-    exact = grey * (ambient + diffuse * np.clip((hit / np.linalg.norm(hit, axis=1, keepdims=True)) @ ldir, 0, None))
+    exact = grey * (
+        ambient
+        + diffuse * np.clip((hit / np.linalg.norm(hit, axis=1, keepdims=True)) @ ldir, 0, None)
+    )
     assert np.max(np.abs(got[:, 0] - exact)) <= 3.0
 
 
 def test_headlight_lights_the_facing_point_fully():
     # With the light along the view axis, the sphere point nearest the camera has n . l = 1 and a
     # point seen at grazing angle is near the ambient level.
-    img, _, tri = R.render_buffers(uv_sphere(), camera=R.look_at((0, 0, 5), (0, 0, 0)), size=(101, 101),
-                                   ambient=0.2, diffuse=0.6, grey=200)
+    img, _, tri = R.render_buffers(
+        uv_sphere(),
+        camera=R.look_at((0, 0, 5), (0, 0, 0)),
+        size=(101, 101),
+        ambient=0.2,
+        diffuse=0.6,
+        grey=200,
+    )
     assert abs(int(img[50, 50, 0]) - 160) <= 1
     row = img[50][tri[50] >= 0, 0]
     assert row.min() < 200 * 0.2 + 200 * 0.6 * 0.5
@@ -137,7 +153,10 @@ def test_zbuffer_near_hides_far_in_any_order(order):
     img, depth, _ = R.render_buffers(_two_triangles(order), camera=cam, size=size, light=None)
     # Ray through the overlap (world point (0, 0.5, 0.5)) and through the far triangle alone.
     f = 0.5 * size[0] / math.tan(math.radians(20))
-    row = lambda y, z: int(size[0] / 2 - f * (y - 0.5) / (5 - z))
+
+    def row(y, z):
+        return int(size[0] / 2 - f * (y - 0.5) / (5 - z))
+
     assert tuple(img[row(0.5, 0.5), 50]) == (255, 0, 0)
     assert tuple(img[row(1.5, -0.5), 50]) == (0, 0, 255)
     assert depth[row(0.5, 0.5), 50] == pytest.approx(4.5, rel=1e-5)
@@ -149,7 +168,9 @@ def test_depth_ties_go_to_the_lower_triangle_index(first):
     red, blue = [255, 0, 0], [0, 0, 255]
     cols = [red] * 3 + [blue] * 3 if first == "red" else [blue] * 3 + [red] * 3
     mesh = Mesh(v, np.array([[0, 1, 2], [3, 4, 5]]), colors=np.array(cols))
-    img, _, tri = R.render_buffers(mesh, camera=R.look_at((0, 0, 4), (0, 0, 0)), size=(64, 64), light=None)
+    img, _, tri = R.render_buffers(
+        mesh, camera=R.look_at((0, 0, 4), (0, 0, 0)), size=(64, 64), light=None
+    )
     covered = tri >= 0
     assert covered.sum() > 100 and np.all(tri[covered] == 0)
     assert np.all(img[covered] == (red if first == "red" else blue))
@@ -180,7 +201,9 @@ def test_checkerboard_texture_lookup():
     x1, y1 = np.minimum(x0 + 1, 15), np.minimum(y0 + 1, 15)
     ax, ay = (fx - x0)[:, None], (fy - y0)[:, None]
     t = tex.astype(np.float64)
-    want = (t[y0, x0] * (1 - ax) + t[y0, x1] * ax) * (1 - ay) + (t[y1, x0] * (1 - ax) + t[y1, x1] * ax) * ay
+    want = (t[y0, x0] * (1 - ax) + t[y0, x1] * ax) * (1 - ay) + (
+        t[y1, x0] * (1 - ax) + t[y1, x1] * ax
+    ) * ay
     assert np.max(np.abs(img[rows, cols] - want)) <= 1.0
     # The texture's top-left (red) shows at the quad's top-left: uv origin is bottom-left.
     top_left = img[rows.min() + 3, cols.min() + 3]
@@ -190,7 +213,9 @@ def test_checkerboard_texture_lookup():
 def test_vertex_colours_interpolate():
     v = np.array([[-1, -1, 0], [1, -1, 0], [0, 1, 0]], float)
     mesh = Mesh(v, np.array([[0, 1, 2]]), colors=np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255]]))
-    img, _, tri = R.render_buffers(mesh, camera=R.look_at((0, 0, 3), (0, 0, 0), fov=60), size=(64, 64), light=None)
+    img, _, tri = R.render_buffers(
+        mesh, camera=R.look_at((0, 0, 3), (0, 0, 0), fov=60), size=(64, 64), light=None
+    )
     inside = img[tri >= 0].astype(int)
     assert np.all(np.abs(inside.sum(axis=1) - 255) <= 2)  # barycentric weights sum to one
 
@@ -212,7 +237,9 @@ def test_bit_identical_for_1_and_2_threads():
     out = []
     for n in ("1", "2"):
         env = dict(os.environ, RAYON_NUM_THREADS=n)
-        res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        res = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+        )
         out.append(res.stdout.strip())
     assert len(out[0]) == 64 and out[0] == out[1]
 
@@ -246,7 +273,23 @@ def test_bad_input_names_the_argument():
     with pytest.raises(ValueError, match="fov"):
         R.look_at((0, 0, 1), (0, 0, 0), fov=0)
     view = np.ascontiguousarray(R.look_at((0, 0, 3), (0, 0, 0)).view_matrix())
-    args = [None, None, None, None, view, 0.5, 0.1, 8, 8, (0.0, 0.0, 1.0), 0.3, 0.7, 190, (0, 0, 0), False]
+    args = [
+        None,
+        None,
+        None,
+        None,
+        view,
+        0.5,
+        0.1,
+        8,
+        8,
+        (0.0, 0.0, 1.0),
+        0.3,
+        0.7,
+        190,
+        (0, 0, 0),
+        False,
+    ]
     tris = np.array([[0, 1, 2]], np.int32)
     with pytest.raises(ValueError, match="vertices"):
         _core.render_mesh(np.zeros((3, 4), np.float32), tris, *args)
@@ -262,20 +305,42 @@ def test_bad_input_names_the_argument():
 
 def test_orbit_cameras_and_frames():
     cam = R.orbit_camera((1, 2, 3), 90, 0, 10)
-    assert np.allclose(cam.eye, (11, 2, 3)) and np.allclose(cam.view_matrix() @ [1, 2, 3, 1], (0, 0, -10))
+    assert np.allclose(cam.eye, (11, 2, 3)) and np.allclose(
+        cam.view_matrix() @ [1, 2, 3, 1], (0, 0, -10)
+    )
     front = R.orbit_camera((0, 0, 0), 0, 30, 10)
     assert np.allclose(front.eye, (0, 5, 10 * math.cos(math.radians(30))))
     # A box offset toward +x: seen from azimuth 90 (the +x side) it is nearer than from -90.
     box = Mesh(
-        np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float) * 10 + [20, 0, 0],
-        np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]]),
+        np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float) * 10
+        + [20, 0, 0],
+        np.array(
+            [
+                [0, 1, 3],
+                [0, 3, 2],
+                [4, 6, 7],
+                [4, 7, 5],
+                [0, 4, 5],
+                [0, 5, 1],
+                [2, 3, 7],
+                [2, 7, 6],
+                [0, 2, 6],
+                [0, 6, 4],
+                [1, 5, 7],
+                [1, 7, 3],
+            ]
+        ),
     )
     frames = R.render_orbit(box, 4, size=(48, 64))
     assert len(frames) == 4 and all(f.shape == (48, 64, 3) for f in frames)
     # The default framing fits the whole box in every frame: the border stays background.
     for f in frames:
-        assert np.all(f[0] == 255) and np.all(f[-1] == 255) and np.all(f[:, 0] == 255) and np.all(f[:, -1] == 255)
+        assert (
+            np.all(f[0] == 255)
+            and np.all(f[-1] == 255)
+            and np.all(f[:, 0] == 255)
+            and np.all(f[:, -1] == 255)
+        )
         assert np.any(f != 255)
 
 
@@ -307,7 +372,9 @@ def test_side_by_side_layout():
     b = np.full((15, 5, 3), 100, np.uint8)
     out = R.side_by_side([a, b], gap=3)
     assert out.shape == (15, 28, 3)
-    assert np.all(out[:10, :20] == 0) and np.all(out[:, 23:] == 100) and np.all(out[10:, :20] == 255)
+    assert (
+        np.all(out[:10, :20] == 0) and np.all(out[:, 23:] == 100) and np.all(out[10:, :20] == 255)
+    )
     lab = R.side_by_side([a, b], ["neutral", "smile"])
     assert lab.shape[0] == 35 and np.any(lab[:20] != 255)
     with pytest.raises(ValueError, match="labels"):
@@ -326,6 +393,7 @@ def test_save_gif_round_trip_and_atomic(tmp_path, monkeypatch):
         assert im.n_frames == 3 and im.size == (16, 12)
         im.seek(1)
         assert abs(int(np.asarray(im.convert("RGB"))[0, 0, 0]) - 128) <= 2
+
     # A failing encoder leaves neither the target nor a temporary file.
     def boom(*a, **k):
         raise RuntimeError("encoder failed")

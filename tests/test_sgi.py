@@ -114,7 +114,11 @@ def test_corrupt_and_short_rle(tmp_path: Path, rng: np.random.Generator) -> None
     p.write_bytes(bytes(bad))
     expect_error(p, start, "ends after 0 of 40")
     # huge declared size, 2 bytes per channel, bad dimension: no allocation, typed errors
-    for off, val, needle in [(3, b"\x02", "bytes per channel"), (4, b"\x00\x07", "dimension"), (2, b"\x05", "storage")]:
+    for off, val, needle in [
+        (3, b"\x02", "bytes per channel"),
+        (4, b"\x00\x07", "dimension"),
+        (2, b"\x05", "storage"),
+    ]:
         bad = bytearray(good)
         bad[off : off + len(val)] = val
         p.write_bytes(bytes(bad))

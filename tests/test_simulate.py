@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
+import faceexpr as fx
 import numpy as np
 import pytest
-
-import faceexpr as fx
 from faceexpr import simulate
 from faceexpr.datasets import FaceModel, ict_facekit
 
@@ -45,13 +44,21 @@ def test_ground_truth_is_the_model(model, sim55):
     np.testing.assert_allclose(sim55.true_points[s, t, 0], v, atol=1e-3)
     k, al = sim55.trial_intensity[s, t], sim55.asymmetry[s]
     w = sim55.params["weight"]
-    ew = {"cheekSquint_L": k * w * (1 + al / 2), "mouthSmile_L": k * w * (1 + al / 2),
-          "cheekSquint_R": k * w * (1 - al / 2), "mouthSmile_R": k * w * (1 - al / 2)}
-    np.testing.assert_allclose(sim55.true_points[s, t, 1], model.vertices(wid, ew)[fx.SCHEME.ict_vertex], atol=1e-3)
+    ew = {
+        "cheekSquint_L": k * w * (1 + al / 2),
+        "mouthSmile_L": k * w * (1 + al / 2),
+        "cheekSquint_R": k * w * (1 - al / 2),
+        "mouthSmile_R": k * w * (1 - al / 2),
+    }
+    np.testing.assert_allclose(
+        sim55.true_points[s, t, 1], model.vertices(wid, ew)[fx.SCHEME.ict_vertex], atol=1e-3
+    )
     # the study holds the measured points; the poses are rigid motions
     np.testing.assert_array_equal(sim55.study.points(s, t, "smile"), sim55.measured_points[s, t, 1])
     R = sim55.poses[..., :3]
-    np.testing.assert_allclose(np.einsum("...ji,...jk->...ik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    np.testing.assert_allclose(
+        np.einsum("...ji,...jk->...ik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-12
+    )
 
 
 def test_template_recovered_within_noise_bound(sim55):
@@ -73,7 +80,9 @@ def test_noise_free_pose_free_is_nearly_exact(model):
     err = sim.recovery_error(tpl)
     assert err[MARK].max() < 0.1  # only the range image's bilinear surface between samples
     # the paper-frame truth in (a, b, c) is what build_template gives on the true points
-    np.testing.assert_allclose(sim.true_template("paper").subject_deltas, sim.true_subject_deltas, atol=1e-12)
+    np.testing.assert_allclose(
+        sim.true_template("paper").subject_deltas, sim.true_subject_deltas, atol=1e-12
+    )
     np.testing.assert_allclose(tpl.delta[MARK], sim.true_delta[MARK], atol=2e-3)
 
 
@@ -139,10 +148,15 @@ def test_calibration_matches_the_published_smile(model):
 
 def test_expression_weights(model):
     left, right = simulate.expression_weights(model, "smile", 0.5)
-    assert left == {"cheekSquint_L": 0.5, "mouthSmile_L": 0.5} and right == {"cheekSquint_R": 0.5, "mouthSmile_R": 0.5}
+    assert left == {"cheekSquint_L": 0.5, "mouthSmile_L": 0.5} and right == {
+        "cheekSquint_R": 0.5,
+        "mouthSmile_R": 0.5,
+    }
     left, right = simulate.expression_weights(model, "surprise", 1.0)
     assert left["eyeWide_L"] == pytest.approx(0.4)  # AU5B: intensity B = 0.4
-    assert left["jawOpen"] == pytest.approx(0.25) and right["jawOpen"] == pytest.approx(0.25)  # AU26 = jawOpen 0.5, split
+    assert left["jawOpen"] == pytest.approx(0.25) and right["jawOpen"] == pytest.approx(
+        0.25
+    )  # AU26 = jawOpen 0.5, split
     left, right = simulate.expression_weights(model, "anger", 1.0)
     assert left["mouthPress_L"] == 1.0 and right["mouthPress_R"] == 1.0  # AU23 stand-in
 
@@ -170,7 +184,9 @@ def test_bad_input(model):
 
 def test_marker_off_the_grid_is_named(model):
     tiny = fx.CylGrid.full_circle(128, 16, 1.0, y0=0.0)  # a 16 mm band: the chin is below it
-    with pytest.raises(ValueError, match=r"subject 0 trial 0 neutral: marker obi_R is off the grid"):
+    with pytest.raises(
+        ValueError, match=r"subject 0 trial 0 neutral: marker obi_R is off the grid"
+    ):
         simulate.study(model, 1, 1, grid=tiny, pose=False, marker_sd=0.0)
 
 
@@ -184,7 +200,9 @@ def test_hole_loops():
 
 def test_hidden_rigid_points_are_retaken(model):
     # the earlobe hides its attachment (obi) when the head turns away; such scans are taken again
-    sim = simulate.study(model, 3, 3, "smile", seed=0, marker_sd=0.0)  # seed 0: 13 retakes, one obi 13 mm off
+    sim = simulate.study(
+        model, 3, 3, "smile", seed=0, marker_sd=0.0
+    )  # seed 0: 13 retakes, one obi 13 mm off
     loose = simulate.study(model, 3, 3, "smile", seed=0, marker_sd=0.0, retake_mm=1e9)
     assert loose.retakes.sum() == 0 and sim.retakes.sum() > 0
     rigid = fx.SCHEME.indices(fx.landmarks.RIGID_CODES)
@@ -194,6 +212,8 @@ def test_hidden_rigid_points_are_retaken(model):
         posed = np.einsum("stkij,stknj->stkni", R, s.true_points) + t[..., None, :]
         return np.linalg.norm(s.measured_points - posed, axis=-1)[..., rigid].max(axis=-1)
 
-    np.testing.assert_allclose(worst(sim), sim.hidden_mm, atol=1e-9)  # noise-free: hidden_mm is the real error
+    np.testing.assert_allclose(
+        worst(sim), sim.hidden_mm, atol=1e-9
+    )  # noise-free: hidden_mm is the real error
     assert worst(loose).max() > 5.0 >= np.median(worst(sim))
     assert (sim.hidden_mm <= 5.0).mean() > 0.9

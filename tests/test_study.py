@@ -8,12 +8,10 @@ import math
 
 import numpy as np
 import pytest
-
 from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME, Landmarks
 from faceexpr.study import ExpressionTemplate, Study, build_template, icc1, t_quantile_975
 from test_frame import head_points, random_rotation
-
 
 REF = [0, 2, 19]  # obi_R, en_R, prn in scheme order
 RIGID = [0, 1, 2, 3, 10, 19]  # RIGID_CODES in scheme order
@@ -42,7 +40,10 @@ def make_study(rng, n_subjects=4, n_trials=3, noise=0.5, pose=True):
         truth[s] = dabc
         for t in range(n_trials):
             for expr, d in (("neutral", 0.0), ("smile", 1.0)):
-                pts = f.from_params(abc + d * dabc) + rng.normal(size=(42, 3)) * noise * ~np.isin(np.arange(42), REF)[:, None]
+                pts = (
+                    f.from_params(abc + d * dabc)
+                    + rng.normal(size=(42, 3)) * noise * ~np.isin(np.arange(42), REF)[:, None]
+                )
                 if pose:
                     R = random_rotation(rng)
                     pts = pts @ R.T + rng.normal(size=3) * 20
@@ -60,7 +61,12 @@ def reference_stats(study, expression):
             n, e = study.points(s, t, "neutral"), study.points(s, t, expression)
             fn = HeadFrame.from_points(n[0], n[2], n[19])
             fe = HeadFrame.from_points(e[0], e[2], e[19])
-            rows.append([[float(fe.to_params(e[i])[k] - fn.to_params(n[i])[k]) for k in range(3)] for i in range(42)])
+            rows.append(
+                [
+                    [float(fe.to_params(e[i])[k] - fn.to_params(n[i])[k]) for k in range(3)]
+                    for i in range(42)
+                ]
+            )
         d[s] = np.array(rows)
     S = len(subs)
     means = np.zeros((S, 42, 3))
@@ -107,7 +113,9 @@ def test_template_statistics_match_loop_reference(rng):
 
 def test_icc_against_shrout_fleiss_1979():
     # Shrout & Fleiss (1979), Table 2: 6 targets rated by 4 judges; ICC(1,1) = 0.17
-    ratings = np.array([[9, 2, 5, 8], [6, 1, 3, 2], [8, 4, 6, 8], [7, 1, 2, 6], [10, 5, 6, 9], [6, 2, 4, 7]], float)
+    ratings = np.array(
+        [[9, 2, 5, 8], [6, 1, 3, 2], [8, 4, 6, 8], [7, 1, 2, 6], [10, 5, 6, 9], [6, 2, 4, 7]], float
+    )
     icc = float(icc1([row[:, None] for row in ratings])[0])
     assert icc == pytest.approx(0.1657, abs=5e-4)
     # unbalanced groups: against a direct ANOVA computation with k0
@@ -117,7 +125,9 @@ def test_icc_against_shrout_fleiss_1979():
     msb = sum(len(x) * (x.mean() - allv.mean()) ** 2 for x in g) / (S - 1)
     msw = sum(((x - x.mean()) ** 2).sum() for x in g) / (N - S)
     k0 = (N - sum(len(x) ** 2 for x in g) / N) / (S - 1)
-    assert float(icc1([x[:, None] for x in g])[0]) == pytest.approx((msb - msw) / (msb + (k0 - 1) * msw), rel=1e-12)
+    assert float(icc1([x[:, None] for x in g])[0]) == pytest.approx(
+        (msb - msw) / (msb + (k0 - 1) * msw), rel=1e-12
+    )
 
 
 def test_t_quantiles():
@@ -134,12 +144,16 @@ def test_noise_free_template_recovers_truth_and_median(rng):
     np.testing.assert_allclose(tpl.sd_within, 0.0, atol=1e-9)
     med = build_template(st, "smile", center="median")
     np.testing.assert_allclose(med.delta, np.median(want, axis=0), atol=1e-9)
-    assert np.all(med.ci95[..., 0] <= med.delta + 1e-12) and np.all(med.delta <= med.ci95[..., 1] + 1e-12)
+    assert np.all(med.ci95[..., 0] <= med.delta + 1e-12) and np.all(
+        med.delta <= med.ci95[..., 1] + 1e-12
+    )
     for frame in ("normalised", "kabsch", "kabsch-normalised"):
         t2 = build_template(st, "smile", frame=frame)
         assert t2.frame == frame and np.all(np.isfinite(t2.delta))
     # the Kabsch frame equals the 3-point frame when nothing is noisy
-    np.testing.assert_allclose(build_template(st, "smile", frame="kabsch").delta, tpl.delta, atol=1e-7)
+    np.testing.assert_allclose(
+        build_template(st, "smile", frame="kabsch").delta, tpl.delta, atol=1e-7
+    )
 
 
 def test_csv_and_dataframe(tmp_path, rng):
@@ -163,7 +177,11 @@ def test_json_roundtrip_with_provenance(tmp_path, rng):
     p = tmp_path / "smile.json"
     tpl.save(p)
     obj = json.loads(p.read_text())
-    assert obj["scheme"] == SCHEME.version and obj["subjects"] == ["s0", "s1", "s2"] and obj["source"] == "unit test"
+    assert (
+        obj["scheme"] == SCHEME.version
+        and obj["subjects"] == ["s0", "s1", "s2"]
+        and obj["source"] == "unit test"
+    )
     assert obj["trials"] == {"s0": ["0", "1"], "s1": ["0", "1"], "s2": ["0", "1"]}
     back = ExpressionTemplate.load(p)
     for name in ("delta", "sd_within", "sd_between", "reliability", "ci95", "subject_deltas"):
@@ -229,9 +247,18 @@ def good_points(rng):
     "mutate, msg",
     [
         (lambda p: p[:41], r"shape \(42, 3\) in scheme order, got \(41, 3\)"),
-        (lambda p: np.where(np.arange(42)[:, None] == 23, np.nan, p), r"non-finite points \['ch_R'\]"),
-        (lambda p: {**{c: p[i] for i, c in enumerate(SCHEME.codes)}, "nose": (0, 0, 0)}, r"unknown landmark code\(s\) \['nose'\]"),
-        (lambda p: {c: p[i] for i, c in enumerate(SCHEME.codes) if c != "me"}, r"missing landmark code\(s\) \['me'\]"),
+        (
+            lambda p: np.where(np.arange(42)[:, None] == 23, np.nan, p),
+            r"non-finite points \['ch_R'\]",
+        ),
+        (
+            lambda p: {**{c: p[i] for i, c in enumerate(SCHEME.codes)}, "nose": (0, 0, 0)},
+            r"unknown landmark code\(s\) \['nose'\]",
+        ),
+        (
+            lambda p: {c: p[i] for i, c in enumerate(SCHEME.codes) if c != "me"},
+            r"missing landmark code\(s\) \['me'\]",
+        ),
         (lambda p: Landmarks.from_points({"prn": p[19]}), r"landmarks without xyz: \['obi_R'"),
     ],
 )
@@ -252,7 +279,9 @@ def test_study_pairing_errors(rng):
     with pytest.raises(ValueError, match=r"no neutral scan for subject\(s\) \['b'\]"):
         build_template(st, "smile")
     st.add("b", 2, "neutral", good_points(rng))
-    with pytest.raises(ValueError, match=r"unpaired trials: subject 'b' trial '1' have 'smile' but no neutral"):
+    with pytest.raises(
+        ValueError, match=r"unpaired trials: subject 'b' trial '1' have 'smile' but no neutral"
+    ):
         build_template(st, "smile")
     with pytest.raises(ValueError, match=r"no 'anger' scans in the study"):
         build_template(st, "anger")
@@ -264,7 +293,9 @@ def test_scheme_version_mismatch(rng):
     st, _ = make_study(rng, n_subjects=2, n_trials=2)
     tpl = build_template(st, "smile")
     tpl.scheme_version = "faceexpr-44/2"
-    with pytest.raises(ValueError, match="built with landmark scheme 'faceexpr-44/2', not 'faceexpr-42/1'"):
+    with pytest.raises(
+        ValueError, match="built with landmark scheme 'faceexpr-44/2', not 'faceexpr-42/1'"
+    ):
         tpl.apply(st.points("s0", 0, "neutral"))
     with pytest.raises(ValueError, match="different scheme_version"):
         tpl + build_template(st, "smile")
@@ -279,6 +310,10 @@ def test_left_reference_set_measures_the_same_motion(rng):
     fR = HeadFrame.from_points(n[0], n[2], n[19])
     fL = HeadFrame.from_points(n[1], n[3], n[19])
     # the rigid points do not move, so both frames see the same displacement in mm
-    np.testing.assert_allclose(fL.to_displacement(tL.subject_deltas[0]), fR.to_displacement(tR.subject_deltas[0]), atol=1e-9)
+    np.testing.assert_allclose(
+        fL.to_displacement(tL.subject_deltas[0]),
+        fR.to_displacement(tR.subject_deltas[0]),
+        atol=1e-9,
+    )
     with pytest.raises(ValueError, match="reference set must be 'R' or 'L'"):
         build_template(st, "smile", reference="M")

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import math
 
+import faceexpr
 import numpy as np
 import pytest
-
-import faceexpr
 from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME, Landmarks
 from faceexpr.study import ExpressionTemplate
@@ -25,8 +24,21 @@ def _smile_displacement(points: np.ndarray) -> np.ndarray:
     """
     d = np.zeros((len(SCHEME), 3))
     center_x = points[SCHEME.index("prn"), 0]
-    scale = {"ch": 1.0, "MOD": 0.9, "ZM3": 0.8, "ZM2": 0.6, "ZM1": 0.4, "LAO2": 0.6, "LAO1": 0.3,
-             "BUC1": 0.7, "BUC2": 0.4, "OOs": 0.5, "OOi": 0.45, "pi": 0.25, "ex": 0.1}
+    scale = {
+        "ch": 1.0,
+        "MOD": 0.9,
+        "ZM3": 0.8,
+        "ZM2": 0.6,
+        "ZM1": 0.4,
+        "LAO2": 0.6,
+        "LAO1": 0.3,
+        "BUC1": 0.7,
+        "BUC2": 0.4,
+        "OOs": 0.5,
+        "OOi": 0.45,
+        "pi": 0.25,
+        "ex": 0.1,
+    }
     for i, code in enumerate(SCHEME.codes):
         base = code.rsplit("_", 1)[0]
         k = scale.get(base, 0.0)
@@ -42,9 +54,17 @@ def _template(points: np.ndarray) -> ExpressionTemplate:
     f = HeadFrame.from_points(points[ref[0]], points[ref[1]], points[ref[2]])
     delta = f.to_params(points + _smile_displacement(points)) - f.to_params(points)
     z = np.zeros((len(SCHEME), 3))
-    return ExpressionTemplate(expression="test-smile", delta=delta, sd_within=z, sd_between=z, reliability=z,
-                              ci95=np.stack([delta, delta], -1), subject_deltas=delta[None], subjects=["s"],
-                              trials={"s": ["1"]})
+    return ExpressionTemplate(
+        expression="test-smile",
+        delta=delta,
+        sd_within=z,
+        sd_between=z,
+        reliability=z,
+        ci95=np.stack([delta, delta], -1),
+        subject_deltas=delta[None],
+        subjects=["s"],
+        trials={"s": ["1"]},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -75,8 +95,8 @@ def test_reference_points_and_far_field_stay(head):
     cr = lm.project(scan.grid).image
     for code in ("obi_R", "en_R", "prn"):
         i = SCHEME.index(code)
-        before = _surface_xyz(scan, cr[i:i + 1, 0], cr[i:i + 1, 1])
-        after = _surface_xyz(out, cr[i:i + 1, 0], cr[i:i + 1, 1])
+        before = _surface_xyz(scan, cr[i : i + 1, 0], cr[i : i + 1, 1])
+        after = _surface_xyz(out, cr[i : i + 1, 0], cr[i : i + 1, 1])
         assert np.linalg.norm(after - before) < 0.3, code
     nose_theta = scan.grid.theta(cr[SCHEME.index("prn"), 0])
     theta = scan.grid.theta(np.arange(scan.grid.n_theta))
@@ -134,7 +154,9 @@ def test_animate_frames(head):
     frames = list(animate(scan, lm, tpl, frames=4, curve="linear"))
     assert len(frames) == 4
     np.testing.assert_array_equal(frames[0].range, scan.range)
-    assert [f.meta["expression"]["intensity"] for f in frames] == pytest.approx([0, 1 / 3, 2 / 3, 1])
+    assert [f.meta["expression"]["intensity"] for f in frames] == pytest.approx(
+        [0, 1 / 3, 2 / 3, 1]
+    )
     np.testing.assert_allclose(ease([0, 0.5, 1]), [0, 0.5, 1])
     with pytest.raises(ValueError, match="curve"):
         ease(0.5, "bouncy")
@@ -160,7 +182,12 @@ def test_bad_inputs(head):
     with pytest.raises(TypeError, match="Landmarks"):
         apply_expression(scan, lm.points(), tpl, 1.0)
     # landmarks placed on another (smaller) grid fall off this one
-    off = Landmarks.from_image({c: (p[0], p[1] + 2 * scan.grid.n_height) for c, p in zip(SCHEME.codes, lm.project(scan.grid).image)})
+    off = Landmarks.from_image(
+        {
+            c: (p[0], p[1] + 2 * scan.grid.n_height)
+            for c, p in zip(SCHEME.codes, lm.project(scan.grid).image)
+        }
+    )
     with pytest.raises(ValueError, match="outside"):
         apply_expression(scan, off, tpl, 1.0)
 

@@ -15,11 +15,11 @@ import os
 import subprocess
 import sys
 
+import faceexpr
 import numpy as np
 import pytest
-
-import faceexpr
-from faceexpr import _core, morph, synthesis as S, templates
+from faceexpr import _core, morph, templates
+from faceexpr import synthesis as S
 from faceexpr.landmarks import SCHEME
 from faceexpr.scan import Scan
 
@@ -40,7 +40,17 @@ def _rbf_dense(grid, P, coef, radius, scale, weight):
     return out * weight[None, :, None]
 
 
-def _reference(scan: Scan, lm, tpl, intensity=1.0, left=None, right=None, a=25.0, falloff=(60.0, 85.0), radius=60.0):
+def _reference(
+    scan: Scan,
+    lm,
+    tpl,
+    intensity=1.0,
+    left=None,
+    right=None,
+    a=25.0,
+    falloff=(60.0, 85.0),
+    radius=60.0,
+):
     grid = scan.grid
     H, W = grid.shape
     periodic = grid.is_periodic
@@ -50,7 +60,9 @@ def _reference(scan: Scan, lm, tpl, intensity=1.0, left=None, right=None, a=25.0
     dst, src, attr = S.build_lines(grid, geo, S.line_set())
     face = ~np.isin(np.asarray(SCHEME.types), ["REF"]) & np.isfinite(geo.r_src)
     scale = (float(np.median(geo.r_src[face])) * grid.dtheta, grid.dy)
-    fxy, fdr = morph.field((H, W), dst, src, a=a, wrap_x=periodic, pixel_scale=scale, attributes=attr)
+    fxy, fdr = morph.field(
+        (H, W), dst, src, a=a, wrap_x=periodic, pixel_scale=scale, attributes=attr
+    )
     w = S._falloff(grid, geo.nose_col, falloff)
     yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
     disp = (fxy.astype(np.float64) - np.stack([xx, yy], -1)) * w[None, :, None]
@@ -90,7 +102,9 @@ def _rolled(scan: Scan, lm, n: int):
     """The same head with the image rolled by n columns (theta0 moved so the 3-D points stay)."""
     g = scan.grid
     grid = dataclasses.replace(g, theta0=g.theta0 - n * g.dtheta)
-    return Scan(np.roll(scan.range, n, axis=1), grid, np.roll(scan.texture, n, axis=1), dict(scan.meta)), lm
+    return Scan(
+        np.roll(scan.range, n, axis=1), grid, np.roll(scan.texture, n, axis=1), dict(scan.meta)
+    ), lm
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +149,9 @@ def test_face_across_the_seam_matches_the_reference(head, shift):
     n = int(round(-nose)) % W + shift % 7  # nose near column 0 (+ a few columns)
     rs, rlm = _rolled(scan, lm, n)
     tpl = templates.load("smile")
-    w = S._falloff(rs.grid, float(S._cyl(rs.grid, rlm.points()[SCHEME.index("prn")][None])[0][0]), (60.0, 85.0))
+    w = S._falloff(
+        rs.grid, float(S._cyl(rs.grid, rlm.points()[SCHEME.index("prn")][None])[0][0]), (60.0, 85.0)
+    )
     assert S._column_band(w) == slice(0, W)  # the all-columns path
     got = S.apply_expression(rs, rlm, tpl)
     _compare(got, *_reference(rs, rlm, tpl))
@@ -152,7 +168,8 @@ def test_output_does_not_depend_on_the_thread_count(tmp_path):
         "from faceexpr import templates\n"
         "scan, lm = faceexpr.datasets.synthetic_head(seed=0)\n"
         "out = faceexpr.apply_expression(scan, lm, templates.load('smile'))\n"
-        "np.save(sys.argv[1], np.concatenate([out.range.view(np.uint32).ravel(), out.texture.ravel().astype(np.uint32)]))\n"
+        "bits = [out.range.view(np.uint32).ravel(), out.texture.ravel().astype(np.uint32)]\n"
+        "np.save(sys.argv[1], np.concatenate(bits))\n"
     )
     results = []
     for threads in ("1", "2", "3"):
@@ -170,22 +187,47 @@ def test_native_functions_reject_bad_shapes(head):
     r = np.zeros((H, 10), np.float32)
     w = np.ones(10)
     with pytest.raises(ValueError, match="weight"):
-        _core.synth_compose(scan.range, scan.texture, 5, f, r, w[:9], True, None, None, 1.0, 1.0, 1.0)
+        _core.synth_compose(
+            scan.range, scan.texture, 5, f, r, w[:9], True, None, None, 1.0, 1.0, 1.0
+        )
     with pytest.raises(ValueError, match="cols"):
-        _core.synth_compose(scan.range, scan.texture, W - 5, f, r, w, True, None, None, 1.0, 1.0, 1.0)
+        _core.synth_compose(
+            scan.range, scan.texture, W - 5, f, r, w, True, None, None, 1.0, 1.0, 1.0
+        )
     with pytest.raises(ValueError, match="radial"):
         _core.synth_compose(scan.range, None, 5, f, r[:-1], w, True, None, None, 1.0, 1.0, 1.0)
     with pytest.raises(ValueError, match="coef"):
-        _core.synth_compose(scan.range, None, 5, f, r, w, True, np.zeros((2, 2)), np.zeros((2, 2)), 1.0, 1.0, 1.0)
+        _core.synth_compose(
+            scan.range, None, 5, f, r, w, True, np.zeros((2, 2)), np.zeros((2, 2)), 1.0, 1.0, 1.0
+        )
     with pytest.raises(ValueError, match="radius"):
-        _core.synth_compose(scan.range, None, 5, f, r, w, True, np.zeros((2, 2)), np.zeros((2, 3)), 0.0, 1.0, 1.0)
+        _core.synth_compose(
+            scan.range, None, 5, f, r, w, True, np.zeros((2, 2)), np.zeros((2, 3)), 0.0, 1.0, 1.0
+        )
     with pytest.raises(ValueError, match="pixels"):
-        _core.synth_probe(scan.range, 5, f, r, w, True, None, None, 1.0, 1.0, 1.0, np.array([[W, 0]], np.int64))
+        _core.synth_probe(
+            scan.range, 5, f, r, w, True, None, None, 1.0, 1.0, 1.0, np.array([[W, 0]], np.int64)
+        )
     with pytest.raises(ValueError, match="pixels"):
-        _core.synth_probe(scan.range, 5, f, r, w, True, None, None, 1.0, 1.0, 1.0, np.array([[-1, 0]], np.int64))
+        _core.synth_probe(
+            scan.range, 5, f, r, w, True, None, None, 1.0, 1.0, 1.0, np.array([[-1, 0]], np.int64)
+        )
     with pytest.raises(ValueError, match="cols"):
-        _core.synth_field(H, W, W - 2, 5, np.zeros((1, 2, 2)), np.ones((1, 2, 2)), 1.0, 2.0, 0.5, True, 1.0, 1.0,
-                          np.zeros((1, 2, 1), np.float32))
+        _core.synth_field(
+            H,
+            W,
+            W - 2,
+            5,
+            np.zeros((1, 2, 2)),
+            np.ones((1, 2, 2)),
+            1.0,
+            2.0,
+            0.5,
+            True,
+            1.0,
+            1.0,
+            np.zeros((1, 2, 1), np.float32),
+        )
 
 
 def test_open_grid_matches_the_reference(head):
@@ -196,8 +238,12 @@ def test_open_grid_matches_the_reference(head):
     c0, c1 = 96, 416
     grid = dataclasses.replace(g, n_theta=c1 - c0, theta0=g.theta0 + c0 * g.dtheta)
     assert not grid.is_periodic
-    part = Scan(np.ascontiguousarray(scan.range[:, c0:c1]), grid, np.ascontiguousarray(scan.texture[:, c0:c1]),
-                dict(scan.meta))
+    part = Scan(
+        np.ascontiguousarray(scan.range[:, c0:c1]),
+        grid,
+        np.ascontiguousarray(scan.texture[:, c0:c1]),
+        dict(scan.meta),
+    )
     tpl = templates.load("smile")
     got = S.apply_expression(part, lm, tpl)
     _compare(got, *_reference(part, lm, tpl))
@@ -211,7 +257,9 @@ def test_animate_frames_are_apply_expression_at_their_intensities(head):
     frames = list(S.animate(scan, lm, tpl, frames=4, curve="linear", left=0.5, a=20.0))
     for t, fr in zip(np.linspace(0, 1, 4), frames):
         one = S.apply_expression(scan, lm, tpl, float(t), left=0.5 * t, right=float(t), a=20.0)
-        assert np.array_equal(fr.range, one.range, equal_nan=True) and np.array_equal(fr.texture, one.texture)
+        assert np.array_equal(fr.range, one.range, equal_nan=True) and np.array_equal(
+            fr.texture, one.texture
+        )
         assert fr.meta["expression"] == one.meta["expression"]
     with pytest.raises(TypeError, match="radius"):
         next(S.animate(scan, lm, tpl, frames=2, radius=3.0))

@@ -4,14 +4,27 @@ from __future__ import annotations
 
 import itertools
 
+import faceexpr as fx
 import numpy as np
 import pytest
-
-import faceexpr as fx
 from faceexpr import templates
 
 SIX = ("happiness", "sadness", "surprise", "fear", "anger", "disgust")
-AUS = ("AU1", "AU2", "AU4", "AU5", "AU6", "AU7", "AU9", "AU12", "AU15", "AU16", "AU20", "AU23", "AU26")
+AUS = (
+    "AU1",
+    "AU2",
+    "AU4",
+    "AU5",
+    "AU6",
+    "AU7",
+    "AU9",
+    "AU12",
+    "AU15",
+    "AU16",
+    "AU20",
+    "AU23",
+    "AU26",
+)
 
 
 def head() -> np.ndarray:
@@ -43,7 +56,9 @@ def test_every_builtin_loads(name):
     p = t.provenance
     for key in ("command", "ict_facekit", "calibration_weight", "simulation", "aus"):
         assert key in p, key
-    assert p["simulation"]["n_subjects"] == len(t.subjects) and p["simulation"]["expression"] == name
+    assert (
+        p["simulation"]["n_subjects"] == len(t.subjects) and p["simulation"]["expression"] == name
+    )
     assert "da5f95a607f5e6b37755b38d3385d7f2853732e5" in p["ict_facekit"]
 
 
@@ -79,12 +94,16 @@ def test_six_expressions_differ():
     # where each one acts (FACS): sadness and surprise raise the inner brow, happiness the mouth corners
     sci = fx.SCHEME.index("sci_R")
     ch = fx.SCHEME.index("ch_R")
-    assert m["surprise"][sci, 1] > 1.0 and m["happiness"][ch, 1] > 2.0 and m["sadness"][ch, 1] < -0.5
+    assert (
+        m["surprise"][sci, 1] > 1.0 and m["happiness"][ch, 1] > 2.0 and m["sadness"][ch, 1] < -0.5
+    )
     assert m["anger"][sci, 1] < -0.5  # AU4 lowers the brow
 
 
 def test_unknown_name_lists_the_known_ones():
-    with pytest.raises(ValueError, match=r"no built-in template 'grin'; known: smile, happiness.*AU26"):
+    with pytest.raises(
+        ValueError, match=r"no built-in template 'grin'; known: smile, happiness.*AU26"
+    ):
         templates.load("grin")
     with pytest.raises(TypeError):
         templates.load(12)  # type: ignore[arg-type]

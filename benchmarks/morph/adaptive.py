@@ -15,9 +15,8 @@ import os
 import statistics
 import time
 
-import numpy as np
-
 import faceexpr
+import numpy as np
 from faceexpr import morph, synthesis, templates
 
 
@@ -47,7 +46,12 @@ def synthesis_case():
     geo = synthesis._geometry(scan.grid, neutral, target)
     dst, src, _ = synthesis.build_lines(scan.grid, geo, synthesis.line_set())
     r = float(np.median(geo.r_src))
-    return scan.shape, dst, src, dict(a=25.0, wrap_x=True, pixel_scale=(r * scan.grid.dtheta, scan.grid.dy))
+    return (
+        scan.shape,
+        dst,
+        src,
+        dict(a=25.0, wrap_x=True, pixel_scale=(r * scan.grid.dtheta, scan.grid.dy)),
+    )
 
 
 def main() -> None:
@@ -55,13 +59,17 @@ def main() -> None:
     ap.add_argument("--write", default=None)
     args = ap.parse_args()
     rows = []
-    for name, (shape, dst, src, kw) in (("1024 x 1024, 40 lines", random_case(40)),
-                                        ("1024 x 1024, 100 lines", random_case(100, 1)),
-                                        ("synthesis field, 512 x 512, 49 lines", synthesis_case())):
+    for name, (shape, dst, src, kw) in (
+        ("1024 x 1024, 40 lines", random_case(40)),
+        ("1024 x 1024, 100 lines", random_case(100, 1)),
+        ("synthesis field, 512 x 512, 49 lines", synthesis_case()),
+    ):
         te, exact = _timed(lambda: morph.field(shape, dst, src, **kw))
         for tol in (0.25, 1.0):
             ta, approx = _timed(lambda: morph.field(shape, dst, src, tolerance=tol, **kw))
-            rows.append((name, tol, 1e3 * te, 1e3 * ta, te / ta, float(np.abs(approx - exact).max())))
+            rows.append(
+                (name, tol, 1e3 * te, 1e3 * ta, te / ta, float(np.abs(approx - exact).max()))
+            )
     lines = [
         "# Adaptive field vs exact field",
         "",

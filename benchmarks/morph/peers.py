@@ -125,24 +125,47 @@ class CField:
     def __init__(self):
         self._dir = tempfile.TemporaryDirectory()
         so = Path(self._dir.name) / "libfield_ref.so"
-        self.command = ["gcc", *C_FLAGS, "-shared", "-fPIC", "-o", str(so), str(HERE / "field_ref.c"), "-lpthread", "-lm"]
+        self.command = [
+            "gcc",
+            *C_FLAGS,
+            "-shared",
+            "-fPIC",
+            "-o",
+            str(so),
+            str(HERE / "field_ref.c"),
+            "-lpthread",
+            "-lm",
+        ]
         subprocess.run(self.command, check=True)
         self.lib = ctypes.CDLL(str(so))
         f = self.lib.field_ref
         f.restype = ctypes.c_int
         fp = ctypes.POINTER(ctypes.c_float)
-        f.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, fp, ctypes.c_float, ctypes.c_float, ctypes.c_int, fp]
+        f.argtypes = [
+            ctypes.c_int,
+            ctypes.c_int,
+            ctypes.c_int,
+            fp,
+            ctypes.c_float,
+            ctypes.c_float,
+            ctypes.c_int,
+            fp,
+        ]
 
     def __call__(self, h, w, c, a=1.0, b=2.0, threads=2):
         out = np.empty((h, w, 2), np.float32)
         fp = ctypes.POINTER(ctypes.c_float)
         c = np.ascontiguousarray(c, np.float32)
-        self.lib.field_ref(h, w, len(c), c.ctypes.data_as(fp), a, b, threads, out.ctypes.data_as(fp))
+        self.lib.field_ref(
+            h, w, len(c), c.ctypes.data_as(fp), a, b, threads, out.ctypes.data_as(fp)
+        )
         return out
 
 
 def gcc_version() -> str:
-    return subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
+    return subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[
+        0
+    ]
 
 
 def cpu_name() -> str:

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import peers  # noqa: E402
+import peers
 
 B_SWEEP = (2.0, 1.5, 1.0, 0.5, 1.25, 0.8, 1.9)
 
@@ -73,7 +73,9 @@ def faceexpr_times(runs, size, n):
     out = {}
     out["field"] = median_time(lambda: fm.field((size, size), dst, src), runs, "fe_field")
     for b in B_SWEEP:
-        out[f"field_b{b}"] = median_time(lambda: fm.field((size, size), dst, src, b=b), runs, f"fe_field_b{b}")
+        out[f"field_b{b}"] = median_time(
+            lambda: fm.field((size, size), dst, src, b=b), runs, f"fe_field_b{b}"
+        )
     f = fm.field((size, size), dst, src)
     out["warp"] = median_time(lambda: (fm.warp(rgb, f), fm.warp(rimg, f)), runs, "fe_warp")
     out["warp_shared"] = median_time(lambda: fm.warp([rgb, rimg], f), runs, "fe_warp_shared")
@@ -86,19 +88,29 @@ def faceexpr_times(runs, size, n):
 
     out["morph"] = median_time(whole, runs, "fe_morph")
     # morph() of both images: one field, the two warps sharing the bilinear taps
-    out["morph_shared"] = median_time(lambda: fm.morph([rgb, rimg], src, dst), runs, "fe_morph_shared")
+    out["morph_shared"] = median_time(
+        lambda: fm.morph([rgb, rimg], src, dst), runs, "fe_morph_shared"
+    )
     return out
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--runs", type=int, default=7)
     ap.add_argument("--size", type=int, default=1024)
     ap.add_argument("--lines", type=int, default=40)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--rounds", type=int, default=3, help="repeat the whole set; median over rounds")
-    ap.add_argument("--write", type=Path, help="write the results (Markdown) here: a new section at the top")
-    ap.add_argument("--section", default="latest run", help="heading of the new section (e.g. 'E. ...')")
+    ap.add_argument(
+        "--rounds", type=int, default=3, help="repeat the whole set; median over rounds"
+    )
+    ap.add_argument(
+        "--write", type=Path, help="write the results (Markdown) here: a new section at the top"
+    )
+    ap.add_argument(
+        "--section", default="latest run", help="heading of the new section (e.g. 'E. ...')"
+    )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     runs, size, n, thr = args.runs, args.size, args.lines, args.threads
@@ -107,9 +119,8 @@ def main():
         return
 
     import cv2
-    import numba
-
     import faceexpr.morph as fm
+    import numba
 
     cv2.setNumThreads(thr)
     numba.set_num_threads(thr)
@@ -130,20 +141,34 @@ def main():
         t.update({f"fe_{k}": v for k, v in fe.items()})
         t["c_field"] = median_time(lambda: cfield(size, size, c, threads=thr), runs, "c_field")
         t["c_field_1t"] = median_time(lambda: cfield(size, size, c, threads=1), runs, "c_field_1t")
-        t["c_field_b1.25"] = median_time(lambda: cfield(size, size, c, b=1.25, threads=thr), runs, "c_field_b1.25")
+        t["c_field_b1.25"] = median_time(
+            lambda: cfield(size, size, c, b=1.25, threads=thr), runs, "c_field_b1.25"
+        )
         f = fm.field((size, size), dst, src)
         mx, my = np.ascontiguousarray(f[..., 0]), np.ascontiguousarray(f[..., 1])
         t["cv2_warp"] = median_time(lambda: remap(mx, my), runs, "cv2_warp")
         t["cv2_warp_u8"] = median_time(
-            lambda: cv2.remap(rgb, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), runs, "cv2_warp_u8"
+            lambda: cv2.remap(rgb, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
+            runs,
+            "cv2_warp_u8",
         )
         t["cv2_warp_f32"] = median_time(
-            lambda: cv2.remap(rimg, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), runs, "cv2_warp_f32"
+            lambda: cv2.remap(rimg, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
+            runs,
+            "cv2_warp_f32",
         )
-        t["numpy_field"] = median_time(lambda: peers.field_numpy(size, size, c), runs, "numpy_field")
-        t["numpy_morph"] = median_time(lambda: remap(*peers.field_numpy(size, size, c)), runs, "numpy_morph")
-        t["numba_field"] = median_time(lambda: peers.field_numba(size, size, c), runs, "numba_field")
-        t["numba_morph"] = median_time(lambda: remap(*peers.field_numba(size, size, c)), runs, "numba_morph")
+        t["numpy_field"] = median_time(
+            lambda: peers.field_numpy(size, size, c), runs, "numpy_field"
+        )
+        t["numpy_morph"] = median_time(
+            lambda: remap(*peers.field_numpy(size, size, c)), runs, "numpy_morph"
+        )
+        t["numba_field"] = median_time(
+            lambda: peers.field_numba(size, size, c), runs, "numba_field"
+        )
+        t["numba_morph"] = median_time(
+            lambda: remap(*peers.field_numba(size, size, c)), runs, "numba_morph"
+        )
         return t
 
     # Other jobs on a shared machine come in bursts: repeat the whole set in rounds and keep,
@@ -153,8 +178,21 @@ def main():
     f = fm.field((size, size), dst, src)
     env = dict(os.environ, RAYON_NUM_THREADS="1")
     child = subprocess.run(
-        [sys.executable, __file__, "--child", "--runs", str(runs), "--size", str(size), "--lines", str(n)],
-        env=env, capture_output=True, text=True, check=True,
+        [
+            sys.executable,
+            __file__,
+            "--child",
+            "--runs",
+            str(runs),
+            "--size",
+            str(size),
+            "--lines",
+            str(n),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
     )
     t.update({f"fe1_{k}": v for k, v in json.loads(child.stdout).items()})
     load1 = os.getloadavg()
@@ -168,6 +206,7 @@ def main():
     }
 
     pl = size * size * n
+
     def ms(k):
         cpu = CPU.get(k)
         return f"{1e3 * t[k]:.1f} | " + (f"{1e3 * cpu:.1f}" if cpu is not None else "")
@@ -176,33 +215,88 @@ def main():
         ("whole morph (field + RGB u8 + range f32 warp)", "", ""),
         ("NumPy + cv2.remap", ms("numpy_morph"), ""),
         ("Numba + cv2.remap", ms("numba_morph"), ""),
-        ("faceexpr, two warp calls (field + warp + warp)", ms("fe_morph"), f"NumPy / this = {t['numpy_morph'] / t['fe_morph']:.1f}x, Numba / this = {t['numba_morph'] / t['fe_morph']:.2f}x"),
-        ("faceexpr morph([rgb, range]) (shared taps)", ms("fe_morph_shared"), f"NumPy / this = {t['numpy_morph'] / t['fe_morph_shared']:.1f}x (goal >= 12), Numba / this = {t['numba_morph'] / t['fe_morph_shared']:.2f}x (goal > 1)"),
+        (
+            "faceexpr, two warp calls (field + warp + warp)",
+            ms("fe_morph"),
+            f"NumPy / this = {t['numpy_morph'] / t['fe_morph']:.1f}x, Numba / this = {t['numba_morph'] / t['fe_morph']:.2f}x",
+        ),
+        (
+            "faceexpr morph([rgb, range]) (shared taps)",
+            ms("fe_morph_shared"),
+            f"NumPy / this = {t['numpy_morph'] / t['fe_morph_shared']:.1f}x (goal >= 12), Numba / this = {t['numba_morph'] / t['fe_morph_shared']:.2f}x (goal > 1)",
+        ),
         ("field alone", "", ""),
         ("NumPy float32", ms("numpy_field"), ""),
         ("Numba", ms("numba_field"), ""),
         ("plain C, 2 pthreads", ms("c_field"), ""),
-        ("faceexpr", ms("fe_field"), f"{t['fe_field'] / t['c_field']:.2f}x the C time (goal <= 1.2); {pl / t['fe_field'] / 1e9:.2f} G pixel-lines/s"),
+        (
+            "faceexpr",
+            ms("fe_field"),
+            f"{t['fe_field'] / t['c_field']:.2f}x the C time (goal <= 1.2); {pl / t['fe_field'] / 1e9:.2f} G pixel-lines/s",
+        ),
         ("warp alone (same field, RGB u8 + range f32)", "", ""),
         ("cv2.remap bilinear, BORDER_REPLICATE", ms("cv2_warp"), ""),
-        ("faceexpr.warp, two calls", ms("fe_warp"), f"{t['fe_warp'] / t['cv2_warp']:.2f}x the cv2 time (goal <= 1)"),
-        ("faceexpr.warp([rgb, range]), shared taps", ms("fe_warp_shared"), f"{t['fe_warp_shared'] / t['cv2_warp']:.2f}x the cv2 time (goal <= 1)"),
+        (
+            "faceexpr.warp, two calls",
+            ms("fe_warp"),
+            f"{t['fe_warp'] / t['cv2_warp']:.2f}x the cv2 time (goal <= 1)",
+        ),
+        (
+            "faceexpr.warp([rgb, range]), shared taps",
+            ms("fe_warp_shared"),
+            f"{t['fe_warp_shared'] / t['cv2_warp']:.2f}x the cv2 time (goal <= 1)",
+        ),
         ("cv2.remap, RGB uint8 only", ms("cv2_warp_u8"), ""),
-        ("faceexpr.warp, RGB uint8 only", ms("fe_warp_u8"), f"{t['fe_warp_u8'] / t['cv2_warp_u8']:.2f}x the cv2 time"),
+        (
+            "faceexpr.warp, RGB uint8 only",
+            ms("fe_warp_u8"),
+            f"{t['fe_warp_u8'] / t['cv2_warp_u8']:.2f}x the cv2 time",
+        ),
         ("cv2.remap, range float32 only", ms("cv2_warp_f32"), ""),
-        ("faceexpr.warp, range float32 only", ms("fe_warp_f32"), f"{t['fe_warp_f32'] / t['cv2_warp_f32']:.2f}x the cv2 time"),
+        (
+            "faceexpr.warp, range float32 only",
+            ms("fe_warp_f32"),
+            f"{t['fe_warp_f32'] / t['cv2_warp_f32']:.2f}x the cv2 time",
+        ),
         ("b sweep (faceexpr field)", "", ""),
     ]
     for b in B_SWEEP:
-        rows.append((f"b = {b}", ms(f"fe_field_b{b}"), f"{t[f'fe_field_b{b}'] / t['fe_field_b2.0']:.2f}x b = 2 (goal <= 1.5)"))
-    rows.append(("plain C, b = 1.25 (powf)", ms("c_field_b1.25"), f"{t['c_field_b1.25'] / t['c_field']:.2f}x C at b = 2"))
+        rows.append(
+            (
+                f"b = {b}",
+                ms(f"fe_field_b{b}"),
+                f"{t[f'fe_field_b{b}'] / t['fe_field_b2.0']:.2f}x b = 2 (goal <= 1.5)",
+            )
+        )
+    rows.append(
+        (
+            "plain C, b = 1.25 (powf)",
+            ms("c_field_b1.25"),
+            f"{t['c_field_b1.25'] / t['c_field']:.2f}x C at b = 2",
+        )
+    )
     rows += [
         ("threads", "", ""),
-        ("faceexpr field, 1 thread", ms("fe1_field"), f"2 threads {t['fe1_field'] / t['fe_field']:.2f}x faster (goal >= 1.8)"),
-        ("faceexpr morph (two warp calls), 1 thread", ms("fe1_morph"), f"2 threads {t['fe1_morph'] / t['fe_morph']:.2f}x faster"),
-        ("plain C field, 1 thread", ms("c_field_1t"), f"2 threads {t['c_field_1t'] / t['c_field']:.2f}x faster"),
+        (
+            "faceexpr field, 1 thread",
+            ms("fe1_field"),
+            f"2 threads {t['fe1_field'] / t['fe_field']:.2f}x faster (goal >= 1.8)",
+        ),
+        (
+            "faceexpr morph (two warp calls), 1 thread",
+            ms("fe1_morph"),
+            f"2 threads {t['fe1_morph'] / t['fe_morph']:.2f}x faster",
+        ),
+        (
+            "plain C field, 1 thread",
+            ms("c_field_1t"),
+            f"2 threads {t['c_field_1t'] / t['c_field']:.2f}x faster",
+        ),
     ]
-    table = ["| measurement | median wall ms | CPU ms, all threads (last round) | ratio (wall) / note |", "|---|---:|---:|---|"]
+    table = [
+        "| measurement | median wall ms | CPU ms, all threads (last round) | ratio (wall) / note |",
+        "|---|---:|---:|---|",
+    ]
     for name, v, note in rows:
         table.append(f"| **{name}** | | | |" if v == "" else f"| {name} | {v} | {note} |")
     cmd = "python " + shlex.join([str(Path(sys.argv[0]))] + sys.argv[1:])

@@ -4,35 +4,35 @@ Implements (and extends) Tatsuno, Yokoya & Takemura (NAIST, 1995), "Analysis of 
 and Its Application to Facial Expression Animation".
 """
 
+# --- datasets, landmarks, head frame, studies ---
+# --- morph ---
+# --- synthesis ---
+# --- render / export ---
+from . import (
+    datasets,
+    export,
+    mediapipe,  # MediaPipe FaceMesh -> 42-point scheme, earlobe/nose-tip rules
+    morph,
+    render,
+    simulate,
+    synthesis,
+    templates,
+)
 from ._core import FormatError, __version__
-from .scan import CylGrid, Mesh, Scan
+from .export import write_glb, write_mesh_sequence
+from .frame import HeadFrame
 
 # --- formats (io.py) ---
 from .io import cartesian_points, detect_format, read_scan, read_texture, write_scan, write_texture
+from .landmarks import SCHEME, Landmarks, lookup
 
 # --- geometry (scan_from_mesh, mesh I/O) ---
 from .mesh_io import read_mesh, write_mesh
 from .raster import scan_from_mesh
-
-# --- datasets, landmarks, head frame, studies ---
-from . import datasets
-from .frame import HeadFrame
-from .landmarks import SCHEME, Landmarks, lookup
-from .study import ExpressionTemplate, Study, build_template
-from . import simulate, templates
-from . import mediapipe  # MediaPipe FaceMesh -> 42-point scheme, earlobe/nose-tip rules
-
-# --- morph ---
-from . import morph  # noqa: E402  (faceexpr.morph.field / warp / morph / blend)
-
-# --- synthesis ---
-from . import synthesis
-from .synthesis import animate, apply_expression
-
-# --- render / export ---
-from . import export, render
-from .export import write_glb, write_mesh_sequence
 from .render import render_orbit, render_sequence, save_gif, save_mp4, side_by_side
+from .scan import CylGrid, Mesh, Scan
+from .study import ExpressionTemplate, Study, build_template
+from .synthesis import animate, apply_expression
 
 __all__ = [
     "__version__",

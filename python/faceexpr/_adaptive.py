@@ -15,8 +15,21 @@ import numpy as np
 from . import _core
 
 
-def adaptive_field(h: int, w: int, dst: np.ndarray, src: np.ndarray, a: float, b: float, p: float, wrap_x: bool,
-                   sx: float, sy: float, tolerance: float) -> np.ndarray:
+def adaptive_field(
+    h: int,
+    w: int,
+    dst: np.ndarray,
+    src: np.ndarray,
+    a: float,
+    b: float,
+    p: float,
+    wrap_x: bool,
+    sx: float,
+    sy: float,
+    tolerance: float,
+) -> np.ndarray:
     """The field within ``tolerance`` px of the exact one (see the module docs)."""
-    field, _spacing, _refined, _marked = _core.morph_field_adaptive(h, w, dst, src, a, b, p, wrap_x, sx, sy, tolerance)
+    field, _spacing, _refined, _marked = _core.morph_field_adaptive(
+        h, w, dst, src, a, b, p, wrap_x, sx, sy, tolerance
+    )
     return field

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 __all__ = ["write_atomic", "write_many_atomic", "write_via_tempfile"]
 
@@ -91,7 +91,9 @@ def write_many_atomic(items: Sequence[tuple[Path, bytes]]) -> None:
                 pass
 
 
-def write_via_tempfile(path: str | os.PathLike[str], write: Callable[[str], None], suffix: str = ".tmp") -> Path:
+def write_via_tempfile(
+    path: str | os.PathLike[str], write: Callable[[str], object], suffix: str = ".tmp"
+) -> Path:
     """Call ``write(tmp_name)`` (for libraries that want a file name, e.g. video encoders) on a
     temporary file beside ``path``, then move it into place."""
     p = Path(os.fspath(path))

@@ -53,10 +53,16 @@ def mesh_from_range(
 ]: ...
 def locate(points: npt.NDArray[np.float64], grid: _Grid) -> npt.NDArray[np.float64]: ...
 def sample_range(
-    range: npt.NDArray[np.float32], grid: _Grid, cols: npt.NDArray[np.float64], rows: npt.NDArray[np.float64]
+    range: npt.NDArray[np.float32],
+    grid: _Grid,
+    cols: npt.NDArray[np.float64],
+    rows: npt.NDArray[np.float64],
 ) -> npt.NDArray[np.float32]: ...
 def sample_texture(
-    texture: npt.NDArray[np.uint8], grid: _Grid, cols: npt.NDArray[np.float64], rows: npt.NDArray[np.float64]
+    texture: npt.NDArray[np.uint8],
+    grid: _Grid,
+    cols: npt.NDArray[np.float64],
+    rows: npt.NDArray[np.float64],
 ) -> npt.NDArray[np.float32]: ...
 def default_axis(vertices: npt.NDArray[np.float32]) -> tuple[float, float]: ...
 def scan_from_mesh(
@@ -182,4 +188,3 @@ def morph_field_adaptive(
     sy: float,
     tolerance: float,
 ) -> tuple[npt.NDArray[np.float32], int, float, float]: ...
-

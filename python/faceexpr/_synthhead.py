@@ -29,11 +29,31 @@ RF = 90.0  # mm of arc per radian used for the lateral design coordinate w = (th
 #: Design positions: code -> (w, y) for the right side / midline (w > 0 toward the subject's right).
 #: The ear points use w = angle * RF with angles near 90 degrees.
 DESIGN: dict[str, tuple[float, float]] = {
-    "obi": (1.37 * RF, -43.0), "en": (16.0, 0.0), "ex": (48.0, 1.0), "pi": (31.0, -6.5), "sci": (30.0, 17.0),
-    "n": (0.0, 6.0), "ZM1": (57.0, -22.0), "ZM2": (48.0, -41.0), "ZM3": (36.0, -59.0), "LAO1": (26.0, -45.0),
-    "LAO2": (30.0, -57.0), "MOD": (35.0, -70.0), "BUC1": (48.0, -70.0), "BUC2": (62.0, -72.0), "prn": (0.0, -36.0),
-    "sn": (0.0, -50.5), "al": (17.5, -43.0), "ch": (25.0, -70.0), "sto": (0.0, -70.0), "pg": (0.0, -104.0),
-    "me": (0.0, -118.0), "OOs_m": (0.0, -58.5), "OOs": (12.5, -61.0), "OOi": (12.5, -79.5), "OOi_m": (0.0, -83.5),
+    "obi": (1.37 * RF, -43.0),
+    "en": (16.0, 0.0),
+    "ex": (48.0, 1.0),
+    "pi": (31.0, -6.5),
+    "sci": (30.0, 17.0),
+    "n": (0.0, 6.0),
+    "ZM1": (57.0, -22.0),
+    "ZM2": (48.0, -41.0),
+    "ZM3": (36.0, -59.0),
+    "LAO1": (26.0, -45.0),
+    "LAO2": (30.0, -57.0),
+    "MOD": (35.0, -70.0),
+    "BUC1": (48.0, -70.0),
+    "BUC2": (62.0, -72.0),
+    "prn": (0.0, -36.0),
+    "sn": (0.0, -50.5),
+    "al": (17.5, -43.0),
+    "ch": (25.0, -70.0),
+    "sto": (0.0, -70.0),
+    "pg": (0.0, -104.0),
+    "me": (0.0, -118.0),
+    "OOs_m": (0.0, -58.5),
+    "OOs": (12.5, -61.0),
+    "OOi": (12.5, -79.5),
+    "OOi_m": (0.0, -83.5),
 }
 
 
@@ -45,7 +65,9 @@ def _design_for(code: str) -> tuple[float, float]:
     return DESIGN[code]
 
 
-def _profile(y: np.ndarray, pts: list[tuple[float, float]], smooth_mm: float, dy: float) -> np.ndarray:
+def _profile(
+    y: np.ndarray, pts: list[tuple[float, float]], smooth_mm: float, dy: float
+) -> np.ndarray:
     ys, vs = zip(*sorted(pts))
     v = np.interp(y, ys, vs)
     k = max(1, int(round(3 * smooth_mm / dy)))
@@ -63,11 +85,70 @@ def _radius(phi: np.ndarray, y: np.ndarray, p: dict[str, float], dy: float) -> n
     """Radius (mm) at angle-from-face ``phi`` (H, W) and height ``y`` (H, 1)."""
     yc = y[:, 0]
     sb, sl = p["breadth"], p["length"]
-    bx = _profile(yc, [(128, 60), (60, 74), (35, 77), (15, 77), (0, 76), (-20, 74), (-45, 71), (-70, 62), (-100, 52),
-                       (-118, 50), (-135, 52), (-300, 54)], 6.0, dy) * sb
-    zf = _profile(yc, [(128, 70), (60, 88), (35, 96), (15, 98), (0, 93), (-20, 90), (-45, 92), (-70, 93), (-100, 88),
-                       (-112, 80), (-122, 62), (-135, 55), (-300, 57)], 4.0, dy) * sl
-    zb = _profile(yc, [(128, 80), (60, 96), (20, 100), (0, 98), (-20, 92), (-45, 80), (-70, 62), (-90, 56), (-300, 58)], 6.0, dy) * sl
+    bx = (
+        _profile(
+            yc,
+            [
+                (128, 60),
+                (60, 74),
+                (35, 77),
+                (15, 77),
+                (0, 76),
+                (-20, 74),
+                (-45, 71),
+                (-70, 62),
+                (-100, 52),
+                (-118, 50),
+                (-135, 52),
+                (-300, 54),
+            ],
+            6.0,
+            dy,
+        )
+        * sb
+    )
+    zf = (
+        _profile(
+            yc,
+            [
+                (128, 70),
+                (60, 88),
+                (35, 96),
+                (15, 98),
+                (0, 93),
+                (-20, 90),
+                (-45, 92),
+                (-70, 93),
+                (-100, 88),
+                (-112, 80),
+                (-122, 62),
+                (-135, 55),
+                (-300, 57),
+            ],
+            4.0,
+            dy,
+        )
+        * sl
+    )
+    zb = (
+        _profile(
+            yc,
+            [
+                (128, 80),
+                (60, 96),
+                (20, 100),
+                (0, 98),
+                (-20, 92),
+                (-45, 80),
+                (-70, 62),
+                (-90, 56),
+                (-300, 58),
+            ],
+            6.0,
+            dy,
+        )
+        * sl
+    )
     front = np.cos(phi) > 0
     bz = np.where(front, zf[:, None], zb[:, None])
     r = 1.0 / np.sqrt((np.sin(phi) / bx[:, None]) ** 2 + (np.cos(phi) / bz) ** 2)
@@ -78,12 +159,18 @@ def _radius(phi: np.ndarray, y: np.ndarray, p: dict[str, float], dy: float) -> n
     # facial features in (w, y): w = arc offset toward the subject's right at the face
     w = phi * RF
     fy = p["face"]  # face-height factor for the features below the eyes
-    yy = np.where(y < 0, y / fy, y)  # features below the eyes in design coordinates (scaled like the landmarks)
+    yy = np.where(
+        y < 0, y / fy, y
+    )  # features below the eyes in design coordinates (scaled like the landmarks)
     eye = p["eye"]
     nose = p["nose"]
     mouth = p["mouth"]
     f = np.zeros_like(r)
-    hn = np.interp(yy[:, 0], [-54, -50.5, -47, -42, -36, -30, -15, 0, 8], [0, 3, 10, 20, 24 * nose, 21 * nose, 11 * nose, 4, 0])
+    hn = np.interp(
+        yy[:, 0],
+        [-54, -50.5, -47, -42, -36, -30, -15, 0, 8],
+        [0, 3, 10, 20, 24 * nose, 21 * nose, 11 * nose, 4, 0],
+    )
     sn = np.interp(yy[:, 0], [-50, -38, -30, 5], [9, 10, 8, 7])
     f += hn[:, None] * np.exp(-0.5 * (w / sn[:, None]) ** 2)
     for s in (1.0, -1.0):
@@ -112,15 +199,30 @@ def _radius(phi: np.ndarray, y: np.ndarray, p: dict[str, float], dy: float) -> n
 def _params(seed: int, variation: float) -> dict[str, float]:
     rng = np.random.default_rng(seed)
     keys = ("breadth", "length", "height", "face", "eye", "nose", "mouth")
-    sd = {"breadth": 0.03, "length": 0.03, "height": 0.02, "face": 0.04, "eye": 0.04, "nose": 0.08, "mouth": 0.05}
+    sd = {
+        "breadth": 0.03,
+        "length": 0.03,
+        "height": 0.02,
+        "face": 0.04,
+        "eye": 0.04,
+        "nose": 0.08,
+        "mouth": 0.05,
+    }
     z = rng.standard_normal(len(keys) + 1)
     p = {k: 1.0 + variation * sd[k] * float(np.clip(z[i], -2.5, 2.5)) for i, k in enumerate(keys)}
     p["tone"] = float(np.clip(z[-1], -2.5, 2.5)) * variation
     return p
 
 
-def synthetic_head(seed: int = 0, *, n_theta: int = 512, n_height: int = 512, dy: float = 0.7,
-                   variation: float = 1.0, texture: bool = True) -> tuple[Scan, Landmarks]:
+def synthetic_head(
+    seed: int = 0,
+    *,
+    n_theta: int = 512,
+    n_height: int = 512,
+    dy: float = 0.7,
+    variation: float = 1.0,
+    texture: bool = True,
+) -> tuple[Scan, Landmarks]:
     """A procedural neutral adult head scan and its 42 landmarks.
 
     Parameters
@@ -174,12 +276,17 @@ def synthetic_head(seed: int = 0, *, n_theta: int = 512, n_height: int = 512, dy
     xyz = np.stack([rad * np.sin(th), grid.height(image[:, 1]), -rad * np.cos(th)], axis=-1)
     lm = Landmarks(image, xyz, meta={"source": f"faceexpr.datasets.synthetic_head(seed={seed})"})
     tex = _paint(r, phi, y, image, p) if texture else None
-    meta: dict[str, Any] = {"source": f"faceexpr.datasets.synthetic_head(seed={seed})", "synthetic_params": p,
-                            "landmarks": lm.to_json()}
+    meta: dict[str, Any] = {
+        "source": f"faceexpr.datasets.synthetic_head(seed={seed})",
+        "synthetic_params": p,
+        "landmarks": lm.to_json(),
+    }
     return Scan(r, grid, tex, meta), lm
 
 
-def _paint(r: np.ndarray, phi: np.ndarray, y: np.ndarray, image: np.ndarray, p: dict[str, float]) -> np.ndarray:
+def _paint(
+    r: np.ndarray, phi: np.ndarray, y: np.ndarray, image: np.ndarray, p: dict[str, float]
+) -> np.ndarray:
     H, W = r.shape
     rr = np.nan_to_num(r, nan=0.0).astype(np.float64)
     # Lambert shading from the surface slope (light from the front, slightly above)
@@ -200,13 +307,19 @@ def _paint(r: np.ndarray, phi: np.ndarray, y: np.ndarray, image: np.ndarray, p: 
 
     cc, rowgrid = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
     # hairline: high on the forehead, down the temples to the sideburns, behind the ears to the nape
-    hair_y = np.interp(np.abs(phi), [0.0, 0.8, 1.3, 1.45, 1.75, math.pi], [64.0, 55.0, 30.0, 5.0, -20.0, -45.0])
+    hair_y = np.interp(
+        np.abs(phi), [0.0, 0.8, 1.3, 1.45, 1.75, math.pi], [64.0, 55.0, 30.0, 5.0, -20.0, -45.0]
+    )
     hair = y > hair_y
     col[np.broadcast_to(hair, (H, W))] = (70, 48, 32)
     for s in ("R", "L"):
         # brow: a band through sci from above en to beyond ex
         ce, re = at(f"sci_{s}")
-        col[(np.abs(cc - ce) < 16) & (np.abs(rowgrid - re + 2 + 0.004 * (cc - ce) ** 2) < 3.0)] = (80, 56, 40)
+        col[(np.abs(cc - ce) < 16) & (np.abs(rowgrid - re + 2 + 0.004 * (cc - ce) ** 2) < 3.0)] = (
+            80,
+            56,
+            40,
+        )
         # eye: almond between en and ex, iris in the middle
         (c1, r1), (c2, r2) = at(f"en_{s}"), at(f"ex_{s}")
         cm, rm, half = 0.5 * (c1 + c2), 0.5 * (r1 + r2), 0.5 * abs(c2 - c1)

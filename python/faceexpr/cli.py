@@ -9,8 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +27,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
     g = scan.grid
     r = scan.range
     valid = r[np.isfinite(r)]
-    info = {
+    info: dict[str, Any] = {
         "file": str(args.scan),
         "format": scan.meta.get("format"),
         "grid": {
@@ -94,7 +95,9 @@ def _cmd_convert(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
-    run_demo(Path(args.out), scan_path=args.scan, landmarks_path=args.landmarks, progress=not args.quiet)
+    run_demo(
+        Path(args.out), scan_path=args.scan, landmarks_path=args.landmarks, progress=not args.quiet
+    )
     return 0
 
 
@@ -111,7 +114,9 @@ def _scan_and_landmarks(args: argparse.Namespace):
     from .io import read_scan
     from .landmarks import Landmarks
 
-    return read_scan(args.scan, texture=getattr(args, "texture", None)), Landmarks.load(args.landmarks)
+    return read_scan(args.scan, texture=getattr(args, "texture", None)), Landmarks.load(
+        args.landmarks
+    )
 
 
 def _cmd_apply(args: argparse.Namespace) -> int:
@@ -119,7 +124,9 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     from .synthesis import apply_expression
 
     scan, lm = _scan_and_landmarks(args)
-    out = apply_expression(scan, lm, _load_template(args.template), args.intensity, left=args.left, right=args.right)
+    out = apply_expression(
+        scan, lm, _load_template(args.template), args.intensity, left=args.left, right=args.right
+    )
     print(f"wrote {write_scan(out, args.out)}")
     return 0
 
@@ -144,11 +151,17 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     tpl = _load_template(args.template)
     cam = fit_camera(scan.to_mesh(), azimuth=args.azimuth, size=(args.size, args.size))
     images = []
-    frames = animate(scan, lm, tpl, frames=args.frames, curve=args.curve, left=args.left, right=args.right)
+    frames = animate(
+        scan, lm, tpl, frames=args.frames, curve=args.curve, left=args.left, right=args.right
+    )
     for s in tqdm(frames, total=args.frames, desc="animate", unit="frame", disable=args.quiet):
         images.append(render(s.to_mesh(), camera=cam, size=(args.size, args.size)))
     out = Path(args.out)
-    path = save_mp4(images, out, fps=args.fps) if out.suffix.lower() == ".mp4" else save_gif(images, out, fps=args.fps)
+    path = (
+        save_mp4(images, out, fps=args.fps)
+        if out.suffix.lower() == ".mp4"
+        else save_gif(images, out, fps=args.fps)
+    )
     print(f"wrote {path} ({len(images)} frames)")
     return 0
 
@@ -172,7 +185,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from .render import fit_camera, render, save_png
 
     mesh = _read_any_mesh(Path(args.input))
-    cam = fit_camera(mesh, azimuth=args.azimuth, elevation=args.elevation, size=(args.size, args.size))
+    cam = fit_camera(
+        mesh, azimuth=args.azimuth, elevation=args.elevation, size=(args.size, args.size)
+    )
     print(f"wrote {save_png(render(mesh, camera=cam, size=(args.size, args.size)), args.out)}")
     return 0
 
@@ -200,15 +215,28 @@ def _parser() -> argparse.ArgumentParser:
     )
     s.add_argument("input", type=Path)
     s.add_argument("output", type=Path)
-    s.add_argument("--texture", type=Path, default=None, help="texture image registered to the input scan")
-    s.add_argument("--n-theta", type=int, default=512, help="columns when rasterising a mesh (default 512)")
-    s.add_argument("--n-height", type=int, default=512, help="rows when rasterising a mesh (default 512)")
-    s.add_argument("--dy", type=float, default=0.7, help="row spacing in mm when rasterising a mesh (default 0.7)")
+    s.add_argument(
+        "--texture", type=Path, default=None, help="texture image registered to the input scan"
+    )
+    s.add_argument(
+        "--n-theta", type=int, default=512, help="columns when rasterising a mesh (default 512)"
+    )
+    s.add_argument(
+        "--n-height", type=int, default=512, help="rows when rasterising a mesh (default 512)"
+    )
+    s.add_argument(
+        "--dy",
+        type=float,
+        default=0.7,
+        help="row spacing in mm when rasterising a mesh (default 0.7)",
+    )
     s.set_defaults(func=_cmd_convert)
 
     s = sub.add_parser("demo", help="run the built-in demo (no data, no network needed)")
     s.add_argument("--out", default="faceexpr-demo", help="output folder (default ./faceexpr-demo)")
-    s.add_argument("--scan", type=Path, default=None, help="use this neutral scan instead of the built-in head")
+    s.add_argument(
+        "--scan", type=Path, default=None, help="use this neutral scan instead of the built-in head"
+    )
     s.add_argument("--landmarks", type=Path, default=None, help="landmarks JSON for --scan")
     s.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     s.set_defaults(func=_cmd_demo)
@@ -216,33 +244,49 @@ def _parser() -> argparse.ArgumentParser:
     def expression_args(s: argparse.ArgumentParser) -> None:
         s.add_argument("scan", type=Path, help="neutral scan (Echo, EXR or PNG)")
         s.add_argument("landmarks", type=Path, help="its landmarks (faceexpr landmarks JSON)")
-        s.add_argument("--template", default="smile",
-                       help="built-in template name (faceexpr.templates.names()) or a template JSON (default smile)")
+        s.add_argument(
+            "--template",
+            default="smile",
+            help="built-in template name (faceexpr.templates.names()) or a template JSON (default smile)",
+        )
         s.add_argument("--left", type=float, default=None, help="intensity of the left side")
         s.add_argument("--right", type=float, default=None, help="intensity of the right side")
 
     s = sub.add_parser("apply", help="put an expression template on a neutral scan")
     expression_args(s)
-    s.add_argument("--intensity", type=float, default=1.0, help="0 = neutral, 1 = the full template (default 1)")
+    s.add_argument(
+        "--intensity",
+        type=float,
+        default=1.0,
+        help="0 = neutral, 1 = the full template (default 1)",
+    )
     s.add_argument("--out", required=True, help="output scan; the format follows the extension")
     s.set_defaults(func=_cmd_apply)
 
-    s = sub.add_parser("animate", help="render an expression growing on a neutral scan (GIF or MP4)")
+    s = sub.add_parser(
+        "animate", help="render an expression growing on a neutral scan (GIF or MP4)"
+    )
     expression_args(s)
     s.add_argument("--frames", type=int, default=30)
     s.add_argument("--curve", default="ease-in-out", choices=["linear", "ease-in-out", "sine"])
     s.add_argument("--fps", type=float, default=15.0)
     s.add_argument("--size", type=int, default=384, help="image size in pixels (square)")
-    s.add_argument("--azimuth", type=float, default=0.0, help="camera azimuth in degrees (0 = front)")
+    s.add_argument(
+        "--azimuth", type=float, default=0.0, help="camera azimuth in degrees (0 = front)"
+    )
     s.add_argument("--out", required=True, help=".gif, or .mp4 (needs imageio-ffmpeg)")
     s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_animate)
 
-    t = sub.add_parser("template", help="expression templates").add_subparsers(dest="template_command", required=True)
+    t = sub.add_parser("template", help="expression templates").add_subparsers(
+        dest="template_command", required=True
+    )
     s = t.add_parser("build", help="build a template from a study CSV (Study.to_csv)")
     s.add_argument("study", type=Path)
     s.add_argument("--expression", required=True)
-    s.add_argument("--frame", default="paper", choices=["paper", "normalised", "kabsch", "kabsch-normalised"])
+    s.add_argument(
+        "--frame", default="paper", choices=["paper", "normalised", "kabsch", "kabsch-normalised"]
+    )
     s.add_argument("--center", default="mean", choices=["mean", "median"])
     s.add_argument("--out", required=True, help="template JSON")
     s.add_argument("--plot", default=None, help="also write the paper's figure 3 as PNG")

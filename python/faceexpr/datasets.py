@@ -15,24 +15,41 @@ import json
 import os
 import shutil
 import urllib.parse
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from .scan import Mesh, Scan
 
-__all__ = ["data_path", "fran", "ict_facekit", "FaceModel", "AU_TO_ICT", "synthetic_head", "REGISTRY"]
+__all__ = [
+    "data_path",
+    "fran",
+    "ict_facekit",
+    "FaceModel",
+    "AU_TO_ICT",
+    "synthetic_head",
+    "REGISTRY",
+]
 
 _VTK_DATA = "https://github.com/pyvista/vtk-data/raw/fac96981e106e10fb39c3d97e72e88e3a2c5e2e6/"
 
 #: Downloadable files: path relative to the data folder -> (origin URL, sha256).
 REGISTRY: dict[str, tuple[str, str]] = {
-    "fran/fran_cut": (_VTK_DATA + "fran_cut", "4147c1ffc18990360df0e4626132febb48437aaf67c6a52fccc5ec6037199aa4"),
-    "fran/fran_cut.ppm": (_VTK_DATA + "fran_cut.ppm", "c93926e632a7f731abe6f927f1e5575688527fe22e561057d86b5dd1a0d8d827"),
+    "fran/fran_cut": (
+        _VTK_DATA + "fran_cut",
+        "4147c1ffc18990360df0e4626132febb48437aaf67c6a52fccc5ec6037199aa4",
+    ),
+    "fran/fran_cut.ppm": (
+        _VTK_DATA + "fran_cut.ppm",
+        "c93926e632a7f731abe6f927f1e5575688527fe22e561057d86b5dd1a0d8d827",
+    ),
 }
 
-_PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # the source tree: <repo>/python/faceexpr/datasets.py
+_PACKAGE_ROOT = (
+    Path(__file__).resolve().parents[2]
+)  # the source tree: <repo>/python/faceexpr/datasets.py
 
 
 def _local_dirs() -> list[Path]:
@@ -99,15 +116,29 @@ def data_path(relpath: str, *, download: bool = True) -> Path:
 
             downloader = _file_url_downloader if url.startswith("file://") else None
             try:
-                got = pooch.retrieve(url, known_hash=f"sha256:{sha}", fname=target.name, path=target.parent,
-                                     downloader=downloader, progressbar=False)
+                got = pooch.retrieve(
+                    url,
+                    known_hash=f"sha256:{sha}",
+                    fname=target.name,
+                    path=target.parent,
+                    downloader=downloader,
+                    progressbar=False,
+                )
             except ValueError as e:
-                raise ValueError(f"{relpath}: checksum check failed for the file from {url} (expected sha256 {sha}); "
-                                 f"the download was discarded. Details: {e}") from None
+                raise ValueError(
+                    f"{relpath}: checksum check failed for the file from {url} (expected sha256 {sha}); "
+                    f"the download was discarded. Details: {e}"
+                ) from None
             return Path(got)
         tried.append(str(target))
-    raise FileNotFoundError(f"data file {relpath!r} not found; searched {tried}"
-                            + ("" if relpath in REGISTRY else " (it has no public origin to download from: set FACEEXPR_DATA_DIR)"))
+    raise FileNotFoundError(
+        f"data file {relpath!r} not found; searched {tried}"
+        + (
+            ""
+            if relpath in REGISTRY
+            else " (it has no public origin to download from: set FACEEXPR_DATA_DIR)"
+        )
+    )
 
 
 def fran() -> Scan:
@@ -115,7 +146,7 @@ def fran() -> Scan:
 
     From the VTK data repository (BSD-3-clause style licence; credit Kitware / Cyberware, Inc.).
     """
-    from . import io as _io  # type: ignore[attr-defined]  # lazy: the formats area provides read_scan
+    from . import io as _io  # lazy: the formats area provides read_scan
 
     scan = _io.read_scan(data_path("fran/fran_cut"), texture=data_path("fran/fran_cut.ppm"))
     scan.meta.setdefault("source", "Fran, Cyberware scan from VTK data (fran_cut + fran_cut.ppm)")
@@ -176,7 +207,9 @@ class FaceModel:
             out = np.zeros(len(names))
             unknown = [k for k in w if k not in names]
             if unknown:
-                raise ValueError(f"unknown {what} name(s) {unknown} (the model has {len(names)}: {list(names)[:6]} ...)")
+                raise ValueError(
+                    f"unknown {what} name(s) {unknown} (the model has {len(names)}: {list(names)[:6]} ...)"
+                )
             for k, v in w.items():
                 out[list(names).index(k)] = float(v)
             return out
@@ -205,9 +238,13 @@ class FaceModel:
 
     def subject(self, identity_weights: Any = None, expression_weights: Any = None) -> Mesh:
         """A subject as a triangulated :class:`faceexpr.Mesh` (mm)."""
-        return Mesh(self.vertices(identity_weights, expression_weights).astype(np.float32), self.triangles)
+        return Mesh(
+            self.vertices(identity_weights, expression_weights).astype(np.float32), self.triangles
+        )
 
-    def au_weights(self, aus: Mapping[str, float] | Sequence[str], *, side: str | None = None) -> dict[str, float]:
+    def au_weights(
+        self, aus: Mapping[str, float] | Sequence[str], *, side: str | None = None
+    ) -> dict[str, float]:
         """ICT expression weights for FACS AUs, e.g. ``{"AU6": 1, "AU12": 0.55}`` (or a list: intensity 1).
 
         ``side`` ``"L"`` or ``"R"`` keeps one half (unpaired shapes such as jawOpen at half weight).
@@ -226,7 +263,11 @@ class FaceModel:
             for name in set(left) | set(right):
                 if name not in self.expression_names:
                     raise ValueError(f"{au}: the model has no expression shape {name!r}")
-                share = 1.0 if side is None else (0.5 if name in left and name in right else float(name in halves[side]))
+                share = (
+                    1.0
+                    if side is None
+                    else (0.5 if name in left and name in right else float(name in halves[side]))
+                )
                 out[name] = out.get(name, 0.0) + float(k) * w * share
         return out
 
@@ -242,9 +283,13 @@ def _parse_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
             elif line.startswith("f "):
                 idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
                 if len(idx) not in (3, 4):
-                    raise ValueError(f"{path}:{lineno}: face with {len(idx)} corners (3 or 4 supported)")
+                    raise ValueError(
+                        f"{path}:{lineno}: face with {len(idx)} corners (3 or 4 supported)"
+                    )
                 faces.append(idx + [0] * (4 - len(idx)))
-    return np.array(verts, dtype=np.float64), np.array(faces, dtype=np.int64) - 1  # -1 marks a triangle's 4th corner
+    return np.array(verts, dtype=np.float64), np.array(
+        faces, dtype=np.int64
+    ) - 1  # -1 marks a triangle's 4th corner
 
 
 def _obj_vertices(path: Path) -> np.ndarray:
@@ -287,18 +332,28 @@ def ict_facekit(path: str | os.PathLike[str] | None = None) -> FaceModel:
             p = data_path("ict-facekit/generic_neutral_mesh.obj", download=False).parent
     else:
         p = Path(path)
-    if p.is_dir() and (p / "ict_skin_shapes.npz").is_file() and not (p / "generic_neutral_mesh.obj").is_file():
+    if (
+        p.is_dir()
+        and (p / "ict_skin_shapes.npz").is_file()
+        and not (p / "generic_neutral_mesh.obj").is_file()
+    ):
         p = p / "ict_skin_shapes.npz"
     if p.is_file() and p.suffix == ".npz":
         return _ict_from_npz(p)
     if p.is_dir() and (p / "generic_neutral_mesh.obj").is_file():
         return _ict_from_obj_folder(p)
-    raise FileNotFoundError(f"{p}: neither an ICT FaceXModel/ folder (generic_neutral_mesh.obj) nor ict_skin_shapes.npz")
+    raise FileNotFoundError(
+        f"{p}: neither an ICT FaceXModel/ folder (generic_neutral_mesh.obj) nor ict_skin_shapes.npz"
+    )
 
 
 def _ict_from_npz(p: Path) -> FaceModel:
     with np.load(p) as d:
-        missing = [k for k in ("neutral", "faces", "expression_names", "expression_deltas") if k not in d.files]
+        missing = [
+            k
+            for k in ("neutral", "faces", "expression_names", "expression_deltas")
+            if k not in d.files
+        ]
         if missing:
             raise ValueError(f"{p}: missing array(s) {missing}")
         units = str(d["units"]) if "units" in d.files else "cm"  # the README's npz is in cm
@@ -306,31 +361,49 @@ def _ict_from_npz(p: Path) -> FaceModel:
             raise ValueError(f"{p}: units {units!r}, expected 'cm' or 'mm'")
         scale = 10.0 if units == "cm" else 1.0
         neutral = d["neutral"].astype(np.float32) * scale
-        ids = d["identity_deltas"] * scale if "identity_deltas" in d.files else np.zeros((0,) + neutral.shape, np.float32)
+        ids = (
+            d["identity_deltas"] * scale
+            if "identity_deltas" in d.files
+            else np.zeros((0,) + neutral.shape, np.float32)
+        )
         return FaceModel(
-            neutral=neutral, triangles=_triangulate(d["faces"].astype(np.int64), len(neutral)),
+            neutral=neutral,
+            triangles=_triangulate(d["faces"].astype(np.int64), len(neutral)),
             expression_names=[str(s) for s in d["expression_names"]],
             expression_deltas=(d["expression_deltas"] * scale).astype(np.float32),
-            identity_names=[str(s) for s in d["identity_names"]] if "identity_names" in d.files else [],
-            identity_deltas=ids.astype(np.float32), source=str(p))
+            identity_names=[str(s) for s in d["identity_names"]]
+            if "identity_names" in d.files
+            else [],
+            identity_deltas=ids.astype(np.float32),
+            source=str(p),
+        )
 
 
 def _ict_from_obj_folder(folder: Path) -> FaceModel:
     v0, quads = _parse_obj(folder / "generic_neutral_mesh.obj")
     if len(v0) < SKIN_VERTICES:
-        raise ValueError(f"{folder / 'generic_neutral_mesh.obj'}: {len(v0)} vertices, the ICT model has >= {SKIN_VERTICES}")
+        raise ValueError(
+            f"{folder / 'generic_neutral_mesh.obj'}: {len(v0)} vertices, the ICT model has >= {SKIN_VERTICES}"
+        )
     neutral = v0[:SKIN_VERTICES] * 10.0
     names: list[str] = []
     jpath = folder / "vertex_indices.json"
     if jpath.is_file():
-        names = [str(n) for n in json.loads(jpath.read_text(encoding="utf-8")).get("expressions", [])]
+        names = [
+            str(n) for n in json.loads(jpath.read_text(encoding="utf-8")).get("expressions", [])
+        ]
     names = [n for n in names if (folder / f"{n}.obj").is_file()] or sorted(
-        q.stem for q in folder.glob("*.obj") if q.stem != "generic_neutral_mesh" and not q.stem.startswith("identity"))
+        q.stem
+        for q in folder.glob("*.obj")
+        if q.stem != "generic_neutral_mesh" and not q.stem.startswith("identity")
+    )
     deltas = []
     for n in names:
         v = _obj_vertices(folder / f"{n}.obj")
         if len(v) != len(v0):
-            raise ValueError(f"{folder / (n + '.obj')}: {len(v)} vertices, the neutral has {len(v0)}")
+            raise ValueError(
+                f"{folder / (n + '.obj')}: {len(v)} vertices, the neutral has {len(v0)}"
+            )
         deltas.append((v[:SKIN_VERTICES] * 10.0 - neutral).astype(np.float32))
     id_files = sorted(folder.glob("identity*.obj"))
     id_deltas = []
@@ -338,11 +411,18 @@ def _ict_from_obj_folder(folder: Path) -> FaceModel:
         v = _obj_vertices(q)
         id_deltas.append((v[:SKIN_VERTICES] * 10.0 - neutral).astype(np.float32))
     return FaceModel(
-        neutral=neutral.astype(np.float32), triangles=_triangulate(quads, SKIN_VERTICES), expression_names=names,
-        expression_deltas=np.stack(deltas) if deltas else np.zeros((0, SKIN_VERTICES, 3), np.float32),
+        neutral=neutral.astype(np.float32),
+        triangles=_triangulate(quads, SKIN_VERTICES),
+        expression_names=names,
+        expression_deltas=np.stack(deltas)
+        if deltas
+        else np.zeros((0, SKIN_VERTICES, 3), np.float32),
         identity_names=[q.stem for q in id_files],
-        identity_deltas=np.stack(id_deltas) if id_deltas else np.zeros((0, SKIN_VERTICES, 3), np.float32),
-        source=str(folder))
+        identity_deltas=np.stack(id_deltas)
+        if id_deltas
+        else np.zeros((0, SKIN_VERTICES, 3), np.float32),
+        source=str(folder),
+    )
 
 
 def synthetic_head(seed: int = 0, **kwargs: Any) -> tuple[Scan, Any]:
@@ -396,6 +476,11 @@ def fran_landmarks(scan: Scan | None = None) -> Any:
     face["prn"] = mp.nose_tip_from_range(scan, face["prn"])
     for side in ("R", "L"):
         face[f"obi_{side}"] = mp.earlobe_from_range(scan, face, side)
-    lm = Landmarks.from_image(face, meta={"source": "fran_mediapipe468.csv (MediaPipe FaceMesh 0.10.14) via faceexpr.mediapipe",
-                                          "approximate": list(mp.APPROXIMATE)})
+    lm = Landmarks.from_image(
+        face,
+        meta={
+            "source": "fran_mediapipe468.csv (MediaPipe FaceMesh 0.10.14) via faceexpr.mediapipe",
+            "approximate": list(mp.APPROXIMATE),
+        },
+    )
     return lookup(scan, lm)

@@ -28,7 +28,11 @@ def preview_image(scan: Any) -> np.ndarray:
     light = np.stack([np.sin(theta), np.full_like(theta, 0.5), -np.cos(theta)], axis=-1)
     light /= np.linalg.norm(light, axis=-1, keepdims=True)
     shade = 0.25 + 0.75 * np.clip(np.einsum("hwc,wc->hw", np.nan_to_num(n), light), 0.0, 1.0)
-    base = scan.texture.astype(np.float32) if scan.texture is not None else np.full(scan.shape + (3,), 200.0, np.float32)
+    base = (
+        scan.texture.astype(np.float32)
+        if scan.texture is not None
+        else np.full(scan.shape + (3,), 200.0, np.float32)
+    )
     img = base * shade[..., None]
     img[~np.isfinite(scan.range)] = 0
     return np.clip(img + 0.5, 0, 255).astype(np.uint8)
@@ -64,15 +68,25 @@ def _plot_with_pillow(template: Any, path: Path) -> None:
         top = pad + k * Hp
         vals = np.concatenate([template.subject_deltas[:, :, k].ravel(), template.delta[:, k]])
         lim = max(float(np.abs(vals).max()), 1e-12)
-        y = lambda v: top + Hp / 2 - (Hp / 2 - 10) * v / lim  # noqa: E731
+
+        def y(v, top=top, lim=lim):
+            return top + Hp / 2 - (Hp / 2 - 10) * v / lim
+
         d.line([(pad, y(0)), (W - pad, y(0))], fill=(0, 0, 0))
         for s in range(template.subject_deltas.shape[0]):
-            d.line(list(zip(xs, y(template.subject_deltas[s, :, k]))), fill=(150, 150, 150), width=1)
+            d.line(
+                list(zip(xs, y(template.subject_deltas[s, :, k]))), fill=(150, 150, 150), width=1
+            )
         d.line(list(zip(xs, y(template.delta[:, k]))), fill=(31, 119, 180), width=3)
         d.text((5, top + 5), f"change of {lab}", fill=(0, 0, 0))
-    d.text((pad, 5), f"{template.expression}: change of (a, b, c) per feature point (thin: subjects, thick: standard)", fill=(0, 0, 0))
-    from ._atomic import write_atomic
+    d.text(
+        (pad, 5),
+        f"{template.expression}: change of (a, b, c) per feature point (thin: subjects, thick: standard)",
+        fill=(0, 0, 0),
+    )
     import io
+
+    from ._atomic import write_atomic
 
     buf = io.BytesIO()
     img.save(buf, format="PNG")
@@ -107,11 +121,18 @@ def _moved(landmarks: Any, target: np.ndarray, result: Any) -> dict[str, Any]:
     }
 
 
-def run_demo(out: Path, *, scan_path: Path | None = None, landmarks_path: Path | None = None,
-             expression: str = "smile", frames: int = 12, progress: bool = True) -> dict[str, Any]:
+def run_demo(
+    out: Path,
+    *,
+    scan_path: Path | None = None,
+    landmarks_path: Path | None = None,
+    expression: str = "smile",
+    frames: int = 12,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Run the demo and write its files into ``out``; returns the summary it also writes as JSON."""
-    from tqdm import tqdm
     from PIL import Image
+    from tqdm import tqdm
 
     from . import datasets, templates
     from .export import write_glb
@@ -158,10 +179,20 @@ def run_demo(out: Path, *, scan_path: Path | None = None, landmarks_path: Path |
     steps.update()
 
     front = fit_camera(mesh, azimuth=0.0, size=(360, 300))
-    smile_mesh = mesh.__class__(expr_pts, mesh.triangles, uv=mesh.uv, texture=mesh.texture,
-                                triangle_uv=getattr(mesh, "triangle_uv", None))
-    pic = side_by_side([render(mesh, camera=front, size=(360, 300)), render(smile_mesh, camera=front, size=(360, 300))],
-                       labels=["neutral", f"{expression} (intensity 1)"])
+    smile_mesh = mesh.__class__(
+        expr_pts,
+        mesh.triangles,
+        uv=mesh.uv,
+        texture=mesh.texture,
+        triangle_uv=getattr(mesh, "triangle_uv", None),
+    )
+    pic = side_by_side(
+        [
+            render(mesh, camera=front, size=(360, 300)),
+            render(smile_mesh, camera=front, size=(360, 300)),
+        ],
+        labels=["neutral", f"{expression} (intensity 1)"],
+    )
     files["picture"] = out / f"neutral_vs_{expression}.png"
     Image.fromarray(pic).save(files["picture"])
     files["plot"] = out / f"{expression}_figure3.png"
@@ -171,7 +202,11 @@ def run_demo(out: Path, *, scan_path: Path | None = None, landmarks_path: Path |
     moved = _moved(landmarks, target, smiling)
     summary = {
         "source": source,
-        "template": {"name": template.expression, "subjects": len(template.subjects), "frame": template.frame},
+        "template": {
+            "name": template.expression,
+            "subjects": len(template.subjects),
+            "frame": template.frame,
+        },
         "grid": list(scan.grid.as_tuple()),
         "feature_points_mm": moved,
         "max_error_mm": max(v["error_mm"] for v in moved.values()),
@@ -185,8 +220,10 @@ def run_demo(out: Path, *, scan_path: Path | None = None, landmarks_path: Path |
     steps.close()
     ch = moved.get("ch_R", {})
     print(f"faceexpr demo: {expression} on {source}")
-    print(f"  right mouth corner moved {ch.get('achieved_mm')} mm (target {ch.get('target_mm')} mm); "
-          f"largest feature-point error {summary['max_error_mm']} mm")
+    print(
+        f"  right mouth corner moved {ch.get('achieved_mm')} mm (target {ch.get('target_mm')} mm); "
+        f"largest feature-point error {summary['max_error_mm']} mm"
+    )
     for k, v in files.items():
         print(f"  {k:<8} {v}")
     print(f"  done in {summary['seconds']} s")

@@ -12,7 +12,7 @@ import io
 import json
 import os
 import struct
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +29,11 @@ MM_TO_M = 1e-3
 # glTF enums.
 _FLOAT, _UINT = 5126, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+
+
+def _bytes_writer(blob: bytes) -> Callable[[str], object]:
+    """A ``write(tmp_name)`` callback that writes ``blob`` (binds it now, not at call time)."""
+    return lambda tmp: Path(tmp).write_bytes(blob)
 
 
 def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -70,7 +75,9 @@ class _Packer:
         self.blob.extend(data)
         return len(self.views) - 1
 
-    def accessor(self, a: np.ndarray, kind: str, *, target: int | None = None, minmax: bool = False) -> int:
+    def accessor(
+        self, a: np.ndarray, kind: str, *, target: int | None = None, minmax: bool = False
+    ) -> int:
         comp = _UINT if a.dtype == np.uint32 else _FLOAT
         a = np.ascontiguousarray(a, dtype=np.uint32 if comp == _UINT else np.float32)
         acc: dict[str, Any] = {
@@ -98,7 +105,9 @@ def _target_positions(morph_targets: Any, nv: int) -> list[np.ndarray]:
     for i, t in enumerate(items):
         v = t.vertices if isinstance(t, Mesh) else np.asarray(t)
         if v.shape != (nv, 3):
-            raise ValueError(f"morph_targets[{i}] must have {nv} x 3 vertex positions like the mesh, got {v.shape}")
+            raise ValueError(
+                f"morph_targets[{i}] must have {nv} x 3 vertex positions like the mesh, got {v.shape}"
+            )
         if v.dtype.kind != "f":
             raise TypeError(f"morph_targets[{i}] must be float positions, got dtype {v.dtype}")
         out.append(np.asarray(v, dtype=np.float64))
@@ -146,7 +155,7 @@ def write_glb(
     >>> from faceexpr import Mesh
     >>> from faceexpr.export import write_glb
     >>> tri = Mesh(np.array([[0.0, 0, 0], [100, 0, 0], [0, 100, 0]]), np.array([[0, 1, 2]]))
-    >>> raised = tri.vertices + np.float32([0, 0, 10])      # the target: 10 mm toward +z
+    >>> raised = tri.vertices + np.float32([0, 0, 10])  # the target: 10 mm toward +z
     >>> with tempfile.TemporaryDirectory() as d:
     ...     p = write_glb(pathlib.Path(d) / "tri.glb", tri, [raised], target_names=["raise"])
     ...     p.read_bytes()[:4]
@@ -165,7 +174,9 @@ def write_glb(
     else:
         names = [str(n) for n in target_names]
         if len(names) != len(targets):
-            raise ValueError(f"target_names has {len(names)} names for {len(targets)} morph targets")
+            raise ValueError(
+                f"target_names has {len(names)} names for {len(targets)} morph targets"
+            )
     if not (seconds_per_target > 0 and np.isfinite(seconds_per_target)):
         raise ValueError(f"seconds_per_target must be positive, got {seconds_per_target}")
 
@@ -182,7 +193,9 @@ def write_glb(
         "POSITION": pk.accessor(pos, "VEC3", target=_ARRAY_BUFFER, minmax=True),
         "NORMAL": pk.accessor(normals.astype(np.float32), "VEC3", target=_ARRAY_BUFFER),
     }
-    gltf: dict[str, Any] = {"asset": {"version": "2.0", "generator": f"faceexpr {_core.__version__}"}}
+    gltf: dict[str, Any] = {
+        "asset": {"version": "2.0", "generator": f"faceexpr {_core.__version__}"}
+    }
     material: dict[str, Any] = {
         "name": "skin",
         "pbrMetallicRoughness": {"metallicFactor": 0.0, "roughnessFactor": 0.8},
@@ -197,22 +210,33 @@ def write_glb(
 
         buf = io.BytesIO()
         Image.fromarray(mesh.texture).save(buf, format="PNG")
-        gltf["images"] = [{"bufferView": pk.view(buf.getvalue()), "mimeType": "image/png", "name": "texture"}]
+        gltf["images"] = [
+            {"bufferView": pk.view(buf.getvalue()), "mimeType": "image/png", "name": "texture"}
+        ]
         gltf["samplers"] = [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}]
         gltf["textures"] = [{"source": 0, "sampler": 0}]
         material["pbrMetallicRoughness"]["baseColorTexture"] = {"index": 0, "texCoord": 0}
     elif mesh.colors is not None:
         attrs["COLOR_0"] = pk.accessor(_srgb_to_linear(mesh.colors), "VEC3", target=_ARRAY_BUFFER)
-    indices = pk.accessor(mesh.triangles.reshape(-1).astype(np.uint32), "SCALAR", target=_ELEMENT_ARRAY_BUFFER)
+    indices = pk.accessor(
+        mesh.triangles.reshape(-1).astype(np.uint32), "SCALAR", target=_ELEMENT_ARRAY_BUFFER
+    )
 
     prim_targets = []
     for tv in targets:
         t: dict[str, int] = {
-            "POSITION": pk.accessor(((tv - base) * MM_TO_M).astype(np.float32), "VEC3", target=_ARRAY_BUFFER, minmax=True)
+            "POSITION": pk.accessor(
+                ((tv - base) * MM_TO_M).astype(np.float32),
+                "VEC3",
+                target=_ARRAY_BUFFER,
+                minmax=True,
+            )
         }
         if morph_normals:
             tn = vertex_normals(tv, mesh.triangles).astype(np.float64)
-            t["NORMAL"] = pk.accessor((tn - normals).astype(np.float32), "VEC3", target=_ARRAY_BUFFER)
+            t["NORMAL"] = pk.accessor(
+                (tn - normals).astype(np.float32), "VEC3", target=_ARRAY_BUFFER
+            )
         prim_targets.append(t)
     primitive: dict[str, Any] = {"attributes": attrs, "indices": indices, "mode": 4, "material": 0}
     gmesh: dict[str, Any] = {"name": name, "primitives": [primitive]}
@@ -273,7 +297,11 @@ def _trimesh_of(mesh: Mesh) -> Any:
     elif mesh.colors is not None:
         visual = trimesh.visual.ColorVisuals(vertex_colors=mesh.colors)
     return trimesh.Trimesh(
-        vertices=mesh.vertices, faces=mesh.triangles, vertex_normals=mesh.normals, visual=visual, process=False
+        vertices=mesh.vertices,
+        faces=mesh.triangles,
+        vertex_normals=mesh.normals,
+        visual=visual,
+        process=False,
     )
 
 
@@ -302,24 +330,28 @@ def write_mesh_sequence(
         else:
             from trimesh.exchange.obj import export_obj
 
-            res = export_obj(tm, include_texture=True, return_texture=True, mtl_name=f"{target.stem}.mtl")
+            res = export_obj(
+                tm, include_texture=True, return_texture=True, mtl_name=f"{target.stem}.mtl"
+            )
             text, extra = res if isinstance(res, tuple) else (res, {})
             files = {target.name: text.encode() if isinstance(text, str) else text, **extra}
         # Side files (MTL, texture) first, so the mesh never points at a missing file.
         for fname in sorted(files, key=lambda n: n == target.name):
             blob = files[fname]
             blob = blob.encode() if isinstance(blob, str) else blob
-            write_via_tempfile(folder / fname, lambda tmp, b=blob: Path(tmp).write_bytes(b), Path(fname).suffix)
+            write_via_tempfile(folder / fname, _bytes_writer(blob), Path(fname).suffix)
         paths.append(target)
     return paths
 
 
-def write_frames(scans: Iterable[Any], folder: str | os.PathLike[str], *, stem: str = "frame") -> list[Path]:
+def write_frames(
+    scans: Iterable[Any], folder: str | os.PathLike[str], *, stem: str = "frame"
+) -> list[Path]:
     """Write each scan as ``folder/<stem>_0000.exr`` (range) plus a texture PNG beside it, through
     :func:`faceexpr.io.write_scan`. Returns the EXR paths.
     """
     try:
-        from .io import write_scan  # type: ignore[attr-defined]
+        from .io import write_scan
     except ImportError as e:
         raise RuntimeError("write_frames needs faceexpr.io.write_scan (the formats module)") from e
     from .render import save_png

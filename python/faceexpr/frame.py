@@ -20,7 +20,8 @@ Everything is vectorised: a frame holds a batch ``(...,)`` of frames (one per sc
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -46,7 +47,15 @@ class HeadFrame:
     :meth:`from_params`.
     """
 
-    def __init__(self, origin: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray, *, scale_normalised: bool = False) -> None:
+    def __init__(
+        self,
+        origin: np.ndarray,
+        A: np.ndarray,
+        B: np.ndarray,
+        C: np.ndarray,
+        *,
+        scale_normalised: bool = False,
+    ) -> None:
         self.origin = np.asarray(origin, dtype=np.float64)
         self.A = np.asarray(A, dtype=np.float64)
         self.B = np.asarray(B, dtype=np.float64)
@@ -65,16 +74,29 @@ class HeadFrame:
         """(..., 3, 3): columns A, B, C (so ``P - O = matrix @ (a, b, c)``)."""
         return np.stack([self.A, self.B, self.C], axis=-1)
 
-    def __getitem__(self, key: Any) -> "HeadFrame":
-        return HeadFrame(self.origin[key], self.A[key], self.B[key], self.C[key], scale_normalised=self.scale_normalised)
+    def __getitem__(self, key: Any) -> HeadFrame:
+        return HeadFrame(
+            self.origin[key],
+            self.A[key],
+            self.B[key],
+            self.C[key],
+            scale_normalised=self.scale_normalised,
+        )
 
     def __repr__(self) -> str:
         kind = "scale-normalised" if self.scale_normalised else "paper"
         return f"HeadFrame({kind}, batch {self.batch_shape})"
 
     @classmethod
-    def from_points(cls, earlobe: object, inner_eye: object, nose: object, *, scale_normalised: bool = False,
-                    names: Sequence[str] = ("obi_R", "en_R", "prn")) -> "HeadFrame":
+    def from_points(
+        cls,
+        earlobe: object,
+        inner_eye: object,
+        nose: object,
+        *,
+        scale_normalised: bool = False,
+        names: Sequence[str] = ("obi_R", "en_R", "prn"),
+    ) -> HeadFrame:
         """The paper's frame from the three reference points.
 
         Parameters
@@ -92,7 +114,11 @@ class HeadFrame:
             Coincident or collinear reference points, naming them and giving the relative distance
             (|A| or |B| over the larger one) or the sine of the angle between A and B.
         """
-        O, E, N = np.broadcast_arrays(_as_points(names[0], earlobe), _as_points(names[1], inner_eye), _as_points(names[2], nose))
+        O, E, N = np.broadcast_arrays(
+            _as_points(names[0], earlobe),
+            _as_points(names[1], inner_eye),
+            _as_points(names[2], nose),
+        )
         A = E - O
         B = N - O
         C = np.cross(A, B)
@@ -100,33 +126,59 @@ class HeadFrame:
         lb = np.linalg.norm(B, axis=-1)
         lab = np.linalg.norm(E - N, axis=-1)
         scale = np.maximum(np.maximum(la, lb), np.maximum(lab, 1e-300))
-        for length, (p, q) in ((la, names[:2]), (lb, (names[0], names[2])), (lab, (names[1], names[2]))):
+        for length, (p, q) in (
+            (la, names[:2]),
+            (lb, (names[0], names[2])),
+            (lab, (names[1], names[2])),
+        ):
             rel = length / scale
             if np.any(rel < SINGULAR_TOL) or np.any(scale == 0):
                 k = int(np.argmin(rel)) if rel.ndim else 0
-                where = f" (scan {tuple(int(i) for i in np.unravel_index(k, rel.shape))})" if rel.ndim else ""
-                raise ValueError(f"reference points {p} and {q} coincide{where}: distance {float(np.ravel(length)[k]):.3g} mm, "
-                                 f"{float(np.ravel(rel)[k]):.3g} of the frame size (limit {SINGULAR_TOL:g})")
+                where = (
+                    f" (scan {tuple(int(i) for i in np.unravel_index(k, rel.shape))})"
+                    if rel.ndim
+                    else ""
+                )
+                raise ValueError(
+                    f"reference points {p} and {q} coincide{where}: distance {float(np.ravel(length)[k]):.3g} mm, "
+                    f"{float(np.ravel(rel)[k]):.3g} of the frame size (limit {SINGULAR_TOL:g})"
+                )
         sine = np.linalg.norm(C, axis=-1) / (la * lb)
         if np.any(sine < SINGULAR_TOL):
             k = int(np.argmin(sine)) if sine.ndim else 0
-            where = f" (scan {tuple(int(i) for i in np.unravel_index(k, sine.shape))})" if sine.ndim else ""
-            raise ValueError(f"reference points {names[0]}, {names[1]}, {names[2]} are collinear{where}: sine of the angle "
-                             f"between A and B is {float(np.ravel(sine)[k]):.3g} (limit {SINGULAR_TOL:g}); the frame would be singular")
+            where = (
+                f" (scan {tuple(int(i) for i in np.unravel_index(k, sine.shape))})"
+                if sine.ndim
+                else ""
+            )
+            raise ValueError(
+                f"reference points {names[0]}, {names[1]}, {names[2]} are collinear{where}: "
+                f"sine of the angle between A and B is {float(np.ravel(sine)[k]):.3g} "
+                f"(limit {SINGULAR_TOL:g}); the frame would be singular"
+            )
         if scale_normalised:
             C = C * (np.sqrt(la * lb) / np.linalg.norm(C, axis=-1))[..., None]
         return cls(O, A, B, C, scale_normalised=scale_normalised)
 
     @classmethod
-    def from_landmarks_array(cls, points: object, reference: Sequence[int] = (0, 2, 19), **kw: object) -> "HeadFrame":
+    def from_landmarks_array(
+        cls, points: object, reference: Sequence[int] = (0, 2, 19), **kw: object
+    ) -> HeadFrame:
         """Frame from (..., 42, 3) scheme-order points; ``reference`` the scheme indices (default obi_R, en_R, prn)."""
         p = _as_points("points", points)
         i, j, k = reference
         return cls.from_points(p[..., i, :], p[..., j, :], p[..., k, :], **kw)  # type: ignore[arg-type]
 
     @classmethod
-    def from_rigid(cls, points: object, reference: object, *, frame_rows: Sequence[int] = (0, 1, 2),
-                   scale_normalised: bool = False, names: Sequence[str] = ("obi_R", "en_R", "prn")) -> "HeadFrame":
+    def from_rigid(
+        cls,
+        points: object,
+        reference: object,
+        *,
+        frame_rows: Sequence[int] = (0, 1, 2),
+        scale_normalised: bool = False,
+        names: Sequence[str] = ("obi_R", "en_R", "prn"),
+    ) -> HeadFrame:
         """Least-squares frame from K >= 3 rigid points (Kabsch).
 
         Parameters
@@ -149,12 +201,25 @@ class HeadFrame:
         if P.ndim < 2 or P.shape[-2] < 3:
             raise ValueError(f"points must have shape (..., K, 3) with K >= 3, got {P.shape}")
         if Q.shape[-2:] != P.shape[-2:]:
-            raise ValueError(f"reference has shape {Q.shape}, points {P.shape}: the K rigid points must match")
-        ref = cls.from_points(Q[..., frame_rows[0], :], Q[..., frame_rows[1], :], Q[..., frame_rows[2], :],
-                              scale_normalised=scale_normalised, names=names)
+            raise ValueError(
+                f"reference has shape {Q.shape}, points {P.shape}: the K rigid points must match"
+            )
+        ref = cls.from_points(
+            Q[..., frame_rows[0], :],
+            Q[..., frame_rows[1], :],
+            Q[..., frame_rows[2], :],
+            scale_normalised=scale_normalised,
+            names=names,
+        )
         R, t = kabsch(Q, P)  # P ~ Q @ R^T + t
         rot = lambda v: np.einsum("...ij,...j->...i", R, v)  # noqa: E731
-        return cls(rot(ref.origin) + t, rot(ref.A), rot(ref.B), rot(ref.C), scale_normalised=scale_normalised)
+        return cls(
+            rot(ref.origin) + t,
+            rot(ref.A),
+            rot(ref.B),
+            rot(ref.C),
+            scale_normalised=scale_normalised,
+        )
 
     def to_params(self, points: object) -> np.ndarray:
         """Frame parameters of points.

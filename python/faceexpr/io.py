@@ -52,8 +52,8 @@ from typing import Any, Union
 import numpy as np
 
 from . import _core
-from ._core import FormatError
 from ._atomic import write_many_atomic
+from ._core import FormatError
 from .scan import CylGrid, Scan
 
 __all__ = [
@@ -110,11 +110,15 @@ def detect_format(path: PathLike) -> str:
     if head == _PNG_MAGIC:
         return "png"
     if len(head) < 8:
-        raise FormatError(f"{p}: at byte offset {len(head)}: truncated: {len(head)} bytes is too short for a scan file")
+        raise FormatError(
+            f"{p}: at byte offset {len(head)}: truncated: {len(head)} bytes is too short for a scan file"
+        )
     off = int.from_bytes(head[4:8], "big", signed=True)
     if off in (114, 122, 128) or head[4:5] == b"r":
         return "echo"
-    raise FormatError(f"{p}: at byte offset 0: unknown scan format (first bytes {head.hex(' ')}; expected Echo or OpenEXR)")
+    raise FormatError(
+        f"{p}: at byte offset 0: unknown scan format (first bytes {head.hex(' ')}; expected Echo or OpenEXR)"
+    )
 
 
 def _echo_image_to_scan(img: np.ndarray, righthand: bool) -> np.ndarray:
@@ -215,7 +219,8 @@ def read_scan(path: PathLike, *, texture: PathLike | None = None) -> Scan:
     --------
     >>> import tempfile, numpy as np, faceexpr
     >>> g = faceexpr.CylGrid.full_circle(64, 32, 1.0)
-    >>> r = np.full(g.shape, 90.0, np.float32); r[0, 0] = np.nan
+    >>> r = np.full(g.shape, 90.0, np.float32)
+    ... r[0, 0] = np.nan
     >>> path = faceexpr.write_scan(faceexpr.Scan(r, g), tempfile.mkdtemp() + "/head.echo")
     >>> s = faceexpr.read_scan(path)
     >>> s.shape, s.meta["format"], s.meta["rshift"], bool(np.isnan(s.range[0, 0]))
@@ -228,8 +233,12 @@ def read_scan(path: PathLike, *, texture: PathLike | None = None) -> Scan:
     if fmt == "exr":
         rng, tex, g, pairs = _core.exr_read(str(p))
         grid = CylGrid(*g)
-        meta: dict[str, Any] = {"format": "exr", "source": str(p), "texture_source": str(p) if tex is not None else None}
-        header = {k[len("header."):]: v for k, v in pairs if k.startswith("header.")}
+        meta: dict[str, Any] = {
+            "format": "exr",
+            "source": str(p),
+            "texture_source": str(p) if tex is not None else None,
+        }
+        header = {k[len("header.") :]: v for k, v in pairs if k.startswith("header.")}
         for k, v in pairs:
             if k.startswith("header."):
                 continue
@@ -252,7 +261,9 @@ def read_scan(path: PathLike, *, texture: PathLike | None = None) -> Scan:
     if texture is not None or tpath.is_file():
         img = read_texture(tpath)
         want = (grid.n_theta, grid.n_height)
-        _check_texture_shape(img, want, tpath, f"Echo file {p} (NLG x NLT, Echo texture orientation)")
+        _check_texture_shape(
+            img, want, tpath, f"Echo file {p} (NLG x NLT, Echo texture orientation)"
+        )
         tex = _echo_image_to_scan(img, righthand)
         meta["texture_source"] = str(tpath)
     return Scan(rng, grid, tex, meta)
@@ -361,7 +372,11 @@ def _write_range_png(scan: Scan, p: Path, rng: np.ndarray, tex: np.ndarray | Non
     with np.errstate(invalid="ignore"):
         steps = np.floor(rng.astype(np.float64) * 1000.0 / q + 0.5) - base
     v = np.where(np.isnan(rng), 0, np.clip(steps + 1, 1, 65535)).astype(np.uint16)
-    meta = {k: val for k, val in scan.meta.items() if isinstance(val, str) and k not in ("source", "texture_source")}
+    meta = {
+        k: val
+        for k, val in scan.meta.items()
+        if isinstance(val, str) and k not in ("source", "texture_source")
+    }
     header = scan.meta.get("header")
     info = {
         "version": 1,
@@ -390,7 +405,9 @@ def _read_range_png(p: Path, texture: PathLike | None) -> Scan:
         with Image.open(p) as im:
             text = getattr(im, "text", {}).get(_PNG_RANGE_KEY)
             if text is None:
-                raise FormatError(f"{p}: PNG has no {_PNG_RANGE_KEY} metadata chunk: not a faceexpr range image")
+                raise FormatError(
+                    f"{p}: PNG has no {_PNG_RANGE_KEY} metadata chunk: not a faceexpr range image"
+                )
             if im.mode not in ("I;16", "I;16B", "I"):
                 raise FormatError(f"{p}: range PNG must be 16-bit greyscale, got mode {im.mode}")
             v = np.asarray(im).astype(np.int64)
@@ -449,14 +466,16 @@ def cartesian_points(scan: Scan) -> np.ndarray:
     header = scan.meta.get("header")
     space = scan.meta.get("space")
     if not isinstance(header, dict) or space not in ("cartesian", "bilateral"):
-        raise ValueError(f"cartesian_points needs a Cartesian Echo scan, got meta['space'] = {space!r}")
+        raise ValueError(
+            f"cartesian_points needs a Cartesian Echo scan, got meta['space'] = {space!r}"
+        )
     nlg, nlt = int(header["NLG"]), int(header["NLT"])
     if scan.shape != (nlt, nlg):
         raise ValueError(f"scan has shape {scan.shape}, its header says NLT x NLG = {(nlt, nlg)}")
     lgincr, ltincr = int(header["LGINCR"]), int(header["LTINCR"])
     j = np.arange(nlg, dtype=np.float64)
     lg = (nlg - 1 - j) if "THETA_RIGHTHAND" in header else j
-    lt = (nlt - 1 - np.arange(nlt, dtype=np.float64))
+    lt = nlt - 1 - np.arange(nlt, dtype=np.float64)
     out = np.empty((nlt, nlg, 3), dtype=np.float64)
     out[..., 0] = ((lg - nlg // 2) * lgincr * 1e-3)[None, :]
     out[..., 1] = (lt * ltincr * 1e-3)[:, None]
@@ -539,7 +558,9 @@ def write_texture(image: np.ndarray, path: PathLike) -> Path:
     if img.ndim == 2:
         img = img[..., None]
     if img.ndim != 3 or img.shape[2] not in (1, 3) or 0 in img.shape:
-        raise ValueError(f"image must have shape (h, w, 3) or (h, w), got {np.asarray(image).shape}")
+        raise ValueError(
+            f"image must have shape (h, w, 3) or (h, w), got {np.asarray(image).shape}"
+        )
     p = Path(path)
     ext = p.suffix.lower()
     if ext in _SGI_EXTENSIONS:

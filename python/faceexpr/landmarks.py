@@ -29,8 +29,9 @@ import dataclasses
 import functools
 import math
 import os
+from collections.abc import Iterable, Mapping
 from importlib import resources
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -86,7 +87,9 @@ class Scheme:
         try:
             return self._index[code]
         except KeyError:
-            raise ValueError(f"unknown landmark code {code!r} (scheme {self.version} has {', '.join(self.codes)})") from None
+            raise ValueError(
+                f"unknown landmark code {code!r} (scheme {self.version} has {', '.join(self.codes)})"
+            ) from None
 
     def indices(self, codes: Iterable[str]) -> np.ndarray:
         """0-based positions of several codes (all unknown ones named in one error)."""
@@ -132,7 +135,10 @@ def _load_scheme() -> Scheme:
         aus=tuple(r["AUs"] for r in rows),
         mirror=mirror,
         ict_vertex=np.array([int(r["ict_vertex"]) for r in rows], dtype=np.int64),
-        mediapipe_index=np.array([int(r["mediapipe_index"]) if r["mediapipe_index"].strip() else -1 for r in rows], dtype=np.int64),
+        mediapipe_index=np.array(
+            [int(r["mediapipe_index"]) if r["mediapipe_index"].strip() else -1 for r in rows],
+            dtype=np.int64,
+        ),
         smile_disp_mm=np.array([float(r["smile_disp_mm"]) for r in rows]),
         reference_sets={"R": ("obi_R", "en_R", "prn"), "L": ("obi_L", "en_L", "prn")},
     )
@@ -141,7 +147,9 @@ def _load_scheme() -> Scheme:
 SCHEME: Scheme = _load_scheme()
 
 #: Points that an expression barely moves (the ``AUs`` column starts with "rigid"): the Kabsch frame's default.
-RIGID_CODES: tuple[str, ...] = tuple(c for c, a in zip(SCHEME.codes, SCHEME.aus) if a.startswith("rigid"))
+RIGID_CODES: tuple[str, ...] = tuple(
+    c for c, a in zip(SCHEME.codes, SCHEME.aus) if a.startswith("rigid")
+)
 
 
 def _check_finite(code: str, values: Any, width: int, what: str) -> np.ndarray:
@@ -149,7 +157,9 @@ def _check_finite(code: str, values: Any, width: int, what: str) -> np.ndarray:
     if v.shape != (width,):
         raise ValueError(f"landmark {code!r}: {what} must have {width} values, got shape {v.shape}")
     if not np.all(np.isfinite(v)):
-        raise ValueError(f"landmark {code!r}: {what} {v.tolist()} is not finite (leave the code out instead of NaN)")
+        raise ValueError(
+            f"landmark {code!r}: {what} {v.tolist()} is not finite (leave the code out instead of NaN)"
+        )
     return v
 
 
@@ -169,8 +179,14 @@ class Landmarks:
     meta : dict, optional
     """
 
-    def __init__(self, image: np.ndarray | None = None, xyz: np.ndarray | None = None, *,
-                 scheme: Scheme = SCHEME, meta: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        image: np.ndarray | None = None,
+        xyz: np.ndarray | None = None,
+        *,
+        scheme: Scheme = SCHEME,
+        meta: dict[str, Any] | None = None,
+    ) -> None:
         n = len(scheme)
         self.scheme = scheme
         self.image = np.full((n, 2), np.nan) if image is None else np.array(image, dtype=np.float64)
@@ -183,7 +199,13 @@ class Landmarks:
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
-    def from_image(cls, points: Mapping[str, Any], *, scheme: Scheme = SCHEME, meta: dict[str, Any] | None = None) -> "Landmarks":
+    def from_image(
+        cls,
+        points: Mapping[str, Any],
+        *,
+        scheme: Scheme = SCHEME,
+        meta: dict[str, Any] | None = None,
+    ) -> Landmarks:
         """From ``{code: (col, row)}`` image coordinates (a partial set is fine)."""
         lm = cls(scheme=scheme, meta=meta)
         for code, cr in points.items():
@@ -191,7 +213,13 @@ class Landmarks:
         return lm
 
     @classmethod
-    def from_points(cls, points: Mapping[str, Any] | np.ndarray, *, scheme: Scheme = SCHEME, meta: dict[str, Any] | None = None) -> "Landmarks":
+    def from_points(
+        cls,
+        points: Mapping[str, Any] | np.ndarray,
+        *,
+        scheme: Scheme = SCHEME,
+        meta: dict[str, Any] | None = None,
+    ) -> Landmarks:
         """From ``{code: (x, y, z)}`` in mm, or a full ``(42, 3)`` array in scheme order."""
         lm = cls(scheme=scheme, meta=meta)
         if isinstance(points, Mapping):
@@ -200,10 +228,14 @@ class Landmarks:
             return lm
         a = np.asarray(points, dtype=np.float64)
         if a.shape != (len(scheme), 3):
-            raise ValueError(f"points must be a {{code: xyz}} mapping or shape ({len(scheme)}, 3), got {a.shape}")
+            raise ValueError(
+                f"points must be a {{code: xyz}} mapping or shape ({len(scheme)}, 3), got {a.shape}"
+            )
         bad = [scheme.codes[i] for i in np.flatnonzero(~np.isfinite(a).all(axis=1))]
         if bad:
-            raise ValueError(f"points of {bad} are not finite (use a mapping to give a partial set)")
+            raise ValueError(
+                f"points of {bad} are not finite (use a mapping to give a partial set)"
+            )
         lm.xyz[:] = a
         return lm
 
@@ -234,7 +266,9 @@ class Landmarks:
         has = self.has_xyz
         missing = [self.scheme.codes[i] for i in idx if not has[i]]
         if missing:
-            raise ValueError(f"landmarks without xyz: {missing} (run lookup(scan, landmarks) or give them)")
+            raise ValueError(
+                f"landmarks without xyz: {missing} (run lookup(scan, landmarks) or give them)"
+            )
         return self.xyz[idx].copy()
 
     def __getitem__(self, code: str) -> np.ndarray:
@@ -244,11 +278,15 @@ class Landmarks:
         return int(self.valid.sum())
 
     def __repr__(self) -> str:
-        return (f"Landmarks({int(self.valid.sum())}/{len(self.scheme)} points, {int(self.has_xyz.sum())} with xyz, "
-                f"{int(self.has_image.sum())} with image coords, scheme {self.scheme.version})")
+        return (
+            f"Landmarks({int(self.valid.sum())}/{len(self.scheme)} points, {int(self.has_xyz.sum())} with xyz, "
+            f"{int(self.has_image.sum())} with image coords, scheme {self.scheme.version})"
+        )
 
-    def copy(self) -> "Landmarks":
-        return Landmarks(self.image.copy(), self.xyz.copy(), scheme=self.scheme, meta=dict(self.meta))
+    def copy(self) -> Landmarks:
+        return Landmarks(
+            self.image.copy(), self.xyz.copy(), scheme=self.scheme, meta=dict(self.meta)
+        )
 
     # -- JSON ---------------------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:
@@ -262,15 +300,25 @@ class Landmarks:
                 entry["xyz"] = [float(v) for v in self.xyz[i]]
             if entry:
                 pts[code] = entry
-        return {"format": "faceexpr.landmarks", "version": 1, "scheme": self.scheme.version, "points": pts, "meta": self.meta}
+        return {
+            "format": "faceexpr.landmarks",
+            "version": 1,
+            "scheme": self.scheme.version,
+            "points": pts,
+            "meta": self.meta,
+        }
 
     @classmethod
-    def from_json(cls, obj: Mapping[str, Any], *, scheme: Scheme = SCHEME) -> "Landmarks":
+    def from_json(cls, obj: Mapping[str, Any], *, scheme: Scheme = SCHEME) -> Landmarks:
         """Inverse of :meth:`to_json`; ValueError on a wrong format or scheme version."""
         if not isinstance(obj, Mapping) or obj.get("format") != "faceexpr.landmarks":
-            raise ValueError("not a faceexpr landmarks JSON (key 'format' must be 'faceexpr.landmarks')")
+            raise ValueError(
+                "not a faceexpr landmarks JSON (key 'format' must be 'faceexpr.landmarks')"
+            )
         if obj.get("scheme") != scheme.version:
-            raise ValueError(f"landmarks were placed with scheme {obj.get('scheme')!r}, this is {scheme.version!r}")
+            raise ValueError(
+                f"landmarks were placed with scheme {obj.get('scheme')!r}, this is {scheme.version!r}"
+            )
         points = obj.get("points")
         if not isinstance(points, Mapping):
             raise ValueError("landmarks JSON: key 'points' missing or not an object")
@@ -290,12 +338,12 @@ class Landmarks:
         write_json(path, self.to_json())
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], *, scheme: Scheme = SCHEME) -> "Landmarks":
+    def load(cls, path: str | os.PathLike[str], *, scheme: Scheme = SCHEME) -> Landmarks:
         """Read a file written by :meth:`save`."""
         return read_json(path, lambda obj: cls.from_json(obj, scheme=scheme))
 
     # -- geometry -----------------------------------------------------------------------------
-    def project(self, grid: CylGrid) -> "Landmarks":
+    def project(self, grid: CylGrid) -> Landmarks:
         """A copy whose image coordinates are the projection of xyz onto ``grid`` (points with xyz only)."""
         out = self.copy()
         ok = self.has_xyz
@@ -337,7 +385,9 @@ def _bilinear(scan: Scan, cols: np.ndarray, rows: np.ndarray, codes: list[str]) 
     r = scan.sample(cols, rows).astype(np.float64)
     bad = ~np.isfinite(r)
     if bad.any():
-        names = [f"{codes[i]} at (col {cols[i]:.2f}, row {rows[i]:.2f})" for i in np.flatnonzero(bad)]
+        names = [
+            f"{codes[i]} at (col {cols[i]:.2f}, row {rows[i]:.2f})" for i in np.flatnonzero(bad)
+        ]
         raise ValueError(f"landmark(s) on a void of the range image: {', '.join(names)}")
     return r
 

@@ -30,8 +30,16 @@ import numpy as np
 from .landmarks import SCHEME, Scheme
 from .scan import Scan
 
-__all__ = ["APPROXIMATE", "EARLOBES", "align_canonical", "earlobe_from_range", "from_mediapipe", "nose_tip_from_range",
-           "read_canonical_obj", "read_fran_csv"]
+__all__ = [
+    "APPROXIMATE",
+    "EARLOBES",
+    "align_canonical",
+    "earlobe_from_range",
+    "from_mediapipe",
+    "nose_tip_from_range",
+    "read_canonical_obj",
+    "read_fran_csv",
+]
 
 #: Scheme codes whose MediaPipe hint is only a starting point (spec/landmarks.md); we keep the hint.
 APPROXIMATE: tuple[str, ...] = ("ZM1_R", "ZM3_R", "BUC2_R", "ZM1_L", "ZM3_L", "BUC2_L")
@@ -78,11 +86,15 @@ def read_fran_csv(path: Any) -> np.ndarray:
         out[i] = (lg, lt)
     missing = np.flatnonzero(~np.isfinite(out).all(axis=1))
     if missing.size:
-        raise ValueError(f"{path}: MediaPipe indices missing: {missing[:10].tolist()}{' ...' if missing.size > 10 else ''}")
+        raise ValueError(
+            f"{path}: MediaPipe indices missing: {missing[:10].tolist()}{' ...' if missing.size > 10 else ''}"
+        )
     return out
 
 
-def from_mediapipe(image_points: Any, *, mirrored: bool = False, scheme: Scheme = SCHEME) -> dict[str, tuple[float, float]]:
+def from_mediapipe(
+    image_points: Any, *, mirrored: bool = False, scheme: Scheme = SCHEME
+) -> dict[str, tuple[float, float]]:
     """The scheme points MediaPipe covers, as ``{code: (col, row)}``.
 
     Parameters
@@ -118,9 +130,15 @@ def from_mediapipe(image_points: Any, *, mirrored: bool = False, scheme: Scheme 
     return out
 
 
-def earlobe_from_range(scan: Scan, face: dict[str, tuple[float, float]], side: str, *,
-                       rim_drop_mm: float = 6.0, lobe_width_mm: float = 10.0,
-                       band_mm: tuple[float, float] = (-40.0, 30.0)) -> tuple[float, float]:
+def earlobe_from_range(
+    scan: Scan,
+    face: dict[str, tuple[float, float]],
+    side: str,
+    *,
+    rim_drop_mm: float = 6.0,
+    lobe_width_mm: float = 10.0,
+    band_mm: tuple[float, float] = (-40.0, 30.0),
+) -> tuple[float, float]:
     """Place an earlobe attachment (otobasion inferius) on the range image by a geometric rule.
 
     The rule, on the scan's cylindrical range image:
@@ -193,8 +211,10 @@ def earlobe_from_range(scan: Scan, face: dict[str, tuple[float, float]], side: s
     steady = has & np.roll(has, 1) & np.roll(has, 2)
     steady[:2] = False
     if not steady.any():
-        raise ValueError(f"earlobe {side}: no ear rim (radius drop > {rim_drop_mm} mm over 2 columns) on the side of the "
-                         f"head between rows {r_lo} and {r_hi}; place obi_{side} by hand")
+        raise ValueError(
+            f"earlobe {side}: no ear rim (radius drop > {rim_drop_mm} mm over 2 columns) on the side of the "
+            f"head between rows {r_lo} and {r_hi}; place obi_{side} by hand"
+        )
     k = int(np.flatnonzero(steady)[-1])
     j = int(np.flatnonzero(rim[k])[0])  # nearest the face
     radius = float(rr[k, j])
@@ -202,7 +222,9 @@ def earlobe_from_range(scan: Scan, face: dict[str, tuple[float, float]], side: s
     return col, float(rows[k])
 
 
-def nose_tip_from_range(scan: Scan, near: tuple[float, float], *, window_mm: float = 12.0) -> tuple[float, float]:
+def nose_tip_from_range(
+    scan: Scan, near: tuple[float, float], *, window_mm: float = 12.0
+) -> tuple[float, float]:
     """The pronasale as the largest radius within ``window_mm`` of a first guess ``near`` (col, row).
 
     MediaPipe's vertex 4 (the scheme's hint) sits on the nasal tip's upper slope, a few mm above
@@ -235,7 +257,9 @@ def read_canonical_obj(path: Any) -> np.ndarray:
     return a
 
 
-def align_canonical(canonical: Any, vertices: Any, *, scales: Any = None, iterations: int = 40) -> tuple[np.ndarray, float, float]:
+def align_canonical(
+    canonical: Any, vertices: Any, *, scales: Any = None, iterations: int = 40
+) -> tuple[np.ndarray, float, float]:
     """Fit MediaPipe's canonical face onto a head mesh by similarity ICP (no hand-picked points).
 
     Both must look roughly along +z with y up (faceexpr's convention, and the canonical model's).
@@ -264,7 +288,10 @@ def align_canonical(canonical: Any, vertices: Any, *, scales: Any = None, iterat
     for s0 in np.atleast_1d(scales):
         s, R, t = float(s0), np.eye(3), tip - float(s0) * c[4]
         # only the front of the head can pair with the face (and it keeps the brute-force search small)
-        near = v[(np.linalg.norm(v - tip, axis=1) < 1.5 * s * np.ptp(c[:, 1])) & (v[:, 2] > tip[2] - 1.2 * s * np.ptp(c[:, 2]))]
+        near = v[
+            (np.linalg.norm(v - tip, axis=1) < 1.5 * s * np.ptp(c[:, 1]))
+            & (v[:, 2] > tip[2] - 1.2 * s * np.ptp(c[:, 2]))
+        ]
         for _ in range(iterations):
             p = s * c @ R.T + t
             j, dist = _nearest(p, near)
@@ -294,5 +321,5 @@ def _umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nd
     D = np.eye(3)
     D[2, 2] = np.sign(np.linalg.det(U @ Vt))
     R = U @ D @ Vt
-    s = float(np.trace(np.diag(S) @ D) / (a ** 2).sum(axis=1).mean())
+    s = float(np.trace(np.diag(S) @ D) / (a**2).sum(axis=1).mean())
     return s, R, md - s * R @ ms

@@ -19,8 +19,8 @@ Units and conventions
 
 from __future__ import annotations
 
-import os
 import io as _stdio
+import os
 from pathlib import Path
 from typing import Any
 
@@ -73,7 +73,10 @@ def split_seam_vertices(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray 
     uv_out = base
     tri = corner_v.copy()
     if differs.any():
-        key = np.concatenate([corner_v[differs, None].astype(np.float64), corner_uv[differs].astype(np.float64)], axis=1)
+        key = np.concatenate(
+            [corner_v[differs, None].astype(np.float64), corner_uv[differs].astype(np.float64)],
+            axis=1,
+        )
         uniq, inv = np.unique(key, axis=0, return_inverse=True)
         source = np.concatenate([source, uniq[:, 0].astype(np.int64)])
         uv_out = np.concatenate([base, uniq[:, 1:].astype(np.float32)])
@@ -95,7 +98,9 @@ def _to_trimesh(mesh: Mesh, scale: float) -> Any:
         visual = trimesh.visual.ColorVisuals(vertex_colors=mesh.colors[source])
     elif uv is not None:
         visual = trimesh.visual.TextureVisuals(uv=uv)
-    return trimesh.Trimesh(vertices=verts, faces=tris, vertex_normals=normals, visual=visual, process=False)
+    return trimesh.Trimesh(
+        vertices=verts, faces=tris, vertex_normals=normals, visual=visual, process=False
+    )
 
 
 def _write_obj(mesh: Mesh, path: Path) -> None:
@@ -106,7 +111,9 @@ def _write_obj(mesh: Mesh, path: Path) -> None:
     if mesh.texture is None and mesh.colors is not None:
         cuv = None  # readers (trimesh) drop "v x y z r g b" colours when vt is present
     stem = path.stem
-    lines = [f"# faceexpr mesh, millimetres, {len(mesh.vertices)} vertices, {len(mesh.triangles)} triangles\n"]
+    lines = [
+        f"# faceexpr mesh, millimetres, {len(mesh.vertices)} vertices, {len(mesh.triangles)} triangles\n"
+    ]
     tex = mesh.texture
     textured = tex is not None and cuv is not None
     if textured:
@@ -114,7 +121,10 @@ def _write_obj(mesh: Mesh, path: Path) -> None:
     v = mesh.vertices.astype(np.float64)
     if mesh.colors is not None and not textured:  # widely read extension: v x y z r g b
         rgb = mesh.colors / 255.0
-        lines.extend(f"v {a:.9g} {b:.9g} {d:.9g} {r:.6g} {g:.6g} {bb:.6g}\n" for (a, b, d), (r, g, bb) in zip(v, rgb))
+        lines.extend(
+            f"v {a:.9g} {b:.9g} {d:.9g} {r:.6g} {g:.6g} {bb:.6g}\n"
+            for (a, b, d), (r, g, bb) in zip(v, rgb)
+        )
     else:
         lines.extend(f"v {a:.9g} {b:.9g} {d:.9g}\n" for a, b, d in v)
     t1 = mesh.triangles.astype(np.int64) + 1
@@ -144,7 +154,9 @@ def _write_obj(mesh: Mesh, path: Path) -> None:
         png = _stdio.BytesIO()
         Image.fromarray(tex).save(png, format="PNG")
         items.append((path.with_name(f"{stem}.png"), png.getvalue()))
-        mtl = f"newmtl skin\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {stem}.png\n".encode()
+        mtl = (
+            f"newmtl skin\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {stem}.png\n".encode()
+        )
         items.append((path.with_name(f"{stem}.mtl"), mtl))
     items.append((path, body))  # companions first, the OBJ last
     write_many_atomic(items)
@@ -184,10 +196,14 @@ def write_mesh(mesh: Mesh, path: str | os.PathLike[str]) -> None:
     if ext == ".obj":
         _write_obj(mesh, p)
     elif ext == ".ply":
-        data = _to_trimesh(mesh, 1.0).export(file_type="ply", encoding="binary", vertex_normal=mesh.normals is not None)
+        data = _to_trimesh(mesh, 1.0).export(
+            file_type="ply", encoding="binary", vertex_normal=mesh.normals is not None
+        )
         write_atomic(p, data)
     else:
-        data = _to_trimesh(mesh, 1.0 / _MM_PER_M).export(file_type="glb", include_normals=mesh.normals is not None)
+        data = _to_trimesh(mesh, 1.0 / _MM_PER_M).export(
+            file_type="glb", include_normals=mesh.normals is not None
+        )
         write_atomic(p, data)
 
 
@@ -252,7 +268,11 @@ def read_mesh(path: str | os.PathLike[str]) -> Mesh:
     normals = n if n.shape == verts.shape and np.all(np.isfinite(n)) else None
     uv = texture = colors = None
     vis: Any = tm.visual
-    if getattr(vis, "kind", None) == "texture" and getattr(vis, "uv", None) is not None and len(vis.uv) == len(verts):
+    if (
+        getattr(vis, "kind", None) == "texture"
+        and getattr(vis, "uv", None) is not None
+        and len(vis.uv) == len(verts)
+    ):
         uv = np.asarray(vis.uv, dtype=np.float32)
         texture = _texture_of(vis)
         marker = {".ply": b"TextureFile", ".obj": b"mtllib"}.get(p.suffix.lower())
@@ -260,4 +280,11 @@ def read_mesh(path: str | os.PathLike[str]) -> Mesh:
             texture = None  # trimesh's placeholder image, not the file's
     elif getattr(vis, "kind", None) == "vertex":
         colors = np.asarray(vis.vertex_colors)[:, :3]
-    return Mesh(verts.astype(np.float32), np.asarray(tm.faces), uv=uv, normals=normals, texture=texture, colors=colors)
+    return Mesh(
+        verts.astype(np.float32),
+        np.asarray(tm.faces),
+        uv=uv,
+        normals=normals,
+        texture=texture,
+        colors=colors,
+    )

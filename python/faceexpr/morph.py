@@ -20,9 +20,8 @@ bool, other integer dtypes   TypeError    cast explicitly to uint8 or float32 fi
 
 from __future__ import annotations
 
-from typing import Any, overload
-
 import math
+from typing import Any, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -36,9 +35,13 @@ def _lines(name: str, lines: Any) -> np.ndarray:
     try:
         arr = np.asarray(lines, dtype=np.float64)
     except (TypeError, ValueError) as e:
-        raise TypeError(f"{name}: expected a float array of shape (N, 2, 2), got {type(lines).__name__}") from e
+        raise TypeError(
+            f"{name}: expected a float array of shape (N, 2, 2), got {type(lines).__name__}"
+        ) from e
     if arr.ndim != 3 or arr.shape[1:] != (2, 2):
-        raise ValueError(f"{name}: expected shape (N, 2, 2) = [[Px, Py], [Qx, Qy]] per line, got {arr.shape}")
+        raise ValueError(
+            f"{name}: expected shape (N, 2, 2) = [[Px, Py], [Qx, Qy]] per line, got {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: contains non-finite coordinates")
     return np.ascontiguousarray(arr)
@@ -139,19 +142,52 @@ def field(
     attr = None
     if attributes is not None:
         attr = np.ascontiguousarray(np.asarray(attributes, dtype=np.float32))
-        if attr.ndim != 3 or attr.shape[0] != dst.shape[0] or attr.shape[1] != 2 or attr.shape[2] < 1:
-            raise ValueError(f"attributes: expected shape (N, 2, K) with N = {dst.shape[0]}, K >= 1, got {attr.shape}")
+        if (
+            attr.ndim != 3
+            or attr.shape[0] != dst.shape[0]
+            or attr.shape[1] != 2
+            or attr.shape[2] < 1
+        ):
+            raise ValueError(
+                f"attributes: expected shape (N, 2, K) with N = {dst.shape[0]}, K >= 1, got {attr.shape}"
+            )
     if tolerance is not None:
         tol = _param("tolerance", tolerance)
         if not (math.isfinite(tol) and tol > 0):
             raise ValueError(f"tolerance: must be finite and > 0 pixels, got {tolerance!r}")
         if attr is not None:
-            raise ValueError("tolerance: the adaptive mode does not compute attributes; pass tolerance=None")
+            raise ValueError(
+                "tolerance: the adaptive mode does not compute attributes; pass tolerance=None"
+            )
         # validate everything through the exact path's checks on a 1 x 1 image first
-        _core.morph_field(1, 1, dst, src, _param("a", a), _param("b", b), _param("p", p), bool(wrap_x), sx, sy, None)
+        _core.morph_field(
+            1,
+            1,
+            dst,
+            src,
+            _param("a", a),
+            _param("b", b),
+            _param("p", p),
+            bool(wrap_x),
+            sx,
+            sy,
+            None,
+        )
         from ._adaptive import adaptive_field
 
-        return adaptive_field(h, w, dst, src, _param("a", a), _param("b", b), _param("p", p), bool(wrap_x), sx, sy, tol)
+        return adaptive_field(
+            h,
+            w,
+            dst,
+            src,
+            _param("a", a),
+            _param("b", b),
+            _param("p", p),
+            bool(wrap_x),
+            sx,
+            sy,
+            tol,
+        )
     f, values = _core.morph_field(
         h, w, dst, src, _param("a", a), _param("b", b), _param("p", p), bool(wrap_x), sx, sy, attr
     )
@@ -177,8 +213,12 @@ def _warp_input(image: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, bool]:
     elif dt == np.float32 or dt in _FLOAT_VIA_F32:
         core_dt = np.float32
     else:
-        raise TypeError(f"image: dtype {dt} is not supported; use uint8 or float32 (or float16/float64)")
-    img3: np.ndarray = np.ascontiguousarray(img.reshape(img.shape[0], img.shape[1], -1), dtype=core_dt)
+        raise TypeError(
+            f"image: dtype {dt} is not supported; use uint8 or float32 (or float16/float64)"
+        )
+    img3: np.ndarray = np.ascontiguousarray(
+        img.reshape(img.shape[0], img.shape[1], -1), dtype=core_dt
+    )
     return img, img3, img.ndim == 2
 
 
@@ -189,8 +229,11 @@ def _warp_output(img: np.ndarray, out: np.ndarray, flat: bool) -> np.ndarray:
 
 
 @overload
-def warp(  # type: ignore[overload-overlap]
-    image: list[npt.ArrayLike] | tuple[npt.ArrayLike, ...], field: npt.ArrayLike, *, wrap_x: bool = False
+def warp(
+    image: list[npt.ArrayLike] | tuple[npt.ArrayLike, ...],
+    field: npt.ArrayLike,
+    *,
+    wrap_x: bool = False,
 ) -> list[np.ndarray]: ...
 @overload
 def warp(image: npt.ArrayLike, field: npt.ArrayLike, *, wrap_x: bool = False) -> np.ndarray: ...
@@ -257,12 +300,14 @@ def warp(
         if outs[i] is None:
             run = _core.morph_warp_u8 if img3.dtype == np.uint8 else _core.morph_warp_f32
             outs[i] = run(img3, fld, wrap)
-    result = [_warp_output(img, o, flat) for (img, _, flat), o in zip(inputs, outs) if o is not None]
+    result = [
+        _warp_output(img, o, flat) for (img, _, flat), o in zip(inputs, outs) if o is not None
+    ]
     return result if many else result[0]
 
 
 @overload
-def morph(  # type: ignore[overload-overlap]
+def morph(
     image: list[npt.ArrayLike] | tuple[npt.ArrayLike, ...],
     src_lines: npt.ArrayLike,
     dst_lines: npt.ArrayLike,
@@ -314,8 +359,12 @@ def morph(
         if img.ndim not in (2, 3):
             raise ValueError(f"image: expected shape (H, W) or (H, W, C), got {img.shape}")
         if img.shape[:2] != imgs[0].shape[:2]:
-            raise ValueError(f"image: all images must have one (H, W), got {img.shape[:2]} and {imgs[0].shape[:2]}")
-    f = field(imgs[0].shape, dst_lines, src_lines, a=a, b=b, p=p, wrap_x=wrap_x, pixel_scale=pixel_scale)
+            raise ValueError(
+                f"image: all images must have one (H, W), got {img.shape[:2]} and {imgs[0].shape[:2]}"
+            )
+    f = field(
+        imgs[0].shape, dst_lines, src_lines, a=a, b=b, p=p, wrap_x=wrap_x, pixel_scale=pixel_scale
+    )
     assert isinstance(f, np.ndarray)
     return warp(imgs if many else imgs[0], f, wrap_x=wrap_x)
 

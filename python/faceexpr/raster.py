@@ -25,7 +25,9 @@ def _as_mesh(mesh: Any) -> Mesh:
         if vis is not None and getattr(vis, "kind", None) == "vertex":
             colors = np.asarray(vis.vertex_colors)[:, :3]
         return Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), colors=colors)
-    raise TypeError(f"mesh must be a faceexpr.Mesh (or a trimesh.Trimesh), got {type(mesh).__name__}")
+    raise TypeError(
+        f"mesh must be a faceexpr.Mesh (or a trimesh.Trimesh), got {type(mesh).__name__}"
+    )
 
 
 def scan_from_mesh(mesh: Mesh, grid: CylGrid, axis: tuple[float, float] | None = None) -> Scan:
@@ -78,7 +80,9 @@ def scan_from_mesh(mesh: Mesh, grid: CylGrid, axis: tuple[float, float] | None =
     if not isinstance(grid, CylGrid):
         raise TypeError(f"grid must be a CylGrid, got {type(grid).__name__}")
     if len(m.vertices) == 0 or len(m.triangles) == 0:
-        raise ValueError(f"mesh is empty ({len(m.vertices)} vertices, {len(m.triangles)} triangles)")
+        raise ValueError(
+            f"mesh is empty ({len(m.vertices)} vertices, {len(m.triangles)} triangles)"
+        )
     if axis is None:
         ax = _core.default_axis(m.vertices)
     else:

@@ -71,7 +71,9 @@ class Camera:
         for name in ("eye", "target", "up"):
             a = np.asarray(getattr(self, name), dtype=np.float64)
             if a.shape != (3,) or not np.all(np.isfinite(a)):
-                raise ValueError(f"Camera.{name} must be 3 finite numbers, got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"Camera.{name} must be 3 finite numbers, got {getattr(self, name)!r}"
+                )
             object.__setattr__(self, name, tuple(float(x) for x in a))
         if not (0.0 < float(self.fov) < 180.0):
             raise ValueError(f"Camera.fov must be in (0, 180) degrees, got {self.fov}")
@@ -87,7 +89,9 @@ class Camera:
 
     def axes(self) -> np.ndarray:
         """``(3, 3)`` float64: rows are the camera's right, up and backward axes in world space."""
-        eye, target, up = (np.asarray(a, dtype=np.float64) for a in (self.eye, self.target, self.up))
+        eye, target, up = (
+            np.asarray(a, dtype=np.float64) for a in (self.eye, self.target, self.up)
+        )
         back = eye - target
         back /= np.linalg.norm(back)
         right = np.cross(up, back)
@@ -104,13 +108,31 @@ class Camera:
         return np.concatenate([r, -(r @ np.asarray(self.eye))[:, None]], axis=1)
 
 
-def look_at(eye: Any, target: Any, up: Any = (0.0, 1.0, 0.0), *, fov: float = 30.0, near: float | None = None) -> Camera:
+def look_at(
+    eye: Any,
+    target: Any,
+    up: Any = (0.0, 1.0, 0.0),
+    *,
+    fov: float = 30.0,
+    near: float | None = None,
+) -> Camera:
     """A camera at ``eye`` looking at ``target`` (see :class:`Camera`)."""
-    return Camera(tuple(np.asarray(eye, float)), tuple(np.asarray(target, float)), tuple(np.asarray(up, float)), fov, near)
+    return Camera(
+        tuple(np.asarray(eye, float)),
+        tuple(np.asarray(target, float)),
+        tuple(np.asarray(up, float)),
+        fov,
+        near,
+    )
 
 
 def orbit_camera(
-    center: Any, azimuth: float, elevation: float = 0.0, distance: float = 600.0, *, fov: float = 30.0
+    center: Any,
+    azimuth: float,
+    elevation: float = 0.0,
+    distance: float = 600.0,
+    *,
+    fov: float = 30.0,
 ) -> Camera:
     """A camera on a circle around the vertical axis through ``center``, looking at ``center``.
 
@@ -130,12 +152,16 @@ def orbit_camera(
     if not (distance > 0 and math.isfinite(distance)):
         raise ValueError(f"distance must be positive, got {distance}")
     if not (math.isfinite(azimuth) and math.isfinite(elevation)) or abs(elevation) > 89.9:
-        raise ValueError(f"azimuth must be finite and elevation within +-89.9 degrees, got {azimuth}, {elevation}")
+        raise ValueError(
+            f"azimuth must be finite and elevation within +-89.9 degrees, got {azimuth}, {elevation}"
+        )
     c = np.asarray(center, dtype=np.float64)
     if c.shape != (3,):
         raise ValueError(f"center must have shape (3,), got {c.shape}")
     a, e = math.radians(azimuth), math.radians(elevation)
-    eye = c + distance * np.array([math.cos(e) * math.sin(a), math.sin(e), math.cos(e) * math.cos(a)])
+    eye = c + distance * np.array(
+        [math.cos(e) * math.sin(a), math.sin(e), math.cos(e) * math.cos(a)]
+    )
     return Camera(tuple(eye), tuple(c), (0.0, 1.0, 0.0), fov)
 
 
@@ -208,7 +234,9 @@ def _check_size(size: Any) -> tuple[int, int]:
         raise TypeError(f"size must be (height, width) integers, got {size!r}") from None
     max_side, max_px = _core.render_limits()
     if h <= 0 or w <= 0 or h > max_side or w > max_side or h * w > max_px:
-        raise ValueError(f"size {h} x {w} is out of range (1..{max_side} per side, {max_px} pixels)")
+        raise ValueError(
+            f"size {h} x {w} is out of range (1..{max_side} per side, {max_px} pixels)"
+        )
     return h, w
 
 
@@ -271,7 +299,9 @@ def render_buffers(
     else:
         ldir = np.asarray(light, dtype=np.float64)
         if ldir.shape != (3,) or not np.all(np.isfinite(ldir)) or not np.linalg.norm(ldir) > 0:
-            raise ValueError(f"light must be a non-zero finite direction (3,) toward the light, got {light!r}")
+            raise ValueError(
+                f"light must be a non-zero finite direction (3,) toward the light, got {light!r}"
+            )
         ldir = ldir / np.linalg.norm(ldir)
     for name, val in (("ambient", ambient), ("diffuse", diffuse)):
         if not math.isfinite(float(val)):
@@ -285,6 +315,7 @@ def render_buffers(
 
         normals = vertex_normals(mesh.vertices, mesh.triangles)
     near = camera.near if camera.near is not None else 0.01 * camera.distance
+
     # Mesh normalises on construction, but its fields may have been reassigned since: settle dtype
     # and order here so the native side can stay strict (no copy when they are already right).
     def c(a: Any, dtype: Any) -> Any:
@@ -361,24 +392,40 @@ def render(
     >>> import numpy as np
     >>> from faceexpr import Mesh
     >>> from faceexpr.render import render
-    >>> tri = Mesh(np.array([[-50.0, -50, 0], [50, -50, 0], [0, 50, 0]]), np.array([[0, 1, 2]]),
-    ...            colors=np.array([[255, 0, 0]] * 3))
+    >>> tri = Mesh(
+    ...     np.array([[-50.0, -50, 0], [50, -50, 0], [0, 50, 0]]),
+    ...     np.array([[0, 1, 2]]),
+    ...     colors=np.array([[255, 0, 0]] * 3),
+    ... )
     >>> img = render(tri, size=(64, 96), light=None, background=0)
     >>> img.shape, img.dtype, tuple(int(c) for c in img[40, 48]), tuple(int(c) for c in img[0, 0])
     ((64, 96, 3), dtype('uint8'), (255, 0, 0), (0, 0, 0))
     """
-    if isinstance(supersample, bool) or not isinstance(supersample, (int, np.integer)) or not 1 <= supersample <= 8:
+    if (
+        isinstance(supersample, bool)
+        or not isinstance(supersample, (int, np.integer))
+        or not 1 <= supersample <= 8
+    ):
         raise ValueError(f"supersample must be an int in 1..8, got {supersample!r}")
     h, w = _check_size(size)
     s = int(supersample)
     if camera is None:
         camera = fit_camera(_as_mesh(mesh), size=(h, w))
     img, _, _ = render_buffers(
-        mesh, camera=camera, size=(h * s, w * s), light=light, ambient=ambient, diffuse=diffuse,
-        background=background, grey=grey, smooth=smooth,
+        mesh,
+        camera=camera,
+        size=(h * s, w * s),
+        light=light,
+        ambient=ambient,
+        diffuse=diffuse,
+        background=background,
+        grey=grey,
+        smooth=smooth,
     )
     if s > 1:
-        img = np.rint(img.reshape(h, s, w, s, 3).astype(np.float32).mean(axis=(1, 3))).astype(np.uint8)
+        img = np.rint(img.reshape(h, s, w, s, 3).astype(np.float32).mean(axis=(1, 3))).astype(
+            np.uint8
+        )
     return img
 
 
@@ -406,7 +453,9 @@ def render_orbit(
     mesh = _as_mesh(mesh)
     frames = []
     for k in range(int(n_frames)):
-        cam = fit_camera(mesh, start + sweep * k / n_frames, elevation, fov=fov, size=size, center=center)
+        cam = fit_camera(
+            mesh, start + sweep * k / n_frames, elevation, fov=fov, size=size, center=center
+        )
         frames.append(render(mesh, camera=cam, size=size, **kwargs))
     return frames
 
@@ -444,7 +493,11 @@ def _check_image(img: Any, name: str) -> np.ndarray:
 
 
 def side_by_side(
-    images: Sequence[np.ndarray], labels: Sequence[str] | None = None, *, gap: int = 8, background: Any = 255
+    images: Sequence[np.ndarray],
+    labels: Sequence[str] | None = None,
+    *,
+    gap: int = 8,
+    background: Any = 255,
 ) -> np.ndarray:
     """Put images next to each other (top-aligned), with an optional label above each.
 
@@ -495,7 +548,9 @@ def save_png(image: np.ndarray, path: str | os.PathLike[str]) -> Path:
     return write_via_tempfile(path, lambda tmp: Path(tmp).write_bytes(data), ".png")
 
 
-def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps: float = 15.0, loop: int = 0) -> Path:
+def save_gif(
+    frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps: float = 15.0, loop: int = 0
+) -> Path:
     """Write frames as an animated GIF with Pillow (atomically; ``loop=0`` repeats forever).
 
     ``frames`` are ``(h, w, 3)`` uint8 images of one size. Returns the path.
@@ -513,12 +568,20 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps:
     duration = max(20, round(1000.0 / fps))
 
     def write(tmp: str) -> None:
-        pils[0].save(tmp, format="GIF", save_all=True, append_images=pils[1:], duration=duration, loop=loop)
+        pils[0].save(
+            tmp, format="GIF", save_all=True, append_images=pils[1:], duration=duration, loop=loop
+        )
 
     return write_via_tempfile(path, write, ".gif")
 
 
-def save_mp4(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps: float = 30.0, quality: int = 7) -> Path:
+def save_mp4(
+    frames: Sequence[np.ndarray],
+    path: str | os.PathLike[str],
+    *,
+    fps: float = 30.0,
+    quality: int = 7,
+) -> Path:
     """Write frames as an H.264 MP4 (atomically). Needs ``imageio-ffmpeg`` (``pip install imageio-ffmpeg``).
 
     Odd sizes are padded by one edge pixel (yuv420p needs even sides). Returns the path.
@@ -531,7 +594,9 @@ def save_mp4(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps:
     try:
         import imageio_ffmpeg
     except ImportError as e:
-        raise ImportError("save_mp4 needs imageio-ffmpeg: pip install imageio-ffmpeg (or use save_gif)") from e
+        raise ImportError(
+            "save_mp4 needs imageio-ffmpeg: pip install imageio-ffmpeg (or use save_gif)"
+        ) from e
     imgs = [_check_image(f, f"frames[{i}]") for i, f in enumerate(frames)]
     if not imgs:
         raise ValueError("frames must not be empty")
@@ -544,11 +609,19 @@ def save_mp4(frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps:
 
     def write(tmp: str) -> None:
         gen = imageio_ffmpeg.write_frames(
-            tmp, (pw, ph), fps=fps, quality=quality, macro_block_size=1, pix_fmt_out="yuv420p", output_params=["-f", "mp4"]
+            tmp,
+            (pw, ph),
+            fps=fps,
+            quality=quality,
+            macro_block_size=1,
+            pix_fmt_out="yuv420p",
+            output_params=["-f", "mp4"],
         )
         gen.send(None)
         for im in imgs:
-            gen.send(np.ascontiguousarray(np.pad(im, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge")))
+            gen.send(
+                np.ascontiguousarray(np.pad(im, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge"))
+            )
         gen.close()
 
     return write_via_tempfile(path, write, ".mp4")

@@ -68,7 +68,9 @@ class CylGrid:
             object.__setattr__(self, name, v)
 
     @classmethod
-    def full_circle(cls, n_theta: int, n_height: int, dy: float, *, theta0: float = 0.0, y0: float = 0.0) -> "CylGrid":
+    def full_circle(
+        cls, n_theta: int, n_height: int, dy: float, *, theta0: float = 0.0, y0: float = 0.0
+    ) -> CylGrid:
         """A grid whose ``n_theta`` columns cover 360 degrees."""
         return cls(n_theta, n_height, 2.0 * math.pi / n_theta, dy, theta0, y0)
 
@@ -123,14 +125,18 @@ class Scan:
         if r.dtype.kind != "f":
             raise TypeError(f"range must be a float array (float32), got dtype {r.dtype}")
         if r.shape != self.grid.shape:
-            raise ValueError(f"range has shape {r.shape}, grid needs {self.grid.shape} (n_height, n_theta)")
+            raise ValueError(
+                f"range has shape {r.shape}, grid needs {self.grid.shape} (n_height, n_theta)"
+            )
         self.range = np.ascontiguousarray(r, dtype=np.float32)
         if self.texture is not None:
             t = np.asarray(self.texture)
             if t.dtype != np.uint8:
                 raise TypeError(f"texture must be uint8, got dtype {t.dtype}")
             if t.shape != self.grid.shape + (3,):
-                raise ValueError(f"texture has shape {t.shape}, grid needs {self.grid.shape + (3,)}")
+                raise ValueError(
+                    f"texture has shape {t.shape}, grid needs {self.grid.shape + (3,)}"
+                )
             self.texture = np.ascontiguousarray(t)
         if not isinstance(self.meta, dict):
             raise TypeError(f"meta must be a dict, got {type(self.meta).__name__}")
@@ -145,7 +151,7 @@ class Scan:
         """Fraction of samples that are void (NaN)."""
         return float(np.isnan(self.range).mean())
 
-    def copy(self) -> "Scan":
+    def copy(self) -> Scan:
         """A deep copy (arrays and meta)."""
         return Scan(
             self.range.copy(),
@@ -153,7 +159,6 @@ class Scan:
             None if self.texture is None else self.texture.copy(),
             dict(self.meta),
         )
-
 
     # --- geometry (native kernels in rust/src/scan.rs and mesh.rs) ---
 
@@ -186,7 +191,7 @@ class Scan:
 
         return _core.normals(self.range, self.grid.as_tuple())
 
-    def to_mesh(self) -> "Mesh":
+    def to_mesh(self) -> Mesh:
         """Triangulate the scan.
 
         One vertex per valid sample (row-major, no duplicates at the seam), two triangles per grid
@@ -216,7 +221,15 @@ class Scan:
 
         v, t, n, uv, tuv, idx = _core.mesh_from_range(self.range, self.grid.as_tuple())
         # indices are < 2**28 (the grid limit): the int32 view is exact and free
-        return Mesh(v, t.view(np.int32), uv=uv, normals=n, texture=self.texture, triangle_uv=tuv, sample_index=idx.astype(np.int64))
+        return Mesh(
+            v,
+            t.view(np.int32),
+            uv=uv,
+            normals=n,
+            texture=self.texture,
+            triangle_uv=tuv,
+            sample_index=idx.astype(np.int64),
+        )
 
     def locate(self, points: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fractional grid position and radius of 3-D points (inverse of :meth:`points`).
@@ -285,7 +298,7 @@ class Scan:
         out = _core.sample_texture(self.texture, self.grid.as_tuple(), c.ravel(), r.ravel())
         return out.reshape(c.shape + (3,))
 
-    def lookup(self, landmarks: "Landmarks") -> "Landmarks":
+    def lookup(self, landmarks: Landmarks) -> Landmarks:
         """Fill the landmarks' xyz from this range image (see :func:`faceexpr.landmarks.lookup`)."""
         from .landmarks import lookup
 
@@ -365,7 +378,11 @@ class Mesh:
             raise ValueError(f"triangles index vertices out of range [0, {len(v)})")
         self.triangles = np.ascontiguousarray(t, dtype=np.int32)
         nv = len(self.vertices)
-        for name, width, dtype in (("uv", 2, np.float32), ("normals", 3, np.float32), ("colors", 3, np.uint8)):
+        for name, width, dtype in (
+            ("uv", 2, np.float32),
+            ("normals", 3, np.float32),
+            ("colors", 3, np.uint8),
+        ):
             a = getattr(self, name)
             if a is None:
                 continue
@@ -376,7 +393,9 @@ class Mesh:
         if self.triangle_uv is not None:
             tu = np.asarray(self.triangle_uv)
             if tu.shape != (len(self.triangles), 3, 2):
-                raise ValueError(f"triangle_uv must have shape ({len(self.triangles)}, 3, 2), got {tu.shape}")
+                raise ValueError(
+                    f"triangle_uv must have shape ({len(self.triangles)}, 3, 2), got {tu.shape}"
+                )
             self.triangle_uv = np.ascontiguousarray(tu, dtype=np.float32)
         if self.sample_index is not None:
             si = np.asarray(self.sample_index)
@@ -390,5 +409,9 @@ class Mesh:
             self.texture = np.ascontiguousarray(tex)
 
     def __repr__(self) -> str:
-        extras = [n for n in ("uv", "triangle_uv", "normals", "texture", "colors") if getattr(self, n) is not None]
+        extras = [
+            n
+            for n in ("uv", "triangle_uv", "normals", "texture", "colors")
+            if getattr(self, n) is not None
+        ]
         return f"Mesh({len(self.vertices)} vertices, {len(self.triangles)} triangles, {', '.join(extras) or 'bare'})"

@@ -56,8 +56,21 @@ from .landmarks import RIGID_CODES, SCHEME
 from .scan import CylGrid, Scan
 from .study import ExpressionTemplate, Study, build_template
 
-__all__ = ["study", "Simulation", "EXPRESSIONS", "AU_EXTRA", "FACS_LETTER", "SMILE_WEIGHT", "default_grid",
-           "expression_weights", "pose_matrix", "measure_markers", "mouth_corner_displacement", "hole_loops", "calibrate_weight"]
+__all__ = [
+    "study",
+    "Simulation",
+    "EXPRESSIONS",
+    "AU_EXTRA",
+    "FACS_LETTER",
+    "SMILE_WEIGHT",
+    "default_grid",
+    "expression_weights",
+    "pose_matrix",
+    "measure_markers",
+    "mouth_corner_displacement",
+    "hole_loops",
+    "calibrate_weight",
+]
 
 #: ICT weight of AU6 and AU12 at which the smile template moves the mouth corners of the mean ICT head
 #: by the published posed-smile 9.28 mm (Jorge Jr et al. 2012): ``calibrate_weight(ict_facekit())``, a
@@ -83,7 +96,24 @@ EXPRESSIONS: dict[str, tuple[str, ...]] = {
     "fear": ("AU1", "AU2", "AU4", "AU5", "AU7", "AU20", "AU26"),
     "anger": ("AU4", "AU5", "AU7", "AU23"),
     "disgust": ("AU9", "AU15", "AU16"),
-    **{au: (au,) for au in ("AU1", "AU2", "AU4", "AU5", "AU6", "AU7", "AU9", "AU12", "AU15", "AU16", "AU20", "AU23", "AU26")},
+    **{
+        au: (au,)
+        for au in (
+            "AU1",
+            "AU2",
+            "AU4",
+            "AU5",
+            "AU6",
+            "AU7",
+            "AU9",
+            "AU12",
+            "AU15",
+            "AU16",
+            "AU20",
+            "AU23",
+            "AU26",
+        )
+    },
 }
 
 #: Default scanner axis (x, z) in mm, ICT axes: the centre of the mean head's bounding box at brow height.
@@ -94,7 +124,9 @@ _EARLOBES = SCHEME.indices(("obi_R", "obi_L"))
 _RIGID = np.isin(np.arange(len(SCHEME)), SCHEME.indices(RIGID_CODES))
 
 
-def default_grid(n_theta: int = 512, n_height: int = 512, dy: float = 0.7, y0: float = -190.0) -> CylGrid:
+def default_grid(
+    n_theta: int = 512, n_height: int = 512, dy: float = 0.7, y0: float = -190.0
+) -> CylGrid:
     """The simulated scanner's grid: full circle, face at column ``n_theta / 2`` (theta = pi).
 
     The default 512 x 512 with dy 0.7 mm covers y = -190 .. 168 mm (ICT axes): the markers of every
@@ -113,7 +145,9 @@ def _parse_au(code: str) -> tuple[str, float]:
     return base, FACS_LETTER[letter] if letter else 1.0
 
 
-def expression_weights(model: FaceModel, expression: str, weight: float = SMILE_WEIGHT) -> tuple[dict[str, float], dict[str, float]]:
+def expression_weights(
+    model: FaceModel, expression: str, weight: float = SMILE_WEIGHT
+) -> tuple[dict[str, float], dict[str, float]]:
     """ICT expression weights of ``expression`` at intensity 1, split into left and right halves.
 
     Returns
@@ -137,7 +171,9 @@ def expression_weights(model: FaceModel, expression: str, weight: float = SMILE_
             lnames, rnames, w = AU_EXTRA[au]
             for n in set(lnames) | set(rnames):
                 if n not in model.expression_names:
-                    raise ValueError(f"{expression}: {au} needs ICT shape {n!r}, the model has none")
+                    raise ValueError(
+                        f"{expression}: {au} needs ICT shape {n!r}, the model has none"
+                    )
             halves = [(left, lnames), (right, rnames)]
             for out, names in halves:
                 for n in names:
@@ -160,8 +196,9 @@ def pose_matrix(yaw: float, pitch: float, roll: float) -> np.ndarray:
     return Ry @ Rx @ Rz
 
 
-def measure_markers(scan: Scan, markers: np.ndarray, axis: tuple[float, float], *, where: str = "",
-                    search: int = 4) -> tuple[np.ndarray, np.ndarray]:
+def measure_markers(
+    scan: Scan, markers: np.ndarray, axis: tuple[float, float], *, where: str = "", search: int = 4
+) -> tuple[np.ndarray, np.ndarray]:
     """Measure markers on a range image as a scanner operator would.
 
     Each marker is projected to its fractional (col, row) and the radius there is read bilinearly.
@@ -203,14 +240,18 @@ def measure_markers(scan: Scan, markers: np.ndarray, axis: tuple[float, float], 
     name = (lambda i: SCHEME.codes[i]) if len(rel) == len(SCHEME) else str
     for i in np.flatnonzero(snapped):
         if not (0 <= rows[i] <= H - 1):
-            raise ValueError(f"{where}: marker {name(i)} is off the grid (row {rows[i]:.1f} of {H}); enlarge the grid")
-        di, dj = np.mgrid[-search:search + 1, -search:search + 1]
+            raise ValueError(
+                f"{where}: marker {name(i)} is off the grid (row {rows[i]:.1f} of {H}); enlarge the grid"
+            )
+        di, dj = np.mgrid[-search : search + 1, -search : search + 1]
         ii = np.clip(np.round(rows[i]).astype(int) + di, 0, H - 1)
         jj = (np.round(cols[i]).astype(int) + dj) % W
         ok = np.isfinite(scan.range[ii, jj])
         if not ok.any():
-            raise ValueError(f"{where}: marker {name(i)} at (col {cols[i]:.1f}, row {rows[i]:.1f}) lies in a void of the "
-                             f"scan (nothing valid within {search} pixels)")
+            raise ValueError(
+                f"{where}: marker {name(i)} at (col {cols[i]:.1f}, row {rows[i]:.1f}) lies in a void of the "
+                f"scan (nothing valid within {search} pixels)"
+            )
         d2 = np.where(ok, (ii - rows[i]) ** 2 + ((jj - cols[i] + W / 2) % W - W / 2) ** 2, np.inf)
         k = np.unravel_index(int(np.argmin(d2)), d2.shape)
         rows[i], cols[i], r[i] = ii[k], jj[k], scan.range[ii[k], jj[k]]
@@ -302,7 +343,9 @@ class Simulation:
         """The template :func:`build_template` gives on the noise-free points (the truth per frame variant)."""
         return build_template(self.clean_study(), self.expression, frame=frame)
 
-    def template_displacement(self, template: ExpressionTemplate, head: np.ndarray | None = None) -> np.ndarray:
+    def template_displacement(
+        self, template: ExpressionTemplate, head: np.ndarray | None = None
+    ) -> np.ndarray:
         """(42, 3) mm: what ``template`` does to ``head`` (default the mean ICT head), through the head's frame."""
         h = self.mean_head if head is None else np.asarray(head, dtype=np.float64)
         return template.apply(h) - h
@@ -343,12 +386,26 @@ def _check_float(name: str, v: Any, lo: float = 0.0) -> float:
     return f
 
 
-def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: str = "smile", seed: int = 0, *,
-          weight: float = SMILE_WEIGHT, identity_sd: float = 1.0, intensity_sd: float = 0.30,
-          asymmetry_sd: float = 0.18, trial_sd: float = 0.05, marker_sd: float = 0.5,
-          pose: bool | tuple[float, float, float, float] = True, grid: CylGrid | None = None,
-          axis: tuple[float, float] = DEFAULT_AXIS, retake_mm: float = 5.0, max_retakes: int = 10,
-          keep_scans: bool = False) -> Simulation:
+def study(
+    model: FaceModel,
+    n_subjects: int = 5,
+    n_trials: int = 5,
+    expression: str = "smile",
+    seed: int = 0,
+    *,
+    weight: float = SMILE_WEIGHT,
+    identity_sd: float = 1.0,
+    intensity_sd: float = 0.30,
+    asymmetry_sd: float = 0.18,
+    trial_sd: float = 0.05,
+    marker_sd: float = 0.5,
+    pose: bool | tuple[float, float, float, float] = True,
+    grid: CylGrid | None = None,
+    axis: tuple[float, float] = DEFAULT_AXIS,
+    retake_mm: float = 5.0,
+    max_retakes: int = 10,
+    keep_scans: bool = False,
+) -> Simulation:
     """Simulate the paper's experiment: ``n_subjects`` x ``n_trials`` pairs of (neutral, expressive) scans.
 
     Parameters
@@ -401,7 +458,9 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
         identity modes when ``identity_sd > 0``, or a marker off the grid or deep in a void of a scan.
     """
     if not isinstance(model, FaceModel):
-        raise TypeError(f"model must be a faceexpr.datasets.FaceModel (ict_facekit()), got {type(model).__name__}")
+        raise TypeError(
+            f"model must be a faceexpr.datasets.FaceModel (ict_facekit()), got {type(model).__name__}"
+        )
     S = _check_int("n_subjects", n_subjects, 1)
     T = _check_int("n_trials", n_trials, 1)
     seed = _check_int("seed", seed, 0)
@@ -427,7 +486,9 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
     if not isinstance(g, CylGrid):
         raise TypeError(f"grid must be a CylGrid, got {type(g).__name__}")
     if identity_sd > 0 and len(model.identity_names) == 0:
-        raise ValueError("the model has no identity modes: pass identity_sd=0 or load ict_skin_shapes.npz")
+        raise ValueError(
+            "the model has no identity modes: pass identity_sd=0 or load ict_skin_shapes.npz"
+        )
 
     from .raster import scan_from_mesh
 
@@ -454,7 +515,11 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
     for s in range(S):
         rs = np.random.default_rng([seed, s])
         wid = rs.standard_normal(len(model.identity_names)) * identity_sd
-        head = neutral0 + np.tensordot(wid, model.identity_deltas, axes=1) if identity_sd > 0 else neutral0
+        head = (
+            neutral0 + np.tensordot(wid, model.identity_deltas, axes=1)
+            if identity_sd > 0
+            else neutral0
+        )
         intensity[s] = float(np.clip(1.0 + intensity_sd * rs.standard_normal(), 0.2, 2.0))
         asym[s] = asymmetry_sd * rs.standard_normal()
         for t in range(T):
@@ -497,19 +562,48 @@ def study(model: FaceModel, n_subjects: int = 5, n_trials: int = 5, expression: 
 
     disp = (true_pts[:, :, 1] - true_pts[:, :, 0]).mean(axis=1)
     fr = lambda p: HeadFrame.from_points(p[..., _REF[0], :], p[..., _REF[1], :], p[..., _REF[2], :])  # noqa: E731
-    abc = fr(true_pts[:, :, 1]).to_params(true_pts[:, :, 1]) - fr(true_pts[:, :, 0]).to_params(true_pts[:, :, 0])
+    abc = fr(true_pts[:, :, 1]).to_params(true_pts[:, :, 1]) - fr(true_pts[:, :, 0]).to_params(
+        true_pts[:, :, 0]
+    )
     true_sd = abc.mean(axis=1)
-    params = {"n_subjects": S, "n_trials": T, "expression": expression, "aus": list(EXPRESSIONS[expression]),
-              "seed": seed, "weight": float(weight), "identity_sd": identity_sd, "intensity_sd": intensity_sd,
-              "asymmetry_sd": asymmetry_sd, "trial_sd": trial_sd, "marker_sd": marker_sd,
-              "retake_mm": retake_mm,
-              "pose_half_ranges_deg_deg_deg_mm": list(ranges), "grid": list(g.as_tuple()), "axis": list(axis),
-              "model": model.source}
-    return Simulation(study=st, expression=expression, weights={**{k: left.get(k, 0) + right.get(k, 0) for k in (*left, *right)}},
-                      intensity=intensity, asymmetry=asym, trial_intensity=trial_k, true_points=true_pts,
-                      measured_points=meas, poses=poses, true_displacement=disp, true_subject_deltas=true_sd,
-                      true_delta=true_sd.mean(axis=0), mean_head=neutral0[vidx].copy(), params=params,
-                      snapped=snapped, retakes=retakes, hidden_mm=hidden_mm, scans=scans)
+    params = {
+        "n_subjects": S,
+        "n_trials": T,
+        "expression": expression,
+        "aus": list(EXPRESSIONS[expression]),
+        "seed": seed,
+        "weight": float(weight),
+        "identity_sd": identity_sd,
+        "intensity_sd": intensity_sd,
+        "asymmetry_sd": asymmetry_sd,
+        "trial_sd": trial_sd,
+        "marker_sd": marker_sd,
+        "retake_mm": retake_mm,
+        "pose_half_ranges_deg_deg_deg_mm": list(ranges),
+        "grid": list(g.as_tuple()),
+        "axis": list(axis),
+        "model": model.source,
+    }
+    return Simulation(
+        study=st,
+        expression=expression,
+        weights={**{k: left.get(k, 0) + right.get(k, 0) for k in (*left, *right)}},
+        intensity=intensity,
+        asymmetry=asym,
+        trial_intensity=trial_k,
+        true_points=true_pts,
+        measured_points=meas,
+        poses=poses,
+        true_displacement=disp,
+        true_subject_deltas=true_sd,
+        true_delta=true_sd.mean(axis=0),
+        mean_head=neutral0[vidx].copy(),
+        params=params,
+        snapped=snapped,
+        retakes=retakes,
+        hidden_mm=hidden_mm,
+        scans=scans,
+    )
 
 
 def hole_loops(triangles: np.ndarray) -> list[np.ndarray]:
@@ -558,9 +652,17 @@ class _CappedMesh:
         return Mesh(v, self.triangles)
 
 
-def calibrate_weight(model: FaceModel, expression: str = "smile", target_mm: float = 9.28, *,
-                     frame: str = "kabsch-normalised", grid: CylGrid | None = None, tol: float = 1e-3) -> dict[str, float]:
-    """The ICT weight at which ``expression``'s template at intensity 1 moves the mean head's mouth corners by ``target_mm``.
+def calibrate_weight(
+    model: FaceModel,
+    expression: str = "smile",
+    target_mm: float = 9.28,
+    *,
+    frame: str = "kabsch-normalised",
+    grid: CylGrid | None = None,
+    tol: float = 1e-3,
+) -> dict[str, float | str]:
+    """The ICT weight at which ``expression``'s template at intensity 1 moves the mean head's
+    mouth corners by ``target_mm``.
 
     Runs the whole pipeline noise-free on the mean ICT head (one subject, one trial, no pose, no
     asymmetry): scans, markers measured on them, :func:`build_template` with ``frame``, the template
@@ -572,9 +674,23 @@ def calibrate_weight(model: FaceModel, expression: str = "smile", target_mm: flo
         ``weight``, ``mouth_corner_mm`` (at that weight), ``angle_deg`` (frontal view, up from
         lateral), ``model_mm`` (the model's own vertex motion at that weight), ``model_angle_deg``.
     """
+
     def run(w: float) -> tuple[float, float, np.ndarray]:
-        sim = study(model, 1, 1, expression, 0, weight=w, identity_sd=0.0, intensity_sd=0.0, asymmetry_sd=0.0,
-                    trial_sd=0.0, marker_sd=0.0, pose=False, grid=grid)
+        sim = study(
+            model,
+            1,
+            1,
+            expression,
+            0,
+            weight=w,
+            identity_sd=0.0,
+            intensity_sd=0.0,
+            asymmetry_sd=0.0,
+            trial_sd=0.0,
+            marker_sd=0.0,
+            pose=False,
+            grid=grid,
+        )
         d = sim.template_displacement(build_template(sim.study, expression, frame=frame))
         L, ang = mouth_corner_displacement(d)
         return L, ang, sim.true_displacement[0]
@@ -591,4 +707,11 @@ def calibrate_weight(model: FaceModel, expression: str = "smile", target_mm: flo
             break
     L, ang, true = run(w1)
     mL, mang = mouth_corner_displacement(true)
-    return {"weight": float(w1), "mouth_corner_mm": L, "angle_deg": ang, "model_mm": mL, "model_angle_deg": mang, "frame": frame}  # type: ignore[dict-item]
+    return {
+        "weight": float(w1),
+        "mouth_corner_mm": L,
+        "angle_deg": ang,
+        "model_mm": mL,
+        "model_angle_deg": mang,
+        "frame": frame,
+    }

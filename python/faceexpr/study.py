@@ -35,14 +35,15 @@ import dataclasses
 import io
 import math
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from .frame import HeadFrame
 from ._atomic import write_atomic
 from ._jsonfile import read_json, write_json
+from .frame import HeadFrame
 from .landmarks import RIGID_CODES, SCHEME, Landmarks, Scheme
 
 __all__ = ["Study", "ExpressionTemplate", "build_template", "icc1", "t_quantile_975"]
@@ -51,8 +52,38 @@ NEUTRAL = "neutral"
 FRAMES = ("paper", "normalised", "kabsch", "kabsch-normalised")
 
 # Two-sided 95 % Student t quantiles t_{0.975, df}, df = 1..30 (standard tables).
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
-         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+_T975 = (
+    12.706,
+    4.303,
+    3.182,
+    2.776,
+    2.571,
+    2.447,
+    2.365,
+    2.306,
+    2.262,
+    2.228,
+    2.201,
+    2.179,
+    2.160,
+    2.145,
+    2.131,
+    2.120,
+    2.110,
+    2.101,
+    2.093,
+    2.086,
+    2.080,
+    2.074,
+    2.069,
+    2.064,
+    2.060,
+    2.056,
+    2.052,
+    2.048,
+    2.045,
+    2.042,
+)
 
 
 def t_quantile_975(df: int) -> float:
@@ -120,7 +151,13 @@ class Study:
         self.source = source
         self._scans: dict[tuple[str, str, str], np.ndarray] = {}
 
-    def add(self, subject: object, trial: object, expression: str, points: np.ndarray | Landmarks | Mapping[str, Any]) -> None:
+    def add(
+        self,
+        subject: object,
+        trial: object,
+        expression: str,
+        points: np.ndarray | Landmarks | Mapping[str, Any],
+    ) -> None:
         """Add one scan.
 
         Parameters
@@ -141,7 +178,9 @@ class Study:
         where = f"subject {subject!r} trial {trial!r} {expression!r}"
         if isinstance(points, Landmarks):
             if points.scheme.version != self.scheme.version:
-                raise ValueError(f"{where}: landmarks use scheme {points.scheme.version!r}, the study {self.scheme.version!r}")
+                raise ValueError(
+                    f"{where}: landmarks use scheme {points.scheme.version!r}, the study {self.scheme.version!r}"
+                )
             missing = [c for c, ok in zip(self.scheme.codes, points.has_xyz) if not ok]
             if missing:
                 raise ValueError(f"{where}: landmarks without xyz: {missing}")
@@ -158,7 +197,9 @@ class Study:
             p = np.array(points, dtype=np.float64)
         n = len(self.scheme)
         if p.shape != (n, 3):
-            raise ValueError(f"{where}: points must have shape ({n}, 3) in scheme order, got {p.shape}")
+            raise ValueError(
+                f"{where}: points must have shape ({n}, 3) in scheme order, got {p.shape}"
+            )
         bad = [self.scheme.codes[i] for i in np.flatnonzero(~np.isfinite(p).all(axis=1))]
         if bad:
             raise ValueError(f"{where}: non-finite points {bad}")
@@ -179,13 +220,17 @@ class Study:
         return sorted({k[2] for k in self._scans})
 
     def trials(self, subject: str, expression: str) -> list[str]:
-        return sorted((k[1] for k in self._scans if k[0] == subject and k[2] == expression), key=_natural)
+        return sorted(
+            (k[1] for k in self._scans if k[0] == subject and k[2] == expression), key=_natural
+        )
 
     def points(self, subject: object, trial: object, expression: str) -> np.ndarray:
         """(42, 3) points of one scan (a copy)."""
         key = (str(subject), str(trial), expression)
         if key not in self._scans:
-            raise ValueError(f"no scan subject {key[0]!r} trial {key[1]!r} {expression!r} in the study")
+            raise ValueError(
+                f"no scan subject {key[0]!r} trial {key[1]!r} {expression!r} in the study"
+            )
         return self._scans[key].copy()
 
     def pairs(self, expression: str) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
@@ -196,26 +241,46 @@ class Study:
         """
         if expression == NEUTRAL:
             raise ValueError("the expression to measure cannot be 'neutral'")
-        keys = sorted((k for k in self._scans if k[2] == expression), key=lambda k: (_natural(k[0]), _natural(k[1])))
+        keys = sorted(
+            (k for k in self._scans if k[2] == expression),
+            key=lambda k: (_natural(k[0]), _natural(k[1])),
+        )
         if not keys:
             raise ValueError(f"no {expression!r} scans in the study (it has {self.expressions})")
         no_neutral = sorted({k[0] for k in keys if not self.trials(k[0], NEUTRAL)}, key=_natural)
         if no_neutral:
-            raise ValueError(f"no neutral scan for subject(s) {no_neutral}: cannot measure {expression!r}")
+            raise ValueError(
+                f"no neutral scan for subject(s) {no_neutral}: cannot measure {expression!r}"
+            )
         unpaired = [(k[0], k[1]) for k in keys if (k[0], k[1], NEUTRAL) not in self._scans]
         if unpaired:
             txt = ", ".join(f"subject {s!r} trial {t!r}" for s, t in unpaired)
-            raise ValueError(f"unpaired trials: {txt} have {expression!r} but no neutral scan of the same trial")
+            raise ValueError(
+                f"unpaired trials: {txt} have {expression!r} but no neutral scan of the same trial"
+            )
         return [(s, t, self._scans[(s, t, NEUTRAL)], self._scans[(s, t, e)]) for s, t, e in keys]
 
     # -- export -------------------------------------------------------------------------------
     def rows(self) -> list[dict[str, Any]]:
         """Tidy rows: one per scan and landmark (subject, trial, expression, idx, code, side, x, y, z)."""
         out = []
-        for (s, t, e), p in sorted(self._scans.items(), key=lambda kv: (_natural(kv[0][0]), _natural(kv[0][1]), kv[0][2])):
+        for (s, t, e), p in sorted(
+            self._scans.items(), key=lambda kv: (_natural(kv[0][0]), _natural(kv[0][1]), kv[0][2])
+        ):
             for i, code in enumerate(self.scheme.codes):
-                out.append({"subject": s, "trial": t, "expression": e, "idx": i + 1, "code": code,
-                            "side": self.scheme.sides[i], "x": float(p[i, 0]), "y": float(p[i, 1]), "z": float(p[i, 2])})
+                out.append(
+                    {
+                        "subject": s,
+                        "trial": t,
+                        "expression": e,
+                        "idx": i + 1,
+                        "code": code,
+                        "side": self.scheme.sides[i],
+                        "x": float(p[i, 0]),
+                        "y": float(p[i, 1]),
+                        "z": float(p[i, 2]),
+                    }
+                )
         return out
 
     def to_csv(self, path: str | os.PathLike[str] | None = None) -> str:
@@ -236,16 +301,24 @@ class Study:
         try:
             import pandas as pd
         except ImportError as e:  # pragma: no cover - depends on the environment
-            raise ImportError("Study.to_dataframe needs pandas (pip install pandas); to_csv() works without it") from e
+            raise ImportError(
+                "Study.to_dataframe needs pandas (pip install pandas); to_csv() works without it"
+            ) from e
         return pd.DataFrame(self.rows())
 
     @classmethod
-    def from_csv(cls, path: str | os.PathLike[str], *, scheme: Scheme = SCHEME, source: str = "") -> "Study":
+    def from_csv(
+        cls, path: str | os.PathLike[str], *, scheme: Scheme = SCHEME, source: str = ""
+    ) -> Study:
         """Read a table written by :meth:`to_csv` (every scan must have all 42 codes)."""
         groups: dict[tuple[str, str, str], dict[str, tuple[float, float, float]]] = {}
         with open(path, newline="", encoding="utf-8") as f:
             for r in csv.DictReader(f):
-                groups.setdefault((r["subject"], r["trial"], r["expression"]), {})[r["code"]] = (float(r["x"]), float(r["y"]), float(r["z"]))
+                groups.setdefault((r["subject"], r["trial"], r["expression"]), {})[r["code"]] = (
+                    float(r["x"]),
+                    float(r["y"]),
+                    float(r["z"]),
+                )
         st = cls(scheme=scheme, source=source or str(path))
         for (s, t, e), pts in groups.items():
             st.add(s, t, e, pts)
@@ -256,17 +329,29 @@ def _natural(s: str) -> tuple[int, Any]:
     return (0, int(s)) if s.lstrip("-").isdigit() else (1, s)
 
 
-def _frames(points: np.ndarray, frame: str, reference: str, scheme: Scheme, rigid_ref: np.ndarray | None) -> HeadFrame:
+def _frames(
+    points: np.ndarray, frame: str, reference: str, scheme: Scheme, rigid_ref: np.ndarray | None
+) -> HeadFrame:
     ref_codes = scheme.reference(reference)
     idx = scheme.indices(ref_codes)
     if frame in ("paper", "normalised"):
-        return HeadFrame.from_points(points[..., idx[0], :], points[..., idx[1], :], points[..., idx[2], :],
-                                     scale_normalised=frame == "normalised", names=ref_codes)
+        return HeadFrame.from_points(
+            points[..., idx[0], :],
+            points[..., idx[1], :],
+            points[..., idx[2], :],
+            scale_normalised=frame == "normalised",
+            names=ref_codes,
+        )
     rig = _rigid_codes(ref_codes)
     ridx = scheme.indices(rig)
     if rigid_ref is None:  # pragma: no cover - internal misuse
         raise ValueError("the Kabsch frame needs the subject's rigid reference configuration")
-    return HeadFrame.from_rigid(points[..., ridx, :], rigid_ref, names=ref_codes, scale_normalised=frame == "kabsch-normalised")
+    return HeadFrame.from_rigid(
+        points[..., ridx, :],
+        rigid_ref,
+        names=ref_codes,
+        scale_normalised=frame == "kabsch-normalised",
+    )
 
 
 def _rigid_codes(ref_codes: Sequence[str]) -> list[str]:
@@ -274,7 +359,9 @@ def _rigid_codes(ref_codes: Sequence[str]) -> list[str]:
     return list(ref_codes) + [c for c in RIGID_CODES if c not in ref_codes]
 
 
-def _subject_rigid_reference(scans: np.ndarray, ridx: np.ndarray, iterations: int = 3) -> np.ndarray:
+def _subject_rigid_reference(
+    scans: np.ndarray, ridx: np.ndarray, iterations: int = 3
+) -> np.ndarray:
     """Mean rigid configuration of one subject's scans (generalised Procrustes, no scaling)."""
     from .frame import kabsch
 
@@ -312,7 +399,13 @@ class ExpressionTemplate:
 
     def __post_init__(self) -> None:
         n = len(SCHEME)
-        for name, shape in (("delta", (n, 3)), ("sd_within", (n, 3)), ("sd_between", (n, 3)), ("reliability", (n, 3)), ("ci95", (n, 3, 2))):
+        for name, shape in (
+            ("delta", (n, 3)),
+            ("sd_within", (n, 3)),
+            ("sd_between", (n, 3)),
+            ("reliability", (n, 3)),
+            ("ci95", (n, 3, 2)),
+        ):
             a = np.asarray(getattr(self, name), dtype=np.float64)
             if a.shape != shape:
                 raise ValueError(f"template {name} must have shape {shape}, got {a.shape}")
@@ -327,8 +420,10 @@ class ExpressionTemplate:
         """ValueError unless ``scheme`` (or its version string) is the one this template was built with."""
         v = scheme if isinstance(scheme, str) else scheme.version
         if v != self.scheme_version:
-            raise ValueError(f"template {self.expression!r} was built with landmark scheme {self.scheme_version!r}, "
-                             f"not {v!r}: rebuild it for this scheme")
+            raise ValueError(
+                f"template {self.expression!r} was built with landmark scheme {self.scheme_version!r}, "
+                f"not {v!r}: rebuild it for this scheme"
+            )
 
     def apply(self, neutral: np.ndarray | Landmarks, *, intensity: float = 1.0) -> np.ndarray:
         """Expressive (42, 3) points of a neutral head: ``from_params(to_params(neutral) + intensity * delta)``.
@@ -344,78 +439,127 @@ class ExpressionTemplate:
             self.check_scheme(SCHEME)
             p = np.asarray(neutral, dtype=np.float64)
             if p.shape != (len(SCHEME), 3) or not np.all(np.isfinite(p)):
-                raise ValueError(f"neutral points must be finite with shape ({len(SCHEME)}, 3), got {p.shape}")
+                raise ValueError(
+                    f"neutral points must be finite with shape ({len(SCHEME)}, 3), got {p.shape}"
+                )
         # on a single noise-free head the Kabsch frame is its own 3-point frame
         kind = "normalised" if self.frame.endswith("normalised") else "paper"
         f = _frames(p, kind, self.reference, SCHEME, None)
         return f.from_params(f.to_params(p) + intensity * self.delta)
 
     # -- combination --------------------------------------------------------------------------
-    def _compatible(self, other: "ExpressionTemplate") -> None:
+    def _compatible(self, other: ExpressionTemplate) -> None:
         if not isinstance(other, ExpressionTemplate):
             raise TypeError(f"can only combine templates, got {type(other).__name__}")
         for attr in ("scheme_version", "frame", "reference"):
             if getattr(self, attr) != getattr(other, attr):
-                raise ValueError(f"cannot combine templates with different {attr}: {getattr(self, attr)!r} vs {getattr(other, attr)!r}")
+                raise ValueError(
+                    f"cannot combine templates with different {attr}: "
+                    f"{getattr(self, attr)!r} vs {getattr(other, attr)!r}"
+                )
 
-    def __add__(self, other: "ExpressionTemplate") -> "ExpressionTemplate":
+    def __add__(self, other: ExpressionTemplate) -> ExpressionTemplate:
         """Sum of two templates (e.g. ``t_au6 + t_au12``).
 
         ``delta`` adds; SDs and CI half-widths add in quadrature (independent measurements);
         ``subject_deltas`` add when both have the same subjects (else empty); ``reliability`` is NaN.
         """
         self._compatible(other)
-        same = self.subjects == other.subjects and self.subject_deltas.shape == other.subject_deltas.shape
+        same = (
+            self.subjects == other.subjects
+            and self.subject_deltas.shape == other.subject_deltas.shape
+        )
         half = np.sqrt(_half(self.ci95) ** 2 + _half(other.ci95) ** 2)
         delta = self.delta + other.delta
         return ExpressionTemplate(
-            expression=f"{self.expression}+{other.expression}", delta=delta,
-            sd_within=np.hypot(self.sd_within, other.sd_within), sd_between=np.hypot(self.sd_between, other.sd_between),
-            reliability=np.full_like(delta, np.nan), ci95=np.stack([delta - half, delta + half], axis=-1),
-            subject_deltas=self.subject_deltas + other.subject_deltas if same else np.zeros((0,) + delta.shape),
-            subjects=list(self.subjects) if same else [], trials=dict(self.trials) if same else {},
-            frame=self.frame, reference=self.reference, center=self.center, scheme_version=self.scheme_version,
-            source=f"({self.source}) + ({other.source})", provenance={"combined": [self.provenance, other.provenance]})
+            expression=f"{self.expression}+{other.expression}",
+            delta=delta,
+            sd_within=np.hypot(self.sd_within, other.sd_within),
+            sd_between=np.hypot(self.sd_between, other.sd_between),
+            reliability=np.full_like(delta, np.nan),
+            ci95=np.stack([delta - half, delta + half], axis=-1),
+            subject_deltas=self.subject_deltas + other.subject_deltas
+            if same
+            else np.zeros((0,) + delta.shape),
+            subjects=list(self.subjects) if same else [],
+            trials=dict(self.trials) if same else {},
+            frame=self.frame,
+            reference=self.reference,
+            center=self.center,
+            scheme_version=self.scheme_version,
+            source=f"({self.source}) + ({other.source})",
+            provenance={"combined": [self.provenance, other.provenance]},
+        )
 
-    def scaled(self, intensity: float) -> "ExpressionTemplate":
+    def scaled(self, intensity: float) -> ExpressionTemplate:
         """The template at another intensity: every delta times ``intensity``, SDs times ``|intensity|``."""
         k = float(intensity)
         if not math.isfinite(k):
             raise ValueError(f"intensity must be finite, got {intensity}")
         ci = self.ci95 * k
-        return dataclasses.replace(self, expression=f"{k:g}*{self.expression}", delta=self.delta * k,
-                                   sd_within=self.sd_within * abs(k), sd_between=self.sd_between * abs(k),
-                                   ci95=np.sort(ci, axis=-1), subject_deltas=self.subject_deltas * k,
-                                   provenance={**self.provenance, "scaled": k})
+        return dataclasses.replace(
+            self,
+            expression=f"{k:g}*{self.expression}",
+            delta=self.delta * k,
+            sd_within=self.sd_within * abs(k),
+            sd_between=self.sd_between * abs(k),
+            ci95=np.sort(ci, axis=-1),
+            subject_deltas=self.subject_deltas * k,
+            provenance={**self.provenance, "scaled": k},
+        )
 
-    def __mul__(self, k: float) -> "ExpressionTemplate":
+    def __mul__(self, k: float) -> ExpressionTemplate:
         return self.scaled(k)
 
     __rmul__ = __mul__
 
-    def half(self, side: str, *, midline: float = 0.5) -> "ExpressionTemplate":
+    def half(self, side: str, *, midline: float = 0.5) -> ExpressionTemplate:
         """Only one side of the face: points of ``side`` ('R' or 'L') keep their change, the other side's
         are zeroed and midline points are scaled by ``midline`` (half by default, so R + L = whole)."""
         if side not in ("R", "L"):
             raise ValueError(f"side must be 'R' or 'L', got {side!r}")
-        w = np.where(SCHEME.side_mask(side), 1.0, np.where(SCHEME.side_mask("mid"), float(midline), 0.0))
+        w = np.where(
+            SCHEME.side_mask(side), 1.0, np.where(SCHEME.side_mask("mid"), float(midline), 0.0)
+        )
         w3 = w[:, None]
         ci = self.ci95 * w3[..., None]
-        return dataclasses.replace(self, expression=f"{self.expression}[{side}]", delta=self.delta * w3,
-                                   sd_within=self.sd_within * w3, sd_between=self.sd_between * w3, ci95=ci,
-                                   subject_deltas=self.subject_deltas * w3, provenance={**self.provenance, "half": side})
+        return dataclasses.replace(
+            self,
+            expression=f"{self.expression}[{side}]",
+            delta=self.delta * w3,
+            sd_within=self.sd_within * w3,
+            sd_between=self.sd_between * w3,
+            ci95=ci,
+            subject_deltas=self.subject_deltas * w3,
+            provenance={**self.provenance, "half": side},
+        )
 
     # -- JSON ---------------------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:
         def arr(a: np.ndarray) -> Any:
-            return [None if not math.isfinite(v) else v for v in a.ravel().tolist()] if a.size else []
+            return (
+                [None if not math.isfinite(v) else v for v in a.ravel().tolist()] if a.size else []
+            )
+
         return {
-            "format": "faceexpr.template", "version": 1, "expression": self.expression,
-            "scheme": self.scheme_version, "codes": list(SCHEME.codes), "frame": self.frame,
-            "reference": self.reference, "center": self.center, "subjects": self.subjects, "trials": self.trials,
-            "source": self.source, "provenance": self.provenance,
-            "delta": arr(self.delta), "sd_within": arr(self.sd_within), "sd_between": arr(self.sd_between),
-            "reliability": arr(self.reliability), "ci95": arr(self.ci95), "subject_deltas": arr(self.subject_deltas),
+            "format": "faceexpr.template",
+            "version": 1,
+            "expression": self.expression,
+            "scheme": self.scheme_version,
+            "codes": list(SCHEME.codes),
+            "frame": self.frame,
+            "reference": self.reference,
+            "center": self.center,
+            "subjects": self.subjects,
+            "trials": self.trials,
+            "source": self.source,
+            "provenance": self.provenance,
+            "delta": arr(self.delta),
+            "sd_within": arr(self.sd_within),
+            "sd_between": arr(self.sd_between),
+            "reliability": arr(self.reliability),
+            "ci95": arr(self.ci95),
+            "subject_deltas": arr(self.subject_deltas),
         }
 
     def save(self, path: str | os.PathLike[str]) -> None:
@@ -423,14 +567,32 @@ class ExpressionTemplate:
         write_json(path, self.to_json())
 
     @classmethod
-    def from_json(cls, obj: Mapping[str, Any], *, scheme: Scheme = SCHEME) -> "ExpressionTemplate":
+    def from_json(cls, obj: Mapping[str, Any], *, scheme: Scheme = SCHEME) -> ExpressionTemplate:
         if not isinstance(obj, Mapping) or obj.get("format") != "faceexpr.template":
-            raise ValueError("not a faceexpr template JSON (key 'format' must be 'faceexpr.template')")
-        missing = [k for k in ("expression", "scheme", "codes", "delta", "sd_within", "sd_between", "reliability", "ci95", "subject_deltas") if k not in obj]
+            raise ValueError(
+                "not a faceexpr template JSON (key 'format' must be 'faceexpr.template')"
+            )
+        missing = [
+            k
+            for k in (
+                "expression",
+                "scheme",
+                "codes",
+                "delta",
+                "sd_within",
+                "sd_between",
+                "reliability",
+                "ci95",
+                "subject_deltas",
+            )
+            if k not in obj
+        ]
         if missing:
             raise ValueError(f"template JSON is missing key(s) {missing}")
         if obj["scheme"] != scheme.version or list(obj["codes"]) != list(scheme.codes):
-            raise ValueError(f"template {obj['expression']!r} was built with scheme {obj['scheme']!r}, this is {scheme.version!r}")
+            raise ValueError(
+                f"template {obj['expression']!r} was built with scheme {obj['scheme']!r}, this is {scheme.version!r}"
+            )
         n = len(scheme)
 
         def arr(key: str, shape: tuple[int, ...]) -> np.ndarray:
@@ -438,16 +600,30 @@ class ExpressionTemplate:
             try:
                 return a.reshape(shape)
             except ValueError:
-                raise ValueError(f"template JSON key {key!r} has {a.size} values, expected shape {shape}") from None
-        return cls(expression=obj["expression"], delta=arr("delta", (n, 3)), sd_within=arr("sd_within", (n, 3)),
-                   sd_between=arr("sd_between", (n, 3)), reliability=arr("reliability", (n, 3)), ci95=arr("ci95", (n, 3, 2)),
-                   subject_deltas=arr("subject_deltas", (-1, n, 3)), subjects=list(obj.get("subjects", [])),
-                   trials={k: list(v) for k, v in dict(obj.get("trials", {})).items()}, frame=obj.get("frame", "paper"),
-                   reference=obj.get("reference", "R"), center=obj.get("center", "mean"), scheme_version=obj["scheme"],
-                   source=obj.get("source", ""), provenance=dict(obj.get("provenance", {})))
+                raise ValueError(
+                    f"template JSON key {key!r} has {a.size} values, expected shape {shape}"
+                ) from None
+
+        return cls(
+            expression=obj["expression"],
+            delta=arr("delta", (n, 3)),
+            sd_within=arr("sd_within", (n, 3)),
+            sd_between=arr("sd_between", (n, 3)),
+            reliability=arr("reliability", (n, 3)),
+            ci95=arr("ci95", (n, 3, 2)),
+            subject_deltas=arr("subject_deltas", (-1, n, 3)),
+            subjects=list(obj.get("subjects", [])),
+            trials={k: list(v) for k, v in dict(obj.get("trials", {})).items()},
+            frame=obj.get("frame", "paper"),
+            reference=obj.get("reference", "R"),
+            center=obj.get("center", "mean"),
+            scheme_version=obj["scheme"],
+            source=obj.get("source", ""),
+            provenance=dict(obj.get("provenance", {})),
+        )
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], *, scheme: Scheme = SCHEME) -> "ExpressionTemplate":
+    def load(cls, path: str | os.PathLike[str], *, scheme: Scheme = SCHEME) -> ExpressionTemplate:
         """Read a file written by :meth:`save`."""
         return read_json(path, lambda obj: cls.from_json(obj, scheme=scheme))
 
@@ -461,7 +637,9 @@ class ExpressionTemplate:
         try:
             import matplotlib.pyplot as plt
         except ImportError as e:  # pragma: no cover - depends on the environment
-            raise ImportError("ExpressionTemplate.plot needs matplotlib: pip install 'faceexpr[plot]'") from e
+            raise ImportError(
+                "ExpressionTemplate.plot needs matplotlib: pip install 'faceexpr[plot]'"
+            ) from e
         if ax is None:
             fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True)
         else:
@@ -473,15 +651,25 @@ class ExpressionTemplate:
         for k, (axk, lab) in enumerate(zip(axes, "abc")):
             for s in range(self.subject_deltas.shape[0]):
                 axk.plot(x, self.subject_deltas[s, :, k], lw=0.7, color="0.55")
-            axk.fill_between(x, self.ci95[:, k, 0], self.ci95[:, k, 1], color="C0", alpha=0.15, lw=0)
-            axk.plot(x, self.delta[:, k], lw=2.2, color="C0", label=f"{self.center} ({len(self.subjects)} subjects)")
+            axk.fill_between(
+                x, self.ci95[:, k, 0], self.ci95[:, k, 1], color="C0", alpha=0.15, lw=0
+            )
+            axk.plot(
+                x,
+                self.delta[:, k],
+                lw=2.2,
+                color="C0",
+                label=f"{self.center} ({len(self.subjects)} subjects)",
+            )
             axk.axhline(0.0, color="k", lw=0.5)
             axk.set_ylabel(f"change of {lab}")
         axes[-1].set_xticks(x)
         axes[-1].set_xticklabels(SCHEME.codes, rotation=90, fontsize=7)
         axes[-1].set_xlabel("feature point")
         axes[0].legend(loc="upper right", fontsize=8)
-        fig.suptitle(title or f"{self.expression}: change of the head-frame parameters ({self.frame} frame)")
+        fig.suptitle(
+            title or f"{self.expression}: change of the head-frame parameters ({self.frame} frame)"
+        )
         fig.tight_layout()
         return fig
 
@@ -490,8 +678,16 @@ def _half(ci: np.ndarray) -> np.ndarray:
     return 0.5 * (ci[..., 1] - ci[..., 0])
 
 
-def build_template(study: Study, expression: str, *, center: str = "mean", frame: str = "paper", reference: str = "R",
-                   bootstrap: int = 2000, seed: int = 0) -> ExpressionTemplate:
+def build_template(
+    study: Study,
+    expression: str,
+    *,
+    center: str = "mean",
+    frame: str = "paper",
+    reference: str = "R",
+    bootstrap: int = 2000,
+    seed: int = 0,
+) -> ExpressionTemplate:
     """Measure ``expression`` in ``study`` as an :class:`ExpressionTemplate`.
 
     Parameters
@@ -526,15 +722,21 @@ def build_template(study: Study, expression: str, *, center: str = "mean", frame
         rigid_ref = None
         if frame.startswith("kabsch"):
             ridx = scheme.indices(_rigid_codes(scheme.reference(reference)))
-            everything = np.stack([study.points(s, t, e) for e in study.expressions for t in study.trials(s, e)])
+            everything = np.stack(
+                [study.points(s, t, e) for e in study.expressions for t in study.trials(s, e)]
+            )
             rigid_ref = _subject_rigid_reference(everything, ridx)
-        d = _frames(exp, frame, reference, scheme, rigid_ref).to_params(exp) - _frames(neu, frame, reference, scheme, rigid_ref).to_params(neu)
+        d = _frames(exp, frame, reference, scheme, rigid_ref).to_params(exp) - _frames(
+            neu, frame, reference, scheme, rigid_ref
+        ).to_params(neu)
         per_subject.append(d)
     S = len(subjects)
     means = np.stack([d.mean(axis=0) for d in per_subject])
     N = sum(len(d) for d in per_subject)
     if N > S:
-        sd_within = np.sqrt(sum(((d - d.mean(axis=0)) ** 2).sum(axis=0) for d in per_subject) / (N - S))
+        sd_within = np.sqrt(
+            sum(((d - d.mean(axis=0)) ** 2).sum(axis=0) for d in per_subject) / (N - S)
+        )
     else:
         sd_within = np.full(means.shape[1:], np.nan)
     sd_between = means.std(axis=0, ddof=1) if S > 1 else np.full(means.shape[1:], np.nan)
@@ -551,13 +753,30 @@ def build_template(study: Study, expression: str, *, center: str = "mean", frame
             rng = np.random.default_rng(seed)
             pick = rng.integers(0, S, size=(bootstrap, S))
             boots = np.median(means[pick], axis=1)
-            ci = np.stack([np.percentile(boots, 2.5, axis=0), np.percentile(boots, 97.5, axis=0)], axis=-1)
+            ci = np.stack(
+                [np.percentile(boots, 2.5, axis=0), np.percentile(boots, 97.5, axis=0)], axis=-1
+            )
         else:
             ci = np.full(delta.shape + (2,), np.nan)
     return ExpressionTemplate(
-        expression=expression, delta=delta, sd_within=sd_within, sd_between=sd_between,
-        reliability=icc1(per_subject), ci95=ci, subject_deltas=means, subjects=subjects, trials=trials,
-        frame=frame, reference=reference, center=center, scheme_version=scheme.version, source=study.source,
-        provenance={"n_scans": 2 * N, "n_subjects": S, "builder": "faceexpr.build_template",
-                    "options": {"center": center, "frame": frame, "reference": reference}},
+        expression=expression,
+        delta=delta,
+        sd_within=sd_within,
+        sd_between=sd_between,
+        reliability=icc1(per_subject),
+        ci95=ci,
+        subject_deltas=means,
+        subjects=subjects,
+        trials=trials,
+        frame=frame,
+        reference=reference,
+        center=center,
+        scheme_version=scheme.version,
+        source=study.source,
+        provenance={
+            "n_scans": 2 * N,
+            "n_subjects": S,
+            "builder": "faceexpr.build_template",
+            "options": {"center": center, "frame": frame, "reference": reference},
+        },
     )

@@ -29,9 +29,9 @@ import csv
 import dataclasses
 import inspect
 import math
-from functools import lru_cache
+from collections.abc import Iterator, Sequence
+from functools import cache, lru_cache
 from importlib import resources
-from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -68,7 +68,11 @@ def _all_lines() -> tuple[LineSpec, ...]:
     out = []
     for row in csv.DictReader(text.splitlines()):
         note = row.get("note", "") or ""
-        out.append(LineSpec(row["code_from"], row["code_to"], int(row["group"]), note.startswith("wrap"), note))
+        out.append(
+            LineSpec(
+                row["code_from"], row["code_to"], int(row["group"]), note.startswith("wrap"), note
+            )
+        )
     return tuple(out)
 
 
@@ -118,12 +122,16 @@ def _neutral_points(scan: Scan, landmarks: Landmarks) -> np.ndarray:
     if not isinstance(landmarks, Landmarks):
         raise TypeError(f"landmarks must be a faceexpr.Landmarks, got {type(landmarks).__name__}")
     if landmarks.scheme.version != SCHEME.version:
-        raise ValueError(f"landmarks use scheme {landmarks.scheme.version!r}, this faceexpr uses {SCHEME.version!r}")
+        raise ValueError(
+            f"landmarks use scheme {landmarks.scheme.version!r}, this faceexpr uses {SCHEME.version!r}"
+        )
     lm = landmarks
     if not np.all(lm.has_xyz):
         if not np.all(lm.has_xyz | lm.has_image):
             missing = [c for c, ok in zip(lm.scheme.codes, lm.has_xyz | lm.has_image) if not ok]
-            raise ValueError(f"landmarks missing (neither xyz nor image coordinates): {', '.join(missing)}")
+            raise ValueError(
+                f"landmarks missing (neither xyz nor image coordinates): {', '.join(missing)}"
+            )
         lm = lookup(scan, lm)
     return np.asarray(lm.points(), dtype=np.float64)
 
@@ -193,7 +201,7 @@ def _geometry(grid: CylGrid, neutral: np.ndarray, target: np.ndarray) -> _Geomet
     return _Geometry(np.stack([cs, rs], -1), np.stack([cd, rd], -1), r_s, r_d, nose)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _parse_endpoint(code: str) -> tuple[int, int, float]:
     """``code`` -> (landmark index, -1, 0) or, for an anchor ``A@B+d``, (index of A, index of B, d mm)."""
     if "@" not in code:
@@ -204,20 +212,28 @@ def _parse_endpoint(code: str) -> tuple[int, int, float]:
     try:
         return SCHEME.index(lon), SCHEME.index(base), sign * float(d or 0.0)
     except (KeyError, ValueError) as e:
-        raise ValueError(f"line endpoint {code!r} is not 'A@B+d' with landmark codes A, B: {e}") from None
+        raise ValueError(
+            f"line endpoint {code!r} is not 'A@B+d' with landmark codes A, B: {e}"
+        ) from None
 
 
 @lru_cache(maxsize=32)
-def _line_table(specs: tuple[LineSpec, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _line_table(
+    specs: tuple[LineSpec, ...],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Endpoints of ``specs`` parsed once: landmark index (N, 2), anchor base index (N, 2; -1 for
     a landmark), anchor height offset mm (N, 2), and the wrap flags (N,)."""
-    ends = np.array([[_parse_endpoint(ln.start), _parse_endpoint(ln.end)] for ln in specs], dtype=np.float64)
+    ends = np.array(
+        [[_parse_endpoint(ln.start), _parse_endpoint(ln.end)] for ln in specs], dtype=np.float64
+    )
     ends = ends.reshape(len(specs), 2, 3)
     wrap = np.array([ln.wrap for ln in specs], dtype=bool)
     return ends[..., 0].astype(np.int64), ends[..., 1].astype(np.int64), ends[..., 2], wrap
 
 
-def build_lines(grid: CylGrid, geo: _Geometry, specs: Sequence[LineSpec]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def build_lines(
+    grid: CylGrid, geo: _Geometry, specs: Sequence[LineSpec]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Destination lines, source lines (N, 2, 2) px and radial attributes (N, 2, 1) mm.
 
     A landmark endpoint goes from its neutral to its target pixel and carries its radial change;
@@ -237,10 +253,14 @@ def build_lines(grid: CylGrid, geo: _Geometry, specs: Sequence[LineSpec]) -> tup
     p, q = dst[:, 0, 0], _unwrap_near(dst[:, 1, 0], dst[:, 0, 0], W)
     lo, hi = np.minimum(p, q), np.maximum(p, q)
     nose = _unwrap_near(np.full_like(p, float(geo.nose_col)), 0.5 * (lo + hi), W)
-    across_face = wrap & (lo <= nose) & (nose <= hi)  # round the back: Q on the side of P away from the nose
+    across_face = (
+        wrap & (lo <= nose) & (nose <= hi)
+    )  # round the back: Q on the side of P away from the nose
     dst[:, 1, 0] = q + np.where(across_face, np.where(q < p, W, -W), 0.0)
     src[:, :, 0] = _unwrap_near(src[:, :, 0], dst[:, :, 0], W)
-    keep = (np.linalg.norm(dst[:, 1] - dst[:, 0], axis=-1) > 1e-6) & (np.linalg.norm(src[:, 1] - src[:, 0], axis=-1) > 1e-6)
+    keep = (np.linalg.norm(dst[:, 1] - dst[:, 0], axis=-1) > 1e-6) & (
+        np.linalg.norm(src[:, 1] - src[:, 0], axis=-1) > 1e-6
+    )
     return dst[keep], src[keep], attr[keep]
 
 
@@ -253,7 +273,13 @@ def _falloff(grid: CylGrid, nose_col: float, falloff_deg: tuple[float, float]) -
     lo, hi = (math.radians(v) for v in falloff_deg)
     if not 0 <= lo < hi <= math.pi:
         raise ValueError(f"falloff_deg must satisfy 0 <= inner < outer <= 180, got {falloff_deg}")
-    d = np.abs(_unwrap_near(np.arange(grid.n_theta, dtype=np.float64), nose_col, grid.n_theta) - nose_col) * grid.dtheta
+    d = (
+        np.abs(
+            _unwrap_near(np.arange(grid.n_theta, dtype=np.float64), nose_col, grid.n_theta)
+            - nose_col
+        )
+        * grid.dtheta
+    )
     w = 0.5 * (1.0 + np.cos(np.pi * np.clip((d - lo) / (hi - lo), 0.0, 1.0)))
     return w
 
@@ -261,7 +287,7 @@ def _falloff(grid: CylGrid, nose_col: float, falloff_deg: tuple[float, float]) -
 def _wendland(r: np.ndarray) -> np.ndarray:
     # C2 Wendland function, positive definite in 3-D: zero beyond r = 1
     t = np.clip(1.0 - r, 0.0, None)
-    return t ** 4 * (4.0 * r + 1.0)
+    return t**4 * (4.0 * r + 1.0)
 
 
 def _taps(H: int, W: int, cols: np.ndarray, rows: np.ndarray, periodic: bool):
@@ -287,7 +313,9 @@ def _bilinear(img: np.ndarray, cols: np.ndarray, rows: np.ndarray, periodic: boo
     if img.ndim == 3:
         fc, fr = fc[..., None], fr[..., None]
 
-    def at(r: np.ndarray, c: np.ndarray) -> np.ndarray:  # gather first: never convert the whole image
+    def at(
+        r: np.ndarray, c: np.ndarray
+    ) -> np.ndarray:  # gather first: never convert the whole image
         return img[r, c].astype(np.float64)
 
     return _blend(at(r0, c0), at(r0, c1), at(r1, c0), at(r1, c1), fc, fr)
@@ -303,7 +331,9 @@ class _Band:
     weight: np.ndarray  # (ncols,) float64 falloff weight per column
     width: int  # W of the whole grid
 
-    def sample(self, cols: np.ndarray, rows: np.ndarray, periodic: bool) -> tuple[np.ndarray, np.ndarray]:
+    def sample(
+        self, cols: np.ndarray, rows: np.ndarray, periodic: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Bilinear samples of the weighted displacement (n, 2) and radial change (n,) at
         fractional pixels; columns outside the band have weight 0 and contribute nothing."""
         H, nb = self.radial.shape
@@ -328,12 +358,24 @@ class _Correction:
     centre. The grid evaluation is native (``_core.synth_compose`` / ``synth_add_rbf``).
     """
 
-    def __init__(self, grid: CylGrid, T: np.ndarray, scale: tuple[float, float], radius: float, weight: np.ndarray):
+    def __init__(
+        self,
+        grid: CylGrid,
+        T: np.ndarray,
+        scale: tuple[float, float],
+        radius: float,
+        weight: np.ndarray,
+    ):
         self.scale, self.radius = scale, radius
         sx, sy = scale
         self.P = np.ascontiguousarray(np.stack([T[:, 0] * sx, T[:, 1] * sy], -1))
-        tw = _bilinear(weight[None, :], T[:, 0], np.zeros(len(T)), grid.is_periodic)  # weight varies in x only
-        self.phi = _wendland(np.linalg.norm(self.P[:, None] - self.P[None], axis=-1) / radius) * tw[:, None]
+        tw = _bilinear(
+            weight[None, :], T[:, 0], np.zeros(len(T)), grid.is_periodic
+        )  # weight varies in x only
+        self.phi = (
+            _wendland(np.linalg.norm(self.P[:, None] - self.P[None], axis=-1) / radius)
+            * tw[:, None]
+        )
         s = np.linalg.svd(self.phi, compute_uv=False)
         # the exact inverse when nothing is truncated, else None (each solve is an lstsq)
         self._inverse = np.linalg.inv(self.phi) if s.size > 0 and s[-1] > RCOND * s[0] else None
@@ -360,8 +402,14 @@ class _Correction:
         return self.phi @ coef
 
 
-def _solve_correction(band: _Band, scan: Scan, geo: _Geometry, corr: _Correction, active: np.ndarray,
-                      iterations: int = 3) -> np.ndarray:
+def _solve_correction(
+    band: _Band,
+    scan: Scan,
+    geo: _Geometry,
+    corr: _Correction,
+    active: np.ndarray,
+    iterations: int = 3,
+) -> np.ndarray:
     """Coefficients (n, 3) that make the field meet every active feature point: at each target
     pixel T_k the field must return the neutral position S_k and the range the target radius."""
     periodic, W = scan.grid.is_periodic, scan.grid.n_theta
@@ -382,18 +430,32 @@ def _solve_correction(band: _Band, scan: Scan, geo: _Geometry, corr: _Correction
     return coef
 
 
-def _touch_up(scan: Scan, band: _Band, geo: _Geometry, corr: _Correction, coef: np.ndarray,
-              active: np.ndarray) -> np.ndarray:
+def _touch_up(
+    scan: Scan, band: _Band, geo: _Geometry, corr: _Correction, coef: np.ndarray, active: np.ndarray
+) -> np.ndarray:
     """Coefficients (n, 1) of the radial touch-up: the residual is measured on the composed range
     itself (bilinear sampling of a warped image is not the warp of a bilinear sample where the
     surface bends sharply, e.g. in a lip crease), at the four pixels around each target, which
     ``_core.synth_probe`` composes exactly as the full pass does."""
     grid = scan.grid
     T = geo.dst[active]
-    (r0, r1), (c0, c1), fc, fr = _taps(grid.n_height, grid.n_theta, T[:, 0], T[:, 1], grid.is_periodic)
+    (r0, r1), (c0, c1), fc, fr = _taps(
+        grid.n_height, grid.n_theta, T[:, 0], T[:, 1], grid.is_periodic
+    )
     pix = np.stack([np.concatenate([c0, c1, c0, c1]), np.concatenate([r0, r0, r1, r1])], -1)
-    v = _core.synth_probe(_range32(scan), band.col0, band.field, band.radial, band.weight, grid.is_periodic,
-                          corr.P, coef, corr.radius, *corr.scale, np.ascontiguousarray(pix, dtype=np.int64))
+    v = _core.synth_probe(
+        _range32(scan),
+        band.col0,
+        band.field,
+        band.radial,
+        band.weight,
+        grid.is_periodic,
+        corr.P,
+        coef,
+        corr.radius,
+        *corr.scale,
+        np.ascontiguousarray(pix, dtype=np.int64),
+    )
     v00, v01, v10, v11 = v.astype(np.float64).reshape(4, len(T))
     e = geo.r_dst[active] - _blend(v00, v01, v10, v11, fc, fr)
     # A residual beyond a few mm is not a sampling effect but a target the surface cannot reach
@@ -465,8 +527,19 @@ def apply_expression(
     if not np.any(k):
         return _unchanged(scan, meta)
     neutral, full = _full_targets(scan, landmarks, template)
-    return _synthesize(scan, neutral, target_points(neutral, full, k), k, meta, groups=groups, a=a, b=b, p=p,
-                       falloff_deg=falloff_deg, correction_radius=correction_radius)
+    return _synthesize(
+        scan,
+        neutral,
+        target_points(neutral, full, k),
+        k,
+        meta,
+        groups=groups,
+        a=a,
+        b=b,
+        p=p,
+        falloff_deg=falloff_deg,
+        correction_radius=correction_radius,
+    )
 
 
 def _check_inputs(scan: Scan, landmarks: Landmarks, template: ExpressionTemplate) -> None:
@@ -477,25 +550,51 @@ def _check_inputs(scan: Scan, landmarks: Landmarks, template: ExpressionTemplate
     template.check_scheme(landmarks.scheme if isinstance(landmarks, Landmarks) else SCHEME)
 
 
-def _meta(scan: Scan, template: ExpressionTemplate, intensity: float, left: float | None, right: float | None) -> dict:
+def _meta(
+    scan: Scan,
+    template: ExpressionTemplate,
+    intensity: float,
+    left: float | None,
+    right: float | None,
+) -> dict:
     meta = dict(scan.meta)
-    meta["expression"] = {"template": template.expression, "intensity": float(intensity), "left": left, "right": right}
+    meta["expression"] = {
+        "template": template.expression,
+        "intensity": float(intensity),
+        "left": left,
+        "right": right,
+    }
     return meta
 
 
 def _unchanged(scan: Scan, meta: dict) -> Scan:
-    return Scan(scan.range.copy(), scan.grid, None if scan.texture is None else scan.texture.copy(), meta)
+    return Scan(
+        scan.range.copy(), scan.grid, None if scan.texture is None else scan.texture.copy(), meta
+    )
 
 
-def _full_targets(scan: Scan, landmarks: Landmarks, template: ExpressionTemplate) -> tuple[np.ndarray, np.ndarray]:
+def _full_targets(
+    scan: Scan, landmarks: Landmarks, template: ExpressionTemplate
+) -> tuple[np.ndarray, np.ndarray]:
     """Neutral points and their targets at intensity 1, (42, 3) mm each."""
     neutral = _neutral_points(scan, landmarks)
     return neutral, template.apply(neutral, intensity=1.0)
 
 
-def _synthesize(scan: Scan, neutral: np.ndarray, target: np.ndarray, k: np.ndarray, meta: dict, *,
-                groups: Sequence[int], a: float, b: float, p: float, falloff_deg: tuple[float, float] | None,
-                correction_radius: float | None) -> Scan:
+def _synthesize(
+    scan: Scan,
+    neutral: np.ndarray,
+    target: np.ndarray,
+    k: np.ndarray,
+    meta: dict,
+    *,
+    groups: Sequence[int],
+    a: float,
+    b: float,
+    p: float,
+    falloff_deg: tuple[float, float] | None,
+    correction_radius: float | None,
+) -> Scan:
     """Steps 2-5 of the module docs for given neutral and target points (per-point intensity ``k``)."""
     grid = scan.grid
     geo = _geometry(grid, neutral, target)
@@ -512,9 +611,21 @@ def _synthesize(scan: Scan, neutral: np.ndarray, target: np.ndarray, k: np.ndarr
     if cols.stop == cols.start:  # a falloff narrower than one column: nothing moves
         return _unchanged(scan, meta)
     periodic = grid.is_periodic
-    fxy, fdr = _core.synth_field(H, W, cols.start, cols.stop - cols.start, dst, src, morph._param("a", a),
-                                 morph._param("b", b), morph._param("p", p), periodic, scale[0], scale[1],
-                                 np.ascontiguousarray(attr, dtype=np.float32))
+    fxy, fdr = _core.synth_field(
+        H,
+        W,
+        cols.start,
+        cols.stop - cols.start,
+        dst,
+        src,
+        morph._param("a", a),
+        morph._param("b", b),
+        morph._param("p", p),
+        periodic,
+        scale[0],
+        scale[1],
+        np.ascontiguousarray(attr, dtype=np.float32),
+    )
     band = _Band(cols.start, fxy, fdr.reshape(fdr.shape[:2]), np.ascontiguousarray(w[cols]), W)
     corr = coef = None
     if correction_radius is not None:
@@ -523,11 +634,24 @@ def _synthesize(scan: Scan, neutral: np.ndarray, target: np.ndarray, k: np.ndarr
         coef = np.ascontiguousarray(_solve_correction(band, scan, geo, corr, moving))
         # one native pass then applies both: (d col, d row, d radius) before the warp, the
         # touch-up after it
-        coef = np.ascontiguousarray(np.concatenate([coef, _touch_up(scan, band, geo, corr, coef, moving)], axis=1))
+        coef = np.ascontiguousarray(
+            np.concatenate([coef, _touch_up(scan, band, geo, corr, coef, moving)], axis=1)
+        )
     tex = None if scan.texture is None else np.ascontiguousarray(scan.texture, dtype=np.uint8)
     out_range, out_tex = _core.synth_compose(
-        _range32(scan), tex, band.col0, band.field, band.radial, band.weight,
-        periodic, None if corr is None else corr.P, coef, float(correction_radius or 1.0), scale[0], scale[1])
+        _range32(scan),
+        tex,
+        band.col0,
+        band.field,
+        band.radial,
+        band.weight,
+        periodic,
+        None if corr is None else corr.P,
+        coef,
+        float(correction_radius or 1.0),
+        scale[0],
+        scale[1],
+    )
     return Scan(out_range, grid, out_tex, meta)
 
 
@@ -572,10 +696,16 @@ def animate(
     for t in map(float, ts):
         k = _intensities(t, t * kl, t * kr)
         meta = _meta(scan, template, t, t * kl, t * kr)
-        yield _unchanged(scan, meta) if not np.any(k) else _synthesize(scan, neutral, target_points(neutral, full, k),
-                                                                       k, meta, **opts)
+        yield (
+            _unchanged(scan, meta)
+            if not np.any(k)
+            else _synthesize(scan, neutral, target_points(neutral, full, k), k, meta, **opts)
+        )
 
 
 # the synthesis options of apply_expression and their defaults (animate passes them on)
-_SYNTH_DEFAULTS = {n: prm.default for n, prm in inspect.signature(apply_expression).parameters.items()
-                   if n in ("groups", "a", "b", "p", "falloff_deg", "correction_radius")}
+_SYNTH_DEFAULTS = {
+    n: prm.default
+    for n, prm in inspect.signature(apply_expression).parameters.items()
+    if n in ("groups", "a", "b", "p", "falloff_deg", "correction_radius")
+}

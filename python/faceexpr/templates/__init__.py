@@ -78,7 +78,9 @@ def load(name: str) -> ExpressionTemplate:
 
 def reference_head() -> Landmarks:
     """The 42 landmarks (mm, ICT axes) of the mean ICT head the built-in templates were calibrated on."""
-    obj: Any = json.loads(resources.files(__name__).joinpath("reference_head.json").read_text(encoding="utf-8"))
+    obj: Any = json.loads(
+        resources.files(__name__).joinpath("reference_head.json").read_text(encoding="utf-8")
+    )
     lm = Landmarks.from_json(obj)
     if not lm.has_xyz.all():
         raise ValueError("reference_head.json: not all 42 points have xyz")
@@ -99,4 +101,3 @@ def _round(obj: Any, digits: int = 6) -> Any:
 def dumps(template: ExpressionTemplate) -> str:
     """Compact JSON text of a template as the built-ins are stored (6 decimals, no indentation)."""
     return json.dumps(_round(template.to_json()), separators=(",", ":"))
-

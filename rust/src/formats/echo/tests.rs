@@ -7,19 +7,24 @@ use crate::grid::CylGrid;
 use crate::scan::Scan;
 use std::path::PathBuf;
 
-/// The shared real-data folder, or None (the tests that need it then skip with a message).
+/// The shared real-data folder, or None.
 pub(crate) fn data_dir() -> Option<PathBuf> {
     let env = std::env::var_os("FACEEXPR_DATA_DIR").map(PathBuf::from);
     let sib = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
     env.into_iter().chain(std::iter::once(sib)).find(|p| p.is_dir())
 }
 
-fn data_file(rel: &str) -> Option<PathBuf> {
-    let p = data_dir().map(|d| d.join(rel)).filter(|p| p.is_file());
-    if p.is_none() {
-        eprintln!("skipping: {rel} not found (set FACEEXPR_DATA_DIR or provide ../shared/data)");
+/// Why the real-data tests are `#[ignore]`d: `cargo test` reports them as ignored (not as passed)
+/// when the data is absent; `.ci/run` adds `--include-ignored` when `../shared/data` is there.
+const NEEDS_DATA: &str = "needs ../shared/data or FACEEXPR_DATA_DIR (cargo test -- --include-ignored)";
+
+/// A file of the shared real-data folder. Panics (the test fails) when it is missing: the tests
+/// that call this are ignored by default and only run when the data is known to be there.
+fn data_file(rel: &str) -> PathBuf {
+    match data_dir().map(|d| d.join(rel)).filter(|p| p.is_file()) {
+        Some(p) => p,
+        None => panic!("{rel} not found: {NEEDS_DATA}"),
     }
-    p
 }
 
 fn tiny_portable_bytes() -> Vec<u8> {
@@ -66,17 +71,14 @@ fn tiny_in_memory_matches_spec_9_3() {
 }
 
 #[test]
+#[ignore = "needs ../shared/data or FACEEXPR_DATA_DIR (cargo test -- --include-ignored)"]
 fn tiny_vector_files_match_spec() {
-    let Some(p) = data_file("echo-vectors/tiny_cyl.echo") else {
-        return;
-    };
+    let p = data_file("echo-vectors/tiny_cyl.echo");
     let f = read_echo(&p).unwrap();
     assert_eq!(f.header.data_offset, 224);
     assert_eq!(f.header.kind, HeaderKind::Portable);
     check_tiny(&f);
-    let Some(p) = data_file("echo-vectors/tiny_cyl_oldhdr_m68k.bin") else {
-        return;
-    };
+    let p = data_file("echo-vectors/tiny_cyl_oldhdr_m68k.bin");
     let g = read_echo(&p).unwrap();
     assert_eq!(g.header.kind, HeaderKind::Binary(122));
     assert_eq!(g.header.data_offset, 122);
@@ -91,8 +93,9 @@ fn tiny_vector_files_match_spec() {
 }
 
 #[test]
+#[ignore = "needs ../shared/data or FACEEXPR_DATA_DIR (cargo test -- --include-ignored)"]
 fn fran_matches_spec_9_1() {
-    let Some(path) = data_file("fran/fran_cut") else { return };
+    let path = data_file("fran/fran_cut");
     let f = read_echo(&path).unwrap();
     let h = &f.header;
     assert_eq!(h.data_offset, 255);
@@ -292,7 +295,12 @@ fn fused_decode_equals_two_step_decode() {
         assert_eq!(bits(&fused), bits(&two));
         assert!(decode_scan(&f.header, &bytes[off..bytes.len() - 1]).is_err());
     }
-    let Some(p) = data_file("fran/fran_cut") else { return };
+}
+
+#[test]
+#[ignore = "needs ../shared/data or FACEEXPR_DATA_DIR (cargo test -- --include-ignored)"]
+fn fused_decode_equals_two_step_decode_on_fran() {
+    let p = data_file("fran/fran_cut");
     let (h, s) = read_echo_scan(&p).unwrap();
     let t = read_echo(&p).unwrap().to_scan().unwrap();
     assert_eq!(h.data_offset, 255);
