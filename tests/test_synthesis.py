@@ -79,14 +79,29 @@ def _surface_xyz(scan, cols, rows):
     return np.stack([r * np.sin(theta), scan.grid.height(rows), -r * np.cos(theta)], -1)
 
 
-def test_feature_points_reach_their_targets(head):
+@pytest.mark.parametrize(
+    ("method", "worst", "typical"),
+    [
+        # the paper's method forces the surface through every target (an exact correction)
+        ("paper", 0.5, 0.1),
+        # the 3-D method's correction is regularised: close, never pressed exactly
+        ("surface", 1.0, 0.2),
+    ],
+)
+def test_feature_points_reach_their_targets(head, method, worst, typical):
     scan, lm, tpl = head
-    out = apply_expression(scan, lm, tpl, 1.0)
+    out = apply_expression(scan, lm, tpl, 1.0, method=method)
     target = lm.points() + _smile_displacement(lm.points())
     cr = faceexpr.landmarks.project(scan.grid, target)
     got = _surface_xyz(out, cr[:, 0], cr[:, 1])
     err = np.linalg.norm(got - target, axis=-1)
-    assert err.max() < 0.5, dict(zip(SCHEME.codes, np.round(err, 3)))
+    assert err.max() < worst, dict(zip(SCHEME.codes, np.round(err, 3)))
+    assert np.median(err) < typical
+    if method == "surface":  # the reported residuals (the field's own at the points) agree
+        rep = out.meta["synthesis"]["residual_mm"]
+        assert set(rep) == set(SCHEME.codes)
+        assert abs(np.median(list(rep.values())) - np.median(err)) < 0.1
+        assert max(rep.values()) < 1.5 * worst
 
 
 def test_reference_points_and_far_field_stay(head):
@@ -171,9 +186,13 @@ def test_non_finite_intensity(head, bad):
 
 def test_bad_inputs(head):
     scan, lm, tpl = head
+    # one side's reference set complete is enough; neither side complete is an error naming them
     partial = Landmarks.from_points({c: lm[c] for c in SCHEME.codes if c != "en_R"})
-    with pytest.raises(ValueError, match="en_R"):
-        apply_expression(scan, partial, tpl, 1.0)
+    out = apply_expression(scan, partial, tpl, 1.0)
+    assert out.meta["synthesis"]["completed_reference"] == ["en_R"]
+    neither = Landmarks.from_points({c: lm[c] for c in SCHEME.codes if c not in ("en_R", "obi_L")})
+    with pytest.raises(ValueError, match="en_R.*obi_L|obi_L.*en_R"):
+        apply_expression(scan, neither, tpl, 1.0)
     other = ExpressionTemplate(**{**tpl.__dict__, "scheme_version": "other/0"})
     with pytest.raises(ValueError, match="scheme"):
         apply_expression(scan, lm, other, 1.0)

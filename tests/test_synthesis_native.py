@@ -19,9 +19,11 @@ import faceexpr
 import numpy as np
 import pytest
 from faceexpr import _core, morph, templates
-from faceexpr import synthesis as S
+from faceexpr import synthesis as API
 from faceexpr.landmarks import SCHEME
 from faceexpr.scan import Scan
+from faceexpr.synthesis import paper as PAPER
+from faceexpr.synthesis import targets as TG
 
 
 def _rbf_dense(grid, P, coef, radius, scale, weight):
@@ -36,7 +38,7 @@ def _rbf_dense(grid, P, coef, radius, scale, weight):
             period = W * sx
             dx = dx - np.round(dx / period) * period
         d = np.hypot(dx[None, :], (rows * sy - cy)[:, None]) / radius
-        out += np.where(d < 1, S._wendland(d), 0.0)[..., None] * c
+        out += np.where(d < 1, PAPER._wendland(d), 0.0)[..., None] * c
     return out * weight[None, :, None]
 
 
@@ -54,36 +56,36 @@ def _reference(
     grid = scan.grid
     H, W = grid.shape
     periodic = grid.is_periodic
-    k = S._intensities(intensity, left, right)
-    neutral, target = S.expression_targets(scan, lm, tpl, intensity, left=left, right=right)
-    geo = S._geometry(grid, neutral, target)
-    dst, src, attr = S.build_lines(grid, geo, S.line_set())
+    k = TG.intensities(intensity, left, right)
+    neutral, target = API.expression_targets(scan, lm, tpl, intensity, left=left, right=right)
+    geo = PAPER._geometry(grid, neutral, target)
+    dst, src, attr = PAPER.build_lines(grid, geo, API.line_set())
     face = ~np.isin(np.asarray(SCHEME.types), ["REF"]) & np.isfinite(geo.r_src)
     scale = (float(np.median(geo.r_src[face])) * grid.dtheta, grid.dy)
     fxy, fdr = morph.field(
         (H, W), dst, src, a=a, wrap_x=periodic, pixel_scale=scale, attributes=attr
     )
-    w = S._falloff(grid, geo.nose_col, falloff)
+    w = PAPER._falloff(grid, geo.nose_col, falloff)
     yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
     disp = (fxy.astype(np.float64) - np.stack([xx, yy], -1)) * w[None, :, None]
     dr = fdr[..., 0].astype(np.float64) * w[None, :]
     moving = (np.abs(k) > 0) & np.isfinite(geo.r_src)
     T, Sx, r_t = geo.dst[moving], geo.src[moving], geo.r_dst[moving]
-    corr = S._Correction(grid, T, scale, radius, w)
+    corr = PAPER._Correction(grid, T, scale, radius, w)
     P = corr.P
 
     def solve(e):
-        return np.linalg.lstsq(corr.phi, e, rcond=S.RCOND)[0]
+        return np.linalg.lstsq(corr.phi, e, rcond=PAPER.RCOND)[0]
 
-    f0 = T + S._bilinear(disp, T[:, 0], T[:, 1], periodic)
-    dr0 = S._bilinear(dr, T[:, 0], T[:, 1], periodic)
+    f0 = T + PAPER._bilinear(disp, T[:, 0], T[:, 1], periodic)
+    dr0 = PAPER._bilinear(dr, T[:, 0], T[:, 1], periodic)
     coef = np.zeros((len(T), 3))
     for _ in range(3):
         at = corr.phi @ coef
         f_at = f0 + at[:, :2]
         e_xy = Sx - f_at
-        e_xy[:, 0] = S._unwrap_near(e_xy[:, 0], 0.0, W)
-        e_r = r_t - (S._bilinear(scan.range, f_at[:, 0], f_at[:, 1], periodic) + dr0 + at[:, 2])
+        e_xy[:, 0] = PAPER._unwrap_near(e_xy[:, 0], 0.0, W)
+        e_r = r_t - (PAPER._bilinear(scan.range, f_at[:, 0], f_at[:, 1], periodic) + dr0 + at[:, 2])
         coef += solve(np.concatenate([e_xy, np.nan_to_num(e_r)[:, None]], axis=-1))
     c = _rbf_dense(grid, P, coef, radius, scale, w)
     disp += c[..., :2]
@@ -92,8 +94,8 @@ def _reference(
     fsrc = (disp + np.stack([xx, yy], -1)).astype(np.float32)
     rng = np.where(moved, morph.warp(scan.range, fsrc, wrap_x=periodic) + dr, scan.range)
     tex = np.where(moved[..., None], morph.warp(scan.texture, fsrc, wrap_x=periodic), scan.texture)
-    e = r_t - S._bilinear(rng, T[:, 0], T[:, 1], periodic)
-    e = np.where(np.abs(e) <= S.TOUCH_UP_MAX_MM, e, 0.0)
+    e = r_t - PAPER._bilinear(rng, T[:, 0], T[:, 1], periodic)
+    e = np.where(np.abs(e) <= PAPER.TOUCH_UP_MAX_MM, e, 0.0)
     rng = rng + _rbf_dense(grid, P, solve(np.nan_to_num(e)[:, None]), radius, scale, w)[..., 0]
     return rng, tex
 
@@ -126,7 +128,7 @@ def _compare(got: Scan, want_range, want_tex):
 def test_native_pass_matches_the_numpy_reference(head, expression):
     scan, lm = head
     tpl = templates.load(expression)
-    got = S.apply_expression(scan, lm, tpl)
+    got = API.apply_expression(scan, lm, tpl, method="paper")
     _compare(got, *_reference(scan, lm, tpl))
     # the reference moves something: the comparison is not between two copies of the input
     assert np.nanmax(np.abs(got.range - scan.range)) > 1.0
@@ -135,7 +137,7 @@ def test_native_pass_matches_the_numpy_reference(head, expression):
 def test_asymmetric_intensities_match_the_reference(head):
     scan, lm = head
     tpl = templates.load("smile")
-    got = S.apply_expression(scan, lm, tpl, 0.7, left=0.2, right=0.9)
+    got = API.apply_expression(scan, lm, tpl, 0.7, left=0.2, right=0.9, method="paper")
     _compare(got, *_reference(scan, lm, tpl, 0.7, left=0.2, right=0.9))
 
 
@@ -145,18 +147,20 @@ def test_face_across_the_seam_matches_the_reference(head, shift):
     correction's support crosses it."""
     scan, lm = head
     W = scan.grid.n_theta
-    nose = S._cyl(scan.grid, lm.points()[SCHEME.index("prn")][None])[0][0]
+    nose = PAPER._cyl(scan.grid, lm.points()[SCHEME.index("prn")][None])[0][0]
     n = int(round(-nose)) % W + shift % 7  # nose near column 0 (+ a few columns)
     rs, rlm = _rolled(scan, lm, n)
     tpl = templates.load("smile")
-    w = S._falloff(
-        rs.grid, float(S._cyl(rs.grid, rlm.points()[SCHEME.index("prn")][None])[0][0]), (60.0, 85.0)
+    w = PAPER._falloff(
+        rs.grid,
+        float(PAPER._cyl(rs.grid, rlm.points()[SCHEME.index("prn")][None])[0][0]),
+        (60.0, 85.0),
     )
-    assert S._column_band(w) == slice(0, W)  # the all-columns path
-    got = S.apply_expression(rs, rlm, tpl)
+    assert PAPER._column_band(w) == slice(0, W)  # the all-columns path
+    got = API.apply_expression(rs, rlm, tpl, method="paper")
     _compare(got, *_reference(rs, rlm, tpl))
     # and rolling back gives the unrolled result (rotation equivariance, up to float rounding)
-    plain = S.apply_expression(scan, lm, tpl)
+    plain = API.apply_expression(scan, lm, tpl, method="paper")
     back = np.roll(got.range, -n, axis=1)
     ok = ~np.isnan(plain.range)
     assert np.abs(back[ok] - plain.range[ok]).max() < 5e-3
@@ -167,8 +171,10 @@ def test_output_does_not_depend_on_the_thread_count(tmp_path):
         "import sys, numpy as np, faceexpr\n"
         "from faceexpr import templates\n"
         "scan, lm = faceexpr.datasets.synthetic_head(seed=0)\n"
-        "out = faceexpr.apply_expression(scan, lm, templates.load('smile'))\n"
-        "bits = [out.range.view(np.uint32).ravel(), out.texture.ravel().astype(np.uint32)]\n"
+        "bits = []\n"
+        "for m in ('surface', 'paper'):\n"
+        "    out = faceexpr.apply_expression(scan, lm, templates.load('smile'), method=m)\n"
+        "    bits += [out.range.view(np.uint32).ravel(), out.texture.ravel().astype(np.uint32)]\n"
         "np.save(sys.argv[1], np.concatenate(bits))\n"
     )
     results = []
@@ -245,7 +251,7 @@ def test_open_grid_matches_the_reference(head):
         dict(scan.meta),
     )
     tpl = templates.load("smile")
-    got = S.apply_expression(part, lm, tpl)
+    got = API.apply_expression(part, lm, tpl, method="paper")
     _compare(got, *_reference(part, lm, tpl))
     assert np.nanmax(np.abs(got.range - part.range)) > 1.0
 
@@ -254,12 +260,16 @@ def test_animate_frames_are_apply_expression_at_their_intensities(head):
     """animate computes the targets once; each frame must still be exactly apply_expression."""
     scan, lm = head
     tpl = templates.load("smile")
-    frames = list(S.animate(scan, lm, tpl, frames=4, curve="linear", left=0.5, a=20.0))
+    frames = list(
+        API.animate(scan, lm, tpl, frames=4, curve="linear", left=0.5, a=20.0, method="paper")
+    )
     for t, fr in zip(np.linspace(0, 1, 4), frames):
-        one = S.apply_expression(scan, lm, tpl, float(t), left=0.5 * t, right=float(t), a=20.0)
+        one = API.apply_expression(
+            scan, lm, tpl, float(t), left=0.5 * t, right=float(t), a=20.0, method="paper"
+        )
         assert np.array_equal(fr.range, one.range, equal_nan=True) and np.array_equal(
             fr.texture, one.texture
         )
         assert fr.meta["expression"] == one.meta["expression"]
     with pytest.raises(TypeError, match="radius"):
-        next(S.animate(scan, lm, tpl, frames=2, radius=3.0))
+        next(API.animate(scan, lm, tpl, frames=2, radius=3.0, method="paper"))

@@ -188,3 +188,32 @@ def morph_field_adaptive(
     sy: float,
     tolerance: float,
 ) -> tuple[npt.NDArray[np.float32], int, float, float]: ...
+
+# --- 3-D synthesis (rust/src/deform, bindings in rust/src/python/deform.rs) ---
+def lines3d_displacement(
+    points: npt.NDArray[np.float32],
+    from_lines: npt.NDArray[np.float64],
+    to_lines: npt.NDArray[np.float64],
+    normals: npt.NDArray[np.float64],
+    *,
+    a: float,
+    b: float,
+    p: float,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
+def resurface(
+    range: npt.NDArray[np.float32],
+    texture: npt.NDArray[np.uint8] | None,
+    grid: _Grid,
+    displacement: npt.NDArray[np.float32],
+    *,
+    col0: int,
+    row0: int,
+    fill_below_mm: float,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, dict[str, int]]: ...
+def wendland_eval(
+    points: npt.NDArray[np.float32],
+    centres: npt.NDArray[np.float64],
+    coef: npt.NDArray[np.float64],
+    *,
+    radius: float,
+) -> npt.NDArray[np.float64]: ...

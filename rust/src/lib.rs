@@ -17,6 +17,7 @@
 //!   the axis. Missing samples ("voids") are NaN.
 //! * Textures are `H x W x 3` `u8` on the same grid.
 
+pub mod deform;
 pub mod error;
 pub mod formats;
 pub mod grid;

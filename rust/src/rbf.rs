@@ -256,3 +256,110 @@ mod tests {
         assert!(eval_into(&[0.0, 0.0], &[1.0], 1, 1.0, (1.0, 1.0), bx, &mut out[..3]).is_err());
     }
 }
+
+/// Evaluate `sum_k phi(|X - c_k| / radius) coef[k, :]` at 3-D `points` (`M * 3`, f32) into `out`
+/// (`M * n_values`, f64): the smooth correction of 3-D synthesis. `centres` is `n * 3`, `coef`
+/// `n * n_values`. With `coef` the identity (`n_values = n`) at the centres themselves, `out` is
+/// the kernel matrix. Deterministic: each point sums its centres in index order.
+pub fn eval_points_into(
+    centres: &[f64],
+    coef: &[f64],
+    n_values: usize,
+    radius: f64,
+    points: &[f32],
+    out: &mut [f64],
+) -> Result<()> {
+    if centres.len() % 3 != 0 || centres.is_empty() {
+        return Err(Error::invalid(
+            "centres",
+            format!("need n * 3 > 0 values, got {}", centres.len()),
+        ));
+    }
+    let n = centres.len() / 3;
+    if n_values == 0 || coef.len() != n * n_values {
+        return Err(Error::invalid(
+            "coef",
+            format!(
+                "has {} values, {n} centres x {n_values} need {}",
+                coef.len(),
+                n * n_values
+            ),
+        ));
+    }
+    if !(radius.is_finite() && radius > 0.0) {
+        return Err(Error::invalid(
+            "radius",
+            format!("must be finite and > 0, got {radius}"),
+        ));
+    }
+    if centres.iter().chain(coef).any(|v| !v.is_finite()) {
+        return Err(Error::invalid("centres", "centres and coefficients must be finite"));
+    }
+    if points.len() % 3 != 0 || out.len() != points.len() / 3 * n_values {
+        return Err(Error::invalid(
+            "out",
+            format!(
+                "{} point values and {} outputs for {n_values} values per point",
+                points.len(),
+                out.len()
+            ),
+        ));
+    }
+    if let Some(k) = points.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid("points", format!("point {} is not finite", k / 3)));
+    }
+    let inv = 1.0 / radius;
+    let r2 = radius * radius;
+    out.par_chunks_mut(n_values * 64)
+        .zip(points.par_chunks(3 * 64))
+        .for_each(|(o, pts)| {
+            o.iter_mut().for_each(|v| *v = 0.0);
+            for (op, p) in o.chunks_exact_mut(n_values).zip(pts.chunks_exact(3)) {
+                let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+                for (c, ck) in centres.chunks_exact(3).zip(coef.chunks_exact(n_values)) {
+                    let d2 = (x - c[0]).powi(2) + (y - c[1]).powi(2) + (z - c[2]).powi(2);
+                    if d2 >= r2 {
+                        continue;
+                    }
+                    let w = wendland_c2(d2.sqrt() * inv);
+                    op.iter_mut().zip(ck).for_each(|(v, &cv)| *v += w * cv);
+                }
+            }
+        });
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests_3d {
+    use super::*;
+
+    #[test]
+    fn three_d_evaluation_matches_a_direct_sum() {
+        let centres = [0.0, 0.0, 0.0, 10.0, 0.0, 0.0, 0.0, 5.0, 5.0];
+        let coef = [1.0, -2.0, 0.5, 3.0, 2.0, 1.0];
+        let pts = [1.0f32, 1.0, 1.0, 9.0, 0.5, -0.5, 100.0, 0.0, 0.0];
+        let mut out = [0.0; 6];
+        eval_points_into(&centres, &coef, 2, 12.0, &pts, &mut out).unwrap();
+        for (m, p) in pts.chunks(3).enumerate() {
+            for v in 0..2 {
+                let mut want = 0.0;
+                for (k, c) in centres.chunks(3).enumerate() {
+                    let d =
+                        ((p[0] as f64 - c[0]).powi(2) + (p[1] as f64 - c[1]).powi(2) + (p[2] as f64 - c[2]).powi(2))
+                            .sqrt();
+                    let q = d / 12.0;
+                    let phi = if q < 1.0 {
+                        (1.0 - q).powi(4) * (4.0 * q + 1.0)
+                    } else {
+                        0.0
+                    };
+                    want += phi * coef[k * 2 + v];
+                }
+                assert!((out[m * 2 + v] - want).abs() < 1e-12, "{m} {v}");
+            }
+        }
+        assert_eq!(&out[4..], &[0.0, 0.0]); // beyond the support of every centre
+        assert!(eval_points_into(&centres, &coef[1..], 2, 12.0, &pts, &mut out).is_err());
+        assert!(eval_points_into(&centres, &coef, 2, 0.0, &pts, &mut out).is_err());
+    }
+}

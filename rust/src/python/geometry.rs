@@ -14,13 +14,13 @@ use numpy::{
 use pyo3::prelude::*;
 
 /// `(n_theta, n_height, dtheta, dy, theta0, y0)` as `CylGrid::as_tuple()` gives it.
-type GridTuple = (usize, usize, f64, f64, f64, f64);
+pub(super) type GridTuple = (usize, usize, f64, f64, f64, f64);
 
-fn grid_of(g: GridTuple) -> PyResult<CylGrid> {
+pub(super) fn grid_of(g: GridTuple) -> PyResult<CylGrid> {
     Ok(CylGrid::new(g.0, g.1, g.2, g.3, g.4, g.5)?)
 }
 
-fn check_shape(arg: &'static str, got: &[usize], want: &[usize]) -> PyResult<()> {
+pub(super) fn check_shape(arg: &'static str, got: &[usize], want: &[usize]) -> PyResult<()> {
     if got != want {
         return Err(Error::invalid(arg, format!("has shape {got:?}, expected {want:?}")).into());
     }

@@ -5,6 +5,7 @@
 use pyo3::prelude::*;
 
 mod adaptive;
+mod deform;
 mod errors;
 mod formats;
 mod geometry;
@@ -18,6 +19,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     adaptive::register(m)?;
+    deform::register(m)?;
     formats::register(m)?;
     geometry::register(m)?;
     morph::register(m)?;

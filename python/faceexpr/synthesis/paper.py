@@ -1,177 +1,56 @@
-"""Expression synthesis: put a template on anyone's neutral scan (the paper's section 4, extended).
+"""The paper's own synthesis (section 4 of Tatsuno, Yokoya & Takemura 1995), extended on the
+cylinder: ``method="paper"`` of :func:`faceexpr.apply_expression`.
 
-Pipeline of :func:`apply_expression`:
+1. neutral and target feature points projected to fractional (col, row) and radius on the grid;
+2. the scheme's line set drives one cylindrical Beier-Neely field (periodic theta on a whole
+   turn, metric pixel scale), whose line attributes carry the radial change;
+3. beyond the paper: the displacement fades to zero between ``falloff_deg[0]`` and
+   ``falloff_deg[1]`` degrees from the nose's longitude, and a compactly supported radial-basis
+   correction (Wendland C2, ``correction_radius`` mm) makes the field meet every target exactly;
+4. the same field warps the range image and the texture; the range gains the radial change, and a
+   last radial touch-up meets each target on the warped range itself.
 
-1. the subject's own head frame from its reference points; target feature points
-   ``P + k (da A + db B + dc C)`` with the intensity ``k`` (per side when ``left``/``right`` are given);
-2. neutral and target points projected to fractional (col, row) and radius on the scan's grid;
-3. the scheme's line set (muscle vectors, stationary anchors on rigid parts, far-field anchors; the
-   package table ``faceexpr/data/lines.csv``) drives one cylindrical Beier-Neely field (periodic
-   theta, metric pixel scale), whose line attributes carry the radial change;
-4. beyond the paper: the displacement fades to zero between ``falloff_deg[0]`` and
-   ``falloff_deg[1]`` degrees from the nose (Beier-Neely weights never reach zero, so without it
-   the back of the head drifts), and a compactly supported radial-basis correction (Wendland C2,
-   ``correction_radius`` mm) makes the field meet every feature point's target exactly;
-5. the same field warps the range image and the texture; the range gains the radial change, and
-   a last radial touch-up (the same kernel) meets each target on the warped range itself.
+It works about the scanner's axis, so it is only as good as the head is centred on it (the 3-D
+method, :mod:`faceexpr.synthesis.surface`, is not). Open grids (less than a whole turn) are
+unwrapped with the period of a whole turn, ``2 pi / dtheta`` columns, never the grid's width.
 
-Where the work is done: Python computes the targets, the lines and the two small correction
-systems (42 x 42); the native core computes the field on the columns the falloff lets move
-(``_core.synth_field``) and then everything per pixel in one pass (``_core.synth_compose``:
-falloff, correction, both warps, composition, touch-up); ``_core.synth_probe`` gives the composed
-range at the few pixels the touch-up is solved from. ``benchmarks/bench_synthesis.py`` reports
-the split.
+Where the work is done: Python computes the lines and the two small correction systems (42 x 42);
+the native core computes the field on the columns the falloff lets move (``_core.synth_field``)
+and everything per pixel in one pass (``_core.synth_compose``); ``_core.synth_probe`` gives the
+composed range at the few pixels the touch-up is solved from.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import inspect
 import math
-from collections.abc import Iterator, Sequence
-from functools import cache, lru_cache
-from importlib import resources
+from collections.abc import Sequence
 
 import numpy as np
 
-from . import _core, morph
-from .landmarks import SCHEME, Landmarks, lookup
-from .scan import CylGrid, Scan
-from .study import ExpressionTemplate
+from .. import _core, morph
+from ..landmarks import SCHEME
+from ..scan import CylGrid, Scan
+from .lines import LineSpec, line_set, line_table
 
 TOUCH_UP_MAX_MM = 1.5  # largest radial residual the final touch-up corrects
 RCOND = 1e-3  # relative singular-value cut of the correction's least squares
 
-__all__ = ["LineSpec", "line_set", "expression_targets", "apply_expression", "animate", "ease"]
-
-
-@dataclasses.dataclass(frozen=True)
-class LineSpec:
-    """One segment of the line set: endpoints are landmark codes or anchors ``A@B+d``.
-
-    An anchor ``A@B+d`` is the point at the longitude of landmark ``A`` and the height of
-    landmark ``B`` plus ``d`` mm; anchors never move. ``wrap`` segments run round the back of the
-    head instead of across the face.
-    """
-
-    start: str
-    end: str
-    group: int
-    wrap: bool
-    note: str
-
-
-@lru_cache(maxsize=1)
-def _all_lines() -> tuple[LineSpec, ...]:
-    text = resources.files("faceexpr").joinpath("data/lines.csv").read_text(encoding="utf-8")
-    out = []
-    for row in csv.DictReader(text.splitlines()):
-        note = row.get("note", "") or ""
-        out.append(
-            LineSpec(
-                row["code_from"], row["code_to"], int(row["group"]), note.startswith("wrap"), note
-            )
-        )
-    return tuple(out)
-
-
-def line_set(groups: Sequence[int] = (1, 2, 3)) -> list[LineSpec]:
-    """The scheme's line set (package data ``lines.csv``), restricted to ``groups``.
-
-    Group 1: muscle lines; 2: stationary anchors on rigid parts; 3: far-field anchors.
-    """
-    bad = sorted(set(groups) - {1, 2, 3})
-    if bad:
-        raise ValueError(f"groups must be among 1, 2, 3, got {bad}")
-    return [ln for ln in _all_lines() if ln.group in groups]
-
-
-def ease(t: np.ndarray | float, curve: str = "ease-in-out") -> np.ndarray:
-    """Map times in [0, 1] to intensities: ``linear``, ``ease-in-out`` (smoothstep) or ``sine``
-    (0 -> 1 -> 0, for a loop)."""
-    t = np.clip(np.asarray(t, dtype=np.float64), 0.0, 1.0)
-    if curve == "linear":
-        return t
-    if curve == "ease-in-out":
-        return t * t * (3.0 - 2.0 * t)
-    if curve == "sine":
-        return np.sin(np.pi * t) ** 2
-    raise ValueError(f"curve must be 'linear', 'ease-in-out' or 'sine', got {curve!r}")
-
-
-# ---------------------------------------------------------------------------------------------
-# targets
-
-
-def _intensities(intensity: float, left: float | None, right: float | None) -> np.ndarray:
-    """Per-point intensity (42,): sides R/L take ``right``/``left`` when given, midline their mean."""
-    for name, v in (("intensity", intensity), ("left", left), ("right", right)):
-        if v is not None and not math.isfinite(float(v)):
-            raise ValueError(f"{name} must be finite, got {v}")
-    kr = float(intensity if right is None else right)
-    kl = float(intensity if left is None else left)
-    sides = np.asarray(SCHEME.sides)
-    k = np.full(len(SCHEME), 0.5 * (kr + kl))
-    k[sides == "R"] = kr
-    k[sides == "L"] = kl
-    return k
-
-
-def _neutral_points(scan: Scan, landmarks: Landmarks) -> np.ndarray:
-    if not isinstance(landmarks, Landmarks):
-        raise TypeError(f"landmarks must be a faceexpr.Landmarks, got {type(landmarks).__name__}")
-    if landmarks.scheme.version != SCHEME.version:
-        raise ValueError(
-            f"landmarks use scheme {landmarks.scheme.version!r}, this faceexpr uses {SCHEME.version!r}"
-        )
-    lm = landmarks
-    if not np.all(lm.has_xyz):
-        if not np.all(lm.has_xyz | lm.has_image):
-            missing = [c for c, ok in zip(lm.scheme.codes, lm.has_xyz | lm.has_image) if not ok]
-            raise ValueError(
-                f"landmarks missing (neither xyz nor image coordinates): {', '.join(missing)}"
-            )
-        lm = lookup(scan, lm)
-    return np.asarray(lm.points(), dtype=np.float64)
-
-
-def target_points(points: np.ndarray, full: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """Targets (42, 3) mm at per-point intensity ``k`` (42,) given the targets ``full`` at
-    intensity 1: the template's (a, b, c) change maps to a displacement linear in the intensity
-    (whatever the template's frame), so a per-point ``k`` scales it."""
-    return points + k[:, None] * (full - points)
-
-
-def expression_targets(
-    scan: Scan,
-    landmarks: Landmarks,
-    template: ExpressionTemplate,
-    intensity: float = 1.0,
-    *,
-    left: float | None = None,
-    right: float | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The neutral feature points and their targets under ``template``, as used by
-    :func:`apply_expression`.
-
-    Returns
-    -------
-    neutral, target : ndarray, shape (42, 3), float64
-        Millimetres, scheme order; landmarks given only as image coordinates are looked up on ``scan``.
-    """
-    template.check_scheme(landmarks.scheme if isinstance(landmarks, Landmarks) else SCHEME)
-    k = _intensities(intensity, left, right)
-    neutral, full = _full_targets(scan, landmarks, template)
-    return neutral, target_points(neutral, full, k)
+__all__ = ["build_lines", "synthesize"]
 
 
 # ---------------------------------------------------------------------------------------------
 # lines
 
 
+def _turn(grid: CylGrid) -> float:
+    """Columns per whole turn, ``2 pi / dtheta``: the period of longitudes on any grid (an open
+    grid's width is not a period; wrapping with it would move the back of a partial cylinder)."""
+    return 2.0 * math.pi / grid.dtheta
+
+
 def _cyl(grid: CylGrid, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    col = np.mod((np.arctan2(xyz[..., 0], -xyz[..., 2]) - grid.theta0) / grid.dtheta, grid.n_theta)
+    col = np.mod((np.arctan2(xyz[..., 0], -xyz[..., 2]) - grid.theta0) / grid.dtheta, _turn(grid))
     row = (grid.n_height - 1) - (xyz[..., 1] - grid.y0) / grid.dy
     return col, row, np.hypot(xyz[..., 0], xyz[..., 2])
 
@@ -194,41 +73,11 @@ class _Geometry:
 def _geometry(grid: CylGrid, neutral: np.ndarray, target: np.ndarray) -> _Geometry:
     cs, rs, r_s = _cyl(grid, neutral)
     cd, rd, r_d = _cyl(grid, target)
-    W = float(grid.n_theta)
+    W = _turn(grid)
     nose = float(cs[SCHEME.index("prn")])
     cs = _unwrap_near(cs, nose, W)
     cd = _unwrap_near(cd, cs, W)
     return _Geometry(np.stack([cs, rs], -1), np.stack([cd, rd], -1), r_s, r_d, nose)
-
-
-@cache
-def _parse_endpoint(code: str) -> tuple[int, int, float]:
-    """``code`` -> (landmark index, -1, 0) or, for an anchor ``A@B+d``, (index of A, index of B, d mm)."""
-    if "@" not in code:
-        return SCHEME.index(code), -1, 0.0
-    lon, rest = code.split("@", 1)
-    sign = 1.0 if "+" in rest else -1.0
-    base, _, d = rest.replace("-", "+").partition("+")
-    try:
-        return SCHEME.index(lon), SCHEME.index(base), sign * float(d or 0.0)
-    except (KeyError, ValueError) as e:
-        raise ValueError(
-            f"line endpoint {code!r} is not 'A@B+d' with landmark codes A, B: {e}"
-        ) from None
-
-
-@lru_cache(maxsize=32)
-def _line_table(
-    specs: tuple[LineSpec, ...],
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Endpoints of ``specs`` parsed once: landmark index (N, 2), anchor base index (N, 2; -1 for
-    a landmark), anchor height offset mm (N, 2), and the wrap flags (N,)."""
-    ends = np.array(
-        [[_parse_endpoint(ln.start), _parse_endpoint(ln.end)] for ln in specs], dtype=np.float64
-    )
-    ends = ends.reshape(len(specs), 2, 3)
-    wrap = np.array([ln.wrap for ln in specs], dtype=bool)
-    return ends[..., 0].astype(np.int64), ends[..., 1].astype(np.int64), ends[..., 2], wrap
 
 
 def build_lines(
@@ -241,10 +90,10 @@ def build_lines(
     never moves. Columns are unwrapped: Q next to P, the source next to the destination, and a
     ``wrap`` line that would cross the face goes round the back instead.
     """
-    W = float(grid.n_theta)
+    W = _turn(grid)
     if len(specs) == 0:
         return np.zeros((0, 2, 2)), np.zeros((0, 2, 2)), np.zeros((0, 2, 1))
-    idx, base, d, wrap = _line_table(tuple(specs))
+    idx, base, d, wrap = line_table(tuple(specs))
     anchor = base >= 0
     fixed = np.stack([geo.src[idx, 0], geo.src[np.maximum(base, 0), 1] - d / grid.dy], -1)
     dst = np.where(anchor[..., None], fixed, geo.dst[idx])
@@ -275,7 +124,7 @@ def _falloff(grid: CylGrid, nose_col: float, falloff_deg: tuple[float, float]) -
         raise ValueError(f"falloff_deg must satisfy 0 <= inner < outer <= 180, got {falloff_deg}")
     d = (
         np.abs(
-            _unwrap_near(np.arange(grid.n_theta, dtype=np.float64), nose_col, grid.n_theta)
+            _unwrap_near(np.arange(grid.n_theta, dtype=np.float64), nose_col, _turn(grid))
             - nose_col
         )
         * grid.dtheta
@@ -412,7 +261,7 @@ def _solve_correction(
 ) -> np.ndarray:
     """Coefficients (n, 3) that make the field meet every active feature point: at each target
     pixel T_k the field must return the neutral position S_k and the range the target radius."""
-    periodic, W = scan.grid.is_periodic, scan.grid.n_theta
+    periodic, W = scan.grid.is_periodic, _turn(scan.grid)
     T, S, r_target = geo.dst[active], geo.src[active], geo.r_dst[active]
     # The correction is linear in its coefficients, so the iterations run on the centres alone
     # (the kernel matrix gives the correction there); the grid is evaluated once, natively.
@@ -464,124 +313,15 @@ def _touch_up(
     return corr.solve(np.nan_to_num(e)[:, None])
 
 
+def _copy(texture: np.ndarray | None) -> np.ndarray | None:
+    return None if texture is None else texture.copy()
+
+
 def _range32(scan: Scan) -> np.ndarray:
     return np.ascontiguousarray(scan.range, dtype=np.float32)
 
 
-# ---------------------------------------------------------------------------------------------
-# public API
-
-
-def apply_expression(
-    scan: Scan,
-    landmarks: Landmarks,
-    template: ExpressionTemplate,
-    intensity: float = 1.0,
-    *,
-    left: float | None = None,
-    right: float | None = None,
-    groups: Sequence[int] = (1, 2, 3),
-    a: float = 25.0,
-    b: float = 2.0,
-    p: float = 0.5,
-    falloff_deg: tuple[float, float] | None = (60.0, 85.0),
-    correction_radius: float | None = 60.0,
-) -> Scan:
-    """Give a neutral scan the expression of ``template``.
-
-    Parameters
-    ----------
-    scan : Scan
-        The neutral scan (never modified). Periodic grids wrap in theta.
-    landmarks : Landmarks
-        The scan's 42 points (xyz mm, or image coordinates which are looked up on ``scan``).
-    template : ExpressionTemplate
-        Change of (a, b, c) per point; its scheme version must match the landmarks'.
-    intensity : float
-        0 returns the input unchanged, 1 the full template; any finite value extrapolates.
-    left, right : float, optional
-        Separate intensities for the left/right points (midline points take their mean).
-    groups : sequence of int
-        Line groups of :func:`line_set` to use.
-    a, b, p : float
-        Beier-Neely parameters; ``a`` in millimetres (the field uses the metric pixel scale).
-        The default ``a = 25`` mm is much smoother than the image-morphing habit of ``a ~ 1``
-        pixel: a face deforms smoothly between its muscle lines, and on held-out ICT identities it
-        lowers the surface error of ``a = 1`` mm once the correction is on
-        (``benchmarks/RESULTS_synthesis.md``).
-    falloff_deg : (float, float) or None
-        The displacement fades from 1 to 0 between these angular distances (degrees) from the
-        nose's longitude; None disables it (plain Beier-Neely far field).
-    correction_radius : float or None
-        Radius (mm) of the exact correction at the feature points; None disables it.
-
-    Returns
-    -------
-    Scan
-        New range (float32, NaN voids kept) and texture (uint8) on the same grid;
-        ``meta["expression"]`` records what was applied.
-    """
-    _check_inputs(scan, landmarks, template)
-    k = _intensities(intensity, left, right)
-    meta = _meta(scan, template, intensity, left, right)
-    if not np.any(k):
-        return _unchanged(scan, meta)
-    neutral, full = _full_targets(scan, landmarks, template)
-    return _synthesize(
-        scan,
-        neutral,
-        target_points(neutral, full, k),
-        k,
-        meta,
-        groups=groups,
-        a=a,
-        b=b,
-        p=p,
-        falloff_deg=falloff_deg,
-        correction_radius=correction_radius,
-    )
-
-
-def _check_inputs(scan: Scan, landmarks: Landmarks, template: ExpressionTemplate) -> None:
-    if not isinstance(scan, Scan):
-        raise TypeError(f"scan must be a faceexpr.Scan, got {type(scan).__name__}")
-    if not isinstance(template, ExpressionTemplate):
-        raise TypeError(f"template must be an ExpressionTemplate, got {type(template).__name__}")
-    template.check_scheme(landmarks.scheme if isinstance(landmarks, Landmarks) else SCHEME)
-
-
-def _meta(
-    scan: Scan,
-    template: ExpressionTemplate,
-    intensity: float,
-    left: float | None,
-    right: float | None,
-) -> dict:
-    meta = dict(scan.meta)
-    meta["expression"] = {
-        "template": template.expression,
-        "intensity": float(intensity),
-        "left": left,
-        "right": right,
-    }
-    return meta
-
-
-def _unchanged(scan: Scan, meta: dict) -> Scan:
-    return Scan(
-        scan.range.copy(), scan.grid, None if scan.texture is None else scan.texture.copy(), meta
-    )
-
-
-def _full_targets(
-    scan: Scan, landmarks: Landmarks, template: ExpressionTemplate
-) -> tuple[np.ndarray, np.ndarray]:
-    """Neutral points and their targets at intensity 1, (42, 3) mm each."""
-    neutral = _neutral_points(scan, landmarks)
-    return neutral, template.apply(neutral, intensity=1.0)
-
-
-def _synthesize(
+def synthesize(
     scan: Scan,
     neutral: np.ndarray,
     target: np.ndarray,
@@ -609,7 +349,7 @@ def _synthesize(
     # from the seam); otherwise all columns are.
     cols = _column_band(w)
     if cols.stop == cols.start:  # a falloff narrower than one column: nothing moves
-        return _unchanged(scan, meta)
+        return Scan(scan.range.copy(), grid, _copy(scan.texture), meta)
     periodic = grid.is_periodic
     fxy, fdr = _core.synth_field(
         H,
@@ -664,48 +404,3 @@ def _column_band(weight: np.ndarray) -> slice:
     if hi - lo == nz.size and lo > 0 and hi < len(weight):
         return slice(lo, hi)
     return slice(0, len(weight))
-
-
-def animate(
-    scan: Scan,
-    landmarks: Landmarks,
-    template: ExpressionTemplate,
-    frames: int = 30,
-    curve: str = "ease-in-out",
-    *,
-    left: float | None = None,
-    right: float | None = None,
-    **params,
-) -> Iterator[Scan]:
-    """Frames of the expression growing from neutral to full intensity.
-
-    Yields ``frames`` scans at intensities ``ease(t, curve)`` for ``t`` evenly spaced in [0, 1]
-    (``curve="sine"`` gives a 0 -> 1 -> 0 loop). ``left``/``right`` scale each side's peak.
-    """
-    if not isinstance(frames, int) or frames < 1:
-        raise ValueError(f"frames must be a positive int, got {frames!r}")
-    _check_inputs(scan, landmarks, template)
-    ts = ease(np.linspace(0.0, 1.0, frames) if frames > 1 else np.ones(1), curve)
-    kl = 1.0 if left is None else float(left)
-    kr = 1.0 if right is None else float(right)
-    opts = {**_SYNTH_DEFAULTS, **params}
-    unknown = sorted(set(opts) - set(_SYNTH_DEFAULTS))
-    if unknown:
-        raise TypeError(f"animate() got unexpected keyword arguments: {', '.join(unknown)}")
-    neutral, full = _full_targets(scan, landmarks, template)  # the same for every frame
-    for t in map(float, ts):
-        k = _intensities(t, t * kl, t * kr)
-        meta = _meta(scan, template, t, t * kl, t * kr)
-        yield (
-            _unchanged(scan, meta)
-            if not np.any(k)
-            else _synthesize(scan, neutral, target_points(neutral, full, k), k, meta, **opts)
-        )
-
-
-# the synthesis options of apply_expression and their defaults (animate passes them on)
-_SYNTH_DEFAULTS = {
-    n: prm.default
-    for n, prm in inspect.signature(apply_expression).parameters.items()
-    if n in ("groups", "a", "b", "p", "falloff_deg", "correction_radius")
-}

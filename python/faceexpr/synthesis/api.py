@@ -1,0 +1,371 @@
+"""The public synthesis API: :func:`apply_expression`, :func:`animate`, :func:`expression_targets`."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import numpy as np
+
+from ..landmarks import SCHEME, Landmarks
+from ..scan import Scan
+from ..study import ExpressionTemplate
+from . import paper, surface
+from .targets import FeaturePoints, feature_points, full_targets, intensities, target_points
+
+__all__ = [
+    "apply_expression",
+    "apply_targets",
+    "animate",
+    "expression_targets",
+    "ease",
+    "METHODS",
+    "DEFAULTS",
+]
+
+#: The synthesis methods: ``"surface"`` (3-D, the default) and ``"paper"`` (the 1995 paper's
+#: range-image morph about the scanner's axis, section 4, kept as its literal reproduction).
+METHODS = ("surface", "paper")
+
+#: Defaults of each method's options. The surface defaults were chosen on ICT identities disjoint
+#: from every reported head (``benchmarks/synthesis/tune_surface.py``: seeds 2000-2004); the paper
+#: defaults are the previous release's (``benchmarks/RESULTS_synthesis.md``).
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "surface": dict(
+        groups=(1, 2, 3),
+        a=25.0,
+        b=2.0,
+        p=0.5,
+        falloff_deg=(60.0, 85.0),
+        reach_mm=(40.0, 80.0),
+        smoothing=0.01,
+        correction_radius=120.0,
+    ),
+    "paper": dict(
+        groups=(1, 2, 3),
+        a=25.0,
+        b=2.0,
+        p=0.5,
+        falloff_deg=(60.0, 85.0),
+        correction_radius=60.0,
+    ),
+}
+
+#: Displacements shorter than this (mm) count as none: at intensity 0 the field is zero up to
+#: rounding, and the scan comes back bit for bit.
+ZERO_MM = 1e-6
+
+
+def ease(t: np.ndarray | float, curve: str = "ease-in-out") -> np.ndarray:
+    """Map times in [0, 1] to intensities: ``linear``, ``ease-in-out`` (smoothstep) or ``sine``
+    (0 -> 1 -> 0, for a loop)."""
+    t = np.clip(np.asarray(t, dtype=np.float64), 0.0, 1.0)
+    if curve == "linear":
+        return t
+    if curve == "ease-in-out":
+        return t * t * (3.0 - 2.0 * t)
+    if curve == "sine":
+        return np.sin(np.pi * t) ** 2
+    raise ValueError(f"curve must be 'linear', 'ease-in-out' or 'sine', got {curve!r}")
+
+
+def _check_inputs(scan: Scan, landmarks: Landmarks, template: ExpressionTemplate) -> None:
+    if not isinstance(scan, Scan):
+        raise TypeError(f"scan must be a faceexpr.Scan, got {type(scan).__name__}")
+    if not isinstance(landmarks, Landmarks):
+        raise TypeError(f"landmarks must be a faceexpr.Landmarks, got {type(landmarks).__name__}")
+    if not isinstance(template, ExpressionTemplate):
+        raise TypeError(f"template must be an ExpressionTemplate, got {type(template).__name__}")
+    template.check_scheme(landmarks.scheme)
+
+
+def _options(method: str, given: dict[str, Any]) -> dict[str, Any]:
+    """The method's options: its defaults, overridden by the non-None ``given`` ones."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    allowed = DEFAULTS[method]
+    extra = sorted(k for k, v in given.items() if v is not None and k not in allowed)
+    if extra:
+        raise TypeError(f"method {method!r} takes no option(s) {', '.join(extra)}")
+    unknown = sorted(set(given) - set(DEFAULTS["surface"]) - set(DEFAULTS["paper"]))
+    if unknown:
+        raise TypeError(f"unexpected keyword argument(s): {', '.join(unknown)}")
+    opts = {k: given.get(k) if given.get(k) is not None else v for k, v in allowed.items()}
+    opts["groups"] = tuple(opts["groups"] or ())
+    for name in ("a", "b", "p"):
+        v = opts[name]
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise TypeError(f"{name} must be a real number, got {type(v).__name__} {v!r}")
+        if not math.isfinite(float(v)):
+            raise ValueError(f"{name} must be finite, got {v}")
+    return opts
+
+
+def _meta(scan: Scan, name: str, k_args: tuple, method: str, opts: dict) -> dict:
+    intensity, left, right = k_args
+    meta = dict(scan.meta)
+    meta["expression"] = {
+        "template": name,
+        "intensity": float(intensity),
+        "left": left,
+        "right": right,
+        "method": method,
+        "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in opts.items()},
+    }
+    return meta
+
+
+def _points_report(fp: FeaturePoints, completed: tuple[str, ...]) -> dict[str, Any]:
+    return {
+        "missing_points": list(fp.missing),
+        "completed_reference": list(completed),
+        "snapped_mm": {
+            c: round(float(v), 4) for c, v in zip(SCHEME.codes, fp.snapped_mm) if np.isfinite(v)
+        },
+    }
+
+
+def expression_targets(
+    scan: Scan,
+    landmarks: Landmarks,
+    template: ExpressionTemplate,
+    intensity: float = 1.0,
+    *,
+    left: float | None = None,
+    right: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The neutral feature points and their targets under ``template``, as
+    :func:`apply_expression` uses them.
+
+    Landmark xyz are snapped onto the scan's surface, image coordinates looked up on it; a point
+    on a void or not given is missing (a NaN row). A missing reference point of the template's
+    side is completed for the frame when the other side's reference set is complete.
+
+    Returns
+    -------
+    neutral, target : ndarray, shape (42, 3), float64
+        Millimetres, scheme order; NaN rows for missing points.
+
+    Raises
+    ------
+    ValueError
+        Neither side's reference set complete; a landmark more than 20 mm off the surface or with a
+        partly non-finite row (naming the code); a non-finite intensity.
+    """
+    _check_inputs(scan, landmarks, template)
+    k = intensities(intensity, left, right)
+    fp = feature_points(scan, landmarks)
+    full, _ = full_targets(fp.points, template)
+    return fp.points, target_points(fp.points, full, k)
+
+
+class _Job:
+    """One scan + landmarks + template (or explicit targets): the parts shared by every
+    intensity."""
+
+    def __init__(
+        self,
+        scan: Scan,
+        landmarks: Landmarks,
+        template: ExpressionTemplate | np.ndarray,
+        method: str,
+        opts: dict[str, Any],
+    ) -> None:
+        self.scan, self.method, self.opts = scan, method, opts
+        self.completed: tuple[str, ...] = ()
+        if isinstance(template, np.ndarray):
+            self.name = "targets"
+            self.fp = feature_points(scan, landmarks)
+            self.full = template
+        else:
+            _check_inputs(scan, landmarks, template)
+            self.name = template.expression
+            self.fp = feature_points(scan, landmarks)
+            self.full, self.completed = full_targets(self.fp.points, template)
+        self.surface = None
+        if method == "surface":
+            from .targets import complete_points
+
+            filled, _ = complete_points(self.fp.points)
+            self.surface = surface.prepare(scan, self.fp.points, filled, **opts)
+
+    def run(self, k_args: tuple) -> Scan:
+        k = intensities(*k_args)
+        meta = _meta(self.scan, self.name, k_args, self.method, self.opts)
+        target = target_points(self.fp.points, self.full, k)
+        report = _points_report(self.fp, self.completed)
+        if self.surface is not None:
+            out, rep = surface.synthesize(self.surface, target, meta, zero_mm=ZERO_MM)
+        else:
+            out, rep = self._paper(target, k, meta)
+        out.meta["synthesis"] = {**report, **rep}
+        return out
+
+    def _paper(self, target: np.ndarray, k: np.ndarray, meta: dict) -> tuple[Scan, dict]:
+        o = self.opts
+        if not np.any(k):  # the paper's field at intensity 0 is the identity
+            tex = None if self.scan.texture is None else self.scan.texture.copy()
+            return Scan(self.scan.range.copy(), self.scan.grid, tex, meta), {}
+        out = paper.synthesize(
+            self.scan,
+            self.fp.points,
+            target,
+            k,
+            meta,
+            groups=o["groups"],
+            a=o["a"],
+            b=o["b"],
+            p=o["p"],
+            falloff_deg=o["falloff_deg"],
+            correction_radius=o["correction_radius"],
+        )
+        present = np.isfinite(target).all(axis=1)
+        return out, {"residual_mm": {}, "targets_present": int(present.sum())}
+
+
+def apply_expression(
+    scan: Scan,
+    landmarks: Landmarks,
+    template: ExpressionTemplate,
+    intensity: float = 1.0,
+    *,
+    left: float | None = None,
+    right: float | None = None,
+    method: str = "surface",
+    groups: Sequence[int] | None = None,
+    a: float | None = None,
+    b: float | None = None,
+    p: float | None = None,
+    falloff_deg: tuple[float, float] | None = None,
+    reach_mm: tuple[float, float] | None = None,
+    smoothing: float | None = None,
+    correction_radius: float | None = None,
+) -> Scan:
+    """Give a neutral scan the expression of ``template``.
+
+    Parameters
+    ----------
+    scan : Scan
+        The neutral scan (never modified). Any grid: whole turn or partial cylinder.
+    landmarks : Landmarks
+        The scan's feature points: xyz (snapped onto the surface; more than 20 mm off is an
+        error) and/or image coordinates (looked up). Partial sets are accepted: a point missing
+        or on a void drops the lines that use it (listed in ``meta["synthesis"]``); the reference
+        set of at least one side (earlobe, inner eye corner, nose tip) must be complete.
+    template : ExpressionTemplate
+        Change of (a, b, c) per point; its scheme version must match the landmarks'.
+    intensity : float
+        0 gives the input back, 1 the full template; continuous in between (one code path);
+        any finite value extrapolates.
+    left, right : float, optional
+        Separate intensities for the left/right points (midline points take their mean).
+    method : {"surface", "paper"}
+        ``"surface"`` (default): the 3-D feature-line field moves the scan's own surface
+        (:mod:`faceexpr.synthesis.surface`), independent of the scanner's axis. ``"paper"``: the
+        1995 paper's cylindrical morph of the range image (:mod:`faceexpr.synthesis.paper`).
+    groups : sequence of int, optional
+        Line groups of :func:`faceexpr.synthesis.line_set`.
+    a, b, p : float, optional
+        Beier-Neely parameters (``a`` in mm).
+    falloff_deg : (float, float), optional
+        The displacement fades from 1 to 0 between these angles (degrees) from the nose: about
+        the head's own vertical axis for ``"surface"``, about the scanner's for ``"paper"``.
+    reach_mm : (float, float), optional
+        ``"surface"`` only: the field fades to 0 between these distances (mm) from the nearest
+        feature line.
+    smoothing : float, optional
+        ``"surface"`` only: regularisation of the smooth correction of the residuals at the
+        feature points (a ridge added to the kernel matrix, relative to the kernel's value 1 at
+        its centre): larger is smoother, never an exact interpolation.
+    correction_radius : float or None, optional
+        Radius (mm) of the correction at the feature points; ``"surface"``: its Wendland kernel's
+        support (None or 0 turns it off); ``"paper"``: its exact correction.
+
+    Defaults of the options are in :data:`faceexpr.synthesis.DEFAULTS` per method.
+
+    Returns
+    -------
+    Scan
+        New range (float32, NaN voids) and texture (uint8) on the same grid.
+        ``meta["expression"]`` records the template, intensities, method and options;
+        ``meta["synthesis"]`` the missing points, snapping distances, completed reference
+        points, dropped lines, ``residual_mm`` (target vs achieved per point, ``"surface"``) and
+        the resurfacing counts.
+    """
+    given = dict(
+        groups=groups,
+        a=a,
+        b=b,
+        p=p,
+        falloff_deg=falloff_deg,
+        reach_mm=reach_mm,
+        smoothing=smoothing,
+        correction_radius=correction_radius,
+    )
+    opts = _options(method, given)
+    job = _Job(scan, landmarks, template, method, opts)
+    return job.run((intensity, left, right))
+
+
+def apply_targets(
+    scan: Scan,
+    landmarks: Landmarks,
+    targets: np.ndarray,
+    intensity: float = 1.0,
+    *,
+    method: str = "surface",
+    **options: Any,
+) -> Scan:
+    """Move the scan's feature points to explicit ``targets`` instead of a template's.
+
+    For expression fields that no template holds (another face model's shapes, a measured
+    expressive scan of the same person). ``targets`` is ``(42, 3)`` float mm in the scan's axes,
+    scheme order, NaN rows where a point has no target (it then stays where it is); the
+    neutral points are the landmarks snapped onto ``scan`` as in :func:`apply_expression`, whose
+    ``method`` and options this takes.
+    """
+    if not isinstance(scan, Scan):
+        raise TypeError(f"scan must be a faceexpr.Scan, got {type(scan).__name__}")
+    t = np.array(targets, dtype=np.float64)
+    if t.shape != (len(SCHEME), 3):
+        raise ValueError(f"targets must have shape ({len(SCHEME)}, 3), got {t.shape}")
+    bad = ~(np.isfinite(t).all(axis=1) | np.isnan(t).all(axis=1))
+    if bad.any():
+        raise ValueError(
+            f"targets not finite for {', '.join(SCHEME.codes[i] for i in np.flatnonzero(bad))}"
+        )
+    opts = _options(method, options)
+    job = _Job(scan, landmarks, t, method, opts)
+    job.full = np.where(np.isfinite(t), t, job.fp.points)
+    return job.run((intensity, None, None))
+
+
+def animate(
+    scan: Scan,
+    landmarks: Landmarks,
+    template: ExpressionTemplate,
+    frames: int = 30,
+    curve: str = "ease-in-out",
+    *,
+    left: float | None = None,
+    right: float | None = None,
+    method: str = "surface",
+    **options: Any,
+) -> Iterator[Scan]:
+    """Frames of the expression growing from neutral to full intensity.
+
+    Yields ``frames`` scans at intensities ``ease(t, curve)`` for ``t`` evenly spaced in [0, 1]
+    (``curve="sine"`` gives a 0 -> 1 -> 0 loop). ``left``/``right`` scale each side's peak;
+    ``method`` and ``options`` are those of :func:`apply_expression`. The per-scan work (feature
+    points, lines, the samples that may move) is done once for all frames.
+    """
+    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
+        raise ValueError(f"frames must be a positive int, got {frames!r}")
+    ts = ease(np.linspace(0.0, 1.0, frames) if frames > 1 else np.ones(1), curve)
+    opts = _options(method, options)
+    job = _Job(scan, landmarks, template, method, opts)
+    kl = 1.0 if left is None else float(left)
+    kr = 1.0 if right is None else float(right)
+    for t in map(float, ts):
+        yield job.run((t, t * kl, t * kr))

@@ -1,0 +1,436 @@
+"""Synthesis in 3-D (the default ``method="surface"`` of :func:`faceexpr.apply_expression`).
+
+The paper's idea, in the scan's own 3-D space: feature lines between the feature points move from
+their neutral to their target positions, and every surface sample follows them with Beier &
+Neely's weights (``docs/spec/feature-lines-3d.md``); the moved surface is rasterised back with the
+scan's own rays. Nothing depends on where the scanner's axis was.
+
+1. **Lines** (:func:`build_lines`): the scheme's line set in 3-D. A landmark endpoint goes from
+   its neutral point to its target; an anchor ``A@B+d`` is the surface point seen from the head's
+   own vertical axis (through the earlobes' midpoint) in the direction of ``A``, at the height of
+   ``B`` plus ``d`` mm, and never moves; a line between two anchors follows the surface (a
+   polyline of anchors). Lines of a missing point are dropped (listed in the result's meta);
+   ``wrap`` lines are not used (they pin the back of the cylinder in the 2-D method, which the
+   angular falloff does here). Each line's frame normal is the mean surface normal at its ends.
+2. **Support**: a sample can move only if it is within ``falloff_deg[1]`` degrees of the nose
+   about the head's own axis and within ``reach_mm[1]`` of a line; the field fades to zero between
+   the two numbers of each pair (Beier-Neely weights never reach zero on their own). The back of
+   the head is never touched.
+3. **Field** (native ``_core.lines3d_displacement``) at the samples in the support, times the
+   falloffs; an optional smooth correction (``smoothing`` > 0: a regularised Wendland fit of the
+   residuals at the feature points, never an exact interpolation, so landmark noise is not pressed
+   into the surface).
+4. **Resurfacing** (native ``_core.resurface``): the samples of the window that holds the moving
+   part become a mesh, move, and are rasterised back (outermost surface), colours riding on the
+   vertices; holes stay holes; unmoved samples keep their values bit for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from .. import _core
+from ..landmarks import SCHEME
+from ..scan import Scan
+from .lines import line_set, line_table
+from .targets import _surface_normal
+
+__all__ = ["Surface", "Lines3D", "build_lines", "prepare", "synthesize"]
+
+#: Anchor polylines (a line between two anchors) are cut into pieces of about this length (mm).
+ANCHOR_PIECE_MM = 25.0
+#: Samples that moved less than this and were missed by the moved mesh keep their own position.
+FILL_BELOW_MM = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class HeadAxis:
+    """The head's own vertical axis (through the earlobes' midpoint) and its forward direction."""
+
+    origin: np.ndarray  # (3,) a point of the axis (y = 0)
+    forward: np.ndarray  # (3,) horizontal unit vector towards the nose
+
+    @classmethod
+    def of(cls, points: np.ndarray) -> HeadAxis:
+        """From completed feature points (42, 3): earlobes' midpoint, direction to the nose tip."""
+        mid = 0.5 * (points[SCHEME.index("obi_R")] + points[SCHEME.index("obi_L")])
+        fwd = points[SCHEME.index("prn")] - mid
+        fwd[1] = 0.0
+        n = float(np.linalg.norm(fwd))
+        if not n > 0:
+            raise ValueError(
+                "the nose tip lies on the earlobes' vertical axis: no forward direction"
+            )
+        return cls(np.array([mid[0], 0.0, mid[2]]), fwd / n)
+
+    def angle(self, p: np.ndarray) -> np.ndarray:
+        """Angle (rad) of points (..., 3) from the forward direction about the axis."""
+        dx, dz = p[..., 0] - self.origin[0], p[..., 2] - self.origin[2]
+        c = dx * self.forward[0] + dz * self.forward[2]
+        s = dx * self.forward[2] - dz * self.forward[0]
+        return np.abs(np.arctan2(s, c))
+
+    def direction(self, p: np.ndarray) -> np.ndarray:
+        """Horizontal unit vectors (..., 3) from the axis towards points."""
+        d = p - self.origin
+        d[..., 1] = 0.0
+        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def _surface_along(scan: Scan, axis: HeadAxis, direction: np.ndarray, height: np.ndarray):
+    """The outermost surface point seen from the head axis along horizontal ``direction`` (n, 3)
+    at ``height`` (n,): bisection on where the ray leaves the scanned head (n, 3; NaN if none)."""
+    n = len(height)
+    lo, hi = np.zeros(n), np.full(n, 400.0)
+
+    def outside(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = axis.origin + t[:, None] * direction
+        p[:, 1] = height
+        cols, rows, r_p = scan.locate(p)
+        r_s = scan.sample(cols, rows).astype(np.float64)
+        return np.where(np.isfinite(r_s), r_p > r_s, True), np.isfinite(r_s)
+
+    # march outwards first: the first step past the surface brackets it
+    t = np.linspace(0.0, 400.0, 81)
+    found = np.zeros(n, bool)
+    seen = np.zeros(n, bool)
+    for a, b in zip(t[:-1], t[1:]):
+        out_b, ok_b = outside(np.full(n, b))
+        seen |= ok_b
+        new = ~found & out_b & seen
+        lo[new], hi[new] = a, b
+        found |= new
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        out_m, _ = outside(mid)
+        hi = np.where(out_m, mid, hi)
+        lo = np.where(out_m, lo, mid)
+    p = axis.origin + hi[:, None] * direction
+    p[:, 1] = height
+    cols, rows, _ = scan.locate(p)
+    r_s = scan.sample(cols, rows).astype(np.float64)
+    th = scan.grid.theta0 + cols * scan.grid.dtheta
+    surf = np.stack([r_s * np.sin(th), height, -r_s * np.cos(th)], -1)
+    surf[~found] = np.nan
+    return surf
+
+
+@dataclasses.dataclass(frozen=True)
+class Lines3D:
+    """Line pairs of one synthesis: endpoints in the scheme (index or -1 for an anchor)."""
+
+    ends: np.ndarray  # (N, 2) int landmark index per endpoint, -1 for an anchor
+    anchors: np.ndarray  # (N, 2, 3) anchor points (NaN where the endpoint is a landmark)
+    normals: np.ndarray  # (N, 3) frame normals
+    dropped: tuple[str, ...]  # "A-B" of the lines left out (a missing point)
+
+    def segments(self, points: np.ndarray) -> np.ndarray:
+        """(N, 2, 3) segments with landmark endpoints at ``points`` (42, 3), anchors fixed."""
+        seg = self.anchors.copy()
+        lm = self.ends >= 0
+        seg[lm] = points[self.ends[lm]]
+        return seg
+
+
+def build_lines(scan: Scan, points: np.ndarray, axis: HeadAxis, groups: Sequence[int]) -> Lines3D:
+    """The 3-D line set on ``scan`` for the neutral ``points`` (42, 3; NaN rows missing)."""
+    specs = [ln for ln in line_set(groups) if not ln.wrap]
+    if not specs:
+        raise ValueError(f"line groups {tuple(groups)} hold no line usable in 3-D")
+    idx, base, d, _ = line_table(tuple(specs))
+    present = np.isfinite(points).all(axis=1)
+    n = len(specs)
+    ends = np.where(base >= 0, -1, idx)
+    # anchors: direction of landmark A from the head axis, height of B + d
+    dirs = axis.direction(np.where(present[idx][..., None], points[idx], np.nan))
+    heights = points[np.maximum(base, 0), 1] + d
+    anchors = np.full((n, 2, 3), np.nan)
+    anchor_mask = base >= 0
+    anchor_ok = np.where(anchor_mask, present[idx] & present[np.maximum(base, 0)], True)
+    if anchor_mask.any():
+        flat = np.flatnonzero(anchor_mask.ravel() & anchor_ok.ravel())
+        surf = _surface_along(scan, axis, dirs.reshape(-1, 3)[flat], heights.ravel()[flat])
+        anchors.reshape(-1, 3)[flat] = surf
+    dropped = []
+    rows_ends, rows_anchor = [], []
+    for i, ln in enumerate(specs):
+        lm_ok = np.all(np.where(ends[i] >= 0, present[np.maximum(ends[i], 0)], True))
+        an_ok = np.all(np.where(anchor_mask[i], np.isfinite(anchors[i]).all(-1), True))
+        if not (lm_ok and an_ok):
+            dropped.append(f"{ln.start}-{ln.end}")
+            continue
+        if anchor_mask[i].all():  # a ring between two anchors follows the surface
+            a0, a1 = anchors[i]
+            length = float(np.linalg.norm(a1 - a0))
+            k = max(1, math.ceil(length / ANCHOR_PIECE_MM))
+            ang0 = math.atan2(dirs[i, 0, 0], dirs[i, 0, 2])
+            ang1 = math.atan2(dirs[i, 1, 0], dirs[i, 1, 2])
+            # through the front: the arc between the two directions that contains the nose
+            fwd = math.atan2(axis.forward[0], axis.forward[2])
+            span = (ang1 - ang0 + math.pi) % (2 * math.pi) - math.pi
+            mid = ang0 + 0.5 * span
+            if abs((mid - fwd + math.pi) % (2 * math.pi) - math.pi) > 0.5 * math.pi:
+                span = span - math.copysign(2 * math.pi, span)
+            s = np.linspace(0.0, 1.0, k + 1)
+            ang = ang0 + s * span
+            dd = np.stack([np.sin(ang), np.zeros_like(ang), np.cos(ang)], -1)
+            hh = heights[i, 0] + s * (heights[i, 1] - heights[i, 0])
+            poly = _surface_along(scan, axis, dd, hh)
+            for a, b in zip(poly[:-1], poly[1:]):
+                if np.isfinite(a).all() and np.isfinite(b).all() and np.linalg.norm(b - a) > 1e-6:
+                    rows_ends.append([-1, -1])
+                    rows_anchor.append([a, b])
+            continue
+        rows_ends.append(ends[i])
+        rows_anchor.append(anchors[i])
+    E = np.asarray(rows_ends, dtype=np.int64).reshape(-1, 2)
+    A = np.asarray(rows_anchor, dtype=np.float64).reshape(-1, 2, 3)
+    seg = A.copy()
+    lm = E >= 0
+    seg[lm] = points[E[lm]]
+    keep = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=-1) > 1e-6
+    E, A, seg = E[keep], A[keep], seg[keep]
+    normals = _line_normals(scan, seg, axis)
+    return Lines3D(E, A, normals, tuple(dropped))
+
+
+def _line_normals(scan: Scan, seg: np.ndarray, axis: HeadAxis) -> np.ndarray:
+    """Mean outward surface normal at each segment's two ends (N, 3); where the surface normal
+    is undefined (a void next to an end) the horizontal direction from the head axis is used;
+    a normal (nearly) along its segment is replaced by that direction too."""
+    ends = seg.reshape(-1, 3)
+    nrm = _surface_normal(scan, ends).reshape(-1, 2, 3)
+    radial = axis.direction(seg.mean(axis=1))
+    n = np.nansum(nrm, axis=1)
+    norm = np.linalg.norm(n, axis=-1)
+    t = seg[:, 1] - seg[:, 0]
+    t = t / np.linalg.norm(t, axis=-1, keepdims=True)
+    n = np.where(norm[:, None] > 1e-9, n / np.maximum(norm, 1e-12)[:, None], radial)
+    along = np.abs(np.sum(n * t, axis=-1)) > 0.99
+    return np.where(along[:, None], radial, n)
+
+
+@dataclasses.dataclass
+class Surface:
+    """What a synthesis on one scan with one landmark set needs, computed once (an animation
+    reuses it for every frame)."""
+
+    scan: Scan
+    points: np.ndarray  # (42, 3) neutral feature points, NaN rows missing
+    axis: HeadAxis
+    lines: Lines3D
+    support: np.ndarray  # (M,) flat sample indices that may move
+    support_xyz: np.ndarray  # (M, 3) float32 their points
+    angular: np.ndarray  # (M,) angular falloff weight
+    params: dict
+
+
+def _cosine_fade(x: np.ndarray, inner: float, outer: float) -> np.ndarray:
+    """1 below ``inner``, 0 beyond ``outer``, a half cosine between."""
+    t = np.clip((x - inner) / (outer - inner), 0.0, 1.0)
+    return 0.5 * (1.0 + np.cos(np.pi * t))
+
+
+def _check_pair(name: str, v: tuple[float, float], hi: float) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in v)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a pair of numbers, got {v!r}") from None
+    if not (0 <= a < b <= hi) or not (math.isfinite(a) and math.isfinite(b)):
+        raise ValueError(f"{name} must satisfy 0 <= inner < outer <= {hi:g}, got {v}")
+    return a, b
+
+
+def prepare(
+    scan: Scan,
+    points: np.ndarray,
+    completed: np.ndarray,
+    *,
+    groups: Sequence[int],
+    a: float,
+    b: float,
+    p: float,
+    falloff_deg: tuple[float, float],
+    reach_mm: tuple[float, float],
+    smoothing: float,
+    correction_radius: float | None,
+) -> Surface:
+    """The per-scan part of :func:`synthesize`: head axis, lines, the samples that may move."""
+    f0, f1 = _check_pair("falloff_deg", falloff_deg, 180.0)
+    r0, r1 = _check_pair("reach_mm", reach_mm, 1e4)
+    corr = 0.0 if correction_radius is None else correction_radius
+    for name, v, lo in (
+        ("a", a, 0.0),
+        ("smoothing", smoothing, 0.0),
+        ("correction_radius", corr, -1.0),
+    ):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise TypeError(f"{name} must be a real number, got {type(v).__name__} {v!r}")
+        if not (math.isfinite(float(v)) and float(v) > lo):
+            raise ValueError(f"{name} must be finite and > {lo:g}, got {v}")
+    axis = HeadAxis.of(completed)
+    lines = build_lines(scan, points, axis, groups)
+    if len(lines.ends) == 0:
+        raise ValueError("no feature line is left (every line has a missing point)")
+    xyz = scan.points().reshape(-1, 3)
+    valid = np.isfinite(xyz).all(axis=1)
+    ang = axis.angle(xyz)
+    seg = lines.segments(points)
+    lo_b, hi_b = seg.reshape(-1, 3).min(0) - r1, seg.reshape(-1, 3).max(0) + r1
+    near = np.all((xyz >= lo_b) & (xyz <= hi_b), axis=1)
+    inside = valid & near & (ang < math.radians(f1))
+    support = np.flatnonzero(inside)
+    return Surface(
+        scan,
+        points,
+        axis,
+        lines,
+        support,
+        np.ascontiguousarray(xyz[support], dtype=np.float32),
+        _cosine_fade(ang[support], math.radians(f0), math.radians(f1)),
+        dict(
+            a=float(a),
+            b=float(b),
+            p=float(p),
+            falloff_rad=(math.radians(f0), math.radians(f1)),
+            reach_mm=(r0, r1),
+            smoothing=float(smoothing),
+            correction_radius=float(corr),
+        ),
+    )
+
+
+def _field(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Displacement (n, 3) float64 and distance to the nearest line (n,) at points ``at``."""
+    L = surface.lines
+    src = L.segments(surface.points)
+    dst = L.segments(target)
+    prm = surface.params
+    d, near = _core.lines3d_displacement(
+        np.ascontiguousarray(at, dtype=np.float32),
+        np.ascontiguousarray(src),
+        np.ascontiguousarray(dst),
+        np.ascontiguousarray(L.normals),
+        a=prm["a"],
+        b=prm["b"],
+        p=prm["p"],
+    )
+    return d.astype(np.float64), near.astype(np.float64)
+
+
+def synthesize(
+    surface: Surface, target: np.ndarray, meta: dict, *, zero_mm: float = 1e-6
+) -> tuple[Scan, dict]:
+    """Steps 3-4 of the module docs for targets (42, 3) (NaN rows: missing points); moves
+    shorter than ``zero_mm`` count as none."""
+    scan, prm = surface.scan, surface.params
+    r0, r1 = prm["reach_mm"]
+    tgt = np.where(np.isfinite(target), target, surface.points)
+    disp, near = _field(surface, tgt, surface.support_xyz)
+    weight = surface.angular * _cosine_fade(near, r0, r1)
+    disp *= weight[:, None]
+    present = np.isfinite(surface.points).all(axis=1)
+    lm = np.flatnonzero(present)
+    lm_pts = surface.points[lm]
+    d_lm, near_lm = _field(surface, tgt, lm_pts)
+    ang = _cosine_fade(surface.axis.angle(lm_pts), *prm["falloff_rad"])
+    w_lm = ang * _cosine_fade(near_lm, r0, r1)
+    achieved = lm_pts + d_lm * w_lm[:, None]
+    if prm["correction_radius"] > 0:
+        corr_s, corr_lm = _smooth_correction(surface, lm_pts, tgt[lm] - achieved, weight, w_lm)
+        disp += corr_s
+        achieved += corr_lm
+    disp[np.linalg.norm(disp, axis=1) < zero_mm] = 0.0
+    out = _resurface(scan, surface.support, disp)
+    residual = np.full(len(SCHEME), np.nan)
+    residual[lm] = np.linalg.norm(tgt[lm] - achieved, axis=1)
+    report = {
+        "residual_mm": {
+            SCHEME.codes[i]: round(float(residual[i]), 4)
+            for i in lm
+            if np.isfinite(target[i]).all()
+        },
+        "dropped_lines": list(surface.lines.dropped),
+        "resurface": out[2],
+    }
+    return Scan(out[0], scan.grid, out[1], meta), report
+
+
+def _smooth_correction(
+    surface: Surface,
+    centres: np.ndarray,
+    residual: np.ndarray,
+    weight: np.ndarray,
+    weight_centres: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A regularised Wendland C2 fit of the residuals at the feature points, evaluated at the
+    support samples and at the centres (native ``_core.wendland_eval``):
+    ``(Phi + lambda I) c = e`` with ``lambda = smoothing`` (relative to the kernel's value 1 at
+    its centre), so it never interpolates exactly. Faded like the field (``weight`` at the support,
+    ``weight_centres`` at the centres), so it never reaches the back of the head."""
+    radius = surface.params["correction_radius"]
+    lam = surface.params["smoothing"]
+    c32 = np.ascontiguousarray(centres, dtype=np.float32)
+    c64 = np.ascontiguousarray(c32, dtype=np.float64)
+    phi = _core.wendland_eval(c32, c64, np.eye(len(c64)), radius=radius)
+    coef = np.linalg.solve(phi + lam * np.eye(len(c64)), residual)
+    at_centres = phi @ coef * weight_centres[:, None]
+    out = _core.wendland_eval(surface.support_xyz, c64, np.ascontiguousarray(coef), radius=radius)
+    return out * weight[:, None], at_centres
+
+
+def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):
+    """Rasterise the moved samples back in the smallest window that holds them (native)."""
+    grid = scan.grid
+    H, W = grid.shape
+    moving = np.any(disp != 0.0, axis=1)
+    if not moving.any():
+        tex = None if scan.texture is None else scan.texture.copy()
+        return (
+            scan.range.copy(),
+            tex,
+            {"moved": 0, "lost": 0, "gained": 0, "filled": 0, "splatted": 0},
+        )
+    idx = support[moving]
+    rows, cols = idx // W, idx % W
+    # the window also holds where the samples go: a margin of the largest move in pixels
+    r_med = float(np.nanmedian(np.abs(scan.range.reshape(-1)[idx])))
+    step = min(grid.dy, max(r_med, 1.0) * grid.dtheta)
+    margin = int(math.ceil(float(np.abs(disp[moving]).max()) / step)) + 2
+    row0 = max(0, int(rows.min()) - margin)
+    row1 = min(H, int(rows.max()) + margin + 1)
+    col0, ncols = _column_window(cols, W, margin, grid.is_periodic)
+    win = np.zeros((row1 - row0, ncols, 3), np.float32)
+    wc = (cols - col0) % W if grid.is_periodic else cols - col0
+    win[rows - row0, wc] = disp[moving]
+    tex = None if scan.texture is None else np.ascontiguousarray(scan.texture, dtype=np.uint8)
+    return _core.resurface(
+        np.ascontiguousarray(scan.range, dtype=np.float32),
+        tex,
+        grid.as_tuple(),
+        win,
+        col0=col0,
+        row0=row0,
+        fill_below_mm=FILL_BELOW_MM,
+    )
+
+
+def _column_window(cols: np.ndarray, W: int, margin: int, periodic: bool) -> tuple[int, int]:
+    """(col0, ncols) of the smallest run of columns (wrapping on a periodic grid) holding
+    ``cols`` plus ``margin`` either side."""
+    u = np.unique(cols)
+    if not periodic:
+        c0 = max(0, int(u[0]) - margin)
+        return c0, min(W, int(u[-1]) + margin + 1) - c0
+    # the largest gap between occupied columns (cyclically) is where the window does not go
+    gaps = np.diff(np.concatenate([u, [u[0] + W]]))
+    k = int(np.argmax(gaps))
+    start = int(u[(k + 1) % len(u)])
+    width = int(W - gaps[k] + 1)
+    if width + 2 * margin >= W:
+        return 0, W
+    return (start - margin) % W, width + 2 * margin

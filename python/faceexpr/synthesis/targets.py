@@ -1,0 +1,295 @@
+"""Feature points as they come, and their targets under a template.
+
+Real landmark sets are imperfect: xyz placed a little off the surface, image coordinates on a void
+(the scanner missed the chin), an earlobe the scanner never saw. This module turns whatever the
+user has into neutral points on the scan's surface (missing points NaN, never invented) and their
+targets at any intensity:
+
+* xyz are **snapped** onto the surface (closest point; the distance is reported, and more than
+  :data:`SNAP_MAX_MM` is an error naming the code);
+* image coordinates are looked up on the range image; one on a void leaves the point missing;
+* a missing **reference point** of the template's side (its earlobe or inner eye corner) is
+  completed for the frame only, when the other side's reference set is complete, from the
+  built-in reference head fitted (similarity transform) to the subject's rigid points present. The frame's oblique vectors make the targets
+  insensitive to that estimate: an error e in the earlobe moves a target by about
+  ``(da + db) e``, and ``da + db`` is a few hundredths for the built-in templates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+
+from ..landmarks import RIGID_CODES, SCHEME, Landmarks
+from ..scan import Scan
+from ..study import ExpressionTemplate
+
+#: Largest distance (mm) a landmark's xyz may lie off the scan's surface before it is refused.
+SNAP_MAX_MM = 20.0
+#: Iterations of the closest-point projection (each: tangent plane of the current foot point).
+SNAP_ITERATIONS = 4
+
+__all__ = [
+    "SNAP_MAX_MM",
+    "FeaturePoints",
+    "feature_points",
+    "snap_to_surface",
+    "intensities",
+    "target_points",
+    "full_targets",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class FeaturePoints:
+    """The neutral feature points of one scan.
+
+    Attributes
+    ----------
+    points : ndarray, shape (42, 3), float64
+        On the scan's surface, mm; NaN rows for missing points.
+    snapped_mm : ndarray, shape (42,), float64
+        How far each given xyz was moved onto the surface (0 for looked-up points, NaN if missing).
+    missing : tuple of str
+        Codes of the points that are missing (not given, or on a void).
+    """
+
+    points: np.ndarray
+    snapped_mm: np.ndarray
+    missing: tuple[str, ...]
+
+    @property
+    def present(self) -> np.ndarray:
+        """(42,) bool."""
+        return np.isfinite(self.points).all(axis=1)
+
+
+def _radial_surface(scan: Scan, p: np.ndarray) -> np.ndarray:
+    """The surface point on the scanner ray through each point (same height and angle), (n, 3);
+    NaN where the scan has no surface there."""
+    cols, rows, _ = scan.locate(p)
+    r = scan.sample(cols, rows).astype(np.float64)
+    theta = scan.grid.theta0 + cols * scan.grid.dtheta
+    return np.stack([r * np.sin(theta), p[:, 1], -r * np.cos(theta)], -1)
+
+
+def _surface_normal(scan: Scan, p: np.ndarray) -> np.ndarray:
+    """Outward unit normals at surface points (n, 3) from central differences of the bilinear
+    surface one sample either side (NaN where a neighbour is a void)."""
+    cols, rows, _ = scan.locate(p)
+    g = scan.grid
+
+    def at(dc: float, dr: float) -> np.ndarray:
+        c, rw = cols + dc, rows + dr
+        r = scan.sample(c, rw).astype(np.float64)
+        th = g.theta0 + c * g.dtheta
+        y = g.y0 + (g.n_height - 1 - rw) * g.dy
+        return np.stack([r * np.sin(th), y, -r * np.cos(th)], -1)
+
+    # cross(d/dcol, d/drow) points outwards (the convention of the native normals)
+    n = np.cross(at(1, 0) - at(-1, 0), at(0, 1) - at(0, -1))
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def snap_to_surface(scan: Scan, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points of the scan's surface to ``xyz``.
+
+    Starts at the surface point on the scanner ray through each point and repeats: project the
+    point onto the tangent plane there, take the surface point on the ray through the projection.
+    On a smooth surface this converges to the foot of the perpendicular.
+
+    Parameters
+    ----------
+    scan : Scan
+    xyz : ndarray, shape (n, 3), float
+        Millimetres, in the scan's axes.
+
+    Returns
+    -------
+    points : ndarray, shape (n, 3), float64
+        NaN where the surface near the point is a void or off the grid.
+    distance : ndarray, shape (n,), float64
+        ``|xyz - points|`` (NaN where no surface point was found).
+    """
+    q = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    s = _radial_surface(scan, q)
+    for _ in range(SNAP_ITERATIONS):
+        n = _surface_normal(scan, s)
+        ok = np.isfinite(n).all(axis=1) & np.isfinite(s).all(axis=1)
+        qt = q - np.sum((q - s) * n, axis=1, keepdims=True) * n
+        s_new = _radial_surface(scan, np.where(ok[:, None], qt, q))
+        s = np.where((ok & np.isfinite(s_new).all(axis=1))[:, None], s_new, s)
+    return s, np.linalg.norm(q - s, axis=1)
+
+
+def _check_rows(landmarks: Landmarks) -> None:
+    """A row is either complete or all NaN (missing); anything else is an error naming the code."""
+    for name, arr in (("xyz", landmarks.xyz), ("image", landmarks.image)):
+        finite = np.isfinite(arr)
+        bad = ~(finite.all(axis=1) | np.isnan(arr).all(axis=1))
+        if bad.any():
+            codes = [landmarks.scheme.codes[i] for i in np.flatnonzero(bad)]
+            vals = [arr[i].tolist() for i in np.flatnonzero(bad)]
+            raise ValueError(
+                f"landmark {name} not finite for {', '.join(codes)}: {vals} "
+                "(leave a point out with a whole row of NaN)"
+            )
+
+
+def feature_points(scan: Scan, landmarks: Landmarks) -> FeaturePoints:
+    """The scan's neutral feature points on its surface; see the module docs.
+
+    Raises
+    ------
+    TypeError
+        ``landmarks`` is not a :class:`faceexpr.Landmarks`.
+    ValueError
+        Another scheme version; a row of xyz or image coordinates partly non-finite; an xyz more
+        than :data:`SNAP_MAX_MM` off the surface (naming the code and the distance).
+    """
+    if not isinstance(landmarks, Landmarks):
+        raise TypeError(f"landmarks must be a faceexpr.Landmarks, got {type(landmarks).__name__}")
+    if landmarks.scheme.version != SCHEME.version:
+        raise ValueError(
+            f"landmarks use scheme {landmarks.scheme.version!r}, "
+            f"this faceexpr uses {SCHEME.version!r}"
+        )
+    _check_rows(landmarks)
+    n = len(SCHEME)
+    pts = np.full((n, 3), np.nan)
+    snapped = np.full(n, np.nan)
+    has_xyz, has_img = landmarks.has_xyz, landmarks.has_image
+    if has_xyz.any():
+        s, d = snap_to_surface(scan, landmarks.xyz[has_xyz])
+        idx = np.flatnonzero(has_xyz)
+        far = np.isfinite(d) & (d > SNAP_MAX_MM)
+        if far.any():
+            bad = ", ".join(f"{SCHEME.codes[idx[i]]} ({d[i]:.1f} mm)" for i in np.flatnonzero(far))
+            raise ValueError(
+                f"landmark(s) more than {SNAP_MAX_MM:g} mm off the scan's surface: {bad}"
+            )
+        pts[idx], snapped[idx] = s, d
+    img_only = has_img & ~has_xyz
+    if img_only.any():
+        idx = np.flatnonzero(img_only)
+        cols, rows = landmarks.image[idx, 0], landmarks.image[idx, 1]
+        g = scan.grid
+        off = (rows < 0) | (rows > g.n_height - 1)
+        if not g.is_periodic:
+            off |= (cols < 0) | (cols > g.n_theta - 1)
+        if off.any():
+            bad = ", ".join(
+                f"{SCHEME.codes[idx[i]]} (col {cols[i]:.2f}, row {rows[i]:.2f})"
+                for i in np.flatnonzero(off)
+            )
+            raise ValueError(f"landmark(s) outside the {g.n_height} x {g.n_theta} grid: {bad}")
+        r = scan.sample(cols, rows).astype(np.float64)
+        th = g.theta0 + cols * g.dtheta
+        y = g.y0 + (g.n_height - 1 - rows) * g.dy
+        pts[idx] = np.stack([r * np.sin(th), y, -r * np.cos(th)], -1)
+        snapped[idx] = np.where(np.isfinite(r), 0.0, np.nan)
+    present = np.isfinite(pts).all(axis=1)
+    pts[~present] = np.nan
+    missing = tuple(c for c, ok in zip(SCHEME.codes, present) if not ok)
+    return FeaturePoints(pts, snapped, missing)
+
+
+# ---------------------------------------------------------------------------------------------
+# intensities and targets
+
+
+def intensities(intensity: float, left: float | None, right: float | None) -> np.ndarray:
+    """Per-point intensity (42,): sides R/L take ``right``/``left`` when given, midline their mean."""
+    for name, v in (("intensity", intensity), ("left", left), ("right", right)):
+        if v is None and name != "intensity":
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise TypeError(f"{name} must be a real number, got {type(v).__name__} {v!r}")
+        if not math.isfinite(float(v)):
+            raise ValueError(f"{name} must be finite, got {v}")
+    kr = float(intensity if right is None else right)
+    kl = float(intensity if left is None else left)
+    sides = np.asarray(SCHEME.sides)
+    k = np.full(len(SCHEME), 0.5 * (kr + kl))
+    k[sides == "R"] = kr
+    k[sides == "L"] = kl
+    return k
+
+
+def target_points(points: np.ndarray, full: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Targets (42, 3) mm at per-point intensity ``k`` (42,) given the targets ``full`` at
+    intensity 1: the template's (a, b, c) change maps to a displacement linear in the intensity
+    (whatever the template's frame), so a per-point ``k`` scales it. NaN rows stay NaN."""
+    return points + k[:, None] * (full - points)
+
+
+@functools.lru_cache(maxsize=1)
+def _reference_head() -> np.ndarray:
+    from ..templates import reference_head
+
+    return reference_head().points()
+
+
+def _similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Least-squares ``dst ~ s R src + t`` (Umeyama 1991): (s, R, t)."""
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    u, sig, vt = np.linalg.svd(b.T @ a)
+    d = np.sign(np.linalg.det(u @ vt))
+    fix = np.diag([1.0, 1.0, d])
+    rot = u @ fix @ vt
+    s = float(np.trace(np.diag(sig) @ fix) / np.sum(a * a))
+    return s, rot, md - s * rot @ ms
+
+
+def complete_points(points: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Fill every missing row from the reference head fitted (similarity) to the present rigid
+    points; returns the filled copy and the codes filled. Needs at least three rigid points."""
+    present = np.isfinite(points).all(axis=1)
+    if present.all():
+        return points, ()
+    rigid = SCHEME.indices(RIGID_CODES)
+    fit = rigid[present[rigid]]
+    if fit.size < 3:
+        have = [SCHEME.codes[i] for i in fit]
+        raise ValueError(
+            f"cannot complete the missing points {[SCHEME.codes[i] for i in np.flatnonzero(~present)]}: "
+            f"need at least 3 of the rigid points {list(RIGID_CODES)}, have {have}"
+        )
+    ref = _reference_head()
+    s, rot, t = _similarity(ref[fit], points[fit])
+    out = points.copy()
+    out[~present] = s * ref[~present] @ rot.T + t
+    return out, tuple(SCHEME.codes[i] for i in np.flatnonzero(~present))
+
+
+def full_targets(
+    points: np.ndarray, template: ExpressionTemplate
+) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Targets at intensity 1 of the present points (42, 3), NaN rows for missing points, and
+    the reference points that had to be completed for the frame.
+
+    A template's frame is the three reference points of its side (``template.reference``). When
+    one of them is missing it is completed from the reference head (module docs); every other
+    point's target depends only on the frame and the point itself, so missing points are filled
+    for the computation and their targets set back to NaN.
+    """
+    present = np.isfinite(points).all(axis=1)
+    ref_idx = SCHEME.indices(SCHEME.reference(template.reference))
+    sides = {side: SCHEME.reference(side) for side in ("R", "L")}
+    if not any(present[SCHEME.indices(codes)].all() for codes in sides.values()):
+        gone = sorted(
+            {c for codes in sides.values() for c in codes if not present[SCHEME.index(c)]}
+        )
+        raise ValueError(
+            f"the reference set is incomplete on both sides: missing {', '.join(gone)} "
+            f"(the frame needs {'/'.join(sides['R'])} or {'/'.join(sides['L'])})"
+        )
+    filled, completed = complete_points(points)
+    full = template.apply(filled, intensity=1.0)
+    full[~present] = np.nan
+    used = tuple(c for c in completed if SCHEME.index(c) in set(ref_idx.tolist()))
+    return full, used

@@ -1,0 +1,326 @@
+//! The 3-D feature-line field: Beier & Neely's weighted line-pair rule (SIGGRAPH 1992, eqs. 2-4)
+//! with segments, points and displacements in 3-D, each segment carrying a frame (its direction
+//! and the surface normal there) in the manner of Lerios, Garfinkle & Levoy's feature-based
+//! volume metamorphosis (SIGGRAPH 1995). The contract is `docs/spec/feature-lines-3d.md`.
+//!
+//! For a point `X` and a line pair (from-segment `P Q` with unit normal `n`, to-segment `P' Q'`):
+//!
+//! ```text
+//! d = Q - P, L = |d|, t = d / L, n_perp = normalise(n - (n.t) t), b = n_perp x t
+//! u = (X - P).d / L^2,   s = (X - P).n_perp,   h = (X - P).b
+//! X'_i = P' + u d' + s n' + h b'        (n' = minimal rotation of n_perp taking t to t', b' = n' x t')
+//! dist = sqrt(s^2 + h^2) if 0 <= u <= 1, |X - P| if u < 0, |X - Q| if u > 1
+//! w_i  = (L^p / (a + dist))^b
+//! D(X) = sum_i w_i (X'_i - X) / sum_i w_i
+//! ```
+//!
+//! With every point and segment in the plane z = 0 and `n = +z`, `b = z x t` is the 2-D
+//! `perp(d) / |d|` of [`crate::morph`], so the field equals the 2-D one (the from-segments playing
+//! the 2-D destination lines). Everything is computed in f64; points are processed in parallel
+//! chunks, each point summing its lines in index order, so the result is bit-identical for any
+//! number of threads.
+
+use crate::error::{Error, Result};
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// One line pair: the segment where a feature is (`from`), where it goes (`to`), and the surface
+/// normal at the `from` segment (any length > 0, not parallel to the segment).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LinePair3 {
+    pub from: [[f64; 3]; 2],
+    pub to: [[f64; 3]; 2],
+    pub normal: [f64; 3],
+}
+
+/// Beier-Neely parameters (`a` in the points' length unit, mm for scans).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params3 {
+    pub a: f64,
+    pub b: f64,
+    pub p: f64,
+}
+
+impl Default for Params3 {
+    fn default() -> Self {
+        Params3 { a: 1.0, b: 2.0, p: 0.5 }
+    }
+}
+
+impl Params3 {
+    /// The same ranges as the 2-D field: `a > 0`, `0 <= p <= 1`, `0.5 <= b <= 2`.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.a.is_finite() && self.a > 0.0) {
+            return Err(Error::invalid("a", format!("must be finite and > 0, got {}", self.a)));
+        }
+        if !(0.0..=1.0).contains(&self.p) {
+            return Err(Error::invalid("p", format!("must be in [0, 1], got {}", self.p)));
+        }
+        if !(0.5..=2.0).contains(&self.b) {
+            return Err(Error::invalid("b", format!("must be in [0.5, 2], got {}", self.b)));
+        }
+        Ok(())
+    }
+}
+
+/// Per-line constants, computed once.
+#[derive(Clone, Copy, Debug)]
+struct Prepared {
+    p: DVec3,
+    q: DVec3,
+    /// `d / L^2`, so `u = (X - P) . d_over_l2`
+    d_over_l2: DVec3,
+    n: DVec3,
+    bn: DVec3,
+    p_to: DVec3,
+    d_to: DVec3,
+    n_to: DVec3,
+    b_to: DVec3,
+    /// `L^p`
+    len_p: f64,
+}
+
+fn vec3(a: [f64; 3]) -> DVec3 {
+    DVec3::from_array(a)
+}
+
+/// Rotate `v` by the smallest rotation taking unit `t` to unit `t2` (Rodrigues; parallel
+/// transport of the frame along the change of direction). A reversal (`t2 = -t`) has no smallest
+/// rotation: `v` is then only re-orthogonalised against `t2`.
+fn minimal_rotation(t: DVec3, t2: DVec3, v: DVec3) -> DVec3 {
+    let c = t.dot(t2);
+    let k = t.cross(t2);
+    if 1.0 + c < 1e-12 {
+        return (v - v.dot(t2) * t2).normalize_or_zero();
+    }
+    v * c + k.cross(v) + k * (k.dot(v) / (1.0 + c))
+}
+
+fn prepare(i: usize, lp: &LinePair3, params: &Params3) -> Result<Prepared> {
+    let vals = lp.from.iter().chain(lp.to.iter()).flatten().chain(lp.normal.iter());
+    if vals.into_iter().any(|v| !v.is_finite()) {
+        return Err(Error::invalid("lines", format!("line {i} has a non-finite coordinate")));
+    }
+    let (p, q) = (vec3(lp.from[0]), vec3(lp.from[1]));
+    let (p2, q2) = (vec3(lp.to[0]), vec3(lp.to[1]));
+    let (d, d2) = (q - p, q2 - p2);
+    let (l, l2) = (d.length(), d2.length());
+    if !(l > 0.0 && l2 > 0.0) {
+        return Err(Error::invalid(
+            "lines",
+            format!("line {i} has a zero-length segment (from {l}, to {l2})"),
+        ));
+    }
+    let (t, t2) = (d / l, d2 / l2);
+    let n0 = vec3(lp.normal);
+    let n_perp = n0 - n0.dot(t) * t;
+    // a normal (nearly) along the segment defines no frame
+    if !(n0.length() > 0.0 && n_perp.length() > 1e-6 * n0.length()) {
+        return Err(Error::invalid(
+            "normals",
+            format!("normal of line {i} is zero or parallel to its segment"),
+        ));
+    }
+    let n = n_perp.normalize();
+    let n_to = minimal_rotation(t, t2, n);
+    Ok(Prepared {
+        p,
+        q,
+        d_over_l2: d / (l * l),
+        n,
+        bn: n.cross(t),
+        p_to: p2,
+        d_to: d2,
+        n_to,
+        b_to: n_to.cross(t2),
+        len_p: l.powf(params.p),
+    })
+}
+
+/// Beier-Neely weight `(L^p / (a + dist))^b`, with the common `b = 2` as a product.
+#[inline]
+fn weight(len_p: f64, a: f64, b: f64, dist: f64) -> f64 {
+    let base = len_p / (a + dist);
+    if b == 2.0 {
+        base * base
+    } else if b == 1.0 {
+        base
+    } else {
+        base.powf(b)
+    }
+}
+
+/// Displacement and distance of one point against the prepared lines.
+#[inline]
+fn at_point(x: DVec3, lines: &[Prepared], params: &Params3) -> (DVec3, f64) {
+    let mut num = DVec3::ZERO;
+    let mut wsum = 0.0;
+    let mut nearest = f64::INFINITY;
+    for ln in lines {
+        let r = x - ln.p;
+        let u = r.dot(ln.d_over_l2);
+        let s = r.dot(ln.n);
+        let h = r.dot(ln.bn);
+        let dist = if u < 0.0 {
+            r.length()
+        } else if u > 1.0 {
+            (x - ln.q).length()
+        } else {
+            (s * s + h * h).sqrt()
+        };
+        let target = ln.p_to + u * ln.d_to + s * ln.n_to + h * ln.b_to;
+        let w = weight(ln.len_p, params.a, params.b, dist);
+        num += w * (target - x);
+        wsum += w;
+        nearest = nearest.min(dist);
+    }
+    (num / wsum, nearest)
+}
+
+/// Points handled per rayon task (enough work to amortise the task, small enough to balance).
+const CHUNK: usize = 256;
+
+/// The 3-D feature-line displacement at each of `points` (`M * 3`, f32 or any unit) into
+/// `displacement` (`M * 3`), and optionally, in `nearest` (`M`), each point's distance to its
+/// nearest `from` segment (the same `dist` as the weights use), for callers that fade the field
+/// with distance.
+///
+/// Errors: empty `lines`, non-finite or zero-length segments, normals zero or parallel to their
+/// segment, parameters out of range, non-finite points, or output lengths that do not match.
+pub fn displacement_into(
+    points: &[f32],
+    lines: &[LinePair3],
+    params: &Params3,
+    displacement: &mut [f32],
+    nearest: Option<&mut [f32]>,
+) -> Result<()> {
+    params.validate()?;
+    if lines.is_empty() {
+        return Err(Error::invalid("lines", "need at least one line pair"));
+    }
+    if points.len() % 3 != 0 {
+        return Err(Error::invalid(
+            "points",
+            format!("need M * 3 values, got {}", points.len()),
+        ));
+    }
+    let m = points.len() / 3;
+    if displacement.len() != points.len() {
+        return Err(Error::invalid(
+            "displacement",
+            format!("has {} values, need M * 3 = {}", displacement.len(), points.len()),
+        ));
+    }
+    if let Some(k) = points.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid("points", format!("point {} is not finite", k / 3)));
+    }
+    let prepared = lines
+        .iter()
+        .enumerate()
+        .map(|(i, lp)| prepare(i, lp, params))
+        .collect::<Result<Vec<_>>>()?;
+    let mut scratch;
+    let nearest: &mut [f32] = match nearest {
+        Some(nr) if nr.len() != m => {
+            return Err(Error::invalid(
+                "nearest",
+                format!("has {} values, need M = {m}", nr.len()),
+            ))
+        }
+        Some(nr) => nr,
+        None => {
+            scratch = vec![0.0f32; m];
+            &mut scratch
+        }
+    };
+    displacement
+        .par_chunks_mut(CHUNK * 3)
+        .zip(nearest.par_chunks_mut(CHUNK))
+        .zip(points.par_chunks(CHUNK * 3))
+        .for_each(|((out, near), pts)| {
+            for ((o, nr), p) in out.chunks_exact_mut(3).zip(near.iter_mut()).zip(pts.chunks_exact(3)) {
+                let x = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                let (d, dist) = at_point(x, &prepared, params);
+                o.copy_from_slice(&[d.x as f32, d.y as f32, d.z as f32]);
+                *nr = dist as f32;
+            }
+        });
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pair(from: [[f64; 3]; 2], to: [[f64; 3]; 2]) -> LinePair3 {
+        LinePair3 {
+            from,
+            to,
+            normal: [0.0, 0.0, 1.0],
+        }
+    }
+
+    #[test]
+    fn identical_segments_do_not_move_anything() {
+        let l = pair([[0.0, 0.0, 0.0], [10.0, 2.0, 1.0]], [[0.0, 0.0, 0.0], [10.0, 2.0, 1.0]]);
+        let pts = [3.0f32, 4.0, 5.0, -7.0, 1.0, 0.5];
+        let mut d = [1.0f32; 6];
+        displacement_into(&pts, &[l], &Params3::default(), &mut d, None).unwrap();
+        assert!(d.iter().all(|v| v.abs() < 1e-6), "{d:?}");
+    }
+
+    #[test]
+    fn one_line_moves_points_rigidly_with_it() {
+        // a single pair is a rigid motion (rotation + translation) when lengths match
+        let l = pair([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]], [[1.0, 2.0, 3.0], [1.0, 12.0, 3.0]]);
+        let pts = [5.0f32, 1.0, 2.0];
+        let mut d = [0.0f32; 3];
+        displacement_into(&pts, &[l], &Params3::default(), &mut d, None).unwrap();
+        // x-axis -> y-axis rotation about z: (5, 1, 2) -> P' + 0.5 d' + (rotated normal part)
+        // the normal z stays z (rotation about z), b = z x x = y -> b' = z x y = -x
+        let want = [1.0 - 1.0, 2.0 + 5.0, 3.0 + 2.0];
+        for k in 0..3 {
+            assert!((pts[k] + d[k] - want[k] as f32).abs() < 1e-5, "{k}: {d:?}");
+        }
+    }
+
+    #[test]
+    fn bad_input_is_an_error() {
+        let good = pair([[0.0; 3], [1.0, 0.0, 0.0]], [[0.0; 3], [1.0, 0.0, 0.0]]);
+        let mut d = [0.0f32; 3];
+        let p = Params3::default();
+        assert!(displacement_into(&[0.0, 0.0, 0.0], &[], &p, &mut d, None).is_err());
+        let zero = pair([[0.0; 3], [0.0; 3]], [[0.0; 3], [1.0, 0.0, 0.0]]);
+        assert!(displacement_into(&[0.0, 0.0, 0.0], &[zero], &p, &mut d, None).is_err());
+        let mut along = good;
+        along.normal = [2.0, 0.0, 0.0];
+        assert!(displacement_into(&[0.0, 0.0, 0.0], &[along], &p, &mut d, None).is_err());
+        assert!(displacement_into(&[f32::NAN, 0.0, 0.0], &[good], &p, &mut d, None).is_err());
+        assert!(displacement_into(&[0.0, 0.0], &[good], &p, &mut d, None).is_err());
+        let bad_b = Params3 { b: 3.0, ..p };
+        assert!(displacement_into(&[0.0, 0.0, 0.0], &[good], &bad_b, &mut d, None).is_err());
+    }
+
+    #[test]
+    fn thread_count_does_not_change_the_result() {
+        let lines: Vec<LinePair3> = (0..7)
+            .map(|i| {
+                let f = i as f64;
+                LinePair3 {
+                    from: [[f, 0.5 * f, 1.0], [f + 3.0, 2.0, -1.0 + 0.1 * f]],
+                    to: [[f + 0.3, 0.5 * f - 0.2, 1.1], [f + 3.2, 2.5, -1.0]],
+                    normal: [0.1, 0.2, 1.0],
+                }
+            })
+            .collect();
+        let pts: Vec<f32> = (0..3000).map(|k| ((k * 7919) % 1000) as f32 * 0.013 - 3.0).collect();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut d = vec![0.0f32; pts.len()];
+            pool.install(|| displacement_into(&pts, &lines, &Params3 { a: 2.0, b: 1.5, p: 0.5 }, &mut d, None))
+                .unwrap();
+            d.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        };
+        assert_eq!(run(1), run(3));
+    }
+}

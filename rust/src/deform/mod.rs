@@ -1,0 +1,10 @@
+//! Synthesis in 3-D: a feature-line field over 3-D points ([`lines`]) and the resurfacing of a
+//! scan whose samples it moved ([`resurface`]). Nothing here depends on where the scanner's axis
+//! was: the field lives in the scan's 3-D space, and the moved surface is rasterised back with the
+//! scan's own rays. The contract is `docs/spec/feature-lines-3d.md`.
+
+pub mod lines;
+pub mod resurface;
+
+pub use lines::{displacement_into, LinePair3, Params3};
+pub use resurface::{resurface_into, ResurfaceStats, ScanView, Window};

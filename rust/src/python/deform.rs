@@ -1,0 +1,167 @@
+//! Bindings of the 3-D synthesis kernels (`crate::deform`): the 3-D feature-line field and the
+//! resurfacing of a moved scan. Conversions only; the Python layer (`faceexpr.synthesis`) settles
+//! dtypes and C order.
+
+use super::geometry::{check_shape, grid_of, GridTuple};
+use super::util::detached;
+use crate::deform::{self, LinePair3, Params3, ScanView, Window};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+fn line_pairs(
+    from: &PyReadonlyArray3<'_, f64>,
+    to: &PyReadonlyArray3<'_, f64>,
+    normals: &PyReadonlyArray2<'_, f64>,
+) -> PyResult<Vec<LinePair3>> {
+    let n = from.shape()[0];
+    check_shape("from_lines", from.shape(), &[n, 2, 3])?;
+    check_shape("to_lines", to.shape(), &[n, 2, 3])?;
+    check_shape("normals", normals.shape(), &[n, 3])?;
+    let (f, t, nn) = (from.as_slice()?, to.as_slice()?, normals.as_slice()?);
+    let seg = |a: &[f64], i: usize| {
+        [
+            [a[i * 6], a[i * 6 + 1], a[i * 6 + 2]],
+            [a[i * 6 + 3], a[i * 6 + 4], a[i * 6 + 5]],
+        ]
+    };
+    Ok((0..n)
+        .map(|i| LinePair3 {
+            from: seg(f, i),
+            to: seg(t, i),
+            normal: [nn[i * 3], nn[i * 3 + 1], nn[i * 3 + 2]],
+        })
+        .collect())
+}
+
+/// 3-D feature-line displacement at `points (M, 3) f32` for line pairs `from_lines`, `to_lines`
+/// `(N, 2, 3) f64` with `normals (N, 3) f64` at the from-segments: `(displacement (M, 3) f32,
+/// nearest (M,) f32)`, the latter each point's distance to its nearest from-segment.
+#[pyfunction]
+#[pyo3(signature = (points, from_lines, to_lines, normals, *, a, b, p))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn lines3d_displacement<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f32>,
+    from_lines: PyReadonlyArray3<'py, f64>,
+    to_lines: PyReadonlyArray3<'py, f64>,
+    normals: PyReadonlyArray2<'py, f64>,
+    a: f64,
+    b: f64,
+    p: f64,
+) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>)> {
+    let m = points.shape()[0];
+    check_shape("points", points.shape(), &[m, 3])?;
+    let lines = line_pairs(&from_lines, &to_lines, &normals)?;
+    let pts = points.as_slice()?;
+    let params = Params3 { a, b, p };
+    let (disp, near) = detached(py, || {
+        let mut disp = vec![0.0f32; m * 3];
+        let mut near = vec![0.0f32; m];
+        deform::displacement_into(pts, &lines, &params, &mut disp, Some(&mut near))?;
+        Ok((disp, near))
+    })?;
+    Ok((
+        PyArray1::from_vec(py, disp).reshape([m, 3])?,
+        PyArray1::from_vec(py, near),
+    ))
+}
+
+type Resurfaced<'py> = (
+    Bound<'py, PyArray2<f32>>,
+    Option<Bound<'py, PyArray3<u8>>>,
+    Bound<'py, PyDict>,
+);
+
+/// Move the samples of a window by `displacement (n_rows, n_cols, 3) f32` and rasterise the moved
+/// surface back onto the grid: `(range (H, W) f32, texture (H, W, 3) u8 or None, stats dict)`,
+/// new arrays equal to the input outside the window.
+#[pyfunction]
+#[pyo3(signature = (range, texture, grid, displacement, *, col0, row0, fill_below_mm))]
+#[allow(clippy::too_many_arguments)]
+fn resurface<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    texture: Option<PyReadonlyArray3<'py, u8>>,
+    grid: GridTuple,
+    displacement: PyReadonlyArray3<'py, f32>,
+    col0: usize,
+    row0: usize,
+    fill_below_mm: f64,
+) -> PyResult<Resurfaced<'py>> {
+    let g = grid_of(grid)?;
+    let (h, w) = (g.n_height, g.n_theta);
+    check_shape("range", range.shape(), &[h, w])?;
+    if let Some(t) = &texture {
+        check_shape("texture", t.shape(), &[h, w, 3])?;
+    }
+    let ds = displacement.shape();
+    check_shape("displacement", ds, &[ds[0], ds[1], 3])?;
+    let window = Window {
+        col0,
+        n_cols: ds[1],
+        row0,
+        n_rows: ds[0],
+    };
+    let r = range.as_slice()?;
+    let t = match &texture {
+        Some(t) => Some(t.as_slice()?),
+        None => None,
+    };
+    let d = displacement.as_slice()?;
+    let (out_r, out_t, stats) = detached(py, || {
+        let mut out_r = r.to_vec();
+        let mut out_t = t.map(<[u8]>::to_vec);
+        let view = ScanView {
+            grid: &g,
+            range: r,
+            texture: t,
+        };
+        let stats = deform::resurface_into(view, window, d, fill_below_mm, &mut out_r, out_t.as_deref_mut())?;
+        Ok((out_r, out_t, stats))
+    })?;
+    let dict = PyDict::new(py);
+    dict.set_item("moved", stats.moved)?;
+    dict.set_item("lost", stats.lost)?;
+    dict.set_item("gained", stats.gained)?;
+    dict.set_item("filled", stats.filled)?;
+    dict.set_item("splatted", stats.splatted)?;
+    let out_t = match out_t {
+        Some(v) => Some(PyArray1::from_vec(py, v).reshape([h, w, 3])?),
+        None => None,
+    };
+    Ok((PyArray1::from_vec(py, out_r).reshape([h, w])?, out_t, dict))
+}
+
+/// Wendland C2 sum at 3-D `points (M, 3) f32` of `centres (n, 3) f64` with `coef (n, k) f64` and
+/// support `radius` mm: `(M, k) f64` (the kernel matrix when `coef` is the identity).
+#[pyfunction]
+#[pyo3(signature = (points, centres, coef, *, radius))]
+fn wendland_eval<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f32>,
+    centres: PyReadonlyArray2<'py, f64>,
+    coef: PyReadonlyArray2<'py, f64>,
+    radius: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let m = points.shape()[0];
+    check_shape("points", points.shape(), &[m, 3])?;
+    let n = centres.shape()[0];
+    check_shape("centres", centres.shape(), &[n, 3])?;
+    let k = coef.shape()[1];
+    check_shape("coef", coef.shape(), &[n, k])?;
+    let (p, c, cf) = (points.as_slice()?, centres.as_slice()?, coef.as_slice()?);
+    let out = detached(py, || {
+        let mut out = vec![0.0f64; m * k];
+        crate::rbf::eval_points_into(c, cf, k, radius, p, &mut out)?;
+        Ok(out)
+    })?;
+    PyArray1::from_vec(py, out).reshape([m, k])
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(wendland_eval, m)?)?;
+    m.add_function(wrap_pyfunction!(lines3d_displacement, m)?)?;
+    m.add_function(wrap_pyfunction!(resurface, m)?)?;
+    Ok(())
+}
