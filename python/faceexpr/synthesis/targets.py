@@ -10,7 +10,8 @@ targets at any intensity:
 * image coordinates are looked up on the range image; one on a void leaves the point missing;
 * a missing **reference point** of the template's side (its earlobe or inner eye corner) is
   completed for the frame only, when the other side's reference set is complete, from the
-  built-in reference head fitted (similarity transform) to the subject's rigid points present. The frame's oblique vectors make the targets
+  built-in reference head fitted (similarity transform) to the subject's rigid points present.
+  The frame's oblique vectors make the targets
   insensitive to that estimate: an error e in the earlobe moves a target by about
   ``(da + db) e``, and ``da + db`` is a few hundredths for the built-in templates.
 """
