@@ -75,7 +75,7 @@ def cohort_table(model) -> list[str]:
         f"A 5 x 5 smile study (50 scans of 512 x 512, markers measured, ground truth) takes **{t55:.1f} s**.",
         "60 subjects, one trial each, noise-free (`simulate.study(model, 60, 1, seed=1, marker_sd=0, pose=False)`):",
         "",
-        "| quantity | simulated (mean +- SD) | literature (validation.md) |",
+        "| quantity | simulated (mean +- SD) | literature (docs/spec/validation.md) |",
         "|---|---|---|",
         f"| mouth-corner displacement, smile | {both.mean():.2f} +- {both.std(ddof=1):.2f} mm | 9.28 +- 2.83 mm |",
         f"| left - right mouth-corner difference | {np.mean(dL - dR):.2f} +- {np.std(dL - dR, ddof=1):.2f} mm | -0.56, SD ~1.7 mm |",
@@ -264,7 +264,7 @@ def calibration_table(model) -> list[str]:
         )
     lines += [
         "",
-        f"`SMILE_WEIGHT = {simulate.SMILE_WEIGHT}` (kabsch-normalised, the frame of the built-in templates); landmarks.md's 0.55",
+        f"`SMILE_WEIGHT = {simulate.SMILE_WEIGHT}` (kabsch-normalised, the frame of the built-in templates); docs/spec/landmarks.md's 0.55",
         "is the model-only value 9.28 / 16.88. Published direction: about 47 deg (spontaneous smile, frontal view);",
         "the ICT smile moves the corner more steeply (about 55 deg: 11.0 mm up for 7.8 mm out at weight 1).",
         "",

@@ -160,7 +160,7 @@ def test_ict_subject_and_au_weights(ict, rng):
     }
     assert ict.au_weights(["AU12"], side="L") == {"mouthSmile_L": 1.0, "mouthSmile_R": 0.0}
     assert ict.au_weights({"AU26": 1.0}, side="R") == {"jawOpen": 0.25}
-    # the spec value: the ICT mouth corner moves 16.9 mm under AU6+AU12 at weight 1
+    # docs/spec/landmarks.md: the ICT mouth corner moves 16.9 mm under AU6+AU12 at weight 1
     ch = SCHEME.ict_vertex[SCHEME.index("ch_R")]
     disp = ict.vertices(None, smile)[ch] - ict.neutral[ch]
     assert np.linalg.norm(disp) == pytest.approx(16.88, abs=0.05)
@@ -207,7 +207,7 @@ def test_synthetic_head_is_deterministic_and_varies_by_seed():
 
 @pytest.mark.parametrize("seed", range(6))
 def test_synthetic_head_proportions(seed):
-    """validation.md: ANSUR plausible ranges; reference vectors 95-105 / 120-130 mm and 20-30 degrees
+    """docs/spec/validation.md: ANSUR plausible ranges; reference vectors 95-105 / 120-130 mm and 20-30 degrees
     (derived values, checked with 5 % slack for the identity spread)."""
     scan, lm = ds.synthetic_head(seed)
     P = lambda c: lm[c]  # noqa: E731

@@ -1,4 +1,4 @@
-"""Cyberware Echo: the spec's section 9 test vectors, the real ``fran_cut`` against VTK's own 1999
+"""Cyberware Echo: the section 9 test vectors of docs/spec/echo-format.md, the real ``fran_cut`` against VTK's own 1999
 conversion, lossless write -> read, and hostile files (issue 2, section 7)."""
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def at(scan: faceexpr.Scan, lt: int, lg: int) -> float:
 
 
 # ------------------------------------------------------------------------------------------
-# spec section 9 vectors
+# docs/spec/echo-format.md section 9 vectors
 
 
 def check_tiny(s: faceexpr.Scan) -> None:
@@ -104,7 +104,7 @@ def test_tiny_binary_m68k_vector(data_dir: Path) -> None:
 
 @pytest.mark.parametrize("layout", [114, 128])
 def test_binary_layouts_built_from_the_spec_table(tmp_path: Path, layout: int) -> None:
-    """Build a 114 / 128-byte GSPEC header from the spec section 4 table and read it."""
+    """Build a 114 / 128-byte GSPEC header from the section 4 table of docs/spec/echo-format.md and read it."""
     b = bytearray(layout)
     b[4:8] = layout.to_bytes(4, "big")
     b[8:12] = b"tiny"
@@ -202,7 +202,7 @@ def test_fran_write_read_is_lossless(fran_path: Path, tmp_path: Path) -> None:
     out = write_scan(s, tmp_path / "fran_copy")
     b = out.read_bytes()
     assert len(b) >= 4096
-    # the header bytes are reproduced exactly (spec 3.3 order, LF) and every raw sample too
+    # the header bytes are reproduced exactly (docs/spec/echo-format.md 3.3 order, LF) and every raw sample too
     src = fran_path.read_bytes()
     assert b[:255] == src[:255]
     _, raw_src = _core.echo_read_raw(str(fran_path))

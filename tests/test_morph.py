@@ -1,4 +1,4 @@
-"""Tests of faceexpr.morph against a float64 NumPy transcription of spec/morph.md."""
+"""Tests of faceexpr.morph against a float64 NumPy transcription of docs/spec/morph-2d.md."""
 
 from __future__ import annotations
 
@@ -71,7 +71,7 @@ def field64(
 
 
 def bilinear64(image, fld, wrap_x=False):
-    """Float64 bilinear sampling per spec "Sampling" (x wrap or clamp, y clamp, NaN voids)."""
+    """Float64 bilinear sampling per docs/spec/morph-2d.md section 6 (x wrap or clamp, y clamp, NaN voids)."""
     img = np.asarray(image, np.float64)
     squeeze = img.ndim == 2
     if squeeze:
@@ -124,7 +124,7 @@ def random_lines(rng, h, w, n, jitter=0.08, min_len=0.03, max_len=0.3):
 # ---------------------------------------------------------------------------------------------
 
 
-TOL = 2e-3  # spec "Numerical contract", pixels
+TOL = 2e-3  # docs/spec/morph-2d.md section 8 (numerical contract), pixels
 
 
 def max_err(f32, f64, w=None):

@@ -1,5 +1,5 @@
 """Real scans: Fran's 42 landmarks from MediaPipe + the earlobe rule, and the built-in smile on Fran
-checked against published posed-smile measurements (spec/validation.md)."""
+checked against published posed-smile measurements (docs/spec/validation.md)."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def test_nose_tip_is_the_radius_maximum(fran):
 
 
 def test_reference_vectors_plausible(fran):
-    # validation.md (derived): earlobe -> inner eye 95-105 mm, -> nose tip 120-130 mm, 20-30 degrees.
+    # docs/spec/validation.md (derived): earlobe -> inner eye 95-105 mm, -> nose tip 120-130 mm, 20-30 degrees.
     # Fran is broad (outer-canthal width 105 mm against 87-91 in the tables), so the lengths get
     # 10 % / 15 % more room; the angle, which does not scale, keeps its range.
     _, lm = fran

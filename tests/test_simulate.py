@@ -117,7 +117,7 @@ def test_markers_lie_on_the_scan_surface(model):
 
 
 def test_cohort_spread_matches_validation(model):
-    # validation.md: between-subject SD of the mouth-corner displacement ~2.8 mm, L/R difference SD ~1.7 mm
+    # docs/spec/validation.md: between-subject SD of the mouth-corner displacement ~2.8 mm, L/R difference SD ~1.7 mm
     sim = simulate.study(model, 40, 1, "smile", seed=11, marker_sd=0.0, pose=False)
     iR, iL = fx.SCHEME.indices(("ch_R", "ch_L"))
     dR = np.linalg.norm(sim.true_displacement[:, iR], axis=1)
@@ -129,7 +129,7 @@ def test_cohort_spread_matches_validation(model):
 
 
 def test_head_sizes_plausible(model):
-    # ANSUR II (validation.md): reference vectors earlobe -> inner eye 95-105 mm, -> nose 120-130 mm
+    # ANSUR II (docs/spec/validation.md): reference vectors earlobe -> inner eye 95-105 mm, -> nose 120-130 mm
     sim = simulate.study(model, 12, 1, "AU1", seed=0, marker_sd=0.0, pose=False)
     n = sim.true_points[:, 0, 0]
     o, e, p = (n[:, fx.SCHEME.index(c)] for c in ("obi_R", "en_R", "prn"))
@@ -142,7 +142,7 @@ def test_calibration_matches_the_published_smile(model):
     cal = simulate.calibrate_weight(model)
     assert abs(cal["mouth_corner_mm"] - 9.28) < 0.01
     assert abs(cal["weight"] - simulate.SMILE_WEIGHT) < 5e-4
-    assert 0.38 < cal["weight"] < 0.72  # landmarks.md: 0.55, 0.38-0.72 covers +- 1 SD
+    assert 0.38 < cal["weight"] < 0.72  # docs/spec/landmarks.md: 0.55, 0.38-0.72 covers +- 1 SD
     assert 30 < cal["angle_deg"] < 70  # up and out (published ~47 degrees, ICT ~55)
 
 

@@ -70,14 +70,14 @@ def test_load_returns_fresh_objects_and_ignores_case():
 
 
 def test_smile_moves_the_mouth_corners_as_published():
-    # validation.md: posed smile 9.28 +- 2.83 mm, laterally and superiorly (published ~47 degrees)
+    # docs/spec/validation.md: posed smile 9.28 +- 2.83 mm, laterally and superiorly (published ~47 degrees)
     d = motion("smile")
     iR, iL = fx.SCHEME.indices(("ch_R", "ch_L"))
     for i, out in ((iR, -1.0), (iL, 1.0)):
         L = np.linalg.norm(d[i])
         assert 9.28 - 2.83 < L < 9.28 + 2.83, L
         assert out * d[i, 0] > 2.0 and d[i, 1] > 2.0  # out and up
-    # the inner eye corner, a reference point, barely moves (validation.md: 0.7-0.8 mm)
+    # the inner eye corner, a reference point, barely moves (docs/spec/validation.md: 0.7-0.8 mm)
     assert np.linalg.norm(d[fx.SCHEME.index("en_R")]) < 1.5
 
 

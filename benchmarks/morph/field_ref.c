@@ -1,4 +1,4 @@
-/* Plain C reference of the Beier-Neely field (spec/morph.md, b = 2 path and general b),
+/* Plain C reference of the Beier-Neely field (docs/spec/morph-2d.md, b = 2 path and general b),
  * the same formulas as the NumPy and Numba versions: per-line affine constants, rows split
  * between pthreads, line loop outside, a vectorisable pixel loop inside (one sqrt and one
  * divide per pixel-line). Built by run.py with: gcc -O3 -march=native -fno-math-errno

@@ -7,7 +7,7 @@
   (plus ``<name>.color`` beside it when the scan has a texture), OpenEXR for ``.exr``, and a
   16-bit range PNG for ``.png`` (quantised, see below).
 * :func:`read_texture` / :func:`write_texture`: PNG, JPEG, PPM (Pillow) and SGI (native codec).
-* :func:`cartesian_points`: the points of a Cartesian Echo file (spec section 6.3).
+* :func:`cartesian_points`: the points of a Cartesian Echo file (``docs/spec/echo-format.md`` 6.3).
 
 All writers are atomic: the bytes go to a temporary file in the target folder, which then
 replaces the target with :func:`os.replace`; a failure leaves no partial file.
@@ -441,7 +441,7 @@ def _read_range_png(p: Path, texture: PathLike | None) -> Scan:
 
 
 def cartesian_points(scan: Scan) -> np.ndarray:
-    """Points of a Cartesian (or bilateral) Echo scan, spec section 6.3.
+    """Points of a Cartesian (or bilateral) Echo scan, docs/spec/echo-format.md section 6.3.
 
     In Cartesian space the samples are a height field, not radii: ``x = (lg - NLG//2) * LGINCR``,
     ``y = lt * LTINCR`` (Scanalyze's origin), ``z = raw * 2**RSHIFT`` (all um, returned in mm).

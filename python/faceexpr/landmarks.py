@@ -1,7 +1,7 @@
 """The 42-point landmark scheme (:data:`SCHEME`) and :class:`Landmarks`, the points of one scan.
 
-The scheme is the package-data table ``faceexpr/data/landmarks42.csv`` (a copy of the project spec
-``spec/landmarks42.csv``). Codes (``obi_R``, ``en_R``, ``prn``, ``ZM1_R`` ...) are the stable
+The scheme is the package-data table ``faceexpr/data/landmarks42.csv`` (its columns and points are
+documented in ``docs/spec/landmarks.md``). Codes (``obi_R``, ``en_R``, ``prn``, ``ZM1_R`` ...) are the stable
 public names; the scheme order is the ``idx`` column (1..42).
 
 Landmarks JSON schema (``Landmarks.save`` / ``Landmarks.load``)::
@@ -61,7 +61,7 @@ class Scheme:
     mediapipe_index : ndarray, shape (42,), int64
         MediaPipe FaceMesh vertex hint, -1 where there is none.
     smile_disp_mm : ndarray, shape (42,), float64
-        Displacement of the ICT vertex under AU6+AU12 at weight 1 (spec value).
+        Displacement of the ICT vertex under AU6+AU12 at weight 1 (docs/spec/landmarks.md).
     reference_sets : dict
         ``{"R": ("obi_R", "en_R", "prn"), "L": ("obi_L", "en_L", "prn")}``: earlobe, inner eye, nose.
     """

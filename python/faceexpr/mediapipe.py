@@ -12,7 +12,7 @@ cylindrical texture, a mirror view, pass ``mirrored=True``). What needs a rule o
 * **Earlobes** (``obi_R``, ``obi_L``): MediaPipe's mesh ends 2-3 cm in front of the ear, so
   :func:`earlobe_from_range` finds them on the range image (see its docstring for the rule).
 * **ZM1, ZM3, BUC2**: the scheme's ICT placement departs from the MediaPipe hint by 13-23 mm
-  (spec/landmarks.md). We *accept the hint and document it*: a refinement needs anatomy MediaPipe
+  (docs/spec/landmarks.md). We *accept the hint and document it*: a refinement needs anatomy MediaPipe
   does not see (the zygoma under the skin, the masseter border), and any fixed offset tuned on ICT
   would be a guess on a real face. The muscle lines still run along the muscle, only their ends
   sit where MediaPipe puts them. :data:`APPROXIMATE` lists these codes.
@@ -41,7 +41,7 @@ __all__ = [
     "read_fran_csv",
 ]
 
-#: Scheme codes whose MediaPipe hint is only a starting point (spec/landmarks.md); we keep the hint.
+#: Scheme codes whose MediaPipe hint is only a starting point (docs/spec/landmarks.md); we keep the hint.
 APPROXIMATE: tuple[str, ...] = ("ZM1_R", "ZM3_R", "BUC2_R", "ZM1_L", "ZM3_L", "BUC2_L")
 
 #: Codes MediaPipe has no vertex for, placed by :func:`earlobe_from_range`.
@@ -161,7 +161,7 @@ def earlobe_from_range(
     ``tests/test_examples.py``, ``benchmarks/RESULTS_fran_smile.md``): it lands at the lower front
     of the lobe on both sides of both heads (the lobe's end 4 mm below the mouth corner on Fran,
     14 mm above it on Lee Perry-Smith); the earlobe -> nose-tip angle is 20-24 degrees and the
-    lengths 104-143 mm, within or up to 10 % over the derived ranges of ``spec/validation.md``.
+    lengths 104-143 mm, within or up to 10 % over the derived ranges of ``docs/spec/validation.md``.
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """Beier-Neely feature-line morph on (cylindrical) images: ``field``, ``warp``, ``morph``, ``blend``.
 
-The exact definition is ``spec/morph.md`` (Beier & Neely, SIGGRAPH 1992, section 3, with a
+The exact definition is ``docs/spec/morph-2d.md`` (Beier & Neely, SIGGRAPH 1992, section 3, with a
 periodic x axis, a metric pixel scale and line attributes). Coordinates are pixels ``(x, y)``:
 x is the column, y the row, pixel centres at integers. Lines are ``(N, 2, 2)`` arrays
 ``[[Px, Py], [Qx, Qy]]``. The work runs in Rust with the GIL released; results are bit-identical

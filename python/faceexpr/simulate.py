@@ -5,7 +5,7 @@ expression) with known ground truth, the way Tatsuno et al. (1995) recorded thei
 
 1. **Subjects.** ICT Face Model identities, weights ``w ~ N(0, identity_sd^2)`` on all identity
    modes. With ``identity_sd = 1`` (the default, as the ICT model is meant to be sampled) the heads
-   are plausible against ANSUR II (validation.md): head breadth 158.5 +- 7.6 mm (range 133-176 in
+   are plausible against ANSUR II (docs/spec/validation.md): head breadth 158.5 +- 7.6 mm (range 133-176 in
    200 draws; ANSUR pooled 152 +- 6), head length 194 +- 10 mm (166-223; ANSUR 196 +- 8.5), face
    height 112 +- 6 mm. The spread is about 1.2 x ANSUR's; ``identity_sd=0.85`` matches it.
 2. **Expression.** The AU recipe of :data:`EXPRESSIONS` (FACS codes, mapped to ICT shapes by
@@ -15,7 +15,7 @@ expression) with known ground truth, the way Tatsuno et al. (1995) recorded thei
    asymmetry ``alpha_s ~ N(0, asymmetry_sd^2)``: left shapes at ``k_s (1 + alpha_s / 2)``, right at
    ``k_s (1 - alpha_s / 2)``; per trial the intensity varies by a factor ``1 + N(0, trial_sd^2)``.
    The defaults give the published spread of the posed smile's mouth-corner displacement: between
-   subjects SD 0.30 x 9.28 = 2.8 mm, left-right difference SD 0.18 x 9.28 = 1.7 mm (validation.md).
+   subjects SD 0.30 x 9.28 = 2.8 mm, left-right difference SD 0.18 x 9.28 = 1.7 mm (docs/spec/validation.md).
 3. **Scans.** Every scan (neutral and expressive alike) puts the head at a random pose about the
    midpoint of its earlobes: yaw ``U(-20, 20)``, pitch and roll ``U(-10, 10)`` degrees, translation
    ``U(-20, 20)`` mm per axis, and rasterises it with :func:`faceexpr.scan_from_mesh` on a fixed

@@ -2,7 +2,7 @@
 
 ``load("smile")`` returns an :class:`faceexpr.ExpressionTemplate`; :func:`names` lists them: the
 smile (AU6 + AU12), the six basic expressions (happiness, sadness, surprise, fear, anger, disgust;
-AU combinations of ``spec/validation.md``) and the single AUs they use (AU1, AU2, AU4, AU5, AU6,
+AU combinations of ``docs/spec/validation.md``) and the single AUs they use (AU1, AU2, AU4, AU5, AU6,
 AU7, AU9, AU12, AU15, AU16, AU20, AU23, AU26). AU23 (lip tightener) has no ICT shape: it is
 mouthPress_L+R (see :data:`faceexpr.simulate.AU_EXTRA`).
 

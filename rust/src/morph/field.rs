@@ -1,4 +1,4 @@
-//! The field `X -> X'` (and the attribute field) of spec "The field", computed row-parallel.
+//! The field `X -> X'` (and the attribute field) of docs/spec/morph-2d.md section 2, computed row-parallel.
 //!
 //! Per line pair, every quantity the kernel needs is an affine function of the destination
 //! pixel `(x, y)`; its coefficients are computed once in f64 ([`LineAff`]). Per row and per

@@ -1,6 +1,6 @@
 //! Beier-Neely feature-line morph (SIGGRAPH 1992, section 3) extended for cylindrical range
 //! images: a periodic x axis, a metric pixel scale and scalar attributes carried by the lines.
-//! The contract is `spec/morph.md`; this module implements it to the letter.
+//! The contract is `docs/spec/morph-2d.md`; this module implements it to the letter.
 //!
 //! * [`field`] fills a caller's `(H, W, 2)` buffer with the source `(x, y)` of every destination
 //!   pixel and optionally the `(H, W, K)` attribute field ([`AttributeBuffers`]).
@@ -50,7 +50,7 @@ pub struct LinePair {
     pub src: Segment,
 }
 
-/// Parameters of the field (spec "The field", "Periodic x", "Metric pixel scale").
+/// Parameters of the field (docs/spec/morph-2d.md sections 2-4: the field, periodic x, metric pixel scale).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MorphParams {
     /// Distance offset `a > 0` (pixels, or the pixel-scale unit).
@@ -78,7 +78,7 @@ impl Default for MorphParams {
 }
 
 impl MorphParams {
-    /// Check the valid ranges of the spec; the error names the parameter.
+    /// Check the valid ranges of docs/spec/morph-2d.md section 2; the error names the parameter.
     pub fn validate(&self) -> Result<()> {
         if !(self.a.is_finite() && self.a > 0.0) {
             return Err(Error::invalid("a", format!("must be finite and > 0, got {}", self.a)));

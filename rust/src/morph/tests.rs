@@ -26,7 +26,7 @@ fn lines(n: usize, w: f64, h: f64) -> Vec<LinePair> {
         .collect()
 }
 
-/// The spec's formulas, f64, one pixel (no wrap).
+/// The formulas of docs/spec/morph-2d.md section 2, f64, one pixel (no wrap).
 fn reference(x: f64, y: f64, pairs: &[LinePair], prm: &MorphParams) -> [f64; 2] {
     let [sx, sy] = prm.pixel_scale;
     let (mut nx, mut ny, mut ws) = (0.0, 0.0, 0.0);

@@ -1,4 +1,4 @@
-//! Bilinear sampling of an image with a field (spec "Sampling").
+//! Bilinear sampling of an image with a field (docs/spec/morph-2d.md section 6).
 //!
 //! x wraps modulo the source width with `wrap_x`, otherwise it is clamped to the edge; y is
 //! always clamped. A sample whose four neighbours include a NaN is NaN (that falls out of the

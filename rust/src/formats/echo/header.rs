@@ -283,7 +283,7 @@ impl EchoHeader {
         Ok(h)
     }
 
-    /// The portable header as ordered `KEY=VALUE` pairs (spec 3.3 order, then the faceexpr
+    /// The portable header as ordered `KEY=VALUE` pairs (docs/spec/echo-format.md 3.3 order, then the faceexpr
     /// extension keys, then unknown keys). `DATE` is omitted when unknown.
     pub fn to_pairs(&self) -> Vec<(String, String)> {
         let mut p: Vec<(String, String)> = Vec::new();

@@ -1,4 +1,4 @@
-//! Cyberware Echo range files (spec: `shared/spec/echo-format.md`).
+//! Cyberware Echo range files (spec: `docs/spec/echo-format.md`).
 //!
 //! * [`read_echo`] / [`parse_echo`] read the portable ASCII header (tolerant: CR LF, `DATA=` only
 //!   at a line start, first match wins, trimmed values, unknown keys kept) and the old binary

@@ -1,4 +1,4 @@
-//! Reading Echo files: header type detection (spec section 2), the portable ASCII header and
+//! Reading Echo files (docs/spec/echo-format.md): header type detection (section 2), the portable ASCII header and
 //! the old binary `GSPEC` layouts (section 4), and the sample block (section 5).
 
 use super::{BinaryFields, EchoFile, EchoHeader, HeaderKind, Space, HEADER_LIMIT};
@@ -161,7 +161,7 @@ fn parse_portable(head: &[u8], file_len: u64) -> Result<EchoHeader> {
     Ok(h)
 }
 
-/// Field offsets of one binary layout (spec section 4).
+/// Field offsets of one binary layout (docs/spec/echo-format.md section 4).
 struct Layout {
     flags: usize,
     ltincr: usize,

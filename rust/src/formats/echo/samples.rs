@@ -189,7 +189,7 @@ pub fn encode_raw(header: &EchoHeader, range: &[f32]) -> Result<Vec<i16>> {
     Ok(raw)
 }
 
-/// The bytes of an Echo file: portable header (spec 3.3 order, LF), big-endian samples, zero
+/// The bytes of an Echo file: portable header (docs/spec/echo-format.md 3.3 order, LF), big-endian samples, zero
 /// padding up to 4096 bytes so that old cyfile readers do not hang.
 pub fn encode_echo(header: &EchoHeader, raw: &[i16]) -> Result<Vec<u8>> {
     header.validate()?;

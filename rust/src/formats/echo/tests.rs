@@ -1,4 +1,4 @@
-//! Unit tests of the Echo codec: the spec's section 9 values on the shared test vectors and the
+//! Unit tests of the Echo codec: docs/spec/echo-format.md section 9 values on the shared test vectors and the
 //! real `fran_cut`, plus hostile headers built in memory.
 
 use super::*;
