@@ -6,7 +6,31 @@
 //!
 //! The crate is usable without Python: the PyO3 bindings live in one module behind the `python`
 //! cargo feature, which only maturin turns on. Native tools depend on the crate with
-//! `default-features = false`.
+//! `default-features = false`. The map of the whole project (Python modules, bindings, core) is
+//! `docs/architecture.md`; the contracts are in `docs/spec/`.
+//!
+//! ## Modules, in pipeline order
+//! 1. **File formats**
+//!    * [`formats`]: Cyberware Echo ([`formats::echo`], portable and binary headers), its SGI
+//!      colour file ([`formats::sgi`]), OpenEXR scans ([`formats::exr`]), atomic writes.
+//! 2. **The scan model**
+//!    * [`grid`]: [`CylGrid`], (col, row) <-> (theta, height), periodicity, metric pixel scale.
+//!    * [`scan`]: [`Scan`]; points, normals, bilinear sampling and inverse projection, in parallel.
+//! 3. **Geometry**
+//!    * [`mesh`]: scan -> triangle mesh (voids skipped, seam stitched, uv).
+//!    * [`raster`]: triangle mesh -> scan (the outermost surface along each scanner ray).
+//! 4. **The feature-line morph**
+//!    * [`morph`]: the cylindrical Beier-Neely field (exact, adaptive, column window) and the
+//!      bilinear warp (`docs/spec/morph-2d.md`).
+//! 5. **Expression synthesis**
+//!    * [`rbf`]: compactly supported (Wendland C2) radial-basis fields for the exact correction.
+//!    * [`synth`]: the per-pixel pass of synthesis: falloff, correction, warps, composition.
+//! 6. **Rendering**
+//!    * [`render`]: offscreen z-buffer rasteriser with Lambert shading, bit-identical for any
+//!      thread count.
+//!
+//! Shared: [`error`] holds the typed [`Error`] every fallible function returns (mapped to Python
+//! exceptions in `rust/src/python/errors.rs`).
 //!
 //! ## Conventions (the one place they are fixed)
 //! * A scan is an `H x W` range image stored row-major; row 0 is the **top**.
@@ -17,16 +41,31 @@
 //!   the axis. Missing samples ("voids") are NaN.
 //! * Textures are `H x W x 3` `u8` on the same grid.
 
-pub mod error;
+// Modules in pipeline order (see the crate docs above).
+
+// 1. file formats
 pub mod formats;
+
+// 2. the scan model
 pub mod grid;
-pub mod mesh;
-pub mod morph;
-pub mod raster;
-pub mod rbf;
-pub mod render;
 pub mod scan;
+
+// 3. geometry: scan -> mesh, mesh -> scan
+pub mod mesh;
+pub mod raster;
+
+// 4. the feature-line morph
+pub mod morph;
+
+// 5. expression synthesis
+pub mod rbf;
 pub mod synth;
+
+// 6. rendering
+pub mod render;
+
+// shared: typed errors
+pub mod error;
 
 pub use error::{Error, Result};
 pub use grid::CylGrid;
