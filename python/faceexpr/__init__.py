@@ -2,6 +2,31 @@
 
 Implements (and extends) Tatsuno, Yokoya & Takemura (NAIST, 1995), "Analysis of Face Range Image
 and Its Application to Facial Expression Animation".
+
+The public API, by pipeline stage (the map of the code is ``docs/architecture.md``, the contracts
+are in ``docs/spec/``):
+
+1. **Scan files**: :func:`read_scan`, :func:`write_scan` (Cyberware Echo with its SGI colour file,
+   OpenEXR, range PNG; atomic writes), :func:`read_texture`, :func:`write_texture`,
+   :func:`detect_format`, :func:`cartesian_points`; :class:`FormatError` for broken files.
+2. **The scan model**: :class:`CylGrid`, :class:`Scan` (range in mm with NaN voids, uint8
+   texture, points, normals, sampling), :class:`Mesh`.
+3. **Geometry**: ``Scan.to_mesh``, :func:`scan_from_mesh` (any head mesh to a scan),
+   :func:`read_mesh` / :func:`write_mesh` (PLY, OBJ, GLB).
+4. **Data sets**: :mod:`faceexpr.datasets` (Fran, the ICT Face Model, a built-in synthetic head).
+5. **Landmarks**: :data:`SCHEME` (the 42 points), :class:`Landmarks`, :func:`lookup`;
+   :mod:`faceexpr.mediapipe` (MediaPipe FaceMesh to the scheme, earlobe and nose-tip rules).
+6. **Head frame**: :class:`HeadFrame` (the paper's A, B, C and the parameters (a, b, c)).
+7. **Studies and templates**: :class:`Study`, :func:`build_template`,
+   :class:`ExpressionTemplate`; :mod:`faceexpr.simulate` (a simulated cohort);
+   :mod:`faceexpr.templates` (the built-in smile, six basic expressions and single AUs).
+8. **The feature-line morph**: :mod:`faceexpr.morph` (``field``, ``warp``, ``morph``, ``blend``).
+9. **Synthesis**: :func:`apply_expression`, :func:`animate` (:mod:`faceexpr.synthesis`).
+10. **Render and export**: :mod:`faceexpr.render` (:func:`render_orbit`, :func:`render_sequence`,
+    :func:`side_by_side`, :func:`save_gif`, :func:`save_mp4`), :mod:`faceexpr.export`
+    (:func:`write_glb` with morph targets, :func:`write_mesh_sequence`).
+
+The ``faceexpr`` command (:mod:`faceexpr.cli`) runs these from a shell.
 """
 
 # --- datasets, landmarks, head frame, studies ---
