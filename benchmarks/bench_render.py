@@ -43,7 +43,7 @@ def main() -> None:
     )
     for size in [(256, 256), (512, 512), (1024, 1024), (2048, 2048)]:
         cam = render.fit_camera(mesh, size=size)
-        t = best_of(lambda cam=cam, size=size: render.render(mesh, camera=cam, size=size))
+        t = best_of(lambda cam=cam, size=size: render.render_mesh(mesh, camera=cam, size=size))
         print(
             f"render {size[0]}x{size[1]}: {1e3 * t:.1f} ms ({size[0] * size[1] / t / 1e6:.1f} Mpx/s)"
         )

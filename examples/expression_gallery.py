@@ -34,12 +34,12 @@ def main(argv=None) -> int:
     size = (140, 120) if args.small else (360, 300)
     mesh = scan.to_mesh()
     cam = fr.fit_camera(mesh, azimuth=15.0, size=size)
-    imgs, labels, moved = [fr.render(mesh, camera=cam, size=size)], ["neutral"], {}
+    imgs, labels, moved = [fr.render_mesh(mesh, camera=cam, size=size)], ["neutral"], {}
     pts = lm.points()
     for name in EXPRESSIONS:
         tpl = fx.templates.load(name)
         res = apply_expression(scan, lm, tpl, 1.0)
-        imgs.append(fr.render(res.to_mesh(), camera=cam, size=size))
+        imgs.append(fr.render_mesh(res.to_mesh(), camera=cam, size=size))
         labels.append(name)
         disp = np.linalg.norm(tpl.apply(pts) - pts, axis=1)
         moved[name] = {
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
             "point": fx.SCHEME.codes[int(disp.argmax())],
             "range_changed_mm": round(float(np.nanmax(np.abs(res.range - scan.range))), 2),
         }
-    fr.save_png(fr.side_by_side(imgs, labels), args.out / "expressions.png")
+    fx.write_png(fr.side_by_side(imgs, labels), args.out / "expressions.png")
     (args.out / "expressions.json").write_text(json.dumps(moved, indent=1))
     for k, v in moved.items():
         print(f"{k:<10} largest target motion {v['max_target_mm']} mm at {v['point']}")

@@ -93,7 +93,7 @@ def landmark_picture(scan: fx.Scan, lm: fx.Landmarks, path: Path) -> None:
 
 
 def front(scan: fx.Scan, cam, size) -> np.ndarray:
-    return fr.render(scan.to_mesh(), camera=cam, size=size)
+    return fr.render_mesh(scan.to_mesh(), camera=cam, size=size)
 
 
 def main(argv=None) -> int:
@@ -124,11 +124,11 @@ def main(argv=None) -> int:
         imgs.append(front(res, cam, size))
         labels.append(f"smile {k:g}")
         summary[f"smile_{k:g}"] = mouth_corner_motion(scan, lm, res, smile, k)
-    fr.save_png(fr.side_by_side(imgs, labels), args.out / "fran_smile_intensities.png")
+    fx.write_png(fr.side_by_side(imgs, labels), args.out / "fran_smile_intensities.png")
 
     names = EXPRESSIONS[:2] if args.small else EXPRESSIONS
     imgs = [front(apply_expression(scan, lm, fx.templates.load(n), 1.0), cam, size) for n in names]
-    fr.save_png(fr.side_by_side(imgs, list(names)), args.out / "fran_expressions.png")
+    fx.write_png(fr.side_by_side(imgs, list(names)), args.out / "fran_expressions.png")
 
     summary["literature"] = {
         "displacement_mm": "9.28 +- 2.83 (6.45-12.11), Jorge Jr et al. 2012",

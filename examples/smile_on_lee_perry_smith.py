@@ -90,8 +90,10 @@ def main(argv=None) -> int:
     az = math.degrees(math.atan2(lm["prn"][0], lm["prn"][2]))
     cam = fr.fit_camera(mesh, azimuth=az, size=size)
     cam20 = fr.fit_camera(mesh, azimuth=az + 25.0, size=size)
-    imgs = [fr.render(m, camera=c, size=size) for c in (cam, cam20) for m in (mesh, res.to_mesh())]
-    fr.save_png(
+    imgs = [
+        fr.render_mesh(m, camera=c, size=size) for c in (cam, cam20) for m in (mesh, res.to_mesh())
+    ]
+    fx.write_png(
         fr.side_by_side(imgs, ["neutral", "smile", "neutral", "smile"]), args.out / "lps_smile.png"
     )
     ref = {}

@@ -11,8 +11,10 @@ from pathlib import Path
 
 MODULES = [
     "faceexpr.scan",
-    "faceexpr.io",
-    "faceexpr.mesh_io",
+    "faceexpr.exchange.scans",
+    "faceexpr.exchange.meshes",
+    "faceexpr.exchange.gltf",
+    "faceexpr.exchange.media",
     "faceexpr.raster",
     "faceexpr.datasets",
     "faceexpr.landmarks",
@@ -23,7 +25,6 @@ MODULES = [
     "faceexpr.morph",
     "faceexpr.synthesis",
     "faceexpr.render",
-    "faceexpr.export",
 ]
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import math
 from pathlib import Path
 
@@ -86,10 +85,6 @@ def test_registry_matches_readme_and_shared_files(data_dir):
         assert hashlib.sha256((data_dir / rel).read_bytes()).hexdigest() == sha
 
 
-@pytest.mark.skipif(
-    importlib.util.find_spec("faceexpr.io") is None,
-    reason="faceexpr.io (formats area) not merged yet",
-)
 def test_fran(data_dir, monkeypatch):
     monkeypatch.setenv("FACEEXPR_DATA_DIR", str(data_dir))
     scan = ds.fran()

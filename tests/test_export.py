@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from faceexpr import export as E
-from faceexpr.scan import Mesh
+from faceexpr import exchange as E
+from faceexpr.scan import Mesh, vertex_normals
 from PIL import Image
 
 pygltflib = pytest.importorskip("pygltflib")
@@ -168,7 +168,7 @@ def test_vertex_normals_of_a_sphere_point_outward():
     from test_render import uv_sphere
 
     s = uv_sphere(24, 48, radius=10.0)
-    n = E.vertex_normals(s.vertices, s.triangles)
+    n = vertex_normals(s.vertices, s.triangles)
     assert np.min(np.einsum("ij,ij->i", n, s.vertices / 10.0)) > 0.99
 
 
@@ -215,9 +215,6 @@ def test_obj_sequence_with_texture(tmp_path, rng):
 
 
 def test_write_frames(tmp_path):
-    io_mod = pytest.importorskip("faceexpr.io")
-    if not hasattr(io_mod, "write_scan"):
-        pytest.skip("faceexpr.io.write_scan not merged yet")
     from faceexpr.scan import CylGrid, Scan
 
     grid = CylGrid.full_circle(16, 8, 1.0)
@@ -228,9 +225,10 @@ def test_write_frames(tmp_path):
     paths = E.write_frames(scans, tmp_path)
     assert [p.name for p in paths] == ["frame_0000.exr", "frame_0001.exr"]
     for k, p in enumerate(paths):
-        back = io_mod.read_scan(p)
+        back = E.read_scan(p)
         assert np.array_equal(back.range, scans[k].range)
-        assert p.with_suffix(".png").exists() or back.texture is not None
+        assert np.array_equal(back.texture, scans[k].texture)
+        assert np.array_equal(np.asarray(Image.open(p.with_suffix(".png"))), scans[k].texture)
 
 
 _BLENDER_SCRIPT = r"""
@@ -280,24 +278,3 @@ def test_blender_imports_morph_targets_as_shape_keys(tmp_path):
     assert out["verts"] == 8 and out["keys"] == ["Basis", "up", "big"] and out["actions"] >= 1
     # Blender turns glTF's y-up into z-up: the +5 mm y shift is +0.005 m along Blender's z.
     assert np.allclose(out["delta_up"], [[0, 0, 0.005]] * 8, atol=1e-6)
-
-
-def test_write_frames_glue_with_a_stub_writer(tmp_path, monkeypatch):
-    """Naming, the PNG beside each EXR and argument checks, independent of the formats module."""
-    import types
-
-    from faceexpr.scan import CylGrid, Scan
-
-    calls = []
-    stub = types.ModuleType("faceexpr.io")
-    stub.write_scan = lambda scan, path: calls.append(Path(path)) or Path(path).write_bytes(b"exr")  # type: ignore[attr-defined]
-    monkeypatch.setitem(__import__("sys").modules, "faceexpr.io", stub)
-    grid = CylGrid.full_circle(8, 4, 1.0)
-    tex = np.arange(4 * 8 * 3, dtype=np.uint8).reshape(4, 8, 3)
-    scans = [Scan(np.ones((4, 8), np.float32), grid, tex), Scan(np.ones((4, 8), np.float32), grid)]
-    paths = E.write_frames(scans, tmp_path, stem="smile")
-    assert paths == calls == [tmp_path / "smile_0000.exr", tmp_path / "smile_0001.exr"]
-    assert np.array_equal(np.asarray(Image.open(tmp_path / "smile_0000.png")), tex)
-    assert not (tmp_path / "smile_0001.png").exists()
-    with pytest.raises(FileNotFoundError):
-        E.write_frames(scans, tmp_path / "nope")

@@ -1,4 +1,4 @@
-"""faceexpr.io: texture files, Fran's PPM registration, the `.color` companion, extension
+"""faceexpr.exchange.scans (was faceexpr.io): texture files, Fran's PPM registration, the `.color` companion, extension
 dispatch and atomic writes."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import faceexpr
 import numpy as np
 import pytest
 from faceexpr import CylGrid, FormatError, Scan, read_scan, read_texture, write_scan, write_texture
-from faceexpr import io as fio
+from faceexpr.exchange import scans as fio
 from PIL import Image
 
 

@@ -7,7 +7,7 @@ from collections import Counter
 import faceexpr as fx
 import numpy as np
 import pytest
-from faceexpr.mesh_io import split_seam_vertices
+from faceexpr.exchange.meshes import split_seam_vertices
 
 trimesh = pytest.importorskip("trimesh")
 

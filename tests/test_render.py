@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from faceexpr import _core
 from faceexpr import render as R
+from faceexpr.exchange import media as M
 from faceexpr.scan import Mesh
 from PIL import Image
 
@@ -246,7 +247,7 @@ def test_bit_identical_for_1_and_2_threads():
 
 def test_empty_nan_and_degenerate_meshes():
     empty = Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int32))
-    img = R.render(empty, size=(10, 12), background=(1, 2, 3))
+    img = R.render_mesh(empty, size=(10, 12), background=(1, 2, 3))
     assert img.shape == (10, 12, 3) and np.all(img == (1, 2, 3))
     v = np.array([[-1, -1, 0], [1, -1, 0], [0, 1, 0], [np.nan, 0, 0], [2, 2, 0]], float)
     mesh = Mesh(v, np.array([[0, 1, 2], [0, 1, 3], [0, 0, 4], [0, 4, 4]]))
@@ -257,19 +258,19 @@ def test_empty_nan_and_degenerate_meshes():
 def test_bad_input_names_the_argument():
     m = uv_sphere(8, 16)
     with pytest.raises(TypeError, match="mesh"):
-        R.render("not a mesh")
+        R.render_mesh("not a mesh")
     with pytest.raises(ValueError, match="size"):
-        R.render(m, size=(0, 10))
+        R.render_mesh(m, size=(0, 10))
     with pytest.raises(ValueError, match="size"):
-        R.render(m, size=(100_000, 100_000))
+        R.render_mesh(m, size=(100_000, 100_000))
     with pytest.raises(TypeError, match="size"):
-        R.render(m, size="big")
+        R.render_mesh(m, size="big")
     with pytest.raises(TypeError, match="camera"):
-        R.render(m, camera="front")
+        R.render_mesh(m, camera="front")
     with pytest.raises(ValueError, match="light"):
-        R.render(m, light=(0, 0, 0))
+        R.render_mesh(m, light=(0, 0, 0))
     with pytest.raises(ValueError, match="background"):
-        R.render(m, background=(0, 0, 300))
+        R.render_mesh(m, background=(0, 0, 300))
     with pytest.raises(ValueError, match="fov"):
         R.look_at((0, 0, 1), (0, 0, 0), fov=0)
     view = np.ascontiguousarray(R.look_at((0, 0, 3), (0, 0, 0)).view_matrix())
@@ -383,9 +384,9 @@ def test_side_by_side_layout():
         R.side_by_side([a.astype(float)])
 
 
-def test_save_gif_round_trip_and_atomic(tmp_path, monkeypatch):
+def test_write_gif_round_trip_and_atomic(tmp_path, monkeypatch):
     frames = [np.full((12, 16, 3), v, np.uint8) for v in (0, 128, 255)]
-    p = R.save_gif(frames, tmp_path / "a.gif", fps=10)
+    p = M.write_gif(frames, tmp_path / "a.gif", fps=10)
     umask = os.umask(0)
     os.umask(umask)
     assert p.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600
@@ -400,21 +401,21 @@ def test_save_gif_round_trip_and_atomic(tmp_path, monkeypatch):
 
     monkeypatch.setattr(Image.Image, "save", boom)
     with pytest.raises(RuntimeError):
-        R.save_gif(frames, tmp_path / "b.gif")
+        M.write_gif(frames, tmp_path / "b.gif")
     assert sorted(x.name for x in tmp_path.iterdir()) == ["a.gif"]
 
 
-def test_save_mp4(tmp_path):
+def test_write_mp4(tmp_path):
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
     frames = [np.full((31, 40, 3), v, np.uint8) for v in range(0, 250, 25)]
-    p = R.save_mp4(frames, tmp_path / "a.mp4", fps=10)
+    p = M.write_mp4(frames, tmp_path / "a.mp4", fps=10)
     assert imageio_ffmpeg.count_frames_and_secs(str(p)) == (len(frames), 1.0)
 
 
-def test_save_mp4_without_imageio_ffmpeg_says_what_to_install(tmp_path, monkeypatch):
+def test_write_mp4_without_imageio_ffmpeg_says_what_to_install(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)
     with pytest.raises(ImportError, match="pip install imageio-ffmpeg"):
-        R.save_mp4([np.zeros((4, 4, 3), np.uint8)], tmp_path / "a.mp4")
+        M.write_mp4([np.zeros((4, 4, 3), np.uint8)], tmp_path / "a.mp4")
     assert not list(tmp_path.iterdir())
 
 
@@ -449,5 +450,5 @@ def test_ict_head_front_view_faces_the_camera(data_dir):
     nose = mesh.vertices[np.argmax(mesh.vertices[:, 2])]
     assert np.linalg.norm(nearest - nose) < 5.0  # mm
     digest = hashlib.sha256(img.tobytes()).hexdigest()
-    again = R.render(mesh, camera=cam, size=(256, 256))
+    again = R.render_mesh(mesh, camera=cam, size=(256, 256))
     assert hashlib.sha256(again.tobytes()).hexdigest() == digest

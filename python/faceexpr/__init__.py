@@ -10,6 +10,7 @@ and Its Application to Facial Expression Animation".
 # --- render / export ---
 from . import (
     datasets,
+    exchange,
     export,
     mediapipe,  # MediaPipe FaceMesh -> 42-point scheme, earlobe/nose-tip rules
     morph,
@@ -19,17 +20,28 @@ from . import (
     templates,
 )
 from ._core import FormatError, __version__
-from .export import write_glb, write_mesh_sequence
+from ._deprecated import forwarder
+
+# --- files (exchange/: scans, meshes, glTF, media) ---
+from .exchange import (
+    cartesian_points,
+    detect_format,
+    read_mesh,
+    read_scan,
+    read_texture,
+    write_gif,
+    write_glb,
+    write_mesh,
+    write_mesh_sequence,
+    write_mp4,
+    write_png,
+    write_scan,
+    write_texture,
+)
 from .frame import HeadFrame
-
-# --- formats (io.py) ---
-from .io import cartesian_points, detect_format, read_scan, read_texture, write_scan, write_texture
 from .landmarks import SCHEME, Landmarks, lookup
-
-# --- geometry (scan_from_mesh, mesh I/O) ---
-from .mesh_io import read_mesh, write_mesh
 from .raster import scan_from_mesh
-from .render import render_orbit, render_sequence, save_gif, save_mp4, side_by_side
+from .render import render_orbit, render_sequence, side_by_side
 from .scan import CylGrid, Mesh, Scan
 from .study import ExpressionTemplate, Study, build_template
 from .synthesis import animate, apply_expression
@@ -41,7 +53,8 @@ __all__ = [
     "CylGrid",
     "Scan",
     "Mesh",
-    # formats
+    # files
+    "exchange",
     "read_scan",
     "write_scan",
     "read_texture",
@@ -75,9 +88,19 @@ __all__ = [
     "render",
     "write_glb",
     "write_mesh_sequence",
+    "write_png",
+    "write_gif",
+    "write_mp4",
     "render_orbit",
     "render_sequence",
     "side_by_side",
-    "save_gif",
-    "save_mp4",
 ]
+
+# Renamed names, kept for one release (each access warns).
+__getattr__ = forwarder(
+    __name__,
+    {
+        "save_gif": "faceexpr.exchange.media:write_gif",
+        "save_mp4": "faceexpr.exchange.media:write_mp4",
+    },
+)

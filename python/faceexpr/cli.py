@@ -21,7 +21,7 @@ MESH_SUFFIXES = {".ply", ".obj", ".glb", ".gltf", ".stl", ".off"}
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from .io import read_scan
+    from .exchange import read_scan
 
     scan = read_scan(args.scan)
     g = scan.grid
@@ -64,16 +64,16 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
-    from .io import read_scan, write_scan
+    from .exchange import read_scan, write_scan
 
     src, dst = Path(args.input), Path(args.output)
     if src.suffix.lower() in MESH_SUFFIXES:
-        from .mesh_io import read_mesh
+        from .exchange import read_mesh
         from .raster import scan_from_mesh
         from .scan import CylGrid
 
         if dst.suffix.lower() in MESH_SUFFIXES:
-            from .mesh_io import write_mesh
+            from .exchange import write_mesh
 
             write_mesh(read_mesh(src), dst)
             print(f"wrote {dst}")
@@ -83,7 +83,7 @@ def _cmd_convert(args: argparse.Namespace) -> int:
     else:
         scan = read_scan(src, texture=args.texture)
     if dst.suffix.lower() in MESH_SUFFIXES:
-        from .mesh_io import write_mesh
+        from .exchange import write_mesh
 
         write_mesh(scan.to_mesh(), dst)
     else:
@@ -111,7 +111,7 @@ def _load_template(spec: str):
 
 
 def _scan_and_landmarks(args: argparse.Namespace):
-    from .io import read_scan
+    from .exchange import read_scan
     from .landmarks import Landmarks
 
     return read_scan(args.scan, texture=getattr(args, "texture", None)), Landmarks.load(
@@ -120,7 +120,7 @@ def _scan_and_landmarks(args: argparse.Namespace):
 
 
 def _cmd_apply(args: argparse.Namespace) -> int:
-    from .io import write_scan
+    from .exchange import write_scan
     from .synthesis import apply_expression
 
     scan, lm = _scan_and_landmarks(args)
@@ -133,10 +133,10 @@ def _cmd_apply(args: argparse.Namespace) -> int:
 
 def _read_any_mesh(path: Path):
     if path.suffix.lower() in MESH_SUFFIXES:
-        from .mesh_io import read_mesh
+        from .exchange import read_mesh
 
         return read_mesh(path)
-    from .io import read_scan
+    from .exchange import read_scan
 
     return read_scan(path).to_mesh()
 
@@ -144,7 +144,8 @@ def _read_any_mesh(path: Path):
 def _cmd_animate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from .render import fit_camera, render, save_gif, save_mp4
+    from .exchange import write_gif, write_mp4
+    from .render import fit_camera, render_mesh
     from .synthesis import animate
 
     scan, lm = _scan_and_landmarks(args)
@@ -155,12 +156,12 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         scan, lm, tpl, frames=args.frames, curve=args.curve, left=args.left, right=args.right
     )
     for s in tqdm(frames, total=args.frames, desc="animate", unit="frame", disable=args.quiet):
-        images.append(render(s.to_mesh(), camera=cam, size=(args.size, args.size)))
+        images.append(render_mesh(s.to_mesh(), camera=cam, size=(args.size, args.size)))
     out = Path(args.out)
     path = (
-        save_mp4(images, out, fps=args.fps)
+        write_mp4(images, out, fps=args.fps)
         if out.suffix.lower() == ".mp4"
-        else save_gif(images, out, fps=args.fps)
+        else write_gif(images, out, fps=args.fps)
     )
     print(f"wrote {path} ({len(images)} frames)")
     return 0
@@ -182,13 +183,16 @@ def _cmd_template_build(args: argparse.Namespace) -> int:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from .render import fit_camera, render, save_png
+    from .exchange import write_png
+    from .render import fit_camera, render_mesh
 
     mesh = _read_any_mesh(Path(args.input))
     cam = fit_camera(
         mesh, azimuth=args.azimuth, elevation=args.elevation, size=(args.size, args.size)
     )
-    print(f"wrote {save_png(render(mesh, camera=cam, size=(args.size, args.size)), args.out)}")
+    print(
+        f"wrote {write_png(render_mesh(mesh, camera=cam, size=(args.size, args.size)), args.out)}"
+    )
     return 0
 
 

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .exchange.meshes import read_obj_arrays, read_obj_vertices
 from .scan import Mesh, Scan
 
 __all__ = [
@@ -146,9 +147,9 @@ def fran() -> Scan:
 
     From the VTK data repository (BSD-3-clause style licence; credit Kitware / Cyberware, Inc.).
     """
-    from . import io as _io  # lazy: the formats area provides read_scan
+    from .exchange import scans as _scans  # lazy: keeps `import faceexpr.datasets` light
 
-    scan = _io.read_scan(data_path("fran/fran_cut"), texture=data_path("fran/fran_cut.ppm"))
+    scan = _scans.read_scan(data_path("fran/fran_cut"), texture=data_path("fran/fran_cut.ppm"))
     scan.meta.setdefault("source", "Fran, Cyberware scan from VTK data (fran_cut + fran_cut.ppm)")
     return scan
 
@@ -272,39 +273,6 @@ class FaceModel:
         return out
 
 
-def _parse_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """``v`` and ``f`` lines of an OBJ (polygons of 3 or 4 corners; ``i/t/n`` indices)."""
-    verts: list[list[float]] = []
-    faces: list[list[int]] = []
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for lineno, line in enumerate(f, 1):
-            if line.startswith("v "):
-                verts.append([float(x) for x in line.split()[1:4]])
-            elif line.startswith("f "):
-                idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
-                if len(idx) not in (3, 4):
-                    raise ValueError(
-                        f"{path}:{lineno}: face with {len(idx)} corners (3 or 4 supported)"
-                    )
-                faces.append(idx + [0] * (4 - len(idx)))
-    return np.array(verts, dtype=np.float64), np.array(
-        faces, dtype=np.int64
-    ) - 1  # -1 marks a triangle's 4th corner
-
-
-def _obj_vertices(path: Path) -> np.ndarray:
-    """Only the ``v`` lines of an OBJ, (V, 3) float64 (fast path for the expression and identity shapes)."""
-    with open(path, encoding="utf-8", errors="replace") as f:
-        rows = [line[2:] for line in f if line.startswith("v ")]
-    try:
-        v = np.array(" ".join(rows).split(), dtype=np.float64)
-    except ValueError as e:
-        raise ValueError(f"{path}: bad vertex line ({e})") from None
-    if v.size != 3 * len(rows):
-        raise ValueError(f"{path}: vertex lines must have exactly 3 coordinates")
-    return v.reshape(-1, 3)
-
-
 def _triangulate(quads: np.ndarray, nv: int) -> np.ndarray:
     keep = (quads[:, :3] < nv).all(axis=1) & ((quads[:, 3] < 0) | (quads[:, 3] < nv))
     q = quads[keep]
@@ -380,7 +348,7 @@ def _ict_from_npz(p: Path) -> FaceModel:
 
 
 def _ict_from_obj_folder(folder: Path) -> FaceModel:
-    v0, quads = _parse_obj(folder / "generic_neutral_mesh.obj")
+    v0, quads = read_obj_arrays(folder / "generic_neutral_mesh.obj")
     if len(v0) < SKIN_VERTICES:
         raise ValueError(
             f"{folder / 'generic_neutral_mesh.obj'}: {len(v0)} vertices, the ICT model has >= {SKIN_VERTICES}"
@@ -399,7 +367,7 @@ def _ict_from_obj_folder(folder: Path) -> FaceModel:
     )
     deltas = []
     for n in names:
-        v = _obj_vertices(folder / f"{n}.obj")
+        v = read_obj_vertices(folder / f"{n}.obj")
         if len(v) != len(v0):
             raise ValueError(
                 f"{folder / (n + '.obj')}: {len(v)} vertices, the neutral has {len(v0)}"
@@ -408,7 +376,7 @@ def _ict_from_obj_folder(folder: Path) -> FaceModel:
     id_files = sorted(folder.glob("identity*.obj"))
     id_deltas = []
     for q in id_files:
-        v = _obj_vertices(q)
+        v = read_obj_vertices(q)
         id_deltas.append((v[:SKIN_VERTICES] * 10.0 - neutral).astype(np.float32))
     return FaceModel(
         neutral=neutral.astype(np.float32),

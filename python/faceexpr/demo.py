@@ -135,10 +135,9 @@ def run_demo(
     from tqdm import tqdm
 
     from . import datasets, templates
-    from .export import write_glb
-    from .io import read_scan, write_scan, write_texture
+    from .exchange import read_scan, write_gif, write_glb, write_scan, write_texture
     from .landmarks import Landmarks
-    from .render import fit_camera, render, save_gif, side_by_side
+    from .render import fit_camera, render_mesh, side_by_side
     from .synthesis import animate, apply_expression, expression_targets
 
     t0 = time.perf_counter()
@@ -174,8 +173,8 @@ def run_demo(
     frame_imgs = []
     for s in animate(scan, landmarks, template, frames=frames, curve="sine"):
         m, _ = _mesh_pair(s, s)
-        frame_imgs.append(render(m, camera=cam, size=(360, 300)))
-    files["gif"] = save_gif(frame_imgs, out / f"{expression}_animation.gif", fps=8)
+        frame_imgs.append(render_mesh(m, camera=cam, size=(360, 300)))
+    files["gif"] = write_gif(frame_imgs, out / f"{expression}_animation.gif", fps=8)
     steps.update()
 
     front = fit_camera(mesh, azimuth=0.0, size=(360, 300))
@@ -188,8 +187,8 @@ def run_demo(
     )
     pic = side_by_side(
         [
-            render(mesh, camera=front, size=(360, 300)),
-            render(smile_mesh, camera=front, size=(360, 300)),
+            render_mesh(mesh, camera=front, size=(360, 300)),
+            render_mesh(smile_mesh, camera=front, size=(360, 300)),
         ],
         labels=["neutral", f"{expression} (intensity 1)"],
     )

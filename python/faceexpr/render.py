@@ -1,8 +1,8 @@
-"""Offscreen rendering of meshes and scans (no OpenGL): images, orbits, GIF/MP4, notebook pictures.
+"""Offscreen rendering of meshes and scans (no OpenGL): images, orbits, sequences, notebook pictures.
 
 The rasteriser is native (``faceexpr._core.render_mesh``: z-buffer, perspective, Lambert shading
 with a texture, vertex colours or flat grey; bit-identical for any thread count). This module holds
-the cameras and the glue.
+the cameras and the glue. Writing the pictures (PNG, GIF, MP4) is :mod:`faceexpr.exchange.media`.
 
 Conventions: faceexpr meshes are in millimetres, y up, the face looking toward ``+z`` (the scan
 column at ``theta = pi``). An orbit camera turns around the vertical (y) axis through ``center``:
@@ -14,30 +14,26 @@ subject's left), positive elevation raises it. Images are ``(height, width, 3)``
 from __future__ import annotations
 
 import dataclasses
-import io
 import math
-import os
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import _core
-from ._atomic import write_via_tempfile
-from .scan import Mesh
+from ._deprecated import forwarder
+from .exchange.media import as_rgb_image, png_bytes
+from .scan import Mesh, vertex_normals
 
 __all__ = [
     "Camera",
     "fit_camera",
     "look_at",
     "orbit_camera",
-    "render",
     "render_buffers",
+    "render_mesh",
     "render_orbit",
-    "save_gif",
-    "save_mp4",
-    "save_png",
+    "render_sequence",
     "scan_repr_png",
     "side_by_side",
 ]
@@ -282,7 +278,7 @@ def render_buffers(
     triangle : ndarray, (h, w) int32
         Index of the visible triangle, -1 on the background.
 
-    See :func:`render` for the parameters.
+    See :func:`render_mesh` for the parameters.
     """
     mesh = _as_mesh(mesh)
     h, w = _check_size(size)
@@ -311,8 +307,6 @@ def render_buffers(
     texture = mesh.texture if (mesh.texture is not None and mesh.uv is not None) else None
     normals = mesh.normals
     if normals is None and smooth and len(mesh.triangles):
-        from .export import vertex_normals
-
         normals = vertex_normals(mesh.vertices, mesh.triangles)
     near = camera.near if camera.near is not None else 0.01 * camera.distance
 
@@ -344,7 +338,7 @@ def render_buffers(
     return img, depth, tri
 
 
-def render(
+def render_mesh(
     mesh: Mesh,
     *,
     camera: Camera | None = None,
@@ -391,13 +385,13 @@ def render(
     --------
     >>> import numpy as np
     >>> from faceexpr import Mesh
-    >>> from faceexpr.render import render
+    >>> from faceexpr.render import render_mesh
     >>> tri = Mesh(
     ...     np.array([[-50.0, -50, 0], [50, -50, 0], [0, 50, 0]]),
     ...     np.array([[0, 1, 2]]),
     ...     colors=np.array([[255, 0, 0]] * 3),
     ... )
-    >>> img = render(tri, size=(64, 96), light=None, background=0)
+    >>> img = render_mesh(tri, size=(64, 96), light=None, background=0)
     >>> img.shape, img.dtype, tuple(int(c) for c in img[40, 48]), tuple(int(c) for c in img[0, 0])
     ((64, 96, 3), dtype('uint8'), (255, 0, 0), (0, 0, 0))
     """
@@ -445,7 +439,7 @@ def render_orbit(
     mesh's bounding-box centre), framed by :func:`fit_camera`.
 
     Frame ``k`` is at azimuth ``start + sweep * k / n_frames`` degrees (a full turn loops without a
-    repeated frame). Other keyword arguments go to :func:`render`. Returns a list of
+    repeated frame). Other keyword arguments go to :func:`render_mesh`. Returns a list of
     ``(height, width, 3)`` uint8 images.
     """
     if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1:
@@ -456,7 +450,7 @@ def render_orbit(
         cam = fit_camera(
             mesh, start + sweep * k / n_frames, elevation, fov=fov, size=size, center=center
         )
-        frames.append(render(mesh, camera=cam, size=size, **kwargs))
+        frames.append(render_mesh(mesh, camera=cam, size=size, **kwargs))
     return frames
 
 
@@ -470,7 +464,7 @@ def render_sequence(
     """Render frames of an animation (meshes or scans) from one fixed camera.
 
     The default camera is :func:`fit_camera` of the first frame, so the framing does not jump while
-    the surface moves. Other keyword arguments go to :func:`render`. Returns a list of
+    the surface moves. Other keyword arguments go to :func:`render_mesh`. Returns a list of
     ``(height, width, 3)`` uint8 images.
     """
     items = [_as_mesh(m) for m in meshes]
@@ -478,18 +472,7 @@ def render_sequence(
         raise ValueError("meshes must not be empty")
     if camera is None:
         camera = fit_camera(items[0], size=size)
-    return [render(m, camera=camera, size=size, **kwargs) for m in items]
-
-
-def _check_image(img: Any, name: str) -> np.ndarray:
-    a = np.asarray(img)
-    if a.dtype != np.uint8:
-        raise TypeError(f"{name} must be uint8, got dtype {a.dtype}")
-    if a.ndim == 2:
-        a = np.repeat(a[:, :, None], 3, axis=2)
-    if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] == 0 or a.shape[1] == 0:
-        raise ValueError(f"{name} must have shape (h, w, 3), got {a.shape}")
-    return a
+    return [render_mesh(m, camera=camera, size=size, **kwargs) for m in items]
 
 
 def side_by_side(
@@ -503,7 +486,7 @@ def side_by_side(
 
     Returns an ``(h, w, 3)`` uint8 image.
     """
-    imgs = [_check_image(im, f"images[{i}]") for i, im in enumerate(images)]
+    imgs = [as_rgb_image(im, f"images[{i}]") for i, im in enumerate(images)]
     if not imgs:
         raise ValueError("images must not be empty")
     if labels is not None and len(labels) != len(imgs):
@@ -533,103 +516,21 @@ def side_by_side(
     return out
 
 
-def png_bytes(image: np.ndarray) -> bytes:
-    """PNG encoding of an ``(h, w, 3)`` uint8 image."""
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(_check_image(image, "image")).save(buf, format="PNG")
-    return buf.getvalue()
-
-
-def save_png(image: np.ndarray, path: str | os.PathLike[str]) -> Path:
-    """Write an ``(h, w, 3)`` uint8 image as PNG (atomically). Returns the path."""
-    data = png_bytes(image)
-    return write_via_tempfile(path, lambda tmp: Path(tmp).write_bytes(data), ".png")
-
-
-def save_gif(
-    frames: Sequence[np.ndarray], path: str | os.PathLike[str], *, fps: float = 15.0, loop: int = 0
-) -> Path:
-    """Write frames as an animated GIF with Pillow (atomically; ``loop=0`` repeats forever).
-
-    ``frames`` are ``(h, w, 3)`` uint8 images of one size. Returns the path.
-    """
-    from PIL import Image
-
-    imgs = [_check_image(f, f"frames[{i}]") for i, f in enumerate(frames)]
-    if not imgs:
-        raise ValueError("frames must not be empty")
-    if any(im.shape != imgs[0].shape for im in imgs):
-        raise ValueError(f"frames must all have one shape, got {sorted({im.shape for im in imgs})}")
-    if not (fps > 0 and math.isfinite(fps)):
-        raise ValueError(f"fps must be positive, got {fps}")
-    pils = [Image.fromarray(im) for im in imgs]
-    duration = max(20, round(1000.0 / fps))
-
-    def write(tmp: str) -> None:
-        pils[0].save(
-            tmp, format="GIF", save_all=True, append_images=pils[1:], duration=duration, loop=loop
-        )
-
-    return write_via_tempfile(path, write, ".gif")
-
-
-def save_mp4(
-    frames: Sequence[np.ndarray],
-    path: str | os.PathLike[str],
-    *,
-    fps: float = 30.0,
-    quality: int = 7,
-) -> Path:
-    """Write frames as an H.264 MP4 (atomically). Needs ``imageio-ffmpeg`` (``pip install imageio-ffmpeg``).
-
-    Odd sizes are padded by one edge pixel (yuv420p needs even sides). Returns the path.
-
-    Raises
-    ------
-    ImportError
-        When imageio-ffmpeg is not installed.
-    """
-    try:
-        import imageio_ffmpeg
-    except ImportError as e:
-        raise ImportError(
-            "save_mp4 needs imageio-ffmpeg: pip install imageio-ffmpeg (or use save_gif)"
-        ) from e
-    imgs = [_check_image(f, f"frames[{i}]") for i, f in enumerate(frames)]
-    if not imgs:
-        raise ValueError("frames must not be empty")
-    if any(im.shape != imgs[0].shape for im in imgs):
-        raise ValueError("frames must all have one shape")
-    if not (fps > 0 and math.isfinite(fps)):
-        raise ValueError(f"fps must be positive, got {fps}")
-    h, w = imgs[0].shape[:2]
-    ph, pw = h + h % 2, w + w % 2
-
-    def write(tmp: str) -> None:
-        gen = imageio_ffmpeg.write_frames(
-            tmp,
-            (pw, ph),
-            fps=fps,
-            quality=quality,
-            macro_block_size=1,
-            pix_fmt_out="yuv420p",
-            output_params=["-f", "mp4"],
-        )
-        gen.send(None)
-        for im in imgs:
-            gen.send(
-                np.ascontiguousarray(np.pad(im, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge"))
-            )
-        gen.close()
-
-    return write_via_tempfile(path, write, ".mp4")
-
-
 def scan_repr_png(scan: Any, *, size: tuple[int, int] = (256, 256)) -> bytes:
     """PNG bytes of a front view of ``scan.to_mesh()`` (for ``Scan._repr_png_`` in notebooks)."""
     if not hasattr(scan, "to_mesh"):
         raise TypeError(f"scan must have a to_mesh() method, got {type(scan).__name__}")
     mesh = scan.to_mesh()
-    return png_bytes(render(mesh, size=size, supersample=2))
+    return png_bytes(render_mesh(mesh, size=size, supersample=2))
+
+
+# Renamed names, kept for one release (each access warns).
+__getattr__ = forwarder(
+    __name__,
+    {
+        "render": "faceexpr.render:render_mesh",
+        "save_png": "faceexpr.exchange.media:write_png",
+        "save_gif": "faceexpr.exchange.media:write_gif",
+        "save_mp4": "faceexpr.exchange.media:write_mp4",
+    },
+)

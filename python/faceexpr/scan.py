@@ -23,7 +23,7 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from .landmarks import Landmarks
 
-__all__ = ["CylGrid", "Scan", "Mesh"]
+__all__ = ["CylGrid", "Scan", "Mesh", "vertex_normals"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -415,3 +415,20 @@ class Mesh:
             if getattr(self, n) is not None
         ]
         return f"Mesh({len(self.vertices)} vertices, {len(self.triangles)} triangles, {', '.join(extras) or 'bare'})"
+
+
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals, ``(V, 3)`` float32 (``(0, 1, 0)`` where undefined).
+
+    Triangles are counter-clockwise seen from outside. Non-finite vertices contribute nothing.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64)
+    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    fn[~np.all(np.isfinite(fn), axis=1)] = 0.0
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, t[:, k], fn)
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    out = np.where(length > 0, n / np.where(length > 0, length, 1.0), [0.0, 1.0, 0.0])
+    return out.astype(np.float32)
