@@ -32,7 +32,8 @@ import numpy as np
 from faceexpr.datasets import ict_facekit
 from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME
-from faceexpr.study import Study, build_template
+from faceexpr.study import Study
+from faceexpr.template import build_template
 
 VARIANTS = ("paper", "normalised", "kabsch", "kabsch-normalised")
 MARK = np.array([t == "MARK" for t in SCHEME.types])

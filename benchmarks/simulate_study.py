@@ -1,6 +1,6 @@
 """The paper's experiment reproduced on a simulated ICT cohort: how well does a study recover the truth?
 
-Every study is ``faceexpr.simulate.study`` (ICT identities, per-subject smile intensity and
+Every study is ``faceexpr.simulate.simulation`` (ICT identities, per-subject smile intensity and
 asymmetry, random head pose per scan, 0.5 mm marker noise, 512 x 512 cylindrical scans, markers
 measured on the range images) followed by ``faceexpr.build_template``. Errors are in mm at the 22
 muscle markers (type MARK) on the mean ICT head: the template's motion of that head (through its
@@ -49,9 +49,9 @@ def head_size(v: np.ndarray) -> tuple[float, float]:
 
 def cohort_table(model) -> list[str]:
     t0 = time.perf_counter()
-    simulate.study(model, 5, 5, "smile", seed=0)  # timed only
+    simulate.simulation(model, 5, 5, "smile", seed=0)  # timed only
     t55 = time.perf_counter() - t0
-    big = simulate.study(model, 60, 1, "smile", seed=1, marker_sd=0.0, pose=False)
+    big = simulate.simulation(model, 60, 1, "smile", seed=1, marker_sd=0.0, pose=False)
     n = big.true_points[:, 0, 0]
     A = n[:, REF[1]] - n[:, REF[0]]
     B = n[:, REF[2]] - n[:, REF[0]]
@@ -73,7 +73,7 @@ def cohort_table(model) -> list[str]:
         "## The simulated cohort",
         "",
         f"A 5 x 5 smile study (50 scans of 512 x 512, markers measured, ground truth) takes **{t55:.1f} s**.",
-        "60 subjects, one trial each, noise-free (`simulate.study(model, 60, 1, seed=1, marker_sd=0, pose=False)`):",
+        "60 subjects, one trial each, noise-free (`simulate.simulation(model, 60, 1, seed=1, marker_sd=0, pose=False)`):",
         "",
         "| quantity | simulated (mean +- SD) | literature (validation.md) |",
         "|---|---|---|",
@@ -111,9 +111,9 @@ def scanner_table(model) -> list[str]:
     for n in (256, 512, 1024):
         g = simulate.default_grid(n, n, 0.7 * 512 / n)
         t0 = time.perf_counter()
-        a = simulate.study(model, 5, 5, "smile", seed=1, marker_sd=0.0, grid=g)
+        a = simulate.simulation(model, 5, 5, "smile", seed=1, marker_sd=0.0, grid=g)
         per = (time.perf_counter() - t0) / 50 * 1e3
-        b = simulate.study(model, 5, 5, "smile", seed=1, marker_sd=0.0, grid=g, pose=False)
+        b = simulate.simulation(model, 5, 5, "smile", seed=1, marker_sd=0.0, grid=g, pose=False)
         R, t = a.poses[..., :3], a.poses[..., 3]
         posed = np.einsum("stkij,stknj->stkni", R, a.true_points) + t[..., None, :]
         d = np.linalg.norm(a.measured_points - posed, axis=-1)
@@ -171,7 +171,7 @@ def design_table(model, reps: int) -> tuple[list[str], dict]:
     for name, S, T, kw in designs:
         res = {fr: {"cm": [], "cx": [], "mx": [], "px": []} for fr in FRAMES}
         for seed in range(reps):
-            sim = simulate.study(model, S, T, "smile", seed=seed, **kw)
+            sim = simulate.simulation(model, S, T, "smile", seed=seed, **kw)
             for fr in FRAMES:
                 tpl = build_template(sim.study, "smile", frame=fr)
                 e = sim.recovery_error(tpl)[MARK]

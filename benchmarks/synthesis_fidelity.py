@@ -22,7 +22,7 @@ import time
 
 import faceexpr
 import numpy as np
-from faceexpr import simulate, templates
+from faceexpr import ict_caps, simulate, templates
 from faceexpr.landmarks import SCHEME, Landmarks
 from faceexpr.raster import scan_from_mesh
 from faceexpr.synthesis import apply_expression
@@ -58,7 +58,7 @@ def identity_case(model, seed: int, expression: str):
     w = {k: left.get(k, 0.0) + right.get(k, 0.0) for k in set(left) | set(right)}
     names = model.expression_names
     face = head + sum(v * model.expression_deltas[names.index(k)] for k, v in w.items())
-    capped = simulate._CappedMesh(model.triangles, head)
+    capped = ict_caps.CappedSkin(model.triangles, head)
     g = simulate.default_grid()
     axis = simulate.DEFAULT_AXIS
     neutral = scan_from_mesh(capped.mesh(head), g, axis=axis)

@@ -34,7 +34,7 @@ def main(argv=None) -> int:
 
     model = fx.datasets.ict_facekit()
     n_subjects, n_trials = (3, 2) if args.small else (5, 5)
-    sim = fx.simulate.study(
+    sim = fx.simulate.simulation(
         model, n_subjects=n_subjects, n_trials=n_trials, expression="smile", seed=args.seed
     )
     sim.study.to_csv(args.out / "study.csv")

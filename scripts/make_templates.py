@@ -1,6 +1,6 @@
 """Regenerate the built-in expression templates (python/faceexpr/templates/*.json).
 
-Each template is measured by the project's own pipeline: ``faceexpr.simulate.study`` (an ICT cohort,
+Each template is measured by the project's own pipeline: ``faceexpr.simulate.simulation`` (an ICT cohort,
 posed cylindrical scans, markers measured on the range images) and ``faceexpr.build_template``.
 Needs the ICT Face Model (``ict_skin_shapes.npz``) in ../shared/data/ict-facekit or
 $FACEEXPR_DATA_DIR/ict-facekit; it is not run by the tests, and no ICT file goes into the repository
@@ -19,10 +19,10 @@ from pathlib import Path
 
 import faceexpr
 import numpy as np
-from faceexpr import simulate
+from faceexpr import facs, simulate
 from faceexpr.datasets import ict_facekit
 from faceexpr.landmarks import Landmarks, _atomic_write_text
-from faceexpr.study import build_template
+from faceexpr.template import build_template
 from faceexpr.templates import dumps
 
 ICT_COMMIT = "da5f95a607f5e6b37755b38d3385d7f2853732e5"
@@ -85,7 +85,7 @@ def main() -> None:
     )
     for name in BUILT_IN:
         t0 = time.perf_counter()
-        sim = simulate.study(model, args.subjects, args.trials, name, args.seed, weight=weight)
+        sim = simulate.simulation(model, args.subjects, args.trials, name, args.seed, weight=weight)
         tpl = build_template(sim.study, name, frame=args.frame)
         L, ang = simulate.mouth_corner_displacement(sim.template_displacement(tpl))
         tpl.source = f"faceexpr.simulate ICT cohort, {args.subjects} subjects x {args.trials} trials, seed {args.seed}"
@@ -95,7 +95,7 @@ def main() -> None:
             "generated": datetime.date.today().isoformat(),
             "faceexpr_version": faceexpr.__version__,
             "ict_facekit": f"github.com/ICT-VGL/ICT-FaceKit @ {ICT_COMMIT} (FaceXModel, skin vertices 0..11247)",
-            "aus": list(simulate.EXPRESSIONS[name]),
+            "aus": list(facs.EXPRESSIONS[name]),
             "ict_weights_at_intensity_1": {k: round(v, 6) for k, v in sim.weights.items()},
             "calibration_weight": weight,
             "calibration": (

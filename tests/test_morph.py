@@ -189,7 +189,7 @@ def test_identity_when_src_equals_dst(rng):
         yy, xx = np.mgrid[0:70, 0:90]
         assert np.max(np.abs(f[..., 0] - xx)) < 1e-4 and np.max(np.abs(f[..., 1] - yy)) < 1e-4
         img = rng.integers(0, 256, (70, 90, 3), dtype=np.uint8)
-        assert np.array_equal(fm.morph(img, dst, dst, wrap_x=wrap), img)
+        assert np.array_equal(fm.warp_by_lines(img, dst, dst, wrap_x=wrap), img)
 
 
 def roll_lines(dst, src, n, w):
@@ -444,7 +444,7 @@ def test_astronaut_features_move_to_targets():
             [[0.0, -3.0], [0.0, -3.0]],
         ]
     )
-    out = fm.morph(img, src, dst)
+    out = fm.warp_by_lines(img, src, dst)
     assert out.shape == img.shape and out.dtype == np.uint8
     og = out.astype(np.float64).mean(-1)
     r = 12
@@ -558,7 +558,7 @@ def test_warp_bad_input():
     with pytest.raises(ValueError, match=r"field.*row 2, col 3"):
         fm.warp(img, bad)
     with pytest.raises(ValueError, match="image"):
-        fm.morph(np.zeros(5, np.uint8), LINE, LINE)
+        fm.warp_by_lines(np.zeros(5, np.uint8), LINE, LINE)
 
 
 def test_native_functions_are_strict():
@@ -607,13 +607,13 @@ def test_morph_list_of_images(rng):
     dst, src = random_lines(rng, 40, 50, 5)
     rgb = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
     rng_img = rng.uniform(0, 9, (40, 50)).astype(np.float32)
-    m8, m32 = fm.morph([rgb, rng_img], src, dst, wrap_x=True)
-    assert np.array_equal(m8, fm.morph(rgb, src, dst, wrap_x=True))
-    assert np.array_equal(m32, fm.morph(rng_img, src, dst, wrap_x=True))
+    m8, m32 = fm.warp_by_lines([rgb, rng_img], src, dst, wrap_x=True)
+    assert np.array_equal(m8, fm.warp_by_lines(rgb, src, dst, wrap_x=True))
+    assert np.array_equal(m32, fm.warp_by_lines(rng_img, src, dst, wrap_x=True))
     with pytest.raises(ValueError, match="image"):
-        fm.morph([rgb, rng_img[:30]], src, dst)
+        fm.warp_by_lines([rgb, rng_img[:30]], src, dst)
     with pytest.raises(ValueError, match="image"):
-        fm.morph([], src, dst)
+        fm.warp_by_lines([], src, dst)
     with pytest.raises(ValueError, match="image"):
         fm.warp([], np.zeros((3, 3, 2), np.float32))
     core = faceexpr._core

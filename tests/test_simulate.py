@@ -18,18 +18,18 @@ def model(data_dir) -> FaceModel:
 
 @pytest.fixture(scope="module")
 def sim55(model) -> simulate.Simulation:
-    return simulate.study(model, 5, 5, "smile", seed=7)
+    return simulate.simulation(model, 5, 5, "smile", seed=7)
 
 
 def test_deterministic_per_seed_and_nested(model):
-    a = simulate.study(model, 2, 2, "smile", seed=3)
-    b = simulate.study(model, 2, 2, "smile", seed=3)
-    c = simulate.study(model, 2, 2, "smile", seed=4)
+    a = simulate.simulation(model, 2, 2, "smile", seed=3)
+    b = simulate.simulation(model, 2, 2, "smile", seed=3)
+    c = simulate.simulation(model, 2, 2, "smile", seed=4)
     np.testing.assert_array_equal(a.measured_points, b.measured_points)
     np.testing.assert_array_equal(a.poses, b.poses)
     assert np.abs(a.measured_points - c.measured_points).max() > 1.0
     # a subject does not depend on the design: the 3 x 2 study starts with the 2 x 2 one
-    d = simulate.study(model, 3, 2, "smile", seed=3)
+    d = simulate.simulation(model, 3, 2, "smile", seed=3)
     np.testing.assert_array_equal(d.measured_points[:2], a.measured_points)
     assert a.study.subjects == ["0", "1"] and a.study.trials("1", "smile") == ["0", "1"]
 
@@ -75,7 +75,7 @@ def test_template_recovered_within_noise_bound(sim55):
 
 
 def test_noise_free_pose_free_is_nearly_exact(model):
-    sim = simulate.study(model, 3, 2, "smile", seed=1, marker_sd=0.0, pose=False)
+    sim = simulate.simulation(model, 3, 2, "smile", seed=1, marker_sd=0.0, pose=False)
     tpl = fx.build_template(sim.study, "smile", frame="paper")
     err = sim.recovery_error(tpl)
     assert err[MARK].max() < 0.1  # only the range image's bilinear surface between samples
@@ -89,8 +89,8 @@ def test_noise_free_pose_free_is_nearly_exact(model):
 def test_pose_invariance(model):
     # zero noise: random poses change the scans but not the template, up to the scanner's sampling
     # (markers near an occluding edge, the earlobe attachment under the lobe, are measured on it)
-    posed = simulate.study(model, 4, 2, "smile", seed=2, marker_sd=0.0)
-    fixed = simulate.study(model, 4, 2, "smile", seed=2, marker_sd=0.0, pose=False)
+    posed = simulate.simulation(model, 4, 2, "smile", seed=2, marker_sd=0.0)
+    fixed = simulate.simulation(model, 4, 2, "smile", seed=2, marker_sd=0.0, pose=False)
     assert np.abs(posed.measured_points - fixed.measured_points).max() > 10.0  # the poses are real
     for frame in ("paper", "kabsch-normalised"):
         a = posed.template_displacement(fx.build_template(posed.study, "smile", frame=frame))
@@ -99,7 +99,7 @@ def test_pose_invariance(model):
 
 
 def test_markers_lie_on_the_scan_surface(model):
-    sim = simulate.study(model, 1, 2, "AU12", seed=5, keep_scans=True)
+    sim = simulate.simulation(model, 1, 2, "AU12", seed=5, keep_scans=True)
     assert len(sim.scans) == 4
     ax = np.array([sim.params["axis"][0], 0.0, sim.params["axis"][1]])
     for s, t, e, scan in sim.scans:
@@ -118,7 +118,7 @@ def test_markers_lie_on_the_scan_surface(model):
 
 def test_cohort_spread_matches_validation(model):
     # validation.md: between-subject SD of the mouth-corner displacement ~2.8 mm, L/R difference SD ~1.7 mm
-    sim = simulate.study(model, 40, 1, "smile", seed=11, marker_sd=0.0, pose=False)
+    sim = simulate.simulation(model, 40, 1, "smile", seed=11, marker_sd=0.0, pose=False)
     iR, iL = fx.SCHEME.indices(("ch_R", "ch_L"))
     dR = np.linalg.norm(sim.true_displacement[:, iR], axis=1)
     dL = np.linalg.norm(sim.true_displacement[:, iL], axis=1)
@@ -130,7 +130,7 @@ def test_cohort_spread_matches_validation(model):
 
 def test_head_sizes_plausible(model):
     # ANSUR II (validation.md): reference vectors earlobe -> inner eye 95-105 mm, -> nose 120-130 mm
-    sim = simulate.study(model, 12, 1, "AU1", seed=0, marker_sd=0.0, pose=False)
+    sim = simulate.simulation(model, 12, 1, "AU1", seed=0, marker_sd=0.0, pose=False)
     n = sim.true_points[:, 0, 0]
     o, e, p = (n[:, fx.SCHEME.index(c)] for c in ("obi_R", "en_R", "prn"))
     A, B = np.linalg.norm(e - o, axis=1), np.linalg.norm(p - o, axis=1)
@@ -163,21 +163,21 @@ def test_expression_weights(model):
 
 def test_bad_input(model):
     with pytest.raises(ValueError, match="unknown expression 'grin'.*smile"):
-        simulate.study(model, 2, 2, "grin")
+        simulate.simulation(model, 2, 2, "grin")
     with pytest.raises(ValueError, match="n_subjects"):
-        simulate.study(model, 0, 2)
+        simulate.simulation(model, 0, 2)
     with pytest.raises(ValueError, match="n_trials"):
-        simulate.study(model, 2, 0)
+        simulate.simulation(model, 2, 0)
     with pytest.raises(TypeError, match="n_subjects"):
-        simulate.study(model, 2.5, 2)  # type: ignore[arg-type]
+        simulate.simulation(model, 2.5, 2)  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="FaceModel"):
-        simulate.study("ict", 2, 2)  # type: ignore[arg-type]
+        simulate.simulation("ict", 2, 2)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="marker_sd"):
-        simulate.study(model, 1, 1, marker_sd=-1.0)
+        simulate.simulation(model, 1, 1, marker_sd=-1.0)
     with pytest.raises(ValueError, match="pose"):
-        simulate.study(model, 1, 1, pose=(1.0, 2.0))  # type: ignore[arg-type]
+        simulate.simulation(model, 1, 1, pose=(1.0, 2.0))  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="grid"):
-        simulate.study(model, 1, 1, grid=(512, 512))  # type: ignore[arg-type]
+        simulate.simulation(model, 1, 1, grid=(512, 512))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="FACS"):
         simulate._parse_au("12")
 
@@ -187,7 +187,7 @@ def test_marker_off_the_grid_is_named(model):
     with pytest.raises(
         ValueError, match=r"subject 0 trial 0 neutral: marker obi_R is off the grid"
     ):
-        simulate.study(model, 1, 1, grid=tiny, pose=False, marker_sd=0.0)
+        simulate.simulation(model, 1, 1, grid=tiny, pose=False, marker_sd=0.0)
 
 
 def test_hole_loops():
@@ -200,10 +200,10 @@ def test_hole_loops():
 
 def test_hidden_rigid_points_are_retaken(model):
     # the earlobe hides its attachment (obi) when the head turns away; such scans are taken again
-    sim = simulate.study(
+    sim = simulate.simulation(
         model, 3, 3, "smile", seed=0, marker_sd=0.0
     )  # seed 0: 13 retakes, one obi 13 mm off
-    loose = simulate.study(model, 3, 3, "smile", seed=0, marker_sd=0.0, retake_mm=1e9)
+    loose = simulate.simulation(model, 3, 3, "smile", seed=0, marker_sd=0.0, retake_mm=1e9)
     assert loose.retakes.sum() == 0 and sim.retakes.sum() > 0
     rigid = fx.SCHEME.indices(fx.landmarks.RIGID_CODES)
 

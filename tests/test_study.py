@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME, Landmarks
-from faceexpr.study import ExpressionTemplate, Study, build_template, icc1, t_quantile_975
+from faceexpr.statistics import icc1, t_quantile_975
+from faceexpr.study import Study
+from faceexpr.template import ExpressionTemplate, build_template
 from test_frame import head_points, random_rotation
 
 REF = [0, 2, 19]  # obi_R, en_R, prn in scheme order

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME, Landmarks
-from faceexpr.study import ExpressionTemplate
 from faceexpr.synthesis import animate, apply_expression, ease, line_set
+from faceexpr.template import ExpressionTemplate
 
 
 def _smile_displacement(points: np.ndarray) -> np.ndarray:

@@ -89,7 +89,7 @@ def faceexpr_times(runs, size, n):
     out["morph"] = median_time(whole, runs, "fe_morph")
     # morph() of both images: one field, the two warps sharing the bilinear taps
     out["morph_shared"] = median_time(
-        lambda: fm.morph([rgb, rimg], src, dst), runs, "fe_morph_shared"
+        lambda: fm.warp_by_lines([rgb, rimg], src, dst), runs, "fe_morph_shared"
     )
     return out
 

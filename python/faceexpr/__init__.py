@@ -43,8 +43,9 @@ from .landmarks import SCHEME, Landmarks, lookup
 from .raster import scan_from_mesh
 from .render import render_orbit, render_sequence, side_by_side
 from .scan import CylGrid, Mesh, Scan
-from .study import ExpressionTemplate, Study, build_template
+from .study import Study
 from .synthesis import animate, apply_expression
+from .template import ExpressionTemplate, build_template
 
 __all__ = [
     "__version__",

@@ -103,7 +103,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _load_template(spec: str):
     from . import templates
-    from .study import ExpressionTemplate
+    from .template import ExpressionTemplate
 
     if spec.lower().endswith(".json") or Path(spec).exists():
         return ExpressionTemplate.load(spec)
@@ -168,7 +168,8 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
 
 def _cmd_template_build(args: argparse.Namespace) -> int:
-    from .study import Study, build_template
+    from .study import Study
+    from .template import build_template
 
     study = Study.from_csv(args.study, source=str(args.study))
     tpl = build_template(study, args.expression, center=args.center, frame=args.frame)

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .exchange.meshes import read_obj_arrays, read_obj_vertices
+from .facs import AU_TO_ICT
 from .scan import Mesh, Scan
 
 __all__ = [
@@ -158,26 +159,6 @@ def fran() -> Scan:
 
 #: ICT skin vertices (face + head and neck) are 0 .. SKIN_VERTICES - 1 of the full model.
 SKIN_VERTICES = 11248
-
-#: FACS AU -> ICT shapes, as (left-side shapes, right-side shapes, weight). Unpaired shapes are in both halves.
-AU_TO_ICT: dict[str, tuple[tuple[str, ...], tuple[str, ...], float]] = {
-    "AU1": (("browInnerUp_L",), ("browInnerUp_R",), 1.0),
-    "AU2": (("browOuterUp_L",), ("browOuterUp_R",), 1.0),
-    "AU4": (("browDown_L",), ("browDown_R",), 1.0),
-    "AU5": (("eyeWide_L",), ("eyeWide_R",), 1.0),
-    "AU6": (("cheekSquint_L",), ("cheekSquint_R",), 1.0),
-    "AU7": (("eyeSquint_L",), ("eyeSquint_R",), 1.0),
-    "AU9": (("noseSneer_L",), ("noseSneer_R",), 1.0),
-    "AU10": (("mouthShrugUpper",), ("mouthShrugUpper",), 1.0),
-    "AU12": (("mouthSmile_L",), ("mouthSmile_R",), 1.0),
-    "AU15": (("mouthFrown_L",), ("mouthFrown_R",), 1.0),
-    "AU16": (("mouthLowerDown_L",), ("mouthLowerDown_R",), 1.0),
-    "AU17": (("mouthShrugLower",), ("mouthShrugLower",), 1.0),
-    "AU20": (("mouthStretch_L",), ("mouthStretch_R",), 1.0),
-    "AU24": (("mouthPress_L",), ("mouthPress_R",), 1.0),
-    "AU26": (("jawOpen",), ("jawOpen",), 0.5),  # partial jaw drop
-    "AU27": (("jawOpen",), ("jawOpen",), 1.0),  # full mouth stretch
-}
 
 
 @dataclasses.dataclass

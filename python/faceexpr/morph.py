@@ -1,4 +1,5 @@
-"""Beier-Neely feature-line morph on (cylindrical) images: ``field``, ``warp``, ``morph``, ``blend``.
+"""Beier-Neely feature-line morph on (cylindrical) images: ``field``, ``warp``, ``warp_by_lines``,
+``blend``.
 
 The exact definition is ``spec/morph.md`` (Beier & Neely, SIGGRAPH 1992, section 3, with a
 periodic x axis, a metric pixel scale and line attributes). Coordinates are pixels ``(x, y)``:
@@ -27,8 +28,9 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _core
+from ._deprecated import forwarder
 
-__all__ = ["field", "warp", "morph", "blend", "interpolate_lines"]
+__all__ = ["field", "warp", "warp_by_lines", "blend", "interpolate_lines"]
 
 
 def _lines(name: str, lines: Any) -> np.ndarray:
@@ -307,7 +309,7 @@ def warp(
 
 
 @overload
-def morph(
+def warp_by_lines(
     image: list[npt.ArrayLike] | tuple[npt.ArrayLike, ...],
     src_lines: npt.ArrayLike,
     dst_lines: npt.ArrayLike,
@@ -319,7 +321,7 @@ def morph(
     pixel_scale: tuple[float, float] = (1.0, 1.0),
 ) -> list[np.ndarray]: ...
 @overload
-def morph(
+def warp_by_lines(
     image: npt.ArrayLike,
     src_lines: npt.ArrayLike,
     dst_lines: npt.ArrayLike,
@@ -332,7 +334,7 @@ def morph(
 ) -> np.ndarray: ...
 
 
-def morph(
+def warp_by_lines(
     image: npt.ArrayLike | list[npt.ArrayLike] | tuple[npt.ArrayLike, ...],
     src_lines: npt.ArrayLike,
     dst_lines: npt.ArrayLike,
@@ -410,9 +412,13 @@ def blend(
         raise ValueError(f"t: must be in [0, 1], got {t}")
     lt = interpolate_lines(lines0, lines1, t)
     kw: dict[str, Any] = dict(a=a, b=b, p=p, wrap_x=wrap_x, pixel_scale=pixel_scale)
-    w0 = morph(i0, lines0, lt, **kw).astype(np.float32)
-    w1 = morph(i1, lines1, lt, **kw).astype(np.float32)
+    w0 = warp_by_lines(i0, lines0, lt, **kw).astype(np.float32)
+    w1 = warp_by_lines(i1, lines1, lt, **kw).astype(np.float32)
     out = (1.0 - t) * w0 + t * w1
     if i0.dtype == np.uint8:
         return np.clip(np.floor(out + 0.5), 0, 255).astype(np.uint8)
     return out.astype(i0.dtype, copy=False)
+
+
+# Renamed names, kept for one release (each access warns).
+__getattr__ = forwarder(__name__, {"morph": "faceexpr.morph:warp_by_lines"})

@@ -1,6 +1,6 @@
 """The paper's experiment on a simulated cohort: ICT heads, posed scans, markers measured on the scans.
 
-:func:`study` builds a :class:`faceexpr.Study` of ``n_subjects x n_trials`` pairs of scans (neutral,
+:func:`simulation` builds a :class:`faceexpr.Study` of ``n_subjects x n_trials`` pairs of scans (neutral,
 expression) with known ground truth, the way Tatsuno et al. (1995) recorded theirs:
 
 1. **Subjects.** ICT Face Model identities, weights ``w ~ N(0, identity_sd^2)`` on all identity
@@ -50,14 +50,19 @@ from typing import Any
 
 import numpy as np
 
+from ._deprecated import forwarder
 from .datasets import FaceModel
+from .facs import AU_EXTRA, EXPRESSIONS, FACS_LETTER
+from .facs import parse_au as _parse_au
 from .frame import HeadFrame
+from .ict_caps import CappedSkin, hole_loops
 from .landmarks import RIGID_CODES, SCHEME
 from .scan import CylGrid, Scan
-from .study import ExpressionTemplate, Study, build_template
+from .study import Study
+from .template import ExpressionTemplate, build_template
 
 __all__ = [
-    "study",
+    "simulation",
     "Simulation",
     "EXPRESSIONS",
     "AU_EXTRA",
@@ -78,44 +83,6 @@ __all__ = [
 #: frame; 0.5498 from the model's own vertex motion, 16.88 mm at weight 1). benchmarks/RESULTS_simulate.md.
 SMILE_WEIGHT = 0.5507
 
-#: FACS intensity letters A (trace) .. E (maximum) as fractions of the maximum.
-FACS_LETTER = {"A": 0.2, "B": 0.4, "C": 0.6, "D": 0.8, "E": 1.0}
-
-#: AUs the ICT (ARKit) basis has no shape for, and the stand-in used: the lip tightener AU23 becomes
-#: mouthPress_L+R (the lip pressor AU24): both tense orbicularis oris and thin the red of the lips.
-AU_EXTRA: dict[str, tuple[tuple[str, ...], tuple[str, ...], float]] = {
-    "AU23": (("mouthPress_L",), ("mouthPress_R",), 1.0),
-}
-
-#: Expression recipes, FACS AU codes (letters are intensities). Single AUs are expressions too.
-EXPRESSIONS: dict[str, tuple[str, ...]] = {
-    "smile": ("AU6", "AU12"),
-    "happiness": ("AU6", "AU12"),
-    "sadness": ("AU1", "AU4", "AU15"),
-    "surprise": ("AU1", "AU2", "AU5B", "AU26"),
-    "fear": ("AU1", "AU2", "AU4", "AU5", "AU7", "AU20", "AU26"),
-    "anger": ("AU4", "AU5", "AU7", "AU23"),
-    "disgust": ("AU9", "AU15", "AU16"),
-    **{
-        au: (au,)
-        for au in (
-            "AU1",
-            "AU2",
-            "AU4",
-            "AU5",
-            "AU6",
-            "AU7",
-            "AU9",
-            "AU12",
-            "AU15",
-            "AU16",
-            "AU20",
-            "AU23",
-            "AU26",
-        )
-    },
-}
-
 #: Default scanner axis (x, z) in mm, ICT axes: the centre of the mean head's bounding box at brow height.
 DEFAULT_AXIS = (0.0, 10.0)
 
@@ -133,16 +100,6 @@ def default_grid(
     pose and most of the head (the crown of a head pitched up and lifted may be cut off).
     """
     return CylGrid.full_circle(n_theta, n_height, dy, theta0=0.0, y0=y0)
-
-
-def _parse_au(code: str) -> tuple[str, float]:
-    """``"AU5B"`` -> (``"AU5"``, 0.4); ``"AU12"`` -> (``"AU12"``, 1.0)."""
-    c = code.strip().upper()
-    letter = c[-1] if c[-1] in FACS_LETTER and not c[-1].isdigit() else ""
-    base = c[:-1] if letter else c
-    if not base.startswith("AU") or not base[2:].isdigit():
-        raise ValueError(f"not a FACS action unit code: {code!r} (write e.g. 'AU12' or 'AU5B')")
-    return base, FACS_LETTER[letter] if letter else 1.0
 
 
 def expression_weights(
@@ -386,7 +343,7 @@ def _check_float(name: str, v: Any, lo: float = 0.0) -> float:
     return f
 
 
-def study(
+def simulation(
     model: FaceModel,
     n_subjects: int = 5,
     n_trials: int = 5,
@@ -499,7 +456,7 @@ def study(
     wr = np.array([right.get(names[i], 0.0) for i in shape_ids])
     deltas = model.expression_deltas[shape_ids].astype(np.float64)  # (K, V, 3)
     neutral0 = model.neutral.astype(np.float64)
-    capped = _CappedMesh(model.triangles, neutral0)
+    capped = CappedSkin(model.triangles, neutral0)
 
     intensity = np.empty(S)
     asym = np.empty(S)
@@ -511,7 +468,7 @@ def study(
     retakes = np.zeros((S, T, 2), dtype=np.int64)
     hidden_mm = np.zeros((S, T, 2))
     scans: list[tuple[str, str, str, Scan]] | None = [] if keep_scans else None
-    st = Study(source=f"faceexpr.simulate.study(ICT, {S} x {T}, {expression!r}, seed={seed})")
+    st = Study(source=f"faceexpr.simulate.simulation(ICT, {S} x {T}, {expression!r}, seed={seed})")
     for s in range(S):
         rs = np.random.default_rng([seed, s])
         wid = rs.standard_normal(len(model.identity_names)) * identity_sd
@@ -606,52 +563,6 @@ def study(
     )
 
 
-def hole_loops(triangles: np.ndarray) -> list[np.ndarray]:
-    """Boundary loops of a triangle mesh, each an ordered (n,) int64 array of vertex indices, longest first."""
-    t = np.asarray(triangles, dtype=np.int64)
-    e = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
-    _, inv, cnt = np.unique(np.sort(e, axis=1), axis=0, return_inverse=True, return_counts=True)
-    nxt: dict[int, int] = {int(a): int(b) for a, b in e[cnt[inv.ravel()] == 1]}
-    loops, seen = [], set()
-    for start in nxt:
-        if start in seen:
-            continue
-        loop, cur = [start], nxt[start]
-        seen.add(start)
-        while cur != start and cur not in seen and cur in nxt:
-            loop.append(cur)
-            seen.add(cur)
-            cur = nxt[cur]
-        loops.append(np.array(loop, dtype=np.int64))
-    return sorted(loops, key=len, reverse=True)
-
-
-class _CappedMesh:
-    """The ICT skin with its eye and mouth openings capped by flat fans (stand-ins for eyeballs and teeth).
-
-    The skin mesh has holes where the eyes and the mouth are; a scanner sees a surface there (the
-    eyeball, the teeth), and without one a marker at an eye corner would fall on a void. Every
-    boundary loop but the lowest (the cut at the neck) gets a fan to its centroid.
-    """
-
-    def __init__(self, triangles: np.ndarray, vertices: np.ndarray) -> None:
-        loops = hole_loops(triangles)
-        neck = int(np.argmin([vertices[loop, 1].mean() for loop in loops]))
-        self.loops = [loop for k, loop in enumerate(loops) if k != neck]
-        fans = [np.asarray(triangles, dtype=np.int64)]
-        for k, loop in enumerate(self.loops):
-            c = len(vertices) + k
-            fans.append(np.stack([loop, np.roll(loop, -1), np.full(len(loop), c)], axis=1))
-        self.triangles = np.concatenate(fans).astype(np.int32)
-
-    def mesh(self, vertices: np.ndarray) -> Any:
-        from .scan import Mesh
-
-        centres = [vertices[loop].mean(axis=0) for loop in self.loops]
-        v = np.concatenate([vertices, np.array(centres).reshape(-1, 3)]).astype(np.float32)
-        return Mesh(v, self.triangles)
-
-
 def calibrate_weight(
     model: FaceModel,
     expression: str = "smile",
@@ -676,7 +587,7 @@ def calibrate_weight(
     """
 
     def run(w: float) -> tuple[float, float, np.ndarray]:
-        sim = study(
+        sim = simulation(
             model,
             1,
             1,
@@ -715,3 +626,8 @@ def calibrate_weight(
         "model_angle_deg": mang,
         "frame": frame,
     }
+
+
+# Renamed names, kept for one release (each access warns): study() returns a Simulation, not a
+# Study, hence simulation().
+__getattr__ = forwarder(__name__, {"study": "faceexpr.simulate:simulation"})

@@ -4,7 +4,7 @@
 smile (AU6 + AU12), the six basic expressions (happiness, sadness, surprise, fear, anger, disgust;
 AU combinations of ``spec/validation.md``) and the single AUs they use (AU1, AU2, AU4, AU5, AU6,
 AU7, AU9, AU12, AU15, AU16, AU20, AU23, AU26). AU23 (lip tightener) has no ICT shape: it is
-mouthPress_L+R (see :data:`faceexpr.simulate.AU_EXTRA`).
+mouthPress_L+R (see :data:`faceexpr.facs.AU_EXTRA`).
 
 Each JSON file is a template in the format of :mod:`faceexpr.study` (numbers rounded to 6 decimals)
 whose ``provenance`` records the command that made it (``scripts/make_templates.py``), the seed, the
@@ -21,7 +21,7 @@ from importlib import resources
 from typing import Any
 
 from ..landmarks import Landmarks
-from ..study import ExpressionTemplate
+from ..template import ExpressionTemplate
 
 __all__ = ["load", "names", "reference_head"]
 

@@ -1,0 +1,79 @@
+"""FACS action units and the expression recipes, mapped to the ICT Face Model's shapes.
+
+All the AU tables in one place: :data:`AU_TO_ICT` (AU -> ICT shapes, used by
+:meth:`faceexpr.datasets.FaceModel.au_weights`), :data:`AU_EXTRA` (stand-ins for AUs the ICT basis
+has no shape for), :data:`FACS_LETTER` (intensity letters) and :data:`EXPRESSIONS` (the recipes
+the simulated study and the shipped templates are built from). :func:`parse_au` reads a code.
+"""
+
+from __future__ import annotations
+
+__all__ = ["AU_EXTRA", "AU_TO_ICT", "EXPRESSIONS", "FACS_LETTER", "parse_au"]
+
+#: FACS AU -> ICT shapes, as (left-side shapes, right-side shapes, weight). Unpaired shapes are in both halves.
+AU_TO_ICT: dict[str, tuple[tuple[str, ...], tuple[str, ...], float]] = {
+    "AU1": (("browInnerUp_L",), ("browInnerUp_R",), 1.0),
+    "AU2": (("browOuterUp_L",), ("browOuterUp_R",), 1.0),
+    "AU4": (("browDown_L",), ("browDown_R",), 1.0),
+    "AU5": (("eyeWide_L",), ("eyeWide_R",), 1.0),
+    "AU6": (("cheekSquint_L",), ("cheekSquint_R",), 1.0),
+    "AU7": (("eyeSquint_L",), ("eyeSquint_R",), 1.0),
+    "AU9": (("noseSneer_L",), ("noseSneer_R",), 1.0),
+    "AU10": (("mouthShrugUpper",), ("mouthShrugUpper",), 1.0),
+    "AU12": (("mouthSmile_L",), ("mouthSmile_R",), 1.0),
+    "AU15": (("mouthFrown_L",), ("mouthFrown_R",), 1.0),
+    "AU16": (("mouthLowerDown_L",), ("mouthLowerDown_R",), 1.0),
+    "AU17": (("mouthShrugLower",), ("mouthShrugLower",), 1.0),
+    "AU20": (("mouthStretch_L",), ("mouthStretch_R",), 1.0),
+    "AU24": (("mouthPress_L",), ("mouthPress_R",), 1.0),
+    "AU26": (("jawOpen",), ("jawOpen",), 0.5),  # partial jaw drop
+    "AU27": (("jawOpen",), ("jawOpen",), 1.0),  # full mouth stretch
+}
+
+#: FACS intensity letters A (trace) .. E (maximum) as fractions of the maximum.
+FACS_LETTER = {"A": 0.2, "B": 0.4, "C": 0.6, "D": 0.8, "E": 1.0}
+
+#: AUs the ICT (ARKit) basis has no shape for, and the stand-in used: the lip tightener AU23 becomes
+#: mouthPress_L+R (the lip pressor AU24): both tense orbicularis oris and thin the red of the lips.
+AU_EXTRA: dict[str, tuple[tuple[str, ...], tuple[str, ...], float]] = {
+    "AU23": (("mouthPress_L",), ("mouthPress_R",), 1.0),
+}
+
+#: Expression recipes, FACS AU codes (letters are intensities). Single AUs are expressions too.
+EXPRESSIONS: dict[str, tuple[str, ...]] = {
+    "smile": ("AU6", "AU12"),
+    "happiness": ("AU6", "AU12"),
+    "sadness": ("AU1", "AU4", "AU15"),
+    "surprise": ("AU1", "AU2", "AU5B", "AU26"),
+    "fear": ("AU1", "AU2", "AU4", "AU5", "AU7", "AU20", "AU26"),
+    "anger": ("AU4", "AU5", "AU7", "AU23"),
+    "disgust": ("AU9", "AU15", "AU16"),
+    **{
+        au: (au,)
+        for au in (
+            "AU1",
+            "AU2",
+            "AU4",
+            "AU5",
+            "AU6",
+            "AU7",
+            "AU9",
+            "AU12",
+            "AU15",
+            "AU16",
+            "AU20",
+            "AU23",
+            "AU26",
+        )
+    },
+}
+
+
+def parse_au(code: str) -> tuple[str, float]:
+    """``"AU5B"`` -> (``"AU5"``, 0.4); ``"AU12"`` -> (``"AU12"``, 1.0)."""
+    c = code.strip().upper()
+    letter = c[-1] if c[-1] in FACS_LETTER and not c[-1].isdigit() else ""
+    base = c[:-1] if letter else c
+    if not base.startswith("AU") or not base[2:].isdigit():
+        raise ValueError(f"not a FACS action unit code: {code!r} (write e.g. 'AU12' or 'AU5B')")
+    return base, FACS_LETTER[letter] if letter else 1.0
