@@ -565,12 +565,21 @@ def test_native_functions_are_strict():
     """The native layer rejects what the Python layer would normalise (never a panic)."""
     core = faceexpr._core
     lines = np.asarray(LINE, np.float64)
+    kw = dict(a=1.0, b=2.0, p=0.5, wrap_x=False, sx=1.0, sy=1.0)
     with pytest.raises(TypeError):
-        core.morph_field(5, 5, lines.astype(np.float32), lines, 1.0, 2.0, 0.5, False, 1.0, 1.0)
+        core.morph_field(5, 5, lines.astype(np.float32), lines, **kw)
     with pytest.raises(ValueError, match="dst_lines"):
-        core.morph_field(5, 5, np.zeros((1, 3, 2)), lines, 1.0, 2.0, 0.5, False, 1.0, 1.0)
+        core.morph_field(5, 5, np.zeros((1, 3, 2)), lines, **kw)
     with pytest.raises(ValueError, match="shape"):
-        core.morph_field(2**33, 2**33, lines, lines, 1.0, 2.0, 0.5, False, 1.0, 1.0)
+        core.morph_field(2**33, 2**33, lines, lines, **kw)
+    with pytest.raises(TypeError):  # the scalars are keyword-only
+        core.morph_field(5, 5, lines, lines, *kw.values())
+    # the adaptive field checks its lines natively, with the exact field's error
+    bad = np.array([[[1.0, 1.0], [1.0, 1.0]]])
+    with pytest.raises(ValueError, match="src_lines.*line 0 has zero"):
+        core.morph_field(8, 8, lines, bad, **kw)
+    with pytest.raises(ValueError, match="src_lines.*line 0 has zero"):
+        core.morph_field_adaptive(64, 64, lines, bad, **kw, tolerance=0.5)
     with pytest.raises(ValueError, match="field"):
         core.morph_warp_f32(np.zeros((3, 3, 1), np.float32), np.zeros((3, 3, 3), np.float32), False)
 

@@ -274,34 +274,36 @@ def test_bad_input_names_the_argument():
     with pytest.raises(ValueError, match="fov"):
         R.look_at((0, 0, 1), (0, 0, 0), fov=0)
     view = np.ascontiguousarray(R.look_at((0, 0, 3), (0, 0, 0)).view_matrix())
-    args = [
-        None,
-        None,
-        None,
-        None,
-        view,
-        0.5,
-        0.1,
-        8,
-        8,
-        (0.0, 0.0, 1.0),
-        0.3,
-        0.7,
-        190,
-        (0, 0, 0),
-        False,
-    ]
+    args = [None, None, None, None]  # normals, uv, colors, texture
+    kw = dict(
+        view=view,
+        fov_y=0.5,
+        near=0.1,
+        width=8,
+        height=8,
+        light=(0.0, 0.0, 1.0),
+        ambient=0.3,
+        diffuse=0.7,
+        grey=190,
+        background=(0, 0, 0),
+        buffers=False,
+    )
     tris = np.array([[0, 1, 2]], np.int32)
     with pytest.raises(ValueError, match="vertices"):
-        _core.render_mesh(np.zeros((3, 4), np.float32), tris, *args)
+        _core.render_mesh(np.zeros((3, 4), np.float32), tris, *args, **kw)
     with pytest.raises(ValueError, match="triangles"):
-        _core.render_mesh(np.zeros((3, 3), np.float32), np.array([[0, 1, 7]], np.int32), *args)
+        _core.render_mesh(
+            np.zeros((3, 3), np.float32), np.array([[0, 1, 7]], np.int32), *args, **kw
+        )
     with pytest.raises(TypeError):
-        _core.render_mesh(np.zeros((3, 3), np.float64), tris, *args)
-    bad_view = list(args)
-    bad_view[4] = np.zeros((4, 4))
+        _core.render_mesh(np.zeros((3, 3), np.float64), tris, *args, **kw)
     with pytest.raises(ValueError, match="view"):
-        _core.render_mesh(np.zeros((3, 3), np.float32), tris, *bad_view)
+        _core.render_mesh(
+            np.zeros((3, 3), np.float32), tris, *args, **{**kw, "view": np.zeros((4, 4))}
+        )
+    # the scalars are keyword-only: a positional call (where two swapped floats would pass) fails
+    with pytest.raises(TypeError):
+        _core.render_mesh(np.zeros((3, 3), np.float32), tris, *args, *kw.values())
 
 
 def test_orbit_cameras_and_frames():

@@ -20,6 +20,7 @@ def adaptive_field(
     w: int,
     dst: np.ndarray,
     src: np.ndarray,
+    *,
     a: float,
     b: float,
     p: float,
@@ -30,6 +31,6 @@ def adaptive_field(
 ) -> np.ndarray:
     """The field within ``tolerance`` px of the exact one (see the module docs)."""
     field, _spacing, _refined, _marked = _core.morph_field_adaptive(
-        h, w, dst, src, a, b, p, wrap_x, sx, sy, tolerance
+        h, w, dst, src, a=a, b=b, p=p, wrap_x=wrap_x, sx=sx, sy=sy, tolerance=tolerance
     )
     return field

@@ -161,20 +161,7 @@ def field(
             raise ValueError(
                 "tolerance: the adaptive mode does not compute attributes; pass tolerance=None"
             )
-        # validate everything through the exact path's checks on a 1 x 1 image first
-        _core.morph_field(
-            1,
-            1,
-            dst,
-            src,
-            _param("a", a),
-            _param("b", b),
-            _param("p", p),
-            bool(wrap_x),
-            sx,
-            sy,
-            None,
-        )
+        # the native adaptive field checks its arguments as the exact one does (morph::validate)
         from ._adaptive import adaptive_field
 
         return adaptive_field(
@@ -182,16 +169,26 @@ def field(
             w,
             dst,
             src,
-            _param("a", a),
-            _param("b", b),
-            _param("p", p),
-            bool(wrap_x),
-            sx,
-            sy,
-            tol,
+            a=_param("a", a),
+            b=_param("b", b),
+            p=_param("p", p),
+            wrap_x=bool(wrap_x),
+            sx=sx,
+            sy=sy,
+            tolerance=tol,
         )
     f, values = _core.morph_field(
-        h, w, dst, src, _param("a", a), _param("b", b), _param("p", p), bool(wrap_x), sx, sy, attr
+        h,
+        w,
+        dst,
+        src,
+        a=_param("a", a),
+        b=_param("b", b),
+        p=_param("p", p),
+        wrap_x=bool(wrap_x),
+        sx=sx,
+        sy=sy,
+        attributes=attr,
     )
     if attr is None:
         return f

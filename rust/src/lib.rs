@@ -21,8 +21,8 @@ pub mod error;
 pub mod formats;
 pub mod grid;
 pub mod mesh;
+pub mod mesh_to_scan;
 pub mod morph;
-pub mod raster;
 pub mod rbf;
 pub mod render;
 pub mod scan;
@@ -30,6 +30,9 @@ pub mod synth;
 
 pub use error::{Error, Result};
 pub use grid::CylGrid;
+/// The old name of [`mesh_to_scan`] (easy to confuse with [`render`], mesh -> image); kept for one
+/// release.
+pub use mesh_to_scan as raster;
 pub use scan::Scan;
 
 #[cfg(feature = "python")]

@@ -212,10 +212,8 @@ mod tests {
             p(m.triangles[t * 3 + 1]),
             p(m.triangles[t * 3 + 2]),
         );
-        crate::scan::cross(
-            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
-            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
-        )
+        let v = glam::DVec3::from_array;
+        (v(b) - v(a)).cross(v(c) - v(a)).to_array()
     }
 
     #[test]

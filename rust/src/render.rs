@@ -18,6 +18,7 @@
 //!   triangle. Lighting is two-sided: a normal is flipped when its triangle faces away.
 
 use crate::error::{Error, Result};
+use glam::DVec3;
 use rayon::prelude::*;
 
 /// Largest accepted image side, pixels.
@@ -263,7 +264,7 @@ pub fn render(mesh: &MeshView, params: &RenderParams, out: Outputs) -> Result<()
         }
     }
 
-    let light = normalize(params.light);
+    let light = normalize(DVec3::from_array(params.light));
     let shade = Shader { mesh, params, light };
     let Outputs { rgb, depth, triangle } = out;
     let band_px = BAND_ROWS * w;
@@ -294,37 +295,23 @@ pub fn render(mesh: &MeshView, params: &RenderParams, out: Outputs) -> Result<()
     Ok(())
 }
 
-fn normalize(a: [f64; 3]) -> [f64; 3] {
-    let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+/// `a / |a|`, or zero for a zero or non-finite length. Divides (glam's `normalize` multiplies by
+/// `1 / |a|`, which differs in the last bit) so that images stay bit-identical.
+fn normalize(a: DVec3) -> DVec3 {
+    let n = a.length();
     if n > 0.0 && n.is_finite() {
-        [a[0] / n, a[1] / n, a[2] / n]
+        a / n
     } else {
-        [0.0, 0.0, 0.0]
+        DVec3::ZERO
     }
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// Clip a camera-space triangle to the near plane and the guard band, project, snap, and push the
 /// resulting fan of sub-triangles.
 fn setup_triangle(tri: u32, cam: [[f64; 3]; 3], focal: f64, w: usize, h: usize, near: f64, out: &mut Vec<Setup>) {
     // Facing, from the camera-space geometric normal and the ray to the first vertex.
-    let n = cross(sub(cam[1], cam[0]), sub(cam[2], cam[0]));
-    let back = dot(n, cam[0]) > 0.0;
+    let c = cam.map(DVec3::from_array);
+    let back = (c[1] - c[0]).cross(c[2] - c[0]).dot(c[0]) > 0.0;
     let mut poly = Poly::default();
     for (k, &p) in cam.iter().enumerate() {
         let mut b = [0.0; 3];
@@ -491,7 +478,7 @@ fn edge_bias(ax: i64, ay: i64, bx: i64, by: i64) -> i64 {
 struct Shader<'a> {
     mesh: &'a MeshView<'a>,
     params: &'a RenderParams,
-    light: [f64; 3],
+    light: DVec3,
 }
 
 impl Shader<'_> {
@@ -504,32 +491,30 @@ impl Shader<'_> {
             m.triangles[3 * tri + 2] as usize,
         ];
         let vert = |i: usize| {
-            [
+            DVec3::new(
                 m.vertices[3 * i] as f64,
                 m.vertices[3 * i + 1] as f64,
                 m.vertices[3 * i + 2] as f64,
-            ]
+            )
         };
-        let mut face = normalize(cross(sub(vert(idx[1]), vert(idx[0])), sub(vert(idx[2]), vert(idx[0]))));
+        let mut face = normalize((vert(idx[1]) - vert(idx[0])).cross(vert(idx[2]) - vert(idx[0])));
         // Two-sided lighting: turn the face normal toward the camera (facing was decided in camera
         // space from the same winding), then the shading normal to the same side as the face
         // normal, so inconsistent windings and inward vertex normals both shade as seen.
         if back {
-            face = [-face[0], -face[1], -face[2]];
+            face = -face;
         }
         let n = match m.normals {
             Some(ns) => {
-                let mut acc = [0.0; 3];
+                let mut acc = DVec3::ZERO;
                 for (k, &i) in idx.iter().enumerate() {
-                    for c in 0..3 {
-                        acc[c] += b[k] * ns[3 * i + c] as f64;
-                    }
+                    acc += b[k] * DVec3::new(ns[3 * i] as f64, ns[3 * i + 1] as f64, ns[3 * i + 2] as f64);
                 }
                 let a = normalize(acc);
-                if a == [0.0; 3] {
+                if a == DVec3::ZERO {
                     face
-                } else if dot(a, face) < 0.0 {
-                    [-a[0], -a[1], -a[2]]
+                } else if a.dot(face) < 0.0 {
+                    -a
                 } else {
                     a
                 }
@@ -537,7 +522,7 @@ impl Shader<'_> {
             None => face,
         };
         let p = self.params;
-        let lambert = dot(n, self.light).max(0.0) as f32;
+        let lambert = n.dot(self.light).max(0.0) as f32;
         let intensity = p.ambient + p.diffuse * lambert;
         let albedo = self.albedo(&idx, b);
         albedo.map(|a| (a * intensity).round().clamp(0.0, 255.0) as u8)

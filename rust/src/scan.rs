@@ -5,6 +5,7 @@
 
 use crate::error::{Error, Result};
 use crate::grid::CylGrid;
+use glam::DVec3;
 
 /// A range image (radius in mm, NaN = void) and an optional RGB texture on the same grid.
 #[derive(Clone, Debug, PartialEq)]
@@ -103,7 +104,7 @@ pub fn points_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()>
 }
 
 /// Positions of row `i` in f64 into `buf` (`W` entries), NaN at voids; an out-of-grid row is all NaN.
-fn row_positions(grid: &CylGrid, range: &[f32], trig: &[(f64, f64)], i: Option<usize>, buf: &mut [[f64; 3]]) {
+fn row_positions(grid: &CylGrid, range: &[f32], trig: &[(f64, f64)], i: Option<usize>, buf: &mut [DVec3]) {
     let w = grid.n_theta;
     let src = i.and_then(|i| range.get(i * w..(i + 1) * w));
     match (i, src) {
@@ -111,45 +112,31 @@ fn row_positions(grid: &CylGrid, range: &[f32], trig: &[(f64, f64)], i: Option<u
             let y = grid.height(i as f64);
             for ((d, &r), &(s, c)) in buf.iter_mut().zip(src).zip(trig) {
                 *d = if r.is_finite() {
-                    [r as f64 * s, y, -(r as f64) * c]
+                    DVec3::new(r as f64 * s, y, -(r as f64) * c)
                 } else {
-                    [f64::NAN; 3]
+                    DVec3::NAN
                 };
             }
         }
-        _ => buf.fill([f64::NAN; 3]),
+        _ => buf.fill(DVec3::NAN),
     }
 }
 
 #[inline]
-fn valid(p: &[f64; 3]) -> bool {
-    !p[0].is_nan()
-}
-
-#[inline]
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-#[inline]
-pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
+fn valid(p: &DVec3) -> bool {
+    !p.x.is_nan()
 }
 
 /// Tangent from the neighbours before/after a sample: central when both exist, one-sided next
 /// to a void or an open edge, `None` when neither exists.
 #[inline]
-fn tangent(p: &[f64; 3], before: Option<&[f64; 3]>, after: Option<&[f64; 3]>) -> Option<[f64; 3]> {
+fn tangent(p: &DVec3, before: Option<&DVec3>, after: Option<&DVec3>) -> Option<DVec3> {
     let before = before.filter(|q| valid(q));
     let after = after.filter(|q| valid(q));
     match (before, after) {
-        (Some(a), Some(b)) => Some(sub(*b, *a)),
-        (None, Some(b)) => Some(sub(*b, *p)),
-        (Some(a), None) => Some(sub(*p, *a)),
+        (Some(a), Some(b)) => Some(*b - *a),
+        (None, Some(b)) => Some(*b - *p),
+        (Some(a), None) => Some(*p - *a),
         (None, None) => None,
     }
 }
@@ -170,9 +157,9 @@ pub fn normals_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()
         .for_each(|(chunk, dst)| {
             // rolling positions of the rows above, at and below the current one
             let i0 = chunk * ROWS_PER_TASK;
-            let mut above = vec![[0.0; 3]; w];
-            let mut here = vec![[0.0; 3]; w];
-            let mut below = vec![[0.0; 3]; w];
+            let mut above = vec![DVec3::ZERO; w];
+            let mut here = vec![DVec3::ZERO; w];
+            let mut below = vec![DVec3::ZERO; w];
             row_positions(grid, range, &trig, i0.checked_sub(1), &mut above);
             row_positions(grid, range, &trig, Some(i0), &mut here);
             for (k, drow) in dst.chunks_mut(w * 3).enumerate() {
@@ -192,17 +179,14 @@ pub fn normals_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()
                             };
                             let tc = tangent(p, before, after)?;
                             let tr = tangent(p, above.get(j), below.get(j))?;
-                            let n = cross(tc, tr);
-                            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-                            (len > 0.0 && len.is_finite()).then(|| [n[0] / len, n[1] / len, n[2] / len])
+                            let n = tc.cross(tr);
+                            let len = n.length();
+                            // divide (not glam's normalize, a multiply by 1 / len): same bits as before
+                            (len > 0.0 && len.is_finite()).then(|| n / len)
                         })
                         .flatten();
                     match n {
-                        Some(n) => {
-                            d[0] = n[0] as f32;
-                            d[1] = n[1] as f32;
-                            d[2] = n[2] as f32;
-                        }
+                        Some(n) => d.copy_from_slice(&n.as_vec3().to_array()),
                         None => d.fill(f32::NAN),
                     }
                 }

@@ -18,7 +18,7 @@
 //! The guarantee is the check, not a proof: the tests compare against the exact field on every
 //! input they draw, and the benchmark reports the maximum error beside the speed-up.
 
-use super::field::{blocks_per_row, field, field_masked, MASK_BLOCK};
+use super::field::{blocks_per_row, field, field_masked, validate, MASK_BLOCK};
 use super::{checked_len, LinePair, MorphParams, Segment};
 use crate::error::{Error, Result};
 use rayon::prelude::*;
@@ -221,7 +221,7 @@ pub fn field_adaptive(
             format!("must be finite and > 0 pixels, got {tolerance}"),
         ));
     }
-    params.validate()?;
+    validate(pairs, params)?;
     let n_out = checked_len("shape", &[height, width, 2])?;
     let s = spacing(width, params.wrap_x);
     if s == 1 || height < 2 * s || width < 2 * s {

@@ -122,6 +122,17 @@ fn den_max(height: usize, width: usize, pairs: &[LinePair], prm: &MorphParams) -
     (prm.a + diag) * 1.01 + 1.0
 }
 
+/// Check the parameters and the line pairs as [`field`] does, without computing anything: the
+/// adaptive field runs it first so that its errors are the exact field's, and callers can check
+/// arguments before they allocate.
+///
+/// Errors: invalid parameters ([`MorphParams::validate`]), a non-finite coordinate or a
+/// zero-length line (the error names `dst_lines` or `src_lines` and the line).
+pub fn validate(pairs: &[LinePair], params: &MorphParams) -> Result<()> {
+    params.validate()?;
+    check_pairs(pairs, params)
+}
+
 fn check_pairs(pairs: &[LinePair], prm: &MorphParams) -> Result<()> {
     for (i, pr) in pairs.iter().enumerate() {
         for (arg, s) in [("dst_lines", &pr.dst), ("src_lines", &pr.src)] {

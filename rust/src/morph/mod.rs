@@ -19,7 +19,7 @@ mod warp;
 mod warp_simd;
 
 pub use adaptive::{field_adaptive, AdaptiveStats};
-pub use field::{blocks_per_row, field, field_columns, field_masked, MASK_BLOCK};
+pub use field::{blocks_per_row, field, field_columns, field_masked, validate, MASK_BLOCK};
 pub use warp::{warp, warp_pair, Sample};
 
 use crate::error::{Error, Result};

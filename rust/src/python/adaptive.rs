@@ -11,6 +11,7 @@ type AdaptiveOut<'py> = (Bound<'py, PyArray3<f32>>, usize, f64, f64);
 /// The adaptive field `(H, W, 2)` float32, the coarse spacing, the refined fraction of row
 /// blocks and the marked fraction of tiles.
 #[pyfunction]
+#[pyo3(signature = (height, width, dst_lines, src_lines, *, a, b, p, wrap_x, sx, sy, tolerance))]
 #[allow(clippy::too_many_arguments)]
 fn morph_field_adaptive<'py>(
     py: Python<'py>,

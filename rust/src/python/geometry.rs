@@ -5,7 +5,7 @@
 use super::util::detached;
 use crate::error::Error;
 use crate::grid::CylGrid;
-use crate::raster::{self, Shading, Uv};
+use crate::mesh_to_scan::{self, Shading, Uv};
 use crate::{mesh, scan};
 use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
@@ -171,7 +171,7 @@ fn sample_texture<'py>(
 fn default_axis(vertices: PyReadonlyArray2<'_, f32>) -> PyResult<(f64, f64)> {
     let n = vertices.shape()[0];
     check_shape("vertices", vertices.shape(), &[n, 3])?;
-    let a = raster::default_axis(vertices.as_slice()?)?;
+    let a = mesh_to_scan::default_axis(vertices.as_slice()?)?;
     Ok((a[0], a[1]))
 }
 
@@ -224,7 +224,9 @@ fn scan_from_mesh<'py>(
         }
         (None, None) => Shading::None,
     };
-    let out = detached(py, || raster::scan_from_mesh(v, t, &g, [axis.0, axis.1], &shading))?;
+    let out = detached(py, || {
+        mesh_to_scan::scan_from_mesh(v, t, &g, [axis.0, axis.1], &shading)
+    })?;
     let range = PyArray1::from_vec(py, out.range).reshape([g.n_height, g.n_theta])?;
     let tex = match out.texture {
         Some(tx) => Some(PyArray1::from_vec(py, tx).reshape([g.n_height, g.n_theta, 3])?),

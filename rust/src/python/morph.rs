@@ -67,7 +67,7 @@ type FieldOut<'py> = (Bound<'py, PyArray3<f32>>, Option<Bound<'py, PyArray3<f32>
 
 /// The field `(H, W, 2)` float32 and, with `attributes` `(N, 2, K)` float32, the values `(H, W, K)`.
 #[pyfunction]
-#[pyo3(signature = (height, width, dst_lines, src_lines, a, b, p, wrap_x, sx, sy, attributes=None))]
+#[pyo3(signature = (height, width, dst_lines, src_lines, *, a, b, p, wrap_x, sx, sy, attributes=None))]
 #[allow(clippy::too_many_arguments)]
 fn morph_field<'py>(
     py: Python<'py>,

@@ -28,7 +28,8 @@ fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray2<'_, T>, arg: &'static st
 
 /// Rasterise a triangle mesh; see `faceexpr.render.render` for the Python API.
 #[pyfunction]
-#[pyo3(signature = (vertices, triangles, normals, uv, colors, texture, view, fov_y, near, width, height, light, ambient, diffuse, grey, background, buffers))]
+// Scalars are keyword-only: seventeen positional arguments let two swapped floats type-check.
+#[pyo3(signature = (vertices, triangles, normals, uv, colors, texture, *, view, fov_y, near, width, height, light, ambient, diffuse, grey, background, buffers))]
 #[allow(clippy::too_many_arguments)]
 fn render_mesh<'py>(
     py: Python<'py>,

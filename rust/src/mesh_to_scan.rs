@@ -577,30 +577,29 @@ mod tests {
 
     /// Outermost hit of one ray against triangles, by 3-D Moller-Trumbore (the reference).
     fn brute(v: &[f32], t: &[u32], y: f64, th: f64) -> f64 {
+        use glam::DVec3;
         let p = |k: u32| {
-            [
+            DVec3::new(
                 v[k as usize * 3] as f64,
                 v[k as usize * 3 + 1] as f64,
                 v[k as usize * 3 + 2] as f64,
-            ]
+            )
         };
-        let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-        let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-        let (o, d) = ([0.0, y, 0.0], [th.sin(), 0.0, -th.cos()]);
+        let (o, d) = (DVec3::new(0.0, y, 0.0), DVec3::new(th.sin(), 0.0, -th.cos()));
         let mut best = f64::NAN;
         for tri in t.chunks(3) {
             let (a, b, c) = (p(tri[0]), p(tri[1]), p(tri[2]));
-            let (e1, e2) = (sub(b, a), sub(c, a));
-            let q = crate::scan::cross(d, e2);
-            let det = dot(e1, q);
+            let (e1, e2) = (b - a, c - a);
+            let q = d.cross(e2);
+            let det = e1.dot(q);
             if det.abs() < 1e-12 {
                 continue;
             }
-            let s = sub(o, a);
-            let u = dot(s, q) / det;
-            let r = crate::scan::cross(s, e1);
-            let w = dot(d, r) / det;
-            let tt = dot(e2, r) / det;
+            let s = o - a;
+            let u = s.dot(q) / det;
+            let r = s.cross(e1);
+            let w = d.dot(r) / det;
+            let tt = e2.dot(r) / det;
             if u >= 0.0 && w >= 0.0 && u + w <= 1.0 && tt > 0.0 && (best.is_nan() || tt > best) {
                 best = tt;
             }
