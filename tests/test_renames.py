@@ -83,3 +83,16 @@ def test_capped_skin_closes_every_hole_but_the_lowest():
     mesh = capped.mesh(v)
     assert len(mesh.vertices) == len(v) + 1 and len(hole_loops(mesh.triangles)) == 1
     np.testing.assert_allclose(mesh.vertices[-1], [0.0, 1.0, 0.0], atol=1e-6)
+
+
+def test_scheme_repr_is_short_and_help_is_readable():
+    import pydoc
+
+    from faceexpr.landmarks import SCHEME
+
+    assert repr(SCHEME) == "Scheme('faceexpr-42/1', 42 points)"
+    text = pydoc.render_doc(faceexpr.Landmarks, renderer=pydoc.plaintext)
+    assert "Scheme('faceexpr-42/1', 42 points)" in text
+    # none of the scheme's columns leak into the signatures any more
+    assert "orbicularis" not in text.lower() and SCHEME.names[5] not in text
+    assert max(len(line) for line in text.splitlines()) < 200

@@ -79,6 +79,11 @@ class Scheme:
     smile_disp_mm: np.ndarray
     reference_sets: Mapping[str, tuple[str, str, str]]
 
+    def __repr__(self) -> str:
+        # Short on purpose: the scheme is the default of many signatures, and the dataclass repr
+        # (every code, name, muscle and AU) made each of them and help() unreadable.
+        return f"Scheme({self.version!r}, {len(self.codes)} points)"
+
     def __len__(self) -> int:
         return len(self.codes)
 
