@@ -19,11 +19,9 @@ lint:           ## the lint gate CI runs first: rustfmt, clippy -D warnings, ruf
 stubtest:       ## the hand-written _core.pyi against the built module
 	$(PY) -m mypy.stubtest faceexpr._core --allowlist stubtest-allowlist.txt
 
-bench:          ## benchmarks (not part of the test run); results go to benchmarks/*.md
+bench:          ## every benchmark (not part of the test run); each writes benchmarks/RESULTS_<topic>.md
 	cargo bench
-	$(PY) benchmarks/bench_formats.py
-	$(PY) benchmarks/bench_geometry.py
-	$(PY) benchmarks/morph/run.py
+	for b in benchmarks/bench_*.py benchmarks/morph/bench_*.py; do $(PY) $$b || exit 1; done
 
 fmt:            ## apply the formatters (rustfmt, ruff format, ruff's safe fixes)
 	cargo fmt

@@ -16,7 +16,7 @@ Errors, in mm at the 22 muscle markers (type MARK):
   (between-subject spread + noise + head-size effects; the method's bias cancels).
 Each number is the mean over repetitions of the maximum over markers (and subjects).
 
-Run: python benchmarks/frame_variants.py [--reps 40] [--out benchmarks/RESULTS_frame.md]
+Run: python benchmarks/bench_frame.py [--reps 40] [--out benchmarks/RESULTS_frame.md]
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ class Cohort:
 
 
 def one_study(rng, subjects, n_trials: int, sigma: float, misplace: float) -> Study:
-    st = Study(source="benchmarks/frame_variants.py")
+    st = Study(source="benchmarks/bench_frame.py")
     for s, (n, e) in enumerate(subjects):
         for t in range(n_trials):
             for name, pts in (("neutral", n), ("smile", e)):
@@ -195,7 +195,7 @@ def main() -> None:
     head = [
         "# Head-frame variants on an ICT cohort",
         "",
-        f"Command: `python benchmarks/frame_variants.py --reps {args.reps}` ({took:.0f} s)",
+        f"Command: `python benchmarks/bench_frame.py --reps {args.reps}` ({took:.0f} s)",
         f"Machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, Python {sys.version.split()[0]}, "
         f"NumPy {np.__version__}; date {datetime.date.today().isoformat()}",
         "",

@@ -1,7 +1,7 @@
 """Timing of the offscreen renderer and the GLB writer on the ICT head (11 248 vertices).
 
 Run: ``python benchmarks/bench_render.py [--data ../shared/data]``; results go in
-``benchmarks/results_render.md`` by hand (machine, cores, date, command).
+``benchmarks/RESULTS_render.md`` by hand (machine, cores, date, command).
 """
 
 from __future__ import annotations

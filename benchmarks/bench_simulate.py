@@ -10,7 +10,7 @@ own frame) against
   (what noise, pose and the scanner cost);
 * ``motion``: the true mean marker motion in the model's head-fixed axes (adds the frame's bias).
 
-Run: python benchmarks/simulate_study.py [--reps 8] [--out benchmarks/RESULTS_simulate.md]
+Run: python benchmarks/bench_simulate.py [--reps 8] [--out benchmarks/RESULTS_simulate.md]
 (an existing 'What the numbers say' section of the output file is kept below the new tables).
 """
 
@@ -315,7 +315,7 @@ def main() -> None:
     head = [
         "# The paper's experiment on a simulated ICT cohort",
         "",
-        f"Command: `python benchmarks/simulate_study.py --reps {args.reps}` ({took:.0f} s)",
+        f"Command: `python benchmarks/bench_simulate.py --reps {args.reps}` ({took:.0f} s)",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores (shared), Python {sys.version.split()[0]}, NumPy {np.__version__}; "
         f"date {datetime.date.today().isoformat()}",
         "",

@@ -7,7 +7,7 @@ The built-in template is applied to the neutral scan with :func:`faceexpr.apply_
 the result is compared with the true expressive scan: RMS of the radial difference over the face
 (within 60 degrees of the nose, from the brows to the chin, where all scans have data).
 
-    python benchmarks/synthesis_fidelity.py [--identities 5] [--write benchmarks/RESULTS_synthesis.md]
+    python benchmarks/bench_synthesis_fidelity.py [--identities 5] [--write benchmarks/RESULTS_synthesis.md]
 
 Needs the ICT data (../shared/data or $FACEEXPR_DATA_DIR).
 """
@@ -100,7 +100,7 @@ def main() -> None:
         "# Synthesis fidelity against the ICT model's own expressions",
         "",
         f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; machine: {platform.processor() or platform.machine()}, 2 cores",
-        f"* command: `python benchmarks/synthesis_fidelity.py --identities {args.identities}"
+        f"* command: `python benchmarks/bench_synthesis_fidelity.py --identities {args.identities}"
         + (f" --write {args.write}`" if args.write else "`"),
         f"* {args.identities} held-out ICT identities (seeds 1000+, not in the templates' cohort), 512 x 512 scans (dy 0.7 mm),"
         " built-in templates at intensity 1 against the model's expression at the calibrated weight",

@@ -1,6 +1,6 @@
 """Speed and error of the adaptive field (``tolerance=``) against the exact field, one run.
 
-    python benchmarks/morph/adaptive.py [--write benchmarks/morph/RESULTS_adaptive.md]
+    python benchmarks/morph/bench_adaptive.py [--write benchmarks/morph/RESULTS_adaptive.md]
 
 Workloads: the issue's 1024 x 1024 with 40 random line pairs; the same with 100 lines; and the
 synthesis field of the built-in smile on the 512 x 512 synthetic head (49 lines, wrap, metric
@@ -75,7 +75,7 @@ def main() -> None:
         "",
         f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; {os.cpu_count()} cores; "
         f"load average {os.getloadavg()[0]:.2f}",
-        "* command: `python benchmarks/morph/adaptive.py --write benchmarks/morph/RESULTS_adaptive.md`",
+        "* command: `python benchmarks/morph/bench_adaptive.py --write benchmarks/morph/RESULTS_adaptive.md`",
         "",
         "| workload | tolerance px | exact ms | adaptive ms | speed-up | max error px |",
         "|---|---:|---:|---:|---:|---:|",

@@ -6,7 +6,7 @@ range image warped with the same field, 2 threads. Every number is the median of
 timed runs after one warm-up, all in this one process on the same inputs (the 1-thread faceexpr
 numbers come from a child process started with RAYON_NUM_THREADS=1, same seed).
 
-    python benchmarks/morph/run.py --runs 7 --write benchmarks/morph/RESULTS.md --section "E. ..."
+    python benchmarks/morph/bench_morph.py --runs 7 --write benchmarks/morph/RESULTS.md --section "E. ..."
 
 (``--write`` inserts the new section above the older ones of the file.)
 """

@@ -3,7 +3,7 @@
 //! Run: `cargo bench --bench geometry`.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use faceexpr::raster::{scan_from_mesh, Shading};
+use faceexpr::mesh_to_scan::{scan_from_mesh, Shading};
 use faceexpr::{mesh, scan, CylGrid};
 use std::f64::consts::TAU;
 
