@@ -238,3 +238,49 @@ def test_synthetic_head_texture_marks_features():
     lip = t[r - 4, c]
     skin = t[int(lm.image[SCHEME.index("n"), 1]) + 0, c]
     assert lip[0] - lip[1] > skin[0] - skin[1] + 20  # the lips are redder than the skin
+
+
+def _offline_ict_origin(monkeypatch, tmp_path, origin: Path) -> Path:
+    """No local copy anywhere, the cache in tmp_path, the origin a file:// folder (no network)."""
+    empty = tmp_path / "no-data"
+    empty.mkdir()
+    cache = tmp_path / "cache"
+    monkeypatch.setattr(ds, "_local_dirs", lambda: [empty])
+    monkeypatch.setenv("FACEEXPR_CACHE_DIR", str(cache))
+    monkeypatch.setattr(ds, "ICT_ORIGIN", origin.as_uri() + "/")
+    return cache
+
+
+def test_ict_facekit_fetches_the_listed_files_from_the_origin(data_dir, tmp_path, monkeypatch):
+    cache = _offline_ict_origin(monkeypatch, tmp_path, data_dir / "ict-facekit")
+    with pytest.raises(FileNotFoundError):
+        ds.ict_facekit(download=False)
+    model = ds.ict_facekit()
+    assert sorted(p.name for p in (cache / "ict-facekit").iterdir()) == sorted(ds.ICT_FILES)
+    assert sorted(model.expression_names) == [
+        "cheekSquint_L",
+        "cheekSquint_R",
+        "mouthSmile_L",
+        "mouthSmile_R",
+    ]
+    assert model.neutral.shape == (ds.SKIN_VERTICES, 3) and model.identity_deltas.shape[0] == 0
+    ref = ds.ict_facekit(data_dir / "ict-facekit" / "ict_skin_shapes.npz")
+    np.testing.assert_allclose(model.neutral, ref.neutral, atol=1e-3)
+    k = ref.expression_names.index("mouthSmile_L")
+    np.testing.assert_allclose(
+        model.expression_deltas[model.expression_names.index("mouthSmile_L")],
+        ref.expression_deltas[k],
+        atol=1e-3,
+    )
+    # the second call uses the cache: the origin may be gone
+    monkeypatch.setattr(ds, "ICT_ORIGIN", (tmp_path / "gone").as_uri() + "/")
+    assert ds.ict_facekit().expression_names == model.expression_names
+
+
+def test_ict_facekit_fetch_rejects_a_wrong_checksum(data_dir, tmp_path, monkeypatch):
+    cache = _offline_ict_origin(monkeypatch, tmp_path, data_dir / "ict-facekit")
+    bad = dict(ds.ICT_FILES, **{"vertex_indices.json": "0" * 64})
+    monkeypatch.setattr(ds, "ICT_FILES", bad)
+    with pytest.raises(ValueError, match="vertex_indices.json: checksum check failed"):
+        ds.ict_facekit()
+    assert not (cache / "ict-facekit" / "vertex_indices.json").exists()

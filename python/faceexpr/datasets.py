@@ -33,6 +33,8 @@ __all__ = [
     "AU_TO_ICT",
     "synthetic_head",
     "REGISTRY",
+    "ICT_ORIGIN",
+    "ICT_FILES",
 ]
 
 _VTK_DATA = "https://github.com/pyvista/vtk-data/raw/fac96981e106e10fb39c3d97e72e88e3a2c5e2e6/"
@@ -47,6 +49,21 @@ REGISTRY: dict[str, tuple[str, str]] = {
         _VTK_DATA + "fran_cut.ppm",
         "c93926e632a7f731abe6f927f1e5575688527fe22e561057d86b5dd1a0d8d827",
     ),
+}
+
+#: The ICT Face Model's public origin (commit-pinned) and the sha256 of the files
+#: :func:`ict_facekit` fetches from it: the neutral mesh, the part/expression index and the four
+#: shapes of the smile (AU6 + AU12), the same originals the project's shared data folder holds,
+#: and the model's licence.
+ICT_ORIGIN = "https://github.com/ICT-VGL/ICT-FaceKit/raw/da5f95a607f5e6b37755b38d3385d7f2853732e5/FaceXModel/"
+ICT_FILES: dict[str, str] = {
+    "generic_neutral_mesh.obj": "eedbc2576d8e5ea57f55255b8f98263213a1efb5431d8bfceed1d7aef10271f9",
+    "vertex_indices.json": "4f9b35306299980dd46bee4a6b79bb95dfae1953693b74b35a64f7febfd081a5",
+    "cheekSquint_L.obj": "572fe87f2e0cdd0a7ff868b9173d0ff08ee2bc73bf94c17b603f6e5d5b8fbe26",
+    "cheekSquint_R.obj": "a9afa0aac432159e89eb54dbbb3139864b8cc1c4208c3c0e9c420d0d8050b99a",
+    "mouthSmile_L.obj": "91794e73cef330f1c7d1f4541723544708536b39d5dd6ed35fd8f83f676b7af4",
+    "mouthSmile_R.obj": "3fb3de3da9f8358edbb933a65ce6e44c25a2501f30dcb240daea725b68adac84",
+    "LICENSE": "b20a78d8fc51657e14f3e00c8abb538d786ad00aa63210328c22565e583167e1",  # MIT, kept beside
 }
 
 _PACKAGE_ROOT = (
@@ -86,6 +103,29 @@ def _file_url_downloader(url: str, output_file: Any, pooch_obj: Any) -> None:
         shutil.copyfile(src, output_file)
 
 
+def _download(relpath: str, url: str, sha: str | None, target: Path) -> Path:
+    """``url`` into ``target`` through pooch (kept when present and its sha256 matches), with a
+    progress bar; ``sha=None`` checks nothing (files whose hash is not known here)."""
+    import pooch
+
+    downloader = _file_url_downloader if url.startswith("file://") else None
+    try:
+        got = pooch.retrieve(
+            url,
+            known_hash=None if sha is None else f"sha256:{sha}",
+            fname=target.name,
+            path=target.parent,
+            downloader=downloader,
+            progressbar=downloader is None,
+        )
+    except ValueError as e:
+        raise ValueError(
+            f"{relpath}: checksum check failed for the file from {url} (expected sha256 {sha}); "
+            f"the download was discarded. Details: {e}"
+        ) from None
+    return Path(got)
+
+
 def data_path(relpath: str, *, download: bool = True) -> Path:
     """Locate a data file (``"fran/fran_cut"``), downloading it to the cache if need be.
 
@@ -114,24 +154,7 @@ def data_path(relpath: str, *, download: bool = True) -> Path:
         url, sha = REGISTRY[relpath]
         target = cache / relpath
         if target.is_file() or download:
-            import pooch
-
-            downloader = _file_url_downloader if url.startswith("file://") else None
-            try:
-                got = pooch.retrieve(
-                    url,
-                    known_hash=f"sha256:{sha}",
-                    fname=target.name,
-                    path=target.parent,
-                    downloader=downloader,
-                    progressbar=False,
-                )
-            except ValueError as e:
-                raise ValueError(
-                    f"{relpath}: checksum check failed for the file from {url} (expected sha256 {sha}); "
-                    f"the download was discarded. Details: {e}"
-                ) from None
-            return Path(got)
+            return _download(relpath, url, sha, target)
         tried.append(str(target))
     raise FileNotFoundError(
         f"data file {relpath!r} not found; searched {tried}"
@@ -263,7 +286,7 @@ def _triangulate(quads: np.ndarray, nv: int) -> np.ndarray:
     return np.concatenate(tri).astype(np.int32)
 
 
-def ict_facekit(path: str | os.PathLike[str] | None = None) -> FaceModel:
+def ict_facekit(path: str | os.PathLike[str] | None = None, *, download: bool = True) -> FaceModel:
     """Load the ICT Face Model skin (vertices 0..11247), converted from cm to mm.
 
     Parameters
@@ -271,14 +294,40 @@ def ict_facekit(path: str | os.PathLike[str] | None = None) -> FaceModel:
     path : str or Path, optional
         The upstream ``FaceXModel/`` folder (``generic_neutral_mesh.obj``, ``<expression>.obj``,
         optional ``identity###.obj``, ``vertex_indices.json``), the derived ``ict_skin_shapes.npz``,
-        or a folder holding it. Default: ``ict-facekit/`` in the data folders of :func:`data_path`
-        (the model is not downloaded automatically: clone github.com/ICT-VGL/ICT-FaceKit and pass its folder).
+        or a folder holding it. Default: ``ict-facekit/`` in the data folders of :func:`data_path`.
+    download : bool
+        With no ``path`` and no local copy, fetch from the public origin (:data:`ICT_ORIGIN`) into
+        ``<cache_dir()>/ict-facekit/``, each file checked against its sha256 in :data:`ICT_FILES`
+        and kept for the next call. Only the files in :data:`ICT_FILES` are fetched: the neutral,
+        the index and the smile's four shapes (about 13 MB), so the fetched model has those four
+        expressions and no identity modes (the derived ``.npz`` with all 53 expressions and 100
+        identities is not at the origin: for those, clone github.com/ICT-VGL/ICT-FaceKit and pass
+        its ``FaceXModel/`` folder).
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` is neither model form, or there is no local copy and ``download`` is False.
+
+    Examples
+    --------
+    >>> from faceexpr import datasets
+    >>> model = datasets.ict_facekit()  # doctest: +SKIP
+    >>> model.subject(expression_weights=model.au_weights({"AU12": 0.5}))  # doctest: +SKIP
+    Mesh(11248 vertices, 22288 triangles, bare)
+    ValueError
+        A fetched file's sha256 does not match (the file is discarded).
     """
     if path is None:
         try:
             p = data_path("ict-facekit/ict_skin_shapes.npz", download=False)
         except FileNotFoundError:
-            p = data_path("ict-facekit/generic_neutral_mesh.obj", download=False).parent
+            try:
+                p = data_path("ict-facekit/generic_neutral_mesh.obj", download=False).parent
+            except FileNotFoundError:
+                if not download:
+                    raise
+                p = _fetch_ict()
     else:
         p = Path(path)
     if (
@@ -294,6 +343,14 @@ def ict_facekit(path: str | os.PathLike[str] | None = None) -> FaceModel:
     raise FileNotFoundError(
         f"{p}: neither an ICT FaceXModel/ folder (generic_neutral_mesh.obj) nor ict_skin_shapes.npz"
     )
+
+
+def _fetch_ict() -> Path:
+    """The files of :data:`ICT_FILES` from :data:`ICT_ORIGIN` into the cache; returns the folder."""
+    folder = cache_dir() / "ict-facekit"
+    for name, sha in ICT_FILES.items():
+        _download(f"ict-facekit/{name}", ICT_ORIGIN + name, sha, folder / name)
+    return folder
 
 
 def _ict_from_npz(p: Path) -> FaceModel:
