@@ -21,34 +21,15 @@ import faceexpr
 import numpy as np
 from faceexpr import facs, simulate
 from faceexpr.datasets import ict_facekit
-from faceexpr.landmarks import Landmarks, _atomic_write_text
+from faceexpr._atomic import write_atomic
+from faceexpr.landmarks import Landmarks
 from faceexpr.template import build_template
 from faceexpr.templates import dumps
 
 ICT_COMMIT = "da5f95a607f5e6b37755b38d3385d7f2853732e5"
 OUT = Path(__file__).resolve().parents[1] / "python" / "faceexpr" / "templates"
-BUILT_IN = (
-    "smile",
-    "happiness",
-    "sadness",
-    "surprise",
-    "fear",
-    "anger",
-    "disgust",
-    "AU1",
-    "AU2",
-    "AU4",
-    "AU5",
-    "AU6",
-    "AU7",
-    "AU9",
-    "AU12",
-    "AU15",
-    "AU16",
-    "AU20",
-    "AU23",
-    "AU26",
-)
+#: Every recipe of faceexpr.facs.EXPRESSIONS, in its order (the smile, six expressions, AUs).
+BUILT_IN = tuple(facs.EXPRESSIONS)
 
 
 def main() -> None:
@@ -80,8 +61,9 @@ def main() -> None:
             "axes": "ICT: y up, z forward, +x toward the subject's left",
         },
     )
-    _atomic_write_text(
-        args.out / "reference_head.json", __import__("json").dumps(ref.to_json(), indent=1)
+    write_atomic(
+        args.out / "reference_head.json",
+        __import__("json").dumps(ref.to_json(), indent=1).encode("utf-8"),
     )
     for name in BUILT_IN:
         t0 = time.perf_counter()
@@ -107,7 +89,7 @@ def main() -> None:
             "mean_head_mouth_corner_angle_deg": round(ang, 1),
             "snapped_markers": int(sim.snapped.sum()),
         }
-        _atomic_write_text(args.out / f"{name}.json", dumps(tpl))
+        write_atomic(args.out / f"{name}.json", dumps(tpl).encode("utf-8"))
         print(
             f"{name:10s} mouth corner {L:5.2f} mm at {ang:5.1f} deg   ({time.perf_counter() - t0:.1f} s)",
             flush=True,

@@ -21,38 +21,35 @@ def _tri() -> Mesh:
     )
 
 
+# old module -> (new module, names that must still be importable from the old one)
 _MOVED = {
     "faceexpr.io": (
         "faceexpr.exchange.scans",
-        [
-            "read_scan",
-            "write_scan",
-            "read_texture",
-            "write_texture",
-            "cartesian_points",
-            "detect_format",
-        ],
+        {"read_scan", "write_scan", "read_texture", "write_texture", "cartesian_points"},
     ),
     "faceexpr.mesh_io": (
         "faceexpr.exchange.meshes",
-        ["read_mesh", "write_mesh", "split_seam_vertices"],
+        {"read_mesh", "write_mesh", "split_seam_vertices"},
     ),
     "faceexpr.export": (
         "faceexpr.exchange",
-        ["write_glb", "write_mesh_sequence", "write_frames", "MM_TO_M"],
+        {"write_glb", "write_mesh_sequence", "write_frames", "MM_TO_M"},
     ),
 }
 
 
-@pytest.mark.parametrize(
-    ("old", "new", "name"),
-    [(old, new, n) for old, (new, names) in _MOVED.items() for n in names]
-    + [("faceexpr.export", "faceexpr.scan", "vertex_normals")],
-)
-def test_old_modules_are_shims_of_the_same_objects(old, new, name):
-    assert getattr(importlib.import_module(old), name) is getattr(
-        importlib.import_module(new), name
-    )
+@pytest.mark.parametrize(("old", "new", "needed"), [(o, n, k) for o, (n, k) in _MOVED.items()])
+def test_old_modules_are_shims_of_the_same_objects(old, new, needed):
+    o, n = importlib.import_module(old), importlib.import_module(new)
+    assert needed <= set(o.__all__)
+    for name in set(o.__all__) - {"vertex_normals"}:
+        assert getattr(o, name) is getattr(n, name), name
+
+
+def test_vertex_normals_moved_to_scan():
+    from faceexpr import export, scan
+
+    assert export.vertex_normals is scan.vertex_normals
 
 
 @pytest.mark.parametrize(

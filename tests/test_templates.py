@@ -8,23 +8,10 @@ import faceexpr as fx
 import numpy as np
 import pytest
 from faceexpr import templates
+from faceexpr.facs import SINGLE_AUS
 
 SIX = ("happiness", "sadness", "surprise", "fear", "anger", "disgust")
-AUS = (
-    "AU1",
-    "AU2",
-    "AU4",
-    "AU5",
-    "AU6",
-    "AU7",
-    "AU9",
-    "AU12",
-    "AU15",
-    "AU16",
-    "AU20",
-    "AU23",
-    "AU26",
-)
+AUS = SINGLE_AUS
 
 
 def head() -> np.ndarray:

@@ -8,7 +8,7 @@ the simulated study and the shipped templates are built from). :func:`parse_au` 
 
 from __future__ import annotations
 
-__all__ = ["AU_EXTRA", "AU_TO_ICT", "EXPRESSIONS", "FACS_LETTER", "parse_au"]
+__all__ = ["AU_EXTRA", "AU_TO_ICT", "EXPRESSIONS", "FACS_LETTER", "SINGLE_AUS", "parse_au"]
 
 #: FACS AU -> ICT shapes, as (left-side shapes, right-side shapes, weight). Unpaired shapes are in both halves.
 AU_TO_ICT: dict[str, tuple[tuple[str, ...], tuple[str, ...], float]] = {
@@ -39,7 +39,25 @@ AU_EXTRA: dict[str, tuple[tuple[str, ...], tuple[str, ...], float]] = {
     "AU23": (("mouthPress_L",), ("mouthPress_R",), 1.0),
 }
 
+#: The single AUs that are expressions of their own (each has a built-in template).
+SINGLE_AUS: tuple[str, ...] = (
+    "AU1",
+    "AU2",
+    "AU4",
+    "AU5",
+    "AU6",
+    "AU7",
+    "AU9",
+    "AU12",
+    "AU15",
+    "AU16",
+    "AU20",
+    "AU23",
+    "AU26",
+)
+
 #: Expression recipes, FACS AU codes (letters are intensities). Single AUs are expressions too.
+#: The order is the built-in templates' order: the smile, the six basic expressions, the AUs.
 EXPRESSIONS: dict[str, tuple[str, ...]] = {
     "smile": ("AU6", "AU12"),
     "happiness": ("AU6", "AU12"),
@@ -48,24 +66,7 @@ EXPRESSIONS: dict[str, tuple[str, ...]] = {
     "fear": ("AU1", "AU2", "AU4", "AU5", "AU7", "AU20", "AU26"),
     "anger": ("AU4", "AU5", "AU7", "AU23"),
     "disgust": ("AU9", "AU15", "AU16"),
-    **{
-        au: (au,)
-        for au in (
-            "AU1",
-            "AU2",
-            "AU4",
-            "AU5",
-            "AU6",
-            "AU7",
-            "AU9",
-            "AU12",
-            "AU15",
-            "AU16",
-            "AU20",
-            "AU23",
-            "AU26",
-        )
-    },
+    **{au: (au,) for au in SINGLE_AUS},
 }
 
 

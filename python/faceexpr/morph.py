@@ -153,6 +153,9 @@ def field(
             raise ValueError(
                 f"attributes: expected shape (N, 2, K) with N = {dst.shape[0]}, K >= 1, got {attr.shape}"
             )
+    kw: dict[str, Any] = dict(
+        a=_param("a", a), b=_param("b", b), p=_param("p", p), wrap_x=bool(wrap_x), sx=sx, sy=sy
+    )
     if tolerance is not None:
         tol = _param("tolerance", tolerance)
         if not (math.isfinite(tol) and tol > 0):
@@ -161,35 +164,15 @@ def field(
             raise ValueError(
                 "tolerance: the adaptive mode does not compute attributes; pass tolerance=None"
             )
-        # the native adaptive field checks its arguments as the exact one does (morph::validate)
-        from ._adaptive import adaptive_field
-
-        return adaptive_field(
-            h,
-            w,
-            dst,
-            src,
-            a=_param("a", a),
-            b=_param("b", b),
-            p=_param("p", p),
-            wrap_x=bool(wrap_x),
-            sx=sx,
-            sy=sy,
-            tolerance=tol,
+        # Native (faceexpr::morph::field_adaptive, see its module docs): the exact field on a
+        # coarse grid, bilinear interpolation, a check of every tile against a quarter of the
+        # tolerance and an exact recomputation of the marked row blocks. It checks its arguments
+        # as the exact field does (morph::validate). The guarantee is the check, not a proof.
+        adaptive, _spacing, _refined, _marked = _core.morph_field_adaptive(
+            h, w, dst, src, **kw, tolerance=tol
         )
-    f, values = _core.morph_field(
-        h,
-        w,
-        dst,
-        src,
-        a=_param("a", a),
-        b=_param("b", b),
-        p=_param("p", p),
-        wrap_x=bool(wrap_x),
-        sx=sx,
-        sy=sy,
-        attributes=attr,
-    )
+        return adaptive
+    f, values = _core.morph_field(h, w, dst, src, **kw, attributes=attr)
     if attr is None:
         return f
     assert values is not None
