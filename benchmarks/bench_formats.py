@@ -24,6 +24,7 @@ from pathlib import Path
 
 import faceexpr
 import numpy as np
+from _common import cpu_name
 from faceexpr import _core
 
 
@@ -127,14 +128,7 @@ def main() -> None:
             ),
         ]
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_name()
     print(f"## faceexpr formats benchmark, {datetime.date.today().isoformat()}\n")
     print(
         f"* machine: {cpu}, {os.cpu_count()} logical cores ({platform.system()} {platform.release()})"

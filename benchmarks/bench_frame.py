@@ -29,6 +29,7 @@ import sys
 import time
 
 import numpy as np
+from _common import emit
 from faceexpr.datasets import ict_facekit
 from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME
@@ -206,10 +207,7 @@ def main() -> None:
         "",
     ]
     text = "\n".join(head + lines) + "\n"
-    if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            f.write(text)
-    print(text)
+    emit(text, args.out)
 
 
 if __name__ == "__main__":

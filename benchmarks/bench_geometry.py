@@ -21,6 +21,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import faceexpr as fx
 import numpy as np
+from _common import cores, cpu_name
 from faceexpr import _core
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -117,16 +118,7 @@ def numpy_raster(vertices, triangles, grid, axis, batch=200_000):
 
 
 def machine():
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return f"{cpu}, {cores} cores available, {platform.system()} {platform.release()}, Python {platform.python_version()}, NumPy {np.__version__}"
+    return f"{cpu_name()}, {cores()} cores available, {platform.system()} {platform.release()}, Python {platform.python_version()}, NumPy {np.__version__}"
 
 
 def main():

@@ -24,6 +24,7 @@ import sys
 import time
 
 import numpy as np
+from _common import emit
 from faceexpr import SCHEME, build_template, simulate
 from faceexpr.datasets import ict_facekit
 from faceexpr.frame import HeadFrame
@@ -326,10 +327,7 @@ def main() -> None:
             old = f.read()
         if NOTES in old:
             text += "\n" + old[old.index(NOTES) :]
-    if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            f.write(text)
-    print(text)
+    emit(text, args.out)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from conftest import cube
 from faceexpr import exchange as E
 from faceexpr.scan import Mesh, vertex_normals
 from PIL import Image
@@ -19,27 +20,6 @@ pygltflib = pytest.importorskip("pygltflib")
 
 _DTYPES = {5126: np.float32, 5125: np.uint32, 5123: np.uint16, 5121: np.uint8}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
-
-
-def cube(size: float = 20.0) -> Mesh:
-    v = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float) * size
-    t = np.array(
-        [
-            [0, 1, 3],
-            [0, 3, 2],
-            [4, 6, 7],
-            [4, 7, 5],
-            [0, 4, 5],
-            [0, 5, 1],
-            [2, 3, 7],
-            [2, 7, 6],
-            [0, 2, 6],
-            [0, 6, 4],
-            [1, 5, 7],
-            [1, 7, 3],
-        ]
-    )
-    return Mesh(v, t)
 
 
 def read_accessor(g, blob: bytes, i: int) -> np.ndarray:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import cube
 from faceexpr import _core
 from faceexpr import render as R
 from faceexpr.exchange import media as M
@@ -314,26 +315,8 @@ def test_orbit_cameras_and_frames():
     front = R.orbit_camera((0, 0, 0), 0, 30, 10)
     assert np.allclose(front.eye, (0, 5, 10 * math.cos(math.radians(30))))
     # A box offset toward +x: seen from azimuth 90 (the +x side) it is nearer than from -90.
-    box = Mesh(
-        np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float) * 10
-        + [20, 0, 0],
-        np.array(
-            [
-                [0, 1, 3],
-                [0, 3, 2],
-                [4, 6, 7],
-                [4, 7, 5],
-                [0, 4, 5],
-                [0, 5, 1],
-                [2, 3, 7],
-                [2, 7, 6],
-                [0, 2, 6],
-                [0, 6, 4],
-                [1, 5, 7],
-                [1, 7, 3],
-            ]
-        ),
-    )
+    c = cube(10.0)
+    box = Mesh(c.vertices + np.float32([20, 0, 0]), c.triangles)
     frames = R.render_orbit(box, 4, size=(48, 64))
     assert len(frames) == 4 and all(f.shape == (48, 64, 3) for f in frames)
     # The default framing fits the whole box in every frame: the border stays background.
