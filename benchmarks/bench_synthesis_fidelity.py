@@ -24,7 +24,7 @@ import faceexpr
 import numpy as np
 from faceexpr import ict_caps, simulate, templates
 from faceexpr.landmarks import SCHEME, Landmarks
-from faceexpr.raster import scan_from_mesh
+from faceexpr.mesh_to_scan import scan_from_mesh
 from faceexpr.synthesis import apply_expression
 
 EXPRESSIONS = ("smile", "happiness", "sadness", "surprise", "fear", "anger", "disgust")

@@ -15,7 +15,7 @@ MODULES = [
     "faceexpr.exchange.meshes",
     "faceexpr.exchange.gltf",
     "faceexpr.exchange.media",
-    "faceexpr.raster",
+    "faceexpr.mesh_to_scan",
     "faceexpr.datasets",
     "faceexpr.landmarks",
     "faceexpr.frame",

@@ -20,8 +20,8 @@ from pathlib import Path
 import faceexpr
 import numpy as np
 from faceexpr import facs, simulate
-from faceexpr.datasets import ict_facekit
 from faceexpr._atomic import write_atomic
+from faceexpr.datasets import ict_facekit
 from faceexpr.landmarks import Landmarks
 from faceexpr.template import build_template
 from faceexpr.templates import dumps

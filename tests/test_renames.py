@@ -96,3 +96,9 @@ def test_scheme_repr_is_short_and_help_is_readable():
     # none of the scheme's columns leak into the signatures any more
     assert "orbicularis" not in text.lower() and SCHEME.names[5] not in text
     assert max(len(line) for line in text.splitlines()) < 200
+
+
+def test_raster_is_a_shim_of_mesh_to_scan():
+    from faceexpr import mesh_to_scan, raster
+
+    assert raster.scan_from_mesh is mesh_to_scan.scan_from_mesh is faceexpr.scan_from_mesh

@@ -40,7 +40,7 @@ from .exchange import (
 )
 from .frame import HeadFrame
 from .landmarks import SCHEME, Landmarks, lookup
-from .raster import scan_from_mesh
+from .mesh_to_scan import scan_from_mesh
 from .render import render_orbit, render_sequence, side_by_side
 from .scan import CylGrid, Mesh, Scan
 from .study import Study

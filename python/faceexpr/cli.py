@@ -69,7 +69,7 @@ def _cmd_convert(args: argparse.Namespace) -> int:
     src, dst = Path(args.input), Path(args.output)
     if src.suffix.lower() in MESH_SUFFIXES:
         from .exchange import read_mesh
-        from .raster import scan_from_mesh
+        from .mesh_to_scan import scan_from_mesh
         from .scan import CylGrid
 
         if dst.suffix.lower() in MESH_SUFFIXES:

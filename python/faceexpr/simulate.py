@@ -447,7 +447,7 @@ def simulation(
             "the model has no identity modes: pass identity_sd=0 or load ict_skin_shapes.npz"
         )
 
-    from .raster import scan_from_mesh
+    from .mesh_to_scan import scan_from_mesh
 
     vidx = SCHEME.ict_vertex
     names = model.expression_names

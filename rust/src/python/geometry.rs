@@ -1,4 +1,4 @@
-//! Bindings of the geometry kernels (scan.rs, mesh.rs, raster.rs). Conversions only: the Python
+//! Bindings of the geometry kernels (scan.rs, mesh.rs, mesh_to_scan.rs). Conversions only: the Python
 //! layer (scan.py, raster.py) settles dtypes and C order, so arrays here have exactly the
 //! documented dtype; shapes are checked by the core and reported as ValueError.
 
