@@ -121,3 +121,12 @@ def test_datasets_reads_ict_obj_through_exchange(tmp_path):
     import faceexpr.datasets as ds
 
     assert ds.read_obj_arrays is read_obj_arrays  # one OBJ reader
+
+
+def test_save_methods_return_the_path_too(tmp_path):
+    from faceexpr import templates
+
+    tpl = templates.load("smile")
+    assert tpl.save(tmp_path / "t.json") == tmp_path / "t.json"
+    lm = templates.reference_head()
+    assert lm.save(tmp_path / "l.json") == tmp_path / "l.json"

@@ -13,9 +13,9 @@ from ._atomic import write_atomic
 T = TypeVar("T")
 
 
-def write_json(path: str | os.PathLike[str], obj: Any) -> None:
-    """Write ``obj`` as indented JSON, atomically."""
-    write_atomic(Path(path), json.dumps(obj, indent=1).encode("utf-8"))
+def write_json(path: str | os.PathLike[str], obj: Any) -> Path:
+    """Write ``obj`` as indented JSON, atomically; returns the path."""
+    return write_atomic(Path(path), json.dumps(obj, indent=1).encode("utf-8"))
 
 
 def read_json(path: str | os.PathLike[str], parse: Callable[[Any], T]) -> T:

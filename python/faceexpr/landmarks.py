@@ -31,6 +31,7 @@ import math
 import os
 from collections.abc import Iterable, Mapping
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -338,9 +339,10 @@ class Landmarks:
                 lm.xyz[i] = _check_finite(code, entry["xyz"], 3, "xyz")
         return lm
 
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the JSON file atomically (temp file in the same folder, then ``os.replace``)."""
-        write_json(path, self.to_json())
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the JSON file atomically (temp file in the same folder, then ``os.replace``);
+        returns the path written, like the ``write_*`` functions."""
+        return write_json(path, self.to_json())
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], *, scheme: Scheme = SCHEME) -> Landmarks:

@@ -34,6 +34,7 @@ import dataclasses
 import math
 import os
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -285,9 +286,10 @@ class ExpressionTemplate:
             "subject_deltas": arr(self.subject_deltas),
         }
 
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Write JSON (flat arrays in scheme order, C order; NaN as null) atomically."""
-        write_json(path, self.to_json())
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write JSON (flat arrays in scheme order, C order; NaN as null) atomically; returns the
+        path written."""
+        return write_json(path, self.to_json())
 
     @classmethod
     def from_json(cls, obj: Mapping[str, Any], *, scheme: Scheme = SCHEME) -> ExpressionTemplate:
