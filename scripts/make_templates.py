@@ -1,6 +1,6 @@
 """Regenerate the built-in expression templates (python/faceexpr/templates/*.json).
 
-Each template is measured by the project's own pipeline: ``faceexpr.simulate.study`` (an ICT cohort,
+Each template is measured by the project's own pipeline: ``faceexpr.simulate.simulation`` (an ICT cohort,
 posed cylindrical scans, markers measured on the range images) and ``faceexpr.build_template``.
 Needs the ICT Face Model (``ict_skin_shapes.npz``) in ../shared/data/ict-facekit or
 $FACEEXPR_DATA_DIR/ict-facekit; it is not run by the tests, and no ICT file goes into the repository
@@ -19,36 +19,17 @@ from pathlib import Path
 
 import faceexpr
 import numpy as np
-from faceexpr import simulate
+from faceexpr import facs, simulate
+from faceexpr._atomic import write_atomic
 from faceexpr.datasets import ict_facekit
-from faceexpr.landmarks import Landmarks, _atomic_write_text
-from faceexpr.study import build_template
+from faceexpr.landmarks import Landmarks
+from faceexpr.template import build_template
 from faceexpr.templates import dumps
 
 ICT_COMMIT = "da5f95a607f5e6b37755b38d3385d7f2853732e5"
 OUT = Path(__file__).resolve().parents[1] / "python" / "faceexpr" / "templates"
-BUILT_IN = (
-    "smile",
-    "happiness",
-    "sadness",
-    "surprise",
-    "fear",
-    "anger",
-    "disgust",
-    "AU1",
-    "AU2",
-    "AU4",
-    "AU5",
-    "AU6",
-    "AU7",
-    "AU9",
-    "AU12",
-    "AU15",
-    "AU16",
-    "AU20",
-    "AU23",
-    "AU26",
-)
+#: Every recipe of faceexpr.facs.EXPRESSIONS, in its order (the smile, six expressions, AUs).
+BUILT_IN = tuple(facs.EXPRESSIONS)
 
 
 def main() -> None:
@@ -80,12 +61,13 @@ def main() -> None:
             "axes": "ICT: y up, z forward, +x toward the subject's left",
         },
     )
-    _atomic_write_text(
-        args.out / "reference_head.json", __import__("json").dumps(ref.to_json(), indent=1)
+    write_atomic(
+        args.out / "reference_head.json",
+        __import__("json").dumps(ref.to_json(), indent=1).encode("utf-8"),
     )
     for name in BUILT_IN:
         t0 = time.perf_counter()
-        sim = simulate.study(model, args.subjects, args.trials, name, args.seed, weight=weight)
+        sim = simulate.simulation(model, args.subjects, args.trials, name, args.seed, weight=weight)
         tpl = build_template(sim.study, name, frame=args.frame)
         L, ang = simulate.mouth_corner_displacement(sim.template_displacement(tpl))
         tpl.source = f"faceexpr.simulate ICT cohort, {args.subjects} subjects x {args.trials} trials, seed {args.seed}"
@@ -95,7 +77,7 @@ def main() -> None:
             "generated": datetime.date.today().isoformat(),
             "faceexpr_version": faceexpr.__version__,
             "ict_facekit": f"github.com/ICT-VGL/ICT-FaceKit @ {ICT_COMMIT} (FaceXModel, skin vertices 0..11247)",
-            "aus": list(simulate.EXPRESSIONS[name]),
+            "aus": list(facs.EXPRESSIONS[name]),
             "ict_weights_at_intensity_1": {k: round(v, 6) for k, v in sim.weights.items()},
             "calibration_weight": weight,
             "calibration": (
@@ -107,7 +89,7 @@ def main() -> None:
             "mean_head_mouth_corner_angle_deg": round(ang, 1),
             "snapped_markers": int(sim.snapped.sum()),
         }
-        _atomic_write_text(args.out / f"{name}.json", dumps(tpl))
+        write_atomic(args.out / f"{name}.json", dumps(tpl).encode("utf-8"))
         print(
             f"{name:10s} mouth corner {L:5.2f} mm at {ang:5.1f} deg   ({time.perf_counter() - t0:.1f} s)",
             flush=True,

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from .exchange.meshes import read_obj_arrays, read_obj_vertices
+from .facs import AU_TO_ICT
 from .scan import Mesh, Scan
 
 __all__ = [
@@ -31,6 +33,8 @@ __all__ = [
     "AU_TO_ICT",
     "synthetic_head",
     "REGISTRY",
+    "ICT_ORIGIN",
+    "ICT_FILES",
 ]
 
 _VTK_DATA = "https://github.com/pyvista/vtk-data/raw/fac96981e106e10fb39c3d97e72e88e3a2c5e2e6/"
@@ -45,6 +49,21 @@ REGISTRY: dict[str, tuple[str, str]] = {
         _VTK_DATA + "fran_cut.ppm",
         "c93926e632a7f731abe6f927f1e5575688527fe22e561057d86b5dd1a0d8d827",
     ),
+}
+
+#: The ICT Face Model's public origin (commit-pinned) and the sha256 of the files
+#: :func:`ict_facekit` fetches from it: the neutral mesh, the part/expression index and the four
+#: shapes of the smile (AU6 + AU12), the same originals the project's shared data folder holds,
+#: and the model's licence.
+ICT_ORIGIN = "https://github.com/ICT-VGL/ICT-FaceKit/raw/da5f95a607f5e6b37755b38d3385d7f2853732e5/FaceXModel/"
+ICT_FILES: dict[str, str] = {
+    "generic_neutral_mesh.obj": "eedbc2576d8e5ea57f55255b8f98263213a1efb5431d8bfceed1d7aef10271f9",
+    "vertex_indices.json": "4f9b35306299980dd46bee4a6b79bb95dfae1953693b74b35a64f7febfd081a5",
+    "cheekSquint_L.obj": "572fe87f2e0cdd0a7ff868b9173d0ff08ee2bc73bf94c17b603f6e5d5b8fbe26",
+    "cheekSquint_R.obj": "a9afa0aac432159e89eb54dbbb3139864b8cc1c4208c3c0e9c420d0d8050b99a",
+    "mouthSmile_L.obj": "91794e73cef330f1c7d1f4541723544708536b39d5dd6ed35fd8f83f676b7af4",
+    "mouthSmile_R.obj": "3fb3de3da9f8358edbb933a65ce6e44c25a2501f30dcb240daea725b68adac84",
+    "LICENSE": "b20a78d8fc51657e14f3e00c8abb538d786ad00aa63210328c22565e583167e1",  # MIT, kept beside
 }
 
 _PACKAGE_ROOT = (
@@ -84,6 +103,29 @@ def _file_url_downloader(url: str, output_file: Any, pooch_obj: Any) -> None:
         shutil.copyfile(src, output_file)
 
 
+def _download(relpath: str, url: str, sha: str | None, target: Path) -> Path:
+    """``url`` into ``target`` through pooch (kept when present and its sha256 matches), with a
+    progress bar; ``sha=None`` checks nothing (files whose hash is not known here)."""
+    import pooch
+
+    downloader = _file_url_downloader if url.startswith("file://") else None
+    try:
+        got = pooch.retrieve(
+            url,
+            known_hash=None if sha is None else f"sha256:{sha}",
+            fname=target.name,
+            path=target.parent,
+            downloader=downloader,
+            progressbar=downloader is None,
+        )
+    except ValueError as e:
+        raise ValueError(
+            f"{relpath}: checksum check failed for the file from {url} (expected sha256 {sha}); "
+            f"the download was discarded. Details: {e}"
+        ) from None
+    return Path(got)
+
+
 def data_path(relpath: str, *, download: bool = True) -> Path:
     """Locate a data file (``"fran/fran_cut"``), downloading it to the cache if need be.
 
@@ -112,24 +154,7 @@ def data_path(relpath: str, *, download: bool = True) -> Path:
         url, sha = REGISTRY[relpath]
         target = cache / relpath
         if target.is_file() or download:
-            import pooch
-
-            downloader = _file_url_downloader if url.startswith("file://") else None
-            try:
-                got = pooch.retrieve(
-                    url,
-                    known_hash=f"sha256:{sha}",
-                    fname=target.name,
-                    path=target.parent,
-                    downloader=downloader,
-                    progressbar=False,
-                )
-            except ValueError as e:
-                raise ValueError(
-                    f"{relpath}: checksum check failed for the file from {url} (expected sha256 {sha}); "
-                    f"the download was discarded. Details: {e}"
-                ) from None
-            return Path(got)
+            return _download(relpath, url, sha, target)
         tried.append(str(target))
     raise FileNotFoundError(
         f"data file {relpath!r} not found; searched {tried}"
@@ -146,9 +171,9 @@ def fran() -> Scan:
 
     From the VTK data repository (BSD-3-clause style licence; credit Kitware / Cyberware, Inc.).
     """
-    from . import io as _io  # lazy: the formats area provides read_scan
+    from .exchange import scans as _scans  # lazy: keeps `import faceexpr.datasets` light
 
-    scan = _io.read_scan(data_path("fran/fran_cut"), texture=data_path("fran/fran_cut.ppm"))
+    scan = _scans.read_scan(data_path("fran/fran_cut"), texture=data_path("fran/fran_cut.ppm"))
     scan.meta.setdefault("source", "Fran, Cyberware scan from VTK data (fran_cut + fran_cut.ppm)")
     return scan
 
@@ -157,26 +182,6 @@ def fran() -> Scan:
 
 #: ICT skin vertices (face + head and neck) are 0 .. SKIN_VERTICES - 1 of the full model.
 SKIN_VERTICES = 11248
-
-#: FACS AU -> ICT shapes, as (left-side shapes, right-side shapes, weight). Unpaired shapes are in both halves.
-AU_TO_ICT: dict[str, tuple[tuple[str, ...], tuple[str, ...], float]] = {
-    "AU1": (("browInnerUp_L",), ("browInnerUp_R",), 1.0),
-    "AU2": (("browOuterUp_L",), ("browOuterUp_R",), 1.0),
-    "AU4": (("browDown_L",), ("browDown_R",), 1.0),
-    "AU5": (("eyeWide_L",), ("eyeWide_R",), 1.0),
-    "AU6": (("cheekSquint_L",), ("cheekSquint_R",), 1.0),
-    "AU7": (("eyeSquint_L",), ("eyeSquint_R",), 1.0),
-    "AU9": (("noseSneer_L",), ("noseSneer_R",), 1.0),
-    "AU10": (("mouthShrugUpper",), ("mouthShrugUpper",), 1.0),
-    "AU12": (("mouthSmile_L",), ("mouthSmile_R",), 1.0),
-    "AU15": (("mouthFrown_L",), ("mouthFrown_R",), 1.0),
-    "AU16": (("mouthLowerDown_L",), ("mouthLowerDown_R",), 1.0),
-    "AU17": (("mouthShrugLower",), ("mouthShrugLower",), 1.0),
-    "AU20": (("mouthStretch_L",), ("mouthStretch_R",), 1.0),
-    "AU24": (("mouthPress_L",), ("mouthPress_R",), 1.0),
-    "AU26": (("jawOpen",), ("jawOpen",), 0.5),  # partial jaw drop
-    "AU27": (("jawOpen",), ("jawOpen",), 1.0),  # full mouth stretch
-}
 
 
 @dataclasses.dataclass
@@ -272,39 +277,6 @@ class FaceModel:
         return out
 
 
-def _parse_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """``v`` and ``f`` lines of an OBJ (polygons of 3 or 4 corners; ``i/t/n`` indices)."""
-    verts: list[list[float]] = []
-    faces: list[list[int]] = []
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for lineno, line in enumerate(f, 1):
-            if line.startswith("v "):
-                verts.append([float(x) for x in line.split()[1:4]])
-            elif line.startswith("f "):
-                idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
-                if len(idx) not in (3, 4):
-                    raise ValueError(
-                        f"{path}:{lineno}: face with {len(idx)} corners (3 or 4 supported)"
-                    )
-                faces.append(idx + [0] * (4 - len(idx)))
-    return np.array(verts, dtype=np.float64), np.array(
-        faces, dtype=np.int64
-    ) - 1  # -1 marks a triangle's 4th corner
-
-
-def _obj_vertices(path: Path) -> np.ndarray:
-    """Only the ``v`` lines of an OBJ, (V, 3) float64 (fast path for the expression and identity shapes)."""
-    with open(path, encoding="utf-8", errors="replace") as f:
-        rows = [line[2:] for line in f if line.startswith("v ")]
-    try:
-        v = np.array(" ".join(rows).split(), dtype=np.float64)
-    except ValueError as e:
-        raise ValueError(f"{path}: bad vertex line ({e})") from None
-    if v.size != 3 * len(rows):
-        raise ValueError(f"{path}: vertex lines must have exactly 3 coordinates")
-    return v.reshape(-1, 3)
-
-
 def _triangulate(quads: np.ndarray, nv: int) -> np.ndarray:
     keep = (quads[:, :3] < nv).all(axis=1) & ((quads[:, 3] < 0) | (quads[:, 3] < nv))
     q = quads[keep]
@@ -314,7 +286,7 @@ def _triangulate(quads: np.ndarray, nv: int) -> np.ndarray:
     return np.concatenate(tri).astype(np.int32)
 
 
-def ict_facekit(path: str | os.PathLike[str] | None = None) -> FaceModel:
+def ict_facekit(path: str | os.PathLike[str] | None = None, *, download: bool = True) -> FaceModel:
     """Load the ICT Face Model skin (vertices 0..11247), converted from cm to mm.
 
     Parameters
@@ -322,14 +294,40 @@ def ict_facekit(path: str | os.PathLike[str] | None = None) -> FaceModel:
     path : str or Path, optional
         The upstream ``FaceXModel/`` folder (``generic_neutral_mesh.obj``, ``<expression>.obj``,
         optional ``identity###.obj``, ``vertex_indices.json``), the derived ``ict_skin_shapes.npz``,
-        or a folder holding it. Default: ``ict-facekit/`` in the data folders of :func:`data_path`
-        (the model is not downloaded automatically: clone github.com/ICT-VGL/ICT-FaceKit and pass its folder).
+        or a folder holding it. Default: ``ict-facekit/`` in the data folders of :func:`data_path`.
+    download : bool
+        With no ``path`` and no local copy, fetch from the public origin (:data:`ICT_ORIGIN`) into
+        ``<cache_dir()>/ict-facekit/``, each file checked against its sha256 in :data:`ICT_FILES`
+        and kept for the next call. Only the files in :data:`ICT_FILES` are fetched: the neutral,
+        the index and the smile's four shapes (about 13 MB), so the fetched model has those four
+        expressions and no identity modes (the derived ``.npz`` with all 53 expressions and 100
+        identities is not at the origin: for those, clone github.com/ICT-VGL/ICT-FaceKit and pass
+        its ``FaceXModel/`` folder).
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` is neither model form, or there is no local copy and ``download`` is False.
+
+    Examples
+    --------
+    >>> from faceexpr import datasets
+    >>> model = datasets.ict_facekit()  # doctest: +SKIP
+    >>> model.subject(expression_weights=model.au_weights({"AU12": 0.5}))  # doctest: +SKIP
+    Mesh(11248 vertices, 22288 triangles, bare)
+    ValueError
+        A fetched file's sha256 does not match (the file is discarded).
     """
     if path is None:
         try:
             p = data_path("ict-facekit/ict_skin_shapes.npz", download=False)
         except FileNotFoundError:
-            p = data_path("ict-facekit/generic_neutral_mesh.obj", download=False).parent
+            try:
+                p = data_path("ict-facekit/generic_neutral_mesh.obj", download=False).parent
+            except FileNotFoundError:
+                if not download:
+                    raise
+                p = _fetch_ict()
     else:
         p = Path(path)
     if (
@@ -345,6 +343,14 @@ def ict_facekit(path: str | os.PathLike[str] | None = None) -> FaceModel:
     raise FileNotFoundError(
         f"{p}: neither an ICT FaceXModel/ folder (generic_neutral_mesh.obj) nor ict_skin_shapes.npz"
     )
+
+
+def _fetch_ict() -> Path:
+    """The files of :data:`ICT_FILES` from :data:`ICT_ORIGIN` into the cache; returns the folder."""
+    folder = cache_dir() / "ict-facekit"
+    for name, sha in ICT_FILES.items():
+        _download(f"ict-facekit/{name}", ICT_ORIGIN + name, sha, folder / name)
+    return folder
 
 
 def _ict_from_npz(p: Path) -> FaceModel:
@@ -380,7 +386,7 @@ def _ict_from_npz(p: Path) -> FaceModel:
 
 
 def _ict_from_obj_folder(folder: Path) -> FaceModel:
-    v0, quads = _parse_obj(folder / "generic_neutral_mesh.obj")
+    v0, quads = read_obj_arrays(folder / "generic_neutral_mesh.obj")
     if len(v0) < SKIN_VERTICES:
         raise ValueError(
             f"{folder / 'generic_neutral_mesh.obj'}: {len(v0)} vertices, the ICT model has >= {SKIN_VERTICES}"
@@ -399,7 +405,7 @@ def _ict_from_obj_folder(folder: Path) -> FaceModel:
     )
     deltas = []
     for n in names:
-        v = _obj_vertices(folder / f"{n}.obj")
+        v = read_obj_vertices(folder / f"{n}.obj")
         if len(v) != len(v0):
             raise ValueError(
                 f"{folder / (n + '.obj')}: {len(v)} vertices, the neutral has {len(v0)}"
@@ -408,7 +414,7 @@ def _ict_from_obj_folder(folder: Path) -> FaceModel:
     id_files = sorted(folder.glob("identity*.obj"))
     id_deltas = []
     for q in id_files:
-        v = _obj_vertices(q)
+        v = read_obj_vertices(q)
         id_deltas.append((v[:SKIN_VERTICES] * 10.0 - neutral).astype(np.float32))
     return FaceModel(
         neutral=neutral.astype(np.float32),

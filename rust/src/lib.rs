@@ -18,7 +18,8 @@
 //!    * [`scan`]: [`Scan`]; points, normals, bilinear sampling and inverse projection, in parallel.
 //! 3. **Geometry**
 //!    * [`mesh`]: scan -> triangle mesh (voids skipped, seam stitched, uv).
-//!    * [`raster`]: triangle mesh -> scan (the outermost surface along each scanner ray).
+//!    * [`mesh_to_scan`]: triangle mesh -> scan (the outermost surface along each scanner ray);
+//!      `raster` is its old name.
 //! 4. **The feature-line morph**
 //!    * [`morph`]: the cylindrical Beier-Neely field (exact, adaptive, column window) and the
 //!      bilinear warp (`docs/spec/morph-2d.md`).
@@ -56,7 +57,7 @@ pub mod scan;
 
 // 3. geometry: scan -> mesh, mesh -> scan
 pub mod mesh;
-pub mod raster;
+pub mod mesh_to_scan;
 
 // 4. the feature-line morph
 pub mod morph;
@@ -74,6 +75,9 @@ pub mod error;
 
 pub use error::{Error, Result};
 pub use grid::CylGrid;
+/// The old name of [`mesh_to_scan`] (easy to confuse with [`render`], mesh -> image); kept for one
+/// release.
+pub use mesh_to_scan as raster;
 pub use scan::Scan;
 
 #[cfg(feature = "python")]

@@ -22,7 +22,7 @@
 use crate::error::{Error, Result};
 use crate::grid::CylGrid;
 use crate::mesh::mesh_from_range;
-use crate::raster::{scan_from_mesh, Shading};
+use crate::mesh_to_scan::{scan_from_mesh, Shading};
 use crate::scan::column_trig;
 
 /// Tolerance (mm) within which an unmoved sample keeps its input value although the moved mesh
