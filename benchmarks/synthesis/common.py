@@ -20,8 +20,9 @@ import math
 import numpy as np
 import trimesh.triangles
 from faceexpr import simulate
+from faceexpr.ict_caps import CappedSkin
 from faceexpr.landmarks import SCHEME, Landmarks
-from faceexpr.raster import scan_from_mesh
+from faceexpr.mesh_to_scan import scan_from_mesh
 from faceexpr.scan import Mesh, Scan
 from scipy.interpolate import RBFInterpolator
 from scipy.spatial import cKDTree
@@ -95,7 +96,7 @@ def make_case(
     head = identity(model, seed)
     names = model.expression_names
     face = head + sum(v * model.expression_deltas[names.index(k)] for k, v in weights.items())
-    capped = simulate._CappedMesh(model.triangles, head)
+    capped = CappedSkin(model.triangles, head)
     g = simulate.default_grid()
     axis = (simulate.DEFAULT_AXIS[0] + offset[0], simulate.DEFAULT_AXIS[1] + offset[1])
     shift = np.array([axis[0], 0.0, axis[1]])

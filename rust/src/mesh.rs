@@ -42,7 +42,7 @@ const VOID: u32 = u32::MAX;
 
 /// Triangles of a cell by its validity mask (bit 0 = a top-left, 1 = b top-right,
 /// 2 = c bottom-left, 3 = d bottom-right), as corner numbers in that order; see the module docs.
-const CELL_TRIS: [&[[usize; 3]]; 16] = [
+pub(crate) const CELL_TRIS: [&[[usize; 3]]; 16] = [
     &[],
     &[],
     &[],

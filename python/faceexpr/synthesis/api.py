@@ -38,7 +38,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         b=2.0,
         p=0.5,
         falloff_deg=(60.0, 85.0),
-        reach_mm=(40.0, 80.0),
+        reach_mm=(20.0, 40.0),
         smoothing=0.01,
         correction_radius=120.0,
     ),

@@ -67,9 +67,9 @@ impl Params3 {
 #[derive(Clone, Copy, Debug)]
 struct Prepared {
     p: DVec3,
-    q: DVec3,
     /// `d / L^2`, so `u = (X - P) . d_over_l2`
     d_over_l2: DVec3,
+    d: DVec3,
     n: DVec3,
     bn: DVec3,
     p_to: DVec3,
@@ -125,8 +125,8 @@ fn prepare(i: usize, lp: &LinePair3, params: &Params3) -> Result<Prepared> {
     let n_to = minimal_rotation(t, t2, n);
     Ok(Prepared {
         p,
-        q,
         d_over_l2: d / (l * l),
+        d,
         n,
         bn: n.cross(t),
         p_to: p2,
@@ -137,48 +137,88 @@ fn prepare(i: usize, lp: &LinePair3, params: &Params3) -> Result<Prepared> {
     })
 }
 
-/// Beier-Neely weight `(L^p / (a + dist))^b`, with the common `b = 2` as a product.
-#[inline]
-fn weight(len_p: f64, a: f64, b: f64, dist: f64) -> f64 {
-    let base = len_p / (a + dist);
-    if b == 2.0 {
-        base * base
-    } else if b == 1.0 {
-        base
-    } else {
-        base.powf(b)
+/// Points per block: each line is applied to a whole block before the next line, the inner loop
+/// over the block's points is branch-free and contiguous (structure of arrays), so it vectorises.
+const BLOCK: usize = 64;
+
+/// Accumulators of one block of points.
+struct Block {
+    x: [[f64; BLOCK]; 3],
+    num: [[f64; BLOCK]; 3],
+    wsum: [f64; BLOCK],
+    near: [f64; BLOCK],
+}
+
+/// Apply every line to the first `n` points of `blk`. The distance is `|X - (P + clamp(u, 0, 1) d)|`,
+/// which equals the three-case definition of the module docs (with `r = u d + s n + h b`).
+#[inline(always)]
+fn apply_lines(blk: &mut Block, n: usize, lines: &[Prepared], params: &Params3) {
+    // one monomorphic loop per weight law: no branch on b inside the loop over points
+    match params.b {
+        2.0 => apply_lines_with(blk, n, lines, params.a, |base| base * base),
+        1.0 => apply_lines_with(blk, n, lines, params.a, |base| base),
+        b => apply_lines_with(blk, n, lines, params.a, |base| base.powf(b)),
     }
 }
 
-/// Displacement and distance of one point against the prepared lines.
-#[inline]
-fn at_point(x: DVec3, lines: &[Prepared], params: &Params3) -> (DVec3, f64) {
-    let mut num = DVec3::ZERO;
-    let mut wsum = 0.0;
-    let mut nearest = f64::INFINITY;
+#[inline(always)]
+fn apply_lines_with(blk: &mut Block, n: usize, lines: &[Prepared], a: f64, law: impl Fn(f64) -> f64) {
+    let n = n.min(BLOCK);
+    let [x, y, z] = &blk.x;
+    let (x, y, z) = (&x[..n], &y[..n], &z[..n]);
+    let [nx, ny, nz] = &mut blk.num;
+    let (nx, ny, nz) = (&mut nx[..n], &mut ny[..n], &mut nz[..n]);
+    let (wsum, near) = (&mut blk.wsum[..n], &mut blk.near[..n]);
     for ln in lines {
-        let r = x - ln.p;
-        let u = r.dot(ln.d_over_l2);
-        let s = r.dot(ln.n);
-        let h = r.dot(ln.bn);
-        let dist = if u < 0.0 {
-            r.length()
-        } else if u > 1.0 {
-            (x - ln.q).length()
-        } else {
-            (s * s + h * h).sqrt()
-        };
-        let target = ln.p_to + u * ln.d_to + s * ln.n_to + h * ln.b_to;
-        let w = weight(ln.len_p, params.a, params.b, dist);
-        num += w * (target - x);
-        wsum += w;
-        nearest = nearest.min(dist);
+        for k in 0..n {
+            let (rx, ry, rz) = (x[k] - ln.p.x, y[k] - ln.p.y, z[k] - ln.p.z);
+            let u = rx * ln.d_over_l2.x + ry * ln.d_over_l2.y + rz * ln.d_over_l2.z;
+            let s = rx * ln.n.x + ry * ln.n.y + rz * ln.n.z;
+            let h = rx * ln.bn.x + ry * ln.bn.y + rz * ln.bn.z;
+            let uc = u.clamp(0.0, 1.0);
+            let (ex, ey, ez) = (rx - uc * ln.d.x, ry - uc * ln.d.y, rz - uc * ln.d.z);
+            let dist = (ex * ex + ey * ey + ez * ez).sqrt();
+            let w = law(ln.len_p / (a + dist));
+            let tx = ln.p_to.x + u * ln.d_to.x + s * ln.n_to.x + h * ln.b_to.x - x[k];
+            let ty = ln.p_to.y + u * ln.d_to.y + s * ln.n_to.y + h * ln.b_to.y - y[k];
+            let tz = ln.p_to.z + u * ln.d_to.z + s * ln.n_to.z + h * ln.b_to.z - z[k];
+            nx[k] += w * tx;
+            ny[k] += w * ty;
+            nz[k] += w * tz;
+            wsum[k] += w;
+            near[k] = near[k].min(dist);
+        }
     }
-    (num / wsum, nearest)
 }
 
-/// Points handled per rayon task (enough work to amortise the task, small enough to balance).
-const CHUNK: usize = 256;
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn apply_lines_avx2(blk: &mut Block, n: usize, lines: &[Prepared], params: &Params3) {
+    // the same operations as the portable loop (no FMA contraction), so the same bits
+    apply_lines(blk, n, lines, params)
+}
+
+fn run_block(blk: &mut Block, n: usize, lines: &[Prepared], params: &Params3, avx2: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: `avx2` is true only when the CPU reports AVX2 (checked by the caller).
+        unsafe { apply_lines_avx2(blk, n, lines, params) };
+        return;
+    }
+    let _ = avx2;
+    apply_lines(blk, n, lines, params);
+}
+
+fn use_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::env::var_os("FACEEXPR_NO_SIMD").is_none() && is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
 
 /// The 3-D feature-line displacement at each of `points` (`M * 3`, f32 or any unit) into
 /// `displacement` (`M * 3`), and optionally, in `nearest` (`M`), each point's distance to its
@@ -233,16 +273,30 @@ pub fn displacement_into(
             &mut scratch
         }
     };
+    let avx2 = use_avx2();
     displacement
-        .par_chunks_mut(CHUNK * 3)
-        .zip(nearest.par_chunks_mut(CHUNK))
-        .zip(points.par_chunks(CHUNK * 3))
+        .par_chunks_mut(BLOCK * 3)
+        .zip(nearest.par_chunks_mut(BLOCK))
+        .zip(points.par_chunks(BLOCK * 3))
         .for_each(|((out, near), pts)| {
-            for ((o, nr), p) in out.chunks_exact_mut(3).zip(near.iter_mut()).zip(pts.chunks_exact(3)) {
-                let x = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                let (d, dist) = at_point(x, &prepared, params);
-                o.copy_from_slice(&[d.x as f32, d.y as f32, d.z as f32]);
-                *nr = dist as f32;
+            let n = near.len();
+            let mut blk = Block {
+                x: [[0.0; BLOCK]; 3],
+                num: [[0.0; BLOCK]; 3],
+                wsum: [0.0; BLOCK],
+                near: [f64::INFINITY; BLOCK],
+            };
+            for (k, p) in pts.chunks_exact(3).enumerate() {
+                for (c, &v) in p.iter().enumerate() {
+                    blk.x[c][k] = v as f64;
+                }
+            }
+            run_block(&mut blk, n, &prepared, params, avx2);
+            for k in 0..n {
+                for c in 0..3 {
+                    out[k * 3 + c] = (blk.num[c][k] / blk.wsum[k]) as f32;
+                }
+                near[k] = blk.near[k] as f32;
             }
         });
     Ok(())

@@ -2,10 +2,12 @@
 //!
 //! The samples of a window of the grid become the vertices of a triangle mesh (the topology of
 //! [`crate::mesh::mesh_from_range`]: voids skipped, so holes stay holes and move with the
-//! surface), each vertex moves by its displacement, and [`crate::raster::scan_from_mesh`] casts
-//! the grid's own rays at the moved mesh (outermost hit, the scan's own axis). Colours ride on the
-//! vertices (the sample's texel), so the texture stays attached to the surface. Outside the
-//! window nothing is touched. Inside it, per sample:
+//! surface), each vertex moves by its displacement, and the grid's own rays are cast at the
+//! triangles of the cells that moved (outermost hit about the scan's own axis, the rule of
+//! [`crate::mesh_to_scan::scan_from_mesh`], which a test checks this against; a grid mesh needs no
+//! generic row-plane cutting: each triangle covers a few samples, found from its projected
+//! corners). Colours ride on the vertices (the sample's texel), so the texture stays attached to
+//! the surface. Outside the window nothing is touched. Inside it, per sample:
 //!
 //! * **Unmoved** (displacement exactly zero) and valid: the input value is kept bit for bit,
 //!   unless the moved surface now passes in front of it (a hit farther out than `KEEP_TOL_MM`).
@@ -21,9 +23,9 @@
 
 use crate::error::{Error, Result};
 use crate::grid::CylGrid;
-use crate::mesh::mesh_from_range;
-use crate::mesh_to_scan::{scan_from_mesh, Shading};
+use crate::mesh::CELL_TRIS;
 use crate::scan::column_trig;
+use rayon::prelude::*;
 
 /// Tolerance (mm) within which an unmoved sample keeps its input value although the moved mesh
 /// was hit there (the re-rasterised unmoved surface differs from the samples only by rounding).
@@ -132,7 +134,6 @@ pub fn resurface_into(
     )?;
     let sub = window.grid(grid)?;
     let (sub_range, sub_tex) = extract(&scan, window);
-    let mesh = mesh_from_range(&sub, &sub_range)?;
     let trig = column_trig(&sub);
     let moved_point = |k: usize| {
         let (i, j) = (k / window.n_cols, k % window.n_cols);
@@ -145,51 +146,34 @@ pub fn resurface_into(
             -r * c + d[2] as f64,
         ]
     };
-    let mut vertices = Vec::with_capacity(mesh.sample_index.len() * 3);
-    for &k in &mesh.sample_index {
-        vertices.extend(moved_point(k as usize).map(|v| v as f32));
-    }
-    let colors: Option<Vec<u8>> = sub_tex.as_ref().map(|t| {
-        mesh.sample_index
-            .iter()
-            .flat_map(|&k| t[k as usize * 3..k as usize * 3 + 3].iter().copied())
-            .collect()
-    });
-    let shading = colors.as_deref().map_or(Shading::None, Shading::Colors);
-    let raster = if mesh.triangles.is_empty() {
-        None
-    } else {
-        Some(scan_from_mesh(&vertices, &mesh.triangles, &sub, [0.0, 0.0], &shading)?)
-    };
+    let is_moved = |k: usize| sub_range[k].is_finite() && displacement[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0);
+    let cells = GridCells::new(&sub, &sub_range, &is_moved);
+    let hits = cells.rasterise(&sub, &moved_point);
     let mut out_texture = out_texture;
     let mut stats = ResurfaceStats::default();
-    let is_moved = |k: usize| displacement[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0);
+    let texel = |k: usize| sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]);
     for k in 0..window.len() {
         let (i, j) = (k / window.n_cols, k % window.n_cols);
         let full = window.full_index(grid, i, j);
         let r_in = sub_range[k];
-        let (r_ras, c_ras) = match &raster {
-            Some(ras) => (
-                ras.range[k],
-                ras.texture.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]),
-            ),
-            None => (f32::NAN, None),
-        };
-        let moved = r_in.is_finite() && is_moved(k);
+        let hit = hits[k];
+        let moved = is_moved(k);
         stats.moved += moved as usize;
-        let keep_input =
-            r_in.is_finite() && !moved && !(r_ras.is_finite() && (r_ras as f64) > r_in as f64 + KEEP_TOL_MM);
+        let in_front = hit.t > r_in as f64 + KEEP_TOL_MM;
+        let keep_input = r_in.is_finite() && !moved && !in_front;
         let (r_out, colour) = if keep_input {
-            (r_in, sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]))
-        } else if r_ras.is_finite() {
-            (r_ras, c_ras)
+            (r_in, texel(k))
+        } else if hit.t > 0.0 {
+            (
+                hit.t as f32,
+                sub_tex
+                    .as_ref()
+                    .map(|_| cells.shade(&hit, sub_tex.as_deref().unwrap_or(&[]))),
+            )
         } else if moved && displacement_norm(displacement, k) < fill_below_mm {
             stats.filled += 1;
             let p = moved_point(k);
-            (
-                (p[0].hypot(p[2])) as f32,
-                sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]),
-            )
+            ((p[0].hypot(p[2])) as f32, texel(k))
         } else {
             (f32::NAN, None)
         };
@@ -204,13 +188,201 @@ pub fn resurface_into(
         &scan,
         window,
         &sub,
-        &mesh,
+        &cells,
         &moved_point,
         out_range,
         out_texture,
         &mut stats,
     );
     Ok(stats)
+}
+
+/// The outermost hit of one ray: distance from the axis (`-inf` for none), triangle corners (window
+/// sample indices) and barycentric weights.
+#[derive(Clone, Copy, Debug)]
+struct Hit {
+    t: f64,
+    corners: [usize; 3],
+    bary: [f64; 3],
+}
+
+const NO_HIT: Hit = Hit {
+    t: f64::NEG_INFINITY,
+    corners: [0; 3],
+    bary: [0.0; 3],
+};
+
+/// The triangles of the window's cells that touch a moved sample (the topology of
+/// [`crate::mesh::mesh_from_range`]: a cell's triangles by its validity mask), in cell order.
+struct GridCells {
+    /// Corner sample indices of each active triangle, in row-major cell order.
+    tris: Vec<[usize; 3]>,
+    /// Index of the first active triangle of each cell row (`n_rows` entries + the end).
+    row_start: Vec<usize>,
+    /// Valid samples that belong to no cell triangle at all.
+    isolated: Vec<usize>,
+}
+
+impl GridCells {
+    fn new(sub: &CylGrid, range: &[f32], is_moved: &dyn Fn(usize) -> bool) -> Self {
+        let (w, h) = (sub.n_theta, sub.n_height);
+        let periodic = sub.is_periodic() && w > 1;
+        let n_cells = if periodic { w } else { w.saturating_sub(1) };
+        let mut used = vec![false; w * h];
+        let mut tris = Vec::new();
+        let mut row_start = Vec::with_capacity(h);
+        for i in 0..h.saturating_sub(1) {
+            row_start.push(tris.len());
+            for j in 0..n_cells {
+                let j1 = if j + 1 == w { 0 } else { j + 1 };
+                let id = [i * w + j, i * w + j1, (i + 1) * w + j, (i + 1) * w + j1];
+                let mask = id
+                    .iter()
+                    .enumerate()
+                    .fold(0usize, |m, (b, &k)| m | (range[k].is_finite() as usize) << b);
+                let cell_tris = CELL_TRIS[mask];
+                for tri in cell_tris {
+                    for &c in tri {
+                        used[id[c]] = true;
+                    }
+                }
+                if !id.iter().any(|&k| is_moved(k)) {
+                    continue;
+                }
+                for tri in cell_tris {
+                    tris.push([id[tri[0]], id[tri[1]], id[tri[2]]]);
+                }
+            }
+        }
+        row_start.push(tris.len());
+        let isolated = (0..w * h).filter(|&k| range[k].is_finite() && !used[k]).collect();
+        GridCells {
+            tris,
+            row_start,
+            isolated,
+        }
+    }
+
+    /// Cast every ray of `sub` at the moved triangles; the outermost hit per sample. Bands of rows
+    /// run in parallel, each visiting the triangles that can reach it in index order, so the
+    /// result does not depend on the thread count.
+    fn rasterise(&self, sub: &CylGrid, moved_point: &(dyn Fn(usize) -> [f64; 3] + Sync)) -> Vec<Hit> {
+        let (w, h) = (sub.n_theta, sub.n_height);
+        let turn = std::f64::consts::TAU / sub.dtheta;
+        // projected (col, row) bounds of every triangle, and how far a triangle strays from its
+        // cell row (bounds the rows of triangles a band must visit)
+        let proj: Vec<(usize, [f64; 2], [f64; 2])> = self
+            .tris
+            .par_iter()
+            .map(|tri| {
+                let j_ref = (tri[0] % w) as f64;
+                let mut cr = [[0.0f64; 2]; 3];
+                for (c, &k) in tri.iter().enumerate() {
+                    let p = moved_point(k);
+                    let mut col = (p[0].atan2(-p[2]) - sub.theta0) / sub.dtheta;
+                    col -= ((col - j_ref) / turn).round() * turn;
+                    cr[c] = [col, sub.row_of(p[1])];
+                }
+                let lo = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::INFINITY, f64::min));
+                let hi = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::NEG_INFINITY, f64::max));
+                (tri[0] / w, lo, hi)
+            })
+            .collect();
+        let stray = proj
+            .iter()
+            .map(|&(cell_row, lo, hi)| (cell_row as f64 - lo[1]).max(hi[1] - cell_row as f64))
+            .fold(0.0f64, f64::max)
+            .ceil() as usize
+            + 1;
+        let trig = column_trig(sub);
+        let mut hits = vec![NO_HIT; w * h];
+        hits.par_chunks_mut(w * BAND_ROWS).enumerate().for_each(|(b, band)| {
+            let b0 = b * BAND_ROWS;
+            let b1 = b0 + band.len() / w;
+            let cr0 = b0.saturating_sub(stray);
+            let cr1 = (b1 + stray).min(self.row_start.len() - 1);
+            let (t0, t1) = (self.row_start[cr0], self.row_start[cr1]);
+            for (&tri, (_, lo, hi)) in self.tris[t0..t1].iter().zip(&proj[t0..t1]) {
+                let r0 = lo[1].ceil().max(b0 as f64);
+                let r1 = hi[1].floor().min((b1 - 1) as f64);
+                if r0 > r1 {
+                    continue;
+                }
+                let v = tri.map(moved_point);
+                for i in r0 as usize..=r1 as usize {
+                    let y = sub.height(i as f64);
+                    for jj in lo[0].ceil() as i64..=hi[0].floor() as i64 {
+                        let j = jj.rem_euclid(w as i64) as usize;
+                        if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
+                            continue;
+                        }
+                        let (s, c) = trig[j];
+                        if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
+                            let slot = &mut band[(i - b0) * w + j];
+                            if tt > slot.t {
+                                *slot = Hit {
+                                    t: tt,
+                                    corners: tri,
+                                    bary,
+                                };
+                            }
+                        }
+                    }
+                }
+            }
+        });
+        hits
+    }
+
+    /// Barycentric mix of the corners' texels, rounded like the mesh rasteriser's.
+    fn shade(&self, hit: &Hit, texture: &[u8]) -> [u8; 3] {
+        [0, 1, 2].map(|ch| {
+            let v: f64 = (0..3)
+                .map(|c| hit.bary[c] * texture[hit.corners[c] * 3 + ch] as f64)
+                .sum();
+            (v + 0.5).floor().clamp(0.0, 255.0) as u8
+        })
+    }
+}
+
+/// Rows of the window per rayon task of the rasteriser.
+const BAND_ROWS: usize = 8;
+
+/// Intersection of the horizontal ray from the axis at height `y` towards `(sin, -cos)` with a
+/// triangle (Moller-Trumbore): distance along the ray (the radius) and barycentric weights of the
+/// corners, or None. Edges count as inside (a small tolerance), so no ray slips between two
+/// triangles that share an edge.
+fn ray_hit(y: f64, s: f64, c: f64, v: &[[f64; 3]; 3]) -> Option<(f64, [f64; 3])> {
+    const EPS: f64 = 1e-9;
+    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let d = [s, 0.0, -c];
+    let (e1, e2) = (sub(v[1], v[0]), sub(v[2], v[0]));
+    let q = cross(d, e2);
+    let det = dot(e1, q);
+    if det.abs() < 1e-12 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let o = sub([0.0, y, 0.0], v[0]);
+    let b1 = dot(o, q) * inv;
+    if !(-EPS..=1.0 + EPS).contains(&b1) {
+        return None;
+    }
+    let r = cross(o, e1);
+    let b2 = dot(d, r) * inv;
+    if b2 < -EPS || b1 + b2 > 1.0 + EPS {
+        return None;
+    }
+    let t = dot(e2, r) * inv;
+    (t > 0.0).then_some((t, [1.0 - b1 - b2, b1, b2]))
 }
 
 fn displacement_norm(displacement: &[f32], k: usize) -> f64 {
@@ -303,21 +475,13 @@ fn splat_isolated(
     scan: &ScanView<'_>,
     window: Window,
     sub: &CylGrid,
-    mesh: &crate::mesh::GridMesh,
+    cells: &GridCells,
     moved_point: &dyn Fn(usize) -> [f64; 3],
     out_range: &mut [f32],
     mut out_texture: Option<&mut [u8]>,
     stats: &mut ResurfaceStats,
 ) {
-    let mut used = vec![false; mesh.sample_index.len()];
-    for &v in &mesh.triangles {
-        used[v as usize] = true;
-    }
-    for (v, &k) in mesh.sample_index.iter().enumerate() {
-        if used[v] {
-            continue;
-        }
-        let k = k as usize;
+    for &k in &cells.isolated {
         let (col, row, r) = sub.locate(moved_point(k));
         let (c, rw) = (col.round(), row.round());
         if !(c >= 0.0 && rw >= 0.0 && (c as usize) < window.n_cols && (rw as usize) < window.n_rows) {
@@ -415,6 +579,59 @@ mod tests {
             &t[(10 * 64 + 3) * 3..(10 * 64 + 3) * 3 + 3],
             &tex[(10 * 64 + 3) * 3..(10 * 64 + 3) * 3 + 3]
         );
+    }
+
+    #[test]
+    fn matches_the_generic_mesh_rasteriser() {
+        // a bumpy partial cylinder with voids, moved by a smooth field: the dedicated rasteriser
+        // must agree with mesh_from_range + scan_from_mesh wherever the moved surface is hit
+        use crate::mesh::mesh_from_range;
+        use crate::mesh_to_scan::{scan_from_mesh, Shading};
+        let (w, h) = (90, 40);
+        let g = CylGrid::new(w, h, 0.02, 1.0, 2.0, -10.0).unwrap();
+        let mut range: Vec<f32> = (0..w * h)
+            .map(|k| 60.0 + 3.0 * ((k % w) as f32 * 0.2).sin() + 2.0 * ((k / w) as f32 * 0.3).cos())
+            .collect();
+        for k in [5 * w + 7, 20 * w + 44, 21 * w + 44, 30 * w + 60] {
+            range[k] = f32::NAN;
+        }
+        let win = Window {
+            col0: 0,
+            n_cols: w,
+            row0: 0,
+            n_rows: h,
+        };
+        let mut disp = vec![0.0f32; w * h * 3];
+        for k in 0..w * h {
+            let (i, j) = ((k / w) as f32, (k % w) as f32);
+            let bump = (-((i - 20.0).powi(2) + (j - 45.0).powi(2)) / 120.0).exp();
+            disp[k * 3] = 1.5 * bump;
+            disp[k * 3 + 1] = 2.0 * bump;
+            disp[k * 3 + 2] = 1.0 * bump;
+        }
+        let view = ScanView {
+            grid: &g,
+            range: &range,
+            texture: None,
+        };
+        let mut out = range.clone();
+        resurface_into(view, win, &disp, 0.0, &mut out, None).unwrap();
+        let mesh = mesh_from_range(&g, &range).unwrap();
+        let mut v = mesh.vertices.clone();
+        for (n, &k) in mesh.sample_index.iter().enumerate() {
+            for a in 0..3 {
+                v[n * 3 + a] += disp[k as usize * 3 + a];
+            }
+        }
+        let want = scan_from_mesh(&v, &mesh.triangles, &g, [0.0, 0.0], &Shading::None).unwrap();
+        let mut compared = 0;
+        for (k, (&a, &b)) in out.iter().zip(&want.range).enumerate() {
+            if a.is_finite() && b.is_finite() {
+                assert!((a - b).abs() < 1e-3, "sample {k}: {a} vs {b}");
+                compared += 1;
+            }
+        }
+        assert!(compared > w * h * 9 / 10, "{compared}");
     }
 
     #[test]

@@ -1,0 +1,373 @@
+"""Synthesis in 3-D against a known truth: the numbers of the 3-D synthesis issue.
+
+All errors are 3-D point-to-surface distances (mm) from the result's samples within 30 mm of a
+landmark to the model's true expressive surface (``common.face_error``). Heads: the REPORT
+identities (seeds 1000-1004), never used to choose a default (those came from seeds 2000-2004,
+``tune_surface.py``).
+
+Sections:
+
+A. the built-in templates (smile and the six basic expressions): no morph, the paper's 2-D method,
+   the thin-plate-spline baseline of the same targets, the 3-D method;
+B. expression fields no template or default was made from (random mixtures of ICT shapes that no
+   built-in template uses), the true 42 displacements as targets (``apply_targets``);
+C. the head off the scanner's axis (0-50 mm, lateral / forward / backward / diagonal): the result
+   compared in 3-D with the result at offset 0, and with the truth;
+D. landmark noise 0.5 and 1 mm: what intensity 0.01 moves, and the error at intensity 1;
+E. voids and the back of the head; partial landmark sets (menton on a void, an earlobe missing);
+F. Fran (a real, off-axis Cyberware scan with texture): how far samples move, voids lost;
+G. speed on 512 x 512 with texture (the synthetic head): the 2-D and the 3-D path side by side,
+   and a 30-frame animation.
+
+    python benchmarks/synthesis/bench_surface.py [--heads 5] [--write benchmarks/synthesis/RESULTS_surface.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import platform
+import sys
+import time
+from pathlib import Path
+
+import faceexpr
+import numpy as np
+from faceexpr import templates
+from faceexpr.landmarks import SCHEME, Landmarks
+from faceexpr.synthesis import apply_targets
+
+sys.path.insert(0, str(Path(__file__).parent))
+import common as C
+
+EXPRESSIONS = ("smile", "happiness", "sadness", "surprise", "fear", "anger", "disgust")
+
+
+def cpu_line() -> str:
+    model = "unknown CPU"
+    flags: set[str] = set()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name") and model == "unknown CPU":
+                model = line.split(":", 1)[1].strip()
+            if line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                break
+    except OSError:
+        pass
+    simd = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "SSE"
+    return f"{model}, {simd}, {platform.machine()}"
+
+
+def _fmt(e: dict) -> str:
+    return f"{e['rms']:.3f} / {e['max']:.2f}"
+
+
+def section_a(model, heads: int, out: list[str]) -> None:
+    out += [
+        "## A. Built-in templates on held-out heads",
+        "",
+        "Face RMS / max (mm), mean RMS and worst max over the heads.",
+        "",
+        "| expression | no morph | paper (2-D) | TPS baseline | surface (3-D) |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for expr in EXPRESSIONS:
+        tpl = templates.load(expr)
+        acc: dict[str, list[dict]] = {k: [] for k in ("none", "paper", "tps", "surface")}
+        for seed in C.REPORT_SEEDS[:heads]:
+            case = C.make_case(model, seed, C.template_weights(model, expr))
+            metric = C.SurfaceDistance(case.truth)
+            _, targets = faceexpr.synthesis.expression_targets(case.neutral, case.landmarks, tpl)
+            results = {
+                "none": case.neutral,
+                "paper": faceexpr.apply_expression(
+                    case.neutral, case.landmarks, tpl, method="paper"
+                ),
+                "tps": C.tps_baseline(case, targets),
+                "surface": faceexpr.apply_expression(case.neutral, case.landmarks, tpl),
+            }
+            for k, v in results.items():
+                acc[k].append(C.face_error(v, case, metric))
+        row = {
+            k: {"rms": np.mean([e["rms"] for e in v]), "max": max(e["max"] for e in v)}
+            for k, v in acc.items()
+        }
+        out.append(f"| {expr} | " + " | ".join(_fmt(row[k]) for k in acc) + " |")
+        print(out[-1], flush=True)
+    out.append("")
+
+
+def section_b(model, heads: int, out: list[str]) -> None:
+    out += [
+        "## B. Expression fields outside every template (true displacements as targets)",
+        "",
+        f"Random mixtures of 3 of {', '.join(C.OUT_OF_SET_SHAPES)} (weights 0.3-0.8), two per head.",
+        "",
+        "| head, field | no morph | paper (2-D) | TPS baseline | surface (3-D) |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    tot: dict[str, list[float]] = {k: [] for k in ("none", "paper", "tps", "surface")}
+    for seed in C.REPORT_SEEDS[:heads]:
+        for f in range(2):
+            w = C.random_field(model, seed * 10 + f)
+            case = C.make_case(model, seed, w)
+            metric = C.SurfaceDistance(case.truth)
+            targets = case.landmarks.points() + (case.true_target - case.true_neutral)
+            results = {
+                "none": case.neutral,
+                "paper": apply_targets(case.neutral, case.landmarks, targets, method="paper"),
+                "tps": C.tps_baseline(case, targets),
+                "surface": apply_targets(case.neutral, case.landmarks, targets),
+            }
+            errs = {k: C.face_error(v, case, metric) for k, v in results.items()}
+            for k, e in errs.items():
+                tot[k].append(e["rms"])
+            name = "+".join(f"{k} {v:.2f}" for k, v in w.items())
+            out.append(f"| {seed}, {name} | " + " | ".join(_fmt(e) for e in errs.values()) + " |")
+            print(out[-1], flush=True)
+    out.append(
+        "| **mean RMS** | " + " | ".join(f"**{np.mean(v):.3f}**" for v in tot.values()) + " |"
+    )
+    out.append("")
+
+
+def _result_distance(a: faceexpr.Scan, a_axis, b: faceexpr.Scan, b_axis, face_pts) -> np.ndarray:
+    """3-D distance from a's face samples to b's surface, both moved into the model's axes."""
+    sa = np.array([a_axis[0], 0.0, a_axis[1]])
+    sb = np.array([b_axis[0], 0.0, b_axis[1]])
+    mb = b.to_mesh()
+    mesh_b = faceexpr.Mesh((mb.vertices + sb).astype(np.float32), mb.triangles)
+    pts, _ = C.face_points(a, face_pts - sa)
+    return C.SurfaceDistance(mesh_b)(pts + sa)
+
+
+def section_c(model, out: list[str]) -> None:
+    out += [
+        "## C. The head off the scanner's axis (smile, head 1000)",
+        "",
+        "The scanner's axis moved by the offset (the head stays): result vs the result at offset 0,"
+        " compared in 3-D (RMS / max mm over the face), and the worst sample's distance to the truth.",
+        "",
+        "| offset (x, z) mm | surface: vs offset 0 | surface: max to truth | paper: vs offset 0 | paper: max to truth |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    tpl = templates.load("smile")
+    w = C.template_weights(model, "smile")
+    base = C.make_case(model, C.REPORT_SEEDS[0], w)
+    ref = {
+        m: faceexpr.apply_expression(base.neutral, base.landmarks, tpl, method=m)
+        for m in ("surface", "paper")
+    }
+    face_model = base.true_neutral + np.array([base.axis[0], 0.0, base.axis[1]])
+    dirs = {"lateral": (1, 0), "forward": (0, 1), "backward": (0, -1), "diagonal": (0.7071, 0.7071)}
+    for name, (dx, dz) in dirs.items():
+        for r in (20.0, 35.0, 50.0):
+            case = C.make_case(model, C.REPORT_SEEDS[0], w, offset=(dx * r, dz * r))
+            metric = C.SurfaceDistance(case.truth)
+            cells = []
+            for m in ("surface", "paper"):
+                res = faceexpr.apply_expression(case.neutral, case.landmarks, tpl, method=m)
+                d = _result_distance(res, case.axis, ref[m], base.axis, face_model)
+                e = C.face_error(res, case, metric)
+                cells += [f"{np.sqrt(np.mean(d**2)):.3f} / {d.max():.2f}", f"{e['max']:.2f}"]
+            out.append(
+                f"| {name} {r:.0f} ({dx * r:.0f}, {dz * r:.0f}) | " + " | ".join(cells) + " |"
+            )
+            print(out[-1], flush=True)
+    out.append("")
+
+
+def _moved(result: faceexpr.Scan, neutral: faceexpr.Scan) -> np.ndarray:
+    """3-D distance from every valid sample of ``result`` to the surface of ``neutral``."""
+    pts = result.points().reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    return C.SurfaceDistance(neutral.to_mesh())(pts)
+
+
+def section_d(model, heads: int, out: list[str]) -> None:
+    out += [
+        "## D. Landmark noise (smile)",
+        "",
+        "Gaussian noise of the given SD on every landmark's xyz before measuring. 'moves at 0.01':"
+        " largest 3-D distance of a sample of the intensity-0.01 result from the neutral surface;"
+        " '0 vs 0.01': largest distance between the results at intensity 0 and 0.01.",
+        "",
+        "| noise SD mm | method | moves at 0.01, max mm | 0 vs 0.01, max mm | face RMS at 1, mm |",
+        "|---|---|---:|---:|---:|",
+    ]
+    tpl = templates.load("smile")
+    w = C.template_weights(model, "smile")
+    for sd in (0.5, 1.0):
+        for m in ("surface", "paper"):
+            mv, diff, rmss = [], [], []
+            for seed in C.REPORT_SEEDS[:heads]:
+                case = C.make_case(model, seed, w, marker_sd=sd, noise_seed=3)
+                r0 = faceexpr.apply_expression(case.neutral, case.landmarks, tpl, 0.0, method=m)
+                r1 = faceexpr.apply_expression(case.neutral, case.landmarks, tpl, 0.01, method=m)
+                mv.append(_moved(r1, case.neutral).max())
+                diff.append(_moved(r1, r0).max())
+                full = faceexpr.apply_expression(case.neutral, case.landmarks, tpl, method=m)
+                rmss.append(C.face_error(full, case)["rms"])
+            out.append(f"| {sd} | {m} | {max(mv):.3f} | {max(diff):.3f} | {np.mean(rmss):.3f} |")
+            print(out[-1], flush=True)
+    out.append("")
+
+
+def _speckle(scan: faceexpr.Scan, fraction: float, seed: int) -> faceexpr.Scan:
+    rng = np.random.default_rng(seed)
+    r = scan.range.copy()
+    r[rng.random(r.shape) < fraction] = np.nan
+    return faceexpr.Scan(r, scan.grid, scan.texture, dict(scan.meta))
+
+
+def section_e(model, heads: int, out: list[str]) -> None:
+    out += [
+        "## E. Voids, the back of the head, partial landmark sets (smile, surface method)",
+        "",
+        "| case | face RMS mm | face samples lost | back of head (> 90 deg) unchanged | RMS vs full set |",
+        "|---|---:|---:|---|---:|",
+    ]
+    tpl = templates.load("smile")
+    w = C.template_weights(model, "smile")
+    for seed in C.REPORT_SEEDS[:heads]:
+        case = C.make_case(model, seed, w)
+        full = faceexpr.apply_expression(case.neutral, case.landmarks, tpl)
+        variants = {"full set": (case.neutral, case.landmarks)}
+        variants["1 % speckle voids"] = (_speckle(case.neutral, 0.01, seed), case.landmarks)
+        for drop in ("me", "obi_R"):
+            pts = {c: case.landmarks[c] for c in SCHEME.codes if c != drop}
+            variants[f"{drop} missing"] = (case.neutral, Landmarks.from_points(pts))
+        face_pts, face_idx = C.face_points(case.neutral, case.true_neutral)
+        axis = faceexpr.synthesis.surface.HeadAxis.of(case.landmarks.points())
+        back = axis.angle(case.neutral.points().reshape(-1, 3)) > np.radians(90)
+        for name, (scan, lm) in variants.items():
+            res = faceexpr.apply_expression(scan, lm, tpl)
+            e = C.face_error(res, case)
+            before = np.isfinite(scan.range.reshape(-1))[face_idx]
+            after = np.isfinite(res.range.reshape(-1))[face_idx]
+            lost = float(np.mean(before & ~after)) * 100
+            same = np.array_equal(
+                res.range.reshape(-1)[back].view(np.uint32),
+                scan.range.reshape(-1)[back].view(np.uint32),
+            )
+            d = (
+                _result_distance(res, (0, 0), full, (0, 0), case.true_neutral)
+                if name != "full set"
+                else np.zeros(1)
+            )
+            out.append(
+                f"| {seed} {name} | {e['rms']:.3f} | {lost:.2f} % | {'bit-identical' if same else 'CHANGED'} |"
+                f" {np.sqrt(np.mean(d**2)):.3f} |"
+            )
+            print(out[-1], flush=True)
+    out.append("")
+
+
+def section_f(out: list[str]) -> None:
+    scan = faceexpr.datasets.fran()
+    lm = faceexpr.datasets.fran_landmarks(scan)
+    tpl = templates.load("smile")
+    out += [
+        "## F. Fran (real Cyberware scan, head off the scanner's axis)",
+        "",
+        "Landmarks from `fran_mediapipe468.csv` (MediaPipe on its texture). 'move' is the 3-D distance"
+        " of each result sample from the neutral surface; the model's own smile moves no skin point"
+        " more than about 9 mm.",
+        "",
+        "| method | samples moved > 9 mm | largest move mm | face samples lost | time ms |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    pts = lm.points()
+    _, face_idx = C.face_points(scan, pts[np.isfinite(pts).all(axis=1)])
+    for m in ("surface", "paper"):
+        t0 = time.perf_counter()
+        res = faceexpr.apply_expression(scan, lm, tpl, method=m)
+        dt = 1000 * (time.perf_counter() - t0)
+        d = _moved(res, scan)
+        lost = float(
+            np.mean(
+                np.isfinite(scan.range.reshape(-1))[face_idx]
+                & ~np.isfinite(res.range.reshape(-1))[face_idx]
+            )
+        )
+        out.append(
+            f"| {m} | {int((d > 9).sum())} | {d.max():.2f} | {100 * lost:.2f} % | {dt:.0f} |"
+        )
+        print(out[-1], flush=True)
+    out.append("")
+
+
+def section_g(out: list[str], runs: int) -> None:
+    scan, lm = faceexpr.datasets.synthetic_head(seed=0)
+    tpl = templates.load("smile")
+
+    def best(f) -> float:
+        ts = []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t0)
+        return 1000 * float(np.median(ts))
+
+    t2 = best(lambda: faceexpr.apply_expression(scan, lm, tpl, method="paper"))
+    t3 = best(lambda: faceexpr.apply_expression(scan, lm, tpl))
+    a2 = best(lambda: list(faceexpr.animate(scan, lm, tpl, frames=30, method="paper"))) / 30
+    a3 = best(lambda: list(faceexpr.animate(scan, lm, tpl, frames=30))) / 30
+    out += [
+        "## G. Speed (synthetic head, 512 x 512 with texture, medians, one run)",
+        "",
+        "| | paper (2-D) ms | surface (3-D) ms | ratio |",
+        "|---|---:|---:|---:|",
+        f"| apply_expression | {t2:.1f} | {t3:.1f} | {t3 / t2:.2f}x |",
+        f"| animate, per frame of 30 | {a2:.1f} | {a3:.1f} | {a3 / a2:.2f}x |",
+        "",
+    ]
+    print("\n".join(out[-6:]), flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--heads", type=int, default=5)
+    ap.add_argument("--sections", default="ABCDEFG")
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--write", default=None)
+    args = ap.parse_args()
+    model = faceexpr.datasets.ict_facekit()
+    cmd = "python benchmarks/synthesis/bench_surface.py" + (
+        f" --heads {args.heads}" if args.heads != 5 else ""
+    )
+    if args.sections != "ABCDEFG":
+        cmd += f" --sections {args.sections}"
+    if args.write:
+        cmd += f" --write {args.write}"
+    out = [
+        "# Synthesis in 3-D against a known truth",
+        "",
+        f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; CPU: {cpu_line()}; 2 cores",
+        f"* command: `{cmd}`",
+        f"* heads: ICT identities of seeds {C.REPORT_SEEDS[: args.heads]} (report set; the defaults were"
+        f" chosen on {C.TUNING_SEEDS}, see TUNING_surface.md); 512 x 512 scans, dy 0.7 mm",
+        "* metric: 3-D distance (mm) from the result's samples within 30 mm of a landmark to the true"
+        " expressive surface of the model (`common.face_error`)",
+        "",
+    ]
+    sections = {
+        "A": lambda: section_a(model, args.heads, out),
+        "B": lambda: section_b(model, args.heads, out),
+        "C": lambda: section_c(model, out),
+        "D": lambda: section_d(model, args.heads, out),
+        "E": lambda: section_e(model, min(args.heads, 2), out),
+        "F": lambda: section_f(out),
+        "G": lambda: section_g(out, args.runs),
+    }
+    for s in args.sections:
+        sections[s]()
+    text = "\n".join(out) + "\n"
+    if args.write:
+        Path(args.write).write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
