@@ -202,6 +202,7 @@ def lines3d_displacement(
     a: float,
     b: float,
     p: float,
+    tracked: npt.NDArray[np.bool_] | None = None,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
 def resurface(
     range: npt.NDArray[np.float32],

@@ -53,8 +53,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 #: Displacements shorter than this (mm) count as none: at intensity 0 the field is zero up to
-#: rounding, and the scan comes back bit for bit.
-ZERO_MM = 1e-6
+#: rounding, and the scan comes back bit for bit; far from the face the faded field's tail stops
+#: here instead of touching every sample by a fraction of a micrometre.
+ZERO_MM = 1e-4
 
 
 def ease(t: np.ndarray | float, curve: str = "ease-in-out") -> np.ndarray:

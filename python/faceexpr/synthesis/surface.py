@@ -13,7 +13,8 @@ scan's own rays. Nothing depends on where the scanner's axis was.
    ``wrap`` lines are not used (they pin the back of the cylinder in the 2-D method, which the
    angular falloff does here). Each line's frame normal is the mean surface normal at its ends.
 2. **Support**: a sample can move only if it is within ``falloff_deg[1]`` degrees of the nose
-   about the head's own axis and within ``reach_mm[1]`` of a line; the field fades to zero between
+   about the head's own axis and within ``reach_mm[1]`` of a muscle line (group 1; the anchors
+   hold the field still, they do not extend where it acts); the field fades to zero between
    the two numbers of each pair (Beier-Neely weights never reach zero on their own). The back of
    the head is never touched.
 3. **Field** (native ``_core.lines3d_displacement``) at the samples in the support, times the
@@ -94,8 +95,9 @@ def _surface_along(scan: Scan, axis: HeadAxis, direction: np.ndarray, height: np
         r_s = scan.sample(cols, rows).astype(np.float64)
         return np.where(np.isfinite(r_s), r_p > r_s, True), np.isfinite(r_s)
 
-    # march outwards first: the first step past the surface brackets it
-    t = np.linspace(0.0, 400.0, 81)
+    # march outwards first in 10 mm steps (thinner than any part of a head seen edge-on): the first
+    # step past the surface brackets it; bisection then halves the 10 mm bracket 24 times
+    t = np.linspace(0.0, 400.0, 41)
     found = np.zeros(n, bool)
     seen = np.zeros(n, bool)
     for a, b in zip(t[:-1], t[1:]):
@@ -104,7 +106,7 @@ def _surface_along(scan: Scan, axis: HeadAxis, direction: np.ndarray, height: np
         new = ~found & out_b & seen
         lo[new], hi[new] = a, b
         found |= new
-    for _ in range(30):
+    for _ in range(24):
         mid = 0.5 * (lo + hi)
         out_m, _ = outside(mid)
         hi = np.where(out_m, mid, hi)
@@ -126,6 +128,7 @@ class Lines3D:
     ends: np.ndarray  # (N, 2) int landmark index per endpoint, -1 for an anchor
     anchors: np.ndarray  # (N, 2, 3) anchor points (NaN where the endpoint is a landmark)
     normals: np.ndarray  # (N, 3) frame normals
+    tracked: np.ndarray  # (N,) bool: muscle lines (group 1), which the falloff follows
     dropped: tuple[str, ...]  # "A-B" of the lines left out (a missing point)
 
     def segments(self, points: np.ndarray) -> np.ndarray:
@@ -156,7 +159,7 @@ def build_lines(scan: Scan, points: np.ndarray, axis: HeadAxis, groups: Sequence
         surf = _surface_along(scan, axis, dirs.reshape(-1, 3)[flat], heights.ravel()[flat])
         anchors.reshape(-1, 3)[flat] = surf
     dropped = []
-    rows_ends, rows_anchor = [], []
+    rows_ends, rows_anchor, rows_tracked = [], [], []
     for i, ln in enumerate(specs):
         lm_ok = np.all(np.where(ends[i] >= 0, present[np.maximum(ends[i], 0)], True))
         an_ok = np.all(np.where(anchor_mask[i], np.isfinite(anchors[i]).all(-1), True))
@@ -184,18 +187,21 @@ def build_lines(scan: Scan, points: np.ndarray, axis: HeadAxis, groups: Sequence
                 if np.isfinite(a).all() and np.isfinite(b).all() and np.linalg.norm(b - a) > 1e-6:
                     rows_ends.append([-1, -1])
                     rows_anchor.append([a, b])
+                    rows_tracked.append(False)
             continue
         rows_ends.append(ends[i])
         rows_anchor.append(anchors[i])
+        rows_tracked.append(ln.group == 1)
     E = np.asarray(rows_ends, dtype=np.int64).reshape(-1, 2)
     A = np.asarray(rows_anchor, dtype=np.float64).reshape(-1, 2, 3)
+    T = np.asarray(rows_tracked, dtype=bool)
     seg = A.copy()
     lm = E >= 0
     seg[lm] = points[E[lm]]
     keep = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=-1) > 1e-6
-    E, A, seg = E[keep], A[keep], seg[keep]
+    E, A, T, seg = E[keep], A[keep], T[keep], seg[keep]
     normals = _line_normals(scan, seg, axis)
-    return Lines3D(E, A, normals, tuple(dropped))
+    return Lines3D(E, A, normals, T, tuple(dropped))
 
 
 def _line_normals(scan: Scan, seg: np.ndarray, axis: HeadAxis) -> np.ndarray:
@@ -274,16 +280,16 @@ def prepare(
             raise ValueError(f"{name} must be finite and > {lo:g}, got {v}")
     axis = HeadAxis.of(completed)
     lines = build_lines(scan, points, axis, groups)
-    if len(lines.ends) == 0:
-        raise ValueError("no feature line is left (every line has a missing point)")
+    if not lines.tracked.any():
+        raise ValueError("no muscle line is left (every one has a missing point)")
     xyz = scan.points().reshape(-1, 3)
-    valid = np.isfinite(xyz).all(axis=1)
-    ang = axis.angle(xyz)
-    seg = lines.segments(points)
-    lo_b, hi_b = seg.reshape(-1, 3).min(0) - r1, seg.reshape(-1, 3).max(0) + r1
-    near = np.all((xyz >= lo_b) & (xyz <= hi_b), axis=1)
-    inside = valid & near & (ang < math.radians(f1))
-    support = np.flatnonzero(inside)
+    # the box of the moving lines grown by the reach holds every sample that can move
+    seg = lines.segments(points)[lines.tracked].reshape(-1, 3)
+    lo_b, hi_b = seg.min(0) - r1, seg.max(0) + r1
+    near = np.flatnonzero(np.all((xyz >= lo_b) & (xyz <= hi_b), axis=1))  # NaN compares False
+    ang = axis.angle(xyz[near])
+    front = ang < math.radians(f1)
+    support, ang = near[front], ang[front]
     return Surface(
         scan,
         points,
@@ -291,7 +297,7 @@ def prepare(
         lines,
         support,
         np.ascontiguousarray(xyz[support], dtype=np.float32),
-        _cosine_fade(ang[support], math.radians(f0), math.radians(f1)),
+        _cosine_fade(ang, math.radians(f0), math.radians(f1)),
         dict(
             a=float(a),
             b=float(b),
@@ -318,6 +324,7 @@ def _field(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.nda
         a=prm["a"],
         b=prm["b"],
         p=prm["p"],
+        tracked=np.ascontiguousarray(L.tracked),
     )
     return d.astype(np.float64), near.astype(np.float64)
 

@@ -25,12 +25,15 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 /// One line pair: the segment where a feature is (`from`), where it goes (`to`), and the surface
-/// normal at the `from` segment (any length > 0, not parallel to the segment).
+/// normal at the `from` segment (any length > 0, not parallel to the segment). `tracked` lines
+/// count for the nearest-line distance the kernel reports (synthesis tracks the lines that move,
+/// so its falloff follows the moving features, not the stationary anchors).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LinePair3 {
     pub from: [[f64; 3]; 2],
     pub to: [[f64; 3]; 2],
     pub normal: [f64; 3],
+    pub tracked: bool,
 }
 
 /// Beier-Neely parameters (`a` in the points' length unit, mm for scans).
@@ -78,6 +81,9 @@ struct Prepared {
     b_to: DVec3,
     /// `L^p`
     len_p: f64,
+    /// 0 for a tracked line, +inf otherwise: `min(near, dist + untracked)` skips untracked lines
+    /// without a branch.
+    untracked: f64,
 }
 
 fn vec3(a: [f64; 3]) -> DVec3 {
@@ -134,6 +140,7 @@ fn prepare(i: usize, lp: &LinePair3, params: &Params3) -> Result<Prepared> {
         n_to,
         b_to: n_to.cross(t2),
         len_p: l.powf(params.p),
+        untracked: if lp.tracked { 0.0 } else { f64::INFINITY },
     })
 }
 
@@ -186,7 +193,7 @@ fn apply_lines_with(blk: &mut Block, n: usize, lines: &[Prepared], a: f64, law: 
             ny[k] += w * ty;
             nz[k] += w * tz;
             wsum[k] += w;
-            near[k] = near[k].min(dist);
+            near[k] = near[k].min(dist + ln.untracked);
         }
     }
 }
@@ -222,7 +229,8 @@ fn use_avx2() -> bool {
 
 /// The 3-D feature-line displacement at each of `points` (`M * 3`, f32 or any unit) into
 /// `displacement` (`M * 3`), and optionally, in `nearest` (`M`), each point's distance to its
-/// nearest `from` segment (the same `dist` as the weights use), for callers that fade the field
+/// nearest tracked `from` segment (the same `dist` as the weights use; +inf when no line is
+/// tracked), for callers that fade the field
 /// with distance.
 ///
 /// Errors: empty `lines`, non-finite or zero-length segments, normals zero or parallel to their
@@ -311,6 +319,7 @@ mod tests {
             from,
             to,
             normal: [0.0, 0.0, 1.0],
+            tracked: true,
         }
     }
 
@@ -364,6 +373,7 @@ mod tests {
                     from: [[f, 0.5 * f, 1.0], [f + 3.0, 2.0, -1.0 + 0.1 * f]],
                     to: [[f + 0.3, 0.5 * f - 0.2, 1.1], [f + 3.2, 2.5, -1.0]],
                     normal: [0.1, 0.2, 1.0],
+                    tracked: i % 2 == 0,
                 }
             })
             .collect();

@@ -103,6 +103,16 @@ pub struct ResurfaceStats {
     pub splatted: usize,
 }
 
+impl ResurfaceStats {
+    fn add(&mut self, o: &ResurfaceStats) {
+        self.moved += o.moved;
+        self.lost += o.lost;
+        self.gained += o.gained;
+        self.filled += o.filled;
+        self.splatted += o.splatted;
+    }
+}
+
 /// The scan to move: its grid, range (`H * W`, NaN voids) and optional texture (`H * W * 3`).
 #[derive(Clone, Copy, Debug)]
 pub struct ScanView<'a> {
@@ -149,41 +159,64 @@ pub fn resurface_into(
     let is_moved = |k: usize| sub_range[k].is_finite() && displacement[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0);
     let cells = GridCells::new(&sub, &sub_range, &is_moved);
     let hits = cells.rasterise(&sub, &moved_point);
-    let mut out_texture = out_texture;
-    let mut stats = ResurfaceStats::default();
     let texel = |k: usize| sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]);
-    for k in 0..window.len() {
-        let (i, j) = (k / window.n_cols, k % window.n_cols);
-        let full = window.full_index(grid, i, j);
+    // one sample of the window: its output radius and colour, and what happened to it
+    let compose = |k: usize| -> (f32, Option<[u8; 3]>, ResurfaceStats) {
         let r_in = sub_range[k];
         let hit = hits[k];
         let moved = is_moved(k);
-        stats.moved += moved as usize;
+        let mut st = ResurfaceStats {
+            moved: moved as usize,
+            ..Default::default()
+        };
         let in_front = hit.t > r_in as f64 + KEEP_TOL_MM;
         let keep_input = r_in.is_finite() && !moved && !in_front;
         let (r_out, colour) = if keep_input {
             (r_in, texel(k))
         } else if hit.t > 0.0 {
-            (
-                hit.t as f32,
-                sub_tex
-                    .as_ref()
-                    .map(|_| cells.shade(&hit, sub_tex.as_deref().unwrap_or(&[]))),
-            )
+            (hit.t as f32, sub_tex.as_ref().map(|t| cells.shade(&hit, t)))
         } else if moved && displacement_norm(displacement, k) < fill_below_mm {
-            stats.filled += 1;
+            st.filled = 1;
             let p = moved_point(k);
             ((p[0].hypot(p[2])) as f32, texel(k))
         } else {
             (f32::NAN, None)
         };
-        stats.lost += (r_in.is_finite() && !r_out.is_finite()) as usize;
-        stats.gained += (!r_in.is_finite() && r_out.is_finite()) as usize;
-        out_range[full] = r_out;
-        if let Some(t) = out_texture.as_deref_mut() {
-            t[full * 3..full * 3 + 3].copy_from_slice(&colour.unwrap_or([0, 0, 0]));
-        }
-    }
+        st.lost = (r_in.is_finite() && !r_out.is_finite()) as usize;
+        st.gained = (!r_in.is_finite() && r_out.is_finite()) as usize;
+        (r_out, colour, st)
+    };
+    // the window's rows are whole rows of the output: each rayon task writes its own
+    let (w_full, nc) = (grid.n_theta, window.n_cols);
+    let rows_r = &mut out_range[window.row0 * w_full..(window.row0 + window.n_rows) * w_full];
+    let mut out_texture = out_texture;
+    let rows_t: Vec<Option<&mut [u8]>> = match out_texture.as_deref_mut() {
+        Some(t) => t[window.row0 * w_full * 3..(window.row0 + window.n_rows) * w_full * 3]
+            .chunks_mut(w_full * 3)
+            .map(Some)
+            .collect(),
+        None => (0..window.n_rows).map(|_| None).collect(),
+    };
+    let per_row: Vec<ResurfaceStats> = rows_r
+        .par_chunks_mut(w_full)
+        .zip(rows_t.into_par_iter())
+        .enumerate()
+        .map(|(i, (row_r, mut row_t))| {
+            let mut st = ResurfaceStats::default();
+            for j in 0..nc {
+                let col = (window.col0 + j) % w_full;
+                let (r, colour, s) = compose(i * nc + j);
+                row_r[col] = r;
+                if let Some(t) = row_t.as_deref_mut() {
+                    t[col * 3..col * 3 + 3].copy_from_slice(&colour.unwrap_or([0, 0, 0]));
+                }
+                st.add(&s);
+            }
+            st
+        })
+        .collect();
+    let mut stats = ResurfaceStats::default();
+    per_row.iter().for_each(|s| stats.add(s));
     splat_isolated(
         &scan,
         window,
@@ -295,6 +328,9 @@ impl GridCells {
             .ceil() as usize
             + 1;
         let trig = column_trig(sub);
+        if std::env::var_os("FACEEXPR_DEBUG_STRAY").is_some() {
+            eprintln!("stray {stray} tris {} rows {h} cols {w}", self.tris.len());
+        }
         let mut hits = vec![NO_HIT; w * h];
         hits.par_chunks_mut(w * BAND_ROWS).enumerate().for_each(|(b, band)| {
             let b0 = b * BAND_ROWS;
@@ -345,8 +381,10 @@ impl GridCells {
     }
 }
 
-/// Rows of the window per rayon task of the rasteriser.
-const BAND_ROWS: usize = 8;
+/// Rows of the window per rayon task of the rasteriser. A band also visits the triangles of the
+/// cell rows a moved triangle can reach it from (typically about 12 rows either side), so bands
+/// much thinner than that would test most triangles several times.
+const BAND_ROWS: usize = 32;
 
 /// Intersection of the horizontal ray from the axis at height `y` towards `(sin, -cos)` with a
 /// triangle (Moller-Trumbore): distance along the ray (the radius) and barycentric weights of the

@@ -5,7 +5,10 @@
 use super::geometry::{check_shape, grid_of, GridTuple};
 use super::util::detached;
 use crate::deform::{self, LinePair3, Params3, ScanView, Window};
-use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{
+    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -13,11 +16,19 @@ fn line_pairs(
     from: &PyReadonlyArray3<'_, f64>,
     to: &PyReadonlyArray3<'_, f64>,
     normals: &PyReadonlyArray2<'_, f64>,
+    tracked: Option<&PyReadonlyArray1<'_, bool>>,
 ) -> PyResult<Vec<LinePair3>> {
     let n = from.shape()[0];
     check_shape("from_lines", from.shape(), &[n, 2, 3])?;
     check_shape("to_lines", to.shape(), &[n, 2, 3])?;
     check_shape("normals", normals.shape(), &[n, 3])?;
+    if let Some(tr) = tracked {
+        check_shape("tracked", tr.shape(), &[n])?;
+    }
+    let tr = match tracked {
+        Some(t) => Some(t.as_slice()?),
+        None => None,
+    };
     let (f, t, nn) = (from.as_slice()?, to.as_slice()?, normals.as_slice()?);
     let seg = |a: &[f64], i: usize| {
         [
@@ -30,15 +41,17 @@ fn line_pairs(
             from: seg(f, i),
             to: seg(t, i),
             normal: [nn[i * 3], nn[i * 3 + 1], nn[i * 3 + 2]],
+            tracked: tr.map_or(true, |t| t[i]),
         })
         .collect())
 }
 
 /// 3-D feature-line displacement at `points (M, 3) f32` for line pairs `from_lines`, `to_lines`
 /// `(N, 2, 3) f64` with `normals (N, 3) f64` at the from-segments: `(displacement (M, 3) f32,
-/// nearest (M,) f32)`, the latter each point's distance to its nearest from-segment.
+/// nearest (M,) f32)`, the latter each point's distance to its nearest `tracked (N,) bool`
+/// from-segment (all lines when `tracked` is None).
 #[pyfunction]
-#[pyo3(signature = (points, from_lines, to_lines, normals, *, a, b, p))]
+#[pyo3(signature = (points, from_lines, to_lines, normals, *, a, b, p, tracked = None))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn lines3d_displacement<'py>(
     py: Python<'py>,
@@ -49,10 +62,11 @@ fn lines3d_displacement<'py>(
     a: f64,
     b: f64,
     p: f64,
+    tracked: Option<PyReadonlyArray1<'py, bool>>,
 ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>)> {
     let m = points.shape()[0];
     check_shape("points", points.shape(), &[m, 3])?;
-    let lines = line_pairs(&from_lines, &to_lines, &normals)?;
+    let lines = line_pairs(&from_lines, &to_lines, &normals, tracked.as_ref())?;
     let pts = points.as_slice()?;
     let params = Params3 { a, b, p };
     let (disp, near) = detached(py, || {
