@@ -10,6 +10,7 @@ neutral / smile picture and a JSON summary of what moved (mm per feature point).
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -121,6 +122,37 @@ def _moved(landmarks: Any, target: np.ndarray, result: Any) -> dict[str, Any]:
     }
 
 
+def face_camera(points: np.ndarray, *, fov: float = 24.0, margin: float = 1.3) -> Any:
+    """A camera that frames the face: it looks at the centroid of the feature points from the
+    head's own forward direction (earlobes' midpoint -> nose tip, so a head off the scanner's axis
+    or turned on it is still seen from the front), at the distance where the points' extent, with
+    ``margin``, fills the vertical field of view."""
+    from .render import Camera
+    from .synthesis.surface import HeadAxis
+    from .synthesis.targets import complete_points
+
+    filled, _ = complete_points(np.asarray(points, dtype=np.float64))
+    axis = HeadAxis.of(filled)
+    face = filled[2:]  # every point but the earlobes
+    c = face.mean(axis=0)
+    spread = float(np.max(np.linalg.norm(face - c, axis=1)))
+    dist = margin * spread / math.tan(math.radians(fov) / 2.0)
+    eye = c + axis.forward * dist
+    return Camera(tuple(eye), tuple(c), fov=fov)
+
+
+def moved_colors(displacement: np.ndarray, vmax: float | None = None) -> tuple[np.ndarray, float]:
+    """(V, 3) uint8 colours of |displacement| (V, 3) mm on a dark-blue -> yellow ramp, and the
+    value (mm) at the top of the ramp."""
+    mag = np.linalg.norm(np.nan_to_num(displacement), axis=-1)
+    top = float(vmax if vmax is not None else max(float(np.percentile(mag, 99.5)), 1e-6))
+    t = np.clip(mag / top, 0.0, 1.0)
+    stops = np.array([[48, 18, 59], [65, 105, 225], [35, 170, 140], [140, 210, 60], [250, 230, 40]])
+    x = np.linspace(0.0, 1.0, len(stops))
+    rgb = np.stack([np.interp(t, x, stops[:, k]) for k in range(3)], axis=-1)
+    return rgb.round().astype(np.uint8), top
+
+
 def run_demo(
     out: Path,
     *,
@@ -138,7 +170,12 @@ def run_demo(
     from .exchange import read_scan, write_gif, write_glb, write_scan, write_texture
     from .landmarks import Landmarks
     from .render import fit_camera, render_mesh, side_by_side
-    from .synthesis import animate, apply_expression, expression_targets
+    from .synthesis import (
+        animate,
+        apply_expression,
+        expression_displacement,
+        expression_targets,
+    )
 
     t0 = time.perf_counter()
     out = Path(out)
@@ -177,14 +214,11 @@ def run_demo(
     files["gif"] = write_gif(frame_imgs, out / f"{expression}_animation.gif", fps=8)
     steps.update()
 
-    front = fit_camera(mesh, azimuth=0.0, size=(360, 300))
-    smile_mesh = mesh.__class__(
-        expr_pts,
-        mesh.triangles,
-        uv=mesh.uv,
-        texture=mesh.texture,
-        triangle_uv=getattr(mesh, "triangle_uv", None),
-    )
+    front = face_camera(landmarks.points()) if landmarks.valid.sum() >= 3 else None
+    if front is None:
+        front = fit_camera(mesh, azimuth=0.0, size=(360, 300))
+    # the result's own mesh: its texture moved with its surface
+    smile_mesh = smiling.to_mesh()
     pic = side_by_side(
         [
             render_mesh(mesh, camera=front, size=(360, 300)),
@@ -194,6 +228,17 @@ def run_demo(
     )
     files["picture"] = out / f"neutral_vs_{expression}.png"
     Image.fromarray(pic).save(files["picture"])
+    # how far each sample of the surface moved (the 3-D field), on the neutral face
+    disp = expression_displacement(scan, landmarks, template, 1.0)
+    colours, top = moved_colors(disp.reshape(-1, 3)[np.asarray(mesh.sample_index)])
+    heat = mesh.__class__(mesh.vertices, mesh.triangles, colors=colours)
+    files["moved"] = out / f"{expression}_moved_mm.png"
+    Image.fromarray(
+        side_by_side(
+            [render_mesh(heat, camera=front, size=(360, 300))],
+            labels=[f"3-D motion, 0 (blue) .. {top:.1f} mm (yellow)"],
+        )
+    ).save(files["moved"])
     files["plot"] = out / f"{expression}_figure3.png"
     plotter = plot_template_png(template, files["plot"])
     steps.update()

@@ -23,6 +23,7 @@ from .api import (
     apply_expression,
     apply_targets,
     ease,
+    expression_displacement,
     expression_targets,
 )
 from .lines import LineSpec, line_set
@@ -36,6 +37,7 @@ __all__ = [
     "apply_expression",
     "apply_targets",
     "ease",
+    "expression_displacement",
     "expression_targets",
     "feature_points",
     "line_set",

@@ -342,6 +342,44 @@ def apply_targets(
     return job.run((intensity, None, None))
 
 
+def expression_displacement(
+    scan: Scan,
+    landmarks: Landmarks,
+    template: ExpressionTemplate,
+    intensity: float = 1.0,
+    *,
+    left: float | None = None,
+    right: float | None = None,
+    **options: Any,
+) -> np.ndarray:
+    """How far, and where to, each sample of the scan's surface moves under ``template``: the
+    3-D displacement the default ``"surface"`` method applies before rasterising (options as
+    :func:`apply_expression`).
+
+    Returns
+    -------
+    ndarray, shape (H, W, 3), float32
+        Millimetres, the scan's axes; 0 where nothing moves, NaN at voids.
+
+    Examples
+    --------
+    >>> import numpy as np, faceexpr
+    >>> scan, lm = faceexpr.datasets.synthetic_head(seed=0)
+    >>> d = faceexpr.synthesis.expression_displacement(scan, lm, faceexpr.templates.load("smile"))
+    >>> d.shape, bool(np.nanmax(np.linalg.norm(d, axis=-1)) > 3.0)
+    ((512, 512, 3), True)
+    """
+    opts = _options("surface", options)
+    job = _Job(scan, landmarks, template, "surface", opts)
+    job.run((intensity, left, right))
+    out = np.zeros(scan.range.shape + (3,), np.float32)
+    out[~np.isfinite(scan.range)] = np.nan
+    assert job.surface is not None and job.surface.last_displacement is not None
+    idx, disp = job.surface.last_displacement
+    out.reshape(-1, 3)[idx] = disp
+    return out
+
+
 def animate(
     scan: Scan,
     landmarks: Landmarks,

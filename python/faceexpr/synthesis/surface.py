@@ -233,6 +233,8 @@ class Surface:
     support_xyz: np.ndarray  # (M, 3) float32 their points
     angular: np.ndarray  # (M,) angular falloff weight
     params: dict
+    # (support indices, (M, 3) float32) of the last synthesis, for expression_displacement
+    last_displacement: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _cosine_fade(x: np.ndarray, inner: float, outer: float) -> np.ndarray:
@@ -364,6 +366,7 @@ def synthesize(
         "dropped_lines": list(surface.lines.dropped),
         "resurface": out[2],
     }
+    surface.last_displacement = (surface.support, disp.astype(np.float32))
     return Scan(out[0], scan.grid, out[1], meta), report
 
 
