@@ -1,4 +1,6 @@
-"""Where the time of expression synthesis goes: the morph kernel vs everything around it.
+"""Where the time of the paper's 2-D synthesis (``method="paper"``) goes: the morph kernel vs the rest.
+
+(The 3-D default is timed beside it in ``benchmarks/synthesis/bench_surface.py``, section G.)
 
     python benchmarks/bench_synthesis.py [--runs 7] [--write benchmarks/RESULTS_synthesis_speed.md]
 
@@ -50,12 +52,12 @@ def main() -> None:
     tpl = templates.load("smile")
     acc: dict[str, float] = defaultdict(float)
     instrument(acc)
-    synthesis.apply_expression(scan, lm, tpl, 1.0)  # warm-up
+    synthesis.apply_expression(scan, lm, tpl, 1.0, method="paper")  # warm-up
     totals, splits = [], []
     for _ in range(args.runs):
         acc.clear()
         t0 = time.perf_counter()
-        synthesis.apply_expression(scan, lm, tpl, 1.0)
+        synthesis.apply_expression(scan, lm, tpl, 1.0, method="paper")
         totals.append(time.perf_counter() - t0)
         splits.append(dict(acc))
     total = statistics.median(totals)
@@ -66,7 +68,7 @@ def main() -> None:
     )
     acc.clear()
     t0 = time.perf_counter()
-    n = sum(1 for _ in synthesis.animate(scan, lm, tpl, frames=30))
+    n = sum(1 for _ in synthesis.animate(scan, lm, tpl, frames=30, method="paper"))
     anim = time.perf_counter() - t0
     anim_k = sum(acc[g] for g in KERNEL)
     lines = [

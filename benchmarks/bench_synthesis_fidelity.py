@@ -28,12 +28,14 @@ from faceexpr.mesh_to_scan import scan_from_mesh
 from faceexpr.synthesis import apply_expression
 
 EXPRESSIONS = ("smile", "happiness", "sadness", "surprise", "fear", "anger", "disgust")
+# The paper's 2-D method (method="paper"); the 3-D default is measured in 3-D by
+# benchmarks/synthesis/bench_surface.py.
 VARIANTS = {
     "no morph": None,
     "plain Beier-Neely (a=1 mm, no falloff, no correction)": dict(
-        a=1.0, falloff_deg=None, correction_radius=None
+        method="paper", a=1.0, falloff_deg=None, correction_radius=None
     ),
-    "faceexpr default": {},
+    "paper method, its defaults": dict(method="paper"),
 }
 
 

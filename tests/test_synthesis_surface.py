@@ -212,6 +212,16 @@ def test_option_errors(head):
         apply_expression(scan, lm, tpl, falloff_deg=(90.0, 10.0))
     with pytest.raises(TypeError, match="intensity"):
         apply_expression(scan, lm, tpl, "1")
+    with pytest.raises(TypeError, match="None"):
+        apply_expression(scan, lm, tpl, a=None)
+    # None turns the paper's falloff and correction off (plain Beier-Neely), as it always did
+    plain = apply_expression(
+        scan, lm, tpl, method="paper", falloff_deg=None, correction_radius=None
+    )
+    assert plain.meta["expression"]["options"]["correction_radius"] is None
+    # the 3-D method without its correction, without its angular falloff
+    bare = apply_expression(scan, lm, tpl, correction_radius=None, falloff_deg=None)
+    assert np.nanmax(np.abs(bare.range - scan.range)) > 1.0
 
 
 def test_same_bits_for_any_thread_count_and_simd_path(tmp_path):

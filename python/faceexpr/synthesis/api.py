@@ -15,6 +15,7 @@ from . import paper, surface
 from .targets import FeaturePoints, feature_points, full_targets, intensities, target_points
 
 __all__ = [
+    "DEFAULT",
     "apply_expression",
     "apply_targets",
     "animate",
@@ -81,19 +82,37 @@ def _check_inputs(scan: Scan, landmarks: Landmarks, template: ExpressionTemplate
     template.check_scheme(landmarks.scheme)
 
 
+class _Default:
+    """The "not given" marker of the synthesis options (None has a meaning: off)."""
+
+    def __repr__(self) -> str:
+        return "DEFAULT"
+
+
+#: Passed for an option, it stands for the method's default (see :data:`DEFAULTS`).
+DEFAULT: Any = _Default()
+
+#: Options that None turns off (the falloff; the correction at the feature points).
+_OFF_WITH_NONE = ("falloff_deg", "correction_radius")
+
+
 def _options(method: str, given: dict[str, Any]) -> dict[str, Any]:
-    """The method's options: its defaults, overridden by the non-None ``given`` ones."""
+    """The method's options: its defaults, overridden by the ``given`` ones that are not DEFAULT."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    allowed = DEFAULTS[method]
-    extra = sorted(k for k, v in given.items() if v is not None and k not in allowed)
-    if extra:
-        raise TypeError(f"method {method!r} takes no option(s) {', '.join(extra)}")
     unknown = sorted(set(given) - set(DEFAULTS["surface"]) - set(DEFAULTS["paper"]))
     if unknown:
         raise TypeError(f"unexpected keyword argument(s): {', '.join(unknown)}")
-    opts = {k: given.get(k) if given.get(k) is not None else v for k, v in allowed.items()}
-    opts["groups"] = tuple(opts["groups"] or ())
+    allowed = DEFAULTS[method]
+    set_ = {k: v for k, v in given.items() if v is not DEFAULT}
+    extra = sorted(k for k in set_ if k not in allowed)
+    if extra:
+        raise TypeError(f"method {method!r} takes no option(s) {', '.join(extra)}")
+    for k, v in set_.items():
+        if v is None and k not in _OFF_WITH_NONE:
+            raise TypeError(f"{k} must not be None (leave it out for the default)")
+    opts = {k: set_.get(k, v) for k, v in allowed.items()}
+    opts["groups"] = tuple(opts["groups"])
     for name in ("a", "b", "p"):
         v = opts[name]
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
@@ -234,14 +253,14 @@ def apply_expression(
     left: float | None = None,
     right: float | None = None,
     method: str = "surface",
-    groups: Sequence[int] | None = None,
-    a: float | None = None,
-    b: float | None = None,
-    p: float | None = None,
-    falloff_deg: tuple[float, float] | None = None,
-    reach_mm: tuple[float, float] | None = None,
-    smoothing: float | None = None,
-    correction_radius: float | None = None,
+    groups: Sequence[int] = DEFAULT,
+    a: float = DEFAULT,
+    b: float = DEFAULT,
+    p: float = DEFAULT,
+    falloff_deg: tuple[float, float] | None = DEFAULT,
+    reach_mm: tuple[float, float] = DEFAULT,
+    smoothing: float = DEFAULT,
+    correction_radius: float | None = DEFAULT,
 ) -> Scan:
     """Give a neutral scan the expression of ``template``.
 
@@ -269,9 +288,10 @@ def apply_expression(
         Line groups of :func:`faceexpr.synthesis.line_set`.
     a, b, p : float, optional
         Beier-Neely parameters (``a`` in mm).
-    falloff_deg : (float, float), optional
+    falloff_deg : (float, float) or None, optional
         The displacement fades from 1 to 0 between these angles (degrees) from the nose: about
-        the head's own vertical axis for ``"surface"``, about the scanner's for ``"paper"``.
+        the head's own vertical axis for ``"surface"``, about the scanner's for ``"paper"``;
+        None: no angular falloff.
     reach_mm : (float, float), optional
         ``"surface"`` only: the field fades to 0 between these distances (mm) from the nearest
         feature line.
@@ -283,7 +303,7 @@ def apply_expression(
         Radius (mm) of the correction at the feature points; ``"surface"``: its Wendland kernel's
         support (None or 0 turns it off); ``"paper"``: its exact correction.
 
-    Defaults of the options are in :data:`faceexpr.synthesis.DEFAULTS` per method.
+    Options left out take the method's default (:data:`faceexpr.synthesis.DEFAULTS`).
 
     Returns
     -------

@@ -262,13 +262,16 @@ def prepare(
     a: float,
     b: float,
     p: float,
-    falloff_deg: tuple[float, float],
+    falloff_deg: tuple[float, float] | None,
     reach_mm: tuple[float, float],
     smoothing: float,
     correction_radius: float | None,
 ) -> Surface:
     """The per-scan part of :func:`synthesize`: head axis, lines, the samples that may move."""
-    f0, f1 = _check_pair("falloff_deg", falloff_deg, 180.0)
+    # no angular falloff: every angle has weight 1 (the reach alone limits the field)
+    f0, f1 = (
+        (180.0, 181.0) if falloff_deg is None else _check_pair("falloff_deg", falloff_deg, 180.0)
+    )
     r0, r1 = _check_pair("reach_mm", reach_mm, 1e4)
     corr = 0.0 if correction_radius is None else correction_radius
     for name, v, lo in (
