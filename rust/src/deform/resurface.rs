@@ -157,7 +157,13 @@ pub fn resurface_into(
         ]
     };
     let is_moved = |k: usize| sub_range[k].is_finite() && displacement[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0);
-    let cells = GridCells::new(&sub, &sub_range, &is_moved);
+    let neutral_point = |k: usize| {
+        let (i, j) = (k / window.n_cols, k % window.n_cols);
+        let (s, c) = trig[j];
+        let r = sub_range[k] as f64;
+        [r * s, sub.height(i as f64), -r * c]
+    };
+    let cells = GridCells::new(&sub, &sub_range, &is_moved, &neutral_point);
     let hits = cells.rasterise(&sub, &moved_point);
     let texel = |k: usize| sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]);
     // one sample of the window: its output radius and colour, and what happened to it
@@ -257,7 +263,12 @@ struct GridCells {
 }
 
 impl GridCells {
-    fn new(sub: &CylGrid, range: &[f32], is_moved: &dyn Fn(usize) -> bool) -> Self {
+    fn new(
+        sub: &CylGrid,
+        range: &[f32],
+        is_moved: &dyn Fn(usize) -> bool,
+        neutral_point: &dyn Fn(usize) -> [f64; 3],
+    ) -> Self {
         let (w, h) = (sub.n_theta, sub.n_height);
         let periodic = sub.is_periodic() && w > 1;
         let n_cells = if periodic { w } else { w.saturating_sub(1) };
@@ -283,7 +294,12 @@ impl GridCells {
                     continue;
                 }
                 for tri in cell_tris {
-                    tris.push([id[tri[0]], id[tri[1]], id[tri[2]]]);
+                    let t = [id[tri[0]], id[tri[1]], id[tri[2]]];
+                    // a skirt across a depth jump (an occlusion edge, the slit between the lips)
+                    // is not surface: a tiny sideways move would let it cover the samples behind
+                    if !is_skirt(t.map(neutral_point)) {
+                        tris.push(t);
+                    }
                 }
             }
         }
@@ -379,6 +395,28 @@ impl GridCells {
             (v + 0.5).floor().clamp(0.0, 255.0) as u8
         })
     }
+}
+
+/// A triangle whose neutral normal is within this cosine of perpendicular to the scanner ray
+/// (about 85 degrees) spans a depth jump between neighbouring rays (an occlusion edge) rather than
+/// surface the scanner saw; the moved mesh leaves it out.
+const SKIRT_COS: f64 = 0.087;
+
+/// True for a triangle (neutral corner positions) seen edge-on by the scanner's rays.
+fn is_skirt(v: [[f64; 3]; 3]) -> bool {
+    let e1 = [v[1][0] - v[0][0], v[1][1] - v[0][1], v[1][2] - v[0][2]];
+    let e2 = [v[2][0] - v[0][0], v[2][1] - v[0][1], v[2][2] - v[0][2]];
+    let n = [
+        e1[1] * e2[2] - e1[2] * e2[1],
+        e1[2] * e2[0] - e1[0] * e2[2],
+        e1[0] * e2[1] - e1[1] * e2[0],
+    ];
+    let (cx, cz) = ((v[0][0] + v[1][0] + v[2][0]) / 3.0, (v[0][2] + v[1][2] + v[2][2]) / 3.0);
+    let (nn, rr) = ((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt(), cx.hypot(cz));
+    if !(nn > 0.0 && rr > 0.0) {
+        return true;
+    }
+    ((n[0] * cx + n[2] * cz) / (nn * rr)).abs() < SKIRT_COS
 }
 
 /// Rows of the window per rayon task of the rasteriser. A band also visits the triangles of the
