@@ -179,10 +179,16 @@ def section_c(model, out: list[str]) -> None:
 
 
 def _moved(result: faceexpr.Scan, neutral: faceexpr.Scan) -> np.ndarray:
-    """3-D distance from every valid sample of ``result`` to the surface of ``neutral``."""
+    """3-D distance from every valid sample of ``result`` to the surface of ``neutral``: its mesh,
+    or its own sample points (an isolated sample belongs to no mesh triangle)."""
+    from scipy.spatial import cKDTree
+
     pts = result.points().reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1)]
-    return C.SurfaceDistance(neutral.to_mesh())(pts)
+    own = neutral.points().reshape(-1, 3)
+    own = own[np.isfinite(own).all(axis=1)]
+    to_points, _ = cKDTree(own).query(pts)
+    return np.minimum(C.SurfaceDistance(neutral.to_mesh())(pts), to_points)
 
 
 def section_d(model, heads: int, out: list[str]) -> None:
@@ -225,8 +231,12 @@ def section_e(model, heads: int, out: list[str]) -> None:
     out += [
         "## E. Voids, the back of the head, partial landmark sets (smile, surface method)",
         "",
-        "| case | face RMS mm | face samples lost | back of head (> 90 deg) unchanged | RMS vs full set |",
-        "|---|---:|---:|---|---:|",
+        "'lost' / 'gained': face samples valid before and void after / the reverse (a hole that moves"
+        " with the surface does both); 'lost, moved < 1 mm': lost samples whose own 3-D move was under"
+        " 1 mm; 'vs full set': RMS of the 3-D distance between this result and the full set's.",
+        "",
+        "| case | face RMS mm | lost | gained | lost, moved < 1 mm | back of head (> 90 deg) | vs full set, RMS mm |",
+        "|---|---:|---:|---:|---:|---|---:|",
     ]
     tpl = templates.load("smile")
     w = C.template_weights(model, "smile")
@@ -247,6 +257,12 @@ def section_e(model, heads: int, out: list[str]) -> None:
             before = np.isfinite(scan.range.reshape(-1))[face_idx]
             after = np.isfinite(res.range.reshape(-1))[face_idx]
             lost = float(np.mean(before & ~after)) * 100
+            gained = float(np.mean(~before & after)) * 100
+            move = np.linalg.norm(
+                faceexpr.synthesis.expression_displacement(scan, lm, tpl).reshape(-1, 3)[face_idx],
+                axis=1,
+            )
+            small_lost = int(np.sum(before & ~after & (np.nan_to_num(move, nan=9.0) < 1.0)))
             same = np.array_equal(
                 res.range.reshape(-1)[back].view(np.uint32),
                 scan.range.reshape(-1)[back].view(np.uint32),
@@ -257,8 +273,8 @@ def section_e(model, heads: int, out: list[str]) -> None:
                 else np.zeros(1)
             )
             out.append(
-                f"| {seed} {name} | {e['rms']:.3f} | {lost:.2f} % | {'bit-identical' if same else 'CHANGED'} |"
-                f" {np.sqrt(np.mean(d**2)):.3f} |"
+                f"| {seed} {name} | {e['rms']:.3f} | {lost:.2f} % | {gained:.2f} % | {small_lost} |"
+                f" {'bit-identical' if same else 'CHANGED'} | {np.sqrt(np.mean(d**2)):.3f} |"
             )
             print(out[-1], flush=True)
     out.append("")
