@@ -309,6 +309,10 @@ pub fn eval_points_into(
         return Err(Error::invalid("points", format!("point {} is not finite", k / 3)));
     }
     let inv = 1.0 / radius;
+    if n_values == 3 {
+        eval_points3(centres, coef, inv, points, out);
+        return Ok(());
+    }
     let r2 = radius * radius;
     out.par_chunks_mut(n_values * 64)
         .zip(points.par_chunks(3 * 64))
@@ -327,6 +331,43 @@ pub fn eval_points_into(
             }
         });
     Ok(())
+}
+
+/// Points per block of the three-value evaluation (structure of arrays, branch-free inner loop
+/// over the block's points, so it vectorises).
+const BLOCK3: usize = 64;
+
+/// [`eval_points_into`] for three values per centre (a 3-D displacement), the synthesis case:
+/// blocks of points, centres outer, points inner. `(1 - q)^4 (4 q + 1)` with `1 - q` clamped at 0
+/// is the Wendland function and exactly 0 beyond the support, without a branch.
+fn eval_points3(centres: &[f64], coef: &[f64], inv: f64, points: &[f32], out: &mut [f64]) {
+    out.par_chunks_mut(3 * BLOCK3)
+        .zip(points.par_chunks(3 * BLOCK3))
+        .for_each(|(o, pts)| {
+            let n = pts.len() / 3;
+            let (mut x, mut y, mut z) = ([0.0f64; BLOCK3], [0.0f64; BLOCK3], [0.0f64; BLOCK3]);
+            for (k, p) in pts.chunks_exact(3).enumerate() {
+                (x[k], y[k], z[k]) = (p[0] as f64, p[1] as f64, p[2] as f64);
+            }
+            let (mut a0, mut a1, mut a2) = ([0.0f64; BLOCK3], [0.0f64; BLOCK3], [0.0f64; BLOCK3]);
+            let (x, y, z) = (&x[..n], &y[..n], &z[..n]);
+            let (s0, s1, s2) = (&mut a0[..n], &mut a1[..n], &mut a2[..n]);
+            for (c, ck) in centres.chunks_exact(3).zip(coef.chunks_exact(3)) {
+                for k in 0..n {
+                    let d2 = (x[k] - c[0]).powi(2) + (y[k] - c[1]).powi(2) + (z[k] - c[2]).powi(2);
+                    let q = d2.sqrt() * inv;
+                    let t = (1.0 - q).max(0.0);
+                    let t2 = t * t;
+                    let w = t2 * t2 * (4.0 * q + 1.0);
+                    s0[k] += w * ck[0];
+                    s1[k] += w * ck[1];
+                    s2[k] += w * ck[2];
+                }
+            }
+            for k in 0..n {
+                o[k * 3..k * 3 + 3].copy_from_slice(&[s0[k], s1[k], s2[k]]);
+            }
+        });
 }
 
 #[cfg(test)]
@@ -359,6 +400,29 @@ mod tests_3d {
             }
         }
         assert_eq!(&out[4..], &[0.0, 0.0]); // beyond the support of every centre
+                                            // the three-value path (blocked) equals the general one
+        let coef3 = [1.0, -2.0, 0.5, 3.0, 2.0, 1.0, 0.25, 0.5, -1.0];
+        let pts3: Vec<f32> = (0..300).map(|k| ((k * 37) % 101) as f32 * 0.2 - 10.0).collect();
+        let mut fast = vec![0.0; 300];
+        eval_points_into(&centres, &coef3, 3, 12.0, &pts3, &mut fast).unwrap();
+        for (m, p) in pts3.chunks(3).enumerate() {
+            for v in 0..3 {
+                let mut want = 0.0;
+                for (k, c) in centres.chunks(3).enumerate() {
+                    let d =
+                        ((p[0] as f64 - c[0]).powi(2) + (p[1] as f64 - c[1]).powi(2) + (p[2] as f64 - c[2]).powi(2))
+                            .sqrt();
+                    let q = d / 12.0;
+                    let phi = if q < 1.0 {
+                        (1.0 - q).powi(4) * (4.0 * q + 1.0)
+                    } else {
+                        0.0
+                    };
+                    want += phi * coef3[k * 3 + v];
+                }
+                assert!((fast[m * 3 + v] - want).abs() < 1e-12, "{m} {v}");
+            }
+        }
         assert!(eval_points_into(&centres, &coef[1..], 2, 12.0, &pts, &mut out).is_err());
         assert!(eval_points_into(&centres, &coef, 2, 0.0, &pts, &mut out).is_err());
     }
