@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 from PIL import Image
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -77,11 +76,6 @@ def test_simulated_study(tmp_path, data_dir):
     assert rec["recovery_error_mm"]["median"] < 3.0  # marker noise 0.5 mm, 3 subjects
 
 
-# docs/tutorial.md (owned by the docs) still says render.render / save_png / save_gif, which now
-# warn as deprecated; drop this filter when it moves to render_mesh / write_png / write_gif.
-@pytest.mark.filterwarnings(
-    r"ignore:faceexpr\.render\.(render|save_png|save_gif) is deprecated:DeprecationWarning"
-)
 def test_tutorial_code_runs(tmp_path, monkeypatch):
     """The python blocks of docs/tutorial.md, in order, in one namespace (data blocks need the data)."""
     import re
