@@ -22,6 +22,8 @@ stubtest:       ## the hand-written _core.pyi against the built module
 bench:          ## every benchmark (not part of the test run); each writes benchmarks/RESULTS_<topic>.md
 	cargo bench
 	for b in benchmarks/bench_*.py benchmarks/morph/bench_*.py; do $(PY) $$b || exit 1; done
+	$(PY) benchmarks/synthesis/tune_surface.py --write benchmarks/synthesis/TUNING_surface.md
+	$(PY) benchmarks/synthesis/bench_surface.py --write benchmarks/synthesis/RESULTS_surface.md
 
 fmt:            ## apply the formatters (rustfmt, ruff format, ruff's safe fixes)
 	cargo fmt

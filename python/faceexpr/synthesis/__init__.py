@@ -17,6 +17,7 @@ Modules: :mod:`.targets` (feature points snapped onto the surface, partial sets,
 from __future__ import annotations
 
 from .api import (
+    DEFAULT,
     DEFAULTS,
     METHODS,
     animate,
@@ -30,6 +31,7 @@ from .lines import LineSpec, line_set
 from .targets import feature_points, snap_to_surface, target_points
 
 __all__ = [
+    "DEFAULT",
     "DEFAULTS",
     "METHODS",
     "LineSpec",

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..landmarks import SCHEME, Landmarks
 from ..scan import Scan
-from ..study import ExpressionTemplate
+from ..template import ExpressionTemplate
 from . import paper, surface
 from .targets import FeaturePoints, feature_points, full_targets, intensities, target_points
 
@@ -19,6 +19,7 @@ __all__ = [
     "apply_expression",
     "apply_targets",
     "animate",
+    "expression_displacement",
     "expression_targets",
     "ease",
     "METHODS",

@@ -204,7 +204,7 @@ class _Correction:
     scale) of residuals given at the target pixels ``T`` of the feature points, scaled by the
     angular falloff ``weight`` (W,) like the rest of the field: exact at centres inside the
     falloff's inner angle, zero beyond its outer angle and farther than ``radius`` from every
-    centre. The grid evaluation is native (``_core.synth_compose`` / ``synth_add_rbf``).
+    centre. The grid evaluation is native (``_core.synth_compose``).
     """
 
     def __init__(

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..landmarks import RIGID_CODES, SCHEME, Landmarks
 from ..scan import Scan
-from ..study import ExpressionTemplate
+from ..template import ExpressionTemplate
 
 #: Largest distance (mm) a landmark's xyz may lie off the scan's surface before it is refused.
 SNAP_MAX_MM = 20.0

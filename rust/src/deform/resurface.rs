@@ -344,9 +344,6 @@ impl GridCells {
             .ceil() as usize
             + 1;
         let trig = column_trig(sub);
-        if std::env::var_os("FACEEXPR_DEBUG_STRAY").is_some() {
-            eprintln!("stray {stray} tris {} rows {h} cols {w}", self.tris.len());
-        }
         let mut hits = vec![NO_HIT; w * h];
         hits.par_chunks_mut(w * BAND_ROWS).enumerate().for_each(|(b, band)| {
             let b0 = b * BAND_ROWS;
