@@ -21,10 +21,11 @@ are in ``docs/spec/``):
    :class:`ExpressionTemplate`; :mod:`faceexpr.simulate` (a simulated cohort);
    :mod:`faceexpr.templates` (the built-in smile, six basic expressions and single AUs).
 8. **The feature-line morph**: :mod:`faceexpr.morph` (``field``, ``warp``, ``morph``, ``blend``).
-9. **Synthesis**: :func:`apply_expression`, :func:`animate` (:mod:`faceexpr.synthesis`).
+9. **Synthesis**: :func:`apply_expression`, :func:`animate` (:mod:`faceexpr.synthesis`: the 3-D
+   feature-line method by default, the paper's 2-D one as ``method="paper"``).
 10. **Render and export**: :mod:`faceexpr.render` (:func:`render_orbit`, :func:`render_sequence`,
-    :func:`side_by_side`, :func:`save_gif`, :func:`save_mp4`), :mod:`faceexpr.export`
-    (:func:`write_glb` with morph targets, :func:`write_mesh_sequence`).
+    :func:`side_by_side`), :mod:`faceexpr.exchange` (:func:`write_glb` with morph targets,
+    :func:`write_mesh_sequence`, :func:`write_png`, :func:`write_gif`, :func:`write_mp4`).
 
 The ``faceexpr`` command (:mod:`faceexpr.cli`) runs these from a shell.
 """

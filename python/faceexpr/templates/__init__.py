@@ -6,7 +6,7 @@ AU combinations of ``docs/spec/validation.md``) and the single AUs they use (AU1
 AU7, AU9, AU12, AU15, AU16, AU20, AU23, AU26). AU23 (lip tightener) has no ICT shape: it is
 mouthPress_L+R (see :data:`faceexpr.facs.AU_EXTRA`).
 
-Each JSON file is a template in the format of :mod:`faceexpr.study` (numbers rounded to 6 decimals)
+Each JSON file is a template in the format of :mod:`faceexpr.template` (numbers rounded to 6 decimals)
 whose ``provenance`` records the command that made it (``scripts/make_templates.py``), the seed, the
 cohort design, every simulation setting, the ICT Face Model commit and the calibration weight.
 ``reference_head.json`` holds the 42 landmarks of the mean ICT head (derived from the MIT-licensed
