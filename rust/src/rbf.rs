@@ -97,29 +97,7 @@ impl<'a> Kernel<'a> {
     /// Check the arguments: `centres` pairs, `coef` `n * n_values`, all finite, radius and
     /// scale finite and positive. The error names the argument.
     pub fn new(centres: &'a [f64], coef: &'a [f64], n_values: usize, radius: f64, scale: (f64, f64)) -> Result<Self> {
-        if centres.len() % 2 != 0 {
-            return Err(Error::invalid(
-                "centres",
-                format!("length {} is not a multiple of 2", centres.len()),
-            ));
-        }
-        let n = centres.len() / 2;
-        if n_values == 0 || coef.len() != n * n_values {
-            return Err(Error::invalid(
-                "coef",
-                format!(
-                    "has {} values, {n} centres x {n_values} need {}",
-                    coef.len(),
-                    n * n_values
-                ),
-            ));
-        }
-        if !(radius.is_finite() && radius > 0.0) {
-            return Err(Error::invalid(
-                "radius",
-                format!("must be finite and > 0, got {radius}"),
-            ));
-        }
+        check_centres(centres, 2, coef, n_values, radius)?;
         if !(scale.0.is_finite() && scale.0 > 0.0 && scale.1.is_finite() && scale.1 > 0.0) {
             return Err(Error::invalid(
                 "pixel_scale",
@@ -257,25 +235,16 @@ mod tests {
     }
 }
 
-/// Evaluate `sum_k phi(|X - c_k| / radius) coef[k, :]` at 3-D `points` (`M * 3`, f32) into `out`
-/// (`M * n_values`, f64): the smooth correction of 3-D synthesis. `centres` is `n * 3`, `coef`
-/// `n * n_values`. With `coef` the identity (`n_values = n`) at the centres themselves, `out` is
-/// the kernel matrix. Deterministic: each point sums its centres in index order.
-pub fn eval_points_into(
-    centres: &[f64],
-    coef: &[f64],
-    n_values: usize,
-    radius: f64,
-    points: &[f32],
-    out: &mut [f64],
-) -> Result<()> {
-    if centres.len() % 3 != 0 || centres.is_empty() {
+/// The shared argument checks: `centres` of `dim` coordinates each, `coef` `n * n_values`, the
+/// radius finite and positive. The error names the argument.
+fn check_centres(centres: &[f64], dim: usize, coef: &[f64], n_values: usize, radius: f64) -> Result<()> {
+    if centres.len() % dim != 0 {
         return Err(Error::invalid(
             "centres",
-            format!("need n * 3 > 0 values, got {}", centres.len()),
+            format!("length {} is not a multiple of {dim}", centres.len()),
         ));
     }
-    let n = centres.len() / 3;
+    let n = centres.len() / dim;
     if n_values == 0 || coef.len() != n * n_values {
         return Err(Error::invalid(
             "coef",
@@ -292,6 +261,25 @@ pub fn eval_points_into(
             format!("must be finite and > 0, got {radius}"),
         ));
     }
+    Ok(())
+}
+
+/// Evaluate `sum_k phi(|X - c_k| / radius) coef[k, :]` at 3-D `points` (`M * 3`, f32) into `out`
+/// (`M * n_values`, f64): the smooth correction of 3-D synthesis. `centres` is `n * 3`, `coef`
+/// `n * n_values`. With `coef` the identity (`n_values = n`) at the centres themselves, `out` is
+/// the kernel matrix. Deterministic: each point sums its centres in index order.
+pub fn eval_points_into(
+    centres: &[f64],
+    coef: &[f64],
+    n_values: usize,
+    radius: f64,
+    points: &[f32],
+    out: &mut [f64],
+) -> Result<()> {
+    if centres.is_empty() {
+        return Err(Error::invalid("centres", "need at least one centre"));
+    }
+    check_centres(centres, 3, coef, n_values, radius)?;
     if centres.iter().chain(coef).any(|v| !v.is_finite()) {
         return Err(Error::invalid("centres", "centres and coefficients must be finite"));
     }
