@@ -36,7 +36,7 @@ import numpy as np
 
 from .. import _core
 from ..landmarks import SCHEME
-from ..scan import Scan
+from ..scan import CylGrid, Scan
 from .lines import line_set, line_table
 from .targets import _surface_normal
 
@@ -237,6 +237,18 @@ class Surface:
     last_displacement: tuple[np.ndarray, np.ndarray] | None = None
 
 
+def _points_of_rows(scan: Scan, y_lo: float, y_hi: float) -> tuple[np.ndarray, int]:
+    """Points (n, 3) of the rows whose heights lie in [y_lo, y_hi] (native decoding of just those
+    rows), and the flat sample index of the first one."""
+    g = scan.grid
+    H = g.n_height
+    r0 = int(np.clip(math.floor((H - 1) - (y_hi - g.y0) / g.dy), 0, H - 1))
+    r1 = int(np.clip(math.ceil((H - 1) - (y_lo - g.y0) / g.dy), r0, H - 1))
+    rows = CylGrid(g.n_theta, r1 - r0 + 1, g.dtheta, g.dy, g.theta0, g.y0 + (H - 1 - r1) * g.dy)
+    band = np.ascontiguousarray(scan.range[r0 : r1 + 1], dtype=np.float32)
+    return _core.points(band, rows.as_tuple()).reshape(-1, 3), r0 * g.n_theta
+
+
 def _cosine_fade(x: np.ndarray, inner: float, outer: float) -> np.ndarray:
     """1 below ``inner``, 0 beyond ``outer``, a half cosine between."""
     t = np.clip((x - inner) / (outer - inner), 0.0, 1.0)
@@ -287,21 +299,22 @@ def prepare(
     lines = build_lines(scan, points, axis, groups)
     if not lines.tracked.any():
         raise ValueError("no muscle line is left (every one has a missing point)")
-    xyz = scan.points().reshape(-1, 3)
-    # the box of the moving lines grown by the reach holds every sample that can move
+    # the box of the moving lines grown by the reach holds every sample that can move; only the
+    # rows of its heights are decoded to points
     seg = lines.segments(points)[lines.tracked].reshape(-1, 3)
     lo_b, hi_b = seg.min(0) - r1, seg.max(0) + r1
+    xyz, first = _points_of_rows(scan, float(lo_b[1]), float(hi_b[1]))
     near = np.flatnonzero(np.all((xyz >= lo_b) & (xyz <= hi_b), axis=1))  # NaN compares False
     ang = axis.angle(xyz[near])
     front = ang < math.radians(f1)
-    support, ang = near[front], ang[front]
+    local, ang = near[front], ang[front]
     return Surface(
         scan,
         points,
         axis,
         lines,
-        support,
-        np.ascontiguousarray(xyz[support], dtype=np.float32),
+        local + first,
+        np.ascontiguousarray(xyz[local], dtype=np.float32),
         _cosine_fade(ang, math.radians(f0), math.radians(f1)),
         dict(
             a=float(a),
