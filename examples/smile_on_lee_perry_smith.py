@@ -5,7 +5,7 @@ Needs ``lee-perry-smith/LeePerrySmith.glb`` and ``mediapipe-canonical/canonical_
 
 1. **Scale and landmarks from MediaPipe's canonical face**: the 468-vertex canonical model (cm,
    about life size) is fitted onto the mesh by similarity ICP
-   (:func:`faceexpr.mediapipe.align_canonical`); the fit's scale gives the mesh's units (the file is
+   (:func:`faceexpr.facemesh.align_canonical`); the fit's scale gives the mesh's units (the file is
    not in metres: its head is 3.3 units wide) under the assumption that the head is as large as
    the canonical face, and the fitted vertices are the MediaPipe points on this face.
 2. **Cylindrical scan**: the head (above the chin, shoulders below are cut by the grid) through
@@ -14,7 +14,7 @@ Needs ``lee-perry-smith/LeePerrySmith.glb`` and ``mediapipe-canonical/canonical_
    ``(col, row)``; the radius comes from the scan, which is the nearest-surface step along the
    scanner's ray), mapped through the scheme (not mirrored: the canonical model has the subject's
    right at -x like faceexpr); nose tip and earlobes by the range-image rules of
-   :mod:`faceexpr.mediapipe`.
+   :mod:`faceexpr.facemesh`.
 4. The smile at intensity 1, front renders and the mouth-corner numbers.
 
     python examples/smile_on_lee_perry_smith.py --out out/lps [--small]
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import faceexpr as fx
 import numpy as np
-from faceexpr import mediapipe as mp
+from faceexpr import facemesh as mp
 from faceexpr import render as fr
 from faceexpr.synthesis import apply_expression
 

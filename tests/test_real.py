@@ -8,7 +8,7 @@ import math
 import faceexpr as fx
 import numpy as np
 import pytest
-from faceexpr import mediapipe as fmp
+from faceexpr import facemesh as fmp
 from faceexpr.synthesis import apply_expression
 
 

@@ -11,7 +11,7 @@ and Its Application to Facial Expression Animation".
 from . import (
     datasets,
     export,
-    mediapipe,  # MediaPipe FaceMesh -> 42-point scheme, earlobe/nose-tip rules
+    facemesh,  # MediaPipe FaceMesh -> 42-point scheme, earlobe/nose-tip rules
     morph,
     render,
     simulate,
@@ -19,6 +19,7 @@ from . import (
     templates,
 )
 from ._core import FormatError, __version__
+from .detect import detect_landmarks
 from .export import write_glb, write_mesh_sequence
 from .frame import HeadFrame
 
@@ -61,7 +62,8 @@ __all__ = [
     "Study",
     "ExpressionTemplate",
     "build_template",
-    "mediapipe",
+    "facemesh",
+    "detect_landmarks",
     # morph
     "morph",
     "simulate",
@@ -81,3 +83,13 @@ __all__ = [
     "save_gif",
     "save_mp4",
 ]
+
+
+def __getattr__(name: str) -> object:
+    # faceexpr.mediapipe was renamed faceexpr.facemesh; the old name imports the deprecated alias
+    # module (which warns) only when asked for
+    if name == "mediapipe":
+        import importlib
+
+        return importlib.import_module(".mediapipe", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -26,6 +26,7 @@ from .scan import Mesh, Scan
 __all__ = [
     "data_path",
     "fran",
+    "mediapipe_model",
     "ict_facekit",
     "FaceModel",
     "AU_TO_ICT",
@@ -33,6 +34,7 @@ __all__ = [
     "REGISTRY",
 ]
 
+_MP_ASSETS = "https://storage.googleapis.com/mediapipe-assets/"
 _VTK_DATA = "https://github.com/pyvista/vtk-data/raw/fac96981e106e10fb39c3d97e72e88e3a2c5e2e6/"
 
 #: Downloadable files: path relative to the data folder -> (origin URL, sha256).
@@ -45,6 +47,27 @@ REGISTRY: dict[str, tuple[str, str]] = {
         _VTK_DATA + "fran_cut.ppm",
         "c93926e632a7f731abe6f927f1e5575688527fe22e561057d86b5dd1a0d8d827",
     ),
+    # MediaPipe's face models (Apache-2.0), the files inside the mediapipe 0.10.14 wheel; upstream
+    # serves them from its assets bucket under the same names
+    "mediapipe-models/face_detection_short_range.tflite": (
+        _MP_ASSETS + "face_detection_short_range.tflite",
+        "bbff11cebd1eb27a1e004cae0b0e63ec8c551cbf34a4451148b4908b8db3eca8",
+    ),
+    "mediapipe-models/face_landmark.tflite": (
+        _MP_ASSETS + "face_landmark.tflite",
+        "1055cb9d4a9ca8b8c688902a3a5194311138ba256bcc94e336d8373a5f30c814",
+    ),
+    "mediapipe-models/face_landmark_with_attention.tflite": (
+        _MP_ASSETS + "face_landmark_with_attention.tflite",
+        "e06a804e0144f9929eda782122916b35d60c697c3c9344013ca2bbe76a6ce2b4",
+    ),
+}
+
+#: :func:`mediapipe_model` names -> data files.
+MEDIAPIPE_MODELS: dict[str, str] = {
+    "detector": "mediapipe-models/face_detection_short_range.tflite",
+    "facemesh": "mediapipe-models/face_landmark.tflite",
+    "facemesh_attention": "mediapipe-models/face_landmark_with_attention.tflite",
 }
 
 _PACKAGE_ROOT = (
@@ -151,6 +174,27 @@ def fran() -> Scan:
     scan = _io.read_scan(data_path("fran/fran_cut"), texture=data_path("fran/fran_cut.ppm"))
     scan.meta.setdefault("source", "Fran, Cyberware scan from VTK data (fran_cut + fran_cut.ppm)")
     return scan
+
+
+def mediapipe_model(name: str) -> Path:
+    """Path of a MediaPipe face model file (TensorFlow Lite), fetched and checked like :func:`fran`.
+
+    Parameters
+    ----------
+    name : {"detector", "facemesh", "facemesh_attention"}
+        BlazeFace short range (128 x 128 input), FaceMesh (468 points, 192 x 192), FaceMesh with
+        attention (478 points).
+
+    Raises
+    ------
+    ValueError
+        An unknown name.
+    FileNotFoundError
+        Not found locally and the download failed.
+    """
+    if name not in MEDIAPIPE_MODELS:
+        raise ValueError(f"name must be one of {sorted(MEDIAPIPE_MODELS)}, got {name!r}")
+    return data_path(MEDIAPIPE_MODELS[name])
 
 
 # --- ICT Face Model ------------------------------------------------------------------------------
@@ -444,10 +488,10 @@ def fran_landmarks(scan: Scan | None = None) -> Any:
     From ``fran/fran_mediapipe468.csv`` (MediaPipe run on the upright texture; ``lg``, ``lt``
     fractional Echo grid indices, converted to the scan's ``col = lg``, ``row = NLT - 1 - lt``).
     The unrolled texture is a mirror view of the face, so MediaPipe's sides are swapped
-    (:func:`faceexpr.mediapipe.from_mediapipe` with ``mirrored=True``). The nose tip is the
-    radius maximum near MediaPipe's vertex 4 (:func:`faceexpr.mediapipe.nose_tip_from_range`);
-    the earlobes come from :func:`faceexpr.mediapipe.earlobe_from_range`; ZM1, ZM3 and BUC2 keep
-    the MediaPipe hint (:data:`faceexpr.mediapipe.APPROXIMATE`).
+    (:func:`faceexpr.facemesh.from_mediapipe` with ``mirrored=True``). The nose tip is the
+    radius maximum near MediaPipe's vertex 4 (:func:`faceexpr.facemesh.nose_tip_from_range`);
+    the earlobes come from :func:`faceexpr.facemesh.earlobe_from_range`; ZM1, ZM3 and BUC2 keep
+    the MediaPipe hint (:data:`faceexpr.facemesh.APPROXIMATE`).
 
     Parameters
     ----------
@@ -464,7 +508,7 @@ def fran_landmarks(scan: Scan | None = None) -> Any:
     ValueError
         A point on a void of the range image (naming it).
     """
-    from . import mediapipe as mp
+    from . import facemesh as mp
     from .landmarks import Landmarks, lookup
 
     if scan is None:
@@ -479,7 +523,7 @@ def fran_landmarks(scan: Scan | None = None) -> Any:
     lm = Landmarks.from_image(
         face,
         meta={
-            "source": "fran_mediapipe468.csv (MediaPipe FaceMesh 0.10.14) via faceexpr.mediapipe",
+            "source": "fran_mediapipe468.csv (MediaPipe FaceMesh 0.10.14) via faceexpr.facemesh",
             "approximate": list(mp.APPROXIMATE),
         },
     )

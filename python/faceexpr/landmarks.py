@@ -239,6 +239,13 @@ class Landmarks:
         lm.xyz[:] = a
         return lm
 
+    @classmethod
+    def detect(cls, scan_or_mesh: Any, **kwargs: Any) -> Landmarks:
+        """Find the 42 points automatically: :func:`faceexpr.detect.detect_landmarks`."""
+        from .detect import detect_landmarks
+
+        return detect_landmarks(scan_or_mesh, **kwargs)
+
     # -- queries ------------------------------------------------------------------------------
     @property
     def has_xyz(self) -> np.ndarray:

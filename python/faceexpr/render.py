@@ -260,6 +260,50 @@ def _as_mesh(mesh: Any) -> Mesh:
     raise TypeError(f"mesh must be a faceexpr.Mesh (or have .to_mesh()), got {type(mesh).__name__}")
 
 
+def _per_corner_uv(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    normals: np.ndarray | None,
+    uv: np.ndarray | None,
+    triangle_uv: np.ndarray,
+    texture: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
+    """Honour per-corner uv with the native per-vertex sampler, which clamps at the texture's edges.
+
+    A scan's seam triangles share vertices with both ends of the texture; their per-corner uv runs
+    past ``u = 1`` (a repeating sampler). Each triangle whose corners disagree with the vertex uv
+    gets its own copies of its three vertices carrying the per-corner uv, and the texture is widened
+    by wrapping as many columns as the uv run past either edge, with u rescaled to match, so the
+    clamping sampler reads what a repeating one would. Triangle order is kept: a triangle buffer
+    still indexes the caller's triangles.
+    """
+    tri = np.asarray(triangles, dtype=np.int64)
+    tuv = np.asarray(triangle_uv, dtype=np.float64)
+    vuv = np.zeros((len(vertices), 2)) if uv is None else np.asarray(uv, dtype=np.float64)
+    bad = np.flatnonzero(np.abs(tuv - vuv[tri]).max(axis=(1, 2)) > 1e-6)
+    out_uv = vuv
+    if bad.size:
+        new = len(vertices) + np.arange(3 * bad.size).reshape(-1, 3)
+        old = tri[bad].ravel()
+        vertices = np.concatenate([vertices, vertices[old]])
+        if normals is not None:
+            normals = np.concatenate([normals, normals[old]])
+        out_uv = np.concatenate([vuv, tuv[bad].reshape(-1, 2)])
+        tri = tri.copy()
+        tri[bad] = new
+    w = texture.shape[1]
+    u = out_uv[:, 0]
+    left = int(min(w, math.ceil(max(0.0, -float(u.min())) * w) + 1)) if u.min() < 0 else 0
+    right = int(min(w, math.ceil(max(0.0, float(u.max()) - 1.0) * w) + 1)) if u.max() > 1 else 0
+    if left or right:
+        parts = ([texture[:, w - left :]] if left else []) + [texture]
+        parts += [texture[:, :right]] if right else []
+        texture = np.ascontiguousarray(np.concatenate(parts, axis=1))
+        out_uv = out_uv.copy()
+        out_uv[:, 0] = (u * w + left) / (w + left + right)
+    return vertices, tri, normals, out_uv, texture
+
+
 def render_buffers(
     mesh: Mesh,
     *,
@@ -308,12 +352,18 @@ def render_buffers(
             raise ValueError(f"{name} must be finite, got {val}")
     if isinstance(grey, bool) or not isinstance(grey, (int, np.integer)) or not 0 <= grey <= 255:
         raise ValueError(f"grey must be an int in 0..255, got {grey!r}")
-    texture = mesh.texture if (mesh.texture is not None and mesh.uv is not None) else None
+    has_uv = mesh.uv is not None or mesh.triangle_uv is not None
+    texture = mesh.texture if (mesh.texture is not None and has_uv) else None
     normals = mesh.normals
     if normals is None and smooth and len(mesh.triangles):
         from .export import vertex_normals
 
         normals = vertex_normals(mesh.vertices, mesh.triangles)
+    vertices, triangles, uv = mesh.vertices, mesh.triangles, mesh.uv
+    if texture is not None and mesh.triangle_uv is not None:
+        vertices, triangles, normals, uv, texture = _per_corner_uv(
+            vertices, triangles, normals, uv, mesh.triangle_uv, texture
+        )
     near = camera.near if camera.near is not None else 0.01 * camera.distance
 
     # Mesh normalises on construction, but its fields may have been reassigned since: settle dtype
@@ -322,10 +372,10 @@ def render_buffers(
         return None if a is None else np.ascontiguousarray(a, dtype=dtype)
 
     img, depth, tri = _core.render_mesh(
-        c(mesh.vertices, np.float32),
-        c(mesh.triangles, np.int32),
+        c(vertices, np.float32),
+        c(triangles, np.int32),
         c(normals, np.float32),
-        c(mesh.uv, np.float32) if texture is not None else None,
+        c(uv, np.float32) if texture is not None else None,
         c(mesh.colors, np.uint8) if texture is None else None,
         c(texture, np.uint8),
         np.ascontiguousarray(camera.view_matrix()),

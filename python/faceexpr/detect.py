@@ -1,0 +1,707 @@
+"""Automatic landmarks: a scan or head mesh in, the 42 feature points out (:func:`detect_landmarks`).
+
+The procedure (issue 15):
+
+1. **Find the face.** The head is rendered by the project's own renderer from 8 directions around
+   its vertical axis (found from the geometry: the median centre of the horizontal sections, so a
+   head off the scanner axis or a face across the seam makes no difference), on a 4x coarser copy
+   of the scan for speed, and MediaPipe's BlazeFace detector scores each view. The best view gives
+   the first face crop.
+2. **Frontal view, refined.** MediaPipe FaceMesh (468 points) runs on a 192 x 192 render whose
+   camera looks along the face's own normal (the plane of the face oval of the previous pass),
+   centred on the previous pass's points and framed 1.5 x their extent, as MediaPipe's tracker
+   re-crops. Textured scans render with their texture, others in grey with a head light.
+3. **Back onto the surface exactly.** Each 2-D point becomes a camera ray; the renderer's triangle
+   buffer names the triangles around that pixel and an exact ray-triangle intersection gives the
+   3-D surface point, whose scan ``(col, row)`` comes from :meth:`faceexpr.Scan.locate`. A ray that
+   hits nothing (the face's silhouette) leaves the point missing.
+4. **The scheme.** MediaPipe vertices for the points that have one (:mod:`faceexpr.facemesh`); the
+   nose tip as the surface point most prominent along the face normal near MediaPipe's vertex 4;
+   the earlobes by :func:`faceexpr.facemesh.earlobe_from_range` on a head-centred re-scan (so the
+   rule's angles are the head's own, whatever the scanner axis); the stomion from the mean of the
+   inner-lip midpoints 13 and 14.
+5. **Quality control.** The FaceMesh presence score of the last pass is ``meta["face_score"]``;
+   below :data:`NO_FACE_SCORE` there is no face and a :class:`ValueError` says so with the score;
+   below :data:`WARN_FACE_SCORE`, with a head turned more than :data:`MAX_TURN_DEG` from the
+   view, or with a reference point missing, a :class:`DetectionWarning`. :func:`qc_picture` draws
+   the codes on the frontal render and on the unrolled texture.
+
+The runtime is LiteRT (``ai-edge-litert``, the extra ``faceexpr[landmarks]``); the model files come
+from :func:`faceexpr.datasets.mediapipe_model` (local data folder first, else a checked download).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import facemesh as fm
+from .landmarks import SCHEME, Landmarks
+from .scan import CylGrid, Mesh, Scan
+
+__all__ = [
+    "DetectionWarning",
+    "MAX_TURN_DEG",
+    "NO_FACE_SCORE",
+    "WARN_FACE_SCORE",
+    "detect_landmarks",
+    "qc_picture",
+]
+
+#: FaceMesh presence (sigmoid of its face flag) below which there is no face: a ValueError.
+NO_FACE_SCORE = 0.5
+#: Presence below which the points are returned with a :class:`DetectionWarning`. Measured
+#: (benchmarks/RESULTS_landmarks.md): untextured ICT heads and Fran score > 0.99 on their last pass.
+WARN_FACE_SCORE = 0.9
+#: BlazeFace score below which a search view holds no face (MediaPipe's own default, 0.5).
+DETECT_SCORE = 0.5
+#: The face normal may be this far from the final camera direction before a warning.
+MAX_TURN_DEG = 30.0
+
+# The face oval of MediaPipe FaceMesh (FACEMESH_FACE_OVAL, in ring order): its plane's normal is the
+# direction the face looks.
+_OVAL = (
+    10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400, 377,
+    152, 148, 176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109,
+)  # fmt: skip
+# Mirror pairs of FaceMesh points (subject's right, left) away from the silhouette: eye corners,
+# lids, brows, alae, mouth corners, cheeks.
+_PAIRS_R = (33, 133, 159, 145, 70, 105, 48, 64, 61, 205, 50, 118, 93, 132)
+_PAIRS_L = (263, 362, 386, 374, 300, 334, 278, 294, 291, 425, 280, 347, 323, 361)
+_EYE_R_OUT, _EYE_L_OUT = 33, 263  # MediaPipe's eye-line points (its ROI rotation uses them too)
+_CROP = 192  # FaceMesh input side
+_SUPER = 2  # the crop is rendered at 2x and averaged down: anti-aliasing, finer triangle buffer
+_CAM_DIST = 600.0  # mm: a portrait's distance; the perspective is that of a photo
+
+
+class DetectionWarning(UserWarning):
+    """The landmarks were found but something is doubtful (low face score, turned head, a missing reference)."""
+
+
+# --- runtime --------------------------------------------------------------------------------------
+
+
+def _interpreter_class() -> Any:
+    try:
+        from ai_edge_litert.interpreter import Interpreter
+    except ImportError as e:  # ModuleNotFoundError is a subclass: keep its type for the caller
+        raise type(e)(
+            "automatic landmarks need the LiteRT runtime: pip install 'faceexpr[landmarks]' "
+            "(it brings ai-edge-litert)"
+        ) from e
+    return Interpreter
+
+
+@functools.lru_cache(maxsize=4)
+def _model(name: str, threads: int) -> Any:
+    from .datasets import mediapipe_model
+
+    it = _interpreter_class()(model_path=str(mediapipe_model(name)), num_threads=threads)
+    it.allocate_tensors()
+    return it
+
+
+def _run(name: str, x: np.ndarray, threads: int) -> list[np.ndarray]:
+    it = _model(name, threads)
+    it.set_tensor(it.get_input_details()[0]["index"], x)
+    it.invoke()
+    return [it.get_tensor(d["index"]) for d in it.get_output_details()]
+
+
+@functools.lru_cache(maxsize=1)
+def _anchors() -> np.ndarray:
+    """BlazeFace short-range SSD anchors (896, 2): centres in [0, 1] (MediaPipe's anchor options:
+    strides 8, 16, 16, 16 on 128 px; 2 anchors per cell at stride 8, 6 at stride 16; fixed size)."""
+    out = []
+    for stride, per_cell in ((8, 2), (16, 6)):
+        n = 128 // stride
+        y, x = np.mgrid[0:n, 0:n]
+        c = np.stack([(x + 0.5) / n, (y + 0.5) / n], axis=-1).reshape(-1, 1, 2)
+        out.append(np.repeat(c, per_cell, axis=1).reshape(-1, 2))
+    return np.concatenate(out)
+
+
+def _blazeface(img: np.ndarray, threads: int) -> tuple[float, np.ndarray, np.ndarray]:
+    """Best face of a 128 x 128 RGB image: (score, box (cx, cy, w, h), keypoints (6, 2)) in pixels."""
+    x = (img.astype(np.float32) / 127.5 - 1.0)[None]
+    outs = _run("detector", x, threads)
+    reg = next(o for o in outs if o.shape[-1] == 16)[0]
+    cls = next(o for o in outs if o.shape[-1] == 1)[0, :, 0]
+    score = 1.0 / (1.0 + np.exp(-np.clip(cls.astype(np.float64), -100, 100)))
+    k = int(np.argmax(score))
+    a = _anchors()[k] * 128.0
+    r = reg[k]
+    box = np.array([a[0] + r[0], a[1] + r[1], r[2], r[3]], dtype=np.float64)
+    kp = a + r[4:16].reshape(6, 2)
+    return float(score[k]), box, kp.astype(np.float64)
+
+
+def _facemesh(img: np.ndarray, threads: int) -> tuple[np.ndarray, float]:
+    """468 points (x, y in crop pixels, z) and the face presence score of a 192 x 192 RGB crop."""
+    x = (img.astype(np.float32) / 255.0)[None]
+    outs = _run("facemesh", x, threads)
+    pts = next(o for o in outs if o.size == 1404).reshape(468, 3).astype(np.float64)
+    flag = float(next(o for o in outs if o.size == 1).ravel()[0])
+    return pts, 1.0 / (1.0 + math.exp(-max(-100.0, min(100.0, flag))))
+
+
+# --- views and rays -------------------------------------------------------------------------------
+
+
+@dataclass
+class _View:
+    """A square pinhole view: camera at ``target + dist * back``, ``size_mm`` across at the target."""
+
+    target: np.ndarray
+    back: np.ndarray  # unit, from the target toward the camera
+    up: np.ndarray
+    size_mm: float
+    px: int
+    dist: float = _CAM_DIST
+    image: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    tri: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+
+    def camera(self) -> Any:
+        from .render import Camera
+
+        fov = math.degrees(2.0 * math.atan(0.5 * self.size_mm / self.dist))
+        eye = self.target + self.dist * self.back
+        return Camera(tuple(eye), tuple(self.target), tuple(self.up), fov)
+
+    def axes(self) -> np.ndarray:
+        return np.asarray(self.camera().axes())
+
+    def render(self, mesh: Mesh) -> _View:
+        from .render import render_buffers
+
+        self.image, _, self.tri = render_buffers(
+            mesh, camera=self.camera(), size=(self.px, self.px), background=0
+        )
+        return self
+
+    def rays(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World ray origins and unit directions through screen points ``xy`` (N, 2), pixels of this view."""
+        R = self.axes()
+        focal = 0.5 * self.px / (0.5 * self.size_mm / self.dist)
+        d = np.stack(
+            [
+                (xy[:, 0] - 0.5 * self.px) / focal,
+                -(xy[:, 1] - 0.5 * self.px) / focal,
+                -np.ones(len(xy)),
+            ],
+            axis=-1,
+        )
+        d = d @ R
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        return np.broadcast_to(self.target + self.dist * self.back, d.shape), d
+
+    def project(self, p: np.ndarray) -> np.ndarray:
+        """Screen pixels (N, 2) of world points (N, 3)."""
+        R = self.axes()
+        c = (p - (self.target + self.dist * self.back)) @ R.T
+        focal = 0.5 * self.px / (0.5 * self.size_mm / self.dist)
+        return np.stack(
+            [0.5 * self.px + focal * c[:, 0] / -c[:, 2], 0.5 * self.px - focal * c[:, 1] / -c[:, 2]],
+            axis=-1,
+        )
+
+
+def _surface_points(
+    view: _View, mesh: Mesh, xy: np.ndarray, reach: int = 2, grow: bool = True
+) -> np.ndarray:
+    """Exact surface points (N, 3) under screen points ``xy`` (pixels of ``view``), NaN where none.
+
+    The triangle buffer names the triangles visible in the ``(2 reach + 1)^2`` pixels around each
+    point; each ray is intersected with all of them (Moller-Trumbore) and the nearest hit wins, so
+    a point between two pixels still lands on the triangle it is really over.
+    """
+    n = len(xy)
+    out = np.full((n, 3), np.nan)
+    if n == 0:
+        return out
+    h, w = view.tri.shape
+    ix = np.floor(xy[:, 0]).astype(np.int64)
+    iy = np.floor(xy[:, 1]).astype(np.int64)
+    off = np.arange(-reach, reach + 1)
+    yy = np.clip(iy[:, None, None] + off[None, :, None], 0, h - 1)
+    xx = np.clip(ix[:, None, None] + off[None, None, :], 0, w - 1)
+    cand = view.tri[yy, xx].reshape(n, -1).astype(np.int64)
+    inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+    cand[~inside] = -1
+    o, d = view.rays(xy)
+    tris = mesh.triangles[np.maximum(cand, 0)]
+    v = mesh.vertices.astype(np.float64)
+    a, b, c = v[tris[..., 0]], v[tris[..., 1]], v[tris[..., 2]]
+    e1, e2 = b - a, c - a
+    dd = d[:, None, :]
+    pv = np.cross(dd, e2)
+    det = np.einsum("nkj,nkj->nk", e1, pv)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+        tv = o[:, None, :] - a
+        u = np.einsum("nkj,nkj->nk", tv, pv) * inv
+        qv = np.cross(tv, e1)
+        vv = np.einsum("nkj,nkj->nk", dd, qv) * inv
+        t = np.einsum("nkj,nkj->nk", e2, qv) * inv
+    eps = 1e-9
+    ok = (cand >= 0) & (np.abs(det) > 1e-12) & (u >= -eps) & (vv >= -eps) & (u + vv <= 1 + eps)
+    ok &= t > 0
+    t = np.where(ok, t, np.inf)
+    k = np.argmin(t, axis=1)
+    tk = t[np.arange(n), k]
+    hit = np.isfinite(tk)
+    out[hit] = o[hit] + tk[hit, None] * d[hit]
+    miss = np.flatnonzero(~hit & (cand >= 0).any(axis=1))
+    if miss.size and grow:
+        # triangles thinner than a pixel can hide between pixel centres: try every triangle that
+        # shares a vertex with a visible candidate (still an exact intersection)
+        for i in miss:
+            ring = _ring(mesh, np.unique(cand[i][cand[i] >= 0]))
+            out[i] = _intersect_one(o[i], d[i], v, mesh.triangles[ring])
+    return out
+
+
+def _ring(mesh: Mesh, tris: np.ndarray) -> np.ndarray:
+    """Triangles sharing a vertex with ``tris`` (vertex -> triangle incidence, cached on the mesh)."""
+    inc = getattr(mesh, "_faceexpr_incidence", None)
+    if inc is None:
+        t = np.asarray(mesh.triangles, dtype=np.int64).ravel()
+        order = np.argsort(t, kind="stable")
+        start = np.searchsorted(t[order], np.arange(len(mesh.vertices) + 1))
+        inc = (order // 3, start)
+        object.__setattr__(mesh, "_faceexpr_incidence", inc)
+    tri_of, start = inc
+    verts = np.unique(np.asarray(mesh.triangles)[tris].ravel())
+    return np.unique(np.concatenate([tri_of[start[q] : start[q + 1]] for q in verts]))
+
+
+def _intersect_one(o: np.ndarray, d: np.ndarray, v: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Nearest exact hit of one ray on triangles ``tris`` (K, 3), NaN when it misses them all."""
+    a, b, c = v[tris[:, 0]], v[tris[:, 1]], v[tris[:, 2]]
+    e1, e2 = b - a, c - a
+    pv = np.cross(d, e2)
+    det = (e1 * pv).sum(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+        tv = o - a
+        u = (tv * pv).sum(1) * inv
+        qv = np.cross(tv, e1)
+        vv = (qv * d).sum(1) * inv
+        t = (e2 * qv).sum(1) * inv
+    eps = 1e-9
+    ok = (np.abs(det) > 1e-12) & (u >= -eps) & (vv >= -eps) & (u + vv <= 1 + eps) & (t > 0)
+    if not ok.any():
+        return np.full(3, np.nan)
+    return o + float(t[ok].min()) * d
+
+
+def _downsample(img: np.ndarray, s: int) -> np.ndarray:
+    if s == 1:
+        return img
+    h, w = img.shape[0] // s, img.shape[1] // s
+    return np.rint(img.reshape(h, s, w, s, 3).astype(np.float32).mean(axis=(1, 3))).astype(np.uint8)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def _lateral(p3: np.ndarray) -> np.ndarray | None:
+    """Unit mean direction from the face's right to its left over mirror pairs of FaceMesh points."""
+    a, b = p3[list(_PAIRS_R)], p3[list(_PAIRS_L)]
+    ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+    if ok.sum() < 4:
+        return None
+    d = b[ok] - a[ok]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return _unit(d.mean(axis=0))
+
+
+def _oval_normal(p3: np.ndarray, toward: np.ndarray) -> np.ndarray | None:
+    """Unit normal of the best plane through the face oval's surface points, on ``toward``'s side."""
+    q = p3[list(_OVAL)]
+    q = q[np.isfinite(q).all(axis=1)]
+    if len(q) < 12:
+        return None
+    n = np.linalg.svd(q - q.mean(0))[2][2]
+    return n if n @ toward > 0 else -n
+
+
+# --- the scan the rules run on --------------------------------------------------------------------
+
+
+def _coarse(scan: Scan, k: int) -> Scan:
+    """Every k-th sample in both directions (texture too): a cheap copy for the face search."""
+    g = scan.grid
+    r = scan.range[::k, ::k]
+    h2 = r.shape[0]
+    y0 = g.y0 + (g.n_height - 1) * g.dy - (h2 - 1) * k * g.dy
+    g2 = CylGrid(r.shape[1], h2, g.dtheta * k, g.dy * k, g.theta0, y0)
+    tex = None if scan.texture is None else scan.texture[::k, ::k]
+    return Scan(np.ascontiguousarray(r), g2, None if tex is None else np.ascontiguousarray(tex))
+
+
+def _head_axis(points: np.ndarray) -> np.ndarray:
+    """(x, z) of the head's vertical axis: the median centre of the horizontal sections.
+
+    Sections are the rows of the points image; each section's centre is the mean of its valid
+    samples (a closed ring around the head weighs each side alike, so a head off the scanner axis
+    moves the centre with it).
+    """
+    p = points.reshape(points.shape[0], -1, 3)
+    ok = np.isfinite(p).all(axis=2)
+    n = ok.sum(axis=1)
+    rows = n >= max(8, int(0.5 * p.shape[1]))  # rings, not scraps at the crown or neck
+    if not rows.any():
+        rows = n > 0
+    if not rows.any():
+        raise ValueError("the scan has no valid samples (an empty scan has no face)")
+    cx = np.array([p[i, ok[i], 0].mean() for i in np.flatnonzero(rows)])
+    cz = np.array([p[i, ok[i], 2].mean() for i in np.flatnonzero(rows)])
+    return np.array([float(np.median(cx)), float(np.median(cz))])
+
+
+# --- the detector ---------------------------------------------------------------------------------
+
+
+def _search(scan: Scan, threads: int, n_views: int = 8) -> tuple[float, _View, np.ndarray]:
+    """BlazeFace over ``n_views`` directions round the head: best score, its view and face box (mm)."""
+    small = _coarse(scan, 4) if min(scan.grid.shape) >= 256 else scan
+    mesh = small.to_mesh()
+    pts = small.points().astype(np.float64)
+    ax = _head_axis(pts)
+    v = mesh.vertices[np.isfinite(mesh.vertices).all(axis=1)].astype(np.float64)
+    if len(mesh.triangles) == 0:
+        raise ValueError("the scan has no surface to render (no face found: face score 0.00)")
+    y_mid = 0.5 * (v[:, 1].min() + v[:, 1].max())
+    centre = np.array([ax[0], y_mid, ax[1]])
+    extent = float(np.ptp(v[:, 1]))
+    best: tuple[float, _View, np.ndarray] | None = None
+    for k in range(n_views):
+        a = 2.0 * math.pi * k / n_views
+        back = np.array([math.sin(a), 0.0, math.cos(a)])
+        view = _View(centre, back, np.array([0.0, 1.0, 0.0]), 1.05 * max(extent, 1.0), 128)
+        view.render(mesh)
+        s, box, kp = _blazeface(view.image, threads)
+        if best is None or s > best[0]:
+            best = (s, view, np.concatenate([box, kp.ravel()]))
+    assert best is not None
+    return best
+
+
+def _first_crop(view: _View, det: np.ndarray, mesh: Mesh) -> _View:
+    """The FaceMesh view from a BlazeFace box: centred on it, 1.5 x its larger side, same direction."""
+    box = det[:4] * 128.0 / view.px if view.px != 128 else det[:4]
+    mpp = view.size_mm / view.px  # mm per pixel on the target plane
+    R = view.axes()
+    c = view.target + R[0] * (box[0] - 0.5 * view.px) * mpp - R[1] * (box[1] - 0.5 * view.px) * mpp
+    # the box centre on the surface (the face is in front of the head's axis plane)
+    hit = _surface_points(view, mesh, box[None, :2])[0] if view.tri is not None else None
+    if hit is not None and np.isfinite(hit).all():
+        c = hit
+    size = 1.5 * max(box[2], box[3]) * mpp
+    return _View(c, view.back.copy(), np.array([0.0, 1.0, 0.0]), float(size), _CROP * _SUPER)
+
+
+def _pass(mesh: Mesh, view: _View, threads: int) -> tuple[np.ndarray, np.ndarray, float]:
+    view.render(mesh)
+    pts, score = _facemesh(_downsample(view.image, _SUPER), threads)
+    xy = pts[:, :2] * (view.px / _CROP)
+    return xy, _surface_points(view, mesh, xy), score
+
+
+def _next_view(view: _View, xy: np.ndarray, p3: np.ndarray) -> _View:
+    """MediaPipe's re-crop from its own points: centre and 1.5 x extent; the camera turns to the
+    face normal and rolls so the eye line is horizontal."""
+    mpp = view.size_mm / view.px
+    R = view.axes()
+    lo, hi = xy.min(0), xy.max(0)
+    cx, cy = 0.5 * (lo + hi)
+    target = view.target + R[0] * (cx - 0.5 * view.px) * mpp - R[1] * (cy - 0.5 * view.px) * mpp
+    size = 1.5 * float(max(hi - lo)) * mpp
+    back = view.back
+    up = np.array([0.0, 1.0, 0.0])
+    lateral = _lateral(p3)
+    if lateral is not None:
+        # the camera stays horizontal (an upright head in a cylindrical scanner) and looks along
+        # the face's mid-sagittal plane, whose normal is the mean right-to-left pair direction
+        f = np.cross(lateral, up)
+        f[1] = 0.0
+        if np.linalg.norm(f) > 1e-6:
+            back = _unit(f)
+            right = lateral - (lateral @ back) * back
+            up = np.cross(back, _unit(right))
+    # keep the crop centre on the surface depth: move the target along the new view ray
+    return _View(target, _unit(back), _unit(up), size, view.px)
+
+
+def _nose_tip(points: np.ndarray, hint: np.ndarray, forward: np.ndarray, window_mm: float = 12.0) -> np.ndarray:
+    """The pronasale: the surface sample most prominent along ``forward`` within ``window_mm`` of the hint."""
+    p = points.reshape(-1, 3)
+    near = np.isfinite(p).all(axis=1)
+    near[near] = np.linalg.norm(p[near] - hint, axis=1) < window_mm
+    if not near.any():
+        return hint
+    q = p[near]
+    return q[int(np.argmax(q @ forward))]
+
+
+def _ear_scan(mesh: Mesh, forward: np.ndarray, centre: np.ndarray, grid: CylGrid) -> tuple[Scan, np.ndarray]:
+    """The head re-scanned about its own vertical axis with the face at theta = pi (``+z``).
+
+    Returns the scan and the 4 x 4 map from its frame back to ``mesh``'s.
+    """
+    from .raster import scan_from_mesh
+
+    yaw = math.atan2(forward[0], forward[2])
+    c, s = math.cos(yaw), math.sin(yaw)
+    # rotate about y by -yaw so that forward -> +z, about the head axis through centre
+    Ry = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+    v = (mesh.vertices.astype(np.float64) - [centre[0], 0.0, centre[2]]) @ Ry.T
+    scan = scan_from_mesh(Mesh(v.astype(np.float32), mesh.triangles), grid, axis=(0.0, 0.0))
+    back = np.eye(4)
+    back[:3, :3] = Ry.T
+    back[:3, 3] = [centre[0], 0.0, centre[2]]
+    return scan, back
+
+
+def _earlobes(
+    mesh: Mesh, scan: Scan, pts: dict[str, np.ndarray], forward: np.ndarray, centre: np.ndarray
+) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """Earlobes by :func:`faceexpr.facemesh.earlobe_from_range` on a head-centred re-scan."""
+    g = scan.grid
+    grid = CylGrid.full_circle(256, g.n_height // 2, 2.0 * g.dy, y0=g.y0 + (g.n_height % 2) * g.dy)
+    es, back = _ear_scan(mesh, forward, centre, grid)
+    fwd = (back[:3, :3].T @ (np.array([pts[c] for c in ("prn", "ch_R", "ch_L")]) - back[:3, 3]).T).T
+    cr = {code: tuple(es.locate(p)[:2]) for code, p in zip(("prn", "ch_R", "ch_L"), fwd)}
+    face = {k: (float(v[0]), float(v[1])) for k, v in cr.items()}
+    out: dict[str, np.ndarray] = {}
+    notes: dict[str, str] = {}
+    for side in ("R", "L"):
+        try:
+            col, row = fm.earlobe_from_range(es, face, side)
+        except ValueError as e:
+            notes[f"obi_{side}"] = str(e)
+            continue
+        r = float(np.ravel(es.sample(np.array([col]), np.array([row])))[0])
+        if not np.isfinite(r):
+            # the rule's point fell off the surface (the lobe hides the attachment): take the
+            # nearest valid sample on that row, toward the face (the visible lobe rim), flagged
+            row_r = es.range[int(round(row))]
+            cols = np.flatnonzero(np.isfinite(row_r))
+            if cols.size == 0:
+                notes[f"obi_{side}"] = "earlobe row is all void"
+                continue
+            dist = np.abs((cols - col + g.n_theta / 2) % es.grid.n_theta - es.grid.n_theta / 2)
+            col = float(cols[int(np.argmin(dist))])
+            r = float(row_r[int(col)])
+            notes[f"obi_{side}"] = "lobe rim (attachment hidden from the scanner)"
+        th = es.grid.theta(col)
+        p = np.array([r * math.sin(th), es.grid.height(row), -r * math.cos(th)])
+        out[f"obi_{side}"] = back[:3, :3] @ p + back[:3, 3]
+    return out, notes
+
+
+def detect_landmarks(
+    scan_or_mesh: Scan | Mesh,
+    *,
+    passes: int = 4,
+    threads: int = 2,
+    grid: CylGrid | None = None,
+    warn: bool = True,
+) -> Landmarks:
+    """Find the 42 landmarks on a cylindrical scan or a head mesh, without hand work.
+
+    Parameters
+    ----------
+    scan_or_mesh : Scan or Mesh
+        A :class:`faceexpr.Scan` (its texture is used when present), or a :class:`faceexpr.Mesh` of a
+        head in millimetres, y up (it is re-scanned on ``grid`` about its own axis first; a mesh in
+        other units must be scaled to mm first).
+    passes : int
+        FaceMesh passes, each re-cropped and re-aimed from the previous one's points (>= 1).
+    threads : int
+        Threads of the LiteRT interpreter (>= 1).
+    grid : CylGrid, optional
+        For a mesh only: the grid it is re-scanned on (default 512 x 512, the mesh's height range).
+    warn : bool
+        Emit :class:`DetectionWarning` for doubtful results (the reasons are in ``meta`` anyway).
+
+    Returns
+    -------
+    Landmarks
+        For a scan: ``image`` (col, row) and ``xyz`` (mm, the exact surface point). For a mesh:
+        ``xyz`` in the mesh's frame (and ``image`` on the re-scan's grid, given in
+        ``meta["grid"]``). A point the scanner did not see stays missing (NaN). ``meta`` holds
+        ``face_score``, ``turn_deg`` (face normal vs. the final view), ``view`` (camera), per point
+        ``source`` and ``confidence``, ``flags`` and ``warnings``.
+
+    Raises
+    ------
+    TypeError
+        ``scan_or_mesh`` is neither a Scan nor a Mesh.
+    ValueError
+        No face: the face score (BlazeFace over all search views, then FaceMesh on the crop) is
+        below :data:`DETECT_SCORE` / :data:`NO_FACE_SCORE`; the message gives the score.
+    ModuleNotFoundError
+        The runtime is missing (``pip install 'faceexpr[landmarks]'``).
+    """
+    if isinstance(passes, bool) or not isinstance(passes, (int, np.integer)) or passes < 1:
+        raise ValueError(f"passes must be an int >= 1, got {passes!r}")
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"threads must be an int >= 1, got {threads!r}")
+    if isinstance(scan_or_mesh, Mesh):
+        return _detect_on_mesh(scan_or_mesh, grid=grid, passes=int(passes), threads=int(threads), warn=warn)
+    if not isinstance(scan_or_mesh, Scan):
+        raise TypeError(f"scan_or_mesh must be a faceexpr.Scan or Mesh, got {type(scan_or_mesh).__name__}")
+    if grid is not None:
+        raise ValueError("grid is for a mesh input only (a scan has its own grid)")
+    return _detect_on_scan(scan_or_mesh, passes=int(passes), threads=int(threads), warn=warn)
+
+
+def _detect_on_mesh(mesh: Mesh, *, grid: CylGrid | None, passes: int, threads: int, warn: bool) -> Landmarks:
+    from .raster import scan_from_mesh
+
+    v = mesh.vertices[np.isfinite(mesh.vertices).all(axis=1)].astype(np.float64)
+    if len(v) == 0 or len(mesh.triangles) == 0:
+        raise ValueError("mesh is empty (no face found: face score 0.00)")
+    if grid is None:
+        lo, hi = float(v[:, 1].min()), float(v[:, 1].max())
+        grid = CylGrid.full_circle(512, 512, max((hi - lo) / 511.0, 1e-3), y0=lo)
+    elif not isinstance(grid, CylGrid):
+        raise TypeError(f"grid must be a CylGrid, got {type(grid).__name__}")
+    axis = (float(0.5 * (v[:, 0].min() + v[:, 0].max())), float(0.5 * (v[:, 2].min() + v[:, 2].max())))
+    scan = scan_from_mesh(mesh, grid, axis=axis)
+    lm = _detect_on_scan(scan, passes=passes, threads=threads, warn=warn)
+    shift = np.array([axis[0], 0.0, axis[1]])
+    lm.xyz = lm.xyz + shift
+    lm.meta["grid"] = list(grid.as_tuple())
+    lm.meta["axis"] = list(axis)
+    return lm
+
+
+def _detect_on_scan(scan: Scan, *, passes: int, threads: int, warn: bool) -> Landmarks:
+    if not np.isfinite(scan.range).any():
+        raise ValueError("the scan is empty, all void (no face found: face score 0.00)")
+    score0, sview, det = _search(scan, threads)
+    if score0 < DETECT_SCORE:
+        raise ValueError(
+            f"no face found: best BlazeFace score {score0:.2f} over 8 views round the head "
+            f"(a face needs >= {DETECT_SCORE})"
+        )
+    mesh = scan.to_mesh()
+    # the search ran on a coarse copy: its crop centre is taken on the full-resolution surface
+    sview.render(mesh)
+    view = _first_crop(sview, det, mesh)
+    xy = p3 = None
+    score = 0.0
+    for _ in range(passes):
+        xy, p3, score = _pass(mesh, view, threads)
+        if score < NO_FACE_SCORE:
+            break
+        view = _next_view(view, xy, p3)
+    # the last re-aimed view is the frontal one the points are read on
+    if score >= NO_FACE_SCORE:
+        xy, p3, score = _pass(mesh, view, threads)
+    if score < NO_FACE_SCORE:
+        raise ValueError(
+            f"no face found: FaceMesh face score {score:.2f} on the best view "
+            f"(BlazeFace {score0:.2f}; a face needs >= {NO_FACE_SCORE})"
+        )
+    assert xy is not None and p3 is not None
+    return _assemble(scan, mesh, view, xy, p3, score, warn)
+
+
+def _assemble(
+    scan: Scan,
+    mesh: Mesh,
+    view: _View,
+    xy: np.ndarray,
+    p3: np.ndarray,
+    score: float,
+    warn: bool,
+) -> Landmarks:
+    forward = view.back
+    pts: dict[str, np.ndarray] = {}
+    source: dict[str, str] = {}
+    conf: dict[str, float] = {}
+    for i, code in enumerate(SCHEME.codes):
+        mi = int(SCHEME.mediapipe_index[i])
+        if mi >= 0 and np.isfinite(p3[mi]).all():
+            pts[code] = p3[mi]
+            source[code] = f"facemesh {mi}"
+            conf[code] = score
+    sto = _surface_points(view, mesh, (0.5 * (xy[13] + xy[14]))[None])[0]
+    if np.isfinite(sto).all():
+        pts["sto"], source["sto"], conf["sto"] = sto, "facemesh mean(13, 14)", score
+    flags: dict[str, str] = {}
+    if "prn" in pts:
+        pts["prn"] = _nose_tip(scan.points().astype(np.float64), pts["prn"], forward)
+        source["prn"] = "prominence along the face normal near facemesh 4"
+    if {"prn", "ch_R", "ch_L"} <= set(pts):
+        centre = np.array([*_head_axis(scan.points().astype(np.float64))])
+        lobes, notes = _earlobes(mesh, scan, pts, forward, np.array([centre[0], 0.0, centre[1]]))
+        for code, p in lobes.items():
+            pts[code], source[code] = p, "ear rim rule on a head-centred re-scan"
+            conf[code] = 0.5 if code in notes else 0.8
+        flags.update(notes)
+    for code in fm.APPROXIMATE:
+        if code in pts:
+            conf[code] = 0.5 * score
+            source[code] += " (approximate: the hint, not the anatomical point)"
+    lm = Landmarks(scheme=SCHEME)
+    for code, p in pts.items():
+        lm.xyz[SCHEME.index(code)] = p
+    ok = lm.has_xyz
+    cols, rows, _ = scan.locate(lm.xyz[ok])
+    lm.image[ok] = np.stack([cols, rows], axis=-1)
+    # a point off the range image's valid samples was not seen by the scanner: drop it
+    r = scan.sample(lm.image[ok, 0], lm.image[ok, 1])
+    unseen = np.flatnonzero(ok)[~np.isfinite(r)]
+    for i in unseen:
+        flags[SCHEME.codes[i]] = "on a void of the range image"
+    n = _oval_normal(p3, forward)
+    turn = math.degrees(math.acos(float(np.clip(n @ forward, -1, 1)))) if n is not None else float("nan")
+    problems = []
+    if score < WARN_FACE_SCORE:
+        problems.append(f"face score {score:.2f} is below {WARN_FACE_SCORE}")
+    if not (turn <= MAX_TURN_DEG):
+        problems.append(f"the face is turned {turn:.0f} degrees from the view (> {MAX_TURN_DEG:.0f})")
+    refs = {c for s in ("R", "L") for c in SCHEME.reference(s)}
+    missing = sorted(c for c in refs if not lm.has_xyz[SCHEME.index(c)])
+    if missing:
+        problems.append(f"reference point(s) missing: {missing}")
+    lm.meta = {
+        "source": "faceexpr.detect_landmarks (MediaPipe FaceMesh 0.10.14 model on a faceexpr render)",
+        "face_score": round(score, 4),
+        "turn_deg": round(turn, 2) if math.isfinite(turn) else None,
+        "view": {
+            "target": [round(float(x), 3) for x in view.target],
+            "back": [round(float(x), 5) for x in view.back],
+            "up": [round(float(x), 5) for x in view.up],
+            "size_mm": round(view.size_mm, 2),
+        },
+        "point_source": source,
+        "confidence": {k: round(float(v), 3) for k, v in conf.items()},
+        "flags": flags,
+        "approximate": list(fm.APPROXIMATE),
+        "warnings": problems,
+    }
+    if warn:
+        for p in problems:
+            warnings.warn(f"detect_landmarks: {p}", DetectionWarning, stacklevel=3)
+    return lm
+
+
+def qc_picture(scan_or_mesh: Scan | Mesh, landmarks: Landmarks, *, size: int = 512) -> np.ndarray:
+    """A quality-control picture: the codes on the frontal render and on the unrolled texture.
+
+    Returns an ``(h, w, 3)`` uint8 image (frontal view left; for a scan, its unrolled texture or
+    shaded range image right, cropped to the face).
+    """
+    raise NotImplementedError
