@@ -60,6 +60,8 @@ NO_FACE_SCORE = 0.5
 WARN_FACE_SCORE = 0.9
 #: BlazeFace score below which a search view holds no face (MediaPipe's own default, 0.5).
 DETECT_SCORE = 0.5
+#: A search view scoring this much is taken without trying the others.
+_CLEAR_FACE = 0.8
 #: The face normal may be this far from the final camera direction before a warning.
 MAX_TURN_DEG = 30.0
 
@@ -176,12 +178,39 @@ class _View:
     def axes(self) -> np.ndarray:
         return np.asarray(self.camera().axes())
 
-    def render(self, mesh: Mesh) -> _View:
+    def render(self, mesh: Mesh, cull: bool = True) -> _View:
+        """Render ``mesh`` (only the triangles in this view's cone: a face crop of a whole head is a
+        fifth of its triangles); ``tri`` indexes ``mesh.triangles``."""
         from .render import render_buffers
 
-        self.image, _, self.tri = render_buffers(
+        sel = None
+        if cull:
+            cen = _centroids(mesh)
+            eye = self.target + self.dist * self.back
+            rel = cen - eye
+            dist = np.linalg.norm(rel, axis=1)
+            # half-angle of the square's corner, plus a triangle's worth of slack
+            half = math.atan(math.sqrt(2.0) * 0.5 * self.size_mm / self.dist) * 1.1
+            nrm = _tri_normals(mesh)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                # in the cone, and facing the camera: a scan's mesh is a surface seen from
+                # outside (counter-clockwise), so a triangle facing away is hidden anyway
+                sel = np.flatnonzero(
+                    ((rel @ -self.back) > dist * math.cos(half)) & ((nrm * rel).sum(axis=1) < 0)
+                )
+            mesh = Mesh(
+                mesh.vertices,
+                mesh.triangles[sel],
+                uv=mesh.uv,
+                normals=mesh.normals,
+                texture=mesh.texture,
+                colors=mesh.colors,
+                triangle_uv=None if mesh.triangle_uv is None else mesh.triangle_uv[sel],
+            )
+        self.image, _, tri = render_buffers(
             mesh, camera=self.camera(), size=(self.px, self.px), background=0
         )
+        self.tri = tri if sel is None else np.where(tri >= 0, sel[np.maximum(tri, 0)], -1)
         return self
 
     def rays(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -211,8 +240,30 @@ class _View:
         )
 
 
+def _tri_normals(mesh: Mesh) -> np.ndarray:
+    """Triangle normals (T, 3) float64, not normalised, cached on the mesh object."""
+    n = getattr(mesh, "_faceexpr_tri_normals", None)
+    if n is None or len(n) != len(mesh.triangles):
+        v = mesh.vertices.astype(np.float64)
+        t = np.asarray(mesh.triangles, dtype=np.int64)
+        n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+        object.__setattr__(mesh, "_faceexpr_tri_normals", n)
+    return n
+
+
+def _centroids(mesh: Mesh) -> np.ndarray:
+    """Triangle centroids (T, 3) float64, cached on the mesh object."""
+    c = getattr(mesh, "_faceexpr_centroids", None)
+    if c is None or len(c) != len(mesh.triangles):
+        v = mesh.vertices.astype(np.float64)
+        t = np.asarray(mesh.triangles, dtype=np.int64)
+        c = (v[t[:, 0]] + v[t[:, 1]] + v[t[:, 2]]) / 3.0
+        object.__setattr__(mesh, "_faceexpr_centroids", c)
+    return c
+
+
 def _surface_points(
-    view: _View, mesh: Mesh, xy: np.ndarray, reach: int = 2, grow: bool = True
+    view: _View, mesh: Mesh, xy: np.ndarray, reach: int = 3, grow: bool = True
 ) -> np.ndarray:
     """Exact surface points (N, 3) under screen points ``xy`` (pixels of ``view``), NaN where none.
 
@@ -234,8 +285,42 @@ def _surface_points(
     inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
     cand[~inside] = -1
     o, d = view.rays(xy)
-    tris = mesh.triangles[np.maximum(cand, 0)]
     v = mesh.vertices.astype(np.float64)
+    out = _hits(o, d, v, mesh.triangles, cand)
+    hit = np.isfinite(out).all(axis=1)
+    miss = np.flatnonzero(~hit & (cand >= 0).any(axis=1))
+    if miss.size and grow:
+        # a triangle thinner than a pixel can hide between pixel centres: try every triangle that
+        # shares a vertex with the visible ones of the 3 x 3 pixels around (still exact hits)
+        c3 = cand.reshape(n, 2 * reach + 1, 2 * reach + 1)[:, reach - 1 : reach + 2, reach - 1 : reach + 2]
+        c3 = c3.reshape(n, -1)[miss]
+        inc = _incidence(mesh)
+        verts = np.where(c3[..., None] >= 0, mesh.triangles[np.maximum(c3, 0)], -1).reshape(len(miss), -1)
+        ring = np.where(verts[..., None] >= 0, inc[np.maximum(verts, 0)], -1).reshape(len(miss), -1)
+        out[miss] = _hits(o[miss], d[miss], v, mesh.triangles, ring)
+    return out
+
+
+def _incidence(mesh: Mesh) -> np.ndarray:
+    """Vertex -> triangles (V, max degree) int64, -1 padded, cached on the mesh object."""
+    inc = getattr(mesh, "_faceexpr_incidence", None)
+    if inc is None:
+        t = np.asarray(mesh.triangles, dtype=np.int64).ravel()
+        order = np.argsort(t, kind="stable")
+        vs = t[order]
+        start = np.searchsorted(vs, np.arange(len(mesh.vertices) + 1))
+        deg = np.diff(start)
+        inc = np.full((len(mesh.vertices), max(1, int(deg.max(initial=0)))), -1, dtype=np.int64)
+        slot = np.arange(len(vs)) - start[vs]
+        inc[vs, slot] = order // 3
+        object.__setattr__(mesh, "_faceexpr_incidence", inc)
+    return inc
+
+
+def _hits(o: np.ndarray, d: np.ndarray, v: np.ndarray, triangles: np.ndarray, cand: np.ndarray) -> np.ndarray:
+    """Nearest exact hit (N, 3) of each ray on its candidate triangles (N, K; -1 = none), NaN if none."""
+    n = len(o)
+    tris = np.asarray(triangles)[np.maximum(cand, 0)]
     a, b, c = v[tris[..., 0]], v[tris[..., 1]], v[tris[..., 2]]
     e1, e2 = b - a, c - a
     dd = d[:, None, :]
@@ -250,54 +335,12 @@ def _surface_points(
         t = np.einsum("nkj,nkj->nk", e2, qv) * inv
     eps = 1e-9
     ok = (cand >= 0) & (np.abs(det) > 1e-12) & (u >= -eps) & (vv >= -eps) & (u + vv <= 1 + eps)
-    ok &= t > 0
-    t = np.where(ok, t, np.inf)
-    k = np.argmin(t, axis=1)
-    tk = t[np.arange(n), k]
+    t = np.where(ok & (t > 0), t, np.inf)
+    tk = t.min(axis=1) if t.shape[1] else np.full(n, np.inf)
+    out = np.full((n, 3), np.nan)
     hit = np.isfinite(tk)
     out[hit] = o[hit] + tk[hit, None] * d[hit]
-    miss = np.flatnonzero(~hit & (cand >= 0).any(axis=1))
-    if miss.size and grow:
-        # triangles thinner than a pixel can hide between pixel centres: try every triangle that
-        # shares a vertex with a visible candidate (still an exact intersection)
-        for i in miss:
-            ring = _ring(mesh, np.unique(cand[i][cand[i] >= 0]))
-            out[i] = _intersect_one(o[i], d[i], v, mesh.triangles[ring])
     return out
-
-
-def _ring(mesh: Mesh, tris: np.ndarray) -> np.ndarray:
-    """Triangles sharing a vertex with ``tris`` (vertex -> triangle incidence, cached on the mesh)."""
-    inc = getattr(mesh, "_faceexpr_incidence", None)
-    if inc is None:
-        t = np.asarray(mesh.triangles, dtype=np.int64).ravel()
-        order = np.argsort(t, kind="stable")
-        start = np.searchsorted(t[order], np.arange(len(mesh.vertices) + 1))
-        inc = (order // 3, start)
-        object.__setattr__(mesh, "_faceexpr_incidence", inc)
-    tri_of, start = inc
-    verts = np.unique(np.asarray(mesh.triangles)[tris].ravel())
-    return np.unique(np.concatenate([tri_of[start[q] : start[q + 1]] for q in verts]))
-
-
-def _intersect_one(o: np.ndarray, d: np.ndarray, v: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """Nearest exact hit of one ray on triangles ``tris`` (K, 3), NaN when it misses them all."""
-    a, b, c = v[tris[:, 0]], v[tris[:, 1]], v[tris[:, 2]]
-    e1, e2 = b - a, c - a
-    pv = np.cross(d, e2)
-    det = (e1 * pv).sum(1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / det
-        tv = o - a
-        u = (tv * pv).sum(1) * inv
-        qv = np.cross(tv, e1)
-        vv = (qv * d).sum(1) * inv
-        t = (e2 * qv).sum(1) * inv
-    eps = 1e-9
-    ok = (np.abs(det) > 1e-12) & (u >= -eps) & (vv >= -eps) & (u + vv <= 1 + eps) & (t > 0)
-    if not ok.any():
-        return np.full(3, np.nan)
-    return o + float(t[ok].min()) * d
 
 
 def _downsample(img: np.ndarray, s: int) -> np.ndarray:
@@ -320,6 +363,17 @@ def _lateral(p3: np.ndarray) -> np.ndarray | None:
     d = b[ok] - a[ok]
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     return _unit(d.mean(axis=0))
+
+
+def _face_normal(p3: np.ndarray) -> np.ndarray | None:
+    """The face's forward direction from its own frame: right-to-left over mirror pairs, and the
+    chin (152) to forehead (10) line made orthogonal to it."""
+    lat = _lateral(p3)
+    vert = p3[10] - p3[152]
+    if lat is None or not np.isfinite(vert).all():
+        return None
+    vert = vert - (vert @ lat) * lat
+    return _unit(np.cross(lat, _unit(vert)))
 
 
 def _oval_normal(p3: np.ndarray, toward: np.ndarray) -> np.ndarray | None:
@@ -381,8 +435,19 @@ def _search(scan: Scan, threads: int, n_views: int = 8) -> tuple[float, _View, n
     y_mid = 0.5 * (v[:, 1].min() + v[:, 1].max())
     centre = np.array([ax[0], y_mid, ax[1]])
     extent = float(np.ptp(v[:, 1]))
+    # Views in order of a geometric prior, so the search can stop at the first clear face: the
+    # nose is the part of the head that stands out most from its axis at mid height.
+    cols_r = np.hypot(pts[..., 0] - ax[0], pts[..., 2] - ax[1])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        prof = np.nanmax(cols_r[pts.shape[0] // 4 : 3 * pts.shape[0] // 4], axis=0)
+    prof = np.where(np.isfinite(prof), prof, -np.inf)
+    jbest = int(np.argmax(prof))
+    p_nose = pts[:, jbest][np.isfinite(pts[:, jbest]).all(axis=1)]
+    a0 = math.atan2(float(p_nose[:, 0].mean() - ax[0]), float(p_nose[:, 2].mean() - ax[1])) if len(p_nose) else 0.0
+    order = sorted(range(n_views), key=lambda k: abs(math.remainder(2 * math.pi * k / n_views - a0, 2 * math.pi)))
     best: tuple[float, _View, np.ndarray] | None = None
-    for k in range(n_views):
+    for k in order:
         a = 2.0 * math.pi * k / n_views
         back = np.array([math.sin(a), 0.0, math.cos(a)])
         view = _View(centre, back, np.array([0.0, 1.0, 0.0]), 1.05 * max(extent, 1.0), 128)
@@ -390,6 +455,8 @@ def _search(scan: Scan, threads: int, n_views: int = 8) -> tuple[float, _View, n
         s, box, kp = _blazeface(view.image, threads)
         if best is None or s > best[0]:
             best = (s, view, np.concatenate([box, kp.ravel()]))
+        if s >= _CLEAR_FACE:
+            break
     assert best is not None
     return best
 
@@ -451,59 +518,65 @@ def _nose_tip(points: np.ndarray, hint: np.ndarray, forward: np.ndarray, window_
     return q[int(np.argmax(q @ forward))]
 
 
-def _ear_scan(mesh: Mesh, forward: np.ndarray, centre: np.ndarray, grid: CylGrid) -> tuple[Scan, np.ndarray]:
-    """The head re-scanned about its own vertical axis with the face at theta = pi (``+z``).
+def _earlobes(
+    mesh: Mesh,
+    scan: Scan,
+    pts: dict[str, np.ndarray],
+    axis: np.ndarray,
+    frame: np.ndarray,
+    rule: dict[str, tuple[float, float, float]],
+) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """Earlobes by :func:`faceexpr.facemesh.earlobe_from_range`, then the fitted offset (``rule``,
+    in the face frame ``frame`` rows right/up/back) taken radially back onto the range image.
 
-    Returns the scan and the 4 x 4 map from its frame back to ``mesh``'s.
+    The rule reads angles round the scanner axis; for a head more than 5 mm off it the mesh is
+    re-scanned about the head's own axis first, so the rule sees the head as it was designed for.
     """
     from .raster import scan_from_mesh
 
-    yaw = math.atan2(forward[0], forward[2])
-    c, s = math.cos(yaw), math.sin(yaw)
-    # rotate about y by -yaw so that forward -> +z, about the head axis through centre
-    Ry = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
-    v = (mesh.vertices.astype(np.float64) - [centre[0], 0.0, centre[2]]) @ Ry.T
-    scan = scan_from_mesh(Mesh(v.astype(np.float32), mesh.triangles), grid, axis=(0.0, 0.0))
-    back = np.eye(4)
-    back[:3, :3] = Ry.T
-    back[:3, 3] = [centre[0], 0.0, centre[2]]
-    return scan, back
-
-
-def _earlobes(
-    mesh: Mesh, scan: Scan, pts: dict[str, np.ndarray], forward: np.ndarray, centre: np.ndarray
-) -> tuple[dict[str, np.ndarray], dict[str, str]]:
-    """Earlobes by :func:`faceexpr.facemesh.earlobe_from_range` on a head-centred re-scan."""
-    g = scan.grid
-    grid = CylGrid.full_circle(256, g.n_height // 2, 2.0 * g.dy, y0=g.y0 + (g.n_height % 2) * g.dy)
-    es, back = _ear_scan(mesh, forward, centre, grid)
-    fwd = (back[:3, :3].T @ (np.array([pts[c] for c in ("prn", "ch_R", "ch_L")]) - back[:3, 3]).T).T
-    cr = {code: tuple(es.locate(p)[:2]) for code, p in zip(("prn", "ch_R", "ch_L"), fwd)}
-    face = {k: (float(v[0]), float(v[1])) for k, v in cr.items()}
+    shift = np.array([axis[0], 0.0, axis[1]])
+    if float(np.hypot(*axis)) > 5.0:
+        es = scan_from_mesh(mesh, scan.grid, axis=(float(axis[0]), float(axis[1])))
+    else:
+        es, shift = scan, np.zeros(3)
+    face = {}
+    for code in ("prn", "ch_R", "ch_L"):
+        c, r, _ = es.locate(pts[code] - shift)
+        face[code] = (float(c), float(r))
     out: dict[str, np.ndarray] = {}
     notes: dict[str, str] = {}
+    W = es.grid.n_theta
     for side in ("R", "L"):
+        code = f"obi_{side}"
         try:
             col, row = fm.earlobe_from_range(es, face, side)
         except ValueError as e:
-            notes[f"obi_{side}"] = str(e)
+            notes[code] = str(e)
             continue
+        if code in rule:
+            r0 = float(np.ravel(es.sample(np.array([col]), np.array([row])))[0])
+            if np.isfinite(r0):
+                th = es.grid.theta(col)
+                p = np.array([r0 * math.sin(th), es.grid.height(row), -r0 * math.cos(th)])
+                p = p + np.asarray(rule[code]) @ frame
+                c2, r2, _ = es.locate(p)
+                col, row = float(c2), float(np.clip(r2, 0, es.grid.n_height - 1))
         r = float(np.ravel(es.sample(np.array([col]), np.array([row])))[0])
         if not np.isfinite(r):
-            # the rule's point fell off the surface (the lobe hides the attachment): take the
-            # nearest valid sample on that row, toward the face (the visible lobe rim), flagged
+            # the point fell on a void (the lobe hides the attachment from the scanner): the
+            # nearest valid sample of that row, i.e. the visible rim of the lobe, flagged
             row_r = es.range[int(round(row))]
             cols = np.flatnonzero(np.isfinite(row_r))
             if cols.size == 0:
-                notes[f"obi_{side}"] = "earlobe row is all void"
+                notes[code] = "the earlobe's row is all void"
                 continue
-            dist = np.abs((cols - col + g.n_theta / 2) % es.grid.n_theta - es.grid.n_theta / 2)
+            dist = np.abs((cols - col + W / 2) % W - W / 2)
             col = float(cols[int(np.argmin(dist))])
+            row = float(round(row))
             r = float(row_r[int(col)])
-            notes[f"obi_{side}"] = "lobe rim (attachment hidden from the scanner)"
+            notes[code] = "lobe rim: the attachment is hidden from the scanner"
         th = es.grid.theta(col)
-        p = np.array([r * math.sin(th), es.grid.height(row), -r * math.cos(th)])
-        out[f"obi_{side}"] = back[:3, :3] @ p + back[:3, 3]
+        out[code] = np.array([r * math.sin(th), es.grid.height(row), -r * math.cos(th)]) + shift
     return out, notes
 
 
@@ -513,6 +586,7 @@ def detect_landmarks(
     passes: int = 4,
     threads: int = 2,
     grid: CylGrid | None = None,
+    rule: bool | str = "auto",
     warn: bool = True,
 ) -> Landmarks:
     """Find the 42 landmarks on a cylindrical scan or a head mesh, without hand work.
@@ -529,6 +603,13 @@ def detect_landmarks(
         Threads of the LiteRT interpreter (>= 1).
     grid : CylGrid, optional
         For a mesh only: the grid it is re-scanned on (default 512 x 512, the mesh's height range).
+    rule : "auto", True or False
+        The fitted offsets (``data/detect_rule.json``, fitted on ICT tuning identities only, see
+        :func:`_load_rule`): they move each point from where MediaPipe puts it on a grey render to
+        where the scheme defines it. True applies all; False none (the raw detector); "auto" all on
+        an untextured scan, and on a textured one only those of the approximate muscle points
+        (:data:`faceexpr.facemesh.APPROXIMATE`, whose hints sit 13-23 mm from the point by
+        definition), since the rest of the rule was fitted on grey renders.
     warn : bool
         Emit :class:`DetectionWarning` for doubtful results (the reasons are in ``meta`` anyway).
 
@@ -555,16 +636,19 @@ def detect_landmarks(
         raise ValueError(f"passes must be an int >= 1, got {passes!r}")
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
         raise ValueError(f"threads must be an int >= 1, got {threads!r}")
+    if rule not in (True, False, "auto"):
+        raise ValueError(f"rule must be 'auto', True or False, got {rule!r}")
+    opts = dict(passes=int(passes), threads=int(threads), warn=bool(warn), rule=rule)
     if isinstance(scan_or_mesh, Mesh):
-        return _detect_on_mesh(scan_or_mesh, grid=grid, passes=int(passes), threads=int(threads), warn=warn)
+        return _detect_on_mesh(scan_or_mesh, grid=grid, **opts)
     if not isinstance(scan_or_mesh, Scan):
         raise TypeError(f"scan_or_mesh must be a faceexpr.Scan or Mesh, got {type(scan_or_mesh).__name__}")
     if grid is not None:
         raise ValueError("grid is for a mesh input only (a scan has its own grid)")
-    return _detect_on_scan(scan_or_mesh, passes=int(passes), threads=int(threads), warn=warn)
+    return _detect_on_scan(scan_or_mesh, **opts)
 
 
-def _detect_on_mesh(mesh: Mesh, *, grid: CylGrid | None, passes: int, threads: int, warn: bool) -> Landmarks:
+def _detect_on_mesh(mesh: Mesh, *, grid: CylGrid | None, **opts: Any) -> Landmarks:
     from .raster import scan_from_mesh
 
     v = mesh.vertices[np.isfinite(mesh.vertices).all(axis=1)].astype(np.float64)
@@ -577,7 +661,7 @@ def _detect_on_mesh(mesh: Mesh, *, grid: CylGrid | None, passes: int, threads: i
         raise TypeError(f"grid must be a CylGrid, got {type(grid).__name__}")
     axis = (float(0.5 * (v[:, 0].min() + v[:, 0].max())), float(0.5 * (v[:, 2].min() + v[:, 2].max())))
     scan = scan_from_mesh(mesh, grid, axis=axis)
-    lm = _detect_on_scan(scan, passes=passes, threads=threads, warn=warn)
+    lm = _detect_on_scan(scan, **opts)
     shift = np.array([axis[0], 0.0, axis[1]])
     lm.xyz = lm.xyz + shift
     lm.meta["grid"] = list(grid.as_tuple())
@@ -585,7 +669,20 @@ def _detect_on_mesh(mesh: Mesh, *, grid: CylGrid | None, passes: int, threads: i
     return lm
 
 
-def _detect_on_scan(scan: Scan, *, passes: int, threads: int, warn: bool) -> Landmarks:
+#: Extra views (degrees of yaw about the vertical through the face) whose points are combined with
+#: the frontal one's; see benchmarks/RESULTS_landmarks.md for what they buy.
+_YAW_VIEWS: tuple[float, ...] = ()
+_COMBINE = "median"
+
+
+def _turned(view: _View, deg: float) -> _View:
+    a = math.radians(deg)
+    c, s_ = math.cos(a), math.sin(a)
+    R = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
+    return _View(view.target.copy(), R @ view.back, R @ view.up, view.size_mm, view.px)
+
+
+def _detect_on_scan(scan: Scan, *, passes: int, threads: int, warn: bool, rule: bool | str) -> Landmarks:
     if not np.isfinite(scan.range).any():
         raise ValueError("the scan is empty, all void (no face found: face score 0.00)")
     score0, sview, det = _search(scan, threads)
@@ -594,66 +691,146 @@ def _detect_on_scan(scan: Scan, *, passes: int, threads: int, warn: bool) -> Lan
             f"no face found: best BlazeFace score {score0:.2f} over 8 views round the head "
             f"(a face needs >= {DETECT_SCORE})"
         )
-    mesh = scan.to_mesh()
-    # the search ran on a coarse copy: its crop centre is taken on the full-resolution surface
-    sview.render(mesh)
-    view = _first_crop(sview, det, mesh)
-    xy = p3 = None
+    # the aiming passes run on a 2x coarser copy (a quarter of the triangles; the model sees
+    # 1.2 mm pixels anyway); the points are read on the full-resolution surface at the end
+    coarse = _coarse(scan, 2) if min(scan.grid.shape) >= 256 else scan
+    cmesh = coarse.to_mesh()
+    sview.render(cmesh)
+    view = _first_crop(sview, det, cmesh)
     score = 0.0
     for _ in range(passes):
-        xy, p3, score = _pass(mesh, view, threads)
+        xy, p3, score = _pass(cmesh, view, threads)
         if score < NO_FACE_SCORE:
+            raise ValueError(
+                f"no face found: FaceMesh face score {score:.2f} on the best view "
+                f"(BlazeFace {score0:.2f}; a face needs >= {NO_FACE_SCORE})"
+            )
+        nxt = _next_view(view, xy, p3)
+        moved = float(np.linalg.norm(nxt.target - view.target))
+        turned = math.degrees(math.acos(float(np.clip(nxt.back @ view.back, -1.0, 1.0))))
+        grown = abs(nxt.size_mm / view.size_mm - 1.0)
+        view = nxt
+        # converged (MediaPipe's tracker would keep this crop too): no more aiming passes
+        if moved < 1.5 and turned < 1.5 and grown < 0.02:
             break
-        view = _next_view(view, xy, p3)
-    # the last re-aimed view is the frontal one the points are read on
-    if score >= NO_FACE_SCORE:
-        xy, p3, score = _pass(mesh, view, threads)
+    mesh = scan.to_mesh()
+    xy, p3, score = _pass(mesh, view, threads)
     if score < NO_FACE_SCORE:
         raise ValueError(
-            f"no face found: FaceMesh face score {score:.2f} on the best view "
+            f"no face found: FaceMesh face score {score:.2f} on the frontal view "
             f"(BlazeFace {score0:.2f}; a face needs >= {NO_FACE_SCORE})"
         )
-    assert xy is not None and p3 is not None
-    return _assemble(scan, mesh, view, xy, p3, score, warn)
+    views = [(view, xy, p3)]
+    for deg in _YAW_VIEWS:
+        tv = _turned(view, deg)
+        txy, tp3, tscore = _pass(mesh, tv, threads)
+        if tscore >= NO_FACE_SCORE:
+            views.append((tv, txy, tp3))
+    return _assemble(scan, mesh, views, score, warn, rule)
+
+
+def _combine(views: list[tuple[_View, np.ndarray, np.ndarray]], mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """The 468 surface points and the stomion (469th) over the views, and their spread (mm)."""
+    stack = []
+    for v, xy, p3 in views:
+        sto = _surface_points(v, mesh, (0.5 * (xy[13] + xy[14]))[None])
+        stack.append(np.concatenate([p3, sto]))
+    P = np.stack(stack)  # (views, 469, 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns stay NaN
+        if _COMBINE == "median" and len(views) > 2:
+            c = np.nanmedian(P, axis=0)
+        elif _COMBINE == "frontal":
+            c = P[0]
+        else:
+            c = np.nanmean(P, axis=0)
+        spread = np.sqrt(np.nanmean(((P - c) ** 2).sum(axis=2), axis=0))
+    return c, spread
+
+
+@functools.lru_cache(maxsize=1)
+def _load_rule() -> dict[str, tuple[float, float, float]]:
+    """The fitted offsets ``{code: (right, up, back) mm}`` of ``data/detect_rule.json``.
+
+    Fitted by ``benchmarks/fit_detect_rule.py`` on ICT identities of seeds 3000-3009 **only** (the
+    tuning set; the reported held-out heads are seeds 1000-1004): the mean of (model vertex -
+    detected point) in the frontal camera's frame, mirror pairs averaged. Empty when the file is
+    absent.
+    """
+    import json
+    from importlib import resources
+
+    try:
+        text = resources.files("faceexpr").joinpath("data/detect_rule.json").read_text("utf-8")
+    except FileNotFoundError:
+        return {}
+    obj = json.loads(text)
+    return {k: (float(v[0]), float(v[1]), float(v[2])) for k, v in obj["offsets_mm"].items()}
+
+
+#: Apply the fitted rule (switched off by the fitting script, to measure the raw detector).
+_USE_RULE = True
 
 
 def _assemble(
     scan: Scan,
     mesh: Mesh,
-    view: _View,
-    xy: np.ndarray,
-    p3: np.ndarray,
+    views: list[tuple[_View, np.ndarray, np.ndarray]],
     score: float,
     warn: bool,
+    use_rule: bool | str,
 ) -> Landmarks:
+    view, xy, p3f = views[0]
     forward = view.back
+    frame = view.axes()  # rows: right, up, back of the frontal camera (the face's frame)
+    rule = _load_rule() if (_USE_RULE and use_rule) else {}
+    if use_rule == "auto" and scan.texture is not None:
+        rule = {k: v for k, v in rule.items() if k in fm.APPROXIMATE}
+    P, spread = _combine(views, mesh)
+    p3 = P[:468]
     pts: dict[str, np.ndarray] = {}
     source: dict[str, str] = {}
     conf: dict[str, float] = {}
+    nv = len(views)
     for i, code in enumerate(SCHEME.codes):
         mi = int(SCHEME.mediapipe_index[i])
         if mi >= 0 and np.isfinite(p3[mi]).all():
             pts[code] = p3[mi]
-            source[code] = f"facemesh {mi}"
-            conf[code] = score
-    sto = _surface_points(view, mesh, (0.5 * (xy[13] + xy[14]))[None])[0]
-    if np.isfinite(sto).all():
-        pts["sto"], source["sto"], conf["sto"] = sto, "facemesh mean(13, 14)", score
+            source[code] = f"facemesh {mi} ({nv} views)"
+    if np.isfinite(P[468]).all():
+        pts["sto"], source["sto"] = P[468], f"facemesh mean(13, 14) ({nv} views)"
     flags: dict[str, str] = {}
     if "prn" in pts:
         pts["prn"] = _nose_tip(scan.points().astype(np.float64), pts["prn"], forward)
-        source["prn"] = "prominence along the face normal near facemesh 4"
+        source["prn"] = "prominence along the view near facemesh 4"
+    # the fitted rule: shift in the face's plane, then back onto the surface along the frontal
+    # view's ray through the shifted point (an exact hit on the full-resolution mesh)
+    moved = [c for c in pts if c in rule]
+    if moved:
+        q = np.array([pts[c] + np.asarray(rule[c][:2]) @ frame[:2] for c in moved])
+        hit = _surface_points(view, mesh, view.project(q))
+        for c, h in zip(moved, hit):
+            if np.isfinite(h).all():
+                pts[c] = h
+                source[c] += " + fitted offset"
+    for code in pts:
+        i = SCHEME.index(code)
+        mi = int(SCHEME.mediapipe_index[i])
+        k = mi if mi >= 0 else (468 if code == "sto" else -1)
+        conf[code] = round(score * (1.0 / (1.0 + float(spread[k]) / 3.0) if k >= 0 and np.isfinite(spread[k]) else 1.0), 3)
     if {"prn", "ch_R", "ch_L"} <= set(pts):
-        centre = np.array([*_head_axis(scan.points().astype(np.float64))])
-        lobes, notes = _earlobes(mesh, scan, pts, forward, np.array([centre[0], 0.0, centre[1]]))
+        axis = _head_axis(scan.points().astype(np.float64))
+        lobes, notes = _earlobes(mesh, scan, pts, axis, frame, rule)
         for code, p in lobes.items():
-            pts[code], source[code] = p, "ear rim rule on a head-centred re-scan"
-            conf[code] = 0.5 if code in notes else 0.8
+            pts[code], source[code] = p, "ear rim rule (facemesh has no ear points)"
+            if code in rule:
+                source[code] += " + fitted offset"
+            conf[code] = 0.4 if code in notes else 0.7
         flags.update(notes)
     for code in fm.APPROXIMATE:
         if code in pts:
-            conf[code] = 0.5 * score
-            source[code] += " (approximate: the hint, not the anatomical point)"
+            conf[code] = round(0.5 * conf[code], 3)
+            source[code] += " (approximate muscle point)"
     lm = Landmarks(scheme=SCHEME)
     for code, p in pts.items():
         lm.xyz[SCHEME.index(code)] = p
@@ -665,7 +842,7 @@ def _assemble(
     unseen = np.flatnonzero(ok)[~np.isfinite(r)]
     for i in unseen:
         flags[SCHEME.codes[i]] = "on a void of the range image"
-    n = _oval_normal(p3, forward)
+    n = _face_normal(p3f)
     turn = math.degrees(math.acos(float(np.clip(n @ forward, -1, 1)))) if n is not None else float("nan")
     problems = []
     if score < WARN_FACE_SCORE:
@@ -687,7 +864,12 @@ def _assemble(
             "size_mm": round(view.size_mm, 2),
         },
         "point_source": source,
-        "confidence": {k: round(float(v), 3) for k, v in conf.items()},
+        "confidence": conf,
+        "spread_mm": {
+            c: round(float(spread[int(SCHEME.mediapipe_index[SCHEME.index(c)])]), 2)
+            for c in pts
+            if int(SCHEME.mediapipe_index[SCHEME.index(c)]) >= 0
+        },
         "flags": flags,
         "approximate": list(fm.APPROXIMATE),
         "warnings": problems,
@@ -698,10 +880,105 @@ def _assemble(
     return lm
 
 
-def qc_picture(scan_or_mesh: Scan | Mesh, landmarks: Landmarks, *, size: int = 512) -> np.ndarray:
+def qc_picture(scan: Scan, landmarks: Landmarks, *, size: int = 512) -> np.ndarray:
     """A quality-control picture: the codes on the frontal render and on the unrolled texture.
 
-    Returns an ``(h, w, 3)`` uint8 image (frontal view left; for a scan, its unrolled texture or
-    shaded range image right, cropped to the face).
+    Parameters
+    ----------
+    scan : Scan
+        The scan the landmarks are on (for a mesh input: re-scan it as :func:`detect_landmarks`
+        did, e.g. ``scan_from_mesh(mesh, CylGrid(*lm.meta["grid"]), axis=lm.meta["axis"])``).
+    landmarks : Landmarks
+        With xyz (and image coordinates for the right panel).
+    size : int
+        Side of the frontal panel in pixels (64..2048).
+
+    Returns
+    -------
+    ndarray, (h, w, 3) uint8
+        Left: the frontal view of ``meta["view"]`` (or a front view through the nose tip) with each
+        point's code; right: the unrolled texture (the shaded range image where there is none)
+        around the face with the same codes, in the grid's (col, row). Reference points are red,
+        flagged points orange, the rest green; the face score and warnings are written below.
     """
-    raise NotImplementedError
+    from PIL import Image, ImageDraw
+
+    from .render import side_by_side
+
+    if not isinstance(scan, Scan):
+        raise TypeError(f"scan must be a faceexpr.Scan, got {type(scan).__name__}")
+    if not isinstance(landmarks, Landmarks):
+        raise TypeError(f"landmarks must be faceexpr.Landmarks, got {type(landmarks).__name__}")
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not 64 <= size <= 2048:
+        raise ValueError(f"size must be an int in 64..2048, got {size!r}")
+    meta = landmarks.meta
+    vm = meta.get("view")
+    if vm:
+        view = _View(np.asarray(vm["target"]), np.asarray(vm["back"]), np.asarray(vm["up"]), float(vm["size_mm"]), int(size))
+    else:
+        nose = landmarks.xyz[SCHEME.index("prn")]
+        if not np.isfinite(nose).all():
+            raise ValueError("landmarks have neither meta['view'] nor a nose tip to aim the view at")
+        back = _unit(np.array([nose[0], 0.0, nose[2]]))
+        view = _View(nose, back, np.array([0.0, 1.0, 0.0]), 230.0, int(size))
+    view.render(scan.to_mesh())
+    refs = {c for s_ in ("R", "L") for c in SCHEME.reference(s_)}
+    flags = meta.get("flags", {})
+
+    def colour(code: str) -> tuple[int, int, int]:
+        if code in flags:
+            return (255, 150, 0)
+        return (255, 40, 40) if code in refs else (60, 255, 60)
+
+    front = Image.fromarray(view.image)
+    dr = ImageDraw.Draw(front)
+    ok = np.flatnonzero(landmarks.has_xyz)
+    for i, (x, y) in zip(ok, view.project(landmarks.xyz[ok])):
+        code = SCHEME.codes[i]
+        dr.ellipse((x - 2, y - 2, x + 2, y + 2), outline=colour(code))
+        dr.text((x + 3, y - 5), code, fill=colour(code))
+    # the unrolled texture (a mirror view of the face: the column grows to the subject's right...)
+    if scan.texture is not None:
+        flat = scan.texture.copy()
+    else:
+        from . import _core
+
+        n = _core.normals(scan.range, scan.grid.as_tuple()).astype(np.float64)
+        th = scan.grid.theta(np.arange(scan.grid.n_theta))
+        radial = np.stack([np.sin(th), np.zeros_like(th), -np.cos(th)], axis=-1)
+        # lit along the scanner's ray: the face's relief shows as in a head-lit render
+        lam = np.clip(np.nan_to_num((n * radial[None]).sum(axis=-1), nan=0.0), 0.0, 1.0)
+        lum = np.where(np.isfinite(scan.range), 40 + 200 * lam**2, 0).astype(np.uint8)
+        flat = np.repeat(lum[..., None], 3, axis=2)
+    img_ok = np.flatnonzero(landmarks.has_image)
+    H, W = scan.grid.shape
+    if img_ok.size:
+        cr = landmarks.image[img_ok]
+        c_mid = float(np.median(cr[:, 0]))
+        # roll the columns so the face is in the middle (a face across the seam stays whole)
+        roll = int(round(W / 2 - c_mid))
+        flat = np.roll(flat, roll, axis=1)
+        cr = cr.copy()
+        cr[:, 0] = np.mod(cr[:, 0] + roll, W)
+    else:
+        cr = np.zeros((0, 2))
+    unrolled = Image.fromarray(flat)
+    du = ImageDraw.Draw(unrolled)
+    for i, (c, r) in zip(img_ok, cr):
+        code = SCHEME.codes[i]
+        du.ellipse((c - 2, r - 2, c + 2, r + 2), outline=colour(code))
+        du.text((c + 3, r - 5), code, fill=colour(code))
+    scale = size / max(H, W)
+    unrolled = unrolled.resize((max(1, round(W * scale)), max(1, round(H * scale))))
+    pic = side_by_side(
+        [np.asarray(front), np.asarray(unrolled)],
+        ["frontal render", "unrolled texture" if scan.texture is not None else "range image (shaded)"],
+        background=0,
+    )
+    text = f"face score {meta.get('face_score', float('nan'))}  turn {meta.get('turn_deg')} deg"
+    warn_lines = [text] + [f"warning: {w}" for w in meta.get("warnings", [])]
+    foot = Image.new("RGB", (pic.shape[1], 14 * len(warn_lines) + 6), (0, 0, 0))
+    df = ImageDraw.Draw(foot)
+    for k, line in enumerate(warn_lines):
+        df.text((4, 3 + 14 * k), line, fill=(255, 255, 255))
+    return np.concatenate([pic, np.asarray(foot)], axis=0)
