@@ -114,9 +114,45 @@ def _scan_and_landmarks(args: argparse.Namespace):
     from .io import read_scan
     from .landmarks import Landmarks
 
-    return read_scan(args.scan, texture=getattr(args, "texture", None)), Landmarks.load(
-        args.landmarks
-    )
+    scan = read_scan(args.scan, texture=getattr(args, "texture", None))
+    if args.landmarks is None:  # no file given: find them (faceexpr.detect_landmarks)
+        from .detect import detect_landmarks
+
+        return scan, detect_landmarks(scan)
+    return scan, Landmarks.load(args.landmarks)
+
+
+def _cmd_landmarks(args: argparse.Namespace) -> int:
+    from .detect import detect_landmarks, qc_picture
+
+    src = Path(args.scan)
+    if src.suffix.lower() in MESH_SUFFIXES:
+        from .mesh_io import read_mesh
+        from .raster import scan_from_mesh
+        from .scan import CylGrid
+
+        mesh = read_mesh(src)
+        lm = detect_landmarks(mesh)
+        scan = scan_from_mesh(mesh, CylGrid(*lm.meta["grid"]), axis=tuple(lm.meta["axis"]))
+        pic_lm = lm.copy()
+        pic_lm.xyz = lm.xyz - np.array([lm.meta["axis"][0], 0.0, lm.meta["axis"][1]])
+        vm = dict(lm.meta["view"])
+        vm["target"] = list(np.asarray(vm["target"]) - [lm.meta["axis"][0], 0.0, lm.meta["axis"][1]])
+        pic_lm.meta = dict(lm.meta, view=vm)
+    else:
+        from .io import read_scan
+
+        scan = read_scan(src, texture=args.texture)
+        lm = detect_landmarks(scan)
+        pic_lm = lm
+    lm.save(args.out)
+    found = int(lm.has_xyz.sum())
+    print(f"wrote {args.out}: {found}/{len(lm.scheme)} points, face score {lm.meta['face_score']}")
+    if args.picture:
+        from .render import save_png
+
+        print(f"wrote {save_png(qc_picture(scan, pic_lm), args.picture)}")
+    return 0
 
 
 def _cmd_apply(args: argparse.Namespace) -> int:
@@ -237,13 +273,38 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--scan", type=Path, default=None, help="use this neutral scan instead of the built-in head"
     )
-    s.add_argument("--landmarks", type=Path, default=None, help="landmarks JSON for --scan")
+    s.add_argument(
+        "--landmarks",
+        type=Path,
+        default=None,
+        help="landmarks JSON for --scan (detected automatically when not given)",
+    )
     s.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     s.set_defaults(func=_cmd_demo)
 
+    s = sub.add_parser(
+        "landmarks",
+        help="find the 42 landmarks on a scan or head mesh automatically (needs faceexpr[landmarks])",
+        description="MediaPipe FaceMesh on a frontal render, back onto the surface, plus the "
+        "scheme's rules (faceexpr.detect_landmarks). A mesh must be in millimetres.",
+    )
+    s.add_argument("scan", type=Path, help="scan (Echo, EXR, PNG) or head mesh (PLY, OBJ, GLB)")
+    s.add_argument("-o", "--out", required=True, help="landmarks JSON to write")
+    s.add_argument("--picture", default=None, help="also write a quality-control picture (PNG)")
+    s.add_argument(
+        "--texture", type=Path, default=None, help="texture image registered to the input scan"
+    )
+    s.set_defaults(func=_cmd_landmarks)
+
     def expression_args(s: argparse.ArgumentParser) -> None:
         s.add_argument("scan", type=Path, help="neutral scan (Echo, EXR or PNG)")
-        s.add_argument("landmarks", type=Path, help="its landmarks (faceexpr landmarks JSON)")
+        s.add_argument(
+            "landmarks",
+            type=Path,
+            nargs="?",
+            default=None,
+            help="its landmarks (faceexpr landmarks JSON); detected automatically when not given",
+        )
         s.add_argument(
             "--template",
             default="smile",
@@ -310,7 +371,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return func(args)
     except BrokenPipeError:  # output piped into `head` and the like
         return 0
-    except (ValueError, TypeError, OSError) as e:  # bad input: say what to fix, no traceback
+    except (ValueError, TypeError, OSError, ImportError) as e:  # bad input or a missing extra: say what to fix
         print(f"faceexpr {args.command}: error: {e}", file=sys.stderr)
         return 1
 

@@ -149,10 +149,13 @@ def run_demo(
         scan, landmarks = datasets.synthetic_head(seed=0)
         source = "built-in synthetic head (faceexpr.datasets.synthetic_head, seed 0)"
     else:
-        if landmarks_path is None:
-            raise ValueError("--scan needs --landmarks (a faceexpr landmarks JSON for that scan)")
         scan = read_scan(scan_path)
-        landmarks = Landmarks.load(landmarks_path)
+        if landmarks_path is None:  # found automatically (needs faceexpr[landmarks])
+            from .detect import detect_landmarks
+
+            landmarks = detect_landmarks(scan)
+        else:
+            landmarks = Landmarks.load(landmarks_path)
         source = str(scan_path)
     template = templates.load(expression)
     steps.update()

@@ -1,0 +1,257 @@
+"""Automatic landmarks (faceexpr.detect) on real data: MediaPipe's own models, ICT heads, Fran, Lee Perry-Smith.
+
+The ICT identities here are seeds 2000+: neither the rule's tuning set (3000-3009), nor the
+benchmark's held-out heads (1000-1004), nor the templates' cohort (0..).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import faceexpr as fx
+from faceexpr import detect
+from faceexpr.landmarks import SCHEME
+
+pytest.importorskip("ai_edge_litert", reason="faceexpr[landmarks] (ai-edge-litert) not installed")
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from landmark_cases import posed_scans  # noqa: E402
+
+WELL = ("en_R", "en_L", "ex_R", "ex_L", "pi_R", "pi_L", "n", "prn", "sn", "al_R", "al_L")
+WELL += ("ch_R", "ch_L", "sto", "pg")
+
+
+@pytest.fixture(scope="module")
+def model(data_dir):
+    return fx.datasets.ict_facekit()
+
+
+def _detect(obj, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", detect.DetectionWarning)
+        return detect.detect_landmarks(obj, **kw)
+
+
+def _errors(lm, truth):
+    return {c: float(np.linalg.norm(lm.xyz[i] - truth[i])) for i, c in enumerate(SCHEME.codes)}
+
+
+# --- the model files ------------------------------------------------------------------------------
+
+
+def test_model_files_match_the_registry(data_dir):
+    for name, rel in fx.datasets.MEDIAPIPE_MODELS.items():
+        p = fx.datasets.mediapipe_model(name)
+        assert p == data_dir / rel
+        assert hashlib.sha256(p.read_bytes()).hexdigest() == fx.datasets.REGISTRY[rel][1]
+    with pytest.raises(ValueError, match="name must be one of"):
+        fx.datasets.mediapipe_model("face_landmark")
+
+
+def test_missing_runtime_names_the_extra(monkeypatch):
+    detect._model.cache_clear()
+    monkeypatch.setitem(sys.modules, "ai_edge_litert", None)
+    monkeypatch.setitem(sys.modules, "ai_edge_litert.interpreter", None)
+    scan = fx.Scan(np.full((64, 64), 80.0, np.float32), fx.CylGrid.full_circle(64, 64, 3.0))
+    with pytest.raises(ModuleNotFoundError, match=r"faceexpr\[landmarks\]"):
+        detect.detect_landmarks(scan)
+    detect._model.cache_clear()
+
+
+def test_the_old_module_name_warns():
+    sys.modules.pop("faceexpr.mediapipe", None)
+    with pytest.warns(DeprecationWarning, match="faceexpr.facemesh"):
+        mp = fx.mediapipe
+    assert mp.from_mediapipe is fx.facemesh.from_mediapipe
+
+
+# --- ICT heads ------------------------------------------------------------------------------------
+
+
+def test_ict_head_points_near_the_model_vertices(model):
+    scan, truth, _ = posed_scans(model, 2000, "frontal")
+    lm = _detect(scan)
+    e = _errors(lm, truth)
+    assert lm.has_xyz.all() and lm.has_image.all()
+    assert lm.meta["face_score"] > detect.WARN_FACE_SCORE
+    assert max(e["en_R"], e["en_L"], e["prn"]) <= 4.0, e
+    assert np.median([e[c] for c in WELL]) <= 3.5, e
+    assert max(e["obi_R"], e["obi_L"]) <= 8.0, e
+    # image coordinates are the scan's own: looking them up on the range image gives the points back
+    back = fx.lookup(scan, fx.Landmarks.from_image({c: lm.image[i] for i, c in enumerate(SCHEME.codes)}))
+    near = np.linalg.norm(back.xyz - lm.xyz, axis=1)
+    assert np.median(near) < 0.3
+    assert set(lm.meta["point_source"]) == set(SCHEME.codes)
+    assert lm.meta["point_source"]["prn"].startswith("prominence")
+    assert "ear rim" in lm.meta["point_source"]["obi_R"]
+
+
+def test_face_across_the_seam_and_off_axis(model):
+    for pose in ("face across the seam", "30 mm off axis"):
+        scan, truth, _ = posed_scans(model, 2001, pose)
+        lm = _detect(scan)
+        e = _errors(lm, truth)
+        assert max(e["en_R"], e["en_L"], e["prn"]) <= 4.0, (pose, e)
+        assert np.median([e[c] for c in WELL]) <= 3.5, (pose, e)
+
+
+def test_landmarks_detect_is_the_same_function(model):
+    scan, _, _ = posed_scans(model, 2002, "frontal")
+    a = _detect(scan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", detect.DetectionWarning)
+        b = fx.Landmarks.detect(scan)
+    np.testing.assert_array_equal(a.xyz, b.xyz)  # deterministic, too
+
+
+def test_raw_detector_without_the_rule(model):
+    scan, truth, _ = posed_scans(model, 2000, "frontal")
+    raw = _detect(scan, rule=False)
+    ruled = _detect(scan)
+    assert "fitted offset" not in raw.meta["point_source"]["n"]
+    assert "fitted offset" in ruled.meta["point_source"]["n"]
+    # the approximate points are far from the MediaPipe hint by definition: the rule moves them
+    d = np.linalg.norm(raw.xyz - ruled.xyz, axis=1)
+    assert d[SCHEME.index("ZM1_R")] > 8.0 and d[SCHEME.index("ZM1_L")] > 8.0
+    with pytest.raises(ValueError, match="rule must be"):
+        detect.detect_landmarks(scan, rule="yes")
+
+
+# --- Fran: a textured scan, and the renderer across the seam --------------------------------------
+
+
+@pytest.fixture(scope="module")
+def fran(data_dir):
+    return fx.datasets.fran()
+
+
+def test_fran_against_mediapipe_on_its_texture(fran):
+    ref = fx.datasets.fran_landmarks(fran)
+    lm = _detect(fran)
+    e = _errors(lm, ref.xyz)
+    # the points MediaPipe places the same way on the unrolled texture and on a frontal render
+    # (the unrolled texture is stretched sideways, so lateral points differ: see RESULTS_landmarks.md)
+    central = ("en_R", "en_L", "n", "sn", "ch_R", "ch_L", "sto", "pg", "me", "OOs_m", "OOi_m")
+    assert np.median([e[c] for c in central]) <= 2.5, e
+    assert lm.meta["face_score"] > detect.WARN_FACE_SCORE
+
+
+def test_textured_face_across_the_seam_renders_whole(fran):
+    """A textured face across the seam renders like the same face away from it (no smeared strip)."""
+    W = fran.grid.n_theta
+    rolled = fx.Scan(np.roll(fran.range, W // 2, axis=1), fran.grid, np.roll(fran.texture, W // 2, axis=1))
+    from faceexpr.render import look_at, render
+
+    # the face is at theta ~ pi in Fran; rolled by half a turn it is at theta ~ 0, across the seam
+    y = float(np.nanmedian(fran.points()[..., 1]))
+    cam_a = look_at((0.0, y, 600.0), (0.0, y, 0.0), fov=25)
+    cam_b = look_at((0.0, y, -600.0), (0.0, y, 0.0), fov=25)
+    a = render(fran.to_mesh(), camera=cam_a, size=(256, 256), light=None).astype(int)
+    b = render(rolled.to_mesh(), camera=cam_b, size=(256, 256), light=None).astype(int)
+    # the seam column of the rolled mesh runs down the middle of the view (measured: 0.01 grey
+    # levels apart with per-corner uv, 25 with the clamped per-vertex uv's smeared strip)
+    band = np.s_[40:220, 126:130]
+    assert np.abs(a[band] - b[band]).mean() < 1.0
+    lm = _detect(rolled)
+    ref = _detect(fran)
+    # the same points, half a turn round the axis
+    turn = np.diag([-1.0, 1.0, -1.0])
+    d = np.linalg.norm(lm.xyz - ref.xyz @ turn.T, axis=1)
+    assert np.nanmedian(d) < 1.0
+
+
+# --- Lee Perry-Smith: a mesh without texture ------------------------------------------------------
+
+#: mm per unit of LeePerrySmith.glb as read_mesh returns it (the canonical-face fit of
+#: examples/smile_on_lee_perry_smith.py: 53.8 mm per file unit / 1000).
+LPS_MM_PER_UNIT = 0.0538
+
+
+def test_lee_perry_smith_mesh_reference_points(data_dir):
+    mesh = fx.read_mesh(fx.datasets.data_path("lee-perry-smith/LeePerrySmith.glb", download=False))
+    mm = fx.Mesh((mesh.vertices * LPS_MM_PER_UNIT).astype(np.float32), mesh.triangles)
+    lm = _detect(mm)
+    refs = {c for s in "RL" for c in SCHEME.reference(s)}
+    assert all(lm.has_xyz[SCHEME.index(c)] for c in refs)
+    assert lm.meta["warnings"] == []
+    # plausible anatomy: eyes above the nose tip, nose tip in front, earlobes behind and below
+    en = 0.5 * (lm["en_R"] + lm["en_L"])
+    assert 20 < en[1] - lm["prn"][1] < 45
+    assert 25 < np.linalg.norm(lm["en_R"] - lm["en_L"]) < 45
+    for s in "RL":
+        assert lm[f"obi_{s}"][2] < lm["prn"][2] - 60
+        assert lm[f"obi_{s}"][1] < en[1]
+
+
+# --- bad input ------------------------------------------------------------------------------------
+
+
+def test_no_face_raises_with_the_score():
+    g = fx.CylGrid.full_circle(256, 256, 1.4, y0=-180.0)
+    sphere = fx.Scan(np.full((256, 256), 90.0, np.float32), g)
+    with pytest.raises(ValueError, match=r"no face found: .*score \d\.\d\d"):
+        detect.detect_landmarks(sphere)
+    empty = fx.Scan(np.full((256, 256), np.nan, np.float32), g)
+    with pytest.raises(ValueError, match="no face found: face score 0.00"):
+        detect.detect_landmarks(empty)
+
+
+def test_face_cut_away_raises(model):
+    scan, _, _ = posed_scans(model, 2000, "frontal")
+    th = scan.grid.theta(np.arange(scan.grid.n_theta))
+    r = scan.range.copy()
+    r[:, np.abs(np.angle(np.exp(1j * (th - math.pi)))) < math.radians(100)] = np.nan
+    with pytest.raises(ValueError, match="no face found"):
+        detect.detect_landmarks(fx.Scan(r, scan.grid))
+
+
+def test_argument_errors():
+    g = fx.CylGrid.full_circle(64, 64, 3.0)
+    scan = fx.Scan(np.full((64, 64), 80.0, np.float32), g)
+    with pytest.raises(TypeError, match="scan_or_mesh"):
+        detect.detect_landmarks(np.zeros((64, 64)))
+    with pytest.raises(ValueError, match="passes"):
+        detect.detect_landmarks(scan, passes=0)
+    with pytest.raises(ValueError, match="grid is for a mesh"):
+        detect.detect_landmarks(scan, grid=g)
+
+
+# --- QC picture and CLI ---------------------------------------------------------------------------
+
+
+def test_qc_picture_and_cli(model, tmp_path):
+    scan, truth, _ = posed_scans(model, 2003, "frontal")
+    path = tmp_path / "head.exr"
+    fx.write_scan(scan, path)
+    out, pic = tmp_path / "lm.json", tmp_path / "lm.png"
+    r = subprocess.run(
+        [sys.executable, "-m", "faceexpr.cli", "landmarks", str(path), "-o", str(out), "--picture", str(pic)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    lm = fx.Landmarks.load(out)
+    assert lm.has_xyz.all()
+    assert np.linalg.norm(lm["prn"] - truth[SCHEME.index("prn")]) < 4.0
+    from PIL import Image
+
+    img = np.asarray(Image.open(pic))
+    assert img.shape[1] > 2 * img.shape[0] * 0.8 and img.std() > 10
+    # apply without a landmarks file detects them
+    smile = tmp_path / "smile.exr"
+    r = subprocess.run(
+        [sys.executable, "-m", "faceexpr.cli", "apply", str(path), "--out", str(smile)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    assert smile.is_file()
