@@ -167,6 +167,7 @@ class _View:
     dist: float = _CAM_DIST
     image: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     tri: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    model_points: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
 
     def camera(self) -> Any:
         from .render import Camera
@@ -365,6 +366,28 @@ def _lateral(p3: np.ndarray) -> np.ndarray | None:
     return _unit(d.mean(axis=0))
 
 
+def _model_lateral(view: _View) -> np.ndarray | None:
+    """The face's right-to-left direction (world, unit) from FaceMesh's own 3-D points.
+
+    FaceMesh predicts every point with a depth, the hidden ones too; the surface points under the
+    2-D points are no good for this on a turned face: a point hidden behind the nose lands on the
+    nose, which pulls the estimate toward the current view (a fixed point 30-40 degrees off was
+    seen from a start 45 degrees off).
+    """
+    P = view.model_points
+    if P is None:
+        return None
+    cam = np.stack([P[:, 0], -P[:, 1], -P[:, 2]], axis=-1)  # right, up, toward the camera
+    d = cam[list(_PAIRS_L)] - cam[list(_PAIRS_R)]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    lat = _unit(d.mean(axis=0))
+    return lat @ view.axes()
+
+
+#: Below this turn (FaceMesh's own estimate) the view is re-aimed from the surface points.
+_FINE_DEG = 10.0
+
+
 def _face_normal(p3: np.ndarray) -> np.ndarray | None:
     """The face's forward direction from its own frame: right-to-left over mirror pairs, and the
     chin (152) to forehead (10) line made orthogonal to it."""
@@ -478,6 +501,7 @@ def _first_crop(view: _View, det: np.ndarray, mesh: Mesh) -> _View:
 def _pass(mesh: Mesh, view: _View, threads: int) -> tuple[np.ndarray, np.ndarray, float]:
     view.render(mesh)
     pts, score = _facemesh(_downsample(view.image, _SUPER), threads)
+    view.model_points = pts
     xy = pts[:, :2] * (view.px / _CROP)
     return xy, _surface_points(view, mesh, xy), score
 
@@ -493,7 +517,12 @@ def _next_view(view: _View, xy: np.ndarray, p3: np.ndarray) -> _View:
     size = 1.5 * float(max(hi - lo)) * mpp
     back = view.back
     up = np.array([0.0, 1.0, 0.0])
-    lateral = _lateral(p3)
+    # FaceMesh's own depths see a turn of any size but are noisy (a few degrees); the surface
+    # points are precise near the frontal view but stick on a turned one (see _model_lateral):
+    # the model's estimate for a big turn, the surface's for the last degrees
+    lateral = _model_lateral(view)
+    if lateral is None or abs(math.degrees(math.asin(float(np.clip(lateral @ view.back, -1, 1))))) < _FINE_DEG:
+        lateral = _lateral(p3)
     if lateral is not None:
         # the camera stays horizontal (an upright head in a cylindrical scanner) and looks along
         # the face's mid-sagittal plane, whose normal is the mean right-to-left pair direction

@@ -1,0 +1,211 @@
+"""Automatic landmarks (faceexpr.detect_landmarks): accuracy on held-out heads, Fran, Lee Perry-Smith; speed.
+
+* **Held-out ICT identities** (seeds 1000-1004; the offset rule was fitted on seeds 3000-3009 only,
+  ``fit_detect_rule.py``): untextured scans made with ``scan_from_mesh`` on the simulated scanner's
+  grid, in five poses (frontal, 30 mm off the scanner axis, turned +-20 degrees, face across the
+  seam); errors against the model's own vertices (``SCHEME.ict_vertex``). The smile synthesized
+  from the detected points (built-in template, intensity 1) is compared with the model's true
+  smile as in ``synthesis_fidelity.py`` (face RMS of the radial difference), next to the same with
+  the true points.
+* **Fran**: against the points from ``fran_mediapipe468.csv`` (MediaPipe on the unrolled texture,
+  ``datasets.fran_landmarks``), earlobes excluded.
+* **Lee Perry-Smith** (a mesh, no texture): which reference points are found; its QC picture.
+* **Speed**: wall time per 512 x 512 scan (median of repeats, 2 interpreter threads).
+
+    python benchmarks/bench_landmarks.py --write benchmarks/RESULTS_landmarks.md [--picture docs/landmarks_qc_lee_perry_smith.png]
+
+Needs ../shared/data (or $FACEEXPR_DATA_DIR) and faceexpr[landmarks].
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import math
+import platform
+import re
+import statistics
+import time
+import warnings
+from pathlib import Path
+
+import faceexpr as fx
+import numpy as np
+from faceexpr import detect, templates
+from faceexpr.landmarks import SCHEME, Landmarks
+from faceexpr.synthesis import apply_expression
+from landmark_cases import HELD_OUT_SEEDS, POSES, posed_scans
+
+WELL = ("en_R", "en_L", "ex_R", "ex_L", "pi_R", "pi_L", "n", "prn", "sn", "al_R", "al_L", "ch_R", "ch_L", "sto", "pg")
+LPS_MM_PER_UNIT = 0.0538  # examples/smile_on_lee_perry_smith.py's canonical-face fit, per read_mesh unit
+
+
+def face_mask(scan, pts) -> np.ndarray:
+    """As synthesis_fidelity.py: within 60 degrees of the nose, from 10 mm above the brows to the menton."""
+    g = scan.grid
+    cr = fx.landmarks.project(g, pts)
+    nose = cr[SCHEME.index("prn"), 0]
+    cols = np.arange(g.n_theta)
+    dth = np.abs(np.angle(np.exp(1j * (cols - nose) * g.dtheta)))
+    top = min(cr[SCHEME.index("sci_R"), 1], cr[SCHEME.index("sci_L"), 1]) - 10.0 / g.dy
+    bottom = cr[SCHEME.index("me"), 1]
+    rows = np.arange(g.n_height)
+    return (dth[None, :] < math.radians(60)) & (rows[:, None] > top) & (rows[:, None] < bottom)
+
+
+def smile_rms(neutral, truth_scan, lm, mask, tpl) -> float:
+    out = apply_expression(neutral, lm, tpl, 1.0)
+    d = (out.range - truth_scan.range)[mask & np.isfinite(out.range) & np.isfinite(truth_scan.range)]
+    return float(np.sqrt(np.mean(d.astype(np.float64) ** 2)))
+
+
+def quiet(fn, *a, **k):
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always", detect.DetectionWarning)
+        out = fn(*a, **k)
+    return out, [str(x.message) for x in w]
+
+
+def cpu() -> str:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or platform.machine()
+    m = re.search(r"model name\s*:\s*(.*)", text)
+    flags = re.search(r"flags\s*:\s*(.*)", text)
+    f = set(flags.group(1).split()) if flags else set()
+    simd = "avx512f" if "avx512f" in f else "avx2" if "avx2" in f else "sse4_2" if "sse4_2" in f else "?"
+    return f"{m.group(1).strip() if m else platform.machine()}, SIMD {simd}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--write", default=None)
+    ap.add_argument("--picture", default=None, help="write Lee Perry-Smith's QC picture here")
+    ap.add_argument("--poses", nargs="*", default=list(POSES))
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    model = fx.datasets.ict_facekit()
+    tpl = templates.load("smile")
+    lines: list[str] = []
+    per_pose = {}
+    for pose in args.poses:
+        E, rms_det, rms_true, warns = [], [], [], []
+        for seed in HELD_OUT_SEEDS:
+            neutral, truth, expr = posed_scans(model, seed, pose, smile=True)
+            lm, w = quiet(detect.detect_landmarks, neutral)
+            warns += w
+            E.append(np.linalg.norm(lm.xyz - truth, axis=1))
+            mask = face_mask(neutral, truth)
+            rms_det.append(smile_rms(neutral, expr, lm, mask, tpl))
+            rms_true.append(smile_rms(neutral, expr, Landmarks.from_points(truth), mask, tpl))
+        E = np.array(E)
+        per_pose[pose] = (E, rms_det, rms_true, warns)
+        well = np.nanmedian(E[:, SCHEME.indices(WELL)])
+        print(pose, f"well-defined median {well:.2f} mm, smile RMS {np.mean(rms_det):.2f} (true points {np.mean(rms_true):.2f})", flush=True)
+
+    # Fran
+    fran = fx.datasets.fran()
+    ref = fx.datasets.fran_landmarks(fran)
+    no_lobes = [i for i, c in enumerate(SCHEME.codes) if not c.startswith("obi")]
+    central = SCHEME.indices(("en_R", "en_L", "n", "sn", "ch_R", "ch_L", "sto", "pg", "me", "OOs_m", "OOi_m"))
+    fran_res = {}
+    for rule in ("auto", False):
+        lm, w = quiet(detect.detect_landmarks, fran, rule=rule)
+        e = np.linalg.norm(lm.xyz - ref.xyz, axis=1)
+        fran_res[rule] = (e, lm.meta["face_score"], w)
+
+    # Lee Perry-Smith
+    mesh = fx.read_mesh(fx.datasets.data_path("lee-perry-smith/LeePerrySmith.glb", download=False))
+    lps = fx.Mesh((mesh.vertices * LPS_MM_PER_UNIT).astype(np.float32), mesh.triangles)
+    lps_lm, lps_w = quiet(detect.detect_landmarks, lps)
+    if args.picture:
+        scan = fx.scan_from_mesh(lps, fx.CylGrid(*lps_lm.meta["grid"]), axis=tuple(lps_lm.meta["axis"]))
+        pic = lps_lm.copy()
+        ax = np.array([lps_lm.meta["axis"][0], 0.0, lps_lm.meta["axis"][1]])
+        pic.xyz = lps_lm.xyz - ax
+        vm = dict(lps_lm.meta["view"])
+        vm["target"] = list(np.asarray(vm["target"]) - ax)
+        pic.meta = dict(lps_lm.meta, view=vm)
+        fx.render.save_png(detect.qc_picture(scan, pic), args.picture)
+
+    # speed
+    neutral, _, _ = posed_scans(model, HELD_OUT_SEEDS[0], "frontal")
+    speed = {}
+    for name, scan in (("ICT head, untextured 512 x 512", neutral), ("Fran, textured 512 x 512", fran)):
+        quiet(detect.detect_landmarks, scan)  # warm: models loaded, caches filled
+        ts = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            quiet(detect.detect_landmarks, scan)
+            ts.append(time.perf_counter() - t0)
+        speed[name] = (statistics.median(ts), min(ts))
+
+    now = datetime.datetime.now(datetime.timezone.utc)
+    cmd = "python benchmarks/bench_landmarks.py" + (f" --write {args.write}" if args.write else "") + (f" --picture {args.picture}" if args.picture else "")
+    lines += [
+        "# Automatic landmarks (faceexpr.detect_landmarks)",
+        "",
+        f"* date: {now:%Y-%m-%d %H:%M} UTC; machine: {cpu()}, {__import__('os').cpu_count()} cores (shared with other work while measured)",
+        f"* command: `{cmd}`",
+        "* detector: BlazeFace search round the head, FaceMesh (face_landmark.tflite, 468 points) on a 192 x 192 frontal render re-aimed over passes, exact ray-triangle back-projection, the fitted offset rule (`rule='auto'`)",
+        f"* ICT: held-out identities seeds {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}; the rule was fitted on seeds 3000-3009 only (`benchmarks/fit_detect_rule.py`, `python/faceexpr/data/detect_rule.json`); untextured scans by `scan_from_mesh` on the simulated scanner's 512 x 512 grid; errors are 3-D distances to the model's own vertex of each point, mm",
+        f"* well-defined points: {', '.join(WELL)}",
+        "",
+        "## Held-out ICT heads",
+        "",
+        "| pose | well-defined median | en_R median / max | en_L median / max | prn median / max | obi_R median / max | obi_L median / max | all 42 median | smile face RMS, detected points (mean / worst) | same, true points | warnings |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for pose, (E, rd, rt, w) in per_pose.items():
+        def mm(c):
+            col = E[:, SCHEME.index(c)]
+            return f"{np.nanmedian(col):.1f} / {np.nanmax(col):.1f}"
+
+        lines.append(
+            f"| {pose} | {np.nanmedian(E[:, SCHEME.indices(WELL)]):.2f} | {mm('en_R')} | {mm('en_L')} | {mm('prn')} | {mm('obi_R')} | {mm('obi_L')} | "
+            f"{np.nanmedian(E):.2f} | {np.mean(rd):.2f} / {np.max(rd):.2f} | {np.mean(rt):.2f} / {np.max(rt):.2f} | {len(w)} |"
+        )
+    lines += ["", "Per point, frontal pose (median / max over the held-out heads, mm):", "", "| point | median | max | point | median | max |", "|---|---:|---:|---|---:|---:|"]
+    if "frontal" in per_pose:
+        E = per_pose["frontal"][0]
+        half = (len(SCHEME.codes) + 1) // 2
+        for i in range(half):
+            row = []
+            for j in (i, i + half):
+                if j < len(SCHEME.codes):
+                    col = E[:, j]
+                    row += [SCHEME.codes[j], f"{np.nanmedian(col):.1f}", f"{np.nanmax(col):.1f}"]
+                else:
+                    row += ["", "", ""]
+            lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "## Fran (textured) against MediaPipe on its unrolled texture (`fran_mediapipe468.csv`), mm", ""]
+    lines += ["| rule | median, 40 points (earlobes excluded) | median, central points | face score | warnings |", "|---|---:|---:|---:|---|"]
+    for rule, (e, score, w) in fran_res.items():
+        lines.append(f"| {rule} | {np.nanmedian(e[no_lobes]):.2f} | {np.nanmedian(e[central]):.2f} | {score} | {'; '.join(w) or '-'} |")
+    e = fran_res[False][0]
+    lines += ["", "Per point (rule off): " + ", ".join(f"{c} {e[i]:.1f}" for i, c in enumerate(SCHEME.codes)), ""]
+    refs = [c for s in "RL" for c in SCHEME.reference(s)]
+    found = [c for c in dict.fromkeys(refs) if lps_lm.has_xyz[SCHEME.index(c)]]
+    lines += [
+        "## Lee Perry-Smith (mesh, no texture)",
+        "",
+        f"* scaled by {LPS_MM_PER_UNIT} mm per read_mesh unit; {int(lps_lm.has_xyz.sum())}/42 points; reference points found: {', '.join(found)} ({len(found)}/5 distinct of the six: prn is shared); face score {lps_lm.meta['face_score']}; warnings: {'; '.join(lps_w) or 'none'}",
+        f"* flags: {lps_lm.meta['flags'] or 'none'}",
+        (f"* QC picture: `{args.picture}`" if args.picture else ""),
+        "",
+        "## Speed (wall time per scan, 2 interpreter threads)",
+        "",
+        "| input | median s | best s |",
+        "|---|---:|---:|",
+    ]
+    for name, (med, best) in speed.items():
+        lines.append(f"| {name} | {med:.2f} | {best:.2f} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.write:
+        Path(args.write).write_text(text)
+
+
+if __name__ == "__main__":
+    main()
