@@ -36,8 +36,26 @@ from faceexpr.landmarks import SCHEME, Landmarks
 from faceexpr.synthesis import apply_expression
 from landmark_cases import HELD_OUT_SEEDS, POSES, posed_scans
 
-WELL = ("en_R", "en_L", "ex_R", "ex_L", "pi_R", "pi_L", "n", "prn", "sn", "al_R", "al_L", "ch_R", "ch_L", "sto", "pg")
-LPS_MM_PER_UNIT = 0.0538  # examples/smile_on_lee_perry_smith.py's canonical-face fit, per read_mesh unit
+WELL = (
+    "en_R",
+    "en_L",
+    "ex_R",
+    "ex_L",
+    "pi_R",
+    "pi_L",
+    "n",
+    "prn",
+    "sn",
+    "al_R",
+    "al_L",
+    "ch_R",
+    "ch_L",
+    "sto",
+    "pg",
+)
+LPS_MM_PER_UNIT = (
+    0.0538  # examples/smile_on_lee_perry_smith.py's canonical-face fit, per read_mesh unit
+)
 
 
 def face_mask(scan, pts) -> np.ndarray:
@@ -55,7 +73,9 @@ def face_mask(scan, pts) -> np.ndarray:
 
 def smile_rms(neutral, truth_scan, lm, mask, tpl) -> float:
     out = apply_expression(neutral, lm, tpl, 1.0)
-    d = (out.range - truth_scan.range)[mask & np.isfinite(out.range) & np.isfinite(truth_scan.range)]
+    d = (out.range - truth_scan.range)[
+        mask & np.isfinite(out.range) & np.isfinite(truth_scan.range)
+    ]
     return float(np.sqrt(np.mean(d.astype(np.float64) ** 2)))
 
 
@@ -74,7 +94,15 @@ def cpu() -> str:
     m = re.search(r"model name\s*:\s*(.*)", text)
     flags = re.search(r"flags\s*:\s*(.*)", text)
     f = set(flags.group(1).split()) if flags else set()
-    simd = "avx512f" if "avx512f" in f else "avx2" if "avx2" in f else "sse4_2" if "sse4_2" in f else "?"
+    simd = (
+        "avx512f"
+        if "avx512f" in f
+        else "avx2"
+        if "avx2" in f
+        else "sse4_2"
+        if "sse4_2" in f
+        else "?"
+    )
     return f"{m.group(1).strip() if m else platform.machine()}, SIMD {simd}"
 
 
@@ -102,13 +130,19 @@ def main() -> None:
         E = np.array(E)
         per_pose[pose] = (E, rms_det, rms_true, warns)
         well = np.nanmedian(E[:, SCHEME.indices(WELL)])
-        print(pose, f"well-defined median {well:.2f} mm, smile RMS {np.mean(rms_det):.2f} (true points {np.mean(rms_true):.2f})", flush=True)
+        print(
+            pose,
+            f"well-defined median {well:.2f} mm, smile RMS {np.mean(rms_det):.2f} (true points {np.mean(rms_true):.2f})",
+            flush=True,
+        )
 
     # Fran
     fran = fx.datasets.fran()
     ref = fx.datasets.fran_landmarks(fran)
     no_lobes = [i for i, c in enumerate(SCHEME.codes) if not c.startswith("obi")]
-    central = SCHEME.indices(("en_R", "en_L", "n", "sn", "ch_R", "ch_L", "sto", "pg", "me", "OOs_m", "OOi_m"))
+    central = SCHEME.indices(
+        ("en_R", "en_L", "n", "sn", "ch_R", "ch_L", "sto", "pg", "me", "OOs_m", "OOi_m")
+    )
     fran_res = {}
     for rule in ("auto", False):
         lm, w = quiet(detect.detect_landmarks, fran, rule=rule)
@@ -120,7 +154,9 @@ def main() -> None:
     lps = fx.Mesh((mesh.vertices * LPS_MM_PER_UNIT).astype(np.float32), mesh.triangles)
     lps_lm, lps_w = quiet(detect.detect_landmarks, lps)
     if args.picture:
-        scan = fx.scan_from_mesh(lps, fx.CylGrid(*lps_lm.meta["grid"]), axis=tuple(lps_lm.meta["axis"]))
+        scan = fx.scan_from_mesh(
+            lps, fx.CylGrid(*lps_lm.meta["grid"]), axis=tuple(lps_lm.meta["axis"])
+        )
         pic = lps_lm.copy()
         ax = np.array([lps_lm.meta["axis"][0], 0.0, lps_lm.meta["axis"][1]])
         pic.xyz = lps_lm.xyz - ax
@@ -132,7 +168,10 @@ def main() -> None:
     # speed
     neutral, _, _ = posed_scans(model, HELD_OUT_SEEDS[0], "frontal")
     speed = {}
-    for name, scan in (("ICT head, untextured 512 x 512", neutral), ("Fran, textured 512 x 512", fran)):
+    for name, scan in (
+        ("ICT head, untextured 512 x 512", neutral),
+        ("Fran, textured 512 x 512", fran),
+    ):
         quiet(detect.detect_landmarks, scan)  # warm: models loaded, caches filled
         ts = []
         for _ in range(args.repeats):
@@ -142,7 +181,11 @@ def main() -> None:
         speed[name] = (statistics.median(ts), min(ts))
 
     now = datetime.datetime.now(datetime.timezone.utc)
-    cmd = "python benchmarks/bench_landmarks.py" + (f" --write {args.write}" if args.write else "") + (f" --picture {args.picture}" if args.picture else "")
+    cmd = (
+        "python benchmarks/bench_landmarks.py"
+        + (f" --write {args.write}" if args.write else "")
+        + (f" --picture {args.picture}" if args.picture else "")
+    )
     lines += [
         "# Automatic landmarks (faceexpr.detect_landmarks)",
         "",
@@ -158,6 +201,7 @@ def main() -> None:
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for pose, (E, rd, rt, w) in per_pose.items():
+
         def mm(c):
             col = E[:, SCHEME.index(c)]
             return f"{np.nanmedian(col):.1f} / {np.nanmax(col):.1f}"
@@ -166,7 +210,13 @@ def main() -> None:
             f"| {pose} | {np.nanmedian(E[:, SCHEME.indices(WELL)]):.2f} | {mm('en_R')} | {mm('en_L')} | {mm('prn')} | {mm('obi_R')} | {mm('obi_L')} | "
             f"{np.nanmedian(E):.2f} | {np.mean(rd):.2f} / {np.max(rd):.2f} | {np.mean(rt):.2f} / {np.max(rt):.2f} | {len(w)} |"
         )
-    lines += ["", "Per point, frontal pose (median / max over the held-out heads, mm):", "", "| point | median | max | point | median | max |", "|---|---:|---:|---|---:|---:|"]
+    lines += [
+        "",
+        "Per point, frontal pose (median / max over the held-out heads, mm):",
+        "",
+        "| point | median | max | point | median | max |",
+        "|---|---:|---:|---|---:|---:|",
+    ]
     if "frontal" in per_pose:
         E = per_pose["frontal"][0]
         half = (len(SCHEME.codes) + 1) // 2
@@ -179,12 +229,25 @@ def main() -> None:
                 else:
                     row += ["", "", ""]
             lines.append("| " + " | ".join(row) + " |")
-    lines += ["", "## Fran (textured) against MediaPipe on its unrolled texture (`fran_mediapipe468.csv`), mm", ""]
-    lines += ["| rule | median, 40 points (earlobes excluded) | median, central points | face score | warnings |", "|---|---:|---:|---:|---|"]
+    lines += [
+        "",
+        "## Fran (textured) against MediaPipe on its unrolled texture (`fran_mediapipe468.csv`), mm",
+        "",
+    ]
+    lines += [
+        "| rule | median, 40 points (earlobes excluded) | median, central points | face score | warnings |",
+        "|---|---:|---:|---:|---|",
+    ]
     for rule, (e, score, w) in fran_res.items():
-        lines.append(f"| {rule} | {np.nanmedian(e[no_lobes]):.2f} | {np.nanmedian(e[central]):.2f} | {score} | {'; '.join(w) or '-'} |")
+        lines.append(
+            f"| {rule} | {np.nanmedian(e[no_lobes]):.2f} | {np.nanmedian(e[central]):.2f} | {score} | {'; '.join(w) or '-'} |"
+        )
     e = fran_res[False][0]
-    lines += ["", "Per point (rule off): " + ", ".join(f"{c} {e[i]:.1f}" for i, c in enumerate(SCHEME.codes)), ""]
+    lines += [
+        "",
+        "Per point (rule off): " + ", ".join(f"{c} {e[i]:.1f}" for i, c in enumerate(SCHEME.codes)),
+        "",
+    ]
     refs = [c for s in "RL" for c in SCHEME.reference(s)]
     found = [c for c in dict.fromkeys(refs) if lps_lm.has_xyz[SCHEME.index(c)]]
     lines += [

@@ -56,7 +56,11 @@ def main() -> None:
     sd = np.nanstd(O, axis=0)
     # keep the offset only where it helps on the tuning heads themselves: on steep surfaces (the
     # alae, the mouth's shadow) a shift in the face's plane lands the ray on the wrong slope
-    candidate = {c: [float(x) for x in sym[i]] for i, c in enumerate(SCHEME.codes) if np.isfinite(sym[i]).all()}
+    candidate = {
+        c: [float(x) for x in sym[i]]
+        for i, c in enumerate(SCHEME.codes)
+        if np.isfinite(sym[i]).all()
+    }
     detect._USE_RULE = True
     detect._load_rule.cache_clear()
     orig = detect._load_rule
@@ -74,15 +78,24 @@ def main() -> None:
     pair_gain = (raw_med - ruled_med) + (raw_med - ruled_med)[list(SCHEME.mirror)]
     keep = {c for i, c in enumerate(SCHEME.codes) if pair_gain[i] > 0.4}
     for i, c in enumerate(SCHEME.codes):
-        print(f"{c:7s} tuning median {raw_med[i]:5.2f} -> {ruled_med[i]:5.2f} mm {'kept' if c in keep else 'dropped'}")
+        print(
+            f"{c:7s} tuning median {raw_med[i]:5.2f} -> {ruled_med[i]:5.2f} mm {'kept' if c in keep else 'dropped'}"
+        )
     out = {
         "what": "faceexpr.detect offset rule: mean (ICT vertex - detected point) in the frontal camera frame (right, up, back), mm, mirror pairs averaged",
         "fitted_on": f"ICT identities seeds {TUNING_SEEDS[0]}-{TUNING_SEEDS[-1]} (tuning set only; held-out 1000-1004 never used), frontal pose, untextured scan_from_mesh scans",
         "command": "python benchmarks/fit_detect_rule.py --write python/faceexpr/data/detect_rule.json",
         "date": f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
         "offsets_mm": {c: [round(x, 2) for x in v] for c, v in candidate.items() if c in keep},
-        "tuning_median_mm": {c: [round(float(raw_med[i]), 2), round(float(ruled_med[i]), 2)] for i, c in enumerate(SCHEME.codes)},
-        "sd_mm": {c: [round(float(x), 2) for x in sd[i]] for i, c in enumerate(SCHEME.codes) if np.isfinite(sd[i]).all()},
+        "tuning_median_mm": {
+            c: [round(float(raw_med[i]), 2), round(float(ruled_med[i]), 2)]
+            for i, c in enumerate(SCHEME.codes)
+        },
+        "sd_mm": {
+            c: [round(float(x), 2) for x in sd[i]]
+            for i, c in enumerate(SCHEME.codes)
+            if np.isfinite(sd[i]).all()
+        },
     }
     text = json.dumps(out, indent=1)
     print(text)

@@ -54,7 +54,9 @@ def posed_scans(model, seed: int, pose: str, *, smile: bool = False):
     head = identity(model, seed)
     ax = np.array(simulate.DEFAULT_AXIS, dtype=np.float64)
     a = math.radians(yaw)
-    R = np.array([[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]])
+    R = np.array(
+        [[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]]
+    )
     centre = np.array([ax[0], 0.0, ax[1]])
 
     def place(v: np.ndarray) -> np.ndarray:

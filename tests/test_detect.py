@@ -13,10 +13,9 @@ import sys
 import warnings
 from pathlib import Path
 
+import faceexpr as fx
 import numpy as np
 import pytest
-
-import faceexpr as fx
 from faceexpr import detect
 from faceexpr.landmarks import SCHEME
 
@@ -87,7 +86,9 @@ def test_ict_head_points_near_the_model_vertices(model):
     assert np.median([e[c] for c in WELL]) <= 3.5, e
     assert max(e["obi_R"], e["obi_L"]) <= 8.0, e
     # image coordinates are the scan's own: looking them up on the range image gives the points back
-    back = fx.lookup(scan, fx.Landmarks.from_image({c: lm.image[i] for i, c in enumerate(SCHEME.codes)}))
+    back = fx.lookup(
+        scan, fx.Landmarks.from_image({c: lm.image[i] for i, c in enumerate(SCHEME.codes)})
+    )
     near = np.linalg.norm(back.xyz - lm.xyz, axis=1)
     assert np.median(near) < 0.3
     assert set(lm.meta["point_source"]) == set(SCHEME.codes)
@@ -148,7 +149,9 @@ def test_fran_against_mediapipe_on_its_texture(fran):
 def test_textured_face_across_the_seam_renders_whole(fran):
     """A textured face across the seam renders like the same face away from it (no smeared strip)."""
     W = fran.grid.n_theta
-    rolled = fx.Scan(np.roll(fran.range, W // 2, axis=1), fran.grid, np.roll(fran.texture, W // 2, axis=1))
+    rolled = fx.Scan(
+        np.roll(fran.range, W // 2, axis=1), fran.grid, np.roll(fran.texture, W // 2, axis=1)
+    )
     from faceexpr.render import look_at, render
 
     # the face is at theta ~ pi in Fran; rolled by half a turn it is at theta ~ 0, across the seam
@@ -234,7 +237,17 @@ def test_qc_picture_and_cli(model, tmp_path):
     fx.write_scan(scan, path)
     out, pic = tmp_path / "lm.json", tmp_path / "lm.png"
     r = subprocess.run(
-        [sys.executable, "-m", "faceexpr.cli", "landmarks", str(path), "-o", str(out), "--picture", str(pic)],
+        [
+            sys.executable,
+            "-m",
+            "faceexpr.cli",
+            "landmarks",
+            str(path),
+            "-o",
+            str(out),
+            "--picture",
+            str(pic),
+        ],
         capture_output=True,
         text=True,
     )

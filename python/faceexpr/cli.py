@@ -137,7 +137,9 @@ def _cmd_landmarks(args: argparse.Namespace) -> int:
         pic_lm = lm.copy()
         pic_lm.xyz = lm.xyz - np.array([lm.meta["axis"][0], 0.0, lm.meta["axis"][1]])
         vm = dict(lm.meta["view"])
-        vm["target"] = list(np.asarray(vm["target"]) - [lm.meta["axis"][0], 0.0, lm.meta["axis"][1]])
+        vm["target"] = list(
+            np.asarray(vm["target"]) - [lm.meta["axis"][0], 0.0, lm.meta["axis"][1]]
+        )
         pic_lm.meta = dict(lm.meta, view=vm)
     else:
         from .io import read_scan
@@ -371,7 +373,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return func(args)
     except BrokenPipeError:  # output piped into `head` and the like
         return 0
-    except (ValueError, TypeError, OSError, ImportError) as e:  # bad input or a missing extra: say what to fix
+    except (
+        ValueError,
+        TypeError,
+        OSError,
+        ImportError,
+    ) as e:  # bad input or a missing extra: say what to fix
         print(f"faceexpr {args.command}: error: {e}", file=sys.stderr)
         return 1
 

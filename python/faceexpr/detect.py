@@ -165,9 +165,9 @@ class _View:
     size_mm: float
     px: int
     dist: float = _CAM_DIST
-    image: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
-    tri: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
-    model_points: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    image: Any = field(default=None, repr=False)  # (px, px, 3) uint8 after render()
+    tri: Any = field(default=None, repr=False)  # (px, px) int64 triangle ids, -1 background
+    model_points: Any = field(default=None, repr=False)  # (468, 3) FaceMesh output of the last pass
 
     def camera(self) -> Any:
         from .render import Camera
@@ -186,19 +186,10 @@ class _View:
 
         sel = None
         if cull:
-            cen = _centroids(mesh)
-            eye = self.target + self.dist * self.back
-            rel = cen - eye
-            dist = np.linalg.norm(rel, axis=1)
-            # half-angle of the square's corner, plus a triangle's worth of slack
-            half = math.atan(math.sqrt(2.0) * 0.5 * self.size_mm / self.dist) * 1.1
-            nrm = _tri_normals(mesh)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                # in the cone, and facing the camera: a scan's mesh is a surface seen from
-                # outside (counter-clockwise), so a triangle facing away is hidden anyway
-                sel = np.flatnonzero(
-                    ((rel @ -self.back) > dist * math.cos(half)) & ((nrm * rel).sum(axis=1) < 0)
-                )
+            # triangles facing the camera only: a scan's mesh is a surface seen from outside
+            # (counter-clockwise), so one facing away is hidden anyway. Tested against the view
+            # axis with a margin for the perspective (rays up to ~15 degrees off it at the edge).
+            sel = np.flatnonzero(_unit_tri_normals(mesh) @ self.back.astype(np.float32) > -0.3)
             mesh = Mesh(
                 mesh.vertices,
                 mesh.triangles[sel],
@@ -212,6 +203,63 @@ class _View:
             mesh, camera=self.camera(), size=(self.px, self.px), background=0
         )
         self.tri = tri if sel is None else np.where(tri >= 0, sel[np.maximum(tri, 0)], -1)
+        return self
+
+    def buffer_near(self, mesh: Mesh, xy: np.ndarray, radius_px: float) -> _View:
+        """Only the triangle buffer, of the triangles within ``radius_px`` of screen points ``xy``.
+
+        The points' own neighbourhoods are all the exact back-projection reads, so the renderer
+        draws only the facing triangles whose centroid projects there (a few percent of a head);
+        anything that covers such a pixel has its centroid within a triangle's size of it, so the
+        visibility there is the full render's.
+        """
+        from .render import render_buffers
+
+        n = _unit_tri_normals(mesh)
+        facing = np.flatnonzero(n @ self.back.astype(np.float32) > -0.3)
+        v = mesh.vertices
+        t = mesh.triangles[facing]
+        cen = (v[t[:, 0]] + v[t[:, 1]] + v[t[:, 2]]) / np.float32(3.0)
+        # float32 projection (a pixel's 1e-3 is plenty for choosing triangles)
+        R = self.axes().astype(np.float32)
+        c = (cen - (self.target + self.dist * self.back).astype(np.float32)) @ R.T
+        focal = np.float32(0.5 * self.px / (0.5 * self.size_mm / self.dist))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pix = np.stack(
+                [
+                    0.5 * self.px + focal * c[:, 0] / -c[:, 2],
+                    0.5 * self.px - focal * c[:, 1] / -c[:, 2],
+                ],
+                axis=-1,
+            )
+        mask = np.zeros((self.px, self.px), bool)
+        r = int(math.ceil(radius_px))
+        yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
+        disc = (xx**2 + yy**2) <= radius_px**2
+        for x, y in np.asarray(xy)[np.isfinite(xy).all(axis=1)]:
+            xi, yi = int(x), int(y)
+            y0, y1, x0, x1 = yi - r, yi + r + 1, xi - r, xi + r + 1
+            if y1 <= 0 or x1 <= 0 or y0 >= self.px or x0 >= self.px:
+                continue
+            sy, sx = (
+                slice(max(0, -y0), disc.shape[0] - max(0, y1 - self.px)),
+                slice(max(0, -x0), disc.shape[1] - max(0, x1 - self.px)),
+            )
+            mask[max(0, y0) : min(self.px, y1), max(0, x0) : min(self.px, x1)] |= disc[sy, sx]
+        ok = np.isfinite(pix).all(axis=1) & (pix >= 0).all(axis=1) & (pix < self.px).all(axis=1)
+        ix = np.where(ok[:, None], pix, 0).astype(np.int64)
+        keep = ok & mask[ix[:, 1], ix[:, 0]]
+        sel = facing[keep]
+        sub = Mesh(mesh.vertices, mesh.triangles[sel])
+        _, _, tri = render_buffers(
+            sub,
+            camera=self.camera(),
+            size=(self.px, self.px),
+            light=None,
+            smooth=False,
+            background=0,
+        )
+        self.tri = np.where(tri >= 0, sel[np.maximum(tri, 0)], -1)
         return self
 
     def rays(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -236,31 +284,25 @@ class _View:
         c = (p - (self.target + self.dist * self.back)) @ R.T
         focal = 0.5 * self.px / (0.5 * self.size_mm / self.dist)
         return np.stack(
-            [0.5 * self.px + focal * c[:, 0] / -c[:, 2], 0.5 * self.px - focal * c[:, 1] / -c[:, 2]],
+            [
+                0.5 * self.px + focal * c[:, 0] / -c[:, 2],
+                0.5 * self.px - focal * c[:, 1] / -c[:, 2],
+            ],
             axis=-1,
         )
 
 
-def _tri_normals(mesh: Mesh) -> np.ndarray:
-    """Triangle normals (T, 3) float64, not normalised, cached on the mesh object."""
-    n = getattr(mesh, "_faceexpr_tri_normals", None)
+def _unit_tri_normals(mesh: Mesh) -> np.ndarray:
+    """Unit triangle normals (T, 3) float32, cached on the mesh object."""
+    n = getattr(mesh, "_faceexpr_unit_normals", None)
     if n is None or len(n) != len(mesh.triangles):
-        v = mesh.vertices.astype(np.float64)
-        t = np.asarray(mesh.triangles, dtype=np.int64)
+        v = mesh.vertices
+        t = mesh.triangles
         n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
-        object.__setattr__(mesh, "_faceexpr_tri_normals", n)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            n = (n / np.linalg.norm(n, axis=1, keepdims=True)).astype(np.float32)
+        object.__setattr__(mesh, "_faceexpr_unit_normals", n)
     return n
-
-
-def _centroids(mesh: Mesh) -> np.ndarray:
-    """Triangle centroids (T, 3) float64, cached on the mesh object."""
-    c = getattr(mesh, "_faceexpr_centroids", None)
-    if c is None or len(c) != len(mesh.triangles):
-        v = mesh.vertices.astype(np.float64)
-        t = np.asarray(mesh.triangles, dtype=np.int64)
-        c = (v[t[:, 0]] + v[t[:, 1]] + v[t[:, 2]]) / 3.0
-        object.__setattr__(mesh, "_faceexpr_centroids", c)
-    return c
 
 
 def _surface_points(
@@ -293,10 +335,14 @@ def _surface_points(
     if miss.size and grow:
         # a triangle thinner than a pixel can hide between pixel centres: try every triangle that
         # shares a vertex with the visible ones of the 3 x 3 pixels around (still exact hits)
-        c3 = cand.reshape(n, 2 * reach + 1, 2 * reach + 1)[:, reach - 1 : reach + 2, reach - 1 : reach + 2]
+        c3 = cand.reshape(n, 2 * reach + 1, 2 * reach + 1)[
+            :, reach - 1 : reach + 2, reach - 1 : reach + 2
+        ]
         c3 = c3.reshape(n, -1)[miss]
         inc = _incidence(mesh)
-        verts = np.where(c3[..., None] >= 0, mesh.triangles[np.maximum(c3, 0)], -1).reshape(len(miss), -1)
+        verts = np.where(c3[..., None] >= 0, mesh.triangles[np.maximum(c3, 0)], -1).reshape(
+            len(miss), -1
+        )
         ring = np.where(verts[..., None] >= 0, inc[np.maximum(verts, 0)], -1).reshape(len(miss), -1)
         out[miss] = _hits(o[miss], d[miss], v, mesh.triangles, ring)
     return out
@@ -318,7 +364,9 @@ def _incidence(mesh: Mesh) -> np.ndarray:
     return inc
 
 
-def _hits(o: np.ndarray, d: np.ndarray, v: np.ndarray, triangles: np.ndarray, cand: np.ndarray) -> np.ndarray:
+def _hits(
+    o: np.ndarray, d: np.ndarray, v: np.ndarray, triangles: np.ndarray, cand: np.ndarray
+) -> np.ndarray:
     """Nearest exact hit (N, 3) of each ray on its candidate triangles (N, K; -1 = none), NaN if none."""
     n = len(o)
     tris = np.asarray(triangles)[np.maximum(cand, 0)]
@@ -423,6 +471,29 @@ def _coarse(scan: Scan, k: int) -> Scan:
     return Scan(np.ascontiguousarray(r), g2, None if tex is None else np.ascontiguousarray(tex))
 
 
+def _with_full_texture(mesh: Mesh, scan: Scan, k: int) -> Mesh:
+    """A mesh of ``_coarse(scan, k)`` textured with the full-resolution texture (the model reads
+    skin detail that a k-times coarser texture would blur); uv point at the same samples."""
+    if scan.texture is None or mesh.sample_index is None or mesh.triangle_uv is None:
+        return mesh
+    H, W = scan.grid.shape
+    W2 = -(-W // k)
+    i2, j2 = np.divmod(mesh.sample_index, W2)
+    uv = np.stack([(k * j2 + 0.5) / W, 1.0 - (k * i2 + 0.5) / H], axis=-1).astype(np.float32)
+    tuv = uv[mesh.triangles]
+    # seam corners: the coarse mesh's per-corner u ran past 1 there, so does the full one
+    tuv[..., 0] += (mesh.triangle_uv[..., 0] > 1.0).astype(np.float32)
+    return Mesh(
+        mesh.vertices,
+        mesh.triangles,
+        uv=uv,
+        normals=mesh.normals,
+        texture=scan.texture,
+        triangle_uv=tuv,
+        sample_index=mesh.sample_index,
+    )
+
+
 def _head_axis(points: np.ndarray) -> np.ndarray:
     """(x, z) of the head's vertical axis: the median centre of the horizontal sections.
 
@@ -446,8 +517,14 @@ def _head_axis(points: np.ndarray) -> np.ndarray:
 # --- the detector ---------------------------------------------------------------------------------
 
 
-def _search(scan: Scan, threads: int, n_views: int = 8) -> tuple[float, _View, np.ndarray]:
-    """BlazeFace over ``n_views`` directions round the head: best score, its view and face box (mm)."""
+def _search(
+    scan: Scan, threads: int, n_views: int = 8
+) -> tuple[float, _View, np.ndarray, Mesh, np.ndarray]:
+    """BlazeFace over ``n_views`` directions round the head.
+
+    Returns the best score, its view (rendered), the detection (box and keypoints, pixels), the
+    coarse mesh the views were rendered from and the head's axis (x, z).
+    """
     small = _coarse(scan, 4) if min(scan.grid.shape) >= 256 else scan
     mesh = small.to_mesh()
     pts = small.points().astype(np.float64)
@@ -467,8 +544,15 @@ def _search(scan: Scan, threads: int, n_views: int = 8) -> tuple[float, _View, n
     prof = np.where(np.isfinite(prof), prof, -np.inf)
     jbest = int(np.argmax(prof))
     p_nose = pts[:, jbest][np.isfinite(pts[:, jbest]).all(axis=1)]
-    a0 = math.atan2(float(p_nose[:, 0].mean() - ax[0]), float(p_nose[:, 2].mean() - ax[1])) if len(p_nose) else 0.0
-    order = sorted(range(n_views), key=lambda k: abs(math.remainder(2 * math.pi * k / n_views - a0, 2 * math.pi)))
+    a0 = (
+        math.atan2(float(p_nose[:, 0].mean() - ax[0]), float(p_nose[:, 2].mean() - ax[1]))
+        if len(p_nose)
+        else 0.0
+    )
+    order = sorted(
+        range(n_views),
+        key=lambda k: abs(math.remainder(2 * math.pi * k / n_views - a0, 2 * math.pi)),
+    )
     best: tuple[float, _View, np.ndarray] | None = None
     for k in order:
         a = 2.0 * math.pi * k / n_views
@@ -481,7 +565,7 @@ def _search(scan: Scan, threads: int, n_views: int = 8) -> tuple[float, _View, n
         if s >= _CLEAR_FACE:
             break
     assert best is not None
-    return best
+    return best[0], best[1], best[2], mesh, ax
 
 
 def _first_crop(view: _View, det: np.ndarray, mesh: Mesh) -> _View:
@@ -498,12 +582,14 @@ def _first_crop(view: _View, det: np.ndarray, mesh: Mesh) -> _View:
     return _View(c, view.back.copy(), np.array([0.0, 1.0, 0.0]), float(size), _CROP * _SUPER)
 
 
-def _pass(mesh: Mesh, view: _View, threads: int) -> tuple[np.ndarray, np.ndarray, float]:
+def _pass(
+    mesh: Mesh, view: _View, threads: int, grow: bool = True
+) -> tuple[np.ndarray, np.ndarray, float]:
     view.render(mesh)
     pts, score = _facemesh(_downsample(view.image, _SUPER), threads)
     view.model_points = pts
     xy = pts[:, :2] * (view.px / _CROP)
-    return xy, _surface_points(view, mesh, xy), score
+    return xy, _surface_points(view, mesh, xy, grow=grow), score
 
 
 def _next_view(view: _View, xy: np.ndarray, p3: np.ndarray) -> _View:
@@ -521,7 +607,10 @@ def _next_view(view: _View, xy: np.ndarray, p3: np.ndarray) -> _View:
     # points are precise near the frontal view but stick on a turned one (see _model_lateral):
     # the model's estimate for a big turn, the surface's for the last degrees
     lateral = _model_lateral(view)
-    if lateral is None or abs(math.degrees(math.asin(float(np.clip(lateral @ view.back, -1, 1))))) < _FINE_DEG:
+    if (
+        lateral is None
+        or abs(math.degrees(math.asin(float(np.clip(lateral @ view.back, -1, 1))))) < _FINE_DEG
+    ):
         lateral = _lateral(p3)
     if lateral is not None:
         # the camera stays horizontal (an upright head in a cylindrical scanner) and looks along
@@ -536,7 +625,9 @@ def _next_view(view: _View, xy: np.ndarray, p3: np.ndarray) -> _View:
     return _View(target, _unit(back), _unit(up), size, view.px)
 
 
-def _nose_tip(points: np.ndarray, hint: np.ndarray, forward: np.ndarray, window_mm: float = 12.0) -> np.ndarray:
+def _nose_tip(
+    points: np.ndarray, hint: np.ndarray, forward: np.ndarray, window_mm: float = 12.0
+) -> np.ndarray:
     """The pronasale: the surface sample most prominent along ``forward`` within ``window_mm`` of the hint."""
     p = points.reshape(-1, 3)
     near = np.isfinite(p).all(axis=1)
@@ -570,8 +661,8 @@ def _earlobes(
         es, shift = scan, np.zeros(3)
     face = {}
     for code in ("prn", "ch_R", "ch_L"):
-        c, r, _ = es.locate(pts[code] - shift)
-        face[code] = (float(c), float(r))
+        fc, fr, _ = es.locate(pts[code] - shift)
+        face[code] = (float(fc), float(fr))
     out: dict[str, np.ndarray] = {}
     notes: dict[str, str] = {}
     W = es.grid.n_theta
@@ -599,8 +690,8 @@ def _earlobes(
             if cols.size == 0:
                 notes[code] = "the earlobe's row is all void"
                 continue
-            dist = np.abs((cols - col + W / 2) % W - W / 2)
-            col = float(cols[int(np.argmin(dist))])
+            gap = np.abs((cols - col + W / 2) % W - W / 2)
+            col = float(cols[int(np.argmin(gap))])
             row = float(round(row))
             r = float(row_r[int(col)])
             notes[code] = "lobe rim: the attachment is hidden from the scanner"
@@ -667,11 +758,15 @@ def detect_landmarks(
         raise ValueError(f"threads must be an int >= 1, got {threads!r}")
     if rule not in (True, False, "auto"):
         raise ValueError(f"rule must be 'auto', True or False, got {rule!r}")
-    opts = dict(passes=int(passes), threads=int(threads), warn=bool(warn), rule=rule)
+    opts: dict[str, Any] = dict(
+        passes=int(passes), threads=int(threads), warn=bool(warn), rule=rule
+    )
     if isinstance(scan_or_mesh, Mesh):
         return _detect_on_mesh(scan_or_mesh, grid=grid, **opts)
     if not isinstance(scan_or_mesh, Scan):
-        raise TypeError(f"scan_or_mesh must be a faceexpr.Scan or Mesh, got {type(scan_or_mesh).__name__}")
+        raise TypeError(
+            f"scan_or_mesh must be a faceexpr.Scan or Mesh, got {type(scan_or_mesh).__name__}"
+        )
     if grid is not None:
         raise ValueError("grid is for a mesh input only (a scan has its own grid)")
     return _detect_on_scan(scan_or_mesh, **opts)
@@ -688,7 +783,10 @@ def _detect_on_mesh(mesh: Mesh, *, grid: CylGrid | None, **opts: Any) -> Landmar
         grid = CylGrid.full_circle(512, 512, max((hi - lo) / 511.0, 1e-3), y0=lo)
     elif not isinstance(grid, CylGrid):
         raise TypeError(f"grid must be a CylGrid, got {type(grid).__name__}")
-    axis = (float(0.5 * (v[:, 0].min() + v[:, 0].max())), float(0.5 * (v[:, 2].min() + v[:, 2].max())))
+    axis = (
+        float(0.5 * (v[:, 0].min() + v[:, 0].max())),
+        float(0.5 * (v[:, 2].min() + v[:, 2].max())),
+    )
     scan = scan_from_mesh(mesh, grid, axis=axis)
     lm = _detect_on_scan(scan, **opts)
     shift = np.array([axis[0], 0.0, axis[1]])
@@ -711,10 +809,12 @@ def _turned(view: _View, deg: float) -> _View:
     return _View(view.target.copy(), R @ view.back, R @ view.up, view.size_mm, view.px)
 
 
-def _detect_on_scan(scan: Scan, *, passes: int, threads: int, warn: bool, rule: bool | str) -> Landmarks:
+def _detect_on_scan(
+    scan: Scan, *, passes: int, threads: int, warn: bool, rule: bool | str
+) -> Landmarks:
     if not np.isfinite(scan.range).any():
         raise ValueError("the scan is empty, all void (no face found: face score 0.00)")
-    score0, sview, det = _search(scan, threads)
+    score0, sview, det, smesh, axis = _search(scan, threads)
     if score0 < DETECT_SCORE:
         raise ValueError(
             f"no face found: best BlazeFace score {score0:.2f} over 8 views round the head "
@@ -723,12 +823,13 @@ def _detect_on_scan(scan: Scan, *, passes: int, threads: int, warn: bool, rule: 
     # the aiming passes run on a 2x coarser copy (a quarter of the triangles; the model sees
     # 1.2 mm pixels anyway); the points are read on the full-resolution surface at the end
     coarse = _coarse(scan, 2) if min(scan.grid.shape) >= 256 else scan
-    cmesh = coarse.to_mesh()
-    sview.render(cmesh)
-    view = _first_crop(sview, det, cmesh)
+    cmesh = (
+        _with_full_texture(coarse.to_mesh(), scan, 2) if coarse is not scan else coarse.to_mesh()
+    )
+    view = _first_crop(sview, det, smesh)
     score = 0.0
     for _ in range(passes):
-        xy, p3, score = _pass(cmesh, view, threads)
+        xy, p3, score = _pass(cmesh, view, threads, grow=False)  # aiming only: a miss is no loss
         if score < NO_FACE_SCORE:
             raise ValueError(
                 f"no face found: FaceMesh face score {score:.2f} on the best view "
@@ -742,23 +843,122 @@ def _detect_on_scan(scan: Scan, *, passes: int, threads: int, warn: bool, rule: 
         # converged (MediaPipe's tracker would keep this crop too): no more aiming passes
         if moved < 1.5 and turned < 1.5 and grown < 0.02:
             break
+    # The frontal pass: FaceMesh reads the coarse render (what it sees at 192 px is the same), the
+    # points go onto the full-resolution surface through a buffer of the triangles around them.
     mesh = scan.to_mesh()
-    xy, p3, score = _pass(mesh, view, threads)
+    xy, _, score = _pass(cmesh, view, threads, grow=False)
+    view.buffer_near(mesh, xy, _NEAR_PX)
+    p3 = _surface_points(view, mesh, xy)
     if score < NO_FACE_SCORE:
         raise ValueError(
             f"no face found: FaceMesh face score {score:.2f} on the frontal view "
             f"(BlazeFace {score0:.2f}; a face needs >= {NO_FACE_SCORE})"
         )
+    p3, silhouette = _check_depths(view, mesh, p3)
     views = [(view, xy, p3)]
     for deg in _YAW_VIEWS:
         tv = _turned(view, deg)
         txy, tp3, tscore = _pass(mesh, tv, threads)
         if tscore >= NO_FACE_SCORE:
             views.append((tv, txy, tp3))
-    return _assemble(scan, mesh, views, score, warn, rule)
+    lm = _assemble(scan, mesh, views, score, warn, rule, axis)
+    for mi in silhouette:
+        for i in np.flatnonzero(SCHEME.mediapipe_index == mi):
+            lm.meta["flags"][SCHEME.codes[i]] = (
+                "at the silhouette: the nearest surface point to FaceMesh's 3-D estimate"
+            )
+    return lm
 
 
-def _combine(views: list[tuple[_View, np.ndarray, np.ndarray]], mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+#: The full-resolution buffer covers this many pixels (of the 384 px view) round each FaceMesh point
+#: (the silhouette check reads there too).
+_NEAR_PX = 12.0
+
+#: A surface hit this far from FaceMesh's own 3-D estimate of the point is on the wrong surface.
+_DEPTH_TOL_MM = 12.0
+
+
+def _nearest_surface(mesh: Mesh, view: _View, q: np.ndarray, tol_mm: float = 8.0) -> np.ndarray:
+    """The mesh vertex nearest each point of ``q`` (K, 3), NaN where none is within ``tol_mm``.
+
+    Only the vertices in the view's square (and in front of the head's middle) are searched.
+    """
+    v = mesh.vertices
+    R = view.axes().astype(np.float32)
+    rel = (v - view.target.astype(np.float32)) @ R.T
+    half = np.float32(0.5 * view.size_mm)
+    near = np.flatnonzero(
+        (np.abs(rel[:, 0]) < half) & (np.abs(rel[:, 1]) < half) & (rel[:, 2] > -half)
+    )
+    cand = v[near].astype(np.float64)
+    out = np.full((len(q), 3), np.nan)
+    for k, p in enumerate(q):
+        d2 = ((cand - p) ** 2).sum(axis=1)
+        j = int(np.argmin(d2)) if len(d2) else -1
+        if j >= 0 and d2[j] <= tol_mm**2:
+            out[k] = cand[j]
+    return out
+
+
+def _check_depths(view: _View, mesh: Mesh, p3: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """Catch rays that pass a silhouette (under the chin, past a cheek) and hit what is behind.
+
+    FaceMesh's own (x, y, z) output, mapped by a robust similarity onto the surface hits, predicts
+    each point in 3-D; a hit more than :data:`_DEPTH_TOL_MM` from its prediction is replaced by the
+    mesh vertex nearest the prediction (a surface point still, not an invented one) and reported.
+    """
+    P = view.model_points
+    ok = np.isfinite(p3).all(axis=1)
+    if P is None or ok.sum() < 50:
+        return p3, []
+    mpp = view.size_mm / _CROP
+    cam = np.stack(
+        [(P[:, 0] - _CROP / 2) * mpp, -(P[:, 1] - _CROP / 2) * mpp, -P[:, 2] * mpp], axis=-1
+    )
+    src, dst = cam[ok], p3[ok]
+    keep = np.ones(len(src), bool)
+    for _ in range(3):  # similarity fit, dropping the worst fifth each round
+        s, R, t = fm._umeyama(src[keep], dst[keep])
+        res = np.linalg.norm(src @ (s * R).T + t - dst, axis=1)
+        keep = res <= np.quantile(res, 0.8)
+    pred = cam @ (s * R).T + t
+    # only a hit well *behind* the prediction is suspect: the ray went past an edge (a poor
+    # prediction elsewhere, e.g. a face shaped unlike the model's prior, is no reason to move a hit)
+    behind = np.where(ok, (pred - np.where(ok[:, None], p3, 0.0)) @ view.back, 0.0)
+    far = np.flatnonzero(~ok | (behind > _DEPTH_TOL_MM))
+    out = p3.copy()
+    fixed = []
+    if far.size:
+        # candidates: the vertices of the triangles seen around the prediction's pixel (a point
+        # within the tolerance of it is within that many pixels of it on the screen, near enough)
+        reach = int(math.ceil(_DEPTH_TOL_MM / (view.size_mm / view.px))) + 1
+        h, w = view.tri.shape
+        pix = view.project(pred[far])
+        for i, (x, y) in zip(far, pix):
+            if not ok[i]:
+                out[i] = np.nan  # unless a surface point the scanner saw is near the prediction
+            if not (np.isfinite(x) and np.isfinite(y)):
+                continue
+            xi, yi = int(x), int(y)
+            win = view.tri[
+                max(0, yi - reach) : min(h, yi + reach + 1),
+                max(0, xi - reach) : min(w, xi + reach + 1),
+            ]
+            tris = np.unique(win[win >= 0])
+            if tris.size == 0:
+                continue
+            cand = mesh.vertices[np.unique(mesh.triangles[tris])].astype(np.float64)
+            d2 = ((cand - pred[i]) ** 2).sum(axis=1)
+            j = int(np.argmin(d2))
+            if d2[j] <= _DEPTH_TOL_MM**2:
+                out[i] = cand[j]
+                fixed.append(int(i))
+    return out, fixed
+
+
+def _combine(
+    views: list[tuple[_View, np.ndarray, np.ndarray]], mesh: Mesh
+) -> tuple[np.ndarray, np.ndarray]:
     """The 468 surface points and the stomion (469th) over the views, and their spread (mm)."""
     stack = []
     for v, xy, p3 in views:
@@ -808,6 +1008,7 @@ def _assemble(
     score: float,
     warn: bool,
     use_rule: bool | str,
+    axis: np.ndarray,
 ) -> Landmarks:
     view, xy, p3f = views[0]
     forward = view.back
@@ -832,13 +1033,13 @@ def _assemble(
     if "prn" in pts:
         pts["prn"] = _nose_tip(scan.points().astype(np.float64), pts["prn"], forward)
         source["prn"] = "prominence along the view near facemesh 4"
-    # the fitted rule: shift in the face's plane, then back onto the surface along the frontal
-    # view's ray through the shifted point (an exact hit on the full-resolution mesh)
+    # the fitted rule: the offset (right, up, back in the face's frame), then the nearest point of
+    # the surface to the moved point (a surface sample, so never off the scan; on a steep slope,
+    # the cheek's side, a ray in the view's direction would only graze it)
     moved = [c for c in pts if c in rule]
     if moved:
-        q = np.array([pts[c] + np.asarray(rule[c][:2]) @ frame[:2] for c in moved])
-        hit = _surface_points(view, mesh, view.project(q))
-        for c, h in zip(moved, hit):
+        q = np.array([pts[c] + np.asarray(rule[c]) @ frame for c in moved])
+        for c, h in zip(moved, _nearest_surface(mesh, view, q)):
             if np.isfinite(h).all():
                 pts[c] = h
                 source[c] += " + fitted offset"
@@ -846,9 +1047,12 @@ def _assemble(
         i = SCHEME.index(code)
         mi = int(SCHEME.mediapipe_index[i])
         k = mi if mi >= 0 else (468 if code == "sto" else -1)
-        conf[code] = round(score * (1.0 / (1.0 + float(spread[k]) / 3.0) if k >= 0 and np.isfinite(spread[k]) else 1.0), 3)
+        conf[code] = round(
+            score
+            * (1.0 / (1.0 + float(spread[k]) / 3.0) if k >= 0 and np.isfinite(spread[k]) else 1.0),
+            3,
+        )
     if {"prn", "ch_R", "ch_L"} <= set(pts):
-        axis = _head_axis(scan.points().astype(np.float64))
         lobes, notes = _earlobes(mesh, scan, pts, axis, frame, rule)
         for code, p in lobes.items():
             pts[code], source[code] = p, "ear rim rule (facemesh has no ear points)"
@@ -872,12 +1076,18 @@ def _assemble(
     for i in unseen:
         flags[SCHEME.codes[i]] = "on a void of the range image"
     n = _face_normal(p3f)
-    turn = math.degrees(math.acos(float(np.clip(n @ forward, -1, 1)))) if n is not None else float("nan")
+    turn = (
+        math.degrees(math.acos(float(np.clip(n @ forward, -1, 1))))
+        if n is not None
+        else float("nan")
+    )
     problems = []
     if score < WARN_FACE_SCORE:
         problems.append(f"face score {score:.2f} is below {WARN_FACE_SCORE}")
     if not (turn <= MAX_TURN_DEG):
-        problems.append(f"the face is turned {turn:.0f} degrees from the view (> {MAX_TURN_DEG:.0f})")
+        problems.append(
+            f"the face is turned {turn:.0f} degrees from the view (> {MAX_TURN_DEG:.0f})"
+        )
     refs = {c for s in ("R", "L") for c in SCHEME.reference(s)}
     missing = sorted(c for c in refs if not lm.has_xyz[SCHEME.index(c)])
     if missing:
@@ -904,8 +1114,8 @@ def _assemble(
         "warnings": problems,
     }
     if warn:
-        for p in problems:
-            warnings.warn(f"detect_landmarks: {p}", DetectionWarning, stacklevel=3)
+        for msg in problems:
+            warnings.warn(f"detect_landmarks: {msg}", DetectionWarning, stacklevel=3)
     return lm
 
 
@@ -943,11 +1153,19 @@ def qc_picture(scan: Scan, landmarks: Landmarks, *, size: int = 512) -> np.ndarr
     meta = landmarks.meta
     vm = meta.get("view")
     if vm:
-        view = _View(np.asarray(vm["target"]), np.asarray(vm["back"]), np.asarray(vm["up"]), float(vm["size_mm"]), int(size))
+        view = _View(
+            np.asarray(vm["target"]),
+            np.asarray(vm["back"]),
+            np.asarray(vm["up"]),
+            float(vm["size_mm"]),
+            int(size),
+        )
     else:
         nose = landmarks.xyz[SCHEME.index("prn")]
         if not np.isfinite(nose).all():
-            raise ValueError("landmarks have neither meta['view'] nor a nose tip to aim the view at")
+            raise ValueError(
+                "landmarks have neither meta['view'] nor a nose tip to aim the view at"
+            )
         back = _unit(np.array([nose[0], 0.0, nose[2]]))
         view = _View(nose, back, np.array([0.0, 1.0, 0.0]), 230.0, int(size))
     view.render(scan.to_mesh())
@@ -1001,7 +1219,10 @@ def qc_picture(scan: Scan, landmarks: Landmarks, *, size: int = 512) -> np.ndarr
     unrolled = unrolled.resize((max(1, round(W * scale)), max(1, round(H * scale))))
     pic = side_by_side(
         [np.asarray(front), np.asarray(unrolled)],
-        ["frontal render", "unrolled texture" if scan.texture is not None else "range image (shaded)"],
+        [
+            "frontal render",
+            "unrolled texture" if scan.texture is not None else "range image (shaded)",
+        ],
         background=0,
     )
     text = f"face score {meta.get('face_score', float('nan'))}  turn {meta.get('turn_deg')} deg"
