@@ -2,27 +2,35 @@
 
 The procedure (issue 15):
 
-1. **Find the face.** The head is rendered by the project's own renderer from 8 directions around
-   its vertical axis (found from the geometry: the median centre of the horizontal sections, so a
-   head off the scanner axis or a face across the seam makes no difference), on a 4x coarser copy
-   of the scan for speed, and MediaPipe's BlazeFace detector scores each view. The best view gives
-   the first face crop.
-2. **Frontal view, refined.** MediaPipe FaceMesh (468 points) runs on a 192 x 192 render whose
-   camera looks along the face's own normal (the plane of the face oval of the previous pass),
-   centred on the previous pass's points and framed 1.5 x their extent, as MediaPipe's tracker
-   re-crops. Textured scans render with their texture, others in grey with a head light.
-3. **Back onto the surface exactly.** Each 2-D point becomes a camera ray; the renderer's triangle
-   buffer names the triangles around that pixel and an exact ray-triangle intersection gives the
-   3-D surface point, whose scan ``(col, row)`` comes from :meth:`faceexpr.Scan.locate`. A ray that
-   hits nothing (the face's silhouette) leaves the point missing.
+1. **Find the face.** The head is rendered by the project's own renderer from up to 8 directions
+   round its vertical axis (found from the geometry: the median centre of the horizontal sections,
+   so a head off the scanner axis or a face across the seam makes no difference), on a 4x coarser
+   copy of the scan, the direction where the head stands out most first; MediaPipe's BlazeFace
+   detector scores each view and the search stops at a clear face (:data:`DETECT_SCORE`).
+2. **Frontal view, refined.** MediaPipe FaceMesh (468 points) runs on a 192 x 192 render (drawn at
+   2x and averaged) centred on the previous pass's points and framed 1.5 x their extent, as
+   MediaPipe's tracker re-crops; the camera stays horizontal, turns to face the face (from
+   FaceMesh's own depths for a big turn, from the surface points of mirror pairs for the last
+   degrees) and rolls with the eye line. Passes stop when the view no longer moves. These passes
+   and the frontal one render a 2x coarser copy of the scan (with the full texture): at 1.2 mm
+   per model pixel it looks the same. Untextured scans render grey with a head light.
+3. **Back onto the surface exactly.** Each 2-D point becomes a camera ray; a triangle buffer of
+   the *full-resolution* mesh, rendered for the triangles round the points only, names the
+   triangles near each point's pixel and an exact ray-triangle intersection (with the triangles
+   sharing a vertex with them, for slivers between pixel centres) gives the 3-D surface point;
+   its scan ``(col, row)`` comes from :meth:`faceexpr.Scan.locate`. A ray that passed an edge
+   (under the chin) and hit something well behind FaceMesh's own 3-D estimate of the point takes
+   the surface sample nearest that estimate (flagged); one that hits nothing stays missing.
 4. **The scheme.** MediaPipe vertices for the points that have one (:mod:`faceexpr.facemesh`); the
-   nose tip as the surface point most prominent along the face normal near MediaPipe's vertex 4;
-   the earlobes by :func:`faceexpr.facemesh.earlobe_from_range` on a head-centred re-scan (so the
-   rule's angles are the head's own, whatever the scanner axis); the stomion from the mean of the
-   inner-lip midpoints 13 and 14.
-5. **Quality control.** The FaceMesh presence score of the last pass is ``meta["face_score"]``;
+   nose tip as the surface point most prominent along the view near MediaPipe's vertex 4; the
+   earlobes by :func:`faceexpr.facemesh.earlobe_from_range` (MediaPipe has no ear points), on a
+   re-scan about the head's own axis when the head is off the scanner's; the stomion from the mean
+   of the inner-lip midpoints 13 and 14. Then a **fitted offset** per point (see
+   :func:`detect_landmarks`'s ``rule``; fitted on ICT tuning identities only) and the nearest
+   surface sample to the moved point.
+5. **Quality control.** The FaceMesh presence score of the frontal pass is ``meta["face_score"]``;
    below :data:`NO_FACE_SCORE` there is no face and a :class:`ValueError` says so with the score;
-   below :data:`WARN_FACE_SCORE`, with a head turned more than :data:`MAX_TURN_DEG` from the
+   below :data:`WARN_FACE_SCORE`, with a face turned more than :data:`MAX_TURN_DEG` from the final
    view, or with a reference point missing, a :class:`DetectionWarning`. :func:`qc_picture` draws
    the codes on the frontal render and on the unrolled texture.
 
@@ -65,17 +73,10 @@ _CLEAR_FACE = 0.8
 #: The face normal may be this far from the final camera direction before a warning.
 MAX_TURN_DEG = 30.0
 
-# The face oval of MediaPipe FaceMesh (FACEMESH_FACE_OVAL, in ring order): its plane's normal is the
-# direction the face looks.
-_OVAL = (
-    10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400, 377,
-    152, 148, 176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109,
-)  # fmt: skip
 # Mirror pairs of FaceMesh points (subject's right, left) away from the silhouette: eye corners,
 # lids, brows, alae, mouth corners, cheeks.
 _PAIRS_R = (33, 133, 159, 145, 70, 105, 48, 64, 61, 205, 50, 118, 93, 132)
 _PAIRS_L = (263, 362, 386, 374, 300, 334, 278, 294, 291, 425, 280, 347, 323, 361)
-_EYE_R_OUT, _EYE_L_OUT = 33, 263  # MediaPipe's eye-line points (its ROI rotation uses them too)
 _CROP = 192  # FaceMesh input side
 _SUPER = 2  # the crop is rendered at 2x and averaged down: anti-aliasing, finer triangle buffer
 _CAM_DIST = 600.0  # mm: a portrait's distance; the perspective is that of a photo
@@ -168,6 +169,7 @@ class _View:
     image: Any = field(default=None, repr=False)  # (px, px, 3) uint8 after render()
     tri: Any = field(default=None, repr=False)  # (px, px) int64 triangle ids, -1 background
     model_points: Any = field(default=None, repr=False)  # (468, 3) FaceMesh output of the last pass
+    sel: Any = field(default=None, repr=False)  # triangles drawn by buffer_near (None: all)
 
     def camera(self) -> Any:
         from .render import Camera
@@ -199,6 +201,7 @@ class _View:
                 colors=mesh.colors,
                 triangle_uv=None if mesh.triangle_uv is None else mesh.triangle_uv[sel],
             )
+        self.sel = None
         self.image, _, tri = render_buffers(
             mesh, camera=self.camera(), size=(self.px, self.px), background=0
         )
@@ -215,10 +218,8 @@ class _View:
         """
         from .render import render_buffers
 
-        n = _unit_tri_normals(mesh)
-        facing = np.flatnonzero(n @ self.back.astype(np.float32) > -0.3)
         v = mesh.vertices
-        t = mesh.triangles[facing]
+        t = mesh.triangles
         cen = (v[t[:, 0]] + v[t[:, 1]] + v[t[:, 2]]) / np.float32(3.0)
         # float32 projection (a pixel's 1e-3 is plenty for choosing triangles)
         R = self.axes().astype(np.float32)
@@ -247,9 +248,12 @@ class _View:
             )
             mask[max(0, y0) : min(self.px, y1), max(0, x0) : min(self.px, x1)] |= disc[sy, sx]
         ok = np.isfinite(pix).all(axis=1) & (pix >= 0).all(axis=1) & (pix < self.px).all(axis=1)
+        # and not far behind the face (the back of the head projects there too)
+        ok &= -c[:, 2] < self.dist + 0.5 * self.size_mm
         ix = np.where(ok[:, None], pix, 0).astype(np.int64)
         keep = ok & mask[ix[:, 1], ix[:, 0]]
-        sel = facing[keep]
+        sel = np.flatnonzero(keep)
+        self.sel = sel
         sub = Mesh(mesh.vertices, mesh.triangles[sel])
         _, _, tri = render_buffers(
             sub,
@@ -339,27 +343,42 @@ def _surface_points(
             :, reach - 1 : reach + 2, reach - 1 : reach + 2
         ]
         c3 = c3.reshape(n, -1)[miss]
-        inc = _incidence(mesh)
         verts = np.where(c3[..., None] >= 0, mesh.triangles[np.maximum(c3, 0)], -1).reshape(
             len(miss), -1
         )
-        ring = np.where(verts[..., None] >= 0, inc[np.maximum(verts, 0)], -1).reshape(len(miss), -1)
-        out[miss] = _hits(o[miss], d[miss], v, mesh.triangles, ring)
+        if view.sel is None:
+            inc = _incidence(mesh)
+            ring = np.where(verts[..., None] >= 0, inc[np.maximum(verts, 0)], -1)
+        else:
+            # a sparse buffer: the incidence of its own triangles (a few percent of the mesh)
+            tsub = np.asarray(mesh.triangles)[view.sel]
+            vids, local = np.unique(tsub, return_inverse=True)
+            inc = _incidence_of(local.reshape(-1, 3), len(vids))
+            inc = np.where(inc >= 0, view.sel[np.maximum(inc, 0)], -1)
+            k = np.clip(np.searchsorted(vids, np.maximum(verts, 0)), 0, len(vids) - 1)
+            found = (verts >= 0) & (vids[k] == verts)
+            ring = np.where(found[..., None], inc[k], -1)
+        out[miss] = _hits(o[miss], d[miss], v, mesh.triangles, ring.reshape(len(miss), -1))
     return out
 
 
+def _incidence_of(triangles: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Vertex -> triangles (V, max degree) int64, -1 padded."""
+    t = np.asarray(triangles, dtype=np.int64).ravel()
+    order = np.argsort(t, kind="stable")
+    vs = t[order]
+    start = np.searchsorted(vs, np.arange(n_vertices + 1))
+    deg = np.diff(start)
+    inc = np.full((n_vertices, max(1, int(deg.max(initial=0)))), -1, dtype=np.int64)
+    inc[vs, np.arange(len(vs)) - start[vs]] = order // 3
+    return inc
+
+
 def _incidence(mesh: Mesh) -> np.ndarray:
-    """Vertex -> triangles (V, max degree) int64, -1 padded, cached on the mesh object."""
+    """:func:`_incidence_of` the mesh, cached on the mesh object."""
     inc = getattr(mesh, "_faceexpr_incidence", None)
     if inc is None:
-        t = np.asarray(mesh.triangles, dtype=np.int64).ravel()
-        order = np.argsort(t, kind="stable")
-        vs = t[order]
-        start = np.searchsorted(vs, np.arange(len(mesh.vertices) + 1))
-        deg = np.diff(start)
-        inc = np.full((len(mesh.vertices), max(1, int(deg.max(initial=0)))), -1, dtype=np.int64)
-        slot = np.arange(len(vs)) - start[vs]
-        inc[vs, slot] = order // 3
+        inc = _incidence_of(mesh.triangles, len(mesh.vertices))
         object.__setattr__(mesh, "_faceexpr_incidence", inc)
     return inc
 
@@ -445,16 +464,6 @@ def _face_normal(p3: np.ndarray) -> np.ndarray | None:
         return None
     vert = vert - (vert @ lat) * lat
     return _unit(np.cross(lat, _unit(vert)))
-
-
-def _oval_normal(p3: np.ndarray, toward: np.ndarray) -> np.ndarray | None:
-    """Unit normal of the best plane through the face oval's surface points, on ``toward``'s side."""
-    q = p3[list(_OVAL)]
-    q = q[np.isfinite(q).all(axis=1)]
-    if len(q) < 12:
-        return None
-    n = np.linalg.svd(q - q.mean(0))[2][2]
-    return n if n @ toward > 0 else -n
 
 
 # --- the scan the rules run on --------------------------------------------------------------------
@@ -870,33 +879,41 @@ def _detect_on_scan(
     return lm
 
 
-#: The full-resolution buffer covers this many pixels (of the 384 px view) round each FaceMesh point
-#: (the silhouette check reads there too).
-_NEAR_PX = 12.0
+#: The full-resolution buffer covers this many pixels (of the 384 px view, ~3 mm) round each
+#: FaceMesh point: the back-projection reads 3 pixels round it.
+_NEAR_PX = 5.0
 
 #: A surface hit this far from FaceMesh's own 3-D estimate of the point is on the wrong surface.
 _DEPTH_TOL_MM = 12.0
 
 
-def _nearest_surface(mesh: Mesh, view: _View, q: np.ndarray, tol_mm: float = 8.0) -> np.ndarray:
-    """The mesh vertex nearest each point of ``q`` (K, 3), NaN where none is within ``tol_mm``.
-
-    Only the vertices in the view's square (and in front of the head's middle) are searched.
-    """
-    v = mesh.vertices
-    R = view.axes().astype(np.float32)
-    rel = (v - view.target.astype(np.float32)) @ R.T
-    half = np.float32(0.5 * view.size_mm)
-    near = np.flatnonzero(
-        (np.abs(rel[:, 0]) < half) & (np.abs(rel[:, 1]) < half) & (rel[:, 2] > -half)
-    )
-    cand = v[near].astype(np.float64)
+def _nearest_sample(
+    scan: Scan, points: np.ndarray, q: np.ndarray, tol_mm: float = 8.0
+) -> np.ndarray:
+    """The scan sample (a vertex of its mesh) nearest each point of ``q`` (K, 3), NaN where none is
+    within ``tol_mm``; searched in the grid window round each point's own (col, row)."""
+    g = scan.grid
+    H, W = g.shape
+    cols, rows, rad = scan.locate(q)
     out = np.full((len(q), 3), np.nan)
-    for k, p in enumerate(q):
-        d2 = ((cand - p) ** 2).sum(axis=1)
-        j = int(np.argmin(d2)) if len(d2) else -1
-        if j >= 0 and d2[j] <= tol_mm**2:
-            out[k] = cand[j]
+    for k in range(len(q)):
+        if not (np.isfinite(cols[k]) and np.isfinite(rows[k])):
+            continue
+        dc = int(math.ceil(tol_mm / max(abs(float(rad[k])) * g.dtheta, 1e-6))) + 1
+        dr = int(math.ceil(tol_mm / g.dy)) + 1
+        r0, c0 = int(round(rows[k])), int(round(cols[k]))
+        rr = np.arange(max(0, r0 - dr), min(H, r0 + dr + 1))
+        cc = np.arange(c0 - dc, c0 + dc + 1)
+        cc = np.mod(cc, W) if g.is_periodic else cc[(cc >= 0) & (cc < W)]
+        if rr.size == 0 or cc.size == 0:
+            continue
+        win = points[np.ix_(rr, cc)].reshape(-1, 3)
+        d2 = ((win - q[k]) ** 2).sum(axis=1)
+        if not np.isfinite(d2).any():
+            continue
+        j = int(np.nanargmin(d2))
+        if d2[j] <= tol_mm**2:
+            out[k] = win[j]
     return out
 
 
@@ -1030,8 +1047,9 @@ def _assemble(
     if np.isfinite(P[468]).all():
         pts["sto"], source["sto"] = P[468], f"facemesh mean(13, 14) ({nv} views)"
     flags: dict[str, str] = {}
+    points = scan.points().astype(np.float64)
     if "prn" in pts:
-        pts["prn"] = _nose_tip(scan.points().astype(np.float64), pts["prn"], forward)
+        pts["prn"] = _nose_tip(points, pts["prn"], forward)
         source["prn"] = "prominence along the view near facemesh 4"
     # the fitted rule: the offset (right, up, back in the face's frame), then the nearest point of
     # the surface to the moved point (a surface sample, so never off the scan; on a steep slope,
@@ -1039,7 +1057,7 @@ def _assemble(
     moved = [c for c in pts if c in rule]
     if moved:
         q = np.array([pts[c] + np.asarray(rule[c]) @ frame for c in moved])
-        for c, h in zip(moved, _nearest_surface(mesh, view, q)):
+        for c, h in zip(moved, _nearest_sample(scan, points, q)):
             if np.isfinite(h).all():
                 pts[c] = h
                 source[c] += " + fitted offset"
