@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import math
+import os
 import platform
 import re
 import statistics
@@ -125,7 +126,11 @@ def main() -> None:
             warns += w
             E.append(np.linalg.norm(lm.xyz - truth, axis=1))
             mask = face_mask(neutral, truth)
-            rms_det.append(smile_rms(neutral, expr, lm, mask, tpl))
+            try:
+                rms_det.append(smile_rms(neutral, expr, lm, mask, tpl))
+            except ValueError as e:  # a point missing: the synthesis cannot run, which counts
+                rms_det.append(float("nan"))
+                warns.append(f"seed {seed}: smile not synthesized: {e}")
             rms_true.append(smile_rms(neutral, expr, Landmarks.from_points(truth), mask, tpl))
         E = np.array(E)
         per_pose[pose] = (E, rms_det, rms_true, warns)
@@ -149,6 +154,24 @@ def main() -> None:
         e = np.linalg.norm(lm.xyz - ref.xyz, axis=1)
         fran_res[rule] = (e, lm.meta["face_score"], w)
 
+    # How reproducible is the reference itself? FaceMesh again on the unrolled texture (a crop 1.5 x
+    # the csv points' extent), against the csv: two MediaPipe runs on the same picture.
+    from PIL import Image
+
+    lg_lt = fx.facemesh.read_fran_csv(fx.datasets.data_path("fran/fran_mediapipe468.csv"))
+    cr = np.stack([lg_lt[:, 0], (fran.grid.n_height - 1) - lg_lt[:, 1]], axis=-1)
+    lo, hi = cr.min(0), cr.max(0)
+    side = 1.5 * float((hi - lo).max())
+    x0, y0 = 0.5 * (lo + hi) - side / 2
+    crop = (
+        Image.fromarray(fran.texture)
+        .crop((x0, y0, x0 + side, y0 + side))
+        .resize((192, 192), Image.BILINEAR)
+    )
+    again, _ = detect._facemesh(np.asarray(crop), 2)
+    rerun_px = np.linalg.norm(again[:, :2] * side / 192 + [x0, y0] - cr, axis=1)
+    col_mm = float(np.nanmedian(fran.range[200:350, 200:300])) * fran.grid.dtheta
+
     # Lee Perry-Smith
     mesh = fx.read_mesh(fx.datasets.data_path("lee-perry-smith/LeePerrySmith.glb", download=False))
     lps = fx.Mesh((mesh.vertices * LPS_MM_PER_UNIT).astype(np.float32), mesh.triangles)
@@ -168,6 +191,7 @@ def main() -> None:
     # speed
     neutral, _, _ = posed_scans(model, HELD_OUT_SEEDS[0], "frontal")
     speed = {}
+    load_before = os.getloadavg()
     for name, scan in (
         ("ICT head, untextured 512 x 512", neutral),
         ("Fran, textured 512 x 512", fran),
@@ -189,7 +213,7 @@ def main() -> None:
     lines += [
         "# Automatic landmarks (faceexpr.detect_landmarks)",
         "",
-        f"* date: {now:%Y-%m-%d %H:%M} UTC; machine: {cpu()}, {__import__('os').cpu_count()} cores (shared with other work while measured)",
+        f"* date: {now:%Y-%m-%d %H:%M} UTC; machine: {cpu()}, {os.cpu_count()} cores (shared with other work while measured)",
         f"* command: `{cmd}`",
         "* detector: BlazeFace search round the head, FaceMesh (face_landmark.tflite, 468 points) on a 192 x 192 frontal render re-aimed over passes, exact ray-triangle back-projection, the fitted offset rule (`rule='auto'`)",
         f"* ICT: held-out identities seeds {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}; the rule was fitted on seeds 3000-3009 only (`benchmarks/fit_detect_rule.py`, `python/faceexpr/data/detect_rule.json`); untextured scans by `scan_from_mesh` on the simulated scanner's 512 x 512 grid; errors are 3-D distances to the model's own vertex of each point, mm",
@@ -208,7 +232,7 @@ def main() -> None:
 
         lines.append(
             f"| {pose} | {np.nanmedian(E[:, SCHEME.indices(WELL)]):.2f} | {mm('en_R')} | {mm('en_L')} | {mm('prn')} | {mm('obi_R')} | {mm('obi_L')} | "
-            f"{np.nanmedian(E):.2f} | {np.mean(rd):.2f} / {np.max(rd):.2f} | {np.mean(rt):.2f} / {np.max(rt):.2f} | {len(w)} |"
+            f"{np.nanmedian(E):.2f} | {np.mean(rd):.2f} / {np.max(rd):.2f} | {np.mean(rt):.2f} / {np.max(rt):.2f} | {'; '.join(w) or 0} |"
         )
     lines += [
         "",
@@ -247,6 +271,14 @@ def main() -> None:
         "",
         "Per point (rule off): " + ", ".join(f"{c} {e[i]:.1f}" for i, c in enumerate(SCHEME.codes)),
         "",
+        "The issue's target (median <= 2 mm over the 40 points) is not met, and the reference is the reason we can see:",
+        f"the csv is MediaPipe on the *unrolled* texture, whose pixels are {col_mm:.2f} mm wide (a column at the face's radius) and {fran.grid.dy:.2f} mm tall,",
+        f"a face squeezed {col_mm / fran.grid.dy:.1f} : 1 sideways, while the detector reads a true perspective render. The central points agree",
+        "(table); the lateral ones (eye corners, brows, cheeks) differ by 7-20 mm. Run again on the same unrolled texture (our own crop,",
+        f"1.5 x the csv points' extent), FaceMesh lands a median {np.median(rerun_px):.1f} px (90 %: {np.quantile(rerun_px, 0.9):.1f} px) from the csv: the",
+        "reference is not reproducible to 2 mm by MediaPipe itself. obi_R differs by 53 mm: the earlobe rule (facemesh.earlobe_from_range)",
+        "finds its rim at another structure when its inputs move by 3 columns (nose tip by prominence here, by radius maximum in the reference).",
+        "",
     ]
     refs = [c for s in "RL" for c in SCHEME.reference(s)]
     found = [c for c in dict.fromkeys(refs) if lps_lm.has_xyz[SCHEME.index(c)]]
@@ -258,6 +290,8 @@ def main() -> None:
         (f"* QC picture: `{args.picture}`" if args.picture else ""),
         "",
         "## Speed (wall time per scan, 2 interpreter threads)",
+        "",
+        f"* load average (1 min) when the timing started: {load_before[0]:.1f} on {os.cpu_count()} cores; the median of {args.repeats} runs after a warm-up run",
         "",
         "| input | median s | best s |",
         "|---|---:|---:|",

@@ -132,6 +132,12 @@ def _cmd_landmarks(args: argparse.Namespace) -> int:
         from .scan import CylGrid
 
         mesh = read_mesh(src)
+        if args.mm_per_unit != 1.0:
+            from .scan import Mesh
+
+            if not (args.mm_per_unit > 0 and np.isfinite(args.mm_per_unit)):
+                raise ValueError(f"--mm-per-unit must be positive, got {args.mm_per_unit}")
+            mesh = Mesh((mesh.vertices * args.mm_per_unit).astype(np.float32), mesh.triangles)
         lm = detect_landmarks(mesh)
         scan = scan_from_mesh(mesh, CylGrid(*lm.meta["grid"]), axis=tuple(lm.meta["axis"]))
         pic_lm = lm.copy()
@@ -295,6 +301,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--picture", default=None, help="also write a quality-control picture (PNG)")
     s.add_argument(
         "--texture", type=Path, default=None, help="texture image registered to the input scan"
+    )
+    s.add_argument(
+        "--mm-per-unit",
+        type=float,
+        default=1.0,
+        help="scale of a mesh as read (mm per unit; default 1: the mesh is in mm)",
     )
     s.set_defaults(func=_cmd_landmarks)
 

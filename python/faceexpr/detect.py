@@ -747,9 +747,19 @@ def detect_landmarks(
     Landmarks
         For a scan: ``image`` (col, row) and ``xyz`` (mm, the exact surface point). For a mesh:
         ``xyz`` in the mesh's frame (and ``image`` on the re-scan's grid, given in
-        ``meta["grid"]``). A point the scanner did not see stays missing (NaN). ``meta`` holds
-        ``face_score``, ``turn_deg`` (face normal vs. the final view), ``view`` (camera), per point
-        ``source`` and ``confidence``, ``flags`` and ``warnings``.
+        ``meta["grid"]``, about the axis ``meta["axis"]``). A point the scanner did not see stays
+        missing (NaN). ``meta`` holds ``face_score``, ``turn_deg`` (the face's own forward
+        direction vs. the final view), ``view`` (the frontal camera, in the frame of ``xyz``),
+        per point ``point_source``, ``confidence`` (the face score, lowered for the earlobes and the
+        approximate muscle points) and ``spread_mm``, ``flags`` (points placed by a fallback) and
+        ``warnings``.
+
+    Examples
+    --------
+    >>> import faceexpr as fx
+    >>> lm = fx.detect_landmarks(fx.datasets.fran())  # doctest: +SKIP
+    >>> lm.meta["face_score"] > 0.9, lm.has_xyz.all()  # doctest: +SKIP
+    (True, True)
 
     Raises
     ------
@@ -800,6 +810,9 @@ def _detect_on_mesh(mesh: Mesh, *, grid: CylGrid | None, **opts: Any) -> Landmar
     lm = _detect_on_scan(scan, **opts)
     shift = np.array([axis[0], 0.0, axis[1]])
     lm.xyz = lm.xyz + shift
+    lm.meta["view"]["target"] = [
+        round(float(a + b), 3) for a, b in zip(lm.meta["view"]["target"], shift)
+    ]
     lm.meta["grid"] = list(grid.as_tuple())
     lm.meta["axis"] = list(axis)
     return lm
@@ -856,7 +869,8 @@ def _detect_on_scan(
     # points go onto the full-resolution surface through a buffer of the triangles around them.
     mesh = scan.to_mesh()
     xy, _, score = _pass(cmesh, view, threads, grow=False)
-    view.buffer_near(mesh, xy, _NEAR_PX)
+    # the stomion's ray (between the inner-lip midpoints) is read as well
+    view.buffer_near(mesh, np.concatenate([xy, 0.5 * (xy[13:14] + xy[14:15])]), _NEAR_PX)
     p3 = _surface_points(view, mesh, xy)
     if score < NO_FACE_SCORE:
         raise ValueError(
