@@ -276,8 +276,7 @@ def main() -> None:
         f"a face squeezed {col_mm / fran.grid.dy:.1f} : 1 sideways, while the detector reads a true perspective render. The central points agree",
         "(table); the lateral ones (eye corners, brows, cheeks) differ by 7-20 mm. Run again on the same unrolled texture (our own crop,",
         f"1.5 x the csv points' extent), FaceMesh lands a median {np.median(rerun_px):.1f} px (90 %: {np.quantile(rerun_px, 0.9):.1f} px) from the csv: the",
-        "reference is not reproducible to 2 mm by MediaPipe itself. obi_R differs by 53 mm: the earlobe rule (facemesh.earlobe_from_range)",
-        "finds its rim at another structure when its inputs move by 3 columns (nose tip by prominence here, by radius maximum in the reference).",
+        "reference is not reproducible to 2 mm by MediaPipe itself.",
         "",
     ]
     refs = [c for s in "RL" for c in SCHEME.reference(s)]

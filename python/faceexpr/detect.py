@@ -647,6 +647,10 @@ def _nose_tip(
     return q[int(np.argmax(q @ forward))]
 
 
+#: How far round the head from the nose the earlobe rule may look (degrees); see _earlobes.
+_EAR_MAX_DEG = 110.0
+
+
 def _earlobes(
     mesh: Mesh,
     scan: Scan,
@@ -675,10 +679,20 @@ def _earlobes(
     out: dict[str, np.ndarray] = {}
     notes: dict[str, str] = {}
     W = es.grid.n_theta
+    # The rule's window runs to 130 degrees from the nose, where hair behind the ear can end lower
+    # than the lobe and win; on the tuning heads (ICT seeds 3000-3009) the attachment sits 80-92
+    # degrees from the nose, its lobe's back edge some 10 mm further: columns beyond
+    # _EAR_MAX_DEG are hidden from the rule.
+    dcol = np.abs((np.arange(W) - face["prn"][0] + W / 2) % W - W / 2) * math.degrees(
+        es.grid.dtheta
+    )
+    masked = es.range.copy()
+    masked[:, dcol > _EAR_MAX_DEG] = np.nan
+    rule_scan = Scan(masked, es.grid)
     for side in ("R", "L"):
         code = f"obi_{side}"
         try:
-            col, row = fm.earlobe_from_range(es, face, side)
+            col, row = fm.earlobe_from_range(rule_scan, face, side)
         except ValueError as e:
             notes[code] = str(e)
             continue
