@@ -144,6 +144,8 @@ def test_fran_against_mediapipe_on_its_texture(fran):
     central = ("en_R", "en_L", "n", "sn", "ch_R", "ch_L", "sto", "pg", "me", "OOs_m", "OOi_m")
     assert np.median([e[c] for c in central]) <= 2.5, e
     assert lm.meta["face_score"] > detect.WARN_FACE_SCORE
+    # the earlobes come from the same range-image rule as the reference's: the same lobes
+    assert max(e["obi_R"], e["obi_L"]) <= 5.0, e
 
 
 def test_textured_face_across_the_seam_renders_whole(fran):
@@ -268,3 +270,19 @@ def test_qc_picture_and_cli(model, tmp_path):
     )
     assert r.returncode == 0, r.stderr
     assert smile.is_file()
+
+
+def test_unseen_earlobes_are_missing_with_a_warning(model):
+    """A scan that did not see the ears: the earlobes stay missing (not invented), with a warning."""
+    scan, truth, _ = posed_scans(model, 2004, "frontal")
+    th = scan.grid.theta(np.arange(scan.grid.n_theta))
+    r = scan.range.copy()
+    r[:, np.abs(np.angle(np.exp(1j * (th - math.pi)))) > math.radians(60)] = np.nan
+    with pytest.warns(
+        detect.DetectionWarning, match=r"reference point\(s\) missing: \['obi_L', 'obi_R'\]"
+    ):
+        lm = detect.detect_landmarks(fx.Scan(r, scan.grid))
+    assert not lm.has_xyz[SCHEME.index("obi_R")] and not lm.has_xyz[SCHEME.index("obi_L")]
+    assert "obi_R" in lm.meta["flags"] and lm.meta["warnings"]
+    e = _errors(lm, truth)
+    assert max(e["en_R"], e["en_L"], e["prn"]) <= 4.0, e
