@@ -26,6 +26,7 @@ import os
 import platform
 import re
 import statistics
+import sys
 import time
 import warnings
 from pathlib import Path
@@ -107,13 +108,59 @@ def cpu() -> str:
     return f"{m.group(1).strip() if m else platform.machine()}, SIMD {simd}"
 
 
+def measure_speed(model, fran, repeats: int):
+    """Median and best wall time per scan (after a warm-up run), and the load average before."""
+    neutral, _, _ = posed_scans(model, HELD_OUT_SEEDS[0], "frontal")
+    speed = {}
+    load_before = os.getloadavg()
+    for name, scan in (
+        ("ICT head, untextured 512 x 512", neutral),
+        ("Fran, textured 512 x 512", fran),
+    ):
+        quiet(detect.detect_landmarks, scan)  # warm: models loaded, caches filled
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            quiet(detect.detect_landmarks, scan)
+            ts.append(time.perf_counter() - t0)
+        speed[name] = (statistics.median(ts), min(ts))
+    return speed, load_before
+
+
+def speed_lines(speed, load_before, repeats: int) -> list[str]:
+    lines = [
+        "## Speed (wall time per scan, 2 interpreter threads)",
+        "",
+        f"* {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; load average (1 min) when the timing started: {load_before[0]:.1f} on {os.cpu_count()} cores (other work on the machine); the median of {repeats} runs after a warm-up run",
+        "",
+        "| input | median s | best s |",
+        "|---|---:|---:|",
+    ]
+    for name, (med, best) in speed.items():
+        lines.append(f"| {name} | {med:.2f} | {best:.2f} |")
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", default=None)
     ap.add_argument("--picture", default=None, help="write Lee Perry-Smith's QC picture here")
     ap.add_argument("--poses", nargs="*", default=list(POSES))
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument(
+        "--speed-only",
+        action="store_true",
+        help="measure the speed only and replace that section of --write's file",
+    )
     args = ap.parse_args()
+    if args.speed_only:
+        speed, load = measure_speed(fx.datasets.ict_facekit(), fx.datasets.fran(), args.repeats)
+        path = Path(args.write)
+        text = path.read_text()
+        head = text[: text.index("## Speed")]
+        path.write_text(head + "\n".join(speed_lines(speed, load, args.repeats)) + "\n")
+        print("\n".join(speed_lines(speed, load, args.repeats)))
+        return
     model = fx.datasets.ict_facekit()
     tpl = templates.load("smile")
     lines: list[str] = []
@@ -188,33 +235,16 @@ def main() -> None:
         pic.meta = dict(lps_lm.meta, view=vm)
         fx.render.save_png(detect.qc_picture(scan, pic), args.picture)
 
-    # speed
-    neutral, _, _ = posed_scans(model, HELD_OUT_SEEDS[0], "frontal")
-    speed = {}
-    load_before = os.getloadavg()
-    for name, scan in (
-        ("ICT head, untextured 512 x 512", neutral),
-        ("Fran, textured 512 x 512", fran),
-    ):
-        quiet(detect.detect_landmarks, scan)  # warm: models loaded, caches filled
-        ts = []
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            quiet(detect.detect_landmarks, scan)
-            ts.append(time.perf_counter() - t0)
-        speed[name] = (statistics.median(ts), min(ts))
+    speed, load_before = measure_speed(model, fran, args.repeats)
 
     now = datetime.datetime.now(datetime.timezone.utc)
-    cmd = (
-        "python benchmarks/bench_landmarks.py"
-        + (f" --write {args.write}" if args.write else "")
-        + (f" --picture {args.picture}" if args.picture else "")
-    )
+    where = "the repository root" if Path("benchmarks").is_dir() else f"{Path.cwd().name}/"
+    cmd = f"python {' '.join(sys.argv)}"
     lines += [
         "# Automatic landmarks (faceexpr.detect_landmarks)",
         "",
         f"* date: {now:%Y-%m-%d %H:%M} UTC; machine: {cpu()}, {os.cpu_count()} cores (shared with other work while measured)",
-        f"* command: `{cmd}`",
+        f"* command: `{cmd}` (from {where}); `--speed-only` re-measures the speed section alone",
         "* detector: BlazeFace search round the head, FaceMesh (face_landmark.tflite, 468 points) on a 192 x 192 frontal render re-aimed over passes, exact ray-triangle back-projection, the fitted offset rule (`rule='auto'`)",
         f"* ICT: held-out identities seeds {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}; the rule was fitted on seeds 3000-3009 only (`benchmarks/fit_detect_rule.py`, `python/faceexpr/data/detect_rule.json`); untextured scans by `scan_from_mesh` on the simulated scanner's 512 x 512 grid; errors are 3-D distances to the model's own vertex of each point, mm",
         f"* well-defined points: {', '.join(WELL)}",
@@ -288,15 +318,8 @@ def main() -> None:
         f"* flags: {lps_lm.meta['flags'] or 'none'}",
         (f"* QC picture: `{args.picture}`" if args.picture else ""),
         "",
-        "## Speed (wall time per scan, 2 interpreter threads)",
-        "",
-        f"* load average (1 min) when the timing started: {load_before[0]:.1f} on {os.cpu_count()} cores; the median of {args.repeats} runs after a warm-up run",
-        "",
-        "| input | median s | best s |",
-        "|---|---:|---:|",
     ]
-    for name, (med, best) in speed.items():
-        lines.append(f"| {name} | {med:.2f} | {best:.2f} |")
+    lines += speed_lines(speed, load_before, args.repeats)
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:
