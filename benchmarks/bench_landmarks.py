@@ -118,12 +118,13 @@ def measure_speed(model, fran, repeats: int):
         ("Fran, textured 512 x 512", fran),
     ):
         quiet(detect.detect_landmarks, scan)  # warm: models loaded, caches filled
-        ts = []
+        ts, cpu = [], []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             quiet(detect.detect_landmarks, scan)
             ts.append(time.perf_counter() - t0)
-        speed[name] = (statistics.median(ts), min(ts))
+            cpu.append(time.process_time() - c0)
+        speed[name] = (statistics.median(ts), min(ts), statistics.median(cpu))
     return speed, load_before
 
 
@@ -131,13 +132,13 @@ def speed_lines(speed, load_before, repeats: int) -> list[str]:
     lines = [
         "## Speed (wall time per scan, 2 interpreter threads)",
         "",
-        f"* {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; load average (1 min) when the timing started: {load_before[0]:.1f} on {os.cpu_count()} cores (other work on the machine); the median of {repeats} runs after a warm-up run",
+        f"* {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; load average (1 min) when the timing started: {load_before[0]:.1f} on {os.cpu_count()} cores (other work on the machine: wall time grows with it; CPU time is what the detector itself used, on both cores); the median of {repeats} runs after a warm-up run",
         "",
-        "| input | median s | best s |",
-        "|---|---:|---:|",
+        "| input | wall, median s | wall, best s | CPU time, median s (all threads) |",
+        "|---|---:|---:|---:|",
     ]
-    for name, (med, best) in speed.items():
-        lines.append(f"| {name} | {med:.2f} | {best:.2f} |")
+    for name, (med, best, cpu) in speed.items():
+        lines.append(f"| {name} | {med:.2f} | {best:.2f} | {cpu:.2f} |")
     return lines
 
 

@@ -218,12 +218,10 @@ class _View:
         """
         from .render import render_buffers
 
-        v = mesh.vertices
-        t = mesh.triangles
-        cen = (v[t[:, 0]] + v[t[:, 1]] + v[t[:, 2]]) / np.float32(3.0)
-        # float32 projection (a pixel's 1e-3 is plenty for choosing triangles)
+        # vertices, not triangles, are projected (fewer, and no gathers): a triangle is drawn when
+        # one of its corners falls in the discs (dilated by a triangle's size, see _NEAR_PX)
         R = self.axes().astype(np.float32)
-        c = (cen - (self.target + self.dist * self.back).astype(np.float32)) @ R.T
+        c = (mesh.vertices - (self.target + self.dist * self.back).astype(np.float32)) @ R.T
         focal = np.float32(0.5 * self.px / (0.5 * self.size_mm / self.dist))
         with np.errstate(divide="ignore", invalid="ignore"):
             pix = np.stack(
@@ -251,8 +249,8 @@ class _View:
         # and not far behind the face (the back of the head projects there too)
         ok &= -c[:, 2] < self.dist + 0.5 * self.size_mm
         ix = np.where(ok[:, None], pix, 0).astype(np.int64)
-        keep = ok & mask[ix[:, 1], ix[:, 0]]
-        sel = np.flatnonzero(keep)
+        vkeep = ok & mask[ix[:, 1], ix[:, 0]]
+        sel = np.flatnonzero(vkeep[mesh.triangles].any(axis=1))
         self.sel = sel
         sub = Mesh(mesh.vertices, mesh.triangles[sel])
         _, _, tri = render_buffers(
