@@ -286,3 +286,27 @@ def test_unseen_earlobes_are_missing_with_a_warning(model):
     assert "obi_R" in lm.meta["flags"] and lm.meta["warnings"]
     e = _errors(lm, truth)
     assert max(e["en_R"], e["en_L"], e["prn"]) <= 4.0, e
+
+
+@pytest.mark.parametrize(
+    "grid",
+    [
+        fx.CylGrid.full_circle(256, 256, 1.4, y0=-190.0),
+        fx.CylGrid(341, 512, 2 * math.pi / 512, 0.7, theta0=math.radians(60), y0=-190.0),
+    ],
+    ids=["256 x 256", "open 240-degree window"],
+)
+def test_other_grids(model, grid):
+    from faceexpr import simulate
+    from faceexpr.raster import scan_from_mesh
+    from landmark_cases import identity
+
+    head = identity(model, 2006)
+    ax = simulate.DEFAULT_AXIS
+    scan = scan_from_mesh(simulate._CappedMesh(model.triangles, head).mesh(head), grid, axis=ax)
+    truth = head[SCHEME.ict_vertex] - np.array([ax[0], 0.0, ax[1]])
+    lm = _detect(scan)
+    e = _errors(lm, truth)
+    assert lm.has_xyz.all(), lm.meta["flags"]
+    assert max(e["en_R"], e["en_L"], e["prn"]) <= 4.0, e
+    assert max(e["obi_R"], e["obi_L"]) <= 8.0, e

@@ -666,7 +666,9 @@ def _earlobes(
     from .raster import scan_from_mesh
 
     shift = np.array([axis[0], 0.0, axis[1]])
-    if float(np.hypot(*axis)) > 5.0:
+    # (only on a full-circle scan: the sections' centres of an open window are pulled toward the
+    # side it covers, so its axis estimate is no reason to re-scan)
+    if scan.grid.is_periodic and float(np.hypot(*axis)) > 5.0:
         es = scan_from_mesh(mesh, scan.grid, axis=(float(axis[0]), float(axis[1])))
     else:
         es, shift = scan, np.zeros(3)
@@ -681,9 +683,12 @@ def _earlobes(
     # than the lobe and win; on the tuning heads (ICT seeds 3000-3009) the attachment sits 80-92
     # degrees from the nose, its lobe's back edge some 10 mm further: columns beyond
     # _EAR_MAX_DEG are hidden from the rule.
-    dcol = np.abs((np.arange(W) - face["prn"][0] + W / 2) % W - W / 2) * math.degrees(
-        es.grid.dtheta
-    )
+    dc = np.arange(W) - face["prn"][0]
+    if es.grid.is_periodic:
+        dc = (dc + W / 2) % W - W / 2
+    # (the rule wraps its columns modulo W: on an open grid those past an edge land on the far
+    # side of the window, which this mask hides too)
+    dcol = np.abs(dc) * math.degrees(es.grid.dtheta)
     masked = es.range.copy()
     masked[:, dcol > _EAR_MAX_DEG] = np.nan
     rule_scan = Scan(masked, es.grid)
