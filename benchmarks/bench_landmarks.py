@@ -234,7 +234,7 @@ def main() -> None:
         vm = dict(lps_lm.meta["view"])
         vm["target"] = list(np.asarray(vm["target"]) - ax)
         pic.meta = dict(lps_lm.meta, view=vm)
-        fx.render.save_png(detect.qc_picture(scan, pic), args.picture)
+        Image.fromarray(detect.qc_picture(scan, pic)).save(args.picture, format="PNG")
 
     speed, load_before = measure_speed(model, fran, args.repeats)
 

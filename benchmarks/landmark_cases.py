@@ -17,6 +17,11 @@ from faceexpr import simulate
 from faceexpr.landmarks import SCHEME
 from faceexpr.raster import scan_from_mesh
 
+try:  # the capped ICT skin moved from simulate to its own module on main (faceexpr.ict_caps)
+    from faceexpr.ict_caps import CappedSkin as _Capped
+except ImportError:  # pragma: no cover - the older layout
+    _Capped = simulate._CappedMesh
+
 #: The tuning identities: the only ones any rule of faceexpr.detect is fitted on.
 TUNING_SEEDS = tuple(range(3000, 3010))
 #: The reported held-out identities.
@@ -62,7 +67,7 @@ def posed_scans(model, seed: int, pose: str, *, smile: bool = False):
     def place(v: np.ndarray) -> np.ndarray:
         return (v - centre) @ R.T + centre + np.array([shift, 0.0, 0.0])
 
-    capped = simulate._CappedMesh(model.triangles, head)
+    capped = _Capped(model.triangles, head)
     g = simulate.default_grid()
     axis = (float(ax[0]), float(ax[1]))
     neutral = scan_from_mesh(capped.mesh(place(head)), g, axis=axis)

@@ -154,7 +154,11 @@ def test_textured_face_across_the_seam_renders_whole(fran):
     rolled = fx.Scan(
         np.roll(fran.range, W // 2, axis=1), fran.grid, np.roll(fran.texture, W // 2, axis=1)
     )
-    from faceexpr.render import look_at, render
+    from faceexpr import render as fr
+    from faceexpr.render import look_at
+
+    # render_mesh on newer trees (render is its deprecated alias there)
+    render = fr.__dict__.get("render_mesh") or fr.__dict__["render"]
 
     # the face is at theta ~ pi in Fran; rolled by half a turn it is at theta ~ 0, across the seam
     y = float(np.nanmedian(fran.points()[..., 1]))
@@ -303,7 +307,9 @@ def test_other_grids(model, grid):
 
     head = identity(model, 2006)
     ax = simulate.DEFAULT_AXIS
-    scan = scan_from_mesh(simulate._CappedMesh(model.triangles, head).mesh(head), grid, axis=ax)
+    from landmark_cases import _Capped
+
+    scan = scan_from_mesh(_Capped(model.triangles, head).mesh(head), grid, axis=ax)
     truth = head[SCHEME.ict_vertex] - np.array([ax[0], 0.0, ax[1]])
     lm = _detect(scan)
     e = _errors(lm, truth)

@@ -157,9 +157,10 @@ def _cmd_landmarks(args: argparse.Namespace) -> int:
     found = int(lm.has_xyz.sum())
     print(f"wrote {args.out}: {found}/{len(lm.scheme)} points, face score {lm.meta['face_score']}")
     if args.picture:
-        from .render import save_png
+        from PIL import Image
 
-        print(f"wrote {save_png(qc_picture(scan, pic_lm), args.picture)}")
+        Image.fromarray(qc_picture(scan, pic_lm)).save(args.picture, format="PNG")
+        print(f"wrote {args.picture}")
     return 0
 
 
