@@ -11,19 +11,24 @@ from pathlib import Path
 
 MODULES = [
     "faceexpr.scan",
-    "faceexpr.io",
-    "faceexpr.mesh_io",
-    "faceexpr.raster",
+    "faceexpr.exchange.scans",
+    "faceexpr.exchange.meshes",
+    "faceexpr.exchange.gltf",
+    "faceexpr.exchange.media",
+    "faceexpr.mesh_to_scan",
     "faceexpr.datasets",
     "faceexpr.landmarks",
     "faceexpr.frame",
     "faceexpr.study",
+    "faceexpr.template",
+    "faceexpr.statistics",
+    "faceexpr.facs",
     "faceexpr.simulate",
+    "faceexpr.ict_caps",
     "faceexpr.templates",
     "faceexpr.morph",
     "faceexpr.synthesis",
     "faceexpr.render",
-    "faceexpr.export",
 ]
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import math
 from pathlib import Path
 
@@ -86,10 +85,6 @@ def test_registry_matches_readme_and_shared_files(data_dir):
         assert hashlib.sha256((data_dir / rel).read_bytes()).hexdigest() == sha
 
 
-@pytest.mark.skipif(
-    importlib.util.find_spec("faceexpr.io") is None,
-    reason="faceexpr.io (formats area) not merged yet",
-)
 def test_fran(data_dir, monkeypatch):
     monkeypatch.setenv("FACEEXPR_DATA_DIR", str(data_dir))
     scan = ds.fran()
@@ -160,7 +155,7 @@ def test_ict_subject_and_au_weights(ict, rng):
     }
     assert ict.au_weights(["AU12"], side="L") == {"mouthSmile_L": 1.0, "mouthSmile_R": 0.0}
     assert ict.au_weights({"AU26": 1.0}, side="R") == {"jawOpen": 0.25}
-    # the spec value: the ICT mouth corner moves 16.9 mm under AU6+AU12 at weight 1
+    # docs/spec/landmarks.md: the ICT mouth corner moves 16.9 mm under AU6+AU12 at weight 1
     ch = SCHEME.ict_vertex[SCHEME.index("ch_R")]
     disp = ict.vertices(None, smile)[ch] - ict.neutral[ch]
     assert np.linalg.norm(disp) == pytest.approx(16.88, abs=0.05)
@@ -207,7 +202,7 @@ def test_synthetic_head_is_deterministic_and_varies_by_seed():
 
 @pytest.mark.parametrize("seed", range(6))
 def test_synthetic_head_proportions(seed):
-    """validation.md: ANSUR plausible ranges; reference vectors 95-105 / 120-130 mm and 20-30 degrees
+    """docs/spec/validation.md: ANSUR plausible ranges; reference vectors 95-105 / 120-130 mm and 20-30 degrees
     (derived values, checked with 5 % slack for the identity spread)."""
     scan, lm = ds.synthetic_head(seed)
     P = lambda c: lm[c]  # noqa: E731
@@ -243,3 +238,49 @@ def test_synthetic_head_texture_marks_features():
     lip = t[r - 4, c]
     skin = t[int(lm.image[SCHEME.index("n"), 1]) + 0, c]
     assert lip[0] - lip[1] > skin[0] - skin[1] + 20  # the lips are redder than the skin
+
+
+def _offline_ict_origin(monkeypatch, tmp_path, origin: Path) -> Path:
+    """No local copy anywhere, the cache in tmp_path, the origin a file:// folder (no network)."""
+    empty = tmp_path / "no-data"
+    empty.mkdir()
+    cache = tmp_path / "cache"
+    monkeypatch.setattr(ds, "_local_dirs", lambda: [empty])
+    monkeypatch.setenv("FACEEXPR_CACHE_DIR", str(cache))
+    monkeypatch.setattr(ds, "ICT_ORIGIN", origin.as_uri() + "/")
+    return cache
+
+
+def test_ict_facekit_fetches_the_listed_files_from_the_origin(data_dir, tmp_path, monkeypatch):
+    cache = _offline_ict_origin(monkeypatch, tmp_path, data_dir / "ict-facekit")
+    with pytest.raises(FileNotFoundError):
+        ds.ict_facekit(download=False)
+    model = ds.ict_facekit()
+    assert sorted(p.name for p in (cache / "ict-facekit").iterdir()) == sorted(ds.ICT_FILES)
+    assert sorted(model.expression_names) == [
+        "cheekSquint_L",
+        "cheekSquint_R",
+        "mouthSmile_L",
+        "mouthSmile_R",
+    ]
+    assert model.neutral.shape == (ds.SKIN_VERTICES, 3) and model.identity_deltas.shape[0] == 0
+    ref = ds.ict_facekit(data_dir / "ict-facekit" / "ict_skin_shapes.npz")
+    np.testing.assert_allclose(model.neutral, ref.neutral, atol=1e-3)
+    k = ref.expression_names.index("mouthSmile_L")
+    np.testing.assert_allclose(
+        model.expression_deltas[model.expression_names.index("mouthSmile_L")],
+        ref.expression_deltas[k],
+        atol=1e-3,
+    )
+    # the second call uses the cache: the origin may be gone
+    monkeypatch.setattr(ds, "ICT_ORIGIN", (tmp_path / "gone").as_uri() + "/")
+    assert ds.ict_facekit().expression_names == model.expression_names
+
+
+def test_ict_facekit_fetch_rejects_a_wrong_checksum(data_dir, tmp_path, monkeypatch):
+    cache = _offline_ict_origin(monkeypatch, tmp_path, data_dir / "ict-facekit")
+    bad = dict(ds.ICT_FILES, **{"vertex_indices.json": "0" * 64})
+    monkeypatch.setattr(ds, "ICT_FILES", bad)
+    with pytest.raises(ValueError, match="vertex_indices.json: checksum check failed"):
+        ds.ict_facekit()
+    assert not (cache / "ict-facekit" / "vertex_indices.json").exists()

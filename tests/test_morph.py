@@ -1,4 +1,4 @@
-"""Tests of faceexpr.morph against a float64 NumPy transcription of spec/morph.md."""
+"""Tests of faceexpr.morph against a float64 NumPy transcription of docs/spec/morph-2d.md."""
 
 from __future__ import annotations
 
@@ -71,7 +71,7 @@ def field64(
 
 
 def bilinear64(image, fld, wrap_x=False):
-    """Float64 bilinear sampling per spec "Sampling" (x wrap or clamp, y clamp, NaN voids)."""
+    """Float64 bilinear sampling per docs/spec/morph-2d.md section 6 (x wrap or clamp, y clamp, NaN voids)."""
     img = np.asarray(image, np.float64)
     squeeze = img.ndim == 2
     if squeeze:
@@ -124,7 +124,7 @@ def random_lines(rng, h, w, n, jitter=0.08, min_len=0.03, max_len=0.3):
 # ---------------------------------------------------------------------------------------------
 
 
-TOL = 2e-3  # spec "Numerical contract", pixels
+TOL = 2e-3  # docs/spec/morph-2d.md section 8 (numerical contract), pixels
 
 
 def max_err(f32, f64, w=None):
@@ -189,7 +189,7 @@ def test_identity_when_src_equals_dst(rng):
         yy, xx = np.mgrid[0:70, 0:90]
         assert np.max(np.abs(f[..., 0] - xx)) < 1e-4 and np.max(np.abs(f[..., 1] - yy)) < 1e-4
         img = rng.integers(0, 256, (70, 90, 3), dtype=np.uint8)
-        assert np.array_equal(fm.morph(img, dst, dst, wrap_x=wrap), img)
+        assert np.array_equal(fm.warp_by_lines(img, dst, dst, wrap_x=wrap), img)
 
 
 def roll_lines(dst, src, n, w):
@@ -444,7 +444,7 @@ def test_astronaut_features_move_to_targets():
             [[0.0, -3.0], [0.0, -3.0]],
         ]
     )
-    out = fm.morph(img, src, dst)
+    out = fm.warp_by_lines(img, src, dst)
     assert out.shape == img.shape and out.dtype == np.uint8
     og = out.astype(np.float64).mean(-1)
     r = 12
@@ -558,19 +558,28 @@ def test_warp_bad_input():
     with pytest.raises(ValueError, match=r"field.*row 2, col 3"):
         fm.warp(img, bad)
     with pytest.raises(ValueError, match="image"):
-        fm.morph(np.zeros(5, np.uint8), LINE, LINE)
+        fm.warp_by_lines(np.zeros(5, np.uint8), LINE, LINE)
 
 
 def test_native_functions_are_strict():
     """The native layer rejects what the Python layer would normalise (never a panic)."""
     core = faceexpr._core
     lines = np.asarray(LINE, np.float64)
+    kw = dict(a=1.0, b=2.0, p=0.5, wrap_x=False, sx=1.0, sy=1.0)
     with pytest.raises(TypeError):
-        core.morph_field(5, 5, lines.astype(np.float32), lines, 1.0, 2.0, 0.5, False, 1.0, 1.0)
+        core.morph_field(5, 5, lines.astype(np.float32), lines, **kw)
     with pytest.raises(ValueError, match="dst_lines"):
-        core.morph_field(5, 5, np.zeros((1, 3, 2)), lines, 1.0, 2.0, 0.5, False, 1.0, 1.0)
+        core.morph_field(5, 5, np.zeros((1, 3, 2)), lines, **kw)
     with pytest.raises(ValueError, match="shape"):
-        core.morph_field(2**33, 2**33, lines, lines, 1.0, 2.0, 0.5, False, 1.0, 1.0)
+        core.morph_field(2**33, 2**33, lines, lines, **kw)
+    with pytest.raises(TypeError):  # the scalars are keyword-only
+        core.morph_field(5, 5, lines, lines, *kw.values())
+    # the adaptive field checks its lines natively, with the exact field's error
+    bad = np.array([[[1.0, 1.0], [1.0, 1.0]]])
+    with pytest.raises(ValueError, match="src_lines.*line 0 has zero"):
+        core.morph_field(8, 8, lines, bad, **kw)
+    with pytest.raises(ValueError, match="src_lines.*line 0 has zero"):
+        core.morph_field_adaptive(64, 64, lines, bad, **kw, tolerance=0.5)
     with pytest.raises(ValueError, match="field"):
         core.morph_warp_f32(np.zeros((3, 3, 1), np.float32), np.zeros((3, 3, 3), np.float32), False)
 
@@ -607,13 +616,13 @@ def test_morph_list_of_images(rng):
     dst, src = random_lines(rng, 40, 50, 5)
     rgb = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
     rng_img = rng.uniform(0, 9, (40, 50)).astype(np.float32)
-    m8, m32 = fm.morph([rgb, rng_img], src, dst, wrap_x=True)
-    assert np.array_equal(m8, fm.morph(rgb, src, dst, wrap_x=True))
-    assert np.array_equal(m32, fm.morph(rng_img, src, dst, wrap_x=True))
+    m8, m32 = fm.warp_by_lines([rgb, rng_img], src, dst, wrap_x=True)
+    assert np.array_equal(m8, fm.warp_by_lines(rgb, src, dst, wrap_x=True))
+    assert np.array_equal(m32, fm.warp_by_lines(rng_img, src, dst, wrap_x=True))
     with pytest.raises(ValueError, match="image"):
-        fm.morph([rgb, rng_img[:30]], src, dst)
+        fm.warp_by_lines([rgb, rng_img[:30]], src, dst)
     with pytest.raises(ValueError, match="image"):
-        fm.morph([], src, dst)
+        fm.warp_by_lines([], src, dst)
     with pytest.raises(ValueError, match="image"):
         fm.warp([], np.zeros((3, 3, 2), np.float32))
     core = faceexpr._core

@@ -16,8 +16,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import cube
 from faceexpr import _core
 from faceexpr import render as R
+from faceexpr.exchange import media as M
 from faceexpr.scan import Mesh
 from PIL import Image
 
@@ -246,7 +248,7 @@ def test_bit_identical_for_1_and_2_threads():
 
 def test_empty_nan_and_degenerate_meshes():
     empty = Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int32))
-    img = R.render(empty, size=(10, 12), background=(1, 2, 3))
+    img = R.render_mesh(empty, size=(10, 12), background=(1, 2, 3))
     assert img.shape == (10, 12, 3) and np.all(img == (1, 2, 3))
     v = np.array([[-1, -1, 0], [1, -1, 0], [0, 1, 0], [np.nan, 0, 0], [2, 2, 0]], float)
     mesh = Mesh(v, np.array([[0, 1, 2], [0, 1, 3], [0, 0, 4], [0, 4, 4]]))
@@ -257,50 +259,52 @@ def test_empty_nan_and_degenerate_meshes():
 def test_bad_input_names_the_argument():
     m = uv_sphere(8, 16)
     with pytest.raises(TypeError, match="mesh"):
-        R.render("not a mesh")
+        R.render_mesh("not a mesh")
     with pytest.raises(ValueError, match="size"):
-        R.render(m, size=(0, 10))
+        R.render_mesh(m, size=(0, 10))
     with pytest.raises(ValueError, match="size"):
-        R.render(m, size=(100_000, 100_000))
+        R.render_mesh(m, size=(100_000, 100_000))
     with pytest.raises(TypeError, match="size"):
-        R.render(m, size="big")
+        R.render_mesh(m, size="big")
     with pytest.raises(TypeError, match="camera"):
-        R.render(m, camera="front")
+        R.render_mesh(m, camera="front")
     with pytest.raises(ValueError, match="light"):
-        R.render(m, light=(0, 0, 0))
+        R.render_mesh(m, light=(0, 0, 0))
     with pytest.raises(ValueError, match="background"):
-        R.render(m, background=(0, 0, 300))
+        R.render_mesh(m, background=(0, 0, 300))
     with pytest.raises(ValueError, match="fov"):
         R.look_at((0, 0, 1), (0, 0, 0), fov=0)
     view = np.ascontiguousarray(R.look_at((0, 0, 3), (0, 0, 0)).view_matrix())
-    args = [
-        None,
-        None,
-        None,
-        None,
-        view,
-        0.5,
-        0.1,
-        8,
-        8,
-        (0.0, 0.0, 1.0),
-        0.3,
-        0.7,
-        190,
-        (0, 0, 0),
-        False,
-    ]
+    args = [None, None, None, None]  # normals, uv, colors, texture
+    kw = dict(
+        view=view,
+        fov_y=0.5,
+        near=0.1,
+        width=8,
+        height=8,
+        light=(0.0, 0.0, 1.0),
+        ambient=0.3,
+        diffuse=0.7,
+        grey=190,
+        background=(0, 0, 0),
+        buffers=False,
+    )
     tris = np.array([[0, 1, 2]], np.int32)
     with pytest.raises(ValueError, match="vertices"):
-        _core.render_mesh(np.zeros((3, 4), np.float32), tris, *args)
+        _core.render_mesh(np.zeros((3, 4), np.float32), tris, *args, **kw)
     with pytest.raises(ValueError, match="triangles"):
-        _core.render_mesh(np.zeros((3, 3), np.float32), np.array([[0, 1, 7]], np.int32), *args)
+        _core.render_mesh(
+            np.zeros((3, 3), np.float32), np.array([[0, 1, 7]], np.int32), *args, **kw
+        )
     with pytest.raises(TypeError):
-        _core.render_mesh(np.zeros((3, 3), np.float64), tris, *args)
-    bad_view = list(args)
-    bad_view[4] = np.zeros((4, 4))
+        _core.render_mesh(np.zeros((3, 3), np.float64), tris, *args, **kw)
     with pytest.raises(ValueError, match="view"):
-        _core.render_mesh(np.zeros((3, 3), np.float32), tris, *bad_view)
+        _core.render_mesh(
+            np.zeros((3, 3), np.float32), tris, *args, **{**kw, "view": np.zeros((4, 4))}
+        )
+    # the scalars are keyword-only: a positional call (where two swapped floats would pass) fails
+    with pytest.raises(TypeError):
+        _core.render_mesh(np.zeros((3, 3), np.float32), tris, *args, *kw.values())
 
 
 def test_orbit_cameras_and_frames():
@@ -311,26 +315,8 @@ def test_orbit_cameras_and_frames():
     front = R.orbit_camera((0, 0, 0), 0, 30, 10)
     assert np.allclose(front.eye, (0, 5, 10 * math.cos(math.radians(30))))
     # A box offset toward +x: seen from azimuth 90 (the +x side) it is nearer than from -90.
-    box = Mesh(
-        np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float) * 10
-        + [20, 0, 0],
-        np.array(
-            [
-                [0, 1, 3],
-                [0, 3, 2],
-                [4, 6, 7],
-                [4, 7, 5],
-                [0, 4, 5],
-                [0, 5, 1],
-                [2, 3, 7],
-                [2, 7, 6],
-                [0, 2, 6],
-                [0, 6, 4],
-                [1, 5, 7],
-                [1, 7, 3],
-            ]
-        ),
-    )
+    c = cube(10.0)
+    box = Mesh(c.vertices + np.float32([20, 0, 0]), c.triangles)
     frames = R.render_orbit(box, 4, size=(48, 64))
     assert len(frames) == 4 and all(f.shape == (48, 64, 3) for f in frames)
     # The default framing fits the whole box in every frame: the border stays background.
@@ -383,9 +369,9 @@ def test_side_by_side_layout():
         R.side_by_side([a.astype(float)])
 
 
-def test_save_gif_round_trip_and_atomic(tmp_path, monkeypatch):
+def test_write_gif_round_trip_and_atomic(tmp_path, monkeypatch):
     frames = [np.full((12, 16, 3), v, np.uint8) for v in (0, 128, 255)]
-    p = R.save_gif(frames, tmp_path / "a.gif", fps=10)
+    p = M.write_gif(frames, tmp_path / "a.gif", fps=10)
     umask = os.umask(0)
     os.umask(umask)
     assert p.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600
@@ -400,21 +386,21 @@ def test_save_gif_round_trip_and_atomic(tmp_path, monkeypatch):
 
     monkeypatch.setattr(Image.Image, "save", boom)
     with pytest.raises(RuntimeError):
-        R.save_gif(frames, tmp_path / "b.gif")
+        M.write_gif(frames, tmp_path / "b.gif")
     assert sorted(x.name for x in tmp_path.iterdir()) == ["a.gif"]
 
 
-def test_save_mp4(tmp_path):
+def test_write_mp4(tmp_path):
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
     frames = [np.full((31, 40, 3), v, np.uint8) for v in range(0, 250, 25)]
-    p = R.save_mp4(frames, tmp_path / "a.mp4", fps=10)
+    p = M.write_mp4(frames, tmp_path / "a.mp4", fps=10)
     assert imageio_ffmpeg.count_frames_and_secs(str(p)) == (len(frames), 1.0)
 
 
-def test_save_mp4_without_imageio_ffmpeg_says_what_to_install(tmp_path, monkeypatch):
+def test_write_mp4_without_imageio_ffmpeg_says_what_to_install(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)
     with pytest.raises(ImportError, match="pip install imageio-ffmpeg"):
-        R.save_mp4([np.zeros((4, 4, 3), np.uint8)], tmp_path / "a.mp4")
+        M.write_mp4([np.zeros((4, 4, 3), np.uint8)], tmp_path / "a.mp4")
     assert not list(tmp_path.iterdir())
 
 
@@ -449,5 +435,5 @@ def test_ict_head_front_view_faces_the_camera(data_dir):
     nose = mesh.vertices[np.argmax(mesh.vertices[:, 2])]
     assert np.linalg.norm(nearest - nose) < 5.0  # mm
     digest = hashlib.sha256(img.tobytes()).hexdigest()
-    again = R.render(mesh, camera=cam, size=(256, 256))
+    again = R.render_mesh(mesh, camera=cam, size=(256, 256))
     assert hashlib.sha256(again.tobytes()).hexdigest() == digest

@@ -83,6 +83,7 @@ def morph_field(
     width: int,
     dst_lines: npt.NDArray[np.float64],
     src_lines: npt.NDArray[np.float64],
+    *,
     a: float,
     b: float,
     p: float,
@@ -113,6 +114,7 @@ def render_mesh(
     uv: npt.NDArray[np.float32] | None,
     colors: npt.NDArray[np.uint8] | None,
     texture: npt.NDArray[np.uint8] | None,
+    *,
     view: npt.NDArray[np.float64],
     fov_y: float,
     near: float,
@@ -180,6 +182,7 @@ def morph_field_adaptive(
     width: int,
     dst_lines: npt.NDArray[np.float64],
     src_lines: npt.NDArray[np.float64],
+    *,
     a: float,
     b: float,
     p: float,
@@ -188,3 +191,33 @@ def morph_field_adaptive(
     sy: float,
     tolerance: float,
 ) -> tuple[npt.NDArray[np.float32], int, float, float]: ...
+
+# --- 3-D synthesis (rust/src/deform, bindings in rust/src/python/deform.rs) ---
+def lines3d_displacement(
+    points: npt.NDArray[np.float32],
+    from_lines: npt.NDArray[np.float64],
+    to_lines: npt.NDArray[np.float64],
+    normals: npt.NDArray[np.float64],
+    *,
+    a: float,
+    b: float,
+    p: float,
+    tracked: npt.NDArray[np.bool_] | None = None,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
+def resurface(
+    range: npt.NDArray[np.float32],
+    texture: npt.NDArray[np.uint8] | None,
+    grid: _Grid,
+    displacement: npt.NDArray[np.float32],
+    *,
+    col0: int,
+    row0: int,
+    fill_below_mm: float,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, dict[str, int]]: ...
+def wendland_eval(
+    points: npt.NDArray[np.float32],
+    centres: npt.NDArray[np.float64],
+    coef: npt.NDArray[np.float64],
+    *,
+    radius: float,
+) -> npt.NDArray[np.float64]: ...

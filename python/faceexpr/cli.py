@@ -21,7 +21,7 @@ MESH_SUFFIXES = {".ply", ".obj", ".glb", ".gltf", ".stl", ".off"}
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from .io import read_scan
+    from .exchange import read_scan
 
     scan = read_scan(args.scan)
     g = scan.grid
@@ -64,16 +64,16 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
-    from .io import read_scan, write_scan
+    from .exchange import read_scan, write_scan
 
     src, dst = Path(args.input), Path(args.output)
     if src.suffix.lower() in MESH_SUFFIXES:
-        from .mesh_io import read_mesh
-        from .raster import scan_from_mesh
+        from .exchange import read_mesh
+        from .mesh_to_scan import scan_from_mesh
         from .scan import CylGrid
 
         if dst.suffix.lower() in MESH_SUFFIXES:
-            from .mesh_io import write_mesh
+            from .exchange import write_mesh
 
             write_mesh(read_mesh(src), dst)
             print(f"wrote {dst}")
@@ -83,7 +83,7 @@ def _cmd_convert(args: argparse.Namespace) -> int:
     else:
         scan = read_scan(src, texture=args.texture)
     if dst.suffix.lower() in MESH_SUFFIXES:
-        from .mesh_io import write_mesh
+        from .exchange import write_mesh
 
         write_mesh(scan.to_mesh(), dst)
     else:
@@ -103,7 +103,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _load_template(spec: str):
     from . import templates
-    from .study import ExpressionTemplate
+    from .template import ExpressionTemplate
 
     if spec.lower().endswith(".json") or Path(spec).exists():
         return ExpressionTemplate.load(spec)
@@ -111,7 +111,7 @@ def _load_template(spec: str):
 
 
 def _scan_and_landmarks(args: argparse.Namespace):
-    from .io import read_scan
+    from .exchange import read_scan
     from .landmarks import Landmarks
 
     scan = read_scan(args.scan, texture=getattr(args, "texture", None))
@@ -165,7 +165,7 @@ def _cmd_landmarks(args: argparse.Namespace) -> int:
 
 
 def _cmd_apply(args: argparse.Namespace) -> int:
-    from .io import write_scan
+    from .exchange import write_scan
     from .synthesis import apply_expression
 
     scan, lm = _scan_and_landmarks(args)
@@ -178,10 +178,10 @@ def _cmd_apply(args: argparse.Namespace) -> int:
 
 def _read_any_mesh(path: Path):
     if path.suffix.lower() in MESH_SUFFIXES:
-        from .mesh_io import read_mesh
+        from .exchange import read_mesh
 
         return read_mesh(path)
-    from .io import read_scan
+    from .exchange import read_scan
 
     return read_scan(path).to_mesh()
 
@@ -189,7 +189,8 @@ def _read_any_mesh(path: Path):
 def _cmd_animate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from .render import fit_camera, render, save_gif, save_mp4
+    from .exchange import write_gif, write_mp4
+    from .render import fit_camera, render_mesh
     from .synthesis import animate
 
     scan, lm = _scan_and_landmarks(args)
@@ -200,19 +201,20 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         scan, lm, tpl, frames=args.frames, curve=args.curve, left=args.left, right=args.right
     )
     for s in tqdm(frames, total=args.frames, desc="animate", unit="frame", disable=args.quiet):
-        images.append(render(s.to_mesh(), camera=cam, size=(args.size, args.size)))
+        images.append(render_mesh(s.to_mesh(), camera=cam, size=(args.size, args.size)))
     out = Path(args.out)
     path = (
-        save_mp4(images, out, fps=args.fps)
+        write_mp4(images, out, fps=args.fps)
         if out.suffix.lower() == ".mp4"
-        else save_gif(images, out, fps=args.fps)
+        else write_gif(images, out, fps=args.fps)
     )
     print(f"wrote {path} ({len(images)} frames)")
     return 0
 
 
 def _cmd_template_build(args: argparse.Namespace) -> int:
-    from .study import Study, build_template
+    from .study import Study
+    from .template import build_template
 
     study = Study.from_csv(args.study, source=str(args.study))
     tpl = build_template(study, args.expression, center=args.center, frame=args.frame)
@@ -227,13 +229,16 @@ def _cmd_template_build(args: argparse.Namespace) -> int:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from .render import fit_camera, render, save_png
+    from .exchange import write_png
+    from .render import fit_camera, render_mesh
 
     mesh = _read_any_mesh(Path(args.input))
     cam = fit_camera(
         mesh, azimuth=args.azimuth, elevation=args.elevation, size=(args.size, args.size)
     )
-    print(f"wrote {save_png(render(mesh, camera=cam, size=(args.size, args.size)), args.out)}")
+    print(
+        f"wrote {write_png(render_mesh(mesh, camera=cam, size=(args.size, args.size)), args.out)}"
+    )
     return 0
 
 

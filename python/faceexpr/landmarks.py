@@ -1,7 +1,7 @@
 """The 42-point landmark scheme (:data:`SCHEME`) and :class:`Landmarks`, the points of one scan.
 
-The scheme is the package-data table ``faceexpr/data/landmarks42.csv`` (a copy of the project spec
-``spec/landmarks42.csv``). Codes (``obi_R``, ``en_R``, ``prn``, ``ZM1_R`` ...) are the stable
+The scheme is the package-data table ``faceexpr/data/landmarks42.csv`` (its columns and points are
+documented in ``docs/spec/landmarks.md``). Codes (``obi_R``, ``en_R``, ``prn``, ``ZM1_R`` ...) are the stable
 public names; the scheme order is the ``idx`` column (1..42).
 
 Landmarks JSON schema (``Landmarks.save`` / ``Landmarks.load``)::
@@ -31,6 +31,7 @@ import math
 import os
 from collections.abc import Iterable, Mapping
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -61,7 +62,7 @@ class Scheme:
     mediapipe_index : ndarray, shape (42,), int64
         MediaPipe FaceMesh vertex hint, -1 where there is none.
     smile_disp_mm : ndarray, shape (42,), float64
-        Displacement of the ICT vertex under AU6+AU12 at weight 1 (spec value).
+        Displacement of the ICT vertex under AU6+AU12 at weight 1 (docs/spec/landmarks.md).
     reference_sets : dict
         ``{"R": ("obi_R", "en_R", "prn"), "L": ("obi_L", "en_L", "prn")}``: earlobe, inner eye, nose.
     """
@@ -78,6 +79,11 @@ class Scheme:
     mediapipe_index: np.ndarray
     smile_disp_mm: np.ndarray
     reference_sets: Mapping[str, tuple[str, str, str]]
+
+    def __repr__(self) -> str:
+        # Short on purpose: the scheme is the default of many signatures, and the dataclass repr
+        # (every code, name, muscle and AU) made each of them and help() unreadable.
+        return f"Scheme({self.version!r}, {len(self.codes)} points)"
 
     def __len__(self) -> int:
         return len(self.codes)
@@ -340,9 +346,10 @@ class Landmarks:
                 lm.xyz[i] = _check_finite(code, entry["xyz"], 3, "xyz")
         return lm
 
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the JSON file atomically (temp file in the same folder, then ``os.replace``)."""
-        write_json(path, self.to_json())
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the JSON file atomically (temp file in the same folder, then ``os.replace``);
+        returns the path written, like the ``write_*`` functions."""
+        return write_json(path, self.to_json())
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], *, scheme: Scheme = SCHEME) -> Landmarks:

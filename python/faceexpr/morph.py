@@ -1,6 +1,7 @@
-"""Beier-Neely feature-line morph on (cylindrical) images: ``field``, ``warp``, ``morph``, ``blend``.
+"""Beier-Neely feature-line morph on (cylindrical) images: ``field``, ``warp``, ``warp_by_lines``,
+``blend``.
 
-The exact definition is ``spec/morph.md`` (Beier & Neely, SIGGRAPH 1992, section 3, with a
+The exact definition is ``docs/spec/morph-2d.md`` (Beier & Neely, SIGGRAPH 1992, section 3, with a
 periodic x axis, a metric pixel scale and line attributes). Coordinates are pixels ``(x, y)``:
 x is the column, y the row, pixel centres at integers. Lines are ``(N, 2, 2)`` arrays
 ``[[Px, Py], [Qx, Qy]]``. The work runs in Rust with the GIL released; results are bit-identical
@@ -27,8 +28,9 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _core
+from ._deprecated import forwarder
 
-__all__ = ["field", "warp", "morph", "blend", "interpolate_lines"]
+__all__ = ["field", "warp", "warp_by_lines", "blend", "interpolate_lines"]
 
 
 def _lines(name: str, lines: Any) -> np.ndarray:
@@ -151,6 +153,9 @@ def field(
             raise ValueError(
                 f"attributes: expected shape (N, 2, K) with N = {dst.shape[0]}, K >= 1, got {attr.shape}"
             )
+    kw: dict[str, Any] = dict(
+        a=_param("a", a), b=_param("b", b), p=_param("p", p), wrap_x=bool(wrap_x), sx=sx, sy=sy
+    )
     if tolerance is not None:
         tol = _param("tolerance", tolerance)
         if not (math.isfinite(tol) and tol > 0):
@@ -159,38 +164,15 @@ def field(
             raise ValueError(
                 "tolerance: the adaptive mode does not compute attributes; pass tolerance=None"
             )
-        # validate everything through the exact path's checks on a 1 x 1 image first
-        _core.morph_field(
-            1,
-            1,
-            dst,
-            src,
-            _param("a", a),
-            _param("b", b),
-            _param("p", p),
-            bool(wrap_x),
-            sx,
-            sy,
-            None,
+        # Native (faceexpr::morph::field_adaptive, see its module docs): the exact field on a
+        # coarse grid, bilinear interpolation, a check of every tile against a quarter of the
+        # tolerance and an exact recomputation of the marked row blocks. It checks its arguments
+        # as the exact field does (morph::validate). The guarantee is the check, not a proof.
+        adaptive, _spacing, _refined, _marked = _core.morph_field_adaptive(
+            h, w, dst, src, **kw, tolerance=tol
         )
-        from ._adaptive import adaptive_field
-
-        return adaptive_field(
-            h,
-            w,
-            dst,
-            src,
-            _param("a", a),
-            _param("b", b),
-            _param("p", p),
-            bool(wrap_x),
-            sx,
-            sy,
-            tol,
-        )
-    f, values = _core.morph_field(
-        h, w, dst, src, _param("a", a), _param("b", b), _param("p", p), bool(wrap_x), sx, sy, attr
-    )
+        return adaptive
+    f, values = _core.morph_field(h, w, dst, src, **kw, attributes=attr)
     if attr is None:
         return f
     assert values is not None
@@ -307,7 +289,7 @@ def warp(
 
 
 @overload
-def morph(
+def warp_by_lines(
     image: list[npt.ArrayLike] | tuple[npt.ArrayLike, ...],
     src_lines: npt.ArrayLike,
     dst_lines: npt.ArrayLike,
@@ -319,7 +301,7 @@ def morph(
     pixel_scale: tuple[float, float] = (1.0, 1.0),
 ) -> list[np.ndarray]: ...
 @overload
-def morph(
+def warp_by_lines(
     image: npt.ArrayLike,
     src_lines: npt.ArrayLike,
     dst_lines: npt.ArrayLike,
@@ -332,7 +314,7 @@ def morph(
 ) -> np.ndarray: ...
 
 
-def morph(
+def warp_by_lines(
     image: npt.ArrayLike | list[npt.ArrayLike] | tuple[npt.ArrayLike, ...],
     src_lines: npt.ArrayLike,
     dst_lines: npt.ArrayLike,
@@ -410,9 +392,13 @@ def blend(
         raise ValueError(f"t: must be in [0, 1], got {t}")
     lt = interpolate_lines(lines0, lines1, t)
     kw: dict[str, Any] = dict(a=a, b=b, p=p, wrap_x=wrap_x, pixel_scale=pixel_scale)
-    w0 = morph(i0, lines0, lt, **kw).astype(np.float32)
-    w1 = morph(i1, lines1, lt, **kw).astype(np.float32)
+    w0 = warp_by_lines(i0, lines0, lt, **kw).astype(np.float32)
+    w1 = warp_by_lines(i1, lines1, lt, **kw).astype(np.float32)
     out = (1.0 - t) * w0 + t * w1
     if i0.dtype == np.uint8:
         return np.clip(np.floor(out + 0.5), 0, 255).astype(np.uint8)
     return out.astype(i0.dtype, copy=False)
+
+
+# Renamed names, kept for one release (each access warns).
+__getattr__ = forwarder(__name__, {"morph": "faceexpr.morph:warp_by_lines"})

@@ -42,7 +42,7 @@ const VOID: u32 = u32::MAX;
 
 /// Triangles of a cell by its validity mask (bit 0 = a top-left, 1 = b top-right,
 /// 2 = c bottom-left, 3 = d bottom-right), as corner numbers in that order; see the module docs.
-const CELL_TRIS: [&[[usize; 3]]; 16] = [
+pub(crate) const CELL_TRIS: [&[[usize; 3]]; 16] = [
     &[],
     &[],
     &[],
@@ -212,10 +212,8 @@ mod tests {
             p(m.triangles[t * 3 + 1]),
             p(m.triangles[t * 3 + 2]),
         );
-        crate::scan::cross(
-            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
-            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
-        )
+        let v = glam::DVec3::from_array;
+        (v(b) - v(a)).cross(v(c) - v(a)).to_array()
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! The field `X -> X'` (and the attribute field) of spec "The field", computed row-parallel.
+//! The field `X -> X'` (and the attribute field) of docs/spec/morph-2d.md section 2, computed row-parallel.
 //!
 //! Per line pair, every quantity the kernel needs is an affine function of the destination
 //! pixel `(x, y)`; its coefficients are computed once in f64 ([`LineAff`]). Per row and per
@@ -120,6 +120,17 @@ fn den_max(height: usize, width: usize, pairs: &[LinePair], prm: &MorphParams) -
     }
     let diag = ((x1 - x0) * prm.pixel_scale[0]).hypot((y1 - y0) * prm.pixel_scale[1]);
     (prm.a + diag) * 1.01 + 1.0
+}
+
+/// Check the parameters and the line pairs as [`field`] does, without computing anything: the
+/// adaptive field runs it first so that its errors are the exact field's, and callers can check
+/// arguments before they allocate.
+///
+/// Errors: invalid parameters ([`MorphParams::validate`]), a non-finite coordinate or a
+/// zero-length line (the error names `dst_lines` or `src_lines` and the line).
+pub fn validate(pairs: &[LinePair], params: &MorphParams) -> Result<()> {
+    params.validate()?;
+    check_pairs(pairs, params)
 }
 
 fn check_pairs(pairs: &[LinePair], prm: &MorphParams) -> Result<()> {

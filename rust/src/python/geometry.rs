@@ -1,11 +1,11 @@
-//! Bindings of the geometry kernels (scan.rs, mesh.rs, raster.rs). Conversions only: the Python
+//! Bindings of the geometry kernels (scan.rs, mesh.rs, mesh_to_scan.rs). Conversions only: the Python
 //! layer (scan.py, raster.py) settles dtypes and C order, so arrays here have exactly the
 //! documented dtype; shapes are checked by the core and reported as ValueError.
 
 use super::util::detached;
 use crate::error::Error;
 use crate::grid::CylGrid;
-use crate::raster::{self, Shading, Uv};
+use crate::mesh_to_scan::{self, Shading, Uv};
 use crate::{mesh, scan};
 use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
@@ -14,13 +14,13 @@ use numpy::{
 use pyo3::prelude::*;
 
 /// `(n_theta, n_height, dtheta, dy, theta0, y0)` as `CylGrid::as_tuple()` gives it.
-type GridTuple = (usize, usize, f64, f64, f64, f64);
+pub(super) type GridTuple = (usize, usize, f64, f64, f64, f64);
 
-fn grid_of(g: GridTuple) -> PyResult<CylGrid> {
+pub(super) fn grid_of(g: GridTuple) -> PyResult<CylGrid> {
     Ok(CylGrid::new(g.0, g.1, g.2, g.3, g.4, g.5)?)
 }
 
-fn check_shape(arg: &'static str, got: &[usize], want: &[usize]) -> PyResult<()> {
+pub(super) fn check_shape(arg: &'static str, got: &[usize], want: &[usize]) -> PyResult<()> {
     if got != want {
         return Err(Error::invalid(arg, format!("has shape {got:?}, expected {want:?}")).into());
     }
@@ -171,7 +171,7 @@ fn sample_texture<'py>(
 fn default_axis(vertices: PyReadonlyArray2<'_, f32>) -> PyResult<(f64, f64)> {
     let n = vertices.shape()[0];
     check_shape("vertices", vertices.shape(), &[n, 3])?;
-    let a = raster::default_axis(vertices.as_slice()?)?;
+    let a = mesh_to_scan::default_axis(vertices.as_slice()?)?;
     Ok((a[0], a[1]))
 }
 
@@ -224,7 +224,9 @@ fn scan_from_mesh<'py>(
         }
         (None, None) => Shading::None,
     };
-    let out = detached(py, || raster::scan_from_mesh(v, t, &g, [axis.0, axis.1], &shading))?;
+    let out = detached(py, || {
+        mesh_to_scan::scan_from_mesh(v, t, &g, [axis.0, axis.1], &shading)
+    })?;
     let range = PyArray1::from_vec(py, out.range).reshape([g.n_height, g.n_theta])?;
     let tex = match out.texture {
         Some(tx) => Some(PyArray1::from_vec(py, tx).reshape([g.n_height, g.n_theta, 3])?),

@@ -16,7 +16,7 @@ Errors, in mm at the 22 muscle markers (type MARK):
   (between-subject spread + noise + head-size effects; the method's bias cancels).
 Each number is the mean over repetitions of the maximum over markers (and subjects).
 
-Run: python benchmarks/frame_variants.py [--reps 40] [--out benchmarks/RESULTS_frame.md]
+Run: python benchmarks/bench_frame.py [--reps 40] [--out benchmarks/RESULTS_frame.md]
 """
 
 from __future__ import annotations
@@ -29,10 +29,12 @@ import sys
 import time
 
 import numpy as np
+from _common import emit
 from faceexpr.datasets import ict_facekit
 from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME
-from faceexpr.study import Study, build_template
+from faceexpr.study import Study
+from faceexpr.template import build_template
 
 VARIANTS = ("paper", "normalised", "kabsch", "kabsch-normalised")
 MARK = np.array([t == "MARK" for t in SCHEME.types])
@@ -84,7 +86,7 @@ class Cohort:
 
 
 def one_study(rng, subjects, n_trials: int, sigma: float, misplace: float) -> Study:
-    st = Study(source="benchmarks/frame_variants.py")
+    st = Study(source="benchmarks/bench_frame.py")
     for s, (n, e) in enumerate(subjects):
         for t in range(n_trials):
             for name, pts in (("neutral", n), ("smile", e)):
@@ -194,7 +196,7 @@ def main() -> None:
     head = [
         "# Head-frame variants on an ICT cohort",
         "",
-        f"Command: `python benchmarks/frame_variants.py --reps {args.reps}` ({took:.0f} s)",
+        f"Command: `python benchmarks/bench_frame.py --reps {args.reps}` ({took:.0f} s)",
         f"Machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, Python {sys.version.split()[0]}, "
         f"NumPy {np.__version__}; date {datetime.date.today().isoformat()}",
         "",
@@ -205,10 +207,7 @@ def main() -> None:
         "",
     ]
     text = "\n".join(head + lines) + "\n"
-    if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            f.write(text)
-    print(text)
+    emit(text, args.out)
 
 
 if __name__ == "__main__":

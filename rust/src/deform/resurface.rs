@@ -1,0 +1,705 @@
+//! Move a scan's own surface and rasterise it back onto the scan's grid, in a window.
+//!
+//! The samples of a window of the grid become the vertices of a triangle mesh (the topology of
+//! [`crate::mesh::mesh_from_range`]: voids skipped, so holes stay holes and move with the
+//! surface), each vertex moves by its displacement, and the grid's own rays are cast at the
+//! triangles of the cells that moved (outermost hit about the scan's own axis, the rule of
+//! [`crate::mesh_to_scan::scan_from_mesh`], which a test checks this against; a grid mesh needs no
+//! generic row-plane cutting: each triangle covers a few samples, found from its projected
+//! corners). Colours ride on the vertices (the sample's texel), so the texture stays attached to
+//! the surface. Outside the window nothing is touched. Inside it, per sample:
+//!
+//! * **Unmoved** (displacement exactly zero) and valid: the input value is kept bit for bit,
+//!   unless the moved surface now passes in front of it (a hit farther out than `KEEP_TOL_MM`).
+//! * **Moved** and hit: the raster's radius and colour.
+//! * **Moved, valid before, missed now**: rays that graze a mesh boundary (a void's rim) can miss
+//!   a surface that barely moved. When the sample moved less than `fill_below_mm`, it keeps its
+//!   own colour and takes the cylindrical radius of its moved position; farther moves leave a
+//!   void (the surface went away; nothing is invented behind it).
+//! * **Isolated samples** (valid, in no mesh cell, so the raster cannot see them) are splatted:
+//!   the nearest grid sample of their moved position takes them if it is still void.
+//!
+//! Deterministic: the raster is thread-count independent, the rest is per sample or serial.
+
+use crate::error::{Error, Result};
+use crate::grid::CylGrid;
+use crate::mesh::CELL_TRIS;
+use crate::scan::column_trig;
+use rayon::prelude::*;
+
+/// Tolerance (mm) within which an unmoved sample keeps its input value although the moved mesh
+/// was hit there (the re-rasterised unmoved surface differs from the samples only by rounding).
+pub const KEEP_TOL_MM: f64 = 1e-3;
+
+/// A window of the grid: rows `row0 .. row0 + n_rows`, columns `col0 .. col0 + n_cols` taken
+/// modulo `n_theta` on a periodic grid (so a window may cross the seam).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Window {
+    pub col0: usize,
+    pub n_cols: usize,
+    pub row0: usize,
+    pub n_rows: usize,
+}
+
+impl Window {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.n_cols * self.n_rows
+    }
+
+    /// True when the window holds no sample.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn check(&self, grid: &CylGrid) -> Result<()> {
+        let (w, h) = (grid.n_theta, grid.n_height);
+        if self.n_cols == 0 || self.n_rows == 0 {
+            return Err(Error::invalid("window", format!("is empty: {self:?}")));
+        }
+        if self.row0 + self.n_rows > h || self.col0 >= w || self.n_cols > w {
+            return Err(Error::invalid("window", format!("{self:?} exceeds the {h} x {w} grid")));
+        }
+        if !grid.is_periodic() && self.col0 + self.n_cols > w {
+            return Err(Error::invalid(
+                "window",
+                format!("{self:?} crosses the edge of an open (non-periodic) {h} x {w} grid"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Flat index into the full grid of window sample `(i, j)`.
+    #[inline]
+    fn full_index(&self, grid: &CylGrid, i: usize, j: usize) -> usize {
+        (self.row0 + i) * grid.n_theta + (self.col0 + j) % grid.n_theta
+    }
+
+    /// The window as a grid of its own (open, unless it is a whole periodic turn).
+    fn grid(&self, grid: &CylGrid) -> Result<CylGrid> {
+        CylGrid::new(
+            self.n_cols,
+            self.n_rows,
+            grid.dtheta,
+            grid.dy,
+            grid.theta(self.col0 as f64),
+            grid.height((self.row0 + self.n_rows - 1) as f64),
+        )
+    }
+}
+
+/// Counts of what happened to the window's samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ResurfaceStats {
+    /// Samples that moved (non-zero displacement).
+    pub moved: usize,
+    /// Valid samples that became void.
+    pub lost: usize,
+    /// Void samples that became valid (a moved surface now covers them).
+    pub gained: usize,
+    /// Missed samples filled from their own moved position (moved < `fill_below_mm`).
+    pub filled: usize,
+    /// Isolated samples splatted onto their moved position.
+    pub splatted: usize,
+}
+
+impl ResurfaceStats {
+    fn add(&mut self, o: &ResurfaceStats) {
+        self.moved += o.moved;
+        self.lost += o.lost;
+        self.gained += o.gained;
+        self.filled += o.filled;
+        self.splatted += o.splatted;
+    }
+}
+
+/// The scan to move: its grid, range (`H * W`, NaN voids) and optional texture (`H * W * 3`).
+#[derive(Clone, Copy, Debug)]
+pub struct ScanView<'a> {
+    pub grid: &'a CylGrid,
+    pub range: &'a [f32],
+    pub texture: Option<&'a [u8]>,
+}
+
+/// Move the window's samples by `displacement` (`n_rows * n_cols * 3` mm, row-major over the
+/// window; ignored at voids) and write the resurfaced window into `out_range` (`H * W`) and
+/// `out_texture` (`H * W * 3`, required exactly when the scan has a texture). The outputs must
+/// hold a copy of the input outside the window (only window samples are written).
+pub fn resurface_into(
+    scan: ScanView<'_>,
+    window: Window,
+    displacement: &[f32],
+    fill_below_mm: f64,
+    out_range: &mut [f32],
+    out_texture: Option<&mut [u8]>,
+) -> Result<ResurfaceStats> {
+    let grid = scan.grid;
+    check_inputs(
+        &scan,
+        window,
+        displacement,
+        fill_below_mm,
+        out_range,
+        out_texture.as_deref(),
+    )?;
+    let sub = window.grid(grid)?;
+    let (sub_range, sub_tex) = extract(&scan, window);
+    let trig = column_trig(&sub);
+    let moved_point = |k: usize| {
+        let (i, j) = (k / window.n_cols, k % window.n_cols);
+        let (s, c) = trig[j];
+        let r = sub_range[k] as f64;
+        let d = &displacement[k * 3..k * 3 + 3];
+        [
+            r * s + d[0] as f64,
+            sub.height(i as f64) + d[1] as f64,
+            -r * c + d[2] as f64,
+        ]
+    };
+    let is_moved = |k: usize| sub_range[k].is_finite() && displacement[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0);
+    let cells = GridCells::new(&sub, &sub_range, &is_moved);
+    let hits = cells.rasterise(&sub, &moved_point);
+    let texel = |k: usize| sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]);
+    // one sample of the window: its output radius and colour, and what happened to it
+    let compose = |k: usize| -> (f32, Option<[u8; 3]>, ResurfaceStats) {
+        let r_in = sub_range[k];
+        let hit = hits[k];
+        let moved = is_moved(k);
+        let mut st = ResurfaceStats {
+            moved: moved as usize,
+            ..Default::default()
+        };
+        let in_front = hit.t > r_in as f64 + KEEP_TOL_MM;
+        let keep_input = r_in.is_finite() && !moved && !in_front;
+        let (r_out, colour) = if keep_input {
+            (r_in, texel(k))
+        } else if hit.t > 0.0 {
+            (hit.t as f32, sub_tex.as_ref().map(|t| cells.shade(&hit, t)))
+        } else if moved && displacement_norm(displacement, k) < fill_below_mm {
+            st.filled = 1;
+            let p = moved_point(k);
+            ((p[0].hypot(p[2])) as f32, texel(k))
+        } else {
+            (f32::NAN, None)
+        };
+        st.lost = (r_in.is_finite() && !r_out.is_finite()) as usize;
+        st.gained = (!r_in.is_finite() && r_out.is_finite()) as usize;
+        (r_out, colour, st)
+    };
+    // the window's rows are whole rows of the output: each rayon task writes its own
+    let (w_full, nc) = (grid.n_theta, window.n_cols);
+    let rows_r = &mut out_range[window.row0 * w_full..(window.row0 + window.n_rows) * w_full];
+    let mut out_texture = out_texture;
+    let rows_t: Vec<Option<&mut [u8]>> = match out_texture.as_deref_mut() {
+        Some(t) => t[window.row0 * w_full * 3..(window.row0 + window.n_rows) * w_full * 3]
+            .chunks_mut(w_full * 3)
+            .map(Some)
+            .collect(),
+        None => (0..window.n_rows).map(|_| None).collect(),
+    };
+    let per_row: Vec<ResurfaceStats> = rows_r
+        .par_chunks_mut(w_full)
+        .zip(rows_t.into_par_iter())
+        .enumerate()
+        .map(|(i, (row_r, mut row_t))| {
+            let mut st = ResurfaceStats::default();
+            for j in 0..nc {
+                let col = (window.col0 + j) % w_full;
+                let (r, colour, s) = compose(i * nc + j);
+                row_r[col] = r;
+                if let Some(t) = row_t.as_deref_mut() {
+                    t[col * 3..col * 3 + 3].copy_from_slice(&colour.unwrap_or([0, 0, 0]));
+                }
+                st.add(&s);
+            }
+            st
+        })
+        .collect();
+    let mut stats = ResurfaceStats::default();
+    per_row.iter().for_each(|s| stats.add(s));
+    splat_isolated(
+        &scan,
+        window,
+        &sub,
+        &cells,
+        &moved_point,
+        out_range,
+        out_texture,
+        &mut stats,
+    );
+    Ok(stats)
+}
+
+/// The outermost hit of one ray: distance from the axis (`-inf` for none), triangle corners (window
+/// sample indices) and barycentric weights.
+#[derive(Clone, Copy, Debug)]
+struct Hit {
+    t: f64,
+    corners: [usize; 3],
+    bary: [f64; 3],
+}
+
+const NO_HIT: Hit = Hit {
+    t: f64::NEG_INFINITY,
+    corners: [0; 3],
+    bary: [0.0; 3],
+};
+
+/// The triangles of the window's cells that touch a moved sample (the topology of
+/// [`crate::mesh::mesh_from_range`]: a cell's triangles by its validity mask), in cell order.
+struct GridCells {
+    /// Corner sample indices of each active triangle, in row-major cell order.
+    tris: Vec<[usize; 3]>,
+    /// Index of the first active triangle of each cell row (`n_rows` entries + the end).
+    row_start: Vec<usize>,
+    /// Valid samples that belong to no cell triangle at all.
+    isolated: Vec<usize>,
+}
+
+impl GridCells {
+    fn new(sub: &CylGrid, range: &[f32], is_moved: &dyn Fn(usize) -> bool) -> Self {
+        let (w, h) = (sub.n_theta, sub.n_height);
+        let periodic = sub.is_periodic() && w > 1;
+        let n_cells = if periodic { w } else { w.saturating_sub(1) };
+        let mut used = vec![false; w * h];
+        let mut tris = Vec::new();
+        let mut row_start = Vec::with_capacity(h);
+        for i in 0..h.saturating_sub(1) {
+            row_start.push(tris.len());
+            for j in 0..n_cells {
+                let j1 = if j + 1 == w { 0 } else { j + 1 };
+                let id = [i * w + j, i * w + j1, (i + 1) * w + j, (i + 1) * w + j1];
+                let mask = id
+                    .iter()
+                    .enumerate()
+                    .fold(0usize, |m, (b, &k)| m | (range[k].is_finite() as usize) << b);
+                let cell_tris = CELL_TRIS[mask];
+                for tri in cell_tris {
+                    for &c in tri {
+                        used[id[c]] = true;
+                    }
+                }
+                if !id.iter().any(|&k| is_moved(k)) {
+                    continue;
+                }
+                for tri in cell_tris {
+                    tris.push([id[tri[0]], id[tri[1]], id[tri[2]]]);
+                }
+            }
+        }
+        row_start.push(tris.len());
+        let isolated = (0..w * h).filter(|&k| range[k].is_finite() && !used[k]).collect();
+        GridCells {
+            tris,
+            row_start,
+            isolated,
+        }
+    }
+
+    /// Cast every ray of `sub` at the moved triangles; the outermost hit per sample. Bands of rows
+    /// run in parallel, each visiting the triangles that can reach it in index order, so the
+    /// result does not depend on the thread count.
+    fn rasterise(&self, sub: &CylGrid, moved_point: &(dyn Fn(usize) -> [f64; 3] + Sync)) -> Vec<Hit> {
+        let (w, h) = (sub.n_theta, sub.n_height);
+        let turn = std::f64::consts::TAU / sub.dtheta;
+        // projected (col, row) bounds of every triangle, and how far a triangle strays from its
+        // cell row (bounds the rows of triangles a band must visit)
+        let proj: Vec<(usize, [f64; 2], [f64; 2])> = self
+            .tris
+            .par_iter()
+            .map(|tri| {
+                let j_ref = (tri[0] % w) as f64;
+                let mut cr = [[0.0f64; 2]; 3];
+                for (c, &k) in tri.iter().enumerate() {
+                    let p = moved_point(k);
+                    let mut col = (p[0].atan2(-p[2]) - sub.theta0) / sub.dtheta;
+                    col -= ((col - j_ref) / turn).round() * turn;
+                    cr[c] = [col, sub.row_of(p[1])];
+                }
+                let lo = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::INFINITY, f64::min));
+                let hi = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::NEG_INFINITY, f64::max));
+                (tri[0] / w, lo, hi)
+            })
+            .collect();
+        let stray = proj
+            .iter()
+            .map(|&(cell_row, lo, hi)| (cell_row as f64 - lo[1]).max(hi[1] - cell_row as f64))
+            .fold(0.0f64, f64::max)
+            .ceil() as usize
+            + 1;
+        let trig = column_trig(sub);
+        if std::env::var_os("FACEEXPR_DEBUG_STRAY").is_some() {
+            eprintln!("stray {stray} tris {} rows {h} cols {w}", self.tris.len());
+        }
+        let mut hits = vec![NO_HIT; w * h];
+        hits.par_chunks_mut(w * BAND_ROWS).enumerate().for_each(|(b, band)| {
+            let b0 = b * BAND_ROWS;
+            let b1 = b0 + band.len() / w;
+            let cr0 = b0.saturating_sub(stray);
+            let cr1 = (b1 + stray).min(self.row_start.len() - 1);
+            let (t0, t1) = (self.row_start[cr0], self.row_start[cr1]);
+            for (&tri, (_, lo, hi)) in self.tris[t0..t1].iter().zip(&proj[t0..t1]) {
+                let r0 = lo[1].ceil().max(b0 as f64);
+                let r1 = hi[1].floor().min((b1 - 1) as f64);
+                if r0 > r1 {
+                    continue;
+                }
+                let v = tri.map(moved_point);
+                for i in r0 as usize..=r1 as usize {
+                    let y = sub.height(i as f64);
+                    for jj in lo[0].ceil() as i64..=hi[0].floor() as i64 {
+                        let j = jj.rem_euclid(w as i64) as usize;
+                        if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
+                            continue;
+                        }
+                        let (s, c) = trig[j];
+                        if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
+                            let slot = &mut band[(i - b0) * w + j];
+                            if tt > slot.t {
+                                *slot = Hit {
+                                    t: tt,
+                                    corners: tri,
+                                    bary,
+                                };
+                            }
+                        }
+                    }
+                }
+            }
+        });
+        hits
+    }
+
+    /// Barycentric mix of the corners' texels, rounded like the mesh rasteriser's.
+    fn shade(&self, hit: &Hit, texture: &[u8]) -> [u8; 3] {
+        [0, 1, 2].map(|ch| {
+            let v: f64 = (0..3)
+                .map(|c| hit.bary[c] * texture[hit.corners[c] * 3 + ch] as f64)
+                .sum();
+            (v + 0.5).floor().clamp(0.0, 255.0) as u8
+        })
+    }
+}
+
+/// Rows of the window per rayon task of the rasteriser. A band also visits the triangles of the
+/// cell rows a moved triangle can reach it from (typically about 12 rows either side), so bands
+/// much thinner than that would test most triangles several times.
+const BAND_ROWS: usize = 32;
+
+/// Intersection of the horizontal ray from the axis at height `y` towards `(sin, -cos)` with a
+/// triangle (Moller-Trumbore): distance along the ray (the radius) and barycentric weights of the
+/// corners, or None. Edges count as inside (a small tolerance), so no ray slips between two
+/// triangles that share an edge.
+fn ray_hit(y: f64, s: f64, c: f64, v: &[[f64; 3]; 3]) -> Option<(f64, [f64; 3])> {
+    const EPS: f64 = 1e-9;
+    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let d = [s, 0.0, -c];
+    let (e1, e2) = (sub(v[1], v[0]), sub(v[2], v[0]));
+    let q = cross(d, e2);
+    let det = dot(e1, q);
+    if det.abs() < 1e-12 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let o = sub([0.0, y, 0.0], v[0]);
+    let b1 = dot(o, q) * inv;
+    if !(-EPS..=1.0 + EPS).contains(&b1) {
+        return None;
+    }
+    let r = cross(o, e1);
+    let b2 = dot(d, r) * inv;
+    if b2 < -EPS || b1 + b2 > 1.0 + EPS {
+        return None;
+    }
+    let t = dot(e2, r) * inv;
+    (t > 0.0).then_some((t, [1.0 - b1 - b2, b1, b2]))
+}
+
+fn displacement_norm(displacement: &[f32], k: usize) -> f64 {
+    let d = &displacement[k * 3..k * 3 + 3];
+    (d[0] as f64).hypot(d[1] as f64).hypot(d[2] as f64)
+}
+
+fn check_inputs(
+    scan: &ScanView<'_>,
+    window: Window,
+    displacement: &[f32],
+    fill_below_mm: f64,
+    out_range: &[f32],
+    out_texture: Option<&[u8]>,
+) -> Result<()> {
+    let grid = scan.grid;
+    grid.validate()?;
+    let n = grid.len();
+    if scan.range.len() != n || out_range.len() != n {
+        return Err(Error::invalid(
+            "range",
+            format!(
+                "input {} / output {} samples, the grid has {n}",
+                scan.range.len(),
+                out_range.len()
+            ),
+        ));
+    }
+    match (scan.texture, out_texture) {
+        (Some(t), Some(o)) if t.len() == n * 3 && o.len() == n * 3 => {}
+        (None, None) => {}
+        (t, o) => {
+            return Err(Error::invalid(
+                "texture",
+                format!(
+                    "input {:?} / output {:?} values, need both or neither, of H * W * 3 = {}",
+                    t.map(<[u8]>::len),
+                    o.map(<[u8]>::len),
+                    n * 3
+                ),
+            ))
+        }
+    }
+    window.check(grid)?;
+    if displacement.len() != window.len() * 3 {
+        return Err(Error::invalid(
+            "displacement",
+            format!(
+                "has {} values, the window needs {}",
+                displacement.len(),
+                window.len() * 3
+            ),
+        ));
+    }
+    if let Some(k) = displacement.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid(
+            "displacement",
+            format!("sample {} is not finite", k / 3),
+        ));
+    }
+    if !(fill_below_mm.is_finite() && fill_below_mm >= 0.0) {
+        return Err(Error::invalid(
+            "fill_below_mm",
+            format!("must be finite and >= 0, got {fill_below_mm}"),
+        ));
+    }
+    Ok(())
+}
+
+/// The window's range (`n_rows * n_cols`) and texture, copied out of the full grid.
+fn extract(scan: &ScanView<'_>, window: Window) -> (Vec<f32>, Option<Vec<u8>>) {
+    let mut range = Vec::with_capacity(window.len());
+    let mut tex = scan.texture.map(|_| Vec::with_capacity(window.len() * 3));
+    for i in 0..window.n_rows {
+        for j in 0..window.n_cols {
+            let full = window.full_index(scan.grid, i, j);
+            range.push(scan.range[full]);
+            if let (Some(t), Some(src)) = (tex.as_mut(), scan.texture) {
+                t.extend_from_slice(&src[full * 3..full * 3 + 3]);
+            }
+        }
+    }
+    (range, tex)
+}
+
+/// Splat the valid samples that belong to no triangle onto the nearest sample of their moved
+/// position, where that sample is still void. Serial, in sample order.
+#[allow(clippy::too_many_arguments)]
+fn splat_isolated(
+    scan: &ScanView<'_>,
+    window: Window,
+    sub: &CylGrid,
+    cells: &GridCells,
+    moved_point: &dyn Fn(usize) -> [f64; 3],
+    out_range: &mut [f32],
+    mut out_texture: Option<&mut [u8]>,
+    stats: &mut ResurfaceStats,
+) {
+    for &k in &cells.isolated {
+        let (col, row, r) = sub.locate(moved_point(k));
+        let (c, rw) = (col.round(), row.round());
+        if !(c >= 0.0 && rw >= 0.0 && (c as usize) < window.n_cols && (rw as usize) < window.n_rows) {
+            continue;
+        }
+        let full = window.full_index(scan.grid, rw as usize, c as usize);
+        if out_range[full].is_finite() {
+            continue;
+        }
+        out_range[full] = r as f32;
+        stats.splatted += 1;
+        stats.gained += 1;
+        if let (Some(t), Some(src)) = (out_texture.as_deref_mut(), scan.texture) {
+            let from = window.full_index(scan.grid, k / window.n_cols, k % window.n_cols);
+            t[full * 3..full * 3 + 3].copy_from_slice(&src[from * 3..from * 3 + 3]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::TAU;
+
+    fn cylinder(w: usize, h: usize, r: f32) -> (CylGrid, Vec<f32>, Vec<u8>) {
+        let g = CylGrid::new(w, h, TAU / w as f64, 1.0, 0.0, 0.0).unwrap();
+        let tex = (0..w * h * 3).map(|k| (k % 251) as u8).collect();
+        (g, vec![r; w * h], tex)
+    }
+
+    fn run(g: &CylGrid, range: &[f32], tex: &[u8], win: Window, disp: &[f32]) -> (Vec<f32>, Vec<u8>, ResurfaceStats) {
+        let (mut r, mut t) = (range.to_vec(), tex.to_vec());
+        let view = ScanView {
+            grid: g,
+            range,
+            texture: Some(tex),
+        };
+        let st = resurface_into(view, win, disp, 1.0, &mut r, Some(&mut t)).unwrap();
+        (r, t, st)
+    }
+
+    #[test]
+    fn zero_displacement_is_the_identity_bit_for_bit() {
+        let (g, mut range, tex) = cylinder(64, 20, 50.0);
+        range[5 * 64 + 7] = f32::NAN;
+        for (k, r) in range.iter_mut().enumerate() {
+            *r += (k % 13) as f32 * 0.01;
+        }
+        let win = Window {
+            col0: 60,
+            n_cols: 10,
+            row0: 2,
+            n_rows: 12,
+        };
+        let (r, t, st) = run(&g, &range, &tex, win, &vec![0.0; win.len() * 3]);
+        assert_eq!(
+            r.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            range.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+        assert_eq!(t, tex);
+        assert_eq!(st.moved + st.lost + st.gained, 0);
+    }
+
+    #[test]
+    fn a_radial_push_raises_the_radius_and_keeps_the_colour() {
+        let (g, range, tex) = cylinder(64, 20, 50.0);
+        let win = Window {
+            col0: 0,
+            n_cols: 64,
+            row0: 0,
+            n_rows: 20,
+        };
+        // push every sample of rows 5..15 outwards by 2 mm along its own radial direction
+        let mut disp = vec![0.0f32; win.len() * 3];
+        for i in 5..15 {
+            for j in 0..64 {
+                let th = g.theta(j as f64);
+                let k = (i * 64 + j) * 3;
+                disp[k] = (2.0 * th.sin()) as f32;
+                disp[k + 2] = (-2.0 * th.cos()) as f32;
+            }
+        }
+        let (r, t, st) = run(&g, &range, &tex, win, &disp);
+        for i in 6..14 {
+            for j in 0..64 {
+                let v = r[i * 64 + j];
+                // the chords of the 64-gon of radius 52 are inside the circle by < 0.25 mm
+                assert!((v - 52.0).abs() < 0.3, "({i}, {j}): {v}");
+            }
+        }
+        assert_eq!(st.lost, 0);
+        // colours interpolate between the samples' own texels: at a sample's ray the moved
+        // vertex is hit exactly, so the colour is that sample's
+        assert_eq!(
+            &t[(10 * 64 + 3) * 3..(10 * 64 + 3) * 3 + 3],
+            &tex[(10 * 64 + 3) * 3..(10 * 64 + 3) * 3 + 3]
+        );
+    }
+
+    #[test]
+    fn matches_the_generic_mesh_rasteriser() {
+        // a bumpy partial cylinder with voids, moved by a smooth field: the dedicated rasteriser
+        // must agree with mesh_from_range + scan_from_mesh wherever the moved surface is hit
+        use crate::mesh::mesh_from_range;
+        use crate::mesh_to_scan::{scan_from_mesh, Shading};
+        let (w, h) = (90, 40);
+        let g = CylGrid::new(w, h, 0.02, 1.0, 2.0, -10.0).unwrap();
+        let mut range: Vec<f32> = (0..w * h)
+            .map(|k| 60.0 + 3.0 * ((k % w) as f32 * 0.2).sin() + 2.0 * ((k / w) as f32 * 0.3).cos())
+            .collect();
+        for k in [5 * w + 7, 20 * w + 44, 21 * w + 44, 30 * w + 60] {
+            range[k] = f32::NAN;
+        }
+        let win = Window {
+            col0: 0,
+            n_cols: w,
+            row0: 0,
+            n_rows: h,
+        };
+        let mut disp = vec![0.0f32; w * h * 3];
+        for k in 0..w * h {
+            let (i, j) = ((k / w) as f32, (k % w) as f32);
+            let bump = (-((i - 20.0).powi(2) + (j - 45.0).powi(2)) / 120.0).exp();
+            disp[k * 3] = 1.5 * bump;
+            disp[k * 3 + 1] = 2.0 * bump;
+            disp[k * 3 + 2] = 1.0 * bump;
+        }
+        let view = ScanView {
+            grid: &g,
+            range: &range,
+            texture: None,
+        };
+        let mut out = range.clone();
+        resurface_into(view, win, &disp, 0.0, &mut out, None).unwrap();
+        let mesh = mesh_from_range(&g, &range).unwrap();
+        let mut v = mesh.vertices.clone();
+        for (n, &k) in mesh.sample_index.iter().enumerate() {
+            for a in 0..3 {
+                v[n * 3 + a] += disp[k as usize * 3 + a];
+            }
+        }
+        let want = scan_from_mesh(&v, &mesh.triangles, &g, [0.0, 0.0], &Shading::None).unwrap();
+        let mut compared = 0;
+        for (k, (&a, &b)) in out.iter().zip(&want.range).enumerate() {
+            if a.is_finite() && b.is_finite() {
+                assert!((a - b).abs() < 1e-3, "sample {k}: {a} vs {b}");
+                compared += 1;
+            }
+        }
+        assert!(compared > w * h * 9 / 10, "{compared}");
+    }
+
+    #[test]
+    fn bad_windows_and_buffers_are_errors() {
+        let (g, range, tex) = cylinder(16, 8, 50.0);
+        let ok = Window {
+            col0: 0,
+            n_cols: 4,
+            row0: 0,
+            n_rows: 4,
+        };
+        let view = ScanView {
+            grid: &g,
+            range: &range,
+            texture: Some(&tex),
+        };
+        let mut r = range.clone();
+        let mut t = tex.clone();
+        let d = vec![0.0f32; ok.len() * 3];
+        let big = Window { n_rows: 9, ..ok };
+        assert!(resurface_into(view, big, &d, 1.0, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(view, ok, &d[1..], 1.0, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(view, ok, &d, f64::NAN, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(view, ok, &d, 1.0, &mut r, None).is_err());
+        let mut nan = d.clone();
+        nan[4] = f32::NAN;
+        assert!(resurface_into(view, ok, &nan, 1.0, &mut r, Some(&mut t)).is_err());
+        let open = CylGrid::new(16, 8, 0.1, 1.0, 0.0, 0.0).unwrap();
+        let v2 = ScanView { grid: &open, ..view };
+        let seam = Window { col0: 14, ..ok };
+        assert!(resurface_into(v2, seam, &d, 1.0, &mut r, Some(&mut t)).is_err());
+    }
+}
