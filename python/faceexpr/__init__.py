@@ -46,8 +46,8 @@ from . import (
     templates,
 )
 from ._core import FormatError, __version__
-from .detect import detect_landmarks
 from ._deprecated import forwarder
+from .detect import detect_landmarks
 
 # --- files (exchange/: scans, meshes, glTF, media) ---
 from .exchange import (
