@@ -15,7 +15,8 @@ are in ``docs/spec/``):
    :func:`read_mesh` / :func:`write_mesh` (PLY, OBJ, GLB).
 4. **Data sets**: :mod:`faceexpr.datasets` (Fran, the ICT Face Model, a built-in synthetic head).
 5. **Landmarks**: :data:`SCHEME` (the 42 points), :class:`Landmarks`, :func:`lookup`;
-   :mod:`faceexpr.mediapipe` (MediaPipe FaceMesh to the scheme, earlobe and nose-tip rules).
+   :mod:`faceexpr.facemesh` (MediaPipe FaceMesh to the scheme, earlobe and nose-tip rules) and
+   :func:`detect_landmarks` (the 42 points found automatically, :mod:`faceexpr.detect`).
 6. **Head frame**: :class:`HeadFrame` (the paper's A, B, C and the parameters (a, b, c)).
 7. **Studies and templates**: :class:`Study`, :func:`build_template`,
    :class:`ExpressionTemplate`; :mod:`faceexpr.simulate` (a simulated cohort);
@@ -38,7 +39,7 @@ from . import (
     datasets,
     exchange,
     export,
-    mediapipe,  # MediaPipe FaceMesh -> 42-point scheme, earlobe/nose-tip rules
+    facemesh,  # MediaPipe FaceMesh -> 42-point scheme, earlobe/nose-tip rules
     morph,
     render,
     simulate,
@@ -47,6 +48,7 @@ from . import (
 )
 from ._core import FormatError, __version__
 from ._deprecated import forwarder
+from .detect import detect_landmarks
 
 # --- files (exchange/: scans, meshes, glTF, media) ---
 from .exchange import (
@@ -101,7 +103,8 @@ __all__ = [
     "Study",
     "ExpressionTemplate",
     "build_template",
-    "mediapipe",
+    "facemesh",
+    "detect_landmarks",
     # morph
     "morph",
     "simulate",
@@ -124,10 +127,20 @@ __all__ = [
 ]
 
 # Renamed names, kept for one release (each access warns).
-__getattr__ = forwarder(
+_renamed = forwarder(
     __name__,
     {
         "save_gif": "faceexpr.exchange.media:write_gif",
         "save_mp4": "faceexpr.exchange.media:write_mp4",
     },
 )
+
+
+def __getattr__(name: str) -> object:
+    # faceexpr.mediapipe was renamed faceexpr.facemesh: the old name imports the deprecated alias
+    # module (which warns) only when asked for
+    if name == "mediapipe":
+        import importlib
+
+        return importlib.import_module(".mediapipe", __name__)
+    return _renamed(name)
