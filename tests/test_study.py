@@ -3,6 +3,7 @@ JSON, combination, plotting and every bad input of issue 4."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME, Landmarks
-from faceexpr.statistics import icc1, t_quantile_975
+from faceexpr.statistics import icc1, t_quantile, t_quantile_975
 from faceexpr.study import Study
 from faceexpr.template import ExpressionTemplate, build_template
 from test_frame import head_points, random_rotation
@@ -20,12 +21,19 @@ RIGID = [0, 1, 2, 3, 10, 19]  # RIGID_CODES in scheme order
 
 
 def scheme_points(rng):
-    """(42, 3) points in scheme order with plausible reference points at obi_R, en_R and prn."""
+    """(42, 3) points in scheme order with plausible reference points at obi_R, en_R and prn, and
+    each other left point on the subject's left (+x) of its right partner (a right-handed head)."""
     P = head_points(rng)[0]
     out = P.copy()
     rest = [i for i in range(42) if i not in REF]
     out[REF] = P[:3]
     out[rest] = P[3:]
+    for i, side in enumerate(SCHEME.sides):
+        if side == "L" and SCHEME.mirror[i] not in REF:
+            out[i, 0] = abs(out[i, 0]) + 5.0
+            out[SCHEME.mirror[i], 0] = -abs(out[SCHEME.mirror[i], 0]) - 5.0
+        elif side == "L":
+            out[i, 0] = abs(out[i, 0]) + 5.0
     return out
 
 
@@ -96,8 +104,12 @@ def test_template_statistics_match_loop_reference(rng):
     np.testing.assert_allclose(tpl.subject_deltas, means, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(tpl.delta, means.mean(axis=0), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(tpl.sd_within, sdw, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(tpl.sd_between, sdb, rtol=1e-9, atol=1e-12)
-    half = 3.182 * sdb / 2.0  # t_{0.975, 3} / sqrt(4)
+    # the SD of the subject means (format 1's sd_between) and the between-subject component
+    np.testing.assert_allclose(tpl.sd_subject_means, sdb, rtol=1e-9, atol=1e-12)
+    comp = np.sqrt(np.maximum(0.0, sdb**2 - sdw**2 / 3))  # balanced: (MSB - MSW) / k, k = 3
+    np.testing.assert_allclose(tpl.sd_between, comp, rtol=1e-9, atol=1e-12)
+    assert np.all(tpl.sd_between <= tpl.sd_subject_means + 1e-15)
+    half = t_quantile(0.975, 3) * sdb / 2.0  # t_{0.975, 3} / sqrt(4)
     np.testing.assert_allclose(tpl.ci95[..., 0], means.mean(0) - half, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(tpl.ci95[..., 1], means.mean(0) + half, rtol=1e-9, atol=1e-12)
     # ICC(1,1) per element from the same trial deltas, by the textbook formula (balanced, k = 3)
@@ -206,9 +218,21 @@ def test_combination_scaling_halves_and_apply(rng):
     np.testing.assert_allclose((2 * a).delta, 2 * a.delta)
     c = a + b
     np.testing.assert_allclose(c.delta, 1.5 * a.delta)
-    np.testing.assert_allclose(c.sd_between, np.hypot(a.sd_between, b.sd_between))
     np.testing.assert_allclose(c.subject_deltas, 1.5 * a.subject_deltas)
-    assert np.isnan(c.reliability).all()
+    # same subjects: the statistics of the summed subject deltas (2 trials per subject)
+    np.testing.assert_allclose(c.sd_subject_means, 1.5 * a.sd_subject_means, rtol=1e-12)
+    sdw = np.hypot(a.sd_within, b.sd_within)
+    np.testing.assert_allclose(c.sd_within, sdw)
+    want = np.sqrt(np.maximum(0.0, (1.5 * a.sd_subject_means) ** 2 - sdw**2 / 2))
+    np.testing.assert_allclose(c.sd_between, want, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(c.mm.subject_deltas, 1.5 * a.mm.subject_deltas, rtol=1e-12)
+    half = t_quantile(0.975, 2) * 1.5 * a.sd_subject_means / math.sqrt(3)
+    np.testing.assert_allclose(c.ci95[..., 1] - c.delta, half, rtol=1e-9)
+    # different subjects: independent measurements, SDs in quadrature, no subject deltas
+    other = dataclasses.replace(b, subjects=["x", "y", "z"])
+    d = a + other
+    np.testing.assert_allclose(d.sd_between, np.hypot(a.sd_between, b.sd_between))
+    assert d.subject_deltas.shape[0] == 0 and np.isnan(d.reliability).all()
     neg = a.scaled(-1.0)
     assert np.all(neg.ci95[..., 0] <= neg.ci95[..., 1])
     R, L = a.half("R"), a.half("L")
@@ -250,18 +274,18 @@ def good_points(rng):
     [
         (lambda p: p[:41], r"shape \(42, 3\) in scheme order, got \(41, 3\)"),
         (
-            lambda p: np.where(np.arange(42)[:, None] == 23, np.nan, p),
+            lambda p: np.where((np.arange(42)[:, None] == 23) & (np.arange(3) == 0), np.inf, p),
             r"non-finite points \['ch_R'\]",
         ),
+        (
+            lambda p: np.where((np.arange(42)[:, None] == 23) & (np.arange(3) == 1), np.nan, p),
+            r"non-finite points \['ch_R'\] \(infinite or partly missing",
+        ),
+        (lambda p: np.full((42, 3), np.nan), "the scan has no point at all"),
         (
             lambda p: {**{c: p[i] for i, c in enumerate(SCHEME.codes)}, "nose": (0, 0, 0)},
             r"unknown landmark code\(s\) \['nose'\]",
         ),
-        (
-            lambda p: {c: p[i] for i, c in enumerate(SCHEME.codes) if c != "me"},
-            r"missing landmark code\(s\) \['me'\]",
-        ),
-        (lambda p: Landmarks.from_points({"prn": p[19]}), r"landmarks without xyz: \['obi_R'"),
     ],
 )
 def test_study_add_bad_input(rng, mutate, msg):

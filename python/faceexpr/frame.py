@@ -15,6 +15,21 @@ Variants (see ``benchmarks/RESULTS_frame.md`` for when each helps):
   rigid points and the reference. One misplaced marker is averaged with the others instead of
   tilting the whole frame.
 
+Beside ``(a, b, c)`` every frame has an **orthonormal anatomical frame** (:attr:`HeadFrame.anatomical`):
+unit axes toward the subject's left, up and forward, obtained from the orthonormalised ``(A, B, C)``
+by a fixed rotation calibrated on the mean ICT head (``templates/reference_head.json``, where the
+anatomical axes are the model's own x, y, z). It moves rigidly with the frame, so a displacement
+expressed on it (:meth:`HeadFrame.to_anatomical`) is in millimetres along directions that mean the
+same thing on every head, independent of the lengths of A, B, C and of the 20-degree angle between
+A and B (docs/spec/head-frame.md, section 5).
+
+**Handedness.** A reflection (a scan file with one axis flipped, or R / L labels swapped) cannot be
+told from a rotation with three points, but it flips ``C`` relative to the anatomy: every ``c`` then
+changes sign. ``HeadFrame`` refuses a left-handed basis (``det [A B C] <= 0``) and
+:func:`check_handedness` refuses scheme-order points whose left points lie on the right of the
+frame (``C . (left - right) < 0``; ``C`` points toward the subject's left for both reference sets,
+at 29 degrees from the earlobe-to-earlobe direction on the mean ICT head).
+
 Everything is vectorised: a frame holds a batch ``(...,)`` of frames (one per scan).
 """
 
@@ -25,10 +40,40 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["HeadFrame", "kabsch"]
+__all__ = ["HeadFrame", "kabsch", "handedness", "check_handedness", "ANATOMICAL_AXES"]
 
 #: Below this sine of the angle between A and B (or length ratio for coincident points) the frame is refused.
 SINGULAR_TOL = 1e-6
+
+#: Names of the anatomical axes, in column order of :attr:`HeadFrame.anatomical`.
+ANATOMICAL_AXES = ("left", "up", "forward")
+
+# Rotation G (rows) from the orthonormalised frame (u1 = A/|A|, u3 = C/|C|, u2 = u3 x u1) to the
+# anatomical axes: anatomical = [u1 u2 u3] @ G. Measured on the mean ICT head
+# (templates/reference_head.json, whose axes are left, up, forward), per reference set;
+# tests/test_frame.py::test_anatomical_rotation_is_the_reference_heads recomputes them.
+_G_RAW = {
+    "R": (
+        (0.456480844, 0.510509784, 0.728700899),
+        (0.179479715, -0.855008889, 0.48656637),
+        (0.871442638, -0.091321198, -0.481921329),
+    ),
+    "L": (
+        (-0.456453155, 0.510557919, 0.728684519),
+        (-0.17955343, -0.854986406, 0.486578679),
+        (0.871441956, 0.091262569, 0.481933668),
+    ),
+}
+
+
+def _orthonormal(m: object) -> np.ndarray:
+    # the nearest rotation (polar factor) to the 9-digit constants: exactly orthonormal in float64
+    U, _, Vt = np.linalg.svd(np.asarray(m, dtype=np.float64))
+    return U @ Vt
+
+
+_G = {side: _orthonormal(m) for side, m in _G_RAW.items()}
+SIDES = ("R", "L")
 
 
 def _as_points(name: str, p: object) -> np.ndarray:
@@ -55,15 +100,32 @@ class HeadFrame:
         C: np.ndarray,
         *,
         scale_normalised: bool = False,
+        side: str = "R",
     ) -> None:
         self.origin = np.asarray(origin, dtype=np.float64)
         self.A = np.asarray(A, dtype=np.float64)
         self.B = np.asarray(B, dtype=np.float64)
         self.C = np.asarray(C, dtype=np.float64)
         self.scale_normalised = bool(scale_normalised)
+        self.side = _check_side(side)
         shapes = {x.shape for x in (self.origin, self.A, self.B, self.C)}
         if len(shapes) != 1 or self.origin.shape[-1:] != (3,):
             raise ValueError(f"origin, A, B, C must share one shape (..., 3), got {sorted(shapes)}")
+        # handedness guard: C on the A x B side. A left-handed basis (a mirrored frame, or C
+        # negated by hand) would give every c the opposite sign of the same motion.
+        det = np.einsum("...i,...i->...", np.cross(self.A, self.B), self.C)
+        if np.any(~(det > 0)):
+            k = int(np.argmin(np.where(np.isnan(det), -np.inf, det))) if det.ndim else 0
+            where = (
+                f" (frame {tuple(int(i) for i in np.unravel_index(k, det.shape))})"
+                if det.ndim
+                else ""
+            )
+            raise ValueError(
+                f"C: the basis A, B, C is not right-handed{where}: (A x B) . C = "
+                f"{float(np.ravel(det)[k]):.3g}; C must point along A x B (a mirrored frame would "
+                "flip the sign of every c)"
+            )
 
     @property
     def batch_shape(self) -> tuple[int, ...]:
@@ -74,6 +136,56 @@ class HeadFrame:
         """(..., 3, 3): columns A, B, C (so ``P - O = matrix @ (a, b, c)``)."""
         return np.stack([self.A, self.B, self.C], axis=-1)
 
+    @property
+    def size(self) -> np.ndarray:
+        """(...) float64 mm: ``sqrt(|A| |B|)``, the frame's size (the length of a normalised C)."""
+        return np.sqrt(np.linalg.norm(self.A, axis=-1) * np.linalg.norm(self.B, axis=-1))
+
+    @property
+    def anatomical(self) -> np.ndarray:
+        """(..., 3, 3) float64 rotation: columns are unit vectors toward the subject's left, up and
+        forward (:data:`ANATOMICAL_AXES`), in scan axes.
+
+        ``[u1 u2 u3] @ G`` with ``u1 = A / |A|``, ``u3 = C / |C|``, ``u2 = u3 x u1`` and ``G`` the
+        fixed rotation of this frame's reference set that makes the axes the mean ICT head's own x,
+        y, z on that head (module docstring). Orthonormal and right-handed.
+        """
+        u1 = self.A / np.linalg.norm(self.A, axis=-1, keepdims=True)
+        u3 = self.C / np.linalg.norm(self.C, axis=-1, keepdims=True)
+        u2 = np.cross(u3, u1)
+        return np.stack([u1, u2, u3], axis=-1) @ _G[self.side]
+
+    def to_anatomical(self, dabc: object) -> np.ndarray:
+        """A change of parameters as a displacement in mm along (left, up, forward).
+
+        Parameters
+        ----------
+        dabc : array_like, shape (..., N, 3) or (..., 3), float64
+            Changes of ``(a, b, c)``; leading dimensions broadcast with the frame's batch.
+
+        Returns
+        -------
+        ndarray, same shape, float64
+            ``anatomical^T @ (da A + db B + dc C)``: millimetres toward the subject's left, up and
+            forward.
+        """
+        d = self.to_displacement(dabc)
+        R = self.anatomical
+        if d.ndim == len(self.batch_shape) + 1:
+            return np.einsum("...ji,...j->...i", R, d)
+        return np.einsum("...ji,...nj->...ni", R, d)
+
+    def from_anatomical(self, mm: object) -> np.ndarray:
+        """Inverse of :meth:`to_anatomical`: the ``(da, db, dc)`` (same shape) of a displacement given
+        in mm along (left, up, forward)."""
+        q = _as_points("mm", mm)
+        R = self.anatomical
+        M = self.matrix
+        if q.ndim == len(self.batch_shape) + 1:
+            return np.linalg.solve(M, np.einsum("...ij,...j->...i", R, q)[..., None])[..., 0]
+        d = np.einsum("...ij,...nj->...ni", R, q)
+        return np.swapaxes(np.linalg.solve(M, np.swapaxes(d, -1, -2)), -1, -2)
+
     def __getitem__(self, key: Any) -> HeadFrame:
         return HeadFrame(
             self.origin[key],
@@ -81,11 +193,12 @@ class HeadFrame:
             self.B[key],
             self.C[key],
             scale_normalised=self.scale_normalised,
+            side=self.side,
         )
 
     def __repr__(self) -> str:
         kind = "scale-normalised" if self.scale_normalised else "paper"
-        return f"HeadFrame({kind}, batch {self.batch_shape})"
+        return f"HeadFrame({kind}, side {self.side}, batch {self.batch_shape})"
 
     @classmethod
     def from_points(
@@ -95,7 +208,8 @@ class HeadFrame:
         nose: object,
         *,
         scale_normalised: bool = False,
-        names: Sequence[str] = ("obi_R", "en_R", "prn"),
+        names: Sequence[str] | None = None,
+        side: str = "R",
     ) -> HeadFrame:
         """The paper's frame from the three reference points.
 
@@ -105,8 +219,11 @@ class HeadFrame:
             Millimetres; broadcast against each other (one frame per scan in a batch).
         scale_normalised : bool
             Rescale C to length ``sqrt(|A| |B|)`` (see the module docstring).
-        names : three str
-            Names of the points used in error messages (default the right reference set).
+        names : three str, optional
+            Names of the points used in error messages (default the reference set of ``side``).
+        side : {"R", "L"}
+            Which reference set the points are (earlobe, inner eye corner of that side; the nose
+            tip): it selects the calibration of :attr:`anatomical`.
 
         Raises
         ------
@@ -114,6 +231,9 @@ class HeadFrame:
             Coincident or collinear reference points, naming them and giving the relative distance
             (|A| or |B| over the larger one) or the sine of the angle between A and B.
         """
+        side = _check_side(side)
+        if names is None:
+            names = (f"obi_{side}", f"en_{side}", "prn")
         O, E, N = np.broadcast_arrays(
             _as_points(names[0], earlobe),
             _as_points(names[1], inner_eye),
@@ -158,14 +278,20 @@ class HeadFrame:
             )
         if scale_normalised:
             C = C * (np.sqrt(la * lb) / np.linalg.norm(C, axis=-1))[..., None]
-        return cls(O, A, B, C, scale_normalised=scale_normalised)
+        return cls(O, A, B, C, scale_normalised=scale_normalised, side=side)
 
     @classmethod
     def from_landmarks_array(
-        cls, points: object, reference: Sequence[int] = (0, 2, 19), **kw: object
+        cls, points: object, reference: Sequence[int] | None = None, **kw: object
     ) -> HeadFrame:
-        """Frame from (..., 42, 3) scheme-order points; ``reference`` the scheme indices (default obi_R, en_R, prn)."""
+        """Frame from (..., 42, 3) scheme-order points; ``reference`` the scheme indices (default
+        the set of ``side``, obi_R, en_R, prn for the default ``side="R"``)."""
         p = _as_points("points", points)
+        if reference is None:
+            from .landmarks import SCHEME
+
+            side = _check_side(kw.get("side", "R"))
+            reference = tuple(int(x) for x in SCHEME.indices(SCHEME.reference(side)))
         i, j, k = reference
         return cls.from_points(p[..., i, :], p[..., j, :], p[..., k, :], **kw)  # type: ignore[arg-type]
 
@@ -177,7 +303,8 @@ class HeadFrame:
         *,
         frame_rows: Sequence[int] = (0, 1, 2),
         scale_normalised: bool = False,
-        names: Sequence[str] = ("obi_R", "en_R", "prn"),
+        names: Sequence[str] | None = None,
+        side: str = "R",
     ) -> HeadFrame:
         """Least-squares frame from K >= 3 rigid points (Kabsch).
 
@@ -196,7 +323,11 @@ class HeadFrame:
         HeadFrame
             The reference's three-point frame moved by the best rigid motion reference -> scan.
         """
-        P = _as_points("points", points)
+        P = np.asarray(points, dtype=np.float64)
+        if P.shape[-1:] != (3,):
+            raise ValueError(f"points must have shape (..., K, 3), got {P.shape}")
+        if np.isinf(P).any():
+            raise ValueError("points has infinite coordinates")
         Q = _as_points("reference", reference)
         if P.ndim < 2 or P.shape[-2] < 3:
             raise ValueError(f"points must have shape (..., K, 3) with K >= 3, got {P.shape}")
@@ -204,14 +335,24 @@ class HeadFrame:
             raise ValueError(
                 f"reference has shape {Q.shape}, points {P.shape}: the K rigid points must match"
             )
+        # missing rigid points (NaN rows, a partial scan) take no part in the fit
+        present = ~np.isnan(P).any(axis=-1)
+        if np.any(present.sum(axis=-1) < 3):
+            k = np.argwhere(np.atleast_1d(present.sum(axis=-1)) < 3)[0]
+            raise ValueError(
+                f"points: scan {tuple(int(i) for i in k)} has fewer than 3 of the {P.shape[-2]} "
+                "rigid points; the Kabsch frame needs at least 3"
+            )
+        P = np.where(present[..., None], P, 0.0)
         ref = cls.from_points(
             Q[..., frame_rows[0], :],
             Q[..., frame_rows[1], :],
             Q[..., frame_rows[2], :],
             scale_normalised=scale_normalised,
             names=names,
+            side=side,
         )
-        R, t = kabsch(Q, P)  # P ~ Q @ R^T + t
+        R, t = kabsch(Q, P, weights=present)  # P ~ Q @ R^T + t
         rot = lambda v: np.einsum("...ij,...j->...i", R, v)  # noqa: E731
         return cls(
             rot(ref.origin) + t,
@@ -219,6 +360,7 @@ class HeadFrame:
             rot(ref.B),
             rot(ref.C),
             scale_normalised=scale_normalised,
+            side=side,
         )
 
     def to_params(self, points: object) -> np.ndarray:
@@ -258,12 +400,16 @@ class HeadFrame:
         return np.einsum("...ij,...nj->...ni", self.matrix, q)
 
 
-def kabsch(source: object, target: object) -> tuple[np.ndarray, np.ndarray]:
+def kabsch(
+    source: object, target: object, *, weights: object = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares rigid motion ``target ~ source @ R.T + t`` (no scaling, no reflection).
 
     Parameters
     ----------
     source, target : array_like, shape (..., K, 3), K >= 3
+    weights : array_like, shape (..., K), optional
+        Non-negative weight of each point pair (0 leaves a missing point out); default all 1.
 
     Returns
     -------
@@ -273,9 +419,16 @@ def kabsch(source: object, target: object) -> tuple[np.ndarray, np.ndarray]:
     X = _as_points("source", source)
     Y = _as_points("target", target)
     X, Y = np.broadcast_arrays(X, Y)
-    cx = X.mean(axis=-2)
-    cy = Y.mean(axis=-2)
-    H = np.einsum("...ki,...kj->...ij", X - cx[..., None, :], Y - cy[..., None, :])
+    if weights is None:
+        w = np.ones(X.shape[:-1])
+    else:
+        w = np.broadcast_to(np.asarray(weights, dtype=np.float64), X.shape[:-1])
+        if not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError("weights must be finite and >= 0")
+    sw = w.sum(axis=-1)[..., None]
+    cx = (w[..., None] * X).sum(axis=-2) / sw
+    cy = (w[..., None] * Y).sum(axis=-2) / sw
+    H = np.einsum("...k,...ki,...kj->...ij", w, X - cx[..., None, :], Y - cy[..., None, :])
     U, _, Vt = np.linalg.svd(H)
     d = np.sign(np.linalg.det(np.einsum("...ij,...jk->...ik", U, Vt)))
     D = np.zeros(H.shape)
@@ -285,3 +438,65 @@ def kabsch(source: object, target: object) -> tuple[np.ndarray, np.ndarray]:
     R = np.einsum("...ji,...jk,...lk->...il", Vt, D, U)  # V D U^T
     t = cy - np.einsum("...ij,...j->...i", R, cx)
     return R, t
+
+
+def _check_side(side: object) -> str:
+    if not isinstance(side, str):
+        raise TypeError(f"side must be 'R' or 'L', got {type(side).__name__}")
+    if side not in SIDES:
+        raise ValueError(f"side must be 'R' or 'L', got {side!r}")
+    return side
+
+
+def handedness(points: object) -> np.ndarray:
+    """Whether scheme-order points are a right-handed head (+1), a mirrored one (-1), or unknown (NaN).
+
+    ``sign(C . lateral)``: ``C`` of the right reference set (the left one when a right reference
+    point is missing), ``lateral`` the mean of ``left - right`` over the scheme's mirror pairs
+    present in the scan. On a real head ``C`` is within about 30 degrees of the lateral direction
+    (0.87 cosine on the mean ICT head), so the sign has a wide margin.
+
+    Parameters
+    ----------
+    points : array_like, shape (..., 42, 3), float64
+        Scheme order; NaN rows are missing points.
+
+    Returns
+    -------
+    ndarray, shape (...), float64
+        +1.0, -1.0, or NaN where no reference set or no mirror pair is complete.
+    """
+    from .landmarks import SCHEME
+
+    p = np.asarray(points, dtype=np.float64)
+    if p.shape[-2:] != (len(SCHEME), 3):
+        raise ValueError(f"points must have shape (..., {len(SCHEME)}, 3), got {p.shape}")
+    ok = np.isfinite(p).all(axis=-1)
+    C = np.full(p.shape[:-2] + (3,), np.nan)
+    for side in ("L", "R"):  # R last: it wins where both are complete
+        i, j, k = SCHEME.indices(SCHEME.reference(side))
+        have = ok[..., i] & ok[..., j] & ok[..., k]
+        Cs = np.cross(p[..., j, :] - p[..., i, :], p[..., k, :] - p[..., i, :])
+        C = np.where(have[..., None], Cs, C)
+    # pairs (l, r): l a left point, r its mirror partner on the right
+    pair_l = np.array([i for i, s in enumerate(SCHEME.sides) if s == "L"])
+    pair_r = np.array([SCHEME.mirror[i] for i in pair_l])
+    both = ok[..., pair_l] & ok[..., pair_r]
+    diff = np.where(both[..., None], p[..., pair_l, :] - p[..., pair_r, :], 0.0)
+    lateral = diff.sum(axis=-2)
+    dot = np.einsum("...i,...i->...", C, lateral)
+    return np.where(both.any(axis=-1) & np.isfinite(dot) & (dot != 0), np.sign(dot), np.nan)
+
+
+def check_handedness(points: object, name: str = "points") -> None:
+    """Refuse mirrored heads: ``ValueError`` naming ``name`` (and the scan index of a batch) when
+    :func:`handedness` is -1 for any scan. Unknown handedness (NaN) passes."""
+    h = handedness(points)
+    bad = np.argwhere(np.atleast_1d(h) == -1.0)
+    if bad.size:
+        where = f" (scan {tuple(int(i) for i in bad[0])})" if np.ndim(h) else ""
+        raise ValueError(
+            f"{name}: a mirrored (left-handed) head{where}: the left points lie on the right of "
+            "the head frame; one axis of the scan is flipped or the R / L labels are swapped "
+            "(mirror one coordinate, or swap the _R and _L points, before measuring)"
+        )

@@ -71,13 +71,17 @@ class Study:
             Identifiers (stored as str). Neutral and expressive scans of the same subject and trial pair up.
         expression : str
             ``"neutral"`` or an expression name.
-        points : ndarray (42, 3) float, Landmarks, or {code: xyz} with all 42 codes
-            xyz in mm in scheme order.
+        points : ndarray (42, 3) float, Landmarks, or {code: xyz}
+            xyz in mm in scheme order. A **partial scan** is accepted: a point the scan does not
+            show is a row of three NaN (a code left out of the mapping, a landmark without xyz);
+            :func:`~faceexpr.template.build_template` measures each point on the trials that
+            have it.
 
         Raises
         ------
         ValueError
-            Wrong shape, non-finite points, unknown or missing codes, a scheme mismatch, or a duplicate scan.
+            Wrong shape, a row with infinite or partly missing coordinates, unknown codes, a scan
+            without any point, a scheme mismatch, or a duplicate scan.
         """
         subject, trial = str(subject), str(trial)
         where = f"subject {subject!r} trial {trial!r} {expression!r}"
@@ -86,18 +90,17 @@ class Study:
                 raise ValueError(
                     f"{where}: landmarks use scheme {points.scheme.version!r}, the study {self.scheme.version!r}"
                 )
-            missing = [c for c, ok in zip(self.scheme.codes, points.has_xyz) if not ok]
-            if missing:
-                raise ValueError(f"{where}: landmarks without xyz: {missing}")
-            p = points.xyz.copy()
+            p = np.where(np.asarray(points.has_xyz)[:, None], points.xyz, np.nan)
         elif isinstance(points, Mapping):
             unknown = [c for c in points if c not in self.scheme.codes]
             if unknown:
                 raise ValueError(f"{where}: unknown landmark code(s) {unknown}")
-            missing = [c for c in self.scheme.codes if c not in points]
-            if missing:
-                raise ValueError(f"{where}: missing landmark code(s) {missing}")
-            p = np.array([np.asarray(points[c], dtype=np.float64) for c in self.scheme.codes])
+            p = np.array(
+                [
+                    np.asarray(points[c], dtype=np.float64) if c in points else np.full(3, np.nan)
+                    for c in self.scheme.codes
+                ]
+            )
         else:
             p = np.array(points, dtype=np.float64)
         n = len(self.scheme)
@@ -105,9 +108,16 @@ class Study:
             raise ValueError(
                 f"{where}: points must have shape ({n}, 3) in scheme order, got {p.shape}"
             )
-        bad = [self.scheme.codes[i] for i in np.flatnonzero(~np.isfinite(p).all(axis=1))]
+        # a missing point is a whole NaN row; anything else non-finite is an error in the data
+        missing = np.isnan(p).all(axis=1)
+        bad = [self.scheme.codes[i] for i in np.flatnonzero(~np.isfinite(p).all(axis=1) & ~missing)]
         if bad:
-            raise ValueError(f"{where}: non-finite points {bad}")
+            raise ValueError(
+                f"{where}: non-finite points {bad} (infinite or partly missing coordinates; a "
+                "missing point is a row of three NaN)"
+            )
+        if missing.all():
+            raise ValueError(f"{where}: the scan has no point at all")
         key = (subject, trial, expression)
         if key in self._scans:
             raise ValueError(f"{where}: already in the study")
@@ -167,12 +177,15 @@ class Study:
 
     # -- export -------------------------------------------------------------------------------
     def rows(self) -> list[dict[str, Any]]:
-        """Tidy rows: one per scan and landmark (subject, trial, expression, idx, code, side, x, y, z)."""
+        """Tidy rows: one per scan and landmark (subject, trial, expression, idx, code, side, x, y, z);
+        missing points of partial scans have no row."""
         out = []
         for (s, t, e), p in sorted(
             self._scans.items(), key=lambda kv: (_natural(kv[0][0]), _natural(kv[0][1]), kv[0][2])
         ):
             for i, code in enumerate(self.scheme.codes):
+                if np.isnan(p[i]).all():
+                    continue
                 out.append(
                     {
                         "subject": s,
@@ -215,7 +228,7 @@ class Study:
     def from_csv(
         cls, path: str | os.PathLike[str], *, scheme: Scheme = SCHEME, source: str = ""
     ) -> Study:
-        """Read a table written by :meth:`to_csv` (every scan must have all 42 codes)."""
+        """Read a table written by :meth:`to_csv` (codes a scan lacks are missing points)."""
         groups: dict[tuple[str, str, str], dict[str, tuple[float, float, float]]] = {}
         with open(path, newline="", encoding="utf-8") as f:
             for r in csv.DictReader(f):

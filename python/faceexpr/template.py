@@ -2,30 +2,46 @@
 
 :func:`build_template` pairs every expressive scan of a :class:`faceexpr.study.Study` with the
 neutral scan of the same subject and trial, measures both in their own head frame
-(:mod:`faceexpr.frame`), and summarises the change of ``(a, b, c)`` per feature point:
+(:mod:`faceexpr.frame`), and summarises the change of ``(a, b, c)`` per feature point with the
+one-way random-effects model of :mod:`faceexpr.statistics` (subjects random, trials nested):
 
 * ``subject_deltas`` (S, 42, 3): per subject, the mean change over its trials (the paper's thin lines);
 * ``delta`` (42, 3): the standard value across subjects (thick line), mean (default) or median;
-* ``sd_within`` (42, 3): pooled trial-to-trial SD, ``sqrt(sum_s sum_t (d_st - m_s)^2 / (N - S))``;
-* ``sd_between`` (42, 3): SD (ddof 1) of the subject means;
-* ``reliability`` (42, 3): ICC(1,1) of Shrout & Fleiss (1979), one-way random effects, single
-  trial: ``(MSB - MSW) / (MSB + (k0 - 1) MSW)`` with ``k0`` the (unbalanced-design) mean group size
-  ``(N - sum n_s^2 / N) / (S - 1)``; the share of trial-level variance that is due to real
-  differences between subjects. NaN where it is undefined (fewer than 2 subjects or trials, or no variance);
+* ``sd_within`` (42, 3): the within-subject component, pooled trial-to-trial SD ``sqrt(MSW)``;
+* ``sd_between`` (42, 3): the between-subject component ``sqrt(max(0, (MSB - MSW) / k0))``: how
+  much the subjects' true changes differ. (Before template format 2 this was the SD of the subject
+  means, which also carries ``sd_within^2 / n`` of trial noise; that is now ``sd_subject_means``.)
+* ``reliability`` (42, 3): ICC(1,1) of Shrout & Fleiss (1979), ``(MSB - MSW) / (MSB + (k0 - 1) MSW)``,
+  and ``reliability_ci95`` (42, 3, 2) its F-based interval; NaN where undefined;
 * ``ci95`` (42, 3, 2): 95 % interval of ``delta``: Student t on the subject means for the mean,
-  a seeded percentile bootstrap over subjects (2000 resamples) for the median.
+  a seeded percentile bootstrap over subjects (2000 resamples) for the median;
+* ``counts`` (S, 42) int: trials per subject and point (partial scans: a missing point is NaN in
+  the study and leaves only its own statistics with fewer trials);
+* ``mm``: the same statistics for the **displacement in millimetres** along the orthonormal
+  anatomical axes (left, up, forward) of each neutral scan (:meth:`HeadFrame.to_anatomical`), and
+  ``consistency`` (42,): ``|mean_s v_s|^2 / mean_s |v_s|^2`` of the subjects' mm displacements,
+  1 when every subject moves the point the same way (:func:`faceexpr.statistics.consistency`);
+* ``head_size_mm``: the cohort's mean frame size ``sqrt(|A| |B|)``, for ``apply(scale="size")``.
 
-Template JSON (``ExpressionTemplate.save``)::
+Template JSON (``ExpressionTemplate.save``), format version 2::
 
-    {"format": "faceexpr.template", "version": 1, "expression": "smile",
+    {"format": "faceexpr.template", "version": 2, "expression": "smile",
      "scheme": "faceexpr-42/1", "codes": [... 42 codes in scheme order ...],
      "frame": "paper" | "normalised" | "kabsch" | "kabsch-normalised", "reference": "R" | "L",
      "center": "mean" | "median", "subjects": [...], "trials": {subject: [trial, ...]},
      "source": "...", "provenance": {...},
      "delta": [126 numbers], "sd_within": [126], "sd_between": [126], "reliability": [126],
-     "ci95": [252] (42 x 3 x 2, low then high), "subject_deltas": [S * 126]}
+     "ci95": [252] (42 x 3 x 2, low then high), "subject_deltas": [S * 126],
+     "sd_subject_means": [126], "reliability_ci95": [252], "counts": [S * 42],
+     "consistency": [42], "head_size_mm": 133.2,
+     "mm": {"axes": ["left", "up", "forward"], "delta": [126], "sd_within": [126],
+            "sd_between": [126], "sd_subject_means": [126], "reliability": [126],
+            "reliability_ci95": [252], "ci95": [252], "subject_deltas": [S * 126]}}
 
-Arrays are flattened in C order; NaN is written as null.
+Arrays are flattened in C order; NaN is written as null. Version 1 files (no ``mm`` and the
+newer keys) still load: their ``sd_between`` (the SD of the subject means) becomes
+``sd_subject_means`` and the between-subject component is recomputed from ``subject_deltas``,
+the trial counts and ``sd_within`` (exactly the ANOVA estimate of a full study).
 """
 
 from __future__ import annotations
@@ -40,17 +56,23 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._jsonfile import read_json, write_json
-from .frame import HeadFrame
+from .frame import ANATOMICAL_AXES, HeadFrame, handedness
 from .landmarks import RIGID_CODES, SCHEME, Landmarks, Scheme
-from .statistics import icc1, t_quantile_975
+from .statistics import Components, consistency, variance_components
 from .study import _natural
 
 if TYPE_CHECKING:
     from .study import Study
 
-__all__ = ["ExpressionTemplate", "build_template", "FRAMES"]
+__all__ = ["ExpressionTemplate", "Measures", "build_template", "FRAMES", "SCALES"]
 
 FRAMES = ("paper", "normalised", "kabsch", "kabsch-normalised")
+
+#: The named ``scale`` options of :meth:`ExpressionTemplate.apply` (a positive number is the fourth).
+SCALES = ("frame", "none", "size")
+
+#: Newest template JSON format written by :meth:`ExpressionTemplate.to_json`.
+FORMAT_VERSION = 2
 
 
 def _frames(
@@ -65,6 +87,7 @@ def _frames(
             points[..., idx[2], :],
             scale_normalised=frame == "normalised",
             names=ref_codes,
+            side=reference,
         )
     rig = _rigid_codes(ref_codes)
     ridx = scheme.indices(rig)
@@ -75,6 +98,7 @@ def _frames(
         rigid_ref,
         names=ref_codes,
         scale_normalised=frame == "kabsch-normalised",
+        side=reference,
     )
 
 
@@ -90,19 +114,95 @@ def _subject_rigid_reference(
     from .frame import kabsch
 
     X = scans[:, ridx, :]
-    ref = X[0]
+    present = np.isfinite(X).all(axis=-1)  # (n, K): partial scans miss some rigid points
+    full = np.flatnonzero(present.all(axis=1))
+    if full.size == 0:
+        raise ValueError("no scan of the subject has all the rigid points")
+    Xz = np.where(present[..., None], X, 0.0)
+    ref = X[full[0]]
     for _ in range(iterations):
-        R, t = kabsch(X, ref)
-        aligned = np.einsum("nij,nkj->nki", R, X) + t[:, None, :]
-        ref = aligned.mean(axis=0)
+        R, t = kabsch(Xz, ref, weights=present)
+        aligned = np.einsum("nij,nkj->nki", R, Xz) + t[:, None, :]
+        aligned = np.where(present[..., None], aligned, 0.0)
+        ref = aligned.sum(axis=0) / present.sum(axis=0)[:, None]
     return ref
+
+
+@dataclasses.dataclass
+class Measures:
+    """The statistics of a template for one kind of measurement (here: displacements in mm along
+    the anatomical axes ``left, up, forward``). Arrays float64 in scheme order, like the
+    template's own ``(a, b, c)`` statistics (see :mod:`faceexpr.template`)."""
+
+    delta: np.ndarray  # (42, 3)
+    sd_within: np.ndarray  # (42, 3)
+    sd_between: np.ndarray  # (42, 3), the between-subject component
+    sd_subject_means: np.ndarray  # (42, 3)
+    reliability: np.ndarray  # (42, 3) ICC(1,1)
+    reliability_ci95: np.ndarray  # (42, 3, 2)
+    ci95: np.ndarray  # (42, 3, 2)
+    subject_deltas: np.ndarray  # (S, 42, 3)
+    axes: tuple[str, ...] = ANATOMICAL_AXES
+
+    def __post_init__(self) -> None:
+        n = len(SCHEME)
+        for name, shape in _SHAPES.items():
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            if name == "subject_deltas":
+                a = a.reshape(-1, n, 3)
+            elif a.shape != shape:
+                raise ValueError(f"mm {name} must have shape {shape}, got {a.shape}")
+            setattr(self, name, a)
+        self.axes = tuple(self.axes)
+
+    @classmethod
+    def from_components(cls, c: Components, delta: np.ndarray, ci95: np.ndarray) -> Measures:
+        return cls(
+            delta=delta,
+            sd_within=c.sd_within,
+            sd_between=c.sd_between,
+            sd_subject_means=c.sd_subject_means,
+            reliability=c.icc,
+            reliability_ci95=c.icc_ci95,
+            ci95=ci95,
+            subject_deltas=c.subject_means,
+        )
+
+    def _map(self, fn: Any, *, ci: Any = None, keep_reliability: bool = True) -> Measures:
+        # the same linear change applied to every array (ci: how the interval changes)
+        return Measures(
+            delta=fn(self.delta),
+            sd_within=np.abs(fn(self.sd_within)),
+            sd_between=np.abs(fn(self.sd_between)),
+            sd_subject_means=np.abs(fn(self.sd_subject_means)),
+            reliability=self.reliability if keep_reliability else np.full((len(SCHEME), 3), np.nan),
+            reliability_ci95=self.reliability_ci95,
+            ci95=(ci or (lambda a: np.sort(fn(a), axis=-1)))(self.ci95),
+            subject_deltas=fn(self.subject_deltas),
+            axes=self.axes,
+        )
+
+
+_N = len(SCHEME)
+_SHAPES = {
+    "delta": (_N, 3),
+    "sd_within": (_N, 3),
+    "sd_between": (_N, 3),
+    "sd_subject_means": (_N, 3),
+    "reliability": (_N, 3),
+    "reliability_ci95": (_N, 3, 2),
+    "ci95": (_N, 3, 2),
+    "subject_deltas": (-1, _N, 3),
+}
 
 
 @dataclasses.dataclass
 class ExpressionTemplate:
     """Change of the head-frame parameters ``(a, b, c)`` of the 42 points from neutral to an expression.
 
-    Arrays are in scheme order; see :mod:`faceexpr.template` for the statistics' definitions.
+    Arrays are in scheme order; see :mod:`faceexpr.template` for the statistics' definitions. The
+    fields after ``provenance`` are optional (None when a template was made without them, e.g.
+    by hand or loaded from a format-1 file that lacks them).
     """
 
     expression: str
@@ -120,6 +220,12 @@ class ExpressionTemplate:
     scheme_version: str = SCHEME.version
     source: str = ""
     provenance: dict[str, Any] = dataclasses.field(default_factory=dict)
+    sd_subject_means: np.ndarray | None = None
+    reliability_ci95: np.ndarray | None = None
+    counts: np.ndarray | None = None
+    consistency: np.ndarray | None = None
+    mm: Measures | None = None
+    head_size_mm: float | None = None
 
     def __post_init__(self) -> None:
         n = len(SCHEME)
@@ -129,13 +235,25 @@ class ExpressionTemplate:
             ("sd_between", (n, 3)),
             ("reliability", (n, 3)),
             ("ci95", (n, 3, 2)),
+            ("sd_subject_means", (n, 3)),
+            ("reliability_ci95", (n, 3, 2)),
+            ("consistency", (n,)),
         ):
-            a = np.asarray(getattr(self, name), dtype=np.float64)
+            v = getattr(self, name)
+            if v is None:
+                continue
+            a = np.asarray(v, dtype=np.float64)
             if a.shape != shape:
                 raise ValueError(f"template {name} must have shape {shape}, got {a.shape}")
             setattr(self, name, a)
         sd = np.asarray(self.subject_deltas, dtype=np.float64).reshape(-1, n, 3)
         self.subject_deltas = sd
+        if self.counts is not None:
+            self.counts = np.asarray(self.counts, dtype=np.int64).reshape(-1, n)
+        if self.mm is not None and not isinstance(self.mm, Measures):
+            raise TypeError(f"template mm must be a Measures, got {type(self.mm).__name__}")
+        if self.head_size_mm is not None:
+            self.head_size_mm = float(self.head_size_mm)
         if self.frame not in FRAMES:
             raise ValueError(f"template frame must be one of {FRAMES}, got {self.frame!r}")
 
@@ -149,13 +267,12 @@ class ExpressionTemplate:
                 f"not {v!r}: rebuild it for this scheme"
             )
 
-    def apply(self, neutral: np.ndarray | Landmarks, *, intensity: float = 1.0) -> np.ndarray:
-        """Expressive (42, 3) points of a neutral head: ``from_params(to_params(neutral) + intensity * delta)``.
+    def _head_frame(self, p: np.ndarray) -> HeadFrame:
+        # on a single noise-free head the Kabsch frame is its own 3-point frame
+        kind = "normalised" if self.frame.endswith("normalised") else "paper"
+        return _frames(p, kind, self.reference, SCHEME, None)
 
-        Uses this template's reference set and frame kind (a Kabsch template is applied through the
-        head's own 3-point frame, which the Kabsch frame equals on a single head). A ``Landmarks``
-        argument must use the same scheme.
-        """
+    def _neutral_points(self, neutral: np.ndarray | Landmarks, name: str) -> np.ndarray:
         if isinstance(neutral, Landmarks):
             self.check_scheme(neutral.scheme)
             p = neutral.points()
@@ -164,12 +281,91 @@ class ExpressionTemplate:
             p = np.asarray(neutral, dtype=np.float64)
             if p.shape != (len(SCHEME), 3) or not np.all(np.isfinite(p)):
                 raise ValueError(
-                    f"neutral points must be finite with shape ({len(SCHEME)}, 3), got {p.shape}"
+                    f"{name} points must be finite with shape ({len(SCHEME)}, 3), got {p.shape}"
                 )
-        # on a single noise-free head the Kabsch frame is its own 3-point frame
-        kind = "normalised" if self.frame.endswith("normalised") else "paper"
-        f = _frames(p, kind, self.reference, SCHEME, None)
-        return f.from_params(f.to_params(p) + intensity * self.delta)
+        if handedness(p) == -1.0:
+            raise ValueError(
+                f"{name}: a mirrored (left-handed) head: its left points lie on the right of the "
+                "head frame (one axis flipped or R / L labels swapped); the template would move "
+                "it the wrong way along C"
+            )
+        return p
+
+    def anatomical_delta(self) -> np.ndarray:
+        """(42, 3) float64 mm: the standard change as a displacement along (left, up, forward).
+
+        The measured ``mm.delta`` (each subject's displacement in its own anatomical axes, averaged
+        like ``delta``) when the template has it, else ``delta`` mapped through the frame of the
+        reference head (:func:`faceexpr.templates.reference_head`)."""
+        if self.mm is not None:
+            return self.mm.delta.copy()
+        ref = self._reference_frame()
+        return ref.to_anatomical(self.delta)
+
+    def _reference_frame(self) -> HeadFrame:
+        from .templates import reference_head
+
+        return self._head_frame(reference_head().points())
+
+    def displacement_mm(self, head: np.ndarray | Landmarks | None = None) -> np.ndarray:
+        """(42, 3) float64 mm: what the template (intensity 1, ``scale="frame"``) does to ``head``
+        (default the reference head), along that head's (left, up, forward) axes."""
+        if head is None:
+            from .templates import reference_head
+
+            head = reference_head()
+        p = self._neutral_points(head, "head")
+        return self._head_frame(p).to_anatomical(self.delta)
+
+    def apply(
+        self,
+        neutral: np.ndarray | Landmarks,
+        *,
+        intensity: float = 1.0,
+        scale: str | float = "frame",
+    ) -> np.ndarray:
+        """Expressive (42, 3) points of a neutral head.
+
+        Parameters
+        ----------
+        neutral : ndarray (42, 3) float64 mm, or Landmarks of the same scheme
+            A right-handed head (a mirrored one raises ValueError).
+        intensity : float
+            The displacement is linear in it.
+        scale : {"frame", "none", "size"} or float > 0, keyword-only
+            How the measured change carries over to a head of another size:
+
+            * ``"frame"`` (default, the paper's transfer): ``from_params(to_params(neutral) +
+              intensity * delta)`` in this template's frame kind on the head's own 3-point frame
+              (a Kabsch template uses the head's 3-point frame, which the Kabsch frame equals on
+              a single head). The motion scales with the head's A and B (and, in the paper's
+              frame, with |C| ~ size^2 along C).
+            * ``"none"``: the measured displacement in millimetres (:meth:`anatomical_delta`)
+              along the head's own anatomical axes, the same size on any head.
+            * ``"size"``: the same, times ``head size / template's head_size_mm`` (size =
+              ``sqrt(|A| |B|)``; the reference head's size when the template does not record
+              its cohort's): isotropic scaling, the same in every direction.
+            * a number ``s``: the millimetre displacement times ``s``.
+
+        Raises
+        ------
+        ValueError
+            Wrong shape or non-finite points, a mirrored head, a scheme mismatch, an unknown
+            ``scale`` or a non-positive one; TypeError for a ``scale`` of another type.
+        """
+        k = _finite("intensity", intensity)
+        mode, factor = _check_scale(scale)
+        p = self._neutral_points(neutral, "neutral")
+        f = self._head_frame(p)
+        if mode == "frame":
+            return f.from_params(f.to_params(p) + k * self.delta)
+        if mode == "size":
+            size0 = self.head_size_mm
+            if size0 is None:
+                size0 = float(self._reference_frame().size)
+            factor = float(f.size) / size0
+        d = self.anatomical_delta()
+        return p + (k * factor) * np.einsum("ij,nj->ni", f.anatomical, d)
 
     # -- combination --------------------------------------------------------------------------
     def _compatible(self, other: ExpressionTemplate) -> None:
@@ -185,41 +381,84 @@ class ExpressionTemplate:
     def __add__(self, other: ExpressionTemplate) -> ExpressionTemplate:
         """Sum of two templates (e.g. ``t_au6 + t_au12``).
 
-        ``delta`` adds; SDs and CI half-widths add in quadrature (independent measurements);
-        ``subject_deltas`` add when both have the same subjects (else empty); ``reliability`` is NaN.
+        When both were measured on the same subjects, the sum is computed **from the summed
+        subject deltas**: ``subject_deltas`` add, and ``delta`` (mean or median), its CI, the SD of
+        the subject means and the between-subject component are those of the summed subjects
+        (``sd_between^2 = var(summed means) - sd_within^2 * mean(1 / n_s)``, the moment estimate
+        given the trial counts). The trials of the two templates are different scans, so
+        ``sd_within`` adds in quadrature; ``reliability`` is ``sd_between^2 / (sd_between^2 +
+        sd_within^2)`` and its interval NaN (the F interval needs the trials). The ``mm``
+        statistics are summed the same way.
+
+        Otherwise (different subjects) ``delta`` adds and the SDs and CI half-widths add in
+        quadrature (independent measurements), with empty ``subject_deltas`` and NaN reliability.
         """
         self._compatible(other)
         same = (
-            self.subjects == other.subjects
+            bool(self.subjects)
+            and self.subjects == other.subjects
             and self.subject_deltas.shape == other.subject_deltas.shape
         )
-        half = np.sqrt(_half(self.ci95) ** 2 + _half(other.ci95) ** 2)
-        delta = self.delta + other.delta
-        return ExpressionTemplate(
+        common = dict(
             expression=f"{self.expression}+{other.expression}",
-            delta=delta,
-            sd_within=np.hypot(self.sd_within, other.sd_within),
-            sd_between=np.hypot(self.sd_between, other.sd_between),
-            reliability=np.full_like(delta, np.nan),
-            ci95=np.stack([delta - half, delta + half], axis=-1),
-            subject_deltas=self.subject_deltas + other.subject_deltas
-            if same
-            else np.zeros((0,) + delta.shape),
-            subjects=list(self.subjects) if same else [],
-            trials=dict(self.trials) if same else {},
             frame=self.frame,
             reference=self.reference,
             center=self.center,
             scheme_version=self.scheme_version,
             source=f"({self.source}) + ({other.source})",
             provenance={"combined": [self.provenance, other.provenance]},
+            head_size_mm=self.head_size_mm,
+        )
+        if not same:
+            half = np.sqrt(_half(self.ci95) ** 2 + _half(other.ci95) ** 2)
+            delta = self.delta + other.delta
+            return ExpressionTemplate(
+                delta=delta,
+                sd_within=np.hypot(self.sd_within, other.sd_within),
+                sd_between=np.hypot(self.sd_between, other.sd_between),
+                reliability=np.full_like(delta, np.nan),
+                ci95=np.stack([delta - half, delta + half], axis=-1),
+                subject_deltas=np.zeros((0,) + delta.shape),
+                subjects=[],
+                trials={},
+                **common,  # type: ignore[arg-type]
+            )
+        counts = _combined_counts(self, other)
+        abc = _summed(
+            self.subject_deltas + other.subject_deltas,
+            np.hypot(self.sd_within, other.sd_within),
+            counts,
+            self.center,
+        )
+        mm = None
+        if self.mm is not None and other.mm is not None:
+            m = _summed(
+                self.mm.subject_deltas + other.mm.subject_deltas,
+                np.hypot(self.mm.sd_within, other.mm.sd_within),
+                counts,
+                self.center,
+            )
+            mm = Measures(**m)
+        return ExpressionTemplate(
+            delta=abc["delta"],
+            sd_within=abc["sd_within"],
+            sd_between=abc["sd_between"],
+            reliability=abc["reliability"],
+            ci95=abc["ci95"],
+            subject_deltas=abc["subject_deltas"],
+            subjects=list(self.subjects),
+            trials=dict(self.trials),
+            sd_subject_means=abc["sd_subject_means"],
+            reliability_ci95=abc["reliability_ci95"],
+            counts=counts,
+            consistency=consistency(mm.subject_deltas) if mm is not None else None,
+            mm=mm,
+            **common,  # type: ignore[arg-type]
         )
 
     def scaled(self, intensity: float) -> ExpressionTemplate:
         """The template at another intensity: every delta times ``intensity``, SDs times ``|intensity|``."""
-        k = float(intensity)
-        if not math.isfinite(k):
-            raise ValueError(f"intensity must be finite, got {intensity}")
+        k = _finite("intensity", intensity)
         ci = self.ci95 * k
         return dataclasses.replace(
             self,
@@ -229,6 +468,8 @@ class ExpressionTemplate:
             sd_between=self.sd_between * abs(k),
             ci95=np.sort(ci, axis=-1),
             subject_deltas=self.subject_deltas * k,
+            sd_subject_means=None if self.sd_subject_means is None else self.sd_subject_means * abs(k),
+            mm=None if self.mm is None else self.mm._map(lambda a: a * k),
             provenance={**self.provenance, "scaled": k},
         )
 
@@ -255,19 +496,21 @@ class ExpressionTemplate:
             sd_between=self.sd_between * w3,
             ci95=ci,
             subject_deltas=self.subject_deltas * w3,
+            sd_subject_means=None if self.sd_subject_means is None else self.sd_subject_means * w3,
+            consistency=None
+            if self.consistency is None
+            else np.where(w > 0, self.consistency, np.nan),
+            mm=None
+            if self.mm is None
+            else self.mm._map(lambda a: a * w3, ci=lambda a: a * w3[..., None]),
             provenance={**self.provenance, "half": side},
         )
 
     # -- JSON ---------------------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:
-        def arr(a: np.ndarray) -> Any:
-            return (
-                [None if not math.isfinite(v) else v for v in a.ravel().tolist()] if a.size else []
-            )
-
-        return {
+        out = {
             "format": "faceexpr.template",
-            "version": 1,
+            "version": FORMAT_VERSION,
             "expression": self.expression,
             "scheme": self.scheme_version,
             "codes": list(SCHEME.codes),
@@ -278,13 +521,26 @@ class ExpressionTemplate:
             "trials": self.trials,
             "source": self.source,
             "provenance": self.provenance,
-            "delta": arr(self.delta),
-            "sd_within": arr(self.sd_within),
-            "sd_between": arr(self.sd_between),
-            "reliability": arr(self.reliability),
-            "ci95": arr(self.ci95),
-            "subject_deltas": arr(self.subject_deltas),
+            "delta": _flat(self.delta),
+            "sd_within": _flat(self.sd_within),
+            "sd_between": _flat(self.sd_between),
+            "reliability": _flat(self.reliability),
+            "ci95": _flat(self.ci95),
+            "subject_deltas": _flat(self.subject_deltas),
         }
+        for key in ("sd_subject_means", "reliability_ci95", "consistency"):
+            v = getattr(self, key)
+            if v is not None:
+                out[key] = _flat(v)
+        if self.counts is not None:
+            out["counts"] = [int(v) for v in self.counts.ravel()]
+        if self.head_size_mm is not None:
+            out["head_size_mm"] = self.head_size_mm
+        if self.mm is not None:
+            out["mm"] = {"axes": list(self.mm.axes)} | {
+                k: _flat(getattr(self.mm, k)) for k in _SHAPES
+            }
+        return out
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write JSON (flat arrays in scheme order, C order; NaN as null) atomically; returns the
@@ -293,9 +549,16 @@ class ExpressionTemplate:
 
     @classmethod
     def from_json(cls, obj: Mapping[str, Any], *, scheme: Scheme = SCHEME) -> ExpressionTemplate:
+        """A template from its JSON object (format versions 1 and 2; see :mod:`faceexpr.template`)."""
         if not isinstance(obj, Mapping) or obj.get("format") != "faceexpr.template":
             raise ValueError(
                 "not a faceexpr template JSON (key 'format' must be 'faceexpr.template')"
+            )
+        version = obj.get("version", 1)
+        if version not in (1, 2):
+            raise ValueError(
+                f"template JSON format version {version!r} is not supported (this faceexpr reads "
+                f"1 and {FORMAT_VERSION})"
             )
         missing = [
             k
@@ -320,31 +583,66 @@ class ExpressionTemplate:
             )
         n = len(scheme)
 
-        def arr(key: str, shape: tuple[int, ...]) -> np.ndarray:
-            a = np.array([np.nan if v is None else v for v in obj[key]], dtype=np.float64)
+        def arr(src: Mapping[str, Any], key: str, shape: tuple[int, ...], where: str = "") -> np.ndarray:
+            a = np.array([np.nan if v is None else v for v in src[key]], dtype=np.float64)
             try:
                 return a.reshape(shape)
             except ValueError:
                 raise ValueError(
-                    f"template JSON key {key!r} has {a.size} values, expected shape {shape}"
+                    f"template JSON key {where}{key!r} has {a.size} values, expected shape {shape}"
                 ) from None
 
+        def opt(key: str, shape: tuple[int, ...]) -> np.ndarray | None:
+            return arr(obj, key, shape) if key in obj else None
+
+        trials = {k: list(v) for k, v in dict(obj.get("trials", {})).items()}
+        subjects = list(obj.get("subjects", []))
+        subject_deltas = arr(obj, "subject_deltas", (-1, n, 3))
+        sd_within = arr(obj, "sd_within", (n, 3))
+        sd_between = arr(obj, "sd_between", (n, 3))
+        sd_means = opt("sd_subject_means", (n, 3))
+        counts = (
+            np.asarray(obj["counts"], dtype=np.int64).reshape(-1, n) if "counts" in obj else None
+        )
+        if version == 1:
+            # format 1 stored the SD of the subject means as sd_between
+            sd_means = sd_between
+            if counts is None and subjects and len(subjects) == len(subject_deltas):
+                counts = np.repeat(
+                    np.array([len(trials.get(s, [])) for s in subjects], dtype=np.int64)[:, None],
+                    n,
+                    axis=1,
+                )
+            sd_between = _component_from_means(subject_deltas, sd_within, counts)
+        mm = None
+        if "mm" in obj:
+            m = obj["mm"]
+            mm = Measures(
+                axes=tuple(m.get("axes", ANATOMICAL_AXES)),
+                **{k: arr(m, k, shape, "mm.") for k, shape in _SHAPES.items()},
+            )
         return cls(
             expression=obj["expression"],
-            delta=arr("delta", (n, 3)),
-            sd_within=arr("sd_within", (n, 3)),
-            sd_between=arr("sd_between", (n, 3)),
-            reliability=arr("reliability", (n, 3)),
-            ci95=arr("ci95", (n, 3, 2)),
-            subject_deltas=arr("subject_deltas", (-1, n, 3)),
-            subjects=list(obj.get("subjects", [])),
-            trials={k: list(v) for k, v in dict(obj.get("trials", {})).items()},
+            delta=arr(obj, "delta", (n, 3)),
+            sd_within=sd_within,
+            sd_between=sd_between,
+            reliability=arr(obj, "reliability", (n, 3)),
+            ci95=arr(obj, "ci95", (n, 3, 2)),
+            subject_deltas=subject_deltas,
+            subjects=subjects,
+            trials=trials,
             frame=obj.get("frame", "paper"),
             reference=obj.get("reference", "R"),
             center=obj.get("center", "mean"),
             scheme_version=obj["scheme"],
             source=obj.get("source", ""),
             provenance=dict(obj.get("provenance", {})),
+            sd_subject_means=sd_means,
+            reliability_ci95=opt("reliability_ci95", (n, 3, 2)),
+            counts=counts,
+            consistency=opt("consistency", (n,)),
+            mm=mm,
+            head_size_mm=obj.get("head_size_mm"),
         )
 
     @classmethod
@@ -353,54 +651,143 @@ class ExpressionTemplate:
         return read_json(path, lambda obj: cls.from_json(obj, scheme=scheme))
 
     # -- figure -------------------------------------------------------------------------------
-    def plot(self, *, ax: Any = None, title: str | None = None) -> Any:
-        """The paper's figure 3: change of a, b and c per feature point; one thin line per subject,
-        the standard value thick. Needs matplotlib (``pip install faceexpr[plot]``).
+    def plot(self, **kw: Any) -> Any:
+        """The paper's figure 3 (see :func:`faceexpr.figure3.plot_template` for the options)."""
+        from .figure3 import plot_template
 
-        Returns the matplotlib Figure.
-        """
-        try:
-            import matplotlib.pyplot as plt
-        except ImportError as e:  # pragma: no cover - depends on the environment
-            raise ImportError(
-                "ExpressionTemplate.plot needs matplotlib: pip install 'faceexpr[plot]'"
-            ) from e
-        if ax is None:
-            fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True)
-        else:
-            axes = np.asarray(ax).ravel()
-            if axes.size != 3:
-                raise ValueError(f"ax must hold 3 axes (a, b, c), got {axes.size}")
-            fig = axes[0].figure
-        x = np.arange(1, len(SCHEME) + 1)
-        for k, (axk, lab) in enumerate(zip(axes, "abc")):
-            for s in range(self.subject_deltas.shape[0]):
-                axk.plot(x, self.subject_deltas[s, :, k], lw=0.7, color="0.55")
-            axk.fill_between(
-                x, self.ci95[:, k, 0], self.ci95[:, k, 1], color="C0", alpha=0.15, lw=0
-            )
-            axk.plot(
-                x,
-                self.delta[:, k],
-                lw=2.2,
-                color="C0",
-                label=f"{self.center} ({len(self.subjects)} subjects)",
-            )
-            axk.axhline(0.0, color="k", lw=0.5)
-            axk.set_ylabel(f"change of {lab}")
-        axes[-1].set_xticks(x)
-        axes[-1].set_xticklabels(SCHEME.codes, rotation=90, fontsize=7)
-        axes[-1].set_xlabel("feature point")
-        axes[0].legend(loc="upper right", fontsize=8)
-        fig.suptitle(
-            title or f"{self.expression}: change of the head-frame parameters ({self.frame} frame)"
-        )
-        fig.tight_layout()
-        return fig
+        return plot_template(self, **kw)
+
+
+def _flat(a: np.ndarray) -> Any:
+    return [None if not math.isfinite(v) else v for v in a.ravel().tolist()] if a.size else []
+
+
+def _finite(name: str, v: object) -> float:
+    if isinstance(v, (bool, str, bytes)):
+        raise TypeError(f"{name} must be a number, got {type(v).__name__}")
+    try:
+        f = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number, got {type(v).__name__}") from None
+    if not math.isfinite(f):
+        raise ValueError(f"{name} must be finite, got {v!r}")
+    return f
+
+
+def _check_scale(scale: object) -> tuple[str, float]:
+    if isinstance(scale, str):
+        if scale not in SCALES:
+            raise ValueError(f"scale must be one of {SCALES} or a number > 0, got {scale!r}")
+        return scale, 1.0
+    if isinstance(scale, bool) or not isinstance(scale, (int, float, np.integer, np.floating)):
+        raise TypeError(f"scale must be one of {SCALES} or a number > 0, got {type(scale).__name__}")
+    f = float(scale)
+    if not (math.isfinite(f) and f > 0):
+        raise ValueError(f"scale must be finite and > 0, got {scale!r}")
+    return "number", f
 
 
 def _half(ci: np.ndarray) -> np.ndarray:
     return 0.5 * (ci[..., 1] - ci[..., 0])
+
+
+def _combined_counts(a: ExpressionTemplate, b: ExpressionTemplate) -> np.ndarray | None:
+    # trial counts of a sum: per subject and point, the pairs of the two templates are different
+    # scans; the moment estimate needs one n_s, and the smaller of the two is the conservative one
+    if a.counts is None or b.counts is None or a.counts.shape != b.counts.shape:
+        return a.counts if a.counts is not None else b.counts
+    return np.minimum(a.counts, b.counts)
+
+
+def _component_from_means(
+    means: np.ndarray, sd_within: np.ndarray, counts: np.ndarray | None
+) -> np.ndarray:
+    """The between-subject SD from subject means, the within SD and trials per subject: the ANOVA
+    estimate ``(MSB - MSW) / k0`` with MSB from the means (trial-weighted grand mean)."""
+    S = means.shape[0]
+    if S < 2 or counts is None or counts.shape != means.shape[:2]:
+        return np.full(means.shape[1:], np.nan)
+    n = np.where(np.isfinite(means).all(axis=-1), counts, 0)[..., None].astype(np.float64)
+    n = np.broadcast_to(n, means.shape)
+    m = np.where(n > 0, means, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        Sx = (n > 0).sum(axis=0)
+        N = n.sum(axis=0)
+        grand = (n * m).sum(axis=0) / N
+        msb = (n * np.where(n > 0, m - grand, 0.0) ** 2).sum(axis=0) / (Sx - 1)
+        k0 = (N - (n**2).sum(axis=0) / N) / (Sx - 1)
+        s2 = np.maximum(0.0, (msb - sd_within**2) / k0)
+        return np.where((Sx > 1) & np.isfinite(s2), np.sqrt(s2), np.nan)
+
+
+def _summed(
+    means: np.ndarray, sd_within: np.ndarray, counts: np.ndarray | None, center: str
+) -> dict[str, np.ndarray]:
+    """Statistics of summed subject deltas (``__add__``)."""
+    from .statistics import t_quantile
+
+    have = np.isfinite(means)
+    S = have.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(S > 0, np.where(have, means, 0.0).sum(axis=0) / S, np.nan)
+        sd_means = np.sqrt((np.where(have, means - mean, 0.0) ** 2).sum(axis=0) / (S - 1))
+        if counts is not None:
+            inv = np.where(counts > 0, 1.0 / np.maximum(counts, 1), 0.0)[..., None]
+            mean_inv = (np.where(have, inv, 0.0)).sum(axis=0) / S
+        else:
+            mean_inv = np.zeros_like(mean)
+        s2b = np.maximum(0.0, sd_means**2 - sd_within**2 * mean_inv)
+        sd_between = np.sqrt(s2b)
+        rel = s2b / (s2b + sd_within**2)
+    tq = np.full(mean.shape, np.nan)
+    for s in np.unique(S[S > 1]):
+        tq[S == s] = t_quantile(0.975, float(s - 1))
+    if center == "median":
+        delta = np.nanmedian(np.where(have, means, np.nan), axis=0)
+    else:
+        delta = mean
+    half = tq * sd_means / np.sqrt(S)
+    ci = np.stack([delta - half, delta + half], axis=-1)
+    return {
+        "delta": delta,
+        "sd_within": sd_within,
+        "sd_between": sd_between,
+        "sd_subject_means": sd_means,
+        "reliability": rel,
+        "reliability_ci95": np.full(delta.shape + (2,), np.nan),
+        "ci95": ci,
+        "subject_deltas": means,
+    }
+
+
+def _nan_safe(fn: Any, x: np.ndarray) -> np.ndarray:
+    # frame maps refuse non-finite input: missing rows (partial scans) go in as 0 and come out NaN
+    miss = ~np.isfinite(x).all(axis=-1)
+    out = fn(np.where(miss[..., None], 0.0, x))
+    return np.where(miss[..., None], np.nan, out)
+
+
+def _check_scans(
+    subject: str, trials: list[str], label: str, pts: np.ndarray, frame: str, ref_idx: np.ndarray
+) -> None:
+    """Typed errors for scans a frame cannot use: a missing reference point, a mirrored head."""
+    if frame in ("paper", "normalised"):
+        miss = ~np.isfinite(pts[:, ref_idx]).all(axis=-1)
+        if miss.any():
+            t, j = np.argwhere(miss)[0]
+            raise ValueError(
+                f"subject {subject!r} trial {trials[t]!r} {label!r}: reference point "
+                f"{SCHEME.codes[ref_idx[j]]} is missing; the {frame!r} frame needs it "
+                "(a Kabsch frame can do without it)"
+            )
+    h = handedness(pts)
+    if np.any(h == -1.0):
+        t = int(np.flatnonzero(h == -1.0)[0])
+        raise ValueError(
+            f"subject {subject!r} trial {trials[t]!r} {label!r}: a mirrored (left-handed) head: "
+            "its left points lie on the right of the head frame (one axis flipped or R / L labels "
+            "swapped); mirror one coordinate or swap the _R and _L points before measuring"
+        )
 
 
 def build_template(
@@ -418,6 +805,10 @@ def build_template(
     Parameters
     ----------
     study : Study
+        Scans may be partial (NaN rows for missing points): a point is measured on the trials
+        that have it in both scans of the pair. The 3-point frames need the three reference
+        points of ``reference`` in every scan; the Kabsch frames need 3 of the rigid points per
+        scan and every rigid point in at least one scan of each subject.
     expression : str
     center : {"mean", "median"}
         How the standard value ``delta`` summarises the subjects.
@@ -429,6 +820,18 @@ def build_template(
         Reference set (earlobe, inner eye corner, nose tip) of the right or left side.
     bootstrap, seed : int
         Resamples and seed of the median's bootstrap CI.
+
+    Returns
+    -------
+    ExpressionTemplate
+        With the ``(a, b, c)`` statistics, the ``mm`` statistics of the displacement along each
+        neutral scan's anatomical axes, ``consistency``, ``counts`` and ``head_size_mm``.
+
+    Raises
+    ------
+    ValueError
+        Bad options, no such expression, unpaired scans, a scan the frame cannot use (a missing
+        reference point, too few rigid points), or a mirrored head (naming subject and trial).
     """
     if center not in ("mean", "median"):
         raise ValueError(f"center must be 'mean' or 'median', got {center!r}")
@@ -436,61 +839,60 @@ def build_template(
         raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
     pairs = study.pairs(expression)
     scheme = study.scheme
+    ref_idx = scheme.indices(scheme.reference(reference))
     subjects = sorted({s for s, *_ in pairs}, key=_natural)
     per_subject: list[np.ndarray] = []
+    per_subject_mm: list[np.ndarray] = []
+    sizes: list[float] = []
     trials: dict[str, list[str]] = {}
     for s in subjects:
         mine = [(t, n, e) for ss, t, n, e in pairs if ss == s]
         trials[s] = [t for t, _, _ in mine]
         neu = np.stack([n for _, n, _ in mine])
         exp = np.stack([e for _, _, e in mine])
+        _check_scans(s, trials[s], "neutral", neu, frame, ref_idx)
+        _check_scans(s, trials[s], expression, exp, frame, ref_idx)
         rigid_ref = None
         if frame.startswith("kabsch"):
             ridx = scheme.indices(_rigid_codes(scheme.reference(reference)))
             everything = np.stack(
                 [study.points(s, t, e) for e in study.expressions for t in study.trials(s, e)]
             )
-            rigid_ref = _subject_rigid_reference(everything, ridx)
-        d = _frames(exp, frame, reference, scheme, rigid_ref).to_params(exp) - _frames(
-            neu, frame, reference, scheme, rigid_ref
-        ).to_params(neu)
+            try:
+                rigid_ref = _subject_rigid_reference(everything, ridx)
+            except ValueError as err:
+                raise ValueError(f"subject {s!r}: {err}; the {frame!r} frame needs it") from None
+        try:
+            fn = _frames(neu, frame, reference, scheme, rigid_ref)
+            fe = _frames(exp, frame, reference, scheme, rigid_ref)
+        except ValueError as err:
+            raise ValueError(f"subject {s!r} {expression!r}: {err}") from None
+        d = _nan_safe(fe.to_params, exp) - _nan_safe(fn.to_params, neu)
         per_subject.append(d)
+        per_subject_mm.append(_nan_safe(fn.to_anatomical, d))
+        sizes.append(float(np.mean(fn.size)))
     S = len(subjects)
-    means = np.stack([d.mean(axis=0) for d in per_subject])
-    N = sum(len(d) for d in per_subject)
-    if N > S:
-        sd_within = np.sqrt(
-            sum(((d - d.mean(axis=0)) ** 2).sum(axis=0) for d in per_subject) / (N - S)
-        )
-    else:
-        sd_within = np.full(means.shape[1:], np.nan)
-    sd_between = means.std(axis=0, ddof=1) if S > 1 else np.full(means.shape[1:], np.nan)
-    if center == "mean":
-        delta = means.mean(axis=0)
-        if S > 1:
-            h = t_quantile_975(S - 1) * sd_between / math.sqrt(S)
-            ci = np.stack([delta - h, delta + h], axis=-1)
-        else:
-            ci = np.full(delta.shape + (2,), np.nan)
-    else:
-        delta = np.median(means, axis=0)
-        if S > 1:
-            rng = np.random.default_rng(seed)
-            pick = rng.integers(0, S, size=(bootstrap, S))
-            boots = np.median(means[pick], axis=1)
-            ci = np.stack(
-                [np.percentile(boots, 2.5, axis=0), np.percentile(boots, 97.5, axis=0)], axis=-1
-            )
-        else:
-            ci = np.full(delta.shape + (2,), np.nan)
+    T = max(len(d) for d in per_subject)
+
+    def padded(blocks: list[np.ndarray]) -> np.ndarray:
+        out = np.full((S, T) + blocks[0].shape[1:], np.nan)
+        for i, b in enumerate(blocks):
+            out[i, : len(b)] = b
+        return out
+
+    comp = variance_components(padded(per_subject))
+    comp_mm = variance_components(padded(per_subject_mm))
+    delta, ci = _center(comp, center, bootstrap, seed)
+    delta_mm, ci_mm = _center(comp_mm, center, bootstrap, seed)
+    N = int(sum(len(d) for d in per_subject))
     return ExpressionTemplate(
         expression=expression,
         delta=delta,
-        sd_within=sd_within,
-        sd_between=sd_between,
-        reliability=icc1(per_subject),
+        sd_within=comp.sd_within,
+        sd_between=comp.sd_between,
+        reliability=comp.icc,
         ci95=ci,
-        subject_deltas=means,
+        subject_deltas=comp.subject_means,
         subjects=subjects,
         trials=trials,
         frame=frame,
@@ -504,4 +906,35 @@ def build_template(
             "builder": "faceexpr.build_template",
             "options": {"center": center, "frame": frame, "reference": reference},
         },
+        sd_subject_means=comp.sd_subject_means,
+        reliability_ci95=comp.icc_ci95,
+        counts=comp.counts[..., 0],
+        consistency=consistency(comp_mm.subject_means),
+        mm=Measures.from_components(comp_mm, delta_mm, ci_mm),
+        head_size_mm=float(np.mean(sizes)),
     )
+
+
+def _center(c: Components, center: str, bootstrap: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The standard value and its 95 % interval: the mean with its t interval, or the median of
+    the subject means with a seeded percentile bootstrap over subjects."""
+    if center == "mean":
+        return c.delta, c.ci95
+    means = c.subject_means
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices of missing points
+            delta = np.nanmedian(means, axis=0)
+            S = means.shape[0]
+            if S < 2:
+                return delta, np.full(delta.shape + (2,), np.nan)
+            rng = np.random.default_rng(seed)
+            pick = rng.integers(0, S, size=(bootstrap, S))
+            boots = np.nanmedian(means[pick], axis=1)
+            ci = np.stack(
+                [np.nanpercentile(boots, 2.5, axis=0), np.nanpercentile(boots, 97.5, axis=0)],
+                axis=-1,
+            )
+    return delta, ci
