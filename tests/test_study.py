@@ -37,12 +37,13 @@ def scheme_points(rng):
     return out
 
 
-def make_study(rng, n_subjects=4, n_trials=3, noise=0.5, pose=True):
-    """Random heads; the expression moves every point by a subject-specific displacement in its head frame."""
+def make_study(rng, n_subjects=4, n_trials=3, noise=0.5, pose=True, base=None):
+    """Random heads (or ``base`` (42, 3) with 2 mm of noise per subject); the expression moves every
+    point by a subject-specific displacement in its head frame."""
     st = Study(source="unit test")
     truth = {}
     for s in range(n_subjects):
-        P = scheme_points(rng)
+        P = scheme_points(rng) if base is None else base + rng.normal(size=(42, 3)) * 2.0
         f = HeadFrame.from_points(P[0], P[2], P[19])
         abc = f.to_params(P)
         dabc = rng.normal(size=(42, 3)) * 0.02

@@ -133,6 +133,8 @@ def _betainc(a: float, b: float, x: float) -> float:
 
 
 def _check_df(name: str, df: object) -> float:
+    if isinstance(df, (bool, str, bytes)):
+        raise TypeError(f"{name} must be a number, got {type(df).__name__}")
     try:
         v = float(df)  # type: ignore[arg-type]
     except (TypeError, ValueError):

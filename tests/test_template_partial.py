@@ -1,0 +1,156 @@
+"""Templates from partial scans, the mm statistics, and template JSON formats 1 and 2."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from faceexpr.frame import HeadFrame
+from faceexpr.landmarks import SCHEME
+from faceexpr.study import Study
+from faceexpr.template import ExpressionTemplate, build_template
+from test_study import make_study
+
+ICH = SCHEME.index("ch_R")
+IN = SCHEME.index("n")
+
+
+def drop(study: Study, holes: dict[tuple[str, str, str], list[int]]) -> Study:
+    """A copy of ``study`` with NaN rows at the given (subject, trial, expression) scans."""
+    out = Study(source=study.source)
+    for s in study.subjects:
+        for e in study.expressions:
+            for t in study.trials(s, e):
+                p = study.points(s, t, e)
+                p[holes.get((s, t, e), [])] = np.nan
+                out.add(s, t, e, p)
+    return out
+
+
+def test_missing_point_is_measured_on_the_other_trials(rng):
+    st, _ = make_study(rng, n_subjects=4, n_trials=3)
+    full = build_template(st, "smile")
+    part = drop(st, {("s0", "1", "smile"): [ICH], ("s2", "0", "neutral"): [ICH]})
+    tpl = build_template(part, "smile")
+    others = np.arange(42) != ICH
+    for name in ("delta", "sd_within", "sd_between", "reliability", "ci95", "subject_deltas"):
+        axis = 1 if name == "subject_deltas" else 0
+        np.testing.assert_allclose(
+            np.compress(others, getattr(tpl, name), axis=axis),
+            np.compress(others, getattr(full, name), axis=axis),
+        )
+    # at ch_R, subject 0's mean is the mean over trials 0 and 2 of the same per-trial changes
+    f = lambda p: HeadFrame.from_points(p[0], p[2], p[19])  # noqa: E731
+    d = [
+        f(st.points("s0", t, "smile")).to_params(st.points("s0", t, "smile")[ICH])
+        - f(st.points("s0", t, "neutral")).to_params(st.points("s0", t, "neutral")[ICH])
+        for t in ("0", "2")
+    ]
+    np.testing.assert_allclose(tpl.subject_deltas[0, ICH], np.mean(d, axis=0), rtol=1e-10)
+    assert tpl.counts[0, ICH] == 2 and tpl.counts[2, ICH] == 2 and tpl.counts[1, ICH] == 3
+    assert (tpl.counts[:, others] == 3).all()
+    assert np.isfinite(tpl.delta).all() and np.isfinite(tpl.mm.delta).all()
+
+
+def test_a_subject_without_a_point_leaves_it_out(rng):
+    st, _ = make_study(rng, n_subjects=3, n_trials=2)
+    holes = {("s1", t, "smile"): [ICH] for t in ("0", "1")}
+    tpl = build_template(drop(st, holes), "smile")
+    assert np.isnan(tpl.subject_deltas[1, ICH]).all() and tpl.counts[1, ICH] == 0
+    np.testing.assert_allclose(
+        tpl.delta[ICH], tpl.subject_deltas[[0, 2], ICH].mean(axis=0), rtol=1e-12
+    )
+    med = build_template(drop(st, holes), "smile", center="median")
+    assert np.isfinite(med.delta[ICH]).all() and np.isfinite(med.ci95[ICH]).all()
+    back = ExpressionTemplate.from_json(json.loads(json.dumps(tpl.to_json())))
+    np.testing.assert_array_equal(back.counts, tpl.counts)
+    np.testing.assert_array_equal(back.subject_deltas, tpl.subject_deltas)
+
+
+def test_reference_points_missing(rng):
+    from faceexpr.templates import reference_head
+
+    # an anatomical head: the handedness check falls back on the left reference set
+    st, _ = make_study(rng, n_subjects=2, n_trials=2, noise=0.0, base=reference_head().points())
+    part = drop(st, {("s1", "1", "neutral"): [SCHEME.index("en_R")]})
+    with pytest.raises(ValueError, match=r"subject 's1' trial '1' 'neutral': reference point en_R is missing"):
+        build_template(part, "smile")
+    # the Kabsch frame does without it (5 other rigid points); a missing nasion works as well.
+    # Without noise the rigid points fit exactly, so the template is the full study's.
+    part = drop(part, {("s0", "0", "smile"): [IN]})
+    kab = build_template(part, "smile", frame="kabsch")
+    ref = build_template(st, "smile", frame="kabsch")
+    assert kab.counts[1, SCHEME.index("en_R")] == 1 and kab.counts[0, IN] == 1
+    np.testing.assert_allclose(kab.delta, ref.delta, atol=1e-9)
+    # every rigid point must appear in some scan of each subject
+    holes = {("s0", t, e): [IN] for t in ("0", "1") for e in ("neutral", "smile")}
+    with pytest.raises(ValueError, match="subject 's0': no scan of the subject has all the rigid points"):
+        build_template(drop(st, holes), "smile", frame="kabsch")
+
+
+def test_partial_scans_in_study_input_and_csv(tmp_path, rng):
+    st, _ = make_study(rng, n_subjects=1, n_trials=1)
+    p = st.points("s0", 0, "smile")
+    s2 = Study()
+    s2.add("a", 1, "smile", {c: p[i] for i, c in enumerate(SCHEME.codes) if c != "me"})
+    assert np.isnan(s2.points("a", 1, "smile")[SCHEME.index("me")]).all()
+    s2.to_csv(tmp_path / "s.csv")
+    back = Study.from_csv(tmp_path / "s.csv")
+    np.testing.assert_array_equal(back.points("a", 1, "smile"), s2.points("a", 1, "smile"))
+    assert len(s2.rows()) == 41
+
+
+def test_mm_statistics_are_the_displacement_in_each_neutral_frame(rng):
+    st, _ = make_study(rng, n_subjects=3, n_trials=2)
+    tpl = build_template(st, "smile")
+    want = []
+    for s in st.subjects:
+        rows = []
+        for t in st.trials(s, "smile"):
+            n, e = st.points(s, t, "neutral"), st.points(s, t, "smile")
+            fn, fe = (HeadFrame.from_points(p[0], p[2], p[19]) for p in (n, e))
+            rows.append(fn.anatomical.T @ fn.to_displacement(fe.to_params(e) - fn.to_params(n)).T)
+        want.append(np.mean(rows, axis=0).T)
+    np.testing.assert_allclose(tpl.mm.subject_deltas, want, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(tpl.mm.delta, np.mean(want, axis=0), rtol=1e-9, atol=1e-12)
+    assert tpl.consistency.shape == (42,)
+    ok = np.isfinite(tpl.consistency)
+    assert np.all((tpl.consistency[ok] >= 0) & (tpl.consistency[ok] <= 1 + 1e-12))
+    assert tpl.head_size_mm == pytest.approx(
+        np.mean([HeadFrame.from_points(p[0], p[2], p[19]).size for p in
+                 (st.points(s, t, "neutral") for s in st.subjects for t in st.trials(s, "neutral"))]),
+        rel=1e-12,
+    )
+
+
+def test_json_format_2_roundtrip_and_format_1_still_loads(rng):
+    st, _ = make_study(rng, n_subjects=4, n_trials=3)
+    tpl = build_template(st, "smile")
+    obj = json.loads(json.dumps(tpl.to_json()))
+    assert obj["version"] == 2 and obj["mm"]["axes"] == ["left", "up", "forward"]
+    back = ExpressionTemplate.from_json(obj)
+    for name in ("sd_subject_means", "reliability_ci95", "consistency", "counts"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(tpl, name))
+    np.testing.assert_array_equal(back.mm.ci95, tpl.mm.ci95)
+    assert back.head_size_mm == tpl.head_size_mm
+    # a format-1 file: sd_between was the SD of the subject means, the newer keys absent
+    v1 = {k: v for k, v in obj.items() if k not in ("mm", "sd_subject_means", "reliability_ci95",
+                                                      "counts", "consistency", "head_size_mm")}
+    v1["version"] = 1
+    v1["sd_between"] = obj["sd_subject_means"]
+    old = ExpressionTemplate.from_json(v1)
+    np.testing.assert_allclose(old.sd_subject_means, tpl.sd_subject_means)
+    np.testing.assert_allclose(old.sd_between, tpl.sd_between, rtol=1e-9, atol=1e-15)
+    np.testing.assert_array_equal(old.delta, tpl.delta)
+    assert old.mm is None and old.consistency is None
+    # an old file is still applied the same way
+    n = st.points("s0", 0, "neutral")
+    np.testing.assert_array_equal(old.apply(n), tpl.apply(n))
+    obj["version"] = 3
+    with pytest.raises(ValueError, match="format version 3 is not supported"):
+        ExpressionTemplate.from_json(obj)
+    obj["version"] = 2
+    obj["mm"]["delta"] = obj["mm"]["delta"][:-1]
+    with pytest.raises(ValueError, match=r"key mm.'delta' has 125 values"):
+        ExpressionTemplate.from_json(obj)
