@@ -7,14 +7,20 @@ $FACEEXPR_DATA_DIR/ict-facekit; it is not run by the tests, and no ICT file goes
 (only the derived templates and the 42 landmarks of the mean head).
 
 Run: python scripts/make_templates.py [--subjects 20 --trials 5 --seed 1995] [--calibrate]
+     [--only smile AU12] [--grid 512] [--out DIR]
+
+Reproducible: the output depends only on the options, the ICT model file and the faceexpr version
+(every draw is seeded, the provenance holds no date or path), so running the same command twice
+gives byte-identical files; tests/test_make_templates.py checks that on a small run.
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
+import json
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import faceexpr
@@ -32,7 +38,7 @@ OUT = Path(__file__).resolve().parents[1] / "python" / "faceexpr" / "templates"
 BUILT_IN = tuple(facs.EXPRESSIONS)
 
 
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subjects", type=int, default=20)
     ap.add_argument("--trials", type=int, default=5)
@@ -44,14 +50,39 @@ def main() -> None:
         help="re-run the smile calibration instead of using SMILE_WEIGHT",
     )
     ap.add_argument("--out", type=Path, default=OUT)
-    args = ap.parse_args()
-    model = ict_facekit()
+    ap.add_argument(
+        "--only", nargs="+", choices=BUILT_IN, metavar="NAME", help="only these templates"
+    )
+    ap.add_argument(
+        "--grid",
+        type=int,
+        default=512,
+        help="scanner grid n x n (default 512; the height range stays the default's)",
+    )
+    ap.add_argument("--model", type=Path, default=None, help="ict_skin_shapes.npz (default: found)")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = ap.parse_args(argv)
+    model = ict_facekit(args.model) if args.model is not None else ict_facekit()
+    grid = simulate.default_grid(args.grid, args.grid, dy=0.7 * 512 / args.grid)
     weight = simulate.SMILE_WEIGHT
     if args.calibrate:
         cal = simulate.calibrate_weight(model, frame=args.frame)
         print(f"calibration: {cal}")
         weight = round(cal["weight"], 4)
-    command = " ".join(["python scripts/make_templates.py", *sys.argv[1:]])
+    # the command without --out / --model: where files go is not what they contain
+    shown: list[str] = []
+    skip = False
+    for a in argv:
+        if skip:
+            skip = False
+            continue
+        if a in ("--out", "--model"):
+            skip = True
+            continue
+        if a.startswith(("--out=", "--model=")):
+            continue
+        shown.append(a)
+    command = " ".join(["python scripts/make_templates.py", *shown])
     ref = Landmarks.from_points(
         model.neutral.astype(np.float64)[faceexpr.SCHEME.ict_vertex],
         meta={
@@ -61,21 +92,28 @@ def main() -> None:
             "axes": "ICT: y up, z forward, +x toward the subject's left",
         },
     )
+    args.out.mkdir(parents=True, exist_ok=True)
     write_atomic(
         args.out / "reference_head.json",
-        __import__("json").dumps(ref.to_json(), indent=1).encode("utf-8"),
+        json.dumps(ref.to_json(), indent=1).encode("utf-8"),
     )
-    for name in BUILT_IN:
+    for name in args.only or BUILT_IN:
         t0 = time.perf_counter()
-        sim = simulate.simulation(model, args.subjects, args.trials, name, args.seed, weight=weight)
+        sim = simulate.simulation(
+            model, args.subjects, args.trials, name, args.seed, weight=weight, grid=grid
+        )
         tpl = build_template(sim.study, name, frame=args.frame)
         L, ang = simulate.mouth_corner_displacement(sim.template_displacement(tpl))
         tpl.source = f"faceexpr.simulate ICT cohort, {args.subjects} subjects x {args.trials} trials, seed {args.seed}"
         tpl.provenance = {
             **tpl.provenance,
             "command": command,
-            "generated": datetime.date.today().isoformat(),
             "faceexpr_version": faceexpr.__version__,
+            "statistics": (
+                "one-way random effects per element: sd_within = sqrt(MSW), sd_between = "
+                "sqrt(max(0, (MSB - MSW) / k0)), reliability ICC(1,1) with the F interval; "
+                "mm = displacement along each neutral scan's (left, up, forward) axes"
+            ),
             "ict_facekit": f"github.com/ICT-VGL/ICT-FaceKit @ {ICT_COMMIT} (FaceXModel, skin vertices 0..11247)",
             "aus": list(facs.EXPRESSIONS[name]),
             "ict_weights_at_intensity_1": {k: round(v, 6) for k, v in sim.weights.items()},
@@ -85,6 +123,7 @@ def main() -> None:
                 "mouth corners by 9.28 mm"
             ),
             "simulation": sim.params | {"model": "ict_skin_shapes.npz"},
+            "retakes": int(sim.retakes.sum()),
             "mean_head_mouth_corner_mm": round(L, 3),
             "mean_head_mouth_corner_angle_deg": round(ang, 1),
             "snapped_markers": int(sim.snapped.sum()),

@@ -217,3 +217,29 @@ def test_hidden_rigid_points_are_retaken(model):
     )  # noise-free: hidden_mm is the real error
     assert worst(loose).max() > 5.0 >= np.median(worst(sim))
     assert (sim.hidden_mm <= 5.0).mean() > 0.9
+
+
+def test_without_the_scanner_the_draws_are_the_same(model):
+    # scanner=False: the same subjects, intensities, true points and (without retakes) the same
+    # poses; the measured marker is the posed vertex plus the noise, exactly
+    with_scan = simulate.simulation(model, 3, 2, "smile", seed=11, retake_mm=1e9)
+    fast = simulate.simulation(model, 3, 2, "smile", seed=11, scanner=False)
+    np.testing.assert_array_equal(fast.intensity, with_scan.intensity)
+    np.testing.assert_array_equal(fast.trial_intensity, with_scan.trial_intensity)
+    np.testing.assert_allclose(fast.true_points, with_scan.true_points, atol=1e-9)
+    np.testing.assert_array_equal(fast.poses, with_scan.poses)
+    np.testing.assert_allclose(fast.true_subject_deltas, with_scan.true_subject_deltas, atol=1e-9)
+    clean = simulate.simulation(model, 3, 2, "smile", seed=11, scanner=False, marker_sd=0.0)
+    R, t = clean.poses[..., :3], clean.poses[..., 3]
+    posed = np.einsum("stkij,stknj->stkni", R, clean.true_points) + t[..., None, :]
+    np.testing.assert_allclose(clean.measured_points, posed, atol=1e-9)
+    # with noise: measured - posed (fast's own poses) is the drawn noise, SD marker_sd
+    R, t = fast.poses[..., :3], fast.poses[..., 3]
+    posed = np.einsum("stkij,stknj->stkni", R, fast.true_points) + t[..., None, :]
+    noise = fast.measured_points - posed
+    assert 0.4 < noise.std() < 0.6
+    assert fast.params["scanner"] is False and fast.retakes.sum() == 0 and not fast.snapped.any()
+    with pytest.raises(ValueError, match="keep_scans needs scanner=True"):
+        simulate.simulation(model, 1, 1, scanner=False, keep_scans=True)
+    with pytest.raises(TypeError, match="scanner must be a bool"):
+        simulate.simulation(model, 1, 1, scanner=1)  # type: ignore[arg-type]

@@ -362,6 +362,7 @@ def simulation(
     retake_mm: float = 5.0,
     max_retakes: int = 10,
     keep_scans: bool = False,
+    scanner: bool = True,
 ) -> Simulation:
     """Simulate the paper's experiment: ``n_subjects`` x ``n_trials`` pairs of (neutral, expressive) scans.
 
@@ -401,6 +402,13 @@ def simulation(
         measured. Without pose ranges the scan is kept as it is.
     keep_scans : bool
         Keep every rendered :class:`Scan` in ``Simulation.scans`` (1 MB each at 512 x 512).
+    scanner : bool
+        ``True`` (default): rasterise every scan and measure the markers on the range image.
+        ``False``: the measured marker is the posed vertex plus the re-placement noise, without
+        the scanner (no occlusion, no retakes) and computed on the 42 landmark vertices only:
+        about 1000 times faster, for studies of the statistics over many replicate cohorts. The
+        draws are the same: subjects, intensities, poses and noise equal those of the scanner
+        run with the same seed (up to the extra poses of retaken scans).
 
     Returns
     -------
@@ -442,6 +450,10 @@ def simulation(
     g = default_grid() if grid is None else grid
     if not isinstance(g, CylGrid):
         raise TypeError(f"grid must be a CylGrid, got {type(g).__name__}")
+    if not isinstance(scanner, bool):
+        raise TypeError(f"scanner must be a bool, got {type(scanner).__name__}")
+    if keep_scans and not scanner:
+        raise ValueError("keep_scans needs scanner=True (without the scanner there are no scans)")
     if identity_sd > 0 and len(model.identity_names) == 0:
         raise ValueError(
             "the model has no identity modes: pass identity_sd=0 or load ict_skin_shapes.npz"
@@ -456,7 +468,16 @@ def simulation(
     wr = np.array([right.get(names[i], 0.0) for i in shape_ids])
     deltas = model.expression_deltas[shape_ids].astype(np.float64)  # (K, V, 3)
     neutral0 = model.neutral.astype(np.float64)
-    capped = CappedSkin(model.triangles, neutral0)
+    identity_deltas = model.identity_deltas
+    capped = CappedSkin(model.triangles, neutral0) if scanner else None
+    mean_head = neutral0[vidx].copy()
+    if not scanner:
+        # without the scanner only the marker vertices matter: work on those 42 rows
+        deltas = deltas[:, vidx]
+        neutral0 = mean_head.copy()
+        if identity_sd > 0:
+            identity_deltas = identity_deltas[:, vidx]
+        vidx = np.arange(len(SCHEME))
 
     intensity = np.empty(S)
     asym = np.empty(S)
@@ -473,7 +494,7 @@ def simulation(
         rs = np.random.default_rng([seed, s])
         wid = rs.standard_normal(len(model.identity_names)) * identity_sd
         head = (
-            neutral0 + np.tensordot(wid, model.identity_deltas, axes=1)
+            neutral0 + np.tensordot(wid, identity_deltas, axes=1)
             if identity_sd > 0
             else neutral0
         )
@@ -485,7 +506,9 @@ def simulation(
             e = trial_k[s, t] * ((1 + asym[s] / 2) * wl + (1 - asym[s] / 2) * wr)
             face = head + np.tensordot(e, deltas, axes=1)
             for k, verts in enumerate((head, face)):
-                pivot = head[_EARLOBES].mean(axis=0)  # the neck turns the head about the ears
+                # the neck turns the head about the ears (the earlobe attachments; until issue 14 this
+                # indexed the mesh with scheme indices and turned it about two upper-lip vertices)
+                pivot = head[vidx[_EARLOBES]].mean(axis=0)
                 where = f"subject {s} trial {t} {'neutral' if k == 0 else expression}"
                 best: tuple[float, int, Any] | None = None
                 for attempt in range(max_retakes + 1):
@@ -494,6 +517,10 @@ def simulation(
                     shift = rt.uniform(-1, 1, 3) * ranges[3]
                     posed = (verts - pivot) @ R.T + pivot + shift
                     noise = rt.normal(0.0, marker_sd, (len(SCHEME), 3)) if marker_sd > 0 else 0.0
+                    if capped is None:  # scanner=False: the marker is where it was placed
+                        p, snap, mesh_scan = posed[vidx] + noise, np.zeros(len(SCHEME), bool), None
+                        best = (0.0, attempt, (R, shift, p, snap, mesh_scan))
+                        break
                     mesh_scan = scan_from_mesh(capped.mesh(posed), g, axis=axis)
                     p, snap = measure_markers(mesh_scan, posed[vidx] + noise, axis, where=where)
                     # a rigid (frame-defining) point the scanner cannot see (an outer surface in front of
@@ -514,7 +541,7 @@ def simulation(
                 poses[s, t, k] = np.concatenate([R, (shift + pivot - R @ pivot)[:, None]], axis=1)
                 label = "neutral" if k == 0 else expression
                 st.add(s, t, label, p)
-                if scans is not None:
+                if scans is not None and mesh_scan is not None:
                     scans.append((str(s), str(t), label, mesh_scan))
 
     disp = (true_pts[:, :, 1] - true_pts[:, :, 0]).mean(axis=1)
@@ -540,6 +567,7 @@ def simulation(
         "grid": list(g.as_tuple()),
         "axis": list(axis),
         "model": model.source,
+        "scanner": scanner,
     }
     return Simulation(
         study=st,
@@ -554,7 +582,7 @@ def simulation(
         true_displacement=disp,
         true_subject_deltas=true_sd,
         true_delta=true_sd.mean(axis=0),
-        mean_head=neutral0[vidx].copy(),
+        mean_head=mean_head,
         params=params,
         snapped=snapped,
         retakes=retakes,
