@@ -252,18 +252,44 @@ def test_plot_draws_figure3(rng):
     mpl = pytest.importorskip("matplotlib")
     mpl.use("Agg")
     import matplotlib.pyplot as plt
+    from faceexpr.figure3 import point_order
 
     st, _ = make_study(rng, n_subjects=3, n_trials=2)
     tpl = build_template(st, "smile")
+    order, regions = point_order()
+    assert sorted(order.tolist()) == list(range(42))
+    assert [r[0] for r in regions] == ["ears, eyes, brows", "nose", "cheek muscles", "mouth, chin"]
+    assert regions[-1][2] == 41 and all(a[2] + 1 == b[1] for a, b in zip(regions, regions[1:]))
     fig = tpl.plot()
     axes = fig.axes
     assert len(axes) == 3
-    # per axis: 3 thin subject lines + the thick standard (+ the zero line)
+    # per axis: 3 thin subject lines, the thick standard, the points whose CI excludes 0, zero line
     lines = axes[1].get_lines()
-    np.testing.assert_allclose(lines[3].get_ydata(), tpl.delta[:, 1])
+    np.testing.assert_allclose(lines[3].get_ydata(), tpl.delta[order, 1])
+    np.testing.assert_allclose(lines[0].get_ydata(), tpl.subject_deltas[0, order, 1])
     assert lines[3].get_linewidth() > lines[0].get_linewidth()
     assert axes[2].get_ylabel() == "change of c"
+    labels = [t.get_text() for t in axes[2].get_xticklabels()]
+    assert labels[:2] == ["obi_R", "obi_L"] and len(labels) == 42
     plt.close(fig)
+    fig = tpl.plot(units="mm")
+    assert [a.get_ylabel() for a in fig.axes] == ["outward (mm)", "up (mm)", "forward (mm)"]
+    np.testing.assert_allclose(fig.axes[1].get_lines()[3].get_ydata(), tpl.mm.delta[order, 1])
+    flip = np.where(np.array(SCHEME.sides) == "R", -1.0, 1.0)
+    np.testing.assert_allclose(
+        fig.axes[0].get_lines()[3].get_ydata(), (flip * tpl.mm.delta[:, 0])[order]
+    )
+    plt.close(fig)
+    old = dataclasses.replace(tpl, mm=None)  # a format-1 template: mapped on the reference head
+    fig = old.plot(units="mm", subjects=False)
+    np.testing.assert_allclose(
+        fig.axes[1].get_lines()[0].get_ydata(), old.anatomical_delta()[order, 1]
+    )
+    plt.close(fig)
+    with pytest.raises(ValueError, match="units must be 'mm' or 'abc'"):
+        tpl.plot(units="px")
+    with pytest.raises(ValueError, match="ax must hold 3 axes"):
+        tpl.plot(ax=[None])
 
 
 def good_points(rng):
