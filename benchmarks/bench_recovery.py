@@ -78,7 +78,9 @@ def truth(model, n_subjects: int) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def replicate(model, frame_truth, reps: int, scanner: bool, S: int, T: int) -> dict[str, dict[str, float]]:
+def replicate(
+    model, frame_truth, reps: int, scanner: bool, S: int, T: int
+) -> dict[str, dict[str, float]]:
     acc: dict[str, dict[str, list[float]]] = {f: {} for f in FRAMES}
     for r in range(reps):
         sim = simulate.simulation(model, S, T, "smile", SEED0[scanner] + r, scanner=scanner)
@@ -91,7 +93,9 @@ def replicate(model, frame_truth, reps: int, scanner: bool, S: int, T: int) -> d
             a.setdefault("err_mean", []).append(err.mean())
             a.setdefault("err_max", []).append(err.max())
             lo, hi = m.ci95[MARK, :, 0], m.ci95[MARK, :, 1]
-            a.setdefault("cov_mean", []).append(np.mean((lo <= tr["mu"][MARK]) & (tr["mu"][MARK] <= hi)))
+            a.setdefault("cov_mean", []).append(
+                np.mean((lo <= tr["mu"][MARK]) & (tr["mu"][MARK] <= hi))
+            )
             lo, hi = tp.ci95[MARK, :, 0], tp.ci95[MARK, :, 1]
             mu = tr["mu_abc"][MARK]
             a.setdefault("cov_abc", []).append(np.mean((lo <= mu) & (mu <= hi)))
@@ -126,7 +130,9 @@ def replicate(model, frame_truth, reps: int, scanner: bool, S: int, T: int) -> d
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=1000, help="replicate studies without the scanner")
-    ap.add_argument("--scanner-reps", type=int, default=0, help="replicate studies with the scanner")
+    ap.add_argument(
+        "--scanner-reps", type=int, default=0, help="replicate studies with the scanner"
+    )
     ap.add_argument("--truth", type=int, default=4000, help="subjects of the truth cohort")
     ap.add_argument("--subjects", type=int, default=5)
     ap.add_argument("--trials", type=int, default=5)

@@ -39,7 +39,9 @@ def test_anatomical_frame_is_orthonormal_rigid_and_size_invariant(rng, side, nor
     moved = np.einsum("sij,nj->sni", R, p) + t[:, None]
     f = frame_of(moved, side, scale_normalised=normalised)
     E = f.anatomical
-    np.testing.assert_allclose(np.einsum("sji,sjk->sik", E, E), np.broadcast_to(np.eye(3), E.shape), atol=1e-12)
+    np.testing.assert_allclose(
+        np.einsum("sji,sjk->sik", E, E), np.broadcast_to(np.eye(3), E.shape), atol=1e-12
+    )
     np.testing.assert_allclose(np.linalg.det(E), 1.0, atol=1e-12)
     E0 = frame_of(p, side, scale_normalised=normalised).anatomical
     np.testing.assert_allclose(E, R @ E0, atol=1e-12)
@@ -74,7 +76,10 @@ def test_left_handed_basis_is_refused():
         HeadFrame(f.origin, f.A, f.B, -f.C)
     with pytest.raises(ValueError, match=r"not right-handed \(frame \(1,\)\)"):
         HeadFrame(
-            np.stack([f.origin] * 2), np.stack([f.A] * 2), np.stack([f.B] * 2), np.stack([f.C, -f.C])
+            np.stack([f.origin] * 2),
+            np.stack([f.A] * 2),
+            np.stack([f.B] * 2),
+            np.stack([f.C, -f.C]),
         )
     with pytest.raises(ValueError, match="side must be 'R' or 'L'"):
         HeadFrame(f.origin, f.A, f.B, f.C, side="M")

@@ -15,7 +15,9 @@ SHIPPED = ROOT / "python" / "faceexpr" / "templates"
 
 
 def script():
-    spec = importlib.util.spec_from_file_location("make_templates", ROOT / "scripts" / "make_templates.py")
+    spec = importlib.util.spec_from_file_location(
+        "make_templates", ROOT / "scripts" / "make_templates.py"
+    )
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -18,7 +18,9 @@ from faceexpr.statistics import (
 
 
 @pytest.mark.parametrize("p", [0.025, 0.5, 0.95, 0.975, 0.999])
-@pytest.mark.parametrize("d1, d2", [(1, 1), (1, 4), (3, 12), (4, 95), (19, 80), (80, 19), (2.5, 7.5)])
+@pytest.mark.parametrize(
+    "d1, d2", [(1, 1), (1, 4), (3, 12), (4, 95), (19, 80), (80, 19), (2.5, 7.5)]
+)
 def test_f_quantile_against_scipy(p, d1, d2):
     stats = pytest.importorskip("scipy.stats")
     assert f_quantile(p, d1, d2) == pytest.approx(stats.f.ppf(p, d1, d2), rel=1e-9)
@@ -93,7 +95,9 @@ def test_balanced_components_against_statsmodels_mixedlm(rng):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             fit = sm.MixedLM(y, np.ones((y.size, 1)), groups=groups).fit(reml=True)
-        assert float(np.asarray(fit.cov_re)[0, 0]) > 0  # REML = ANOVA only inside the parameter space
+        assert (
+            float(np.asarray(fit.cov_re)[0, 0]) > 0
+        )  # REML = ANOVA only inside the parameter space
         assert c.sd_between[e] ** 2 == pytest.approx(float(np.asarray(fit.cov_re)[0, 0]), rel=1e-4)
         assert c.sd_within[e] ** 2 == pytest.approx(float(fit.scale), rel=1e-4)
         assert c.delta[e] == pytest.approx(float(fit.fe_params[0]), rel=1e-6)

@@ -74,7 +74,9 @@ def test_reference_points_missing(rng):
     # an anatomical head: the handedness check falls back on the left reference set
     st, _ = make_study(rng, n_subjects=2, n_trials=2, noise=0.0, base=reference_head().points())
     part = drop(st, {("s1", "1", "neutral"): [SCHEME.index("en_R")]})
-    with pytest.raises(ValueError, match=r"subject 's1' trial '1' 'neutral': reference point en_R is missing"):
+    with pytest.raises(
+        ValueError, match=r"subject 's1' trial '1' 'neutral': reference point en_R is missing"
+    ):
         build_template(part, "smile")
     # the Kabsch frame does without it (5 other rigid points); a missing nasion works as well.
     # Without noise the rigid points fit exactly, so the template is the full study's.
@@ -85,7 +87,9 @@ def test_reference_points_missing(rng):
     np.testing.assert_allclose(kab.delta, ref.delta, atol=1e-9)
     # every rigid point must appear in some scan of each subject
     holes = {("s0", t, e): [IN] for t in ("0", "1") for e in ("neutral", "smile")}
-    with pytest.raises(ValueError, match="subject 's0': no scan of the subject has all the rigid points"):
+    with pytest.raises(
+        ValueError, match="subject 's0': no scan of the subject has all the rigid points"
+    ):
         build_template(drop(st, holes), "smile", frame="kabsch")
 
 
@@ -118,8 +122,14 @@ def test_mm_statistics_are_the_displacement_in_each_neutral_frame(rng):
     ok = np.isfinite(tpl.consistency)
     assert np.all((tpl.consistency[ok] >= 0) & (tpl.consistency[ok] <= 1 + 1e-12))
     assert tpl.head_size_mm == pytest.approx(
-        np.mean([HeadFrame.from_points(p[0], p[2], p[19]).size for p in
-                 (st.points(s, t, "neutral") for s in st.subjects for t in st.trials(s, "neutral"))]),
+        np.mean(
+            [
+                HeadFrame.from_points(p[0], p[2], p[19]).size
+                for p in (
+                    st.points(s, t, "neutral") for s in st.subjects for t in st.trials(s, "neutral")
+                )
+            ]
+        ),
         rel=1e-12,
     )
 
@@ -135,8 +145,19 @@ def test_json_format_2_roundtrip_and_format_1_still_loads(rng):
     np.testing.assert_array_equal(back.mm.ci95, tpl.mm.ci95)
     assert back.head_size_mm == tpl.head_size_mm
     # a format-1 file: sd_between was the SD of the subject means, the newer keys absent
-    v1 = {k: v for k, v in obj.items() if k not in ("mm", "sd_subject_means", "reliability_ci95",
-                                                      "counts", "consistency", "head_size_mm")}
+    v1 = {
+        k: v
+        for k, v in obj.items()
+        if k
+        not in (
+            "mm",
+            "sd_subject_means",
+            "reliability_ci95",
+            "counts",
+            "consistency",
+            "head_size_mm",
+        )
+    }
     v1["version"] = 1
     v1["sd_between"] = obj["sd_subject_means"]
     old = ExpressionTemplate.from_json(v1)

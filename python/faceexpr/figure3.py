@@ -82,8 +82,9 @@ def plot_template(
     ----------
     tpl : ExpressionTemplate
     units : {"abc", "mm"}
-        ``"abc"`` (default): the paper's parameters; ``"mm"``: displacement along (left, up, forward) (the template's ``mm`` statistics, or,
-        without them, its change mapped on the reference head).
+        ``"abc"`` (default): the paper's parameters; ``"mm"``: displacement along (outward, up,
+        forward) (the template's ``mm`` statistics, or, without them, its change mapped on the
+        reference head).
     ax : sequence of 3 matplotlib Axes, optional
         Where to draw (default a new figure of 3 stacked panels).
     title : str, optional
@@ -152,32 +153,57 @@ def plot_template(
         axk.plot(x, delta[order, k], lw=2.2, color="C0", marker="o", ms=3.5, zorder=3)
         # points whose interval includes 0: hollow (not shown to move)
         ns = ~((ci[order, k, 0] > 0) | (ci[order, k, 1] < 0)) & np.isfinite(ci[order, k, 0])
-        axk.plot(x[ns], delta[order, k][ns], ls="", marker="o", ms=5, mfc="white", mec="C0",
-                 zorder=4)
+        axk.plot(
+            x[ns], delta[order, k][ns], ls="", marker="o", ms=5, mfc="white", mec="C0", zorder=4
+        )
         axk.axhline(0.0, color="k", lw=0.6, zorder=1)
         axk.set_ylabel(labels[k])
         axk.grid(axis="y", color="0.85", lw=0.5)
         axk.set_xlim(-0.7, len(order) - 0.3)
     for name, lo, hi in regions:
-        axes[0].text((lo + hi) / 2, 0.97, name, transform=axes[0].get_xaxis_transform(),
-                     ha="center", va="top", fontsize=8, color="0.35")
+        axes[0].text(
+            (lo + hi) / 2,
+            0.97,
+            name,
+            transform=axes[0].get_xaxis_transform(),
+            ha="center",
+            va="top",
+            fontsize=8,
+            color="0.35",
+        )
     axes[-1].set_xticks(x)
     axes[-1].set_xticklabels([SCHEME.codes[i] for i in order], rotation=90, fontsize=8)
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
     handles = [
-        Line2D([], [], color="C0", lw=2.2, marker="o", ms=3.5,
-               label=f"{tpl.center} of {len(tpl.subjects)} subjects"),
+        Line2D(
+            [],
+            [],
+            color="C0",
+            lw=2.2,
+            marker="o",
+            ms=3.5,
+            label=f"{tpl.center} of {len(tpl.subjects)} subjects",
+        ),
         Patch(color="C0", alpha=0.25, label="95 % interval"),
         Line2D([], [], ls="", marker="o", mfc="white", mec="C0", label="interval includes 0"),
     ]
     if subjects and subj.shape[0]:
         handles.insert(1, Line2D([], [], color="0.6", lw=0.6, label="one subject"))
-    axes[0].legend(handles=handles, loc="upper left", fontsize=8, ncol=len(handles),
-                   bbox_to_anchor=(0.0, 1.16), frameon=False)
-    what = "displacement along the head's anatomical axes" if units == "mm" else (
-        "change of the head-frame parameters")
+    axes[0].legend(
+        handles=handles,
+        loc="upper left",
+        fontsize=8,
+        ncol=len(handles),
+        bbox_to_anchor=(0.0, 1.16),
+        frameon=False,
+    )
+    what = (
+        "displacement along the head's anatomical axes"
+        if units == "mm"
+        else ("change of the head-frame parameters")
+    )
     fig.suptitle(title or f"{tpl.expression}: {what} ({tpl.frame} frame)", y=0.995)
     fig.tight_layout()
     return fig

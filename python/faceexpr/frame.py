@@ -336,7 +336,7 @@ class HeadFrame:
                 f"reference has shape {Q.shape}, points {P.shape}: the K rigid points must match"
             )
         # missing rigid points (NaN rows, a partial scan) take no part in the fit
-        present = ~np.isnan(P).any(axis=-1)
+        present = np.asarray(~np.isnan(P).any(axis=-1))
         if np.any(present.sum(axis=-1) < 3):
             k = np.argwhere(np.atleast_1d(present.sum(axis=-1)) < 3)[0]
             raise ValueError(
@@ -471,17 +471,17 @@ def handedness(points: object) -> np.ndarray:
     p = np.asarray(points, dtype=np.float64)
     if p.shape[-2:] != (len(SCHEME), 3):
         raise ValueError(f"points must have shape (..., {len(SCHEME)}, 3), got {p.shape}")
-    ok = np.isfinite(p).all(axis=-1)
+    ok = np.asarray(np.isfinite(p).all(axis=-1))
     C = np.full(p.shape[:-2] + (3,), np.nan)
     for side in ("L", "R"):  # R last: it wins where both are complete
         i, j, k = SCHEME.indices(SCHEME.reference(side))
-        have = ok[..., i] & ok[..., j] & ok[..., k]
+        have = np.asarray(ok[..., i] & ok[..., j] & ok[..., k])
         Cs = np.cross(p[..., j, :] - p[..., i, :], p[..., k, :] - p[..., i, :])
         C = np.where(have[..., None], Cs, C)
     # pairs (l, r): l a left point, r its mirror partner on the right
     pair_l = np.array([i for i, s in enumerate(SCHEME.sides) if s == "L"])
     pair_r = np.array([SCHEME.mirror[i] for i in pair_l])
-    both = ok[..., pair_l] & ok[..., pair_r]
+    both = np.asarray(ok[..., pair_l] & ok[..., pair_r])
     diff = np.where(both[..., None], p[..., pair_l, :] - p[..., pair_r, :], 0.0)
     lateral = diff.sum(axis=-2)
     dot = np.einsum("...i,...i->...", C, lateral)

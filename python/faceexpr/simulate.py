@@ -494,9 +494,7 @@ def simulation(
         rs = np.random.default_rng([seed, s])
         wid = rs.standard_normal(len(model.identity_names)) * identity_sd
         head = (
-            neutral0 + np.tensordot(wid, identity_deltas, axes=1)
-            if identity_sd > 0
-            else neutral0
+            neutral0 + np.tensordot(wid, identity_deltas, axes=1) if identity_sd > 0 else neutral0
         )
         intensity[s] = float(np.clip(1.0 + intensity_sd * rs.standard_normal(), 0.2, 2.0))
         asym[s] = asymmetry_sd * rs.standard_normal()

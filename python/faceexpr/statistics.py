@@ -126,7 +126,9 @@ def _betainc(a: float, b: float, x: float) -> float:
         return 0.0
     if x >= 1.0:
         return 1.0
-    lbt = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
+    lbt = (
+        math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
+    )
     if x < (a + 1.0) / (a + b + 2.0):
         return math.exp(lbt) * _betacf(a, b, x) / a
     return 1.0 - math.exp(lbt) * _betacf(b, a, 1.0 - x) / b
@@ -271,12 +273,16 @@ def variance_components(values: object, *, level: float = 0.95) -> Components:
         m = np.where(n > 0, xs.sum(axis=1) / np.maximum(n, 1), np.nan)  # subject means
         S = (n > 0).sum(axis=0)
         N = n.sum(axis=0)
-        grand = np.where(N > 0, (np.where(n > 0, m, 0.0) * n).sum(axis=0) / np.maximum(N, 1), np.nan)
+        grand = np.where(
+            N > 0, (np.where(n > 0, m, 0.0) * n).sum(axis=0) / np.maximum(N, 1), np.nan
+        )
         ssw = (np.where(have, x - np.where(n > 0, m, 0.0)[:, None], 0.0) ** 2).sum(axis=(1, 0))
         ssb = (n * np.where(n > 0, m - grand, 0.0) ** 2).sum(axis=0)
         msb = np.where(S > 1, ssb / np.maximum(S - 1, 1), np.nan)
         msw = np.where(N > S, ssw / np.maximum(N - S, 1), np.nan)
-        k0 = np.where(S > 1, (N - (n**2).sum(axis=0) / np.maximum(N, 1)) / np.maximum(S - 1, 1), np.nan)
+        k0 = np.where(
+            S > 1, (N - (n**2).sum(axis=0) / np.maximum(N, 1)) / np.maximum(S - 1, 1), np.nan
+        )
         sd_within = np.sqrt(msw)
         sigma2_b = np.maximum(0.0, (msb - msw) / k0)
         sd_between = np.where(np.isfinite(sigma2_b), np.sqrt(sigma2_b), np.nan)
@@ -332,7 +338,7 @@ def consistency(subject_vectors: object) -> np.ndarray:
     v = np.asarray(subject_vectors, dtype=np.float64)
     if v.ndim < 2 or v.shape[-1] != 3:
         raise ValueError(f"subject_vectors must have shape (S, ..., 3), got {v.shape}")
-    have = np.isfinite(v).all(axis=-1)
+    have = np.asarray(np.isfinite(v).all(axis=-1))
     k = have.sum(axis=0)
     vz = np.where(have[..., None], v, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):

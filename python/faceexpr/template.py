@@ -438,7 +438,7 @@ class ExpressionTemplate:
                 counts,
                 self.center,
             )
-            mm = Measures(**m)
+            mm = Measures(**m)  # type: ignore[arg-type]
         return ExpressionTemplate(
             delta=abc["delta"],
             sd_within=abc["sd_within"],
@@ -468,7 +468,9 @@ class ExpressionTemplate:
             sd_between=self.sd_between * abs(k),
             ci95=np.sort(ci, axis=-1),
             subject_deltas=self.subject_deltas * k,
-            sd_subject_means=None if self.sd_subject_means is None else self.sd_subject_means * abs(k),
+            sd_subject_means=None
+            if self.sd_subject_means is None
+            else self.sd_subject_means * abs(k),
             mm=None if self.mm is None else self.mm._map(lambda a: a * k),
             provenance={**self.provenance, "scaled": k},
         )
@@ -583,7 +585,9 @@ class ExpressionTemplate:
             )
         n = len(scheme)
 
-        def arr(src: Mapping[str, Any], key: str, shape: tuple[int, ...], where: str = "") -> np.ndarray:
+        def arr(
+            src: Mapping[str, Any], key: str, shape: tuple[int, ...], where: str = ""
+        ) -> np.ndarray:
             a = np.array([np.nan if v is None else v for v in src[key]], dtype=np.float64)
             try:
                 return a.reshape(shape)
@@ -680,7 +684,9 @@ def _check_scale(scale: object) -> tuple[str, float]:
             raise ValueError(f"scale must be one of {SCALES} or a number > 0, got {scale!r}")
         return scale, 1.0
     if isinstance(scale, bool) or not isinstance(scale, (int, float, np.integer, np.floating)):
-        raise TypeError(f"scale must be one of {SCALES} or a number > 0, got {type(scale).__name__}")
+        raise TypeError(
+            f"scale must be one of {SCALES} or a number > 0, got {type(scale).__name__}"
+        )
     f = float(scale)
     if not (math.isfinite(f) and f > 0):
         raise ValueError(f"scale must be finite and > 0, got {scale!r}")
