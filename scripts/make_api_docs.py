@@ -22,6 +22,7 @@ MODULES = [
     "faceexpr.study",
     "faceexpr.template",
     "faceexpr.statistics",
+    "faceexpr.figure3",
     "faceexpr.facs",
     "faceexpr.simulate",
     "faceexpr.ict_caps",
