@@ -67,11 +67,13 @@ def truth(model, n_subjects: int) -> dict[str, dict[str, np.ndarray]]:
         w = build_template(noisy.study, "smile", frame=frame)
         sb = t.mm.subject_deltas.std(axis=0, ddof=1)
         sw = w.mm.sd_within
+        with np.errstate(invalid="ignore"):  # 0 / 0 at the frame's origin, which never moves
+            icc = sb**2 / (sb**2 + sw**2)
         out[frame] = {
             "mu": t.mm.delta,
             "sigma_b": sb,
             "sigma_w": sw,
-            "icc": sb**2 / (sb**2 + sw**2),
+            "icc": icc,
             "mu_abc": t.delta,
             "consistency": consistency(t.mm.subject_deltas),
         }
