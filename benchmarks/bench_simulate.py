@@ -229,7 +229,7 @@ def abc_table(model, keep: dict) -> list[str]:
         "| | a | b | c |",
         "|---|---|---|---|",
         f"| within-subject SD, 20 x 5 study (mean over MARK), raw | {sdw[0]:.4f} | {sdw[1]:.4f} | {sdw[2]:.2e} |",
-        f"| between-subject SD, raw | {sdb[0]:.4f} | {sdb[1]:.4f} | {sdb[2]:.2e} |",
+        f"| between-subject SD (the variance component; the SD of the subject means before issue 14), raw | {sdb[0]:.4f} | {sdb[1]:.4f} | {sdb[2]:.2e} |",
         f"| within-subject SD times the basis length, mm | {sdw[0] * la:.2f} | {sdw[1] * lb:.2f} | {sdw[2] * lc:.2f} |",
         f"| SD from 0.5 mm on the 3 reference points only (Monte Carlo, no scanner) | {out['reference points only'][0]:.4f} | "
         f"{out['reference points only'][1]:.4f} | {out['reference points only'][2]:.2e} |",
