@@ -170,7 +170,13 @@ def _cmd_apply(args: argparse.Namespace) -> int:
 
     scan, lm = _scan_and_landmarks(args)
     out = apply_expression(
-        scan, lm, _load_template(args.template), args.intensity, left=args.left, right=args.right
+        scan,
+        lm,
+        _load_template(args.template),
+        args.intensity,
+        left=args.left,
+        right=args.right,
+        method=args.method,
     )
     print(f"wrote {write_scan(out, args.out)}")
     return 0
@@ -198,7 +204,14 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     cam = fit_camera(scan.to_mesh(), azimuth=args.azimuth, size=(args.size, args.size))
     images = []
     frames = animate(
-        scan, lm, tpl, frames=args.frames, curve=args.curve, left=args.left, right=args.right
+        scan,
+        lm,
+        tpl,
+        frames=args.frames,
+        curve=args.curve,
+        left=args.left,
+        right=args.right,
+        method=args.method,
     )
     for s in tqdm(frames, total=args.frames, desc="animate", unit="frame", disable=args.quiet):
         images.append(render_mesh(s.to_mesh(), camera=cam, size=(args.size, args.size)))
@@ -332,6 +345,12 @@ def _parser() -> argparse.ArgumentParser:
         )
         s.add_argument("--left", type=float, default=None, help="intensity of the left side")
         s.add_argument("--right", type=float, default=None, help="intensity of the right side")
+        s.add_argument(
+            "--method",
+            default="surface",
+            choices=["surface", "paper"],
+            help="surface: the 3-D feature-line method (default); paper: the 1995 2-D morph",
+        )
 
     s = sub.add_parser("apply", help="put an expression template on a neutral scan")
     expression_args(s)
