@@ -139,7 +139,11 @@ def test_bad_exr_files(tmp_path: Path, rng: np.random.Generator) -> None:
     p.write_bytes(bytes(hostile))
     with pytest.raises(FormatError) as ei:
         read_scan(p)
-    assert str(p) in str(ei.value) and "200001 x 200001 exceeds" in str(ei.value)
+    assert (
+        str(p) in str(ei.value)
+        and "200001 x 200001 decodes to" in str(ei.value)
+        and "max_samples" in str(ei.value)
+    )
 
 
 def test_write_rejects_wrong_inputs(tmp_path: Path) -> None:

@@ -7,6 +7,9 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+#: the decoded-size budget of every reader (docs/spec/decoded-size.md) and its hard cap
+DEFAULT_MAX_SAMPLES: int
+MAX_SAMPLES: int
 
 _Grid = tuple[int, int, float, float, float, float]  # CylGrid.as_tuple()
 
@@ -15,19 +18,23 @@ class FormatError(ValueError): ...
 # --- formats ---
 
 def echo_read(
-    path: str | PathLike[str],
+    path: str | PathLike[str], *, max_samples: int | None = None
 ) -> tuple[dict[str, Any], npt.NDArray[np.float32], _Grid]: ...
-def echo_read_raw(path: str | PathLike[str]) -> tuple[dict[str, Any], npt.NDArray[np.int16]]: ...
+def echo_read_raw(
+    path: str | PathLike[str], *, max_samples: int | None = None
+) -> tuple[dict[str, Any], npt.NDArray[np.int16]]: ...
 def echo_encode(
     header: list[tuple[str, str]] | None,
     range: npt.NDArray[np.float32],
     grid: _Grid,
     color: bool = False,
 ) -> tuple[bytes, list[tuple[str, str]]]: ...
-def sgi_read(path: str | PathLike[str]) -> npt.NDArray[np.uint8]: ...
+def sgi_read(
+    path: str | PathLike[str], *, max_samples: int | None = None
+) -> npt.NDArray[np.uint8]: ...
 def sgi_encode(image: npt.NDArray[np.uint8], name: str | None = None) -> bytes: ...
 def exr_read(
-    path: str | PathLike[str],
+    path: str | PathLike[str], *, max_samples: int | None = None
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, _Grid, list[tuple[str, str]]]: ...
 def exr_encode(
     range: npt.NDArray[np.float32],

@@ -119,27 +119,36 @@ class Scan:
     meta: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.grid, CylGrid):
-            raise TypeError(f"grid must be a CylGrid, got {type(self.grid).__name__}")
-        r = np.asarray(self.range)
-        if r.dtype.kind != "f":
-            raise TypeError(f"range must be a float array (float32), got dtype {r.dtype}")
-        if r.shape != self.grid.shape:
-            raise ValueError(
-                f"range has shape {r.shape}, grid needs {self.grid.shape} (n_height, n_theta)"
-            )
-        self.range = np.ascontiguousarray(r, dtype=np.float32)
-        if self.texture is not None:
-            t = np.asarray(self.texture)
-            if t.dtype != np.uint8:
-                raise TypeError(f"texture must be uint8, got dtype {t.dtype}")
-            if t.shape != self.grid.shape + (3,):
+        grid = _check_grid(self.grid)
+        object.__setattr__(self, "range", _check_range(self.range, grid))
+        object.__setattr__(self, "texture", _check_texture(self.texture, grid))
+        object.__setattr__(self, "meta", _check_meta(self.meta))
+        object.__setattr__(self, "_checked", True)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        # Assignment is checked like construction, so ``scan.range = bad`` fails at once with
+        # the same message instead of deep inside a kernel later. The grid and the range must
+        # agree: change both at once with ``Scan(new_range, new_grid, ...)`` or
+        # ``dataclasses.replace``.
+        if not self.__dict__.get("_checked", False):
+            object.__setattr__(self, name, value)  # the generated __init__; __post_init__ checks
+            return
+        if name == "range":
+            value = _check_range(value, self.grid)
+        elif name == "grid":
+            value = _check_grid(value)
+            if value.shape != self.grid.shape:
                 raise ValueError(
-                    f"texture has shape {t.shape}, grid needs {self.grid.shape + (3,)}"
+                    f"Scan.grid: the new grid has shape {value.shape}, the range {self.range.shape}; "
+                    "make a new Scan (or dataclasses.replace) to change both"
                 )
-            self.texture = np.ascontiguousarray(t)
-        if not isinstance(self.meta, dict):
-            raise TypeError(f"meta must be a dict, got {type(self.meta).__name__}")
+        elif name == "texture":
+            value = _check_texture(value, self.grid)
+        elif name == "meta":
+            value = _check_meta(value)
+        else:
+            raise AttributeError(f"Scan has no attribute {name!r} (range, grid, texture, meta)")
+        object.__setattr__(self, name, value)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -316,6 +325,42 @@ class Scan:
             f"Scan({self.grid.n_height} x {self.grid.n_theta}, dtheta={self.grid.dtheta:.6g} rad, "
             f"dy={self.grid.dy:.6g} mm, {tex}, void {100 * self.void_fraction:.1f} %)"
         )
+
+
+def _check_grid(grid: Any) -> CylGrid:
+    if not isinstance(grid, CylGrid):
+        raise TypeError(f"Scan.grid must be a CylGrid, got {type(grid).__name__}")
+    return grid
+
+
+def _check_range(value: Any, grid: CylGrid) -> np.ndarray:
+    from ._validate import as_array
+
+    r = np.asarray(value)
+    if r.dtype.kind != "f":
+        raise TypeError(f"Scan.range must be a float array (float32), got dtype {r.dtype}")
+    if r.shape != grid.shape:
+        raise ValueError(
+            f"Scan.range has shape {r.shape}, grid needs {grid.shape} (n_height, n_theta)"
+        )
+    return as_array("Scan.range", r, np.float32, kinds="f")
+
+
+def _check_texture(value: Any, grid: CylGrid) -> np.ndarray | None:
+    if value is None:
+        return None
+    t = np.asarray(value)
+    if t.dtype != np.uint8:
+        raise TypeError(f"Scan.texture must be uint8, got dtype {t.dtype}")
+    if t.shape != grid.shape + (3,):
+        raise ValueError(f"Scan.texture has shape {t.shape}, grid needs {grid.shape + (3,)}")
+    return np.ascontiguousarray(t)
+
+
+def _check_meta(value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise TypeError(f"Scan.meta must be a dict, got {type(value).__name__}")
+    return value
 
 
 def _cols_rows(cols: Any, rows: Any) -> tuple[np.ndarray, np.ndarray]:

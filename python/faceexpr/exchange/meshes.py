@@ -31,8 +31,10 @@ from typing import Any
 
 import numpy as np
 
+from .. import _validate as check
 from .._atomic import write_atomic, write_many_atomic
 from ..scan import Mesh
+from .limits import budget, check_mesh_file
 from .units import MM_TO_M
 
 __all__ = [
@@ -220,9 +222,8 @@ def write_mesh(mesh: Mesh, path: str | os.PathLike[str]) -> Path:
     OSError
         The folder does not exist or is not writable (no partial file is left).
     """
-    if not isinstance(mesh, Mesh):
-        raise TypeError(f"mesh must be a faceexpr.Mesh, got {type(mesh).__name__}")
-    p = Path(path)
+    check.instance("mesh", mesh, Mesh)
+    p = check.path("path", path)
     ext = p.suffix.lower()
     if ext not in (".ply", ".obj", ".glb"):
         raise ValueError(f"path: unknown mesh extension {p.suffix!r} (use .ply, .obj or .glb)")
@@ -291,7 +292,7 @@ def _head(p: Path, n: int = 4096) -> bytes:
         return f.read(n)
 
 
-def read_mesh(path: str | os.PathLike[str]) -> Mesh:
+def read_mesh(path: str | os.PathLike[str], *, max_samples: int | None = None) -> Mesh:
     """Read a mesh file (PLY, OBJ, GLB/glTF, and whatever else trimesh reads) into a :class:`Mesh`.
 
     All geometry of a scene is concatenated with its transforms applied. Vertices are kept as in
@@ -301,6 +302,9 @@ def read_mesh(path: str | os.PathLike[str]) -> Mesh:
     Parameters
     ----------
     path : str or path-like
+    max_samples : int, optional
+        The most vertices, faces (per PLY element or GLB accessor) the file may claim, checked
+        from its header before trimesh reads it (default 2**26, docs/spec/decoded-size.md).
 
     Returns
     -------
@@ -314,15 +318,18 @@ def read_mesh(path: str | os.PathLike[str]) -> Mesh:
     FileNotFoundError
         No such file.
     faceexpr.FormatError
-        trimesh cannot make a triangle mesh of the file.
+        trimesh cannot make a triangle mesh of the file, or its header claims more than
+        ``max_samples`` elements or more data than the file holds.
     """
     import trimesh
 
     from .._core import FormatError
 
-    p = Path(path)
+    p = check.path("path", path)
+    limit = budget(max_samples)
     if not p.is_file():
         raise FileNotFoundError(2, "no such mesh file", str(p))
+    check_mesh_file(p, limit)
     try:
         tm = trimesh.load(p, force="mesh", process=False)
     except Exception as e:  # trimesh raises many types for bad files
@@ -392,7 +399,7 @@ def write_mesh_sequence(
     """
     if fmt not in ("ply", "obj", "glb"):
         raise ValueError(f"fmt must be 'ply', 'obj' or 'glb', got {fmt!r}")
-    folder = Path(os.fspath(folder))
+    folder = check.path("folder", folder)
     if not folder.is_dir():
         raise FileNotFoundError(2, "output folder does not exist", str(folder))
     paths = []
@@ -428,7 +435,7 @@ def read_obj_arrays(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarra
     ValueError
         A face with other than 3 or 4 corners (the message names file and line).
     """
-    p = Path(path)
+    p = check.path("path", path)
     verts: list[list[float]] = []
     faces: list[list[int]] = []
     with open(p, encoding="utf-8", errors="replace") as f:
@@ -462,7 +469,7 @@ def read_obj_vertices(path: str | os.PathLike[str]) -> np.ndarray:
     ValueError
         A vertex line with other than 3 coordinates, or one that is not numbers (names the file).
     """
-    p = Path(path)
+    p = check.path("path", path)
     with open(p, encoding="utf-8", errors="replace") as f:
         rows = [line[2:] for line in f if line.startswith("v ")]
     try:

@@ -54,9 +54,11 @@ from typing import Any, Union
 import numpy as np
 
 from .. import _core
+from .. import _validate as check
 from .._atomic import write_many_atomic
 from .._core import FormatError
 from ..scan import CylGrid, Scan
+from .limits import budget, check_image
 
 __all__ = [
     "ECHO_EXTENSIONS",
@@ -105,7 +107,7 @@ def detect_format(path: PathLike) -> str:
     faceexpr.FormatError
         Too short, or not a known scan format (the message names the file and the bytes).
     """
-    p = Path(path)
+    p = check.path("path", path)
     with open(p, "rb") as f:
         head = f.read(8)
     if head[:4] == _EXR_MAGIC:
@@ -186,7 +188,9 @@ def _check_texture_shape(img: np.ndarray, want: tuple[int, int], tpath: Path, wh
 # scans
 
 
-def read_scan(path: PathLike, *, texture: PathLike | None = None) -> Scan:
+def read_scan(
+    path: PathLike, *, texture: PathLike | None = None, max_samples: int | None = None
+) -> Scan:
     """Read a scan, detecting the format by content.
 
     Parameters
@@ -199,6 +203,11 @@ def read_scan(path: PathLike, *, texture: PathLike | None = None) -> Scan:
         companion. For an Echo file it must be in Echo orientation, ``NLG`` rows by ``NLT``
         columns, pixel (row r, column c) = sample (lg = NLG-1-r, lt = c), as the ``.color`` file
         and VTK's ``fran_cut.ppm`` are; for other formats it must be on the scan grid.
+    max_samples : int, optional
+        The decoded-size budget: the most grid samples (and texture pixels) the reader will
+        decode, checked from the headers before anything is allocated. Default
+        ``faceexpr.exchange.limits.DEFAULT_MAX_SAMPLES`` (2**26); at most ``MAX_SAMPLES``
+        (2**28). See docs/spec/decoded-size.md.
 
     Returns
     -------
@@ -214,9 +223,13 @@ def read_scan(path: PathLike, *, texture: PathLike | None = None) -> Scan:
     FileNotFoundError, OSError
         A file cannot be read.
     faceexpr.FormatError
-        The content breaks its format; the message names the file and the key or byte offset.
+        The content breaks its format, or decodes to more than ``max_samples``; the message
+        names the file and the key or byte offset.
     ValueError
-        The texture does not match the grid (the message names both shapes).
+        The texture does not match the grid (the message names both shapes), or
+        ``max_samples`` is out of range.
+    TypeError
+        ``path``, ``texture`` or ``max_samples`` has the wrong type.
 
     Examples
     --------
@@ -229,12 +242,15 @@ def read_scan(path: PathLike, *, texture: PathLike | None = None) -> Scan:
     >>> s.shape, s.meta["format"], s.meta["rshift"], bool(np.isnan(s.range[0, 0]))
     ((32, 64), 'echo', 2, True)
     """
-    p = Path(path)
+    p = check.path("path", path)
+    if texture is not None:
+        texture = check.path("texture", texture)
+    limit = budget(max_samples)
     fmt = detect_format(p)
     if fmt == "png":
-        return _read_range_png(p, texture)
+        return _read_range_png(p, texture, limit)
     if fmt == "exr":
-        rng, tex, g, pairs = _core.exr_read(str(p))
+        rng, tex, g, pairs = _core.exr_read(str(p), max_samples=limit)
         grid = CylGrid(*g)
         meta: dict[str, Any] = {
             "format": "exr",
@@ -249,20 +265,20 @@ def read_scan(path: PathLike, *, texture: PathLike | None = None) -> Scan:
         if header:
             meta["header"] = header
         if texture is not None:
-            img = read_texture(texture)
+            img = read_texture(texture, max_samples=limit)
             _check_texture_shape(img, grid.shape, Path(texture), f"the scan grid of {p}")
             tex = img
             meta["texture_source"] = str(texture)
         return Scan(rng, grid, tex, meta)
 
-    info, rng, g = _core.echo_read(str(p))
+    info, rng, g = _core.echo_read(str(p), max_samples=limit)
     grid = CylGrid(*g)
     meta = _echo_meta(info, p)
     righthand = "THETA_RIGHTHAND" in meta["header"]
     tpath = Path(texture) if texture is not None else Path(str(p) + ".color")
     tex = None
     if texture is not None or tpath.is_file():
-        img = read_texture(tpath)
+        img = read_texture(tpath, max_samples=limit)
         want = (grid.n_theta, grid.n_height)
         _check_texture_shape(
             img, want, tpath, f"Echo file {p} (NLG x NLT, Echo texture orientation)"
@@ -319,9 +335,8 @@ def write_scan(scan: Scan, path: PathLike) -> Path:
     OSError
         The file cannot be written (no partial file is left).
     """
-    if not isinstance(scan, Scan):
-        raise TypeError(f"scan must be a faceexpr.Scan, got {type(scan).__name__}")
-    p = Path(path)
+    check.instance("scan", scan, Scan)
+    p = check.path("path", path)
     ext = p.suffix.lower()
     rng = np.ascontiguousarray(scan.range, dtype=np.float32)
     tex = None if scan.texture is None else np.ascontiguousarray(scan.texture, dtype=np.uint8)
@@ -401,11 +416,12 @@ def _write_range_png(scan: Scan, p: Path, rng: np.ndarray, tex: np.ndarray | Non
     write_many_atomic(items)
 
 
-def _read_range_png(p: Path, texture: PathLike | None) -> Scan:
+def _read_range_png(p: Path, texture: PathLike | None, limit: int) -> Scan:
     from PIL import Image
 
     try:
         with Image.open(p) as im:
+            check_image(p, "range PNG", im.size[0], im.size[1], limit)
             text = getattr(im, "text", {}).get(_PNG_RANGE_KEY)
             if text is None:
                 raise FormatError(
@@ -413,7 +429,9 @@ def _read_range_png(p: Path, texture: PathLike | None) -> Scan:
                 )
             if im.mode not in ("I;16", "I;16B", "I"):
                 raise FormatError(f"{p}: range PNG must be 16-bit greyscale, got mode {im.mode}")
-            v = np.asarray(im).astype(np.int64)
+            v = np.asarray(im).astype(np.int32)  # 16-bit values: int32 is exact and half of int64
+    except Image.DecompressionBombError as e:
+        raise FormatError(f"{p}: {e}") from None
     except (SyntaxError, ValueError, OSError) as e:
         if isinstance(e, (FormatError, FileNotFoundError)):
             raise
@@ -426,7 +444,9 @@ def _read_range_png(p: Path, texture: PathLike | None) -> Scan:
         raise FormatError(f"{p}: bad {_PNG_RANGE_KEY} metadata: {e}") from None
     if v.shape != grid.shape:
         raise FormatError(f"{p}: PNG is {v.shape}, its {_PNG_RANGE_KEY} grid says {grid.shape}")
-    rng = np.where(v == 0, np.nan, ((base + v - 1) * q) / 1000.0).astype(np.float32)
+    rng = np.where(v == 0, np.nan, ((base + v.astype(np.float64) - 1) * q) / 1000.0).astype(
+        np.float32
+    )
     meta: dict[str, Any] = {"format": "png", "source": str(p), "texture_source": None}
     for k, val in (info.get("meta") or {}).items():
         meta["source_format" if k == "format" else k] = val
@@ -437,7 +457,7 @@ def _read_range_png(p: Path, texture: PathLike | None) -> Scan:
     tpath = Path(texture) if texture is not None else Path(str(p.with_suffix("")) + ".texture.png")
     tex = None
     if texture is not None or tpath.is_file():
-        tex = read_texture(tpath)
+        tex = read_texture(tpath, max_samples=limit)
         _check_texture_shape(tex, grid.shape, tpath, f"the scan grid of {p}")
         meta["texture_source"] = str(tpath)
     return Scan(rng, grid, tex, meta)
@@ -491,13 +511,16 @@ def cartesian_points(scan: Scan) -> np.ndarray:
 # textures
 
 
-def read_texture(path: PathLike) -> np.ndarray:
+def read_texture(path: PathLike, *, max_samples: int | None = None) -> np.ndarray:
     """Read an image as RGB.
 
     Parameters
     ----------
     path : str or os.PathLike
         PNG, JPEG, PPM (Pillow) or SGI (``.sgi``/``.rgb``/``.color``, detected by its magic).
+    max_samples : int, optional
+        The most pixels decoded (the header is checked first; default 2**26, see
+        docs/spec/decoded-size.md).
 
     Returns
     -------
@@ -509,13 +532,15 @@ def read_texture(path: PathLike) -> np.ndarray:
     FileNotFoundError, OSError
         The file cannot be read.
     faceexpr.FormatError
-        The file is not a readable image (names the file; SGI errors give the byte offset).
+        The file is not a readable image (names the file; SGI errors give the byte offset), or
+        it has more than ``max_samples`` pixels.
     """
-    p = Path(path)
+    p = check.path("path", path)
+    limit = budget(max_samples)
     with open(p, "rb") as f:
         head = f.read(2)
     if head == _SGI_MAGIC:
-        img = _core.sgi_read(str(p))
+        img = _core.sgi_read(str(p), max_samples=limit)
         c = img.shape[2]
         if c in (1, 2):
             img = np.repeat(img[..., :1], 3, axis=2)
@@ -526,7 +551,10 @@ def read_texture(path: PathLike) -> np.ndarray:
 
     try:
         with Image.open(p) as im:
+            check_image(p, f"{im.format} image", im.size[0], im.size[1], limit)
             return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()
+    except Image.DecompressionBombError as e:
+        raise FormatError(f"{p}: {e}") from None
     except UnidentifiedImageError as e:
         raise FormatError(f"{p}: not a readable image (PNG, JPEG, PPM or SGI): {e}") from None
     except (SyntaxError, ValueError) as e:  # Pillow's decoders raise these on corrupt data
@@ -564,7 +592,7 @@ def write_texture(image: np.ndarray, path: PathLike) -> Path:
         raise ValueError(
             f"image must have shape (h, w, 3) or (h, w), got {np.asarray(image).shape}"
         )
-    p = Path(path)
+    p = check.path("path", path)
     ext = p.suffix.lower()
     if ext in _SGI_EXTENSIONS:
         data = _core.sgi_encode(np.ascontiguousarray(img), "faceexpr")
@@ -608,11 +636,16 @@ def write_frames(scans: Iterable[Scan], folder: PathLike, *, stem: str = "frame"
     TypeError
         An item is not a :class:`Scan`.
     """
-    out = Path(os.fspath(folder))
+    out = check.path("folder", folder)
+    if not isinstance(stem, str) or not stem or "/" in stem or "\\" in stem or "\x00" in stem:
+        raise ValueError(
+            f"stem must be a non-empty file name stem without separators, got {stem!r}"
+        )
     if not out.is_dir():
         raise FileNotFoundError(2, "output folder does not exist", str(out))
     paths = []
     for i, scan in enumerate(scans):
+        check.instance(f"scans[{i}]", scan, Scan)
         p = write_scan(scan, out / f"{stem}_{i:04d}.exr")
         if scan.texture is not None:
             write_texture(scan.texture, p.with_suffix(".png"))

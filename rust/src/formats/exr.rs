@@ -9,11 +9,14 @@
 //!   (double), `faceexpr.version` (int = 1); the grid size is the data window;
 //! * any string metadata as text attributes `faceexpr.meta.<key>`.
 //!
-//! The reader checks the data window against [`MAX_SAMPLES`] from the header alone before
-//! reading any pixels.
+//! The reader checks every layer's data window and channel count against a [`Limits`] budget
+//! (docs/spec/decoded-size.md) from the headers alone, and refuses deep data, before the exr
+//! crate reads or decompresses any pixels: a ZIP or PIZ block can expand a thousandfold, so the
+//! file size bounds nothing.
 
+use super::limits::{Limits, MAX_EXR_CHANNELS};
 use crate::error::{Error, Result};
-use crate::grid::{CylGrid, MAX_SAMPLES};
+use crate::grid::CylGrid;
 use crate::scan::Scan;
 use exr::prelude::*;
 use std::path::Path;
@@ -85,31 +88,60 @@ pub fn encode_exr(scan: &Scan, meta: &[(String, String)]) -> Result<Vec<u8>> {
     Ok(buf.into_inner())
 }
 
-/// Read a faceexpr EXR scan: the scan and its `faceexpr.meta.*` string attributes (prefix
-/// removed). Errors carry the path.
+/// Read a faceexpr EXR scan within the default [`Limits`]: the scan and its `faceexpr.meta.*`
+/// string attributes (prefix removed). Errors carry the path.
 pub fn read_exr(path: impl AsRef<Path>) -> Result<(Scan, Vec<(String, String)>)> {
-    let path = path.as_ref();
-    read_exr_inner(path).map_err(|e| e.with_path(path))
+    read_exr_with(path, &Limits::default())
 }
 
-fn read_exr_inner(path: &Path) -> Result<(Scan, Vec<(String, String)>)> {
+/// [`read_exr`] with every layer limited to `limits.max_samples` samples.
+pub fn read_exr_with(path: impl AsRef<Path>, limits: &Limits) -> Result<(Scan, Vec<(String, String)>)> {
+    let path = path.as_ref();
+    read_exr_inner(path, limits).map_err(|e| e.with_path(path))
+}
+
+/// The budget over the headers alone: every layer (the crate reads the offset tables of all of
+/// them), its channel count, no deep data.
+fn check_headers(headers: &[exr::meta::header::Header], limits: &Limits) -> Result<()> {
+    if headers.is_empty() {
+        return Err(Error::format(None, "OpenEXR file has no layer"));
+    }
+    for (i, h) in headers.iter().enumerate() {
+        let (w, hh) = (h.layer_size.0, h.layer_size.1);
+        if w == 0 || hh == 0 {
+            return Err(Error::format(
+                None,
+                format!("OpenEXR layer {i} has an empty data window {w} x {hh}"),
+            ));
+        }
+        limits.check(&format!("OpenEXR layer {i} data window"), None, w as u64, hh as u64)?;
+        let nc = h.channels.list.len();
+        if nc == 0 || nc > MAX_EXR_CHANNELS {
+            return Err(Error::format(
+                None,
+                format!("OpenEXR layer {i} has {nc} channels (1..={MAX_EXR_CHANNELS} supported)"),
+            ));
+        }
+        if h.deep {
+            return Err(Error::format(
+                None,
+                format!("OpenEXR layer {i} holds deep data (not supported)"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn read_exr_inner(path: &Path, limits: &Limits) -> Result<(Scan, Vec<(String, String)>)> {
     if !path.exists() {
         // give an OSError (FileNotFoundError) rather than a format error
         std::fs::File::open(path)?;
     }
     // header first: refuse a huge data window before allocating pixels
     let meta = exr::meta::MetaData::read_from_file(path, false).map_err(exr_err)?;
-    let header = meta
-        .headers
-        .first()
-        .ok_or_else(|| Error::format(None, "OpenEXR file has no layer"))?;
+    check_headers(&meta.headers, limits)?;
+    let header = &meta.headers[0];
     let (w, h) = (header.layer_size.0, header.layer_size.1);
-    if w == 0 || h == 0 || w.checked_mul(h).map_or(true, |n| n > MAX_SAMPLES) {
-        return Err(Error::format(
-            None,
-            format!("OpenEXR data window {w} x {h} exceeds the limit of {MAX_SAMPLES} samples"),
-        ));
-    }
     // the exr crate should not panic on hostile files; if it ever does, report a format error
     let image = std::panic::catch_unwind(|| {
         read()

@@ -1,10 +1,12 @@
 //! File formats of cylindrical scans: Cyberware Echo (with its SGI colour companion) and
 //! OpenEXR. Each codec works on bytes or a path and returns typed [`crate::Error`]s naming the
 //! file and the byte offset or key; nothing here panics on hostile input or allocates more than
-//! [`crate::grid::MAX_SAMPLES`] samples because a header says so.
+//! its [`limits::Limits`] budget (default [`limits::DEFAULT_MAX_SAMPLES`] samples, hard cap
+//! [`crate::grid::MAX_SAMPLES`]) because a header says so (docs/spec/decoded-size.md).
 
 pub mod echo;
 pub mod exr;
+pub mod limits;
 pub mod sgi;
 pub mod text;
 

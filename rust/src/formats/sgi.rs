@@ -1,13 +1,16 @@
 //! SGI / IRIS image files (`.rgb`, `.sgi`, and Cyberware's `<name>.color`): 1 byte per channel,
 //! 1-4 channels, verbatim or RLE storage. Every table entry and run is bounds-checked: corrupt
 //! or short data is a Format error with the byte offset, never a panic, a hang or a big
-//! allocation (the image size is capped by [`crate::grid::MAX_SAMPLES`]).
+//! allocation: the image size from the header is checked against a [`Limits`] budget
+//! (docs/spec/decoded-size.md) before the pixels are allocated. The budget matters because RLE
+//! scanlines may share their data: a file of a few kilobytes of offset tables can claim
+//! 65535 x 65535 x 4 bytes, so the file size alone bounds nothing.
 //!
 //! Images are returned **top-down** (row 0 = top), interleaved `height x width x channels`; SGI
 //! files store scanlines bottom-up, the codec flips them.
 
+use super::limits::{zeroed, Limits};
 use crate::error::{Error, Result};
-use crate::grid::MAX_SAMPLES;
 use std::path::Path;
 
 /// SGI magic number (first two bytes, big-endian).
@@ -34,15 +37,25 @@ fn be32(b: &[u8], o: usize) -> u32 {
     u32::from_be_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])
 }
 
-/// Read an SGI file. Errors carry the path.
+/// Read an SGI file within the default [`Limits`]. Errors carry the path.
 pub fn read_sgi(path: impl AsRef<Path>) -> Result<SgiImage> {
-    let path = path.as_ref();
-    let bytes = std::fs::read(path).map_err(|e| Error::from(e).with_path(path))?;
-    decode_sgi(&bytes).map_err(|e| e.with_path(path))
+    read_sgi_with(path, &Limits::default())
 }
 
-/// Decode SGI file bytes.
+/// Read an SGI file within `limits`. Errors carry the path.
+pub fn read_sgi_with(path: impl AsRef<Path>, limits: &Limits) -> Result<SgiImage> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).map_err(|e| Error::from(e).with_path(path))?;
+    decode_sgi_with(&bytes, limits).map_err(|e| e.with_path(path))
+}
+
+/// Decode SGI file bytes within the default [`Limits`].
 pub fn decode_sgi(b: &[u8]) -> Result<SgiImage> {
+    decode_sgi_with(b, &Limits::default())
+}
+
+/// Decode SGI file bytes; the image may have at most `limits.max_samples` pixels.
+pub fn decode_sgi_with(b: &[u8], limits: &Limits) -> Result<SgiImage> {
     if b.len() < HEADER {
         return Err(Error::format(
             Some(b.len() as u64),
@@ -90,12 +103,7 @@ pub fn decode_sgi(b: &[u8]) -> Result<SgiImage> {
             format!("unsupported SGI size {w} x {h} x {c} (1-4 channels)"),
         ));
     }
-    if w * h > MAX_SAMPLES {
-        return Err(Error::format(
-            Some(6),
-            format!("SGI image {w} x {h} exceeds the limit of {MAX_SAMPLES} pixels"),
-        ));
-    }
+    limits.check("SGI image (XSIZE x YSIZE)", Some(6), w as u64, h as u64)?;
     let name_raw = &b[24..104];
     let nl = name_raw.iter().position(|&x| x == 0).unwrap_or(80);
     let name = super::text::latin1_decode(&name_raw[..nl]);
@@ -121,7 +129,7 @@ pub fn decode_sgi(b: &[u8]) -> Result<SgiImage> {
             ),
         ));
     }
-    let mut data = vec![0u8; w * h * c];
+    let mut data = zeroed::<u8>("SGI image", w * h * c)?;
     // `put(ch, y_from_bottom, x, v)` into the top-down interleaved buffer
     let idx = |ch: usize, yb: usize, x: usize| ((h - 1 - yb) * w + x) * c + ch;
     if storage == 0 {
@@ -134,7 +142,7 @@ pub fn decode_sgi(b: &[u8]) -> Result<SgiImage> {
             }
         }
     } else {
-        let mut line = vec![0u8; w];
+        let mut line = zeroed::<u8>("SGI scanline", w)?;
         for ch in 0..c {
             for yb in 0..h {
                 let k = ch * h + yb;
@@ -354,7 +362,11 @@ mod tests {
     fn tiny_file_claiming_a_huge_image_is_refused_before_allocating() {
         let mut f = encode_sgi(1, 1, 3, &[1, 2, 3], "").unwrap();
         f[6..12].copy_from_slice(&[0x40, 0, 0x40, 0, 0, 4]); // 16384 x 16384 x 4
-        match decode_sgi(&f) {
+                                                             // the default budget refuses it from the header
+        assert!(matches!(decode_sgi(&f), Err(Error::Format { offset: Some(6), .. })));
+        // with the budget raised to the hard cap, the missing offset tables still do
+        let all = Limits::new(crate::grid::MAX_SAMPLES).unwrap();
+        match decode_sgi_with(&f, &all) {
             Err(Error::Format {
                 offset: Some(o), msg, ..
             }) => {
@@ -364,7 +376,71 @@ mod tests {
             other => panic!("{other:?}"),
         }
         f[2] = 0; // verbatim
-        assert!(matches!(decode_sgi(&f), Err(Error::Format { .. })));
+        assert!(matches!(decode_sgi_with(&f, &all), Err(Error::Format { .. })));
+    }
+
+    /// An RLE file whose `h x c` scanlines all point at one shared run-length line of `w`
+    /// pixels of value `v`: a few bytes of data per table entry, any claimed size.
+    fn shared_line_bomb(w: usize, h: usize, c: usize, v: u8) -> Vec<u8> {
+        let mut f = vec![0u8; HEADER];
+        f[0..2].copy_from_slice(&MAGIC.to_be_bytes());
+        f[2] = 1;
+        f[3] = 1;
+        f[4..6].copy_from_slice(&3u16.to_be_bytes());
+        f[6..8].copy_from_slice(&(w as u16).to_be_bytes());
+        f[8..10].copy_from_slice(&(h as u16).to_be_bytes());
+        f[10..12].copy_from_slice(&(c as u16).to_be_bytes());
+        let n = h * c;
+        let start = (HEADER + 8 * n) as u32;
+        let mut line = Vec::new();
+        let mut left = w;
+        while left > 0 {
+            let run = left.min(127);
+            line.extend_from_slice(&[run as u8, v]);
+            left -= run;
+        }
+        line.push(0);
+        for _ in 0..n {
+            f.extend_from_slice(&start.to_be_bytes());
+        }
+        for _ in 0..n {
+            f.extend_from_slice(&(line.len() as u32).to_be_bytes());
+        }
+        f.extend_from_slice(&line);
+        f
+    }
+
+    #[test]
+    fn shared_scanline_bomb_is_refused_by_the_budget_before_allocating() {
+        // 2 MiB of tables + 1 KiB of data claiming 65535 x 65535 x 4 = 16 GiB
+        let f = shared_line_bomb(65535, 65535, 4, 7);
+        assert!(f.len() < 3 << 20);
+        let t = std::time::Instant::now();
+        match decode_sgi(&f) {
+            Err(Error::Format {
+                offset: Some(6), msg, ..
+            }) => {
+                assert!(msg.contains("max_samples") && msg.contains("65535 x 65535"), "{msg}")
+            }
+            other => panic!("{:?}", other.map(|i| i.data.len())),
+        }
+        // refused from the header: no time spent decoding
+        assert!(t.elapsed().as_millis() < 200, "{:?}", t.elapsed());
+    }
+
+    #[test]
+    fn shared_scanlines_within_the_budget_decode_and_the_budget_is_a_parameter() {
+        // sharing is legal SGI (identical rows may share data): accepted inside the budget
+        let f = shared_line_bomb(300, 40, 3, 9);
+        let img = decode_sgi(&f).unwrap();
+        assert_eq!((img.width, img.height, img.channels), (300, 40, 3));
+        assert!(img.data.iter().all(|&x| x == 9));
+        let tight = Limits::new(300 * 40 - 1).unwrap();
+        assert!(matches!(
+            decode_sgi_with(&f, &tight),
+            Err(Error::Format { offset: Some(6), .. })
+        ));
+        assert!(decode_sgi_with(&f, &Limits::new(300 * 40).unwrap()).is_ok());
     }
 
     #[test]

@@ -2,10 +2,13 @@
 //!
 //! * [`Error::InvalidArgument`] -> `ValueError` (message names the argument);
 //! * [`Error::Format`] -> `faceexpr.FormatError` (a `ValueError` subclass) with file and offset;
-//! * [`Error::Io`] -> `FileNotFoundError` / `PermissionError` / `OSError` with `filename` set.
+//! * [`Error::Io`] -> `FileNotFoundError` / `PermissionError` / `OSError` with `filename` set;
+//!   `MemoryError` for an allocation refused by the system (`ErrorKind::OutOfMemory`, from
+//!   `formats::limits::zeroed`), so a size inside the budget the machine cannot give is still
+//!   an exception, not an abort.
 
 use crate::error::Error;
-use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyPermissionError, PyValueError};
+use pyo3::exceptions::{PyFileNotFoundError, PyMemoryError, PyOSError, PyPermissionError, PyValueError};
 use pyo3::prelude::*;
 
 pyo3::create_exception!(
@@ -26,6 +29,7 @@ impl From<Error> for PyErr {
         match e {
             Error::InvalidArgument { .. } => PyValueError::new_err(msg),
             Error::Format { .. } => FormatError::new_err(msg),
+            Error::Io { source, .. } if source.kind() == std::io::ErrorKind::OutOfMemory => PyMemoryError::new_err(msg),
             Error::Io { path, source } => {
                 let fname = path.map(|p| p.display().to_string());
                 let errno = source.raw_os_error().unwrap_or(0);

@@ -3,6 +3,7 @@
 //! released around file and codec work.
 
 use super::util::detached;
+use crate::formats::limits::Limits;
 use crate::formats::{echo, exr, sgi};
 use crate::grid::CylGrid;
 use crate::scan::Scan;
@@ -51,12 +52,16 @@ fn header_info<'py>(py: Python<'py>, h: &echo::EchoHeader) -> PyResult<Bound<'py
 }
 
 /// Read an Echo file: (info dict, range (H, W) float32 mm with NaN voids, grid tuple).
+/// `max_samples` is the decoded-size budget (None: the default, docs/spec/decoded-size.md).
 #[pyfunction]
+#[pyo3(signature = (path, *, max_samples = None))]
 fn echo_read<'py>(
     py: Python<'py>,
     path: std::path::PathBuf,
+    max_samples: Option<usize>,
 ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyArray2<f32>>, GridTuple)> {
-    let (h, scan) = detached(py, || echo::read_echo_scan(&path))?;
+    let limits = Limits::from_option(max_samples)?;
+    let (h, scan) = detached(py, || echo::read_echo_scan_with(&path, &limits))?;
     let g = scan.grid;
     let arr = Array2::from_shape_vec((g.n_height, g.n_theta), scan.range)
         .map_err(|e| Error::invalid("range", e.to_string()))?;
@@ -65,11 +70,14 @@ fn echo_read<'py>(
 
 /// Read an Echo file's raw samples: (info dict, raw (NLG, NLT) int16 in file order, VOID = -32768).
 #[pyfunction]
+#[pyo3(signature = (path, *, max_samples = None))]
 fn echo_read_raw<'py>(
     py: Python<'py>,
     path: std::path::PathBuf,
+    max_samples: Option<usize>,
 ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyArray2<i16>>)> {
-    let f = detached(py, || echo::read_echo(&path))?;
+    let limits = Limits::from_option(max_samples)?;
+    let f = detached(py, || echo::read_echo_with(&path, &limits))?;
     let (nlg, nlt) = (f.header.nlg as usize, f.header.nlt as usize);
     let arr = Array2::from_shape_vec((nlg, nlt), f.raw).map_err(|e| Error::invalid("raw", e.to_string()))?;
     Ok((header_info(py, &f.header)?, arr.into_pyarray(py)))
@@ -115,10 +123,16 @@ fn echo_encode<'py>(
     Ok((PyBytes::new(py, &bytes), pairs))
 }
 
-/// Read an SGI image: (h, w, channels) uint8, top-down.
+/// Read an SGI image: (h, w, channels) uint8, top-down, at most `max_samples` pixels.
 #[pyfunction]
-fn sgi_read<'py>(py: Python<'py>, path: std::path::PathBuf) -> PyResult<Bound<'py, PyArray3<u8>>> {
-    let img = detached(py, || sgi::read_sgi(&path))?;
+#[pyo3(signature = (path, *, max_samples = None))]
+fn sgi_read<'py>(
+    py: Python<'py>,
+    path: std::path::PathBuf,
+    max_samples: Option<usize>,
+) -> PyResult<Bound<'py, PyArray3<u8>>> {
+    let limits = Limits::from_option(max_samples)?;
+    let img = detached(py, || sgi::read_sgi_with(&path, &limits))?;
     let arr = Array3::from_shape_vec((img.height, img.width, img.channels), img.data)
         .map_err(|e| Error::invalid("image", e.to_string()))?;
     Ok(arr.into_pyarray(py))
@@ -143,17 +157,20 @@ fn sgi_encode<'py>(
 
 /// Read a faceexpr EXR scan: (range float32 (H, W), texture uint8 (H, W, 3) or None, grid, meta pairs).
 #[pyfunction]
+#[pyo3(signature = (path, *, max_samples = None))]
 #[allow(clippy::type_complexity)]
 fn exr_read<'py>(
     py: Python<'py>,
     path: std::path::PathBuf,
+    max_samples: Option<usize>,
 ) -> PyResult<(
     Bound<'py, PyArray2<f32>>,
     Option<Bound<'py, PyArray3<u8>>>,
     GridTuple,
     Vec<(String, String)>,
 )> {
-    let (scan, meta) = detached(py, || exr::read_exr(&path))?;
+    let limits = Limits::from_option(max_samples)?;
+    let (scan, meta) = detached(py, || exr::read_exr_with(&path, &limits))?;
     let g = scan.grid;
     let r = Array2::from_shape_vec((g.n_height, g.n_theta), scan.range)
         .map_err(|e| Error::invalid("range", e.to_string()))?;
@@ -199,6 +216,9 @@ fn exr_encode<'py>(
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // the decoded-size policy's numbers, so the Python readers (PNG, meshes) use the same ones
+    m.add("DEFAULT_MAX_SAMPLES", crate::formats::limits::DEFAULT_MAX_SAMPLES)?;
+    m.add("MAX_SAMPLES", crate::grid::MAX_SAMPLES)?;
     m.add_function(wrap_pyfunction!(echo_read, m)?)?;
     m.add_function(wrap_pyfunction!(echo_read_raw, m)?)?;
     m.add_function(wrap_pyfunction!(echo_encode, m)?)?;

@@ -3,6 +3,7 @@
 
 use super::{BinaryFields, EchoFile, EchoHeader, HeaderKind, Space, HEADER_LIMIT};
 use crate::error::{Error, Result};
+use crate::formats::limits::{zeroed, Limits};
 use crate::formats::text::{ctime_utc, latin1_decode};
 use std::io::Read;
 use std::path::Path;
@@ -10,34 +11,47 @@ use std::path::Path;
 // ---------------------------------------------------------------------------------------------
 // reading
 
-/// Read an Echo file (portable or old binary header). Errors carry the path.
+/// Read an Echo file (portable or old binary header) within the default [`Limits`]. Errors
+/// carry the path.
 pub fn read_echo(path: impl AsRef<Path>) -> Result<EchoFile> {
-    let path = path.as_ref();
-    read_echo_inner(path).map_err(|e| e.with_path(path))
+    read_echo_with(path, &Limits::default())
 }
 
-fn read_echo_inner(path: &Path) -> Result<EchoFile> {
-    let (header, data) = read_header_and_data(path)?;
+/// Read an Echo file with at most `limits.max_samples` samples (NLT x NLG). Errors carry the path.
+pub fn read_echo_with(path: impl AsRef<Path>, limits: &Limits) -> Result<EchoFile> {
+    let path = path.as_ref();
+    read_echo_inner(path, limits).map_err(|e| e.with_path(path))
+}
+
+fn read_echo_inner(path: &Path, limits: &Limits) -> Result<EchoFile> {
+    let (header, data) = read_header_and_data(path, limits)?;
     Ok(EchoFile {
         raw: decode_samples(&data),
         header,
     })
 }
 
+/// The budget check of a parsed header (NLT x NLG against `limits`).
+fn check_limits(header: &EchoHeader, limits: &Limits) -> Result<usize> {
+    let n = header.n_samples()?;
+    limits.check("Echo grid NLG x NLT", None, header.nlg as u64, header.nlt as u64)?;
+    Ok(n)
+}
+
 /// The parsed header and exactly the `2 * NLT * NLG` sample bytes.
-pub(super) fn read_header_and_data(path: &Path) -> Result<(EchoHeader, Vec<u8>)> {
+pub(super) fn read_header_and_data(path: &Path, limits: &Limits) -> Result<(EchoHeader, Vec<u8>)> {
     let mut f = std::fs::File::open(path)?;
     let file_len = f.metadata()?.len();
     // read the header part first, so a hostile header is rejected before reading the rest
     let mut head = Vec::with_capacity(HEADER_LIMIT);
     (&mut f).take(HEADER_LIMIT as u64).read_to_end(&mut head)?;
     let header = parse_header(&head, file_len)?;
-    let n = header.n_samples()?;
+    let n = check_limits(&header, limits)?;
     let need = header.data_offset + 2 * n as u64;
     if file_len < need {
         return Err(short_data(&header, file_len, n));
     }
-    let mut data = vec![0u8; 2 * n];
+    let mut data = zeroed::<u8>("Echo samples", 2 * n)?;
     let have = head.len() as u64;
     let off = header.data_offset;
     if off < have {
@@ -52,11 +66,16 @@ pub(super) fn read_header_and_data(path: &Path) -> Result<(EchoHeader, Vec<u8>)>
     Ok((header, data))
 }
 
-/// Parse a whole Echo file held in memory.
+/// Parse a whole Echo file held in memory, within the default [`Limits`].
 pub fn parse_echo(bytes: &[u8]) -> Result<EchoFile> {
+    parse_echo_with(bytes, &Limits::default())
+}
+
+/// Parse a whole Echo file held in memory with at most `limits.max_samples` samples.
+pub fn parse_echo_with(bytes: &[u8], limits: &Limits) -> Result<EchoFile> {
     let head = &bytes[..bytes.len().min(HEADER_LIMIT)];
     let header = parse_header(head, bytes.len() as u64)?;
-    let n = header.n_samples()?;
+    let n = check_limits(&header, limits)?;
     let off = header.data_offset as usize;
     let data = off
         .checked_add(2 * n)

@@ -4,6 +4,7 @@
 use super::read::{read_header_and_data, short_data};
 use super::{EchoHeader, HEADER_LIMIT, TITLE, VOID};
 use crate::error::{Error, Result};
+use crate::formats::limits::Limits;
 use crate::formats::text::latin1_encode;
 use crate::scan::Scan;
 use rayon::prelude::*;
@@ -140,7 +141,7 @@ pub fn decode_scan(header: &EchoHeader, data: &[u8]) -> Result<Scan> {
         return Err(short_data(header, header.data_offset + data.len() as u64, n));
     }
     let p2 = pow2(header.rshift);
-    let mut range = vec![0f32; n];
+    let mut range = crate::formats::limits::zeroed::<f32>("Echo range", n)?;
     transpose_lg_major(header, &mut range, |k| {
         let r = i16::from_be_bytes([data[2 * k], data[2 * k + 1]]);
         // the value of raw_to_mm, written branch-free
@@ -155,11 +156,16 @@ pub fn decode_scan(header: &EchoHeader, data: &[u8]) -> Result<Scan> {
 }
 
 /// Read an Echo file straight into a [`Scan`] (the fast path: one pass over the bytes), with its
-/// header. Errors carry the path.
+/// header, within the default [`Limits`]. Errors carry the path.
 pub fn read_echo_scan(path: impl AsRef<Path>) -> Result<(EchoHeader, Scan)> {
+    read_echo_scan_with(path, &Limits::default())
+}
+
+/// [`read_echo_scan`] with at most `limits.max_samples` samples (NLT x NLG).
+pub fn read_echo_scan_with(path: impl AsRef<Path>, limits: &Limits) -> Result<(EchoHeader, Scan)> {
     let path = path.as_ref();
     (|| {
-        let (header, data) = read_header_and_data(path)?;
+        let (header, data) = read_header_and_data(path, limits)?;
         let scan = decode_scan(&header, &data)?;
         Ok((header, scan))
     })()
