@@ -2,12 +2,15 @@
 
 A writer never leaves a half-written file: data goes to a temporary file in the target's folder,
 is flushed to disk, gets the permissions a plain ``open()`` would give it, and is moved into
-place with :func:`os.replace`. Several files are written all or nothing.
+place with :func:`os.replace`. Several files are written all or nothing when the writer fails
+with an exception; when the process is killed outright each target is still either its old or
+its new content, complete (a stray ``.<name>.*.tmp`` / ``.bak`` file may be left beside it).
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -59,12 +62,20 @@ def write_many_atomic(items: Sequence[tuple[Path, bytes]]) -> None:
             backup = None
             existed = path.exists()
             if len(temps) > 1 and existed:
-                # several files: keep the old one aside so that a later failure can restore it
+                # several files: keep a copy of the old one so that a later failure can restore
+                # it. A hard link (or a copy where links are not supported), never a move: the
+                # target must exist at every instant, so a process killed here leaves each file
+                # either old or new, never missing (tests/test_hostile_writes.py)
                 backup = _temp_beside(path, ".bak")
                 try:
-                    os.replace(path, backup)
-                except BaseException:
                     os.unlink(backup)
+                    try:
+                        os.link(path, backup)
+                    except OSError:
+                        shutil.copy2(path, backup)
+                except BaseException:
+                    if os.path.exists(backup):
+                        os.unlink(backup)
                     raise
             done.append((path, backup, existed))
             os.replace(tmp, path)
