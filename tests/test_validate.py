@@ -1,0 +1,190 @@
+"""Property tests (Hypothesis) of the Python boundary: the argument checks in
+``faceexpr._validate``, ``Scan`` construction, and the readers on hostile bytes, which may only
+ever raise the documented exceptions (FormatError / ValueError / TypeError / OSError)."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from pathlib import Path
+
+import faceexpr as fx
+import numpy as np
+import pytest
+from faceexpr import _validate as check
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+TYPED = (ValueError, TypeError, OSError)  # FormatError is a ValueError
+
+not_numbers = st.one_of(
+    st.text(max_size=5), st.none(), st.lists(st.integers(), max_size=2), st.booleans()
+)
+
+
+@SETTINGS
+@given(st.integers(), st.integers(-100, 100), st.integers(-100, 100))
+def test_integer_accepts_exactly_the_ints_in_range(v, lo, hi):
+    if lo <= v <= hi:
+        assert check.integer("n", v, min=lo, max=hi) == v
+        assert check.integer("n", np.int64(v) if abs(v) < 2**62 else v, min=lo, max=hi) == v
+    else:
+        with pytest.raises(ValueError, match=r"^n must be [<>]= "):
+            check.integer("n", v, min=lo, max=hi)
+
+
+@SETTINGS
+@given(st.one_of(not_numbers, st.floats(allow_nan=True)))
+def test_integer_refuses_other_kinds_with_type_error(v):
+    with pytest.raises(TypeError, match="^count must be an int"):
+        check.integer("count", v)
+
+
+@SETTINGS
+@given(st.floats(allow_nan=True, allow_infinity=True), st.floats(-10, 10), st.booleans())
+def test_real_keeps_finite_values_and_names_the_argument(v, lo, open_):
+    ok = math.isfinite(v) and (v > lo if open_ else v >= lo)
+    if ok:
+        assert check.real("scale", v, min=lo, min_open=open_) == v
+    else:
+        with pytest.raises(ValueError, match="^scale must be "):
+            check.real("scale", v, min=lo, min_open=open_)
+
+
+@SETTINGS
+@given(not_numbers.filter(lambda x: not isinstance(x, bool)) | st.just(True))
+def test_real_refuses_non_numbers(v):
+    with pytest.raises(TypeError, match="^x must be a real number"):
+        check.real("x", v)
+
+
+@SETTINGS
+@given(st.one_of(st.text(max_size=20), st.binary(max_size=5), st.integers(), st.none()))
+def test_path_accepts_text_paths_only(v):
+    if isinstance(v, str) and v and "\x00" not in v:
+        assert check.path("path", v) == Path(v)
+    else:
+        with pytest.raises((TypeError, ValueError), match="^path "):
+            check.path("path", v)
+
+
+array_dtypes = st.sampled_from(
+    [np.float32, np.float64, np.int16, np.uint8, np.bool_, np.complex64, np.dtype("U2")]
+)
+
+
+@SETTINGS
+@given(
+    hnp.arrays(array_dtypes, hnp.array_shapes(min_dims=1, max_dims=3, max_side=4)),
+    st.booleans(),
+)
+def test_as_array_checks_kind_shape_and_finiteness_without_touching_the_input(a, finite):
+    before = a.copy()
+    want = (None,) * a.ndim
+    try:
+        out = check.as_array("pts", a, np.float64, shape=want, kinds="fiu", finite=finite)
+    except TypeError as e:
+        assert a.dtype.kind not in "fiu" and str(e).startswith("pts must be")
+    except ValueError as e:
+        assert finite and not np.all(np.isfinite(a.astype(np.float64))) and "at index" in str(e)
+    else:
+        assert out.dtype == np.float64 and out.flags.c_contiguous and out.shape == a.shape
+    np.testing.assert_array_equal(a, before)
+    with pytest.raises(ValueError, match=r"^pts must have shape"):
+        check.as_array("pts", a, np.float64, shape=(*want, 3), kinds="fiubcU")
+
+
+@SETTINGS
+@given(
+    hnp.arrays(
+        st.sampled_from([np.float32, np.float64, np.float16, np.int32, np.uint8]),
+        hnp.array_shapes(min_dims=1, max_dims=3, max_side=5),
+    ),
+    st.integers(1, 5),
+    st.integers(1, 5),
+)
+def test_scan_construction_and_assignment_either_work_or_raise_typed_errors(r, w, h):
+    g = fx.CylGrid.full_circle(w, h, 1.0)
+    try:
+        s = fx.Scan(r, g)
+    except TypeError:
+        assert r.dtype.kind != "f"
+    except ValueError:
+        assert r.shape != (h, w)
+    else:
+        assert s.range.dtype == np.float32 and s.range.shape == (h, w)
+        s.range = np.zeros((h, w))
+        with pytest.raises((TypeError, ValueError)):
+            s.range = np.zeros((h, w), np.int8)
+
+
+def _with_tmp(data: bytes, name: str) -> Path:
+    d = Path(tempfile.mkdtemp(prefix="fx-hyp-"))
+    p = d / name
+    p.write_bytes(data)
+    return p
+
+
+prefixes = st.sampled_from(
+    [
+        b"",
+        b"\x01\xda\x01\x01\x00\x03",  # SGI RLE
+        b"\x01\xda\x00\x01\x00\x02",  # SGI verbatim
+        b"\x76\x2f\x31\x01",  # EXR
+        b"\x89PNG\r\n\x1a\n",
+        b"\x00\x00\x00\x00\x00\x00\x00\x7a",  # Echo binary header, 122 bytes
+        b"Cyberware Digitizer Data\nNLT=3\nNLG=4\nLTINCR=1000\nLGINCR=1000\nDATA=\n",
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nend_header\n",
+        b"glTF\x02\x00\x00\x00",
+    ]
+)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    prefixes,
+    st.binary(max_size=700),
+    st.sampled_from(["f.echo", "f.sgi", "f.ply", "f.glb", "f.png"]),
+)
+def test_readers_on_hostile_bytes_raise_only_typed_errors(prefix, tail, name):
+    p = _with_tmp(prefix + tail, name)
+    try:
+        for read in (fx.read_scan, fx.read_texture, fx.read_mesh):
+            try:
+                read(p, max_samples=4096)
+            except TYPED:
+                pass
+    finally:
+        shutil.rmtree(p.parent)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    hnp.arrays(
+        np.float32,
+        st.tuples(st.integers(1, 6), st.integers(1, 6)),
+        elements=st.floats(-500, 500, width=32) | st.just(float("nan")),
+    ),  # fmt: skip
+    st.data(),
+)
+def test_exr_round_trip_is_bit_exact_and_mutations_are_typed(r, data):
+    h, w = r.shape
+    g = fx.CylGrid(w, h, 0.01, 0.5)
+    d = Path(tempfile.mkdtemp(prefix="fx-hyp-"))
+    p = fx.write_scan(fx.Scan(r, g), d / "s.exr")
+    back = fx.read_scan(p)
+    assert back.range.tobytes() == r.tobytes()
+    b = bytearray(p.read_bytes())
+    for _ in range(data.draw(st.integers(1, 8))):
+        b[data.draw(st.integers(0, len(b) - 1))] = data.draw(st.integers(0, 255))
+    cut = data.draw(st.integers(0, len(b)))
+    p.write_bytes(bytes(b[:cut]))
+    try:
+        fx.read_scan(p)
+    except TYPED:
+        pass
+    finally:
+        shutil.rmtree(d)
