@@ -188,3 +188,26 @@ def test_exr_round_trip_is_bit_exact_and_mutations_are_typed(r, data):
         pass
     finally:
         shutil.rmtree(d)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "exc", "msg"),
+    [
+        ({"shape": (20.7, 30)}, TypeError, r"shape\[0\] must be an int"),
+        ({"shape": ("20", 30)}, TypeError, r"shape\[0\] must be an int"),
+        ({"shape": 20}, TypeError, "shape: expected a tuple"),
+        ({"a": "1.5"}, TypeError, "a must be a real number"),
+        ({"b": True}, TypeError, "b must be a real number"),
+        ({"p": float("nan")}, ValueError, "p must be finite"),
+        ({"wrap_x": "no"}, TypeError, "wrap_x must be True or False"),
+        ({"wrap_x": 1}, TypeError, "wrap_x must be True or False"),
+        ({"pixel_scale": (1.0, 0.0)}, ValueError, r"pixel_scale\[1\] must be > 0.0"),
+        ({"pixel_scale": "11"}, TypeError, "pixel_scale: expected two numbers"),
+    ],
+)
+def test_morph_field_arguments_are_checked(kwargs, exc, msg):
+    lines = np.array([[[5.0, 5.0], [15.0, 6.0]]])
+    kw = {"shape": (20, 30), **kwargs}
+    shape = kw.pop("shape")
+    with pytest.raises(exc, match=msg):
+        fx.morph.field(shape, lines, lines + 1.0, **kw)

@@ -28,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _core
+from . import _validate as check
 from ._deprecated import forwarder
 
 __all__ = ["field", "warp", "warp_by_lines", "blend", "interpolate_lines"]
@@ -50,10 +51,10 @@ def _lines(name: str, lines: Any) -> np.ndarray:
 
 
 def _shape(shape: Any) -> tuple[int, int]:
-    try:
-        dims = tuple(int(d) for d in shape)
-    except (TypeError, ValueError) as e:
-        raise TypeError(f"shape: expected a tuple (H, W) or (H, W, C), got {shape!r}") from e
+    if isinstance(shape, (str, bytes)) or not hasattr(shape, "__iter__"):
+        raise TypeError(f"shape: expected a tuple (H, W) or (H, W, C), got {shape!r}")
+    # each dimension an int (not a float that int() would truncate, not True, not "5")
+    dims = tuple(check.integer(f"shape[{i}]", d) for i, d in enumerate(shape))
     if len(dims) not in (2, 3):
         raise ValueError(f"shape: expected (H, W) or (H, W, C), got {dims}")
     h, w = dims[0], dims[1]
@@ -63,11 +64,9 @@ def _shape(shape: Any) -> tuple[int, int]:
 
 
 def _param(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as e:
-        raise TypeError(f"{name}: expected a real number, got {value!r}") from e
-    return v
+    # a real number, finite (NaN would silently give a NaN field); not a bool or a string that
+    # float() would accept. Also used by faceexpr.synthesis.
+    return check.real(name, value)
 
 
 def field(
@@ -137,10 +136,16 @@ def field(
     src = _lines("src_lines", src_lines)
     if dst.shape[0] != src.shape[0]:
         raise ValueError(f"src_lines: has {src.shape[0]} lines but dst_lines has {dst.shape[0]}")
-    try:
-        sx, sy = (float(s) for s in pixel_scale)
-    except (TypeError, ValueError) as e:
-        raise TypeError(f"pixel_scale: expected two numbers (sx, sy), got {pixel_scale!r}") from e
+    if (
+        isinstance(pixel_scale, (str, bytes))
+        or len(np.shape(pixel_scale)) != 1
+        or len(pixel_scale) != 2
+    ):
+        raise TypeError(f"pixel_scale: expected two numbers (sx, sy), got {pixel_scale!r}")
+    sx, sy = (
+        check.real(f"pixel_scale[{i}]", v, min=0.0, min_open=True)
+        for i, v in enumerate(pixel_scale)
+    )
     attr = None
     if attributes is not None:
         attr = np.ascontiguousarray(np.asarray(attributes, dtype=np.float32))
@@ -154,7 +159,12 @@ def field(
                 f"attributes: expected shape (N, 2, K) with N = {dst.shape[0]}, K >= 1, got {attr.shape}"
             )
     kw: dict[str, Any] = dict(
-        a=_param("a", a), b=_param("b", b), p=_param("p", p), wrap_x=bool(wrap_x), sx=sx, sy=sy
+        a=_param("a", a),
+        b=_param("b", b),
+        p=_param("p", p),
+        wrap_x=check.boolean("wrap_x", wrap_x),
+        sx=sx,
+        sy=sy,
     )
     if tolerance is not None:
         tol = _param("tolerance", tolerance)
@@ -266,7 +276,7 @@ def warp(
     if not np.issubdtype(fld.dtype, np.floating):
         raise TypeError(f"field: expected a float array, got dtype {fld.dtype}")
     fld = np.ascontiguousarray(fld, dtype=np.float32)
-    wrap = bool(wrap_x)
+    wrap = check.boolean("wrap_x", wrap_x)
     outs: list[np.ndarray | None] = [None] * len(inputs)
     # Pair each uint8 image with a float image of the same size: shared taps.
     u8 = [i for i, (_, a3, _) in enumerate(inputs) if a3.dtype == np.uint8]
