@@ -211,3 +211,25 @@ def test_morph_field_arguments_are_checked(kwargs, exc, msg):
     shape = kw.pop("shape")
     with pytest.raises(exc, match=msg):
         fx.morph.field(shape, lines, lines + 1.0, **kw)
+
+
+@pytest.mark.parametrize(
+    ("args", "exc", "msg"),
+    [
+        ((8, 4, "0.1", 1.0), TypeError, "CylGrid.dtheta must be a real number"),
+        ((8, 4, 0.1, True), TypeError, "CylGrid.dy must be a real number"),
+        ((8, 4, 0.1, 0.0), ValueError, r"CylGrid.dy must be > 0.0"),
+        ((8, 4, 0.1, 1.0, float("inf")), ValueError, "CylGrid.theta0 must be finite"),
+        ((8.0, 4, 0.1, 1.0), TypeError, "CylGrid.n_theta must be an int"),
+    ],
+)
+def test_grid_arguments_are_checked(args, exc, msg):
+    with pytest.raises(exc, match=msg):
+        fx.CylGrid(*args)
+
+
+def test_mesh_vertices_must_be_numeric():
+    with pytest.raises(TypeError, match="vertices must be a float, integer"):
+        fx.Mesh(np.array([["1", "2", "3"]]), np.zeros((0, 3), np.int32))
+    with pytest.raises(ValueError, match=r"vertices must have shape \(\*, 3\)"):
+        fx.Mesh(np.zeros((3, 2)), np.zeros((0, 3), np.int32))

@@ -49,7 +49,8 @@ def write_many_atomic(items: Sequence[tuple[Path, bytes]]) -> None:
         if path.is_dir():
             raise IsADirectoryError(21, "Is a directory", str(path))
     temps: list[tuple[Path, str]] = []
-    done: list[tuple[Path, str | None, bool]] = []  # (target, backup or None, existed before)
+    backups: list[str] = []  # every backup made, so none is left behind
+    done: list[tuple[Path, str | None, bool]] = []  # replaced: (target, backup or None, existed)
     try:
         for path, data in items:
             tmp = _temp_beside(path, ".tmp")
@@ -67,39 +68,38 @@ def write_many_atomic(items: Sequence[tuple[Path, bytes]]) -> None:
                 # target must exist at every instant, so a process killed here leaves each file
                 # either old or new, never missing (tests/test_hostile_writes.py)
                 backup = _temp_beside(path, ".bak")
+                backups.append(backup)
+                os.unlink(backup)
                 try:
-                    os.unlink(backup)
-                    try:
-                        os.link(path, backup)
-                    except OSError:
-                        shutil.copy2(path, backup)
-                except BaseException:
-                    if os.path.exists(backup):
-                        os.unlink(backup)
-                    raise
-            done.append((path, backup, existed))
+                    os.link(path, backup)
+                except OSError:
+                    shutil.copy2(path, backup)
             os.replace(tmp, path)
+            done.append((path, backup, existed))
     except BaseException:
+        restored = set()
         for path, backup, existed in reversed(done):
             try:
                 if backup is not None:
                     os.replace(backup, path)
+                    restored.add(backup)
                 elif not existed and path.exists():
                     os.unlink(path)
             except OSError:
                 pass
-        for _, tmp in temps:
+        # a backup whose restore failed is the only copy of the old file: keep it
+        keep = {b for _, b, _ in done if b is not None and b not in restored}
+        for leftover in [b for b in backups if b not in restored | keep] + [t for _, t in temps]:
             try:
-                os.unlink(tmp)
+                os.unlink(leftover)
             except FileNotFoundError:
                 pass
         raise
-    for _, backup, _ in done:
-        if backup is not None:
-            try:
-                os.unlink(backup)
-            except FileNotFoundError:
-                pass
+    for backup in backups:
+        try:
+            os.unlink(backup)
+        except FileNotFoundError:
+            pass
 
 
 def write_via_tempfile(

@@ -59,12 +59,12 @@ class CylGrid:
             if v <= 0:
                 raise ValueError(f"CylGrid.{name} must be > 0, got {v}")
             object.__setattr__(self, name, int(v))
+        from ._validate import real
+
         for name in ("dtheta", "dy", "theta0", "y0"):
-            v = float(getattr(self, name))
-            if not math.isfinite(v):
-                raise ValueError(f"CylGrid.{name} must be finite, got {v}")
-            if name in ("dtheta", "dy") and v <= 0:
-                raise ValueError(f"CylGrid.{name} must be > 0, got {v}")
+            # a real number: not a string float() would parse, not a bool
+            lo = 0.0 if name in ("dtheta", "dy") else None
+            v = real(f"CylGrid.{name}", getattr(self, name), min=lo, min_open=True)
             object.__setattr__(self, name, v)
 
     @classmethod
@@ -410,10 +410,9 @@ class Mesh:
     sample_index: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        v = np.asarray(self.vertices)
-        if v.ndim != 2 or v.shape[1] != 3:
-            raise ValueError(f"vertices must have shape (V, 3), got {v.shape}")
-        self.vertices = np.ascontiguousarray(v, dtype=np.float32)
+        from ._validate import as_array
+
+        self.vertices = v = as_array("vertices", self.vertices, np.float32, shape=(None, 3))
         t = np.asarray(self.triangles)
         if t.ndim != 2 or t.shape[1] != 3:
             raise ValueError(f"triangles must have shape (T, 3), got {t.shape}")
