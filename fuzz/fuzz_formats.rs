@@ -44,15 +44,25 @@ enum Target {
 fn seeds() -> Vec<(Target, Vec<u8>)> {
     let mut out = Vec::new();
     for (w, h, c) in [(5, 3, 1), (37, 11, 3), (130, 4, 4), (8, 8, 2)] {
-        let d: Vec<u8> = (0..w * h * c).map(|i| if (i / 5) % 3 == 0 { 7 } else { (i * 31) as u8 }).collect();
+        let d: Vec<u8> = (0..w * h * c)
+            .map(|i| if (i / 5) % 3 == 0 { 7 } else { (i * 31) as u8 })
+            .collect();
         out.push((Target::Sgi, encode_sgi(w, h, c, &d, "seed").unwrap()));
     }
     let g = CylGrid::new(6, 5, 0.1, 1.0, 0.0, 0.0).unwrap();
     let mut r: Vec<f32> = (0..30).map(|i| 80.0 + i as f32).collect();
     r[3] = f32::NAN;
-    out.push((Target::Echo, echo::encode_scan(&Scan::new(g, r.clone(), None).unwrap(), None).unwrap().1));
+    out.push((
+        Target::Echo,
+        echo::encode_scan(&Scan::new(g, r.clone(), None).unwrap(), None)
+            .unwrap()
+            .1,
+    ));
     let tex: Vec<u8> = (0..90).map(|i| i as u8).collect();
-    out.push((Target::Exr, encode_exr(&Scan::new(g, r, Some(tex)).unwrap(), &[("k".into(), "v".into())]).unwrap()));
+    out.push((
+        Target::Exr,
+        encode_exr(&Scan::new(g, r, Some(tex)).unwrap(), &[("k".into(), "v".into())]).unwrap(),
+    ));
     out
 }
 
@@ -93,7 +103,7 @@ fn mutate(rng: &mut Rng, seed: &[u8], pool: &[(Target, Vec<u8>)]) -> Vec<u8> {
             5 => {
                 let n = 1 + rng.below(64);
                 let x = rng.next() as u8;
-                b.splice(i..i, std::iter::repeat_n(x, n));
+                b.splice(i..i, std::iter::repeat(x).take(n));
             }
             6 => {
                 let other = &pool[rng.below(pool.len())].1;
@@ -147,7 +157,11 @@ fn main() {
         let (t, s) = &pool[rng.below(pool.len())];
         let input = mutate(&mut rng, s, &pool);
         // decode as the seed's format most of the time, as another one sometimes
-        let mut target = if rng.below(8) == 0 { [Target::Sgi, Target::Echo, Target::Exr][rng.below(3)] } else { *t };
+        let mut target = if rng.below(8) == 0 {
+            [Target::Sgi, Target::Echo, Target::Exr][rng.below(3)]
+        } else {
+            *t
+        };
         if let Some(o) = only {
             target = o;
         }

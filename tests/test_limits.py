@@ -106,7 +106,10 @@ def test_max_samples_is_checked(tmp_path, value, exc, msg):
 
 def test_ply_header_counts_are_checked_before_trimesh(tmp_path):
     p = tmp_path / "b.ply"
-    head = b"ply\nformat binary_little_endian 1.0\nelement vertex %d\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    head = (
+        b"ply\nformat binary_little_endian 1.0\nelement vertex %d\n"
+        b"property float x\nproperty float y\nproperty float z\nend_header\n"
+    )
     p.write_bytes(head % 100_000_000_000 + b"\0" * 120)
     import trimesh  # noqa: F401  (its import time is not the reader's)
 

@@ -19,6 +19,7 @@ from hypothesis.extra import numpy as hnp
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 TYPED = (ValueError, TypeError, OSError)  # FormatError is a ValueError
+FILE_ERRORS = (ValueError, OSError)  # what a reader may raise on file content
 
 not_numbers = st.one_of(
     st.text(max_size=5), st.none(), st.lists(st.integers(), max_size=2), st.booleans()
@@ -155,7 +156,7 @@ def test_readers_on_hostile_bytes_raise_only_typed_errors(prefix, tail, name):
         for read in (fx.read_scan, fx.read_texture, fx.read_mesh):
             try:
                 read(p, max_samples=4096)
-            except TYPED:
+            except FILE_ERRORS:
                 pass
     finally:
         shutil.rmtree(p.parent)
@@ -184,7 +185,7 @@ def test_exr_round_trip_is_bit_exact_and_mutations_are_typed(r, data):
     p.write_bytes(bytes(b[:cut]))
     try:
         fx.read_scan(p)
-    except TYPED:
+    except FILE_ERRORS:
         pass
     finally:
         shutil.rmtree(d)

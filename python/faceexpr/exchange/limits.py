@@ -71,7 +71,11 @@ def check_mesh_file(p: Path, limit: int) -> None:
     if head.startswith(b"ply"):
         _check_ply(p, head, size, limit)
     elif head[:4] == b"glTF":
-        _check_glb(p, size, limit)
+        try:
+            _check_glb(p, size, limit)
+        except (TypeError, AttributeError, KeyError, struct.error) as e:
+            # a JSON value of the wrong type where glTF wants a number or an object
+            raise FormatError(f"{p}: malformed GLB JSON: {type(e).__name__}: {e}") from None
 
 
 def _check_ply(p: Path, head: bytes, size: int, limit: int) -> None:
@@ -144,7 +148,9 @@ def _check_glb(p: Path, size: int, limit: int) -> None:
             raise FormatError(f"{p}: GLB accessors[{i}].count is {count!r}")
         if count > limit:
             raise _over(p, f"GLB accessors[{i}].count", count, limit)
-        item = _GLTF_COMPONENT.get(acc.get("componentType"), 4) * _GLTF_TYPE.get(acc.get("type"), 1)
+        ctype, atype = acc.get("componentType"), acc.get("type")
+        comp = _GLTF_COMPONENT.get(ctype, 4) if isinstance(ctype, int) else 4
+        item = comp * (_GLTF_TYPE.get(atype, 1) if isinstance(atype, str) else 1)
         v = acc.get("bufferView")
         if isinstance(v, int) and 0 <= v < len(views) and isinstance(views[v], dict):
             vlen = views[v].get("byteLength", 0)
