@@ -234,3 +234,19 @@ def test_mesh_vertices_must_be_numeric():
         fx.Mesh(np.array([["1", "2", "3"]]), np.zeros((0, 3), np.int32))
     with pytest.raises(ValueError, match=r"vertices must have shape \(\*, 3\)"):
         fx.Mesh(np.zeros((3, 2)), np.zeros((0, 3), np.int32))
+
+
+@SETTINGS
+@given(
+    st.one_of(
+        st.tuples(st.floats(allow_nan=True), st.floats(allow_nan=True)),
+        st.lists(st.integers(), max_size=3),
+    )
+)
+def test_ordered_pair(v):
+    ok = len(v) == 2 and all(math.isfinite(x) and 0 <= x <= 180 for x in v) and v[0] < v[1]
+    if ok:
+        assert check.ordered_pair("falloff_deg", v, min=0, max=180) == (float(v[0]), float(v[1]))
+    else:
+        with pytest.raises((TypeError, ValueError), match="^falloff_deg"):
+            check.ordered_pair("falloff_deg", v, min=0, max=180)

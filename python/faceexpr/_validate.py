@@ -31,6 +31,7 @@ __all__ = [
     "instance",
     "integer",
     "max_samples",
+    "ordered_pair",
     "path",
     "real",
 ]
@@ -78,6 +79,20 @@ def real(
     if max is not None and v > max:
         raise ValueError(f"{name} must be <= {max}, got {v}")
     return v
+
+
+def ordered_pair(
+    name: str, value: Any, *, min: float | None = None, max: float | None = None
+) -> tuple[float, float]:
+    """Two finite reals ``(inner, outer)`` with ``min <= inner < outer <= max`` (e.g. a falloff
+    or reach range)."""
+    if isinstance(value, (str, bytes)) or np.ndim(value) != 1 or len(value) != 2:
+        raise TypeError(f"{name} must be a pair of numbers (inner, outer), got {value!r}")
+    a = real(f"{name}[0]", value[0], min=min, max=max)
+    b = real(f"{name}[1]", value[1], min=min, max=max)
+    if not a < b:
+        raise ValueError(f"{name} must have inner < outer, got {tuple(value)}")
+    return a, b
 
 
 def boolean(name: str, value: Any) -> bool:

@@ -7,7 +7,6 @@ beside the target, then :func:`os.replace`) and returns the path written.
 from __future__ import annotations
 
 import io
-import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -15,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _validate as check
 from .._atomic import write_atomic, write_via_tempfile
 
 __all__ = ["as_rgb_image", "png_bytes", "write_gif", "write_mp4", "write_png"]
@@ -43,7 +43,7 @@ def png_bytes(image: np.ndarray) -> bytes:
 
 def write_png(image: np.ndarray, path: str | os.PathLike[str]) -> Path:
     """Write an ``(h, w, 3)`` uint8 image as PNG (atomically). Returns the path."""
-    return write_atomic(path, png_bytes(image))
+    return write_atomic(check.path("path", path), png_bytes(image))
 
 
 def write_gif(
@@ -60,8 +60,9 @@ def write_gif(
         raise ValueError("frames must not be empty")
     if any(im.shape != imgs[0].shape for im in imgs):
         raise ValueError(f"frames must all have one shape, got {sorted({im.shape for im in imgs})}")
-    if not (fps > 0 and math.isfinite(fps)):
-        raise ValueError(f"fps must be positive, got {fps}")
+    fps = check.real("fps", fps, min=0.0, min_open=True)
+    loop = check.integer("loop", loop, min=0, max=65535)  # the GIF loop count is 16-bit
+    p = check.path("path", path)
     pils = [Image.fromarray(im) for im in imgs]
     duration = max(20, round(1000.0 / fps))
 
@@ -70,7 +71,7 @@ def write_gif(
             tmp, format="GIF", save_all=True, append_images=pils[1:], duration=duration, loop=loop
         )
 
-    return write_via_tempfile(path, write, ".gif")
+    return write_via_tempfile(p, write, ".gif")
 
 
 def write_mp4(
@@ -100,8 +101,9 @@ def write_mp4(
         raise ValueError("frames must not be empty")
     if any(im.shape != imgs[0].shape for im in imgs):
         raise ValueError("frames must all have one shape")
-    if not (fps > 0 and math.isfinite(fps)):
-        raise ValueError(f"fps must be positive, got {fps}")
+    fps = check.real("fps", fps, min=0.0, min_open=True)
+    quality = check.integer("quality", quality, min=0, max=10)  # imageio-ffmpeg's scale
+    p = check.path("path", path)
     h, w = imgs[0].shape[:2]
     ph, pw = h + h % 2, w + w % 2
 
@@ -122,4 +124,4 @@ def write_mp4(
             )
         gen.close()
 
-    return write_via_tempfile(path, write, ".mp4")
+    return write_via_tempfile(p, write, ".mp4")
