@@ -157,3 +157,14 @@ def test_limits_constants_agree_with_the_native_module():
     assert limits.DEFAULT_MAX_SAMPLES == 2**26 == fx._core.DEFAULT_MAX_SAMPLES
     assert limits.MAX_SAMPLES == 2**28
     assert limits.budget(None) == 2**26 and limits.budget(5) == 5
+
+
+def test_glb_embedded_png_size_is_checked(tmp_path):
+    g = fx.CylGrid.full_circle(16, 8, 2.0)
+    scan = fx.Scan(np.full(g.shape, 60.0, np.float32), g, np.full(g.shape + (3,), 90, np.uint8))
+    mesh = scan.to_mesh()
+    mesh.texture = np.full((64, 64, 3), 90, np.uint8)  # more pixels than any accessor has items
+    p = fx.write_mesh(mesh, tmp_path / "t.glb")
+    assert fx.read_mesh(p).texture is not None
+    with pytest.raises(FormatError, match=r"GLB images\[0\] \(PNG\) 64 x 64 decodes to 4096 samples"):
+        fx.read_mesh(p, max_samples=1000)

@@ -130,7 +130,8 @@ def _check_glb(p: Path, size: int, limit: int) -> None:
         if jtype != 0x4E4F534A or 20 + jlen > size:
             raise FormatError(f"{p}: at byte offset 12: bad GLB JSON chunk (length {jlen})")
         raw = f.read(jlen)
-        f.seek(20 + jlen + ((-jlen) % 4))
+        bin_at = 20 + jlen + ((-jlen) % 4)
+        f.seek(bin_at)
         bin_head = f.read(8)
     try:
         doc = json.loads(raw)
@@ -164,6 +165,7 @@ def _check_glb(p: Path, size: int, limit: int) -> None:
                     f"{p}: GLB accessors[{i}] needs {start + count * item} bytes, its bufferViews[{v}] "
                     f"has {vlen}"
                 )
+    _check_glb_images(p, doc, views, bin_at + 8, limit)
     for i, view in enumerate(views):
         if isinstance(view, dict) and view.get("buffer", 0) == 0 and bin_len:
             end = view.get("byteOffset", 0) + view.get("byteLength", 0)
@@ -171,3 +173,21 @@ def _check_glb(p: Path, size: int, limit: int) -> None:
                 raise FormatError(
                     f"{p}: GLB bufferViews[{i}] ends at byte {end} of a {bin_len}-byte BIN chunk"
                 )
+
+
+def _check_glb_images(p: Path, doc: dict, views: list, bin_data: int, limit: int) -> None:
+    """Embedded PNG textures: the IHDR size against ``limit`` (trimesh decodes them with Pillow,
+    whose own bomb check only warns below 179 M pixels)."""
+    for i, im in enumerate(doc.get("images") or []):
+        v = im.get("bufferView") if isinstance(im, dict) else None
+        if not (isinstance(v, int) and 0 <= v < len(views) and isinstance(views[v], dict)):
+            continue
+        off = views[v].get("byteOffset", 0)
+        if not isinstance(off, int) or off < 0:
+            continue
+        with open(p, "rb") as f:
+            f.seek(bin_data + off)
+            head = f.read(24)
+        if head[:8] == b"\x89PNG\r\n\x1a\n" and len(head) == 24:
+            w, h = struct.unpack(">II", head[16:24])
+            check_image(p, f"GLB images[{i}] (PNG)", w, h, limit)
