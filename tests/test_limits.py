@@ -166,5 +166,21 @@ def test_glb_embedded_png_size_is_checked(tmp_path):
     mesh.texture = np.full((64, 64, 3), 90, np.uint8)  # more pixels than any accessor has items
     p = fx.write_mesh(mesh, tmp_path / "t.glb")
     assert fx.read_mesh(p).texture is not None
-    with pytest.raises(FormatError, match=r"GLB images\[0\] \(PNG\) 64 x 64 decodes to 4096 samples"):
+    with pytest.raises(
+        FormatError, match=r"GLB images\[0\] \(PNG\) 64 x 64 decodes to 4096 samples"
+    ):
         fx.read_mesh(p, max_samples=1000)
+
+
+def test_the_command_line_reports_a_bomb_as_an_error(tmp_path, capsys):
+    from faceexpr.cli import main
+
+    g = fx.CylGrid.full_circle(8, 4, 1.0)
+    p = fx.write_scan(fx.Scan(np.full(g.shape, 90.0, np.float32), g), tmp_path / "s.echo")
+    data = bytearray(p.read_bytes())
+    i = data.index(b"NLT=4")
+    data[i : i + 5] = b"NLT=99999"  # the header now claims more data than the file holds
+    p.write_bytes(bytes(data))
+    assert main(["info", str(p)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("faceexpr info: error: ") and "s.echo" in err

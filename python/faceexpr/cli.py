@@ -315,7 +315,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return func(args)
     except BrokenPipeError:  # output piped into `head` and the like
         return 0
-    except (ValueError, TypeError, OSError) as e:  # bad input: say what to fix, no traceback
+    # MemoryError: a file inside the decoded-size budget that this machine cannot hold
+    except (ValueError, TypeError, OSError, MemoryError) as e:  # bad input: say what to fix
         print(f"faceexpr {args.command}: error: {e}", file=sys.stderr)
         return 1
 
