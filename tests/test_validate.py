@@ -250,3 +250,33 @@ def test_ordered_pair(v):
     else:
         with pytest.raises((TypeError, ValueError), match="^falloff_deg"):
             check.ordered_pair("falloff_deg", v, min=0, max=180)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "exc", "msg"),
+    [
+        ({"seconds_per_target": 0.0}, ValueError, "seconds_per_target must be > 0.0"),
+        ({"seconds_per_target": "2"}, TypeError, "seconds_per_target must be a real number"),
+        ({"animation": "yes"}, TypeError, "animation must be True or False"),
+        ({"name": 3}, TypeError, "name must be a str"),
+    ],
+)
+def test_write_glb_arguments_are_checked(tmp_path, kwargs, exc, msg):
+    tri = fx.Mesh(np.array([[0.0, 0, 0], [100, 0, 0], [0, 100, 0]]), np.array([[0, 1, 2]]))
+    with pytest.raises(exc, match=msg):
+        fx.write_glb(tmp_path / "t.glb", tri, [tri.vertices + 1], **kwargs)
+    assert not list(tmp_path.iterdir())  # refused before anything is written
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "exc", "msg"),
+    [
+        ({"fps": -1}, ValueError, "fps must be > 0.0"),
+        ({"loop": 1.5}, TypeError, "loop must be an int"),
+    ],
+)
+def test_write_gif_arguments_are_checked(tmp_path, kwargs, exc, msg):
+    from faceexpr.exchange.media import write_gif
+
+    with pytest.raises(exc, match=msg):
+        write_gif([np.zeros((4, 4, 3), np.uint8)], tmp_path / "a.gif", **kwargs)

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from .. import _core
+from .. import _validate as check
 from .._atomic import write_atomic
 from ..scan import Mesh, vertex_normals
 from .units import MM_TO_M
@@ -147,8 +148,15 @@ def write_glb(
     ...     p.read_bytes()[:4]
     b'glTF'
     """
-    if not isinstance(mesh, Mesh):
-        raise TypeError(f"mesh must be a faceexpr.Mesh, got {type(mesh).__name__}")
+    check.instance("mesh", mesh, Mesh)
+    path = check.path("path", path)
+    animation = check.boolean("animation", animation)
+    morph_normals = check.boolean("morph_normals", morph_normals)
+    seconds_per_target = check.real(
+        "seconds_per_target", seconds_per_target, min=0.0, min_open=True
+    )
+    if not isinstance(name, str):
+        raise TypeError(f"name must be a str, got {type(name).__name__}")
     nv = len(mesh.vertices)
     if nv == 0 or len(mesh.triangles) == 0:
         raise ValueError("mesh must have vertices and triangles")
@@ -163,8 +171,6 @@ def write_glb(
             raise ValueError(
                 f"target_names has {len(names)} names for {len(targets)} morph targets"
             )
-    if not (seconds_per_target > 0 and np.isfinite(seconds_per_target)):
-        raise ValueError(f"seconds_per_target must be positive, got {seconds_per_target}")
 
     pk = _Packer()
     base = mesh.vertices.astype(np.float64)
