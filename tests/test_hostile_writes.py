@@ -57,6 +57,7 @@ def _digest(p: Path) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
+@pytest.mark.slow
 def test_a_kill_at_any_step_leaves_each_file_old_or_new_never_missing_or_partial(tmp_path):
     g = fx.CylGrid.full_circle(64, 48, 1.0)
     r = np.full(g.shape, 80.0, np.float32)
