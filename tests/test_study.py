@@ -3,6 +3,7 @@ JSON, combination, plotting and every bad input of issue 4."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME, Landmarks
-from faceexpr.statistics import icc1, t_quantile_975
+from faceexpr.statistics import icc1, t_quantile, t_quantile_975
 from faceexpr.study import Study
 from faceexpr.template import ExpressionTemplate, build_template
 from test_frame import head_points, random_rotation
@@ -20,21 +21,29 @@ RIGID = [0, 1, 2, 3, 10, 19]  # RIGID_CODES in scheme order
 
 
 def scheme_points(rng):
-    """(42, 3) points in scheme order with plausible reference points at obi_R, en_R and prn."""
+    """(42, 3) points in scheme order with plausible reference points at obi_R, en_R and prn, and
+    each other left point on the subject's left (+x) of its right partner (a right-handed head)."""
     P = head_points(rng)[0]
     out = P.copy()
     rest = [i for i in range(42) if i not in REF]
     out[REF] = P[:3]
     out[rest] = P[3:]
+    for i, side in enumerate(SCHEME.sides):
+        if side == "L" and SCHEME.mirror[i] not in REF:
+            out[i, 0] = abs(out[i, 0]) + 5.0
+            out[SCHEME.mirror[i], 0] = -abs(out[SCHEME.mirror[i], 0]) - 5.0
+        elif side == "L":
+            out[i, 0] = abs(out[i, 0]) + 5.0
     return out
 
 
-def make_study(rng, n_subjects=4, n_trials=3, noise=0.5, pose=True):
-    """Random heads; the expression moves every point by a subject-specific displacement in its head frame."""
+def make_study(rng, n_subjects=4, n_trials=3, noise=0.5, pose=True, base=None):
+    """Random heads (or ``base`` (42, 3) with 2 mm of noise per subject); the expression moves every
+    point by a subject-specific displacement in its head frame."""
     st = Study(source="unit test")
     truth = {}
     for s in range(n_subjects):
-        P = scheme_points(rng)
+        P = scheme_points(rng) if base is None else base + rng.normal(size=(42, 3)) * 2.0
         f = HeadFrame.from_points(P[0], P[2], P[19])
         abc = f.to_params(P)
         dabc = rng.normal(size=(42, 3)) * 0.02
@@ -96,8 +105,12 @@ def test_template_statistics_match_loop_reference(rng):
     np.testing.assert_allclose(tpl.subject_deltas, means, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(tpl.delta, means.mean(axis=0), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(tpl.sd_within, sdw, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(tpl.sd_between, sdb, rtol=1e-9, atol=1e-12)
-    half = 3.182 * sdb / 2.0  # t_{0.975, 3} / sqrt(4)
+    # the SD of the subject means (format 1's sd_between) and the between-subject component
+    np.testing.assert_allclose(tpl.sd_subject_means, sdb, rtol=1e-9, atol=1e-12)
+    comp = np.sqrt(np.maximum(0.0, sdb**2 - sdw**2 / 3))  # balanced: (MSB - MSW) / k, k = 3
+    np.testing.assert_allclose(tpl.sd_between, comp, rtol=1e-9, atol=1e-12)
+    assert np.all(tpl.sd_between <= tpl.sd_subject_means + 1e-15)
+    half = t_quantile(0.975, 3) * sdb / 2.0  # t_{0.975, 3} / sqrt(4)
     np.testing.assert_allclose(tpl.ci95[..., 0], means.mean(0) - half, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(tpl.ci95[..., 1], means.mean(0) + half, rtol=1e-9, atol=1e-12)
     # ICC(1,1) per element from the same trial deltas, by the textbook formula (balanced, k = 3)
@@ -206,9 +219,21 @@ def test_combination_scaling_halves_and_apply(rng):
     np.testing.assert_allclose((2 * a).delta, 2 * a.delta)
     c = a + b
     np.testing.assert_allclose(c.delta, 1.5 * a.delta)
-    np.testing.assert_allclose(c.sd_between, np.hypot(a.sd_between, b.sd_between))
     np.testing.assert_allclose(c.subject_deltas, 1.5 * a.subject_deltas)
-    assert np.isnan(c.reliability).all()
+    # same subjects: the statistics of the summed subject deltas (2 trials per subject)
+    np.testing.assert_allclose(c.sd_subject_means, 1.5 * a.sd_subject_means, rtol=1e-12)
+    sdw = np.hypot(a.sd_within, b.sd_within)
+    np.testing.assert_allclose(c.sd_within, sdw)
+    want = np.sqrt(np.maximum(0.0, (1.5 * a.sd_subject_means) ** 2 - sdw**2 / 2))
+    np.testing.assert_allclose(c.sd_between, want, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(c.mm.subject_deltas, 1.5 * a.mm.subject_deltas, rtol=1e-12)
+    half = t_quantile(0.975, 2) * 1.5 * a.sd_subject_means / math.sqrt(3)
+    np.testing.assert_allclose(c.ci95[..., 1] - c.delta, half, rtol=1e-9)
+    # different subjects: independent measurements, SDs in quadrature, no subject deltas
+    other = dataclasses.replace(b, subjects=["x", "y", "z"])
+    d = a + other
+    np.testing.assert_allclose(d.sd_between, np.hypot(a.sd_between, b.sd_between))
+    assert d.subject_deltas.shape[0] == 0 and np.isnan(d.reliability).all()
     neg = a.scaled(-1.0)
     assert np.all(neg.ci95[..., 0] <= neg.ci95[..., 1])
     R, L = a.half("R"), a.half("L")
@@ -227,18 +252,44 @@ def test_plot_draws_figure3(rng):
     mpl = pytest.importorskip("matplotlib")
     mpl.use("Agg")
     import matplotlib.pyplot as plt
+    from faceexpr.figure3 import point_order
 
     st, _ = make_study(rng, n_subjects=3, n_trials=2)
     tpl = build_template(st, "smile")
+    order, regions = point_order()
+    assert sorted(order.tolist()) == list(range(42))
+    assert [r[0] for r in regions] == ["ears, eyes, brows", "nose", "cheek muscles", "mouth, chin"]
+    assert regions[-1][2] == 41 and all(a[2] + 1 == b[1] for a, b in zip(regions, regions[1:]))
     fig = tpl.plot()
     axes = fig.axes
     assert len(axes) == 3
-    # per axis: 3 thin subject lines + the thick standard (+ the zero line)
+    # per axis: 3 thin subject lines, the thick standard, the points whose CI excludes 0, zero line
     lines = axes[1].get_lines()
-    np.testing.assert_allclose(lines[3].get_ydata(), tpl.delta[:, 1])
+    np.testing.assert_allclose(lines[3].get_ydata(), tpl.delta[order, 1])
+    np.testing.assert_allclose(lines[0].get_ydata(), tpl.subject_deltas[0, order, 1])
     assert lines[3].get_linewidth() > lines[0].get_linewidth()
     assert axes[2].get_ylabel() == "change of c"
+    labels = [t.get_text() for t in axes[2].get_xticklabels()]
+    assert labels[:2] == ["obi_R", "obi_L"] and len(labels) == 42
     plt.close(fig)
+    fig = tpl.plot(units="mm")
+    assert [a.get_ylabel() for a in fig.axes] == ["outward (mm)", "up (mm)", "forward (mm)"]
+    np.testing.assert_allclose(fig.axes[1].get_lines()[3].get_ydata(), tpl.mm.delta[order, 1])
+    flip = np.where(np.array(SCHEME.sides) == "R", -1.0, 1.0)
+    np.testing.assert_allclose(
+        fig.axes[0].get_lines()[3].get_ydata(), (flip * tpl.mm.delta[:, 0])[order]
+    )
+    plt.close(fig)
+    old = dataclasses.replace(tpl, mm=None)  # a format-1 template: mapped on the reference head
+    fig = old.plot(units="mm", subjects=False)
+    np.testing.assert_allclose(
+        fig.axes[1].get_lines()[0].get_ydata(), old.anatomical_delta()[order, 1]
+    )
+    plt.close(fig)
+    with pytest.raises(ValueError, match="units must be 'mm' or 'abc'"):
+        tpl.plot(units="px")
+    with pytest.raises(ValueError, match="ax must hold 3 axes"):
+        tpl.plot(ax=[None])
 
 
 def good_points(rng):
@@ -250,18 +301,18 @@ def good_points(rng):
     [
         (lambda p: p[:41], r"shape \(42, 3\) in scheme order, got \(41, 3\)"),
         (
-            lambda p: np.where(np.arange(42)[:, None] == 23, np.nan, p),
+            lambda p: np.where((np.arange(42)[:, None] == 23) & (np.arange(3) == 0), np.inf, p),
             r"non-finite points \['ch_R'\]",
         ),
+        (
+            lambda p: np.where((np.arange(42)[:, None] == 23) & (np.arange(3) == 1), np.nan, p),
+            r"non-finite points \['ch_R'\] \(infinite or partly missing",
+        ),
+        (lambda p: np.full((42, 3), np.nan), "the scan has no point at all"),
         (
             lambda p: {**{c: p[i] for i, c in enumerate(SCHEME.codes)}, "nose": (0, 0, 0)},
             r"unknown landmark code\(s\) \['nose'\]",
         ),
-        (
-            lambda p: {c: p[i] for i, c in enumerate(SCHEME.codes) if c != "me"},
-            r"missing landmark code\(s\) \['me'\]",
-        ),
-        (lambda p: Landmarks.from_points({"prn": p[19]}), r"landmarks without xyz: \['obi_R'"),
     ],
 )
 def test_study_add_bad_input(rng, mutate, msg):

@@ -15,16 +15,18 @@ are in ``docs/spec/``):
    :func:`read_mesh` / :func:`write_mesh` (PLY, OBJ, GLB).
 4. **Data sets**: :mod:`faceexpr.datasets` (Fran, the ICT Face Model, a built-in synthetic head).
 5. **Landmarks**: :data:`SCHEME` (the 42 points), :class:`Landmarks`, :func:`lookup`;
-   :mod:`faceexpr.mediapipe` (MediaPipe FaceMesh to the scheme, earlobe and nose-tip rules).
+   :mod:`faceexpr.facemesh` (MediaPipe FaceMesh to the scheme, earlobe and nose-tip rules) and
+   :func:`detect_landmarks` (the 42 points found automatically, :mod:`faceexpr.detect`).
 6. **Head frame**: :class:`HeadFrame` (the paper's A, B, C and the parameters (a, b, c)).
 7. **Studies and templates**: :class:`Study`, :func:`build_template`,
    :class:`ExpressionTemplate`; :mod:`faceexpr.simulate` (a simulated cohort);
    :mod:`faceexpr.templates` (the built-in smile, six basic expressions and single AUs).
 8. **The feature-line morph**: :mod:`faceexpr.morph` (``field``, ``warp``, ``morph``, ``blend``).
-9. **Synthesis**: :func:`apply_expression`, :func:`animate` (:mod:`faceexpr.synthesis`).
+9. **Synthesis**: :func:`apply_expression`, :func:`animate` (:mod:`faceexpr.synthesis`: the 3-D
+   feature-line method by default, the paper's 2-D one as ``method="paper"``).
 10. **Render and export**: :mod:`faceexpr.render` (:func:`render_orbit`, :func:`render_sequence`,
-    :func:`side_by_side`, :func:`save_gif`, :func:`save_mp4`), :mod:`faceexpr.export`
-    (:func:`write_glb` with morph targets, :func:`write_mesh_sequence`).
+    :func:`side_by_side`), :mod:`faceexpr.exchange` (:func:`write_glb` with morph targets,
+    :func:`write_mesh_sequence`, :func:`write_png`, :func:`write_gif`, :func:`write_mp4`).
 
 The ``faceexpr`` command (:mod:`faceexpr.cli`) runs these from a shell.
 """
@@ -37,7 +39,7 @@ from . import (
     datasets,
     exchange,
     export,
-    mediapipe,  # MediaPipe FaceMesh -> 42-point scheme, earlobe/nose-tip rules
+    facemesh,  # MediaPipe FaceMesh -> 42-point scheme, earlobe/nose-tip rules
     morph,
     render,
     simulate,
@@ -46,6 +48,7 @@ from . import (
 )
 from ._core import FormatError, __version__
 from ._deprecated import forwarder
+from .detect import detect_landmarks
 
 # --- files (exchange/: scans, meshes, glTF, media) ---
 from .exchange import (
@@ -100,7 +103,8 @@ __all__ = [
     "Study",
     "ExpressionTemplate",
     "build_template",
-    "mediapipe",
+    "facemesh",
+    "detect_landmarks",
     # morph
     "morph",
     "simulate",
@@ -123,10 +127,20 @@ __all__ = [
 ]
 
 # Renamed names, kept for one release (each access warns).
-__getattr__ = forwarder(
+_renamed = forwarder(
     __name__,
     {
         "save_gif": "faceexpr.exchange.media:write_gif",
         "save_mp4": "faceexpr.exchange.media:write_mp4",
     },
 )
+
+
+def __getattr__(name: str) -> object:
+    # faceexpr.mediapipe was renamed faceexpr.facemesh: the old name imports the deprecated alias
+    # module (which warns) only when asked for
+    if name == "mediapipe":
+        import importlib
+
+        return importlib.import_module(".mediapipe", __name__)
+    return _renamed(name)

@@ -97,29 +97,7 @@ impl<'a> Kernel<'a> {
     /// Check the arguments: `centres` pairs, `coef` `n * n_values`, all finite, radius and
     /// scale finite and positive. The error names the argument.
     pub fn new(centres: &'a [f64], coef: &'a [f64], n_values: usize, radius: f64, scale: (f64, f64)) -> Result<Self> {
-        if centres.len() % 2 != 0 {
-            return Err(Error::invalid(
-                "centres",
-                format!("length {} is not a multiple of 2", centres.len()),
-            ));
-        }
-        let n = centres.len() / 2;
-        if n_values == 0 || coef.len() != n * n_values {
-            return Err(Error::invalid(
-                "coef",
-                format!(
-                    "has {} values, {n} centres x {n_values} need {}",
-                    coef.len(),
-                    n * n_values
-                ),
-            ));
-        }
-        if !(radius.is_finite() && radius > 0.0) {
-            return Err(Error::invalid(
-                "radius",
-                format!("must be finite and > 0, got {radius}"),
-            ));
-        }
+        check_centres(centres, 2, coef, n_values, radius)?;
         if !(scale.0.is_finite() && scale.0 > 0.0 && scale.1.is_finite() && scale.1 > 0.0) {
             return Err(Error::invalid(
                 "pixel_scale",
@@ -257,25 +235,16 @@ mod tests {
     }
 }
 
-/// Evaluate `sum_k phi(|X - c_k| / radius) coef[k, :]` at 3-D `points` (`M * 3`, f32) into `out`
-/// (`M * n_values`, f64): the smooth correction of 3-D synthesis. `centres` is `n * 3`, `coef`
-/// `n * n_values`. With `coef` the identity (`n_values = n`) at the centres themselves, `out` is
-/// the kernel matrix. Deterministic: each point sums its centres in index order.
-pub fn eval_points_into(
-    centres: &[f64],
-    coef: &[f64],
-    n_values: usize,
-    radius: f64,
-    points: &[f32],
-    out: &mut [f64],
-) -> Result<()> {
-    if centres.len() % 3 != 0 || centres.is_empty() {
+/// The shared argument checks: `centres` of `dim` coordinates each, `coef` `n * n_values`, the
+/// radius finite and positive. The error names the argument.
+fn check_centres(centres: &[f64], dim: usize, coef: &[f64], n_values: usize, radius: f64) -> Result<()> {
+    if centres.len() % dim != 0 {
         return Err(Error::invalid(
             "centres",
-            format!("need n * 3 > 0 values, got {}", centres.len()),
+            format!("length {} is not a multiple of {dim}", centres.len()),
         ));
     }
-    let n = centres.len() / 3;
+    let n = centres.len() / dim;
     if n_values == 0 || coef.len() != n * n_values {
         return Err(Error::invalid(
             "coef",
@@ -292,6 +261,25 @@ pub fn eval_points_into(
             format!("must be finite and > 0, got {radius}"),
         ));
     }
+    Ok(())
+}
+
+/// Evaluate `sum_k phi(|X - c_k| / radius) coef[k, :]` at 3-D `points` (`M * 3`, f32) into `out`
+/// (`M * n_values`, f64): the smooth correction of 3-D synthesis. `centres` is `n * 3`, `coef`
+/// `n * n_values`. With `coef` the identity (`n_values = n`) at the centres themselves, `out` is
+/// the kernel matrix. Deterministic: each point sums its centres in index order.
+pub fn eval_points_into(
+    centres: &[f64],
+    coef: &[f64],
+    n_values: usize,
+    radius: f64,
+    points: &[f32],
+    out: &mut [f64],
+) -> Result<()> {
+    if centres.is_empty() {
+        return Err(Error::invalid("centres", "need at least one centre"));
+    }
+    check_centres(centres, 3, coef, n_values, radius)?;
     if centres.iter().chain(coef).any(|v| !v.is_finite()) {
         return Err(Error::invalid("centres", "centres and coefficients must be finite"));
     }
@@ -309,6 +297,10 @@ pub fn eval_points_into(
         return Err(Error::invalid("points", format!("point {} is not finite", k / 3)));
     }
     let inv = 1.0 / radius;
+    if n_values == 3 {
+        eval_points3(centres, coef, inv, points, out);
+        return Ok(());
+    }
     let r2 = radius * radius;
     out.par_chunks_mut(n_values * 64)
         .zip(points.par_chunks(3 * 64))
@@ -327,6 +319,43 @@ pub fn eval_points_into(
             }
         });
     Ok(())
+}
+
+/// Points per block of the three-value evaluation (structure of arrays, branch-free inner loop
+/// over the block's points, so it vectorises).
+const BLOCK3: usize = 64;
+
+/// [`eval_points_into`] for three values per centre (a 3-D displacement), the synthesis case:
+/// blocks of points, centres outer, points inner. `(1 - q)^4 (4 q + 1)` with `1 - q` clamped at 0
+/// is the Wendland function and exactly 0 beyond the support, without a branch.
+fn eval_points3(centres: &[f64], coef: &[f64], inv: f64, points: &[f32], out: &mut [f64]) {
+    out.par_chunks_mut(3 * BLOCK3)
+        .zip(points.par_chunks(3 * BLOCK3))
+        .for_each(|(o, pts)| {
+            let n = pts.len() / 3;
+            let (mut x, mut y, mut z) = ([0.0f64; BLOCK3], [0.0f64; BLOCK3], [0.0f64; BLOCK3]);
+            for (k, p) in pts.chunks_exact(3).enumerate() {
+                (x[k], y[k], z[k]) = (p[0] as f64, p[1] as f64, p[2] as f64);
+            }
+            let (mut a0, mut a1, mut a2) = ([0.0f64; BLOCK3], [0.0f64; BLOCK3], [0.0f64; BLOCK3]);
+            let (x, y, z) = (&x[..n], &y[..n], &z[..n]);
+            let (s0, s1, s2) = (&mut a0[..n], &mut a1[..n], &mut a2[..n]);
+            for (c, ck) in centres.chunks_exact(3).zip(coef.chunks_exact(3)) {
+                for k in 0..n {
+                    let d2 = (x[k] - c[0]).powi(2) + (y[k] - c[1]).powi(2) + (z[k] - c[2]).powi(2);
+                    let q = d2.sqrt() * inv;
+                    let t = (1.0 - q).max(0.0);
+                    let t2 = t * t;
+                    let w = t2 * t2 * (4.0 * q + 1.0);
+                    s0[k] += w * ck[0];
+                    s1[k] += w * ck[1];
+                    s2[k] += w * ck[2];
+                }
+            }
+            for k in 0..n {
+                o[k * 3..k * 3 + 3].copy_from_slice(&[s0[k], s1[k], s2[k]]);
+            }
+        });
 }
 
 #[cfg(test)]
@@ -359,6 +388,29 @@ mod tests_3d {
             }
         }
         assert_eq!(&out[4..], &[0.0, 0.0]); // beyond the support of every centre
+                                            // the three-value path (blocked) equals the general one
+        let coef3 = [1.0, -2.0, 0.5, 3.0, 2.0, 1.0, 0.25, 0.5, -1.0];
+        let pts3: Vec<f32> = (0..300).map(|k| ((k * 37) % 101) as f32 * 0.2 - 10.0).collect();
+        let mut fast = vec![0.0; 300];
+        eval_points_into(&centres, &coef3, 3, 12.0, &pts3, &mut fast).unwrap();
+        for (m, p) in pts3.chunks(3).enumerate() {
+            for v in 0..3 {
+                let mut want = 0.0;
+                for (k, c) in centres.chunks(3).enumerate() {
+                    let d =
+                        ((p[0] as f64 - c[0]).powi(2) + (p[1] as f64 - c[1]).powi(2) + (p[2] as f64 - c[2]).powi(2))
+                            .sqrt();
+                    let q = d / 12.0;
+                    let phi = if q < 1.0 {
+                        (1.0 - q).powi(4) * (4.0 * q + 1.0)
+                    } else {
+                        0.0
+                    };
+                    want += phi * coef3[k * 3 + v];
+                }
+                assert!((fast[m * 3 + v] - want).abs() < 1e-12, "{m} {v}");
+            }
+        }
         assert!(eval_points_into(&centres, &coef[1..], 2, 12.0, &pts, &mut out).is_err());
         assert!(eval_points_into(&centres, &coef, 2, 0.0, &pts, &mut out).is_err());
     }

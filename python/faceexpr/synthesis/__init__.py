@@ -17,18 +17,21 @@ Modules: :mod:`.targets` (feature points snapped onto the surface, partial sets,
 from __future__ import annotations
 
 from .api import (
+    DEFAULT,
     DEFAULTS,
     METHODS,
     animate,
     apply_expression,
     apply_targets,
     ease,
+    expression_displacement,
     expression_targets,
 )
 from .lines import LineSpec, line_set
 from .targets import feature_points, snap_to_surface, target_points
 
 __all__ = [
+    "DEFAULT",
     "DEFAULTS",
     "METHODS",
     "LineSpec",
@@ -36,6 +39,7 @@ __all__ = [
     "apply_expression",
     "apply_targets",
     "ease",
+    "expression_displacement",
     "expression_targets",
     "feature_points",
     "line_set",

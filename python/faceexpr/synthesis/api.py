@@ -10,14 +10,16 @@ import numpy as np
 
 from ..landmarks import SCHEME, Landmarks
 from ..scan import Scan
-from ..study import ExpressionTemplate
+from ..template import ExpressionTemplate
 from . import paper, surface
 from .targets import FeaturePoints, feature_points, full_targets, intensities, target_points
 
 __all__ = [
+    "DEFAULT",
     "apply_expression",
     "apply_targets",
     "animate",
+    "expression_displacement",
     "expression_targets",
     "ease",
     "METHODS",
@@ -53,8 +55,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 #: Displacements shorter than this (mm) count as none: at intensity 0 the field is zero up to
-#: rounding, and the scan comes back bit for bit.
-ZERO_MM = 1e-6
+#: rounding, and the scan comes back bit for bit; far from the face the faded field's tail stops
+#: here instead of touching every sample by a fraction of a micrometre.
+ZERO_MM = 1e-4
 
 
 def ease(t: np.ndarray | float, curve: str = "ease-in-out") -> np.ndarray:
@@ -80,19 +83,37 @@ def _check_inputs(scan: Scan, landmarks: Landmarks, template: ExpressionTemplate
     template.check_scheme(landmarks.scheme)
 
 
+class _Default:
+    """The "not given" marker of the synthesis options (None has a meaning: off)."""
+
+    def __repr__(self) -> str:
+        return "DEFAULT"
+
+
+#: Passed for an option, it stands for the method's default (see :data:`DEFAULTS`).
+DEFAULT: Any = _Default()
+
+#: Options that None turns off (the falloff; the correction at the feature points).
+_OFF_WITH_NONE = ("falloff_deg", "correction_radius")
+
+
 def _options(method: str, given: dict[str, Any]) -> dict[str, Any]:
-    """The method's options: its defaults, overridden by the non-None ``given`` ones."""
+    """The method's options: its defaults, overridden by the ``given`` ones that are not DEFAULT."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    allowed = DEFAULTS[method]
-    extra = sorted(k for k, v in given.items() if v is not None and k not in allowed)
-    if extra:
-        raise TypeError(f"method {method!r} takes no option(s) {', '.join(extra)}")
     unknown = sorted(set(given) - set(DEFAULTS["surface"]) - set(DEFAULTS["paper"]))
     if unknown:
         raise TypeError(f"unexpected keyword argument(s): {', '.join(unknown)}")
-    opts = {k: given.get(k) if given.get(k) is not None else v for k, v in allowed.items()}
-    opts["groups"] = tuple(opts["groups"] or ())
+    allowed = DEFAULTS[method]
+    set_ = {k: v for k, v in given.items() if v is not DEFAULT}
+    extra = sorted(k for k in set_ if k not in allowed)
+    if extra:
+        raise TypeError(f"method {method!r} takes no option(s) {', '.join(extra)}")
+    for k, v in set_.items():
+        if v is None and k not in _OFF_WITH_NONE:
+            raise TypeError(f"{k} must not be None (leave it out for the default)")
+    opts = {k: set_.get(k, v) for k, v in allowed.items()}
+    opts["groups"] = tuple(opts["groups"])
     for name in ("a", "b", "p"):
         v = opts[name]
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
@@ -233,14 +254,14 @@ def apply_expression(
     left: float | None = None,
     right: float | None = None,
     method: str = "surface",
-    groups: Sequence[int] | None = None,
-    a: float | None = None,
-    b: float | None = None,
-    p: float | None = None,
-    falloff_deg: tuple[float, float] | None = None,
-    reach_mm: tuple[float, float] | None = None,
-    smoothing: float | None = None,
-    correction_radius: float | None = None,
+    groups: Sequence[int] = DEFAULT,
+    a: float = DEFAULT,
+    b: float = DEFAULT,
+    p: float = DEFAULT,
+    falloff_deg: tuple[float, float] | None = DEFAULT,
+    reach_mm: tuple[float, float] = DEFAULT,
+    smoothing: float = DEFAULT,
+    correction_radius: float | None = DEFAULT,
 ) -> Scan:
     """Give a neutral scan the expression of ``template``.
 
@@ -268,9 +289,10 @@ def apply_expression(
         Line groups of :func:`faceexpr.synthesis.line_set`.
     a, b, p : float, optional
         Beier-Neely parameters (``a`` in mm).
-    falloff_deg : (float, float), optional
+    falloff_deg : (float, float) or None, optional
         The displacement fades from 1 to 0 between these angles (degrees) from the nose: about
-        the head's own vertical axis for ``"surface"``, about the scanner's for ``"paper"``.
+        the head's own vertical axis for ``"surface"``, about the scanner's for ``"paper"``;
+        None: no angular falloff.
     reach_mm : (float, float), optional
         ``"surface"`` only: the field fades to 0 between these distances (mm) from the nearest
         feature line.
@@ -282,7 +304,7 @@ def apply_expression(
         Radius (mm) of the correction at the feature points; ``"surface"``: its Wendland kernel's
         support (None or 0 turns it off); ``"paper"``: its exact correction.
 
-    Defaults of the options are in :data:`faceexpr.synthesis.DEFAULTS` per method.
+    Options left out take the method's default (:data:`faceexpr.synthesis.DEFAULTS`).
 
     Returns
     -------
@@ -339,6 +361,44 @@ def apply_targets(
     job = _Job(scan, landmarks, t, method, opts)
     job.full = np.where(np.isfinite(t), t, job.fp.points)
     return job.run((intensity, None, None))
+
+
+def expression_displacement(
+    scan: Scan,
+    landmarks: Landmarks,
+    template: ExpressionTemplate,
+    intensity: float = 1.0,
+    *,
+    left: float | None = None,
+    right: float | None = None,
+    **options: Any,
+) -> np.ndarray:
+    """How far, and where to, each sample of the scan's surface moves under ``template``: the
+    3-D displacement the default ``"surface"`` method applies before rasterising (options as
+    :func:`apply_expression`).
+
+    Returns
+    -------
+    ndarray, shape (H, W, 3), float32
+        Millimetres, the scan's axes; 0 where nothing moves, NaN at voids.
+
+    Examples
+    --------
+    >>> import numpy as np, faceexpr
+    >>> scan, lm = faceexpr.datasets.synthetic_head(seed=0)
+    >>> d = faceexpr.synthesis.expression_displacement(scan, lm, faceexpr.templates.load("smile"))
+    >>> d.shape, bool(np.nanmax(np.linalg.norm(d, axis=-1)) > 3.0)
+    ((512, 512, 3), True)
+    """
+    opts = _options("surface", options)
+    job = _Job(scan, landmarks, template, "surface", opts)
+    job.run((intensity, left, right))
+    out = np.zeros(scan.range.shape + (3,), np.float32)
+    out[~np.isfinite(scan.range)] = np.nan
+    assert job.surface is not None and job.surface.last_displacement is not None
+    idx, disp = job.surface.last_displacement
+    out.reshape(-1, 3)[idx] = disp
+    return out
 
 
 def animate(
