@@ -2,12 +2,15 @@
 
 A writer never leaves a half-written file: data goes to a temporary file in the target's folder,
 is flushed to disk, gets the permissions a plain ``open()`` would give it, and is moved into
-place with :func:`os.replace`. Several files are written all or nothing.
+place with :func:`os.replace`. Several files are written all or nothing when the writer fails
+with an exception; when the process is killed outright each target is still either its old or
+its new content, complete (a stray ``.<name>.*.tmp`` / ``.bak`` file may be left beside it).
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -46,7 +49,8 @@ def write_many_atomic(items: Sequence[tuple[Path, bytes]]) -> None:
         if path.is_dir():
             raise IsADirectoryError(21, "Is a directory", str(path))
     temps: list[tuple[Path, str]] = []
-    done: list[tuple[Path, str | None, bool]] = []  # (target, backup or None, existed before)
+    backups: list[str] = []  # every backup made, so none is left behind
+    done: list[tuple[Path, str | None, bool]] = []  # replaced: (target, backup or None, existed)
     try:
         for path, data in items:
             tmp = _temp_beside(path, ".tmp")
@@ -59,36 +63,43 @@ def write_many_atomic(items: Sequence[tuple[Path, bytes]]) -> None:
             backup = None
             existed = path.exists()
             if len(temps) > 1 and existed:
-                # several files: keep the old one aside so that a later failure can restore it
+                # several files: keep a copy of the old one so that a later failure can restore
+                # it. A hard link (or a copy where links are not supported), never a move: the
+                # target must exist at every instant, so a process killed here leaves each file
+                # either old or new, never missing (tests/test_hostile_writes.py)
                 backup = _temp_beside(path, ".bak")
+                backups.append(backup)
+                os.unlink(backup)
                 try:
-                    os.replace(path, backup)
-                except BaseException:
-                    os.unlink(backup)
-                    raise
-            done.append((path, backup, existed))
+                    os.link(path, backup)
+                except OSError:
+                    shutil.copy2(path, backup)
             os.replace(tmp, path)
+            done.append((path, backup, existed))
     except BaseException:
+        restored = set()
         for path, backup, existed in reversed(done):
             try:
                 if backup is not None:
                     os.replace(backup, path)
+                    restored.add(backup)
                 elif not existed and path.exists():
                     os.unlink(path)
             except OSError:
                 pass
-        for _, tmp in temps:
+        # a backup whose restore failed is the only copy of the old file: keep it
+        keep = {b for _, b, _ in done if b is not None and b not in restored}
+        for leftover in [b for b in backups if b not in restored | keep] + [t for _, t in temps]:
             try:
-                os.unlink(tmp)
+                os.unlink(leftover)
             except FileNotFoundError:
                 pass
         raise
-    for _, backup, _ in done:
-        if backup is not None:
-            try:
-                os.unlink(backup)
-            except FileNotFoundError:
-                pass
+    for backup in backups:
+        try:
+            os.unlink(backup)
+        except FileNotFoundError:
+            pass
 
 
 def write_via_tempfile(

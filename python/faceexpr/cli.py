@@ -410,12 +410,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return func(args)
     except BrokenPipeError:  # output piped into `head` and the like
         return 0
+    # MemoryError: a file inside the decoded-size budget that this machine cannot hold
     except (
         ValueError,
         TypeError,
         OSError,
         ImportError,
-    ) as e:  # bad input or a missing extra: say what to fix
+        MemoryError,
+    ) as e:  # bad input, a missing extra or too big a file: say what to fix
         print(f"faceexpr {args.command}: error: {e}", file=sys.stderr)
         return 1
 

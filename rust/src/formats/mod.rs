@@ -1,10 +1,12 @@
 //! File formats of cylindrical scans: Cyberware Echo (with its SGI colour companion) and
 //! OpenEXR. Each codec works on bytes or a path and returns typed [`crate::Error`]s naming the
 //! file and the byte offset or key; nothing here panics on hostile input or allocates more than
-//! [`crate::grid::MAX_SAMPLES`] samples because a header says so.
+//! its [`limits::Limits`] budget (default [`limits::DEFAULT_MAX_SAMPLES`] samples, hard cap
+//! [`crate::grid::MAX_SAMPLES`]) because a header says so (docs/spec/decoded-size.md).
 
 pub mod echo;
 pub mod exr;
+pub mod limits;
 pub mod sgi;
 pub mod text;
 
@@ -24,7 +26,11 @@ pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    // pid + a per-process counter: two threads writing the same target must not share a
+    // temporary file (one would rename the other's half-written bytes into place)
+    static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let k = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = dir.join(format!(".{name}.{}.{k}.tmp", std::process::id()));
     let res = (|| -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
