@@ -18,6 +18,8 @@ MODULES = [
     "faceexpr.mesh_to_scan",
     "faceexpr.datasets",
     "faceexpr.landmarks",
+    "faceexpr.detect",
+    "faceexpr.facemesh",
     "faceexpr.frame",
     "faceexpr.study",
     "faceexpr.template",
