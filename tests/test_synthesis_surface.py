@@ -214,6 +214,12 @@ def test_option_errors(head):
         apply_expression(scan, lm, tpl, "1")
     with pytest.raises(TypeError, match="None"):
         apply_expression(scan, lm, tpl, a=None)
+    with pytest.raises(TypeError, match="frames"):
+        next(faceexpr.animate(scan, lm, tpl, frames=2.5))
+    with pytest.raises(ValueError, match="curve"):
+        next(faceexpr.animate(scan, lm, tpl, curve="bounce"))
+    with pytest.raises(TypeError, match="left"):
+        next(faceexpr.animate(scan, lm, tpl, left="1"))
     # None turns the paper's falloff and correction off (plain Beier-Neely), as it always did
     plain = apply_expression(
         scan, lm, tpl, method="paper", falloff_deg=None, correction_radius=None

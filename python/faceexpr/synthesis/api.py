@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
 
+from .. import _validate as check
 from ..landmarks import SCHEME, Landmarks
 from ..scan import Scan
 from ..template import ExpressionTemplate
@@ -63,6 +63,7 @@ ZERO_MM = 1e-4
 def ease(t: np.ndarray | float, curve: str = "ease-in-out") -> np.ndarray:
     """Map times in [0, 1] to intensities: ``linear``, ``ease-in-out`` (smoothstep) or ``sine``
     (0 -> 1 -> 0, for a loop)."""
+    check.choice("curve", curve, ("linear", "ease-in-out", "sine"))
     t = np.clip(np.asarray(t, dtype=np.float64), 0.0, 1.0)
     if curve == "linear":
         return t
@@ -99,8 +100,7 @@ _OFF_WITH_NONE = ("falloff_deg", "correction_radius")
 
 def _options(method: str, given: dict[str, Any]) -> dict[str, Any]:
     """The method's options: its defaults, overridden by the ``given`` ones that are not DEFAULT."""
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    check.choice("method", method, METHODS)
     unknown = sorted(set(given) - set(DEFAULTS["surface"]) - set(DEFAULTS["paper"]))
     if unknown:
         raise TypeError(f"unexpected keyword argument(s): {', '.join(unknown)}")
@@ -115,11 +115,7 @@ def _options(method: str, given: dict[str, Any]) -> dict[str, Any]:
     opts = {k: set_.get(k, v) for k, v in allowed.items()}
     opts["groups"] = tuple(opts["groups"])
     for name in ("a", "b", "p"):
-        v = opts[name]
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-            raise TypeError(f"{name} must be a real number, got {type(v).__name__} {v!r}")
-        if not math.isfinite(float(v)):
-            raise ValueError(f"{name} must be finite, got {v}")
+        opts[name] = check.real(name, opts[name])
     return opts
 
 
@@ -420,12 +416,11 @@ def animate(
     ``method`` and ``options`` are those of :func:`apply_expression`. The per-scan work (feature
     points, lines, the samples that may move) is done once for all frames.
     """
-    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
-        raise ValueError(f"frames must be a positive int, got {frames!r}")
+    frames = check.integer("frames", frames, min=1)
     ts = ease(np.linspace(0.0, 1.0, frames) if frames > 1 else np.ones(1), curve)
     opts = _options(method, options)
     job = _Job(scan, landmarks, template, method, opts)
-    kl = 1.0 if left is None else float(left)
-    kr = 1.0 if right is None else float(right)
+    kl = 1.0 if left is None else check.real("left", left)
+    kr = 1.0 if right is None else check.real("right", right)
     for t in map(float, ts):
         yield job.run((t, t * kl, t * kr))

@@ -35,6 +35,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .. import _core
+from .. import _validate as check
 from ..landmarks import SCHEME
 from ..scan import CylGrid, Scan
 from .lines import line_set, line_table
@@ -256,13 +257,7 @@ def _cosine_fade(x: np.ndarray, inner: float, outer: float) -> np.ndarray:
 
 
 def _check_pair(name: str, v: tuple[float, float], hi: float) -> tuple[float, float]:
-    try:
-        a, b = (float(x) for x in v)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a pair of numbers, got {v!r}") from None
-    if not (0 <= a < b <= hi) or not (math.isfinite(a) and math.isfinite(b)):
-        raise ValueError(f"{name} must satisfy 0 <= inner < outer <= {hi:g}, got {v}")
-    return a, b
+    return check.ordered_pair(name, v, min=0.0, max=hi)
 
 
 def prepare(

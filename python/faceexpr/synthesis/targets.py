@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 
 import numpy as np
 
+from .. import _validate as check
 from ..landmarks import RIGID_CODES, SCHEME, Landmarks
 from ..scan import Scan
 from ..template import ExpressionTemplate
@@ -205,12 +205,8 @@ def feature_points(scan: Scan, landmarks: Landmarks) -> FeaturePoints:
 def intensities(intensity: float, left: float | None, right: float | None) -> np.ndarray:
     """Per-point intensity (42,): sides R/L take ``right``/``left`` when given, midline their mean."""
     for name, v in (("intensity", intensity), ("left", left), ("right", right)):
-        if v is None and name != "intensity":
-            continue
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-            raise TypeError(f"{name} must be a real number, got {type(v).__name__} {v!r}")
-        if not math.isfinite(float(v)):
-            raise ValueError(f"{name} must be finite, got {v}")
+        if v is not None or name == "intensity":
+            check.real(name, v)
     kr = float(intensity if right is None else right)
     kl = float(intensity if left is None else left)
     sides = np.asarray(SCHEME.sides)
