@@ -104,7 +104,7 @@ def main() -> None:
         f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; machine: {platform.processor() or platform.machine()}, 2 cores",
         f"* command: `python benchmarks/bench_synthesis_fidelity.py --identities {args.identities}"
         + (f" --write {args.write}`" if args.write else "`"),
-        f"* {args.identities} held-out ICT identities (seeds 1000+, not in the templates' cohort), 512 x 512 scans (dy 0.7 mm),"
+        f"* {args.identities} ICT identities (seeds 1000+, not in the templates' cohort, but the ones the paper method's defaults were chosen on), 512 x 512 scans (dy 0.7 mm),"
         " built-in templates at intensity 1 against the model's expression at the calibrated weight",
         "* RMS of the radial difference over the face (within 60 degrees of the nose, brows to chin), mm: mean / worst identity",
         f"* apply_expression time: median {1000 * float(np.median(times)):.0f} ms per call",

@@ -43,22 +43,6 @@ import common as C
 EXPRESSIONS = ("smile", "happiness", "sadness", "surprise", "fear", "anger", "disgust")
 
 
-def cpu_line() -> str:
-    model = "unknown CPU"
-    flags: set[str] = set()
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name") and model == "unknown CPU":
-                model = line.split(":", 1)[1].strip()
-            if line.startswith("flags"):
-                flags = set(line.split(":", 1)[1].split())
-                break
-    except OSError:
-        pass
-    simd = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "SSE"
-    return f"{model}, {simd}, {platform.machine()}"
-
-
 def _fmt(e: dict) -> str:
     return f"{e['rms']:.3f} / {e['max']:.2f}"
 
@@ -360,7 +344,7 @@ def main() -> None:
     out = [
         "# Synthesis in 3-D against a known truth",
         "",
-        f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; CPU: {cpu_line()}; 2 cores",
+        f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; CPU: {C.cpu_line()}; 2 cores",
         f"* command: `{cmd}`",
         f"* heads: ICT identities of seeds {C.REPORT_SEEDS[: args.heads]} (report set; the defaults were"
         f" chosen on {C.TUNING_SEEDS}, see TUNING_surface.md); 512 x 512 scans, dy 0.7 mm",

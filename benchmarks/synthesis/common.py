@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import platform
 
 import numpy as np
 import trimesh.triangles
@@ -185,6 +186,23 @@ def tps_baseline(case: Case, targets: np.ndarray) -> Scan:
     moved = v + np.where(far[:, None], 0.0, tps(v))
     mesh = Mesh(moved.astype(np.float32), case.neutral_mesh.triangles)
     return scan_from_mesh(mesh, case.neutral.grid, axis=(0.0, 0.0))
+
+
+def cpu_line() -> str:
+    """CPU model and the SIMD level the kernels dispatch to, for the results files."""
+    model, flags = "unknown CPU", set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name") and model == "unknown CPU":
+                    model = line.split(":", 1)[1].strip()
+                if line.startswith("flags"):
+                    flags = set(line.split(":", 1)[1].split())
+                    break
+    except OSError:
+        pass
+    simd = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "SSE"
+    return f"{model}, {simd} available (the kernels use AVX2 at most), {platform.machine()}"
 
 
 def rms(values) -> float:

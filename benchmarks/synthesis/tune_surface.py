@@ -57,7 +57,7 @@ def main() -> None:
         "# Tuning the 3-D synthesis (tuning identities only)",
         "",
         f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; "
-        f"machine: {platform.machine()}, 2 cores",
+        f"CPU: {C.cpu_line()}, 2 cores",
         "* command: `python benchmarks/synthesis/tune_surface.py"
         + (f" --write {args.write}`" if args.write else "`"),
         f"* heads: ICT identities of seeds {C.TUNING_SEEDS} (disjoint from the templates' cohort "
