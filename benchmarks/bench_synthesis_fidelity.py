@@ -1,4 +1,4 @@
-"""Fidelity of expression synthesis against a known truth (ICT Face Model, held-out identities).
+"""Fidelity of expression synthesis against a known truth (ICT Face Model, the paper method on identities 1000+).
 
 For identities that are not in the built-in templates' cohort (seeds 1000+), the neutral head and
 the same head with the model's own expression shapes (at the templates' calibrated weight) are
