@@ -362,6 +362,23 @@ fn eval_points3(centres: &[f64], coef: &[f64], inv: f64, points: &[f32], out: &m
 mod tests_3d {
     use super::*;
 
+    /// The direct sum of the definition, value `v` at point `p` (the reference, sharing no code
+    /// with the kernels).
+    fn direct(centres: &[f64], coef: &[f64], n_values: usize, radius: f64, p: &[f32], v: usize) -> f64 {
+        let mut want = 0.0;
+        for (k, c) in centres.chunks(3).enumerate() {
+            let d = ((p[0] as f64 - c[0]).powi(2) + (p[1] as f64 - c[1]).powi(2) + (p[2] as f64 - c[2]).powi(2)).sqrt();
+            let q = d / radius;
+            let phi = if q < 1.0 {
+                (1.0 - q).powi(4) * (4.0 * q + 1.0)
+            } else {
+                0.0
+            };
+            want += phi * coef[k * n_values + v];
+        }
+        want
+    }
+
     #[test]
     fn three_d_evaluation_matches_a_direct_sum() {
         let centres = [0.0, 0.0, 0.0, 10.0, 0.0, 0.0, 0.0, 5.0, 5.0];
@@ -371,44 +388,24 @@ mod tests_3d {
         eval_points_into(&centres, &coef, 2, 12.0, &pts, &mut out).unwrap();
         for (m, p) in pts.chunks(3).enumerate() {
             for v in 0..2 {
-                let mut want = 0.0;
-                for (k, c) in centres.chunks(3).enumerate() {
-                    let d =
-                        ((p[0] as f64 - c[0]).powi(2) + (p[1] as f64 - c[1]).powi(2) + (p[2] as f64 - c[2]).powi(2))
-                            .sqrt();
-                    let q = d / 12.0;
-                    let phi = if q < 1.0 {
-                        (1.0 - q).powi(4) * (4.0 * q + 1.0)
-                    } else {
-                        0.0
-                    };
-                    want += phi * coef[k * 2 + v];
-                }
-                assert!((out[m * 2 + v] - want).abs() < 1e-12, "{m} {v}");
+                assert!(
+                    (out[m * 2 + v] - direct(&centres, &coef, 2, 12.0, p, v)).abs() < 1e-12,
+                    "{m} {v}"
+                );
             }
         }
         assert_eq!(&out[4..], &[0.0, 0.0]); // beyond the support of every centre
-                                            // the three-value path (blocked) equals the general one
+                                            // the three-value path (blocked) against the same reference
         let coef3 = [1.0, -2.0, 0.5, 3.0, 2.0, 1.0, 0.25, 0.5, -1.0];
         let pts3: Vec<f32> = (0..300).map(|k| ((k * 37) % 101) as f32 * 0.2 - 10.0).collect();
         let mut fast = vec![0.0; 300];
         eval_points_into(&centres, &coef3, 3, 12.0, &pts3, &mut fast).unwrap();
         for (m, p) in pts3.chunks(3).enumerate() {
             for v in 0..3 {
-                let mut want = 0.0;
-                for (k, c) in centres.chunks(3).enumerate() {
-                    let d =
-                        ((p[0] as f64 - c[0]).powi(2) + (p[1] as f64 - c[1]).powi(2) + (p[2] as f64 - c[2]).powi(2))
-                            .sqrt();
-                    let q = d / 12.0;
-                    let phi = if q < 1.0 {
-                        (1.0 - q).powi(4) * (4.0 * q + 1.0)
-                    } else {
-                        0.0
-                    };
-                    want += phi * coef3[k * 3 + v];
-                }
-                assert!((fast[m * 3 + v] - want).abs() < 1e-12, "{m} {v}");
+                assert!(
+                    (fast[m * 3 + v] - direct(&centres, &coef3, 3, 12.0, p, v)).abs() < 1e-12,
+                    "{m} {v}"
+                );
             }
         }
         assert!(eval_points_into(&centres, &coef[1..], 2, 12.0, &pts, &mut out).is_err());

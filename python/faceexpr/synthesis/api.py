@@ -191,6 +191,8 @@ class _Job:
     ) -> None:
         self.scan, self.method, self.opts = scan, method, opts
         self.completed: tuple[str, ...] = ()
+        # the 3-D method's last displacement at ``self.surface.support`` (M, 3) mm
+        self.displacement: np.ndarray | None = None
         if isinstance(template, np.ndarray):
             self.name = "targets"
             self.fp = feature_points(scan, landmarks)
@@ -213,7 +215,9 @@ class _Job:
         target = target_points(self.fp.points, self.full, k)
         report = _points_report(self.fp, self.completed)
         if self.surface is not None:
-            out, rep = surface.synthesize(self.surface, target, meta, zero_mm=ZERO_MM)
+            out, rep, self.displacement = surface.synthesize(
+                self.surface, target, meta, zero_mm=ZERO_MM
+            )
         else:
             out, rep = self._paper(target, k, meta)
         out.meta["synthesis"] = {**report, **rep}
@@ -391,9 +395,8 @@ def expression_displacement(
     job.run((intensity, left, right))
     out = np.zeros(scan.range.shape + (3,), np.float32)
     out[~np.isfinite(scan.range)] = np.nan
-    assert job.surface is not None and job.surface.last_displacement is not None
-    idx, disp = job.surface.last_displacement
-    out.reshape(-1, 3)[idx] = disp
+    assert job.surface is not None and job.displacement is not None
+    out.reshape(-1, 3)[job.surface.support] = job.displacement
     return out
 
 

@@ -234,8 +234,6 @@ class Surface:
     support_xyz: np.ndarray  # (M, 3) float32 their points
     angular: np.ndarray  # (M,) angular falloff weight
     params: dict
-    # (support indices, (M, 3) float32) of the last synthesis, for expression_displacement
-    last_displacement: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _points_of_rows(scan: Scan, y_lo: float, y_hi: float) -> tuple[np.ndarray, int]:
@@ -344,9 +342,10 @@ def _field(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.nda
 
 def synthesize(
     surface: Surface, target: np.ndarray, meta: dict, *, zero_mm: float = 1e-6
-) -> tuple[Scan, dict]:
+) -> tuple[Scan, dict, np.ndarray]:
     """Steps 3-4 of the module docs for targets (42, 3) (NaN rows: missing points); moves
-    shorter than ``zero_mm`` count as none."""
+    shorter than ``zero_mm`` count as none. Also returns the displacement (M, 3) mm applied at
+    ``surface.support``."""
     scan, prm = surface.scan, surface.params
     r0, r1 = prm["reach_mm"]
     tgt = np.where(np.isfinite(target), target, surface.points)
@@ -377,8 +376,7 @@ def synthesize(
         "dropped_lines": list(surface.lines.dropped),
         "resurface": out[2],
     }
-    surface.last_displacement = (surface.support, disp.astype(np.float32))
-    return Scan(out[0], scan.grid, out[1], meta), report
+    return Scan(out[0], scan.grid, out[1], meta), report, disp
 
 
 def _smooth_correction(

@@ -145,24 +145,18 @@ pub fn resurface_into(
     let sub = window.grid(grid)?;
     let (sub_range, sub_tex) = extract(&scan, window);
     let trig = column_trig(&sub);
-    let moved_point = |k: usize| {
-        let (i, j) = (k / window.n_cols, k % window.n_cols);
-        let (s, c) = trig[j];
-        let r = sub_range[k] as f64;
-        let d = &displacement[k * 3..k * 3 + 3];
-        [
-            r * s + d[0] as f64,
-            sub.height(i as f64) + d[1] as f64,
-            -r * c + d[2] as f64,
-        ]
-    };
-    let is_moved = |k: usize| sub_range[k].is_finite() && displacement[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0);
+    // a window sample's neutral position, and where its displacement takes it
     let neutral_point = |k: usize| {
         let (i, j) = (k / window.n_cols, k % window.n_cols);
         let (s, c) = trig[j];
         let r = sub_range[k] as f64;
         [r * s, sub.height(i as f64), -r * c]
     };
+    let moved_point = |k: usize| {
+        let (p, d) = (neutral_point(k), &displacement[k * 3..k * 3 + 3]);
+        [p[0] + d[0] as f64, p[1] + d[1] as f64, p[2] + d[2] as f64]
+    };
+    let is_moved = |k: usize| sub_range[k].is_finite() && displacement[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0);
     let cells = GridCells::new(&sub, &sub_range, &is_moved, &neutral_point);
     let hits = cells.rasterise(&sub, &moved_point);
     let texel = |k: usize| sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]);
