@@ -107,6 +107,8 @@ def _surface_along(scan: Scan, axis: HeadAxis, direction: np.ndarray, height: np
         new = ~found & out_b & seen
         lo[new], hi[new] = a, b
         found |= new
+        if found.all():  # farther steps change nothing
+            break
     for _ in range(24):
         mid = 0.5 * (lo + hi)
         out_m, _ = outside(mid)
@@ -301,6 +303,10 @@ def prepare(
     ang = axis.angle(xyz[near])
     front = ang < math.radians(f1)
     local, ang = near[front], ang[front]
+    # samples at or beyond the reach of every muscle line get weight 0 whatever the targets: leave
+    # them out of the support (the distance is the kernel's own, so the result is unchanged)
+    within = _line_distance(lines, points, xyz[local]) < r1
+    local, ang = local[within], ang[within]
     return Surface(
         scan,
         points,
@@ -319,6 +325,23 @@ def prepare(
             correction_radius=float(corr),
         ),
     )
+
+
+def _line_distance(lines: Lines3D, points: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Distance (n,) float32 of points ``at`` (n, 3) to their nearest muscle (tracked) line at its
+    neutral position: the distance the field's falloff uses (native, the same operations)."""
+    seg = np.ascontiguousarray(lines.segments(points)[lines.tracked])
+    _, near = _core.lines3d_displacement(
+        np.ascontiguousarray(at, dtype=np.float32),
+        seg,
+        seg,
+        np.ascontiguousarray(lines.normals[lines.tracked]),
+        a=1.0,
+        b=1.0,
+        p=0.0,
+        tracked=np.ones(len(seg), dtype=bool),
+    )
+    return near
 
 
 def _field(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -16,6 +16,11 @@
 //!   a surface that barely moved. When the sample moved less than `fill_below_mm`, it keeps its
 //!   own colour and takes the cylindrical radius of its moved position; farther moves leave a
 //!   void (the surface went away; nothing is invented behind it).
+//! * **Speckle voids** (a void sample whose four neighbours are valid: one lost ray, not a hole in
+//!   the surface) are bridged for the mesh from their neighbours, so the cells around them stay
+//!   surface, and then put back as a void at the sample nearest their moved position (at their
+//!   own sample when they moved less than `fill_below_mm`): a hole of one sample moves with the
+//!   surface and stays one sample, instead of growing to the up to four its missing cells cover.
 //! * **Isolated samples** (valid, in no mesh cell, so the raster cannot see them) are splatted:
 //!   the nearest grid sample of their moved position takes them if it is still void.
 //!
@@ -144,40 +149,52 @@ pub fn resurface_into(
     )?;
     let sub = window.grid(grid)?;
     let (sub_range, sub_tex) = extract(&scan, window);
+    // speckle voids are bridged for the mesh and put back where they moved to (see the module docs)
+    let mut mesh_range = sub_range.clone();
+    let mut mesh_disp = displacement.to_vec();
+    let mut mesh_tex = sub_tex.clone();
+    let speckles = bridge_speckles(&sub, &mut mesh_range, &mut mesh_disp, mesh_tex.as_deref_mut());
     let trig = column_trig(&sub);
-    // a window sample's neutral position, and where its displacement takes it
-    let neutral_point = |k: usize| {
-        let (i, j) = (k / window.n_cols, k % window.n_cols);
-        let (s, c) = trig[j];
-        let r = sub_range[k] as f64;
-        [r * s, sub.height(i as f64), -r * c]
-    };
-    let moved_point = |k: usize| {
-        let (p, d) = (neutral_point(k), &displacement[k * 3..k * 3 + 3]);
-        [p[0] + d[0] as f64, p[1] + d[1] as f64, p[2] + d[2] as f64]
-    };
-    let is_moved = |k: usize| sub_range[k].is_finite() && displacement[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0);
-    let cells = GridCells::new(&sub, &sub_range, &is_moved, &neutral_point);
-    let hits = cells.rasterise(&sub, &moved_point);
+    // every window sample's neutral position, and where its displacement takes it (computed once:
+    // a vertex is shared by up to six triangles)
+    let neutral: Vec<[f64; 3]> = (0..window.len())
+        .into_par_iter()
+        .map(|k| {
+            let (i, j) = (k / window.n_cols, k % window.n_cols);
+            let (s, c) = trig[j];
+            let r = mesh_range[k] as f64;
+            [r * s, sub.height(i as f64), -r * c]
+        })
+        .collect();
+    let moved: Vec<[f64; 3]> = (0..window.len())
+        .into_par_iter()
+        .map(|k| {
+            let (p, d) = (neutral[k], &mesh_disp[k * 3..k * 3 + 3]);
+            [p[0] + d[0] as f64, p[1] + d[1] as f64, p[2] + d[2] as f64]
+        })
+        .collect();
+    let is_moved = |k: usize| mesh_range[k].is_finite() && mesh_disp[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0);
+    let cells = GridCells::new(&sub, &mesh_range, &is_moved, &neutral);
+    let hits = cells.rasterise(&sub, &moved);
     let texel = |k: usize| sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]);
     // one sample of the window: its output radius and colour, and what happened to it
     let compose = |k: usize| -> (f32, Option<[u8; 3]>, ResurfaceStats) {
         let r_in = sub_range[k];
         let hit = hits[k];
-        let moved = is_moved(k);
+        let this_moved = is_moved(k);
         let mut st = ResurfaceStats {
-            moved: moved as usize,
+            moved: this_moved as usize,
             ..Default::default()
         };
         let in_front = hit.t > r_in as f64 + KEEP_TOL_MM;
-        let keep_input = r_in.is_finite() && !moved && !in_front;
+        let keep_input = r_in.is_finite() && !this_moved && !in_front;
         let (r_out, colour) = if keep_input {
             (r_in, texel(k))
         } else if hit.t > 0.0 {
-            (hit.t as f32, sub_tex.as_ref().map(|t| cells.shade(&hit, t)))
-        } else if moved && displacement_norm(displacement, k) < fill_below_mm {
+            (hit.t as f32, mesh_tex.as_ref().map(|t| cells.shade(&hit, t)))
+        } else if this_moved && r_in.is_finite() && displacement_norm(displacement, k) < fill_below_mm {
             st.filled = 1;
-            let p = moved_point(k);
+            let p = moved[k];
             ((p[0].hypot(p[2])) as f32, texel(k))
         } else {
             (f32::NAN, None)
@@ -217,16 +234,15 @@ pub fn resurface_into(
         .collect();
     let mut stats = ResurfaceStats::default();
     per_row.iter().for_each(|s| stats.add(s));
-    splat_isolated(
-        &scan,
+    splat_isolated(&scan, window, &sub, &cells, &moved, out_range, out_texture.as_deref_mut(), &mut stats);
+    let voids = SpeckleVoids {
+        scan: &scan,
         window,
-        &sub,
-        &cells,
-        &moved_point,
-        out_range,
-        out_texture,
-        &mut stats,
-    );
+        sub: &sub,
+        input: &sub_range,
+        fill_below_mm,
+    };
+    voids.put_back(&speckles, &moved, &mesh_disp, out_range, out_texture, &mut stats);
     Ok(stats)
 }
 
@@ -257,48 +273,67 @@ struct GridCells {
 }
 
 impl GridCells {
-    fn new(
-        sub: &CylGrid,
-        range: &[f32],
-        is_moved: &dyn Fn(usize) -> bool,
-        neutral_point: &dyn Fn(usize) -> [f64; 3],
-    ) -> Self {
+    fn new(sub: &CylGrid, range: &[f32], is_moved: &(dyn Fn(usize) -> bool + Sync), neutral: &[[f64; 3]]) -> Self {
         let (w, h) = (sub.n_theta, sub.n_height);
         let periodic = sub.is_periodic() && w > 1;
         let n_cells = if periodic { w } else { w.saturating_sub(1) };
-        let mut used = vec![false; w * h];
-        let mut tris = Vec::new();
+        let cell = |i: usize, j: usize| {
+            let j1 = if j + 1 == w { 0 } else { j + 1 };
+            let id = [i * w + j, i * w + j1, (i + 1) * w + j, (i + 1) * w + j1];
+            let mask = id
+                .iter()
+                .enumerate()
+                .fold(0usize, |m, (b, &k)| m | (range[k].is_finite() as usize) << b);
+            (id, CELL_TRIS[mask])
+        };
+        // cell rows in parallel, concatenated in row order (the raster visits triangles in order)
+        let per_row: Vec<Vec<[usize; 3]>> = (0..h.saturating_sub(1))
+            .into_par_iter()
+            .map(|i| {
+                let mut row = Vec::new();
+                for j in 0..n_cells {
+                    let (id, cell_tris) = cell(i, j);
+                    if cell_tris.is_empty() || !id.iter().any(|&k| is_moved(k)) {
+                        continue;
+                    }
+                    for tri in cell_tris {
+                        let t = [id[tri[0]], id[tri[1]], id[tri[2]]];
+                        // a skirt across a depth jump (an occlusion edge, the slit between the
+                        // lips) is not surface: a tiny sideways move would let it cover the
+                        // samples behind
+                        if !is_skirt(t.map(|k| neutral[k])) {
+                            row.push(t);
+                        }
+                    }
+                }
+                row
+            })
+            .collect();
         let mut row_start = Vec::with_capacity(h);
-        for i in 0..h.saturating_sub(1) {
+        let mut tris = Vec::with_capacity(per_row.iter().map(Vec::len).sum());
+        for row in per_row {
             row_start.push(tris.len());
-            for j in 0..n_cells {
-                let j1 = if j + 1 == w { 0 } else { j + 1 };
-                let id = [i * w + j, i * w + j1, (i + 1) * w + j, (i + 1) * w + j1];
-                let mask = id
-                    .iter()
-                    .enumerate()
-                    .fold(0usize, |m, (b, &k)| m | (range[k].is_finite() as usize) << b);
-                let cell_tris = CELL_TRIS[mask];
-                for tri in cell_tris {
-                    for &c in tri {
-                        used[id[c]] = true;
-                    }
-                }
-                if !id.iter().any(|&k| is_moved(k)) {
-                    continue;
-                }
-                for tri in cell_tris {
-                    let t = [id[tri[0]], id[tri[1]], id[tri[2]]];
-                    // a skirt across a depth jump (an occlusion edge, the slit between the lips)
-                    // is not surface: a tiny sideways move would let it cover the samples behind
-                    if !is_skirt(t.map(neutral_point)) {
-                        tris.push(t);
-                    }
-                }
-            }
+            tris.extend(row);
         }
         row_start.push(tris.len());
-        let isolated = (0..w * h).filter(|&k| range[k].is_finite() && !used[k]).collect();
+        // a valid sample is isolated when none of the (up to four) cells around it gives it a
+        // triangle
+        let in_a_triangle = |k: usize| {
+            let (i, j) = (k / w, k % w);
+            let left = if j > 0 { Some(j - 1) } else if periodic { Some(w - 1) } else { None };
+            let cols = [left, (j < n_cells).then_some(j)];
+            let rows = [i.checked_sub(1), (i + 1 < h).then_some(i)];
+            rows.iter().flatten().any(|&ci| {
+                cols.iter().flatten().any(|&cj| {
+                    let (id, cell_tris) = cell(ci, cj);
+                    cell_tris.iter().any(|tri| tri.iter().any(|&c| id[c] == k))
+                })
+            })
+        };
+        let isolated = (0..w * h)
+            .into_par_iter()
+            .filter(|&k| range[k].is_finite() && !in_a_triangle(k))
+            .collect();
         GridCells {
             tris,
             row_start,
@@ -309,23 +344,25 @@ impl GridCells {
     /// Cast every ray of `sub` at the moved triangles; the outermost hit per sample. Bands of rows
     /// run in parallel, each visiting the triangles that can reach it in index order, so the
     /// result does not depend on the thread count.
-    fn rasterise(&self, sub: &CylGrid, moved_point: &(dyn Fn(usize) -> [f64; 3] + Sync)) -> Vec<Hit> {
+    fn rasterise(&self, sub: &CylGrid, moved: &[[f64; 3]]) -> Vec<Hit> {
         let (w, h) = (sub.n_theta, sub.n_height);
         let turn = std::f64::consts::TAU / sub.dtheta;
-        // projected (col, row) bounds of every triangle, and how far a triangle strays from its
-        // cell row (bounds the rows of triangles a band must visit)
+        // every moved sample's projected (col, row), once (shared by up to six triangles)
+        let cr_of: Vec<[f64; 2]> = moved
+            .par_iter()
+            .map(|p| [(p[0].atan2(-p[2]) - sub.theta0) / sub.dtheta, sub.row_of(p[1])])
+            .collect();
+        // projected (col, row) bounds of every triangle (columns unwrapped next to its cell), and
+        // how far a triangle strays from its cell row (bounds the rows a band must visit)
         let proj: Vec<(usize, [f64; 2], [f64; 2])> = self
             .tris
             .par_iter()
             .map(|tri| {
                 let j_ref = (tri[0] % w) as f64;
-                let mut cr = [[0.0f64; 2]; 3];
-                for (c, &k) in tri.iter().enumerate() {
-                    let p = moved_point(k);
-                    let mut col = (p[0].atan2(-p[2]) - sub.theta0) / sub.dtheta;
-                    col -= ((col - j_ref) / turn).round() * turn;
-                    cr[c] = [col, sub.row_of(p[1])];
-                }
+                let cr = tri.map(|k| {
+                    let [col, row] = cr_of[k];
+                    [col - ((col - j_ref) / turn).round() * turn, row]
+                });
                 let lo = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::INFINITY, f64::min));
                 let hi = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::NEG_INFINITY, f64::max));
                 (tri[0] / w, lo, hi)
@@ -351,7 +388,7 @@ impl GridCells {
                 if r0 > r1 {
                     continue;
                 }
-                let v = tri.map(moved_point);
+                let v = tri.map(|k| moved[k]);
                 for i in r0 as usize..=r1 as usize {
                     let y = sub.height(i as f64);
                     for jj in lo[0].ceil() as i64..=hi[0].floor() as i64 {
@@ -543,13 +580,13 @@ fn splat_isolated(
     window: Window,
     sub: &CylGrid,
     cells: &GridCells,
-    moved_point: &dyn Fn(usize) -> [f64; 3],
+    moved: &[[f64; 3]],
     out_range: &mut [f32],
     mut out_texture: Option<&mut [u8]>,
     stats: &mut ResurfaceStats,
 ) {
     for &k in &cells.isolated {
-        let (col, row, r) = sub.locate(moved_point(k));
+        let (col, row, r) = sub.locate(moved[k]);
         let (c, rw) = (col.round(), row.round());
         if !(c >= 0.0 && rw >= 0.0 && (c as usize) < window.n_cols && (rw as usize) < window.n_rows) {
             continue;
@@ -564,6 +601,95 @@ fn splat_isolated(
         if let (Some(t), Some(src)) = (out_texture.as_deref_mut(), scan.texture) {
             let from = window.full_index(scan.grid, k / window.n_cols, k % window.n_cols);
             t[full * 3..full * 3 + 3].copy_from_slice(&src[from * 3..from * 3 + 3]);
+        }
+    }
+}
+
+/// Bridge the speckle voids of the window (a void sample whose four neighbours in the window are
+/// valid: a single ray the scanner lost, not a hole in the surface) for the mesh: the mean radius,
+/// displacement and texel of the four neighbours. Without this, each such void would remove the
+/// four cells around it from the mesh and, once moved, the hole would cover up to four samples.
+/// Returns the bridged samples (window indices, ascending).
+fn bridge_speckles(sub: &CylGrid, range: &mut [f32], disp: &mut [f32], mut texture: Option<&mut [u8]>) -> Vec<usize> {
+    let (w, h) = (sub.n_theta, sub.n_height);
+    let periodic = sub.is_periodic() && w > 2;
+    let neighbours = |k: usize| -> Option<[usize; 4]> {
+        let (i, j) = (k / w, k % w);
+        if i == 0 || i + 1 >= h || (!periodic && (j == 0 || j + 1 >= w)) {
+            return None;
+        }
+        let (l, r) = ((j + w - 1) % w, (j + 1) % w);
+        Some([k - w, k + w, i * w + l, i * w + r])
+    };
+    let speckles: Vec<(usize, [usize; 4])> = (0..w * h)
+        .filter(|&k| !range[k].is_finite())
+        .filter_map(|k| neighbours(k).map(|n| (k, n)))
+        .filter(|(_, n)| n.iter().all(|&q| range[q].is_finite()))
+        .collect();
+    // all means from the unbridged values (a bridged sample never feeds another: its neighbours
+    // are all valid samples)
+    for &(k, n) in &speckles {
+        range[k] = (n.iter().map(|&q| range[q] as f64).sum::<f64>() / 4.0) as f32;
+        for a in 0..3 {
+            disp[k * 3 + a] = (n.iter().map(|&q| disp[q * 3 + a] as f64).sum::<f64>() / 4.0) as f32;
+        }
+        if let Some(t) = texture.as_deref_mut() {
+            for ch in 0..3 {
+                let sum: u32 = n.iter().map(|&q| t[q * 3 + ch] as u32).sum();
+                t[k * 3 + ch] = ((sum + 2) / 4) as u8;
+            }
+        }
+    }
+    speckles.into_iter().map(|(k, _)| k).collect()
+}
+
+/// Puts the bridged speckle voids back as voids, where the surface took them.
+struct SpeckleVoids<'a> {
+    scan: &'a ScanView<'a>,
+    window: Window,
+    sub: &'a CylGrid,
+    /// The window's input range (voids unbridged).
+    input: &'a [f32],
+    fill_below_mm: f64,
+}
+
+impl SpeckleVoids<'_> {
+    /// Each bridged void becomes void again at the grid sample nearest its moved position; one
+    /// that moved less than `fill_below_mm` stays at its own sample (so no valid sample is lost
+    /// where the surface barely moved). Serial, in sample order; the counts are corrected.
+    fn put_back(
+        &self,
+        speckles: &[usize],
+        moved: &[[f64; 3]],
+        disp: &[f32],
+        out_range: &mut [f32],
+        mut out_texture: Option<&mut [u8]>,
+        stats: &mut ResurfaceStats,
+    ) {
+        let nc = self.window.n_cols;
+        for &k in speckles {
+            let target = if displacement_norm(disp, k) < self.fill_below_mm {
+                Some(k)
+            } else {
+                let (col, row, _) = self.sub.locate(moved[k]);
+                let (c, r) = (col.round(), row.round());
+                let inside = c >= 0.0 && r >= 0.0 && (c as usize) < nc && (r as usize) < self.window.n_rows;
+                inside.then(|| r as usize * nc + c as usize)
+            };
+            let Some(q) = target else { continue };
+            let full = self.window.full_index(self.scan.grid, q / nc, q % nc);
+            if !out_range[full].is_finite() {
+                continue;
+            }
+            if self.input[q].is_finite() {
+                stats.lost += 1;
+            } else {
+                stats.gained -= 1;
+            }
+            out_range[full] = f32::NAN;
+            if let Some(t) = out_texture.as_deref_mut() {
+                t[full * 3..full * 3 + 3].copy_from_slice(&[0, 0, 0]);
+            }
         }
     }
 }
@@ -648,6 +774,49 @@ mod tests {
         );
     }
 
+    /// A cylinder of radius 50 with one speckle void, every sample of rows 4..16 turned about the
+    /// axis by `cols` columns (a rigid rotation, so the surface stays on the cylinder).
+    fn turned_speckle(cols: f64) -> (Vec<f32>, Vec<f32>, ResurfaceStats) {
+        let (g, mut range, tex) = cylinder(64, 20, 50.0);
+        range[10 * 64 + 30] = f32::NAN;
+        let win = Window {
+            col0: 0,
+            n_cols: 64,
+            row0: 0,
+            n_rows: 20,
+        };
+        let mut disp = vec![0.0f32; win.len() * 3];
+        for i in 4..16 {
+            for j in 0..64 {
+                let (a, b) = (g.theta(j as f64), g.theta(j as f64 + cols));
+                let k = (i * 64 + j) * 3;
+                disp[k] = (50.0 * (b.sin() - a.sin())) as f32;
+                disp[k + 2] = (-50.0 * (b.cos() - a.cos())) as f32;
+            }
+        }
+        let (r, _, st) = run(&g, &range, &tex, win, &disp);
+        (range, r, st)
+    }
+
+    #[test]
+    fn a_speckle_void_moves_with_the_surface_and_keeps_its_size() {
+        // two columns at radius 50 and 64 columns per turn: a move of about 9.8 mm
+        let (input, out, st) = turned_speckle(2.0);
+        let voids: Vec<usize> = (0..out.len()).filter(|&k| !out[k].is_finite()).collect();
+        assert_eq!(voids, vec![10 * 64 + 32], "{st:?}");
+        assert!(input[10 * 64 + 32].is_finite() && out[10 * 64 + 30].is_finite());
+        assert_eq!((st.lost, st.gained), (1, 1));
+    }
+
+    #[test]
+    fn a_speckle_void_that_barely_moved_stays_put() {
+        // a hundredth of a column: 0.05 mm
+        let (_, out, st) = turned_speckle(0.01);
+        let voids: Vec<usize> = (0..out.len()).filter(|&k| !out[k].is_finite()).collect();
+        assert_eq!(voids, vec![10 * 64 + 30], "{st:?}");
+        assert_eq!((st.lost, st.gained), (0, 0));
+    }
+
     #[test]
     fn matches_the_generic_mesh_rasteriser() {
         // a bumpy partial cylinder with voids, moved by a smooth field: the dedicated rasteriser
@@ -659,7 +828,9 @@ mod tests {
         let mut range: Vec<f32> = (0..w * h)
             .map(|k| 60.0 + 3.0 * ((k % w) as f32 * 0.2).sin() + 2.0 * ((k / w) as f32 * 0.3).cos())
             .collect();
-        for k in [5 * w + 7, 20 * w + 44, 21 * w + 44, 30 * w + 60] {
+        // holes of two samples (a single-sample speckle void is bridged, which the generic
+        // rasteriser does not do; its own tests are above)
+        for k in [5 * w + 7, 5 * w + 8, 20 * w + 44, 21 * w + 44, 30 * w + 60, 30 * w + 61] {
             range[k] = f32::NAN;
         }
         let win = Window {
