@@ -34,7 +34,7 @@ def main() -> None:
     args = ap.parse_args()
     model = faceexpr.datasets.ict_facekit()
     cases = [posed_scans(model, seed, "frontal")[:2] for seed in TUNING_SEEDS]
-    detect._USE_RULE = False
+    detect.rules._USE_RULE = False
     offs = []
     raw_err = []
     for seed, (scan, truth) in zip(TUNING_SEEDS, cases):
@@ -61,17 +61,17 @@ def main() -> None:
         for i, c in enumerate(SCHEME.codes)
         if np.isfinite(sym[i]).all()
     }
-    detect._USE_RULE = True
-    detect._load_rule.cache_clear()
-    orig = detect._load_rule
-    detect._load_rule = lambda: {k: tuple(v) for k, v in candidate.items()}  # type: ignore[assignment]
+    detect.rules._USE_RULE = True
+    detect.rules._load_rule.cache_clear()
+    orig = detect.rules._load_rule
+    detect.rules._load_rule = lambda: {k: tuple(v) for k, v in candidate.items()}  # type: ignore[assignment]
     ruled_err = []
     for scan, truth in cases:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", detect.DetectionWarning)
             lm = detect.detect_landmarks(scan)
         ruled_err.append(np.linalg.norm(truth - lm.xyz, axis=1))
-    detect._load_rule = orig
+    detect.rules._load_rule = orig
     raw_med = np.nanmedian(np.array(raw_err), axis=0)
     ruled_med = np.nanmedian(np.array(ruled_err), axis=0)
     # a mirror pair keeps or drops the offset together (by their summed medians)

@@ -1,0 +1,129 @@
+"""The points with rules of their own: nose tip (prominence), earlobes (range image), the fitted offsets."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from .. import facemesh as fm
+from ..scan import Mesh, Scan
+
+
+def _nose_tip(
+    points: np.ndarray, hint: np.ndarray, forward: np.ndarray, window_mm: float = 12.0
+) -> np.ndarray:
+    """The pronasale: the surface sample most prominent along ``forward`` within ``window_mm`` of the hint."""
+    p = points.reshape(-1, 3)
+    near = np.isfinite(p).all(axis=1)
+    near[near] = np.linalg.norm(p[near] - hint, axis=1) < window_mm
+    if not near.any():
+        return hint
+    q = p[near]
+    return q[int(np.argmax(q @ forward))]
+
+
+#: How far round the head from the nose the earlobe rule may look (degrees); see _earlobes.
+_EAR_MAX_DEG = 110.0
+
+
+def _earlobes(
+    mesh: Mesh,
+    scan: Scan,
+    pts: dict[str, np.ndarray],
+    axis: np.ndarray,
+    frame: np.ndarray,
+    rule: dict[str, tuple[float, float, float]],
+) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """Earlobes by :func:`faceexpr.facemesh.earlobe_from_range`, then the fitted offset (``rule``,
+    in the face frame ``frame`` rows right/up/back) taken radially back onto the range image.
+
+    The rule reads angles round the scanner axis; for a head more than 5 mm off it the mesh is
+    re-scanned about the head's own axis first, so the rule sees the head as it was designed for.
+    """
+    from ..raster import scan_from_mesh
+
+    shift = np.array([axis[0], 0.0, axis[1]])
+    # (only on a full-circle scan: the sections' centres of an open window are pulled toward the
+    # side it covers, so its axis estimate is no reason to re-scan)
+    if scan.grid.is_periodic and float(np.hypot(*axis)) > 5.0:
+        es = scan_from_mesh(mesh, scan.grid, axis=(float(axis[0]), float(axis[1])))
+    else:
+        es, shift = scan, np.zeros(3)
+    face = {}
+    for code in ("prn", "ch_R", "ch_L"):
+        fc, fr, _ = es.locate(pts[code] - shift)
+        face[code] = (float(fc), float(fr))
+    out: dict[str, np.ndarray] = {}
+    notes: dict[str, str] = {}
+    W = es.grid.n_theta
+    # The rule's window runs to 130 degrees from the nose, where hair behind the ear can end lower
+    # than the lobe and win; on the tuning heads (ICT seeds 3000-3009) the attachment sits 80-92
+    # degrees from the nose, its lobe's back edge some 10 mm further: columns beyond
+    # _EAR_MAX_DEG are hidden from the rule.
+    dc = np.arange(W) - face["prn"][0]
+    if es.grid.is_periodic:
+        dc = (dc + W / 2) % W - W / 2
+    # (the rule wraps its columns modulo W: on an open grid those past an edge land on the far
+    # side of the window, which this mask hides too)
+    dcol = np.abs(dc) * math.degrees(es.grid.dtheta)
+    masked = es.range.copy()
+    masked[:, dcol > _EAR_MAX_DEG] = np.nan
+    rule_scan = Scan(masked, es.grid)
+    for side in ("R", "L"):
+        code = f"obi_{side}"
+        try:
+            col, row = fm.earlobe_from_range(rule_scan, face, side)
+        except ValueError as e:
+            notes[code] = str(e)
+            continue
+        if code in rule:
+            r0 = float(np.ravel(es.sample(np.array([col]), np.array([row])))[0])
+            if np.isfinite(r0):
+                th = es.grid.theta(col)
+                p = np.array([r0 * math.sin(th), es.grid.height(row), -r0 * math.cos(th)])
+                p = p + np.asarray(rule[code]) @ frame
+                c2, r2, _ = es.locate(p)
+                col, row = float(c2), float(np.clip(r2, 0, es.grid.n_height - 1))
+        r = float(np.ravel(es.sample(np.array([col]), np.array([row])))[0])
+        if not np.isfinite(r):
+            # the point fell on a void (the lobe hides the attachment from the scanner): the
+            # nearest valid sample of that row, i.e. the visible rim of the lobe, flagged
+            row_r = es.range[int(round(row))]
+            cols = np.flatnonzero(np.isfinite(row_r))
+            if cols.size == 0:
+                notes[code] = "the earlobe's row is all void"
+                continue
+            gap = np.abs((cols - col + W / 2) % W - W / 2)
+            col = float(cols[int(np.argmin(gap))])
+            row = float(round(row))
+            r = float(row_r[int(col)])
+            notes[code] = "lobe rim: the attachment is hidden from the scanner"
+        th = es.grid.theta(col)
+        out[code] = np.array([r * math.sin(th), es.grid.height(row), -r * math.cos(th)]) + shift
+    return out, notes
+
+
+@functools.lru_cache(maxsize=1)
+def _load_rule() -> dict[str, tuple[float, float, float]]:
+    """The fitted offsets ``{code: (right, up, back) mm}`` of ``data/detect_rule.json``.
+
+    Fitted by ``benchmarks/fit_detect_rule.py`` on ICT identities of seeds 3000-3009 **only** (the
+    tuning set; the reported held-out heads are seeds 1000-1004): the mean of (model vertex -
+    detected point) in the frontal camera's frame, mirror pairs averaged. Empty when the file is
+    absent.
+    """
+    import json
+    from importlib import resources
+
+    try:
+        text = resources.files("faceexpr").joinpath("data/detect_rule.json").read_text("utf-8")
+    except FileNotFoundError:
+        return {}
+    obj = json.loads(text)
+    return {k: (float(v[0]), float(v[1]), float(v[2])) for k, v in obj["offsets_mm"].items()}
+
+
+#: Apply the fitted rule (switched off by the fitting script, to measure the raw detector).
+_USE_RULE = True
