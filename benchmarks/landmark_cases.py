@@ -76,3 +76,23 @@ def posed_scans(model, seed: int, pose: str, *, smile: bool = False):
     if smile:
         expr = scan_from_mesh(capped.mesh(place(smile_vertices(model, head))), g, axis=axis)
     return neutral, truth, expr
+
+
+def turned_in_place(model, seed: int, yaw: float):
+    """(neutral scan, true 42 points (42, 3) mm): the head turned ``yaw`` degrees about the vertical
+    through its own nasion (a neck twist in the scanner), so the scanner sees the face obliquely;
+    unlike the poses above, whose turn about the scanner axis only moves the face round the grid."""
+    head = identity(model, seed)
+    ax = np.array(simulate.DEFAULT_AXIS, dtype=np.float64)
+    centre = np.array([ax[0], 0.0, ax[1]])
+    pivot = head[SCHEME.ict_vertex[SCHEME.index("n")]].copy()
+    pivot[1] = 0.0
+    a = math.radians(yaw)
+    R = np.array(
+        [[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]]
+    )
+    v = (head - pivot) @ R.T + pivot
+    capped = _Capped(model.triangles, head)
+    g = simulate.default_grid()
+    scan = scan_from_mesh(capped.mesh(v), g, axis=(float(ax[0]), float(ax[1])))
+    return scan, v[SCHEME.ict_vertex] - centre

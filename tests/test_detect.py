@@ -23,7 +23,7 @@ pytest.importorskip("ai_edge_litert", reason="faceexpr[landmarks] (ai-edge-liter
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from landmark_cases import posed_scans  # noqa: E402
+from landmark_cases import posed_scans, turned_in_place  # noqa: E402
 
 WELL = ("en_R", "en_L", "ex_R", "ex_L", "pi_R", "pi_L", "n", "prn", "sn", "al_R", "al_L")
 WELL += ("ch_R", "ch_L", "sto", "pg")
@@ -199,6 +199,35 @@ def test_lee_perry_smith_mesh_reference_points(data_dir):
     for s in "RL":
         assert lm[f"obi_{s}"][2] < lm["prn"][2] - 60
         assert lm[f"obi_{s}"][1] < en[1]
+
+
+def test_a_head_turned_past_30_degrees_warns(model):
+    # turned about the vertical through its own nasion, so the scanner sees the face obliquely
+    for yaw, warns in ((20.0, False), (-40.0, True)):
+        scan, truth = turned_in_place(model, 2001, yaw)
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always", detect.DetectionWarning)
+            lm = detect.detect_landmarks(scan)
+        msgs = [str(x.message) for x in w if issubclass(x.category, detect.DetectionWarning)]
+        turned = [m for m in msgs if "scanner's ray" in m]
+        assert bool(turned) == warns, (yaw, msgs)
+        assert abs(lm.meta["scanner_turn_deg"] - abs(yaw)) < 5.0, lm.meta["scanner_turn_deg"]
+        # the points are still found where the scanner saw them (the far side may be missing)
+        e = np.linalg.norm(lm.xyz - truth, axis=1)
+        assert np.nanmedian(e) < 4.0
+
+
+def test_scanner_turn_deg_is_the_angle_to_the_ray():
+    from faceexpr.detect.qc import scanner_turn_deg
+
+    at = np.array([0.0, 0.0, 100.0])  # a face in front of the axis, looking along +z
+    a = math.radians(35.0)
+    assert scanner_turn_deg(np.array([math.sin(a), 0.1, math.cos(a)]), at) == pytest.approx(35.0)
+    # turned about the scanner axis with the face: not turned for the scanner
+    b = math.radians(-120.0)
+    fwd = np.array([math.sin(b), 0.0, math.cos(b)])
+    assert scanner_turn_deg(fwd, 100.0 * fwd) == pytest.approx(0.0, abs=1e-9)
+    assert math.isnan(scanner_turn_deg(None, at))
 
 
 # --- bad input ------------------------------------------------------------------------------------

@@ -12,7 +12,7 @@ from ..landmarks import SCHEME, Landmarks
 from ..scan import Mesh, Scan
 from . import rules
 from .aim import _face_normal
-from .qc import MAX_TURN_DEG, WARN_FACE_SCORE, DetectionWarning
+from .qc import MAX_TURN_DEG, WARN_FACE_SCORE, DetectionWarning, scanner_turn_deg
 from .rules import _earlobes, _nose_tip
 from .surface_hits import _nearest_sample, _surface_points
 from .views import _View
@@ -122,12 +122,19 @@ def _assemble(
         if n is not None
         else float("nan")
     )
+    at = pts.get("n", pts.get("prn"))
+    scan_turn = scanner_turn_deg(n, at)
     problems = []
     if score < WARN_FACE_SCORE:
         problems.append(f"face score {score:.2f} is below {WARN_FACE_SCORE}")
     if not (turn <= MAX_TURN_DEG):
         problems.append(
             f"the face is turned {turn:.0f} degrees from the view (> {MAX_TURN_DEG:.0f})"
+        )
+    if scan_turn > MAX_TURN_DEG:
+        problems.append(
+            f"the face is turned {scan_turn:.0f} degrees from the scanner's ray through it "
+            f"(> {MAX_TURN_DEG:.0f}): sampled obliquely, one side foreshortened"
         )
     refs = {c for s in ("R", "L") for c in SCHEME.reference(s)}
     missing = sorted(c for c in refs if not lm.has_xyz[SCHEME.index(c)])
@@ -137,6 +144,7 @@ def _assemble(
         "source": "faceexpr.detect_landmarks (MediaPipe FaceMesh 0.10.14 model on a faceexpr render)",
         "face_score": round(score, 4),
         "turn_deg": round(turn, 2) if math.isfinite(turn) else None,
+        "scanner_turn_deg": round(scan_turn, 2) if math.isfinite(scan_turn) else None,
         "view": {
             "target": [round(float(x), 3) for x in view.target],
             "back": [round(float(x), 5) for x in view.back],

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..landmarks import SCHEME, Landmarks
@@ -17,8 +19,30 @@ NO_FACE_SCORE = 0.5
 WARN_FACE_SCORE = 0.9
 
 
-#: The face normal may be this far from the final camera direction before a warning.
+#: The face may be turned this far (degrees, about the vertical) from the scanner's ray through it,
+#: or from the final camera, before a warning (see :func:`scanner_turn_deg`).
 MAX_TURN_DEG = 30.0
+
+
+def scanner_turn_deg(face_forward: np.ndarray | None, at: np.ndarray | None) -> float:
+    """How far (degrees, about the vertical) the face looks away from the scanner's ray through it.
+
+    A cylindrical scanner sees each point along the horizontal ray from its axis (x = z = 0 of the
+    scan's frame); ``at`` is a point of the face (the nasion) and ``face_forward`` the face's own
+    forward direction (from its mirror pairs and its vertical line). A head turned in place (the
+    neck twisted, or a mesh posed so) is sampled obliquely: one side of the face foreshortened and
+    partly hidden behind the nose, which a rule on the range image does not expect. A head turned
+    about the scanner axis is not turned for the scanner (the ray turns with it). NaN when either
+    is unknown.
+    """
+    if face_forward is None or at is None or not np.isfinite(at).all():
+        return float("nan")
+    f = np.array([face_forward[0], face_forward[2]], dtype=np.float64)
+    r = np.array([at[0], at[2]], dtype=np.float64)
+    if np.linalg.norm(f) < 1e-9 or np.linalg.norm(r) < 1e-9:
+        return float("nan")
+    a = math.atan2(f[0], f[1]) - math.atan2(r[0], r[1])
+    return abs(math.degrees(math.remainder(a, 2.0 * math.pi)))
 
 
 class DetectionWarning(UserWarning):
