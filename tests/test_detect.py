@@ -345,3 +345,27 @@ def test_other_grids(model, grid):
     assert lm.has_xyz.all(), lm.meta["flags"]
     assert max(e["en_R"], e["en_L"], e["prn"]) <= 4.0, e
     assert max(e["obi_R"], e["obi_L"]) <= 8.0, e
+
+
+def test_windowed_helpers_match_brute_force(model):
+    from faceexpr.detect.rules import _nose_tip
+    from faceexpr.detect.views import _downsample
+
+    img = np.random.default_rng(5).integers(0, 256, (64, 48, 3)).astype(np.uint8)
+    ref = np.rint(img.reshape(32, 2, 24, 2, 3).astype(np.float64).mean(axis=(1, 3)))
+    assert np.array_equal(_downsample(img, 2), ref.astype(np.uint8))
+    # the nose tip searched in a grid window = searched over every sample (the face across the
+    # seam too: the window wraps)
+    for pose in ("frontal", "face across the seam"):
+        scan, truth, _ = posed_scans(model, 2002, pose)
+        pts = scan.points()
+        flat = pts.reshape(-1, 3).astype(np.float64)
+        ok = np.isfinite(flat).all(axis=1)
+        prn = truth[SCHEME.index("prn")]
+        fwd = np.array([prn[0], 0.0, prn[2]]) / np.hypot(prn[0], prn[2])
+        for dx in (-6.0, 0.0, 7.0):
+            hint = prn + np.array([dx, 3.0, -2.0])
+            near = ok.copy()
+            near[ok] = np.linalg.norm(flat[ok] - hint, axis=1) < 12.0
+            want = flat[near][np.argmax(flat[near] @ fwd)]
+            np.testing.assert_array_equal(_nose_tip(scan, pts, hint, fwd), want)

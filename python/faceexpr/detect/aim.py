@@ -127,6 +127,30 @@ def _head_axis(points: np.ndarray) -> np.ndarray:
     return np.array([float(np.median(cx)), float(np.median(cz))])
 
 
+def _nose_column(radius: np.ndarray, grid: CylGrid) -> int:
+    """The column where the head's profile has its sharpest ridge in the middle half of the rows.
+
+    Each row's radius (about the head's axis) minus the mean of its values 20 degrees to either
+    side: the nose stands 15-40 mm out of its cheeks, while a broad part that reaches further from
+    the axis (shoulders or a neck cap in the lower rows, the back of a head off the axis) hardly
+    stands out of its own neighbourhood. Only the order of the search views depends on it.
+    """
+    h = radius.shape[0]
+    r = radius[h // 4 : 3 * h // 4]
+    d = max(1, int(round(math.radians(20.0) / grid.dtheta)))
+    if grid.is_periodic:
+        left, right = np.roll(r, d, axis=1), np.roll(r, -d, axis=1)
+    else:
+        pad = np.full((r.shape[0], d), np.nan)
+        left = np.concatenate([pad, r[:, :-d]], axis=1)
+        right = np.concatenate([r[:, d:], pad], axis=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ridge = np.nanmax(r - 0.5 * (left + right), axis=0)
+    ridge = np.where(np.isfinite(ridge), ridge, -np.inf)
+    return int(np.argmax(ridge))
+
+
 def _search(
     scan: Scan, threads: int, n_views: int = 8
 ) -> tuple[float, _View, np.ndarray, Mesh, np.ndarray]:
@@ -146,13 +170,9 @@ def _search(
     centre = np.array([ax[0], y_mid, ax[1]])
     extent = float(np.ptp(v[:, 1]))
     # Views in order of a geometric prior, so the search can stop at the first clear face: the
-    # nose is the part of the head that stands out most from its axis at mid height.
+    # nose is the sharpest ridge round the head at mid height (see _nose_column).
     cols_r = np.hypot(pts[..., 0] - ax[0], pts[..., 2] - ax[1])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        prof = np.nanmax(cols_r[pts.shape[0] // 4 : 3 * pts.shape[0] // 4], axis=0)
-    prof = np.where(np.isfinite(prof), prof, -np.inf)
-    jbest = int(np.argmax(prof))
+    jbest = _nose_column(cols_r, small.grid)
     p_nose = pts[:, jbest][np.isfinite(pts[:, jbest]).all(axis=1)]
     a0 = (
         math.atan2(float(p_nose[:, 0].mean() - ax[0]), float(p_nose[:, 2].mean() - ax[1]))

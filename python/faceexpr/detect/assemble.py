@@ -70,9 +70,9 @@ def _assemble(
     if np.isfinite(P[468]).all():
         pts["sto"], source["sto"] = P[468], f"facemesh mean(13, 14) ({nv} views)"
     flags: dict[str, str] = {}
-    points = scan.points().astype(np.float64)
+    points = scan.points()
     if "prn" in pts:
-        pts["prn"] = _nose_tip(points, pts["prn"], forward)
+        pts["prn"] = _nose_tip(scan, points, pts["prn"], forward)
         source["prn"] = "prominence along the view near facemesh 4"
     # the fitted rule: the offset (right, up, back in the face's frame), then the nearest point of
     # the surface to the moved point (a surface sample, so never off the scan; on a steep slope,

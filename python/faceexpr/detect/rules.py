@@ -12,15 +12,34 @@ from ..scan import Mesh, Scan
 
 
 def _nose_tip(
-    points: np.ndarray, hint: np.ndarray, forward: np.ndarray, window_mm: float = 12.0
+    scan: Scan,
+    points: np.ndarray,
+    hint: np.ndarray,
+    forward: np.ndarray,
+    window_mm: float = 12.0,
 ) -> np.ndarray:
-    """The pronasale: the surface sample most prominent along ``forward`` within ``window_mm`` of the hint."""
+    """The pronasale: the surface sample most prominent along ``forward`` within ``window_mm`` of the hint.
+
+    ``points`` is ``scan.points()``; only the grid window that can hold samples within
+    ``window_mm`` of the hint is searched (rows within ``window_mm / dy``, columns within the angle
+    the window subtends at the smallest radius it can reach).
+    """
+    g = scan.grid
+    H, W = g.shape
+    col, row, rad = (float(np.ravel(a)[0]) for a in scan.locate(np.asarray(hint)[None]))
     p = points.reshape(-1, 3)
+    if math.isfinite(col) and math.isfinite(row) and rad > 2.0 * window_mm:
+        dr = int(math.ceil(window_mm / g.dy)) + 1
+        dc = int(math.ceil(2.0 * math.asin(min(1.0, window_mm / (rad - window_mm))) / g.dtheta)) + 1
+        rr = np.arange(max(0, int(row) - dr), min(H, int(row) + dr + 2))
+        cc = np.arange(int(col) - dc, int(col) + dc + 2)
+        cc = np.mod(cc, W) if g.is_periodic else cc[(cc >= 0) & (cc < W)]
+        p = points[np.ix_(rr, cc)].reshape(-1, 3)
     near = np.isfinite(p).all(axis=1)
     near[near] = np.linalg.norm(p[near] - hint, axis=1) < window_mm
     if not near.any():
         return hint
-    q = p[near]
+    q = p[near].astype(np.float64)
     return q[int(np.argmax(q @ forward))]
 
 
