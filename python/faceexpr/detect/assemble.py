@@ -13,7 +13,7 @@ from ..scan import Mesh, Scan
 from . import rules
 from .aim import _face_normal
 from .qc import MAX_TURN_DEG, WARN_FACE_SCORE, DetectionWarning, scanner_turn_deg
-from .rules import _earlobes, _nose_tip
+from .rules import _earlobes, _menton, _nose_tip
 from .surface_hits import _nearest_sample, _surface_points
 from .views import _View
 
@@ -84,6 +84,11 @@ def _assemble(
             if np.isfinite(h).all():
                 pts[c] = h
                 source[c] += " + fitted offset"
+    if "pg" in pts:
+        me = _menton(scan, pts["pg"], view.up, view.back)
+        if me is not None:
+            pts["me"] = me
+            source["me"] = "chin contour rule: tangent at 135 degrees below the pogonion"
     for code in pts:
         i = SCHEME.index(code)
         mi = int(SCHEME.mediapipe_index[i])

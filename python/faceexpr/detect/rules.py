@@ -43,6 +43,64 @@ def _nose_tip(
     return q[int(np.argmax(q @ forward))]
 
 
+#: The menton's tangent (degrees, in the face's profile plane): where the chin's lower contour
+#: is inclined halfway between facing forward and facing down. A geometric definition, not a fit:
+#: on the tuning heads (ICT seeds 3000-3005) the model's menton vertex sits where this angle is
+#: 132-157 degrees (median 137).
+_MENTON_DEG = 135.0
+
+
+def _menton(
+    scan: Scan, pg: np.ndarray, up: np.ndarray, back: np.ndarray, reach_mm: float = 30.0
+) -> np.ndarray | None:
+    """The menton on the chin's lower contour below the pogonion ``pg``, or None.
+
+    The profile is the grid column through ``pg`` (a cylindrical scanner's column is a radial
+    half-plane: near the midline it is the face's profile); walking down from ``pg``, the contour
+    turns from facing forward (its tangent, in the plane of ``up`` and ``back``, at 90 degrees to
+    the view) to facing down (180); the menton is where its tangent, over a 2 mm chord, reaches :data:`_MENTON_DEG`,
+    interpolated between rows. None when a void interrupts the contour first or it does not turn
+    within ``reach_mm`` (then FaceMesh's own point stays).
+    """
+    g = scan.grid
+    col, row, _ = (float(np.ravel(a)[0]) for a in scan.locate(np.asarray(pg)[None]))
+    if not (math.isfinite(col) and math.isfinite(row)):
+        return None
+    rows = np.arange(row, min(g.n_height - 1.0, row + reach_mm / g.dy), 1.0)
+    if len(rows) < 5:
+        return None
+    r = np.ravel(scan.sample(np.full(len(rows), col), rows)).astype(np.float64)
+    th = float(g.theta(col))
+    P = np.stack(
+        [r * math.sin(th), np.asarray(g.height(rows), np.float64), -r * math.cos(th)], axis=-1
+    )
+    inward = -np.asarray(back, np.float64)  # from the camera into the face
+    f, u = (P - pg) @ inward, (P - pg) @ np.asarray(up, np.float64)
+    k = max(1, int(round(1.0 / g.dy)))  # +-1 mm: the chord
+    for i in range(k, len(rows) - k):
+        if not (np.isfinite(f[i - k : i + k + 1]).all()):
+            return None
+        du, df = u[i + k] - u[i - k], f[i + k] - f[i - k]
+        ang = math.degrees(math.atan2(-du, -df))  # 90: straight down the face; 180: under the chin
+        if ang >= _MENTON_DEG and u[i] < -2.0:
+            j = i
+            break
+    else:
+        return None
+
+    # between rows j-1 and j, where the angle crosses the level
+    def angle(i: int) -> float:
+        return math.degrees(math.atan2(-(u[i + k] - u[i - k]), -(f[i + k] - f[i - k])))
+
+    a0, a1 = (angle(j - 1), angle(j)) if j - 1 >= k else (angle(j), angle(j))
+    w = 1.0 if a1 == a0 else float(np.clip((_MENTON_DEG - a0) / (a1 - a0), 0.0, 1.0))
+    rr = rows[j - 1] + w if j - 1 >= k else rows[j]
+    rad = float(np.ravel(scan.sample(np.array([col]), np.array([rr])))[0])
+    if not math.isfinite(rad):
+        return None
+    return np.array([rad * math.sin(th), float(g.height(rr)), -rad * math.cos(th)])
+
+
 #: How far round the head from the nose the earlobe rule may look (degrees); see _earlobes.
 _EAR_MAX_DEG = 110.0
 
