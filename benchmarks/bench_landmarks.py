@@ -142,6 +142,76 @@ def speed_lines(speed, load_before, repeats: int) -> list[str]:
     return lines
 
 
+def facemesh_on_picture(img, start: np.ndarray, passes: int = 3) -> np.ndarray:
+    """FaceMesh's 468 (x, y) on a picture (PIL image), crops re-centred on its own points as MediaPipe's
+    tracker does (1.5 x their extent), starting from ``start`` (468, 2) pixels."""
+    from PIL import Image
+
+    pts = start
+    for _ in range(passes):
+        lo, hi = pts.min(0), pts.max(0)
+        side = 1.5 * float((hi - lo).max())
+        x0, y0 = 0.5 * (lo + hi) - side / 2
+        crop = img.crop((x0, y0, x0 + side, y0 + side)).resize((192, 192), Image.BILINEAR)
+        p, _ = detect._facemesh(np.asarray(crop), 2)
+        pts = p[:, :2] * side / 192 + [x0, y0]
+    return pts
+
+
+def csv_style_landmarks(scan, cr: np.ndarray) -> Landmarks:
+    """The 42 points from 468 (col, row) on the unrolled texture, as datasets.fran_landmarks does it."""
+    fm = fx.facemesh
+    face = fm.from_mediapipe(cr, mirrored=True)
+    face["prn"] = fm.nose_tip_from_range(scan, face["prn"])
+    for side in ("R", "L"):
+        face[f"obi_{side}"] = fm.earlobe_from_range(scan, face, side)
+    return fx.landmarks.lookup(scan, Landmarks.from_image(face))
+
+
+def canonical_mirror() -> np.ndarray:
+    """MediaPipe index -> its mirror partner's, from the canonical face model (x -> -x, nearest vertex)."""
+    v = []
+    path = fx.datasets.data_path("mediapipe-canonical/canonical_face_model.obj", download=False)
+    for line in open(path, encoding="utf-8"):
+        if line.startswith("v "):
+            v.append([float(a) for a in line.split()[1:4]])
+    v = np.array(v)[:468]
+    return np.argmin((((v * [-1.0, 1.0, 1.0])[:, None] - v[None]) ** 2).sum(-1), axis=1)
+
+
+def fran_reference_checks(fran, det_lm: Landmarks) -> dict:
+    """Where does Fran's csv differ from the detector, and why (see RESULTS_landmarks.md)."""
+    from PIL import Image
+
+    H = fran.grid.n_height
+    lg_lt = fx.facemesh.read_fran_csv(fx.datasets.data_path("fran/fran_mediapipe468.csv"))
+    csv = np.stack([lg_lt[:, 0], (H - 1) - lg_lt[:, 1]], axis=-1)
+    no_lobes = [i for i, c in enumerate(SCHEME.codes) if not c.startswith("obi")]
+    tex = Image.fromarray(fran.texture)
+    again = facemesh_on_picture(tex, csv)
+    flip = csv.copy()
+    flip[:, 0] = (fran.grid.n_theta - 1) - flip[:, 0]
+    mirrored = facemesh_on_picture(tex.transpose(Image.FLIP_LEFT_RIGHT), flip)
+    mirrored[:, 0] = (fran.grid.n_theta - 1) - mirrored[:, 0]
+    mirrored = mirrored[canonical_mirror()]
+    ref = csv_style_landmarks(fran, csv)
+    unrolled = csv_style_landmarks(fran, again)
+    d = csv - again
+    # the detector's points against the csv's, in the grid: an affine map (scale about the face)
+    ok = det_lm.has_image & ref.has_image
+    A = np.c_[det_lm.image[ok], np.ones(ok.sum())]
+    X, *_ = np.linalg.lstsq(A, ref.image[ok], rcond=None)
+    return {
+        "rerun_px": np.linalg.norm(d, axis=1),
+        "rerun_shift_px": d.mean(0),
+        "rerun_px_unshifted": np.linalg.norm(d - d.mean(0), axis=1),
+        "mirror_px": np.linalg.norm(csv - mirrored, axis=1),
+        "rerun_vs_csv_mm": np.linalg.norm(unrolled.xyz - ref.xyz, axis=1)[no_lobes],
+        "rerun_vs_detector_mm": np.linalg.norm(unrolled.xyz - det_lm.xyz, axis=1)[no_lobes],
+        "affine": X,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", default=None)
@@ -197,27 +267,14 @@ def main() -> None:
         ("en_R", "en_L", "n", "sn", "ch_R", "ch_L", "sto", "pg", "me", "OOs_m", "OOi_m")
     )
     fran_res = {}
+    fran_res_lm = {}
     for rule in ("auto", False):
         lm, w = quiet(detect.detect_landmarks, fran, rule=rule)
         e = np.linalg.norm(lm.xyz - ref.xyz, axis=1)
         fran_res[rule] = (e, lm.meta["face_score"], w)
+        fran_res_lm[rule] = lm
 
-    # How reproducible is the reference itself? FaceMesh again on the unrolled texture (a crop 1.5 x
-    # the csv points' extent), against the csv: two MediaPipe runs on the same picture.
-    from PIL import Image
-
-    lg_lt = fx.facemesh.read_fran_csv(fx.datasets.data_path("fran/fran_mediapipe468.csv"))
-    cr = np.stack([lg_lt[:, 0], (fran.grid.n_height - 1) - lg_lt[:, 1]], axis=-1)
-    lo, hi = cr.min(0), cr.max(0)
-    side = 1.5 * float((hi - lo).max())
-    x0, y0 = 0.5 * (lo + hi) - side / 2
-    crop = (
-        Image.fromarray(fran.texture)
-        .crop((x0, y0, x0 + side, y0 + side))
-        .resize((192, 192), Image.BILINEAR)
-    )
-    again, _ = detect._facemesh(np.asarray(crop), 2)
-    rerun_px = np.linalg.norm(again[:, :2] * side / 192 + [x0, y0] - cr, axis=1)
+    fran_check = fran_reference_checks(fran, fran_res_lm[False])
     col_mm = float(np.nanmedian(fran.range[200:350, 200:300])) * fran.grid.dtheta
 
     # Lee Perry-Smith
@@ -225,6 +282,8 @@ def main() -> None:
     lps = fx.Mesh((mesh.vertices * LPS_MM_PER_UNIT).astype(np.float32), mesh.triangles)
     lps_lm, lps_w = quiet(detect.detect_landmarks, lps)
     if args.picture:
+        from PIL import Image
+
         scan = fx.scan_from_mesh(
             lps, fx.CylGrid(*lps_lm.meta["grid"]), axis=tuple(lps_lm.meta["axis"])
         )
@@ -302,12 +361,11 @@ def main() -> None:
         "",
         "Per point (rule off): " + ", ".join(f"{c} {e[i]:.1f}" for i, c in enumerate(SCHEME.codes)),
         "",
-        "The issue's target (median <= 2 mm over the 40 points) is not met, and the reference is the reason we can see:",
-        f"the csv is MediaPipe on the *unrolled* texture, whose pixels are {col_mm:.2f} mm wide (a column at the face's radius) and {fran.grid.dy:.2f} mm tall,",
-        f"a face squeezed {col_mm / fran.grid.dy:.1f} : 1 sideways, while the detector reads a true perspective render. The central points agree",
-        "(table); the lateral ones (eye corners, brows, cheeks) differ by 7-20 mm. Run again on the same unrolled texture (our own crop,",
-        f"1.5 x the csv points' extent), FaceMesh lands a median {np.median(rerun_px):.1f} px (90 %: {np.quantile(rerun_px, 0.9):.1f} px) from the csv: the",
-        "reference is not reproducible to 2 mm by MediaPipe itself.",
+        "The issue's target (median <= 2 mm over the 40 points) is not met. Why, step by step (the numbers are this run's):",
+        "",
+        f"* **The conversion of the csv to 3-D is right.** `col = lg`, `row = NLT - 1 - lt` is the Echo mapping (docs/spec/echo-format.md 6.1) and the radius comes from the range image at that (col, row). FaceMesh run again here on the same unrolled texture (crops re-centred on its own points, 3 passes) lands a median {np.median(fran_check['rerun_px']):.1f} px from the csv, but most of that is one shift of ({fran_check['rerun_shift_px'][0]:.1f}, {fran_check['rerun_shift_px'][1]:.1f}) px (col, row) for all points: without it the median is {np.median(fran_check['rerun_px_unshifted']):.1f} px. A wrong aspect ratio or uv convention would scale or flip the points, not shift them; on the mirrored texture (points flipped back, indices swapped through the canonical face's mirror pairs) the rerun lands {np.median(fran_check['mirror_px']):.1f} px from the csv. So the csv is MediaPipe on this texture, read through MediaPipe's own crop; a rerun reproduces it to {np.median(fran_check['rerun_vs_csv_mm']):.1f} mm (3-D median over the 40 points), not 2 mm.",
+        f"* **The difference is what picture MediaPipe reads.** The unrolled texture's pixels are {col_mm:.2f} mm wide (a column at the face's radius) and {fran.grid.dy:.2f} mm tall: the face is squeezed {col_mm / fran.grid.dy:.1f} : 1 sideways and unrolled round the cylinder, while the detector renders a true perspective view. FaceMesh on the unrolled texture and FaceMesh on the detector's render, both taken onto the same surface, differ by a median {np.median(fran_check['rerun_vs_detector_mm']):.1f} mm; in the grid the csv's points are the detector's scaled {fran_check['affine'][0, 0]:.2f} x across and {fran_check['affine'][1, 1]:.2f} x down about the face (an affine fit), so the lateral points (outer eye corners, brows, cheeks: 7-23 mm) carry the error and the central ones agree (table).",
+        "* Nothing here was fitted on Fran (a reported head): the detector's rule is fitted on ICT tuning heads only, and meeting 2 mm against this csv would mean fitting the csv's squeeze.",
         "",
     ]
     refs = [c for s in "RL" for c in SCHEME.reference(s)]

@@ -25,13 +25,15 @@ The procedure (issue 15):
    nose tip as the surface point most prominent along the view near MediaPipe's vertex 4; the
    earlobes by :func:`faceexpr.facemesh.earlobe_from_range` (MediaPipe has no ear points), on a
    re-scan about the head's own axis when the head is off the scanner's; the stomion from the mean
-   of the inner-lip midpoints 13 and 14. Then a **fitted offset** per point (see
-   :func:`detect_landmarks`'s ``rule``; fitted on ICT tuning identities only) and the nearest
-   surface sample to the moved point.
+   of the inner-lip midpoints 13 and 14; the menton on the chin's lower contour (the profile's
+   tangent at 135 degrees below the pogonion, :func:`.rules._menton`). Then a **fitted offset** per
+   point (see :func:`detect_landmarks`'s ``rule``; fitted on ICT tuning identities only) and the
+   nearest surface sample to the moved point.
 5. **Quality control.** The FaceMesh presence score of the frontal pass is ``meta["face_score"]``;
    below :data:`NO_FACE_SCORE` there is no face and a :class:`ValueError` says so with the score;
    below :data:`WARN_FACE_SCORE`, with a face turned more than :data:`MAX_TURN_DEG` from the final
-   view, or with a reference point missing, a :class:`DetectionWarning`. :func:`qc_picture` draws
+   view or from the scanner's ray through it (a head turned in place: :func:`.qc.scanner_turn_deg`),
+   or with a reference point missing, a :class:`DetectionWarning`. :func:`qc_picture` draws
    the codes on the frontal render and on the unrolled texture.
 
 The runtime is LiteRT (``ai-edge-litert``, the extra ``faceexpr[landmarks]``); the model files come

@@ -30,7 +30,8 @@ def detect_landmarks(
     Parameters
     ----------
     scan_or_mesh : Scan or Mesh
-        A :class:`faceexpr.Scan` (its texture is used when present), or a :class:`faceexpr.Mesh` of a
+        A :class:`faceexpr.Scan` (its texture is used when present), or a :class:`faceexpr.Mesh` of
+        a
         head in millimetres, y up (it is re-scanned on ``grid`` about its own axis first; a mesh in
         other units must be scaled to mm first).
     passes : int
@@ -56,7 +57,8 @@ def detect_landmarks(
         ``xyz`` in the mesh's frame (and ``image`` on the re-scan's grid, given in
         ``meta["grid"]``, about the axis ``meta["axis"]``). A point the scanner did not see stays
         missing (NaN). ``meta`` holds ``face_score``, ``turn_deg`` (the face's own forward
-        direction vs. the final view), ``view`` (the frontal camera, in the frame of ``xyz``),
+        direction vs. the final view), ``scanner_turn_deg`` (vs. the scanner's ray through the
+        nasion), ``view`` (the frontal camera, in the frame of ``xyz``),
         per point ``point_source``, ``confidence`` (the face score, lowered for the earlobes and the
         approximate muscle points) and ``spread_mm``, ``flags`` (points placed by a fallback) and
         ``warnings``.
