@@ -132,6 +132,40 @@ def _detect_on_mesh(mesh: Mesh, *, grid: CylGrid | None, **opts: Any) -> Landmar
 _YAW_VIEWS: tuple[float, ...] = ()
 
 
+#: The full-resolution mesh reaches this far (mm) beyond the coarse pass's surface points.
+_WINDOW_MARGIN_MM = 25.0
+
+
+def _face_window(scan: Scan, points: np.ndarray) -> Scan:
+    """``scan`` with every sample outside the face's grid window void (same grid, no texture).
+
+    The window is the rows and columns of ``points`` (N, 3; NaN ignored) widened by
+    :data:`_WINDOW_MARGIN_MM`, its columns measured round the seam on a periodic grid. Inside it
+    the mesh is the full scan's (a triangle never touches a void); the whole scan when fewer than
+    ten points are finite.
+    """
+    g = scan.grid
+    H, W = g.shape
+    ok = np.isfinite(points).all(axis=1)
+    if ok.sum() < 10:
+        return scan
+    cols, rows, rad = scan.locate(points[ok])
+    c_mid = float(np.median(cols))
+    dc = cols - c_mid
+    if g.is_periodic:
+        dc = (dc + W / 2) % W - W / 2
+    mc = _WINDOW_MARGIN_MM / max(float(np.min(rad)) * g.dtheta, 1e-6)
+    mr = _WINDOW_MARGIN_MM / g.dy
+    jj = np.arange(W) - c_mid
+    if g.is_periodic:
+        jj = (jj + W / 2) % W - W / 2
+    keep_c = (jj >= dc.min() - mc) & (jj <= dc.max() + mc)
+    ii = np.arange(H)
+    keep_r = (ii >= rows.min() - mr) & (ii <= rows.max() + mr)
+    r = np.where(keep_r[:, None] & keep_c[None, :], scan.range, np.float32(np.nan))
+    return Scan(r.astype(np.float32, copy=False), g)
+
+
 def _detect_on_scan(
     scan: Scan, *, passes: int, threads: int, warn: bool, rule: bool | str
 ) -> Landmarks:
@@ -168,8 +202,11 @@ def _detect_on_scan(
             break
     # The frontal pass: FaceMesh reads the coarse render (what it sees at 192 px is the same), the
     # points go onto the full-resolution surface through a buffer of the triangles around them.
-    mesh = scan.to_mesh()
-    xy, _, score = _pass(cmesh, view, threads, grow=False)
+    xy, p3c, score = _pass(cmesh, view, threads, grow=False)
+    # the full-resolution surface of the face only (the samples round the coarse pass's hits): the
+    # triangle buffer, the rays and the silhouette check never leave it, and a whole head's mesh
+    # is six times larger
+    mesh = _face_window(scan, p3c).to_mesh()
     # the stomion's ray (between the inner-lip midpoints) is read as well
     view.buffer_near(mesh, np.concatenate([xy, 0.5 * (xy[13:14] + xy[14:15])]), _NEAR_PX)
     p3 = _surface_points(view, mesh, xy)

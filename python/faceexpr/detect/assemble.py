@@ -99,7 +99,7 @@ def _assemble(
             3,
         )
     if {"prn", "ch_R", "ch_L"} <= set(pts):
-        lobes, notes = _earlobes(mesh, scan, pts, axis, frame, rule)
+        lobes, notes = _earlobes(scan, pts, axis, frame, rule)
         for code, p in lobes.items():
             pts[code], source[code] = p, "ear rim rule (facemesh has no ear points)"
             if code in rule:

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from .. import facemesh as fm
-from ..scan import Mesh, Scan
+from ..scan import Scan
 
 
 def _nose_tip(
@@ -106,7 +106,6 @@ _EAR_MAX_DEG = 110.0
 
 
 def _earlobes(
-    mesh: Mesh,
     scan: Scan,
     pts: dict[str, np.ndarray],
     axis: np.ndarray,
@@ -125,7 +124,7 @@ def _earlobes(
     # (only on a full-circle scan: the sections' centres of an open window are pulled toward the
     # side it covers, so its axis estimate is no reason to re-scan)
     if scan.grid.is_periodic and float(np.hypot(*axis)) > 5.0:
-        es = scan_from_mesh(mesh, scan.grid, axis=(float(axis[0]), float(axis[1])))
+        es = scan_from_mesh(scan.to_mesh(), scan.grid, axis=(float(axis[0]), float(axis[1])))
     else:
         es, shift = scan, np.zeros(3)
     face = {}
