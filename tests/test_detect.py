@@ -369,3 +369,29 @@ def test_windowed_helpers_match_brute_force(model):
             near[ok] = np.linalg.norm(flat[ok] - hint, axis=1) < 12.0
             want = flat[near][np.argmax(flat[near] @ fwd)]
             np.testing.assert_array_equal(_nose_tip(scan, pts, hint, fwd), want)
+
+
+def test_menton_rule_on_an_analytic_chin():
+    from faceexpr.detect.rules import _menton
+
+    # every column the same profile: a vertical face (radius R0) down to height y0, then a chin
+    # rounded as a circle of radius rho, turning from facing forward to facing down
+    R0, rho, y0 = 100.0, 12.0, 60.0
+    g = fx.CylGrid.full_circle(512, 400, 0.25, y0=0.0)
+    y = g.height(np.arange(g.n_height))
+    below = np.clip(y0 - y, 0.0, None)
+    r = np.where(below <= rho, R0 - rho + np.sqrt(np.clip(rho**2 - below**2, 0, None)), np.nan)
+    scan = fx.Scan(np.repeat(r[:, None], 512, axis=1).astype(np.float32), g)
+    th = g.theta(256.0)
+    back = np.array([math.sin(th), 0.0, -math.cos(th)])
+    pg = np.array([R0 * math.sin(th), y0 + 5.0, -R0 * math.cos(th)])
+    me = _menton(scan, pg, np.array([0.0, 1.0, 0.0]), back)
+    # the 135-degree tangent of the arc: 45 degrees round it
+    want_y = y0 - rho / math.sqrt(2.0)
+    want_r = R0 - rho + rho / math.sqrt(2.0)
+    assert me is not None
+    assert me[1] == pytest.approx(want_y, abs=0.3)
+    assert float(np.hypot(me[0], me[2])) == pytest.approx(want_r, abs=0.3)
+    # a profile that never turns (a flat face): no rule, FaceMesh's own point stays
+    flat = fx.Scan(np.full((400, 512), R0, np.float32), g)
+    assert _menton(flat, pg, np.array([0.0, 1.0, 0.0]), back) is None
