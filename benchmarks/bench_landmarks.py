@@ -36,7 +36,7 @@ import numpy as np
 from faceexpr import detect, templates
 from faceexpr.landmarks import SCHEME, Landmarks
 from faceexpr.synthesis import apply_expression
-from landmark_cases import HELD_OUT_SEEDS, POSES, posed_scans
+from landmark_cases import HELD_OUT_SEEDS, POSES, posed_scans, turned_in_place
 
 WELL = (
     "en_R",
@@ -131,6 +131,8 @@ def measure_speed(model, fran, repeats: int):
 def speed_lines(speed, load_before, repeats: int) -> list[str]:
     lines = [
         "## Speed (wall time per scan, 2 interpreter threads)",
+        "",
+        "For the goal (<= 0.5 s per 512 x 512 scan on 2 cores) time it on a quiet machine: `python benchmarks/bench_landmarks.py --speed-only --write benchmarks/RESULTS_landmarks.md --repeats 10`.",
         "",
         f"* {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; load average (1 min) when the timing started: {load_before[0]:.1f} on {os.cpu_count()} cores (other work on the machine: wall time grows with it; CPU time is what the detector itself used, on both cores); the median of {repeats} runs after a warm-up run",
         "",
@@ -259,6 +261,18 @@ def main() -> None:
             flush=True,
         )
 
+    # the turn warning: heads turned in place (about the vertical through the nasion)
+    turn_rows = []
+    for yaw in (20.0, -20.0, 40.0, -40.0):
+        n_warn, turns, meds = 0, [], []
+        for seed in HELD_OUT_SEEDS:
+            scan, truth = turned_in_place(model, seed, yaw)
+            lm, w = quiet(detect.detect_landmarks, scan)
+            n_warn += any("scanner's ray" in m for m in w)
+            turns.append(lm.meta["scanner_turn_deg"])
+            meds.append(np.nanmedian(np.linalg.norm(lm.xyz - truth, axis=1)))
+        turn_rows.append((yaw, n_warn, turns, meds))
+
     # Fran
     fran = fx.datasets.fran()
     ref = fx.datasets.fran_landmarks(fran)
@@ -305,7 +319,7 @@ def main() -> None:
         "",
         f"* date: {now:%Y-%m-%d %H:%M} UTC; machine: {cpu()}, {os.cpu_count()} cores (shared with other work while measured)",
         f"* command: `{cmd}` (from {where}); `--speed-only` re-measures the speed section alone",
-        "* detector: BlazeFace search round the head, FaceMesh (face_landmark.tflite, 468 points) on a 192 x 192 frontal render re-aimed over passes, exact ray-triangle back-projection, the fitted offset rule (`rule='auto'`)",
+        "* detector: BlazeFace search round the head, FaceMesh (face_landmark.tflite, 468 points) on a 192 x 192 frontal render re-aimed over passes, exact ray-triangle back-projection onto the face window of the full-resolution mesh, rules of its own (nose tip by prominence, menton on the chin's lower contour, earlobes on the range image), the fitted offset rule (`rule='auto'`)",
         f"* ICT: held-out identities seeds {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}; the rule was fitted on seeds 3000-3009 only (`benchmarks/fit_detect_rule.py`, `python/faceexpr/data/detect_rule.json`); untextured scans by `scan_from_mesh` on the simulated scanner's 512 x 512 grid; errors are 3-D distances to the model's own vertex of each point, mm",
         f"* well-defined points: {', '.join(WELL)}",
         "",
@@ -323,6 +337,17 @@ def main() -> None:
         lines.append(
             f"| {pose} | {np.nanmedian(E[:, SCHEME.indices(WELL)]):.2f} | {mm('en_R')} | {mm('en_L')} | {mm('prn')} | {mm('obi_R')} | {mm('obi_L')} | "
             f"{np.nanmedian(E):.2f} | {np.mean(rd):.2f} / {np.max(rd):.2f} | {np.mean(rt):.2f} / {np.max(rt):.2f} | {'; '.join(w) or 0} |"
+        )
+    lines += [
+        "",
+        f"Heads turned in place (about the vertical through the nasion, `landmark_cases.turned_in_place`; the warning level is {detect.MAX_TURN_DEG:.0f} degrees from the scanner's ray):",
+        "",
+        "| yaw, degrees | DetectionWarning for the turn | scanner_turn_deg measured | all 42 median, mm |",
+        "|---:|---:|---|---:|",
+    ]
+    for yaw, n_warn, turns, meds in turn_rows:
+        lines.append(
+            f"| {yaw:+.0f} | {n_warn} / {len(turns)} | {', '.join(f'{t:.0f}' for t in turns)} | {np.median(meds):.2f} |"
         )
     lines += [
         "",
