@@ -23,7 +23,7 @@ pytest.importorskip("ai_edge_litert", reason="faceexpr[landmarks] (ai-edge-liter
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from landmark_cases import posed_scans  # noqa: E402
+from landmark_cases import posed_scans, turned_in_place  # noqa: E402
 
 WELL = ("en_R", "en_L", "ex_R", "ex_L", "pi_R", "pi_L", "n", "prn", "sn", "al_R", "al_L")
 WELL += ("ch_R", "ch_L", "sto", "pg")
@@ -201,6 +201,35 @@ def test_lee_perry_smith_mesh_reference_points(data_dir):
         assert lm[f"obi_{s}"][1] < en[1]
 
 
+def test_a_head_turned_past_30_degrees_warns(model):
+    # turned about the vertical through its own nasion, so the scanner sees the face obliquely
+    for yaw, warns in ((20.0, False), (-40.0, True)):
+        scan, truth = turned_in_place(model, 2001, yaw)
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always", detect.DetectionWarning)
+            lm = detect.detect_landmarks(scan)
+        msgs = [str(x.message) for x in w if issubclass(x.category, detect.DetectionWarning)]
+        turned = [m for m in msgs if "scanner's ray" in m]
+        assert bool(turned) == warns, (yaw, msgs)
+        assert abs(lm.meta["scanner_turn_deg"] - abs(yaw)) < 5.0, lm.meta["scanner_turn_deg"]
+        # the points are still found where the scanner saw them (the far side may be missing)
+        e = np.linalg.norm(lm.xyz - truth, axis=1)
+        assert np.nanmedian(e) < 4.0
+
+
+def test_scanner_turn_deg_is_the_angle_to_the_ray():
+    from faceexpr.detect.qc import scanner_turn_deg
+
+    at = np.array([0.0, 0.0, 100.0])  # a face in front of the axis, looking along +z
+    a = math.radians(35.0)
+    assert scanner_turn_deg(np.array([math.sin(a), 0.1, math.cos(a)]), at) == pytest.approx(35.0)
+    # turned about the scanner axis with the face: not turned for the scanner
+    b = math.radians(-120.0)
+    fwd = np.array([math.sin(b), 0.0, math.cos(b)])
+    assert scanner_turn_deg(fwd, 100.0 * fwd) == pytest.approx(0.0, abs=1e-9)
+    assert math.isnan(scanner_turn_deg(None, at))
+
+
 # --- bad input ------------------------------------------------------------------------------------
 
 
@@ -316,3 +345,53 @@ def test_other_grids(model, grid):
     assert lm.has_xyz.all(), lm.meta["flags"]
     assert max(e["en_R"], e["en_L"], e["prn"]) <= 4.0, e
     assert max(e["obi_R"], e["obi_L"]) <= 8.0, e
+
+
+def test_windowed_helpers_match_brute_force(model):
+    from faceexpr.detect.rules import _nose_tip
+    from faceexpr.detect.views import _downsample
+
+    img = np.random.default_rng(5).integers(0, 256, (64, 48, 3)).astype(np.uint8)
+    ref = np.rint(img.reshape(32, 2, 24, 2, 3).astype(np.float64).mean(axis=(1, 3)))
+    assert np.array_equal(_downsample(img, 2), ref.astype(np.uint8))
+    # the nose tip searched in a grid window = searched over every sample (the face across the
+    # seam too: the window wraps)
+    for pose in ("frontal", "face across the seam"):
+        scan, truth, _ = posed_scans(model, 2002, pose)
+        pts = scan.points()
+        flat = pts.reshape(-1, 3).astype(np.float64)
+        ok = np.isfinite(flat).all(axis=1)
+        prn = truth[SCHEME.index("prn")]
+        fwd = np.array([prn[0], 0.0, prn[2]]) / np.hypot(prn[0], prn[2])
+        for dx in (-6.0, 0.0, 7.0):
+            hint = prn + np.array([dx, 3.0, -2.0])
+            near = ok.copy()
+            near[ok] = np.linalg.norm(flat[ok] - hint, axis=1) < 12.0
+            want = flat[near][np.argmax(flat[near] @ fwd)]
+            np.testing.assert_array_equal(_nose_tip(scan, pts, hint, fwd), want)
+
+
+def test_menton_rule_on_an_analytic_chin():
+    from faceexpr.detect.rules import _menton
+
+    # every column the same profile: a vertical face (radius R0) down to height y0, then a chin
+    # rounded as a circle of radius rho, turning from facing forward to facing down
+    R0, rho, y0 = 100.0, 12.0, 60.0
+    g = fx.CylGrid.full_circle(512, 400, 0.25, y0=0.0)
+    y = g.height(np.arange(g.n_height))
+    below = np.clip(y0 - y, 0.0, None)
+    r = np.where(below <= rho, R0 - rho + np.sqrt(np.clip(rho**2 - below**2, 0, None)), np.nan)
+    scan = fx.Scan(np.repeat(r[:, None], 512, axis=1).astype(np.float32), g)
+    th = g.theta(256.0)
+    back = np.array([math.sin(th), 0.0, -math.cos(th)])
+    pg = np.array([R0 * math.sin(th), y0 + 5.0, -R0 * math.cos(th)])
+    me = _menton(scan, pg, np.array([0.0, 1.0, 0.0]), back)
+    # the 135-degree tangent of the arc: 45 degrees round it
+    want_y = y0 - rho / math.sqrt(2.0)
+    want_r = R0 - rho + rho / math.sqrt(2.0)
+    assert me is not None
+    assert me[1] == pytest.approx(want_y, abs=0.3)
+    assert float(np.hypot(me[0], me[2])) == pytest.approx(want_r, abs=0.3)
+    # a profile that never turns (a flat face): no rule, FaceMesh's own point stays
+    flat = fx.Scan(np.full((400, 512), R0, np.float32), g)
+    assert _menton(flat, pg, np.array([0.0, 1.0, 0.0]), back) is None
