@@ -47,7 +47,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument(
         "--calibrate",
         action="store_true",
-        help="re-run the smile calibration instead of using SMILE_WEIGHT",
+        help="re-run the per-AU calibration (simulate.calibrate_au_weights) instead of using AU_WEIGHTS",
     )
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument(
@@ -64,11 +64,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = ap.parse_args(argv)
     model = ict_facekit(args.model) if args.model is not None else ict_facekit()
     grid = simulate.default_grid(args.grid, args.grid, dy=0.7 * 512 / args.grid)
-    weight = simulate.SMILE_WEIGHT
     if args.calibrate:
-        cal = simulate.calibrate_weight(model, frame=args.frame)
+        cal = simulate.calibrate_au_weights(model)
         print(f"calibration: {cal}")
-        weight = round(cal["weight"], 4)
+        simulate.AU_WEIGHTS.update({k: round(cal[k], 4) for k in ("AU6", "AU12")})
     # the command without --out / --model: where files go is not what they contain
     shown: list[str] = []
     skip = False
@@ -100,7 +99,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     for name in args.only or BUILT_IN:
         t0 = time.perf_counter()
         sim = simulate.simulation(
-            model, args.subjects, args.trials, name, args.seed, weight=weight, grid=grid
+            model, args.subjects, args.trials, name, args.seed, grid=grid
         )
         tpl = build_template(sim.study, name, frame=args.frame)
         L, ang = simulate.mouth_corner_displacement(sim.template_displacement(tpl))
@@ -117,10 +116,16 @@ def main(argv: Sequence[str] | None = None) -> None:
             "ict_facekit": f"github.com/ICT-VGL/ICT-FaceKit @ {ICT_COMMIT} (FaceXModel, skin vertices 0..11247)",
             "aus": list(facs.EXPRESSIONS[name]),
             "ict_weights_at_intensity_1": {k: round(v, 6) for k, v in sim.weights.items()},
-            "calibration_weight": weight,
+            "au_weights": sim.params["au_weights"],
             "calibration": (
-                "SMILE_WEIGHT: ICT weight at which the smile template moves the mean head's "
-                "mouth corners by 9.28 mm"
+                "AU6 / AU12 at simulate.AU_WEIGHTS: the mean ICT head's own smile moves the mouth "
+                "corners 9.28 mm (Jorge Jr et al. 2012) and the lower lids 4.04 mm (Feng et al. "
+                "2015); other AUs at SMILE_WEIGHT (no published 3-D data); between-subject spread "
+                "calibrated to 9.28 +- 2.83 mm on identities [4000, s] (simulate.calibrate_spread)"
+            ),
+            "rigid_selection": (
+                "kabsch frames: rigid points chosen per expression from this cohort's measured "
+                "points (template.select_rigid), reference configuration from neutral scans only"
             ),
             "simulation": sim.params | {"model": "ict_skin_shapes.npz"},
             "retakes": int(sim.retakes.sum()),

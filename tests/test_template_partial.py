@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import faceexpr as fx
 import numpy as np
 import pytest
 from faceexpr.frame import HeadFrame
@@ -175,3 +176,41 @@ def test_json_format_2_roundtrip_and_format_1_still_loads(rng):
     obj["mm"]["delta"] = obj["mm"]["delta"][:-1]
     with pytest.raises(ValueError, match=r"key mm.'delta' has 125 values"):
         ExpressionTemplate.from_json(obj)
+
+
+def _sim_study(data_dir, expressions, seed=5):
+    from faceexpr import simulate
+    from faceexpr.datasets import ict_facekit
+
+    model = ict_facekit(data_dir / "ict-facekit" / "ict_skin_shapes.npz")
+    st = fx.Study(source="merged")
+    sims = {e: simulate.simulation(model, 5, 3, e, seed, scanner=False) for e in expressions}
+    # the same subjects and trials (same seed): one neutral per trial, several expressions
+    first = sims[expressions[0]]
+    for s in range(5):
+        for t in range(3):
+            st.add(s, t, "neutral", first.measured_points[s, t, 0])
+            for e, sim in sims.items():
+                st.add(s, t, e, sim.measured_points[s, t, 1])
+    return st, sims
+
+
+@pytest.mark.parametrize("frame", ["kabsch", "kabsch-normalised", "paper"])
+def test_smile_unchanged_by_other_expressions_in_the_study(data_dir, frame):
+    alone, _ = _sim_study(data_dir, ["smile"])
+    many, _ = _sim_study(data_dir, ["smile", "AU1", "AU9", "surprise"])
+    a = fx.build_template(alone, "smile", frame=frame)
+    b = fx.build_template(many, "smile", frame=frame)
+    assert a.mm is not None and b.mm is not None
+    assert np.linalg.norm(a.mm.delta - b.mm.delta, axis=1).max() <= 0.02
+    assert a.provenance.get("rigid_kept") == b.provenance.get("rigid_kept")
+
+
+def test_rigid_points_are_chosen_from_the_data(data_dir):
+    # AU1 moves the nasion: the study's own data leave it out of the fit; the smile keeps it
+    st, _ = _sim_study(data_dir, ["smile", "AU1"], seed=6)
+    au1 = fx.build_template(st, "AU1", frame="kabsch-normalised")
+    assert "n" not in au1.provenance["rigid_kept"]
+    assert len(au1.provenance["rigid_kept"]) >= 3
+    pg = fx.SCHEME.index("pg")
+    assert au1.mm is not None and np.linalg.norm(au1.mm.delta[pg]) < 0.4

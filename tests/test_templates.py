@@ -41,7 +41,7 @@ def test_every_builtin_loads(name):
     assert np.all(t.ci95[..., 0] <= t.delta + 1e-12) and np.all(t.delta <= t.ci95[..., 1] + 1e-12)
     np.testing.assert_allclose(t.subject_deltas.mean(axis=0), t.delta, atol=1e-5)
     p = t.provenance
-    for key in ("command", "ict_facekit", "calibration_weight", "simulation", "aus"):
+    for key in ("command", "ict_facekit", "au_weights", "calibration", "simulation", "aus"):
         assert key in p, key
     assert (
         p["simulation"]["n_subjects"] == len(t.subjects) and p["simulation"]["expression"] == name
@@ -101,3 +101,16 @@ def test_reference_head_is_the_ict_mean_head(data_dir):
 
     m = ict_facekit(data_dir / "ict-facekit" / "ict_skin_shapes.npz")
     np.testing.assert_allclose(head(), m.neutral[fx.SCHEME.ict_vertex], atol=1e-4)
+
+
+def test_au1_leaves_the_chin_still():
+    # issue 14: AU1 (inner brow raiser) does not move the chin (truth 0); with the nasion in the
+    # Kabsch fit (it moves 1.7 mm in AU1) the old template moved it 1.31 mm. The rigid points are
+    # now chosen from the cohort's own data, so the moving nasion is left out of the fit.
+    t = templates.load("AU1")
+    pg, me = fx.SCHEME.indices(("pg", "me"))
+    assert t.mm is not None
+    for i in (pg, me):
+        assert np.linalg.norm(t.mm.delta[i]) <= 0.2, np.linalg.norm(t.mm.delta[i])
+        assert np.linalg.norm(motion("AU1")[i]) <= 0.2
+    assert "n" not in t.provenance["rigid_kept"]

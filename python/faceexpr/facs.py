@@ -33,11 +33,11 @@ AU_TO_ICT: dict[str, tuple[tuple[str, ...], tuple[str, ...], float]] = {
 #: FACS intensity letters A (trace) .. E (maximum) as fractions of the maximum.
 FACS_LETTER = {"A": 0.2, "B": 0.4, "C": 0.6, "D": 0.8, "E": 1.0}
 
-#: AUs the ICT (ARKit) basis has no shape for, and the stand-in used: the lip tightener AU23 becomes
-#: mouthPress_L+R (the lip pressor AU24): both tense orbicularis oris and thin the red of the lips.
-AU_EXTRA: dict[str, tuple[tuple[str, ...], tuple[str, ...], float]] = {
-    "AU23": (("mouthPress_L",), ("mouthPress_R",), 1.0),
-}
+#: Stand-ins for AUs the ICT (ARKit) basis has no shape for. Empty since issue 14: the lip tightener
+#: AU23 used to be stood in for by mouthPress_L+R, which is the lip *pressor* AU24 (a different
+#: action), so AU23 is dropped; anger uses the EMFACS anger variant 4+5+7+24 instead of 4+5+7+23
+#: (Friesen & Ekman 1983 list both). Kept (empty) for callers that read it.
+AU_EXTRA: dict[str, tuple[tuple[str, ...], tuple[str, ...], float]] = {}
 
 #: The single AUs that are expressions of their own (each has a built-in template).
 SINGLE_AUS: tuple[str, ...] = (
@@ -52,7 +52,7 @@ SINGLE_AUS: tuple[str, ...] = (
     "AU15",
     "AU16",
     "AU20",
-    "AU23",
+    "AU24",
     "AU26",
 )
 
@@ -64,7 +64,7 @@ EXPRESSIONS: dict[str, tuple[str, ...]] = {
     "sadness": ("AU1", "AU4", "AU15"),
     "surprise": ("AU1", "AU2", "AU5B", "AU26"),
     "fear": ("AU1", "AU2", "AU4", "AU5", "AU7", "AU20", "AU26"),
-    "anger": ("AU4", "AU5", "AU7", "AU23"),
+    "anger": ("AU4", "AU5", "AU7", "AU24"),  # EMFACS variant; AU23 has no ICT shape
     "disgust": ("AU9", "AU15", "AU16"),
     **{au: (au,) for au in SINGLE_AUS},
 }

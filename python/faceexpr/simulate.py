@@ -9,22 +9,31 @@ expression) with known ground truth, the way Tatsuno et al. (1995) recorded thei
    200 draws; ANSUR pooled 152 +- 6), head length 194 +- 10 mm (166-223; ANSUR 196 +- 8.5), face
    height 112 +- 6 mm. The spread is about 1.2 x ANSUR's; ``identity_sd=0.85`` matches it.
 2. **Expression.** The AU recipe of :data:`EXPRESSIONS` (FACS codes, mapped to ICT shapes by
-   :meth:`FaceModel.au_weights`), every AU at ICT weight ``weight`` (default :data:`SMILE_WEIGHT`,
-   the calibrated posed smile) times its FACS intensity letter (``5B`` = 0.4, see :data:`FACS_LETTER`).
-   Per subject an intensity ``k_s ~ N(1, intensity_sd^2)`` (clipped to [0.2, 2]) and a left/right
-   asymmetry ``alpha_s ~ N(0, asymmetry_sd^2)``: left shapes at ``k_s (1 + alpha_s / 2)``, right at
+   :meth:`FaceModel.au_weights`), each AU at its calibrated ICT weight (:data:`AU_WEIGHTS`: AU6 and
+   AU12 against the published 3-D motion of the mouth corner and the lower lid; the other AUs,
+   without published 3-D data, at :data:`SMILE_WEIGHT`) times its FACS intensity letter (``5B`` =
+   0.4, see :data:`FACS_LETTER`). **Subject-specific shapes**: subject ``s`` moves with its own
+   version of every shape of the recipe, mixed from the :data:`N_NEIGHBOURS` ICT shapes acting on
+   the same region (:func:`shape_neighbours`) with coefficients ``N(0, shape_sd^2)``, so subjects
+   differ in the direction and pattern of a motion, not only its size. Per subject an intensity
+   ``k_s ~ N(1, intensity_sd^2)`` (clipped to [0.2, 2]) and a left/right asymmetry
+   ``alpha_s ~ N(0, asymmetry_sd^2)``: left shapes at ``k_s (1 + alpha_s / 2)``, right at
    ``k_s (1 - alpha_s / 2)``; per trial the intensity varies by a factor ``1 + N(0, trial_sd^2)``.
-   The defaults give the published spread of the posed smile's mouth-corner displacement: between
-   subjects SD 0.30 x 9.28 = 2.8 mm, left-right difference SD 0.18 x 9.28 = 1.7 mm (docs/spec/validation.md).
+   :data:`INTENSITY_SD` and :data:`ASYMMETRY_SD` are calibrated with :data:`SHAPE_SD` so that the
+   smile's mouth-corner motion is 9.28 +- 2.83 mm between subjects (Jorge Jr et al. 2012) with a
+   left-right SD of 1.7 mm (derived; docs/spec/validation.md), on the calibration identities
+   :data:`CALIBRATION_SEED` (:func:`calibrate_spread`).
 3. **Scans.** Every scan (neutral and expressive alike) puts the head at a random pose about the
    midpoint of its earlobes: yaw ``U(-20, 20)``, pitch and roll ``U(-10, 10)`` degrees, translation
    ``U(-20, 20)`` mm per axis, and rasterises it with :func:`faceexpr.scan_from_mesh` on a fixed
    cylindrical grid with a fixed vertical scanner axis (the head moves, the scanner does not). The
    skin mesh's eye and mouth openings are capped with flat fans (stand-ins for the eyeballs and teeth
    a scanner would see).
-4. **Markers.** The true marker is the landmark's ICT vertex (``SCHEME.ict_vertex``) on the posed
-   mesh, displaced by re-placement noise ``N(0, marker_sd^2)`` per coordinate (independent per scan);
-   it is projected to the scan's (col, row) and the radius is read from the range image (bilinear),
+4. **Markers.** Painted markers: each trial places them once, at the landmark's ICT vertex plus a
+   placement error ``N(0, PLACEMENT_SD^2)`` per head axis (anisotropic: the earlobe attachment and
+   the nose tip are harder to place), worn by both scans of the trial; every scan adds its own
+   measurement noise ``N(0, marker_sd^2)`` per coordinate (:data:`MARKER_SD`). The marker so placed
+   is projected to the scan's (col, row) and the radius is read from the range image (bilinear),
    so the measured point lies on the scanned surface, as on a real scanner: the noise along the ray
    is lost and a marker hidden under an outer surface (the earlobe attachment under the lobe) is
    measured on that outer surface; when that puts a frame-defining rigid point more than
@@ -75,6 +84,18 @@ __all__ = [
     "mouth_corner_displacement",
     "hole_loops",
     "calibrate_weight",
+    "calibrate_au_weights",
+    "calibrate_spread",
+    "au_weight",
+    "shape_neighbours",
+    "AU_WEIGHTS",
+    "SHAPE_SD",
+    "INTENSITY_SD",
+    "ASYMMETRY_SD",
+    "MARKER_SD",
+    "PLACEMENT_SD",
+    "CALIBRATION_SEED",
+    "N_NEIGHBOURS",
 ]
 
 #: ICT weight of AU6 and AU12 at which the smile template moves the mouth corners of the mean ICT head
@@ -82,6 +103,53 @@ __all__ = [
 #: secant search on the noise-free pipeline with the kabsch-normalised frame (0.5436 with the paper's
 #: frame; 0.5498 from the model's own vertex motion, 16.88 mm at weight 1). benchmarks/RESULTS_simulate.md.
 SMILE_WEIGHT = 0.5507
+
+#: Per-AU ICT weights at intensity 1, calibrated against published 3-D displacements of real
+#: faces (docs/spec/validation.md) on the mean ICT head's own vertex motion (head-fixed, noise-free;
+#: :func:`calibrate_au_weights`): AU6 and AU12 solved together so that the smile (AU6 + AU12) moves
+#: the mouth corners (cheilion) by 9.28 mm (Jorge Jr et al., Braz J Otorhinolaryngol 2012;78:41-51)
+#: and the lower eyelids (palpebrale inferius) by 4.04 mm (Feng, Zhuang, Gao, J Otol 2015: 3.93 L /
+#: 4.15 R in a grin). That needs AU6 at 1.69, beyond the ICT shape's full action, so AU6 is held at
+#: 1.0 (lower lid 2.54 mm: short of the grin's 4) and AU12 = 0.5113 gives the 9.28 mm (angle 53.9
+#: degrees against the published ~47, which neither weight can reach). Every other AU has no
+#: published 3-D displacement in the spec and stays at :data:`SMILE_WEIGHT` (uncalibrated).
+AU_WEIGHTS: dict[str, float] = {"AU6": 1.0, "AU12": 0.5113}
+
+#: Neighbouring shapes per ICT shape that a subject's own version of the shape is mixed from.
+N_NEIGHBOURS = 3
+
+#: SD of the per-subject mixing coefficients (relative to the shape, per neighbour): subject-specific
+#: expression shapes (see :func:`simulation`).
+SHAPE_SD = 0.2
+
+#: Between-subject intensity SD and left-right asymmetry SD, calibrated with :data:`SHAPE_SD` so that
+#: the cohort's mouth-corner motion is 9.28 +- 2.83 mm between subjects (Jorge Jr et al. 2012) and the
+#: left-right difference has SD 1.7 mm (derived, docs/spec/validation.md), on the calibration
+#: identities (seed :data:`CALIBRATION_SEED`; :func:`calibrate_spread`, 3 rounds: 2.830 and 1.700 mm;
+#: the cohort's mean is 9.61 mm, 0.33 above 9.28 because the subjects' own shapes also turn the
+#: motion, which lengthens it on average: 0.4 SE of the published mean of 12 subjects).
+INTENSITY_SD = 0.2421
+ASYMMETRY_SD = 0.1733
+
+#: Seed of the calibration identities (:func:`calibrate_spread`, 2000 subjects ``[4000, s]``):
+#: disjoint from the tuning (2000-2004), reporting (1000-1004), landmark-rule (3000-3009),
+#: template (1995) and recovery-benchmark (7000, 7001, 30000-31999) sets.
+CALIBRATION_SEED = 4000
+
+#: Per-scan measurement noise (mm per coordinate): locating a painted marker on the scan.
+MARKER_SD = 0.35
+
+#: Painted-marker placement SD (mm per model axis x left, y up, z forward), drawn once per trial and
+#: shared by its neutral and expressive scans (the markers stay on the skin between the two). 0.5 mm
+#: by default; the earlobe attachment (its lower edge is hard to see: vertical and front-back) and the
+#: nose tip (a dome without an edge: lateral and vertical) are harder to place, as the landmark
+#: reproducibility literature finds for pronasale and the ear (e.g. Toma et al., Orthod Craniofac Res
+#: 2009;12:33-42); the magnitudes are this project's assumption (derived), not published figures.
+PLACEMENT_SD: np.ndarray = np.full((len(SCHEME), 3), 0.5)
+for _c in ("obi_R", "obi_L"):
+    PLACEMENT_SD[SCHEME.indices([_c])[0]] = (0.4, 1.5, 1.2)
+PLACEMENT_SD[SCHEME.indices(["prn"])[0]] = (1.0, 1.0, 0.3)
+PLACEMENT_SD.setflags(write=False)
 
 #: Default scanner axis (x, z) in mm, ICT axes: the centre of the mean head's bounding box at brow height.
 DEFAULT_AXIS = (0.0, 10.0)
@@ -102,10 +170,21 @@ def default_grid(
     return CylGrid.full_circle(n_theta, n_height, dy, theta0=0.0, y0=y0)
 
 
+def au_weight(au: str, weight: float | None = None) -> float:
+    """ICT weight of ``au`` at intensity 1: ``weight`` if given, else the calibrated
+    :data:`AU_WEIGHTS` entry, else :data:`SMILE_WEIGHT` (AUs without published 3-D data)."""
+    if weight is not None:
+        return float(weight)
+    return AU_WEIGHTS.get(au, SMILE_WEIGHT)
+
+
 def expression_weights(
-    model: FaceModel, expression: str, weight: float = SMILE_WEIGHT
+    model: FaceModel, expression: str, weight: float | None = None
 ) -> tuple[dict[str, float], dict[str, float]]:
     """ICT expression weights of ``expression`` at intensity 1, split into left and right halves.
+
+    ``weight`` None (default): each AU at its calibrated weight (:func:`au_weight`); a number puts
+    every AU at that one weight (the simulator before issue 14).
 
     Returns
     -------
@@ -124,6 +203,7 @@ def expression_weights(
     right: dict[str, float] = {}
     for code in EXPRESSIONS[expression]:
         au, k = _parse_au(code)
+        w_au = au_weight(au, weight)
         if au in AU_EXTRA:
             lnames, rnames, w = AU_EXTRA[au]
             for n in set(lnames) | set(rnames):
@@ -135,13 +215,34 @@ def expression_weights(
             for out, names in halves:
                 for n in names:
                     share = 0.5 if n in lnames and n in rnames else 1.0
-                    out[n] = out.get(n, 0.0) + weight * k * w * share
+                    out[n] = out.get(n, 0.0) + w_au * k * w * share
             continue
         for side, out in (("L", left), ("R", right)):
-            for n, w in model.au_weights({au: weight * k}, side=side).items():
+            for n, w in model.au_weights({au: w_au * k}, side=side).items():
                 if w:
                     out[n] = out.get(n, 0.0) + w
     return left, right
+
+
+_NEIGHBOURS: dict[tuple[int, int], np.ndarray] = {}
+
+
+def shape_neighbours(model: FaceModel, n_neighbours: int = N_NEIGHBOURS) -> np.ndarray:
+    """(K, n_neighbours) int: for every ICT expression shape, the shapes that move the same region.
+
+    Similarity of shapes i and j is the cosine of their per-vertex displacement magnitudes
+    ``<|d_i|, |d_j|> / (||d_i|| ||d_j||)`` over the whole mesh: 1 for shapes acting on exactly the
+    same vertices, whatever the direction. The most similar ``n_neighbours`` other shapes are the
+    neighbours a subject's own version of shape i is mixed from (:func:`simulation`, ``shape_sd``).
+    """
+    key = (id(model), n_neighbours)
+    if key not in _NEIGHBOURS:
+        mag = np.linalg.norm(model.expression_deltas.astype(np.float64), axis=-1)  # (K, V)
+        mag /= np.maximum(np.linalg.norm(mag, axis=1, keepdims=True), 1e-12)
+        sim = mag @ mag.T
+        np.fill_diagonal(sim, -np.inf)
+        _NEIGHBOURS[key] = np.argsort(-sim, axis=1, kind="stable")[:, :n_neighbours]
+    return _NEIGHBOURS[key]
 
 
 def pose_matrix(yaw: float, pitch: float, roll: float) -> np.ndarray:
@@ -343,6 +444,27 @@ def _check_float(name: str, v: Any, lo: float = 0.0) -> float:
     return f
 
 
+def _unsided(name: str) -> str:
+    """ICT shape name without its side: ``mouthSmile_L`` -> ``mouthSmile``."""
+    return name[:-2] if name.endswith(("_L", "_R")) else name
+
+
+def _placement(placement_sd: object) -> np.ndarray:
+    """The (42, 3) placement SD from ``None`` (the default table), a number or a (42, 3) array."""
+    if placement_sd is None:
+        return np.array(PLACEMENT_SD)
+    if isinstance(placement_sd, (int, float, np.integer, np.floating)) and not isinstance(
+        placement_sd, bool
+    ):
+        return np.full((len(SCHEME), 3), _check_float("placement_sd", placement_sd))
+    a = np.asarray(placement_sd, dtype=np.float64)
+    if a.shape != (len(SCHEME), 3):
+        raise ValueError(f"placement_sd must be a number or shape ({len(SCHEME)}, 3), got {a.shape}")
+    if not np.isfinite(a).all() or (a < 0).any():
+        raise ValueError("placement_sd must be finite and >= 0")
+    return a
+
+
 def simulation(
     model: FaceModel,
     n_subjects: int = 5,
@@ -350,12 +472,14 @@ def simulation(
     expression: str = "smile",
     seed: int = 0,
     *,
-    weight: float = SMILE_WEIGHT,
+    weight: float | None = None,
     identity_sd: float = 1.0,
-    intensity_sd: float = 0.30,
-    asymmetry_sd: float = 0.18,
+    intensity_sd: float = INTENSITY_SD,
+    asymmetry_sd: float = ASYMMETRY_SD,
+    shape_sd: float = SHAPE_SD,
     trial_sd: float = 0.05,
-    marker_sd: float = 0.5,
+    marker_sd: float = MARKER_SD,
+    placement_sd: float | np.ndarray | None = None,
     pose: bool | tuple[float, float, float, float] = True,
     grid: CylGrid | None = None,
     axis: tuple[float, float] = DEFAULT_AXIS,
@@ -377,15 +501,26 @@ def simulation(
         Everything is drawn from ``numpy.random.default_rng([seed, subject, ...])``, so the result is
         the same for the same seed and a subject does not depend on how many others or how many
         trials there are (a 10 x 5 design extends the 5 x 5 one).
-    weight : float
-        ICT weight of each AU at intensity 1 (default the calibrated :data:`SMILE_WEIGHT`).
+    weight : float, optional
+        One ICT weight for every AU at intensity 1; default None: each AU at its calibrated
+        :data:`AU_WEIGHTS` entry (:data:`SMILE_WEIGHT` for the AUs without published data).
     identity_sd : float
         SD of the identity weights (see the module docstring for the head sizes it gives).
     intensity_sd, asymmetry_sd, trial_sd : float
         Between-subject SD of the intensity, SD of the left/right asymmetry, trial-to-trial SD of the
         intensity (relative).
+    shape_sd : float
+        Subject-specific expression shapes: subject ``s`` moves with its own version of every ICT
+        shape ``i`` of the recipe, ``d_i + sum_j c_sij (||d_i|| / ||d_j||) d_j`` over the
+        :data:`N_NEIGHBOURS` shapes ``j`` acting on the same region (:func:`shape_neighbours`),
+        ``c_sij ~ N(0, shape_sd^2)``, fixed over the subject's trials. 0 gives every subject the
+        model's shapes (times its intensity), as before issue 14.
     marker_sd : float
-        Marker re-placement noise, mm per coordinate, per scan.
+        Per-scan measurement noise, mm per coordinate (default :data:`MARKER_SD`).
+    placement_sd : float or array_like (42, 3), optional
+        Painted-marker placement SD per landmark and model axis (mm), drawn once per trial and
+        shared by the trial's neutral and expressive scans. Default :data:`PLACEMENT_SD`
+        (anisotropic: earlobe and nose tip harder to place); 0 turns it off.
     pose : bool or (yaw, pitch, roll, shift)
         Random head pose per scan with these half-ranges (degrees, degrees, degrees, mm);
         ``True`` = (20, 10, 10, 20), ``False`` = the head at the model's own pose every time.
@@ -431,7 +566,11 @@ def simulation(
     seed = _check_int("seed", seed, 0)
     if not isinstance(expression, str):
         raise TypeError(f"expression must be a str, got {type(expression).__name__}")
-    left, right = expression_weights(model, expression, _check_float("weight", weight))
+    left, right = expression_weights(
+        model, expression, None if weight is None else _check_float("weight", weight)
+    )
+    shape_sd = _check_float("shape_sd", shape_sd)
+    place = _placement(placement_sd)
     identity_sd = _check_float("identity_sd", identity_sd)
     intensity_sd = _check_float("intensity_sd", intensity_sd)
     asymmetry_sd = _check_float("asymmetry_sd", asymmetry_sd)
@@ -466,7 +605,22 @@ def simulation(
     shape_ids = sorted({names.index(n) for n in (*left, *right)})
     wl = np.array([left.get(names[i], 0.0) for i in shape_ids])
     wr = np.array([right.get(names[i], 0.0) for i in shape_ids])
-    deltas = model.expression_deltas[shape_ids].astype(np.float64)  # (K, V, 3)
+    # the recipe's shapes and their neighbours: a subject's own shapes are mixtures of these
+    nb = shape_neighbours(model)[shape_ids]  # (K, n)
+    all_ids = sorted(set(shape_ids) | set(nb.ravel().tolist()))
+    col = {j: c for c, j in enumerate(all_ids)}
+    norms = np.linalg.norm(
+        model.expression_deltas[all_ids].astype(np.float64).reshape(len(all_ids), -1), axis=1
+    )
+    base_mix = np.zeros((len(shape_ids), len(all_ids)))
+    nb_cols = np.array([[col[j] for j in row] for row in nb], dtype=np.int64)
+    nb_scale = np.empty(nb.shape)
+    for k, i in enumerate(shape_ids):
+        base_mix[k, col[i]] = 1.0
+        nb_scale[k] = norms[col[i]] / np.maximum(norms[nb_cols[k]], 1e-12)
+    deltas = model.expression_deltas[all_ids].astype(np.float64)  # (K_all, V, 3)
+    pair_keys = sorted({_unsided(names[i]) for i in shape_ids})
+    pair_row = np.array([pair_keys.index(_unsided(names[i])) for i in shape_ids], dtype=np.int64)
     neutral0 = model.neutral.astype(np.float64)
     identity_deltas = model.identity_deltas
     capped = CappedSkin(model.triangles, neutral0) if scanner else None
@@ -498,11 +652,19 @@ def simulation(
         )
         intensity[s] = float(np.clip(1.0 + intensity_sd * rs.standard_normal(), 0.2, 2.0))
         asym[s] = asymmetry_sd * rs.standard_normal()
+        mix = base_mix.copy()  # this subject's own shapes, as mixtures of the model's
+        # one draw per mirror pair (mouthSmile_L and _R alike): the subject's own shapes are
+        # symmetric, its asymmetry is alpha_s
+        draws = rs.standard_normal((len(pair_keys), nb.shape[1]))
+        coef = shape_sd * draws[pair_row] * nb_scale
+        np.add.at(mix, (np.arange(len(shape_ids))[:, None], nb_cols), coef)
         for t in range(T):
             rt = np.random.default_rng([seed, s, t + 1])
             trial_k[s, t] = intensity[s] * max(0.0, 1.0 + trial_sd * rt.standard_normal())
             e = trial_k[s, t] * ((1 + asym[s] / 2) * wl + (1 - asym[s] / 2) * wr)
-            face = head + np.tensordot(e, deltas, axes=1)
+            face = head + np.tensordot(e @ mix, deltas, axes=1)
+            # painted markers: placed once per trial, in head axes, worn by both scans of the pair
+            placed = rt.standard_normal((len(SCHEME), 3)) * place
             for k, verts in enumerate((head, face)):
                 # the neck turns the head about the ears (the earlobe attachments; until issue 14 this
                 # indexed the mesh with scheme indices and turned it about two upper-lip vertices)
@@ -514,7 +676,9 @@ def simulation(
                     R = pose_matrix(*ang)
                     shift = rt.uniform(-1, 1, 3) * ranges[3]
                     posed = (verts - pivot) @ R.T + pivot + shift
-                    noise = rt.normal(0.0, marker_sd, (len(SCHEME), 3)) if marker_sd > 0 else 0.0
+                    noise = placed @ R.T + (
+                        rt.normal(0.0, marker_sd, (len(SCHEME), 3)) if marker_sd > 0 else 0.0
+                    )
                     if capped is None:  # scanner=False: the marker is where it was placed
                         p, snap, mesh_scan = posed[vidx] + noise, np.zeros(len(SCHEME), bool), None
                         best = (0.0, attempt, (R, shift, p, snap, mesh_scan))
@@ -554,12 +718,18 @@ def simulation(
         "expression": expression,
         "aus": list(EXPRESSIONS[expression]),
         "seed": seed,
-        "weight": float(weight),
+        "weight": None if weight is None else float(weight),
+        "au_weights": {
+            a: au_weight(a, weight) for a in (_parse_au(c)[0] for c in EXPRESSIONS[expression])
+        },
         "identity_sd": identity_sd,
         "intensity_sd": intensity_sd,
         "asymmetry_sd": asymmetry_sd,
+        "shape_sd": shape_sd,
+        "n_neighbours": N_NEIGHBOURS,
         "trial_sd": trial_sd,
         "marker_sd": marker_sd,
+        "placement_sd": "PLACEMENT_SD" if placement_sd is None else np.asarray(place).tolist(),
         "retake_mm": retake_mm,
         "pose_half_ranges_deg_deg_deg_mm": list(ranges),
         "grid": list(g.as_tuple()),
@@ -623,8 +793,10 @@ def calibrate_weight(
             identity_sd=0.0,
             intensity_sd=0.0,
             asymmetry_sd=0.0,
+            shape_sd=0.0,
             trial_sd=0.0,
             marker_sd=0.0,
+            placement_sd=0.0,
             pose=False,
             grid=grid,
         )
@@ -651,6 +823,155 @@ def calibrate_weight(
         "model_mm": mL,
         "model_angle_deg": mang,
         "frame": frame,
+    }
+
+
+def _au_motion(model: FaceModel, au: str) -> np.ndarray:
+    """(42, 3) mm: the mean ICT head's landmark motion for ``au`` at ICT weight 1 (both sides)."""
+    names = model.expression_names
+    out = np.zeros((len(SCHEME), 3))
+    for n, w in model.au_weights({au: 1.0}).items():
+        out += w * model.expression_deltas[names.index(n)][SCHEME.ict_vertex].astype(np.float64)
+    return out
+
+
+def calibrate_au_weights(
+    model: FaceModel,
+    mouth_corner_mm: float = 9.28,
+    lower_lid_mm: float = 4.04,
+    *,
+    max_weight: float = 1.0,
+) -> dict[str, float | bool]:
+    """AU12 and AU6 weights at which the smile moves the mean ICT head's mouth corners by
+    ``mouth_corner_mm`` and its lower eyelids by ``lower_lid_mm`` (3-D, head-fixed, the model's own
+    vertex motion; the defaults are the published numbers of :data:`AU_WEIGHTS`).
+
+    Newton's method on the two lengths (each the mean of the left and right point), which are
+    norms of a field linear in the two weights. A weight above ``max_weight`` (1: the ICT shape's
+    full action; the model extrapolates beyond it) is held there and the other weight is solved for
+    the mouth corner alone (``bounded`` True): with ICT, AU6 at 1 lifts the lower lid 2.5 mm, short
+    of the 4 mm published for a grin.
+
+    Returns
+    -------
+    dict
+        ``AU6``, ``AU12`` (weights), ``mouth_corner_mm``, ``lower_lid_mm``, ``angle_deg`` (frontal
+        view, up from lateral; published about 47) at those weights, ``bounded``.
+    """
+    d6, d12 = _au_motion(model, "AU6"), _au_motion(model, "AU12")
+    ch = SCHEME.indices(("ch_R", "ch_L"))
+    pi = SCHEME.indices(("pi_R", "pi_L"))
+    target = np.array([mouth_corner_mm, lower_lid_mm])
+
+    def lengths(w: np.ndarray) -> np.ndarray:
+        d = w[0] * d6 + w[1] * d12
+        return np.array(
+            [np.linalg.norm(d[ch], axis=1).mean(), np.linalg.norm(d[pi], axis=1).mean()]
+        )
+
+    w = np.array([SMILE_WEIGHT, SMILE_WEIGHT])
+    for _ in range(50):
+        f = lengths(w) - target
+        if np.abs(f).max() < 1e-9:
+            break
+        J = np.empty((2, 2))
+        for k in range(2):
+            dw = np.zeros(2)
+            dw[k] = 1e-6
+            J[:, k] = (lengths(w + dw) - lengths(w)) / 1e-6
+        w = w - np.linalg.solve(J, f)
+    bounded = bool(w[0] > max_weight)
+    if bounded:  # beyond the ICT shape's full action: AU6 at its maximum, AU12 for the mouth alone
+        w[0] = max_weight
+        for _ in range(50):
+            f1 = lengths(w)[0] - mouth_corner_mm
+            if abs(f1) < 1e-9:
+                break
+            dw = np.array([0.0, 1e-6])
+            w[1] -= f1 / ((lengths(w + dw)[0] - lengths(w)[0]) / 1e-6)
+    L = lengths(w)
+    _, ang = mouth_corner_displacement(w[0] * d6 + w[1] * d12)
+    return {
+        "AU6": float(w[0]),
+        "AU12": float(w[1]),
+        "mouth_corner_mm": float(L[0]),
+        "lower_lid_mm": float(L[1]),
+        "angle_deg": ang,
+        "bounded": bounded,
+    }
+
+
+def _cohort_spread(model: FaceModel, n: int, seed: int, **kw: Any) -> tuple[float, float, float]:
+    """Mean and SD of the mouth-corner motion and SD of its left-right difference, one noise-free
+    smile per subject."""
+    sim = simulation(
+        model,
+        n,
+        1,
+        "smile",
+        seed,
+        trial_sd=0.0,
+        marker_sd=0.0,
+        placement_sd=0.0,
+        pose=False,
+        scanner=False,
+        **kw,
+    )
+    iR, iL = SCHEME.indices(("ch_R", "ch_L"))
+    d = sim.true_displacement
+    lr = np.linalg.norm(d[:, iL], axis=1) - np.linalg.norm(d[:, iR], axis=1)
+    length = 0.5 * (np.linalg.norm(d[:, iL], axis=1) + np.linalg.norm(d[:, iR], axis=1))
+    return float(length.mean()), float(length.std(ddof=1)), float(lr.std(ddof=1))
+
+
+def calibrate_spread(
+    model: FaceModel,
+    sd_mm: float = 2.83,
+    lr_sd_mm: float = 1.7,
+    *,
+    shape_sd: float = SHAPE_SD,
+    n_subjects: int = 2000,
+    seed: int = CALIBRATION_SEED,
+    iterations: int = 4,
+) -> dict[str, float]:
+    """``intensity_sd`` and ``asymmetry_sd`` at which a cohort with subject-specific shapes
+    (``shape_sd``) has the published between-subject SD of the smile's mouth-corner motion
+    (``sd_mm``, Jorge Jr et al. 2012) and left-right SD ``lr_sd_mm`` (derived), on the calibration
+    identities ``seed`` (default :data:`CALIBRATION_SEED`).
+
+    The shapes' share of each variance is measured with the intensity (or asymmetry) spread off and
+    the rest is given to the intensity (asymmetry); a few fixed-point rounds settle the interaction.
+
+    Returns
+    -------
+    dict
+        ``intensity_sd``, ``asymmetry_sd``, and the cohort's ``mean_mm``, ``sd_mm``, ``lr_sd_mm``.
+    """
+    isd, asd = INTENSITY_SD, ASYMMETRY_SD
+    for _ in range(iterations):
+        _, sd0, _ = _cohort_spread(
+            model, n_subjects, seed, shape_sd=shape_sd, intensity_sd=0.0, asymmetry_sd=asd
+        )
+        _, sd1, _ = _cohort_spread(
+            model, n_subjects, seed, shape_sd=shape_sd, intensity_sd=isd, asymmetry_sd=asd
+        )
+        isd *= math.sqrt(max(sd_mm**2 - sd0**2, 0.0) / max(sd1**2 - sd0**2, 1e-12))
+        _, _, lr0 = _cohort_spread(
+            model, n_subjects, seed, shape_sd=shape_sd, intensity_sd=isd, asymmetry_sd=0.0
+        )
+        _, _, lr1 = _cohort_spread(
+            model, n_subjects, seed, shape_sd=shape_sd, intensity_sd=isd, asymmetry_sd=asd
+        )
+        asd *= math.sqrt(max(lr_sd_mm**2 - lr0**2, 0.0) / max(lr1**2 - lr0**2, 1e-12))
+    mean, sd, lr = _cohort_spread(
+        model, n_subjects, seed, shape_sd=shape_sd, intensity_sd=isd, asymmetry_sd=asd
+    )
+    return {
+        "intensity_sd": float(isd),
+        "asymmetry_sd": float(asd),
+        "mean_mm": mean,
+        "sd_mm": sd,
+        "lr_sd_mm": lr,
     }
 
 

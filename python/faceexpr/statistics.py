@@ -34,7 +34,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -46,6 +46,13 @@ __all__ = [
     "t_quantile",
     "icc1",
     "t_quantile_975",
+    "AnovaTable",
+    "two_way_anova",
+    "procrustes_anova",
+    "hotelling_t2",
+    "sign_agreement",
+    "two_stage_bootstrap",
+    "f_sf",
 ]
 
 # Two-sided 95 % Student t quantiles t_{0.975, df}, df = 1..30 (standard tables).
@@ -376,3 +383,225 @@ def icc1(values: Sequence[np.ndarray]) -> np.ndarray:
     den = msb + (k0 - 1) * msw
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(den > 0, (msb - msw) / np.where(den > 0, den, 1.0), np.nan)
+
+
+def f_sf(f: float, d1: float, d2: float) -> float:
+    """Upper tail ``P(F > f)`` of Fisher's F with (d1, d2) degrees of freedom (NaN for NaN ``f``)."""
+    if not math.isfinite(f):
+        return math.nan if math.isnan(f) else 0.0
+    if f <= 0:
+        return 1.0
+    a, b = _check_df("d1", d1) / 2.0, _check_df("d2", d2) / 2.0
+    return _betainc(b, a, d2 / (d2 + d1 * f))
+
+
+@dataclasses.dataclass(frozen=True)
+class AnovaTable:
+    """A two-way ANOVA (individual random, side fixed, with replicates): one row per effect.
+
+    ``effects`` = ("individual", "side", "individual x side", "error"); ``ss``, ``df``, ``ms``
+    (4, ...) float64; ``f`` and ``p`` (3, ...) for the first three effects. Individual and side are
+    tested against the interaction, the interaction against the error (Klingenberg & McIntyre 1998).
+    In a Procrustes ANOVA the element axes are summed and every df is multiplied by the number of
+    shape dimensions. ``sigma2_asymmetry`` (...) is the interaction's variance component
+    ``(MS_ixs - MS_err) / T`` (directional asymmetry is the side effect, fluctuating asymmetry this)."""
+
+    effects: tuple[str, ...]
+    ss: np.ndarray
+    df: np.ndarray
+    ms: np.ndarray
+    f: np.ndarray
+    p: np.ndarray
+    sigma2_asymmetry: np.ndarray
+
+
+def two_way_anova(values: object) -> AnovaTable:
+    """Two-way mixed-model ANOVA per element: ``values`` (S, 2, T, ...) = individual x side x trial.
+
+    Balanced designs only (no NaN). The model ``y_ijt = mu + I_i + s_j + (Is)_ij + e_ijt``;
+    sums of squares as in any textbook (e.g. Sokal & Rohlf, Biometry, ch. 11), the tests as in
+    :class:`AnovaTable`.
+
+    Raises
+    ------
+    ValueError
+        Not shape (S, 2, T, ...) with S >= 2 and T >= 2, or non-finite values.
+    """
+    y = np.asarray(values, dtype=np.float64)
+    if y.ndim < 3 or y.shape[1] != 2 or y.shape[0] < 2 or y.shape[2] < 2:
+        raise ValueError(f"values must have shape (S >= 2, 2, T >= 2, ...), got {y.shape}")
+    if not np.isfinite(y).all():
+        raise ValueError("values must be finite (a balanced design without missing trials)")
+    S, _, T = y.shape[:3]
+    cell = y.mean(axis=2)  # (S, 2, ...)
+    ind = cell.mean(axis=1)  # (S, ...)
+    side = cell.mean(axis=0)  # (2, ...)
+    grand = cell.mean(axis=(0, 1))
+    ss_ind = 2 * T * ((ind - grand) ** 2).sum(axis=0)
+    ss_side = S * T * ((side - grand) ** 2).sum(axis=0)
+    inter = cell - ind[:, None] - side[None] + grand
+    ss_ixs = T * (inter**2).sum(axis=(0, 1))
+    ss_err = ((y - cell[:, :, None]) ** 2).sum(axis=(0, 1, 2))
+    df = np.array([S - 1, 1, S - 1, 2 * S * (T - 1)], dtype=np.float64)
+    return _table(np.stack([ss_ind, ss_side, ss_ixs, ss_err]), df, T)
+
+
+def _table(ss: np.ndarray, df: np.ndarray, T: int) -> AnovaTable:
+    ms = ss / df.reshape((4,) + (1,) * (ss.ndim - 1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.stack([ms[0] / ms[2], ms[1] / ms[2], ms[2] / ms[3]])
+    dfs = [(df[0], df[2]), (df[1], df[2]), (df[2], df[3])]
+    p = np.empty(f.shape)
+    for k, (a, b) in enumerate(dfs):
+        p[k] = np.vectorize(lambda v, a=a, b=b: f_sf(float(v), float(a), float(b)))(f[k])
+    return AnovaTable(
+        effects=("individual", "side", "individual x side", "error"),
+        ss=ss,
+        df=np.broadcast_to(df.reshape((4,) + (1,) * (ss.ndim - 1)), ss.shape).copy(),
+        ms=ms,
+        f=f,
+        p=p,
+        sigma2_asymmetry=(ms[2] - ms[3]) / T,
+    )
+
+
+def procrustes_anova(values: object, *, shape_dims: int | None = None) -> AnovaTable:
+    """Procrustes ANOVA of bilateral shape (Klingenberg & McIntyre, Evolution 1998;52:1363-1375).
+
+    Parameters
+    ----------
+    values : array_like, shape (S, 2, T, K, 3), float64
+        Procrustes-aligned coordinates (or displacements, mm) of K paired points of S individuals,
+        both sides (the left side mirrored onto the right), T replicate measurements each.
+    shape_dims : int, optional
+        Degrees of freedom of shape per observation; default ``3 K - 7`` (3-D landmarks after
+        Procrustes superimposition: translation, rotation and scale removed). Pass ``3 K`` for
+        displacements measured in a fixed frame.
+
+    Returns
+    -------
+    AnovaTable
+        Sums of squares summed over the K x 3 coordinates, df multiplied by ``shape_dims``
+        (scalar rows, shape (4,) and (3,)).
+    """
+    y = np.asarray(values, dtype=np.float64)
+    if y.ndim != 5 or y.shape[-1] != 3:
+        raise ValueError(f"values must have shape (S, 2, T, K, 3), got {y.shape}")
+    per = two_way_anova(y)
+    K = y.shape[3]
+    dims = 3 * K - 7 if shape_dims is None else int(shape_dims)
+    if dims < 1:
+        raise ValueError(f"shape_dims must be >= 1, got {dims}")
+    ss = per.ss.sum(axis=(1, 2))
+    df = per.df[:, 0, 0] * dims
+    return _table(ss, df, y.shape[2])
+
+
+def hotelling_t2(subject_vectors: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One-sample Hotelling T^2 per point: does the point move at all (mean vector != 0)?
+
+    Parameters
+    ----------
+    subject_vectors : array_like, shape (S, ..., 3), float64
+        Each subject's mean displacement (mm, anatomical axes); NaN rows are missing subjects.
+
+    Returns
+    -------
+    t2, f, p : ndarray, shape (...), float64
+        ``T^2 = n m^T Cov^-1 m``, ``F = (n - 3) / (3 (n - 1)) T^2 ~ F(3, n - 3)`` and its p value;
+        NaN with fewer than 4 subjects or a singular covariance.
+    """
+    v = np.asarray(subject_vectors, dtype=np.float64)
+    if v.ndim < 2 or v.shape[-1] != 3:
+        raise ValueError(f"subject_vectors must have shape (S, ..., 3), got {v.shape}")
+    flat = v.reshape(v.shape[0], -1, 3)
+    t2 = np.full(flat.shape[1], np.nan)
+    f = np.full(flat.shape[1], np.nan)
+    p = np.full(flat.shape[1], np.nan)
+    for k in range(flat.shape[1]):
+        x = flat[:, k][np.isfinite(flat[:, k]).all(axis=1)]
+        n = len(x)
+        if n < 4:
+            continue
+        m = x.mean(axis=0)
+        cov = np.cov(x, rowvar=False)
+        if np.linalg.cond(cov) > 1e12:
+            continue
+        t2[k] = n * m @ np.linalg.solve(cov, m)
+        f[k] = (n - 3) / (3 * (n - 1)) * t2[k]
+        p[k] = f_sf(float(f[k]), 3.0, float(n - 3))
+    shape = v.shape[1:-1]
+    return t2.reshape(shape), f.reshape(shape), p.reshape(shape)
+
+
+def sign_agreement(subject_values: object) -> np.ndarray:
+    """Share of subjects whose change has the sign of the mean change, per element.
+
+    ``subject_values`` (S, ...); NaN = missing. 1 when every subject moves the element the same way;
+    about 0.5 when they disagree at random. NaN for no subject."""
+    x = np.asarray(subject_values, dtype=np.float64)
+    have = np.isfinite(x)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(have, x, 0.0).sum(axis=0) / have.sum(axis=0)
+        agree = (have & (np.sign(x) == np.sign(mean))).sum(axis=0)
+        return np.where(have.sum(axis=0) > 0, agree / have.sum(axis=0), np.nan)
+
+
+def two_stage_bootstrap(
+    values: object,
+    statistic: Callable[[np.ndarray], np.ndarray],
+    *,
+    n_boot: int = 2000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Percentile interval of a derived number by the two-stage bootstrap: subjects, then trials.
+
+    Each resample draws S subjects with replacement, then for each drawn subject its trials with
+    replacement (a subject's missing trials stay missing), averages each subject's drawn trials and
+    then the subjects, and applies ``statistic`` to that mean (Davison & Hinkley 1997, sec. 3.8).
+
+    Parameters
+    ----------
+    values : array_like, shape (S, T, ...), float64
+        Per subject and trial (NaN marks a missing trial).
+    statistic : callable
+        From the mean over subjects, shape (...), to an array (a number such as the mouth corner's
+        length and angle).
+    n_boot, seed, level : resamples, seed, interval coverage.
+
+    Returns
+    -------
+    estimate : statistic of the data's own mean
+    ci : (..., 2) percentile interval
+    boots : (n_boot, ...) the resampled statistics
+    """
+    x = np.asarray(values, dtype=np.float64)
+    if x.ndim < 2:
+        raise ValueError(f"values must have shape (S, T, ...), got {x.shape}")
+    if n_boot < 1:
+        raise ValueError(f"n_boot must be >= 1, got {n_boot}")
+    S, T = x.shape[:2]
+    have = np.isfinite(x).all(axis=tuple(range(2, x.ndim))) if x.ndim > 2 else np.isfinite(x)
+
+    def mean_of(sub: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        w = ok.astype(np.float64).reshape(ok.shape + (1,) * (sub.ndim - 2))
+        m = np.where(w > 0, sub, 0.0).sum(axis=1) / np.maximum(w.sum(axis=1), 1)
+        return m[ok.any(axis=1)].mean(axis=0)
+
+    est = np.asarray(statistic(mean_of(x, have)), dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    boots = []
+    for _ in range(n_boot):
+        subj = rng.integers(0, S, S)
+        picks = np.empty((S, T), dtype=np.int64)
+        for i, s in enumerate(subj):
+            trials = np.flatnonzero(have[s])
+            picks[i] = rng.choice(trials, T) if trials.size else 0
+        sub = x[subj[:, None], picks]
+        ok = have[subj[:, None], picks]
+        boots.append(np.asarray(statistic(mean_of(sub, ok)), dtype=np.float64))
+    b = np.stack(boots)
+    a = (1.0 - level) / 2.0
+    ci = np.stack([np.quantile(b, a, axis=0), np.quantile(b, 1.0 - a, axis=0)], axis=-1)
+    return est, ci, b

@@ -46,10 +46,12 @@ the trial counts and ``sd_within`` (exactly the ANOVA estimate of a full study).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
-from collections.abc import Mapping, Sequence
+import warnings
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -64,7 +66,16 @@ from .study import _natural
 if TYPE_CHECKING:
     from .study import Study
 
-__all__ = ["ExpressionTemplate", "Measures", "build_template", "FRAMES", "SCALES"]
+__all__ = [
+    "ExpressionTemplate",
+    "Measures",
+    "build_template",
+    "select_rigid",
+    "trial_displacements",
+    "mouth_corner_bootstrap",
+    "FRAMES",
+    "SCALES",
+]
 
 FRAMES = ("paper", "normalised", "kabsch", "kabsch-normalised")
 
@@ -76,7 +87,12 @@ FORMAT_VERSION = 2
 
 
 def _frames(
-    points: np.ndarray, frame: str, reference: str, scheme: Scheme, rigid_ref: np.ndarray | None
+    points: np.ndarray,
+    frame: str,
+    reference: str,
+    scheme: Scheme,
+    rigid_ref: np.ndarray | None,
+    drop: np.ndarray | None = None,
 ) -> HeadFrame:
     ref_codes = scheme.reference(reference)
     idx = scheme.indices(ref_codes)
@@ -93,8 +109,11 @@ def _frames(
     ridx = scheme.indices(rig)
     if rigid_ref is None:  # pragma: no cover - internal misuse
         raise ValueError("the Kabsch frame needs the subject's rigid reference configuration")
+    fit = points[..., ridx, :]
+    if drop is not None and drop.any():  # rigid points that move in this expression: not fitted
+        fit = np.where(drop[:, None], np.nan, fit)
     return HeadFrame.from_rigid(
-        points[..., ridx, :],
+        fit,
         rigid_ref,
         names=ref_codes,
         scale_normalised=frame == "kabsch-normalised",
@@ -110,14 +129,14 @@ def _rigid_codes(ref_codes: Sequence[str]) -> list[str]:
 def _subject_rigid_reference(
     scans: np.ndarray, ridx: np.ndarray, iterations: int = 3
 ) -> np.ndarray:
-    """Mean rigid configuration of one subject's scans (generalised Procrustes, no scaling)."""
+    """Mean rigid configuration of one subject's neutral scans (generalised Procrustes, no scaling)."""
     from .frame import kabsch
 
     X = scans[:, ridx, :]
     present = np.isfinite(X).all(axis=-1)  # (n, K): partial scans miss some rigid points
     full = np.flatnonzero(present.all(axis=1))
     if full.size == 0:
-        raise ValueError("no scan of the subject has all the rigid points")
+        raise ValueError("no neutral scan of the subject has all the rigid points")
     Xz = np.where(present[..., None], X, 0.0)
     ref = X[full[0]]
     for _ in range(iterations):
@@ -126,6 +145,90 @@ def _subject_rigid_reference(
         aligned = np.where(present[..., None], aligned, 0.0)
         ref = aligned.sum(axis=0) / present.sum(axis=0)[:, None]
     return ref
+
+
+#: Rigid-point selection (:func:`select_rigid`): a candidate whose mean motion exceeds
+#: ``max(RIGID_FLOOR_MM, RIGID_Z * its standard error)`` moves in the expression and is left out.
+RIGID_FLOOR_MM = 0.2
+RIGID_Z = 3.0
+
+
+def select_rigid(
+    neutral: Sequence[np.ndarray],
+    expressive: Sequence[np.ndarray],
+    *,
+    floor_mm: float = RIGID_FLOOR_MM,
+    z: float = RIGID_Z,
+    min_points: int = 3,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which candidate rigid points stay still in an expression, judged from the study's own scans.
+
+    Every (neutral, expressive) pair is aligned on the kept candidates (Kabsch, the expressive scan
+    onto its neutral); a candidate's motion is its mean residual displacement (mean over each
+    subject's trials, then over subjects) and its standard error comes from the spread of the
+    subject means (from the pairs when there is one subject). The candidate with the largest
+    ``|motion| / max(floor_mm, z SE)`` above 1 is left out and the rest refitted, until every kept
+    candidate moves within the noise or only ``min_points`` are left. The model's truth never
+    enters: only the measured points.
+
+    Parameters
+    ----------
+    neutral, expressive : sequences of S arrays (n_s, K, 3), float64
+        Per subject, the candidates' measured positions in each pair (NaN = missing).
+    floor_mm, z : float
+        Motion below ``floor_mm`` is always still; above it a point moves when its mean motion is
+        more than ``z`` standard errors (a 3-D length against the root-sum-square SE).
+    min_points : int
+        The fit needs 3 points: the stillest ``min_points`` are kept whatever they do.
+
+    Returns
+    -------
+    keep : ndarray (K,) bool
+    motion_mm : ndarray (K,) float64, the mean motion's length against the final kept set
+    se_mm : ndarray (K,) float64, its standard error
+    """
+    from .frame import kabsch
+
+    K = neutral[0].shape[1]
+    keep = np.ones(K, dtype=bool)
+    while True:
+        subj_means = []
+        for neu, exp in zip(neutral, expressive):
+            present = np.isfinite(neu).all(axis=-1) & np.isfinite(exp).all(axis=-1)
+            w = present & keep
+            ok = w.sum(axis=1) >= 3
+            R, t = kabsch(
+                np.where(present[..., None], exp, 0.0),
+                np.where(present[..., None], neu, 0.0),
+                weights=np.where(ok[:, None], w, 1.0),
+            )
+            moved = np.einsum("nij,nkj->nki", R, np.where(present[..., None], exp, 0.0))
+            res = np.where((present & ok[:, None])[..., None], moved + t[:, None] - neu, np.nan)
+            subj_means.append(res)
+        if len(subj_means) > 1:
+            with np.errstate(invalid="ignore"), _quiet():
+                m = np.stack([np.nanmean(r, axis=0) for r in subj_means])  # (S, K, 3)
+        else:
+            m = subj_means[0]
+        with np.errstate(invalid="ignore", divide="ignore"), _quiet():
+            n = np.isfinite(m).all(axis=-1).sum(axis=0)
+            mean = np.nanmean(m, axis=0)
+            var = np.nansum((m - mean) ** 2, axis=(0, 2)) / np.maximum(n - 1, 1)
+            se = np.where(n > 1, np.sqrt(var / np.maximum(n, 1)), 0.0)
+        motion = np.linalg.norm(mean, axis=-1)
+        ratio = np.where(np.isfinite(motion), motion / np.maximum(floor_mm, z * se), np.inf)
+        cand = np.where(keep, ratio, -np.inf)
+        worst = int(np.argmax(cand))
+        if cand[worst] <= 1.0 or keep.sum() <= min_points:
+            return keep, motion, se
+        keep[worst] = False
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices of missing points
+        yield
 
 
 @dataclasses.dataclass
@@ -796,6 +899,189 @@ def _check_scans(
         )
 
 
+@dataclasses.dataclass
+class _Measured:
+    subjects: list[str]
+    trials: dict[str, list[str]]
+    abc: list[np.ndarray]
+    mm: list[np.ndarray]
+    sizes: list[float]
+    rigid_info: dict[str, Any]
+    residual: list[np.ndarray]
+
+
+#: A trial is flagged as an outlier when its rigid fit residual exceeds the study's median by
+#: more than this many robust SDs (1.4826 MAD), and by at least 0.5 mm.
+OUTLIER_Z = 5.0
+
+
+def _fit_residual(points: np.ndarray, ridx: np.ndarray, ref: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """RMS (mm) per scan of the kept rigid points after the best rigid fit of the reference."""
+    from .frame import kabsch
+
+    X = points[:, ridx][:, keep]
+    present = np.isfinite(X).all(axis=-1)
+    Xz = np.where(present[..., None], X, 0.0)
+    R, t = kabsch(ref[keep], Xz, weights=present)
+    fitted = np.einsum("nij,kj->nki", R, ref[keep]) + t[:, None]
+    r2 = np.where(present, ((fitted - Xz) ** 2).sum(axis=-1), 0.0)
+    return np.sqrt(r2.sum(axis=1) / np.maximum(present.sum(axis=1), 1))
+
+
+def _measure_pairs(study: Study, expression: str, frame: str, reference: str) -> _Measured:
+    """Per subject the (a, b, c) and mm changes of every pair, the frame sizes, the rigid set and
+    the rigid fit residual of each pair (the larger of its two scans)."""
+    pairs = study.pairs(expression)
+    scheme = study.scheme
+    ref_idx = scheme.indices(scheme.reference(reference))
+    subjects = sorted({s for s, *_ in pairs}, key=_natural)
+    rigid_info: dict[str, Any] = {}
+    drop = None
+    if frame.startswith("kabsch"):
+        rig = _rigid_codes(scheme.reference(reference))
+        ridx = scheme.indices(rig)
+        grouped = [[(n, e) for ss, _, n, e in pairs if ss == s] for s in subjects]
+        keep, motion, se = select_rigid(
+            [np.stack([n[ridx] for n, _ in g]) for g in grouped],
+            [np.stack([e[ridx] for _, e in g]) for g in grouped],
+        )
+        drop = ~keep
+        rigid_info = {
+            "rigid_candidates": rig,
+            "rigid_kept": [c for c, k in zip(rig, keep) if k],
+            "rigid_motion_mm": [round(float(v), 4) for v in motion],
+            "rigid_se_mm": [round(float(v), 4) for v in se],
+            "rigid_rule": f"left out when mean motion > max({RIGID_FLOOR_MM} mm, {RIGID_Z} SE)",
+        }
+    per_subject: list[np.ndarray] = []
+    per_subject_mm: list[np.ndarray] = []
+    sizes: list[float] = []
+    trials: dict[str, list[str]] = {}
+    for s in subjects:
+        mine = [(t, n, e) for ss, t, n, e in pairs if ss == s]
+        trials[s] = [t for t, _, _ in mine]
+        neu = np.stack([n for _, n, _ in mine])
+        exp = np.stack([e for _, _, e in mine])
+        _check_scans(s, trials[s], "neutral", neu, frame, ref_idx)
+        _check_scans(s, trials[s], expression, exp, frame, ref_idx)
+        rigid_ref = None
+        if frame.startswith("kabsch"):
+            ridx = scheme.indices(_rigid_codes(scheme.reference(reference)))
+            # the reference configuration from the neutral scans only, so other expressions in
+            # the study cannot change this one's template
+            neutrals = np.stack([study.points(s, t, "neutral") for t in study.trials(s, "neutral")])
+            try:
+                rigid_ref = _subject_rigid_reference(neutrals, ridx)
+            except ValueError as err:
+                raise ValueError(f"subject {s!r}: {err}; the {frame!r} frame needs it") from None
+        try:
+            fn = _frames(neu, frame, reference, scheme, rigid_ref, drop)
+            fe = _frames(exp, frame, reference, scheme, rigid_ref, drop)
+        except ValueError as err:
+            raise ValueError(f"subject {s!r} {expression!r}: {err}") from None
+        d = _nan_safe(fe.to_params, exp) - _nan_safe(fn.to_params, neu)
+        per_subject.append(d)
+        per_subject_mm.append(_nan_safe(fn.to_anatomical, d))
+        sizes.append(float(np.mean(fn.size)))
+    residual: list[np.ndarray] = []
+    for s, d in zip(subjects, per_subject):
+        if drop is None:
+            residual.append(np.full(len(d), np.nan))
+            continue
+        mine = [(n, e) for ss, _, n, e in pairs if ss == s]
+        neutrals = np.stack([study.points(s, t, "neutral") for t in study.trials(s, "neutral")])
+        ref = _subject_rigid_reference(neutrals, ridx)
+        rn = _fit_residual(np.stack([n for n, _ in mine]), ridx, ref, ~drop)
+        re = _fit_residual(np.stack([e for _, e in mine]), ridx, ref, ~drop)
+        residual.append(np.maximum(rn, re))
+    return _Measured(subjects, trials, per_subject, per_subject_mm, sizes, rigid_info, residual)
+
+
+def _outliers(m: _Measured) -> dict[str, Any]:
+    """Trials whose rigid fit residual is far above the study's (robust z > OUTLIER_Z)."""
+    r = np.concatenate(m.residual) if m.residual else np.zeros(0)
+    if r.size == 0 or not np.isfinite(r).any():
+        return {}
+    med = float(np.nanmedian(r))
+    mad = 1.4826 * float(np.nanmedian(np.abs(r - med)))
+    limit = med + max(OUTLIER_Z * mad, 0.5)
+    flagged = [
+        [s, t, round(float(v), 3)]
+        for s, res in zip(m.subjects, m.residual)
+        for t, v in zip(m.trials[s], res)
+        if v > limit
+    ]
+    return {
+        "fit_residual_median_mm": round(med, 4),
+        "outlier_limit_mm": round(limit, 4),
+        "outlier_trials": flagged,
+    }
+
+
+def trial_displacements(
+    study: Study, expression: str, *, frame: str = "paper", reference: str = "R"
+) -> tuple[list[str], np.ndarray]:
+    """Every pair's displacement in mm along its neutral scan's (left, up, forward) axes.
+
+    Measured exactly as :func:`build_template` measures them (same frame, rigid set and reference).
+
+    Returns
+    -------
+    subjects : list of str
+    mm : ndarray, shape (S, T, 42, 3), float64
+        NaN-padded where a subject has fewer trials (or a point is missing).
+    """
+    if frame not in FRAMES:
+        raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
+    m = _measure_pairs(study, expression, frame, reference)
+    T = max(len(d) for d in m.mm)
+    out = np.full((len(m.subjects), T, len(SCHEME), 3), np.nan)
+    for i, d in enumerate(m.mm):
+        out[i, : len(d)] = d
+    return m.subjects, out
+
+
+def mouth_corner_bootstrap(
+    study: Study,
+    expression: str = "smile",
+    *,
+    frame: str = "paper",
+    reference: str = "R",
+    n_boot: int = 2000,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """The mouth corners' mean 3-D motion (mm) and frontal-view angle (degrees up from lateral)
+    with 95 % two-stage bootstrap intervals (subjects, then trials:
+    :func:`faceexpr.statistics.two_stage_bootstrap`).
+
+    Returns
+    -------
+    dict
+        ``mm`` and ``angle_deg`` (estimates), ``mm_ci95`` and ``angle_deg_ci95`` (low, high),
+        ``n_boot``, ``seed``.
+    """
+    from .statistics import two_stage_bootstrap
+
+    _, mm = trial_displacements(study, expression, frame=frame, reference=reference)
+    iR, iL = SCHEME.indices(("ch_R", "ch_L"))
+
+    def stat(mean: np.ndarray) -> np.ndarray:
+        length = 0.5 * (np.linalg.norm(mean[iR]) + np.linalg.norm(mean[iL]))
+        lateral = 0.5 * (-mean[iR, 0] + mean[iL, 0])  # anatomical axes: x is the subject's left
+        up = 0.5 * (mean[iR, 1] + mean[iL, 1])
+        return np.array([length, math.degrees(math.atan2(up, lateral))])
+
+    est, ci, _ = two_stage_bootstrap(mm, stat, n_boot=n_boot, seed=seed)
+    return {
+        "mm": float(est[0]),
+        "angle_deg": float(est[1]),
+        "mm_ci95": (float(ci[0, 0]), float(ci[0, 1])),
+        "angle_deg_ci95": (float(ci[1, 0]), float(ci[1, 1])),
+        "n_boot": n_boot,
+        "seed": seed,
+    }
+
+
 def build_template(
     study: Study,
     expression: str,
@@ -843,40 +1129,9 @@ def build_template(
         raise ValueError(f"center must be 'mean' or 'median', got {center!r}")
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
-    pairs = study.pairs(expression)
-    scheme = study.scheme
-    ref_idx = scheme.indices(scheme.reference(reference))
-    subjects = sorted({s for s, *_ in pairs}, key=_natural)
-    per_subject: list[np.ndarray] = []
-    per_subject_mm: list[np.ndarray] = []
-    sizes: list[float] = []
-    trials: dict[str, list[str]] = {}
-    for s in subjects:
-        mine = [(t, n, e) for ss, t, n, e in pairs if ss == s]
-        trials[s] = [t for t, _, _ in mine]
-        neu = np.stack([n for _, n, _ in mine])
-        exp = np.stack([e for _, _, e in mine])
-        _check_scans(s, trials[s], "neutral", neu, frame, ref_idx)
-        _check_scans(s, trials[s], expression, exp, frame, ref_idx)
-        rigid_ref = None
-        if frame.startswith("kabsch"):
-            ridx = scheme.indices(_rigid_codes(scheme.reference(reference)))
-            everything = np.stack(
-                [study.points(s, t, e) for e in study.expressions for t in study.trials(s, e)]
-            )
-            try:
-                rigid_ref = _subject_rigid_reference(everything, ridx)
-            except ValueError as err:
-                raise ValueError(f"subject {s!r}: {err}; the {frame!r} frame needs it") from None
-        try:
-            fn = _frames(neu, frame, reference, scheme, rigid_ref)
-            fe = _frames(exp, frame, reference, scheme, rigid_ref)
-        except ValueError as err:
-            raise ValueError(f"subject {s!r} {expression!r}: {err}") from None
-        d = _nan_safe(fe.to_params, exp) - _nan_safe(fn.to_params, neu)
-        per_subject.append(d)
-        per_subject_mm.append(_nan_safe(fn.to_anatomical, d))
-        sizes.append(float(np.mean(fn.size)))
+    m = _measure_pairs(study, expression, frame, reference)
+    subjects, trials, per_subject, per_subject_mm = m.subjects, m.trials, m.abc, m.mm
+    sizes, rigid_info = m.sizes, m.rigid_info
     S = len(subjects)
     T = max(len(d) for d in per_subject)
 
@@ -904,13 +1159,15 @@ def build_template(
         frame=frame,
         reference=reference,
         center=center,
-        scheme_version=scheme.version,
+        scheme_version=study.scheme.version,
         source=study.source,
         provenance={
             "n_scans": 2 * N,
             "n_subjects": S,
             "builder": "faceexpr.build_template",
             "options": {"center": center, "frame": frame, "reference": reference},
+            **rigid_info,
+            **_outliers(m),
         },
         sd_subject_means=comp.sd_subject_means,
         reliability_ci95=comp.icc_ci95,

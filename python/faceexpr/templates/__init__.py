@@ -3,8 +3,9 @@
 ``load("smile")`` returns an :class:`faceexpr.ExpressionTemplate`; :func:`names` lists them: the
 smile (AU6 + AU12), the six basic expressions (happiness, sadness, surprise, fear, anger, disgust;
 AU combinations of ``docs/spec/validation.md``) and the single AUs they use (AU1, AU2, AU4, AU5, AU6,
-AU7, AU9, AU12, AU15, AU16, AU20, AU23, AU26). AU23 (lip tightener) has no ICT shape: it is
-mouthPress_L+R (see :data:`faceexpr.facs.AU_EXTRA`).
+AU7, AU9, AU12, AU15, AU16, AU20, AU24, AU26). AU23 (lip tightener) has no ICT shape and is not
+built in (until issue 14 it was mouthPress_L+R, which is AU24); anger is the EMFACS variant
+AU4 + AU5 + AU7 + AU24.
 
 Each JSON file is a template in the format of :mod:`faceexpr.template` (numbers rounded to 6 decimals)
 whose ``provenance`` records the command that made it (``scripts/make_templates.py``), the seed, the
