@@ -94,12 +94,18 @@ def test_balanced_components_against_statsmodels_mixedlm(rng):
         y = x[:, :, e].ravel()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            fit = sm.MixedLM(y, np.ones((y.size, 1)), groups=groups).fit(reml=True)
+            # a tight gradient tolerance: the default stops at about 1e-4 relative
+            fit = sm.MixedLM(y, np.ones((y.size, 1)), groups=groups).fit(
+                reml=True, method=["bfgs"], gtol=1e-12, maxiter=1000
+            )
         assert (
             float(np.asarray(fit.cov_re)[0, 0]) > 0
         )  # REML = ANOVA only inside the parameter space
-        assert c.sd_between[e] ** 2 == pytest.approx(float(np.asarray(fit.cov_re)[0, 0]), rel=1e-4)
-        assert c.sd_within[e] ** 2 == pytest.approx(float(fit.scale), rel=1e-4)
+        assert c.sd_between[e] ** 2 == pytest.approx(float(np.asarray(fit.cov_re)[0, 0]), rel=1e-6)
+        assert c.sd_within[e] ** 2 == pytest.approx(float(fit.scale), rel=1e-6)
+        # the components add up to the total variance of one observation, as in the fitted model
+        total = c.sd_between[e] ** 2 + c.sd_within[e] ** 2
+        assert total == pytest.approx(float(np.asarray(fit.cov_re)[0, 0]) + fit.scale, rel=1e-6)
         assert c.delta[e] == pytest.approx(float(fit.fe_params[0]), rel=1e-6)
 
 

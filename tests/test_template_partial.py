@@ -89,7 +89,7 @@ def test_reference_points_missing(rng):
     # every rigid point must appear in some scan of each subject
     holes = {("s0", t, e): [IN] for t in ("0", "1") for e in ("neutral", "smile")}
     with pytest.raises(
-        ValueError, match="subject 's0': no scan of the subject has all the rigid points"
+        ValueError, match="subject 's0': no neutral scan of the subject has all the rigid points"
     ):
         build_template(drop(st, holes), "smile", frame="kabsch")
 

@@ -153,6 +153,33 @@ RIGID_FLOOR_MM = 0.2
 RIGID_Z = 3.0
 
 
+def _subset_motion(
+    neutral: Sequence[np.ndarray], expressive: Sequence[np.ndarray], keep: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean residual motion (K,) and its SE (K,) of every candidate after aligning each pair on ``keep``."""
+    from .frame import kabsch
+
+    subj_means = []
+    for neu, exp in zip(neutral, expressive):
+        present = np.isfinite(neu).all(axis=-1) & np.isfinite(exp).all(axis=-1)
+        w = present & keep
+        ok = w.sum(axis=1) >= 3
+        ez = np.where(present[..., None], exp, 0.0)
+        R, t = kabsch(ez, np.where(present[..., None], neu, 0.0), weights=np.where(ok[:, None], w, 1.0))
+        moved = np.einsum("nij,nkj->nki", R, ez) + t[:, None]
+        subj_means.append(np.where((present & ok[:, None])[..., None], moved - neu, np.nan))
+    with np.errstate(invalid="ignore", divide="ignore"), _quiet():
+        if len(subj_means) > 1:
+            m = np.stack([np.nanmean(r, axis=0) for r in subj_means])  # (S, K, 3)
+        else:
+            m = subj_means[0]  # one subject: its pairs
+        n = np.isfinite(m).all(axis=-1).sum(axis=0)
+        mean = np.nanmean(m, axis=0)
+        var = np.nansum((m - mean) ** 2, axis=(0, 2)) / np.maximum(n - 1, 1)
+        se = np.where(n > 1, np.sqrt(var / np.maximum(n, 1)), 0.0)
+    return np.linalg.norm(mean, axis=-1), se
+
+
 def select_rigid(
     neutral: Sequence[np.ndarray],
     expressive: Sequence[np.ndarray],
@@ -163,13 +190,15 @@ def select_rigid(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Which candidate rigid points stay still in an expression, judged from the study's own scans.
 
-    Every (neutral, expressive) pair is aligned on the kept candidates (Kabsch, the expressive scan
-    onto its neutral); a candidate's motion is its mean residual displacement (mean over each
-    subject's trials, then over subjects) and its standard error comes from the spread of the
-    subject means (from the pairs when there is one subject). The candidate with the largest
-    ``|motion| / max(floor_mm, z SE)`` above 1 is left out and the rest refitted, until every kept
-    candidate moves within the noise or only ``min_points`` are left. The model's truth never
-    enters: only the measured points.
+    For every subset of at least ``min_points`` candidates, each (neutral, expressive) pair is
+    aligned on the subset (Kabsch, the expressive scan onto its neutral) and every member's motion
+    is its mean residual displacement (mean over each subject's trials, then over subjects; its
+    standard error from the spread of the subject means, or of the pairs when there is one
+    subject). A subset is still when every member moves less than ``max(floor_mm, z SE)``; the
+    largest still subset is chosen (ties: the smallest summed ``|motion| / max(floor_mm, z SE)``),
+    else the subset of ``min_points`` with the smallest worst ratio. Searching subsets instead of
+    dropping the worst point one at a time matters: a moving nose tip tilts the fit so that the
+    far earlobes appear to move most. The model's truth never enters: only the measured points.
 
     Parameters
     ----------
@@ -179,49 +208,36 @@ def select_rigid(
         Motion below ``floor_mm`` is always still; above it a point moves when its mean motion is
         more than ``z`` standard errors (a 3-D length against the root-sum-square SE).
     min_points : int
-        The fit needs 3 points: the stillest ``min_points`` are kept whatever they do.
+        The fit needs 3 points.
 
     Returns
     -------
     keep : ndarray (K,) bool
-    motion_mm : ndarray (K,) float64, the mean motion's length against the final kept set
+    motion_mm : ndarray (K,) float64, the mean motion's length against the chosen set
     se_mm : ndarray (K,) float64, its standard error
     """
-    from .frame import kabsch
+    import itertools
 
     K = neutral[0].shape[1]
-    keep = np.ones(K, dtype=bool)
-    while True:
-        subj_means = []
-        for neu, exp in zip(neutral, expressive):
-            present = np.isfinite(neu).all(axis=-1) & np.isfinite(exp).all(axis=-1)
-            w = present & keep
-            ok = w.sum(axis=1) >= 3
-            R, t = kabsch(
-                np.where(present[..., None], exp, 0.0),
-                np.where(present[..., None], neu, 0.0),
-                weights=np.where(ok[:, None], w, 1.0),
-            )
-            moved = np.einsum("nij,nkj->nki", R, np.where(present[..., None], exp, 0.0))
-            res = np.where((present & ok[:, None])[..., None], moved + t[:, None] - neu, np.nan)
-            subj_means.append(res)
-        if len(subj_means) > 1:
-            with np.errstate(invalid="ignore"), _quiet():
-                m = np.stack([np.nanmean(r, axis=0) for r in subj_means])  # (S, K, 3)
-        else:
-            m = subj_means[0]
-        with np.errstate(invalid="ignore", divide="ignore"), _quiet():
-            n = np.isfinite(m).all(axis=-1).sum(axis=0)
-            mean = np.nanmean(m, axis=0)
-            var = np.nansum((m - mean) ** 2, axis=(0, 2)) / np.maximum(n - 1, 1)
-            se = np.where(n > 1, np.sqrt(var / np.maximum(n, 1)), 0.0)
-        motion = np.linalg.norm(mean, axis=-1)
-        ratio = np.where(np.isfinite(motion), motion / np.maximum(floor_mm, z * se), np.inf)
-        cand = np.where(keep, ratio, -np.inf)
-        worst = int(np.argmax(cand))
-        if cand[worst] <= 1.0 or keep.sum() <= min_points:
-            return keep, motion, se
-        keep[worst] = False
+    best: tuple[tuple[int, float], np.ndarray, np.ndarray, np.ndarray] | None = None
+    fallback: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+    for size in range(K, min_points - 1, -1):
+        for combo in itertools.combinations(range(K), size):
+            keep = np.zeros(K, dtype=bool)
+            keep[list(combo)] = True
+            motion, se = _subset_motion(neutral, expressive, keep)
+            ratio = np.where(np.isfinite(motion), motion / np.maximum(floor_mm, z * se), np.inf)
+            worst = float(ratio[keep].max())
+            if worst <= 1.0:
+                key = (size, -float(ratio[keep].sum()))
+                if best is None or key > best[0]:
+                    best = (key, keep, motion, se)
+            elif size == min_points and (fallback is None or worst < fallback[0]):
+                fallback = (worst, keep, motion, se)
+        if best is not None:
+            return best[1], best[2], best[3]
+    assert fallback is not None
+    return fallback[1], fallback[2], fallback[3]
 
 
 @contextlib.contextmanager
