@@ -152,3 +152,51 @@ def test_variance_components_add_up_to_the_total(rng):
     np.testing.assert_allclose(
         c.sd_between**2 + c.sd_within**2, (c.msb + (T - 1) * c.msw) / T, rtol=1e-12
     )
+
+
+def test_template_consistency_measures_and_bootstrap_on_a_simulated_smile(data_dir):
+    import faceexpr as fx
+    from faceexpr import simulate
+    from faceexpr.datasets import ict_facekit
+    from faceexpr.template import mouth_corner_bootstrap, trial_displacements
+
+    model = ict_facekit(data_dir / "ict-facekit" / "ict_skin_shapes.npz")
+    sim = simulate.simulation(model, 8, 4, "smile", 21, scanner=False)
+    tpl = fx.build_template(sim.study, "smile")
+    t2, f, p = tpl.hotelling()
+    ch = fx.SCHEME.index("ch_L")
+    assert p[ch] < 0.01  # the mouth corner moves (F(3, 5) with 8 subjects)
+    agree = tpl.sign_agreement
+    assert agree[ch, 0] == 1.0 and agree[ch, 1] == 1.0  # every subject: out and up
+    subjects, mm = trial_displacements(sim.study, "smile")
+    assert mm.shape == (8, 4, len(fx.SCHEME), 3) and subjects == tpl.subjects
+    np.testing.assert_allclose(np.nanmean(mm, axis=1), tpl.mm.subject_deltas, atol=1e-9)
+    res = mouth_corner_bootstrap(sim.study, n_boot=300, seed=1)
+    L, ang = simulate.mouth_corner_displacement(tpl.mm.delta)
+    assert res["mm"] == pytest.approx(L, rel=1e-9)
+    assert res["mm_ci95"][0] < res["mm"] < res["mm_ci95"][1]
+    assert res["angle_deg_ci95"][0] < res["angle_deg"] < res["angle_deg_ci95"][1]
+    assert 2.0 < res["mm_ci95"][1] - res["mm_ci95"][0] < 8.0  # 8 subjects, SD about 2.8 mm
+
+
+def test_outlier_trial_is_flagged_from_the_fit_residual(data_dir):
+    import faceexpr as fx
+    from faceexpr import simulate
+    from faceexpr.datasets import ict_facekit
+
+    model = ict_facekit(data_dir / "ict-facekit" / "ict_skin_shapes.npz")
+    sim = simulate.simulation(model, 5, 4, "AU1", 22, scanner=False)
+    st = fx.Study(source="one bad trial")
+    for s in range(5):
+        for t in range(4):
+            neu, exp = sim.measured_points[s, t]
+            if (s, t) == (2, 1):
+                exp = exp.copy()
+                exp[fx.SCHEME.index("en_L")] += [0.0, 6.0, 0.0]  # a marker clicked 6 mm off
+            st.add(s, t, "neutral", neu)
+            st.add(s, t, "AU1", exp)
+    tpl = fx.build_template(st, "AU1", frame="kabsch")
+    flagged = tpl.provenance["outlier_trials"]
+    assert [f[:2] for f in flagged] == [["2", "1"]], flagged
+    clean = fx.build_template(sim.study, "AU1", frame="kabsch")
+    assert clean.provenance["outlier_trials"] == []

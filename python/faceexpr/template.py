@@ -774,6 +774,33 @@ class ExpressionTemplate:
         return read_json(path, lambda obj: cls.from_json(obj, scheme=scheme))
 
     # -- figure -------------------------------------------------------------------------------
+    def hotelling(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per point, does it move at all? One-sample Hotelling T^2 of the subjects' mm
+        displacements (:func:`faceexpr.statistics.hotelling_t2`): ``(t2, f, p)``, each (42,)
+        float64, NaN with fewer than 4 subjects.
+
+        Raises
+        ------
+        ValueError
+            The template has no mm statistics (a format-1 file or one made by hand).
+        """
+        from .statistics import hotelling_t2
+
+        if self.mm is None:
+            raise ValueError(f"template {self.expression!r} has no mm statistics; rebuild it")
+        return hotelling_t2(self.mm.subject_deltas)
+
+    @property
+    def sign_agreement(self) -> np.ndarray:
+        """(42, 3) float64: share of subjects whose mm displacement has the sign of the mean
+        (:func:`faceexpr.statistics.sign_agreement`): with ``consistency`` and
+        :meth:`hotelling`, the paper's "consistent across subjects" as numbers. NaN without mm."""
+        from .statistics import sign_agreement
+
+        if self.mm is None:
+            return np.full((len(SCHEME), 3), np.nan)
+        return sign_agreement(self.mm.subject_deltas)
+
     def plot(self, **kw: Any) -> Any:
         """The paper's figure 3 (see :func:`faceexpr.figure3.plot_template` for the options)."""
         from .figure3 import plot_template
