@@ -105,13 +105,63 @@ def replicate(model, mu, reps: int, scanner: bool, S: int, T: int) -> dict[str, 
     return out
 
 
+TRANSFER_SEEDS = (32000, 33000)  # the measuring cohort, the held-out heads
+
+
+def transfer(model, n_heads: int) -> list[tuple[str, str, dict[str, float]]]:
+    """Mean error (mm, over the muscle markers and the held-out heads) of each ``apply(scale=)``.
+
+    A smile template from a 20 x 5 noisy study (seed 32000) is put on ``n_heads`` held-out neutral
+    heads (seed 33000, noise-free, pose-free, one trial without jitter) and compared with each
+    head's own true smile, with the simulator's subject-specific shapes and without them
+    (``shape_sd=0``: every ICT identity moves with the same shapes, only scaled).
+    """
+    mark = np.array([t == "MARK" for t in SCHEME.types])
+    out = []
+    for label, shape_sd in (("own shapes", simulate.SHAPE_SD), ("ICT shapes (shape_sd 0)", 0.0)):
+        study = simulate.simulation(
+            model, 20, 5, "smile", TRANSFER_SEEDS[0], shape_sd=shape_sd, scanner=False
+        )
+        heads = simulate.simulation(
+            model,
+            n_heads,
+            1,
+            "smile",
+            TRANSFER_SEEDS[1],
+            shape_sd=shape_sd,
+            trial_sd=0.0,
+            marker_sd=0.0,
+            placement_sd=0.0,
+            pose=False,
+            scanner=False,
+        )
+        for frame in FRAMES:
+            tpl = build_template(study.study, "smile", frame=frame)
+            errs = {}
+            for sc in ("frame", "size", "none"):
+                e = [
+                    np.linalg.norm(
+                        tpl.apply(heads.true_points[h, 0, 0], scale=sc)
+                        - heads.true_points[h, 0, 1],
+                        axis=1,
+                    )[mark].mean()
+                    for h in range(n_heads)
+                ]
+                errs[sc] = float(np.mean(e))
+            out.append((label, frame, errs))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=1000, help="replicate studies without the scanner")
-    ap.add_argument("--scanner-reps", type=int, default=0, help="replicate studies with the scanner")
+    ap.add_argument(
+        "--scanner-reps", type=int, default=0, help="replicate studies with the scanner"
+    )
     ap.add_argument("--truth", type=int, default=4000, help="subjects of the truth cohort")
     ap.add_argument("--subjects", type=int, default=5)
     ap.add_argument("--trials", type=int, default=5)
+    ap.add_argument("--transfer", type=int, default=0, help="held-out heads for the transfer table")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     t0 = time.perf_counter()
@@ -124,6 +174,7 @@ def main() -> None:
             t1 = time.perf_counter()
             res = replicate(model, mu, reps, scanner, args.subjects, args.trials)
             runs.append((scanner, reps, res, time.perf_counter() - t1))
+    moved = transfer(model, args.transfer) if args.transfer > 0 else []
     cmd = " ".join(["nice -n 10 python benchmarks/bench_recovery.py", *sys.argv[1:]])
     lines = [
         "# Recovery of the population by the template statistics: replicate studies",
@@ -156,8 +207,25 @@ def main() -> None:
                 f"{v['cov_min']:.3f} ({v['cov_min_at']}) | {v['n_live']} | {secs:.0f} |"
             )
     lines += ["", "Rigid sets the kabsch-normalised frame kept (most frequent, studies):", ""]
-    for scanner, reps, res, _ in runs:
-        lines.append(f"* {'scanner' if scanner else 'no scanner'}: {res['kabsch-normalised']['kept']}")
+    for scanner, _reps, res, _ in runs:
+        lines.append(
+            f"* {'scanner' if scanner else 'no scanner'}: {res['kabsch-normalised']['kept']}"
+        )
+    if moved:
+        lines += [
+            "",
+            f"Transfer to {args.transfer} held-out heads (seed {TRANSFER_SEEDS[1]}) of a smile "
+            f"template measured on 20 x 5 (seed {TRANSFER_SEEDS[0]}): mean error at the 22 muscle "
+            "markers against each head's own true smile, mm, per `apply(scale=)` (frame = the "
+            "paper's affine transfer, size = isotropic, none = the mm displacement unscaled):",
+            "",
+            "| cohort | template frame | frame (affine) | size (isotropic) | none |",
+            "|---|---|---|---|---|",
+        ]
+        for label, frame, e in moved:
+            lines.append(
+                f"| {label} | {frame} | {e['frame']:.3f} | {e['size']:.3f} | {e['none']:.3f} |"
+            )
     lines.append("")
     lines.append(
         "Binomial SD of a single point-axis coverage over R studies: sqrt(0.95 x 0.05 / R) = "

@@ -98,9 +98,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     for name in args.only or BUILT_IN:
         t0 = time.perf_counter()
-        sim = simulate.simulation(
-            model, args.subjects, args.trials, name, args.seed, grid=grid
-        )
+        sim = simulate.simulation(model, args.subjects, args.trials, name, args.seed, grid=grid)
         tpl = build_template(sim.study, name, frame=args.frame)
         L, ang = simulate.mouth_corner_displacement(sim.template_displacement(tpl))
         tpl.source = f"faceexpr.simulate ICT cohort, {args.subjects} subjects x {args.trials} trials, seed {args.seed}"

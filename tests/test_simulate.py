@@ -152,7 +152,9 @@ def test_subjects_have_their_own_expression_shapes(model):
     def spread_deg(sim):
         d = sim.true_displacement[:, iL]
         u = d / np.linalg.norm(d, axis=1, keepdims=True)
-        return np.degrees(np.arccos(np.clip(u @ u.mean(axis=0) / np.linalg.norm(u.mean(axis=0)), -1, 1)))
+        return np.degrees(
+            np.arccos(np.clip(u @ u.mean(axis=0) / np.linalg.norm(u.mean(axis=0)), -1, 1))
+        )
 
     assert spread_deg(same).max() < 1e-4
     assert 3.0 < np.median(spread_deg(own)) < 30.0

@@ -38,18 +38,14 @@ def _hand_two_way(y):
 
 def test_two_way_anova_against_hand_computation_on_a_small_balanced_example():
     # 3 individuals x 2 sides x 2 replicates, small integers so the hand numbers are checkable
-    y = np.array(
-        [[[4.0, 5.0], [6.0, 6.0]], [[2.0, 3.0], [3.0, 5.0]], [[7.0, 7.0], [9.0, 10.0]]]
-    )
+    y = np.array([[[4.0, 5.0], [6.0, 6.0]], [[2.0, 3.0], [3.0, 5.0]], [[7.0, 7.0], [9.0, 10.0]]])
     tab = two_way_anova(y)
     ss, df = _hand_two_way(y.tolist())
     np.testing.assert_allclose(tab.ss, ss, rtol=1e-12)
     np.testing.assert_array_equal(tab.df, df)
     ms = np.array(ss) / np.array(df)
     np.testing.assert_allclose(tab.ms, ms, rtol=1e-12)
-    np.testing.assert_allclose(
-        tab.f, [ms[0] / ms[2], ms[1] / ms[2], ms[2] / ms[3]], rtol=1e-12
-    )
+    np.testing.assert_allclose(tab.f, [ms[0] / ms[2], ms[1] / ms[2], ms[2] / ms[3]], rtol=1e-12)
     assert tab.sigma2_asymmetry == pytest.approx((ms[2] - ms[3]) / 2)
     assert sum(ss) == pytest.approx(float(((y - y.mean()) ** 2).sum()), rel=1e-12)
 
@@ -84,7 +80,9 @@ def test_procrustes_anova_sums_coordinates_and_multiplies_df(rng):
     per = two_way_anova(y)
     tab = procrustes_anova(y)
     np.testing.assert_allclose(tab.ss, per.ss.sum(axis=(1, 2)), rtol=1e-12)
-    np.testing.assert_array_equal(tab.df, np.array([S - 1, 1, S - 1, 2 * S * (T - 1)]) * (3 * K - 7))
+    np.testing.assert_array_equal(
+        tab.df, np.array([S - 1, 1, S - 1, 2 * S * (T - 1)]) * (3 * K - 7)
+    )
     assert procrustes_anova(y, shape_dims=3 * K).df[0] == (S - 1) * 3 * K
     with pytest.raises(ValueError, match=r"\(S, 2, T, K, 3\)"):
         procrustes_anova(y[..., :2])

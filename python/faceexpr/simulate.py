@@ -459,7 +459,9 @@ def _placement(placement_sd: object) -> np.ndarray:
         return np.full((len(SCHEME), 3), _check_float("placement_sd", placement_sd))
     a = np.asarray(placement_sd, dtype=np.float64)
     if a.shape != (len(SCHEME), 3):
-        raise ValueError(f"placement_sd must be a number or shape ({len(SCHEME)}, 3), got {a.shape}")
+        raise ValueError(
+            f"placement_sd must be a number or shape ({len(SCHEME)}, 3), got {a.shape}"
+        )
     if not np.isfinite(a).all() or (a < 0).any():
         raise ValueError("placement_sd must be finite and >= 0")
     return a

@@ -582,7 +582,9 @@ def two_stage_bootstrap(
     if n_boot < 1:
         raise ValueError(f"n_boot must be >= 1, got {n_boot}")
     S, T = x.shape[:2]
-    have = np.isfinite(x).all(axis=tuple(range(2, x.ndim))) if x.ndim > 2 else np.isfinite(x)
+    have: np.ndarray = np.asarray(
+        np.isfinite(x).all(axis=tuple(range(2, x.ndim))) if x.ndim > 2 else np.isfinite(x)
+    )
 
     def mean_of(sub: np.ndarray, ok: np.ndarray) -> np.ndarray:
         w = ok.astype(np.float64).reshape(ok.shape + (1,) * (sub.ndim - 2))
@@ -593,10 +595,10 @@ def two_stage_bootstrap(
     rng = np.random.default_rng(seed)
     boots = []
     for _ in range(n_boot):
-        subj = rng.integers(0, S, S)
+        subj = np.asarray(rng.integers(0, S, S))
         picks = np.empty((S, T), dtype=np.int64)
-        for i, s in enumerate(subj):
-            trials = np.flatnonzero(have[s])
+        for i in range(S):
+            trials = np.flatnonzero(have[int(subj[i])])
             picks[i] = rng.choice(trials, T) if trials.size else 0
         sub = x[subj[:, None], picks]
         ok = have[subj[:, None], picks]

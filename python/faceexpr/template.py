@@ -165,7 +165,9 @@ def _subset_motion(
         w = present & keep
         ok = w.sum(axis=1) >= 3
         ez = np.where(present[..., None], exp, 0.0)
-        R, t = kabsch(ez, np.where(present[..., None], neu, 0.0), weights=np.where(ok[:, None], w, 1.0))
+        R, t = kabsch(
+            ez, np.where(present[..., None], neu, 0.0), weights=np.where(ok[:, None], w, 1.0)
+        )
         moved = np.einsum("nij,nkj->nki", R, ez) + t[:, None]
         subj_means.append(np.where((present & ok[:, None])[..., None], moved - neu, np.nan))
     with np.errstate(invalid="ignore", divide="ignore"), _quiet():
@@ -958,7 +960,9 @@ class _Measured:
 OUTLIER_Z = 5.0
 
 
-def _fit_residual(points: np.ndarray, ridx: np.ndarray, ref: np.ndarray, keep: np.ndarray) -> np.ndarray:
+def _fit_residual(
+    points: np.ndarray, ridx: np.ndarray, ref: np.ndarray, keep: np.ndarray
+) -> np.ndarray:
     """RMS (mm) per scan of the kept rigid points after the best rigid fit of the reference."""
     from .frame import kabsch
 
@@ -1031,11 +1035,11 @@ def _measure_pairs(study: Study, expression: str, frame: str, reference: str) ->
         if drop is None:
             residual.append(np.full(len(d), np.nan))
             continue
-        mine = [(n, e) for ss, _, n, e in pairs if ss == s]
+        pair_pts = [(n, e) for ss, _, n, e in pairs if ss == s]
         neutrals = np.stack([study.points(s, t, "neutral") for t in study.trials(s, "neutral")])
         ref = _subject_rigid_reference(neutrals, ridx)
-        rn = _fit_residual(np.stack([n for n, _ in mine]), ridx, ref, ~drop)
-        re = _fit_residual(np.stack([e for _, e in mine]), ridx, ref, ~drop)
+        rn = _fit_residual(np.stack([n for n, _ in pair_pts]), ridx, ref, ~drop)
+        re = _fit_residual(np.stack([e for _, e in pair_pts]), ridx, ref, ~drop)
         residual.append(np.maximum(rn, re))
     return _Measured(subjects, trials, per_subject, per_subject_mm, sizes, rigid_info, residual)
 
