@@ -159,27 +159,35 @@ def _subset_motion(
     """Mean residual motion (K,) and its SE (K,) of every candidate after aligning each pair on ``keep``."""
     from .frame import kabsch
 
-    subj_means = []
-    for neu, exp in zip(neutral, expressive):
-        present = np.isfinite(neu).all(axis=-1) & np.isfinite(exp).all(axis=-1)
-        w = present & keep
-        ok = w.sum(axis=1) >= 3
-        ez = np.where(present[..., None], exp, 0.0)
-        R, t = kabsch(
-            ez, np.where(present[..., None], neu, 0.0), weights=np.where(ok[:, None], w, 1.0)
-        )
-        moved = np.einsum("nij,nkj->nki", R, ez) + t[:, None]
-        subj_means.append(np.where((present & ok[:, None])[..., None], moved - neu, np.nan))
-    with np.errstate(invalid="ignore", divide="ignore"), _quiet():
-        if len(subj_means) > 1:
-            m = np.stack([np.nanmean(r, axis=0) for r in subj_means])  # (S, K, 3)
-        else:
-            m = subj_means[0]  # one subject: its pairs
-        n = np.isfinite(m).all(axis=-1).sum(axis=0)
-        mean = np.nanmean(m, axis=0)
-        var = np.nansum((m - mean) ** 2, axis=(0, 2)) / np.maximum(n - 1, 1)
+    neu = np.concatenate(list(neutral))  # every pair of every subject: one vectorised fit
+    exp = np.concatenate(list(expressive))
+    owner = np.repeat(np.arange(len(neutral)), [len(n) for n in neutral])
+    present = np.isfinite(neu).all(axis=-1) & np.isfinite(exp).all(axis=-1)
+    w = present & keep
+    ok = w.sum(axis=1) >= 3
+    ez = np.where(present[..., None], exp, 0.0)
+    R, t = kabsch(ez, np.where(present[..., None], neu, 0.0), weights=np.where(ok[:, None], w, 1.0))
+    moved = np.einsum("nij,nkj->nki", R, ez) + t[:, None]
+    good = present & ok[:, None]
+    res = np.where(good[..., None], moved - neu, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if len(neutral) > 1:  # subject means, then their mean and spread
+            S = len(neutral)
+            sums = np.zeros((S,) + res.shape[1:])
+            cnt = np.zeros((S, res.shape[1]))
+            np.add.at(sums, owner, res)
+            np.add.at(cnt, owner, good.astype(np.float64))
+            m = np.where(cnt[..., None] > 0, sums / np.maximum(cnt, 1)[..., None], np.nan)
+        else:  # one subject: its pairs
+            m = np.where(good[..., None], res, np.nan)
+        have = np.isfinite(m).all(axis=-1)
+        n = have.sum(axis=0)
+        mz = np.where(have[..., None], m, 0.0)
+        mean = mz.sum(axis=0) / np.maximum(n, 1)[:, None]
+        var = (np.where(have[..., None], m - mean, 0.0) ** 2).sum(axis=(0, 2)) / np.maximum(n - 1, 1)
         se = np.where(n > 1, np.sqrt(var / np.maximum(n, 1)), 0.0)
-    return np.linalg.norm(mean, axis=-1), se
+        motion = np.where(n > 0, np.linalg.norm(mean, axis=-1), np.nan)
+    return motion, se
 
 
 def select_rigid(
