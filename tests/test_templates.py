@@ -71,7 +71,10 @@ def test_smile_moves_the_mouth_corners_as_published():
 def test_smile_is_au6_plus_au12():
     both = templates.load("AU6") + templates.load("AU12")
     h = head()
-    np.testing.assert_allclose(both.apply(h), templates.load("smile").apply(h), atol=1.0)
+    # 1.2 mm: each template is measured on its own cohort draw with its own rigid set (chosen from
+    # that cohort's data since issue 14: AU6 alone keeps other points than the smile), and AU6 is
+    # now at its full ICT weight 1 (1.09 mm at MOD_L's vertical in the rebuild)
+    np.testing.assert_allclose(both.apply(h), templates.load("smile").apply(h), atol=1.2)
 
 
 def test_six_expressions_differ():
