@@ -40,12 +40,14 @@ from faceexpr import SCHEME, build_template, simulate
 from faceexpr.datasets import ict_facekit
 
 FRAMES = ("paper", "kabsch-normalised")
-TRUTH_SEED = 7000
+TRUTH_SEED, WITHIN_SEED = 7000, 7001
 SEED0 = {False: 30000, True: 31000}
 
 
-def truth(model, n_subjects: int) -> dict[str, np.ndarray]:
-    """Per frame: the population's mean mm change per point-axis (42, 3)."""
+def truth(model, n_subjects: int) -> dict[str, dict[str, np.ndarray]]:
+    """Per frame: the population's mean mm change per point-axis (42, 3) ``mu``, its between-subject
+    SD ``sigma_b``, the noisy design's within-subject SD ``sigma_w`` (400 x 10, seed 7001) and
+    ``icc``."""
     clean = simulate.simulation(
         model,
         n_subjects,
@@ -58,7 +60,16 @@ def truth(model, n_subjects: int) -> dict[str, np.ndarray]:
         pose=False,
         scanner=False,
     )
-    return {f: build_template(clean.study, "smile", frame=f).mm.delta for f in FRAMES}
+    noisy = simulate.simulation(model, 400, 10, "smile", WITHIN_SEED, scanner=False)
+    out = {}
+    for f in FRAMES:
+        t = build_template(clean.study, "smile", frame=f).mm
+        w = build_template(noisy.study, "smile", frame=f).mm
+        sb = t.subject_deltas.std(axis=0, ddof=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            icc = sb**2 / (sb**2 + w.sd_within**2)
+        out[f] = {"mu": t.delta, "sigma_b": sb, "sigma_w": w.sd_within, "icc": icc}
+    return out
 
 
 def replicate(model, mu, reps: int, scanner: bool, S: int, T: int) -> dict[str, dict[str, object]]:
@@ -66,14 +77,22 @@ def replicate(model, mu, reps: int, scanner: bool, S: int, T: int) -> dict[str, 
     cov: dict[str, list[np.ndarray]] = {f: [] for f in FRAMES}
     width: dict[str, list[np.ndarray]] = {f: [] for f in FRAMES}
     kept: dict[str, dict[str, int]] = {f: {} for f in FRAMES}
+    extra: dict[str, dict[str, list[np.ndarray]]] = {f: {} for f in FRAMES}
     for r in range(reps):
         sim = simulate.simulation(model, S, T, "smile", SEED0[scanner] + r, scanner=scanner)
         for frame in FRAMES:
             tp = build_template(sim.study, "smile", frame=frame)
             m = tp.mm
             est[frame].append(m.delta)
+            tr = mu[frame]
             lo, hi = m.ci95[..., 0], m.ci95[..., 1]
-            cov[frame].append((lo <= mu[frame]) & (mu[frame] <= hi))
+            cov[frame].append((lo <= tr["mu"]) & (tr["mu"] <= hi))
+            ilo, ihi = m.reliability_ci95[..., 0], m.reliability_ci95[..., 1]
+            x = extra[frame]
+            x.setdefault("icc", []).append((ilo <= tr["icc"]) & (tr["icc"] <= ihi))
+            x.setdefault("vb", []).append(m.sd_between**2)  # type: ignore[operator]
+            x.setdefault("vm", []).append(m.sd_subject_means**2)  # type: ignore[operator]
+            x.setdefault("vw", []).append(m.sd_within**2)  # type: ignore[operator]
             width[frame].append(hi - lo)
             key = ",".join(tp.provenance.get("rigid_kept", ["(3 points)"]))
             kept[frame][key] = kept[frame].get(key, 0) + 1
@@ -84,7 +103,11 @@ def replicate(model, mu, reps: int, scanner: bool, S: int, T: int) -> dict[str, 
         e = np.stack(est[frame])
         c = np.stack(cov[frame])
         live = np.stack(width[frame]).max(axis=0) > 1e-9  # elements that ever move
-        bias = e.mean(axis=0) - mu[frame]
+        tr = mu[frame]
+        bias = e.mean(axis=0) - tr["mu"]
+        x = extra[frame]
+        sb2, sw2 = tr["sigma_b"] ** 2, tr["sigma_w"] ** 2
+        ok_b = live & (sb2 > 1e-6)
         sd = e.std(axis=0, ddof=1)
         point_bias = np.linalg.norm(bias, axis=-1)
         pc = c.mean(axis=0)
@@ -101,6 +124,10 @@ def replicate(model, mu, reps: int, scanner: bool, S: int, T: int) -> dict[str, 
             "cov_min_at": f"{SCHEME.codes[low[0]]}/{'xyz'[low[1]]}",
             "n_live": int(live.sum()),
             "kept": dict(sorted(kept[frame].items(), key=lambda kv: -kv[1])[:3]),
+            "cov_icc": float(np.stack(x["icc"])[:, ok_b].mean()),
+            "vb": float(np.median((np.mean(x["vb"], axis=0) / sb2)[ok_b])),
+            "vm": float(np.median((np.mean(x["vm"], axis=0) / sb2)[ok_b])),
+            "vw": float(np.median((np.mean(x["vw"], axis=0) / sw2)[ok_b])),
         }
     return out
 
@@ -195,8 +222,8 @@ def main() -> None:
         "placement PLACEMENT_SD per trial). Truth: "
         f"{args.truth} noise-free subjects (seed {TRUTH_SEED}).",
         "",
-        "| run | frame | studies | mean abs bias over point-axes (mm) | worst point bias, 3-D (mm) | MC SE of a bias (mm) | SD of delta, median (mm) | CI95 coverage pooled | lowest point-axis coverage | point-axes | s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| run | frame | studies | mean abs bias over point-axes (mm) | worst point bias, 3-D (mm) | MC SE of a bias (mm) | SD of delta, median (mm) | CI95 coverage pooled | lowest point-axis coverage | point-axes | ICC F-interval coverage | E[sd_between^2] / sigma_b^2 | E[sd_subject_means^2] / sigma_b^2 | E[sd_within^2] / sigma_w^2 | s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for scanner, reps, res, secs in runs:
         for frame, v in res.items():
@@ -204,7 +231,8 @@ def main() -> None:
                 f"| {'scanner' if scanner else 'no scanner'} | {frame} | {reps} | "
                 f"{v['bias_mean']:.3f} | {v['bias_worst']:.3f} ({v['bias_worst_code']}) | "
                 f"{v['mc_se']:.3f} | {v['sd_median']:.3f} | {v['cov_pooled']:.4f} | "
-                f"{v['cov_min']:.3f} ({v['cov_min_at']}) | {v['n_live']} | {secs:.0f} |"
+                f"{v['cov_min']:.3f} ({v['cov_min_at']}) | {v['n_live']} | {v['cov_icc']:.3f} | "
+                f"{v['vb']:.3f} | {v['vm']:.3f} | {v['vw']:.3f} | {secs:.0f} |"
             )
     lines += ["", "Rigid sets the kabsch-normalised frame kept (most frequent, studies):", ""]
     for scanner, _reps, res, _ in runs:
