@@ -45,7 +45,10 @@ def test_expression_gallery(tmp_path):
     picture(tmp_path / "expressions.png", 7)
     moved = json.loads((tmp_path / "expressions.json").read_text())
     assert set(moved) == {"happiness", "sadness", "surprise", "fear", "anger", "disgust"}
-    assert moved["happiness"]["point"] in ("ch_R", "ch_L", "MOD_R", "MOD_L")
+    # the mouth corner or the smile's cheek (zygomaticus major): since issue 14 AU6 is at its full
+    # ICT weight, and the cheek over ZM2 moves about as far as the mouth corner
+    smile_points = [f"{p}_{s}" for p in ("ch", "MOD", "ZM2", "ZM3") for s in "RL"]
+    assert moved["happiness"]["point"] in smile_points
     for v in moved.values():
         assert 1.0 < v["max_target_mm"] < 30.0 and v["range_changed_mm"] > 0.5
     assert "expressions.png" in proc.stdout
