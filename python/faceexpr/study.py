@@ -55,6 +55,8 @@ class Study:
         self.scheme = scheme
         self.source = source
         self._scans: dict[tuple[str, str, str], np.ndarray] = {}
+        #: One QC row per table row when the study was built by :meth:`from_files`, else None.
+        self.qc: list[dict[str, Any]] | None = None
 
     def add(
         self,
@@ -241,6 +243,21 @@ class Study:
         for (s, t, e), pts in groups.items():
             st.add(s, t, e, pts)
         return st
+
+    @classmethod
+    def from_files(cls, table: Any, **options: Any) -> Study:
+        """A study from a table of scan files: each read, its landmarks loaded or detected.
+
+        ``table`` is a CSV path or a pandas DataFrame with the columns ``subject, trial,
+        expression, path`` and optionally ``landmarks``. A scan that cannot be used (missing,
+        corrupt, no face) is left out and reported in :attr:`qc` (one row per table row: face
+        score, frame fit residual, missing points, seconds, status and reason). The options and
+        the engines are those of :func:`faceexpr.batch.build_study`, which also returns the QC
+        table on its own and writes the tidy tables.
+        """
+        from .batch import build_study
+
+        return build_study(table, **options).study
 
 
 def _natural(s: str) -> tuple[int, Any]:
