@@ -399,6 +399,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--azimuth", type=float, default=0.0)
     s.add_argument("--elevation", type=float, default=0.0)
     s.set_defaults(func=_cmd_render)
+
+    from .batch.commands import add_commands  # study build, apply-batch
+
+    add_commands(sub)
     return p
 
 
