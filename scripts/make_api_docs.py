@@ -22,6 +22,7 @@ MODULES = [
     "faceexpr.facemesh",
     "faceexpr.frame",
     "faceexpr.study",
+    "faceexpr.batch",
     "faceexpr.template",
     "faceexpr.statistics",
     "faceexpr.figure3",

@@ -36,6 +36,7 @@ The ``faceexpr`` command (:mod:`faceexpr.cli`) runs these from a shell.
 # --- synthesis ---
 # --- render / export ---
 from . import (
+    batch,  # studies and batches at scale: tables of scan files, apply_batch, Dask
     datasets,
     exchange,
     export,
@@ -72,6 +73,7 @@ from .mesh_to_scan import scan_from_mesh
 from .render import render_orbit, render_sequence, side_by_side
 from .scan import CylGrid, Mesh, Scan
 from .study import Study
+from .batch import apply_batch
 from .synthesis import animate, apply_expression
 from .template import ExpressionTemplate, build_template
 
@@ -95,6 +97,8 @@ __all__ = [
     "read_mesh",
     "write_mesh",
     # datasets, landmarks, head frame, studies
+    "batch",
+    "apply_batch",
     "datasets",
     "SCHEME",
     "Landmarks",

@@ -22,6 +22,7 @@ import math
 import os
 import platform
 import time
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -39,7 +40,7 @@ LOG_NAME = "batch-log.jsonl"
 _SUFFIXES = (".echo", ".png", ".exr")
 
 
-def _scan_list(scans: Any) -> list[dict[str, str | None]]:
+def _scan_list(scans: Any) -> list[dict[str, Any]]:
     """``[{"id", "path", "landmarks"}]`` from paths, (path, landmarks) pairs or a table."""
     if isinstance(scans, (str, os.PathLike)) or hasattr(scans, "columns"):
         from .table import _cell, _records
@@ -47,13 +48,15 @@ def _scan_list(scans: Any) -> list[dict[str, str | None]]:
         cols, recs, folder = _records(scans)
         if "path" not in cols:
             raise ValueError(f"scan table: no 'path' column (it has {cols})")
-        out = []
+        out: list[dict[str, Any]] = []
         for r in recs:
             p, lm = _cell(r.get("path")), _cell(r.get("landmarks"))
             if not p:
                 raise ValueError("scan table: a row with an empty path")
             sid = _cell(r.get("id")) or Path(p).stem
-            out.append({"id": sid, "path": str(folder / p), "landmarks": str(folder / lm) if lm else None})
+            out.append(
+                {"id": sid, "path": str(folder / p), "landmarks": str(folder / lm) if lm else None}
+            )
     elif isinstance(scans, Sequence):
         out = []
         for s in scans:
@@ -67,10 +70,12 @@ def _scan_list(scans: Any) -> list[dict[str, str | None]]:
         )
     if not out:
         raise ValueError("scans: no scan given")
-    ids = [s["id"] for s in out]
-    dupes = sorted({i for i in ids if ids.count(i) > 1})
+    counts = Counter(str(s["id"]) for s in out)
+    dupes = sorted(i for i, c in counts.items() if c > 1)
     if dupes:
-        raise ValueError(f"scans: the scan id(s) {dupes} occur more than once (give an 'id' column)")
+        raise ValueError(
+            f"scans: the scan id(s) {dupes} occur more than once (give an 'id' column)"
+        )
     for s in out:
         if not s["id"] or s["id"] in (".", "..") or "/" in s["id"] or os.sep in s["id"]:
             raise ValueError(f"scans: {s['id']!r} cannot be a folder name")
@@ -91,7 +96,9 @@ def _templates(templates: Any) -> dict[str, Any]:
             if s.lower().endswith(".json") or Path(s).is_file():
                 return ExpressionTemplate.load(s)
             return builtin.load(s)
-        raise TypeError(f"a template must be a name, a JSON path or an ExpressionTemplate, got {type(t).__name__}")
+        raise TypeError(
+            f"a template must be a name, a JSON path or an ExpressionTemplate, got {type(t).__name__}"
+        )
 
     if isinstance(templates, (str, os.PathLike, ExpressionTemplate)):
         templates = [templates]
@@ -102,7 +109,9 @@ def _templates(templates: Any) -> dict[str, Any]:
         for t in templates:
             tpl = load(t)
             if tpl.expression in out:
-                raise ValueError(f"templates: two templates named {tpl.expression!r} (pass a mapping)")
+                raise ValueError(
+                    f"templates: two templates named {tpl.expression!r} (pass a mapping)"
+                )
             out[tpl.expression] = tpl
     if not out:
         raise ValueError("templates: none given")
@@ -190,7 +199,7 @@ def synthesize_scan(task: dict[str, Any]) -> dict[str, Any]:
         res.update(ok=True, outputs=outputs)
     except (OSError, ValueError) as e:
         msg = str(e)
-        if isinstance(e, ValueError) and not msg.split(":")[0] in ("no face", "landmarks"):
+        if isinstance(e, ValueError) and msg.split(":")[0] not in ("no face", "landmarks"):
             msg = f"corrupt or unusable: {msg}"
         res.update(ok=False, reason=msg)
     res["seconds"] = time.perf_counter() - t0
@@ -203,7 +212,9 @@ def _versions() -> dict[str, str]:
     return {"faceexpr": __version__, "numpy": np.__version__, "python": platform.python_version()}
 
 
-def _is_done(manifest: dict[str, Any], scan: dict[str, Any], rels: list[str], out_dir: Path) -> bool:
+def _is_done(
+    manifest: dict[str, Any], scan: dict[str, Any], rels: list[str], out_dir: Path
+) -> bool:
     """The scan's input is the one recorded and every output is on disk with its recorded sha256."""
     rec = manifest["inputs"].get(scan["id"])
     if rec is None or rec.get("path") != scan["path"] or not Path(scan["path"]).is_file():
@@ -297,7 +308,9 @@ def apply_batch(
     tpl_files = []
     for name, tpl in tpls.items():
         p = out / "templates" / f"{name}.json"
-        write_atomic(p, (json.dumps(tpl.to_json(), sort_keys=True, allow_nan=False) + "\n").encode())
+        write_atomic(
+            p, (json.dumps(tpl.to_json(), sort_keys=True, allow_nan=False) + "\n").encode()
+        )
         tpl_files.append((name, str(p)))
     detect = {"passes": passes, "rule": rule}
     params = {
@@ -308,7 +321,9 @@ def apply_batch(
         "detect": detect,
     }
     manifest = _start_manifest(out / MANIFEST_NAME, params, resume)
-    expected = {s["id"]: [output_name(s["id"], n, k, suffix) for n in tpls for k in ks] for s in rows}
+    expected = {
+        s["id"]: [output_name(s["id"], n, k, suffix) for n in tpls for k in ks] for s in rows
+    }
     todo = [s for s in rows if not _is_done(manifest, s, expected[s["id"]], out)]
     tasks = [
         {
@@ -326,7 +341,13 @@ def apply_batch(
     from tqdm import tqdm
 
     name = engine_name(engine)
-    with tqdm(total=len(rows), initial=len(rows) - len(todo), desc="apply-batch", unit="scan", disable=not progress) as bar:
+    with tqdm(
+        total=len(rows),
+        initial=len(rows) - len(todo),
+        desc="apply-batch",
+        unit="scan",
+        disable=not progress,
+    ) as bar:
         for i, res in run_tasks(synthesize_scan, tasks, engine=engine, workers=workers):
             _record(manifest, todo[i], res)
             save_manifest(manifest, out / MANIFEST_NAME)

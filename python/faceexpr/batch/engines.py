@@ -85,7 +85,9 @@ def _thread_environment(threads: int) -> Iterator[None]:
                 os.environ[k] = v
 
 
-def _set_threads(threads: int) -> None:  # pool initializer: the same, in case of another start method
+def _set_threads(
+    threads: int,
+) -> None:  # pool initializer: the same, in case of another start method
     os.environ.update({k: str(threads) for k in THREAD_VARIABLES})
 
 
@@ -112,7 +114,9 @@ def run_tasks(
         A Dask engine without ``dask[distributed]`` (``pip install 'faceexpr[batch]'``).
     """
     name = engine_name(engine)
-    if workers is not None and (isinstance(workers, bool) or int(workers) != workers or workers < 1):
+    if workers is not None and (
+        isinstance(workers, bool) or int(workers) != workers or workers < 1
+    ):
         raise ValueError(f"workers must be an int >= 1, got {workers!r}")
     if isinstance(threads, bool) or int(threads) != threads or threads < 1:
         raise ValueError(f"threads must be an int >= 1, got {threads!r}")
@@ -156,7 +160,9 @@ def _run_local(
                         pending[pool.submit(fn, nxt[1])] = nxt[0]
 
 
-def _run_dask(fn: Callable[[Any], Any], args: Sequence[Any], engine: Any) -> Iterator[tuple[int, Any]]:
+def _run_dask(
+    fn: Callable[[Any], Any], args: Sequence[Any], engine: Any
+) -> Iterator[tuple[int, Any]]:
     try:
         from distributed import Client, as_completed
     except ImportError as e:

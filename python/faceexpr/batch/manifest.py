@@ -7,13 +7,26 @@ parameters and the versions: no timestamps, no host names, no timings (those go 
 folder. A batch run to the end, at once or resumed after a crash, on any engine, therefore
 leaves the same bytes. Layout (format version 1)::
 
-    {"format": "faceexpr.batch-manifest", "version": 1,
-     "parameters": {...},                       # what apply_batch was asked to do
-     "versions": {"faceexpr": ..., "numpy": ...},
-     "inputs": {"<scan id>": {"path": ..., "sha256": ..., "landmarks": ..., "landmarks_sha256": ...}},
-     "outputs": {"<relative path>": {"scan": ..., "template": ..., "intensity": ...,
-                                     "sha256": ..., "bytes": ..., "files": {"<rel>": "<sha256>"}}},
-     "failed": {"<scan id>": "<reason>"}}
+    {
+        "format": "faceexpr.batch-manifest",
+        "version": 1,
+        "parameters": {...},  # what apply_batch was asked to do
+        "versions": {"faceexpr": ..., "numpy": ...},
+        "inputs": {
+            "<scan id>": {"path": ..., "sha256": ..., "landmarks": ..., "landmarks_sha256": ...}
+        },
+        "outputs": {
+            "<relative path>": {
+                "scan": ...,
+                "template": ...,
+                "intensity": ...,
+                "sha256": ...,
+                "bytes": ...,
+                "files": {"<rel>": "<sha256>"},
+            }
+        },
+        "failed": {"<scan id>": "<reason>"},
+    }
 """
 
 from __future__ import annotations
@@ -71,7 +84,9 @@ def load_manifest(path: str | os.PathLike[str]) -> dict[str, Any] | None:
     if not isinstance(obj, dict) or obj.get("format") != FORMAT:
         raise ValueError(f"{p}: not a faceexpr batch manifest (format {FORMAT!r})")
     if obj.get("version") != VERSION:
-        raise ValueError(f"{p}: manifest version {obj.get('version')!r}, this faceexpr reads {VERSION}")
+        raise ValueError(
+            f"{p}: manifest version {obj.get('version')!r}, this faceexpr reads {VERSION}"
+        )
     for key in ("parameters", "versions", "inputs", "outputs", "failed"):
         if not isinstance(obj.get(key), dict):
             raise ValueError(f"{p}: manifest key {key!r} missing or not an object")

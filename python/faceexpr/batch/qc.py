@@ -96,4 +96,4 @@ def frame_residuals(
 def missing_codes(points: np.ndarray, codes: Sequence[str] = SCHEME.codes) -> list[str]:
     """Codes of the rows of ``points`` (42, 3) that are missing (not finite)."""
     bad = ~np.isfinite(np.asarray(points, dtype=np.float64)).all(axis=1)
-    return [codes[i] for i in np.flatnonzero(bad)]
+    return [codes[int(i)] for i in np.flatnonzero(bad)]

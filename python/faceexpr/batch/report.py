@@ -66,7 +66,9 @@ def _figures(tpl: ExpressionTemplate) -> list[tuple[str, str]]:
         x = np.arange(mag.shape[1])
         for s, row in zip(tpl.subjects, mag):
             ax.plot(x, row, marker=".", lw=1, label=str(s))
-        ax.plot(x, np.linalg.norm(tpl.mm.delta, axis=-1)[order], color="k", lw=2.5, label="standard")
+        ax.plot(
+            x, np.linalg.norm(tpl.mm.delta, axis=-1)[order], color="k", lw=2.5, label="standard"
+        )
         ax.set_xticks(x, [SCHEME.codes[i] for i in order], rotation=90, fontsize=7)
         ax.set_ylabel("displacement (mm)")
         ax.set_title(f"{tpl.expression}: per-subject displacement of each point")
@@ -116,7 +118,11 @@ def _stats_table(tpl: ExpressionTemplate) -> str:
     cons = tpl.consistency if tpl.consistency is not None else np.full(len(SCHEME), np.nan)
     for i, code in enumerate(SCHEME.codes):
         vals = [*m.delta[i], *m.sd_within[i], *m.sd_between[i], *m.reliability[i], cons[i]]
-        rows.append(f'<tr><td class="t">{code}</td>' + "".join(f"<td>{_cell(float(v))}</td>" for v in vals) + "</tr>")
+        rows.append(
+            f'<tr><td class="t">{code}</td>'
+            + "".join(f"<td>{_cell(float(v))}</td>" for v in vals)
+            + "</tr>"
+        )
     return f"<table>{head}{''.join(rows)}</table>"
 
 
@@ -136,9 +142,13 @@ def report_html(tpl: ExpressionTemplate, qc: Sequence[dict[str, Any]], *, title:
     ]
     figs = _figures(tpl)
     if not figs:
-        parts.append("<p>No figures: matplotlib is not installed (pip install 'faceexpr[plot]').</p>")
+        parts.append(
+            "<p>No figures: matplotlib is not installed (pip install 'faceexpr[plot]').</p>"
+        )
     for caption, src in figs:
-        parts.append(f"<h2>{html.escape(caption)}</h2><img alt='{html.escape(caption)}' src='{src}'>")
+        parts.append(
+            f"<h2>{html.escape(caption)}</h2><img alt='{html.escape(caption)}' src='{src}'>"
+        )
     parts.append("<h2>Statistics (mm along left, up, forward)</h2>")
     parts.append(
         "<p>delta: the standard displacement; SD within: trial to trial; SD between: between "

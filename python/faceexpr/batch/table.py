@@ -58,9 +58,7 @@ def _records(table: Any) -> tuple[list[str], list[dict[str, Any]], Path]:
         return cols, recs, p.resolve().parent
     if hasattr(table, "to_dict") and hasattr(table, "columns"):  # a pandas DataFrame
         return [str(c) for c in table.columns], table.to_dict(orient="records"), Path.cwd()
-    raise TypeError(
-        f"table must be a CSV path or a pandas DataFrame, got {type(table).__name__}"
-    )
+    raise TypeError(f"table must be a CSV path or a pandas DataFrame, got {type(table).__name__}")
 
 
 def read_table(table: Any, *, base: str | os.PathLike[str] | None = None) -> list[ScanRow]:
