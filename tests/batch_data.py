@@ -31,7 +31,9 @@ def write_heads(folder: Path, n: int, *, size: int = 256) -> list[tuple[str, str
     return out
 
 
-def write_study(folder: Path, n_subjects: int = 3) -> tuple[Path, dict[tuple[str, str, str], np.ndarray]]:
+def write_study(
+    folder: Path, n_subjects: int = 3
+) -> tuple[Path, dict[tuple[str, str, str], np.ndarray]]:
     """A study CSV of ``n_subjects`` x 2 trials x (neutral, smile); returns it and the points written."""
     folder.mkdir(parents=True, exist_ok=True)
     tpl = fx.templates.load("smile")

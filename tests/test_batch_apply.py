@@ -47,7 +47,9 @@ def test_outputs_are_the_single_scan_synthesis(heads, serial_run) -> None:
     np.testing.assert_array_equal(got.range, again.range)
     np.testing.assert_array_equal(got.texture, again.texture)
     entry = m["outputs"]["head1/sadness_0.5.echo"]
-    assert entry["files"]["head1/sadness_0.5.echo"] == sha256_file(out / "head1" / "sadness_0.5.echo")
+    assert entry["files"]["head1/sadness_0.5.echo"] == sha256_file(
+        out / "head1" / "sadness_0.5.echo"
+    )
     assert set(entry["files"]) == {"head1/sadness_0.5.echo", "head1/sadness_0.5.echo.color"}
     assert m["inputs"]["head1"]["sha256"] == sha256_file(scan_path)
     # the manifest file is the returned one, canonical bytes, and holds no timing
@@ -63,7 +65,9 @@ def test_local_pool_equals_serial_bit_for_bit(heads, serial_run, tmp_path: Path)
         assert (tmp_path / rel).read_bytes() == (out / rel).read_bytes()
 
 
-def test_resume_skips_done_work_and_redoes_a_damaged_output(heads, serial_run, tmp_path: Path) -> None:
+def test_resume_skips_done_work_and_redoes_a_damaged_output(
+    heads, serial_run, tmp_path: Path
+) -> None:
     _, m = serial_run
     apply_batch(heads, TEMPLATES, KS, tmp_path, engine="serial", progress=False)
     log = tmp_path / "batch-log.jsonl"
@@ -87,11 +91,15 @@ _KILLABLE = """
 import sys
 from faceexpr.batch import apply_batch
 heads = [tuple(a.split(",")) for a in sys.argv[2:]]
-apply_batch(heads, {templates!r}, {ks!r}, sys.argv[1], engine="serial", progress=False)
+apply_batch(
+    heads, {templates!r}, {ks!r}, sys.argv[1], engine="serial", checkpoint_seconds=0, progress=False
+)
 """
 
 
-def test_a_batch_killed_half_way_resumes_to_the_same_manifest(heads, serial_run, tmp_path: Path) -> None:
+def test_a_batch_killed_half_way_resumes_to_the_same_manifest(
+    heads, serial_run, tmp_path: Path
+) -> None:
     _, m = serial_run
     out = tmp_path / "killed"
     code = _KILLABLE.format(templates=TEMPLATES, ks=KS)
@@ -176,7 +184,16 @@ def test_cli_apply_batch_from_a_table(heads, serial_run, tmp_path: Path, capsys)
     rows = "".join(f"{s},{l}\n" for s, l in heads)
     table.write_text("path,landmarks\n" + rows, encoding="utf-8")
     out = tmp_path / "out"
-    argv = ["apply-batch", str(table), "-o", str(out), "--intensity", *map(str, KS), "--serial", "-q"]
+    argv = [
+        "apply-batch",
+        str(table),
+        "-o",
+        str(out),
+        "--intensity",
+        *map(str, KS),
+        "--serial",
+        "-q",
+    ]
     argv += [a for t in TEMPLATES for a in ("--template", t)]
     assert main(argv) == 0
     assert "wrote 16 scans" in capsys.readouterr().out

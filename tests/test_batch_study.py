@@ -27,12 +27,24 @@ def _append_rows(
         old = list(csv.DictReader(f))
     if absolute:  # the old rows' paths made absolute, so the new table can live anywhere
         for r in old:
-            r.update(path=str(table.parent / r["path"]), landmarks=str(table.parent / r["landmarks"]))
+            r.update(
+                path=str(table.parent / r["path"]), landmarks=str(table.parent / r["landmarks"])
+            )
     with open(dest, "w", newline="", encoding="utf-8") as f:
         w = csv.DictWriter(f, fieldnames=list(old[0]), lineterminator="\n")
         w.writeheader()
         w.writerows(old + rows)
     return dest
+
+
+def _row(subject: str, trial: str, path: Path, landmarks: Path | str = "") -> dict[str, str]:
+    return {
+        "subject": subject,
+        "trial": trial,
+        "expression": "neutral",
+        "path": str(path),
+        "landmarks": str(landmarks),
+    }
 
 
 def test_points_and_template_equal_the_in_memory_study(study_files) -> None:
@@ -75,10 +87,10 @@ def test_corrupt_missing_and_bad_landmarks_are_reported_and_skipped(
     truncated.write_bytes(good.read_bytes()[:5000])  # a real header, the samples cut off
     (tmp_path / "bad.json").write_text("{not json", encoding="utf-8")
     extra = [
-        {"subject": "9", "trial": "0", "expression": "neutral", "path": str(tmp_path / "corrupt.echo"), "landmarks": ""},
-        {"subject": "9", "trial": "1", "expression": "neutral", "path": str(truncated), "landmarks": ""},
-        {"subject": "9", "trial": "2", "expression": "neutral", "path": str(tmp_path / "nowhere.echo"), "landmarks": ""},
-        {"subject": "9", "trial": "3", "expression": "neutral", "path": str(good), "landmarks": str(tmp_path / "bad.json")},
+        _row("9", "0", tmp_path / "corrupt.echo"),
+        _row("9", "1", truncated),
+        _row("9", "2", tmp_path / "nowhere.echo"),
+        _row("9", "3", good, tmp_path / "bad.json"),
     ]
     t2 = _append_rows(table, extra, tmp_path / "study.csv")
     for r in extra:  # absolute paths in the new table, relative ones kept for the old rows
@@ -102,7 +114,7 @@ def test_a_faceless_scan_is_reported_and_skipped(study_files, tmp_path: Path) ->
     fx.write_scan(fx.Scan(np.full(g.shape, 90.0, np.float32), g), tmp_path / "sphere.echo")
     t2 = _append_rows(
         table,
-        [{"subject": "0", "trial": "7", "expression": "neutral", "path": str(tmp_path / "sphere.echo"), "landmarks": ""}],
+        [_row("0", "7", tmp_path / "sphere.echo")],
         tmp_path / "study.csv",
     )
     built = build_study(t2, base=table.parent, engine="serial", progress=False)
@@ -139,7 +151,9 @@ def test_dataframe_table_and_parquet_tables(study_files, tmp_path: Path) -> None
     back = pq.read_table(pts).to_pandas()
     assert len(back) == len(points) * len(SCHEME)
     np.testing.assert_array_equal(
-        back[(back.subject == "1") & (back.trial == "0") & (back.expression == "smile")][["x", "y", "z"]].to_numpy(),
+        back[(back.subject == "1") & (back.trial == "0") & (back.expression == "smile")][
+            ["x", "y", "z"]
+        ].to_numpy(),
         points[("1", "0", "smile")],
     )
     assert list(pq.read_table(qc).to_pandas()["status"]) == ["ok"] * len(points)
@@ -158,7 +172,10 @@ def _rigid_motion(p: np.ndarray, deg: float, t: np.ndarray) -> np.ndarray:
 def test_frame_residual_is_zero_for_rigid_copies_and_flags_a_moved_point() -> None:
     head = fx.templates.reference_head().xyz
     ridx = SCHEME.indices(RIGID_CODES)
-    pts = {("a", str(t), "neutral"): _rigid_motion(head, 7.0 * t, np.array([t, 2.0, -t])) for t in range(4)}
+    pts = {
+        ("a", str(t), "neutral"): _rigid_motion(head, 7.0 * t, np.array([t, 2.0, -t]))
+        for t in range(4)
+    }
     res = frame_residuals(pts)
     assert max(res.values()) < 1e-9
     moved = pts[("a", "2", "neutral")].copy()
@@ -174,19 +191,31 @@ def test_frame_residual_is_zero_for_rigid_copies_and_flags_a_moved_point() -> No
     assert frame_residuals({("b", "0", "neutral"): few})[("b", "0", "neutral")] is None
 
 
-def test_cli_study_build_writes_template_tables_and_report(study_files, tmp_path: Path, capsys) -> None:
+def test_cli_study_build_writes_template_tables_and_report(
+    study_files, tmp_path: Path, capsys
+) -> None:
     from faceexpr.cli import main
 
     table, points = study_files
     t2 = _append_rows(
         table,
-        [{"subject": "5", "trial": "0", "expression": "neutral", "path": str(tmp_path / "gone.echo"), "landmarks": ""}],
+        [_row("5", "0", tmp_path / "gone.echo")],
         tmp_path / "study.csv",
         absolute=True,
     )
     out = tmp_path / "smile.json"
     report = tmp_path / "report.html"
-    args = ["study", "build", str(t2), "--expression", "smile", "-o", str(out), "--report", str(report)]
+    args = [
+        "study",
+        "build",
+        str(t2),
+        "--expression",
+        "smile",
+        "-o",
+        str(out),
+        "--report",
+        str(report),
+    ]
     assert main([*args, "--qc", str(tmp_path / "qc.csv"), "--serial", "-q"]) == 0
     err = capsys.readouterr().err
     assert "skipped row" in err and "gone.echo" in err

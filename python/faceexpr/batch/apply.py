@@ -167,7 +167,9 @@ def synthesize_scan(task: dict[str, Any]) -> dict[str, Any]:
     from .study_files import _landmarks_of
 
     t0 = time.perf_counter()
-    res: dict[str, Any] = {"ok": False}
+    if _still_done(task):  # resuming: this scan was finished and nothing has changed since
+        return {"ok": True, "skipped": True, "seconds": time.perf_counter() - t0}
+    res: dict[str, Any] = {"ok": False, "skipped": False}
     path = Path(task["path"])
     try:
         if not path.is_file():
@@ -212,28 +214,36 @@ def _versions() -> dict[str, str]:
     return {"faceexpr": __version__, "numpy": np.__version__, "python": platform.python_version()}
 
 
-def _is_done(
-    manifest: dict[str, Any], scan: dict[str, Any], rels: list[str], out_dir: Path
-) -> bool:
-    """The scan's input is the one recorded and every output is on disk with its recorded sha256."""
+def _recorded(
+    manifest: dict[str, Any], scan: dict[str, Any], rels: list[str]
+) -> dict[str, Any] | None:
+    """What the manifest says of a finished scan, or None when it is not recorded as finished.
+
+    Only dictionary look-ups: hashing the files is left to the task (:func:`_still_done`), so it
+    is spread over the workers instead of done one file at a time here.
+    """
     rec = manifest["inputs"].get(scan["id"])
-    if rec is None or rec.get("path") != scan["path"] or not Path(scan["path"]).is_file():
+    if rec is None or rec.get("path") != scan["path"] or rec.get("landmarks") != scan["landmarks"]:
+        return None
+    outs = {rel: manifest["outputs"].get(rel) for rel in rels}
+    if any(v is None for v in outs.values()):
+        return None
+    return {"input": rec, "outputs": outs}
+
+
+def _still_done(task: dict[str, Any]) -> bool:
+    """The scan's input and landmarks are the recorded ones and every output file is on disk
+    with its recorded sha256."""
+    rec = task["recorded"]
+    if rec is None:
         return False
-    if rec.get("sha256") != sha256_file(scan["path"]):
-        return False
-    if scan["landmarks"] is not None and (
-        not Path(scan["landmarks"]).is_file()
-        or rec.get("landmarks_sha256") != sha256_file(scan["landmarks"])
-    ):
-        return False
-    for rel in rels:
-        entry = manifest["outputs"].get(rel)
-        if entry is None:
-            return False
-        for f, sha in entry["files"].items():
-            if not (out_dir / f).is_file() or sha256_file(out_dir / f) != sha:
-                return False
-    return True
+    out_dir = Path(task["out_dir"])
+    want = [(Path(task["path"]), rec["input"]["sha256"])]
+    if task["landmarks"] is not None:
+        want.append((Path(task["landmarks"]), rec["input"].get("landmarks_sha256")))
+    for entry in rec["outputs"].values():
+        want.extend((out_dir / f, sha) for f, sha in entry["files"].items())
+    return all(p.is_file() and sha256_file(p) == sha for p, sha in want)
 
 
 def apply_batch(
@@ -249,6 +259,7 @@ def apply_batch(
     passes: int = 4,
     rule: bool | str = "auto",
     resume: bool = True,
+    checkpoint_seconds: float = 2.0,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Put every template at every intensity on every neutral scan; resumable, with a manifest.
@@ -278,6 +289,10 @@ def apply_batch(
     resume : bool
         Skip the scans already done (input sha256 and every output's sha256 as in the
         manifest). False starts a new manifest (existing outputs are overwritten).
+    checkpoint_seconds : float
+        The manifest is rewritten after a finished scan when this long has passed since the
+        last write (0: after every scan); always at the end. A kill loses at most this much
+        work, made again on resume.
     progress : bool
         A tqdm progress bar on stderr.
 
@@ -324,10 +339,10 @@ def apply_batch(
     expected = {
         s["id"]: [output_name(s["id"], n, k, suffix) for n in tpls for k in ks] for s in rows
     }
-    todo = [s for s in rows if not _is_done(manifest, s, expected[s["id"]], out)]
     tasks = [
         {
             **s,
+            "recorded": _recorded(manifest, s, expected[s["id"]]),
             "detect": detect,
             "templates": tpl_files,
             "intensities": ks,
@@ -335,25 +350,43 @@ def apply_batch(
             "suffix": suffix,
             "out_dir": str(out),
         }
-        for s in todo
+        for s in rows
     ]
     save_manifest(manifest, out / MANIFEST_NAME)
+    checkpoint = _Checkpoint(out / MANIFEST_NAME, checkpoint_seconds)
     from tqdm import tqdm
 
     name = engine_name(engine)
-    with tqdm(
-        total=len(rows),
-        initial=len(rows) - len(todo),
-        desc="apply-batch",
-        unit="scan",
-        disable=not progress,
-    ) as bar:
+    with tqdm(total=len(rows), desc="apply-batch", unit="scan", disable=not progress) as bar:
         for i, res in run_tasks(synthesize_scan, tasks, engine=engine, workers=workers):
-            _record(manifest, todo[i], res)
-            save_manifest(manifest, out / MANIFEST_NAME)
-            _log(out / LOG_NAME, todo[i]["id"], res, name)
             bar.update(1)
+            if res.get("skipped"):
+                continue
+            _record(manifest, rows[i], expected[rows[i]["id"]], res)
+            checkpoint.maybe_save(manifest)
+            _log(out / LOG_NAME, rows[i]["id"], res, name)
+    checkpoint.save(manifest)
     return manifest
+
+
+class _Checkpoint:
+    """Rewrites the manifest at most every ``seconds`` (and at least 10 x the time one write
+    took, so a manifest of a million outputs does not eat the batch); 0 = after every scan.
+    Scans finished after the last write are made again on resume, to the same bytes."""
+
+    def __init__(self, path: Path, seconds: float) -> None:
+        self.path, self.seconds = path, seconds
+        self.last, self.cost = time.monotonic(), 0.0
+
+    def maybe_save(self, manifest: dict[str, Any]) -> None:
+        if time.monotonic() - self.last >= max(self.seconds, 10.0 * self.cost):
+            self.save(manifest)
+
+    def save(self, manifest: dict[str, Any]) -> None:
+        t0 = time.monotonic()
+        save_manifest(manifest, self.path)
+        self.last = time.monotonic()
+        self.cost = self.last - t0 if self.seconds > 0 else 0.0
 
 
 def _start_manifest(path: Path, params: dict[str, Any], resume: bool) -> dict[str, Any]:
@@ -370,10 +403,12 @@ def _start_manifest(path: Path, params: dict[str, Any], resume: bool) -> dict[st
     return old
 
 
-def _record(manifest: dict[str, Any], scan: dict[str, Any], res: dict[str, Any]) -> None:
+def _record(
+    manifest: dict[str, Any], scan: dict[str, Any], rels: list[str], res: dict[str, Any]
+) -> None:
     sid = scan["id"]
-    for rel in [r for r, e in manifest["outputs"].items() if e["scan"] == sid]:
-        del manifest["outputs"][rel]
+    for rel in rels:  # the scan's outputs (the parameters, hence the names, are those recorded)
+        manifest["outputs"].pop(rel, None)
     if not res["ok"]:
         manifest["inputs"].pop(sid, None)
         manifest["failed"][sid] = res["reason"]

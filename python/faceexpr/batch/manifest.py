@@ -1,7 +1,8 @@
 """The batch manifest: what went in, with which settings and versions, and the sha256 of every output.
 
-``manifest.json`` in the output folder, rewritten atomically after every finished scan, so a
-killed batch leaves a manifest of the work done. Its content depends only on the inputs, the
+``manifest.json`` in the output folder, rewritten atomically as scans finish (see
+``checkpoint_seconds`` of :func:`faceexpr.batch.apply_batch`), so a killed batch leaves a
+manifest of the work done. Its content depends only on the inputs, the
 parameters and the versions: no timestamps, no host names, no timings (those go to
 ``batch-log.jsonl`` beside it), keys sorted, outputs keyed by their path relative to the output
 folder. A batch run to the end, at once or resumed after a crash, on any engine, therefore
