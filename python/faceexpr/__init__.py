@@ -49,6 +49,7 @@ from . import (
 )
 from ._core import FormatError, __version__
 from ._deprecated import forwarder
+from .batch import apply_batch
 from .detect import detect_landmarks
 
 # --- files (exchange/: scans, meshes, glTF, media) ---
@@ -73,7 +74,6 @@ from .mesh_to_scan import scan_from_mesh
 from .render import render_orbit, render_sequence, side_by_side
 from .scan import CylGrid, Mesh, Scan
 from .study import Study
-from .batch import apply_batch
 from .synthesis import animate, apply_expression
 from .template import ExpressionTemplate, build_template
 
