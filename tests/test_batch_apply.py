@@ -149,6 +149,8 @@ def test_argument_errors(heads, tmp_path: Path) -> None:
         apply_batch(heads, ["smile"], [float("nan")], tmp_path, progress=False)
     with pytest.raises(ValueError, match="suffix"):
         apply_batch(heads, ["smile"], [1.0], tmp_path, suffix=".ply", progress=False)
+    with pytest.raises(ValueError, match="passes"):
+        apply_batch(heads, ["smile"], [1.0], tmp_path, passes=0, progress=False)
     with pytest.raises(TypeError, match="engine"):
         apply_batch(heads, ["smile"], [1.0], tmp_path, engine=3.5, progress=False)
 

@@ -138,6 +138,8 @@ def test_table_errors_name_the_problem(tmp_path: Path) -> None:
         read_table(tmp_path / "none.csv")
     with pytest.raises(TypeError, match="CSV path or a pandas DataFrame"):
         read_table(42)
+    with pytest.raises(ValueError, match="rule must be"):
+        build_study(p, rule="sometimes", progress=False)
 
 
 def test_dataframe_table_and_parquet_tables(study_files, tmp_path: Path) -> None:

@@ -32,6 +32,7 @@ import numpy as np
 from .._atomic import write_atomic
 from .engines import engine_name, run_tasks
 from .manifest import empty_manifest, load_manifest, save_manifest, sha256_file
+from .study_files import detect_options
 
 __all__ = ["apply_batch", "synthesize_scan", "MANIFEST_NAME"]
 
@@ -311,6 +312,7 @@ def apply_batch(
         Arguments of the wrong type.
     """
     rows = _scan_list(scans)
+    detect_options(passes, rule)
     tpls = _templates(templates)
     ks = _intensities(intensities)
     if method not in ("surface", "paper"):
@@ -327,7 +329,7 @@ def apply_batch(
             p, (json.dumps(tpl.to_json(), sort_keys=True, allow_nan=False) + "\n").encode()
         )
         tpl_files.append((name, str(p)))
-    detect = {"passes": passes, "rule": rule}
+    detect = detect_options(passes, rule)
     params = {
         "method": method,
         "suffix": suffix,

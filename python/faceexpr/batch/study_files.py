@@ -59,6 +59,15 @@ class StudyBuild:
         )
 
 
+def detect_options(passes: object, rule: object) -> dict[str, Any]:
+    """The detector's options, checked here: a bad option is one error, not a failure per scan."""
+    if isinstance(passes, bool) or not isinstance(passes, (int, np.integer)) or passes < 1:
+        raise ValueError(f"passes must be an int >= 1, got {passes!r}")
+    if rule not in (True, False, "auto"):
+        raise ValueError(f"rule must be 'auto', True or False, got {rule!r}")
+    return {"passes": int(passes), "rule": rule}
+
+
 def _failure(kind: str, err: BaseException | str) -> dict[str, Any]:
     return {"ok": False, "reason": f"{kind}: {err}"}
 
@@ -79,7 +88,7 @@ def _landmarks_of(scan: Any, row: dict[str, Any]) -> tuple[Landmarks, list[str]]
         try:
             lm = detect_landmarks(scan, threads=1, **row["detect"])
         except ValueError as e:  # no face: the score is in the message
-            return _failure("no face", e)
+            return _failure("no face" if "face" in str(e) else "landmarks", e)
     return lm, [str(w.message) for w in caught]
 
 
@@ -197,8 +206,8 @@ def build_study(
     ImportError
         Scans to detect and no LiteRT runtime (``pip install 'faceexpr[landmarks]'``).
     """
+    detect = detect_options(passes, rule)
     rows = read_table(table, base=base)
-    detect = {"passes": passes, "rule": rule}
     tasks = [_task(r, detect) for r in rows]
     results: list[dict[str, Any] | None] = [None] * len(rows)
     from tqdm import tqdm
