@@ -28,6 +28,7 @@ import argparse
 import csv
 import os
 import platform
+import shutil
 import sys
 import tempfile
 import time
@@ -140,14 +141,24 @@ def main() -> None:
     scores = np.array([q["face_score"] for q in ok])
     worker_s = np.array([q["seconds"] for q in ok])
 
-    neutral = [folder / f"s{s}_t{t}_neutral.echo" for s in range(args.subjects) for t in range(args.trials)]
+    neutral = [
+        folder / f"s{s}_t{t}_neutral.echo" for s in range(args.subjects) for t in range(args.trials)
+    ]
     scans = [str(p) for p in neutral[: args.apply]]
     out = Path(tempfile.mkdtemp(prefix="faceexpr-bench-apply-"))
-    m1, a1 = timed(lambda: apply_batch(scans, ["smile"], [0.5, 1.0], out / "w1", workers=1, progress=False))
-    m2, a2 = timed(lambda: apply_batch(scans, ["smile"], [0.5, 1.0], out / "w2", workers=2, progress=False))
+    m1, a1 = timed(
+        lambda: apply_batch(scans, ["smile"], [0.5, 1.0], out / "w1", workers=1, progress=False)
+    )
+    m2, a2 = timed(
+        lambda: apply_batch(scans, ["smile"], [0.5, 1.0], out / "w2", workers=2, progress=False)
+    )
     cluster, client = dask_cluster()
     try:
-        md, ad = timed(lambda: apply_batch(scans, ["smile"], [0.5, 1.0], out / "dask", engine=client, progress=False))
+        md, ad = timed(
+            lambda: apply_batch(
+                scans, ["smile"], [0.5, 1.0], out / "dask", engine=client, progress=False
+            )
+        )
     finally:
         client.close()
         cluster.close()
@@ -206,6 +217,9 @@ def main() -> None:
         "",
     ]
     emit("\n".join(lines), args.write)
+    shutil.rmtree(out, ignore_errors=True)
+    if not args.folder:  # a temp folder of ours: the scan files go with it
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 if __name__ == "__main__":
