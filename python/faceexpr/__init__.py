@@ -36,6 +36,7 @@ The ``faceexpr`` command (:mod:`faceexpr.cli`) runs these from a shell.
 # --- synthesis ---
 # --- render / export ---
 from . import (
+    batch,  # studies and batches at scale: tables of scan files, apply_batch, Dask
     datasets,
     exchange,
     export,
@@ -48,6 +49,7 @@ from . import (
 )
 from ._core import FormatError, __version__
 from ._deprecated import forwarder
+from .batch import apply_batch
 from .detect import detect_landmarks
 
 # --- files (exchange/: scans, meshes, glTF, media) ---
@@ -95,6 +97,8 @@ __all__ = [
     "read_mesh",
     "write_mesh",
     # datasets, landmarks, head frame, studies
+    "batch",
+    "apply_batch",
     "datasets",
     "SCHEME",
     "Landmarks",
