@@ -12,7 +12,7 @@
 //! Results: benchmarks/RESULTS_fuzz.md.
 
 use faceexpr::formats::echo::{self, parse_echo_with};
-use faceexpr::formats::exr::{encode_exr, read_exr_with};
+use faceexpr::formats::exr::{decode_exr_with, encode_exr};
 use faceexpr::formats::limits::Limits;
 use faceexpr::formats::sgi::{decode_sgi_with, encode_sgi};
 use faceexpr::{CylGrid, Scan};
@@ -63,6 +63,71 @@ fn seeds() -> Vec<(Target, Vec<u8>)> {
         Target::Exr,
         encode_exr(&Scan::new(g, r, Some(tex)).unwrap(), &[("k".into(), "v".into())]).unwrap(),
     ));
+    out
+}
+
+/// A `size x size` block from the middle of `scan` (its texture too), so that a seed made from
+/// a real head stays small enough for many executions per second.
+fn crop(scan: &Scan, size: usize) -> Option<Scan> {
+    let g = scan.grid;
+    let (w, h) = (size.min(g.n_theta), size.min(g.n_height));
+    let (x0, y0) = ((g.n_theta - w) / 2, (g.n_height - h) / 2);
+    let idx = |i: usize| (y0 + i / w) * g.n_theta + x0 + i % w;
+    let range = (0..w * h).map(|i| scan.range[idx(i)]).collect();
+    let texture = scan
+        .texture
+        .as_ref()
+        .map(|t| (0..3 * w * h).map(|k| t[3 * idx(k / 3) + k % 3]).collect());
+    let grid = CylGrid::new(w, h, g.dtheta, g.dy, g.theta0 + x0 as f64 * g.dtheta, g.y0).ok()?;
+    Scan::new(grid, range, texture).ok()
+}
+
+/// Seeds made from the real files: every Echo scan, cropped to 48 x 48, re-encoded as Echo
+/// (with its own header) and as EXR (with a texture from a real image when one was given);
+/// every real image (PPM/PNG/JPEG through the `image` crate) cropped and encoded as SGI with
+/// 1, 3 and 4 channels.
+fn derived_seeds(real: &[Vec<u8>]) -> Vec<(Target, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut rgb: Option<image::RgbImage> = None;
+    for b in real {
+        if let Ok(img) = image::load_from_memory(b) {
+            let img = img.to_rgb8();
+            let (w, h) = (img.width().min(48), img.height().min(48));
+            let (x0, y0) = ((img.width() - w) / 2, (img.height() - h) / 2);
+            let c = image::imageops::crop_imm(&img, x0, y0, w, h).to_image();
+            let px = c.as_raw();
+            let grey: Vec<u8> = px.chunks(3).map(|p| p[1]).collect();
+            let rgba: Vec<u8> = px.chunks(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
+            for (ch, data) in [(1, &grey), (3, px), (4, &rgba)] {
+                if let Ok(e) = encode_sgi(w as usize, h as usize, ch, data, "real") {
+                    out.push((Target::Sgi, e));
+                }
+            }
+            rgb = Some(c);
+        }
+    }
+    for b in real {
+        let Ok(f) = parse_echo_with(b, &Limits::default()) else {
+            continue;
+        };
+        let Ok(scan) = f.to_scan() else { continue };
+        let Some(mut small) = crop(&scan, 48) else { continue };
+        if let Ok((_, e)) = echo::encode_scan(&small, Some(&f.header)) {
+            out.push((Target::Echo, e));
+        }
+        if let Some(img) = &rgb {
+            let (w, h) = (small.grid.n_theta, small.grid.n_height);
+            if img.width() as usize >= w && img.height() as usize >= h {
+                let t = (0..w * h)
+                    .flat_map(|i| img.get_pixel((i % w) as u32, (i / w) as u32).0)
+                    .collect();
+                small.texture = Some(t);
+            }
+        }
+        if let Ok(e) = encode_exr(&small, &[("source".into(), "real".into())]) {
+            out.push((Target::Exr, e));
+        }
+    }
     out
 }
 
@@ -121,9 +186,21 @@ fn mutate(rng: &mut Rng, seed: &[u8], pool: &[(Target, Vec<u8>)]) -> Vec<u8> {
     b
 }
 
+/// The seed pool as a libFuzzer corpus: `DIR/sgi`, `DIR/echo`, `DIR/exr` (for `cargo fuzz run
+/// <target> DIR/<target>`; the corpus is built at run time, never kept in the repository).
+fn write_corpus(dir: &str, pool: &[(Target, Vec<u8>)]) {
+    for (i, (t, b)) in pool.iter().enumerate() {
+        let d = std::path::Path::new(dir).join(format!("{t:?}").to_lowercase());
+        std::fs::create_dir_all(&d).expect("corpus folder");
+        std::fs::write(d.join(format!("seed-{i:03}")), b).expect("corpus file");
+    }
+    println!("{} seeds written to {dir}/{{sgi,echo,exr}}", pool.len());
+}
+
 fn main() {
     let mut args = std::env::args().skip(1);
     let (mut seconds, mut seed, mut files, mut only) = (10u64, 1u64, Vec::new(), None);
+    let mut write_seeds: Option<String> = None;
     while let Some(a) = args.next() {
         match a.as_str() {
             "--seconds" => seconds = args.next().and_then(|s| s.parse().ok()).expect("--seconds N"),
@@ -136,19 +213,26 @@ fn main() {
                     _ => panic!("--only sgi|echo|exr"),
                 }
             }
+            "--write-seeds" => write_seeds = Some(args.next().expect("--write-seeds DIR")),
             f => files.push(f.to_string()),
         }
     }
     let mut pool = seeds();
-    for f in &files {
-        if let Ok(b) = std::fs::read(f) {
+    let real: Vec<Vec<u8>> = files.iter().filter_map(|f| std::fs::read(f).ok()).collect();
+    pool.extend(derived_seeds(&real));
+    for b in real {
+        // a real file over 64 KiB (fran_cut) is in the pool as its 48 x 48 crop, same header
+        if b.len() <= 1 << 16 && image::load_from_memory(&b).is_err() {
             pool.push((classify(&b), b));
         }
+    }
+    if let Some(dir) = write_seeds {
+        write_corpus(&dir, &pool);
+        return;
     }
     // panics are the findings: keep the default hook quiet, report them ourselves
     std::panic::set_hook(Box::new(|_| {}));
     let limits = Limits::new(1 << 20).unwrap();
-    let tmp = std::env::temp_dir().join(format!("faceexpr-fuzz-{}.exr", std::process::id()));
     let mut rng = Rng(seed.max(1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
     let (mut execs, mut oks, mut crashes, mut slowest) = ([0u64; 3], [0u64; 3], 0u64, (Duration::ZERO, Target::Sgi));
     let start = Instant::now();
@@ -169,10 +253,7 @@ fn main() {
         let res = catch_unwind(AssertUnwindSafe(|| match target {
             Target::Sgi => decode_sgi_with(&input, &limits).is_ok(),
             Target::Echo => parse_echo_with(&input, &limits).and_then(|f| f.to_scan()).is_ok(),
-            Target::Exr => {
-                std::fs::write(&tmp, &input).unwrap();
-                read_exr_with(&tmp, &limits).is_ok()
-            }
+            Target::Exr => decode_exr_with(&input, &limits).is_ok(),
         }));
         let dt = t0.elapsed();
         if dt > slowest.0 {
@@ -190,7 +271,6 @@ fn main() {
             }
         }
     }
-    let _ = std::fs::remove_file(&tmp);
     let total: u64 = execs.iter().sum();
     println!(
         "seconds {:.1} seed {seed} seeds {} execs {total} ({:.0}/s) sgi {} (ok {}) echo {} (ok {}) exr {} (ok {}) crashes {crashes} slowest {:.1} ms ({:?})",

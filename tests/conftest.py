@@ -59,3 +59,13 @@ def cube(size: float = 20.0) -> Mesh:
         ]
     )
     return Mesh(v, t)
+
+
+# Hypothesis: FACEEXPR_HYPOTHESIS=long gives every property test 10 000 examples (the long run
+# recorded in benchmarks/RESULTS_fuzz.md); otherwise each test keeps its own short count (CI).
+LONG_HYPOTHESIS = os.environ.get("FACEEXPR_HYPOTHESIS") == "long"
+
+
+def examples(n: int) -> int:
+    """Hypothesis ``max_examples`` for a property test: ``n``, or 10 000 in the long profile."""
+    return 10_000 if LONG_HYPOTHESIS else n

@@ -12,12 +12,15 @@ from pathlib import Path
 import faceexpr as fx
 import numpy as np
 import pytest
+from conftest import examples
 from faceexpr import _validate as check
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=examples(150), deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 TYPED = (ValueError, TypeError, OSError)  # FormatError is a ValueError
 FILE_ERRORS = (ValueError, OSError)  # what a reader may raise on file content
 
@@ -144,7 +147,7 @@ prefixes = st.sampled_from(
 )
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(300), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     prefixes,
     st.binary(max_size=700),
@@ -162,7 +165,7 @@ def test_readers_on_hostile_bytes_raise_only_typed_errors(prefix, tail, name):
         shutil.rmtree(p.parent)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(
     hnp.arrays(
         np.float32,

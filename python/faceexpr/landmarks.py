@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from ._jsonfile import read_json, write_json
+from ._jsonfile import field_mapping, field_numbers, read_json, write_json
 from .scan import CylGrid, Scan
 
 __all__ = ["Scheme", "SCHEME", "Landmarks", "lookup", "project", "RIGID_CODES"]
@@ -159,7 +159,7 @@ RIGID_CODES: tuple[str, ...] = tuple(
 
 
 def _check_finite(code: str, values: Any, width: int, what: str) -> np.ndarray:
-    v = np.asarray(values, dtype=np.float64)
+    v = np.asarray(field_numbers(f"points.{code}.{what}", values), dtype=np.float64)
     if v.shape != (width,):
         raise ValueError(f"landmark {code!r}: {what} must have {width} values, got shape {v.shape}")
     if not np.all(np.isfinite(v)):
@@ -328,6 +328,10 @@ class Landmarks:
             raise ValueError(
                 "not a faceexpr landmarks JSON (key 'format' must be 'faceexpr.landmarks')"
             )
+        if obj.get("version", 1) != 1:
+            raise ValueError(
+                f"landmarks JSON key 'version' is {obj.get('version')!r}; this faceexpr reads 1"
+            )
         if obj.get("scheme") != scheme.version:
             raise ValueError(
                 f"landmarks were placed with scheme {obj.get('scheme')!r}, this is {scheme.version!r}"
@@ -335,7 +339,8 @@ class Landmarks:
         points = obj.get("points")
         if not isinstance(points, Mapping):
             raise ValueError("landmarks JSON: key 'points' missing or not an object")
-        lm = cls(scheme=scheme, meta=dict(obj.get("meta") or {}))
+        meta = obj.get("meta")
+        lm = cls(scheme=scheme, meta=dict(field_mapping("meta", meta) if meta is not None else {}))
         for code, entry in points.items():
             i = scheme.index(code)
             if not isinstance(entry, Mapping) or not ({"image", "xyz"} & set(entry)):

@@ -55,7 +55,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._jsonfile import read_json, write_json
+from ._jsonfile import (
+    field_mapping,
+    field_numbers,
+    field_string,
+    field_strings,
+    read_json,
+    write_json,
+)
 from .frame import ANATOMICAL_AXES, HeadFrame, handedness
 from .landmarks import RIGID_CODES, SCHEME, Landmarks, Scheme
 from .statistics import Components, consistency, variance_components
@@ -579,7 +586,10 @@ class ExpressionTemplate:
         ]
         if missing:
             raise ValueError(f"template JSON is missing key(s) {missing}")
-        if obj["scheme"] != scheme.version or list(obj["codes"]) != list(scheme.codes):
+        expression = field_string("expression", obj["expression"])
+        if obj["scheme"] != scheme.version or field_strings("codes", obj["codes"]) != list(
+            scheme.codes
+        ):
             raise ValueError(
                 f"template {obj['expression']!r} was built with scheme {obj['scheme']!r}, this is {scheme.version!r}"
             )
@@ -588,7 +598,8 @@ class ExpressionTemplate:
         def arr(
             src: Mapping[str, Any], key: str, shape: tuple[int, ...], where: str = ""
         ) -> np.ndarray:
-            a = np.array([np.nan if v is None else v for v in src[key]], dtype=np.float64)
+            values = field_numbers(where + key, src[key], null=True)
+            a = np.array([np.nan if v is None else v for v in values], dtype=np.float64)
             try:
                 return a.reshape(shape)
             except ValueError:
@@ -599,15 +610,24 @@ class ExpressionTemplate:
         def opt(key: str, shape: tuple[int, ...]) -> np.ndarray | None:
             return arr(obj, key, shape) if key in obj else None
 
-        trials = {k: list(v) for k, v in dict(obj.get("trials", {})).items()}
-        subjects = list(obj.get("subjects", []))
+        trials = {
+            k: field_strings(f"trials.{k}", v)
+            for k, v in field_mapping("trials", obj.get("trials", {})).items()
+        }
+        subjects = field_strings("subjects", obj.get("subjects", []))
         subject_deltas = arr(obj, "subject_deltas", (-1, n, 3))
         sd_within = arr(obj, "sd_within", (n, 3))
         sd_between = arr(obj, "sd_between", (n, 3))
         sd_means = opt("sd_subject_means", (n, 3))
         counts = (
-            np.asarray(obj["counts"], dtype=np.int64).reshape(-1, n) if "counts" in obj else None
+            np.asarray(field_numbers("counts", obj["counts"], integer=True), dtype=np.int64)
+            if "counts" in obj
+            else None
         )
+        if counts is not None:
+            if counts.size % n or counts.size == 0:
+                raise ValueError(f"key 'counts' has {counts.size} values, not a multiple of {n}")
+            counts = counts.reshape(-1, n)
         if version == 1:
             # format 1 stored the SD of the subject means as sd_between
             sd_means = sd_between
@@ -620,13 +640,16 @@ class ExpressionTemplate:
             sd_between = _component_from_means(subject_deltas, sd_within, counts)
         mm = None
         if "mm" in obj:
-            m = obj["mm"]
+            m = field_mapping("mm", obj["mm"])
+            missing_mm = [k for k in _SHAPES if k not in m]
+            if missing_mm:
+                raise ValueError(f"template JSON key 'mm' is missing key(s) {missing_mm}")
             mm = Measures(
-                axes=tuple(m.get("axes", ANATOMICAL_AXES)),
+                axes=tuple(field_strings("mm.axes", m.get("axes", list(ANATOMICAL_AXES)))),
                 **{k: arr(m, k, shape, "mm.") for k, shape in _SHAPES.items()},
             )
         return cls(
-            expression=obj["expression"],
+            expression=expression,
             delta=arr(obj, "delta", (n, 3)),
             sd_within=sd_within,
             sd_between=sd_between,
@@ -635,18 +658,18 @@ class ExpressionTemplate:
             subject_deltas=subject_deltas,
             subjects=subjects,
             trials=trials,
-            frame=obj.get("frame", "paper"),
-            reference=obj.get("reference", "R"),
-            center=obj.get("center", "mean"),
+            frame=field_string("frame", obj.get("frame", "paper")),
+            reference=field_string("reference", obj.get("reference", "R")),
+            center=field_string("center", obj.get("center", "mean")),
             scheme_version=obj["scheme"],
-            source=obj.get("source", ""),
-            provenance=dict(obj.get("provenance", {})),
+            source=field_string("source", obj.get("source", "")),
+            provenance=dict(field_mapping("provenance", obj.get("provenance", {}))),
             sd_subject_means=sd_means,
             reliability_ci95=opt("reliability_ci95", (n, 3, 2)),
             counts=counts,
             consistency=opt("consistency", (n,)),
             mm=mm,
-            head_size_mm=obj.get("head_size_mm"),
+            head_size_mm=_head_size(obj.get("head_size_mm")),
         )
 
     @classmethod
@@ -660,6 +683,17 @@ class ExpressionTemplate:
         from .figure3 import plot_template
 
         return plot_template(self, **kw)
+
+
+def _head_size(value: Any) -> float | None:
+    """The optional ``head_size_mm`` of a template JSON: null or a positive finite number."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"key 'head_size_mm' must be a number or null, got {value!r}")
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"key 'head_size_mm' must be finite and > 0, got {value!r}")
+    return float(value)
 
 
 def _flat(a: np.ndarray) -> Any:

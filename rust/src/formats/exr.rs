@@ -14,15 +14,22 @@
 //! crate reads or decompresses any pixels: a ZIP or PIZ block can expand a thousandfold, so the
 //! file size bounds nothing.
 
-use super::limits::{Limits, MAX_EXR_CHANNELS};
+use super::limits::{probe_allocation, Limits, MAX_EXR_CHANNELS};
 use crate::error::{Error, Result};
 use crate::grid::CylGrid;
 use crate::scan::Scan;
 use exr::prelude::*;
+use std::io::{Read, Seek};
 use std::path::Path;
 
 const META_PREFIX: &str = "faceexpr.meta.";
 const RADIUS: &str = "radius";
+
+/// Images of at most this many samples (all channels) are decoded and encoded on the calling
+/// thread. The exr crate's parallel path builds a new rayon thread pool for every read and
+/// write (`ParallelBlockDecompressor::new`), which costs more than decoding a small scan (a
+/// 512 x 512 head with texture is 2^20 samples; the pool dominated the fuzzer's EXR runs).
+const PARALLEL_MIN_SAMPLES: usize = 1 << 20;
 
 fn exr_err(e: exr::error::Error) -> Error {
     Error::format(None, format!("OpenEXR: {e}"))
@@ -84,7 +91,13 @@ pub fn encode_exr(scan: &Scan, meta: &[(String, String)]) -> Result<Vec<u8>> {
     let layer = Layer::new(size, attrs, Encoding::SMALL_LOSSLESS, AnyChannels::sort(channels));
     let image = Image::from_layer(layer);
     let mut buf = std::io::Cursor::new(Vec::new());
-    image.write().to_buffered(&mut buf).map_err(exr_err)?;
+    let writer = image.write();
+    let writer = if g.len() * (1 + 3 * scan.texture.is_some() as usize) < PARALLEL_MIN_SAMPLES {
+        writer.non_parallel()
+    } else {
+        writer
+    };
+    writer.to_buffered(&mut buf).map_err(exr_err)?;
     Ok(buf.into_inner())
 }
 
@@ -132,26 +145,56 @@ fn check_headers(headers: &[exr::meta::header::Header], limits: &Limits) -> Resu
     Ok(())
 }
 
+/// [`read_exr_with`] on the bytes of a file (`what` is not a path: errors carry none).
+pub fn decode_exr_with(bytes: &[u8], limits: &Limits) -> Result<(Scan, Vec<(String, String)>)> {
+    decode_exr(|| Ok(std::io::Cursor::new(bytes)), limits)
+}
+
+/// What the exr crate allocates for the pixels (every channel of every layer, all within the
+/// budget by now), plus our float32 radius and RGB texture copies of the first layer: the peak
+/// of a read.
+fn decoded_bytes(headers: &[exr::meta::header::Header]) -> usize {
+    let pixels: usize = headers
+        .iter()
+        .map(|h| {
+            let per_pixel: usize = h.channels.list.iter().map(|c| c.sample_type.bytes_per_sample()).sum();
+            h.layer_size.area() * per_pixel
+        })
+        .sum();
+    pixels + headers[0].layer_size.area() * (4 + 3)
+}
+
 fn read_exr_inner(path: &Path, limits: &Limits) -> Result<(Scan, Vec<(String, String)>)> {
-    if !path.exists() {
-        // give an OSError (FileNotFoundError) rather than a format error
-        std::fs::File::open(path)?;
-    }
-    // header first: refuse a huge data window before allocating pixels
-    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(exr_err)?;
+    // a missing file is an OSError (FileNotFoundError), not a format error
+    std::fs::File::open(path)?;
+    decode_exr(|| Ok(std::io::BufReader::new(std::fs::File::open(path)?)), limits)
+}
+
+/// Decode from a source opened twice: once for the headers, which are checked against the
+/// budget before the exr crate reads or allocates any pixels, once for the image.
+fn decode_exr<R: Read + Seek>(open: impl Fn() -> Result<R>, limits: &Limits) -> Result<(Scan, Vec<(String, String)>)> {
+    let meta = exr::meta::MetaData::read_from_buffered(open()?, false).map_err(exr_err)?;
     check_headers(&meta.headers, limits)?;
     let header = &meta.headers[0];
     let (w, h) = (header.layer_size.0, header.layer_size.1);
+    let samples = w * h * header.channels.list.len();
+    probe_allocation("OpenEXR image", decoded_bytes(&meta.headers))?;
+    let source = open()?;
     // the exr crate should not panic on hostile files; if it ever does, report a format error
-    let image = std::panic::catch_unwind(|| {
-        read()
+    let image = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let reader = read()
             .no_deep_data()
             .largest_resolution_level()
             .all_channels()
             .first_valid_layer()
-            .all_attributes()
-            .from_file(path)
-    })
+            .all_attributes();
+        let reader = if samples < PARALLEL_MIN_SAMPLES {
+            reader.non_parallel()
+        } else {
+            reader
+        };
+        reader.from_buffered(source)
+    }))
     .map_err(|_| Error::format(None, "OpenEXR decoder failed on this file (internal panic caught)"))?
     .map_err(exr_err)?;
     let layer = &image.layer_data;

@@ -86,6 +86,21 @@ pub fn zeroed<T: Clone + Default>(what: &str, n: usize) -> Result<Vec<T>> {
     Ok(v)
 }
 
+/// Check that `bytes` of address space can be had right now, for a decoder that allocates
+/// infallibly (the exr crate's `vec!`s): reserve them (without touching the pages) and give
+/// them back. An out-of-memory I/O error (`MemoryError`) when they cannot, instead of the
+/// allocator aborting the process inside the decoder a moment later. Under `RLIMIT_AS` or with
+/// overcommit off this is what decides; with overcommit on, nothing fails here or there.
+pub fn probe_allocation(what: &str, bytes: usize) -> Result<()> {
+    let mut v: Vec<u8> = Vec::new();
+    v.try_reserve_exact(bytes).map_err(|_| {
+        Error::from(std::io::Error::new(
+            std::io::ErrorKind::OutOfMemory,
+            format!("{what}: {bytes} bytes cannot be allocated"),
+        ))
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -115,5 +130,12 @@ mod tests {
             other => panic!("{:?}", other.map(|v| v.len())),
         }
         assert_eq!(zeroed::<u8>("t", 3).unwrap(), vec![0, 0, 0]);
+        assert!(probe_allocation("t", 1 << 20).is_ok());
+        match probe_allocation("huge", usize::MAX / 2) {
+            Err(Error::Io { source, .. }) => {
+                assert_eq!(source.kind(), std::io::ErrorKind::OutOfMemory)
+            }
+            other => panic!("{other:?}"),
+        }
     }
 }
