@@ -187,3 +187,170 @@ def test_scan_checks_assignment_like_construction():
     assert dataclasses.replace(s, meta={"a": 1}).meta == {"a": 1}
     assert s.copy().range.dtype == np.float32
     assert os.environ is not None
+
+
+# Every other writer, killed before and after each file-system call of its atomic write. WRITERS
+# is run by the test (the old and new reference files) and by the child (the killed write).
+WRITERS = textwrap.dedent(
+    """
+    import numpy as np
+    import faceexpr as fx
+    from faceexpr.templates import load, names, reference_head
+
+    def write(case, version, folder):
+        g = fx.CylGrid.full_circle(32, 24, 1.0)
+        r = np.full(g.shape, 80.0 + 5.0 * version, np.float32)
+        tex = np.full(g.shape + (3,), 100 + 50 * version, np.uint8)
+        scan = fx.Scan(r, g, tex)
+        if case in ("s.exr", "s.png", "s.echo"):
+            return fx.write_scan(scan, folder / case)
+        if case in ("t.png", "t.sgi", "t.ppm"):
+            return fx.write_texture(tex, folder / case)
+        if case in ("m.ply", "m.obj"):
+            return fx.write_mesh(scan.to_mesh(), folder / case)
+        if case == "m.glb":
+            return fx.exchange.write_glb(folder / case, scan.to_mesh())
+        if case == "a.gif":
+            return fx.exchange.write_gif([tex, 255 - tex], folder / case)
+        if case == "lm.json":
+            lm = reference_head()
+            lm.xyz[0, 0] += version
+            return lm.save(folder / case)
+        if case == "tpl.json":
+            t = load(names()[0])
+            t.delta[0, 0] += version
+            return t.save(folder / case)
+        raise KeyError(case)
+    """
+)
+CHILD_ANY = WRITERS + textwrap.dedent(
+    """
+    import os, signal, sys
+    from pathlib import Path
+    from faceexpr import _atomic
+
+    case, folder, k = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
+    calls = [0]
+    real = {n: getattr(os, n) for n in ("replace", "link", "unlink", "fsync")}
+
+    def wrap(name):
+        def f(*a, **kw):
+            calls[0] += 1
+            if calls[0] == k // 2 + 1 and k % 2 == 0:
+                os.kill(os.getpid(), signal.SIGKILL)
+            out = real[name](*a, **kw)
+            if calls[0] == k // 2 + 1 and k % 2 == 1:
+                os.kill(os.getpid(), signal.SIGKILL)
+            return out
+        return f
+
+    class Os:
+        def __getattr__(self, n):
+            return wrap(n) if n in real else getattr(os, n)
+
+    _atomic.os = Os()
+    write(case, 1, folder)
+    print("calls", calls[0])
+    """
+)
+CASES = ["s.exr", "s.png", "t.png", "t.sgi", "t.ppm", "m.ply", "m.obj"]
+CASES += ["m.glb", "a.gif", "lm.json", "tpl.json"]
+
+
+def _files(folder: Path) -> dict[str, str]:
+    """Digest of every non-temporary file in ``folder``."""
+    return {p.name: _digest(p) for p in folder.iterdir() if not p.name.startswith(".")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", CASES)
+def test_every_writer_killed_at_any_step_leaves_old_or_new_files(tmp_path, case):
+    namespace: dict = {}
+    exec(WRITERS, namespace)
+    refs = {}
+    for version in (0, 1):
+        d = tmp_path / f"ref{version}"
+        d.mkdir()
+        namespace["write"](case, version, d)
+        refs[version] = _files(d)
+    assert refs[0] != refs[1], "the two versions must differ to tell them apart"
+    script = tmp_path / "child.py"
+    script.write_text(CHILD_ANY)
+    k, killed = 0, 0
+    while True:
+        work = tmp_path / f"k{k}"
+        work.mkdir()
+        namespace["write"](case, 0, work)
+        res = subprocess.run(
+            [sys.executable, str(script), case, str(work), str(k)], capture_output=True, text=True
+        )
+        got = _files(work)
+        assert got.keys() == refs[0].keys(), f"k={k}: files {sorted(got)}"
+        for name, digest in got.items():
+            assert digest in (refs[0][name], refs[1][name]), f"k={k}: {name} is neither old nor new"
+        if res.returncode != -9:  # ran to the end: every call has been tried
+            assert res.returncode == 0, res.stderr[-2000:]
+            assert got == refs[1]
+            break
+        killed += 1
+        k += 1
+    assert killed >= 2  # at least killed before and after the final replace
+
+
+def _state(*objs) -> str:
+    """A digest of every array (and plain value) held by the objects: inputs before and after."""
+    h = hashlib.sha256()
+
+    def feed(v):
+        if isinstance(v, np.ndarray):
+            h.update(str((v.dtype, v.shape)).encode() + np.ascontiguousarray(v).tobytes())
+        elif isinstance(v, dict):
+            for k in sorted(v, key=str):
+                h.update(str(k).encode())
+                feed(v[k])
+        elif isinstance(v, (list, tuple)):
+            for x in v:
+                feed(x)
+        elif hasattr(v, "__dict__") or hasattr(v, "__dataclass_fields__"):
+            fields = getattr(v, "__dataclass_fields__", None) or vars(v)
+            for k in sorted(fields):
+                h.update(k.encode())
+                feed(getattr(v, k))
+        else:
+            h.update(repr(v).encode())
+
+    for o in objs:
+        feed(o)
+    return h.hexdigest()
+
+
+@pytest.mark.slow
+def test_synthesis_landmarks_and_geometry_calls_do_not_modify_their_inputs(tmp_path):
+    from faceexpr import templates
+
+    scan, lm = fx.datasets.synthetic_head(seed=0)
+    tpl = templates.load(templates.names()[0])
+    mesh = scan.to_mesh()
+    before = _state(scan, lm, tpl, mesh)
+    calls = {
+        "apply_expression paper": lambda: fx.apply_expression(scan, lm, tpl, 0.5, method="paper"),
+        "animate (surface method)": lambda: list(fx.animate(scan, lm, tpl, frames=2)),
+        "lookup": lambda: fx.lookup(scan, lm),
+        "Landmarks.project": lambda: lm.project(scan.grid),
+        "Landmarks.to_json": lambda: fx.Landmarks.from_json(lm.to_json()),
+        "Landmarks.save": lambda: lm.save(tmp_path / "lm.json"),
+        "ExpressionTemplate.save": lambda: tpl.save(tmp_path / "t.json"),
+        "HeadFrame.from_landmarks_array": lambda: fx.HeadFrame.from_landmarks_array(lm.points()),
+        "scan_from_mesh": lambda: fx.scan_from_mesh(mesh, scan.grid),
+        "render_mesh": lambda: fx.render.render_mesh(mesh, size=(48, 48)),
+        "write_glb": lambda: fx.exchange.write_glb(tmp_path / "m.glb", mesh),
+        "write_mesh obj": lambda: fx.write_mesh(mesh, tmp_path / "m.obj"),
+    }
+    changed = []
+    for name, call in calls.items():
+        call()
+        now = _state(scan, lm, tpl, mesh)
+        if now != before:
+            changed.append(name)
+            before = now
+    assert not changed, f"these calls modified their inputs: {changed}"

@@ -98,7 +98,36 @@ pub fn encode_exr(scan: &Scan, meta: &[(String, String)]) -> Result<Vec<u8>> {
         writer
     };
     writer.to_buffered(&mut buf).map_err(exr_err)?;
-    Ok(buf.into_inner())
+    let mut bytes = buf.into_inner();
+    sort_header_attributes(&mut bytes)?;
+    Ok(bytes)
+}
+
+/// Put the header attributes of a single-part file in name order, in place. The exr crate keeps
+/// the custom attributes in a `HashMap` and writes them in its (randomly seeded) iteration
+/// order, so the same scan gave different bytes on every write. Reordering keeps the header's
+/// length, so the offset table that follows stays valid.
+fn sort_header_attributes(bytes: &mut [u8]) -> Result<()> {
+    let bad = || Error::format(None, "OpenEXR writer produced an unexpected header");
+    let field_end = |b: &[u8], from: usize| -> Result<usize> {
+        b[from..].iter().position(|&c| c == 0).map(|n| from + n).ok_or_else(bad)
+    };
+    let mut attrs: Vec<&[u8]> = Vec::new();
+    let mut at = 8; // magic number and version
+    while *bytes.get(at).ok_or_else(bad)? != 0 {
+        let name_end = field_end(bytes, at)?;
+        let type_end = field_end(bytes, name_end + 1)?;
+        let size_at = type_end + 1;
+        let size = bytes.get(size_at..size_at + 4).ok_or_else(bad)?;
+        let size = u32::from_le_bytes(size.try_into().map_err(|_| bad())?) as usize;
+        let end = size_at + 4 + size;
+        attrs.push(bytes.get(at..end).ok_or_else(bad)?);
+        at = end;
+    }
+    attrs.sort_by_key(|a| a.split(|&c| c == 0).next().map(<[u8]>::to_vec));
+    let sorted: Vec<u8> = attrs.concat();
+    bytes[8..at].copy_from_slice(&sorted);
+    Ok(())
 }
 
 /// Read a faceexpr EXR scan within the default [`Limits`]: the scan and its `faceexpr.meta.*`
@@ -256,6 +285,25 @@ fn decode_exr<R: Read + Seek>(open: impl Fn() -> Result<R>, limits: &Limits) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_same_scan_encodes_to_the_same_bytes() {
+        let grid = CylGrid::new(5, 4, 0.01, 0.8, -0.5, 3.25).unwrap();
+        let scan = Scan::new(grid, vec![90.0; 20], Some(vec![7; 60])).unwrap();
+        let meta = vec![("a".to_string(), "1".to_string()), ("b".to_string(), "2".to_string())];
+        let first = encode_exr(&scan, &meta).unwrap();
+        // the attribute HashMap of every encode is seeded anew: 8 encodes would differ in order
+        for _ in 0..8 {
+            assert_eq!(encode_exr(&scan, &meta).unwrap(), first);
+        }
+        let dir = std::env::temp_dir().join(format!("faceexpr-exr-det-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("t.exr");
+        std::fs::write(&p, &first).unwrap();
+        let (back, m) = read_exr(&p).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!((back.grid, m), (grid, meta));
+    }
 
     #[test]
     fn round_trip_is_bit_exact() {
