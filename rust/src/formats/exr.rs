@@ -14,15 +14,22 @@
 //! crate reads or decompresses any pixels: a ZIP or PIZ block can expand a thousandfold, so the
 //! file size bounds nothing.
 
-use super::limits::{Limits, MAX_EXR_CHANNELS};
+use super::limits::{probe_allocation, Limits, MAX_EXR_CHANNELS};
 use crate::error::{Error, Result};
 use crate::grid::CylGrid;
 use crate::scan::Scan;
 use exr::prelude::*;
+use std::io::{Read, Seek};
 use std::path::Path;
 
 const META_PREFIX: &str = "faceexpr.meta.";
 const RADIUS: &str = "radius";
+
+/// Images of at most this many samples (all channels) are decoded and encoded on the calling
+/// thread. The exr crate's parallel path builds a new rayon thread pool for every read and
+/// write (`ParallelBlockDecompressor::new`), which costs more than decoding a small scan (a
+/// 512 x 512 head with texture is 2^20 samples; the pool dominated the fuzzer's EXR runs).
+const PARALLEL_MIN_SAMPLES: usize = 1 << 20;
 
 fn exr_err(e: exr::error::Error) -> Error {
     Error::format(None, format!("OpenEXR: {e}"))
@@ -84,8 +91,43 @@ pub fn encode_exr(scan: &Scan, meta: &[(String, String)]) -> Result<Vec<u8>> {
     let layer = Layer::new(size, attrs, Encoding::SMALL_LOSSLESS, AnyChannels::sort(channels));
     let image = Image::from_layer(layer);
     let mut buf = std::io::Cursor::new(Vec::new());
-    image.write().to_buffered(&mut buf).map_err(exr_err)?;
-    Ok(buf.into_inner())
+    let writer = image.write();
+    let writer = if g.len() * (1 + 3 * scan.texture.is_some() as usize) < PARALLEL_MIN_SAMPLES {
+        writer.non_parallel()
+    } else {
+        writer
+    };
+    writer.to_buffered(&mut buf).map_err(exr_err)?;
+    let mut bytes = buf.into_inner();
+    sort_header_attributes(&mut bytes)?;
+    Ok(bytes)
+}
+
+/// Put the header attributes of a single-part file in name order, in place. The exr crate keeps
+/// the custom attributes in a `HashMap` and writes them in its (randomly seeded) iteration
+/// order, so the same scan gave different bytes on every write. Reordering keeps the header's
+/// length, so the offset table that follows stays valid.
+fn sort_header_attributes(bytes: &mut [u8]) -> Result<()> {
+    let bad = || Error::format(None, "OpenEXR writer produced an unexpected header");
+    let field_end = |b: &[u8], from: usize| -> Result<usize> {
+        b[from..].iter().position(|&c| c == 0).map(|n| from + n).ok_or_else(bad)
+    };
+    let mut attrs: Vec<&[u8]> = Vec::new();
+    let mut at = 8; // magic number and version
+    while *bytes.get(at).ok_or_else(bad)? != 0 {
+        let name_end = field_end(bytes, at)?;
+        let type_end = field_end(bytes, name_end + 1)?;
+        let size_at = type_end + 1;
+        let size = bytes.get(size_at..size_at + 4).ok_or_else(bad)?;
+        let size = u32::from_le_bytes(size.try_into().map_err(|_| bad())?) as usize;
+        let end = size_at + 4 + size;
+        attrs.push(bytes.get(at..end).ok_or_else(bad)?);
+        at = end;
+    }
+    attrs.sort_by_key(|a| a.split(|&c| c == 0).next().map(<[u8]>::to_vec));
+    let sorted: Vec<u8> = attrs.concat();
+    bytes[8..at].copy_from_slice(&sorted);
+    Ok(())
 }
 
 /// Read a faceexpr EXR scan within the default [`Limits`]: the scan and its `faceexpr.meta.*`
@@ -132,26 +174,56 @@ fn check_headers(headers: &[exr::meta::header::Header], limits: &Limits) -> Resu
     Ok(())
 }
 
+/// [`read_exr_with`] on the bytes of a file (`what` is not a path: errors carry none).
+pub fn decode_exr_with(bytes: &[u8], limits: &Limits) -> Result<(Scan, Vec<(String, String)>)> {
+    decode_exr(|| Ok(std::io::Cursor::new(bytes)), limits)
+}
+
+/// What the exr crate allocates for the pixels (every channel of every layer, all within the
+/// budget by now), plus our float32 radius and RGB texture copies of the first layer: the peak
+/// of a read.
+fn decoded_bytes(headers: &[exr::meta::header::Header]) -> usize {
+    let pixels: usize = headers
+        .iter()
+        .map(|h| {
+            let per_pixel: usize = h.channels.list.iter().map(|c| c.sample_type.bytes_per_sample()).sum();
+            h.layer_size.area() * per_pixel
+        })
+        .sum();
+    pixels + headers[0].layer_size.area() * (4 + 3)
+}
+
 fn read_exr_inner(path: &Path, limits: &Limits) -> Result<(Scan, Vec<(String, String)>)> {
-    if !path.exists() {
-        // give an OSError (FileNotFoundError) rather than a format error
-        std::fs::File::open(path)?;
-    }
-    // header first: refuse a huge data window before allocating pixels
-    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(exr_err)?;
+    // a missing file is an OSError (FileNotFoundError), not a format error
+    std::fs::File::open(path)?;
+    decode_exr(|| Ok(std::io::BufReader::new(std::fs::File::open(path)?)), limits)
+}
+
+/// Decode from a source opened twice: once for the headers, which are checked against the
+/// budget before the exr crate reads or allocates any pixels, once for the image.
+fn decode_exr<R: Read + Seek>(open: impl Fn() -> Result<R>, limits: &Limits) -> Result<(Scan, Vec<(String, String)>)> {
+    let meta = exr::meta::MetaData::read_from_buffered(open()?, false).map_err(exr_err)?;
     check_headers(&meta.headers, limits)?;
     let header = &meta.headers[0];
     let (w, h) = (header.layer_size.0, header.layer_size.1);
+    let samples = w * h * header.channels.list.len();
+    probe_allocation("OpenEXR image", decoded_bytes(&meta.headers))?;
+    let source = open()?;
     // the exr crate should not panic on hostile files; if it ever does, report a format error
-    let image = std::panic::catch_unwind(|| {
-        read()
+    let image = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let reader = read()
             .no_deep_data()
             .largest_resolution_level()
             .all_channels()
             .first_valid_layer()
-            .all_attributes()
-            .from_file(path)
-    })
+            .all_attributes();
+        let reader = if samples < PARALLEL_MIN_SAMPLES {
+            reader.non_parallel()
+        } else {
+            reader
+        };
+        reader.from_buffered(source)
+    }))
     .map_err(|_| Error::format(None, "OpenEXR decoder failed on this file (internal panic caught)"))?
     .map_err(exr_err)?;
     let layer = &image.layer_data;
@@ -213,6 +285,25 @@ fn read_exr_inner(path: &Path, limits: &Limits) -> Result<(Scan, Vec<(String, St
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_same_scan_encodes_to_the_same_bytes() {
+        let grid = CylGrid::new(5, 4, 0.01, 0.8, -0.5, 3.25).unwrap();
+        let scan = Scan::new(grid, vec![90.0; 20], Some(vec![7; 60])).unwrap();
+        let meta = vec![("a".to_string(), "1".to_string()), ("b".to_string(), "2".to_string())];
+        let first = encode_exr(&scan, &meta).unwrap();
+        // the attribute HashMap of every encode is seeded anew: 8 encodes would differ in order
+        for _ in 0..8 {
+            assert_eq!(encode_exr(&scan, &meta).unwrap(), first);
+        }
+        let dir = std::env::temp_dir().join(format!("faceexpr-exr-det-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("t.exr");
+        std::fs::write(&p, &first).unwrap();
+        let (back, m) = read_exr(&p).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!((back.grid, m), (grid, meta));
+    }
 
     #[test]
     fn round_trip_is_bit_exact() {
