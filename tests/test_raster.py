@@ -310,16 +310,16 @@ def test_bad_input():
     # the native entry point is strict on its own
     tris = m.triangles.astype(np.uint32)
     with pytest.raises(TypeError):
-        _core.scan_from_mesh(m.vertices.astype(np.float64), tris, g.as_tuple(), (0.0, 0.0))
+        _core.scan_from_mesh(m.vertices.astype(np.float64), tris, g.as_tuple(), axis=(0.0, 0.0))
     with pytest.raises(ValueError, match="triangles"):
-        _core.scan_from_mesh(m.vertices, tris + 1000, g.as_tuple(), (0.0, 0.0))
+        _core.scan_from_mesh(m.vertices, tris + 1000, g.as_tuple(), axis=(0.0, 0.0))
     with pytest.raises(ValueError, match="triangles"):
-        _core.scan_from_mesh(m.vertices, np.zeros((0, 3), np.uint32), g.as_tuple(), (0.0, 0.0))
+        _core.scan_from_mesh(m.vertices, np.zeros((0, 3), np.uint32), g.as_tuple(), axis=(0.0, 0.0))
     with pytest.raises(ValueError, match="uv"):
         _core.scan_from_mesh(
-            m.vertices, tris, g.as_tuple(), (0.0, 0.0), texture=np.zeros((4, 4, 3), np.uint8)
+            m.vertices, tris, g.as_tuple(), axis=(0.0, 0.0), texture=np.zeros((4, 4, 3), np.uint8)
         )
     with pytest.raises(ValueError, match="colors"):
         _core.scan_from_mesh(
-            m.vertices, tris, g.as_tuple(), (0.0, 0.0), colors=np.zeros((5, 3), np.uint8)
+            m.vertices, tris, g.as_tuple(), axis=(0.0, 0.0), colors=np.zeros((5, 3), np.uint8)
         )

@@ -26,6 +26,31 @@ from faceexpr.synthesis import paper as PAPER
 from faceexpr.synthesis import targets as TG
 
 
+def _wendland(r):
+    """Float64 Wendland C2, written out (independent of the native ``rbf::wendland_c2``)."""
+    t = np.clip(1.0 - r, 0.0, None)
+    return t**4 * (4.0 * r + 1.0)
+
+
+def _bilinear(img, cols, rows, periodic):
+    """Float64 bilinear sample of an (H, W, ...) array at fractional (col, row): columns wrap
+    (periodic) or clamp, rows clamp; independent of the native ``scan::bilinear_taps``."""
+    H, W = img.shape[:2]
+    rows = np.clip(rows, 0.0, H - 1.0)
+    c0 = np.floor(cols).astype(np.int64)
+    r0 = np.minimum(np.floor(rows).astype(np.int64), H - 2 if H > 1 else 0)
+    fc, fr = cols - c0, rows - r0
+    if periodic:
+        c0, c1 = np.mod(c0, W), np.mod(c0 + 1, W)
+    else:
+        c0, c1 = np.clip(c0, 0, W - 1), np.clip(c0 + 1, 0, W - 1)
+    r1 = np.minimum(r0 + 1, H - 1)
+    if img.ndim == 3:
+        fc, fr = fc[..., None], fr[..., None]
+    v = [img[r, c].astype(np.float64) for r, c in ((r0, c0), (r0, c1), (r1, c0), (r1, c1))]
+    return (1 - fr) * ((1 - fc) * v[0] + fc * v[1]) + fr * ((1 - fc) * v[2] + fc * v[3])
+
+
 def _rbf_dense(grid, P, coef, radius, scale, weight):
     """(H, W, k) float64: sum_k phi(|X - c_k|) coef_k times the column weight, every pixel."""
     H, W = grid.shape
@@ -38,7 +63,7 @@ def _rbf_dense(grid, P, coef, radius, scale, weight):
             period = W * sx
             dx = dx - np.round(dx / period) * period
         d = np.hypot(dx[None, :], (rows * sy - cy)[:, None]) / radius
-        out += np.where(d < 1, PAPER._wendland(d), 0.0)[..., None] * c
+        out += np.where(d < 1, _wendland(d), 0.0)[..., None] * c
     return out * weight[None, :, None]
 
 
@@ -71,21 +96,22 @@ def _reference(
     dr = fdr[..., 0].astype(np.float64) * w[None, :]
     moving = (np.abs(k) > 0) & np.isfinite(geo.r_src)
     T, Sx, r_t = geo.dst[moving], geo.src[moving], geo.r_dst[moving]
-    corr = PAPER._Correction(grid, T, scale, radius, w)
-    P = corr.P
+    P = T * np.asarray(scale)
+    tw = _bilinear(w[None, :], T[:, 0], np.zeros(len(T)), periodic)
+    phi = _wendland(np.linalg.norm(P[:, None] - P[None], axis=-1) / radius) * tw[:, None]
 
     def solve(e):
-        return np.linalg.lstsq(corr.phi, e, rcond=PAPER.RCOND)[0]
+        return np.linalg.lstsq(phi, e, rcond=PAPER.RCOND)[0]
 
-    f0 = T + PAPER._bilinear(disp, T[:, 0], T[:, 1], periodic)
-    dr0 = PAPER._bilinear(dr, T[:, 0], T[:, 1], periodic)
+    f0 = T + _bilinear(disp, T[:, 0], T[:, 1], periodic)
+    dr0 = _bilinear(dr, T[:, 0], T[:, 1], periodic)
     coef = np.zeros((len(T), 3))
     for _ in range(3):
-        at = corr.phi @ coef
+        at = phi @ coef
         f_at = f0 + at[:, :2]
         e_xy = Sx - f_at
         e_xy[:, 0] = PAPER._unwrap_near(e_xy[:, 0], 0.0, W)
-        e_r = r_t - (PAPER._bilinear(scan.range, f_at[:, 0], f_at[:, 1], periodic) + dr0 + at[:, 2])
+        e_r = r_t - (_bilinear(scan.range, f_at[:, 0], f_at[:, 1], periodic) + dr0 + at[:, 2])
         coef += solve(np.concatenate([e_xy, np.nan_to_num(e_r)[:, None]], axis=-1))
     c = _rbf_dense(grid, P, coef, radius, scale, w)
     disp += c[..., :2]
@@ -94,7 +120,7 @@ def _reference(
     fsrc = (disp + np.stack([xx, yy], -1)).astype(np.float32)
     rng = np.where(moved, morph.warp(scan.range, fsrc, wrap_x=periodic) + dr, scan.range)
     tex = np.where(moved[..., None], morph.warp(scan.texture, fsrc, wrap_x=periodic), scan.texture)
-    e = r_t - PAPER._bilinear(rng, T[:, 0], T[:, 1], periodic)
+    e = r_t - _bilinear(rng, T[:, 0], T[:, 1], periodic)
     e = np.where(np.abs(e) <= PAPER.TOUCH_UP_MAX_MM, e, 0.0)
     rng = rng + _rbf_dense(grid, P, solve(np.nan_to_num(e)[:, None]), radius, scale, w)[..., 0]
     return rng, tex
@@ -192,47 +218,54 @@ def test_native_functions_reject_bad_shapes(head):
     f = np.zeros((H, 10, 2), np.float32)
     r = np.zeros((H, 10), np.float32)
     w = np.ones(10)
+    kw = dict(wrap_x=True, centres=None, coef=None, radius=1.0, sx=1.0, sy=1.0)
     with pytest.raises(ValueError, match="weight"):
-        _core.synth_compose(
-            scan.range, scan.texture, 5, f, r, w[:9], True, None, None, 1.0, 1.0, 1.0
-        )
+        _core.synth_compose(scan.range, scan.texture, f, r, w[:9], col0=5, **kw)
     with pytest.raises(ValueError, match="cols"):
-        _core.synth_compose(
-            scan.range, scan.texture, W - 5, f, r, w, True, None, None, 1.0, 1.0, 1.0
-        )
+        _core.synth_compose(scan.range, scan.texture, f, r, w, col0=W - 5, **kw)
     with pytest.raises(ValueError, match="radial"):
-        _core.synth_compose(scan.range, None, 5, f, r[:-1], w, True, None, None, 1.0, 1.0, 1.0)
+        _core.synth_compose(scan.range, None, f, r[:-1], w, col0=5, **kw)
     with pytest.raises(ValueError, match="coef"):
         _core.synth_compose(
-            scan.range, None, 5, f, r, w, True, np.zeros((2, 2)), np.zeros((2, 2)), 1.0, 1.0, 1.0
+            scan.range,
+            None,
+            f,
+            r,
+            w,
+            col0=5,
+            **(kw | dict(centres=np.zeros((2, 2)), coef=np.zeros((2, 2)))),
         )
     with pytest.raises(ValueError, match="radius"):
         _core.synth_compose(
-            scan.range, None, 5, f, r, w, True, np.zeros((2, 2)), np.zeros((2, 3)), 0.0, 1.0, 1.0
+            scan.range,
+            None,
+            f,
+            r,
+            w,
+            col0=5,
+            **(kw | dict(centres=np.zeros((2, 2)), coef=np.zeros((2, 3)), radius=0.0)),
         )
     with pytest.raises(ValueError, match="pixels"):
-        _core.synth_probe(
-            scan.range, 5, f, r, w, True, None, None, 1.0, 1.0, 1.0, np.array([[W, 0]], np.int64)
-        )
+        _core.synth_probe(scan.range, f, r, w, np.array([[W, 0]], np.int64), col0=5, **kw)
     with pytest.raises(ValueError, match="pixels"):
-        _core.synth_probe(
-            scan.range, 5, f, r, w, True, None, None, 1.0, 1.0, 1.0, np.array([[-1, 0]], np.int64)
-        )
+        _core.synth_probe(scan.range, f, r, w, np.array([[-1, 0]], np.int64), col0=5, **kw)
+    with pytest.raises(TypeError):  # scalars are keyword-only
+        _core.synth_compose(scan.range, None, 5, f, r, w, True, None, None, 1.0, 1.0, 1.0)
     with pytest.raises(ValueError, match="cols"):
         _core.synth_field(
-            H,
-            W,
-            W - 2,
-            5,
             np.zeros((1, 2, 2)),
             np.ones((1, 2, 2)),
-            1.0,
-            2.0,
-            0.5,
-            True,
-            1.0,
-            1.0,
             np.zeros((1, 2, 1), np.float32),
+            height=H,
+            width=W,
+            col0=W - 2,
+            ncols=5,
+            a=1.0,
+            b=2.0,
+            p=0.5,
+            wrap_x=True,
+            sx=1.0,
+            sy=1.0,
         )
 
 

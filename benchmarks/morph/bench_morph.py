@@ -8,6 +8,13 @@ numbers come from a child process started with RAYON_NUM_THREADS=1, same seed).
 
     python benchmarks/morph/bench_morph.py --runs 7 --write benchmarks/morph/RESULTS.md --section "E. ..."
 
+``--scaling`` measures only 1 vs ``--threads`` threads (faceexpr field and morph, the C field),
+each thread count in its own child process, alternating, so both libraries see the same
+conditions (the full run measures faceexpr's 1-thread numbers in a child at the end, and in
+rounds after the first its 2-thread numbers after the Numba pools of the round before):
+
+    python benchmarks/morph/bench_morph.py --scaling --runs 9 --rounds 5 --write benchmarks/morph/RESULTS.md --section "G. ..."
+
 (``--write`` inserts the new section above the older ones of the file.)
 """
 
@@ -94,6 +101,80 @@ def faceexpr_times(runs, size, n):
     return out
 
 
+def scaling_times(runs, size, n, threads):
+    """faceexpr's field and shared-taps morph (rayon pool of RAYON_NUM_THREADS, set by the
+    parent) and the C field with the same thread count, in this process, interleaved."""
+    import faceexpr.morph as fm
+
+    dst, src, rgb, rimg = workload(size, n)
+    cfield = peers.CField()
+    c = peers.line_constants(dst, src)
+    out = {}
+    for _ in range(2):  # interleave: each measured twice, the faster half kept per name
+        for name, fn in (
+            ("fe_field", lambda: fm.field((size, size), dst, src)),
+            ("c_field", lambda: cfield(size, size, c, threads=threads)),
+            ("fe_morph_shared", lambda: fm.warp_by_lines([rgb, rimg], src, dst)),
+        ):
+            v = median_time(fn, runs)
+            out[name] = min(out.get(name, v), v)
+    return out
+
+
+def scaling(args):
+    """1 vs N threads, each in a fresh child process, alternating; ratios per round, then the
+    median over rounds (see benchmarks/morph/RESULTS.md, "threads")."""
+    from faceexpr import config
+
+    load0 = os.getloadavg()
+    per_round = []
+    for _ in range(args.rounds):
+        got = {}
+        for thr in (1, args.threads):
+            run = subprocess.run(
+                [sys.executable, __file__, "--scaling-child", str(thr), "--runs", str(args.runs),
+                 "--size", str(args.size), "--lines", str(args.lines)],
+                env=dict(os.environ, RAYON_NUM_THREADS=str(thr)),
+                capture_output=True, text=True, check=True,
+            )  # fmt: skip
+            got[thr] = json.loads(run.stdout)
+        per_round.append(got)
+    load1 = os.getloadavg()
+    med = statistics.median
+    rows = []
+    for name, label in (
+        ("fe_field", "faceexpr field"),
+        ("c_field", "plain C field (pthreads, static halves)"),
+        ("fe_morph_shared", "faceexpr morph([rgb, range]) (shared taps)"),
+    ):
+        t1 = med(r[1][name] for r in per_round)
+        tn = med(r[args.threads][name] for r in per_round)
+        ratio = med(r[1][name] / r[args.threads][name] for r in per_round)
+        rows.append(f"| {label} | {1e3 * t1:.2f} | {1e3 * tn:.2f} | {ratio:.2f}x |")
+    cmd = "python " + shlex.join([str(Path(sys.argv[0]))] + sys.argv[1:])
+    text = "\n".join(
+        [
+            f"## {args.section}",
+            "",
+            f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
+            f"* machine: {peers.cpu_name()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}",
+            f"* SIMD in use: {config.simd_line()}",
+            f"* load average before / after: {load0[0]:.2f} / {load1[0]:.2f}",
+            f"* command: `{cmd}`",
+            f"* workload: {args.size} x {args.size}, {args.lines} line pairs, b = 2; each thread count in "
+            f"its own child process, alternating, median of {args.runs} runs, median over {args.rounds} rounds",
+            "",
+            f"| measurement | 1 thread ms | {args.threads} threads ms | speed-up (median of per-round ratios) |",
+            "|---|---:|---:|---:|",
+            *rows,
+            "",
+        ]
+    )
+    print(text)
+    if args.write:
+        write_section(args.write, text)
+
+
 def main():
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -111,16 +192,33 @@ def main():
     ap.add_argument(
         "--section", default="latest run", help="heading of the new section (e.g. 'E. ...')"
     )
+    ap.add_argument(
+        "--scaling",
+        action="store_true",
+        help="measure only 1 vs --threads threads: faceexpr's field and morph and the C field, "
+        "each thread count in its own child process (no Numba / cv2 pools), alternating, "
+        "--rounds times",
+    )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--scaling-child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     runs, size, n, thr = args.runs, args.size, args.lines, args.threads
     if args.child:
         print(json.dumps(faceexpr_times(runs, size, n)))
         return
+    if args.scaling_child:
+        print(json.dumps(scaling_times(runs, size, n, args.scaling_child)))
+        return
+    if args.scaling:
+        scaling(args)
+        return
 
     import cv2
     import faceexpr.morph as fm
     import numba
+    from faceexpr import config
+
+    simd_line = config.simd_line()
 
     cv2.setNumThreads(thr)
     numba.set_num_threads(thr)
@@ -305,6 +403,7 @@ def main():
         "",
         f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
         f"* machine: {peers.cpu_name()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}",
+        f"* SIMD in use: {simd_line}",
         f"* load average before / after: {load0[0]:.2f} / {load1[0]:.2f} (the machine is shared)",
         f"* command: `{cmd}`",
         f"* workload: {size} x {size}, {n} line pairs (3-15 % of the size, source = dest +- 4 %), a = 1, b = 2, p = 0.5, "

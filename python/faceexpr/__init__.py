@@ -48,6 +48,7 @@ from . import (
 )
 from ._core import FormatError, __version__
 from ._deprecated import forwarder
+from .config import show_config
 from .detect import detect_landmarks
 
 # --- files (exchange/: scans, meshes, glTF, media) ---
@@ -78,6 +79,7 @@ from .template import ExpressionTemplate, build_template
 __all__ = [
     "__version__",
     "FormatError",
+    "show_config",
     # scan model
     "CylGrid",
     "Scan",

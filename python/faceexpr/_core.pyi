@@ -65,6 +65,11 @@ def sample_range(
     cols: npt.NDArray[np.float64],
     rows: npt.NDArray[np.float64],
 ) -> npt.NDArray[np.float32]: ...
+def bilinear_taps(
+    grid: _Grid,
+    cols: npt.NDArray[np.float64],
+    rows: npt.NDArray[np.float64],
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]: ...
 def sample_texture(
     texture: npt.NDArray[np.uint8],
     grid: _Grid,
@@ -76,6 +81,7 @@ def scan_from_mesh(
     vertices: npt.NDArray[np.float32],
     triangles: npt.NDArray[np.uint32],
     grid: _Grid,
+    *,
     axis: tuple[float, float],
     uv: npt.NDArray[np.float32] | None = None,
     triangle_uv: npt.NDArray[np.float32] | None = None,
@@ -138,28 +144,31 @@ def render_limits() -> tuple[int, int]: ...
 
 # --- synthesis ---
 
+def wendland_c2(q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
 def synth_field(
+    dst_lines: npt.NDArray[np.float64],
+    src_lines: npt.NDArray[np.float64],
+    attributes: npt.NDArray[np.float32],
+    *,
     height: int,
     width: int,
     col0: int,
     ncols: int,
-    dst_lines: npt.NDArray[np.float64],
-    src_lines: npt.NDArray[np.float64],
     a: float,
     b: float,
     p: float,
     wrap_x: bool,
     sx: float,
     sy: float,
-    attributes: npt.NDArray[np.float32],
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
 def synth_compose(
     range: npt.NDArray[np.float32],
     texture: npt.NDArray[np.uint8] | None,
-    col0: int,
     field: npt.NDArray[np.float32],
     radial: npt.NDArray[np.float32],
     weight: npt.NDArray[np.float64],
+    *,
+    col0: int,
     wrap_x: bool,
     centres: npt.NDArray[np.float64] | None,
     coef: npt.NDArray[np.float64] | None,
@@ -169,17 +178,18 @@ def synth_compose(
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None]: ...
 def synth_probe(
     range: npt.NDArray[np.float32],
-    col0: int,
     field: npt.NDArray[np.float32],
     radial: npt.NDArray[np.float32],
     weight: npt.NDArray[np.float64],
+    pixels: npt.NDArray[np.int64],
+    *,
+    col0: int,
     wrap_x: bool,
     centres: npt.NDArray[np.float64] | None,
     coef: npt.NDArray[np.float64] | None,
     radius: float,
     sx: float,
     sy: float,
-    pixels: npt.NDArray[np.int64],
 ) -> npt.NDArray[np.float32]: ...
 
 # --- morph (adaptive) ---
@@ -228,3 +238,7 @@ def wendland_eval(
     *,
     radius: float,
 ) -> npt.NDArray[np.float64]: ...
+
+# --- configuration (rust/src/simd.rs, bindings in rust/src/python/config.rs) ---
+def simd_config() -> dict[str, Any]: ...
+def simd_override(level: str | None) -> str | None: ...

@@ -23,6 +23,18 @@ MESH_SUFFIXES = {".ply", ".obj", ".glb", ".gltf", ".stl", ".off"}
 def _cmd_info(args: argparse.Namespace) -> int:
     from .exchange import read_scan
 
+    if args.config:
+        from . import config
+
+        if args.json:
+            print(json.dumps(config.config(), indent=2, default=str))
+        else:
+            config.show_config()
+        if args.scan is None:
+            return 0
+    if args.scan is None:
+        print("faceexpr info: give a scan file, or --config", file=sys.stderr)
+        return 1
     scan = read_scan(args.scan)
     g = scan.grid
     r = scan.range
@@ -265,8 +277,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"faceexpr {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    s = sub.add_parser("info", help="describe a scan file (grid, radius range, voids, header)")
-    s.add_argument("scan", type=Path, help="Echo, EXR or PNG range file")
+    s = sub.add_parser(
+        "info",
+        help="describe a scan file (grid, radius range, voids, header); --config: this build "
+        "(version, CPU, SIMD path per kernel, threads, optional dependencies)",
+    )
+    s.add_argument("scan", type=Path, nargs="?", help="Echo, EXR or PNG range file")
+    s.add_argument(
+        "--config", action="store_true", help="print faceexpr.show_config() (with --json: as JSON)"
+    )
     s.add_argument("--json", action="store_true", help="print JSON instead of text")
     s.set_defaults(func=_cmd_info)
 

@@ -106,5 +106,5 @@ def scan_from_mesh(mesh: Mesh, grid: CylGrid, axis: tuple[float, float] | None =
             kw["uv"] = m.uv
     elif m.colors is not None:
         kw["colors"] = m.colors
-    rng, tex = _core.scan_from_mesh(m.vertices, tris, grid.as_tuple(), ax, **kw)
+    rng, tex = _core.scan_from_mesh(m.vertices, tris, grid.as_tuple(), axis=ax, **kw)
     return Scan(rng, grid, tex, {"source": "scan_from_mesh", "axis": ax})

@@ -34,7 +34,9 @@
 //!    * [`render`]: offscreen z-buffer rasteriser with Lambert shading, bit-identical for any
 //!      thread count.
 //!
-//! Shared: [`error`] holds the typed [`Error`] every fallible function returns (mapped to Python
+//! Shared: [`simd`] chooses the SIMD path of every dispatched kernel once per call
+//! (`FACEEXPR_SIMD`); `texture` holds the one bilinear texture sampler (edge rule a parameter) of
+//! [`mesh_to_scan`] and [`render`]; [`error`] holds the typed [`Error`] every fallible function returns (mapped to Python
 //! exceptions in `rust/src/python/errors.rs`).
 //!
 //! ## Conventions (the one place they are fixed)
@@ -70,8 +72,12 @@ pub mod synth;
 // 6. rendering
 pub mod render;
 
-// shared: typed errors
+// shared: the one texture sampler (mesh -> scan and mesh -> image)
+mod texture;
+
+// shared: typed errors, the run-time SIMD choice
 pub mod error;
+pub mod simd;
 
 pub use error::{Error, Result};
 pub use grid::CylGrid;

@@ -381,22 +381,6 @@ fn raster_row_tri(grid: &CylGrid, trig: &[(f64, f64)], tri: &Tri, ti: usize, y: 
     }
 }
 
-/// Bilinear, repeat-wrapped sample of an RGB image at uv (origin bottom-left).
-fn sample_image(image: &[u8], width: usize, height: usize, u: f64, v: f64) -> [f64; 3] {
-    let x = u * width as f64 - 0.5;
-    let y = (1.0 - v) * height as f64 - 0.5;
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (x - x0, y - y0);
-    let wrap = |a: f64, n: usize| (a.rem_euclid(n as f64) as usize).min(n - 1);
-    let (xa, xb) = (wrap(x0, width), wrap(x0 + 1.0, width));
-    let (ya, yb) = (wrap(y0, height), wrap(y0 + 1.0, height));
-    let px = |xx: usize, yy: usize, ch: usize| image.get((yy * width + xx) * 3 + ch).copied().unwrap_or(0) as f64;
-    [0, 1, 2].map(|ch| {
-        (1.0 - fy) * ((1.0 - fx) * px(xa, ya, ch) + fx * px(xb, ya, ch))
-            + fy * ((1.0 - fx) * px(xa, yb, ch) + fx * px(xb, yb, ch))
-    })
-}
-
 fn shade(hit: &Hit, triangles: &[u32], shading: &Shading) -> [u8; 3] {
     let corner = |c: usize| triangles[hit.tri * 3 + c] as usize;
     let rgb = match *shading {
@@ -417,7 +401,7 @@ fn shade(hit: &Hit, triangles: &[u32], shading: &Shading) -> [u8; 3] {
                 u += hit.bary[c] * uu as f64;
                 v += hit.bary[c] * vv as f64;
             }
-            sample_image(image, width, height, u, v)
+            crate::texture::sample_rgb(image, width, height, u, v, crate::texture::Edge::Repeat)
         }
     };
     rgb.map(|x| (x + 0.5).floor().clamp(0.0, 255.0) as u8)

@@ -537,7 +537,8 @@ impl Shader<'_> {
                 u += b[k] * uv[2 * i] as f64;
                 v += b[k] * uv[2 * i + 1] as f64;
             }
-            return bilinear(&tex, u, v);
+            let rgb = crate::texture::sample_rgb(tex.data, tex.width, tex.height, u, v, crate::texture::Edge::Clamp);
+            return rgb.map(|x| x as f32);
         }
         if let Some(cols) = m.colors {
             let mut acc = [0.0f32; 3];
@@ -550,32 +551,6 @@ impl Shader<'_> {
         }
         [self.params.grey as f32; 3]
     }
-}
-
-/// Bilinear texture lookup, `(u, v)` with the origin at the bottom-left, clamped to the edge.
-fn bilinear(tex: &ImageView, u: f64, v: f64) -> [f32; 3] {
-    let (tw, th) = (tex.width, tex.height);
-    let fx = if u.is_finite() {
-        (u * tw as f64 - 0.5).clamp(0.0, (tw - 1) as f64)
-    } else {
-        0.0
-    };
-    let fy = if v.is_finite() {
-        ((1.0 - v) * th as f64 - 0.5).clamp(0.0, (th - 1) as f64)
-    } else {
-        0.0
-    };
-    let (x0, y0) = (fx.floor() as usize, fy.floor() as usize);
-    let (x1, y1) = ((x0 + 1).min(tw - 1), (y0 + 1).min(th - 1));
-    let (ax, ay) = ((fx - x0 as f64) as f32, (fy - y0 as f64) as f32);
-    let px = |x: usize, y: usize, c: usize| tex.data[(y * tw + x) * 3 + c] as f32;
-    let mut out = [0.0f32; 3];
-    for (c, o) in out.iter_mut().enumerate() {
-        let top = px(x0, y0, c) * (1.0 - ax) + px(x1, y0, c) * ax;
-        let bot = px(x0, y1, c) * (1.0 - ax) + px(x1, y1, c) * ax;
-        *o = top * (1.0 - ay) + bot * ay;
-    }
-    out
 }
 
 fn draw_band(

@@ -12,6 +12,7 @@
 use crate::error::{Error, Result};
 use crate::morph::{self, checked_len};
 use crate::rbf::Kernel;
+use crate::simd::{self, Family, Level};
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -100,6 +101,7 @@ fn band_index(u: i64, width: usize, wrap: bool, cols: &Range<usize>) -> Option<u
 
 /// Sum of an RBF over the band's columns of one row into `acc` (`nb` slots of `stride >=
 /// n_values` values). With `wrap` each centre covers at most one turn of columns.
+#[inline(always)]
 fn rbf_row(k: &Kernel<'_>, row: usize, src: &Source<'_>, cols: &Range<usize>, stride: usize, acc: &mut [f64]) {
     acc.iter_mut().for_each(|v| *v = 0.0);
     let nv = k.n_values();
@@ -126,7 +128,7 @@ struct Px {
     post: f64,
 }
 
-#[inline]
+#[inline(always)]
 fn finish_px(xy: &[f32], radial: f32, x: usize, y: usize, wj: f64, c: &Corr) -> Px {
     let (xf, yf) = (x as f32, y as f32);
     let w32 = wj as f32;
@@ -169,36 +171,75 @@ fn finish_band(src: &Source<'_>, band: &BandField<'_>) -> Finished {
         moved: false,
         post: 0.0,
     });
-    let corr = band.correction.as_ref();
+    let level = simd::level_for(Family::SynthCompose);
     field
         .par_chunks_mut(2 * nb)
         .zip(px.par_chunks_mut(nb))
         .enumerate()
         .for_each_init(
             || vec![0.0f64; 4 * nb],
-            |acc, (y, (f_out, p_out))| {
-                match corr {
-                    Some(k) => rbf_row(k, y, src, band.cols, 4, acc),
-                    None => acc.iter_mut().for_each(|v| *v = 0.0),
-                }
-                let f_in = &band.field[y * nb * 2..(y + 1) * nb * 2];
-                let r_in = &band.radial[y * nb..(y + 1) * nb];
-                for (j, ((((fo, po), fi), ri), (wj, c))) in f_out
-                    .chunks_exact_mut(2)
-                    .zip(p_out.iter_mut())
-                    .zip(f_in.chunks_exact(2))
-                    .zip(r_in)
-                    .zip(band.weight.iter().zip(acc.chunks_exact(4)))
-                    .enumerate()
-                {
-                    let c: Corr = [c[0], c[1], c[2], c[3]];
-                    let p = finish_px(fi, *ri, band.cols.start + j, y, *wj, &c);
-                    fo.copy_from_slice(&p.xy);
-                    *po = p;
-                }
-            },
+            |acc, (y, (f_out, p_out))| finish_row_at(level, src, band, y, acc, f_out, p_out),
         );
     Finished { field, px }
+}
+
+/// [`finish_row`] on the path `level` (`crate::simd`, family `synth_compose`): one body compiled
+/// under other target features, so the same bits on every path.
+fn finish_row_at(
+    level: Level,
+    src: &Source<'_>,
+    band: &BandField<'_>,
+    y: usize,
+    acc: &mut [f64],
+    f_out: &mut [f32],
+    p_out: &mut [Px],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn avx2(s: &Source<'_>, b: &BandField<'_>, y: usize, a: &mut [f64], f: &mut [f32], p: &mut [Px]) {
+            finish_row(s, b, y, a, f, p)
+        }
+        #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+        unsafe fn avx512(s: &Source<'_>, b: &BandField<'_>, y: usize, a: &mut [f64], f: &mut [f32], p: &mut [Px]) {
+            finish_row(s, b, y, a, f, p)
+        }
+        // `simd::level_for` never returns a level the CPU lacks.
+        match level {
+            // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
+            Level::Avx512 => return unsafe { avx512(src, band, y, acc, f_out, p_out) },
+            // SAFETY: Level::Avx2 implies AVX2 + FMA were detected.
+            Level::Avx2 => return unsafe { avx2(src, band, y, acc, f_out, p_out) },
+            Level::Portable => {}
+        }
+    }
+    let _ = level;
+    finish_row(src, band, y, acc, f_out, p_out)
+}
+
+/// Row `y` of the band: the correction's RBF sum, then each pixel's final field and flags.
+#[inline(always)]
+fn finish_row(src: &Source<'_>, band: &BandField<'_>, y: usize, acc: &mut [f64], f_out: &mut [f32], p_out: &mut [Px]) {
+    let nb = band.cols.len();
+    match band.correction.as_ref() {
+        Some(k) => rbf_row(k, y, src, band.cols, 4, acc),
+        None => acc.iter_mut().for_each(|v| *v = 0.0),
+    }
+    let f_in = &band.field[y * nb * 2..(y + 1) * nb * 2];
+    let r_in = &band.radial[y * nb..(y + 1) * nb];
+    for (j, ((((fo, po), fi), ri), (wj, c))) in f_out
+        .chunks_exact_mut(2)
+        .zip(p_out.iter_mut())
+        .zip(f_in.chunks_exact(2))
+        .zip(r_in)
+        .zip(band.weight.iter().zip(acc.chunks_exact(4)))
+        .enumerate()
+    {
+        let c: Corr = [c[0], c[1], c[2], c[3]];
+        let p = finish_px(fi, *ri, band.cols.start + j, y, *wj, &c);
+        fo.copy_from_slice(&p.xy);
+        *po = p;
+    }
 }
 
 /// Falloff, correction, warp and composition of the band (see the module docs). Errors name

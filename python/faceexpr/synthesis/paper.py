@@ -133,41 +133,26 @@ def _falloff(grid: CylGrid, nose_col: float, falloff_deg: tuple[float, float]) -
     return w
 
 
-def _wendland(r: np.ndarray) -> np.ndarray:
-    # C2 Wendland function, positive definite in 3-D: zero beyond r = 1
-    t = np.clip(1.0 - r, 0.0, None)
-    return t**4 * (4.0 * r + 1.0)
+def _taps(grid: CylGrid, cols: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The native sampler's bilinear taps at fractional (col, row) (``_core.bilinear_taps``):
+    flat indices (n, 4) into the (H, W) grid and weights (n, 4), NaN where a point has none
+    (rows beyond the edge)."""
+    cols = np.ascontiguousarray(cols, dtype=np.float64)
+    rows = np.ascontiguousarray(rows, dtype=np.float64)
+    return _core.bilinear_taps(grid.as_tuple(), cols, rows)
 
 
-def _taps(H: int, W: int, cols: np.ndarray, rows: np.ndarray, periodic: bool):
-    """Bilinear taps at fractional (col, row): rows (r0, r1), columns (c0, c1), fractions (fc, fr)."""
-    rows = np.clip(rows, 0.0, H - 1.0)
-    c0 = np.floor(cols).astype(np.int64)
-    r0 = np.minimum(np.floor(rows).astype(np.int64), H - 2 if H > 1 else 0)
-    fc, fr = cols - c0, rows - r0
-    if periodic:
-        c0m, c1m = np.mod(c0, W), np.mod(c0 + 1, W)
-    else:
-        c0m, c1m = np.clip(c0, 0, W - 1), np.clip(c0 + 1, 0, W - 1)
-    return (r0, np.minimum(r0 + 1, H - 1)), (c0m, c1m), fc, fr
+def _blend(wt: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """sum of weight * value over the 4 taps (n, 4) -> (n,), skipping zero weights (as the native
+    sampler does, so a void next to an exact grid position does not poison it); NaN weights
+    (no taps) give NaN."""
+    return np.where(wt != 0, wt * v, np.where(np.isnan(wt), np.nan, 0.0)).sum(-1)
 
 
-def _blend(v00, v01, v10, v11, fc, fr):
-    return (1 - fr) * ((1 - fc) * v00 + fc * v01) + fr * ((1 - fc) * v10 + fc * v11)
-
-
-def _bilinear(img: np.ndarray, cols: np.ndarray, rows: np.ndarray, periodic: bool) -> np.ndarray:
-    """Float64 bilinear sample of an (H, W, ...) array at fractional (col, row)."""
-    (r0, r1), (c0, c1), fc, fr = _taps(img.shape[0], img.shape[1], cols, rows, periodic)
-    if img.ndim == 3:
-        fc, fr = fc[..., None], fr[..., None]
-
-    def at(
-        r: np.ndarray, c: np.ndarray
-    ) -> np.ndarray:  # gather first: never convert the whole image
-        return img[r, c].astype(np.float64)
-
-    return _blend(at(r0, c0), at(r0, c1), at(r1, c0), at(r1, c1), fc, fr)
+def _sample(grid: CylGrid, img: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Float64 bilinear sample of an (H, W) array at fractional (col, row) by the native taps."""
+    idx, wt = _taps(grid, cols, rows)
+    return _blend(wt, img.reshape(-1)[idx].astype(np.float64))
 
 
 @dataclasses.dataclass
@@ -181,18 +166,17 @@ class _Band:
     width: int  # W of the whole grid
 
     def sample(
-        self, cols: np.ndarray, rows: np.ndarray, periodic: bool
+        self, grid: CylGrid, cols: np.ndarray, rows: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """Bilinear samples of the weighted displacement (n, 2) and radial change (n,) at
         fractional pixels; columns outside the band have weight 0 and contribute nothing."""
-        H, nb = self.radial.shape
-        (r0, r1), (c0, c1), fc, fr = _taps(H, self.width, cols, rows, periodic)
-        r = np.stack([r0, r0, r1, r1])  # the four taps at once, (4, n)
-        c = np.stack([c0, c1, c0, c1])
+        nb = self.radial.shape[1]
+        idx, wt = _taps(grid, cols, rows)
+        r, c = (idx // self.width).T, (idx % self.width).T  # the four taps at once, (4, n)
+        wt = wt.T
         j = c - self.col0
         inside = (j >= 0) & (j < nb)
         j = np.clip(j, 0, nb - 1)
-        wt = np.stack([(1 - fr) * (1 - fc), (1 - fr) * fc, fr * (1 - fc), fr * fc])
         wt = np.where(inside, self.weight[j], 0.0) * wt
         disp = (wt[..., None] * (self.field[r, j] - np.stack([c, r], -1))).sum(0)
         dr = (wt * self.radial[r, j]).sum(0)
@@ -218,11 +202,11 @@ class _Correction:
         self.scale, self.radius = scale, radius
         sx, sy = scale
         self.P = np.ascontiguousarray(np.stack([T[:, 0] * sx, T[:, 1] * sy], -1))
-        tw = _bilinear(
-            weight[None, :], T[:, 0], np.zeros(len(T)), grid.is_periodic
-        )  # weight varies in x only
+        # weight varies in x only: sample it on row 0
+        idx, wt = _taps(grid, T[:, 0], np.zeros(len(T)))
+        tw = _blend(wt, weight[idx % grid.n_theta])
         self.phi = (
-            _wendland(np.linalg.norm(self.P[:, None] - self.P[None], axis=-1) / radius)
+            _core.wendland_c2(np.linalg.norm(self.P[:, None] - self.P[None], axis=-1) / radius)
             * tw[:, None]
         )
         s = np.linalg.svd(self.phi, compute_uv=False)
@@ -261,11 +245,11 @@ def _solve_correction(
 ) -> np.ndarray:
     """Coefficients (n, 3) that make the field meet every active feature point: at each target
     pixel T_k the field must return the neutral position S_k and the range the target radius."""
-    periodic, W = scan.grid.is_periodic, _turn(scan.grid)
+    W = _turn(scan.grid)
     T, S, r_target = geo.dst[active], geo.src[active], geo.r_dst[active]
     # The correction is linear in its coefficients, so the iterations run on the centres alone
     # (the kernel matrix gives the correction there); the grid is evaluated once, natively.
-    disp0, dr0 = band.sample(T[:, 0], T[:, 1], periodic)
+    disp0, dr0 = band.sample(scan.grid, T[:, 0], T[:, 1])
     f0 = T + disp0
     coef = np.zeros((len(T), 3))
     for _ in range(iterations):
@@ -273,7 +257,7 @@ def _solve_correction(
         f_at = f0 + at[:, :2]
         e_xy = S - f_at
         e_xy[:, 0] = _unwrap_near(e_xy[:, 0], 0.0, W)
-        src_r = _bilinear(scan.range, f_at[:, 0], f_at[:, 1], periodic)
+        src_r = _sample(scan.grid, scan.range, f_at[:, 0], f_at[:, 1])
         e_r = r_target - (src_r + dr0 + at[:, 2])
         coef += corr.solve(np.concatenate([e_xy, np.nan_to_num(e_r)[:, None]], axis=-1))
     return coef
@@ -288,25 +272,23 @@ def _touch_up(
     ``_core.synth_probe`` composes exactly as the full pass does."""
     grid = scan.grid
     T = geo.dst[active]
-    (r0, r1), (c0, c1), fc, fr = _taps(
-        grid.n_height, grid.n_theta, T[:, 0], T[:, 1], grid.is_periodic
-    )
-    pix = np.stack([np.concatenate([c0, c1, c0, c1]), np.concatenate([r0, r0, r1, r1])], -1)
+    idx, wt = _taps(grid, T[:, 0], T[:, 1])
+    pix = np.stack([idx.reshape(-1) % grid.n_theta, idx.reshape(-1) // grid.n_theta], -1)
     v = _core.synth_probe(
         _range32(scan),
-        band.col0,
         band.field,
         band.radial,
         band.weight,
-        grid.is_periodic,
-        corr.P,
-        coef,
-        corr.radius,
-        *corr.scale,
         np.ascontiguousarray(pix, dtype=np.int64),
+        col0=band.col0,
+        wrap_x=grid.is_periodic,
+        centres=corr.P,
+        coef=coef,
+        radius=corr.radius,
+        sx=corr.scale[0],
+        sy=corr.scale[1],
     )
-    v00, v01, v10, v11 = v.astype(np.float64).reshape(4, len(T))
-    e = geo.r_dst[active] - _blend(v00, v01, v10, v11, fc, fr)
+    e = geo.r_dst[active] - _blend(wt, v.astype(np.float64).reshape(len(T), 4))
     # A residual beyond a few mm is not a sampling effect but a target the surface cannot reach
     # there (e.g. a marker at an occlusion edge); pulling the surface to it would raise a bump.
     e = np.where(np.abs(e) <= TOUCH_UP_MAX_MM, e, 0.0)
@@ -352,19 +334,19 @@ def synthesize(
         return Scan(scan.range.copy(), grid, _copy(scan.texture), meta)
     periodic = grid.is_periodic
     fxy, fdr = _core.synth_field(
-        H,
-        W,
-        cols.start,
-        cols.stop - cols.start,
         dst,
         src,
-        morph._param("a", a),
-        morph._param("b", b),
-        morph._param("p", p),
-        periodic,
-        scale[0],
-        scale[1],
         np.ascontiguousarray(attr, dtype=np.float32),
+        height=H,
+        width=W,
+        col0=cols.start,
+        ncols=cols.stop - cols.start,
+        a=morph._param("a", a),
+        b=morph._param("b", b),
+        p=morph._param("p", p),
+        wrap_x=periodic,
+        sx=scale[0],
+        sy=scale[1],
     )
     band = _Band(cols.start, fxy, fdr.reshape(fdr.shape[:2]), np.ascontiguousarray(w[cols]), W)
     corr = coef = None
@@ -381,16 +363,16 @@ def synthesize(
     out_range, out_tex = _core.synth_compose(
         _range32(scan),
         tex,
-        band.col0,
         band.field,
         band.radial,
         band.weight,
-        periodic,
-        None if corr is None else corr.P,
-        coef,
-        float(correction_radius or 1.0),
-        scale[0],
-        scale[1],
+        col0=band.col0,
+        wrap_x=periodic,
+        centres=None if corr is None else corr.P,
+        coef=coef,
+        radius=float(correction_radius or 1.0),
+        sx=scale[0],
+        sy=scale[1],
     )
     return Scan(out_range, grid, out_tex, meta)
 

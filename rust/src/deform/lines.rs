@@ -21,6 +21,7 @@
 //! number of threads.
 
 use crate::error::{Error, Result};
+use crate::simd::{self, Family, Level};
 use glam::DVec3;
 use rayon::prelude::*;
 
@@ -198,33 +199,32 @@ fn apply_lines_with(blk: &mut Block, n: usize, lines: &[Prepared], a: f64, law: 
     }
 }
 
+// The SIMD variants (`crate::simd`, family `lines3d`): the same body compiled under other target
+// features, the same operations (no FMA contraction), so the same bits on every path.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 unsafe fn apply_lines_avx2(blk: &mut Block, n: usize, lines: &[Prepared], params: &Params3) {
-    // the same operations as the portable loop (no FMA contraction), so the same bits
     apply_lines(blk, n, lines, params)
 }
 
-fn run_block(blk: &mut Block, n: usize, lines: &[Prepared], params: &Params3, avx2: bool) {
-    #[cfg(target_arch = "x86_64")]
-    if avx2 {
-        // SAFETY: `avx2` is true only when the CPU reports AVX2 (checked by the caller).
-        unsafe { apply_lines_avx2(blk, n, lines, params) };
-        return;
-    }
-    let _ = avx2;
-    apply_lines(blk, n, lines, params);
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+unsafe fn apply_lines_avx512(blk: &mut Block, n: usize, lines: &[Prepared], params: &Params3) {
+    apply_lines(blk, n, lines, params)
 }
 
-fn use_avx2() -> bool {
+fn run_block(blk: &mut Block, n: usize, lines: &[Prepared], params: &Params3, level: Level) {
+    // `simd::level_for` never returns a level the CPU lacks.
     #[cfg(target_arch = "x86_64")]
-    {
-        std::env::var_os("FACEEXPR_NO_SIMD").is_none() && is_x86_feature_detected!("avx2")
+    match level {
+        // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
+        Level::Avx512 => return unsafe { apply_lines_avx512(blk, n, lines, params) },
+        // SAFETY: Level::Avx2 implies AVX2 + FMA were detected.
+        Level::Avx2 => return unsafe { apply_lines_avx2(blk, n, lines, params) },
+        Level::Portable => {}
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    let _ = level;
+    apply_lines(blk, n, lines, params);
 }
 
 /// The 3-D feature-line displacement at each of `points` (`M * 3`, f32 or any unit) into
@@ -281,7 +281,7 @@ pub fn displacement_into(
             &mut scratch
         }
     };
-    let avx2 = use_avx2();
+    let level = simd::level_for(Family::Lines3d);
     displacement
         .par_chunks_mut(BLOCK * 3)
         .zip(nearest.par_chunks_mut(BLOCK))
@@ -299,7 +299,7 @@ pub fn displacement_into(
                     blk.x[c][k] = v as f64;
                 }
             }
-            run_block(&mut blk, n, &prepared, params, avx2);
+            run_block(&mut blk, n, &prepared, params, level);
             for k in 0..n {
                 for c in 0..3 {
                     out[k * 3 + c] = (blk.num[c][k] / blk.wsum[k]) as f32;

@@ -299,6 +299,7 @@ fn field_impl(
             b: params.b as f32,
             mode,
             pow,
+            level: crate::simd::level_for(crate::simd::Family::MorphField),
         },
         width,
         cols: cols.clone(),

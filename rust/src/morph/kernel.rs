@@ -18,10 +18,13 @@
 //! * f32 partial sums over at most `GROUP` entries are added into f64 accumulators, so a
 //!   hundred lines with large displacements stay far inside the 2e-3 px contract.
 //!
-//! The AVX2 + FMA path is chosen at run time; the portable path uses exact `sqrt`, division and
-//! `powf` and is what non-x86 machines run.
+//! The path is chosen at run time (`crate::simd`, family `morph_field`): the hand-written AVX2 +
+//! FMA kernel; the portable path, which uses exact `sqrt`, division and `powf` and is what
+//! non-x86 machines run; and that portable body compiled for AVX-512 (same bits as portable;
+//! `auto` does not pick it until it is measured faster than the AVX2 kernel).
 
 use super::pow::{PowTable, DEG, GRID_BITS, SPAN};
+use crate::simd::Level;
 
 /// Destination pixels per segment (anchor spacing).
 pub(crate) const SEG: usize = 64;
@@ -150,6 +153,8 @@ pub(crate) struct Consts {
     pub mode: WeightMode,
     /// Used by [`WeightMode::Table`] only.
     pub pow: Option<PowTable>,
+    /// The path (`crate::simd`), read once per field on the calling thread.
+    pub level: Level,
 }
 
 /// Accumulate `full` entries (all lanes) and `partial` entries (lanes `lo <= o < hi`), on the
@@ -164,13 +169,15 @@ pub(crate) fn segment(
     blocks: u8,
 ) {
     acc.clear();
+    // `simd::level_for` never returns a level the CPU lacks, so each unsafe call below runs on
+    // a CPU with the features its variant was compiled for.
     #[cfg(target_arch = "x86_64")]
-    {
-        if avx2::available() {
-            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-            unsafe { avx2::segment(c, full, partial, attr, acc, blocks) };
-            return;
-        }
+    match c.level {
+        // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
+        Level::Avx512 => return unsafe { portable::segment_avx512(c, full, partial, attr, acc, blocks) },
+        // SAFETY: Level::Avx2 implies AVX2 + FMA were detected.
+        Level::Avx2 => return unsafe { avx2::segment(c, full, partial, attr, acc, blocks) },
+        Level::Portable => {}
     }
     portable::segment(c, full, partial, attr, acc, blocks);
 }
@@ -178,6 +185,26 @@ pub(crate) fn segment(
 mod portable {
     use super::*;
 
+    /// The portable body compiled for AVX-512 (multiversioning: the same source, so the same
+    /// bits as [`segment`]).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+    pub unsafe fn segment_avx512(
+        c: Consts,
+        full: &[Entry],
+        partial: &[Entry],
+        attr: Option<Attr<'_>>,
+        acc: &mut SegAcc,
+        blocks: u8,
+    ) {
+        segment_body(c, full, partial, attr, acc, blocks)
+    }
+
+    pub fn segment(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc, blocks: u8) {
+        segment_body(c, full, partial, attr, acc, blocks)
+    }
+
+    #[inline(always)]
     fn weight(c: Consts, e: &Entry, den: f64) -> f64 {
         match c.mode {
             WeightMode::General => (e.wc as f64 - c.b as f64 * den.log2()).exp2(),
@@ -186,7 +213,15 @@ mod portable {
         }
     }
 
-    pub fn segment(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc, blocks: u8) {
+    #[inline(always)]
+    fn segment_body(
+        c: Consts,
+        full: &[Entry],
+        partial: &[Entry],
+        attr: Option<Attr<'_>>,
+        acc: &mut SegAcc,
+        blocks: u8,
+    ) {
         for (masked, list) in [(false, full), (true, partial)] {
             for e in list {
                 for o in 0..SEG {
@@ -222,10 +257,6 @@ mod portable {
 mod avx2 {
     use super::*;
     use std::arch::x86_64::*;
-
-    pub fn available() -> bool {
-        is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
-    }
 
     /// log2(x) for finite x > 0 (normal): exponent + degree-7 polynomial on [sqrt(1/2), sqrt(2)).
     #[target_feature(enable = "avx2,fma")]

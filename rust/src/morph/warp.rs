@@ -7,6 +7,7 @@
 
 use super::checked_len;
 use crate::error::{Error, Result};
+use crate::simd::{self, Family, Level};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -36,11 +37,14 @@ pub struct Geom {
     h: usize,
     w: usize,
     wrap: bool,
+    level: Level,
 }
 
+/// The hand-written AVX2 rows run at `Level::Avx2` only: at `Level::Avx512` the generic rows
+/// compiled for AVX-512 run instead (see `crate::simd`).
 #[cfg(target_arch = "x86_64")]
 fn simd_geom(g: Geom, len: usize) -> Option<super::warp_simd::Geom> {
-    (len < i32::MAX as usize && super::warp_simd::available()).then_some(super::warp_simd::Geom {
+    (len < i32::MAX as usize && g.level == Level::Avx2).then_some(super::warp_simd::Geom {
         h: g.h,
         w: g.w,
         wrap: g.wrap,
@@ -112,6 +116,7 @@ pub fn warp<T: Sample>(
         h: src_h,
         w: src_w,
         wrap: wrap_x,
+        level: simd::level_for(Family::Warp),
     };
     let bad = AtomicBool::new(false);
     let rows = out.par_chunks_mut(out_w * channels).zip(field.par_chunks(out_w * 2));
@@ -207,10 +212,12 @@ pub fn warp_pair(
 ) -> Result<()> {
     #[cfg(target_arch = "x86_64")]
     {
+        let level = simd::level_for(Family::Warp);
         let g = Geom {
             h: src_h,
             w: src_w,
             wrap: wrap_x,
+            level,
         };
         if let (3, 1, Some(sg)) = (channels, channels2, simd_geom(g, rgb.len())) {
             check(rgb.len(), src_h, src_w, 3, field.len(), out_h, out_w, out8.len())?;
@@ -220,12 +227,14 @@ pub fn warp_pair(
                 h: src_h,
                 w: src_w,
                 wrap: wrap_x,
+                level,
             };
             let i32_ = Img {
                 src: range,
                 h: src_h,
                 w: src_w,
                 wrap: wrap_x,
+                level,
             };
             let bad = AtomicBool::new(false);
             let blocks = out_w / 8;
@@ -258,6 +267,8 @@ struct Img<'a, T> {
     h: usize,
     w: usize,
     wrap: bool,
+    /// The path (`crate::simd`), read once per call on the calling thread.
+    level: Level,
 }
 
 /// The four neighbour pixel indices and the fractional weights of one sample.
@@ -318,6 +329,7 @@ impl<T: Sample> Img<'_, T> {
             h: self.h,
             w: self.w,
             wrap: self.wrap,
+            level: self.level,
         };
         if !T::simd_row(g, self.src, C, f, o, done) {
             return self.row::<C>(f, o, bad);
@@ -339,20 +351,30 @@ impl<T: Sample> Img<'_, T> {
     }
 
     fn row<const C: usize>(&self, f: &[f32], o: &mut [T], bad: &AtomicBool) {
+        // `simd::level_for` never returns a level the CPU lacks.
         #[cfg(target_arch = "x86_64")]
-        {
-            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-                // SAFETY: the features were just detected.
-                return unsafe { self.row_avx2::<C>(f, o, bad) };
-            }
+        match self.level {
+            // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
+            Level::Avx512 => return unsafe { self.row_avx512::<C>(f, o, bad) },
+            // SAFETY: Level::Avx2 implies AVX2 + FMA were detected.
+            Level::Avx2 => return unsafe { self.row_avx2::<C>(f, o, bad) },
+            Level::Portable => {}
         }
         self.row_generic::<C>(f, o, bad)
     }
 
-    /// The same code compiled for AVX2 + FMA (rounding and min/max become single instructions).
+    /// The same code compiled for AVX2 + FMA (rounding and min/max become single instructions;
+    /// the same bits).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn row_avx2<const C: usize>(&self, f: &[f32], o: &mut [T], bad: &AtomicBool) {
+        self.row_generic::<C>(f, o, bad)
+    }
+
+    /// The same code compiled for AVX-512 (the same bits).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+    unsafe fn row_avx512<const C: usize>(&self, f: &[f32], o: &mut [T], bad: &AtomicBool) {
         self.row_generic::<C>(f, o, bad)
     }
 

@@ -16,10 +16,6 @@ pub(super) struct Geom {
     pub wrap: bool,
 }
 
-pub(super) fn available() -> bool {
-    is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
-}
-
 /// Taps of 8 pixels: pixel indices of the four neighbours and the fractions.
 struct Taps8 {
     i00: __m256i,

@@ -145,6 +145,43 @@ fn sample_range<'py>(
     Ok(PyArray1::from_vec(py, out))
 }
 
+/// The bilinear taps of the scan sampler (`crate::scan::bilinear_taps`: columns wrap on a
+/// periodic grid, rows and open columns beyond the edge have none) at `cols (N,) f64`,
+/// `rows (N,) f64`: flat sample indices `(N, 4) i64` (row-major, taps (r0,c0), (r0,c1),
+/// (r1,c0), (r1,c1)) and weights `(N, 4) f64`; a point without taps has indices 0 and NaN weights.
+#[pyfunction]
+fn bilinear_taps<'py>(
+    py: Python<'py>,
+    grid: GridTuple,
+    cols: PyReadonlyArray1<'py, f64>,
+    rows: PyReadonlyArray1<'py, f64>,
+) -> PyResult<(Bound<'py, PyArray2<i64>>, Bound<'py, PyArray2<f64>>)> {
+    let g = grid_of(grid)?;
+    let (c, r) = (cols.as_slice()?, rows.as_slice()?);
+    if c.len() != r.len() {
+        let msg = format!("must have the length of cols ({}), got {}", c.len(), r.len());
+        return Err(Error::invalid("rows", msg).into());
+    }
+    let n = c.len();
+    let (idx, wt) = detached(py, || {
+        let mut idx = vec![0i64; 4 * n];
+        let mut wt = vec![f64::NAN; 4 * n];
+        for (k, (&ck, &rk)) in c.iter().zip(r).enumerate() {
+            if let Some((i, w)) = scan::bilinear_taps(&g, ck, rk) {
+                for t in 0..4 {
+                    idx[4 * k + t] = i[t] as i64;
+                    wt[4 * k + t] = w[t];
+                }
+            }
+        }
+        Ok((idx, wt))
+    })?;
+    Ok((
+        PyArray1::from_vec(py, idx).reshape([n, 4])?,
+        PyArray1::from_vec(py, wt).reshape([n, 4])?,
+    ))
+}
+
 /// Bilinear texture sampling at `cols (N,) f64`, `rows (N,) f64` -> `(N, 3) f32`.
 #[pyfunction]
 fn sample_texture<'py>(
@@ -177,7 +214,7 @@ fn default_axis(vertices: PyReadonlyArray2<'_, f32>) -> PyResult<(f64, f64)> {
 
 /// Rasterise a mesh into a scan: `(range (H, W) f32, texture (H, W, 3) u8 or None)`.
 #[pyfunction]
-#[pyo3(signature = (vertices, triangles, grid, axis, uv=None, triangle_uv=None, texture=None, colors=None))]
+#[pyo3(signature = (vertices, triangles, grid, *, axis, uv=None, triangle_uv=None, texture=None, colors=None))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn scan_from_mesh<'py>(
     py: Python<'py>,
@@ -241,6 +278,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mesh_from_range, m)?)?;
     m.add_function(wrap_pyfunction!(locate, m)?)?;
     m.add_function(wrap_pyfunction!(sample_range, m)?)?;
+    m.add_function(wrap_pyfunction!(bilinear_taps, m)?)?;
     m.add_function(wrap_pyfunction!(sample_texture, m)?)?;
     m.add_function(wrap_pyfunction!(default_axis, m)?)?;
     m.add_function(wrap_pyfunction!(scan_from_mesh, m)?)?;

@@ -5,6 +5,7 @@
 use pyo3::prelude::*;
 
 mod adaptive;
+mod config;
 mod deform;
 mod errors;
 mod formats;
@@ -19,6 +20,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     adaptive::register(m)?;
+    config::register(m)?;
     deform::register(m)?;
     formats::register(m)?;
     geometry::register(m)?;

@@ -8,8 +8,8 @@ use crate::morph::{self, AttributeBuffers};
 use crate::rbf::Kernel;
 use crate::synth::{self, BandField, Outputs, Source};
 use numpy::{
-    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
-    PyUntypedArrayMethods,
+    PyArray1, PyArray2, PyArray3, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyReadonlyArrayDyn, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -46,22 +46,23 @@ type BandOut<'py> = (Bound<'py, PyArray3<f32>>, Bound<'py, PyArray3<f32>>);
 
 /// The field `(H, ncols, 2)` and attribute values `(H, ncols, K)` on columns `col0 .. col0 + ncols`.
 #[pyfunction]
+#[pyo3(signature = (dst_lines, src_lines, attributes, *, height, width, col0, ncols, a, b, p, wrap_x, sx, sy))]
 #[allow(clippy::too_many_arguments)]
 fn synth_field<'py>(
     py: Python<'py>,
+    dst_lines: PyReadonlyArray3<'py, f64>,
+    src_lines: PyReadonlyArray3<'py, f64>,
+    attributes: PyReadonlyArray3<'py, f32>,
     height: usize,
     width: usize,
     col0: usize,
     ncols: usize,
-    dst_lines: PyReadonlyArray3<'py, f64>,
-    src_lines: PyReadonlyArray3<'py, f64>,
     a: f64,
     b: f64,
     p: f64,
     wrap_x: bool,
     sx: f64,
     sy: f64,
-    attributes: PyReadonlyArray3<'py, f32>,
 ) -> PyResult<BandOut<'py>> {
     let (dst, src) = (dst_lines.as_array(), src_lines.as_array());
     let av = attributes.as_array();
@@ -157,16 +158,16 @@ type ComposeOut<'py> = (Bound<'py, PyArray2<f32>>, Option<Bound<'py, PyArray3<u8
 /// New range `(H, W)` and texture `(H, W, C)`: copies of the inputs with the band replaced
 /// (`crate::synth::compose`).
 #[pyfunction]
-#[pyo3(signature = (range, texture, col0, field, radial, weight, wrap_x, centres, coef, radius, sx, sy))]
+#[pyo3(signature = (range, texture, field, radial, weight, *, col0, wrap_x, centres, coef, radius, sx, sy))]
 #[allow(clippy::too_many_arguments)]
 fn synth_compose<'py>(
     py: Python<'py>,
     range: PyReadonlyArray2<'py, f32>,
     texture: Option<PyReadonlyArray3<'py, u8>>,
-    col0: usize,
     field: PyReadonlyArray3<'py, f32>,
     radial: PyReadonlyArray2<'py, f32>,
     weight: PyReadonlyArray1<'py, f64>,
+    col0: usize,
     wrap_x: bool,
     centres: Option<PyReadonlyArray2<'py, f64>>,
     coef: Option<PyReadonlyArray2<'py, f64>>,
@@ -209,22 +210,22 @@ fn synth_compose<'py>(
 /// The composed range at `pixels` (m, 2) int64 `(col, row)` before the touch-up
 /// (`crate::synth::probe`) -> (m,) float32.
 #[pyfunction]
-#[pyo3(signature = (range, col0, field, radial, weight, wrap_x, centres, coef, radius, sx, sy, pixels))]
+#[pyo3(signature = (range, field, radial, weight, pixels, *, col0, wrap_x, centres, coef, radius, sx, sy))]
 #[allow(clippy::too_many_arguments)]
 fn synth_probe<'py>(
     py: Python<'py>,
     range: PyReadonlyArray2<'py, f32>,
-    col0: usize,
     field: PyReadonlyArray3<'py, f32>,
     radial: PyReadonlyArray2<'py, f32>,
     weight: PyReadonlyArray1<'py, f64>,
+    pixels: PyReadonlyArray2<'py, i64>,
+    col0: usize,
     wrap_x: bool,
     centres: Option<PyReadonlyArray2<'py, f64>>,
     coef: Option<PyReadonlyArray2<'py, f64>>,
     radius: f64,
     sx: f64,
     sy: f64,
-    pixels: PyReadonlyArray2<'py, i64>,
 ) -> PyResult<Bound<'py, PyArray1<f32>>> {
     let (h, w) = (range.shape()[0], range.shape()[1]);
     if pixels.shape()[1] != 2 {
@@ -263,7 +264,16 @@ fn synth_probe<'py>(
     Ok(PyArray1::from_vec(py, out))
 }
 
+/// The Wendland C2 function `(1 - q)^4 (4 q + 1)` (zero for `q >= 1`) of `q (...) f64`, elementwise
+/// (`crate::rbf::wendland_c2`): the kernel matrix of the paper method's correction.
+#[pyfunction]
+fn wendland_c2<'py>(py: Python<'py>, q: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let out = q.as_array().mapv(crate::rbf::wendland_c2);
+    Ok(PyArrayDyn::from_owned_array(py, out))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(wendland_c2, m)?)?;
     m.add_function(wrap_pyfunction!(synth_field, m)?)?;
     m.add_function(wrap_pyfunction!(synth_compose, m)?)?;
     m.add_function(wrap_pyfunction!(synth_probe, m)?)
