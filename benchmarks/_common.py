@@ -3,19 +3,10 @@
 from __future__ import annotations
 
 import os
-import platform
 from pathlib import Path
 
-
-def cpu_name() -> str:
-    """The CPU's model name from /proc/cpuinfo, else what :mod:`platform` knows."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+from faceexpr.config import cpu_model as cpu_name  # noqa: F401  (re-exported: one implementation)
+from faceexpr.config import machine_line, simd_line  # noqa: F401
 
 
 def cores() -> int:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import faceexpr
 import numpy as np
-from _common import cpu_name
+from _common import cpu_name, simd_line
 from faceexpr import _core
 
 
@@ -131,7 +131,8 @@ def main() -> None:
     cpu = cpu_name()
     print(f"## faceexpr formats benchmark, {datetime.date.today().isoformat()}\n")
     print(
-        f"* machine: {cpu}, {os.cpu_count()} logical cores ({platform.system()} {platform.release()})"
+        f"* machine: {cpu}, {os.cpu_count()} logical cores ({platform.system()} {platform.release()});"
+        f" SIMD in use: {simd_line()}"
     )
     print(
         f"* Python {platform.python_version()}, numpy {np.__version__}, faceexpr {faceexpr.__version__}"

@@ -23,13 +23,11 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
-import platform
 import sys
 import time
 
 import numpy as np
-from _common import emit
+from _common import emit, machine_line
 from faceexpr.datasets import ict_facekit
 from faceexpr.frame import HeadFrame
 from faceexpr.landmarks import SCHEME
@@ -197,7 +195,7 @@ def main() -> None:
         "# Head-frame variants on an ICT cohort",
         "",
         f"Command: `python benchmarks/bench_frame.py --reps {args.reps}` ({took:.0f} s)",
-        f"Machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, Python {sys.version.split()[0]}, "
+        f"Machine: {machine_line()}, Python {sys.version.split()[0]}, "
         f"NumPy {np.__version__}; date {datetime.date.today().isoformat()}",
         "",
         "Errors in mm at the 22 muscle markers, mean over repetitions of the max over markers (and subjects);",

@@ -21,7 +21,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import faceexpr as fx
 import numpy as np
-from _common import cores, cpu_name
+from _common import cores, cpu_name, simd_line
 from faceexpr import _core
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -118,7 +118,7 @@ def numpy_raster(vertices, triangles, grid, axis, batch=200_000):
 
 
 def machine():
-    return f"{cpu_name()}, {cores()} cores available, {platform.system()} {platform.release()}, Python {platform.python_version()}, NumPy {np.__version__}"
+    return f"{cpu_name()}, {cores()} cores available, {platform.system()} {platform.release()}, Python {platform.python_version()}, NumPy {np.__version__}; SIMD in use: {simd_line()}"
 
 
 def main():

@@ -23,8 +23,6 @@ import argparse
 import datetime
 import math
 import os
-import platform
-import re
 import statistics
 import sys
 import time
@@ -89,23 +87,9 @@ def quiet(fn, *a, **k):
 
 
 def cpu() -> str:
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return platform.processor() or platform.machine()
-    m = re.search(r"model name\s*:\s*(.*)", text)
-    flags = re.search(r"flags\s*:\s*(.*)", text)
-    f = set(flags.group(1).split()) if flags else set()
-    simd = (
-        "avx512f"
-        if "avx512f" in f
-        else "avx2"
-        if "avx2" in f
-        else "sse4_2"
-        if "sse4_2" in f
-        else "?"
-    )
-    return f"{m.group(1).strip() if m else platform.machine()}, SIMD {simd}"
+    from faceexpr.config import cpu_model, simd_line
+
+    return f"{cpu_model()}, SIMD in use: {simd_line()}"
 
 
 def measure_speed(model, fran, repeats: int):

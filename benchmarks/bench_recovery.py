@@ -36,7 +36,7 @@ import sys
 import time
 
 import numpy as np
-from _common import cores, cpu_name, emit
+from _common import cores, cpu_name, emit, simd_line
 from faceexpr import SCHEME, build_template, simulate
 from faceexpr.datasets import ict_facekit
 from faceexpr.statistics import consistency
@@ -155,7 +155,7 @@ def main() -> None:
         "# Recovery of the population by the template statistics: replicate studies",
         "",
         f"Command: `{cmd}` ({time.perf_counter() - t0:.0f} s; truth {t_truth:.0f} s)",
-        f"Machine: {cpu_name()}, {cores()} cores (shared), Python {platform.python_version()}, "
+        f"Machine: {cpu_name()}, {cores()} cores (shared), SIMD in use: {simd_line()}, Python {platform.python_version()}, "
         f"NumPy {np.__version__}; date {datetime.date.today().isoformat()}",
         "",
         f"Design: smile, {args.subjects} subjects x {args.trials} trials per study, simulate defaults. "

@@ -19,12 +19,11 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
 import sys
 import time
 
 import numpy as np
-from _common import emit
+from _common import emit, machine_line
 from faceexpr import SCHEME, build_template, simulate
 from faceexpr.datasets import ict_facekit
 from faceexpr.frame import HeadFrame
@@ -317,7 +316,7 @@ def main() -> None:
         "# The paper's experiment on a simulated ICT cohort",
         "",
         f"Command: `python benchmarks/bench_simulate.py --reps {args.reps}` ({took:.0f} s)",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores (shared), Python {sys.version.split()[0]}, NumPy {np.__version__}; "
+        f"Machine: {machine_line()} (shared), Python {sys.version.split()[0]}, NumPy {np.__version__}; "
         f"date {datetime.date.today().isoformat()}",
         "",
     ]

@@ -17,13 +17,13 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
 import statistics
 import time
 from collections import defaultdict
 
 import faceexpr
 from faceexpr import _core, synthesis, templates
+from faceexpr.config import machine_line
 
 TIMED = {"synth_field": "field", "synth_compose": "compose", "synth_probe": "probe"}
 KERNEL = tuple(TIMED.values())
@@ -74,7 +74,7 @@ def main() -> None:
     lines = [
         "# Synthesis speed: the split",
         "",
-        f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; {platform.machine()}, {os.cpu_count()} cores;"
+        f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; {machine_line()};"
         f" load average {os.getloadavg()[0]:.2f}",
         f"* command: `python benchmarks/bench_synthesis.py --runs {args.runs}`",
         "* workload: synthetic head 512 x 512 with texture, built-in smile, intensity 1 (medians)",

@@ -17,12 +17,12 @@ from __future__ import annotations
 import argparse
 import datetime
 import math
-import platform
 import time
 
 import faceexpr
 import numpy as np
 from faceexpr import ict_caps, simulate, templates
+from faceexpr.config import machine_line
 from faceexpr.landmarks import SCHEME, Landmarks
 from faceexpr.mesh_to_scan import scan_from_mesh
 from faceexpr.synthesis import apply_expression
@@ -101,7 +101,7 @@ def main() -> None:
     lines = [
         "# Synthesis fidelity against the ICT model's own expressions",
         "",
-        f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; machine: {platform.processor() or platform.machine()}, 2 cores",
+        f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; machine: {machine_line()}",
         f"* command: `python benchmarks/bench_synthesis_fidelity.py --identities {args.identities}"
         + (f" --write {args.write}`" if args.write else "`"),
         f"* {args.identities} ICT identities (seeds 1000+, not in the templates' cohort, but the ones the paper method's defaults were chosen on), 512 x 512 scans (dy 0.7 mm),"

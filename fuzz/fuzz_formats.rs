@@ -103,7 +103,7 @@ fn mutate(rng: &mut Rng, seed: &[u8], pool: &[(Target, Vec<u8>)]) -> Vec<u8> {
             5 => {
                 let n = 1 + rng.below(64);
                 let x = rng.next() as u8;
-                b.splice(i..i, std::iter::repeat(x).take(n));
+                b.splice(i..i, std::iter::repeat_n(x, n));
             }
             6 => {
                 let other = &pool[rng.below(pool.len())].1;

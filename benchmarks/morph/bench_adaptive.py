@@ -18,6 +18,7 @@ import time
 import faceexpr
 import numpy as np
 from faceexpr import morph, synthesis, templates
+from faceexpr.config import machine_line
 
 
 def _timed(fn, runs=7):
@@ -73,7 +74,7 @@ def main() -> None:
     lines = [
         "# Adaptive field vs exact field",
         "",
-        f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; {os.cpu_count()} cores; "
+        f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC; {machine_line()}; "
         f"load average {os.getloadavg()[0]:.2f}",
         "* command: `python benchmarks/morph/bench_adaptive.py --write benchmarks/morph/RESULTS_adaptive.md`",
         "",

@@ -8,7 +8,6 @@ No wrap_x and no pixel scale (the workload uses neither).
 from __future__ import annotations
 
 import ctypes
-import os
 import subprocess
 import tempfile
 from pathlib import Path
@@ -169,7 +168,6 @@ def gcc_version() -> str:
 
 
 def cpu_name() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return os.uname().machine
+    from faceexpr.config import cpu_model
+
+    return cpu_model()

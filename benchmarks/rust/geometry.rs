@@ -22,6 +22,7 @@ fn synthetic(n: usize) -> (CylGrid, Vec<f32>) {
 }
 
 fn bench(c: &mut Criterion) {
+    eprintln!("SIMD in use: {}", faceexpr::simd::summary());
     let (g, r) = synthetic(512);
     let mut group = c.benchmark_group("geometry_512x512");
     group.throughput(Throughput::Elements(g.len() as u64));

@@ -34,6 +34,7 @@ fn workload() -> Vec<LinePair> {
 }
 
 fn bench_field(c: &mut Criterion) {
+    eprintln!("SIMD in use: {}", faceexpr::simd::summary());
     let pairs = workload();
     let mut out = vec![0f32; SIZE * SIZE * 2];
     let mut g = c.benchmark_group("morph_field");

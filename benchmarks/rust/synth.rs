@@ -29,6 +29,7 @@ fn lines() -> (Vec<LinePair>, Vec<f32>) {
 }
 
 fn bench(c: &mut Criterion) {
+    eprintln!("SIMD in use: {}", faceexpr::simd::summary());
     let range: Vec<f32> = (0..H * W)
         .map(|i| 90.0 + ((i % W) as f32 * 0.01).sin() * 10.0)
         .collect();

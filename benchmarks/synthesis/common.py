@@ -9,7 +9,7 @@ Identity sets (disjoint, never mixed):
 * **report**: seeds 1000-1004 (``REPORT_SEEDS``): every number in RESULTS files.
 
 An identity is ``neutral + sum_j w_j identity_deltas[j]``, ``w ~ N(0, 1)`` from
-``numpy.random.default_rng([seed, 0])`` (as ``benchmarks/synthesis_fidelity.py``).
+``numpy.random.default_rng([seed, 0])`` (as ``benchmarks/bench_synthesis_fidelity.py``).
 """
 
 from __future__ import annotations
@@ -190,19 +190,9 @@ def tps_baseline(case: Case, targets: np.ndarray) -> Scan:
 
 def cpu_line() -> str:
     """CPU model and the SIMD level the kernels dispatch to, for the results files."""
-    model, flags = "unknown CPU", set()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name") and model == "unknown CPU":
-                    model = line.split(":", 1)[1].strip()
-                if line.startswith("flags"):
-                    flags = set(line.split(":", 1)[1].split())
-                    break
-    except OSError:
-        pass
-    simd = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "SSE"
-    return f"{model}, {simd} available (the kernels use AVX2 at most), {platform.machine()}"
+    from faceexpr.config import cpu_model, simd_line
+
+    return f"{cpu_model()}, {platform.machine()}; SIMD in use: {simd_line()}"
 
 
 def rms(values) -> float:

@@ -20,7 +20,7 @@ from typing import Any, TextIO
 
 from . import _core
 
-__all__ = ["config", "cpu_model", "show_config"]
+__all__ = ["config", "cpu_model", "machine_line", "show_config", "simd_line"]
 
 #: optional imports faceexpr uses when present: import name -> what for
 OPTIONAL = {
@@ -54,6 +54,7 @@ def config() -> dict[str, Any]:
     """
     simd = dict(_core.simd_config())
     threads = simd.pop("threads")
+    simd.pop("summary")
     return {
         "version": _core.__version__,
         "python": sys.version.split()[0],
@@ -70,9 +71,14 @@ def config() -> dict[str, Any]:
 
 def simd_line() -> str:
     """One line for benchmark results: the SIMD level each kernel family uses and the source."""
-    s = _core.simd_config()
-    per = ", ".join(f"{k} {v}" for k, v in s["kernels"].items())
-    return f"{per} (CPU best: {s['detected']}; request: {s['source']})"
+    return str(_core.simd_config()["summary"])
+
+
+def machine_line() -> str:
+    """The machine line every benchmark results file carries: CPU model, cores, and the SIMD
+    level each native kernel family uses (:func:`simd_line`)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{cpu_model()}, {cores} cores; SIMD in use: {simd_line()}"
 
 
 def show_config(file: TextIO | None = None) -> None:

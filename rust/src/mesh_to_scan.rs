@@ -73,7 +73,7 @@ pub fn default_axis(vertices: &[f32]) -> Result<[f64; 2]> {
 }
 
 fn check_vertices(vertices: &[f32]) -> Result<()> {
-    if vertices.is_empty() || vertices.len() % 3 != 0 {
+    if vertices.is_empty() || !vertices.len().is_multiple_of(3) {
         return Err(Error::invalid(
             "vertices",
             format!("need V * 3 > 0 values, got {}", vertices.len()),
@@ -88,7 +88,7 @@ fn check_vertices(vertices: &[f32]) -> Result<()> {
 fn check_inputs(vertices: &[f32], triangles: &[u32], axis: [f64; 2], shading: &Shading) -> Result<()> {
     check_vertices(vertices)?;
     let nv = vertices.len() / 3;
-    if triangles.is_empty() || triangles.len() % 3 != 0 {
+    if triangles.is_empty() || !triangles.len().is_multiple_of(3) {
         return Err(Error::invalid(
             "triangles",
             format!("need T * 3 > 0 indices, got {}", triangles.len()),

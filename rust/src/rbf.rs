@@ -238,7 +238,7 @@ mod tests {
 /// The shared argument checks: `centres` of `dim` coordinates each, `coef` `n * n_values`, the
 /// radius finite and positive. The error names the argument.
 fn check_centres(centres: &[f64], dim: usize, coef: &[f64], n_values: usize, radius: f64) -> Result<()> {
-    if centres.len() % dim != 0 {
+    if !centres.len().is_multiple_of(dim) {
         return Err(Error::invalid(
             "centres",
             format!("length {} is not a multiple of {dim}", centres.len()),
@@ -283,7 +283,7 @@ pub fn eval_points_into(
     if centres.iter().chain(coef).any(|v| !v.is_finite()) {
         return Err(Error::invalid("centres", "centres and coefficients must be finite"));
     }
-    if points.len() % 3 != 0 || out.len() != points.len() / 3 * n_values {
+    if !points.len().is_multiple_of(3) || out.len() != points.len() / 3 * n_values {
         return Err(Error::invalid(
             "out",
             format!(

@@ -144,11 +144,11 @@ struct ClipVert {
 
 fn validate(mesh: &MeshView, params: &RenderParams, out: &Outputs) -> Result<usize> {
     check_size(params.width, params.height)?;
-    if mesh.vertices.len() % 3 != 0 {
+    if !mesh.vertices.len().is_multiple_of(3) {
         return Err(Error::invalid("vertices", "length must be a multiple of 3 (V x 3)"));
     }
     let nv = mesh.vertices.len() / 3;
-    if mesh.triangles.len() % 3 != 0 {
+    if !mesh.triangles.len().is_multiple_of(3) {
         return Err(Error::invalid("triangles", "length must be a multiple of 3 (T x 3)"));
     }
     if mesh.triangles.len() / 3 > u32::MAX as usize {

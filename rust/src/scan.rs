@@ -203,7 +203,7 @@ pub fn normals_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()
 /// gives NaN.
 pub fn locate_into(grid: &CylGrid, points: &[f64], out: &mut [f64]) -> Result<()> {
     grid.validate()?;
-    if points.len() % 3 != 0 {
+    if !points.len().is_multiple_of(3) {
         return Err(Error::invalid(
             "points",
             format!("length {} is not a multiple of 3", points.len()),

@@ -240,6 +240,28 @@ pub fn level_for(family: Family) -> Level {
     }
 }
 
+/// One line for results files: the level each family uses on this thread, the CPU's best and
+/// where the request came from, e.g. `morph_field avx2, warp avx2, lines3d avx2, synth_compose
+/// avx2 (CPU best: avx2; request: default)`.
+pub fn summary() -> String {
+    let per: Vec<String> = Family::ALL
+        .iter()
+        .map(|&f| format!("{} {}", f.name(), level_for(f).name()))
+        .collect();
+    let c = config();
+    let ov = match OVERRIDE.with(|o| o.get()) {
+        Some(Request::Auto) => ", this thread: auto".to_string(),
+        Some(Request::Level(l)) => format!(", this thread: {}", l.name()),
+        None => String::new(),
+    };
+    format!(
+        "{} (CPU best: {}; request: {}{ov})",
+        per.join(", "),
+        c.detected.name(),
+        c.source
+    )
+}
+
 /// The levels this CPU can run, lowest first (for tests that run every path).
 pub fn available() -> Vec<Level> {
     Level::ALL.into_iter().filter(|l| l.supported()).collect()
@@ -267,7 +289,7 @@ mod tests {
                 assert_eq!(level_for(f), Level::Portable);
             }
             // another thread does not see this thread's override
-            let other = std::thread::spawn(|| request()).join().unwrap();
+            let other = std::thread::spawn(request).join().unwrap();
             assert_eq!(other, config().requested);
         });
         with_level(Request::Level(Level::Avx512), || {
@@ -280,5 +302,37 @@ mod tests {
         });
         assert!(Level::Portable.supported());
         assert!(available().contains(&best));
+    }
+
+    /// The 3-D field: one body compiled for each level, so the same bits on every path.
+    #[test]
+    fn lines3d_gives_the_same_bits_on_every_path() {
+        use crate::deform::{displacement_into, LinePair3, Params3};
+        let lines: Vec<LinePair3> = (0..7)
+            .map(|i| {
+                let f = i as f64;
+                LinePair3 {
+                    from: [[f, 2.0 * f - 5.0, 1.0], [f + 9.0, f - 3.0, 2.0 + f]],
+                    to: [[f + 0.7, 2.0 * f - 4.6, 1.2], [f + 9.4, f - 3.3, 2.5 + f]],
+                    normal: [0.0, 0.0, 1.0],
+                    tracked: i != 3,
+                }
+            })
+            .collect();
+        let pts: Vec<f32> = (0..3 * 700).map(|i| ((i * 7919) % 401) as f32 * 0.1 - 20.0).collect();
+        for b in [2.0, 1.3] {
+            let prm = Params3 { a: 2.0, b, p: 0.5 };
+            let run = |l: Level| {
+                with_level(Request::Level(l), || {
+                    let (mut d, mut near) = (vec![0f32; pts.len()], vec![0f32; pts.len() / 3]);
+                    displacement_into(&pts, &lines, &prm, &mut d, Some(&mut near)).unwrap();
+                    (d, near)
+                })
+            };
+            let want = run(Level::Portable);
+            for l in available() {
+                assert_eq!(run(l), want, "{l:?}, b = {b}");
+            }
+        }
     }
 }

@@ -54,16 +54,7 @@ impl Default for Params3 {
 impl Params3 {
     /// The same ranges as the 2-D field: `a > 0`, `0 <= p <= 1`, `0.5 <= b <= 2`.
     pub fn validate(&self) -> Result<()> {
-        if !(self.a.is_finite() && self.a > 0.0) {
-            return Err(Error::invalid("a", format!("must be finite and > 0, got {}", self.a)));
-        }
-        if !(0.0..=1.0).contains(&self.p) {
-            return Err(Error::invalid("p", format!("must be in [0, 1], got {}", self.p)));
-        }
-        if !(0.5..=2.0).contains(&self.b) {
-            return Err(Error::invalid("b", format!("must be in [0.5, 2], got {}", self.b)));
-        }
-        Ok(())
+        crate::morph::check_weight_params(self.a, self.b, self.p)
     }
 }
 
@@ -246,7 +237,7 @@ pub fn displacement_into(
     if lines.is_empty() {
         return Err(Error::invalid("lines", "need at least one line pair"));
     }
-    if points.len() % 3 != 0 {
+    if !points.len().is_multiple_of(3) {
         return Err(Error::invalid(
             "points",
             format!("need M * 3 values, got {}", points.len()),

@@ -35,7 +35,10 @@ pub struct AdaptiveStats {
 }
 
 fn spacing(width: usize, wrap: bool) -> usize {
-    [8, 4, 2].into_iter().find(|s| !wrap || width % s == 0).unwrap_or(1)
+    [8, 4, 2]
+        .into_iter()
+        .find(|s| !wrap || width.is_multiple_of(*s))
+        .unwrap_or(1)
 }
 
 /// A coarse displacement grid: `(rows, cols, 2)` full-resolution pixels.

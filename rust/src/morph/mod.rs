@@ -77,18 +77,25 @@ impl Default for MorphParams {
     }
 }
 
+/// The ranges of the weight law `(L^p / (a + dist))^b` shared by the 2-D and 3-D fields:
+/// `a > 0` finite, `0.5 <= b <= 2`, `0 <= p <= 1`; the error names the parameter.
+pub(crate) fn check_weight_params(a: f64, b: f64, p: f64) -> Result<()> {
+    if !(a.is_finite() && a > 0.0) {
+        return Err(Error::invalid("a", format!("must be finite and > 0, got {a}")));
+    }
+    if !(0.5..=2.0).contains(&b) {
+        return Err(Error::invalid("b", format!("must be in [0.5, 2], got {b}")));
+    }
+    if !(0.0..=1.0).contains(&p) {
+        return Err(Error::invalid("p", format!("must be in [0, 1], got {p}")));
+    }
+    Ok(())
+}
+
 impl MorphParams {
     /// Check the valid ranges of docs/spec/morph-2d.md section 2; the error names the parameter.
     pub fn validate(&self) -> Result<()> {
-        if !(self.a.is_finite() && self.a > 0.0) {
-            return Err(Error::invalid("a", format!("must be finite and > 0, got {}", self.a)));
-        }
-        if !(0.5..=2.0).contains(&self.b) {
-            return Err(Error::invalid("b", format!("must be in [0.5, 2], got {}", self.b)));
-        }
-        if !(0.0..=1.0).contains(&self.p) {
-            return Err(Error::invalid("p", format!("must be in [0, 1], got {}", self.p)));
-        }
+        check_weight_params(self.a, self.b, self.p)?;
         let [sx, sy] = self.pixel_scale;
         if !(sx.is_finite() && sy.is_finite() && sx > 0.0 && sy > 0.0) {
             return Err(Error::invalid(

@@ -278,3 +278,46 @@ fn shared_taps_warp_is_bit_identical_to_two_warps() {
     let e = warp_pair(&rgb, 3, &mut b8, &range, 1, &mut b32, h, w, &bad, h, w, false).unwrap_err();
     assert!(e.to_string().contains("row 3, col 4"), "{e}");
 }
+
+/// Every SIMD path this CPU runs (`crate::simd`): the field within the 2e-3 px contract of the
+/// portable path (the hand-written AVX2 kernel), bit-identical where the path is the portable
+/// body recompiled (avx512); the generic warp rows (4 channels) bit-identical on every path.
+#[test]
+fn every_simd_path_agrees() {
+    use crate::simd::{self, Level, Request};
+    let (h, w) = (24, 150);
+    let pairs = lines(9, w as f64, h as f64);
+    let src: Vec<u8> = (0..h * w * 4).map(|i| (i * 37 % 251) as u8).collect();
+    let run = |level: Level, b: f64| {
+        simd::with_level(Request::Level(level), || {
+            let prm = MorphParams {
+                b,
+                wrap_x: true,
+                ..Default::default()
+            };
+            let mut f = vec![0f32; h * w * 2];
+            field(h, w, &pairs, &prm, &mut f, None).unwrap();
+            let mut o = vec![0u8; h * w * 4];
+            warp(&src, h, w, 4, &f, h, w, true, &mut o).unwrap();
+            (f, o)
+        })
+    };
+    for b in [2.0, 1.25] {
+        let (f0, _) = run(Level::Portable, b);
+        for level in simd::available() {
+            let (f, o) = run(level, b);
+            let worst = f.iter().zip(&f0).map(|(a, c)| (a - c).abs()).fold(0f32, f32::max);
+            assert!(worst < 2e-3, "{level:?} b = {b}: {worst}");
+            if level == Level::Avx512 {
+                assert_eq!(f, f0, "the recompiled portable body gives the same bits");
+            }
+            // the same field through the generic rows of the portable path
+            let o0 = simd::with_level(Request::Level(Level::Portable), || {
+                let mut o0 = vec![0u8; h * w * 4];
+                warp(&src, h, w, 4, &f, h, w, true, &mut o0).unwrap();
+                o0
+            });
+            assert_eq!(o, o0, "{level:?}: generic warp rows");
+        }
+    }
+}

@@ -16,7 +16,8 @@ fn request_name(r: Request) -> &'static str {
 /// The SIMD dispatch as a dict: `detected` (best level of this CPU), `available` (levels it
 /// runs), `requested` and `source` (environment), `override` (this thread's, or None), `note`
 /// (why a request was not followed, or None), `kernels` ({family: level in use on this
-/// thread}), `variants` ({family: what that level's variant is}) and `threads` (rayon).
+/// thread}), `variants` ({family: what that level's variant is}), `threads` (rayon) and
+/// `summary` (one line for results files).
 #[pyfunction]
 fn simd_config(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let c = simd::config();
@@ -40,6 +41,7 @@ fn simd_config(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     d.set_item("kernels", kernels)?;
     d.set_item("variants", variants)?;
     d.set_item("threads", rayon::current_num_threads())?;
+    d.set_item("summary", simd::summary())?;
     Ok(d)
 }
 

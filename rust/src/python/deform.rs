@@ -41,7 +41,7 @@ fn line_pairs(
             from: seg(f, i),
             to: seg(t, i),
             normal: [nn[i * 3], nn[i * 3 + 1], nn[i * 3 + 2]],
-            tracked: tr.map_or(true, |t| t[i]),
+            tracked: tr.is_none_or(|t| t[i]),
         })
         .collect())
 }

@@ -145,6 +145,9 @@ fn sample_range<'py>(
     Ok(PyArray1::from_vec(py, out))
 }
 
+/// Tap indices `(N, 4)` and weights `(N, 4)`.
+type TapsOut<'py> = (Bound<'py, PyArray2<i64>>, Bound<'py, PyArray2<f64>>);
+
 /// The bilinear taps of the scan sampler (`crate::scan::bilinear_taps`: columns wrap on a
 /// periodic grid, rows and open columns beyond the edge have none) at `cols (N,) f64`,
 /// `rows (N,) f64`: flat sample indices `(N, 4) i64` (row-major, taps (r0,c0), (r0,c1),
@@ -155,7 +158,7 @@ fn bilinear_taps<'py>(
     grid: GridTuple,
     cols: PyReadonlyArray1<'py, f64>,
     rows: PyReadonlyArray1<'py, f64>,
-) -> PyResult<(Bound<'py, PyArray2<i64>>, Bound<'py, PyArray2<f64>>)> {
+) -> PyResult<TapsOut<'py>> {
     let g = grid_of(grid)?;
     let (c, r) = (cols.as_slice()?, rows.as_slice()?);
     if c.len() != r.len() {
