@@ -32,6 +32,7 @@ MODULES = [
     "faceexpr.morph",
     "faceexpr.synthesis",
     "faceexpr.render",
+    "faceexpr.config",
 ]
 
 

@@ -28,6 +28,9 @@ are in ``docs/spec/``):
     :func:`side_by_side`), :mod:`faceexpr.exchange` (:func:`write_glb` with morph targets,
     :func:`write_mesh_sequence`, :func:`write_png`, :func:`write_gif`, :func:`write_mp4`).
 
+:func:`show_config` prints this build's configuration (version, CPU, the SIMD path of each native
+kernel, threads, optional dependencies; :mod:`faceexpr.config`; ``FACEEXPR_SIMD`` forces a path).
+
 The ``faceexpr`` command (:mod:`faceexpr.cli`) runs these from a shell.
 """
 

@@ -176,6 +176,7 @@ fn finish_band(src: &Source<'_>, band: &BandField<'_>) -> Finished {
         .par_chunks_mut(2 * nb)
         .zip(px.par_chunks_mut(nb))
         .enumerate()
+        .with_max_len(4) // see `morph::field`: bounded leaves keep both cores busy to the end
         .for_each_init(
             || vec![0.0f64; 4 * nb],
             |acc, (y, (f_out, p_out))| finish_row_at(level, src, band, y, acc, f_out, p_out),

@@ -231,6 +231,16 @@ pub fn field_masked(
 }
 
 #[allow(clippy::too_many_arguments)]
+/// Rows per rayon task at most. Without a bound rayon's adaptive splitter stops at about
+/// `H / (2 * threads)` rows per leaf on a thread that was not stolen from (two halvings for two
+/// threads, so 256-row leaves at H = 1024), and a thread that finishes first cannot take over
+/// a leaf the other has started: any difference in speed between the cores (another process, a
+/// late wake-up, rows near the lines costing more with general b) then leaves one core idle for
+/// up to a quarter of the work. Four rows of a 1024-wide field are still ~0.1 ms of work, far
+/// above the cost of a task. The result does not depend on the split (each row is computed by
+/// one thread, in a fixed order).
+const ROWS_PER_TASK: usize = 4;
+
 fn field_impl(
     height: usize,
     width: usize,
@@ -310,6 +320,7 @@ fn field_impl(
         None => out
             .par_chunks_mut(2 * ncols)
             .enumerate()
+            .with_max_len(ROWS_PER_TASK)
             .for_each_init(|| Scratch::new(0), |s, (y, row)| ctx.row(y, row, None, s)),
         Some(at) => {
             let k = at.count;
@@ -317,6 +328,7 @@ fn field_impl(
             out.par_chunks_mut(2 * ncols)
                 .zip(at.out.par_chunks_mut(k * ncols))
                 .enumerate()
+                .with_max_len(ROWS_PER_TASK)
                 .for_each_init(
                     || Scratch::new(k),
                     |s, (y, (row, vrow))| ctx.row(y, row, Some((Attr { values, k }, vrow)), s),

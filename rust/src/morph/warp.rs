@@ -93,6 +93,11 @@ impl Sample for u8 {
     }
 }
 
+/// Rows per rayon task at most (see `field::ROWS_PER_TASK`: rayon's adaptive split alone leaves
+/// quarter-image leaves on two threads, which a core that finishes first cannot share). A row
+/// of a 1024-wide warp is a few microseconds; 16 rows stay well above the cost of a task.
+const ROWS_PER_TASK: usize = 16;
+
 /// Sample `src` (`(src_h, src_w, channels)` row-major) at the source coordinates of `field`
 /// (`(out_h, out_w, 2)`, `(x, y)` per pixel) into `out` (`(out_h, out_w, channels)`).
 ///
@@ -119,7 +124,10 @@ pub fn warp<T: Sample>(
         level: simd::level_for(Family::Warp),
     };
     let bad = AtomicBool::new(false);
-    let rows = out.par_chunks_mut(out_w * channels).zip(field.par_chunks(out_w * 2));
+    let rows = out
+        .par_chunks_mut(out_w * channels)
+        .zip(field.par_chunks(out_w * 2))
+        .with_max_len(ROWS_PER_TASK);
     let blocks = out_w / 8;
     match channels {
         1 => rows.for_each_init(|| vec![false; blocks], |d, (o, f)| img.row_blocks::<1>(f, o, &bad, d)),
@@ -241,6 +249,7 @@ pub fn warp_pair(
             out8.par_chunks_mut(out_w * 3)
                 .zip(out32.par_chunks_mut(out_w))
                 .zip(field.par_chunks(out_w * 2))
+                .with_max_len(ROWS_PER_TASK)
                 .for_each_init(
                     || (vec![false; blocks], vec![false; blocks]),
                     |(d8, d32), ((o8, o32), f)| {
