@@ -33,6 +33,7 @@ MODULES = [
     "faceexpr.morph",
     "faceexpr.synthesis",
     "faceexpr.render",
+    "faceexpr.config",
 ]
 
 
