@@ -115,6 +115,8 @@ def test_json_files_of_hostile_bytes_are_value_errors_naming_the_file(tmp_path_f
         (("points", "prn", "xyz"), [True, 1, 2], r"'points.prn.xyz' must be a list of numbers"),
         (("meta",), 5, r"'meta' must be an object"),
         (("version",), "x", r"'version' is 'x'"),
+        # found by the 10 000-example run: an unknown code did not name 'points'
+        (("points",), {"": None}, r"key 'points': unknown landmark code ''"),
     ],
 )
 def test_landmarks_json_examples(landmarks_doc, path, value, msg):
@@ -141,6 +143,8 @@ def test_landmarks_json_examples(landmarks_doc, path, value, msg):
         ("trials", [1], r"'trials' must be an object"),
         ("provenance", 3, r"'provenance' must be an object"),
         ("expression", 3, r"'expression' must be a string"),
+        # found by the 10 000-example run: a damaged code list did not name 'codes'
+        ("codes", ["obi_R", "nose"], r"key 'codes' differs from scheme .* at index 1 \(2 codes"),
     ],
 )
 def test_template_json_examples(template_doc, key, value, msg):

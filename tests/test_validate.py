@@ -4,6 +4,7 @@ ever raise the documented exceptions (FormatError / ValueError / TypeError / OSE
 
 from __future__ import annotations
 
+import io
 import math
 import shutil
 import tempfile
@@ -23,6 +24,7 @@ SETTINGS = settings(
 )
 TYPED = (ValueError, TypeError, OSError)  # FormatError is a ValueError
 FILE_ERRORS = (ValueError, OSError)  # what a reader may raise on file content
+F32_MAX = float(np.finfo(np.float32).max)
 
 not_numbers = st.one_of(
     st.text(max_size=5), st.none(), st.lists(st.integers(), max_size=2), st.booleans()
@@ -116,13 +118,29 @@ def test_scan_construction_and_assignment_either_work_or_raise_typed_errors(r, w
         s = fx.Scan(r, g)
     except TypeError:
         assert r.dtype.kind != "f"
-    except ValueError:
-        assert r.shape != (h, w)
+    except ValueError as e:
+        # a wrong shape, or a finite value past float32 (found by the long run: 1e300 became
+        # inf with a RuntimeWarning)
+        too_big = r.dtype.itemsize > 4 and bool(np.any(np.isfinite(r) & (np.abs(r) > F32_MAX)))
+        assert r.shape != (h, w) or (too_big and "must fit in float32" in str(e)), str(e)
     else:
         assert s.range.dtype == np.float32 and s.range.shape == (h, w)
         s.range = np.zeros((h, w))
         with pytest.raises((TypeError, ValueError)):
             s.range = np.zeros((h, w), np.int8)
+
+
+def test_a_float64_range_past_float32_is_refused_with_the_index():
+    g = fx.CylGrid.full_circle(2, 1, 1.0)
+    r = np.array([[90.0, -1e39]])
+    with pytest.raises(
+        ValueError, match=r"^Scan.range must fit in float32 .* -1e\+39 at index \(0, 1\)"
+    ):
+        fx.Scan(r, g)
+    s = fx.Scan(np.array([[np.inf, np.nan]]), g)  # infinities and voids are values, not overflow
+    assert np.isinf(s.range[0, 0]) and np.isnan(s.range[0, 1])
+    with pytest.raises(ValueError, match="must fit in float32"):
+        s.range = np.array([[1e300, 1.0]])
 
 
 def _with_tmp(data: bytes, name: str) -> Path:
@@ -161,6 +179,61 @@ def test_readers_on_hostile_bytes_raise_only_typed_errors(prefix, tail, name):
                 read(p, max_samples=4096)
             except FILE_ERRORS:
                 pass
+    finally:
+        shutil.rmtree(p.parent)
+
+
+@pytest.fixture(scope="module")
+def real_images(data_dir) -> list[tuple[str, bytes]]:
+    """The images Pillow decodes for faceexpr, seeded from the real texture (read in place):
+    a 24 x 24 crop of ``fran_cut.ppm`` as PPM, PNG and JPEG (small, so a mutation often
+    lands in a header or a chunk length; whole files make most examples a slow pixel copy)."""
+    from PIL import Image
+
+    src = data_dir / "fran" / "fran_cut.ppm"
+    if not src.is_file():
+        pytest.skip(f"{src} not found")
+    with Image.open(src) as im:
+        crop = im.convert("RGB").crop((200, 150, 224, 174))
+    out = []
+    for fmt, name in (("PPM", "t.ppm"), ("PNG", "t.png"), ("JPEG", "t.jpg")):
+        buf = io.BytesIO()
+        crop.save(buf, format=fmt)
+        out.append((name, buf.getvalue()))
+    return out
+
+
+def _mutate_bytes(b: bytes, data: st.DataObject) -> bytes:
+    """1-8 byte overwrites, then maybe a truncation or an inserted run (a field set past its
+    range, a chunk cut short, a chunk longer than its length says)."""
+    m = bytearray(b)
+    for _ in range(data.draw(st.integers(1, 8), label="n_edits")):
+        m[data.draw(st.integers(0, len(m) - 1))] = data.draw(
+            st.sampled_from([0, 0x7F, 0x80, 0xFF]) | st.integers(0, 255)
+        )
+    what = data.draw(st.sampled_from(["none", "cut", "insert"]), label="tail")
+    if what == "cut":
+        m = m[: data.draw(st.integers(0, len(m)))]
+    elif what == "insert":
+        at = data.draw(st.integers(0, len(m)))
+        m[at:at] = data.draw(st.binary(min_size=1, max_size=64))
+    return bytes(m)
+
+
+@settings(max_examples=examples(150), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_image_readers_on_mutated_real_images_raise_only_typed_errors(real_images, data):
+    # PNG / JPEG / PPM are decoded by Pillow (the Rust crate has no image decoder), so this is
+    # their fuzzing: mutations of the real texture through read_texture, within a small budget
+    name, raw = data.draw(st.sampled_from(real_images), label="seed")
+    p = _with_tmp(_mutate_bytes(raw, data), name)
+    try:
+        img = fx.read_texture(p, max_samples=4096)
+    except FILE_ERRORS:
+        pass
+    else:
+        assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+        assert img.shape[0] * img.shape[1] <= 4096
     finally:
         shutil.rmtree(p.parent)
 

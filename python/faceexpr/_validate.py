@@ -177,6 +177,9 @@ def as_array(
         Refuse NaN and infinities (:class:`ValueError` with the index of the first one).
     nonempty : bool
         Refuse an array with no elements.
+
+    A finite float that the cast to a narrower float ``dtype`` would turn into an infinity
+    (``1e300`` as float32) is a :class:`ValueError` with its index, never a silent ``inf``.
     """
     if isinstance(value, (str, bytes)):
         raise TypeError(f"{name} must be an array, got {_typename(value)}")
@@ -193,10 +196,28 @@ def as_array(
             raise ValueError(f"{name} must have shape {_shape_text(shape)}, got {a.shape}")
     if nonempty and a.size == 0:
         raise ValueError(f"{name} must not be empty, got shape {a.shape}")
-    out = np.ascontiguousarray(a, dtype=dtype)
+    out = _cast(name, a, np.dtype(dtype))
     if finite and out.dtype.kind == "f":
         bad = ~np.isfinite(out)
         if bad.any():
             idx = tuple(int(i) for i in np.argwhere(bad)[0])
             raise ValueError(f"{name} must be finite, got {out[idx]} at index {idx}")
+    return out
+
+
+def _cast(name: str, a: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """``a`` as C-contiguous ``dtype``; a finite float past the range of a narrower float dtype
+    is a ValueError naming the index (NumPy would give inf and a RuntimeWarning)."""
+    narrowing = a.dtype.kind == "f" and dtype.kind == "f" and a.dtype.itemsize > dtype.itemsize
+    if not narrowing:
+        return np.ascontiguousarray(a, dtype=dtype)
+    with np.errstate(over="ignore"):
+        out = np.ascontiguousarray(a, dtype=dtype)
+    over = np.isinf(out) & np.isfinite(a)
+    if over.any():
+        idx = tuple(int(i) for i in np.argwhere(over)[0])
+        raise ValueError(
+            f"{name} must fit in {dtype.name} (|x| <= {float(np.finfo(dtype).max):.6g}), "
+            f"got {a[idx].item()!r} at index {idx}"
+        )
     return out

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from ._jsonfile import field_mapping, field_numbers, read_json, write_json
+from ._validate import as_array
 from .scan import CylGrid, Scan
 
 __all__ = ["Scheme", "SCHEME", "Landmarks", "lookup", "project", "RIGID_CODES"]
@@ -159,7 +160,9 @@ RIGID_CODES: tuple[str, ...] = tuple(
 
 
 def _check_finite(code: str, values: Any, width: int, what: str) -> np.ndarray:
-    v = np.asarray(field_numbers(f"points.{code}.{what}", values), dtype=np.float64)
+    """A point from the Python API: any sequence or array of ``width`` finite numbers (not
+    strings or booleans: a TypeError naming the landmark)."""
+    v = as_array(f"landmark {code!r} {what}", values, np.float64, kinds="fiu")
     if v.shape != (width,):
         raise ValueError(f"landmark {code!r}: {what} must have {width} values, got shape {v.shape}")
     if not np.all(np.isfinite(v)):
@@ -342,13 +345,17 @@ class Landmarks:
         meta = obj.get("meta")
         lm = cls(scheme=scheme, meta=dict(field_mapping("meta", meta) if meta is not None else {}))
         for code, entry in points.items():
-            i = scheme.index(code)
+            try:
+                i = scheme.index(code)
+            except ValueError as e:  # name the key, as every other refusal here does
+                raise ValueError(f"landmarks JSON key 'points': {e}") from None
             if not isinstance(entry, Mapping) or not ({"image", "xyz"} & set(entry)):
                 raise ValueError(f"landmarks JSON: point {code!r} needs 'image' and/or 'xyz'")
-            if "image" in entry:
-                lm.image[i] = _check_finite(code, entry["image"], 2, "image")
-            if "xyz" in entry:
-                lm.xyz[i] = _check_finite(code, entry["xyz"], 3, "xyz")
+            # JSON is stricter than the Python API: a list of numbers, no strings or booleans
+            for key, width, out in (("image", 2, lm.image), ("xyz", 3, lm.xyz)):
+                if key in entry:
+                    values = field_numbers(f"points.{code}.{key}", entry[key])
+                    out[i] = _check_finite(code, values, width, key)
         return lm
 
     def save(self, path: str | os.PathLike[str]) -> Path:

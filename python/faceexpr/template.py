@@ -191,7 +191,9 @@ def _subset_motion(
         n = have.sum(axis=0)
         mz = np.where(have[..., None], m, 0.0)
         mean = mz.sum(axis=0) / np.maximum(n, 1)[:, None]
-        var = (np.where(have[..., None], m - mean, 0.0) ** 2).sum(axis=(0, 2)) / np.maximum(n - 1, 1)
+        var = (np.where(have[..., None], m - mean, 0.0) ** 2).sum(axis=(0, 2)) / np.maximum(
+            n - 1, 1
+        )
         se = np.where(n > 1, np.sqrt(var / np.maximum(n, 1)), 0.0)
         motion = np.where(n > 0, np.linalg.norm(mean, axis=-1), np.nan)
     return motion, se
@@ -716,11 +718,20 @@ class ExpressionTemplate:
         if missing:
             raise ValueError(f"template JSON is missing key(s) {missing}")
         expression = field_string("expression", obj["expression"])
-        if obj["scheme"] != scheme.version or field_strings("codes", obj["codes"]) != list(
-            scheme.codes
-        ):
+        if obj["scheme"] != scheme.version:
             raise ValueError(
-                f"template {obj['expression']!r} was built with scheme {obj['scheme']!r}, this is {scheme.version!r}"
+                f"template {expression!r} was built with scheme {obj['scheme']!r}, this is {scheme.version!r}"
+            )
+        codes = field_strings("codes", obj["codes"])
+        if codes != list(scheme.codes):
+            # name the key: a template of the right scheme version with a damaged code list
+            at = next(
+                (i for i, (a, b) in enumerate(zip(codes, scheme.codes)) if a != b),
+                min(len(codes), len(scheme.codes)),
+            )
+            raise ValueError(
+                f"template {expression!r}: key 'codes' differs from scheme {scheme.version!r} "
+                f"at index {at} ({len(codes)} codes, the scheme has {len(scheme)})"
             )
         n = len(scheme)
 
