@@ -157,3 +157,17 @@ def test_lookup_errors_name_the_landmark():
     flat, _ = _analytic_scan(periodic=False)
     with pytest.raises(ValueError, match="outside.*en_L"):
         lookup(flat, Landmarks.from_image({"en_L": (63.5, 3)}))
+
+
+def test_from_image_and_from_points_take_numpy_arrays_tuples_and_numpy_numbers():
+    # the public constructors take what NumPy users hold; the JSON schema's stricter lists
+    # (python/faceexpr/_jsonfile.py) are for decoded files only
+    a = Landmarks.from_image({"prn": np.array([10.5, 20.0]), "n": (np.float32(3), 4)})
+    assert a.image[SCHEME.index("prn")].tolist() == [10.5, 20.0]
+    assert a.image[SCHEME.index("n")].tolist() == [3.0, 4.0]
+    b = Landmarks.from_points({"prn": np.arange(3, dtype=np.int32)})
+    assert b.xyz[SCHEME.index("prn")].tolist() == [0.0, 1.0, 2.0]
+    with pytest.raises(ValueError, match="prn"):
+        Landmarks.from_points({"prn": np.array([True, False, True])})
+    with pytest.raises(ValueError, match="prn"):
+        Landmarks.from_points({"prn": (1.0, "2", 3.0)})

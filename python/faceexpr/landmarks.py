@@ -158,8 +158,23 @@ RIGID_CODES: tuple[str, ...] = tuple(
 )
 
 
+def _numbers(key: str, values: Any) -> Any:
+    """``values`` checked to be numbers: a NumPy array of an integer or float dtype, or a list /
+    tuple of Python or NumPy numbers (what the API takes), else the JSON schema's ValueError
+    naming ``key`` (booleans and strings are not numbers)."""
+    if isinstance(values, np.ndarray):
+        if values.dtype.kind not in "iuf":
+            raise ValueError(f"key {key!r} must hold numbers, got an array of dtype {values.dtype}")
+        return values
+    if isinstance(values, tuple):
+        values = list(values)
+    if isinstance(values, list):
+        values = [v.item() if isinstance(v, np.number) else v for v in values]
+    return field_numbers(key, values)
+
+
 def _check_finite(code: str, values: Any, width: int, what: str) -> np.ndarray:
-    v = np.asarray(field_numbers(f"points.{code}.{what}", values), dtype=np.float64)
+    v = np.asarray(_numbers(f"points.{code}.{what}", values), dtype=np.float64)
     if v.shape != (width,):
         raise ValueError(f"landmark {code!r}: {what} must have {width} values, got shape {v.shape}")
     if not np.all(np.isfinite(v)):

@@ -234,7 +234,16 @@ pub fn resurface_into(
         .collect();
     let mut stats = ResurfaceStats::default();
     per_row.iter().for_each(|s| stats.add(s));
-    splat_isolated(&scan, window, &sub, &cells, &moved, out_range, out_texture.as_deref_mut(), &mut stats);
+    splat_isolated(
+        &scan,
+        window,
+        &sub,
+        &cells,
+        &moved,
+        out_range,
+        out_texture.as_deref_mut(),
+        &mut stats,
+    );
     let voids = SpeckleVoids {
         scan: &scan,
         window,
@@ -320,7 +329,13 @@ impl GridCells {
         // triangle
         let in_a_triangle = |k: usize| {
             let (i, j) = (k / w, k % w);
-            let left = if j > 0 { Some(j - 1) } else if periodic { Some(w - 1) } else { None };
+            let left = if j > 0 {
+                Some(j - 1)
+            } else if periodic {
+                Some(w - 1)
+            } else {
+                None
+            };
             let cols = [left, (j < n_cells).then_some(j)];
             let rows = [i.checked_sub(1), (i + 1 < h).then_some(i)];
             rows.iter().flatten().any(|&ci| {
