@@ -176,7 +176,8 @@ def test_scale_none_uses_the_measured_mm_motion():
     p = ref_points()
     assert tpl.mm is not None
     got = tpl.apply(p, scale="none") - p
-    np.testing.assert_allclose(got, tpl.mm.delta, atol=1e-9)  # reference head: axes = model axes
+    # reference head: axes = model axes (to rounding: the axes are fitted, not copied)
+    np.testing.assert_allclose(got, tpl.mm.delta, atol=1e-8)
     # measured on the cohort, close to (not equal to) the motion through the reference's frame
     assert np.abs(got - (tpl.apply(p) - p)).max() < 1.0
 

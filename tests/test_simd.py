@@ -143,6 +143,20 @@ def test_lines3d_every_path_same_bits(rng):
             )
 
 
+def test_lines3d_nearest_and_rbf3d_every_path_same_bits(rng):
+    pts = rng.uniform(-50, 50, (1000, 3)).astype(np.float32)
+    seg = rng.uniform(-40, 40, (8, 2, 3))
+    near = per_level(lambda: _core.lines3d_nearest(pts, seg))
+    nrm = np.cross(seg[:, 1] - seg[:, 0], [0.0, 0.0, 1.0])
+    _, field_near = _core.lines3d_displacement(pts, seg, seg, nrm, a=1.0, b=1.0, p=0.0)
+    centres = rng.uniform(-40, 40, (30, 3))
+    coef = rng.normal(size=(30, 3))
+    rbf = per_level(lambda: _core.wendland_eval(pts, centres, coef, radius=60.0))
+    for lv in near:
+        assert np.array_equal(near[lv], field_near), lv  # the field's own distance, to the bit
+        assert np.array_equal(rbf[lv], rbf["portable"]), lv
+
+
 def test_synth_compose_every_path():
     scan, lm = faceexpr.datasets.synthetic_head(seed=0)
     tpl = faceexpr.templates.load("smile")
@@ -160,7 +174,7 @@ def test_synth_compose_every_path():
 def test_show_config_and_cli(capsys):
     c = config.config()
     assert c["version"] == faceexpr.__version__ and c["threads"] >= 1
-    assert set(c["simd"]["kernels"]) == {"morph_field", "warp", "lines3d", "synth_compose"}
+    assert set(c["simd"]["kernels"]) == {"morph_field", "warp", "lines3d", "synth_compose", "rbf3d"}
     json.dumps(c)
     buf = io.StringIO()
     faceexpr.show_config(file=buf)

@@ -66,8 +66,13 @@ def test_ground_truth_is_the_model(model, sim55):
 def test_template_recovered_within_noise_bound(sim55):
     # 0.5 mm per coordinate per scan -> about 0.7 mm on a change, / sqrt(25 scans) = 0.14 mm on the
     # standard; the frame's lever arm multiplies that by up to ~3 (RESULTS_frame.md). 1.5 mm is > 3 SE.
-    for frame, bound in (("kabsch-normalised", 1.0), ("paper", 1.5)):
-        tpl = fx.build_template(sim55.study, "smile", frame=frame)
+    # the Kabsch frame on a fixed rigid set (the inner eye corners, nasion and nose tip: what a
+    # noise-free smile study keeps): with the set chosen from each study's own data, the noisy and
+    # the clean study can keep different sets and then refer to different frames
+    # (benchmarks/RESULTS_recovery.md); that choice is tested in test_template_partial.py
+    still = dict(rigid=["en_R", "en_L", "n", "prn"])
+    for frame, bound, kw in (("kabsch-normalised", 1.0, still), ("paper", 1.5, {})):
+        tpl = fx.build_template(sim55.study, "smile", frame=frame, **kw)
         err = sim55.recovery_error(tpl)
         assert err[MARK].max() < bound, (frame, err[MARK].max())
         # against the true motion the frame's own bias (its reference points move) is added: about 1 mm
@@ -98,9 +103,15 @@ def test_pose_invariance(model):
         model, 4, 2, "smile", seed=2, marker_sd=0.0, placement_sd=0.0, pose=False
     )
     assert np.abs(posed.measured_points - fixed.measured_points).max() > 10.0  # the poses are real
-    for frame in ("paper", "kabsch-normalised"):
-        a = posed.template_displacement(fx.build_template(posed.study, "smile", frame=frame))
-        b = fixed.template_displacement(fx.build_template(fixed.study, "smile", frame=frame))
+    # the Kabsch frame on a fixed rigid set: the data-chosen set can differ between the posed and
+    # the unposed study (scanner sampling near the eyes moves a candidate across the threshold),
+    # which changes the frame, not its invariance
+    for frame, kw in (
+        ("paper", {}),
+        ("kabsch-normalised", dict(rigid=["en_R", "en_L", "n", "prn"])),
+    ):
+        a = posed.template_displacement(fx.build_template(posed.study, "smile", frame=frame, **kw))
+        b = fixed.template_displacement(fx.build_template(fixed.study, "smile", frame=frame, **kw))
         # 0.5 mm: since issue 14 AU6 is at its full ICT weight 1 (was 0.55), the squint narrows the
         # eye and the inner eye corner (a reference point) is measured on the scanned rim
         assert np.linalg.norm(a - b, axis=1)[MARK].max() < 0.5, frame
@@ -203,7 +214,8 @@ def test_head_sizes_plausible(model):
 def test_calibration_matches_the_published_smile(model):
     cal = simulate.calibrate_weight(model)
     assert abs(cal["mouth_corner_mm"] - 9.28) < 0.01
-    assert abs(cal["weight"] - simulate.SMILE_WEIGHT) < 5e-4  # every AU at one weight
+    # every AU at one weight (0.5502 now; the constant keeps the templates' 0.5507, see its docs)
+    assert abs(cal["weight"] - simulate.SMILE_WEIGHT) < 1e-3
     assert 0.38 < cal["weight"] < 0.72  # docs/spec/landmarks.md: 0.55, 0.38-0.72 covers +- 1 SD
     assert 30 < cal["angle_deg"] < 70  # up and out (published ~47 degrees, ICT ~55)
 

@@ -214,3 +214,24 @@ def test_rigid_points_are_chosen_from_the_data(data_dir):
     assert len(au1.provenance["rigid_kept"]) >= 3
     pg = fx.SCHEME.index("pg")
     assert au1.mm is not None and np.linalg.norm(au1.mm.delta[pg]) < 0.4
+
+
+def test_a_given_rigid_set_is_used_and_checked(data_dir):
+    st, _ = _sim_study(data_dir, ["smile"], seed=6)
+    given = ["en_R", "en_L", "n", "prn"]
+    tpl = fx.build_template(st, "smile", frame="kabsch-normalised", rigid=given)
+    assert tpl.provenance["rigid_kept"] == [
+        c for c in tpl.provenance["rigid_candidates"] if c in given
+    ]
+    assert tpl.provenance["rigid_rule"].startswith("given")
+    assert tpl.provenance["options"]["rigid"] == given
+    auto = fx.build_template(st, "smile", frame="kabsch-normalised")
+    assert "rigid" not in auto.provenance["options"]
+    with pytest.raises(ValueError, match="Kabsch frames only"):
+        fx.build_template(st, "smile", frame="paper", rigid=given)
+    with pytest.raises(ValueError, match="not rigid candidates"):
+        fx.build_template(st, "smile", frame="kabsch", rigid=["en_R", "en_L", "ch_R"])
+    with pytest.raises(ValueError, match="at least 3"):
+        fx.build_template(st, "smile", frame="kabsch", rigid=["en_R", "en_L", "en_L"])
+    with pytest.raises(TypeError, match="sequence of point codes"):
+        fx.build_template(st, "smile", frame="kabsch", rigid="en_R")

@@ -221,6 +221,9 @@ def lines3d_displacement(
     p: float,
     tracked: npt.NDArray[np.bool_] | None = None,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
+def lines3d_nearest(
+    points: npt.NDArray[np.float32], segments: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float32]: ...
 def resurface(
     range: npt.NDArray[np.float32],
     texture: npt.NDArray[np.uint8] | None,

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -102,6 +103,8 @@ __all__ = [
 #: by the published posed-smile 9.28 mm (Jorge Jr et al. 2012): ``calibrate_weight(ict_facekit())``, a
 #: secant search on the noise-free pipeline with the kabsch-normalised frame (0.5436 with the paper's
 #: frame; 0.5498 from the model's own vertex motion, 16.88 mm at weight 1). benchmarks/RESULTS_simulate.md.
+#: Since the Kabsch reference configuration comes from neutral scans only (issue 14) the same search
+#: gives 0.5502; the constant keeps 0.5507, the value the built-in templates were made with.
 SMILE_WEIGHT = 0.5507
 
 #: Per-AU ICT weights at intensity 1, calibrated against published 3-D displacements of real
@@ -397,9 +400,12 @@ class Simulation:
                 st.add(s, t, self.expression, self.true_points[s, t, 1])
         return st
 
-    def true_template(self, frame: str = "paper") -> ExpressionTemplate:
-        """The template :func:`build_template` gives on the noise-free points (the truth per frame variant)."""
-        return build_template(self.clean_study(), self.expression, frame=frame)
+    def true_template(
+        self, frame: str = "paper", *, rigid: Sequence[str] | None = None
+    ) -> ExpressionTemplate:
+        """The template :func:`build_template` gives on the noise-free points (the truth per frame
+        variant; ``rigid`` as there)."""
+        return build_template(self.clean_study(), self.expression, frame=frame, rigid=rigid)
 
     def template_displacement(
         self, template: ExpressionTemplate, head: np.ndarray | None = None
@@ -418,7 +424,9 @@ class Simulation:
         """
         est = self.template_displacement(template)
         if against == "clean":
-            ref = self.template_displacement(self.true_template(template.frame))
+            # a template fitted on a given rigid set is compared with the truth on that set
+            rigid = (template.provenance.get("options") or {}).get("rigid")
+            ref = self.template_displacement(self.true_template(template.frame, rigid=rigid))
         elif against == "motion":
             ref = self.true_displacement.mean(axis=0)
         else:
@@ -769,13 +777,17 @@ def calibrate_weight(
     frame: str = "kabsch-normalised",
     grid: CylGrid | None = None,
     tol: float = 1e-3,
+    rigid: Sequence[str] | None = ("obi_R", "en_R", "prn", "obi_L", "en_L", "n"),
 ) -> dict[str, float | str]:
     """The ICT weight at which ``expression``'s template at intensity 1 moves the mean head's
     mouth corners by ``target_mm``.
 
     Runs the whole pipeline noise-free on the mean ICT head (one subject, one trial, no pose, no
     asymmetry): scans, markers measured on them, :func:`build_template` with ``frame``, the template
-    applied to the mean head's landmarks; then a secant search on the weight.
+    applied to the mean head's landmarks; then a secant search on the weight. The Kabsch frames
+    fit on ``rigid`` (default: every rigid candidate, the definition :data:`SMILE_WEIGHT` was made
+    with; None: chosen from the data, which for one noise-free subject leaves out whatever moves
+    more than 0.2 mm and gives 0.5694).
 
     Returns
     -------
@@ -802,7 +814,10 @@ def calibrate_weight(
             pose=False,
             grid=grid,
         )
-        d = sim.template_displacement(build_template(sim.study, expression, frame=frame))
+        fixed = list(rigid) if rigid is not None and frame.startswith("kabsch") else None
+        d = sim.template_displacement(
+            build_template(sim.study, expression, frame=frame, rigid=fixed)
+        )
         L, ang = mouth_corner_displacement(d)
         return L, ang, sim.true_displacement[0]
 

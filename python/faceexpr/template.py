@@ -128,6 +128,20 @@ def _frames(
     )
 
 
+def _check_rigid(rigid: Any, frame: str, candidates: Sequence[str]) -> list[str]:
+    """``rigid`` as a list of candidate codes, or a TypeError / ValueError naming the problem."""
+    if isinstance(rigid, str) or not all(isinstance(c, str) for c in rigid):
+        raise TypeError(f"rigid must be a sequence of point codes, got {rigid!r}")
+    if not frame.startswith("kabsch"):
+        raise ValueError(f"rigid applies to the Kabsch frames only, not frame={frame!r}")
+    bad = [c for c in rigid if c not in candidates]
+    if bad:
+        raise ValueError(f"rigid: {bad} are not rigid candidates (candidates: {list(candidates)})")
+    if len(set(rigid)) < 3:
+        raise ValueError(f"rigid needs at least 3 distinct points, got {list(rigid)}")
+    return list(rigid)
+
+
 def _rigid_codes(ref_codes: Sequence[str]) -> list[str]:
     # the three reference points first (they define the frame on the reference), then the other rigid ones
     return list(ref_codes) + [c for c in RIGID_CODES if c not in ref_codes]
@@ -187,11 +201,13 @@ def _subset_motion(
             m = np.where(cnt[..., None] > 0, sums / np.maximum(cnt, 1)[..., None], np.nan)
         else:  # one subject: its pairs
             m = np.where(good[..., None], res, np.nan)
-        have = np.isfinite(m).all(axis=-1)
+        have = np.asarray(np.isfinite(m).all(axis=-1))
         n = have.sum(axis=0)
         mz = np.where(have[..., None], m, 0.0)
         mean = mz.sum(axis=0) / np.maximum(n, 1)[:, None]
-        var = (np.where(have[..., None], m - mean, 0.0) ** 2).sum(axis=(0, 2)) / np.maximum(n - 1, 1)
+        var = (np.where(have[..., None], m - mean, 0.0) ** 2).sum(axis=(0, 2)) / np.maximum(
+            n - 1, 1
+        )
         se = np.where(n > 1, np.sqrt(var / np.maximum(n, 1)), 0.0)
         motion = np.where(n > 0, np.linalg.norm(mean, axis=-1), np.nan)
     return motion, se
@@ -1017,7 +1033,9 @@ def _fit_residual(
     return np.sqrt(r2.sum(axis=1) / np.maximum(present.sum(axis=1), 1))
 
 
-def _measure_pairs(study: Study, expression: str, frame: str, reference: str) -> _Measured:
+def _measure_pairs(
+    study: Study, expression: str, frame: str, reference: str, rigid: Sequence[str] | None = None
+) -> _Measured:
     """Per subject the (a, b, c) and mm changes of every pair, the frame sizes, the rigid set and
     the rigid fit residual of each pair (the larger of its two scans)."""
     pairs = study.pairs(expression)
@@ -1034,13 +1052,17 @@ def _measure_pairs(study: Study, expression: str, frame: str, reference: str) ->
             [np.stack([n[ridx] for n, _ in g]) for g in grouped],
             [np.stack([e[ridx] for _, e in g]) for g in grouped],
         )
+        rule = f"left out when mean motion > max({RIGID_FLOOR_MM} mm, {RIGID_Z} SE)"
+        if rigid is not None:  # the user's set; the data's motion of each candidate still reported
+            keep = np.array([c in rigid for c in rig])
+            rule = "given (build_template(rigid=...))"
         drop = ~keep
         rigid_info = {
             "rigid_candidates": rig,
             "rigid_kept": [c for c, k in zip(rig, keep) if k],
             "rigid_motion_mm": [round(float(v), 4) for v in motion],
             "rigid_se_mm": [round(float(v), 4) for v in se],
-            "rigid_rule": f"left out when mean motion > max({RIGID_FLOOR_MM} mm, {RIGID_Z} SE)",
+            "rigid_rule": rule,
         }
     per_subject: list[np.ndarray] = []
     per_subject_mm: list[np.ndarray] = []
@@ -1180,6 +1202,7 @@ def build_template(
     reference: str = "R",
     bootstrap: int = 2000,
     seed: int = 0,
+    rigid: Sequence[str] | None = None,
 ) -> ExpressionTemplate:
     """Measure ``expression`` in ``study`` as an :class:`ExpressionTemplate`.
 
@@ -1201,6 +1224,12 @@ def build_template(
         Reference set (earlobe, inner eye corner, nose tip) of the right or left side.
     bootstrap, seed : int
         Resamples and seed of the median's bootstrap CI.
+    rigid : sequence of str, optional
+        Kabsch frames only: the rigid points to fit on (at least 3 of the candidates, the
+        reference set's three and :data:`faceexpr.landmarks.RIGID_CODES`), for points known to
+        be still in the expression. Default: chosen from the study's own data
+        (:func:`select_rigid`); a small study's choice can differ from another study's (or the
+        population's), and then the two templates refer to different frames.
 
     Returns
     -------
@@ -1218,7 +1247,9 @@ def build_template(
         raise ValueError(f"center must be 'mean' or 'median', got {center!r}")
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
-    m = _measure_pairs(study, expression, frame, reference)
+    if rigid is not None:
+        rigid = _check_rigid(rigid, frame, _rigid_codes(study.scheme.reference(reference)))
+    m = _measure_pairs(study, expression, frame, reference, rigid)
     subjects, trials, per_subject, per_subject_mm = m.subjects, m.trials, m.abc, m.mm
     sizes, rigid_info = m.sizes, m.rigid_info
     S = len(subjects)
@@ -1254,7 +1285,8 @@ def build_template(
             "n_scans": 2 * N,
             "n_subjects": S,
             "builder": "faceexpr.build_template",
-            "options": {"center": center, "frame": frame, "reference": reference},
+            "options": {"center": center, "frame": frame, "reference": reference}
+            | ({} if rigid is None else {"rigid": list(rigid)}),
             **rigid_info,
             **_outliers(m),
         },

@@ -6,6 +6,7 @@
 //! exactly zero farther than `R` from every centre.
 
 use crate::error::{Error, Result};
+use crate::simd::{self, Family, Level};
 use rayon::prelude::*;
 
 /// Wendland C2 function of `q = r / R` (zero for `q >= 1`).
@@ -329,33 +330,66 @@ const BLOCK3: usize = 64;
 /// blocks of points, centres outer, points inner. `(1 - q)^4 (4 q + 1)` with `1 - q` clamped at 0
 /// is the Wendland function and exactly 0 beyond the support, without a branch.
 fn eval_points3(centres: &[f64], coef: &[f64], inv: f64, points: &[f32], out: &mut [f64]) {
+    let level = simd::level_for(Family::Rbf3d);
     out.par_chunks_mut(3 * BLOCK3)
         .zip(points.par_chunks(3 * BLOCK3))
-        .for_each(|(o, pts)| {
-            let n = pts.len() / 3;
-            let (mut x, mut y, mut z) = ([0.0f64; BLOCK3], [0.0f64; BLOCK3], [0.0f64; BLOCK3]);
-            for (k, p) in pts.chunks_exact(3).enumerate() {
-                (x[k], y[k], z[k]) = (p[0] as f64, p[1] as f64, p[2] as f64);
-            }
-            let (mut a0, mut a1, mut a2) = ([0.0f64; BLOCK3], [0.0f64; BLOCK3], [0.0f64; BLOCK3]);
-            let (x, y, z) = (&x[..n], &y[..n], &z[..n]);
-            let (s0, s1, s2) = (&mut a0[..n], &mut a1[..n], &mut a2[..n]);
-            for (c, ck) in centres.chunks_exact(3).zip(coef.chunks_exact(3)) {
-                for k in 0..n {
-                    let d2 = (x[k] - c[0]).powi(2) + (y[k] - c[1]).powi(2) + (z[k] - c[2]).powi(2);
-                    let q = d2.sqrt() * inv;
-                    let t = (1.0 - q).max(0.0);
-                    let t2 = t * t;
-                    let w = t2 * t2 * (4.0 * q + 1.0);
-                    s0[k] += w * ck[0];
-                    s1[k] += w * ck[1];
-                    s2[k] += w * ck[2];
-                }
-            }
-            for k in 0..n {
-                o[k * 3..k * 3 + 3].copy_from_slice(&[s0[k], s1[k], s2[k]]);
-            }
-        });
+        .for_each(|(o, pts)| eval_block3_at(level, centres, coef, inv, pts, o));
+}
+
+// The SIMD variants (`crate::simd`, family `rbf3d`): the same body compiled under other target
+// features, the same operations (no FMA contraction), so the same bits on every path.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn eval_block3_avx2(centres: &[f64], coef: &[f64], inv: f64, pts: &[f32], o: &mut [f64]) {
+    eval_block3(centres, coef, inv, pts, o)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+unsafe fn eval_block3_avx512(centres: &[f64], coef: &[f64], inv: f64, pts: &[f32], o: &mut [f64]) {
+    eval_block3(centres, coef, inv, pts, o)
+}
+
+fn eval_block3_at(level: Level, centres: &[f64], coef: &[f64], inv: f64, pts: &[f32], o: &mut [f64]) {
+    // `simd::level_for` never returns a level the CPU lacks.
+    #[cfg(target_arch = "x86_64")]
+    match level {
+        // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
+        Level::Avx512 => return unsafe { eval_block3_avx512(centres, coef, inv, pts, o) },
+        // SAFETY: Level::Avx2 implies AVX2 + FMA were detected.
+        Level::Avx2 => return unsafe { eval_block3_avx2(centres, coef, inv, pts, o) },
+        Level::Portable => {}
+    }
+    let _ = level;
+    eval_block3(centres, coef, inv, pts, o)
+}
+
+/// One block (at most [`BLOCK3`] points) of [`eval_points3`].
+#[inline(always)]
+fn eval_block3(centres: &[f64], coef: &[f64], inv: f64, pts: &[f32], o: &mut [f64]) {
+    let n = pts.len() / 3;
+    let (mut x, mut y, mut z) = ([0.0f64; BLOCK3], [0.0f64; BLOCK3], [0.0f64; BLOCK3]);
+    for (k, p) in pts.chunks_exact(3).enumerate() {
+        (x[k], y[k], z[k]) = (p[0] as f64, p[1] as f64, p[2] as f64);
+    }
+    let (mut a0, mut a1, mut a2) = ([0.0f64; BLOCK3], [0.0f64; BLOCK3], [0.0f64; BLOCK3]);
+    let (x, y, z) = (&x[..n], &y[..n], &z[..n]);
+    let (s0, s1, s2) = (&mut a0[..n], &mut a1[..n], &mut a2[..n]);
+    for (c, ck) in centres.chunks_exact(3).zip(coef.chunks_exact(3)) {
+        for k in 0..n {
+            let d2 = (x[k] - c[0]).powi(2) + (y[k] - c[1]).powi(2) + (z[k] - c[2]).powi(2);
+            let q = d2.sqrt() * inv;
+            let t = (1.0 - q).max(0.0);
+            let t2 = t * t;
+            let w = t2 * t2 * (4.0 * q + 1.0);
+            s0[k] += w * ck[0];
+            s1[k] += w * ck[1];
+            s2[k] += w * ck[2];
+        }
+    }
+    for k in 0..n {
+        o[k * 3..k * 3 + 3].copy_from_slice(&[s0[k], s1[k], s2[k]]);
+    }
 }
 
 #[cfg(test)]

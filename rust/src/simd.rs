@@ -88,11 +88,20 @@ pub enum Family {
     /// The paper synthesis' per-pixel compose pass (`synth`): one body, multiversioned (its warps
     /// follow [`Family::Warp`]).
     SynthCompose,
+    /// The 3-D synthesis' smooth correction (`rbf`, the three-value Wendland evaluation): one body,
+    /// multiversioned.
+    Rbf3d,
 }
 
 impl Family {
     /// Every family.
-    pub const ALL: [Family; 4] = [Family::MorphField, Family::Warp, Family::Lines3d, Family::SynthCompose];
+    pub const ALL: [Family; 5] = [
+        Family::MorphField,
+        Family::Warp,
+        Family::Lines3d,
+        Family::SynthCompose,
+        Family::Rbf3d,
+    ];
 
     /// Its name in [`config`].
     pub fn name(self) -> &'static str {
@@ -101,6 +110,7 @@ impl Family {
             Family::Warp => "warp",
             Family::Lines3d => "lines3d",
             Family::SynthCompose => "synth_compose",
+            Family::Rbf3d => "rbf3d",
         }
     }
 
@@ -109,7 +119,7 @@ impl Family {
     fn auto_ceiling(self) -> Level {
         match self {
             Family::MorphField | Family::Warp => Level::Avx2,
-            Family::Lines3d | Family::SynthCompose => Level::Avx512,
+            Family::Lines3d | Family::SynthCompose | Family::Rbf3d => Level::Avx512,
         }
     }
 

@@ -329,19 +329,10 @@ def prepare(
 
 def _line_distance(lines: Lines3D, points: np.ndarray, at: np.ndarray) -> np.ndarray:
     """Distance (n,) float32 of points ``at`` (n, 3) to their nearest muscle (tracked) line at its
-    neutral position: the distance the field's falloff uses (native, the same operations)."""
+    neutral position: the distance the field's falloff uses (native, the same bits, without the
+    field)."""
     seg = np.ascontiguousarray(lines.segments(points)[lines.tracked])
-    _, near = _core.lines3d_displacement(
-        np.ascontiguousarray(at, dtype=np.float32),
-        seg,
-        seg,
-        np.ascontiguousarray(lines.normals[lines.tracked]),
-        a=1.0,
-        b=1.0,
-        p=0.0,
-        tracked=np.ones(len(seg), dtype=bool),
-    )
-    return near
+    return _core.lines3d_nearest(np.ascontiguousarray(at, dtype=np.float32), seg)
 
 
 def _field(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -440,7 +431,9 @@ def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):
     idx = support[moving]
     rows, cols = idx // W, idx % W
     # the window also holds where the samples go: a margin of the largest move in pixels
-    r_med = float(np.nanmedian(np.abs(scan.range.reshape(-1)[idx])))
+    # a scale for the margin only: the median radius of every 8th moving sample is plenty
+    r_sub = np.abs(scan.range.reshape(-1)[idx[::8]])
+    r_med = float(np.median(r_sub[np.isfinite(r_sub)])) if np.isfinite(r_sub).any() else 1.0
     step = min(grid.dy, max(r_med, 1.0) * grid.dtheta)
     margin = int(math.ceil(float(np.abs(disp[moving]).max()) / step)) + 2
     row0 = max(0, int(rows.min()) - margin)
@@ -464,7 +457,7 @@ def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):
 def _column_window(cols: np.ndarray, W: int, margin: int, periodic: bool) -> tuple[int, int]:
     """(col0, ncols) of the smallest run of columns (wrapping on a periodic grid) holding
     ``cols`` plus ``margin`` either side."""
-    u = np.unique(cols)
+    u = np.flatnonzero(np.bincount(cols, minlength=W))  # the occupied columns, sorted
     if not periodic:
         c0 = max(0, int(u[0]) - margin)
         return c0, min(W, int(u[-1]) + margin + 1) - c0

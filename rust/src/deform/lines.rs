@@ -171,12 +171,9 @@ fn apply_lines_with(blk: &mut Block, n: usize, lines: &[Prepared], a: f64, law: 
     for ln in lines {
         for k in 0..n {
             let (rx, ry, rz) = (x[k] - ln.p.x, y[k] - ln.p.y, z[k] - ln.p.z);
-            let u = rx * ln.d_over_l2.x + ry * ln.d_over_l2.y + rz * ln.d_over_l2.z;
+            let (u, dist) = segment_distance(rx, ry, rz, ln.d_over_l2, ln.d);
             let s = rx * ln.n.x + ry * ln.n.y + rz * ln.n.z;
             let h = rx * ln.bn.x + ry * ln.bn.y + rz * ln.bn.z;
-            let uc = u.clamp(0.0, 1.0);
-            let (ex, ey, ez) = (rx - uc * ln.d.x, ry - uc * ln.d.y, rz - uc * ln.d.z);
-            let dist = (ex * ex + ey * ey + ez * ez).sqrt();
             let w = law(ln.len_p / (a + dist));
             let tx = ln.p_to.x + u * ln.d_to.x + s * ln.n_to.x + h * ln.b_to.x - x[k];
             let ty = ln.p_to.y + u * ln.d_to.y + s * ln.n_to.y + h * ln.b_to.y - y[k];
@@ -186,6 +183,30 @@ fn apply_lines_with(blk: &mut Block, n: usize, lines: &[Prepared], a: f64, law: 
             nz[k] += w * tz;
             wsum[k] += w;
             near[k] = near[k].min(dist + ln.untracked);
+        }
+    }
+}
+
+/// `u` and the distance to segment `P + [0, 1] d` of the point at `r = X - P`: the one definition
+/// the field and [`nearest_distance_into`] share (so both give the same bits).
+#[inline(always)]
+fn segment_distance(rx: f64, ry: f64, rz: f64, d_over_l2: DVec3, d: DVec3) -> (f64, f64) {
+    let u = rx * d_over_l2.x + ry * d_over_l2.y + rz * d_over_l2.z;
+    let uc = u.clamp(0.0, 1.0);
+    let (ex, ey, ez) = (rx - uc * d.x, ry - uc * d.y, rz - uc * d.z);
+    (u, (ex * ex + ey * ey + ez * ez).sqrt())
+}
+
+/// The nearest-segment distance of the first `n` points of `x` (structure of arrays) into `near`.
+#[inline(always)]
+fn nearest_of_block(x: &[[f64; BLOCK]; 3], n: usize, segs: &[(DVec3, DVec3, DVec3)], near: &mut [f64; BLOCK]) {
+    let n = n.min(BLOCK);
+    let (xs, ys, zs) = (&x[0][..n], &x[1][..n], &x[2][..n]);
+    let near = &mut near[..n];
+    for &(p, d, d_over_l2) in segs {
+        for k in 0..n {
+            let (_, dist) = segment_distance(xs[k] - p.x, ys[k] - p.y, zs[k] - p.z, d_over_l2, d);
+            near[k] = near[k].min(dist);
         }
     }
 }
@@ -202,6 +223,106 @@ unsafe fn apply_lines_avx2(blk: &mut Block, n: usize, lines: &[Prepared], params
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
 unsafe fn apply_lines_avx512(blk: &mut Block, n: usize, lines: &[Prepared], params: &Params3) {
     apply_lines(blk, n, lines, params)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn nearest_of_block_avx2(
+    x: &[[f64; BLOCK]; 3],
+    n: usize,
+    segs: &[(DVec3, DVec3, DVec3)],
+    near: &mut [f64; BLOCK],
+) {
+    nearest_of_block(x, n, segs, near)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+unsafe fn nearest_of_block_avx512(
+    x: &[[f64; BLOCK]; 3],
+    n: usize,
+    segs: &[(DVec3, DVec3, DVec3)],
+    near: &mut [f64; BLOCK],
+) {
+    nearest_of_block(x, n, segs, near)
+}
+
+fn run_nearest(x: &[[f64; BLOCK]; 3], n: usize, segs: &[(DVec3, DVec3, DVec3)], near: &mut [f64; BLOCK], level: Level) {
+    #[cfg(target_arch = "x86_64")]
+    match level {
+        // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
+        Level::Avx512 => return unsafe { nearest_of_block_avx512(x, n, segs, near) },
+        // SAFETY: Level::Avx2 implies AVX2 + FMA were detected.
+        Level::Avx2 => return unsafe { nearest_of_block_avx2(x, n, segs, near) },
+        Level::Portable => {}
+    }
+    let _ = level;
+    nearest_of_block(x, n, segs, near);
+}
+
+/// Each of `points`' (`M * 3`) distance to its nearest segment `[P, Q]` of `segments` into
+/// `nearest` (`M`): the same operations as the `nearest` output of [`displacement_into`] (so the
+/// same bits when these are its tracked from-segments), at a fraction of the field's cost, for
+/// callers that only need to know which points the field's falloff can reach.
+///
+/// Errors: empty `segments`, a non-finite or zero-length segment, non-finite points, or an output
+/// length that does not match.
+pub fn nearest_distance_into(points: &[f32], segments: &[[[f64; 3]; 2]], nearest: &mut [f32]) -> Result<()> {
+    if segments.is_empty() {
+        return Err(Error::invalid("segments", "need at least one segment"));
+    }
+    if !points.len().is_multiple_of(3) || nearest.len() != points.len() / 3 {
+        return Err(Error::invalid(
+            "nearest",
+            format!(
+                "{} point values and {} outputs (need M * 3 and M)",
+                points.len(),
+                nearest.len()
+            ),
+        ));
+    }
+    if let Some(k) = points.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid("points", format!("point {} is not finite", k / 3)));
+    }
+    let segs = segments
+        .iter()
+        .enumerate()
+        .map(|(i, sg)| {
+            let (p, q) = (vec3(sg[0]), vec3(sg[1]));
+            let d = q - p;
+            let l = d.length();
+            if !(p.is_finite() && q.is_finite()) {
+                return Err(Error::invalid(
+                    "segments",
+                    format!("segment {i} has a non-finite coordinate"),
+                ));
+            }
+            if l == 0.0 {
+                return Err(Error::invalid("segments", format!("segment {i} has zero length")));
+            }
+            // as `prepare` computes it, so the distances are the field's to the bit
+            Ok((p, d, d / (l * l)))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let level = simd::level_for(Family::Lines3d);
+    nearest
+        .par_chunks_mut(BLOCK)
+        .zip(points.par_chunks(BLOCK * 3))
+        .for_each(|(out, pts)| {
+            let n = out.len();
+            let mut x = [[0.0f64; BLOCK]; 3];
+            for (k, p) in pts.chunks_exact(3).enumerate() {
+                for (c, &v) in p.iter().enumerate() {
+                    x[c][k] = v as f64;
+                }
+            }
+            let mut near = [f64::INFINITY; BLOCK];
+            run_nearest(&x, n, &segs, &mut near, level);
+            for (o, &v) in out.iter_mut().zip(&near[..n]) {
+                *o = v as f32;
+            }
+        });
+    Ok(())
 }
 
 fn run_block(blk: &mut Block, n: usize, lines: &[Prepared], params: &Params3, level: Level) {
@@ -312,6 +433,63 @@ mod tests {
             normal: [0.0, 0.0, 1.0],
             tracked: true,
         }
+    }
+
+    #[test]
+    fn nearest_distance_is_the_fields_own_to_the_bit() {
+        let lines: Vec<LinePair3> = (0..7)
+            .map(|i| {
+                let f = i as f64;
+                let mut l = pair(
+                    [[f, 0.3 * f, -f], [f + 5.0, 2.0 - f, 1.0]],
+                    [[f, 1.0, 0.0], [f + 4.0, 2.0, 2.0]],
+                );
+                l.tracked = i % 3 != 1;
+                l
+            })
+            .collect();
+        let pts: Vec<f32> = (0..3 * 301).map(|k| ((k * 37) % 113) as f32 * 0.21 - 11.0).collect();
+        let mut disp = vec![0.0f32; pts.len()];
+        let mut near = vec![0.0f32; pts.len() / 3];
+        displacement_into(&pts, &lines, &Params3::default(), &mut disp, Some(&mut near)).unwrap();
+        let segs: Vec<[[f64; 3]; 2]> = lines.iter().filter(|l| l.tracked).map(|l| l.from).collect();
+        for level in Level::ALL.into_iter().filter(|l| l.supported()) {
+            let mut got = vec![0.0f32; pts.len() / 3];
+            simd::with_level(simd::Request::Level(level), || {
+                nearest_distance_into(&pts, &segs, &mut got)
+            })
+            .unwrap();
+            assert_eq!(got, near, "{level:?}");
+        }
+        // an independent float64 reference: the three-case definition of the module docs
+        for (k, p) in pts.chunks(3).enumerate().step_by(17) {
+            let x = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let want = segs
+                .iter()
+                .map(|s| {
+                    let (a, b) = (vec3(s[0]), vec3(s[1]));
+                    let t = (x - a).dot(b - a) / (b - a).length_squared();
+                    if t < 0.0 {
+                        (x - a).length()
+                    } else if t > 1.0 {
+                        (x - b).length()
+                    } else {
+                        (x - (a + t * (b - a))).length()
+                    }
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                (near[k] as f64 - want).abs() < 1e-4 * (1.0 + want),
+                "{k}: {} vs {want}",
+                near[k]
+            );
+        }
+        let mut out = vec![0.0f32; 1];
+        let none: &[[[f64; 3]; 2]] = &[];
+        assert!(nearest_distance_into(&pts[..3], none, &mut out).is_err());
+        assert!(nearest_distance_into(&pts[..3], &[[[0.0; 3], [0.0; 3]]], &mut out).is_err());
+        assert!(nearest_distance_into(&[f32::NAN, 0.0, 0.0], &segs, &mut out).is_err());
+        assert!(nearest_distance_into(&pts[..6], &segs, &mut out).is_err());
     }
 
     #[test]

@@ -6,5 +6,5 @@
 pub mod lines;
 pub mod resurface;
 
-pub use lines::{displacement_into, LinePair3, Params3};
+pub use lines::{displacement_into, nearest_distance_into, LinePair3, Params3};
 pub use resurface::{resurface_into, ResurfaceStats, ScanView, Window};

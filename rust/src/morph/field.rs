@@ -230,7 +230,6 @@ pub fn field_masked(
     field_impl(height, width, 0..width, pairs, params, out, None, Some(block_mask))
 }
 
-#[allow(clippy::too_many_arguments)]
 /// Rows per rayon task at most. Without a bound rayon's adaptive splitter stops at about
 /// `H / (2 * threads)` rows per leaf on a thread that was not stolen from (two halvings for two
 /// threads, so 256-row leaves at H = 1024), and a thread that finishes first cannot take over
@@ -241,6 +240,7 @@ pub fn field_masked(
 /// one thread, in a fixed order).
 const ROWS_PER_TASK: usize = 4;
 
+#[allow(clippy::too_many_arguments)]
 fn field_impl(
     height: usize,
     width: usize,

@@ -81,6 +81,32 @@ fn lines3d_displacement<'py>(
     ))
 }
 
+/// Each of `points (M, 3) f32`'s distance to its nearest segment of `segments (N, 2, 3) f64`:
+/// `(M,) f32`, the same bits as `lines3d_displacement`'s `nearest` for those (tracked)
+/// from-segments, without computing the field.
+#[pyfunction]
+fn lines3d_nearest<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f32>,
+    segments: PyReadonlyArray3<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    let m = points.shape()[0];
+    check_shape("points", points.shape(), &[m, 3])?;
+    let n = segments.shape()[0];
+    check_shape("segments", segments.shape(), &[n, 2, 3])?;
+    let (pts, sg) = (points.as_slice()?, segments.as_slice()?);
+    let segs: Vec<[[f64; 3]; 2]> = sg
+        .chunks_exact(6)
+        .map(|c| [[c[0], c[1], c[2]], [c[3], c[4], c[5]]])
+        .collect();
+    let near = detached(py, || {
+        let mut near = vec![0.0f32; m];
+        deform::nearest_distance_into(pts, &segs, &mut near)?;
+        Ok(near)
+    })?;
+    Ok(PyArray1::from_vec(py, near))
+}
+
 type Resurfaced<'py> = (
     Bound<'py, PyArray2<f32>>,
     Option<Bound<'py, PyArray3<u8>>>,
@@ -176,6 +202,7 @@ fn wendland_eval<'py>(
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(wendland_eval, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_displacement, m)?)?;
+    m.add_function(wrap_pyfunction!(lines3d_nearest, m)?)?;
     m.add_function(wrap_pyfunction!(resurface, m)?)?;
     Ok(())
 }
