@@ -166,3 +166,26 @@ def test_shape_errors():
         f.to_params(np.zeros((4, 2)))
     with pytest.raises(ValueError, match="K >= 3"):
         HeadFrame.from_rigid(np.zeros((2, 3)), np.zeros((2, 3)))
+
+
+def test_procrustes_mean_of_rigid_copies_is_the_shape(rng):
+    from faceexpr.frame import procrustes_mean
+
+    shape = rng.normal(size=(6, 3)) * 30
+    scans = []
+    for _ in range(5):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        q *= np.sign(np.linalg.det(q))  # a rotation
+        scans.append(shape @ q.T + rng.normal(size=3) * 50)
+    X = np.stack(scans)
+    present = np.ones(X.shape[:2], bool)
+    present[2, 1] = present[4, 5] = False  # partial scans: those rows are ignored
+    X[2, 1] = X[4, 5] = 1e9
+    ref = procrustes_mean(X, present)
+    assert ref is not None
+
+    def dists(p):
+        return np.linalg.norm(p[:, None] - p[None], axis=-1)
+
+    np.testing.assert_allclose(dists(ref), dists(shape), atol=1e-9)  # congruent to the shape
+    assert procrustes_mean(X, np.zeros_like(present)) is None

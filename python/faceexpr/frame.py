@@ -40,7 +40,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["HeadFrame", "kabsch", "handedness", "check_handedness", "ANATOMICAL_AXES"]
+__all__ = [
+    "HeadFrame",
+    "kabsch",
+    "procrustes_mean",
+    "handedness",
+    "check_handedness",
+    "ANATOMICAL_AXES",
+]
 
 #: Below this sine of the angle between A and B (or length ratio for coincident points) the frame is refused.
 SINGULAR_TOL = 1e-6
@@ -398,6 +405,37 @@ class HeadFrame:
         if q.ndim == len(self.batch_shape) + 1:
             return np.einsum("...ij,...j->...i", self.matrix, q)
         return np.einsum("...ij,...nj->...ni", self.matrix, q)
+
+
+def procrustes_mean(X: np.ndarray, present: np.ndarray, iterations: int = 3) -> np.ndarray | None:
+    """Mean configuration of ``n`` scans' points by generalised Procrustes without scaling.
+
+    Parameters
+    ----------
+    X : ndarray (n, K, 3) float64
+        The scans' points (rows that are not ``present`` are ignored, whatever they hold).
+    present : ndarray (n, K) bool
+        Which points each scan has (partial scans miss some).
+    iterations : int
+        Rounds of aligning every scan onto the mean (Kabsch, weighted by ``present``) and
+        averaging; the first mean is the first scan that has every point.
+
+    Returns
+    -------
+    ndarray (K, 3) float64, or None when no scan has every point.
+    """
+    full = np.flatnonzero(present.all(axis=1))
+    if full.size == 0:
+        return None
+    Xz = np.where(present[..., None], X, 0.0)
+    ref = X[full[0]]
+    for _ in range(iterations):
+        R, t = kabsch(Xz, ref, weights=present)
+        aligned = np.einsum("nij,nkj->nki", R, Xz) + t[:, None, :]
+        aligned = np.where(present[..., None], aligned, 0.0)
+        # every point is in the scan `full[0]`, so no count is 0
+        ref = aligned.sum(axis=0) / present.sum(axis=0)[:, None]
+    return ref
 
 
 def kabsch(

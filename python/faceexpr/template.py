@@ -151,20 +151,12 @@ def _subject_rigid_reference(
     scans: np.ndarray, ridx: np.ndarray, iterations: int = 3
 ) -> np.ndarray:
     """Mean rigid configuration of one subject's neutral scans (generalised Procrustes, no scaling)."""
-    from .frame import kabsch
+    from .frame import procrustes_mean
 
     X = scans[:, ridx, :]
-    present = np.isfinite(X).all(axis=-1)  # (n, K): partial scans miss some rigid points
-    full = np.flatnonzero(present.all(axis=1))
-    if full.size == 0:
+    ref = procrustes_mean(X, np.isfinite(X).all(axis=-1), iterations)
+    if ref is None:
         raise ValueError("no neutral scan of the subject has all the rigid points")
-    Xz = np.where(present[..., None], X, 0.0)
-    ref = X[full[0]]
-    for _ in range(iterations):
-        R, t = kabsch(Xz, ref, weights=present)
-        aligned = np.einsum("nij,nkj->nki", R, Xz) + t[:, None, :]
-        aligned = np.where(present[..., None], aligned, 0.0)
-        ref = aligned.sum(axis=0) / present.sum(axis=0)[:, None]
     return ref
 
 

@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from ..frame import kabsch
+from ..frame import kabsch, procrustes_mean
 from ..landmarks import RIGID_CODES, SCHEME
 
 __all__ = ["QC_COLUMNS", "POINT_COLUMNS", "frame_residuals"]
@@ -43,21 +43,6 @@ POINT_COLUMNS = ("subject", "trial", "expression", "idx", "code", "side", "x", "
 _RIGID_IDX = SCHEME.indices(RIGID_CODES)
 
 
-def _mean_rigid(X: np.ndarray, present: np.ndarray, iterations: int = 3) -> np.ndarray | None:
-    # generalised Procrustes without scaling over one subject's scans; None when no scan has them all
-    full = np.flatnonzero(present.all(axis=1))
-    if full.size == 0:
-        return None
-    Xz = np.where(present[..., None], X, 0.0)
-    ref = X[full[0]]
-    for _ in range(iterations):
-        R, t = kabsch(Xz, ref, weights=present)
-        aligned = np.einsum("nij,nkj->nki", R, Xz) + t[:, None, :]
-        aligned = np.where(present[..., None], aligned, 0.0)
-        ref = aligned.sum(axis=0) / np.maximum(present.sum(axis=0), 1)[:, None]
-    return ref
-
-
 def frame_residuals(
     points: Mapping[tuple[str, str, str], np.ndarray],
 ) -> dict[tuple[str, str, str], float | None]:
@@ -81,7 +66,7 @@ def frame_residuals(
         keys = sorted(keys)
         X = np.stack([np.asarray(points[k], dtype=np.float64)[_RIGID_IDX] for k in keys])
         present = np.isfinite(X).all(axis=-1)
-        ref = _mean_rigid(X, present)
+        ref = procrustes_mean(X, present)
         for n, key in enumerate(keys):
             w = present[n]
             if ref is None or w.sum() < 3:
