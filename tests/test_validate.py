@@ -116,8 +116,10 @@ def test_scan_construction_and_assignment_either_work_or_raise_typed_errors(r, w
         s = fx.Scan(r, g)
     except TypeError:
         assert r.dtype.kind != "f"
-    except ValueError:
-        assert r.shape != (h, w)
+    except ValueError as e:
+        fin = r[np.isfinite(r)] if r.dtype.kind == "f" else np.zeros(0)
+        too_big = fin.size > 0 and np.abs(fin).max() > np.finfo(np.float32).max
+        assert r.shape != (h, w) or (too_big and "outside the range of float32" in str(e))
     else:
         assert s.range.dtype == np.float32 and s.range.shape == (h, w)
         s.range = np.zeros((h, w))
@@ -283,3 +285,13 @@ def test_write_gif_arguments_are_checked(tmp_path, kwargs, exc, msg):
 
     with pytest.raises(exc, match=msg):
         write_gif([np.zeros((4, 4, 3), np.uint8)], tmp_path / "a.gif", **kwargs)
+
+
+def test_a_finite_value_past_float32_is_refused_not_made_infinite():
+    g = fx.CylGrid.full_circle(2, 1, 1.0)
+    with pytest.raises(
+        ValueError, match=r"Scan.range holds 1e\+39 at index \(0, 1\), outside the range of float32"
+    ):
+        fx.Scan(np.array([[50.0, 1e39]]), g)
+    s = fx.Scan(np.array([[50.0, np.inf]]), g)  # inf itself is a value (refused where it matters)
+    assert np.isinf(s.range[0, 1])

@@ -193,7 +193,16 @@ def as_array(
             raise ValueError(f"{name} must have shape {_shape_text(shape)}, got {a.shape}")
     if nonempty and a.size == 0:
         raise ValueError(f"{name} must not be empty, got shape {a.shape}")
-    out = np.ascontiguousarray(a, dtype=dtype)
+    with np.errstate(over="ignore"):
+        out = np.ascontiguousarray(a, dtype=dtype)
+    if a.dtype.kind == "f" and out.dtype.kind == "f" and out.dtype.itemsize < a.dtype.itemsize:
+        # a finite value past the narrower type's range would become inf silently
+        over = np.isinf(out) & np.isfinite(a)
+        if over.any():
+            idx = tuple(int(i) for i in np.argwhere(over)[0])
+            raise ValueError(
+                f"{name} holds {a[idx].item()!r} at index {idx}, outside the range of {out.dtype}"
+            )
     if finite and out.dtype.kind == "f":
         bad = ~np.isfinite(out)
         if bad.any():

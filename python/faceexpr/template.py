@@ -724,11 +724,19 @@ class ExpressionTemplate:
         if missing:
             raise ValueError(f"template JSON is missing key(s) {missing}")
         expression = field_string("expression", obj["expression"])
-        if obj["scheme"] != scheme.version or field_strings("codes", obj["codes"]) != list(
-            scheme.codes
-        ):
+        if obj["scheme"] != scheme.version:
             raise ValueError(
-                f"template {obj['expression']!r} was built with scheme {obj['scheme']!r}, this is {scheme.version!r}"
+                f"template {expression!r}: key 'scheme' is {obj['scheme']!r}, "
+                f"this is {scheme.version!r}"
+            )
+        codes = field_strings("codes", obj["codes"])
+        if codes != list(scheme.codes):
+            wrong = next(
+                (i for i, (a, b) in enumerate(zip(codes, scheme.codes)) if a != b), len(codes)
+            )
+            raise ValueError(
+                f"template {expression!r}: key 'codes' does not match scheme {scheme.version!r} "
+                f"({len(codes)} codes, the first difference at index {wrong})"
             )
         n = len(scheme)
 
