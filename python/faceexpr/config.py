@@ -24,7 +24,7 @@ __all__ = ["config", "cpu_model", "machine_line", "show_config", "simd_line"]
 
 #: optional imports faceexpr uses when present: import name -> what for
 OPTIONAL = {
-    "matplotlib": "plots (faceexpr[plot])",
+    "matplotlib": "plots (a dependency)",
     "imageio_ffmpeg": "MP4 output (faceexpr[video])",
     "ai_edge_litert": "automatic landmarks (faceexpr[landmarks])",
     "pygltflib": "glTF reading in tests",

@@ -54,7 +54,7 @@ def plot_template_png(template: Any, path: Path) -> str:
         return "matplotlib"
     except ImportError:
         _plot_with_pillow(template, path)
-        return "pillow (pip install 'faceexpr[plot]' for the matplotlib figure)"
+        return "pillow (matplotlib is missing: pip install matplotlib for the full figure)"
 
 
 def _plot_with_pillow(template: Any, path: Path) -> None:

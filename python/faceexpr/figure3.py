@@ -100,7 +100,7 @@ def plot_template(
     ValueError
         Unknown ``units``, or ``ax`` not holding 3 axes.
     ImportError
-        Without matplotlib (``pip install 'faceexpr[plot]'``).
+        Without matplotlib (a dependency of faceexpr: ``pip install matplotlib``).
     """
     if units not in ("mm", "abc"):
         raise ValueError(f"units must be 'mm' or 'abc', got {units!r}")
@@ -108,7 +108,7 @@ def plot_template(
         import matplotlib.pyplot as plt
     except ImportError as e:  # pragma: no cover - depends on the environment
         raise ImportError(
-            "ExpressionTemplate.plot needs matplotlib: pip install 'faceexpr[plot]'"
+            "ExpressionTemplate.plot needs matplotlib (a dependency of faceexpr): pip install matplotlib"
         ) from e
     if units == "mm":
         if tpl.mm is not None:

@@ -1,7 +1,7 @@
 """The HTML report of a study build: figure 3, per-subject curves, the statistics, the QC table.
 
 One self-contained file (the figures are PNG embedded as base64; no script, no external file),
-written atomically. The figures need matplotlib (``faceexpr[plot]``); without it the report says
+written atomically. The figures need matplotlib (a dependency of faceexpr); without it the report says
 so and keeps the tables.
 """
 
@@ -143,7 +143,7 @@ def report_html(tpl: ExpressionTemplate, qc: Sequence[dict[str, Any]], *, title:
     figs = _figures(tpl)
     if not figs:
         parts.append(
-            "<p>No figures: matplotlib is not installed (pip install 'faceexpr[plot]').</p>"
+            "<p>No figures: matplotlib is not installed (pip install matplotlib).</p>"
         )
     for caption, src in figs:
         parts.append(
