@@ -203,7 +203,7 @@ def test_json_roundtrip_with_provenance(tmp_path, rng):
         np.testing.assert_array_equal(getattr(back, name), getattr(tpl, name))
     obj["scheme"] = "faceexpr-44/2"
     p.write_text(json.dumps(obj))
-    with pytest.raises(ValueError, match="built with scheme 'faceexpr-44/2'"):
+    with pytest.raises(ValueError, match="key 'scheme' is 'faceexpr-44/2'"):
         ExpressionTemplate.load(p)
     del obj["delta"]
     p.write_text(json.dumps(obj))
