@@ -30,6 +30,7 @@ use crate::error::{Error, Result};
 use crate::grid::CylGrid;
 use crate::mesh::CELL_TRIS;
 use crate::scan::column_trig;
+use glam::DVec3;
 use rayon::prelude::*;
 
 /// Tolerance (mm) within which an unmoved sample keeps its input value although the moved mesh
@@ -447,19 +448,14 @@ const SKIRT_COS: f64 = 0.087;
 
 /// True for a triangle (neutral corner positions) seen edge-on by the scanner's rays.
 fn is_skirt(v: [[f64; 3]; 3]) -> bool {
-    let e1 = [v[1][0] - v[0][0], v[1][1] - v[0][1], v[1][2] - v[0][2]];
-    let e2 = [v[2][0] - v[0][0], v[2][1] - v[0][1], v[2][2] - v[0][2]];
-    let n = [
-        e1[1] * e2[2] - e1[2] * e2[1],
-        e1[2] * e2[0] - e1[0] * e2[2],
-        e1[0] * e2[1] - e1[1] * e2[0],
-    ];
+    let [a, b, c] = v.map(DVec3::from_array);
+    let n = (b - a).cross(c - a);
     let (cx, cz) = ((v[0][0] + v[1][0] + v[2][0]) / 3.0, (v[0][2] + v[1][2] + v[2][2]) / 3.0);
-    let (nn, rr) = ((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt(), cx.hypot(cz));
+    let (nn, rr) = (n.length(), cx.hypot(cz));
     if !(nn > 0.0 && rr > 0.0) {
         return true;
     }
-    ((n[0] * cx + n[2] * cz) / (nn * rr)).abs() < SKIRT_COS
+    ((n.x * cx + n.z * cz) / (nn * rr)).abs() < SKIRT_COS
 }
 
 /// Rows of the window per rayon task of the rasteriser. A band also visits the triangles of the
@@ -473,34 +469,26 @@ const BAND_ROWS: usize = 32;
 /// triangles that share an edge.
 fn ray_hit(y: f64, s: f64, c: f64, v: &[[f64; 3]; 3]) -> Option<(f64, [f64; 3])> {
     const EPS: f64 = 1e-9;
-    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-    let cross = |a: [f64; 3], b: [f64; 3]| {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    };
-    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-    let d = [s, 0.0, -c];
-    let (e1, e2) = (sub(v[1], v[0]), sub(v[2], v[0]));
-    let q = cross(d, e2);
-    let det = dot(e1, q);
+    let [v0, v1, v2] = v.map(DVec3::from_array);
+    let d = DVec3::new(s, 0.0, -c);
+    let (e1, e2) = (v1 - v0, v2 - v0);
+    let q = d.cross(e2);
+    let det = e1.dot(q);
     if det.abs() < 1e-12 {
         return None;
     }
     let inv = 1.0 / det;
-    let o = sub([0.0, y, 0.0], v[0]);
-    let b1 = dot(o, q) * inv;
+    let o = DVec3::new(0.0, y, 0.0) - v0;
+    let b1 = o.dot(q) * inv;
     if !(-EPS..=1.0 + EPS).contains(&b1) {
         return None;
     }
-    let r = cross(o, e1);
-    let b2 = dot(d, r) * inv;
+    let r = o.cross(e1);
+    let b2 = d.dot(r) * inv;
     if b2 < -EPS || b1 + b2 > 1.0 + EPS {
         return None;
     }
-    let t = dot(e2, r) * inv;
+    let t = e2.dot(r) * inv;
     (t > 0.0).then_some((t, [1.0 - b1 - b2, b1, b2]))
 }
 
