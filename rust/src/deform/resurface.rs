@@ -276,8 +276,6 @@ const NO_HIT: Hit = Hit {
 struct GridCells {
     /// Corner sample indices of each active triangle, in row-major cell order.
     tris: Vec<[usize; 3]>,
-    /// Index of the first active triangle of each cell row (`n_rows` entries + the end).
-    row_start: Vec<usize>,
     /// Valid samples that belong to no cell triangle at all.
     isolated: Vec<usize>,
 }
@@ -319,13 +317,10 @@ impl GridCells {
                 row
             })
             .collect();
-        let mut row_start = Vec::with_capacity(h);
         let mut tris = Vec::with_capacity(per_row.iter().map(Vec::len).sum());
         for row in per_row {
-            row_start.push(tris.len());
             tris.extend(row);
         }
-        row_start.push(tris.len());
         // a valid sample is isolated when none of the (up to four) cells around it gives it a
         // triangle
         let in_a_triangle = |k: usize| {
@@ -350,11 +345,7 @@ impl GridCells {
             .into_par_iter()
             .filter(|&k| range[k].is_finite() && !in_a_triangle(k))
             .collect();
-        GridCells {
-            tris,
-            row_start,
-            isolated,
-        }
+        GridCells { tris, isolated }
     }
 
     /// Cast every ray of `sub` at the moved triangles; the outermost hit per sample. Bands of rows
@@ -368,9 +359,8 @@ impl GridCells {
             .par_iter()
             .map(|p| [(p[0].atan2(-p[2]) - sub.theta0) / sub.dtheta, sub.row_of(p[1])])
             .collect();
-        // projected (col, row) bounds of every triangle (columns unwrapped next to its cell), and
-        // how far a triangle strays from its cell row (bounds the rows a band must visit)
-        let proj: Vec<(usize, [f64; 2], [f64; 2])> = self
+        // projected (col, row) bounds of every triangle (columns unwrapped next to its cell)
+        let proj: Vec<([f64; 2], [f64; 2])> = self
             .tris
             .par_iter()
             .map(|tri| {
@@ -381,52 +371,56 @@ impl GridCells {
                 });
                 let lo = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::INFINITY, f64::min));
                 let hi = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::NEG_INFINITY, f64::max));
-                (tri[0] / w, lo, hi)
+                (lo, hi)
             })
             .collect();
-        let stray = proj
-            .iter()
-            .map(|&(cell_row, lo, hi)| (cell_row as f64 - lo[1]).max(hi[1] - cell_row as f64))
-            .fold(0.0f64, f64::max)
-            .ceil() as usize
-            + 1;
+        // each band's triangles: those whose projected rows reach it, in index order (so every
+        // band sees them in the same order whatever the split, and none it cannot reach)
+        let n_bands = h.div_ceil(BAND_ROWS);
+        let mut in_band: Vec<Vec<u32>> = vec![Vec::new(); n_bands];
+        for (k, (lo, hi)) in proj.iter().enumerate() {
+            let (r0, r1) = (lo[1].ceil().max(0.0), hi[1].floor().min((h - 1) as f64));
+            if r0 <= r1 {
+                for band in in_band[r0 as usize / BAND_ROWS..=r1 as usize / BAND_ROWS].iter_mut() {
+                    band.push(k as u32);
+                }
+            }
+        }
         let trig = column_trig(sub);
         let mut hits = vec![NO_HIT; w * h];
-        hits.par_chunks_mut(w * BAND_ROWS).enumerate().for_each(|(b, band)| {
-            let b0 = b * BAND_ROWS;
-            let b1 = b0 + band.len() / w;
-            let cr0 = b0.saturating_sub(stray);
-            let cr1 = (b1 + stray).min(self.row_start.len() - 1);
-            let (t0, t1) = (self.row_start[cr0], self.row_start[cr1]);
-            for (&tri, (_, lo, hi)) in self.tris[t0..t1].iter().zip(&proj[t0..t1]) {
-                let r0 = lo[1].ceil().max(b0 as f64);
-                let r1 = hi[1].floor().min((b1 - 1) as f64);
-                if r0 > r1 {
-                    continue;
-                }
-                let v = tri.map(|k| moved[k]);
-                for i in r0 as usize..=r1 as usize {
-                    let y = sub.height(i as f64);
-                    for jj in lo[0].ceil() as i64..=hi[0].floor() as i64 {
-                        let j = jj.rem_euclid(w as i64) as usize;
-                        if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
-                            continue;
-                        }
-                        let (s, c) = trig[j];
-                        if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
-                            let slot = &mut band[(i - b0) * w + j];
-                            if tt > slot.t {
-                                *slot = Hit {
-                                    t: tt,
-                                    corners: tri,
-                                    bary,
-                                };
+        hits.par_chunks_mut(w * BAND_ROWS)
+            .zip(in_band.par_iter())
+            .enumerate()
+            .for_each(|(b, (band, mine))| {
+                let b0 = b * BAND_ROWS;
+                let b1 = b0 + band.len() / w;
+                for &k in mine {
+                    let (tri, (lo, hi)) = (self.tris[k as usize], proj[k as usize]);
+                    let r0 = lo[1].ceil().max(b0 as f64);
+                    let r1 = hi[1].floor().min((b1 - 1) as f64);
+                    let v = tri.map(|k| moved[k]);
+                    for i in r0 as usize..=r1 as usize {
+                        let y = sub.height(i as f64);
+                        for jj in lo[0].ceil() as i64..=hi[0].floor() as i64 {
+                            let j = jj.rem_euclid(w as i64) as usize;
+                            if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
+                                continue;
+                            }
+                            let (s, c) = trig[j];
+                            if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
+                                let slot = &mut band[(i - b0) * w + j];
+                                if tt > slot.t {
+                                    *slot = Hit {
+                                        t: tt,
+                                        corners: tri,
+                                        bary,
+                                    };
+                                }
                             }
                         }
                     }
                 }
-            }
-        });
+            });
         hits
     }
 
@@ -458,10 +452,9 @@ fn is_skirt(v: [[f64; 3]; 3]) -> bool {
     ((n.x * cx + n.z * cz) / (nn * rr)).abs() < SKIRT_COS
 }
 
-/// Rows of the window per rayon task of the rasteriser. A band also visits the triangles of the
-/// cell rows a moved triangle can reach it from (typically about 12 rows either side), so bands
-/// much thinner than that would test most triangles several times.
-const BAND_ROWS: usize = 32;
+/// Rows of the window per rayon task of the rasteriser (each band visits only the triangles whose
+/// projected rows reach it).
+const BAND_ROWS: usize = 16;
 
 /// Intersection of the horizontal ray from the axis at height `y` towards `(sin, -cos)` with a
 /// triangle (Moller-Trumbore): distance along the ray (the radius) and barycentric weights of the
