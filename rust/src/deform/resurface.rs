@@ -322,7 +322,8 @@ impl GridCells {
             tris.extend(row);
         }
         // a valid sample is isolated when none of the (up to four) cells around it gives it a
-        // triangle
+        // triangle; a cell with triangles (3 or 4 valid corners, `CELL_TRIS`) covers every valid
+        // corner, so a non-empty cell around a valid sample is enough
         let in_a_triangle = |k: usize| {
             let (i, j) = (k / w, k % w);
             let left = if j > 0 {
@@ -334,12 +335,9 @@ impl GridCells {
             };
             let cols = [left, (j < n_cells).then_some(j)];
             let rows = [i.checked_sub(1), (i + 1 < h).then_some(i)];
-            rows.iter().flatten().any(|&ci| {
-                cols.iter().flatten().any(|&cj| {
-                    let (id, cell_tris) = cell(ci, cj);
-                    cell_tris.iter().any(|tri| tri.iter().any(|&c| id[c] == k))
-                })
-            })
+            rows.iter()
+                .flatten()
+                .any(|&ci| cols.iter().flatten().any(|&cj| !cell(ci, cj).1.is_empty()))
         };
         let isolated = (0..w * h)
             .into_par_iter()
@@ -593,7 +591,12 @@ fn splat_isolated(
         }
         out_range[full] = r as f32;
         stats.splatted += 1;
-        stats.gained += 1;
+        // the compose pass counted a valid input sample left void as lost: it is not any more
+        if scan.range[full].is_finite() {
+            stats.lost -= 1;
+        } else {
+            stats.gained += 1;
+        }
         if let (Some(t), Some(src)) = (out_texture.as_deref_mut(), scan.texture) {
             let from = window.full_index(scan.grid, k / window.n_cols, k % window.n_cols);
             t[full * 3..full * 3 + 3].copy_from_slice(&src[from * 3..from * 3 + 3]);
@@ -768,6 +771,34 @@ mod tests {
             &t[(10 * 64 + 3) * 3..(10 * 64 + 3) * 3 + 3],
             &tex[(10 * 64 + 3) * 3..(10 * 64 + 3) * 3 + 3]
         );
+    }
+
+    #[test]
+    fn a_lone_sample_among_voids_is_splatted_where_it_moved() {
+        // sample (10, 20) is valid but every other sample of rows 9..=11, cols 19..=21 is void, so
+        // no cell around it has a triangle; pushed out by 2 mm it must land, not be dropped
+        let (g, mut range, tex) = cylinder(64, 20, 50.0);
+        for i in 9..=11 {
+            for j in 19..=21 {
+                if (i, j) != (10, 20) {
+                    range[i * 64 + j] = f32::NAN;
+                }
+            }
+        }
+        let win = Window {
+            col0: 0,
+            n_cols: 64,
+            row0: 0,
+            n_rows: 20,
+        };
+        let mut disp = vec![0.0f32; win.len() * 3];
+        let th = g.theta(20.0);
+        let k = (10 * 64 + 20) * 3;
+        (disp[k], disp[k + 2]) = ((2.0 * th.sin()) as f32, (-2.0 * th.cos()) as f32);
+        let (r, _, st) = run(&g, &range, &tex, win, &disp);
+        assert_eq!(st.splatted, 1, "{st:?}");
+        assert!((r[10 * 64 + 20] - 52.0).abs() < 1e-4, "{}", r[10 * 64 + 20]);
+        assert_eq!(st.lost, 0);
     }
 
     /// A cylinder of radius 50 with one speckle void, every sample of rows 4..16 turned about the
