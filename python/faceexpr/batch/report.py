@@ -142,9 +142,7 @@ def report_html(tpl: ExpressionTemplate, qc: Sequence[dict[str, Any]], *, title:
     ]
     figs = _figures(tpl)
     if not figs:
-        parts.append(
-            "<p>No figures: matplotlib is not installed (pip install matplotlib).</p>"
-        )
+        parts.append("<p>No figures: matplotlib is not installed (pip install matplotlib).</p>")
     for caption, src in figs:
         parts.append(
             f"<h2>{html.escape(caption)}</h2><img alt='{html.escape(caption)}' src='{src}'>"

@@ -299,7 +299,11 @@ def prepare(
     seg = lines.segments(points)[lines.tracked].reshape(-1, 3)
     lo_b, hi_b = seg.min(0) - r1, seg.max(0) + r1
     xyz, first = _points_of_rows(scan, float(lo_b[1]), float(hi_b[1]))
-    near = np.flatnonzero(np.all((xyz >= lo_b) & (xyz <= hi_b), axis=1))  # NaN compares False
+    inside = np.ones(len(xyz), bool)
+    for c in range(3):  # per coordinate (an axis-1 reduction over (n, 3) is several times slower)
+        v = xyz[:, c]
+        inside &= (v >= lo_b[c]) & (v <= hi_b[c])  # NaN compares False
+    near = np.flatnonzero(inside)
     ang = axis.angle(xyz[near])
     front = ang < math.radians(f1)
     local, ang = near[front], ang[front]
