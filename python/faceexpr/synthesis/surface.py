@@ -301,8 +301,8 @@ def prepare(
     xyz, first = _points_of_rows(scan, float(lo_b[1]), float(hi_b[1]))
     inside = np.ones(len(xyz), bool)
     for c in range(3):  # per coordinate (an axis-1 reduction over (n, 3) is several times slower)
-        v = xyz[:, c]
-        inside &= (v >= lo_b[c]) & (v <= hi_b[c])  # NaN compares False
+        coord = xyz[:, c]
+        inside &= (coord >= lo_b[c]) & (coord <= hi_b[c])  # NaN compares False
     near = np.flatnonzero(inside)
     ang = axis.angle(xyz[near])
     front = ang < math.radians(f1)
