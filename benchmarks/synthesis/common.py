@@ -127,12 +127,35 @@ def make_case(
 
 
 class SurfaceDistance:
-    """Exact point-to-surface distance to a triangle mesh (k nearest triangles by centroid)."""
+    """Exact point-to-surface distance to a triangle mesh (k nearest triangles by centroid).
 
-    def __init__(self, mesh: Mesh, k: int = 12) -> None:
-        self.tris = np.asarray(mesh.vertices, np.float64)[np.asarray(mesh.triangles)]
+    ``discard_boundary=True`` is the variant of range-scan comparison (Turk & Levoy, "Zippered
+    polygon meshes from range images", SIGGRAPH 1994; the usual ICP rejection rule): a point whose
+    closest point on the mesh lies on the mesh's boundary (an edge of one triangle only: a void's
+    rim, the mesh's outer edge) gets NaN, since the mesh simply does not hold the surface that
+    point lies on. The triangles of ``mesh`` seen edge-on by its scanner (``skirt_axis``: the
+    scanner's axis (x, z) in the mesh's coordinates; normals more than ``skirt_deg`` from the ray)
+    are removed first: they span occlusion edges (depth jumps) and hold no surface either, and
+    removing them turns their rims into boundary.
+    """
+
+    def __init__(
+        self,
+        mesh: Mesh,
+        k: int = 12,
+        *,
+        discard_boundary: bool = False,
+        skirt_axis: tuple[float, float] | None = None,
+        skirt_deg: float = 80.0,
+    ) -> None:
+        v = np.asarray(mesh.vertices, np.float64)
+        t = np.asarray(mesh.triangles)
+        if skirt_axis is not None:
+            t = t[~_edge_on(v[t], skirt_axis, skirt_deg)]
+        self.tris = v[t]
         self.tree = cKDTree(self.tris.mean(axis=1))
         self.k = k
+        self.boundary = _boundary_edges(t) if discard_boundary else None
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, np.float64)
@@ -140,7 +163,41 @@ class SurfaceDistance:
         rep = np.repeat(p, self.k, axis=0)
         cp = trimesh.triangles.closest_point(self.tris[idx.ravel()], rep)
         d = np.linalg.norm(cp - rep, axis=1).reshape(len(p), self.k)
-        return d.min(axis=1)
+        best = d.argmin(axis=1)
+        out = d[np.arange(len(p)), best]
+        if self.boundary is not None:
+            tri = idx[np.arange(len(p)), best]
+            at = cp.reshape(len(p), self.k, 3)[np.arange(len(p)), best]
+            on = np.zeros(len(p), bool)
+            for e in range(3):
+                a, b = self.tris[tri, e], self.tris[tri, (e + 1) % 3]
+                on |= self.boundary[tri, e] & (_segment_distance(at, a, b) < 1e-4)
+            out[on] = np.nan
+        return out
+
+
+def _boundary_edges(t: np.ndarray) -> np.ndarray:
+    """(T, 3) bool: edge e of triangle i (corners e, e+1) belongs to that triangle only."""
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1).astype(np.int64)
+    key = e[:, 0] * (int(t.max()) + 1) + e[:, 1]
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    return (cnt[inv] == 1).reshape(3, -1).T
+
+
+def _edge_on(tris: np.ndarray, axis: tuple[float, float], deg: float) -> np.ndarray:
+    """(T,) bool: triangles whose normal is more than ``deg`` from the horizontal ray of the
+    scanner (axis (x, z)) through their centroid."""
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    r = tris.mean(axis=1) - np.array([axis[0], 0.0, axis[1]])
+    r[:, 1] = 0.0
+    cos = np.abs(np.sum(n * r, axis=1)) / (np.linalg.norm(n, axis=1) * np.linalg.norm(r, axis=1))
+    return ~(cos >= math.cos(math.radians(deg)))  # degenerate (NaN) triangles count as edge-on
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-30), 0, 1)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=-1)
 
 
 def face_points(scan: Scan, landmark_points: np.ndarray, radius: float = FACE_RADIUS_MM):
