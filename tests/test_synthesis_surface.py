@@ -226,8 +226,41 @@ def test_option_errors(head):
     )
     assert plain.meta["expression"]["options"]["correction_radius"] is None
     # the 3-D method without its correction, without its angular falloff
-    bare = apply_expression(scan, lm, tpl, correction_radius=None, falloff_deg=None)
+    bare = apply_expression(scan, lm, tpl, correction=None, falloff_deg=None)
     assert np.nanmax(np.abs(bare.range - scan.range)) > 1.0
+
+
+def test_thin_plate_correction_is_scipys_spline():
+    """The correction's solver and evaluation are the system of SciPy's RBFInterpolator
+    (thin_plate_spline, degree 1, per-point smoothing), an independent implementation."""
+    interp = pytest.importorskip("scipy.interpolate")
+    from faceexpr.synthesis import surface as S
+
+    rs = np.random.default_rng(5)
+    c = rs.normal(0.0, 50.0, (50, 3))
+    v = rs.normal(0.0, 1.0, (50, 3))
+    ridge = rs.uniform(1.0, 100.0, 50)
+    x = rs.normal(0.0, 60.0, (700, 3))
+    coef, poly, shift, scale = S._tps_fit(c, v, ridge)
+    ours = S._tps_eval(c, coef, poly, shift, scale, x, chunk=256)
+    ref = interp.RBFInterpolator(c, v, kernel="thin_plate_spline", degree=1, smoothing=ridge)(x)
+    np.testing.assert_allclose(ours, ref, atol=1e-9)
+
+
+def test_corrections_bring_points_nearer_their_targets(head):
+    scan, lm, tpl = head
+    worst = {}
+    for kind in ("tps", "wendland", None):
+        out = apply_expression(scan, lm, tpl, correction=kind)
+        assert out.meta["expression"]["options"]["correction"] == kind
+        worst[kind] = max(out.meta["synthesis"]["residual_mm"].values())
+    assert worst["tps"] < worst[None] and worst["wendland"] < worst[None]
+    wend = apply_expression(scan, lm, tpl, correction="wendland")
+    assert wend.meta["expression"]["options"]["smoothing"] == 0.01  # its own default
+    with pytest.raises(ValueError, match="correction"):
+        apply_expression(scan, lm, tpl, correction="rbf")
+    with pytest.raises(TypeError, match="correction"):
+        apply_expression(scan, lm, tpl, method="paper", correction="tps")
 
 
 def test_same_bits_for_any_thread_count_and_simd_path(tmp_path):

@@ -115,45 +115,86 @@ def section_b(model, heads: int, out: list[str]) -> None:
     out.append("")
 
 
-def _result_distance(a: faceexpr.Scan, a_axis, b: faceexpr.Scan, b_axis, face_pts) -> np.ndarray:
-    """3-D distance from a's face samples to b's surface, both moved into the model's axes."""
+def _result_distance(
+    a: faceexpr.Scan, a_axis, b: faceexpr.Scan, b_axis, face_pts, *, discard: bool = False
+) -> np.ndarray:
+    """3-D distance from a's face samples to b's surface, both moved into the model's axes.
+    ``discard``: NaN where the closest point of b's mesh is on its boundary, b's edge-on (skirt)
+    triangles removed first (``common.SurfaceDistance(discard_boundary=True)``)."""
     sa = np.array([a_axis[0], 0.0, a_axis[1]])
     sb = np.array([b_axis[0], 0.0, b_axis[1]])
     mb = b.to_mesh()
     mesh_b = faceexpr.Mesh((mb.vertices + sb).astype(np.float32), mb.triangles)
     pts, _ = C.face_points(a, face_pts - sa)
+    if discard:
+        return C.SurfaceDistance(mesh_b, discard_boundary=True, skirt_axis=tuple(b_axis))(pts + sa)
     return C.SurfaceDistance(mesh_b)(pts + sa)
+
+
+def _vs(d: np.ndarray) -> str:
+    ok = np.isfinite(d)
+    return f"{np.sqrt(np.mean(d[ok] ** 2)):.3f} / {d[ok].max():.2f}"
 
 
 def section_c(model, out: list[str]) -> None:
     out += [
         "## C. The head off the scanner's axis (smile, head 1000)",
         "",
-        "The scanner's axis moved by the offset (the head stays): result vs the result at offset 0,"
-        " compared in 3-D (RMS / max mm over the face), and the worst sample's distance to the truth.",
+        "The scanner's axis moved by the offset (the head stays): each result compared in 3-D with"
+        " the same method's result at offset 0 (RMS / max mm over the face samples), and the worst"
+        " face sample's distance to the truth. 'plain': distance to the offset-0 result's mesh;"
+        " 'boundary discarded': samples whose closest point on that mesh lies on its boundary (void"
+        " rims, occlusion edges once its edge-on triangles are removed) left out (the usual"
+        " range-scan comparison; the share left out in brackets). 'no morph': the two neutral"
+        " scans compared the same way: what two rasterisations of one surface differ by, the"
+        " metric's floor. Landmarks 'simulated': measured on each scan by the simulated operator"
+        " (`simulate.measure_markers`: projected about the scanner's axis, so the measured points"
+        " move with the axis); '3-D': the true marker xyz, snapped by the library.",
         "",
-        "| offset (x, z) mm | surface: vs offset 0 | surface: max to truth | paper: vs offset 0 | paper: max to truth |",
-        "|---|---:|---:|---:|---:|",
+        "| offset (x, z) mm | surface: plain | surface: boundary discarded | no morph: plain"
+        " | no morph: boundary discarded | surface, 3-D landmarks: plain / discarded"
+        " | surface: max to truth | paper: plain | paper: max to truth |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     tpl = templates.load("smile")
     w = C.template_weights(model, "smile")
     base = C.make_case(model, C.REPORT_SEEDS[0], w)
+    lm3 = lambda case: Landmarks.from_points(case.true_neutral)  # noqa: E731
     ref = {
         m: faceexpr.apply_expression(base.neutral, base.landmarks, tpl, method=m)
         for m in ("surface", "paper")
     }
+    ref["3d"] = faceexpr.apply_expression(base.neutral, lm3(base), tpl)
+    ref["none"] = base.neutral
     face_model = base.true_neutral + np.array([base.axis[0], 0.0, base.axis[1]])
     dirs = {"lateral": (1, 0), "forward": (0, 1), "backward": (0, -1), "diagonal": (0.7071, 0.7071)}
     for name, (dx, dz) in dirs.items():
         for r in (20.0, 35.0, 50.0):
             case = C.make_case(model, C.REPORT_SEEDS[0], w, offset=(dx * r, dz * r))
             metric = C.SurfaceDistance(case.truth)
-            cells = []
-            for m in ("surface", "paper"):
-                res = faceexpr.apply_expression(case.neutral, case.landmarks, tpl, method=m)
-                d = _result_distance(res, case.axis, ref[m], base.axis, face_model)
-                e = C.face_error(res, case, metric)
-                cells += [f"{np.sqrt(np.mean(d**2)):.3f} / {d.max():.2f}", f"{e['max']:.2f}"]
+            res = {
+                m: faceexpr.apply_expression(case.neutral, case.landmarks, tpl, method=m)
+                for m in ("surface", "paper")
+            }
+            res["3d"] = faceexpr.apply_expression(case.neutral, lm3(case), tpl)
+            res["none"] = case.neutral
+
+            def vs(m: str, discard: bool = False) -> np.ndarray:
+                return _result_distance(
+                    res[m], case.axis, ref[m], base.axis, face_model, discard=discard
+                )
+
+            dd = vs("surface", True)
+            cells = [
+                _vs(vs("surface")),
+                f"{_vs(dd)} ({100 * np.mean(~np.isfinite(dd)):.1f} %)",
+                _vs(vs("none")),
+                _vs(vs("none", True)),
+                f"{_vs(vs('3d'))} ; {_vs(vs('3d', True))}",
+                f"{C.face_error(res['surface'], case, metric)['max']:.2f}",
+                _vs(vs("paper")),
+                f"{C.face_error(res['paper'], case, metric)['max']:.2f}",
+            ]
             out.append(
                 f"| {name} {r:.0f} ({dx * r:.0f}, {dz * r:.0f}) | " + " | ".join(cells) + " |"
             )

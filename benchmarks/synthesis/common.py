@@ -133,10 +133,11 @@ class SurfaceDistance:
     polygon meshes from range images", SIGGRAPH 1994; the usual ICP rejection rule): a point whose
     closest point on the mesh lies on the mesh's boundary (an edge of one triangle only: a void's
     rim, the mesh's outer edge) gets NaN, since the mesh simply does not hold the surface that
-    point lies on. The triangles of ``mesh`` seen edge-on by its scanner (``skirt_axis``: the
-    scanner's axis (x, z) in the mesh's coordinates; normals more than ``skirt_deg`` from the ray)
-    are removed first: they span occlusion edges (depth jumps) and hold no surface either, and
-    removing them turns their rims into boundary.
+    point lies on. With ``skirt_axis`` (the scanner's axis (x, z) in the mesh's coordinates) a
+    point whose closest triangle is seen edge-on by that scanner (normal more than ``skirt_deg``
+    from the horizontal ray) gets NaN too: such triangles span occlusion edges (depth jumps) or
+    grazing surfaces and hold no sampled surface. The edge-on triangles stay in the mesh (taking
+    them out would let a point on them find a far, unrelated triangle instead).
     """
 
     def __init__(
@@ -150,12 +151,15 @@ class SurfaceDistance:
     ) -> None:
         v = np.asarray(mesh.vertices, np.float64)
         t = np.asarray(mesh.triangles)
-        if skirt_axis is not None:
-            t = t[~_edge_on(v[t], skirt_axis, skirt_deg)]
         self.tris = v[t]
         self.tree = cKDTree(self.tris.mean(axis=1))
         self.k = k
         self.boundary = _boundary_edges(t) if discard_boundary else None
+        self.skirt = (
+            _edge_on(self.tris, skirt_axis, skirt_deg)
+            if discard_boundary and skirt_axis is not None
+            else None
+        )
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, np.float64)
@@ -168,7 +172,7 @@ class SurfaceDistance:
         if self.boundary is not None:
             tri = idx[np.arange(len(p)), best]
             at = cp.reshape(len(p), self.k, 3)[np.arange(len(p)), best]
-            on = np.zeros(len(p), bool)
+            on = np.zeros(len(p), bool) if self.skirt is None else self.skirt[tri].copy()
             for e in range(3):
                 a, b = self.tris[tri, e], self.tris[tri, (e + 1) % 3]
                 on |= self.boundary[tri, e] & (_segment_distance(at, a, b) < 1e-4)

@@ -41,7 +41,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         p=0.5,
         falloff_deg=(60.0, 85.0),
         reach_mm=(20.0, 40.0),
-        smoothing=0.01,
+        correction="tps",
+        smoothing=30.0,
         correction_radius=120.0,
     ),
     "paper": dict(
@@ -53,6 +54,14 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         correction_radius=60.0,
     ),
 }
+
+#: The corrections of the 3-D method: a regularised thin-plate spline (the default) or Wendland
+#: C2 functions of support ``correction_radius``; None turns it off.
+CORRECTIONS = ("tps", "wendland")
+
+#: ``smoothing`` of the Wendland correction when it is chosen and no smoothing is given (its
+#: ridge is relative to the kernel's value 1 at its centre, the thin plate's is in mm^2 log mm).
+WENDLAND_SMOOTHING = 0.01
 
 #: Displacements shorter than this (mm) count as none: at intensity 0 the field is zero up to
 #: rounding, and the scan comes back bit for bit; far from the face the faded field's tail stops
@@ -95,7 +104,7 @@ class _Default:
 DEFAULT: Any = _Default()
 
 #: Options that None turns off (the falloff; the correction at the feature points).
-_OFF_WITH_NONE = ("falloff_deg", "correction_radius")
+_OFF_WITH_NONE = ("falloff_deg", "correction_radius", "correction")
 
 
 def _options(method: str, given: dict[str, Any]) -> dict[str, Any]:
@@ -114,6 +123,11 @@ def _options(method: str, given: dict[str, Any]) -> dict[str, Any]:
             raise TypeError(f"{k} must not be None (leave it out for the default)")
     opts = {k: set_.get(k, v) for k, v in allowed.items()}
     opts["groups"] = tuple(opts["groups"])
+    if "correction" in opts:
+        if opts["correction"] is not None:
+            check.choice("correction", opts["correction"], CORRECTIONS)
+        if opts["correction"] == "wendland" and "smoothing" not in set_:
+            opts["smoothing"] = WENDLAND_SMOOTHING
     for name in ("a", "b", "p"):
         opts[name] = check.real(name, opts[name])
     return opts
@@ -207,7 +221,9 @@ class _Job:
             from .targets import complete_points
 
             filled, _ = complete_points(self.fp.points)
-            self.surface = surface.prepare(scan, self.fp.points, filled, **opts)
+            kw = {k: v for k, v in opts.items() if k != "correction"}
+            self.surface = surface.prepare(scan, self.fp.points, filled, **kw)
+            self.surface.params["correction"] = opts["correction"]
 
     def run(self, k_args: tuple) -> Scan:
         k = intensities(*k_args)
@@ -260,6 +276,7 @@ def apply_expression(
     p: float = DEFAULT,
     falloff_deg: tuple[float, float] | None = DEFAULT,
     reach_mm: tuple[float, float] = DEFAULT,
+    correction: str | None = DEFAULT,
     smoothing: float = DEFAULT,
     correction_radius: float | None = DEFAULT,
 ) -> Scan:
@@ -296,13 +313,20 @@ def apply_expression(
     reach_mm : (float, float), optional
         ``"surface"`` only: the field fades to 0 between these distances (mm) from the nearest
         feature line.
+    correction : {"tps", "wendland"} or None, optional
+        ``"surface"`` only: the smooth correction of the residuals at the feature points (target
+        minus what the field achieved there). ``"tps"`` (default): a regularised 3-D thin-plate
+        spline, the line set's anchors held; ``"wendland"``: Wendland C2 functions of support
+        ``correction_radius``; None: no correction.
     smoothing : float, optional
-        ``"surface"`` only: regularisation of the smooth correction of the residuals at the
-        feature points (a ridge added to the kernel matrix, relative to the kernel's value 1 at
-        its centre): larger is smoother, never an exact interpolation.
+        ``"surface"`` only: the correction's regularisation (a ridge added to its kernel
+        matrix): larger is smoother, never an exact interpolation. For ``"tps"`` in the
+        kernel's units (mm^2 log mm, default 30, divided by the square of the fade at each
+        point); for ``"wendland"`` relative to the kernel's value 1 at its centre (default 0.01).
     correction_radius : float or None, optional
-        Radius (mm) of the correction at the feature points; ``"surface"``: its Wendland kernel's
-        support (None or 0 turns it off); ``"paper"``: its exact correction.
+        Radius (mm) of the correction at the feature points; ``"surface"``: the Wendland
+        kernel's support (None or 0 turns that correction off; unused by ``"tps"``);
+        ``"paper"``: its exact correction.
 
     Options left out take the method's default (:data:`faceexpr.synthesis.DEFAULTS`).
 
@@ -322,6 +346,7 @@ def apply_expression(
         p=p,
         falloff_deg=falloff_deg,
         reach_mm=reach_mm,
+        correction=correction,
         smoothing=smoothing,
         correction_radius=correction_radius,
     )

@@ -18,9 +18,10 @@ scan's own rays. Nothing depends on where the scanner's axis was.
    the two numbers of each pair (Beier-Neely weights never reach zero on their own). The back of
    the head is never touched.
 3. **Field** (native ``_core.lines3d_displacement``) at the samples in the support, times the
-   falloffs; an optional smooth correction (``smoothing`` > 0: a regularised Wendland fit of the
-   residuals at the feature points, never an exact interpolation, so landmark noise is not pressed
-   into the surface).
+   falloffs; a smooth correction of the residuals at the feature points (default: a regularised
+   3-D thin-plate spline with the anchors as hold points, :func:`_tps_correction`; or a
+   regularised Wendland fit), never an exact interpolation, so landmark noise is not pressed
+   into the surface.
 4. **Resurfacing** (native ``_core.resurface``): the samples of the window that holds the moving
    part become a mesh, move, and are rasterised back (outermost surface), colours riding on the
    vertices; holes stay holes; unmoved samples keep their values bit for bit.
@@ -373,7 +374,12 @@ def synthesize(
     ang = _cosine_fade(surface.axis.angle(lm_pts), *prm["falloff_rad"])
     w_lm = ang * _cosine_fade(near_lm, r0, r1)
     achieved = lm_pts + d_lm * w_lm[:, None]
-    if prm["correction_radius"] > 0:
+    kind = prm.get("correction", "wendland")
+    if kind == "tps":
+        corr_s, corr_lm = _tps_correction(surface, tgt, lm_pts, tgt[lm] - achieved, weight, w_lm)
+        disp += corr_s
+        achieved += corr_lm
+    elif kind == "wendland" and prm["correction_radius"] > 0:
         corr_s, corr_lm = _smooth_correction(surface, lm_pts, tgt[lm] - achieved, weight, w_lm)
         disp += corr_s
         achieved += corr_lm
@@ -414,6 +420,97 @@ def _smooth_correction(
     at_centres = phi @ coef * weight_centres[:, None]
     out = _core.wendland_eval(surface.support_xyz, c64, np.ascontiguousarray(coef), radius=radius)
     return out * weight[:, None], at_centres
+
+
+#: A feature point whose fade is below this is left out of the thin-plate correction (the faded
+#: correction could not bring it to its target anyway); an anchor faded below it is held at its
+#: residual as it is.
+TPS_MIN_FADE = 0.3
+
+
+def _tps_correction(
+    surface: Surface,
+    target: np.ndarray,
+    centres: np.ndarray,
+    residual: np.ndarray,
+    weight: np.ndarray,
+    weight_centres: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The default correction: a regularised 3-D thin-plate spline (kernel ``r^2 log r``, linear
+    polynomial) of the residuals at the feature points, with the anchors as hold points (their
+    residual is minus the faded field there: the correction pulls the surface back where the lines
+    hold it still). Divided by the fade at each centre (the correction is faded like the field)
+    with a ridge ``smoothing / fade^2``, so it never interpolates exactly and noisy points weigh
+    less. Returns the correction at the support samples and at ``centres`` (both faded)."""
+    prm = surface.params
+    keep = weight_centres > TPS_MIN_FADE
+    anchors = _hold_points(surface.lines)
+    d_a, w_a = _faded_field(surface, target, anchors)
+    c = np.concatenate([centres[keep], anchors])
+    fade = np.concatenate([weight_centres[keep], np.where(w_a > TPS_MIN_FADE, w_a, 1.0)])
+    values = np.concatenate([residual[keep], -d_a]) / fade[:, None]
+    coef, poly, shift, scale = _tps_fit(c, values, prm["smoothing"] / fade**2)
+    at = surface.support_xyz.astype(np.float64)
+    out = _tps_eval(c, coef, poly, shift, scale, at) * weight[:, None]
+    at_centres = _tps_eval(c, coef, poly, shift, scale, centres) * weight_centres[:, None]
+    return out, at_centres
+
+
+def _hold_points(lines: Lines3D) -> np.ndarray:
+    """The distinct anchor points (n, 3) of the line set (rounded to 0.1 um: a ring's pieces
+    share their ends)."""
+    a = lines.anchors.reshape(-1, 3)
+    a = a[np.isfinite(a).all(axis=1)]
+    return np.unique(np.round(a, 4), axis=0).reshape(-1, 3)
+
+
+def _faded_field(surface: Surface, target: np.ndarray, at: np.ndarray):
+    """The faded displacement (n, 3) and the fade (n,) at points ``at`` (n, 3), as at the
+    support samples."""
+    prm = surface.params
+    d, near = _field(surface, target, at)
+    w = _cosine_fade(surface.axis.angle(at), *prm["falloff_rad"]) * _cosine_fade(
+        near, *prm["reach_mm"]
+    )
+    return d * w[:, None], w
+
+
+def _tps_kernel(r2: np.ndarray) -> np.ndarray:
+    """``r^2 log r`` from squared distances (0 at 0: ``r2`` is clipped at 1e-30 there, which
+    gives 3.5e-29)."""
+    r2 = np.maximum(r2, 1e-30)
+    return 0.5 * r2 * np.log(r2)
+
+
+def _tps_fit(centres: np.ndarray, values: np.ndarray, ridge: np.ndarray):
+    """Solve ``[[K + diag(ridge), P], [P^T, 0]] [c; d] = [values; 0]`` (``P``: 1, x, y, z of the
+    centres shifted to their mean and scaled to unit extent, for conditioning; the same system
+    as SciPy's ``RBFInterpolator(kernel="thin_plate_spline", degree=1, smoothing=ridge)``)."""
+    n = len(centres)
+    shift = centres.mean(axis=0)
+    scale = float(np.ptp(centres, axis=0).max()) / 2 or 1.0
+    r2 = np.sum((centres[:, None] - centres[None]) ** 2, axis=-1)
+    P = np.hstack([np.ones((n, 1)), (centres - shift) / scale])
+    lhs = np.zeros((n + 4, n + 4))
+    lhs[:n, :n] = _tps_kernel(r2) + np.diag(ridge)
+    lhs[:n, n:], lhs[n:, :n] = P, P.T
+    rhs = np.vstack([values, np.zeros((4, values.shape[1]))])
+    sol = np.linalg.solve(lhs, rhs)
+    return sol[:n], sol[n:], shift, scale
+
+
+def _tps_eval(centres, coef, poly, shift, scale, at: np.ndarray, chunk: int = 16384) -> np.ndarray:
+    """The fitted spline (n, 3) at points ``at`` (n, 3), in chunks (bounded memory); squared
+    distances by the expansion ``|x|^2 + |c|^2 - 2 x.c`` about the centres' mean (one matrix
+    product instead of an (n, k, 3) difference)."""
+    c = centres - shift
+    cc = np.sum(c * c, axis=1)
+    out = np.empty((len(at), coef.shape[1]))
+    for i in range(0, len(at), chunk):
+        x = at[i : i + chunk] - shift
+        r2 = np.sum(x * x, axis=1)[:, None] + cc[None] - 2.0 * (x @ c.T)
+        out[i : i + chunk] = _tps_kernel(r2) @ coef + poly[0] + (x / scale) @ poly[1:]
+    return out
 
 
 def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):
