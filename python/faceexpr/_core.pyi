@@ -241,6 +241,14 @@ def wendland_eval(
     *,
     radius: float,
 ) -> npt.NDArray[np.float64]: ...
+def tps3d_eval(
+    points: npt.NDArray[np.float32],
+    centres: npt.NDArray[np.float64],
+    coef: npt.NDArray[np.float64],
+    poly: npt.NDArray[np.float64],
+    shift: tuple[float, float, float],
+    scale: float,
+) -> npt.NDArray[np.float64]: ...
 
 # --- configuration (rust/src/simd.rs, bindings in rust/src/python/config.rs) ---
 def simd_config() -> dict[str, Any]: ...

@@ -450,8 +450,7 @@ def _tps_correction(
     fade = np.concatenate([weight_centres[keep], np.where(w_a > TPS_MIN_FADE, w_a, 1.0)])
     values = np.concatenate([residual[keep], -d_a]) / fade[:, None]
     coef, poly, shift, scale = _tps_fit(c, values, prm["smoothing"] / fade**2)
-    at = surface.support_xyz.astype(np.float64)
-    out = _tps_eval(c, coef, poly, shift, scale, at) * weight[:, None]
+    out = _tps_eval(c, coef, poly, shift, scale, surface.support_xyz) * weight[:, None]
     at_centres = _tps_eval(c, coef, poly, shift, scale, centres) * weight_centres[:, None]
     return out, at_centres
 
@@ -499,18 +498,17 @@ def _tps_fit(centres: np.ndarray, values: np.ndarray, ridge: np.ndarray):
     return sol[:n], sol[n:], shift, scale
 
 
-def _tps_eval(centres, coef, poly, shift, scale, at: np.ndarray, chunk: int = 16384) -> np.ndarray:
-    """The fitted spline (n, 3) at points ``at`` (n, 3), in chunks (bounded memory); squared
-    distances by the expansion ``|x|^2 + |c|^2 - 2 x.c`` about the centres' mean (one matrix
-    product instead of an (n, k, 3) difference)."""
-    c = centres - shift
-    cc = np.sum(c * c, axis=1)
-    out = np.empty((len(at), coef.shape[1]))
-    for i in range(0, len(at), chunk):
-        x = at[i : i + chunk] - shift
-        r2 = np.sum(x * x, axis=1)[:, None] + cc[None] - 2.0 * (x @ c.T)
-        out[i : i + chunk] = _tps_kernel(r2) @ coef + poly[0] + (x / scale) @ poly[1:]
-    return out
+def _tps_eval(centres, coef, poly, shift, scale, at: np.ndarray) -> np.ndarray:
+    """The fitted spline (n, 3) at points ``at`` (n, 3) (native ``_core.tps3d_eval``, float64
+    about the centres' mean; ``at`` is rounded to float32 as the support's points are)."""
+    return _core.tps3d_eval(
+        np.ascontiguousarray(at, dtype=np.float32),
+        np.ascontiguousarray(centres, dtype=np.float64),
+        np.ascontiguousarray(coef),
+        np.ascontiguousarray(poly),
+        (float(shift[0]), float(shift[1]), float(shift[2])),
+        float(scale),
+    )
 
 
 def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):

@@ -5,6 +5,8 @@
 
 pub mod lines;
 pub mod resurface;
+pub mod tps;
 
 pub use lines::{displacement_into, nearest_distance_into, LinePair3, Params3};
 pub use resurface::{resurface_into, ResurfaceStats, ScanView, Window};
+pub use tps::tps_eval_into;

@@ -199,7 +199,40 @@ fn wendland_eval<'py>(
     PyArray1::from_vec(py, out).reshape([m, k])
 }
 
+/// The thin-plate correction at `points` (M, 3) f32: `tps3d_eval(points, centres, coef, poly,
+/// shift, scale)` -> (M, 3) f64 (`crate::deform::tps`).
+#[pyfunction]
+fn tps3d_eval<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f32>,
+    centres: PyReadonlyArray2<'py, f64>,
+    coef: PyReadonlyArray2<'py, f64>,
+    poly: PyReadonlyArray2<'py, f64>,
+    shift: [f64; 3],
+    scale: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let m = points.shape()[0];
+    check_shape("points", points.shape(), &[m, 3])?;
+    let n = centres.shape()[0];
+    check_shape("centres", centres.shape(), &[n, 3])?;
+    check_shape("coef", coef.shape(), &[n, 3])?;
+    check_shape("poly", poly.shape(), &[4, 3])?;
+    let (p, c, cf, pl) = (
+        points.as_slice()?,
+        centres.as_slice()?,
+        coef.as_slice()?,
+        poly.as_slice()?,
+    );
+    let out = detached(py, || {
+        let mut out = vec![0.0f64; m * 3];
+        deform::tps_eval_into(c, cf, pl, shift, scale, p, &mut out)?;
+        Ok(out)
+    })?;
+    PyArray1::from_vec(py, out).reshape([m, 3])
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(tps3d_eval, m)?)?;
     m.add_function(wrap_pyfunction!(wendland_eval, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_displacement, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_nearest, m)?)?;
