@@ -88,8 +88,9 @@ pub enum Family {
     /// The paper synthesis' per-pixel compose pass (`synth`): one body, multiversioned (its warps
     /// follow [`Family::Warp`]).
     SynthCompose,
-    /// The 3-D synthesis' smooth correction (`rbf`, the three-value Wendland evaluation): one body,
-    /// multiversioned.
+    /// The 3-D synthesis' smooth corrections at the support samples (`rbf`, the three-value
+    /// Wendland evaluation; `deform::tps`, the thin-plate spline with its branch-free log): one
+    /// body each, multiversioned.
     Rbf3d,
 }
 

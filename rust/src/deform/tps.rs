@@ -3,17 +3,56 @@
 //! system), evaluated here at the many samples of the support.
 
 use crate::error::{Error, Result};
+use crate::simd::{self, Family, Level};
 use rayon::prelude::*;
 
-/// Points per parallel chunk (each point sums its centres in index order: the result is the
-/// same for any number of threads).
-const CHUNK: usize = 256;
+/// Points per block: each centre is applied to a whole block before the next (structure of
+/// arrays, a branch-free inner loop, so it vectorises); each point sums its centres in index
+/// order, so the result is the same for any number of threads.
+const BLOCK: usize = 64;
 
 /// `r^2 log r` from the squared distance, clipped at 1e-30 as the Python fit does (3.5e-29 at 0).
-#[inline]
+#[inline(always)]
 fn kernel(r2: f64) -> f64 {
     let r2 = r2.max(1e-30);
-    0.5 * r2 * r2.ln()
+    0.5 * r2 * ln_normal(r2)
+}
+
+/// Natural log of a positive, normal, finite `x`, branch-free so that a loop of them vectorises
+/// (libm's `ln` is a call per value): fdlibm's `e_log.c` reduction and polynomial (error below
+/// 1 ulp), the exponent turned into a float with the 2^52 trick (AVX2 has no int64 -> double).
+#[inline(always)]
+#[allow(clippy::excessive_precision)] // fdlibm's constants, digit for digit
+fn ln_normal(x: f64) -> f64 {
+    const LG: [f64; 7] = [
+        6.666666666666735130e-01,
+        3.999999999940941908e-01,
+        2.857142874366239149e-01,
+        2.222219843214978396e-01,
+        1.818357216161805012e-01,
+        1.531383769920937332e-01,
+        1.479819860511658591e-01,
+    ];
+    const LN2_HI: f64 = 6.93147180369123816490e-01;
+    const LN2_LO: f64 = 1.90821492927058770002e-10;
+    const TWO52: f64 = 4_503_599_627_370_496.0;
+    let bits = x.to_bits();
+    // the biased exponent as a float: its bits below a 2^52 mantissa, minus 2^52
+    let biased = f64::from_bits(0x4330_0000_0000_0000 | (bits >> 52)) - TWO52;
+    let m = f64::from_bits((bits & 0x000F_FFFF_FFFF_FFFF) | 0x3FF0_0000_0000_0000);
+    // m in [sqrt(1/2), sqrt(2)) keeps |f| small
+    let big = m > std::f64::consts::SQRT_2;
+    let m = if big { m * 0.5 } else { m };
+    let k = biased - 1023.0 + if big { 1.0 } else { 0.0 };
+    let f = m - 1.0;
+    let s = f / (2.0 + f);
+    let z = s * s;
+    let w = z * z;
+    let t1 = w * (LG[1] + w * (LG[3] + w * LG[5]));
+    let t2 = z * (LG[0] + w * (LG[2] + w * (LG[4] + w * LG[6])));
+    let r = t2 + t1;
+    let hfsq = 0.5 * f * f;
+    k * LN2_HI - ((hfsq - (s * (hfsq + r) + k * LN2_LO)) - f)
 }
 
 /// Evaluate `sum_k phi(|X - c_k|) coef[k, :] + poly[0, :] + ((X - shift) / scale) poly[1..4, :]`
@@ -57,31 +96,131 @@ pub fn tps_eval_into(
         .chunks_exact(3)
         .flat_map(|c| [c[0] - shift[0], c[1] - shift[1], c[2] - shift[2]])
         .collect();
-    out.par_chunks_mut(3 * CHUNK)
-        .zip(points.par_chunks(3 * CHUNK))
-        .for_each(|(o, pts)| {
-            for (op, p) in o.chunks_exact_mut(3).zip(pts.chunks_exact(3)) {
-                let x = [p[0] as f64 - shift[0], p[1] as f64 - shift[1], p[2] as f64 - shift[2]];
-                let mut v = [0.0f64; 3];
-                for (ck, wk) in c.chunks_exact(3).zip(coef.chunks_exact(3)) {
-                    let r2 = (x[0] - ck[0]).powi(2) + (x[1] - ck[1]).powi(2) + (x[2] - ck[2]).powi(2);
-                    let phi = kernel(r2);
-                    v[0] += phi * wk[0];
-                    v[1] += phi * wk[1];
-                    v[2] += phi * wk[2];
-                }
-                for j in 0..3 {
-                    let lin = poly[3 + j] * x[0] + poly[6 + j] * x[1] + poly[9 + j] * x[2];
-                    op[j] = v[j] + poly[j] + lin / scale;
-                }
-            }
-        });
+    let fit = Fit {
+        centres: &c,
+        coef,
+        poly,
+        shift,
+        scale,
+    };
+    let level = simd::level_for(Family::Rbf3d);
+    out.par_chunks_mut(3 * BLOCK)
+        .zip(points.par_chunks(3 * BLOCK))
+        .for_each(|(o, pts)| eval_block_at(level, &fit, pts, o));
     Ok(())
+}
+
+/// A fitted spline: centres about `shift`, their coefficients, the linear part.
+struct Fit<'a> {
+    centres: &'a [f64],
+    coef: &'a [f64],
+    poly: &'a [f64],
+    shift: [f64; 3],
+    scale: f64,
+}
+
+// The SIMD variants (`crate::simd`, family `rbf3d`): the same body compiled under other target
+// features, the same operations (no FMA contraction), so the same bits on every path.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn eval_block_avx2(fit: &Fit<'_>, pts: &[f32], o: &mut [f64]) {
+    eval_block(fit, pts, o)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+unsafe fn eval_block_avx512(fit: &Fit<'_>, pts: &[f32], o: &mut [f64]) {
+    eval_block(fit, pts, o)
+}
+
+fn eval_block_at(level: Level, fit: &Fit<'_>, pts: &[f32], o: &mut [f64]) {
+    // `simd::level_for` never returns a level the CPU lacks.
+    #[cfg(target_arch = "x86_64")]
+    match level {
+        // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
+        Level::Avx512 => return unsafe { eval_block_avx512(fit, pts, o) },
+        // SAFETY: Level::Avx2 implies AVX2 + FMA were detected.
+        Level::Avx2 => return unsafe { eval_block_avx2(fit, pts, o) },
+        Level::Portable => {}
+    }
+    let _ = level;
+    eval_block(fit, pts, o)
+}
+
+/// One block (at most [`BLOCK`] points): centres outer, points inner.
+#[inline(always)]
+fn eval_block(fit: &Fit<'_>, pts: &[f32], o: &mut [f64]) {
+    let n = pts.len() / 3;
+    let mut x = [[0.0f64; BLOCK]; 3];
+    for (k, p) in pts.chunks_exact(3).enumerate() {
+        for a in 0..3 {
+            x[a][k] = p[a] as f64 - fit.shift[a];
+        }
+    }
+    let mut acc = [[0.0f64; BLOCK]; 3];
+    let (xs, ys, zs) = (&x[0][..n], &x[1][..n], &x[2][..n]);
+    let [a0, a1, a2] = &mut acc;
+    let (a0, a1, a2) = (&mut a0[..n], &mut a1[..n], &mut a2[..n]);
+    for (ck, wk) in fit.centres.chunks_exact(3).zip(fit.coef.chunks_exact(3)) {
+        for k in 0..n {
+            let r2 = (xs[k] - ck[0]).powi(2) + (ys[k] - ck[1]).powi(2) + (zs[k] - ck[2]).powi(2);
+            let phi = kernel(r2);
+            a0[k] += phi * wk[0];
+            a1[k] += phi * wk[1];
+            a2[k] += phi * wk[2];
+        }
+    }
+    let poly = fit.poly;
+    for k in 0..n {
+        let v = [a0[k], a1[k], a2[k]];
+        for j in 0..3 {
+            let lin = poly[3 + j] * xs[k] + poly[6 + j] * ys[k] + poly[9 + j] * zs[k];
+            o[k * 3 + j] = v[j] + poly[j] + lin / fit.scale;
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_branch_free_log_is_within_one_ulp_of_libm() {
+        let mut x = 1e-30f64;
+        let mut worst = 0.0f64;
+        while x < 1e12 {
+            for v in [x, x * 1.000_000_1, x * std::f64::consts::SQRT_2, x * 1.9999] {
+                let (got, want) = (ln_normal(v), v.ln());
+                let ulp = f64::from_bits(want.abs().to_bits() + 1) - want.abs();
+                worst = worst.max((got - want).abs() / ulp.max(f64::MIN_POSITIVE));
+            }
+            x *= 1.37;
+        }
+        assert!(worst <= 1.0, "{worst} ulp");
+        assert_eq!(ln_normal(1.0), 0.0);
+    }
+
+    #[test]
+    fn every_simd_path_gives_the_same_bits() {
+        let c: Vec<f64> = (0..3 * 37).map(|k| ((k * 53) % 97) as f64 * 1.3 - 60.0).collect();
+        let w: Vec<f64> = (0..3 * 37).map(|k| ((k * 29) % 31) as f64 * 0.01 - 0.15).collect();
+        let poly = [0.5, -0.2, 0.1, 1.0, 0.3, 0.0, 0.0, -0.4, 0.2, 0.1, 0.0, 0.7];
+        let pts: Vec<f32> = (0..3 * 500).map(|k| ((k * 37) % 101) as f32 * 1.1 - 55.0).collect();
+        let mut want = vec![0.0; pts.len()];
+        let portable = simd::Request::Level(Level::Portable);
+        simd::with_level(portable, || {
+            tps_eval_into(&c, &w, &poly, [1.0, 2.0, 3.0], 40.0, &pts, &mut want)
+        })
+        .unwrap();
+        for level in Level::ALL.into_iter().filter(|l| l.supported()) {
+            let mut got = vec![0.0; pts.len()];
+            simd::with_level(simd::Request::Level(level), || {
+                tps_eval_into(&c, &w, &poly, [1.0, 2.0, 3.0], 40.0, &pts, &mut got)
+            })
+            .unwrap();
+            assert_eq!(got, want, "{level:?}");
+        }
+    }
 
     #[test]
     fn one_centre_is_the_kernel_plus_the_plane() {
