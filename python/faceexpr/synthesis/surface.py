@@ -49,6 +49,11 @@ ANCHOR_PIECE_MM = 25.0
 #: Samples that moved less than this and were missed by the moved mesh keep their own position.
 FILL_BELOW_MM = 1.0
 
+#: An anchor is taken only where the surface faces the ray from the head axis that found it (its
+#: normal within about 80 degrees of the ray) and has no void next to it: a grazing hit, the cut
+#: end of the neck or a rim next to a void depends on where the scanner stood, not on the head.
+ANCHOR_FACING_COS = 0.17
+
 
 @dataclasses.dataclass(frozen=True)
 class HeadAxis:
@@ -122,6 +127,12 @@ def _surface_along(scan: Scan, axis: HeadAxis, direction: np.ndarray, height: np
     th = scan.grid.theta0 + cols * scan.grid.dtheta
     surf = np.stack([r_s * np.sin(th), height, -r_s * np.cos(th)], -1)
     surf[~found] = np.nan
+    # NaN normals (a void beside the hit) compare False: not taken either
+    facing = np.abs(np.sum(_surface_normal(scan, surf) * direction, axis=-1)) >= ANCHOR_FACING_COS
+    # a ray that does not start inside the scanned head (its point on the head axis is outside
+    # the surface: below the neck, or a cap the scanner saw from inside) finds no anchor
+    out_0, ok_0 = outside(np.zeros(n))
+    surf[~(facing & ok_0 & ~out_0)] = np.nan
     return surf
 
 
