@@ -654,8 +654,9 @@ struct SpeckleVoids<'a> {
 
 impl SpeckleVoids<'_> {
     /// Each bridged void becomes void again at the grid sample nearest its moved position; one
-    /// that moved less than `fill_below_mm` stays at its own sample (so no valid sample is lost
-    /// where the surface barely moved). Serial, in sample order; the counts are corrected.
+    /// that moved less than `fill_below_mm`, or whose nearest sample itself moved less than that,
+    /// stays at its own sample (so no valid sample is lost where the surface barely moved).
+    /// Serial, in sample order; the counts are corrected.
     fn put_back(
         &self,
         speckles: &[usize],
@@ -673,7 +674,14 @@ impl SpeckleVoids<'_> {
                 let (col, row, _) = self.sub.locate(moved[k]);
                 let (c, r) = (col.round(), row.round());
                 let inside = c >= 0.0 && r >= 0.0 && (c as usize) < nc && (r as usize) < self.window.n_rows;
-                inside.then(|| r as usize * nc + c as usize)
+                // where the surface there barely moved, the hole stays where it was
+                inside.then(|| r as usize * nc + c as usize).map(|q| {
+                    if displacement_norm(disp, q) < self.fill_below_mm {
+                        k
+                    } else {
+                        q
+                    }
+                })
             };
             let Some(q) = target else { continue };
             let full = self.window.full_index(self.scan.grid, q / nc, q % nc);
@@ -771,6 +779,39 @@ mod tests {
             &t[(10 * 64 + 3) * 3..(10 * 64 + 3) * 3 + 3],
             &tex[(10 * 64 + 3) * 3..(10 * 64 + 3) * 3 + 3]
         );
+    }
+
+    #[test]
+    fn a_speckle_void_does_not_land_on_a_sample_that_barely_moved() {
+        // the void at (10, 30) is bridged from its neighbours; three of them turn by 1.2 columns,
+        // the right one (10, 31) by a fraction of a mm: the void's mean move takes it to about
+        // (10, 31), but that sample barely moved, so the hole stays at its own sample
+        let (g, mut range, tex) = cylinder(64, 20, 50.0);
+        range[10 * 64 + 30] = f32::NAN;
+        let win = Window {
+            col0: 0,
+            n_cols: 64,
+            row0: 0,
+            n_rows: 20,
+        };
+        let mut disp = vec![0.0f32; win.len() * 3];
+        let turn = |j: usize, cols: f64| {
+            let (a, b) = (g.theta(j as f64), g.theta(j as f64 + cols));
+            [50.0 * (b.sin() - a.sin()), 0.0, -50.0 * (b.cos() - a.cos())]
+        };
+        for (i, j, cols) in [(10, 29, 1.2), (9, 30, 1.2), (11, 30, 1.2), (10, 31, 0.1)] {
+            let d = turn(j, cols);
+            let k = (i * 64 + j) * 3;
+            for c in 0..3 {
+                disp[k + c] = d[c] as f32;
+            }
+        }
+        let (r, _, _) = run(&g, &range, &tex, win, &disp);
+        assert!(
+            r[10 * 64 + 31].is_finite(),
+            "the sample that moved 0.5 mm was made void"
+        );
+        assert!(r[10 * 64 + 30].is_nan(), "the hole is kept");
     }
 
     #[test]
