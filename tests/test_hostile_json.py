@@ -144,7 +144,7 @@ def test_landmarks_json_examples(landmarks_doc, path, value, msg):
         ("provenance", 3, r"'provenance' must be an object"),
         ("expression", 3, r"'expression' must be a string"),
         # found by the 10 000-example run: a damaged code list did not name 'codes'
-        ("codes", ["obi_R", "nose"], r"key 'codes' differs from scheme .* at index 1 \(2 codes"),
+        ("codes", ["obi_R", "nose"], r"key 'codes' does not match .* first difference at index 1"),
     ],
 )
 def test_template_json_examples(template_doc, key, value, msg):

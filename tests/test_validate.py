@@ -24,7 +24,6 @@ SETTINGS = settings(
 )
 TYPED = (ValueError, TypeError, OSError)  # FormatError is a ValueError
 FILE_ERRORS = (ValueError, OSError)  # what a reader may raise on file content
-F32_MAX = float(np.finfo(np.float32).max)
 
 not_numbers = st.one_of(
     st.text(max_size=5), st.none(), st.lists(st.integers(), max_size=2), st.booleans()
@@ -119,28 +118,14 @@ def test_scan_construction_and_assignment_either_work_or_raise_typed_errors(r, w
     except TypeError:
         assert r.dtype.kind != "f"
     except ValueError as e:
-        # a wrong shape, or a finite value past float32 (found by the long run: 1e300 became
-        # inf with a RuntimeWarning)
-        too_big = r.dtype.itemsize > 4 and bool(np.any(np.isfinite(r) & (np.abs(r) > F32_MAX)))
-        assert r.shape != (h, w) or (too_big and "must fit in float32" in str(e)), str(e)
+        fin = r[np.isfinite(r)] if r.dtype.kind == "f" else np.zeros(0)
+        too_big = fin.size > 0 and np.abs(fin).max() > np.finfo(np.float32).max
+        assert r.shape != (h, w) or (too_big and "outside the range of float32" in str(e))
     else:
         assert s.range.dtype == np.float32 and s.range.shape == (h, w)
         s.range = np.zeros((h, w))
         with pytest.raises((TypeError, ValueError)):
             s.range = np.zeros((h, w), np.int8)
-
-
-def test_a_float64_range_past_float32_is_refused_with_the_index():
-    g = fx.CylGrid.full_circle(2, 1, 1.0)
-    r = np.array([[90.0, -1e39]])
-    with pytest.raises(
-        ValueError, match=r"^Scan.range must fit in float32 .* -1e\+39 at index \(0, 1\)"
-    ):
-        fx.Scan(r, g)
-    s = fx.Scan(np.array([[np.inf, np.nan]]), g)  # infinities and voids are values, not overflow
-    assert np.isinf(s.range[0, 0]) and np.isnan(s.range[0, 1])
-    with pytest.raises(ValueError, match="must fit in float32"):
-        s.range = np.array([[1e300, 1.0]])
 
 
 def _with_tmp(data: bytes, name: str) -> Path:
@@ -356,3 +341,13 @@ def test_write_gif_arguments_are_checked(tmp_path, kwargs, exc, msg):
 
     with pytest.raises(exc, match=msg):
         write_gif([np.zeros((4, 4, 3), np.uint8)], tmp_path / "a.gif", **kwargs)
+
+
+def test_a_finite_value_past_float32_is_refused_not_made_infinite():
+    g = fx.CylGrid.full_circle(2, 1, 1.0)
+    with pytest.raises(
+        ValueError, match=r"Scan.range holds 1e\+39 at index \(0, 1\), outside the range of float32"
+    ):
+        fx.Scan(np.array([[50.0, 1e39]]), g)
+    s = fx.Scan(np.array([[50.0, np.inf]]), g)  # inf itself is a value (refused where it matters)
+    assert np.isinf(s.range[0, 1])

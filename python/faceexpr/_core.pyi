@@ -221,6 +221,9 @@ def lines3d_displacement(
     p: float,
     tracked: npt.NDArray[np.bool_] | None = None,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
+def lines3d_nearest(
+    points: npt.NDArray[np.float32], segments: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float32]: ...
 def resurface(
     range: npt.NDArray[np.float32],
     texture: npt.NDArray[np.uint8] | None,
@@ -237,6 +240,14 @@ def wendland_eval(
     coef: npt.NDArray[np.float64],
     *,
     radius: float,
+) -> npt.NDArray[np.float64]: ...
+def tps3d_eval(
+    points: npt.NDArray[np.float32],
+    centres: npt.NDArray[np.float64],
+    coef: npt.NDArray[np.float64],
+    poly: npt.NDArray[np.float64],
+    shift: tuple[float, float, float],
+    scale: float,
 ) -> npt.NDArray[np.float64]: ...
 
 # --- configuration (rust/src/simd.rs, bindings in rust/src/python/config.rs) ---

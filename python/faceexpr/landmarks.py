@@ -37,7 +37,6 @@ from typing import Any
 import numpy as np
 
 from ._jsonfile import field_mapping, field_numbers, read_json, write_json
-from ._validate import as_array
 from .scan import CylGrid, Scan
 
 __all__ = ["Scheme", "SCHEME", "Landmarks", "lookup", "project", "RIGID_CODES"]
@@ -159,10 +158,23 @@ RIGID_CODES: tuple[str, ...] = tuple(
 )
 
 
+def _numbers(key: str, values: Any) -> Any:
+    """``values`` checked to be numbers: a NumPy array of an integer or float dtype, or a list /
+    tuple of Python or NumPy numbers (what the API takes), else the JSON schema's ValueError
+    naming ``key`` (booleans and strings are not numbers)."""
+    if isinstance(values, np.ndarray):
+        if values.dtype.kind not in "iuf":
+            raise ValueError(f"key {key!r} must hold numbers, got an array of dtype {values.dtype}")
+        return values
+    if isinstance(values, tuple):
+        values = list(values)
+    if isinstance(values, list):
+        values = [v.item() if isinstance(v, np.number) else v for v in values]
+    return field_numbers(key, values)
+
+
 def _check_finite(code: str, values: Any, width: int, what: str) -> np.ndarray:
-    """A point from the Python API: any sequence or array of ``width`` finite numbers (not
-    strings or booleans: a TypeError naming the landmark)."""
-    v = as_array(f"landmark {code!r} {what}", values, np.float64, kinds="fiu")
+    v = np.asarray(_numbers(f"points.{code}.{what}", values), dtype=np.float64)
     if v.shape != (width,):
         raise ValueError(f"landmark {code!r}: {what} must have {width} values, got shape {v.shape}")
     if not np.all(np.isfinite(v)):
@@ -351,11 +363,10 @@ class Landmarks:
                 raise ValueError(f"landmarks JSON key 'points': {e}") from None
             if not isinstance(entry, Mapping) or not ({"image", "xyz"} & set(entry)):
                 raise ValueError(f"landmarks JSON: point {code!r} needs 'image' and/or 'xyz'")
-            # JSON is stricter than the Python API: a list of numbers, no strings or booleans
-            for key, width, out in (("image", 2, lm.image), ("xyz", 3, lm.xyz)):
-                if key in entry:
-                    values = field_numbers(f"points.{code}.{key}", entry[key])
-                    out[i] = _check_finite(code, values, width, key)
+            if "image" in entry:
+                lm.image[i] = _check_finite(code, entry["image"], 2, "image")
+            if "xyz" in entry:
+                lm.xyz[i] = _check_finite(code, entry["xyz"], 3, "xyz")
         return lm
 
     def save(self, path: str | os.PathLike[str]) -> Path:

@@ -18,9 +18,10 @@ scan's own rays. Nothing depends on where the scanner's axis was.
    the two numbers of each pair (Beier-Neely weights never reach zero on their own). The back of
    the head is never touched.
 3. **Field** (native ``_core.lines3d_displacement``) at the samples in the support, times the
-   falloffs; an optional smooth correction (``smoothing`` > 0: a regularised Wendland fit of the
-   residuals at the feature points, never an exact interpolation, so landmark noise is not pressed
-   into the surface).
+   falloffs; a smooth correction of the residuals at the feature points (default: a regularised
+   3-D thin-plate spline with the anchors as hold points, :func:`_tps_correction`; or a
+   regularised Wendland fit), never an exact interpolation, so landmark noise is not pressed
+   into the surface.
 4. **Resurfacing** (native ``_core.resurface``): the samples of the window that holds the moving
    part become a mesh, move, and are rasterised back (outermost surface), colours riding on the
    vertices; holes stay holes; unmoved samples keep their values bit for bit.
@@ -47,6 +48,11 @@ __all__ = ["Surface", "Lines3D", "build_lines", "prepare", "synthesize"]
 ANCHOR_PIECE_MM = 25.0
 #: Samples that moved less than this and were missed by the moved mesh keep their own position.
 FILL_BELOW_MM = 1.0
+
+#: An anchor is taken only where the surface faces the ray from the head axis that found it (its
+#: normal within about 80 degrees of the ray) and has no void next to it: a grazing hit, the cut
+#: end of the neck or a rim next to a void depends on where the scanner stood, not on the head.
+ANCHOR_FACING_COS = 0.17
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,6 +127,12 @@ def _surface_along(scan: Scan, axis: HeadAxis, direction: np.ndarray, height: np
     th = scan.grid.theta0 + cols * scan.grid.dtheta
     surf = np.stack([r_s * np.sin(th), height, -r_s * np.cos(th)], -1)
     surf[~found] = np.nan
+    # NaN normals (a void beside the hit) compare False: not taken either
+    facing = np.abs(np.sum(_surface_normal(scan, surf) * direction, axis=-1)) >= ANCHOR_FACING_COS
+    # a ray that does not start inside the scanned head (its point on the head axis is outside
+    # the surface: below the neck, or a cap the scanner saw from inside) finds no anchor
+    out_0, ok_0 = outside(np.zeros(n))
+    surf[~(facing & ok_0 & ~out_0)] = np.nan
     return surf
 
 
@@ -299,7 +311,11 @@ def prepare(
     seg = lines.segments(points)[lines.tracked].reshape(-1, 3)
     lo_b, hi_b = seg.min(0) - r1, seg.max(0) + r1
     xyz, first = _points_of_rows(scan, float(lo_b[1]), float(hi_b[1]))
-    near = np.flatnonzero(np.all((xyz >= lo_b) & (xyz <= hi_b), axis=1))  # NaN compares False
+    inside = np.ones(len(xyz), bool)
+    for c in range(3):  # per coordinate (an axis-1 reduction over (n, 3) is several times slower)
+        coord = xyz[:, c]
+        inside &= (coord >= lo_b[c]) & (coord <= hi_b[c])  # NaN compares False
+    near = np.flatnonzero(inside)
     ang = axis.angle(xyz[near])
     front = ang < math.radians(f1)
     local, ang = near[front], ang[front]
@@ -329,19 +345,10 @@ def prepare(
 
 def _line_distance(lines: Lines3D, points: np.ndarray, at: np.ndarray) -> np.ndarray:
     """Distance (n,) float32 of points ``at`` (n, 3) to their nearest muscle (tracked) line at its
-    neutral position: the distance the field's falloff uses (native, the same operations)."""
+    neutral position: the distance the field's falloff uses (native, the same bits, without the
+    field)."""
     seg = np.ascontiguousarray(lines.segments(points)[lines.tracked])
-    _, near = _core.lines3d_displacement(
-        np.ascontiguousarray(at, dtype=np.float32),
-        seg,
-        seg,
-        np.ascontiguousarray(lines.normals[lines.tracked]),
-        a=1.0,
-        b=1.0,
-        p=0.0,
-        tracked=np.ones(len(seg), dtype=bool),
-    )
-    return near
+    return _core.lines3d_nearest(np.ascontiguousarray(at, dtype=np.float32), seg)
 
 
 def _field(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -382,7 +389,12 @@ def synthesize(
     ang = _cosine_fade(surface.axis.angle(lm_pts), *prm["falloff_rad"])
     w_lm = ang * _cosine_fade(near_lm, r0, r1)
     achieved = lm_pts + d_lm * w_lm[:, None]
-    if prm["correction_radius"] > 0:
+    kind = prm.get("correction", "wendland")
+    if kind == "tps":
+        corr_s, corr_lm = _tps_correction(surface, tgt, lm_pts, tgt[lm] - achieved, weight, w_lm)
+        disp += corr_s
+        achieved += corr_lm
+    elif kind == "wendland" and prm["correction_radius"] > 0:
         corr_s, corr_lm = _smooth_correction(surface, lm_pts, tgt[lm] - achieved, weight, w_lm)
         disp += corr_s
         achieved += corr_lm
@@ -425,6 +437,95 @@ def _smooth_correction(
     return out * weight[:, None], at_centres
 
 
+#: A feature point whose fade is below this is left out of the thin-plate correction (the faded
+#: correction could not bring it to its target anyway); an anchor faded below it is held at its
+#: residual as it is.
+TPS_MIN_FADE = 0.3
+
+
+def _tps_correction(
+    surface: Surface,
+    target: np.ndarray,
+    centres: np.ndarray,
+    residual: np.ndarray,
+    weight: np.ndarray,
+    weight_centres: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The default correction: a regularised 3-D thin-plate spline (kernel ``r^2 log r``, linear
+    polynomial) of the residuals at the feature points, with the anchors as hold points (their
+    residual is minus the faded field there: the correction pulls the surface back where the lines
+    hold it still). Divided by the fade at each centre (the correction is faded like the field)
+    with a ridge ``smoothing / fade^2``, so it never interpolates exactly and noisy points weigh
+    less. Returns the correction at the support samples and at ``centres`` (both faded)."""
+    prm = surface.params
+    keep = weight_centres > TPS_MIN_FADE
+    anchors = _hold_points(surface.lines)
+    d_a, w_a = _faded_field(surface, target, anchors)
+    c = np.concatenate([centres[keep], anchors])
+    fade = np.concatenate([weight_centres[keep], np.where(w_a > TPS_MIN_FADE, w_a, 1.0)])
+    values = np.concatenate([residual[keep], -d_a]) / fade[:, None]
+    coef, poly, shift, scale = _tps_fit(c, values, prm["smoothing"] / fade**2)
+    out = _tps_eval(c, coef, poly, shift, scale, surface.support_xyz) * weight[:, None]
+    at_centres = _tps_eval(c, coef, poly, shift, scale, centres) * weight_centres[:, None]
+    return out, at_centres
+
+
+def _hold_points(lines: Lines3D) -> np.ndarray:
+    """The distinct anchor points (n, 3) of the line set (rounded to 0.1 um: a ring's pieces
+    share their ends)."""
+    a = lines.anchors.reshape(-1, 3)
+    a = a[np.isfinite(a).all(axis=1)]
+    return np.unique(np.round(a, 4), axis=0).reshape(-1, 3)
+
+
+def _faded_field(surface: Surface, target: np.ndarray, at: np.ndarray):
+    """The faded displacement (n, 3) and the fade (n,) at points ``at`` (n, 3), as at the
+    support samples."""
+    prm = surface.params
+    d, near = _field(surface, target, at)
+    w = _cosine_fade(surface.axis.angle(at), *prm["falloff_rad"]) * _cosine_fade(
+        near, *prm["reach_mm"]
+    )
+    return d * w[:, None], w
+
+
+def _tps_kernel(r2: np.ndarray) -> np.ndarray:
+    """``r^2 log r`` from squared distances (0 at 0: ``r2`` is clipped at 1e-30 there, which
+    gives 3.5e-29)."""
+    r2 = np.maximum(r2, 1e-30)
+    return 0.5 * r2 * np.log(r2)
+
+
+def _tps_fit(centres: np.ndarray, values: np.ndarray, ridge: np.ndarray):
+    """Solve ``[[K + diag(ridge), P], [P^T, 0]] [c; d] = [values; 0]`` (``P``: 1, x, y, z of the
+    centres shifted to their mean and scaled to unit extent, for conditioning; the same system
+    as SciPy's ``RBFInterpolator(kernel="thin_plate_spline", degree=1, smoothing=ridge)``)."""
+    n = len(centres)
+    shift = centres.mean(axis=0)
+    scale = float(np.ptp(centres, axis=0).max()) / 2 or 1.0
+    r2 = np.sum((centres[:, None] - centres[None]) ** 2, axis=-1)
+    P = np.hstack([np.ones((n, 1)), (centres - shift) / scale])
+    lhs = np.zeros((n + 4, n + 4))
+    lhs[:n, :n] = _tps_kernel(r2) + np.diag(ridge)
+    lhs[:n, n:], lhs[n:, :n] = P, P.T
+    rhs = np.vstack([values, np.zeros((4, values.shape[1]))])
+    sol = np.linalg.solve(lhs, rhs)
+    return sol[:n], sol[n:], shift, scale
+
+
+def _tps_eval(centres, coef, poly, shift, scale, at: np.ndarray) -> np.ndarray:
+    """The fitted spline (n, 3) at points ``at`` (n, 3) (native ``_core.tps3d_eval``, float64
+    about the centres' mean; ``at`` is rounded to float32 as the support's points are)."""
+    return _core.tps3d_eval(
+        np.ascontiguousarray(at, dtype=np.float32),
+        np.ascontiguousarray(centres, dtype=np.float64),
+        np.ascontiguousarray(coef),
+        np.ascontiguousarray(poly),
+        (float(shift[0]), float(shift[1]), float(shift[2])),
+        float(scale),
+    )
+
+
 def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):
     """Rasterise the moved samples back in the smallest window that holds them (native)."""
     grid = scan.grid
@@ -440,7 +541,9 @@ def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):
     idx = support[moving]
     rows, cols = idx // W, idx % W
     # the window also holds where the samples go: a margin of the largest move in pixels
-    r_med = float(np.nanmedian(np.abs(scan.range.reshape(-1)[idx])))
+    # a scale for the margin only: the median radius of every 8th moving sample is plenty
+    r_sub = np.abs(scan.range.reshape(-1)[idx[::8]])
+    r_med = float(np.median(r_sub[np.isfinite(r_sub)])) if np.isfinite(r_sub).any() else 1.0
     step = min(grid.dy, max(r_med, 1.0) * grid.dtheta)
     margin = int(math.ceil(float(np.abs(disp[moving]).max()) / step)) + 2
     row0 = max(0, int(rows.min()) - margin)
@@ -464,7 +567,7 @@ def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):
 def _column_window(cols: np.ndarray, W: int, margin: int, periodic: bool) -> tuple[int, int]:
     """(col0, ncols) of the smallest run of columns (wrapping on a periodic grid) holding
     ``cols`` plus ``margin`` either side."""
-    u = np.unique(cols)
+    u = np.flatnonzero(np.bincount(cols, minlength=W))  # the occupied columns, sorted
     if not periodic:
         c0 = max(0, int(u[0]) - margin)
         return c0, min(W, int(u[-1]) + margin + 1) - c0

@@ -30,6 +30,7 @@ use crate::error::{Error, Result};
 use crate::grid::CylGrid;
 use crate::mesh::CELL_TRIS;
 use crate::scan::column_trig;
+use glam::DVec3;
 use rayon::prelude::*;
 
 /// Tolerance (mm) within which an unmoved sample keeps its input value although the moved mesh
@@ -234,7 +235,16 @@ pub fn resurface_into(
         .collect();
     let mut stats = ResurfaceStats::default();
     per_row.iter().for_each(|s| stats.add(s));
-    splat_isolated(&scan, window, &sub, &cells, &moved, out_range, out_texture.as_deref_mut(), &mut stats);
+    splat_isolated(
+        &scan,
+        window,
+        &sub,
+        &cells,
+        &moved,
+        out_range,
+        out_texture.as_deref_mut(),
+        &mut stats,
+    );
     let voids = SpeckleVoids {
         scan: &scan,
         window,
@@ -266,8 +276,6 @@ const NO_HIT: Hit = Hit {
 struct GridCells {
     /// Corner sample indices of each active triangle, in row-major cell order.
     tris: Vec<[usize; 3]>,
-    /// Index of the first active triangle of each cell row (`n_rows` entries + the end).
-    row_start: Vec<usize>,
     /// Valid samples that belong to no cell triangle at all.
     isolated: Vec<usize>,
 }
@@ -309,36 +317,33 @@ impl GridCells {
                 row
             })
             .collect();
-        let mut row_start = Vec::with_capacity(h);
         let mut tris = Vec::with_capacity(per_row.iter().map(Vec::len).sum());
         for row in per_row {
-            row_start.push(tris.len());
             tris.extend(row);
         }
-        row_start.push(tris.len());
         // a valid sample is isolated when none of the (up to four) cells around it gives it a
-        // triangle
+        // triangle; a cell with triangles (3 or 4 valid corners, `CELL_TRIS`) covers every valid
+        // corner, so a non-empty cell around a valid sample is enough
         let in_a_triangle = |k: usize| {
             let (i, j) = (k / w, k % w);
-            let left = if j > 0 { Some(j - 1) } else if periodic { Some(w - 1) } else { None };
+            let left = if j > 0 {
+                Some(j - 1)
+            } else if periodic {
+                Some(w - 1)
+            } else {
+                None
+            };
             let cols = [left, (j < n_cells).then_some(j)];
             let rows = [i.checked_sub(1), (i + 1 < h).then_some(i)];
-            rows.iter().flatten().any(|&ci| {
-                cols.iter().flatten().any(|&cj| {
-                    let (id, cell_tris) = cell(ci, cj);
-                    cell_tris.iter().any(|tri| tri.iter().any(|&c| id[c] == k))
-                })
-            })
+            rows.iter()
+                .flatten()
+                .any(|&ci| cols.iter().flatten().any(|&cj| !cell(ci, cj).1.is_empty()))
         };
         let isolated = (0..w * h)
             .into_par_iter()
             .filter(|&k| range[k].is_finite() && !in_a_triangle(k))
             .collect();
-        GridCells {
-            tris,
-            row_start,
-            isolated,
-        }
+        GridCells { tris, isolated }
     }
 
     /// Cast every ray of `sub` at the moved triangles; the outermost hit per sample. Bands of rows
@@ -352,9 +357,8 @@ impl GridCells {
             .par_iter()
             .map(|p| [(p[0].atan2(-p[2]) - sub.theta0) / sub.dtheta, sub.row_of(p[1])])
             .collect();
-        // projected (col, row) bounds of every triangle (columns unwrapped next to its cell), and
-        // how far a triangle strays from its cell row (bounds the rows a band must visit)
-        let proj: Vec<(usize, [f64; 2], [f64; 2])> = self
+        // projected (col, row) bounds of every triangle (columns unwrapped next to its cell)
+        let proj: Vec<([f64; 2], [f64; 2])> = self
             .tris
             .par_iter()
             .map(|tri| {
@@ -365,52 +369,56 @@ impl GridCells {
                 });
                 let lo = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::INFINITY, f64::min));
                 let hi = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::NEG_INFINITY, f64::max));
-                (tri[0] / w, lo, hi)
+                (lo, hi)
             })
             .collect();
-        let stray = proj
-            .iter()
-            .map(|&(cell_row, lo, hi)| (cell_row as f64 - lo[1]).max(hi[1] - cell_row as f64))
-            .fold(0.0f64, f64::max)
-            .ceil() as usize
-            + 1;
+        // each band's triangles: those whose projected rows reach it, in index order (so every
+        // band sees them in the same order whatever the split, and none it cannot reach)
+        let n_bands = h.div_ceil(BAND_ROWS);
+        let mut in_band: Vec<Vec<u32>> = vec![Vec::new(); n_bands];
+        for (k, (lo, hi)) in proj.iter().enumerate() {
+            let (r0, r1) = (lo[1].ceil().max(0.0), hi[1].floor().min((h - 1) as f64));
+            if r0 <= r1 {
+                for band in in_band[r0 as usize / BAND_ROWS..=r1 as usize / BAND_ROWS].iter_mut() {
+                    band.push(k as u32);
+                }
+            }
+        }
         let trig = column_trig(sub);
         let mut hits = vec![NO_HIT; w * h];
-        hits.par_chunks_mut(w * BAND_ROWS).enumerate().for_each(|(b, band)| {
-            let b0 = b * BAND_ROWS;
-            let b1 = b0 + band.len() / w;
-            let cr0 = b0.saturating_sub(stray);
-            let cr1 = (b1 + stray).min(self.row_start.len() - 1);
-            let (t0, t1) = (self.row_start[cr0], self.row_start[cr1]);
-            for (&tri, (_, lo, hi)) in self.tris[t0..t1].iter().zip(&proj[t0..t1]) {
-                let r0 = lo[1].ceil().max(b0 as f64);
-                let r1 = hi[1].floor().min((b1 - 1) as f64);
-                if r0 > r1 {
-                    continue;
-                }
-                let v = tri.map(|k| moved[k]);
-                for i in r0 as usize..=r1 as usize {
-                    let y = sub.height(i as f64);
-                    for jj in lo[0].ceil() as i64..=hi[0].floor() as i64 {
-                        let j = jj.rem_euclid(w as i64) as usize;
-                        if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
-                            continue;
-                        }
-                        let (s, c) = trig[j];
-                        if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
-                            let slot = &mut band[(i - b0) * w + j];
-                            if tt > slot.t {
-                                *slot = Hit {
-                                    t: tt,
-                                    corners: tri,
-                                    bary,
-                                };
+        hits.par_chunks_mut(w * BAND_ROWS)
+            .zip(in_band.par_iter())
+            .enumerate()
+            .for_each(|(b, (band, mine))| {
+                let b0 = b * BAND_ROWS;
+                let b1 = b0 + band.len() / w;
+                for &k in mine {
+                    let (tri, (lo, hi)) = (self.tris[k as usize], proj[k as usize]);
+                    let r0 = lo[1].ceil().max(b0 as f64);
+                    let r1 = hi[1].floor().min((b1 - 1) as f64);
+                    let v = tri.map(|k| moved[k]);
+                    for i in r0 as usize..=r1 as usize {
+                        let y = sub.height(i as f64);
+                        for jj in lo[0].ceil() as i64..=hi[0].floor() as i64 {
+                            let j = jj.rem_euclid(w as i64) as usize;
+                            if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
+                                continue;
+                            }
+                            let (s, c) = trig[j];
+                            if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
+                                let slot = &mut band[(i - b0) * w + j];
+                                if tt > slot.t {
+                                    *slot = Hit {
+                                        t: tt,
+                                        corners: tri,
+                                        bary,
+                                    };
+                                }
                             }
                         }
                     }
                 }
-            }
-        });
+            });
         hits
     }
 
@@ -432,25 +440,19 @@ const SKIRT_COS: f64 = 0.087;
 
 /// True for a triangle (neutral corner positions) seen edge-on by the scanner's rays.
 fn is_skirt(v: [[f64; 3]; 3]) -> bool {
-    let e1 = [v[1][0] - v[0][0], v[1][1] - v[0][1], v[1][2] - v[0][2]];
-    let e2 = [v[2][0] - v[0][0], v[2][1] - v[0][1], v[2][2] - v[0][2]];
-    let n = [
-        e1[1] * e2[2] - e1[2] * e2[1],
-        e1[2] * e2[0] - e1[0] * e2[2],
-        e1[0] * e2[1] - e1[1] * e2[0],
-    ];
+    let [a, b, c] = v.map(DVec3::from_array);
+    let n = (b - a).cross(c - a);
     let (cx, cz) = ((v[0][0] + v[1][0] + v[2][0]) / 3.0, (v[0][2] + v[1][2] + v[2][2]) / 3.0);
-    let (nn, rr) = ((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt(), cx.hypot(cz));
+    let (nn, rr) = (n.length(), cx.hypot(cz));
     if !(nn > 0.0 && rr > 0.0) {
         return true;
     }
-    ((n[0] * cx + n[2] * cz) / (nn * rr)).abs() < SKIRT_COS
+    ((n.x * cx + n.z * cz) / (nn * rr)).abs() < SKIRT_COS
 }
 
-/// Rows of the window per rayon task of the rasteriser. A band also visits the triangles of the
-/// cell rows a moved triangle can reach it from (typically about 12 rows either side), so bands
-/// much thinner than that would test most triangles several times.
-const BAND_ROWS: usize = 32;
+/// Rows of the window per rayon task of the rasteriser (each band visits only the triangles whose
+/// projected rows reach it).
+const BAND_ROWS: usize = 16;
 
 /// Intersection of the horizontal ray from the axis at height `y` towards `(sin, -cos)` with a
 /// triangle (Moller-Trumbore): distance along the ray (the radius) and barycentric weights of the
@@ -458,34 +460,26 @@ const BAND_ROWS: usize = 32;
 /// triangles that share an edge.
 fn ray_hit(y: f64, s: f64, c: f64, v: &[[f64; 3]; 3]) -> Option<(f64, [f64; 3])> {
     const EPS: f64 = 1e-9;
-    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-    let cross = |a: [f64; 3], b: [f64; 3]| {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    };
-    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-    let d = [s, 0.0, -c];
-    let (e1, e2) = (sub(v[1], v[0]), sub(v[2], v[0]));
-    let q = cross(d, e2);
-    let det = dot(e1, q);
+    let [v0, v1, v2] = v.map(DVec3::from_array);
+    let d = DVec3::new(s, 0.0, -c);
+    let (e1, e2) = (v1 - v0, v2 - v0);
+    let q = d.cross(e2);
+    let det = e1.dot(q);
     if det.abs() < 1e-12 {
         return None;
     }
     let inv = 1.0 / det;
-    let o = sub([0.0, y, 0.0], v[0]);
-    let b1 = dot(o, q) * inv;
+    let o = DVec3::new(0.0, y, 0.0) - v0;
+    let b1 = o.dot(q) * inv;
     if !(-EPS..=1.0 + EPS).contains(&b1) {
         return None;
     }
-    let r = cross(o, e1);
-    let b2 = dot(d, r) * inv;
+    let r = o.cross(e1);
+    let b2 = d.dot(r) * inv;
     if b2 < -EPS || b1 + b2 > 1.0 + EPS {
         return None;
     }
-    let t = dot(e2, r) * inv;
+    let t = e2.dot(r) * inv;
     (t > 0.0).then_some((t, [1.0 - b1 - b2, b1, b2]))
 }
 
@@ -597,7 +591,12 @@ fn splat_isolated(
         }
         out_range[full] = r as f32;
         stats.splatted += 1;
-        stats.gained += 1;
+        // the compose pass counted a valid input sample left void as lost: it is not any more
+        if scan.range[full].is_finite() {
+            stats.lost -= 1;
+        } else {
+            stats.gained += 1;
+        }
         if let (Some(t), Some(src)) = (out_texture.as_deref_mut(), scan.texture) {
             let from = window.full_index(scan.grid, k / window.n_cols, k % window.n_cols);
             t[full * 3..full * 3 + 3].copy_from_slice(&src[from * 3..from * 3 + 3]);
@@ -655,8 +654,9 @@ struct SpeckleVoids<'a> {
 
 impl SpeckleVoids<'_> {
     /// Each bridged void becomes void again at the grid sample nearest its moved position; one
-    /// that moved less than `fill_below_mm` stays at its own sample (so no valid sample is lost
-    /// where the surface barely moved). Serial, in sample order; the counts are corrected.
+    /// that moved less than `fill_below_mm`, or whose nearest sample itself moved less than that,
+    /// stays at its own sample (so no valid sample is lost where the surface barely moved).
+    /// Serial, in sample order; the counts are corrected.
     fn put_back(
         &self,
         speckles: &[usize],
@@ -674,7 +674,14 @@ impl SpeckleVoids<'_> {
                 let (col, row, _) = self.sub.locate(moved[k]);
                 let (c, r) = (col.round(), row.round());
                 let inside = c >= 0.0 && r >= 0.0 && (c as usize) < nc && (r as usize) < self.window.n_rows;
-                inside.then(|| r as usize * nc + c as usize)
+                // where the surface there barely moved, the hole stays where it was
+                inside.then(|| r as usize * nc + c as usize).map(|q| {
+                    if displacement_norm(disp, q) < self.fill_below_mm {
+                        k
+                    } else {
+                        q
+                    }
+                })
             };
             let Some(q) = target else { continue };
             let full = self.window.full_index(self.scan.grid, q / nc, q % nc);
@@ -772,6 +779,67 @@ mod tests {
             &t[(10 * 64 + 3) * 3..(10 * 64 + 3) * 3 + 3],
             &tex[(10 * 64 + 3) * 3..(10 * 64 + 3) * 3 + 3]
         );
+    }
+
+    #[test]
+    fn a_speckle_void_does_not_land_on_a_sample_that_barely_moved() {
+        // the void at (10, 30) is bridged from its neighbours; three of them turn by 1.2 columns,
+        // the right one (10, 31) by a fraction of a mm: the void's mean move takes it to about
+        // (10, 31), but that sample barely moved, so the hole stays at its own sample
+        let (g, mut range, tex) = cylinder(64, 20, 50.0);
+        range[10 * 64 + 30] = f32::NAN;
+        let win = Window {
+            col0: 0,
+            n_cols: 64,
+            row0: 0,
+            n_rows: 20,
+        };
+        let mut disp = vec![0.0f32; win.len() * 3];
+        let turn = |j: usize, cols: f64| {
+            let (a, b) = (g.theta(j as f64), g.theta(j as f64 + cols));
+            [50.0 * (b.sin() - a.sin()), 0.0, -50.0 * (b.cos() - a.cos())]
+        };
+        for (i, j, cols) in [(10, 29, 1.2), (9, 30, 1.2), (11, 30, 1.2), (10, 31, 0.1)] {
+            let d = turn(j, cols);
+            let k = (i * 64 + j) * 3;
+            for c in 0..3 {
+                disp[k + c] = d[c] as f32;
+            }
+        }
+        let (r, _, _) = run(&g, &range, &tex, win, &disp);
+        assert!(
+            r[10 * 64 + 31].is_finite(),
+            "the sample that moved 0.5 mm was made void"
+        );
+        assert!(r[10 * 64 + 30].is_nan(), "the hole is kept");
+    }
+
+    #[test]
+    fn a_lone_sample_among_voids_is_splatted_where_it_moved() {
+        // sample (10, 20) is valid but every other sample of rows 9..=11, cols 19..=21 is void, so
+        // no cell around it has a triangle; pushed out by 2 mm it must land, not be dropped
+        let (g, mut range, tex) = cylinder(64, 20, 50.0);
+        for i in 9..=11 {
+            for j in 19..=21 {
+                if (i, j) != (10, 20) {
+                    range[i * 64 + j] = f32::NAN;
+                }
+            }
+        }
+        let win = Window {
+            col0: 0,
+            n_cols: 64,
+            row0: 0,
+            n_rows: 20,
+        };
+        let mut disp = vec![0.0f32; win.len() * 3];
+        let th = g.theta(20.0);
+        let k = (10 * 64 + 20) * 3;
+        (disp[k], disp[k + 2]) = ((2.0 * th.sin()) as f32, (-2.0 * th.cos()) as f32);
+        let (r, _, st) = run(&g, &range, &tex, win, &disp);
+        assert_eq!(st.splatted, 1, "{st:?}");
+        assert!((r[10 * 64 + 20] - 52.0).abs() < 1e-4, "{}", r[10 * 64 + 20]);
+        assert_eq!(st.lost, 0);
     }
 
     /// A cylinder of radius 50 with one speckle void, every sample of rows 4..16 turned about the

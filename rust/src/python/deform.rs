@@ -81,6 +81,32 @@ fn lines3d_displacement<'py>(
     ))
 }
 
+/// Each of `points (M, 3) f32`'s distance to its nearest segment of `segments (N, 2, 3) f64`:
+/// `(M,) f32`, the same bits as `lines3d_displacement`'s `nearest` for those (tracked)
+/// from-segments, without computing the field.
+#[pyfunction]
+fn lines3d_nearest<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f32>,
+    segments: PyReadonlyArray3<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    let m = points.shape()[0];
+    check_shape("points", points.shape(), &[m, 3])?;
+    let n = segments.shape()[0];
+    check_shape("segments", segments.shape(), &[n, 2, 3])?;
+    let (pts, sg) = (points.as_slice()?, segments.as_slice()?);
+    let segs: Vec<[[f64; 3]; 2]> = sg
+        .chunks_exact(6)
+        .map(|c| [[c[0], c[1], c[2]], [c[3], c[4], c[5]]])
+        .collect();
+    let near = detached(py, || {
+        let mut near = vec![0.0f32; m];
+        deform::nearest_distance_into(pts, &segs, &mut near)?;
+        Ok(near)
+    })?;
+    Ok(PyArray1::from_vec(py, near))
+}
+
 type Resurfaced<'py> = (
     Bound<'py, PyArray2<f32>>,
     Option<Bound<'py, PyArray3<u8>>>,
@@ -173,9 +199,43 @@ fn wendland_eval<'py>(
     PyArray1::from_vec(py, out).reshape([m, k])
 }
 
+/// The thin-plate correction at `points` (M, 3) f32: `tps3d_eval(points, centres, coef, poly,
+/// shift, scale)` -> (M, 3) f64 (`crate::deform::tps`).
+#[pyfunction]
+fn tps3d_eval<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f32>,
+    centres: PyReadonlyArray2<'py, f64>,
+    coef: PyReadonlyArray2<'py, f64>,
+    poly: PyReadonlyArray2<'py, f64>,
+    shift: [f64; 3],
+    scale: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let m = points.shape()[0];
+    check_shape("points", points.shape(), &[m, 3])?;
+    let n = centres.shape()[0];
+    check_shape("centres", centres.shape(), &[n, 3])?;
+    check_shape("coef", coef.shape(), &[n, 3])?;
+    check_shape("poly", poly.shape(), &[4, 3])?;
+    let (p, c, cf, pl) = (
+        points.as_slice()?,
+        centres.as_slice()?,
+        coef.as_slice()?,
+        poly.as_slice()?,
+    );
+    let out = detached(py, || {
+        let mut out = vec![0.0f64; m * 3];
+        deform::tps_eval_into(c, cf, pl, shift, scale, p, &mut out)?;
+        Ok(out)
+    })?;
+    PyArray1::from_vec(py, out).reshape([m, 3])
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(tps3d_eval, m)?)?;
     m.add_function(wrap_pyfunction!(wendland_eval, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_displacement, m)?)?;
+    m.add_function(wrap_pyfunction!(lines3d_nearest, m)?)?;
     m.add_function(wrap_pyfunction!(resurface, m)?)?;
     Ok(())
 }
