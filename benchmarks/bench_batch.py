@@ -133,7 +133,7 @@ def main() -> None:
     load_after = load()
     equal_12, equal_dask = same_build(b1, b2), same_build(b1, bd)
 
-    tpl = build_template(b1.study, "smile")
+    tpl = build_template(b1.study, "smile", unusable="skip")
     err_auto = sim.recovery_error(tpl)
     err_markers = sim.recovery_error(build_template(sim.study, "smile"))
     ok = [q for q in b1.qc if q["status"] == "ok"]

@@ -235,3 +235,32 @@ def test_a_given_rigid_set_is_used_and_checked(data_dir):
         fx.build_template(st, "smile", frame="kabsch", rigid=["en_R", "en_L", "en_L"])
     with pytest.raises(TypeError, match="sequence of point codes"):
         fx.build_template(st, "smile", frame="kabsch", rigid="en_R")
+
+
+def test_pairs_without_a_reference_point_raise_or_are_skipped(data_dir):
+    full_study, sims = _sim_study(data_dir, ["smile"], seed=6)
+    full = fx.build_template(full_study, "smile", frame="paper")
+    sim = sims["smile"]
+    st = fx.Study(source="one earlobe missed")
+    for s in range(5):
+        for t in range(3):
+            st.add(s, t, "neutral", sim.measured_points[s, t, 0])
+            pts = sim.measured_points[s, t, 1].copy()
+            if (s, t) == (2, 1):
+                pts[fx.SCHEME.index("obi_R")] = np.nan  # the earlobe the detector did not find
+            st.add(s, t, "smile", pts)
+    with pytest.raises(ValueError, match=r"subject '2' trial '1' 'smile': reference point obi_R"):
+        fx.build_template(st, "smile", frame="paper")
+    tpl = fx.build_template(st, "smile", frame="paper", unusable="skip")
+    assert tpl.provenance["skipped_pairs"] == [
+        {"subject": "2", "trial": "1", "reason": "expressive lacks obi_R"}
+    ]
+    assert tpl.trials["2"] == [t for t in full.trials["2"] if t != "1"]
+    assert tpl.provenance["options"]["unusable"] == "skip"
+    # a Kabsch frame uses the pair: nothing is skipped
+    assert (
+        "skipped_pairs"
+        not in fx.build_template(st, "smile", frame="kabsch", unusable="skip").provenance
+    )
+    with pytest.raises(ValueError, match="unusable must be"):
+        fx.build_template(st, "smile", unusable="drop")

@@ -1033,16 +1033,51 @@ def _fit_residual(
     return np.sqrt(r2.sum(axis=1) / np.maximum(present.sum(axis=1), 1))
 
 
+def _usable_pairs(
+    pairs: list[tuple[str, str, np.ndarray, np.ndarray]], frame: str, ref_idx: np.ndarray
+) -> tuple[list[tuple[str, str, np.ndarray, np.ndarray]], list[dict[str, str]]]:
+    """The pairs whose two scans hold the 3-point frame's reference points, and the others with
+    the reason (the Kabsch frames can use any pair: every one is kept)."""
+    if frame not in ("paper", "normalised"):
+        return pairs, []
+    kept, skipped = [], []
+    for s, t, n, e in pairs:
+        miss = [
+            f"{label} lacks {SCHEME.codes[i]}"
+            for label, pts in (("neutral", n), ("expressive", e))
+            for i in ref_idx
+            if not np.isfinite(pts[i]).all()
+        ]
+        if miss:
+            skipped.append({"subject": s, "trial": t, "reason": "; ".join(miss)})
+        else:
+            kept.append((s, t, n, e))
+    if not kept:
+        raise ValueError(
+            f"no pair of scans has the {frame!r} frame's reference points "
+            f"({len(skipped)} skipped: {skipped[0]['reason']}, ...)"
+        )
+    return kept, skipped
+
+
 def _measure_pairs(
-    study: Study, expression: str, frame: str, reference: str, rigid: Sequence[str] | None = None
+    study: Study,
+    expression: str,
+    frame: str,
+    reference: str,
+    rigid: Sequence[str] | None = None,
+    unusable: str = "raise",
 ) -> _Measured:
     """Per subject the (a, b, c) and mm changes of every pair, the frame sizes, the rigid set and
     the rigid fit residual of each pair (the larger of its two scans)."""
     pairs = study.pairs(expression)
     scheme = study.scheme
     ref_idx = scheme.indices(scheme.reference(reference))
+    skipped: list[dict[str, str]] = []
+    if unusable == "skip":
+        pairs, skipped = _usable_pairs(pairs, frame, ref_idx)
     subjects = sorted({s for s, *_ in pairs}, key=_natural)
-    rigid_info: dict[str, Any] = {}
+    rigid_info: dict[str, Any] = {"skipped_pairs": skipped} if skipped else {}
     drop = None
     if frame.startswith("kabsch"):
         rig = _rigid_codes(scheme.reference(reference))
@@ -1057,7 +1092,7 @@ def _measure_pairs(
             keep = np.array([c in rigid for c in rig])
             rule = "given (build_template(rigid=...))"
         drop = ~keep
-        rigid_info = {
+        rigid_info |= {
             "rigid_candidates": rig,
             "rigid_kept": [c for c, k in zip(rig, keep) if k],
             "rigid_motion_mm": [round(float(v), 4) for v in motion],
@@ -1203,6 +1238,7 @@ def build_template(
     bootstrap: int = 2000,
     seed: int = 0,
     rigid: Sequence[str] | None = None,
+    unusable: str = "raise",
 ) -> ExpressionTemplate:
     """Measure ``expression`` in ``study`` as an :class:`ExpressionTemplate`.
 
@@ -1230,6 +1266,10 @@ def build_template(
         be still in the expression. Default: chosen from the study's own data
         (:func:`select_rigid`); a small study's choice can differ from another study's (or the
         population's), and then the two templates refer to different frames.
+    unusable : {"raise", "skip"}
+        A pair whose scan lacks a reference point of the 3-point frames (an earlobe the scanner
+        did not see): a ValueError naming it (default), or left out with the reason in
+        ``provenance["skipped_pairs"]`` (what a batch of automatically landmarked scans wants).
 
     Returns
     -------
@@ -1249,7 +1289,9 @@ def build_template(
         raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
     if rigid is not None:
         rigid = _check_rigid(rigid, frame, _rigid_codes(study.scheme.reference(reference)))
-    m = _measure_pairs(study, expression, frame, reference, rigid)
+    if unusable not in ("raise", "skip"):
+        raise ValueError(f"unusable must be 'raise' or 'skip', got {unusable!r}")
+    m = _measure_pairs(study, expression, frame, reference, rigid, unusable)
     subjects, trials, per_subject, per_subject_mm = m.subjects, m.trials, m.abc, m.mm
     sizes, rigid_info = m.sizes, m.rigid_info
     S = len(subjects)
@@ -1286,7 +1328,8 @@ def build_template(
             "n_subjects": S,
             "builder": "faceexpr.build_template",
             "options": {"center": center, "frame": frame, "reference": reference}
-            | ({} if rigid is None else {"rigid": list(rigid)}),
+            | ({} if rigid is None else {"rigid": list(rigid)})
+            | ({} if unusable == "raise" else {"unusable": unusable}),
             **rigid_info,
             **_outliers(m),
         },

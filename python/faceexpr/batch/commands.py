@@ -33,9 +33,15 @@ def _cmd_study_build(args: argparse.Namespace) -> int:
     qc = Path(args.qc) if args.qc else out.with_name(out.stem + ".qc" + ext)
     built.save_tables(points, qc)
     print(f"wrote {points} and {qc}: {len(built.study)} scans used, {len(built.failures)} skipped")
-    tpl = build_template(built.study, args.expression, center=args.center, frame=args.frame)
+    # automatic landmarks may miss an earlobe: such pairs are left out, with the reason in the
+    # template's provenance, instead of stopping the study
+    tpl = build_template(
+        built.study, args.expression, center=args.center, frame=args.frame, unusable="skip"
+    )
     tpl.save(out)
     print(f"wrote {out}: {args.expression} from {len(tpl.subjects)} subjects")
+    for sk in tpl.provenance.get("skipped_pairs", []):
+        print(f"  left out subject {sk['subject']} trial {sk['trial']}: {sk['reason']}")
     if args.report:
         print(f"wrote {write_report(args.report, tpl, built.qc)}")
     return 0
