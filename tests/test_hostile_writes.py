@@ -14,20 +14,10 @@ import faceexpr as fx
 import numpy as np
 import pytest
 
-# The child writes scan B over scan A (an Echo file and its .color: two files, the backup path
-# of write_many_atomic) and SIGKILLs itself just before the k-th file-system call the atomic
-# writer makes, and for odd k just after it.
-CHILD = textwrap.dedent(
+# Both children: the atomic writer's os module replaced by one that SIGKILLs the process just
+# before its k-th file-system call (even k) or just after it (odd k), counting the calls.
+KILL_AT_CALL_K = textwrap.dedent(
     """
-    import os, signal, sys
-    import numpy as np
-    import faceexpr as fx
-    from faceexpr import _atomic
-
-    target, k = sys.argv[1], int(sys.argv[2])
-    g = fx.CylGrid.full_circle(64, 48, 1.0)
-    r = np.full(g.shape, 80.0, np.float32)
-    tex = np.full(g.shape + (3,), 200, np.uint8)
     calls = [0]
     real = {n: getattr(os, n) for n in ("replace", "link", "unlink", "fsync")}
 
@@ -47,10 +37,28 @@ CHILD = textwrap.dedent(
             return wrap(n) if n in real else getattr(os, n)
 
     _atomic.os = Os()
+    """
+)
+
+# The child writes scan B over scan A (an Echo file and its .color: two files, the backup path
+# of write_many_atomic) and SIGKILLs itself just before the k-th file-system call the atomic
+# writer makes, and for odd k just after it.
+CHILD = textwrap.dedent(
+    """
+    import os, signal, sys
+    import numpy as np
+    import faceexpr as fx
+    from faceexpr import _atomic
+
+    target, k = sys.argv[1], int(sys.argv[2])
+    g = fx.CylGrid.full_circle(64, 48, 1.0)
+    r = np.full(g.shape, 80.0, np.float32)
+    tex = np.full(g.shape + (3,), 200, np.uint8)
+    {kill_at_call_k}
     fx.write_scan(fx.Scan(r + 5.0, g, 255 - tex), target)
     print("calls", calls[0])
     """
-)
+).replace("{kill_at_call_k}\n", KILL_AT_CALL_K)
 
 
 def _digest(p: Path) -> str:
@@ -230,29 +238,11 @@ CHILD_ANY = WRITERS + textwrap.dedent(
     from faceexpr import _atomic
 
     case, folder, k = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
-    calls = [0]
-    real = {n: getattr(os, n) for n in ("replace", "link", "unlink", "fsync")}
-
-    def wrap(name):
-        def f(*a, **kw):
-            calls[0] += 1
-            if calls[0] == k // 2 + 1 and k % 2 == 0:
-                os.kill(os.getpid(), signal.SIGKILL)
-            out = real[name](*a, **kw)
-            if calls[0] == k // 2 + 1 and k % 2 == 1:
-                os.kill(os.getpid(), signal.SIGKILL)
-            return out
-        return f
-
-    class Os:
-        def __getattr__(self, n):
-            return wrap(n) if n in real else getattr(os, n)
-
-    _atomic.os = Os()
+    {kill_at_call_k}
     write(case, 1, folder)
     print("calls", calls[0])
     """
-)
+).replace("{kill_at_call_k}\n", KILL_AT_CALL_K)
 CASES = ["s.exr", "s.png", "t.png", "t.sgi", "t.ppm", "m.ply", "m.obj"]
 CASES += ["m.glb", "a.gif", "lm.json", "tpl.json"]
 

@@ -404,9 +404,7 @@ def main() -> None:
     for s in args.sections:
         sections[s]()
     text = "\n".join(out) + "\n"
-    if args.write:
-        Path(args.write).write_text(text)
-    print(text)
+    C.emit(text, args.write)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import platform
+import sys
+from pathlib import Path
 
 import numpy as np
 import trimesh.triangles
@@ -27,6 +29,9 @@ from faceexpr.mesh_to_scan import scan_from_mesh
 from faceexpr.scan import Mesh, Scan
 from scipy.interpolate import RBFInterpolator
 from scipy.spatial import cKDTree
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _common import emit  # noqa: F401  (re-exported: one results writer for every script)
 
 TUNING_SEEDS = (2000, 2001, 2002, 2003, 2004)
 REPORT_SEEDS = (1000, 1001, 1002, 1003, 1004)

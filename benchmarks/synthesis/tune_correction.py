@@ -72,9 +72,7 @@ def main() -> None:
             + f" | {v.mean():.4f} | {np.max(v - base):+.3f} | {int(np.sum(v > base + 1e-4))} |"
         )
     text = "\n".join(lines) + "\n"
-    print(text)
-    if args.write:
-        Path(args.write).write_text(text)
+    C.emit(text, args.write)
 
 
 if __name__ == "__main__":

@@ -70,9 +70,7 @@ def main() -> None:
     for k, v in res.items():
         lines.append(f"| {k} | {np.mean(v):.3f} | {np.max(v):.3f} |")
     text = "\n".join(lines) + "\n"
-    print(text)
-    if args.write:
-        Path(args.write).write_text(text)
+    C.emit(text, args.write)
 
 
 if __name__ == "__main__":

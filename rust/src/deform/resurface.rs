@@ -712,6 +712,16 @@ mod tests {
         (g, vec![r; w * h], tex)
     }
 
+    /// The window of the whole grid.
+    fn whole(g: &CylGrid) -> Window {
+        Window {
+            col0: 0,
+            n_cols: g.n_theta,
+            row0: 0,
+            n_rows: g.n_height,
+        }
+    }
+
     fn run(g: &CylGrid, range: &[f32], tex: &[u8], win: Window, disp: &[f32]) -> (Vec<f32>, Vec<u8>, ResurfaceStats) {
         let (mut r, mut t) = (range.to_vec(), tex.to_vec());
         let view = ScanView {
@@ -748,12 +758,7 @@ mod tests {
     #[test]
     fn a_radial_push_raises_the_radius_and_keeps_the_colour() {
         let (g, range, tex) = cylinder(64, 20, 50.0);
-        let win = Window {
-            col0: 0,
-            n_cols: 64,
-            row0: 0,
-            n_rows: 20,
-        };
+        let win = whole(&g);
         // push every sample of rows 5..15 outwards by 2 mm along its own radial direction
         let mut disp = vec![0.0f32; win.len() * 3];
         for i in 5..15 {
@@ -788,12 +793,7 @@ mod tests {
         // (10, 31), but that sample barely moved, so the hole stays at its own sample
         let (g, mut range, tex) = cylinder(64, 20, 50.0);
         range[10 * 64 + 30] = f32::NAN;
-        let win = Window {
-            col0: 0,
-            n_cols: 64,
-            row0: 0,
-            n_rows: 20,
-        };
+        let win = whole(&g);
         let mut disp = vec![0.0f32; win.len() * 3];
         let turn = |j: usize, cols: f64| {
             let (a, b) = (g.theta(j as f64), g.theta(j as f64 + cols));
@@ -826,12 +826,7 @@ mod tests {
                 }
             }
         }
-        let win = Window {
-            col0: 0,
-            n_cols: 64,
-            row0: 0,
-            n_rows: 20,
-        };
+        let win = whole(&g);
         let mut disp = vec![0.0f32; win.len() * 3];
         let th = g.theta(20.0);
         let k = (10 * 64 + 20) * 3;
@@ -847,12 +842,7 @@ mod tests {
     fn turned_speckle(cols: f64) -> (Vec<f32>, Vec<f32>, ResurfaceStats) {
         let (g, mut range, tex) = cylinder(64, 20, 50.0);
         range[10 * 64 + 30] = f32::NAN;
-        let win = Window {
-            col0: 0,
-            n_cols: 64,
-            row0: 0,
-            n_rows: 20,
-        };
+        let win = whole(&g);
         let mut disp = vec![0.0f32; win.len() * 3];
         for i in 4..16 {
             for j in 0..64 {
