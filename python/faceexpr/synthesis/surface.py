@@ -398,7 +398,8 @@ def synthesize(
         corr_s, corr_lm = _smooth_correction(surface, lm_pts, tgt[lm] - achieved, weight, w_lm)
         disp += corr_s
         achieved += corr_lm
-    disp[np.linalg.norm(disp, axis=1) < zero_mm] = 0.0
+    dx, dy, dz = disp.T  # per coordinate: axis-1 reductions over (M, 3) are several times slower
+    disp[dx * dx + dy * dy + dz * dz < zero_mm * zero_mm] = 0.0
     out = _resurface(scan, surface.support, disp)
     residual = np.full(len(SCHEME), np.nan)
     residual[lm] = np.linalg.norm(tgt[lm] - achieved, axis=1)
@@ -530,7 +531,7 @@ def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):
     """Rasterise the moved samples back in the smallest window that holds them (native)."""
     grid = scan.grid
     H, W = grid.shape
-    moving = np.any(disp != 0.0, axis=1)
+    moving = (disp[:, 0] != 0.0) | (disp[:, 1] != 0.0) | (disp[:, 2] != 0.0)
     if not moving.any():
         tex = None if scan.texture is None else scan.texture.copy()
         return (
@@ -545,13 +546,15 @@ def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):
     r_sub = np.abs(scan.range.reshape(-1)[idx[::8]])
     r_med = float(np.median(r_sub[np.isfinite(r_sub)])) if np.isfinite(r_sub).any() else 1.0
     step = min(grid.dy, max(r_med, 1.0) * grid.dtheta)
-    margin = int(math.ceil(float(np.abs(disp[moving]).max()) / step)) + 2
+    d_moving = disp[moving]
+    largest = max(float(np.abs(d_moving[:, c]).max()) for c in range(3))
+    margin = int(math.ceil(largest / step)) + 2
     row0 = max(0, int(rows.min()) - margin)
     row1 = min(H, int(rows.max()) + margin + 1)
     col0, ncols = _column_window(cols, W, margin, grid.is_periodic)
     win = np.zeros((row1 - row0, ncols, 3), np.float32)
     wc = (cols - col0) % W if grid.is_periodic else cols - col0
-    win[rows - row0, wc] = disp[moving]
+    win[rows - row0, wc] = d_moving
     tex = None if scan.texture is None else np.ascontiguousarray(scan.texture, dtype=np.uint8)
     return _core.resurface(
         np.ascontiguousarray(scan.range, dtype=np.float32),

@@ -174,8 +174,12 @@ pub fn resurface_into(
             [p[0] + d[0] as f64, p[1] + d[1] as f64, p[2] + d[2] as f64]
         })
         .collect();
-    let is_moved = |k: usize| mesh_range[k].is_finite() && mesh_disp[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0);
-    let cells = GridCells::new(&sub, &mesh_range, &is_moved, &neutral);
+    let moved_at: Vec<bool> = (0..window.len())
+        .into_par_iter()
+        .map(|k| mesh_range[k].is_finite() && mesh_disp[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0))
+        .collect();
+    let is_moved = |k: usize| moved_at[k];
+    let cells = GridCells::new(&sub, &mesh_range, &moved_at, &neutral);
     let hits = cells.rasterise(&sub, &moved);
     let texel = |k: usize| sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]);
     // one sample of the window: its output radius and colour, and what happened to it
@@ -256,19 +260,22 @@ pub fn resurface_into(
     Ok(stats)
 }
 
-/// The outermost hit of one ray: distance from the axis (`-inf` for none), triangle corners (window
-/// sample indices) and barycentric weights.
+/// The outermost hit of one ray: distance from the axis (`-inf` for none), the triangle (an index
+/// into [`GridCells::tris`]) and the barycentric weights of its second and third corners (the
+/// first is `1 - b1 - b2`, computed as [`ray_hit`] does, so the same bits).
 #[derive(Clone, Copy, Debug)]
 struct Hit {
     t: f64,
-    corners: [usize; 3],
-    bary: [f64; 3],
+    b1: f64,
+    b2: f64,
+    tri: u32,
 }
 
 const NO_HIT: Hit = Hit {
     t: f64::NEG_INFINITY,
-    corners: [0; 3],
-    bary: [0.0; 3],
+    b1: 0.0,
+    b2: 0.0,
+    tri: 0,
 };
 
 /// The triangles of the window's cells that touch a moved sample (the topology of
@@ -281,29 +288,39 @@ struct GridCells {
 }
 
 impl GridCells {
-    fn new(sub: &CylGrid, range: &[f32], is_moved: &(dyn Fn(usize) -> bool + Sync), neutral: &[[f64; 3]]) -> Self {
+    fn new(sub: &CylGrid, range: &[f32], moved_at: &[bool], neutral: &[[f64; 3]]) -> Self {
         let (w, h) = (sub.n_theta, sub.n_height);
         let periodic = sub.is_periodic() && w > 1;
         let n_cells = if periodic { w } else { w.saturating_sub(1) };
-        let cell = |i: usize, j: usize| {
-            let j1 = if j + 1 == w { 0 } else { j + 1 };
-            let id = [i * w + j, i * w + j1, (i + 1) * w + j, (i + 1) * w + j1];
-            let mask = id
-                .iter()
-                .enumerate()
-                .fold(0usize, |m, (b, &k)| m | (range[k].is_finite() as usize) << b);
-            (id, CELL_TRIS[mask])
-        };
+        let n_cell_rows = h.saturating_sub(1);
+        // each cell's validity mask (the `CELL_TRIS` index) and whether a corner moved, once per
+        // cell: the triangle pass and the isolated-sample pass both read them
+        let cells: Vec<(u8, bool)> = (0..n_cell_rows * n_cells)
+            .into_par_iter()
+            .map(|c| {
+                let (i, j) = (c / n_cells, c % n_cells);
+                let j1 = if j + 1 == w { 0 } else { j + 1 };
+                let id = [i * w + j, i * w + j1, (i + 1) * w + j, (i + 1) * w + j1];
+                let mask = id
+                    .iter()
+                    .enumerate()
+                    .fold(0u8, |m, (b, &k)| m | (range[k].is_finite() as u8) << b);
+                (mask, id.iter().any(|&k| moved_at[k]))
+            })
+            .collect();
         // cell rows in parallel, concatenated in row order (the raster visits triangles in order)
-        let per_row: Vec<Vec<[usize; 3]>> = (0..h.saturating_sub(1))
+        let per_row: Vec<Vec<[usize; 3]>> = (0..n_cell_rows)
             .into_par_iter()
             .map(|i| {
                 let mut row = Vec::new();
                 for j in 0..n_cells {
-                    let (id, cell_tris) = cell(i, j);
-                    if cell_tris.is_empty() || !id.iter().any(|&k| is_moved(k)) {
+                    let (mask, any_moved) = cells[i * n_cells + j];
+                    let cell_tris = CELL_TRIS[mask as usize];
+                    if cell_tris.is_empty() || !any_moved {
                         continue;
                     }
+                    let j1 = if j + 1 == w { 0 } else { j + 1 };
+                    let id = [i * w + j, i * w + j1, (i + 1) * w + j, (i + 1) * w + j1];
                     for tri in cell_tris {
                         let t = [id[tri[0]], id[tri[1]], id[tri[2]]];
                         // a skirt across a depth jump (an occlusion edge, the slit between the
@@ -324,6 +341,7 @@ impl GridCells {
         // a valid sample is isolated when none of the (up to four) cells around it gives it a
         // triangle; a cell with triangles (3 or 4 valid corners, `CELL_TRIS`) covers every valid
         // corner, so a non-empty cell around a valid sample is enough
+        let has_tris = |ci: usize, cj: usize| !CELL_TRIS[cells[ci * n_cells + cj].0 as usize].is_empty();
         let in_a_triangle = |k: usize| {
             let (i, j) = (k / w, k % w);
             let left = if j > 0 {
@@ -337,7 +355,7 @@ impl GridCells {
             let rows = [i.checked_sub(1), (i + 1 < h).then_some(i)];
             rows.iter()
                 .flatten()
-                .any(|&ci| cols.iter().flatten().any(|&cj| !cell(ci, cj).1.is_empty()))
+                .any(|&ci| cols.iter().flatten().any(|&cj| has_tris(ci, cj)))
         };
         let isolated = (0..w * h)
             .into_par_iter()
@@ -373,17 +391,42 @@ impl GridCells {
             })
             .collect();
         // each band's triangles: those whose projected rows reach it, in index order (so every
-        // band sees them in the same order whatever the split, and none it cannot reach)
+        // band sees them in the same order whatever the split, and none it cannot reach). The
+        // triangles are in cell-row order and none strays more than `reach` rows from its cell
+        // row, so a band only scans the index range of the cell rows that can reach it.
         let n_bands = h.div_ceil(BAND_ROWS);
-        let mut in_band: Vec<Vec<u32>> = vec![Vec::new(); n_bands];
-        for (k, (lo, hi)) in proj.iter().enumerate() {
-            let (r0, r1) = (lo[1].ceil().max(0.0), hi[1].floor().min((h - 1) as f64));
-            if r0 <= r1 {
-                for band in in_band[r0 as usize / BAND_ROWS..=r1 as usize / BAND_ROWS].iter_mut() {
-                    band.push(k as u32);
-                }
-            }
-        }
+        let row_bounds = |k: usize| {
+            let (lo, hi) = proj[k];
+            (lo[1].ceil().max(0.0), hi[1].floor().min((h - 1) as f64))
+        };
+        let reach = proj
+            .par_iter()
+            .zip(self.tris.par_iter())
+            .map(|((lo, hi), tri)| {
+                let i = (tri[0] / w) as f64;
+                (i - lo[1]).max(hi[1] - i).max(0.0)
+            })
+            .reduce(|| 0.0, f64::max);
+        let reach = if reach.is_finite() {
+            reach.ceil() as usize + 1
+        } else {
+            h
+        };
+        let in_band: Vec<Vec<u32>> = (0..n_bands)
+            .into_par_iter()
+            .map(|b| {
+                let (b0, b1) = (b * BAND_ROWS, ((b + 1) * BAND_ROWS).min(h));
+                let first = self.tris.partition_point(|t| t[0] / w + reach < b0);
+                let last = self.tris.partition_point(|t| t[0] / w < b1 + reach);
+                (first..last.max(first))
+                    .filter(|&k| {
+                        let (r0, r1) = row_bounds(k);
+                        r0 <= r1 && r0 < b1 as f64 && r1 >= b0 as f64
+                    })
+                    .map(|k| k as u32)
+                    .collect()
+            })
+            .collect();
         let trig = column_trig(sub);
         let mut hits = vec![NO_HIT; w * h];
         hits.par_chunks_mut(w * BAND_ROWS)
@@ -410,8 +453,9 @@ impl GridCells {
                                 if tt > slot.t {
                                     *slot = Hit {
                                         t: tt,
-                                        corners: tri,
-                                        bary,
+                                        b1: bary[1],
+                                        b2: bary[2],
+                                        tri: k,
                                     };
                                 }
                             }
@@ -424,10 +468,10 @@ impl GridCells {
 
     /// Barycentric mix of the corners' texels, rounded like the mesh rasteriser's.
     fn shade(&self, hit: &Hit, texture: &[u8]) -> [u8; 3] {
+        let corners = self.tris[hit.tri as usize];
+        let bary = [1.0 - hit.b1 - hit.b2, hit.b1, hit.b2];
         [0, 1, 2].map(|ch| {
-            let v: f64 = (0..3)
-                .map(|c| hit.bary[c] * texture[hit.corners[c] * 3 + ch] as f64)
-                .sum();
+            let v: f64 = (0..3).map(|c| bary[c] * texture[corners[c] * 3 + ch] as f64).sum();
             (v + 0.5).floor().clamp(0.0, 255.0) as u8
         })
     }
@@ -443,11 +487,13 @@ fn is_skirt(v: [[f64; 3]; 3]) -> bool {
     let [a, b, c] = v.map(DVec3::from_array);
     let n = (b - a).cross(c - a);
     let (cx, cz) = ((v[0][0] + v[1][0] + v[2][0]) / 3.0, (v[0][2] + v[1][2] + v[2][2]) / 3.0);
-    let (nn, rr) = (n.length(), cx.hypot(cz));
-    if !(nn > 0.0 && rr > 0.0) {
+    // |cos| < SKIRT_COS compared in squares: no square root, no hypot (this runs per triangle)
+    let (nn2, rr2) = (n.length_squared(), cx * cx + cz * cz);
+    if !(nn2 > 0.0 && rr2 > 0.0) {
         return true;
     }
-    ((n.x * cx + n.z * cz) / (nn * rr)).abs() < SKIRT_COS
+    let dot = n.x * cx + n.z * cz;
+    dot * dot < SKIRT_COS * SKIRT_COS * nn2 * rr2
 }
 
 /// Rows of the window per rayon task of the rasteriser (each band visits only the triangles whose
