@@ -94,13 +94,19 @@ def _surface_along(scan: Scan, axis: HeadAxis, direction: np.ndarray, height: np
     at ``height`` (n,): bisection on where the ray leaves the scanned head (n, 3; NaN if none)."""
     n = len(height)
     lo, hi = np.zeros(n), np.full(n, 400.0)
+    grid = scan.grid.as_tuple()
+    range32 = np.ascontiguousarray(scan.range, dtype=np.float32)
+    p = np.empty((n, 3))
+    p[:, 1] = height
 
     def outside(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p = axis.origin + t[:, None] * direction
-        p[:, 1] = height
-        cols, rows, r_p = scan.locate(p)
-        r_s = scan.sample(cols, rows).astype(np.float64)
-        return np.where(np.isfinite(r_s), r_p > r_s, True), np.isfinite(r_s)
+        # the native calls directly: this runs some 40 times per line set, on few points
+        p[:, 0] = axis.origin[0] + t * direction[:, 0]
+        p[:, 2] = axis.origin[2] + t * direction[:, 2]
+        loc = _core.locate(p, grid)
+        r_s = _core.sample_range(range32, grid, loc[:, 0].copy(), loc[:, 1].copy())
+        ok = np.isfinite(r_s)
+        return np.where(ok, loc[:, 2] > r_s, True), ok
 
     # march outwards first in 10 mm steps (thinner than any part of a head seen edge-on): the first
     # step past the surface brackets it; bisection then halves the 10 mm bracket 24 times
@@ -169,10 +175,30 @@ def build_lines(scan: Scan, points: np.ndarray, axis: HeadAxis, groups: Sequence
     anchors = np.full((n, 2, 3), np.nan)
     anchor_mask = base >= 0
     anchor_ok = np.where(anchor_mask, present[idx] & present[np.maximum(base, 0)], True)
-    if anchor_mask.any():
-        flat = np.flatnonzero(anchor_mask.ravel() & anchor_ok.ravel())
-        surf = _surface_along(scan, axis, dirs.reshape(-1, 3)[flat], heights.ravel()[flat])
-        anchors.reshape(-1, 3)[flat] = surf
+    flat = np.flatnonzero(anchor_mask.ravel() & anchor_ok.ravel())
+    if len(flat):
+        anchors.reshape(-1, 3)[flat] = _surface_along(
+            scan, axis, dirs.reshape(-1, 3)[flat], heights.ravel()[flat]
+        )
+    # the polylines of every ring between two found anchors, in one search
+    found = np.isfinite(anchors).all(-1)
+    rings = [
+        (i, *_ring_rays(dirs[i], heights[i], anchors[i], axis))
+        for i in range(n)
+        if anchor_mask[i].all() and found[i].all()
+    ]
+    polylines: dict[int, np.ndarray] = {}
+    if rings:
+        hits = _surface_along(
+            scan,
+            axis,
+            np.concatenate([r[1] for r in rings]),
+            np.concatenate([r[2] for r in rings]),
+        )
+        at = 0
+        for i, dd, _ in rings:
+            polylines[i] = hits[at : at + len(dd)]
+            at += len(dd)
     dropped = []
     rows_ends, rows_anchor, rows_tracked = [], [], []
     for i, ln in enumerate(specs):
@@ -182,22 +208,7 @@ def build_lines(scan: Scan, points: np.ndarray, axis: HeadAxis, groups: Sequence
             dropped.append(f"{ln.start}-{ln.end}")
             continue
         if anchor_mask[i].all():  # a ring between two anchors follows the surface
-            a0, a1 = anchors[i]
-            length = float(np.linalg.norm(a1 - a0))
-            k = max(1, math.ceil(length / ANCHOR_PIECE_MM))
-            ang0 = math.atan2(dirs[i, 0, 0], dirs[i, 0, 2])
-            ang1 = math.atan2(dirs[i, 1, 0], dirs[i, 1, 2])
-            # through the front: the arc between the two directions that contains the nose
-            fwd = math.atan2(axis.forward[0], axis.forward[2])
-            span = (ang1 - ang0 + math.pi) % (2 * math.pi) - math.pi
-            mid = ang0 + 0.5 * span
-            if abs((mid - fwd + math.pi) % (2 * math.pi) - math.pi) > 0.5 * math.pi:
-                span = span - math.copysign(2 * math.pi, span)
-            s = np.linspace(0.0, 1.0, k + 1)
-            ang = ang0 + s * span
-            dd = np.stack([np.sin(ang), np.zeros_like(ang), np.cos(ang)], -1)
-            hh = heights[i, 0] + s * (heights[i, 1] - heights[i, 0])
-            poly = _surface_along(scan, axis, dd, hh)
+            poly = polylines[i]
             for a, b in zip(poly[:-1], poly[1:]):
                 if np.isfinite(a).all() and np.isfinite(b).all() and np.linalg.norm(b - a) > 1e-6:
                     rows_ends.append([-1, -1])
@@ -217,6 +228,27 @@ def build_lines(scan: Scan, points: np.ndarray, axis: HeadAxis, groups: Sequence
     E, A, T, seg = E[keep], A[keep], T[keep], seg[keep]
     normals = _line_normals(scan, seg, axis)
     return Lines3D(E, A, normals, T, tuple(dropped))
+
+
+def _ring_rays(
+    dirs: np.ndarray, heights: np.ndarray, ends: np.ndarray, axis: HeadAxis
+) -> tuple[np.ndarray, np.ndarray]:
+    """The rays (horizontal directions (k + 1, 3), heights (k + 1,)) of a ring between two
+    anchors: the ends' directions ``dirs`` (2, 3) from the head axis, their heights (2,) and
+    points ``ends`` (2, 3); ``k`` pieces of about ``ANCHOR_PIECE_MM`` along the arc through the
+    front (the one holding the nose), the first and last rays being the anchors' own."""
+    k = max(1, math.ceil(float(np.linalg.norm(ends[1] - ends[0])) / ANCHOR_PIECE_MM))
+    ang0 = math.atan2(dirs[0, 0], dirs[0, 2])
+    ang1 = math.atan2(dirs[1, 0], dirs[1, 2])
+    fwd = math.atan2(axis.forward[0], axis.forward[2])
+    span = (ang1 - ang0 + math.pi) % (2 * math.pi) - math.pi
+    mid = ang0 + 0.5 * span
+    if abs((mid - fwd + math.pi) % (2 * math.pi) - math.pi) > 0.5 * math.pi:
+        span = span - math.copysign(2 * math.pi, span)
+    s = np.linspace(0.0, 1.0, k + 1)
+    ang = ang0 + s * span
+    dd = np.stack([np.sin(ang), np.zeros_like(ang), np.cos(ang)], -1)
+    return dd, heights[0] + s * (heights[1] - heights[0])
 
 
 def _line_normals(scan: Scan, seg: np.ndarray, axis: HeadAxis) -> np.ndarray:
