@@ -306,3 +306,40 @@ def test_animate_frames_are_apply_expression_at_their_intensities(head):
         assert fr.meta["expression"] == one.meta["expression"]
     with pytest.raises(TypeError, match="radius"):
         next(API.animate(scan, lm, tpl, frames=2, radius=3.0, method="paper"))
+
+
+def test_surface_animation_frames_are_apply_expression_bit_for_bit(head):
+    """The 3-D method's animation keeps the thin-plate kernel at the support between frames
+    (multiply-adds instead of kernel evaluations); every frame must still be the bits of
+    apply_expression at its intensity, which evaluates the kernel directly."""
+    scan, lm = head
+    tpl = templates.load("smile")
+    frames = list(API.animate(scan, lm, tpl, frames=4, curve="linear", left=0.5))
+    assert frames[-1].meta["synthesis"]["resurface"]["moved"] > 1000
+    for t, fr in zip(np.linspace(0, 1, 4), frames):
+        one = API.apply_expression(scan, lm, tpl, float(t), left=0.5 * t, right=float(t))
+        assert np.array_equal(fr.range, one.range, equal_nan=True)
+        assert np.array_equal(fr.texture, one.texture)
+
+
+def test_kept_thin_plate_kernel_is_the_direct_evaluation():
+    """_core.tps3d_kernel + tps3d_eval_kernel against tps3d_eval, and against a float64
+    NumPy sum of r^2 log r that shares no code with either; a kernel of other points is
+    refused with a ValueError, not a panic."""
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-80, 80, (1000, 3)).astype(np.float32)
+    centres = rng.uniform(-60, 60, (31, 3))
+    coef = rng.normal(0, 0.01, (31, 3))
+    poly = rng.normal(0, 1, (4, 3))
+    shift, scale = (1.0, -2.0, 0.5), 55.0
+    kernel = _core.tps3d_kernel(pts, centres, shift)
+    got = _core.tps3d_eval_kernel(kernel, pts, coef, poly, shift, scale)
+    assert np.array_equal(got, _core.tps3d_eval(pts, centres, coef, poly, shift, scale))
+    x = pts.astype(np.float64) - shift
+    r2 = np.sum((x[:, None] - (centres - shift)[None]) ** 2, axis=-1)
+    want = (0.5 * r2 * np.log(r2)) @ coef + poly[0] + (x / scale) @ poly[1:]
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+    with pytest.raises(ValueError, match="kernel"):
+        _core.tps3d_eval_kernel(kernel, pts[:10], coef, poly, shift, scale)
+    with pytest.raises(ValueError, match="kernel"):
+        _core.tps3d_eval_kernel(kernel, pts, coef[:30], poly, shift, scale)

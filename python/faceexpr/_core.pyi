@@ -249,6 +249,19 @@ def tps3d_eval(
     shift: tuple[float, float, float],
     scale: float,
 ) -> npt.NDArray[np.float64]: ...
+def tps3d_kernel(
+    points: npt.NDArray[np.float32],
+    centres: npt.NDArray[np.float64],
+    shift: tuple[float, float, float],
+) -> npt.NDArray[np.float64]: ...
+def tps3d_eval_kernel(
+    kernel: npt.NDArray[np.float64],
+    points: npt.NDArray[np.float32],
+    coef: npt.NDArray[np.float64],
+    poly: npt.NDArray[np.float64],
+    shift: tuple[float, float, float],
+    scale: float,
+) -> npt.NDArray[np.float64]: ...
 
 # --- configuration (rust/src/simd.rs, bindings in rust/src/python/config.rs) ---
 def simd_config() -> dict[str, Any]: ...

@@ -448,6 +448,8 @@ def animate(
     ts = ease(np.linspace(0.0, 1.0, frames) if frames > 1 else np.ones(1), curve)
     opts = _options(method, options)
     job = _Job(scan, landmarks, template, method, opts)
+    if job.surface is not None and frames > 1:
+        job.surface.kernels = {}  # the frames share the support and the correction's centres
     kl = 1.0 if left is None else check.real("left", left)
     kr = 1.0 if right is None else check.real("right", right)
     for t in map(float, ts):

@@ -280,6 +280,10 @@ class Surface:
     support_xyz: np.ndarray  # (M, 3) float32 their points
     angular: np.ndarray  # (M,) angular falloff weight
     params: dict
+    #: None, or where the thin-plate kernel at the support is kept between syntheses (an
+    #: animation sets it: each frame then costs multiply-adds instead of kernel evaluations,
+    #: with the same bits; a single synthesis does not, the kernel costs more than one use)
+    kernels: dict | None = None
 
 
 def _points_of_rows(scan: Scan, y_lo: float, y_hi: float) -> tuple[np.ndarray, int]:
@@ -498,7 +502,7 @@ def _tps_correction(
     fade = np.concatenate([weight_centres[keep], np.where(w_a > TPS_MIN_FADE, w_a, 1.0)])
     values = np.concatenate([residual[keep], -d_a]) / fade[:, None]
     coef, poly, shift, scale = _tps_fit(c, values, prm["smoothing"] / fade**2)
-    out = _tps_eval(c, coef, poly, shift, scale, surface.support_xyz) * weight[:, None]
+    out = _tps_at_support(surface, c, coef, poly, shift, scale) * weight[:, None]
     at_centres = _tps_eval(c, coef, poly, shift, scale, centres) * weight_centres[:, None]
     return out, at_centres
 
@@ -555,6 +559,28 @@ def _tps_eval(centres, coef, poly, shift, scale, at: np.ndarray) -> np.ndarray:
         np.ascontiguousarray(coef),
         np.ascontiguousarray(poly),
         (float(shift[0]), float(shift[1]), float(shift[2])),
+        float(scale),
+    )
+
+
+def _tps_at_support(surface: Surface, centres, coef, poly, shift, scale) -> np.ndarray:
+    """:func:`_tps_eval` at the support samples, through the kept kernel when the surface keeps
+    one (``surface.kernels``) and its centres are these."""
+    if surface.kernels is None:
+        return _tps_eval(centres, coef, poly, shift, scale, surface.support_xyz)
+    c64 = np.ascontiguousarray(centres, dtype=np.float64)
+    about = (float(shift[0]), float(shift[1]), float(shift[2]))
+    key = (c64.tobytes(), about)
+    kernel = surface.kernels.get(key)
+    if kernel is None:
+        surface.kernels.clear()  # one set of centres per surface: keep one kernel
+        kernel = surface.kernels[key] = _core.tps3d_kernel(surface.support_xyz, c64, about)
+    return _core.tps3d_eval_kernel(
+        kernel,
+        surface.support_xyz,
+        np.ascontiguousarray(coef),
+        np.ascontiguousarray(poly),
+        about,
         float(scale),
     )
 

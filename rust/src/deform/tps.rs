@@ -67,6 +67,111 @@ pub fn tps_eval_into(
     points: &[f32],
     out: &mut [f64],
 ) -> Result<()> {
+    check_fit(centres, coef, poly, shift, scale)?;
+    check_points(points, out)?;
+    let c = about(centres, shift);
+    let fit = Fit {
+        centres: &c,
+        coef,
+        poly,
+        shift,
+        scale,
+    };
+    let level = simd::level_for(Family::Rbf3d);
+    out.par_chunks_mut(3 * BLOCK)
+        .zip(points.par_chunks(3 * BLOCK))
+        .for_each(|(o, pts)| eval_block_at(level, &fit, pts, o));
+    Ok(())
+}
+
+/// Number of values of the kernel of `n_points` points and `n_centres` centres
+/// ([`tps_kernel_into`]): whole blocks of [`BLOCK`] points, per centre.
+pub fn tps_kernel_len(n_points: usize, n_centres: usize) -> usize {
+    n_points.div_ceil(BLOCK) * n_centres * BLOCK
+}
+
+/// The kernel values `phi(|X - c_k|)` of [`tps_eval_into`] for fixed `points` (`M * 3`) and
+/// `centres` (`n * 3`, distances about `shift`) into `kernel` ([`tps_kernel_len`] values: per
+/// block of [`BLOCK`] points, per centre, the block's values, zero past the last point). Computed
+/// once, it turns each further spline on the same points (an animation's frames) into
+/// multiply-adds: [`tps_eval_kernel_into`].
+pub fn tps_kernel_into(centres: &[f64], shift: [f64; 3], points: &[f32], kernel: &mut [f64]) -> Result<()> {
+    if centres.is_empty() || !centres.len().is_multiple_of(3) {
+        return Err(Error::invalid("centres", "need n >= 1 centres (n, 3)"));
+    }
+    if centres.iter().chain(shift.iter()).any(|v| !v.is_finite()) {
+        return Err(Error::invalid("centres", "centres and shift must be finite"));
+    }
+    check_point_values(points)?;
+    let n = centres.len() / 3;
+    if kernel.len() != tps_kernel_len(points.len() / 3, n) {
+        return Err(Error::invalid(
+            "kernel",
+            format!(
+                "has {} values, {} points and {n} centres need {}",
+                kernel.len(),
+                points.len() / 3,
+                tps_kernel_len(points.len() / 3, n)
+            ),
+        ));
+    }
+    let c = about(centres, shift);
+    let level = simd::level_for(Family::Rbf3d);
+    kernel
+        .par_chunks_mut(n * BLOCK)
+        .zip(points.par_chunks(3 * BLOCK))
+        .for_each(|(k, pts)| kernel_block_at(level, &c, shift, pts, k));
+    Ok(())
+}
+
+/// [`tps_eval_into`] with the kernel of [`tps_kernel_into`] (the same `points`, and the centres
+/// and shift it was made from): the same operations in the same order, so the same bits.
+pub fn tps_eval_kernel_into(
+    kernel: &[f64],
+    coef: &[f64],
+    poly: &[f64],
+    shift: [f64; 3],
+    scale: f64,
+    points: &[f32],
+    out: &mut [f64],
+) -> Result<()> {
+    // the centres only size the check here: the kernel holds their values
+    if coef.is_empty() || !coef.len().is_multiple_of(3) {
+        return Err(Error::invalid("coef", "need coefficients (n, 3), n >= 1"));
+    }
+    check_fit(&vec![0.0; coef.len()], coef, poly, shift, scale)?;
+    check_points(points, out)?;
+    let n = coef.len() / 3;
+    if kernel.len() != tps_kernel_len(points.len() / 3, n) {
+        return Err(Error::invalid(
+            "kernel",
+            format!(
+                "has {} values, {} points and {n} coefficients need {}",
+                kernel.len(),
+                points.len() / 3,
+                tps_kernel_len(points.len() / 3, n)
+            ),
+        ));
+    }
+    out.par_chunks_mut(3 * BLOCK)
+        .zip(points.par_chunks(3 * BLOCK))
+        .zip(kernel.par_chunks(n * BLOCK))
+        .for_each(|((o, pts), k)| {
+            let (x, m) = shifted(pts, shift);
+            let mut acc = [[0.0f64; BLOCK]; 3];
+            for (phi, wk) in k.chunks_exact(BLOCK).zip(coef.chunks_exact(3)) {
+                for a in 0..3 {
+                    for (acc, &phi) in acc[a][..m].iter_mut().zip(&phi[..m]) {
+                        *acc += phi * wk[a];
+                    }
+                }
+            }
+            finish(&x, &acc, m, poly, scale, o);
+        });
+    Ok(())
+}
+
+fn check_fit(centres: &[f64], coef: &[f64], poly: &[f64], shift: [f64; 3], scale: f64) -> Result<()> {
     if centres.is_empty() || !centres.len().is_multiple_of(3) || coef.len() != centres.len() {
         return Err(Error::invalid(
             "coef",
@@ -86,28 +191,94 @@ pub fn tps_eval_into(
             "centres, coefficients and shift must be finite",
         ));
     }
+    Ok(())
+}
+
+fn check_points(points: &[f32], out: &[f64]) -> Result<()> {
     if !points.len().is_multiple_of(3) || out.len() != points.len() {
         return Err(Error::invalid("out", "points (M, 3) and out (M, 3)"));
+    }
+    check_point_values(points)
+}
+
+fn check_point_values(points: &[f32]) -> Result<()> {
+    if !points.len().is_multiple_of(3) {
+        return Err(Error::invalid("points", "must be (M, 3)"));
     }
     if let Some(k) = points.iter().position(|v| !v.is_finite()) {
         return Err(Error::invalid("points", format!("point {} is not finite", k / 3)));
     }
-    let c: Vec<f64> = centres
+    Ok(())
+}
+
+/// Centres (`n * 3`) about `shift`.
+fn about(centres: &[f64], shift: [f64; 3]) -> Vec<f64> {
+    centres
         .chunks_exact(3)
         .flat_map(|c| [c[0] - shift[0], c[1] - shift[1], c[2] - shift[2]])
-        .collect();
-    let fit = Fit {
-        centres: &c,
-        coef,
-        poly,
-        shift,
-        scale,
-    };
-    let level = simd::level_for(Family::Rbf3d);
-    out.par_chunks_mut(3 * BLOCK)
-        .zip(points.par_chunks(3 * BLOCK))
-        .for_each(|(o, pts)| eval_block_at(level, &fit, pts, o));
-    Ok(())
+        .collect()
+}
+
+/// One block of points (at most [`BLOCK`]) about `shift`, structure of arrays, and its length.
+#[inline(always)]
+fn shifted(pts: &[f32], shift: [f64; 3]) -> ([[f64; BLOCK]; 3], usize) {
+    let mut x = [[0.0f64; BLOCK]; 3];
+    for (k, p) in pts.chunks_exact(3).enumerate() {
+        for a in 0..3 {
+            x[a][k] = p[a] as f64 - shift[a];
+        }
+    }
+    (x, pts.len() / 3)
+}
+
+/// The kernel sums `acc` plus the linear part, into `o` (`3 * n`).
+#[inline(always)]
+fn finish(x: &[[f64; BLOCK]; 3], acc: &[[f64; BLOCK]; 3], n: usize, poly: &[f64], scale: f64, o: &mut [f64]) {
+    for k in 0..n {
+        for j in 0..3 {
+            let lin = poly[3 + j] * x[0][k] + poly[6 + j] * x[1][k] + poly[9 + j] * x[2][k];
+            o[k * 3 + j] = acc[j][k] + poly[j] + lin / scale;
+        }
+    }
+}
+
+/// One block's kernel values (`n_centres * BLOCK`), the same distances as [`eval_block`].
+#[inline(always)]
+fn kernel_block(centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f64]) {
+    let (x, n) = shifted(pts, shift);
+    let (xs, ys, zs) = (&x[0][..n], &x[1][..n], &x[2][..n]);
+    for (ck, row) in centres.chunks_exact(3).zip(out.chunks_exact_mut(BLOCK)) {
+        for k in 0..n {
+            let r2 = (xs[k] - ck[0]).powi(2) + (ys[k] - ck[1]).powi(2) + (zs[k] - ck[2]).powi(2);
+            row[k] = kernel(r2);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn kernel_block_avx2(centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f64]) {
+    kernel_block(centres, shift, pts, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+unsafe fn kernel_block_avx512(centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f64]) {
+    kernel_block(centres, shift, pts, out)
+}
+
+fn kernel_block_at(level: Level, centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f64]) {
+    // `simd::level_for` never returns a level the CPU lacks.
+    #[cfg(target_arch = "x86_64")]
+    match level {
+        // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
+        Level::Avx512 => return unsafe { kernel_block_avx512(centres, shift, pts, out) },
+        // SAFETY: Level::Avx2 implies AVX2 + FMA were detected.
+        Level::Avx2 => return unsafe { kernel_block_avx2(centres, shift, pts, out) },
+        Level::Portable => {}
+    }
+    let _ = level;
+    kernel_block(centres, shift, pts, out)
 }
 
 /// A fitted spline: centres about `shift`, their coefficients, the linear part.
@@ -150,13 +321,7 @@ fn eval_block_at(level: Level, fit: &Fit<'_>, pts: &[f32], o: &mut [f64]) {
 /// One block (at most [`BLOCK`] points): centres outer, points inner.
 #[inline(always)]
 fn eval_block(fit: &Fit<'_>, pts: &[f32], o: &mut [f64]) {
-    let n = pts.len() / 3;
-    let mut x = [[0.0f64; BLOCK]; 3];
-    for (k, p) in pts.chunks_exact(3).enumerate() {
-        for a in 0..3 {
-            x[a][k] = p[a] as f64 - fit.shift[a];
-        }
-    }
+    let (x, n) = shifted(pts, fit.shift);
     let mut acc = [[0.0f64; BLOCK]; 3];
     let (xs, ys, zs) = (&x[0][..n], &x[1][..n], &x[2][..n]);
     let [a0, a1, a2] = &mut acc;
@@ -170,14 +335,7 @@ fn eval_block(fit: &Fit<'_>, pts: &[f32], o: &mut [f64]) {
             a2[k] += phi * wk[2];
         }
     }
-    let poly = fit.poly;
-    for k in 0..n {
-        let v = [a0[k], a1[k], a2[k]];
-        for j in 0..3 {
-            let lin = poly[3 + j] * xs[k] + poly[6 + j] * ys[k] + poly[9 + j] * zs[k];
-            o[k * 3 + j] = v[j] + poly[j] + lin / fit.scale;
-        }
-    }
+    finish(&x, &acc, n, fit.poly, fit.scale, o);
 }
 
 #[cfg(test)]
@@ -220,6 +378,29 @@ mod tests {
             .unwrap();
             assert_eq!(got, want, "{level:?}");
         }
+    }
+
+    #[test]
+    fn the_kept_kernel_gives_the_direct_evaluations_bits() {
+        let c: Vec<f64> = (0..3 * 23).map(|k| ((k * 41) % 89) as f64 * 1.7 - 70.0).collect();
+        let pts: Vec<f32> = (0..3 * 333).map(|k| ((k * 37) % 101) as f32 * 1.1 - 55.0).collect();
+        let shift = [0.5, -1.0, 2.0];
+        let mut kernel = vec![0.0; tps_kernel_len(333, 23)];
+        tps_kernel_into(&c, shift, &pts, &mut kernel).unwrap();
+        for frame in 0..3 {
+            let w: Vec<f64> = (0..3 * 23)
+                .map(|k| ((k * 29 + frame) % 31) as f64 * 0.01 - 0.15)
+                .collect();
+            let poly = [0.5, -0.2, 0.1, 1.0, 0.3, frame as f64, 0.0, -0.4, 0.2, 0.1, 0.0, 0.7];
+            let (mut want, mut got) = (vec![0.0; pts.len()], vec![0.0; pts.len()]);
+            tps_eval_into(&c, &w, &poly, shift, 40.0, &pts, &mut want).unwrap();
+            tps_eval_kernel_into(&kernel, &w, &poly, shift, 40.0, &pts, &mut got).unwrap();
+            assert_eq!(got, want, "frame {frame}");
+        }
+        // a kernel of other points or another number of centres is refused
+        let mut out = vec![0.0; 6];
+        assert!(tps_eval_kernel_into(&kernel, &[0.0; 69], &[0.0; 12], shift, 1.0, &pts[..6], &mut out).is_err());
+        assert!(tps_kernel_into(&c, shift, &pts, &mut kernel[1..]).is_err());
     }
 
     #[test]

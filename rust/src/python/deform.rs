@@ -231,8 +231,66 @@ fn tps3d_eval<'py>(
     PyArray1::from_vec(py, out).reshape([m, 3])
 }
 
+/// The thin-plate kernel values at fixed `points` (M, 3) f32 for `centres` (n, 3) f64 about
+/// `shift`, computed once for many splines on them: `tps3d_kernel(points, centres, shift)` -> a
+/// flat f64 array in the kernel's own block layout (`crate::deform::tps_kernel_into`), only for
+/// [`tps3d_eval_kernel`].
+#[pyfunction]
+fn tps3d_kernel<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f32>,
+    centres: PyReadonlyArray2<'py, f64>,
+    shift: [f64; 3],
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let m = points.shape()[0];
+    check_shape("points", points.shape(), &[m, 3])?;
+    let n = centres.shape()[0];
+    check_shape("centres", centres.shape(), &[n, 3])?;
+    let (p, c) = (points.as_slice()?, centres.as_slice()?);
+    let out = detached(py, || {
+        let mut out = vec![0.0f64; deform::tps_kernel_len(m, n)];
+        deform::tps_kernel_into(c, shift, p, &mut out)?;
+        Ok(out)
+    })?;
+    Ok(PyArray1::from_vec(py, out))
+}
+
+/// [`tps3d_eval`] from a kernel of [`tps3d_kernel`] (the same points, centres and shift): the
+/// same values bit for bit: `tps3d_eval_kernel(kernel, points, coef, poly, shift, scale)` ->
+/// (M, 3) f64.
+#[pyfunction]
+fn tps3d_eval_kernel<'py>(
+    py: Python<'py>,
+    kernel: PyReadonlyArray1<'py, f64>,
+    points: PyReadonlyArray2<'py, f32>,
+    coef: PyReadonlyArray2<'py, f64>,
+    poly: PyReadonlyArray2<'py, f64>,
+    shift: [f64; 3],
+    scale: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let m = points.shape()[0];
+    check_shape("points", points.shape(), &[m, 3])?;
+    let n = coef.shape()[0];
+    check_shape("coef", coef.shape(), &[n, 3])?;
+    check_shape("poly", poly.shape(), &[4, 3])?;
+    let (k, p, cf, pl) = (
+        kernel.as_slice()?,
+        points.as_slice()?,
+        coef.as_slice()?,
+        poly.as_slice()?,
+    );
+    let out = detached(py, || {
+        let mut out = vec![0.0f64; m * 3];
+        deform::tps_eval_kernel_into(k, cf, pl, shift, scale, p, &mut out)?;
+        Ok(out)
+    })?;
+    PyArray1::from_vec(py, out).reshape([m, 3])
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(tps3d_eval, m)?)?;
+    m.add_function(wrap_pyfunction!(tps3d_kernel, m)?)?;
+    m.add_function(wrap_pyfunction!(tps3d_eval_kernel, m)?)?;
     m.add_function(wrap_pyfunction!(wendland_eval, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_displacement, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_nearest, m)?)?;
