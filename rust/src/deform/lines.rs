@@ -16,7 +16,11 @@
 //!
 //! With every point and segment in the plane z = 0 and `n = +z`, `b = z x t` is the 2-D
 //! `perp(d) / |d|` of [`crate::morph`], so the field equals the 2-D one (the from-segments playing
-//! the 2-D destination lines). Everything is computed in f64; points are processed in parallel
+//! the 2-D destination lines). The per-line constants are computed in f64 and the kernel runs in
+//! f32 (the points and the output are f32; twice the SIMD lanes of f64, and the sum is taken in
+//! the difference form `X'_i - X = (P' - P) + u (d' - d) + s (n' - n) + h (b' - b)`, so identical
+//! segments give exactly zero and the rounding scales with the move: about 1e-6 of it, measured
+//! against the f64 kernel on a face, 3e-6 mm for a 5 mm move); points are processed in parallel
 //! chunks, each point summing its lines in index order, so the result is bit-identical for any
 //! number of threads.
 
@@ -58,24 +62,45 @@ impl Params3 {
     }
 }
 
-/// Per-line constants, computed once.
+/// Per-line constants, computed once in f64 and rounded to the f32 the kernel runs in.
 #[derive(Clone, Copy, Debug)]
 struct Prepared {
-    p: DVec3,
+    p: V3,
     /// `d / L^2`, so `u = (X - P) . d_over_l2`
-    d_over_l2: DVec3,
-    d: DVec3,
-    n: DVec3,
-    bn: DVec3,
-    p_to: DVec3,
-    d_to: DVec3,
-    n_to: DVec3,
-    b_to: DVec3,
+    d_over_l2: V3,
+    d: V3,
+    n: V3,
+    bn: V3,
+    /// The frame's change, to-segment minus from-segment: `X' - X = dp + u dd + s dn + h db`
+    /// (since `X - P = u d + s n + h bn`), so identical segments give exactly 0 and the
+    /// rounding scales with the move, not with the coordinates.
+    dp: V3,
+    dd: V3,
+    dn: V3,
+    db: V3,
     /// `L^p`
-    len_p: f64,
+    len_p: f32,
     /// 0 for a tracked line, +inf otherwise: `min(near, dist + untracked)` skips untracked lines
     /// without a branch.
-    untracked: f64,
+    untracked: f32,
+}
+
+/// A 3-vector of the f32 kernel.
+#[derive(Clone, Copy, Debug)]
+struct V3 {
+    x: f32,
+    y: f32,
+    z: f32,
+}
+
+impl V3 {
+    fn of(v: DVec3) -> V3 {
+        V3 {
+            x: v.x as f32,
+            y: v.y as f32,
+            z: v.z as f32,
+        }
+    }
 }
 
 fn vec3(a: [f64; 3]) -> DVec3 {
@@ -121,18 +146,19 @@ fn prepare(i: usize, lp: &LinePair3, params: &Params3) -> Result<Prepared> {
     }
     let n = n_perp.normalize();
     let n_to = minimal_rotation(t, t2, n);
+    let (bn, b_to) = (n.cross(t), n_to.cross(t2));
     Ok(Prepared {
-        p,
-        d_over_l2: d / (l * l),
-        d,
-        n,
-        bn: n.cross(t),
-        p_to: p2,
-        d_to: d2,
-        n_to,
-        b_to: n_to.cross(t2),
-        len_p: l.powf(params.p),
-        untracked: if lp.tracked { 0.0 } else { f64::INFINITY },
+        p: V3::of(p),
+        d_over_l2: V3::of(d / (l * l)),
+        d: V3::of(d),
+        n: V3::of(n),
+        bn: V3::of(bn),
+        dp: V3::of(p2 - p),
+        dd: V3::of(d2 - d),
+        dn: V3::of(n_to - n),
+        db: V3::of(b_to - bn),
+        len_p: l.powf(params.p) as f32,
+        untracked: if lp.tracked { 0.0 } else { f32::INFINITY },
     })
 }
 
@@ -142,10 +168,10 @@ const BLOCK: usize = 64;
 
 /// Accumulators of one block of points.
 struct Block {
-    x: [[f64; BLOCK]; 3],
-    num: [[f64; BLOCK]; 3],
-    wsum: [f64; BLOCK],
-    near: [f64; BLOCK],
+    x: [[f32; BLOCK]; 3],
+    num: [[f32; BLOCK]; 3],
+    wsum: [f32; BLOCK],
+    near: [f32; BLOCK],
 }
 
 /// Apply every line to the first `n` points of `blk`. The distance is `|X - (P + clamp(u, 0, 1) d)|`,
@@ -153,15 +179,16 @@ struct Block {
 #[inline(always)]
 fn apply_lines(blk: &mut Block, n: usize, lines: &[Prepared], params: &Params3) {
     // one monomorphic loop per weight law: no branch on b inside the loop over points
+    let (a, b) = (params.a as f32, params.b as f32);
     match params.b {
-        2.0 => apply_lines_with(blk, n, lines, params.a, |base| base * base),
-        1.0 => apply_lines_with(blk, n, lines, params.a, |base| base),
-        b => apply_lines_with(blk, n, lines, params.a, |base| base.powf(b)),
+        2.0 => apply_lines_with(blk, n, lines, a, |base| base * base),
+        1.0 => apply_lines_with(blk, n, lines, a, |base| base),
+        _ => apply_lines_with(blk, n, lines, a, |base| base.powf(b)),
     }
 }
 
 #[inline(always)]
-fn apply_lines_with(blk: &mut Block, n: usize, lines: &[Prepared], a: f64, law: impl Fn(f64) -> f64) {
+fn apply_lines_with(blk: &mut Block, n: usize, lines: &[Prepared], a: f32, law: impl Fn(f32) -> f32) {
     let n = n.min(BLOCK);
     let [x, y, z] = &blk.x;
     let (x, y, z) = (&x[..n], &y[..n], &z[..n]);
@@ -175,9 +202,9 @@ fn apply_lines_with(blk: &mut Block, n: usize, lines: &[Prepared], a: f64, law: 
             let s = rx * ln.n.x + ry * ln.n.y + rz * ln.n.z;
             let h = rx * ln.bn.x + ry * ln.bn.y + rz * ln.bn.z;
             let w = law(ln.len_p / (a + dist));
-            let tx = ln.p_to.x + u * ln.d_to.x + s * ln.n_to.x + h * ln.b_to.x - x[k];
-            let ty = ln.p_to.y + u * ln.d_to.y + s * ln.n_to.y + h * ln.b_to.y - y[k];
-            let tz = ln.p_to.z + u * ln.d_to.z + s * ln.n_to.z + h * ln.b_to.z - z[k];
+            let tx = ln.dp.x + u * ln.dd.x + s * ln.dn.x + h * ln.db.x;
+            let ty = ln.dp.y + u * ln.dd.y + s * ln.dn.y + h * ln.db.y;
+            let tz = ln.dp.z + u * ln.dd.z + s * ln.dn.z + h * ln.db.z;
             nx[k] += w * tx;
             ny[k] += w * ty;
             nz[k] += w * tz;
@@ -190,16 +217,19 @@ fn apply_lines_with(blk: &mut Block, n: usize, lines: &[Prepared], a: f64, law: 
 /// `u` and the distance to segment `P + [0, 1] d` of the point at `r = X - P`: the one definition
 /// the field and [`nearest_distance_into`] share (so both give the same bits).
 #[inline(always)]
-fn segment_distance(rx: f64, ry: f64, rz: f64, d_over_l2: DVec3, d: DVec3) -> (f64, f64) {
+fn segment_distance(rx: f32, ry: f32, rz: f32, d_over_l2: V3, d: V3) -> (f32, f32) {
     let u = rx * d_over_l2.x + ry * d_over_l2.y + rz * d_over_l2.z;
     let uc = u.clamp(0.0, 1.0);
     let (ex, ey, ez) = (rx - uc * d.x, ry - uc * d.y, rz - uc * d.z);
     (u, (ex * ex + ey * ey + ez * ez).sqrt())
 }
 
+/// A segment as the nearest-distance kernel takes it: `P`, `d`, `d / L^2`.
+type Seg = (V3, V3, V3);
+
 /// The nearest-segment distance of the first `n` points of `x` (structure of arrays) into `near`.
 #[inline(always)]
-fn nearest_of_block(x: &[[f64; BLOCK]; 3], n: usize, segs: &[(DVec3, DVec3, DVec3)], near: &mut [f64; BLOCK]) {
+fn nearest_of_block(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], near: &mut [f32; BLOCK]) {
     let n = n.min(BLOCK);
     let (xs, ys, zs) = (&x[0][..n], &x[1][..n], &x[2][..n]);
     let near = &mut near[..n];
@@ -227,27 +257,17 @@ unsafe fn apply_lines_avx512(blk: &mut Block, n: usize, lines: &[Prepared], para
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn nearest_of_block_avx2(
-    x: &[[f64; BLOCK]; 3],
-    n: usize,
-    segs: &[(DVec3, DVec3, DVec3)],
-    near: &mut [f64; BLOCK],
-) {
+unsafe fn nearest_of_block_avx2(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], near: &mut [f32; BLOCK]) {
     nearest_of_block(x, n, segs, near)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
-unsafe fn nearest_of_block_avx512(
-    x: &[[f64; BLOCK]; 3],
-    n: usize,
-    segs: &[(DVec3, DVec3, DVec3)],
-    near: &mut [f64; BLOCK],
-) {
+unsafe fn nearest_of_block_avx512(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], near: &mut [f32; BLOCK]) {
     nearest_of_block(x, n, segs, near)
 }
 
-fn run_nearest(x: &[[f64; BLOCK]; 3], n: usize, segs: &[(DVec3, DVec3, DVec3)], near: &mut [f64; BLOCK], level: Level) {
+fn run_nearest(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], near: &mut [f32; BLOCK], level: Level) {
     #[cfg(target_arch = "x86_64")]
     match level {
         // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
@@ -301,7 +321,7 @@ pub fn nearest_distance_into(points: &[f32], segments: &[[[f64; 3]; 2]], nearest
                 return Err(Error::invalid("segments", format!("segment {i} has zero length")));
             }
             // as `prepare` computes it, so the distances are the field's to the bit
-            Ok((p, d, d / (l * l)))
+            Ok((V3::of(p), V3::of(d), V3::of(d / (l * l))))
         })
         .collect::<Result<Vec<_>>>()?;
     let level = simd::level_for(Family::Lines3d);
@@ -310,17 +330,15 @@ pub fn nearest_distance_into(points: &[f32], segments: &[[[f64; 3]; 2]], nearest
         .zip(points.par_chunks(BLOCK * 3))
         .for_each(|(out, pts)| {
             let n = out.len();
-            let mut x = [[0.0f64; BLOCK]; 3];
+            let mut x = [[0.0f32; BLOCK]; 3];
             for (k, p) in pts.chunks_exact(3).enumerate() {
                 for (c, &v) in p.iter().enumerate() {
-                    x[c][k] = v as f64;
+                    x[c][k] = v;
                 }
             }
-            let mut near = [f64::INFINITY; BLOCK];
+            let mut near = [f32::INFINITY; BLOCK];
             run_nearest(&x, n, &segs, &mut near, level);
-            for (o, &v) in out.iter_mut().zip(&near[..n]) {
-                *o = v as f32;
-            }
+            out.copy_from_slice(&near[..n]);
         });
     Ok(())
 }
@@ -404,19 +422,19 @@ pub fn displacement_into(
                 x: [[0.0; BLOCK]; 3],
                 num: [[0.0; BLOCK]; 3],
                 wsum: [0.0; BLOCK],
-                near: [f64::INFINITY; BLOCK],
+                near: [f32::INFINITY; BLOCK],
             };
             for (k, p) in pts.chunks_exact(3).enumerate() {
                 for (c, &v) in p.iter().enumerate() {
-                    blk.x[c][k] = v as f64;
+                    blk.x[c][k] = v;
                 }
             }
             run_block(&mut blk, n, &prepared, params, level);
             for k in 0..n {
                 for c in 0..3 {
-                    out[k * 3 + c] = (blk.num[c][k] / blk.wsum[k]) as f32;
+                    out[k * 3 + c] = blk.num[c][k] / blk.wsum[k];
                 }
-                near[k] = blk.near[k] as f32;
+                near[k] = blk.near[k];
             }
         });
     Ok(())
