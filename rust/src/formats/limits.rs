@@ -93,7 +93,11 @@ pub fn zeroed<T: Clone + Default>(what: &str, n: usize) -> Result<Vec<T>> {
 /// overcommit off this is what decides; with overcommit on, nothing fails here or there.
 pub fn probe_allocation(what: &str, bytes: usize) -> Result<()> {
     let mut v: Vec<u8> = Vec::new();
-    v.try_reserve_exact(bytes).map_err(|_| {
+    let reserved = v.try_reserve_exact(bytes);
+    // the reservation is never used: without this an optimised build may drop the allocation and
+    // report success (seen: `cargo test --release` passed a 2^63-byte probe)
+    std::hint::black_box(&mut v);
+    reserved.map_err(|_| {
         Error::from(std::io::Error::new(
             std::io::ErrorKind::OutOfMemory,
             format!("{what}: {bytes} bytes cannot be allocated"),
