@@ -343,3 +343,42 @@ def test_kept_thin_plate_kernel_is_the_direct_evaluation():
         _core.tps3d_eval_kernel(kernel, pts[:10], coef, poly, shift, scale)
     with pytest.raises(ValueError, match="kernel"):
         _core.tps3d_eval_kernel(kernel, pts, coef[:30], poly, shift, scale)
+
+
+def test_resurface_support_is_the_window_array_path(head):
+    """_core.resurface_support scatters per-sample displacements into the window natively: the
+    same bits as the window-array binding, and a moving sample outside the window, a bad index
+    or a non-finite displacement is a ValueError."""
+    scan, lm = head
+    H, W = scan.grid.shape
+    rng = np.random.default_rng(3)
+    rows, cols = np.mgrid[200:260, 240:300]
+    support = (rows * W + cols).ravel().astype(np.int64)
+    disp = rng.normal(0.0, 0.6, (len(support), 3))
+    disp[::7] = 0.0  # unmoved samples, and one far outside the window
+    support = np.append(support, 5)
+    disp = np.vstack([disp, np.zeros((1, 3))])
+    r0, c0, nr, nc = 190, 230, 80, 80
+    win = np.zeros((nr, nc, 3), np.float32)
+    inside = disp.any(axis=1)
+    win[support[inside] // W - r0, support[inside] % W - c0] = disp[inside]
+    args = (scan.range, scan.texture, scan.grid.as_tuple())
+    want = _core.resurface(*args, win, col0=c0, row0=r0, fill_below_mm=1.0)
+    got = _core.resurface_support(
+        *args, support, disp, col0=c0, row0=r0, n_rows=nr, n_cols=nc, fill_below_mm=1.0
+    )
+    assert np.array_equal(got[0], want[0], equal_nan=True)
+    assert np.array_equal(got[1], want[1]) and got[2] == want[2] and got[2]["moved"] > 3000
+    kw = dict(col0=c0, row0=r0, n_rows=nr, n_cols=nc, fill_below_mm=1.0)
+    far = disp.copy()
+    far[-1] = 0.1
+    with pytest.raises(ValueError, match="outside the window"):
+        _core.resurface_support(*args, support, far, **kw)
+    with pytest.raises(ValueError, match="outside the grid"):
+        _core.resurface_support(*args, np.append(support[:-1], H * W), disp, **kw)
+    bad = disp.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="not finite"):
+        _core.resurface_support(*args, support, bad, **kw)
+    with pytest.raises(ValueError, match="displacement"):
+        _core.resurface_support(*args, support, disp[:-1], **kw)

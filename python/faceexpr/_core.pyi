@@ -234,6 +234,19 @@ def resurface(
     row0: int,
     fill_below_mm: float,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, dict[str, int]]: ...
+def resurface_support(
+    range: npt.NDArray[np.float32],
+    texture: npt.NDArray[np.uint8] | None,
+    grid: _Grid,
+    support: npt.NDArray[np.int64],
+    displacement: npt.NDArray[np.float64],
+    *,
+    col0: int,
+    row0: int,
+    n_rows: int,
+    n_cols: int,
+    fill_below_mm: float,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, dict[str, int]]: ...
 def wendland_eval(
     points: npt.NDArray[np.float32],
     centres: npt.NDArray[np.float64],

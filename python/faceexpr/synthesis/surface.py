@@ -604,23 +604,24 @@ def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):
     r_sub = np.abs(scan.range.reshape(-1)[idx[::8]])
     r_med = float(np.median(r_sub[np.isfinite(r_sub)])) if np.isfinite(r_sub).any() else 1.0
     step = min(grid.dy, max(r_med, 1.0) * grid.dtheta)
-    d_moving = disp[moving]
-    largest = max(float(np.abs(d_moving[:, c]).max()) for c in range(3))
+    # the samples that do not move are zero rows: the largest move over all rows is theirs
+    largest = max(float(np.abs(disp[:, c]).max()) for c in range(3))
     margin = int(math.ceil(largest / step)) + 2
     row0 = max(0, int(rows.min()) - margin)
     row1 = min(H, int(rows.max()) + margin + 1)
     col0, ncols = _column_window(cols, W, margin, grid.is_periodic)
-    win = np.zeros((row1 - row0, ncols, 3), np.float32)
-    wc = (cols - col0) % W if grid.is_periodic else cols - col0
-    win[rows - row0, wc] = d_moving
     tex = None if scan.texture is None else np.ascontiguousarray(scan.texture, dtype=np.uint8)
-    return _core.resurface(
+    # the native call scatters the moving samples' displacements into the window itself
+    return _core.resurface_support(
         np.ascontiguousarray(scan.range, dtype=np.float32),
         tex,
         grid.as_tuple(),
-        win,
+        np.ascontiguousarray(support, dtype=np.int64),
+        np.ascontiguousarray(disp, dtype=np.float64),
         col0=col0,
         row0=row0,
+        n_rows=row1 - row0,
+        n_cols=ncols,
         fill_below_mm=FILL_BELOW_MM,
     )
 

@@ -8,5 +8,5 @@ pub mod resurface;
 pub mod tps;
 
 pub use lines::{displacement_into, nearest_distance_into, LinePair3, Params3};
-pub use resurface::{resurface_into, ResurfaceStats, ScanView, Window};
+pub use resurface::{resurface_into, window_displacement, ResurfaceStats, ScanView, Window};
 pub use tps::{tps_eval_into, tps_eval_kernel_into, tps_kernel_into, tps_kernel_len};

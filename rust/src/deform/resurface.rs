@@ -260,6 +260,57 @@ pub fn resurface_into(
     Ok(stats)
 }
 
+/// The window's displacement (`n_rows * n_cols * 3`, as [`resurface_into`] takes it) from the
+/// displacements `disp` (`M * 3` mm) of grid samples `support` (`M` flat indices `row * W + col`):
+/// zero displacements are skipped (they may lie outside the window), a non-zero one outside the
+/// window or a non-finite one is an error, an index outside the grid always.
+pub fn window_displacement(grid: &CylGrid, window: Window, support: &[i64], disp: &[f64]) -> Result<Vec<f32>> {
+    window.check(grid)?;
+    if disp.len() != support.len() * 3 {
+        return Err(Error::invalid(
+            "displacement",
+            format!("has {} values for {} samples (need M * 3)", disp.len(), support.len()),
+        ));
+    }
+    let w = grid.n_theta;
+    let mut out = vec![0.0f32; window.len() * 3];
+    for (m, (&idx, d)) in support.iter().zip(disp.chunks_exact(3)).enumerate() {
+        if idx < 0 || idx as usize >= grid.len() {
+            return Err(Error::invalid(
+                "support",
+                format!("index {idx} (entry {m}) is outside the grid of {} samples", grid.len()),
+            ));
+        }
+        if d.iter().all(|&v| v == 0.0) {
+            continue;
+        }
+        if let Some(a) = d.iter().position(|v| !v.is_finite()) {
+            return Err(Error::invalid(
+                "displacement",
+                format!("sample {m} axis {a} is not finite"),
+            ));
+        }
+        let (row, col) = (idx as usize / w, idx as usize % w);
+        let dc = if grid.is_periodic() {
+            (col + w - window.col0 % w) % w
+        } else {
+            col.wrapping_sub(window.col0)
+        };
+        let dr = row.wrapping_sub(window.row0);
+        if dr >= window.n_rows || dc >= window.n_cols {
+            return Err(Error::invalid(
+                "support",
+                format!("sample {idx} (entry {m}) moves but lies outside the window {window:?}"),
+            ));
+        }
+        let k = (dr * window.n_cols + dc) * 3;
+        for a in 0..3 {
+            out[k + a] = d[a] as f32;
+        }
+    }
+    Ok(out)
+}
+
 /// The outermost hit of one ray: distance from the axis (`-inf` for none), the triangle (an index
 /// into [`GridCells::tris`]) and the barycentric weights of its second and third corners (the
 /// first is `1 - b1 - b2`, computed as [`ray_hit`] does, so the same bits).
@@ -383,7 +434,7 @@ impl GridCells {
                 let j_ref = (tri[0] % w) as f64;
                 let cr = tri.map(|k| {
                     let [col, row] = cr_of[k];
-                    [col - ((col - j_ref) / turn).round() * turn, row]
+                    [unwrap_near(col, j_ref, turn), row]
                 });
                 let lo = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::INFINITY, f64::min));
                 let hi = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::NEG_INFINITY, f64::max));
@@ -397,7 +448,7 @@ impl GridCells {
         let n_bands = h.div_ceil(BAND_ROWS);
         let row_bounds = |k: usize| {
             let (lo, hi) = proj[k];
-            (lo[1].ceil().max(0.0), hi[1].floor().min((h - 1) as f64))
+            (ceil(lo[1]).max(0.0), floor(hi[1]).min((h - 1) as f64))
         };
         let reach = proj
             .par_iter()
@@ -437,12 +488,12 @@ impl GridCells {
                 let b1 = b0 + band.len() / w;
                 for &k in mine {
                     let (tri, (lo, hi)) = (self.tris[k as usize], proj[k as usize]);
-                    let r0 = lo[1].ceil().max(b0 as f64);
-                    let r1 = hi[1].floor().min((b1 - 1) as f64);
+                    let r0 = ceil(lo[1]).max(b0 as f64);
+                    let r1 = floor(hi[1]).min((b1 - 1) as f64);
                     let v = tri.map(|k| moved[k]);
                     for i in r0 as usize..=r1 as usize {
                         let y = sub.height(i as f64);
-                        for jj in lo[0].ceil() as i64..=hi[0].floor() as i64 {
+                        for jj in ceil(lo[0]) as i64..=floor(hi[0]) as i64 {
                             let j = jj.rem_euclid(w as i64) as usize;
                             if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
                                 continue;
@@ -472,8 +523,44 @@ impl GridCells {
         let bary = [1.0 - hit.b1 - hit.b2, hit.b1, hit.b2];
         [0, 1, 2].map(|ch| {
             let v: f64 = (0..3).map(|c| bary[c] * texture[corners[c] * 3 + ch] as f64).sum();
-            (v + 0.5).floor().clamp(0.0, 255.0) as u8
+            // `as` truncates towards zero and saturates (NaN -> 0): for v + 0.5 >= 0 that is
+            // floor, below it both give 0; the same bytes as floor + clamp without a libm call
+            (v + 0.5) as u8
         })
+    }
+}
+
+/// `x.floor()` for finite `|x| < 2^63` without a libm call (the crate's baseline target has no
+/// SSE4.1 rounding instruction, and these run per triangle): the same value.
+#[inline(always)]
+fn floor(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t > x {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
+/// `x.ceil()` for finite `|x| < 2^63`, as [`floor`].
+#[inline(always)]
+fn ceil(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t < x {
+        t + 1.0
+    } else {
+        t
+    }
+}
+
+/// Column `col` moved by whole turns next to `j_ref` (`col - round((col - j_ref) / turn) * turn`);
+/// within a quarter turn the rounding is 0, so the division and libm's `round` are skipped.
+#[inline(always)]
+fn unwrap_near(col: f64, j_ref: f64, turn: f64) -> f64 {
+    if (col - j_ref).abs() < 0.25 * turn {
+        col
+    } else {
+        col - ((col - j_ref) / turn).round() * turn
     }
 }
 

@@ -129,12 +129,6 @@ fn resurface<'py>(
     row0: usize,
     fill_below_mm: f64,
 ) -> PyResult<Resurfaced<'py>> {
-    let g = grid_of(grid)?;
-    let (h, w) = (g.n_height, g.n_theta);
-    check_shape("range", range.shape(), &[h, w])?;
-    if let Some(t) = &texture {
-        check_shape("texture", t.shape(), &[h, w, 3])?;
-    }
     let ds = displacement.shape();
     check_shape("displacement", ds, &[ds[0], ds[1], 3])?;
     let window = Window {
@@ -143,13 +137,71 @@ fn resurface<'py>(
         row0,
         n_rows: ds[0],
     };
+    let d = displacement.as_slice()?;
+    resurface_window(py, range, texture, grid, window, fill_below_mm, |_| Ok(d.to_vec()))
+}
+
+/// [`resurface`] with the displacement given per sample: `support (M,) int64` flat grid indices
+/// and `displacement (M, 3) f64` mm (zero rows may lie outside the window; a moving sample outside
+/// it is a ValueError), the window `col0, row0, n_rows, n_cols`. The same result as scattering
+/// the displacements into a window array for `resurface`, without that array in Python.
+#[pyfunction]
+#[pyo3(signature = (range, texture, grid, support, displacement, *, col0, row0, n_rows, n_cols, fill_below_mm))]
+#[allow(clippy::too_many_arguments)]
+fn resurface_support<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    texture: Option<PyReadonlyArray3<'py, u8>>,
+    grid: GridTuple,
+    support: PyReadonlyArray1<'py, i64>,
+    displacement: PyReadonlyArray2<'py, f64>,
+    col0: usize,
+    row0: usize,
+    n_rows: usize,
+    n_cols: usize,
+    fill_below_mm: f64,
+) -> PyResult<Resurfaced<'py>> {
+    let m = support.len();
+    check_shape("displacement", displacement.shape(), &[m, 3])?;
+    let window = Window {
+        col0,
+        n_cols,
+        row0,
+        n_rows,
+    };
+    let (sp, d) = (support.as_slice()?, displacement.as_slice()?);
+    resurface_window(py, range, texture, grid, window, fill_below_mm, |g| {
+        deform::window_displacement(g, window, sp, d)
+    })
+}
+
+/// The shared body of the resurface bindings: checks, the window's displacement from `disp`
+/// (run without the GIL), the native call, the outputs.
+fn resurface_window<'py, F>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    texture: Option<PyReadonlyArray3<'py, u8>>,
+    grid: GridTuple,
+    window: Window,
+    fill_below_mm: f64,
+    disp: F,
+) -> PyResult<Resurfaced<'py>>
+where
+    F: FnOnce(&crate::grid::CylGrid) -> crate::Result<Vec<f32>> + Send,
+{
+    let g = grid_of(grid)?;
+    let (h, w) = (g.n_height, g.n_theta);
+    check_shape("range", range.shape(), &[h, w])?;
+    if let Some(t) = &texture {
+        check_shape("texture", t.shape(), &[h, w, 3])?;
+    }
     let r = range.as_slice()?;
     let t = match &texture {
         Some(t) => Some(t.as_slice()?),
         None => None,
     };
-    let d = displacement.as_slice()?;
     let (out_r, out_t, stats) = detached(py, || {
+        let d = disp(&g)?;
         let mut out_r = r.to_vec();
         let mut out_t = t.map(<[u8]>::to_vec);
         let view = ScanView {
@@ -157,7 +209,7 @@ fn resurface<'py>(
             range: r,
             texture: t,
         };
-        let stats = deform::resurface_into(view, window, d, fill_below_mm, &mut out_r, out_t.as_deref_mut())?;
+        let stats = deform::resurface_into(view, window, &d, fill_below_mm, &mut out_r, out_t.as_deref_mut())?;
         Ok((out_r, out_t, stats))
     })?;
     let dict = PyDict::new(py);
@@ -295,5 +347,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(lines3d_displacement, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_nearest, m)?)?;
     m.add_function(wrap_pyfunction!(resurface, m)?)?;
+    m.add_function(wrap_pyfunction!(resurface_support, m)?)?;
     Ok(())
 }
