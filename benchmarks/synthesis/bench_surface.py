@@ -136,7 +136,26 @@ def _vs(d: np.ndarray) -> str:
     return f"{np.sqrt(np.mean(d[ok] ** 2)):.3f} / {d[ok].max():.2f}"
 
 
+def _well_distance(
+    a: faceexpr.Scan, a_axis, ref: C.WellSampledDistance, face_pts, deg: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The well-sampled comparison: 3-D distance from a's face samples (moved into the model's
+    axes) to the reference scan's mesh, NaN unless a samples its point well
+    (``common.well_sampled_samples``) and the closest point of the reference's mesh is on its
+    well-sampled part (``common.WellSampledDistance``); and a's face sample points (a's axes)."""
+    sa = np.array([a_axis[0], 0.0, a_axis[1]])
+    pts, keep = C.face_points(a, face_pts - sa)
+    d = ref(pts + sa)
+    d[~C.well_sampled_samples(a, max_deg=deg)[keep]] = np.nan
+    return d, pts
+
+
+def _kept(d: np.ndarray) -> str:
+    return f"{_vs(d)} ({100 * np.mean(np.isfinite(d)):.1f} %)"
+
+
 def section_c(model, out: list[str]) -> None:
+    deg, deg2 = C.WELL_DEG, 60.0
     out += [
         "## C. The head off the scanner's axis (smile, head 1000)",
         "",
@@ -151,10 +170,32 @@ def section_c(model, out: list[str]) -> None:
         " (`simulate.measure_markers`: projected about the scanner's axis, so the measured points"
         " move with the axis); '3-D': the true marker xyz, snapped by the library.",
         "",
+        f"'well-sampled' (`common.WellSampledDistance`, `common.well_sampled_samples`): only where"
+        f" both scans sample the surface well. A triangle of a scan's mesh is well sampled when"
+        f" (i) its normal is within {deg:.0f} degrees of that scanner's (horizontal) ray through"
+        f" its centroid, (ii) every edge is shorter than {C.WELL_EDGE:.0f} x its nominal length"
+        f" hypot(d_row dy, d_col r dtheta) (a depth jump, i.e. an occlusion edge, makes it long)"
+        f" and (iii) its normal turns by at most {C.WELL_CREASE_DEG:.0f} degrees to each"
+        f" edge-neighbour's (a fold within one grid cell, which the range image's linear"
+        f" interpolation cannot follow). A face sample of the offset-o result counts when (a) its"
+        f" own normal (`Scan.normals`) is within {deg:.0f} degrees of its ray and it is an interior"
+        f" vertex of its own mesh (6 triangles, no void next to it), every triangle of it well"
+        f" sampled, and (b) its exact closest point on the offset-0 result's mesh (every triangle"
+        f" searched, long ones included) is on a well-sampled triangle and not on the rim of the"
+        f" well-sampled part (an edge no other well-sampled triangle shares: void rims, the"
+        f" edge to a rejected triangle). RMS / max over the kept samples, the share kept in"
+        f" brackets; 'at {deg2:.0f} deg': the same rule with {deg2:.0f} degrees in (i) and (a) (the"
+        f" share of the no-morph samples kept in brackets)."
+        f" 'to truth, well-sampled': RMS / max distance to the true expressive mesh over the kept"
+        f" samples (the offset-0 row: its samples that pass (a)).",
+        "",
         "| offset (x, z) mm | surface: plain | surface: boundary discarded | no morph: plain"
         " | no morph: boundary discarded | surface, 3-D landmarks: plain / discarded"
-        " | surface: max to truth | paper: plain | paper: max to truth |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        " | surface: max to truth | paper: plain | paper: max to truth"
+        f" | surface: well-sampled | surface, 3-D landmarks: well-sampled"
+        f" | no morph: well-sampled | at {deg2:.0f} deg: surface ; 3-D landmarks ; no morph"
+        " | surface: to truth, well-sampled |",
+        "|---|" + "---:|" * 13,
     ]
     tpl = templates.load("smile")
     w = C.template_weights(model, "smile")
@@ -166,7 +207,22 @@ def section_c(model, out: list[str]) -> None:
     }
     ref["3d"] = faceexpr.apply_expression(base.neutral, lm3(base), tpl)
     ref["none"] = base.neutral
+    well = {
+        (m, g): C.WellSampledDistance(ref[m], base.axis, max_deg=g)
+        for m in ("surface", "3d", "none")
+        for g in (deg, deg2)
+    }
     face_model = base.true_neutral + np.array([base.axis[0], 0.0, base.axis[1]])
+
+    metric = C.SurfaceDistance(base.truth)
+    d0, pts0 = _well_distance(ref["surface"], base.axis, well[("surface", deg)], face_model, deg)
+    out.append(
+        "| offset 0 (0, 0) | | | | | | "
+        f"{C.face_error(ref['surface'], base, metric)['max']:.2f} | | "
+        f"{C.face_error(ref['paper'], base, metric)['max']:.2f} | | | | | "
+        f"{_vs(metric(pts0[np.isfinite(d0)]))} |"
+    )
+    print(out[-1], flush=True)
     dirs = {"lateral": (1, 0), "forward": (0, 1), "backward": (0, -1), "diagonal": (0.7071, 0.7071)}
     for name, (dx, dz) in dirs.items():
         for r in (20.0, 35.0, 50.0):
@@ -184,6 +240,12 @@ def section_c(model, out: list[str]) -> None:
                     res[m], case.axis, ref[m], base.axis, face_model, discard=discard
                 )
 
+            ws = {
+                (m, g): _well_distance(res[m], case.axis, well[(m, g)], face_model, g)
+                for m in ("surface", "3d", "none")
+                for g in (deg, deg2)
+            }
+            d_s, pts_s = ws[("surface", deg)]
             dd = vs("surface", True)
             cells = [
                 _vs(vs("surface")),
@@ -194,6 +256,12 @@ def section_c(model, out: list[str]) -> None:
                 f"{C.face_error(res['surface'], case, metric)['max']:.2f}",
                 _vs(vs("paper")),
                 f"{C.face_error(res['paper'], case, metric)['max']:.2f}",
+                _kept(d_s),
+                _kept(ws[("3d", deg)][0]),
+                _kept(ws[("none", deg)][0]),
+                " ; ".join(_vs(ws[(m, deg2)][0]) for m in ("surface", "3d", "none"))
+                + f" ({100 * np.mean(np.isfinite(ws[('none', deg2)][0])):.1f} %)",
+                _vs(metric(pts_s[np.isfinite(d_s)])),
             ]
             out.append(
                 f"| {name} {r:.0f} ({dx * r:.0f}, {dz * r:.0f}) | " + " | ".join(cells) + " |"

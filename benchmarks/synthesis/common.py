@@ -264,3 +264,180 @@ def cpu_line() -> str:
 def rms(values) -> float:
     v = np.asarray(values, np.float64)
     return float(math.sqrt(np.mean(v**2)))
+
+
+# --- comparing two range scans of one surface taken about different axes -------------------------
+#
+# Two cylindrical scans of the same surface about different axes do not sample it alike: where one
+# scanner sees the surface at a grazing angle, across an occlusion edge (a depth jump the range
+# image's mesh bridges with a long "skirt" triangle) or across a fold finer than a grid cell, its
+# mesh's chords leave the surface by up to several mm, and surface hidden from one scanner is not
+# in its scan at all. Point-to-mesh distances between such scans therefore have a floor of up to
+# ~10 mm (two rasterisations of one unmoved surface). The well-sampled rule below compares only
+# where both scans hold the surface well, so a difference there is a difference of the surfaces.
+
+WELL_DEG = 70.0  # a surface element counts when its normal is within this angle of the ray
+WELL_EDGE = 3.0  # ... its triangle's edges are shorter than this many nominal sample spacings
+WELL_CREASE_DEG = 30.0  # ... and its triangle's normal turns by no more than this to a neighbour
+
+
+def well_sampled_triangles(
+    scan: Scan,
+    *,
+    max_deg: float = WELL_DEG,
+    edge_factor: float = WELL_EDGE,
+    crease_deg: float = WELL_CREASE_DEG,
+):
+    """The mesh of ``scan`` (``Scan.to_mesh``, the scan's axes) and which of its triangles are
+    well sampled: ``(mesh, tris (T, 3, 3) float64, good (T,) bool)``.
+
+    A triangle is well sampled when (i) its normal is within ``max_deg`` of the scanner's ray
+    through its centroid (the horizontal ray from the axis; facing the scanner), (ii) each of its
+    edges is shorter than ``edge_factor`` times that edge's nominal length
+    ``hypot(d_row * dy, d_col * r * dtheta)`` (``r`` the mean radius of its ends): a depth jump
+    (occlusion edge) makes an edge long, and (iii) its normal is within ``crease_deg`` of the
+    normals of the triangles across its three edges: a fold within one cell, which the range
+    image's linear interpolation cannot follow."""
+    m = scan.to_mesh()
+    g = scan.grid
+    v = np.asarray(m.vertices, np.float64)
+    t = np.asarray(m.triangles, np.int64)
+    ii, jj = np.divmod(np.asarray(m.sample_index, np.int64), g.n_theta)
+    tris = v[t]
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-30)[:, None]
+    ray = tris.mean(axis=1)
+    ray[:, 1] = 0.0
+    cos = np.sum(n * ray, axis=1) / np.maximum(np.linalg.norm(ray, axis=1), 1e-30)
+    good = cos >= math.cos(math.radians(max_deg))
+    rad = np.hypot(v[:, 0], v[:, 2])
+    for e in range(3):
+        a, b = t[:, e], t[:, (e + 1) % 3]
+        di = ii[a] - ii[b]
+        dj = (jj[a] - jj[b] + g.n_theta // 2) % g.n_theta - g.n_theta // 2
+        nominal = np.hypot(di * g.dy, dj * 0.5 * (rad[a] + rad[b]) * g.dtheta)
+        good &= np.linalg.norm(v[a] - v[b], axis=1) < edge_factor * nominal
+    # (iii) the largest normal turn to an edge-neighbour
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    key = e[:, 0] * (int(t.max()) + 1) + e[:, 1]
+    owner = np.tile(np.arange(len(t)), 3)
+    o = np.argsort(key, kind="stable")
+    pair = np.flatnonzero(key[o][1:] == key[o][:-1])
+    t1, t2 = owner[o[pair]], owner[o[pair + 1]]
+    turn = np.sum(n[t1] * n[t2], axis=1) < math.cos(math.radians(crease_deg))
+    creased = np.zeros(len(t), bool)
+    creased[t1[turn]] = True
+    creased[t2[turn]] = True
+    return m, tris, good & ~creased
+
+
+def well_sampled_samples(
+    scan: Scan,
+    *,
+    max_deg: float = WELL_DEG,
+    edge_factor: float = WELL_EDGE,
+    crease_deg: float = WELL_CREASE_DEG,
+) -> np.ndarray:
+    """(H * W,) bool: samples of ``scan`` it samples well: the sample's own normal
+    (``Scan.normals``) is within ``max_deg`` of its ray, and it is an interior vertex of the
+    scan's mesh (all 6 triangles of a full grid neighbourhood present: no void next to it) whose
+    every triangle is well sampled (``well_sampled_triangles``)."""
+    m, _, good = well_sampled_triangles(
+        scan, max_deg=max_deg, edge_factor=edge_factor, crease_deg=crease_deg
+    )
+    t = np.asarray(m.triangles, np.int64)
+    nv = len(m.vertices)
+    count = np.bincount(t.ravel(), minlength=nv)
+    bad = np.bincount(t[~good].ravel(), minlength=nv) > 0
+    vertex_ok = (count >= 6) & ~bad
+    p = scan.points().reshape(-1, 3).astype(np.float64)
+    nrm = scan.normals().reshape(-1, 3).astype(np.float64)
+    r = np.hypot(p[:, 0], p[:, 2])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = (nrm[:, 0] * p[:, 0] + nrm[:, 2] * p[:, 2]) / r
+    out = np.zeros(scan.range.size, bool)
+    out[np.asarray(m.sample_index)] = vertex_ok
+    return out & (np.nan_to_num(cos, nan=-1.0) >= math.cos(math.radians(max_deg)))
+
+
+class ExactClosest:
+    """Exact closest point on a triangle soup (T, 3, 3), long triangles included.
+
+    Every triangle is covered by proxy points (its centroid, or the centroids of an l x l
+    barycentric subdivision when an edge is longer than ``spacing``) so that each of its points is
+    within ``spacing`` of one of its proxies; all triangles owning a proxy within ``d0 +
+    spacing`` of the query (``d0`` an upper bound from the nearest proxies) are tested exactly.
+    (``SurfaceDistance``'s nearest-centroid search can miss a long skirt triangle.)"""
+
+    def __init__(self, tris: np.ndarray, spacing: float = 1.0) -> None:
+        self.tris = np.asarray(tris, np.float64)
+        longest = np.max(np.linalg.norm(self.tris - np.roll(self.tris, 1, axis=1), axis=2), axis=1)
+        levels = np.maximum(1, np.ceil(longest / spacing)).astype(np.int64)
+        proxies, owners = [self.tris.mean(axis=1)], [np.arange(len(self.tris))]
+        for lv in np.unique(levels[levels > 1]):
+            sel = np.flatnonzero(levels == lv)
+            bc = []
+            for a in range(lv):
+                for b in range(lv - a):
+                    bc.append(((a + 1 / 3) / lv, (b + 1 / 3) / lv))
+                    if a + b < lv - 1:
+                        bc.append(((a + 2 / 3) / lv, (b + 2 / 3) / lv))
+            bc = np.array(bc)
+            tr = self.tris[sel]
+            p = (
+                tr[:, None, 0]
+                + bc[None, :, 0, None] * (tr[:, None, 1] - tr[:, None, 0])
+                + bc[None, :, 1, None] * (tr[:, None, 2] - tr[:, None, 0])
+            )
+            proxies.append(p.reshape(-1, 3))
+            owners.append(np.repeat(sel, len(bc)))
+        self.owner = np.concatenate(owners)
+        self.tree = cKDTree(np.concatenate(proxies))
+        self.spacing = spacing + 1e-6
+
+    def __call__(self, points: np.ndarray, k: int = 8):
+        """``(distance (n,), triangle (n,), closest point (n, 3))``."""
+        p = np.asarray(points, np.float64)
+        nt = len(self.tris)
+        _, idx = self.tree.query(p, k=k)
+        rep = np.repeat(p, k, axis=0)
+        cp = trimesh.triangles.closest_point(self.tris[self.owner[idx].ravel()], rep)
+        d0 = np.linalg.norm(cp - rep, axis=1).reshape(len(p), k).min(axis=1)
+        near = self.tree.query_ball_point(p, d0 + self.spacing)
+        cnt = np.array([len(x) for x in near])
+        flat = np.concatenate([np.asarray(x, np.int64) for x in near])
+        pair = np.unique(np.repeat(np.arange(len(p)), cnt) * nt + self.owner[flat])
+        pid, tri = np.divmod(pair, nt)
+        cp = trimesh.triangles.closest_point(self.tris[tri], p[pid])
+        d = np.linalg.norm(cp - p[pid], axis=1)
+        o = np.lexsort((d, pid))
+        first = o[np.r_[True, pid[o][1:] != pid[o][:-1]]]
+        return d[first], tri[first], cp[first]
+
+
+class WellSampledDistance:
+    """Distance to the mesh of range scan ``b`` (axis ``b_axis`` (x, z) in the common frame; the
+    scan's points are moved by it) where ``b`` holds the surface well: NaN unless the exact
+    closest point lies on a well-sampled triangle (``well_sampled_triangles``) and not on the rim
+    of the well-sampled part (an edge no other well-sampled triangle shares: void rims, the mesh's
+    edge, the edge to a rejected triangle). Rejected triangles stay in the search, so a point whose
+    surface ``b`` lacks (occluded, a fold) finds the skirt or fold triangle and is left out rather
+    than matched to unrelated surface farther away."""
+
+    def __init__(self, b: Scan, b_axis, **rule) -> None:
+        m, tris, good = well_sampled_triangles(b, **rule)
+        self.shift = np.array([b_axis[0], 0.0, b_axis[1]])
+        self.tris, self.good = tris, good
+        self.rim = np.zeros((len(tris), 3), bool)
+        gi = np.flatnonzero(good)
+        self.rim[gi] = _boundary_edges(np.asarray(m.triangles)[gi])
+        self.closest = ExactClosest(tris)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        p = np.asarray(points, np.float64) - self.shift
+        d, tri, cp = self.closest(p)
+        keep = self.good[tri].copy()
+        for e in range(3):
+            a, b = self.tris[tri, e], self.tris[tri, (e + 1) % 3]
+            keep &= ~(self.rim[tri, e] & (_segment_distance(cp, a, b) < 1e-4))
+        return np.where(keep, d, np.nan)
