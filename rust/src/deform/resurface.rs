@@ -336,6 +336,9 @@ struct GridCells {
     tris: Vec<[usize; 3]>,
     /// Valid samples that belong to no cell triangle at all.
     isolated: Vec<usize>,
+    /// Samples that are a corner of a cell with triangles and a moved corner (a superset of the
+    /// corners of `tris`): the rasteriser projects only these.
+    corner: Vec<bool>,
 }
 
 impl GridCells {
@@ -393,7 +396,12 @@ impl GridCells {
         // triangle; a cell with triangles (3 or 4 valid corners, `CELL_TRIS`) covers every valid
         // corner, so a non-empty cell around a valid sample is enough
         let has_tris = |ci: usize, cj: usize| !CELL_TRIS[cells[ci * n_cells + cj].0 as usize].is_empty();
-        let in_a_triangle = |k: usize| {
+        let active = |ci: usize, cj: usize| {
+            let (mask, any_moved) = cells[ci * n_cells + cj];
+            any_moved && !CELL_TRIS[mask as usize].is_empty()
+        };
+        // the (up to four) cells around sample k, as (cell row, cell column)
+        let around = |k: usize| {
             let (i, j) = (k / w, k % w);
             let left = if j > 0 {
                 Some(j - 1)
@@ -404,15 +412,28 @@ impl GridCells {
             };
             let cols = [left, (j < n_cells).then_some(j)];
             let rows = [i.checked_sub(1), (i + 1 < h).then_some(i)];
+            (rows, cols)
+        };
+        fn any_cell(rows: [Option<usize>; 2], cols: [Option<usize>; 2], test: impl Fn(usize, usize) -> bool) -> bool {
             rows.iter()
                 .flatten()
-                .any(|&ci| cols.iter().flatten().any(|&cj| has_tris(ci, cj)))
-        };
+                .any(|&ci| cols.iter().flatten().any(|&cj| test(ci, cj)))
+        }
         let isolated = (0..w * h)
             .into_par_iter()
-            .filter(|&k| range[k].is_finite() && !in_a_triangle(k))
+            .filter(|&k| {
+                let (rows, cols) = around(k);
+                range[k].is_finite() && !any_cell(rows, cols, has_tris)
+            })
             .collect();
-        GridCells { tris, isolated }
+        let corner = (0..w * h)
+            .into_par_iter()
+            .map(|k| {
+                let (rows, cols) = around(k);
+                any_cell(rows, cols, active)
+            })
+            .collect();
+        GridCells { tris, isolated, corner }
     }
 
     /// Cast every ray of `sub` at the moved triangles; the outermost hit per sample. Bands of rows
@@ -424,59 +445,55 @@ impl GridCells {
         // every moved sample's projected (col, row), once (shared by up to six triangles)
         let cr_of: Vec<[f64; 2]> = moved
             .par_iter()
-            .map(|p| [(p[0].atan2(-p[2]) - sub.theta0) / sub.dtheta, sub.row_of(p[1])])
-            .collect();
-        // projected (col, row) bounds of every triangle (columns unwrapped next to its cell)
-        let proj: Vec<([f64; 2], [f64; 2])> = self
-            .tris
-            .par_iter()
-            .map(|tri| {
-                let j_ref = (tri[0] % w) as f64;
-                let cr = tri.map(|k| {
-                    let [col, row] = cr_of[k];
-                    [unwrap_near(col, j_ref, turn), row]
-                });
-                let lo = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::INFINITY, f64::min));
-                let hi = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::NEG_INFINITY, f64::max));
-                (lo, hi)
+            .zip(self.corner.par_iter())
+            .map(|(p, &used)| {
+                if used {
+                    [(p[0].atan2(-p[2]) - sub.theta0) / sub.dtheta, sub.row_of(p[1])]
+                } else {
+                    [0.0; 2] // no triangle has this corner
+                }
             })
             .collect();
+        // projected (col, row) bounds of every triangle (columns unwrapped next to its cell), and
         // each band's triangles: those whose projected rows reach it, in index order (so every
-        // band sees them in the same order whatever the split, and none it cannot reach). The
-        // triangles are in cell-row order and none strays more than `reach` rows from its cell
-        // row, so a band only scans the index range of the cell rows that can reach it.
+        // band sees them in the same order whatever the split, and none it cannot reach). Chunks
+        // of triangles in parallel, each listing its own per band; the lists are joined in chunk
+        // order.
         let n_bands = h.div_ceil(BAND_ROWS);
-        let row_bounds = |k: usize| {
-            let (lo, hi) = proj[k];
-            (ceil(lo[1]).max(0.0), floor(hi[1]).min((h - 1) as f64))
+        let bounds = |tri: &[usize; 3]| {
+            let j_ref = (tri[0] % w) as f64;
+            let cr = tri.map(|k| {
+                let [col, row] = cr_of[k];
+                [unwrap_near(col, j_ref, turn), row]
+            });
+            let lo = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::INFINITY, f64::min));
+            let hi = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::NEG_INFINITY, f64::max));
+            (lo, hi)
         };
-        let reach = proj
-            .par_iter()
-            .zip(self.tris.par_iter())
-            .map(|((lo, hi), tri)| {
-                let i = (tri[0] / w) as f64;
-                (i - lo[1]).max(hi[1] - i).max(0.0)
+        let mut proj: Vec<([f64; 2], [f64; 2])> = vec![([0.0; 2], [0.0; 2]); self.tris.len()];
+        let per_chunk: Vec<Vec<Vec<u32>>> = proj
+            .par_chunks_mut(TRI_CHUNK)
+            .zip(self.tris.par_chunks(TRI_CHUNK))
+            .enumerate()
+            .map(|(c, (out, tris))| {
+                let mut bands: Vec<Vec<u32>> = vec![Vec::new(); n_bands];
+                for (q, (slot, tri)) in out.iter_mut().zip(tris).enumerate() {
+                    let (lo, hi) = bounds(tri);
+                    *slot = (lo, hi);
+                    let (r0, r1) = (ceil(lo[1]).max(0.0), floor(hi[1]).min((h - 1) as f64));
+                    if r0 <= r1 {
+                        let k = (c * TRI_CHUNK + q) as u32;
+                        for band in &mut bands[r0 as usize / BAND_ROWS..=r1 as usize / BAND_ROWS] {
+                            band.push(k);
+                        }
+                    }
+                }
+                bands
             })
-            .reduce(|| 0.0, f64::max);
-        let reach = if reach.is_finite() {
-            reach.ceil() as usize + 1
-        } else {
-            h
-        };
+            .collect();
         let in_band: Vec<Vec<u32>> = (0..n_bands)
             .into_par_iter()
-            .map(|b| {
-                let (b0, b1) = (b * BAND_ROWS, ((b + 1) * BAND_ROWS).min(h));
-                let first = self.tris.partition_point(|t| t[0] / w + reach < b0);
-                let last = self.tris.partition_point(|t| t[0] / w < b1 + reach);
-                (first..last.max(first))
-                    .filter(|&k| {
-                        let (r0, r1) = row_bounds(k);
-                        r0 <= r1 && r0 < b1 as f64 && r1 >= b0 as f64
-                    })
-                    .map(|k| k as u32)
-                    .collect()
-            })
+            .map(|b| per_chunk.iter().flat_map(|c| c[b].iter().copied()).collect())
             .collect();
         let trig = column_trig(sub);
         let mut hits = vec![NO_HIT; w * h];
@@ -582,6 +599,9 @@ fn is_skirt(v: [[f64; 3]; 3]) -> bool {
     let dot = n.x * cx + n.z * cz;
     dot * dot < SKIRT_COS * SKIRT_COS * nn2 * rr2
 }
+
+/// Triangles per rayon task of the rasteriser's projection and band lists.
+const TRI_CHUNK: usize = 8192;
 
 /// Rows of the window per rayon task of the rasteriser (each band visits only the triangles whose
 /// projected rows reach it).
