@@ -7,6 +7,7 @@ fails the test."""
 
 from __future__ import annotations
 
+import os
 import struct
 import subprocess
 import sys
@@ -90,11 +91,15 @@ def test_hostile_files_under_an_address_space_limit_give_typed_errors(tmp_path):
         (tmp_path / name).write_bytes(data)
         for limit in ("", str(2**28)):
             args.append(f"{reader}|{tmp_path / name}|{limit}")
+    # the extension's allocator (mimalloc) reserves address space 1 GiB at a time; a reserve made
+    # before the limit is set would hold a bomb's buffers, and the limit would test nothing
+    env = {**os.environ, "MIMALLOC_ARENA_RESERVE": "4MiB"}
     r = subprocess.run(
         [sys.executable, "-c", CHILD, str(HEADROOM), *args],
         capture_output=True,
         text=True,
         timeout=300,
+        env=env,
     )
     out = r.stdout.splitlines()
     assert r.returncode == 0 and out[-1:] == ["survived"], (

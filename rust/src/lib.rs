@@ -88,3 +88,11 @@ pub use scan::Scan;
 
 #[cfg(feature = "python")]
 mod python;
+
+/// The Python extension's allocator: mimalloc keeps freed pages for reuse, where the system
+/// allocator maps each large per-call buffer (rasteriser hits, projections, kernels) afresh and
+/// faults it in again, which an animation's frames paid for. Only with the `python` feature: a
+/// native program embedding the crate chooses its own global allocator.
+#[cfg(feature = "python")]
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
