@@ -382,3 +382,49 @@ def test_resurface_support_is_the_window_array_path(head):
         _core.resurface_support(*args, support, bad, **kw)
     with pytest.raises(ValueError, match="displacement"):
         _core.resurface_support(*args, support, disp[:-1], **kw)
+
+
+def test_support_select_is_the_numpy_selection(head):
+    """_core.support_select (box, angle about the head axis, reach of the muscle lines) against the
+    NumPy passes it replaced, on the synthetic head's own points and line set."""
+    from faceexpr.synthesis import surface as S
+    from faceexpr.synthesis.targets import complete_points, feature_points
+
+    scan, lm = head
+    pts = feature_points(scan, lm).points
+    axis = S.HeadAxis.of(complete_points(pts)[0])
+    lines = S.build_lines(scan, pts, axis, (1, 2, 3))
+    seg = np.ascontiguousarray(lines.segments(pts)[lines.tracked])
+    flat = seg.reshape(-1, 3)
+    lo, hi = flat.min(0) - 40.0, flat.max(0) + 40.0
+    xyz = scan.points().reshape(-1, 3).astype(np.float32)
+    idx, ang, got = _core.support_select(
+        xyz,
+        lo=tuple(lo),
+        hi=tuple(hi),
+        origin=tuple(axis.origin),
+        forward=tuple(axis.forward),
+        max_angle=np.radians(85.0),
+        segments=seg,
+        reach=40.0,
+    )
+    with np.errstate(invalid="ignore"):
+        inside = np.all((xyz >= lo) & (xyz <= hi), axis=1)
+    near = np.flatnonzero(inside)
+    a = axis.angle(xyz[near].astype(np.float64))
+    near, a = near[a < np.radians(85.0)], a[a < np.radians(85.0)]
+    keep = _core.lines3d_nearest(np.ascontiguousarray(xyz[near]), seg) < 40.0
+    assert np.array_equal(idx, near[keep]) and len(idx) > 20000
+    np.testing.assert_allclose(ang, a[keep], rtol=0, atol=1e-15)
+    assert np.array_equal(got, xyz[idx])
+    with pytest.raises(ValueError, match="finite"):
+        _core.support_select(
+            xyz,
+            lo=tuple(lo),
+            hi=tuple(hi),
+            origin=(0.0, 0.0, np.nan),
+            forward=(0.0, 0.0, 1.0),
+            max_angle=1.0,
+            segments=seg,
+            reach=40.0,
+        )

@@ -234,6 +234,17 @@ def resurface(
     row0: int,
     fill_below_mm: float,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, dict[str, int]]: ...
+def support_select(
+    points: npt.NDArray[np.float32],
+    *,
+    lo: tuple[float, float, float],
+    hi: tuple[float, float, float],
+    origin: tuple[float, float, float],
+    forward: tuple[float, float, float],
+    max_angle: float,
+    segments: npt.NDArray[np.float64],
+    reach: float,
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float32]]: ...
 def resurface_support(
     range: npt.NDArray[np.float32],
     texture: npt.NDArray[np.uint8] | None,

@@ -347,25 +347,26 @@ def prepare(
     seg = lines.segments(points)[lines.tracked].reshape(-1, 3)
     lo_b, hi_b = seg.min(0) - r1, seg.max(0) + r1
     xyz, first = _points_of_rows(scan, float(lo_b[1]), float(hi_b[1]))
-    inside = np.ones(len(xyz), bool)
-    for c in range(3):  # per coordinate (an axis-1 reduction over (n, 3) is several times slower)
-        coord = xyz[:, c]
-        inside &= (coord >= lo_b[c]) & (coord <= hi_b[c])  # NaN compares False
-    near = np.flatnonzero(inside)
-    ang = axis.angle(xyz[near])
-    front = ang < math.radians(f1)
-    local, ang = near[front], ang[front]
-    # samples at or beyond the reach of every muscle line get weight 0 whatever the targets: leave
-    # them out of the support (the distance is the kernel's own, so the result is unchanged)
-    within = _line_distance(lines, points, xyz[local]) < r1
-    local, ang = local[within], ang[within]
+    # inside the box, in front (within falloff_deg[1] of the nose about the head axis), and
+    # nearer than the reach to a muscle line (beyond it the field's weight is 0 whatever the
+    # targets; the distance is the field kernel's own): one native pass
+    local, ang, support_xyz = _core.support_select(
+        np.ascontiguousarray(xyz, dtype=np.float32),
+        lo=_triple(lo_b),
+        hi=_triple(hi_b),
+        origin=_triple(axis.origin),
+        forward=_triple(axis.forward),
+        max_angle=math.radians(f1),
+        segments=np.ascontiguousarray(lines.segments(points)[lines.tracked]),
+        reach=r1,
+    )
     return Surface(
         scan,
         points,
         axis,
         lines,
         local + first,
-        np.ascontiguousarray(xyz[local], dtype=np.float32),
+        support_xyz,
         _cosine_fade(ang, math.radians(f0), math.radians(f1)),
         dict(
             a=float(a),
@@ -379,12 +380,8 @@ def prepare(
     )
 
 
-def _line_distance(lines: Lines3D, points: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """Distance (n,) float32 of points ``at`` (n, 3) to their nearest muscle (tracked) line at its
-    neutral position: the distance the field's falloff uses (native, the same bits, without the
-    field)."""
-    seg = np.ascontiguousarray(lines.segments(points)[lines.tracked])
-    return _core.lines3d_nearest(np.ascontiguousarray(at, dtype=np.float32), seg)
+def _triple(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def _field(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

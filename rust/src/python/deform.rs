@@ -107,6 +107,57 @@ fn lines3d_nearest<'py>(
     Ok(PyArray1::from_vec(py, near))
 }
 
+/// The samples a synthesis may move among `points (M, 3) f32` (NaN voids): inside the box `lo`
+/// .. `hi`, at an angle below `max_angle` rad from `forward` about the vertical axis through
+/// `origin`, nearer than `reach` to one of `segments (N, 2, 3) f64`:
+/// `(index (K,) int64 ascending, angle (K,) f64, points (K, 3) f32)` (`crate::deform::support`).
+#[pyfunction]
+#[pyo3(signature = (points, *, lo, hi, origin, forward, max_angle, segments, reach))]
+#[allow(clippy::too_many_arguments)]
+fn support_select<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f32>,
+    lo: [f64; 3],
+    hi: [f64; 3],
+    origin: [f64; 3],
+    forward: [f64; 3],
+    max_angle: f64,
+    segments: PyReadonlyArray3<'py, f64>,
+    reach: f32,
+) -> PyResult<(
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray2<f32>>,
+)> {
+    let m = points.shape()[0];
+    check_shape("points", points.shape(), &[m, 3])?;
+    let n = segments.shape()[0];
+    check_shape("segments", segments.shape(), &[n, 2, 3])?;
+    let (pts, sg) = (points.as_slice()?, segments.as_slice()?);
+    let segs: Vec<[[f64; 3]; 2]> = sg
+        .chunks_exact(6)
+        .map(|c| [[c[0], c[1], c[2]], [c[3], c[4], c[5]]])
+        .collect();
+    let s = detached(py, || {
+        let q = deform::SupportQuery {
+            lo,
+            hi,
+            origin,
+            forward,
+            max_angle,
+            segments: &segs,
+            reach,
+        };
+        deform::select_support(pts, &q)
+    })?;
+    let k = s.index.len();
+    Ok((
+        PyArray1::from_vec(py, s.index),
+        PyArray1::from_vec(py, s.angle),
+        PyArray1::from_vec(py, s.points).reshape([k, 3])?,
+    ))
+}
+
 type Resurfaced<'py> = (
     Bound<'py, PyArray2<f32>>,
     Option<Bound<'py, PyArray3<u8>>>,
@@ -346,6 +397,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(wendland_eval, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_displacement, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_nearest, m)?)?;
+    m.add_function(wrap_pyfunction!(support_select, m)?)?;
     m.add_function(wrap_pyfunction!(resurface, m)?)?;
     m.add_function(wrap_pyfunction!(resurface_support, m)?)?;
     Ok(())

@@ -1,0 +1,140 @@
+//! The samples a synthesis may move (its support), chosen in one parallel pass: inside the box of
+//! the moving lines grown by their reach, in front of the head (within an angle of the nose about
+//! the head's own vertical axis), and nearer than the reach to a moving line. The three tests of
+//! `faceexpr.synthesis.surface.prepare`, which used to run as NumPy passes over every decoded row.
+
+use super::lines::nearest_distance_into;
+use crate::error::{Error, Result};
+use rayon::prelude::*;
+
+/// What selects the support.
+#[derive(Clone, Copy, Debug)]
+pub struct SupportQuery<'a> {
+    /// Box (mm): a point is inside when `lo <= p <= hi` per coordinate (compared in f64).
+    pub lo: [f64; 3],
+    pub hi: [f64; 3],
+    /// A point of the head's vertical axis (its y is ignored) and the horizontal unit vector
+    /// towards the nose.
+    pub origin: [f64; 3],
+    pub forward: [f64; 3],
+    /// Points at an angle (rad, about the axis from `forward`) of this or more are left out.
+    pub max_angle: f64,
+    /// The moving lines' neutral segments: points at a distance of `reach` or more from all of them
+    /// are left out (the distance of [`nearest_distance_into`], compared in f32).
+    pub segments: &'a [[[f64; 3]; 2]],
+    pub reach: f32,
+}
+
+/// The support among `points` (`M * 3` f32, NaN for voids): the indices (ascending), each one's
+/// angle from the forward direction (rad, `|atan2|` of its horizontal offset from the axis, in
+/// f64) and its point.
+pub struct Support {
+    pub index: Vec<i64>,
+    pub angle: Vec<f64>,
+    pub points: Vec<f32>,
+}
+
+/// Choose the support (see [`SupportQuery`]). Errors: points not `M * 3`, a non-finite query,
+/// or the segments [`nearest_distance_into`] refuses.
+pub fn select_support(points: &[f32], q: &SupportQuery<'_>) -> Result<Support> {
+    if !points.len().is_multiple_of(3) {
+        return Err(Error::invalid(
+            "points",
+            format!("need M * 3 values, got {}", points.len()),
+        ));
+    }
+    let query = q.lo.iter().chain(&q.hi).chain(&q.origin).chain(&q.forward);
+    if query.chain([&q.max_angle]).any(|v| !v.is_finite()) || !q.reach.is_finite() {
+        return Err(Error::invalid("query", "box, axis, angle and reach must be finite"));
+    }
+    let (o, f) = (q.origin, q.forward);
+    // inside the box and in front: (index, angle), in index order
+    let front: Vec<(i64, f64)> = points
+        .par_chunks_exact(3)
+        .enumerate()
+        .filter_map(|(k, p)| {
+            let inside = (0..3).all(|c| (p[c] as f64) >= q.lo[c] && (p[c] as f64) <= q.hi[c]);
+            if !inside {
+                return None; // NaN compares false: voids are never inside
+            }
+            let (dx, dz) = (p[0] as f64 - o[0], p[2] as f64 - o[2]);
+            let c = dx * f[0] + dz * f[2];
+            let s = dx * f[2] - dz * f[0];
+            let ang = s.atan2(c).abs();
+            (ang < q.max_angle).then_some((k as i64, ang))
+        })
+        .collect();
+    let xyz: Vec<f32> = front
+        .iter()
+        .flat_map(|&(k, _)| {
+            let k = k as usize * 3;
+            [points[k], points[k + 1], points[k + 2]]
+        })
+        .collect();
+    let mut near = vec![0.0f32; front.len()];
+    if !front.is_empty() {
+        nearest_distance_into(&xyz, q.segments, &mut near)?;
+    }
+    let mut out = Support {
+        index: Vec::with_capacity(front.len()),
+        angle: Vec::with_capacity(front.len()),
+        points: Vec::with_capacity(xyz.len()),
+    };
+    for (m, &(k, ang)) in front.iter().enumerate() {
+        if near[m] < q.reach {
+            out.index.push(k);
+            out.angle.push(ang);
+            out.points.extend_from_slice(&xyz[m * 3..m * 3 + 3]);
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_angle_and_reach_each_leave_points_out() {
+        let seg = [[[0.0, 0.0, 50.0], [0.0, 10.0, 50.0]]];
+        let q = SupportQuery {
+            lo: [-60.0, -20.0, -60.0],
+            hi: [60.0, 30.0, 60.0],
+            origin: [0.0, 0.0, 0.0],
+            forward: [0.0, 0.0, 1.0],
+            max_angle: 1.0,
+            segments: &seg,
+            reach: 20.0,
+        };
+        let pts = [
+            0.0,
+            5.0,
+            55.0, // kept: in front, 5 mm from the line
+            0.0,
+            50.0,
+            55.0, // above the box
+            -50.0,
+            5.0,
+            -5.0, // behind (angle > 1 rad)
+            40.0,
+            5.0,
+            40.0, // in front, 40 mm from the line
+            f32::NAN,
+            0.0,
+            0.0, // a void
+            5.0,
+            0.0,
+            45.0, // kept
+        ];
+        let s = select_support(&pts, &q).unwrap();
+        assert_eq!(s.index, vec![0, 5]);
+        assert!((s.angle[1] - (5.0f64).atan2(45.0)).abs() < 1e-12);
+        assert_eq!(s.points, vec![0.0, 5.0, 55.0, 5.0, 0.0, 45.0]);
+        assert!(select_support(&pts[..4], &q).is_err());
+        let bad = SupportQuery {
+            max_angle: f64::NAN,
+            ..q
+        };
+        assert!(select_support(&pts, &bad).is_err());
+    }
+}
