@@ -107,6 +107,13 @@ fn lines3d_nearest<'py>(
     Ok(PyArray1::from_vec(py, near))
 }
 
+/// `(index, angle, points)` of [`support_select`].
+type Selected<'py> = (
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray2<f32>>,
+);
+
 /// The samples a synthesis may move among `points (M, 3) f32` (NaN voids): inside the box `lo`
 /// .. `hi`, at an angle below `max_angle` rad from `forward` about the vertical axis through
 /// `origin`, nearer than `reach` to one of `segments (N, 2, 3) f64`:
@@ -124,11 +131,7 @@ fn support_select<'py>(
     max_angle: f64,
     segments: PyReadonlyArray3<'py, f64>,
     reach: f32,
-) -> PyResult<(
-    Bound<'py, PyArray1<i64>>,
-    Bound<'py, PyArray1<f64>>,
-    Bound<'py, PyArray2<f32>>,
-)> {
+) -> PyResult<Selected<'py>> {
     let m = points.shape()[0];
     check_shape("points", points.shape(), &[m, 3])?;
     let n = segments.shape()[0];
