@@ -82,16 +82,16 @@ def _surface_normal(scan: Scan, p: np.ndarray) -> np.ndarray:
     surface one sample either side (NaN where a neighbour is a void)."""
     cols, rows, _ = scan.locate(p)
     g = scan.grid
-
-    def at(dc: float, dr: float) -> np.ndarray:
-        c, rw = cols + dc, rows + dr
-        r = scan.sample(c, rw).astype(np.float64)
-        th = g.theta0 + c * g.dtheta
-        y = g.y0 + (g.n_height - 1 - rw) * g.dy
-        return np.stack([r * np.sin(th), y, -r * np.cos(th)], -1)
-
+    # the four neighbours (+col, -col, +row, -row) of every point in one sampling call (this runs
+    # on a few dozen points, where each call's overhead is the cost)
+    c = np.concatenate([cols + 1, cols - 1, cols, cols])
+    rw = np.concatenate([rows, rows, rows + 1, rows - 1])
+    r = scan.sample(c, rw).astype(np.float64)
+    th = g.theta0 + c * g.dtheta
+    y = g.y0 + (g.n_height - 1 - rw) * g.dy
+    q = np.stack([r * np.sin(th), y, -r * np.cos(th)], -1).reshape(4, *cols.shape, 3)
     # cross(d/dcol, d/drow) points outwards (the convention of the native normals)
-    n = np.cross(at(1, 0) - at(-1, 0), at(0, 1) - at(0, -1))
+    n = np.cross(q[0] - q[1], q[2] - q[3])
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
