@@ -284,6 +284,8 @@ class Surface:
     #: animation sets it: each frame then costs multiply-adds instead of kernel evaluations,
     #: with the same bits; a single synthesis does not, the kernel costs more than one use)
     kernels: dict | None = None
+    #: (M,) the field's fade at the support (angle times reach), set by the first synthesis
+    weight: np.ndarray | None = None
 
 
 def _points_of_rows(scan: Scan, y_lo: float, y_hi: float) -> tuple[np.ndarray, int]:
@@ -413,7 +415,9 @@ def synthesize(
     r0, r1 = prm["reach_mm"]
     tgt = np.where(np.isfinite(target), target, surface.points)
     disp, near = _field(surface, tgt, surface.support_xyz)
-    weight = surface.angular * _cosine_fade(near, r0, r1)
+    if surface.weight is None:  # the distance is to the neutral lines: the same every frame
+        surface.weight = surface.angular * _cosine_fade(near, r0, r1)
+    weight = surface.weight
     disp *= weight[:, None]
     present = np.isfinite(surface.points).all(axis=1)
     lm = np.flatnonzero(present)
