@@ -409,29 +409,43 @@ def section_f(out: list[str]) -> None:
 def section_g(out: list[str], runs: int) -> None:
     scan, lm = faceexpr.datasets.synthetic_head(seed=0)
     tpl = templates.load("smile")
-
-    def best(f) -> float:
-        ts = []
-        for _ in range(runs):
+    jobs = {
+        "apply paper": lambda: faceexpr.apply_expression(scan, lm, tpl, method="paper"),
+        "apply surface": lambda: faceexpr.apply_expression(scan, lm, tpl),
+        "animate paper": lambda: list(faceexpr.animate(scan, lm, tpl, frames=30, method="paper")),
+        "animate surface": lambda: list(faceexpr.animate(scan, lm, tpl, frames=30)),
+    }
+    per = {"apply paper": 1, "apply surface": 1, "animate paper": 30, "animate surface": 30}
+    for f in jobs.values():  # warm up (rayon's pool, the first allocations)
+        f()
+    times: dict[str, list[float]] = {k: [] for k in jobs}
+    # the two paths interleaved, run by run, so that a slow spell of the (shared, virtual) machine
+    # falls on both
+    for _ in range(runs):
+        for k, f in jobs.items():
             t0 = time.perf_counter()
             f()
-            ts.append(time.perf_counter() - t0)
-        return 1000 * float(np.median(ts))
-
-    t2 = best(lambda: faceexpr.apply_expression(scan, lm, tpl, method="paper"))
-    t3 = best(lambda: faceexpr.apply_expression(scan, lm, tpl))
-    a2 = best(lambda: list(faceexpr.animate(scan, lm, tpl, frames=30, method="paper"))) / 30
-    a3 = best(lambda: list(faceexpr.animate(scan, lm, tpl, frames=30))) / 30
+            times[k].append(1000 * (time.perf_counter() - t0) / per[k])
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    low = {k: float(np.min(v)) for k, v in times.items()}
     out += [
-        "## G. Speed (synthetic head, 512 x 512 with texture, medians, one run)",
+        "## G. Speed (synthetic head, 512 x 512 with texture, one run, the paths interleaved)",
         "",
-        "| | paper (2-D) ms | surface (3-D) ms | ratio |",
-        "|---|---:|---:|---:|",
-        f"| apply_expression | {t2:.1f} | {t3:.1f} | {t3 / t2:.2f}x |",
-        f"| animate, per frame of 30 | {a2:.1f} | {a3:.1f} | {a3 / a2:.2f}x |",
+        f"{runs} runs of each, alternating paper and surface; medians, and in brackets the fastest"
+        " run (the machine's noise mostly slows runs down). An animation is 30 frames kept in a"
+        " list, per frame.",
         "",
+        "| | paper (2-D) ms | surface (3-D) ms | ratio of medians | ratio of fastest |",
+        "|---|---:|---:|---:|---:|",
     ]
-    print("\n".join(out[-6:]), flush=True)
+    for what, label in (("apply", "apply_expression"), ("animate", "animate, per frame of 30")):
+        p, q = f"{what} paper", f"{what} surface"
+        out.append(
+            f"| {label} | {med[p]:.1f} ({low[p]:.1f}) | {med[q]:.1f} ({low[q]:.1f}) |"
+            f" {med[q] / med[p]:.2f}x | {low[q] / low[p]:.2f}x |"
+        )
+    out.append("")
+    print("\n".join(out[-8:]), flush=True)
 
 
 def main() -> None:
