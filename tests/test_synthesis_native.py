@@ -428,3 +428,50 @@ def test_support_select_is_the_numpy_selection(head):
             segments=seg,
             reach=40.0,
         )
+
+
+def _ray_exits_numpy(scan, origin, direction, height):
+    """The NumPy march-and-bisect that _core.ray_exits replaced (the reference)."""
+    n = len(height)
+    lo, hi = np.zeros(n), np.full(n, 400.0)
+    grid = scan.grid.as_tuple()
+    p = np.empty((n, 3))
+    p[:, 1] = height
+
+    def outside(t):
+        p[:, 0] = origin[0] + t * direction[:, 0]
+        p[:, 2] = origin[2] + t * direction[:, 2]
+        loc = _core.locate(p, grid)
+        r_s = _core.sample_range(scan.range, grid, loc[:, 0].copy(), loc[:, 1].copy())
+        ok = np.isfinite(r_s)
+        return np.where(ok, loc[:, 2] > r_s, True), ok
+
+    found, seen = np.zeros(n, bool), np.zeros(n, bool)
+    for a, b in zip(np.linspace(0, 400, 41)[:-1], np.linspace(0, 400, 41)[1:]):
+        out_b, ok_b = outside(np.full(n, b))
+        seen |= ok_b
+        new = ~found & out_b & seen
+        lo[new], hi[new] = a, b
+        found |= new
+    for _ in range(24):
+        mid = 0.5 * (lo + hi)
+        out_m, _ = outside(mid)
+        hi, lo = np.where(out_m, mid, hi), np.where(out_m, lo, mid)
+    out_0, ok_0 = outside(np.zeros(n))
+    return hi, found, ok_0 & ~out_0
+
+
+def test_ray_exits_is_the_numpy_march_and_bisection(head):
+    scan, _ = head
+    ang = np.linspace(-np.pi, np.pi, 91)
+    direction = np.stack([np.sin(ang), np.zeros_like(ang), np.cos(ang)], -1)
+    direction = np.tile(direction, (3, 1))
+    height = np.repeat([0.0, 60.0, 400.0], 91)  # the last above the scan: never found
+    origin = (1.5, 0.0, -2.0)
+    t, found, inside = _core.ray_exits(scan.range, scan.grid.as_tuple(), origin, direction, height)
+    t0, found0, inside0 = _ray_exits_numpy(scan, origin, direction, height)
+    assert np.array_equal(found, found0) and np.array_equal(inside, inside0)
+    assert found[:182].sum() > 150 and not found[182:].any()
+    assert np.array_equal(t[found], t0[found])
+    with pytest.raises(ValueError, match="finite"):
+        _core.ray_exits(scan.range, scan.grid.as_tuple(), (np.nan, 0.0, 0.0), direction, height)

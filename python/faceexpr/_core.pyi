@@ -59,6 +59,13 @@ def mesh_from_range(
     npt.NDArray[np.uint32],
 ]: ...
 def locate(points: npt.NDArray[np.float64], grid: _Grid) -> npt.NDArray[np.float64]: ...
+def ray_exits(
+    range: npt.NDArray[np.float32],
+    grid: _Grid,
+    origin: tuple[float, float, float],
+    dirs: npt.NDArray[np.float64],
+    heights: npt.NDArray[np.float64],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_]]: ...
 def sample_range(
     range: npt.NDArray[np.float32],
     grid: _Grid,

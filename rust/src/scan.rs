@@ -284,21 +284,101 @@ pub fn sample_range_into(grid: &CylGrid, range: &[f32], cols: &[f64], rows: &[f6
         .zip(cols.par_chunks(4096).zip(rows.par_chunks(4096)))
         .for_each(|(dst, (cs, rs))| {
             for ((d, &c), &r) in dst.iter_mut().zip(cs).zip(rs) {
-                *d = match bilinear_taps(grid, c, r) {
-                    Some((idx, wt)) => {
-                        let mut acc = 0.0f64;
-                        for (&k, &wk) in idx.iter().zip(&wt) {
-                            if wk != 0.0 {
-                                acc += wk * range.get(k).copied().unwrap_or(f32::NAN) as f64;
-                            }
-                        }
-                        acc as f32 // NaN propagates from any void tap
-                    }
-                    None => f32::NAN,
-                };
+                *d = sample_range_at(grid, range, c, r);
             }
         });
     Ok(())
+}
+
+/// One value of [`sample_range_into`] (the range already checked against the grid).
+#[inline]
+pub fn sample_range_at(grid: &CylGrid, range: &[f32], col: f64, row: f64) -> f32 {
+    match bilinear_taps(grid, col, row) {
+        Some((idx, wt)) => {
+            let mut acc = 0.0f64;
+            for (&k, &wk) in idx.iter().zip(&wt) {
+                if wk != 0.0 {
+                    acc += wk * range.get(k).copied().unwrap_or(f32::NAN) as f64;
+                }
+            }
+            acc as f32 // NaN propagates from any void tap
+        }
+        None => f32::NAN,
+    }
+}
+
+/// Where horizontal rays leave a scanned head: see [`ray_exits`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RayExit {
+    /// Distance along the ray of the exit (the outer end of a 10 mm bracket halved 24 times).
+    pub t: f64,
+    /// False when no exit was found within 400 mm.
+    pub found: bool,
+    /// The ray's start (on the axis) is inside the scanned surface.
+    pub starts_inside: bool,
+}
+
+/// For horizontal rays from `origin` (x, z; its y is not used) along unit directions `dirs` (y 0)
+/// at heights `heights`: where each leaves the scanned head. A point is outside when the scan has
+/// no sample at its (col, row) or its radius exceeds the sampled one. The ray is marched outwards
+/// in 10 mm steps from 0 to 400 mm; the first step that ends outside, after one that saw the
+/// scan, brackets the exit, and bisection halves the bracket 24 times (the same arithmetic as
+/// `faceexpr.synthesis.surface._surface_along` did in NumPy, so the same values).
+pub fn ray_exits(
+    grid: &CylGrid,
+    range: &[f32],
+    origin: [f64; 3],
+    dirs: &[[f64; 3]],
+    heights: &[f64],
+) -> Result<Vec<RayExit>> {
+    check_range(grid, range)?;
+    check_len("heights", heights.len(), dirs.len(), "dirs")?;
+    let all = origin.iter().chain(dirs.iter().flatten()).chain(heights);
+    if all.into_iter().any(|v| !v.is_finite()) {
+        return Err(Error::invalid("rays", "origin, directions and heights must be finite"));
+    }
+    let exits = dirs
+        .par_iter()
+        .zip(heights.par_iter())
+        .map(|(d, &y)| {
+            // (outside, the scan has a sample there) at distance t
+            let outside = |t: f64| {
+                let p = [origin[0] + t * d[0], y, origin[2] + t * d[2]];
+                let (col, row, r_p) = grid.locate(p);
+                let r_s = sample_range_at(grid, range, col, row);
+                if r_s.is_finite() {
+                    (r_p > r_s as f64, true)
+                } else {
+                    (true, false)
+                }
+            };
+            let (mut lo, mut hi, mut found, mut seen) = (0.0f64, 400.0f64, false, false);
+            for k in 0..40 {
+                let (a, b) = (k as f64 * 10.0, (k + 1) as f64 * 10.0);
+                let (out_b, ok_b) = outside(b);
+                seen |= ok_b;
+                if out_b && seen {
+                    (lo, hi, found) = (a, b, true);
+                    break;
+                }
+            }
+            for _ in 0..24 {
+                let mid = 0.5 * (lo + hi);
+                if outside(mid).0 {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            let (out_0, ok_0) = outside(0.0);
+            RayExit {
+                t: hi,
+                found,
+                starts_inside: ok_0 && !out_0,
+            }
+        })
+        .collect();
+    Ok(exits)
 }
 
 /// Bilinear sampling of an `H x W x 3` u8 texture on the grid, as float (0..255), `out` is

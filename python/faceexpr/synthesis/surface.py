@@ -92,40 +92,15 @@ class HeadAxis:
 def _surface_along(scan: Scan, axis: HeadAxis, direction: np.ndarray, height: np.ndarray):
     """The outermost surface point seen from the head axis along horizontal ``direction`` (n, 3)
     at ``height`` (n,): bisection on where the ray leaves the scanned head (n, 3; NaN if none)."""
-    n = len(height)
-    lo, hi = np.zeros(n), np.full(n, 400.0)
-    grid = scan.grid.as_tuple()
-    range32 = np.ascontiguousarray(scan.range, dtype=np.float32)
-    p = np.empty((n, 3))
-    p[:, 1] = height
-
-    def outside(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # the native calls directly: this runs some 40 times per line set, on few points
-        p[:, 0] = axis.origin[0] + t * direction[:, 0]
-        p[:, 2] = axis.origin[2] + t * direction[:, 2]
-        loc = _core.locate(p, grid)
-        r_s = _core.sample_range(range32, grid, loc[:, 0].copy(), loc[:, 1].copy())
-        ok = np.isfinite(r_s)
-        return np.where(ok, loc[:, 2] > r_s, True), ok
-
-    # march outwards first in 10 mm steps (thinner than any part of a head seen edge-on): the first
-    # step past the surface brackets it; bisection then halves the 10 mm bracket 24 times
-    t = np.linspace(0.0, 400.0, 41)
-    found = np.zeros(n, bool)
-    seen = np.zeros(n, bool)
-    for a, b in zip(t[:-1], t[1:]):
-        out_b, ok_b = outside(np.full(n, b))
-        seen |= ok_b
-        new = ~found & out_b & seen
-        lo[new], hi[new] = a, b
-        found |= new
-        if found.all():  # farther steps change nothing
-            break
-    for _ in range(24):
-        mid = 0.5 * (lo + hi)
-        out_m, _ = outside(mid)
-        hi = np.where(out_m, mid, hi)
-        lo = np.where(out_m, lo, mid)
+    # march outwards in 10 mm steps (thinner than any part of a head seen edge-on), then halve
+    # the bracket 24 times (native, `crate::scan::ray_exits`)
+    hi, found, starts_inside = _core.ray_exits(
+        np.ascontiguousarray(scan.range, dtype=np.float32),
+        scan.grid.as_tuple(),
+        (float(axis.origin[0]), float(axis.origin[1]), float(axis.origin[2])),
+        np.ascontiguousarray(direction, dtype=np.float64),
+        np.ascontiguousarray(height, dtype=np.float64),
+    )
     p = axis.origin + hi[:, None] * direction
     p[:, 1] = height
     cols, rows, _ = scan.locate(p)
@@ -137,8 +112,7 @@ def _surface_along(scan: Scan, axis: HeadAxis, direction: np.ndarray, height: np
     facing = np.abs(np.sum(_surface_normal(scan, surf) * direction, axis=-1)) >= ANCHOR_FACING_COS
     # a ray that does not start inside the scanned head (its point on the head axis is outside
     # the surface: below the neck, or a cap the scanner saw from inside) finds no anchor
-    out_0, ok_0 = outside(np.zeros(n))
-    surf[~(facing & ok_0 & ~out_0)] = np.nan
+    surf[~(facing & starts_inside)] = np.nan
     return surf
 
 

@@ -125,6 +125,38 @@ fn locate<'py>(
     PyArray1::from_vec(py, out).reshape([n, 3])
 }
 
+/// `(t, found, starts_inside)` of [`ray_exits`].
+type Exits<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+);
+
+/// Where horizontal rays from `origin` along `dirs (N, 3) f64` at `heights (N,) f64` leave the
+/// scanned head (`crate::scan::ray_exits`): `(t (N,) f64, found (N,) bool, starts_inside (N,) bool)`.
+#[pyfunction]
+fn ray_exits<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    grid: GridTuple,
+    origin: [f64; 3],
+    dirs: PyReadonlyArray2<'py, f64>,
+    heights: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Exits<'py>> {
+    let g = grid_of(grid)?;
+    check_grid_shape("range", range.shape(), &g)?;
+    let n = dirs.shape()[0];
+    check_shape("dirs", dirs.shape(), &[n, 3])?;
+    let (r, d, h) = (range.as_slice()?, dirs.as_slice()?, heights.as_slice()?);
+    let d3: Vec<[f64; 3]> = d.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let exits = detached(py, || scan::ray_exits(&g, r, origin, &d3, h))?;
+    Ok((
+        PyArray1::from_vec(py, exits.iter().map(|e| e.t).collect()),
+        PyArray1::from_vec(py, exits.iter().map(|e| e.found).collect()),
+        PyArray1::from_vec(py, exits.iter().map(|e| e.starts_inside).collect()),
+    ))
+}
+
 /// Bilinear range sampling at `cols (N,) f64`, `rows (N,) f64` -> `(N,) f32`.
 #[pyfunction]
 fn sample_range<'py>(
@@ -281,6 +313,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mesh_from_range, m)?)?;
     m.add_function(wrap_pyfunction!(locate, m)?)?;
     m.add_function(wrap_pyfunction!(sample_range, m)?)?;
+    m.add_function(wrap_pyfunction!(ray_exits, m)?)?;
     m.add_function(wrap_pyfunction!(bilinear_taps, m)?)?;
     m.add_function(wrap_pyfunction!(sample_texture, m)?)?;
     m.add_function(wrap_pyfunction!(default_axis, m)?)?;
