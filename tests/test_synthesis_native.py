@@ -323,9 +323,10 @@ def test_surface_animation_frames_are_apply_expression_bit_for_bit(head):
 
 
 def test_kept_thin_plate_kernel_is_the_direct_evaluation():
-    """_core.tps3d_kernel + tps3d_eval_kernel against tps3d_eval, and against a float64
-    NumPy sum of r^2 log r that shares no code with either; a kernel of other points is
-    refused with a ValueError, not a panic."""
+    """_core.tps3d_kernel + tps3d_eval_kernel against tps3d_eval (the same bits), and both
+    against a float64 NumPy sum of r^2 log r that shares no code with them (within the float32
+    rounding of the kernel values); a kernel of other points is refused with a ValueError, not a
+    panic."""
     rng = np.random.default_rng(5)
     pts = rng.uniform(-80, 80, (1000, 3)).astype(np.float32)
     centres = rng.uniform(-60, 60, (31, 3))
@@ -337,8 +338,11 @@ def test_kept_thin_plate_kernel_is_the_direct_evaluation():
     assert np.array_equal(got, _core.tps3d_eval(pts, centres, coef, poly, shift, scale))
     x = pts.astype(np.float64) - shift
     r2 = np.sum((x[:, None] - (centres - shift)[None]) ** 2, axis=-1)
-    want = (0.5 * r2 * np.log(r2)) @ coef + poly[0] + (x / scale) @ poly[1:]
-    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+    phi = 0.5 * r2 * np.log(r2)
+    want = phi @ coef + poly[0] + (x / scale) @ poly[1:]
+    # the kernel values are rounded to float32 (relative 6e-8 each): bounded by the terms' size
+    bound = 1e-6 * (np.abs(phi) @ np.abs(coef)) + 1e-9
+    assert np.all(np.abs(got - want) <= bound)
     with pytest.raises(ValueError, match="kernel"):
         _core.tps3d_eval_kernel(kernel, pts[:10], coef, poly, shift, scale)
     with pytest.raises(ValueError, match="kernel"):

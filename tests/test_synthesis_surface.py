@@ -244,7 +244,12 @@ def test_thin_plate_correction_is_scipys_spline():
     coef, poly, shift, scale = S._tps_fit(c, v, ridge)
     ours = S._tps_eval(c, coef, poly, shift, scale, x)  # native
     ref = interp.RBFInterpolator(c, v, kernel="thin_plate_spline", degree=1, smoothing=ridge)(x)
-    np.testing.assert_allclose(ours, ref, atol=1e-9)
+    # the native evaluation rounds each kernel value to float32 (relative 6e-8) and sums in
+    # float64: the error is bounded by the size of the terms, which cancel (here to 4e-4 of 6)
+    r2 = np.sum((x[:, None] - c[None]) ** 2, axis=-1)
+    terms = np.abs(0.5 * r2 * np.log(r2)) @ np.abs(coef)
+    assert np.all(np.abs(ours - ref) <= 1e-6 * terms + 1e-9)
+    assert np.abs(ours - ref).max() < 1e-3
 
 
 def test_corrections_bring_points_nearer_their_targets(head):

@@ -284,9 +284,9 @@ def tps3d_kernel(
     points: npt.NDArray[np.float32],
     centres: npt.NDArray[np.float64],
     shift: tuple[float, float, float],
-) -> npt.NDArray[np.float64]: ...
+) -> npt.NDArray[np.float32]: ...
 def tps3d_eval_kernel(
-    kernel: npt.NDArray[np.float64],
+    kernel: npt.NDArray[np.float32],
     points: npt.NDArray[np.float32],
     coef: npt.NDArray[np.float64],
     poly: npt.NDArray[np.float64],

@@ -11,48 +11,50 @@ use rayon::prelude::*;
 /// order, so the result is the same for any number of threads.
 const BLOCK: usize = 64;
 
-/// `r^2 log r` from the squared distance, clipped at 1e-30 as the Python fit does (3.5e-29 at 0).
+/// `r^2 log r` from the squared distance, clipped at 1e-30 as the Python fit does, in f32: the
+/// kernel values are rounded to f32 (relative error about 1e-7, so about 1e-6 mm on a correction
+/// whose terms sum to tens of mm; twice the SIMD lanes of f64, and an animation keeps them at
+/// half the memory). The sums over the centres are taken in f64.
 #[inline(always)]
-fn kernel(r2: f64) -> f64 {
+fn kernel(r2: f32) -> f32 {
     let r2 = r2.max(1e-30);
     0.5 * r2 * ln_normal(r2)
 }
 
 /// Natural log of a positive, normal, finite `x`, branch-free so that a loop of them vectorises
-/// (libm's `ln` is a call per value): fdlibm's `e_log.c` reduction and polynomial (error below
-/// 1 ulp), the exponent turned into a float with the 2^52 trick (AVX2 has no int64 -> double).
+/// (libm's `logf` is a call per value): fdlibm's `e_logf.c` reduction and polynomial (error
+/// below 1 ulp of f32), the exponent turned into a float through i32.
 #[inline(always)]
 #[allow(clippy::excessive_precision)] // fdlibm's constants, digit for digit
-fn ln_normal(x: f64) -> f64 {
-    const LG: [f64; 7] = [
-        6.666666666666735130e-01,
-        3.999999999940941908e-01,
-        2.857142874366239149e-01,
-        2.222219843214978396e-01,
-        1.818357216161805012e-01,
-        1.531383769920937332e-01,
-        1.479819860511658591e-01,
-    ];
-    const LN2_HI: f64 = 6.93147180369123816490e-01;
-    const LN2_LO: f64 = 1.90821492927058770002e-10;
-    const TWO52: f64 = 4_503_599_627_370_496.0;
+fn ln_normal(x: f32) -> f32 {
+    const LG: [f32; 4] = [6.6666662693e-01, 3.9999941289e-01, 2.8498786688e-01, 2.4279078841e-01];
+    const LN2_HI: f32 = 6.9313812256e-01;
+    const LN2_LO: f32 = 9.0580006145e-06;
     let bits = x.to_bits();
-    // the biased exponent as a float: its bits below a 2^52 mantissa, minus 2^52
-    let biased = f64::from_bits(0x4330_0000_0000_0000 | (bits >> 52)) - TWO52;
-    let m = f64::from_bits((bits & 0x000F_FFFF_FFFF_FFFF) | 0x3FF0_0000_0000_0000);
+    let biased = (bits >> 23) as i32 as f32;
+    let m = f32::from_bits((bits & 0x007F_FFFF) | 0x3F80_0000);
     // m in [sqrt(1/2), sqrt(2)) keeps |f| small
-    let big = m > std::f64::consts::SQRT_2;
+    let big = m > std::f32::consts::SQRT_2;
     let m = if big { m * 0.5 } else { m };
-    let k = biased - 1023.0 + if big { 1.0 } else { 0.0 };
+    let k = biased - 127.0 + if big { 1.0 } else { 0.0 };
     let f = m - 1.0;
     let s = f / (2.0 + f);
     let z = s * s;
     let w = z * z;
-    let t1 = w * (LG[1] + w * (LG[3] + w * LG[5]));
-    let t2 = z * (LG[0] + w * (LG[2] + w * (LG[4] + w * LG[6])));
+    let t1 = w * (LG[1] + w * LG[3]);
+    let t2 = z * (LG[0] + w * LG[2]);
     let r = t2 + t1;
     let hfsq = 0.5 * f * f;
     k * LN2_HI - ((hfsq - (s * (hfsq + r) + k * LN2_LO)) - f)
+}
+
+/// The kernel values of one block: `r2` (f64 squared distances, `n` of them) rounded to f32 and
+/// mapped through [`kernel`] into `phi` (three plain loops per centre so each vectorises).
+#[inline(always)]
+fn kernel_values(r2: &[f64], phi: &mut [f32]) {
+    for (p, &d) in phi.iter_mut().zip(r2) {
+        *p = kernel(d as f32);
+    }
 }
 
 /// Evaluate `sum_k phi(|X - c_k|) coef[k, :] + poly[0, :] + ((X - shift) / scale) poly[1..4, :]`
@@ -95,7 +97,7 @@ pub fn tps_kernel_len(n_points: usize, n_centres: usize) -> usize {
 /// block of [`BLOCK`] points, per centre, the block's values, zero past the last point). Computed
 /// once, it turns each further spline on the same points (an animation's frames) into
 /// multiply-adds: [`tps_eval_kernel_into`].
-pub fn tps_kernel_into(centres: &[f64], shift: [f64; 3], points: &[f32], kernel: &mut [f64]) -> Result<()> {
+pub fn tps_kernel_into(centres: &[f64], shift: [f64; 3], points: &[f32], kernel: &mut [f32]) -> Result<()> {
     if centres.is_empty() || !centres.len().is_multiple_of(3) {
         return Err(Error::invalid("centres", "need n >= 1 centres (n, 3)"));
     }
@@ -127,7 +129,7 @@ pub fn tps_kernel_into(centres: &[f64], shift: [f64; 3], points: &[f32], kernel:
 /// [`tps_eval_into`] with the kernel of [`tps_kernel_into`] (the same `points`, and the centres
 /// and shift it was made from): the same operations in the same order, so the same bits.
 pub fn tps_eval_kernel_into(
-    kernel: &[f64],
+    kernel: &[f32],
     coef: &[f64],
     poly: &[f64],
     shift: [f64; 3],
@@ -160,11 +162,7 @@ pub fn tps_eval_kernel_into(
             let (x, m) = shifted(pts, shift);
             let mut acc = [[0.0f64; BLOCK]; 3];
             for (phi, wk) in k.chunks_exact(BLOCK).zip(coef.chunks_exact(3)) {
-                for a in 0..3 {
-                    for (acc, &phi) in acc[a][..m].iter_mut().zip(&phi[..m]) {
-                        *acc += phi * wk[a];
-                    }
-                }
+                accumulate(&mut acc, &phi[..m], wk);
             }
             finish(&x, &acc, m, poly, scale, o);
         });
@@ -244,30 +242,47 @@ fn finish(x: &[[f64; BLOCK]; 3], acc: &[[f64; BLOCK]; 3], n: usize, poly: &[f64]
 
 /// One block's kernel values (`n_centres * BLOCK`), the same distances as [`eval_block`].
 #[inline(always)]
-fn kernel_block(centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f64]) {
+fn kernel_block(centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f32]) {
     let (x, n) = shifted(pts, shift);
-    let (xs, ys, zs) = (&x[0][..n], &x[1][..n], &x[2][..n]);
+    let mut r2 = [0.0f64; BLOCK];
     for (ck, row) in centres.chunks_exact(3).zip(out.chunks_exact_mut(BLOCK)) {
-        for k in 0..n {
-            let r2 = (xs[k] - ck[0]).powi(2) + (ys[k] - ck[1]).powi(2) + (zs[k] - ck[2]).powi(2);
-            row[k] = kernel(r2);
+        squared_distances(&x, n, ck, &mut r2);
+        kernel_values(&r2[..n], &mut row[..n]);
+    }
+}
+
+/// Squared distances (f64) of the block's first `n` points to centre `ck`.
+#[inline(always)]
+fn squared_distances(x: &[[f64; BLOCK]; 3], n: usize, ck: &[f64], r2: &mut [f64; BLOCK]) {
+    let (xs, ys, zs) = (&x[0][..n], &x[1][..n], &x[2][..n]);
+    for k in 0..n {
+        r2[k] = (xs[k] - ck[0]).powi(2) + (ys[k] - ck[1]).powi(2) + (zs[k] - ck[2]).powi(2);
+    }
+}
+
+/// `acc[a][k] += phi[k] * w[a]` in f64, the one accumulation both evaluations use.
+#[inline(always)]
+fn accumulate(acc: &mut [[f64; BLOCK]; 3], phi: &[f32], w: &[f64]) {
+    for a in 0..3 {
+        for (v, &p) in acc[a][..phi.len()].iter_mut().zip(phi) {
+            *v += p as f64 * w[a];
         }
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn kernel_block_avx2(centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f64]) {
+unsafe fn kernel_block_avx2(centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f32]) {
     kernel_block(centres, shift, pts, out)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
-unsafe fn kernel_block_avx512(centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f64]) {
+unsafe fn kernel_block_avx512(centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f32]) {
     kernel_block(centres, shift, pts, out)
 }
 
-fn kernel_block_at(level: Level, centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f64]) {
+fn kernel_block_at(level: Level, centres: &[f64], shift: [f64; 3], pts: &[f32], out: &mut [f32]) {
     // `simd::level_for` never returns a level the CPU lacks.
     #[cfg(target_arch = "x86_64")]
     match level {
@@ -323,17 +338,11 @@ fn eval_block_at(level: Level, fit: &Fit<'_>, pts: &[f32], o: &mut [f64]) {
 fn eval_block(fit: &Fit<'_>, pts: &[f32], o: &mut [f64]) {
     let (x, n) = shifted(pts, fit.shift);
     let mut acc = [[0.0f64; BLOCK]; 3];
-    let (xs, ys, zs) = (&x[0][..n], &x[1][..n], &x[2][..n]);
-    let [a0, a1, a2] = &mut acc;
-    let (a0, a1, a2) = (&mut a0[..n], &mut a1[..n], &mut a2[..n]);
+    let (mut r2, mut phi) = ([0.0f64; BLOCK], [0.0f32; BLOCK]);
     for (ck, wk) in fit.centres.chunks_exact(3).zip(fit.coef.chunks_exact(3)) {
-        for k in 0..n {
-            let r2 = (xs[k] - ck[0]).powi(2) + (ys[k] - ck[1]).powi(2) + (zs[k] - ck[2]).powi(2);
-            let phi = kernel(r2);
-            a0[k] += phi * wk[0];
-            a1[k] += phi * wk[1];
-            a2[k] += phi * wk[2];
-        }
+        squared_distances(&x, n, ck, &mut r2);
+        kernel_values(&r2[..n], &mut phi[..n]);
+        accumulate(&mut acc, &phi[..n], wk);
     }
     finish(&x, &acc, n, fit.poly, fit.scale, o);
 }
@@ -344,16 +353,17 @@ mod tests {
 
     #[test]
     fn the_branch_free_log_is_within_one_ulp_of_libm() {
-        let mut x = 1e-30f64;
+        let mut x = 1e-30f32;
         let mut worst = 0.0f64;
-        while x < 1e12 {
-            for v in [x, x * 1.000_000_1, x * std::f64::consts::SQRT_2, x * 1.9999] {
-                let (got, want) = (ln_normal(v), v.ln());
-                let ulp = f64::from_bits(want.abs().to_bits() + 1) - want.abs();
-                worst = worst.max((got - want).abs() / ulp.max(f64::MIN_POSITIVE));
+        while x < 1e30 {
+            for v in [x, x * 1.000_001, x * std::f32::consts::SQRT_2, x * 1.9999] {
+                let (got, want) = (ln_normal(v) as f64, (v as f64).ln());
+                let ulp = (f32::from_bits((want as f32).abs().to_bits() + 1) - (want as f32).abs()) as f64;
+                worst = worst.max((got - want).abs() / ulp.max(f32::MIN_POSITIVE as f64));
             }
             x *= 1.37;
         }
+        // fdlibm's logf: below 1 ulp of f32 (measured against the f64 log of the same input)
         assert!(worst <= 1.0, "{worst} ulp");
         assert_eq!(ln_normal(1.0), 0.0);
     }
@@ -385,7 +395,7 @@ mod tests {
         let c: Vec<f64> = (0..3 * 23).map(|k| ((k * 41) % 89) as f64 * 1.7 - 70.0).collect();
         let pts: Vec<f32> = (0..3 * 333).map(|k| ((k * 37) % 101) as f32 * 1.1 - 55.0).collect();
         let shift = [0.5, -1.0, 2.0];
-        let mut kernel = vec![0.0; tps_kernel_len(333, 23)];
+        let mut kernel = vec![0.0f32; tps_kernel_len(333, 23)];
         tps_kernel_into(&c, shift, &pts, &mut kernel).unwrap();
         for frame in 0..3 {
             let w: Vec<f64> = (0..3 * 23)
@@ -410,8 +420,9 @@ mod tests {
         let mut out = [0.0; 3];
         tps_eval_into(&c, &w, &poly, [0.0; 3], 2.0, &[4.0, 2.0, 3.0], &mut out).unwrap();
         let phi = 0.5 * 9.0 * 9.0f64.ln();
-        assert!((out[0] - (phi + 0.5 + 2.0)).abs() < 1e-12);
-        assert!((out[2] + 2.0 * phi).abs() < 1e-12);
+        // the kernel value is rounded to f32: within 1e-6 of it relative
+        assert!((out[0] - (phi + 0.5 + 2.0)).abs() < 1e-6 * phi);
+        assert!((out[2] + 2.0 * phi).abs() < 2e-6 * phi);
         assert!(tps_eval_into(&c, &w, &poly[..6], [0.0; 3], 2.0, &[0.0; 3], &mut out).is_err());
     }
 }

@@ -339,7 +339,7 @@ fn tps3d_eval<'py>(
 
 /// The thin-plate kernel values at fixed `points` (M, 3) f32 for `centres` (n, 3) f64 about
 /// `shift`, computed once for many splines on them: `tps3d_kernel(points, centres, shift)` -> a
-/// flat f64 array in the kernel's own block layout (`crate::deform::tps_kernel_into`), only for
+/// flat f32 array in the kernel's own block layout (`crate::deform::tps_kernel_into`), only for
 /// [`tps3d_eval_kernel`].
 #[pyfunction]
 fn tps3d_kernel<'py>(
@@ -347,14 +347,14 @@ fn tps3d_kernel<'py>(
     points: PyReadonlyArray2<'py, f32>,
     centres: PyReadonlyArray2<'py, f64>,
     shift: [f64; 3],
-) -> PyResult<Bound<'py, PyArray1<f64>>> {
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
     let m = points.shape()[0];
     check_shape("points", points.shape(), &[m, 3])?;
     let n = centres.shape()[0];
     check_shape("centres", centres.shape(), &[n, 3])?;
     let (p, c) = (points.as_slice()?, centres.as_slice()?);
     let out = detached(py, || {
-        let mut out = vec![0.0f64; deform::tps_kernel_len(m, n)];
+        let mut out = vec![0.0f32; deform::tps_kernel_len(m, n)];
         deform::tps_kernel_into(c, shift, p, &mut out)?;
         Ok(out)
     })?;
@@ -367,7 +367,7 @@ fn tps3d_kernel<'py>(
 #[pyfunction]
 fn tps3d_eval_kernel<'py>(
     py: Python<'py>,
-    kernel: PyReadonlyArray1<'py, f64>,
+    kernel: PyReadonlyArray1<'py, f32>,
     points: PyReadonlyArray2<'py, f32>,
     coef: PyReadonlyArray2<'py, f64>,
     poly: PyReadonlyArray2<'py, f64>,
