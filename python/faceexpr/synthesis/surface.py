@@ -175,19 +175,23 @@ def build_lines(scan: Scan, points: np.ndarray, axis: HeadAxis, groups: Sequence
             at += len(dd)
     dropped = []
     rows_ends, rows_anchor, rows_tracked = [], [], []
+    # per line: its landmark ends present and its anchors found (whole arrays: a NumPy call per
+    # line costs more than the line)
+    lm_ok = np.where(ends >= 0, present[np.maximum(ends, 0)], True).all(axis=1).tolist()
+    an_ok = np.where(anchor_mask, np.isfinite(anchors).all(-1), True).all(axis=1).tolist()
     for i, ln in enumerate(specs):
-        lm_ok = np.all(np.where(ends[i] >= 0, present[np.maximum(ends[i], 0)], True))
-        an_ok = np.all(np.where(anchor_mask[i], np.isfinite(anchors[i]).all(-1), True))
-        if not (lm_ok and an_ok):
+        if not (lm_ok[i] and an_ok[i]):
             dropped.append(f"{ln.start}-{ln.end}")
             continue
         if anchor_mask[i].all():  # a ring between two anchors follows the surface
             poly = polylines[i]
-            for a, b in zip(poly[:-1], poly[1:]):
-                if np.isfinite(a).all() and np.isfinite(b).all() and np.linalg.norm(b - a) > 1e-6:
-                    rows_ends.append([-1, -1])
-                    rows_anchor.append([a, b])
-                    rows_tracked.append(False)
+            a, b = poly[:-1], poly[1:]
+            good = np.isfinite(a).all(1) & np.isfinite(b).all(1)
+            good[good] = np.linalg.norm(b[good] - a[good], axis=1) > 1e-6
+            for k in np.flatnonzero(good):
+                rows_ends.append([-1, -1])
+                rows_anchor.append([a[k], b[k]])
+                rows_tracked.append(False)
             continue
         rows_ends.append(ends[i])
         rows_anchor.append(anchors[i])

@@ -48,8 +48,15 @@ pub fn select_support(points: &[f32], q: &SupportQuery<'_>) -> Result<Support> {
         return Err(Error::invalid("query", "box, axis, angle and reach must be finite"));
     }
     let (o, f) = (q.origin, q.forward);
-    // inside the box and in front: (index, angle), in index order
-    let front: Vec<(i64, f64)> = points
+    let cos_max = q.max_angle.cos();
+    // the horizontal offset of a point from the axis, along and across the forward direction
+    let offset = |p: &[f32]| {
+        let (dx, dz) = (p[0] as f64 - o[0], p[2] as f64 - o[2]);
+        (dx * f[0] + dz * f[2], dx * f[2] - dz * f[0])
+    };
+    // inside the box and not clearly behind the angle (a test without atan2 that keeps every
+    // point the exact test below could keep), in index order
+    let front: Vec<i64> = points
         .par_chunks_exact(3)
         .enumerate()
         .filter_map(|(k, p)| {
@@ -57,16 +64,14 @@ pub fn select_support(points: &[f32], q: &SupportQuery<'_>) -> Result<Support> {
             if !inside {
                 return None; // NaN compares false: voids are never inside
             }
-            let (dx, dz) = (p[0] as f64 - o[0], p[2] as f64 - o[2]);
-            let c = dx * f[0] + dz * f[2];
-            let s = dx * f[2] - dz * f[0];
-            let ang = s.atan2(c).abs();
-            (ang < q.max_angle).then_some((k as i64, ang))
+            let (c, s) = offset(p);
+            let rho = c.hypot(s);
+            (c >= rho * cos_max - 1e-9 * (rho + 1.0)).then_some(k as i64)
         })
         .collect();
     let xyz: Vec<f32> = front
         .iter()
-        .flat_map(|&(k, _)| {
+        .flat_map(|&k| {
             let k = k as usize * 3;
             [points[k], points[k + 1], points[k + 2]]
         })
@@ -75,17 +80,30 @@ pub fn select_support(points: &[f32], q: &SupportQuery<'_>) -> Result<Support> {
     if !front.is_empty() {
         nearest_distance_into(&xyz, q.segments, &mut near)?;
     }
+    // within the reach, then the exact angle test
+    let kept: Vec<(i64, f64)> = front
+        .par_iter()
+        .zip(near.par_iter())
+        .enumerate()
+        .filter_map(|(m, (&k, &d))| {
+            if !(d < q.reach) {
+                return None;
+            }
+            let (c, s) = offset(&xyz[m * 3..m * 3 + 3]);
+            let ang = s.atan2(c).abs();
+            (ang < q.max_angle).then_some((m as i64, ang))
+        })
+        .collect();
     let mut out = Support {
-        index: Vec::with_capacity(front.len()),
-        angle: Vec::with_capacity(front.len()),
-        points: Vec::with_capacity(xyz.len()),
+        index: Vec::with_capacity(kept.len()),
+        angle: Vec::with_capacity(kept.len()),
+        points: Vec::with_capacity(kept.len() * 3),
     };
-    for (m, &(k, ang)) in front.iter().enumerate() {
-        if near[m] < q.reach {
-            out.index.push(k);
-            out.angle.push(ang);
-            out.points.extend_from_slice(&xyz[m * 3..m * 3 + 3]);
-        }
+    for &(m, ang) in &kept {
+        let m = m as usize;
+        out.index.push(front[m]);
+        out.angle.push(ang);
+        out.points.extend_from_slice(&xyz[m * 3..m * 3 + 3]);
     }
     Ok(out)
 }
