@@ -81,14 +81,11 @@ pub fn select_support(points: &[f32], q: &SupportQuery<'_>) -> Result<Support> {
         nearest_distance_into(&xyz, q.segments, &mut near)?;
     }
     // within the reach, then the exact angle test
-    let kept: Vec<(i64, f64)> = front
+    let kept: Vec<(i64, f64)> = near
         .par_iter()
-        .zip(near.par_iter())
         .enumerate()
-        .filter_map(|(m, (&k, &d))| {
-            if !(d < q.reach) {
-                return None;
-            }
+        .filter(|&(_, &d)| d < q.reach)
+        .filter_map(|(m, _)| {
             let (c, s) = offset(&xyz[m * 3..m * 3 + 3]);
             let ang = s.atan2(c).abs();
             (ang < q.max_angle).then_some((m as i64, ang))
