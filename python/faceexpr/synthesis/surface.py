@@ -177,8 +177,8 @@ def build_lines(scan: Scan, points: np.ndarray, axis: HeadAxis, groups: Sequence
     rows_ends, rows_anchor, rows_tracked = [], [], []
     # per line: its landmark ends present and its anchors found (whole arrays: a NumPy call per
     # line costs more than the line)
-    lm_ok: list[bool] = np.where(ends >= 0, present[np.maximum(ends, 0)], True).all(1).tolist()
-    an_ok: list[bool] = np.where(anchor_mask, np.isfinite(anchors).all(-1), True).all(1).tolist()
+    lm_ok = ((ends < 0) | present[np.maximum(ends, 0)]).all(axis=1).tolist()
+    an_ok = (~anchor_mask | np.isfinite(anchors).all(axis=-1)).all(axis=1).tolist()
     for i, ln in enumerate(specs):
         if not (lm_ok[i] and an_ok[i]):
             dropped.append(f"{ln.start}-{ln.end}")
