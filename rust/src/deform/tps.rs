@@ -106,17 +106,7 @@ pub fn tps_kernel_into(centres: &[f64], shift: [f64; 3], points: &[f32], kernel:
     }
     check_point_values(points)?;
     let n = centres.len() / 3;
-    if kernel.len() != tps_kernel_len(points.len() / 3, n) {
-        return Err(Error::invalid(
-            "kernel",
-            format!(
-                "has {} values, {} points and {n} centres need {}",
-                kernel.len(),
-                points.len() / 3,
-                tps_kernel_len(points.len() / 3, n)
-            ),
-        ));
-    }
+    check_kernel_len(kernel.len(), points.len() / 3, n)?;
     let c = about(centres, shift);
     let level = simd::level_for(Family::Rbf3d);
     kernel
@@ -137,24 +127,11 @@ pub fn tps_eval_kernel_into(
     points: &[f32],
     out: &mut [f64],
 ) -> Result<()> {
-    // the centres only size the check here: the kernel holds their values
-    if coef.is_empty() || !coef.len().is_multiple_of(3) {
-        return Err(Error::invalid("coef", "need coefficients (n, 3), n >= 1"));
-    }
-    check_fit(&vec![0.0; coef.len()], coef, poly, shift, scale)?;
+    // the kernel holds the centres' values: only the spline's own parts are checked here
+    check_spline(coef, poly, shift, scale)?;
     check_points(points, out)?;
     let n = coef.len() / 3;
-    if kernel.len() != tps_kernel_len(points.len() / 3, n) {
-        return Err(Error::invalid(
-            "kernel",
-            format!(
-                "has {} values, {} points and {n} coefficients need {}",
-                kernel.len(),
-                points.len() / 3,
-                tps_kernel_len(points.len() / 3, n)
-            ),
-        ));
-    }
+    check_kernel_len(kernel.len(), points.len() / 3, n)?;
     out.par_chunks_mut(3 * BLOCK)
         .zip(points.par_chunks(3 * BLOCK))
         .zip(kernel.par_chunks(n * BLOCK))
@@ -176,17 +153,43 @@ fn check_fit(centres: &[f64], coef: &[f64], poly: &[f64], shift: [f64; 3], scale
             "need n >= 1 centres (n, 3) and coefficients (n, 3)",
         ));
     }
+    if centres.iter().any(|v| !v.is_finite()) {
+        return Err(Error::invalid(
+            "centres",
+            "centres, coefficients and shift must be finite",
+        ));
+    }
+    check_spline(coef, poly, shift, scale)
+}
+
+/// The parts of a fitted spline other than its centres: coefficients `(n, 3)`, `n >= 1`, the
+/// linear part `(4, 3)`, a positive scale, all finite.
+fn check_spline(coef: &[f64], poly: &[f64], shift: [f64; 3], scale: f64) -> Result<()> {
+    if coef.is_empty() || !coef.len().is_multiple_of(3) {
+        return Err(Error::invalid("coef", "need coefficients (n, 3), n >= 1"));
+    }
     if poly.len() != 12 {
         return Err(Error::invalid("poly", "must be (4, 3)"));
     }
     if !(scale.is_finite() && scale > 0.0) {
         return Err(Error::invalid("scale", "must be finite and > 0"));
     }
-    let all = centres.iter().chain(coef).chain(poly).chain(shift.iter());
-    if all.into_iter().any(|v| !v.is_finite()) {
+    if coef.iter().chain(poly).chain(shift.iter()).any(|v| !v.is_finite()) {
         return Err(Error::invalid(
             "centres",
             "centres, coefficients and shift must be finite",
+        ));
+    }
+    Ok(())
+}
+
+/// A kept kernel's length against the `m` points and `n` centres it is used with.
+fn check_kernel_len(len: usize, m: usize, n: usize) -> Result<()> {
+    let want = tps_kernel_len(m, n);
+    if len != want {
+        return Err(Error::invalid(
+            "kernel",
+            format!("has {len} values, {m} points and {n} centres need {want}"),
         ));
     }
     Ok(())
