@@ -219,9 +219,21 @@ fn apply_lines_with(blk: &mut Block, n: usize, lines: &[Prepared], a: f32, law: 
 #[inline(always)]
 fn segment_distance(rx: f32, ry: f32, rz: f32, d_over_l2: V3, d: V3) -> (f32, f32) {
     let u = rx * d_over_l2.x + ry * d_over_l2.y + rz * d_over_l2.z;
+    (u, squared_distance(rx, ry, rz, u, d).sqrt())
+}
+
+/// The square of [`segment_distance`]'s distance (the same operations before the square root).
+#[inline(always)]
+fn segment_distance2(rx: f32, ry: f32, rz: f32, d_over_l2: V3, d: V3) -> f32 {
+    let u = rx * d_over_l2.x + ry * d_over_l2.y + rz * d_over_l2.z;
+    squared_distance(rx, ry, rz, u, d)
+}
+
+#[inline(always)]
+fn squared_distance(rx: f32, ry: f32, rz: f32, u: f32, d: V3) -> f32 {
     let uc = u.clamp(0.0, 1.0);
     let (ex, ey, ez) = (rx - uc * d.x, ry - uc * d.y, rz - uc * d.z);
-    (u, (ex * ex + ey * ey + ez * ez).sqrt())
+    ex * ex + ey * ey + ez * ez
 }
 
 /// A segment as the nearest-distance kernel takes it: `P`, `d`, `d / L^2`.
@@ -232,12 +244,18 @@ type Seg = (V3, V3, V3);
 fn nearest_of_block(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], near: &mut [f32; BLOCK]) {
     let n = n.min(BLOCK);
     let (xs, ys, zs) = (&x[0][..n], &x[1][..n], &x[2][..n]);
-    let near = &mut near[..n];
+    // the smallest squared distance, then one square root: the square root is correctly rounded
+    // and monotonic, so `sqrt(min(e2))` is `min(sqrt(e2))` to the bit, at a fraction of the cost
+    let mut near2 = [f32::INFINITY; BLOCK];
+    let near2 = &mut near2[..n];
     for &(p, d, d_over_l2) in segs {
         for k in 0..n {
-            let (_, dist) = segment_distance(xs[k] - p.x, ys[k] - p.y, zs[k] - p.z, d_over_l2, d);
-            near[k] = near[k].min(dist);
+            let e2 = segment_distance2(xs[k] - p.x, ys[k] - p.y, zs[k] - p.z, d_over_l2, d);
+            near2[k] = near2[k].min(e2);
         }
+    }
+    for (out, &e2) in near[..n].iter_mut().zip(near2.iter()) {
+        *out = out.min(e2.sqrt());
     }
 }
 

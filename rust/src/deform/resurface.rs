@@ -334,6 +334,9 @@ const NO_HIT: Hit = Hit {
 struct GridCells {
     /// Corner sample indices of each active triangle, in row-major cell order.
     tris: Vec<[usize; 3]>,
+    /// `tris[row_start[i]..row_start[i + 1]]` are the triangles of cell row `i` (its corners on
+    /// rows `i` and `i + 1`).
+    row_start: Vec<usize>,
     /// Valid samples that belong to no cell triangle at all.
     isolated: Vec<usize>,
     /// Samples that are a corner of a cell with triangles and a moved corner (a superset of the
@@ -389,9 +392,12 @@ impl GridCells {
             })
             .collect();
         let mut tris = Vec::with_capacity(per_row.iter().map(Vec::len).sum());
+        let mut row_start = Vec::with_capacity(per_row.len() + 1);
         for row in per_row {
+            row_start.push(tris.len());
             tris.extend(row);
         }
+        row_start.push(tris.len());
         // a valid sample is isolated when none of the (up to four) cells around it gives it a
         // triangle; a cell with triangles (3 or 4 valid corners, `CELL_TRIS`) covers every valid
         // corner, so a non-empty cell around a valid sample is enough
@@ -433,7 +439,12 @@ impl GridCells {
                 any_cell(rows, cols, active)
             })
             .collect();
-        GridCells { tris, isolated, corner }
+        GridCells {
+            tris,
+            row_start,
+            isolated,
+            corner,
+        }
     }
 
     /// Cast every ray of `sub` at the moved triangles; the outermost hit per sample. Bands of rows
@@ -454,12 +465,9 @@ impl GridCells {
                 }
             })
             .collect();
-        // projected (col, row) bounds of every triangle (columns unwrapped next to its cell), and
-        // each band's triangles: those whose projected rows reach it, in index order (so every
-        // band sees them in the same order whatever the split, and none it cannot reach). Chunks
-        // of triangles in parallel, each listing its own per band; the lists are joined in chunk
-        // order.
-        let n_bands = h.div_ceil(BAND_ROWS);
+        // projected (col, row) bounds of every triangle (columns unwrapped next to its cell), in
+        // chunks of triangles in parallel, and how far any triangle's projected rows reach above
+        // and below its own cell row (the largest vertical move, in rows)
         let bounds = |tri: &[usize; 3]| {
             let j_ref = (tri[0] % w) as f64;
             let cr = tri.map(|k| {
@@ -471,66 +479,73 @@ impl GridCells {
             (lo, hi)
         };
         let mut proj: Vec<([f64; 2], [f64; 2])> = vec![([0.0; 2], [0.0; 2]); self.tris.len()];
-        let per_chunk: Vec<Vec<Vec<u32>>> = proj
+        let (up, down) = proj
             .par_chunks_mut(TRI_CHUNK)
             .zip(self.tris.par_chunks(TRI_CHUNK))
-            .enumerate()
-            .map(|(c, (out, tris))| {
-                let mut bands: Vec<Vec<u32>> = vec![Vec::new(); n_bands];
-                for (q, (slot, tri)) in out.iter_mut().zip(tris).enumerate() {
+            .map(|(out, tris)| {
+                let (mut up, mut down) = (0.0f64, 0.0f64);
+                for (slot, tri) in out.iter_mut().zip(tris) {
                     let (lo, hi) = bounds(tri);
                     *slot = (lo, hi);
-                    let (r0, r1) = (ceil(lo[1]).max(0.0), floor(hi[1]).min((h - 1) as f64));
-                    if r0 <= r1 {
-                        let k = (c * TRI_CHUNK + q) as u32;
-                        for band in &mut bands[r0 as usize / BAND_ROWS..=r1 as usize / BAND_ROWS] {
-                            band.push(k);
-                        }
-                    }
+                    // the smallest corner index is on the cell's upper row (row-major order)
+                    let cell_row = (tri[0].min(tri[1]).min(tri[2]) / w) as f64;
+                    up = up.max(cell_row - lo[1]);
+                    down = down.max(hi[1] - (cell_row + 1.0));
                 }
-                bands
+                (up, down)
             })
-            .collect();
-        let in_band: Vec<Vec<u32>> = (0..n_bands)
-            .into_par_iter()
-            .map(|b| per_chunk.iter().flat_map(|c| c[b].iter().copied()).collect())
-            .collect();
+            .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
+        // a triangle of cell row `i` spans projected rows within `[i - up, i + 1 + down]`, so the
+        // band of rows `b0 .. b1` can only be reached by cell rows `b0 - 1 - down ..= b1 - 1 + up`:
+        // a contiguous run of `tris` (cell order), which each band filters by the exact bounds.
+        // Every band sees its triangles in index order whatever the split, so the result does not
+        // depend on the thread count.
+        let (up, down) = (ceil(up) as usize, ceil(down) as usize);
+        let n_cell_rows = self.row_start.len() - 1;
+        let candidates = |b0: usize, b1: usize| {
+            let first = b0.saturating_sub(1 + down);
+            let last = (b1 - 1 + up).min(n_cell_rows.saturating_sub(1));
+            if n_cell_rows == 0 || first > last {
+                return 0..0;
+            }
+            self.row_start[first]..self.row_start[last + 1]
+        };
         let trig = column_trig(sub);
         let mut hits = vec![NO_HIT; w * h];
-        hits.par_chunks_mut(w * BAND_ROWS)
-            .zip(in_band.par_iter())
-            .enumerate()
-            .for_each(|(b, (band, mine))| {
-                let b0 = b * BAND_ROWS;
-                let b1 = b0 + band.len() / w;
-                for &k in mine {
-                    let (tri, (lo, hi)) = (self.tris[k as usize], proj[k as usize]);
-                    let r0 = ceil(lo[1]).max(b0 as f64);
-                    let r1 = floor(hi[1]).min((b1 - 1) as f64);
-                    let v = tri.map(|k| moved[k]);
-                    for i in r0 as usize..=r1 as usize {
-                        let y = sub.height(i as f64);
-                        for jj in ceil(lo[0]) as i64..=floor(hi[0]) as i64 {
-                            let j = jj.rem_euclid(w as i64) as usize;
-                            if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
-                                continue;
-                            }
-                            let (s, c) = trig[j];
-                            if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
-                                let slot = &mut band[(i - b0) * w + j];
-                                if tt > slot.t {
-                                    *slot = Hit {
-                                        t: tt,
-                                        b1: bary[1],
-                                        b2: bary[2],
-                                        tri: k,
-                                    };
-                                }
+        hits.par_chunks_mut(w * BAND_ROWS).enumerate().for_each(|(b, band)| {
+            let b0 = b * BAND_ROWS;
+            let b1 = b0 + band.len() / w;
+            for k in candidates(b0, b1) {
+                let (tri, (lo, hi)) = (self.tris[k], proj[k]);
+                let r0 = ceil(lo[1]).max(b0 as f64);
+                let r1 = floor(hi[1]).min((b1 - 1) as f64);
+                if r0 > r1 {
+                    continue; // this triangle does not reach the band
+                }
+                let v = tri.map(|k| moved[k]);
+                for i in r0 as usize..=r1 as usize {
+                    let y = sub.height(i as f64);
+                    for jj in ceil(lo[0]) as i64..=floor(hi[0]) as i64 {
+                        let j = jj.rem_euclid(w as i64) as usize;
+                        if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
+                            continue;
+                        }
+                        let (s, c) = trig[j];
+                        if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
+                            let slot = &mut band[(i - b0) * w + j];
+                            if tt > slot.t {
+                                *slot = Hit {
+                                    t: tt,
+                                    b1: bary[1],
+                                    b2: bary[2],
+                                    tri: k as u32,
+                                };
                             }
                         }
                     }
                 }
-            });
+            }
+        });
         hits
     }
 
@@ -600,7 +615,7 @@ fn is_skirt(v: [[f64; 3]; 3]) -> bool {
     dot * dot < SKIRT_COS * SKIRT_COS * nn2 * rr2
 }
 
-/// Triangles per rayon task of the rasteriser's projection and band lists.
+/// Triangles per rayon task of the rasteriser's projection.
 const TRI_CHUNK: usize = 8192;
 
 /// Rows of the window per rayon task of the rasteriser (each band visits only the triangles whose

@@ -65,7 +65,9 @@ pub fn select_support(points: &[f32], q: &SupportQuery<'_>) -> Result<Support> {
                 return None; // NaN compares false: voids are never inside
             }
             let (c, s) = offset(p);
-            let rho = c.hypot(s);
+            // sqrt rather than libm's hypot (several times slower): within an ulp of it, far
+            // inside the tolerance
+            let rho = (c * c + s * s).sqrt();
             (c >= rho * cos_max - 1e-9 * (rho + 1.0)).then_some(k as i64)
         })
         .collect();
