@@ -368,12 +368,10 @@ def test_resurface_support_is_the_window_array_path(head):
     win[support[inside] // W - r0, support[inside] % W - c0] = disp[inside]
     args = (scan.range, scan.texture, scan.grid.as_tuple())
     want = _core.resurface(*args, win, col0=c0, row0=r0, fill_below_mm=1.0)
-    got = _core.resurface_support(
-        *args, support, disp, col0=c0, row0=r0, n_rows=nr, n_cols=nc, fill_below_mm=1.0
-    )
+    got = _core.resurface_support(*args, support, disp, window=(c0, r0, nr, nc), fill_below_mm=1.0)
     assert np.array_equal(got[0], want[0], equal_nan=True)
     assert np.array_equal(got[1], want[1]) and got[2] == want[2] and got[2]["moved"] > 3000
-    kw = dict(col0=c0, row0=r0, n_rows=nr, n_cols=nc, fill_below_mm=1.0)
+    kw = dict(window=(c0, r0, nr, nc), fill_below_mm=1.0)
     far = disp.copy()
     far[-1] = 0.1
     with pytest.raises(ValueError, match="outside the window"):
@@ -386,6 +384,103 @@ def test_resurface_support_is_the_window_array_path(head):
         _core.resurface_support(*args, support, bad, **kw)
     with pytest.raises(ValueError, match="displacement"):
         _core.resurface_support(*args, support, disp[:-1], **kw)
+
+
+def _numpy_window(scan, support, disp):
+    """The window the NumPy code chose before ``_core.resurface_support`` did (a reference that
+    shares nothing with the native one): (col0, row0, n_rows, n_cols), or None."""
+    grid = scan.grid
+    H, W = grid.shape
+    moving = (disp[:, 0] != 0.0) | (disp[:, 1] != 0.0) | (disp[:, 2] != 0.0)
+    if not moving.any():
+        return None
+    idx = support[moving]
+    rows, cols = idx // W, idx % W
+    r_sub = np.abs(scan.range.reshape(-1)[idx[::8]])
+    r_med = float(np.median(r_sub[np.isfinite(r_sub)])) if np.isfinite(r_sub).any() else 1.0
+    step = min(grid.dy, max(r_med, 1.0) * grid.dtheta)
+    margin = int(np.ceil(np.abs(disp).max() / step)) + 2
+    row0 = max(0, int(rows.min()) - margin)
+    row1 = min(H, int(rows.max()) + margin + 1)
+    u = np.flatnonzero(np.bincount(cols, minlength=W))
+    if not grid.is_periodic:
+        c0 = max(0, int(u[0]) - margin)
+        return c0, row0, row1 - row0, min(W, int(u[-1]) + margin + 1) - c0
+    gaps = np.diff(np.concatenate([u, [u[0] + W]]))
+    k = int(np.argmax(gaps))
+    width = int(W - gaps[k] + 1)
+    if width + 2 * margin >= W:
+        return 0, row0, row1 - row0, W
+    return (int(u[(k + 1) % len(u)]) - margin) % W, row0, row1 - row0, width + 2 * margin
+
+
+@pytest.mark.parametrize("where", ["face", "seam", "one sample"])
+def test_resurface_support_chooses_the_numpy_window(head, where):
+    """With no window given, _core.resurface_support takes the smallest window the moving
+    samples need (the margin of the largest move, wrapping across the seam): the same window as
+    the NumPy code it replaced, so the same bits as resurfacing in that window explicitly."""
+    scan, _ = head
+    H, W = scan.grid.shape
+    rng = np.random.default_rng(11)
+    c_lo = {"face": 240, "seam": W - 25, "one sample": 250}[where]
+    n = 1 if where == "one sample" else 50
+    rows, cols = np.mgrid[200 : 200 + n, c_lo : c_lo + n]
+    support = (rows * W + cols % W).ravel().astype(np.int64)
+    disp = rng.normal(0.0, 0.8, (len(support), 3))
+    disp[::5] = 0.0
+    if where == "one sample":
+        disp[:] = [0.3, -0.2, 0.4]
+    want_win = _numpy_window(scan, support, disp)
+    args = (scan.range, scan.texture, scan.grid.as_tuple(), support, disp)
+    want = _core.resurface_support(*args, window=want_win, fill_below_mm=1.0)
+    got = _core.resurface_support(*args, fill_below_mm=1.0)
+    assert np.array_equal(got[0], want[0], equal_nan=True)
+    assert np.array_equal(got[1], want[1]) and got[2] == want[2] and got[2]["moved"] >= 1
+    if where == "seam":
+        assert want_win[0] + want_win[3] > W  # the window does cross the seam
+
+
+def test_resurface_support_without_a_move_copies(head):
+    """Nothing moving: copies of the inputs (not views) and zero counts; a non-finite
+    displacement is still a ValueError when the window is chosen natively."""
+    scan, _ = head
+    support = np.arange(1000, 1100, dtype=np.int64)
+    args = (scan.range, scan.texture, scan.grid.as_tuple(), support)
+    r, t, st = _core.resurface_support(*args, np.zeros((100, 3)), fill_below_mm=1.0)
+    assert np.array_equal(r, scan.range, equal_nan=True) and np.array_equal(t, scan.texture)
+    assert not np.shares_memory(r, scan.range) and set(st.values()) == {0}
+    bad = np.zeros((100, 3))
+    bad[7, 2] = np.inf
+    with pytest.raises(ValueError, match="sample 7 is not finite"):
+        _core.resurface_support(*args, bad, fill_below_mm=1.0)
+
+
+def test_compose_displacement_is_the_numpy_composition():
+    """_core.compose_displacement against the NumPy passes it replaced (float64 field times the
+    fade, plus the faded correction, moves under zero_mm set to zero): the same bits; with no
+    correction the field alone; lengths that do not match are a ValueError."""
+    rng = np.random.default_rng(5)
+    m = 5000
+    field = rng.normal(0.0, 1.0, (m, 3)).astype(np.float32)
+    field[::9] *= 1e-7  # some moves below zero_mm
+    weight = rng.uniform(0.0, 1.0, m)
+    corr = rng.normal(0.0, 0.2, (m, 3))
+    corr[::9] *= 1e-7
+    for c in (corr, None):
+        want = field.astype(np.float64)
+        want *= weight[:, None]
+        if c is not None:
+            want += c * weight[:, None]
+        dx, dy, dz = want.T
+        want[dx * dx + dy * dy + dz * dz < 1e-12] = 0.0
+        got = _core.compose_displacement(field, weight, c, zero_mm=1e-6)
+        assert np.array_equal(got, want) and (got == 0).all(axis=1).sum() > 100
+    with pytest.raises(ValueError, match="field"):
+        _core.compose_displacement(field[:-1], weight, corr, zero_mm=1e-6)
+    with pytest.raises(ValueError, match="correction"):
+        _core.compose_displacement(field, weight, corr[:-1], zero_mm=1e-6)
+    with pytest.raises(ValueError, match="zero_mm"):
+        _core.compose_displacement(field, weight, None, zero_mm=-1.0)
 
 
 def test_support_select_is_the_numpy_selection(head):

@@ -259,12 +259,16 @@ def resurface_support(
     support: npt.NDArray[np.int64],
     displacement: npt.NDArray[np.float64],
     *,
-    col0: int,
-    row0: int,
-    n_rows: int,
-    n_cols: int,
     fill_below_mm: float,
+    window: tuple[int, int, int, int] | None = None,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, dict[str, int]]: ...
+def compose_displacement(
+    field: npt.NDArray[np.float32],
+    weight: npt.NDArray[np.float64],
+    correction: npt.NDArray[np.float64] | None,
+    *,
+    zero_mm: float,
+) -> npt.NDArray[np.float64]: ...
 def wendland_eval(
     points: npt.NDArray[np.float32],
     centres: npt.NDArray[np.float64],

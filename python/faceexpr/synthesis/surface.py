@@ -366,6 +366,12 @@ def _triple(v: np.ndarray) -> tuple[float, float, float]:
 
 def _field(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Displacement (n, 3) float64 and distance to the nearest line (n,) at points ``at``."""
+    d, near = _field32(surface, target, at)
+    return d.astype(np.float64), near.astype(np.float64)
+
+
+def _field32(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_field` as the native kernel gives it: (n, 3) and (n,) float32."""
     L = surface.lines
     src = L.segments(surface.points)
     dst = L.segments(target)
@@ -380,7 +386,7 @@ def _field(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.nda
         p=prm["p"],
         tracked=np.ascontiguousarray(L.tracked),
     )
-    return d.astype(np.float64), near.astype(np.float64)
+    return d, near
 
 
 def synthesize(
@@ -392,11 +398,10 @@ def synthesize(
     scan, prm = surface.scan, surface.params
     r0, r1 = prm["reach_mm"]
     tgt = np.where(np.isfinite(target), target, surface.points)
-    disp, near = _field(surface, tgt, surface.support_xyz)
+    field, near = _field32(surface, tgt, surface.support_xyz)
     if surface.weight is None:  # the distance is to the neutral lines: the same every frame
-        surface.weight = surface.angular * _cosine_fade(near, r0, r1)
+        surface.weight = surface.angular * _cosine_fade(near.astype(np.float64), r0, r1)
     weight = surface.weight
-    disp *= weight[:, None]
     present = np.isfinite(surface.points).all(axis=1)
     lm = np.flatnonzero(present)
     lm_pts = surface.points[lm]
@@ -405,16 +410,15 @@ def synthesize(
     w_lm = ang * _cosine_fade(near_lm, r0, r1)
     achieved = lm_pts + d_lm * w_lm[:, None]
     kind = prm.get("correction", "wendland")
+    corr_s = None  # the correction at the support before the fade
     if kind == "tps":
-        corr_s, corr_lm = _tps_correction(surface, tgt, lm_pts, tgt[lm] - achieved, weight, w_lm)
-        disp += corr_s
+        corr_s, corr_lm = _tps_correction(surface, tgt, lm_pts, tgt[lm] - achieved, w_lm)
         achieved += corr_lm
     elif kind == "wendland" and prm["correction_radius"] > 0:
-        corr_s, corr_lm = _smooth_correction(surface, lm_pts, tgt[lm] - achieved, weight, w_lm)
-        disp += corr_s
+        corr_s, corr_lm = _smooth_correction(surface, lm_pts, tgt[lm] - achieved, w_lm)
         achieved += corr_lm
-    dx, dy, dz = disp.T  # per coordinate: axis-1 reductions over (M, 3) are several times slower
-    disp[dx * dx + dy * dy + dz * dz < zero_mm * zero_mm] = 0.0
+    # field and correction faded, moves under zero_mm exactly zero: one native pass
+    disp = _core.compose_displacement(field, weight, corr_s, zero_mm=zero_mm)
     out = _resurface(scan, surface.support, disp)
     residual = np.full(len(SCHEME), np.nan)
     residual[lm] = np.linalg.norm(tgt[lm] - achieved, axis=1)
@@ -434,14 +438,14 @@ def _smooth_correction(
     surface: Surface,
     centres: np.ndarray,
     residual: np.ndarray,
-    weight: np.ndarray,
     weight_centres: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """A regularised Wendland C2 fit of the residuals at the feature points, evaluated at the
     support samples and at the centres (native ``_core.wendland_eval``):
     ``(Phi + lambda I) c = e`` with ``lambda = smoothing`` (relative to the kernel's value 1 at
-    its centre), so it never interpolates exactly. Faded like the field (``weight`` at the support,
-    ``weight_centres`` at the centres), so it never reaches the back of the head."""
+    its centre), so it never interpolates exactly. Faded like the field, so it never reaches the
+    back of the head: at the centres here (``weight_centres``), at the support by the caller (the
+    support's value is returned before the fade)."""
     radius = surface.params["correction_radius"]
     lam = surface.params["smoothing"]
     c32 = np.ascontiguousarray(centres, dtype=np.float32)
@@ -450,7 +454,7 @@ def _smooth_correction(
     coef = np.linalg.solve(phi + lam * np.eye(len(c64)), residual)
     at_centres = phi @ coef * weight_centres[:, None]
     out = _core.wendland_eval(surface.support_xyz, c64, np.ascontiguousarray(coef), radius=radius)
-    return out * weight[:, None], at_centres
+    return out, at_centres
 
 
 #: A feature point whose fade is below this is left out of the thin-plate correction (the faded
@@ -464,7 +468,6 @@ def _tps_correction(
     target: np.ndarray,
     centres: np.ndarray,
     residual: np.ndarray,
-    weight: np.ndarray,
     weight_centres: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The default correction: a regularised 3-D thin-plate spline (kernel ``r^2 log r``, linear
@@ -472,7 +475,8 @@ def _tps_correction(
     residual is minus the faded field there: the correction pulls the surface back where the lines
     hold it still). Divided by the fade at each centre (the correction is faded like the field)
     with a ridge ``smoothing / fade^2``, so it never interpolates exactly and noisy points weigh
-    less. Returns the correction at the support samples and at ``centres`` (both faded)."""
+    less. Returns the correction at the support samples (before the fade, which the caller
+    applies with the field's) and at ``centres`` (faded)."""
     prm = surface.params
     keep = weight_centres > TPS_MIN_FADE
     anchors = _hold_points(surface.lines)
@@ -481,7 +485,7 @@ def _tps_correction(
     fade = np.concatenate([weight_centres[keep], np.where(w_a > TPS_MIN_FADE, w_a, 1.0)])
     values = np.concatenate([residual[keep], -d_a]) / fade[:, None]
     coef, poly, shift, scale = _tps_fit(c, values, prm["smoothing"] / fade**2)
-    out = _tps_at_support(surface, c, coef, poly, shift, scale) * weight[:, None]
+    out = _tps_at_support(surface, c, coef, poly, shift, scale)
     at_centres = _tps_eval(c, coef, poly, shift, scale, centres) * weight_centres[:, None]
     return out, at_centres
 
@@ -565,58 +569,14 @@ def _tps_at_support(surface: Surface, centres, coef, poly, shift, scale) -> np.n
 
 
 def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray):
-    """Rasterise the moved samples back in the smallest window that holds them (native)."""
-    grid = scan.grid
-    H, W = grid.shape
-    moving = (disp[:, 0] != 0.0) | (disp[:, 1] != 0.0) | (disp[:, 2] != 0.0)
-    if not moving.any():
-        tex = None if scan.texture is None else scan.texture.copy()
-        return (
-            scan.range.copy(),
-            tex,
-            {"moved": 0, "lost": 0, "gained": 0, "filled": 0, "splatted": 0},
-        )
-    idx = support[moving]
-    rows, cols = idx // W, idx % W
-    # the window also holds where the samples go: a margin of the largest move in pixels
-    # a scale for the margin only: the median radius of every 8th moving sample is plenty
-    r_sub = np.abs(scan.range.reshape(-1)[idx[::8]])
-    r_med = float(np.median(r_sub[np.isfinite(r_sub)])) if np.isfinite(r_sub).any() else 1.0
-    step = min(grid.dy, max(r_med, 1.0) * grid.dtheta)
-    # the samples that do not move are zero rows: the largest move over all rows is theirs
-    largest = max(float(np.abs(disp[:, c]).max()) for c in range(3))
-    margin = int(math.ceil(largest / step)) + 2
-    row0 = max(0, int(rows.min()) - margin)
-    row1 = min(H, int(rows.max()) + margin + 1)
-    col0, ncols = _column_window(cols, W, margin, grid.is_periodic)
+    """Rasterise the moved samples back in the smallest window that holds them and where they go
+    (native: ``_core.resurface_support`` chooses the window, ``crate::deform::support_window``)."""
     tex = None if scan.texture is None else np.ascontiguousarray(scan.texture, dtype=np.uint8)
-    # the native call scatters the moving samples' displacements into the window itself
     return _core.resurface_support(
         np.ascontiguousarray(scan.range, dtype=np.float32),
         tex,
-        grid.as_tuple(),
+        scan.grid.as_tuple(),
         np.ascontiguousarray(support, dtype=np.int64),
         np.ascontiguousarray(disp, dtype=np.float64),
-        col0=col0,
-        row0=row0,
-        n_rows=row1 - row0,
-        n_cols=ncols,
         fill_below_mm=FILL_BELOW_MM,
     )
-
-
-def _column_window(cols: np.ndarray, W: int, margin: int, periodic: bool) -> tuple[int, int]:
-    """(col0, ncols) of the smallest run of columns (wrapping on a periodic grid) holding
-    ``cols`` plus ``margin`` either side."""
-    u = np.flatnonzero(np.bincount(cols, minlength=W))  # the occupied columns, sorted
-    if not periodic:
-        c0 = max(0, int(u[0]) - margin)
-        return c0, min(W, int(u[-1]) + margin + 1) - c0
-    # the largest gap between occupied columns (cyclically) is where the window does not go
-    gaps = np.diff(np.concatenate([u, [u[0] + W]]))
-    k = int(np.argmax(gaps))
-    start = int(u[(k + 1) % len(u)])
-    width = int(W - gaps[k] + 1)
-    if width + 2 * margin >= W:
-        return 0, W
-    return (start - margin) % W, width + 2 * margin

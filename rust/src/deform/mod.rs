@@ -3,11 +3,13 @@
 //! was: the field lives in the scan's 3-D space, and the moved surface is rasterised back with the
 //! scan's own rays. The contract is `docs/spec/feature-lines-3d.md`.
 
+pub mod compose;
 pub mod lines;
 pub mod resurface;
 pub mod support;
 pub mod tps;
 
+pub use compose::{compose_displacement, support_window};
 pub use lines::{displacement_into, nearest_distance_into, LinePair3, Params3};
 pub use resurface::{resurface_into, window_displacement, ResurfaceStats, ScanView, Window};
 pub use support::{select_support, Support, SupportQuery};

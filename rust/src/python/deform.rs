@@ -7,7 +7,7 @@ use super::util::detached;
 use crate::deform::{self, LinePair3, Params3, ScanView, Window};
 use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
-    PyUntypedArrayMethods,
+    PyUntypedArrayMethods, ToPyArray,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -199,8 +199,11 @@ fn resurface<'py>(
 /// and `displacement (M, 3) f64` mm (zero rows may lie outside the window; a moving sample outside
 /// it is a ValueError), the window `col0, row0, n_rows, n_cols`. The same result as scattering
 /// the displacements into a window array for `resurface`, without that array in Python.
+///
+/// `window=(col0, row0, n_rows, n_cols)`, or None for the smallest window the moving samples need
+/// (`crate::deform::support_window`; when nothing moves, copies of the inputs and zero counts).
 #[pyfunction]
-#[pyo3(signature = (range, texture, grid, support, displacement, *, col0, row0, n_rows, n_cols, fill_below_mm))]
+#[pyo3(signature = (range, texture, grid, support, displacement, *, fill_below_mm, window=None))]
 #[allow(clippy::too_many_arguments)]
 fn resurface_support<'py>(
     py: Python<'py>,
@@ -209,24 +212,72 @@ fn resurface_support<'py>(
     grid: GridTuple,
     support: PyReadonlyArray1<'py, i64>,
     displacement: PyReadonlyArray2<'py, f64>,
-    col0: usize,
-    row0: usize,
-    n_rows: usize,
-    n_cols: usize,
     fill_below_mm: f64,
+    window: Option<(usize, usize, usize, usize)>,
 ) -> PyResult<Resurfaced<'py>> {
     let m = support.len();
     check_shape("displacement", displacement.shape(), &[m, 3])?;
-    let window = Window {
-        col0,
-        n_cols,
-        row0,
-        n_rows,
-    };
     let (sp, d) = (support.as_slice()?, displacement.as_slice()?);
-    resurface_window(py, range, texture, grid, window, fill_below_mm, |g| {
-        deform::window_displacement(g, window, sp, d)
-    })
+    let window = match window {
+        Some((col0, row0, n_rows, n_cols)) => Some(Window {
+            col0,
+            n_cols,
+            row0,
+            n_rows,
+        }),
+        None => {
+            let g = grid_of(grid)?;
+            check_shape("range", range.shape(), &[g.n_height, g.n_theta])?;
+            let r = range.as_slice()?;
+            detached(py, || deform::support_window(&g, r, sp, d))?
+        }
+    };
+    match window {
+        Some(window) => resurface_window(py, range, texture, grid, window, fill_below_mm, |g| {
+            deform::window_displacement(g, window, sp, d)
+        }),
+        None => unmoved(py, range, texture),
+    }
+}
+
+/// Copies of the range and texture with zero counts: a resurfacing where nothing moved.
+fn unmoved<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    texture: Option<PyReadonlyArray3<'py, u8>>,
+) -> PyResult<Resurfaced<'py>> {
+    let dict = PyDict::new(py);
+    for key in ["moved", "lost", "gained", "filled", "splatted"] {
+        dict.set_item(key, 0)?;
+    }
+    let out_t = texture.map(|t| t.as_array().to_pyarray(py));
+    Ok((range.as_array().to_pyarray(py), out_t, dict))
+}
+
+/// The support's displacement `(M, 3) f64` from the field `(M, 3) f32`, its fade `weight (M,)
+/// f64` and the correction `(M, 3) f64` before the fade (or None): `field * weight + correction *
+/// weight`, moves shorter than `zero_mm` exactly zero (`crate::deform::compose_displacement`).
+#[pyfunction]
+#[pyo3(signature = (field, weight, correction, *, zero_mm))]
+fn compose_displacement<'py>(
+    py: Python<'py>,
+    field: PyReadonlyArray2<'py, f32>,
+    weight: PyReadonlyArray1<'py, f64>,
+    correction: Option<PyReadonlyArray2<'py, f64>>,
+    zero_mm: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let m = weight.len();
+    check_shape("field", field.shape(), &[m, 3])?;
+    if let Some(c) = &correction {
+        check_shape("correction", c.shape(), &[m, 3])?;
+    }
+    let (f, w) = (field.as_slice()?, weight.as_slice()?);
+    let c = match &correction {
+        Some(c) => Some(c.as_slice()?),
+        None => None,
+    };
+    let out = detached(py, || deform::compose_displacement(f, w, c, zero_mm))?;
+    PyArray1::from_vec(py, out).reshape([m, 3])
 }
 
 /// The shared body of the resurface bindings: checks, the window's displacement from `disp`
@@ -403,5 +454,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(support_select, m)?)?;
     m.add_function(wrap_pyfunction!(resurface, m)?)?;
     m.add_function(wrap_pyfunction!(resurface_support, m)?)?;
+    m.add_function(wrap_pyfunction!(compose_displacement, m)?)?;
     Ok(())
 }
