@@ -308,10 +308,16 @@ def test_animate_frames_are_apply_expression_at_their_intensities(head):
         next(API.animate(scan, lm, tpl, frames=2, radius=3.0, method="paper"))
 
 
-def test_surface_animation_frames_are_apply_expression_bit_for_bit(head):
+@pytest.mark.parametrize("batch", [16, 3])
+def test_surface_animation_frames_are_apply_expression_bit_for_bit(head, batch, monkeypatch):
     """The 3-D method's animation keeps the thin-plate kernel at the support between frames
-    (multiply-adds instead of kernel evaluations); every frame must still be the bits of
-    apply_expression at its intensity, which evaluates the kernel directly."""
+    (multiply-adds instead of kernel evaluations) and evaluates the field and the correction for
+    a batch of frames in one pass each; every frame must still be the bits of apply_expression at
+    its intensity, which evaluates the kernel directly, one synthesis at a time (a batch of 3 of
+    the 4 frames: a second, partial batch reuses the kept kernel)."""
+    from faceexpr.synthesis import api
+
+    monkeypatch.setattr(api, "ANIMATION_BATCH", batch)
     scan, lm = head
     tpl = templates.load("smile")
     frames = list(API.animate(scan, lm, tpl, frames=4, curve="linear", left=0.5))
@@ -320,6 +326,40 @@ def test_surface_animation_frames_are_apply_expression_bit_for_bit(head):
         one = API.apply_expression(scan, lm, tpl, float(t), left=0.5 * t, right=float(t))
         assert np.array_equal(fr.range, one.range, equal_nan=True)
         assert np.array_equal(fr.texture, one.texture)
+
+
+def test_frames_bindings_are_one_call_per_frame():
+    """_core.lines3d_displacement_frames and tps3d_eval_kernel_frames (several frames in one
+    pass) give each frame the bits of its own lines3d_displacement / tps3d_eval_kernel call; a
+    frame count or shape that does not match is a ValueError."""
+    rng = np.random.default_rng(8)
+    pts = rng.uniform(-50, 50, (700, 3)).astype(np.float32)
+    src = rng.uniform(-40, 40, (9, 2, 3))
+    normals = rng.normal(0, 1, (9, 3))
+    tracked = np.arange(9) % 3 != 0
+    dst = src[None] + rng.normal(0, 2.0, (5, 9, 2, 3)) * np.linspace(0, 1, 5)[:, None, None, None]
+    kw = dict(a=2.0, b=2.0, p=0.5, tracked=tracked)
+    got, near = _core.lines3d_displacement_frames(pts, src, dst, normals, **kw)
+    assert got.shape == (5, 700, 3) and near.shape == (700,)
+    for f in range(5):
+        want, want_near = _core.lines3d_displacement(pts, src, dst[f], normals, **kw)
+        assert np.array_equal(got[f], want) and np.array_equal(near, want_near)
+    assert np.all(got[0] == 0.0)  # frame 0 does not move its lines: exactly no move
+    with pytest.raises(ValueError, match="to_frames"):
+        _core.lines3d_displacement_frames(pts, src, dst[:, :8], normals, **kw)
+    centres = rng.uniform(-40, 40, (12, 3))
+    shift, scale = (0.5, 1.0, -1.0), 40.0
+    kernel = _core.tps3d_kernel(pts, centres, shift)
+    coefs = rng.normal(0, 0.01, (4, 12, 3))
+    polys = rng.normal(0, 1, (4, 4, 3))
+    vals = _core.tps3d_eval_kernel_frames(kernel, pts, coefs, polys, shift, scale)
+    for f in range(4):
+        one = _core.tps3d_eval_kernel(kernel, pts, coefs[f], polys[f], shift, scale)
+        assert np.array_equal(vals[f], one)
+    with pytest.raises(ValueError, match="polys"):
+        _core.tps3d_eval_kernel_frames(kernel, pts, coefs, polys[:3], shift, scale)
+    with pytest.raises(ValueError, match="kernel"):
+        _core.tps3d_eval_kernel_frames(kernel, pts[:10], coefs, polys, shift, scale)
 
 
 def test_kept_thin_plate_kernel_is_the_direct_evaluation():

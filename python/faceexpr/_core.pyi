@@ -284,6 +284,25 @@ def tps3d_eval(
     shift: tuple[float, float, float],
     scale: float,
 ) -> npt.NDArray[np.float64]: ...
+def tps3d_eval_kernel_frames(
+    kernel: npt.NDArray[np.float32],
+    points: npt.NDArray[np.float32],
+    coefs: npt.NDArray[np.float64],
+    polys: npt.NDArray[np.float64],
+    shift: tuple[float, float, float],
+    scale: float,
+) -> npt.NDArray[np.float64]: ...
+def lines3d_displacement_frames(
+    points: npt.NDArray[np.float32],
+    from_lines: npt.NDArray[np.float64],
+    to_frames: npt.NDArray[np.float64],
+    normals: npt.NDArray[np.float64],
+    *,
+    a: float,
+    b: float,
+    p: float,
+    tracked: npt.NDArray[np.bool_] | None = None,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
 def tps3d_kernel(
     points: npt.NDArray[np.float32],
     centres: npt.NDArray[np.float64],

@@ -67,6 +67,9 @@ WENDLAND_SMOOTHING = 0.01
 #: rounding, and the scan comes back bit for bit; far from the face the faded field's tail stops
 #: here instead of touching every sample by a fraction of a micrometre.
 ZERO_MM = 1e-4
+#: Frames of a 3-D animation computed together (the field and the correction at the support in
+#: one pass per batch; a batch holds about 12 bytes per support sample per frame).
+ANIMATION_BATCH = 16
 
 
 def ease(t: np.ndarray | float, curve: str = "ease-in-out") -> np.ndarray:
@@ -226,18 +229,28 @@ class _Job:
             self.surface.params["correction"] = opts["correction"]
 
     def run(self, k_args: tuple) -> Scan:
+        if self.surface is not None:
+            return next(self.run_frames([k_args]))
         k = intensities(*k_args)
         meta = _meta(self.scan, self.name, k_args, self.method, self.opts)
         target = target_points(self.fp.points, self.full, k)
-        report = _points_report(self.fp, self.completed)
-        if self.surface is not None:
-            out, rep, self.displacement = surface.synthesize(
-                self.surface, target, meta, zero_mm=ZERO_MM
-            )
-        else:
-            out, rep = self._paper(target, k, meta)
-        out.meta["synthesis"] = {**report, **rep}
+        out, rep = self._paper(target, k, meta)
+        out.meta["synthesis"] = {**_points_report(self.fp, self.completed), **rep}
         return out
+
+    def run_frames(self, k_args: Sequence[tuple]) -> Iterator[Scan]:
+        """The 3-D method's scans at several intensities, the support-wide kernels evaluated for
+        all of them at once (each scan exactly what :meth:`run` gives for its intensity)."""
+        assert self.surface is not None
+        metas = [_meta(self.scan, self.name, ka, self.method, self.opts) for ka in k_args]
+        targets = [target_points(self.fp.points, self.full, intensities(*ka)) for ka in k_args]
+        report = _points_report(self.fp, self.completed)
+        for out, rep, disp in surface.synthesize_frames(
+            self.surface, targets, metas, zero_mm=ZERO_MM
+        ):
+            self.displacement = disp
+            out.meta["synthesis"] = {**report, **rep}
+            yield out
 
     def _paper(self, target: np.ndarray, k: np.ndarray, meta: dict) -> tuple[Scan, dict]:
         o = self.opts
@@ -452,5 +465,11 @@ def animate(
         job.surface.kernels = {}  # the frames share the support and the correction's centres
     kl = 1.0 if left is None else check.real("left", left)
     kr = 1.0 if right is None else check.real("right", right)
-    for t in map(float, ts):
-        yield job.run((t, t * kl, t * kr))
+    k_args = [(t, t * kl, t * kr) for t in map(float, ts)]
+    if job.surface is None:
+        for ka in k_args:
+            yield job.run(ka)
+        return
+    # the 3-D method's frames in batches: one pass of the field and the correction per batch
+    for at in range(0, len(k_args), ANIMATION_BATCH):
+        yield from job.run_frames(k_args[at : at + ANIMATION_BATCH])

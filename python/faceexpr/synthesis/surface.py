@@ -395,13 +395,64 @@ def synthesize(
     """Steps 3-4 of the module docs for targets (42, 3) (NaN rows: missing points); moves
     shorter than ``zero_mm`` count as none. Also returns the displacement (M, 3) mm applied at
     ``surface.support``."""
+    return next(synthesize_frames(surface, [target], [meta], zero_mm=zero_mm))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Frame:
+    """The feature-point part of one synthesis: targets, the correction's fit, the report."""
+
+    target: np.ndarray  # (42, 3) targets, missing ones at their neutral points
+    spline: _Spline | None  # the correction fitted at the feature points
+    residual: dict[str, float]  # per given target: its distance from the achieved point (mm)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Spline:
+    """A fitted correction: ``kind`` "tps" (centres, coef, poly, shift, scale) or "wendland"
+    (centres, coef)."""
+
+    kind: str
+    centres: np.ndarray  # (n, 3) float64
+    coef: np.ndarray  # (n, 3)
+    poly: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((4, 3)))
+    shift: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    scale: float = 1.0
+
+
+def synthesize_frames(
+    surface: Surface, targets: Sequence[np.ndarray], metas: Sequence[dict], *, zero_mm: float = 1e-6
+):
+    """:func:`synthesize` for several sets of targets on one surface (the frames of an
+    animation), yielding ``(scan, report, displacement)`` per set: each exactly what
+    :func:`synthesize` gives for it, but the field and the correction at the support samples are
+    evaluated for all sets in one native pass each (the per-sample work that does not depend on
+    the targets is done once)."""
     scan, prm = surface.scan, surface.params
+    frames = [_fit_frame(surface, t) for t in targets]
+    field, near = _field_frames(surface, [f.target for f in frames])
+    if surface.weight is None:  # the distance is to the neutral lines: the same every frame
+        r0, r1 = prm["reach_mm"]
+        surface.weight = surface.angular * _cosine_fade(near.astype(np.float64), r0, r1)
+    corrections = _corrections_at_support(surface, [f.spline for f in frames])
+    for fr, fld, corr, meta in zip(frames, field, corrections, metas):
+        # field and correction faded, moves under zero_mm exactly zero: one native pass
+        disp = _core.compose_displacement(fld, surface.weight, corr, zero_mm=zero_mm)
+        out = _resurface(scan, surface.support, disp)
+        report = {
+            "residual_mm": fr.residual,
+            "dropped_lines": list(surface.lines.dropped),
+            "resurface": out[2],
+        }
+        yield Scan(out[0], scan.grid, out[1], meta), report, disp
+
+
+def _fit_frame(surface: Surface, target: np.ndarray) -> _Frame:
+    """The field at the feature points, the correction fitted to what it leaves, the residuals
+    (all at the few feature points and anchors: cheap)."""
+    prm = surface.params
     r0, r1 = prm["reach_mm"]
     tgt = np.where(np.isfinite(target), target, surface.points)
-    field, near = _field32(surface, tgt, surface.support_xyz)
-    if surface.weight is None:  # the distance is to the neutral lines: the same every frame
-        surface.weight = surface.angular * _cosine_fade(near.astype(np.float64), r0, r1)
-    weight = surface.weight
     present = np.isfinite(surface.points).all(axis=1)
     lm = np.flatnonzero(present)
     lm_pts = surface.points[lm]
@@ -410,28 +461,91 @@ def synthesize(
     w_lm = ang * _cosine_fade(near_lm, r0, r1)
     achieved = lm_pts + d_lm * w_lm[:, None]
     kind = prm.get("correction", "wendland")
-    corr_s = None  # the correction at the support before the fade
+    spline: _Spline | None = None
     if kind == "tps":
-        corr_s, corr_lm = _tps_correction(surface, tgt, lm_pts, tgt[lm] - achieved, w_lm)
+        spline, corr_lm = _tps_correction(surface, tgt, lm_pts, tgt[lm] - achieved, w_lm)
         achieved += corr_lm
     elif kind == "wendland" and prm["correction_radius"] > 0:
-        corr_s, corr_lm = _smooth_correction(surface, lm_pts, tgt[lm] - achieved, w_lm)
+        spline, corr_lm = _smooth_correction(surface, lm_pts, tgt[lm] - achieved, w_lm)
         achieved += corr_lm
-    # field and correction faded, moves under zero_mm exactly zero: one native pass
-    disp = _core.compose_displacement(field, weight, corr_s, zero_mm=zero_mm)
-    out = _resurface(scan, surface.support, disp)
-    residual = np.full(len(SCHEME), np.nan)
-    residual[lm] = np.linalg.norm(tgt[lm] - achieved, axis=1)
-    report = {
-        "residual_mm": {
-            SCHEME.codes[i]: round(float(residual[i]), 4)
-            for i in lm
-            if np.isfinite(target[i]).all()
-        },
-        "dropped_lines": list(surface.lines.dropped),
-        "resurface": out[2],
-    }
-    return Scan(out[0], scan.grid, out[1], meta), report, disp
+    residual = np.linalg.norm(tgt[lm] - achieved, axis=1)
+    given = np.isfinite(target[lm]).all(axis=1)
+    report = {SCHEME.codes[i]: round(float(r), 4) for i, r, g in zip(lm, residual, given) if g}
+    return _Frame(tgt, spline, report)
+
+
+def _field_frames(surface: Surface, targets: Sequence[np.ndarray]):
+    """The field at the support samples for each of ``targets``: (F, M, 3) float32, and the
+    nearest-line distance (M,) float32 (native ``_core.lines3d_displacement_frames``)."""
+    L, prm = surface.lines, surface.params
+    return _core.lines3d_displacement_frames(
+        surface.support_xyz,
+        np.ascontiguousarray(L.segments(surface.points)),
+        np.ascontiguousarray(np.stack([L.segments(t) for t in targets])),
+        np.ascontiguousarray(L.normals),
+        a=prm["a"],
+        b=prm["b"],
+        p=prm["p"],
+        tracked=np.ascontiguousarray(L.tracked),
+    )
+
+
+def _corrections_at_support(
+    surface: Surface, splines: Sequence[_Spline | None]
+) -> list[np.ndarray | None]:
+    """Each fitted correction at the support samples before the fade ((M, 3) float64, or None
+    where there is none). Thin-plate splines on the same centres go through the kept kernel in
+    one pass when the surface keeps one (``surface.kernels``: an animation)."""
+    out: list[np.ndarray | None] = [None] * len(splines)
+    tps: list[tuple[int, _Spline]] = []
+    for i, sp in enumerate(splines):
+        if sp is None:
+            continue
+        if sp.kind == "wendland":
+            coef = np.ascontiguousarray(sp.coef)
+            radius = surface.params["correction_radius"]
+            out[i] = _core.wendland_eval(surface.support_xyz, sp.centres, coef, radius=radius)
+        elif surface.kernels is None:
+            out[i] = _tps_eval(
+                sp.centres, sp.coef, sp.poly, sp.shift, sp.scale, surface.support_xyz
+            )
+        else:
+            tps.append((i, sp))
+    # the kept kernel: the frames of one set of centres in one pass (an animation's frames share
+    # their centres)
+    groups: dict[tuple, list[tuple[int, _Spline]]] = {}
+    for i, sp in tps:
+        groups.setdefault(_kernel_key(sp), []).append((i, sp))
+    for key, members in groups.items():
+        first = members[0][1]
+        vals = _core.tps3d_eval_kernel_frames(
+            _kept_kernel(surface, key, first),
+            surface.support_xyz,
+            np.ascontiguousarray(np.stack([sp.coef for _, sp in members])),
+            np.ascontiguousarray(np.stack([sp.poly for _, sp in members])),
+            key[1],
+            float(first.scale),
+        )
+        for j, (i, _) in enumerate(members):
+            out[i] = vals[j]
+    return out
+
+
+def _kernel_key(sp: _Spline) -> tuple:
+    about = (float(sp.shift[0]), float(sp.shift[1]), float(sp.shift[2]))
+    return (np.ascontiguousarray(sp.centres, dtype=np.float64).tobytes(), about)
+
+
+def _kept_kernel(surface: Surface, key: tuple, sp: _Spline) -> np.ndarray:
+    """The thin-plate kernel at the support for the centres of ``key``, kept in
+    ``surface.kernels`` (one set of centres per surface)."""
+    assert surface.kernels is not None
+    kernel = surface.kernels.get(key)
+    if kernel is None:
+        surface.kernels.clear()
+        c64 = np.ascontiguousarray(sp.centres, dtype=np.float64)
+        kernel = surface.kernels[key] = _core.tps3d_kernel(surface.support_xyz, c64, key[1])
+    return kernel
 
 
 def _smooth_correction(
@@ -439,7 +553,7 @@ def _smooth_correction(
     centres: np.ndarray,
     residual: np.ndarray,
     weight_centres: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[_Spline, np.ndarray]:
     """A regularised Wendland C2 fit of the residuals at the feature points, evaluated at the
     support samples and at the centres (native ``_core.wendland_eval``):
     ``(Phi + lambda I) c = e`` with ``lambda = smoothing`` (relative to the kernel's value 1 at
@@ -453,8 +567,7 @@ def _smooth_correction(
     phi = _core.wendland_eval(c32, c64, np.eye(len(c64)), radius=radius)
     coef = np.linalg.solve(phi + lam * np.eye(len(c64)), residual)
     at_centres = phi @ coef * weight_centres[:, None]
-    out = _core.wendland_eval(surface.support_xyz, c64, np.ascontiguousarray(coef), radius=radius)
-    return out, at_centres
+    return _Spline("wendland", c64, coef), at_centres
 
 
 #: A feature point whose fade is below this is left out of the thin-plate correction (the faded
@@ -469,14 +582,14 @@ def _tps_correction(
     centres: np.ndarray,
     residual: np.ndarray,
     weight_centres: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[_Spline, np.ndarray]:
     """The default correction: a regularised 3-D thin-plate spline (kernel ``r^2 log r``, linear
     polynomial) of the residuals at the feature points, with the anchors as hold points (their
     residual is minus the faded field there: the correction pulls the surface back where the lines
     hold it still). Divided by the fade at each centre (the correction is faded like the field)
     with a ridge ``smoothing / fade^2``, so it never interpolates exactly and noisy points weigh
-    less. Returns the correction at the support samples (before the fade, which the caller
-    applies with the field's) and at ``centres`` (faded)."""
+    less. Returns the fit (evaluated at the support by the caller, before the fade, which it
+    applies with the field's) and its values at ``centres`` (faded)."""
     prm = surface.params
     keep = weight_centres > TPS_MIN_FADE
     anchors = _hold_points(surface.lines)
@@ -485,9 +598,9 @@ def _tps_correction(
     fade = np.concatenate([weight_centres[keep], np.where(w_a > TPS_MIN_FADE, w_a, 1.0)])
     values = np.concatenate([residual[keep], -d_a]) / fade[:, None]
     coef, poly, shift, scale = _tps_fit(c, values, prm["smoothing"] / fade**2)
-    out = _tps_at_support(surface, c, coef, poly, shift, scale)
     at_centres = _tps_eval(c, coef, poly, shift, scale, centres) * weight_centres[:, None]
-    return out, at_centres
+    c64 = np.ascontiguousarray(c, dtype=np.float64)
+    return _Spline("tps", c64, coef, poly, shift, float(scale)), at_centres
 
 
 def _hold_points(lines: Lines3D) -> np.ndarray:
@@ -542,28 +655,6 @@ def _tps_eval(centres, coef, poly, shift, scale, at: np.ndarray) -> np.ndarray:
         np.ascontiguousarray(coef),
         np.ascontiguousarray(poly),
         (float(shift[0]), float(shift[1]), float(shift[2])),
-        float(scale),
-    )
-
-
-def _tps_at_support(surface: Surface, centres, coef, poly, shift, scale) -> np.ndarray:
-    """:func:`_tps_eval` at the support samples, through the kept kernel when the surface keeps
-    one (``surface.kernels``) and its centres are these."""
-    if surface.kernels is None:
-        return _tps_eval(centres, coef, poly, shift, scale, surface.support_xyz)
-    c64 = np.ascontiguousarray(centres, dtype=np.float64)
-    about = (float(shift[0]), float(shift[1]), float(shift[2]))
-    key = (c64.tobytes(), about)
-    kernel = surface.kernels.get(key)
-    if kernel is None:
-        surface.kernels.clear()  # one set of centres per surface: keep one kernel
-        kernel = surface.kernels[key] = _core.tps3d_kernel(surface.support_xyz, c64, about)
-    return _core.tps3d_eval_kernel(
-        kernel,
-        surface.support_xyz,
-        np.ascontiguousarray(coef),
-        np.ascontiguousarray(poly),
-        about,
         float(scale),
     )
 

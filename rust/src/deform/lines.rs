@@ -111,6 +111,11 @@ fn vec3(a: [f64; 3]) -> DVec3 {
 /// transport of the frame along the change of direction). A reversal (`t2 = -t`) has no smallest
 /// rotation: `v` is then only re-orthogonalised against `t2`.
 fn minimal_rotation(t: DVec3, t2: DVec3, v: DVec3) -> DVec3 {
+    if t == t2 {
+        // no rotation: `v` itself (the formula would scale it by `t . t`, 1 only up to rounding,
+        // and an unmoved line must give exactly zero)
+        return v;
+    }
     let c = t.dot(t2);
     let k = t.cross(t2);
     if 1.0 + c < 1e-12 {
@@ -458,6 +463,231 @@ pub fn displacement_into(
     Ok(())
 }
 
+/// The field of several frames whose lines share their from-segments, normals and tracking and
+/// differ only in their to-segments (the frames of an animation): frame `f`'s displacement at
+/// point `m` into `displacement[(f * M + m) * 3..][..3]` (`F * M * 3`), each frame's values exactly
+/// those of [`displacement_into`] with its own lines (the same operations in the same order),
+/// and the nearest-line distance (the same for every frame) into `nearest` (`M`). The per-point,
+/// per-line work that does not depend on the to-segment (the coordinates in the from-segment's
+/// frame, the distance, the weight) is done once for all frames.
+///
+/// Errors: those of [`displacement_into`], no frame, or frames whose lines differ other than in
+/// their to-segments.
+pub fn displacement_frames_into(
+    points: &[f32],
+    frames: &[&[LinePair3]],
+    params: &Params3,
+    displacement: &mut [f32],
+    nearest: &mut [f32],
+) -> Result<()> {
+    params.validate()?;
+    let Some(first) = frames.first() else {
+        return Err(Error::invalid("frames", "need at least one frame"));
+    };
+    if first.is_empty() {
+        return Err(Error::invalid("lines", "need at least one line pair"));
+    }
+    for (f, lines) in frames.iter().enumerate() {
+        let same =
+            |(a, b): (&LinePair3, &LinePair3)| a.from == b.from && a.normal == b.normal && a.tracked == b.tracked;
+        if lines.len() != first.len() || !lines.iter().zip(first.iter()).all(same) {
+            return Err(Error::invalid(
+                "frames",
+                format!("frame {f}'s lines differ from frame 0's other than in their to-segments"),
+            ));
+        }
+    }
+    let (n_frames, m) = (frames.len(), points.len() / 3);
+    if !points.len().is_multiple_of(3) || nearest.len() != m || displacement.len() != n_frames * m * 3 {
+        return Err(Error::invalid(
+            "displacement",
+            format!(
+                "{} point values, {} displacement and {} nearest values (need M * 3, F * M * 3, M with F = {n_frames})",
+                points.len(),
+                displacement.len(),
+                nearest.len()
+            ),
+        ));
+    }
+    if let Some(k) = points.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid("points", format!("point {} is not finite", k / 3)));
+    }
+    // per line: the from-side constants (frame 0's) and every frame's changes, frame-minor
+    let mut lines = Vec::with_capacity(first.len());
+    let mut deltas = Vec::with_capacity(first.len() * n_frames);
+    for i in 0..first.len() {
+        for (f, frame) in frames.iter().enumerate() {
+            let pr = prepare(i, &frame[i], params)?;
+            if f == 0 {
+                lines.push(pr);
+            }
+            deltas.push([pr.dp, pr.dd, pr.dn, pr.db]);
+        }
+    }
+    let level = simd::level_for(Family::Lines3d);
+    // the output by frame: each block of points writes its rows of every frame
+    let by_block: Vec<Vec<f32>> = nearest
+        .par_chunks_mut(BLOCK)
+        .zip(points.par_chunks(BLOCK * 3))
+        .map(|(near, pts)| {
+            let n = near.len();
+            let mut x = [[0.0f32; BLOCK]; 3];
+            for (k, p) in pts.chunks_exact(3).enumerate() {
+                for (c, &v) in p.iter().enumerate() {
+                    x[c][k] = v;
+                }
+            }
+            let mut acc = FramesAcc::new(n_frames);
+            run_frames(&x, n, &lines, &deltas, params, &mut acc, level);
+            near.copy_from_slice(&acc.near[..n]);
+            let mut out = vec![0.0f32; n_frames * n * 3];
+            for (f, o) in out.chunks_exact_mut(n * 3).enumerate() {
+                for k in 0..n {
+                    for c in 0..3 {
+                        o[k * 3 + c] = acc.num[f][c][k] / acc.wsum[k];
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    // scatter the blocks' rows into the frame-major output (in parallel over frames)
+    displacement.par_chunks_mut(m * 3).enumerate().for_each(|(f, dst)| {
+        let mut at = 0;
+        for blk in by_block.iter() {
+            let len = blk.len() / n_frames;
+            dst[at..at + len].copy_from_slice(&blk[f * len..(f + 1) * len]);
+            at += len;
+        }
+    });
+    Ok(())
+}
+
+/// Accumulators of one block of points for several frames: the weighted sums per frame, the
+/// weight sum and the nearest distance (shared by the frames).
+struct FramesAcc {
+    num: Vec<[[f32; BLOCK]; 3]>,
+    wsum: [f32; BLOCK],
+    near: [f32; BLOCK],
+}
+
+impl FramesAcc {
+    fn new(n_frames: usize) -> Self {
+        FramesAcc {
+            num: vec![[[0.0; BLOCK]; 3]; n_frames],
+            wsum: [0.0; BLOCK],
+            near: [f32::INFINITY; BLOCK],
+        }
+    }
+}
+
+/// [`apply_lines`] for several frames: per line the from-side values of the block's points once,
+/// then each frame's sum with the same expression as the one-frame kernel.
+#[inline(always)]
+fn apply_frames(
+    x: &[[f32; BLOCK]; 3],
+    n: usize,
+    lines: &[Prepared],
+    deltas: &[[V3; 4]],
+    params: &Params3,
+    acc: &mut FramesAcc,
+) {
+    let (a, b) = (params.a as f32, params.b as f32);
+    match params.b {
+        2.0 => apply_frames_with(x, n, lines, deltas, a, acc, |base| base * base),
+        1.0 => apply_frames_with(x, n, lines, deltas, a, acc, |base| base),
+        _ => apply_frames_with(x, n, lines, deltas, a, acc, |base| base.powf(b)),
+    }
+}
+
+#[inline(always)]
+fn apply_frames_with(
+    x: &[[f32; BLOCK]; 3],
+    n: usize,
+    lines: &[Prepared],
+    deltas: &[[V3; 4]],
+    a: f32,
+    acc: &mut FramesAcc,
+    law: impl Fn(f32) -> f32,
+) {
+    let n = n.min(BLOCK);
+    let n_frames = acc.num.len();
+    let (xs, ys, zs) = (&x[0][..n], &x[1][..n], &x[2][..n]);
+    let (mut us, mut ss, mut hs, mut ws) = ([0.0f32; BLOCK], [0.0f32; BLOCK], [0.0f32; BLOCK], [0.0f32; BLOCK]);
+    for (i, ln) in lines.iter().enumerate() {
+        for k in 0..n {
+            let (rx, ry, rz) = (xs[k] - ln.p.x, ys[k] - ln.p.y, zs[k] - ln.p.z);
+            let (u, dist) = segment_distance(rx, ry, rz, ln.d_over_l2, ln.d);
+            us[k] = u;
+            ss[k] = rx * ln.n.x + ry * ln.n.y + rz * ln.n.z;
+            hs[k] = rx * ln.bn.x + ry * ln.bn.y + rz * ln.bn.z;
+            ws[k] = law(ln.len_p / (a + dist));
+            acc.wsum[k] += ws[k];
+            acc.near[k] = acc.near[k].min(dist + ln.untracked);
+        }
+        for (f, num) in acc.num.iter_mut().enumerate() {
+            let [dp, dd, dn, db] = deltas[i * n_frames + f];
+            let [nx, ny, nz] = num;
+            for k in 0..n {
+                let (u, s, h, w) = (us[k], ss[k], hs[k], ws[k]);
+                let tx = dp.x + u * dd.x + s * dn.x + h * db.x;
+                let ty = dp.y + u * dd.y + s * dn.y + h * db.y;
+                let tz = dp.z + u * dd.z + s * dn.z + h * db.z;
+                nx[k] += w * tx;
+                ny[k] += w * ty;
+                nz[k] += w * tz;
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn apply_frames_avx2(
+    x: &[[f32; BLOCK]; 3],
+    n: usize,
+    lines: &[Prepared],
+    deltas: &[[V3; 4]],
+    params: &Params3,
+    acc: &mut FramesAcc,
+) {
+    apply_frames(x, n, lines, deltas, params, acc)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+unsafe fn apply_frames_avx512(
+    x: &[[f32; BLOCK]; 3],
+    n: usize,
+    lines: &[Prepared],
+    deltas: &[[V3; 4]],
+    params: &Params3,
+    acc: &mut FramesAcc,
+) {
+    apply_frames(x, n, lines, deltas, params, acc)
+}
+
+fn run_frames(
+    x: &[[f32; BLOCK]; 3],
+    n: usize,
+    lines: &[Prepared],
+    deltas: &[[V3; 4]],
+    params: &Params3,
+    acc: &mut FramesAcc,
+    level: Level,
+) {
+    #[cfg(target_arch = "x86_64")]
+    match level {
+        // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
+        Level::Avx512 => return unsafe { apply_frames_avx512(x, n, lines, deltas, params, acc) },
+        // SAFETY: Level::Avx2 implies AVX2 + FMA were detected.
+        Level::Avx2 => return unsafe { apply_frames_avx2(x, n, lines, deltas, params, acc) },
+        Level::Portable => {}
+    }
+    let _ = level;
+    apply_frames(x, n, lines, deltas, params, acc);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -591,5 +821,49 @@ mod tests {
             d.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
         };
         assert_eq!(run(1), run(3));
+    }
+
+    #[test]
+    fn frames_are_each_frames_own_field_to_the_bit() {
+        // three frames of two lines moving by different amounts, 150 points (blocks of 64 and a
+        // partial one)
+        let base = [
+            ([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]], [0.0, 0.3, 1.0], true),
+            ([[0.0, 5.0, 1.0], [3.0, 12.0, 0.0]], [0.2, 0.0, 1.0], false),
+        ];
+        let frame = |k: f64| -> Vec<LinePair3> {
+            base.iter()
+                .map(|&(from, normal, tracked)| LinePair3 {
+                    from,
+                    to: [
+                        [from[0][0] + k, from[0][1] - 0.5 * k, from[0][2]],
+                        [from[1][0], from[1][1] + k, from[1][2] + 0.25 * k],
+                    ],
+                    normal,
+                    tracked,
+                })
+                .collect()
+        };
+        let frames: Vec<Vec<LinePair3>> = [0.0, 0.7, 2.0].iter().map(|&k| frame(k)).collect();
+        let pts: Vec<f32> = (0..150 * 3).map(|i| ((i * 37 % 101) as f32) * 0.17 - 4.0).collect();
+        let params = Params3::default();
+        let refs: Vec<&[LinePair3]> = frames.iter().map(Vec::as_slice).collect();
+        let mut got = vec![0.0f32; 3 * 150 * 3];
+        let mut near = vec![0.0f32; 150];
+        displacement_frames_into(&pts, &refs, &params, &mut got, &mut near).unwrap();
+        for (f, lines) in frames.iter().enumerate() {
+            let mut want = vec![0.0f32; 150 * 3];
+            let mut want_near = vec![0.0f32; 150];
+            displacement_into(&pts, lines, &params, &mut want, Some(&mut want_near)).unwrap();
+            assert_eq!(&got[f * 450..(f + 1) * 450], &want[..], "frame {f}");
+            assert_eq!(near, want_near);
+        }
+        // a frame whose from-segment differs is refused
+        let mut other = frames[1].clone();
+        other[0].from[0][0] += 1e-9;
+        let bad: Vec<&[LinePair3]> = vec![&frames[0], &other];
+        let mut out = vec![0.0f32; 2 * 450];
+        assert!(displacement_frames_into(&pts, &bad, &params, &mut out, &mut near).is_err());
+        assert!(displacement_frames_into(&pts, &[], &params, &mut out, &mut near).is_err());
     }
 }

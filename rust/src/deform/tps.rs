@@ -146,6 +146,80 @@ pub fn tps_eval_kernel_into(
     Ok(())
 }
 
+/// [`tps_eval_kernel_into`] for several splines on the same centres (the frames of an
+/// animation): spline `f`'s coefficients `coefs[f * n * 3..][..n * 3]` and linear part
+/// `polys[f * 12..][..12]`, its values at the points into `out[f * M * 3..][..M * 3]`; each
+/// frame's values are exactly those of [`tps_eval_kernel_into`] with its own spline, but the
+/// kernel is read once for all of them.
+#[allow(clippy::too_many_arguments)]
+pub fn tps_eval_kernel_frames_into(
+    kernel: &[f32],
+    coefs: &[f64],
+    polys: &[f64],
+    shift: [f64; 3],
+    scale: f64,
+    points: &[f32],
+    n_frames: usize,
+    out: &mut [f64],
+) -> Result<()> {
+    if n_frames == 0 || !coefs.len().is_multiple_of(n_frames) || polys.len() != 12 * n_frames {
+        return Err(Error::invalid(
+            "coef",
+            format!(
+                "{} coefficient and {} linear-part values for {n_frames} frames (need F * n * 3 and F * 12, F >= 1)",
+                coefs.len(),
+                polys.len()
+            ),
+        ));
+    }
+    let nc = coefs.len() / n_frames;
+    for f in 0..n_frames {
+        check_spline(&coefs[f * nc..(f + 1) * nc], &polys[f * 12..(f + 1) * 12], shift, scale)?;
+    }
+    let m = points.len() / 3;
+    if !points.len().is_multiple_of(3) || out.len() != n_frames * m * 3 {
+        return Err(Error::invalid(
+            "out",
+            format!(
+                "{} point values and {} outputs (need M * 3 and F * M * 3)",
+                points.len(),
+                out.len()
+            ),
+        ));
+    }
+    check_point_values(points)?;
+    let n = nc / 3;
+    check_kernel_len(kernel.len(), m, n)?;
+    let by_block: Vec<Vec<f64>> = points
+        .par_chunks(3 * BLOCK)
+        .zip(kernel.par_chunks(n * BLOCK))
+        .map(|(pts, k)| {
+            let (x, bm) = shifted(pts, shift);
+            let mut acc = vec![[[0.0f64; BLOCK]; 3]; n_frames];
+            // centre by centre, every frame: each frame's sum in the one-spline order
+            for (c, phi) in k.chunks_exact(BLOCK).enumerate() {
+                for (f, a) in acc.iter_mut().enumerate() {
+                    accumulate(a, &phi[..bm], &coefs[f * nc + c * 3..f * nc + c * 3 + 3]);
+                }
+            }
+            let mut o = vec![0.0f64; n_frames * bm * 3];
+            for (f, (a, of)) in acc.iter().zip(o.chunks_exact_mut(bm * 3)).enumerate() {
+                finish(&x, a, bm, &polys[f * 12..(f + 1) * 12], scale, of);
+            }
+            o
+        })
+        .collect();
+    out.par_chunks_mut(m * 3).enumerate().for_each(|(f, dst)| {
+        let mut at = 0;
+        for blk in &by_block {
+            let len = blk.len() / n_frames;
+            dst[at..at + len].copy_from_slice(&blk[f * len..(f + 1) * len]);
+            at += len;
+        }
+    });
+    Ok(())
+}
+
 fn check_fit(centres: &[f64], coef: &[f64], poly: &[f64], shift: [f64; 3], scale: f64) -> Result<()> {
     if centres.is_empty() || !centres.len().is_multiple_of(3) || coef.len() != centres.len() {
         return Err(Error::invalid(
@@ -427,5 +501,28 @@ mod tests {
         assert!((out[0] - (phi + 0.5 + 2.0)).abs() < 1e-6 * phi);
         assert!((out[2] + 2.0 * phi).abs() < 2e-6 * phi);
         assert!(tps_eval_into(&c, &w, &poly[..6], [0.0; 3], 2.0, &[0.0; 3], &mut out).is_err());
+    }
+
+    #[test]
+    fn frames_through_the_kernel_are_each_splines_own_values() {
+        let centres: Vec<f64> = (0..7 * 3).map(|i| ((i * 13 % 17) as f64) - 8.0).collect();
+        let pts: Vec<f32> = (0..100 * 3).map(|i| ((i * 29 % 53) as f32) * 0.3 - 7.0).collect();
+        let shift = [0.5, -0.25, 1.0];
+        let mut kernel = vec![0.0f32; tps_kernel_len(100, 7)];
+        tps_kernel_into(&centres, shift, &pts, &mut kernel).unwrap();
+        let (n_frames, scale) = (3, 4.0);
+        let coefs: Vec<f64> = (0..n_frames * 21).map(|i| ((i * 7 % 11) as f64) * 0.1 - 0.5).collect();
+        let polys: Vec<f64> = (0..n_frames * 12).map(|i| ((i * 5 % 9) as f64) * 0.05).collect();
+        let mut got = vec![0.0f64; n_frames * 300];
+        tps_eval_kernel_frames_into(&kernel, &coefs, &polys, shift, scale, &pts, n_frames, &mut got).unwrap();
+        for f in 0..n_frames {
+            let mut want = vec![0.0f64; 300];
+            let (c, p) = (&coefs[f * 21..(f + 1) * 21], &polys[f * 12..(f + 1) * 12]);
+            tps_eval_kernel_into(&kernel, c, p, shift, scale, &pts, &mut want).unwrap();
+            assert_eq!(&got[f * 300..(f + 1) * 300], &want[..], "frame {f}");
+        }
+        let mut short = vec![0.0f64; 300];
+        assert!(tps_eval_kernel_frames_into(&kernel, &coefs, &polys, shift, scale, &pts, 3, &mut short).is_err());
+        assert!(tps_eval_kernel_frames_into(&kernel, &coefs, &polys[..12], shift, scale, &pts, 3, &mut got).is_err());
     }
 }

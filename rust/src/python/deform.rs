@@ -7,7 +7,7 @@ use super::util::detached;
 use crate::deform::{self, LinePair3, Params3, ScanView, Window};
 use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
-    PyUntypedArrayMethods, ToPyArray,
+    PyReadonlyArray4, PyUntypedArrayMethods, ToPyArray,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -77,6 +77,59 @@ fn lines3d_displacement<'py>(
     })?;
     Ok((
         PyArray1::from_vec(py, disp).reshape([m, 3])?,
+        PyArray1::from_vec(py, near),
+    ))
+}
+
+/// [`lines3d_displacement`] for `F` frames whose lines differ only in their to-segments
+/// (`to_frames (F, N, 2, 3) f64`): `(displacement (F, M, 3) f32, nearest (M,) f32)`, each frame
+/// the bits of its own `lines3d_displacement` call (`crate::deform::displacement_frames_into`).
+#[pyfunction]
+#[pyo3(signature = (points, from_lines, to_frames, normals, *, a, b, p, tracked = None))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn lines3d_displacement_frames<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f32>,
+    from_lines: PyReadonlyArray3<'py, f64>,
+    to_frames: PyReadonlyArray4<'py, f64>,
+    normals: PyReadonlyArray2<'py, f64>,
+    a: f64,
+    b: f64,
+    p: f64,
+    tracked: Option<PyReadonlyArray1<'py, bool>>,
+) -> PyResult<(Bound<'py, PyArray3<f32>>, Bound<'py, PyArray1<f32>>)> {
+    let m = points.shape()[0];
+    check_shape("points", points.shape(), &[m, 3])?;
+    let (f, n) = (to_frames.shape()[0], from_lines.shape()[0]);
+    check_shape("to_frames", to_frames.shape(), &[f, n, 2, 3])?;
+    // the frames' line pairs: frame 0's from-side with each frame's to-segments
+    let base = line_pairs(&from_lines, &from_lines, &normals, tracked.as_ref())?;
+    let to = to_frames.as_slice()?;
+    let frames: Vec<Vec<LinePair3>> = (0..f)
+        .map(|fi| {
+            base.iter()
+                .enumerate()
+                .map(|(i, lp)| {
+                    let c = &to[(fi * n + i) * 6..(fi * n + i) * 6 + 6];
+                    LinePair3 {
+                        to: [[c[0], c[1], c[2]], [c[3], c[4], c[5]]],
+                        ..*lp
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let pts = points.as_slice()?;
+    let params = Params3 { a, b, p };
+    let (disp, near) = detached(py, || {
+        let refs: Vec<&[LinePair3]> = frames.iter().map(Vec::as_slice).collect();
+        let mut disp = vec![0.0f32; f * m * 3];
+        let mut near = vec![0.0f32; m];
+        deform::displacement_frames_into(pts, &refs, &params, &mut disp, &mut near)?;
+        Ok((disp, near))
+    })?;
+    Ok((
+        PyArray1::from_vec(py, disp).reshape([f, m, 3])?,
         PyArray1::from_vec(py, near),
     ))
 }
@@ -444,10 +497,44 @@ fn tps3d_eval_kernel<'py>(
     PyArray1::from_vec(py, out).reshape([m, 3])
 }
 
+/// [`tps3d_eval_kernel`] for `F` splines on the same centres (`coefs (F, n, 3) f64`, `polys
+/// (F, 4, 3) f64`): `(F, M, 3) f64`, each frame the bits of its own `tps3d_eval_kernel` call, the
+/// kernel read once.
+#[pyfunction]
+fn tps3d_eval_kernel_frames<'py>(
+    py: Python<'py>,
+    kernel: PyReadonlyArray1<'py, f32>,
+    points: PyReadonlyArray2<'py, f32>,
+    coefs: PyReadonlyArray3<'py, f64>,
+    polys: PyReadonlyArray3<'py, f64>,
+    shift: [f64; 3],
+    scale: f64,
+) -> PyResult<Bound<'py, PyArray3<f64>>> {
+    let m = points.shape()[0];
+    check_shape("points", points.shape(), &[m, 3])?;
+    let (f, n) = (coefs.shape()[0], coefs.shape()[1]);
+    check_shape("coefs", coefs.shape(), &[f, n, 3])?;
+    check_shape("polys", polys.shape(), &[f, 4, 3])?;
+    let (k, p, cf, pl) = (
+        kernel.as_slice()?,
+        points.as_slice()?,
+        coefs.as_slice()?,
+        polys.as_slice()?,
+    );
+    let out = detached(py, || {
+        let mut out = vec![0.0f64; f * m * 3];
+        deform::tps_eval_kernel_frames_into(k, cf, pl, shift, scale, p, f, &mut out)?;
+        Ok(out)
+    })?;
+    PyArray1::from_vec(py, out).reshape([f, m, 3])
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(tps3d_eval, m)?)?;
     m.add_function(wrap_pyfunction!(tps3d_kernel, m)?)?;
     m.add_function(wrap_pyfunction!(tps3d_eval_kernel, m)?)?;
+    m.add_function(wrap_pyfunction!(tps3d_eval_kernel_frames, m)?)?;
+    m.add_function(wrap_pyfunction!(lines3d_displacement_frames, m)?)?;
     m.add_function(wrap_pyfunction!(wendland_eval, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_displacement, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_nearest, m)?)?;
