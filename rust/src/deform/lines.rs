@@ -246,7 +246,9 @@ type Seg = (V3, V3, V3);
 
 /// The nearest-segment distance of the first `n` points of `x` (structure of arrays) into `near`.
 #[inline(always)]
-fn nearest_of_block(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], near: &mut [f32; BLOCK]) {
+/// With `stop2 > 0` the segments stop once every point's squared distance is below `stop2`
+/// (the distances are then some below that, not necessarily the nearest).
+fn nearest_of_block(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], stop2: f32, near: &mut [f32; BLOCK]) {
     let n = n.min(BLOCK);
     let (xs, ys, zs) = (&x[0][..n], &x[1][..n], &x[2][..n]);
     // the smallest squared distance, then one square root: the square root is correctly rounded
@@ -257,6 +259,9 @@ fn nearest_of_block(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], near: &mut [f
         for k in 0..n {
             let e2 = segment_distance2(xs[k] - p.x, ys[k] - p.y, zs[k] - p.z, d_over_l2, d);
             near2[k] = near2[k].min(e2);
+        }
+        if stop2 > 0.0 && near2.iter().fold(0.0f32, |m, &e| m.max(e)) < stop2 {
+            break;
         }
     }
     for (out, &e2) in near[..n].iter_mut().zip(near2.iter()) {
@@ -280,27 +285,27 @@ unsafe fn apply_lines_avx512(blk: &mut Block, n: usize, lines: &[Prepared], para
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn nearest_of_block_avx2(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], near: &mut [f32; BLOCK]) {
-    nearest_of_block(x, n, segs, near)
+unsafe fn nearest_of_block_avx2(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], stop2: f32, near: &mut [f32; BLOCK]) {
+    nearest_of_block(x, n, segs, stop2, near)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
-unsafe fn nearest_of_block_avx512(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], near: &mut [f32; BLOCK]) {
-    nearest_of_block(x, n, segs, near)
+unsafe fn nearest_of_block_avx512(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], stop2: f32, near: &mut [f32; BLOCK]) {
+    nearest_of_block(x, n, segs, stop2, near)
 }
 
-fn run_nearest(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], near: &mut [f32; BLOCK], level: Level) {
+fn run_nearest(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], stop2: f32, near: &mut [f32; BLOCK], level: Level) {
     #[cfg(target_arch = "x86_64")]
     match level {
         // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
-        Level::Avx512 => return unsafe { nearest_of_block_avx512(x, n, segs, near) },
+        Level::Avx512 => return unsafe { nearest_of_block_avx512(x, n, segs, stop2, near) },
         // SAFETY: Level::Avx2 implies AVX2 + FMA were detected.
-        Level::Avx2 => return unsafe { nearest_of_block_avx2(x, n, segs, near) },
+        Level::Avx2 => return unsafe { nearest_of_block_avx2(x, n, segs, stop2, near) },
         Level::Portable => {}
     }
     let _ = level;
-    nearest_of_block(x, n, segs, near);
+    nearest_of_block(x, n, segs, stop2, near);
 }
 
 /// Each of `points`' (`M * 3`) distance to its nearest segment `[P, Q]` of `segments` into
@@ -311,6 +316,30 @@ fn run_nearest(x: &[[f32; BLOCK]; 3], n: usize, segs: &[Seg], near: &mut [f32; B
 /// Errors: empty `segments`, a non-finite or zero-length segment, non-finite points, or an output
 /// length that does not match.
 pub fn nearest_distance_into(points: &[f32], segments: &[[[f64; 3]; 2]], nearest: &mut [f32]) -> Result<()> {
+    nearest_within(points, segments, 0.0, nearest)
+}
+
+/// [`nearest_distance_into`] for callers that only ask whether each point is nearer than `below`
+/// (> 0) to some segment: where the nearest distance is `below` or more it is exact (the same
+/// bits); a point nearer than that gets some distance below `below` (the segments of a block
+/// of points stop once all of its points are that near). Errors: those of
+/// [`nearest_distance_into`], a `below` not finite and > 0.
+pub fn nearest_distance_below_into(
+    points: &[f32],
+    segments: &[[[f64; 3]; 2]],
+    below: f32,
+    nearest: &mut [f32],
+) -> Result<()> {
+    if !(below.is_finite() && below > 0.0) {
+        return Err(Error::invalid("below", format!("must be finite and > 0, got {below}")));
+    }
+    // a margin of 1e-6 below the threshold: a squared distance under it surely has a square
+    // root (rounded) under `below`
+    let stop = below * (1.0 - 1e-6);
+    nearest_within(points, segments, stop * stop, nearest)
+}
+
+fn nearest_within(points: &[f32], segments: &[[[f64; 3]; 2]], stop2: f32, nearest: &mut [f32]) -> Result<()> {
     if segments.is_empty() {
         return Err(Error::invalid("segments", "need at least one segment"));
     }
@@ -360,7 +389,7 @@ pub fn nearest_distance_into(points: &[f32], segments: &[[[f64; 3]; 2]], nearest
                 }
             }
             let mut near = [f32::INFINITY; BLOCK];
-            run_nearest(&x, n, &segs, &mut near, level);
+            run_nearest(&x, n, &segs, stop2, &mut near, level);
             out.copy_from_slice(&near[..n]);
         });
     Ok(())
@@ -865,5 +894,30 @@ mod tests {
         let mut out = vec![0.0f32; 2 * 450];
         assert!(displacement_frames_into(&pts, &bad, &params, &mut out, &mut near).is_err());
         assert!(displacement_frames_into(&pts, &[], &params, &mut out, &mut near).is_err());
+    }
+
+    #[test]
+    fn nearest_below_is_exact_beyond_the_threshold_and_below_it_inside() {
+        let segs = [
+            [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]],
+            [[0.0, 30.0, 0.0], [0.0, 40.0, 5.0]],
+            [[-20.0, 5.0, 3.0], [-25.0, 9.0, 1.0]],
+        ];
+        let pts: Vec<f32> = (0..300 * 3).map(|i| ((i * 41 % 97) as f32) * 0.6 - 25.0).collect();
+        let mut exact = vec![0.0f32; 300];
+        nearest_distance_into(&pts, &segs, &mut exact).unwrap();
+        for below in [0.5f32, 8.0, 20.0, 1e4] {
+            let mut got = vec![0.0f32; 300];
+            nearest_distance_below_into(&pts, &segs, below, &mut got).unwrap();
+            for (g, e) in got.iter().zip(&exact) {
+                assert_eq!(*g < below, *e < below);
+                if *e >= below {
+                    assert_eq!(g, e);
+                }
+            }
+        }
+        let mut out = vec![0.0f32; 300];
+        assert!(nearest_distance_below_into(&pts, &segs, 0.0, &mut out).is_err());
+        assert!(nearest_distance_below_into(&pts, &segs, f32::NAN, &mut out).is_err());
     }
 }

@@ -3,7 +3,7 @@
 //! the head's own vertical axis), and nearer than the reach to a moving line. The three tests of
 //! `faceexpr.synthesis.surface.prepare`, which used to run as NumPy passes over every decoded row.
 
-use super::lines::nearest_distance_into;
+use super::lines::nearest_distance_below_into;
 use crate::error::{Error, Result};
 use rayon::prelude::*;
 
@@ -20,7 +20,7 @@ pub struct SupportQuery<'a> {
     /// Points at an angle (rad, about the axis from `forward`) of this or more are left out.
     pub max_angle: f64,
     /// The moving lines' neutral segments: points at a distance of `reach` or more from all of them
-    /// are left out (the distance of [`nearest_distance_into`], compared in f32).
+    /// are left out (the distance of [`super::lines::nearest_distance_into`], compared in f32).
     pub segments: &'a [[[f64; 3]; 2]],
     pub reach: f32,
 }
@@ -35,7 +35,7 @@ pub struct Support {
 }
 
 /// Choose the support (see [`SupportQuery`]). Errors: points not `M * 3`, a non-finite query,
-/// or the segments [`nearest_distance_into`] refuses.
+/// or the segments [`super::lines::nearest_distance_into`] refuses.
 pub fn select_support(points: &[f32], q: &SupportQuery<'_>) -> Result<Support> {
     if !points.len().is_multiple_of(3) {
         return Err(Error::invalid(
@@ -79,8 +79,10 @@ pub fn select_support(points: &[f32], q: &SupportQuery<'_>) -> Result<Support> {
         })
         .collect();
     let mut near = vec![0.0f32; front.len()];
-    if !front.is_empty() {
-        nearest_distance_into(&xyz, q.segments, &mut near)?;
+    // (a reach of 0 or less keeps nothing: every `near` stays 0)
+    if !front.is_empty() && q.reach > 0.0 {
+        // only "nearer than the reach" matters here: the segments stop once a block is
+        nearest_distance_below_into(&xyz, q.segments, q.reach, &mut near)?;
     }
     // within the reach, then the exact angle test
     let kept: Vec<(i64, f64)> = near
