@@ -495,6 +495,19 @@ def test_resurface_support_without_a_move_copies(head):
         _core.resurface_support(*args, bad, fill_below_mm=1.0)
 
 
+def test_cosine_fade_is_the_numpy_half_cosine():
+    """_core.cosine_fade against the NumPy expression it replaced (within 2 ulp: NumPy may take
+    a SIMD cosine), exactly 1 and 0 outside the ramp, and a step for an empty ramp."""
+    x = np.random.default_rng(2).uniform(-1.0, 4.0, 20001)
+    got = _core.cosine_fade(x, 0.5, 3.0)
+    want = 0.5 * (1.0 + np.cos(np.pi * np.clip((x - 0.5) / 2.5, 0.0, 1.0)))
+    assert np.allclose(got, want, rtol=0, atol=4e-16)
+    assert np.all(got[x <= 0.5] == 1.0) and np.all(got[x >= 3.0] == 0.0)
+    assert np.array_equal(_core.cosine_fade(np.array([0.0, 1.0, 2.0]), 1.0, 1.0), [1.0, 1.0, 0.0])
+    with pytest.raises(ValueError, match="finite"):
+        _core.cosine_fade(x, np.nan, 1.0)
+
+
 def test_compose_displacement_is_the_numpy_composition():
     """_core.compose_displacement against the NumPy passes it replaced (float64 field times the
     fade, plus the faded correction, moves under zero_mm set to zero): the same bits; with no

@@ -262,6 +262,9 @@ def resurface_support(
     fill_below_mm: float,
     window: tuple[int, int, int, int] | None = None,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, dict[str, int]]: ...
+def cosine_fade(
+    x: npt.NDArray[np.float64], inner: float, outer: float
+) -> npt.NDArray[np.float64]: ...
 def compose_displacement(
     field: npt.NDArray[np.float32],
     weight: npt.NDArray[np.float64],

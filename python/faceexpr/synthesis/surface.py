@@ -156,10 +156,11 @@ def build_lines(scan: Scan, points: np.ndarray, axis: HeadAxis, groups: Sequence
         )
     # the polylines of every ring between two found anchors, in one search
     found = np.isfinite(anchors).all(-1)
+    ring = anchor_mask.all(axis=1)  # both ends anchors
+    is_ring: list[bool] = ring.tolist()
+    ring_found: list[bool] = (ring & found.all(axis=1)).tolist()
     rings = [
-        (i, *_ring_rays(dirs[i], heights[i], anchors[i], axis))
-        for i in range(n)
-        if anchor_mask[i].all() and found[i].all()
+        (i, *_ring_rays(dirs[i], heights[i], anchors[i], axis)) for i in range(n) if ring_found[i]
     ]
     polylines: dict[int, np.ndarray] = {}
     if rings:
@@ -183,7 +184,7 @@ def build_lines(scan: Scan, points: np.ndarray, axis: HeadAxis, groups: Sequence
         if not (lm_ok[i] and an_ok[i]):
             dropped.append(f"{ln.start}-{ln.end}")
             continue
-        if anchor_mask[i].all():  # a ring between two anchors follows the surface
+        if is_ring[i]:  # a ring between two anchors follows the surface
             poly = polylines[i]
             a, b = poly[:-1], poly[1:]
             good = np.isfinite(a).all(1) & np.isfinite(b).all(1)
@@ -279,9 +280,11 @@ def _points_of_rows(scan: Scan, y_lo: float, y_hi: float) -> tuple[np.ndarray, i
 
 
 def _cosine_fade(x: np.ndarray, inner: float, outer: float) -> np.ndarray:
-    """1 below ``inner``, 0 beyond ``outer``, a half cosine between."""
-    t = np.clip((x - inner) / (outer - inner), 0.0, 1.0)
-    return 0.5 * (1.0 + np.cos(np.pi * t))
+    """1 below ``inner``, 0 beyond ``outer``, a half cosine between (native, over the whole
+    support at once: ``_core.cosine_fade``)."""
+    x = np.asarray(x, dtype=np.float64)
+    flat = np.ascontiguousarray(x.reshape(-1))
+    return _core.cosine_fade(flat, float(inner), float(outer)).reshape(x.shape)
 
 
 def _check_pair(name: str, v: tuple[float, float], hi: float) -> tuple[float, float]:

@@ -62,6 +62,37 @@ pub fn compose_displacement(
     Ok(out)
 }
 
+/// The half-cosine fade of each `x` into `out`: 1 up to `inner`, 0 from `outer` on,
+/// `(1 + cos(pi t)) / 2` with `t = (x - inner) / (outer - inner)` between (a step at `inner` when
+/// `outer <= inner`). The falloffs of the 3-D synthesis (angle about the head axis, distance to
+/// the lines), over every support sample.
+pub fn cosine_fade_into(x: &[f64], inner: f64, outer: f64, out: &mut [f64]) -> Result<()> {
+    if out.len() != x.len() {
+        return Err(Error::invalid(
+            "out",
+            format!("has {} values for {} inputs", out.len(), x.len()),
+        ));
+    }
+    if !(inner.is_finite() && outer.is_finite()) {
+        return Err(Error::invalid(
+            "inner",
+            format!("inner {inner} and outer {outer} must be finite"),
+        ));
+    }
+    let span = outer - inner;
+    out.par_iter_mut().zip(x.par_iter()).for_each(|(o, &v)| {
+        *o = if span > 0.0 {
+            let t = ((v - inner) / span).clamp(0.0, 1.0);
+            0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+        } else if v <= inner {
+            1.0
+        } else {
+            0.0
+        };
+    });
+    Ok(())
+}
+
 /// The smallest window that holds every moving sample of `support` (`M` flat indices
 /// `row * W + col`; a sample moves when its displacement `disp` (`M * 3`) is not all zero) and
 /// where it can go: a margin of the largest move in pixels plus two, the pixel being the smaller
@@ -227,5 +258,19 @@ mod tests {
         // step = min(dy 1, 50 * 0.785) = 1 mm: margin ceil(0.5) + 2 = 3
         assert_eq!((win.row0, win.n_rows), (0, 6));
         assert_eq!((win.col0, win.n_cols), (0, 7));
+    }
+
+    #[test]
+    fn cosine_fade_is_one_inside_zero_outside_and_half_in_the_middle() {
+        let x = [-1.0, 0.0, 1.0, 2.0, 3.0, 9.0];
+        let mut out = [0.0; 6];
+        cosine_fade_into(&x, 1.0, 3.0, &mut out).unwrap();
+        assert_eq!(&out[..3], &[1.0, 1.0, 1.0]);
+        assert!((out[3] - 0.5).abs() < 1e-15);
+        assert_eq!(&out[4..], &[0.0, 0.0]);
+        cosine_fade_into(&x, 1.0, 1.0, &mut out).unwrap(); // a step
+        assert_eq!(out, [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
+        assert!(cosine_fade_into(&x, f64::NAN, 1.0, &mut out).is_err());
+        assert!(cosine_fade_into(&x[..2], 0.0, 1.0, &mut out).is_err());
     }
 }

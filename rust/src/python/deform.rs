@@ -307,6 +307,24 @@ fn unmoved<'py>(
     Ok((range.as_array().to_pyarray(py), out_t, dict))
 }
 
+/// The half-cosine fade `(n,) f64` of `x (n,) f64`: 1 up to `inner`, 0 from `outer` on
+/// (`crate::deform::cosine_fade_into`).
+#[pyfunction]
+fn cosine_fade<'py>(
+    py: Python<'py>,
+    x: PyReadonlyArray1<'py, f64>,
+    inner: f64,
+    outer: f64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let v = x.as_slice()?;
+    let out = detached(py, || {
+        let mut out = vec![0.0f64; v.len()];
+        deform::cosine_fade_into(v, inner, outer, &mut out)?;
+        Ok(out)
+    })?;
+    Ok(PyArray1::from_vec(py, out))
+}
+
 /// The support's displacement `(M, 3) f64` from the field `(M, 3) f32`, its fade `weight (M,)
 /// f64` and the correction `(M, 3) f64` before the fade (or None): `field * weight + correction *
 /// weight`, moves shorter than `zero_mm` exactly zero (`crate::deform::compose_displacement`).
@@ -542,5 +560,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(resurface, m)?)?;
     m.add_function(wrap_pyfunction!(resurface_support, m)?)?;
     m.add_function(wrap_pyfunction!(compose_displacement, m)?)?;
+    m.add_function(wrap_pyfunction!(cosine_fade, m)?)?;
     Ok(())
 }
