@@ -156,9 +156,9 @@ def build_lines(scan: Scan, points: np.ndarray, axis: HeadAxis, groups: Sequence
         )
     # the polylines of every ring between two found anchors, in one search
     found = np.isfinite(anchors).all(-1)
-    ring = anchor_mask.all(axis=1)  # both ends anchors
-    is_ring: list[bool] = ring.tolist()
-    ring_found: list[bool] = (ring & found.all(axis=1)).tolist()
+    ring = np.asarray(anchor_mask.all(axis=1), dtype=bool)  # both ends anchors
+    is_ring = [bool(v) for v in ring]
+    ring_found = [bool(v) for v in ring & found.all(axis=1)]
     rings = [
         (i, *_ring_rays(dirs[i], heights[i], anchors[i], axis)) for i in range(n) if ring_found[i]
     ]
