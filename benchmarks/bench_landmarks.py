@@ -5,8 +5,9 @@
   grid, in five poses (frontal, 30 mm off the scanner axis, turned +-20 degrees, face across the
   seam); errors against the model's own vertices (``SCHEME.ict_vertex``). The smile synthesized
   from the detected points (built-in template, intensity 1) is compared with the model's true
-  smile as in ``synthesis_fidelity.py`` (face RMS of the radial difference), next to the same with
-  the true points.
+  smile in 3-D (the synthesis benchmarks' face RMS: point-to-surface over the samples within
+  30 mm of a landmark; the radial RMS of earlier files beside it), next to the same with the
+  true points.
 * **Fran**: against the points from ``fran_mediapipe468.csv`` (MediaPipe on the unrolled texture,
   ``datasets.fran_landmarks``), earlobes excluded.
 * **Lee Perry-Smith** (a mesh, no texture): which reference points are found; its QC picture.
@@ -34,7 +35,10 @@ import numpy as np
 from faceexpr import detect, templates
 from faceexpr.landmarks import SCHEME, Landmarks
 from faceexpr.synthesis import apply_expression
-from landmark_cases import HELD_OUT_SEEDS, POSES, posed_scans, turned_in_place
+from landmark_cases import HELD_OUT_SEEDS, POSES, posed_scans, posed_smile_mesh, turned_in_place
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "synthesis"))
+from common import SurfaceDistance, face_points
 
 WELL = (
     "en_R",
@@ -71,12 +75,18 @@ def face_mask(scan, pts) -> np.ndarray:
     return (dth[None, :] < math.radians(60)) & (rows[:, None] > top) & (rows[:, None] < bottom)
 
 
-def smile_rms(neutral, truth_scan, lm, mask, tpl) -> float:
+def smile_rms(neutral, truth_scan, lm, mask, tpl, truth_dist, truth_pts) -> tuple[float, float]:
+    """The smile synthesized from ``lm`` against the model's true smile: face RMS in 3-D (the
+    synthesis benchmarks' metric: the distance from the result's samples within 30 mm of a true
+    landmark to the true smiling surface, ``synthesis/common.py``) and, for comparison with
+    earlier files, the RMS of the radial difference over ``mask``."""
     out = apply_expression(neutral, lm, tpl, 1.0)
+    pts, _ = face_points(out, truth_pts)
+    rms3d = float(np.sqrt(np.mean(truth_dist(pts) ** 2)))
     d = (out.range - truth_scan.range)[
         mask & np.isfinite(out.range) & np.isfinite(truth_scan.range)
     ]
-    return float(np.sqrt(np.mean(d.astype(np.float64) ** 2)))
+    return rms3d, float(np.sqrt(np.mean(d.astype(np.float64) ** 2)))
 
 
 def quiet(fn, *a, **k):
@@ -230,18 +240,21 @@ def main() -> None:
             warns += w
             E.append(np.linalg.norm(lm.xyz - truth, axis=1))
             mask = face_mask(neutral, truth)
+            dist = SurfaceDistance(posed_smile_mesh(model, seed, pose))
+            smile_args = (mask, tpl, dist, truth)
             try:
-                rms_det.append(smile_rms(neutral, expr, lm, mask, tpl))
+                rms_det.append(smile_rms(neutral, expr, lm, *smile_args))
             except ValueError as e:  # a point missing: the synthesis cannot run, which counts
-                rms_det.append(float("nan"))
+                rms_det.append((float("nan"), float("nan")))
                 warns.append(f"seed {seed}: smile not synthesized: {e}")
-            rms_true.append(smile_rms(neutral, expr, Landmarks.from_points(truth), mask, tpl))
+            rms_true.append(smile_rms(neutral, expr, Landmarks.from_points(truth), *smile_args))
         E = np.array(E)
-        per_pose[pose] = (E, rms_det, rms_true, warns)
+        per_pose[pose] = (E, np.array(rms_det), np.array(rms_true), warns)
         well = np.nanmedian(E[:, SCHEME.indices(WELL)])
+        det3, true3 = np.array(rms_det)[:, 0], np.array(rms_true)[:, 0]
         print(
             pose,
-            f"well-defined median {well:.2f} mm, smile RMS {np.mean(rms_det):.2f} (true points {np.mean(rms_true):.2f})",
+            f"well-defined median {well:.2f} mm, smile RMS 3-D {np.mean(det3):.2f} (true points {np.mean(true3):.2f})",
             flush=True,
         )
 
@@ -309,8 +322,8 @@ def main() -> None:
         "",
         "## Held-out ICT heads",
         "",
-        "| pose | well-defined median | en_R median / max | en_L median / max | prn median / max | obi_R median / max | obi_L median / max | all 42 median | smile face RMS, detected points (mean / worst) | same, true points | warnings |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "| pose | well-defined median | en_R median / max | en_L median / max | prn median / max | obi_R median / max | obi_L median / max | all 42 median | smile face RMS in 3-D, detected points (mean / worst) | same, true points | radial RMS, detected / true (mean) | warnings |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for pose, (E, rd, rt, w) in per_pose.items():
 
@@ -320,8 +333,13 @@ def main() -> None:
 
         lines.append(
             f"| {pose} | {np.nanmedian(E[:, SCHEME.indices(WELL)]):.2f} | {mm('en_R')} | {mm('en_L')} | {mm('prn')} | {mm('obi_R')} | {mm('obi_L')} | "
-            f"{np.nanmedian(E):.2f} | {np.mean(rd):.2f} / {np.max(rd):.2f} | {np.mean(rt):.2f} / {np.max(rt):.2f} | {'; '.join(w) or 0} |"
+            f"{np.nanmedian(E):.2f} | {np.mean(rd[:, 0]):.2f} / {np.max(rd[:, 0]):.2f} | {np.mean(rt[:, 0]):.2f} / {np.max(rt[:, 0]):.2f} | "
+            f"{np.mean(rd[:, 1]):.2f} / {np.mean(rt[:, 1]):.2f} | {'; '.join(w) or 0} |"
         )
+    lines += [
+        "",
+        "The smile's face RMS is the synthesis benchmarks' 3-D metric (`benchmarks/synthesis/common.py`: the distance from each result sample within 30 mm of a true landmark to the model's true smiling surface); the radial RMS (range difference within 60 degrees of the nose, brows to menton) is the metric of earlier files, which a steep cheek inflates.",
+    ]
     lines += [
         "",
         f"Heads turned in place (about the vertical through the nasion, `landmark_cases.turned_in_place`; the warning level is {detect.MAX_TURN_DEG:.0f} degrees from the scanner's ray):",

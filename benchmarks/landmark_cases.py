@@ -78,6 +78,21 @@ def posed_scans(model, seed: int, pose: str, *, smile: bool = False):
     return neutral, truth, expr
 
 
+def posed_smile_mesh(model, seed: int, pose: str):
+    """The true smiling surface of :func:`posed_scans`' head, in its scans' frame (mm): the
+    capped skin's mesh, for 3-D point-to-surface distances."""
+    yaw, shift = POSES[pose]
+    head = identity(model, seed)
+    ax = np.array(simulate.DEFAULT_AXIS, dtype=np.float64)
+    a = math.radians(yaw)
+    R = np.array(
+        [[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]]
+    )
+    centre = np.array([ax[0], 0.0, ax[1]])
+    v = (smile_vertices(model, head) - centre) @ R.T + np.array([shift, 0.0, 0.0])
+    return _Capped(model.triangles, head).mesh(v)
+
+
 def turned_in_place(model, seed: int, yaw: float):
     """(neutral scan, true 42 points (42, 3) mm): the head turned ``yaw`` degrees about the vertical
     through its own nasion (a neck twist in the scanner), so the scanner sees the face obliquely;
