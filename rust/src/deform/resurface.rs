@@ -586,13 +586,23 @@ fn ceil(x: f64) -> f64 {
 }
 
 /// Column `col` moved by whole turns next to `j_ref` (`col - round((col - j_ref) / turn) * turn`);
-/// within a quarter turn the rounding is 0, so the division and libm's `round` are skipped.
+/// within a quarter turn the rounding is 0, and between three quarters and five quarters of a
+/// turn it is +-1 (`atan2`'s branch cut crosses a window across the back: half of its corners),
+/// so the division and libm's `round` are skipped there (the same values: `col -+ 1.0 * turn`).
 #[inline(always)]
 fn unwrap_near(col: f64, j_ref: f64, turn: f64) -> f64 {
-    if (col - j_ref).abs() < 0.25 * turn {
+    let diff = col - j_ref;
+    let a = diff.abs();
+    if a < 0.25 * turn {
         col
+    } else if a > 0.75 * turn && a < 1.25 * turn {
+        if diff > 0.0 {
+            col - turn
+        } else {
+            col + turn
+        }
     } else {
-        col - ((col - j_ref) / turn).round() * turn
+        col - (diff / turn).round() * turn
     }
 }
 
@@ -1127,5 +1137,18 @@ mod tests {
         let v2 = ScanView { grid: &open, ..view };
         let seam = Window { col0: 14, ..ok };
         assert!(resurface_into(v2, seam, &d, 1.0, &mut r, Some(&mut t)).is_err());
+    }
+
+    #[test]
+    fn unwrap_near_is_the_rounding_formula() {
+        let turn = 512.0f64;
+        let mut x = -1800.0f64;
+        while x < 1800.0 {
+            for j_ref in [0.0, 3.5, 255.0, 511.0] {
+                let want = x - ((x - j_ref) / turn).round() * turn;
+                assert_eq!(unwrap_near(x, j_ref, turn).to_bits(), want.to_bits(), "{x} {j_ref}");
+            }
+            x += 0.37;
+        }
     }
 }
