@@ -508,6 +508,65 @@ def test_cosine_fade_is_the_numpy_half_cosine():
         _core.cosine_fade(x, np.nan, 1.0)
 
 
+def _numpy_snap(scan, xyz, iterations):
+    """The NumPy closest-point iteration ``snap_to_surface`` ran before it went native (a
+    reference sharing no code with the Rust one but the scan's own locate and sample)."""
+    q = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    g = scan.grid
+
+    def radial(p):
+        cols, rows, _ = scan.locate(p)
+        r = scan.sample(cols, rows).astype(np.float64)
+        th = g.theta0 + cols * g.dtheta
+        return np.stack([r * np.sin(th), p[:, 1], -r * np.cos(th)], -1)
+
+    def normal(p):
+        cols, rows, _ = scan.locate(p)
+        c = np.concatenate([cols + 1, cols - 1, cols, cols])
+        rw = np.concatenate([rows, rows, rows + 1, rows - 1])
+        r = scan.sample(c, rw).astype(np.float64)
+        th = g.theta0 + c * g.dtheta
+        y = g.y0 + (g.n_height - 1 - rw) * g.dy
+        qq = np.stack([r * np.sin(th), y, -r * np.cos(th)], -1).reshape(4, *cols.shape, 3)
+        n = np.cross(qq[0] - qq[1], qq[2] - qq[3])
+        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+    s = radial(q)
+    for _ in range(iterations):
+        n = normal(s)
+        ok = np.isfinite(n).all(axis=1) & np.isfinite(s).all(axis=1)
+        qt = q - np.sum((q - s) * n, axis=1, keepdims=True) * n
+        s_new = radial(np.where(ok[:, None], qt, q))
+        s = np.where((ok & np.isfinite(s_new).all(axis=1))[:, None], s_new, s)
+    return s
+
+
+def test_snap_to_surface_is_the_numpy_iteration(head):
+    """The native closest-point snapping against the NumPy iteration it replaced: the same
+    points within 1e-9 mm (bit for bit where NumPy's sine and cosine are libm's), NaN where it
+    gives NaN (a point over a void, one off the grid), for points off the surface by up to 15 mm."""
+    scan, lm = head
+    rng = np.random.default_rng(4)
+    pts = lm.points()
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    xyz = np.concatenate([pts, pts + rng.normal(0.0, 5.0, pts.shape), [[0.0, 1e4, 0.0]]])
+    r = scan.range.copy()
+    cols, rows, _ = scan.locate(pts[:3])
+    r[
+        int(round(rows[0])) - 3 : int(round(rows[0])) + 4,
+        int(round(cols[0])) - 3 : int(round(cols[0])) + 4,
+    ] = np.nan
+    holed = Scan(r, scan.grid)
+    for sc in (scan, holed):
+        want = _numpy_snap(sc, xyz, TG.SNAP_ITERATIONS)
+        got, dist = TG.snap_to_surface(sc, xyz)
+        assert np.array_equal(np.isnan(got), np.isnan(want))
+        ok = np.isfinite(want)
+        assert np.max(np.abs(got[ok] - want[ok])) < 1e-9
+        assert np.isnan(dist[-1])
+    assert np.isnan(TG.snap_to_surface(holed, xyz)[0][0]).any()  # over the hole: no surface
+
+
 def test_compose_displacement_is_the_numpy_composition():
     """_core.compose_displacement against the NumPy passes it replaced (float64 field times the
     fade, plus the faded correction, moves under zero_mm set to zero): the same bits; with no

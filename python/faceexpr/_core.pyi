@@ -66,6 +66,12 @@ def ray_exits(
     dirs: npt.NDArray[np.float64],
     heights: npt.NDArray[np.float64],
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_]]: ...
+def snap_to_surface(
+    range: npt.NDArray[np.float32],
+    grid: _Grid,
+    points: npt.NDArray[np.float64],
+    iterations: int,
+) -> npt.NDArray[np.float64]: ...
 def sample_range(
     range: npt.NDArray[np.float32],
     grid: _Grid,

@@ -307,6 +307,80 @@ pub fn sample_range_at(grid: &CylGrid, range: &[f32], col: f64, row: f64) -> f32
     }
 }
 
+/// The surface point on the scanner ray through `p` (the same height and angle): the range
+/// sampled at `p`'s grid position (x and z NaN where there is no surface, or `p` is not finite).
+fn radial_surface(grid: &CylGrid, range: &[f32], p: [f64; 3]) -> [f64; 3] {
+    let (col, row, _) = grid.locate(p);
+    let r = sample_range_at(grid, range, col, row) as f64;
+    let th = grid.theta0 + col * grid.dtheta;
+    [r * th.sin(), p[1], -r * th.cos()]
+}
+
+/// The outward unit normal at surface point `s` from central differences of the bilinear surface
+/// one sample either side (NaN where a neighbour is a void).
+fn surface_normal(grid: &CylGrid, range: &[f32], s: [f64; 3]) -> [f64; 3] {
+    if !s.iter().all(|v| v.is_finite()) {
+        return [f64::NAN; 3];
+    }
+    let (col, row, _) = grid.locate(s);
+    let at = |c: f64, rw: f64| {
+        let r = sample_range_at(grid, range, c, rw) as f64;
+        let th = grid.theta0 + c * grid.dtheta;
+        [r * th.sin(), grid.height(rw), -r * th.cos()]
+    };
+    let (q0, q1) = (at(col + 1.0, row), at(col - 1.0, row));
+    let (q2, q3) = (at(col, row + 1.0), at(col, row - 1.0));
+    let a = [q0[0] - q1[0], q0[1] - q1[1], q0[2] - q1[2]];
+    let b = [q2[0] - q3[0], q2[1] - q3[1], q2[2] - q3[2]];
+    // cross(d/dcol, d/drow) points outwards
+    let n = [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ];
+    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    [n[0] / len, n[1] / len, n[2] / len]
+}
+
+/// The closest points of the scan's surface to `points` (`N * 3` mm) into `out` (`N * 3`; NaN
+/// where the surface near a point is a void or off the grid): start at the surface point on the
+/// scanner ray through the point, then `iterations` times project the point onto the tangent
+/// plane there and take the surface point on the ray through the projection (a step that meets
+/// a void keeps the previous foot point). On a smooth surface this converges to the foot of the
+/// perpendicular.
+pub fn snap_to_surface_into(
+    grid: &CylGrid,
+    range: &[f32],
+    points: &[f64],
+    iterations: usize,
+    out: &mut [f64],
+) -> Result<()> {
+    check_range(grid, range)?;
+    if !points.len().is_multiple_of(3) {
+        return Err(Error::invalid(
+            "points",
+            format!("length {} is not a multiple of 3", points.len()),
+        ));
+    }
+    check_len("out", out.len(), points.len(), "points")?;
+    for (o, q) in out.chunks_exact_mut(3).zip(points.chunks_exact(3)) {
+        let q = [q[0], q[1], q[2]];
+        let mut s = radial_surface(grid, range, q);
+        for _ in 0..iterations {
+            let n = surface_normal(grid, range, s);
+            let ok = n.iter().chain(&s).all(|v| v.is_finite());
+            let dot = (q[0] - s[0]) * n[0] + (q[1] - s[1]) * n[1] + (q[2] - s[2]) * n[2];
+            let qt = [q[0] - dot * n[0], q[1] - dot * n[1], q[2] - dot * n[2]];
+            let s_new = radial_surface(grid, range, if ok { qt } else { q });
+            if ok && s_new.iter().all(|v| v.is_finite()) {
+                s = s_new;
+            }
+        }
+        o.copy_from_slice(&s);
+    }
+    Ok(())
+}
+
 /// Where horizontal rays leave a scanned head: see [`ray_exits`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RayExit {

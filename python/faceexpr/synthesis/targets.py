@@ -23,6 +23,7 @@ import functools
 
 import numpy as np
 
+from .. import _core
 from .. import _validate as check
 from ..landmarks import RIGID_CODES, SCHEME, Landmarks
 from ..scan import Scan
@@ -115,14 +116,11 @@ def snap_to_surface(scan: Scan, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray
     distance : ndarray, shape (n,), float64
         ``|xyz - points|`` (NaN where no surface point was found).
     """
-    q = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
-    s = _radial_surface(scan, q)
-    for _ in range(SNAP_ITERATIONS):
-        n = _surface_normal(scan, s)
-        ok = np.isfinite(n).all(axis=1) & np.isfinite(s).all(axis=1)
-        qt = q - np.sum((q - s) * n, axis=1, keepdims=True) * n
-        s_new = _radial_surface(scan, np.where(ok[:, None], qt, q))
-        s = np.where((ok & np.isfinite(s_new).all(axis=1))[:, None], s_new, s)
+    q = np.ascontiguousarray(np.asarray(xyz, dtype=np.float64).reshape(-1, 3))
+    # native: the iterations on a few dozen points, where each NumPy call's overhead was the cost
+    s = _core.snap_to_surface(
+        np.ascontiguousarray(scan.range, dtype=np.float32), scan.grid.as_tuple(), q, SNAP_ITERATIONS
+    )
     return s, np.linalg.norm(q - s, axis=1)
 
 

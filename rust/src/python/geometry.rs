@@ -177,6 +177,30 @@ fn sample_range<'py>(
     Ok(PyArray1::from_vec(py, out))
 }
 
+/// The closest points `(N, 3) f64` of the scan's surface to `points (N, 3) f64` mm after
+/// `iterations` tangent-plane steps (`crate::scan::snap_to_surface_into`; NaN rows where no
+/// surface point was found).
+#[pyfunction]
+fn snap_to_surface<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    grid: GridTuple,
+    points: PyReadonlyArray2<'py, f64>,
+    iterations: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let g = grid_of(grid)?;
+    check_grid_shape("range", range.shape(), &g)?;
+    let n = points.shape()[0];
+    super::geometry::check_shape("points", points.shape(), &[n, 3])?;
+    let (r, p) = (range.as_slice()?, points.as_slice()?);
+    let out = detached(py, || {
+        let mut out = vec![0.0f64; n * 3];
+        scan::snap_to_surface_into(&g, r, p, iterations, &mut out)?;
+        Ok(out)
+    })?;
+    PyArray1::from_vec(py, out).reshape([n, 3])
+}
+
 /// Tap indices `(N, 4)` and weights `(N, 4)`.
 type TapsOut<'py> = (Bound<'py, PyArray2<i64>>, Bound<'py, PyArray2<f64>>);
 
@@ -313,6 +337,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mesh_from_range, m)?)?;
     m.add_function(wrap_pyfunction!(locate, m)?)?;
     m.add_function(wrap_pyfunction!(sample_range, m)?)?;
+    m.add_function(wrap_pyfunction!(snap_to_surface, m)?)?;
     m.add_function(wrap_pyfunction!(ray_exits, m)?)?;
     m.add_function(wrap_pyfunction!(bilinear_taps, m)?)?;
     m.add_function(wrap_pyfunction!(sample_texture, m)?)?;
