@@ -53,10 +53,10 @@ def smile_vertices(model, head: np.ndarray) -> np.ndarray:
     return head + sum(v * model.expression_deltas[names.index(k)] for k, v in w.items())
 
 
-def posed_scans(model, seed: int, pose: str, *, smile: bool = False):
-    """(neutral scan, true 42 points in the scan's frame (42, 3) mm, smiling scan or None)."""
+def _placement(pose: str):
+    """The pose's placement of a head in the world (turned about the scanner axis, shifted along
+    x) and the scanner axis' point at y = 0 (subtract it for the scans' frame)."""
     yaw, shift = POSES[pose]
-    head = identity(model, seed)
     ax = np.array(simulate.DEFAULT_AXIS, dtype=np.float64)
     a = math.radians(yaw)
     R = np.array(
@@ -67,9 +67,16 @@ def posed_scans(model, seed: int, pose: str, *, smile: bool = False):
     def place(v: np.ndarray) -> np.ndarray:
         return (v - centre) @ R.T + centre + np.array([shift, 0.0, 0.0])
 
+    return place, centre
+
+
+def posed_scans(model, seed: int, pose: str, *, smile: bool = False):
+    """(neutral scan, true 42 points in the scan's frame (42, 3) mm, smiling scan or None)."""
+    head = identity(model, seed)
+    place, centre = _placement(pose)
     capped = _Capped(model.triangles, head)
     g = simulate.default_grid()
-    axis = (float(ax[0]), float(ax[1]))
+    axis = (float(centre[0]), float(centre[2]))
     neutral = scan_from_mesh(capped.mesh(place(head)), g, axis=axis)
     truth = place(head)[SCHEME.ict_vertex] - centre
     expr = None
@@ -81,16 +88,9 @@ def posed_scans(model, seed: int, pose: str, *, smile: bool = False):
 def posed_smile_mesh(model, seed: int, pose: str):
     """The true smiling surface of :func:`posed_scans`' head, in its scans' frame (mm): the
     capped skin's mesh, for 3-D point-to-surface distances."""
-    yaw, shift = POSES[pose]
     head = identity(model, seed)
-    ax = np.array(simulate.DEFAULT_AXIS, dtype=np.float64)
-    a = math.radians(yaw)
-    R = np.array(
-        [[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]]
-    )
-    centre = np.array([ax[0], 0.0, ax[1]])
-    v = (smile_vertices(model, head) - centre) @ R.T + np.array([shift, 0.0, 0.0])
-    return _Capped(model.triangles, head).mesh(v)
+    place, centre = _placement(pose)
+    return _Capped(model.triangles, head).mesh(place(smile_vertices(model, head)) - centre)
 
 
 def turned_in_place(model, seed: int, yaw: float):
