@@ -565,6 +565,11 @@ def test_snap_to_surface_is_the_numpy_iteration(head):
         assert np.max(np.abs(got[ok] - want[ok])) < 1e-9
         assert np.isnan(dist[-1])
     assert np.isnan(TG.snap_to_surface(holed, xyz)[0][0]).any()  # over the hole: no surface
+    args = (scan.range, scan.grid.as_tuple())
+    with pytest.raises(ValueError, match="points"):
+        _core.snap_to_surface(*args, np.zeros((4, 2)), 4)
+    with pytest.raises(ValueError, match="range"):
+        _core.snap_to_surface(scan.range[:10], scan.grid.as_tuple(), xyz, 4)
 
 
 def test_compose_displacement_is_the_numpy_composition():
