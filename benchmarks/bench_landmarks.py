@@ -317,7 +317,7 @@ def main() -> None:
         f"* date: {now:%Y-%m-%d %H:%M} UTC; machine: {cpu()}, {os.cpu_count()} cores (shared with other work while measured)",
         f"* command: `{cmd}` (from {where}); `--speed-only` re-measures the speed section alone",
         "* detector: BlazeFace search round the head, FaceMesh (face_landmark.tflite, 468 points) on a 192 x 192 frontal render re-aimed over passes, exact ray-triangle back-projection onto the face window of the full-resolution mesh, rules of its own (nose tip by prominence, menton on the chin's lower contour, earlobes on the range image), the fitted offset rule (`rule='auto'`)",
-        f"* ICT: held-out identities seeds {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}; the rule was fitted on seeds 3000-3009 only (`benchmarks/fit_detect_rule.py`, `python/faceexpr/data/detect_rule.json`); untextured scans by `scan_from_mesh` on the simulated scanner's 512 x 512 grid; errors are 3-D distances to the model's own vertex of each point, mm",
+        f"* ICT: held-out identities seeds {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}; the rule was fitted on seeds 3000-3009 only (`benchmarks/fit_detect_rule.py`, `python/faceexpr/data/detect_rule.json`), and the smile is synthesized with the 3-D method's defaults, chosen on seeds 2000-2004 (`benchmarks/synthesis/TUNING_surface.md`); untextured scans by `scan_from_mesh` on the simulated scanner's 512 x 512 grid; errors are 3-D distances to the model's own vertex of each point, mm",
         f"* well-defined points: {', '.join(WELL)}",
         "",
         "## Held-out ICT heads",

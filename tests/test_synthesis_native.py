@@ -347,6 +347,9 @@ def test_frames_bindings_are_one_call_per_frame():
     assert np.all(got[0] == 0.0)  # frame 0 does not move its lines: exactly no move
     with pytest.raises(ValueError, match="to_frames"):
         _core.lines3d_displacement_frames(pts, src, dst[:, :8], normals, **kw)
+    none = np.zeros((0, 3), np.float32)  # no points: empty frames, not a panic
+    got0, near0 = _core.lines3d_displacement_frames(none, src, dst, normals, **kw)
+    assert got0.shape == (5, 0, 3) and near0.shape == (0,)
     centres = rng.uniform(-40, 40, (12, 3))
     shift, scale = (0.5, 1.0, -1.0), 40.0
     kernel = _core.tps3d_kernel(pts, centres, shift)
@@ -358,6 +361,9 @@ def test_frames_bindings_are_one_call_per_frame():
         assert np.array_equal(vals[f], one)
     with pytest.raises(ValueError, match="polys"):
         _core.tps3d_eval_kernel_frames(kernel, pts, coefs, polys[:3], shift, scale)
+    none = np.zeros((0, 3), np.float32)
+    k0 = _core.tps3d_kernel(none, centres, shift)
+    assert _core.tps3d_eval_kernel_frames(k0, none, coefs, polys, shift, scale).shape == (4, 0, 3)
     with pytest.raises(ValueError, match="kernel"):
         _core.tps3d_eval_kernel_frames(kernel, pts[:10], coefs, polys, shift, scale)
 
@@ -510,7 +516,8 @@ def test_cosine_fade_is_the_numpy_half_cosine():
 
 def _numpy_snap(scan, xyz, iterations):
     """The NumPy closest-point iteration ``snap_to_surface`` ran before it went native (a
-    reference sharing no code with the Rust one but the scan's own locate and sample)."""
+    reference sharing no code with the Rust one: the scan's own locate and sample, and the NumPy
+    surface normal the 3-D line set still uses)."""
     q = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     g = scan.grid
 
@@ -520,20 +527,9 @@ def _numpy_snap(scan, xyz, iterations):
         th = g.theta0 + cols * g.dtheta
         return np.stack([r * np.sin(th), p[:, 1], -r * np.cos(th)], -1)
 
-    def normal(p):
-        cols, rows, _ = scan.locate(p)
-        c = np.concatenate([cols + 1, cols - 1, cols, cols])
-        rw = np.concatenate([rows, rows, rows + 1, rows - 1])
-        r = scan.sample(c, rw).astype(np.float64)
-        th = g.theta0 + c * g.dtheta
-        y = g.y0 + (g.n_height - 1 - rw) * g.dy
-        qq = np.stack([r * np.sin(th), y, -r * np.cos(th)], -1).reshape(4, *cols.shape, 3)
-        n = np.cross(qq[0] - qq[1], qq[2] - qq[3])
-        return n / np.linalg.norm(n, axis=-1, keepdims=True)
-
     s = radial(q)
     for _ in range(iterations):
-        n = normal(s)
+        n = TG._surface_normal(scan, s)
         ok = np.isfinite(n).all(axis=1) & np.isfinite(s).all(axis=1)
         qt = q - np.sum((q - s) * n, axis=1, keepdims=True) * n
         s_new = radial(np.where(ok[:, None], qt, q))

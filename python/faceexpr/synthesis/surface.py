@@ -369,27 +369,19 @@ def _triple(v: np.ndarray) -> tuple[float, float, float]:
 
 def _field(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Displacement (n, 3) float64 and distance to the nearest line (n,) at points ``at``."""
-    d, near = _field32(surface, target, at)
-    return d.astype(np.float64), near.astype(np.float64)
-
-
-def _field32(surface: Surface, target: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_field` as the native kernel gives it: (n, 3) and (n,) float32."""
     L = surface.lines
-    src = L.segments(surface.points)
-    dst = L.segments(target)
     prm = surface.params
     d, near = _core.lines3d_displacement(
         np.ascontiguousarray(at, dtype=np.float32),
-        np.ascontiguousarray(src),
-        np.ascontiguousarray(dst),
+        np.ascontiguousarray(L.segments(surface.points)),
+        np.ascontiguousarray(L.segments(target)),
         np.ascontiguousarray(L.normals),
         a=prm["a"],
         b=prm["b"],
         p=prm["p"],
         tracked=np.ascontiguousarray(L.tracked),
     )
-    return d, near
+    return d.astype(np.float64), near.astype(np.float64)
 
 
 def synthesize(

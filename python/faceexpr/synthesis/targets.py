@@ -69,15 +69,6 @@ class FeaturePoints:
         return np.isfinite(self.points).all(axis=1)
 
 
-def _radial_surface(scan: Scan, p: np.ndarray) -> np.ndarray:
-    """The surface point on the scanner ray through each point (same height and angle), (n, 3);
-    NaN where the scan has no surface there."""
-    cols, rows, _ = scan.locate(p)
-    r = scan.sample(cols, rows).astype(np.float64)
-    theta = scan.grid.theta0 + cols * scan.grid.dtheta
-    return np.stack([r * np.sin(theta), p[:, 1], -r * np.cos(theta)], -1)
-
-
 def _surface_normal(scan: Scan, p: np.ndarray) -> np.ndarray:
     """Outward unit normals at surface points (n, 3) from central differences of the bilinear
     surface one sample either side (NaN where a neighbour is a void)."""

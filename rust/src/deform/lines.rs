@@ -580,15 +580,7 @@ pub fn displacement_frames_into(
             out
         })
         .collect();
-    // scatter the blocks' rows into the frame-major output (in parallel over frames)
-    displacement.par_chunks_mut(m * 3).enumerate().for_each(|(f, dst)| {
-        let mut at = 0;
-        for blk in by_block.iter() {
-            let len = blk.len() / n_frames;
-            dst[at..at + len].copy_from_slice(&blk[f * len..(f + 1) * len]);
-            at += len;
-        }
-    });
+    super::scatter_frames(&by_block, n_frames, m * 3, displacement);
     Ok(())
 }
 

@@ -16,3 +16,23 @@ pub use lines::{
 pub use resurface::{resurface_into, window_displacement, ResurfaceStats, ScanView, Window};
 pub use support::{select_support, Support, SupportQuery};
 pub use tps::{tps_eval_into, tps_eval_kernel_frames_into, tps_eval_kernel_into, tps_kernel_into, tps_kernel_len};
+
+use rayon::prelude::*;
+
+/// Scatter the per-block results of a batched kernel into its frame-major output: each of
+/// `blocks` holds, for its points, frame 0's values, then frame 1's, ... (`n_frames` equal runs);
+/// `out` is `n_frames` runs of `frame_len` values, each the blocks' runs of that frame in block
+/// order. Frames in parallel; nothing to do for frames of no values (no points).
+fn scatter_frames<T: Copy + Send + Sync>(blocks: &[Vec<T>], n_frames: usize, frame_len: usize, out: &mut [T]) {
+    if frame_len == 0 {
+        return;
+    }
+    out.par_chunks_mut(frame_len).enumerate().for_each(|(f, dst)| {
+        let mut at = 0;
+        for blk in blocks {
+            let len = blk.len() / n_frames;
+            dst[at..at + len].copy_from_slice(&blk[f * len..(f + 1) * len]);
+            at += len;
+        }
+    });
+}

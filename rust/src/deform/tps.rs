@@ -209,14 +209,7 @@ pub fn tps_eval_kernel_frames_into(
             o
         })
         .collect();
-    out.par_chunks_mut(m * 3).enumerate().for_each(|(f, dst)| {
-        let mut at = 0;
-        for blk in &by_block {
-            let len = blk.len() / n_frames;
-            dst[at..at + len].copy_from_slice(&blk[f * len..(f + 1) * len]);
-            at += len;
-        }
-    });
+    super::scatter_frames(&by_block, n_frames, m * 3, out);
     Ok(())
 }
 

@@ -191,7 +191,7 @@ fn snap_to_surface<'py>(
     let g = grid_of(grid)?;
     check_grid_shape("range", range.shape(), &g)?;
     let n = points.shape()[0];
-    super::geometry::check_shape("points", points.shape(), &[n, 3])?;
+    check_shape("points", points.shape(), &[n, 3])?;
     let (r, p) = (range.as_slice()?, points.as_slice()?);
     let out = detached(py, || {
         let mut out = vec![0.0f64; n * 3];
