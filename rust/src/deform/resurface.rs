@@ -23,6 +23,17 @@
 //!   surface and stays one sample, instead of growing to the up to four its missing cells cover.
 //! * **Isolated samples** (valid, in no mesh cell, so the raster cannot see them) are splatted:
 //!   the nearest grid sample of their moved position takes them if it is still void.
+//! * **Disoccluded samples**: triangles the scanner saw edge-on ("skirts": they span a depth jump
+//!   between neighbouring rays, an occlusion edge, rather than surface) are not rasterised as
+//!   surface, but where a moved skirt alone covers a sample that was valid and is void now, the
+//!   move uncovered ground the scanner never saw (the chin rising off the neck, an ala sliding
+//!   over the cheek). Such a sample takes the radius and colour of its background: of the nearest
+//!   valid output samples within `DISOCCLUSION_REACH` along its row and column, the one nearest
+//!   the axis, when that is nearer the axis than the sample's input radius by more than
+//!   `fill_below_mm` (the uncovered ground
+//!   was behind what the sample saw; the depth-image-based-rendering convention: what a moving
+//!   foreground reveals is the background next to it). Otherwise, and where no moved triangle
+//!   covers the sample (a hole of the surface passing over it), it stays void.
 //!
 //! Deterministic: the raster is thread-count independent, the rest is per sample or serial.
 
@@ -107,6 +118,8 @@ pub struct ResurfaceStats {
     pub filled: usize,
     /// Isolated samples splatted onto their moved position.
     pub splatted: usize,
+    /// Disoccluded samples filled from their background.
+    pub disoccluded: usize,
 }
 
 impl ResurfaceStats {
@@ -116,6 +129,7 @@ impl ResurfaceStats {
         self.gained += o.gained;
         self.filled += o.filled;
         self.splatted += o.splatted;
+        self.disoccluded += o.disoccluded;
     }
 }
 
@@ -180,7 +194,7 @@ pub fn resurface_into(
         .collect();
     let is_moved = |k: usize| moved_at[k];
     let cells = GridCells::new(&sub, &mesh_range, &moved_at, &neutral);
-    let hits = cells.rasterise(&sub, &moved);
+    let (hits, under_skirt) = cells.rasterise(&sub, &moved);
     let texel = |k: usize| sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]);
     // one sample of the window: its output radius and colour, and what happened to it
     let compose = |k: usize| -> (f32, Option<[u8; 3]>, ResurfaceStats) {
@@ -249,6 +263,13 @@ pub fn resurface_into(
         out_texture.as_deref_mut(),
         &mut stats,
     );
+    let uncovered = Disocclusion {
+        scan: &scan,
+        window,
+        under_skirt: &under_skirt,
+        gap_mm: fill_below_mm,
+    };
+    uncovered.fill(out_range, out_texture.as_deref_mut(), &mut stats);
     let voids = SpeckleVoids {
         scan: &scan,
         window,
@@ -334,6 +355,9 @@ const NO_HIT: Hit = Hit {
 struct GridCells {
     /// Corner sample indices of each active triangle, in row-major cell order.
     tris: Vec<[usize; 3]>,
+    /// Whether each triangle of `tris` is a skirt (seen edge-on, [`is_skirt`]): rasterised only to
+    /// mark the samples it covers, never as surface.
+    skirt: Vec<bool>,
     /// `tris[row_start[i]..row_start[i + 1]]` are the triangles of cell row `i` (its corners on
     /// rows `i` and `i + 1`).
     row_start: Vec<usize>,
@@ -366,7 +390,7 @@ impl GridCells {
             })
             .collect();
         // cell rows in parallel, concatenated in row order (the raster visits triangles in order)
-        let per_row: Vec<Vec<[usize; 3]>> = (0..n_cell_rows)
+        let per_row: Vec<Vec<([usize; 3], bool)>> = (0..n_cell_rows)
             .into_par_iter()
             .map(|i| {
                 let mut row = Vec::new();
@@ -382,20 +406,20 @@ impl GridCells {
                         let t = [id[tri[0]], id[tri[1]], id[tri[2]]];
                         // a skirt across a depth jump (an occlusion edge, the slit between the
                         // lips) is not surface: a tiny sideways move would let it cover the
-                        // samples behind
-                        if !is_skirt(t.map(|k| neutral[k])) {
-                            row.push(t);
-                        }
+                        // samples behind. It is kept to find what the move uncovers.
+                        row.push((t, is_skirt(t.map(|k| neutral[k]))));
                     }
                 }
                 row
             })
             .collect();
-        let mut tris = Vec::with_capacity(per_row.iter().map(Vec::len).sum());
+        let n_tris = per_row.iter().map(Vec::len).sum();
+        let (mut tris, mut skirt) = (Vec::with_capacity(n_tris), Vec::with_capacity(n_tris));
         let mut row_start = Vec::with_capacity(per_row.len() + 1);
         for row in per_row {
             row_start.push(tris.len());
-            tris.extend(row);
+            tris.extend(row.iter().map(|&(t, _)| t));
+            skirt.extend(row.iter().map(|&(_, s)| s));
         }
         row_start.push(tris.len());
         // a valid sample is isolated when none of the (up to four) cells around it gives it a
@@ -441,16 +465,18 @@ impl GridCells {
             .collect();
         GridCells {
             tris,
+            skirt,
             row_start,
             isolated,
             corner,
         }
     }
 
-    /// Cast every ray of `sub` at the moved triangles; the outermost hit per sample. Bands of rows
-    /// run in parallel, each visiting the triangles that can reach it in index order, so the
-    /// result does not depend on the thread count.
-    fn rasterise(&self, sub: &CylGrid, moved: &[[f64; 3]]) -> Vec<Hit> {
+    /// Cast every ray of `sub` at the moved triangles: the outermost surface (non-skirt) hit per
+    /// sample, and whether a moved skirt covers the sample. Bands of rows run in parallel, each
+    /// visiting the triangles that can reach it in index order, so the result does not depend on
+    /// the thread count.
+    fn rasterise(&self, sub: &CylGrid, moved: &[[f64; 3]]) -> (Vec<Hit>, Vec<bool>) {
         let (w, h) = (sub.n_theta, sub.n_height);
         let turn = std::f64::consts::TAU / sub.dtheta;
         // every moved sample's projected (col, row), once (shared by up to six triangles)
@@ -512,41 +538,49 @@ impl GridCells {
         };
         let trig = column_trig(sub);
         let mut hits = vec![NO_HIT; w * h];
-        hits.par_chunks_mut(w * BAND_ROWS).enumerate().for_each(|(b, band)| {
-            let b0 = b * BAND_ROWS;
-            let b1 = b0 + band.len() / w;
-            for k in candidates(b0, b1) {
-                let (tri, (lo, hi)) = (self.tris[k], proj[k]);
-                let r0 = ceil(lo[1]).max(b0 as f64);
-                let r1 = floor(hi[1]).min((b1 - 1) as f64);
-                if r0 > r1 {
-                    continue; // this triangle does not reach the band
-                }
-                let v = tri.map(|k| moved[k]);
-                for i in r0 as usize..=r1 as usize {
-                    let y = sub.height(i as f64);
-                    for jj in ceil(lo[0]) as i64..=floor(hi[0]) as i64 {
-                        let j = jj.rem_euclid(w as i64) as usize;
-                        if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
-                            continue;
-                        }
-                        let (s, c) = trig[j];
-                        if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
-                            let slot = &mut band[(i - b0) * w + j];
-                            if tt > slot.t {
-                                *slot = Hit {
-                                    t: tt,
-                                    b1: bary[1],
-                                    b2: bary[2],
-                                    tri: k as u32,
-                                };
+        let mut under_skirt = vec![false; w * h];
+        hits.par_chunks_mut(w * BAND_ROWS)
+            .zip(under_skirt.par_chunks_mut(w * BAND_ROWS))
+            .enumerate()
+            .for_each(|(b, (band, band_skirt))| {
+                let b0 = b * BAND_ROWS;
+                let b1 = b0 + band.len() / w;
+                for k in candidates(b0, b1) {
+                    let (tri, (lo, hi)) = (self.tris[k], proj[k]);
+                    let r0 = ceil(lo[1]).max(b0 as f64);
+                    let r1 = floor(hi[1]).min((b1 - 1) as f64);
+                    if r0 > r1 {
+                        continue; // this triangle does not reach the band
+                    }
+                    let v = tri.map(|k| moved[k]);
+                    for i in r0 as usize..=r1 as usize {
+                        let y = sub.height(i as f64);
+                        for jj in ceil(lo[0]) as i64..=floor(hi[0]) as i64 {
+                            let j = jj.rem_euclid(w as i64) as usize;
+                            if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
+                                continue;
+                            }
+                            let (s, c) = trig[j];
+                            if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
+                                if self.skirt[k] {
+                                    band_skirt[(i - b0) * w + j] = true;
+                                    continue;
+                                }
+                                let slot = &mut band[(i - b0) * w + j];
+                                if tt > slot.t {
+                                    *slot = Hit {
+                                        t: tt,
+                                        b1: bary[1],
+                                        b2: bary[2],
+                                        tri: k as u32,
+                                    };
+                                }
                             }
                         }
                     }
                 }
-            }
-        });
-        hits
+            });
+        (hits, under_skirt)
     }
 
     /// Barycentric mix of the corners' texels, rounded like the mesh rasteriser's.
@@ -607,9 +641,15 @@ fn unwrap_near(col: f64, j_ref: f64, turn: f64) -> f64 {
 }
 
 /// A triangle whose neutral normal is within this cosine of perpendicular to the scanner ray
-/// (about 85 degrees) spans a depth jump between neighbouring rays (an occlusion edge) rather than
-/// surface the scanner saw; the moved mesh leaves it out.
-const SKIRT_COS: f64 = 0.087;
+/// (80 degrees) spans a depth jump between neighbouring rays (an occlusion edge) rather than
+/// surface the scanner saw; the moved mesh leaves it out as surface. Chosen with
+/// [`DISOCCLUSION_REACH`] on the tuning heads (seeds 2000-2004 of
+/// `benchmarks/synthesis/TUNING_surface.md`, section "Occlusion edges"): at 85 degrees a bridge
+/// of 80-85 degrees across the alar groove or the lips could land 3.5 mm in front of the truth.
+const SKIRT_COS: f64 = 0.174;
+
+/// How far (samples, along the row and the column) a disoccluded sample looks for its background.
+pub const DISOCCLUSION_REACH: usize = 3;
 
 /// True for a triangle (neutral corner positions) seen edge-on by the scanner's rays.
 fn is_skirt(v: [[f64; 3]; 3]) -> bool {
@@ -818,6 +858,78 @@ fn bridge_speckles(sub: &CylGrid, range: &mut [f32], disp: &mut [f32], mut textu
         }
     }
     speckles.into_iter().map(|(k, _)| k).collect()
+}
+
+/// Fills the samples a move uncovered (see the module docs) from their background.
+struct Disocclusion<'a> {
+    scan: &'a ScanView<'a>,
+    window: Window,
+    /// Per window sample: a moved skirt covers it.
+    under_skirt: &'a [bool],
+    /// How far (mm) a background must lie behind the surface the sample saw (the resurfacing's
+    /// `fill_below_mm`: a smaller difference is the same surface, e.g. the slid foreground).
+    gap_mm: f64,
+}
+
+impl Disocclusion<'_> {
+    /// Valid input, void output, under a moved skirt: uncovered ground.
+    fn is_uncovered(&self, k: usize, out_range: &[f32]) -> bool {
+        let full = self.full(k);
+        self.under_skirt[k] && self.scan.range[full].is_finite() && !out_range[full].is_finite()
+    }
+
+    fn full(&self, k: usize) -> usize {
+        self.window
+            .full_index(self.scan.grid, k / self.window.n_cols, k % self.window.n_cols)
+    }
+
+    /// The background of window sample `k` in `out_range` (read before any fill, so the fills do
+    /// not feed each other and the order does not matter): of the first valid sample in each of
+    /// the four directions within `DISOCCLUSION_REACH`, the one nearest the axis (ties: the first
+    /// direction), if it is nearer the axis than the sample's input by more than `gap_mm` (what
+    /// the move uncovered was behind the surface the sample saw; a foreground that merely slid
+    /// next to the gap is not its background); the full-grid index.
+    fn background(&self, k: usize, out_range: &[f32]) -> Option<usize> {
+        let (nr, nc) = (self.window.n_rows as i64, self.window.n_cols as i64);
+        let (i, j) = ((k / self.window.n_cols) as i64, (k % self.window.n_cols) as i64);
+        let mut best: Option<(f32, usize)> = None;
+        for (di, dj) in [(0i64, 1i64), (0, -1), (1, 0), (-1, 0)] {
+            for step in 1..=DISOCCLUSION_REACH as i64 {
+                let (ii, jj) = (i + di * step, j + dj * step);
+                if !(0..nr).contains(&ii) || !(0..nc).contains(&jj) {
+                    break;
+                }
+                let q = self.full((ii * nc + jj) as usize);
+                let r = out_range[q];
+                if r.is_finite() {
+                    if best.is_none_or(|(rb, _)| r < rb) {
+                        best = Some((r, q));
+                    }
+                    break;
+                }
+            }
+        }
+        let seen = self.scan.range[self.full(k)] as f64;
+        best.filter(|&(r, _)| (r as f64) < seen - self.gap_mm).map(|(_, q)| q)
+    }
+
+    fn fill(&self, out_range: &mut [f32], mut out_texture: Option<&mut [u8]>, stats: &mut ResurfaceStats) {
+        let fills: Vec<(usize, usize)> = (0..self.window.len())
+            .into_par_iter()
+            .filter(|&k| self.is_uncovered(k, out_range))
+            .filter_map(|k| self.background(k, out_range).map(|q| (self.full(k), q)))
+            .collect();
+        for &(full, q) in &fills {
+            out_range[full] = out_range[q];
+            if let Some(t) = out_texture.as_deref_mut() {
+                let colour = [t[q * 3], t[q * 3 + 1], t[q * 3 + 2]];
+                t[full * 3..full * 3 + 3].copy_from_slice(&colour);
+            }
+        }
+        // the compose pass counted each as lost (a valid input sample left void)
+        stats.lost -= fills.len();
+        stats.disoccluded += fills.len();
+    }
 }
 
 /// Puts the bridged speckle voids back as voids, where the surface took them.
@@ -1051,6 +1163,60 @@ mod tests {
         let voids: Vec<usize> = (0..out.len()).filter(|&k| !out[k].is_finite()).collect();
         assert_eq!(voids, vec![10 * 64 + 30], "{st:?}");
         assert_eq!((st.lost, st.gained), (0, 0));
+    }
+
+    /// A back cylinder of radius 50 (256 columns: 1.2 mm apart) with a front patch at radius 60
+    /// on rows 5..15, columns 100..120 (its rims are skirts: a 10 mm step between neighbouring
+    /// rays, 83-84 degrees), the patch turned about the axis by `cols` columns.
+    fn slid_patch(cols: f64) -> (Vec<f32>, ResurfaceStats) {
+        let (g, mut range, tex) = cylinder(256, 20, 50.0);
+        let win = whole(&g);
+        let mut disp = vec![0.0f32; win.len() * 3];
+        for i in 5..15 {
+            for j in 100..120 {
+                range[i * 256 + j] = 60.0;
+                let (a, b) = (g.theta(j as f64), g.theta(j as f64 + cols));
+                let k = (i * 256 + j) * 3;
+                disp[k] = (60.0 * (b.sin() - a.sin())) as f32;
+                disp[k + 2] = (-60.0 * (b.cos() - a.cos())) as f32;
+            }
+        }
+        let (r, _, st) = run(&g, &range, &tex, win, &disp);
+        (r, st)
+    }
+
+    #[test]
+    fn ground_a_slide_uncovers_takes_its_background() {
+        // two and a half columns (3.7 mm): columns 100..=102 saw the patch and now look past its
+        // moved rim at ground the scanner never saw; the back cylinder next to them (column 99)
+        // is its background. On the other side the patch slid over the back: the front is hit.
+        let (r, st) = slid_patch(2.5);
+        for i in 5..15 {
+            for j in 100..=102 {
+                assert_eq!(r[i * 256 + j], 50.0, "({i}, {j})");
+            }
+            for j in [120, 121] {
+                assert!((r[i * 256 + j] - 60.0).abs() < 0.01, "({i}, {j}): {}", r[i * 256 + j]);
+            }
+        }
+        assert_eq!((st.disoccluded, st.lost), (30, 0), "{st:?}");
+    }
+
+    #[test]
+    fn uncovered_ground_beyond_the_reach_or_without_background_stays_void() {
+        // five and a half columns: 100..=105 are uncovered; the back cylinder is within reach of
+        // 100..=102 (left) and, on rows 5..8 and 12..15, of the rows above or below the patch;
+        // on rows 8..12 columns 103..=105 see only the slid patch within reach (radius 60: not
+        // behind what they saw)
+        let (r, st) = slid_patch(5.5);
+        for j in 100..=102 {
+            assert_eq!(r[10 * 256 + j], 50.0, "(10, {j})");
+        }
+        for j in 103..=105 {
+            assert!(r[10 * 256 + j].is_nan(), "(10, {j}): {}", r[10 * 256 + j]);
+            assert_eq!(r[5 * 256 + j], 50.0, "(5, {j}) has the row above within reach");
+        }
+        assert_eq!((st.disoccluded, st.lost), (48, 12), "{st:?}");
     }
 
     #[test]

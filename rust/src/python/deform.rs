@@ -300,7 +300,7 @@ fn unmoved<'py>(
     texture: Option<PyReadonlyArray3<'py, u8>>,
 ) -> PyResult<Resurfaced<'py>> {
     let dict = PyDict::new(py);
-    for key in ["moved", "lost", "gained", "filled", "splatted"] {
+    for key in ["moved", "lost", "gained", "filled", "splatted", "disoccluded"] {
         dict.set_item(key, 0)?;
     }
     let out_t = texture.map(|t| t.as_array().to_pyarray(py));
@@ -394,6 +394,7 @@ where
     dict.set_item("gained", stats.gained)?;
     dict.set_item("filled", stats.filled)?;
     dict.set_item("splatted", stats.splatted)?;
+    dict.set_item("disoccluded", stats.disoccluded)?;
     let out_t = match out_t {
         Some(v) => Some(PyArray1::from_vec(py, v).reshape([h, w, 3])?),
         None => None,
