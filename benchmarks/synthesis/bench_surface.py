@@ -17,7 +17,9 @@ D. landmark noise 0.5 and 1 mm: what intensity 0.01 moves, and the error at inte
 E. voids and the back of the head; partial landmark sets (menton on a void, an earlobe missing);
 F. Fran (a real, off-axis Cyberware scan with texture): how far samples move, voids lost;
 G. speed on 512 x 512 with texture (the synthetic head): the 2-D and the 3-D path side by side,
-   and a 30-frame animation.
+   and a 30-frame animation;
+H. every report head at every axis offset of C (simulated operator's landmarks): worst sample to
+   the truth and face samples lost (``offaxis_cases.py``).
 
     python benchmarks/synthesis/bench_surface.py [--heads 5] [--write benchmarks/synthesis/RESULTS_surface.md]
 """
@@ -38,6 +40,7 @@ from faceexpr.synthesis import apply_targets
 
 sys.path.insert(0, str(Path(__file__).parent))
 import common as C
+import offaxis_cases
 
 EXPRESSIONS = ("smile", "happiness", "sadness", "surprise", "fear", "anger", "disgust")
 
@@ -372,6 +375,37 @@ def section_e(model, heads: int, out: list[str]) -> None:
     out.append("")
 
 
+def section_h(model, heads: int, out: list[str]) -> None:
+    seeds = C.REPORT_SEEDS[:heads]
+    out += [
+        "## H. Every report head off the scanner's axis (smile, simulated operator's landmarks)",
+        "",
+        "Per head and offset of C: the worst face sample's 3-D distance to the true expressive"
+        " surface (mm) / the face samples lost (valid in the neutral scan, void in the result)."
+        " The same cases on the tuning heads chose the occlusion-edge rule (TUNING_surface.md).",
+        "",
+        "| offset | " + " | ".join(f"head {s}" for s in seeds) + " | mean face RMS |",
+        "|---|" + "---:|" * (len(seeds) + 1),
+    ]
+    rows: dict[str, list[dict]] = {}
+    for row in offaxis_cases.cases(model, seeds):
+        rows.setdefault(row["offset"], []).append(row)
+    for name, rs in rows.items():
+        cells = [f"{r['max']:.2f} / {100 * r['lost']:.2f} %" for r in rs]
+        out.append(
+            f"| {name} | " + " | ".join(cells) + f" | {np.mean([r['rms'] for r in rs]):.3f} |"
+        )
+        print(out[-1], flush=True)
+    every = [r for rs in rows.values() for r in rs]
+    over = [r for r in every if r["max"] > 3.0]
+    out += [
+        "",
+        f"Worst sample {max(r['max'] for r in every):.2f} mm; {len(over)} of {len(every)} cases have a"
+        f" sample over 3 mm; worst loss {100 * max(r['lost'] for r in every):.2f} %.",
+        "",
+    ]
+
+
 def section_f(out: list[str]) -> None:
     scan = faceexpr.datasets.fran()
     lm = faceexpr.datasets.fran_landmarks(scan)
@@ -451,7 +485,7 @@ def section_g(out: list[str], runs: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--heads", type=int, default=5)
-    ap.add_argument("--sections", default="ABCDEFG")
+    ap.add_argument("--sections", default="ABCDEFGH")
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--write", default=None)
     args = ap.parse_args()
@@ -459,7 +493,7 @@ def main() -> None:
     cmd = "python benchmarks/synthesis/bench_surface.py" + (
         f" --heads {args.heads}" if args.heads != 5 else ""
     )
-    if args.sections != "ABCDEFG":
+    if args.sections != "ABCDEFGH":
         cmd += f" --sections {args.sections}"
     if args.write:
         cmd += f" --write {args.write}"
@@ -482,6 +516,7 @@ def main() -> None:
         "E": lambda: section_e(model, min(args.heads, 2), out),
         "F": lambda: section_f(out),
         "G": lambda: section_g(out, args.runs),
+        "H": lambda: section_h(model, args.heads, out),
     }
     for s in args.sections:
         sections[s]()

@@ -1,0 +1,70 @@
+"""The smile at every axis offset of the 3-D synthesis issue, per head: face RMS and worst sample
+to the truth, and face samples lost (valid in the neutral scan, void in the result).
+
+The cases of ``bench_surface.py`` section H (report heads) and of the occlusion-edge tuning
+(``TUNING_surface.md``, "Occlusion edges": the tuning heads), one JSON line per case::
+
+    python benchmarks/synthesis/offaxis_cases.py --seeds 2000,2001,2002,2003,2004 > cases.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import faceexpr
+import numpy as np
+from faceexpr import templates
+from faceexpr.landmarks import Landmarks
+
+sys.path.insert(0, str(Path(__file__).parent))
+import common as C
+
+#: Axis offsets (x, z) mm: none, then 20 / 35 / 50 mm lateral, forward, backward and diagonal.
+DIRECTIONS = {
+    "lateral": (1.0, 0.0),
+    "forward": (0.0, 1.0),
+    "backward": (0.0, -1.0),
+    "diagonal": (0.7071, 0.7071),
+}
+OFFSETS = [("offset 0", (0.0, 0.0))] + [
+    (f"{name} {r:.0f}", (dx * r, dz * r))
+    for name, (dx, dz) in DIRECTIONS.items()
+    for r in (20.0, 35.0, 50.0)
+]
+
+
+def cases(model, seeds, landmarks: str = "simulated") -> Iterator[dict]:
+    """One dict per (seed, offset): ``rms``, ``max`` (mm to the truth), ``lost`` (fraction)."""
+    tpl = templates.load("smile")
+    w = C.template_weights(model, "smile")
+    for seed in seeds:
+        for name, offset in OFFSETS:
+            case = C.make_case(model, seed, w, offset=offset)
+            lm = (
+                case.landmarks
+                if landmarks == "simulated"
+                else Landmarks.from_points(case.true_neutral)
+            )
+            res = faceexpr.apply_expression(case.neutral, lm, tpl)
+            e = C.face_error(res, case)
+            _, face = C.face_points(case.neutral, case.true_neutral)
+            lost = float(np.mean(~np.isfinite(res.range.reshape(-1)[face])))
+            yield {"seed": seed, "offset": name, "rms": e["rms"], "max": e["max"], "lost": lost}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", default=",".join(map(str, C.TUNING_SEEDS)))
+    ap.add_argument("--landmarks", choices=("simulated", "3d"), default="simulated")
+    args = ap.parse_args()
+    model = faceexpr.datasets.ict_facekit()
+    for row in cases(model, [int(s) for s in args.seeds.split(",")], args.landmarks):
+        print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
