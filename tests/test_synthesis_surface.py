@@ -311,3 +311,31 @@ def test_off_axis_head_gives_the_same_surface(data_dir):
     # the issue asks 0.1 mm RMS and 1 mm max; measured 0.10 mm RMS, and a few samples at the
     # scanner's occlusion edges (seen from the other axis) up to 3.5 mm: bench_surface.py, C
     assert np.sqrt(np.mean(d**2)) < 0.15 and np.percentile(d, 99) < 1.0
+
+
+def test_disoccluded_ground_takes_its_background_or_stays_void(data_dir):
+    """The smile lifts an ICT head's chin off its neck: rays under the chin, which saw the chin,
+    now look past its moved rim at ground the scanner never saw. By default they take the
+    background beside them (behind what they saw); ``disocclusion="void"`` leaves them void and
+    changes nothing else."""
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks", "synthesis"))
+    import common as C
+
+    ict = faceexpr.datasets.ict_facekit(data_dir / "ict-facekit" / "ict_skin_shapes.npz")
+    case = C.make_case(ict, C.TUNING_SEEDS[0], C.template_weights(ict, "smile"))
+    tpl = templates.load("smile")
+    bg = apply_expression(case.neutral, case.landmarks, tpl)
+    void = apply_expression(case.neutral, case.landmarks, tpl, disocclusion="void")
+    n_bg = bg.meta["synthesis"]["resurface"]["disoccluded"]
+    assert n_bg > 0 and void.meta["synthesis"]["resurface"]["disoccluded"] == 0
+    filled = np.isfinite(bg.range) & ~np.isfinite(void.range)
+    assert filled.sum() == n_bg
+    assert not (np.isfinite(void.range) & ~np.isfinite(bg.range)).any()
+    same = ~filled
+    assert np.array_equal(bg.range[same].view(np.uint32), void.range[same].view(np.uint32))
+    # each fill lies more than fill_below_mm behind the surface the sample saw
+    assert np.all(bg.range[filled] < case.neutral.range[filled] - 1.0)
+    with pytest.raises(ValueError, match="disocclusion"):
+        apply_expression(case.neutral, case.landmarks, tpl, disocclusion="fill")
+    with pytest.raises(TypeError, match="disocclusion"):
+        apply_expression(case.neutral, case.landmarks, tpl, method="paper", disocclusion="void")

@@ -397,13 +397,20 @@ def section_h(model, heads: int, out: list[str]) -> None:
         )
         print(out[-1], flush=True)
     every = [r for rs in rows.values() for r in rs]
-    over = [r for r in every if r["max"] > 3.0]
+    void = list(offaxis_cases.cases(model, seeds, disocclusion="void"))
     out += [
         "",
-        f"Worst sample {max(r['max'] for r in every):.2f} mm; {len(over)} of {len(every)} cases have a"
-        f" sample over 3 mm; worst loss {100 * max(r['lost'] for r in every):.2f} %.",
-        "",
+        "| disocclusion | worst sample mm | cases > 3 mm | worst loss | cases > 0.5 % lost | mean face RMS |",
     ]
+    out += ["|---|---:|---:|---:|---:|---:|"]
+    for name, rs in (("background (default)", every), ("void", void)):
+        out.append(
+            f"| {name} | {max(r['max'] for r in rs):.2f} | {sum(r['max'] > 3.0 for r in rs)} of {len(rs)}"
+            f" | {100 * max(r['lost'] for r in rs):.2f} % | {sum(r['lost'] > 0.005 for r in rs)}"
+            f" | {np.mean([r['rms'] for r in rs]):.3f} |"
+        )
+        print(out[-1], flush=True)
+    out.append("")
 
 
 def section_f(out: list[str]) -> None:

@@ -37,7 +37,9 @@ OFFSETS = [("offset 0", (0.0, 0.0))] + [
 ]
 
 
-def cases(model, seeds, landmarks: str = "simulated") -> Iterator[dict]:
+def cases(
+    model, seeds, landmarks: str = "simulated", disocclusion: str = "background"
+) -> Iterator[dict]:
     """One dict per (seed, offset): ``rms``, ``max`` (mm to the truth), ``lost`` (fraction)."""
     tpl = templates.load("smile")
     w = C.template_weights(model, "smile")
@@ -49,7 +51,7 @@ def cases(model, seeds, landmarks: str = "simulated") -> Iterator[dict]:
                 if landmarks == "simulated"
                 else Landmarks.from_points(case.true_neutral)
             )
-            res = faceexpr.apply_expression(case.neutral, lm, tpl)
+            res = faceexpr.apply_expression(case.neutral, lm, tpl, disocclusion=disocclusion)
             e = C.face_error(res, case)
             _, face = C.face_points(case.neutral, case.true_neutral)
             lost = float(np.mean(~np.isfinite(res.range.reshape(-1)[face])))
@@ -60,9 +62,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", default=",".join(map(str, C.TUNING_SEEDS)))
     ap.add_argument("--landmarks", choices=("simulated", "3d"), default="simulated")
+    ap.add_argument("--disocclusion", choices=("background", "void"), default="background")
     args = ap.parse_args()
     model = faceexpr.datasets.ict_facekit()
-    for row in cases(model, [int(s) for s in args.seeds.split(",")], args.landmarks):
+    seeds = [int(s) for s in args.seeds.split(",")]
+    for row in cases(model, seeds, args.landmarks, args.disocclusion):
         print(json.dumps(row), flush=True)
 
 

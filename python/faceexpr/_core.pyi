@@ -246,6 +246,7 @@ def resurface(
     col0: int,
     row0: int,
     fill_below_mm: float,
+    disocclusion_reach: int = ...,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, dict[str, int]]: ...
 def support_select(
     points: npt.NDArray[np.float32],
@@ -267,6 +268,7 @@ def resurface_support(
     *,
     fill_below_mm: float,
     window: tuple[int, int, int, int] | None = None,
+    disocclusion_reach: int = ...,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, dict[str, int]]: ...
 def cosine_fade(
     x: npt.NDArray[np.float64], inner: float, outer: float

@@ -44,6 +44,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         correction="tps",
         smoothing=30.0,
         correction_radius=120.0,
+        disocclusion="background",
     ),
     "paper": dict(
         groups=(1, 2, 3),
@@ -54,6 +55,11 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         correction_radius=60.0,
     ),
 }
+
+#: What the 3-D method does with ground a move uncovers that the scanner never saw (a sample that
+#: was valid and that only a moved occlusion edge covers now): take the background beside it
+#: (within 3 samples, the default) or leave it void.
+DISOCCLUSIONS = ("background", "void")
 
 #: The corrections of the 3-D method: a regularised thin-plate spline (the default) or Wendland
 #: C2 functions of support ``correction_radius``; None turns it off.
@@ -131,6 +137,8 @@ def _options(method: str, given: dict[str, Any]) -> dict[str, Any]:
             check.choice("correction", opts["correction"], CORRECTIONS)
         if opts["correction"] == "wendland" and "smoothing" not in set_:
             opts["smoothing"] = WENDLAND_SMOOTHING
+    if "disocclusion" in opts:
+        check.choice("disocclusion", opts["disocclusion"], DISOCCLUSIONS)
     for name in ("a", "b", "p"):
         opts[name] = check.real(name, opts[name])
     return opts
@@ -292,6 +300,7 @@ def apply_expression(
     correction: str | None = DEFAULT,
     smoothing: float = DEFAULT,
     correction_radius: float | None = DEFAULT,
+    disocclusion: str = DEFAULT,
 ) -> Scan:
     """Give a neutral scan the expression of ``template``.
 
@@ -340,6 +349,14 @@ def apply_expression(
         Radius (mm) of the correction at the feature points; ``"surface"``: the Wendland
         kernel's support (None or 0 turns that correction off; unused by ``"tps"``);
         ``"paper"``: its exact correction.
+    disocclusion : {"background", "void"}, optional
+        ``"surface"`` only: a sample the scanner saw whose surface moved away and left it looking
+        past an occlusion edge (the chin lifting off the neck, an ala sliding over the cheek) at
+        ground it never saw. ``"background"`` (default): the radius and colour of the background
+        beside it (the nearest valid samples within 3 along its row and column, the one nearest
+        the axis, if it lies more than 1 mm behind what the sample saw), else a void;
+        ``"void"``: always a void (nothing invented, more samples lost). The counts are in
+        ``meta["synthesis"]["resurface"]`` (``"disoccluded"``, ``"lost"``).
 
     Options left out take the method's default (:data:`faceexpr.synthesis.DEFAULTS`).
 
@@ -362,6 +379,7 @@ def apply_expression(
         correction=correction,
         smoothing=smoothing,
         correction_radius=correction_radius,
+        disocclusion=disocclusion,
     )
     opts = _options(method, given)
     job = _Job(scan, landmarks, template, method, opts)

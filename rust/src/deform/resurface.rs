@@ -28,7 +28,8 @@
 //!   surface, but where a moved skirt alone covers a sample that was valid and is void now, the
 //!   move uncovered ground the scanner never saw (the chin rising off the neck, an ala sliding
 //!   over the cheek). Such a sample takes the radius and colour of its background: of the nearest
-//!   valid output samples within `DISOCCLUSION_REACH` along its row and column, the one nearest
+//!   valid output samples within `DISOCCLUSION_REACH` (an argument; 0 turns the fill off) along
+//!   its row and column, the one nearest
 //!   the axis, when that is nearer the axis than the sample's input radius by more than
 //!   `fill_below_mm` (the uncovered ground
 //!   was behind what the sample saw; the depth-image-based-rendering convention: what a moving
@@ -145,11 +146,15 @@ pub struct ScanView<'a> {
 /// window; ignored at voids) and write the resurfaced window into `out_range` (`H * W`) and
 /// `out_texture` (`H * W * 3`, required exactly when the scan has a texture). The outputs must
 /// hold a copy of the input outside the window (only window samples are written).
+/// `disocclusion_reach`: how far (samples) a disoccluded sample looks for its background
+/// ([`DISOCCLUSION_REACH`] by default; 0 leaves every disoccluded sample void).
+#[allow(clippy::too_many_arguments)]
 pub fn resurface_into(
     scan: ScanView<'_>,
     window: Window,
     displacement: &[f32],
     fill_below_mm: f64,
+    disocclusion_reach: usize,
     out_range: &mut [f32],
     out_texture: Option<&mut [u8]>,
 ) -> Result<ResurfaceStats> {
@@ -268,6 +273,7 @@ pub fn resurface_into(
         window,
         under_skirt: &under_skirt,
         gap_mm: fill_below_mm,
+        reach: disocclusion_reach,
     };
     uncovered.fill(out_range, out_texture.as_deref_mut(), &mut stats);
     let voids = SpeckleVoids {
@@ -869,6 +875,8 @@ struct Disocclusion<'a> {
     /// How far (mm) a background must lie behind the surface the sample saw (the resurfacing's
     /// `fill_below_mm`: a smaller difference is the same surface, e.g. the slid foreground).
     gap_mm: f64,
+    /// How far (samples) the background is looked for (0: nowhere, every such sample stays void).
+    reach: usize,
 }
 
 impl Disocclusion<'_> {
@@ -885,7 +893,7 @@ impl Disocclusion<'_> {
 
     /// The background of window sample `k` in `out_range` (read before any fill, so the fills do
     /// not feed each other and the order does not matter): of the first valid sample in each of
-    /// the four directions within `DISOCCLUSION_REACH`, the one nearest the axis (ties: the first
+    /// the four directions within `reach`, the one nearest the axis (ties: the first
     /// direction), if it is nearer the axis than the sample's input by more than `gap_mm` (what
     /// the move uncovered was behind the surface the sample saw; a foreground that merely slid
     /// next to the gap is not its background); the full-grid index.
@@ -894,7 +902,7 @@ impl Disocclusion<'_> {
         let (i, j) = ((k / self.window.n_cols) as i64, (k % self.window.n_cols) as i64);
         let mut best: Option<(f32, usize)> = None;
         for (di, dj) in [(0i64, 1i64), (0, -1), (1, 0), (-1, 0)] {
-            for step in 1..=DISOCCLUSION_REACH as i64 {
+            for step in 1..=self.reach as i64 {
                 let (ii, jj) = (i + di * step, j + dj * step);
                 if !(0..nr).contains(&ii) || !(0..nc).contains(&jj) {
                     break;
@@ -1013,13 +1021,24 @@ mod tests {
     }
 
     fn run(g: &CylGrid, range: &[f32], tex: &[u8], win: Window, disp: &[f32]) -> (Vec<f32>, Vec<u8>, ResurfaceStats) {
+        run_reach(g, range, tex, win, disp, DISOCCLUSION_REACH)
+    }
+
+    fn run_reach(
+        g: &CylGrid,
+        range: &[f32],
+        tex: &[u8],
+        win: Window,
+        disp: &[f32],
+        reach: usize,
+    ) -> (Vec<f32>, Vec<u8>, ResurfaceStats) {
         let (mut r, mut t) = (range.to_vec(), tex.to_vec());
         let view = ScanView {
             grid: g,
             range,
             texture: Some(tex),
         };
-        let st = resurface_into(view, win, disp, 1.0, &mut r, Some(&mut t)).unwrap();
+        let st = resurface_into(view, win, disp, 1.0, reach, &mut r, Some(&mut t)).unwrap();
         (r, t, st)
     }
 
@@ -1169,6 +1188,10 @@ mod tests {
     /// on rows 5..15, columns 100..120 (its rims are skirts: a 10 mm step between neighbouring
     /// rays, 83-84 degrees), the patch turned about the axis by `cols` columns.
     fn slid_patch(cols: f64) -> (Vec<f32>, ResurfaceStats) {
+        slid_patch_reach(cols, DISOCCLUSION_REACH)
+    }
+
+    fn slid_patch_reach(cols: f64, reach: usize) -> (Vec<f32>, ResurfaceStats) {
         let (g, mut range, tex) = cylinder(256, 20, 50.0);
         let win = whole(&g);
         let mut disp = vec![0.0f32; win.len() * 3];
@@ -1181,7 +1204,7 @@ mod tests {
                 disp[k + 2] = (-60.0 * (b.cos() - a.cos())) as f32;
             }
         }
-        let (r, _, st) = run(&g, &range, &tex, win, &disp);
+        let (r, _, st) = run_reach(&g, &range, &tex, win, &disp, reach);
         (r, st)
     }
 
@@ -1200,6 +1223,17 @@ mod tests {
             }
         }
         assert_eq!((st.disoccluded, st.lost), (30, 0), "{st:?}");
+    }
+
+    #[test]
+    fn a_reach_of_zero_leaves_uncovered_ground_void() {
+        let (r, st) = slid_patch_reach(2.5, 0);
+        for i in 5..15 {
+            for j in 100..=102 {
+                assert!(r[i * 256 + j].is_nan(), "({i}, {j}): {}", r[i * 256 + j]);
+            }
+        }
+        assert_eq!((st.disoccluded, st.lost), (0, 30), "{st:?}");
     }
 
     #[test]
@@ -1255,7 +1289,7 @@ mod tests {
             texture: None,
         };
         let mut out = range.clone();
-        resurface_into(view, win, &disp, 0.0, &mut out, None).unwrap();
+        resurface_into(view, win, &disp, 0.0, DISOCCLUSION_REACH, &mut out, None).unwrap();
         let mesh = mesh_from_range(&g, &range).unwrap();
         let mut v = mesh.vertices.clone();
         for (n, &k) in mesh.sample_index.iter().enumerate() {
@@ -1292,17 +1326,17 @@ mod tests {
         let mut t = tex.clone();
         let d = vec![0.0f32; ok.len() * 3];
         let big = Window { n_rows: 9, ..ok };
-        assert!(resurface_into(view, big, &d, 1.0, &mut r, Some(&mut t)).is_err());
-        assert!(resurface_into(view, ok, &d[1..], 1.0, &mut r, Some(&mut t)).is_err());
-        assert!(resurface_into(view, ok, &d, f64::NAN, &mut r, Some(&mut t)).is_err());
-        assert!(resurface_into(view, ok, &d, 1.0, &mut r, None).is_err());
+        assert!(resurface_into(view, big, &d, 1.0, DISOCCLUSION_REACH, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(view, ok, &d[1..], 1.0, DISOCCLUSION_REACH, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(view, ok, &d, f64::NAN, DISOCCLUSION_REACH, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(view, ok, &d, 1.0, DISOCCLUSION_REACH, &mut r, None).is_err());
         let mut nan = d.clone();
         nan[4] = f32::NAN;
-        assert!(resurface_into(view, ok, &nan, 1.0, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(view, ok, &nan, 1.0, DISOCCLUSION_REACH, &mut r, Some(&mut t)).is_err());
         let open = CylGrid::new(16, 8, 0.1, 1.0, 0.0, 0.0).unwrap();
         let v2 = ScanView { grid: &open, ..view };
         let seam = Window { col0: 14, ..ok };
-        assert!(resurface_into(v2, seam, &d, 1.0, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(v2, seam, &d, 1.0, DISOCCLUSION_REACH, &mut r, Some(&mut t)).is_err());
     }
 
     #[test]

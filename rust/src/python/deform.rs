@@ -4,7 +4,7 @@
 
 use super::geometry::{check_shape, grid_of, GridTuple};
 use super::util::detached;
-use crate::deform::{self, LinePair3, Params3, ScanView, Window};
+use crate::deform::{self, LinePair3, Params3, ScanView, Window, DISOCCLUSION_REACH};
 use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
     PyReadonlyArray4, PyUntypedArrayMethods, ToPyArray,
@@ -224,7 +224,7 @@ type Resurfaced<'py> = (
 /// surface back onto the grid: `(range (H, W) f32, texture (H, W, 3) u8 or None, stats dict)`,
 /// new arrays equal to the input outside the window.
 #[pyfunction]
-#[pyo3(signature = (range, texture, grid, displacement, *, col0, row0, fill_below_mm))]
+#[pyo3(signature = (range, texture, grid, displacement, *, col0, row0, fill_below_mm, disocclusion_reach=DISOCCLUSION_REACH))]
 #[allow(clippy::too_many_arguments)]
 fn resurface<'py>(
     py: Python<'py>,
@@ -235,6 +235,7 @@ fn resurface<'py>(
     col0: usize,
     row0: usize,
     fill_below_mm: f64,
+    disocclusion_reach: usize,
 ) -> PyResult<Resurfaced<'py>> {
     let ds = displacement.shape();
     check_shape("displacement", ds, &[ds[0], ds[1], 3])?;
@@ -245,7 +246,8 @@ fn resurface<'py>(
         n_rows: ds[0],
     };
     let d = displacement.as_slice()?;
-    resurface_window(py, range, texture, grid, window, fill_below_mm, |_| Ok(d.to_vec()))
+    let rules = (fill_below_mm, disocclusion_reach);
+    resurface_window(py, range, texture, grid, window, rules, |_| Ok(d.to_vec()))
 }
 
 /// [`resurface`] with the displacement given per sample: `support (M,) int64` flat grid indices
@@ -256,7 +258,7 @@ fn resurface<'py>(
 /// `window=(col0, row0, n_rows, n_cols)`, or None for the smallest window the moving samples need
 /// (`crate::deform::support_window`; when nothing moves, copies of the inputs and zero counts).
 #[pyfunction]
-#[pyo3(signature = (range, texture, grid, support, displacement, *, fill_below_mm, window=None))]
+#[pyo3(signature = (range, texture, grid, support, displacement, *, fill_below_mm, window=None, disocclusion_reach=DISOCCLUSION_REACH))]
 #[allow(clippy::too_many_arguments)]
 fn resurface_support<'py>(
     py: Python<'py>,
@@ -267,6 +269,7 @@ fn resurface_support<'py>(
     displacement: PyReadonlyArray2<'py, f64>,
     fill_below_mm: f64,
     window: Option<(usize, usize, usize, usize)>,
+    disocclusion_reach: usize,
 ) -> PyResult<Resurfaced<'py>> {
     let m = support.len();
     check_shape("displacement", displacement.shape(), &[m, 3])?;
@@ -286,9 +289,15 @@ fn resurface_support<'py>(
         }
     };
     match window {
-        Some(window) => resurface_window(py, range, texture, grid, window, fill_below_mm, |g| {
-            deform::window_displacement(g, window, sp, d)
-        }),
+        Some(window) => resurface_window(
+            py,
+            range,
+            texture,
+            grid,
+            window,
+            (fill_below_mm, disocclusion_reach),
+            |g| deform::window_displacement(g, window, sp, d),
+        ),
         None => unmoved(py, range, texture),
     }
 }
@@ -359,7 +368,7 @@ fn resurface_window<'py, F>(
     texture: Option<PyReadonlyArray3<'py, u8>>,
     grid: GridTuple,
     window: Window,
-    fill_below_mm: f64,
+    (fill_below_mm, disocclusion_reach): (f64, usize),
     disp: F,
 ) -> PyResult<Resurfaced<'py>>
 where
@@ -385,7 +394,15 @@ where
             range: r,
             texture: t,
         };
-        let stats = deform::resurface_into(view, window, &d, fill_below_mm, &mut out_r, out_t.as_deref_mut())?;
+        let stats = deform::resurface_into(
+            view,
+            window,
+            &d,
+            fill_below_mm,
+            disocclusion_reach,
+            &mut out_r,
+            out_t.as_deref_mut(),
+        )?;
         Ok((out_r, out_t, stats))
     })?;
     let dict = PyDict::new(py);
