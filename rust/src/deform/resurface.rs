@@ -25,7 +25,10 @@
 //!   the nearest grid sample of their moved position takes them if it is still void.
 //! * **Disoccluded samples**: triangles the scanner saw edge-on ("skirts": they span a depth jump
 //!   between neighbouring rays, an occlusion edge, rather than surface) are not rasterised as
-//!   surface, but where a moved skirt alone covers a sample that was valid and is void now, the
+//!   surface, except as a last resort (a ray no surface triangle hits) for a skirt that moved as
+//!   one piece (its corners' displacements within `COHERENT_MM`: steep surface such as the
+//!   chin's underside, not a bridge whose ends move apart). Where a moved skirt alone covers a
+//!   sample that was valid and is void now, the
 //!   move uncovered ground the scanner never saw (the chin rising off the neck, an ala sliding
 //!   over the cheek). Such a sample takes the radius and colour of its background: of the nearest
 //!   valid output samples within `DISOCCLUSION_REACH` (an argument; 0 turns the fill off) along
@@ -198,7 +201,7 @@ pub fn resurface_into(
         .map(|k| mesh_range[k].is_finite() && mesh_disp[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0))
         .collect();
     let is_moved = |k: usize| moved_at[k];
-    let cells = GridCells::new(&sub, &mesh_range, &moved_at, &neutral);
+    let cells = GridCells::new(&sub, &mesh_range, &moved_at, &neutral, &mesh_disp);
     let (hits, under_skirt) = cells.rasterise(&sub, &moved);
     let texel = |k: usize| sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]);
     // one sample of the window: its output radius and colour, and what happened to it
@@ -211,7 +214,7 @@ pub fn resurface_into(
             ..Default::default()
         };
         let in_front = hit.t > r_in as f64 + KEEP_TOL_MM;
-        let keep_input = r_in.is_finite() && !this_moved && !in_front;
+        let keep_input = r_in.is_finite() && !this_moved && (!in_front || hit.low);
         let (r_out, colour) = if keep_input {
             (r_in, texel(k))
         } else if hit.t > 0.0 {
@@ -347,6 +350,8 @@ struct Hit {
     b1: f64,
     b2: f64,
     tri: u32,
+    /// From a coherent skirt (a last resort: no surface triangle hit this ray).
+    low: bool,
 }
 
 const NO_HIT: Hit = Hit {
@@ -354,6 +359,7 @@ const NO_HIT: Hit = Hit {
     b1: 0.0,
     b2: 0.0,
     tri: 0,
+    low: false,
 };
 
 /// The triangles of the window's cells that touch a moved sample (the topology of
@@ -364,6 +370,9 @@ struct GridCells {
     /// Whether each triangle of `tris` is a skirt (seen edge-on, [`is_skirt`]): rasterised only to
     /// mark the samples it covers, never as surface.
     skirt: Vec<bool>,
+    /// Whether each skirt moved as one piece (corner displacements within `COHERENT_MM`): steep
+    /// surface such as the chin's underside, a last resort where no surface triangle is hit.
+    coherent: Vec<bool>,
     /// `tris[row_start[i]..row_start[i + 1]]` are the triangles of cell row `i` (its corners on
     /// rows `i` and `i + 1`).
     row_start: Vec<usize>,
@@ -375,7 +384,7 @@ struct GridCells {
 }
 
 impl GridCells {
-    fn new(sub: &CylGrid, range: &[f32], moved_at: &[bool], neutral: &[[f64; 3]]) -> Self {
+    fn new(sub: &CylGrid, range: &[f32], moved_at: &[bool], neutral: &[[f64; 3]], disp: &[f32]) -> Self {
         let (w, h) = (sub.n_theta, sub.n_height);
         let periodic = sub.is_periodic() && w > 1;
         let n_cells = if periodic { w } else { w.saturating_sub(1) };
@@ -395,8 +404,16 @@ impl GridCells {
                 (mask, id.iter().any(|&k| moved_at[k]))
             })
             .collect();
+        // the largest difference (mm) between two corners' displacements
+        let spread = |t: [usize; 3]| {
+            let d = t.map(|k| DVec3::new(disp[k * 3] as f64, disp[k * 3 + 1] as f64, disp[k * 3 + 2] as f64));
+            (d[0] - d[1])
+                .length()
+                .max((d[1] - d[2]).length())
+                .max((d[2] - d[0]).length())
+        };
         // cell rows in parallel, concatenated in row order (the raster visits triangles in order)
-        let per_row: Vec<Vec<([usize; 3], bool)>> = (0..n_cell_rows)
+        let per_row: Vec<Vec<([usize; 3], bool, bool)>> = (0..n_cell_rows)
             .into_par_iter()
             .map(|i| {
                 let mut row = Vec::new();
@@ -413,7 +430,8 @@ impl GridCells {
                         // a skirt across a depth jump (an occlusion edge, the slit between the
                         // lips) is not surface: a tiny sideways move would let it cover the
                         // samples behind. It is kept to find what the move uncovers.
-                        row.push((t, is_skirt(t.map(|k| neutral[k]))));
+                        let sk = is_skirt(t.map(|k| neutral[k]));
+                        row.push((t, sk, sk && spread(t) < COHERENT_MM));
                     }
                 }
                 row
@@ -421,11 +439,13 @@ impl GridCells {
             .collect();
         let n_tris = per_row.iter().map(Vec::len).sum();
         let (mut tris, mut skirt) = (Vec::with_capacity(n_tris), Vec::with_capacity(n_tris));
+        let mut coherent = Vec::with_capacity(n_tris);
         let mut row_start = Vec::with_capacity(per_row.len() + 1);
         for row in per_row {
             row_start.push(tris.len());
-            tris.extend(row.iter().map(|&(t, _)| t));
-            skirt.extend(row.iter().map(|&(_, s)| s));
+            tris.extend(row.iter().map(|&(t, _, _)| t));
+            skirt.extend(row.iter().map(|&(_, s, _)| s));
+            coherent.extend(row.iter().map(|&(_, _, c)| c));
         }
         row_start.push(tris.len());
         // a valid sample is isolated when none of the (up to four) cells around it gives it a
@@ -472,6 +492,7 @@ impl GridCells {
         GridCells {
             tris,
             skirt,
+            coherent,
             row_start,
             isolated,
             corner,
@@ -545,10 +566,12 @@ impl GridCells {
         let trig = column_trig(sub);
         let mut hits = vec![NO_HIT; w * h];
         let mut under_skirt = vec![false; w * h];
+        let mut low = vec![NO_HIT; w * h];
         hits.par_chunks_mut(w * BAND_ROWS)
             .zip(under_skirt.par_chunks_mut(w * BAND_ROWS))
+            .zip(low.par_chunks_mut(w * BAND_ROWS))
             .enumerate()
-            .for_each(|(b, (band, band_skirt))| {
+            .for_each(|(b, ((band, band_skirt), band_low))| {
                 let b0 = b * BAND_ROWS;
                 let b1 = b0 + band.len() / w;
                 for k in candidates(b0, b1) {
@@ -570,6 +593,16 @@ impl GridCells {
                             if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
                                 if self.skirt[k] {
                                     band_skirt[(i - b0) * w + j] = true;
+                                    let slot = &mut band_low[(i - b0) * w + j];
+                                    if self.coherent[k] && tt > slot.t {
+                                        *slot = Hit {
+                                            t: tt,
+                                            b1: bary[1],
+                                            b2: bary[2],
+                                            tri: k as u32,
+                                            low: true,
+                                        };
+                                    }
                                     continue;
                                 }
                                 let slot = &mut band[(i - b0) * w + j];
@@ -579,6 +612,7 @@ impl GridCells {
                                         b1: bary[1],
                                         b2: bary[2],
                                         tri: k as u32,
+                                        low: false,
                                     };
                                 }
                             }
@@ -586,6 +620,11 @@ impl GridCells {
                     }
                 }
             });
+        for (h, l) in hits.iter_mut().zip(&low) {
+            if h.t == f64::NEG_INFINITY && l.t > f64::NEG_INFINITY {
+                *h = *l;
+            }
+        }
         (hits, under_skirt)
     }
 
@@ -653,6 +692,12 @@ fn unwrap_near(col: f64, j_ref: f64, turn: f64) -> f64 {
 /// `benchmarks/synthesis/TUNING_surface.md`, section "Occlusion edges"): at 85 degrees a bridge
 /// of 80-85 degrees across the alar groove or the lips could land 3.5 mm in front of the truth.
 const SKIRT_COS: f64 = 0.174;
+
+/// A skirt whose corners' displacements differ by less than this (mm) moved as one piece: steep
+/// surface the scanner saw at a grazing angle (the chin's underside) rather than a bridge between
+/// a foreground and a background that move apart; it is rasterised as a last resort, where no
+/// surface triangle is hit. Chosen on the tuning heads with the rest of the occlusion-edge rule.
+pub const COHERENT_MM: f64 = 0.35;
 
 /// How far (samples, along the row and the column) a disoccluded sample looks for its background.
 pub const DISOCCLUSION_REACH: usize = 3;
@@ -1223,6 +1268,34 @@ mod tests {
             }
         }
         assert_eq!((st.disoccluded, st.lost), (30, 0), "{st:?}");
+    }
+
+    #[test]
+    fn a_skirt_that_moves_as_one_piece_is_surface_of_last_resort() {
+        // rows 5..15 of the whole ring (the back cylinder and the front patch together) turn by
+        // half a column: the patch's rim skirts move with both their ends (corner displacements
+        // within 0.15 mm of each other), so the rays between the turned back and the turned
+        // patch (column 100: the back now ends at 99.5, the patch starts at 100.5) hit the skirt,
+        // somewhere between the two radii, instead of looking for a background
+        let (g, mut range, tex) = cylinder(256, 20, 50.0);
+        let win = whole(&g);
+        let mut disp = vec![0.0f32; win.len() * 3];
+        for i in 5..15 {
+            for j in 0..256 {
+                let r = if (100..120).contains(&j) { 60.0 } else { 50.0 };
+                range[i * 256 + j] = r as f32;
+                let (a, b) = (g.theta(j as f64), g.theta(j as f64 + 0.5));
+                let k = (i * 256 + j) * 3;
+                disp[k] = (r * (b.sin() - a.sin())) as f32;
+                disp[k + 2] = (-r * (b.cos() - a.cos())) as f32;
+            }
+        }
+        let (r, _, st) = run(&g, &range, &tex, win, &disp);
+        for i in 6..14 {
+            let v = r[i * 256 + 100];
+            assert!(v > 50.5 && v < 59.5, "({i}, 100): {v}");
+        }
+        assert_eq!((st.disoccluded, st.lost), (0, 0), "{st:?}");
     }
 
     #[test]
