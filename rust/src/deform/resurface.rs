@@ -215,11 +215,14 @@ pub fn resurface_into(
         };
         let in_front = hit.t > r_in as f64 + KEEP_TOL_MM;
         let keep_input = r_in.is_finite() && !this_moved && (!in_front || hit.low);
+        // a valid sample that barely moved keeps its own moved position rather than a skirt's
+        // hit (which may be another skirt in front of it)
+        let barely = this_moved && r_in.is_finite() && displacement_norm(displacement, k) < fill_below_mm;
         let (r_out, colour) = if keep_input {
             (r_in, texel(k))
-        } else if hit.t > 0.0 {
+        } else if hit.t > 0.0 && !(hit.low && barely) {
             (hit.t as f32, mesh_tex.as_ref().map(|t| cells.shade(&hit, t)))
-        } else if this_moved && r_in.is_finite() && displacement_norm(displacement, k) < fill_below_mm {
+        } else if barely {
             st.filled = 1;
             let p = moved[k];
             ((p[0].hypot(p[2])) as f32, texel(k))
@@ -1273,10 +1276,10 @@ mod tests {
     #[test]
     fn a_skirt_that_moves_as_one_piece_is_surface_of_last_resort() {
         // rows 5..15 of the whole ring (the back cylinder and the front patch together) turn by
-        // half a column: the patch's rim skirts move with both their ends (corner displacements
-        // within 0.15 mm of each other), so the rays between the turned back and the turned
-        // patch (column 100: the back now ends at 99.5, the patch starts at 100.5) hit the skirt,
-        // somewhere between the two radii, instead of looking for a background
+        // 1.25 columns (1.5-1.8 mm): the patch's rim skirts move with both their ends (corner
+        // displacements within 0.31 mm of each other), so the rays between the turned back and
+        // the turned patch (column 101: the back now ends at 100.25, the patch starts at 101.25)
+        // hit the skirt, somewhere between the two radii, instead of looking for a background
         let (g, mut range, tex) = cylinder(256, 20, 50.0);
         let win = whole(&g);
         let mut disp = vec![0.0f32; win.len() * 3];
@@ -1284,7 +1287,7 @@ mod tests {
             for j in 0..256 {
                 let r = if (100..120).contains(&j) { 60.0 } else { 50.0 };
                 range[i * 256 + j] = r as f32;
-                let (a, b) = (g.theta(j as f64), g.theta(j as f64 + 0.5));
+                let (a, b) = (g.theta(j as f64), g.theta(j as f64 + 1.25));
                 let k = (i * 256 + j) * 3;
                 disp[k] = (r * (b.sin() - a.sin())) as f32;
                 disp[k + 2] = (-r * (b.cos() - a.cos())) as f32;
@@ -1292,8 +1295,8 @@ mod tests {
         }
         let (r, _, st) = run(&g, &range, &tex, win, &disp);
         for i in 6..14 {
-            let v = r[i * 256 + 100];
-            assert!(v > 50.5 && v < 59.5, "({i}, 100): {v}");
+            let v = r[i * 256 + 101];
+            assert!(v > 50.5 && v < 59.5, "({i}, 101): {v}");
         }
         assert_eq!((st.disoccluded, st.lost), (0, 0), "{st:?}");
     }
