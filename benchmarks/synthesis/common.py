@@ -79,7 +79,9 @@ def identity(model, seed: int) -> np.ndarray:
 
 def template_weights(model, expression: str) -> dict[str, float]:
     left, right = simulate.expression_weights(model, expression)
-    return {k: left.get(k, 0.0) + right.get(k, 0.0) for k in set(left) | set(right)}
+    # sorted: the expression is summed in this order, and a set's order changes from process to
+    # process (string hashing), which moved the truth by rounding between runs
+    return {k: left.get(k, 0.0) + right.get(k, 0.0) for k in sorted(set(left) | set(right))}
 
 
 def random_field(model, seed: int, n_shapes: int = 3) -> dict[str, float]:

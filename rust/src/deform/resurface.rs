@@ -503,7 +503,8 @@ impl GridCells {
     }
 
     /// Cast every ray of `sub` at the moved triangles: the outermost surface (non-skirt) hit per
-    /// sample, and whether a moved skirt covers the sample. Bands of rows run in parallel, each
+    /// sample, else the outermost coherent skirt's (flagged `low`: whichever order the triangles
+    /// come in, a surface hit replaces it), and whether a moved skirt covers the sample. Bands of rows run in parallel, each
     /// visiting the triangles that can reach it in index order, so the result does not depend on
     /// the thread count.
     fn rasterise(&self, sub: &CylGrid, moved: &[[f64; 3]]) -> (Vec<Hit>, Vec<bool>) {
@@ -569,12 +570,10 @@ impl GridCells {
         let trig = column_trig(sub);
         let mut hits = vec![NO_HIT; w * h];
         let mut under_skirt = vec![false; w * h];
-        let mut low = vec![NO_HIT; w * h];
         hits.par_chunks_mut(w * BAND_ROWS)
             .zip(under_skirt.par_chunks_mut(w * BAND_ROWS))
-            .zip(low.par_chunks_mut(w * BAND_ROWS))
             .enumerate()
-            .for_each(|(b, ((band, band_skirt), band_low))| {
+            .for_each(|(b, (band, band_skirt))| {
                 let b0 = b * BAND_ROWS;
                 let b1 = b0 + band.len() / w;
                 for k in candidates(b0, b1) {
@@ -596,8 +595,10 @@ impl GridCells {
                             if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
                                 if self.skirt[k] {
                                     band_skirt[(i - b0) * w + j] = true;
-                                    let slot = &mut band_low[(i - b0) * w + j];
-                                    if self.coherent[k] && tt > slot.t {
+                                    // last resort: only where no surface triangle was hit
+                                    let slot = &mut band[(i - b0) * w + j];
+                                    let free = slot.low || slot.t == f64::NEG_INFINITY;
+                                    if self.coherent[k] && free && tt > slot.t {
                                         *slot = Hit {
                                             t: tt,
                                             b1: bary[1],
@@ -609,7 +610,7 @@ impl GridCells {
                                     continue;
                                 }
                                 let slot = &mut band[(i - b0) * w + j];
-                                if tt > slot.t {
+                                if slot.low || tt > slot.t {
                                     *slot = Hit {
                                         t: tt,
                                         b1: bary[1],
@@ -623,11 +624,6 @@ impl GridCells {
                     }
                 }
             });
-        for (h, l) in hits.iter_mut().zip(&low) {
-            if h.t == f64::NEG_INFINITY && l.t > f64::NEG_INFINITY {
-                *h = *l;
-            }
-        }
         (hits, under_skirt)
     }
 
