@@ -9,6 +9,7 @@ import numpy.typing as npt
 __version__: str
 #: the decoded-size budget of every reader (docs/spec/decoded-size.md) and its hard cap
 DEFAULT_MAX_SAMPLES: int
+DISOCCLUSION_REACH: int
 MAX_SAMPLES: int
 
 _Grid = tuple[int, int, float, float, float, float]  # CylGrid.as_tuple()

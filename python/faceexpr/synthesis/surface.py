@@ -48,9 +48,6 @@ __all__ = ["Surface", "Lines3D", "build_lines", "prepare", "synthesize"]
 ANCHOR_PIECE_MM = 25.0
 #: Samples that moved less than this and were missed by the moved mesh keep their own position.
 FILL_BELOW_MM = 1.0
-#: How far (samples) a disoccluded sample looks for its background (``disocclusion="background"``;
-#: chosen on the tuning heads: ``benchmarks/synthesis/TUNING_surface.md``, "Occlusion edges").
-DISOCCLUSION_REACH = 3
 
 #: An anchor is taken only where the surface faces the ray from the head axis that found it (its
 #: normal within about 80 degrees of the ray) and has no void next to it: a grazing hit, the cut
@@ -307,7 +304,7 @@ def prepare(
     reach_mm: tuple[float, float],
     smoothing: float,
     correction_radius: float | None,
-    disocclusion: str = "background",
+    disocclusion: str,
 ) -> Surface:
     """The per-scan part of :func:`synthesize`: head axis, lines, the samples that may move."""
     # no angular falloff: every angle has weight 1 (the reach alone limits the field)
@@ -363,7 +360,7 @@ def prepare(
             reach_mm=(r0, r1),
             smoothing=float(smoothing),
             correction_radius=float(corr),
-            disocclusion_reach=DISOCCLUSION_REACH if disocclusion == "background" else 0,
+            disocclusion=disocclusion,
         ),
     )
 
@@ -438,7 +435,7 @@ def synthesize_frames(
     for fr, fld, corr, meta in zip(frames, field, corrections, metas):
         # field and correction faded, moves under zero_mm exactly zero: one native pass
         disp = _core.compose_displacement(fld, surface.weight, corr, zero_mm=zero_mm)
-        out = _resurface(scan, surface.support, disp, surface.params["disocclusion_reach"])
+        out = _resurface(scan, surface.support, disp, surface.params["disocclusion"])
         report = {
             "residual_mm": fr.residual,
             "dropped_lines": list(surface.lines.dropped),
@@ -659,7 +656,7 @@ def _tps_eval(centres, coef, poly, shift, scale, at: np.ndarray) -> np.ndarray:
     )
 
 
-def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray, disocclusion_reach: int):
+def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray, disocclusion: str):
     """Rasterise the moved samples back in the smallest window that holds them and where they go
     (native: ``_core.resurface_support`` chooses the window, ``crate::deform::support_window``)."""
     tex = None if scan.texture is None else np.ascontiguousarray(scan.texture, dtype=np.uint8)
@@ -670,5 +667,6 @@ def _resurface(scan: Scan, support: np.ndarray, disp: np.ndarray, disocclusion_r
         np.ascontiguousarray(support, dtype=np.int64),
         np.ascontiguousarray(disp, dtype=np.float64),
         fill_below_mm=FILL_BELOW_MM,
-        disocclusion_reach=disocclusion_reach,
+        # "background": the native reach (chosen on the tuning heads); "void": no fill
+        disocclusion_reach=_core.DISOCCLUSION_REACH if disocclusion == "background" else 0,
     )

@@ -216,13 +216,14 @@ pub fn resurface_into(
         let in_front = hit.t > r_in as f64 + KEEP_TOL_MM;
         let keep_input = r_in.is_finite() && !this_moved && (!in_front || hit.low);
         // a valid sample that barely moved keeps its own moved position rather than a skirt's
-        // hit (which may be another skirt in front of it)
-        let barely = this_moved && r_in.is_finite() && displacement_norm(displacement, k) < fill_below_mm;
+        // hit (which may be another skirt in front of it); asked only off the common path (a
+        // surface hit), where the norm is worth computing
+        let barely = || this_moved && r_in.is_finite() && displacement_norm(displacement, k) < fill_below_mm;
         let (r_out, colour) = if keep_input {
             (r_in, texel(k))
-        } else if hit.t > 0.0 && !(hit.low && barely) {
+        } else if hit.t > 0.0 && !(hit.low && barely()) {
             (hit.t as f32, mesh_tex.as_ref().map(|t| cells.shade(&hit, t)))
-        } else if barely {
+        } else if barely() {
             st.filled = 1;
             let p = moved[k];
             ((p[0].hypot(p[2])) as f32, texel(k))
@@ -365,17 +366,25 @@ const NO_HIT: Hit = Hit {
     low: false,
 };
 
+/// What a triangle of the moved mesh is to the raster.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum TriKind {
+    /// Surface the scanner saw: rasterised.
+    Surface,
+    /// Seen edge-on ([`is_skirt`]): only marks the samples it covers (what a move uncovers).
+    Skirt,
+    /// A skirt that moved as one piece (corner displacements within [`COHERENT_MM`]): steep
+    /// surface such as the chin's underside, hit as a last resort where no surface triangle is.
+    CoherentSkirt,
+}
+
 /// The triangles of the window's cells that touch a moved sample (the topology of
 /// [`crate::mesh::mesh_from_range`]: a cell's triangles by its validity mask), in cell order.
 struct GridCells {
     /// Corner sample indices of each active triangle, in row-major cell order.
     tris: Vec<[usize; 3]>,
-    /// Whether each triangle of `tris` is a skirt (seen edge-on, [`is_skirt`]): rasterised only to
-    /// mark the samples it covers, never as surface.
-    skirt: Vec<bool>,
-    /// Whether each skirt moved as one piece (corner displacements within `COHERENT_MM`): steep
-    /// surface such as the chin's underside, a last resort where no surface triangle is hit.
-    coherent: Vec<bool>,
+    /// What each triangle of `tris` is to the raster.
+    kind: Vec<TriKind>,
     /// `tris[row_start[i]..row_start[i + 1]]` are the triangles of cell row `i` (its corners on
     /// rows `i` and `i + 1`).
     row_start: Vec<usize>,
@@ -416,7 +425,7 @@ impl GridCells {
                 .max((d[2] - d[0]).length())
         };
         // cell rows in parallel, concatenated in row order (the raster visits triangles in order)
-        let per_row: Vec<Vec<([usize; 3], bool, bool)>> = (0..n_cell_rows)
+        let per_row: Vec<Vec<([usize; 3], TriKind)>> = (0..n_cell_rows)
             .into_par_iter()
             .map(|i| {
                 let mut row = Vec::new();
@@ -433,22 +442,26 @@ impl GridCells {
                         // a skirt across a depth jump (an occlusion edge, the slit between the
                         // lips) is not surface: a tiny sideways move would let it cover the
                         // samples behind. It is kept to find what the move uncovers.
-                        let sk = is_skirt(t.map(|k| neutral[k]));
-                        row.push((t, sk, sk && spread(t) < COHERENT_MM));
+                        let kind = if !is_skirt(t.map(|k| neutral[k])) {
+                            TriKind::Surface
+                        } else if spread(t) < COHERENT_MM {
+                            TriKind::CoherentSkirt
+                        } else {
+                            TriKind::Skirt
+                        };
+                        row.push((t, kind));
                     }
                 }
                 row
             })
             .collect();
         let n_tris = per_row.iter().map(Vec::len).sum();
-        let (mut tris, mut skirt) = (Vec::with_capacity(n_tris), Vec::with_capacity(n_tris));
-        let mut coherent = Vec::with_capacity(n_tris);
+        let (mut tris, mut kind) = (Vec::with_capacity(n_tris), Vec::with_capacity(n_tris));
         let mut row_start = Vec::with_capacity(per_row.len() + 1);
         for row in per_row {
             row_start.push(tris.len());
-            tris.extend(row.iter().map(|&(t, _, _)| t));
-            skirt.extend(row.iter().map(|&(_, s, _)| s));
-            coherent.extend(row.iter().map(|&(_, _, c)| c));
+            tris.extend(row.iter().map(|&(t, _)| t));
+            kind.extend(row.iter().map(|&(_, k)| k));
         }
         row_start.push(tris.len());
         // a valid sample is isolated when none of the (up to four) cells around it gives it a
@@ -494,8 +507,7 @@ impl GridCells {
             .collect();
         GridCells {
             tris,
-            skirt,
-            coherent,
+            kind,
             row_start,
             isolated,
             corner,
@@ -504,9 +516,9 @@ impl GridCells {
 
     /// Cast every ray of `sub` at the moved triangles: the outermost surface (non-skirt) hit per
     /// sample, else the outermost coherent skirt's (flagged `low`: whichever order the triangles
-    /// come in, a surface hit replaces it), and whether a moved skirt covers the sample. Bands of rows run in parallel, each
-    /// visiting the triangles that can reach it in index order, so the result does not depend on
-    /// the thread count.
+    /// come in, a surface hit replaces it), and whether a moved skirt covers the sample. Bands of
+    /// rows run in parallel, each visiting the triangles that can reach it in index order, so the
+    /// result does not depend on the thread count.
     fn rasterise(&self, sub: &CylGrid, moved: &[[f64; 3]]) -> (Vec<Hit>, Vec<bool>) {
         let (w, h) = (sub.n_theta, sub.n_height);
         let turn = std::f64::consts::TAU / sub.dtheta;
@@ -593,12 +605,12 @@ impl GridCells {
                             }
                             let (s, c) = trig[j];
                             if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
-                                if self.skirt[k] {
+                                if self.kind[k] != TriKind::Surface {
                                     band_skirt[(i - b0) * w + j] = true;
                                     // last resort: only where no surface triangle was hit
                                     let slot = &mut band[(i - b0) * w + j];
                                     let free = slot.low || slot.t == f64::NEG_INFINITY;
-                                    if self.coherent[k] && free && tt > slot.t {
+                                    if self.kind[k] == TriKind::CoherentSkirt && free && tt > slot.t {
                                         *slot = Hit {
                                             t: tt,
                                             b1: bary[1],

@@ -577,6 +577,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(support_select, m)?)?;
     m.add_function(wrap_pyfunction!(resurface, m)?)?;
     m.add_function(wrap_pyfunction!(resurface_support, m)?)?;
+    m.add("DISOCCLUSION_REACH", DISOCCLUSION_REACH)?;
     m.add_function(wrap_pyfunction!(compose_displacement, m)?)?;
     m.add_function(wrap_pyfunction!(cosine_fade, m)?)?;
     Ok(())
