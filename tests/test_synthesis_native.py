@@ -430,6 +430,9 @@ def test_resurface_support_is_the_window_array_path(head):
         _core.resurface_support(*args, support, bad, **kw)
     with pytest.raises(ValueError, match="displacement"):
         _core.resurface_support(*args, support, disp[:-1], **kw)
+    for gap in (np.nan, -1.0):
+        with pytest.raises(ValueError, match="deep_gap_mm"):
+            _core.resurface_support(*args, support, disp, deep_gap_mm=gap, **kw)
 
 
 def _numpy_window(scan, support, disp):

@@ -316,8 +316,9 @@ def test_off_axis_head_gives_the_same_surface(data_dir):
 def test_disoccluded_ground_takes_its_background_or_stays_void(data_dir):
     """The smile lifts an ICT head's chin off its neck: rays under the chin, which saw the chin,
     now look past its moved rim at ground the scanner never saw. By default they take the
-    background beside them (behind what they saw); ``disocclusion="void"`` leaves them void and
-    changes nothing else."""
+    background beside them (behind what they saw), or the skirt covering them where that lies
+    more than ``_core.DEEP_GAP_MM`` in front of the background (``"stretched"``);
+    ``disocclusion="void"`` leaves them void and changes nothing else."""
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks", "synthesis"))
     import common as C
 
@@ -333,8 +334,11 @@ def test_disoccluded_ground_takes_its_background_or_stays_void(data_dir):
     assert not (np.isfinite(void.range) & ~np.isfinite(bg.range)).any()
     same = ~filled
     assert np.array_equal(bg.range[same].view(np.uint32), void.range[same].view(np.uint32))
-    # each fill lies more than fill_below_mm behind the surface the sample saw
-    assert np.all(bg.range[filled] < case.neutral.range[filled] - 1.0)
+    # each background fill lies more than fill_below_mm behind the surface the sample saw; the
+    # stretched ones take a skirt, which may not
+    n_stretched = bg.meta["synthesis"]["resurface"]["stretched"]
+    behind = bg.range[filled] < case.neutral.range[filled] - 1.0
+    assert 0 < n_stretched < n_bg and np.sum(~behind) <= n_stretched
     with pytest.raises(ValueError, match="disocclusion"):
         apply_expression(case.neutral, case.landmarks, tpl, disocclusion="fill")
     with pytest.raises(TypeError, match="disocclusion"):

@@ -10,6 +10,7 @@ __version__: str
 #: the decoded-size budget of every reader (docs/spec/decoded-size.md) and its hard cap
 DEFAULT_MAX_SAMPLES: int
 DISOCCLUSION_REACH: int
+DEEP_GAP_MM: float
 MAX_SAMPLES: int
 
 _Grid = tuple[int, int, float, float, float, float]  # CylGrid.as_tuple()
@@ -248,6 +249,7 @@ def resurface(
     row0: int,
     fill_below_mm: float,
     disocclusion_reach: int = ...,
+    deep_gap_mm: float = ...,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, dict[str, int]]: ...
 def support_select(
     points: npt.NDArray[np.float32],
@@ -270,6 +272,7 @@ def resurface_support(
     fill_below_mm: float,
     window: tuple[int, int, int, int] | None = None,
     disocclusion_reach: int = ...,
+    deep_gap_mm: float = ...,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None, dict[str, int]]: ...
 def cosine_fade(
     x: npt.NDArray[np.float64], inner: float, outer: float

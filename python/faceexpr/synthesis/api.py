@@ -354,9 +354,12 @@ def apply_expression(
         past an occlusion edge (the chin lifting off the neck, an ala sliding over the cheek) at
         ground it never saw. ``"background"`` (default): the radius and colour of the background
         beside it (the nearest valid samples within 3 along its row and column, the one nearest
-        the axis, if it lies more than 1 mm behind what the sample saw), else a void;
-        ``"void"``: always a void (nothing invented, more samples lost). The counts are in
-        ``meta["synthesis"]["resurface"]`` (``"disoccluded"``, ``"lost"``).
+        the axis, if it lies more than 1 mm behind what the sample saw), or the moved steep
+        surface covering it where that lies more than 12 mm in front of the background (the
+        chin's underside stretched over the neck), else a void; ``"void"``: always a void
+        (nothing invented, more samples lost). The counts are in
+        ``meta["synthesis"]["resurface"]`` (``"disoccluded"``, of them ``"stretched"``,
+        ``"lost"``).
 
     Options left out take the method's default (:data:`faceexpr.synthesis.DEFAULTS`).
 

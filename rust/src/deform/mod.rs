@@ -13,7 +13,9 @@ pub use compose::{compose_displacement, cosine_fade_into, support_window};
 pub use lines::{
     displacement_frames_into, displacement_into, nearest_distance_below_into, nearest_distance_into, LinePair3, Params3,
 };
-pub use resurface::{resurface_into, window_displacement, ResurfaceStats, ScanView, Window, DISOCCLUSION_REACH};
+pub use resurface::{
+    resurface_into, window_displacement, ResurfaceStats, ScanView, Window, DEEP_GAP_MM, DISOCCLUSION_REACH,
+};
 pub use support::{select_support, Support, SupportQuery};
 pub use tps::{tps_eval_into, tps_eval_kernel_frames_into, tps_eval_kernel_into, tps_kernel_into, tps_kernel_len};
 

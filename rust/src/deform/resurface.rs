@@ -36,8 +36,11 @@
 //!   the axis, when that is nearer the axis than the sample's input radius by more than
 //!   `fill_below_mm` (the uncovered ground
 //!   was behind what the sample saw; the depth-image-based-rendering convention: what a moving
-//!   foreground reveals is the background next to it). Otherwise, and where no moved triangle
-//!   covers the sample (a hole of the surface passing over it), it stays void.
+//!   foreground reveals is the background next to it). When the outermost skirt covering the
+//!   sample lies more than `DEEP_GAP_MM` in front of that background, it takes the skirt's hit
+//!   instead (counted `stretched`): no groove a move opens is that deep, so the skirt is steep
+//!   surface that stretched (the chin's underside lifting off the neck). Otherwise, and where no
+//!   moved triangle covers the sample (a hole of the surface passing over it), it stays void.
 //!
 //! Deterministic: the raster is thread-count independent, the rest is per sample or serial.
 
@@ -122,8 +125,12 @@ pub struct ResurfaceStats {
     pub filled: usize,
     /// Isolated samples splatted onto their moved position.
     pub splatted: usize,
-    /// Disoccluded samples filled from their background.
+    /// Disoccluded samples filled from their background, or from the skirt in front of it
+    /// (`stretched`).
     pub disoccluded: usize,
+    /// Disoccluded samples whose covering skirt lies more than [`DEEP_GAP_MM`] in front of their
+    /// background: they take the skirt (steep surface stretched), not the background.
+    pub stretched: usize,
 }
 
 impl ResurfaceStats {
@@ -134,6 +141,7 @@ impl ResurfaceStats {
         self.filled += o.filled;
         self.splatted += o.splatted;
         self.disoccluded += o.disoccluded;
+        self.stretched += o.stretched;
     }
 }
 
@@ -150,7 +158,9 @@ pub struct ScanView<'a> {
 /// `out_texture` (`H * W * 3`, required exactly when the scan has a texture). The outputs must
 /// hold a copy of the input outside the window (only window samples are written).
 /// `disocclusion_reach`: how far (samples) a disoccluded sample looks for its background
-/// ([`DISOCCLUSION_REACH`] by default; 0 leaves every disoccluded sample void).
+/// ([`DISOCCLUSION_REACH`] by default; 0 leaves every disoccluded sample void); `deep_gap_mm`:
+/// how far in front of its background a disoccluded sample's skirt must lie for the sample to
+/// take the skirt instead ([`DEEP_GAP_MM`] by default; `inf`: never; NaN or negative is an error).
 #[allow(clippy::too_many_arguments)]
 pub fn resurface_into(
     scan: ScanView<'_>,
@@ -158,6 +168,7 @@ pub fn resurface_into(
     displacement: &[f32],
     fill_below_mm: f64,
     disocclusion_reach: usize,
+    deep_gap_mm: f64,
     out_range: &mut [f32],
     out_texture: Option<&mut [u8]>,
 ) -> Result<ResurfaceStats> {
@@ -166,7 +177,7 @@ pub fn resurface_into(
         &scan,
         window,
         displacement,
-        fill_below_mm,
+        (fill_below_mm, deep_gap_mm),
         out_range,
         out_texture.as_deref(),
     )?;
@@ -202,7 +213,7 @@ pub fn resurface_into(
         .collect();
     let is_moved = |k: usize| moved_at[k];
     let cells = GridCells::new(&sub, &mesh_range, &moved_at, &neutral, &mesh_disp);
-    let (hits, under_skirt) = cells.rasterise(&sub, &moved);
+    let (hits, skirt_hits) = cells.rasterise(&sub, &moved);
     let texel = |k: usize| sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]);
     // one sample of the window: its output radius and colour, and what happened to it
     let compose = |k: usize| -> (f32, Option<[u8; 3]>, ResurfaceStats) {
@@ -278,11 +289,13 @@ pub fn resurface_into(
     let uncovered = Disocclusion {
         scan: &scan,
         window,
-        under_skirt: &under_skirt,
+        skirt: &skirt_hits,
         gap_mm: fill_below_mm,
         reach: disocclusion_reach,
+        deep_gap_mm,
     };
-    uncovered.fill(out_range, out_texture.as_deref_mut(), &mut stats);
+    let shade_skirt = |hit: &Hit| mesh_tex.as_ref().map(|t| cells.shade(hit, t));
+    uncovered.fill(out_range, out_texture.as_deref_mut(), &shade_skirt, &mut stats);
     let voids = SpeckleVoids {
         scan: &scan,
         window,
@@ -516,10 +529,11 @@ impl GridCells {
 
     /// Cast every ray of `sub` at the moved triangles: the outermost surface (non-skirt) hit per
     /// sample, else the outermost coherent skirt's (flagged `low`: whichever order the triangles
-    /// come in, a surface hit replaces it), and whether a moved skirt covers the sample. Bands of
+    /// come in, a surface hit replaces it), and the outermost moved skirt's hit of any kind
+    /// (`t = -inf` where no moved skirt covers the sample). Bands of
     /// rows run in parallel, each visiting the triangles that can reach it in index order, so the
     /// result does not depend on the thread count.
-    fn rasterise(&self, sub: &CylGrid, moved: &[[f64; 3]]) -> (Vec<Hit>, Vec<bool>) {
+    fn rasterise(&self, sub: &CylGrid, moved: &[[f64; 3]]) -> (Vec<Hit>, Vec<Hit>) {
         let (w, h) = (sub.n_theta, sub.n_height);
         let turn = std::f64::consts::TAU / sub.dtheta;
         // every moved sample's projected (col, row), once (shared by up to six triangles)
@@ -581,9 +595,9 @@ impl GridCells {
         };
         let trig = column_trig(sub);
         let mut hits = vec![NO_HIT; w * h];
-        let mut under_skirt = vec![false; w * h];
+        let mut skirt_hits = vec![NO_HIT; w * h];
         hits.par_chunks_mut(w * BAND_ROWS)
-            .zip(under_skirt.par_chunks_mut(w * BAND_ROWS))
+            .zip(skirt_hits.par_chunks_mut(w * BAND_ROWS))
             .enumerate()
             .for_each(|(b, (band, band_skirt))| {
                 let b0 = b * BAND_ROWS;
@@ -606,18 +620,22 @@ impl GridCells {
                             let (s, c) = trig[j];
                             if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
                                 if self.kind[k] != TriKind::Surface {
-                                    band_skirt[(i - b0) * w + j] = true;
+                                    let hit = Hit {
+                                        t: tt,
+                                        b1: bary[1],
+                                        b2: bary[2],
+                                        tri: k as u32,
+                                        low: true,
+                                    };
+                                    let outer = &mut band_skirt[(i - b0) * w + j];
+                                    if tt > outer.t {
+                                        *outer = hit;
+                                    }
                                     // last resort: only where no surface triangle was hit
                                     let slot = &mut band[(i - b0) * w + j];
                                     let free = slot.low || slot.t == f64::NEG_INFINITY;
                                     if self.kind[k] == TriKind::CoherentSkirt && free && tt > slot.t {
-                                        *slot = Hit {
-                                            t: tt,
-                                            b1: bary[1],
-                                            b2: bary[2],
-                                            tri: k as u32,
-                                            low: true,
-                                        };
+                                        *slot = hit;
                                     }
                                     continue;
                                 }
@@ -636,7 +654,7 @@ impl GridCells {
                     }
                 }
             });
-        (hits, under_skirt)
+        (hits, skirt_hits)
     }
 
     /// Barycentric mix of the corners' texels, rounded like the mesh rasteriser's.
@@ -713,6 +731,13 @@ pub const COHERENT_MM: f64 = 0.35;
 /// How far (samples, along the row and the column) a disoccluded sample looks for its background.
 pub const DISOCCLUSION_REACH: usize = 3;
 
+/// A disoccluded sample whose outermost covering skirt lies more than this (mm) in front of its
+/// background takes the skirt instead: no groove the move could open (the alar groove, the lips'
+/// slit) is that deep, so the skirt is steep surface that stretched (the chin's underside over
+/// the neck). Chosen on the tuning heads (`benchmarks/synthesis/TUNING_surface.md`, "Deep
+/// gaps": the fewest samples over 2 mm from the truth, none over 3 mm).
+pub const DEEP_GAP_MM: f64 = 12.0;
+
 /// True for a triangle (neutral corner positions) seen edge-on by the scanner's rays.
 fn is_skirt(v: [[f64; 3]; 3]) -> bool {
     let [a, b, c] = v.map(DVec3::from_array);
@@ -772,7 +797,7 @@ fn check_inputs(
     scan: &ScanView<'_>,
     window: Window,
     displacement: &[f32],
-    fill_below_mm: f64,
+    (fill_below_mm, deep_gap_mm): (f64, f64),
     out_range: &[f32],
     out_texture: Option<&[u8]>,
 ) -> Result<()> {
@@ -825,6 +850,12 @@ fn check_inputs(
         return Err(Error::invalid(
             "fill_below_mm",
             format!("must be finite and >= 0, got {fill_below_mm}"),
+        ));
+    }
+    if deep_gap_mm.is_nan() || deep_gap_mm < 0.0 {
+        return Err(Error::invalid(
+            "deep_gap_mm",
+            format!("must be >= 0 (inf: never), got {deep_gap_mm}"),
         ));
     }
     Ok(())
@@ -926,20 +957,22 @@ fn bridge_speckles(sub: &CylGrid, range: &mut [f32], disp: &mut [f32], mut textu
 struct Disocclusion<'a> {
     scan: &'a ScanView<'a>,
     window: Window,
-    /// Per window sample: a moved skirt covers it.
-    under_skirt: &'a [bool],
+    /// Per window sample: the outermost moved skirt's hit (`t = -inf`: no moved skirt covers it).
+    skirt: &'a [Hit],
     /// How far (mm) a background must lie behind the surface the sample saw (the resurfacing's
     /// `fill_below_mm`: a smaller difference is the same surface, e.g. the slid foreground).
     gap_mm: f64,
     /// How far (samples) the background is looked for (0: nowhere, every such sample stays void).
     reach: usize,
+    /// A skirt more than this (mm) in front of the background is taken instead ([`DEEP_GAP_MM`]).
+    deep_gap_mm: f64,
 }
 
 impl Disocclusion<'_> {
     /// Valid input, void output, under a moved skirt: uncovered ground.
     fn is_uncovered(&self, k: usize, out_range: &[f32]) -> bool {
         let full = self.full(k);
-        self.under_skirt[k] && self.scan.range[full].is_finite() && !out_range[full].is_finite()
+        self.skirt[k].t > 0.0 && self.scan.range[full].is_finite() && !out_range[full].is_finite()
     }
 
     fn full(&self, k: usize) -> usize {
@@ -977,23 +1010,59 @@ impl Disocclusion<'_> {
         best.filter(|&(r, _)| (r as f64) < seen - self.gap_mm).map(|(_, q)| q)
     }
 
-    fn fill(&self, out_range: &mut [f32], mut out_texture: Option<&mut [u8]>, stats: &mut ResurfaceStats) {
-        let fills: Vec<(usize, usize)> = (0..self.window.len())
+    /// Fill every uncovered sample that has a background: with the background's radius and
+    /// colour, or with its covering skirt's (`shade` colours a skirt hit) when that lies more
+    /// than [`DEEP_GAP_MM`] in front of the background. All read `out_range` before any fill.
+    fn fill(
+        &self,
+        out_range: &mut [f32],
+        mut out_texture: Option<&mut [u8]>,
+        shade: &(dyn Fn(&Hit) -> Option<[u8; 3]> + Sync),
+        stats: &mut ResurfaceStats,
+    ) {
+        let fills: Vec<(usize, Uncovered)> = (0..self.window.len())
             .into_par_iter()
             .filter(|&k| self.is_uncovered(k, out_range))
-            .filter_map(|k| self.background(k, out_range).map(|q| (self.full(k), q)))
+            .filter_map(|k| {
+                let q = self.background(k, out_range)?;
+                let skirt = self.skirt[k];
+                let fill = if skirt.t > out_range[q] as f64 + self.deep_gap_mm {
+                    Uncovered::Stretched(skirt.t as f32, shade(&skirt))
+                } else {
+                    Uncovered::Background(q)
+                };
+                Some((self.full(k), fill))
+            })
             .collect();
-        for &(full, q) in &fills {
-            out_range[full] = out_range[q];
-            if let Some(t) = out_texture.as_deref_mut() {
-                let colour = [t[q * 3], t[q * 3 + 1], t[q * 3 + 2]];
-                t[full * 3..full * 3 + 3].copy_from_slice(&colour);
+        for &(full, fill) in &fills {
+            let (r, colour) = match fill {
+                Uncovered::Background(q) => (
+                    out_range[q],
+                    out_texture.as_deref().map(|t| [t[q * 3], t[q * 3 + 1], t[q * 3 + 2]]),
+                ),
+                Uncovered::Stretched(r, colour) => {
+                    stats.stretched += 1;
+                    (r, colour)
+                }
+            };
+            out_range[full] = r;
+            if let (Some(t), Some(c)) = (out_texture.as_deref_mut(), colour) {
+                t[full * 3..full * 3 + 3].copy_from_slice(&c);
             }
         }
         // the compose pass counted each as lost (a valid input sample left void)
         stats.lost -= fills.len();
         stats.disoccluded += fills.len();
     }
+}
+
+/// What an uncovered sample is filled with.
+#[derive(Clone, Copy)]
+enum Uncovered {
+    /// The background sample's radius and colour (its full-grid index).
+    Background(usize),
+    /// The covering skirt's radius and colour.
+    Stretched(f32, Option<[u8; 3]>),
 }
 
 /// Puts the bridged speckle voids back as voids, where the surface took them.
@@ -1094,7 +1163,7 @@ mod tests {
             range,
             texture: Some(tex),
         };
-        let st = resurface_into(view, win, disp, 1.0, reach, &mut r, Some(&mut t)).unwrap();
+        let st = resurface_into(view, win, disp, 1.0, reach, DEEP_GAP_MM, &mut r, Some(&mut t)).unwrap();
         (r, t, st)
     }
 
@@ -1248,16 +1317,21 @@ mod tests {
     }
 
     fn slid_patch_reach(cols: f64, reach: usize) -> (Vec<f32>, ResurfaceStats) {
+        slid_patch_at(60.0, cols, reach)
+    }
+
+    /// [`slid_patch`] with the front patch at radius `front`.
+    fn slid_patch_at(front: f64, cols: f64, reach: usize) -> (Vec<f32>, ResurfaceStats) {
         let (g, mut range, tex) = cylinder(256, 20, 50.0);
         let win = whole(&g);
         let mut disp = vec![0.0f32; win.len() * 3];
         for i in 5..15 {
             for j in 100..120 {
-                range[i * 256 + j] = 60.0;
+                range[i * 256 + j] = front as f32;
                 let (a, b) = (g.theta(j as f64), g.theta(j as f64 + cols));
                 let k = (i * 256 + j) * 3;
-                disp[k] = (60.0 * (b.sin() - a.sin())) as f32;
-                disp[k + 2] = (-60.0 * (b.cos() - a.cos())) as f32;
+                disp[k] = (front * (b.sin() - a.sin())) as f32;
+                disp[k + 2] = (-front * (b.cos() - a.cos())) as f32;
             }
         }
         let (r, _, st) = run_reach(&g, &range, &tex, win, &disp, reach);
@@ -1279,6 +1353,27 @@ mod tests {
             }
         }
         assert_eq!((st.disoccluded, st.lost), (30, 0), "{st:?}");
+    }
+
+    #[test]
+    fn a_skirt_far_in_front_of_the_background_is_stretched_surface() {
+        // the patch 20 mm in front of the back cylinder, slid two and a half columns: its rim
+        // skirt now runs from column 99 (radius 50) to the moved rim (column 102.5, radius 70).
+        // Columns 100 and 101 see it less than DEEP_GAP_MM in front of their background (the back
+        // at column 99) and take the background; column 102 sees it more than 12 mm in front and
+        // takes the skirt (between the two radii, nearer the front)
+        let (r, st) = slid_patch_at(70.0, 2.5, DISOCCLUSION_REACH);
+        for i in 5..15 {
+            for j in [100, 101] {
+                assert_eq!(r[i * 256 + j], 50.0, "({i}, {j})");
+            }
+            let v = r[i * 256 + 102];
+            assert!(v > 50.0 + DEEP_GAP_MM as f32 && v < 70.0, "({i}, 102): {v}");
+        }
+        assert_eq!((st.disoccluded, st.stretched, st.lost), (30, 10, 0), "{st:?}");
+        // the same slide 10 mm in front: every uncovered column takes the background
+        let (_, st) = slid_patch(2.5);
+        assert_eq!((st.disoccluded, st.stretched), (30, 0), "{st:?}");
     }
 
     #[test]
@@ -1373,7 +1468,7 @@ mod tests {
             texture: None,
         };
         let mut out = range.clone();
-        resurface_into(view, win, &disp, 0.0, DISOCCLUSION_REACH, &mut out, None).unwrap();
+        resurface_into(view, win, &disp, 0.0, DISOCCLUSION_REACH, DEEP_GAP_MM, &mut out, None).unwrap();
         let mesh = mesh_from_range(&g, &range).unwrap();
         let mut v = mesh.vertices.clone();
         for (n, &k) in mesh.sample_index.iter().enumerate() {
@@ -1410,17 +1505,59 @@ mod tests {
         let mut t = tex.clone();
         let d = vec![0.0f32; ok.len() * 3];
         let big = Window { n_rows: 9, ..ok };
-        assert!(resurface_into(view, big, &d, 1.0, DISOCCLUSION_REACH, &mut r, Some(&mut t)).is_err());
-        assert!(resurface_into(view, ok, &d[1..], 1.0, DISOCCLUSION_REACH, &mut r, Some(&mut t)).is_err());
-        assert!(resurface_into(view, ok, &d, f64::NAN, DISOCCLUSION_REACH, &mut r, Some(&mut t)).is_err());
-        assert!(resurface_into(view, ok, &d, 1.0, DISOCCLUSION_REACH, &mut r, None).is_err());
+        assert!(resurface_into(
+            view,
+            big,
+            &d,
+            1.0,
+            DISOCCLUSION_REACH,
+            DEEP_GAP_MM,
+            &mut r,
+            Some(&mut t)
+        )
+        .is_err());
+        assert!(resurface_into(
+            view,
+            ok,
+            &d[1..],
+            1.0,
+            DISOCCLUSION_REACH,
+            DEEP_GAP_MM,
+            &mut r,
+            Some(&mut t)
+        )
+        .is_err());
+        assert!(resurface_into(
+            view,
+            ok,
+            &d,
+            f64::NAN,
+            DISOCCLUSION_REACH,
+            DEEP_GAP_MM,
+            &mut r,
+            Some(&mut t)
+        )
+        .is_err());
+        assert!(resurface_into(view, ok, &d, 1.0, DISOCCLUSION_REACH, f64::NAN, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(view, ok, &d, 1.0, DISOCCLUSION_REACH, -1.0, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(view, ok, &d, 1.0, DISOCCLUSION_REACH, DEEP_GAP_MM, &mut r, None).is_err());
         let mut nan = d.clone();
         nan[4] = f32::NAN;
-        assert!(resurface_into(view, ok, &nan, 1.0, DISOCCLUSION_REACH, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(
+            view,
+            ok,
+            &nan,
+            1.0,
+            DISOCCLUSION_REACH,
+            DEEP_GAP_MM,
+            &mut r,
+            Some(&mut t)
+        )
+        .is_err());
         let open = CylGrid::new(16, 8, 0.1, 1.0, 0.0, 0.0).unwrap();
         let v2 = ScanView { grid: &open, ..view };
         let seam = Window { col0: 14, ..ok };
-        assert!(resurface_into(v2, seam, &d, 1.0, DISOCCLUSION_REACH, &mut r, Some(&mut t)).is_err());
+        assert!(resurface_into(v2, seam, &d, 1.0, DISOCCLUSION_REACH, DEEP_GAP_MM, &mut r, Some(&mut t)).is_err());
     }
 
     #[test]

@@ -4,7 +4,7 @@
 
 use super::geometry::{check_shape, grid_of, GridTuple};
 use super::util::detached;
-use crate::deform::{self, LinePair3, Params3, ScanView, Window, DISOCCLUSION_REACH};
+use crate::deform::{self, LinePair3, Params3, ScanView, Window, DEEP_GAP_MM, DISOCCLUSION_REACH};
 use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
     PyReadonlyArray4, PyUntypedArrayMethods, ToPyArray,
@@ -224,7 +224,7 @@ type Resurfaced<'py> = (
 /// surface back onto the grid: `(range (H, W) f32, texture (H, W, 3) u8 or None, stats dict)`,
 /// new arrays equal to the input outside the window.
 #[pyfunction]
-#[pyo3(signature = (range, texture, grid, displacement, *, col0, row0, fill_below_mm, disocclusion_reach=DISOCCLUSION_REACH))]
+#[pyo3(signature = (range, texture, grid, displacement, *, col0, row0, fill_below_mm, disocclusion_reach=DISOCCLUSION_REACH, deep_gap_mm=DEEP_GAP_MM))]
 #[allow(clippy::too_many_arguments)]
 fn resurface<'py>(
     py: Python<'py>,
@@ -236,6 +236,7 @@ fn resurface<'py>(
     row0: usize,
     fill_below_mm: f64,
     disocclusion_reach: usize,
+    deep_gap_mm: f64,
 ) -> PyResult<Resurfaced<'py>> {
     let ds = displacement.shape();
     check_shape("displacement", ds, &[ds[0], ds[1], 3])?;
@@ -246,7 +247,7 @@ fn resurface<'py>(
         n_rows: ds[0],
     };
     let d = displacement.as_slice()?;
-    let rules = (fill_below_mm, disocclusion_reach);
+    let rules = (fill_below_mm, disocclusion_reach, deep_gap_mm);
     resurface_window(py, range, texture, grid, window, rules, |_| Ok(d.to_vec()))
 }
 
@@ -258,7 +259,7 @@ fn resurface<'py>(
 /// `window=(col0, row0, n_rows, n_cols)`, or None for the smallest window the moving samples need
 /// (`crate::deform::support_window`; when nothing moves, copies of the inputs and zero counts).
 #[pyfunction]
-#[pyo3(signature = (range, texture, grid, support, displacement, *, fill_below_mm, window=None, disocclusion_reach=DISOCCLUSION_REACH))]
+#[pyo3(signature = (range, texture, grid, support, displacement, *, fill_below_mm, window=None, disocclusion_reach=DISOCCLUSION_REACH, deep_gap_mm=DEEP_GAP_MM))]
 #[allow(clippy::too_many_arguments)]
 fn resurface_support<'py>(
     py: Python<'py>,
@@ -270,6 +271,7 @@ fn resurface_support<'py>(
     fill_below_mm: f64,
     window: Option<(usize, usize, usize, usize)>,
     disocclusion_reach: usize,
+    deep_gap_mm: f64,
 ) -> PyResult<Resurfaced<'py>> {
     let m = support.len();
     check_shape("displacement", displacement.shape(), &[m, 3])?;
@@ -295,7 +297,7 @@ fn resurface_support<'py>(
             texture,
             grid,
             window,
-            (fill_below_mm, disocclusion_reach),
+            (fill_below_mm, disocclusion_reach, deep_gap_mm),
             |g| deform::window_displacement(g, window, sp, d),
         ),
         None => unmoved(py, range, texture),
@@ -309,7 +311,15 @@ fn unmoved<'py>(
     texture: Option<PyReadonlyArray3<'py, u8>>,
 ) -> PyResult<Resurfaced<'py>> {
     let dict = PyDict::new(py);
-    for key in ["moved", "lost", "gained", "filled", "splatted", "disoccluded"] {
+    for key in [
+        "moved",
+        "lost",
+        "gained",
+        "filled",
+        "splatted",
+        "disoccluded",
+        "stretched",
+    ] {
         dict.set_item(key, 0)?;
     }
     let out_t = texture.map(|t| t.as_array().to_pyarray(py));
@@ -368,7 +378,7 @@ fn resurface_window<'py, F>(
     texture: Option<PyReadonlyArray3<'py, u8>>,
     grid: GridTuple,
     window: Window,
-    (fill_below_mm, disocclusion_reach): (f64, usize),
+    (fill_below_mm, disocclusion_reach, deep_gap_mm): (f64, usize, f64),
     disp: F,
 ) -> PyResult<Resurfaced<'py>>
 where
@@ -400,6 +410,7 @@ where
             &d,
             fill_below_mm,
             disocclusion_reach,
+            deep_gap_mm,
             &mut out_r,
             out_t.as_deref_mut(),
         )?;
@@ -412,6 +423,7 @@ where
     dict.set_item("filled", stats.filled)?;
     dict.set_item("splatted", stats.splatted)?;
     dict.set_item("disoccluded", stats.disoccluded)?;
+    dict.set_item("stretched", stats.stretched)?;
     let out_t = match out_t {
         Some(v) => Some(PyArray1::from_vec(py, v).reshape([h, w, 3])?),
         None => None,
@@ -578,6 +590,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(resurface, m)?)?;
     m.add_function(wrap_pyfunction!(resurface_support, m)?)?;
     m.add("DISOCCLUSION_REACH", DISOCCLUSION_REACH)?;
+    m.add("DEEP_GAP_MM", DEEP_GAP_MM)?;
     m.add_function(wrap_pyfunction!(compose_displacement, m)?)?;
     m.add_function(wrap_pyfunction!(cosine_fade, m)?)?;
     Ok(())
