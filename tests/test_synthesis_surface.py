@@ -313,6 +313,44 @@ def test_off_axis_head_gives_the_same_surface(data_dir):
     assert np.sqrt(np.mean(d**2)) < 0.15 and np.percentile(d, 99) < 1.0
 
 
+def test_stretched_chin_underside_is_nearer_the_truth_than_the_neck(data_dir, monkeypatch):
+    """On a tuning head (the smile lifts the chin) the disoccluded samples under the chin whose
+    covering skirt lies more than DEEP_GAP_MM in front of the neck take that skirt; resurfaced
+    with the rule off (``deep_gap_mm=inf``) they take the neck instead. Against the model's true
+    expressive surface the skirt is the better guess at every such sample."""
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks", "synthesis"))
+    import common as C
+    from faceexpr.synthesis import surface as S
+
+    ict = faceexpr.datasets.ict_facekit(data_dir / "ict-facekit" / "ict_skin_shapes.npz")
+    case = C.make_case(ict, C.TUNING_SEEDS[0], C.template_weights(ict, "smile"))
+    seen = {}
+    native = S._resurface
+
+    def keep(scan, support, disp, disocclusion):
+        seen.update(support=support, disp=disp)
+        return native(scan, support, disp, disocclusion)
+
+    monkeypatch.setattr(S, "_resurface", keep)
+    apply_expression(case.neutral, case.landmarks, templates.load("smile"))
+    g = case.neutral.grid.as_tuple()
+    args = (np.ascontiguousarray(case.neutral.range), None, g, seen["support"], seen["disp"])
+    on = _core.resurface_support(*args, fill_below_mm=1.0)
+    off = _core.resurface_support(*args, fill_below_mm=1.0, deep_gap_mm=float("inf"))
+    a, b = on[0].ravel(), off[0].ravel()
+    differ = np.flatnonzero(~((a == b) | (np.isnan(a) & np.isnan(b))))
+    assert len(differ) == on[2]["stretched"] > 20 and off[2]["stretched"] == 0
+    assert on[2]["disoccluded"] == off[2]["disoccluded"]
+    truth = C.SurfaceDistance(case.truth)
+
+    def to_truth(r):
+        return truth(_core.points(r, g).reshape(-1, 3)[differ].astype(np.float64))
+
+    d_skirt, d_neck = to_truth(on[0]), to_truth(off[0])
+    # measured: 0.66 mm on average (at most 1.43) against the neck's 1.71 (2.14)
+    assert np.all(d_skirt < d_neck) and d_skirt.mean() < d_neck.mean() - 0.5
+
+
 def test_disoccluded_ground_takes_its_background_or_stays_void(data_dir):
     """The smile lifts an ICT head's chin off its neck: rays under the chin, which saw the chin,
     now look past its moved rim at ground the scanner never saw. By default they take the
