@@ -119,10 +119,7 @@ def main() -> None:
             f"| {gap:g} | {np.sum(d > 2)} | {np.sum(d > 2.5)} | {np.sum(d > 3)} | {d.max():.2f} | "
             f"{sum(int(c.max() > 3) for c in per_case)} |"
         )
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.write:
-        Path(args.write).write_text(text)
+    C.emit("\n".join(lines) + "\n", args.write)
 
 
 if __name__ == "__main__":

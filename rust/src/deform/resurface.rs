@@ -1501,63 +1501,26 @@ mod tests {
             range: &range,
             texture: Some(&tex),
         };
-        let mut r = range.clone();
-        let mut t = tex.clone();
         let d = vec![0.0f32; ok.len() * 3];
-        let big = Window { n_rows: 9, ..ok };
-        assert!(resurface_into(
-            view,
-            big,
-            &d,
-            1.0,
-            DISOCCLUSION_REACH,
-            DEEP_GAP_MM,
-            &mut r,
-            Some(&mut t)
-        )
-        .is_err());
-        assert!(resurface_into(
-            view,
-            ok,
-            &d[1..],
-            1.0,
-            DISOCCLUSION_REACH,
-            DEEP_GAP_MM,
-            &mut r,
-            Some(&mut t)
-        )
-        .is_err());
-        assert!(resurface_into(
-            view,
-            ok,
-            &d,
-            f64::NAN,
-            DISOCCLUSION_REACH,
-            DEEP_GAP_MM,
-            &mut r,
-            Some(&mut t)
-        )
-        .is_err());
-        assert!(resurface_into(view, ok, &d, 1.0, DISOCCLUSION_REACH, f64::NAN, &mut r, Some(&mut t)).is_err());
-        assert!(resurface_into(view, ok, &d, 1.0, DISOCCLUSION_REACH, -1.0, &mut r, Some(&mut t)).is_err());
-        assert!(resurface_into(view, ok, &d, 1.0, DISOCCLUSION_REACH, DEEP_GAP_MM, &mut r, None).is_err());
+        // (view, window, displacement, fill_below_mm, deep_gap_mm, with a texture output) errs
+        let fails = |v: ScanView<'_>, win: Window, d: &[f32], fill: f64, gap: f64, textured: bool| {
+            let (mut r, mut t) = (range.clone(), tex.clone());
+            let out_t = textured.then_some(&mut t[..]);
+            resurface_into(v, win, d, fill, DISOCCLUSION_REACH, gap, &mut r, out_t).is_err()
+        };
+        assert!(!fails(view, ok, &d, 1.0, DEEP_GAP_MM, true), "the good call");
+        assert!(fails(view, Window { n_rows: 9, ..ok }, &d, 1.0, DEEP_GAP_MM, true));
+        assert!(fails(view, ok, &d[1..], 1.0, DEEP_GAP_MM, true));
+        assert!(fails(view, ok, &d, f64::NAN, DEEP_GAP_MM, true));
+        assert!(fails(view, ok, &d, 1.0, f64::NAN, true));
+        assert!(fails(view, ok, &d, 1.0, -1.0, true));
+        assert!(fails(view, ok, &d, 1.0, DEEP_GAP_MM, false));
         let mut nan = d.clone();
         nan[4] = f32::NAN;
-        assert!(resurface_into(
-            view,
-            ok,
-            &nan,
-            1.0,
-            DISOCCLUSION_REACH,
-            DEEP_GAP_MM,
-            &mut r,
-            Some(&mut t)
-        )
-        .is_err());
+        assert!(fails(view, ok, &nan, 1.0, DEEP_GAP_MM, true));
         let open = CylGrid::new(16, 8, 0.1, 1.0, 0.0, 0.0).unwrap();
         let v2 = ScanView { grid: &open, ..view };
-        let seam = Window { col0: 14, ..ok };
-        assert!(resurface_into(v2, seam, &d, 1.0, DISOCCLUSION_REACH, DEEP_GAP_MM, &mut r, Some(&mut t)).is_err());
+        assert!(fails(v2, Window { col0: 14, ..ok }, &d, 1.0, DEEP_GAP_MM, true));
     }
 
     #[test]
