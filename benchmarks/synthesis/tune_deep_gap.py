@@ -15,6 +15,7 @@ expressive surface, their RMS, the worst sample, the cases with a sample over 3 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 from pathlib import Path
@@ -32,23 +33,19 @@ CANDIDATES = (2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 20.0, 30.0, math.inf)
 
 
 def resurfaced_per_candidate(case, tpl) -> dict[float, np.ndarray]:
-    """The smile's result range (H, W) on ``case`` for every candidate gap (one field)."""
+    """The smile's result range (H, W) on ``case`` for every candidate gap (one field): the
+    synthesis's own resurfacing step (``surface._resurface``) repeated with the native call's
+    ``deep_gap_mm`` set to each candidate."""
     out: dict[float, np.ndarray] = {}
-    native = S._resurface
+    native, call = S._resurface, _core.resurface_support
 
     def every_gap(scan, support, disp, disocclusion):
-        for gap in CANDIDATES:
-            r = _core.resurface_support(
-                np.ascontiguousarray(scan.range, dtype=np.float32),
-                None,
-                scan.grid.as_tuple(),
-                np.ascontiguousarray(support, dtype=np.int64),
-                np.ascontiguousarray(disp, dtype=np.float64),
-                fill_below_mm=S.FILL_BELOW_MM,
-                disocclusion_reach=_core.DISOCCLUSION_REACH,
-                deep_gap_mm=gap,
-            )
-            out[gap] = r[0]
+        try:
+            for gap in CANDIDATES:
+                _core.resurface_support = functools.partial(call, deep_gap_mm=gap)
+                out[gap] = native(scan, support, disp, disocclusion)[0]
+        finally:
+            _core.resurface_support = call
         return native(scan, support, disp, disocclusion)
 
     S._resurface = every_gap

@@ -619,14 +619,15 @@ impl GridCells {
                             }
                             let (s, c) = trig[j];
                             if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
-                                if self.kind[k] != TriKind::Surface {
-                                    let hit = Hit {
-                                        t: tt,
-                                        b1: bary[1],
-                                        b2: bary[2],
-                                        tri: k as u32,
-                                        low: true,
-                                    };
+                                let surface = self.kind[k] == TriKind::Surface;
+                                let hit = Hit {
+                                    t: tt,
+                                    b1: bary[1],
+                                    b2: bary[2],
+                                    tri: k as u32,
+                                    low: !surface,
+                                };
+                                if !surface {
                                     let outer = &mut band_skirt[(i - b0) * w + j];
                                     if tt > outer.t {
                                         *outer = hit;
@@ -641,13 +642,7 @@ impl GridCells {
                                 }
                                 let slot = &mut band[(i - b0) * w + j];
                                 if slot.low || tt > slot.t {
-                                    *slot = Hit {
-                                        t: tt,
-                                        b1: bary[1],
-                                        b2: bary[2],
-                                        tri: k as u32,
-                                        low: false,
-                                    };
+                                    *slot = hit;
                                 }
                             }
                         }
@@ -953,7 +948,8 @@ fn bridge_speckles(sub: &CylGrid, range: &mut [f32], disp: &mut [f32], mut textu
     speckles.into_iter().map(|(k, _)| k).collect()
 }
 
-/// Fills the samples a move uncovered (see the module docs) from their background.
+/// Fills the samples a move uncovered (see the module docs) from their background, or from the
+/// skirt covering them where that lies more than `deep_gap_mm` in front of it.
 struct Disocclusion<'a> {
     scan: &'a ScanView<'a>,
     window: Window,
@@ -1012,7 +1008,7 @@ impl Disocclusion<'_> {
 
     /// Fill every uncovered sample that has a background: with the background's radius and
     /// colour, or with its covering skirt's (`shade` colours a skirt hit) when that lies more
-    /// than [`DEEP_GAP_MM`] in front of the background. All read `out_range` before any fill.
+    /// than `deep_gap_mm` in front of the background. All read `out_range` before any fill.
     fn fill(
         &self,
         out_range: &mut [f32],

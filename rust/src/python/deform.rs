@@ -304,24 +304,30 @@ fn resurface_support<'py>(
     }
 }
 
+/// The resurfacing's counts as the stats dict of [`resurface`] (one place lists the keys).
+fn stats_dict<'py>(py: Python<'py>, st: &deform::ResurfaceStats) -> PyResult<Bound<'py, PyDict>> {
+    let dict = PyDict::new(py);
+    for (key, v) in [
+        ("moved", st.moved),
+        ("lost", st.lost),
+        ("gained", st.gained),
+        ("filled", st.filled),
+        ("splatted", st.splatted),
+        ("disoccluded", st.disoccluded),
+        ("stretched", st.stretched),
+    ] {
+        dict.set_item(key, v)?;
+    }
+    Ok(dict)
+}
+
 /// Copies of the range and texture with zero counts: a resurfacing where nothing moved.
 fn unmoved<'py>(
     py: Python<'py>,
     range: PyReadonlyArray2<'py, f32>,
     texture: Option<PyReadonlyArray3<'py, u8>>,
 ) -> PyResult<Resurfaced<'py>> {
-    let dict = PyDict::new(py);
-    for key in [
-        "moved",
-        "lost",
-        "gained",
-        "filled",
-        "splatted",
-        "disoccluded",
-        "stretched",
-    ] {
-        dict.set_item(key, 0)?;
-    }
+    let dict = stats_dict(py, &deform::ResurfaceStats::default())?;
     let out_t = texture.map(|t| t.as_array().to_pyarray(py));
     Ok((range.as_array().to_pyarray(py), out_t, dict))
 }
@@ -416,14 +422,7 @@ where
         )?;
         Ok((out_r, out_t, stats))
     })?;
-    let dict = PyDict::new(py);
-    dict.set_item("moved", stats.moved)?;
-    dict.set_item("lost", stats.lost)?;
-    dict.set_item("gained", stats.gained)?;
-    dict.set_item("filled", stats.filled)?;
-    dict.set_item("splatted", stats.splatted)?;
-    dict.set_item("disoccluded", stats.disoccluded)?;
-    dict.set_item("stretched", stats.stretched)?;
+    let dict = stats_dict(py, &stats)?;
     let out_t = match out_t {
         Some(v) => Some(PyArray1::from_vec(py, v).reshape([h, w, 3])?),
         None => None,
