@@ -19,7 +19,10 @@ F. Fran (a real, off-axis Cyberware scan with texture): how far samples move, vo
 G. speed on 512 x 512 with texture (the synthetic head): the 2-D and the 3-D path side by side,
    and a 30-frame animation;
 H. every report head at every axis offset of C (simulated operator's landmarks): worst sample to
-   the truth and face samples lost (``offaxis_cases.py``).
+   the truth and face samples lost (``offaxis_cases.py``);
+I. where the error comes from: the baseline's own displacement applied to the scan's samples
+   (``faceexpr.synthesis.displace_surface``) beside the 3-D method and the baseline on the model's
+   full mesh (smile through its template and through the true displacements, mixtures, offsets).
 
     python benchmarks/synthesis/bench_surface.py [--heads 5] [--write benchmarks/synthesis/RESULTS_surface.md]
 """
@@ -413,6 +416,97 @@ def section_h(model, heads: int, out: list[str]) -> None:
     out.append("")
 
 
+def _three(results: dict, case, metric) -> dict:
+    """RMS / max / samples over 3 mm of each result (face samples, 3-D distance to the truth)."""
+    row = {}
+    for k, scan in results.items():
+        pts, _ = C.face_points(scan, case.true_neutral)
+        d = metric(pts)
+        row[k] = (float(np.sqrt(np.mean(d**2))), float(d.max()), int((d > 3.0).sum()))
+    return row
+
+
+def _attribution_cases(model, seeds):
+    """(label, case, targets) for section I: the smile through its template and through the head's
+    own displacements (offset 0), the smile at every axis offset of C (template), and the
+    section-B mixtures (true displacements)."""
+    smile = C.template_weights(model, "smile")
+    tpl = templates.load("smile")
+    for seed in seeds:
+        case = C.make_case(model, seed, smile)
+        yield "smile, template", seed, case, _template_targets(case, tpl)
+        yield "smile, true", seed, case, _true_targets(case)
+        for f in range(2):
+            case = C.make_case(model, seed, C.random_field(model, seed * 10 + f))
+            yield "mixture, true", seed, case, _true_targets(case)
+        for _, offset in offaxis_cases.OFFSETS[1:]:
+            case = C.make_case(model, seed, smile, offset=offset)
+            yield "smile, template, off-axis", seed, case, _template_targets(case, tpl)
+
+
+def _template_targets(case, tpl) -> np.ndarray:
+    return faceexpr.synthesis.expression_targets(case.neutral, case.landmarks, tpl)[1]
+
+
+def _true_targets(case) -> np.ndarray:
+    return case.landmarks.points() + (case.true_target - case.true_neutral)
+
+
+def section_i(model, heads: int, out: list[str]) -> None:
+    seeds = C.REPORT_SEEDS[:heads]
+    kinds = ("surface", "tps on scan", "tps")
+    rows: dict[tuple[str, int], list[dict]] = {}
+    for label, seed, case, targets in _attribution_cases(model, seeds):
+        results = {
+            "surface": apply_targets(case.neutral, case.landmarks, targets),
+            "tps on scan": C.tps_on_scan(case, targets),
+            "tps": C.tps_baseline(case, targets),
+        }
+        rows.setdefault((label, seed), []).append(
+            _three(results, case, C.SurfaceDistance(case.truth))
+        )
+    out += [
+        "## I. Where the error comes from: one displacement on the scan and on the model's mesh",
+        "",
+        "The TPS baseline's own displacement (`common.tps_displacement`) applied to the scan's"
+        " samples and rasterised by the library's resurfacing (`faceexpr.synthesis.displace_surface`,"
+        " column *TPS on the scan*), beside the 3-D method and the baseline as defined (the same"
+        " displacement over the model's full neutral mesh, the surface under the chin and inside"
+        " the lips included, which no scan has). Targets: the smile template's (as A and C), the"
+        " head's own 42 smile displacements (*true*), the section-B mixtures (true). Off-axis:"
+        " the 12 offsets of C. Face RMS / worst sample (mm), and the cases with a sample over 3 mm.",
+        "",
+        "| targets | head | surface (3-D) | TPS on the scan | TPS baseline |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for (label, seed), rs in rows.items():
+        cells = []
+        for k in kinds:
+            rms = np.mean([r[k][0] for r in rs])
+            worst = max(r[k][1] for r in rs)
+            over = sum(r[k][2] > 0 for r in rs)
+            cells.append(
+                f"{rms:.3f} / {worst:.2f}" + (f" ({over} of {len(rs)} > 3 mm)" if over else "")
+            )
+        out.append(f"| {label} | {seed} | " + " | ".join(cells) + " |")
+        print(out[-1], flush=True)
+    out += [
+        "",
+        "| targets, all heads | surface (3-D) | TPS on the scan | TPS baseline |",
+        "|---|---:|---:|---:|",
+    ]
+    for label in dict.fromkeys(lab for lab, _ in rows):
+        rs = [r for (lab, _), v in rows.items() if lab == label for r in v]
+        cells = [
+            f"{np.mean([r[k][0] for r in rs]):.3f} / {max(r[k][1] for r in rs):.2f}"
+            f" ({sum(r[k][2] > 0 for r in rs)} of {len(rs)} > 3 mm)"
+            for k in kinds
+        ]
+        out.append(f"| {label} | " + " | ".join(cells) + " |")
+        print(out[-1], flush=True)
+    out.append("")
+
+
 def section_f(out: list[str]) -> None:
     scan = faceexpr.datasets.fran()
     lm = faceexpr.datasets.fran_landmarks(scan)
@@ -492,7 +586,7 @@ def section_g(out: list[str], runs: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--heads", type=int, default=5)
-    ap.add_argument("--sections", default="ABCDEFGH")
+    ap.add_argument("--sections", default="ABCDEFGHI")
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--write", default=None)
     args = ap.parse_args()
@@ -500,7 +594,7 @@ def main() -> None:
     cmd = "python benchmarks/synthesis/bench_surface.py" + (
         f" --heads {args.heads}" if args.heads != 5 else ""
     )
-    if args.sections != "ABCDEFGH":
+    if args.sections != "ABCDEFGHI":
         cmd += f" --sections {args.sections}"
     if args.write:
         cmd += f" --write {args.write}"
@@ -524,6 +618,7 @@ def main() -> None:
         "F": lambda: section_f(out),
         "G": lambda: section_g(out, args.runs),
         "H": lambda: section_h(model, args.heads, out),
+        "I": lambda: section_i(model, args.heads, out),
     }
     for s in args.sections:
         sections[s]()

@@ -27,6 +27,7 @@ from faceexpr.ict_caps import CappedSkin
 from faceexpr.landmarks import SCHEME, Landmarks
 from faceexpr.mesh_to_scan import scan_from_mesh
 from faceexpr.scan import Mesh, Scan
+from faceexpr.synthesis import displace_surface
 from scipy.interpolate import RBFInterpolator
 from scipy.spatial import cKDTree
 
@@ -236,24 +237,47 @@ def face_error(result: Scan, case: Case, metric: SurfaceDistance | None = None) 
     }
 
 
-def tps_baseline(case: Case, targets: np.ndarray) -> Scan:
-    """The baseline: a 3-D thin-plate spline (degree 1) of the target displacements at the
-    measured landmarks over the neutral mesh's vertices, head points farther than
-    ``TPS_HOLD_MM`` from every landmark held at zero (as constraints, and exactly), rasterised
-    with ``scan_from_mesh`` about the scan's own axis."""
+def tps_displacement(case: Case, targets: np.ndarray):
+    """The baseline's spline: a 3-D thin-plate spline (degree 1) of the target displacements at
+    the measured landmarks, with head points (of the neutral mesh) farther than ``TPS_HOLD_MM``
+    from every landmark held at zero as constraints. Returns ``at(points (n, 3)) -> (n, 3)``,
+    exactly zero beyond ``TPS_HOLD_MM`` of every landmark."""
     src = case.landmarks.points()
     ok = np.isfinite(src).all(axis=1) & np.isfinite(targets).all(axis=1)
     src, disp = src[ok], (targets - case.landmarks.points())[ok]
+    tree = cKDTree(src)
     v = np.asarray(case.neutral_mesh.vertices, np.float64)
-    d, _ = cKDTree(src).query(v)
-    far = d > TPS_HOLD_MM
+    far = tree.query(v)[0] > TPS_HOLD_MM
     hold = v[far][:: max(1, int(far.sum()) // 400)]
     centres = np.concatenate([src, hold])
     values = np.concatenate([disp, np.zeros_like(hold)])
     tps = RBFInterpolator(centres, values, kernel="thin_plate_spline", degree=1)
-    moved = v + np.where(far[:, None], 0.0, tps(v))
+
+    def at(points: np.ndarray) -> np.ndarray:
+        p = np.asarray(points, np.float64)
+        return np.where((tree.query(p)[0] > TPS_HOLD_MM)[:, None], 0.0, tps(p))
+
+    return at
+
+
+def tps_baseline(case: Case, targets: np.ndarray) -> Scan:
+    """The baseline: :func:`tps_displacement` over the neutral mesh's vertices, rasterised with
+    ``scan_from_mesh`` about the scan's own axis."""
+    v = np.asarray(case.neutral_mesh.vertices, np.float64)
+    moved = v + tps_displacement(case, targets)(v)
     mesh = Mesh(moved.astype(np.float32), case.neutral_mesh.triangles)
     return scan_from_mesh(mesh, case.neutral.grid, axis=(0.0, 0.0))
+
+
+def tps_on_scan(case: Case, targets: np.ndarray) -> Scan:
+    """The baseline's displacement (:func:`tps_displacement`) applied to the scan's own samples
+    and rasterised back by the library's resurfacing (``faceexpr.synthesis.displace_surface``):
+    the baseline's field without the model's full mesh (the surface the scanner never saw)."""
+    xyz = case.neutral.points().reshape(-1, 3)
+    valid = np.isfinite(xyz).all(axis=1)
+    d = np.zeros_like(xyz, dtype=np.float64)
+    d[valid] = tps_displacement(case, targets)(xyz[valid])
+    return displace_surface(case.neutral, d.reshape(case.neutral.range.shape + (3,)))
 
 
 def cpu_line() -> str:

@@ -459,6 +459,74 @@ def expression_displacement(
     return out
 
 
+def displace_surface(
+    scan: Scan, displacement: np.ndarray, *, disocclusion: str = "background"
+) -> Scan:
+    """Move every sample of the scan's surface by its own 3-D ``displacement`` and rasterise the
+    moved surface back onto the scan's grid: the resurfacing of the ``"surface"`` method, for a
+    displacement from anywhere (another deformation model, a physical simulation, or
+    :func:`expression_displacement` edited by hand).
+
+    The samples become a mesh, move, and are hit again by the scan's own rays (outermost
+    surface, colours riding on the vertices); holes stay holes and move with the surface;
+    samples that do not move keep their values bit for bit; what a move uncovers is filled as
+    ``disocclusion`` says (see :func:`apply_expression`).
+
+    Parameters
+    ----------
+    scan : Scan
+        The surface to move (not modified).
+    displacement : array_like, shape (H, W, 3), float
+        Millimetres, the scan's axes, per sample; 0 where a sample does not move. Ignored at the
+        scan's voids (NaN there is fine, as :func:`expression_displacement` gives).
+    disocclusion : {"background", "void"}, optional
+        What a sample uncovered by the move shows (default "background").
+
+    Returns
+    -------
+    Scan
+        The moved scan, on the same grid; ``meta["synthesis"]["resurface"]`` counts what the
+        resurfacing did (as for :func:`apply_expression`).
+
+    Raises
+    ------
+    ValueError
+        ``displacement`` of another shape, or not finite at a valid sample (the first such
+        (row, column) named).
+
+    Examples
+    --------
+    >>> import numpy as np, faceexpr
+    >>> scan, lm = faceexpr.datasets.synthetic_head(seed=0)
+    >>> d = np.zeros(scan.range.shape + (3,))
+    >>> d[200:260, 230:290, 1] = 2.0  # a patch of the face 2 mm up
+    >>> moved = faceexpr.synthesis.displace_surface(scan, d)
+    >>> bool(np.array_equal(moved.range[:150], scan.range[:150], equal_nan=True))
+    True
+    """
+    check.instance("scan", scan, Scan)
+    check.choice("disocclusion", disocclusion, DISOCCLUSIONS)
+    d = np.asarray(displacement)
+    if d.dtype.kind not in "fiu":
+        raise TypeError(f"displacement must be a real array, got dtype {d.dtype}")
+    want = scan.range.shape + (3,)
+    if d.shape != want:
+        raise ValueError(f"displacement must have shape {want} (the scan's H, W, 3), got {d.shape}")
+    flat = d.reshape(-1, 3).astype(np.float64)
+    valid = np.flatnonzero(np.isfinite(scan.range.reshape(-1)))
+    bad = valid[~np.isfinite(flat[valid]).all(axis=1)]
+    if bad.size:
+        row, col = divmod(int(bad[0]), scan.range.shape[1])
+        raise ValueError(
+            f"displacement is not finite at {bad.size} valid samples, the first at "
+            f"(row {row}, column {col}): {flat[bad[0]].tolist()}"
+        )
+    support = valid[(flat[valid] != 0.0).any(axis=1)]
+    rng, tex, stats = surface._resurface(scan, support, flat[support], disocclusion)
+    meta = dict(scan.meta, synthesis={"method": "displace_surface", "resurface": stats})
+    return Scan(rng, scan.grid, tex, meta)
+
+
 def animate(
     scan: Scan,
     landmarks: Landmarks,
