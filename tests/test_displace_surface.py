@@ -67,6 +67,9 @@ def test_bad_displacements_are_typed_errors_naming_what_is_wrong(head):
     d[r, c, 2] = np.inf
     with pytest.raises(ValueError, match=rf"row {r}, column {c}"):
         displace_surface(scan, d)
+    d[r, c, 2] = 1e300  # finite in float64, not in the float32 the surface moves in
+    with pytest.raises(ValueError, match=rf"float32.*row {r}, column {c}"):
+        displace_surface(scan, d)
     d[r, c, 2] = 0.0
     d[np.isnan(scan.range)] = np.nan  # NaN at voids is ignored
     displace_surface(scan, d)

@@ -491,8 +491,8 @@ def displace_surface(
     Raises
     ------
     ValueError
-        ``displacement`` of another shape, or not finite at a valid sample (the first such
-        (row, column) named).
+        ``displacement`` of another shape, or not finite at a valid sample, float32's range
+        counting (the first such (row, column) named).
 
     Examples
     --------
@@ -514,11 +514,13 @@ def displace_surface(
         raise ValueError(f"displacement must have shape {want} (the scan's H, W, 3), got {d.shape}")
     flat = d.reshape(-1, 3).astype(np.float64)
     valid = np.flatnonzero(np.isfinite(scan.range.reshape(-1)))
-    bad = valid[~np.isfinite(flat[valid]).all(axis=1)]
+    # the resurfacing moves float32 points: a value beyond float32's range is not finite there
+    with np.errstate(over="ignore"):
+        bad = valid[~np.isfinite(flat[valid].astype(np.float32)).all(axis=1)]
     if bad.size:
         row, col = divmod(int(bad[0]), scan.range.shape[1])
         raise ValueError(
-            f"displacement is not finite at {bad.size} valid samples, the first at "
+            f"displacement is not finite (as float32) at {bad.size} valid samples, the first at "
             f"(row {row}, column {col}): {flat[bad[0]].tolist()}"
         )
     support = valid[(flat[valid] != 0.0).any(axis=1)]
