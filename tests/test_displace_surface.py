@@ -32,6 +32,21 @@ def test_the_methods_own_displacement_gives_its_result_bit_for_bit(head):
     np.testing.assert_array_equal(d[np.isnan(scan.range)], np.nan)
 
 
+def test_a_scan_without_texture_and_the_meta_of_the_step(head):
+    scan, lm = head
+    bare = faceexpr.Scan(scan.range, scan.grid, None, {})
+    smiled = faceexpr.apply_expression(bare, lm, templates.load("smile"))
+    d = np.zeros(scan.range.shape + (3,))
+    d[200:260, 230:290, 1] = 2.0
+    out = displace_surface(smiled, d)
+    assert out.texture is None
+    assert out.meta["expression"]["method"] == "displace_surface"  # not the smile's any more
+    assert out.meta["synthesis"]["resurface"]["moved"] == int(
+        np.isfinite(scan.range[200:260, 230:290]).sum()
+    )
+    np.testing.assert_array_equal(out.range[:150], smiled.range[:150])  # nothing moved up there
+
+
 def test_zero_displacement_returns_the_scan_bit_for_bit(head):
     scan, _ = head
     out = displace_surface(scan, np.zeros(scan.range.shape + (3,), np.float32))
@@ -58,17 +73,19 @@ def test_moving_the_whole_head_up_by_whole_rows_shifts_the_range_image(head):
 def test_bad_displacements_are_typed_errors_naming_what_is_wrong(head):
     scan, _ = head
     H, W = scan.range.shape
-    with pytest.raises(ValueError, match=r"shape \(512, 512, 3\).*got \(512, 512\)"):
+    with pytest.raises(ValueError, match=rf"shape \({H}, {W}, 3\), got \({H}, {W}\)"):
         displace_surface(scan, np.zeros((H, W)))
-    with pytest.raises(TypeError, match="real array"):
+    with pytest.raises(TypeError, match="displacement must be a float"):
         displace_surface(scan, np.full((H, W, 3), "x"))
+    with pytest.raises(ValueError, match="displacement is not a rectangular array"):
+        displace_surface(scan, [[1.0, 2.0], [3.0]])
     d = np.zeros((H, W, 3))
     r, c = np.argwhere(np.isfinite(scan.range))[1000]
     d[r, c, 2] = np.inf
     with pytest.raises(ValueError, match=rf"row {r}, column {c}"):
         displace_surface(scan, d)
     d[r, c, 2] = 1e300  # finite in float64, not in the float32 the surface moves in
-    with pytest.raises(ValueError, match=rf"float32.*row {r}, column {c}"):
+    with pytest.raises(ValueError, match=rf"float32's range.*row {r}, column {c}"):
         displace_surface(scan, d)
     d[r, c, 2] = 0.0
     d[np.isnan(scan.range)] = np.nan  # NaN at voids is ignored

@@ -102,7 +102,7 @@ def section_b(model, heads: int, out: list[str]) -> None:
             w = C.random_field(model, seed * 10 + f)
             case = C.make_case(model, seed, w)
             metric = C.SurfaceDistance(case.truth)
-            targets = case.landmarks.points() + (case.true_target - case.true_neutral)
+            targets = C.true_targets(case)
             results = {
                 "none": case.neutral,
                 "paper": apply_targets(case.neutral, case.landmarks, targets, method="paper"),
@@ -416,55 +416,48 @@ def section_h(model, heads: int, out: list[str]) -> None:
     out.append("")
 
 
-def _three(results: dict, case, metric) -> dict:
-    """RMS / max / samples over 3 mm of each result (face samples, 3-D distance to the truth)."""
-    row = {}
-    for k, scan in results.items():
-        pts, _ = C.face_points(scan, case.true_neutral)
-        d = metric(pts)
-        row[k] = (float(np.sqrt(np.mean(d**2))), float(d.max()), int((d > 3.0).sum()))
-    return row
-
-
 def _attribution_cases(model, seeds):
-    """(label, case, targets) for section I: the smile through its template and through the head's
-    own displacements (offset 0), the smile at every axis offset of C (template), and the
-    section-B mixtures (true displacements)."""
+    """(kind, seed, case, targets) for section I: the smile through its template and through the
+    head's own displacements (offset 0), the section-B mixtures (true displacements), and the
+    smile through its template at the 12 axis offsets of C."""
     smile = C.template_weights(model, "smile")
     tpl = templates.load("smile")
     for seed in seeds:
         case = C.make_case(model, seed, smile)
-        yield "smile, template", seed, case, _template_targets(case, tpl)
-        yield "smile, true", seed, case, _true_targets(case)
+        yield "smile, template", seed, case, C.template_targets(case, tpl)
+        yield "smile, true", seed, case, C.true_targets(case)
         for f in range(2):
             case = C.make_case(model, seed, C.random_field(model, seed * 10 + f))
-            yield "mixture, true", seed, case, _true_targets(case)
+            yield "mixture, true", seed, case, C.true_targets(case)
         for _, offset in offaxis_cases.OFFSETS[1:]:
             case = C.make_case(model, seed, smile, offset=offset)
-            yield "smile, template, off-axis", seed, case, _template_targets(case, tpl)
+            yield "smile, template, off-axis", seed, case, C.template_targets(case, tpl)
 
 
-def _template_targets(case, tpl) -> np.ndarray:
-    return faceexpr.synthesis.expression_targets(case.neutral, case.landmarks, tpl)[1]
-
-
-def _true_targets(case) -> np.ndarray:
-    return case.landmarks.points() + (case.true_target - case.true_neutral)
+def _attribution_cell(errors: list[dict]) -> str:
+    """Mean RMS / worst sample over cases, and how many cases have a sample over 3 mm."""
+    over = sum(e["over_3mm"] > 0 for e in errors)
+    cell = f"{np.mean([e['rms'] for e in errors]):.3f} / {max(e['max'] for e in errors):.2f}"
+    return cell + (f" ({over} of {len(errors)} > 3 mm)" if over else "")
 
 
 def section_i(model, heads: int, out: list[str]) -> None:
+    """Where the error comes from: one displacement (the baseline's) on the scan and on the
+    model's mesh, beside the 3-D method."""
     seeds = C.REPORT_SEEDS[:heads]
     kinds = ("surface", "tps on scan", "tps")
-    rows: dict[tuple[str, int], list[dict]] = {}
+    rows: dict[tuple[str, int], dict[str, list[dict]]] = {}
     for label, seed, case, targets in _attribution_cases(model, seeds):
+        metric = C.SurfaceDistance(case.truth)
+        spline = C.tps_displacement(case, targets)  # fitted once for both baselines
         results = {
             "surface": apply_targets(case.neutral, case.landmarks, targets),
-            "tps on scan": C.tps_on_scan(case, targets),
-            "tps": C.tps_baseline(case, targets),
+            "tps on scan": C.tps_on_scan(case, targets, spline),
+            "tps": C.tps_baseline(case, targets, spline),
         }
-        rows.setdefault((label, seed), []).append(
-            _three(results, case, C.SurfaceDistance(case.truth))
-        )
+        row = rows.setdefault((label, seed), {k: [] for k in kinds})
+        for k, scan in results.items():
+            row[k].append(C.face_error(scan, case, metric))
     out += [
         "## I. Where the error comes from: one displacement on the scan and on the model's mesh",
         "",
@@ -479,16 +472,10 @@ def section_i(model, heads: int, out: list[str]) -> None:
         "| targets | head | surface (3-D) | TPS on the scan | TPS baseline |",
         "|---|---|---:|---:|---:|",
     ]
-    for (label, seed), rs in rows.items():
-        cells = []
-        for k in kinds:
-            rms = np.mean([r[k][0] for r in rs])
-            worst = max(r[k][1] for r in rs)
-            over = sum(r[k][2] > 0 for r in rs)
-            cells.append(
-                f"{rms:.3f} / {worst:.2f}" + (f" ({over} of {len(rs)} > 3 mm)" if over else "")
-            )
-        out.append(f"| {label} | {seed} | " + " | ".join(cells) + " |")
+    for (label, seed), per in rows.items():
+        out.append(
+            f"| {label} | {seed} | " + " | ".join(_attribution_cell(per[k]) for k in kinds) + " |"
+        )
         print(out[-1], flush=True)
     out += [
         "",
@@ -496,13 +483,10 @@ def section_i(model, heads: int, out: list[str]) -> None:
         "|---|---:|---:|---:|",
     ]
     for label in dict.fromkeys(lab for lab, _ in rows):
-        rs = [r for (lab, _), v in rows.items() if lab == label for r in v]
-        cells = [
-            f"{np.mean([r[k][0] for r in rs]):.3f} / {max(r[k][1] for r in rs):.2f}"
-            f" ({sum(r[k][2] > 0 for r in rs)} of {len(rs)} > 3 mm)"
-            for k in kinds
-        ]
-        out.append(f"| {label} | " + " | ".join(cells) + " |")
+        every = {
+            k: [e for (lab, _), per in rows.items() if lab == label for e in per[k]] for k in kinds
+        }
+        out.append(f"| {label} | " + " | ".join(_attribution_cell(every[k]) for k in kinds) + " |")
         print(out[-1], flush=True)
     out.append("")
 

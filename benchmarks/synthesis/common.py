@@ -18,6 +18,7 @@ import dataclasses
 import math
 import platform
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +28,7 @@ from faceexpr.ict_caps import CappedSkin
 from faceexpr.landmarks import SCHEME, Landmarks
 from faceexpr.mesh_to_scan import scan_from_mesh
 from faceexpr.scan import Mesh, Scan
-from faceexpr.synthesis import displace_surface
+from faceexpr.synthesis import displace_surface, expression_targets
 from scipy.interpolate import RBFInterpolator
 from scipy.spatial import cKDTree
 
@@ -225,7 +226,7 @@ def face_points(scan: Scan, landmark_points: np.ndarray, radius: float = FACE_RA
 
 def face_error(result: Scan, case: Case, metric: SurfaceDistance | None = None) -> dict:
     """RMS / max / p99 (mm) of the distance from the result's face samples to the true
-    expressive surface; ``n`` samples."""
+    expressive surface; ``n`` samples, ``over_3mm`` of them farther than 3 mm."""
     metric = metric or SurfaceDistance(case.truth)
     pts, _ = face_points(result, case.true_neutral)
     d = metric(pts)
@@ -234,10 +235,22 @@ def face_error(result: Scan, case: Case, metric: SurfaceDistance | None = None) 
         "max": float(d.max()),
         "p99": float(np.percentile(d, 99)),
         "n": len(d),
+        "over_3mm": int((d > 3.0).sum()),
     }
 
 
-def tps_displacement(case: Case, targets: np.ndarray):
+def true_targets(case: Case) -> np.ndarray:
+    """The head's own displacements as targets: the measured landmarks moved by the model's true
+    expressive change of each feature point."""
+    return case.landmarks.points() + (case.true_target - case.true_neutral)
+
+
+def template_targets(case: Case, template) -> np.ndarray:
+    """The targets a built-in template gives this head (``expression_targets``)."""
+    return expression_targets(case.neutral, case.landmarks, template)[1]
+
+
+def tps_displacement(case: Case, targets: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
     """The baseline's spline: a 3-D thin-plate spline (degree 1) of the target displacements at
     the measured landmarks, with head points (of the neutral mesh) farther than ``TPS_HOLD_MM``
     from every landmark held at zero as constraints. Returns ``at(points (n, 3)) -> (n, 3)``,
@@ -255,28 +268,34 @@ def tps_displacement(case: Case, targets: np.ndarray):
 
     def at(points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, np.float64)
-        return np.where((tree.query(p)[0] > TPS_HOLD_MM)[:, None], 0.0, tps(p))
+        out = np.zeros_like(p)
+        near = tree.query(p)[0] <= TPS_HOLD_MM
+        out[near] = tps(p[near])
+        return out
 
     return at
 
 
-def tps_baseline(case: Case, targets: np.ndarray) -> Scan:
-    """The baseline: :func:`tps_displacement` over the neutral mesh's vertices, rasterised with
-    ``scan_from_mesh`` about the scan's own axis."""
+def tps_baseline(case: Case, targets: np.ndarray, spline=None) -> Scan:
+    """The baseline: :func:`tps_displacement` (or ``spline``, one it returned for these targets)
+    over the neutral mesh's vertices, rasterised with ``scan_from_mesh`` about the scan's own
+    axis."""
+    at = spline or tps_displacement(case, targets)
     v = np.asarray(case.neutral_mesh.vertices, np.float64)
-    moved = v + tps_displacement(case, targets)(v)
-    mesh = Mesh(moved.astype(np.float32), case.neutral_mesh.triangles)
+    mesh = Mesh((v + at(v)).astype(np.float32), case.neutral_mesh.triangles)
     return scan_from_mesh(mesh, case.neutral.grid, axis=(0.0, 0.0))
 
 
-def tps_on_scan(case: Case, targets: np.ndarray) -> Scan:
-    """The baseline's displacement (:func:`tps_displacement`) applied to the scan's own samples
-    and rasterised back by the library's resurfacing (``faceexpr.synthesis.displace_surface``):
-    the baseline's field without the model's full mesh (the surface the scanner never saw)."""
+def tps_on_scan(case: Case, targets: np.ndarray, spline=None) -> Scan:
+    """The baseline's displacement (:func:`tps_displacement`, or ``spline``) applied to the scan's
+    own samples and rasterised back by the library's resurfacing
+    (``faceexpr.synthesis.displace_surface``): the baseline's field without the model's full
+    mesh (the surface the scanner never saw)."""
+    at = spline or tps_displacement(case, targets)
     xyz = case.neutral.points().reshape(-1, 3)
     valid = np.isfinite(xyz).all(axis=1)
     d = np.zeros_like(xyz, dtype=np.float64)
-    d[valid] = tps_displacement(case, targets)(xyz[valid])
+    d[valid] = at(xyz[valid])
     return displace_surface(case.neutral, d.reshape(case.neutral.range.shape + (3,)))
 
 

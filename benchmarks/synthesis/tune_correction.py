@@ -43,7 +43,7 @@ def cases(model):
             yield expr, case, tg
         for f in range(2):
             case = C.make_case(model, seed, C.random_field(model, seed * 10 + f))
-            yield "mixture", case, case.landmarks.points() + (case.true_target - case.true_neutral)
+            yield "mixture", case, C.true_targets(case)
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""The feature-line field's constants (a, b, p) on the TUNING identities only (seeds 2000-2004),
+"""The feature-line field's weighting constants (a, b) on the TUNING identities only (seeds 2000-2004),
 with template targets and with exact ones.
 
 Per tuning head: the smile and the five other basic expressions through their built-in templates,
@@ -20,7 +20,7 @@ from pathlib import Path
 import faceexpr
 import numpy as np
 from faceexpr import templates
-from faceexpr.synthesis import apply_targets, expression_targets
+from faceexpr.synthesis import apply_targets
 
 sys.path.insert(0, str(Path(__file__).parent))
 import common as C
@@ -31,7 +31,7 @@ CANDIDATES = {
     "a=50": {"a": 50.0},
     "a=100": {"a": 100.0},
     "a=50 b=1.5": {"a": 50.0, "b": 1.5},
-    "b=1": {"b": 1.0},
+    "a=25 b=1": {"b": 1.0},
 }
 
 
@@ -41,20 +41,12 @@ def cases(model, seeds):
         for expr in EXPRESSIONS:
             case = C.make_case(model, seed, C.template_weights(model, expr))
             tpl = templates.load(expr)
-            yield (
-                f"{expr}, template",
-                case,
-                expression_targets(case.neutral, case.landmarks, tpl)[1],
-            )
+            yield f"{expr}, template", case, C.template_targets(case, tpl)
             if expr == "smile":
-                yield "smile, true", case, _true(case)
+                yield "smile, true", case, C.true_targets(case)
         for f in range(2):
             case = C.make_case(model, seed, C.random_field(model, seed * 10 + f))
-            yield "mixture, true", case, _true(case)
-
-
-def _true(case) -> np.ndarray:
-    return case.landmarks.points() + (case.true_target - case.true_neutral)
+            yield "mixture, true", case, C.true_targets(case)
 
 
 def main() -> None:

@@ -1,4 +1,5 @@
-"""The public synthesis API: :func:`apply_expression`, :func:`animate`, :func:`expression_targets`."""
+"""The public synthesis API: :func:`apply_expression`, :func:`animate`, :func:`expression_targets`,
+:func:`apply_targets`, :func:`expression_displacement`, :func:`displace_surface`."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ __all__ = [
     "apply_targets",
     "animate",
     "expression_displacement",
+    "displace_surface",
     "expression_targets",
     "ease",
     "METHODS",
@@ -486,13 +488,17 @@ def displace_surface(
     -------
     Scan
         The moved scan, on the same grid; ``meta["synthesis"]["resurface"]`` counts what the
-        resurfacing did (as for :func:`apply_expression`).
+        resurfacing did (as for :func:`apply_expression`), ``meta["expression"]`` says this step
+        made it (``{"method": "displace_surface", ...}``, replacing an earlier step's).
 
     Raises
     ------
+    TypeError
+        ``scan`` not a :class:`~faceexpr.Scan`, ``displacement`` not a real array,
+        ``disocclusion`` not a str.
     ValueError
-        ``displacement`` of another shape, or not finite at a valid sample, float32's range
-        counting (the first such (row, column) named).
+        ``displacement`` not of shape (H, W, 3), or not finite (or beyond float32's range) at a
+        valid sample (the first such (row, column) named); ``disocclusion`` unknown.
 
     Examples
     --------
@@ -506,26 +512,24 @@ def displace_surface(
     """
     check.instance("scan", scan, Scan)
     check.choice("disocclusion", disocclusion, DISOCCLUSIONS)
-    d = np.asarray(displacement)
-    if d.dtype.kind not in "fiu":
-        raise TypeError(f"displacement must be a real array, got dtype {d.dtype}")
-    want = scan.range.shape + (3,)
-    if d.shape != want:
-        raise ValueError(f"displacement must have shape {want} (the scan's H, W, 3), got {d.shape}")
-    flat = d.reshape(-1, 3).astype(np.float64)
+    H, W = scan.range.shape
+    flat = check.as_array("displacement", displacement, np.float64, shape=(H, W, 3)).reshape(-1, 3)
     valid = np.flatnonzero(np.isfinite(scan.range.reshape(-1)))
-    # the resurfacing moves float32 points: a value beyond float32's range is not finite there
+    # the resurfacing moves float32 points: a value beyond float32's range is infinite there
     with np.errstate(over="ignore"):
         bad = valid[~np.isfinite(flat[valid].astype(np.float32)).all(axis=1)]
     if bad.size:
-        row, col = divmod(int(bad[0]), scan.range.shape[1])
+        row, col = divmod(int(bad[0]), W)
         raise ValueError(
-            f"displacement is not finite (as float32) at {bad.size} valid samples, the first at "
-            f"(row {row}, column {col}): {flat[bad[0]].tolist()}"
+            f"displacement must be finite and within float32's range at the valid samples; "
+            f"{bad.size} are not, the first at (row {row}, column {col}): {flat[bad[0]].tolist()}"
         )
     support = valid[(flat[valid] != 0.0).any(axis=1)]
     rng, tex, stats = surface._resurface(scan, support, flat[support], disocclusion)
-    meta = dict(scan.meta, synthesis={"method": "displace_surface", "resurface": stats})
+    # the expression block describes how this scan was made: this step, not an earlier one
+    meta = dict(scan.meta)
+    meta["expression"] = {"method": "displace_surface", "options": {"disocclusion": disocclusion}}
+    meta["synthesis"] = {"resurface": stats}
     return Scan(rng, scan.grid, tex, meta)
 
 
