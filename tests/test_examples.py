@@ -122,3 +122,17 @@ def test_smile_on_lee_perry_smith(tmp_path, data_dir):
         # the 3-D method's correction is regularised (it never forces the surface through a
         # target), so a mouth corner lands near, not on, its target
         assert m["error_to_target_mm"] < 1.0
+
+
+def test_custom_displacement(tmp_path):
+    proc = run("custom_displacement.py", tmp_path)
+    picture(tmp_path / "custom_displacement.png", 4)
+    s = json.loads((tmp_path / "custom_displacement.json").read_text())
+    assert s["smile_equals_apply_expression"] is True
+    # a 6 mm push along the normal: the radius moves about that much (more on a slanted cheek)
+    assert 5.0 < s["cheek puff"]["largest_radius_change_mm"] < 9.0
+    assert s["cheek puff"]["resurface"]["moved"] < s["smile"]["resurface"]["moved"]
+    assert (
+        s["smile + cheek puff"]["largest_radius_change_mm"] > s["smile"]["largest_radius_change_mm"]
+    )
+    assert "custom_displacement.png" in proc.stdout
