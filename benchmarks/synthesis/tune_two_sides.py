@@ -1,0 +1,114 @@
+"""An experiment on the TUNING identities only (seeds 2000-2004): the targets through both sides'
+reference sets, averaged, against the template's one side (the library's behaviour).
+
+A built-in template is measured in its side's frame (``template.reference``, R: earlobe, inner
+eye corner and nose tip of the right side). The other side's prediction here carries the
+template's change over through the reference head (``faceexpr.templates.reference_head``): what
+the template does to the reference head, in that head's frame of the other side, applied in the
+other side's frame of the head at hand. The mean of the two predictions uses six reference points
+instead of three. Per case: the 42 targets' RMS distance from the head's own expressive points,
+and the 3-D method's face RMS with those targets (``apply_targets``). Not a library option (yet):
+the numbers are for choosing one.
+
+    python benchmarks/synthesis/tune_two_sides.py [--write FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import faceexpr
+import numpy as np
+from faceexpr import templates
+from faceexpr.frame import HeadFrame
+from faceexpr.landmarks import SCHEME
+from faceexpr.synthesis import apply_targets
+from faceexpr.synthesis.targets import complete_points
+
+sys.path.insert(0, str(Path(__file__).parent))
+import common as C
+
+EXPRESSIONS = ("smile", "sadness", "surprise", "fear", "anger", "disgust")
+
+
+def side_frame(points: np.ndarray, side: str, normalised: bool) -> HeadFrame:
+    """The 3-point frame of ``side``'s reference set on ``points`` (42, 3)."""
+    codes = SCHEME.reference(side)
+    i = SCHEME.indices(codes)
+    return HeadFrame.from_points(
+        points[i[0]], points[i[1]], points[i[2]], names=codes, side=side,
+        scale_normalised=normalised,
+    )  # fmt: skip
+
+
+def other_side(template) -> tuple[str, bool, np.ndarray]:
+    """The other side, the frame kind, and the template's change in that side's frame (through
+    the reference head)."""
+    side = "L" if template.reference == "R" else "R"
+    normalised = template.frame.endswith("normalised")
+    ref = templates.reference_head().points()
+    f = side_frame(ref, side, normalised)
+    return side, normalised, f.to_params(template.apply(ref)) - f.to_params(ref)
+
+
+def targets(template, points: np.ndarray, both: bool, other) -> np.ndarray:
+    """Targets (42, 3) at intensity 1: the template's side, or the mean with the other side's."""
+    own = template.apply(points)
+    if not both:
+        return own
+    side, normalised, delta = other
+    f = side_frame(points, side, normalised)
+    return 0.5 * (own + f.from_params(f.to_params(points) + delta))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--write", default=None)
+    args = ap.parse_args()
+    model = faceexpr.datasets.ict_facekit()
+    rows = []
+    for expr in EXPRESSIONS:
+        tpl = templates.load(expr)
+        other = other_side(tpl)
+        for seed in C.TUNING_SEEDS:
+            case = C.make_case(model, seed, C.template_weights(model, expr))
+            points, _ = complete_points(case.landmarks.points())
+            truth = points + (case.true_target - case.true_neutral)
+            metric = C.SurfaceDistance(case.truth)
+            row = {"expr": expr, "seed": seed}
+            for key, both in (("one", False), ("both", True)):
+                t = targets(tpl, points, both, other)
+                row[f"{key} targets"] = float(np.sqrt(np.mean(np.sum((t - truth) ** 2, axis=1))))
+                out = apply_targets(case.neutral, case.landmarks, t)
+                row[f"{key} face"] = C.face_error(out, case, metric)["rms"]
+            rows.append(row)
+            print(row, flush=True)
+    keys = ("one targets", "both targets", "one face", "both face")
+    lines = [
+        "| expression (5 tuning heads) | targets, one side | targets, both sides |"
+        " face RMS, one side | face RMS, both sides | heads better / worse (face) |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for expr in (*EXPRESSIONS, None):
+        rs = [r for r in rows if expr is None or r["expr"] == expr]
+        means = " | ".join(f"{np.mean([r[k] for r in rs]):.4f}" for k in keys)
+        better = sum(r["both face"] < r["one face"] for r in rs)
+        worse = sum(r["both face"] > r["one face"] for r in rs)
+        label = "**all**" if expr is None else expr
+        lines.append(f"| {label} | {means} | {better} / {worse} |")
+    header = [
+        "# Targets through both sides' reference sets (tuning heads)",
+        "",
+        f"* CPU: {C.cpu_line()}, 2 cores; heads: ICT identities {C.TUNING_SEEDS} (tuning set)",
+        "* command: `python benchmarks/synthesis/tune_two_sides.py`",
+        "* targets: RMS (mm) of the 42 targets' distance from the head's own expressive points;"
+        " face: the 3-D method's face RMS (mm) with those targets",
+        "",
+    ]
+    C.emit("\n".join(header + lines) + "\n", args.write)
+
+
+if __name__ == "__main__":
+    main()
