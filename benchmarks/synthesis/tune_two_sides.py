@@ -7,8 +7,10 @@ template's change over through the reference head (``faceexpr.templates.referenc
 the template does to the reference head, in that head's frame of the other side, applied in the
 other side's frame of the head at hand. The mean of the two predictions uses six reference points
 instead of three. Per case: the 42 targets' RMS distance from the head's own expressive points,
-and the 3-D method's face RMS with those targets (``apply_targets``). Not a library option (yet):
-the numbers are for choosing one.
+and the 3-D method's face RMS with those targets (``apply_targets``). The library's option
+``sides="both"`` (``apply_expression``, ``expression_targets``) gives the same targets (to 1e-15
+mm on tuning head 2001); its default stays ``"template"`` until these numbers and the report
+tables say otherwise.
 
     python benchmarks/synthesis/tune_two_sides.py [--write FILE]
 """

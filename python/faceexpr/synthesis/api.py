@@ -13,7 +13,14 @@ from ..landmarks import SCHEME, Landmarks
 from ..scan import Scan
 from ..template import ExpressionTemplate
 from . import paper, surface
-from .targets import FeaturePoints, feature_points, full_targets, intensities, target_points
+from .targets import (
+    SIDES,
+    FeaturePoints,
+    feature_points,
+    full_targets,
+    intensities,
+    target_points,
+)
 
 __all__ = [
     "DEFAULT",
@@ -47,6 +54,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         smoothing=30.0,
         correction_radius=120.0,
         disocclusion="background",
+        sides="template",
     ),
     "paper": dict(
         groups=(1, 2, 3),
@@ -55,6 +63,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         p=0.5,
         falloff_deg=(60.0, 85.0),
         correction_radius=60.0,
+        sides="template",
     ),
 }
 
@@ -141,6 +150,7 @@ def _options(method: str, given: dict[str, Any]) -> dict[str, Any]:
             opts["smoothing"] = WENDLAND_SMOOTHING
     if "disocclusion" in opts:
         check.choice("disocclusion", opts["disocclusion"], DISOCCLUSIONS)
+    check.choice("sides", opts["sides"], SIDES)
     for name in ("a", "b", "p"):
         opts[name] = check.real(name, opts[name])
     return opts
@@ -178,6 +188,7 @@ def expression_targets(
     *,
     left: float | None = None,
     right: float | None = None,
+    sides: str = "template",
 ) -> tuple[np.ndarray, np.ndarray]:
     """The neutral feature points and their targets under ``template``, as
     :func:`apply_expression` uses them.
@@ -198,9 +209,10 @@ def expression_targets(
         partly non-finite row (naming the code); a non-finite intensity.
     """
     _check_inputs(scan, landmarks, template)
+    check.choice("sides", sides, SIDES)
     k = intensities(intensity, left, right)
     fp = feature_points(scan, landmarks)
-    full, _ = full_targets(fp.points, template)
+    full, _ = full_targets(fp.points, template, sides=sides)
     return fp.points, target_points(fp.points, full, k)
 
 
@@ -228,13 +240,13 @@ class _Job:
             _check_inputs(scan, landmarks, template)
             self.name = template.expression
             self.fp = feature_points(scan, landmarks)
-            self.full, self.completed = full_targets(self.fp.points, template)
+            self.full, self.completed = full_targets(self.fp.points, template, sides=opts["sides"])
         self.surface = None
         if method == "surface":
             from .targets import complete_points
 
             filled, _ = complete_points(self.fp.points)
-            kw = {k: v for k, v in opts.items() if k != "correction"}
+            kw = {k: v for k, v in opts.items() if k not in ("correction", "sides")}
             self.surface = surface.prepare(scan, self.fp.points, filled, **kw)
             self.surface.params["correction"] = opts["correction"]
 
@@ -303,6 +315,7 @@ def apply_expression(
     smoothing: float = DEFAULT,
     correction_radius: float | None = DEFAULT,
     disocclusion: str = DEFAULT,
+    sides: str = DEFAULT,
 ) -> Scan:
     """Give a neutral scan the expression of ``template``.
 
@@ -362,6 +375,11 @@ def apply_expression(
         (nothing invented, more samples lost). The counts are in
         ``meta["synthesis"]["resurface"]`` (``"disoccluded"``, of them ``"stretched"``,
         ``"lost"``).
+    sides : {"template", "both"}, optional
+        The reference sets the targets go through: the template's own side (default, the
+        paper's), or the mean of the predictions through both sides' sets (earlobe, inner eye
+        corner, nose tip of each) where both are given, the other side's change carried over
+        through the reference head (experimental: ``benchmarks/synthesis/tune_two_sides.py``).
 
     Options left out take the method's default (:data:`faceexpr.synthesis.DEFAULTS`).
 
@@ -385,6 +403,7 @@ def apply_expression(
         smoothing=smoothing,
         correction_radius=correction_radius,
         disocclusion=disocclusion,
+        sides=sides,
     )
     opts = _options(method, given)
     job = _Job(scan, landmarks, template, method, opts)

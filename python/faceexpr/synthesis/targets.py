@@ -42,6 +42,7 @@ __all__ = [
     "intensities",
     "target_points",
     "full_targets",
+    "SIDES",
 ]
 
 
@@ -252,8 +253,15 @@ def complete_points(points: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
     return out, tuple(SCHEME.codes[i] for i in np.flatnonzero(~present))
 
 
+#: How the targets use the two sides' reference sets (earlobe, inner eye corner, nose tip of each
+#: side): ``"template"``, the template's own side only (the paper's); ``"both"``, the mean of the
+#: predictions through each side whose set is given (the other side's change carried over through
+#: the reference head).
+SIDES = ("template", "both")
+
+
 def full_targets(
-    points: np.ndarray, template: ExpressionTemplate
+    points: np.ndarray, template: ExpressionTemplate, *, sides: str = "template"
 ) -> tuple[np.ndarray, tuple[str, ...]]:
     """Targets at intensity 1 of the present points (42, 3), NaN rows for missing points, and
     the reference points that had to be completed for the frame.
@@ -261,21 +269,55 @@ def full_targets(
     A template's frame is the three reference points of its side (``template.reference``). When
     one of them is missing it is completed from the reference head (module docs); every other
     point's target depends only on the frame and the point itself, so missing points are filled
-    for the computation and their targets set back to NaN.
+    for the computation and their targets set back to NaN. With ``sides="both"`` the targets are
+    the mean of the predictions through every side whose reference set is given (one side's
+    alone when the other's is not; the template's side, completed, when neither is).
     """
     present = np.isfinite(points).all(axis=1)
     ref_idx = SCHEME.indices(SCHEME.reference(template.reference))
-    sides = {side: SCHEME.reference(side) for side in ("R", "L")}
-    if not any(present[SCHEME.indices(codes)].all() for codes in sides.values()):
+    sides_codes = {side: SCHEME.reference(side) for side in ("R", "L")}
+    if not any(present[SCHEME.indices(codes)].all() for codes in sides_codes.values()):
         gone = sorted(
-            {c for codes in sides.values() for c in codes if not present[SCHEME.index(c)]}
+            {c for codes in sides_codes.values() for c in codes if not present[SCHEME.index(c)]}
         )
         raise ValueError(
             f"the reference set is incomplete on both sides: missing {', '.join(gone)} "
-            f"(the frame needs {'/'.join(sides['R'])} or {'/'.join(sides['L'])})"
+            f"(the frame needs {'/'.join(sides_codes['R'])} or {'/'.join(sides_codes['L'])})"
         )
     filled, completed = complete_points(points)
     full = template.apply(filled, intensity=1.0)
-    full[~present] = np.nan
     used = tuple(c for c in completed if SCHEME.index(c) in set(ref_idx.tolist()))
+    if sides == "both":
+        given = {s: bool(present[SCHEME.indices(c)].all()) for s, c in sides_codes.items()}
+        own = template.reference
+        other = "L" if own == "R" else "R"
+        preds = [full] if given[own] else []
+        if given[other]:
+            preds.append(_other_side_targets(template, filled, other))
+        if preds:  # no reference point is completed for a side that is given
+            full = np.mean(preds, axis=0)
+            used = ()
+    full[~present] = np.nan
     return full, used
+
+
+def _side_frame(points: np.ndarray, side: str, normalised: bool):
+    from ..frame import HeadFrame
+
+    codes = SCHEME.reference(side)
+    i = SCHEME.indices(codes)
+    return HeadFrame.from_points(
+        points[i[0]], points[i[1]], points[i[2]], names=codes, side=side,
+        scale_normalised=normalised,
+    )  # fmt: skip
+
+
+def _other_side_targets(template: ExpressionTemplate, points: np.ndarray, side: str) -> np.ndarray:
+    """The template's targets (intensity 1) through ``side``'s reference set: its change on the
+    reference head, in that head's frame of ``side``, applied in the frame of ``side`` here."""
+    normalised = template.frame.endswith("normalised")
+    ref = _reference_head()
+    f_ref = _side_frame(ref, side, normalised)
+    delta = f_ref.to_params(template.apply(ref)) - f_ref.to_params(ref)
+    f = _side_frame(points, side, normalised)
+    return f.from_params(f.to_params(points) + delta)

@@ -1,0 +1,60 @@
+"""``sides="both"``: the targets through both sides' reference sets (experimental option)."""
+
+from __future__ import annotations
+
+import faceexpr
+import numpy as np
+import pytest
+from faceexpr import templates
+from faceexpr.frame import HeadFrame
+from faceexpr.landmarks import SCHEME
+from faceexpr.synthesis import apply_expression, expression_targets
+
+
+def _other_side(tpl, p, side):
+    """The other side's prediction written out from HeadFrame alone (no library helper)."""
+    ref = templates.reference_head().points()
+    i = SCHEME.indices(SCHEME.reference(side))
+    norm = tpl.frame.endswith("normalised")
+
+    def frame(q):
+        return HeadFrame.from_points(q[i[0]], q[i[1]], q[i[2]], scale_normalised=norm)
+
+    fr = frame(ref)
+    delta = fr.to_params(tpl.apply(ref)) - fr.to_params(ref)
+    f = frame(p)
+    return f.from_params(f.to_params(p) + delta)
+
+
+@pytest.fixture(scope="module")
+def head():
+    return faceexpr.datasets.synthetic_head(seed=0)
+
+
+def test_both_sides_is_the_mean_of_the_two_predictions(head):
+    scan, lm = head
+    tpl = templates.load("smile")
+    p, one = expression_targets(scan, lm, tpl)
+    _, both = expression_targets(scan, lm, tpl, sides="both")
+    expect = 0.5 * (one + _other_side(tpl, p, "L"))
+    np.testing.assert_allclose(both, expect, atol=1e-9)
+    assert np.abs(both - one).max() > 0.01  # the option does something
+
+
+def test_one_side_missing_uses_the_other_alone(head):
+    scan, lm = head
+    tpl = templates.load("smile")
+    pts = lm.points()
+    part = faceexpr.Landmarks.from_points(
+        {c: pts[i] for i, c in enumerate(SCHEME.codes) if c != "obi_R"}
+    )
+    p, both = expression_targets(scan, part, tpl, sides="both")
+    ok = np.isfinite(p).all(axis=1)
+    expect = _other_side(tpl, np.where(ok[:, None], p, 0.0), "L")
+    np.testing.assert_allclose(both[ok], expect[ok], atol=1e-9)
+
+
+def test_bad_sides_is_a_value_error(head):
+    scan, lm = head
+    with pytest.raises(ValueError, match="sides"):
+        apply_expression(scan, lm, templates.load("smile"), sides="left")
