@@ -7,10 +7,10 @@ template's change over through the reference head (``faceexpr.templates.referenc
 the template does to the reference head, in that head's frame of the other side, applied in the
 other side's frame of the head at hand. The mean of the two predictions uses six reference points
 instead of three. Per case: the 42 targets' RMS distance from the head's own expressive points,
-and the 3-D method's face RMS with those targets (``apply_targets``). The library's option
-``sides="both"`` (``apply_expression``, ``expression_targets``) gives the same targets (to 1e-15
-mm on tuning head 2001); its default stays ``"template"`` until these numbers and the report
-tables say otherwise.
+and the 3-D method's face RMS with those targets (``apply_targets``). The targets are the
+library's (``full_targets``; ``tests/test_sides.py`` checks the rule against a version written from
+``HeadFrame`` alone); the default stays ``"template"`` until these numbers and the report tables say
+otherwise.
 
     python benchmarks/synthesis/tune_two_sides.py [--write FILE]
 """
@@ -24,10 +24,8 @@ from pathlib import Path
 import faceexpr
 import numpy as np
 from faceexpr import templates
-from faceexpr.frame import HeadFrame
-from faceexpr.landmarks import SCHEME
 from faceexpr.synthesis import apply_targets
-from faceexpr.synthesis.targets import complete_points
+from faceexpr.synthesis.targets import complete_points, full_targets
 
 sys.path.insert(0, str(Path(__file__).parent))
 import common as C
@@ -35,34 +33,9 @@ import common as C
 EXPRESSIONS = ("smile", "sadness", "surprise", "fear", "anger", "disgust")
 
 
-def side_frame(points: np.ndarray, side: str, normalised: bool) -> HeadFrame:
-    """The 3-point frame of ``side``'s reference set on ``points`` (42, 3)."""
-    codes = SCHEME.reference(side)
-    i = SCHEME.indices(codes)
-    return HeadFrame.from_points(
-        points[i[0]], points[i[1]], points[i[2]], names=codes, side=side,
-        scale_normalised=normalised,
-    )  # fmt: skip
-
-
-def other_side(template) -> tuple[str, bool, np.ndarray]:
-    """The other side, the frame kind, and the template's change in that side's frame (through
-    the reference head)."""
-    side = "L" if template.reference == "R" else "R"
-    normalised = template.frame.endswith("normalised")
-    ref = templates.reference_head().points()
-    f = side_frame(ref, side, normalised)
-    return side, normalised, f.to_params(template.apply(ref)) - f.to_params(ref)
-
-
-def targets(template, points: np.ndarray, both: bool, other) -> np.ndarray:
-    """Targets (42, 3) at intensity 1: the template's side, or the mean with the other side's."""
-    own = template.apply(points)
-    if not both:
-        return own
-    side, normalised, delta = other
-    f = side_frame(points, side, normalised)
-    return 0.5 * (own + f.from_params(f.to_params(points) + delta))
+def targets(template, points: np.ndarray, sides: str) -> np.ndarray:
+    """Targets (42, 3) at intensity 1 through the library's ``sides`` rule (``full_targets``)."""
+    return full_targets(points, template, sides=sides)[0]
 
 
 def main() -> None:
@@ -73,15 +46,14 @@ def main() -> None:
     rows = []
     for expr in EXPRESSIONS:
         tpl = templates.load(expr)
-        other = other_side(tpl)
         for seed in C.TUNING_SEEDS:
             case = C.make_case(model, seed, C.template_weights(model, expr))
             points, _ = complete_points(case.landmarks.points())
             truth = points + (case.true_target - case.true_neutral)
             metric = C.SurfaceDistance(case.truth)
             row = {"expr": expr, "seed": seed}
-            for key, both in (("one", False), ("both", True)):
-                t = targets(tpl, points, both, other)
+            for key, sides in (("one", "template"), ("both", "both")):
+                t = targets(tpl, points, sides)
                 row[f"{key} targets"] = float(np.sqrt(np.mean(np.sum((t - truth) ** 2, axis=1))))
                 out = apply_targets(case.neutral, case.landmarks, t)
                 row[f"{key} face"] = C.face_error(out, case, metric)["rms"]
