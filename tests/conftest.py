@@ -1,4 +1,5 @@
-"""Shared fixtures: the real data in ../shared/data (or $FACEEXPR_DATA_DIR) and a seeded RNG."""
+"""Shared fixtures: the real data in ../shared/data (or $FACEEXPR_DATA_DIR), a seeded RNG and the
+procedural head."""
 
 from __future__ import annotations
 
@@ -37,6 +38,15 @@ def data_dir() -> Path:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture(scope="session")
+def synthetic_head():
+    """``faceexpr.datasets.synthetic_head(seed=0)``: the 512 x 512 procedural scan and its 42
+    landmarks, built once (tests must not modify it; those that move it check it is unchanged)."""
+    import faceexpr
+
+    return faceexpr.datasets.synthetic_head(seed=0)
 
 
 def cube(size: float = 20.0) -> Mesh:

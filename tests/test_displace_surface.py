@@ -12,13 +12,8 @@ from faceexpr import templates
 from faceexpr.synthesis import displace_surface, expression_displacement
 
 
-@pytest.fixture(scope="module")
-def head():
-    return faceexpr.datasets.synthetic_head(seed=0)
-
-
-def test_the_methods_own_displacement_gives_its_result_bit_for_bit(head):
-    scan, lm = head
+def test_the_methods_own_displacement_gives_its_result_bit_for_bit(synthetic_head):
+    scan, lm = synthetic_head
     tpl = templates.load("smile")
     before = scan.copy()
     d = expression_displacement(scan, lm, tpl)
@@ -32,8 +27,8 @@ def test_the_methods_own_displacement_gives_its_result_bit_for_bit(head):
     np.testing.assert_array_equal(d[np.isnan(scan.range)], np.nan)
 
 
-def test_a_scan_without_texture_and_the_meta_of_the_step(head):
-    scan, lm = head
+def test_a_scan_without_texture_and_the_meta_of_the_step(synthetic_head):
+    scan, lm = synthetic_head
     bare = faceexpr.Scan(scan.range, scan.grid, None, {})
     smiled = faceexpr.apply_expression(bare, lm, templates.load("smile"))
     d = np.zeros(scan.range.shape + (3,))
@@ -47,8 +42,8 @@ def test_a_scan_without_texture_and_the_meta_of_the_step(head):
     np.testing.assert_array_equal(out.range[:150], smiled.range[:150])  # nothing moved up there
 
 
-def test_zero_displacement_returns_the_scan_bit_for_bit(head):
-    scan, _ = head
+def test_zero_displacement_returns_the_scan_bit_for_bit(synthetic_head):
+    scan, _ = synthetic_head
     out = displace_surface(scan, np.zeros(scan.range.shape + (3,), np.float32))
     np.testing.assert_array_equal(out.range, scan.range)
     np.testing.assert_array_equal(out.texture, scan.texture)
@@ -56,8 +51,8 @@ def test_zero_displacement_returns_the_scan_bit_for_bit(head):
     assert out.range is not scan.range
 
 
-def test_moving_the_whole_head_up_by_whole_rows_shifts_the_range_image(head):
-    scan, _ = head
+def test_moving_the_whole_head_up_by_whole_rows_shifts_the_range_image(synthetic_head):
+    scan, _ = synthetic_head
     k = 3
     d = np.zeros(scan.range.shape + (3,))
     d[..., 1] = k * scan.grid.dy  # every sample k rows up: row r now sees what row r + k saw
@@ -70,8 +65,8 @@ def test_moving_the_whole_head_up_by_whole_rows_shifts_the_range_image(head):
     assert np.array_equal(np.isfinite(out.range[rows]), np.isfinite(expect[rows]))
 
 
-def test_bad_displacements_are_typed_errors_naming_what_is_wrong(head):
-    scan, _ = head
+def test_bad_displacements_are_typed_errors_naming_what_is_wrong(synthetic_head):
+    scan, _ = synthetic_head
     H, W = scan.range.shape
     with pytest.raises(ValueError, match=rf"shape \({H}, {W}, 3\), got \({H}, {W}\)"):
         displace_surface(scan, np.zeros((H, W)))

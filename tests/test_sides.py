@@ -26,13 +26,8 @@ def _other_side(tpl, p, side):
     return f.from_params(f.to_params(p) + delta)
 
 
-@pytest.fixture(scope="module")
-def head():
-    return faceexpr.datasets.synthetic_head(seed=0)
-
-
-def test_both_sides_is_the_mean_of_the_two_predictions(head):
-    scan, lm = head
+def test_both_sides_is_the_mean_of_the_two_predictions(synthetic_head):
+    scan, lm = synthetic_head
     tpl = templates.load("smile")
     p, one = expression_targets(scan, lm, tpl)
     _, both = expression_targets(scan, lm, tpl, sides="both")
@@ -41,8 +36,8 @@ def test_both_sides_is_the_mean_of_the_two_predictions(head):
     assert np.abs(both - one).max() > 0.01  # the option does something
 
 
-def test_one_side_missing_uses_the_other_alone(head):
-    scan, lm = head
+def test_one_side_missing_uses_the_other_alone(synthetic_head):
+    scan, lm = synthetic_head
     tpl = templates.load("smile")
     pts = lm.points()
     part = faceexpr.Landmarks.from_points(
@@ -54,7 +49,7 @@ def test_one_side_missing_uses_the_other_alone(head):
     np.testing.assert_allclose(both[ok], expect[ok], atol=1e-9)
 
 
-def test_bad_sides_is_a_value_error(head):
-    scan, lm = head
+def test_bad_sides_is_a_value_error(synthetic_head):
+    scan, lm = synthetic_head
     with pytest.raises(ValueError, match="sides"):
         apply_expression(scan, lm, templates.load("smile"), sides="left")

@@ -25,17 +25,12 @@ import faceexpr
 import numpy as np
 from faceexpr import templates
 from faceexpr.synthesis import apply_targets
-from faceexpr.synthesis.targets import complete_points, full_targets
+from faceexpr.synthesis.targets import full_targets
 
 sys.path.insert(0, str(Path(__file__).parent))
 import common as C
 
 EXPRESSIONS = ("smile", "sadness", "surprise", "fear", "anger", "disgust")
-
-
-def targets(template, points: np.ndarray, sides: str) -> np.ndarray:
-    """Targets (42, 3) at intensity 1 through the library's ``sides`` rule (``full_targets``)."""
-    return full_targets(points, template, sides=sides)[0]
 
 
 def main() -> None:
@@ -48,12 +43,11 @@ def main() -> None:
         tpl = templates.load(expr)
         for seed in C.TUNING_SEEDS:
             case = C.make_case(model, seed, C.template_weights(model, expr))
-            points, _ = complete_points(case.landmarks.points())
-            truth = points + (case.true_target - case.true_neutral)
+            points, truth = case.landmarks.points(), C.true_targets(case)
             metric = C.SurfaceDistance(case.truth)
             row = {"expr": expr, "seed": seed}
             for key, sides in (("one", "template"), ("both", "both")):
-                t = targets(tpl, points, sides)
+                t = full_targets(points, tpl, sides=sides)[0]  # intensity 1
                 row[f"{key} targets"] = float(np.sqrt(np.mean(np.sum((t - truth) ** 2, axis=1))))
                 out = apply_targets(case.neutral, case.landmarks, t)
                 row[f"{key} face"] = C.face_error(out, case, metric)["rms"]
