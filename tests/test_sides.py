@@ -1,4 +1,4 @@
-"""``sides="both"``: the targets through both sides' reference sets (experimental option)."""
+"""``sides="both"``: the targets through both sides' reference sets (the surface method's default)."""
 
 from __future__ import annotations
 
@@ -29,8 +29,10 @@ def _other_side(tpl, p, side):
 def test_both_sides_is_the_mean_of_the_two_predictions(synthetic_head):
     scan, lm = synthetic_head
     tpl = templates.load("smile")
-    p, one = expression_targets(scan, lm, tpl)
+    p, one = expression_targets(scan, lm, tpl, sides="template")
     _, both = expression_targets(scan, lm, tpl, sides="both")
+    _, default = expression_targets(scan, lm, tpl)
+    np.testing.assert_array_equal(default, both)
     expect = 0.5 * (one + _other_side(tpl, p, "L"))
     np.testing.assert_allclose(both, expect, atol=1e-9)
     assert np.abs(both - one).max() > 0.01  # the option does something

@@ -189,7 +189,9 @@ def test_bad_inputs(head):
     # one side's reference set complete is enough; neither side complete is an error naming them
     partial = Landmarks.from_points({c: lm[c] for c in SCHEME.codes if c != "en_R"})
     out = apply_expression(scan, partial, tpl, 1.0)
-    assert out.meta["synthesis"]["completed_reference"] == ["en_R"]
+    assert out.meta["synthesis"]["completed_reference"] == []  # the left side's set alone
+    paper = apply_expression(scan, partial, tpl, 1.0, method="paper")
+    assert paper.meta["synthesis"]["completed_reference"] == ["en_R"]
     neither = Landmarks.from_points({c: lm[c] for c in SCHEME.codes if c not in ("en_R", "obi_L")})
     with pytest.raises(ValueError, match="en_R.*obi_L|obi_L.*en_R"):
         apply_expression(scan, neither, tpl, 1.0)

@@ -82,7 +82,10 @@ def _reference(
     H, W = grid.shape
     periodic = grid.is_periodic
     k = TG.intensities(intensity, left, right)
-    neutral, target = API.expression_targets(scan, lm, tpl, intensity, left=left, right=right)
+    # the paper method's targets go through the template's side alone (its default)
+    neutral, target = API.expression_targets(
+        scan, lm, tpl, intensity, left=left, right=right, sides="template"
+    )
     geo = PAPER._geometry(grid, neutral, target)
     dst, src, attr = PAPER.build_lines(grid, geo, API.line_set())
     face = ~np.isin(np.asarray(SCHEME.types), ["REF"]) & np.isfinite(geo.r_src)

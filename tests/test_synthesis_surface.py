@@ -154,10 +154,13 @@ def test_partial_sets_are_accepted_and_reported(head):
     ok = np.isfinite(full.range) & np.isfinite(out.range)
     # radial RMS over the whole scan (the 3-D face RMS on ICT heads is in bench_surface.py, E)
     assert np.sqrt(np.mean((full.range[ok] - out.range[ok]) ** 2)) < 0.15
-    # an earlobe missing: the template's side is completed for the frame from the other side
+    # an earlobe missing: the other side's reference set is used alone (nothing completed); with
+    # sides="template" the template's side is completed for the frame from the other side
     no_obi = Landmarks.from_points({c: lm[c] for c in SCHEME.codes if c != "obi_R"})
+    completed = apply_expression(scan, no_obi, tpl, 1.0, sides="template")
+    assert completed.meta["synthesis"]["completed_reference"] == ["obi_R"]
     out = apply_expression(scan, no_obi, tpl, 1.0)
-    assert out.meta["synthesis"]["completed_reference"] == ["obi_R"]
+    assert out.meta["synthesis"]["completed_reference"] == []
     ok = np.isfinite(full.range) & np.isfinite(out.range)
     assert np.sqrt(np.mean((full.range[ok] - out.range[ok]) ** 2)) < 0.25
 

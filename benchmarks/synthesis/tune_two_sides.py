@@ -6,11 +6,13 @@ eye corner and nose tip of the right side). The other side's prediction here car
 template's change over through the reference head (``faceexpr.templates.reference_head``): what
 the template does to the reference head, in that head's frame of the other side, applied in the
 other side's frame of the head at hand. The mean of the two predictions uses six reference points
-instead of three. Per case: the 42 targets' RMS distance from the head's own expressive points,
+instead of three. The third column measures the other side instead of carrying it over: the
+template is rebuilt from the built-in one's own cohort (``scripts/make_templates.py``'s simulation:
+20 subjects x 5 trials, seed 1995, 512 x 512) in the left side's frame, and its prediction is
+averaged with the built-in one's. Per case: the 42 targets' RMS distance from the head's own expressive points,
 and the 3-D method's face RMS with those targets (``apply_targets``). The targets are the
 library's (``full_targets``; ``tests/test_sides.py`` checks the rule against a version written from
-``HeadFrame`` alone); the default stays ``"template"`` until these numbers and the report tables say
-otherwise.
+``HeadFrame`` alone). These numbers made ``"both"`` the surface method's default.
 
     python benchmarks/synthesis/tune_two_sides.py [--write FILE]
 """
@@ -23,14 +25,35 @@ from pathlib import Path
 
 import faceexpr
 import numpy as np
-from faceexpr import templates
+from faceexpr import simulate, templates
 from faceexpr.synthesis import apply_targets
 from faceexpr.synthesis.targets import full_targets
+from faceexpr.template import build_template
 
 sys.path.insert(0, str(Path(__file__).parent))
 import common as C
 
 EXPRESSIONS = ("smile", "sadness", "surprise", "fear", "anger", "disgust")
+#: The targets compared: the template's side, both sides (the other carried over through the
+#: reference head), both sides with the other side measured on the template's cohort.
+KINDS = ("one", "both", "measured")
+
+
+def measured_other_side(model, tpl):
+    """``tpl`` rebuilt in the left side's frame from its own cohort (make_templates' simulation)."""
+    sim_p = tpl.provenance["simulation"]
+    n, dtheta, dy = sim_p["grid"][0], sim_p["grid"][2], sim_p["grid"][3]
+    grid = simulate.default_grid(n, n, dy=dy)
+    assert abs(grid.dtheta - dtheta) < 1e-6, "the cohort's grid is not make_templates' default"
+    sim = simulate.simulation(
+        model, sim_p["n_subjects"], sim_p["n_trials"], tpl.expression, sim_p["seed"], grid=grid
+    )
+    rebuilt = build_template(sim.study, tpl.expression, frame=tpl.frame, reference=tpl.reference)
+    # the built-in file holds 6 decimals
+    assert np.abs(rebuilt.delta - tpl.delta).max() < 1e-6, (
+        "the cohort does not rebuild the template"
+    )
+    return build_template(sim.study, tpl.expression, frame=tpl.frame, reference="L")
 
 
 def main() -> None:
@@ -41,23 +64,29 @@ def main() -> None:
     rows = []
     for expr in EXPRESSIONS:
         tpl = templates.load(expr)
+        tpl_l = measured_other_side(model, tpl)
         for seed in C.TUNING_SEEDS:
             case = C.make_case(model, seed, C.template_weights(model, expr))
             points, truth = case.landmarks.points(), C.true_targets(case)
             metric = C.SurfaceDistance(case.truth)
             row = {"expr": expr, "seed": seed}
-            for key, sides in (("one", "template"), ("both", "both")):
-                t = full_targets(points, tpl, sides=sides)[0]  # intensity 1
+            targets = {
+                "one": full_targets(points, tpl, sides="template")[0],  # intensity 1
+                "both": full_targets(points, tpl, sides="both")[0],
+            }
+            targets["measured"] = 0.5 * (targets["one"] + tpl_l.apply(points))
+            for key, t in targets.items():
                 row[f"{key} targets"] = float(np.sqrt(np.mean(np.sum((t - truth) ** 2, axis=1))))
                 out = apply_targets(case.neutral, case.landmarks, t)
                 row[f"{key} face"] = C.face_error(out, case, metric)["rms"]
             rows.append(row)
             print(row, flush=True)
-    keys = ("one targets", "both targets", "one face", "both face")
+    keys = [f"{k} targets" for k in KINDS] + [f"{k} face" for k in KINDS]
     lines = [
         "| expression (5 tuning heads) | targets, one side | targets, both sides |"
-        " face RMS, one side | face RMS, both sides | heads better / worse (face) |",
-        "|---|---:|---:|---:|---:|---:|",
+        " targets, both, other side measured | face RMS, one side | face RMS, both sides |"
+        " face RMS, both, other side measured | heads better / worse (face, both vs one) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for expr in (*EXPRESSIONS, None):
         rs = [r for r in rows if expr is None or r["expr"] == expr]
@@ -73,6 +102,9 @@ def main() -> None:
         "* command: `python benchmarks/synthesis/tune_two_sides.py`",
         "* targets: RMS (mm) of the 42 targets' distance from the head's own expressive points;"
         " face: the 3-D method's face RMS (mm) with those targets",
+        '* one side: `sides="template"`; both sides: `sides="both"` (the other side carried'
+        " over through the reference head); other side measured: the template rebuilt in the left"
+        " side's frame from its own cohort",
         "",
     ]
     C.emit("\n".join(header + lines) + "\n", args.write)

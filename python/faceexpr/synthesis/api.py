@@ -54,7 +54,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         smoothing=30.0,
         correction_radius=120.0,
         disocclusion="background",
-        sides="template",
+        sides="both",
     ),
     "paper": dict(
         groups=(1, 2, 3),
@@ -188,14 +188,23 @@ def expression_targets(
     *,
     left: float | None = None,
     right: float | None = None,
-    sides: str = "template",
+    sides: str = DEFAULT,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The neutral feature points and their targets under ``template``, as
     :func:`apply_expression` uses them.
 
     Landmark xyz are snapped onto the scan's surface, image coordinates looked up on it; a point
-    on a void or not given is missing (a NaN row). A missing reference point of the template's
-    side is completed for the frame when the other side's reference set is complete.
+    on a void or not given is missing (a NaN row). Where both sides' reference sets are given, the
+    targets are the mean of the predictions through each (``sides="both"``, the default
+    ``"surface"`` method's); where one is incomplete, the other side's set is used alone.
+
+    Parameters
+    ----------
+    scan, landmarks, template, intensity, left, right
+        As for :func:`apply_expression`.
+    sides : {"both", "template"}, optional
+        As for :func:`apply_expression`; the default is the ``"surface"`` method's (``"both"``).
+        ``"template"`` gives the targets of ``method="paper"``.
 
     Returns
     -------
@@ -209,6 +218,8 @@ def expression_targets(
         partly non-finite row (naming the code); a non-finite intensity.
     """
     _check_inputs(scan, landmarks, template)
+    if sides is DEFAULT:
+        sides = DEFAULTS["surface"]["sides"]
     check.choice("sides", sides, SIDES)
     k = intensities(intensity, left, right)
     fp = feature_points(scan, landmarks)
@@ -375,11 +386,15 @@ def apply_expression(
         (nothing invented, more samples lost). The counts are in
         ``meta["synthesis"]["resurface"]`` (``"disoccluded"``, of them ``"stretched"``,
         ``"lost"``).
-    sides : {"template", "both"}, optional
-        The reference sets the targets go through: the template's own side (default, the
-        paper's), or the mean of the predictions through both sides' sets (earlobe, inner eye
-        corner, nose tip of each) where both are given, the other side's change carried over
-        through the reference head (experimental: ``benchmarks/synthesis/tune_two_sides.py``).
+    sides : {"both", "template"}, optional
+        The reference sets (earlobe, inner eye corner, nose tip of one side) the targets go
+        through. ``"both"`` (the ``"surface"`` default): the mean of the predictions through each
+        side's set where both are given, the other side's change carried over through the
+        reference head; where one side's set is incomplete, the other's alone. ``"template"``
+        (the ``"paper"`` default, the paper's): the template's own side, a missing reference
+        point of it completed from the reference head. Six reference points average out part
+        of the error of any one (a grazing earlobe); chosen on the tuning heads
+        (``benchmarks/synthesis/tune_two_sides.py``).
 
     Options left out take the method's default (:data:`faceexpr.synthesis.DEFAULTS`).
 

@@ -8,12 +8,22 @@ targets at any intensity:
 * xyz are **snapped** onto the surface (closest point; the distance is reported, and more than
   :data:`SNAP_MAX_MM` is an error naming the code);
 * image coordinates are looked up on the range image; one on a void leaves the point missing;
-* a missing **reference point** of the template's side (its earlobe or inner eye corner) is
-  completed for the frame only, when the other side's reference set is complete, from the
-  built-in reference head fitted (similarity transform) to the subject's rigid points present.
-  The frame's oblique vectors make the targets
-  insensitive to that estimate: an error e in the earlobe moves a target by about
-  ``(da + db) e``, and ``da + db`` is a few hundredths for the built-in templates.
+* the targets go through the reference sets (earlobe, inner eye corner, nose tip) of **both
+  sides** where both are given (``sides="both"``, the surface method's default): the mean of the
+  template's prediction through its own side and through the other, whose change is carried
+  over through the built-in reference head. Six reference points average out part of the error
+  of any one (an earlobe the scanner grazed). Where one side's set is incomplete, the other's is
+  used alone;
+* with ``sides="template"`` (the paper method's default) a missing **reference point** of the
+  template's side is completed for the frame only, when the other side's reference set is
+  complete, from the built-in reference head fitted (similarity transform) to the subject's rigid
+  points present. The frame's oblique vectors make the targets insensitive to that estimate: an
+  error e in the earlobe moves a target by about ``(da + db) e``, and ``da + db`` is a few
+  hundredths for the built-in templates.
+
+Carrying the other side's change over through the reference head is as good as measuring it:
+templates rebuilt in the left side's frame gave the same targets within 0.002 mm RMS on the
+tuning heads (``benchmarks/synthesis/TUNING_surface.md``).
 """
 
 from __future__ import annotations
