@@ -5,7 +5,8 @@ Identity sets (disjoint, never mixed):
 
 * seeds 0..19 of ``faceexpr.simulate`` (seed 1995): the built-in templates' cohort;
 * **tuning**: ICT identities drawn with seeds 2000-2004 (``TUNING_SEEDS``): the only heads any
-  default of the 3-D method was chosen on (``tune_surface.py``);
+  default of the 3-D method was chosen on (``tune_surface.py``); seeds 2005-2019, a larger tuning
+  set for a choice the five heads could not settle (``tune_two_sides.py --seeds``);
 * **report**: seeds 1000-1004 (``REPORT_SEEDS``): every number in RESULTS files.
 
 An identity is ``neutral + sum_j w_j identity_deltas[j]``, ``w ~ N(0, 1)`` from

@@ -59,13 +59,22 @@ def measured_other_side(model, tpl):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", default=None)
+    ap.add_argument(
+        "--seeds",
+        default=",".join(map(str, C.TUNING_SEEDS)),
+        help="ICT identities (comma-separated; never the report heads 1000-1004)",
+    )
     args = ap.parse_args()
+    seeds = tuple(int(s) for s in args.seeds.split(","))
+    n = len(seeds)
+    if set(seeds) & set(C.REPORT_SEEDS):
+        ap.error(f"seeds {sorted(set(seeds) & set(C.REPORT_SEEDS))} are report heads")
     model = faceexpr.datasets.ict_facekit()
     rows = []
     for expr in EXPRESSIONS:
         tpl = templates.load(expr)
         tpl_l = measured_other_side(model, tpl)
-        for seed in C.TUNING_SEEDS:
+        for seed in seeds:
             case = C.make_case(model, seed, C.template_weights(model, expr))
             points, truth = case.landmarks.points(), C.true_targets(case)
             metric = C.SurfaceDistance(case.truth)
@@ -83,7 +92,7 @@ def main() -> None:
             print(row, flush=True)
     keys = [f"{k} targets" for k in KINDS] + [f"{k} face" for k in KINDS]
     lines = [
-        "| expression (5 tuning heads) | targets, one side | targets, both sides |"
+        f"| expression ({n} tuning heads) | targets, one side | targets, both sides |"
         " targets, both, other side measured | face RMS, one side | face RMS, both sides |"
         " face RMS, both, other side measured | heads better / worse (face, both vs one) |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
@@ -98,8 +107,10 @@ def main() -> None:
     header = [
         "# Targets through both sides' reference sets (tuning heads)",
         "",
-        f"* CPU: {C.cpu_line()}, 2 cores; heads: ICT identities {C.TUNING_SEEDS} (tuning set)",
-        "* command: `python benchmarks/synthesis/tune_two_sides.py`",
+        f"* CPU: {C.cpu_line()}, 2 cores; heads: ICT identities {seeds} (tuning set)",
+        "* command: `python benchmarks/synthesis/tune_two_sides.py"
+        + ("" if seeds == C.TUNING_SEEDS else f" --seeds {args.seeds}")
+        + "`",
         "* targets: RMS (mm) of the 42 targets' distance from the head's own expressive points;"
         " face: the 3-D method's face RMS (mm) with those targets",
         '* one side: `sides="template"`; both sides: `sides="both"` (the other side carried'

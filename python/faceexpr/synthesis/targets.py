@@ -322,12 +322,25 @@ def _side_frame(points: np.ndarray, side: str, normalised: bool):
     )  # fmt: skip
 
 
+@functools.lru_cache(maxsize=64)
+def _carried_delta(delta: bytes, normalised: bool, reference: str, side: str) -> np.ndarray:
+    """(42, 3) change of (a, b, c), in the reference head's frame of ``side``, of that head under
+    a template's ``delta`` (its bytes: templates are mutable, so the cache keys on the values)
+    applied in the frame of its ``reference`` side (as ``ExpressionTemplate.apply``)."""
+    ref = _reference_head()
+    own = _side_frame(ref, reference, normalised)
+    moved = own.from_params(own.to_params(ref) + np.frombuffer(delta).reshape(len(SCHEME), 3))
+    f_ref = _side_frame(ref, side, normalised)
+    out = f_ref.to_params(moved) - f_ref.to_params(ref)
+    out.setflags(write=False)
+    return out
+
+
 def _other_side_targets(template: ExpressionTemplate, points: np.ndarray, side: str) -> np.ndarray:
     """The template's targets (intensity 1) through ``side``'s reference set: its change on the
     reference head, in that head's frame of ``side``, applied in the frame of ``side`` here."""
+    key = np.ascontiguousarray(template.delta, dtype=np.float64).tobytes()
     normalised = template.frame.endswith("normalised")
-    ref = _reference_head()
-    f_ref = _side_frame(ref, side, normalised)
-    delta = f_ref.to_params(template.apply(ref)) - f_ref.to_params(ref)
+    delta = _carried_delta(key, normalised, template.reference, side)
     f = _side_frame(points, side, normalised)
     return f.from_params(f.to_params(points) + delta)
