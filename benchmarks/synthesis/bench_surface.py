@@ -502,16 +502,19 @@ def section_f(out: list[str]) -> None:
         " of each result sample from the neutral surface; the model's own smile moves no skin point"
         " more than about 9 mm.",
         "",
-        "| method | samples moved > 9 mm | largest move mm | face samples lost | time ms (second call) |",
+        "| method | samples moved > 9 mm | largest move mm | face samples lost | time ms (median of 5, warm) |",
         "|---|---:|---:|---:|---:|",
     ]
     pts = lm.points()
     _, face_idx = C.face_points(scan, pts[np.isfinite(pts).all(axis=1)])
     for m in ("surface", "paper"):
         faceexpr.apply_expression(scan, lm, tpl, method=m)  # warm: lazy loads, thread pool
-        t0 = time.perf_counter()
-        res = faceexpr.apply_expression(scan, lm, tpl, method=m)
-        dt = 1000 * (time.perf_counter() - t0)
+        times = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            res = faceexpr.apply_expression(scan, lm, tpl, method=m)
+            times.append(1000 * (time.perf_counter() - t0))
+        dt = float(np.median(times))
         d = _moved(res, scan)
         lost = float(
             np.mean(
