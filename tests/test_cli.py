@@ -101,6 +101,28 @@ def test_apply_animate_render(head_files, tmp_path):
         assert np.asarray(im).shape == (64, 64, 3)
 
 
+def test_apply_sides_option(head_files, tmp_path):
+    """``--sides`` reaches the synthesis: the CLI's result is the library's for that option, and
+    the default (both sides for the surface method) differs from the template's side alone."""
+    d, _, _ = head_files
+    scan = faceexpr.read_scan(d / "head.exr")
+    lm = faceexpr.Landmarks.load(d / "head.json")
+    tpl = faceexpr.templates.load("smile")
+    got = {}
+    for sides in (None, "template"):
+        out = tmp_path / f"smile_{sides}.exr"
+        extra = [] if sides is None else ["--sides", sides]
+        args = ["apply", str(d / "head.exr"), str(d / "head.json"), "--out", str(out), *extra]
+        assert main(args) == 0
+        got[sides] = faceexpr.read_scan(out).range
+    for sides, key in (("both", None), ("template", "template")):
+        want = faceexpr.apply_expression(scan, lm, tpl, sides=sides).range
+        np.testing.assert_array_equal(got[key], want)
+    assert np.nanmax(np.abs(got[None] - got["template"])) > 0.01
+    with pytest.raises(SystemExit):
+        main(["apply", str(d / "head.exr"), "--out", str(tmp_path / "x.exr"), "--sides", "left"])
+
+
 def test_template_build(tmp_path):
     st = faceexpr.Study()
     rng = np.random.default_rng(0)

@@ -55,3 +55,13 @@ def test_bad_sides_is_a_value_error(synthetic_head):
     scan, lm = synthetic_head
     with pytest.raises(ValueError, match="sides"):
         apply_expression(scan, lm, templates.load("smile"), sides="left")
+
+
+def test_the_defaults_per_method(synthetic_head):
+    """Both sides for the 3-D method, the template's side for the paper's (its literal
+    reproduction); the choice is recorded in the result's meta."""
+    scan, lm = synthetic_head
+    tpl = templates.load("smile")
+    for method, sides in (("surface", "both"), ("paper", "template")):
+        out = apply_expression(scan, lm, tpl, 0.5, method=method)
+        assert out.meta["expression"]["options"]["sides"] == sides

@@ -189,9 +189,17 @@ def _cmd_apply(args: argparse.Namespace) -> int:
         left=args.left,
         right=args.right,
         method=args.method,
+        sides=_sides(args),
     )
     print(f"wrote {write_scan(out, args.out)}")
     return 0
+
+
+def _sides(args: argparse.Namespace) -> Any:
+    """``--sides`` as the synthesis option (not given: the method's default)."""
+    from .synthesis.api import DEFAULT
+
+    return DEFAULT if args.sides is None else args.sides
 
 
 def _read_any_mesh(path: Path):
@@ -224,6 +232,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         left=args.left,
         right=args.right,
         method=args.method,
+        sides=_sides(args),
     )
     for s in tqdm(frames, total=args.frames, desc="animate", unit="frame", disable=args.quiet):
         images.append(render_mesh(s.to_mesh(), camera=cam, size=(args.size, args.size)))
@@ -369,6 +378,13 @@ def _parser() -> argparse.ArgumentParser:
             default="surface",
             choices=["surface", "paper"],
             help="surface: the 3-D feature-line method (default); paper: the 1995 2-D morph",
+        )
+        s.add_argument(
+            "--sides",
+            default=None,
+            choices=["both", "template"],
+            help="reference sets the targets go through: both sides' averaged (the surface "
+            "method's default) or the template's side (the paper method's default)",
         )
 
     s = sub.add_parser("apply", help="put an expression template on a neutral scan")
