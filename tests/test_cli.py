@@ -119,8 +119,9 @@ def test_apply_sides_option(head_files, tmp_path):
         want = faceexpr.apply_expression(scan, lm, tpl, sides=sides).range
         np.testing.assert_array_equal(got[key], want)
     assert np.nanmax(np.abs(got[None] - got["template"])) > 0.01
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as e:
         main(["apply", str(d / "head.exr"), "--out", str(tmp_path / "x.exr"), "--sides", "left"])
+    assert e.value.code == 2  # argparse's usage error, before anything is read
 
 
 def test_template_build(tmp_path):

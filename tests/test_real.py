@@ -122,7 +122,7 @@ def _mouth_corner(scan, lm, result, code):
             marks=pytest.mark.xfail(
                 strict=True,
                 reason="the rebuilt smile (AU6 at its full ICT weight, AU12 0.5113: 53.9 degrees on "
-                "the mean ICT head against the published ~47) lifts Fran's right corner at 61 degrees",
+                "the mean ICT head against the published ~47) lifts Fran's right corner at 60.7 degrees",
             ),
         ),
         "ch_L",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import faceexpr
 import numpy as np
 import pytest
@@ -65,3 +67,26 @@ def test_the_defaults_per_method(synthetic_head):
     for method, sides in (("surface", "both"), ("paper", "template")):
         out = apply_expression(scan, lm, tpl, 0.5, method=method)
         assert out.meta["expression"]["options"]["sides"] == sides
+
+
+def test_a_template_changed_in_place_gives_fresh_targets(synthetic_head):
+    """The other side's carried-over change is cached on the template's values: changing its
+    delta in place must give the targets of the changed template, not the cached ones."""
+    scan, lm = synthetic_head
+    tpl = templates.load("smile")
+    p, before = expression_targets(scan, lm, tpl)
+    tpl.delta *= 0.5
+    _, after = expression_targets(scan, lm, tpl)
+    expect = 0.5 * (tpl.apply(p) + _other_side(tpl, p, "L"))
+    np.testing.assert_allclose(after, expect, atol=1e-9)
+    assert np.abs(after - before).max() > 0.5
+
+
+def test_a_left_side_template_carries_over_to_the_right(synthetic_head):
+    """A template measured in the left side's frame: its other side is the right one."""
+    scan, lm = synthetic_head
+    tpl = templates.load("smile")
+    left = dataclasses.replace(tpl, reference="L")
+    p, both = expression_targets(scan, lm, left, sides="both")
+    expect = 0.5 * (left.apply(p) + _other_side(left, p, "R"))
+    np.testing.assert_allclose(both, expect, atol=1e-9)

@@ -43,7 +43,8 @@ def random_case(n, seed=0, size=1024):
 def synthesis_case():
     scan, lm = faceexpr.datasets.synthetic_head(seed=0)
     tpl = templates.load("smile")
-    neutral, target = synthesis.expression_targets(scan, lm, tpl, 1.0)
+    # the paper method's targets: the template's side alone (its default)
+    neutral, target = synthesis.expression_targets(scan, lm, tpl, 1.0, sides="template")
     geo = synthesis._geometry(scan.grid, neutral, target)
     dst, src, _ = synthesis.build_lines(scan.grid, geo, synthesis.line_set())
     r = float(np.median(geo.r_src))

@@ -1,5 +1,6 @@
-"""An experiment on the TUNING identities only (seeds 2000-2004): the targets through both sides'
-reference sets, averaged, against the template's one side (the library's behaviour).
+"""On TUNING identities only (seeds 2000-2004 by default, ``--seeds`` for more; never the report
+heads): the targets through both sides' reference sets, averaged (``sides="both"``, the surface
+method's default), against the template's one side (``sides="template"``, the paper's).
 
 A built-in template is measured in its side's frame (``template.reference``, R: earlobe, inner
 eye corner and nose tip of the right side). The other side's prediction here carries the

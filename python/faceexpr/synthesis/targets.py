@@ -22,8 +22,8 @@ targets at any intensity:
   hundredths for the built-in templates.
 
 Carrying the other side's change over through the reference head is as good as measuring it:
-templates rebuilt in the left side's frame gave the same targets within 0.002 mm RMS on the
-tuning heads (``benchmarks/synthesis/TUNING_surface.md``).
+with templates rebuilt in the left side's frame the targets' RMS error on the tuning heads was
+0.0015-0.0023 mm lower, the face RMS 0.0007 mm (``benchmarks/synthesis/TUNING_surface.md``).
 """
 
 from __future__ import annotations
@@ -281,7 +281,7 @@ def full_targets(
     point's target depends only on the frame and the point itself, so missing points are filled
     for the computation and their targets set back to NaN. With ``sides="both"`` the targets are
     the mean of the predictions through every side whose reference set is given (one side's
-    alone when the other's is not; the template's side, completed, when neither is).
+    alone when the other's is not). Neither side's set complete is a ValueError.
     """
     present = np.isfinite(points).all(axis=1)
     ref_idx = SCHEME.indices(SCHEME.reference(template.reference))
