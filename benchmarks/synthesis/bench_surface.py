@@ -325,6 +325,28 @@ def _speckle(scan: faceexpr.Scan, fraction: float, seed: int) -> faceexpr.Scan:
     return faceexpr.Scan(r, scan.grid, scan.texture, dict(scan.meta))
 
 
+#: Radius (mm) of the void carved about the menton for "me on a void": a scanner that missed the
+#: chin's underside loses a patch of about this size.
+CHIN_VOID_MM = 6.0
+
+
+def _menton_on_a_void(scan: faceexpr.Scan, lm: Landmarks) -> tuple[faceexpr.Scan, Landmarks]:
+    """The scan with the samples within CHIN_VOID_MM of the menton made void, and landmarks whose
+    menton is given as image coordinates only (a click on the range image, which now lands on a
+    void: the library leaves it missing); the other points keep their xyz."""
+    me = lm["me"]
+    r = scan.range.copy()
+    near = np.linalg.norm(scan.points() - me, axis=-1) < CHIN_VOID_MM
+    r[near] = np.nan
+    cols, rows, _ = scan.locate(me[None])
+    image = np.full((len(SCHEME), 2), np.nan)
+    image[SCHEME.index("me")] = (float(cols[0]), float(rows[0]))
+    xyz = lm.points().copy()
+    xyz[SCHEME.index("me")] = np.nan
+    carved = faceexpr.Scan(r, scan.grid, scan.texture, dict(scan.meta))
+    return carved, Landmarks(image=image, xyz=xyz)
+
+
 def section_e(model, heads: int, out: list[str]) -> None:
     out += [
         "## E. Voids, the back of the head, partial landmark sets (smile, surface method)",
@@ -346,6 +368,7 @@ def section_e(model, heads: int, out: list[str]) -> None:
         for drop in ("me", "obi_R"):
             pts = {c: case.landmarks[c] for c in SCHEME.codes if c != drop}
             variants[f"{drop} missing"] = (case.neutral, Landmarks.from_points(pts))
+        variants["me on a void"] = _menton_on_a_void(case.neutral, case.landmarks)
         face_pts, face_idx = C.face_points(case.neutral, case.true_neutral)
         axis = faceexpr.synthesis.surface.HeadAxis.of(case.landmarks.points())
         back = axis.angle(case.neutral.points().reshape(-1, 3)) > np.radians(90)
