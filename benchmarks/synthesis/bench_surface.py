@@ -22,7 +22,9 @@ H. every report head at every axis offset of C (simulated operator's landmarks):
    the truth and face samples lost (``offaxis_cases.py``);
 I. where the error comes from: the baseline's own displacement applied to the scan's samples
    (``faceexpr.synthesis.displace_surface``) beside the 3-D method and the baseline on the model's
-   full mesh (smile through its template and through the true displacements, mixtures, offsets).
+   full mesh (smile through its template and through the true displacements, mixtures, offsets);
+J. the head of C off the axis with the landmarks ``faceexpr.detect_landmarks`` finds on each scan
+   (the whole pipeline): the result compared with offset 0's, both sides and one side.
 
     python benchmarks/synthesis/bench_surface.py [--heads 5] [--write benchmarks/synthesis/RESULTS_surface.md]
 """
@@ -268,6 +270,76 @@ def section_c(model, out: list[str]) -> None:
                 " ; ".join(_vs(ws[(m, deg2)][0]) for m in ("surface", "3d", "none"))
                 + f" ({100 * np.mean(np.isfinite(ws[('none', deg2)][0])):.1f} %)",
                 _vs(metric(pts_s[np.isfinite(d_s)])),
+            ]
+            out.append(
+                f"| {name} {r:.0f} ({dx * r:.0f}, {dz * r:.0f}) | " + " | ".join(cells) + " |"
+            )
+            print(out[-1], flush=True)
+    out.append("")
+
+
+def section_j(model, out: list[str]) -> None:
+    """Section C's head and offsets with the landmarks the library finds itself
+    (``faceexpr.detect_landmarks``): the whole pipeline a user runs, detection included."""
+    deg = C.WELL_DEG
+    out += [
+        "## J. The head off the scanner's axis with automatically detected landmarks (smile, head 1000)",
+        "",
+        "Section C's cases with the 42 points found by `faceexpr.detect_landmarks` on each scan"
+        " (no hand work, no simulated operator): each result compared with the same pipeline's"
+        " result at offset 0 (well-sampled, as in C; the share of face samples kept in brackets)."
+        " 'earlobes off': how far the detected obi_R / obi_L lie from the true ones (mm);"
+        " 'points off': RMS over the 42 detected points. Both sides' reference sets (the"
+        " default) and the template's side alone.",
+        "",
+        "| offset (x, z) mm | earlobes off, mm | points off, RMS mm | both sides: well-sampled vs"
+        " offset 0 | template's side: well-sampled vs offset 0 | both sides: max to truth |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    tpl = templates.load("smile")
+    w = C.template_weights(model, "smile")
+    seed = C.REPORT_SEEDS[0]
+    i_ob = SCHEME.indices(("obi_R", "obi_L"))
+
+    def run(case):
+        lm = faceexpr.detect_landmarks(case.neutral, warn=False)
+        off = np.linalg.norm(lm.xyz - case.true_neutral, axis=1)
+        res = {
+            s: faceexpr.apply_expression(case.neutral, lm, tpl, sides=s)
+            for s in ("both", "template")
+        }
+        return off, res
+
+    base = C.make_case(model, seed, w)
+    off0, ref = run(base)
+    well = {s: C.WellSampledDistance(ref[s], base.axis, max_deg=deg) for s in ref}
+    face_model = base.true_neutral + np.array([base.axis[0], 0.0, base.axis[1]])
+    metric = C.SurfaceDistance(base.truth)
+    ear = " / ".join(f"{v:.1f}" for v in off0[i_ob])
+    out.append(
+        f"| offset 0 (0, 0) | {ear} | {np.sqrt(np.nanmean(off0**2)):.2f} | | | "
+        f"{C.face_error(ref['both'], base, metric)['max']:.2f} |"
+    )
+    print(out[-1], flush=True)
+    dirs = {"lateral": (1, 0), "forward": (0, 1), "backward": (0, -1), "diagonal": (0.7071, 0.7071)}
+    for name, (dx, dz) in dirs.items():
+        for r in (20.0, 35.0, 50.0):
+            case = C.make_case(model, seed, w, offset=(dx * r, dz * r))
+            try:
+                off, res = run(case)
+            except ValueError as e:  # the detector saw neither side's reference set
+                out.append(f"| {name} {r:.0f} ({dx * r:.0f}, {dz * r:.0f}) | ValueError: {e} |||||")
+                print(out[-1], flush=True)
+                continue
+            metric = C.SurfaceDistance(case.truth)
+            cells = [
+                " / ".join(f"{v:.1f}" for v in off[i_ob]),
+                f"{np.sqrt(np.nanmean(off**2)):.2f}",
+                *(
+                    _kept(_well_distance(res[s], case.axis, well[s], face_model, deg)[0])
+                    for s in ("both", "template")
+                ),
+                f"{C.face_error(res['both'], case, metric)['max']:.2f}",
             ]
             out.append(
                 f"| {name} {r:.0f} ({dx * r:.0f}, {dz * r:.0f}) | " + " | ".join(cells) + " |"
@@ -597,7 +669,7 @@ def section_g(out: list[str], runs: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--heads", type=int, default=5)
-    ap.add_argument("--sections", default="ABCDEFGHI")
+    ap.add_argument("--sections", default="ABCDEFGHIJ")
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--write", default=None)
     args = ap.parse_args()
@@ -605,7 +677,7 @@ def main() -> None:
     cmd = "python benchmarks/synthesis/bench_surface.py" + (
         f" --heads {args.heads}" if args.heads != 5 else ""
     )
-    if args.sections != "ABCDEFGHI":
+    if args.sections != "ABCDEFGHIJ":
         cmd += f" --sections {args.sections}"
     if args.write:
         cmd += f" --write {args.write}"
@@ -630,6 +702,7 @@ def main() -> None:
         "G": lambda: section_g(out, args.runs),
         "H": lambda: section_h(model, args.heads, out),
         "I": lambda: section_i(model, args.heads, out),
+        "J": lambda: section_j(model, out),
     }
     for s in args.sections:
         sections[s]()
