@@ -153,6 +153,34 @@ def test_argument_errors(heads, tmp_path: Path) -> None:
         apply_batch(heads, ["smile"], [1.0], tmp_path, passes=0, progress=False)
     with pytest.raises(TypeError, match="engine"):
         apply_batch(heads, ["smile"], [1.0], tmp_path, engine=3.5, progress=False)
+    with pytest.raises(ValueError, match="sides"):
+        apply_batch(heads, ["smile"], [1.0], tmp_path, sides="left", progress=False)
+
+
+def test_sides_is_recorded_and_a_resume_with_another_is_refused(
+    heads, serial_run, tmp_path: Path
+) -> None:
+    """The default (both sides for the surface method) is in the manifest; resuming that
+    folder with the template's side alone would mix two kinds of output, so it is refused."""
+    out, m = serial_run
+    assert m["parameters"]["sides"] == "both"
+    with pytest.raises(ValueError, match="other parameters"):
+        apply_batch(heads, TEMPLATES, KS, out, engine="serial", sides="template", progress=False)
+    one = tmp_path / "one"
+    got = apply_batch(
+        heads[:1], ["smile"], [1.0], one, engine="serial", sides="template", progress=False
+    )
+    assert got["parameters"]["sides"] == "template"
+    scan_path, lm_path = heads[0]
+    ref = apply_expression(
+        fx.read_scan(scan_path), fx.Landmarks.load(lm_path), fx.templates.load("smile"),
+        1.0, sides="template",
+    )  # fmt: skip
+    fx.write_scan(ref, tmp_path / "ref.echo")
+    np.testing.assert_array_equal(
+        fx.read_scan(one / "head0" / "smile_1.0.echo").range,
+        fx.read_scan(tmp_path / "ref.echo").range,
+    )
 
 
 def test_dask_local_cluster_equals_the_local_run(heads, serial_run, tmp_path: Path) -> None:

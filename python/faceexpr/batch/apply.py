@@ -189,7 +189,9 @@ def synthesize_scan(task: dict[str, Any]) -> dict[str, Any]:
             tpl = ExpressionTemplate.load(tpath)
             for k in task["intensities"]:
                 rel = output_name(task["id"], name, k, task["suffix"])
-                made = apply_expression(scan, lm, tpl, k, method=task["method"])
+                made = apply_expression(
+                    scan, lm, tpl, k, method=task["method"], sides=task["sides"]
+                )
                 (out_dir / rel).parent.mkdir(parents=True, exist_ok=True)
                 write_scan(made, out_dir / rel)
                 files = _files_of(rel, task["suffix"], out_dir)
@@ -254,6 +256,7 @@ def apply_batch(
     out_dir: str | os.PathLike[str],
     *,
     method: str = "surface",
+    sides: str | None = None,
     suffix: str = ".echo",
     engine: Any = None,
     workers: int | None = None,
@@ -279,6 +282,10 @@ def apply_batch(
         The output folder (made if needed); it holds ``manifest.json``.
     method : {"surface", "paper"}
         The synthesis method of :func:`faceexpr.apply_expression` (its defaults otherwise).
+    sides : {"both", "template"}, optional
+        The reference sets the targets go through (:func:`faceexpr.apply_expression`); None:
+        the method's default. Recorded in the manifest, so a batch resumed with another value
+        (or made before the option existed) is refused rather than mixed.
     suffix : {".echo", ".png", ".exr"}
         Output format, by :func:`faceexpr.write_scan`'s extensions. Echo (the default) and
         PNG files are the same bytes on every run; the EXR writer today orders its header
@@ -317,6 +324,12 @@ def apply_batch(
     ks = _intensities(intensities)
     if method not in ("surface", "paper"):
         raise ValueError(f"method must be 'surface' or 'paper', got {method!r}")
+    from ..synthesis.api import DEFAULTS
+    from ..synthesis.targets import SIDES
+
+    sides = DEFAULTS[method]["sides"] if sides is None else sides
+    if sides not in SIDES:
+        raise ValueError(f"sides must be one of {SIDES}, got {sides!r}")
     if suffix not in _SUFFIXES:
         raise ValueError(f"suffix must be one of {_SUFFIXES}, got {suffix!r}")
     engine_name(engine)
@@ -332,6 +345,7 @@ def apply_batch(
     detect = detect_options(passes, rule)
     params = {
         "method": method,
+        "sides": sides,
         "suffix": suffix,
         "intensities": ks,
         "templates": {n: sha256_file(p) for n, p in tpl_files},
@@ -349,6 +363,7 @@ def apply_batch(
             "templates": tpl_files,
             "intensities": ks,
             "method": method,
+            "sides": sides,
             "suffix": suffix,
             "out_dir": str(out),
         }

@@ -59,6 +59,7 @@ def _cmd_apply_batch(args: argparse.Namespace) -> int:
         args.intensity,
         args.out,
         method=args.method,
+        sides=args.sides,
         suffix=args.suffix,
         engine=_engine(args),
         workers=args.workers,
@@ -133,6 +134,12 @@ def add_commands(sub: Any) -> None:
     )
     s.add_argument("-o", "--out", required=True, help="output folder")
     s.add_argument("--method", default="surface", choices=["surface", "paper"])
+    s.add_argument(
+        "--sides",
+        default=None,
+        choices=["both", "template"],
+        help="reference sets the targets go through (default: the method's)",
+    )
     s.add_argument("--suffix", default=".echo", choices=[".echo", ".png", ".exr"])
     s.add_argument(
         "--restart", action="store_true", help="ignore an existing manifest and redo everything"
