@@ -231,50 +231,46 @@ def section_c(model, out: list[str]) -> None:
         f"{_vs(metric(pts0[np.isfinite(d0)]))} |"
     )
     print(out[-1], flush=True)
-    dirs = {"lateral": (1, 0), "forward": (0, 1), "backward": (0, -1), "diagonal": (0.7071, 0.7071)}
-    for name, (dx, dz) in dirs.items():
-        for r in (20.0, 35.0, 50.0):
-            case = C.make_case(model, C.REPORT_SEEDS[0], w, offset=(dx * r, dz * r))
-            metric = C.SurfaceDistance(case.truth)
-            res = {
-                m: faceexpr.apply_expression(case.neutral, case.landmarks, tpl, method=m)
-                for m in ("surface", "paper")
-            }
-            res["3d"] = faceexpr.apply_expression(case.neutral, lm3(case), tpl)
-            res["none"] = case.neutral
+    for label, (ox, oz) in offaxis_cases.OFFSETS[1:]:
+        case = C.make_case(model, C.REPORT_SEEDS[0], w, offset=(ox, oz))
+        metric = C.SurfaceDistance(case.truth)
+        res = {
+            m: faceexpr.apply_expression(case.neutral, case.landmarks, tpl, method=m)
+            for m in ("surface", "paper")
+        }
+        res["3d"] = faceexpr.apply_expression(case.neutral, lm3(case), tpl)
+        res["none"] = case.neutral
 
-            def vs(m: str, discard: bool = False) -> np.ndarray:
-                return _result_distance(
-                    res[m], case.axis, ref[m], base.axis, face_model, discard=discard
-                )
-
-            ws = {
-                (m, g): _well_distance(res[m], case.axis, well[(m, g)], face_model, g)
-                for m in ("surface", "3d", "none")
-                for g in (deg, deg2)
-            }
-            d_s, pts_s = ws[("surface", deg)]
-            dd = vs("surface", True)
-            cells = [
-                _vs(vs("surface")),
-                f"{_vs(dd)} ({100 * np.mean(~np.isfinite(dd)):.1f} %)",
-                _vs(vs("none")),
-                _vs(vs("none", True)),
-                f"{_vs(vs('3d'))} ; {_vs(vs('3d', True))}",
-                f"{C.face_error(res['surface'], case, metric)['max']:.2f}",
-                _vs(vs("paper")),
-                f"{C.face_error(res['paper'], case, metric)['max']:.2f}",
-                _kept(d_s),
-                _kept(ws[("3d", deg)][0]),
-                _kept(ws[("none", deg)][0]),
-                " ; ".join(_vs(ws[(m, deg2)][0]) for m in ("surface", "3d", "none"))
-                + f" ({100 * np.mean(np.isfinite(ws[('none', deg2)][0])):.1f} %)",
-                _vs(metric(pts_s[np.isfinite(d_s)])),
-            ]
-            out.append(
-                f"| {name} {r:.0f} ({dx * r:.0f}, {dz * r:.0f}) | " + " | ".join(cells) + " |"
+        def vs(m: str, discard: bool = False) -> np.ndarray:
+            return _result_distance(
+                res[m], case.axis, ref[m], base.axis, face_model, discard=discard
             )
-            print(out[-1], flush=True)
+
+        ws = {
+            (m, g): _well_distance(res[m], case.axis, well[(m, g)], face_model, g)
+            for m in ("surface", "3d", "none")
+            for g in (deg, deg2)
+        }
+        d_s, pts_s = ws[("surface", deg)]
+        dd = vs("surface", True)
+        cells = [
+            _vs(vs("surface")),
+            f"{_vs(dd)} ({100 * np.mean(~np.isfinite(dd)):.1f} %)",
+            _vs(vs("none")),
+            _vs(vs("none", True)),
+            f"{_vs(vs('3d'))} ; {_vs(vs('3d', True))}",
+            f"{C.face_error(res['surface'], case, metric)['max']:.2f}",
+            _vs(vs("paper")),
+            f"{C.face_error(res['paper'], case, metric)['max']:.2f}",
+            _kept(d_s),
+            _kept(ws[("3d", deg)][0]),
+            _kept(ws[("none", deg)][0]),
+            " ; ".join(_vs(ws[(m, deg2)][0]) for m in ("surface", "3d", "none"))
+            + f" ({100 * np.mean(np.isfinite(ws[('none', deg2)][0])):.1f} %)",
+            _vs(metric(pts_s[np.isfinite(d_s)])),
+        ]
+        out.append(f"| {label} ({ox:.0f}, {oz:.0f}) | " + " | ".join(cells) + " |")
+        print(out[-1], flush=True)
     out.append("")
 
 
@@ -321,30 +317,26 @@ def section_j(model, out: list[str]) -> None:
         f"{C.face_error(ref['both'], base, metric)['max']:.2f} |"
     )
     print(out[-1], flush=True)
-    dirs = {"lateral": (1, 0), "forward": (0, 1), "backward": (0, -1), "diagonal": (0.7071, 0.7071)}
-    for name, (dx, dz) in dirs.items():
-        for r in (20.0, 35.0, 50.0):
-            case = C.make_case(model, seed, w, offset=(dx * r, dz * r))
-            try:
-                off, res = run(case)
-            except ValueError as e:  # the detector saw neither side's reference set
-                out.append(f"| {name} {r:.0f} ({dx * r:.0f}, {dz * r:.0f}) | ValueError: {e} |||||")
-                print(out[-1], flush=True)
-                continue
-            metric = C.SurfaceDistance(case.truth)
-            cells = [
-                " / ".join(f"{v:.1f}" for v in off[i_ob]),
-                f"{np.sqrt(np.nanmean(off**2)):.2f}",
-                *(
-                    _kept(_well_distance(res[s], case.axis, well[s], face_model, deg)[0])
-                    for s in ("both", "template")
-                ),
-                f"{C.face_error(res['both'], case, metric)['max']:.2f}",
-            ]
-            out.append(
-                f"| {name} {r:.0f} ({dx * r:.0f}, {dz * r:.0f}) | " + " | ".join(cells) + " |"
-            )
+    for label, (ox, oz) in offaxis_cases.OFFSETS[1:]:
+        case = C.make_case(model, seed, w, offset=(ox, oz))
+        try:
+            off, res = run(case)
+        except ValueError as e:  # the detector saw neither side's reference set
+            out.append(f"| {label} ({ox:.0f}, {oz:.0f}) | ValueError: {e} |||||")
             print(out[-1], flush=True)
+            continue
+        metric = C.SurfaceDistance(case.truth)
+        cells = [
+            " / ".join(f"{v:.1f}" for v in off[i_ob]),
+            f"{np.sqrt(np.nanmean(off**2)):.2f}",
+            *(
+                _kept(_well_distance(res[s], case.axis, well[s], face_model, deg)[0])
+                for s in ("both", "template")
+            ),
+            f"{C.face_error(res['both'], case, metric)['max']:.2f}",
+        ]
+        out.append(f"| {label} ({ox:.0f}, {oz:.0f}) | " + " | ".join(cells) + " |")
+        print(out[-1], flush=True)
     out.append("")
 
 
