@@ -40,7 +40,8 @@ OFFSETS = [("offset 0", (0.0, 0.0))] + [
 def cases(
     model, seeds, landmarks: str = "simulated", disocclusion: str = "background"
 ) -> Iterator[dict]:
-    """One dict per (seed, offset): ``rms``, ``max`` (mm to the truth), ``lost`` (fraction)."""
+    """One dict per (seed, offset): ``rms``, ``max`` (mm to the truth), ``over_3mm`` (face samples
+    farther than 3 mm), ``n`` (face samples), ``lost`` (fraction)."""
     tpl = templates.load("smile")
     w = C.template_weights(model, "smile")
     for seed in seeds:
@@ -55,7 +56,15 @@ def cases(
             e = C.face_error(res, case)
             _, face = C.face_points(case.neutral, case.true_neutral)
             lost = float(np.mean(~np.isfinite(res.range.reshape(-1)[face])))
-            yield {"seed": seed, "offset": name, "rms": e["rms"], "max": e["max"], "lost": lost}
+            yield {
+                "seed": seed,
+                "offset": name,
+                "rms": e["rms"],
+                "max": e["max"],
+                "over_3mm": e["over_3mm"],
+                "n": e["n"],
+                "lost": lost,
+            }
 
 
 def main() -> None:
