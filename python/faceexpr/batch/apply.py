@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _validate as check
 from .._atomic import write_atomic
 from .engines import engine_name, run_tasks
 from .manifest import empty_manifest, load_manifest, save_manifest, sha256_file
@@ -327,9 +328,7 @@ def apply_batch(
     from ..synthesis.api import DEFAULTS
     from ..synthesis.targets import SIDES
 
-    sides = DEFAULTS[method]["sides"] if sides is None else sides
-    if sides not in SIDES:
-        raise ValueError(f"sides must be one of {SIDES}, got {sides!r}")
+    sides = DEFAULTS[method]["sides"] if sides is None else check.choice("sides", sides, SIDES)
     if suffix not in _SUFFIXES:
         raise ValueError(f"suffix must be one of {_SUFFIXES}, got {suffix!r}")
     engine_name(engine)

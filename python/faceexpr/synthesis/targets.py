@@ -286,7 +286,8 @@ def full_targets(
     present = np.isfinite(points).all(axis=1)
     ref_idx = SCHEME.indices(SCHEME.reference(template.reference))
     sides_codes = {side: SCHEME.reference(side) for side in ("R", "L")}
-    if not any(present[SCHEME.indices(codes)].all() for codes in sides_codes.values()):
+    given = {s: bool(present[SCHEME.indices(c)].all()) for s, c in sides_codes.items()}
+    if not any(given.values()):
         gone = sorted(
             {c for codes in sides_codes.values() for c in codes if not present[SCHEME.index(c)]}
         )
@@ -298,7 +299,6 @@ def full_targets(
     full = template.apply(filled, intensity=1.0)
     used = tuple(c for c in completed if SCHEME.index(c) in set(ref_idx.tolist()))
     if sides == "both":
-        given = {s: bool(present[SCHEME.indices(c)].all()) for s, c in sides_codes.items()}
         own = template.reference
         other = "L" if own == "R" else "R"
         preds = [full] if given[own] else []
