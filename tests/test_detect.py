@@ -105,6 +105,42 @@ def test_face_across_the_seam_and_off_axis(model):
         assert np.median([e[c] for c in WELL]) <= 3.5, (pose, e)
 
 
+@pytest.mark.parametrize(
+    "dz",
+    [
+        50.0,
+        pytest.param(
+            -50.0,
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="known miss: the skull this head's ears hide from the scanner at backward 50"
+                " spans more than the rim test's 20-column reach (30-40 columns on rows 252-264);"
+                " a longer reach finds jaw-over-neck rims on the tuning heads (RESULTS_landmarks_offaxis.md)",
+            ),
+        ),
+    ],
+    ids=["forward 50 mm", "backward 50 mm"],
+)
+def test_earlobes_of_a_head_50_mm_off_the_axis(model, dz):
+    """The head 50 mm off the scanner's axis, toward or away from the face: the ear's rim hides the
+    skull behind it from the scanner (or is seen edge-on); the earlobes are found by the rim test on
+    the samples about the head's own axis, looking past that void. Before, neither was found at
+    either offset."""
+    from faceexpr import simulate
+    from faceexpr.raster import scan_from_mesh
+    from landmark_cases import _Capped, identity
+
+    head = identity(model, 2005)
+    axis = (simulate.DEFAULT_AXIS[0], simulate.DEFAULT_AXIS[1] + dz)
+    scan = scan_from_mesh(
+        _Capped(model.triangles, head).mesh(head), simulate.default_grid(), axis=axis
+    )
+    truth = head[SCHEME.ict_vertex] - np.array([axis[0], 0.0, axis[1]])
+    e = _errors(_detect(scan), truth)
+    assert e["obi_R"] <= 8.0 and e["obi_L"] <= 8.0, e
+    assert np.median([e[c] for c in WELL]) <= 3.5, e
+
+
 def test_landmarks_detect_is_the_same_function(model):
     scan, _, _ = posed_scans(model, 2002, "frontal")
     a = _detect(scan)

@@ -138,6 +138,8 @@ def earlobe_from_range(
     rim_drop_mm: float = 6.0,
     lobe_width_mm: float = 10.0,
     band_mm: tuple[float, float] = (-40.0, 30.0),
+    past_voids_cols: int = 0,
+    void_drop_mm_per_col: float = 0.25,
 ) -> tuple[float, float]:
     """Place an earlobe attachment (otobasion inferius) on the range image by a geometric rule.
 
@@ -149,7 +151,12 @@ def earlobe_from_range(
     2. **The ear's free rim**: the auricle stands off the skull, so walking backward (away from the
        face) the radius falls sharply where its posterior edge is: a *rim sample* is one whose
        radius exceeds the sample two columns further back by more than ``rim_drop_mm``. Scalp and
-       cheek fall far more gently (a few mm per 2 columns at most).
+       cheek fall far more gently (a few mm per 2 columns at most). With ``past_voids_cols`` > 2,
+       a void two columns back does not end the test: the sample behind is the first valid one
+       2 .. ``past_voids_cols`` columns back (the skull the rim hid from a scanner that saw the
+       head obliquely), and across a void the drop must also exceed ``rim_drop_mm`` by
+       ``void_drop_mm_per_col`` per column skipped beyond 2 (a gentle slope seen only in part,
+       such as the jaw's lower border over the neck, is no rim).
     3. **The lobe's lower end**: the lowest row of the band that has a rim sample, with rim samples
        also on the two rows above it (a single noisy row is not an ear); on that row the rim
        sample nearest the face is the back of the lobe.
@@ -174,6 +181,13 @@ def earlobe_from_range(
         Thresholds of the rule (see above).
     band_mm : (float, float)
         Search band relative to the mouth-corner height: above (negative), below (positive), mm.
+    past_voids_cols : int
+        How far back (columns) the rim test looks past voids for the sample behind; 0 or 2: only
+        the sample two columns back, a void there is no rim (the rule as first written). The
+        landmark detector passes 20 on the image it re-centres about the head's own axis
+        (:func:`faceexpr.detect_landmarks`).
+    void_drop_mm_per_col : float
+        The extra drop asked per column skipped across a void (see above).
 
     Returns
     -------
@@ -187,6 +201,14 @@ def earlobe_from_range(
     """
     if side not in ("R", "L"):
         raise ValueError(f"side must be 'R' or 'L', got {side!r}")
+    if isinstance(past_voids_cols, bool) or not isinstance(past_voids_cols, (int, np.integer)):
+        raise TypeError(f"past_voids_cols must be an int, got {type(past_voids_cols).__name__}")
+    if past_voids_cols < 0:
+        raise ValueError(f"past_voids_cols must be >= 0, got {past_voids_cols}")
+    if not (math.isfinite(void_drop_mm_per_col) and void_drop_mm_per_col >= 0):
+        raise ValueError(
+            f"void_drop_mm_per_col must be finite and >= 0, got {void_drop_mm_per_col}"
+        )
     for code in ("prn", f"ch_{side}"):
         if code not in face:
             raise ValueError(f"earlobe_from_range needs {code!r} in the face points")
@@ -199,21 +221,22 @@ def earlobe_from_range(
     deg_per_col = math.degrees(g.dtheta)
     offs = np.arange(int(round(50 / deg_per_col)), int(round(130 / deg_per_col)) + 1)
     cols = np.mod(np.round(nose_c + sgn * offs).astype(np.int64), W)
-    back = np.mod(cols + int(sgn) * 2, W)
     r_lo = max(0, int(round(ch_r + band_mm[0] / g.dy)))
     r_hi = min(H - 1, int(round(ch_r + band_mm[1] / g.dy)))
     rows = np.arange(r_lo, r_hi + 1)
     rr = scan.range[np.ix_(rows, cols)].astype(np.float64)
-    rb = scan.range[np.ix_(rows, back)].astype(np.float64)
+    rb, need = _sample_behind(scan.range, rows, cols, int(sgn), past_voids_cols)
     with np.errstate(invalid="ignore"):
-        rim = (rr - rb) > rim_drop_mm  # NaN compares False: voids are never rim
+        # NaN compares False: voids are never rim, nor is a sample with nothing valid behind
+        rim = (rr - rb) > rim_drop_mm + void_drop_mm_per_col * need
     has = rim.any(axis=1)
     steady = has & np.roll(has, 1) & np.roll(has, 2)
     steady[:2] = False
     if not steady.any():
         raise ValueError(
-            f"earlobe {side}: no ear rim (radius drop > {rim_drop_mm} mm over 2 columns) on the side of the "
-            f"head between rows {r_lo} and {r_hi}; place obi_{side} by hand"
+            f"earlobe {side}: no ear rim (radius drop > {rim_drop_mm} mm over 2 columns"
+            + (f", or across voids up to {past_voids_cols} columns" if past_voids_cols > 2 else "")
+            + f") on the side of the head between rows {r_lo} and {r_hi}; place obi_{side} by hand"
         )
     k = int(np.flatnonzero(steady)[-1])
     j = int(np.flatnonzero(rim[k])[0])  # nearest the face
@@ -323,3 +346,20 @@ def _umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nd
     R = U @ D @ Vt
     s = float(np.trace(np.diag(S) @ D) / (a**2).sum(axis=1).mean())
     return s, R, md - s * R @ ms
+
+
+def _sample_behind(
+    rng: np.ndarray, rows: np.ndarray, cols: np.ndarray, step: int, reach: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The radius of the first valid sample 2 .. ``max(2, reach)`` columns behind each
+    (row, col) (``step`` = +-1: the direction away from the face), and how many columns beyond 2
+    it lies (0 where it is the sample two columns back; NaN radius where none is valid)."""
+    W = rng.shape[1]
+    behind = np.full((len(rows), len(cols)), np.nan)
+    skipped = np.zeros_like(behind)
+    for d in range(2, max(2, reach) + 1):
+        r = rng[np.ix_(rows, np.mod(cols + step * d, W))].astype(np.float64)
+        first = np.isnan(behind) & np.isfinite(r)
+        behind[first] = r[first]
+        skipped[first] = d - 2
+    return behind, skipped

@@ -127,6 +127,35 @@ def _head_axis(points: np.ndarray) -> np.ndarray:
     return np.array([float(np.median(cx)), float(np.median(cz))])
 
 
+def _ring_axis(points: np.ndarray) -> np.ndarray | None:
+    """(x, z) of the head's vertical axis: the median over the horizontal sections of the centroid
+    of the area each section's ring encloses (the shoelace formula over the row's valid samples in
+    column order); None without a closed section.
+
+    Unlike :func:`_head_axis`, which weighs each scanner column alike, this does not depend on how
+    the scanner's rays spread over the head: on a head 50 mm off the axis the mean of the samples
+    moves 20-23 mm, the area centroid 47-56 mm (ICT tuning heads, seeds 3000-3004). Only for a
+    ring round the axis (a full-circle scan): an open window's polygon is not the head's section.
+    """
+    p = points.reshape(points.shape[0], -1, 3).astype(np.float64)
+    ok = np.asarray(np.isfinite(p).all(axis=2))
+    n = ok.sum(axis=1)
+    centres = []
+    for i in np.flatnonzero(n >= max(8, int(0.5 * p.shape[1]))).tolist():
+        row, keep = p[i], ok[i]
+        x, z = row[keep, 0], row[keep, 2]
+        x1, z1 = np.roll(x, -1), np.roll(z, -1)
+        cross = x * z1 - x1 * z
+        area = 0.5 * float(cross.sum())
+        if abs(area) > 1.0:  # mm^2: a ring, not a sliver
+            centres.append(
+                (((x + x1) * cross).sum() / (6 * area), ((z + z1) * cross).sum() / (6 * area))
+            )
+    if not centres:
+        return None
+    return np.median(np.array(centres), axis=0)
+
+
 def _nose_column(radius: np.ndarray, grid: CylGrid) -> int:
     """The column where the head's profile has its sharpest ridge in the middle half of the rows.
 

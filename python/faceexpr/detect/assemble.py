@@ -48,7 +48,6 @@ def _assemble(
     score: float,
     warn: bool,
     use_rule: bool | str,
-    axis: np.ndarray,
 ) -> Landmarks:
     view, xy, p3f = views[0]
     forward = view.back
@@ -99,7 +98,7 @@ def _assemble(
             3,
         )
     if {"prn", "ch_R", "ch_L"} <= set(pts):
-        lobes, notes = _earlobes(scan, pts, axis, frame, rule)
+        lobes, notes = _earlobes(scan, pts, frame, rule)
         for code, p in lobes.items():
             pts[code], source[code] = p, "ear rim rule (facemesh has no ear points)"
             if code in rule:

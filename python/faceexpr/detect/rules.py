@@ -105,28 +105,68 @@ def _menton(
 _EAR_MAX_DEG = 110.0
 
 
+#: How far back (columns) the rim test looks past voids, and the extra drop it asks per column
+#: skipped (mm): :func:`faceexpr.facemesh.earlobe_from_range`'s ``past_voids_cols`` and
+#: ``void_drop_mm_per_col``. Chosen on the detector's tuning heads (ICT seeds 3000-3009) at the 13
+#: axis offsets of the synthesis benchmarks (``benchmarks/RESULTS_landmarks.md``, "Off the
+#: scanner's axis"): 16 columns left a backward-50 rim unseen (5 of 260 earlobes > 8 mm off),
+#: 20-24 found all; 0.15 mm let the jaw's lower border over the neck pass for a rim at lateral 50
+#: (a lobe 60 mm off), 0.25-0.35 did not.
+_PAST_VOIDS_COLS = 20
+_VOID_DROP_MM_PER_COL = 0.25
+
+
+def _outermost_about(scan: Scan, points: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """The range image about the vertical axis through ``axis`` (x, z): every valid sample goes
+    to the column of its angle about that axis, on its own row (the axis is vertical), and each
+    cell keeps the largest radius that lands in it; cells nothing lands in are voids.
+
+    Re-scanning the mesh about that axis (``scan_from_mesh``) would give the ear's rim a skirt: the
+    triangles the scanner's mesh spans from the rim to the skull it hid; seen from the head's
+    axis they are a slope (4.7 mm over two columns at backward 35 on tuning head 3000, where a
+    centred scan drops 21 mm). The samples alone leave a void there, which the rim test looks
+    past.
+    """
+    g = scan.grid
+    H, W = g.shape
+    x = points[..., 0].astype(np.float64) - float(axis[0])
+    z = points[..., 2].astype(np.float64) - float(axis[1])
+    ok = np.isfinite(x) & np.isfinite(z)
+    col = np.mod(np.round((np.arctan2(x[ok], -z[ok]) - g.theta0) / g.dtheta).astype(np.int64), W)
+    row = np.broadcast_to(np.arange(H)[:, None], (H, W))[ok]
+    out = np.full((H, W), -np.inf)
+    np.maximum.at(out, (row, col), np.hypot(x[ok], z[ok]))
+    out[np.isinf(out)] = np.nan
+    return out.astype(np.float32)
+
+
 def _earlobes(
     scan: Scan,
     pts: dict[str, np.ndarray],
-    axis: np.ndarray,
     frame: np.ndarray,
     rule: dict[str, tuple[float, float, float]],
 ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """Earlobes by :func:`faceexpr.facemesh.earlobe_from_range`, then the fitted offset (``rule``,
     in the face frame ``frame`` rows right/up/back) taken radially back onto the range image.
 
-    The rule reads angles round the scanner axis; for a head more than 5 mm off it the mesh is
-    re-scanned about the head's own axis first, so the rule sees the head as it was designed for.
+    The rule reads angles and radii round the head's vertical axis. On a full-circle scan that
+    axis is found (:func:`~faceexpr.detect.aim._ring_axis`) and the rule runs on the samples
+    about it (:func:`_outermost_about`), looking past the voids a head off the scanner's axis
+    leaves behind its ear's rim; the point is then placed on the mesh re-scanned about the same
+    axis. On an open window the scanner's axis is kept.
     """
     from ..raster import scan_from_mesh
+    from .aim import _ring_axis
 
-    shift = np.array([axis[0], 0.0, axis[1]])
-    # (only on a full-circle scan: the sections' centres of an open window are pulled toward the
-    # side it covers, so its axis estimate is no reason to re-scan)
-    if scan.grid.is_periodic and float(np.hypot(*axis)) > 5.0:
-        es = scan_from_mesh(scan.to_mesh(), scan.grid, axis=(float(axis[0]), float(axis[1])))
+    points = scan.points()
+    axis = _ring_axis(points) if scan.grid.is_periodic else None
+    if axis is not None:
+        ax = (float(axis[0]), float(axis[1]))
+        shift = np.array([ax[0], 0.0, ax[1]])
+        es = scan_from_mesh(scan.to_mesh(), scan.grid, axis=ax)
+        rim_range = _outermost_about(scan, points, axis)
     else:
-        es, shift = scan, np.zeros(3)
+        es, shift, rim_range = scan, np.zeros(3), scan.range
     face = {}
     for code in ("prn", "ch_R", "ch_L"):
         fc, fr, _ = es.locate(pts[code] - shift)
@@ -144,13 +184,19 @@ def _earlobes(
     # (the rule wraps its columns modulo W: on an open grid those past an edge land on the far
     # side of the window, which this mask hides too)
     dcol = np.abs(dc) * math.degrees(es.grid.dtheta)
-    masked = es.range.copy()
+    masked = np.array(rim_range, dtype=np.float32, copy=True)
     masked[:, dcol > _EAR_MAX_DEG] = np.nan
     rule_scan = Scan(masked, es.grid)
     for side in ("R", "L"):
         code = f"obi_{side}"
         try:
-            col, row = fm.earlobe_from_range(rule_scan, face, side)
+            col, row = fm.earlobe_from_range(
+                rule_scan,
+                face,
+                side,
+                past_voids_cols=_PAST_VOIDS_COLS,
+                void_drop_mm_per_col=_VOID_DROP_MM_PER_COL,
+            )
         except ValueError as e:
             notes[code] = str(e)
             continue

@@ -1,0 +1,105 @@
+"""Automatic landmarks with the head off the scanner's axis: the earlobes, per axis offset.
+
+The ICT heads of the synthesis benchmarks (``synthesis/common.py``'s ``make_case``: the neutral
+head rasterised with ``scan_from_mesh`` about an axis moved by each of the 13 offsets of
+``synthesis/offaxis_cases.py``: none, then 20 / 35 / 50 mm lateral, forward, backward, diagonal),
+``faceexpr.detect_landmarks`` on each scan, each detected earlobe (obi_R, obi_L) against the model's
+own vertex (``SCHEME.ict_vertex``), and the RMS over all 42 points.
+
+Identity sets: the earlobe rule's void look-ahead (``detect/rules.py``, ``_PAST_VOIDS_COLS``,
+``_VOID_DROP_MM_PER_COL``) was chosen on the detector's tuning heads, seeds 3000-3009; the numbers
+to report are the held-out seeds 1000-1004 (the default)::
+
+    python benchmarks/bench_landmarks_offaxis.py [--seeds 1000,1001,1002,1003,1004] [--write FILE]
+
+Needs ../shared/data (or $FACEEXPR_DATA_DIR) and faceexpr[landmarks].
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import sys
+import time
+from pathlib import Path
+
+import faceexpr as fx
+import numpy as np
+from _common import emit, machine_line
+from faceexpr.landmarks import SCHEME
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "synthesis"))
+import common as C
+import offaxis_cases
+
+EARLOBES = ("obi_R", "obi_L")
+
+#: An earlobe this far from the model's (mm) is counted as wrong: the rule's own spread on a centred
+#: head is 1-5 mm (the fitted offset's residual), a lobe 8 mm off is on another part of the ear.
+WRONG_MM = 8.0
+
+
+def detect_case(model, seed: int, offset: tuple[float, float]) -> dict:
+    """Detected vs true points of one head at one offset: the earlobes' distances (NaN where the
+    detector left one missing) and the RMS over the points it found."""
+    case = C.make_case(model, seed, {}, offset=offset)
+    lm = fx.detect_landmarks(case.neutral, warn=False)
+    off = np.linalg.norm(lm.xyz - case.true_neutral, axis=1)
+    return {
+        "earlobes": off[SCHEME.indices(EARLOBES)],
+        "rms": float(np.sqrt(np.nanmean(off**2))),
+    }
+
+
+def offset_row(label: str, results: list[dict]) -> str:
+    ear = np.concatenate([r["earlobes"] for r in results])
+    found = ear[np.isfinite(ear)]
+    med = f"{np.median(found):.1f}" if found.size else "-"
+    worst = f"{found.max():.1f}" if found.size else "-"
+    rms = np.median([r["rms"] for r in results])
+    return (
+        f"| {label} | {found.size} of {ear.size} | {int(np.sum(found > WRONG_MM))} | {med} | "
+        f"{worst} | {rms:.2f} |"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", default=",".join(map(str, C.REPORT_SEEDS)))
+    ap.add_argument("--write", default=None)
+    args = ap.parse_args()
+    seeds = [int(s) for s in args.seeds.split(",")]
+    model = fx.datasets.ict_facekit()
+    t0 = time.time()
+    lines = [
+        "| offset | earlobes found | > 8 mm off | median mm | worst mm | 42 points, RMS mm (median head) |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    every: list[dict] = []
+    for label, offset in offaxis_cases.OFFSETS:
+        results = [detect_case(model, seed, offset) for seed in seeds]
+        every += results
+        lines.append(offset_row(label, results))
+        print(lines[-1], flush=True)
+    lines.append(offset_row("**all offsets**", every))
+    head = [
+        "# Automatic landmarks off the scanner's axis (earlobes)",
+        "",
+        f"`python benchmarks/bench_landmarks_offaxis.py --seeds {args.seeds}`,"
+        f" {datetime.date.today().isoformat()}, {time.time() - t0:.0f} s; {machine_line()}.",
+        f"Heads: ICT identities seeds {args.seeds}"
+        + (
+            " (held out: no default of the detector was chosen on them)."
+            if set(seeds) <= set(C.REPORT_SEEDS)
+            else " (the detector's tuning heads are 3000-3009; held-out 1000-1004)."
+        ),
+        f"Per offset, over the heads: earlobes found of those the model has, found but more than"
+        f" {WRONG_MM:.0f} mm from the model's vertex, the median and worst distance of those found,"
+        " and the median head's RMS over the 42 points.",
+        "",
+    ]
+    emit("\n".join(head + lines) + "\n", args.write)
+
+
+if __name__ == "__main__":
+    main()
