@@ -12,6 +12,8 @@ to report are the held-out seeds 1000-1004 (the default)::
 
     python benchmarks/bench_landmarks_offaxis.py [--seeds 1000,1001,1002,1003,1004] [--write FILE]
 
+``--write`` keeps the file's hand-written part (from its ``## Notes`` heading on).
+
 Needs ../shared/data (or $FACEEXPR_DATA_DIR) and faceexpr[landmarks].
 """
 
@@ -98,7 +100,18 @@ def main() -> None:
         " and the median head's RMS over the 42 points.",
         "",
     ]
-    emit("\n".join(head + lines) + "\n", args.write)
+    text = "\n".join(head + lines) + "\n"
+    emit(text + _notes(args.write), args.write)
+
+
+def _notes(path: str | None) -> str:
+    """The hand-written part of an existing results file (from its ``## Notes`` on), kept when
+    the table is re-made."""
+    if not path or not Path(path).is_file():
+        return ""
+    old = Path(path).read_text(encoding="utf-8")
+    i = old.find("\n## Notes")
+    return old[i:] if i >= 0 else ""
 
 
 if __name__ == "__main__":

@@ -23,8 +23,9 @@ The procedure (issue 15):
    the surface sample nearest that estimate (flagged); one that hits nothing stays missing.
 4. **The scheme.** MediaPipe vertices for the points that have one (:mod:`faceexpr.facemesh`); the
    nose tip as the surface point most prominent along the view near MediaPipe's vertex 4; the
-   earlobes by :func:`faceexpr.facemesh.earlobe_from_range` (MediaPipe has no ear points), on a
-   re-scan about the head's own axis when the head is off the scanner's; the stomion from the mean
+   earlobes by :func:`faceexpr.facemesh.earlobe_from_range` (MediaPipe has no ear points), on the
+   samples about the head's own vertical axis, looking past the void an off-axis scanner leaves
+   behind the ear's rim; the stomion from the mean
    of the inner-lip midpoints 13 and 14; the menton on the chin's lower contour (the profile's
    tangent at 135 degrees below the pogonion, :func:`.rules._menton`). Then a **fitted offset** per
    point (see :func:`detect_landmarks`'s ``rule``; fitted on ICT tuning identities only) and the
