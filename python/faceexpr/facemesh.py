@@ -130,6 +130,10 @@ def from_mediapipe(
     return out
 
 
+#: :func:`earlobe_from_range`'s search band: from 40 mm above to 30 mm below the mouth corner.
+_EAR_BAND_MM = (-40.0, 30.0)
+
+
 def earlobe_from_range(
     scan: Scan,
     face: dict[str, tuple[float, float]],
@@ -137,7 +141,7 @@ def earlobe_from_range(
     *,
     rim_drop_mm: float = 6.0,
     lobe_width_mm: float = 10.0,
-    band_mm: tuple[float, float] = (-40.0, 30.0),
+    band_mm: tuple[float, float] = _EAR_BAND_MM,
     past_voids_cols: int = 0,
     void_drop_mm_per_col: float = 0.25,
 ) -> tuple[float, float]:

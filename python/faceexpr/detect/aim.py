@@ -130,30 +130,37 @@ def _head_axis(points: np.ndarray) -> np.ndarray:
 def _ring_axis(points: np.ndarray) -> np.ndarray | None:
     """(x, z) of the head's vertical axis: the median over the horizontal sections of the centroid
     of the area each section's ring encloses (the shoelace formula over the row's valid samples in
-    column order); None without a closed section.
+    column order, voids skipped); None without a closed section.
 
     Unlike :func:`_head_axis`, which weighs each scanner column alike, this does not depend on how
     the scanner's rays spread over the head: on a head 50 mm off the axis the mean of the samples
     moves 20-23 mm, the area centroid 47-56 mm (ICT tuning heads, seeds 3000-3004). Only for a
     ring round the axis (a full-circle scan): an open window's polygon is not the head's section.
     """
-    p = points.reshape(points.shape[0], -1, 3).astype(np.float64)
-    ok = np.asarray(np.isfinite(p).all(axis=2))
-    n = ok.sum(axis=1)
-    centres = []
-    for i in np.flatnonzero(n >= max(8, int(0.5 * p.shape[1]))).tolist():
-        row, keep = p[i], ok[i]
-        x, z = row[keep, 0], row[keep, 2]
-        x1, z1 = np.roll(x, -1), np.roll(z, -1)
-        cross = x * z1 - x1 * z
-        area = 0.5 * float(cross.sum())
-        if abs(area) > 1.0:  # mm^2: a ring, not a sliver
-            centres.append(
-                (((x + x1) * cross).sum() / (6 * area), ((z + z1) * cross).sum() / (6 * area))
-            )
-    if not centres:
+    p = points.reshape(points.shape[0], -1, 3)
+    W = p.shape[1]
+    ok = np.asarray(np.isfinite(p[..., 0]) & np.isfinite(p[..., 2]))
+    rings = ok.sum(axis=1) >= max(8, int(0.5 * W))  # rings, not scraps at the crown or neck
+    if not rings.any():
         return None
-    return np.median(np.array(centres), axis=0)
+    ok = ok[rings]
+    x, z = p[rings, :, 0].astype(np.float64), p[rings, :, 2].astype(np.float64)
+    # each valid sample's successor round the ring: the next valid column, the row's first one
+    # after its last
+    col = np.where(ok, np.arange(W), 2 * W)
+    after = np.minimum.accumulate(col[:, ::-1], axis=1)[:, ::-1]  # first valid at or after j
+    nxt = np.concatenate([after[:, 1:], np.full((len(col), 1), 2 * W)], axis=1)
+    nxt = np.where(nxt < W, nxt, after[:, :1])  # wrap to the row's first valid column
+    x1, z1 = np.take_along_axis(x, nxt, axis=1), np.take_along_axis(z, nxt, axis=1)
+    cross = np.where(ok, x * z1 - x1 * z, 0.0)
+    area = 0.5 * cross.sum(axis=1)
+    with np.errstate(invalid="ignore"):
+        cx = np.where(ok, (x + x1) * cross, 0.0).sum(axis=1) / (6.0 * area)
+        cz = np.where(ok, (z + z1) * cross, 0.0).sum(axis=1) / (6.0 * area)
+    closed = np.abs(area) > 1.0  # mm^2: a ring, not a sliver
+    if not closed.any():
+        return None
+    return np.array([float(np.median(cx[closed])), float(np.median(cz[closed]))])
 
 
 def _nose_column(radius: np.ndarray, grid: CylGrid) -> int:

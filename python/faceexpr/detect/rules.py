@@ -116,10 +116,28 @@ _PAST_VOIDS_COLS = 20
 _VOID_DROP_MM_PER_COL = 0.25
 
 
-def _outermost_about(scan: Scan, points: np.ndarray, axis: np.ndarray) -> np.ndarray:
+#: Rows kept beyond the rule's band on either side (the fitted offset and the radial placement
+#: move the point a few mm up or down).
+_EAR_MARGIN_ROWS = 10
+
+
+def _ear_rows(scan: Scan, pts: dict[str, np.ndarray]) -> slice:
+    """The rows :func:`faceexpr.facemesh.earlobe_from_range` can read for either side (its band
+    about both mouth corners' heights), with :data:`_EAR_MARGIN_ROWS` to spare."""
+    g = scan.grid
+    _, rows, _ = scan.locate(np.stack([pts["ch_R"], pts["ch_L"]]))
+    lo = float(np.min(rows)) + fm._EAR_BAND_MM[0] / g.dy - _EAR_MARGIN_ROWS
+    hi = float(np.max(rows)) + fm._EAR_BAND_MM[1] / g.dy + _EAR_MARGIN_ROWS
+    return slice(max(0, int(math.floor(lo))), min(g.n_height, int(math.ceil(hi)) + 1))
+
+
+def _outermost_about(
+    scan: Scan, points: np.ndarray, axis: np.ndarray, rows: slice = slice(None)
+) -> np.ndarray:
     """The range image about the vertical axis through ``axis`` (x, z): every valid sample goes
     to the column of its angle about that axis, on its own row (the axis is vertical), and each
-    cell keeps the largest radius that lands in it; cells nothing lands in are voids.
+    cell keeps the largest radius that lands in it; cells nothing lands in are voids (all of
+    them outside ``rows``).
 
     Re-scanning the mesh about that axis (``scan_from_mesh``) would give the ear's rim a skirt: the
     triangles the scanner's mesh spans from the rim to the skull it hid; seen from the head's
@@ -129,15 +147,17 @@ def _outermost_about(scan: Scan, points: np.ndarray, axis: np.ndarray) -> np.nda
     """
     g = scan.grid
     H, W = g.shape
-    x = points[..., 0].astype(np.float64) - float(axis[0])
-    z = points[..., 2].astype(np.float64) - float(axis[1])
+    x = points[rows, :, 0].astype(np.float64) - float(axis[0])
+    z = points[rows, :, 2].astype(np.float64) - float(axis[1])
     ok = np.isfinite(x) & np.isfinite(z)
     col = np.mod(np.round((np.arctan2(x[ok], -z[ok]) - g.theta0) / g.dtheta).astype(np.int64), W)
-    row = np.broadcast_to(np.arange(H)[:, None], (H, W))[ok]
-    out = np.full((H, W), -np.inf)
-    np.maximum.at(out, (row, col), np.hypot(x[ok], z[ok]))
-    out[np.isinf(out)] = np.nan
-    return out.astype(np.float32)
+    row = np.broadcast_to(np.arange(x.shape[0])[:, None], x.shape)[ok]
+    band = np.full(x.shape, -np.inf)
+    np.maximum.at(band, (row, col), np.hypot(x[ok], z[ok]))
+    band[np.isinf(band)] = np.nan
+    out = np.full((H, W), np.nan, dtype=np.float32)
+    out[rows] = band
+    return out
 
 
 def _earlobes(
@@ -163,8 +183,13 @@ def _earlobes(
     if axis is not None:
         ax = (float(axis[0]), float(axis[1]))
         shift = np.array([ax[0], 0.0, ax[1]])
-        es = scan_from_mesh(scan.to_mesh(), scan.grid, axis=ax)
-        rim_range = _outermost_about(scan, points, axis)
+        # only the rows the rule can read (the axis is vertical: rows stay rows): a fifth of the
+        # head to triangulate and re-scan
+        band = _ear_rows(scan, pts)
+        kept = np.full_like(scan.range, np.nan)
+        kept[band] = scan.range[band]
+        es = scan_from_mesh(Scan(kept, scan.grid).to_mesh(), scan.grid, axis=ax)
+        rim_range = _outermost_about(scan, points, axis, band)
     else:
         es, shift, rim_range = scan, np.zeros(3), scan.range
     face = {}
