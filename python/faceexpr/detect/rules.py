@@ -108,10 +108,10 @@ _EAR_MAX_DEG = 110.0
 #: How far back (columns) the rim test looks past voids, and the extra drop it asks per column
 #: skipped (mm): :func:`faceexpr.facemesh.earlobe_from_range`'s ``past_voids_cols`` and
 #: ``void_drop_mm_per_col``. Chosen on the detector's tuning heads (ICT seeds 3000-3009) at the 13
-#: axis offsets of the synthesis benchmarks (``benchmarks/RESULTS_landmarks.md``, "Off the
-#: scanner's axis"): 16 columns left a backward-50 rim unseen (5 of 260 earlobes > 8 mm off),
-#: 20-24 found all; 0.15 mm let the jaw's lower border over the neck pass for a rim at lateral 50
-#: (a lobe 60 mm off), 0.25-0.35 did not.
+#: axis offsets of the synthesis benchmarks (``benchmarks/RESULTS_landmarks_offaxis.md``, its
+#: notes): 16 columns fell short of the skull hidden behind the rim at backward 50 (5 of those 20
+#: earlobes > 8 mm off), 20 did not; 0.15 mm, or a reach of 24-30, let the jaw's lower border
+#: over the neck pass for a rim at lateral 50 (a lobe 60 mm off), 0.25-0.35 did not.
 _PAST_VOIDS_COLS = 20
 _VOID_DROP_MM_PER_COL = 0.25
 
