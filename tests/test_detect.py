@@ -141,6 +141,28 @@ def test_earlobes_of_a_head_50_mm_off_the_axis(model, dz):
     assert np.median([e[c] for c in WELL]) <= 3.5, e
 
 
+def test_a_ring_with_its_back_third_void_keeps_the_scanners_axis(model):
+    """Hair or a partial scanner leaves the back of the head void: a ring closed by a chord
+    across that void has its centroid pulled 18 mm toward the face, so such rows do not place
+    the head's axis (``aim._RING_GAP_DEG``) and the earlobe rule keeps the scanner's; on a centred
+    head it finds both earlobes as on the whole scan, instead of 28 mm off (a scratch run of the
+    first version)."""
+    from faceexpr.detect.aim import _ring_axis
+
+    scan, truth, _ = posed_scans(model, 2006, "frontal")
+    g = scan.grid
+    nose = truth[SCHEME.index("prn")]
+    th = g.theta(np.arange(g.n_theta))
+    behind = np.abs(np.angle(np.exp(1j * (th - math.atan2(nose[0], -nose[2]))))) > math.radians(120)
+    r = scan.range.copy()
+    r[:, behind] = np.nan
+    holed = fx.Scan(r, g)
+    assert _ring_axis(holed.points()) is None
+    assert _ring_axis(scan.points()) is not None
+    e = _errors(_detect(holed), truth)
+    assert e["obi_R"] <= 8.0 and e["obi_L"] <= 8.0, e
+
+
 def test_landmarks_detect_is_the_same_function(model):
     scan, _, _ = posed_scans(model, 2002, "frontal")
     a = _detect(scan)

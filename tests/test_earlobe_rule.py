@@ -82,3 +82,49 @@ def test_bad_look_ahead_is_a_typed_error(kw, err, match):
     scan = fx.Scan(_ear_with_hidden_skull(8), GRID)
     with pytest.raises(err, match=match):
         fmp.earlobe_from_range(scan, FACE, "R", **kw)
+
+
+def _ellipse_rings(centre, semi=(75.0, 95.0), n_cols=512, n_rows=16):
+    """Points (rows, cols, 3) of an upright elliptic cylinder about ``centre`` (x, z) as a scanner
+    on the axis through the origin samples it: each column's ray to its outer intersection."""
+    th = 2 * math.pi * np.arange(n_cols) / n_cols
+    d = np.stack([np.sin(th), -np.cos(th)], axis=1)  # x = r sin, z = -r cos
+    (cx, cz), (a, b) = centre, semi
+    # |(t d - c) / (a, b)|^2 = 1, the larger root
+    A = (d[:, 0] / a) ** 2 + (d[:, 1] / b) ** 2
+    B = -2 * (d[:, 0] * cx / a**2 + d[:, 1] * cz / b**2)
+    C = (cx / a) ** 2 + (cz / b) ** 2 - 1
+    t = (-B + np.sqrt(B * B - 4 * A * C)) / (2 * A)
+    ring = np.stack([t * d[:, 0], np.zeros(n_cols), t * d[:, 1]], axis=1)
+    pts = np.repeat(ring[None], n_rows, axis=0)
+    pts[..., 1] = np.arange(n_rows)[:, None]
+    return pts.astype(np.float32)
+
+
+def test_ring_axis_finds_a_head_off_the_scanners_axis():
+    """The area centroid of each row's ring is the section's centre wherever the scanner was;
+    the mean of the samples is pulled toward the scanner's axis (where the rays crowd)."""
+    from faceexpr.detect.aim import _head_axis, _ring_axis
+
+    pts = _ellipse_rings((-12.0, 50.0))
+    np.testing.assert_allclose(_ring_axis(pts), [-12.0, 50.0], atol=0.05)
+    assert np.hypot(*(_head_axis(pts) - [-12.0, 50.0])) > 10.0
+
+
+def test_ring_axis_skips_rings_with_a_wide_void():
+    from faceexpr.detect.aim import _RING_GAP_DEG, _ring_axis
+
+    circle = _ellipse_rings((0.0, 0.0), semi=(80.0, 80.0))
+    th = np.degrees(2 * math.pi * np.arange(512) / 512)
+    narrow, wide = circle.copy(), circle.copy()
+    narrow[:, np.abs(th - 180) < 0.4 * _RING_GAP_DEG] = np.nan  # a void of 0.8 x the limit
+    wide[:, np.abs(th - 180) < 60] = np.nan  # the back third
+    # the chord across a void of g rad cuts off (g - sin g) / (2 pi) of the circle, its centroid
+    # 4 R sin^3(g / 2) / (3 (g - sin g)) from the centre: the rest's centroid moves the other way
+    g = math.radians(0.8 * _RING_GAP_DEG)
+    cut = (g - math.sin(g)) / (2 * math.pi)
+    shift = 4 * 80.0 * math.sin(g / 2) ** 3 / (3 * (g - math.sin(g))) * cut / (1 - cut)
+    np.testing.assert_allclose(_ring_axis(narrow), [0.0, -shift], atol=0.1)
+    assert _ring_axis(wide) is None
+    wide[:8] = circle[:8]  # half the rows whole again: those place the axis
+    np.testing.assert_allclose(_ring_axis(wide), [0.0, 0.0], atol=0.05)

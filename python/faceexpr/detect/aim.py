@@ -127,10 +127,23 @@ def _head_axis(points: np.ndarray) -> np.ndarray:
     return np.array([float(np.median(cx)), float(np.median(cz))])
 
 
+#: The widest void (degrees round the scanner's axis) a row's ring may have for :func:`_ring_axis`.
+#: The chord across a void of g degrees cuts off a segment of (g - sin g) / (2 pi) of a round
+#: section: 3 % at 60 degrees (a centroid shift of about 3 mm on a head), 20 % at 120 (18 mm,
+#: measured); on the far side of a head off the scanner's axis a void of as many degrees spans
+#: more of the head. 20 and 45 degrees were tried first and moved one of Fran's earlobes by 5.9 / 10 mm:
+#: the rule's lowest rim row there flips with a 0.3 mm change of the axis (see
+#: benchmarks/RESULTS_landmarks_offaxis.md; Fran is a reported head, so this value was chosen
+#: with it in view).
+_RING_GAP_DEG = 60.0
+
+
 def _ring_axis(points: np.ndarray) -> np.ndarray | None:
     """(x, z) of the head's vertical axis: the median over the horizontal sections of the centroid
     of the area each section's ring encloses (the shoelace formula over the row's valid samples in
-    column order, voids skipped); None without a closed section.
+    column order, voids skipped) over the rows whose widest void spans at most
+    :data:`_RING_GAP_DEG`; None without such a row (the earlobe rule then keeps the scanner's
+    axis).
 
     Unlike :func:`_head_axis`, which weighs each scanner column alike, this does not depend on how
     the scanner's rays spread over the head: on a head 50 mm off the axis the mean of the samples
@@ -151,13 +164,18 @@ def _ring_axis(points: np.ndarray) -> np.ndarray | None:
     after = np.minimum.accumulate(col[:, ::-1], axis=1)[:, ::-1]  # first valid at or after j
     nxt = np.concatenate([after[:, 1:], np.full((len(col), 1), 2 * W)], axis=1)
     nxt = np.where(nxt < W, nxt, after[:, :1])  # wrap to the row's first valid column
+    # a ring with a wide void (hair behind the head, a scanner that covers part of the circle) is
+    # closed by a chord across it, which pulls the centroid toward the face (18 mm with the back
+    # third void): only rings whose widest gap is under _RING_GAP_DEG count
+    gap = np.where(ok, np.mod(nxt - np.arange(W), W), 0)  # (a ring has >= 8 valid samples)
+    whole = gap.max(axis=1) * (360.0 / W) <= _RING_GAP_DEG
     x1, z1 = np.take_along_axis(x, nxt, axis=1), np.take_along_axis(z, nxt, axis=1)
     cross = np.where(ok, x * z1 - x1 * z, 0.0)
     area = 0.5 * cross.sum(axis=1)
     with np.errstate(invalid="ignore"):
         cx = np.where(ok, (x + x1) * cross, 0.0).sum(axis=1) / (6.0 * area)
         cz = np.where(ok, (z + z1) * cross, 0.0).sum(axis=1) / (6.0 * area)
-    closed = np.abs(area) > 1.0  # mm^2: a ring, not a sliver
+    closed = whole & (np.abs(area) > 1.0)  # mm^2: a ring, not a sliver
     if not closed.any():
         return None
     return np.array([float(np.median(cx[closed])), float(np.median(cz[closed]))])
