@@ -11,6 +11,7 @@ Identity sets: the earlobe rule's void look-ahead (``detect/rules.py``, ``_PAST_
 to report are the held-out seeds 1000-1004 (the default)::
 
     python benchmarks/bench_landmarks_offaxis.py [--seeds 1000,1001,1002,1003,1004] [--write FILE]
+    python benchmarks/bench_landmarks_offaxis.py --seen-deg 240   # the back third of each scan void
 
 ``--write`` keeps the file's hand-written part (from its ``## Notes`` heading on).
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import math
 import sys
 import time
 from pathlib import Path
@@ -41,11 +43,25 @@ EARLOBES = ("obi_R", "obi_L")
 WRONG_MM = 8.0
 
 
-def detect_case(model, seed: int, offset: tuple[float, float]) -> dict:
+def without_the_back(scan: fx.Scan, nose: np.ndarray, seen_deg: float) -> fx.Scan:
+    """``scan`` with every column more than ``seen_deg / 2`` degrees (round the scanner's axis)
+    from the nose's made void: hair, or a scanner that saw part of the circle."""
+    g = scan.grid
+    th = g.theta(np.arange(g.n_theta))
+    off = np.abs(np.angle(np.exp(1j * (th - math.atan2(nose[0], -nose[2])))))
+    r = scan.range.copy()
+    r[:, off > math.radians(seen_deg / 2)] = np.nan
+    return fx.Scan(r, g)
+
+
+def detect_case(model, seed: int, offset: tuple[float, float], seen_deg: float = 360.0) -> dict:
     """Detected vs true points of one head at one offset: the earlobes' distances (NaN where the
     detector left one missing) and the RMS over the points it found."""
     case = C.make_case(model, seed, {}, offset=offset)
-    lm = fx.detect_landmarks(case.neutral, warn=False)
+    scan = case.neutral
+    if seen_deg < 360.0:
+        scan = without_the_back(scan, case.true_neutral[SCHEME.index("prn")], seen_deg)
+    lm = fx.detect_landmarks(scan, warn=False)
     off = np.linalg.norm(lm.xyz - case.true_neutral, axis=1)
     return {
         "earlobes": off[SCHEME.indices(EARLOBES)],
@@ -69,6 +85,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", default=",".join(map(str, C.REPORT_SEEDS)))
     ap.add_argument("--write", default=None)
+    ap.add_argument(
+        "--seen-deg",
+        type=float,
+        default=360.0,
+        help="void every column further than half this from the nose (e.g. 240: the back third)",
+    )
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     model = fx.datasets.ict_facekit()
@@ -79,7 +101,7 @@ def main() -> None:
     ]
     every: list[dict] = []
     for label, offset in offaxis_cases.OFFSETS:
-        results = [detect_case(model, seed, offset) for seed in seeds]
+        results = [detect_case(model, seed, offset, args.seen_deg) for seed in seeds]
         every += results
         lines.append(offset_row(label, results))
         print(lines[-1], flush=True)
@@ -87,7 +109,9 @@ def main() -> None:
     head = [
         "# Automatic landmarks off the scanner's axis (earlobes)",
         "",
-        f"`python benchmarks/bench_landmarks_offaxis.py --seeds {args.seeds}`,"
+        f"`python benchmarks/bench_landmarks_offaxis.py --seeds {args.seeds}"
+        + (f" --seen-deg {args.seen_deg:g}" if args.seen_deg < 360 else "")
+        + "`,"
         f" {datetime.date.today().isoformat()}, {time.time() - t0:.0f} s; {machine_line()}.",
         f"Heads: ICT identities seeds {args.seeds}"
         + (

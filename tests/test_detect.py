@@ -146,7 +146,7 @@ def test_a_ring_with_its_back_third_void_keeps_the_scanners_axis(model):
     across that void has its centroid pulled 18 mm toward the face, so such rows do not place
     the head's axis (``aim._RING_GAP_DEG``) and the earlobe rule keeps the scanner's; on a centred
     head it finds both earlobes as on the whole scan, instead of 28 mm off (a scratch run of the
-    first version)."""
+    first version), and says where it placed them."""
     from faceexpr.detect.aim import _ring_axis
 
     scan, truth, _ = posed_scans(model, 2006, "frontal")
@@ -159,8 +159,19 @@ def test_a_ring_with_its_back_third_void_keeps_the_scanners_axis(model):
     holed = fx.Scan(r, g)
     assert _ring_axis(holed.points()) is None
     assert _ring_axis(scan.points()) is not None
-    e = _errors(_detect(holed), truth)
+    lm = _detect(holed)
+    e = _errors(lm, truth)
     assert e["obi_R"] <= 8.0 and e["obi_L"] <= 8.0, e
+    # placed about the scanner's axis, which on a head off it can be wrong: flagged and warned
+    from faceexpr.detect.rules import NO_AXIS_NOTE
+
+    assert lm.meta["flags"]["obi_R"] == NO_AXIS_NOTE == lm.meta["flags"]["obi_L"]
+    assert lm.meta["confidence"]["obi_R"] < 0.5
+    assert any("scanner's axis" in w for w in lm.meta["warnings"])
+    with pytest.warns(detect.DetectionWarning, match="the head's own axis is unknown"):
+        detect.detect_landmarks(holed)
+    whole = _detect(scan)
+    assert "obi_R" not in whole.meta["flags"] and not whole.meta["warnings"]
 
 
 def test_landmarks_detect_is_the_same_function(model):

@@ -160,6 +160,15 @@ def _outermost_about(
     return out
 
 
+#: The flag of an earlobe placed about the scanner's axis because no section of a full-circle
+#: scan was closed enough to place the head's own (``aim._ring_axis``): on a head off the
+#: scanner's axis such an earlobe can be 8-28 mm off (benchmarks/RESULTS_landmarks_offaxis.md).
+NO_AXIS_NOTE = (
+    "placed about the scanner's axis: no horizontal section of the scan is closed (the back of "
+    "the head is void), so the head's own axis is unknown; check it"
+)
+
+
 def _earlobes(
     scan: Scan,
     pts: dict[str, np.ndarray],
@@ -249,6 +258,8 @@ def _earlobes(
             notes[code] = "lobe rim: the attachment is hidden from the scanner"
         th = es.grid.theta(col)
         out[code] = np.array([r * math.sin(th), es.grid.height(row), -r * math.cos(th)]) + shift
+        if axis is None and scan.grid.is_periodic:
+            notes.setdefault(code, NO_AXIS_NOTE)
     return out, notes
 
 
