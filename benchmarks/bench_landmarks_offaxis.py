@@ -115,9 +115,11 @@ def main() -> None:
         f" {datetime.date.today().isoformat()}, {time.time() - t0:.0f} s; {machine_line()}.",
         f"Heads: ICT identities seeds {args.seeds}"
         + (
-            " (held out: no default of the detector was chosen on them)."
+            " (held out; the detector's constants and fitted offsets were chosen on ICT seeds"
+            " 3000-3009 only, disjoint from them)."
             if set(seeds) <= set(C.REPORT_SEEDS)
-            else " (the detector's tuning heads are 3000-3009; held-out 1000-1004)."
+            else " (the detector's constants and fitted offsets were chosen on ICT seeds 3000-3009;"
+            " the held-out heads are 1000-1004)."
         ),
         f"Per offset, over the heads: earlobes found of those the model has, found but more than"
         f" {WRONG_MM:.0f} mm from the model's vertex, the median and worst distance of those found,"

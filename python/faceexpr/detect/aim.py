@@ -205,13 +205,11 @@ def _nose_column(radius: np.ndarray, grid: CylGrid) -> int:
     return int(np.argmax(ridge))
 
 
-def _search(
-    scan: Scan, threads: int, n_views: int = 8
-) -> tuple[float, _View, np.ndarray, Mesh, np.ndarray]:
+def _search(scan: Scan, threads: int, n_views: int = 8) -> tuple[float, _View, np.ndarray, Mesh]:
     """BlazeFace over ``n_views`` directions round the head.
 
     Returns the best score, its view (rendered), the detection (box and keypoints, pixels), the
-    coarse mesh the views were rendered from and the head's axis (x, z).
+    coarse mesh the views were rendered from.
     """
     small = _coarse(scan, 4) if min(scan.grid.shape) >= 256 else scan
     mesh = small.to_mesh()
@@ -249,7 +247,7 @@ def _search(
         if s >= _CLEAR_FACE:
             break
     assert best is not None
-    return best[0], best[1], best[2], mesh, ax
+    return best[0], best[1], best[2], mesh
 
 
 def _first_crop(view: _View, det: np.ndarray, mesh: Mesh) -> _View:

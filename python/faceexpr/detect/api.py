@@ -171,7 +171,7 @@ def _detect_on_scan(
 ) -> Landmarks:
     if not np.isfinite(scan.range).any():
         raise ValueError("the scan is empty, all void (no face found: face score 0.00)")
-    score0, sview, det, smesh, _ = _search(scan, threads)
+    score0, sview, det, smesh = _search(scan, threads)
     if score0 < DETECT_SCORE:
         raise ValueError(
             f"no face found: best BlazeFace score {score0:.2f} over 8 views round the head "

@@ -98,7 +98,7 @@ def _assemble(
             3,
         )
     if {"prn", "ch_R", "ch_L"} <= set(pts):
-        lobes, notes = _earlobes(scan, pts, frame, rule)
+        lobes, notes = _earlobes(scan, points, pts, frame, rule)
         for code, p in lobes.items():
             pts[code], source[code] = p, "ear rim rule (facemesh has no ear points)"
             if code in rule:

@@ -171,12 +171,14 @@ NO_AXIS_NOTE = (
 
 def _earlobes(
     scan: Scan,
+    points: np.ndarray,
     pts: dict[str, np.ndarray],
     frame: np.ndarray,
     rule: dict[str, tuple[float, float, float]],
 ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """Earlobes by :func:`faceexpr.facemesh.earlobe_from_range`, then the fitted offset (``rule``,
-    in the face frame ``frame`` rows right/up/back) taken radially back onto the range image.
+    in the face frame ``frame`` rows right/up/back) taken radially back onto the range image;
+    ``points`` is ``scan.points()`` (the caller has it).
 
     The rule reads angles and radii round the head's vertical axis. On a full-circle scan that
     axis is found (:func:`~faceexpr.detect.aim._ring_axis`) and the rule runs on the samples
@@ -187,7 +189,6 @@ def _earlobes(
     from ..raster import scan_from_mesh
     from .aim import _ring_axis
 
-    points = scan.points()
     axis = _ring_axis(points) if scan.grid.is_periodic else None
     if axis is not None:
         ax = (float(axis[0]), float(axis[1]))
