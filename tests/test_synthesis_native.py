@@ -616,13 +616,14 @@ def test_support_select_is_the_numpy_selection(head):
     flat = seg.reshape(-1, 3)
     lo, hi = flat.min(0) - 40.0, flat.max(0) + 40.0
     xyz = scan.points().reshape(-1, 3).astype(np.float32)
-    idx, ang, got = _core.support_select(
+    idx, weight, got = _core.support_select(
         xyz,
         lo=tuple(lo),
         hi=tuple(hi),
         origin=tuple(axis.origin),
         forward=tuple(axis.forward),
         max_angle=np.radians(85.0),
+        fade_angle=np.radians(60.0),
         segments=seg,
         reach=40.0,
     )
@@ -633,7 +634,12 @@ def test_support_select_is_the_numpy_selection(head):
     near, a = near[a < np.radians(85.0)], a[a < np.radians(85.0)]
     keep = _core.lines3d_nearest(np.ascontiguousarray(xyz[near]), seg) < 40.0
     assert np.array_equal(idx, near[keep]) and len(idx) > 20000
-    np.testing.assert_allclose(ang, a[keep], rtol=0, atol=1e-15)
+    # the angular fade, from the NumPy angle with the half-cosine written out here; the band
+    # between 60 and 85 degrees must hold samples for this to test the fade at all
+    t = np.clip((a[keep] - np.radians(60.0)) / np.radians(25.0), 0.0, 1.0)
+    assert 100 < np.count_nonzero((t > 0) & (t < 1)) < len(t) // 2
+    np.testing.assert_allclose(weight, 0.5 * (1.0 + np.cos(np.pi * t)), rtol=0, atol=1e-14)
+    assert np.array_equal(weight[t == 0], np.ones(np.count_nonzero(t == 0)))
     assert np.array_equal(got, xyz[idx])
     with pytest.raises(ValueError, match="finite"):
         _core.support_select(
@@ -643,6 +649,7 @@ def test_support_select_is_the_numpy_selection(head):
             origin=(0.0, 0.0, np.nan),
             forward=(0.0, 0.0, 1.0),
             max_angle=1.0,
+            fade_angle=0.5,
             segments=seg,
             reach=40.0,
         )

@@ -259,6 +259,7 @@ def support_select(
     origin: tuple[float, float, float],
     forward: tuple[float, float, float],
     max_angle: float,
+    fade_angle: float,
     segments: npt.NDArray[np.float64],
     reach: float,
 ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float32]]: ...

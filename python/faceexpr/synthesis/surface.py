@@ -333,14 +333,15 @@ def prepare(
     xyz, first = _points_of_rows(scan, float(lo_b[1]), float(hi_b[1]))
     # inside the box, in front (within falloff_deg[1] of the nose about the head axis), and
     # nearer than the reach to a muscle line (beyond it the field's weight is 0 whatever the
-    # targets; the distance is the field kernel's own): one native pass
-    local, ang, support_xyz = _core.support_select(
+    # targets; the distance is the field kernel's own), with the angular fade: one native pass
+    local, angular, support_xyz = _core.support_select(
         np.ascontiguousarray(xyz, dtype=np.float32),
         lo=_triple(lo_b),
         hi=_triple(hi_b),
         origin=_triple(axis.origin),
         forward=_triple(axis.forward),
         max_angle=math.radians(f1),
+        fade_angle=math.radians(f0),
         segments=np.ascontiguousarray(lines.segments(points)[lines.tracked]),
         reach=r1,
     )
@@ -351,7 +352,7 @@ def prepare(
         lines,
         local + first,
         support_xyz,
-        _cosine_fade(ang, math.radians(f0), math.radians(f1)),
+        angular,
         dict(
             a=float(a),
             b=float(b),

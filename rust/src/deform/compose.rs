@@ -79,18 +79,32 @@ pub fn cosine_fade_into(x: &[f64], inner: f64, outer: f64, out: &mut [f64]) -> R
             format!("inner {inner} and outer {outer} must be finite"),
         ));
     }
-    let span = outer - inner;
-    out.par_iter_mut().zip(x.par_iter()).for_each(|(o, &v)| {
-        *o = if span > 0.0 {
-            let t = ((v - inner) / span).clamp(0.0, 1.0);
-            0.5 * (1.0 + (std::f64::consts::PI * t).cos())
-        } else if v <= inner {
-            1.0
-        } else {
-            0.0
-        };
-    });
+    out.par_iter_mut()
+        .zip(x.par_iter())
+        .for_each(|(o, &v)| *o = cosine_fade(v, inner, outer));
     Ok(())
+}
+
+/// One value of [`cosine_fade_into`] (`inner` and `outer` finite). The clamped ends skip the
+/// cosine (most support samples are at one end): `(1 + cos 0) / 2` is exactly 1 and
+/// `(1 + cos pi) / 2` exactly 0 in f64, so the values are the same bits either way.
+#[inline]
+pub fn cosine_fade(v: f64, inner: f64, outer: f64) -> f64 {
+    let span = outer - inner;
+    if span > 0.0 {
+        let t = ((v - inner) / span).clamp(0.0, 1.0);
+        if t == 0.0 {
+            1.0
+        } else if t == 1.0 {
+            0.0
+        } else {
+            0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+        }
+    } else if v <= inner {
+        1.0
+    } else {
+        0.0
+    }
 }
 
 /// The smallest window that holds every moving sample of `support` (`M` flat indices
@@ -258,6 +272,19 @@ mod tests {
         // step = min(dy 1, 50 * 0.785) = 1 mm: margin ceil(0.5) + 2 = 3
         assert_eq!((win.row0, win.n_rows), (0, 6));
         assert_eq!((win.col0, win.n_cols), (0, 7));
+    }
+
+    #[test]
+    fn the_fades_ends_are_the_cosines_own_bits() {
+        // the shortcut of the clamped ends must give what the formula gives there
+        assert_eq!(0.5 * (1.0 + 0.0f64.cos()), 1.0);
+        assert_eq!(0.5 * (1.0 + std::f64::consts::PI.cos()), 0.0);
+        let (inner, outer) = (60f64.to_radians(), 85f64.to_radians());
+        for v in [-1.0, 0.0, inner, 1.2, 1.3, outer, 2.0, 4.0] {
+            let t = ((v - inner) / (outer - inner)).clamp(0.0, 1.0);
+            let formula = 0.5 * (1.0 + (std::f64::consts::PI * t).cos());
+            assert_eq!(cosine_fade(v, inner, outer).to_bits(), formula.to_bits(), "{v}");
+        }
     }
 
     #[test]

@@ -9,7 +9,7 @@ pub mod resurface;
 pub mod support;
 pub mod tps;
 
-pub use compose::{compose_displacement, cosine_fade_into, support_window};
+pub use compose::{compose_displacement, cosine_fade, cosine_fade_into, support_window};
 pub use lines::{
     displacement_frames_into, displacement_into, nearest_distance_below_into, nearest_distance_into, LinePair3, Params3,
 };

@@ -191,22 +191,17 @@ pub fn resurface_into(
     let trig = column_trig(&sub);
     // every window sample's neutral position, and where its displacement takes it (computed once:
     // a vertex is shared by up to six triangles)
-    let neutral: Vec<[f64; 3]> = (0..window.len())
+    let (neutral, moved): (Vec<[f64; 3]>, Vec<[f64; 3]>) = (0..window.len())
         .into_par_iter()
         .map(|k| {
             let (i, j) = (k / window.n_cols, k % window.n_cols);
             let (s, c) = trig[j];
             let r = mesh_range[k] as f64;
-            [r * s, sub.height(i as f64), -r * c]
+            let p = [r * s, sub.height(i as f64), -r * c];
+            let d = &mesh_disp[k * 3..k * 3 + 3];
+            (p, [p[0] + d[0] as f64, p[1] + d[1] as f64, p[2] + d[2] as f64])
         })
-        .collect();
-    let moved: Vec<[f64; 3]> = (0..window.len())
-        .into_par_iter()
-        .map(|k| {
-            let (p, d) = (neutral[k], &mesh_disp[k * 3..k * 3 + 3]);
-            [p[0] + d[0] as f64, p[1] + d[1] as f64, p[2] + d[2] as f64]
-        })
-        .collect();
+        .unzip();
     let moved_at: Vec<bool> = (0..window.len())
         .into_par_iter()
         .map(|k| mesh_range[k].is_finite() && mesh_disp[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0))
@@ -594,6 +589,7 @@ impl GridCells {
             self.row_start[first]..self.row_start[last + 1]
         };
         let trig = column_trig(sub);
+        let periodic = sub.is_periodic();
         let mut hits = vec![NO_HIT; w * h];
         let mut skirt_hits = vec![NO_HIT; w * h];
         hits.par_chunks_mut(w * BAND_ROWS)
@@ -609,14 +605,13 @@ impl GridCells {
                     if r0 > r1 {
                         continue; // this triangle does not reach the band
                     }
-                    let v = tri.map(|k| moved[k]);
+                    let v = RayTri::new(tri.map(|k| moved[k]));
                     for i in r0 as usize..=r1 as usize {
                         let y = sub.height(i as f64);
                         for jj in ceil(lo[0]) as i64..=floor(hi[0]) as i64 {
-                            let j = jj.rem_euclid(w as i64) as usize;
-                            if !(0..w as i64).contains(&jj) && !sub.is_periodic() {
+                            let Some(j) = wrap_col(jj, w as i64, periodic) else {
                                 continue;
-                            }
+                            };
                             let (s, c) = trig[j];
                             if let Some((tt, bary)) = ray_hit(y, s, c, &v) {
                                 let surface = self.kind[k] == TriKind::Surface;
@@ -709,6 +704,24 @@ fn unwrap_near(col: f64, j_ref: f64, turn: f64) -> f64 {
     }
 }
 
+/// Column `jj` of a window `w` columns wide, wrapped once on a periodic grid, or None outside an
+/// open one. A projected triangle's columns lie within a turn of its cell (`unwrap_near`), so one
+/// wrap is enough; a column further out (a degenerate grid) falls back to `rem_euclid`.
+#[inline(always)]
+fn wrap_col(jj: i64, w: i64, periodic: bool) -> Option<usize> {
+    if (0..w).contains(&jj) {
+        Some(jj as usize)
+    } else if !periodic {
+        None
+    } else if (-w..0).contains(&jj) {
+        Some((jj + w) as usize)
+    } else if (w..2 * w).contains(&jj) {
+        Some((jj - w) as usize)
+    } else {
+        Some(jj.rem_euclid(w) as usize)
+    }
+}
+
 /// A triangle whose neutral normal is within this cosine of perpendicular to the scanner ray
 /// (80 degrees) spans a depth jump between neighbouring rays (an occlusion edge) rather than
 /// surface the scanner saw; the moved mesh leaves it out as surface. Chosen with
@@ -754,15 +767,34 @@ const TRI_CHUNK: usize = 8192;
 /// projected rows reach it).
 const BAND_ROWS: usize = 16;
 
+/// A triangle as [`ray_hit`] reads it: its first corner and the edges from it, computed once per
+/// triangle rather than once per ray that tests it.
+#[derive(Clone, Copy)]
+struct RayTri {
+    v0: DVec3,
+    e1: DVec3,
+    e2: DVec3,
+}
+
+impl RayTri {
+    fn new(v: [[f64; 3]; 3]) -> Self {
+        let [v0, v1, v2] = v.map(DVec3::from_array);
+        RayTri {
+            v0,
+            e1: v1 - v0,
+            e2: v2 - v0,
+        }
+    }
+}
+
 /// Intersection of the horizontal ray from the axis at height `y` towards `(sin, -cos)` with a
 /// triangle (Moller-Trumbore): distance along the ray (the radius) and barycentric weights of the
 /// corners, or None. Edges count as inside (a small tolerance), so no ray slips between two
 /// triangles that share an edge.
-fn ray_hit(y: f64, s: f64, c: f64, v: &[[f64; 3]; 3]) -> Option<(f64, [f64; 3])> {
+fn ray_hit(y: f64, s: f64, c: f64, tri: &RayTri) -> Option<(f64, [f64; 3])> {
     const EPS: f64 = 1e-9;
-    let [v0, v1, v2] = v.map(DVec3::from_array);
+    let RayTri { v0, e1, e2 } = *tri;
     let d = DVec3::new(s, 0.0, -c);
-    let (e1, e2) = (v1 - v0, v2 - v0);
     let q = d.cross(e2);
     let det = e1.dot(q);
     if det.abs() < 1e-12 {

@@ -2,7 +2,9 @@
 //! the moving lines grown by their reach, in front of the head (within an angle of the nose about
 //! the head's own vertical axis), and nearer than the reach to a moving line. The three tests of
 //! `faceexpr.synthesis.surface.prepare`, which used to run as NumPy passes over every decoded row.
+//! Each kept sample also gets its angular fade (1 up to `fade_angle`, 0 at `max_angle`).
 
+use super::compose::cosine_fade;
 use super::lines::nearest_distance_below_into;
 use crate::error::{Error, Result};
 use rayon::prelude::*;
@@ -19,6 +21,9 @@ pub struct SupportQuery<'a> {
     pub forward: [f64; 3],
     /// Points at an angle (rad, about the axis from `forward`) of this or more are left out.
     pub max_angle: f64,
+    /// The angle (rad) where the angular fade starts: [`super::cosine_fade`] of the angle from
+    /// here to `max_angle`.
+    pub fade_angle: f64,
     /// The moving lines' neutral segments: points at a distance of `reach` or more from all of them
     /// are left out (the distance of [`super::lines::nearest_distance_into`], compared in f32).
     pub segments: &'a [[[f64; 3]; 2]],
@@ -26,11 +31,11 @@ pub struct SupportQuery<'a> {
 }
 
 /// The support among `points` (`M * 3` f32, NaN for voids): the indices (ascending), each one's
-/// angle from the forward direction (rad, `|atan2|` of its horizontal offset from the axis, in
-/// f64) and its point.
+/// angular fade (the half-cosine of its angle from the forward direction, `|atan2|` of its
+/// horizontal offset from the axis in f64, from `fade_angle` to `max_angle`) and its point.
 pub struct Support {
     pub index: Vec<i64>,
-    pub angle: Vec<f64>,
+    pub weight: Vec<f64>,
     pub points: Vec<f32>,
 }
 
@@ -44,11 +49,17 @@ pub fn select_support(points: &[f32], q: &SupportQuery<'_>) -> Result<Support> {
         ));
     }
     let query = q.lo.iter().chain(&q.hi).chain(&q.origin).chain(&q.forward);
-    if query.chain([&q.max_angle]).any(|v| !v.is_finite()) || !q.reach.is_finite() {
+    if query.chain([&q.max_angle, &q.fade_angle]).any(|v| !v.is_finite()) || !q.reach.is_finite() {
         return Err(Error::invalid("query", "box, axis, angle and reach must be finite"));
     }
     let (o, f) = (q.origin, q.forward);
     let cos_max = q.max_angle.cos();
+    // a point whose angle is surely below `fade_angle` has weight 1 whatever the exact angle
+    // (most of the face): its atan2 is skipped. Only a fade angle in [0, pi] makes the cosine
+    // test equivalent to the angle's (cos decreases there), and only one up to `max_angle` keeps
+    // such a point inside the angle test too
+    let cos_fade = ((0.0..=std::f64::consts::PI).contains(&q.fade_angle) && q.fade_angle <= q.max_angle)
+        .then(|| q.fade_angle.cos());
     // the horizontal offset of a point from the axis, along and across the forward direction
     let offset = |p: &[f32]| {
         let (dx, dz) = (p[0] as f64 - o[0], p[2] as f64 - o[2]);
@@ -84,26 +95,34 @@ pub fn select_support(points: &[f32], q: &SupportQuery<'_>) -> Result<Support> {
         // only "nearer than the reach" matters here: the segments stop once a block is
         nearest_distance_below_into(&xyz, q.segments, q.reach, &mut near)?;
     }
-    // within the reach, then the exact angle test
+    // within the reach, then the exact angle test and the fade
     let kept: Vec<(i64, f64)> = near
         .par_iter()
         .enumerate()
         .filter(|&(_, &d)| d < q.reach)
         .filter_map(|(m, _)| {
             let (c, s) = offset(&xyz[m * 3..m * 3 + 3]);
+            if let Some(cf) = cos_fade {
+                // the same margin as the box pass's, on the other side: cos(angle) well above
+                // cos(fade_angle)
+                let rho = (c * c + s * s).sqrt();
+                if c > rho * cf + 1e-9 * (rho + 1.0) {
+                    return Some((m as i64, 1.0));
+                }
+            }
             let ang = s.atan2(c).abs();
-            (ang < q.max_angle).then_some((m as i64, ang))
+            (ang < q.max_angle).then(|| (m as i64, cosine_fade(ang, q.fade_angle, q.max_angle)))
         })
         .collect();
     let mut out = Support {
         index: Vec::with_capacity(kept.len()),
-        angle: Vec::with_capacity(kept.len()),
+        weight: Vec::with_capacity(kept.len()),
         points: Vec::with_capacity(kept.len() * 3),
     };
-    for &(m, ang) in &kept {
+    for &(m, weight) in &kept {
         let m = m as usize;
         out.index.push(front[m]);
-        out.angle.push(ang);
+        out.weight.push(weight);
         out.points.extend_from_slice(&xyz[m * 3..m * 3 + 3]);
     }
     Ok(out)
@@ -122,6 +141,7 @@ mod tests {
             origin: [0.0, 0.0, 0.0],
             forward: [0.0, 0.0, 1.0],
             max_angle: 1.0,
+            fade_angle: 0.05,
             segments: &seg,
             reach: 20.0,
         };
@@ -147,7 +167,10 @@ mod tests {
         ];
         let s = select_support(&pts, &q).unwrap();
         assert_eq!(s.index, vec![0, 5]);
-        assert!((s.angle[1] - (5.0f64).atan2(45.0)).abs() < 1e-12);
+        // the first point is straight ahead (weight 1), the last just past the fade's start
+        assert_eq!(s.weight[0], 1.0);
+        assert_eq!(s.weight[1], cosine_fade((5.0f64).atan2(45.0), 0.05, 1.0));
+        assert!(s.weight[1] > 0.9 && s.weight[1] < 1.0);
         assert_eq!(s.points, vec![0.0, 5.0, 55.0, 5.0, 0.0, 45.0]);
         assert!(select_support(&pts[..4], &q).is_err());
         let bad = SupportQuery {

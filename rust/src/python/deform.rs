@@ -170,9 +170,10 @@ type Selected<'py> = (
 /// The samples a synthesis may move among `points (M, 3) f32` (NaN voids): inside the box `lo`
 /// .. `hi`, at an angle below `max_angle` rad from `forward` about the vertical axis through
 /// `origin`, nearer than `reach` to one of `segments (N, 2, 3) f64`:
-/// `(index (K,) int64 ascending, angle (K,) f64, points (K, 3) f32)` (`crate::deform::support`).
+/// `(index (K,) int64 ascending, weight (K,) f64, points (K, 3) f32)`, the weight the angular
+/// fade from `fade_angle` to `max_angle` (`crate::deform::support`).
 #[pyfunction]
-#[pyo3(signature = (points, *, lo, hi, origin, forward, max_angle, segments, reach))]
+#[pyo3(signature = (points, *, lo, hi, origin, forward, max_angle, fade_angle, segments, reach))]
 #[allow(clippy::too_many_arguments)]
 fn support_select<'py>(
     py: Python<'py>,
@@ -182,6 +183,7 @@ fn support_select<'py>(
     origin: [f64; 3],
     forward: [f64; 3],
     max_angle: f64,
+    fade_angle: f64,
     segments: PyReadonlyArray3<'py, f64>,
     reach: f32,
 ) -> PyResult<Selected<'py>> {
@@ -201,6 +203,7 @@ fn support_select<'py>(
             origin,
             forward,
             max_angle,
+            fade_angle,
             segments: &segs,
             reach,
         };
@@ -209,7 +212,7 @@ fn support_select<'py>(
     let k = s.index.len();
     Ok((
         PyArray1::from_vec(py, s.index),
-        PyArray1::from_vec(py, s.angle),
+        PyArray1::from_vec(py, s.weight),
         PyArray1::from_vec(py, s.points).reshape([k, 3])?,
     ))
 }
