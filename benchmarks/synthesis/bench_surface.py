@@ -490,16 +490,23 @@ def section_h(model, heads: int, out: list[str]) -> None:
     void = list(offaxis_cases.cases(model, seeds, disocclusion="void"))
     out += [
         "",
+        "'where the truth has one': lost face samples at which the true expressive scan (the same"
+        " scanner, the same axis) has a sample; the others are rays the expression itself uncovers"
+        " onto nothing the scanner saw, void in the truth too.",
+        "",
         "| disocclusion | worst sample mm | cases > 3 mm | samples > 3 mm: all cases / most in one"
-        " | worst loss | cases > 0.5 % lost | mean face RMS |",
+        " | worst loss | cases > 0.5 % lost | worst loss where the truth has one"
+        " | cases > 0.5 % of those | mean face RMS |",
     ]
-    out += ["|---|---:|---:|---:|---:|---:|---:|"]
+    out += ["|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, rs in (("background (default)", every), ("void", void)):
         out.append(
             f"| {name} | {max(r['max'] for r in rs):.2f} | {sum(r['max'] > 3.0 for r in rs)} of {len(rs)}"
             f" | {sum(r['over_3mm'] for r in rs)} of {sum(r['n'] for r in rs)}"
             f" / {max(r['over_3mm'] for r in rs)}"
             f" | {100 * max(r['lost'] for r in rs):.2f} % | {sum(r['lost'] > 0.005 for r in rs)}"
+            f" | {100 * max(r['lost_truth_has'] for r in rs):.2f} %"
+            f" | {sum(r['lost_truth_has'] > 0.005 for r in rs)}"
             f" | {np.mean([r['rms'] for r in rs]):.3f} |"
         )
         print(out[-1], flush=True)

@@ -41,7 +41,8 @@ def cases(
     model, seeds, landmarks: str = "simulated", disocclusion: str = "background"
 ) -> Iterator[dict]:
     """One dict per (seed, offset): ``rms``, ``max`` (mm to the truth), ``over_3mm`` (face samples
-    farther than 3 mm), ``n`` (face samples), ``lost`` (fraction)."""
+    farther than 3 mm), ``n`` (face samples), ``lost`` (fraction), ``lost_truth_has`` (the
+    fraction lost where the true expressive scan has a sample)."""
     tpl = templates.load("smile")
     w = C.template_weights(model, "smile")
     for seed in seeds:
@@ -55,7 +56,12 @@ def cases(
             res = faceexpr.apply_expression(case.neutral, lm, tpl, disocclusion=disocclusion)
             e = C.face_error(res, case)
             _, face = C.face_points(case.neutral, case.true_neutral)
-            lost = float(np.mean(~np.isfinite(res.range.reshape(-1)[face])))
+            void_after = ~np.isfinite(res.range.reshape(-1)[face])
+            lost = float(np.mean(void_after))
+            # lost where the true expressive scan (the same scanner) has a sample: a ray the
+            # expression itself uncovers onto nothing the scanner saw is void in the truth too
+            truth_has = np.isfinite(case.truth_scan.range.reshape(-1)[face])
+            lost_truth_has = float(np.mean(void_after & truth_has))
             yield {
                 "seed": seed,
                 "offset": name,
@@ -64,6 +70,7 @@ def cases(
                 "over_3mm": e["over_3mm"],
                 "n": e["n"],
                 "lost": lost,
+                "lost_truth_has": lost_truth_has,
             }
 
 
