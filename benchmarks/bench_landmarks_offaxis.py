@@ -12,6 +12,12 @@ to report are the held-out seeds 1000-1004 (the default)::
 
     python benchmarks/bench_landmarks_offaxis.py [--seeds 1000,1001,1002,1003,1004] [--write FILE]
     python benchmarks/bench_landmarks_offaxis.py --seen-deg 240   # the back third of each scan void
+    python benchmarks/bench_landmarks_offaxis.py --seen-deg 240 --axis-error --seeds 3000,...
+
+``--axis-error`` measures instead the axis the earlobe rule falls back on when no section is
+closed (``detect.aim._arc_axis``, ellipses fitted to the open sections) against the whole scan's
+own ring axis (``aim._ring_axis``), beside a circle fit (the rejected alternative) and the
+scanner's axis: the measure ``_arc_axis`` was chosen by, on the tuning heads.
 
 ``--write`` keeps the file's hand-written part (from its ``## Notes`` heading on).
 
@@ -69,6 +75,60 @@ def detect_case(model, seed: int, offset: tuple[float, float], seen_deg: float =
     }
 
 
+def circle_axis(points: np.ndarray) -> np.ndarray | None:
+    """The rejected alternative to ``aim._arc_axis``: per row with a third of its columns valid,
+    the centre of the algebraic least-squares circle (Kasa 1976), the median over the rows."""
+    p = points.reshape(points.shape[0], -1, 3)
+    ok = np.isfinite(p[..., 0]) & np.isfinite(p[..., 2])
+    centres = []
+    for i in np.flatnonzero(ok.sum(axis=1) >= max(8, p.shape[1] // 3)):
+        x, z = p[i, ok[i], 0].astype(np.float64), p[i, ok[i], 2].astype(np.float64)
+        design = np.stack([x, z, np.ones_like(x)], axis=1)
+        sol = np.linalg.lstsq(design, -(x * x + z * z), rcond=None)[0]
+        centres.append((-sol[0] / 2, -sol[1] / 2))
+    return np.median(np.asarray(centres), axis=0) if centres else None
+
+
+def axis_errors(model, seed: int, offset: tuple[float, float], seen_deg: float) -> dict:
+    """mm from the whole scan's ring axis of each fallback axis on the scan with its back void
+    (NaN where one gives none)."""
+    from faceexpr.detect import aim
+
+    case = C.make_case(model, seed, {}, offset=offset)
+    ref = aim._ring_axis(case.neutral.points())
+    nose = case.true_neutral[SCHEME.index("prn")]
+    pts = without_the_back(case.neutral, nose, seen_deg).points()
+    out = {}
+    for name, fit in (
+        ("ellipses (the library's)", aim._arc_axis),
+        ("circles", circle_axis),
+        ("the scanner's axis", lambda _: np.zeros(2)),
+    ):
+        a = fit(pts)
+        out[name] = np.nan if a is None or ref is None else float(np.hypot(*(a - ref)))
+    return out
+
+
+def axis_table(model, seeds: list[int], seen_deg: float) -> list[str]:
+    rows: list[tuple[str, list[dict]]] = []
+    for label, offset in offaxis_cases.OFFSETS:
+        rows.append((label, [axis_errors(model, s, offset, seen_deg) for s in seeds]))
+        print(label, flush=True)
+    names = list(rows[0][1][0])
+    lines = [
+        "| offset | " + " | ".join(f"{n}: median / worst mm" for n in names) + " |",
+        "|---|" + "---:|" * len(names),
+    ]
+    every = [r for _, rs in rows for r in rs]
+    for label, rs in rows + [("**all offsets**", every)]:
+        cells = [
+            f"{np.nanmedian([r[n] for r in rs]):.1f} / {np.nanmax([r[n] for r in rs]):.1f}"
+            for n in names
+        ]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def offset_row(label: str, results: list[dict]) -> str:
     ear = np.concatenate([r["earlobes"] for r in results])
     found = ear[np.isfinite(ear)]
@@ -91,10 +151,24 @@ def main() -> None:
         default=360.0,
         help="void every column further than half this from the nose (e.g. 240: the back third)",
     )
+    ap.add_argument(
+        "--axis-error",
+        action="store_true",
+        help="measure the fallback axis (no section closed) instead of detecting",
+    )
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     model = fx.datasets.ict_facekit()
     t0 = time.time()
+    if args.axis_error:
+        table = axis_table(model, seeds, args.seen_deg)
+        emit(
+            f"`python benchmarks/bench_landmarks_offaxis.py --seeds {args.seeds} --seen-deg"
+            f" {args.seen_deg:g} --axis-error`, {datetime.date.today().isoformat()},"
+            f" {time.time() - t0:.0f} s; {machine_line()}.\n\n" + "\n".join(table) + "\n",
+            args.write,
+        )
+        return
     lines = [
         "| offset | earlobes found | > 8 mm off | median mm | worst mm | 42 points, RMS mm (median head) |",
         "|---|---:|---:|---:|---:|---:|",

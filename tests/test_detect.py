@@ -141,13 +141,14 @@ def test_earlobes_of_a_head_50_mm_off_the_axis(model, dz):
     assert np.median([e[c] for c in WELL]) <= 3.5, e
 
 
-def test_a_ring_with_its_back_third_void_keeps_the_scanners_axis(model):
+def test_a_ring_with_its_back_third_void_takes_the_axis_from_arcs(model):
     """Hair or a partial scanner leaves the back of the head void: a ring closed by a chord
     across that void has its centroid pulled 18 mm toward the face, so such rows do not place
-    the head's axis (``aim._RING_GAP_DEG``) and the earlobe rule keeps the scanner's; on a centred
-    head it finds both earlobes as on the whole scan, instead of 28 mm off (a scratch run of the
-    first version), and says where it placed them."""
-    from faceexpr.detect.aim import _ring_axis
+    the head's axis (``aim._RING_GAP_DEG``); the earlobe rule takes the centre of ellipses fitted
+    to the open sections (``aim._arc_axis``) instead. On a centred head it finds both earlobes as
+    on the whole scan, instead of 28 mm off (a scratch run of the chord's first version), and says
+    how it placed them."""
+    from faceexpr.detect.aim import _arc_axis, _ring_axis
 
     scan, truth, _ = posed_scans(model, 2006, "frontal")
     g = scan.grid
@@ -158,17 +159,21 @@ def test_a_ring_with_its_back_third_void_keeps_the_scanners_axis(model):
     r[:, behind] = np.nan
     holed = fx.Scan(r, g)
     assert _ring_axis(holed.points()) is None
-    assert _ring_axis(scan.points()) is not None
+    whole_axis = _ring_axis(scan.points())
+    assert whole_axis is not None
+    # the arcs' axis lies 7.3 mm from the whole scan's on this head (on the detector's tuning
+    # heads, centred, a median of 6.3 mm: the sections are not ellipses)
+    assert np.hypot(*(_arc_axis(holed.points()) - whole_axis)) < 8.0
     lm = _detect(holed)
     e = _errors(lm, truth)
     assert e["obi_R"] <= 8.0 and e["obi_L"] <= 8.0, e
-    # placed about the scanner's axis, which on a head off it can be wrong: flagged and warned
-    from faceexpr.detect.rules import NO_AXIS_NOTE
+    # placed about an estimated axis, which can be wrong: flagged and warned
+    from faceexpr.detect.rules import ARC_AXIS_NOTE
 
-    assert lm.meta["flags"]["obi_R"] == NO_AXIS_NOTE == lm.meta["flags"]["obi_L"]
+    assert lm.meta["flags"]["obi_R"] == ARC_AXIS_NOTE == lm.meta["flags"]["obi_L"]
     assert lm.meta["confidence"]["obi_R"] < 0.5
-    assert any("scanner's axis" in w for w in lm.meta["warnings"])
-    with pytest.warns(detect.DetectionWarning, match="the head's own axis is unknown"):
+    assert any("fitted to open sections" in w for w in lm.meta["warnings"])
+    with pytest.warns(detect.DetectionWarning, match="estimated from arcs"):
         detect.detect_landmarks(holed)
     whole = _detect(scan)
     assert "obi_R" not in whole.meta["flags"] and not whole.meta["warnings"]

@@ -128,3 +128,43 @@ def test_ring_axis_skips_rings_with_a_wide_void():
     assert _ring_axis(wide) is None
     wide[:8] = circle[:8]  # half the rows whole again: those place the axis
     np.testing.assert_allclose(_ring_axis(wide), [0.0, 0.0], atol=0.05)
+
+
+def test_arc_axis_finds_the_centre_of_a_circle_with_its_back_void():
+    """A section 50 mm off the scanner's axis, sampled as the scanner would, with the back third
+    (about its own centre) void: no ring is closed, and the ellipse fitted to the arcs has the
+    section's centre, where the chord-closed centroid is pulled toward the face."""
+    from faceexpr.detect.aim import _arc_axis, _ring_axis
+
+    centre = np.array([20.0, 46.0])
+    pts = _ellipse_rings(tuple(centre), semi=(80.0, 80.0))
+    about = np.degrees(np.arctan2(pts[0, :, 0] - centre[0], -(pts[0, :, 2] - centre[1])))
+    pts[:, np.abs(about) > 120.0] = np.nan  # the back third, 240 degrees of the circle seen
+    assert _ring_axis(pts) is None
+    np.testing.assert_allclose(_arc_axis(pts), centre, atol=1e-3)
+    # an elongated section (75 x 95 mm semi-axes, the seen arc round its front), where a
+    # circle's centre would be 14 mm toward the face: the ellipse's is exact
+    ell = _ellipse_rings(tuple(centre))
+    about = np.degrees(np.arctan2(ell[0, :, 0] - centre[0], -(ell[0, :, 2] - centre[1])))
+    ell[:, np.abs(about) > 120.0] = np.nan
+    np.testing.assert_allclose(_arc_axis(ell), centre, atol=1e-3)
+    # rows that are no ellipse (a straight scrap, a hyperbola's branch) are skipped, not taken
+    flat = ell.copy()
+    flat[..., 2] = np.where(np.isfinite(flat[..., 2]), 10.0, np.nan)  # z constant: lines
+    assert _arc_axis(flat) is None
+    t = np.linspace(-1.0, 1.0, 300)
+    branch = np.full((2, 512, 3), np.nan, dtype=np.float32)
+    branch[:, :300, 0], branch[:, :300, 2] = 30.0 * np.sinh(t), 20.0 * np.cosh(t)
+    assert _arc_axis(branch) is None
+
+
+def test_arc_axis_needs_a_third_of_a_row():
+    from faceexpr.detect.aim import _ARC_MIN_SHARE, _arc_axis
+
+    pts = _ellipse_rings((0.0, 0.0), semi=(80.0, 80.0))
+    keep = int(_ARC_MIN_SHARE * 512) - 1
+    pts[:, keep:] = np.nan
+    assert _arc_axis(pts) is None
+    pts = _ellipse_rings((0.0, 0.0), semi=(80.0, 80.0))
+    pts[:, keep + 1 :] = np.nan  # now a third: fitted (an ellipse is exact on any arc)
+    np.testing.assert_allclose(_arc_axis(pts), [0.0, 0.0], atol=1e-3)

@@ -181,6 +181,51 @@ def _ring_axis(points: np.ndarray) -> np.ndarray | None:
     return np.array([float(np.median(cx[closed])), float(np.median(cz[closed]))])
 
 
+#: The least share of a row's columns that must be valid for :func:`_arc_axis` to fit it.
+_ARC_MIN_SHARE = 1.0 / 3.0
+
+
+def _arc_axis(points: np.ndarray) -> np.ndarray | None:
+    """(x, z) of the head's vertical axis when no section is closed (:func:`_ring_axis` gives
+    None): the median over the rows with at least :data:`_ARC_MIN_SHARE` of their columns valid
+    of the centre of the ellipse fitted to the row's samples. None without such a row.
+
+    The fit is the algebraic one: the conic ``a u^2 + b u v + c v^2 + d u + e v + f = 0`` of
+    unit coefficient norm with the least squared residual over the samples (the last right
+    singular vector), in coordinates about the row's mean scaled to unit RMS radius; a row whose
+    conic is not an ellipse (``4 a c <= b^2``) is skipped. An ellipse is recovered exactly from
+    any arc of it, so unlike a circle's centre (14 mm toward the face on a 150 x 190 mm section
+    with the back third void) this one is not biased by the section's elongation. A section with
+    its back void is an arc: the chord that closes it would pull the area centroid toward the face
+    (18 mm with the back third void).
+
+    Chosen against a circle fit on the detector's tuning heads (ICT seeds 3000-3009, the back
+    third void, the 13 axis offsets of the synthesis benchmarks), by the distance to the closed
+    scan's own ring axis: median 4.2 / worst 20 mm against 9.6 / 34 mm (the scanner's axis:
+    34.5 / 56 mm) (benchmarks/RESULTS_landmarks_offaxis.md).
+    """
+    p = points.reshape(points.shape[0], -1, 3)
+    W = p.shape[1]
+    ok = np.asarray(np.isfinite(p[..., 0]) & np.isfinite(p[..., 2]))
+    centres = []
+    for i in np.flatnonzero(ok.sum(axis=1) >= max(8, int(_ARC_MIN_SHARE * W))):
+        x, z = p[i, ok[i], 0].astype(np.float64), p[i, ok[i], 2].astype(np.float64)
+        mx, mz = x.mean(), z.mean()
+        scale = math.sqrt(float(np.mean((x - mx) ** 2 + (z - mz) ** 2))) or 1.0
+        u, v = (x - mx) / scale, (z - mz) / scale
+        design = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], axis=1)
+        a, b, c, d, e, _ = np.linalg.svd(design, full_matrices=False)[2][-1]
+        if 4.0 * a * c - b * b <= 0.0:
+            continue  # a hyperbola or a parabola: no centre to take
+        # the centre: where the conic's gradient vanishes
+        cu, cv = np.linalg.solve(np.array([[2.0 * a, b], [b, 2.0 * c]]), [-d, -e])
+        centres.append((mx + scale * cu, mz + scale * cv))
+    if not centres:
+        return None
+    c = np.asarray(centres)
+    return np.array([float(np.median(c[:, 0])), float(np.median(c[:, 1]))])
+
+
 def _nose_column(radius: np.ndarray, grid: CylGrid) -> int:
     """The column where the head's profile has its sharpest ridge in the middle half of the rows.
 

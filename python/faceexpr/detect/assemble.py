@@ -144,9 +144,10 @@ def _assemble(
     missing = sorted(c for c in refs if not lm.has_xyz[SCHEME.index(c)])
     if missing:
         problems.append(f"reference point(s) missing: {missing}")
-    about_scanner = sorted(c for c, v in flags.items() if v == rules.NO_AXIS_NOTE)
-    if about_scanner:
-        problems.append(f"earlobe(s) {about_scanner} {rules.NO_AXIS_NOTE}")
+    for note in rules.AXIS_NOTES:
+        placed = sorted(c for c, v in flags.items() if v == note)
+        if placed:
+            problems.append(f"earlobe(s) {placed} {note}")
     lm.meta = {
         "source": "faceexpr.detect_landmarks (MediaPipe FaceMesh 0.10.14 model on a faceexpr render)",
         "face_score": round(score, 4),

@@ -161,12 +161,23 @@ def _outermost_about(
 
 
 #: The flag of an earlobe placed about the scanner's axis because no section of a full-circle
-#: scan was closed enough to place the head's own (``aim._ring_axis``): on a head off the
-#: scanner's axis such an earlobe can be 8-28 mm off (benchmarks/RESULTS_landmarks_offaxis.md).
+#: scan was closed enough to place the head's own (``aim._ring_axis``) and none was wide enough
+#: to fit a circle to (``aim._arc_axis``).
 NO_AXIS_NOTE = (
     "placed about the scanner's axis: no horizontal section of the scan is closed (the back of "
     "the head is void), so the head's own axis is unknown; check it"
 )
+
+#: The flag of an earlobe placed about an axis fitted to open sections (``aim._arc_axis``): no
+#: section is closed, so the axis is the centre of circles through arcs of the head; off the
+#: scanner's axis such an earlobe can still be 8-25 mm off (benchmarks/RESULTS_landmarks_offaxis.md).
+ARC_AXIS_NOTE = (
+    "placed about an axis fitted to open sections: no horizontal section of the scan is closed "
+    "(the back of the head is void), so the head's own axis is estimated from arcs; check it"
+)
+
+#: The notes of an earlobe placed without the head's own closed-section axis.
+AXIS_NOTES = (NO_AXIS_NOTE, ARC_AXIS_NOTE)
 
 
 def _earlobes(
@@ -184,12 +195,19 @@ def _earlobes(
     axis is found (:func:`~faceexpr.detect.aim._ring_axis`) and the rule runs on the samples
     about it (:func:`_outermost_about`), looking past the voids a head off the scanner's axis
     leaves behind its ear's rim; the point is then placed on the mesh re-scanned about the same
-    axis. On an open window the scanner's axis is kept.
+    axis. Without a closed section the axis is fitted to arcs (:func:`~faceexpr.detect.aim._arc_axis`,
+    the earlobes flagged :data:`ARC_AXIS_NOTE`), else the scanner's is kept (:data:`NO_AXIS_NOTE`).
+    On an open window the scanner's axis is kept, unflagged.
     """
     from ..raster import scan_from_mesh
-    from .aim import _ring_axis
+    from .aim import _arc_axis, _ring_axis
 
-    axis = _ring_axis(points) if scan.grid.is_periodic else None
+    axis, axis_note = None, None
+    if scan.grid.is_periodic:
+        axis = _ring_axis(points)
+        if axis is None:
+            axis = _arc_axis(points)
+            axis_note = NO_AXIS_NOTE if axis is None else ARC_AXIS_NOTE
     if axis is not None:
         ax = (float(axis[0]), float(axis[1]))
         shift = np.array([ax[0], 0.0, ax[1]])
@@ -259,8 +277,8 @@ def _earlobes(
             notes[code] = "lobe rim: the attachment is hidden from the scanner"
         th = es.grid.theta(col)
         out[code] = np.array([r * math.sin(th), es.grid.height(row), -r * math.cos(th)]) + shift
-        if axis is None and scan.grid.is_periodic:
-            notes.setdefault(code, NO_AXIS_NOTE)
+        if axis_note is not None:
+            notes.setdefault(code, axis_note)
     return out, notes
 
 
