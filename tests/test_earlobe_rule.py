@@ -168,3 +168,35 @@ def test_arc_axis_needs_a_third_of_a_row():
     pts = _ellipse_rings((0.0, 0.0), semi=(80.0, 80.0))
     pts[:, keep + 1 :] = np.nan  # now a third: fitted (an ellipse is exact on any arc)
     np.testing.assert_allclose(_arc_axis(pts), [0.0, 0.0], atol=1e-3)
+
+
+def test_an_earlobe_far_above_the_mouth_corners_is_refused():
+    """The height check of the detector's earlobes without a closed section, in the face frame
+    (rows right, up, back): a lobe up to three deviations above the tuning heads' mean height
+    over the mouth corners passes, and so does any lower one (a real head's can be below them);
+    one at the height of the ear's upper part does not, and says why."""
+    from faceexpr.detect.rules import _LOBE_UP_MM, _LOBE_UP_SDS, _too_high
+
+    # a face frame turned 30 degrees about the vertical and pitched 10 degrees: heights are read
+    # along its own up, not the scanner's
+    yaw, pitch = math.radians(30.0), math.radians(10.0)
+    ry = np.array(
+        [[math.cos(yaw), 0, -math.sin(yaw)], [0, 1, 0], [math.sin(yaw), 0, math.cos(yaw)]]
+    )
+    rx = np.array(
+        [[1, 0, 0], [0, math.cos(pitch), math.sin(pitch)], [0, -math.sin(pitch), math.cos(pitch)]]
+    )
+    frame = rx @ ry
+    pts = {"ch_R": np.array([-25.0, -40.0, -80.0]), "ch_L": np.array([25.0, -40.0, -80.0])}
+    mid = 0.5 * (pts["ch_R"] + pts["ch_L"])
+    mean, sd = _LOBE_UP_MM
+    side = -70.0 * frame[0] + 60.0 * frame[2]  # out to the right, back toward the ear
+    limit = mean + _LOBE_UP_SDS * sd
+    for up, ok in ((mean, True), (limit - 0.1, True), (-10.0, True), (limit + 0.1, False)):
+        why = _too_high(mid + side + up * frame[1], pts, frame)
+        assert (why == "") == ok, (up, why)
+    assert "35 mm above the mouth corners" in _too_high(mid + side + 35.0 * frame[1], pts, frame)
+    # the scanner's vertical is not the frame's: the same point read along the scanner's y would
+    # pass (the pitch lowers it)
+    p = mid + side + (limit + 2.0) * frame[1]
+    assert _too_high(p, pts, frame) and (p - mid)[1] < limit

@@ -116,6 +116,37 @@ _PAST_VOIDS_COLS = 20
 _VOID_DROP_MM_PER_COL = 0.25
 
 
+#: Where an earlobe lies above the mouth corners' midpoint, along the face frame's up (mm): the
+#: mean and standard deviation over the detector's tuning heads (ICT seeds 3000-3009, the model's
+#: own obi vertices against the detected mouth corners and frame, 13 axis offsets, whole scans and
+#: the back third void: 13.6 +- 5.4 mm, 6.2 to 26.0).
+_LOBE_UP_MM = (13.6, 5.4)
+
+#: Without a closed section (the back of the head void) the lobe can lie at the edge of what the
+#: scanner saw, and the rule's lowest rim row is then the ear's upper part: the rule can only err
+#: upward. Such an earlobe more than this many deviations above :data:`_LOBE_UP_MM` is left
+#: missing. On the tuning heads with the back third void this dropped 11 of the 18 detected
+#: earlobes more than 8 mm off (all of them 32-38 mm up, 20-24 mm off) and none of the 188 within
+#: 8 mm (up to 28.4 mm up). Real heads spread wider than the ICT model's: on Fran (a whole scan,
+#: where the check does not apply) the detected lobes, right within 5 mm, are 4 and 8 mm *below*
+#: the mouth corners, so the check is one-sided and only for scans without a closed section.
+_LOBE_UP_SDS = 3.0
+
+
+def _too_high(p: np.ndarray, pts: dict[str, np.ndarray], frame: np.ndarray) -> str:
+    """Why an earlobe at ``p`` is taken for another part of the ear (its height in the face
+    frame above the mouth corners), or ""."""
+    up = float((p - 0.5 * (pts["ch_R"] + pts["ch_L"])) @ frame[1])
+    mean, sd = _LOBE_UP_MM
+    if up <= mean + _LOBE_UP_SDS * sd:
+        return ""
+    return (
+        f"no earlobe: the rule's rim is {up:.0f} mm above the mouth corners, an earlobe "
+        f"{mean:g} +- {sd:g} mm (over {_LOBE_UP_SDS:g} deviations: the ear's upper part, "
+        "the lobe in the void)"
+    )
+
+
 #: Rows kept beyond the rule's band on either side (the fitted offset and the radial placement
 #: move the point a few mm up or down).
 _EAR_MARGIN_ROWS = 10
@@ -276,7 +307,12 @@ def _earlobes(
             r = float(row_r[int(col)])
             notes[code] = "lobe rim: the attachment is hidden from the scanner"
         th = es.grid.theta(col)
-        out[code] = np.array([r * math.sin(th), es.grid.height(row), -r * math.cos(th)]) + shift
+        p = np.array([r * math.sin(th), es.grid.height(row), -r * math.cos(th)]) + shift
+        why = _too_high(p, pts, frame) if axis_note is not None else ""
+        if why:
+            notes[code] = why
+            continue
+        out[code] = p
         if axis_note is not None:
             notes.setdefault(code, axis_note)
     return out, notes
