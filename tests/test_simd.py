@@ -2,8 +2,10 @@
 
 ``_core.simd_override`` sets this thread's path; a level the CPU lacks is capped (never run), so
 each test runs the levels ``simd_config()["available"]`` lists. Paths that are the same Rust
-source compiled for other target features must agree bit for bit; the hand-written AVX2 kernels
-(morph field, float32 / RGB warps) within the contract's tolerance (docs/spec/morph-2d.md).
+source compiled for other target features must agree bit for bit; the hand-written kernels (the
+morph field's AVX2 and AVX-512, the float32 / RGB warps' AVX2) within the contract's tolerance of
+portable (docs/spec/morph-2d.md), and the AVX-512 field bit for bit with the AVX2 one (the same
+operations per lane).
 """
 
 from __future__ import annotations
@@ -63,8 +65,8 @@ def test_levels_are_reported_and_capped():
         assert _core.simd_config()["override"] == "avx512"
     with simd("auto"):
         k = _core.simd_config()["kernels"]
-        assert k["lines3d"] == c["detected"]
-        assert k["morph_field"] in ("portable", "avx2")  # auto stops at the measured AVX2 kernel
+        assert k["lines3d"] == k["morph_field"] == c["detected"]
+        assert k["warp"] in ("portable", "avx2")  # auto stops the warps at the AVX2 rows
     with pytest.raises(ValueError, match="avx512"):
         _core.simd_override("sse9")
     assert _core.simd_config()["override"] is None
@@ -80,8 +82,9 @@ def test_morph_field_every_path(rng, b):
     for lv, (f, v) in got.items():
         assert np.max(np.abs(f - ref[0])) < 2e-3, lv  # the contract's tolerance
         assert np.max(np.abs(v - ref[1])) < 2e-3, lv
-    if "avx512" in got:  # the portable body recompiled: the same bits
-        assert np.array_equal(got["avx512"][0], ref[0]) and np.array_equal(got["avx512"][1], ref[1])
+    if "avx512" in got:  # the AVX2 kernel's operations on 16 lanes: the AVX2 bits
+        assert np.array_equal(got["avx512"][0], got["avx2"][0])
+        assert np.array_equal(got["avx512"][1], got["avx2"][1])
 
 
 def test_column_window_every_path(rng):
@@ -124,8 +127,8 @@ def test_warps_every_path(rng, wrap):
         assert np.max(np.abs(g32 - p32)) < 1e-5, lv
         assert np.array_equal(t8, g8) and np.array_equal(t32, g32), lv  # shared = separate
         assert np.array_equal(g4, p4), lv  # one body on every path: the same bits
-    if "avx512" in got:
-        assert all(np.array_equal(a, b) for a, b in zip(got["avx512"][:2], (p8, p32)))
+    if "avx512" in got:  # the AVX2 rows run at the AVX-512 level too
+        assert all(np.array_equal(a, b) for a, b in zip(got["avx512"][:2], got["avx2"][:2]))
 
 
 def test_lines3d_every_path_same_bits(rng):
@@ -167,8 +170,8 @@ def test_synth_compose_every_path():
     for lv, r in got.items():
         assert np.array_equal(np.isnan(r), np.isnan(ref)), lv
         assert np.nanmax(np.abs(r - ref)) < 2e-3, lv  # field and warps within tolerance
-    if "avx512" in got:
-        assert np.array_equal(got["avx512"], ref, equal_nan=True)
+    if "avx512" in got:  # field and warps give the AVX2 bits; the compose pass is one body
+        assert np.array_equal(got["avx512"], got["avx2"], equal_nan=True)
 
 
 def test_show_config_and_cli(capsys):

@@ -15,9 +15,10 @@
 //!   calls the same libm functions, so only the instructions differ;
 //! * the hand-written AVX2 kernels (the morph field's inner loop, the float32 / RGB warps) use
 //!   approximations (log2 / exp2 polynomials, reciprocal square roots refined) or FMA and agree
-//!   with the portable path within the spec's tolerance. Their AVX-512 variant is the portable
-//!   body compiled for AVX-512 (safe, but not tuned); `auto` therefore stops at AVX2 for
-//!   those families until the AVX-512 variant has been measured faster on an AVX-512 machine.
+//!   with the portable path within the spec's tolerance. The morph field's AVX-512 kernel is
+//!   hand-written too, with the AVX2 kernel's operations lane for lane (the same bits); the
+//!   warps' AVX-512 level runs the hand-written AVX2 rows, and `auto` stops the warps at AVX2
+//!   (the generic rows recompiled for AVX-512 are the only difference, and were not faster).
 
 use std::cell::Cell;
 use std::sync::OnceLock;
@@ -78,7 +79,7 @@ impl Level {
 pub enum Family {
     /// The cylindrical Beier-Neely field's inner loop (`morph::kernel`): b = 2 and the other
     /// closed forms, general b, attributes, column windows and the adaptive field's refinement.
-    /// AVX2 is hand-written; AVX-512 is the portable body recompiled.
+    /// AVX2 and AVX-512 are hand-written (the same operations per lane, the same bits).
     MorphField,
     /// The bilinear warps (`morph::warp`): float32 one channel, uint8 RGB, shared taps (AVX2
     /// hand-written), any other layout (one generic body, multiversioned).
@@ -115,12 +116,13 @@ impl Family {
         }
     }
 
-    /// The highest level `auto` picks: AVX2 where the AVX-512 variant is the recompiled portable
-    /// body of a hand-written AVX2 kernel (correct, untuned, not yet measured faster).
+    /// The highest level `auto` picks: AVX2 for the warps, whose AVX-512 level runs the same
+    /// hand-written AVX2 rows (the generic rows recompiled for AVX-512 were slower on an AVX-512
+    /// machine, benchmarks/morph/RESULTS.md section H).
     fn auto_ceiling(self) -> Level {
         match self {
-            Family::MorphField | Family::Warp => Level::Avx2,
-            Family::Lines3d | Family::SynthCompose | Family::Rbf3d => Level::Avx512,
+            Family::Warp => Level::Avx2,
+            Family::MorphField | Family::Lines3d | Family::SynthCompose | Family::Rbf3d => Level::Avx512,
         }
     }
 
@@ -133,8 +135,12 @@ impl Family {
                 "hand-written AVX2 + FMA for f32 x1 / u8 x3 / shared taps (within tolerance), \
                  the generic rows recompiled (same bits)"
             }
-            (Family::MorphField | Family::Warp, Level::Avx512) => {
-                "the portable body compiled for AVX-512 (same bits as portable)"
+            (Family::MorphField, Level::Avx512) => {
+                "hand-written AVX-512 (same bits as the AVX2 kernel; within tolerance of portable)"
+            }
+            (Family::Warp, Level::Avx512) => {
+                "the hand-written AVX2 rows for f32 x1 / u8 x3 / shared taps, \
+                 the generic rows compiled for AVX-512 (same bits)"
             }
             (_, _) => "the portable body compiled for this level (same bits as portable)",
         }
@@ -308,7 +314,8 @@ mod tests {
             assert!(Family::ALL.iter().all(|&f| level_for(f) <= best));
         });
         with_level(Request::Auto, || {
-            assert!(level_for(Family::MorphField) <= Level::Avx2);
+            assert_eq!(level_for(Family::MorphField), best);
+            assert!(level_for(Family::Warp) <= Level::Avx2);
             assert_eq!(level_for(Family::Lines3d), best);
         });
         assert!(Level::Portable.supported());

@@ -354,6 +354,10 @@ struct Ctx<'a> {
 struct Scratch {
     full: Vec<Entry>,
     partial: Vec<Entry>,
+    /// The lines' entry templates for the current row.
+    rows: Vec<RowLine>,
+    /// The segment's output pixels.
+    fxy: [[f32; 2]; SEG],
     acc: SegAcc,
 }
 
@@ -362,42 +366,125 @@ impl Scratch {
         Scratch {
             full: Vec::new(),
             partial: Vec::new(),
+            rows: Vec::new(),
+            fxy: [[0.0; 2]; SEG],
             acc: SegAcc::new(k),
         }
     }
 }
 
-/// Entry of `l` for the segment starting at column `xs`, copy shifted by `shift` columns.
-fn entry(l: &LineAff, f15: f64, y: f64, xs: f64, line: u32, lo: usize, hi: usize) -> Entry {
-    let at = |f: Aff| (f.cx * xs + (f.cy * y + f.c0)) as f32;
-    Entry {
-        ea: at(l.ea),
-        dea: l.ea.cx as f32,
-        eb: at(l.eb),
-        deb: l.eb.cx as f32,
-        v: at(l.v),
-        dv: l.v.cx as f32,
-        dx: at(l.dx),
-        ddx: l.dx.cx as f32,
-        dy: at(l.dy),
-        ddy: l.dy.cx as f32,
-        u: at(l.u),
-        du: l.u.cx as f32,
-        wc: l.wc as f32,
-        wc15: (l.wc * f15) as f32,
-        lo: lo as f32,
-        hi: hi as f32,
-        line,
+/// One line's entry template for the current row: the x-slopes and constants, and the
+/// row's part `cy y + c0` of each affine quantity (the kernel's values at a segment start
+/// are then `cx xs + that`, the same operations as evaluating the whole affine function there).
+#[derive(Clone, Copy, Default)]
+struct RowLine {
+    base: Entry,
+    cx: [f64; 6],
+    at_row: [f64; 6],
+    k0_from: i64,
+    k1_from: i64,
+}
+
+impl RowLine {
+    fn new(l: &LineAff, f15: f64, y: f64, line: u32) -> Self {
+        let fs = [l.ea, l.eb, l.v, l.dx, l.dy, l.u];
+        RowLine {
+            base: Entry {
+                dea: l.ea.cx as f32,
+                deb: l.eb.cx as f32,
+                dv: l.v.cx as f32,
+                ddx: l.dx.cx as f32,
+                ddy: l.dy.cx as f32,
+                du: l.u.cx as f32,
+                wc: l.wc as f32,
+                wc15: (l.wc * f15) as f32,
+                line,
+                ..Entry::default()
+            },
+            cx: fs.map(|f| f.cx),
+            at_row: fs.map(|f| f.cy * y + f.c0),
+            k0_from: l.k0_from,
+            k1_from: l.k1_from,
+        }
+    }
+
+    /// The entry for the segment starting at column `xs` (of the line's copy shifted so that
+    /// this is its column), applying to offsets `lo..hi`.
+    #[inline]
+    fn entry(&self, xs: f64, lo: usize, hi: usize) -> Entry {
+        let at = |i: usize| (self.cx[i] * xs + self.at_row[i]) as f32;
+        Entry {
+            ea: at(0),
+            eb: at(1),
+            v: at(2),
+            dx: at(3),
+            dy: at(4),
+            u: at(5),
+            lo: lo as f32,
+            hi: hi as f32,
+            ..self.base
+        }
     }
 }
 
+/// `X + sum w D / sum w` of every lane of a segment starting at column `xs` of row `y` (the
+/// pixel itself where the weights sum to zero or overflow), in f64 then rounded. Written
+/// without branches so that it vectorises in the row compiled for the SIMD level (division is
+/// exact at every width: the same bits).
+#[inline(always)]
+fn finish_lanes(acc: &SegAcc, xs: f64, y: f64, out: &mut [[f32; 2]; SEG]) {
+    for (o, px) in out.iter_mut().enumerate() {
+        let sw = acc.w[o];
+        let ok = sw > 0.0 && sw.is_finite();
+        let x = xs + o as f64;
+        let fx = x + acc.sx[o] / sw;
+        let fy = y + acc.sy[o] / sw;
+        *px = [if ok { fx } else { x } as f32, if ok { fy } else { y } as f32];
+    }
+}
+
+type RowAttr<'a, 'b> = Option<(Attr<'a>, &'b mut [f32])>;
+
 impl Ctx<'_> {
-    fn row(&self, y: usize, row: &mut [f32], mut attr: Option<(Attr<'_>, &mut [f32])>, s: &mut Scratch) {
+    /// One row of the field: the per-segment entries and the final division are scalar or
+    /// auto-vectorised f64 code, compiled for the SIMD level (multiversioning: Rust does not
+    /// contract `a * b + c`, so the same bits at every level); the kernel dispatches on its own.
+    fn row(&self, y: usize, row: &mut [f32], attr: RowAttr<'_, '_>, s: &mut Scratch) {
+        use crate::simd::Level;
+        #[cfg(target_arch = "x86_64")]
+        match self.consts.level {
+            // SAFETY: the level was detected (`simd::level_for` never returns one the CPU lacks).
+            Level::Avx512 => return unsafe { self.row_avx512(y, row, attr, s) },
+            // SAFETY: as above.
+            Level::Avx2 => return unsafe { self.row_avx2(y, row, attr, s) },
+            Level::Portable => {}
+        }
+        self.row_body(y, row, attr, s)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+    unsafe fn row_avx512(&self, y: usize, row: &mut [f32], attr: RowAttr<'_, '_>, s: &mut Scratch) {
+        self.row_body(y, row, attr, s)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn row_avx2(&self, y: usize, row: &mut [f32], attr: RowAttr<'_, '_>, s: &mut Scratch) {
+        self.row_body(y, row, attr, s)
+    }
+
+    #[inline(always)]
+    fn row_body(&self, y: usize, row: &mut [f32], mut attr: RowAttr<'_, '_>, s: &mut Scratch) {
         let w = self.width;
         let wf = w as f64;
         let yf = y as f64;
         let (c0, c1) = (self.cols.start, self.cols.end);
         let nblk = (c1 - c0).div_ceil(MASK_BLOCK);
+        s.rows.clear();
+        let lines = self.lines.iter().enumerate();
+        s.rows
+            .extend(lines.map(|(i, l)| RowLine::new(l, self.f15, yf, i as u32)));
         for xs in (c0..c1).step_by(SEG) {
             // the segment's blocks to compute (all without a mask)
             let blocks = match self.mask {
@@ -415,9 +502,9 @@ impl Ctx<'_> {
             s.full.clear();
             s.partial.clear();
             let xsf = xs as f64;
-            for (i, l) in self.lines.iter().enumerate() {
+            for l in &s.rows {
                 if !self.wrap {
-                    s.full.push(entry(l, self.f15, yf, xsf, i as u32, 0, SEG));
+                    s.full.push(l.entry(xsf, 0, SEG));
                     continue;
                 }
                 // k = -1 for x < mid - W/2, k = +1 for x > mid + W/2, else 0 (ties: k = 0).
@@ -427,7 +514,7 @@ impl Ctx<'_> {
                     if lo >= hi {
                         continue;
                     }
-                    let e = entry(l, self.f15, yf, xsf - k * wf, i as u32, lo, hi);
+                    let e = l.entry(xsf - k * wf, lo, hi);
                     if lo == 0 && hi == SEG {
                         s.full.push(e);
                     } else {
@@ -443,22 +530,23 @@ impl Ctx<'_> {
                 &mut s.acc,
                 blocks,
             );
+            finish_lanes(&s.acc, xs as f64, yf, &mut s.fxy);
             let n = SEG.min(c1 - xs);
+            let j0 = xs - c0;
+            if blocks == ALL_BLOCKS && attr.is_none() {
+                if let (Some(dst), Some(src)) = (row.get_mut(2 * j0..2 * (j0 + n)), s.fxy.get(..n)) {
+                    dst.copy_from_slice(src.as_flattened());
+                }
+                continue;
+            }
             for o in (0..n).filter(|o| (blocks >> (o / MASK_BLOCK)) & 1 == 1) {
                 let j = xs - c0 + o; // index within the computed columns
-                let sw = s.acc.w[o];
-                let ok = sw > 0.0 && sw.is_finite();
-                let x = (xs + o) as f64;
-                let (fx, fy) = if ok {
-                    (x + s.acc.sx[o] / sw, yf + s.acc.sy[o] / sw)
-                } else {
-                    (x, yf)
-                };
-                if let Some(px) = row.get_mut(2 * j..2 * j + 2) {
-                    px[0] = fx as f32;
-                    px[1] = fy as f32;
+                if let (Some(px), Some(f)) = (row.get_mut(2 * j..2 * j + 2), s.fxy.get(o)) {
+                    px.copy_from_slice(f);
                 }
                 if let Some((at, vrow)) = attr.as_mut() {
+                    let sw = s.acc.w[o];
+                    let ok = sw > 0.0 && sw.is_finite();
                     for kk in 0..at.k {
                         let val = if ok { s.acc.attrs[kk * SEG + o] / sw } else { 0.0 };
                         if let Some(dst) = vrow.get_mut(j * at.k + kk) {

@@ -19,9 +19,9 @@
 //!   hundred lines with large displacements stay far inside the 2e-3 px contract.
 //!
 //! The path is chosen at run time (`crate::simd`, family `morph_field`): the hand-written AVX2 +
-//! FMA kernel; the portable path, which uses exact `sqrt`, division and `powf` and is what
-//! non-x86 machines run; and that portable body compiled for AVX-512 (same bits as portable;
-//! `auto` does not pick it until it is measured faster than the AVX2 kernel).
+//! FMA kernel; its AVX-512 translation (`kernel/avx512.rs`, 16 lanes, the same operations in
+//! the same order on every lane, so the same bits); and the portable path, which uses exact
+//! `sqrt`, division and `powf` and is what non-x86 machines run.
 
 use super::pow::{PowTable, DEG, GRID_BITS, SPAN};
 use crate::simd::Level;
@@ -174,7 +174,7 @@ pub(crate) fn segment(
     #[cfg(target_arch = "x86_64")]
     match c.level {
         // SAFETY: Level::Avx512 implies AVX-512 F/BW/VL/DQ + AVX2 + FMA were detected.
-        Level::Avx512 => return unsafe { portable::segment_avx512(c, full, partial, attr, acc, blocks) },
+        Level::Avx512 => return unsafe { avx512::segment(c, full, partial, attr, acc, blocks) },
         // SAFETY: Level::Avx2 implies AVX2 + FMA were detected.
         Level::Avx2 => return unsafe { avx2::segment(c, full, partial, attr, acc, blocks) },
         Level::Portable => {}
@@ -184,21 +184,6 @@ pub(crate) fn segment(
 
 mod portable {
     use super::*;
-
-    /// The portable body compiled for AVX-512 (multiversioning: the same source, so the same
-    /// bits as [`segment`]).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
-    pub unsafe fn segment_avx512(
-        c: Consts,
-        full: &[Entry],
-        partial: &[Entry],
-        attr: Option<Attr<'_>>,
-        acc: &mut SegAcc,
-        blocks: u8,
-    ) {
-        segment_body(c, full, partial, attr, acc, blocks)
-    }
 
     pub fn segment(c: Consts, full: &[Entry], partial: &[Entry], attr: Option<Attr<'_>>, acc: &mut SegAcc, blocks: u8) {
         segment_body(c, full, partial, attr, acc, blocks)
@@ -253,6 +238,35 @@ mod portable {
     }
 }
 
+/// log2 on [sqrt(1/2), sqrt(2)): the coefficients of `t = m - 1`, lowest first (AVX2 / AVX-512).
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::excessive_precision)]
+const LOG2_C: [f32; 7] = [
+    1.442_701,
+    -0.721_368_4,
+    0.480_402_3,
+    -0.359_203_67,
+    0.298_261_08,
+    -0.270_929_63,
+    0.165_177,
+];
+
+/// 2^f on [-1/2, 1/2], lowest first: fitted (least squares on Chebyshev nodes), not the
+/// Taylor coefficients.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::approx_constant, clippy::excessive_precision)]
+const EXP2_C: [f32; 6] = [
+    1.000_000_1,
+    0.693_147_2,
+    0.240_221_07,
+    0.055_503_272,
+    0.009_676_042,
+    0.001_340_043_7,
+];
+
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::*;
@@ -267,18 +281,8 @@ mod avx2 {
         let e = _mm256_srai_epi32::<23>(j);
         let m = _mm256_castsi256_ps(_mm256_sub_epi32(i, _mm256_slli_epi32::<23>(e)));
         let t = _mm256_sub_ps(m, _mm256_set1_ps(1.0));
-        #[allow(clippy::excessive_precision)]
-        const C: [f32; 7] = [
-            1.442_701,
-            -0.721_368_4,
-            0.480_402_3,
-            -0.359_203_67,
-            0.298_261_08,
-            -0.270_929_63,
-            0.165_177,
-        ];
-        let mut p = _mm256_set1_ps(C[6]);
-        for &ck in C[..6].iter().rev() {
+        let mut p = _mm256_set1_ps(LOG2_C[6]);
+        for &ck in LOG2_C[..6].iter().rev() {
             p = _mm256_fmadd_ps(p, t, _mm256_set1_ps(ck));
         }
         _mm256_fmadd_ps(p, t, _mm256_cvtepi32_ps(e))
@@ -291,18 +295,8 @@ mod avx2 {
         let y = _mm256_max_ps(_mm256_min_ps(y, _mm256_set1_ps(126.0)), _mm256_set1_ps(-126.0));
         let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(y);
         let f = _mm256_sub_ps(y, n);
-        // Fitted coefficients (least squares on Chebyshev nodes), not the exact Taylor ones.
-        #[allow(clippy::approx_constant, clippy::excessive_precision)]
-        const C: [f32; 6] = [
-            1.000_000_1,
-            0.693_147_2,
-            0.240_221_07,
-            0.055_503_272,
-            0.009_676_042,
-            0.001_340_043_7,
-        ];
-        let mut p = _mm256_set1_ps(C[5]);
-        for &ck in C[..5].iter().rev() {
+        let mut p = _mm256_set1_ps(EXP2_C[5]);
+        for &ck in EXP2_C[..5].iter().rev() {
             p = _mm256_fmadd_ps(p, f, _mm256_set1_ps(ck));
         }
         let sh = _mm256_slli_epi32::<23>(_mm256_cvtps_epi32(n));
@@ -694,7 +688,7 @@ mod avx2 {
 
     /// Sort `list` into local (coefficients + index) and wide entries.
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn split(a: f32, t: &PowTable, list: &[Entry], sp: &mut Split) {
+    pub(super) unsafe fn split(a: f32, t: &PowTable, list: &[Entry], sp: &mut Split) {
         sp.coef.clear();
         sp.quad.clear();
         sp.local.clear();

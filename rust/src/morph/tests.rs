@@ -280,8 +280,8 @@ fn shared_taps_warp_is_bit_identical_to_two_warps() {
 }
 
 /// Every SIMD path this CPU runs (`crate::simd`): the field within the 2e-3 px contract of the
-/// portable path (the hand-written AVX2 kernel), bit-identical where the path is the portable
-/// body recompiled (avx512); the generic warp rows (4 channels) bit-identical on every path.
+/// portable path (the hand-written kernels); the generic warp rows (4 channels) bit-identical
+/// on every path.
 #[test]
 fn every_simd_path_agrees() {
     use crate::simd::{self, Level, Request};
@@ -308,9 +308,6 @@ fn every_simd_path_agrees() {
             let (f, o) = run(level, b);
             let worst = f.iter().zip(&f0).map(|(a, c)| (a - c).abs()).fold(0f32, f32::max);
             assert!(worst < 2e-3, "{level:?} b = {b}: {worst}");
-            if level == Level::Avx512 {
-                assert_eq!(f, f0, "the recompiled portable body gives the same bits");
-            }
             // the same field through the generic rows of the portable path
             let o0 = simd::with_level(Request::Level(Level::Portable), || {
                 let mut o0 = vec![0u8; h * w * 4];
@@ -319,5 +316,61 @@ fn every_simd_path_agrees() {
             });
             assert_eq!(o, o0, "{level:?}: generic warp rows");
         }
+    }
+}
+
+/// The AVX-512 field kernel does the AVX2 kernel's operations in the same order on every lane:
+/// the same bits, for every weight mode (b = 2, 1, 0.5, 1.5 closed forms; general b by local
+/// polynomial and table; general b by log2 / exp2 when `a + dist` spans more than 16 octaves),
+/// with attributes, and on a block mask (one register per block instead of the whole segment).
+#[test]
+fn avx512_field_gives_the_avx2_bits() {
+    use crate::simd::{self, Level, Request};
+    if !Level::Avx512.supported() {
+        eprintln!("no AVX-512 on this CPU: the AVX-512 field kernel is not run here");
+        return;
+    }
+    let (h, w) = (21usize, 203usize);
+    let pairs = lines(37, w as f64, h as f64);
+    let k = 2;
+    let values: Vec<f32> = (0..pairs.len() * 2 * k).map(|i| (i % 11) as f32 - 3.5).collect();
+    let nseg = blocks_per_row(w);
+    let mask: Vec<bool> = (0..h * nseg).map(|i| i % 5 == 1 || i % 7 == 0).collect();
+    let run = |level: Level, prm: &MorphParams| {
+        simd::with_level(Request::Level(level), || {
+            let mut f = vec![0f32; h * w * 2];
+            let mut at = vec![0f32; h * w * k];
+            let buffers = AttributeBuffers {
+                values: &values,
+                count: k,
+                out: &mut at,
+            };
+            field(h, w, &pairs, prm, &mut f, Some(buffers)).unwrap();
+            let mut part = vec![-7f32; h * w * 2];
+            field_masked(h, w, &pairs, prm, &mut part, &mask).unwrap();
+            (f, at, part)
+        })
+    };
+    for (b, a) in [
+        (2.0, 1.0),
+        (1.0, 1.0),
+        (0.5, 1.0),
+        (1.5, 0.7),
+        (1.25, 1.0),
+        (0.8, 0.3),
+        (1.25, 1e-5),
+    ] {
+        let prm = MorphParams {
+            a,
+            b,
+            wrap_x: true,
+            ..Default::default()
+        };
+        let want = run(Level::Avx2, &prm);
+        let got = run(Level::Avx512, &prm);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&got.0), bits(&want.0), "field, b = {b}, a = {a}");
+        assert_eq!(bits(&got.1), bits(&want.1), "attributes, b = {b}, a = {a}");
+        assert_eq!(bits(&got.2), bits(&want.2), "block mask, b = {b}, a = {a}");
     }
 }

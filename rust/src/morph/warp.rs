@@ -40,11 +40,11 @@ pub struct Geom {
     level: Level,
 }
 
-/// The hand-written AVX2 rows run at `Level::Avx2` only: at `Level::Avx512` the generic rows
-/// compiled for AVX-512 run instead (see `crate::simd`).
+/// The hand-written AVX2 rows run at `Level::Avx2` and at `Level::Avx512` (an AVX-512 CPU
+/// runs AVX2; the generic rows compiled for AVX-512 were measured slower than them).
 #[cfg(target_arch = "x86_64")]
 fn simd_geom(g: Geom, len: usize) -> Option<super::warp_simd::Geom> {
-    (len < i32::MAX as usize && g.level == Level::Avx2).then_some(super::warp_simd::Geom {
+    (len < i32::MAX as usize && g.level >= Level::Avx2).then_some(super::warp_simd::Geom {
         h: g.h,
         w: g.w,
         wrap: g.wrap,
