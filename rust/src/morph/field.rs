@@ -379,15 +379,17 @@ impl Scratch {
 #[derive(Clone, Copy, Default)]
 struct RowLine {
     base: Entry,
-    cx: [f64; 6],
-    at_row: [f64; 6],
+    /// `cx` and `cy y + c0` of `ea, eb, v, dx, dy, u` (padded to 8: one vector).
+    cx: [f64; 8],
+    at_row: [f64; 8],
     k0_from: i64,
     k1_from: i64,
 }
 
 impl RowLine {
     fn new(l: &LineAff, f15: f64, y: f64, line: u32) -> Self {
-        let fs = [l.ea, l.eb, l.v, l.dx, l.dy, l.u];
+        let z = Aff::default();
+        let fs = [l.ea, l.eb, l.v, l.dx, l.dy, l.u, z, z];
         RowLine {
             base: Entry {
                 dea: l.ea.cx as f32,
@@ -410,20 +412,13 @@ impl RowLine {
 
     /// The entry for the segment starting at column `xs` (of the line's copy shifted so that
     /// this is its column), applying to offsets `lo..hi`.
-    #[inline]
+    #[inline(always)]
     fn entry(&self, xs: f64, lo: usize, hi: usize) -> Entry {
-        let at = |i: usize| (self.cx[i] * xs + self.at_row[i]) as f32;
-        Entry {
-            ea: at(0),
-            eb: at(1),
-            v: at(2),
-            dx: at(3),
-            dy: at(4),
-            u: at(5),
-            lo: lo as f32,
-            hi: hi as f32,
-            ..self.base
-        }
+        let v: [f32; 8] = std::array::from_fn(|i| (self.cx[i] * xs + self.at_row[i]) as f32);
+        let mut e = self.base;
+        [e.ea, e.eb, e.v, e.dx, e.dy, e.u] = [v[0], v[1], v[2], v[3], v[4], v[5]];
+        (e.lo, e.hi) = (lo as f32, hi as f32);
+        e
     }
 }
 

@@ -37,20 +37,21 @@ pub(crate) const ALL_BLOCKS: u8 = (1 << (SEG / LANE_BLOCK)) - 1;
 const GROUP: usize = 16;
 
 /// One (copy of a) line pair, ready for a segment: values at the segment start and x-slopes.
+/// The six values come first, together (the field's setup writes them as one vector).
 #[derive(Clone, Copy, Debug, Default)]
 #[repr(C)]
 pub(crate) struct Entry {
     pub ea: f32,
-    pub dea: f32,
     pub eb: f32,
-    pub deb: f32,
     pub v: f32,
-    pub dv: f32,
     pub dx: f32,
-    pub ddx: f32,
     pub dy: f32,
-    pub ddy: f32,
     pub u: f32,
+    pub dea: f32,
+    pub deb: f32,
+    pub dv: f32,
+    pub ddx: f32,
+    pub ddy: f32,
     pub du: f32,
     /// Weight constant: `L^p` (power modes) or `b p log2 L` (general b).
     pub wc: f32,

@@ -7,7 +7,10 @@
 //!   which only some lane blocks are wanted (the adaptive field) runs those blocks one vector
 //!   at a time (a block is 16 lanes, one register);
 //! * the exponent table of the general-b path is 16 entries: one `vpermps` instead of two
-//!   permutes and a blend; masks are mask registers instead of vector compares.
+//!   permutes and a blend; masks are mask registers instead of vector compares;
+//! * the local polynomials of the general-b path also run the whole segment at once, each
+//!   coefficient broadcast once for four registers (the AVX2 kernel, with 16 registers, runs
+//!   one vector per entry).
 //!
 //! The general-b sorting of entries (`avx2::split`, per entry, not per pixel) is shared.
 
@@ -257,49 +260,76 @@ f512! {
 }
 
 f512! {
-    /// The weight of local entry `e` (coefficient column `l` of `cb`) at lanes `o`.
-    unsafe fn local_w<const MASK: bool, const QUAD: bool>(e: &Entry, cb: &CoefBlock, l: usize, o: V, oc: V) -> V {
+    /// The weights of local entry `e` (coefficient column `l` of `cb`) at the lanes of `o`
+    /// (`oc = o - 31.5`), each coefficient broadcast once for the `NV` registers.
+    unsafe fn local_w<const MASK: bool, const QUAD: bool, const NV: usize>(
+        e: &Entry,
+        cb: &CoefBlock,
+        l: usize,
+        o: &[V; NV],
+        oc: &[V; NV],
+    ) -> [V; NV] {
         let zero = _mm512_setzero_ps();
-        let d2 = if QUAD {
+        let mut x = [zero; NV];
+        if QUAD {
             let qa = _mm512_set1_ps(cb[QA][l]);
             let qb = _mm512_set1_ps(cb[QA + 1][l]);
             let qc = _mm512_set1_ps(cb[QA + 2][l]);
-            _mm512_fmadd_ps(_mm512_fmadd_ps(qa, oc, qb), oc, qc)
+            for h in 0..NV {
+                x[h] = _mm512_fmadd_ps(_mm512_fmadd_ps(qa, oc[h], qb), oc[h], qc);
+            }
         } else {
-            let ea = _mm512_fmadd_ps(_mm512_set1_ps(e.dea), o, _mm512_set1_ps(e.ea));
-            let eb = _mm512_fmadd_ps(_mm512_set1_ps(e.deb), o, _mm512_set1_ps(e.eb));
-            let v = _mm512_fmadd_ps(_mm512_set1_ps(e.dv), o, _mm512_set1_ps(e.v));
-            let ee = _mm512_max_ps(_mm512_max_ps(ea, eb), zero);
-            _mm512_fmadd_ps(v, v, _mm512_mul_ps(ee, ee))
-        };
-        let x = _mm512_add_ps(_mm512_sqrt_ps(d2), _mm512_set1_ps(cb[0][l]));
-        let mut w = _mm512_set1_ps(cb[DEG + 1][l]);
+            let (dea, ea) = (_mm512_set1_ps(e.dea), _mm512_set1_ps(e.ea));
+            let (deb, eb) = (_mm512_set1_ps(e.deb), _mm512_set1_ps(e.eb));
+            let (dv, v) = (_mm512_set1_ps(e.dv), _mm512_set1_ps(e.v));
+            for h in 0..NV {
+                let ee = _mm512_max_ps(_mm512_max_ps(_mm512_fmadd_ps(dea, o[h], ea), _mm512_fmadd_ps(deb, o[h], eb)), zero);
+                let vh = _mm512_fmadd_ps(dv, o[h], v);
+                x[h] = _mm512_fmadd_ps(vh, vh, _mm512_mul_ps(ee, ee));
+            }
+        }
+        // x = a + dist - c; w = sum_i q_i x^i (Horner).
+        let shift = _mm512_set1_ps(cb[0][l]);
+        let top = _mm512_set1_ps(cb[DEG + 1][l]);
+        let mut w = [top; NV];
+        for xh in x.iter_mut() {
+            *xh = _mm512_add_ps(_mm512_sqrt_ps(*xh), shift);
+        }
         for row in cb[1..DEG + 1].iter().rev() {
-            w = _mm512_fmadd_ps(w, x, _mm512_set1_ps(row[l]));
+            let q = _mm512_set1_ps(row[l]);
+            for h in 0..NV {
+                w[h] = _mm512_fmadd_ps(w[h], x[h], q);
+            }
         }
         if MASK {
-            w = mask_lanes(w, o, e);
+            for h in 0..NV {
+                w[h] = mask_lanes(w[h], o[h], e);
+            }
         }
         w
     }
 }
 
 f512! {
-    /// Register `v` of a segment for the local entries of `list` (`sp.quad` or `sp.local`).
-    unsafe fn run_local<const MASK: bool, const ATTR: bool, const QUAD: bool>(
+    /// Registers `v0 .. v0 + NV` of a segment for the local entries of `list` (`sp.quad` or
+    /// `sp.local`).
+    unsafe fn run_local<const MASK: bool, const ATTR: bool, const QUAD: bool, const NV: usize>(
         list: &[Entry],
         sp: &Split,
-        v: usize,
+        v0: usize,
         attr: Option<Attr<'_>>,
         acc: &mut SegAcc,
         aacc: &mut [V],
     ) {
-        let o = offsets::<1>(v);
-        let oc = _mm512_sub_ps(o[0], _mm512_set1_ps(31.5));
+        let o = offsets::<NV>(v0);
+        let mut oc = o;
+        for h in 0..NV {
+            oc[h] = _mm512_sub_ps(o[h], _mm512_set1_ps(31.5));
+        }
         let zero = _mm512_setzero_ps();
         let idx = if QUAD { &sp.quad } else { &sp.local };
         for chunk in idx.chunks(GROUP) {
-            let (mut w0, mut x0, mut y0) = (zero, zero, zero);
+            let (mut w0, mut x0, mut y0) = ([zero; NV], [zero; NV], [zero; NV]);
             if ATTR {
                 aacc.iter_mut().for_each(|v| *v = zero);
             }
@@ -308,20 +338,49 @@ f512! {
                 let (Some(e), Some(cb)) = (list.get(i), sp.coef.get(i / 8)) else {
                     continue;
                 };
-                let w = local_w::<MASK, QUAD>(e, cb, i % 8, o[0], oc);
-                let dx = _mm512_fmadd_ps(_mm512_set1_ps(e.ddx), o[0], _mm512_set1_ps(e.dx));
-                let dy = _mm512_fmadd_ps(_mm512_set1_ps(e.ddy), o[0], _mm512_set1_ps(e.dy));
-                w0 = _mm512_add_ps(w0, w);
-                x0 = _mm512_fmadd_ps(w, dx, x0);
-                y0 = _mm512_fmadd_ps(w, dy, y0);
+                let w = local_w::<MASK, QUAD, NV>(e, cb, i % 8, &o, &oc);
+                let (ddx, dx) = (_mm512_set1_ps(e.ddx), _mm512_set1_ps(e.dx));
+                let (ddy, dy) = (_mm512_set1_ps(e.ddy), _mm512_set1_ps(e.dy));
+                for h in 0..NV {
+                    w0[h] = _mm512_add_ps(w0[h], w[h]);
+                    x0[h] = _mm512_fmadd_ps(w[h], _mm512_fmadd_ps(ddx, o[h], dx), x0[h]);
+                    y0[h] = _mm512_fmadd_ps(w[h], _mm512_fmadd_ps(ddy, o[h], dy), y0[h]);
+                }
                 if ATTR {
                     if let Some(at) = attr {
-                        add_attrs::<1>(e, at, &o, &[w], aacc);
+                        add_attrs::<NV>(e, at, &o, &w, aacc);
                     }
                 }
             }
-            flush::<1>(v, &[w0], &[x0], &[y0], attr, aacc, acc);
+            flush::<NV>(v0, &w0, &x0, &y0, attr, aacc, acc);
         }
+    }
+}
+
+/// The four local-entry passes (quadratic and not, full and partial) on registers
+/// `v0 .. v0 + NV`.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn locals<const NV: usize>(
+    full: &[Entry],
+    sf: &Split,
+    partial: &[Entry],
+    sp: &Split,
+    v0: usize,
+    attr: Option<Attr<'_>>,
+    acc: &mut SegAcc,
+    aacc: &mut [V],
+) {
+    if attr.is_some() {
+        run_local::<false, true, true, NV>(full, sf, v0, attr, acc, aacc);
+        run_local::<false, true, false, NV>(full, sf, v0, attr, acc, aacc);
+        run_local::<true, true, true, NV>(partial, sp, v0, attr, acc, aacc);
+        run_local::<true, true, false, NV>(partial, sp, v0, attr, acc, aacc);
+    } else {
+        run_local::<false, false, true, NV>(full, sf, v0, attr, acc, aacc);
+        run_local::<false, false, false, NV>(full, sf, v0, attr, acc, aacc);
+        run_local::<true, false, true, NV>(partial, sp, v0, attr, acc, aacc);
+        run_local::<true, false, false, NV>(partial, sp, v0, attr, acc, aacc);
     }
 }
 
@@ -341,21 +400,15 @@ unsafe fn seg_table(
     let [mut sf, mut sp] = std::mem::take(&mut acc.split);
     super::avx2::split(c.a, &t, full, &mut sf);
     super::avx2::split(c.a, &t, partial, &mut sp);
-    let mut aacc = vec![_mm512_setzero_ps(); attr.map_or(0, |a| a.k)];
-    for v in 0..SEG / 16 {
-        if (blocks >> v) & 1 == 0 {
-            continue;
-        }
-        if attr.is_some() {
-            run_local::<false, true, true>(full, &sf, v, attr, acc, &mut aacc);
-            run_local::<false, true, false>(full, &sf, v, attr, acc, &mut aacc);
-            run_local::<true, true, true>(partial, &sp, v, attr, acc, &mut aacc);
-            run_local::<true, true, false>(partial, &sp, v, attr, acc, &mut aacc);
-        } else {
-            run_local::<false, false, true>(full, &sf, v, attr, acc, &mut aacc);
-            run_local::<false, false, false>(full, &sf, v, attr, acc, &mut aacc);
-            run_local::<true, false, true>(partial, &sp, v, attr, acc, &mut aacc);
-            run_local::<true, false, false>(partial, &sp, v, attr, acc, &mut aacc);
+    const NV: usize = SEG / 16;
+    let k = attr.map_or(0, |a| a.k);
+    if blocks == ALL_BLOCKS {
+        let mut aacc = vec![_mm512_setzero_ps(); NV * k];
+        locals::<NV>(full, &sf, partial, &sp, 0, attr, acc, &mut aacc);
+    } else {
+        let mut aacc = vec![_mm512_setzero_ps(); k];
+        for v in (0..NV).filter(|v| (blocks >> v) & 1 != 0) {
+            locals::<1>(full, &sf, partial, &sp, v, attr, acc, &mut aacc);
         }
     }
     seg_mode::<5>(c, &sf.wide, &sp.wide, attr, acc, blocks);
