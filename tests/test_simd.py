@@ -65,8 +65,7 @@ def test_levels_are_reported_and_capped():
         assert _core.simd_config()["override"] == "avx512"
     with simd("auto"):
         k = _core.simd_config()["kernels"]
-        assert k["lines3d"] == k["morph_field"] == c["detected"]
-        assert k["warp"] in ("portable", "avx2")  # auto stops the warps at the AVX2 rows
+        assert set(k.values()) == {c["detected"]}  # every family's best variant
     with pytest.raises(ValueError, match="avx512"):
         _core.simd_override("sse9")
     assert _core.simd_config()["override"] is None
@@ -127,7 +126,7 @@ def test_warps_every_path(rng, wrap):
         assert np.max(np.abs(g32 - p32)) < 1e-5, lv
         assert np.array_equal(t8, g8) and np.array_equal(t32, g32), lv  # shared = separate
         assert np.array_equal(g4, p4), lv  # one body on every path: the same bits
-    if "avx512" in got:  # the AVX2 rows run at the AVX-512 level too
+    if "avx512" in got:  # the AVX2 rows' values at the AVX-512 level (RGB: pair loads)
         assert all(np.array_equal(a, b) for a, b in zip(got["avx512"][:2], got["avx2"][:2]))
 
 
@@ -184,7 +183,7 @@ def test_show_config_and_cli(capsys):
     text = buf.getvalue()
     assert f"faceexpr {faceexpr.__version__}" in text and "morph_field" in text
     assert c["cpu"] in text and "threads" in text
-    assert "avx2" in config.simd_line() or "portable" in config.simd_line()
+    assert f"morph_field {c['simd']['detected']}," in config.simd_line()  # auto: the best level
     assert cli_main(["info", "--config"]) == 0
     assert "morph_field" in capsys.readouterr().out
     assert cli_main(["info", "--config", "--json"]) == 0

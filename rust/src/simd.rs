@@ -17,8 +17,8 @@
 //!   approximations (log2 / exp2 polynomials, reciprocal square roots refined) or FMA and agree
 //!   with the portable path within the spec's tolerance. The morph field's AVX-512 kernel is
 //!   hand-written too, with the AVX2 kernel's operations lane for lane (the same bits); the
-//!   warps' AVX-512 level runs the hand-written AVX2 rows, and `auto` stops the warps at AVX2
-//!   (the generic rows recompiled for AVX-512 are the only difference, and were not faster).
+//!   warps' AVX-512 level runs the hand-written AVX2 rows, the RGB ones loading each pixel's
+//!   neighbour pair in one 8-byte load (the same bits).
 
 use std::cell::Cell;
 use std::sync::OnceLock;
@@ -116,14 +116,12 @@ impl Family {
         }
     }
 
-    /// The highest level `auto` picks: AVX2 for the warps, whose AVX-512 level runs the same
-    /// hand-written AVX2 rows (the generic rows recompiled for AVX-512 were slower on an AVX-512
-    /// machine, benchmarks/morph/RESULTS.md section H).
+    /// The highest level `auto` picks. Every family's AVX-512 variant was measured no slower
+    /// than its AVX2 one on an AVX-512 machine (a Zen 5 EPYC, benchmarks/morph/RESULTS.md
+    /// section H), so this is AVX-512 for all; a new hand-written variant starts below its
+    /// family's best until it is measured.
     fn auto_ceiling(self) -> Level {
-        match self {
-            Family::Warp => Level::Avx2,
-            Family::MorphField | Family::Lines3d | Family::SynthCompose | Family::Rbf3d => Level::Avx512,
-        }
+        Level::Avx512
     }
 
     /// What the variant at `level` is, for [`config`].
@@ -139,7 +137,7 @@ impl Family {
                 "hand-written AVX-512 (same bits as the AVX2 kernel; within tolerance of portable)"
             }
             (Family::Warp, Level::Avx512) => {
-                "the hand-written AVX2 rows for f32 x1 / u8 x3 / shared taps, \
+                "the hand-written AVX2 rows, u8 x3 with AVX-512 neighbour-pair loads (same bits as avx2), \
                  the generic rows compiled for AVX-512 (same bits)"
             }
             (_, _) => "the portable body compiled for this level (same bits as portable)",
@@ -314,9 +312,9 @@ mod tests {
             assert!(Family::ALL.iter().all(|&f| level_for(f) <= best));
         });
         with_level(Request::Auto, || {
-            assert_eq!(level_for(Family::MorphField), best);
-            assert!(level_for(Family::Warp) <= Level::Avx2);
-            assert_eq!(level_for(Family::Lines3d), best);
+            for f in Family::ALL {
+                assert_eq!(level_for(f), best, "{f:?}");
+            }
         });
         assert!(Level::Portable.supported());
         assert!(available().contains(&best));

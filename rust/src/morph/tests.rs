@@ -374,3 +374,47 @@ fn avx512_field_gives_the_avx2_bits() {
         assert_eq!(bits(&got.2), bits(&want.2), "block mask, b = {b}, a = {a}");
     }
 }
+
+/// The AVX-512 RGB rows (neighbour pairs in one 8-byte load) give the AVX2 rows' values and hand
+/// the rest to them (edges, the seam, the last pixels, non-finite coordinates): the same bits
+/// for uint8 RGB alone and with a float32 image on shared taps, clamped and wrapped, with
+/// coordinates on and next to the last pixel, far outside and NaN.
+#[test]
+fn avx512_warps_give_the_avx2_bits() {
+    use crate::simd::{self, Level, Request};
+    if !Level::Avx512.supported() {
+        eprintln!("no AVX-512 on this CPU: the AVX-512 warp rows are not run here");
+        return;
+    }
+    for (h, w) in [(31usize, 57usize), (20, 64), (17, 200)] {
+        let pairs = lines(8, w as f64, h as f64);
+        let mut f = vec![0f32; h * w * 2];
+        field(h, w, &pairs, &MorphParams::default(), &mut f, None).unwrap();
+        for (i, v) in f.iter_mut().enumerate().step_by(11) {
+            *v += (i % 17) as f32 * 7.0 - 60.0;
+        }
+        // the last pixel, the one before it, the right edge
+        let (xl, yl) = ((w - 1) as f32, (h - 1) as f32);
+        f[0..8].copy_from_slice(&[xl, yl, xl - 1.0, yl, xl - 1.5, yl - 0.5, xl, 3.0]);
+        if w == 200 {
+            f[2 * (2 * w + 19)] = f32::NAN; // an error, after every other pixel was written
+        }
+        let rgb: Vec<u8> = (0..h * w * 3).map(|i| (i * 53 % 253) as u8).collect();
+        let range: Vec<f32> = (0..h * w).map(|i| (i as f32 * 0.29).cos() * 80.0).collect();
+        for wrap in [false, true] {
+            let run = |level: Level| {
+                simd::with_level(Request::Level(level), || {
+                    let mut a8 = vec![0u8; h * w * 3];
+                    let r8 = warp(&rgb, h, w, 3, &f, h, w, wrap, &mut a8).is_ok();
+                    let (mut b8, mut b32) = (vec![0u8; h * w * 3], vec![0f32; h * w]);
+                    let rp = warp_pair(&rgb, 3, &mut b8, &range, 1, &mut b32, h, w, &f, h, w, wrap).is_ok();
+                    let bits: Vec<u32> = b32.iter().map(|x| x.to_bits()).collect();
+                    (r8, rp, a8, b8, bits)
+                })
+            };
+            let (want, got) = (run(Level::Avx2), run(Level::Avx512));
+            assert_eq!((want.0, want.1), (w != 200, w != 200));
+            assert_eq!(got, want, "({h}, {w}), wrap {wrap}");
+        }
+    }
+}

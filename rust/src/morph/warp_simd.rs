@@ -14,6 +14,9 @@ pub(super) struct Geom {
     pub h: usize,
     pub w: usize,
     pub wrap: bool,
+    /// The CPU runs AVX-512 and the warp family's level is avx512: the RGB rows load
+    /// neighbour pairs (`row_u8_c3_avx512`).
+    pub avx512: bool,
 }
 
 /// Taps of 8 pixels: pixel indices of the four neighbours and the fractions.
@@ -198,12 +201,136 @@ unsafe fn sample_u8_c3(src: &[u8], g: Geom, t: &Taps8, out: &mut [u8; 24]) -> bo
     channel!(0);
     channel!(8);
     channel!(16);
+    store_rgb(packed, out);
+    true
+}
+
+/// [`sample_u8_c3`] with AVX-512 loads: where every lane's right neighbours are the next pixels
+/// (the common case), one 8-byte load per pixel and row holds both neighbours' RGB (bytes 0-2
+/// and 3-5), gathered as 8 quadwords; the channels are cut out of the 64-bit lanes and
+/// converted with `vcvtqq2ps`. The values, and the blend on them, are those of
+/// [`sample_u8_c3`], so the same bits; anything else (an edge, the seam, 8 bytes past the end)
+/// goes to it. Measured faster than the four 4-byte gathers on a Zen 5 EPYC, where `vpgatherdd`
+/// is most of the RGB warp's time.
+/// SAFETY: AVX-512 F/BW/VL/DQ, AVX2 and FMA available; the taps come from [`taps8`].
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+#[inline]
+unsafe fn sample_u8_c3_pairs(src: &[u8], g: Geom, t: &Taps8, out: &mut [u8; 24]) -> bool {
+    let one = _mm256_set1_epi32(1);
+    let adjacent = _mm256_cmpeq_epi32_mask(_mm256_sub_epi32(t.i01, t.i00), one)
+        & _mm256_cmpeq_epi32_mask(_mm256_sub_epi32(t.i11, t.i10), one);
+    // 8 bytes from byte 3 i stay inside 3 h w bytes for i <= h w - 3, i.e. i + 1 < last
+    let last = _mm256_set1_epi32((g.h * g.w - 1) as i32);
+    let inside = _mm256_cmplt_epi32_mask(t.i11, last) & _mm256_cmplt_epi32_mask(t.i01, last);
+    if adjacent & inside != 0xff {
+        return sample_u8_c3(src, g, t, out);
+    }
+    let three = _mm256_set1_epi32(3);
+    let (mut b0, mut b1) = ([0i32; 8], [0i32; 8]);
+    _mm256_storeu_si256(b0.as_mut_ptr() as *mut __m256i, _mm256_mullo_epi32(t.i00, three));
+    _mm256_storeu_si256(b1.as_mut_ptr() as *mut __m256i, _mm256_mullo_epi32(t.i10, three));
+    let p = src.as_ptr();
+    // SAFETY: 3 i + 8 <= 3 h w for these lanes (checked above).
+    let rd = |o: i32| (p.add(o as usize) as *const i64).read_unaligned();
+    let q0 = _mm512_setr_epi64(
+        rd(b0[0]),
+        rd(b0[1]),
+        rd(b0[2]),
+        rd(b0[3]),
+        rd(b0[4]),
+        rd(b0[5]),
+        rd(b0[6]),
+        rd(b0[7]),
+    );
+    let q1 = _mm512_setr_epi64(
+        rd(b1[0]),
+        rd(b1[1]),
+        rd(b1[2]),
+        rd(b1[3]),
+        rd(b1[4]),
+        rd(b1[5]),
+        rd(b1[6]),
+        rd(b1[7]),
+    );
+    let byte = _mm512_set1_epi64(0xff);
+    let half = _mm256_set1_ps(0.5);
+    let mut packed = _mm256_setzero_si256();
+    macro_rules! channel {
+        ($sh:literal, $sh1:literal) => {{
+            macro_rules! c {
+                ($v:expr, $s:literal) => {
+                    _mm512_cvtepi64_ps(_mm512_and_si512(_mm512_srli_epi64::<$s>($v), byte))
+                };
+            }
+            // the left neighbour's channel at bit $sh, the right one's 24 bits higher
+            let s = blend(t, c!(q0, $sh), c!(q0, $sh1), c!(q1, $sh), c!(q1, $sh1));
+            // Round half up, as the scalar path: trunc(v + 0.5) for v >= 0.
+            let q = _mm256_cvttps_epi32(_mm256_add_ps(s, half));
+            packed = _mm256_or_si256(packed, _mm256_slli_epi32::<$sh>(q));
+        }};
+    }
+    channel!(0, 24);
+    channel!(8, 32);
+    channel!(16, 40);
+    store_rgb(packed, out);
+    true
+}
+
+/// The low three bytes of each of the 8 words of `packed`, in order, to `out`.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn store_rgb(packed: __m256i, out: &mut [u8; 24]) {
     let mut words = [0u32; 8];
     _mm256_storeu_si256(words.as_mut_ptr() as *mut __m256i, packed);
     for (dst, wd) in out.chunks_exact_mut(3).zip(words.iter()) {
         dst.copy_from_slice(&wd.to_le_bytes()[..3]);
     }
-    true
+}
+
+/// One row, uint8 RGB, with [`sample_u8_c3_pairs`].
+/// SAFETY: AVX-512 F/BW/VL/DQ, AVX2 and FMA available; `src.len() == 3 * h * w < 2^31`.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+pub(super) unsafe fn row_u8_c3_avx512(g: Geom, src: &[u8], f: &[f32], o: &mut [u8], done: &mut [bool]) {
+    for ((xy, out), d) in f.chunks_exact(16).zip(o.chunks_exact_mut(24)).zip(done.iter_mut()) {
+        let (Ok(xy), Ok(out)) = (<&[f32; 16]>::try_from(xy), <&mut [u8; 24]>::try_from(out)) else {
+            continue;
+        };
+        let Some(t) = taps8(g, xy) else { continue };
+        *d = sample_u8_c3_pairs(src, g, &t, out);
+    }
+}
+
+/// [`row_u8_c3_f32_c1`] with [`sample_u8_c3_pairs`] for the RGB image.
+/// SAFETY: as [`row_u8_c3_f32_c1`], and AVX-512 F/BW/VL/DQ available.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn row_u8_c3_f32_c1_avx512(
+    g: Geom,
+    rgb: &[u8],
+    range: &[f32],
+    f: &[f32],
+    o8: &mut [u8],
+    o32: &mut [f32],
+    done8: &mut [bool],
+    done32: &mut [bool],
+) {
+    let blocks = f
+        .chunks_exact(16)
+        .zip(o8.chunks_exact_mut(24))
+        .zip(o32.chunks_exact_mut(8));
+    for (((xy, out8), out32), (d8, d32)) in blocks.zip(done8.iter_mut().zip(done32.iter_mut())) {
+        let (Ok(xy), Ok(out8), Ok(out32)) = (
+            <&[f32; 16]>::try_from(xy),
+            <&mut [u8; 24]>::try_from(out8),
+            <&mut [f32; 8]>::try_from(out32),
+        ) else {
+            continue;
+        };
+        let Some(t) = taps8(g, xy) else { continue };
+        *d8 = sample_u8_c3_pairs(rgb, g, &t, out8);
+        sample_f32_c1(range, &t, out32);
+        *d32 = true;
+    }
 }
 
 /// One row, float32, one channel. Blocks with a non-finite coordinate are left for the

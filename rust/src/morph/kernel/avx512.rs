@@ -12,7 +12,9 @@
 //!   coefficient broadcast once for four registers (the AVX2 kernel, with 16 registers, runs
 //!   one vector per entry).
 //!
-//! The general-b sorting of entries (`avx2::split`, per entry, not per pixel) is shared.
+//! The general-b sorting of entries into local and wide ones (`avx2::split`, per entry, not per
+//! pixel) is shared: a 16-entry AVX-512 version gave the same lists and coefficients but was not
+//! measurably faster on a Zen 5 EPYC, so it was not kept.
 
 use super::*;
 use std::arch::x86_64::*;
