@@ -15,6 +15,12 @@ rounds after the first its 2-thread numbers after the Numba pools of the round b
 
     python benchmarks/morph/bench_morph.py --scaling --runs 9 --rounds 5 --write benchmarks/morph/RESULTS.md --section "G. ..."
 
+``--levels`` compares faceexpr's SIMD levels with each other and with cv2.remap on the same
+inputs, call by call: every round calls each level (``_core.simd_override``) and cv2 once, so a
+slow spell of a shared machine falls on all of them; medians over ``--rounds`` calls:
+
+    python benchmarks/morph/bench_morph.py --levels --rounds 25
+
 (``--write`` inserts the new section above the older ones of the file.)
 """
 
@@ -175,6 +181,81 @@ def scaling(args):
         write_section(args.write, text)
 
 
+def levels(args) -> None:
+    """The SIMD levels of this CPU side by side (and cv2.remap for the warps), interleaved."""
+    import cv2
+    import faceexpr.morph as fm
+    from faceexpr import _core, config
+
+    cv2.setNumThreads(args.threads)
+    load0 = os.getloadavg()
+    dst, src, rgb, rimg = workload(args.size, args.lines)
+    shape = (args.size, args.size)
+    f = fm.field(shape, dst, src)
+    mx, my = np.ascontiguousarray(f[..., 0]), np.ascontiguousarray(f[..., 1])
+    cvr = lambda img: cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # noqa: E731
+    cases = {
+        "field, b = 2": (lambda: fm.field(shape, dst, src), None),
+        "field, b = 1.25": (lambda: fm.field(shape, dst, src, b=1.25), None),
+        "warp, range float32": (lambda: fm.warp(rimg, f), lambda: cvr(rimg)),
+        "warp, RGB uint8": (lambda: fm.warp(rgb, f), lambda: cvr(rgb)),
+        "warp([rgb, range]), shared taps": (
+            lambda: fm.warp([rgb, rimg], f),
+            lambda: (cvr(rgb), cvr(rimg)),
+        ),
+    }
+    avail = _core.simd_config()["available"]
+    rows = []
+    for name, (ours, peer) in cases.items():
+        times = {lv: [] for lv in avail} | ({"cv2": []} if peer else {})
+        for r in range(args.rounds + 1):  # the first round warms up
+            for lv in times:
+                if lv == "cv2":
+                    fn = peer
+                else:
+                    prev = _core.simd_override(lv)
+                    fn = ours
+                t0 = time.perf_counter()
+                fn()
+                dt = time.perf_counter() - t0
+                if lv != "cv2":
+                    _core.simd_override(prev)
+                if r:
+                    times[lv].append(1000 * dt)
+        med = {k: statistics.median(v) for k, v in times.items()}
+        best = avail[-1]
+        note = f"{best} / avx2 = {med[best] / med['avx2']:.2f}" if "avx2" in med else ""
+        if peer:
+            note += f"; {best} / cv2 = {med[best] / med['cv2']:.2f}"
+        cells = " | ".join(
+            f"{med[k]:.2f}" if k in med else "" for k in ("portable", "avx2", "avx512", "cv2")
+        )
+        rows.append(f"| {name} | {cells} | {note} |")
+    load1 = os.getloadavg()
+    cmd = "python " + " ".join(shlex.quote(a) for a in sys.argv)
+    text = "\n".join(
+        [
+            f"## {args.section}",
+            "",
+            f"* date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
+            f"* machine: {peers.cpu_name()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}",
+            f"* SIMD levels: {', '.join(avail)} (auto: {config.simd_line()})",
+            f"* load average before / after: {load0[0]:.2f} / {load1[0]:.2f}",
+            f"* command: `{cmd}`",
+            f"* workload: {args.size} x {args.size}, {args.lines} line pairs, {args.threads} threads; "
+            f"every level and cv2 called once per round, {args.rounds} rounds after one, medians (ms)",
+            "",
+            "| measurement | portable | avx2 | avx512 | cv2.remap | ratios |",
+            "|---|---:|---:|---:|---:|---|",
+            *rows,
+            "",
+        ]
+    )
+    print(text)
+    if args.write:
+        write_section(args.write, text)
+
+
 def main():
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -199,6 +280,11 @@ def main():
         "each thread count in its own child process (no Numba / cv2 pools), alternating, "
         "--rounds times",
     )
+    ap.add_argument(
+        "--levels",
+        action="store_true",
+        help="compare this CPU's SIMD levels (and cv2.remap) call by call, --rounds calls each",
+    )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--scaling-child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -211,6 +297,9 @@ def main():
         return
     if args.scaling:
         scaling(args)
+        return
+    if args.levels:
+        levels(args)
         return
 
     import cv2
