@@ -13,14 +13,17 @@
 //!   one vector per entry).
 //!
 //! The general-b sorting of entries into local and wide ones (`avx2::split`, per entry, not per
-//! pixel) is shared: a 16-entry AVX-512 version gave the same lists and coefficients but was not
-//! measurably faster on a Zen 5 EPYC, so it was not kept.
+//! pixel) is shared: a 16-entry AVX-512 version gave the same lists and coefficients but was
+//! slower on a Zen 5 EPYC (b = 1.25 at 1.56-1.75x b = 2 against 1.44-1.55x, alternated builds),
+//! so it was not kept.
 
 use super::*;
 use std::arch::x86_64::*;
 
 type V = __m512;
 
+/// An `unsafe fn` compiled for the AVX-512 level (F/BW/VL/DQ with AVX2 + FMA), inlined into its
+/// callers of the same level.
 macro_rules! f512 {
     ($(#[$m:meta])* unsafe fn $($rest:tt)*) => {
         $(#[$m])*
