@@ -82,13 +82,7 @@ impl Sample for u8 {
         #[cfg(target_arch = "x86_64")]
         if let (3, Some(sg)) = (ch, simd_geom(g, src.len())) {
             // SAFETY: features detected and buffer size < 2^31 checked by `simd_geom`.
-            unsafe {
-                if sg.avx512 {
-                    super::warp_simd::row_u8_c3_avx512(sg, src, f, o, done)
-                } else {
-                    super::warp_simd::row_u8_c3(sg, src, f, o, done)
-                }
-            };
+            unsafe { super::warp_simd::row_u8_c3(sg, src, f, o, done) };
             return true;
         }
         false
@@ -263,13 +257,7 @@ pub fn warp_pair(
                         d8.iter_mut().chain(d32.iter_mut()).for_each(|d| *d = false);
                         // SAFETY: features detected and buffer sizes < 2^31 (`simd_geom`),
                         // sizes checked above.
-                        unsafe {
-                            if sg.avx512 {
-                                super::warp_simd::row_u8_c3_f32_c1_avx512(sg, rgb, range, f, o8, o32, d8, d32)
-                            } else {
-                                super::warp_simd::row_u8_c3_f32_c1(sg, rgb, range, f, o8, o32, d8, d32)
-                            }
-                        };
+                        unsafe { super::warp_simd::row_u8_c3_f32_c1(sg, rgb, range, f, o8, o32, d8, d32) };
                         i8.finish_row::<3>(f, o8, &bad, d8);
                         i32_.finish_row::<1>(f, o32, &bad, d32);
                     },

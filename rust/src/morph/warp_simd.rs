@@ -207,11 +207,11 @@ unsafe fn sample_u8_c3(src: &[u8], g: Geom, t: &Taps8, out: &mut [u8; 24]) -> bo
 
 /// [`sample_u8_c3`] with AVX-512 loads: where every lane's right neighbours are the next pixels
 /// (the common case), one 8-byte load per pixel and row holds both neighbours' RGB (bytes 0-2
-/// and 3-5), gathered as 8 quadwords; the channels are cut out of the 64-bit lanes and
+/// and 3-5), as 8 quadwords ([`load_pairs`]); the channels are cut out of the 64-bit lanes and
 /// converted with `vcvtqq2ps`. The values, and the blend on them, are those of
 /// [`sample_u8_c3`], so the same bits; anything else (an edge, the seam, 8 bytes past the end)
 /// goes to it. Measured faster than the four 4-byte gathers on a Zen 5 EPYC, where `vpgatherdd`
-/// is most of the RGB warp's time.
+/// is most of the RGB warp's time (8-byte gathers were not faster: plain loads are).
 /// SAFETY: AVX-512 F/BW/VL/DQ, AVX2 and FMA available; the taps come from [`taps8`].
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
 #[inline]
@@ -225,33 +225,8 @@ unsafe fn sample_u8_c3_pairs(src: &[u8], g: Geom, t: &Taps8, out: &mut [u8; 24])
     if adjacent & inside != 0xff {
         return sample_u8_c3(src, g, t, out);
     }
-    let three = _mm256_set1_epi32(3);
-    let (mut b0, mut b1) = ([0i32; 8], [0i32; 8]);
-    _mm256_storeu_si256(b0.as_mut_ptr() as *mut __m256i, _mm256_mullo_epi32(t.i00, three));
-    _mm256_storeu_si256(b1.as_mut_ptr() as *mut __m256i, _mm256_mullo_epi32(t.i10, three));
-    let p = src.as_ptr();
-    // SAFETY: 3 i + 8 <= 3 h w for these lanes (checked above).
-    let rd = |o: i32| (p.add(o as usize) as *const i64).read_unaligned();
-    let q0 = _mm512_setr_epi64(
-        rd(b0[0]),
-        rd(b0[1]),
-        rd(b0[2]),
-        rd(b0[3]),
-        rd(b0[4]),
-        rd(b0[5]),
-        rd(b0[6]),
-        rd(b0[7]),
-    );
-    let q1 = _mm512_setr_epi64(
-        rd(b1[0]),
-        rd(b1[1]),
-        rd(b1[2]),
-        rd(b1[3]),
-        rd(b1[4]),
-        rd(b1[5]),
-        rd(b1[6]),
-        rd(b1[7]),
-    );
+    let q0 = load_pairs(src, t.i00);
+    let q1 = load_pairs(src, t.i10);
     let byte = _mm512_set1_epi64(0xff);
     let half = _mm256_set1_ps(0.5);
     let mut packed = _mm256_setzero_si256();
@@ -276,6 +251,24 @@ unsafe fn sample_u8_c3_pairs(src: &[u8], g: Geom, t: &Taps8, out: &mut [u8; 24])
     true
 }
 
+/// The 8 bytes from byte `3 i` of `src` for the 8 pixel indices `i`, one 64-bit lane each.
+/// SAFETY: AVX-512 F/DQ available; `3 i + 8 <= src.len()` on every lane.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+#[inline]
+unsafe fn load_pairs(src: &[u8], i: __m256i) -> __m512i {
+    let mut at = [0i32; 8];
+    _mm256_storeu_si256(
+        at.as_mut_ptr() as *mut __m256i,
+        _mm256_mullo_epi32(i, _mm256_set1_epi32(3)),
+    );
+    let p = src.as_ptr();
+    let mut q = [0i64; 8];
+    for (qk, &o) in q.iter_mut().zip(at.iter()) {
+        *qk = (p.add(o as usize) as *const i64).read_unaligned();
+    }
+    _mm512_loadu_si512(q.as_ptr() as *const __m512i)
+}
+
 /// The low three bytes of each of the 8 words of `packed`, in order, to `out`.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
@@ -284,52 +277,6 @@ unsafe fn store_rgb(packed: __m256i, out: &mut [u8; 24]) {
     _mm256_storeu_si256(words.as_mut_ptr() as *mut __m256i, packed);
     for (dst, wd) in out.chunks_exact_mut(3).zip(words.iter()) {
         dst.copy_from_slice(&wd.to_le_bytes()[..3]);
-    }
-}
-
-/// One row, uint8 RGB, with [`sample_u8_c3_pairs`].
-/// SAFETY: AVX-512 F/BW/VL/DQ, AVX2 and FMA available; `src.len() == 3 * h * w < 2^31`.
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
-pub(super) unsafe fn row_u8_c3_avx512(g: Geom, src: &[u8], f: &[f32], o: &mut [u8], done: &mut [bool]) {
-    for ((xy, out), d) in f.chunks_exact(16).zip(o.chunks_exact_mut(24)).zip(done.iter_mut()) {
-        let (Ok(xy), Ok(out)) = (<&[f32; 16]>::try_from(xy), <&mut [u8; 24]>::try_from(out)) else {
-            continue;
-        };
-        let Some(t) = taps8(g, xy) else { continue };
-        *d = sample_u8_c3_pairs(src, g, &t, out);
-    }
-}
-
-/// [`row_u8_c3_f32_c1`] with [`sample_u8_c3_pairs`] for the RGB image.
-/// SAFETY: as [`row_u8_c3_f32_c1`], and AVX-512 F/BW/VL/DQ available.
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn row_u8_c3_f32_c1_avx512(
-    g: Geom,
-    rgb: &[u8],
-    range: &[f32],
-    f: &[f32],
-    o8: &mut [u8],
-    o32: &mut [f32],
-    done8: &mut [bool],
-    done32: &mut [bool],
-) {
-    let blocks = f
-        .chunks_exact(16)
-        .zip(o8.chunks_exact_mut(24))
-        .zip(o32.chunks_exact_mut(8));
-    for (((xy, out8), out32), (d8, d32)) in blocks.zip(done8.iter_mut().zip(done32.iter_mut())) {
-        let (Ok(xy), Ok(out8), Ok(out32)) = (
-            <&[f32; 16]>::try_from(xy),
-            <&mut [u8; 24]>::try_from(out8),
-            <&mut [f32; 8]>::try_from(out32),
-        ) else {
-            continue;
-        };
-        let Some(t) = taps8(g, xy) else { continue };
-        *d8 = sample_u8_c3_pairs(rgb, g, &t, out8);
-        sample_f32_c1(range, &t, out32);
-        *d32 = true;
     }
 }
 
@@ -348,24 +295,105 @@ pub(super) unsafe fn row_f32_c1(g: Geom, src: &[f32], f: &[f32], o: &mut [f32], 
     }
 }
 
-/// One row, uint8 RGB. SAFETY: AVX2 + FMA available; `src.len() == 3 * h * w < 2^31`.
-#[target_feature(enable = "avx2,fma")]
+/// The RGB sampler of a row: [`sample_u8_c3_pairs`] on the AVX-512 level, else [`sample_u8_c3`].
+/// SAFETY: as the sampler chosen.
+#[inline(always)]
+unsafe fn sample_rgb<const PAIRS: bool>(src: &[u8], g: Geom, t: &Taps8, out: &mut [u8; 24]) -> bool {
+    if PAIRS {
+        sample_u8_c3_pairs(src, g, t, out)
+    } else {
+        sample_u8_c3(src, g, t, out)
+    }
+}
+
+/// One row, uint8 RGB: the AVX2 rows, or with `g.avx512` the same rows compiled for AVX-512
+/// with [`sample_u8_c3_pairs`] (the same bits).
+/// SAFETY: AVX2 + FMA available (and AVX-512 F/BW/VL/DQ with `g.avx512`);
+/// `src.len() == 3 * h * w < 2^31`.
 pub(super) unsafe fn row_u8_c3(g: Geom, src: &[u8], f: &[f32], o: &mut [u8], done: &mut [bool]) {
+    if g.avx512 {
+        rgb_row_avx512(g, src, f, o, done)
+    } else {
+        rgb_row_avx2(g, src, f, o, done)
+    }
+}
+
+#[target_feature(enable = "avx2,fma")]
+unsafe fn rgb_row_avx2(g: Geom, src: &[u8], f: &[f32], o: &mut [u8], done: &mut [bool]) {
+    rgb_row::<false>(g, src, f, o, done)
+}
+
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+unsafe fn rgb_row_avx512(g: Geom, src: &[u8], f: &[f32], o: &mut [u8], done: &mut [bool]) {
+    rgb_row::<true>(g, src, f, o, done)
+}
+
+#[inline(always)]
+unsafe fn rgb_row<const PAIRS: bool>(g: Geom, src: &[u8], f: &[f32], o: &mut [u8], done: &mut [bool]) {
     for ((xy, out), d) in f.chunks_exact(16).zip(o.chunks_exact_mut(24)).zip(done.iter_mut()) {
         let (Ok(xy), Ok(out)) = (<&[f32; 16]>::try_from(xy), <&mut [u8; 24]>::try_from(out)) else {
             continue;
         };
         let Some(t) = taps8(g, xy) else { continue };
-        *d = sample_u8_c3(src, g, &t, out);
+        *d = sample_rgb::<PAIRS>(src, g, &t, out);
     }
 }
 
 /// One row of a uint8 RGB image and a float32 one-channel image of the same size, with the
-/// taps of each 8-pixel block computed once for both.
-/// SAFETY: AVX2 + FMA available; `rgb.len() == 3 * h * w`, `range.len() == h * w`, < 2^31.
-#[target_feature(enable = "avx2,fma")]
+/// taps of each 8-pixel block computed once for both (the RGB sampler as in [`row_u8_c3`]).
+/// SAFETY: AVX2 + FMA available (and AVX-512 F/BW/VL/DQ with `g.avx512`);
+/// `rgb.len() == 3 * h * w`, `range.len() == h * w`, < 2^31.
 #[allow(clippy::too_many_arguments)]
 pub(super) unsafe fn row_u8_c3_f32_c1(
+    g: Geom,
+    rgb: &[u8],
+    range: &[f32],
+    f: &[f32],
+    o8: &mut [u8],
+    o32: &mut [f32],
+    done8: &mut [bool],
+    done32: &mut [bool],
+) {
+    if g.avx512 {
+        pair_row_avx512(g, rgb, range, f, o8, o32, done8, done32)
+    } else {
+        pair_row_avx2(g, rgb, range, f, o8, o32, done8, done32)
+    }
+}
+
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn pair_row_avx2(
+    g: Geom,
+    rgb: &[u8],
+    range: &[f32],
+    f: &[f32],
+    o8: &mut [u8],
+    o32: &mut [f32],
+    done8: &mut [bool],
+    done32: &mut [bool],
+) {
+    pair_row::<false>(g, rgb, range, f, o8, o32, done8, done32)
+}
+
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn pair_row_avx512(
+    g: Geom,
+    rgb: &[u8],
+    range: &[f32],
+    f: &[f32],
+    o8: &mut [u8],
+    o32: &mut [f32],
+    done8: &mut [bool],
+    done32: &mut [bool],
+) {
+    pair_row::<true>(g, rgb, range, f, o8, o32, done8, done32)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn pair_row<const PAIRS: bool>(
     g: Geom,
     rgb: &[u8],
     range: &[f32],
@@ -388,7 +416,7 @@ pub(super) unsafe fn row_u8_c3_f32_c1(
             continue;
         };
         let Some(t) = taps8(g, xy) else { continue };
-        *d8 = sample_u8_c3(rgb, g, &t, out8);
+        *d8 = sample_rgb::<PAIRS>(rgb, g, &t, out8);
         sample_f32_c1(range, &t, out32);
         *d32 = true;
     }
