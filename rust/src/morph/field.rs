@@ -300,10 +300,14 @@ fn field_impl(
     if pow.is_some() {
         mode = WeightMode::Table;
     }
-    let lines: Vec<LineAff> = pairs.iter().map(|p| line_aff(p, params, mode, width as f64)).collect();
+    let f15 = 1.5f64.powf(-params.b);
+    let lines: Vec<LineTemplate> = pairs
+        .iter()
+        .enumerate()
+        .map(|(i, p)| LineTemplate::new(&line_aff(p, params, mode, width as f64), f15, i as u32))
+        .collect();
     let ctx = Ctx {
         lines: &lines,
-        f15: 1.5f64.powf(-params.b),
         consts: Consts {
             a: params.a as f32,
             b: params.b as f32,
@@ -339,9 +343,7 @@ fn field_impl(
 }
 
 struct Ctx<'a> {
-    lines: &'a [LineAff],
-    /// `1.5^(-b)` (table mode).
-    f15: f64,
+    lines: &'a [LineTemplate],
     consts: Consts,
     width: usize,
     /// The columns computed; `row` slices hold exactly these.
@@ -354,8 +356,8 @@ struct Ctx<'a> {
 struct Scratch {
     full: Vec<Entry>,
     partial: Vec<Entry>,
-    /// The lines' entry templates for the current row.
-    rows: Vec<RowLine>,
+    /// Each line's `cy y + c0` of its six values on the current row.
+    at_row: Vec<[f64; 8]>,
     /// The segment's output pixels.
     fxy: [[f32; 2]; SEG],
     acc: SegAcc,
@@ -366,31 +368,31 @@ impl Scratch {
         Scratch {
             full: Vec::new(),
             partial: Vec::new(),
-            rows: Vec::new(),
+            at_row: Vec::new(),
             fxy: [[0.0; 2]; SEG],
             acc: SegAcc::new(k),
         }
     }
 }
 
-/// One line's entry template for the current row: the x-slopes and constants, and the
-/// row's part `cy y + c0` of each affine quantity (the kernel's values at a segment start
-/// are then `cx xs + that`, the same operations as evaluating the whole affine function there).
-#[derive(Clone, Copy, Default)]
-struct RowLine {
+/// What a line's entries share, whatever the row and segment: the x-slopes and constants of
+/// the entry, and the coefficients of its six affine values (`ea, eb, v, dx, dy, u`, padded to
+/// 8: one vector). An entry's values at a segment start are `cx xs + (cy y + c0)`, the same
+/// operations as evaluating each affine function there; `cy y + c0` is computed once per row.
+struct LineTemplate {
     base: Entry,
-    /// `cx` and `cy y + c0` of `ea, eb, v, dx, dy, u` (padded to 8: one vector).
     cx: [f64; 8],
-    at_row: [f64; 8],
+    cy: [f64; 8],
+    c0: [f64; 8],
     k0_from: i64,
     k1_from: i64,
 }
 
-impl RowLine {
-    fn new(l: &LineAff, f15: f64, y: f64, line: u32) -> Self {
+impl LineTemplate {
+    fn new(l: &LineAff, f15: f64, line: u32) -> Self {
         let z = Aff::default();
         let fs = [l.ea, l.eb, l.v, l.dx, l.dy, l.u, z, z];
-        RowLine {
+        LineTemplate {
             base: Entry {
                 dea: l.ea.cx as f32,
                 deb: l.eb.cx as f32,
@@ -404,17 +406,24 @@ impl RowLine {
                 ..Entry::default()
             },
             cx: fs.map(|f| f.cx),
-            at_row: fs.map(|f| f.cy * y + f.c0),
+            cy: fs.map(|f| f.cy),
+            c0: fs.map(|f| f.c0),
             k0_from: l.k0_from,
             k1_from: l.k1_from,
         }
     }
 
-    /// The entry for the segment starting at column `xs` (of the line's copy shifted so that
-    /// this is its column), applying to offsets `lo..hi`.
+    /// `cy y + c0` of the six values on row `y`.
     #[inline(always)]
-    fn entry(&self, xs: f64, lo: usize, hi: usize) -> Entry {
-        let v: [f32; 8] = std::array::from_fn(|i| (self.cx[i] * xs + self.at_row[i]) as f32);
+    fn at_row(&self, y: f64) -> [f64; 8] {
+        std::array::from_fn(|i| self.cy[i] * y + self.c0[i])
+    }
+
+    /// The entry for the segment starting at column `xs` (of the line's copy shifted so that
+    /// this is its column), applying to offsets `lo..hi`; `at_row` from [`Self::at_row`].
+    #[inline(always)]
+    fn entry(&self, at_row: &[f64; 8], xs: f64, lo: usize, hi: usize) -> Entry {
+        let v: [f32; 8] = std::array::from_fn(|i| (self.cx[i] * xs + at_row[i]) as f32);
         let mut e = self.base;
         [e.ea, e.eb, e.v, e.dx, e.dy, e.u] = [v[0], v[1], v[2], v[3], v[4], v[5]];
         (e.lo, e.hi) = (lo as f32, hi as f32);
@@ -476,10 +485,8 @@ impl Ctx<'_> {
         let yf = y as f64;
         let (c0, c1) = (self.cols.start, self.cols.end);
         let nblk = (c1 - c0).div_ceil(MASK_BLOCK);
-        s.rows.clear();
-        let lines = self.lines.iter().enumerate();
-        s.rows
-            .extend(lines.map(|(i, l)| RowLine::new(l, self.f15, yf, i as u32)));
+        s.at_row.clear();
+        s.at_row.extend(self.lines.iter().map(|l| l.at_row(yf)));
         for xs in (c0..c1).step_by(SEG) {
             // the segment's blocks to compute (all without a mask)
             let blocks = match self.mask {
@@ -497,9 +504,9 @@ impl Ctx<'_> {
             s.full.clear();
             s.partial.clear();
             let xsf = xs as f64;
-            for l in &s.rows {
+            for (l, r) in self.lines.iter().zip(&s.at_row) {
                 if !self.wrap {
-                    s.full.push(l.entry(xsf, 0, SEG));
+                    s.full.push(l.entry(r, xsf, 0, SEG));
                     continue;
                 }
                 // k = -1 for x < mid - W/2, k = +1 for x > mid + W/2, else 0 (ties: k = 0).
@@ -509,7 +516,7 @@ impl Ctx<'_> {
                     if lo >= hi {
                         continue;
                     }
-                    let e = l.entry(xsf - k * wf, lo, hi);
+                    let e = l.entry(r, xsf - k * wf, lo, hi);
                     if lo == 0 && hi == SEG {
                         s.full.push(e);
                     } else {
