@@ -193,14 +193,14 @@ def _outermost_about(
 
 #: The flag of an earlobe placed about the scanner's axis because no section of a full-circle
 #: scan was closed enough to place the head's own (``aim._ring_axis``) and none was wide enough
-#: to fit a circle to (``aim._arc_axis``).
+#: to fit an ellipse to (``aim._arc_axis``).
 NO_AXIS_NOTE = (
     "placed about the scanner's axis: no horizontal section of the scan is closed (the back of "
     "the head is void), so the head's own axis is unknown; check it"
 )
 
 #: The flag of an earlobe placed about an axis fitted to open sections (``aim._arc_axis``): no
-#: section is closed, so the axis is the centre of circles through arcs of the head; off the
+#: section is closed, so the axis is the median centre of ellipses fitted to arcs of the head; off the
 #: scanner's axis such an earlobe can still be 8-25 mm off (benchmarks/RESULTS_landmarks_offaxis.md).
 ARC_AXIS_NOTE = (
     "placed about an axis fitted to open sections: no horizontal section of the scan is closed "
