@@ -50,6 +50,7 @@ use crate::mesh::CELL_TRIS;
 use crate::scan::column_trig;
 use glam::DVec3;
 use rayon::prelude::*;
+use std::borrow::Cow;
 
 /// Tolerance (mm) within which an unmoved sample keeps its input value although the moved mesh
 /// was hit there (the re-rasterised unmoved surface differs from the samples only by rounding).
@@ -184,41 +185,53 @@ pub fn resurface_into(
     let sub = window.grid(grid)?;
     let (sub_range, sub_tex) = extract(&scan, window);
     // speckle voids are bridged for the mesh and put back where they moved to (see the module docs)
-    let mut mesh_range = sub_range.clone();
-    let mut mesh_disp = displacement.to_vec();
-    let mut mesh_tex = sub_tex.clone();
-    let speckles = bridge_speckles(&sub, &mut mesh_range, &mut mesh_disp, mesh_tex.as_deref_mut());
+    // (copies for the mesh only where there is a speckle to bridge)
+    let speckles = find_speckles(&sub, &sub_range);
+    let (mut mesh_range, mut mesh_disp) = (Cow::Borrowed(&sub_range[..]), Cow::Borrowed(displacement));
+    let mut mesh_tex = sub_tex.as_deref().map(Cow::Borrowed);
+    if !speckles.is_empty() {
+        let tex = mesh_tex.as_mut().map(|t| t.to_mut().as_mut_slice());
+        bridge_speckles(&speckles, mesh_range.to_mut(), mesh_disp.to_mut(), tex);
+    }
+    let speckles: Vec<usize> = speckles.into_iter().map(|(k, _)| k).collect();
     let trig = column_trig(&sub);
     // every window sample's neutral position, and where its displacement takes it (computed once:
     // a vertex is shared by up to six triangles)
-    let (neutral, moved): (Vec<[f64; 3]>, Vec<[f64; 3]>) = (0..window.len())
-        .into_par_iter()
-        .map(|k| {
-            let (i, j) = (k / window.n_cols, k % window.n_cols);
-            let (s, c) = trig[j];
-            let r = mesh_range[k] as f64;
-            let p = [r * s, sub.height(i as f64), -r * c];
-            let d = &mesh_disp[k * 3..k * 3 + 3];
-            (p, [p[0] + d[0] as f64, p[1] + d[1] as f64, p[2] + d[2] as f64])
-        })
-        .unzip();
-    let moved_at: Vec<bool> = (0..window.len())
-        .into_par_iter()
-        .map(|k| mesh_range[k].is_finite() && mesh_disp[k * 3..k * 3 + 3].iter().any(|&v| v != 0.0))
-        .collect();
+    let nc = window.n_cols;
+    let mut neutral = vec![[0.0f64; 3]; window.len()];
+    let mut moved = vec![[0.0f64; 3]; window.len()];
+    let mut moved_at = vec![false; window.len()];
+    if nc > 0 {
+        neutral
+            .par_chunks_mut(nc)
+            .zip(moved.par_chunks_mut(nc))
+            .zip(moved_at.par_chunks_mut(nc))
+            .enumerate()
+            .for_each(|(i, ((neutral, moved), moved_at))| {
+                let y = sub.height(i as f64);
+                for j in 0..nc {
+                    let k = i * nc + j;
+                    let (s, c) = trig[j];
+                    let r = mesh_range[k] as f64;
+                    let p = [r * s, y, -r * c];
+                    let d = &mesh_disp[k * 3..k * 3 + 3];
+                    neutral[j] = p;
+                    moved[j] = [p[0] + d[0] as f64, p[1] + d[1] as f64, p[2] + d[2] as f64];
+                    moved_at[j] = mesh_range[k].is_finite() && d.iter().any(|&v| v != 0.0);
+                }
+            });
+    }
     let is_moved = |k: usize| moved_at[k];
     let cells = GridCells::new(&sub, &mesh_range, &moved_at, &neutral, &mesh_disp);
     let (hits, skirt_hits) = cells.rasterise(&sub, &moved);
     let texel = |k: usize| sub_tex.as_ref().map(|t| [t[k * 3], t[k * 3 + 1], t[k * 3 + 2]]);
-    // one sample of the window: its output radius and colour, and what happened to it
-    let compose = |k: usize| -> (f32, Option<[u8; 3]>, ResurfaceStats) {
+    // one sample of the window: its output radius and colour; what happened to it is counted in
+    // `st`
+    let compose = |k: usize, st: &mut ResurfaceStats| -> (f32, Option<[u8; 3]>) {
         let r_in = sub_range[k];
         let hit = hits[k];
         let this_moved = is_moved(k);
-        let mut st = ResurfaceStats {
-            moved: this_moved as usize,
-            ..Default::default()
-        };
+        st.moved += this_moved as usize;
         let in_front = hit.t > r_in as f64 + KEEP_TOL_MM;
         let keep_input = r_in.is_finite() && !this_moved && (!in_front || hit.low);
         // a valid sample that barely moved keeps its own moved position rather than a skirt's
@@ -230,18 +243,18 @@ pub fn resurface_into(
         } else if hit.t > 0.0 && !(hit.low && barely()) {
             (hit.t as f32, mesh_tex.as_ref().map(|t| cells.shade(&hit, t)))
         } else if barely() {
-            st.filled = 1;
+            st.filled += 1;
             let p = moved[k];
             ((p[0].hypot(p[2])) as f32, texel(k))
         } else {
             (f32::NAN, None)
         };
-        st.lost = (r_in.is_finite() && !r_out.is_finite()) as usize;
-        st.gained = (!r_in.is_finite() && r_out.is_finite()) as usize;
-        (r_out, colour, st)
+        st.lost += (r_in.is_finite() && !r_out.is_finite()) as usize;
+        st.gained += (!r_in.is_finite() && r_out.is_finite()) as usize;
+        (r_out, colour)
     };
     // the window's rows are whole rows of the output: each rayon task writes its own
-    let (w_full, nc) = (grid.n_theta, window.n_cols);
+    let w_full = grid.n_theta;
     let rows_r = &mut out_range[window.row0 * w_full..(window.row0 + window.n_rows) * w_full];
     let mut out_texture = out_texture;
     let rows_t: Vec<Option<&mut [u8]>> = match out_texture.as_deref_mut() {
@@ -257,14 +270,15 @@ pub fn resurface_into(
         .enumerate()
         .map(|(i, (row_r, mut row_t))| {
             let mut st = ResurfaceStats::default();
+            // the window's column j is the grid's col0 + j, wrapped once (col0 < W, n_cols <= W)
             for j in 0..nc {
-                let col = (window.col0 + j) % w_full;
-                let (r, colour, s) = compose(i * nc + j);
+                let col = window.col0 + j;
+                let col = if col >= w_full { col - w_full } else { col };
+                let (r, colour) = compose(i * nc + j, &mut st);
                 row_r[col] = r;
                 if let Some(t) = row_t.as_deref_mut() {
                     t[col * 3..col * 3 + 3].copy_from_slice(&colour.unwrap_or([0, 0, 0]));
                 }
-                st.add(&s);
             }
             st
         })
@@ -410,20 +424,38 @@ impl GridCells {
         let n_cells = if periodic { w } else { w.saturating_sub(1) };
         let n_cell_rows = h.saturating_sub(1);
         // each cell's validity mask (the `CELL_TRIS` index) and whether a corner moved, once per
-        // cell: the triangle pass and the isolated-sample pass both read them
-        let cells: Vec<(u8, bool)> = (0..n_cell_rows * n_cells)
+        // cell, a cell row per task: the triangle pass and the per-sample pass both read them
+        let mut cells = vec![(0u8, false); n_cell_rows * n_cells];
+        if n_cells > 0 {
+            cells.par_chunks_mut(n_cells).enumerate().for_each(|(i, row)| {
+                for (j, cell) in row.iter_mut().enumerate() {
+                    let id = cell_corners(i, j, w);
+                    let mask = id
+                        .iter()
+                        .enumerate()
+                        .fold(0u8, |m, (b, &k)| m | (range[k].is_finite() as u8) << b);
+                    *cell = (mask, id.iter().any(|&k| moved_at[k]));
+                }
+            });
+        }
+        let cell_tris = |c: (u8, bool)| if c.1 { CELL_TRIS[c.0 as usize] } else { &[] };
+        // the triangle lists: counted per cell row, then each row's run filled in parallel (in
+        // row-major cell order: the raster visits triangles in order)
+        let mut row_start = Vec::with_capacity(n_cell_rows + 1);
+        row_start.push(0);
+        let counts: Vec<usize> = (0..n_cell_rows)
             .into_par_iter()
-            .map(|c| {
-                let (i, j) = (c / n_cells, c % n_cells);
-                let j1 = if j + 1 == w { 0 } else { j + 1 };
-                let id = [i * w + j, i * w + j1, (i + 1) * w + j, (i + 1) * w + j1];
-                let mask = id
-                    .iter()
-                    .enumerate()
-                    .fold(0u8, |m, (b, &k)| m | (range[k].is_finite() as u8) << b);
-                (mask, id.iter().any(|&k| moved_at[k]))
+            .map(|i| {
+                let row = &cells[i * n_cells..(i + 1) * n_cells];
+                row.iter().map(|&c| cell_tris(c).len()).sum()
             })
             .collect();
+        for c in &counts {
+            row_start.push(row_start.last().unwrap() + c);
+        }
+        let n_tris = *row_start.last().unwrap();
+        let mut tris = vec![[0usize; 3]; n_tris];
+        let mut kind = vec![TriKind::Surface; n_tris];
         // the largest difference (mm) between two corners' displacements
         let spread = |t: [usize; 3]| {
             let d = t.map(|k| DVec3::new(disp[k * 3] as f64, disp[k * 3 + 1] as f64, disp[k * 3 + 2] as f64));
@@ -432,92 +464,77 @@ impl GridCells {
                 .max((d[1] - d[2]).length())
                 .max((d[2] - d[0]).length())
         };
-        // cell rows in parallel, concatenated in row order (the raster visits triangles in order)
-        let per_row: Vec<Vec<([usize; 3], TriKind)>> = (0..n_cell_rows)
+        split_runs(&mut tris, &row_start)
             .into_par_iter()
-            .map(|i| {
-                let mut row = Vec::new();
+            .zip(split_runs(&mut kind, &row_start))
+            .enumerate()
+            .for_each(|(i, (out_t, out_k))| {
+                let mut n = 0;
                 for j in 0..n_cells {
-                    let (mask, any_moved) = cells[i * n_cells + j];
-                    let cell_tris = CELL_TRIS[mask as usize];
-                    if cell_tris.is_empty() || !any_moved {
-                        continue;
-                    }
-                    let j1 = if j + 1 == w { 0 } else { j + 1 };
-                    let id = [i * w + j, i * w + j1, (i + 1) * w + j, (i + 1) * w + j1];
-                    for tri in cell_tris {
+                    let id = cell_corners(i, j, w);
+                    for tri in cell_tris(cells[i * n_cells + j]) {
                         let t = [id[tri[0]], id[tri[1]], id[tri[2]]];
                         // a skirt across a depth jump (an occlusion edge, the slit between the
                         // lips) is not surface: a tiny sideways move would let it cover the
                         // samples behind. It is kept to find what the move uncovers.
-                        let kind = if !is_skirt(t.map(|k| neutral[k])) {
+                        out_k[n] = if !is_skirt(t.map(|k| neutral[k])) {
                             TriKind::Surface
                         } else if spread(t) < COHERENT_MM {
                             TriKind::CoherentSkirt
                         } else {
                             TriKind::Skirt
                         };
-                        row.push((t, kind));
+                        out_t[n] = t;
+                        n += 1;
                     }
                 }
-                row
+            });
+        // per sample, from the (up to four) cells around it: a valid sample is isolated when none
+        // of them gives it a triangle (a cell with triangles, 3 or 4 valid corners, covers every
+        // valid corner, so a non-empty cell around a valid sample is enough); it is a corner when
+        // one of them has triangles and a moved corner
+        // bit 0: the cell has triangles; bit 1: and a moved corner
+        let flags: Vec<u8> = cells
+            .par_iter()
+            .map(|&(mask, any_moved)| {
+                let non_empty = !CELL_TRIS[mask as usize].is_empty();
+                non_empty as u8 | ((non_empty && any_moved) as u8) << 1
             })
             .collect();
-        let n_tris = per_row.iter().map(Vec::len).sum();
-        let (mut tris, mut kind) = (Vec::with_capacity(n_tris), Vec::with_capacity(n_tris));
-        let mut row_start = Vec::with_capacity(per_row.len() + 1);
-        for row in per_row {
-            row_start.push(tris.len());
-            tris.extend(row.iter().map(|&(t, _)| t));
-            kind.extend(row.iter().map(|&(_, k)| k));
-        }
-        row_start.push(tris.len());
-        // a valid sample is isolated when none of the (up to four) cells around it gives it a
-        // triangle; a cell with triangles (3 or 4 valid corners, `CELL_TRIS`) covers every valid
-        // corner, so a non-empty cell around a valid sample is enough
-        let has_tris = |ci: usize, cj: usize| !CELL_TRIS[cells[ci * n_cells + cj].0 as usize].is_empty();
-        let active = |ci: usize, cj: usize| {
-            let (mask, any_moved) = cells[ci * n_cells + cj];
-            any_moved && !CELL_TRIS[mask as usize].is_empty()
-        };
-        // the (up to four) cells around sample k, as (cell row, cell column)
-        let around = |k: usize| {
-            let (i, j) = (k / w, k % w);
-            let left = if j > 0 {
-                Some(j - 1)
-            } else if periodic {
-                Some(w - 1)
-            } else {
-                None
-            };
-            let cols = [left, (j < n_cells).then_some(j)];
-            let rows = [i.checked_sub(1), (i + 1 < h).then_some(i)];
-            (rows, cols)
-        };
-        fn any_cell(rows: [Option<usize>; 2], cols: [Option<usize>; 2], test: impl Fn(usize, usize) -> bool) -> bool {
-            rows.iter()
-                .flatten()
-                .any(|&ci| cols.iter().flatten().any(|&cj| test(ci, cj)))
-        }
-        let isolated = (0..w * h)
-            .into_par_iter()
-            .filter(|&k| {
-                let (rows, cols) = around(k);
-                range[k].is_finite() && !any_cell(rows, cols, has_tris)
-            })
-            .collect();
-        let corner = (0..w * h)
-            .into_par_iter()
-            .map(|k| {
-                let (rows, cols) = around(k);
-                any_cell(rows, cols, active)
+        let mut corner = vec![false; w * h];
+        let isolated: Vec<Vec<usize>> = corner
+            .par_chunks_mut(w.max(1))
+            .enumerate()
+            .map(|(i, corner_row)| {
+                // the flags of the cells above and below the sample row, or-ed per cell column
+                let mut both = vec![0u8; n_cells];
+                for ci in [i.checked_sub(1), (i + 1 < h).then_some(i)].into_iter().flatten() {
+                    let row = &flags[ci * n_cells..(ci + 1) * n_cells];
+                    both.iter_mut().zip(row).for_each(|(b, &f)| *b |= f);
+                }
+                let mut isolated = Vec::new();
+                for (j, is_corner) in corner_row.iter_mut().enumerate() {
+                    let left = if j > 0 {
+                        both[j - 1]
+                    } else if periodic {
+                        both[w - 1]
+                    } else {
+                        0
+                    };
+                    let f = left | if j < n_cells { both[j] } else { 0 };
+                    *is_corner = f & 2 != 0;
+                    if f & 1 == 0 && range[i * w + j].is_finite() {
+                        isolated.push(i * w + j);
+                    }
+                }
+                isolated
             })
             .collect();
         GridCells {
             tris,
             kind,
             row_start,
-            isolated,
+            isolated: isolated.concat(),
             corner,
         }
     }
@@ -546,8 +563,10 @@ impl GridCells {
         // projected (col, row) bounds of every triangle (columns unwrapped next to its cell), in
         // chunks of triangles in parallel, and how far any triangle's projected rows reach above
         // and below its own cell row (the largest vertical move, in rows)
-        let bounds = |tri: &[usize; 3]| {
-            let j_ref = (tri[0] % w) as f64;
+        // (a triangle's first corner is on its cell's upper row, `CELL_TRIS`: the cell row `i` and
+        // the column next to which its corners are unwrapped come without a division)
+        let bounds = |tri: &[usize; 3], i: usize| {
+            let j_ref = (tri[0] - i * w) as f64;
             let cr = tri.map(|k| {
                 let [col, row] = cr_of[k];
                 [unwrap_near(col, j_ref, turn), row]
@@ -556,28 +575,22 @@ impl GridCells {
             let hi = [0, 1].map(|a| cr.iter().map(|v| v[a]).fold(f64::NEG_INFINITY, f64::max));
             (lo, hi)
         };
-        let mut proj: Vec<([f64; 2], [f64; 2])> = vec![([0.0; 2], [0.0; 2]); self.tris.len()];
-        let (up, down) = proj
-            .par_chunks_mut(TRI_CHUNK)
-            .zip(self.tris.par_chunks(TRI_CHUNK))
-            .map(|(out, tris)| {
+        let mut boxes: Vec<TriBox> = vec![TriBox::default(); self.tris.len()];
+        let (up, down) = split_runs(&mut boxes, &self.row_start)
+            .into_par_iter()
+            .enumerate()
+            .map(|(i, out)| {
                 let (mut up, mut down) = (0.0f64, 0.0f64);
-                for (slot, tri) in out.iter_mut().zip(tris) {
-                    let (lo, hi) = bounds(tri);
-                    *slot = (lo, hi);
-                    // the smallest corner index is on the cell's upper row (row-major order)
-                    let cell_row = (tri[0].min(tri[1]).min(tri[2]) / w) as f64;
+                let cell_row = i as f64;
+                for (slot, tri) in out.iter_mut().zip(&self.tris[self.row_start[i]..]) {
+                    let (lo, hi) = bounds(tri, i);
+                    *slot = TriBox::of(lo, hi);
                     up = up.max(cell_row - lo[1]);
                     down = down.max(hi[1] - (cell_row + 1.0));
                 }
                 (up, down)
             })
             .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
-        // a triangle of cell row `i` spans projected rows within `[i - up, i + 1 + down]`, so the
-        // band of rows `b0 .. b1` can only be reached by cell rows `b0 - 1 - down ..= b1 - 1 + up`:
-        // a contiguous run of `tris` (cell order), which each band filters by the exact bounds.
-        // Every band sees its triangles in index order whatever the split, so the result does not
-        // depend on the thread count.
         let (up, down) = (ceil(up) as usize, ceil(down) as usize);
         let n_cell_rows = self.row_start.len() - 1;
         let candidates = |b0: usize, b1: usize| {
@@ -598,17 +611,18 @@ impl GridCells {
             .for_each(|(b, (band, band_skirt))| {
                 let b0 = b * BAND_ROWS;
                 let b1 = b0 + band.len() / w;
+                let (band_lo, band_hi) = (b0 as i64, b1 as i64 - 1);
                 for k in candidates(b0, b1) {
-                    let (tri, (lo, hi)) = (self.tris[k], proj[k]);
-                    let r0 = ceil(lo[1]).max(b0 as f64);
-                    let r1 = floor(hi[1]).min((b1 - 1) as f64);
+                    let bx = boxes[k];
+                    let (r0, r1) = (bx.rows.0.max(band_lo), bx.rows.1.min(band_hi));
                     if r0 > r1 {
                         continue; // this triangle does not reach the band
                     }
+                    let tri = self.tris[k];
                     let v = RayTri::new(tri.map(|k| moved[k]));
                     for i in r0 as usize..=r1 as usize {
                         let y = sub.height(i as f64);
-                        for jj in ceil(lo[0]) as i64..=floor(hi[0]) as i64 {
+                        for jj in bx.cols.0..=bx.cols.1 {
                             let Some(j) = wrap_col(jj, w as i64, periodic) else {
                                 continue;
                             };
@@ -651,13 +665,39 @@ impl GridCells {
     fn shade(&self, hit: &Hit, texture: &[u8]) -> [u8; 3] {
         let corners = self.tris[hit.tri as usize];
         let bary = [1.0 - hit.b1 - hit.b2, hit.b1, hit.b2];
+        let texels = corners.map(|c| {
+            let t = &texture[c * 3..c * 3 + 3];
+            [t[0] as f64, t[1] as f64, t[2] as f64]
+        });
         [0, 1, 2].map(|ch| {
-            let v: f64 = (0..3).map(|c| bary[c] * texture[corners[c] * 3 + ch] as f64).sum();
+            // the corners summed in order (the mesh rasteriser's bits)
+            let v = bary[0] * texels[0][ch] + bary[1] * texels[1][ch] + bary[2] * texels[2][ch];
             // `as` truncates towards zero and saturates (NaN -> 0): for v + 0.5 >= 0 that is
             // floor, below it both give 0; the same bytes as floor + clamp without a libm call
             (v + 0.5) as u8
         })
     }
+}
+
+/// The corner sample indices (a top-left, b top-right, c bottom-left, d bottom-right, the
+/// `CELL_TRIS` order) of cell `(i, j)` of a grid `w` samples wide (the last column's cell wraps
+/// to column 0: only built where the grid is periodic).
+#[inline(always)]
+fn cell_corners(i: usize, j: usize, w: usize) -> [usize; 4] {
+    let j1 = if j + 1 == w { 0 } else { j + 1 };
+    [i * w + j, i * w + j1, (i + 1) * w + j, (i + 1) * w + j1]
+}
+
+/// `v` cut into the runs `start[r]..start[r + 1]` (`start` ascending from 0 to `v.len()`).
+fn split_runs<'a, T>(v: &'a mut [T], start: &[usize]) -> Vec<&'a mut [T]> {
+    let mut runs = Vec::with_capacity(start.len().saturating_sub(1));
+    let mut rest = v;
+    for pair in start.windows(2) {
+        let (run, tail) = std::mem::take(&mut rest).split_at_mut(pair[1] - pair[0]);
+        runs.push(run);
+        rest = tail;
+    }
+    runs
 }
 
 /// `x.floor()` for finite `|x| < 2^63` without a libm call (the crate's baseline target has no
@@ -760,12 +800,27 @@ fn is_skirt(v: [[f64; 3]; 3]) -> bool {
     dot * dot < SKIRT_COS * SKIRT_COS * nn2 * rr2
 }
 
-/// Triangles per rayon task of the rasteriser's projection.
-const TRI_CHUNK: usize = 8192;
-
 /// Rows of the window per rayon task of the rasteriser (each band visits only the triangles whose
 /// projected rows reach it).
 const BAND_ROWS: usize = 16;
+
+/// The lattice rows and columns (columns unwrapped next to the triangle's cell) inside a
+/// triangle's projected bounds: `ceil(lo)..=floor(hi)` of each, computed once per triangle (a
+/// band of the raster only compares them).
+#[derive(Clone, Copy, Default)]
+struct TriBox {
+    rows: (i64, i64),
+    cols: (i64, i64),
+}
+
+impl TriBox {
+    fn of(lo: [f64; 2], hi: [f64; 2]) -> Self {
+        TriBox {
+            rows: (ceil(lo[1]) as i64, floor(hi[1]) as i64),
+            cols: (ceil(lo[0]) as i64, floor(hi[0]) as i64),
+        }
+    }
+}
 
 /// A triangle as [`ray_hit`] reads it: its first corner and the edges from it, computed once per
 /// triangle rather than once per ray that tests it.
@@ -797,22 +852,18 @@ fn ray_hit(y: f64, s: f64, c: f64, tri: &RayTri) -> Option<(f64, [f64; 3])> {
     let d = DVec3::new(s, 0.0, -c);
     let q = d.cross(e2);
     let det = e1.dot(q);
-    if det.abs() < 1e-12 {
-        return None;
-    }
+    // every value first, then one test: which rays hit is data-dependent and unpredictable, so
+    // one branch costs less than the textbook's early exits (the same values either way; a
+    // near-zero determinant only gives values the test rejects)
     let inv = 1.0 / det;
     let o = DVec3::new(0.0, y, 0.0) - v0;
     let b1 = o.dot(q) * inv;
-    if !(-EPS..=1.0 + EPS).contains(&b1) {
-        return None;
-    }
     let r = o.cross(e1);
     let b2 = d.dot(r) * inv;
-    if b2 < -EPS || b1 + b2 > 1.0 + EPS {
-        return None;
-    }
     let t = e2.dot(r) * inv;
-    (t > 0.0).then_some((t, [1.0 - b1 - b2, b1, b2]))
+    let hit =
+        (det.abs() >= 1e-12) & (-EPS..=1.0 + EPS).contains(&b1) & (b2 >= -EPS) & (b1 + b2 <= 1.0 + EPS) & (t > 0.0);
+    hit.then_some((t, [1.0 - b1 - b2, b1, b2]))
 }
 
 fn displacement_norm(displacement: &[f32], k: usize) -> f64 {
@@ -890,14 +941,17 @@ fn check_inputs(
 
 /// The window's range (`n_rows * n_cols`) and texture, copied out of the full grid.
 fn extract(scan: &ScanView<'_>, window: Window) -> (Vec<f32>, Option<Vec<u8>>) {
+    let w = scan.grid.n_theta;
     let mut range = Vec::with_capacity(window.len());
     let mut tex = scan.texture.map(|_| Vec::with_capacity(window.len() * 3));
-    for i in 0..window.n_rows {
-        for j in 0..window.n_cols {
-            let full = window.full_index(scan.grid, i, j);
-            range.push(scan.range[full]);
+    // each window row is one run of the grid's row, or two where it wraps past the last column
+    let first = window.n_cols.min(w - window.col0);
+    for i in window.row0..window.row0 + window.n_rows {
+        for (c0, n) in [(window.col0, first), (0, window.n_cols - first)] {
+            let (a, b) = (i * w + c0, i * w + c0 + n);
+            range.extend_from_slice(&scan.range[a..b]);
             if let (Some(t), Some(src)) = (tex.as_mut(), scan.texture) {
-                t.extend_from_slice(&src[full * 3..full * 3 + 3]);
+                t.extend_from_slice(&src[a * 3..b * 3]);
             }
         }
     }
@@ -942,12 +996,9 @@ fn splat_isolated(
     }
 }
 
-/// Bridge the speckle voids of the window (a void sample whose four neighbours in the window are
-/// valid: a single ray the scanner lost, not a hole in the surface) for the mesh: the mean radius,
-/// displacement and texel of the four neighbours. Without this, each such void would remove the
-/// four cells around it from the mesh and, once moved, the hole would cover up to four samples.
-/// Returns the bridged samples (window indices, ascending).
-fn bridge_speckles(sub: &CylGrid, range: &mut [f32], disp: &mut [f32], mut texture: Option<&mut [u8]>) -> Vec<usize> {
+/// The speckle voids of the window: void samples whose four neighbours (up, down, left, right;
+/// none on the window's border) are valid, with those neighbours, in sample order.
+fn find_speckles(sub: &CylGrid, range: &[f32]) -> Vec<(usize, [usize; 4])> {
     let (w, h) = (sub.n_theta, sub.n_height);
     let periodic = sub.is_periodic() && w > 2;
     let neighbours = |k: usize| -> Option<[usize; 4]> {
@@ -958,14 +1009,26 @@ fn bridge_speckles(sub: &CylGrid, range: &mut [f32], disp: &mut [f32], mut textu
         let (l, r) = ((j + w - 1) % w, (j + 1) % w);
         Some([k - w, k + w, i * w + l, i * w + r])
     };
-    let speckles: Vec<(usize, [usize; 4])> = (0..w * h)
+    (0..w * h)
         .filter(|&k| !range[k].is_finite())
         .filter_map(|k| neighbours(k).map(|n| (k, n)))
         .filter(|(_, n)| n.iter().all(|&q| range[q].is_finite()))
-        .collect();
+        .collect()
+}
+
+/// Bridge the speckle voids of the window (of [`find_speckles`]: a single ray the scanner lost,
+/// not a hole in the surface) for the mesh: the mean radius, displacement and texel of the four
+/// neighbours. Without this, each such void would remove the four cells around it from the mesh
+/// and, once moved, the hole would cover up to four samples.
+fn bridge_speckles(
+    speckles: &[(usize, [usize; 4])],
+    range: &mut [f32],
+    disp: &mut [f32],
+    mut texture: Option<&mut [u8]>,
+) {
     // all means from the unbridged values (a bridged sample never feeds another: its neighbours
     // are all valid samples)
-    for &(k, n) in &speckles {
+    for &(k, n) in speckles {
         range[k] = (n.iter().map(|&q| range[q] as f64).sum::<f64>() / 4.0) as f32;
         for a in 0..3 {
             disp[k * 3 + a] = (n.iter().map(|&q| disp[q * 3 + a] as f64).sum::<f64>() / 4.0) as f32;
@@ -977,7 +1040,6 @@ fn bridge_speckles(sub: &CylGrid, range: &mut [f32], disp: &mut [f32], mut textu
             }
         }
     }
-    speckles.into_iter().map(|(k, _)| k).collect()
 }
 
 /// Fills the samples a move uncovered (see the module docs) from their background, or from the
