@@ -560,11 +560,11 @@ impl GridCells {
                 }
             })
             .collect();
-        // projected (col, row) bounds of every triangle (columns unwrapped next to its cell), in
-        // chunks of triangles in parallel, and how far any triangle's projected rows reach above
-        // and below its own cell row (the largest vertical move, in rows)
-        // (a triangle's first corner is on its cell's upper row, `CELL_TRIS`: the cell row `i` and
-        // the column next to which its corners are unwrapped come without a division)
+        // projected (col, row) bounds of every triangle (columns unwrapped next to its cell), a
+        // cell row per task, as integer boxes, and how far any triangle's projected rows reach
+        // above and below its own cell row (the largest vertical move, in rows). A triangle's
+        // first corner is on its cell's upper row (`CELL_TRIS`), so the cell row `i` and the
+        // column its corners are unwrapped next to come without a division.
         let bounds = |tri: &[usize; 3], i: usize| {
             let j_ref = (tri[0] - i * w) as f64;
             let cr = tri.map(|k| {
