@@ -492,8 +492,8 @@ impl GridCells {
         // per sample, from the (up to four) cells around it: a valid sample is isolated when none
         // of them gives it a triangle (a cell with triangles, 3 or 4 valid corners, covers every
         // valid corner, so a non-empty cell around a valid sample is enough); it is a corner when
-        // one of them has triangles and a moved corner
-        // bit 0: the cell has triangles; bit 1: and a moved corner
+        // one of them has triangles and a moved corner. Per cell, bit 0: it has triangles; bit 1:
+        // and a moved corner
         let flags: Vec<u8> = cells
             .par_iter()
             .map(|&(mask, any_moved)| {
@@ -591,6 +591,11 @@ impl GridCells {
                 (up, down)
             })
             .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
+        // a triangle of cell row `i` spans projected rows within `[i - up, i + 1 + down]`, so the
+        // band of rows `b0 .. b1` can only be reached by cell rows `b0 - 1 - down ..= b1 - 1 + up`:
+        // a contiguous run of `tris` (cell order), which each band filters by the exact bounds.
+        // Every band sees its triangles in index order whatever the split, so the result does not
+        // depend on the thread count.
         let (up, down) = (ceil(up) as usize, ceil(down) as usize);
         let n_cell_rows = self.row_start.len() - 1;
         let candidates = |b0: usize, b1: usize| {
