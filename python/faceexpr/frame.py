@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from ._vec import cross
+
 __all__ = [
     "HeadFrame",
     "kabsch",
@@ -120,7 +122,7 @@ class HeadFrame:
             raise ValueError(f"origin, A, B, C must share one shape (..., 3), got {sorted(shapes)}")
         # handedness guard: C on the A x B side. A left-handed basis (a mirrored frame, or C
         # negated by hand) would give every c the opposite sign of the same motion.
-        det = np.einsum("...i,...i->...", np.cross(self.A, self.B), self.C)
+        det = np.einsum("...i,...i->...", cross(self.A, self.B), self.C)
         if np.any(~(det > 0)):
             k = int(np.argmin(np.where(np.isnan(det), -np.inf, det))) if det.ndim else 0
             where = (
@@ -159,7 +161,7 @@ class HeadFrame:
         """
         u1 = self.A / np.linalg.norm(self.A, axis=-1, keepdims=True)
         u3 = self.C / np.linalg.norm(self.C, axis=-1, keepdims=True)
-        u2 = np.cross(u3, u1)
+        u2 = cross(u3, u1)
         return np.stack([u1, u2, u3], axis=-1) @ _G[self.side]
 
     def to_anatomical(self, dabc: object) -> np.ndarray:
@@ -248,7 +250,7 @@ class HeadFrame:
         )
         A = E - O
         B = N - O
-        C = np.cross(A, B)
+        C = cross(A, B)
         la = np.linalg.norm(A, axis=-1)
         lb = np.linalg.norm(B, axis=-1)
         lab = np.linalg.norm(E - N, axis=-1)
@@ -514,7 +516,7 @@ def handedness(points: object) -> np.ndarray:
     for side in ("L", "R"):  # R last: it wins where both are complete
         i, j, k = SCHEME.indices(SCHEME.reference(side))
         have = np.asarray(ok[..., i] & ok[..., j] & ok[..., k])
-        Cs = np.cross(p[..., j, :] - p[..., i, :], p[..., k, :] - p[..., i, :])
+        Cs = cross(p[..., j, :] - p[..., i, :], p[..., k, :] - p[..., i, :])
         C = np.where(have[..., None], Cs, C)
     # pairs (l, r): l a left point, r its mirror partner on the right
     pair_l = np.array([i for i, s in enumerate(SCHEME.sides) if s == "L"])

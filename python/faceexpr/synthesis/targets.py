@@ -35,6 +35,7 @@ import numpy as np
 
 from .. import _core
 from .. import _validate as check
+from .._vec import cross
 from ..landmarks import RIGID_CODES, SCHEME, Landmarks
 from ..scan import Scan
 from ..template import ExpressionTemplate
@@ -94,7 +95,7 @@ def _surface_normal(scan: Scan, p: np.ndarray) -> np.ndarray:
     y = g.y0 + (g.n_height - 1 - rw) * g.dy
     q = np.stack([r * np.sin(th), y, -r * np.cos(th)], -1).reshape(4, *cols.shape, 3)
     # cross(d/dcol, d/drow) points outwards (the convention of the native normals)
-    n = np.cross(q[0] - q[1], q[2] - q[3])
+    n = cross(q[0] - q[1], q[2] - q[3])
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
