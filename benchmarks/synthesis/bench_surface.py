@@ -653,16 +653,18 @@ def section_g(out: list[str], runs: int) -> None:
         "",
         f"{runs} runs of each, alternating paper and surface; medians, and in brackets the fastest"
         " run (the machine's noise mostly slows runs down). An animation is 30 frames kept in a"
-        " list, per frame.",
+        " list, per frame. 'paired': the median over the runs of each run's surface time over the"
+        " paper time measured next to it (a slow spell of the machine falls on both).",
         "",
-        "| | paper (2-D) ms | surface (3-D) ms | ratio of medians | ratio of fastest |",
-        "|---|---:|---:|---:|---:|",
+        "| | paper (2-D) ms | surface (3-D) ms | ratio of medians | ratio of fastest | paired |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     for what, label in (("apply", "apply_expression"), ("animate", "animate, per frame of 30")):
         p, q = f"{what} paper", f"{what} surface"
+        paired = float(np.median(np.array(times[q]) / np.array(times[p])))
         out.append(
             f"| {label} | {med[p]:.1f} ({low[p]:.1f}) | {med[q]:.1f} ({low[q]:.1f}) |"
-            f" {med[q] / med[p]:.2f}x | {low[q] / low[p]:.2f}x |"
+            f" {med[q] / med[p]:.2f}x | {low[q] / low[p]:.2f}x | {paired:.2f}x |"
         )
     out.append("")
     print("\n".join(out[-8:]), flush=True)
