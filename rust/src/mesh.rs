@@ -61,6 +61,20 @@ pub(crate) const CELL_TRIS: [&[[usize; 3]]; 16] = [
     &[[0, 1, 2], [1, 3, 2]], // all four
 ];
 
+/// `v` cut into the runs `stride * start[r] .. stride * start[r + 1]` (`start` ascending from 0,
+/// `stride * start.last() == v.len()`): per-row slices of a row-major output that rayon tasks fill
+/// side by side, so the order does not depend on the thread count.
+pub(crate) fn split_runs<'a, T>(v: &'a mut [T], start: &[usize], stride: usize) -> Vec<&'a mut [T]> {
+    let mut runs = Vec::with_capacity(start.len().saturating_sub(1));
+    let mut rest = v;
+    for pair in start.windows(2) {
+        let (run, tail) = std::mem::take(&mut rest).split_at_mut(stride * (pair[1] - pair[0]));
+        runs.push(run);
+        rest = tail;
+    }
+    runs
+}
+
 /// Mesh a range image; see the module docs for the topology, winding and uv conventions.
 pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
     // normals_into validates grid and range length
@@ -90,18 +104,12 @@ pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
         let prev = row_start.last().copied().unwrap_or(0);
         row_start.push(prev + row.iter().filter(|r| r.is_finite()).count());
     }
-    // (row, its vertices, normals, uv)
-    type RowOut<'a> = (usize, &'a mut [f32], &'a mut [f32], &'a mut [f32]);
-    let mut rows_out: Vec<RowOut> = Vec::with_capacity(h);
-    let (mut rv, mut rn, mut ru) = (&mut vertices[..], &mut normals[..], &mut uv[..]);
-    for i in 0..h {
-        let c = row_start[i + 1] - row_start[i];
-        let (a, b) = std::mem::take(&mut rv).split_at_mut(c * 3);
-        let (an, bn) = std::mem::take(&mut rn).split_at_mut(c * 3);
-        let (au, bu) = std::mem::take(&mut ru).split_at_mut(c * 2);
-        rows_out.push((i, a, an, au));
-        (rv, rn, ru) = (b, bn, bu);
-    }
+    // each row's vertices, normals, uv
+    let rows_out = split_runs(&mut vertices, &row_start, 3)
+        .into_iter()
+        .zip(split_runs(&mut normals, &row_start, 3))
+        .zip(split_runs(&mut uv, &row_start, 2));
+    let rows_out: Vec<_> = rows_out.enumerate().map(|(i, ((p, n), t))| (i, p, n, t)).collect();
     rows_out.into_par_iter().for_each(|(i, p, n, t)| {
         let y = grid.height(i as f64) as f32;
         let v = (1.0 - (i as f64 + 0.5) / h as f64) as f32;
@@ -152,18 +160,18 @@ pub fn mesh_from_range(grid: &CylGrid, range: &[f32]) -> Result<GridMesh> {
             (0..n_cells).map(|j| CELL_TRIS[mask(top, bot, j, right(j))].len()).sum()
         })
         .collect();
-    let nt: usize = counts.iter().sum();
+    let mut tri_start = Vec::with_capacity(n_rows + 1);
+    tri_start.push(0usize);
+    for &c in &counts {
+        tri_start.push(tri_start.last().copied().unwrap_or(0) + c);
+    }
+    let nt = tri_start.last().copied().unwrap_or(0);
     let mut triangles = vec![0u32; nt * 3];
     let mut triangle_uv = vec![0.0f32; nt * 6];
-    let mut tri_rows: Vec<(&mut [u32], &mut [f32])> = Vec::with_capacity(n_rows);
-    let (mut rest_t, mut rest_u) = (&mut triangles[..], &mut triangle_uv[..]);
-    for &c in &counts {
-        let (t, rt) = std::mem::take(&mut rest_t).split_at_mut(c * 3);
-        let (u, ru) = std::mem::take(&mut rest_u).split_at_mut(c * 6);
-        tri_rows.push((t, u));
-        rest_t = rt;
-        rest_u = ru;
-    }
+    let tri_rows: Vec<_> = split_runs(&mut triangles, &tri_start, 3)
+        .into_iter()
+        .zip(split_runs(&mut triangle_uv, &tri_start, 6))
+        .collect();
     tri_rows.into_par_iter().enumerate().for_each(|(i, (tris, tuv))| {
         let (top, bot) = rows_of(i);
         let (v_top, v_bot) = (v_of[i], v_of[i + 1]);

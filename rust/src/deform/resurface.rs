@@ -46,7 +46,7 @@
 
 use crate::error::{Error, Result};
 use crate::grid::CylGrid;
-use crate::mesh::CELL_TRIS;
+use crate::mesh::{split_runs, CELL_TRIS};
 use crate::scan::column_trig;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -464,9 +464,9 @@ impl GridCells {
                 .max((d[1] - d[2]).length())
                 .max((d[2] - d[0]).length())
         };
-        split_runs(&mut tris, &row_start)
+        split_runs(&mut tris, &row_start, 1)
             .into_par_iter()
-            .zip(split_runs(&mut kind, &row_start))
+            .zip(split_runs(&mut kind, &row_start, 1))
             .enumerate()
             .for_each(|(i, (out_t, out_k))| {
                 let mut n = 0;
@@ -576,7 +576,7 @@ impl GridCells {
             (lo, hi)
         };
         let mut boxes: Vec<TriBox> = vec![TriBox::default(); self.tris.len()];
-        let (up, down) = split_runs(&mut boxes, &self.row_start)
+        let (up, down) = split_runs(&mut boxes, &self.row_start, 1)
             .into_par_iter()
             .enumerate()
             .map(|(i, out)| {
@@ -691,18 +691,6 @@ impl GridCells {
 fn cell_corners(i: usize, j: usize, w: usize) -> [usize; 4] {
     let j1 = if j + 1 == w { 0 } else { j + 1 };
     [i * w + j, i * w + j1, (i + 1) * w + j, (i + 1) * w + j1]
-}
-
-/// `v` cut into the runs `start[r]..start[r + 1]` (`start` ascending from 0 to `v.len()`).
-fn split_runs<'a, T>(v: &'a mut [T], start: &[usize]) -> Vec<&'a mut [T]> {
-    let mut runs = Vec::with_capacity(start.len().saturating_sub(1));
-    let mut rest = v;
-    for pair in start.windows(2) {
-        let (run, tail) = std::mem::take(&mut rest).split_at_mut(pair[1] - pair[0]);
-        runs.push(run);
-        rest = tail;
-    }
-    runs
 }
 
 /// `x.floor()` for finite `|x| < 2^63` without a libm call (the crate's baseline target has no
