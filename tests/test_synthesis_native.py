@@ -602,9 +602,9 @@ def test_compose_displacement_is_the_numpy_composition():
         _core.compose_displacement(field, weight, None, zero_mm=-1.0)
 
 
-def test_support_select_is_the_numpy_selection(head):
-    """_core.support_select (box, angle about the head axis, reach of the muscle lines) against the
-    NumPy passes it replaced, on the synthetic head's own points and line set."""
+def _muscle_segments(head):
+    """The synthetic head's scan, its head axis and the tracked (muscle) segments (N, 2, 3) of its
+    own line set, as ``surface.prepare`` makes them."""
     from faceexpr.synthesis import surface as S
     from faceexpr.synthesis.targets import complete_points, feature_points
 
@@ -612,7 +612,13 @@ def test_support_select_is_the_numpy_selection(head):
     pts = feature_points(scan, lm).points
     axis = S.HeadAxis.of(complete_points(pts)[0])
     lines = S.build_lines(scan, pts, axis, (1, 2, 3))
-    seg = np.ascontiguousarray(lines.segments(pts)[lines.tracked])
+    return scan, axis, np.ascontiguousarray(lines.segments(pts)[lines.tracked])
+
+
+def test_support_select_is_the_numpy_selection(head):
+    """_core.support_select (box, angle about the head axis, reach of the muscle lines) against the
+    NumPy passes it replaced, on the synthetic head's own points and line set."""
+    scan, axis, seg = _muscle_segments(head)
     flat = seg.reshape(-1, 3)
     lo, hi = flat.min(0) - 40.0, flat.max(0) + 40.0
     xyz = scan.points().reshape(-1, 3).astype(np.float32)
@@ -653,6 +659,73 @@ def test_support_select_is_the_numpy_selection(head):
             segments=seg,
             reach=40.0,
         )
+
+
+def _support_query(axis, seg, max_angle, fade_angle):
+    """support_select's keyword arguments: the box of the muscle segments grown by a 40 mm reach,
+    the head axis, the angles (rad)."""
+    flat = seg.reshape(-1, 3)
+    return dict(
+        lo=tuple(flat.min(0) - 40.0),
+        hi=tuple(flat.max(0) + 40.0),
+        origin=tuple(axis.origin),
+        forward=tuple(axis.forward),
+        max_angle=max_angle,
+        fade_angle=fade_angle,
+        segments=seg,
+        reach=40.0,
+    )
+
+
+def test_support_select_rows_is_the_selection_of_the_decoded_rows(head):
+    """_core.support_select_rows (the range image decoded inside the pass) gives what
+    support_select gives on the same rows decoded by _core.points: indices, fades and points to
+    the bit; a band of rows (its own grid) and a range that does not fit the grid."""
+    from faceexpr.synthesis import surface as S
+
+    scan, axis, seg = _muscle_segments(head)
+    flat = seg.reshape(-1, 3)
+    kw = _support_query(axis, seg, np.radians(85.0), np.radians(60.0))
+    band, rows, _ = S._rows_of(scan, float(flat[:, 1].min() - 40.0), float(flat[:, 1].max()))
+    assert 0 < rows.n_height < scan.grid.n_height
+    for r, g in ((scan.range, scan.grid), (band, rows)):
+        xyz = _core.points(r, g.as_tuple()).reshape(-1, 3)
+        want = _core.support_select(np.ascontiguousarray(xyz), **kw)
+        got = _core.support_select_rows(r, g.as_tuple(), **kw)
+        assert len(got[0]) > 10000
+        for a, b in zip(got, want):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+    with pytest.raises(ValueError, match="range"):
+        _core.support_select_rows(band[:-1], rows.as_tuple(), **kw)
+
+
+def test_support_select_rows_refuses_bad_queries_and_takes_any_radius(head):
+    """Bad queries are ValueErrors naming the argument, never a panic; infinite, NaN and negative
+    radii are decoded like any other and simply fall outside the box."""
+    scan, axis, seg = _muscle_segments(head)
+    kw = _support_query(axis, seg, 1.4, 1.0)
+    g = scan.grid.as_tuple()
+    r = scan.range.copy()
+    want = _core.support_select_rows(r, g, **kw)
+    with pytest.raises(ValueError, match="query"):
+        _core.support_select_rows(r, g, **{**kw, "lo": (0.0, np.inf, 0.0)})
+    with pytest.raises(ValueError, match="query"):
+        _core.support_select_rows(r, g, **{**kw, "reach": float("nan")})
+    bad = seg.copy()
+    bad[0, 1] = bad[0, 0]
+    with pytest.raises(ValueError, match="segment 0 has zero length"):
+        _core.support_select_rows(r, g, **{**kw, "segments": bad})
+    with pytest.raises(ValueError, match="segments"):
+        _core.support_select_rows(r, g, **{**kw, "segments": seg[:, :1]})
+    with pytest.raises(ValueError):
+        _core.support_select_rows(r, (0, r.shape[0], 0.01, 0.7, 0.0, 0.0), **kw)
+    assert all(len(a) == 0 for a in _core.support_select_rows(r, g, **{**kw, "reach": 0.0}))
+    # radii that put no point in the box: the support loses exactly those samples
+    idx = want[0]
+    hostile = r.reshape(-1).copy()
+    hostile[idx[:3]] = [np.inf, -np.inf, -80.0]
+    got = _core.support_select_rows(hostile.reshape(r.shape), g, **kw)
+    assert np.array_equal(got[0], idx[3:])
 
 
 def _ray_exits_numpy(scan, origin, direction, height):

@@ -263,6 +263,19 @@ def support_select(
     segments: npt.NDArray[np.float64],
     reach: float,
 ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float32]]: ...
+def support_select_rows(
+    range: npt.NDArray[np.float32],
+    grid: _Grid,
+    *,
+    lo: tuple[float, float, float],
+    hi: tuple[float, float, float],
+    origin: tuple[float, float, float],
+    forward: tuple[float, float, float],
+    max_angle: float,
+    fade_angle: float,
+    segments: npt.NDArray[np.float64],
+    reach: float,
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float32]]: ...
 def resurface_support(
     range: npt.NDArray[np.float32],
     texture: npt.NDArray[np.uint8] | None,

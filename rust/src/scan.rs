@@ -87,20 +87,27 @@ pub fn points_into(grid: &CylGrid, range: &[f32], out: &mut [f32]) -> Result<()>
         .enumerate()
         .for_each(|(chunk, (dst, src))| {
             for (k, (drow, srow)) in dst.chunks_mut(w * 3).zip(src.chunks(w)).enumerate() {
-                let y = grid.height((chunk * ROWS_PER_TASK + k) as f64);
-                for ((d, &r), &(s, c)) in drow.chunks_mut(3).zip(srow).zip(&trig) {
-                    if r.is_finite() {
-                        let r = r as f64;
-                        d[0] = (r * s) as f32;
-                        d[1] = y as f32;
-                        d[2] = (-r * c) as f32;
-                    } else {
-                        d.fill(f32::NAN);
-                    }
-                }
+                decode_row(grid, &trig, chunk * ROWS_PER_TASK + k, srow, drow);
             }
         });
     Ok(())
+}
+
+/// Row `i`'s radii `srow` (`W`) as points into `drow` (`W * 3`), as [`points_into`] decodes them
+/// (`trig` from [`column_trig`]): for callers that decode a few rows at a time.
+#[inline]
+pub(crate) fn decode_row(grid: &CylGrid, trig: &[(f64, f64)], i: usize, srow: &[f32], drow: &mut [f32]) {
+    let y = grid.height(i as f64);
+    for ((d, &r), &(s, c)) in drow.chunks_mut(3).zip(srow).zip(trig) {
+        if r.is_finite() {
+            let r = r as f64;
+            d[0] = (r * s) as f32;
+            d[1] = y as f32;
+            d[2] = (-r * c) as f32;
+        } else {
+            d.fill(f32::NAN);
+        }
+    }
 }
 
 /// Positions of row `i` in f64 into `buf` (`W` entries), NaN at voids; an out-of-grid row is all NaN.

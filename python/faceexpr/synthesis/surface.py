@@ -267,16 +267,16 @@ class Surface:
     weight: np.ndarray | None = None
 
 
-def _points_of_rows(scan: Scan, y_lo: float, y_hi: float) -> tuple[np.ndarray, int]:
-    """Points (n, 3) of the rows whose heights lie in [y_lo, y_hi] (native decoding of just those
-    rows), and the flat sample index of the first one."""
+def _rows_of(scan: Scan, y_lo: float, y_hi: float) -> tuple[np.ndarray, CylGrid, int]:
+    """The range image of the rows whose heights lie in [y_lo, y_hi], their grid, and the flat
+    sample index of the first one."""
     g = scan.grid
     H = g.n_height
     r0 = int(np.clip(math.floor((H - 1) - (y_hi - g.y0) / g.dy), 0, H - 1))
     r1 = int(np.clip(math.ceil((H - 1) - (y_lo - g.y0) / g.dy), r0, H - 1))
     rows = CylGrid(g.n_theta, r1 - r0 + 1, g.dtheta, g.dy, g.theta0, g.y0 + (H - 1 - r1) * g.dy)
     band = np.ascontiguousarray(scan.range[r0 : r1 + 1], dtype=np.float32)
-    return _core.points(band, rows.as_tuple()).reshape(-1, 3), r0 * g.n_theta
+    return band, rows, r0 * g.n_theta
 
 
 def _cosine_fade(x: np.ndarray, inner: float, outer: float) -> np.ndarray:
@@ -327,15 +327,16 @@ def prepare(
     if not lines.tracked.any():
         raise ValueError("no muscle line is left (every one has a missing point)")
     # the box of the moving lines grown by the reach holds every sample that can move; only the
-    # rows of its heights are decoded to points
+    # rows of its heights are looked at (decoded to points inside the native pass)
     seg = lines.segments(points)[lines.tracked].reshape(-1, 3)
     lo_b, hi_b = seg.min(0) - r1, seg.max(0) + r1
-    xyz, first = _points_of_rows(scan, float(lo_b[1]), float(hi_b[1]))
+    band, rows, first = _rows_of(scan, float(lo_b[1]), float(hi_b[1]))
     # inside the box, in front (within falloff_deg[1] of the nose about the head axis), and
     # nearer than the reach to a muscle line (beyond it the field's weight is 0 whatever the
     # targets; the distance is the field kernel's own), with the angular fade: one native pass
-    local, angular, support_xyz = _core.support_select(
-        np.ascontiguousarray(xyz, dtype=np.float32),
+    local, angular, support_xyz = _core.support_select_rows(
+        band,
+        rows.as_tuple(),
         lo=_triple(lo_b),
         hi=_triple(hi_b),
         origin=_triple(axis.origin),

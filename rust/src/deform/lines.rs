@@ -169,7 +169,7 @@ fn prepare(i: usize, lp: &LinePair3, params: &Params3) -> Result<Prepared> {
 
 /// Points per block: each line is applied to a whole block before the next line, the inner loop
 /// over the block's points is branch-free and contiguous (structure of arrays), so it vectorises.
-const BLOCK: usize = 64;
+pub(crate) const BLOCK: usize = 64;
 
 /// Accumulators of one block of points.
 struct Block {
@@ -340,9 +340,7 @@ pub fn nearest_distance_below_into(
 }
 
 fn nearest_within(points: &[f32], segments: &[[[f64; 3]; 2]], stop2: f32, nearest: &mut [f32]) -> Result<()> {
-    if segments.is_empty() {
-        return Err(Error::invalid("segments", "need at least one segment"));
-    }
+    let segs = Segments::new(segments)?;
     if !points.len().is_multiple_of(3) || nearest.len() != points.len() / 3 {
         return Err(Error::invalid(
             "nearest",
@@ -356,27 +354,6 @@ fn nearest_within(points: &[f32], segments: &[[[f64; 3]; 2]], stop2: f32, neares
     if let Some(k) = points.iter().position(|v| !v.is_finite()) {
         return Err(Error::invalid("points", format!("point {} is not finite", k / 3)));
     }
-    let segs = segments
-        .iter()
-        .enumerate()
-        .map(|(i, sg)| {
-            let (p, q) = (vec3(sg[0]), vec3(sg[1]));
-            let d = q - p;
-            let l = d.length();
-            if !(p.is_finite() && q.is_finite()) {
-                return Err(Error::invalid(
-                    "segments",
-                    format!("segment {i} has a non-finite coordinate"),
-                ));
-            }
-            if l == 0.0 {
-                return Err(Error::invalid("segments", format!("segment {i} has zero length")));
-            }
-            // as `prepare` computes it, so the distances are the field's to the bit
-            Ok((V3::of(p), V3::of(d), V3::of(d / (l * l))))
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let level = simd::level_for(Family::Lines3d);
     nearest
         .par_chunks_mut(BLOCK)
         .zip(points.par_chunks(BLOCK * 3))
@@ -389,10 +366,109 @@ fn nearest_within(points: &[f32], segments: &[[[f64; 3]; 2]], stop2: f32, neares
                 }
             }
             let mut near = [f32::INFINITY; BLOCK];
-            run_nearest(&x, n, &segs, stop2, &mut near, level);
+            segs.nearest_of_block(&x, n, stop2, &mut near);
             out.copy_from_slice(&near[..n]);
         });
     Ok(())
+}
+
+/// Checked segments for the nearest-distance kernel, with the SIMD level chosen once: for
+/// callers that test their points block by block ([`BLOCK`] points, structure of arrays), as
+/// [`nearest_distance_into`] does and `super::support` does inside its own pass.
+pub(crate) struct Segments {
+    segs: Vec<Seg>,
+    /// Each segment's bounding box (f32 corners, lower and upper), for [`Segments::any_within`].
+    boxes: Vec<([f32; 3], [f32; 3])>,
+    level: Level,
+}
+
+impl Segments {
+    /// Errors: no segment, a non-finite or zero-length one.
+    pub(crate) fn new(segments: &[[[f64; 3]; 2]]) -> Result<Self> {
+        if segments.is_empty() {
+            return Err(Error::invalid("segments", "need at least one segment"));
+        }
+        let segs = segments
+            .iter()
+            .enumerate()
+            .map(|(i, sg)| {
+                let (p, q) = (vec3(sg[0]), vec3(sg[1]));
+                let d = q - p;
+                let l = d.length();
+                if !(p.is_finite() && q.is_finite()) {
+                    return Err(Error::invalid(
+                        "segments",
+                        format!("segment {i} has a non-finite coordinate"),
+                    ));
+                }
+                if l == 0.0 {
+                    return Err(Error::invalid("segments", format!("segment {i} has zero length")));
+                }
+                // as `prepare` computes it, so the distances are the field's to the bit
+                Ok((V3::of(p), V3::of(d), V3::of(d / (l * l))))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let boxes = segs
+            .iter()
+            .map(|(p, d, _)| {
+                let (a, b) = ([p.x, p.y, p.z], [p.x + d.x, p.y + d.y, p.z + d.z]);
+                ([0, 1, 2].map(|c| a[c].min(b[c])), [0, 1, 2].map(|c| a[c].max(b[c])))
+            })
+            .collect();
+        Ok(Segments {
+            segs,
+            boxes,
+            level: simd::level_for(Family::Lines3d),
+        })
+    }
+
+    /// Which of the first `n` points of `x` are nearer than `reach` (> 0) to some segment, into
+    /// `within`: the same answer as comparing [`nearest_distance_into`]'s distances with
+    /// `reach`, at less cost. Only the segments whose box comes near the block's are tested,
+    /// nearest box first, and they stop once every point is within the reach. A skipped
+    /// segment's box lies farther than the reach (with a margin for rounding) from every point,
+    /// and a distance at or beyond the reach is found exactly whatever order the segments come
+    /// in (the minimum of f32 values does not round), so no answer changes.
+    pub(crate) fn any_within(&self, x: &[[f32; BLOCK]; 3], n: usize, reach: f32, within: &mut [bool; BLOCK]) {
+        let n = n.min(BLOCK);
+        let lo = [0, 1, 2].map(|c| x[c][..n].iter().fold(f32::INFINITY, |m, &v| m.min(v)));
+        let hi = [0, 1, 2].map(|c| x[c][..n].iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v)));
+        // the box-to-box distance is at most any point-to-segment distance between them
+        let cut = reach * 1.001 + 1e-3;
+        let mut order: Vec<(f32, usize)> = self
+            .boxes
+            .iter()
+            .enumerate()
+            .filter_map(|(i, (blo, bhi))| {
+                let gap2: f32 = (0..3)
+                    .map(|c| {
+                        let g = (blo[c] - hi[c]).max(lo[c] - bhi[c]).max(0.0);
+                        g * g
+                    })
+                    .sum();
+                (gap2 <= cut * cut).then_some((gap2, i))
+            })
+            .collect();
+        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let segs: Vec<Seg> = order.iter().map(|&(_, i)| self.segs[i]).collect();
+        let mut near = [f32::INFINITY; BLOCK];
+        if !segs.is_empty() {
+            // a margin of 1e-6 below the reach: a squared distance under it surely has a square
+            // root (rounded) under the reach
+            let stop = reach * (1.0 - 1e-6);
+            run_nearest(x, n, &segs, stop * stop, &mut near, self.level);
+        }
+        for k in 0..n {
+            within[k] = near[k] < reach;
+        }
+    }
+
+    /// The nearest distances of the first `n` points of `x` into `near` (min-ed with what it
+    /// holds), exact where they are at least `sqrt(stop2)`; with `stop2 > 0` the segments stop
+    /// once every point is nearer than that (those distances are then some below it).
+    pub(crate) fn nearest_of_block(&self, x: &[[f32; BLOCK]; 3], n: usize, stop2: f32, near: &mut [f32; BLOCK]) {
+        run_nearest(x, n, &self.segs, stop2, near, self.level);
+    }
 }
 
 fn run_block(blk: &mut Block, n: usize, lines: &[Prepared], params: &Params3, level: Level) {
@@ -540,6 +616,11 @@ pub fn displacement_frames_into(
     }
     if let Some(k) = points.iter().position(|v| !v.is_finite()) {
         return Err(Error::invalid("points", format!("point {} is not finite", k / 3)));
+    }
+    if n_frames == 1 {
+        // one frame is the one-frame field (the same bits by the contract above), whose kernel
+        // keeps its sums in registers and writes its output in place
+        return displacement_into(points, first, params, displacement, Some(nearest));
     }
     // per line: the from-side constants (frame 0's) and every frame's changes, frame-minor
     let mut lines = Vec::with_capacity(first.len());

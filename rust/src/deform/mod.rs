@@ -16,7 +16,7 @@ pub use lines::{
 pub use resurface::{
     resurface_into, window_displacement, ResurfaceStats, ScanView, Window, DEEP_GAP_MM, DISOCCLUSION_REACH,
 };
-pub use support::{select_support, Support, SupportQuery};
+pub use support::{select_support, select_support_of_rows, Support, SupportQuery};
 pub use tps::{tps_eval_into, tps_eval_kernel_frames_into, tps_eval_kernel_into, tps_kernel_into, tps_kernel_len};
 
 use rayon::prelude::*;

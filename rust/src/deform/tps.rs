@@ -49,11 +49,15 @@ fn ln_normal(x: f32) -> f32 {
 }
 
 /// The kernel values of one block: `r2` (f64 squared distances, `n` of them) rounded to f32 and
-/// mapped through [`kernel`] into `phi` (three plain loops per centre so each vectorises).
+/// mapped through [`kernel`] into `phi`. Two loops: the rounding runs at f64's lanes, the kernel
+/// (most of the work) at f32's, twice as many (one loop of both would run at f64's width).
 #[inline(always)]
 fn kernel_values(r2: &[f64], phi: &mut [f32]) {
     for (p, &d) in phi.iter_mut().zip(r2) {
-        *p = kernel(d as f32);
+        *p = d as f32;
+    }
+    for p in phi.iter_mut() {
+        *p = kernel(*p);
     }
 }
 

@@ -189,10 +189,55 @@ fn support_select<'py>(
 ) -> PyResult<Selected<'py>> {
     let m = points.shape()[0];
     check_shape("points", points.shape(), &[m, 3])?;
+    let pts = points.as_slice()?;
+    let angles = (max_angle, fade_angle);
+    select(py, (lo, hi), (origin, forward), angles, segments, reach, |q| {
+        deform::select_support(pts, q)
+    })
+}
+
+/// [`support_select`] of the samples of a range image `range (H, W) f32` on `grid` (decoded as
+/// `points` decodes them, inside the pass): the same result as `support_select(points(range,
+/// grid), ...)`, indices flat `row * W + col`.
+#[pyfunction]
+#[pyo3(signature = (range, grid, *, lo, hi, origin, forward, max_angle, fade_angle, segments, reach))]
+#[allow(clippy::too_many_arguments)]
+fn support_select_rows<'py>(
+    py: Python<'py>,
+    range: PyReadonlyArray2<'py, f32>,
+    grid: GridTuple,
+    lo: [f64; 3],
+    hi: [f64; 3],
+    origin: [f64; 3],
+    forward: [f64; 3],
+    max_angle: f64,
+    fade_angle: f64,
+    segments: PyReadonlyArray3<'py, f64>,
+    reach: f32,
+) -> PyResult<Selected<'py>> {
+    let g = grid_of(grid)?;
+    check_shape("range", range.shape(), &[g.n_height, g.n_theta])?;
+    let r = range.as_slice()?;
+    let angles = (max_angle, fade_angle);
+    select(py, (lo, hi), (origin, forward), angles, segments, reach, |q| {
+        deform::select_support_of_rows(&g, r, q)
+    })
+}
+
+/// The query of both support entries, run without the GIL, as NumPy arrays.
+fn select<'py>(
+    py: Python<'py>,
+    (lo, hi): ([f64; 3], [f64; 3]),
+    (origin, forward): ([f64; 3], [f64; 3]),
+    (max_angle, fade_angle): (f64, f64),
+    segments: PyReadonlyArray3<'py, f64>,
+    reach: f32,
+    run: impl FnOnce(&deform::SupportQuery<'_>) -> crate::error::Result<deform::Support> + Send,
+) -> PyResult<Selected<'py>> {
     let n = segments.shape()[0];
     check_shape("segments", segments.shape(), &[n, 2, 3])?;
-    let (pts, sg) = (points.as_slice()?, segments.as_slice()?);
-    let segs: Vec<[[f64; 3]; 2]> = sg
+    let segs: Vec<[[f64; 3]; 2]> = segments
+        .as_slice()?
         .chunks_exact(6)
         .map(|c| [[c[0], c[1], c[2]], [c[3], c[4], c[5]]])
         .collect();
@@ -207,7 +252,7 @@ fn support_select<'py>(
             segments: &segs,
             reach,
         };
-        deform::select_support(pts, &q)
+        run(&q)
     })?;
     let k = s.index.len();
     Ok((
@@ -589,6 +634,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(lines3d_displacement, m)?)?;
     m.add_function(wrap_pyfunction!(lines3d_nearest, m)?)?;
     m.add_function(wrap_pyfunction!(support_select, m)?)?;
+    m.add_function(wrap_pyfunction!(support_select_rows, m)?)?;
     m.add_function(wrap_pyfunction!(resurface, m)?)?;
     m.add_function(wrap_pyfunction!(resurface_support, m)?)?;
     m.add("DISOCCLUSION_REACH", DISOCCLUSION_REACH)?;
