@@ -317,10 +317,12 @@ def test_off_axis_head_gives_the_same_surface(data_dir):
 
 
 def test_stretched_chin_underside_is_nearer_the_truth_than_the_neck(data_dir, monkeypatch):
-    """On a tuning head (the smile lifts the chin) the disoccluded samples under the chin whose
-    covering skirt lies more than DEEP_GAP_MM in front of the neck take that skirt; resurfaced
-    with the rule off (``deep_gap_mm=inf``) they take the neck instead. Against the model's true
-    expressive surface the skirt is the better guess at every such sample."""
+    """On a tuning head (the smile lifts the chin), with the deep-gap rule on at 12 mm (it is off
+    by default: ``_core.DEEP_GAP_MM`` is infinite), the disoccluded samples under the chin whose
+    covering skirt lies more than that in front of the neck take that skirt; with the rule off
+    they take the neck. On this head the skirt is the better guess at every such sample (on
+    others the truth sees the neck there: TUNING_surface.md, "Deep gaps on twenty tuning
+    heads")."""
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks", "synthesis"))
     import common as C
     from faceexpr.synthesis import surface as S
@@ -338,8 +340,9 @@ def test_stretched_chin_underside_is_nearer_the_truth_than_the_neck(data_dir, mo
     apply_expression(case.neutral, case.landmarks, templates.load("smile"))
     g = case.neutral.grid.as_tuple()
     args = (np.ascontiguousarray(case.neutral.range), None, g, seen["support"], seen["disp"])
-    on = _core.resurface_support(*args, fill_below_mm=1.0)
-    off = _core.resurface_support(*args, fill_below_mm=1.0, deep_gap_mm=float("inf"))
+    assert _core.DEEP_GAP_MM == float("inf")
+    on = _core.resurface_support(*args, fill_below_mm=1.0, deep_gap_mm=12.0)
+    off = _core.resurface_support(*args, fill_below_mm=1.0)
     a, b = on[0].ravel(), off[0].ravel()
     differ = np.flatnonzero(~((a == b) | (np.isnan(a) & np.isnan(b))))
     assert len(differ) == on[2]["stretched"] > 20 and off[2]["stretched"] == 0
@@ -357,9 +360,9 @@ def test_stretched_chin_underside_is_nearer_the_truth_than_the_neck(data_dir, mo
 def test_disoccluded_ground_takes_its_background_or_stays_void(data_dir):
     """The smile lifts an ICT head's chin off its neck: rays under the chin, which saw the chin,
     now look past its moved rim at ground the scanner never saw. By default they take the
-    background beside them (behind what they saw), or the skirt covering them where that lies
-    more than ``_core.DEEP_GAP_MM`` in front of the background (``"stretched"``);
-    ``disocclusion="void"`` leaves them void and changes nothing else."""
+    background beside them (behind what they saw; the deep-gap rule, which would take a skirt
+    far in front of it, is off by default); ``disocclusion="void"`` leaves them void and changes
+    nothing else."""
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks", "synthesis"))
     import common as C
 
@@ -375,11 +378,10 @@ def test_disoccluded_ground_takes_its_background_or_stays_void(data_dir):
     assert not (np.isfinite(void.range) & ~np.isfinite(bg.range)).any()
     same = ~filled
     assert np.array_equal(bg.range[same].view(np.uint32), void.range[same].view(np.uint32))
-    # each background fill lies more than fill_below_mm behind the surface the sample saw; the
-    # stretched ones take a skirt, which may not
-    n_stretched = bg.meta["synthesis"]["resurface"]["stretched"]
+    # each background fill lies more than fill_below_mm behind the surface the sample saw
+    assert bg.meta["synthesis"]["resurface"]["stretched"] == 0
     behind = bg.range[filled] < case.neutral.range[filled] - 1.0
-    assert 0 < n_stretched < n_bg and np.sum(~behind) <= n_stretched
+    assert behind.all()
     with pytest.raises(ValueError, match="disocclusion"):
         apply_expression(case.neutral, case.landmarks, tpl, disocclusion="fill")
     with pytest.raises(TypeError, match="disocclusion"):

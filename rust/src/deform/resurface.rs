@@ -36,10 +36,11 @@
 //!   the axis, when that is nearer the axis than the sample's input radius by more than
 //!   `fill_below_mm` (the uncovered ground
 //!   was behind what the sample saw; the depth-image-based-rendering convention: what a moving
-//!   foreground reveals is the background next to it). When the outermost skirt covering the
-//!   sample lies more than `DEEP_GAP_MM` in front of that background, it takes the skirt's hit
-//!   instead (counted `stretched`): no groove a move opens is that deep, so the skirt is steep
-//!   surface that stretched (the chin's underside lifting off the neck). Otherwise, and where no
+//!   foreground reveals is the background next to it). With a finite `deep_gap_mm` (off by
+//!   default: `DEEP_GAP_MM` is infinite), when the outermost skirt covering the sample lies more
+//!   than that in front of the background, it takes the skirt's hit instead (counted
+//!   `stretched`: a skirt that deep is taken for steep surface that stretched, the chin's
+//!   underside lifting off the neck). Otherwise, and where no
 //!   moved triangle covers the sample (a hole of the surface passing over it), it stays void.
 //!
 //! Deterministic: the raster is thread-count independent, the rest is per sample or serial.
@@ -773,11 +774,14 @@ pub const COHERENT_MM: f64 = 0.35;
 pub const DISOCCLUSION_REACH: usize = 3;
 
 /// A disoccluded sample whose outermost covering skirt lies more than this (mm) in front of its
-/// background takes the skirt instead: no groove the move could open (the alar groove, the lips'
-/// slit) is that deep, so the skirt is steep surface that stretched (the chin's underside over
-/// the neck). Chosen on the tuning heads (`benchmarks/synthesis/TUNING_surface.md`, "Deep
-/// gaps": the fewest samples over 2 mm from the truth, none over 3 mm).
-pub const DEEP_GAP_MM: f64 = 12.0;
+/// background takes the skirt instead (the rule's idea: no groove the move could open is that
+/// deep, so such a skirt is steep surface that stretched, the chin's underside over the neck).
+/// Off by default (`inf`: the background is always taken): chosen at 12 mm on five tuning heads,
+/// where 12 mm and off were the same to one sample over 3 mm, it put more samples over 3 mm than
+/// off on fifteen more (where the chin's underside had lifted away and the truth sees the neck
+/// behind the skirt): `benchmarks/synthesis/TUNING_surface.md`, "Deep gaps on twenty tuning
+/// heads". A finite value turns it on (`deep_gap_mm` of the native entries).
+pub const DEEP_GAP_MM: f64 = f64::INFINITY;
 
 /// True for a triangle (neutral corner positions) seen edge-on by the scanner's rays.
 fn is_skirt(v: [[f64; 3]; 3]) -> bool {
@@ -1246,8 +1250,17 @@ mod tests {
             range,
             texture: Some(tex),
         };
-        let st = resurface_into(view, win, disp, 1.0, reach, DEEP_GAP_MM, &mut r, Some(&mut t)).unwrap();
+        let st = resurface_into(view, win, disp, 1.0, reach, GAP, &mut r, Some(&mut t)).unwrap();
         (r, t, st)
+    }
+
+    /// The deep-gap rule on, at the value it was first chosen with (the default is off), so that
+    /// these cases exercise it.
+    const GAP: f64 = 12.0;
+
+    #[test]
+    fn the_deep_gap_rule_is_off_by_default() {
+        assert_eq!(DEEP_GAP_MM, f64::INFINITY);
     }
 
     #[test]
@@ -1442,7 +1455,7 @@ mod tests {
     fn a_skirt_far_in_front_of_the_background_is_stretched_surface() {
         // the patch 20 mm in front of the back cylinder, slid two and a half columns: its rim
         // skirt now runs from column 99 (radius 50) to the moved rim (column 102.5, radius 70).
-        // Columns 100 and 101 see it less than DEEP_GAP_MM in front of their background (the back
+        // Columns 100 and 101 see it less than GAP in front of their background (the back
         // at column 99) and take the background; column 102 sees it more than 12 mm in front and
         // takes the skirt (between the two radii, nearer the front)
         let (r, st) = slid_patch_at(70.0, 2.5, DISOCCLUSION_REACH);
@@ -1451,7 +1464,7 @@ mod tests {
                 assert_eq!(r[i * 256 + j], 50.0, "({i}, {j})");
             }
             let v = r[i * 256 + 102];
-            assert!(v > 50.0 + DEEP_GAP_MM as f32 && v < 70.0, "({i}, 102): {v}");
+            assert!(v > 50.0 + GAP as f32 && v < 70.0, "({i}, 102): {v}");
         }
         assert_eq!((st.disoccluded, st.stretched, st.lost), (30, 10, 0), "{st:?}");
         // the same slide 10 mm in front: every uncovered column takes the background
