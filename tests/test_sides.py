@@ -90,3 +90,87 @@ def test_a_left_side_template_carries_over_to_the_right(synthetic_head):
     p, both = expression_targets(scan, lm, left, sides="both")
     expect = 0.5 * (left.apply(p) + _other_side(left, p, "R"))
     np.testing.assert_allclose(both, expect, atol=1e-9)
+
+
+# --- sides="rigid": the reference head's change turned by the rigid points' rotation ----------------
+
+
+def _rotation_about(axis, deg):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    t = np.radians(deg)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(t) * K + (1 - np.cos(t)) * K @ K
+
+
+def _best_rotation(src, dst):
+    """Least-squares rotation dst ~ src @ R.T (centred SVD, written out here: no library helper)."""
+    a, b = src - src.mean(0), dst - dst.mean(0)
+    u, _, vt = np.linalg.svd(a.T @ b)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+
+
+def test_rigid_is_the_reference_change_turned_by_the_rigid_points(synthetic_head):
+    from faceexpr.landmarks import RIGID_CODES
+
+    scan, lm = synthetic_head
+    tpl = templates.load("smile")
+    p, rigid = expression_targets(scan, lm, tpl, sides="rigid")
+    ref = templates.reference_head().points()
+    i = SCHEME.indices(SCHEME.reference(tpl.reference))
+    fr = HeadFrame.from_points(ref[i[0]], ref[i[1]], ref[i[2]], scale_normalised=True)
+    change = fr.from_params(fr.to_params(ref) + tpl.delta) - ref
+    rig = SCHEME.indices(RIGID_CODES)
+    rot = _best_rotation(ref[rig], p[rig])
+    np.testing.assert_allclose(rigid, p + change @ rot.T, atol=1e-9)
+    _, both = expression_targets(scan, lm, tpl, sides="both")
+    assert 0.01 < np.abs(rigid - both).max() < 2.0  # another transfer, of the same expression
+
+
+def test_rigid_targets_turn_with_the_head_and_keep_their_size():
+    """A head turned and moved rigidly gets its targets turned and moved with it; a head scaled by
+    1.2 gets the same displacements (in mm: the rigid transfer does not scale)."""
+    from faceexpr.synthesis.targets import full_targets
+
+    tpl = templates.load("surprise")
+    p = templates.reference_head().points() + np.array([3.0, -2.0, 5.0])
+    t0 = full_targets(p, tpl, sides="rigid")[0]
+    R = _rotation_about([0.3, 1.0, 0.2], 25.0)
+    shift = np.array([10.0, 40.0, -7.0])
+    t1 = full_targets(p @ R.T + shift, tpl, sides="rigid")[0]
+    np.testing.assert_allclose(t1, t0 @ R.T + shift, atol=1e-9)
+    t2 = full_targets(1.2 * p, tpl, sides="rigid")[0]
+    np.testing.assert_allclose(t2 - 1.2 * p, t0 - p, atol=1e-9)
+
+
+def test_rigid_takes_the_rigid_points_present_and_refuses_fewer_than_three():
+    from faceexpr.landmarks import RIGID_CODES
+    from faceexpr.synthesis.targets import full_targets
+
+    tpl = templates.load("smile")
+    p = templates.reference_head().points()
+    R = _rotation_about([0.0, 1.0, 0.1], -20.0)
+    q = p @ R.T
+    # an earlobe missing: the other five rigid points give the same rotation on an exact head
+    part = q.copy()
+    part[SCHEME.index("obi_R")] = np.nan
+    full = full_targets(q, tpl, sides="rigid")[0]
+    got = full_targets(part, tpl, sides="rigid")[0]
+    assert np.isnan(got[SCHEME.index("obi_R")]).all()
+    ok = np.isfinite(part).all(axis=1)
+    np.testing.assert_allclose(got[ok], full[ok], atol=1e-9)
+    few = q.copy()
+    few[SCHEME.indices(RIGID_CODES[:4])] = np.nan
+    with pytest.raises(ValueError, match="rigid points are incomplete: missing obi_R"):
+        full_targets(few, tpl, sides="rigid")
+    mirrored = q * np.array([-1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="mirrored"):
+        full_targets(mirrored, tpl, sides="rigid")
+
+
+def test_rigid_through_apply_expression(synthetic_head):
+    scan, lm = synthetic_head
+    tpl = templates.load("smile")
+    out = apply_expression(scan, lm, tpl, sides="rigid")
+    assert out.meta["expression"]["options"]["sides"] == "rigid"
+    assert not np.array_equal(out.range, apply_expression(scan, lm, tpl, sides="both").range)

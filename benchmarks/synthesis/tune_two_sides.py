@@ -10,7 +10,9 @@ other side's frame of the head at hand. The mean of the two predictions uses six
 instead of three. The third column measures the other side instead of carrying it over: the
 template is rebuilt from the built-in one's own cohort (``scripts/make_templates.py``'s simulation:
 20 subjects x 5 trials, seed 1995, 512 x 512) in the left side's frame, and its prediction is
-averaged with the built-in one's. Per case: the 42 targets' RMS distance from the head's own expressive points,
+averaged with the built-in one's. The fourth is the rigid transfer (``sides="rigid"``: the
+template's change on the reference head turned by the Kabsch rotation of the six rigid points).
+Per case: the 42 targets' RMS distance from the head's own expressive points,
 and the 3-D method's face RMS with those targets (``apply_targets``). The targets are the
 library's (``full_targets``; ``tests/test_sides.py`` checks the rule against a version written from
 ``HeadFrame`` alone). These numbers made ``"both"`` the surface method's default.
@@ -37,7 +39,7 @@ import common as C
 EXPRESSIONS = ("smile", "sadness", "surprise", "fear", "anger", "disgust")
 #: The targets compared: the template's side, both sides (the other carried over through the
 #: reference head), both sides with the other side measured on the template's cohort.
-KINDS = ("one", "both", "measured")
+KINDS = ("one", "both", "measured", "rigid")
 
 
 def measured_other_side(model, tpl):
@@ -83,6 +85,7 @@ def main() -> None:
             targets = {
                 "one": full_targets(points, tpl, sides="template")[0],  # intensity 1
                 "both": full_targets(points, tpl, sides="both")[0],
+                "rigid": full_targets(points, tpl, sides="rigid")[0],
             }
             targets["measured"] = 0.5 * (targets["one"] + tpl_l.apply(points))
             for key, t in targets.items():
@@ -94,17 +97,21 @@ def main() -> None:
     keys = [f"{k} targets" for k in KINDS] + [f"{k} face" for k in KINDS]
     lines = [
         f"| expression ({n} tuning heads) | targets, one side | targets, both sides |"
-        " targets, both, other side measured | face RMS, one side | face RMS, both sides |"
-        " face RMS, both, other side measured | heads better / worse (face, both vs one) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        " targets, both, other side measured | targets, rigid | face RMS, one side |"
+        " face RMS, both sides | face RMS, both, other side measured | face RMS, rigid |"
+        " heads better / worse (face, both vs one) | heads better / worse (face, rigid vs both) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for expr in (*EXPRESSIONS, None):
         rs = [r for r in rows if expr is None or r["expr"] == expr]
         means = " | ".join(f"{np.mean([r[k] for r in rs]):.4f}" for k in keys)
-        better = sum(r["both face"] < r["one face"] for r in rs)
-        worse = sum(r["both face"] > r["one face"] for r in rs)
+        vs = []
+        for new, old in (("both", "one"), ("rigid", "both")):
+            better = sum(r[f"{new} face"] < r[f"{old} face"] for r in rs)
+            worse = sum(r[f"{new} face"] > r[f"{old} face"] for r in rs)
+            vs.append(f"{better} / {worse}")
         label = "**all**" if expr is None else expr
-        lines.append(f"| {label} | {means} | {better} / {worse} |")
+        lines.append(f"| {label} | {means} | {' | '.join(vs)} |")
     header = [
         "# Targets through both sides' reference sets (tuning heads)",
         "",
@@ -116,7 +123,8 @@ def main() -> None:
         " face: the 3-D method's face RMS (mm) with those targets",
         '* one side: `sides="template"`; both sides: `sides="both"` (the other side carried'
         " over through the reference head); other side measured: the template rebuilt in the left"
-        " side's frame from its own cohort",
+        " side's frame from its own cohort; rigid: `sides=\"rigid\"` (the reference head's"
+        " change turned by the Kabsch rotation of the six rigid points)",
         "",
     ]
     C.emit("\n".join(header + lines) + "\n", args.write)

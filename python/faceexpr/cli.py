@@ -382,9 +382,10 @@ def _parser() -> argparse.ArgumentParser:
         s.add_argument(
             "--sides",
             default=None,
-            choices=["both", "template"],
-            help="reference sets the targets go through: both sides' averaged (the surface "
-            "method's default) or the template's side (the paper method's default)",
+            choices=["both", "template", "rigid"],
+            help="reference points the targets go through: both sides' frames averaged (the "
+            "surface method's default), the template's side (the paper method's default), or "
+            "the rigid transfer (the reference head's change turned by the six rigid points)",
         )
 
     s = sub.add_parser("apply", help="put an expression template on a neutral scan")

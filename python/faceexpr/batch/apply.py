@@ -283,8 +283,8 @@ def apply_batch(
         The output folder (made if needed); it holds ``manifest.json``.
     method : {"surface", "paper"}
         The synthesis method of :func:`faceexpr.apply_expression` (its defaults otherwise).
-    sides : {"both", "template"}, optional
-        The reference sets the targets go through (:func:`faceexpr.apply_expression`); None:
+    sides : {"both", "template", "rigid"}, optional
+        How the targets reach each head's points (:func:`faceexpr.apply_expression`); None:
         the method's default. Recorded in the manifest, so a batch resumed with another value
         (or made before the option existed) is refused rather than mixed.
     suffix : {".echo", ".png", ".exr"}

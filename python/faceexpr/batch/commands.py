@@ -137,8 +137,8 @@ def add_commands(sub: Any) -> None:
     s.add_argument(
         "--sides",
         default=None,
-        choices=["both", "template"],
-        help="reference sets the targets go through (default: the method's)",
+        choices=["both", "template", "rigid"],
+        help="how the targets reach the head's points (default: the method's)",
     )
     s.add_argument("--suffix", default=".echo", choices=[".echo", ".png", ".exr"])
     s.add_argument(

@@ -202,7 +202,7 @@ def expression_targets(
     ----------
     scan, landmarks, template, intensity, left, right
         As for :func:`apply_expression`.
-    sides : {"both", "template"}, optional
+    sides : {"both", "template", "rigid"}, optional
         As for :func:`apply_expression`; the default is the ``"surface"`` method's (``"both"``).
         ``"template"`` gives the targets of ``method="paper"``.
 
@@ -380,13 +380,12 @@ def apply_expression(
         past an occlusion edge (the chin lifting off the neck, an ala sliding over the cheek) at
         ground it never saw. ``"background"`` (default): the radius and colour of the background
         beside it (the nearest valid samples within 3 along its row and column, the one nearest
-        the axis, if it lies more than 1 mm behind what the sample saw), or the moved steep
-        surface covering it where that lies more than 12 mm in front of the background (the
-        chin's underside stretched over the neck), else a void; ``"void"``: always a void
-        (nothing invented, more samples lost). The counts are in
-        ``meta["synthesis"]["resurface"]`` (``"disoccluded"``, of them ``"stretched"``,
-        ``"lost"``).
-    sides : {"both", "template"}, optional
+        the axis, if it lies more than 1 mm behind what the sample saw), else a void;
+        ``"void"``: always a void (nothing invented, more samples lost). The counts are in
+        ``meta["synthesis"]["resurface"]`` (``"disoccluded"``, ``"lost"``; ``"stretched"``
+        counts the native deep-gap rule's samples, off by default:
+        ``faceexpr._core.DEEP_GAP_MM``).
+    sides : {"both", "template", "rigid"}, optional
         The reference sets (earlobe, inner eye corner, nose tip of one side) the targets go
         through. ``"both"`` (the ``"surface"`` default): the mean of the predictions through each
         side's set where both are given, the other side's change carried over through the
@@ -394,7 +393,11 @@ def apply_expression(
         (the ``"paper"`` default, the paper's): the template's own side, a missing reference
         point of it completed from the reference head. Six reference points average out part
         of the error of any one (a grazing earlobe); chosen on the tuning heads
-        (``benchmarks/synthesis/tune_two_sides.py``).
+        (``benchmarks/synthesis/tune_two_sides.py``). ``"rigid"``: no frame of this head; each
+        target is the point plus the template's change on the reference head, turned by the
+        least-squares rotation of the six rigid points (``faceexpr.landmarks.RIGID_CODES``,
+        those present, at least 3); not scaled to the head's size
+        (``benchmarks/synthesis/TUNING_surface.md``, "The rigid transfer").
 
     Options left out take the method's default (:data:`faceexpr.synthesis.DEFAULTS`).
 

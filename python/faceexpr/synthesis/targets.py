@@ -14,6 +14,14 @@ targets at any intensity:
   over through the built-in reference head. Six reference points average out part of the error
   of any one (an earlobe the scanner grazed). Where one side's set is incomplete, the other's is
   used alone;
+* with ``sides="rigid"`` no frame of the head is built: the template's change on the reference
+  head (mm) is turned onto the head by the least-squares rotation (Kabsch) of the six rigid
+  points present (both earlobes, both inner eye corners, nasion, nose tip), so one misplaced
+  reference point is averaged with five others; the change is not scaled to the head's size.
+  An option, not a default: better on the tuning heads' faces on average, but the ICT model's
+  heads share one expression displacement by construction, and on a real head (Fran) it moves
+  the mouth corners about 19 % less than the frames do
+  (``benchmarks/synthesis/TUNING_surface.md``, "The rigid transfer");
 * with ``sides="template"`` (the paper method's default) a missing **reference point** of the
   template's side is completed for the frame only, when the other side's reference set is
   complete, from the built-in reference head fitted (similarity transform) to the subject's rigid
@@ -264,11 +272,13 @@ def complete_points(points: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
     return out, tuple(SCHEME.codes[i] for i in np.flatnonzero(~present))
 
 
-#: How the targets use the two sides' reference sets (earlobe, inner eye corner, nose tip of each
-#: side): ``"template"``, the template's own side only (the paper's); ``"both"``, the mean of the
-#: predictions through each side whose set is given (the other side's change carried over through
-#: the reference head).
-SIDES = ("template", "both")
+#: How the targets use the reference points: ``"template"``, the template's own side's frame only
+#: (the paper's); ``"both"``, the mean of the predictions through each side whose reference set
+#: (earlobe, inner eye corner, nose tip) is given (the other side's change carried over through
+#: the reference head); ``"rigid"``, the template's change on the reference head turned onto the
+#: head by the least-squares rotation of the six rigid points (Kabsch; no frame of the head's
+#: own, so one misplaced reference point is averaged with five others).
+SIDES = ("template", "both", "rigid")
 
 
 def full_targets(
@@ -282,9 +292,15 @@ def full_targets(
     point's target depends only on the frame and the point itself, so missing points are filled
     for the computation and their targets set back to NaN. With ``sides="both"`` the targets are
     the mean of the predictions through every side whose reference set is given (one side's
-    alone when the other's is not). Neither side's set complete is a ValueError.
+    alone when the other's is not). Neither side's set complete is a ValueError. With
+    ``sides="rigid"`` no frame of the head is used: each target is the point plus the template's
+    change on the reference head, turned by the Kabsch rotation of the rigid points present
+    (fewer than 3 of them is a ValueError); nothing is completed.
     """
     present = np.isfinite(points).all(axis=1)
+    if sides == "rigid":
+        template.check_scheme(SCHEME)
+        return _rigid_targets(points, present, template), ()
     ref_idx = SCHEME.indices(SCHEME.reference(template.reference))
     sides_codes = {side: SCHEME.reference(side) for side in ("R", "L")}
     given = {s: bool(present[SCHEME.indices(c)].all()) for s, c in sides_codes.items()}
@@ -310,6 +326,45 @@ def full_targets(
             used = ()
     full[~present] = np.nan
     return full, used
+
+
+def _rigid_targets(points: np.ndarray, present: np.ndarray, template: ExpressionTemplate):
+    """``sides="rigid"``: each present point plus the template's change of it on the reference
+    head (mm, intensity 1), turned by the rotation that best carries the reference head's rigid
+    points onto the present ones (``frame.kabsch``); NaN rows where a point is missing. Needs 3
+    of the rigid points."""
+    from ..frame import handedness, kabsch
+
+    rig = SCHEME.indices(RIGID_CODES)
+    have = present[rig]
+    if have.sum() < 3:
+        gone = [SCHEME.codes[i] for i in rig[~have]]
+        raise ValueError(
+            f"the rigid points are incomplete: missing {', '.join(gone)} (the rigid transfer needs "
+            f"at least 3 of {', '.join(RIGID_CODES)})"
+        )
+    if handedness(points) == -1.0:
+        raise ValueError(
+            "a mirrored (left-handed) head: its left points lie on the right of the head frame "
+            "(one axis flipped or R / L labels swapped); the template would move it the wrong way"
+        )
+    ref = _reference_head()
+    key = np.ascontiguousarray(template.delta, dtype=np.float64).tobytes()
+    change = _reference_change(key, template.frame.endswith("normalised"), template.reference)
+    rot, _ = kabsch(ref[rig[have]], points[rig[have]])
+    out = points + change @ rot.T
+    out[~present] = np.nan
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _reference_change(delta: bytes, normalised: bool, reference: str) -> np.ndarray:
+    """(42, 3) mm: what a template's ``delta`` (its bytes) does to the reference head at intensity
+    1, in the frame of its ``reference`` side (as ``ExpressionTemplate.apply``)."""
+    f = _side_frame(_reference_head(), reference, normalised)
+    out = f.to_displacement(np.frombuffer(delta).reshape(len(SCHEME), 3))
+    out.setflags(write=False)
+    return out
 
 
 def _side_frame(points: np.ndarray, side: str, normalised: bool):
