@@ -357,6 +357,63 @@ def test_stretched_chin_underside_is_nearer_the_truth_than_the_neck(data_dir, mo
     assert np.all(d_skirt < d_neck) and d_skirt.mean() < d_neck.mean() - 0.5
 
 
+def test_a_follower_of_a_missing_point_is_left_out(head):
+    from faceexpr.synthesis import surface as S
+
+    _, lm, _ = head
+    pts = lm.xyz.astype(np.float64)
+    axis = HeadAxis.of(pts)
+    at, idx, _ = S._followers(pts, axis)
+    assert at.shape == (1, 3) and idx.tolist() == [SCHEME.index("me")]
+    pts[SCHEME.index("me")] = np.nan
+    at, idx, _ = S._followers(pts, axis)
+    assert at.shape == (0, 3) and idx.shape == (0,)
+
+
+@pytest.mark.slow
+def test_chin_underside_moves_with_the_menton(data_dir, monkeypatch):
+    """The correction's follower under the chin (``surface.FOLLOWERS``) takes a share of the
+    menton's move: on a tuning head whose smile lifts and advances the chin, the samples under it
+    then move nearer the model's own displacement than the correction's extrapolation moves them,
+    and none of the face's samples ends over 3 mm from the true surface (without the follower 12
+    do, up to 4.1 mm, where the rays below a chin lifted too far meet the neck)."""
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks", "synthesis"))
+    import common as C
+    from faceexpr.synthesis import expression_displacement
+    from faceexpr.synthesis import surface as S
+    from scipy.spatial import cKDTree
+
+    ict = faceexpr.datasets.ict_facekit(data_dir / "ict-facekit" / "ict_skin_shapes.npz")
+    case = C.make_case(ict, 2014, C.template_weights(ict, "smile"))
+    tpl = templates.load("smile")
+    me = SCHEME.index("me")
+    # the follower: 20 mm behind the menton towards the head's axis, 4 mm below it
+    pts = case.landmarks.xyz
+    axis = HeadAxis.of(pts)
+    want = pts[me] - 20.0 * axis.direction(pts[me]) + np.array([0.0, -4.0, 0.0])
+    np.testing.assert_allclose(S._followers(pts, axis)[0], want[None], atol=1e-9)
+    # the samples within 12 mm of it, and the model's own move there (its nearest vertex)
+    xyz = case.neutral.points().reshape(-1, 3).astype(np.float64)
+    near = np.flatnonzero(np.linalg.norm(xyz - want, axis=1) < 12.0)
+    assert len(near) > 100
+    neutral_v = np.asarray(case.neutral_mesh.vertices, np.float64)
+    _, vi = cKDTree(neutral_v).query(xyz[near])
+    true_move = np.asarray(case.truth.vertices, np.float64)[vi] - neutral_v[vi]
+
+    def run():
+        d = expression_displacement(case.neutral, case.landmarks, tpl).reshape(-1, 3)[near]
+        out = apply_expression(case.neutral, case.landmarks, tpl)
+        return np.linalg.norm(d - true_move, axis=1).mean(), C.face_error(out, case)["over_3mm"]
+
+    err_with, over_with = run()
+    monkeypatch.setattr(S, "FOLLOWERS", ())
+    err_without, over_without = run()
+    # measured: 0.97 mm against 2.12 mm (to the nearest model vertex's move); 0 samples over
+    # 3 mm against 12
+    assert err_with < err_without - 0.5
+    assert over_with == 0 < over_without
+
+
 def test_disoccluded_ground_takes_its_background_or_stays_void(data_dir):
     """The smile lifts an ICT head's chin off its neck: rays under the chin, which saw the chin,
     now look past its moved rim at ground the scanner never saw. By default they take the

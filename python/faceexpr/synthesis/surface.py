@@ -19,9 +19,9 @@ scan's own rays. Nothing depends on where the scanner's axis was.
    the head is never touched.
 3. **Field** (native ``_core.lines3d_displacement``) at the samples in the support, times the
    falloffs; a smooth correction of the residuals at the feature points (default: a regularised
-   3-D thin-plate spline with the anchors as hold points, :func:`_tps_correction`; or a
-   regularised Wendland fit), never an exact interpolation, so landmark noise is not pressed
-   into the surface.
+   3-D thin-plate spline with the anchors as hold points and the chin's underside following
+   the menton, :func:`_tps_correction`; or a regularised Wendland fit), never an exact
+   interpolation, so landmark noise is not pressed into the surface.
 4. **Resurfacing** (native ``_core.resurface``): the samples of the window that holds the moving
    part become a mesh, move, and are rasterised back (outermost surface), colours riding on the
    vertices; holes stay holes; unmoved samples keep their values bit for bit.
@@ -53,6 +53,18 @@ FILL_BELOW_MM = 1.0
 #: normal within about 80 degrees of the ray) and has no void next to it: a grazing hit, the cut
 #: end of the neck or a rim next to a void depends on where the scanner stood, not on the head.
 ANCHOR_FACING_COS = 0.17
+
+#: Points of the thin-plate correction that move with a feature point: ``(code, behind, up,
+#: share)`` puts one ``behind`` mm from the feature point towards the head's axis (along the
+#: horizontal direction from the axis to the point) and ``up`` mm above it, and it takes ``share``
+#: of that point's move. The chin's underside carries no feature point and the scanner's rays only
+#: graze it; without this the correction extrapolates the lips' and the chin's residuals there (on
+#: tuning head 2014 it lifted the underside 2.3 mm where the menton's target lifts 1.9 and moved it
+#: forward 0.6-1.1 mm where the target moves 2.0; the model's own underside lifts 0.9-1.3 and moves
+#: forward 1.5), and the rays below the lifted chin met the neck. Chosen on the tuning heads
+#: 2000-2019 (``benchmarks/synthesis/TUNING_surface.md``, "The chin's underside follows the
+#: menton"); ``()`` turns it off.
+FOLLOWERS: tuple[tuple[str, float, float, float], ...] = (("me", 20.0, -4.0, 0.4),)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,6 +277,11 @@ class Surface:
     kernels: dict | None = None
     #: (M,) the field's fade at the support (angle times reach), set by the first synthesis
     weight: np.ndarray | None = None
+    #: (k, 3) the correction's points that move with a feature point (:data:`FOLLOWERS` whose
+    #: feature point is present) and (k,) the index of the point each follows
+    followers: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+    follows: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    follow_share: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
 
 
 def _rows_of(scan: Scan, y_lo: float, y_hi: float) -> tuple[np.ndarray, CylGrid, int]:
@@ -346,6 +363,7 @@ def prepare(
         segments=np.ascontiguousarray(lines.segments(points)[lines.tracked]),
         reach=r1,
     )
+    followers, follows, share = _followers(points, axis)
     return Surface(
         scan,
         points,
@@ -354,7 +372,10 @@ def prepare(
         local + first,
         support_xyz,
         angular,
-        dict(
+        followers=followers,
+        follows=follows,
+        follow_share=share,
+        params=dict(
             a=float(a),
             b=float(b),
             p=float(p),
@@ -365,6 +386,18 @@ def prepare(
             disocclusion=disocclusion,
         ),
     )
+
+
+def _followers(points: np.ndarray, axis: HeadAxis) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The :data:`FOLLOWERS` of the present feature points ``points`` (42, 3): positions (k, 3),
+    the index (k,) of the feature point each moves with and the share (k,) of its move."""
+    idx = np.array([SCHEME.index(f[0]) for f in FOLLOWERS], dtype=np.int64)
+    behind, up, share = np.array([f[1:] for f in FOLLOWERS], dtype=np.float64).reshape(-1, 3).T
+    present = np.isfinite(points[idx]).all(axis=1)
+    idx, behind, up, share = idx[present], behind[present], up[present], share[present]
+    at = points[idx] - behind[:, None] * axis.direction(points[idx])
+    at[:, 1] += up
+    return at.reshape(-1, 3), idx, share
 
 
 def _triple(v: np.ndarray) -> tuple[float, float, float]:
@@ -585,17 +618,26 @@ def _tps_correction(
     """The default correction: a regularised 3-D thin-plate spline (kernel ``r^2 log r``, linear
     polynomial) of the residuals at the feature points, with the anchors as hold points (their
     residual is minus the faded field there: the correction pulls the surface back where the lines
-    hold it still). Divided by the fade at each centre (the correction is faded like the field)
-    with a ridge ``smoothing / fade^2``, so it never interpolates exactly and noisy points weigh
-    less. Returns the fit (evaluated at the support by the caller, before the fade, which it
-    applies with the field's) and its values at ``centres`` (faded)."""
+    hold it still) and the followers (:data:`FOLLOWERS`: their residual is their share of the
+    followed point's move minus the faded field there). Divided by the fade at each centre (the
+    correction is faded like the field) with a ridge ``smoothing / fade^2``, so it never
+    interpolates exactly and noisy points weigh less. Returns the fit (evaluated at the support by
+    the caller, before the fade, which it applies with the field's) and its values at ``centres``
+    (faded)."""
     prm = surface.params
     keep = weight_centres > TPS_MIN_FADE
-    anchors = _hold_points(surface.lines)
-    d_a, w_a = _faded_field(surface, target, anchors)
-    c = np.concatenate([centres[keep], anchors])
-    fade = np.concatenate([weight_centres[keep], np.where(w_a > TPS_MIN_FADE, w_a, 1.0)])
-    values = np.concatenate([residual[keep], -d_a]) / fade[:, None]
+    held = np.concatenate([_hold_points(surface.lines), surface.followers])
+    d_h, w_h = _faded_field(surface, target, held)
+    # where each held point must end: an anchor where it is; a follower moved by its share of
+    # its feature point's move
+    moves = np.zeros_like(d_h)
+    k = len(surface.follows)
+    if k:
+        move = target[surface.follows] - surface.points[surface.follows]
+        moves[len(held) - k :] = surface.follow_share[:, None] * move
+    c = np.concatenate([centres[keep], held])
+    fade = np.concatenate([weight_centres[keep], np.where(w_h > TPS_MIN_FADE, w_h, 1.0)])
+    values = np.concatenate([residual[keep], moves - d_h]) / fade[:, None]
     coef, poly, shift, scale = _tps_fit(c, values, prm["smoothing"] / fade**2)
     at_centres = _tps_eval(c, coef, poly, shift, scale, centres) * weight_centres[:, None]
     c64 = np.ascontiguousarray(c, dtype=np.float64)
