@@ -278,7 +278,8 @@ class Surface:
     #: (M,) the field's fade at the support (angle times reach), set by the first synthesis
     weight: np.ndarray | None = None
     #: (k, 3) the correction's points that move with a feature point (:data:`FOLLOWERS` whose
-    #: feature point is present) and (k,) the index of the point each follows
+    #: feature point is present), (k,) the index of the point each follows and (k,) the share of
+    #: its move each takes
     followers: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
     follows: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
     follow_share: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
