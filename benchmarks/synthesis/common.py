@@ -307,6 +307,20 @@ def cpu_line() -> str:
     return f"{cpu_model()}, {platform.machine()}; SIMD in use: {simd_line()}"
 
 
+def tuning_header(title: str, script: str, seeds: tuple[int, ...], seeds_arg: str) -> list[str]:
+    """The first lines of a tuning script's results: its title, the CPU and the tuning heads, and
+    the command that made them (``--seeds`` only where the heads are not :data:`TUNING_SEEDS`)."""
+    command = f"python benchmarks/synthesis/{script}" + (
+        "" if seeds == TUNING_SEEDS else f" --seeds {seeds_arg}"
+    )
+    return [
+        f"# {title}",
+        "",
+        f"* CPU: {cpu_line()}, 2 cores; heads: ICT identities {seeds} (tuning set)",
+        f"* command: `{command}`",
+    ]
+
+
 def rms(values) -> float:
     v = np.asarray(values, np.float64)
     return float(math.sqrt(np.mean(v**2)))

@@ -76,7 +76,9 @@ def main() -> None:
     model = faceexpr.datasets.ict_facekit()
     seeds = [int(s) for s in args.seeds.split(",")]
     assert not set(seeds) & set(C.REPORT_SEEDS), "tuning on a report head"
-    print(C.cpu_line())
+    script = f"tune_followers.py --part {args.part} --candidates {args.candidates}"
+    title = "The correction's follower under the chin (tuning heads)"
+    print("\n".join(C.tuning_header(title, script, tuple(seeds), args.seeds) + [""]))
     if args.part == "offaxis":
         print(
             "| follower | cases > 3 mm | samples > 3 mm | worst mm | mean face RMS | cases > 0.5 % lost | worst loss |"

@@ -75,15 +75,8 @@ def main() -> None:
         f"| sides | worst RMS vs offset 0 | worst max | cases over 0.1 mm RMS or 1 mm max (of {n}) |",
         "|---|---:|---:|---:|",
     ] + [f"| {s} | {v[0]:.3f} | {v[1]:.2f} | {v[2]} |" for s, v in worst.items()]
-    header = [
-        "# Both sides' frames against the rigid transfer, off the scanner's axis (tuning heads)",
-        "",
-        f"* CPU: {C.cpu_line()}, 2 cores; heads: ICT identities {seeds} (tuning set)",
-        "* command: `python benchmarks/synthesis/tune_rigid.py"
-        + ("" if seeds == C.TUNING_SEEDS else f" --seeds {args.seeds}")
-        + "`",
-        "",
-    ]
+    title = "Both sides' frames against the rigid transfer, off the scanner's axis (tuning heads)"
+    header = C.tuning_header(title, "tune_rigid.py", seeds, args.seeds) + [""]
     C.emit("\n".join(header + lines + summary) + "\n", args.write)
 
 

@@ -112,13 +112,8 @@ def main() -> None:
             vs.append(f"{better} / {worse}")
         label = "**all**" if expr is None else expr
         lines.append(f"| {label} | {means} | {' | '.join(vs)} |")
-    header = [
-        "# Targets through both sides' reference sets (tuning heads)",
-        "",
-        f"* CPU: {C.cpu_line()}, 2 cores; heads: ICT identities {seeds} (tuning set)",
-        "* command: `python benchmarks/synthesis/tune_two_sides.py"
-        + ("" if seeds == C.TUNING_SEEDS else f" --seeds {args.seeds}")
-        + "`",
+    title = "Targets through both sides' reference sets (tuning heads)"
+    header = C.tuning_header(title, "tune_two_sides.py", seeds, args.seeds) + [
         "* targets: RMS (mm) of the 42 targets' distance from the head's own expressive points;"
         " face: the 3-D method's face RMS (mm) with those targets",
         '* one side: `sides="template"`; both sides: `sides="both"` (the other side carried'
