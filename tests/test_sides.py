@@ -174,3 +174,32 @@ def test_rigid_through_apply_expression(synthetic_head):
     out = apply_expression(scan, lm, tpl, sides="rigid")
     assert out.meta["expression"]["options"]["sides"] == "rigid"
     assert not np.array_equal(out.range, apply_expression(scan, lm, tpl, sides="both").range)
+
+
+def test_a_misplaced_pair_of_earlobes_moves_the_frames_more_than_the_rigid_transfer():
+    """Both earlobes placed 8 mm outwards and 6 mm backwards (what a scanner's off-axis view does
+    to a hidden earlobe marker, ``benchmarks/synthesis/TUNING_surface.md``, "Landmarks placed
+    again"): both sides' frames widen and deepen with them, so every displacement is rescaled and
+    sheared; the rigid transfer only turns by what six points' best rotation turns. Displacements
+    of the other 40 points, mm, written out from the targets alone."""
+    from faceexpr.synthesis.targets import full_targets
+
+    tpl = templates.load("smile")
+    p = templates.reference_head().points()
+    q = p.copy()
+    for code in ("obi_R", "obi_L"):
+        i = SCHEME.index(code)
+        out = np.sign(p[i, 0] - p[:, 0].mean())
+        q[i] += [8.0 * out, 0.0, -6.0]  # the reference head: x to the subject's left, z forward
+    keep = np.ones(len(SCHEME), bool)
+    keep[SCHEME.indices(("obi_R", "obi_L"))] = False
+
+    def moved(sides):
+        d0 = full_targets(p, tpl, sides=sides)[0] - p
+        d1 = full_targets(q, tpl, sides=sides)[0] - q
+        return np.linalg.norm(d1 - d0, axis=1)[keep]
+
+    frames, rigid = moved("both"), moved("rigid")
+    assert frames.max() > 0.5  # the smile's mouth corners move ~10 mm: a few % rescaled
+    assert rigid.max() < 0.5 * frames.max()
+    assert np.sqrt(np.mean(rigid**2)) < 0.5 * np.sqrt(np.mean(frames**2))

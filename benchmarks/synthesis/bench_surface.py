@@ -24,7 +24,10 @@ I. where the error comes from: the baseline's own displacement applied to the sc
    (``faceexpr.synthesis.displace_surface``) beside the 3-D method and the baseline on the model's
    full mesh (smile through its template and through the true displacements, mixtures, offsets);
 J. the head of C off the axis with the landmarks ``faceexpr.detect_landmarks`` finds on each scan
-   (the whole pipeline): the result compared with offset 0's, both sides and one side.
+   (the whole pipeline): the result compared with offset 0's, both sides, one side and the rigid
+   transfer;
+M. every report head at every offset of C with the simulated operator's landmarks (placed again on
+   each scan): both sides' frames against the rigid transfer, each against its own offset 0.
 
     python benchmarks/synthesis/bench_surface.py [--heads 5] [--write benchmarks/synthesis/RESULTS_surface.md]
 """
@@ -274,6 +277,9 @@ def section_c(model, out: list[str]) -> None:
     out.append("")
 
 
+J_SIDES = ("both", "template", "rigid")
+
+
 def section_j(model, out: list[str]) -> None:
     """Section C's head and offsets with the landmarks the library finds itself
     (``faceexpr.detect_landmarks``): the whole pipeline a user runs, detection included."""
@@ -286,11 +292,12 @@ def section_j(model, out: list[str]) -> None:
         " result at offset 0 (well-sampled, as in C; the share of face samples kept in brackets)."
         " 'earlobes off': how far the detected obi_R / obi_L lie from the true ones (mm);"
         " 'points off': RMS over the 42 detected points. Both sides' reference sets (the"
-        " default) and the template's side alone.",
+        ' default), the template\'s side alone and the rigid transfer (`sides="rigid"`).',
         "",
         "| offset (x, z) mm | earlobes off, mm | points off, RMS mm | both sides: well-sampled vs"
-        " offset 0 | template's side: well-sampled vs offset 0 | both sides: max to truth |",
-        "|---|---:|---:|---:|---:|---:|",
+        " offset 0 | template's side: well-sampled vs offset 0 | rigid: well-sampled vs offset 0"
+        " | both sides: max to truth |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     tpl = templates.load("smile")
     w = C.template_weights(model, "smile")
@@ -300,10 +307,7 @@ def section_j(model, out: list[str]) -> None:
     def run(case):
         lm = faceexpr.detect_landmarks(case.neutral, warn=False)
         off = np.linalg.norm(lm.xyz - case.true_neutral, axis=1)
-        res = {
-            s: faceexpr.apply_expression(case.neutral, lm, tpl, sides=s)
-            for s in ("both", "template")
-        }
+        res = {s: faceexpr.apply_expression(case.neutral, lm, tpl, sides=s) for s in J_SIDES}
         return off, res
 
     base = C.make_case(model, seed, w)
@@ -313,7 +317,7 @@ def section_j(model, out: list[str]) -> None:
     metric = C.SurfaceDistance(base.truth)
     ear = " / ".join(f"{v:.1f}" for v in off0[i_ob])
     out.append(
-        f"| offset 0 (0, 0) | {ear} | {np.sqrt(np.nanmean(off0**2)):.2f} | | | "
+        f"| offset 0 (0, 0) | {ear} | {np.sqrt(np.nanmean(off0**2)):.2f} | | | | "
         f"{C.face_error(ref['both'], base, metric)['max']:.2f} |"
     )
     print(out[-1], flush=True)
@@ -322,7 +326,7 @@ def section_j(model, out: list[str]) -> None:
         try:
             off, res = run(case)
         except ValueError as e:  # the detector saw neither side's reference set
-            out.append(f"| {label} ({ox:.0f}, {oz:.0f}) | ValueError: {e} |||||")
+            out.append(f"| {label} ({ox:.0f}, {oz:.0f}) | ValueError: {e} ||||||")
             print(out[-1], flush=True)
             continue
         metric = C.SurfaceDistance(case.truth)
@@ -331,13 +335,83 @@ def section_j(model, out: list[str]) -> None:
             f"{np.sqrt(np.nanmean(off**2)):.2f}",
             *(
                 _kept(_well_distance(res[s], case.axis, well[s], face_model, deg)[0])
-                for s in ("both", "template")
+                for s in J_SIDES
             ),
             f"{C.face_error(res['both'], case, metric)['max']:.2f}",
         ]
         out.append(f"| {label} ({ox:.0f}, {oz:.0f}) | " + " | ".join(cells) + " |")
         print(out[-1], flush=True)
     out.append("")
+
+
+def offset_consistency(model, seeds, sides) -> tuple[list[str], dict[str, list]]:
+    """The smile on each head at every axis offset of C (simulated operator's landmarks), each
+    ``sides`` transfer's result compared with its own at offset 0 (well-sampled, as in C) and with
+    the truth: table rows, and per transfer [worst RMS, worst max, cases over 0.1 mm RMS or 1 mm
+    max]. Shared by section M (report heads) and ``tune_rigid.py`` (tuning heads)."""
+    tpl = templates.load("smile")
+    w = C.template_weights(model, "smile")
+    deg = C.WELL_DEG
+    lines = [
+        "| head | offset (x, z) mm | "
+        + " | ".join(f"{s}: well-sampled vs offset 0 | {s}: face RMS to truth" for s in sides)
+        + " |",
+        "|---|---|" + "---:|" * (2 * len(sides)),
+    ]
+    worst = {s: [0.0, 0.0, 0] for s in sides}
+    for seed in seeds:
+        base = C.make_case(model, seed, w)
+        face_model = base.true_neutral + np.array([base.axis[0], 0.0, base.axis[1]])
+        ref, well = {}, {}
+        for s in sides:
+            ref[s] = faceexpr.apply_expression(base.neutral, base.landmarks, tpl, sides=s)
+            well[s] = C.WellSampledDistance(ref[s], base.axis, max_deg=deg)
+        for label, offset in offaxis_cases.OFFSETS[1:]:
+            case = C.make_case(model, seed, w, offset=offset)
+            metric = C.SurfaceDistance(case.truth)
+            cells = []
+            for s in sides:
+                res = faceexpr.apply_expression(case.neutral, case.landmarks, tpl, sides=s)
+                d, _ = _well_distance(res, case.axis, well[s], face_model, deg)
+                v = d[np.isfinite(d)]
+                rms, mx = C.rms(v), float(v.max())
+                worst[s][0], worst[s][1] = max(worst[s][0], rms), max(worst[s][1], mx)
+                worst[s][2] += int(rms > 0.1 or mx > 1.0)
+                cells += [f"{rms:.3f} / {mx:.2f}", f"{C.face_error(res, case, metric)['rms']:.3f}"]
+            lines.append(f"| {seed} | {label} {offset} | " + " | ".join(cells) + " |")
+            print(lines[-1], flush=True)
+    return lines, worst
+
+
+def consistency_summary(worst: dict[str, list], n: int) -> list[str]:
+    """The summary table of :func:`offset_consistency`'s ``worst`` over ``n`` cases."""
+    return [
+        "",
+        f"| sides | worst RMS vs offset 0 | worst max | cases over 0.1 mm RMS or 1 mm max (of {n}) |",
+        "|---|---:|---:|---:|",
+    ] + [f"| {s} | {v[0]:.3f} | {v[1]:.2f} | {v[2]} |" for s, v in worst.items()]
+
+
+def section_m(model, heads: int, out: list[str]) -> None:
+    """Every report head at every offset of C, both sides' frames (the default) against the rigid
+    transfer, the simulated operator's landmarks (placed again on each scan)."""
+    seeds = C.REPORT_SEEDS[:heads]
+    out += [
+        "## M. Landmarks placed again on each off-axis scan: the frames against the rigid transfer"
+        " (smile, every report head)",
+        "",
+        "The simulated operator reads each marker about the scanner's own axis, so a marker the"
+        " scanner does not see (an earlobe behind the auricle) lands on another surface, and"
+        " differently at each offset. Each result is compared with the same transfer's result at"
+        " offset 0 on the same head (well-sampled, as in C: RMS / max mm) and with the truth"
+        " (face RMS mm). 'both': both sides' frames (the default, `sides=\"both\"`); 'rigid': the"
+        " template's change on the reference head turned by the Kabsch rotation of the six rigid"
+        ' points (`sides="rigid"`), which neither scales nor shears the change by the head\'s'
+        " reference points.",
+        "",
+    ]
+    lines, worst = offset_consistency(model, seeds, ("both", "rigid"))
+    out += lines + consistency_summary(worst, len(seeds) * (len(offaxis_cases.OFFSETS) - 1)) + [""]
 
 
 def _moved(result: faceexpr.Scan, neutral: faceexpr.Scan) -> np.ndarray:
@@ -673,7 +747,7 @@ def section_g(out: list[str], runs: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--heads", type=int, default=5)
-    ap.add_argument("--sections", default="ABCDEFGHIJ")
+    ap.add_argument("--sections", default="ABCDEFGHIJM")
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--write", default=None)
     args = ap.parse_args()
@@ -681,7 +755,7 @@ def main() -> None:
     cmd = "python benchmarks/synthesis/bench_surface.py" + (
         f" --heads {args.heads}" if args.heads != 5 else ""
     )
-    if args.sections != "ABCDEFGHIJ":
+    if args.sections != "ABCDEFGHIJM":
         cmd += f" --sections {args.sections}"
     if args.write:
         cmd += f" --write {args.write}"
@@ -707,6 +781,7 @@ def main() -> None:
         "H": lambda: section_h(model, args.heads, out),
         "I": lambda: section_i(model, args.heads, out),
         "J": lambda: section_j(model, out),
+        "M": lambda: section_m(model, args.heads, out),
     }
     for s in args.sections:
         sections[s]()
