@@ -397,7 +397,11 @@ def apply_expression(
         target is the point plus the template's change on the reference head, turned by the
         least-squares rotation of the six rigid points (``faceexpr.landmarks.RIGID_CODES``,
         those present, at least 3); not scaled to the head's size
-        (``benchmarks/synthesis/TUNING_surface.md``, "The rigid transfer").
+        (``benchmarks/synthesis/TUNING_surface.md``, "The rigid transfer"). The frames rescale
+        and shear the whole expression with a misplaced earlobe (one the scanner did not see,
+        placed on another surface); the rigid transfer only turns a little with it, so it is the
+        choice where the earlobes may be far off (``TUNING_surface.md``, "Landmarks placed
+        again on each off-axis scan").
 
     Options left out take the method's default (:data:`faceexpr.synthesis.DEFAULTS`).
 
