@@ -180,8 +180,8 @@ def test_a_misplaced_pair_of_earlobes_moves_the_frames_more_than_the_rigid_trans
     """Both earlobes placed 8 mm outwards and 6 mm backwards (what a scanner's off-axis view does
     to a hidden earlobe marker, ``benchmarks/synthesis/TUNING_surface.md``, "Landmarks placed
     again"): both sides' frames widen and deepen with them, so every displacement is rescaled and
-    sheared; the rigid transfer only turns by what six points' best rotation turns. Displacements
-    of the other 40 points, mm, written out from the targets alone."""
+    sheared; the rigid transfer only turns by what six points' best rotation turns. Compared: how
+    far the other 40 points' displacements (mm) move, one transfer against the other."""
     from faceexpr.synthesis.targets import full_targets
 
     tpl = templates.load("smile")

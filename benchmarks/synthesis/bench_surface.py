@@ -374,6 +374,8 @@ def offset_consistency(model, seeds, sides) -> tuple[list[str], dict[str, list]]
                 res = faceexpr.apply_expression(case.neutral, case.landmarks, tpl, sides=s)
                 d, _ = _well_distance(res, case.axis, well[s], face_model, deg)
                 v = d[np.isfinite(d)]
+                if v.size == 0:  # no face sample both scans sample well: nothing to compare
+                    raise RuntimeError(f"head {seed} at {label}: no well-sampled face sample")
                 rms, mx = C.rms(v), float(v.max())
                 worst[s][0], worst[s][1] = max(worst[s][0], rms), max(worst[s][1], mx)
                 worst[s][2] += int(rms > 0.1 or mx > 1.0)

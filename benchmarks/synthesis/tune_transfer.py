@@ -15,9 +15,9 @@ per transfer:
 
 Transfers: the library's ``sides`` ("template", "both", "rigid") and four scratch alternatives
 that keep a size or a shape of the head while averaging its reference points (not in the
-library): "affine" (the six reference points replaced by the least-squares affine image of the
-reference head's, fitted to the six rigid points, regularised towards the similarity fit by
-``--ridge``), "similarity" (the same with the similarity fit), "front earlobes" (both earlobes
+library): "affine" (the five reference points, both sides' earlobes and inner eye corners and the
+nose tip, replaced by the least-squares affine image of the reference head's, fitted to the six
+rigid points, regularised towards the similarity fit by ``--ridge``), "similarity" (the same with the similarity fit), "front earlobes" (both earlobes
 replaced by the reference head's, fitted by similarity to the inner eye corners, nasion and nose
 tip, which a cylindrical scanner sees squarely), "rigid x front size" (the rigid transfer scaled by
 that fit's size ratio to the reference head)::
@@ -50,7 +50,8 @@ import offaxis_cases
 EXPRESSIONS = ("smile", "surprise", "fear", "anger", "disgust", "sadness")
 SEEDS = tuple(range(2000, 2020))
 FRONT = ("en_R", "en_L", "n", "prn")
-REFERENCE = SCHEME.reference("R") + SCHEME.reference("L")
+# both sides' reference points, the nose tip once: obi_R, en_R, prn, obi_L, en_L
+REFERENCE = tuple(dict.fromkeys(SCHEME.reference("R") + SCHEME.reference("L")))
 Transfer = Callable[[np.ndarray, object], np.ndarray]
 
 
@@ -77,17 +78,6 @@ def _library(sides: str) -> Transfer:
     return disp
 
 
-def _similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Least-squares ``dst ~ s R src + t`` (Umeyama 1991), written here, not the library's."""
-    ms, md = src.mean(0), dst.mean(0)
-    a, b = src - ms, dst - md
-    u, sv, vt = np.linalg.svd(b.T @ a)
-    e = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
-    rot = u @ e @ vt
-    s = float(np.trace(np.diag(sv) @ e) / np.sum(a**2))
-    return s, rot, md - s * ms @ rot.T
-
-
 def _replaced(codes: tuple[str, ...], fit_codes: tuple[str, ...], ridge: float | None) -> Transfer:
     """Targets through both sides' frames with ``codes`` replaced by the reference head's fitted
     to ``fit_codes`` (similarity, or affine regularised towards it when ``ridge`` is given)."""
@@ -95,7 +85,7 @@ def _replaced(codes: tuple[str, ...], fit_codes: tuple[str, ...], ridge: float |
     fit, rep = SCHEME.indices(list(fit_codes)), SCHEME.indices(list(codes))
 
     def disp(p: np.ndarray, tpl) -> np.ndarray:
-        s, rot, t = _similarity(ref[fit], p[fit])
+        s, rot, t = T._similarity(ref[fit], p[fit])
         q = p.copy()
         if ridge is None:
             q[rep] = s * ref[rep] @ rot.T + t
@@ -115,7 +105,7 @@ def _rigid_front_size() -> Transfer:
     rigid = _library("rigid")
 
     def disp(p: np.ndarray, tpl) -> np.ndarray:
-        return _similarity(ref[fit], p[fit])[0] * rigid(p, tpl)
+        return T._similarity(ref[fit], p[fit])[0] * rigid(p, tpl)
 
     return disp
 
@@ -160,8 +150,8 @@ def main() -> None:
         for w, disp in ways.items():
             d0 = disp(pts["offset 0"], tpls["smile"])
             for label, _ in offaxis_cases.OFFSETS[1:]:
-                e = np.linalg.norm(disp(pts[label], tpls["smile"]) - d0, axis=1)
-                vs0[w].append((seed, C.rms(e), float(e.max())))
+                err = np.linalg.norm(disp(pts[label], tpls["smile"]) - d0, axis=1)
+                vs0[w].append((seed, C.rms(err), float(err.max())))
         print(f"head {seed} done", file=sys.stderr, flush=True)
     title = "The template's transfer and re-placed landmarks, at the feature points (tuning heads)"
     out = C.tuning_header(title, "tune_transfer.py", seeds, args.seeds) + [

@@ -400,8 +400,9 @@ def apply_expression(
         (``benchmarks/synthesis/TUNING_surface.md``, "The rigid transfer"). The frames rescale
         and shear the whole expression with a misplaced earlobe (one the scanner did not see,
         placed on another surface); the rigid transfer only turns a little with it, so it is the
-        choice where the earlobes may be far off (``TUNING_surface.md``, "Landmarks placed
-        again on each off-axis scan").
+        choice where the earlobes may be far off. Steadier, not immune: the other misplaced
+        points still move the result (``TUNING_surface.md``, "Landmarks placed again on each
+        off-axis scan").
 
     Options left out take the method's default (:data:`faceexpr.synthesis.DEFAULTS`).
 
