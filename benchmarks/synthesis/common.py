@@ -307,6 +307,15 @@ def cpu_line() -> str:
     return f"{cpu_model()}, {platform.machine()}; SIMD in use: {simd_line()}"
 
 
+def tuning_seeds(ap, text: str) -> tuple[int, ...]:
+    """The ``--seeds`` of a tuning script (comma-separated ICT identities); ``ap.error`` (the
+    argparse exit) when any is a report head: no default may be chosen on those."""
+    seeds = tuple(int(s) for s in text.split(","))
+    if set(seeds) & set(REPORT_SEEDS):
+        ap.error(f"seeds {sorted(set(seeds) & set(REPORT_SEEDS))} are report heads")
+    return seeds
+
+
 def tuning_header(title: str, script: str, seeds: tuple[int, ...], seeds_arg: str) -> list[str]:
     """The first lines of a tuning script's results: its title, the CPU and the tuning heads, and
     the command that made them (``--seeds`` only where the heads are not :data:`TUNING_SEEDS`)."""

@@ -32,9 +32,7 @@ def main() -> None:
     ap.add_argument("--seeds", default=",".join(map(str, C.TUNING_SEEDS)))
     ap.add_argument("--write", default=None)
     args = ap.parse_args()
-    seeds = tuple(int(s) for s in args.seeds.split(","))
-    if set(seeds) & set(C.REPORT_SEEDS):
-        ap.error(f"seeds {sorted(set(seeds) & set(C.REPORT_SEEDS))} are report heads")
+    seeds = C.tuning_seeds(ap, args.seeds)
     model = faceexpr.datasets.ict_facekit()
     lines, worst = B.offset_consistency(model, seeds, SIDES)
     summary = B.consistency_summary(worst, len(seeds) * (len(offaxis_cases.OFFSETS) - 1))

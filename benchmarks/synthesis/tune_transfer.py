@@ -128,9 +128,7 @@ def main() -> None:
     ap.add_argument("--ridge", type=float, default=1000.0, help="mm^2 (the 'affine' transfer)")
     ap.add_argument("--write", default=None)
     args = ap.parse_args()
-    seeds = tuple(int(s) for s in args.seeds.split(","))
-    if set(seeds) & set(C.REPORT_SEEDS):
-        ap.error(f"seeds {sorted(set(seeds) & set(C.REPORT_SEEDS))} are report heads")
+    seeds = C.tuning_seeds(ap, args.seeds)
     model = faceexpr.datasets.ict_facekit()
     names = model.expression_names
     tpls = {e: templates.load(e) for e in EXPRESSIONS}

@@ -68,10 +68,8 @@ def main() -> None:
         help="ICT identities (comma-separated; never the report heads 1000-1004)",
     )
     args = ap.parse_args()
-    seeds = tuple(int(s) for s in args.seeds.split(","))
+    seeds = C.tuning_seeds(ap, args.seeds)
     n = len(seeds)
-    if set(seeds) & set(C.REPORT_SEEDS):
-        ap.error(f"seeds {sorted(set(seeds) & set(C.REPORT_SEEDS))} are report heads")
     model = faceexpr.datasets.ict_facekit()
     rows = []
     for expr in EXPRESSIONS:
